@@ -1,0 +1,373 @@
+"""The vehicle: mass, inertia, motors, and the effectiveness the control laws invert.
+
+An airframe is a TOML file (the default VSQP ships as package data, ``vsqp.toml``).
+Everything the control laws need is derived from it here: ``F_u`` and ``F_udot``
+(paper (11)-(13)), ``eps_u`` (14), ``eps_y`` (8) and the hover trim.
+
+Outputs, in order (:data:`OUTPUTS`): body-z specific force ``a_z`` [m/s^2] and the body
+angular accelerations ``p_dot, q_dot, r_dot`` [rad/s^2]. Frames: FRD body, NED world.
+Actuator unit: pprz (0..9600 on the VSQP). Every motor pushes along body -z.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vsqp_link.errors import AirframeError
+
+__all__ = [
+    "GRAVITY_M_S2",
+    "OUTPUTS",
+    "Airframe",
+    "Motor",
+    "default_airframe",
+    "load_airframe",
+    "parse_airframe",
+]
+
+GRAVITY_M_S2 = 9.80665
+"""Standard gravity [m/s^2]."""
+
+OUTPUTS: tuple[str, ...] = ("a_z", "p_dot", "q_dot", "r_dot")
+"""Names of the controlled outputs, in the order of the rows of ``F_u``."""
+
+OUTPUT_UNITS: tuple[str, ...] = ("m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
+
+_NONZERO_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Motor:
+    """One motor-propeller pair.
+
+    Attributes
+    ----------
+    name : str
+    position_m : numpy.ndarray, shape (3,)
+        Position relative to the centre of gravity, FRD body frame [m].
+    yaw_sign : int
+        +1 when drag torque and spin-up torque push the body to positive yaw, else -1.
+    thrust_n_per_pprz : float
+        Thrust effectiveness ``k`` [N/pprz].
+    yaw_torque_nm_per_pprz : float
+        Drag-torque effectiveness ``tau`` [Nm/pprz], magnitude.
+    prop_inertia_nm_per_pprz_s : float
+        Torque per rate of change of the motor state, ``beta`` [Nm/(pprz/s)], magnitude.
+    corner_frequency_rad_s : float
+        First-order corner frequency ``e`` of (1) [rad/s].
+    min_pprz, max_pprz : float
+        Actuator range [pprz].
+    spin_up_rad_s, spin_down_rad_s : float or None
+        Corner frequencies when speeding up / slowing down, used by the plant's
+        realistic-actuator option; ``None`` means ``corner_frequency_rad_s``.
+    rate_limit_pprz_s : float or None
+        Largest rate of change of the motor state in the realistic-actuator option.
+    """
+
+    name: str
+    position_m: np.ndarray
+    yaw_sign: int
+    thrust_n_per_pprz: float
+    yaw_torque_nm_per_pprz: float
+    prop_inertia_nm_per_pprz_s: float
+    corner_frequency_rad_s: float
+    min_pprz: float = 0.0
+    max_pprz: float = 9600.0
+    spin_up_rad_s: float | None = None
+    spin_down_rad_s: float | None = None
+    rate_limit_pprz_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """A rigid vehicle with ``n`` motors; see the module docstring for conventions.
+
+    Build it with :func:`parse_airframe`, :func:`load_airframe` or
+    :func:`default_airframe`; the constructor validates and raises
+    :class:`~vsqp_link.errors.AirframeError` naming the bad field.
+    """
+
+    name: str
+    mass_kg: float
+    inertia_kg_m2: np.ndarray
+    motors: tuple[Motor, ...]
+    control_rate_hz: float = 500.0
+    description: str = ""
+    source: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        where = self.source or self.name
+        if not self.mass_kg > 0:
+            raise AirframeError(f"{where}: mass_kg must be positive, got {self.mass_kg}")
+        inertia = np.asarray(self.inertia_kg_m2, dtype=float)
+        if inertia.shape != (3,) or not np.all(inertia > 0):
+            raise AirframeError(
+                f"{where}: inertia_kg_m2 must be three positive numbers [Ixx, Iyy, Izz], "
+                f"got {self.inertia_kg_m2!r}"
+            )
+        object.__setattr__(self, "inertia_kg_m2", inertia)
+        if not self.control_rate_hz > 0:
+            raise AirframeError(
+                f"{where}: control_rate_hz must be positive, got {self.control_rate_hz}"
+            )
+        if not self.motors:
+            raise AirframeError(f"{where}: at least one [[motors]] entry is needed")
+        names = [m.name for m in self.motors]
+        if len(set(names)) != len(names):
+            raise AirframeError(f"{where}: motor names must be unique, got {names}")
+        for i, m in enumerate(self.motors):
+            _check_motor(where, i, m)
+        rank = np.linalg.matrix_rank(self.F_u)
+        if rank < len(OUTPUTS):
+            raise AirframeError(
+                f"{where}: effectiveness F_u is rank-deficient (rank {rank} < "
+                f"{len(OUTPUTS)} outputs {', '.join(OUTPUTS)}): the motors cannot "
+                "control every output independently"
+            )
+        trim = self.hover_trim
+        for m, u in zip(self.motors, trim, strict=True):
+            if not m.min_pprz <= u <= m.max_pprz:
+                raise AirframeError(
+                    f"{where}: hover trim of motor '{m.name}' is {u:.0f} pprz, outside "
+                    f"its range [{m.min_pprz:g}, {m.max_pprz:g}]: the vehicle cannot hover"
+                )
+
+    # -- sizes ---------------------------------------------------------------------
+    @property
+    def n_actuators(self) -> int:
+        return len(self.motors)
+
+    @property
+    def n_outputs(self) -> int:
+        return len(OUTPUTS)
+
+    # -- per-motor columns -------------------------------------------------------------
+    def _column(self, attr: str) -> np.ndarray:
+        return np.array([float(getattr(m, attr)) for m in self.motors])
+
+    @cached_property
+    def positions_m(self) -> np.ndarray:
+        """Motor positions, shape (n, 3), FRD [m]."""
+        return np.array([m.position_m for m in self.motors], dtype=float)
+
+    @cached_property
+    def thrust(self) -> np.ndarray:
+        """``k`` per motor, shape (n,) [N/pprz]."""
+        return self._column("thrust_n_per_pprz")
+
+    @cached_property
+    def yaw_torque(self) -> np.ndarray:
+        """Signed drag torque per motor, ``yaw_sign * tau``, shape (n,) [Nm/pprz]."""
+        return self._column("yaw_sign") * self._column("yaw_torque_nm_per_pprz")
+
+    @cached_property
+    def prop_inertia(self) -> np.ndarray:
+        """Signed ``yaw_sign * beta`` per motor, shape (n,) [Nm/(pprz/s)]."""
+        return self._column("yaw_sign") * self._column("prop_inertia_nm_per_pprz_s")
+
+    @cached_property
+    def eps_u(self) -> np.ndarray:
+        """Actuator corner frequencies, the diagonal of ``eps_u`` (14), shape (n,) [rad/s]."""
+        return self._column("corner_frequency_rad_s")
+
+    @cached_property
+    def u_min(self) -> np.ndarray:
+        return self._column("min_pprz")
+
+    @cached_property
+    def u_max(self) -> np.ndarray:
+        return self._column("max_pprz")
+
+    # -- effectiveness ----------------------------------------------------------------
+    @cached_property
+    def J(self) -> np.ndarray:
+        """``diag(1/m, 1/Ixx, 1/Iyy, 1/Izz)`` (11)."""
+        return np.diag(1.0 / np.concatenate([[self.mass_kg], self.inertia_kg_m2]))
+
+    @cached_property
+    def F_u(self) -> np.ndarray:
+        """Effectiveness of the actuator state on the outputs (12), shape (4, n).
+
+        Row ``a_z``: ``-k/m``; rows ``p_dot, q_dot``: the moment ``r x (0, 0, -k)``
+        over the inertia; row ``r_dot``: ``yaw_sign tau / Izz``.
+        """
+        x, y = self.positions_m[:, 0], self.positions_m[:, 1]
+        forces_moments = np.vstack(
+            [-self.thrust, -y * self.thrust, x * self.thrust, self.yaw_torque]
+        )
+        return self.J @ forces_moments
+
+    @cached_property
+    def F_udot(self) -> np.ndarray:
+        """Effectiveness of the actuator rate on the outputs (13), shape (4, n)."""
+        rows = np.zeros((len(OUTPUTS), self.n_actuators))
+        rows[3] = self.prop_inertia
+        return self.J @ rows
+
+    @cached_property
+    def eps_y(self) -> np.ndarray:
+        """Pseudo-control gains (8): per output, the slowest actuator acting on it [rad/s]."""
+        G = self.F_u
+        acts = np.abs(G) > _NONZERO_RTOL * np.abs(G).max(axis=1, keepdims=True)
+        return np.array([self.eps_u[row].min() for row in acts])
+
+    @cached_property
+    def hover_outputs(self) -> np.ndarray:
+        """The outputs in hover: ``a_z = -g`` (specific force, FRD), no rotation."""
+        y = np.zeros(len(OUTPUTS))
+        y[0] = -GRAVITY_M_S2
+        return y
+
+    @cached_property
+    def hover_trim(self) -> np.ndarray:
+        """Actuator state that hovers with the linear model, shape (n,) [pprz].
+
+        The minimum-norm solution of ``F_u u = [-g, 0, 0, 0]`` (unique for four motors).
+        """
+        trim, *_ = np.linalg.lstsq(self.F_u, self.hover_outputs, rcond=None)
+        return trim
+
+    def with_corner_frequencies(self, eps_u: np.ndarray) -> Airframe:
+        """A copy with other corner frequencies (for model-error studies)."""
+        motors = tuple(
+            replace(m, corner_frequency_rad_s=float(e))
+            for m, e in zip(self.motors, eps_u, strict=True)
+        )
+        return replace(self, motors=motors)
+
+    def with_prop_inertia(self, scale: float) -> Airframe:
+        """A copy with every ``beta`` multiplied by ``scale`` (0 turns F_udot off)."""
+        motors = tuple(
+            replace(m, prop_inertia_nm_per_pprz_s=m.prop_inertia_nm_per_pprz_s * scale)
+            for m in self.motors
+        )
+        return replace(self, motors=motors)
+
+
+def _check_motor(where: str, i: int, m: Motor) -> None:
+    label = f"{where}: motors[{i}] ('{m.name}')"
+    pos = np.asarray(m.position_m, dtype=float)
+    if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+        raise AirframeError(f"{label}: position_m must be three finite numbers [x, y, z]")
+    if m.yaw_sign not in (1, -1):
+        raise AirframeError(f"{label}: yaw_sign must be 1 or -1, got {m.yaw_sign!r}")
+    for name in ("thrust_n_per_pprz", "corner_frequency_rad_s"):
+        value = getattr(m, name)
+        if not (np.isfinite(value) and value > 0):
+            raise AirframeError(f"{label}: {name} must be positive, got {value}")
+    for name in ("yaw_torque_nm_per_pprz", "prop_inertia_nm_per_pprz_s"):
+        value = getattr(m, name)
+        if not (np.isfinite(value) and value >= 0):
+            raise AirframeError(f"{label}: {name} must be zero or positive, got {value}")
+    if not m.min_pprz < m.max_pprz:
+        raise AirframeError(
+            f"{label}: min_pprz ({m.min_pprz}) must be below max_pprz ({m.max_pprz})"
+        )
+    for name in ("spin_up_rad_s", "spin_down_rad_s", "rate_limit_pprz_s"):
+        value = getattr(m, name)
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise AirframeError(f"{label}: {name} must be positive when given, got {value}")
+
+
+_TOP_KEYS = {f.name for f in fields(Airframe)} - {"source"}
+_MOTOR_KEYS = {f.name for f in fields(Motor)}
+_MOTOR_REQUIRED = {
+    "name",
+    "position_m",
+    "yaw_sign",
+    "thrust_n_per_pprz",
+    "yaw_torque_nm_per_pprz",
+    "prop_inertia_nm_per_pprz_s",
+    "corner_frequency_rad_s",
+}
+
+
+def _unknown(where: str, section: str, given: dict[str, Any], allowed: set[str]) -> None:
+    extra = sorted(set(given) - allowed)
+    if extra:
+        raise AirframeError(
+            f"{where}: unknown key{'s' if len(extra) > 1 else ''} "
+            f"{', '.join(repr(k) for k in extra)} in {section} "
+            f"(expected: {', '.join(sorted(allowed))})"
+        )
+
+
+def _number(where: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise AirframeError(f"{where}: {key} must be a number, got {value!r}")
+    return float(value)
+
+
+def parse_airframe(text: str, source: str = "<airframe>") -> Airframe:
+    """Build an :class:`Airframe` from TOML text; ``source`` names it in errors."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise AirframeError(f"{source}: invalid TOML: {exc}") from None
+    _unknown(source, "the top level", data, _TOP_KEYS)
+    for key in ("name", "mass_kg", "inertia_kg_m2", "motors"):
+        if key not in data:
+            raise AirframeError(f"{source}: missing key '{key}'")
+    raw_motors = data["motors"]
+    if not isinstance(raw_motors, list) or not all(isinstance(m, dict) for m in raw_motors):
+        raise AirframeError(f"{source}: motors must be an array of tables ([[motors]])")
+    motors = []
+    for i, raw in enumerate(raw_motors):
+        label = f"motors[{i}]"
+        _unknown(source, label, raw, _MOTOR_KEYS)
+        missing = sorted(_MOTOR_REQUIRED - set(raw))
+        if missing:
+            raise AirframeError(f"{source}: {label} is missing {', '.join(missing)}")
+        kwargs: dict[str, Any] = {"name": str(raw["name"])}
+        pos = raw["position_m"]
+        if not isinstance(pos, list) or len(pos) != 3:
+            raise AirframeError(f"{source}: {label}.position_m must be [x, y, z] in metres")
+        kwargs["position_m"] = np.array(
+            [_number(source, f"{label}.position_m", p) for p in pos]
+        )
+        kwargs["yaw_sign"] = raw["yaw_sign"]
+        for key in _MOTOR_KEYS - {"name", "position_m", "yaw_sign"}:
+            if key in raw:
+                kwargs[key] = _number(source, f"{label}.{key}", raw[key])
+        motors.append(Motor(**kwargs))
+    inertia = data["inertia_kg_m2"]
+    if not isinstance(inertia, list):
+        raise AirframeError(f"{source}: inertia_kg_m2 must be [Ixx, Iyy, Izz]")
+    return Airframe(
+        name=str(data["name"]),
+        mass_kg=_number(source, "mass_kg", data["mass_kg"]),
+        inertia_kg_m2=np.array([_number(source, "inertia_kg_m2", v) for v in inertia]),
+        motors=tuple(motors),
+        control_rate_hz=_number(source, "control_rate_hz", data.get("control_rate_hz", 500.0)),
+        description=str(data.get("description", "")),
+        source=source,
+    )
+
+
+def load_airframe(path: str | Path) -> Airframe:
+    """Read and validate an airframe file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise AirframeError(f"{path}: cannot read airframe file: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise AirframeError(f"{path}: not a text file") from None
+    return parse_airframe(text, source=str(path))
+
+
+def default_airframe_text() -> str:
+    """The TOML text of the built-in VSQP airframe."""
+    return resources.files("vsqp_link.data").joinpath("vsqp.toml").read_text(encoding="utf-8")
+
+
+def default_airframe() -> Airframe:
+    """The built-in VSQP airframe (MATH.md, "The default airframe")."""
+    return parse_airframe(default_airframe_text(), source="vsqp.toml (built-in)")

@@ -1,0 +1,122 @@
+"""Step-response figures computed while a run goes, in constant memory.
+
+For each step: the rise time on the stepped axis (time to ``1 - 1/e``, about 63 %, of
+the commanded amplitude, interpolated between samples) and the largest deviation of
+``a_z`` from its value at the step start (signed, m/s^2, positive down in FRD), both
+from the ground-truth outputs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsqp_link.airframe import OUTPUTS
+
+__all__ = ["RISE_FRACTION", "StepObserver", "StepResult"]
+
+RISE_FRACTION = 1.0 - math.exp(-1.0)
+"""Fraction of the step that defines the rise time: one time constant of a first order."""
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Figures of one step of one run (one vehicle of the batch)."""
+
+    controller: str
+    sequence: str
+    axis: str
+    amplitude: float
+    start_s: float
+    rise_time_s: float | None
+    peak_az: float
+    peak_abs_deviation: dict[str, float]
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "controller": self.controller,
+            "sequence": self.sequence,
+            "axis": self.axis,
+            "amplitude": self.amplitude,
+            "rise_time_s": self.rise_time_s,
+            "peak_az": self.peak_az,
+        }
+
+
+class _Open:
+    def __init__(self, marker_time_us: int, axis: str, amplitude: float, y0: np.ndarray) -> None:
+        self.start_us = marker_time_us
+        self.axis = axis
+        self.j = OUTPUTS.index(axis)
+        self.amplitude = amplitude
+        self.y0 = y0.copy()
+        self.target = y0[:, self.j] + RISE_FRACTION * amplitude
+        batch = y0.shape[0]
+        self.rise = np.full(batch, np.nan)
+        self.peak = np.zeros_like(y0)  # signed deviation of largest magnitude, per output
+        self.prev_t = marker_time_us
+        self.prev_y = y0[:, self.j].copy()
+
+
+class StepObserver:
+    """Collects :class:`StepResult` from ``step_start`` / ``step_end`` markers and ticks."""
+
+    def __init__(self) -> None:
+        self.results: list[StepResult] = []
+        self._open: dict[int, _Open] = {}
+        self._last_outputs: np.ndarray | None = None
+        self._controller = ""
+        self._sequence = ""
+
+    def observe(self, time_us: int, outputs: np.ndarray) -> None:
+        """Ground-truth outputs (B, 4) at ``time_us``."""
+        self._last_outputs = outputs
+        for s in self._open.values():
+            dev = outputs - s.y0
+            bigger = np.abs(dev) > np.abs(s.peak)
+            s.peak = np.where(bigger, dev, s.peak)
+            y = outputs[:, s.j]
+            sign = math.copysign(1.0, s.amplitude) if s.amplitude else 1.0
+            crossed = np.isnan(s.rise) & (sign * (y - s.target) >= 0)
+            if crossed.any():
+                frac = (s.target - s.prev_y) / np.where(y == s.prev_y, 1.0, y - s.prev_y)
+                t = s.prev_t + np.clip(frac, 0.0, 1.0) * (time_us - s.prev_t)
+                s.rise = np.where(crossed, (t - s.start_us) * 1e-6, s.rise)
+            s.prev_t, s.prev_y = time_us, y
+
+    def step_started(
+        self, time_us: int, index: int, axis: str, amplitude: float, controller: str,
+        sequence: str, outputs: np.ndarray,
+    ) -> None:
+        self._controller, self._sequence = controller, sequence
+        self._open[index] = _Open(time_us, axis, amplitude, outputs)
+
+    def step_ended(self, index: int, batch_index: int = 0) -> list[StepResult]:
+        s = self._open.pop(index, None)
+        if s is None:
+            return []
+        out = []
+        for b in range(s.y0.shape[0]):
+            rise = None if np.isnan(s.rise[b]) else float(s.rise[b])
+            out.append(
+                StepResult(
+                    controller=self._controller,
+                    sequence=self._sequence,
+                    axis=s.axis,
+                    amplitude=s.amplitude,
+                    start_s=s.start_us * 1e-6,
+                    rise_time_s=rise,
+                    peak_az=float(s.peak[b, 0]),
+                    peak_abs_deviation={
+                        name: float(abs(s.peak[b, i])) for i, name in enumerate(OUTPUTS)
+                    },
+                )
+            )
+        self.results.extend(out)
+        return out
+
+    def abandon(self) -> None:
+        """Drop steps that never ended (an interrupted run)."""
+        self._open.clear()

@@ -1,0 +1,84 @@
+"""Control laws (ANDI, INDI, LL-INDI), their filters and allocators, and outer loops.
+
+A :class:`Controller` is what a flight controller runs: outer loops that hold hover,
+and one inner-loop law. Its one method, :meth:`Controller.update`, turns a sensor
+packet and a step reference into actuator commands. To add a law, see
+``control/README.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.control.allocation import WlsWeights
+from vsqp_link.control.laws import (
+    ActuatorGain,
+    Allocation,
+    ControllerKind,
+    InnerLoop,
+    LawConfig,
+)
+from vsqp_link.control.outer import OuterLoopConfig, OuterLoops
+from vsqp_link.control.pipeline import FilterForm, PipelineConfig
+from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
+
+__all__ = [
+    "ActuatorGain",
+    "Allocation",
+    "Controller",
+    "ControllerConfig",
+    "ControllerKind",
+    "FilterForm",
+    "LawConfig",
+    "OuterLoopConfig",
+    "PipelineConfig",
+    "WlsWeights",
+]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything that defines a controller: the law and the outer loops."""
+
+    law: LawConfig = field(default_factory=LawConfig)
+    outer: OuterLoopConfig = field(default_factory=OuterLoopConfig)
+
+    @property
+    def kind(self) -> ControllerKind:
+        return self.law.kind
+
+
+class Controller:
+    """Outer loops plus one inner-loop law, for a batch of vehicles.
+
+    Parameters
+    ----------
+    airframe : Airframe
+    config : ControllerConfig
+    batch : int
+    """
+
+    def __init__(self, airframe: Airframe, config: ControllerConfig, batch: int = 1) -> None:
+        self.config = config
+        self.inner = InnerLoop(airframe, config.law, batch)
+        self.outer = OuterLoops(config.outer, airframe.hover_outputs)
+
+    def update(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
+        """One control tick: sensor packet and reference in, actuator commands out."""
+        y_d = self.outer.update(
+            packet.attitude,
+            packet.gyro,
+            packet.position_ned_m,
+            packet.velocity_ned_m_s,
+            reference.values,
+            reference.active,
+        )
+        u_c, internals = self.inner.update(packet.accel, packet.gyro, y_d)
+        return ActuatorCommand(packet.time_us, u_c, True, internals)
+
+
+def default_config(kind: ControllerKind | str, **law: object) -> ControllerConfig:
+    """A controller of ``kind`` with default settings, ``law`` overriding LawConfig."""
+    return ControllerConfig(law=LawConfig(kind=ControllerKind(kind), **law))  # type: ignore[arg-type]
+

@@ -1,0 +1,136 @@
+"""Discrete filters used by the control laws, stepped one sample at a time.
+
+Each filter works on arrays of shape ``(B, c)``: a batch of vehicles, ``c`` channels.
+Design comes from scipy (``scipy.signal.butter``); stepping is hand-written because
+the loop needs one sample at a time with the state kept between calls.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+__all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag", "PassThrough"]
+
+
+class PassThrough:
+    """The filter that is not there (cut-off ``None``)."""
+
+    def reset(self, x0: np.ndarray) -> None:
+        pass
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        return x
+
+
+class Butterworth2:
+    """Second-order low-pass Butterworth, transposed direct form II.
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        -3 dB frequency [Hz].
+    fs_hz : float
+        Sample rate [Hz].
+    """
+
+    def __init__(self, cutoff_hz: float, fs_hz: float) -> None:
+        if not 0 < cutoff_hz < fs_hz / 2:
+            raise ValueError(
+                f"Butterworth cut-off must be in (0, {fs_hz / 2:g}) Hz, got {cutoff_hz}"
+            )
+        sos = signal.butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")[0]
+        self.b = sos[:3] / sos[3]
+        self.a = sos[3:] / sos[3]
+        self.cutoff_hz = cutoff_hz
+        self._s1: np.ndarray | None = None
+        self._s2: np.ndarray | None = None
+
+    def reset(self, x0: np.ndarray) -> None:
+        """Start at rest at the value ``x0`` (output equals input, no transient)."""
+        b0, b1, b2 = self.b
+        _, a1, a2 = self.a
+        x0 = np.asarray(x0, dtype=float)
+        self._s2 = (b2 - a2) * x0
+        self._s1 = (1.0 - b0) * x0
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        if self._s1 is None or self._s2 is None:
+            self.reset(x)
+        assert self._s1 is not None and self._s2 is not None
+        b0, b1, b2 = self.b
+        _, a1, a2 = self.a
+        y = b0 * x + self._s1
+        self._s1 = b1 * x - a1 * y + self._s2
+        self._s2 = b2 * x - a2 * y
+        return y
+
+
+class FirstOrderActuatorModel:
+    """The controller's model of first-order actuators (1) under zero-order hold.
+
+    ``u[k+1] = u[k] + (1 - exp(-e dt)) (u_c[k] - u[k])``, exact at the samples.
+
+    Parameters
+    ----------
+    eps_u : numpy.ndarray, shape (n,) or (B, n)
+        Corner frequencies the controller believes [rad/s].
+    fs_hz : float
+        Control rate [Hz].
+    u0 : numpy.ndarray, shape (B, n)
+        Initial state [pprz].
+    """
+
+    def __init__(self, eps_u: np.ndarray, fs_hz: float, u0: np.ndarray) -> None:
+        self.eps_u = np.asarray(eps_u, dtype=float)
+        self.phi = 1.0 - np.exp(-self.eps_u / fs_hz)
+        dt = 1.0 / fs_hz
+        # mean of u over one interval, as a fraction of the step from u[k] to u_c[k]
+        self.mean_fraction = (self.eps_u * dt - self.phi) / (self.eps_u * dt)
+        self.u = np.array(u0, dtype=float)
+        self.u_prev = self.u.copy()
+        self.u_c_prev = self.u.copy()
+
+    def update(self, u_c: np.ndarray) -> None:
+        """Advance one sample with the command ``u_c`` held over it."""
+        self.u_prev = self.u
+        self.u_c_prev = u_c
+        self.u = self.u + self.phi * (u_c - self.u)
+
+    @property
+    def u_mean_last_interval(self) -> np.ndarray:
+        """Mean of the modelled state over the last interval (what a differentiated gyro
+        sees: ``(w[k] - w[k-1]) f_s`` is the mean angular acceleration over it)."""
+        return self.u_prev + self.mean_fraction * (self.u_c_prev - self.u_prev)
+
+    @property
+    def u_dot(self) -> np.ndarray:
+        """Rate of the modelled state just before the next command [pprz/s]."""
+        return self.eps_u * (self.u_c_prev - self.u)
+
+
+class LeadLag:
+    """LL-INDI's filter (28) in front of each actuator faster than the slowest.
+
+    ``H(s) = e_slow/(s + e_slow) (s + e_n)/e_n``, discretised by matched poles and
+    zeros with unit DC gain, ``H(z) = (1-a_s)/(1-a_n) (1 - a_n z^-1)/(1 - a_s z^-1)``
+    with ``a = exp(-e dt)``, so that ``H(z) A_n(z) = A_slow(z)`` exactly for the
+    zero-order-hold actuator ``A_n``: the filtered fast motor moves as a slow one.
+    Identity on actuators already as slow as the slowest.
+    """
+
+    def __init__(self, eps_u: np.ndarray, fs_hz: float, u0: np.ndarray) -> None:
+        eps_u = np.asarray(eps_u, dtype=float)
+        a_n = np.exp(-eps_u / fs_hz)
+        a_s = np.exp(-eps_u.min(axis=-1, keepdims=True) / fs_hz)
+        self.gain = (1.0 - a_s) / (1.0 - a_n)
+        self.zero = a_n
+        self.pole = np.broadcast_to(a_s, a_n.shape).copy()
+        self.x_prev = np.array(u0, dtype=float)
+        self.y_prev = self.x_prev.copy()
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        y = self.gain * (x - self.zero * self.x_prev) + self.pole * self.y_prev
+        self.x_prev = x
+        self.y_prev = y
+        return y

@@ -1,0 +1,177 @@
+"""The inner-loop control laws: INDI (10), ANDI (5)/(9) and LL-INDI (28).
+
+All three share :class:`~vsqp_link.control.pipeline.MeasurementPipeline` and the
+first-order actuator model, and hand their allocation problem to the same allocators.
+Nothing here assumes four actuators or four outputs beyond the pipeline's mapping of
+outputs to sensors.
+
+Discrete time at ``f_s`` (the airframe's control rate). ``z^-1`` is one sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.control.allocation import PseudoInverse, WeightedLeastSquares, WlsWeights
+from vsqp_link.control.filters import FirstOrderActuatorModel, LeadLag
+from vsqp_link.control.pipeline import MeasurementPipeline, PipelineConfig
+from vsqp_link.errors import ConfigError
+from vsqp_link.signals import ControllerInternals
+
+__all__ = [
+    "ActuatorGain",
+    "Allocation",
+    "ControllerKind",
+    "InnerLoop",
+    "LawConfig",
+]
+
+
+class ControllerKind(StrEnum):
+    """The control law."""
+
+    ANDI = "andi"
+    INDI = "indi"
+    LL_INDI = "ll-indi"
+
+
+class Allocation(StrEnum):
+    """How increments are allocated to actuators."""
+
+    PINV = "pinv"
+    WLS = "wls"
+
+
+class ActuatorGain(StrEnum):
+    """Which ``eps_u`` ANDI inverts.
+
+    ``zoh``: the zero-order-hold equivalent ``f_s (1 - exp(-e/f_s))``, the rate at which
+    the sampled actuator really moves toward a held command; with it, ANDI's outputs
+    are decoupled exactly at the samples. ``continuous``: the corner frequency itself,
+    as the paper's (5) is written; at 500 Hz it leaves a residual coupling of a few per
+    cent because the two motor types are discretised differently.
+    """
+
+    ZOH = "zoh"
+    CONTINUOUS = "continuous"
+
+
+@dataclass(frozen=True)
+class LawConfig:
+    """Settings of one inner loop.
+
+    Attributes
+    ----------
+    kind : ControllerKind
+    pipeline : PipelineConfig
+        Filtering of measurements and actuator state.
+    allocation : Allocation
+    wls : WlsWeights
+        Weights when ``allocation`` is WLS.
+    andi_gain : ActuatorGain
+    eps_u_model : numpy.ndarray, shape (n,) or (B, n), or None
+        Corner frequencies the controller believes (its actuator model and ANDI's
+        inversion) [rad/s]; ``None``: the airframe's. A batch of different beliefs
+        models uncertain actuators (Monte Carlo).
+    """
+
+    kind: ControllerKind = ControllerKind.ANDI
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    allocation: Allocation = Allocation.PINV
+    wls: WlsWeights = field(default_factory=WlsWeights)
+    andi_gain: ActuatorGain = ActuatorGain.ZOH
+    eps_u_model: np.ndarray | None = None
+
+
+class InnerLoop:
+    """One of the three laws, stepped once per control tick.
+
+    Parameters
+    ----------
+    airframe : Airframe
+    config : LawConfig
+    batch : int
+        Number of vehicles ``B``.
+    u0 : numpy.ndarray, shape (n,) or (B, n), optional
+        Initial actuator state; the hover trim by default.
+    """
+
+    def __init__(
+        self, airframe: Airframe, config: LawConfig, batch: int = 1, u0: np.ndarray | None = None
+    ) -> None:
+        self.airframe = airframe
+        self.config = config
+        self.kind = ControllerKind(config.kind)
+        fs = airframe.control_rate_hz
+        self.fs = fs
+        n = airframe.n_actuators
+        eps = airframe.eps_u if config.eps_u_model is None else np.asarray(config.eps_u_model)
+        if eps.shape[-1] != n:
+            raise ConfigError(f"eps_u_model: expected {n} corner frequencies, got {eps.shape}")
+        u0 = np.broadcast_to(airframe.hover_trim if u0 is None else u0, (batch, n)).copy()
+        self.model = FirstOrderActuatorModel(eps, fs, u0)
+        self.pipeline = MeasurementPipeline(airframe.F_u, airframe.F_udot, fs, config.pipeline)
+        self.F_udot_fs_T = (airframe.F_udot * fs).T
+        B_indi = airframe.F_u + airframe.F_udot * fs  # (10)
+        if self.kind is ControllerKind.ANDI:
+            gain = self.model.phi * fs if config.andi_gain is ActuatorGain.ZOH else eps
+            self.eps_a = np.asarray(gain)
+            B = B_indi * self.eps_a[..., None, :]  # (F_u + F_udot f_s) eps_u, (5)
+            self.eps_y = airframe.eps_y
+        else:
+            B = B_indi
+        if config.allocation is Allocation.WLS:
+            self.allocator: PseudoInverse | WeightedLeastSquares = WeightedLeastSquares(
+                B, config.wls
+            )
+        else:
+            self.allocator = PseudoInverse(B)
+        self.lead_lag = LeadLag(eps, fs, u0) if self.kind is ControllerKind.LL_INDI else None
+        self.u_min = airframe.u_min
+        self.u_max = airframe.u_max
+        self.du_prev = np.zeros((batch, n))
+
+    def update(
+        self, accel: np.ndarray, gyro: np.ndarray, y_desired: np.ndarray
+    ) -> tuple[np.ndarray, ControllerInternals]:
+        """One control tick.
+
+        Parameters
+        ----------
+        accel, gyro : numpy.ndarray, shape (B, 3)
+            IMU sample [m/s^2], [rad/s].
+        y_desired : numpy.ndarray, shape (B, m)
+            Demanded outputs: ANDI's ``y_d``, INDI's ``nu``.
+
+        Returns
+        -------
+        u_c : numpy.ndarray, shape (B, n)
+            Actuator commands inside the limits [pprz].
+        internals : ControllerInternals
+        """
+        y_meas, y, u = self.pipeline.update(accel, gyro, self.model)
+        if self.kind is ControllerKind.ANDI:
+            v = self.eps_y * (y_desired - y)  # (7)-(8): v = eps_y (y_d - y)
+            rhs = v + (self.eps_a * self.du_prev) @ self.F_udot_fs_T  # (5), F_x x_dot = 0
+        else:
+            v = y_desired - y
+            rhs = v + self.du_prev @ self.F_udot_fs_T  # (10)
+        du = self.allocator.allocate(rhs, self.u_min - u, self.u_max - u)
+        u_c = np.clip(u + du, self.u_min, self.u_max)
+        if self.lead_lag is not None:  # (28), after the allocation, which does not know it
+            u_c = np.clip(self.lead_lag.step(u_c), self.u_min, self.u_max)
+        self.du_prev = du
+        internals = ControllerInternals(
+            y_measured=y_meas,
+            y_used=y,
+            y_desired=y_desired,
+            pseudo_control=v,
+            du=du,
+            u_model=u,
+        )
+        self.model.update(u_c)
+        return u_c, internals

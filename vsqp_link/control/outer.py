@@ -1,0 +1,106 @@
+"""Outer loops that keep the vehicle hovering while one inner-loop axis is stepped.
+
+Each loop turns a state error into an inner-loop demand with a critically damped
+second-order law, ``y_d = w_n^2 (x_ref - x) - 2 zeta w_n x_dot``:
+
+- attitude hold: body angular-acceleration demands ``p_dot, q_dot, r_dot`` from the
+  attitude error (level, at the heading captured when the yaw axis is released);
+- altitude hold: the body-z specific force ``a_z`` that gives the demanded vertical
+  acceleration at the current tilt.
+
+While an axis is stepped its loop is out of the way (the step sets that output). The
+loops read the ground-truth state of the sensor packet (``HIL_STATE_QUATERNION``):
+state estimation is not the subject here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsqp_link.airframe import GRAVITY_M_S2
+from vsqp_link.rotations import heading_rad, quat_multiply
+
+__all__ = ["OuterLoopConfig", "OuterLoops"]
+
+
+@dataclass(frozen=True)
+class OuterLoopConfig:
+    """Gains and switches of the outer loops.
+
+    Attributes
+    ----------
+    attitude, altitude : bool
+        Whether each loop runs; off, its outputs stay at the hover demand
+        (``a_z = -g``, no angular acceleration): a pure inner-loop run.
+    attitude_w_n_rad_s, yaw_w_n_rad_s, altitude_w_n_rad_s : float
+        Natural frequencies, well below the actuators' (about 22 rad/s).
+    damping : float
+    """
+
+    attitude: bool = True
+    altitude: bool = True
+    attitude_w_n_rad_s: float = 6.0
+    yaw_w_n_rad_s: float = 3.0
+    altitude_w_n_rad_s: float = 2.0
+    damping: float = 0.9
+
+
+class OuterLoops:
+    """Attitude and altitude hold for a batch of vehicles.
+
+    Parameters
+    ----------
+    config : OuterLoopConfig
+    hover_outputs : numpy.ndarray, shape (4,)
+        The inner-loop demand in hover, ``[-g, 0, 0, 0]``.
+    """
+
+    def __init__(self, config: OuterLoopConfig, hover_outputs: np.ndarray) -> None:
+        self.config = config
+        self.hover = np.asarray(hover_outputs, dtype=float)
+        w_att, w_yaw = config.attitude_w_n_rad_s, config.yaw_w_n_rad_s
+        self.kp_att = np.array([w_att**2, w_att**2, w_yaw**2])
+        self.kd_att = 2.0 * config.damping * np.array([w_att, w_att, w_yaw])
+        self.kp_alt = config.altitude_w_n_rad_s**2
+        self.kd_alt = 2.0 * config.damping * config.altitude_w_n_rad_s
+        self.heading_ref: np.ndarray | None = None
+        self.altitude_ref: np.ndarray | None = None
+        self._active_prev = np.zeros(4, dtype=bool)
+
+    def update(
+        self,
+        attitude: np.ndarray,
+        rates: np.ndarray,
+        position_ned: np.ndarray,
+        velocity_ned: np.ndarray,
+        ref_values: np.ndarray,
+        ref_active: np.ndarray,
+    ) -> np.ndarray:
+        """Inner-loop demand ``y_d``, shape (B, 4), with stepped axes from the reference."""
+        batch = attitude.shape[0]
+        released = self._active_prev & ~ref_active
+        if self.heading_ref is None or released[3]:
+            self.heading_ref = heading_rad(attitude)
+        if self.altitude_ref is None or released[0]:
+            self.altitude_ref = position_ned[:, 2].copy()
+        self._active_prev = ref_active.copy()
+        y_d = np.broadcast_to(self.hover, (batch, 4)).copy()
+        cfg = self.config
+        if cfg.attitude:
+            half = 0.5 * self.heading_ref
+            # conj(q_ref) q for q_ref a pure rotation about z
+            q_ref_conj = np.stack(
+                [np.cos(half), np.zeros(batch), np.zeros(batch), -np.sin(half)], axis=1
+            )
+            q_err = quat_multiply(q_ref_conj, attitude)
+            err = 2.0 * np.sign(q_err[:, :1] + (q_err[:, :1] == 0)) * q_err[:, 1:]
+            y_d[:, 1:] = -self.kp_att * err - self.kd_att * rates
+        if cfg.altitude:
+            x, y = attitude[:, 1], attitude[:, 2]
+            r33 = 1.0 - 2.0 * (x * x + y * y)
+            a_down = self.kp_alt * (self.altitude_ref - position_ned[:, 2])
+            a_down -= self.kd_alt * velocity_ned[:, 2]
+            y_d[:, 0] = (a_down - GRAVITY_M_S2) / np.maximum(r33, 0.2)
+        return np.where(ref_active, ref_values, y_d)

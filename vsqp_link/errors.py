@@ -1,0 +1,36 @@
+"""The errors vsqp-link raises.
+
+Every error a user can cause derives from :class:`VsqpLinkError` and also from the
+builtin that fits it, so library users can catch either. Only the CLI turns them into
+one line on stderr and an exit code.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "AirframeError",
+    "ConfigError",
+    "RecorderError",
+    "SequenceError",
+    "VsqpLinkError",
+]
+
+
+class VsqpLinkError(Exception):
+    """Base class of every error vsqp-link raises on purpose."""
+
+
+class AirframeError(VsqpLinkError, ValueError):
+    """An airframe file or value is invalid; the message names the field."""
+
+
+class SequenceError(VsqpLinkError, ValueError):
+    """A step sequence is unknown or invalid."""
+
+
+class ConfigError(VsqpLinkError, ValueError):
+    """A controller, plant or run setting is invalid."""
+
+
+class RecorderError(VsqpLinkError, OSError):
+    """The log cannot be written."""

@@ -1,0 +1,292 @@
+"""The bridge loop: one loop for simulation and HIL.
+
+The bridge owns the plant, the clock, the sequence and the sinks (recorder, step
+observer). The flight controller is behind :class:`FlightController`; with the
+in-process loopback controller and a simulated clock this loop *is* the simulation.
+
+One control tick ``k`` (at ``t_k``):
+
+1. the step schedule's events at ``k`` become markers, and the reference for ``k``;
+2. the IMU samples the plant state at ``t_k`` into a sensor packet;
+3. the flight controller answers the packet and the reference with commands;
+4. the sinks record ``t_k``: truth, packet, command;
+5. the plant advances to ``t_{k+1}`` in ``plant_rate / control_rate`` steps with the
+   commands held (zero-order hold);
+6. the clock waits, if it paces to the wall.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence as Seq
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.analysis.steps import StepObserver, StepResult
+from vsqp_link.control import ControllerKind
+from vsqp_link.errors import ConfigError
+from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
+from vsqp_link.sequences import EventKind, Sequence
+from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
+
+__all__ = [
+    "Bridge",
+    "Clock",
+    "FlightController",
+    "LoopTiming",
+    "RunOutcome",
+    "SimulatedClock",
+    "Sink",
+    "WallClock",
+]
+
+
+class FlightController(Protocol):
+    """What the bridge needs of a flight controller, in-process or over MAVLink."""
+
+    def select(self, kind: ControllerKind) -> None:
+        """Switch to the control law ``kind``, starting from hover."""
+
+    def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
+        """Answer one sensor packet (and the reference in force) with commands."""
+
+
+class Sink(Protocol):
+    """Something that takes what the loop produces: a recorder, an observer."""
+
+    def marker(self, marker: Marker) -> None: ...
+
+    def record(
+        self,
+        time_us: int,
+        state: PlantState,
+        truth: Truth,
+        packet: SensorPacket,
+        command: ActuatorCommand,
+    ) -> None: ...
+
+
+class Clock(Protocol):
+    def start(self) -> None: ...
+
+    def wait_until(self, sim_time_s: float) -> None: ...
+
+
+class SimulatedClock:
+    """Does not wait: the loop runs as fast as it can."""
+
+    late_ticks = 0
+
+    def start(self) -> None:
+        pass
+
+    def wait_until(self, sim_time_s: float) -> None:
+        pass
+
+
+class WallClock:
+    """Paces the loop to the wall clock; counts ticks it could not keep up with."""
+
+    def __init__(self, tolerance_s: float = 0.002) -> None:
+        self.tolerance_s = tolerance_s
+        self.late_ticks = 0
+        self._t0 = 0.0
+        self._sim0: float | None = None
+
+    def start(self) -> None:
+        self._t0 = time.perf_counter()
+        self._sim0 = None
+
+    def wait_until(self, sim_time_s: float) -> None:
+        if self._sim0 is None:
+            self._sim0 = sim_time_s
+        ahead = (sim_time_s - self._sim0) - (time.perf_counter() - self._t0)
+        if ahead > 0:
+            time.sleep(ahead)
+        elif ahead < -self.tolerance_s:
+            self.late_ticks += 1
+
+
+@dataclass
+class LoopTiming:
+    """Wall time spent per part of the loop [s], and ticks run."""
+
+    controller_s: float = 0.0
+    plant_s: float = 0.0
+    sinks_s: float = 0.0
+    total_s: float = 0.0
+    ticks: int = 0
+
+    def per_tick_us(self) -> dict[str, float]:
+        n = max(self.ticks, 1)
+        return {
+            "controller": self.controller_s / n * 1e6,
+            "plant": self.plant_s / n * 1e6,
+            "sinks": self.sinks_s / n * 1e6,
+            "total": self.total_s / n * 1e6,
+        }
+
+
+@dataclass
+class RunOutcome:
+    """What one run (one controller flying one sequence) gave."""
+
+    controller: str
+    sequence: str
+    run_index: int
+    start_us: int
+    end_us: int
+    steps: list[StepResult] = field(default_factory=list)
+    interrupted: bool = False
+    final_state: PlantState | None = None
+
+
+class Bridge:
+    """Runs flight controllers against the simulated vehicle.
+
+    Parameters
+    ----------
+    airframe : Airframe
+    plant_config : PlantConfig
+    imu_config : ImuConfig
+        The IMU's seed is combined with the run index, so every run of a log has its
+        own, reproducible, noise.
+    clock : Clock
+    sinks : sequence of Sink
+    batch : int
+        Vehicles flown at once (sinks that write logs accept only one).
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        plant_config: PlantConfig | None = None,
+        imu_config: ImuConfig | None = None,
+        clock: Clock | None = None,
+        sinks: Seq[Sink] = (),
+        batch: int = 1,
+    ) -> None:
+        self.airframe = airframe
+        self.plant = Plant(airframe, plant_config)
+        self.imu_config = imu_config or ImuConfig()
+        self.clock = clock or SimulatedClock()
+        self.sinks = list(sinks)
+        self.batch = batch
+        fs = airframe.control_rate_hz
+        ratio = self.plant.config.rate_hz / fs
+        if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+            raise ConfigError(
+                f"plant rate {self.plant.config.rate_hz:g} Hz must be a whole multiple of the "
+                f"control rate {fs:g} Hz"
+            )
+        self.substeps = int(round(ratio))
+        tick_us = 1e6 / fs
+        if abs(tick_us - round(tick_us)) > 1e-9:
+            raise ConfigError(f"control rate {fs:g} Hz must give a whole number of microseconds")
+        self.tick_us = int(round(tick_us))
+        self.timing = LoopTiming()
+        self.observer = StepObserver()
+
+    def _imu(self, run_index: int) -> Imu:
+        c = self.imu_config
+        seed = int(np.random.SeedSequence([c.seed, run_index]).generate_state(1)[0])
+        return Imu(ImuConfig(**{**c.__dict__, "seed": seed}))
+
+    def _emit(self, marker: Marker) -> None:
+        for sink in self.sinks:
+            sink.marker(marker)
+
+    def fly(
+        self,
+        fc: FlightController,
+        kind: ControllerKind,
+        sequence: Sequence,
+        start_us: int = 0,
+        run_index: int = 0,
+        progress: object = None,
+    ) -> RunOutcome:
+        """Fly ``sequence`` once with the law ``kind``, from hover; return its figures.
+
+        ``progress``, when given, is called with the number of ticks done every 1000
+        ticks. Ctrl-C ends the run with a ``run_end`` marker noted ``interrupted`` and
+        is raised again.
+        """
+        kind = ControllerKind(kind)
+        schedule = sequence.schedule(self.airframe.control_rate_hz, self.airframe.hover_outputs)
+        events: dict[int, list] = {}
+        for e in schedule.events:
+            events.setdefault(e.tick, []).append(e)
+        state = self.plant.hover_state(self.batch)
+        imu = self._imu(run_index)
+        fc.select(kind)
+        outcome = RunOutcome(kind.value, sequence.name, run_index, start_us, start_us)
+        reference = schedule.reference(0)
+        self._emit(
+            Marker(start_us, "run_start", kind.value, sequence.name, run_index, reference)
+        )
+        observer = self.observer
+        plant, sinks, substeps, tick_us = self.plant, self.sinks, self.substeps, self.tick_us
+        timing = self.timing
+        perf = time.perf_counter
+        self.clock.start()
+        t_loop = perf()
+        tick = 0
+        try:
+            for tick in range(schedule.n_ticks):
+                t_us = start_us + tick * tick_us
+                t0 = perf()
+                truth = plant.truth(state)
+                if tick in events:
+                    reference = schedule.reference(tick)
+                    for e in events[tick]:
+                        marker = Marker(
+                            t_us, e.kind.value, kind.value, sequence.name, run_index, reference,
+                            axis=e.step.axis, amplitude=e.step.amplitude, step_index=e.step_index,
+                        )
+                        self._emit(marker)
+                        if e.kind is EventKind.STEP_START:
+                            observer.step_started(
+                                t_us, e.step_index, e.step.axis, e.step.amplitude,
+                                kind.value, sequence.name, truth.outputs,
+                            )
+                        else:
+                            outcome.steps.extend(observer.step_ended(e.step_index))
+                packet = imu.sample(state, truth, t_us)
+                t1 = perf()
+                command = fc.exchange(packet, reference)
+                t2 = perf()
+                observer.observe(t_us, truth.outputs)
+                for sink in sinks:
+                    sink.record(t_us, state, truth, packet, command)
+                t3 = perf()
+                u = command.u_pprz
+                for _ in range(substeps):
+                    state = plant.step(state, u)
+                t4 = perf()
+                timing.controller_s += t2 - t1
+                timing.plant_s += (t1 - t0) + (t4 - t3)
+                timing.sinks_s += t3 - t2
+                self.clock.wait_until((t_us + tick_us) * 1e-6)
+                if progress is not None and tick % 1000 == 999:
+                    progress(1000)  # type: ignore[operator]
+            tick = schedule.n_ticks
+        except KeyboardInterrupt:
+            outcome.interrupted = True
+            raise
+        finally:
+            timing.total_s += perf() - t_loop
+            timing.ticks += tick
+            end_us = start_us + tick * tick_us
+            outcome.end_us = end_us
+            outcome.final_state = state
+            observer.abandon()
+            self._emit(
+                Marker(
+                    end_us, "run_end", kind.value, sequence.name, run_index, reference,
+                    note="interrupted" if outcome.interrupted else "",
+                )
+            )
+        return outcome

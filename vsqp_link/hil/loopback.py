@@ -1,0 +1,46 @@
+"""The loopback flight controller: the Python control laws, in-process."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.control import Controller, ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
+
+__all__ = ["LoopbackFlightController"]
+
+
+class LoopbackFlightController:
+    """Runs :class:`~vsqp_link.control.Controller` in the bridge's process.
+
+    Parameters
+    ----------
+    airframe : Airframe
+    configs : mapping of ControllerKind to ControllerConfig, optional
+        Settings per law; a law not listed gets the defaults.
+    batch : int
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        configs: Mapping[ControllerKind, ControllerConfig] | None = None,
+        batch: int = 1,
+    ) -> None:
+        self.airframe = airframe
+        self.configs = dict(configs or {})
+        self.batch = batch
+        self.controller: Controller | None = None
+
+    def config_for(self, kind: ControllerKind) -> ControllerConfig:
+        kind = ControllerKind(kind)
+        return self.configs.get(kind, ControllerConfig(law=LawConfig(kind=kind)))
+
+    def select(self, kind: ControllerKind) -> None:
+        self.controller = Controller(self.airframe, self.config_for(kind), self.batch)
+
+    def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
+        if self.controller is None:
+            raise RuntimeError("select() a control law before the first exchange")
+        return self.controller.update(packet, reference)

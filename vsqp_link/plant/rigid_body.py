@@ -1,0 +1,265 @@
+"""6-DOF rigid body with motor dynamics, for a batch of vehicles.
+
+Frames: NED world, FRD body, attitude as a quaternion ``[w, x, y, z]`` from body to
+NED. Every motor pushes along body -z with thrust ``k u``; its moment is
+``r x (0, 0, -k u)`` plus the reaction torque ``yaw_sign (tau u + beta u_dot)`` about
+body z (drag and propeller inertia). Forces and moments are computed here from the
+motor geometry, independently of the effectiveness matrices the controllers invert.
+
+Integration over one plant step ``dt`` with the command held (zero-order hold):
+
+- motors, first-order: the exact exponential ``u' = u_c + (u - u_c) exp(-e dt)``;
+  the realistic option picks the spin-up or spin-down corner frequency by the sign of
+  ``u_c - u`` and limits the rate;
+- angular rates: the exact integral of the motor moments (mean motor state over the
+  step, and ``beta`` times the change of state), gyroscopic term at the start;
+- attitude: the quaternion exponential of the mean rate;
+- translation: thrust from the mean motor state, rotated by the attitude at the start,
+  plus gravity; a flat ground at ``z = 0`` that the vehicle cannot go through.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from vsqp_link.airframe import GRAVITY_M_S2, Airframe
+from vsqp_link.rotations import body_z_in_ned, ned_to_body, rotate_by_rate
+
+__all__ = ["ActuatorModel", "Plant", "PlantConfig", "PlantState", "Truth"]
+
+
+class ActuatorModel(StrEnum):
+    """How the plant's motors respond to commands."""
+
+    FIRST_ORDER = "first-order"
+    """(1) with the airframe's corner frequencies."""
+    REALISTIC = "realistic"
+    """Different spin-up and spin-down corner frequencies, and a rate limit."""
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Settings of the simulated vehicle.
+
+    Attributes
+    ----------
+    rate_hz : float
+        Plant integration rate [Hz]; a multiple of the control rate.
+    actuators : ActuatorModel
+    initial_altitude_m : float
+        Height above ground of the initial hover [m].
+    """
+
+    rate_hz: float = 1000.0
+    actuators: ActuatorModel = ActuatorModel.FIRST_ORDER
+    initial_altitude_m: float = 10.0
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """State of a batch of vehicles at one instant (all arrays (B, .)).
+
+    Attributes
+    ----------
+    position_ned_m, velocity_ned_m_s : (B, 3)
+    attitude : (B, 4)
+        Quaternion ``[w, x, y, z]``, body to NED.
+    rates_rad_s : (B, 3)
+        Body angular rates, FRD.
+    motors_pprz : (B, n)
+        Motor state.
+    command_pprz : (B, n)
+        The command held over the last step, inside the limits (the accelerations at
+        this instant depend on it through ``u_dot``).
+    on_ground : (B,) bool
+        Resting on the ground (pressed onto it, not moving).
+    """
+
+    position_ned_m: np.ndarray
+    velocity_ned_m_s: np.ndarray
+    attitude: np.ndarray
+    rates_rad_s: np.ndarray
+    motors_pprz: np.ndarray
+    command_pprz: np.ndarray
+    on_ground: np.ndarray
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Accelerations at one instant, under the command held (all (B, .)).
+
+    Attributes
+    ----------
+    specific_force_m_s2 : (B, 3)
+        Body specific force: what an ideal accelerometer reads.
+    angular_accel_rad_s2 : (B, 3)
+        Body angular acceleration.
+    motor_rate_pprz_s : (B, n)
+        Rate of change of the motor state.
+    """
+
+    specific_force_m_s2: np.ndarray
+    angular_accel_rad_s2: np.ndarray
+    motor_rate_pprz_s: np.ndarray
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]``, shape (B, 4)."""
+        return np.concatenate([self.specific_force_m_s2[:, 2:3], self.angular_accel_rad_s2], 1)
+
+
+class Plant:
+    """The simulated vehicle; :meth:`step` advances a batch by one plant step."""
+
+    def __init__(self, airframe: Airframe, config: PlantConfig | None = None) -> None:
+        self.airframe = airframe
+        self.config = config or PlantConfig()
+        self.dt = dt = 1.0 / self.config.rate_hz
+        motors = airframe.motors
+        k = np.array([m.thrust_n_per_pprz for m in motors])
+        sign = np.array([float(m.yaw_sign) for m in motors])
+        tau = sign * np.array([m.yaw_torque_nm_per_pprz for m in motors])
+        beta = sign * np.array([m.prop_inertia_nm_per_pprz_s for m in motors])
+        r = np.array([m.position_m for m in motors], dtype=float)
+        n = len(motors)
+        thrust_vec = np.zeros((n, 3))
+        thrust_vec[:, 2] = -k
+        moment_u = np.cross(r, thrust_vec)  # (n, 3): r x F per pprz
+        moment_u[:, 2] += tau
+        moment_udot = np.zeros((n, 3))
+        moment_udot[:, 2] = beta
+        self.mass = airframe.mass_kg
+        self.inertia = airframe.inertia_kg_m2
+        self._inv_inertia = 1.0 / self.inertia
+        Ixx, Iyy, Izz = self.inertia
+        self._gyro_coeff = np.array([Izz - Iyy, Ixx - Izz, Iyy - Ixx])
+        # w x (I w) = (w P1) * (w P2) * coeff, with P1, P2 the permutations (y,z,x), (z,x,y)
+        eye = np.eye(3)
+        self._perm1, self._perm2 = eye[:, [1, 2, 0]], eye[:, [2, 0, 1]]
+        self._k_over_m = k / self.mass
+        self._moment_u = moment_u
+        self._moment_udot = moment_udot
+        # angular impulse over a step from [u_mean, du]
+        self._impulse = np.vstack([moment_u * dt, moment_udot])
+        self.u_min = airframe.u_min
+        self.u_max = airframe.u_max
+        e = airframe.eps_u
+        if self.config.actuators is ActuatorModel.REALISTIC:
+
+            def pick(attr: str) -> np.ndarray:
+                return np.array(
+                    [getattr(m, attr) or m.corner_frequency_rad_s for m in motors], float
+                )
+
+            self._e_up, self._e_down = pick("spin_up_rad_s"), pick("spin_down_rad_s")
+            self._rate_limit: np.ndarray | None = np.array(
+                [m.rate_limit_pprz_s or np.inf for m in motors], dtype=float
+            )
+        else:
+            self._e_up = self._e_down = e
+            self._rate_limit = None
+        self._a_up, self._a_down = np.exp(-self._e_up * dt), np.exp(-self._e_down * dt)
+        # mean of the state over a step, as a fraction of (u - u_c): (1 - a)/(e dt)
+        self._m_up = (1.0 - self._a_up) / (self._e_up * dt)
+        self._m_down = (1.0 - self._a_down) / (self._e_down * dt)
+        self._gravity = np.array([0.0, 0.0, GRAVITY_M_S2])
+
+    # -- initial state -------------------------------------------------------------------
+    def hover_state(self, batch: int = 1) -> PlantState:
+        """Hovering at trim, level, heading north, at the configured altitude."""
+        n = self.airframe.n_actuators
+        u = np.broadcast_to(self.airframe.hover_trim, (batch, n)).copy()
+        attitude = np.zeros((batch, 4))
+        attitude[:, 0] = 1.0
+        position = np.zeros((batch, 3))
+        position[:, 2] = -self.config.initial_altitude_m
+        return PlantState(
+            position_ned_m=position,
+            velocity_ned_m_s=np.zeros((batch, 3)),
+            attitude=attitude,
+            rates_rad_s=np.zeros((batch, 3)),
+            motors_pprz=u,
+            command_pprz=u.copy(),
+            on_ground=np.zeros(batch, dtype=bool),
+        )
+
+    def _gyroscopic(self, w: np.ndarray) -> np.ndarray:
+        """``w x (I w)`` for a diagonal inertia."""
+        return (w @ self._perm1) * (w @ self._perm2) * self._gyro_coeff
+
+    def _motor_rate(self, u: np.ndarray, target: np.ndarray) -> np.ndarray:
+        if self._rate_limit is None:
+            return (target - u) * self._e_up
+        e = np.where(target > u, self._e_up, self._e_down)
+        return np.clip((target - u) * e, -self._rate_limit, self._rate_limit)
+
+    # -- outputs ------------------------------------------------------------------------
+    def truth(self, state: PlantState) -> Truth:
+        """Specific force and angular acceleration at the instant of ``state``."""
+        u = state.motors_pprz
+        u_dot = self._motor_rate(u, state.command_pprz)
+        w = state.rates_rad_s
+        f = np.zeros_like(w)
+        f[:, 2] = -(u @ self._k_over_m)
+        moment = u @ self._moment_u + u_dot @ self._moment_udot
+        alpha = (moment - self._gyroscopic(w)) * self._inv_inertia
+        if state.on_ground.any():
+            g = state.on_ground[:, None]
+            f = np.where(g, -ned_to_body(state.attitude, self._gravity), f)
+            alpha = np.where(g, 0.0, alpha)
+        return Truth(f, alpha, u_dot)
+
+    # -- one step -----------------------------------------------------------------------
+    def step(self, state: PlantState, u_command: np.ndarray) -> PlantState:
+        """Advance by one plant step ``dt`` with ``u_command`` (B, n) [pprz] held."""
+        dt = self.dt
+        u = state.motors_pprz
+        target = np.minimum(np.maximum(u_command, self.u_min), self.u_max)
+        gap = u - target
+        if self._rate_limit is None:
+            u_new = target + gap * self._a_up
+            u_mean = target + gap * self._m_up
+        else:
+            up = gap < 0
+            u_new = target + gap * np.where(up, self._a_up, self._a_down)
+            u_mean = target + gap * np.where(up, self._m_up, self._m_down)
+            max_step = self._rate_limit * dt
+            limited = np.abs(u_new - u) > max_step
+            u_new = np.where(limited, u + np.clip(u_new - u, -max_step, max_step), u_new)
+            u_mean = np.where(limited, 0.5 * (u + u_new), u_mean)
+
+        # rotation: exact integral of the motor moments over the step
+        w = state.rates_rad_s
+        impulse = np.concatenate([u_mean, u_new - u], 1) @ self._impulse
+        w_new = w + (impulse - self._gyroscopic(w) * dt) * self._inv_inertia
+        q_new = rotate_by_rate(state.attitude, 0.5 * (w + w_new), dt)
+
+        # translation: thrust along body -z from the mean motor state, gravity
+        thrust = u_mean @ self._k_over_m
+        acc = self._gravity - body_z_in_ned(state.attitude) * thrust[:, None]
+        v = state.velocity_ned_m_s
+        v_new = v + acc * dt
+        p_new = state.position_ned_m + (v + v_new) * (0.5 * dt)
+
+        # ground at z = 0: no sinking; resting (no motion) while pressed onto it
+        on_ground = p_new[:, 2] >= 0.0
+        if on_ground.any():
+            pressed = on_ground & (acc[:, 2] >= 0.0)
+            p_new = p_new.copy()
+            p_new[on_ground, 2] = 0.0
+            v_new = np.where(pressed[:, None], 0.0, v_new)
+            w_new = np.where(pressed[:, None], 0.0, w_new)
+            on_ground = pressed
+
+        return PlantState(
+            position_ned_m=p_new,
+            velocity_ned_m_s=v_new,
+            attitude=q_new,
+            rates_rad_s=w_new,
+            motors_pprz=u_new,
+            command_pprz=target,
+            on_ground=on_ground,
+        )

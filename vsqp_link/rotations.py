@@ -1,0 +1,79 @@
+"""Quaternion helpers shared by the plant and the controllers.
+
+Quaternions are ``[w, x, y, z]`` arrays of shape (B, 4), Hamilton convention, rotating
+body (FRD) vectors into the world (NED) frame. The products are written as matrix
+products with constant tensors: on arrays of a few elements numpy's cost is per call,
+not per element, so fewer calls is faster.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["body_z_in_ned", "heading_rad", "ned_to_body", "quat_multiply", "rotate_by_rate"]
+
+
+def _left_tensor() -> np.ndarray:
+    # L(q) with q r = L(q) r, as q @ T reshaped to (4, 4)
+    T = np.zeros((4, 4, 4))
+    signs = {
+        (0, 0, 0): 1, (0, 1, 1): -1, (0, 2, 2): -1, (0, 3, 3): -1,
+        (1, 1, 0): 1, (1, 0, 1): 1, (1, 3, 2): -1, (1, 2, 3): 1,
+        (2, 2, 0): 1, (2, 3, 1): 1, (2, 0, 2): 1, (2, 1, 3): -1,
+        (3, 3, 0): 1, (3, 2, 1): -1, (3, 1, 2): 1, (3, 0, 3): 1,
+    }  # (row of the product, component of q, component of r)
+    for (row, qi, ri), s in signs.items():
+        T[qi, row, ri] = s
+    return T.reshape(4, 16)
+
+
+_LEFT = _left_tensor()
+
+# body z axis in NED = q^T S q per component, as the flattened outer product times _BODY_Z
+_BODY_Z = np.zeros((16, 3))
+for (i, j), col, c in [
+    ((1, 3), 0, 1.0), ((3, 1), 0, 1.0), ((0, 2), 0, 1.0), ((2, 0), 0, 1.0),
+    ((2, 3), 1, 1.0), ((3, 2), 1, 1.0), ((0, 1), 1, -1.0), ((1, 0), 1, -1.0),
+    ((0, 0), 2, 1.0), ((1, 1), 2, -1.0), ((2, 2), 2, -1.0), ((3, 3), 2, 1.0),
+]:
+    _BODY_Z[4 * i + j, col] = c
+_ONES3 = np.ones(3)
+_ONES4 = np.ones(4)
+
+
+def quat_multiply(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Hamilton product ``q r``, shape (B, 4)."""
+    left = (q @ _LEFT).reshape(-1, 4, 4)
+    return (left @ r[:, :, None])[:, :, 0]
+
+
+def heading_rad(q: np.ndarray) -> np.ndarray:
+    """Yaw angle (ZYX Euler), shape (B,) [rad]."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def body_z_in_ned(q: np.ndarray) -> np.ndarray:
+    """The body z axis in NED (third column of the rotation matrix), shape (B, 3)."""
+    outer = (q[:, :, None] * q[:, None, :]).reshape(-1, 16)
+    return outer @ _BODY_Z
+
+
+def ned_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate NED vectors ``v`` (3,) or (B, 3) into body axes, shape (B, 3)."""
+    conj = q * np.array([1.0, -1.0, -1.0, -1.0])
+    pure = np.zeros_like(q)
+    pure[:, 1:] = v
+    return quat_multiply(quat_multiply(conj, pure), q)[:, 1:]
+
+
+def rotate_by_rate(q: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
+    """``q exp(w dt / 2)``: turn by the body rate ``w`` (B, 3) held over ``dt``."""
+    norm = np.sqrt((w * w) @ _ONES3)
+    half = norm * (0.5 * dt)
+    dq = np.empty_like(q)
+    dq[:, 0] = np.cos(half)
+    # sin(|w| dt/2) / |w| -> dt/2 as |w| -> 0; sin is accurate for tiny arguments
+    dq[:, 1:] = w * (np.sin(half) / np.maximum(norm, 1e-300))[:, None]
+    out = quat_multiply(q, dq)
+    return out / np.sqrt((out * out) @ _ONES4)[:, None]

@@ -1,0 +1,138 @@
+"""Values that cross the flight-controller interface: sensor packet, reference, command.
+
+Every array has a leading batch dimension ``B`` (one row per simulated vehicle); a
+single vehicle is a batch of one. Times are integer microseconds of simulation time,
+as on MAVLink.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ActuatorCommand", "ControllerInternals", "Marker", "Reference", "SensorPacket"]
+
+
+@dataclass(frozen=True)
+class SensorPacket:
+    """What the plant side sends the flight controller each control tick.
+
+    Attributes
+    ----------
+    time_us : int
+        Simulation time of the sample [us].
+    accel : numpy.ndarray, shape (B, 3)
+        Accelerometer, specific force in FRD body axes [m/s^2].
+    gyro : numpy.ndarray, shape (B, 3)
+        Gyroscope, body rates FRD [rad/s].
+    attitude : numpy.ndarray, shape (B, 4)
+        Ground-truth attitude quaternion ``[w, x, y, z]``, body to NED
+        (``HIL_STATE_QUATERNION``); the outer loops use it in place of an estimator.
+    position_ned_m : numpy.ndarray, shape (B, 3)
+        Ground-truth position, NED [m].
+    velocity_ned_m_s : numpy.ndarray, shape (B, 3)
+        Ground-truth velocity, NED [m/s].
+    """
+
+    time_us: int
+    accel: np.ndarray
+    gyro: np.ndarray
+    attitude: np.ndarray
+    position_ned_m: np.ndarray
+    velocity_ned_m_s: np.ndarray
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The step reference the bridge sends with each sensor packet.
+
+    Attributes
+    ----------
+    values : numpy.ndarray, shape (4,)
+        Demanded outputs ``[a_z, p_dot, q_dot, r_dot]`` on the stepped axes (SI).
+    active : numpy.ndarray of bool, shape (4,)
+        Which outputs follow ``values``; the others are set by the outer loops.
+    """
+
+    values: np.ndarray
+    active: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControllerInternals:
+    """What a loopback controller computed, for the log (all shape (B, .)).
+
+    Attributes
+    ----------
+    y_measured : outputs from the sensors before filtering (accelerometer z and
+        differentiated gyro).
+    y_used : outputs the law used: filtered (synchronous) or estimated (complementary).
+    y_desired : inner-loop demand ``y_d`` (ANDI) or ``nu`` (INDI, LL-INDI).
+    pseudo_control : ANDI's ``v = eps_y (y_d - y)`` [output unit/s]; INDI's ``nu - y``.
+    du : actuator increment [pprz].
+    u_model : the actuator state the controller believes [pprz].
+    """
+
+    y_measured: np.ndarray
+    y_used: np.ndarray
+    y_desired: np.ndarray
+    pseudo_control: np.ndarray
+    du: np.ndarray
+    u_model: np.ndarray
+
+
+@dataclass(frozen=True)
+class ActuatorCommand:
+    """What the flight controller sends back: one command per motor.
+
+    Attributes
+    ----------
+    time_us : int
+        Time of the sensor packet this answers [us].
+    u_pprz : numpy.ndarray, shape (B, n)
+        Actuator commands [pprz], inside the airframe's limits.
+    armed : bool
+    internals : ControllerInternals or None
+        Present for in-process controllers; a MAVLink flight controller has none.
+    """
+
+    time_us: int
+    u_pprz: np.ndarray
+    armed: bool = True
+    internals: ControllerInternals | None = None
+
+
+@dataclass(frozen=True)
+class Marker:
+    """A point of interest in a run: run start/end, step start/end.
+
+    Attributes
+    ----------
+    time_us : int
+    kind : str
+        ``run_start``, ``run_end``, ``step_start``, ``step_end``.
+    controller, sequence : str
+    run_index : int
+        Which run of the log (controllers fly one after another).
+    reference : Reference
+        The reference in force from this marker on.
+    axis : str or None
+        Stepped output (step markers).
+    amplitude : float or None
+        Step amplitude relative to hover, SI unit of the axis (step markers).
+    step_index : int or None
+    note : str
+        Free text (``interrupted`` on a run cut short).
+    """
+
+    time_us: int
+    kind: str
+    controller: str
+    sequence: str
+    run_index: int
+    reference: Reference
+    axis: str | None = None
+    amplitude: float | None = None
+    step_index: int | None = None
+    note: str = ""
