@@ -29,7 +29,7 @@ from vsqp_link.analysis.steps import StepObserver, StepResult
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
-from vsqp_link.sequences import EventKind, Sequence
+from vsqp_link.sequences import Event, EventKind, Sequence
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 
 __all__ = [
@@ -189,6 +189,7 @@ class Bridge:
         self.tick_us = int(round(tick_us))
         self.timing = LoopTiming()
         self.observer = StepObserver()
+        self.interrupted_run: RunOutcome | None = None
 
     def _imu(self, run_index: int) -> Imu:
         c = self.imu_config
@@ -198,6 +199,32 @@ class Bridge:
     def _emit(self, marker: Marker) -> None:
         for sink in self.sinks:
             sink.marker(marker)
+
+    def _events(
+        self,
+        events: list[Event],
+        t_us: int,
+        kind: ControllerKind,
+        sequence: Sequence,
+        run_index: int,
+        reference: Reference,
+        truth: Truth,
+        outcome: RunOutcome,
+    ) -> None:
+        for e in events:
+            self._emit(
+                Marker(
+                    t_us, e.kind.value, kind.value, sequence.name, run_index, reference,
+                    axis=e.step.axis, amplitude=e.step.amplitude, step_index=e.step_index,
+                )
+            )
+            if e.kind is EventKind.STEP_START:
+                self.observer.step_started(
+                    t_us, e.step_index, e.step.axis, e.step.amplitude, kind.value,
+                    sequence.name, truth.outputs,
+                )
+            else:
+                outcome.steps.extend(self.observer.step_ended(e.step_index))
 
     def fly(
         self,
@@ -216,7 +243,7 @@ class Bridge:
         """
         kind = ControllerKind(kind)
         schedule = sequence.schedule(self.airframe.control_rate_hz, self.airframe.hover_outputs)
-        events: dict[int, list] = {}
+        events: dict[int, list[Event]] = {}
         for e in schedule.events:
             events.setdefault(e.tick, []).append(e)
         state = self.plant.hover_state(self.batch)
@@ -241,19 +268,8 @@ class Bridge:
                 truth = plant.truth(state)
                 if tick in events:
                     reference = schedule.reference(tick)
-                    for e in events[tick]:
-                        marker = Marker(
-                            t_us, e.kind.value, kind.value, sequence.name, run_index, reference,
-                            axis=e.step.axis, amplitude=e.step.amplitude, step_index=e.step_index,
-                        )
-                        self._emit(marker)
-                        if e.kind is EventKind.STEP_START:
-                            observer.step_started(
-                                t_us, e.step_index, e.step.axis, e.step.amplitude,
-                                kind.value, sequence.name, truth.outputs,
-                            )
-                        else:
-                            outcome.steps.extend(observer.step_ended(e.step_index))
+                    self._events(events[tick], t_us, kind, sequence, run_index, reference,
+                                 truth, outcome)
                 packet = imu.sample(state, truth, t_us)
                 t1 = perf()
                 command = fc.exchange(packet, reference)
@@ -273,8 +289,17 @@ class Bridge:
                 if progress is not None and tick % 1000 == 999:
                     progress(1000)  # type: ignore[operator]
             tick = schedule.n_ticks
+            # steps that end with the sequence end here, on the final state
+            t_us = start_us + tick * tick_us
+            truth = plant.truth(state)
+            observer.observe(t_us, truth.outputs)
+            if tick in events:
+                reference = schedule.reference(tick)
+                self._events(events[tick], t_us, kind, sequence, run_index, reference,
+                             truth, outcome)
         except KeyboardInterrupt:
             outcome.interrupted = True
+            self.interrupted_run = outcome
             raise
         finally:
             timing.total_s += perf() - t_loop

@@ -1,0 +1,124 @@
+"""Speed and memory of the loopback loop with recording; run by ``vsqp-link bench``.
+
+Figures (``--json`` keys):
+
+- ``sim_x_realtime``: simulated seconds per wall second, loopback with MCAP recording
+  (500 Hz control, 1 kHz plant, one core), the built-in ``yaw-step`` for each law;
+- ``tick_us_controller``, ``tick_us_plant``, ``tick_us_recorder``: wall time per control
+  tick of each part (plant: two plant steps, the truth and the IMU sample);
+- ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
+  measured in the same run, and the recorder's share of the loop;
+- ``numpy_op_us``: a baseline of this machine, the cost of one small numpy operation,
+  so that figures from different machines can be compared as ``tick_us / numpy_op_us``;
+- ``peak_rss_mb``, ``rss_growth_mb``: peak resident memory, and the growth of resident
+  memory between 10 % and 100 % of a long hover run with recording (flat: about 0).
+"""
+
+from __future__ import annotations
+
+import resource
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+from vsqp_link.airframe import default_airframe, default_airframe_text
+from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.hil.bridge import Bridge
+from vsqp_link.hil.loopback import LoopbackFlightController
+from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status", encoding="ascii") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def numpy_op_us() -> float:
+    a, b = np.ones((1, 4)), np.ones((1, 4))
+    n = 200_000
+    return min(timeit.repeat(lambda: a * b, number=n, repeat=3)) / n * 1e6
+
+
+def speed(with_recorder: bool) -> dict[str, float]:
+    airframe = default_airframe()
+    seq = BUILTIN_SEQUENCES["yaw-step"]
+    configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
+    with tempfile.TemporaryDirectory() as tmp:
+        if with_recorder:
+            session = LoopbackSession(
+                airframe, default_airframe_text(), seq, configs, Path(tmp) / "bench.mcap"
+            )
+            t0 = time.perf_counter()
+            result = run_loopback(session)
+            wall = time.perf_counter() - t0
+            timing = result.timing
+        else:
+            bridge = Bridge(airframe)
+            fc = LoopbackFlightController(airframe, configs)
+            t0 = time.perf_counter()
+            start = 0
+            for i, k in enumerate(configs):
+                start = bridge.fly(fc, k, seq, start, i).end_us
+            wall = time.perf_counter() - t0
+            timing = bridge.timing
+    sim_s = timing.ticks / airframe.control_rate_hz
+    per = timing.per_tick_us()
+    return {
+        "sim_x_realtime": sim_s / wall,
+        "tick_us_controller": per["controller"],
+        "tick_us_plant": per["plant"],
+        "tick_us_recorder": per["sinks"],
+        "tick_us_total": per["total"],
+    }
+
+
+def memory(minutes: float, progress: bool) -> dict[str, float]:
+    airframe = default_airframe()
+    seq = Sequence("hover-long", minutes * 60.0, (), "long hover for the memory benchmark")
+    ticks = int(round(seq.duration_s * airframe.control_rate_hz))
+    samples: list[tuple[int, float]] = []
+    done = [0]
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if done[0] % 5000 == 0:
+            samples.append((done[0], _rss_mb()))
+            if progress:
+                print(f"\r  memory run: {done[0] / ticks:5.1%}", end="", flush=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        session = LoopbackSession(
+            airframe, default_airframe_text(), seq,
+            {ControllerKind.ANDI: ControllerConfig()}, Path(tmp) / "memory.mcap",
+        )
+        run_loopback(session, progress=tick)
+    if progress:
+        print()
+    early = [r for n, r in samples if n >= 0.1 * ticks]
+    growth = (samples[-1][1] - early[0]) if early else float("nan")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return {"peak_rss_mb": peak, "rss_growth_mb": growth, "memory_run_minutes": minutes}
+
+
+def run_all(minutes: float = 10.0, progress: bool = True) -> dict[str, float]:
+    results: dict[str, float] = {"numpy_op_us": numpy_op_us()}
+    results.update(speed(with_recorder=True))
+    bare = speed(with_recorder=False)
+    results["sim_x_realtime_no_recorder"] = bare["sim_x_realtime"]
+    results["recorder_share"] = results["tick_us_recorder"] / results["tick_us_total"]
+    results["tick_total_in_numpy_ops"] = results["tick_us_total"] / results["numpy_op_us"]
+    results.update(memory(minutes, progress))
+    return results
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(run_all(minutes=1.0), indent=2))

@@ -1,0 +1,356 @@
+"""The ``vsqp-link`` command line: parse, call, print.
+
+Errors a user can cause end in one line on stderr and exit code 2; Ctrl-C during a
+run finishes the log, prints what ran and exits 130.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from vsqp_link import __version__
+from vsqp_link.airframe import (
+    OUTPUTS,
+    Airframe,
+    default_airframe,
+    default_airframe_text,
+    load_airframe,
+)
+from vsqp_link.control import (
+    ActuatorGain,
+    Allocation,
+    ControllerConfig,
+    ControllerKind,
+    FilterForm,
+    LawConfig,
+    OuterLoopConfig,
+    PipelineConfig,
+)
+from vsqp_link.errors import ConfigError, VsqpLinkError
+from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
+from vsqp_link.sequences import BUILTIN_SEQUENCES, resolve_sequence
+
+app = typer.Typer(
+    name="vsqp-link",
+    help="MAVLink HIL bridge and ground station for ANDI, INDI and LL-INDI on the VSQP.",
+    pretty_exceptions_show_locals=False,
+    no_args_is_help=True,
+    add_completion=False,
+)
+airframe_app = typer.Typer(help="Inspect airframe files.", no_args_is_help=True)
+study_app = typer.Typer(help="Studies of the control laws (no log).", no_args_is_help=True)
+sequence_app = typer.Typer(help="Step sequences.", no_args_is_help=True)
+app.add_typer(airframe_app, name="airframe")
+app.add_typer(study_app, name="study")
+app.add_typer(sequence_app, name="sequence")
+
+out = Console(highlight=False)
+err = Console(stderr=True, highlight=False)
+
+
+def _airframe(path: Path | None) -> tuple[Airframe, str]:
+    if path is None:
+        return default_airframe(), default_airframe_text()
+    airframe = load_airframe(path)
+    return airframe, path.read_text(encoding="utf-8")
+
+
+def _kinds(names: list[str] | None) -> list[ControllerKind]:
+    if not names:
+        return [ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI]
+    kinds = []
+    for item in names:
+        for name in item.split(","):
+            try:
+                kinds.append(ControllerKind(name.strip().lower()))
+            except ValueError:
+                choices = ", ".join(k.value for k in ControllerKind)
+                raise ConfigError(
+                    f"--controller: unknown control law {name!r} (expected one of {choices})"
+                ) from None
+    return kinds
+
+
+def _cutoff(value: str) -> float | None:
+    if value.lower() in ("none", "off", "0"):
+        return None
+    try:
+        return float(value)
+    except ValueError:
+        raise ConfigError(f"--cutoff: expected a frequency in Hz or 'none', got {value!r}") from None
+
+
+def _fmt(value: float | None, scale: float = 1.0, spec: str = ".3f") -> str:
+    return "-" if value is None else format(value * scale, spec)
+
+
+@app.command()
+def hil(
+    sequence: Annotated[
+        str, typer.Option("--sequence", "-s", help="Built-in sequence name or a TOML file.")
+    ] = "yaw-step",
+    controller: Annotated[
+        list[str] | None,
+        typer.Option("--controller", "-c", help="andi, indi or ll-indi; repeat for several."),
+    ] = None,
+    airframe: Annotated[
+        Path | None, typer.Option("--airframe", "-a", help="Airframe TOML (default: VSQP).")
+    ] = None,
+    out_path: Annotated[
+        Path | None, typer.Option("--out", "-o", help="MCAP file (default: logs/...).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of every random source.")] = 0,
+    realtime: Annotated[bool, typer.Option("--realtime", help="Pace to the wall clock.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    filter_form: Annotated[
+        FilterForm, typer.Option("--filter", help="Measurement pipeline form.")
+    ] = FilterForm.COMPLEMENTARY,
+    cutoff: Annotated[
+        str, typer.Option(help="Butterworth cut-off [Hz], or 'none'.")
+    ] = "20",
+    allocation: Annotated[
+        Allocation, typer.Option(help="pinv, or wls (active set, actuator limits).")
+    ] = Allocation.PINV,
+    andi_gain: Annotated[
+        ActuatorGain, typer.Option(help="eps_u ANDI inverts: zoh (exact) or continuous.")
+    ] = ActuatorGain.ZOH,
+    actuators: Annotated[
+        ActuatorModel, typer.Option(help="Plant motors: first-order or realistic.")
+    ] = ActuatorModel.FIRST_ORDER,
+    noise: Annotated[bool, typer.Option("--noise/--no-noise", help="IMU noise.")] = False,
+    outer_loops: Annotated[
+        bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
+    ] = True,
+) -> None:
+    """Fly the simulated VSQP (loopback: the control laws in-process), record MCAP."""
+    from vsqp_link.hil.runs import LoopbackSession, default_log_path, run_loopback
+
+    af, af_text = _airframe(airframe)
+    seq = resolve_sequence(sequence)
+    kinds = _kinds(controller)
+    pipeline = PipelineConfig(form=filter_form, cutoff_hz=_cutoff(cutoff))
+    outer = OuterLoopConfig() if outer_loops else OuterLoopConfig(attitude=False, altitude=False)
+    configs = {
+        k: ControllerConfig(
+            LawConfig(kind=k, pipeline=pipeline, allocation=allocation, andi_gain=andi_gain),
+            outer,
+        )
+        for k in kinds
+    }
+    imu = ImuConfig.noisy(seed) if noise else ImuConfig(seed=seed)
+    path = out_path or default_log_path(seq.name)
+    if path.suffix != ".mcap":
+        raise ConfigError(f"--out: {path} should end in .mcap")
+    session = LoopbackSession(
+        af, af_text, seq, configs, path, PlantConfig(actuators=actuators), imu, realtime
+    )
+    total = len(kinds) * int(round(seq.duration_s * af.control_rate_hz))
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeRemainingColumn(),
+        console=err,
+        transient=True,
+        disable=as_json or not err.is_terminal,
+    ) as bar:
+        task = bar.add_task(f"flying {seq.name}", total=total)
+        result = run_loopback(session, progress=lambda n: bar.advance(task, n))
+    steps = [s for o in result.outcomes for s in o.steps]
+    if as_json:
+        print(json.dumps({"log": str(result.log), "results": [s.as_json() for s in steps]}))
+    else:
+        indi = {s.axis: s.peak_az for s in steps if s.controller == ControllerKind.INDI.value}
+        table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
+        for col in ("controller", "axis", "step", "rise time (ms)", "peak a_z (m/s^2)",
+                    "|peak a_z| / INDI"):
+            table.add_column(col, justify="right" if col != "controller" else "left")
+        for s in steps:
+            ref = indi.get(s.axis)
+            ratio = "-" if not ref else f"{abs(s.peak_az) / abs(ref):.3f}"
+            table.add_row(s.controller, s.axis, f"{s.amplitude:+g}",
+                          _fmt(s.rise_time_s, 1e3, ".1f"), f"{s.peak_az:+.4f}", ratio)
+        out.print(table)
+        t = result.timing
+        sim_s = t.ticks / af.control_rate_hz
+        out.print(f"{sim_s:.1f} s simulated in {t.total_s:.1f} s "
+                  f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
+                  f"{result.messages} messages recorded")
+    if result.interrupted:
+        err.print(f"interrupted: the log {result.log} is complete up to the interruption")
+        raise typer.Exit(130)
+
+
+@airframe_app.command("show")
+def airframe_show(
+    file: Annotated[Path | None, typer.Argument(help="Airframe TOML (default: VSQP).")] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Print the airframe, its effectiveness matrices, eps_y and hover trim."""
+    af, _ = _airframe(file)
+    names = [m.name for m in af.motors]
+    if as_json:
+        print(json.dumps({
+            "name": af.name, "mass_kg": af.mass_kg, "inertia_kg_m2": af.inertia_kg_m2.tolist(),
+            "motors": names, "outputs": list(OUTPUTS), "F_u": af.F_u.tolist(),
+            "F_udot": af.F_udot.tolist(), "eps_u": af.eps_u.tolist(), "eps_y": af.eps_y.tolist(),
+            "hover_trim_pprz": af.hover_trim.tolist(),
+        }))
+        return
+    out.print(f"[bold]{af.name}[/bold]  {af.description}")
+    out.print(f"mass {af.mass_kg:g} kg, inertia {af.inertia_kg_m2.tolist()} kg m^2, "
+              f"control rate {af.control_rate_hz:g} Hz")
+    for title, matrix, fmt in (("F_u", af.F_u, "{:+.4e}"), ("F_udot", af.F_udot, "{:+.4e}")):
+        table = Table(title=f"{title} (rows: outputs, columns: motors)")
+        table.add_column("output")
+        for n in names:
+            table.add_column(n, justify="right")
+        for name, row in zip(OUTPUTS, matrix, strict=True):
+            table.add_row(name, *(fmt.format(v) for v in row))
+        out.print(table)
+    table = Table(title="motors")
+    for col in ("motor", "eps_u (rad/s)", "hover trim (pprz)", "range (pprz)"):
+        table.add_column(col, justify="right")
+    for m, e, u in zip(af.motors, af.eps_u, af.hover_trim, strict=True):
+        table.add_row(m.name, f"{e:g}", f"{u:.0f}", f"{m.min_pprz:g}..{m.max_pprz:g}")
+    out.print(table)
+    out.print("eps_y (rad/s): " + ", ".join(
+        f"{n} {e:g}" for n, e in zip(OUTPUTS, af.eps_y, strict=True)))
+
+
+@sequence_app.command("list")
+def sequence_list() -> None:
+    """The built-in sequences."""
+    table = Table()
+    for col in ("name", "duration (s)", "steps", "description"):
+        table.add_column(col)
+    for s in BUILTIN_SEQUENCES.values():
+        steps = "; ".join(f"{st.axis} {st.amplitude:+g} at {st.start_s:g} s for "
+                          f"{st.duration_s:g} s" for st in s.steps) or "-"
+        table.add_row(s.name, f"{s.duration_s:g}", steps, s.description)
+    out.print(table)
+
+
+@study_app.command("filtering")
+def study_filtering(
+    airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
+    cutoffs: Annotated[str, typer.Option(help="Comma-separated cut-offs [Hz]; 'none' = off.")]
+    = "5,10,20,50,none",
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """ANDI/INDI a_z peak on a unit yaw step, per filter form, cut-off and ANDI gain."""
+    from vsqp_link.studies import filtering_study
+
+    af, _ = _airframe(airframe)
+    cuts = [_cutoff(c.strip()) for c in cutoffs.split(",")]
+    rows = []
+    for gain in ActuatorGain:
+        for r in filtering_study(af, cuts, andi_gain=gain):
+            rows.append({"andi_gain": gain.value, "form": r.form, "cutoff_hz": r.cutoff_hz,
+                         "indi_peak_az": r.indi_peak_az, "andi_peak_az": r.andi_peak_az,
+                         "ratio": r.ratio})
+    if as_json:
+        print(json.dumps({"airframe": af.name, "rows": rows}))
+        return
+    table = Table(title="unit yaw-acceleration step, perfect sensors, inner loop only")
+    for col in ("ANDI gain", "form", "cut-off (Hz)", "INDI peak a_z", "ANDI peak a_z",
+                "|ANDI| / |INDI|"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(r["andi_gain"], r["form"], _fmt(r["cutoff_hz"], 1, "g"),
+                      f"{r['indi_peak_az']:+.4f}", f"{r['andi_peak_az']:+.5f}",
+                      f"{r['ratio']:.3f}")
+    out.print(table)
+
+
+@study_app.command("saturation")
+def study_saturation(
+    airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
+    amplitude: Annotated[float, typer.Option(help="Yaw step [rad/s^2].")] = 2.5,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """A yaw step that saturates the fast motors, WLS allocation weighted to a_z."""
+    from vsqp_link.sequences import Sequence, Step
+    from vsqp_link.studies import saturation_study
+
+    af, _ = _airframe(airframe)
+    seq = Sequence("yaw-step-saturating", 3.0, (Step("r_dot", amplitude, 1.0, 0.5),))
+    r = saturation_study(af, seq)
+    if as_json:
+        print(json.dumps({"amplitude": r.amplitude, "max_az_error": r.max_az_error,
+                          "saturated_fraction": r.saturated_fraction}))
+        return
+    table = Table(title=f"yaw step {amplitude:+g} rad/s^2, WLS allocation")
+    for col in ("controller", "max |a_z - demand| (m/s^2)", "ticks with a motor at a limit"):
+        table.add_column(col, justify="right")
+    for k, v in r.max_az_error.items():
+        table.add_row(k, f"{v:.2e}", f"{r.saturated_fraction[k]:.0%}")
+    out.print(table)
+
+
+@app.command()
+def bench(
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+    minutes: Annotated[float, typer.Option(help="Simulated minutes of the memory run.")] = 10.0,
+) -> None:
+    """Speed and memory of the loopback loop with recording (benchmarks/)."""
+    from vsqp_link._bench_loader import load_benchmarks
+
+    results = load_benchmarks().run_all(minutes=minutes, progress=not as_json)
+    if as_json:
+        print(json.dumps(results))
+        return
+    table = Table(title="vsqp-link bench")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for k, v in results.items():
+        table.add_row(k, f"{v:.3g}" if isinstance(v, float) else str(v))
+    out.print(table)
+
+
+@app.callback(invoke_without_command=True)
+def _root(
+    version: Annotated[bool, typer.Option("--version", help="Print the version.")] = False,
+) -> None:
+    if version:
+        print(f"vsqp-link {__version__}")
+        raise typer.Exit()
+
+
+def _fail(message: str) -> None:
+    """One line on stderr, whatever the terminal width."""
+    print(f"vsqp-link: error: {' '.join(message.split())}", file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the app; user errors become one line and exit code 2."""
+    try:
+        rv = app(args=argv, prog_name="vsqp-link", standalone_mode=False)
+    except VsqpLinkError as exc:
+        _fail(str(exc))
+        return 2
+    except typer.Exit as exc:
+        return int(getattr(exc, "exit_code", 0) or 0)
+    except (KeyboardInterrupt, typer.Abort):
+        print("vsqp-link: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        # usage errors (bad flag or value) of Typer's command-line parser
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
+            _fail(exc.format_message())
+            return int(exc.exit_code)
+        raise
+    return rv if isinstance(rv, int) else 0
+
+
+def entry() -> None:
+    """Console script ``vsqp-link``."""
+    sys.exit(main())

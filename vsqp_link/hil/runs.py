@@ -1,0 +1,167 @@
+"""A loopback session: each control law in turn flies a sequence, into one MCAP log.
+
+This is what ``vsqp-link hil`` without ``--port`` runs; the CLI only parses flags and
+prints. Runs follow each other in one log on one simulation clock, each from hover.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+from collections.abc import Callable, Sequence as Seq
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vsqp_link import __version__
+from vsqp_link.airframe import Airframe
+from vsqp_link.control import ControllerConfig, ControllerKind
+from vsqp_link.hil.bridge import Bridge, Clock, LoopTiming, RunOutcome, SimulatedClock, WallClock
+from vsqp_link.hil.loopback import LoopbackFlightController
+from vsqp_link.logs.recorder import LogLevel, McapRecorder
+from vsqp_link.plant import ImuConfig, PlantConfig
+from vsqp_link.sequences import Sequence
+
+__all__ = ["LoopbackSession", "SessionResult", "default_log_path", "jsonable", "run_loopback"]
+
+ALL_CONTROLLERS: tuple[ControllerKind, ...] = (
+    ControllerKind.ANDI,
+    ControllerKind.INDI,
+    ControllerKind.LL_INDI,
+)
+
+
+def jsonable(value: Any) -> Any:
+    """Dataclasses, enums and arrays as plain JSON values."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Enum):
+        return value.value
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def default_log_path(sequence: str, folder: str | Path = "logs") -> Path:
+    """``logs/<sequence>-<UTC time>.mcap``, not overwriting an existing file."""
+    stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
+    base = Path(folder) / f"{sequence}-{stamp}"
+    path = base.with_suffix(".mcap")
+    i = 1
+    while path.exists():
+        path = Path(f"{base}-{i}.mcap")
+        i += 1
+    return path
+
+
+@dataclass(frozen=True)
+class LoopbackSession:
+    """Settings of a loopback session.
+
+    Attributes
+    ----------
+    airframe : Airframe
+    airframe_text : str
+        The TOML the airframe came from (kept in the log's metadata).
+    sequence : Sequence
+    controllers : dict of ControllerKind to ControllerConfig
+        The laws to fly, in order, with their settings.
+    out : Path
+    plant : PlantConfig
+    imu : ImuConfig
+    realtime : bool
+        Pace to the wall clock.
+    """
+
+    airframe: Airframe
+    airframe_text: str
+    sequence: Sequence
+    controllers: dict[ControllerKind, ControllerConfig]
+    out: Path
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    realtime: bool = False
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        return {
+            "airframe": {
+                "name": self.airframe.name,
+                "source": self.airframe.source,
+                "toml": self.airframe_text,
+            },
+            "controllers": {k.value: json.dumps(jsonable(c)) for k, c in self.controllers.items()},
+            "run": {
+                "software": "vsqp-link",
+                "version": __version__,
+                "flight_controller": "loopback",
+                "sequence": self.sequence.name,
+                "sequence_definition": json.dumps(jsonable(self.sequence)),
+                "controllers": ",".join(k.value for k in self.controllers),
+                "plant": json.dumps(jsonable(self.plant)),
+                "imu": json.dumps(jsonable(self.imu)),
+                "seed": str(self.imu.seed),
+                "clock": "wall" if self.realtime else "simulated",
+                "control_rate_hz": f"{self.airframe.control_rate_hz:g}",
+                "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            },
+        }
+
+
+@dataclass
+class SessionResult:
+    """What a session gave: the log, the runs' figures, timing, and whether cut short."""
+
+    log: Path
+    outcomes: list[RunOutcome] = field(default_factory=list)
+    timing: LoopTiming = field(default_factory=LoopTiming)
+    messages: int = 0
+    interrupted: bool = False
+    late_ticks: int = 0
+
+
+def run_loopback(
+    session: LoopbackSession,
+    progress: Callable[[int], None] | None = None,
+    extra_sinks: Seq[Any] = (),
+) -> SessionResult:
+    """Fly every controller of the session in turn; Ctrl-C ends it with a readable log.
+
+    ``progress`` is called with ticks done as the runs go (total: ``len(controllers)
+    * sequence ticks``).
+    """
+    result = SessionResult(log=session.out)
+    fc = LoopbackFlightController(session.airframe, session.controllers)
+    clock: Clock = WallClock() if session.realtime else SimulatedClock()
+    with McapRecorder(session.out, session.airframe.n_actuators, session.metadata()) as rec:
+        bridge = Bridge(
+            session.airframe, session.plant, session.imu, clock, [rec, *extra_sinks]
+        )
+        rec.event(0, f"vsqp-link {__version__}: loopback session, sequence "
+                  f"{session.sequence.name}, controllers "
+                  f"{', '.join(k.value for k in session.controllers)}")
+        start_us = 0
+        try:
+            for i, kind in enumerate(session.controllers):
+                outcome = bridge.fly(fc, kind, session.sequence, start_us, i, progress)
+                result.outcomes.append(outcome)
+                start_us = outcome.end_us
+        except KeyboardInterrupt:
+            result.interrupted = True
+            if bridge.interrupted_run is not None:
+                result.outcomes.append(bridge.interrupted_run)
+            rec.event(bridge.timing.ticks * bridge.tick_us, "interrupted by the user (Ctrl-C)",
+                      LogLevel.WARNING)
+        result.timing = bridge.timing
+        result.messages = rec.messages
+        result.late_ticks = getattr(clock, "late_ticks", 0)
+    return result

@@ -1,0 +1,61 @@
+"""An in-memory trace of a run, at full precision: for tests and short studies.
+
+Memory grows with the run; long runs go to the MCAP recorder instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vsqp_link.plant import PlantState, Truth
+from vsqp_link.signals import ActuatorCommand, Marker, SensorPacket
+
+__all__ = ["Trace"]
+
+
+class Trace:
+    """A :class:`~vsqp_link.hil.bridge.Sink` keeping every tick in lists.
+
+    After the run, :meth:`array` stacks a field over time: shape (T, B, ...).
+    Fields: ``time_s``, ``outputs``, ``y_desired``, ``y_used``, ``command``,
+    ``motors``, ``attitude``, ``position``, ``velocity``, ``rates``.
+    """
+
+    def __init__(self) -> None:
+        self.columns: dict[str, list[np.ndarray]] = {}
+        self.markers: list[Marker] = []
+
+    def marker(self, marker: Marker) -> None:
+        self.markers.append(marker)
+
+    def _add(self, name: str, value: np.ndarray) -> None:
+        self.columns.setdefault(name, []).append(value)
+
+    def record(
+        self,
+        time_us: int,
+        state: PlantState,
+        truth: Truth,
+        packet: SensorPacket,
+        command: ActuatorCommand,
+    ) -> None:
+        self._add("time_s", np.array(time_us * 1e-6))
+        self._add("outputs", truth.outputs)
+        self._add("command", command.u_pprz)
+        self._add("motors", state.motors_pprz)
+        self._add("attitude", state.attitude)
+        self._add("position", state.position_ned_m)
+        self._add("velocity", state.velocity_ned_m_s)
+        self._add("rates", state.rates_rad_s)
+        if command.internals is not None:
+            self._add("y_desired", command.internals.y_desired)
+            self._add("y_used", command.internals.y_used)
+
+    def array(self, name: str) -> np.ndarray:
+        return np.stack(self.columns[name])
+
+    def window(self, name: str, start_s: float, end_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Times and values of ``name`` with ``start_s <= t < end_s``."""
+        t = self.array("time_s")
+        sel = (t >= start_s - 1e-12) & (t < end_s - 1e-12)
+        return t[sel], self.array(name)[sel]

@@ -1,0 +1,258 @@
+"""The MCAP recorder: every signal of a run, as JSON messages Foxglove reads.
+
+Channels (see :mod:`vsqp_link.logs.schemas`): ``/vsqp/truth``, ``/vsqp/imu``,
+``/vsqp/actuators`` and ``/vsqp/controller`` at every control tick; ``/vsqp/pose``
+(``foxglove.PoseInFrame``) at 50 Hz for the 3D panel; ``/vsqp/reference`` when the
+reference changes; ``/vsqp/markers`` at run and step boundaries; ``/vsqp/events``
+(``foxglove.Log``) for what a person should read. Log and publish times are
+nanoseconds of simulation time. Metadata records: ``airframe`` (the TOML text),
+``controllers`` (settings per law) and ``run`` (software version, sequence, seed, ...).
+
+The recorder is a context manager: the file is started on enter and finished on exit,
+also when the run ends by an error or Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from types import TracebackType
+from typing import IO
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from vsqp_link import __version__
+from vsqp_link.errors import ConfigError, RecorderError
+from vsqp_link.logs.schemas import SCHEMAS, TOPICS
+from vsqp_link.plant import PlantState, Truth
+from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
+
+__all__ = ["McapRecorder", "LogLevel"]
+
+
+class LogLevel:
+    """``foxglove.LogLevel`` values."""
+
+    DEBUG, INFO, WARNING, ERROR, FATAL = 1, 2, 3, 4, 5
+
+
+_TS = '{"timestamp":{"sec":%d,"nsec":%d},'
+
+
+# ten significant digits: a third of the cost of repr() per float, and finer than any
+# sensor; the in-memory trace keeps full precision where a test needs it
+_F = "%.10g"
+
+
+def _floats(n: int) -> str:
+    return ",".join([_F] * n)
+
+
+class McapRecorder:
+    """Writes one MCAP log; a :class:`~vsqp_link.hil.bridge.Sink` of the bridge.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file; its folder is created.
+    n_actuators : int
+    metadata : dict of str to dict of str to str
+        Metadata records to write (name to key/value pairs).
+    chunk_size : int
+        Bytes per chunk before it is compressed and written.
+    pose_every : int
+        Write ``/vsqp/pose`` every this many ticks (10: 50 Hz at 500 Hz).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        n_actuators: int,
+        metadata: dict[str, dict[str, str]] | None = None,
+        chunk_size: int = 512 * 1024,
+        compression: CompressionType = CompressionType.ZSTD,
+        pose_every: int = 10,
+    ) -> None:
+        self.path = Path(path)
+        self.n = n_actuators
+        self.metadata = metadata or {}
+        self.chunk_size = chunk_size
+        self.compression = compression
+        self.pose_every = pose_every
+        self.messages = 0
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}
+        self._ticks = 0
+        n = n_actuators
+        self._truth_fmt = (
+            _TS + '"position_ned_m":[%.10g,%.10g,%.10g],"velocity_ned_m_s":[%.10g,%.10g,%.10g],'
+            '"attitude":{"w":%.10g,"x":%.10g,"y":%.10g,"z":%.10g},"rates_rad_s":[%.10g,%.10g,%.10g],'
+            '"specific_force_m_s2":[%.10g,%.10g,%.10g],"angular_accel_rad_s2":[%.10g,%.10g,%.10g],'
+            '"outputs":{"a_z":%.10g,"p_dot":%.10g,"q_dot":%.10g,"r_dot":%.10g},'
+            f'"motors_pprz":[{_floats(n)}],"on_ground":%s}}'
+        )
+        self._imu_fmt = _TS + '"accel_m_s2":[%.10g,%.10g,%.10g],"gyro_rad_s":[%.10g,%.10g,%.10g]}'
+        self._act_fmt = _TS + f'"command_pprz":[{_floats(n)}],"armed":%s}}'
+        self._ctl_fmt = (
+            _TS + '"controller":"%s","y_measured":[%.10g,%.10g,%.10g,%.10g],"y_used":[%.10g,%.10g,%.10g,%.10g],'
+            '"y_desired":[%.10g,%.10g,%.10g,%.10g],"pseudo_control":[%.10g,%.10g,%.10g,%.10g],'
+            f'"du_pprz":[{_floats(n)}],"u_model_pprz":[{_floats(n)}]}}'
+        )
+        self._pose_fmt = (
+            _TS + '"frame_id":"ned","pose":{"position":{"x":%.10g,"y":%.10g,"z":%.10g},'
+            '"orientation":{"x":%.10g,"y":%.10g,"z":%.10g,"w":%.10g}}}'
+        )
+        self._controller = ""
+
+    # -- lifecycle -----------------------------------------------------------------------
+    def __enter__(self) -> McapRecorder:
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in __exit__
+        except OSError as exc:
+            raise RecorderError(f"cannot write log {self.path}: {exc.strerror}") from None
+        writer = Writer(self._file, chunk_size=self.chunk_size, compression=self.compression)
+        writer.start(profile="", library=f"vsqp-link {__version__}")
+        schema_ids = {
+            name: writer.register_schema(name, "jsonschema", json.dumps(s).encode())
+            for name, s in SCHEMAS.items()
+        }
+        for topic, schema in TOPICS.items():
+            self._channels[topic] = writer.register_channel(topic, "json", schema_ids[schema])
+        for name, data in self.metadata.items():
+            writer.add_metadata(name, data)
+        self._writer = writer
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Finish the file (summary, index, footer) and close it; safe to call twice."""
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            try:
+                writer.finish()
+            finally:
+                assert self._file is not None
+                self._file.close()
+
+    # -- writing -------------------------------------------------------------------------
+    def _write(self, topic: str, time_us: int, text: str) -> None:
+        if self._writer is None:
+            raise RecorderError(f"log {self.path} is not open for writing")
+        if "nan" in text or "inf" in text:
+            text = _json_safe(text)
+        t_ns = time_us * 1000
+        self._writer.add_message(self._channels[topic], t_ns, text.encode(), t_ns)
+        self.messages += 1
+
+    def event(self, time_us: int, message: str, level: int = LogLevel.INFO) -> None:
+        """A human-readable event on ``/vsqp/events`` (``foxglove.Log``)."""
+        sec, usec = divmod(time_us, 1_000_000)
+        body = {
+            "timestamp": {"sec": sec, "nsec": usec * 1000},
+            "level": level,
+            "message": message,
+            "name": "vsqp-link",
+            "file": "",
+            "line": 0,
+        }
+        self._write("/vsqp/events", time_us, json.dumps(body))
+
+    def _reference(self, time_us: int, reference: Reference) -> None:
+        sec, usec = divmod(time_us, 1_000_000)
+        body = {
+            "timestamp": {"sec": sec, "nsec": usec * 1000},
+            "values": [float(v) for v in reference.values],
+            "active": [bool(a) for a in reference.active],
+        }
+        self._write("/vsqp/reference", time_us, json.dumps(body))
+
+    def marker(self, marker: Marker) -> None:
+        sec, usec = divmod(marker.time_us, 1_000_000)
+        body = {
+            "timestamp": {"sec": sec, "nsec": usec * 1000},
+            "kind": marker.kind,
+            "controller": marker.controller,
+            "sequence": marker.sequence,
+            "run_index": marker.run_index,
+            "axis": marker.axis,
+            "amplitude": marker.amplitude,
+            "step_index": marker.step_index,
+            "note": marker.note,
+        }
+        self._write("/vsqp/markers", marker.time_us, json.dumps(body))
+        self._reference(marker.time_us, marker.reference)
+        self._controller = marker.controller
+        what = marker.kind.replace("_", " ")
+        if marker.axis is not None:
+            what += f" {marker.axis} {marker.amplitude:+g}"
+        note = f" ({marker.note})" if marker.note else ""
+        level = LogLevel.WARNING if marker.note else LogLevel.INFO
+        self.event(
+            marker.time_us, f"{marker.controller} {marker.sequence}: {what}{note}", level
+        )
+
+    def record(
+        self,
+        time_us: int,
+        state: PlantState,
+        truth: Truth,
+        packet: SensorPacket,
+        command: ActuatorCommand,
+    ) -> None:
+        if state.motors_pprz.shape[0] != 1:
+            raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
+        sec, usec = divmod(time_us, 1_000_000)
+        ts = (sec, usec * 1000)
+        outputs = truth.outputs
+        row = np.concatenate(
+            [
+                state.position_ned_m[0],
+                state.velocity_ned_m_s[0],
+                state.attitude[0],
+                state.rates_rad_s[0],
+                truth.specific_force_m_s2[0],
+                truth.angular_accel_rad_s2[0],
+                outputs[0],
+                state.motors_pprz[0],
+            ]
+        ).tolist()
+        ground = "true" if state.on_ground[0] else "false"
+        self._write("/vsqp/truth", time_us, self._truth_fmt % (*ts, *row, ground))
+        imu = np.concatenate([packet.accel[0], packet.gyro[0]]).tolist()
+        self._write("/vsqp/imu", time_us, self._imu_fmt % (*ts, *imu))
+        armed = "true" if command.armed else "false"
+        cmd = command.u_pprz[0].tolist()
+        self._write("/vsqp/actuators", time_us, self._act_fmt % (*ts, *cmd, armed))
+        c = command.internals
+        if c is not None:
+            inner = np.concatenate(
+                [c.y_measured[0], c.y_used[0], c.y_desired[0], c.pseudo_control[0], c.du[0],
+                 c.u_model[0]]
+            ).tolist()
+            self._write(
+                "/vsqp/controller", time_us, self._ctl_fmt % (*ts, self._controller, *inner)
+            )
+        if self._ticks % self.pose_every == 0:
+            p = state.position_ned_m[0].tolist()
+            w, x, y, z = state.attitude[0].tolist()
+            self._write("/vsqp/pose", time_us, self._pose_fmt % (*ts, *p, x, y, z, w))
+        self._ticks += 1
+
+
+_NON_FINITE = re.compile(r"(?<![\w\"])-?(?:nan|inf)(?![\w\"])")
+
+
+def _json_safe(text: str) -> str:
+    """Replace the ``nan`` and ``inf`` that ``repr`` writes by ``null`` (valid JSON)."""
+    return _NON_FINITE.sub("null", text)

@@ -1,0 +1,195 @@
+"""JSON Schemas of the log's channels (message encoding ``json``).
+
+Foxglove's own schemas are used where one fits (``foxglove.Log`` for events,
+``foxglove.PoseInFrame`` for the vehicle pose); the rest are vsqp-link's, with the unit
+of every field in its description. Vectors are arrays in the order the description
+gives; output vectors are ``[a_z, p_dot, q_dot, r_dot]``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["SCHEMAS", "TOPICS"]
+
+_TIME = {
+    "type": "object",
+    "title": "time",
+    "description": "Simulation time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+}
+
+
+def _vec(description: str, n: int | None = None) -> dict[str, Any]:
+    v: dict[str, Any] = {"type": "array", "items": {"type": "number"}, "description": description}
+    if n is not None:
+        v["minItems"] = v["maxItems"] = n
+    return v
+
+
+_OUT = "[a_z m/s^2, p_dot rad/s^2, q_dot rad/s^2, r_dot rad/s^2]"
+
+
+def _schema(title: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {"timestamp": _TIME, **properties},
+    }
+
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "vsqp_link.Truth": _schema(
+        "vsqp_link.Truth",
+        "Ground truth of the simulated vehicle at the control tick (NED world, FRD body)",
+        {
+            "position_ned_m": _vec("Position north, east, down [m]", 3),
+            "velocity_ned_m_s": _vec("Velocity north, east, down [m/s]", 3),
+            "attitude": {
+                "type": "object",
+                "description": "Quaternion body to NED (Hamilton)",
+                "properties": {k: {"type": "number"} for k in "wxyz"},
+            },
+            "rates_rad_s": _vec("Body rates p, q, r [rad/s]", 3),
+            "specific_force_m_s2": _vec("Body specific force x, y, z [m/s^2]", 3),
+            "angular_accel_rad_s2": _vec("Body angular acceleration [rad/s^2]", 3),
+            "outputs": {
+                "type": "object",
+                "description": "Controlled outputs: a_z [m/s^2, positive down], "
+                "p_dot, q_dot, r_dot [rad/s^2]",
+                "properties": {
+                    k: {"type": "number"} for k in ("a_z", "p_dot", "q_dot", "r_dot")
+                },
+            },
+            "motors_pprz": _vec("Motor states, airframe order [pprz]"),
+            "on_ground": {"type": "boolean"},
+        },
+    ),
+    "vsqp_link.Imu": _schema(
+        "vsqp_link.Imu",
+        "IMU sample sent to the flight controller",
+        {
+            "accel_m_s2": _vec("Accelerometer, body specific force x, y, z [m/s^2]", 3),
+            "gyro_rad_s": _vec("Gyroscope, body rates p, q, r [rad/s]", 3),
+        },
+    ),
+    "vsqp_link.Actuators": _schema(
+        "vsqp_link.Actuators",
+        "Actuator commands received from the flight controller",
+        {
+            "command_pprz": _vec("Commands, airframe motor order [pprz]"),
+            "armed": {"type": "boolean"},
+        },
+    ),
+    "vsqp_link.Controller": _schema(
+        "vsqp_link.Controller",
+        "Internals of an in-process control law",
+        {
+            "controller": {"type": "string", "description": "andi, indi or ll-indi"},
+            "y_measured": _vec(f"Outputs from the sensors, unfiltered {_OUT}", 4),
+            "y_used": _vec(f"Outputs the law used (filtered or estimated) {_OUT}", 4),
+            "y_desired": _vec(f"Inner-loop demand y_d (ANDI) or nu (INDI) {_OUT}", 4),
+            "pseudo_control": _vec(
+                "ANDI: v = eps_y (y_d - y) [output unit/s]; INDI, LL-INDI: nu - y [output unit]",
+                4,
+            ),
+            "du_pprz": _vec("Actuator increments [pprz]"),
+            "u_model_pprz": _vec("Actuator state the controller believes [pprz]"),
+        },
+    ),
+    "vsqp_link.Reference": _schema(
+        "vsqp_link.Reference",
+        "Step reference sent to the flight controller; written when it changes "
+        "(sample and hold)",
+        {
+            "values": _vec(f"Demanded outputs on the stepped axes {_OUT}", 4),
+            "active": {
+                "type": "array",
+                "items": {"type": "boolean"},
+                "description": "Which outputs follow values (the others: outer loops)",
+            },
+        },
+    ),
+    "vsqp_link.Marker": _schema(
+        "vsqp_link.Marker",
+        "Run and step boundaries, for aligning repetitions",
+        {
+            "kind": {"type": "string", "enum": ["run_start", "run_end", "step_start", "step_end"]},
+            "controller": {"type": "string"},
+            "sequence": {"type": "string"},
+            "run_index": {"type": "integer"},
+            "axis": {"type": ["string", "null"]},
+            "amplitude": {
+                "type": ["number", "null"],
+                "description": "Relative to hover, SI unit of the axis",
+            },
+            "step_index": {"type": ["integer", "null"]},
+            "note": {"type": "string"},
+        },
+    ),
+    "foxglove.Log": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "foxglove.Log",
+        "description": "A log message",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "level": {
+                "title": "foxglove.LogLevel",
+                "description": "Log level",
+                "oneOf": [
+                    {"title": "UNKNOWN", "const": 0},
+                    {"title": "DEBUG", "const": 1},
+                    {"title": "INFO", "const": 2},
+                    {"title": "WARNING", "const": 3},
+                    {"title": "ERROR", "const": 4},
+                    {"title": "FATAL", "const": 5},
+                ],
+            },
+            "message": {"type": "string"},
+            "name": {"type": "string"},
+            "file": {"type": "string"},
+            "line": {"type": "integer", "minimum": 0},
+        },
+    },
+    "foxglove.PoseInFrame": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "foxglove.PoseInFrame",
+        "description": "A timestamped pose for an object or reference frame in 3D space",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "frame_id": {"type": "string"},
+            "pose": {
+                "type": "object",
+                "properties": {
+                    "position": {
+                        "type": "object",
+                        "properties": {k: {"type": "number"} for k in "xyz"},
+                    },
+                    "orientation": {
+                        "type": "object",
+                        "properties": {k: {"type": "number"} for k in "xyzw"},
+                    },
+                },
+            },
+        },
+    },
+}
+
+TOPICS: dict[str, str] = {
+    "/vsqp/truth": "vsqp_link.Truth",
+    "/vsqp/imu": "vsqp_link.Imu",
+    "/vsqp/actuators": "vsqp_link.Actuators",
+    "/vsqp/controller": "vsqp_link.Controller",
+    "/vsqp/reference": "vsqp_link.Reference",
+    "/vsqp/markers": "vsqp_link.Marker",
+    "/vsqp/events": "foxglove.Log",
+    "/vsqp/pose": "foxglove.PoseInFrame",
+}
+"""Channel topic to schema name."""

@@ -1,0 +1,128 @@
+"""Studies that fly the control laws through the bridge and report figures.
+
+- :func:`filtering_study`: ANDI's yaw-to-a_z coupling relative to INDI's under both
+  measurement-pipeline forms and several cut-offs (MATH.md, "Filtering").
+- :func:`saturation_study`: a yaw step that drives the fast motors into their limits,
+  WLS allocation weighted to keep a_z (paper section 6).
+
+Both run the same loop as ``vsqp-link hil``, without a log.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.control import (
+    Allocation,
+    ControllerConfig,
+    ControllerKind,
+    FilterForm,
+    LawConfig,
+    OuterLoopConfig,
+    PipelineConfig,
+)
+from vsqp_link.hil.bridge import Bridge
+from vsqp_link.hil.loopback import LoopbackFlightController
+from vsqp_link.hil.trace import Trace
+from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
+
+__all__ = [
+    "FilteringRow",
+    "SaturationResult",
+    "filtering_study",
+    "fly",
+    "saturation_study",
+]
+
+UNIT_YAW_STEP = Sequence(
+    "unit-yaw-step", 0.6, (Step("r_dot", 1.0, 0.1, 0.5),), "Unit yaw-acceleration step"
+)
+INNER_ONLY = OuterLoopConfig(attitude=False, altitude=False)
+
+
+def fly(
+    airframe: Airframe,
+    config: ControllerConfig,
+    sequence: Sequence,
+    trace: Trace | None = None,
+    **bridge_kwargs: object,
+) -> tuple[float, float | None]:
+    """Fly one law over one sequence; ``(peak_az, rise_time_s)`` of its first step."""
+    sinks = [trace] if trace is not None else []
+    bridge = Bridge(airframe, sinks=sinks, **bridge_kwargs)  # type: ignore[arg-type]
+    fc = LoopbackFlightController(airframe, {config.kind: config})
+    outcome = bridge.fly(fc, config.kind, sequence)
+    step = outcome.steps[0]
+    return step.peak_az, step.rise_time_s
+
+
+@dataclass(frozen=True)
+class FilteringRow:
+    """One line of the filtering study."""
+
+    form: str
+    cutoff_hz: float | None
+    indi_peak_az: float
+    andi_peak_az: float
+
+    @property
+    def ratio(self) -> float:
+        return abs(self.andi_peak_az) / abs(self.indi_peak_az)
+
+
+def filtering_study(
+    airframe: Airframe,
+    cutoffs_hz: Iterable[float | None] = (5.0, 10.0, 20.0, 50.0),
+    forms: Iterable[FilterForm] = (FilterForm.SYNCHRONOUS, FilterForm.COMPLEMENTARY),
+    **law: object,
+) -> list[FilteringRow]:
+    """ANDI/INDI a_z peak on a unit yaw-acceleration step, perfect sensors, inner loop only.
+
+    ``law`` overrides other :class:`LawConfig` fields (e.g. ``andi_gain``).
+    """
+    rows = []
+    for form in forms:
+        for cutoff in cutoffs_hz:
+            pipe = PipelineConfig(form=FilterForm(form), cutoff_hz=cutoff)
+            peaks = {}
+            for kind in (ControllerKind.INDI, ControllerKind.ANDI):
+                cfg = ControllerConfig(LawConfig(kind=kind, pipeline=pipe, **law), INNER_ONLY)  # type: ignore[arg-type]
+                peaks[kind], _ = fly(airframe, cfg, UNIT_YAW_STEP)
+            rows.append(
+                FilteringRow(form.value, cutoff, peaks[ControllerKind.INDI],
+                             peaks[ControllerKind.ANDI])
+            )
+    return rows
+
+
+@dataclass(frozen=True)
+class SaturationResult:
+    """Largest |a_z - a_z demand| during the saturating step, per law [m/s^2]."""
+
+    amplitude: float
+    max_az_error: dict[str, float]
+    saturated_fraction: dict[str, float]
+
+
+def saturation_study(
+    airframe: Airframe, sequence: Sequence | None = None
+) -> SaturationResult:
+    """Fly the large yaw step with WLS allocation (a_z weighted above yaw)."""
+    sequence = sequence or BUILTIN_SEQUENCES["yaw-step-large"]
+    step = sequence.steps[0]
+    errors, saturated = {}, {}
+    for kind in (ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI):
+        trace = Trace()
+        cfg = ControllerConfig(LawConfig(kind=kind, allocation=Allocation.WLS))
+        fly(airframe, cfg, sequence, trace)
+        _, y = trace.window("outputs", step.start_s, step.end_s)
+        _, yd = trace.window("y_desired", step.start_s, step.end_s)
+        _, cmd = trace.window("command", step.start_s, step.end_s)
+        errors[kind.value] = float(np.abs(y[:, 0, 0] - yd[:, 0, 0]).max())
+        at_limit = (cmd <= airframe.u_min + 1e-6) | (cmd >= airframe.u_max - 1e-6)
+        saturated[kind.value] = float(at_limit.any(axis=-1).mean())
+    return SaturationResult(step.amplitude, errors, saturated)
