@@ -19,18 +19,19 @@ class LoopbackFlightController:
     airframe : Airframe
     configs : mapping of ControllerKind to ControllerConfig, optional
         Settings per law; a law not listed gets the defaults.
-    batch : int
+
+    The controller is built on the first packet after :meth:`select`, for as many
+    vehicles as the packet carries.
     """
 
     def __init__(
         self,
         airframe: Airframe,
         configs: Mapping[ControllerKind, ControllerConfig] | None = None,
-        batch: int = 1,
     ) -> None:
         self.airframe = airframe
         self.configs = dict(configs or {})
-        self.batch = batch
+        self.kind: ControllerKind | None = None
         self.controller: Controller | None = None
 
     def config_for(self, kind: ControllerKind) -> ControllerConfig:
@@ -38,9 +39,13 @@ class LoopbackFlightController:
         return self.configs.get(kind, ControllerConfig(law=LawConfig(kind=kind)))
 
     def select(self, kind: ControllerKind) -> None:
-        self.controller = Controller(self.airframe, self.config_for(kind), self.batch)
+        self.kind = ControllerKind(kind)
+        self.controller = None
 
     def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
         if self.controller is None:
-            raise RuntimeError("select() a control law before the first exchange")
+            if self.kind is None:
+                raise RuntimeError("select() a control law before the first exchange")
+            batch = packet.accel.shape[0]
+            self.controller = Controller(self.airframe, self.config_for(self.kind), batch)
         return self.controller.update(packet, reference)

@@ -234,7 +234,9 @@ class Plant:
         # rotation: exact integral of the motor moments over the step
         w = state.rates_rad_s
         impulse = np.concatenate([u_mean, u_new - u], 1) @ self._impulse
-        w_new = w + (impulse - self._gyroscopic(w) * dt) * self._inv_inertia
+        # gyroscopic term at the midpoint rate (second order)
+        w_half = w + (0.5 * impulse - self._gyroscopic(w) * (0.5 * dt)) * self._inv_inertia
+        w_new = w + (impulse - self._gyroscopic(w_half) * dt) * self._inv_inertia
         q_new = rotate_by_rate(state.attitude, 0.5 * (w + w_new), dt)
 
         # translation: thrust along body -z from the mean motor state, gravity

@@ -1,0 +1,142 @@
+"""The three laws in closed loop with the plant, against independent computations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from conftest import fly, ideal_inner_loop
+from vsqp_link.control import ActuatorGain, Allocation, ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.plant import ImuConfig
+from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
+from vsqp_link.studies import filtering_study, saturation_study
+
+STEP = Sequence("unit-yaw", 0.6, (Step("r_dot", 1.0, 0.1, 0.5),))
+STEP_TICK = 50  # 0.1 s at 500 Hz
+
+
+@pytest.fixture(scope="module")
+def no_prop_inertia(vsqp):
+    return vsqp.with_prop_inertia(0.0)
+
+
+def _response(trace, output):
+    y = trace.array("outputs")[:, 0, output]
+    t = trace.array("time_s")
+    return t[STEP_TICK:] - t[STEP_TICK], y[STEP_TICK:] - y[STEP_TICK]
+
+
+def test_indi_yaw_to_az_response_is_that_of_G_A_Ginv(no_prop_inertia):
+    # continuous closed loop of INDI, F_udot = 0, no filters: T(s) = G A(s) G^-1
+    af = no_prop_inertia
+    G, e = af.F_u, af.eps_u
+    Ginv = np.linalg.inv(G)
+    _, trace = fly(af, ideal_inner_loop(ControllerKind.INDI), STEP)
+    for out in (0, 3):  # a_z (coupling) and r_dot (the demanded axis)
+        sys = signal.StateSpace(-np.diag(e), (np.diag(e) @ Ginv)[:, [3]], G[[out], :], [[0.0]])
+        tau, y = _response(trace, out)
+        _, expected = signal.step(sys, T=tau)
+        np.testing.assert_allclose(y, expected, atol=1e-9)
+    assert np.max(_response(trace, 0)[1]) > 0.05  # the coupling is really there
+
+
+def test_andi_decouples_yaw_from_az_exactly_at_the_samples(no_prop_inertia):
+    af = no_prop_inertia
+    _, trace = fly(af, ideal_inner_loop(ControllerKind.ANDI), STEP)
+    for out in (0, 1, 2):
+        _, y = _response(trace, out)
+        assert np.max(np.abs(y)) < 1e-9
+    # yaw follows y[k+1] = y[k] + e1 dt (y_d - y[k]): v = eps_y (y_d - y), eps_y = e1
+    tau, y = _response(trace, 3)
+    k = np.arange(len(y))
+    np.testing.assert_allclose(y, 1.0 - (1.0 - 22.0 / 500.0) ** k, atol=1e-9)
+
+
+def test_andi_with_the_paper_literal_gain_leaves_a_discretisation_residual(no_prop_inertia):
+    cfg = ideal_inner_loop(ControllerKind.ANDI, andi_gain=ActuatorGain.CONTINUOUS)
+    _, trace = fly(no_prop_inertia, cfg, STEP)
+    _, az = _response(trace, 0)
+    _, trace_indi = fly(no_prop_inertia, ideal_inner_loop(ControllerKind.INDI), STEP)
+    _, az_indi = _response(trace_indi, 0)
+    ratio = np.max(np.abs(az)) / np.max(np.abs(az_indi))
+    assert 0.005 < ratio < 0.05  # MATH.md: about 0.025, "the residual is discretisation"
+
+
+def test_ll_indi_decouples_by_slowing_every_axis_to_the_slow_motors(no_prop_inertia):
+    _, trace = fly(no_prop_inertia, ideal_inner_loop(ControllerKind.LL_INDI), STEP)
+    _, az = _response(trace, 0)
+    assert np.max(np.abs(az)) < 1e-9
+    # T(s) = e1/(s + e1) on yaw, exact at the samples for the ZOH actuators
+    tau, y = _response(trace, 3)
+    np.testing.assert_allclose(y, 1.0 - np.exp(-22.0 * tau), atol=1e-9)
+
+
+# -- the paper's simulation results (section 7), default settings ---------------------
+
+
+def test_yaw_step_indi_couples_into_az_andi_and_ll_indi_do_not(paper_runs):
+    indi = paper_runs["yaw-step", ControllerKind.INDI].peak_az
+    assert indi > 0.03  # a clear positive (downward) a_z peak
+    for kind in (ControllerKind.ANDI, ControllerKind.LL_INDI):
+        assert abs(paper_runs["yaw-step", kind].peak_az) <= 0.1 * indi
+
+
+def test_yaw_step_all_three_reach_the_demand_in_similar_time(paper_runs):
+    rise = [paper_runs["yaw-step", k].rise_time_s for k in ControllerKind]
+    assert all(r is not None for r in rise)
+    assert max(rise) / min(rise) < 1.3
+    # bounded by the first-order responses of the slow and the fast motors (Fig. 4)
+    assert 1 / 29.0 * 0.95 < min(rise) and max(rise) < 1 / 22.0 * 1.1
+
+
+def test_roll_step_andi_and_indi_follow_the_fast_motors_ll_indi_lags(paper_runs):
+    andi = paper_runs["roll-step", ControllerKind.ANDI].rise_time_s
+    indi = paper_runs["roll-step", ControllerKind.INDI].rise_time_s
+    ll = paper_runs["roll-step", ControllerKind.LL_INDI].rise_time_s
+    assert abs(andi - indi) / andi < 0.10
+    assert ll >= 1.2 * andi
+    assert andi == pytest.approx(1 / 29.0, rel=0.1)  # one time constant of the fast motors
+
+
+@pytest.mark.parametrize("noise", [False, True], ids=["nominal", "noisy-imu"])
+def test_hover_holds_attitude_and_altitude_for_ten_seconds(vsqp, noise):
+    imu = ImuConfig.noisy(seed=3) if noise else ImuConfig()
+    _, trace = fly(vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)),
+                   BUILTIN_SEQUENCES["hover"], imu_config=imu)
+    q = trace.array("attitude")[:, 0]
+    tilt_and_heading = 2 * np.degrees(np.abs(q[:, 1:]))  # small-angle rotation vector
+    assert tilt_and_heading.max() < 0.5
+    z = trace.array("position")[:, 0, 2]
+    assert np.abs(z - z[0]).max() < 0.05
+
+
+def test_filtering_report_synchronous_degrades_andi_complementary_does_not(vsqp):
+    rows = {(r.form, r.cutoff_hz): r for r in filtering_study(vsqp, (5.0, 20.0, 50.0))}
+    sync = [rows["synchronous", c].ratio for c in (5.0, 20.0, 50.0)]
+    assert sync[0] > sync[1] > sync[2] > 0.05  # MATH.md: 0.95, 0.30, 0.13
+    assert sync[0] == pytest.approx(0.95, abs=0.15)
+    assert sync[1] == pytest.approx(0.30, abs=0.05)
+    assert sync[2] == pytest.approx(0.13, abs=0.05)
+    for c in (5.0, 20.0, 50.0):
+        assert rows["complementary", c].ratio < 1e-6
+    # for INDI the synchronous filter cancels out: its coupling does not depend on it
+    indi = [r.indi_peak_az for r in rows.values()]
+    assert max(indi) / min(indi) < 1.01
+
+
+def test_saturating_yaw_step_wls_keeps_az_with_andi(vsqp):
+    result = saturation_study(vsqp)
+    assert result.saturated_fraction["andi"] > 0.5  # the fast motors really sit at a limit
+    assert result.max_az_error["andi"] < 1e-3
+    assert result.max_az_error["indi"] > 100 * result.max_az_error["andi"]
+    # LL-INDI keeps a_z too: its filter only ever blends allocated, feasible commands
+    assert result.max_az_error["ll-indi"] < 1e-3
+
+
+def test_pseudo_inverse_in_saturation_loses_az(vsqp):
+    cfg = ControllerConfig(LawConfig(kind=ControllerKind.ANDI, allocation=Allocation.PINV))
+    outcome, trace = fly(vsqp, cfg, BUILTIN_SEQUENCES["yaw-step-large"])
+    _, y = trace.window("outputs", 1.0, 1.5)
+    _, yd = trace.window("y_desired", 1.0, 1.5)
+    assert np.abs(y[:, 0, 0] - yd[:, 0, 0]).max() > 0.1

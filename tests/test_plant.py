@@ -1,0 +1,144 @@
+"""The plant: rigid-body physics against closed forms, motors, ground, batches."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from conftest import fly
+from vsqp_link.airframe import GRAVITY_M_S2
+from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.plant import ActuatorModel, Imu, ImuConfig, Plant, PlantConfig
+from vsqp_link.sequences import BUILTIN_SEQUENCES
+
+
+def _run(plant, state, command, steps):
+    for _ in range(steps):
+        state = plant.step(state, command)
+    return state
+
+
+def test_hover_at_trim_is_an_equilibrium(vsqp):
+    plant = Plant(vsqp)
+    s0 = plant.hover_state()
+    s = _run(plant, s0, s0.motors_pprz, 2000)
+    np.testing.assert_allclose(s.position_ned_m, s0.position_ned_m, atol=1e-9)
+    np.testing.assert_allclose(plant.truth(s).outputs, [[-GRAVITY_M_S2, 0, 0, 0]], atol=1e-9)
+
+
+def test_free_fall_with_motors_off_follows_half_g_t_squared(vsqp):
+    plant = Plant(vsqp)
+    s0 = plant.hover_state()
+    s0 = replace(s0, motors_pprz=np.zeros((1, 4)))
+    s = _run(plant, s0, np.zeros((1, 4)), 1000)  # 1 s
+    assert s.position_ned_m[0, 2] == pytest.approx(-10.0 + 0.5 * GRAVITY_M_S2, rel=1e-12)
+    assert s.velocity_ned_m_s[0, 2] == pytest.approx(GRAVITY_M_S2, rel=1e-12)
+    np.testing.assert_allclose(plant.truth(s).specific_force_m_s2, 0.0, atol=1e-12)
+
+
+def test_motors_follow_the_exact_first_order_response(vsqp):
+    plant = Plant(vsqp)
+    s0 = plant.hover_state()
+    command = np.array([[9000.0, 500.0, 9000.0, 500.0]])
+    s = _run(plant, s0, command, 37)
+    t = 37 * plant.dt
+    expected = command + (s0.motors_pprz - command) * np.exp(-vsqp.eps_u * t)
+    np.testing.assert_allclose(s.motors_pprz, expected, rtol=1e-12)
+
+
+def test_commands_beyond_the_limits_saturate(vsqp):
+    plant = Plant(vsqp)
+    s = _run(plant, plant.hover_state(), np.array([[2e4, -5e3, 2e4, -5e3]]), 3000)
+    np.testing.assert_allclose(s.motors_pprz, [[9600, 0, 9600, 0]], atol=1e-3)
+
+
+def test_realistic_motors_spin_up_and_down_at_their_own_rates_within_a_rate_limit(vsqp):
+    plant = Plant(vsqp, PlantConfig(actuators=ActuatorModel.REALISTIC))
+    s0 = plant.hover_state()
+    front = vsqp.motors[0]
+    up = _run(plant, s0, s0.motors_pprz + 100.0, 20)  # small step: no rate limit
+    down = _run(plant, s0, s0.motors_pprz - 100.0, 20)
+    t = 20 * plant.dt
+    assert up.motors_pprz[0, 0] - s0.motors_pprz[0, 0] == pytest.approx(
+        100 * (1 - np.exp(-front.spin_up_rad_s * t)), rel=1e-9)
+    assert s0.motors_pprz[0, 0] - down.motors_pprz[0, 0] == pytest.approx(
+        100 * (1 - np.exp(-front.spin_down_rad_s * t)), rel=1e-9)
+    # a large step: the change per step never exceeds the rate limit
+    s, prev = s0, s0.motors_pprz
+    for _ in range(50):
+        s = plant.step(s, np.full((1, 4), 9600.0))
+        rates = (s.motors_pprz - prev) / plant.dt
+        limits = np.array([m.rate_limit_pprz_s for m in vsqp.motors])
+        assert np.all(rates <= limits * (1 + 1e-12))
+        prev = s.motors_pprz
+    assert np.any(rates >= limits * 0.999)  # and it does bind
+
+
+def test_torque_free_tumble_conserves_angular_momentum_and_energy(vsqp):
+    plant = Plant(vsqp, PlantConfig(initial_altitude_m=100.0))  # no ground within 2 s
+    s0 = plant.hover_state()
+    s0 = replace(s0, motors_pprz=np.zeros((1, 4)), rates_rad_s=np.array([[0.3, 2.0, 0.4]]))
+    I = vsqp.inertia_kg_m2
+
+    def invariants(s):
+        w = s.rates_rad_s[0]
+        R = Rotation.from_quat(s.attitude[0], scalar_first=True)
+        return R.apply(I * w), 0.5 * np.sum(I * w * w)
+
+    L0, E0 = invariants(s0)
+    s = _run(plant, s0, np.zeros((1, 4)), 2000)
+    L1, E1 = invariants(s)
+    assert np.linalg.norm(L1 - L0) < 2e-5 * np.linalg.norm(L0)
+    assert E1 == pytest.approx(E0, rel=2e-5)
+    # and the body really tumbled (the gyroscopic term is not trivially zero)
+    assert np.abs(s.rates_rad_s[0] - s0.rates_rad_s[0]).max() > 0.1
+
+
+def test_constant_body_rate_turns_the_attitude_by_rate_times_time(vsqp):
+    plant = Plant(vsqp)
+    # about a principal axis with no torque the rate stays constant
+    s0 = replace(plant.hover_state(), motors_pprz=np.zeros((1, 4)),
+                 rates_rad_s=np.array([[0.0, 0.0, 1.3]]))
+    s = _run(plant, s0, np.zeros((1, 4)), 1000)
+    expected = Rotation.from_rotvec([0, 0, 1.3])
+    got = Rotation.from_quat(s.attitude[0], scalar_first=True)
+    assert (expected.inv() * got).magnitude() < 1e-10
+
+
+def test_ground_stops_a_falling_vehicle_and_the_accelerometer_reads_gravity(vsqp):
+    plant = Plant(vsqp, PlantConfig(initial_altitude_m=0.5))
+    s0 = replace(plant.hover_state(), motors_pprz=np.zeros((1, 4)))
+    s = _run(plant, s0, np.zeros((1, 4)), 1500)
+    assert s.position_ned_m[0, 2] == 0.0 and s.on_ground[0]
+    np.testing.assert_array_equal(s.velocity_ned_m_s, 0.0)
+    np.testing.assert_allclose(plant.truth(s).specific_force_m_s2, [[0, 0, -GRAVITY_M_S2]],
+                               atol=1e-12)
+    # full throttle lifts it off again
+    s = _run(plant, s, np.full((1, 4), 9600.0), 500)
+    assert s.position_ned_m[0, 2] < -0.01 and not s.on_ground[0]
+
+
+def test_imu_noise_is_seeded(vsqp):
+    plant = Plant(vsqp)
+    s = plant.hover_state()
+    truth = plant.truth(s)
+    a = Imu(ImuConfig.noisy(seed=1)).sample(s, truth, 0).gyro
+    b = Imu(ImuConfig.noisy(seed=1)).sample(s, truth, 0).gyro
+    c = Imu(ImuConfig.noisy(seed=2)).sample(s, truth, 0).gyro
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_a_batch_of_three_equals_three_single_runs(vsqp):
+    biases = np.array([[0.0, 0.0, 0.0], [0.02, -0.01, 0.0], [-0.01, 0.0, 0.03]])
+    cfg = ControllerConfig(LawConfig(kind=ControllerKind.INDI))
+    seq = BUILTIN_SEQUENCES["yaw-step"]
+    _, batch = fly(vsqp, cfg, seq, imu_config=ImuConfig(gyro_bias_rad_s=biases), batch=3)
+    for i in range(3):
+        _, single = fly(vsqp, cfg, seq, imu_config=ImuConfig(gyro_bias_rad_s=tuple(biases[i])))
+        for name in ("outputs", "attitude", "position", "command"):
+            np.testing.assert_allclose(batch.array(name)[:, i], single.array(name)[:, 0],
+                                       rtol=1e-12, atol=1e-12)
