@@ -95,8 +95,11 @@ def memory(minutes: float, progress: bool) -> dict[str, float]:
 
     with tempfile.TemporaryDirectory() as tmp:
         session = LoopbackSession(
-            airframe, default_airframe_text(), seq,
-            {ControllerKind.ANDI: ControllerConfig()}, Path(tmp) / "memory.mcap",
+            airframe,
+            default_airframe_text(),
+            seq,
+            {ControllerKind.ANDI: ControllerConfig()},
+            Path(tmp) / "memory.mcap",
         )
         run_loopback(session, progress=tick)
     if progress:

@@ -69,29 +69,56 @@ def _edit(old: str, new: str) -> str:
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        pytest.param(_edit("mass_kg = 6.5", "mass_kg = -1"), "mass_kg must be positive",
-                     id="negative-mass"),
-        pytest.param(_edit("[0.0338, 1.1245, 1.2842]", "[0.0338, 0.0, 1.2842]"),
-                     "inertia_kg_m2 must be three positive", id="zero-inertia"),
-        pytest.param(_edit("mass_kg = 6.5", "mass_kg = 6.5\nmas_kg = 1"),
-                     "unknown key 'mas_kg' in the top level", id="unknown-top-key"),
-        pytest.param(_edit('name = "front"', 'name = "front"\ncolour = "red"'),
-                     r"unknown key 'colour' in motors\[0\]", id="unknown-motor-key"),
-        pytest.param(_edit("mass_kg = 6.5", "mass_kg = 60.0"),
-                     "hover trim of motor 'front' is .* outside its range", id="cannot-hover"),
-        pytest.param(_edit("position_m = [0.0, 0.38, 0.0]", "position_m = [0.0, 0.0, 0.0]")
-                     .replace("position_m = [0.0, -0.38, 0.0]", "position_m = [0.0, 0.0, 0.0]"),
-                     "rank-deficient", id="no-roll-authority"),
-        pytest.param(_edit("yaw_sign = 1", "yaw_sign = 2"), "yaw_sign must be 1 or -1",
-                     id="bad-yaw-sign"),
-        pytest.param(_edit("corner_frequency_rad_s = 22.0", "corner_frequency_rad_s = 0"),
-                     "corner_frequency_rad_s must be positive", id="zero-corner-frequency"),
-        pytest.param(_edit("mass_kg = 6.5", 'mass_kg = "heavy"'), "mass_kg must be a number",
-                     id="mass-not-a-number"),
+        pytest.param(
+            _edit("mass_kg = 6.5", "mass_kg = -1"), "mass_kg must be positive", id="negative-mass"
+        ),
+        pytest.param(
+            _edit("[0.0338, 1.1245, 1.2842]", "[0.0338, 0.0, 1.2842]"),
+            "inertia_kg_m2 must be three positive",
+            id="zero-inertia",
+        ),
+        pytest.param(
+            _edit("mass_kg = 6.5", "mass_kg = 6.5\nmas_kg = 1"),
+            "unknown key 'mas_kg' in the top level",
+            id="unknown-top-key",
+        ),
+        pytest.param(
+            _edit('name = "front"', 'name = "front"\ncolour = "red"'),
+            r"unknown key 'colour' in motors\[0\]",
+            id="unknown-motor-key",
+        ),
+        pytest.param(
+            _edit("mass_kg = 6.5", "mass_kg = 60.0"),
+            "hover trim of motor 'front' is .* outside its range",
+            id="cannot-hover",
+        ),
+        pytest.param(
+            _edit("position_m = [0.0, 0.38, 0.0]", "position_m = [0.0, 0.0, 0.0]").replace(
+                "position_m = [0.0, -0.38, 0.0]", "position_m = [0.0, 0.0, 0.0]"
+            ),
+            "rank-deficient",
+            id="no-roll-authority",
+        ),
+        pytest.param(
+            _edit("yaw_sign = 1", "yaw_sign = 2"), "yaw_sign must be 1 or -1", id="bad-yaw-sign"
+        ),
+        pytest.param(
+            _edit("corner_frequency_rad_s = 22.0", "corner_frequency_rad_s = 0"),
+            "corner_frequency_rad_s must be positive",
+            id="zero-corner-frequency",
+        ),
+        pytest.param(
+            _edit("mass_kg = 6.5", 'mass_kg = "heavy"'),
+            "mass_kg must be a number",
+            id="mass-not-a-number",
+        ),
         pytest.param(_edit("mass_kg = 6.5", "mass_kg 6.5"), "invalid TOML", id="bad-toml"),
         pytest.param(_edit("mass_kg = 6.5\n", ""), "missing key 'mass_kg'", id="missing-mass"),
-        pytest.param(_edit('name = "back"', 'name = "front"'), "motor names must be unique",
-                     id="duplicate-motor"),
+        pytest.param(
+            _edit('name = "back"', 'name = "front"'),
+            "motor names must be unique",
+            id="duplicate-motor",
+        ),
     ],
 )
 def test_invalid_airframe_is_rejected_naming_the_field(text, match):

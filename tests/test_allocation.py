@@ -47,7 +47,9 @@ def test_wls_minimises_its_documented_objective():
         # ||Wv (B du - rhs)||^2 + ||Wu du||^2, stacked, solved by scipy
         A = np.vstack([alloc.Wv[:, None] * B, np.diag(alloc.Wu)])
         b = np.concatenate([alloc.Wv * rhs[0], np.zeros(4)])
-        ref = lsq_linear(A, b, bounds=(lower[0], upper[0]), method="bvls", tol=1e-15, max_iter=10_000).x
+        ref = lsq_linear(
+            A, b, bounds=(lower[0], upper[0]), method="bvls", tol=1e-15, max_iter=10_000
+        ).x
         np.testing.assert_allclose(du, ref, rtol=1e-6, atol=1e-6)
 
 
@@ -66,10 +68,14 @@ def test_wls_equals_pseudo_inverse_when_no_limit_binds(n_actuators):
 
 def test_wls_never_violates_a_limit_even_when_the_demand_is_infeasible():
     rng = np.random.default_rng(11)
-    B = np.array([[-7.7e-4, -2.1e-4, -7.7e-4, -2.1e-4],
-                  [0, -1.5e-2, 0, 1.5e-2],
-                  [2.0e-3, 0, -2.0e-3, 0],
-                  [1.2e-4, -2.0e-4, 1.2e-4, -2.0e-4]])
+    B = np.array(
+        [
+            [-7.7e-4, -2.1e-4, -7.7e-4, -2.1e-4],
+            [0, -1.5e-2, 0, 1.5e-2],
+            [2.0e-3, 0, -2.0e-3, 0],
+            [1.2e-4, -2.0e-4, 1.2e-4, -2.0e-4],
+        ]
+    )
     alloc = WeightedLeastSquares(B)
     for _ in range(200):
         rhs = rng.normal(size=(3, 4)) * 50.0  # far beyond what the motors can give

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import fly, ideal_inner_loop
 from scipy import signal
 
-from conftest import fly, ideal_inner_loop
 from vsqp_link.control import ActuatorGain, Allocation, ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.plant import ImuConfig
 from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
@@ -102,8 +102,12 @@ def test_roll_step_andi_and_indi_follow_the_fast_motors_ll_indi_lags(paper_runs)
 @pytest.mark.parametrize("noise", [False, True], ids=["nominal", "noisy-imu"])
 def test_hover_holds_attitude_and_altitude_for_ten_seconds(vsqp, noise):
     imu = ImuConfig.noisy(seed=3) if noise else ImuConfig()
-    _, trace = fly(vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)),
-                   BUILTIN_SEQUENCES["hover"], imu_config=imu)
+    _, trace = fly(
+        vsqp,
+        ControllerConfig(LawConfig(kind=ControllerKind.ANDI)),
+        BUILTIN_SEQUENCES["hover"],
+        imu_config=imu,
+    )
     q = trace.array("attitude")[:, 0]
     tilt_and_heading = 2 * np.degrees(np.abs(q[:, 1:]))  # small-angle rotation vector
     assert tilt_and_heading.max() < 0.5

@@ -6,9 +6,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import fly
 from scipy.spatial.transform import Rotation
 
-from conftest import fly
 from vsqp_link.airframe import GRAVITY_M_S2
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.plant import ActuatorModel, Imu, ImuConfig, Plant, PlantConfig
@@ -63,9 +63,11 @@ def test_realistic_motors_spin_up_and_down_at_their_own_rates_within_a_rate_limi
     down = _run(plant, s0, s0.motors_pprz - 100.0, 20)
     t = 20 * plant.dt
     assert up.motors_pprz[0, 0] - s0.motors_pprz[0, 0] == pytest.approx(
-        100 * (1 - np.exp(-front.spin_up_rad_s * t)), rel=1e-9)
+        100 * (1 - np.exp(-front.spin_up_rad_s * t)), rel=1e-9
+    )
     assert s0.motors_pprz[0, 0] - down.motors_pprz[0, 0] == pytest.approx(
-        100 * (1 - np.exp(-front.spin_down_rad_s * t)), rel=1e-9)
+        100 * (1 - np.exp(-front.spin_down_rad_s * t)), rel=1e-9
+    )
     # a large step: the change per step never exceeds the rate limit
     s, prev = s0, s0.motors_pprz
     for _ in range(50):
@@ -81,12 +83,12 @@ def test_torque_free_tumble_conserves_angular_momentum_and_energy(vsqp):
     plant = Plant(vsqp, PlantConfig(initial_altitude_m=100.0))  # no ground within 2 s
     s0 = plant.hover_state()
     s0 = replace(s0, motors_pprz=np.zeros((1, 4)), rates_rad_s=np.array([[0.3, 2.0, 0.4]]))
-    I = vsqp.inertia_kg_m2
+    inertia = vsqp.inertia_kg_m2
 
     def invariants(s):
         w = s.rates_rad_s[0]
         R = Rotation.from_quat(s.attitude[0], scalar_first=True)
-        return R.apply(I * w), 0.5 * np.sum(I * w * w)
+        return R.apply(inertia * w), 0.5 * np.sum(inertia * w * w)
 
     L0, E0 = invariants(s0)
     s = _run(plant, s0, np.zeros((1, 4)), 2000)
@@ -100,8 +102,9 @@ def test_torque_free_tumble_conserves_angular_momentum_and_energy(vsqp):
 def test_constant_body_rate_turns_the_attitude_by_rate_times_time(vsqp):
     plant = Plant(vsqp)
     # about a principal axis with no torque the rate stays constant
-    s0 = replace(plant.hover_state(), motors_pprz=np.zeros((1, 4)),
-                 rates_rad_s=np.array([[0.0, 0.0, 1.3]]))
+    s0 = replace(
+        plant.hover_state(), motors_pprz=np.zeros((1, 4)), rates_rad_s=np.array([[0.0, 0.0, 1.3]])
+    )
     s = _run(plant, s0, np.zeros((1, 4)), 1000)
     expected = Rotation.from_rotvec([0, 0, 1.3])
     got = Rotation.from_quat(s.attitude[0], scalar_first=True)
@@ -114,8 +117,9 @@ def test_ground_stops_a_falling_vehicle_and_the_accelerometer_reads_gravity(vsqp
     s = _run(plant, s0, np.zeros((1, 4)), 1500)
     assert s.position_ned_m[0, 2] == 0.0 and s.on_ground[0]
     np.testing.assert_array_equal(s.velocity_ned_m_s, 0.0)
-    np.testing.assert_allclose(plant.truth(s).specific_force_m_s2, [[0, 0, -GRAVITY_M_S2]],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        plant.truth(s).specific_force_m_s2, [[0, 0, -GRAVITY_M_S2]], atol=1e-12
+    )
     # full throttle lifts it off again
     s = _run(plant, s, np.full((1, 4), 9600.0), 500)
     assert s.position_ned_m[0, 2] < -0.01 and not s.on_ground[0]
@@ -140,5 +144,6 @@ def test_a_batch_of_three_equals_three_single_runs(vsqp):
     for i in range(3):
         _, single = fly(vsqp, cfg, seq, imu_config=ImuConfig(gyro_bias_rad_s=tuple(biases[i])))
         for name in ("outputs", "attitude", "position", "command"):
-            np.testing.assert_allclose(batch.array(name)[:, i], single.array(name)[:, 0],
-                                       rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(
+                batch.array(name)[:, i], single.array(name)[:, 0], rtol=1e-12, atol=1e-12
+            )

@@ -329,9 +329,7 @@ def parse_airframe(text: str, source: str = "<airframe>") -> Airframe:
         pos = raw["position_m"]
         if not isinstance(pos, list) or len(pos) != 3:
             raise AirframeError(f"{source}: {label}.position_m must be [x, y, z] in metres")
-        kwargs["position_m"] = np.array(
-            [_number(source, f"{label}.position_m", p) for p in pos]
-        )
+        kwargs["position_m"] = np.array([_number(source, f"{label}.position_m", p) for p in pos])
         kwargs["yaw_sign"] = raw["yaw_sign"]
         for key in _MOTOR_KEYS - {"name", "position_m", "yaw_sign"}:
             if key in raw:

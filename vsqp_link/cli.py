@@ -85,7 +85,9 @@ def _cutoff(value: str) -> float | None:
     try:
         return float(value)
     except ValueError:
-        raise ConfigError(f"--cutoff: expected a frequency in Hz or 'none', got {value!r}") from None
+        raise ConfigError(
+            f"--cutoff: expected a frequency in Hz or 'none', got {value!r}"
+        ) from None
 
 
 def _fmt(value: float | None, scale: float = 1.0, spec: str = ".3f") -> str:
@@ -113,9 +115,7 @@ def hil(
     filter_form: Annotated[
         FilterForm, typer.Option("--filter", help="Measurement pipeline form.")
     ] = FilterForm.COMPLEMENTARY,
-    cutoff: Annotated[
-        str, typer.Option(help="Butterworth cut-off [Hz], or 'none'.")
-    ] = "20",
+    cutoff: Annotated[str, typer.Option(help="Butterworth cut-off [Hz], or 'none'.")] = "20",
     allocation: Annotated[
         Allocation, typer.Option(help="pinv, or wls (active set, actuator limits).")
     ] = Allocation.PINV,
@@ -170,20 +170,34 @@ def hil(
     else:
         indi = {s.axis: s.peak_az for s in steps if s.controller == ControllerKind.INDI.value}
         table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
-        for col in ("controller", "axis", "step", "rise time (ms)", "peak a_z (m/s^2)",
-                    "|peak a_z| / INDI"):
+        for col in (
+            "controller",
+            "axis",
+            "step",
+            "rise time (ms)",
+            "peak a_z (m/s^2)",
+            "|peak a_z| / INDI",
+        ):
             table.add_column(col, justify="right" if col != "controller" else "left")
         for s in steps:
             ref = indi.get(s.axis)
             ratio = "-" if not ref else f"{abs(s.peak_az) / abs(ref):.3f}"
-            table.add_row(s.controller, s.axis, f"{s.amplitude:+g}",
-                          _fmt(s.rise_time_s, 1e3, ".1f"), f"{s.peak_az:+.4f}", ratio)
+            table.add_row(
+                s.controller,
+                s.axis,
+                f"{s.amplitude:+g}",
+                _fmt(s.rise_time_s, 1e3, ".1f"),
+                f"{s.peak_az:+.4f}",
+                ratio,
+            )
         out.print(table)
         t = result.timing
         sim_s = t.ticks / af.control_rate_hz
-        out.print(f"{sim_s:.1f} s simulated in {t.total_s:.1f} s "
-                  f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
-                  f"{result.messages} messages recorded")
+        out.print(
+            f"{sim_s:.1f} s simulated in {t.total_s:.1f} s "
+            f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
+            f"{result.messages} messages recorded"
+        )
     if result.interrupted:
         err.print(f"interrupted: the log {result.log} is complete up to the interruption")
         raise typer.Exit(130)
@@ -198,16 +212,28 @@ def airframe_show(
     af, _ = _airframe(file)
     names = [m.name for m in af.motors]
     if as_json:
-        print(json.dumps({
-            "name": af.name, "mass_kg": af.mass_kg, "inertia_kg_m2": af.inertia_kg_m2.tolist(),
-            "motors": names, "outputs": list(OUTPUTS), "F_u": af.F_u.tolist(),
-            "F_udot": af.F_udot.tolist(), "eps_u": af.eps_u.tolist(), "eps_y": af.eps_y.tolist(),
-            "hover_trim_pprz": af.hover_trim.tolist(),
-        }))
+        print(
+            json.dumps(
+                {
+                    "name": af.name,
+                    "mass_kg": af.mass_kg,
+                    "inertia_kg_m2": af.inertia_kg_m2.tolist(),
+                    "motors": names,
+                    "outputs": list(OUTPUTS),
+                    "F_u": af.F_u.tolist(),
+                    "F_udot": af.F_udot.tolist(),
+                    "eps_u": af.eps_u.tolist(),
+                    "eps_y": af.eps_y.tolist(),
+                    "hover_trim_pprz": af.hover_trim.tolist(),
+                }
+            )
+        )
         return
     out.print(f"[bold]{af.name}[/bold]  {af.description}")
-    out.print(f"mass {af.mass_kg:g} kg, inertia {af.inertia_kg_m2.tolist()} kg m^2, "
-              f"control rate {af.control_rate_hz:g} Hz")
+    out.print(
+        f"mass {af.mass_kg:g} kg, inertia {af.inertia_kg_m2.tolist()} kg m^2, "
+        f"control rate {af.control_rate_hz:g} Hz"
+    )
     for title, matrix, fmt in (("F_u", af.F_u, "{:+.4e}"), ("F_udot", af.F_udot, "{:+.4e}")):
         table = Table(title=f"{title} (rows: outputs, columns: motors)")
         table.add_column("output")
@@ -222,8 +248,9 @@ def airframe_show(
     for m, e, u in zip(af.motors, af.eps_u, af.hover_trim, strict=True):
         table.add_row(m.name, f"{e:g}", f"{u:.0f}", f"{m.min_pprz:g}..{m.max_pprz:g}")
     out.print(table)
-    out.print("eps_y (rad/s): " + ", ".join(
-        f"{n} {e:g}" for n, e in zip(OUTPUTS, af.eps_y, strict=True)))
+    out.print(
+        "eps_y (rad/s): " + ", ".join(f"{n} {e:g}" for n, e in zip(OUTPUTS, af.eps_y, strict=True))
+    )
 
 
 @sequence_app.command("list")
@@ -233,8 +260,13 @@ def sequence_list() -> None:
     for col in ("name", "duration (s)", "steps", "description"):
         table.add_column(col)
     for s in BUILTIN_SEQUENCES.values():
-        steps = "; ".join(f"{st.axis} {st.amplitude:+g} at {st.start_s:g} s for "
-                          f"{st.duration_s:g} s" for st in s.steps) or "-"
+        steps = (
+            "; ".join(
+                f"{st.axis} {st.amplitude:+g} at {st.start_s:g} s for {st.duration_s:g} s"
+                for st in s.steps
+            )
+            or "-"
+        )
         table.add_row(s.name, f"{s.duration_s:g}", steps, s.description)
     out.print(table)
 
@@ -242,8 +274,9 @@ def sequence_list() -> None:
 @study_app.command("filtering")
 def study_filtering(
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
-    cutoffs: Annotated[str, typer.Option(help="Comma-separated cut-offs [Hz]; 'none' = off.")]
-    = "5,10,20,50,none",
+    cutoffs: Annotated[
+        str, typer.Option(help="Comma-separated cut-offs [Hz]; 'none' = off.")
+    ] = "5,10,20,50,none",
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """ANDI/INDI a_z peak on a unit yaw step, per filter form, cut-off and ANDI gain."""
@@ -251,23 +284,46 @@ def study_filtering(
 
     af, _ = _airframe(airframe)
     cuts = [_cutoff(c.strip()) for c in cutoffs.split(",")]
-    rows = []
-    for gain in ActuatorGain:
-        for r in filtering_study(af, cuts, andi_gain=gain):
-            rows.append({"andi_gain": gain.value, "form": r.form, "cutoff_hz": r.cutoff_hz,
-                         "indi_peak_az": r.indi_peak_az, "andi_peak_az": r.andi_peak_az,
-                         "ratio": r.ratio})
+    rows = [(gain, r) for gain in ActuatorGain for r in filtering_study(af, cuts, andi_gain=gain)]
     if as_json:
-        print(json.dumps({"airframe": af.name, "rows": rows}))
+        print(
+            json.dumps(
+                {
+                    "airframe": af.name,
+                    "rows": [
+                        {
+                            "andi_gain": gain.value,
+                            "form": r.form,
+                            "cutoff_hz": r.cutoff_hz,
+                            "indi_peak_az": r.indi_peak_az,
+                            "andi_peak_az": r.andi_peak_az,
+                            "ratio": r.ratio,
+                        }
+                        for gain, r in rows
+                    ],
+                }
+            )
+        )
         return
     table = Table(title="unit yaw-acceleration step, perfect sensors, inner loop only")
-    for col in ("ANDI gain", "form", "cut-off (Hz)", "INDI peak a_z", "ANDI peak a_z",
-                "|ANDI| / |INDI|"):
+    for col in (
+        "ANDI gain",
+        "form",
+        "cut-off (Hz)",
+        "INDI peak a_z",
+        "ANDI peak a_z",
+        "|ANDI| / |INDI|",
+    ):
         table.add_column(col, justify="right")
-    for r in rows:
-        table.add_row(r["andi_gain"], r["form"], _fmt(r["cutoff_hz"], 1, "g"),
-                      f"{r['indi_peak_az']:+.4f}", f"{r['andi_peak_az']:+.5f}",
-                      f"{r['ratio']:.3f}")
+    for gain, r in rows:
+        table.add_row(
+            gain.value,
+            r.form,
+            _fmt(r.cutoff_hz, 1, "g"),
+            f"{r.indi_peak_az:+.4f}",
+            f"{r.andi_peak_az:+.5f}",
+            f"{r.ratio:.3f}",
+        )
     out.print(table)
 
 
@@ -285,8 +341,15 @@ def study_saturation(
     seq = Sequence("yaw-step-saturating", 3.0, (Step("r_dot", amplitude, 1.0, 0.5),))
     r = saturation_study(af, seq)
     if as_json:
-        print(json.dumps({"amplitude": r.amplitude, "max_az_error": r.max_az_error,
-                          "saturated_fraction": r.saturated_fraction}))
+        print(
+            json.dumps(
+                {
+                    "amplitude": r.amplitude,
+                    "max_az_error": r.max_az_error,
+                    "saturated_fraction": r.saturated_fraction,
+                }
+            )
+        )
         return
     table = Table(title=f"yaw step {amplitude:+g} rad/s^2, WLS allocation")
     for col in ("controller", "max |a_z - demand| (m/s^2)", "ticks with a motor at a limit"):

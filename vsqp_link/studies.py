@@ -93,8 +93,9 @@ def filtering_study(
                 cfg = ControllerConfig(LawConfig(kind=kind, pipeline=pipe, **law), INNER_ONLY)  # type: ignore[arg-type]
                 peaks[kind], _ = fly(airframe, cfg, UNIT_YAW_STEP)
             rows.append(
-                FilteringRow(form.value, cutoff, peaks[ControllerKind.INDI],
-                             peaks[ControllerKind.ANDI])
+                FilteringRow(
+                    form.value, cutoff, peaks[ControllerKind.INDI], peaks[ControllerKind.ANDI]
+                )
             )
     return rows
 
@@ -108,9 +109,7 @@ class SaturationResult:
     saturated_fraction: dict[str, float]
 
 
-def saturation_study(
-    airframe: Airframe, sequence: Sequence | None = None
-) -> SaturationResult:
+def saturation_study(airframe: Airframe, sequence: Sequence | None = None) -> SaturationResult:
     """Fly the large yaw step with WLS allocation (a_z weighted above yaw)."""
     sequence = sequence or BUILTIN_SEQUENCES["yaw-step-large"]
     step = sequence.steps[0]

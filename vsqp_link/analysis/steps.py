@@ -87,8 +87,14 @@ class StepObserver:
             s.prev_t, s.prev_y = time_us, y
 
     def step_started(
-        self, time_us: int, index: int, axis: str, amplitude: float, controller: str,
-        sequence: str, outputs: np.ndarray,
+        self,
+        time_us: int,
+        index: int,
+        axis: str,
+        amplitude: float,
+        controller: str,
+        sequence: str,
+        outputs: np.ndarray,
     ) -> None:
         self._controller, self._sequence = controller, sequence
         self._open[index] = _Open(time_us, axis, amplitude, outputs)

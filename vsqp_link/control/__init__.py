@@ -81,4 +81,3 @@ class Controller:
 def default_config(kind: ControllerKind | str, **law: object) -> ControllerConfig:
     """A controller of ``kind`` with default settings, ``law`` overriding LawConfig."""
     return ControllerConfig(law=LawConfig(kind=ControllerKind(kind), **law))  # type: ignore[arg-type]
-

@@ -30,9 +30,7 @@ class PseudoInverse:
     def __init__(self, B: np.ndarray) -> None:
         self.P = np.linalg.pinv(B)
 
-    def allocate(
-        self, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray
-    ) -> np.ndarray:
+    def allocate(self, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         return (self.P @ rhs[..., None])[..., 0]
 
 
@@ -86,9 +84,7 @@ def wls_solve(
         else:
             # step to the first bound the direction meets, and hold it
             with np.errstate(divide="ignore", invalid="ignore"):
-                dist = np.where(
-                    p < 0, (lower - x) / p, np.where(p > 0, (upper - x) / p, np.inf)
-                )
+                dist = np.where(p < 0, (lower - x) / p, np.where(p > 0, (upper - x) / p, np.inf))
             dist[~free] = np.inf
             i = int(np.argmin(dist))
             alpha = float(np.clip(dist[i], 0.0, 1.0))
@@ -147,9 +143,7 @@ class WeightedLeastSquares:
         self.max_iter = max_iter
         self.iterations = 0
 
-    def allocate(
-        self, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray
-    ) -> np.ndarray:
+    def allocate(self, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         batch, n = lower.shape
         out = np.empty_like(lower)
         Bb = np.broadcast_to(self.B, (batch, *self.B.shape[-2:]))

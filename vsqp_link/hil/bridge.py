@@ -214,14 +214,26 @@ class Bridge:
         for e in events:
             self._emit(
                 Marker(
-                    t_us, e.kind.value, kind.value, sequence.name, run_index, reference,
-                    axis=e.step.axis, amplitude=e.step.amplitude, step_index=e.step_index,
+                    t_us,
+                    e.kind.value,
+                    kind.value,
+                    sequence.name,
+                    run_index,
+                    reference,
+                    axis=e.step.axis,
+                    amplitude=e.step.amplitude,
+                    step_index=e.step_index,
                 )
             )
             if e.kind is EventKind.STEP_START:
                 self.observer.step_started(
-                    t_us, e.step_index, e.step.axis, e.step.amplitude, kind.value,
-                    sequence.name, truth.outputs,
+                    t_us,
+                    e.step_index,
+                    e.step.axis,
+                    e.step.amplitude,
+                    kind.value,
+                    sequence.name,
+                    truth.outputs,
                 )
             else:
                 outcome.steps.extend(self.observer.step_ended(e.step_index))
@@ -251,9 +263,7 @@ class Bridge:
         fc.select(kind)
         outcome = RunOutcome(kind.value, sequence.name, run_index, start_us, start_us)
         reference = schedule.reference(0)
-        self._emit(
-            Marker(start_us, "run_start", kind.value, sequence.name, run_index, reference)
-        )
+        self._emit(Marker(start_us, "run_start", kind.value, sequence.name, run_index, reference))
         observer = self.observer
         plant, sinks, substeps, tick_us = self.plant, self.sinks, self.substeps, self.tick_us
         timing = self.timing
@@ -268,8 +278,9 @@ class Bridge:
                 truth = plant.truth(state)
                 if tick in events:
                     reference = schedule.reference(tick)
-                    self._events(events[tick], t_us, kind, sequence, run_index, reference,
-                                 truth, outcome)
+                    self._events(
+                        events[tick], t_us, kind, sequence, run_index, reference, truth, outcome
+                    )
                 packet = imu.sample(state, truth, t_us)
                 t1 = perf()
                 command = fc.exchange(packet, reference)
@@ -295,8 +306,9 @@ class Bridge:
             observer.observe(t_us, truth.outputs)
             if tick in events:
                 reference = schedule.reference(tick)
-                self._events(events[tick], t_us, kind, sequence, run_index, reference,
-                             truth, outcome)
+                self._events(
+                    events[tick], t_us, kind, sequence, run_index, reference, truth, outcome
+                )
         except KeyboardInterrupt:
             outcome.interrupted = True
             self.interrupted_run = outcome
@@ -310,7 +322,12 @@ class Bridge:
             observer.abandon()
             self._emit(
                 Marker(
-                    end_us, "run_end", kind.value, sequence.name, run_index, reference,
+                    end_us,
+                    "run_end",
+                    kind.value,
+                    sequence.name,
+                    run_index,
+                    reference,
                     note="interrupted" if outcome.interrupted else "",
                 )
             )

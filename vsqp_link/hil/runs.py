@@ -9,7 +9,8 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import json
-from collections.abc import Callable, Sequence as Seq
+from collections.abc import Callable
+from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -143,12 +144,13 @@ def run_loopback(
     fc = LoopbackFlightController(session.airframe, session.controllers)
     clock: Clock = WallClock() if session.realtime else SimulatedClock()
     with McapRecorder(session.out, session.airframe.n_actuators, session.metadata()) as rec:
-        bridge = Bridge(
-            session.airframe, session.plant, session.imu, clock, [rec, *extra_sinks]
+        bridge = Bridge(session.airframe, session.plant, session.imu, clock, [rec, *extra_sinks])
+        rec.event(
+            0,
+            f"vsqp-link {__version__}: loopback session, sequence "
+            f"{session.sequence.name}, controllers "
+            f"{', '.join(k.value for k in session.controllers)}",
         )
-        rec.event(0, f"vsqp-link {__version__}: loopback session, sequence "
-                  f"{session.sequence.name}, controllers "
-                  f"{', '.join(k.value for k in session.controllers)}")
         start_us = 0
         try:
             for i, kind in enumerate(session.controllers):
@@ -159,8 +161,11 @@ def run_loopback(
             result.interrupted = True
             if bridge.interrupted_run is not None:
                 result.outcomes.append(bridge.interrupted_run)
-            rec.event(bridge.timing.ticks * bridge.tick_us, "interrupted by the user (Ctrl-C)",
-                      LogLevel.WARNING)
+            rec.event(
+                bridge.timing.ticks * bridge.tick_us,
+                "interrupted by the user (Ctrl-C)",
+                LogLevel.WARNING,
+            )
         result.timing = bridge.timing
         result.messages = rec.messages
         result.late_ticks = getattr(clock, "late_ticks", 0)

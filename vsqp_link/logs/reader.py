@@ -16,7 +16,9 @@ from vsqp_link.errors import RecorderError
 __all__ = ["iter_messages", "read_metadata", "read_topic"]
 
 
-def iter_messages(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
+def iter_messages(
+    path: str | Path, topics: list[str] | None = None
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """``(topic, log_time_ns, decoded JSON)`` in log-time order."""
     try:
         with open(path, "rb") as f:

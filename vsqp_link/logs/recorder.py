@@ -87,23 +87,24 @@ class McapRecorder:
         self._channels: dict[str, int] = {}
         self._ticks = 0
         n = n_actuators
+        v3, v4 = f"[{_floats(3)}]", f"[{_floats(4)}]"
+        vn = f"[{_floats(n)}]"
         self._truth_fmt = (
-            _TS + '"position_ned_m":[%.10g,%.10g,%.10g],"velocity_ned_m_s":[%.10g,%.10g,%.10g],'
-            '"attitude":{"w":%.10g,"x":%.10g,"y":%.10g,"z":%.10g},"rates_rad_s":[%.10g,%.10g,%.10g],'
-            '"specific_force_m_s2":[%.10g,%.10g,%.10g],"angular_accel_rad_s2":[%.10g,%.10g,%.10g],'
-            '"outputs":{"a_z":%.10g,"p_dot":%.10g,"q_dot":%.10g,"r_dot":%.10g},'
-            f'"motors_pprz":[{_floats(n)}],"on_ground":%s}}'
+            f'{_TS}"position_ned_m":{v3},"velocity_ned_m_s":{v3},'
+            f'"attitude":{{"w":{_F},"x":{_F},"y":{_F},"z":{_F}}},"rates_rad_s":{v3},'
+            f'"specific_force_m_s2":{v3},"angular_accel_rad_s2":{v3},'
+            f'"outputs":{{"a_z":{_F},"p_dot":{_F},"q_dot":{_F},"r_dot":{_F}}},'
+            f'"motors_pprz":{vn},"on_ground":%s}}'
         )
-        self._imu_fmt = _TS + '"accel_m_s2":[%.10g,%.10g,%.10g],"gyro_rad_s":[%.10g,%.10g,%.10g]}'
-        self._act_fmt = _TS + f'"command_pprz":[{_floats(n)}],"armed":%s}}'
+        self._imu_fmt = f'{_TS}"accel_m_s2":{v3},"gyro_rad_s":{v3}}}'
+        self._act_fmt = f'{_TS}"command_pprz":{vn},"armed":%s}}'
         self._ctl_fmt = (
-            _TS + '"controller":"%s","y_measured":[%.10g,%.10g,%.10g,%.10g],"y_used":[%.10g,%.10g,%.10g,%.10g],'
-            '"y_desired":[%.10g,%.10g,%.10g,%.10g],"pseudo_control":[%.10g,%.10g,%.10g,%.10g],'
-            f'"du_pprz":[{_floats(n)}],"u_model_pprz":[{_floats(n)}]}}'
+            f'{_TS}"controller":"%s","y_measured":{v4},"y_used":{v4},"y_desired":{v4},'
+            f'"pseudo_control":{v4},"du_pprz":{vn},"u_model_pprz":{vn}}}'
         )
         self._pose_fmt = (
-            _TS + '"frame_id":"ned","pose":{"position":{"x":%.10g,"y":%.10g,"z":%.10g},'
-            '"orientation":{"x":%.10g,"y":%.10g,"z":%.10g,"w":%.10g}}}'
+            f'{_TS}"frame_id":"ned","pose":{{"position":{{"x":{_F},"y":{_F},"z":{_F}}},'
+            f'"orientation":{{"x":{_F},"y":{_F},"z":{_F},"w":{_F}}}}}}}'
         )
         self._controller = ""
 
@@ -198,9 +199,7 @@ class McapRecorder:
             what += f" {marker.axis} {marker.amplitude:+g}"
         note = f" ({marker.note})" if marker.note else ""
         level = LogLevel.WARNING if marker.note else LogLevel.INFO
-        self.event(
-            marker.time_us, f"{marker.controller} {marker.sequence}: {what}{note}", level
-        )
+        self.event(marker.time_us, f"{marker.controller} {marker.sequence}: {what}{note}", level)
 
     def record(
         self,
@@ -237,8 +236,14 @@ class McapRecorder:
         c = command.internals
         if c is not None:
             inner = np.concatenate(
-                [c.y_measured[0], c.y_used[0], c.y_desired[0], c.pseudo_control[0], c.du[0],
-                 c.u_model[0]]
+                [
+                    c.y_measured[0],
+                    c.y_used[0],
+                    c.y_desired[0],
+                    c.pseudo_control[0],
+                    c.du[0],
+                    c.u_model[0],
+                ]
             ).tolist()
             self._write(
                 "/vsqp/controller", time_us, self._ctl_fmt % (*ts, self._controller, *inner)

@@ -62,9 +62,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                 "type": "object",
                 "description": "Controlled outputs: a_z [m/s^2, positive down], "
                 "p_dot, q_dot, r_dot [rad/s^2]",
-                "properties": {
-                    k: {"type": "number"} for k in ("a_z", "p_dot", "q_dot", "r_dot")
-                },
+                "properties": {k: {"type": "number"} for k in ("a_z", "p_dot", "q_dot", "r_dot")},
             },
             "motors_pprz": _vec("Motor states, airframe order [pprz]"),
             "on_ground": {"type": "boolean"},
@@ -104,8 +102,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     ),
     "vsqp_link.Reference": _schema(
         "vsqp_link.Reference",
-        "Step reference sent to the flight controller; written when it changes "
-        "(sample and hold)",
+        "Step reference sent to the flight controller; written when it changes (sample and hold)",
         {
             "values": _vec(f"Demanded outputs on the stepped axes {_OUT}", 4),
             "active": {

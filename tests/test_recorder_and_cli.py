@@ -1,0 +1,196 @@
+"""`vsqp-link hil` end to end: the JSON contract, the MCAP log, Ctrl-C, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from vsqp_link.airframe import parse_airframe
+from vsqp_link.cli import main
+from vsqp_link.logs.recorder import McapRecorder
+from vsqp_link.logs.schemas import SCHEMAS
+
+
+@pytest.fixture(scope="module")
+def hil_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("hil") / "yaw.mcap"
+    import io
+    from contextlib import redirect_stdout
+
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        code = main(["hil", "--out", str(path), "--json"])
+    assert code == 0
+    return path, json.loads(buf.getvalue())
+
+
+def _messages(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        msgs = [(s, c, m) for s, c, m in reader.iter_messages()]
+    return summary, msgs
+
+
+def test_json_output_follows_the_contract(hil_run):
+    path, result = hil_run
+    assert result["log"] == str(path)
+    assert [r["controller"] for r in result["results"]] == ["andi", "indi", "ll-indi"]
+    for r in result["results"]:
+        assert set(r) == {"controller", "sequence", "axis", "amplitude", "rise_time_s", "peak_az"}
+        assert r["sequence"] == "yaw-step" and r["axis"] == "r_dot" and r["amplitude"] == 1.0
+    indi = result["results"][1]["peak_az"]
+    assert indi > 0.03
+    assert abs(result["results"][0]["peak_az"]) < 0.1 * indi
+
+
+def test_log_has_every_channel_with_its_schema_and_one_message_per_tick(hil_run):
+    path, _ = hil_run
+    summary, msgs = _messages(path)
+    topics = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert topics["/vsqp/events"] == "foxglove.Log"
+    assert topics["/vsqp/pose"] == "foxglove.PoseInFrame"
+    counts = {}
+    for _, c, _ in msgs:
+        counts[c.topic] = counts.get(c.topic, 0) + 1
+    ticks = 3 * 4.0 * 500  # three laws, 4 s, 500 Hz
+    for topic in ("/vsqp/truth", "/vsqp/imu", "/vsqp/actuators", "/vsqp/controller"):
+        assert counts[topic] == ticks
+    assert counts["/vsqp/pose"] == ticks / 10
+    assert counts["/vsqp/markers"] == 12  # run start, step start, step end, run end x 3
+
+
+def test_every_message_is_valid_json_of_its_schema_with_matching_times(hil_run):
+    path, _ = hil_run
+    _, msgs = _messages(path)
+    validators = {name: jsonschema.Draft202012Validator(s) for name, s in SCHEMAS.items()}
+    last = {}
+    for i, (schema, channel, message) in enumerate(msgs):
+        data = json.loads(message.data)
+        if i % 97 == 0 or channel.topic in ("/vsqp/markers", "/vsqp/events"):
+            validators[schema.name].validate(data)
+        ts = data["timestamp"]
+        assert message.log_time == ts["sec"] * 10**9 + ts["nsec"]
+        assert message.log_time >= last.get(channel.topic, -1)
+        last[channel.topic] = message.log_time
+
+
+def test_peak_az_recomputed_from_the_log_matches_the_summary(hil_run):
+    path, result = hil_run
+    _, msgs = _messages(path)
+    markers = [
+        json.loads(m.data) | {"t": m.log_time} for _, c, m in msgs if c.topic == "/vsqp/markers"
+    ]
+    truth = [
+        (m.log_time, json.loads(m.data)["outputs"]["a_z"])
+        for _, c, m in msgs
+        if c.topic == "/vsqp/truth"
+    ]
+    t = np.array([x[0] for x in truth])
+    az = np.array([x[1] for x in truth])
+    starts = [m for m in markers if m["kind"] == "step_start"]
+    ends = [m for m in markers if m["kind"] == "step_end"]
+    for start, end, expected in zip(starts, ends, result["results"], strict=True):
+        assert start["controller"] == expected["controller"]
+        sel = (t >= start["t"]) & (t <= end["t"])
+        dev = az[sel] - az[sel][0]
+        peak = dev[np.argmax(np.abs(dev))]
+        assert peak == pytest.approx(expected["peak_az"], abs=1e-7)
+
+
+def test_metadata_holds_airframe_controllers_and_version(hil_run):
+    path, _ = hil_run
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    airframe = parse_airframe(meta["airframe"]["toml"])
+    assert airframe.name == "vsqp" and airframe.n_actuators == 4
+    assert set(meta["controllers"]) == {"andi", "indi", "ll-indi"}
+    assert json.loads(meta["controllers"]["andi"])["law"]["pipeline"]["form"] == "complementary"
+    from vsqp_link import __version__
+
+    assert meta["run"]["version"] == __version__
+    assert meta["run"]["sequence"] == "yaw-step"
+
+
+def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, capsys):
+    original = McapRecorder.record
+    calls = {"n": 0}
+
+    def interrupt_later(self, *args):
+        calls["n"] += 1
+        if calls["n"] == 2500:  # during the second run (each run is 2000 ticks)
+            raise KeyboardInterrupt
+        return original(self, *args)
+
+    monkeypatch.setattr(McapRecorder, "record", interrupt_later)
+    path = tmp_path / "cut.mcap"
+    assert main(["hil", "--out", str(path)]) == 130
+    captured = capsys.readouterr()
+    assert "andi" in captured.out and "interrupted" in captured.err
+    summary, msgs = _messages(path)  # a finished file: summary and index readable
+    assert summary is not None
+    markers = [json.loads(m.data) for _, c, m in msgs if c.topic == "/vsqp/markers"]
+    assert markers[-1]["kind"] == "run_end" and markers[-1]["note"] == "interrupted"
+    events = [json.loads(m.data)["message"] for _, c, m in msgs if c.topic == "/vsqp/events"]
+    assert any("Ctrl-C" in e for e in events)
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["hil", "--controller", "pid"], "unknown control law 'pid'"),
+        (["hil", "--sequence", "loop-the-loop"], "unknown sequence 'loop-the-loop'"),
+        (["hil", "--airframe", "/nonexistent/vsqp.toml"], "cannot read airframe file"),
+        (["hil", "--out", "/proc/no/such/dir/x.mcap"], "cannot write log"),
+        (["hil", "--out", "log.txt"], "should end in .mcap"),
+        (["hil", "--filter", "kalman"], "Invalid value for '--filter'"),
+        (["hil", "--cutoff", "fast"], "--cutoff"),
+        (["hil", "--cutoff", "400"], "cut-off must be in"),
+        (["airframe", "show", "/etc/hostname"], "invalid TOML"),
+    ],
+    ids=[
+        "controller",
+        "sequence",
+        "airframe",
+        "unwritable",
+        "suffix",
+        "filter",
+        "cutoff",
+        "cutoff-nyquist",
+        "airframe-not-toml",
+    ],
+)
+def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and match in err and "Traceback" not in err
+
+
+def test_bad_airframe_file_names_the_file_and_field(tmp_path, capsys):
+    bad = tmp_path / "heavy.toml"
+    from vsqp_link.airframe import default_airframe_text
+
+    bad.write_text(default_airframe_text().replace("mass_kg = 6.5", "mass_kg = -6.5"))
+    assert main(["hil", "--airframe", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "heavy.toml: mass_kg must be positive" in err
+
+
+def test_airframe_show_json_gives_the_matrices(capsys):
+    assert main(["airframe", "show", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["eps_y"] == [22.0, 29.0, 22.0, 22.0]
+    assert np.array(data["F_u"]).shape == (4, 4)
+
+
+def test_python_m_vsqp_link_runs_the_cli():
+    result = subprocess.run(
+        [sys.executable, "-m", "vsqp_link", "--version"], capture_output=True, text=True
+    )
+    assert result.returncode == 0 and result.stdout.startswith("vsqp-link ")

@@ -1,0 +1,5 @@
+"""``python -m vsqp_link``: the same as the ``vsqp-link`` command."""
+
+from vsqp_link.cli import entry
+
+entry()
