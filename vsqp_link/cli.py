@@ -305,16 +305,9 @@ def study_filtering(
             )
         )
         return
-    table = Table(title="unit yaw-acceleration step, perfect sensors, inner loop only")
-    for col in (
-        "ANDI gain",
-        "form",
-        "cut-off (Hz)",
-        "INDI peak a_z",
-        "ANDI peak a_z",
-        "|ANDI| / |INDI|",
-    ):
-        table.add_column(col, justify="right")
+    table = Table(title="|ANDI/INDI| a_z peak: unit yaw step, perfect sensors, inner loop")
+    for col in ("ANDI gain", "form", "cut-off Hz", "INDI a_z", "ANDI a_z", "ratio"):
+        table.add_column(col, justify="right", no_wrap=True)
     for gain, r in rows:
         table.add_row(
             gain.value,

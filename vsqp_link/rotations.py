@@ -59,7 +59,6 @@ for (i, j), col, c in [
 ]:
     _BODY_Z[4 * i + j, col] = c
 _ONES3 = np.ones(3)
-_ONES4 = np.ones(4)
 
 
 def quat_multiply(q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -89,12 +88,14 @@ def ned_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def rotate_by_rate(q: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
-    """``q exp(w dt / 2)``: turn by the body rate ``w`` (B, 3) held over ``dt``."""
+    """``q exp(w dt / 2)``: turn by the body rate ``w`` (B, 3) held over ``dt``.
+
+    ``exp`` is evaluated exactly, ``cos(|w| dt/2) q + sin(|w| dt/2)/|w| q [0, w]``, so the
+    result stays a unit quaternion to rounding without renormalising.
+    """
     norm = np.sqrt((w * w) @ _ONES3)
     half = norm * (0.5 * dt)
-    dq = np.empty_like(q)
-    dq[:, 0] = np.cos(half)
     # sin(|w| dt/2) / |w| -> dt/2 as |w| -> 0; sin is accurate for tiny arguments
-    dq[:, 1:] = w * (np.sin(half) / np.maximum(norm, 1e-300))[:, None]
-    out = quat_multiply(q, dq)
-    return out / np.sqrt((out * out) @ _ONES4)[:, None]
+    scale = np.sin(half) / np.maximum(norm, 1e-300)
+    q_w = ((q @ _LEFT).reshape(-1, 4, 4)[:, :, 1:] @ w[:, :, None])[:, :, 0]
+    return np.cos(half)[:, None] * q + scale[:, None] * q_w

@@ -161,9 +161,9 @@ class InnerLoop:
             v = y_desired - y
             rhs = v + self.du_prev @ self.F_udot_fs_T  # (10)
         du = self.allocator.allocate(rhs, self.u_min - u, self.u_max - u)
-        u_c = np.clip(u + du, self.u_min, self.u_max)
+        u_c = np.minimum(np.maximum(u + du, self.u_min), self.u_max)
         if self.lead_lag is not None:  # (28), after the allocation, which does not know it
-            u_c = np.clip(self.lead_lag.step(u_c), self.u_min, self.u_max)
+            u_c = np.minimum(np.maximum(self.lead_lag.step(u_c), self.u_min), self.u_max)
         self.du_prev = du
         internals = ControllerInternals(
             y_measured=y_meas,

@@ -24,6 +24,8 @@ from vsqp_link.rotations import heading_rad, quat_multiply
 
 __all__ = ["OuterLoopConfig", "OuterLoops"]
 
+_ONES2 = np.ones(2)
+
 
 @dataclass(frozen=True)
 class OuterLoopConfig:
@@ -68,6 +70,7 @@ class OuterLoops:
         self.heading_ref: np.ndarray | None = None
         self.altitude_ref: np.ndarray | None = None
         self._active_prev = np.zeros(4, dtype=bool)
+        self._q_ref_conj = np.zeros((1, 4))
 
     def update(
         self,
@@ -83,23 +86,25 @@ class OuterLoops:
         released = self._active_prev & ~ref_active
         if self.heading_ref is None or released[3]:
             self.heading_ref = heading_rad(attitude)
+            half = 0.5 * self.heading_ref
+            # conj(q_ref) for q_ref the pure rotation about z to the held heading
+            self._q_ref_conj = np.zeros((batch, 4))
+            self._q_ref_conj[:, 0] = np.cos(half)
+            self._q_ref_conj[:, 3] = -np.sin(half)
         if self.altitude_ref is None or released[0]:
             self.altitude_ref = position_ned[:, 2].copy()
-        self._active_prev = ref_active.copy()
-        y_d = np.broadcast_to(self.hover, (batch, 4)).copy()
+        self._active_prev = ref_active
+        y_d = np.empty((batch, 4))
+        y_d[:] = self.hover
         cfg = self.config
         if cfg.attitude:
-            half = 0.5 * self.heading_ref
-            # conj(q_ref) q for q_ref a pure rotation about z
-            q_ref_conj = np.stack(
-                [np.cos(half), np.zeros(batch), np.zeros(batch), -np.sin(half)], axis=1
-            )
-            q_err = quat_multiply(q_ref_conj, attitude)
-            err = 2.0 * np.sign(q_err[:, :1] + (q_err[:, :1] == 0)) * q_err[:, 1:]
+            q_err = quat_multiply(self._q_ref_conj, attitude)
+            # rotation vector of the error (small angles), shortest way round
+            err = np.copysign(2.0, q_err[:, :1]) * q_err[:, 1:]
             y_d[:, 1:] = -self.kp_att * err - self.kd_att * rates
         if cfg.altitude:
-            x, y = attitude[:, 1], attitude[:, 2]
-            r33 = 1.0 - 2.0 * (x * x + y * y)
+            xy = attitude[:, 1:3]
+            r33 = 1.0 - 2.0 * (xy * xy) @ _ONES2
             a_down = self.kp_alt * (self.altitude_ref - position_ned[:, 2])
             a_down -= self.kd_alt * velocity_ned[:, 2]
             y_d[:, 0] = (a_down - GRAVITY_M_S2) / np.maximum(r33, 0.2)

@@ -58,10 +58,10 @@ class PipelineConfig:
     cutoff_hz: float | None = 20.0
 
 
-# where each output is measured: (sensor, axis)
-_ACCEL_ROWS = np.array([0])  # a_z <- accelerometer z
-_GYRO_ROWS = np.array([1, 2, 3])  # p_dot, q_dot, r_dot <- d/dt gyro x, y, z
-_ACCEL_AXES = np.array([2])
+# where each output is measured: a_z <- accelerometer z (row 0); p_dot, q_dot, r_dot <-
+# the differentiated gyro x, y, z (rows 1 to 3)
+_ACCEL_ROWS = np.array([0])
+_GYRO_ROWS = np.array([1, 2, 3])
 
 
 class MeasurementPipeline:
@@ -107,9 +107,7 @@ class MeasurementPipeline:
         """``y_meas`` from one sample: accelerometer z and the differentiated gyro."""
         if self._gyro_prev is None:
             self._gyro_prev = gyro
-        y = np.empty((accel.shape[0], self.m))
-        y[:, _ACCEL_ROWS] = accel[:, _ACCEL_AXES]
-        y[:, _GYRO_ROWS] = (gyro - self._gyro_prev) * self.fs_hz
+        y = np.concatenate([accel[:, 2:3], (gyro - self._gyro_prev) * self.fs_hz], axis=1)
         self._gyro_prev = gyro
         return y
 
@@ -120,14 +118,15 @@ class MeasurementPipeline:
         y_meas = self.measure(accel, gyro)
         m = self.m
         if self.config.form is FilterForm.SYNCHRONOUS:
-            filtered = self.lpf.step(np.hstack([y_meas, model.u]))
+            filtered = self.lpf.step(np.concatenate([y_meas, model.u], axis=1))
             return y_meas, filtered[:, :m], filtered[:, m:]
         u_dot = model.u_dot
         y_model = model.u @ self.F_u_T + u_dot @ self.F_udot_T
-        stacked = np.hstack(
-            [model.u_mean_last_interval, model.u, (model.u - model.u_prev) * self.fs_hz, u_dot]
+        stacked = np.concatenate(
+            [model.u_mean_last_interval, model.u, (model.u - model.u_prev) * self.fs_hz, u_dot],
+            axis=1,
         )
         y_model_meas = stacked @ self._predict_meas_T
-        filtered = self.lpf.step(np.hstack([y_meas, y_model_meas]))
+        filtered = self.lpf.step(np.concatenate([y_meas, y_model_meas], axis=1))
         y_est = y_model + filtered[:, :m] - filtered[:, m:]
         return y_meas, y_est, model.u

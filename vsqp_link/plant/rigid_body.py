@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
+from functools import cached_property
 
 import numpy as np
 
@@ -105,7 +106,7 @@ class Truth:
     angular_accel_rad_s2: np.ndarray
     motor_rate_pprz_s: np.ndarray
 
-    @property
+    @cached_property
     def outputs(self) -> np.ndarray:
         """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]``, shape (B, 4)."""
         return np.concatenate([self.specific_force_m_s2[:, 2:3], self.angular_accel_rad_s2], 1)
@@ -206,7 +207,7 @@ class Plant:
         f[:, 2] = -(u @ self._k_over_m)
         moment = u @ self._moment_u + u_dot @ self._moment_udot
         alpha = (moment - self._gyroscopic(w)) * self._inv_inertia
-        if state.on_ground.any():
+        if np.count_nonzero(state.on_ground):
             g = state.on_ground[:, None]
             f = np.where(g, -ned_to_body(state.attitude, self._gravity), f)
             alpha = np.where(g, 0.0, alpha)
@@ -248,7 +249,7 @@ class Plant:
 
         # ground at z = 0: no sinking; resting (no motion) while pressed onto it
         on_ground = p_new[:, 2] >= 0.0
-        if on_ground.any():
+        if np.count_nonzero(on_ground):  # (the cheapest test on small arrays)
             pressed = on_ground & (acc[:, 2] >= 0.0)
             p_new = p_new.copy()
             p_new[on_ground, 2] = 0.0
