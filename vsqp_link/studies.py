@@ -10,12 +10,18 @@ Both run the same loop as ``vsqp-link hil``, without a log.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
 from vsqp_link.airframe import Airframe
+from vsqp_link.analysis.montecarlo import (
+    MonteCarloSummary,
+    parse_parameters,
+    sample_beliefs,
+    summarize,
+)
 from vsqp_link.control import (
     Allocation,
     ControllerConfig,
@@ -32,6 +38,8 @@ from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
 
 __all__ = [
     "FilteringRow",
+    "MonteCarloRun",
+    "monte_carlo",
     "SaturationResult",
     "filtering_study",
     "fly",
@@ -125,3 +133,73 @@ def saturation_study(airframe: Airframe, sequence: Sequence | None = None) -> Sa
         at_limit = (cmd <= airframe.u_min + 1e-6) | (cmd >= airframe.u_max - 1e-6)
         saturated[kind.value] = float(at_limit.any(axis=-1).mean())
     return SaturationResult(step.amplitude, errors, saturated)
+
+
+@dataclass(frozen=True)
+class MonteCarloRun:
+    """A Monte Carlo run: its summary and the a_z traces for the envelope figure."""
+
+    summary: MonteCarloSummary
+    t_s: np.ndarray
+    indi_az: np.ndarray
+    andi_nominal_az: np.ndarray
+    andi_az: np.ndarray  # (T, n)
+
+
+def monte_carlo(
+    airframe: Airframe,
+    parameters: list[str],
+    uncertainty: float = 0.25,
+    n: int = 500,
+    seed: int = 0,
+    progress: Callable[[int], None] | None = None,
+) -> MonteCarloRun:
+    """Yaw step (Fig. 8): INDI, nominal ANDI, and ``n`` ANDI with perturbed inversions.
+
+    The plant keeps the true parameters; each realisation's ANDI inverts perturbed ones
+    (its actuator model and estimator keep the true ones, as in the paper). The ``n``
+    realisations fly as one batch through the same bridge, plant and law code as a
+    single vehicle. Perfect sensors, inner loop only, default pipeline.
+    """
+    parsed = parse_parameters(airframe, parameters)
+    beliefs = sample_beliefs(airframe, parsed, uncertainty, n, np.random.default_rng(seed))
+    sequence = UNIT_YAW_STEP
+    step = sequence.steps[0]
+
+    def az(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+        t, y = trace.window("outputs", step.start_s, step.end_s)
+        return t - t[0], y[:, :, 0] - y[:1, :, 0]
+
+    traces = {}
+    peaks = {}
+    for kind in (ControllerKind.INDI, ControllerKind.ANDI):
+        trace = Trace()
+        cfg = ControllerConfig(LawConfig(kind=kind), INNER_ONLY)
+        peaks[kind], _ = fly(airframe, cfg, sequence, trace)
+        traces[kind] = trace
+    # as in the paper, the perturbed values enter ANDI's inversion only
+    law = LawConfig(
+        kind=ControllerKind.ANDI,
+        inversion_eps_u=beliefs.eps_u,
+        inversion_F_u=beliefs.F_u,
+        inversion_F_udot=beliefs.F_udot,
+    )
+    batch_trace = Trace()
+    bridge = Bridge(airframe, sinks=[batch_trace], batch=n)
+    fc = LoopbackFlightController(
+        airframe, {ControllerKind.ANDI: ControllerConfig(law, INNER_ONLY)}
+    )
+    outcome = bridge.fly(fc, ControllerKind.ANDI, sequence, progress=progress)
+    batch_peaks = np.array([s.peak_az for s in outcome.steps])
+    summary = summarize(
+        parameters,
+        uncertainty,
+        seed,
+        peaks[ControllerKind.INDI],
+        peaks[ControllerKind.ANDI],
+        batch_peaks,
+    )
+    t, indi = az(traces[ControllerKind.INDI])
+    _, nominal = az(traces[ControllerKind.ANDI])
+    _, batch = az(batch_trace)
+    return MonteCarloRun(summary, t, indi[:, 0], nominal[:, 0], batch)

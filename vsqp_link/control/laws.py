@@ -18,7 +18,7 @@ import numpy as np
 from vsqp_link.airframe import Airframe
 from vsqp_link.control.allocation import PseudoInverse, WeightedLeastSquares, WlsWeights
 from vsqp_link.control.filters import FirstOrderActuatorModel, LeadLag
-from vsqp_link.control.pipeline import MeasurementPipeline, PipelineConfig
+from vsqp_link.control.pipeline import MeasurementPipeline, PipelineConfig, rows_times
 from vsqp_link.errors import ConfigError
 from vsqp_link.signals import ControllerInternals
 
@@ -77,6 +77,11 @@ class LawConfig:
         Corner frequencies the controller believes (its actuator model and ANDI's
         inversion) [rad/s]; ``None``: the airframe's. A batch of different beliefs
         models uncertain actuators (Monte Carlo).
+    inversion_eps_u : numpy.ndarray, shape (n,) or (B, n), or None
+        Corner frequencies used *only* in ANDI's inversion (5) and in ``eps_y`` (8), as
+        in the paper's sensitivity study; the actuator model keeps ``eps_u_model``.
+    inversion_F_u, inversion_F_udot : numpy.ndarray, shape (m, n) or (B, m, n), or None
+        Effectiveness used only in the law's inversion and its ``F_udot`` term.
     """
 
     kind: ControllerKind = ControllerKind.ANDI
@@ -85,6 +90,23 @@ class LawConfig:
     wls: WlsWeights = field(default_factory=WlsWeights)
     andi_gain: ActuatorGain = ActuatorGain.ZOH
     eps_u_model: np.ndarray | None = None
+    inversion_eps_u: np.ndarray | None = None
+    inversion_F_u: np.ndarray | None = None
+    inversion_F_udot: np.ndarray | None = None
+
+
+def _belief(
+    value: np.ndarray | None, default: np.ndarray, name: str, shape: tuple[int, ...] | None = None
+) -> np.ndarray:
+    if value is None:
+        return default
+    value = np.asarray(value, dtype=float)
+    expected = shape or default.shape
+    if value.shape[-len(expected) :] != expected:
+        raise ConfigError(
+            f"{name}: expected shape {expected} (or a batch of it), got {value.shape}"
+        )
+    return value
 
 
 class InnerLoop:
@@ -115,13 +137,20 @@ class InnerLoop:
         u0 = np.broadcast_to(airframe.hover_trim if u0 is None else u0, (batch, n)).copy()
         self.model = FirstOrderActuatorModel(eps, fs, u0)
         self.pipeline = MeasurementPipeline(airframe.F_u, airframe.F_udot, fs, config.pipeline)
-        self.F_udot_fs_T = (airframe.F_udot * fs).T
-        B_indi = airframe.F_u + airframe.F_udot * fs  # (10)
+        # what the law inverts: the airframe, unless a belief is given for the inversion
+        F_u = _belief(config.inversion_F_u, airframe.F_u, "inversion_F_u")
+        F_udot = _belief(config.inversion_F_udot, airframe.F_udot, "inversion_F_udot")
+        self.F_udot_fs_T = np.swapaxes(F_udot * fs, -1, -2)
+        B_indi = F_u + F_udot * fs  # (10)
         if self.kind is ControllerKind.ANDI:
-            gain = self.model.phi * fs if config.andi_gain is ActuatorGain.ZOH else eps
-            self.eps_a = np.asarray(gain)
+            eps_inv = _belief(config.inversion_eps_u, eps, "inversion_eps_u", (n,))
+            phi_inv = 1.0 - np.exp(-eps_inv / fs)
+            self.eps_a = phi_inv * fs if config.andi_gain is ActuatorGain.ZOH else eps_inv
             B = B_indi * self.eps_a[..., None, :]  # (F_u + F_udot f_s) eps_u, (5)
-            self.eps_y = airframe.eps_y
+            # (8) with the corner frequencies the inversion believes
+            G = airframe.F_u
+            acts = np.abs(G) > 1e-9 * np.abs(G).max(axis=1, keepdims=True)
+            self.eps_y = np.where(acts, eps_inv[..., None, :], np.inf).min(axis=-1)
         else:
             B = B_indi
         if config.allocation is Allocation.WLS:
@@ -156,10 +185,10 @@ class InnerLoop:
         y_meas, y, u = self.pipeline.update(accel, gyro, self.model)
         if self.kind is ControllerKind.ANDI:
             v = self.eps_y * (y_desired - y)  # (7)-(8): v = eps_y (y_d - y)
-            rhs = v + (self.eps_a * self.du_prev) @ self.F_udot_fs_T  # (5), F_x x_dot = 0
+            rhs = v + rows_times(self.eps_a * self.du_prev, self.F_udot_fs_T)  # (5), F_x x_dot = 0
         else:
             v = y_desired - y
-            rhs = v + self.du_prev @ self.F_udot_fs_T  # (10)
+            rhs = v + rows_times(self.du_prev, self.F_udot_fs_T)  # (10)
         du = self.allocator.allocate(rhs, self.u_min - u, self.u_max - u)
         u_c = np.minimum(np.maximum(u + du, self.u_min), self.u_max)
         if self.lead_lag is not None:  # (28), after the allocation, which does not know it

@@ -33,7 +33,7 @@ import numpy as np
 from vsqp_link.control.filters import Butterworth2, FirstOrderActuatorModel, PassThrough
 from vsqp_link.errors import ConfigError
 
-__all__ = ["FilterForm", "MeasurementPipeline", "PipelineConfig"]
+__all__ = ["FilterForm", "MeasurementPipeline", "PipelineConfig", "rows_times"]
 
 
 class FilterForm(StrEnum):
@@ -64,12 +64,19 @@ _ACCEL_ROWS = np.array([0])
 _GYRO_ROWS = np.array([1, 2, 3])
 
 
+def rows_times(x: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``x[b] @ M[b]`` for each vehicle ``b``; ``M`` is (k, m), shared, or (B, k, m)."""
+    if M.ndim == 2:
+        return x @ M
+    return (x[:, None, :] @ M)[:, 0, :]
+
+
 class MeasurementPipeline:
     """Turns sensor samples and the actuator model into what a law uses.
 
     Parameters
     ----------
-    F_u, F_udot : numpy.ndarray, shape (m, n)
+    F_u, F_udot : numpy.ndarray, shape (m, n), or (B, m, n) for a batch of beliefs
     fs_hz : float
     config : PipelineConfig
     """
@@ -77,7 +84,7 @@ class MeasurementPipeline:
     def __init__(
         self, F_u: np.ndarray, F_udot: np.ndarray, fs_hz: float, config: PipelineConfig
     ) -> None:
-        m = F_u.shape[0]
+        m = F_u.shape[-2]
         if m != len(_ACCEL_ROWS) + len(_GYRO_ROWS):
             raise ConfigError(f"measurement pipeline: expected 4 outputs, F_u has {m} rows")
         self.config = config
@@ -90,17 +97,19 @@ class MeasurementPipeline:
                 self.lpf = Butterworth2(config.cutoff_hz, fs_hz)
             except ValueError as exc:
                 raise ConfigError(f"filter cut-off: {exc}") from None
-        self.F_u_T = F_u.T
-        self.F_udot_T = F_udot.T
+        self.F_u_T = np.swapaxes(F_u, -1, -2)
+        self.F_udot_T = np.swapaxes(F_udot, -1, -2)
         # prediction of the measured outputs from [u_mean, u, du_interval * fs, u_dot]:
         # gyro rows see interval means, accelerometer rows the instantaneous state
-        gyro = np.zeros(m, dtype=bool)
+        gyro = np.zeros((m, 1), dtype=bool)
         gyro[_GYRO_ROWS] = True
-        G_mean = np.where(gyro[:, None], F_u, 0.0)
-        G_inst = np.where(gyro[:, None], 0.0, F_u)
-        Gd_mean = np.where(gyro[:, None], F_udot, 0.0)
-        Gd_inst = np.where(gyro[:, None], 0.0, F_udot)
-        self._predict_meas_T = np.hstack([G_mean, G_inst, Gd_mean, Gd_inst]).T
+        G_mean = np.where(gyro, F_u, 0.0)
+        G_inst = np.where(gyro, 0.0, F_u)
+        Gd_mean = np.where(gyro, F_udot, 0.0)
+        Gd_inst = np.where(gyro, 0.0, F_udot)
+        self._predict_meas_T = np.swapaxes(
+            np.concatenate([G_mean, G_inst, Gd_mean, Gd_inst], axis=-1), -1, -2
+        )
         self._gyro_prev: np.ndarray | None = None
 
     def measure(self, accel: np.ndarray, gyro: np.ndarray) -> np.ndarray:
@@ -121,12 +130,12 @@ class MeasurementPipeline:
             filtered = self.lpf.step(np.concatenate([y_meas, model.u], axis=1))
             return y_meas, filtered[:, :m], filtered[:, m:]
         u_dot = model.u_dot
-        y_model = model.u @ self.F_u_T + u_dot @ self.F_udot_T
+        y_model = rows_times(model.u, self.F_u_T) + rows_times(u_dot, self.F_udot_T)
         stacked = np.concatenate(
             [model.u_mean_last_interval, model.u, (model.u - model.u_prev) * self.fs_hz, u_dot],
             axis=1,
         )
-        y_model_meas = stacked @ self._predict_meas_T
+        y_model_meas = rows_times(stacked, self._predict_meas_T)
         filtered = self.lpf.step(np.concatenate([y_meas, y_model_meas], axis=1))
         y_est = y_model + filtered[:, :m] - filtered[:, m:]
         return y_meas, y_est, model.u

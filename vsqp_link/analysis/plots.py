@@ -1,0 +1,142 @@
+"""Figures of the analyses, as matplotlib Figures (the caller saves them).
+
+Uses the non-interactive Agg canvas, so nothing here needs a display.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from vsqp_link.airframe import OUTPUTS
+from vsqp_link.analysis.coupling import Loop, Peak, frequency_response
+
+__all__ = ["bode_matrix", "diagonal_vs_first_orders", "envelope", "off_diagonal_peak", "sweep"]
+
+
+def _grid(loop: Loop, lo: float = 0.1, hi: float = 1e3) -> np.ndarray:
+    return np.geomspace(lo, min(hi, loop.nyquist_rad_s * 0.999), 800)
+
+
+def bode_matrix(loop: Loop, title: str) -> Figure:
+    """Magnitude of every entry of the loop's transfer-function matrix."""
+    w = _grid(loop)
+    T = np.abs(frequency_response(loop, w))
+    m = T.shape[0]
+    fig = Figure(figsize=(11, 9), layout="constrained")
+    axes = fig.subplots(m, m, sharex=True)
+    for i in range(m):
+        for j in range(m):
+            ax = axes[i, j]
+            mag = np.maximum(T[i, j], 1e-12)
+            ax.semilogx(w, 20 * np.log10(mag), color="C0" if i == j else "C3")
+            ax.set_ylim(-80, 5) if i == j else ax.set_ylim(
+                -80, max(0.0, 20 * np.log10(mag.max()) + 5)
+            )
+            ax.grid(True, which="both", alpha=0.3)
+            if i == m - 1:
+                ax.set_xlabel(f"rad/s\\ninput {OUTPUTS[j]}")
+            if j == 0:
+                ax.set_ylabel(f"{OUTPUTS[i]}\\ndB")
+    fig.suptitle(title)
+    return fig
+
+
+def diagonal_vs_first_orders(
+    loop: Loop, output: int, slow: float, fast: float, title: str
+) -> Figure:
+    """The paper's Fig. 4: a diagonal entry between first orders at the slow and fast motors."""
+    w = _grid(loop)
+    T = np.abs(frequency_response(loop, w)[output, output])
+    fig = Figure(figsize=(7, 4.5), layout="constrained")
+    ax = fig.subplots()
+    ax.semilogx(w, 20 * np.log10(T), label=f"{loop.kind.value}: {OUTPUTS[output]} / demand")
+    ax.semilogx(
+        w, 20 * np.log10(np.abs(slow / (1j * w + slow))), "--", label=f"first order, {slow:g} rad/s"
+    )
+    ax.semilogx(
+        w, 20 * np.log10(np.abs(fast / (1j * w + fast))), ":", label=f"first order, {fast:g} rad/s"
+    )
+    ax.set_xlabel("frequency (rad/s)")
+    ax.set_ylabel("magnitude (dB)")
+    ax.set_ylim(-40, 3)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    return fig
+
+
+def off_diagonal_peak(loop: Loop, peak: Peak, title: str) -> Figure:
+    """The paper's Fig. 5: an off-diagonal entry, its peak and the closed form."""
+    w = _grid(loop)
+    i, j = OUTPUTS.index(peak.output), OUTPUTS.index(peak.input)
+    T = np.abs(frequency_response(loop, w)[i, j])
+    fig = Figure(figsize=(7, 4.5), layout="constrained")
+    ax = fig.subplots()
+    ax.semilogx(w, T, label=f"{peak.controller}: {peak.input} to {peak.output}")
+    ax.plot(
+        [peak.frequency_rad_s],
+        [peak.magnitude],
+        "o",
+        label=f"peak {peak.magnitude:.4f} at {peak.frequency_rad_s:.2f} rad/s",
+    )
+    if peak.predicted_magnitude is not None and peak.predicted_frequency_rad_s is not None:
+        ax.plot(
+            [peak.predicted_frequency_rad_s],
+            [peak.predicted_magnitude],
+            "x",
+            ms=10,
+            label=f"closed form (26)-(27): {peak.predicted_magnitude:.4f}",
+        )
+    ax.set_xlabel("frequency (rad/s)")
+    ax.set_ylabel("magnitude (output unit / input unit)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    return fig
+
+
+def sweep(rows: Sequence[tuple[float, Peak]], title: str) -> Figure:
+    """Strongest INDI coupling against the actuator heterogeneity ``e2/e1``."""
+    fig = Figure(figsize=(7, 4.5), layout="constrained")
+    ax = fig.subplots()
+    ratios = [r for r, _ in rows]
+    ax.plot(ratios, [p.magnitude for _, p in rows], "o-", label="strongest off-diagonal peak")
+    ax.set_xlabel("e2 / e1")
+    ax.set_ylabel("peak magnitude")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    return fig
+
+
+def envelope(
+    t_s: np.ndarray,
+    indi: np.ndarray,
+    andi_nominal: np.ndarray,
+    andi_batch: np.ndarray,
+    title: str,
+) -> Figure:
+    """The paper's Fig. 8: a_z after a yaw step, INDI, nominal ANDI and uncertain ANDI."""
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for k, row in enumerate(andi_batch.T):
+        ax.plot(
+            t_s,
+            row,
+            color="m",
+            alpha=0.08,
+            lw=0.8,
+            label="ANDI, uncertain realisations" if k == 0 else None,
+        )
+    ax.fill_between(t_s, andi_batch.min(axis=1), andi_batch.max(axis=1), color="m", alpha=0.15)
+    ax.plot(t_s, indi, color="b", lw=2, label="INDI")
+    ax.plot(t_s, andi_nominal, color="m", lw=2, label="ANDI, nominal")
+    ax.set_xlabel("time after the step (s)")
+    ax.set_ylabel("a_z deviation (m/s^2, positive down)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    return fig
