@@ -12,6 +12,12 @@ Figures (``--json`` keys):
   so that figures from different machines can be compared as ``tick_us / numpy_op_us``;
 - ``peak_rss_mb``, ``rss_growth_mb``: peak resident memory, and the growth of resident
   memory between 10 % and 100 % of a long hover run with recording (flat: about 0).
+- ``batch_vehicle_steps_per_s``: closed-loop steps (one control tick: controller and two
+  plant steps) times vehicles per second, 1000 vehicles flying one batch (the Monte
+  Carlo path); ``single_vehicle_steps_per_s``: the same loop with one vehicle, measured
+  in the same run; ``batch_speedup``: their ratio;
+- ``coupling_s``: the continuous coupling analysis of the default airframe (what
+  ``vsqp-link coupling`` computes), and ``coupling_discrete_s`` with ``--discrete``.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
-from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence
+from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
 
 
 def _rss_mb() -> float:
@@ -110,8 +116,44 @@ def memory(minutes: float, progress: bool) -> dict[str, float]:
     return {"peak_rss_mb": peak, "rss_growth_mb": growth, "memory_run_minutes": minutes}
 
 
+def batch_throughput(n: int = 1000) -> dict[str, float]:
+    airframe = default_airframe()
+    seq = Sequence("yaw", 0.4, (Step("r_dot", 1.0, 0.1, 0.3),))
+    cfg = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
+    rates = {}
+    # warm up: the first run pays for imports and the filter design
+    Bridge(airframe).fly(LoopbackFlightController(airframe, cfg), ControllerKind.ANDI, seq)
+    for batch in (1, n):
+        bridge = Bridge(airframe, batch=batch)
+        fc = LoopbackFlightController(airframe, cfg)
+        t0 = time.perf_counter()
+        bridge.fly(fc, ControllerKind.ANDI, seq)
+        wall = time.perf_counter() - t0
+        rates[batch] = bridge.timing.ticks * batch / wall
+    return {
+        "batch_vehicle_steps_per_s": rates[n],
+        "single_vehicle_steps_per_s": rates[1],
+        "batch_speedup": rates[n] / rates[1],
+        "batch_n": float(n),
+    }
+
+
+def coupling_time() -> dict[str, float]:
+    from vsqp_link.analysis.coupling import coupling_report
+
+    airframe = default_airframe()
+    out = {}
+    for key, discrete in (("coupling_s", False), ("coupling_discrete_s", True)):
+        t0 = time.perf_counter()
+        coupling_report(airframe, discrete=discrete)
+        out[key] = time.perf_counter() - t0
+    return out
+
+
 def run_all(minutes: float = 10.0, progress: bool = True) -> dict[str, float]:
     results: dict[str, float] = {"numpy_op_us": numpy_op_us()}
+    results.update(batch_throughput())
+    results.update(coupling_time())
     results.update(speed(with_recorder=True))
     bare = speed(with_recorder=False)
     results["sim_x_realtime_no_recorder"] = bare["sim_x_realtime"]

@@ -6,11 +6,14 @@ run finishes the log, prints what ran and exits 130.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import re
 import sys
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -350,6 +353,209 @@ def study_saturation(
     for k, v in r.max_az_error.items():
         table.add_row(k, f"{v:.2e}", f"{r.saturated_fraction[k]:.0%}")
     out.print(table)
+
+
+def _parse_sweep(text: str) -> np.ndarray:
+    """``e2/e1=LO:HI`` or ``e2/e1=LO:HI:POINTS`` into the ratios to sweep."""
+    match = re.fullmatch(r"\s*e2/e1\s*=\s*([0-9.]+)\s*:\s*([0-9.]+)(?:\s*:\s*([0-9]+))?\s*", text)
+    if not match:
+        raise ConfigError(f"--sweep: expected e2/e1=LO:HI[:POINTS], e.g. e2/e1=1:10, got {text!r}")
+    lo, hi = float(match.group(1)), float(match.group(2))
+    points = int(match.group(3) or 19)
+    if not (1.0 <= lo < hi) or points < 2:
+        raise ConfigError(f"--sweep: need 1 <= LO < HI and at least 2 points, got {text!r}")
+    return np.linspace(lo, hi, points)
+
+
+def _optional(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+@app.command()
+def coupling(
+    airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
+    rate: Annotated[
+        float | None, typer.Option(help="Control rate [Hz] for --discrete (default: airframe's).")
+    ] = None,
+    discrete: Annotated[
+        bool, typer.Option("--discrete", help="The loop as implemented, with filters and delays.")
+    ] = False,
+    plot: Annotated[Path | None, typer.Option(help="Folder for Bode plots (PNG).")] = None,
+    sweep: Annotated[
+        str | None, typer.Option(help="Strongest INDI coupling over e2/e1=LO:HI[:POINTS].")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Closed-loop coupling of INDI, ANDI and LL-INDI, predicted from the airframe."""
+    from vsqp_link.analysis.coupling import coupling_report, heterogeneity_sweep
+
+    if plot is not None:
+        from vsqp_link.analysis import plots  # matplotlib only when plotting
+
+    af, _ = _airframe(airframe)
+    if rate is not None:
+        if not rate > 0:
+            raise ConfigError(f"--rate must be positive, got {rate}")
+        af = dataclasses.replace(af, control_rate_hz=rate)
+    if plot is not None:
+        try:
+            plot.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--plot: cannot create {plot}: {exc.strerror}") from None
+    if sweep is not None:
+        rows = heterogeneity_sweep(af, _parse_sweep(sweep))
+        if plot is not None:
+            plots.sweep(rows, f"{af.name}: strongest INDI coupling").savefig(
+                plot / "sweep.png", dpi=110
+            )
+        if as_json:
+            print(
+                json.dumps(
+                    {"airframe": af.name, "sweep": [{"ratio": r, **p.as_json()} for r, p in rows]}
+                )
+            )
+            return
+        table = Table(title=f"{af.name}: strongest INDI coupling as e2/e1 grows (e1 kept)")
+        for col in ("e2/e1", "entry", "peak", "at (rad/s)", "closed form"):
+            table.add_column(col, justify="right")
+        for r, p in rows:
+            table.add_row(
+                f"{r:.2f}",
+                "decoupled" if p.decoupled else f"{p.input} to {p.output}",
+                f"{p.magnitude:.4g}",
+                f"{p.frequency_rad_s:.2f}",
+                _optional(p.predicted_magnitude, ".4g"),
+            )
+        out.print(table)
+        return
+    report = coupling_report(af, discrete=discrete)
+    if plot is not None:
+        for name, loop in report.loops.items():
+            plots.bode_matrix(loop, f"{name}: closed loop, {af.name}").savefig(
+                plot / f"bode-{name}.png", dpi=110
+            )
+        strongest = report.strongest("indi")
+        loop = report.loops["indi"]
+        j = OUTPUTS.index(strongest.input)
+        band = next(
+            b for b in report.bandwidths if b.controller == "indi" and b.output == strongest.input
+        )
+        plots.diagonal_vs_first_orders(
+            loop,
+            j,
+            band.slowest_rad_s,
+            band.fastest_rad_s,
+            f"INDI {strongest.input}: between first orders (paper Fig. 4)",
+        ).savefig(plot / "fig4-diagonal.png", dpi=110)
+        plots.off_diagonal_peak(
+            loop, strongest, f"INDI {strongest.input} to {strongest.output} (paper Fig. 5)"
+        ).savefig(plot / "fig5-coupling.png", dpi=110)
+    if as_json:
+        print(json.dumps(report.as_json()))
+        return
+    mode = f"discrete, {af.control_rate_hz:g} Hz" if discrete else "continuous"
+    table = Table(title=f"{af.name}: off-diagonal peaks ({mode})")
+    for col in ("controller", "input", "output", "peak", "at (rad/s)", "closed form", "at"):
+        table.add_column(col, justify="right")
+    for p in report.peaks:
+        if p.decoupled:
+            continue
+        table.add_row(
+            p.controller,
+            p.input,
+            p.output,
+            f"{p.magnitude:.4g}",
+            f"{p.frequency_rad_s:.2f}",
+            _optional(p.predicted_magnitude, ".4g"),
+            _optional(p.predicted_frequency_rad_s, ".2f"),
+        )
+    out.print(table)
+    for name in ("indi", "andi", "ll-indi"):
+        n_dec = sum(1 for p in report.peaks if p.controller == name and p.decoupled)
+        n_all = sum(1 for p in report.peaks if p.controller == name)
+        out.print(f"{name}: {n_dec} of {n_all} off-diagonal entries decoupled (< 1e-9)")
+    table = Table(title="diagonal: -3 dB bandwidth (rad/s)")
+    for col in ("controller", "output", "bandwidth", "slowest", "fastest", "between (Fig. 4)"):
+        table.add_column(col, justify="right")
+    for b in report.bandwidths:
+        between = (
+            "-" if b.between_first_orders is None else ("yes" if b.between_first_orders else "no")
+        )
+        table.add_row(
+            b.controller,
+            b.output,
+            _optional(b.bandwidth_rad_s, ".2f"),
+            f"{b.slowest_rad_s:g}",
+            f"{b.fastest_rad_s:g}",
+            between,
+        )
+    out.print(table)
+
+
+@app.command()
+def montecarlo(
+    parameter: Annotated[
+        list[str] | None,
+        typer.Option("--parameter", "-p", help="Uncertain: e1, e2, k1, k2, tau1, ...; repeat."),
+    ] = None,
+    uncertainty: Annotated[float, typer.Option(help="Relative, uniform +/- (0 to 1).")] = 0.25,
+    n: Annotated[int, typer.Option("--n", help="Realisations.")] = 500,
+    seed: Annotated[int, typer.Option(help="Seed of the draws.")] = 0,
+    airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Envelope figure (PNG), like Fig. 8.")] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """ANDI with an uncertain actuator model inverted: yaw step, a_z peaks (Fig. 8)."""
+    from vsqp_link.studies import UNIT_YAW_STEP, monte_carlo
+
+    af, _ = _airframe(airframe)
+    names = [p for item in (parameter or ["e2"]) for p in item.split(",") if p.strip()]
+    total = int(round(UNIT_YAW_STEP.duration_s * af.control_rate_hz))
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeRemainingColumn(),
+        console=err,
+        transient=True,
+        disable=as_json or not err.is_terminal,
+    ) as bar:
+        task = bar.add_task(f"{n} realisations", total=total)
+        run = monte_carlo(af, names, uncertainty, n, seed, lambda k: bar.advance(task, k))
+    s = run.summary
+    if plot is not None:
+        from vsqp_link.analysis import plots  # matplotlib only when plotting
+
+        fig = plots.envelope(
+            run.t_s,
+            run.indi_az,
+            run.andi_nominal_az,
+            run.andi_az,
+            f"{af.name}: yaw step, {', '.join(names)} +/- {uncertainty:.0%}",
+        )
+        try:
+            fig.savefig(plot, dpi=110)
+        except OSError as exc:
+            raise ConfigError(f"--plot: cannot write {plot}: {exc.strerror}") from None
+    if as_json:
+        print(json.dumps(s.as_json()))
+        return
+    table = Table(
+        title=f"{af.name}: {n} ANDI realisations, {', '.join(names)} +/- "
+        f"{uncertainty:.0%} in the inversion, seed {seed}"
+    )
+    table.add_column("figure")
+    table.add_column("peak a_z (m/s^2)", justify="right")
+    table.add_row("INDI", f"{s.indi_peak_az:+.4f}")
+    table.add_row("ANDI nominal", f"{s.andi_nominal_peak_az:+.4f}")
+    table.add_row("ANDI worst realisation", f"{s.andi_worst_peak_az:+.4f}")
+    for k, v in s.percentiles.items():
+        table.add_row(f"ANDI |peak|, {k}", f"{v:.4f}")
+    out.print(table)
+    out.print(
+        f"worst ANDI / INDI: {abs(s.andi_worst_peak_az) / abs(s.indi_peak_az):.2f}; "
+        f"realisations worse than INDI: {s.fraction_worse_than_indi:.1%}"
+    )
 
 
 @app.command()

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, signal
+from scipy import optimize
 
 from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.control.laws import ActuatorGain, ControllerKind, LawConfig
@@ -193,6 +193,8 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
         x_f = _Lin.stack(y_meas, mm)
     nxt: dict[str, _Lin] = {}
     if filtered:
+        from scipy import signal  # imported here: scipy.signal takes a second to import
+
         sos = signal.butter(2, pipe.cutoff_hz, btype="low", fs=fs, output="sos")[0]
         b0, b1, b2 = sos[:3] / sos[3]
         a1, a2 = sos[4:] / sos[3]

@@ -8,7 +8,6 @@ the loop needs one sample at a time with the state kept between calls.
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 __all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag", "PassThrough"]
 
@@ -39,6 +38,8 @@ class Butterworth2:
             raise ValueError(
                 f"Butterworth cut-off must be in (0, {fs_hz / 2:g}) Hz, got {cutoff_hz}"
             )
+        from scipy import signal  # imported here: scipy.signal takes a second to import
+
         sos = signal.butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")[0]
         self.b = sos[:3] / sos[3]
         self.a = sos[3:] / sos[3]

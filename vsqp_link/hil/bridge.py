@@ -249,7 +249,7 @@ class Bridge:
     ) -> RunOutcome:
         """Fly ``sequence`` once with the law ``kind``, from hover; return its figures.
 
-        ``progress``, when given, is called with the number of ticks done every 1000
+        ``progress``, when given, is called with the number of ticks done every 100
         ticks. Ctrl-C ends the run with a ``run_end`` marker noted ``interrupted`` and
         is raised again.
         """
@@ -297,8 +297,8 @@ class Bridge:
                 timing.plant_s += (t1 - t0) + (t4 - t3)
                 timing.sinks_s += t3 - t2
                 self.clock.wait_until((t_us + tick_us) * 1e-6)
-                if progress is not None and tick % 1000 == 999:
-                    progress(1000)  # type: ignore[operator]
+                if progress is not None and tick % 100 == 99:
+                    progress(100)  # type: ignore[operator]
             tick = schedule.n_ticks
             # steps that end with the sequence end here, on the final state
             t_us = start_us + tick * tick_us

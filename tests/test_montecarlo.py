@@ -1,0 +1,108 @@
+"""Monte Carlo sensitivity (paper section 7.1, Fig. 8), as one batch through the loop."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import INNER_ONLY, fly
+from vsqp_link.cli import main
+from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.studies import UNIT_YAW_STEP, monte_carlo
+
+
+@pytest.fixture(scope="module")
+def runs(vsqp):
+    return {u: monte_carlo(vsqp, ["e2"], u, n=500, seed=8) for u in (0.05, 0.25)}
+
+
+def test_a_quarter_error_in_e2_loses_andis_advantage_in_the_worst_case(runs):
+    s = runs[0.25].summary
+    assert s.indi_peak_az > 0.03
+    assert abs(s.andi_nominal_peak_az) < 1e-6
+    assert abs(s.andi_worst_peak_az) >= 0.9 * s.indi_peak_az  # the paper's conclusion
+
+
+def test_five_percent_error_keeps_most_of_it(runs):
+    s = runs[0.05].summary
+    assert abs(s.andi_worst_peak_az) <= 0.3 * s.indi_peak_az
+    assert s.fraction_worse_than_indi == 0.0
+
+
+def test_percentiles_are_ordered_and_bounded_by_the_worst(runs):
+    s = runs[0.25].summary
+    values = [s.percentiles[k] for k in ("p5", "p25", "p50", "p75", "p95")]
+    assert values == sorted(values) and values[-1] <= abs(s.andi_worst_peak_az)
+
+
+def test_draws_are_seeded(vsqp):
+    a = monte_carlo(vsqp, ["e2"], 0.25, n=20, seed=1).summary
+    b = monte_carlo(vsqp, ["e2"], 0.25, n=20, seed=1).summary
+    c = monte_carlo(vsqp, ["e2"], 0.25, n=20, seed=2).summary
+    assert a == b and a.andi_worst_peak_az != c.andi_worst_peak_az
+
+
+def test_the_batch_equals_single_vehicle_runs(vsqp):
+    beliefs = np.array([[22.0, 29.0 * f, 22.0, 29.0 * f] for f in (0.8, 1.0, 1.2)])
+    batch_law = LawConfig(kind=ControllerKind.ANDI, inversion_eps_u=beliefs)
+    batch, _ = fly(vsqp, ControllerConfig(batch_law, INNER_ONLY), UNIT_YAW_STEP, batch=3)
+    for i in range(3):
+        law = LawConfig(kind=ControllerKind.ANDI, inversion_eps_u=beliefs[i])
+        single, _ = fly(vsqp, ControllerConfig(law, INNER_ONLY), UNIT_YAW_STEP)
+        assert batch.steps[i].peak_az == pytest.approx(single.steps[0].peak_az, abs=1e-12)
+
+
+def test_several_parameters_at_once(vsqp):
+    s = monte_carlo(vsqp, ["e2", "k1", "tau2"], 0.1, n=30, seed=3).summary
+    assert s.parameters == ["e2", "k1", "tau2"] and s.n == 30
+    assert abs(s.andi_worst_peak_az) > 0
+
+
+def test_montecarlo_json_contract_and_plot(tmp_path, capsys):
+    plot = tmp_path / "fig8.png"
+    assert main(["montecarlo", "--n", "20", "--json", "--plot", str(plot)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in (
+        "indi_peak_az",
+        "andi_nominal_peak_az",
+        "andi_worst_peak_az",
+        "fraction_worse_than_indi",
+        "percentiles",
+    ):
+        assert key in data
+    assert plot.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["montecarlo", "--uncertainty", "0"], "must be in (0, 1)"),
+        (["montecarlo", "--uncertainty", "1.5"], "must be in (0, 1)"),
+        (["montecarlo", "--n", "0"], "at least 1"),
+        (["montecarlo", "--parameter", "mass"], "unknown parameter 'mass'"),
+        (["montecarlo", "--parameter", "e3"], "2 motor type"),
+        (["coupling", "--sweep", "e3/e1=1:4"], "--sweep"),
+        (["coupling", "--rate", "-5"], "--rate must be positive"),
+    ],
+    ids=["zero-uncertainty", "large-uncertainty", "n", "parameter", "motor-type", "sweep", "rate"],
+)
+def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and match in err
+
+
+def test_singular_effectiveness_is_refused(tmp_path, capsys):
+    from vsqp_link.airframe import default_airframe_text
+
+    text = default_airframe_text().replace(
+        "position_m = [0.0, 0.38, 0.0]", "position_m = [0.0, 0.0, 0.0]"
+    )
+    text = text.replace("position_m = [0.0, -0.38, 0.0]", "position_m = [0.0, 0.0, 0.0]")
+    path = tmp_path / "singular.toml"
+    path.write_text(text)
+    for cmd in ("coupling", "montecarlo"):
+        assert main([cmd, "--airframe", str(path)]) == 2
+        assert "rank-deficient" in capsys.readouterr().err
