@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 import pytest
+from conftest import INNER_ONLY, fly
 from scipy import signal
 
-from conftest import INNER_ONLY, fly
 from vsqp_link.airframe import GRAVITY_M_S2, Airframe, Motor
 from vsqp_link.analysis.coupling import (
     closed_form_peak,
@@ -19,8 +19,13 @@ from vsqp_link.analysis.coupling import (
     heterogeneity_sweep,
 )
 from vsqp_link.cli import main
-from vsqp_link.control import ControllerConfig, ControllerKind, FilterForm, LawConfig
-from vsqp_link.control import PipelineConfig
+from vsqp_link.control import (
+    ControllerConfig,
+    ControllerKind,
+    FilterForm,
+    LawConfig,
+    PipelineConfig,
+)
 from vsqp_link.errors import AirframeError
 from vsqp_link.sequences import Sequence, Step
 

@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import INNER_ONLY, fly
+
 from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.studies import UNIT_YAW_STEP, monte_carlo
