@@ -10,8 +10,9 @@ Figures (``--json`` keys):
   measured in the same run, and the recorder's share of the loop;
 - ``numpy_op_us``: a baseline of this machine, the cost of one small numpy operation,
   so that figures from different machines can be compared as ``tick_us / numpy_op_us``;
-- ``peak_rss_mb``, ``rss_growth_mb``: peak resident memory, and the growth of resident
-  memory between 10 % and 100 % of a long hover run with recording (flat: about 0).
+- ``peak_rss_mb``, ``rss_growth_mb``: peak resident memory of a long hover run with
+  recording (run first), and the growth of resident memory between 10 % and 100 % of
+  it (flat: about 0); ``peak_rss_mb_all``: the peak over the whole benchmark.
 - ``batch_vehicle_steps_per_s``: closed-loop steps (one control tick: controller and two
   plant steps) times vehicles per second, 1000 vehicles flying one batch (the Monte
   Carlo path); ``single_vehicle_steps_per_s``: the same loop with one vehicle, measured
@@ -151,15 +152,17 @@ def coupling_time() -> dict[str, float]:
 
 
 def run_all(minutes: float = 10.0, progress: bool = True) -> dict[str, float]:
-    results: dict[str, float] = {"numpy_op_us": numpy_op_us()}
-    results.update(batch_throughput())
-    results.update(coupling_time())
+    # the memory run goes first, so that its peak is the loop's, not the batch's
+    results: dict[str, float] = memory(minutes, progress)
+    results["numpy_op_us"] = numpy_op_us()
     results.update(speed(with_recorder=True))
     bare = speed(with_recorder=False)
     results["sim_x_realtime_no_recorder"] = bare["sim_x_realtime"]
     results["recorder_share"] = results["tick_us_recorder"] / results["tick_us_total"]
     results["tick_total_in_numpy_ops"] = results["tick_us_total"] / results["numpy_op_us"]
-    results.update(memory(minutes, progress))
+    results.update(batch_throughput())
+    results.update(coupling_time())
+    results["peak_rss_mb_all"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return results
 
 

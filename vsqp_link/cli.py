@@ -93,6 +93,19 @@ def _cutoff(value: str) -> float | None:
         ) from None
 
 
+def _progress(quiet: bool) -> Progress:
+    """A progress bar on stderr, shown only on a terminal and not with --json."""
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeRemainingColumn(),
+        console=err,
+        transient=True,
+        disable=quiet or not err.is_terminal,
+    )
+
+
 def _fmt(value: float | None, scale: float = 1.0, spec: str = ".3f") -> str:
     return "-" if value is None else format(value * scale, spec)
 
@@ -156,15 +169,7 @@ def hil(
         af, af_text, seq, configs, path, PlantConfig(actuators=actuators), imu, realtime
     )
     total = len(kinds) * int(round(seq.duration_s * af.control_rate_hz))
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.percentage:>3.0f}%"),
-        TimeRemainingColumn(),
-        console=err,
-        transient=True,
-        disable=as_json or not err.is_terminal,
-    ) as bar:
+    with _progress(quiet=as_json) as bar:
         task = bar.add_task(f"flying {seq.name}", total=total)
         result = run_loopback(session, progress=lambda n: bar.advance(task, n))
     steps = [s for o in result.outcomes for s in o.steps]
@@ -443,8 +448,8 @@ def coupling(
         plots.diagonal_vs_first_orders(
             loop,
             j,
-            band.slowest_rad_s,
-            band.fastest_rad_s,
+            band.slowest_actuator_rad_s,
+            band.fastest_actuator_rad_s,
             f"INDI {strongest.input}: between first orders (paper Fig. 4)",
         ).savefig(plot / "fig4-diagonal.png", dpi=110)
         plots.off_diagonal_peak(
@@ -485,8 +490,8 @@ def coupling(
             b.controller,
             b.output,
             _optional(b.bandwidth_rad_s, ".2f"),
-            f"{b.slowest_rad_s:g}",
-            f"{b.fastest_rad_s:g}",
+            f"{b.slowest_actuator_rad_s:g}",
+            f"{b.fastest_actuator_rad_s:g}",
             between,
         )
     out.print(table)
@@ -511,15 +516,7 @@ def montecarlo(
     af, _ = _airframe(airframe)
     names = [p for item in (parameter or ["e2"]) for p in item.split(",") if p.strip()]
     total = int(round(UNIT_YAW_STEP.duration_s * af.control_rate_hz))
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.percentage:>3.0f}%"),
-        TimeRemainingColumn(),
-        console=err,
-        transient=True,
-        disable=as_json or not err.is_terminal,
-    ) as bar:
+    with _progress(quiet=as_json) as bar:
         task = bar.add_task(f"{n} realisations", total=total)
         run = monte_carlo(af, names, uncertainty, n, seed, lambda k: bar.advance(task, k))
     s = run.summary

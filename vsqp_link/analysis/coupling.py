@@ -19,7 +19,7 @@ Frequency responses are shaped (outputs, inputs, frequencies), as python-control
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy import optimize
@@ -283,15 +283,7 @@ class Peak:
         return self.magnitude < DECOUPLED
 
     def as_json(self) -> dict[str, object]:
-        return {
-            "controller": self.controller,
-            "input": self.input,
-            "output": self.output,
-            "magnitude": self.magnitude,
-            "frequency_rad_s": self.frequency_rad_s,
-            "predicted_magnitude": self.predicted_magnitude,
-            "predicted_frequency_rad_s": self.predicted_frequency_rad_s,
-        }
+        return asdict(self)
 
 
 def _grid(loop: Loop, lo: float, hi: float, points: int) -> np.ndarray:
@@ -366,19 +358,12 @@ class Bandwidth:
     controller: str
     output: str
     bandwidth_rad_s: float | None
-    slowest_rad_s: float
-    fastest_rad_s: float
+    slowest_actuator_rad_s: float
+    fastest_actuator_rad_s: float
     between_first_orders: bool | None
 
     def as_json(self) -> dict[str, object]:
-        return {
-            "controller": self.controller,
-            "output": self.output,
-            "bandwidth_rad_s": self.bandwidth_rad_s,
-            "slowest_actuator_rad_s": self.slowest_rad_s,
-            "fastest_actuator_rad_s": self.fastest_rad_s,
-            "between_first_orders": self.between_first_orders,
-        }
+        return asdict(self)
 
 
 def find_bandwidth(

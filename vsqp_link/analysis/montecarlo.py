@@ -13,7 +13,7 @@ frequency), ``k1, k2`` (thrust), ``tau1, tau2`` (drag torque), ``beta1, beta2``
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -106,17 +106,7 @@ class MonteCarloSummary:
     percentiles: dict[str, float]
 
     def as_json(self) -> dict[str, object]:
-        return {
-            "parameters": self.parameters,
-            "uncertainty": self.uncertainty,
-            "n": self.n,
-            "seed": self.seed,
-            "indi_peak_az": self.indi_peak_az,
-            "andi_nominal_peak_az": self.andi_nominal_peak_az,
-            "andi_worst_peak_az": self.andi_worst_peak_az,
-            "fraction_worse_than_indi": self.fraction_worse_than_indi,
-            "percentiles": self.percentiles,
-        }
+        return asdict(self)
 
 
 def summarize(
