@@ -194,3 +194,48 @@ def test_python_m_vsqp_link_runs_the_cli():
         [sys.executable, "-m", "vsqp_link", "--version"], capture_output=True, text=True
     )
     assert result.returncode == 0 and result.stdout.startswith("vsqp-link ")
+
+
+def test_wall_clock_paces_each_tick_and_counts_late_ones():
+    from vsqp_link.hil.bridge import WallClock
+
+    wall = [100.0]
+    slept = []
+
+    def sleep(s):
+        slept.append(s)
+        wall[0] += s
+
+    clock = WallClock(tolerance_s=0.002, now=lambda: wall[0], sleep=sleep)
+    clock.start(5.0)
+    wall[0] += 0.0005  # the tick's work took 0.5 ms of a 2 ms tick
+    clock.wait_until(5.002)
+    assert slept == [pytest.approx(0.0015)]
+    wall[0] += 0.010  # a slow tick: 10 ms for the next 2 ms
+    clock.wait_until(5.004)
+    assert len(slept) == 1 and clock.late_ticks == 1
+
+
+def test_realtime_run_is_paced_by_the_wall_clock(tmp_path, monkeypatch):
+    from vsqp_link.hil import bridge as bridge_module
+
+    waits = []
+    monkeypatch.setattr(bridge_module.WallClock, "wait_until", lambda self, t: waits.append(t))
+    path = tmp_path / "rt.mcap"
+    assert (
+        main(
+            [
+                "hil",
+                "--realtime",
+                "--sequence",
+                "roll-step",
+                "--controller",
+                "andi",
+                "--out",
+                str(path),
+            ]
+        )
+        == 0
+    )
+    assert len(waits) == 3.0 * 500 and waits[0] == pytest.approx(0.002)
+    assert np.all(np.diff(waits) == pytest.approx(0.002))

@@ -18,6 +18,7 @@ One control tick ``k`` (at ``t_k``):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -70,7 +71,7 @@ class Sink(Protocol):
 
 
 class Clock(Protocol):
-    def start(self) -> None: ...
+    def start(self, sim_time_s: float) -> None: ...
 
     def wait_until(self, sim_time_s: float) -> None: ...
 
@@ -80,7 +81,7 @@ class SimulatedClock:
 
     late_ticks = 0
 
-    def start(self) -> None:
+    def start(self, sim_time_s: float) -> None:
         pass
 
     def wait_until(self, sim_time_s: float) -> None:
@@ -88,24 +89,38 @@ class SimulatedClock:
 
 
 class WallClock:
-    """Paces the loop to the wall clock; counts ticks it could not keep up with."""
+    """Paces the loop to the wall clock; counts ticks it could not keep up with.
 
-    def __init__(self, tolerance_s: float = 0.002) -> None:
+    Parameters
+    ----------
+    tolerance_s : float
+        A tick finished later than this behind the wall is counted late.
+    now, sleep : callables
+        The time source [s] and the way to wait (``time.perf_counter``, ``time.sleep``).
+    """
+
+    def __init__(
+        self,
+        tolerance_s: float = 0.002,
+        now: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
         self.tolerance_s = tolerance_s
         self.late_ticks = 0
+        self._now, self._sleep = now, sleep
         self._t0 = 0.0
-        self._sim0: float | None = None
+        self._sim0 = 0.0
 
-    def start(self) -> None:
-        self._t0 = time.perf_counter()
-        self._sim0 = None
+    def start(self, sim_time_s: float) -> None:
+        """Anchor simulation time ``sim_time_s`` to the wall clock now."""
+        self._t0 = self._now()
+        self._sim0 = sim_time_s
 
     def wait_until(self, sim_time_s: float) -> None:
-        if self._sim0 is None:
-            self._sim0 = sim_time_s
-        ahead = (sim_time_s - self._sim0) - (time.perf_counter() - self._t0)
+        """Return when ``sim_time_s`` has come on the wall clock."""
+        ahead = (sim_time_s - self._sim0) - (self._now() - self._t0)
         if ahead > 0:
-            time.sleep(ahead)
+            self._sleep(ahead)
         elif ahead < -self.tolerance_s:
             self.late_ticks += 1
 
@@ -268,7 +283,7 @@ class Bridge:
         plant, sinks, substeps, tick_us = self.plant, self.sinks, self.substeps, self.tick_us
         timing = self.timing
         perf = time.perf_counter
-        self.clock.start()
+        self.clock.start(start_us * 1e-6)
         t_loop = perf()
         tick = 0
         try:
