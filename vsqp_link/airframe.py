@@ -27,6 +27,8 @@ __all__ = [
     "OUTPUTS",
     "Airframe",
     "Motor",
+    "acting",
+    "slowest_acting",
     "default_airframe",
     "load_airframe",
     "parse_airframe",
@@ -214,9 +216,7 @@ class Airframe:
     @cached_property
     def eps_y(self) -> np.ndarray:
         """Pseudo-control gains (8): per output, the slowest actuator acting on it [rad/s]."""
-        G = self.F_u
-        acts = np.abs(G) > _NONZERO_RTOL * np.abs(G).max(axis=1, keepdims=True)
-        return np.array([self.eps_u[row].min() for row in acts])
+        return slowest_acting(self.F_u, self.eps_u)
 
     @cached_property
     def hover_outputs(self) -> np.ndarray:
@@ -249,6 +249,19 @@ class Airframe:
             for m in self.motors
         )
         return replace(self, motors=motors)
+
+
+def acting(F_u: np.ndarray) -> np.ndarray:
+    """Which actuators act on which output: ``G[i, n] != 0`` (relative to the row)."""
+    return np.abs(F_u) > _NONZERO_RTOL * np.abs(F_u).max(axis=-1, keepdims=True)
+
+
+def slowest_acting(F_u: np.ndarray, eps_u: np.ndarray) -> np.ndarray:
+    """Rule (8): ``eps_y[i] = min{ eps_u[n] : G[i, n] != 0 }``.
+
+    ``eps_u`` may carry a batch dimension, (B, n), giving (B, m).
+    """
+    return np.where(acting(F_u), np.asarray(eps_u)[..., None, :], np.inf).min(axis=-1)
 
 
 def _check_motor(where: str, i: int, m: Motor) -> None:

@@ -179,9 +179,6 @@ class Schedule:
         i = int(np.searchsorted(self._starts, tick, side="right")) - 1
         return self._segments[i][1]
 
-    def events_at(self, tick: int) -> list[Event]:
-        return [e for e in self.events if e.tick == tick]
-
 
 BUILTIN_SEQUENCES: dict[str, Sequence] = {
     s.name: s

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import optimize
 
-from vsqp_link.airframe import OUTPUTS, Airframe
+from vsqp_link.airframe import OUTPUTS, Airframe, acting, slowest_acting
 from vsqp_link.control.laws import ActuatorGain, ControllerKind, LawConfig
 from vsqp_link.control.pipeline import FilterForm
 from vsqp_link.errors import ConfigError
@@ -220,7 +220,7 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
         phi_inv = 1.0 - np.exp(-e_inv * Tc)
         eps_a = phi_inv * fs if config.andi_gain is ActuatorGain.ZOH else e_inv
         P = np.linalg.pinv((F_inv + Fd_fs) * eps_a)  # (5)
-        eps_y = _eps_y(G, e_inv)
+        eps_y = slowest_acting(G, e_inv)
         rhs = (r - y_used).scale(eps_y) + Fd_fs @ dp.scale(eps_a)
     else:
         P = np.linalg.pinv(F_inv + Fd_fs)  # (10)
@@ -248,11 +248,6 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
     # truth outputs at the sample: y = G u + F_udot u_dot, u_dot = e (c - u)
     y = G @ u + Gd @ (c - u).scale(e_true)
     return Loop(kind, AB[:, :nx], AB[:, nx:], y.M[:, :nx], dt=Tc)
-
-
-def _eps_y(G: np.ndarray, e: np.ndarray) -> np.ndarray:
-    acts = np.abs(G) > 1e-9 * np.abs(G).max(axis=1, keepdims=True)
-    return np.array([e[row].min() for row in acts])
 
 
 def frequency_response(loop: Loop, w_rad_s: np.ndarray) -> np.ndarray:
@@ -385,9 +380,8 @@ def find_bandwidth(
 
 
 def acting_corner_frequencies(airframe: Airframe, output: int) -> np.ndarray:
-    G = airframe.F_u
-    acts = np.abs(G[output]) > 1e-9 * np.abs(G[output]).max()
-    return airframe.eps_u[acts]
+    """Corner frequencies of the actuators that act on ``output``."""
+    return airframe.eps_u[acting(airframe.F_u)[output]]
 
 
 @dataclass(frozen=True)

@@ -99,7 +99,7 @@ class StepObserver:
         self._controller, self._sequence = controller, sequence
         self._open[index] = _Open(time_us, axis, amplitude, outputs)
 
-    def step_ended(self, index: int, batch_index: int = 0) -> list[StepResult]:
+    def step_ended(self, index: int) -> list[StepResult]:
         s = self._open.pop(index, None)
         if s is None:
             return []

@@ -15,7 +15,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from vsqp_link.airframe import Airframe
+from vsqp_link.airframe import Airframe, slowest_acting
 from vsqp_link.control.allocation import PseudoInverse, WeightedLeastSquares, WlsWeights
 from vsqp_link.control.filters import FirstOrderActuatorModel, LeadLag
 from vsqp_link.control.pipeline import MeasurementPipeline, PipelineConfig, rows_times
@@ -148,9 +148,7 @@ class InnerLoop:
             self.eps_a = phi_inv * fs if config.andi_gain is ActuatorGain.ZOH else eps_inv
             B = B_indi * self.eps_a[..., None, :]  # (F_u + F_udot f_s) eps_u, (5)
             # (8) with the corner frequencies the inversion believes
-            G = airframe.F_u
-            acts = np.abs(G) > 1e-9 * np.abs(G).max(axis=1, keepdims=True)
-            self.eps_y = np.where(acts, eps_inv[..., None, :], np.inf).min(axis=-1)
+            self.eps_y = slowest_acting(airframe.F_u, eps_inv)
         else:
             B = B_indi
         if config.allocation is Allocation.WLS:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from collections.abc import Sequence as Seq
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -209,7 +209,7 @@ class Bridge:
     def _imu(self, run_index: int) -> Imu:
         c = self.imu_config
         seed = int(np.random.SeedSequence([c.seed, run_index]).generate_state(1)[0])
-        return Imu(ImuConfig(**{**c.__dict__, "seed": seed}))
+        return Imu(replace(c, seed=seed))
 
     def _emit(self, marker: Marker) -> None:
         for sink in self.sinks:
@@ -260,7 +260,7 @@ class Bridge:
         sequence: Sequence,
         start_us: int = 0,
         run_index: int = 0,
-        progress: object = None,
+        progress: Callable[[int], None] | None = None,
     ) -> RunOutcome:
         """Fly ``sequence`` once with the law ``kind``, from hover; return its figures.
 
@@ -313,7 +313,7 @@ class Bridge:
                 timing.sinks_s += t3 - t2
                 self.clock.wait_until((t_us + tick_us) * 1e-6)
                 if progress is not None and tick % 100 == 99:
-                    progress(100)  # type: ignore[operator]
+                    progress(100)
             tick = schedule.n_ticks
             # steps that end with the sequence end here, on the final state
             t_us = start_us + tick * tick_us
