@@ -9,7 +9,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Annotated
 
@@ -51,9 +53,11 @@ app = typer.Typer(
 airframe_app = typer.Typer(help="Inspect airframe files.", no_args_is_help=True)
 study_app = typer.Typer(help="Studies of the control laws (no log).", no_args_is_help=True)
 sequence_app = typer.Typer(help="Step sequences.", no_args_is_help=True)
+logs_app = typer.Typer(help="Inspect, validate and repair MCAP logs.", no_args_is_help=True)
 app.add_typer(airframe_app, name="airframe")
 app.add_typer(study_app, name="study")
 app.add_typer(sequence_app, name="sequence")
+app.add_typer(logs_app, name="logs")
 
 out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
@@ -206,6 +210,9 @@ def hil(
             f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
             f"{result.messages} messages recorded"
         )
+    if result.error is not None:
+        _fail(result.error)
+        raise typer.Exit(2)
     if result.interrupted:
         err.print(f"interrupted: the log {result.log} is complete up to the interruption")
         raise typer.Exit(130)
@@ -555,6 +562,92 @@ def montecarlo(
     )
 
 
+def _existing(path: Path) -> Path:
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such log file")
+    return path
+
+
+@logs_app.command("info")
+def logs_info(
+    log: Annotated[Path, typer.Argument(help="MCAP file.")],
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Channels, message counts, duration, markers and metadata of a log."""
+    from vsqp_link.logs.integrity import info
+
+    i = info(_existing(log))
+    if as_json:
+        print(json.dumps(i.as_json()))
+        return
+    state = "valid" if i.valid else "NOT valid (run `vsqp-link logs check`)"
+    out.print(f"{i.path}: {i.messages} messages over {i.duration_s:.3f} s, {state}")
+    table = Table(title="channels")
+    for col in ("topic", "schema", "encoding", "messages"):
+        table.add_column(col, justify="right" if col == "messages" else "left")
+    for c in i.channels:
+        table.add_row(str(c["topic"]), str(c["schema"]), str(c["encoding"]), str(c["messages"]))
+    out.print(table)
+    if i.markers:
+        table = Table(title="markers")
+        for col in ("time (s)", "kind", "controller", "sequence", "axis", "amplitude", "note"):
+            table.add_column(col)
+        for m in i.markers:
+            amp = m.get("amplitude")
+            table.add_row(
+                f"{m['time_s']:.3f}",
+                str(m.get("kind")),
+                str(m.get("controller")),
+                str(m.get("sequence")),
+                str(m.get("axis") or ""),
+                "" if amp is None else f"{amp:+g}",
+                str(m.get("note") or ""),
+            )
+        out.print(table)
+    for name, data in i.metadata.items():
+        keys = ", ".join(k for k in data if k != "toml")
+        out.print(f"metadata {name}: {keys}")
+
+
+@logs_app.command("check")
+def logs_check(
+    log: Annotated[Path, typer.Argument(help="MCAP file.")],
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Validate a log (CRCs, summary, indexes); exit code 1 when it is not valid."""
+    from vsqp_link.logs.integrity import check
+
+    report = check(_existing(log))
+    if as_json:
+        print(json.dumps(report.as_json()))
+    elif report.valid:
+        print(
+            f"{report.path}: valid, {report.summary_messages} messages in "
+            f"{report.complete_chunks} chunks; CRCs, summary and index agree"
+        )
+    else:
+        for problem in report.problems:
+            print(f"{report.path}: {problem}")
+        if report.truncated:
+            print(f"recover with: vsqp-link logs recover {report.path} -o FIXED.mcap")
+    if not report.valid:
+        raise typer.Exit(1)
+
+
+@logs_app.command("recover")
+def logs_recover(
+    log: Annotated[Path, typer.Argument(help="A truncated or damaged MCAP file.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="The valid MCAP to write.")],
+) -> None:
+    """Write every complete message of a truncated or damaged log to a valid MCAP."""
+    from vsqp_link.logs.integrity import recover
+
+    if output.resolve() == _existing(log).resolve():
+        raise ConfigError("--output must differ from the log being recovered")
+    saved = recover(log, output)
+    out.print(f"saved {saved} messages to {output}")
+
+
 @app.command()
 def bench(
     as_json: Annotated[bool, typer.Option("--json")] = False,
@@ -589,8 +682,22 @@ def _fail(message: str) -> None:
     print(f"vsqp-link: error: {' '.join(message.split())}", file=sys.stderr)
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # SIGTERM ends a run as Ctrl-C does: the log is finished
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app; user errors become one line and exit code 2."""
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    try:
+        return _run(argv)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         rv = app(args=argv, prog_name="vsqp-link", standalone_mode=False)
     except VsqpLinkError as exc:

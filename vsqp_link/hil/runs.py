@@ -21,6 +21,7 @@ import numpy as np
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import ControllerConfig, ControllerKind
+from vsqp_link.errors import RecorderError
 from vsqp_link.hil.bridge import Bridge, Clock, LoopTiming, RunOutcome, SimulatedClock, WallClock
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
@@ -128,6 +129,7 @@ class SessionResult:
     messages: int = 0
     interrupted: bool = False
     late_ticks: int = 0
+    error: str | None = None
 
 
 def run_loopback(
@@ -136,6 +138,9 @@ def run_loopback(
     extra_sinks: Seq[Any] = (),
 ) -> SessionResult:
     """Fly every controller of the session in turn; Ctrl-C ends it with a readable log.
+
+    A log that cannot be written any more (a full disk) ends the session with
+    ``error`` set; what was recorded before stays in the file.
 
     ``progress`` is called with ticks done as the runs go (total: ``len(controllers)
     * sequence ticks``).
@@ -157,6 +162,9 @@ def run_loopback(
                 outcome = bridge.fly(fc, kind, session.sequence, start_us, i, progress)
                 result.outcomes.append(outcome)
                 start_us = outcome.end_us
+        except RecorderError as exc:
+            # a full disk, say: stop here; the chunks written so far stay readable
+            result.error = str(exc)
         except KeyboardInterrupt:
             result.interrupted = True
             if bridge.interrupted_run is not None:

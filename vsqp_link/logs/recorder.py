@@ -10,15 +10,23 @@ nanoseconds of simulation time. Metadata records: ``airframe`` (the TOML text),
 
 The recorder is a context manager: the file is started on enter and finished on exit,
 also when the run ends by an error or Ctrl-C.
+
+Crash safety: the chunk in progress is closed and written out at least once a second
+of wall time (and whenever it is full), so a killed process leaves a file from which
+everything but the last second can be recovered (``vsqp-link logs recover``). A write
+that fails (a full disk) raises :class:`~vsqp_link.errors.RecorderError`; what was
+written before stays readable.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import time
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -64,6 +72,10 @@ class McapRecorder:
         Bytes per chunk before it is compressed and written.
     pose_every : int
         Write ``/vsqp/pose`` every this many ticks (10: 50 Hz at 500 Hz).
+    flush_interval_s : float
+        Close and write the chunk in progress at least this often (wall time) [s].
+    open_file, now : callables
+        How the file is opened and wall time read (``open``, ``time.monotonic``).
     """
 
     def __init__(
@@ -74,6 +86,9 @@ class McapRecorder:
         chunk_size: int = 512 * 1024,
         compression: CompressionType = CompressionType.ZSTD,
         pose_every: int = 10,
+        flush_interval_s: float = 1.0,
+        open_file: Callable[..., Any] = open,
+        now: Callable[[], float] = time.monotonic,
     ) -> None:
         self.path = Path(path)
         self.n = n_actuators
@@ -81,6 +96,10 @@ class McapRecorder:
         self.chunk_size = chunk_size
         self.compression = compression
         self.pose_every = pose_every
+        self.flush_interval_s = flush_interval_s
+        self._open_file, self._now = open_file, now
+        self._last_flush = 0.0
+        self._failed = False
         self.messages = 0
         self._file: IO[bytes] | None = None
         self._writer: Writer | None = None
@@ -112,20 +131,25 @@ class McapRecorder:
     def __enter__(self) -> McapRecorder:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in __exit__
+            self._file = self._open_file(self.path, "wb")
         except OSError as exc:
             raise RecorderError(f"cannot write log {self.path}: {exc.strerror}") from None
         writer = Writer(self._file, chunk_size=self.chunk_size, compression=self.compression)
-        writer.start(profile="", library=f"vsqp-link {__version__}")
-        schema_ids = {
-            name: writer.register_schema(name, "jsonschema", json.dumps(s).encode())
-            for name, s in SCHEMAS.items()
-        }
-        for topic, schema in TOPICS.items():
-            self._channels[topic] = writer.register_channel(topic, "json", schema_ids[schema])
-        for name, data in self.metadata.items():
-            writer.add_metadata(name, data)
-        self._writer = writer
+        try:
+            writer.start(profile="", library=f"vsqp-link {__version__}")
+            schema_ids = {
+                name: writer.register_schema(name, "jsonschema", json.dumps(s).encode())
+                for name, s in SCHEMAS.items()
+            }
+            for topic, schema in TOPICS.items():
+                self._channels[topic] = writer.register_channel(topic, "json", schema_ids[schema])
+            for name, data in self.metadata.items():
+                writer.add_metadata(name, data)
+            self._writer = writer
+            self._flush()
+        except OSError as exc:
+            self._file.close()
+            raise RecorderError(f"cannot write log {self.path}: {exc.strerror}") from None
         return self
 
     def __exit__(
@@ -137,14 +161,29 @@ class McapRecorder:
         self.close()
 
     def close(self) -> None:
-        """Finish the file (summary, index, footer) and close it; safe to call twice."""
+        """Finish the file (summary, index, footer) and close it; safe to call twice.
+
+        After a failed write (a full disk) the file is closed as it is: its complete
+        chunks stay readable, and ``vsqp-link logs recover`` rebuilds a valid file.
+        """
         if self._writer is not None:
             writer, self._writer = self._writer, None
             try:
-                writer.finish()
+                if not self._failed:
+                    writer.finish()
+            except OSError:
+                self._failed = True
             finally:
                 assert self._file is not None
-                self._file.close()
+                try:
+                    self._file.close()
+                except OSError:
+                    self._failed = True
+
+    def _flush(self) -> None:
+        assert self._writer is not None
+        self._writer.flush()
+        self._last_flush = self._now()
 
     # -- writing -------------------------------------------------------------------------
     def _write(self, topic: str, time_us: int, text: str) -> None:
@@ -153,7 +192,16 @@ class McapRecorder:
         if "nan" in text or "inf" in text:
             text = _json_safe(text)
         t_ns = time_us * 1000
-        self._writer.add_message(self._channels[topic], t_ns, text.encode(), t_ns)
+        try:
+            self._writer.add_message(self._channels[topic], t_ns, text.encode(), t_ns)
+            if self._now() - self._last_flush >= self.flush_interval_s:
+                self._flush()
+        except OSError as exc:
+            self._failed = True
+            raise RecorderError(
+                f"cannot write log {self.path}: {exc.strerror or exc}; the log keeps what was "
+                "written before (vsqp-link logs recover)"
+            ) from None
         self.messages += 1
 
     def event(self, time_us: int, message: str, level: int = LogLevel.INFO) -> None:

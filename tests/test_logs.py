@@ -1,0 +1,290 @@
+"""Logs you can trust: truncation, recovery, crash safety, and an independent reader."""
+
+from __future__ import annotations
+
+import errno
+import io
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
+from mcap.records import MessageIndex
+from mcap.stream_reader import StreamReader
+
+from vsqp_link.airframe import default_airframe, default_airframe_text
+from vsqp_link.cli import main
+from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.logs.integrity import check, recover, scan
+from vsqp_link.logs.recorder import McapRecorder
+from vsqp_link.sequences import BUILTIN_SEQUENCES
+
+INTEROP = Path(__file__).parent / "interop"
+
+
+def _session(path, sequence="yaw-step", kinds=(ControllerKind.ANDI,)):
+    af = default_airframe()
+    return LoopbackSession(
+        af,
+        default_airframe_text(),
+        BUILTIN_SEQUENCES[sequence],
+        {k: ControllerConfig(LawConfig(kind=k)) for k in kinds},
+        Path(path),
+    )
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory):
+    """A finished log with many small chunks, so that cuts fall between and inside them."""
+    path = tmp_path_factory.mktemp("logs") / "small.mcap"
+    import vsqp_link.hil.runs as runs
+
+    original = runs.McapRecorder
+
+    def small_chunks(*args, **kwargs):
+        return original(*args, chunk_size=32 * 1024, **kwargs)
+
+    runs.McapRecorder = small_chunks  # type: ignore[misc]
+    try:
+        run_loopback(_session(path, kinds=(ControllerKind.ANDI, ControllerKind.INDI)))
+    finally:
+        runs.McapRecorder = original  # type: ignore[misc]
+    return path
+
+
+def _chunks_from_the_writers_index(path):
+    """(chunk end offset, messages in it) from the summary's chunk and message indexes."""
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    out = []
+    for ci in summary.chunk_indexes:
+        end = ci.chunk_start_offset + ci.chunk_length
+        block = io.BytesIO(data[end : end + ci.message_index_length])
+        n = 0
+        try:
+            for r in StreamReader(block, skip_magic=True).records:
+                if isinstance(r, MessageIndex):
+                    n += len(r.records)
+        except EndOfFile:  # a block of records ends without a footer
+            pass
+        out.append((end, n))
+    return out
+
+
+def test_a_finished_log_checks_valid(small_log):
+    report = check(small_log)
+    assert report.valid and not report.truncated and report.complete_chunks > 10
+    assert report.recoverable_messages == report.summary_messages
+
+
+def test_cuts_at_random_offsets_are_reported_and_recover_every_complete_chunk(small_log, tmp_path):
+    data = small_log.read_bytes()
+    chunks = _chunks_from_the_writers_index(small_log)
+    with open(small_log, "rb") as f:
+        original = [
+            (c.topic, m.log_time, m.data)
+            for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
+    rng = np.random.default_rng(99)
+    offsets = sorted(rng.integers(200, len(data) - 100, size=40))
+    for cut in offsets:
+        cut_path = tmp_path / "cut.mcap"
+        cut_path.write_bytes(data[:cut])
+        report = check(cut_path)
+        assert report.truncated and not report.valid
+        expected = sum(n for end, n in chunks if end <= cut)
+        out = tmp_path / "fixed.mcap"
+        saved = recover(cut_path, out)
+        assert saved == expected == report.recoverable_messages
+        assert check(out).valid
+        with open(out, "rb") as f:
+            got = [
+                (c.topic, m.log_time, m.data)
+                for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+            ]
+        assert got == original[:expected]  # the same messages, in the same order
+
+
+def test_chunks_reach_the_disk_at_least_once_a_second(tmp_path):
+    wall = [0.0]
+    path = tmp_path / "live.mcap"
+    af = default_airframe()
+    from vsqp_link.hil.bridge import Bridge
+    from vsqp_link.hil.loopback import LoopbackFlightController
+
+    with McapRecorder(path, 4, now=lambda: wall[0], chunk_size=64 * 1024 * 1024) as rec:
+        written_at = []  # (fake wall time, messages recorded so far)
+
+        class Clocked:
+            def marker(self, marker):
+                pass
+
+            def record(self, *args):
+                wall[0] += 0.01  # each tick takes 10 ms of wall time
+                written_at.append((wall[0], rec.messages))
+                if len(written_at) % 50 == 0:
+                    # what a SIGKILL now would leave: the bytes on disk
+                    kept = len(scan(path, keep_messages=False).messages)
+                    older = [n for t, n in written_at if t <= wall[0] - 1.0]
+                    assert kept >= (older[-1] if older else 0)
+
+        bridge = Bridge(af, sinks=[rec, Clocked()])
+        bridge.fly(LoopbackFlightController(af), ControllerKind.ANDI, BUILTIN_SEQUENCES["yaw-step"])
+
+
+class _FullDisk(io.FileIO):
+    """A file that refuses to grow past a size, as a full disk does."""
+
+    limit = 400_000
+
+    def write(self, b):
+        if self.tell() + len(b) > self.limit:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return super().write(b)
+
+
+def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path, monkeypatch):
+    import vsqp_link.hil.runs as runs
+
+    original = runs.McapRecorder
+    monkeypatch.setattr(
+        runs, "McapRecorder", lambda *a, **k: original(*a, open_file=_FullDisk, **k)
+    )
+    path = tmp_path / "full.mcap"
+    result = run_loopback(_session(path))
+    assert result.error is not None and "No space left" in result.error
+    report = check(path)
+    assert report.truncated and report.recoverable_messages > 1000
+    assert recover(path, tmp_path / "saved.mcap") == report.recoverable_messages
+
+
+def _start_hil(path):
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vsqp_link",
+            "hil",
+            "--sequence",
+            "hover",
+            "--controller",
+            "andi",
+            "--out",
+            str(path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_for_data(proc, path, size=300_000, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and path.stat().st_size > size:
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"vsqp-link hil ended early: {proc.stderr.read()}")
+        time.sleep(0.05)
+    proc.kill()
+    pytest.fail("no data written in time")
+
+
+def test_sigterm_finishes_the_log(tmp_path):
+    path = tmp_path / "term.mcap"
+    proc = _start_hil(path)
+    _wait_for_data(proc, path)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err
+    assert check(path).valid
+    with open(path, "rb") as f:
+        markers = [
+            json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/vsqp/markers"])
+        ]
+    assert markers[-1]["kind"] == "run_end" and markers[-1]["note"] == "interrupted"
+
+
+def test_sigkill_leaves_a_recoverable_log(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = _start_hil(path)
+    _wait_for_data(proc, path)
+    proc.kill()
+    proc.communicate(timeout=60)
+    report = check(path)
+    assert report.truncated and report.recoverable_messages > 1000
+    assert main(["logs", "recover", str(path), "-o", str(tmp_path / "r.mcap")]) == 0
+    assert check(tmp_path / "r.mcap").valid
+
+
+def test_logs_commands_and_exit_codes(small_log, tmp_path, capsys):
+    assert main(["logs", "check", str(small_log)]) == 0
+    assert "valid" in capsys.readouterr().out
+    assert main(["logs", "info", str(small_log), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["valid"] and data["duration_s"] == pytest.approx(8.0)
+    kinds = [m["kind"] for m in data["markers"]]
+    assert kinds == ["run_start", "step_start", "step_end", "run_end"] * 2
+    assert {"airframe", "controllers", "run"} <= set(data["metadata"])
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(small_log.read_bytes()[:100_000])
+    assert main(["logs", "check", str(cut)]) == 1
+    assert "truncated" in capsys.readouterr().out
+    not_mcap = tmp_path / "notes.mcap"
+    not_mcap.write_text("hello")
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    assert main(["logs", "check", str(not_mcap)]) == 1
+    capsys.readouterr()
+    for argv in (
+        ["logs", "info", str(not_mcap)],
+        ["logs", "info", str(empty)],
+        ["logs", "recover", str(empty), "-o", str(tmp_path / "x.mcap")],
+        ["logs", "info", str(tmp_path / "missing.mcap")],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("vsqp-link: error:")
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+@pytest.mark.skipif(
+    not (INTEROP / "node_modules" / "@mcap" / "core").is_dir(),
+    reason="@mcap/core is not installed (npm install --prefix tests/interop)",
+)
+@pytest.mark.parametrize("which", ["small", "recovered", "full-run"])
+def test_mcap_core_reads_our_logs_with_crc_validation(which, small_log, tmp_path):
+    if which == "small":
+        path = small_log
+    elif which == "recovered":
+        cut = tmp_path / "cut.mcap"
+        cut.write_bytes(small_log.read_bytes()[:200_000])
+        path = tmp_path / "recovered.mcap"
+        recover(cut, path)
+    else:
+        path = tmp_path / "run.mcap"
+        assert main(["hil", "--out", str(path), "--json"]) == 0
+    result = subprocess.run(
+        ["node", str(INTEROP / "read_mcap.mjs"), str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    theirs = json.loads(result.stdout)
+    with open(path, "rb") as f:
+        ours = {}
+        for _, c, _ in make_reader(f).iter_messages():
+            ours[c.topic] = ours.get(c.topic, 0) + 1
+    assert theirs["counts"] == ours
+    assert theirs["statistics"] == sum(ours.values())
+    assert theirs["schemas"]["/vsqp/events"] == "foxglove.Log"
