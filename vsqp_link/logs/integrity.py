@@ -17,7 +17,16 @@ from pathlib import Path
 
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.records import (
+    Channel,
+    Chunk,
+    Footer,
+    Header,
+    McapRecord,
+    Message,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
@@ -81,11 +90,11 @@ def scan(path: str | Path, keep_messages: bool = True) -> Scan:
     return result
 
 
-def _chunk_records(chunk: Chunk) -> list[object]:
+def _chunk_records(chunk: Chunk) -> list[McapRecord]:
     """The records inside a chunk (all of them, or an error)."""
     data = _decompress(chunk)
     stream = io.BytesIO(data)
-    records = []
+    records: list[McapRecord] = []
     end_of_last = 0
     try:
         for rec in StreamReader(stream, skip_magic=True).records:
