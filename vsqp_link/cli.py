@@ -59,7 +59,8 @@ app.add_typer(study_app, name="study")
 app.add_typer(sequence_app, name="sequence")
 app.add_typer(logs_app, name="logs")
 
-out = Console(highlight=False)
+# piped output gets room for the wider tables; a terminal keeps its own width
+out = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
 err = Console(stderr=True, highlight=False)
 
 
@@ -646,6 +647,117 @@ def logs_recover(
         raise ConfigError("--output must differ from the log being recovered")
     saved = recover(log, output)
     out.print(f"saved {saved} messages to {output}")
+
+
+def _cutoff_rad_s(value: str) -> float | None:
+    if value.lower() in ("none", "off", "0"):
+        return None
+    try:
+        cut = float(value)
+    except ValueError:
+        raise ConfigError(f"--cutoff: expected rad/s or 'none', got {value!r}") from None
+    if not cut > 0:
+        raise ConfigError(f"--cutoff must be positive, got {cut}")
+    return cut
+
+
+@logs_app.command("analyze")
+def logs_analyze(
+    log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
+    cutoff: Annotated[
+        str, typer.Option(help="Zero-phase post-filter cut-off [rad/s], or 'none'.")
+    ] = "40",
+    axis: Annotated[str | None, typer.Option(help="Only steps on this axis.")] = None,
+    controller: Annotated[str | None, typer.Option(help="Only this controller.")] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Step statistics over repetitions: mean, std, rise, overshoot, settling, coupling."""
+    from vsqp_link.logs.analyze import analyze_log
+
+    stats = analyze_log(_existing(log), _cutoff_rad_s(cutoff), axis, controller)
+    if as_json:
+        print(json.dumps({"log": str(log), "steps": [s.as_json() for s in stats]}))
+        return
+    table = Table(title=f"{log}: steps (post-filter {cutoff} rad/s, zero phase)")
+    for col in (
+        "controller",
+        "sequence",
+        "axis",
+        "step",
+        "reps",
+        "rise (ms)",
+        "overshoot",
+        "settling (ms)",
+        "peak a_z",
+        "std",
+        "/ INDI",
+    ):
+        table.add_column(col, justify="right")
+    for s in stats:
+        rise = (
+            "-"
+            if s.rise_time_s is None
+            else (f"{s.rise_time_s * 1e3:.1f} +/- {(s.rise_time_std_s or 0) * 1e3:.1f}")
+        )
+        table.add_row(
+            s.controller,
+            s.sequence,
+            s.axis,
+            f"{s.amplitude:+g}",
+            str(s.repetitions),
+            rise,
+            _optional(s.overshoot, ".1%"),
+            "-" if s.settling_time_s is None else f"{s.settling_time_s * 1e3:.0f}",
+            f"{s.peak_mean['a_z']:+.4f}",
+            f"{s.peak_std['a_z']:.4f}",
+            _optional(s.peak_az_ratio_to_indi, ".3f"),
+        )
+    out.print(table)
+
+
+@logs_app.command("plot")
+def logs_plot(
+    log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Folder for the PNGs.")],
+    cutoff: Annotated[str, typer.Option(help="Post-filter cut-off [rad/s] or 'none'.")] = "40",
+) -> None:
+    """Figures like the paper's Fig. 6, 7, 10, 11: mean and +/- 1 std per controller."""
+    from vsqp_link.analysis import plots
+    from vsqp_link.logs.analyze import analyze_log
+
+    stats = analyze_log(_existing(log), _cutoff_rad_s(cutoff))
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--output: cannot create {output}: {exc.strerror}") from None
+    groups: dict[tuple[str, str, float], list] = {}
+    for s in stats:
+        groups.setdefault((s.sequence, s.axis, s.amplitude), []).append(s)
+    for (seq, ax, amp), group in groups.items():
+        reps = max(g.repetitions for g in group)
+        fig = plots.repetitions(
+            group, f"{seq}: {ax} step {amp:+g}, {reps} repetitions, post-filter {cutoff} rad/s"
+        )
+        target = output / f"{seq}-{ax}{'' if amp >= 0 else '-neg'}.png"
+        fig.savefig(target, dpi=110)
+        out.print(f"wrote {target}")
+
+
+@logs_app.command("export")
+def logs_export(
+    log: Annotated[Path, typer.Argument(help="MCAP file.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Folder (csv) or .npz file.")],
+    fmt: Annotated[str, typer.Option("--format", help="csv or npz.")] = "csv",
+    channels: Annotated[
+        list[str] | None, typer.Option("--channels", help="Topics to export; repeat.")
+    ] = None,
+) -> None:
+    """The log's channels as columns (one CSV per channel, or one .npz)."""
+    from vsqp_link.logs.export import export
+
+    names = [c for item in channels or [] for c in item.split(",") if c]
+    for path in export(_existing(log), output, fmt, names or None):
+        out.print(f"wrote {path}")
 
 
 @app.command()

@@ -12,8 +12,16 @@ from matplotlib.figure import Figure
 
 from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.coupling import Loop, Peak, frequency_response
+from vsqp_link.analysis.repetitions import StepStatistics
 
-__all__ = ["bode_matrix", "diagonal_vs_first_orders", "envelope", "off_diagonal_peak", "sweep"]
+__all__ = [
+    "bode_matrix",
+    "diagonal_vs_first_orders",
+    "envelope",
+    "off_diagonal_peak",
+    "repetitions",
+    "sweep",
+]
 
 
 def _grid(loop: Loop, lo: float = 0.1, hi: float = 1e3) -> np.ndarray:
@@ -139,4 +147,32 @@ def envelope(
     ax.grid(True, alpha=0.3)
     ax.legend()
     ax.set_title(title)
+    return fig
+
+
+_UNITS = {"a_z": "m/s^2", "p_dot": "rad/s^2", "q_dot": "rad/s^2", "r_dot": "rad/s^2"}
+_COLOURS = {"andi": "m", "indi": "b", "ll-indi": "g"}
+
+
+def repetitions(stats: Sequence[StepStatistics], title: str) -> Figure:
+    """The paper's Fig. 6, 7, 10, 11: mean with a +/- 1 std band per controller.
+
+    Two panels: the stepped axis and a_z (or roll, when a_z is the stepped one).
+    """
+    stepped = stats[0].axis
+    coupled = "a_z" if stepped != "a_z" else "p_dot"
+    fig = Figure(figsize=(8, 6), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for ax, name in zip(axes, (stepped, coupled), strict=True):
+        i = OUTPUTS.index(name)
+        for s in stats:
+            colour = _COLOURS.get(s.controller, None)
+            mean, std = s.mean[:, i], s.std[:, i]
+            ax.plot(s.t_s, mean, color=colour, label=f"{s.controller} ({s.repetitions})")
+            ax.fill_between(s.t_s, mean - std, mean + std, color=colour, alpha=0.2, lw=0)
+        ax.set_ylabel(f"{name} deviation ({_UNITS[name]})")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend()
+    axes[1].set_xlabel("time from the step start (s)")
+    fig.suptitle(title)
     return fig

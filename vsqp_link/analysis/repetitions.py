@@ -1,0 +1,178 @@
+"""Step responses over repetitions, processed as in the paper's flight tests (section 8).
+
+Each repetition is a window of the ground-truth outputs around one step, aligned on the
+step's start marker. Signals are taken as deviations from their raw value at the step
+start, post-filtered with a second-order Butterworth (40 rad/s by default) applied
+forward and backward (``scipy.signal.filtfilt``, zero phase), and averaged per time
+step with one standard deviation.
+
+Figures on the stepped axis (per repetition, then mean and std): rise time to
+``1 - 1/e`` of the commanded amplitude, overshoot beyond it (fraction of the
+amplitude), and settling time into a band of 5 % of the amplitude around it. On every
+other axis: the signed peak deviation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsqp_link.airframe import OUTPUTS
+from vsqp_link.analysis.steps import RISE_FRACTION
+from vsqp_link.errors import ConfigError
+
+__all__ = ["Repetition", "StepStatistics", "step_statistics"]
+
+SETTLING_BAND = 0.05
+
+
+@dataclass(frozen=True)
+class Repetition:
+    """One step of one run: times from the step start [s] and outputs (T, 4)."""
+
+    controller: str
+    sequence: str
+    axis: str
+    amplitude: float
+    duration_s: float
+    t_s: np.ndarray
+    outputs: np.ndarray
+
+
+@dataclass(frozen=True)
+class StepStatistics:
+    """Statistics of the repetitions of one step of one controller."""
+
+    controller: str
+    sequence: str
+    axis: str
+    amplitude: float
+    repetitions: int
+    t_s: np.ndarray  # (T,)
+    mean: np.ndarray  # (T, 4), deviations from the step start, filtered
+    std: np.ndarray  # (T, 4)
+    rise_time_s: float | None
+    rise_time_std_s: float | None
+    overshoot: float | None
+    settling_time_s: float | None
+    peak_mean: dict[str, float]
+    peak_std: dict[str, float]
+    peak_az_ratio_to_indi: float | None = None
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "controller": self.controller,
+            "sequence": self.sequence,
+            "axis": self.axis,
+            "amplitude": self.amplitude,
+            "repetitions": self.repetitions,
+            "rise_time_s": self.rise_time_s,
+            "rise_time_std_s": self.rise_time_std_s,
+            "overshoot": self.overshoot,
+            "settling_time_s": self.settling_time_s,
+            "peak_az_mean": self.peak_mean["a_z"],
+            "peak_az_std": self.peak_std["a_z"],
+            "peak_az_ratio_to_indi": self.peak_az_ratio_to_indi,
+            "peak_mean": self.peak_mean,
+            "peak_std": self.peak_std,
+        }
+
+
+def _rise_time(t: np.ndarray, y: np.ndarray, amplitude: float) -> float | None:
+    target = RISE_FRACTION * amplitude
+    sign = math.copysign(1.0, amplitude)
+    after = np.nonzero(sign * (y - target) >= 0)[0]
+    if len(after) == 0:
+        return None
+    i = int(after[0])
+    if i == 0:
+        return float(t[0])
+    frac = (target - y[i - 1]) / (y[i] - y[i - 1])
+    return float(t[i - 1] + frac * (t[i] - t[i - 1]))
+
+
+def _settling_time(t: np.ndarray, y: np.ndarray, amplitude: float) -> float | None:
+    outside = np.nonzero(np.abs(y - amplitude) > SETTLING_BAND * abs(amplitude))[0]
+    if len(outside) == 0:
+        return float(t[0])
+    if outside[-1] == len(y) - 1:
+        return None
+    return float(t[outside[-1] + 1])
+
+
+def _signed_peak(dev: np.ndarray) -> np.ndarray:
+    """Per column, the deviation of largest magnitude, with its sign."""
+    idx = np.argmax(np.abs(dev), axis=0)
+    return dev[idx, np.arange(dev.shape[1])]
+
+
+def step_statistics(
+    reps: list[Repetition],
+    rate_hz: float,
+    cutoff_rad_s: float | None = 40.0,
+) -> StepStatistics:
+    """Align, filter and average the repetitions of one step.
+
+    Parameters
+    ----------
+    reps : list of Repetition
+        Same controller, sequence, axis and amplitude.
+    rate_hz : float
+        Sample rate of the outputs [Hz].
+    cutoff_rad_s : float or None
+        Post-filter cut-off [rad/s]; ``None``: no post-filter.
+    """
+    if not reps:
+        raise ConfigError("no repetitions to analyse")
+    first = reps[0]
+    j = OUTPUTS.index(first.axis)
+    n = min(len(r.t_s) for r in reps)
+    filtered = []
+    for r in reps:
+        # deviation from the raw value at the step start (the last sample before the step
+        # acts), then the zero-phase filter: a filtered baseline would already hold part
+        # of the step, smeared backwards
+        at_start = int(np.argmin(np.abs(r.t_s[:n])))
+        dev = r.outputs[:n] - r.outputs[at_start]
+        if cutoff_rad_s is not None:
+            from scipy import signal  # imported here: scipy.signal takes a second to import
+
+            b, a = signal.butter(2, cutoff_rad_s / (2 * np.pi), fs=rate_hz)
+            dev = signal.filtfilt(b, a, dev, axis=0)
+        filtered.append(dev)
+    stack = np.stack(filtered)  # (R, T, 4)
+    t = first.t_s[:n]
+    during = (t >= 0) & (t <= first.duration_s + 1e-9)
+    rises, peaks = [], []
+    for dev in stack:
+        rises.append(_rise_time(t[during], dev[during, j], first.amplitude))
+        peaks.append(_signed_peak(dev[during]))
+    mean = stack.mean(axis=0)
+    std = stack.std(axis=0, ddof=1) if len(reps) > 1 else np.zeros_like(mean)
+    ok = [r for r in rises if r is not None]
+    y_mean = mean[during, j]
+    sign = math.copysign(1.0, first.amplitude)
+    peak_stepped = float(np.max(sign * y_mean))
+    overshoot = max(0.0, (peak_stepped - abs(first.amplitude)) / abs(first.amplitude))
+    peaks_arr = np.array(peaks)
+    return StepStatistics(
+        controller=first.controller,
+        sequence=first.sequence,
+        axis=first.axis,
+        amplitude=first.amplitude,
+        repetitions=len(reps),
+        t_s=t,
+        mean=mean,
+        std=std,
+        rise_time_s=float(np.mean(ok)) if ok else None,
+        rise_time_std_s=float(np.std(ok, ddof=1)) if len(ok) > 1 else (0.0 if ok else None),
+        overshoot=overshoot,
+        settling_time_s=_settling_time(t[during], y_mean, first.amplitude),
+        peak_mean={name: float(peaks_arr[:, i].mean()) for i, name in enumerate(OUTPUTS)},
+        peak_std={
+            name: float(peaks_arr[:, i].std(ddof=1)) if len(reps) > 1 else 0.0
+            for i, name in enumerate(OUTPUTS)
+        },
+    )
