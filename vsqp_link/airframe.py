@@ -11,6 +11,7 @@ Actuator unit: pprz (0..9600 on the VSQP). Every motor pushes along body -z.
 
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
@@ -28,6 +29,7 @@ __all__ = [
     "Airframe",
     "Motor",
     "acting",
+    "airframe_to_toml",
     "slowest_acting",
     "default_airframe",
     "load_airframe",
@@ -382,3 +384,42 @@ def default_airframe_text() -> str:
 def default_airframe() -> Airframe:
     """The built-in VSQP airframe (MATH.md, "The default airframe")."""
     return parse_airframe(default_airframe_text(), source="vsqp.toml (built-in)")
+
+
+def airframe_to_toml(airframe: Airframe, header: str = "") -> str:
+    """The airframe as TOML that :func:`parse_airframe` reads back to an equal airframe."""
+
+    def num(v: float) -> str:
+        return repr(float(v))
+
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    lines += [
+        f"name = {json.dumps(airframe.name)}",
+        f"description = {json.dumps(airframe.description)}",
+        f"mass_kg = {num(airframe.mass_kg)}",
+        f"inertia_kg_m2 = [{', '.join(num(v) for v in airframe.inertia_kg_m2)}]",
+        f"control_rate_hz = {num(airframe.control_rate_hz)}",
+    ]
+    for m in airframe.motors:
+        lines += [
+            "",
+            "[[motors]]",
+            f"name = {json.dumps(m.name)}",
+            f"position_m = [{', '.join(num(v) for v in m.position_m)}]",
+            f"yaw_sign = {int(m.yaw_sign)}",
+        ]
+        for key in (
+            "thrust_n_per_pprz",
+            "yaw_torque_nm_per_pprz",
+            "prop_inertia_nm_per_pprz_s",
+            "corner_frequency_rad_s",
+            "min_pprz",
+            "max_pprz",
+            "spin_up_rad_s",
+            "spin_down_rad_s",
+            "rate_limit_pprz_s",
+        ):
+            value = getattr(m, key)
+            if value is not None:
+                lines.append(f"{key} = {num(value)}")
+    return "\n".join(lines) + "\n"

@@ -25,9 +25,11 @@ from vsqp_link import __version__
 from vsqp_link.airframe import (
     OUTPUTS,
     Airframe,
+    airframe_to_toml,
     default_airframe,
     default_airframe_text,
     load_airframe,
+    parse_airframe,
 )
 from vsqp_link.control import (
     ActuatorGain,
@@ -758,6 +760,109 @@ def logs_export(
     names = [c for item in channels or [] for c in item.split(",") if c]
     for path in export(_existing(log), output, fmt, names or None):
         out.print(f"wrote {path}")
+
+
+@logs_app.command("identify")
+def logs_identify(
+    log: Annotated[Path, typer.Argument(help="MCAP file with actuator steps (motor-test).")],
+    asymmetric: Annotated[
+        bool, typer.Option("--asymmetric", help="Fit spin-up and spin-down separately.")
+    ] = False,
+    write_airframe: Annotated[
+        Path | None, typer.Option(help="Write the log's airframe with the fitted values.")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """First-order corner frequency of each actuator, least squares over all its steps."""
+    from vsqp_link.analysis.identify import fit_first_order
+    from vsqp_link.logs.reader import read_metadata, read_topic
+
+    _existing(log)
+    meta = read_metadata(log)
+    if "airframe" not in meta:
+        raise ConfigError(f"{log}: no airframe metadata: not a vsqp-link log")
+    af = parse_airframe(meta["airframe"]["toml"], source=f"{log} (airframe metadata)")
+    times, msgs = read_topic(log, "/vsqp/actuators")
+    if not msgs:
+        raise ConfigError(f"{log}: no /vsqp/actuators messages to identify from")
+    commands = np.array([m["command_pprz"] for m in msgs], dtype=float)
+    measured = np.array([m.get("measured_pprz", [np.nan]) for m in msgs], dtype=float)
+    if measured.shape != commands.shape or not np.all(np.isfinite(measured)):
+        raise ConfigError(f"{log}: the log has no measured motor state (measured_pprz)")
+    fits = fit_first_order(
+        times * 1e-9, commands, measured, [m.name for m in af.motors], asymmetric
+    )
+    if write_airframe is not None:
+        motors = tuple(
+            dataclasses.replace(
+                m,
+                corner_frequency_rad_s=f.corner_frequency_rad_s,
+                spin_up_rad_s=f.spin_up_rad_s if asymmetric else m.spin_up_rad_s,
+                spin_down_rad_s=f.spin_down_rad_s if asymmetric else m.spin_down_rad_s,
+            )
+            for m, f in zip(af.motors, fits, strict=True)
+        )
+        fitted = dataclasses.replace(af, motors=motors)
+        text = airframe_to_toml(fitted, f"{af.name}, corner frequencies identified from {log}")
+        try:
+            write_airframe.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(
+                f"--write-airframe: cannot write {write_airframe}: {exc.strerror}"
+            ) from None
+    if as_json:
+        print(json.dumps({"log": str(log), "actuators": [f.as_json() for f in fits]}))
+        return
+    table = Table(title=f"{log}: first-order fits ({len(times)} samples)")
+    for col in ("actuator", "corner (rad/s)", "95 % CI", "spin-up", "spin-down", "rms (pprz)"):
+        table.add_column(col, justify="right")
+    for f in fits:
+        table.add_row(
+            f.actuator,
+            f"{f.corner_frequency_rad_s:.3f}",
+            f"+/- {f.corner_frequency_ci95:.3f}",
+            "-" if f.spin_up_rad_s is None else f"{f.spin_up_rad_s:.3f} +/- {f.spin_up_ci95:.3f}",
+            "-"
+            if f.spin_down_rad_s is None
+            else f"{f.spin_down_rad_s:.3f} +/- {f.spin_down_ci95:.3f}",
+            f"{f.residual_rms_pprz:.2f}",
+        )
+    out.print(table)
+    if write_airframe is not None:
+        out.print(f"wrote {write_airframe}")
+
+
+@app.command("motor-test")
+def motor_test(
+    airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
+    out_path: Annotated[Path | None, typer.Option("--out", "-o", help="MCAP file.")] = None,
+    actuators: Annotated[
+        ActuatorModel, typer.Option(help="Motors: first-order or realistic.")
+    ] = ActuatorModel.REALISTIC,
+    noise_pprz: Annotated[float, typer.Option(help="Motor-speed sensor noise [pprz].")] = 20.0,
+    seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
+) -> None:
+    """A motor test bench: step commands of several magnitudes, the vehicle clamped."""
+    from vsqp_link.hil.motorbench import MotorBench, motor_step_test
+    from vsqp_link.hil.runs import BenchSession, default_log_path, run_bench
+
+    af, af_text = _airframe(airframe)
+    if noise_pprz < 0:
+        raise ConfigError(f"--noise-pprz must be zero or positive, got {noise_pprz}")
+    test = motor_step_test(af)
+    path = out_path or default_log_path("motor-test")
+    session = BenchSession(
+        af, af_text, test, path, actuators, ImuConfig(motor_noise_pprz=noise_pprz, seed=seed)
+    )
+    result = run_bench(session, MotorBench(test))
+    out.print(
+        f"{test.duration_s:g} s of motor steps recorded to {result.log} "
+        f"({result.messages} messages); identify with: vsqp-link logs identify "
+        f"{result.log}"
+    )
+    if result.error is not None:
+        _fail(result.error)
+        raise typer.Exit(2)
 
 
 @app.command()

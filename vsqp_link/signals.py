@@ -33,6 +33,8 @@ class SensorPacket:
         Ground-truth position, NED [m].
     velocity_ned_m_s : numpy.ndarray, shape (B, 3)
         Ground-truth velocity, NED [m/s].
+    motors_pprz : numpy.ndarray, shape (B, n), or None
+        Measured motor state (ESC telemetry, an optical probe on a test bench) [pprz].
     """
 
     time_us: int
@@ -41,6 +43,7 @@ class SensorPacket:
     attitude: np.ndarray
     position_ned_m: np.ndarray
     velocity_ned_m_s: np.ndarray
+    motors_pprz: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -25,10 +25,18 @@ from vsqp_link.errors import RecorderError
 from vsqp_link.hil.bridge import Bridge, Clock, LoopTiming, RunOutcome, SimulatedClock, WallClock
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
-from vsqp_link.plant import ImuConfig, PlantConfig
+from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.sequences import Sequence
 
-__all__ = ["LoopbackSession", "SessionResult", "default_log_path", "jsonable", "run_loopback"]
+__all__ = [
+    "BenchSession",
+    "LoopbackSession",
+    "SessionResult",
+    "default_log_path",
+    "jsonable",
+    "run_bench",
+    "run_loopback",
+]
 
 ALL_CONTROLLERS: tuple[ControllerKind, ...] = (
     ControllerKind.ANDI,
@@ -177,4 +185,54 @@ def run_loopback(
         result.timing = bridge.timing
         result.messages = rec.messages
         result.late_ticks = getattr(clock, "late_ticks", 0)
+    return result
+
+
+@dataclass(frozen=True)
+class BenchSession:
+    """A motor test bench session: the vehicle clamped, open-loop motor steps."""
+
+    airframe: Airframe
+    airframe_text: str
+    test: Any  # vsqp_link.hil.motorbench.MotorStepTest
+    out: Path
+    actuators: ActuatorModel = ActuatorModel.REALISTIC
+    imu: ImuConfig = field(default_factory=ImuConfig)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        return {
+            "airframe": {
+                "name": self.airframe.name,
+                "source": self.airframe.source,
+                "toml": self.airframe_text,
+            },
+            "run": {
+                "software": "vsqp-link",
+                "version": __version__,
+                "flight_controller": "motor bench (open loop)",
+                "sequence": "motor-step-test",
+                "plant": json.dumps(jsonable(PlantConfig(actuators=self.actuators, bench=True))),
+                "imu": json.dumps(jsonable(self.imu)),
+                "seed": str(self.imu.seed),
+                "bench_commands_pprz": json.dumps(jsonable(self.test.commands)),
+                "bench_start_s": json.dumps(jsonable(self.test.start_s)),
+                "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            },
+        }
+
+
+def run_bench(session: BenchSession, bench: Any) -> SessionResult:
+    """Play a motor step test on the clamped vehicle, through the one bridge loop."""
+    result = SessionResult(log=session.out)
+    plant = PlantConfig(actuators=session.actuators, bench=True)
+    with McapRecorder(session.out, session.airframe.n_actuators, session.metadata()) as rec:
+        bridge = Bridge(session.airframe, plant, session.imu, SimulatedClock(), [rec])
+        try:
+            result.outcomes.append(bridge.fly(bench, ControllerKind.ANDI, session.test.sequence()))
+        except RecorderError as exc:
+            result.error = str(exc)
+        except KeyboardInterrupt:
+            result.interrupted = True
+        result.timing = bridge.timing
+        result.messages = rec.messages
     return result

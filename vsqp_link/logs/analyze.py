@@ -86,7 +86,8 @@ def read_repetitions(
                 if run_end is not None:
                     hi = min(hi, run_end)
                 times, rows = [], []
-                for _, _, m in reader.iter_messages(topics=[TRUTH], start_time=lo, end_time=hi):
+                window = reader.iter_messages(topics=[TRUTH], starting_at=lo, ending_at=hi)
+                for _, _, m in window:
                     out = json.loads(m.data)["outputs"]
                     times.append(m.log_time)
                     rows.append([out[k] for k in OUTPUTS])

@@ -116,7 +116,7 @@ class McapRecorder:
             f'"motors_pprz":{vn},"on_ground":%s}}'
         )
         self._imu_fmt = f'{_TS}"accel_m_s2":{v3},"gyro_rad_s":{v3}}}'
-        self._act_fmt = f'{_TS}"command_pprz":{vn},"armed":%s}}'
+        self._act_fmt = f'{_TS}"command_pprz":{vn},"measured_pprz":{vn},"armed":%s}}'
         self._ctl_fmt = (
             f'{_TS}"controller":"%s","y_measured":{v4},"y_used":{v4},"y_desired":{v4},'
             f'"pseudo_control":{v4},"du_pprz":{vn},"u_model_pprz":{vn}}}'
@@ -280,7 +280,10 @@ class McapRecorder:
         self._write("/vsqp/imu", time_us, self._imu_fmt % (*ts, *imu))
         armed = "true" if command.armed else "false"
         cmd = command.u_pprz[0].tolist()
-        self._write("/vsqp/actuators", time_us, self._act_fmt % (*ts, *cmd, armed))
+        measured = (state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz)[0]
+        self._write(
+            "/vsqp/actuators", time_us, self._act_fmt % (*ts, *cmd, *measured.tolist(), armed)
+        )
         c = command.internals
         if c is not None:
             inner = np.concatenate(

@@ -78,9 +78,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     ),
     "vsqp_link.Actuators": _schema(
         "vsqp_link.Actuators",
-        "Actuator commands received from the flight controller",
+        "Actuator commands received from the flight controller, and the motor state measured",
         {
             "command_pprz": _vec("Commands, airframe motor order [pprz]"),
+            "measured_pprz": _vec("Measured motor state (with sensor noise) [pprz]"),
             "armed": {"type": "boolean"},
         },
     ),

@@ -20,7 +20,7 @@ Integration over one plant step ``dt`` with the command held (zero-order hold):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from functools import cached_property
 
@@ -52,11 +52,14 @@ class PlantConfig:
     actuators : ActuatorModel
     initial_altitude_m : float
         Height above ground of the initial hover [m].
+    bench : bool
+        Clamped on a motor test bench: the body does not move, only the motors do.
     """
 
     rate_hz: float = 1000.0
     actuators: ActuatorModel = ActuatorModel.FIRST_ORDER
     initial_altitude_m: float = 10.0
+    bench: bool = False
 
 
 @dataclass(frozen=True)
@@ -231,6 +234,9 @@ class Plant:
             limited = np.abs(u_new - u) > max_step
             u_new = np.where(limited, u + np.clip(u_new - u, -max_step, max_step), u_new)
             u_mean = np.where(limited, 0.5 * (u + u_new), u_mean)
+
+        if self.config.bench:
+            return replace(state, motors_pprz=u_new, command_pprz=target)
 
         # rotation: exact integral of the motor moments over the step
         w = state.rates_rad_s

@@ -1,4 +1,5 @@
-"""Sensors of the simulated vehicle: an IMU with white noise and constant bias.
+"""Sensors of the simulated vehicle: an IMU with white noise and constant bias, and a
+motor-speed sensor (ESC telemetry, or the optical probe of a motor test bench).
 
 Every random draw comes from a :class:`numpy.random.Generator` made from the seed.
 """
@@ -23,6 +24,8 @@ class ImuConfig:
     ----------
     accel_noise_m_s2, gyro_noise_rad_s : float
         Standard deviation of the white noise per axis.
+    motor_noise_pprz : float
+        Standard deviation of the white noise of the measured motor state [pprz].
     accel_bias_m_s2, gyro_bias_rad_s : tuple of 3 floats, or array (B, 3)
         Constant bias per axis (per vehicle when given with a batch dimension).
     seed : int
@@ -30,6 +33,7 @@ class ImuConfig:
 
     accel_noise_m_s2: float = 0.0
     gyro_noise_rad_s: float = 0.0
+    motor_noise_pprz: float = 0.0
     accel_bias_m_s2: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)
     gyro_bias_rad_s: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)
     seed: int = 0
@@ -37,7 +41,7 @@ class ImuConfig:
     @classmethod
     def noisy(cls, seed: int = 0) -> ImuConfig:
         """A consumer MEMS IMU sampled at 500 Hz (about the VSQP's)."""
-        return cls(accel_noise_m_s2=0.05, gyro_noise_rad_s=0.002, seed=seed)
+        return cls(accel_noise_m_s2=0.05, gyro_noise_rad_s=0.002, motor_noise_pprz=20.0, seed=seed)
 
 
 class Imu:
@@ -50,6 +54,7 @@ class Imu:
         self._accel_bias = np.asarray(c.accel_bias_m_s2, dtype=float)
         self._gyro_bias = np.asarray(c.gyro_bias_rad_s, dtype=float)
         self._noisy = c.accel_noise_m_s2 > 0 or c.gyro_noise_rad_s > 0
+        self._motor_noise = c.motor_noise_pprz
         self._sigma = np.repeat([c.accel_noise_m_s2, c.gyro_noise_rad_s], 3)
 
     def sample(self, state: PlantState, truth: Truth, time_us: int) -> SensorPacket:
@@ -59,6 +64,9 @@ class Imu:
             noise = self.rng.standard_normal((accel.shape[0], 6)) * self._sigma
             accel = accel + noise[:, :3]
             gyro = gyro + noise[:, 3:]
+        motors = state.motors_pprz
+        if self._motor_noise > 0:
+            motors = motors + self.rng.standard_normal(motors.shape) * self._motor_noise
         return SensorPacket(
             time_us=time_us,
             accel=accel,
@@ -66,4 +74,5 @@ class Imu:
             attitude=state.attitude,
             position_ned_m=state.position_ned_m,
             velocity_ned_m_s=state.velocity_ned_m_s,
+            motors_pprz=motors,
         )

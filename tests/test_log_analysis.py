@@ -1,0 +1,257 @@
+"""Analysis of logs: repetitions (paper section 8), identification (section 4), export."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from vsqp_link.airframe import default_airframe_text, parse_airframe
+from vsqp_link.cli import main
+
+
+def _repeated(name, axis, amplitude, step_s, rest_s, reps=10):
+    lines = [f'name = "{name}"', f"duration_s = {reps * (step_s + rest_s) + 0.5}"]
+    for k in range(reps):
+        lines += [
+            "[[steps]]",
+            f'axis = "{axis}"',
+            f"amplitude = {amplitude}",
+            f"start_s = {0.5 + k * (step_s + rest_s)}",
+            f"duration_s = {step_s}",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+@pytest.fixture(scope="module")
+def paper_logs(tmp_path_factory):
+    """10 repetitions of the yaw and the roll step for each law, noisy IMU."""
+    folder = tmp_path_factory.mktemp("paper")
+    logs = {}
+    for name, axis, amp, step, rest in (
+        ("yaw-x10", "r_dot", 1.0, 0.5, 1.5),
+        ("roll-x10", "p_dot", 4.0, 0.25, 1.25),
+    ):
+        seq = folder / f"{name}.toml"
+        seq.write_text(_repeated(name, axis, amp, step, rest))
+        logs[name] = folder / f"{name}.mcap"
+        assert (
+            main(
+                [
+                    "hil",
+                    "--sequence",
+                    str(seq),
+                    "--noise",
+                    "--seed",
+                    "4",
+                    "--out",
+                    str(logs[name]),
+                    "--json",
+                ]
+            )
+            == 0
+        )
+    return logs
+
+
+def _analyze(path, capsys, *extra):
+    capsys.readouterr()
+    assert main(["logs", "analyze", str(path), "--json", *extra]) == 0
+    data = json.loads(capsys.readouterr().out)
+    return {s["controller"]: s for s in data["steps"]}, data
+
+
+def test_yaw_step_repetitions_show_indi_coupling_and_andi_below_a_fifth(paper_logs, capsys):
+    steps, data = _analyze(paper_logs["yaw-x10"], capsys)
+    assert data["log"] == str(paper_logs["yaw-x10"])
+    keys = {
+        "controller",
+        "sequence",
+        "axis",
+        "repetitions",
+        "rise_time_s",
+        "overshoot",
+        "settling_time_s",
+        "peak_az_mean",
+        "peak_az_std",
+        "peak_az_ratio_to_indi",
+    }
+    assert all(keys <= set(s) for s in steps.values())
+    assert all(s["repetitions"] == 10 for s in steps.values())
+    assert steps["indi"]["peak_az_mean"] > 0
+    assert steps["indi"]["peak_az_mean"] > 3 * steps["indi"]["peak_az_std"]
+    assert steps["andi"]["peak_az_ratio_to_indi"] < 0.2
+    assert steps["ll-indi"]["peak_az_ratio_to_indi"] < 0.2
+
+
+def test_roll_step_ll_indi_rises_later_than_andi_beyond_both_spreads(paper_logs, capsys):
+    steps, _ = _analyze(paper_logs["roll-x10"], capsys)
+    andi, ll = steps["andi"], steps["ll-indi"]
+    gap = ll["rise_time_s"] - andi["rise_time_s"]
+    assert gap > ll["rise_time_std_s"] + andi["rise_time_std_s"]
+
+
+def test_unfiltered_statistics_agree_with_an_independent_reading(paper_logs, capsys):
+    # mean peak a_z of INDI from the raw messages, computed here without the analysis code
+    path = paper_logs["yaw-x10"]
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        markers = [
+            (m.log_time, json.loads(m.data))
+            for _, _, m in reader.iter_messages(topics=["/vsqp/markers"])
+        ]
+        truth = [
+            (m.log_time, json.loads(m.data)["outputs"]["a_z"])
+            for _, _, m in reader.iter_messages(topics=["/vsqp/truth"])
+        ]
+    t = np.array([x[0] for x in truth])
+    az = np.array([x[1] for x in truth])
+    starts = [tm for tm, b in markers if b["kind"] == "step_start" and b["controller"] == "indi"]
+    ends = [tm for tm, b in markers if b["kind"] == "step_end" and b["controller"] == "indi"]
+    peaks = []
+    for s, e in zip(starts, ends, strict=True):
+        sel = (t >= s) & (t <= e)
+        dev = az[sel] - az[sel][0]
+        peaks.append(dev[np.argmax(np.abs(dev))])
+    steps, _ = _analyze(path, capsys, "--cutoff", "none")
+    assert steps["indi"]["peak_az_mean"] == pytest.approx(np.mean(peaks), rel=1e-6)
+    assert steps["indi"]["peak_az_std"] == pytest.approx(np.std(peaks, ddof=1), rel=1e-6)
+
+
+def test_plots_are_written_per_step(paper_logs, tmp_path, capsys):
+    assert main(["logs", "plot", str(paper_logs["roll-x10"]), "-o", str(tmp_path)]) == 0
+    png = tmp_path / "roll-x10-p_dot.png"
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_export_columns_equal_the_messages(paper_logs, tmp_path):
+    out = tmp_path / "cols.npz"
+    assert (
+        main(
+            [
+                "logs",
+                "export",
+                str(paper_logs["roll-x10"]),
+                "--format",
+                "npz",
+                "--channels",
+                "/vsqp/truth",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    cols = np.load(out)
+    with open(paper_logs["roll-x10"], "rb") as f:
+        msgs = [
+            json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/vsqp/truth"])
+        ]
+    np.testing.assert_array_equal(
+        cols["/vsqp/truth/outputs.p_dot"], [m["outputs"]["p_dot"] for m in msgs]
+    )
+    np.testing.assert_array_equal(
+        cols["/vsqp/truth/motors_pprz[3]"], [m["motors_pprz"][3] for m in msgs]
+    )
+    csv_dir = tmp_path / "csv"
+    assert (
+        main(
+            [
+                "logs",
+                "export",
+                str(paper_logs["roll-x10"]),
+                "-o",
+                str(csv_dir),
+                "--channels",
+                "/vsqp/markers",
+            ]
+        )
+        == 0
+    )
+    lines = (csv_dir / "vsqp_markers.csv").read_text().splitlines()
+    assert lines[0].startswith("log_time_ns,") and len(lines) == 1 + 3 * (2 + 2 * 10)
+
+
+def _motor_test(tmp_path, airframe_text, name):
+    af = tmp_path / f"{name}.toml"
+    af.write_text(airframe_text)
+    log = tmp_path / f"{name}.mcap"
+    assert (
+        main(
+            [
+                "motor-test",
+                "--airframe",
+                str(af),
+                "--out",
+                str(log),
+                "--noise-pprz",
+                "20",
+                "--seed",
+                "5",
+            ]
+        )
+        == 0
+    )
+    return log
+
+
+def test_identify_recovers_the_corner_frequencies_under_noise(tmp_path, capsys):
+    # realistic motors (rate limits) with equal spin-up and spin-down, noisy speed sensor
+    text = "\n".join(
+        line
+        for line in default_airframe_text().splitlines()
+        if not line.startswith(("spin_up_rad_s", "spin_down_rad_s"))
+    )
+    log = _motor_test(tmp_path, text, "equal")
+    capsys.readouterr()
+    written = tmp_path / "identified.toml"
+    assert main(["logs", "identify", str(log), "--json", "--write-airframe", str(written)]) == 0
+    fits = {f["actuator"]: f for f in json.loads(capsys.readouterr().out)["actuators"]}
+    for name, true in (("front", 22.0), ("back", 22.0), ("right", 29.0), ("left", 29.0)):
+        assert fits[name]["corner_frequency_rad_s"] == pytest.approx(true, rel=0.02)
+        ci = fits[name]["corner_frequency_ci95"]
+        assert 0 < ci < 0.02 * true
+    identified = parse_airframe(written.read_text())
+    np.testing.assert_allclose(
+        identified.eps_u, [fits[m.name]["corner_frequency_rad_s"] for m in identified.motors]
+    )
+
+
+def test_identify_separates_spin_up_from_spin_down(tmp_path, capsys):
+    log = _motor_test(tmp_path, default_airframe_text(), "asymmetric")
+    capsys.readouterr()
+    assert main(["logs", "identify", str(log), "--asymmetric", "--json"]) == 0
+    fits = {f["actuator"]: f for f in json.loads(capsys.readouterr().out)["actuators"]}
+    truth = parse_airframe(default_airframe_text())
+    for m in truth.motors:
+        assert fits[m.name]["spin_up_rad_s"] == pytest.approx(m.spin_up_rad_s, rel=0.02)
+        assert fits[m.name]["spin_down_rad_s"] == pytest.approx(m.spin_down_rad_s, rel=0.02)
+        assert fits[m.name]["spin_up_rad_s"] > fits[m.name]["spin_down_rad_s"] * 1.2
+
+
+def test_bad_input_to_the_analysis_commands(paper_logs, tmp_path, capsys):
+    no_steps = tmp_path / "hover.mcap"
+    assert main(["hil", "--sequence", "hover", "--controller", "andi", "--out", str(no_steps)]) == 0
+    capsys.readouterr()
+    not_mcap = tmp_path / "x.mcap"
+    not_mcap.write_text("not a log")
+    for argv, match in (
+        (["logs", "analyze", str(no_steps)], "no complete step"),
+        (["logs", "analyze", str(paper_logs["roll-x10"]), "--axis", "q_dot"], "no q_dot step"),
+        (["logs", "analyze", str(paper_logs["roll-x10"]), "--axis", "yaw"], "unknown axis"),
+        (["logs", "analyze", str(not_mcap)], "not a readable MCAP"),
+        (["logs", "identify", str(no_steps)], "never stepped"),
+        (
+            ["logs", "export", str(no_steps), "-o", str(tmp_path / "e"), "--channels", "/x"],
+            "no channel /x",
+        ),
+        (
+            ["logs", "export", str(no_steps), "-o", str(tmp_path / "e"), "--format", "xls"],
+            "csv or npz",
+        ),
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and match in err, (argv, err)

@@ -1,0 +1,103 @@
+"""Actuator identification from step data (paper section 4).
+
+The corner frequency of each actuator is the value that minimises the sum of squared
+errors between a first-order model driven by the recorded commands and the measured
+motor state, over the whole data set (``scipy.optimize.least_squares``). The model is
+the zero-order-hold discretisation at the sample rate,
+``u[k+1] = u[k] + (1 - exp(-e dt)) (c[k] - u[k])``, started from a fitted initial
+state. With ``asymmetric``, spin-up and spin-down have their own corner frequencies
+(``e_up`` while the command is above the state, ``e_down`` below). Confidence intervals
+come from the Jacobian at the optimum (95 %, normal approximation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from vsqp_link.errors import ConfigError
+
+__all__ = ["ActuatorFit", "fit_first_order"]
+
+
+@dataclass(frozen=True)
+class ActuatorFit:
+    """The fit of one actuator (rad/s; ``*_ci95`` are half-widths)."""
+
+    actuator: str
+    corner_frequency_rad_s: float
+    corner_frequency_ci95: float
+    spin_up_rad_s: float | None
+    spin_up_ci95: float | None
+    spin_down_rad_s: float | None
+    spin_down_ci95: float | None
+    residual_rms_pprz: float
+    samples: int
+
+    def as_json(self) -> dict[str, object]:
+        return dict(self.__dict__)
+
+
+def _simulate(c: np.ndarray, u0: float, e_up: float, e_down: float, dt: float) -> np.ndarray:
+    a_up, a_down = 1.0 - np.exp(-e_up * dt), 1.0 - np.exp(-e_down * dt)
+    if e_up == e_down:  # linear: a first-order recursion, u[k+1] = (1 - a) u[k] + a c[k]
+        from scipy import signal
+
+        return signal.lfilter([0.0, a_up], [1.0, a_up - 1.0], c, zi=[u0])[0]
+    u = np.empty_like(c)
+    x = u0
+    for k in range(len(c)):
+        u[k] = x
+        x += (a_up if c[k] > x else a_down) * (c[k] - x)
+    return u
+
+
+def _fit(c: np.ndarray, y: np.ndarray, dt: float, asymmetric: bool, e0: float):
+    def residual(p: np.ndarray) -> np.ndarray:
+        e_up, e_down = (p[0], p[1]) if asymmetric else (p[0], p[0])
+        return _simulate(c, p[-1], e_up, e_down, dt) - y
+
+    p0 = np.array([e0, e0, y[0]] if asymmetric else [e0, y[0]])
+    lower = [1e-3, 1e-3, -np.inf] if asymmetric else [1e-3, -np.inf]
+    res = optimize.least_squares(residual, p0, bounds=(lower, np.inf), x_scale="jac")
+    dof = max(len(y) - len(p0), 1)
+    sigma2 = float(res.fun @ res.fun) / dof
+    try:
+        cov = np.linalg.inv(res.jac.T @ res.jac) * sigma2
+        ci = 1.96 * np.sqrt(np.diag(cov))
+    except np.linalg.LinAlgError:
+        ci = np.full(len(p0), np.inf)
+    return res.x, ci, float(np.sqrt(np.mean(res.fun**2)))
+
+
+def fit_first_order(
+    t_s: np.ndarray,
+    commands: np.ndarray,
+    measured: np.ndarray,
+    names: list[str],
+    asymmetric: bool = False,
+) -> list[ActuatorFit]:
+    """Fit every actuator (columns of ``commands`` and ``measured``, shape (T, n))."""
+    if len(t_s) < 10:
+        raise ConfigError("too few samples to identify the actuators")
+    dt = float(np.median(np.diff(t_s)))
+    fits = []
+    for j, name in enumerate(names):
+        c, y = commands[:, j], measured[:, j]
+        if np.ptp(c) == 0:
+            raise ConfigError(f"actuator {name!r} was never stepped: nothing to identify")
+        # a starting guess from the first step: the time to 63 % of it
+        p_sym, ci_sym, rms = _fit(c, y, dt, False, 20.0)
+        up = down = up_ci = down_ci = None
+        if asymmetric:
+            p_asym, ci_asym, rms = _fit(c, y, dt, True, float(p_sym[0]))
+            up, down = float(p_asym[0]), float(p_asym[1])
+            up_ci, down_ci = float(ci_asym[0]), float(ci_asym[1])
+        fits.append(
+            ActuatorFit(
+                name, float(p_sym[0]), float(ci_sym[0]), up, up_ci, down, down_ci, rms, len(y)
+            )
+        )
+    return fits

@@ -1,0 +1,67 @@
+"""A motor test bench: step commands of several magnitudes, the vehicle clamped.
+
+The paper identifies its actuators this way (section 4): step commands of several
+magnitudes into the ESC-motor assembly, the motor speed measured by an optical probe.
+:func:`motor_step_test` builds the schedule; :class:`MotorBench` is the flight
+controller that plays it, open loop, through the ordinary bridge (with
+``PlantConfig(bench=True)`` and the motor-speed sensor's noise from ``ImuConfig``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.control import ControllerKind
+from vsqp_link.sequences import Sequence
+from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
+
+__all__ = ["MotorBench", "MotorStepTest", "motor_step_test"]
+
+
+@dataclass(frozen=True)
+class MotorStepTest:
+    """Commands over time: ``commands[i]`` (n,) from ``start_s[i]`` on."""
+
+    start_s: np.ndarray
+    commands: np.ndarray
+    duration_s: float
+
+    def sequence(self) -> Sequence:
+        return Sequence("motor-step-test", self.duration_s, (), "motor test bench, open loop")
+
+
+def motor_step_test(
+    airframe: Airframe,
+    magnitudes_pprz: tuple[float, ...] = (500.0, 1000.0, 1500.0),
+    hold_s: float = 0.6,
+    base_fraction: float = 0.45,
+) -> MotorStepTest:
+    """Up and down steps of each magnitude from a base level, all motors at once."""
+    base = airframe.u_min + base_fraction * (airframe.u_max - airframe.u_min)
+    levels = [base]
+    for m in magnitudes_pprz:
+        levels += [base + m, base, base - m, base]
+    commands = np.array([np.clip(level, airframe.u_min, airframe.u_max) for level in levels])
+    start = np.arange(len(levels)) * hold_s
+    return MotorStepTest(start, commands, len(levels) * hold_s)
+
+
+class MotorBench:
+    """The flight controller of the bench: plays a :class:`MotorStepTest`, open loop."""
+
+    def __init__(self, test: MotorStepTest) -> None:
+        self.test = test
+
+    def select(self, kind: ControllerKind) -> None:
+        pass  # no control law on a bench
+
+    def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
+        t = packet.time_us * 1e-6
+        i = int(np.searchsorted(self.test.start_s, t + 1e-9, side="right")) - 1
+        u = np.broadcast_to(
+            self.test.commands[max(i, 0)], packet.accel.shape[:1] + (self.test.commands.shape[1],)
+        )
+        return ActuatorCommand(packet.time_us, np.array(u), True, None)
