@@ -19,6 +19,12 @@ Figures (``--json`` keys):
   in the same run; ``batch_speedup``: their ratio;
 - ``coupling_s``: the continuous coupling analysis of the default airframe (what
   ``vsqp-link coupling`` computes), and ``coupling_discrete_s`` with ``--discrete``.
+- ``analyze_10min_s``: ``vsqp-link logs analyze`` of the 10-minute log of the memory run
+  (all channels at 500 Hz, a yaw step every 10 s); ``bare_read_10min_s``: iterating over
+  every message of the same file with the ``mcap`` reader, no decoding (the floor);
+  ``record_us_per_tick``: the recorder's cost per tick in that run;
+  ``analyze_1h_peak_rss_mb``: peak memory of ``analyze`` in its own process on a
+  1-hour log (the 10-minute one six times over).
 """
 
 from __future__ import annotations
@@ -86,9 +92,16 @@ def speed(with_recorder: bool) -> dict[str, float]:
     }
 
 
-def memory(minutes: float, progress: bool) -> dict[str, float]:
+def long_sequence(minutes: float) -> Sequence:
+    """Hover with a 0.5 s yaw step every 10 s."""
+    n = int(minutes * 6)
+    steps = tuple(Step("r_dot", 1.0, 5.0 + 10.0 * k, 0.5) for k in range(n))
+    return Sequence("yaw-every-10s", minutes * 60.0, steps, "long run for the benchmarks")
+
+
+def memory(minutes: float, progress: bool, log: Path) -> dict[str, float]:
     airframe = default_airframe()
-    seq = Sequence("hover-long", minutes * 60.0, (), "long hover for the memory benchmark")
+    seq = long_sequence(minutes)
     ticks = int(round(seq.duration_s * airframe.control_rate_hz))
     samples: list[tuple[int, float]] = []
     done = [0]
@@ -100,21 +113,92 @@ def memory(minutes: float, progress: bool) -> dict[str, float]:
             if progress:
                 print(f"\r  memory run: {done[0] / ticks:5.1%}", end="", flush=True)
 
-    with tempfile.TemporaryDirectory() as tmp:
-        session = LoopbackSession(
-            airframe,
-            default_airframe_text(),
-            seq,
-            {ControllerKind.ANDI: ControllerConfig()},
-            Path(tmp) / "memory.mcap",
-        )
-        run_loopback(session, progress=tick)
+    session = LoopbackSession(
+        airframe,
+        default_airframe_text(),
+        seq,
+        {ControllerKind.INDI: ControllerConfig(LawConfig(kind=ControllerKind.INDI))},
+        log,
+    )
+    result = run_loopback(session, progress=tick)
     if progress:
         print()
     early = [r for n, r in samples if n >= 0.1 * ticks]
     growth = (samples[-1][1] - early[0]) if early else float("nan")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    return {"peak_rss_mb": peak, "rss_growth_mb": growth, "memory_run_minutes": minutes}
+    return {
+        "peak_rss_mb": peak,
+        "rss_growth_mb": growth,
+        "memory_run_minutes": minutes,
+        "record_us_per_tick": result.timing.per_tick_us()["sinks"],
+    }
+
+
+def analyze_speed(log: Path) -> dict[str, float]:
+    from mcap.reader import make_reader
+
+    from vsqp_link.logs.analyze import analyze_log
+
+    t0 = time.perf_counter()
+    with open(log, "rb") as f:
+        n = sum(1 for _ in make_reader(f).iter_messages())
+    bare = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    analyze_log(log)
+    analyze = time.perf_counter() - t0
+    return {
+        "analyze_10min_s": analyze,
+        "bare_read_10min_s": bare,
+        "analyze_over_bare_read": analyze / bare,
+        "log_messages_10min": float(n),
+    }
+
+
+def hour_log(src: Path, dst: Path, copies: int = 6) -> None:
+    """``copies`` runs of ``src`` one after another in one file (runs renumbered)."""
+    import json
+
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    span = summary.statistics.message_end_time + 2_000_000
+    with open(dst, "wb") as out:
+        w = Writer(out)
+        w.start()
+        schemas = {
+            sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()
+        }
+        channels = {
+            cid: w.register_channel(c.topic, c.message_encoding, schemas[c.schema_id])
+            for cid, c in summary.channels.items()
+        }
+        markers = {cid for cid, c in summary.channels.items() if c.topic == "/vsqp/markers"}
+        for copy in range(copies):
+            with open(src, "rb") as f:
+                for _, channel, m in make_reader(f).iter_messages():
+                    data = m.data
+                    if channel.id in markers:
+                        body = json.loads(data)
+                        body["run_index"] += 1000 * copy
+                        data = json.dumps(body).encode()
+                    t = m.log_time + copy * span
+                    w.add_message(channels[channel.id], t, data, t)
+        w.finish()
+
+
+def analyze_hour_memory(log: Path) -> dict[str, float]:
+    import subprocess
+    import sys
+
+    code = "import sys; from vsqp_link.logs.analyze import analyze_log; analyze_log(sys.argv[1])"
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, str(log)], check=True)
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return {"analyze_1h_peak_rss_mb": peak, "analyze_1h_s": wall}
 
 
 def batch_throughput(n: int = 1000) -> dict[str, float]:
@@ -152,8 +236,14 @@ def coupling_time() -> dict[str, float]:
 
 
 def run_all(minutes: float = 10.0, progress: bool = True) -> dict[str, float]:
-    # the memory run goes first, so that its peak is the loop's, not the batch's
-    results: dict[str, float] = memory(minutes, progress)
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "long.mcap"
+        # the memory run goes first, so that its peak is the loop's, not the batch's
+        results: dict[str, float] = memory(minutes, progress, log)
+        results.update(analyze_speed(log))
+        hour = Path(tmp) / "hour.mcap"
+        hour_log(log, hour, copies=max(1, round(60 / minutes)))
+        results.update(analyze_hour_memory(hour))
     results["numpy_op_us"] = numpy_op_us()
     results.update(speed(with_recorder=True))
     bare = speed(with_recorder=False)
