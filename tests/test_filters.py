@@ -44,8 +44,10 @@ def test_actuator_model_is_the_zoh_discretisation_of_a_first_order_lag():
         states.append(model.u[0].copy())
         model.update(uc[None])
     for j, ej in enumerate(e):
-        sysd = signal.cont2discrete(([ej], [1, ej]), 1 / FS, method="zoh")
-        _, y = signal.dlsim((sysd[0], sysd[1], 1 / FS), u_c[:, j])
+        Ad, Bd, Cd, Dd, _ = signal.cont2discrete(
+            tuple(np.array([[v]]) for v in (-ej, ej, 1.0, 0.0)), 1 / FS
+        )
+        _, y, _ = signal.dlsim((Ad, Bd, Cd, Dd, 1 / FS), u_c[:, j])
         np.testing.assert_allclose(np.array(states)[:, j], y[:, 0], rtol=1e-10, atol=1e-8)
 
 
@@ -65,11 +67,13 @@ def test_lead_lag_makes_a_fast_zoh_actuator_move_as_the_slow_one():
     u_c = rng.uniform(0, 9600, size=(300, 1, 2))
     ll = LeadLag(e, FS, u_c[0])
     filtered = np.stack([ll.step(x) for x in u_c])[:, 0, :]
-    fast = signal.cont2discrete(([29.0], [1, 29.0]), 1 / FS, method="zoh")
-    slow = signal.cont2discrete(([22.0], [1, 22.0]), 1 / FS, method="zoh")
+
+    def zoh(e):  # e/(s + e) as state space, sampled with a zero-order hold
+        return signal.cont2discrete(tuple(np.array([[v]]) for v in (-e, e, 1.0, 0.0)), 1 / FS)[:4]
+
     x0 = u_c[0, 0, 1]
-    _, y_fast = signal.dlsim((fast[0], fast[1], 1 / FS), filtered[:, 1] - x0)
-    _, y_slow = signal.dlsim((slow[0], slow[1], 1 / FS), u_c[:, 0, 1] - x0)
+    _, y_fast, _ = signal.dlsim((*zoh(29.0), 1 / FS), filtered[:, 1] - x0)
+    _, y_slow, _ = signal.dlsim((*zoh(22.0), 1 / FS), u_c[:, 0, 1] - x0)
     np.testing.assert_allclose(y_fast, y_slow, atol=1e-8)
     # the slow actuator is not filtered
     np.testing.assert_allclose(filtered[:, 0], u_c[:, 0, 0])

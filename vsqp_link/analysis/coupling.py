@@ -408,6 +408,35 @@ class CouplingReport:
         }
 
 
+def off_diagonal_peaks(
+    airframe: Airframe,
+    loop: Loop,
+    response: tuple[np.ndarray, np.ndarray] | None = None,
+) -> list[Peak]:
+    """The peak of every off-diagonal entry; INDI's with its closed form beside it."""
+    response = response if response is not None else _response_on_grid(loop)
+    m = loop.C.shape[0]
+    peaks = []
+    for i in range(m):
+        for j in range(m):
+            if i == j:
+                continue
+            mag, freq = find_peak(loop, i, j, response=response)
+            pred = closed_form_peak(airframe, i, j) if loop.kind is ControllerKind.INDI else None
+            peaks.append(
+                Peak(
+                    loop.kind.value,
+                    OUTPUTS[j],
+                    OUTPUTS[i],
+                    mag,
+                    freq,
+                    None if pred is None else pred[0],
+                    None if pred is None else pred[1],
+                )
+            )
+    return peaks
+
+
 def coupling_report(
     airframe: Airframe,
     discrete: bool = False,
@@ -426,23 +455,7 @@ def coupling_report(
             loop = continuous_loop(airframe, kind)
         loops[kind.value] = loop
         response = _response_on_grid(loop)
-        for i in range(m):
-            for j in range(m):
-                if i == j:
-                    continue
-                mag, freq = find_peak(loop, i, j, response=response)
-                pred = closed_form_peak(airframe, i, j) if kind is ControllerKind.INDI else None
-                peaks.append(
-                    Peak(
-                        kind.value,
-                        OUTPUTS[j],
-                        OUTPUTS[i],
-                        mag,
-                        freq,
-                        None if pred is None else pred[0],
-                        None if pred is None else pred[1],
-                    )
-                )
+        peaks += off_diagonal_peaks(airframe, loop, response)
         grid, T = response
         for i in range(m):
             acting = acting_corner_frequencies(airframe, i)
@@ -477,24 +490,6 @@ def heterogeneity_sweep(airframe: Airframe, ratios: np.ndarray) -> list[tuple[fl
     for ratio in ratios:
         swept = airframe.with_corner_frequencies(np.where(slow, e, e.min() * ratio))
         loop = continuous_loop(swept, ControllerKind.INDI)
-        response = _response_on_grid(loop)
-        best: Peak | None = None
-        for i in range(swept.n_outputs):
-            for j in range(swept.n_outputs):
-                if i == j:
-                    continue
-                mag, freq = find_peak(loop, i, j, response=response)
-                if best is None or mag > best.magnitude:
-                    pred = closed_form_peak(swept, i, j)
-                    best = Peak(
-                        "indi",
-                        OUTPUTS[j],
-                        OUTPUTS[i],
-                        mag,
-                        freq,
-                        None if pred is None else pred[0],
-                        None if pred is None else pred[1],
-                    )
-        assert best is not None
+        best = max(off_diagonal_peaks(swept, loop), key=lambda p: p.magnitude)
         out.append((float(ratio), best))
     return out

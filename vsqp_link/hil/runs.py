@@ -74,6 +74,11 @@ def default_log_path(sequence: str, folder: str | Path = "logs") -> Path:
     return path
 
 
+def airframe_metadata(airframe: Airframe, text: str) -> dict[str, str]:
+    """The log's ``airframe`` metadata record: name, source and the whole TOML."""
+    return {"name": airframe.name, "source": airframe.source, "toml": text}
+
+
 @dataclass(frozen=True)
 class LoopbackSession:
     """Settings of a loopback session.
@@ -104,11 +109,7 @@ class LoopbackSession:
 
     def metadata(self) -> dict[str, dict[str, str]]:
         return {
-            "airframe": {
-                "name": self.airframe.name,
-                "source": self.airframe.source,
-                "toml": self.airframe_text,
-            },
+            "airframe": airframe_metadata(self.airframe, self.airframe_text),
             "controllers": {k.value: json.dumps(jsonable(c)) for k, c in self.controllers.items()},
             "run": {
                 "software": "vsqp-link",
@@ -201,11 +202,7 @@ class BenchSession:
 
     def metadata(self) -> dict[str, dict[str, str]]:
         return {
-            "airframe": {
-                "name": self.airframe.name,
-                "source": self.airframe.source,
-                "toml": self.airframe_text,
-            },
+            "airframe": airframe_metadata(self.airframe, self.airframe_text),
             "run": {
                 "software": "vsqp-link",
                 "version": __version__,
