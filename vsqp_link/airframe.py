@@ -108,16 +108,16 @@ class Airframe:
 
     def __post_init__(self) -> None:
         where = self.source or self.name
-        if not self.mass_kg > 0:
+        if not (np.isfinite(self.mass_kg) and self.mass_kg > 0):
             raise AirframeError(f"{where}: mass_kg must be positive, got {self.mass_kg}")
         inertia = np.asarray(self.inertia_kg_m2, dtype=float)
-        if inertia.shape != (3,) or not np.all(inertia > 0):
+        if inertia.shape != (3,) or not np.all(np.isfinite(inertia) & (inertia > 0)):
             raise AirframeError(
                 f"{where}: inertia_kg_m2 must be three positive numbers [Ixx, Iyy, Izz], "
                 f"got {self.inertia_kg_m2!r}"
             )
         object.__setattr__(self, "inertia_kg_m2", inertia)
-        if not self.control_rate_hz > 0:
+        if not (np.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
             raise AirframeError(
                 f"{where}: control_rate_hz must be positive, got {self.control_rate_hz}"
             )
@@ -281,9 +281,9 @@ def _check_motor(where: str, i: int, m: Motor) -> None:
         value = getattr(m, name)
         if not (np.isfinite(value) and value >= 0):
             raise AirframeError(f"{label}: {name} must be zero or positive, got {value}")
-    if not m.min_pprz < m.max_pprz:
+    if not (np.isfinite(m.min_pprz) and np.isfinite(m.max_pprz) and m.min_pprz < m.max_pprz):
         raise AirframeError(
-            f"{label}: min_pprz ({m.min_pprz}) must be below max_pprz ({m.max_pprz})"
+            f"{label}: min_pprz ({m.min_pprz}) must be finite and below max_pprz ({m.max_pprz})"
         )
     for name in ("spin_up_rad_s", "spin_down_rad_s", "rate_limit_pprz_s"):
         value = getattr(m, name)
