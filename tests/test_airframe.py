@@ -119,6 +119,14 @@ def _edit(old: str, new: str) -> str:
             "motor names must be unique",
             id="duplicate-motor",
         ),
+        pytest.param(
+            _edit("max_pprz = 9600.0", "max_pprz = inf"), "must be finite", id="infinite-limit"
+        ),
+        pytest.param(
+            _edit("control_rate_hz = 500.0", "control_rate_hz = inf"),
+            "control_rate_hz must be positive",
+            id="infinite-rate",
+        ),
     ],
 )
 def test_invalid_airframe_is_rejected_naming_the_field(text, match):
