@@ -154,6 +154,8 @@ def run_loopback(
     ``progress`` is called with ticks done as the runs go (total: ``len(controllers)
     * sequence ticks``).
     """
+    import scipy.signal  # noqa: F401 - the filters' design, imported before the clock starts
+
     result = SessionResult(log=session.out)
     fc = LoopbackFlightController(session.airframe, session.controllers)
     clock: Clock = WallClock() if session.realtime else SimulatedClock()
