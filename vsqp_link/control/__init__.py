@@ -76,8 +76,3 @@ class Controller:
         )
         u_c, internals = self.inner.update(packet.accel, packet.gyro, y_d)
         return ActuatorCommand(packet.time_us, u_c, True, internals)
-
-
-def default_config(kind: ControllerKind | str, **law: object) -> ControllerConfig:
-    """A controller of ``kind`` with default settings, ``law`` overriding LawConfig."""
-    return ControllerConfig(law=LawConfig(kind=ControllerKind(kind), **law))  # type: ignore[arg-type]

@@ -22,8 +22,17 @@ from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import ControllerConfig, ControllerKind
 from vsqp_link.errors import RecorderError
-from vsqp_link.hil.bridge import Bridge, Clock, LoopTiming, RunOutcome, SimulatedClock, WallClock
+from vsqp_link.hil.bridge import (
+    Bridge,
+    Clock,
+    FlightController,
+    LoopTiming,
+    RunOutcome,
+    SimulatedClock,
+    WallClock,
+)
 from vsqp_link.hil.loopback import LoopbackFlightController
+from vsqp_link.hil.motorbench import MotorStepTest
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.sequences import Sequence
@@ -197,7 +206,7 @@ class BenchSession:
 
     airframe: Airframe
     airframe_text: str
-    test: Any  # vsqp_link.hil.motorbench.MotorStepTest
+    test: MotorStepTest
     out: Path
     actuators: ActuatorModel = ActuatorModel.REALISTIC
     imu: ImuConfig = field(default_factory=ImuConfig)
@@ -220,7 +229,7 @@ class BenchSession:
         }
 
 
-def run_bench(session: BenchSession, bench: Any) -> SessionResult:
+def run_bench(session: BenchSession, bench: FlightController) -> SessionResult:
     """Play a motor step test on the clamped vehicle, through the one bridge loop."""
     result = SessionResult(log=session.out)
     plant = PlantConfig(actuators=session.actuators, bench=True)

@@ -47,7 +47,8 @@ class Scan:
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
     metadata: list[Metadata] = field(default_factory=list)
-    messages: list[Message] = field(default_factory=list)
+    messages: list[Message] = field(default_factory=list)  # only with keep_messages
+    message_count: int = 0
     chunks: int = 0
     footer: bool = False
     error: str | None = None
@@ -139,10 +140,9 @@ def _take(result: Scan, record: object, keep_messages: bool) -> None:
     elif isinstance(record, Metadata):
         result.metadata.append(record)
     elif isinstance(record, Message):
+        result.message_count += 1
         if keep_messages:
             result.messages.append(record)
-        else:
-            result.messages.append(None)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -174,7 +174,7 @@ def check(path: str | Path) -> CheckReport:
     if truncated:
         problems.append(
             f"truncated: {found.readable_bytes} of {found.size} bytes readable, "
-            f"{found.chunks} complete chunks, {len(found.messages)} messages recoverable"
+            f"{found.chunks} complete chunks, {found.message_count} messages recoverable"
         )
     elif found.error is not None:
         problems.append(f"damaged: {found.error}")
@@ -188,10 +188,10 @@ def check(path: str | Path) -> CheckReport:
                 else:
                     summary_messages = summary.statistics.message_count
                     indexed = sum(1 for _ in reader.iter_messages())
-                    if summary_messages != len(found.messages) or indexed != len(found.messages):
+                    if summary_messages != found.message_count or indexed != found.message_count:
                         problems.append(
                             f"message counts disagree: summary {summary_messages}, index "
-                            f"{indexed}, records {len(found.messages)}"
+                            f"{indexed}, records {found.message_count}"
                         )
         except (McapError, OSError, ValueError) as exc:
             problems.append(f"summary or index unreadable: {exc}")
@@ -202,7 +202,7 @@ def check(path: str | Path) -> CheckReport:
         size=found.size,
         readable_bytes=found.readable_bytes,
         complete_chunks=found.chunks,
-        recoverable_messages=len(found.messages),
+        recoverable_messages=found.message_count,
         summary_messages=summary_messages,
         problems=tuple(problems),
     )
