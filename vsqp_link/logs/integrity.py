@@ -84,10 +84,8 @@ def scan(path: str | Path, keep_messages: bool = True) -> Scan:
             else:
                 _take(result, record, keep_messages)
             result.readable_bytes = stream.tell()
-    except (McapError, EOFError, ValueError, KeyError, OSError) as exc:
+    except Exception as exc:  # a broken record fails in many ways inside the parser
         result.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    except Exception as exc:  # a broken record can fail in many ways inside the parser
-        result.error = f"{type(exc).__name__}: {exc}"
     return result
 
 
