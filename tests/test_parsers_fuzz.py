@@ -53,28 +53,24 @@ def test_random_bytes_never_crash_the_parsers(data):
 @settings(max_examples=300, deadline=None)
 @given(st.integers(0, len(AIRFRAME_LINES) - 1), VALUES, st.booleans())
 def test_mutated_airframes_are_accepted_or_rejected_with_the_file_named(line, value, drop):
-    lines = list(AIRFRAME_LINES)
+    _parse_mutated(AIRFRAME_LINES, line, value, drop, parse_airframe, AirframeError)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, len(SEQUENCE.splitlines()) - 1), VALUES, st.booleans())
+def test_mutated_sequences_are_accepted_or_rejected_with_the_file_named(line, value, drop):
+    _parse_mutated(SEQUENCE.splitlines(), line, value, drop, parse_sequence, SequenceError)
+
+
+def _parse_mutated(lines, line, value, drop, parse, error):
+    """Drop a line, or give a key another value; parse; only ``error`` may come out."""
+    lines = list(lines)
     if drop:
         del lines[line]
     elif "=" in lines[line] and not lines[line].startswith("#"):
         key = lines[line].split("=")[0]
         lines[line] = f"{key}= {_render(value)}"
     try:
-        parse_airframe("\n".join(lines), source="mutated.toml")
-    except AirframeError as exc:
-        assert str(exc).startswith("mutated.toml")
-
-
-@settings(max_examples=300, deadline=None)
-@given(st.integers(0, len(SEQUENCE.splitlines()) - 1), VALUES, st.booleans())
-def test_mutated_sequences_are_accepted_or_rejected_with_the_file_named(line, value, drop):
-    lines = SEQUENCE.splitlines()
-    if drop:
-        del lines[line]
-    elif "=" in lines[line]:
-        key = lines[line].split("=")[0]
-        lines[line] = f"{key}= {_render(value)}"
-    try:
-        parse_sequence("\n".join(lines), source="mutated.toml")
-    except SequenceError as exc:
+        parse("\n".join(lines), source="mutated.toml")
+    except error as exc:
         assert str(exc).startswith("mutated.toml")
