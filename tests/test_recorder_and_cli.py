@@ -166,10 +166,12 @@ def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, caps
         "airframe-not-toml",
     ],
 )
-def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
+def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and match in err and "Traceback" not in err
+    assert not (tmp_path / "logs").exists()  # nothing was run, nothing recorded
 
 
 def test_bad_airframe_file_names_the_file_and_field(tmp_path, capsys):

@@ -20,7 +20,7 @@ import numpy as np
 
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
-from vsqp_link.control import ControllerConfig, ControllerKind
+from vsqp_link.control import Controller, ControllerConfig, ControllerKind
 from vsqp_link.errors import RecorderError
 from vsqp_link.hil.bridge import (
     Bridge,
@@ -165,6 +165,9 @@ def run_loopback(
     """
     import scipy.signal  # noqa: F401 - the filters' design, imported before the clock starts
 
+    # build every law once before the log is opened: a bad setting runs nothing
+    for config in session.controllers.values():
+        Controller(session.airframe, config)
     result = SessionResult(log=session.out)
     fc = LoopbackFlightController(session.airframe, session.controllers)
     clock: Clock = WallClock() if session.realtime else SimulatedClock()
