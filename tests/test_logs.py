@@ -199,11 +199,12 @@ def _wait_for_data(proc, path, size=300_000, timeout=60.0):
     pytest.fail("no data written in time")
 
 
-def test_sigterm_finishes_the_log(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
+def test_a_stop_signal_finishes_the_log(tmp_path, signum):
     path = tmp_path / "term.mcap"
     proc = _start_hil(path)
     _wait_for_data(proc, path)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err
     assert check(path).valid

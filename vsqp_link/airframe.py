@@ -236,6 +236,24 @@ class Airframe:
         trim, *_ = np.linalg.lstsq(self.F_u, self.hover_outputs, rcond=None)
         return trim
 
+    @cached_property
+    def authority(self) -> np.ndarray:
+        """Largest demand per output, either sign, reachable from hover [output unit].
+
+        A demand on one output alone is allocated as ``du = F_u^+ e_i y``; it is
+        reachable while every motor stays in its range around the trim.
+        """
+        P = np.linalg.pinv(self.F_u)
+        up, down = self.u_max - self.hover_trim, self.u_min - self.hover_trim
+        out = np.empty(self.n_outputs)
+        for i in range(self.n_outputs):
+            d = P[:, i]
+            with np.errstate(divide="ignore"):
+                pos = np.where(d > 0, up / d, np.where(d < 0, down / d, np.inf))
+                neg = np.where(d > 0, -down / d, np.where(d < 0, -up / d, np.inf))
+            out[i] = min(pos.min(), neg.min())
+        return out
+
     def with_corner_frequencies(self, eps_u: np.ndarray) -> Airframe:
         """A copy with other corner frequencies (for model-error studies)."""
         motors = tuple(

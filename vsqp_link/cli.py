@@ -6,12 +6,14 @@ run finishes the log, prints what ran and exits 130.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import re
 import signal
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -178,7 +180,8 @@ def hil(
     total = len(kinds) * int(round(seq.duration_s * af.control_rate_hz))
     with _progress(quiet=as_json) as bar:
         task = bar.add_task(f"flying {seq.name}", total=total)
-        result = run_loopback(session, progress=lambda n: bar.advance(task, n))
+        with _stop_on_signals() as stop:
+            result = run_loopback(session, progress=lambda n: bar.advance(task, n), stop=stop)
     steps = [s for o in result.outcomes for s in o.steps]
     if as_json:
         print(json.dumps({"log": str(result.log), "results": [s.as_json() for s in steps]}))
@@ -897,6 +900,28 @@ def _root(
 def _fail(message: str) -> None:
     """One line on stderr, whatever the terminal width."""
     print(f"vsqp-link: error: {' '.join(message.split())}", file=sys.stderr)
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[threading.Event]:
+    """Ctrl-C and SIGTERM request a stop at the next tick, so the log stays consistent;
+    a second one interrupts at once."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def request(signum: int, frame: object) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = {s: signal.signal(s, request) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def _terminate(signum: int, frame: object) -> None:

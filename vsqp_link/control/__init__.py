@@ -62,7 +62,7 @@ class Controller:
     def __init__(self, airframe: Airframe, config: ControllerConfig, batch: int = 1) -> None:
         self.config = config
         self.inner = InnerLoop(airframe, config.law, batch)
-        self.outer = OuterLoops(config.outer, airframe.hover_outputs)
+        self.outer = OuterLoops(config.outer, airframe.hover_outputs, airframe.authority)
 
     def update(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
         """One control tick: sensor packet and reference in, actuator commands out."""

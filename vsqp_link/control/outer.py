@@ -39,6 +39,11 @@ class OuterLoopConfig:
     attitude_w_n_rad_s, yaw_w_n_rad_s, altitude_w_n_rad_s : float
         Natural frequencies, well below the actuators' (about 22 rad/s).
     damping : float
+    authority_fraction : float
+        The angular-acceleration demands of the attitude loop are clipped to this
+        fraction of what the airframe can give on each axis from hover
+        (``Airframe.authority``), so that holding hover does not saturate the motors
+        and leaves the rest to the other axes.
     """
 
     attitude: bool = True
@@ -47,6 +52,7 @@ class OuterLoopConfig:
     yaw_w_n_rad_s: float = 3.0
     altitude_w_n_rad_s: float = 2.0
     damping: float = 0.9
+    authority_fraction: float = 0.5
 
 
 class OuterLoops:
@@ -57,9 +63,18 @@ class OuterLoops:
     config : OuterLoopConfig
     hover_outputs : numpy.ndarray, shape (4,)
         The inner-loop demand in hover, ``[-g, 0, 0, 0]``.
+    authority : numpy.ndarray, shape (4,), optional
+        Largest demand per output the airframe can meet (see ``authority_fraction``).
     """
 
-    def __init__(self, config: OuterLoopConfig, hover_outputs: np.ndarray) -> None:
+    def __init__(
+        self,
+        config: OuterLoopConfig,
+        hover_outputs: np.ndarray,
+        authority: np.ndarray | None = None,
+    ) -> None:
+        limit = np.full(3, np.inf) if authority is None else np.asarray(authority)[1:]
+        self.max_angular_accel = config.authority_fraction * limit
         self.config = config
         self.hover = np.asarray(hover_outputs, dtype=float)
         w_att, w_yaw = config.attitude_w_n_rad_s, config.yaw_w_n_rad_s
@@ -101,7 +116,8 @@ class OuterLoops:
             q_err = quat_multiply(self._q_ref_conj, attitude)
             # rotation vector of the error (small angles), shortest way round
             err = np.copysign(2.0, q_err[:, :1]) * q_err[:, 1:]
-            y_d[:, 1:] = -self.kp_att * err - self.kd_att * rates
+            demand = -self.kp_att * err - self.kd_att * rates
+            y_d[:, 1:] = np.clip(demand, -self.max_angular_accel, self.max_angular_accel)
         if cfg.altitude:
             xy = attitude[:, 1:3]
             r33 = 1.0 - 2.0 * (xy * xy) @ _ONES2

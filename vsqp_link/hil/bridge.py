@@ -17,6 +17,7 @@ One control tick ``k`` (at ``t_k``):
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from collections.abc import Sequence as Seq
@@ -173,6 +174,10 @@ class Bridge:
     sinks : sequence of Sink
     batch : int
         Vehicles flown at once (sinks that write logs accept only one).
+    stop : threading.Event, optional
+        When set, the run ends at the next tick boundary as Ctrl-C ends it. Signal
+        handlers set it instead of raising, so that an interruption never lands in the
+        middle of a write to the log.
     """
 
     def __init__(
@@ -183,8 +188,10 @@ class Bridge:
         clock: Clock | None = None,
         sinks: Seq[Sink] = (),
         batch: int = 1,
+        stop: threading.Event | None = None,
     ) -> None:
         self.airframe = airframe
+        self.stop = stop
         self.plant = Plant(airframe, plant_config)
         self.imu_config = imu_config or ImuConfig()
         self.clock = clock or SimulatedClock()
@@ -287,7 +294,10 @@ class Bridge:
         t_loop = perf()
         tick = 0
         try:
+            stop = self.stop
             for tick in range(schedule.n_ticks):
+                if stop is not None and stop.is_set():
+                    raise KeyboardInterrupt
                 t_us = start_us + tick * tick_us
                 t0 = perf()
                 truth = plant.truth(state)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import json
+import threading
 from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field
@@ -154,6 +155,7 @@ def run_loopback(
     session: LoopbackSession,
     progress: Callable[[int], None] | None = None,
     extra_sinks: Seq[Any] = (),
+    stop: threading.Event | None = None,
 ) -> SessionResult:
     """Fly every controller of the session in turn; Ctrl-C ends it with a readable log.
 
@@ -172,7 +174,9 @@ def run_loopback(
     fc = LoopbackFlightController(session.airframe, session.controllers)
     clock: Clock = WallClock() if session.realtime else SimulatedClock()
     with McapRecorder(session.out, session.airframe.n_actuators, session.metadata()) as rec:
-        bridge = Bridge(session.airframe, session.plant, session.imu, clock, [rec, *extra_sinks])
+        bridge = Bridge(
+            session.airframe, session.plant, session.imu, clock, [rec, *extra_sinks], stop=stop
+        )
         rec.event(
             0,
             f"vsqp-link {__version__}: loopback session, sequence "
