@@ -172,3 +172,23 @@ def test_six_motors_give_a_4x6_effectiveness_and_a_minimum_norm_trim():
     proj = np.linalg.pinv(hexa.F_u) @ hexa.F_u
     np.testing.assert_allclose(proj @ hexa.hover_trim, hexa.hover_trim, rtol=1e-9)
     assert hexa.eps_y[0] == 20.0
+
+
+def test_authority_is_where_the_first_motor_reaches_a_limit(vsqp):
+    # the smaller of the two directions: both feasible, one with a motor at its limit
+    P = np.linalg.pinv(vsqp.F_u)
+    for i, auth in enumerate(vsqp.authority):
+        touches = []
+        for sign in (1, -1):
+            u = vsqp.hover_trim + P[:, i] * sign * auth
+            assert np.all(u >= vsqp.u_min - 1e-6) and np.all(u <= vsqp.u_max + 1e-6)
+            touches.append(
+                bool(
+                    np.any(
+                        np.isclose(u, vsqp.u_min, atol=1e-6) | np.isclose(u, vsqp.u_max, atol=1e-6)
+                    )
+                )
+            )
+        assert any(touches)
+    # yaw is the weak axis: the fast motors run out first (3194 pprz of headroom)
+    assert vsqp.authority[3] == pytest.approx(1.4876, abs=1e-3)

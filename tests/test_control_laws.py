@@ -144,3 +144,15 @@ def test_pseudo_inverse_in_saturation_loses_az(vsqp):
     _, y = trace.window("outputs", 1.0, 1.5)
     _, yd = trace.window("y_desired", 1.0, 1.5)
     assert np.abs(y[:, 0, 0] - yd[:, 0, 0]).max() > 0.1
+
+
+def test_holding_hover_after_a_yaw_step_saturates_nothing(vsqp):
+    _, trace = fly(
+        vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)), BUILTIN_SEQUENCES["yaw-step"]
+    )
+    _, y = trace.window("outputs", 2.0, 4.0)
+    _, cmd = trace.window("command", 2.0, 4.0)
+    assert np.all((cmd > vsqp.u_min + 1.0) & (cmd < vsqp.u_max - 1.0))
+    assert np.abs(y[:, 0, 0] - y[0, 0, 0]).max() < 1e-3  # ANDI keeps a_z while braking
+    _, yd = trace.window("y_desired", 2.0, 4.0)
+    assert np.abs(yd[:, 0, 3]).max() <= 0.5 * vsqp.authority[3] + 1e-9
