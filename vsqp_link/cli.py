@@ -91,15 +91,17 @@ def _kinds(names: list[str] | None) -> list[ControllerKind]:
     return kinds
 
 
-def _cutoff(value: str) -> float | None:
+def _cutoff(value: str, unit: str = "Hz") -> float | None:
+    """``--cutoff``: a positive frequency in ``unit``, or 'none' (also 'off', '0')."""
     if value.lower() in ("none", "off", "0"):
         return None
     try:
-        return float(value)
+        cut = float(value)
     except ValueError:
-        raise ConfigError(
-            f"--cutoff: expected a frequency in Hz or 'none', got {value!r}"
-        ) from None
+        raise ConfigError(f"--cutoff: expected {unit} or 'none', got {value!r}") from None
+    if not cut > 0:
+        raise ConfigError(f"--cutoff must be positive, got {cut}")
+    return cut
 
 
 def _progress(quiet: bool) -> Progress:
@@ -654,18 +656,6 @@ def logs_recover(
     out.print(f"saved {saved} messages to {output}")
 
 
-def _cutoff_rad_s(value: str) -> float | None:
-    if value.lower() in ("none", "off", "0"):
-        return None
-    try:
-        cut = float(value)
-    except ValueError:
-        raise ConfigError(f"--cutoff: expected rad/s or 'none', got {value!r}") from None
-    if not cut > 0:
-        raise ConfigError(f"--cutoff must be positive, got {cut}")
-    return cut
-
-
 @logs_app.command("analyze")
 def logs_analyze(
     log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
@@ -679,7 +669,7 @@ def logs_analyze(
     """Step statistics over repetitions: mean, std, rise, overshoot, settling, coupling."""
     from vsqp_link.logs.analyze import analyze_log
 
-    stats = analyze_log(_existing(log), _cutoff_rad_s(cutoff), axis, controller)
+    stats = analyze_log(_existing(log), _cutoff(cutoff, "rad/s"), axis, controller)
     if as_json:
         print(json.dumps({"log": str(log), "steps": [s.as_json() for s in stats]}))
         return
@@ -730,7 +720,7 @@ def logs_plot(
     from vsqp_link.analysis import plots
     from vsqp_link.logs.analyze import analyze_log
 
-    stats = analyze_log(_existing(log), _cutoff_rad_s(cutoff))
+    stats = analyze_log(_existing(log), _cutoff(cutoff, "rad/s"))
     try:
         output.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

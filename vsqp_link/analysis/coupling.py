@@ -42,6 +42,7 @@ __all__ = [
     "discrete_loop",
     "find_bandwidth",
     "find_peak",
+    "frequency_grid",
     "frequency_response",
 ]
 
@@ -281,9 +282,9 @@ class Peak:
         return asdict(self)
 
 
-def _grid(loop: Loop, lo: float, hi: float, points: int) -> np.ndarray:
-    hi = min(hi, loop.nyquist_rad_s * 0.999999)
-    return np.geomspace(lo, hi, points)
+def frequency_grid(loop: Loop, lo: float = 0.01, hi: float = 1e4, points: int = 2000) -> np.ndarray:
+    """Log-spaced frequencies [rad/s] from ``lo`` to ``hi``, below Nyquist for a discrete loop."""
+    return np.geomspace(lo, min(hi, loop.nyquist_rad_s * 0.999999), points)
 
 
 def find_peak(
@@ -321,7 +322,7 @@ def find_peak(
 def _response_on_grid(
     loop: Loop, lo: float = 0.01, hi: float = 1e4, points: int = 2000
 ) -> tuple[np.ndarray, np.ndarray]:
-    grid = _grid(loop, lo, hi, points)
+    grid = frequency_grid(loop, lo, hi, points)
     return grid, frequency_response(loop, grid)
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from vsqp_link.airframe import OUTPUTS
-from vsqp_link.analysis.coupling import Loop, Peak, frequency_response
+from vsqp_link.analysis.coupling import Loop, Peak, frequency_grid, frequency_response
 from vsqp_link.analysis.repetitions import StepStatistics
 
 __all__ = [
@@ -24,8 +24,8 @@ __all__ = [
 ]
 
 
-def _grid(loop: Loop, lo: float = 0.1, hi: float = 1e3) -> np.ndarray:
-    return np.geomspace(lo, min(hi, loop.nyquist_rad_s * 0.999), 800)
+def _grid(loop: Loop) -> np.ndarray:
+    return frequency_grid(loop, 0.1, 1e3, 800)
 
 
 def bode_matrix(loop: Loop, title: str) -> Figure:
