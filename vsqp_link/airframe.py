@@ -73,6 +73,12 @@ class Motor:
         realistic-actuator option; ``None`` means ``corner_frequency_rad_s``.
     rate_limit_pprz_s : float or None
         Largest rate of change of the motor state in the realistic-actuator option.
+    channel : int or None
+        Index of this motor's control in MAVLink's ``HIL_ACTUATOR_CONTROLS.controls``
+        (0..15); ``None`` means the motor's position in the list.
+    control_min, control_max : float
+        The normalised controls that command ``min_pprz`` and ``max_pprz``; in between
+        the map is linear. The default 0..1 is PX4's for motors.
     """
 
     name: str
@@ -87,6 +93,13 @@ class Motor:
     spin_up_rad_s: float | None = None
     spin_down_rad_s: float | None = None
     rate_limit_pprz_s: float | None = None
+    channel: int | None = None
+    control_min: float = 0.0
+    control_max: float = 1.0
+
+
+N_CONTROL_CHANNELS = 16
+"""Controls in one ``HIL_ACTUATOR_CONTROLS`` message."""
 
 
 @dataclass(frozen=True)
@@ -128,6 +141,11 @@ class Airframe:
             raise AirframeError(f"{where}: motor names must be unique, got {names}")
         for i, m in enumerate(self.motors):
             _check_motor(where, i, m)
+        channels = self.channels.tolist()
+        if len(set(channels)) != len(channels):
+            raise AirframeError(
+                f"{where}: control channels must differ between motors, got {channels}"
+            )
         rank = np.linalg.matrix_rank(self.F_u)
         if rank < len(OUTPUTS):
             raise AirframeError(
@@ -254,6 +272,44 @@ class Airframe:
             out[i] = min(pos.min(), neg.min())
         return out
 
+    # -- the flight controller's controls ----------------------------------------------
+    @cached_property
+    def channels(self) -> np.ndarray:
+        """Control channel of each motor in ``HIL_ACTUATOR_CONTROLS``, shape (n,)."""
+        return np.array(
+            [i if m.channel is None else m.channel for i, m in enumerate(self.motors)], dtype=int
+        )
+
+    @cached_property
+    def _control_map(self) -> tuple[np.ndarray, np.ndarray]:
+        c_min = self._column("control_min")
+        scale = (self.u_max - self.u_min) / (self._column("control_max") - c_min)
+        return c_min, scale
+
+    def controls_from_pprz(self, u_pprz: np.ndarray) -> np.ndarray:
+        """Normalised controls, shape (B, 16), for motor commands ``u_pprz`` (B, n).
+
+        Channels no motor uses are 0.
+        """
+        c_min, scale = self._control_map
+        u = np.asarray(u_pprz, dtype=float)
+        controls = np.zeros((u.shape[0], N_CONTROL_CHANNELS))
+        controls[:, self.channels] = c_min + (u - self.u_min) / scale
+        return controls
+
+    def pprz_from_controls(self, controls: np.ndarray) -> np.ndarray:
+        """Motor commands [pprz], shape (B, n), from normalised controls (B, 16).
+
+        The inverse of :meth:`controls_from_pprz`; not clipped to the motors' range.
+        """
+        c_min, scale = self._control_map
+        c = np.asarray(controls, dtype=float)[:, self.channels]
+        return self.u_min + (c - c_min) * scale
+
+    def with_control_rate(self, rate_hz: float) -> Airframe:
+        """The same vehicle flown by a controller at ``rate_hz``."""
+        return replace(self, control_rate_hz=float(rate_hz))
+
     def with_corner_frequencies(self, eps_u: np.ndarray) -> Airframe:
         """A copy with other corner frequencies (for model-error studies)."""
         motors = tuple(
@@ -307,6 +363,21 @@ def _check_motor(where: str, i: int, m: Motor) -> None:
         value = getattr(m, name)
         if value is not None and not (np.isfinite(value) and value > 0):
             raise AirframeError(f"{label}: {name} must be positive when given, got {value}")
+    if m.channel is not None and (
+        isinstance(m.channel, bool)
+        or not isinstance(m.channel, int)
+        or not 0 <= m.channel < N_CONTROL_CHANNELS
+    ):
+        raise AirframeError(
+            f"{label}: channel must be an integer 0..{N_CONTROL_CHANNELS - 1}, got {m.channel!r}"
+        )
+    if not (
+        np.isfinite(m.control_min) and np.isfinite(m.control_max) and m.control_min != m.control_max
+    ):
+        raise AirframeError(
+            f"{label}: control_min ({m.control_min}) and control_max ({m.control_max}) "
+            "must be finite and different"
+        )
 
 
 _TOP_KEYS = {f.name for f in fields(Airframe)} - {"source"}
@@ -364,7 +435,9 @@ def parse_airframe(text: str, source: str = "<airframe>") -> Airframe:
             raise AirframeError(f"{source}: {label}.position_m must be [x, y, z] in metres")
         kwargs["position_m"] = np.array([_number(source, f"{label}.position_m", p) for p in pos])
         kwargs["yaw_sign"] = raw["yaw_sign"]
-        for key in _MOTOR_KEYS - {"name", "position_m", "yaw_sign"}:
+        if "channel" in raw:
+            kwargs["channel"] = raw["channel"]
+        for key in _MOTOR_KEYS - {"name", "position_m", "yaw_sign", "channel"}:
             if key in raw:
                 kwargs[key] = _number(source, f"{label}.{key}", raw[key])
         motors.append(Motor(**kwargs))
@@ -436,8 +509,12 @@ def airframe_to_toml(airframe: Airframe, header: str = "") -> str:
             "spin_up_rad_s",
             "spin_down_rad_s",
             "rate_limit_pprz_s",
+            "control_min",
+            "control_max",
         ):
             value = getattr(m, key)
             if value is not None:
                 lines.append(f"{key} = {num(value)}")
+        if m.channel is not None:
+            lines.append(f"channel = {int(m.channel)}")
     return "\n".join(lines) + "\n"

@@ -13,6 +13,7 @@ import re
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
@@ -20,7 +21,7 @@ from typing import Annotated
 import numpy as np
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from vsqp_link import __version__
@@ -36,6 +37,7 @@ from vsqp_link.airframe import (
 from vsqp_link.control import (
     ActuatorGain,
     Allocation,
+    Controller,
     ControllerConfig,
     ControllerKind,
     FilterForm,
@@ -44,8 +46,14 @@ from vsqp_link.control import (
     PipelineConfig,
 )
 from vsqp_link.errors import ConfigError, VsqpLinkError
+from vsqp_link.hil.gcs import GroundStation
+from vsqp_link.hil.link import load_signing_key
+from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
+from vsqp_link.hil.protocol import LinkRates
+from vsqp_link.hil.runs import HilResult
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.sequences import BUILTIN_SEQUENCES, resolve_sequence
+from vsqp_link.signals import Marker
 
 app = typer.Typer(
     name="vsqp-link",
@@ -137,8 +145,45 @@ def hil(
         Path | None, typer.Option("--out", "-o", help="MCAP file (default: logs/...).")
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random source.")] = 0,
-    realtime: Annotated[bool, typer.Option("--realtime", help="Pace to the wall clock.")] = False,
+    realtime: Annotated[
+        bool,
+        typer.Option(
+            "--realtime/--lockstep",
+            help="Pace to the wall clock; lockstep (default) steps the plant once per "
+            "answer (loopback: as fast as it can).",
+        ),
+    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    port: Annotated[
+        str | None,
+        typer.Option(
+            "--port",
+            "-p",
+            help="Flight controller: serial device, or udpin:/udpout:/tcp:/tcpin:HOST:PORT. "
+            "Without it, the laws run in-process (loopback).",
+        ),
+    ] = None,
+    baud: Annotated[int, typer.Option(help="Serial baud rate.")] = 921600,
+    rate: Annotated[
+        float | None,
+        typer.Option(help="Sensor (tick) rate [Hz]; default: the airframe's control rate."),
+    ] = None,
+    signing_key: Annotated[
+        Path | None,
+        typer.Option(help="MAVLink 2 signing key file (64 hex digits, or a passphrase)."),
+    ] = None,
+    gcs: Annotated[
+        str | None,
+        typer.Option(help="Forward the flight controller's traffic to this ground station URL."),
+    ] = None,
+    timeout: Annotated[
+        float, typer.Option(help="Flight controller silence before the failsafe [s].")
+    ] = 0.5,
+    failsafe: Annotated[
+        Failsafe, typer.Option(help="While silent: cut the motors, or hold (then cut).")
+    ] = Failsafe.CUT,
+    hold: Annotated[float, typer.Option(help="How long --failsafe hold holds [s].")] = 1.0,
+    fc_sysid: Annotated[int, typer.Option(help="The flight controller's system id.")] = 1,
     filter_form: Annotated[
         FilterForm, typer.Option("--filter", help="Measurement pipeline form.")
     ] = FilterForm.COMPLEMENTARY,
@@ -157,10 +202,22 @@ def hil(
         bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
     ] = True,
 ) -> None:
-    """Fly the simulated VSQP (loopback: the control laws in-process), record MCAP."""
-    from vsqp_link.hil.runs import LoopbackSession, default_log_path, run_loopback
+    """Fly the simulated VSQP against a flight controller, record MCAP.
+
+    Without --port the control laws run in-process (loopback); with it, over MAVLink
+    (docs/protocol.md), for instance against `vsqp-link fc`.
+    """
+    from vsqp_link.hil.runs import (
+        HilOptions,
+        LoopbackSession,
+        default_log_path,
+        run_hil,
+        run_loopback,
+    )
 
     af, af_text = _airframe(airframe)
+    if rate is not None:
+        af = _with_rate(af, rate)
     seq = resolve_sequence(sequence)
     kinds = _kinds(controller)
     pipeline = PipelineConfig(form=filter_form, cutoff_hz=_cutoff(cutoff))
@@ -179,14 +236,46 @@ def hil(
     session = LoopbackSession(
         af, af_text, seq, configs, path, PlantConfig(actuators=actuators), imu, realtime
     )
+    options = None
+    if port is not None:
+        key = None if signing_key is None else load_signing_key(signing_key)
+        settings = HilSettings(
+            lockstep=not realtime,
+            rates=LinkRates(sensor_hz=af.control_rate_hz),
+            timeout_s=timeout,
+            failsafe=failsafe,
+            hold_s=hold,
+            fc_system=fc_sysid,
+        )
+        options = HilOptions(port, baud, settings, key, _loopback_url(gcs))
+    elif signing_key is not None or gcs is not None:
+        raise ConfigError("--signing-key and --gcs need --port (a MAVLink flight controller)")
     total = len(kinds) * int(round(seq.duration_s * af.control_rate_hz))
     with _progress(quiet=as_json) as bar:
         task = bar.add_task(f"flying {seq.name}", total=total)
         with _stop_on_signals() as stop:
-            result = run_loopback(session, progress=lambda n: bar.advance(task, n), stop=stop)
+            if options is None:
+                result = run_loopback(session, progress=lambda n: bar.advance(task, n), stop=stop)
+            else:
+                status = _HilStatus(bar, task)
+                result = run_hil(
+                    session,
+                    options,
+                    progress=status.update,
+                    extra_sinks=[status],
+                    stop=stop,
+                    warn=lambda text: err.print(text),
+                    watch=status.watch,
+                )
     steps = [s for o in result.outcomes for s in o.steps]
     if as_json:
-        print(json.dumps({"log": str(result.log), "results": [s.as_json() for s in steps]}))
+        doc: dict[str, object] = {"log": str(result.log), "results": [s.as_json() for s in steps]}
+        if isinstance(result, HilResult):
+            doc["link"] = {
+                **dataclasses.asdict(result.counters),
+                **dataclasses.asdict(result.link),
+            }
+        print(json.dumps(doc))
     else:
         indi = {s.axis: s.peak_az for s in steps if s.controller == ControllerKind.INDI.value}
         table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
@@ -218,12 +307,246 @@ def hil(
             f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
             f"{result.messages} messages recorded"
         )
+        if isinstance(result, HilResult):
+            out.print(_hil_summary(result))
     if result.error is not None:
         _fail(result.error)
         raise typer.Exit(2)
     if result.interrupted:
         err.print(f"interrupted: the log {result.log} is complete up to the interruption")
         raise typer.Exit(130)
+
+
+@app.command("fc")
+def fc_command(
+    port: Annotated[
+        str,
+        typer.Option("--port", "-p", help="Where to serve: udpin:/udpout:/tcp:/tcpin: or serial."),
+    ],
+    controller: Annotated[
+        str, typer.Option("--controller", "-c", help="Law until the bridge selects one.")
+    ] = "andi",
+    airframe: Annotated[
+        Path | None, typer.Option("--airframe", "-a", help="Airframe TOML (default: VSQP).")
+    ] = None,
+    baud: Annotated[int, typer.Option(help="Serial baud rate.")] = 921600,
+    rate: Annotated[
+        float | None, typer.Option(help="Control rate [Hz]; default: the airframe's.")
+    ] = None,
+    filter_form: Annotated[
+        FilterForm, typer.Option("--filter", help="Measurement pipeline form.")
+    ] = FilterForm.COMPLEMENTARY,
+    cutoff: Annotated[str, typer.Option(help="Butterworth cut-off [Hz], or 'none'.")] = "20",
+    allocation: Annotated[
+        Allocation, typer.Option(help="pinv, or wls (active set, actuator limits).")
+    ] = Allocation.PINV,
+    andi_gain: Annotated[
+        ActuatorGain, typer.Option(help="eps_u ANDI inverts: zoh (exact) or continuous.")
+    ] = ActuatorGain.ZOH,
+    outer_loops: Annotated[
+        bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
+    ] = True,
+    signing_key: Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")] = None,
+    sysid: Annotated[int, typer.Option(help="Our system id.")] = 1,
+    idle_exit: Annotated[
+        float | None, typer.Option(help="Exit after this long without traffic [s].")
+    ] = None,
+) -> None:
+    """Serve the control laws over MAVLink, as a flight controller in HIL mode would."""
+    from vsqp_link.hil.fc_server import FlightControllerServer
+    from vsqp_link.hil.link import open_link
+    from vsqp_link.hil.protocol import FC_COMPONENT
+
+    af, _ = _airframe(airframe)
+    if rate is not None:
+        af = _with_rate(af, rate)
+    kind = _kinds([controller])[0]
+    outer = OuterLoopConfig() if outer_loops else OuterLoopConfig(attitude=False, altitude=False)
+    config = ControllerConfig(
+        LawConfig(
+            kind=kind,
+            pipeline=PipelineConfig(form=filter_form, cutoff_hz=_cutoff(cutoff)),
+            allocation=allocation,
+            andi_gain=andi_gain,
+        ),
+        outer,
+    )
+    Controller(af, config)  # a bad setting fails here, before the port opens
+    key = None if signing_key is None else load_signing_key(signing_key)
+    link = open_link(port, baud, system=sysid, component=FC_COMPONENT, signing_key=key)
+    err.print(
+        f"vsqp-link fc: serving {kind.value} for {af.name} at {af.control_rate_hz:g} Hz on "
+        f"{port}{' (signed)' if key else ''}; Ctrl-C stops"
+    )
+    try:
+        with _stop_on_signals() as stop:
+            server = FlightControllerServer(link, af, config, idle_exit_s=idle_exit, stop=stop)
+            server.serve()
+    finally:
+        link.close()
+    err.print(f"vsqp-link fc: answered {server.answered} sensor packets")
+
+
+param_app = typer.Typer(help="Flight-controller parameters over MAVLink.", no_args_is_help=True)
+app.add_typer(param_app, name="param")
+
+_PortOption = Annotated[str, typer.Option("--port", "-p", help="Serial device or MAVLink URL.")]
+_BaudOption = Annotated[int, typer.Option(help="Serial baud rate.")]
+_KeyOption = Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")]
+_SysidOption = Annotated[int, typer.Option(help="The flight controller's system id.")]
+
+
+@contextlib.contextmanager
+def _ground_station(
+    port: str, baud: int, signing_key: Path | None, fc_sysid: int
+) -> Iterator[GroundStation]:
+    from vsqp_link.hil.link import open_link
+
+    key = None if signing_key is None else load_signing_key(signing_key)
+    link = open_link(port, baud, peer_system=fc_sysid, signing_key=key)
+    try:
+        yield GroundStation(link, fc_system=fc_sysid)
+    finally:
+        link.close()
+
+
+@param_app.command("list")
+def param_list(
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Every parameter of the flight controller."""
+    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+        values = gs.param_list()
+    if as_json:
+        print(json.dumps(values))
+        return
+    for name, value in values.items():
+        out.print(f"{name:<16} {value:g}")
+
+
+@param_app.command("get")
+def param_get(
+    name: Annotated[str, typer.Argument(help="Parameter name.")],
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+) -> None:
+    """One parameter of the flight controller."""
+    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+        out.print(f"{name} {gs.param_get(name):g}")
+
+
+@param_app.command("set")
+def param_set(
+    name: Annotated[str, typer.Argument(help="Parameter name.")],
+    value: Annotated[float, typer.Argument(help="New value.")],
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+) -> None:
+    """Set a parameter; prints the value the flight controller reports back."""
+    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+        out.print(f"{name} {gs.param_set(name, value):g}")
+
+
+@app.command()
+def arm(
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+) -> None:
+    """Arm the flight controller."""
+    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+        gs.arm(True)
+    out.print("armed")
+
+
+@app.command()
+def disarm(
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+) -> None:
+    """Disarm the flight controller."""
+    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+        gs.arm(False)
+    out.print("disarmed")
+
+
+class _HilStatus:
+    """The live status line of a HIL run: rates in and out, drops, errors, loop, step."""
+
+    def __init__(self, bar: Progress, task: TaskID) -> None:
+        self.bar, self.task = bar, task
+        self.fc: MavlinkFlightController | None = None
+        self.step = "hover"
+        self._last = (time.monotonic(), 0, 0, 0)
+
+    def watch(self, fc: MavlinkFlightController) -> None:
+        self.fc = fc
+
+    def marker(self, marker: Marker) -> None:
+        if marker.kind == "step_start":
+            self.step = f"{marker.controller} {marker.axis} {marker.amplitude:+g}"
+        elif marker.kind in ("step_end", "run_start"):
+            self.step = f"{marker.controller} hover"
+
+    def record(self, *args: object) -> None:
+        pass
+
+    def update(self, ticks: int) -> None:
+        fc = self.fc
+        if fc is None:
+            self.bar.advance(self.task, ticks)
+            return
+        st, c = fc.link.stats, fc.counters
+        now = time.monotonic()
+        t0, out0, in0, ticks0 = self._last
+        dt = max(now - t0, 1e-6)
+        self._last = (now, st.frames_out, st.frames_in, c.ticks)
+        text = (
+            f"{self.step} | out {(st.frames_out - out0) / dt:.0f}/s in "
+            f"{(st.frames_in - in0) / dt:.0f}/s | loop {(c.ticks - ticks0) / dt:.0f} Hz | "
+            f"drops {c.missing + c.late} | CRC {st.crc_errors} | failsafe {c.failsafes}"
+        )
+        self.bar.update(self.task, advance=ticks, description=text)
+
+
+def _with_rate(af: Airframe, rate: float) -> Airframe:
+    if not rate > 0:
+        raise ConfigError(f"--rate must be positive, got {rate:g}")
+    return af.with_control_rate(rate)
+
+
+def _loopback_url(url: str | None) -> str | None:
+    """``--gcs``: a URL, or a bare port (then on 127.0.0.1, UDP out)."""
+    if url is None:
+        return None
+    if url.isdigit():
+        return f"udpout:127.0.0.1:{url}"
+    scheme, _, rest = url.partition(":")
+    if rest.isdigit():
+        return f"{scheme}:127.0.0.1:{rest}"
+    return url
+
+
+def _hil_summary(result: HilResult) -> str:
+    c, link = result.counters, result.link
+    return (
+        f"link: {link.frames_out} frames out, {link.frames_in} in; {c.answers} answers; "
+        f"{c.missing} missing, {c.late} late; {link.crc_errors} CRC errors, "
+        f"{link.signature_rejected} bad signatures, {link.foreign} foreign; "
+        f"{c.rejected_controls} rejected and {c.clamped_controls} clamped controls; "
+        f"{c.failsafes} failsafes"
+    )
 
 
 @airframe_app.command("show")

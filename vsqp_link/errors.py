@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "AirframeError",
     "ConfigError",
+    "LinkError",
     "RecorderError",
     "SequenceError",
     "VsqpLinkError",
@@ -34,3 +35,7 @@ class ConfigError(VsqpLinkError, ValueError):
 
 class RecorderError(VsqpLinkError, OSError):
     """The log cannot be written."""
+
+
+class LinkError(VsqpLinkError, OSError):
+    """A MAVLink port cannot be opened, or the flight controller does not answer."""

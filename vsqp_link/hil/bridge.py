@@ -30,6 +30,7 @@ from vsqp_link.airframe import Airframe
 from vsqp_link.analysis.steps import StepObserver, StepResult
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError
+from vsqp_link.hil.wire import SingleWire
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
 from vsqp_link.sequences import Event, EventKind, Sequence
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
@@ -178,6 +179,10 @@ class Bridge:
         When set, the run ends at the next tick boundary as Ctrl-C ends it. Signal
         handlers set it instead of raising, so that an interruption never lands in the
         middle of a write to the log.
+    wire : SingleWire, optional
+        Rounds the sensor packet, the reference and the commands as MAVLink carries
+        them (``hil.wire``), for every flight controller alike; ``None`` keeps double
+        precision.
     """
 
     def __init__(
@@ -189,9 +194,11 @@ class Bridge:
         sinks: Seq[Sink] = (),
         batch: int = 1,
         stop: threading.Event | None = None,
+        wire: SingleWire | None = None,
     ) -> None:
         self.airframe = airframe
         self.stop = stop
+        self.wire = wire
         self.plant = Plant(airframe, plant_config)
         self.imu_config = imu_config or ImuConfig()
         self.clock = clock or SimulatedClock()
@@ -282,9 +289,12 @@ class Bridge:
             events.setdefault(e.tick, []).append(e)
         state = self.plant.hover_state(self.batch)
         imu = self._imu(run_index)
+        wire = self.wire
         fc.select(kind)
         outcome = RunOutcome(kind.value, sequence.name, run_index, start_us, start_us)
         reference = schedule.reference(0)
+        if wire is not None:
+            reference = wire.reference(reference)
         self._emit(Marker(start_us, "run_start", kind.value, sequence.name, run_index, reference))
         observer = self.observer
         plant, sinks, substeps, tick_us = self.plant, self.sinks, self.substeps, self.tick_us
@@ -303,13 +313,19 @@ class Bridge:
                 truth = plant.truth(state)
                 if tick in events:
                     reference = schedule.reference(tick)
+                    if wire is not None:
+                        reference = wire.reference(reference)
                     self._events(
                         events[tick], t_us, kind, sequence, run_index, reference, truth, outcome
                     )
                 packet = imu.sample(state, truth, t_us)
+                if wire is not None:
+                    packet = wire.packet(packet)
                 t1 = perf()
                 command = fc.exchange(packet, reference)
                 t2 = perf()
+                if wire is not None:
+                    command = replace(command, u_pprz=wire.command(command.u_pprz))
                 observer.observe(t_us, truth.outputs)
                 for sink in sinks:
                     sink.record(t_us, state, truth, packet, command)
@@ -331,6 +347,8 @@ class Bridge:
             observer.observe(t_us, truth.outputs)
             if tick in events:
                 reference = schedule.reference(tick)
+                if wire is not None:
+                    reference = wire.reference(reference)
                 self._events(
                     events[tick], t_us, kind, sequence, run_index, reference, truth, outcome
                 )

@@ -6,6 +6,7 @@ prints. Runs follow each other in one log on one simulation clock, each from hov
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import json
@@ -22,7 +23,7 @@ import numpy as np
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import Controller, ControllerConfig, ControllerKind
-from vsqp_link.errors import RecorderError
+from vsqp_link.errors import ConfigError, LinkError, RecorderError
 from vsqp_link.hil.bridge import (
     Bridge,
     Clock,
@@ -32,14 +33,22 @@ from vsqp_link.hil.bridge import (
     SimulatedClock,
     WallClock,
 )
+from vsqp_link.hil.link import LinkStats, is_serial, open_link
 from vsqp_link.hil.loopback import LoopbackFlightController
+from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import MotorStepTest
+from vsqp_link.hil.protocol import LinkBudget, link_budget
+from vsqp_link.hil.wire import SingleWire
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.sequences import Sequence
 
 __all__ = [
     "BenchSession",
+    "HilOptions",
+    "HilResult",
+    "fly_session",
+    "run_hil",
     "LoopbackSession",
     "SessionResult",
     "default_log_path",
@@ -165,21 +174,54 @@ def run_loopback(
     ``progress`` is called with ticks done as the runs go (total: ``len(controllers)
     * sequence ticks``).
     """
+    fc = LoopbackFlightController(session.airframe, session.controllers)
+    clock: Clock = WallClock() if session.realtime else SimulatedClock()
+    return fly_session(session, fc, clock, "loopback", progress, extra_sinks, stop)
+
+
+def fly_session(
+    session: LoopbackSession,
+    fc: FlightController,
+    clock: Clock,
+    what: str,
+    progress: Callable[[int], None] | None = None,
+    extra_sinks: Seq[Any] = (),
+    stop: threading.Event | None = None,
+    metadata: dict[str, dict[str, str]] | None = None,
+    attach: Callable[[McapRecorder], None] | None = None,
+) -> SessionResult:
+    """The one session loop: every controller of ``session`` flies, by ``fc``, into one log.
+
+    ``what`` names the flight controller in the log; ``metadata`` adds records (the
+    HIL link's); ``attach`` is given the recorder before the first run (the MAVLink
+    flight controller logs its events and raw frames there). A
+    :class:`~vsqp_link.errors.LinkError` or a full disk ends the session with
+    ``error`` set, the log finished.
+    """
     import scipy.signal  # noqa: F401 - the filters' design, imported before the clock starts
 
     # build every law once before the log is opened: a bad setting runs nothing
     for config in session.controllers.values():
         Controller(session.airframe, config)
     result = SessionResult(log=session.out)
-    fc = LoopbackFlightController(session.airframe, session.controllers)
-    clock: Clock = WallClock() if session.realtime else SimulatedClock()
-    with McapRecorder(session.out, session.airframe.n_actuators, session.metadata()) as rec:
+    meta = session.metadata()
+    meta["run"]["flight_controller"] = what
+    meta.update(metadata or {})
+    with McapRecorder(session.out, session.airframe.n_actuators, meta) as rec:
+        if attach is not None:
+            attach(rec)
         bridge = Bridge(
-            session.airframe, session.plant, session.imu, clock, [rec, *extra_sinks], stop=stop
+            session.airframe,
+            session.plant,
+            session.imu,
+            clock,
+            [rec, *extra_sinks],
+            stop=stop,
+            wire=SingleWire(session.airframe),
         )
         rec.event(
             0,
-            f"vsqp-link {__version__}: loopback session, sequence "
+            f"vsqp-link {__version__}: {what} session, sequence "
             f"{session.sequence.name}, controllers "
             f"{', '.join(k.value for k in session.controllers)}",
         )
@@ -189,9 +231,13 @@ def run_loopback(
                 outcome = bridge.fly(fc, kind, session.sequence, start_us, i, progress)
                 result.outcomes.append(outcome)
                 start_us = outcome.end_us
-        except RecorderError as exc:
-            # a full disk, say: stop here; the chunks written so far stay readable
+        except (RecorderError, LinkError) as exc:
+            # a full disk, a flight controller that never answers: stop here; the
+            # chunks written so far stay readable
             result.error = str(exc)
+            if isinstance(exc, LinkError):
+                with contextlib.suppress(RecorderError):
+                    rec.event(bridge.timing.ticks * bridge.tick_us, str(exc), LogLevel.ERROR)
         except KeyboardInterrupt:
             result.interrupted = True
             if bridge.interrupted_run is not None:
@@ -250,4 +296,124 @@ def run_bench(session: BenchSession, bench: FlightController) -> SessionResult:
             result.interrupted = True
         result.timing = bridge.timing
         result.messages = rec.messages
+    return result
+
+
+@dataclass(frozen=True)
+class HilOptions:
+    """The MAVLink side of a HIL session (``vsqp-link hil --port``).
+
+    Attributes
+    ----------
+    port : str
+        Serial device or pymavlink URL.
+    baud : int
+        Serial baud rate (ignored on network links).
+    settings : HilSettings
+    signing_key : bytes, optional
+        MAVLink 2 signing key (``--signing-key FILE``).
+    gcs : str, optional
+        URL of another ground station to forward the flight controller's traffic to.
+    """
+
+    port: str
+    baud: int = 921600
+    settings: HilSettings = field(default_factory=HilSettings)
+    signing_key: bytes | None = None
+    gcs: str | None = None
+
+    def budget(self, n_channels: int) -> LinkBudget:
+        baud = self.baud if is_serial(self.port) else None
+        return link_budget(self.settings.rates, n_channels, baud, self.signing_key is not None)
+
+    def metadata(self, n_channels: int) -> dict[str, str]:
+        s = self.settings
+        return {
+            "port": self.port,
+            "baud": str(self.baud) if is_serial(self.port) else "",
+            "clock": "lockstep" if s.lockstep else "realtime",
+            "sensor_rate_hz": f"{s.rates.sensor_hz:g}",
+            "truth_rate_hz": f"{s.rates.truth_hz:g}",
+            "gps_rate_hz": f"{s.rates.gps_hz:g}",
+            "signing": "on" if self.signing_key is not None else "off",
+            "timeout_s": f"{s.timeout_s:g}",
+            "failsafe": s.failsafe.value,
+            "hold_s": f"{s.hold_s:g}",
+            "fc_system": str(s.fc_system),
+            "fc_component": str(s.fc_component),
+            "gcs": self.gcs or "",
+            "budget": self.budget(n_channels).describe(),
+        }
+
+
+@dataclass
+class HilResult(SessionResult):
+    """A session result with the link's counters."""
+
+    counters: HilCounters = field(default_factory=HilCounters)
+    link: LinkStats = field(default_factory=LinkStats)
+
+
+def check_budget(budget: LinkBudget, warn: Callable[[str], None]) -> None:
+    """Refuse a link loaded above 90 %; warn above 50 %."""
+    if budget.load > 0.9:
+        raise ConfigError(f"{budget.describe()}: above 90 %, lower --rate or raise --baud")
+    if budget.load > 0.5:
+        warn(f"warning: {budget.describe()}")
+
+
+def run_hil(
+    session: LoopbackSession,
+    options: HilOptions,
+    progress: Callable[[int], None] | None = None,
+    extra_sinks: Seq[Any] = (),
+    stop: threading.Event | None = None,
+    warn: Callable[[str], None] = lambda text: None,
+    watch: Callable[[MavlinkFlightController], None] | None = None,
+) -> HilResult:
+    """Fly every controller of ``session`` by the flight controller on ``options.port``."""
+    airframe = session.airframe
+    n_channels = int(airframe.channels.max()) + 1
+    check_budget(options.budget(n_channels), warn)
+    if session.realtime != (not options.settings.lockstep):
+        raise ConfigError("session and link disagree on the clock (lockstep or real time)")
+    link = open_link(
+        options.port,
+        options.baud,
+        peer_system=options.settings.fc_system,
+        signing_key=options.signing_key,
+    )
+    gcs = None
+    try:
+        if options.gcs is not None:
+            gcs = open_link(options.gcs)
+        fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs)
+        if watch is not None:
+            watch(fc)
+        clock: Clock = SimulatedClock() if options.settings.lockstep else WallClock()
+
+        def attach(rec: McapRecorder) -> None:
+            fc.log = rec
+            rec.event(0, f"HIL link: {options.port}; {options.budget(n_channels).describe()}")
+
+        base = fly_session(
+            session,
+            fc,
+            clock,
+            f"mavlink {options.port}",
+            progress,
+            extra_sinks,
+            stop,
+            {"link": options.metadata(n_channels)},
+            attach,
+        )
+        with contextlib.suppress(LinkError):
+            fc.disarm()
+    finally:
+        link.close()
+        if gcs is not None:
+            gcs.close()
+    result = HilResult(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)})
+    result.counters = fc.counters
+    result.link = link.stats
     return result

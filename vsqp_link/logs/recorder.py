@@ -4,9 +4,11 @@ Channels (see :mod:`vsqp_link.logs.schemas`): ``/vsqp/truth``, ``/vsqp/imu``,
 ``/vsqp/actuators`` and ``/vsqp/controller`` at every control tick; ``/vsqp/pose``
 (``foxglove.PoseInFrame``) at 50 Hz for the 3D panel; ``/vsqp/reference`` when the
 reference changes; ``/vsqp/markers`` at run and step boundaries; ``/vsqp/events``
-(``foxglove.Log``) for what a person should read. Log and publish times are
+(``foxglove.Log``) for what a person should read; ``/vsqp/mavlink``, in HIL runs, the
+raw MAVLink frames of each tick in each direction. Log and publish times are
 nanoseconds of simulation time. Metadata records: ``airframe`` (the TOML text),
-``controllers`` (settings per law) and ``run`` (software version, sequence, seed, ...).
+``controllers`` (settings per law), ``run`` (software version, sequence, seed, ...) and,
+in HIL runs, ``link`` (port, rates, clock mode, signing, link budget).
 
 The recorder is a context manager: the file is started on enter and finished on exit,
 also when the run ends by an error or Ctrl-C.
@@ -20,6 +22,7 @@ written before stays readable.
 
 from __future__ import annotations
 
+import base64
 import json
 import re
 import time
@@ -187,13 +190,16 @@ class McapRecorder:
 
     # -- writing -------------------------------------------------------------------------
     def _write(self, topic: str, time_us: int, text: str) -> None:
-        if self._writer is None:
-            raise RecorderError(f"log {self.path} is not open for writing")
         if "nan" in text or "inf" in text:
             text = _json_safe(text)
+        self._add(topic, time_us, text.encode())
+
+    def _add(self, topic: str, time_us: int, data: bytes) -> None:
+        if self._writer is None:
+            raise RecorderError(f"log {self.path} is not open for writing")
         t_ns = time_us * 1000
         try:
-            self._writer.add_message(self._channels[topic], t_ns, text.encode(), t_ns)
+            self._writer.add_message(self._channels[topic], t_ns, data, t_ns)
             if self._now() - self._last_flush >= self.flush_interval_s:
                 self._flush()
         except OSError as exc:
@@ -216,6 +222,17 @@ class McapRecorder:
             "line": 0,
         }
         self._write("/vsqp/events", time_us, json.dumps(body))
+
+    def frames(self, time_us: int, direction: str, data: bytes, count: int) -> None:
+        """Raw MAVLink frames on ``/vsqp/mavlink``: ``direction`` ``to_fc`` or ``from_fc``."""
+        sec, usec = divmod(time_us, 1_000_000)
+        b64 = base64.b64encode(data).decode("ascii")
+        text = (
+            f'{{"timestamp":{{"sec":{sec},"nsec":{usec * 1000}}},"direction":"{direction}",'
+            f'"count":{count},"data":"{b64}"}}'
+        )
+        # base64 may spell "nan" or "inf": no JSON clean-up here
+        self._add("/vsqp/mavlink", time_us, text.encode())
 
     def _reference(self, time_us: int, reference: Reference) -> None:
         sec, usec = divmod(time_us, 1_000_000)

@@ -130,6 +130,24 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "note": {"type": "string"},
         },
     ),
+    "vsqp_link.MavlinkFrames": _schema(
+        "vsqp_link.MavlinkFrames",
+        "Raw MAVLink frames of one control tick in one direction, as sent or received "
+        "(HIL runs)",
+        {
+            "direction": {
+                "type": "string",
+                "enum": ["to_fc", "from_fc"],
+                "description": "to_fc: bridge to flight controller; from_fc: the reverse",
+            },
+            "count": {"type": "integer", "minimum": 0, "description": "Frames in data"},
+            "data": {
+                "type": "string",
+                "contentEncoding": "base64",
+                "description": "The frames' bytes, concatenated in wire order",
+            },
+        },
+    ),
     "foxglove.Log": {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "foxglove.Log",
@@ -189,5 +207,6 @@ TOPICS: dict[str, str] = {
     "/vsqp/markers": "vsqp_link.Marker",
     "/vsqp/events": "foxglove.Log",
     "/vsqp/pose": "foxglove.PoseInFrame",
+    "/vsqp/mavlink": "vsqp_link.MavlinkFrames",
 }
 """Channel topic to schema name."""

@@ -1,0 +1,315 @@
+"""``vsqp-link fc``: the loopback control laws served over MAVLink, as a firmware would.
+
+The server is the flight-controller side of docs/protocol.md: it answers each
+``HIL_SENSOR`` with one ``HIL_ACTUATOR_CONTROLS`` (same ``time_usec``), takes the law
+from ``MAV_CMD_DO_SET_MODE``, arms and disarms on ``MAV_CMD_COMPONENT_ARM_DISARM``,
+takes the step reference from ``DEBUG_FLOAT_ARRAY`` ``VSQP_REF``, serves parameters
+(``PARAM_REQUEST_LIST``, ``PARAM_REQUEST_READ``, ``PARAM_SET``) and sends a heartbeat
+once a second. A sensor packet not newer than the last one answered gets the same
+answer again without running the law (a repeated packet must not step the filters
+twice).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.control import (
+    Allocation,
+    Controller,
+    ControllerConfig,
+    ControllerKind,
+    FilterForm,
+    LawConfig,
+    OuterLoopConfig,
+    PipelineConfig,
+)
+from vsqp_link.hil.link import Link
+from vsqp_link.hil.protocol import ARMED, LAW_MODES, decode_reference, mavlink, mode_law
+from vsqp_link.signals import Reference, SensorPacket
+
+__all__ = ["FcParameters", "FlightControllerServer", "PARAMETERS"]
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    name: str
+    description: str
+    choices: tuple[float, ...] | None = None
+    minimum: float | None = None
+
+
+PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("VSQP_LAW", "control law: 1 ANDI, 2 INDI, 3 LL-INDI", (1, 2, 3)),
+    ParameterSpec("VSQP_FILT", "measurement pipeline: 0 synchronous, 1 complementary", (0, 1)),
+    ParameterSpec("VSQP_CUTOFF", "Butterworth cut-off [Hz]; 0: none", minimum=0.0),
+    ParameterSpec("VSQP_ALLOC", "allocation: 0 pseudo-inverse, 1 WLS", (0, 1)),
+    ParameterSpec("VSQP_OUT_ATT", "attitude hold: 0 off, 1 on", (0, 1)),
+    ParameterSpec("VSQP_OUT_ALT", "altitude hold: 0 off, 1 on", (0, 1)),
+)
+"""The server's parameters (all ``MAV_PARAM_TYPE_REAL32``)."""
+
+_FORMS = (FilterForm.SYNCHRONOUS, FilterForm.COMPLEMENTARY)
+_ALLOCS = (Allocation.PINV, Allocation.WLS)
+
+
+class FcParameters:
+    """The parameters as values, and the controller settings they stand for."""
+
+    def __init__(self, config: ControllerConfig) -> None:
+        law = config.law
+        self.base = config
+        self.values: dict[str, float] = {
+            "VSQP_LAW": float(LAW_MODES[law.kind]),
+            "VSQP_FILT": float(_FORMS.index(law.pipeline.form)),
+            "VSQP_CUTOFF": float(law.pipeline.cutoff_hz or 0.0),
+            "VSQP_ALLOC": float(_ALLOCS.index(law.allocation)),
+            "VSQP_OUT_ATT": float(config.outer.attitude),
+            "VSQP_OUT_ALT": float(config.outer.altitude),
+        }
+
+    def set(self, name: str, value: float) -> str | None:
+        """Set a parameter; return why it cannot be set, or None."""
+        spec = next((p for p in PARAMETERS if p.name == name), None)
+        if spec is None:
+            return f"unknown parameter {name}"
+        if not np.isfinite(value):
+            return f"{name} must be finite"
+        if spec.choices is not None and value not in spec.choices:
+            return f"{name} must be one of {', '.join(f'{c:g}' for c in spec.choices)}"
+        if spec.minimum is not None and value < spec.minimum:
+            return f"{name} must be at least {spec.minimum:g}"
+        self.values[name] = float(value)
+        return None
+
+    @property
+    def kind(self) -> ControllerKind:
+        kind = mode_law(int(self.values["VSQP_LAW"]))
+        assert kind is not None
+        return kind
+
+    def config(self) -> ControllerConfig:
+        v = self.values
+        cutoff = v["VSQP_CUTOFF"] or None
+        law = replace(
+            self.base.law,
+            kind=self.kind,
+            pipeline=PipelineConfig(form=_FORMS[int(v["VSQP_FILT"])], cutoff_hz=cutoff),
+            allocation=_ALLOCS[int(v["VSQP_ALLOC"])],
+        )
+        outer = replace(
+            self.base.outer, attitude=bool(v["VSQP_OUT_ATT"]), altitude=bool(v["VSQP_OUT_ALT"])
+        )
+        return ControllerConfig(law, outer)
+
+
+class FlightControllerServer:
+    """Serves the loopback control laws on a MAVLink link until stopped.
+
+    Parameters
+    ----------
+    link : Link
+    airframe : Airframe
+    config : ControllerConfig
+        Settings of the laws (the law itself follows the mode the bridge selects).
+    idle_exit_s : float, optional
+        Stop after this long without a frame, once something was heard.
+    stop : threading.Event, optional
+    """
+
+    def __init__(
+        self,
+        link: Link,
+        airframe: Airframe,
+        config: ControllerConfig | None = None,
+        idle_exit_s: float | None = None,
+        stop: threading.Event | None = None,
+        now: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.link = link
+        self.airframe = airframe
+        self.params = FcParameters(config or ControllerConfig())
+        self.idle_exit_s = idle_exit_s
+        self.stop = stop or threading.Event()
+        self._now = now
+        self.armed = False
+        self.controller: Controller | None = None
+        self.hover = Reference(airframe.hover_outputs.copy(), np.zeros(4, dtype=bool))
+        self.reference = self.hover
+        self._attitude = np.array([[1.0, 0.0, 0.0, 0.0]])
+        self._position = np.zeros((1, 3))
+        self._velocity = np.zeros((1, 3))
+        self._last_time_us: int | None = None
+        self._last_reply: Any = None
+        self.answered = 0
+        self.peers: set[tuple[int, int]] = set()
+
+    # -- replies ------------------------------------------------------------------------
+    def _heartbeat(self) -> None:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_HIL_ENABLED
+        if self.armed:
+            base |= ARMED
+        self.link.send(
+            self.link.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_QUADROTOR,
+                mavlink.MAV_AUTOPILOT_GENERIC,
+                base,
+                LAW_MODES[self.params.kind],
+                mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY,
+            )
+        )
+
+    def _param_value(self, name: str) -> Any:
+        names = [p.name for p in PARAMETERS]
+        return self.link.mav.param_value_encode(
+            name.encode(),
+            self.params.values[name],
+            mavlink.MAV_PARAM_TYPE_REAL32,
+            len(names),
+            names.index(name),
+        )
+
+    def _ack(self, msg: Any, result: int) -> None:
+        self.link.send(
+            self.link.mav.command_ack_encode(
+                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
+
+    def _for_us(self, msg: Any) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.link.mav.srcSystem) and tc in (0, self.link.mav.srcComponent)
+
+    # -- handling -----------------------------------------------------------------------
+    def handle(self, msg: Any) -> None:
+        """Act on one frame."""
+        self.peers.add((msg.get_srcSystem(), msg.get_srcComponent()))
+        name = msg.get_type()
+        if name == "HIL_SENSOR":
+            self._sensor(msg)
+        elif name == "ATTITUDE_QUATERNION":
+            self._attitude = np.array([[msg.q1, msg.q2, msg.q3, msg.q4]])
+        elif name == "LOCAL_POSITION_NED":
+            self._position = np.array([[msg.x, msg.y, msg.z]])
+            self._velocity = np.array([[msg.vx, msg.vy, msg.vz]])
+        elif name == "DEBUG_FLOAT_ARRAY":
+            ref = decode_reference(msg)
+            if ref is not None:
+                self.reference = ref
+        elif name == "COMMAND_LONG" and self._for_us(msg):
+            self._command(msg)
+        elif name == "PARAM_REQUEST_LIST" and self._for_us(msg):
+            for p in PARAMETERS:
+                self.link.send(self._param_value(p.name))
+        elif name == "PARAM_REQUEST_READ" and self._for_us(msg):
+            pname = _text(msg.param_id)
+            if msg.param_index >= 0 and pname == "":
+                if msg.param_index < len(PARAMETERS):
+                    pname = PARAMETERS[msg.param_index].name
+            if pname in self.params.values:
+                self.link.send(self._param_value(pname))
+        elif name == "PARAM_SET" and self._for_us(msg):
+            pname = _text(msg.param_id)
+            if self.params.set(pname, float(msg.param_value)) is None:
+                self.controller = None  # new settings from the next packet on
+            if pname in self.params.values:
+                self.link.send(self._param_value(pname))
+
+    def _command(self, msg: Any) -> None:
+        if msg.command == mavlink.MAV_CMD_DO_SET_MODE:
+            kind = mode_law(int(msg.param2))
+            if kind is None:
+                self._ack(msg, mavlink.MAV_RESULT_DENIED)
+                return
+            self.params.set("VSQP_LAW", float(LAW_MODES[kind]))
+            self.controller = None
+            self.reference = self.hover
+            self._last_time_us = None
+            self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+        elif msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = msg.param1 > 0.5
+            self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+        else:
+            self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def _sensor(self, msg: Any) -> None:
+        t_us = int(msg.time_usec)
+        if self._last_time_us is not None and t_us <= self._last_time_us:
+            if t_us == self._last_time_us and self._last_reply is not None:
+                self.link.write(self._last_reply)
+            return
+        packet = SensorPacket(
+            time_us=t_us,
+            accel=np.array([[msg.xacc, msg.yacc, msg.zacc]]),
+            gyro=np.array([[msg.xgyro, msg.ygyro, msg.zgyro]]),
+            attitude=self._attitude,
+            position_ned_m=self._position,
+            velocity_ned_m_s=self._velocity,
+        )
+        if self.armed:
+            if self.controller is None:
+                self.controller = Controller(self.airframe, self.params.config())
+            u = self.controller.update(packet, self.reference).u_pprz
+        else:
+            self.controller = None
+            u = self.airframe.u_min[None, :]
+        controls = self.airframe.controls_from_pprz(u)[0].tolist()
+        mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
+        reply = self.link.pack(self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0))
+        self.link.write(reply)
+        self._last_time_us, self._last_reply = t_us, reply
+        self.answered += 1
+
+    # -- the loop -----------------------------------------------------------------------
+    def serve(self) -> None:
+        """Answer until ``stop`` is set (or idle for ``idle_exit_s`` after traffic)."""
+        last_beat = -1e9
+        heard: float | None = None
+        while not self.stop.is_set():
+            now = self._now()
+            if now - last_beat >= 1.0:
+                last_beat = now
+                self._heartbeat()
+            msgs = self.link.poll(0.1)
+            if msgs:
+                heard = self._now()
+            for m in msgs:
+                self.handle(m)
+            if (
+                self.idle_exit_s is not None
+                and heard is not None
+                and self._now() - heard > self.idle_exit_s
+            ):
+                break
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, bytes):
+        value = value.decode(errors="replace")
+    return str(value).rstrip("\x00")
+
+
+def default_server_config(
+    form: FilterForm = FilterForm.COMPLEMENTARY,
+    cutoff_hz: float | None = 20.0,
+    allocation: Allocation = Allocation.PINV,
+    outer: OuterLoopConfig | None = None,
+    kind: ControllerKind = ControllerKind.ANDI,
+) -> ControllerConfig:
+    """The settings ``vsqp-link fc`` starts with (those of ``vsqp-link hil``)."""
+    return ControllerConfig(
+        LawConfig(
+            kind=kind,
+            pipeline=PipelineConfig(form=form, cutoff_hz=cutoff_hz),
+            allocation=allocation,
+        ),
+        outer or OuterLoopConfig(),
+    )

@@ -1,0 +1,294 @@
+"""A MAVLink 2 link over serial, UDP or TCP: open, send, receive, count, sign.
+
+Transport comes from pymavlink's ``mavutil`` for network URLs (``udpin:``, ``udpout:``,
+``tcp:``, ``tcpin:``) and from pyserial for serial ports (opened exclusively, so a port
+another program holds is reported busy). Framing, CRC and signing are pymavlink's
+``MAVLink`` parser and packer of the common dialect; this module adds the counters a
+HIL run reports (CRC errors, rejected signatures, foreign system ids) and a tap that
+sees every byte in both directions, for the log.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import os
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from vsqp_link.errors import LinkError
+from vsqp_link.hil.protocol import mavlink
+
+__all__ = ["Link", "LinkStats", "load_signing_key", "open_link"]
+
+NETWORK_SCHEMES = ("udpin:", "udpout:", "udp:", "tcpin:", "tcp:")
+
+
+class Transport(Protocol):
+    def recv(self, n: int) -> bytes: ...
+
+    def write(self, data: bytes) -> Any: ...
+
+    def fileno(self) -> int: ...
+
+    def close(self) -> None: ...
+
+
+class _Serial:
+    def __init__(self, path: str, baud: int) -> None:
+        import serial
+
+        if not Path(path).exists():
+            raise LinkError(f"serial port {path} does not exist")
+        try:
+            self.port = serial.Serial(path, baud, timeout=0, write_timeout=1.0, exclusive=True)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            text = str(exc)
+            if "lock" in text.lower() or "busy" in text.lower() or "Errno 16" in text:
+                raise LinkError(
+                    f"serial port {path} is busy (another program has it open)"
+                ) from None
+            raise LinkError(f"cannot open serial port {path}: {text}") from None
+
+    def recv(self, n: int) -> bytes:
+        return bytes(self.port.read(max(n, self.port.in_waiting)))
+
+    def write(self, data: bytes) -> Any:
+        return self.port.write(data)
+
+    def fileno(self) -> int:
+        return int(self.port.fileno())
+
+    def close(self) -> None:
+        self.port.close()
+
+
+class _Network:
+    def __init__(self, url: str) -> None:
+        from pymavlink import mavutil
+
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=255, dialect="common")
+        except (OSError, ValueError) as exc:
+            reason = getattr(exc, "strerror", None) or str(exc)
+            raise LinkError(f"cannot open {url}: {reason}") from None
+
+    def recv(self, n: int) -> bytes:
+        try:
+            data = self.conn.recv(n)
+        except OSError as exc:
+            if exc.errno in (errno.ECONNRESET, errno.ECONNREFUSED):
+                return b""
+            raise
+        return data.encode() if isinstance(data, str) else bytes(data)
+
+    def write(self, data: bytes) -> Any:
+        return self.conn.write(data)
+
+    def fileno(self) -> int:
+        return int(self.conn.fd)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32-byte MAVLink 2 signing key of a key file.
+
+    The file holds 64 hexadecimal digits (the key itself), or a passphrase whose
+    SHA-256 is the key, as Mission Planner and MAVProxy derive it.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LinkError(f"cannot read signing key {path}: {exc}") from None
+    if not text:
+        raise LinkError(f"signing key {path} is empty")
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    return hashlib.sha256(text.encode()).digest()
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link."""
+
+    frames_out: int = 0
+    frames_in: int = 0
+    bytes_out: int = 0
+    bytes_in: int = 0
+    crc_errors: int = 0
+    """Frames with a bad checksum, and runs of bytes that are no frame."""
+    signature_rejected: int = 0
+    """Frames unsigned or wrongly signed while signing is on."""
+    foreign: int = 0
+    """Frames from a system id other than the peer's."""
+
+
+class Link:
+    """One MAVLink 2 link to a peer system.
+
+    Parameters
+    ----------
+    transport : Transport
+    url : str
+        What the user gave, for messages.
+    system, component : int
+        Our ids.
+    peer_system : int or None
+        Frames from other systems are counted in ``stats.foreign`` and dropped; None
+        accepts every system.
+    signing_key : bytes, optional
+        Sign what we send; accept only frames signed with this key.
+    tap : callable, optional
+        ``tap(direction, data)`` sees every byte sent (``"out"``) and read (``"in"``).
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        url: str,
+        system: int,
+        component: int,
+        peer_system: int | None = None,
+        signing_key: bytes | None = None,
+        tap: Callable[[str, bytes], None] | None = None,
+    ) -> None:
+        self.transport = transport
+        self.url = url
+        self.peer_system = peer_system
+        self.tap = tap
+        self.stats = LinkStats()
+        self.mav = mavlink.MAVLink(None, system, component)
+        self.mav.robust_parsing = True
+        self.signed = signing_key is not None
+        if signing_key is not None:
+            s = self.mav.signing
+            s.secret_key = signing_key
+            s.sign_outgoing = True
+            s.link_id = 0
+            # 10 us units since 2015-01-01, as MAVLink 2 signing wants
+            s.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 100_000)
+
+    # -- sending -------------------------------------------------------------------------
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        """One frame with our ids, the next sequence number and, if on, a signature."""
+        buf = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return buf
+
+    def send(self, *msgs: mavlink.MAVLink_message) -> bytes:
+        """Send frames in one write; return the bytes sent."""
+        data = b"".join([self.pack(m) for m in msgs])
+        self.write(data, len(msgs))
+        return data
+
+    def write(self, data: bytes, frames: int = 1) -> None:
+        """Send bytes already framed (forwarded traffic)."""
+        try:
+            self.transport.write(data)
+        except OSError as exc:
+            raise LinkError(f"cannot send on {self.url}: {exc.strerror or exc}") from None
+        self.stats.frames_out += frames
+        self.stats.bytes_out += len(data)
+        if self.tap is not None:
+            self.tap("out", data)
+
+    # -- receiving -----------------------------------------------------------------------
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Whether bytes can be read within ``timeout_s``."""
+        try:
+            ready, _, _ = select.select([self.transport.fileno()], [], [], max(timeout_s, 0.0))
+        except (OSError, ValueError):
+            time.sleep(max(timeout_s, 0.0))
+            return False
+        return bool(ready)
+
+    def poll(self, timeout_s: float = 0.0) -> list[mavlink.MAVLink_message]:
+        """Every frame that arrives within ``timeout_s`` (none waited for when 0).
+
+        Returns as soon as some bytes were read; corrupt, unsigned and foreign frames
+        are counted and left out.
+        """
+        if timeout_s > 0 and not self.wait_readable(timeout_s):
+            return []
+        out: list[mavlink.MAVLink_message] = []
+        for _ in range(64):
+            try:
+                data = self.transport.recv(65536)
+            except OSError as exc:
+                raise LinkError(f"cannot read from {self.url}: {exc.strerror or exc}") from None
+            if not data:
+                break
+            self.stats.bytes_in += len(data)
+            if self.tap is not None:
+                self.tap("in", data)
+            out.extend(self._parse(data))
+            if not self.wait_readable(0.0):
+                break
+        return out
+
+    def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        msgs = self.mav.parse_buffer(data) or []
+        good = []
+        stats = self.stats
+        for m in msgs:
+            if isinstance(m, mavlink.MAVLink_bad_data):
+                if "signature" in str(m.reason).lower():
+                    stats.signature_rejected += 1
+                else:
+                    stats.crc_errors += 1
+                continue
+            if isinstance(m, mavlink.MAVLink_unknown):
+                continue
+            if self.peer_system is not None and m.get_srcSystem() != self.peer_system:
+                stats.foreign += 1
+                continue
+            stats.frames_in += 1
+            good.append(m)
+        return good
+
+    def close(self) -> None:
+        self.transport.close()
+
+
+def open_link(
+    url: str,
+    baud: int = 921600,
+    system: int = 255,
+    component: int = 190,
+    peer_system: int | None = None,
+    signing_key: bytes | None = None,
+    tap: Callable[[str, bytes], None] | None = None,
+) -> Link:
+    """Open ``url``: a pymavlink network URL or a serial port's path.
+
+    Raises :class:`~vsqp_link.errors.LinkError` with one line a user can act on.
+    """
+    transport: Transport
+    if url.startswith(NETWORK_SCHEMES):
+        host_port = url.split(":", 1)[1]
+        if host_port.count(":") != 1 or not host_port.rsplit(":", 1)[1].isdigit():
+            raise LinkError(f"{url}: expected {url.split(':', 1)[0]}:HOST:PORT")
+        transport = _Network(url)
+    elif url.startswith(("/dev/", "COM")) or os.path.exists(url):
+        transport = _Serial(url, baud)
+    else:
+        raise LinkError(
+            f"{url}: not a port; give a serial device (/dev/ttyACM0) or a pymavlink URL "
+            "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT)"
+        )
+    return Link(transport, url, system, component, peer_system, signing_key, tap)
+
+
+def is_serial(url: str) -> bool:
+    """Whether ``url`` names a serial port (and so has a baud rate to budget)."""
+    return not url.startswith(NETWORK_SCHEMES)

@@ -1,0 +1,464 @@
+"""A flight controller on the far side of a MAVLink link (hardware, SITL or ``vsqp-link fc``).
+
+:class:`MavlinkFlightController` is the bridge's :class:`~vsqp_link.hil.bridge.FlightController`
+for HIL: each :meth:`exchange` sends the tick's sensor messages and returns the
+actuator commands the flight controller answers with. Two clock modes:
+
+- **lockstep**: the plant waits for the answer to each sensor packet (its
+  ``time_usec`` is the flight controller's clock). Until the first answer of a run the
+  first packet is repeated at the wall-clock tick rate (a flight controller may boot
+  on the wall clock), then the loop locks.
+- **real time**: the bridge's wall clock paces the plant; each tick waits at most half
+  a period for its answer, then flies the newest command it has. Ticks without a new
+  command are *missing*, ticks flown on an older one are *late*.
+
+Faults: a flight controller silent for ``timeout_s`` triggers the failsafe policy
+(``cut``: motors to their minimum; ``hold``: the last command for ``hold_s``, then
+cut), logged as an event; the loop goes on at the wall-clock rate and resumes when
+answers come back, re-selecting the law and re-arming a flight controller that
+restarted. Controls that are NaN or infinite are rejected (the last command stays),
+controls out of range are clamped; both are counted and logged.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any, Protocol
+
+import numpy as np
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.control import ControllerKind
+from vsqp_link.errors import ConfigError, LinkError
+from vsqp_link.hil.link import Link
+from vsqp_link.hil.protocol import (
+    ARMED,
+    FC_COMPONENT,
+    FC_SYSTEM,
+    LAW_MODES,
+    LinkRates,
+    SensorMessages,
+    mavlink,
+)
+from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
+
+__all__ = ["Failsafe", "HilCounters", "HilSettings", "MavlinkFlightController"]
+
+
+class Failsafe(StrEnum):
+    """What the plant's motors get while the flight controller is silent."""
+
+    CUT = "cut"
+    HOLD = "hold"
+
+
+@dataclass(frozen=True)
+class HilSettings:
+    """How the bridge talks to a MAVLink flight controller.
+
+    Attributes
+    ----------
+    lockstep : bool
+        Lockstep (True) or real time.
+    rates : LinkRates
+    timeout_s : float
+        Silence [s of wall time] after which the failsafe starts.
+    failsafe : Failsafe
+    hold_s : float
+        How long ``hold`` keeps the last command before cutting [s].
+    connect_timeout_s : float
+        How long to wait for the flight controller to answer at all [s].
+    fc_system, fc_component : int
+        The flight controller's ids; frames from other systems are ignored.
+    """
+
+    lockstep: bool = True
+    rates: LinkRates = field(default_factory=LinkRates)
+    timeout_s: float = 0.5
+    failsafe: Failsafe = Failsafe.CUT
+    hold_s: float = 1.0
+    connect_timeout_s: float = 10.0
+    fc_system: int = FC_SYSTEM
+    fc_component: int = FC_COMPONENT
+
+    def __post_init__(self) -> None:
+        for name in ("timeout_s", "hold_s", "connect_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+
+
+@dataclass
+class HilCounters:
+    """What happened on the HIL link during a session."""
+
+    ticks: int = 0
+    answers: int = 0
+    missing: int = 0
+    """Real time: ticks without any new command."""
+    late: int = 0
+    """Real time: ticks flown on a command answering an earlier packet."""
+    stale: int = 0
+    """Lockstep: answers to an earlier packet (repeats), ignored."""
+    rejected_controls: int = 0
+    clamped_controls: int = 0
+    failsafes: int = 0
+    resumptions: int = 0
+    failsafe_ticks: int = 0
+
+
+class EventSink(Protocol):
+    def event(self, time_us: int, message: str, level: int = 2) -> None: ...
+
+    def frames(self, time_us: int, direction: str, data: bytes, count: int) -> None: ...
+
+
+_WARNING = 3
+
+
+class MavlinkFlightController:
+    """The bridge's side of the HIL link.
+
+    Parameters
+    ----------
+    link : Link
+        Its ``tap`` is taken over, to log raw frames.
+    airframe : Airframe
+        Channel map and control ranges.
+    settings : HilSettings
+    log : EventSink, optional
+        Gets events (failsafe, resumption, bad controls) and the raw frames per tick.
+    gcs : Link, optional
+        Another ground station: the flight controller's non-HIL traffic goes there,
+        and its traffic to the flight controller.
+    now, sleep : callables
+        Wall clock [s] and waiting.
+    """
+
+    def __init__(
+        self,
+        link: Link,
+        airframe: Airframe,
+        settings: HilSettings | None = None,
+        log: EventSink | None = None,
+        gcs: Link | None = None,
+        now: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.link = link
+        self.airframe = airframe
+        self.settings = settings or HilSettings()
+        self.log = log
+        self.gcs = gcs
+        self._now, self._sleep = now, sleep
+        self.counters = HilCounters()
+        self.builder = SensorMessages(link.mav, self.settings.rates)
+        self.period_s = 1.0 / self.settings.rates.sensor_hz
+        self.kind: ControllerKind | None = None
+        self._reference: Reference | None = None
+        self._tick = 0
+        self._locked = False
+        self._last_u = airframe.hover_trim[None, :].copy()
+        self._last_answer_wall = now()
+        self._failsafe_since: float | None = None
+        self._last_heartbeat = -1e9
+        self._last_rearm = -1e9
+        self._bad_streak = False
+        self._acks: list[Any] = []
+        self._out = bytearray()
+        self._in = bytearray()
+        self._n_in = 0
+        self.fc_heartbeat: Any = None
+        self.status_texts: list[str] = []
+        link.tap = self._tap
+        self.u_min = airframe.u_min[None, :]
+        self.u_max = airframe.u_max[None, :]
+        c_lo = np.array([m.control_min for m in airframe.motors])
+        c_hi = np.array([m.control_max for m in airframe.motors])
+        self._c_lo, self._c_hi = np.minimum(c_lo, c_hi), np.maximum(c_lo, c_hi)
+
+    # -- bookkeeping --------------------------------------------------------------------
+    def _tap(self, direction: str, data: bytes) -> None:
+        if direction == "out":
+            self._out += data
+        else:
+            self._in += data
+
+    def _flush_frames(self, time_us: int, frames_out: int) -> None:
+        if self.log is not None:
+            if self._out:
+                self.log.frames(time_us, "to_fc", bytes(self._out), frames_out)
+            if self._in:
+                self.log.frames(time_us, "from_fc", bytes(self._in), self._n_in)
+        self._out.clear()
+        self._in.clear()
+        self._n_in = 0
+
+    def _event(self, time_us: int, text: str, level: int = _WARNING) -> None:
+        if self.log is not None:
+            self.log.event(time_us, text, level)
+
+    def heartbeat(self) -> None:
+        """Send our ground-station heartbeat if one is due (1 Hz of wall time)."""
+        now = self._now()
+        if now - self._last_heartbeat >= 1.0 / self.settings.rates.heartbeat_hz:
+            self._last_heartbeat = now
+            self.link.send(
+                self.link.mav.heartbeat_encode(
+                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+                )
+            )
+
+    # -- receiving ------------------------------------------------------------------------
+    def _receive(self, timeout_s: float) -> list[Any]:
+        """Frames within ``timeout_s``; actuator messages returned, the rest handled."""
+        actuators = []
+        msgs = self.link.poll(timeout_s)
+        self._n_in += len(msgs)
+        for m in msgs:
+            name = m.get_type()
+            if name == "HIL_ACTUATOR_CONTROLS":
+                actuators.append(m)
+                continue
+            if name == "COMMAND_ACK":
+                self._acks.append(m)
+            elif name == "HEARTBEAT" and m.get_srcComponent() == self.settings.fc_component:
+                self.fc_heartbeat = m
+            elif name == "STATUSTEXT":
+                text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+                self.status_texts.append(text.rstrip("\x00"))
+            if self.gcs is not None:
+                self.gcs.write(bytes(m.get_msgbuf()))
+        if self.gcs is not None:
+            for m in self.gcs.poll(0.0):
+                self.link.write(bytes(m.get_msgbuf()))
+        return actuators
+
+    def _command(self, kind: ControllerKind | None, command: int, *params: float) -> Any:
+        """Send a ``COMMAND_LONG`` until it is acknowledged; return the ack."""
+        s = self.settings
+        p = list(params) + [0.0] * (7 - len(params))
+        msg = self.link.mav.command_long_encode(s.fc_system, s.fc_component, command, 0, *p)
+        start = self._now()
+        while self._now() - start < s.connect_timeout_s:
+            self.heartbeat()
+            self.link.send(msg)
+            sent = self._now()
+            while self._now() - sent < 0.25:
+                self._receive(0.05)
+                for ack in self._acks:
+                    if ack.command == command:
+                        self._acks.clear()
+                        return ack
+        raise LinkError(
+            f"no answer from the flight controller on {self.link.url} within "
+            f"{s.connect_timeout_s:g} s (is it running, in HIL mode, on this port?)"
+        )
+
+    # -- the FlightController protocol --------------------------------------------------
+    def select(self, kind: ControllerKind) -> None:
+        """Select the law (``MAV_CMD_DO_SET_MODE``) and arm; both acknowledged."""
+        kind = ControllerKind(kind)
+        self.kind = kind
+        self._acks.clear()
+        self._send_mode_and_arm(wait=True)
+        self._locked = False
+        self._reference = None
+        self._last_answer_wall = self._now()
+
+    def _send_mode_and_arm(self, wait: bool) -> None:
+        assert self.kind is not None
+        mode = LAW_MODES[self.kind]
+        steps = (
+            (
+                mavlink.MAV_CMD_DO_SET_MODE,
+                (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)),
+                f"control law {self.kind.value}",
+            ),
+            (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arming"),
+        )
+        s = self.settings
+        for command, params, what in steps:
+            if not wait:
+                p = list(params) + [0.0] * (7 - len(params))
+                self.link.send(
+                    self.link.mav.command_long_encode(s.fc_system, s.fc_component, command, 0, *p)
+                )
+                continue
+            ack = self._command(self.kind, command, *params)
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                name = mavlink.enums["MAV_RESULT"].get(ack.result)
+                raise LinkError(
+                    f"the flight controller on {self.link.url} refused {what}: "
+                    f"{name.name if name else ack.result}"
+                )
+
+    def disarm(self) -> None:
+        """Disarm the flight controller at the end of a session (not waited for)."""
+        s = self.settings
+        self.link.send(
+            self.link.mav.command_long_encode(
+                s.fc_system,
+                s.fc_component,
+                mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
+
+    def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
+        t = packet.time_us
+        msgs = []
+        if reference is not self._reference:
+            msgs.append(self.builder.reference(t, reference))
+            self._reference = reference
+        row = (
+            packet.accel[0].tolist(),
+            packet.gyro[0].tolist(),
+            packet.attitude[0].tolist(),
+            packet.position_ned_m[0].tolist(),
+            packet.velocity_ned_m_s[0].tolist(),
+        )
+        msgs += self.builder.tick(self._tick, t, row)
+        self._tick += 1
+        self.counters.ticks += 1
+        self.heartbeat()
+        data = b"".join([self.link.pack(m) for m in msgs])
+        self.link.write(data, len(msgs))
+        if self.settings.lockstep:
+            u, armed = self._lockstep(t, data, len(msgs))
+        else:
+            u, armed = self._realtime(t)
+        self._flush_frames(t, len(msgs))
+        return ActuatorCommand(t, u, armed)
+
+    # -- answers ------------------------------------------------------------------------
+    def _controls(self, t_us: int, msg: Any) -> tuple[np.ndarray, bool] | None:
+        """Motor commands of one ``HIL_ACTUATOR_CONTROLS``; None if rejected."""
+        armed = bool(msg.mode & ARMED)
+        controls = np.asarray(msg.controls, dtype=float)[None, :]
+        c = controls[:, self.airframe.channels]
+        if not np.all(np.isfinite(c)):
+            self.counters.rejected_controls += 1
+            if not self._bad_streak:
+                self._event(t_us, f"rejected non-finite controls {c[0].tolist()}; holding")
+            self._bad_streak = True
+            return None
+        clipped = np.clip(c, self._c_lo, self._c_hi)
+        if np.any(clipped != c):
+            self.counters.clamped_controls += 1
+            if not self._bad_streak:
+                self._event(t_us, f"clamped controls out of range {c[0].tolist()}")
+            self._bad_streak = True
+            controls[:, self.airframe.channels] = clipped
+        else:
+            self._bad_streak = False
+        if not armed:
+            return self.u_min.copy(), False
+        return self.airframe.pprz_from_controls(controls), True
+
+    def _answer(self, t_us: int, msg: Any) -> tuple[np.ndarray, bool]:
+        self.counters.answers += 1
+        now = self._now()
+        self._last_answer_wall = now
+        if self._failsafe_since is not None:
+            self.counters.resumptions += 1
+            self._event(
+                t_us,
+                f"flight controller back after {now - self._failsafe_since:.2f} s; failsafe ends",
+                2,
+            )
+            self._failsafe_since = None
+        decoded = self._controls(t_us, msg)
+        if decoded is None:
+            return self._last_u, True
+        u, armed = decoded
+        if not armed and self.kind is not None and now - self._last_rearm > 0.5:
+            # a flight controller that restarted comes back disarmed, in its default law
+            self._last_rearm = now
+            self._event(t_us, "flight controller is disarmed: selecting the law and arming")
+            self._send_mode_and_arm(wait=False)
+        self._last_u = u
+        return u, armed
+
+    def _failsafe(self, t_us: int) -> tuple[np.ndarray, bool]:
+        s = self.settings
+        now = self._now()
+        self.counters.failsafe_ticks += 1
+        if self._failsafe_since is None:
+            self._failsafe_since = now
+            self.counters.failsafes += 1
+            policy = (
+                "motors cut"
+                if s.failsafe is Failsafe.CUT
+                else f"holding the last command for {s.hold_s:g} s"
+            )
+            self._event(
+                t_us,
+                f"flight controller silent for {now - self._last_answer_wall:.2f} s: "
+                f"failsafe, {policy}",
+                4,
+            )
+        if s.failsafe is Failsafe.HOLD and now - self._failsafe_since < s.hold_s:
+            return self._last_u, True
+        return self.u_min.copy(), False
+
+    def _lockstep(self, t_us: int, data: bytes, n_frames: int) -> tuple[np.ndarray, bool]:
+        s = self.settings
+        start = self._now()
+        if not self._locked:
+            limit = s.connect_timeout_s
+        elif self._failsafe_since is not None:
+            limit = self.period_s  # paced to the wall until answers come back
+        else:
+            limit = s.timeout_s
+        last_send = start
+        while True:
+            now = self._now()
+            remaining = start + limit - now
+            if remaining <= 0:
+                break
+            wait = min(remaining, self.period_s) if not self._locked else remaining
+            for m in self._receive(wait):
+                if m.time_usec == t_us:
+                    self._locked = True
+                    return self._answer(t_us, m)
+                self.counters.stale += 1
+            if not self._locked and self._now() - last_send >= self.period_s:
+                # not locked yet: repeat the first packet at the wall-clock tick rate
+                last_send = self._now()
+                self.heartbeat()
+                self.link.write(data, n_frames)
+        if not self._locked:
+            raise LinkError(
+                f"no HIL_ACTUATOR_CONTROLS from the flight controller on {self.link.url} "
+                f"within {s.connect_timeout_s:g} s"
+            )
+        return self._failsafe(t_us)
+
+    def _realtime(self, t_us: int) -> tuple[np.ndarray, bool]:
+        s = self.settings
+        newest = None
+        deadline = self._now() + 0.5 * self.period_s
+        while True:
+            for m in self._receive(max(deadline - self._now(), 0.0)):
+                if m.time_usec <= t_us and (newest is None or m.time_usec >= newest.time_usec):
+                    newest = m
+            if (newest is not None and newest.time_usec == t_us) or self._now() >= deadline:
+                break
+        if newest is None:
+            self.counters.missing += 1
+            if self._now() - self._last_answer_wall > s.timeout_s:
+                return self._failsafe(t_us)
+            return self._last_u, True
+        if newest.time_usec != t_us:
+            self.counters.late += 1
+        return self._answer(t_us, newest)

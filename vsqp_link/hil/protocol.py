@@ -1,0 +1,312 @@
+"""The HIL contract on MAVLink: which messages, which fields, which units.
+
+docs/protocol.md is the description for firmware authors; this module is its code.
+Both sides of the link use it: the bridge (:mod:`vsqp_link.hil.mavlink_fc`) and the
+flight controller it serves (:mod:`vsqp_link.hil.fc_server`), so the two cannot drift.
+
+Bridge to flight controller, every tick, in this order (the last one triggers the
+flight controller's step):
+
+- ``DEBUG_FLOAT_ARRAY`` named ``VSQP_REF``, only when the step reference changes;
+- ``ATTITUDE_QUATERNION`` and ``LOCAL_POSITION_NED``: the vehicle's true attitude,
+  position and velocity in single precision, the state estimate our outer loops use
+  (``HIL_STATE_QUATERNION`` carries position and velocity in cm and cm/s only);
+- ``HIL_STATE_QUATERNION`` (ground truth) and ``HIL_GPS`` at their own lower rates;
+- ``HIL_SENSOR`` (id 0): accelerometer, gyroscope, magnetometer, barometer.
+
+Flight controller to bridge: ``HIL_ACTUATOR_CONTROLS`` answering each ``HIL_SENSOR``
+with its ``time_usec``; the armed bit is ``MAV_MODE_FLAG_SAFETY_ARMED`` in ``mode``.
+``flags`` is not read (on hardware it is a motor mask, not a lockstep bit).
+
+Commands: the control law is the custom mode of ``MAV_CMD_DO_SET_MODE`` (1 ANDI,
+2 INDI, 3 LL-INDI; selecting a law starts it from hover); arming is
+``MAV_CMD_COMPONENT_ARM_DISARM``. Both are acknowledged with ``COMMAND_ACK``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from vsqp_link.control import ControllerKind  # noqa: E402
+from vsqp_link.rotations import ned_to_body  # noqa: E402
+from vsqp_link.signals import Reference  # noqa: E402
+
+__all__ = [
+    "ARMED",
+    "BRIDGE_COMPONENT",
+    "BRIDGE_SYSTEM",
+    "FC_COMPONENT",
+    "FC_SYSTEM",
+    "LAW_MODES",
+    "REFERENCE_NAME",
+    "LinkBudget",
+    "LinkRates",
+    "SensorMessages",
+    "decode_reference",
+    "link_budget",
+    "mavlink",
+    "mode_law",
+]
+
+BRIDGE_SYSTEM, BRIDGE_COMPONENT = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER
+"""The bridge speaks as a ground station (system 255)."""
+FC_SYSTEM, FC_COMPONENT = 1, mavlink.MAV_COMP_ID_AUTOPILOT1
+"""Default system and component of the flight controller."""
+
+REFERENCE_NAME = "VSQP_REF"
+"""``DEBUG_FLOAT_ARRAY.name`` of the step reference."""
+
+LAW_MODES: dict[ControllerKind, int] = {
+    ControllerKind.ANDI: 1,
+    ControllerKind.INDI: 2,
+    ControllerKind.LL_INDI: 3,
+}
+"""Custom mode of each control law (``MAV_CMD_DO_SET_MODE`` param 2, ``HEARTBEAT``)."""
+
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+# Where the simulated vehicle is: the TU Delft campus, 0 m above mean sea level
+HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 51.9906, 4.3768, 0.0
+EARTH_RADIUS_M = 6_371_000.0
+MAG_NED_GAUSS = np.array([0.18, 0.003, 0.45])
+"""Earth's field at home, NED [gauss] (about IGRF's for Delft)."""
+
+
+def mode_law(custom_mode: int) -> ControllerKind | None:
+    """The control law of a custom mode, or None."""
+    for kind, mode in LAW_MODES.items():
+        if mode == custom_mode:
+            return kind
+    return None
+
+
+def _pressure_hpa(altitude_m: float) -> float:
+    """ISA static pressure [hPa] at ``altitude_m`` above mean sea level."""
+    return 1013.25 * (1.0 - 2.25577e-5 * altitude_m) ** 5.25588
+
+
+@dataclass(frozen=True)
+class LinkRates:
+    """How often each message goes to the flight controller [Hz].
+
+    ``sensor_hz`` is the tick rate: one ``HIL_SENSOR`` (with the state messages) and
+    one ``HIL_ACTUATOR_CONTROLS`` back per tick.
+    """
+
+    sensor_hz: float = 500.0
+    truth_hz: float = 10.0
+    gps_hz: float = 10.0
+    heartbeat_hz: float = 1.0
+
+    def every(self, rate_hz: float) -> int:
+        """Ticks between two messages sent at ``rate_hz``."""
+        return max(1, round(self.sensor_hz / rate_hz))
+
+
+class SensorMessages:
+    """Builds the bridge's messages of one tick from the sensor packet (one vehicle)."""
+
+    def __init__(self, mav: mavlink.MAVLink, rates: LinkRates) -> None:
+        self.mav = mav
+        self.rates = rates
+        self.truth_every = rates.every(rates.truth_hz)
+        self.gps_every = rates.every(rates.gps_hz)
+        self._reference_id = 0
+
+    def reference(self, time_us: int, reference: Reference) -> mavlink.MAVLink_message:
+        """``DEBUG_FLOAT_ARRAY`` ``VSQP_REF``: the reference from ``time_us`` on.
+
+        ``data[0:4]`` the demanded ``[a_z, p_dot, q_dot, r_dot]`` (SI), ``data[4]`` the
+        mask of the stepped outputs (bit 0 ``a_z`` ... bit 3 ``r_dot``); ``array_id``
+        counts the references sent.
+        """
+        mask = sum(1 << i for i, a in enumerate(np.asarray(reference.active)) if a)
+        data = [float(v) for v in reference.values] + [float(mask)] + [0.0] * 53
+        self._reference_id = (self._reference_id + 1) % 65536
+        return self.mav.debug_float_array_encode(
+            time_us, REFERENCE_NAME.encode(), self._reference_id, data
+        )
+
+    def tick(self, tick: int, time_us: int, packet_row: tuple) -> list[mavlink.MAVLink_message]:
+        """The messages of tick ``tick``, ``HIL_SENSOR`` last.
+
+        ``packet_row`` is ``(accel, gyro, attitude, position, velocity)`` of one vehicle,
+        as float lists.
+        """
+        accel, gyro, q, pos, vel = packet_row
+        mav = self.mav
+        ms = (time_us // 1000) & 0xFFFFFFFF
+        out = [
+            mav.attitude_quaternion_encode(ms, q[0], q[1], q[2], q[3], gyro[0], gyro[1], gyro[2]),
+            mav.local_position_ned_encode(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]),
+        ]
+        altitude = HOME_ALT_M - pos[2]
+        lat = HOME_LAT_DEG + math.degrees(pos[0] / EARTH_RADIUS_M)
+        lon = HOME_LON_DEG + math.degrees(
+            pos[1] / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)))
+        )
+        if tick % self.truth_every == 0:
+            out.append(
+                mav.hil_state_quaternion_encode(
+                    time_us,
+                    q,
+                    gyro[0],
+                    gyro[1],
+                    gyro[2],
+                    round(lat * 1e7),
+                    round(lon * 1e7),
+                    round(altitude * 1000),
+                    _int16(vel[0] * 100),
+                    _int16(vel[1] * 100),
+                    _int16(vel[2] * 100),
+                    0,
+                    0,
+                    _int16(accel[0] / 9.80665 * 1000),
+                    _int16(accel[1] / 9.80665 * 1000),
+                    _int16(accel[2] / 9.80665 * 1000),
+                )
+            )
+        if tick % self.gps_every == 0:
+            ground_speed = math.hypot(vel[0], vel[1])
+            cog = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
+            out.append(
+                mav.hil_gps_encode(
+                    time_us,
+                    3,
+                    round(lat * 1e7),
+                    round(lon * 1e7),
+                    round(altitude * 1000),
+                    30,
+                    40,
+                    min(round(ground_speed * 100), 65534),
+                    _int16(vel[0] * 100),
+                    _int16(vel[1] * 100),
+                    _int16(vel[2] * 100),
+                    round(cog * 100) % 36000 if ground_speed > 0.05 else 65535,
+                    12,
+                )
+            )
+        mag = ned_to_body(np.asarray([q]), MAG_NED_GAUSS[None, :])[0]
+        out.append(
+            mav.hil_sensor_encode(
+                time_us,
+                accel[0],
+                accel[1],
+                accel[2],
+                gyro[0],
+                gyro[1],
+                gyro[2],
+                float(mag[0]),
+                float(mag[1]),
+                float(mag[2]),
+                _pressure_hpa(altitude),
+                0.0,
+                altitude,
+                15.0 - 0.0065 * altitude,
+                0x1FFF,
+                0,
+            )
+        )
+        return out
+
+
+def _int16(x: float) -> int:
+    return max(-32768, min(32767, round(x)))
+
+
+def decode_reference(msg: mavlink.MAVLink_debug_float_array_message) -> Reference | None:
+    """The step reference of a ``VSQP_REF`` ``DEBUG_FLOAT_ARRAY``, or None for another."""
+    name = msg.name
+    if isinstance(name, bytes):
+        name = name.decode(errors="replace")
+    if name.rstrip("\x00") != REFERENCE_NAME:
+        return None
+    data = list(msg.data)
+    mask = int(data[4])
+    return Reference(
+        np.array(data[:4], dtype=float), np.array([bool(mask >> i & 1) for i in range(4)])
+    )
+
+
+# -- link budget --------------------------------------------------------------------
+@dataclass(frozen=True)
+class LinkBudget:
+    """Bytes per second each direction needs, against what the link carries."""
+
+    to_fc_bytes_s: float
+    from_fc_bytes_s: float
+    capacity_bytes_s: float | None
+    """``baud / 10`` on a serial link; None for a network link (no budget to keep)."""
+
+    @property
+    def load(self) -> float:
+        """The busier direction's share of the capacity (0 on a network link)."""
+        if not self.capacity_bytes_s:
+            return 0.0
+        return max(self.to_fc_bytes_s, self.from_fc_bytes_s) / self.capacity_bytes_s
+
+    def describe(self) -> str:
+        need = (
+            f"to the flight controller {self.to_fc_bytes_s / 1000:.1f} kB/s, "
+            f"back {self.from_fc_bytes_s / 1000:.1f} kB/s"
+        )
+        if not self.capacity_bytes_s:
+            return f"link budget: {need} (network link)"
+        return (
+            f"link budget: {need}, of {self.capacity_bytes_s / 1000:.1f} kB/s each way "
+            f"({100 * self.load:.0f} %)"
+        )
+
+
+def _frame_len(msg: mavlink.MAVLink_message, signed: bool) -> int:
+    mav = mavlink.MAVLink(None, BRIDGE_SYSTEM, BRIDGE_COMPONENT)
+    if signed:
+        mav.signing.secret_key = bytes(32)
+        mav.signing.sign_outgoing = True
+    return len(msg.pack(mav))
+
+
+def link_budget(
+    rates: LinkRates, n_channels: int, baud: int | None, signed: bool = False
+) -> LinkBudget:
+    """The bytes per second of the HIL traffic at ``rates``, from real frames.
+
+    A hover packet and controls with every used channel non-zero give the frame
+    lengths (MAVLink 2 drops trailing zero bytes of a payload).
+    """
+    mav = mavlink.MAVLink(None, BRIDGE_SYSTEM, BRIDGE_COMPONENT)
+    builder = SensorMessages(mav, LinkRates(sensor_hz=1.0, truth_hz=1.0, gps_hz=1.0))
+    row = (
+        [0.1, -0.1, -9.8],
+        [0.01, 0.01, 0.01],
+        [1.0, 0.01, 0.01, 0.01],
+        [1.0, 1.0, -1.0],
+        [0.1, 0.1, 0.1],
+    )
+    msgs = builder.tick(0, 1_000_000, row)
+    size = {type(m).__name__: _frame_len(m, signed) for m in msgs}
+    per_tick = sum(
+        n for name, n in size.items() if "hil_state" not in name and "hil_gps" not in name
+    )
+    heartbeat = _frame_len(
+        mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0), signed
+    )
+    truth = size["MAVLink_hil_state_quaternion_message"]
+    gps = size["MAVLink_hil_gps_message"]
+    to_fc = (
+        per_tick * rates.sensor_hz
+        + truth * rates.sensor_hz / rates.every(rates.truth_hz)
+        + gps * rates.sensor_hz / rates.every(rates.gps_hz)
+        + heartbeat * rates.heartbeat_hz
+    )
+    controls = [0.5] * n_channels + [0.0] * (16 - n_channels)
+    actuator = _frame_len(mav.hil_actuator_controls_encode(1, controls, ARMED, 0), signed)
+    from_fc = actuator * rates.sensor_hz + heartbeat * rates.heartbeat_hz
+    return LinkBudget(to_fc, from_fc, None if baud is None else baud / 10.0)
