@@ -264,7 +264,7 @@ def hil(
                     progress=status.update,
                     extra_sinks=[status],
                     stop=stop,
-                    warn=lambda text: err.print(text),
+                    warn=lambda text: print(text, file=sys.stderr),
                     watch=status.watch,
                 )
     steps = [s for o in result.outcomes for s in o.steps]

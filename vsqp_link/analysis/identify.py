@@ -86,8 +86,13 @@ def fit_first_order(
     fits = []
     for j, name in enumerate(names):
         c, y = commands[:, j], measured[:, j]
-        if np.ptp(c) == 0:
-            raise ConfigError(f"actuator {name!r} was never stepped: nothing to identify")
+        # a hover log's commands wander by a fraction of a pprz (float32 controls, the
+        # loops' corrections): steps worth fitting move the command by more than 1 %
+        if np.ptp(c) < 0.01 * max(float(np.max(np.abs(c))), 1.0):
+            raise ConfigError(
+                f"actuator {name!r} was never stepped (its command moved by "
+                f"{np.ptp(c):.3g}): nothing to identify"
+            )
         # a starting guess from the first step: the time to 63 % of it
         p_sym, ci_sym, rms = _fit(c, y, dt, False, 20.0)
         up = down = up_ci = down_ci = None

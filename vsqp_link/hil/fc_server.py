@@ -244,7 +244,7 @@ class FlightControllerServer:
         t_us = int(msg.time_usec)
         if self._last_time_us is not None and t_us <= self._last_time_us:
             if t_us == self._last_time_us and self._last_reply is not None:
-                self.link.write(self._last_reply)
+                self.link.send(self._last_reply)  # packed again: a new sequence number
             return
         packet = SensorPacket(
             time_us=t_us,
@@ -263,8 +263,8 @@ class FlightControllerServer:
             u = self.airframe.u_min[None, :]
         controls = self.airframe.controls_from_pprz(u)[0].tolist()
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
-        reply = self.link.pack(self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0))
-        self.link.write(reply)
+        reply = self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0)
+        self.link.send(reply)
         self._last_time_us, self._last_reply = t_us, reply
         self.answered += 1
 

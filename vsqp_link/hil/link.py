@@ -166,6 +166,7 @@ class Link:
         self.url = url
         self.peer_system = peer_system
         self.tap = tap
+        self.datagrams = url.startswith(("udpin:", "udpout:", "udp:"))
         self.stats = LinkStats()
         self.mav = mavlink.MAVLink(None, system, component)
         self.mav.robust_parsing = True
@@ -231,10 +232,20 @@ class Link:
             self.stats.bytes_in += len(data)
             if self.tap is not None:
                 self.tap("in", data)
+            if self.datagrams:
+                # frames never span UDP datagrams: a frame cut short by a corrupted
+                # length must not swallow the next datagram's frames
+                self._reset_parser()
             out.extend(self._parse(data))
             if not self.wait_readable(0.0):
                 break
         return out
+
+    def _reset_parser(self) -> None:
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         msgs = self.mav.parse_buffer(data) or []

@@ -102,6 +102,8 @@ class HilCounters:
     """Real time: ticks flown on a command answering an earlier packet."""
     stale: int = 0
     """Lockstep: answers to an earlier packet (repeats), ignored."""
+    resent: int = 0
+    """Lockstep: ticks sent again for want of an answer (lost or corrupted frames)."""
     rejected_controls: int = 0
     clamped_controls: int = 0
     failsafes: int = 0
@@ -158,6 +160,7 @@ class MavlinkFlightController:
         self.period_s = 1.0 / self.settings.rates.sensor_hz
         self.kind: ControllerKind | None = None
         self._reference: Reference | None = None
+        self._reference_us = 0
         self._tick = 0
         self._locked = False
         self._last_u = airframe.hover_trim[None, :].copy()
@@ -165,7 +168,7 @@ class MavlinkFlightController:
         self._failsafe_since: float | None = None
         self._last_heartbeat = -1e9
         self._last_rearm = -1e9
-        self._bad_streak = False
+        self._bad_kind: str | None = None
         self._acks: list[Any] = []
         self._out = bytearray()
         self._in = bytearray()
@@ -318,8 +321,11 @@ class MavlinkFlightController:
         t = packet.time_us
         msgs = []
         if reference is not self._reference:
-            msgs.append(self.builder.reference(t, reference))
             self._reference = reference
+            self._reference_us = t
+        if self._reference_us == t or self._tick % self.builder.reference_every == 0:
+            # on change, and again at 10 Hz: a lost reference is not lost for long
+            msgs.append(self.builder.reference(self._reference_us, reference))
         row = (
             packet.accel[0].tolist(),
             packet.gyro[0].tolist(),
@@ -334,7 +340,7 @@ class MavlinkFlightController:
         data = b"".join([self.link.pack(m) for m in msgs])
         self.link.write(data, len(msgs))
         if self.settings.lockstep:
-            u, armed = self._lockstep(t, data, len(msgs))
+            u, armed = self._lockstep(t, msgs)
         else:
             u, armed = self._realtime(t)
         self._flush_frames(t, len(msgs))
@@ -346,21 +352,22 @@ class MavlinkFlightController:
         armed = bool(msg.mode & ARMED)
         controls = np.asarray(msg.controls, dtype=float)[None, :]
         c = controls[:, self.airframe.channels]
+        # one event when a run of bad controls starts (or changes kind), counted always
         if not np.all(np.isfinite(c)):
             self.counters.rejected_controls += 1
-            if not self._bad_streak:
+            if self._bad_kind != "rejected":
                 self._event(t_us, f"rejected non-finite controls {c[0].tolist()}; holding")
-            self._bad_streak = True
+            self._bad_kind = "rejected"
             return None
         clipped = np.clip(c, self._c_lo, self._c_hi)
         if np.any(clipped != c):
             self.counters.clamped_controls += 1
-            if not self._bad_streak:
+            if self._bad_kind != "clamped":
                 self._event(t_us, f"clamped controls out of range {c[0].tolist()}")
-            self._bad_streak = True
+            self._bad_kind = "clamped"
             controls[:, self.airframe.channels] = clipped
         else:
-            self._bad_streak = False
+            self._bad_kind = None
         if not armed:
             return self.u_min.copy(), False
         return self.airframe.pprz_from_controls(controls), True
@@ -411,7 +418,16 @@ class MavlinkFlightController:
             return self._last_u, True
         return self.u_min.copy(), False
 
-    def _lockstep(self, t_us: int, data: bytes, n_frames: int) -> tuple[np.ndarray, bool]:
+    def _lockstep(self, t_us: int, msgs: list[Any]) -> tuple[np.ndarray, bool]:
+        """Wait for the answer to ``t_us``, sending the tick again when it is slow.
+
+        A lost or corrupted frame costs a resend, not a failsafe: the tick's frames go
+        again every ``resend_s`` (the flight controller answers a repeated packet
+        without stepping its law twice). Until the first answer the first packet is
+        repeated at the tick rate. Resent frames are packed again, with new sequence
+        numbers: identical bytes could keep a desynchronised stream parser in the same
+        cycle.
+        """
         s = self.settings
         start = self._now()
         if not self._locked:
@@ -420,23 +436,23 @@ class MavlinkFlightController:
             limit = self.period_s  # paced to the wall until answers come back
         else:
             limit = s.timeout_s
+        resend_s = self.period_s if not self._locked else max(5 * self.period_s, 0.01)
         last_send = start
         while True:
             now = self._now()
             remaining = start + limit - now
             if remaining <= 0:
                 break
-            wait = min(remaining, self.period_s) if not self._locked else remaining
-            for m in self._receive(wait):
+            for m in self._receive(min(remaining, resend_s)):
                 if m.time_usec == t_us:
                     self._locked = True
                     return self._answer(t_us, m)
                 self.counters.stale += 1
-            if not self._locked and self._now() - last_send >= self.period_s:
-                # not locked yet: repeat the first packet at the wall-clock tick rate
+            if self._now() - last_send >= resend_s:
                 last_send = self._now()
                 self.heartbeat()
-                self.link.write(data, n_frames)
+                self.link.send(*msgs)
+                self.counters.resent += 1
         if not self._locked:
             raise LinkError(
                 f"no HIL_ACTUATOR_CONTROLS from the flight controller on {self.link.url} "

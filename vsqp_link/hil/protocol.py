@@ -7,7 +7,8 @@ flight controller it serves (:mod:`vsqp_link.hil.fc_server`), so the two cannot 
 Bridge to flight controller, every tick, in this order (the last one triggers the
 flight controller's step):
 
-- ``DEBUG_FLOAT_ARRAY`` named ``VSQP_REF``, only when the step reference changes;
+- ``DEBUG_FLOAT_ARRAY`` named ``VSQP_REF``: the step reference, when it changes and
+  again at 10 Hz (a lost frame must not lose a step);
 - ``ATTITUDE_QUATERNION`` and ``LOCAL_POSITION_NED``: the vehicle's true attitude,
   position and velocity in single precision, the state estimate our outer loops use
   (``HIL_STATE_QUATERNION`` carries position and velocity in cm and cm/s only);
@@ -103,6 +104,8 @@ class LinkRates:
     sensor_hz: float = 500.0
     truth_hz: float = 10.0
     gps_hz: float = 10.0
+    reference_hz: float = 10.0
+    """The step reference is sent when it changes and repeated at this rate."""
     heartbeat_hz: float = 1.0
 
     def every(self, rate_hz: float) -> int:
@@ -118,6 +121,7 @@ class SensorMessages:
         self.rates = rates
         self.truth_every = rates.every(rates.truth_hz)
         self.gps_every = rates.every(rates.gps_hz)
+        self.reference_every = rates.every(rates.reference_hz)
         self._reference_id = 0
 
     def reference(self, time_us: int, reference: Reference) -> mavlink.MAVLink_message:
@@ -300,8 +304,11 @@ def link_budget(
     )
     truth = size["MAVLink_hil_state_quaternion_message"]
     gps = size["MAVLink_hil_gps_message"]
+    ref = Reference(np.array([-9.8, 1.0, 1.0, 1.0]), np.ones(4, dtype=bool))
+    reference = _frame_len(builder.reference(1, ref), signed)
     to_fc = (
         per_tick * rates.sensor_hz
+        + reference * rates.sensor_hz / rates.every(rates.reference_hz)
         + truth * rates.sensor_hz / rates.every(rates.truth_hz)
         + gps * rates.sensor_hz / rates.every(rates.gps_hz)
         + heartbeat * rates.heartbeat_hz

@@ -374,7 +374,6 @@ def run_hil(
     """Fly every controller of ``session`` by the flight controller on ``options.port``."""
     airframe = session.airframe
     n_channels = int(airframe.channels.max()) + 1
-    check_budget(options.budget(n_channels), warn)
     if session.realtime != (not options.settings.lockstep):
         raise ConfigError("session and link disagree on the clock (lockstep or real time)")
     link = open_link(
@@ -385,6 +384,7 @@ def run_hil(
     )
     gcs = None
     try:
+        check_budget(options.budget(n_channels), warn)
         if options.gcs is not None:
             gcs = open_link(options.gcs)
         fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs)

@@ -132,8 +132,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     ),
     "vsqp_link.MavlinkFrames": _schema(
         "vsqp_link.MavlinkFrames",
-        "Raw MAVLink frames of one control tick in one direction, as sent or received "
-        "(HIL runs)",
+        "Raw MAVLink frames of one control tick in one direction, as sent or received (HIL runs)",
         {
             "direction": {
                 "type": "string",

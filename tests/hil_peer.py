@@ -1,0 +1,205 @@
+"""Helpers of the HIL tests: free ports, a `vsqp-link fc` process, links in memory,
+a UDP proxy that corrupts bytes, a pseudo-terminal "cable" at a given baud rate."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+import tty
+from collections.abc import Iterator
+from pathlib import Path
+
+from vsqp_link.hil.link import Link
+from vsqp_link.hil.protocol import BRIDGE_COMPONENT, BRIDGE_SYSTEM, FC_COMPONENT, FC_SYSTEM
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.contextmanager
+def fc_process(port: str, *args: str, idle_exit: float = 10.0) -> Iterator[subprocess.Popen]:
+    """``vsqp-link fc --port PORT ARGS`` in a second process, stopped at the end."""
+    cmd = [sys.executable, "-m", "vsqp_link", "fc", "--port", port, "--idle-exit", str(idle_exit)]
+    proc = subprocess.Popen(
+        [*cmd, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+class SocketTransport:
+    """One end of a socket pair, as a link transport."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        sock.setblocking(False)
+
+    def recv(self, n: int) -> bytes:
+        try:
+            return self.sock.recv(n)
+        except BlockingIOError:
+            return b""
+
+    def write(self, data: bytes) -> int:
+        self.sock.sendall(data)
+        return len(data)
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def link_pair(bridge_key: bytes | None = None, fc_key: bytes | None = None) -> tuple[Link, Link]:
+    """A bridge link and a flight-controller link joined in memory."""
+    a, b = socket.socketpair()
+    bridge = Link(
+        SocketTransport(a), "pair:bridge", BRIDGE_SYSTEM, BRIDGE_COMPONENT, FC_SYSTEM, bridge_key
+    )
+    fc = Link(SocketTransport(b), "pair:fc", FC_SYSTEM, FC_COMPONENT, None, fc_key)
+    return bridge, fc
+
+
+class CorruptingUdpProxy:
+    """Forwards UDP both ways between a client and ``target``, flipping bytes.
+
+    Each byte is flipped (XOR with a random non-zero value) with probability
+    ``rate``, from a seeded generator.
+    """
+
+    def __init__(self, target_port: int, rate: float, seed: int = 0) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = int(self.sock.getsockname()[1])
+        self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.up.bind(("127.0.0.1", 0))
+        self.target = ("127.0.0.1", target_port)
+        self.rate = rate
+        self.rng = random.Random(seed)
+        self.flipped = 0
+        self.client: tuple[str, int] | None = None
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _corrupt(self, data: bytes) -> bytes:
+        out = bytearray(data)
+        for i in range(len(out)):
+            if self.rng.random() < self.rate:
+                out[i] ^= self.rng.randrange(1, 256)
+                self.flipped += 1
+        return bytes(out)
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            ready, _, _ = select.select([self.sock, self.up], [], [], 0.1)
+            for s in ready:
+                try:
+                    data, addr = s.recvfrom(65536)
+                except OSError:
+                    continue
+                with contextlib.suppress(OSError):
+                    if s is self.sock:
+                        self.client = addr
+                        self.up.sendto(self._corrupt(data), self.target)
+                    elif self.client is not None:
+                        self.sock.sendto(self._corrupt(data), self.client)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2)
+        self.sock.close()
+        self.up.close()
+
+
+class PtyCable:
+    """Two pseudo-terminals joined like a serial cable at ``baud`` (8N1: baud / 10 B/s).
+
+    ``a`` and ``b`` are the device paths to open; bytes written to one come out of the
+    other no faster than the baud rate allows.
+    """
+
+    def __init__(self, baud: int = 921600) -> None:
+        self.ma, sa = os.openpty()
+        self.mb, sb = os.openpty()
+        for fd in (self.ma, self.mb, sa, sb):
+            tty.setraw(fd)
+        self.a, self.b = os.ttyname(sa), os.ttyname(sb)
+        self._slaves = (sa, sb)
+        self.bytes_per_s = baud / 10.0
+        self.moved = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        # a token bucket per direction, topped up at the byte rate
+        budget = {self.ma: 0.0, self.mb: 0.0}
+        other = {self.ma: self.mb, self.mb: self.ma}
+        pending: dict[int, bytearray] = {self.ma: bytearray(), self.mb: bytearray()}
+        last = time.monotonic()
+        while not self.stop.is_set():
+            ready, _, _ = select.select([self.ma, self.mb], [], [], 0.001)
+            for fd in ready:
+                try:
+                    pending[fd] += os.read(fd, 65536)
+                except OSError:
+                    pass
+            now = time.monotonic()
+            for fd in (self.ma, self.mb):
+                budget[fd] = min(budget[fd] + (now - last) * self.bytes_per_s, 4096.0)
+                n = min(len(pending[fd]), int(budget[fd]))
+                if n > 0:
+                    try:
+                        written = os.write(other[fd], bytes(pending[fd][:n]))
+                    except OSError:
+                        written = 0
+                    del pending[fd][:written]
+                    budget[fd] -= written
+                    self.moved += written
+            last = now
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2)
+        for fd in (self.ma, self.mb, *self._slaves):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+def read_frames(path: Path) -> dict[str, list[bytes]]:
+    """The raw frames of ``/vsqp/mavlink`` by direction, as logged."""
+    import base64
+
+    from vsqp_link.logs.reader import read_topic
+
+    _, msgs = read_topic(path, "/vsqp/mavlink")
+    out: dict[str, list[bytes]] = {"to_fc": [], "from_fc": []}
+    for m in msgs:
+        out[m["direction"]].append(base64.b64decode(m["data"]))
+    return out

@@ -1,0 +1,587 @@
+"""The MAVLink HIL bridge, end to end and fault by fault.
+
+The best test of the bridge (DESIGN.md): a lockstep run against ``vsqp-link fc`` in a
+second process gives the log of the in-process loopback run. Everything here binds to
+127.0.0.1 and stops by itself.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hil_peer import (
+    CorruptingUdpProxy,
+    PtyCable,
+    fc_process,
+    free_udp_port,
+    link_pair,
+    read_frames,
+)
+
+from vsqp_link.airframe import default_airframe, default_airframe_text
+from vsqp_link.cli import main
+from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.hil.link import load_signing_key
+from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
+from vsqp_link.hil.protocol import LinkRates, link_budget, mavlink
+from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.hil.wire import SingleWire, single
+from vsqp_link.logs.reader import read_metadata, read_topic
+from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
+from vsqp_link.signals import Reference, SensorPacket
+
+
+def run_cli(capsys, *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def commands(path: Path) -> np.ndarray:
+    _, msgs = read_topic(path, "/vsqp/actuators")
+    return np.array([m["command_pprz"] for m in msgs])
+
+
+def assert_same_results(a: list[dict], b: list[dict], rtol: float = 1e-6) -> None:
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b, strict=True):
+        assert (x["controller"], x["axis"]) == (y["controller"], y["axis"])
+        for key in ("rise_time_s", "peak_az"):
+            assert y[key] == pytest.approx(x[key], rel=rtol, abs=1e-12), (x, y)
+
+
+# -- lockstep equality ---------------------------------------------------------------
+def test_lockstep_over_udp_against_fc_process_equals_loopback(tmp_path, capsys):
+    port = free_udp_port()
+    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
+    code, out, _ = run_cli(capsys, "hil", "--json", "--out", str(loop_log))
+    assert code == 0
+    loopback = json.loads(out)
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        code, out, err = run_cli(
+            capsys, "hil", "--port", f"udpout:127.0.0.1:{port}", "--json", "--out", str(hil_log)
+        )
+    assert code == 0, err
+    hil = json.loads(out)
+    assert_same_results(loopback["results"], hil["results"])
+    # the same actuator commands, tick by tick
+    a, b = commands(loop_log), commands(hil_log)
+    assert a.shape == b.shape == (6000, 4)
+    np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9)
+    assert hil["link"]["answers"] == 6000
+    assert hil["link"]["crc_errors"] == 0 and hil["link"]["failsafes"] == 0
+    # the raw frames and the link's settings are in the log
+    frames = read_frames(hil_log)
+    parser = mavlink.MAVLink(None)
+    sent = [m.get_type() for d in frames["to_fc"] for m in parser.parse_buffer(d) or []]
+    assert sent.count("HIL_SENSOR") >= 6000
+    got = [m for d in frames["from_fc"] for m in parser.parse_buffer(d) or []]
+    controls = [m for m in got if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    assert len({m.time_usec for m in controls}) == 6000
+    link = read_metadata(hil_log)["link"]
+    assert link["port"] == f"udpout:127.0.0.1:{port}" and link["clock"] == "lockstep"
+
+
+def test_lockstep_over_a_serial_cable_at_921600_baud_equals_loopback(tmp_path, capsys):
+    cable = PtyCable(baud=921600)
+    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
+    args = ["--controller", "andi", "--controller", "indi", "--json"]
+    try:
+        code, out, _ = run_cli(capsys, "hil", *args, "--out", str(loop_log))
+        loopback = json.loads(out)
+        with fc_process(cable.b, "--baud", "921600"):
+            code, out, err = run_cli(
+                capsys, "hil", "--port", cable.a, "--baud", "921600", *args, "--out", str(hil_log)
+            )
+    finally:
+        cable.close()
+    assert code == 0, err
+    # within the budget, with a warning (it is above half of what the link carries)
+    assert "warning: link budget" in err and "%" in err
+    hil = json.loads(out)
+    assert_same_results(loopback["results"], hil["results"])
+    np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
+    assert hil["link"]["crc_errors"] == 0
+
+
+def test_link_budget_is_refused_above_90_percent_of_the_baud_rate(tmp_path, capsys):
+    cable = PtyCable(baud=115200)
+    try:
+        code, _, err = run_cli(
+            capsys, "hil", "--port", cable.a, "--baud", "115200", "--out", str(tmp_path / "x.mcap")
+        )
+    finally:
+        cable.close()
+    assert code == 2
+    assert err.count("\n") == 1 and "above 90 %" in err
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_link_budget_counts_the_frames_the_spec_defines():
+    # MAVLink 2 frame: 10 header + payload (trailing zeros dropped) + 2 CRC (+ 13 signed).
+    # Payloads from the common dialect's field lists: HIL_SENSOR 65, ending in
+    # fields_updated = 0x00001FFF (little endian) and id = 0: 62 on the wire, a 74-byte
+    # frame as DESIGN.md says; ATTITUDE_QUATERNION 32 (+16 zero extension), LOCAL_POSITION_NED
+    # 28, HIL_STATE_QUATERNION 64, HIL_GPS 36 (+3 zero extension), DEBUG_FLOAT_ARRAY 20
+    # + 4 values and the mask (5 floats) = 40, HEARTBEAT 9, HIL_ACTUATOR_CONTROLS 81.
+    rates = LinkRates(sensor_hz=500, truth_hz=10, gps_hz=10, reference_hz=10, heartbeat_hz=1)
+    per_tick = (62 + 12) + (32 + 12) + (28 + 12)
+    to_fc = per_tick * 500 + (64 + 12) * 10 + (36 + 12) * 10 + (40 + 12) * 10 + (9 + 12)
+    from_fc = (81 + 12) * 500 + (9 + 12)
+    b = link_budget(rates, 4, 921600)
+    assert b.to_fc_bytes_s == to_fc and b.from_fc_bytes_s == from_fc
+    assert b.load == pytest.approx(to_fc / 92160)
+    signed = link_budget(rates, 4, 921600, signed=True)
+    assert signed.to_fc_bytes_s == to_fc + 13 * (3 * 500 + 10 + 10 + 10 + 1)
+    assert link_budget(rates, 4, None).load == 0.0
+
+
+# -- faults ---------------------------------------------------------------------------
+def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys):
+    port = free_udp_port()
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        proxy = CorruptingUdpProxy(port, rate=1e-3, seed=1)
+        try:
+            code, out, err = run_cli(
+                capsys,
+                "hil",
+                "--port",
+                f"udpout:127.0.0.1:{proxy.port}",
+                "--controller",
+                "indi",
+                "--json",
+                "--out",
+                str(tmp_path / "noisy.mcap"),
+            )
+        finally:
+            proxy.close()
+    assert code == 0, err
+    doc = json.loads(out)
+    link = doc["link"]
+    assert proxy.flipped > 100
+    assert link["crc_errors"] > 10
+    assert link["resent"] > 0 and link["failsafes"] == 0
+    (step,) = doc["results"]
+    # INDI's coupling survives a few held attitude samples
+    assert step["peak_az"] == pytest.approx(0.0640, rel=0.05)
+
+
+def _scripted_fc(fc_link, answer, stop: threading.Event) -> threading.Thread:
+    """A flight controller that acks commands and answers sensors with ``answer(msg)``."""
+
+    def run() -> None:
+        while not stop.is_set():
+            for m in fc_link.poll(0.02):
+                if m.get_type() == "COMMAND_LONG":
+                    fc_link.send(
+                        fc_link.mav.command_ack_encode(m.command, mavlink.MAV_RESULT_ACCEPTED)
+                    )
+                elif m.get_type() == "HIL_SENSOR":
+                    reply = answer(m)
+                    if reply is not None:
+                        fc_link.send(reply)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
+
+
+def _packet(t_us: int) -> SensorPacket:
+    return SensorPacket(
+        t_us,
+        np.array([[0.0, 0.0, -9.81]]),
+        np.zeros((1, 3)),
+        np.array([[1.0, 0.0, 0.0, 0.0]]),
+        np.zeros((1, 3)),
+        np.zeros((1, 3)),
+    )
+
+
+HOVER_REF = Reference(default_airframe().hover_outputs, np.zeros(4, dtype=bool))
+
+
+class Log:
+    def __init__(self) -> None:
+        self.events: list[tuple[int, str, int]] = []
+        self.raw: list[tuple[str, bytes]] = []
+
+    def event(self, time_us: int, message: str, level: int = 2) -> None:
+        self.events.append((time_us, message, level))
+
+    def frames(self, time_us: int, direction: str, data: bytes, count: int) -> None:
+        self.raw.append((direction, data))
+
+
+def test_bad_controls_are_rejected_or_clamped_and_other_systems_ignored():
+    af = default_airframe()
+    bridge_link, fc_link = link_pair()
+    stop = threading.Event()
+    foreign = mavlink.MAVLink(None, 42, 1)
+
+    def answer(m):
+        t = m.time_usec
+        controls = [0.5] * 4 + [0.0] * 12
+        if t == 2000:
+            controls[1] = math.nan
+        elif t == 4000:
+            controls[2] = 1.5
+        elif t == 6000:
+            controls[0] = -math.inf
+        elif t == 8000:
+            # another system answers first with junk: ignored
+            junk = foreign.hil_actuator_controls_encode(t, [1.0] * 16, 128, 0)
+            fc_link.write(bytes(junk.pack(foreign)))
+        return fc_link.mav.hil_actuator_controls_encode(t, controls, 128, 0)
+
+    thread = _scripted_fc(fc_link, answer, stop)
+    log = Log()
+    fc = MavlinkFlightController(bridge_link, af, HilSettings(connect_timeout_s=3), log)
+    try:
+        fc.select(ControllerKind.ANDI)
+        got = [fc.exchange(_packet(k * 2000), HOVER_REF) for k in range(5)]
+    finally:
+        stop.set()
+        thread.join()
+    half = af.pprz_from_controls(np.array([[0.5] * 4 + [0.0] * 12]))
+    np.testing.assert_array_equal(got[0].u_pprz, half)
+    np.testing.assert_array_equal(got[1].u_pprz, half)  # NaN: the last command stays
+    clamped = half.copy()
+    clamped[0, 2] = af.motors[2].max_pprz
+    np.testing.assert_array_equal(got[2].u_pprz, clamped)
+    np.testing.assert_array_equal(got[3].u_pprz, clamped)  # -inf: rejected, held
+    np.testing.assert_array_equal(got[4].u_pprz, half)
+    assert fc.counters.rejected_controls == 2 and fc.counters.clamped_controls == 1
+    assert bridge_link.stats.foreign == 1
+    texts = [e[1] for e in log.events]
+    assert any("rejected non-finite" in t for t in texts)
+    assert any("clamped" in t for t in texts)
+
+
+@pytest.mark.parametrize("policy", [Failsafe.CUT, Failsafe.HOLD])
+def test_silence_starts_the_failsafe_and_answers_end_it(policy):
+    af = default_airframe()
+    bridge_link, fc_link = link_pair()
+    stop = threading.Event()
+    silent = threading.Event()
+    controls = [0.4] * 4 + [0.0] * 12
+    thread = _scripted_fc(
+        fc_link,
+        lambda m: (
+            None
+            if silent.is_set()
+            else fc_link.mav.hil_actuator_controls_encode(m.time_usec, controls, 128, 0)
+        ),
+        stop,
+    )
+    log = Log()
+    settings = HilSettings(timeout_s=0.2, failsafe=policy, hold_s=0.1, connect_timeout_s=3)
+    fc = MavlinkFlightController(bridge_link, af, settings, log)
+    held = af.pprz_from_controls(single(np.array([controls])))  # float32 on the wire
+    try:
+        fc.select(ControllerKind.ANDI)
+        assert np.array_equal(fc.exchange(_packet(0), HOVER_REF).u_pprz, held)
+        silent.set()
+        t0 = time.monotonic()
+        first = fc.exchange(_packet(2000), HOVER_REF)
+        assert time.monotonic() - t0 >= 0.2
+        if policy is Failsafe.HOLD:
+            assert np.array_equal(first.u_pprz, held) and first.armed
+            time.sleep(0.12)
+        later = fc.exchange(_packet(4000), HOVER_REF)
+        np.testing.assert_array_equal(later.u_pprz, af.u_min[None, :])
+        assert not later.armed
+        silent.clear()
+        back = fc.exchange(_packet(6000), HOVER_REF)
+        np.testing.assert_array_equal(back.u_pprz, held)
+    finally:
+        stop.set()
+        thread.join()
+    assert fc.counters.failsafes == 1 and fc.counters.resumptions == 1
+    texts = " | ".join(e[1] for e in log.events)
+    assert "failsafe" in texts and "back after" in texts
+
+
+def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_complete(
+    tmp_path,
+):
+    port = free_udp_port()
+    af = default_airframe()
+    seq = Sequence("long-yaw", 5.0, (Step("r_dot", 1.0, 1.0, 3.0),))
+    configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
+    session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "r.mcap")
+    options = HilOptions(f"udpout:127.0.0.1:{port}", settings=HilSettings(timeout_s=0.3))
+    procs = []
+
+    def restart() -> None:
+        time.sleep(2.0)
+        procs[0].kill()
+        procs[0].wait()
+        time.sleep(0.8)  # longer than the timeout: failsafe, then resumption
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "vsqp_link",
+                    "fc",
+                    "--port",
+                    f"udpin:127.0.0.1:{port}",
+                    "--idle-exit",
+                    "5",
+                ],
+                stderr=subprocess.DEVNULL,
+            )
+        )
+
+    procs.append(
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "vsqp_link",
+                "fc",
+                "--port",
+                f"udpin:127.0.0.1:{port}",
+                "--idle-exit",
+                "5",
+            ],
+            stderr=subprocess.DEVNULL,
+        )
+    )
+    killer = threading.Thread(target=restart)
+    killer.start()
+    try:
+        result = run_hil(session, options)
+    finally:
+        killer.join()
+        for p in procs:
+            p.terminate()
+            p.wait(timeout=10)
+    assert result.error is None
+    assert result.counters.failsafes >= 1 and result.counters.resumptions >= 1
+    _, events = read_topic(session.out, "/vsqp/events")
+    texts = " | ".join(e["message"] for e in events)
+    assert "failsafe" in texts and "back after" in texts and "arming" in texts
+    # the log is finished and holds every tick of the run
+    _, acts = read_topic(session.out, "/vsqp/actuators")
+    assert len(acts) == int(seq.duration_s * af.control_rate_hz)
+    assert any(not a["armed"] for a in acts)
+
+
+# -- signing --------------------------------------------------------------------------
+def test_signed_frames_are_accepted_with_the_key_and_rejected_without():
+    key, other = bytes(range(32)), bytes(range(1, 33))
+    for bridge_key, fc_key, accepted in [
+        (key, key, True),
+        (None, key, False),  # unsigned to a signed receiver
+        (other, key, False),  # wrongly signed
+    ]:
+        bridge, fc = link_pair(bridge_key, fc_key)
+        bridge.send(bridge.mav.heartbeat_encode(6, 8, 0, 0, 0))
+        got = fc.poll(1.0)
+        assert bool(got) is accepted
+        assert fc.stats.signature_rejected == (0 if accepted else 1)
+        if accepted:
+            # what a signed link sends carries a signature block
+            assert got[0].get_signed()
+
+
+def test_hil_with_a_signing_key_against_a_signed_fc(tmp_path, capsys):
+    port = free_udp_port()
+    key_file = tmp_path / "key.txt"
+    key_file.write_text("correct horse battery staple\n")
+    wrong = tmp_path / "wrong.txt"
+    wrong.write_text("another passphrase\n")
+    args = ["--controller", "andi", "--json", "--sequence", "yaw-step"]
+    with fc_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file)):
+        code, out, err = run_cli(
+            capsys,
+            "hil",
+            "--port",
+            f"udpout:127.0.0.1:{port}",
+            "--signing-key",
+            str(key_file),
+            *args,
+            "--out",
+            str(tmp_path / "signed.mcap"),
+        )
+        assert code == 0, err
+        assert json.loads(out)["link"]["signature_rejected"] == 0
+        frames = read_frames(tmp_path / "signed.mcap")
+        parser = mavlink.MAVLink(None)
+        parser.signing.secret_key = load_signing_key(key_file)
+        msgs = [m for d in frames["to_fc"][:20] for m in parser.parse_buffer(d) or []]
+        assert msgs and all(m.get_signed() for m in msgs)
+    with fc_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file)):
+        code, _, err = run_cli(
+            capsys,
+            "hil",
+            "--port",
+            f"udpout:127.0.0.1:{port}",
+            "--signing-key",
+            str(wrong),
+            *args,
+            "--out",
+            str(tmp_path / "wrong.mcap"),
+        )
+    assert code == 2 and "no answer from the flight controller" in err
+
+
+# -- bad ports ------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "port, message",
+    [
+        ("/dev/ttyNOPE0", "does not exist"),
+        ("udpin:10.255.255.1:14550", "cannot open udpin:10.255.255.1:14550"),
+        ("bogus", "not a port"),
+        ("udpin:127.0.0.1", "expected udpin:HOST:PORT"),
+    ],
+)
+def test_ports_that_cannot_open_end_in_one_line(tmp_path, capsys, port, message):
+    code, _, err = run_cli(capsys, "hil", "--port", port, "--out", str(tmp_path / "x.mcap"))
+    assert code == 2
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+
+
+def test_a_busy_serial_port_is_reported(tmp_path, capsys):
+    import serial
+
+    cable = PtyCable()
+    holder = serial.Serial(cable.a, 921600, exclusive=True)
+    try:
+        code, _, err = run_cli(capsys, "hil", "--port", cable.a, "--out", str(tmp_path / "x.mcap"))
+    finally:
+        holder.close()
+        cable.close()
+    assert code == 2 and "busy" in err and err.count("\n") == 1
+
+
+def test_no_flight_controller_ends_with_an_error_and_a_finished_log(tmp_path, capsys):
+    port = free_udp_port()
+    out = tmp_path / "alone.mcap"
+    code, _, err = run_cli(capsys, "hil", "--port", f"udpout:127.0.0.1:{port}", "--out", str(out))
+    assert code == 2 and "no answer from the flight controller" in err
+    _, events = read_topic(out, "/vsqp/events")
+    assert any("no answer" in e["message"] for e in events)
+
+
+# -- ground-station duties ------------------------------------------------------------
+def test_params_arm_and_disarm_against_fc(capsys):
+    port = free_udp_port()
+    url = f"udpout:127.0.0.1:{port}"
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        code, out, err = run_cli(capsys, "param", "list", "--port", url, "--json")
+        assert code == 0, err
+        values = json.loads(out)
+        assert values["VSQP_LAW"] == 1 and values["VSQP_CUTOFF"] == 20
+        code, out, _ = run_cli(capsys, "param", "set", "VSQP_CUTOFF", "12.5", "--port", url)
+        assert code == 0 and out.strip() == "VSQP_CUTOFF 12.5"
+        code, out, _ = run_cli(capsys, "param", "get", "VSQP_CUTOFF", "--port", url)
+        assert out.strip() == "VSQP_CUTOFF 12.5"
+        code, _, err = run_cli(capsys, "param", "set", "VSQP_FILT", "7", "--port", url)
+        assert code == 2 and "kept VSQP_FILT = 1" in err
+        assert run_cli(capsys, "arm", "--port", url)[0] == 0
+        assert run_cli(capsys, "disarm", "--port", url)[0] == 0
+
+
+def test_fc_traffic_is_forwarded_to_another_ground_station(tmp_path):
+    port, gcs_port = free_udp_port(), free_udp_port()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", gcs_port))
+    gcs.settimeout(0.2)
+    seen: list[str] = []
+    replies: list[str] = []
+    stop = threading.Event()
+    parser = mavlink.MAVLink(None, 200, 190)
+
+    def listen() -> None:
+        asked = False
+        while not stop.is_set():
+            try:
+                data, addr = gcs.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for m in parser.parse_buffer(data) or []:
+                seen.append(m.get_type())
+                if m.get_type() == "PARAM_VALUE":
+                    replies.append(m.param_id)
+            if not asked and "HEARTBEAT" in seen:
+                asked = True
+                req = parser.param_request_read_encode(1, 1, b"VSQP_LAW", -1)
+                gcs.sendto(bytes(req.pack(parser)), addr)
+
+    thread = threading.Thread(target=listen, daemon=True)
+    thread.start()
+    af = default_airframe()
+    seq = Sequence("short-yaw", 3.0, (Step("r_dot", 0.5, 1.0, 1.0),))
+    configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
+    session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "g.mcap")
+    options = HilOptions(f"udpout:127.0.0.1:{port}", gcs=f"udpout:127.0.0.1:{gcs_port}")
+    try:
+        with fc_process(f"udpin:127.0.0.1:{port}"):
+            result = run_hil(session, options)
+    finally:
+        stop.set()
+        thread.join()
+        gcs.close()
+    assert result.error is None
+    assert "HEARTBEAT" in seen  # the flight controller's, through the bridge
+    assert "HIL_ACTUATOR_CONTROLS" not in seen  # HIL traffic stays on the HIL link
+    assert any(str(r).rstrip("\x00") == "VSQP_LAW" for r in replies)
+
+
+# -- real time -----------------------------------------------------------------------
+def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(tmp_path, capsys):
+    port = free_udp_port()
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        t0 = time.monotonic()
+        code, out, err = run_cli(
+            capsys,
+            "hil",
+            "--port",
+            f"udpout:127.0.0.1:{port}",
+            "--realtime",
+            "--controller",
+            "indi",
+            "--json",
+            "--out",
+            str(tmp_path / "rt.mcap"),
+        )
+        wall = time.monotonic() - t0
+    assert code == 0, err
+    doc = json.loads(out)
+    assert wall >= BUILTIN_SEQUENCES["yaw-step"].duration_s
+    link = doc["link"]
+    assert link["answers"] > 0.9 * link["ticks"]
+    assert link["ticks"] == 2000
+    assert read_metadata(tmp_path / "rt.mcap")["link"]["clock"] == "realtime"
+    (step,) = doc["results"]
+    assert step["peak_az"] == pytest.approx(0.064, rel=0.2)
+
+
+# -- the wire ------------------------------------------------------------------------
+def test_wire_rounding_is_what_the_mavlink_round_trip_gives():
+    af = default_airframe()
+    wire = SingleWire(af)
+    rng = np.random.default_rng(3)
+    u = rng.uniform(0, 9600, size=(50, 4))
+    controls = wire.controls(u)
+    # pack and unpack through pymavlink: float32 on the wire
+    mav = mavlink.MAVLink(None)
+    for row_u, row_c in zip(u, controls, strict=True):
+        msg = mav.hil_actuator_controls_encode(1, af.controls_from_pprz(row_u[None])[0], 128, 0)
+        (back,) = mavlink.MAVLink(None).parse_buffer(msg.pack(mav))
+        np.testing.assert_array_equal(np.array(back.controls), row_c)
+    # applying the wire twice changes nothing
+    once = wire.command(u)
+    np.testing.assert_array_equal(wire.command(once), once)
+    assert np.max(np.abs(once - u)) < 9600 * 2**-24
