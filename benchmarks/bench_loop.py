@@ -235,7 +235,36 @@ def coupling_time() -> dict[str, float]:
     return out
 
 
-def run_all(minutes: float = 10.0, progress: bool = True) -> dict[str, float]:
+def _sibling(name: str):  # type: ignore[no-untyped-def]
+    """A module of this folder, loaded by path (the folder is not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        f"vsqp_link_benchmarks_{name}", Path(__file__).with_name(f"{name}.py")
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def run_all(
+    minutes: float = 10.0,
+    progress: bool = True,
+    only: str | None = None,
+    realtime_s: float = 60.0,
+) -> dict[str, float]:
+    """Every figure; ``only``: ``loop`` (this module's) or ``hil`` (bench_hil's)."""
+    results: dict[str, float] = {}
+    if only in (None, "loop"):
+        results.update(_loop(minutes, progress))
+    if only in (None, "hil"):
+        results.update(_sibling("bench_hil").run_all(realtime_s=realtime_s))
+    results["peak_rss_mb_all"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return results
+
+
+def _loop(minutes: float, progress: bool) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "long.mcap"
         # the memory run goes first, so that its peak is the loop's, not the batch's
@@ -252,7 +281,6 @@ def run_all(minutes: float = 10.0, progress: bool = True) -> dict[str, float]:
     results["tick_total_in_numpy_ops"] = results["tick_us_total"] / results["numpy_op_us"]
     results.update(batch_throughput())
     results.update(coupling_time())
-    results["peak_rss_mb_all"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return results
 
 

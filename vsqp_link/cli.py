@@ -1185,11 +1185,19 @@ def motor_test(
 def bench(
     as_json: Annotated[bool, typer.Option("--json")] = False,
     minutes: Annotated[float, typer.Option(help="Simulated minutes of the memory run.")] = 10.0,
+    only: Annotated[str | None, typer.Option(help="Only these figures: 'loop' or 'hil'.")] = None,
+    realtime_s: Annotated[
+        float, typer.Option(help="Wall seconds of the 1 kHz real-time HIL run.")
+    ] = 60.0,
 ) -> None:
-    """Speed and memory of the loopback loop with recording (benchmarks/)."""
+    """Speed and memory: the loopback loop, the MAVLink HIL path (benchmarks/)."""
     from vsqp_link._bench_loader import load_benchmarks
 
-    results = load_benchmarks().run_all(minutes=minutes, progress=not as_json)
+    if only not in (None, "loop", "hil"):
+        raise ConfigError(f"--only: expected 'loop' or 'hil', got {only!r}")
+    results = load_benchmarks().run_all(
+        minutes=minutes, progress=not as_json, only=only, realtime_s=realtime_s
+    )
     if as_json:
         print(json.dumps(results))
         return

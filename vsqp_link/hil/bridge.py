@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 
@@ -53,8 +53,18 @@ class FlightController(Protocol):
     def select(self, kind: ControllerKind) -> None:
         """Switch to the control law ``kind``, starting from hover."""
 
-    def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
-        """Answer one sensor packet (and the reference in force) with commands."""
+    def exchange(
+        self,
+        packet: SensorPacket,
+        reference: Reference,
+        meanwhile: Callable[[], None] | None = None,
+    ) -> ActuatorCommand:
+        """Answer one sensor packet (and the reference in force) with commands.
+
+        ``meanwhile``, when given, is called exactly once, as soon as the packet is
+        on its way: a flight controller on a link calls it before it waits for the
+        answer, so the bridge records while the far side computes.
+        """
 
 
 class Sink(Protocol):
@@ -70,6 +80,43 @@ class Sink(Protocol):
         packet: SensorPacket,
         command: ActuatorCommand,
     ) -> None: ...
+
+
+class SplitSink(Sink, Protocol):
+    """A sink that records the plant's side before the flight controller answers."""
+
+    def record_plant(
+        self, time_us: int, state: PlantState, truth: Truth, packet: SensorPacket
+    ) -> None: ...
+
+    def record_command(
+        self, time_us: int, state: PlantState, packet: SensorPacket, command: ActuatorCommand
+    ) -> None: ...
+
+
+class _BeforeAnswer:
+    """The ``meanwhile`` of one tick: observe the outputs, record the plant's side."""
+
+    __slots__ = ("observer", "sinks", "t_us", "state", "truth", "packet", "done")
+
+    def __init__(
+        self,
+        observer: StepObserver,
+        sinks: list[SplitSink],
+        t_us: int,
+        state: PlantState,
+        truth: Truth,
+        packet: SensorPacket,
+    ) -> None:
+        self.observer, self.sinks = observer, sinks
+        self.t_us, self.state, self.truth, self.packet = t_us, state, truth, packet
+        self.done = False
+
+    def __call__(self) -> None:
+        self.done = True
+        self.observer.observe(self.t_us, self.truth.outputs)
+        for sink in self.sinks:
+            sink.record_plant(self.t_us, self.state, self.truth, self.packet)
 
 
 class Clock(Protocol):
@@ -97,6 +144,8 @@ class WallClock:
     ----------
     tolerance_s : float
         A tick finished later than this behind the wall is counted late.
+    keep_times : bool
+        Keep the wall time of every tick start (``times``), for timing statistics.
     now, sleep : callables
         The time source [s] and the way to wait (``time.perf_counter``, ``time.sleep``).
     """
@@ -106,9 +155,12 @@ class WallClock:
         tolerance_s: float = 0.002,
         now: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
+        keep_times: bool = False,
     ) -> None:
         self.tolerance_s = tolerance_s
         self.late_ticks = 0
+        self.times: list[float] | None = [] if keep_times else None
+        """With ``keep_times``: the wall time [s] at which each tick began."""
         self._now, self._sleep = now, sleep
         self._t0 = 0.0
         self._sim0 = 0.0
@@ -125,6 +177,8 @@ class WallClock:
             self._sleep(ahead)
         elif ahead < -self.tolerance_s:
             self.late_ticks += 1
+        if self.times is not None:
+            self.times.append(self._now())
 
 
 @dataclass
@@ -297,7 +351,11 @@ class Bridge:
             reference = wire.reference(reference)
         self._emit(Marker(start_us, "run_start", kind.value, sequence.name, run_index, reference))
         observer = self.observer
-        plant, sinks, substeps, tick_us = self.plant, self.sinks, self.substeps, self.tick_us
+        plant, substeps, tick_us = self.plant, self.substeps, self.tick_us
+        split_sinks = [cast(SplitSink, s) for s in self.sinks if hasattr(s, "record_plant")]
+        whole_sinks = [s for s in self.sinks if not hasattr(s, "record_plant")]
+        # a flight controller that answers in wire units needs no second rounding
+        wire_exact = bool(getattr(fc, "answers_in_wire_units", False))
         timing = self.timing
         perf = time.perf_counter
         self.clock.start(start_us * 1e-6)
@@ -322,12 +380,18 @@ class Bridge:
                 if wire is not None:
                     packet = wire.packet(packet)
                 t1 = perf()
-                command = fc.exchange(packet, reference)
+
+                # what is known before the answer is written while the far side computes
+                before = _BeforeAnswer(observer, split_sinks, t_us, state, truth, packet)
+                command = fc.exchange(packet, reference, before)
+                if not before.done:
+                    before()
                 t2 = perf()
-                if wire is not None:
+                if wire is not None and not wire_exact:
                     command = replace(command, u_pprz=wire.command(command.u_pprz))
-                observer.observe(t_us, truth.outputs)
-                for sink in sinks:
+                for split in split_sinks:
+                    split.record_command(t_us, state, packet, command)
+                for sink in whole_sinks:
                     sink.record(t_us, state, truth, packet, command)
                 t3 = perf()
                 u = command.u_pprz

@@ -149,7 +149,8 @@ class Link:
     signing_key : bytes, optional
         Sign what we send; accept only frames signed with this key.
     tap : callable, optional
-        ``tap(direction, data)`` sees every byte sent (``"out"``) and read (``"in"``).
+        ``tap(direction, data, frames)`` sees every byte sent (``"out"``, with the
+        number of frames) and read (``"in"``, frames 0: not parsed yet).
     """
 
     def __init__(
@@ -160,7 +161,7 @@ class Link:
         component: int,
         peer_system: int | None = None,
         signing_key: bytes | None = None,
-        tap: Callable[[str, bytes], None] | None = None,
+        tap: Callable[[str, bytes, int], None] | None = None,
     ) -> None:
         self.transport = transport
         self.url = url
@@ -201,7 +202,7 @@ class Link:
         self.stats.frames_out += frames
         self.stats.bytes_out += len(data)
         if self.tap is not None:
-            self.tap("out", data)
+            self.tap("out", data, frames)
 
     # -- receiving -----------------------------------------------------------------------
     def wait_readable(self, timeout_s: float) -> bool:
@@ -231,7 +232,7 @@ class Link:
                 break
             self.stats.bytes_in += len(data)
             if self.tap is not None:
-                self.tap("in", data)
+                self.tap("in", data, 0)
             if self.datagrams:
                 # frames never span UDP datagrams: a frame cut short by a corrupted
                 # length must not swallow the next datagram's frames
@@ -278,7 +279,7 @@ def open_link(
     component: int = 190,
     peer_system: int | None = None,
     signing_key: bytes | None = None,
-    tap: Callable[[str, bytes], None] | None = None,
+    tap: Callable[[str, bytes, int], None] | None = None,
 ) -> Link:
     """Open ``url``: a pymavlink network URL or a serial port's path.
 

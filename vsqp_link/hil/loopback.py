@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import Controller, ControllerConfig, ControllerKind, LawConfig
@@ -42,7 +42,14 @@ class LoopbackFlightController:
         self.kind = ControllerKind(kind)
         self.controller = None
 
-    def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
+    def exchange(
+        self,
+        packet: SensorPacket,
+        reference: Reference,
+        meanwhile: Callable[[], None] | None = None,
+    ) -> ActuatorCommand:
+        if meanwhile is not None:
+            meanwhile()
         if self.controller is None:
             if self.kind is None:
                 raise RuntimeError("select() a control law before the first exchange")

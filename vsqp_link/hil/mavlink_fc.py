@@ -8,8 +8,8 @@ actuator commands the flight controller answers with. Two clock modes:
   ``time_usec`` is the flight controller's clock). Until the first answer of a run the
   first packet is repeated at the wall-clock tick rate (a flight controller may boot
   on the wall clock), then the loop locks.
-- **real time**: the bridge's wall clock paces the plant; each tick waits at most half
-  a period for its answer, then flies the newest command it has. Ticks without a new
+- **real time**: the bridge's wall clock paces the plant; each tick waits at most a
+  quarter of a period for its answer, then flies the newest command it has. Ticks without a new
   command are *missing*, ticks flown on an older one are *late*.
 
 Faults: a flight controller silent for ``timeout_s`` triggers the failsafe policy
@@ -22,6 +22,7 @@ controls out of range are clamped; both are counted and logged.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -73,6 +74,10 @@ class HilSettings:
         How long to wait for the flight controller to answer at all [s].
     fc_system, fc_component : int
         The flight controller's ids; frames from other systems are ignored.
+    answer_wait_periods : float
+        Real time: how long a tick waits for the answer to its own packet, in periods;
+        after that it flies the newest command it has (the rest of the period is the
+        bridge's own work).
     """
 
     lockstep: bool = True
@@ -83,6 +88,7 @@ class HilSettings:
     connect_timeout_s: float = 10.0
     fc_system: int = FC_SYSTEM
     fc_component: int = FC_COMPONENT
+    answer_wait_periods: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("timeout_s", "hold_s", "connect_timeout_s"):
@@ -173,29 +179,39 @@ class MavlinkFlightController:
         self._out = bytearray()
         self._in = bytearray()
         self._n_in = 0
+        self._n_out = 0
         self.fc_heartbeat: Any = None
         self.status_texts: list[str] = []
         link.tap = self._tap
         self.u_min = airframe.u_min[None, :]
         self.u_max = airframe.u_max[None, :]
-        c_lo = np.array([m.control_min for m in airframe.motors])
-        c_hi = np.array([m.control_max for m in airframe.motors])
-        self._c_lo, self._c_hi = np.minimum(c_lo, c_hi), np.maximum(c_lo, c_hi)
+        c_min = [m.control_min for m in airframe.motors]
+        c_max = [m.control_max for m in airframe.motors]
+        self._c_lo = [min(a, b) for a, b in zip(c_min, c_max, strict=True)]
+        self._c_hi = [max(a, b) for a, b in zip(c_min, c_max, strict=True)]
+        self._channels = airframe.channels.tolist()
+        # Airframe.pprz_from_controls, on the used channels only
+        self._c_min = np.array(c_min)
+        self._u_lo = airframe.u_min
+        self._scale = (airframe.u_max - airframe.u_min) / (np.array(c_max) - self._c_min)
 
     # -- bookkeeping --------------------------------------------------------------------
-    def _tap(self, direction: str, data: bytes) -> None:
+    def _tap(self, direction: str, data: bytes, frames: int) -> None:
         if direction == "out":
             self._out += data
+            self._n_out += frames
         else:
             self._in += data
 
-    def _flush_frames(self, time_us: int, frames_out: int) -> None:
-        if self.log is not None:
-            if self._out:
-                self.log.frames(time_us, "to_fc", bytes(self._out), frames_out)
-            if self._in:
-                self.log.frames(time_us, "from_fc", bytes(self._in), self._n_in)
+    def _flush_out(self, time_us: int) -> None:
+        if self._out and self.log is not None:
+            self.log.frames(time_us, "to_fc", bytes(self._out), self._n_out)
         self._out.clear()
+        self._n_out = 0
+
+    def _flush_in(self, time_us: int) -> None:
+        if self._in and self.log is not None:
+            self.log.frames(time_us, "from_fc", bytes(self._in), self._n_in)
         self._in.clear()
         self._n_in = 0
 
@@ -317,7 +333,15 @@ class MavlinkFlightController:
             )
         )
 
-    def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
+    answers_in_wire_units = True
+    """Commands come decoded from float32 controls: the bridge rounds nothing again."""
+
+    def exchange(
+        self,
+        packet: SensorPacket,
+        reference: Reference,
+        meanwhile: Callable[[], None] | None = None,
+    ) -> ActuatorCommand:
         t = packet.time_us
         msgs = []
         if reference is not self._reference:
@@ -339,38 +363,43 @@ class MavlinkFlightController:
         self.heartbeat()
         data = b"".join([self.link.pack(m) for m in msgs])
         self.link.write(data, len(msgs))
+        sent = self._now()
+        # while the far side computes: the bridge's records, and ours of what was sent
+        if meanwhile is not None:
+            meanwhile()
+        self._flush_out(t)
         if self.settings.lockstep:
             u, armed = self._lockstep(t, msgs)
         else:
-            u, armed = self._realtime(t)
-        self._flush_frames(t, len(msgs))
+            u, armed = self._realtime(t, sent)
+        self._flush_out(t)
+        self._flush_in(t)
         return ActuatorCommand(t, u, armed)
 
     # -- answers ------------------------------------------------------------------------
     def _controls(self, t_us: int, msg: Any) -> tuple[np.ndarray, bool] | None:
         """Motor commands of one ``HIL_ACTUATOR_CONTROLS``; None if rejected."""
         armed = bool(msg.mode & ARMED)
-        controls = np.asarray(msg.controls, dtype=float)[None, :]
-        c = controls[:, self.airframe.channels]
+        controls = msg.controls
+        c = [controls[i] for i in self._channels]
         # one event when a run of bad controls starts (or changes kind), counted always
-        if not np.all(np.isfinite(c)):
+        if not all(map(math.isfinite, c)):
             self.counters.rejected_controls += 1
             if self._bad_kind != "rejected":
-                self._event(t_us, f"rejected non-finite controls {c[0].tolist()}; holding")
+                self._event(t_us, f"rejected non-finite controls {c}; holding")
             self._bad_kind = "rejected"
             return None
-        clipped = np.clip(c, self._c_lo, self._c_hi)
-        if np.any(clipped != c):
+        clipped = [min(max(x, lo), hi) for x, lo, hi in zip(c, self._c_lo, self._c_hi, strict=True)]
+        if clipped != c:
             self.counters.clamped_controls += 1
             if self._bad_kind != "clamped":
-                self._event(t_us, f"clamped controls out of range {c[0].tolist()}")
+                self._event(t_us, f"clamped controls out of range {c}")
             self._bad_kind = "clamped"
-            controls[:, self.airframe.channels] = clipped
         else:
             self._bad_kind = None
         if not armed:
             return self.u_min.copy(), False
-        return self.airframe.pprz_from_controls(controls), True
+        return self._u_lo + (np.array([clipped]) - self._c_min) * self._scale, True
 
     def _answer(self, t_us: int, msg: Any) -> tuple[np.ndarray, bool]:
         self.counters.answers += 1
@@ -460,10 +489,10 @@ class MavlinkFlightController:
             )
         return self._failsafe(t_us)
 
-    def _realtime(self, t_us: int) -> tuple[np.ndarray, bool]:
+    def _realtime(self, t_us: int, sent: float) -> tuple[np.ndarray, bool]:
         s = self.settings
         newest = None
-        deadline = self._now() + 0.5 * self.period_s
+        deadline = sent + s.answer_wait_periods * self.period_s
         while True:
             for m in self._receive(max(deadline - self._now(), 0.0)):
                 if m.time_usec <= t_us and (newest is None or m.time_usec >= newest.time_usec):

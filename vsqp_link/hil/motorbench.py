@@ -9,6 +9,7 @@ controller that plays it, open loop, through the ordinary bridge (with
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,7 +59,14 @@ class MotorBench:
     def select(self, kind: ControllerKind) -> None:
         pass  # no control law on a bench
 
-    def exchange(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
+    def exchange(
+        self,
+        packet: SensorPacket,
+        reference: Reference,
+        meanwhile: Callable[[], None] | None = None,
+    ) -> ActuatorCommand:
+        if meanwhile is not None:
+            meanwhile()
         t = packet.time_us * 1e-6
         i = int(np.searchsorted(self.test.start_s, t + 1e-9, side="right")) - 1
         u = np.broadcast_to(

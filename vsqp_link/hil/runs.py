@@ -9,9 +9,10 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as _dt
+import gc
 import json
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field
 from enum import Enum
@@ -179,6 +180,26 @@ def run_loopback(
     return fly_session(session, fc, clock, "loopback", progress, extra_sinks, stop)
 
 
+@contextlib.contextmanager
+def _no_gc_pauses(on: bool) -> Iterator[None]:
+    """No cyclic garbage collection while the loop keeps the wall clock.
+
+    The loop makes no reference cycles (its arrays are freed as they go); a full
+    collection in the middle of a real-time run is a pause of several ticks.
+    """
+    if not on or not gc.isenabled():
+        yield
+        return
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()
+
+
 def fly_session(
     session: LoopbackSession,
     fc: FlightController,
@@ -207,7 +228,13 @@ def fly_session(
     meta = session.metadata()
     meta["run"]["flight_controller"] = what
     meta.update(metadata or {})
-    with McapRecorder(session.out, session.airframe.n_actuators, meta) as rec:
+    paced = isinstance(clock, WallClock)
+    # paced to the wall: small chunks (a chunk's compression is a pause of the loop)
+    chunk = 64 * 1024 if paced else 512 * 1024
+    with (
+        McapRecorder(session.out, session.airframe.n_actuators, meta, chunk_size=chunk) as rec,
+        _no_gc_pauses(paced),
+    ):
         if attach is not None:
             attach(rec)
         bridge = Bridge(
@@ -352,6 +379,8 @@ class HilResult(SessionResult):
 
     counters: HilCounters = field(default_factory=HilCounters)
     link: LinkStats = field(default_factory=LinkStats)
+    tick_times_s: list[float] | None = None
+    """Real time with ``keep_times``: the wall time each tick began [s]."""
 
 
 def check_budget(budget: LinkBudget, warn: Callable[[str], None]) -> None:
@@ -370,6 +399,7 @@ def run_hil(
     stop: threading.Event | None = None,
     warn: Callable[[str], None] = lambda text: None,
     watch: Callable[[MavlinkFlightController], None] | None = None,
+    keep_times: bool = False,
 ) -> HilResult:
     """Fly every controller of ``session`` by the flight controller on ``options.port``."""
     airframe = session.airframe
@@ -390,7 +420,12 @@ def run_hil(
         fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs)
         if watch is not None:
             watch(fc)
-        clock: Clock = SimulatedClock() if options.settings.lockstep else WallClock()
+        # real time: a tick that starts a whole period late is a missed tick
+        clock: Clock = (
+            SimulatedClock()
+            if options.settings.lockstep
+            else WallClock(tolerance_s=fc.period_s, keep_times=keep_times)
+        )
 
         def attach(rec: McapRecorder) -> None:
             fc.log = rec
@@ -416,4 +451,5 @@ def run_hil(
     result = HilResult(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)})
     result.counters = fc.counters
     result.link = link.stats
+    result.tick_times_s = getattr(clock, "times", None)
     return result

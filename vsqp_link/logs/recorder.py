@@ -274,6 +274,16 @@ class McapRecorder:
         packet: SensorPacket,
         command: ActuatorCommand,
     ) -> None:
+        self.record_plant(time_us, state, truth, packet)
+        self.record_command(time_us, state, packet, command)
+
+    def record_plant(
+        self, time_us: int, state: PlantState, truth: Truth, packet: SensorPacket
+    ) -> None:
+        """What is known before the flight controller answers: truth, IMU, pose.
+
+        The bridge writes it while a flight controller on a link computes.
+        """
         if state.motors_pprz.shape[0] != 1:
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
         sec, usec = divmod(time_us, 1_000_000)
@@ -295,6 +305,18 @@ class McapRecorder:
         self._write("/vsqp/truth", time_us, self._truth_fmt % (*ts, *row, ground))
         imu = np.concatenate([packet.accel[0], packet.gyro[0]]).tolist()
         self._write("/vsqp/imu", time_us, self._imu_fmt % (*ts, *imu))
+        if self._ticks % self.pose_every == 0:
+            p = state.position_ned_m[0].tolist()
+            w, x, y, z = state.attitude[0].tolist()
+            self._write("/vsqp/pose", time_us, self._pose_fmt % (*ts, *p, x, y, z, w))
+        self._ticks += 1
+
+    def record_command(
+        self, time_us: int, state: PlantState, packet: SensorPacket, command: ActuatorCommand
+    ) -> None:
+        """The flight controller's answer: actuator commands and, in-process, internals."""
+        sec, usec = divmod(time_us, 1_000_000)
+        ts = (sec, usec * 1000)
         armed = "true" if command.armed else "false"
         cmd = command.u_pprz[0].tolist()
         measured = (state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz)[0]
@@ -316,11 +338,6 @@ class McapRecorder:
             self._write(
                 "/vsqp/controller", time_us, self._ctl_fmt % (*ts, self._controller, *inner)
             )
-        if self._ticks % self.pose_every == 0:
-            p = state.position_ned_m[0].tolist()
-            w, x, y, z = state.attitude[0].tolist()
-            self._write("/vsqp/pose", time_us, self._pose_fmt % (*ts, *p, x, y, z, w))
-        self._ticks += 1
 
 
 _NON_FINITE = re.compile(r"(?<![\w\"])-?(?:nan|inf)(?![\w\"])")

@@ -1,0 +1,200 @@
+"""Speed of the MAVLink HIL path; part of ``vsqp-link bench`` (``--only hil``).
+
+Figures (``--json`` keys):
+
+- ``lockstep_ticks_per_s``: control ticks per wall second of a lockstep HIL session
+  against ``vsqp-link fc`` in a second process over UDP loopback, with MCAP recording
+  (raw frames included): the built-in ``yaw-step`` for each law, as ``vsqp-link hil
+  --port`` runs it;
+- ``pingpong_per_s``: in the same run, a bare pymavlink ping-pong between two processes
+  over UDP loopback: ``HIL_SENSOR`` out, ``HIL_ACTUATOR_CONTROLS`` back, nothing else
+  (the transport's and the codec's limit); ``lockstep_vs_pingpong``: their ratio;
+- ``lockstep_exchange_us_per_tick``, ``lockstep_rest_us_per_tick``: where a lockstep
+  tick goes: the exchange (packing, sending, waiting for the answer while the log is
+  written, decoding), and the rest of the bridge (plant, IMU, the command's records);
+- ``realtime_p50_period_error_ms``, ``realtime_p99_period_error_ms``,
+  ``realtime_missed_ticks``: real time at 1 kHz (``--rate 1000``) against ``vsqp-link
+  fc`` for ``realtime_s`` seconds: the error of each tick's period against 1 ms, and
+  the ticks that started a whole period late.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from vsqp_link.airframe import default_airframe, default_airframe_text
+from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.hil.mavlink_fc import HilSettings
+from vsqp_link.hil.protocol import LinkRates
+from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.contextmanager
+def _fc(port: int, *args: str) -> Iterator[None]:
+    cmd = [sys.executable, "-m", "vsqp_link", "fc", "--port", f"udpin:127.0.0.1:{port}"]
+    proc = subprocess.Popen([*cmd, "--idle-exit", "5", *args], stderr=subprocess.DEVNULL)
+    try:
+        yield
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+
+
+def lockstep() -> dict[str, float]:
+    af = default_airframe()
+    configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
+    port = _free_port()
+    with tempfile.TemporaryDirectory() as tmp, _fc(port):
+        session = LoopbackSession(
+            af,
+            default_airframe_text(),
+            BUILTIN_SEQUENCES["yaw-step"],
+            configs,
+            Path(tmp) / "lockstep.mcap",
+        )
+        result = run_hil(session, HilOptions(f"udpout:127.0.0.1:{port}"))
+    if result.error:
+        raise RuntimeError(result.error)
+    t = result.timing
+    ticks_per_s = t.ticks / t.total_s
+    exchange = t.controller_s / t.ticks
+    return {
+        "lockstep_ticks_per_s": ticks_per_s,
+        "lockstep_exchange_us_per_tick": exchange * 1e6,
+        "lockstep_rest_us_per_tick": (t.total_s / t.ticks - exchange) * 1e6,
+    }
+
+
+_ECHO = textwrap.dedent(
+    """
+    import os, socket, sys
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink.dialects.v20 import common as mavlink
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", int(sys.argv[1])))
+    mav = mavlink.MAVLink(None, 1, 1)
+    controls = [0.4] * 4 + [0.0] * 12
+    print("ready", flush=True)
+    while True:
+        data, addr = sock.recvfrom(65536)
+        for m in mav.parse_buffer(data) or []:
+            if m.get_type() == "HIL_SENSOR":
+                if m.time_usec == 0:
+                    sys.exit(0)
+                reply = mav.hil_actuator_controls_encode(m.time_usec, controls, 128, 0)
+                sock.sendto(reply.pack(mav), addr)
+    """
+)
+
+
+def pingpong(n: int = 5000) -> float:
+    """Round trips per second of the two HIL messages, pymavlink only, two processes."""
+    from vsqp_link.hil.protocol import mavlink
+
+    port = _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _ECHO, str(port)], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None
+    proc.stdout.readline()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(("127.0.0.1", port))
+    mav = mavlink.MAVLink(None, 255, 190)
+    try:
+
+        def one(t_us: int) -> None:
+            msg = mav.hil_sensor_encode(
+                t_us,
+                0.1,
+                -0.1,
+                -9.8,
+                0.01,
+                0.01,
+                0.01,
+                0.2,
+                0.0,
+                0.4,
+                1013.0,
+                0.0,
+                1.0,
+                15.0,
+                0x1FFF,
+                0,
+            )
+            sock.send(msg.pack(mav))
+            while True:
+                data = sock.recv(65536)
+                for m in mav.parse_buffer(data) or []:
+                    if m.get_type() == "HIL_ACTUATOR_CONTROLS" and m.time_usec == t_us:
+                        return
+
+        for k in range(1, 200):  # warm-up
+            one(k)
+        start = time.perf_counter()
+        for k in range(1000, 1000 + n):
+            one(k)
+        elapsed = time.perf_counter() - start
+        sock.send(mav.hil_sensor_encode(0, *([0.0] * 13), 0, 0).pack(mav))
+    finally:
+        sock.close()
+        proc.wait(timeout=10)
+    return n / elapsed
+
+
+def realtime(duration_s: float = 60.0, rate_hz: float = 1000.0) -> dict[str, float]:
+    af = default_airframe().with_control_rate(rate_hz)
+    seq = Sequence("realtime-bench", duration_s, (Step("r_dot", 1.0, 0.2 * duration_s, 1.0),))
+    kind = ControllerKind.ANDI
+    configs = {kind: ControllerConfig(LawConfig(kind=kind))}
+    port = _free_port()
+    settings = HilSettings(lockstep=False, rates=LinkRates(sensor_hz=rate_hz))
+    with tempfile.TemporaryDirectory() as tmp, _fc(port, "--rate", f"{rate_hz:g}"):
+        session = LoopbackSession(
+            af, default_airframe_text(), seq, configs, Path(tmp) / "rt.mcap", realtime=True
+        )
+        result = run_hil(
+            session, HilOptions(f"udpout:127.0.0.1:{port}", settings=settings), keep_times=True
+        )
+    if result.error:
+        raise RuntimeError(result.error)
+    times = np.asarray(result.tick_times_s)
+    error_ms = np.abs(np.diff(times) - 1.0 / rate_hz) * 1e3
+    return {
+        "realtime_s": duration_s,
+        "realtime_p50_period_error_ms": float(np.percentile(error_ms, 50)),
+        "realtime_p99_period_error_ms": float(np.percentile(error_ms, 99)),
+        "realtime_missed_ticks": float(result.late_ticks),
+        "realtime_missing_commands": float(result.counters.missing),
+        "realtime_late_commands": float(result.counters.late),
+    }
+
+
+def run_all(realtime_s: float = 60.0) -> dict[str, float]:
+    results = lockstep()
+    results["pingpong_per_s"] = pingpong()
+    results["lockstep_vs_pingpong"] = results["lockstep_ticks_per_s"] / results["pingpong_per_s"]
+    results.update(realtime(realtime_s))
+    return results
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(run_all(realtime_s=10.0), indent=2))
