@@ -22,6 +22,7 @@ from hil_peer import (
     CorruptingUdpProxy,
     PtyCable,
     fc_process,
+    free_tcp_port,
     free_udp_port,
     link_pair,
     read_frames,
@@ -319,49 +320,39 @@ def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_com
     configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
     session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "r.mcap")
     options = HilOptions(f"udpout:127.0.0.1:{port}", settings=HilSettings(timeout_s=0.3))
-    procs = []
+    cmd = [
+        sys.executable,
+        "-m",
+        "vsqp_link",
+        "fc",
+        "--port",
+        f"udpin:127.0.0.1:{port}",
+        "--idle-exit",
+        "5",
+    ]
+    procs = [subprocess.Popen(cmd, stderr=subprocess.DEVNULL)]
+    midway = threading.Event()
+    ticks = [0]
+
+    def progress(n: int) -> None:
+        ticks[0] += n
+        if ticks[0] >= 800:  # 1.6 s into the run: kill the flight controller
+            midway.set()
 
     def restart() -> None:
-        time.sleep(2.0)
+        if not midway.wait(timeout=60):
+            return
         procs[0].kill()
         procs[0].wait()
         time.sleep(0.8)  # longer than the timeout: failsafe, then resumption
-        procs.append(
-            subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "vsqp_link",
-                    "fc",
-                    "--port",
-                    f"udpin:127.0.0.1:{port}",
-                    "--idle-exit",
-                    "5",
-                ],
-                stderr=subprocess.DEVNULL,
-            )
-        )
+        procs.append(subprocess.Popen(cmd, stderr=subprocess.DEVNULL))
 
-    procs.append(
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "vsqp_link",
-                "fc",
-                "--port",
-                f"udpin:127.0.0.1:{port}",
-                "--idle-exit",
-                "5",
-            ],
-            stderr=subprocess.DEVNULL,
-        )
-    )
     killer = threading.Thread(target=restart)
     killer.start()
     try:
-        result = run_hil(session, options)
+        result = run_hil(session, options, progress=progress)
     finally:
+        midway.set()
         killer.join()
         for p in procs:
             p.terminate()
@@ -585,3 +576,23 @@ def test_wire_rounding_is_what_the_mavlink_round_trip_gives():
     once = wire.command(u)
     np.testing.assert_array_equal(wire.command(once), once)
     assert np.max(np.abs(once - u)) < 9600 * 2**-24
+
+
+def test_the_bridge_listens_where_px4_connects_its_simulator_tcp(tmp_path, capsys):
+    # PX4 SITL connects to its simulator on TCP 4560; here a free port, same roles
+    port = free_tcp_port()
+    args = ["--controller", "andi", "--json"]
+    code, out, _ = run_cli(capsys, "hil", *args, "--out", str(tmp_path / "loop.mcap"))
+    loopback = json.loads(out)
+    with fc_process(f"tcp:127.0.0.1:{port}"):
+        code, out, err = run_cli(
+            capsys,
+            "hil",
+            "--port",
+            f"tcpin:127.0.0.1:{port}",
+            *args,
+            "--out",
+            str(tmp_path / "tcp.mcap"),
+        )
+    assert code == 0, err
+    assert_same_results(loopback["results"], json.loads(out)["results"])

@@ -50,7 +50,8 @@ def small_log(tmp_path_factory):
     original = runs.McapRecorder
 
     def small_chunks(*args, **kwargs):
-        return original(*args, chunk_size=32 * 1024, **kwargs)
+        kwargs["chunk_size"] = 32 * 1024
+        return original(*args, **kwargs)
 
     runs.McapRecorder = small_chunks  # type: ignore[misc]
     try:

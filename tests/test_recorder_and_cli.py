@@ -119,7 +119,7 @@ def test_metadata_holds_airframe_controllers_and_version(hil_run):
 
 
 def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, capsys):
-    original = McapRecorder.record
+    original = McapRecorder.record_command
     calls = {"n": 0}
 
     def interrupt_later(self, *args):
@@ -128,7 +128,7 @@ def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, caps
             raise KeyboardInterrupt
         return original(self, *args)
 
-    monkeypatch.setattr(McapRecorder, "record", interrupt_later)
+    monkeypatch.setattr(McapRecorder, "record_command", interrupt_later)
     path = tmp_path / "cut.mcap"
     assert main(["hil", "--out", str(path)]) == 130
     captured = capsys.readouterr()

@@ -1,0 +1,145 @@
+"""Our MAVLink frames against an independent implementation: node-mavlink (npm).
+
+node-mavlink reads the frames a HIL session sends (signed and unsigned) and agrees
+with pymavlink's decoding field by field; we read the frames node-mavlink writes.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hil_peer import link_pair
+
+from vsqp_link.hil.link import load_signing_key
+from vsqp_link.hil.protocol import LinkRates, SensorMessages, mavlink
+
+INTEROP = Path(__file__).parent / "interop"
+pytestmark = [
+    pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed"),
+    pytest.mark.skipif(
+        not (INTEROP / "node_modules" / "node-mavlink").is_dir(),
+        reason="node-mavlink is not installed (npm install --prefix tests/interop)",
+    ),
+]
+
+PASSPHRASE = "correct horse battery staple"
+
+
+def node(mode: str, path: Path, passphrase: str | None = None) -> dict:
+    args = ["node", str(INTEROP / "mavlink_peer.mjs"), mode, str(path)]
+    if passphrase is not None:
+        args.append(passphrase)
+    done = subprocess.run(args, capture_output=True, text=True, timeout=60, check=True)
+    return json.loads(done.stdout) if mode == "read" else {}
+
+
+def _tick_frames(signing_key: bytes | None) -> tuple[bytes, list]:
+    """Ten ticks of the bridge's messages, as a bridge link packs them."""
+    bridge, _ = link_pair(bridge_key=signing_key)
+    builder = SensorMessages(bridge.mav, LinkRates(sensor_hz=500, truth_hz=500, gps_hz=500))
+    rng = np.random.default_rng(7)
+    frames, msgs = [], []
+    for k in range(10):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        row = (
+            rng.normal(size=3).tolist(),
+            rng.normal(size=3).tolist(),
+            q.tolist(),
+            rng.normal(size=3).tolist(),
+            rng.normal(size=3).tolist(),
+        )
+        for m in builder.tick(k, 1_000_000 + 2000 * k, row):
+            frames.append(bridge.pack(m))
+            msgs.append(m)
+    return b"".join(frames), msgs
+
+
+_FIELDS = {
+    "HIL_SENSOR": [
+        ("time_usec", "timeUsec"),
+        ("xacc", "xacc"),
+        ("zgyro", "zgyro"),
+        ("xmag", "xmag"),
+        ("abs_pressure", "absPressure"),
+        ("fields_updated", "fieldsUpdated"),
+    ],
+    "ATTITUDE_QUATERNION": [
+        ("time_boot_ms", "timeBootMs"),
+        ("q1", "q1"),
+        ("q4", "q4"),
+        ("yawspeed", "yawspeed"),
+    ],
+    "LOCAL_POSITION_NED": [("x", "x"), ("z", "z"), ("vz", "vz")],
+    "HIL_STATE_QUATERNION": [("lat", "lat"), ("alt", "alt"), ("vz", "vz"), ("zacc", "zacc")],
+    "HIL_GPS": [("lat", "lat"), ("lon", "lon"), ("vd", "vd"), ("fix_type", "fixType")],
+}
+
+
+def test_node_mavlink_reads_our_frames_as_pymavlink_does(tmp_path):
+    data, _ = _tick_frames(None)
+    path = tmp_path / "ours.bin"
+    path.write_bytes(data)
+    theirs = node("read", path)
+    ours = mavlink.MAVLink(None).parse_buffer(data)
+    assert theirs["crcErrors"] == 0
+    assert len(theirs["packets"]) == len(ours) == 10 * 5
+    for mine, other in zip(ours, theirs["packets"], strict=True):
+        assert other["name"] == mine.get_type()
+        assert (other["sysid"], other["compid"], other["seq"]) == (
+            mine.get_srcSystem(),
+            mine.get_srcComponent(),
+            mine.get_seq(),
+        )
+        assert not other["signed"]
+        for py_name, js_name in _FIELDS[mine.get_type()]:
+            assert float(other["fields"][js_name]) == float(getattr(mine, py_name)), py_name
+
+
+def test_node_mavlink_checks_our_signatures(tmp_path):
+    key_file = tmp_path / "key.txt"
+    key_file.write_text(PASSPHRASE)
+    data, _ = _tick_frames(load_signing_key(key_file))
+    path = tmp_path / "signed.bin"
+    path.write_bytes(data)
+    good = node("read", path, PASSPHRASE)["packets"]
+    assert len(good) == 50 and all(p["signed"] and p["valid"] for p in good)
+    bad = node("read", path, "not the passphrase")["packets"]
+    assert all(p["signed"] and not p["valid"] for p in bad)
+
+
+def _parse(data: bytes, key: bytes | None):
+    _, fc = link_pair(fc_key=key)
+    # feed the bytes as if they came from the link
+    return fc._parse(data), fc.stats
+
+
+def test_we_read_node_mavlink_frames_unsigned_and_signed(tmp_path):
+    plain, signed = tmp_path / "plain.bin", tmp_path / "signed.bin"
+    node("write", plain)
+    node("write", signed, PASSPHRASE)
+    key_file = tmp_path / "key.txt"
+    key_file.write_text(PASSPHRASE)
+    key = load_signing_key(key_file)
+
+    msgs, stats = _parse(plain.read_bytes(), None)
+    assert [m.get_type() for m in msgs] == ["HIL_ACTUATOR_CONTROLS"] * 5
+    for i, m in enumerate(msgs):
+        assert m.time_usec == 1000 + 2000 * i
+        assert list(m.controls[:4]) == [0.125 * (j + 1) + 0.0625 * i for j in range(4)]
+        assert m.mode == 129 and m.get_srcSystem() == 1
+    assert stats.crc_errors == 0
+
+    msgs, stats = _parse(signed.read_bytes(), key)
+    assert len(msgs) == 5 and all(m.get_signed() for m in msgs)
+    assert stats.signature_rejected == 0
+    # with another key, and unsigned frames to a signed link: rejected, counted
+    msgs, stats = _parse(signed.read_bytes(), bytes(32))
+    assert msgs == [] and stats.signature_rejected == 5
+    msgs, stats = _parse(plain.read_bytes(), key)
+    assert msgs == [] and stats.signature_rejected == 5
