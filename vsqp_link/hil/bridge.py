@@ -401,7 +401,12 @@ class Bridge:
                 timing.controller_s += t2 - t1
                 timing.plant_s += (t1 - t0) + (t4 - t3)
                 timing.sinks_s += t3 - t2
-                self.clock.wait_until((t_us + tick_us) * 1e-6)
+                if tick == 0:
+                    # the wall clock starts after the first tick: the one-off start of a
+                    # run (a flight controller's first answer) is not a late tick
+                    self.clock.start((t_us + tick_us) * 1e-6)
+                else:
+                    self.clock.wait_until((t_us + tick_us) * 1e-6)
                 if progress is not None and tick % 100 == 99:
                     progress(100)
             tick = schedule.n_ticks

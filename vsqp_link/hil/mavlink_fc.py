@@ -180,6 +180,9 @@ class MavlinkFlightController:
         self._in = bytearray()
         self._n_in = 0
         self._n_out = 0
+        self._sent_at: dict[int, float] = {}
+        self._latency_s = 0.0
+        """Real time: a running mean of the time from sending a packet to its answer."""
         self.fc_heartbeat: Any = None
         self.status_texts: list[str] = []
         link.tap = self._tap
@@ -492,13 +495,23 @@ class MavlinkFlightController:
     def _realtime(self, t_us: int, sent: float) -> tuple[np.ndarray, bool]:
         s = self.settings
         newest = None
-        deadline = sent + s.answer_wait_periods * self.period_s
+        self._sent_at[t_us] = sent
+        wait = s.answer_wait_periods * self.period_s
+        # waiting is worth it only if answers usually come within the wait: a flight
+        # controller slower than that is flown one tick late without waiting
+        deadline = sent + (wait if self._latency_s < wait else 0.0)
         while True:
             for m in self._receive(max(deadline - self._now(), 0.0)):
+                sent_at = self._sent_at.get(m.time_usec)
+                if sent_at is not None:
+                    self._latency_s += 0.05 * ((self._now() - sent_at) - self._latency_s)
                 if m.time_usec <= t_us and (newest is None or m.time_usec >= newest.time_usec):
                     newest = m
             if (newest is not None and newest.time_usec == t_us) or self._now() >= deadline:
                 break
+        if len(self._sent_at) > 64:
+            for old in sorted(self._sent_at)[:-8]:
+                del self._sent_at[old]
         if newest is None:
             self.counters.missing += 1
             if self._now() - self._last_answer_wall > s.timeout_s:

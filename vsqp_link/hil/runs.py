@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.writer import CompressionType
 
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
@@ -229,10 +230,13 @@ def fly_session(
     meta["run"]["flight_controller"] = what
     meta.update(metadata or {})
     paced = isinstance(clock, WallClock)
-    # paced to the wall: small chunks (a chunk's compression is a pause of the loop)
+    # paced to the wall: small chunks, compressed fast (a chunk's compression is a
+    # pause of the loop); as fast as possible: zstd's smaller files
     chunk = 64 * 1024 if paced else 512 * 1024
+    compression = CompressionType.LZ4 if paced else CompressionType.ZSTD
+    n = session.airframe.n_actuators
     with (
-        McapRecorder(session.out, session.airframe.n_actuators, meta, chunk_size=chunk) as rec,
+        McapRecorder(session.out, n, meta, chunk_size=chunk, compression=compression) as rec,
         _no_gc_pauses(paced),
     ):
         if attach is not None:
