@@ -8,8 +8,8 @@ actuator commands the flight controller answers with. Two clock modes:
   ``time_usec`` is the flight controller's clock). Until the first answer of a run the
   first packet is repeated at the wall-clock tick rate (a flight controller may boot
   on the wall clock), then the loop locks.
-- **real time**: the bridge's wall clock paces the plant; each tick waits at most a
-  quarter of a period for its answer, then flies the newest command it has. Ticks without a new
+- **real time**: the bridge's wall clock paces the plant; each tick flies the answer
+  to the previous packet (a fixed one-tick transport delay). Ticks without a new
   command are *missing*, ticks flown on an older one are *late*.
 
 Faults: a flight controller silent for ``timeout_s`` triggers the failsafe policy
@@ -74,10 +74,6 @@ class HilSettings:
         How long to wait for the flight controller to answer at all [s].
     fc_system, fc_component : int
         The flight controller's ids; frames from other systems are ignored.
-    answer_wait_periods : float
-        Real time: how long a tick waits for the answer to its own packet, in periods;
-        after that it flies the newest command it has (the rest of the period is the
-        bridge's own work).
     """
 
     lockstep: bool = True
@@ -88,7 +84,6 @@ class HilSettings:
     connect_timeout_s: float = 10.0
     fc_system: int = FC_SYSTEM
     fc_component: int = FC_COMPONENT
-    answer_wait_periods: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("timeout_s", "hold_s", "connect_timeout_s"):
@@ -164,6 +159,9 @@ class MavlinkFlightController:
         self.counters = HilCounters()
         self.builder = SensorMessages(link.mav, self.settings.rates)
         self.period_s = 1.0 / self.settings.rates.sensor_hz
+        self.tick_us = round(1e6 * self.period_s)
+        self._answers: dict[int, Any] = {}
+        self._flown_us: int | None = None
         self.kind: ControllerKind | None = None
         self._reference: Reference | None = None
         self._reference_us = 0
@@ -180,9 +178,6 @@ class MavlinkFlightController:
         self._in = bytearray()
         self._n_in = 0
         self._n_out = 0
-        self._sent_at: dict[int, float] = {}
-        self._latency_s = 0.0
-        """Real time: a running mean of the time from sending a packet to its answer."""
         self.fc_heartbeat: Any = None
         self.status_texts: list[str] = []
         link.tap = self._tap
@@ -288,6 +283,8 @@ class MavlinkFlightController:
         self._send_mode_and_arm(wait=True)
         self._locked = False
         self._reference = None
+        self._answers.clear()
+        self._flown_us = None
         self._last_answer_wall = self._now()
 
     def _send_mode_and_arm(self, wait: bool) -> None:
@@ -366,7 +363,6 @@ class MavlinkFlightController:
         self.heartbeat()
         data = b"".join([self.link.pack(m) for m in msgs])
         self.link.write(data, len(msgs))
-        sent = self._now()
         # while the far side computes: the bridge's records, and ours of what was sent
         if meanwhile is not None:
             meanwhile()
@@ -374,7 +370,7 @@ class MavlinkFlightController:
         if self.settings.lockstep:
             u, armed = self._lockstep(t, msgs)
         else:
-            u, armed = self._realtime(t, sent)
+            u, armed = self._realtime(t)
         self._flush_out(t)
         self._flush_in(t)
         return ActuatorCommand(t, u, armed)
@@ -492,31 +488,30 @@ class MavlinkFlightController:
             )
         return self._failsafe(t_us)
 
-    def _realtime(self, t_us: int, sent: float) -> tuple[np.ndarray, bool]:
+    def _realtime(self, t_us: int) -> tuple[np.ndarray, bool]:
+        """Fly the answer to the previous packet: a fixed one-tick transport delay.
+
+        Waiting for the answer to this tick's packet would make the delay depend on
+        how fast the flight controller is that tick (0 or 1 tick); fixed, it is the
+        same in every run. An older answer is flown when that one is not there (late);
+        with no new answer at all the last command stays (missing).
+        """
         s = self.settings
-        newest = None
-        self._sent_at[t_us] = sent
-        wait = s.answer_wait_periods * self.period_s
-        # waiting is worth it only if answers usually come within the wait: a flight
-        # controller slower than that is flown one tick late without waiting
-        deadline = sent + (wait if self._latency_s < wait else 0.0)
-        while True:
-            for m in self._receive(max(deadline - self._now(), 0.0)):
-                sent_at = self._sent_at.get(m.time_usec)
-                if sent_at is not None:
-                    self._latency_s += 0.05 * ((self._now() - sent_at) - self._latency_s)
-                if m.time_usec <= t_us and (newest is None or m.time_usec >= newest.time_usec):
-                    newest = m
-            if (newest is not None and newest.time_usec == t_us) or self._now() >= deadline:
-                break
-        if len(self._sent_at) > 64:
-            for old in sorted(self._sent_at)[:-8]:
-                del self._sent_at[old]
-        if newest is None:
+        for m in self._receive(0.0):
+            self._answers[m.time_usec] = m
+        target = t_us - self.tick_us
+        usable = [k for k in self._answers if k <= target]
+        if not usable or max(usable) == self._flown_us:
             self.counters.missing += 1
             if self._now() - self._last_answer_wall > s.timeout_s:
                 return self._failsafe(t_us)
             return self._last_u, True
-        if newest.time_usec != t_us:
+        key = max(usable)
+        if key != target:
             self.counters.late += 1
-        return self._answer(t_us, newest)
+        msg = self._answers[key]
+        self._flown_us = key
+        for k in usable:
+            if k < key:
+                del self._answers[k]
+        return self._answer(t_us, msg)
