@@ -7,16 +7,23 @@ from hypothesis import strategies as st
 
 from vsqp_link.airframe import default_airframe_text, parse_airframe
 from vsqp_link.errors import AirframeError, SequenceError
-from vsqp_link.sequences import parse_sequence
+from vsqp_link.plans import parse_plan as parse_sequence
 
 AIRFRAME_LINES = default_airframe_text().splitlines()
 SEQUENCE = """name = "s"
-duration_s = 3.0
-[[steps]]
+repetitions = 2
+order = "random"
+lead = "1 s"
+rest = "0.5 s"
+[limits]
+max_attitude = "30 deg"
+[[segments]]
+kind = "chirp"
 axis = "r_dot"
-amplitude = 1.0
-start_s = 1.0
-duration_s = 1.0
+amplitude = "1 rad/s^2"
+duration = "1 s"
+f0 = "1 Hz"
+f1 = "5 Hz"
 """
 VALUES = st.one_of(
     st.integers(-(10**6), 10**6),

@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 
 from vsqp_link.errors import SequenceError
+from vsqp_link.plans import resolve_plan
 from vsqp_link.sequences import (
     BUILTIN_SEQUENCES,
     EventKind,
     Sequence,
     Step,
-    parse_sequence,
-    resolve_sequence,
 )
 
 HOVER = np.array([-9.80665, 0.0, 0.0, 0.0])
@@ -46,50 +45,6 @@ def test_back_to_back_steps_hand_over_at_one_tick():
     assert s.reference(160) is s.reference(170)  # one object while nothing changes
 
 
-GOOD = """
-name = "mine"
-duration_s = 2.0
-[[steps]]
-axis = "q_dot"
-amplitude = 2.0
-start_s = 0.5
-duration_s = 0.5
-"""
-
-
-def test_sequence_file_round_trips():
-    seq = parse_sequence(GOOD, "mine.toml")
-    assert seq.steps == (Step("q_dot", 2.0, 0.5, 0.5),)
-
-
-@pytest.mark.parametrize(
-    ("text", "match"),
-    [
-        (GOOD.replace('"q_dot"', '"yaw"'), r"unknown axis 'yaw'"),
-        (GOOD.replace("duration_s = 2.0", "duration_s = -2.0"), "duration_s must be positive"),
-        (GOOD.replace("start_s = 0.5", "start_s = 1.8"), "after the sequence"),
-        (GOOD.replace("amplitude = 2.0", 'amplitude = "big"'), "amplitude has the wrong type"),
-        (GOOD.replace("amplitude = 2.0", "amplitude = 2.0\ncolour = 1"), "unknown key"),
-        (GOOD.replace('name = "mine"', ""), "missing key 'name'"),
-        (GOOD + GOOD.split("[[steps]]")[1].join(["[[steps]]", ""]), "overlap"),
-        ("name = ", "invalid TOML"),
-    ],
-    ids=[
-        "axis",
-        "negative-duration",
-        "past-end",
-        "wrong-type",
-        "unknown-key",
-        "missing-name",
-        "overlap",
-        "bad-toml",
-    ],
-)
-def test_bad_sequence_files_say_what_is_wrong(text, match):
-    with pytest.raises(SequenceError, match=match):
-        parse_sequence(text, "bad.toml")
-
-
 def test_unknown_sequence_name_lists_the_built_ins():
     with pytest.raises(SequenceError, match="yaw-step, roll-step"):
-        resolve_sequence("nope")
+        resolve_plan("nope")

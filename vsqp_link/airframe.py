@@ -272,6 +272,29 @@ class Airframe:
             out[i] = min(pos.min(), neg.min())
         return out
 
+    @cached_property
+    def capability(self) -> np.ndarray:
+        """Largest demand per output, either sign, any allocation can hold [output unit].
+
+        A linear programme per output and sign: push ``F_u (u - trim)`` along that
+        output while the other outputs stay at hover and every motor in its range.
+        Above :attr:`authority` (the pseudo-inverse's reach) only a constrained
+        allocation (WLS) gets there; above this, nothing does.
+        """
+        from scipy.optimize import linprog
+
+        F, trim = self.F_u, self.hover_trim
+        bounds = list(zip(self.u_min - trim, self.u_max - trim, strict=True))
+        out = np.empty(self.n_outputs)
+        for i in range(self.n_outputs):
+            others = np.delete(F, i, axis=0)
+            best = np.inf
+            for sign in (1.0, -1.0):
+                res = linprog(-sign * F[i], A_eq=others, b_eq=np.zeros(len(others)), bounds=bounds)
+                best = min(best, float(-res.fun) if res.status == 0 else 0.0)
+            out[i] = best
+        return out
+
     # -- the flight controller's controls ----------------------------------------------
     @cached_property
     def channels(self) -> np.ndarray:

@@ -47,12 +47,12 @@ from vsqp_link.control import (
 )
 from vsqp_link.errors import ConfigError, VsqpLinkError
 from vsqp_link.hil.gcs import GroundStation
-from vsqp_link.hil.link import load_signing_key
+from vsqp_link.hil.link import is_serial, load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
 from vsqp_link.hil.protocol import LinkRates
-from vsqp_link.hil.runs import HilResult
+from vsqp_link.hil.runs import HilResult, LoopbackSession
+from vsqp_link.plans import BUILTIN_PLANS, Plan, plan_to_toml, resolve_plan
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
-from vsqp_link.sequences import BUILTIN_SEQUENCES, resolve_sequence
 from vsqp_link.signals import Marker
 
 app = typer.Typer(
@@ -184,6 +184,12 @@ def hil(
     ] = Failsafe.CUT,
     hold: Annotated[float, typer.Option(help="How long --failsafe hold holds [s].")] = 1.0,
     fc_sysid: Annotated[int, typer.Option(help="The flight controller's system id.")] = 1,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print the timeline (and link budget); fly nothing.")
+    ] = False,
+    yes: Annotated[
+        bool, typer.Option("--yes", "-y", help="No confirmation before flying real hardware.")
+    ] = False,
     filter_form: Annotated[
         FilterForm, typer.Option("--filter", help="Measurement pipeline form.")
     ] = FilterForm.COMPLEMENTARY,
@@ -218,8 +224,18 @@ def hil(
     af, af_text = _airframe(airframe)
     if rate is not None:
         af = _with_rate(af, rate)
-    seq = resolve_sequence(sequence)
-    kinds = _kinds(controller)
+    plan = resolve_plan(sequence, af)
+    kinds = plan.kinds(_kinds(controller) if controller else None)
+    if plan.bench:
+        if port is not None:
+            raise ConfigError(
+                f"{plan.name} is a motor test-bench sequence: it runs in loopback only "
+                "(the vehicle clamped), without --port"
+            )
+        _bench_plan(plan, af, af_text, out_path, seed, dry_run)
+        return
+    runs = plan.runs(kinds)
+    seq = runs[0][1]
     pipeline = PipelineConfig(form=filter_form, cutoff_hz=_cutoff(cutoff))
     outer = OuterLoopConfig() if outer_loops else OuterLoopConfig(attitude=False, altitude=False)
     configs = {
@@ -234,7 +250,16 @@ def hil(
     if path.suffix != ".mcap":
         raise ConfigError(f"--out: {path} should end in .mcap")
     session = LoopbackSession(
-        af, af_text, seq, configs, path, PlantConfig(actuators=actuators), imu, realtime
+        af,
+        af_text,
+        seq,
+        configs,
+        path,
+        PlantConfig(actuators=actuators),
+        imu,
+        realtime,
+        runs=runs,
+        sequence_toml=plan_to_toml(plan),
     )
     options = None
     if port is not None:
@@ -250,7 +275,14 @@ def hil(
         options = HilOptions(port, baud, settings, key, _loopback_url(gcs))
     elif signing_key is not None or gcs is not None:
         raise ConfigError("--signing-key and --gcs need --port (a MAVLink flight controller)")
-    total = len(kinds) * int(round(seq.duration_s * af.control_rate_hz))
+    if dry_run:
+        _print_timeline(plan, kinds)
+        if options is not None:
+            out.print(options.budget(int(af.channels.max()) + 1).describe())
+        return
+    if options is not None and is_serial(port or "") and not yes:
+        _confirm(plan, session, port or "")
+    total = session.n_ticks
     with _progress(quiet=as_json) as bar:
         task = bar.add_task(f"flying {seq.name}", total=total)
         with _stop_on_signals() as stop:
@@ -315,6 +347,72 @@ def hil(
     if result.interrupted:
         err.print(f"interrupted: the log {result.log} is complete up to the interruption")
         raise typer.Exit(130)
+    if result.aborted is not None:
+        _fail(f"sequence {plan.name} aborted: {result.aborted}; the log {result.log} is complete")
+        raise typer.Exit(3)
+
+
+def _confirm(plan: Plan, session: LoopbackSession, port: str) -> None:
+    """Ask before the first step on real hardware (a serial port)."""
+    minutes = session.n_ticks / session.airframe.control_rate_hz / 60.0
+    question = (
+        f"About to fly {plan.name} ({len(session.flights())} runs, {minutes:.1f} min) with the "
+        f"flight controller on {port}. Type 'yes' to go on: "
+    )
+    if not sys.stdin.isatty():
+        raise ConfigError(
+            f"flying real hardware on {port} needs a confirmation: run on a terminal, or pass --yes"
+        )
+    answer = input(question)
+    if answer.strip().lower() not in ("yes", "y"):
+        raise ConfigError("not confirmed: nothing flown")
+
+
+def _print_timeline(plan: Plan, kinds: list[ControllerKind] | None = None) -> None:
+    table = Table(title=f"{plan.name}: {plan.description}" if plan.description else plan.name)
+    for col in ("segment", "axis", "start (s)", "duration (s)", "amplitude", "controller", "rep"):
+        table.add_column(col, justify="right" if "(s)" in col or col == "rep" else "left")
+    for r in plan.timeline_rows(kinds):
+        table.add_row(
+            r.segment,
+            r.axis,
+            f"{r.start_s:.3f}",
+            f"{r.duration_s:.3f}",
+            r.amplitude,
+            r.controller if not plan.bench else "bench",
+            str(r.repetition),
+        )
+    out.print(table)
+    total = sum(seq.duration_s for _, seq in plan.runs(kinds))
+    lim = plan.limits
+    out.print(
+        f"{len(plan.runs(kinds))} runs, {total:.1f} s simulated; order {plan.order.value}"
+        + (f", seed {plan.seed}" if plan.order.value == "random" else "")
+        + ("; abort limits set" if lim.any else "; no abort limits")
+    )
+
+
+def _bench_plan(
+    plan: Plan, af: Airframe, af_text: str, out_path: Path | None, seed: int, dry_run: bool
+) -> None:
+    """A motor test-bench sequence: open-loop motor steps, the vehicle clamped."""
+    from vsqp_link.hil.motorbench import MotorBench
+    from vsqp_link.hil.runs import BenchSession, default_log_path, run_bench
+
+    if dry_run:
+        _print_timeline(plan)
+        return
+    test = plan.motor_test(af)
+    path = out_path or default_log_path(plan.name)
+    session = BenchSession(af, af_text, test, path, imu=ImuConfig(motor_noise_pprz=20.0, seed=seed))
+    result = run_bench(session, MotorBench(test))
+    out.print(
+        f"{test.duration_s:g} s of motor steps recorded to {result.log} ({result.messages} "
+        f"messages); identify with: vsqp-link logs identify {result.log}"
+    )
+    if result.error is not None:
+        _fail(result.error)
+        raise typer.Exit(2)
 
 
 @app.command("fc")
@@ -601,20 +699,68 @@ def airframe_show(
 
 @sequence_app.command("list")
 def sequence_list() -> None:
-    """The built-in sequences."""
+    """The built-in sequences (`vsqp-link sequence show NAME` prints one)."""
     table = Table()
-    for col in ("name", "duration (s)", "steps", "description"):
+    for col in ("name", "runs", "duration (s)", "segments", "description"):
         table.add_column(col)
-    for s in BUILTIN_SEQUENCES.values():
-        steps = (
-            "; ".join(
-                f"{st.axis} {st.amplitude:+g} at {st.start_s:g} s for {st.duration_s:g} s"
-                for st in s.steps
-            )
-            or "-"
-        )
-        table.add_row(s.name, f"{s.duration_s:g}", steps, s.description)
+    for p in BUILTIN_PLANS.all():
+        segments = "; ".join(
+            f"{s.kind.value}" + (f" {s.axis} {s.amplitude:+g}" if s.axis else "")
+            for s in p.segments[:4]
+        ) + (" ..." if len(p.segments) > 4 else "")
+        runs = p.runs()
+        total = sum(seq.duration_s for _, seq in runs)
+        table.add_row(p.name, str(len(runs)), f"{total:g}", segments, p.description)
     out.print(table)
+
+
+@sequence_app.command("check")
+def sequence_check(
+    file: Annotated[str, typer.Argument(help="Sequence file (or a built-in name).")],
+    airframe: Annotated[
+        Path | None, typer.Option("--airframe", "-a", help="Check amplitudes against it.")
+    ] = None,
+) -> None:
+    """Validate a sequence file: every error names the file, line and key."""
+    af, _ = _airframe(airframe)
+    plan = resolve_plan(file, af)
+    runs = plan.runs()
+    total = sum(seq.duration_s for _, seq in runs)
+    out.print(
+        f"{file}: ok: {plan.name}, {len(plan.segments)} segments x {plan.repetitions} "
+        f"repetitions, {len(runs)} runs, {total:g} s"
+    )
+
+
+@sequence_app.command("show")
+def sequence_show(
+    file: Annotated[str, typer.Argument(help="Sequence file or built-in name.")],
+    controller: Annotated[
+        list[str] | None, typer.Option("--controller", "-c", help="Override the laws.")
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Draw the references over time (PNG).")
+    ] = None,
+    airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
+    toml: Annotated[bool, typer.Option("--toml", help="Print the sequence as TOML.")] = False,
+) -> None:
+    """The timeline as a table: segment, axis, start, duration, amplitude, controller."""
+    af, _ = _airframe(airframe)
+    plan = resolve_plan(file, af)
+    kinds = _kinds(controller) if controller else None
+    if toml:
+        print(plan_to_toml(plan), end="")
+        return
+    _print_timeline(plan, kinds)
+    if plot is not None:
+        from vsqp_link.analysis.plots import reference_figure
+
+        fig = reference_figure(plan.runs(kinds), af)
+        try:
+            fig.savefig(plot, dpi=120)
+        except OSError as exc:
+            raise ConfigError(f"--plot: cannot write {plot}: {exc.strerror}") from None
+        out.print(f"references drawn to {plot}")
 
 
 @study_app.command("filtering")

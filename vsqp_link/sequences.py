@@ -5,28 +5,16 @@ amplitude is relative to the hover demand of its axis (``a_z`` relative to ``-g`
 angular accelerations relative to zero), in the axis' SI unit. While an axis is
 stepped the outer loop of that axis is out of the way; the others hold hover.
 
-Files are TOML::
-
-    name = "my-yaw-step"
-    duration_s = 4.0
-
-    [[steps]]
-    axis = "r_dot"        # a_z, p_dot, q_dot or r_dot
-    amplitude = 1.0       # rad/s^2 (m/s^2 for a_z)
-    start_s = 1.0
-    duration_s = 1.0
-
-(The full sequence language, with repetitions, doublets, abort limits and more, is
-a later extension of this format.)
+These are the timelines the bridge flies; the sequence *files* (repetitions, order,
+shapes, units, abort limits) are :mod:`vsqp_link.plans`, which compiles them into
+timelines.
 """
 
 from __future__ import annotations
 
-import tomllib
+import math
 from dataclasses import dataclass
 from enum import StrEnum
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -38,12 +26,11 @@ __all__ = [
     "BUILTIN_SEQUENCES",
     "Event",
     "EventKind",
+    "Action",
+    "Limits",
     "Schedule",
     "Sequence",
     "Step",
-    "load_sequence",
-    "parse_sequence",
-    "resolve_sequence",
 ]
 
 
@@ -65,6 +52,27 @@ class Step:
     amplitude: float
     start_s: float
     duration_s: float
+    shape: str = "step"
+    f0_hz: float = 0.0
+    f1_hz: float = 0.0
+    label: str = ""
+
+    def value(self, t_s: float) -> float:
+        """The step's offset from hover at ``t_s`` into it (the shape's waveform).
+
+        ``step``: the amplitude; ``doublet``: the amplitude for the first half, its
+        opposite for the second; ``ramp``: from 0 to the amplitude, linearly;
+        ``chirp``: a sine of the amplitude sweeping linearly from ``f0_hz`` to ``f1_hz``.
+        """
+        a, d = self.amplitude, self.duration_s
+        if self.shape == "doublet":
+            return a if t_s < 0.5 * d else -a
+        if self.shape == "ramp":
+            return a * min(max(t_s / d, 0.0), 1.0)
+        if self.shape == "chirp":
+            phase = self.f0_hz * t_s + 0.5 * (self.f1_hz - self.f0_hz) * t_s * t_s / d
+            return a * math.sin(2.0 * math.pi * phase)
+        return a
 
     @property
     def axis_index(self) -> int:
@@ -76,14 +84,104 @@ class Step:
 
 
 @dataclass(frozen=True)
+class Limits:
+    """Abort limits of a flight test; ``None`` is no limit.
+
+    Attributes
+    ----------
+    max_attitude_rad : largest tilt from level (roll and pitch together).
+    max_rate_rad_s : largest body rate on any axis.
+    max_accel_m_s2 : largest acceleration relative to the ground (NED), any direction.
+    min_altitude_m : lowest altitude above the ground.
+    max_time_s : longest time from the start of the session.
+    """
+
+    max_attitude_rad: float | None = None
+    max_rate_rad_s: float | None = None
+    max_accel_m_s2: float | None = None
+    min_altitude_m: float | None = None
+    max_time_s: float | None = None
+
+    @property
+    def any(self) -> bool:
+        return any(
+            v is not None
+            for v in (
+                self.max_attitude_rad,
+                self.max_rate_rad_s,
+                self.max_accel_m_s2,
+                self.min_altitude_m,
+                self.max_time_s,
+            )
+        )
+
+    def breach(
+        self,
+        attitude: np.ndarray,
+        rates: np.ndarray,
+        position_ned: np.ndarray,
+        specific_force: np.ndarray,
+        time_s: float,
+    ) -> str | None:
+        """The first limit a vehicle of the batch is past, as a sentence, or None."""
+        if self.max_time_s is not None and time_s > self.max_time_s:
+            return f"time {time_s:.2f} s beyond the limit {self.max_time_s:g} s"
+        if self.max_attitude_rad is not None:
+            xy = attitude[:, 1:3]
+            r33 = np.clip(1.0 - 2.0 * np.sum(xy * xy, axis=1), -1.0, 1.0)
+            tilt = float(np.max(np.arccos(r33)))
+            if tilt > self.max_attitude_rad:
+                return (
+                    f"tilt {math.degrees(tilt):.1f} deg beyond the limit "
+                    f"{math.degrees(self.max_attitude_rad):g} deg"
+                )
+        if self.max_rate_rad_s is not None:
+            rate = float(np.max(np.abs(rates)))
+            if rate > self.max_rate_rad_s:
+                return (
+                    f"body rate {math.degrees(rate):.1f} deg/s beyond the limit "
+                    f"{math.degrees(self.max_rate_rad_s):g} deg/s"
+                )
+        if self.max_accel_m_s2 is not None:
+            # ground-relative acceleration: R f + g; |.|^2 = |f|^2 + g^2 + 2 g (R f)_z
+            w, x, y, z = attitude.T
+            row3 = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
+            f_down = np.sum(row3.T * specific_force, axis=1)
+            g = 9.80665
+            acc = np.sqrt(np.maximum(np.sum(specific_force**2, axis=1) + g * g + 2 * g * f_down, 0))
+            a = float(np.max(acc))
+            if a > self.max_accel_m_s2:
+                return f"acceleration {a:.2f} m/s^2 beyond the limit {self.max_accel_m_s2:g} m/s^2"
+        if self.min_altitude_m is not None:
+            alt = float(np.min(-position_ned[:, 2]))
+            if alt < self.min_altitude_m:
+                return f"altitude {alt:.2f} m below the limit {self.min_altitude_m:g} m"
+        return None
+
+
+@dataclass(frozen=True)
+class Action:
+    """A command to the flight controller at ``time_s``: ``arm`` or ``disarm``."""
+
+    time_s: float
+    kind: str
+
+
+@dataclass(frozen=True)
 class Sequence:
-    """A named list of steps over a fixed duration; validated when built."""
+    """A named list of steps over a fixed duration; validated when built.
+
+    ``limits`` end the run (and the session) when breached; ``actions`` arm and
+    disarm the flight controller on the way.
+    """
 
     name: str
     duration_s: float
     steps: tuple[Step, ...] = ()
     description: str = ""
     source: str = ""
+    limits: Limits = Limits()
+    actions: tuple[Action, ...] = ()
 
     def __post_init__(self) -> None:
         where = self.source or self.name
@@ -125,23 +223,27 @@ class Sequence:
 class EventKind(StrEnum):
     STEP_START = "step_start"
     STEP_END = "step_end"
+    ARM = "arm"
+    DISARM = "disarm"
 
 
 @dataclass(frozen=True)
 class Event:
-    """A step boundary, at the control tick ``tick`` of the sequence."""
+    """A step boundary or an action, at the control tick ``tick`` of the sequence."""
 
     tick: int
     kind: EventKind
     step_index: int
-    step: Step
+    step: Step | None
 
 
 class Schedule:
     """A sequence turned into control ticks: the reference at each tick, and events.
 
-    The reference is piecewise constant; :meth:`reference` returns the same object
-    until it changes, so a caller can tell a change by identity.
+    The reference is piecewise constant while only ``step`` and ``doublet`` shapes
+    are active; :meth:`reference` returns the same object until it changes, so a
+    caller can tell a change by identity. During a ``ramp`` or ``chirp`` it changes
+    every tick.
     """
 
     def __init__(self, sequence: Sequence, rate_hz: float, hover_outputs: np.ndarray) -> None:
@@ -152,32 +254,61 @@ class Schedule:
         for i, s in enumerate(sequence.steps):
             events.append(Event(int(round(s.start_s * rate_hz)), EventKind.STEP_START, i, s))
             events.append(Event(int(round(s.end_s * rate_hz)), EventKind.STEP_END, i, s))
+        for a in sequence.actions:
+            events.append(Event(int(round(a.time_s * rate_hz)), EventKind(a.kind), -1, None))
         # at one tick, ends before starts, so that back-to-back steps hand over cleanly
         events.sort(key=lambda e: (e.tick, e.kind is EventKind.STEP_START))
         self.events = tuple(events)
         self._hover = np.asarray(hover_outputs, dtype=float)
+        # piecewise-constant pieces: every boundary, and the middle of each doublet
+        bounds: list[tuple[int, int, Step | None]] = []  # (tick, +1 start / -1 end, step)
+        self._dynamic: list[tuple[int, int, Step]] = []
+        for s in sequence.steps:
+            t0, t1 = int(round(s.start_s * rate_hz)), int(round(s.end_s * rate_hz))
+            if s.shape in ("ramp", "chirp"):
+                self._dynamic.append((t0, t1, s))
+            bounds.append((t0, 1, s))
+            bounds.append((t1, -1, s))
+            if s.shape == "doublet":
+                bounds.append((int(round((s.start_s + 0.5 * s.duration_s) * rate_hz)), 0, s))
+        bounds.sort(key=lambda b: (b[0], b[1] > 0))
         self._segments: list[tuple[int, Reference]] = []
         values = self._hover.copy()
         active = np.zeros(len(OUTPUTS), dtype=bool)
         self._segments.append((0, Reference(values.copy(), active.copy())))
-        for e in self.events:
-            j = e.step.axis_index
-            if e.kind is EventKind.STEP_START:
-                values[j] = self._hover[j] + e.step.amplitude
+        for tick, what, step in bounds:
+            assert step is not None
+            j = step.axis_index
+            if what > 0:
+                values[j] = self._hover[j] + step.value(0.0)
                 active[j] = True
+            elif what == 0:
+                values[j] = self._hover[j] + step.value(0.75 * step.duration_s)
             else:
                 values[j] = self._hover[j]
                 active[j] = False
             ref = Reference(values.copy(), active.copy())
-            if self._segments[-1][0] == e.tick:
-                self._segments[-1] = (e.tick, ref)
+            if self._segments[-1][0] == tick:
+                self._segments[-1] = (tick, ref)
             else:
-                self._segments.append((e.tick, ref))
+                self._segments.append((tick, ref))
         self._starts = np.array([t for t, _ in self._segments])
+
+    @property
+    def dynamic_ticks(self) -> frozenset[int]:
+        """Ticks at which a ramp or chirp changes the reference."""
+        return frozenset(t for t0, t1, _ in self._dynamic for t in range(t0, t1))
 
     def reference(self, tick: int) -> Reference:
         i = int(np.searchsorted(self._starts, tick, side="right")) - 1
-        return self._segments[i][1]
+        ref = self._segments[i][1]
+        live = [(t0, s) for t0, t1, s in self._dynamic if t0 <= tick < t1]
+        if not live:
+            return ref
+        values = ref.values.copy()
+        for t0, s in live:
+            values[s.axis_index] = self._hover[s.axis_index] + s.value((tick - t0) / self.rate_hz)
+        return Reference(values, ref.active)
 
 
 BUILTIN_SEQUENCES: dict[str, Sequence] = {
@@ -199,77 +330,8 @@ BUILTIN_SEQUENCES: dict[str, Sequence] = {
             "yaw-step-large",
             4.0,
             (Step("r_dot", 2.5, 1.0, 0.5),),
-            "A yaw step large enough to saturate the fast motors (paper section 6).",
+            "A yaw step large enough to saturate the motors (paper section 6).",
         ),
         Sequence("hover", 10.0, (), "Hover with no step."),
     )
 }
-
-
-def _get(where: str, data: dict[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
-    if key not in data:
-        raise SequenceError(f"{where}: missing key '{key}'")
-    value = data[key]
-    if isinstance(value, bool) or not isinstance(value, kind):
-        raise SequenceError(f"{where}: {key} has the wrong type ({type(value).__name__})")
-    return value
-
-
-def parse_sequence(text: str, source: str = "<sequence>") -> Sequence:
-    """Build a :class:`Sequence` from TOML text; ``source`` names it in errors."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SequenceError(f"{source}: invalid TOML: {exc}") from None
-    allowed = {"name", "duration_s", "description", "steps"}
-    extra = sorted(set(data) - allowed)
-    if extra:
-        raise SequenceError(f"{source}: unknown key(s) {', '.join(extra)} at the top level")
-    steps = []
-    raw_steps = data.get("steps", [])
-    if not isinstance(raw_steps, list):
-        raise SequenceError(f"{source}: steps must be an array of tables ([[steps]])")
-    for i, raw in enumerate(raw_steps):
-        where = f"{source}: steps[{i}]"
-        if not isinstance(raw, dict):
-            raise SequenceError(f"{where}: must be a table")
-        extra = sorted(set(raw) - {"axis", "amplitude", "start_s", "duration_s"})
-        if extra:
-            raise SequenceError(f"{where}: unknown key(s) {', '.join(extra)}")
-        steps.append(
-            Step(
-                axis=_get(where, raw, "axis", str),
-                amplitude=float(_get(where, raw, "amplitude", (int, float))),
-                start_s=float(_get(where, raw, "start_s", (int, float))),
-                duration_s=float(_get(where, raw, "duration_s", (int, float))),
-            )
-        )
-    return Sequence(
-        name=str(_get(source, data, "name", str)),
-        duration_s=float(_get(source, data, "duration_s", (int, float))),
-        steps=tuple(steps),
-        description=str(data.get("description", "")),
-        source=source,
-    )
-
-
-def load_sequence(path: str | Path) -> Sequence:
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SequenceError(f"{path}: cannot read sequence file: {exc}") from None
-    return parse_sequence(text, source=str(path))
-
-
-def resolve_sequence(name_or_path: str) -> Sequence:
-    """A built-in sequence by name, or a sequence file by path."""
-    if name_or_path in BUILTIN_SEQUENCES:
-        return BUILTIN_SEQUENCES[name_or_path]
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        return load_sequence(path)
-    raise SequenceError(
-        f"unknown sequence {name_or_path!r}: not a built-in "
-        f"({', '.join(BUILTIN_SEQUENCES)}) and no such file"
-    )

@@ -114,7 +114,8 @@ class Marker:
     ----------
     time_us : int
     kind : str
-        ``run_start``, ``run_end``, ``step_start``, ``step_end``.
+        ``run_start``, ``run_end``, ``step_start``, ``step_end``; ``segment_start``,
+        ``segment_end`` (doublets, ramps, chirps); ``arm``, ``disarm``; ``abort``.
     controller, sequence : str
     run_index : int
         Which run of the log (controllers fly one after another).
@@ -126,7 +127,8 @@ class Marker:
         Step amplitude relative to hover, SI unit of the axis (step markers).
     step_index : int or None
     note : str
-        Free text (``interrupted`` on a run cut short).
+        Free text: the repetition and segment name of a step, the shape of a segment,
+        the cause of an abort, ``interrupted`` or ``aborted`` on a run's end.
     """
 
     time_us: int

@@ -19,6 +19,7 @@ __all__ = [
     "diagonal_vs_first_orders",
     "envelope",
     "off_diagonal_peak",
+    "reference_figure",
     "repetitions",
     "sweep",
 ]
@@ -175,4 +176,41 @@ def repetitions(stats: Sequence[StepStatistics], title: str) -> Figure:
     axes[0].legend()
     axes[1].set_xlabel("time from the step start (s)")
     fig.suptitle(title)
+    return fig
+
+
+def reference_figure(runs: Sequence, airframe) -> Figure:  # type: ignore[no-untyped-def]
+    """The demanded outputs over the session: one panel per output, the stepped parts
+    (the reference) drawn over hover, each run's controller named."""
+    rate = airframe.control_rate_hz
+    hover = airframe.hover_outputs
+    times, values, active = [], [], []
+    starts: list[tuple[float, str]] = []
+    t0 = 0.0
+    for kind, seq in runs:
+        schedule = seq.schedule(rate, hover)
+        starts.append((t0, str(getattr(kind, "value", kind))))
+        for tick in range(schedule.n_ticks):
+            ref = schedule.reference(tick)
+            times.append(t0 + tick / rate)
+            values.append(ref.values - hover)
+            active.append(ref.active)
+        t0 += schedule.n_ticks / rate
+    t = np.array(times)
+    v = np.where(np.array(active), np.array(values), np.nan)
+    fig = Figure(figsize=(11, 8), layout="constrained")
+    axes = fig.subplots(len(OUTPUTS), 1, sharex=True)
+    units = ("m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
+    for i, ax in enumerate(axes):
+        ax.plot(t, v[:, i], lw=1.0)
+        ax.axhline(0.0, color="0.7", lw=0.5)
+        ax.set_ylabel(f"{OUTPUTS[i]} ({units[i]})")
+        for start, name in starts:
+            ax.axvline(start, color="0.85", lw=0.5)
+            if i == 0:
+                ax.annotate(
+                    name, (start, 1.0), xycoords=("data", "axes fraction"), fontsize=7, va="bottom"
+                )
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("references, offset from hover (blank: held by the outer loops)")
     return fig

@@ -213,6 +213,8 @@ class RunOutcome:
     steps: list[StepResult] = field(default_factory=list)
     interrupted: bool = False
     final_state: PlantState | None = None
+    aborted: str | None = None
+    """Why the run was aborted (a limit of the sequence), or None."""
 
 
 class Bridge:
@@ -273,11 +275,17 @@ class Bridge:
         self.timing = LoopTiming()
         self.observer = StepObserver()
         self.interrupted_run: RunOutcome | None = None
+        self.abort_hold_s = 2.0
+        """After an abort, hover this long [s] before the run ends."""
 
     def _imu(self, run_index: int) -> Imu:
         c = self.imu_config
         seed = int(np.random.SeedSequence([c.seed, run_index]).generate_state(1)[0])
         return Imu(replace(c, seed=seed))
+
+    def _hover_reference(self) -> Reference:
+        ref = Reference(self.airframe.hover_outputs.copy(), np.zeros(4, dtype=bool))
+        return ref if self.wire is None else self.wire.reference(ref)
 
     def _emit(self, marker: Marker) -> None:
         for sink in self.sinks:
@@ -293,12 +301,28 @@ class Bridge:
         reference: Reference,
         truth: Truth,
         outcome: RunOutcome,
+        fc: FlightController,
     ) -> None:
         for e in events:
+            if e.step is None:  # arm, disarm
+                self._emit(
+                    Marker(t_us, e.kind.value, kind.value, sequence.name, run_index, reference)
+                )
+                set_armed = getattr(fc, "set_armed", None)
+                if set_armed is not None:
+                    set_armed(e.kind is EventKind.ARM)
+                continue
+            # steps are step_start / step_end; other shapes segment_start / segment_end,
+            # with the shape in the note: the step analysis reads only steps
+            is_step = e.step.shape == "step"
+            marker_kind = e.kind.value if is_step else e.kind.value.replace("step", "segment")
+            note = (
+                e.step.label if is_step else " ".join(x for x in (e.step.shape, e.step.label) if x)
+            )
             self._emit(
                 Marker(
                     t_us,
-                    e.kind.value,
+                    marker_kind,
                     kind.value,
                     sequence.name,
                     run_index,
@@ -306,8 +330,11 @@ class Bridge:
                     axis=e.step.axis,
                     amplitude=e.step.amplitude,
                     step_index=e.step_index,
+                    note=note,
                 )
             )
+            if not is_step:
+                continue
             if e.kind is EventKind.STEP_START:
                 self.observer.step_started(
                     t_us,
@@ -361,20 +388,61 @@ class Bridge:
         self.clock.start(start_us * 1e-6)
         t_loop = perf()
         tick = 0
+        n_ticks = schedule.n_ticks
+        dynamic = schedule.dynamic_ticks
+        limits = sequence.limits if sequence.limits.any else None
         try:
             stop = self.stop
-            for tick in range(schedule.n_ticks):
+            while tick < n_ticks:
                 if stop is not None and stop.is_set():
                     raise KeyboardInterrupt
                 t_us = start_us + tick * tick_us
                 t0 = perf()
                 truth = plant.truth(state)
+                if limits is not None and outcome.aborted is None:
+                    cause = limits.breach(
+                        state.attitude,
+                        state.rates_rad_s,
+                        state.position_ned_m,
+                        truth.specific_force_m_s2,
+                        t_us * 1e-6,
+                    )
+                    if cause is not None:
+                        # stop stepping; the outer loops hold hover for a while, then end
+                        outcome.aborted = cause
+                        events, dynamic = {}, frozenset()
+                        observer.abandon()
+                        n_ticks = tick + int(round(self.abort_hold_s * 1e6 / tick_us))
+                        reference = self._hover_reference()
+                        self._emit(
+                            Marker(
+                                t_us,
+                                "abort",
+                                kind.value,
+                                sequence.name,
+                                run_index,
+                                reference,
+                                note=cause,
+                            )
+                        )
+                if tick in dynamic:
+                    reference = schedule.reference(tick)
+                    if wire is not None:
+                        reference = wire.reference(reference)
                 if tick in events:
                     reference = schedule.reference(tick)
                     if wire is not None:
                         reference = wire.reference(reference)
                     self._events(
-                        events[tick], t_us, kind, sequence, run_index, reference, truth, outcome
+                        events[tick],
+                        t_us,
+                        kind,
+                        sequence,
+                        run_index,
+                        reference,
+                        truth,
+                        outcome,
+                        fc,
                     )
                 packet = imu.sample(state, truth, t_us)
                 if wire is not None:
@@ -409,7 +477,7 @@ class Bridge:
                     self.clock.wait_until((t_us + tick_us) * 1e-6)
                 if progress is not None and tick % 100 == 99:
                     progress(100)
-            tick = schedule.n_ticks
+                tick += 1
             # steps that end with the sequence end here, on the final state
             t_us = start_us + tick * tick_us
             truth = plant.truth(state)
@@ -419,7 +487,7 @@ class Bridge:
                 if wire is not None:
                     reference = wire.reference(reference)
                 self._events(
-                    events[tick], t_us, kind, sequence, run_index, reference, truth, outcome
+                    events[tick], t_us, kind, sequence, run_index, reference, truth, outcome, fc
                 )
         except KeyboardInterrupt:
             outcome.interrupted = True
@@ -440,7 +508,9 @@ class Bridge:
                     sequence.name,
                     run_index,
                     reference,
-                    note="interrupted" if outcome.interrupted else "",
+                    note="interrupted"
+                    if outcome.interrupted
+                    else ("aborted" if outcome.aborted else ""),
                 )
             )
         return outcome

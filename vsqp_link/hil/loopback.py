@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
+import numpy as np
+
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import Controller, ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
@@ -33,6 +35,7 @@ class LoopbackFlightController:
         self.configs = dict(configs or {})
         self.kind: ControllerKind | None = None
         self.controller: Controller | None = None
+        self.armed = True
 
     def config_for(self, kind: ControllerKind) -> ControllerConfig:
         kind = ControllerKind(kind)
@@ -41,6 +44,13 @@ class LoopbackFlightController:
     def select(self, kind: ControllerKind) -> None:
         self.kind = ControllerKind(kind)
         self.controller = None
+        self.armed = True
+
+    def set_armed(self, armed: bool) -> None:
+        """Disarmed, the motors get their minimum; armed again, the law restarts."""
+        if armed and not self.armed:
+            self.controller = None
+        self.armed = armed
 
     def exchange(
         self,
@@ -50,6 +60,11 @@ class LoopbackFlightController:
     ) -> ActuatorCommand:
         if meanwhile is not None:
             meanwhile()
+        if not self.armed:
+            u = np.broadcast_to(
+                self.airframe.u_min, (packet.accel.shape[0], self.airframe.n_actuators)
+            )
+            return ActuatorCommand(packet.time_us, u.copy(), False, None)
         if self.controller is None:
             if self.kind is None:
                 raise RuntimeError("select() a control law before the first exchange")

@@ -163,6 +163,7 @@ class MavlinkFlightController:
         self._answers: dict[int, Any] = {}
         self._flown_us: int | None = None
         self.kind: ControllerKind | None = None
+        self.want_armed = True
         self._reference: Reference | None = None
         self._reference_us = 0
         self._tick = 0
@@ -279,6 +280,7 @@ class MavlinkFlightController:
         """Select the law (``MAV_CMD_DO_SET_MODE``) and arm; both acknowledged."""
         kind = ControllerKind(kind)
         self.kind = kind
+        self.want_armed = True
         self._acks.clear()
         self._send_mode_and_arm(wait=True)
         self._locked = False
@@ -313,6 +315,26 @@ class MavlinkFlightController:
                     f"the flight controller on {self.link.url} refused {what}: "
                     f"{name.name if name else ack.result}"
                 )
+
+    def set_armed(self, armed: bool) -> None:
+        """Arm or disarm on the sequence's behalf (not waited for; answers show it)."""
+        self.want_armed = armed
+        s = self.settings
+        self.link.send(
+            self.link.mav.command_long_encode(
+                s.fc_system,
+                s.fc_component,
+                mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                0,
+                1.0 if armed else 0.0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
 
     def disarm(self) -> None:
         """Disarm the flight controller at the end of a session (not waited for)."""
@@ -416,7 +438,7 @@ class MavlinkFlightController:
         if decoded is None:
             return self._last_u, True
         u, armed = decoded
-        if not armed and self.kind is not None and now - self._last_rearm > 0.5:
+        if not armed and self.want_armed and self.kind is not None and now - self._last_rearm > 0.5:
             # a flight controller that restarted comes back disarmed, in its default law
             self._last_rearm = now
             self._event(t_us, "flight controller is disarmed: selecting the law and arming")

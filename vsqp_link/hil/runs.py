@@ -127,6 +127,22 @@ class LoopbackSession:
     plant: PlantConfig = field(default_factory=PlantConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     realtime: bool = False
+    runs: tuple[tuple[ControllerKind, Sequence], ...] | None = None
+    """What flies, in order: a law and its timeline each (a sequence file's
+    repetitions and order); None: each law of ``controllers`` flies ``sequence``."""
+    sequence_toml: str = ""
+    """The sequence file as TOML (kept in the log's metadata)."""
+
+    def flights(self) -> tuple[tuple[ControllerKind, Sequence], ...]:
+        if self.runs is not None:
+            return self.runs
+        return tuple((k, self.sequence) for k in self.controllers)
+
+    @property
+    def n_ticks(self) -> int:
+        """Control ticks of the whole session (without aborts)."""
+        rate = self.airframe.control_rate_hz
+        return sum(int(round(seq.duration_s * rate)) for _, seq in self.flights())
 
     def metadata(self) -> dict[str, dict[str, str]]:
         return {
@@ -137,7 +153,10 @@ class LoopbackSession:
                 "version": __version__,
                 "flight_controller": "loopback",
                 "sequence": self.sequence.name,
-                "sequence_definition": json.dumps(jsonable(self.sequence)),
+                "sequence_definition": json.dumps(
+                    [{"controller": k.value, "timeline": jsonable(q)} for k, q in self.flights()]
+                ),
+                "sequence_toml": self.sequence_toml,
                 "controllers": ",".join(k.value for k in self.controllers),
                 "plant": json.dumps(jsonable(self.plant)),
                 "imu": json.dumps(jsonable(self.imu)),
@@ -160,6 +179,8 @@ class SessionResult:
     interrupted: bool = False
     late_ticks: int = 0
     error: str | None = None
+    aborted: str | None = None
+    """Why a limit of the sequence ended the session, or None."""
 
 
 def run_loopback(
@@ -258,10 +279,19 @@ def fly_session(
         )
         start_us = 0
         try:
-            for i, kind in enumerate(session.controllers):
-                outcome = bridge.fly(fc, kind, session.sequence, start_us, i, progress)
+            for i, (kind, timeline) in enumerate(session.flights()):
+                outcome = bridge.fly(fc, kind, timeline, start_us, i, progress)
                 result.outcomes.append(outcome)
                 start_us = outcome.end_us
+                if outcome.aborted is not None:
+                    # a limit was breached: nothing more flies; the log is finished
+                    result.aborted = outcome.aborted
+                    rec.event(
+                        outcome.end_us,
+                        f"sequence aborted ({outcome.aborted}); the runs after it did not fly",
+                        LogLevel.ERROR,
+                    )
+                    break
         except (RecorderError, LinkError) as exc:
             # a full disk, a flight controller that never answers: stop here; the
             # chunks written so far stay readable

@@ -263,7 +263,12 @@ class McapRecorder:
         if marker.axis is not None:
             what += f" {marker.axis} {marker.amplitude:+g}"
         note = f" ({marker.note})" if marker.note else ""
-        level = LogLevel.WARNING if marker.note else LogLevel.INFO
+        if marker.kind == "abort":
+            level = LogLevel.ERROR
+        elif marker.note in ("interrupted", "aborted"):
+            level = LogLevel.WARNING
+        else:
+            level = LogLevel.INFO
         self.event(marker.time_us, f"{marker.controller} {marker.sequence}: {what}{note}", level)
 
     def record(

@@ -117,7 +117,23 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "vsqp_link.Marker",
         "Run and step boundaries, for aligning repetitions",
         {
-            "kind": {"type": "string", "enum": ["run_start", "run_end", "step_start", "step_end"]},
+            "kind": {
+                "type": "string",
+                "enum": [
+                    "run_start",
+                    "run_end",
+                    "step_start",
+                    "step_end",
+                    "segment_start",
+                    "segment_end",
+                    "arm",
+                    "disarm",
+                    "abort",
+                ],
+                "description": "step_*: steps (the step analysis reads these); segment_*: "
+                "doublets, ramps and chirps (the shape in note); abort: a limit was "
+                "breached (the cause in note)",
+            },
             "controller": {"type": "string"},
             "sequence": {"type": "string"},
             "run_index": {"type": "integer"},

@@ -1,0 +1,795 @@
+"""The sequence language: flight-test plans in TOML (docs/sequences.md).
+
+A plan says what is stepped, how much, for how long, how often, with which controllers
+and when to stop for safety. It compiles into *runs*, a control law and a timeline
+(:class:`~vsqp_link.sequences.Sequence`) each, that the one bridge loop flies in
+loopback, against ``vsqp-link fc`` or against a flight controller; the markers of those
+runs are what ``vsqp-link logs analyze`` aligns on.
+
+Every quantity carries its unit (``"1 rad/s^2"``, ``"250 ms"``, ``"30 deg"``); errors
+name the file, the line and the key, and say what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vsqp_link.airframe import OUTPUTS, Airframe
+from vsqp_link.control import ControllerKind
+from vsqp_link.errors import SequenceError
+from vsqp_link.sequences import Action, Limits, Sequence, Step
+
+__all__ = [
+    "BUILTIN_NAMES",
+    "BUILTIN_PLANS",
+    "Order",
+    "Plan",
+    "Segment",
+    "SegmentKind",
+    "TimelineRow",
+    "load_plan",
+    "parse_plan",
+    "plan_to_toml",
+    "resolve_plan",
+]
+
+
+class SegmentKind(StrEnum):
+    HOLD = "hold"
+    STEP = "step"
+    DOUBLET = "doublet"
+    RAMP = "ramp"
+    CHIRP = "chirp"
+    ARM = "arm"
+    DISARM = "disarm"
+    MOTOR = "motor"
+
+
+EXCITATIONS = (SegmentKind.STEP, SegmentKind.DOUBLET, SegmentKind.RAMP, SegmentKind.CHIRP)
+
+
+class Order(StrEnum):
+    """How repetitions of several controllers are flown."""
+
+    BLOCKED = "blocked"  # all repetitions of one law, then the next law
+    INTERLEAVED = "interleaved"  # repetition 1 of every law, then repetition 2, ...
+    RANDOM = "random"  # interleaved, the laws in a seeded random order per repetition
+
+
+# -- units ----------------------------------------------------------------------------
+_UNITS: dict[str, tuple[str, float]] = {
+    "m/s^2": ("acceleration", 1.0),
+    "g": ("acceleration", 9.80665),
+    "rad/s^2": ("angular acceleration", 1.0),
+    "deg/s^2": ("angular acceleration", math.pi / 180),
+    "rad": ("angle", 1.0),
+    "deg": ("angle", math.pi / 180),
+    "rad/s": ("rate", 1.0),
+    "deg/s": ("rate", math.pi / 180),
+    "s": ("time", 1.0),
+    "ms": ("time", 1e-3),
+    "min": ("time", 60.0),
+    "m": ("length", 1.0),
+    "cm": ("length", 0.01),
+    "Hz": ("frequency", 1.0),
+    "pprz": ("command", 1.0),
+}
+_EXAMPLE = {
+    "acceleration": "m/s^2",
+    "angular acceleration": "rad/s^2",
+    "angle": "deg",
+    "rate": "deg/s",
+    "time": "s",
+    "length": "m",
+    "frequency": "Hz",
+    "command": "pprz",
+}
+AXIS_DIMENSION = {
+    "a_z": "acceleration",
+    "p_dot": "angular acceleration",
+    "q_dot": "angular acceleration",
+    "r_dot": "angular acceleration",
+}
+_SI = {v: k for k, v in {"m/s^2": "acceleration", "rad/s^2": "angular acceleration"}.items()}
+_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z/^0-9]+)\s*$")
+
+
+# -- where in the file ----------------------------------------------------------------
+class _Locator:
+    """Line numbers of keys in the TOML text, for error messages."""
+
+    def __init__(self, text: str, source: str) -> None:
+        self.lines = text.splitlines()
+        self.source = source
+        self._tables: list[tuple[int, str]] = []  # (line index, header)
+        for i, line in enumerate(self.lines):
+            m = re.match(r"^\s*\[\[?\s*([A-Za-z0-9_.]+)\s*\]\]?", line)
+            if m:
+                self._tables.append((i, m.group(1)))
+
+    def _block(self, table: str | None, index: int) -> tuple[int, int]:
+        if table is None:
+            end = self._tables[0][0] if self._tables else len(self.lines)
+            return 0, end
+        starts = [i for i, name in self._tables if name == table]
+        if index >= len(starts):
+            return 0, len(self.lines)
+        start = starts[index]
+        later = [i for i, _ in self._tables if i > start]
+        return start, later[0] if later else len(self.lines)
+
+    def line(self, table: str | None = None, index: int = 0, key: str | None = None) -> int:
+        start, end = self._block(table, index)
+        if key is not None:
+            pattern = re.compile(rf"^\s*{re.escape(key)}\s*=")
+            for i in range(start, end):
+                if pattern.match(self.lines[i]):
+                    return i + 1
+        return start + 1
+
+    def error(
+        self, message: str, table: str | None = None, index: int = 0, key: str | None = None
+    ) -> SequenceError:
+        where = f"{self.source}:{self.line(table, index, key)}"
+        label = key if table is None else f"{table}[{index}].{key}" if key else f"{table}[{index}]"
+        if table == "limits":
+            label = f"limits.{key}" if key else "limits"
+        return SequenceError(f"{where}: {label}: {message}" if label else f"{where}: {message}")
+
+
+# -- values -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Segment:
+    """One segment of a repetition.
+
+    Attributes
+    ----------
+    kind : SegmentKind
+    duration_s : float
+        0 for ``arm`` and ``disarm``.
+    axis : str or None
+        The stepped output (excitations).
+    amplitude : float
+        SI unit of the axis; the offset from hover (excitations).
+    f0_hz, f1_hz : float
+        Start and end frequency of a chirp.
+    command_pprz : float
+        Motor command of a ``motor`` segment (test bench).
+    motors : tuple of str
+        Motors a ``motor`` segment commands (empty: all).
+    name : str
+    saturate : bool
+        The amplitude is beyond what the airframe can hold, on purpose.
+    """
+
+    kind: SegmentKind
+    duration_s: float = 0.0
+    axis: str | None = None
+    amplitude: float = 0.0
+    f0_hz: float = 0.0
+    f1_hz: float = 0.0
+    command_pprz: float = 0.0
+    motors: tuple[str, ...] = ()
+    name: str = ""
+    saturate: bool = False
+
+
+@dataclass(frozen=True)
+class TimelineRow:
+    """One row of ``vsqp-link sequence show``."""
+
+    segment: str
+    axis: str
+    start_s: float
+    duration_s: float
+    amplitude: str
+    controller: str
+    repetition: int
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A flight-test plan: segments, repetitions, controllers, order and limits."""
+
+    name: str
+    segments: tuple[Segment, ...]
+    description: str = ""
+    repetitions: int = 1
+    lead_s: float = 1.0
+    rest_s: float = 1.0
+    controllers: tuple[str, ...] = ()
+    order: Order = Order.BLOCKED
+    seed: int = 0
+    limits: Limits = field(default_factory=Limits)
+    source: str = field(default="", compare=False)
+
+    @property
+    def bench(self) -> bool:
+        """A motor test-bench plan (``motor`` segments, the vehicle clamped)."""
+        return any(s.kind is SegmentKind.MOTOR for s in self.segments)
+
+    @property
+    def repetition_s(self) -> float:
+        return sum(s.duration_s for s in self.segments)
+
+    def kinds(self, override: list[ControllerKind] | None = None) -> list[ControllerKind]:
+        """The laws that fly: ``override`` (``--controller``), the plan's, or all three."""
+        if override:
+            return list(override)
+        if self.controllers:
+            return [ControllerKind(c) for c in self.controllers]
+        return [ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI]
+
+    # -- compiling ------------------------------------------------------------------------
+    def _timeline(self, repetitions: list[int]) -> Sequence:
+        """One run: ``lead``, then each repetition's segments followed by ``rest``."""
+        steps: list[Step] = []
+        actions: list[Action] = []
+        t = self.lead_s
+        for r in repetitions:
+            for s in self.segments:
+                if s.kind in EXCITATIONS:
+                    assert s.axis is not None
+                    label = f"rep {r + 1}" + (f" {s.name}" if s.name else "")
+                    steps.append(
+                        Step(
+                            s.axis,
+                            s.amplitude,
+                            t,
+                            s.duration_s,
+                            s.kind.value,
+                            s.f0_hz,
+                            s.f1_hz,
+                            label,
+                        )
+                    )
+                elif s.kind in (SegmentKind.ARM, SegmentKind.DISARM):
+                    actions.append(Action(t, s.kind.value))
+                t += s.duration_s
+            t += self.rest_s
+        return Sequence(
+            self.name,
+            max(t, 1e-3),
+            tuple(steps),
+            self.description,
+            self.source,
+            self.limits,
+            tuple(actions),
+        )
+
+    def _order(
+        self, override: list[ControllerKind] | None
+    ) -> list[tuple[ControllerKind, list[int]]]:
+        """Which law flies which repetitions, run by run."""
+        kinds = self.kinds(override)
+        reps = list(range(self.repetitions))
+        if self.bench:  # one open-loop run on the bench, whatever the laws
+            return [(kinds[0], reps)]
+        if self.order is Order.BLOCKED:
+            return [(k, reps) for k in kinds]
+        rng = np.random.default_rng(self.seed)
+        out = []
+        for r in reps:
+            order = list(kinds)
+            if self.order is Order.RANDOM:
+                order = [order[i] for i in rng.permutation(len(order))]
+            out += [(k, [r]) for k in order]
+        return out
+
+    def runs(
+        self, override: list[ControllerKind] | None = None
+    ) -> tuple[tuple[ControllerKind, Sequence], ...]:
+        """The runs to fly, in order: a law and its timeline each (each from hover)."""
+        return tuple((k, self._timeline(reps)) for k, reps in self._order(override))
+
+    def timeline_rows(self, override: list[ControllerKind] | None = None) -> list[TimelineRow]:
+        """Every segment of every run, with its start on the session's clock."""
+        rows = []
+        start = 0.0
+        for kind, reps in self._order(override):
+            t = start + self.lead_s
+            for r in reps:
+                for s in self.segments:
+                    rows.append(
+                        TimelineRow(
+                            s.name or s.kind.value,
+                            s.axis or ("all" if s.kind is SegmentKind.MOTOR else "-"),
+                            t,
+                            s.duration_s,
+                            _amplitude_text(s),
+                            kind.value,
+                            r + 1,
+                        )
+                    )
+                    t += s.duration_s
+                t += self.rest_s
+            start += self._timeline(reps).duration_s
+        return rows
+
+    def motor_test(self, airframe: Airframe) -> Any:
+        """The :class:`~vsqp_link.hil.motorbench.MotorStepTest` of a bench plan."""
+        from vsqp_link.hil.motorbench import MotorStepTest
+
+        names = [m.name for m in airframe.motors]
+        current = np.clip(
+            np.full(airframe.n_actuators, self.segments[0].command_pprz),
+            airframe.u_min,
+            airframe.u_max,
+        )
+        starts, commands = [], []
+        t = 0.0
+        for _ in range(self.repetitions):
+            for s in self.segments:
+                if s.kind is not SegmentKind.MOTOR:
+                    t += s.duration_s
+                    continue
+                current = current.copy()
+                which = [names.index(m) for m in s.motors] if s.motors else range(len(names))
+                for j in which:
+                    current[j] = np.clip(s.command_pprz, airframe.u_min[j], airframe.u_max[j])
+                starts.append(t)
+                commands.append(current)
+                t += s.duration_s
+        return MotorStepTest(np.array(starts), np.array(commands), t)
+
+
+def _amplitude_text(s: Segment) -> str:
+    if s.kind is SegmentKind.MOTOR:
+        return f"{s.command_pprz:g} pprz"
+    if s.kind not in EXCITATIONS:
+        return "-"
+    assert s.axis is not None
+    unit = _SI[AXIS_DIMENSION[s.axis]]
+    text = f"{s.amplitude:+g} {unit}"
+    if s.kind is SegmentKind.CHIRP:
+        text += f", {s.f0_hz:g}-{s.f1_hz:g} Hz"
+    return text
+
+
+# -- parsing ----------------------------------------------------------------------------
+_TOP = {
+    "name",
+    "description",
+    "controllers",
+    "order",
+    "seed",
+    "repetitions",
+    "lead",
+    "rest",
+    "limits",
+    "segments",
+}
+_LIMITS = {
+    "max_attitude": ("angle", "max_attitude_rad"),
+    "max_rate": ("rate", "max_rate_rad_s"),
+    "max_accel": ("acceleration", "max_accel_m_s2"),
+    "min_altitude": ("length", "min_altitude_m"),
+    "max_time": ("time", "max_time_s"),
+}
+_SEGMENT_KEYS: dict[SegmentKind, set[str]] = {
+    SegmentKind.HOLD: {"duration"},
+    SegmentKind.STEP: {"axis", "amplitude", "duration", "saturate"},
+    SegmentKind.DOUBLET: {"axis", "amplitude", "duration", "saturate"},
+    SegmentKind.RAMP: {"axis", "amplitude", "duration", "saturate"},
+    SegmentKind.CHIRP: {"axis", "amplitude", "duration", "f0", "f1", "saturate"},
+    SegmentKind.ARM: set(),
+    SegmentKind.DISARM: set(),
+    SegmentKind.MOTOR: {"command", "duration", "motors"},
+}
+
+
+class _Parser:
+    def __init__(self, text: str, source: str, airframe: Airframe | None) -> None:
+        self.loc = _Locator(text, source)
+        self.source = source
+        self.airframe = airframe
+
+    def quantity(
+        self, value: Any, dimension: str, table: str | None, index: int, key: str
+    ) -> float:
+        unit = _EXAMPLE[dimension]
+        if isinstance(value, bool) or isinstance(value, int | float):
+            raise self.loc.error(
+                f'missing unit: write it with the number, as {key} = "{value} {unit}"',
+                table,
+                index,
+                key,
+            )
+        if not isinstance(value, str):
+            raise self.loc.error(
+                f'expected a {dimension} with its unit, like "1 {unit}", got '
+                f"{type(value).__name__}",
+                table,
+                index,
+                key,
+            )
+        m = _QUANTITY.match(value)
+        if not m:
+            raise self.loc.error(
+                f'expected a number and a unit, like "1 {unit}", got {value!r}',
+                table,
+                index,
+                key,
+            )
+        number, unit_text = float(m.group(1)), m.group(2)
+        if unit_text not in _UNITS:
+            known = ", ".join(u for u, (d, _) in _UNITS.items() if d == dimension)
+            raise self.loc.error(
+                f"unknown unit {unit_text!r} (a {dimension}: {known})", table, index, key
+            )
+        got_dimension, scale = _UNITS[unit_text]
+        if got_dimension != dimension:
+            known = ", ".join(u for u, (d, _) in _UNITS.items() if d == dimension)
+            raise self.loc.error(
+                f"{unit_text} is a unit of {got_dimension}, expected a {dimension} ({known})",
+                table,
+                index,
+                key,
+            )
+        if not math.isfinite(number):
+            raise self.loc.error("must be finite", table, index, key)
+        return number * scale
+
+    def parse(self, data: dict[str, Any]) -> Plan:
+        loc = self.loc
+        extra = sorted(set(data) - _TOP)
+        if extra:
+            raise loc.error(
+                f"unknown key (expected one of: {', '.join(sorted(_TOP))})", None, 0, extra[0]
+            )
+        if "name" not in data:
+            raise loc.error("missing key 'name' (the sequence's name)")
+        name = data["name"]
+        if not isinstance(name, str) or not name.strip():
+            raise loc.error("expected a non-empty string", None, 0, "name")
+        description = data.get("description", "")
+        if not isinstance(description, str):
+            raise loc.error("expected a string", None, 0, "description")
+        repetitions = data.get("repetitions", 1)
+        if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
+            raise loc.error(
+                f"expected a whole number of at least 1, got {repetitions!r}",
+                None,
+                0,
+                "repetitions",
+            )
+        lead = self.quantity(data.get("lead", "1 s"), "time", None, 0, "lead")
+        rest = self.quantity(data.get("rest", "1 s"), "time", None, 0, "rest")
+        for key, value in (("lead", lead), ("rest", rest)):
+            if value < 0:
+                raise loc.error(f"must not be negative, got {value:g} s", None, 0, key)
+        controllers = data.get("controllers", [])
+        if not isinstance(controllers, list) or not all(isinstance(c, str) for c in controllers):
+            raise loc.error("expected a list of law names", None, 0, "controllers")
+        choices = [k.value for k in ControllerKind]
+        for c in controllers:
+            if c not in choices:
+                raise loc.error(
+                    f"unknown control law {c!r} (expected {', '.join(choices)})",
+                    None,
+                    0,
+                    "controllers",
+                )
+        if len(set(controllers)) != len(controllers):
+            dup = next(c for c in controllers if controllers.count(c) > 1)
+            raise loc.error(f"{dup!r} is listed twice", None, 0, "controllers")
+        order_text = data.get("order", "blocked")
+        try:
+            order = Order(order_text)
+        except ValueError:
+            raise loc.error(
+                f"unknown order {order_text!r} (expected blocked, interleaved or random)",
+                None,
+                0,
+                "order",
+            ) from None
+        seed = data.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise loc.error(f"expected a whole number >= 0, got {seed!r}", None, 0, "seed")
+        limits = self.limits(data.get("limits", {}))
+        raw = data.get("segments")
+        if raw is None:
+            raise loc.error("no segments: an empty sequence flies nothing ([[segments]])")
+        if not isinstance(raw, list) or not all(isinstance(s, dict) for s in raw):
+            raise loc.error(
+                "segments must be an array of tables ([[segments]])", None, 0, "segments"
+            )
+        if not raw:
+            raise loc.error("no segments: an empty sequence flies nothing ([[segments]])")
+        segments = tuple(self.segment(i, s) for i, s in enumerate(raw))
+        names = [s.name for s in segments if s.name]
+        for i, s in enumerate(segments):
+            if s.name and names.count(s.name) > 1:
+                raise loc.error(f"duplicate segment name {s.name!r}", "segments", i, "name")
+        motor = [s.kind is SegmentKind.MOTOR for s in segments]
+        if any(motor) and not all(
+            m or s.kind is SegmentKind.HOLD for m, s in zip(motor, segments, strict=True)
+        ):
+            i = next(
+                i
+                for i, s in enumerate(segments)
+                if s.kind not in (SegmentKind.MOTOR, SegmentKind.HOLD)
+            )
+            raise loc.error(
+                "a motor test-bench sequence takes only motor and hold segments",
+                "segments",
+                i,
+                "kind",
+            )
+        if not any(s.duration_s > 0 for s in segments):
+            raise loc.error("the segments last no time at all: nothing to fly")
+        return Plan(
+            name=name,
+            segments=segments,
+            description=description,
+            repetitions=repetitions,
+            lead_s=lead,
+            rest_s=rest,
+            controllers=tuple(controllers),
+            order=order,
+            seed=seed,
+            limits=limits,
+            source=self.source,
+        )
+
+    def limits(self, raw: Any) -> Limits:
+        if not isinstance(raw, dict):
+            raise self.loc.error("limits must be a table ([limits])", None, 0, "limits")
+        extra = sorted(set(raw) - set(_LIMITS))
+        if extra:
+            raise self.loc.error(
+                f"unknown limit (expected one of: {', '.join(_LIMITS)})", "limits", 0, extra[0]
+            )
+        values: dict[str, float] = {}
+        for key, value in raw.items():
+            dimension, attr = _LIMITS[key]
+            q = self.quantity(value, dimension, "limits", 0, key)
+            if q <= 0 and key != "min_altitude":
+                raise self.loc.error(f"must be positive, got {value!r}", "limits", 0, key)
+            values[attr] = q
+        return Limits(**values)
+
+    def segment(self, i: int, raw: dict[str, Any]) -> Segment:
+        loc = self.loc
+        if "kind" not in raw:
+            raise loc.error(
+                f"missing key 'kind' (one of {', '.join(k.value for k in SegmentKind)})",
+                "segments",
+                i,
+            )
+        try:
+            kind = SegmentKind(raw["kind"])
+        except (ValueError, TypeError):
+            raise loc.error(
+                f"unknown kind {raw['kind']!r} (expected one of "
+                f"{', '.join(k.value for k in SegmentKind)})",
+                "segments",
+                i,
+                "kind",
+            ) from None
+        allowed = _SEGMENT_KEYS[kind] | {"kind", "name"}
+        extra = sorted(set(raw) - allowed)
+        if extra:
+            raise loc.error(
+                f"unknown key for a {kind.value} segment (expected: {', '.join(sorted(allowed))})",
+                "segments",
+                i,
+                extra[0],
+            )
+        name = raw.get("name", "")
+        if not isinstance(name, str):
+            raise loc.error("expected a string", "segments", i, "name")
+        kw: dict[str, Any] = {"kind": kind, "name": name}
+        if kind in (SegmentKind.ARM, SegmentKind.DISARM):
+            return Segment(**kw)
+        for key in sorted(_SEGMENT_KEYS[kind] & {"duration", "axis", "amplitude", "command"}):
+            if key not in raw:
+                raise loc.error(f"missing key {key!r} for a {kind.value} segment", "segments", i)
+        duration = self.quantity(raw["duration"], "time", "segments", i, "duration")
+        if duration <= 0:
+            raise loc.error(f"must be positive, got {raw['duration']!r}", "segments", i, "duration")
+        kw["duration_s"] = duration
+        if kind is SegmentKind.MOTOR:
+            kw["command_pprz"] = self.quantity(raw["command"], "command", "segments", i, "command")
+            motors = raw.get("motors", [])
+            if not isinstance(motors, list) or not all(isinstance(m, str) for m in motors):
+                raise loc.error("expected a list of motor names", "segments", i, "motors")
+            if self.airframe is not None:
+                known = [m.name for m in self.airframe.motors]
+                for m in motors:
+                    if m not in known:
+                        raise loc.error(
+                            f"unknown motor {m!r} (the airframe has {', '.join(known)})",
+                            "segments",
+                            i,
+                            "motors",
+                        )
+            kw["motors"] = tuple(motors)
+            return Segment(**kw)
+        if kind is SegmentKind.HOLD:
+            return Segment(**kw)
+        axis = raw["axis"]
+        if axis not in OUTPUTS:
+            raise loc.error(
+                f"unknown axis {axis!r} (expected one of {', '.join(OUTPUTS)})",
+                "segments",
+                i,
+                "axis",
+            )
+        kw["axis"] = axis
+        kw["amplitude"] = self.quantity(
+            raw["amplitude"], AXIS_DIMENSION[axis], "segments", i, "amplitude"
+        )
+        saturate = raw.get("saturate", False)
+        if not isinstance(saturate, bool):
+            raise loc.error("expected true or false", "segments", i, "saturate")
+        kw["saturate"] = saturate
+        if kind is SegmentKind.CHIRP:
+            for key in ("f0", "f1"):
+                if key not in raw:
+                    raise loc.error(f"missing key {key!r} for a chirp", "segments", i)
+                kw[f"{key}_hz"] = self.quantity(raw[key], "frequency", "segments", i, key)
+                if kw[f"{key}_hz"] <= 0:
+                    raise loc.error(f"must be positive, got {raw[key]!r}", "segments", i, key)
+        if self.airframe is not None and not saturate:
+            j = OUTPUTS.index(axis)
+            reach = float(self.airframe.capability[j])
+            if abs(kw["amplitude"]) > reach * (1 + 1e-9):
+                unit = _SI[AXIS_DIMENSION[axis]]
+                raise loc.error(
+                    f"{abs(kw['amplitude']):g} {unit} on {axis} is beyond what "
+                    f"{self.airframe.name} can hold from hover ({reach:.3g} {unit}); lower it, "
+                    "or set saturate = true for a saturation test",
+                    "segments",
+                    i,
+                    "amplitude",
+                )
+        return Segment(**kw)
+
+
+def parse_plan(text: str, source: str = "<sequence>", airframe: Airframe | None = None) -> Plan:
+    """Build a :class:`Plan` from TOML text; errors name ``source``, line and key.
+
+    With ``airframe``, amplitudes are checked against what it can hold.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SequenceError(f"{source}: invalid TOML: {exc}") from None
+    return _Parser(text, source, airframe).parse(data)
+
+
+def load_plan(path: str | Path, airframe: Airframe | None = None) -> Plan:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SequenceError(f"{path}: cannot read sequence file: {exc}") from None
+    return parse_plan(text, str(path), airframe)
+
+
+def _q(value: float, unit: str) -> str:
+    return f'"{value!r} {unit}"'
+
+
+def plan_to_toml(plan: Plan) -> str:
+    """The plan as TOML that :func:`parse_plan` reads back to an equal plan."""
+    lines = [f"name = {_toml_str(plan.name)}"]
+    if plan.description:
+        lines.append(f"description = {_toml_str(plan.description)}")
+    if plan.controllers:
+        lines.append(f"controllers = [{', '.join(_toml_str(c) for c in plan.controllers)}]")
+    lines += [
+        f'order = "{plan.order.value}"',
+        f"seed = {plan.seed}",
+        f"repetitions = {plan.repetitions}",
+        f"lead = {_q(plan.lead_s, 's')}",
+        f"rest = {_q(plan.rest_s, 's')}",
+    ]
+    lim = plan.limits
+    limit_lines = []
+    for key, (dimension, attr) in _LIMITS.items():
+        value = getattr(lim, attr)
+        if value is not None:
+            unit = {
+                "angle": "rad",
+                "rate": "rad/s",
+                "acceleration": "m/s^2",
+                "length": "m",
+                "time": "s",
+            }[dimension]
+            limit_lines.append(f"{key} = {_q(value, unit)}")
+    for s in plan.segments:
+        lines += ["", "[[segments]]", f'kind = "{s.kind.value}"']
+        if s.name:
+            lines.append(f"name = {_toml_str(s.name)}")
+        if s.kind in (SegmentKind.ARM, SegmentKind.DISARM):
+            continue
+        lines.append(f"duration = {_q(s.duration_s, 's')}")
+        if s.kind is SegmentKind.MOTOR:
+            lines.append(f"command = {_q(s.command_pprz, 'pprz')}")
+            if s.motors:
+                lines.append(f"motors = [{', '.join(_toml_str(m) for m in s.motors)}]")
+        elif s.kind in EXCITATIONS:
+            assert s.axis is not None
+            lines += [
+                f'axis = "{s.axis}"',
+                f"amplitude = {_q(s.amplitude, _SI[AXIS_DIMENSION[s.axis]])}",
+            ]
+            if s.saturate:
+                lines.append("saturate = true")
+            if s.kind is SegmentKind.CHIRP:
+                lines += [f"f0 = {_q(s.f0_hz, 'Hz')}", f"f1 = {_q(s.f1_hz, 'Hz')}"]
+    if limit_lines:
+        lines += ["", "[limits]", *limit_lines]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_str(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+# -- the library -------------------------------------------------------------------------
+def _builtin(name: str) -> Plan:
+    text = (
+        resources.files("vsqp_link.data")
+        .joinpath(f"sequences/{name}.toml")
+        .read_text(encoding="utf-8")
+    )
+    return parse_plan(text, f"{name} (built-in)")
+
+
+BUILTIN_NAMES = ("yaw-step", "roll-step", "yaw-step-large", "hover", "paper", "motor-id")
+
+
+class _Library(dict[str, Plan]):
+    def __missing__(self, key: str) -> Plan:
+        if key not in BUILTIN_NAMES:
+            raise KeyError(key)
+        plan = _builtin(key)
+        self[key] = plan
+        return plan
+
+    def all(self) -> list[Plan]:
+        return [self[n] for n in BUILTIN_NAMES]
+
+
+BUILTIN_PLANS = _Library()
+"""The built-in sequences by name (``vsqp_link/data/sequences/*.toml``)."""
+
+
+def builtin_text(name: str) -> str:
+    return (
+        resources.files("vsqp_link.data")
+        .joinpath(f"sequences/{name}.toml")
+        .read_text(encoding="utf-8")
+    )
+
+
+def resolve_plan(name_or_path: str, airframe: Airframe | None = None) -> Plan:
+    """A built-in sequence by name, or a sequence file by path."""
+    if name_or_path in BUILTIN_NAMES:
+        plan = BUILTIN_PLANS[name_or_path]
+        if airframe is not None:  # check the amplitudes against this airframe
+            plan = parse_plan(builtin_text(name_or_path), plan.source, airframe)
+        return plan
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return load_plan(path, airframe)
+    raise SequenceError(
+        f"unknown sequence {name_or_path!r}: not a built-in "
+        f"({', '.join(BUILTIN_NAMES)}) and no such file"
+    )
+
+
+def with_repetitions(plan: Plan, repetitions: int) -> Plan:
+    return replace(plan, repetitions=repetitions)
