@@ -101,7 +101,16 @@ def test_lockstep_over_a_serial_cable_at_921600_baud_equals_loopback(tmp_path, c
         loopback = json.loads(out)
         with fc_process(cable.b, "--baud", "921600"):
             code, out, err = run_cli(
-                capsys, "hil", "--port", cable.a, "--baud", "921600", *args, "--out", str(hil_log)
+                capsys,
+                "hil",
+                "--port",
+                cable.a,
+                "--baud",
+                "921600",
+                "--yes",
+                *args,
+                "--out",
+                str(hil_log),
             )
     finally:
         cable.close()
@@ -596,3 +605,89 @@ def test_the_bridge_listens_where_px4_connects_its_simulator_tcp(tmp_path, capsy
         )
     assert code == 0, err
     assert_same_results(loopback["results"], json.loads(out)["results"])
+
+
+PLAN = """name = "mixed"
+controllers = ["andi", "indi"]
+order = "random"
+seed = 4
+repetitions = 2
+lead = "0.5 s"
+rest = "0.5 s"
+
+[[segments]]
+kind = "doublet"
+axis = "q_dot"
+amplitude = "3 rad/s^2"
+duration = "400 ms"
+
+[[segments]]
+kind = "step"
+name = "yaw"
+axis = "r_dot"
+amplitude = "1 rad/s^2"
+duration = "500 ms"
+
+[[segments]]
+kind = "ramp"
+axis = "a_z"
+amplitude = "-0.5 m/s^2"
+duration = "300 ms"
+"""
+
+
+def _markers(path: Path) -> list[tuple]:
+    _, msgs = read_topic(path, "/vsqp/markers")
+    return [
+        (
+            m["timestamp"]["sec"],
+            m["timestamp"]["nsec"],
+            m["kind"],
+            m["controller"],
+            m["axis"],
+            m["amplitude"],
+            m["note"],
+        )
+        for m in msgs
+    ]
+
+
+def test_a_sequence_file_gives_the_same_markers_in_loopback_and_against_fc(tmp_path, capsys):
+    plan = tmp_path / "mixed.toml"
+    plan.write_text(PLAN)
+    port = free_udp_port()
+    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
+    code, out, err = run_cli(capsys, "hil", "-s", str(plan), "--json", "--out", str(loop_log))
+    assert code == 0, err
+    loopback = json.loads(out)
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        code, out, err = run_cli(
+            capsys,
+            "hil",
+            "-s",
+            str(plan),
+            "--port",
+            f"udpout:127.0.0.1:{port}",
+            "--json",
+            "--out",
+            str(hil_log),
+        )
+    assert code == 0, err
+    a, b = _markers(loop_log), _markers(hil_log)
+    assert a == b
+    kinds = [m[2] for m in a]
+    assert kinds.count("step_start") == 4 and kinds.count("segment_start") == 8
+    assert_same_results(loopback["results"], json.loads(out)["results"])
+    # the ramp's reference changes every tick: those ticks' commands still agree
+    np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
+
+
+def test_real_hardware_needs_a_confirmation(tmp_path, capsys):
+    cable = PtyCable()
+    try:
+        code, _, err = run_cli(capsys, "hil", "--port", cable.a, "--out", str(tmp_path / "x.mcap"))
+    finally:
+        cable.close()
+    assert code == 2 and "needs a confirmation" in err and "--yes" in err
+    assert err.count("\n") == 2  # the budget warning, then the error
+    assert not (tmp_path / "x.mcap").exists()  # asked before anything was opened or flown

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import re
 import signal
@@ -280,8 +281,7 @@ def hil(
         if options is not None:
             out.print(options.budget(int(af.channels.max()) + 1).describe())
         return
-    if options is not None and is_serial(port or "") and not yes:
-        _confirm(plan, session, port or "")
+    ask = options is not None and is_serial(port or "") and not yes
     total = session.n_ticks
     with _progress(quiet=as_json) as bar:
         task = bar.add_task(f"flying {seq.name}", total=total)
@@ -298,6 +298,9 @@ def hil(
                     stop=stop,
                     warn=lambda text: print(text, file=sys.stderr),
                     watch=status.watch,
+                    confirm=functools.partial(_confirm, plan, session, port or "", bar)
+                    if ask
+                    else None,
                 )
     steps = [s for o in result.outcomes for s in o.steps]
     if as_json:
@@ -352,7 +355,7 @@ def hil(
         raise typer.Exit(3)
 
 
-def _confirm(plan: Plan, session: LoopbackSession, port: str) -> None:
+def _confirm(plan: Plan, session: LoopbackSession, port: str, bar: Progress) -> None:
     """Ask before the first step on real hardware (a serial port)."""
     minutes = session.n_ticks / session.airframe.control_rate_hz / 60.0
     question = (
@@ -363,7 +366,12 @@ def _confirm(plan: Plan, session: LoopbackSession, port: str) -> None:
         raise ConfigError(
             f"flying real hardware on {port} needs a confirmation: run on a terminal, or pass --yes"
         )
-    answer = input(question)
+    bar.stop()  # the prompt gets the terminal to itself
+    try:
+        answer = input(question)
+    except EOFError:
+        answer = ""
+    bar.start()
     if answer.strip().lower() not in ("yes", "y"):
         raise ConfigError("not confirmed: nothing flown")
 

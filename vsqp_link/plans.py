@@ -506,10 +506,11 @@ class _Parser:
         if not raw:
             raise loc.error("no segments: an empty sequence flies nothing ([[segments]])")
         segments = tuple(self.segment(i, s) for i, s in enumerate(raw))
-        names = [s.name for s in segments if s.name]
+        seen: set[str] = set()
         for i, s in enumerate(segments):
-            if s.name and names.count(s.name) > 1:
+            if s.name and s.name in seen:
                 raise loc.error(f"duplicate segment name {s.name!r}", "segments", i, "name")
+            seen.add(s.name)
         motor = [s.kind is SegmentKind.MOTOR for s in segments]
         if any(motor) and not all(
             m or s.kind is SegmentKind.HOLD for m, s in zip(motor, segments, strict=True)
@@ -735,7 +736,16 @@ def plan_to_toml(plan: Plan) -> str:
 
 
 def _toml_str(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A TOML basic string: quotes, backslashes and control characters escaped."""
+    out = []
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif (ord(ch) < 0x20 and ch != "\t") or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 # -- the library -------------------------------------------------------------------------

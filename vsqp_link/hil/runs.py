@@ -434,8 +434,13 @@ def run_hil(
     warn: Callable[[str], None] = lambda text: None,
     watch: Callable[[MavlinkFlightController], None] | None = None,
     keep_times: bool = False,
+    confirm: Callable[[], None] | None = None,
 ) -> HilResult:
-    """Fly every controller of ``session`` by the flight controller on ``options.port``."""
+    """Fly every controller of ``session`` by the flight controller on ``options.port``.
+
+    ``confirm``, when given, is called once the port is open and the budget checked,
+    before anything flies; it raises to call the session off.
+    """
     airframe = session.airframe
     n_channels = int(airframe.channels.max()) + 1
     if session.realtime != (not options.settings.lockstep):
@@ -449,6 +454,8 @@ def run_hil(
     gcs = None
     try:
         check_budget(options.budget(n_channels), warn)
+        if confirm is not None:
+            confirm()  # the port is open and the budget fits: ask before flying
         if options.gcs is not None:
             gcs = open_link(options.gcs)
         fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs)
