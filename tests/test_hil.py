@@ -633,6 +633,12 @@ kind = "ramp"
 axis = "a_z"
 amplitude = "-0.5 m/s^2"
 duration = "300 ms"
+
+[[segments]]
+kind = "step"
+axis = "roll"
+amplitude = "5 deg"
+duration = "400 ms"
 """
 
 
@@ -676,7 +682,8 @@ def test_a_sequence_file_gives_the_same_markers_in_loopback_and_against_fc(tmp_p
     a, b = _markers(loop_log), _markers(hil_log)
     assert a == b
     kinds = [m[2] for m in a]
-    assert kinds.count("step_start") == 4 and kinds.count("segment_start") == 8
+    # steps on outputs are steps; doublets, ramps and outer-loop steps are segments
+    assert kinds.count("step_start") == 4 and kinds.count("segment_start") == 12
     assert_same_results(loopback["results"], json.loads(out)["results"])
     # the ramp's reference changes every tick: those ticks' commands still agree
     np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)

@@ -480,3 +480,40 @@ def test_the_paper_protocol_in_one_command_reproduces_results_1_and_2(tmp_path, 
     # result 2: ANDI and INDI follow the fast actuators, LL-INDI lags
     assert roll["indi"]["rise_time_s"] == pytest.approx(roll["andi"]["rise_time_s"], rel=0.1)
     assert roll["ll-indi"]["rise_time_s"] >= 1.2 * roll["andi"]["rise_time_s"]
+
+
+def test_outer_loop_steps_hold_an_angle_and_a_rate(tmp_path, capsys):
+    text = """name = "outer"
+controllers = ["andi"]
+lead = "1 s"
+rest = "1 s"
+[[segments]]
+kind = "step"
+axis = "roll"
+amplitude = "10 deg"
+duration = "2 s"
+[[segments]]
+kind = "step"
+axis = "r"
+amplitude = "20 deg/s"
+duration = "2 s"
+"""
+    path, log = tmp_path / "outer.toml", tmp_path / "outer.mcap"
+    path.write_text(text)
+    assert run_cli(capsys, "hil", "-s", str(path), "--out", str(log))[0] == 0
+    times, truth = read_topic(log, "/vsqp/truth")
+    t = (times - times[0]) * 1e-9
+    q = np.array([[m["attitude"][k] for k in "wxyz"] for m in truth])
+    w = np.array([m["rates_rad_s"] for m in truth])
+    roll = np.degrees(
+        np.arctan2(
+            2 * (q[:, 0] * q[:, 1] + q[:, 2] * q[:, 3]), 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2)
+        )
+    )
+    # a critically damped attitude loop at 6 rad/s settles well within a second
+    held = (t > 2.2) & (t < 3.0)
+    assert np.all(np.abs(roll[held] - 10.0) < 0.5)
+    # the yaw-rate loop (gain 2 zeta w_n = 5.4 /s) reaches 20 deg/s
+    rate = (t > 4.2) & (t < 5.0)
+    assert np.all(np.abs(np.degrees(w[rate, 2]) - 20.0) < 0.5)
+    assert abs(roll[-1]) < 0.5  # level again

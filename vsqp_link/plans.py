@@ -98,8 +98,20 @@ AXIS_DIMENSION = {
     "p_dot": "angular acceleration",
     "q_dot": "angular acceleration",
     "r_dot": "angular acceleration",
+    "roll": "angle",
+    "pitch": "angle",
+    "yaw": "angle",
+    "p": "rate",
+    "q": "rate",
+    "r": "rate",
 }
-_SI = {v: k for k, v in {"m/s^2": "acceleration", "rad/s^2": "angular acceleration"}.items()}
+AXES = tuple(AXIS_DIMENSION)
+_SI = {
+    "acceleration": "m/s^2",
+    "angular acceleration": "rad/s^2",
+    "angle": "rad",
+    "rate": "rad/s",
+}
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z/^0-9]+)\s*$")
 
 
@@ -619,9 +631,9 @@ class _Parser:
         if kind is SegmentKind.HOLD:
             return Segment(**kw)
         axis = raw["axis"]
-        if axis not in OUTPUTS:
+        if axis not in AXES:
             raise loc.error(
-                f"unknown axis {axis!r} (expected one of {', '.join(OUTPUTS)})",
+                f"unknown axis {axis!r} (expected one of {', '.join(AXES)})",
                 "segments",
                 i,
                 "axis",
@@ -641,7 +653,15 @@ class _Parser:
                 kw[f"{key}_hz"] = self.quantity(raw[key], "frequency", "segments", i, key)
                 if kw[f"{key}_hz"] <= 0:
                     raise loc.error(f"must be positive, got {raw[key]!r}", "segments", i, key)
-        if self.airframe is not None and not saturate:
+        if axis in ("roll", "pitch") and abs(kw["amplitude"]) >= math.radians(60):
+            raise loc.error(
+                f"{math.degrees(abs(kw['amplitude'])):g} deg of {axis}: the outer loops fly "
+                "small angles (below 60 deg)",
+                "segments",
+                i,
+                "amplitude",
+            )
+        if self.airframe is not None and not saturate and axis in OUTPUTS:
             j = OUTPUTS.index(axis)
             reach = float(self.airframe.capability[j])
             if abs(kw["amplitude"]) > reach * (1 + 1e-9):

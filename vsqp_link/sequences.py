@@ -20,7 +20,7 @@ import numpy as np
 
 from vsqp_link.airframe import OUTPUTS
 from vsqp_link.errors import SequenceError
-from vsqp_link.signals import Reference
+from vsqp_link.signals import OUTER_AXES, Reference
 
 __all__ = [
     "BUILTIN_SEQUENCES",
@@ -76,7 +76,15 @@ class Step:
 
     @property
     def axis_index(self) -> int:
-        return OUTPUTS.index(self.axis)
+        """Index in the reference: outputs 0-3, then the outer-loop axes 4-9."""
+        if self.axis in OUTPUTS:
+            return OUTPUTS.index(self.axis)
+        return len(OUTPUTS) + OUTER_AXES.index(self.axis)
+
+    @property
+    def inner(self) -> bool:
+        """A step on an inner-loop output (``a_z``, ``p_dot``, ...)."""
+        return self.axis in OUTPUTS
 
     @property
     def end_s(self) -> float:
@@ -189,9 +197,10 @@ class Sequence:
             raise SequenceError(f"{where}: duration_s must be positive, got {self.duration_s}")
         for i, s in enumerate(self.steps):
             label = f"{where}: steps[{i}]"
-            if s.axis not in OUTPUTS:
+            if s.axis not in OUTPUTS + OUTER_AXES:
                 raise SequenceError(
-                    f"{label}: unknown axis {s.axis!r} (expected one of {', '.join(OUTPUTS)})"
+                    f"{label}: unknown axis {s.axis!r} (expected one of "
+                    f"{', '.join(OUTPUTS + OUTER_AXES)})"
                 )
             if not np.isfinite(s.amplitude):
                 raise SequenceError(f"{label}: amplitude must be a finite number")
@@ -237,6 +246,11 @@ class Event:
     step: Step | None
 
 
+def _reference(values: np.ndarray, active: np.ndarray) -> Reference:
+    n = len(OUTPUTS)
+    return Reference(values[:n].copy(), active[:n].copy(), values[n:].copy(), active[n:].copy())
+
+
 class Schedule:
     """A sequence turned into control ticks: the reference at each tick, and events.
 
@@ -273,21 +287,23 @@ class Schedule:
                 bounds.append((int(round((s.start_s + 0.5 * s.duration_s) * rate_hz)), 0, s))
         bounds.sort(key=lambda b: (b[0], b[1] > 0))
         self._segments: list[tuple[int, Reference]] = []
-        values = self._hover.copy()
-        active = np.zeros(len(OUTPUTS), dtype=bool)
-        self._segments.append((0, Reference(values.copy(), active.copy())))
+        # outputs, then the outer-loop axes (offsets from hover: zero attitude and rate)
+        self._base = np.concatenate([self._hover, np.zeros(len(OUTER_AXES))])
+        values = self._base.copy()
+        active = np.zeros(len(values), dtype=bool)
+        self._segments.append((0, _reference(values, active)))
         for tick, what, step in bounds:
             assert step is not None
             j = step.axis_index
             if what > 0:
-                values[j] = self._hover[j] + step.value(0.0)
+                values[j] = self._base[j] + step.value(0.0)
                 active[j] = True
             elif what == 0:
-                values[j] = self._hover[j] + step.value(0.75 * step.duration_s)
+                values[j] = self._base[j] + step.value(0.75 * step.duration_s)
             else:
-                values[j] = self._hover[j]
+                values[j] = self._base[j]
                 active[j] = False
-            ref = Reference(values.copy(), active.copy())
+            ref = _reference(values, active)
             if self._segments[-1][0] == tick:
                 self._segments[-1] = (tick, ref)
             else:
@@ -305,10 +321,11 @@ class Schedule:
         live = [(t0, s) for t0, t1, s in self._dynamic if t0 <= tick < t1]
         if not live:
             return ref
-        values = ref.values.copy()
+        values = np.concatenate([ref.values, ref.outer])
         for t0, s in live:
-            values[s.axis_index] = self._hover[s.axis_index] + s.value((tick - t0) / self.rate_hz)
-        return Reference(values, ref.active)
+            values[s.axis_index] = self._base[s.axis_index] + s.value((tick - t0) / self.rate_hz)
+        n = len(OUTPUTS)
+        return Reference(values[:n], ref.active, values[n:], ref.outer_active)
 
 
 BUILTIN_SEQUENCES: dict[str, Sequence] = {

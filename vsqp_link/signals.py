@@ -7,11 +7,18 @@ as on MAVLink.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ActuatorCommand", "ControllerInternals", "Marker", "Reference", "SensorPacket"]
+__all__ = [
+    "OUTER_AXES",
+    "ActuatorCommand",
+    "ControllerInternals",
+    "Marker",
+    "Reference",
+    "SensorPacket",
+]
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,16 @@ class SensorPacket:
     motors_pprz: np.ndarray | None = None
 
 
+OUTER_AXES: tuple[str, ...] = ("roll", "pitch", "yaw", "p", "q", "r")
+"""Outer-loop reference axes: attitude [rad] (yaw relative to the held heading) and
+body rates [rad/s]."""
+
+_NO_OUTER = np.zeros(len(OUTER_AXES))
+_NO_OUTER.flags.writeable = False
+_NO_OUTER_ACTIVE = np.zeros(len(OUTER_AXES), dtype=bool)
+_NO_OUTER_ACTIVE.flags.writeable = False
+
+
 @dataclass(frozen=True)
 class Reference:
     """The step reference the bridge sends with each sensor packet.
@@ -56,10 +73,16 @@ class Reference:
         Demanded outputs ``[a_z, p_dot, q_dot, r_dot]`` on the stepped axes (SI).
     active : numpy.ndarray of bool, shape (4,)
         Which outputs follow ``values``; the others are set by the outer loops.
+    outer : numpy.ndarray, shape (6,)
+        Outer-loop references on :data:`OUTER_AXES` (attitude [rad], rates [rad/s]).
+    outer_active : numpy.ndarray of bool, shape (6,)
+        Which outer-loop axes follow ``outer`` instead of holding hover.
     """
 
     values: np.ndarray
     active: np.ndarray
+    outer: np.ndarray = field(default_factory=lambda: _NO_OUTER)
+    outer_active: np.ndarray = field(default_factory=lambda: _NO_OUTER_ACTIVE)
 
 
 @dataclass(frozen=True)

@@ -73,6 +73,8 @@ class Controller:
             packet.velocity_ned_m_s,
             reference.values,
             reference.active,
+            reference.outer,
+            reference.outer_active,
         )
         u_c, internals = self.inner.update(packet.accel, packet.gyro, y_d)
         return ActuatorCommand(packet.time_us, u_c, True, internals)

@@ -85,6 +85,7 @@ class OuterLoops:
         self.heading_ref: np.ndarray | None = None
         self.altitude_ref: np.ndarray | None = None
         self._active_prev = np.zeros(4, dtype=bool)
+        self._outer_prev: np.ndarray | None = None
         self._q_ref_conj = np.zeros((1, 4))
 
     def update(
@@ -95,10 +96,26 @@ class OuterLoops:
         velocity_ned: np.ndarray,
         ref_values: np.ndarray,
         ref_active: np.ndarray,
+        outer: np.ndarray | None = None,
+        outer_active: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Inner-loop demand ``y_d``, shape (B, 4), with stepped axes from the reference."""
+        """Inner-loop demand ``y_d``, shape (B, 4), with stepped axes from the reference.
+
+        ``outer``/``outer_active`` (6,): outer-loop references on ``roll, pitch, yaw``
+        [rad] (yaw relative to the held heading) and body rates ``p, q, r`` [rad/s];
+        an active rate axis is a rate loop (gain ``2 zeta w_n``), an active angle is
+        held instead of level or the heading.
+        """
         batch = attitude.shape[0]
         released = self._active_prev & ~ref_active
+        outer_on = outer_active is not None and bool(np.any(outer_active))
+        if outer_on or self._outer_prev is not None:
+            prev = self._outer_prev if self._outer_prev is not None else np.zeros(6, bool)
+            now = outer_active if outer_active is not None else np.zeros(6, bool)
+            if prev[5] and not now[5]:  # a yaw-rate step ends: hold the heading reached
+                released = released.copy()
+                released[3] = True
+            self._outer_prev = np.array(now, dtype=bool) if outer_on else None
         if self.heading_ref is None or released[3]:
             self.heading_ref = heading_rad(attitude)
             half = 0.5 * self.heading_ref
@@ -113,10 +130,19 @@ class OuterLoops:
         y_d[:] = self.hover
         cfg = self.config
         if cfg.attitude:
-            q_err = quat_multiply(self._q_ref_conj, attitude)
+            q_ref_conj = self._q_ref_conj
+            if outer_on:
+                assert outer is not None and outer_active is not None
+                angles = np.where(outer_active[:3], outer[:3], 0.0)
+                q_ref_conj = _euler_conj(angles, self.heading_ref)
+            q_err = quat_multiply(q_ref_conj, attitude)
             # rotation vector of the error (small angles), shortest way round
             err = np.copysign(2.0, q_err[:, :1]) * q_err[:, 1:]
             demand = -self.kp_att * err - self.kd_att * rates
+            if outer_on:
+                assert outer is not None and outer_active is not None
+                rate_loop = self.kd_att * (outer[3:] - rates)
+                demand = np.where(outer_active[3:], rate_loop, demand)
             y_d[:, 1:] = np.clip(demand, -self.max_angular_accel, self.max_angular_accel)
         if cfg.altitude:
             xy = attitude[:, 1:3]
@@ -125,3 +151,22 @@ class OuterLoops:
             a_down -= self.kd_alt * velocity_ned[:, 2]
             y_d[:, 0] = (a_down - GRAVITY_M_S2) / np.maximum(r33, 0.2)
         return np.where(ref_active, ref_values, y_d)
+
+
+def _euler_conj(angles: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """conj(q_ref), q_ref = yaw(heading + angles[2]) pitch(angles[1]) roll(angles[0]),
+    shape (B, 4) (ZYX Euler angles, FRD body to NED)."""
+    roll, pitch = 0.5 * angles[0], 0.5 * angles[1]
+    yaw = 0.5 * (heading + angles[2])
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    q = np.stack(
+        [
+            cy * cp * cr + sy * sp * sr,
+            cy * cp * sr - sy * sp * cr,
+            cy * sp * cr + sy * cp * sr,
+            sy * cp * cr - cy * sp * sr,
+        ],
+        axis=-1,
+    )
+    return q * np.array([1.0, -1.0, -1.0, -1.0])

@@ -314,7 +314,8 @@ class Bridge:
                 continue
             # steps are step_start / step_end; other shapes segment_start / segment_end,
             # with the shape in the note: the step analysis reads only steps
-            is_step = e.step.shape == "step"
+            # (the step analysis measures inner-loop outputs: outer-loop steps are segments)
+            is_step = e.step.shape == "step" and e.step.inner
             marker_kind = e.kind.value if is_step else e.kind.value.replace("step", "segment")
             note = (
                 e.step.label if is_step else " ".join(x for x in (e.step.shape, e.step.label) if x)

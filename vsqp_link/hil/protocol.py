@@ -128,11 +128,15 @@ class SensorMessages:
         """``DEBUG_FLOAT_ARRAY`` ``VSQP_REF``: the reference from ``time_us`` on.
 
         ``data[0:4]`` the demanded ``[a_z, p_dot, q_dot, r_dot]`` (SI), ``data[4]`` the
-        mask of the stepped outputs (bit 0 ``a_z`` ... bit 3 ``r_dot``); ``array_id``
-        counts the references sent.
+        mask of what follows the reference (bits 0-3 ``a_z`` ... ``r_dot``, bits 4-9
+        the outer-loop axes ``roll, pitch, yaw, p, q, r``), ``data[5:11]`` the
+        outer-loop references (attitude [rad], yaw relative to the held heading; rates
+        [rad/s]); ``array_id`` counts the references sent.
         """
-        mask = sum(1 << i for i, a in enumerate(np.asarray(reference.active)) if a)
-        data = [float(v) for v in reference.values] + [float(mask)] + [0.0] * 53
+        flags = [*np.asarray(reference.active), *np.asarray(reference.outer_active)]
+        mask = sum(1 << i for i, a in enumerate(flags) if a)
+        data = [float(v) for v in reference.values] + [float(mask)]
+        data += [float(v) for v in reference.outer] + [0.0] * 47
         self._reference_id = (self._reference_id + 1) % 65536
         return self.mav.debug_float_array_encode(
             time_us, REFERENCE_NAME.encode(), self._reference_id, data
@@ -235,7 +239,10 @@ def decode_reference(msg: mavlink.MAVLink_debug_float_array_message) -> Referenc
     data = list(msg.data)
     mask = int(data[4])
     return Reference(
-        np.array(data[:4], dtype=float), np.array([bool(mask >> i & 1) for i in range(4)])
+        np.array(data[:4], dtype=float),
+        np.array([bool(mask >> i & 1) for i in range(4)]),
+        np.array(data[5:11], dtype=float),
+        np.array([bool(mask >> i & 1) for i in range(4, 10)]),
     )
 
 

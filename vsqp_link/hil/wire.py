@@ -46,7 +46,12 @@ class SingleWire:
 
     def reference(self, reference: Reference) -> Reference:
         """The step reference as its ``DEBUG_FLOAT_ARRAY`` carries it."""
-        return Reference(single(reference.values), np.asarray(reference.active, dtype=bool))
+        return Reference(
+            single(reference.values),
+            np.asarray(reference.active, dtype=bool),
+            single(reference.outer),
+            np.asarray(reference.outer_active, dtype=bool),
+        )
 
     def controls(self, u_pprz: np.ndarray) -> np.ndarray:
         """The normalised controls of ``HIL_ACTUATOR_CONTROLS`` for commands [pprz]."""
