@@ -13,16 +13,24 @@ from vsqp_link.cli import main
 
 
 def _repeated(name, axis, amplitude, step_s, rest_s, reps=10):
-    lines = [f'name = "{name}"', f"duration_s = {reps * (step_s + rest_s) + 0.5}"]
-    for k in range(reps):
-        lines += [
-            "[[steps]]",
-            f'axis = "{axis}"',
-            f"amplitude = {amplitude}",
-            f"start_s = {0.5 + k * (step_s + rest_s)}",
-            f"duration_s = {step_s}",
-        ]
-    return "\n".join(lines) + "\n"
+    """A sequence file: ``reps`` steps, the first 0.5 s in, ``rest_s`` of hover after each."""
+    unit = "m/s^2" if axis == "a_z" else "rad/s^2"
+    return (
+        "\n".join(
+            [
+                f'name = "{name}"',
+                f"repetitions = {reps}",
+                'lead = "0.5 s"',
+                f'rest = "{rest_s} s"',
+                "[[segments]]",
+                'kind = "step"',
+                f'axis = "{axis}"',
+                f'amplitude = "{amplitude} {unit}"',
+                f'duration = "{step_s} s"',
+            ]
+        )
+        + "\n"
+    )
 
 
 @pytest.fixture(scope="module")

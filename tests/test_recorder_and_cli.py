@@ -239,5 +239,6 @@ def test_realtime_run_is_paced_by_the_wall_clock(tmp_path, monkeypatch):
         )
         == 0
     )
-    assert len(waits) == 3.0 * 500 and waits[0] == pytest.approx(0.002)
+    # the wall clock is anchored after the first tick, then waited on for every other
+    assert len(waits) == 3.0 * 500 - 1 and waits[0] == pytest.approx(0.004)
     assert np.all(np.diff(waits) == pytest.approx(0.002))
