@@ -267,7 +267,11 @@ def hil(
         key = None if signing_key is None else load_signing_key(signing_key)
         settings = HilSettings(
             lockstep=not realtime,
-            rates=LinkRates(sensor_hz=af.control_rate_hz),
+            # a ramp or chirp changes the reference every tick: budget it so
+            rates=LinkRates(
+                sensor_hz=af.control_rate_hz,
+                reference_hz=af.control_rate_hz if plan.changes_every_tick else 10.0,
+            ),
             timeout_s=timeout,
             failsafe=failsafe,
             hold_s=hold,

@@ -230,6 +230,11 @@ class Plan:
         return any(s.kind is SegmentKind.MOTOR for s in self.segments)
 
     @property
+    def changes_every_tick(self) -> bool:
+        """Whether a ramp or chirp changes the reference at every tick."""
+        return any(s.kind in (SegmentKind.RAMP, SegmentKind.CHIRP) for s in self.segments)
+
+    @property
     def repetition_s(self) -> float:
         return sum(s.duration_s for s in self.segments)
 

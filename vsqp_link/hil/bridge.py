@@ -457,7 +457,12 @@ class Bridge:
                     before()
                 t2 = perf()
                 if wire is not None and not wire_exact:
-                    command = replace(command, u_pprz=wire.command(command.u_pprz))
+                    command = ActuatorCommand(
+                        command.time_us,
+                        wire.command(command.u_pprz),
+                        command.armed,
+                        command.internals,
+                    )
                 for split in split_sinks:
                     split.record_command(t_us, state, packet, command)
                 for sink in whole_sinks:

@@ -180,10 +180,9 @@ class MavlinkFlightController:
         self._n_in = 0
         self._n_out = 0
         self.fc_heartbeat: Any = None
-        self.status_texts: list[str] = []
+        self._t_us = 0
         link.tap = self._tap
         self.u_min = airframe.u_min[None, :]
-        self.u_max = airframe.u_max[None, :]
         c_min = [m.control_min for m in airframe.motors]
         c_max = [m.control_max for m in airframe.motors]
         self._c_lo = [min(a, b) for a, b in zip(c_min, c_max, strict=True)]
@@ -246,7 +245,7 @@ class MavlinkFlightController:
                 self.fc_heartbeat = m
             elif name == "STATUSTEXT":
                 text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
-                self.status_texts.append(text.rstrip("\x00"))
+                self._event(self._t_us, f"flight controller: {text.rstrip(chr(0))}", 2)
             if self.gcs is not None:
                 self.gcs.write(bytes(m.get_msgbuf()))
         if self.gcs is not None:
@@ -254,7 +253,7 @@ class MavlinkFlightController:
                 self.link.write(bytes(m.get_msgbuf()))
         return actuators
 
-    def _command(self, kind: ControllerKind | None, command: int, *params: float) -> Any:
+    def _command(self, command: int, *params: float) -> Any:
         """Send a ``COMMAND_LONG`` until it is acknowledged; return the ack."""
         s = self.settings
         p = list(params) + [0.0] * (7 - len(params))
@@ -308,7 +307,7 @@ class MavlinkFlightController:
                     self.link.mav.command_long_encode(s.fc_system, s.fc_component, command, 0, *p)
                 )
                 continue
-            ack = self._command(self.kind, command, *params)
+            ack = self._command(command, *params)
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
                 name = mavlink.enums["MAV_RESULT"].get(ack.result)
                 raise LinkError(
@@ -364,7 +363,7 @@ class MavlinkFlightController:
         reference: Reference,
         meanwhile: Callable[[], None] | None = None,
     ) -> ActuatorCommand:
-        t = packet.time_us
+        t = self._t_us = packet.time_us
         msgs = []
         if reference is not self._reference:
             self._reference = reference

@@ -11,8 +11,6 @@ keeps double precision, as the analysis tests need.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from vsqp_link.airframe import Airframe
@@ -31,17 +29,34 @@ class SingleWire:
 
     def __init__(self, airframe: Airframe) -> None:
         self.airframe = airframe
+        # Airframe.controls_from_pprz and pprz_from_controls on the used channels, with
+        # the same arithmetic (so the same bits) as the MAVLink path
+        c_min, scale = airframe._control_map
+        self._c_min, self._scale, self._u_min = c_min, scale, airframe.u_min
 
     def packet(self, packet: SensorPacket) -> SensorPacket:
         """The sensor packet as ``HIL_SENSOR``, ``ATTITUDE_QUATERNION`` and
         ``LOCAL_POSITION_NED`` carry it (the measured motor state is not sent)."""
-        return replace(
-            packet,
-            accel=single(packet.accel),
-            gyro=single(packet.gyro),
-            attitude=single(packet.attitude),
-            position_ned_m=single(packet.position_ned_m),
-            velocity_ned_m_s=single(packet.velocity_ned_m_s),
+        row = single(
+            np.concatenate(
+                [
+                    packet.accel,
+                    packet.gyro,
+                    packet.attitude,
+                    packet.position_ned_m,
+                    packet.velocity_ned_m_s,
+                ],
+                axis=1,
+            )
+        )
+        return SensorPacket(
+            packet.time_us,
+            row[:, 0:3],
+            row[:, 3:6],
+            row[:, 6:10],
+            row[:, 10:13],
+            row[:, 13:16],
+            packet.motors_pprz,
         )
 
     def reference(self, reference: Reference) -> Reference:
@@ -54,9 +69,11 @@ class SingleWire:
         )
 
     def controls(self, u_pprz: np.ndarray) -> np.ndarray:
-        """The normalised controls of ``HIL_ACTUATOR_CONTROLS`` for commands [pprz]."""
+        """The normalised controls of ``HIL_ACTUATOR_CONTROLS`` for commands [pprz],
+        shape (B, 16) (channels no motor uses are 0)."""
         return single(self.airframe.controls_from_pprz(u_pprz))
 
     def command(self, u_pprz: np.ndarray) -> np.ndarray:
         """Motor commands [pprz] after the round trip through normalised float32 controls."""
-        return self.airframe.pprz_from_controls(self.controls(u_pprz))
+        c = single(self._c_min + (np.asarray(u_pprz, dtype=float) - self._u_min) / self._scale)
+        return self._u_min + (c - self._c_min) * self._scale
