@@ -97,7 +97,7 @@ class SplitSink(Sink, Protocol):
 class _BeforeAnswer:
     """The ``meanwhile`` of one tick: observe the outputs, record the plant's side."""
 
-    __slots__ = ("observer", "sinks", "t_us", "state", "truth", "packet", "done")
+    __slots__ = ("observer", "sinks", "t_us", "state", "truth", "packet", "done", "elapsed_s")
 
     def __init__(
         self,
@@ -111,12 +111,15 @@ class _BeforeAnswer:
         self.observer, self.sinks = observer, sinks
         self.t_us, self.state, self.truth, self.packet = t_us, state, truth, packet
         self.done = False
+        self.elapsed_s = 0.0
 
     def __call__(self) -> None:
+        t0 = time.perf_counter()
         self.done = True
         self.observer.observe(self.t_us, self.truth.outputs)
         for sink in self.sinks:
             sink.record_plant(self.t_us, self.state, self.truth, self.packet)
+        self.elapsed_s = time.perf_counter() - t0
 
 
 class Clock(Protocol):
@@ -472,9 +475,10 @@ class Bridge:
                 for _ in range(substeps):
                     state = plant.step(state, u)
                 t4 = perf()
-                timing.controller_s += t2 - t1
+                # the records written during the exchange count as the sinks'
+                timing.controller_s += t2 - t1 - before.elapsed_s
                 timing.plant_s += (t1 - t0) + (t4 - t3)
-                timing.sinks_s += t3 - t2
+                timing.sinks_s += t3 - t2 + before.elapsed_s
                 if tick == 0:
                     # the wall clock starts after the first tick: the one-off start of a
                     # run (a flight controller's first answer) is not a late tick
