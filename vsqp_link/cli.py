@@ -113,6 +113,34 @@ def _cutoff(value: str, unit: str = "Hz") -> float | None:
     return cut
 
 
+_FilterOption = Annotated[FilterForm, typer.Option("--filter", help="Measurement pipeline form.")]
+_CutoffOption = Annotated[str, typer.Option(help="Butterworth cut-off [Hz], or 'none'.")]
+_AllocationOption = Annotated[
+    Allocation, typer.Option(help="pinv, or wls (active set, actuator limits).")
+]
+_AndiGainOption = Annotated[
+    ActuatorGain, typer.Option(help="eps_u ANDI inverts: zoh (exact) or continuous.")
+]
+_OuterLoopsOption = Annotated[
+    bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
+]
+
+
+def _law_config(
+    kind: ControllerKind,
+    filter_form: FilterForm,
+    cutoff: str,
+    allocation: Allocation,
+    andi_gain: ActuatorGain,
+    outer_loops: bool,
+) -> ControllerConfig:
+    """The settings of one law from the law flags `hil` and `fc` share."""
+    outer = OuterLoopConfig() if outer_loops else OuterLoopConfig(attitude=False, altitude=False)
+    pipeline = PipelineConfig(form=filter_form, cutoff_hz=_cutoff(cutoff))
+    law = LawConfig(kind=kind, pipeline=pipeline, allocation=allocation, andi_gain=andi_gain)
+    return ControllerConfig(law, outer)
+
+
 def _progress(quiet: bool) -> Progress:
     """A progress bar on stderr, shown only on a terminal and not with --json."""
     return Progress(
@@ -191,23 +219,15 @@ def hil(
     yes: Annotated[
         bool, typer.Option("--yes", "-y", help="No confirmation before flying real hardware.")
     ] = False,
-    filter_form: Annotated[
-        FilterForm, typer.Option("--filter", help="Measurement pipeline form.")
-    ] = FilterForm.COMPLEMENTARY,
-    cutoff: Annotated[str, typer.Option(help="Butterworth cut-off [Hz], or 'none'.")] = "20",
-    allocation: Annotated[
-        Allocation, typer.Option(help="pinv, or wls (active set, actuator limits).")
-    ] = Allocation.PINV,
-    andi_gain: Annotated[
-        ActuatorGain, typer.Option(help="eps_u ANDI inverts: zoh (exact) or continuous.")
-    ] = ActuatorGain.ZOH,
+    filter_form: _FilterOption = FilterForm.COMPLEMENTARY,
+    cutoff: _CutoffOption = "20",
+    allocation: _AllocationOption = Allocation.PINV,
+    andi_gain: _AndiGainOption = ActuatorGain.ZOH,
     actuators: Annotated[
         ActuatorModel, typer.Option(help="Plant motors: first-order or realistic.")
     ] = ActuatorModel.FIRST_ORDER,
     noise: Annotated[bool, typer.Option("--noise/--no-noise", help="IMU noise.")] = False,
-    outer_loops: Annotated[
-        bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
-    ] = True,
+    outer_loops: _OuterLoopsOption = True,
 ) -> None:
     """Fly the simulated VSQP against a flight controller, record MCAP.
 
@@ -237,14 +257,8 @@ def hil(
         return
     runs = plan.runs(kinds)
     seq = runs[0][1]
-    pipeline = PipelineConfig(form=filter_form, cutoff_hz=_cutoff(cutoff))
-    outer = OuterLoopConfig() if outer_loops else OuterLoopConfig(attitude=False, altitude=False)
     configs = {
-        k: ControllerConfig(
-            LawConfig(kind=k, pipeline=pipeline, allocation=allocation, andi_gain=andi_gain),
-            outer,
-        )
-        for k in kinds
+        k: _law_config(k, filter_form, cutoff, allocation, andi_gain, outer_loops) for k in kinds
     }
     imu = ImuConfig.noisy(seed) if noise else ImuConfig(seed=seed)
     path = out_path or default_log_path(seq.name)
@@ -443,19 +457,11 @@ def fc_command(
     rate: Annotated[
         float | None, typer.Option(help="Control rate [Hz]; default: the airframe's.")
     ] = None,
-    filter_form: Annotated[
-        FilterForm, typer.Option("--filter", help="Measurement pipeline form.")
-    ] = FilterForm.COMPLEMENTARY,
-    cutoff: Annotated[str, typer.Option(help="Butterworth cut-off [Hz], or 'none'.")] = "20",
-    allocation: Annotated[
-        Allocation, typer.Option(help="pinv, or wls (active set, actuator limits).")
-    ] = Allocation.PINV,
-    andi_gain: Annotated[
-        ActuatorGain, typer.Option(help="eps_u ANDI inverts: zoh (exact) or continuous.")
-    ] = ActuatorGain.ZOH,
-    outer_loops: Annotated[
-        bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
-    ] = True,
+    filter_form: _FilterOption = FilterForm.COMPLEMENTARY,
+    cutoff: _CutoffOption = "20",
+    allocation: _AllocationOption = Allocation.PINV,
+    andi_gain: _AndiGainOption = ActuatorGain.ZOH,
+    outer_loops: _OuterLoopsOption = True,
     signing_key: Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")] = None,
     sysid: Annotated[int, typer.Option(help="Our system id.")] = 1,
     idle_exit: Annotated[
@@ -471,16 +477,7 @@ def fc_command(
     if rate is not None:
         af = _with_rate(af, rate)
     kind = _kinds([controller])[0]
-    outer = OuterLoopConfig() if outer_loops else OuterLoopConfig(attitude=False, altitude=False)
-    config = ControllerConfig(
-        LawConfig(
-            kind=kind,
-            pipeline=PipelineConfig(form=filter_form, cutoff_hz=_cutoff(cutoff)),
-            allocation=allocation,
-            andi_gain=andi_gain,
-        ),
-        outer,
-    )
+    config = _law_config(kind, filter_form, cutoff, allocation, andi_gain, outer_loops)
     Controller(af, config)  # a bad setting fails here, before the port opens
     key = None if signing_key is None else load_signing_key(signing_key)
     link = open_link(port, baud, system=sysid, component=FC_COMPONENT, signing_key=key)
