@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import StrEnum
 from importlib import resources
 from pathlib import Path
@@ -233,10 +233,6 @@ class Plan:
     def changes_every_tick(self) -> bool:
         """Whether a ramp or chirp changes the reference at every tick."""
         return any(s.kind in (SegmentKind.RAMP, SegmentKind.CHIRP) for s in self.segments)
-
-    @property
-    def repetition_s(self) -> float:
-        return sum(s.duration_s for s in self.segments)
 
     def kinds(self, override: list[ControllerKind] | None = None) -> list[ControllerKind]:
         """The laws that fly: ``override`` (``--controller``), the plan's, or all three."""
@@ -824,7 +820,3 @@ def resolve_plan(name_or_path: str, airframe: Airframe | None = None) -> Plan:
         f"unknown sequence {name_or_path!r}: not a built-in "
         f"({', '.join(BUILTIN_NAMES)}) and no such file"
     )
-
-
-def with_repetitions(plan: Plan, repetitions: int) -> Plan:
-    return replace(plan, repetitions=repetitions)

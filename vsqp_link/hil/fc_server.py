@@ -27,8 +27,6 @@ from vsqp_link.control import (
     ControllerConfig,
     ControllerKind,
     FilterForm,
-    LawConfig,
-    OuterLoopConfig,
     PipelineConfig,
 )
 from vsqp_link.hil.link import Link
@@ -295,21 +293,3 @@ def _text(value: Any) -> str:
     if isinstance(value, bytes):
         value = value.decode(errors="replace")
     return str(value).rstrip("\x00")
-
-
-def default_server_config(
-    form: FilterForm = FilterForm.COMPLEMENTARY,
-    cutoff_hz: float | None = 20.0,
-    allocation: Allocation = Allocation.PINV,
-    outer: OuterLoopConfig | None = None,
-    kind: ControllerKind = ControllerKind.ANDI,
-) -> ControllerConfig:
-    """The settings ``vsqp-link fc`` starts with (those of ``vsqp-link hil``)."""
-    return ControllerConfig(
-        LawConfig(
-            kind=kind,
-            pipeline=PipelineConfig(form=form, cutoff_hz=cutoff_hz),
-            allocation=allocation,
-        ),
-        outer or OuterLoopConfig(),
-    )

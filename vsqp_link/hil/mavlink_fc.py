@@ -136,8 +136,8 @@ class MavlinkFlightController:
     gcs : Link, optional
         Another ground station: the flight controller's non-HIL traffic goes there,
         and its traffic to the flight controller.
-    now, sleep : callables
-        Wall clock [s] and waiting.
+    now : callable
+        Wall clock [s].
     """
 
     def __init__(
@@ -148,14 +148,13 @@ class MavlinkFlightController:
         log: EventSink | None = None,
         gcs: Link | None = None,
         now: Callable[[], float] = time.monotonic,
-        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.link = link
         self.airframe = airframe
         self.settings = settings or HilSettings()
         self.log = log
         self.gcs = gcs
-        self._now, self._sleep = now, sleep
+        self._now = now
         self.counters = HilCounters()
         self.builder = SensorMessages(link.mav, self.settings.rates)
         self.period_s = 1.0 / self.settings.rates.sensor_hz
