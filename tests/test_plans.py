@@ -394,9 +394,9 @@ def test_random_valid_sequences_round_trip_through_parse_and_show(plan):
     rows = back.timeline_rows()
     n_laws = len(back.kinds())
     assert len(rows) == len(plan.segments) * plan.repetitions * n_laws
-    assert sorted(r.start_s for r in rows) == pytest.approx([r.start_s for r in rows]) or (
-        plan.order is not Order.BLOCKED
-    )
+    # runs fly one after another, each segment after the last: starts never go back
+    starts = [r.start_s for r in rows]
+    assert starts == sorted(starts)
     total = sum(seq.duration_s for _, seq in back.runs())
     assert rows[-1].start_s <= total + 1e-9
 

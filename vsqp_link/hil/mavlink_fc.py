@@ -252,11 +252,16 @@ class MavlinkFlightController:
                 self.link.write(bytes(m.get_msgbuf()))
         return actuators
 
+    def _command_msg(self, command: int, *params: float) -> Any:
+        """A ``COMMAND_LONG`` to the flight controller, params padded to seven."""
+        s = self.settings
+        p = [*params, *[0.0] * (7 - len(params))]
+        return self.link.mav.command_long_encode(s.fc_system, s.fc_component, command, 0, *p)
+
     def _command(self, command: int, *params: float) -> Any:
         """Send a ``COMMAND_LONG`` until it is acknowledged; return the ack."""
         s = self.settings
-        p = list(params) + [0.0] * (7 - len(params))
-        msg = self.link.mav.command_long_encode(s.fc_system, s.fc_component, command, 0, *p)
+        msg = self._command_msg(command, *params)
         start = self._now()
         while self._now() - start < s.connect_timeout_s:
             self.heartbeat()
@@ -298,13 +303,9 @@ class MavlinkFlightController:
             ),
             (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arming"),
         )
-        s = self.settings
         for command, params, what in steps:
             if not wait:
-                p = list(params) + [0.0] * (7 - len(params))
-                self.link.send(
-                    self.link.mav.command_long_encode(s.fc_system, s.fc_component, command, 0, *p)
-                )
+                self.link.send(self._command_msg(command, *params))
                 continue
             ack = self._command(command, *params)
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
@@ -315,42 +316,11 @@ class MavlinkFlightController:
                 )
 
     def set_armed(self, armed: bool) -> None:
-        """Arm or disarm on the sequence's behalf (not waited for; answers show it)."""
+        """Arm or disarm (not waited for; the answers' mode shows it). Disarmed on
+        purpose, a flight controller is not re-armed when it answers disarmed."""
         self.want_armed = armed
-        s = self.settings
         self.link.send(
-            self.link.mav.command_long_encode(
-                s.fc_system,
-                s.fc_component,
-                mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                0,
-                1.0 if armed else 0.0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-            )
-        )
-
-    def disarm(self) -> None:
-        """Disarm the flight controller at the end of a session (not waited for)."""
-        s = self.settings
-        self.link.send(
-            self.link.mav.command_long_encode(
-                s.fc_system,
-                s.fc_component,
-                mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-            )
+            self._command_msg(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0)
         )
 
     answers_in_wire_units = True

@@ -76,6 +76,7 @@ ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 # Where the simulated vehicle is: the TU Delft campus, 0 m above mean sea level
 HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 51.9906, 4.3768, 0.0
 EARTH_RADIUS_M = 6_371_000.0
+_COS_HOME_LAT = math.cos(math.radians(HOME_LAT_DEG))
 MAG_NED_GAUSS = np.array([0.18, 0.003, 0.45])
 """Earth's field at home, NED [gauss] (about IGRF's for Delft)."""
 
@@ -156,11 +157,11 @@ class SensorMessages:
             mav.local_position_ned_encode(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]),
         ]
         altitude = HOME_ALT_M - pos[2]
-        lat = HOME_LAT_DEG + math.degrees(pos[0] / EARTH_RADIUS_M)
-        lon = HOME_LON_DEG + math.degrees(
-            pos[1] / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)))
-        )
-        if tick % self.truth_every == 0:
+        truth, gps = tick % self.truth_every == 0, tick % self.gps_every == 0
+        if truth or gps:  # the geodetic position only on the ticks that send it
+            lat = HOME_LAT_DEG + math.degrees(pos[0] / EARTH_RADIUS_M)
+            lon = HOME_LON_DEG + math.degrees(pos[1] / (EARTH_RADIUS_M * _COS_HOME_LAT))
+        if truth:
             out.append(
                 mav.hil_state_quaternion_encode(
                     time_us,
@@ -181,7 +182,7 @@ class SensorMessages:
                     _int16(accel[2] / 9.80665 * 1000),
                 )
             )
-        if tick % self.gps_every == 0:
+        if gps:
             ground_speed = math.hypot(vel[0], vel[1])
             cog = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
             out.append(

@@ -484,7 +484,7 @@ def run_hil(
             attach,
         )
         with contextlib.suppress(LinkError):
-            fc.disarm()
+            fc.set_armed(False)
     finally:
         link.close()
         if gcs is not None:
