@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+from hypothesis import settings
 
 from vsqp_link.airframe import Airframe, default_airframe
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig, PipelineConfig
@@ -13,6 +16,12 @@ from vsqp_link.hil.trace import Trace
 from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence
 
 INNER_ONLY = OuterLoopConfig(attitude=False, altitude=False)
+
+# Property tests draw the same examples on every machine, so CI is reproducible; set
+# HYPOTHESIS_PROFILE=explore to search afresh.
+settings.register_profile("default", derandomize=True, print_blob=True)
+settings.register_profile("explore", derandomize=False, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture(scope="session")

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from vsqp_link.airframe import OUTPUTS, default_airframe
@@ -387,6 +387,18 @@ def plans(draw):
 
 @settings(max_examples=150, deadline=None)
 @given(plans())
+# found by CI: a zero-length segment closing a run started 1 ulp after the next run
+@example(
+    Plan(
+        name="_",
+        segments=(
+            Segment(SegmentKind.HOLD, 1.0),
+            Segment(SegmentKind.HOLD, 1.1508353350622604),
+            Segment(SegmentKind.ARM),
+        ),
+        repetitions=3,
+    )
+)
 def test_random_valid_sequences_round_trip_through_parse_and_show(plan):
     text = plan_to_toml(plan)
     back = parse_plan(text, "rt.toml", AF)

@@ -309,14 +309,16 @@ class Plan:
         rows = []
         start = 0.0
         for kind, reps in self._order(override):
-            t = start + self.lead_s
+            # times within the run summed as _timeline sums them, then offset by the run's
+            # start: float addition is monotone, so no row starts before the one above it
+            t = self.lead_s
             for r in reps:
                 for s in self.segments:
                     rows.append(
                         TimelineRow(
                             s.name or s.kind.value,
                             s.axis or ("all" if s.kind is SegmentKind.MOTOR else "-"),
-                            t,
+                            start + t,
                             s.duration_s,
                             _amplitude_text(s),
                             kind.value,
