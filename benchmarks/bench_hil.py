@@ -15,7 +15,11 @@ Figures (``--json`` keys):
 - ``realtime_p50_period_error_ms``, ``realtime_p99_period_error_ms``,
   ``realtime_missed_ticks``: real time at 1 kHz (``--rate 1000``) against ``vsqp-link
   fc`` for ``realtime_s`` seconds: the error of each tick's period against 1 ms, and
-  the ticks that started a whole period late.
+  the ticks that started a whole period late; both ends at their default real-time
+  priority (``--rt-priority 10``, ``SCHED_FIFO``), as a user runs them;
+  ``realtime_scheduling`` says what the bridge got;
+- ``normal_priority_p99_period_error_ms``, ``normal_priority_missed_ticks``: the same
+  run in the same benchmark with ``--rt-priority 0`` at both ends (the baseline).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.mavlink_fc import HilSettings
 from vsqp_link.hil.protocol import LinkRates
 from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.logs.reader import read_topic
 from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
 
 
@@ -158,20 +163,31 @@ def pingpong(n: int = 5000) -> float:
     return n / elapsed
 
 
-def realtime(duration_s: float = 60.0, rate_hz: float = 1000.0) -> dict[str, float]:
+def realtime(
+    duration_s: float = 60.0, rate_hz: float = 1000.0, rt_priority: int = 10
+) -> dict[str, float | str]:
     af = default_airframe().with_control_rate(rate_hz)
     seq = Sequence("realtime-bench", duration_s, (Step("r_dot", 1.0, 0.2 * duration_s, 1.0),))
     kind = ControllerKind.ANDI
     configs = {kind: ControllerConfig(LawConfig(kind=kind))}
     port = _free_port()
     settings = HilSettings(lockstep=False, rates=LinkRates(sensor_hz=rate_hz))
-    with tempfile.TemporaryDirectory() as tmp, _fc(port, "--rate", f"{rate_hz:g}"):
+    fc_args = ("--rate", f"{rate_hz:g}", "--rt-priority", str(rt_priority))
+    with tempfile.TemporaryDirectory() as tmp, _fc(port, *fc_args):
         session = LoopbackSession(
-            af, default_airframe_text(), seq, configs, Path(tmp) / "rt.mcap", realtime=True
+            af,
+            default_airframe_text(),
+            seq,
+            configs,
+            Path(tmp) / "rt.mcap",
+            realtime=True,
+            rt_priority=rt_priority,
         )
         result = run_hil(
             session, HilOptions(f"udpout:127.0.0.1:{port}", settings=settings), keep_times=True
         )
+        _, events = read_topic(session.out, "/vsqp/events")
+        scheduling = [m["message"] for m in events if m["message"].startswith("loop scheduling")]
     if result.error:
         raise RuntimeError(result.error)
     times = np.asarray(result.tick_times_s)
@@ -183,14 +199,20 @@ def realtime(duration_s: float = 60.0, rate_hz: float = 1000.0) -> dict[str, flo
         "realtime_missed_ticks": float(result.late_ticks),
         "realtime_missing_commands": float(result.counters.missing),
         "realtime_late_commands": float(result.counters.late),
+        "realtime_scheduling": scheduling[0].split(": ", 1)[1] if scheduling else "?",
     }
 
 
-def run_all(realtime_s: float = 60.0) -> dict[str, float]:
-    results = lockstep()
+def run_all(realtime_s: float = 60.0) -> dict[str, float | str]:
+    results: dict[str, float | str] = {**lockstep()}
     results["pingpong_per_s"] = pingpong()
-    results["lockstep_vs_pingpong"] = results["lockstep_ticks_per_s"] / results["pingpong_per_s"]
+    results["lockstep_vs_pingpong"] = float(results["lockstep_ticks_per_s"]) / float(
+        results["pingpong_per_s"]
+    )
     results.update(realtime(realtime_s))
+    baseline = realtime(realtime_s, rt_priority=0)
+    results["normal_priority_p99_period_error_ms"] = baseline["realtime_p99_period_error_ms"]
+    results["normal_priority_missed_ticks"] = baseline["realtime_missed_ticks"]
     return results
 
 

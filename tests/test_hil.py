@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import socket
 import subprocess
 import sys
@@ -33,6 +34,7 @@ from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.link import load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
+from vsqp_link.hil.priority import realtime_priority
 from vsqp_link.hil.protocol import LinkRates, link_budget, mavlink
 from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
 from vsqp_link.hil.wire import SingleWire, single
@@ -566,6 +568,63 @@ def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(tmp_p
     assert read_metadata(tmp_path / "rt.mcap")["link"]["clock"] == "realtime"
     (step,) = doc["results"]
     assert step["peak_az"] == pytest.approx(0.064, rel=0.2)
+    # the loop flew at real-time priority (or said why not), and gave it back after
+    _, events = read_topic(tmp_path / "rt.mcap", "/vsqp/events")
+    (scheduling,) = [e["message"] for e in events if e["message"].startswith("loop scheduling")]
+    if "not permitted" in scheduling:
+        assert "not permitted" in err
+    else:
+        assert scheduling == "loop scheduling: SCHED_FIFO priority 10"
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def _scheduling_in_thread(priority):
+    """Inside and after ``realtime_priority`` in a thread of its own (a thread's own
+    scheduling: the test's thread is never made real-time)."""
+    seen = {}
+
+    def body():
+        with realtime_priority(priority) as got:
+            seen["got"] = got
+            seen["inside"] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        seen["after"] = os.sched_getscheduler(0)
+
+    t = threading.Thread(target=body)
+    t.start()
+    t.join()
+    return seen
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="no POSIX scheduling here")
+def test_realtime_priority_is_had_or_refused_and_always_given_back():
+    seen = _scheduling_in_thread(12)
+    got = seen["got"]
+    if got.refused is None:
+        assert got.priority == 12 and seen["inside"] == (os.SCHED_FIFO, 12)
+    else:
+        assert got.priority == 0 and "not permitted" in got.refused
+        assert seen["inside"][0] == os.SCHED_OTHER
+    assert seen["after"] == os.SCHED_OTHER
+    assert _scheduling_in_thread(0)["inside"] == (os.SCHED_OTHER, 0)
+
+
+@pytest.mark.skipif(not hasattr(os, "getuid") or os.getuid() != 0, reason="needs root to drop root")
+def test_realtime_priority_without_the_right_to_it_is_refused_in_one_line():
+    # a process that gives up root (and its capabilities) and any rtprio limit asks for
+    # real time
+    code = (
+        "import json, os, resource\n"
+        "from vsqp_link.hil.priority import realtime_priority\n"
+        "resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))\n"
+        "os.setuid(65534)\n"
+        "with realtime_priority(10) as s:\n"
+        "    print(json.dumps([s.priority, s.refused, os.sched_getscheduler(0)]))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    priority, refused, policy = json.loads(proc.stdout)
+    assert priority == 0 and policy == os.SCHED_OTHER
+    assert "not permitted" in refused and "\n" not in refused
 
 
 # -- the wire ------------------------------------------------------------------------

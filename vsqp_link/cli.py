@@ -124,6 +124,15 @@ _AndiGainOption = Annotated[
 _OuterLoopsOption = Annotated[
     bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
 ]
+_RtPriorityOption = Annotated[
+    int,
+    typer.Option(
+        min=0,
+        max=99,
+        help="SCHED_FIFO priority of the loop while it keeps the wall clock (0: normal "
+        "scheduling); without the right to it, normal, with a warning.",
+    ),
+]
 
 
 def _law_config(
@@ -213,6 +222,7 @@ def hil(
     ] = Failsafe.CUT,
     hold: Annotated[float, typer.Option(help="How long --failsafe hold holds [s].")] = 1.0,
     fc_sysid: Annotated[int, typer.Option(help="The flight controller's system id.")] = 1,
+    rt_priority: _RtPriorityOption = 10,
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Print the timeline (and link budget); fly nothing.")
     ] = False,
@@ -275,6 +285,7 @@ def hil(
         realtime,
         runs=runs,
         sequence_toml=plan_to_toml(plan),
+        rt_priority=rt_priority,
     )
     options = None
     if port is not None:
@@ -305,7 +316,12 @@ def hil(
         task = bar.add_task(f"flying {seq.name}", total=total)
         with _stop_on_signals() as stop:
             if options is None:
-                result = run_loopback(session, progress=lambda n: bar.advance(task, n), stop=stop)
+                result = run_loopback(
+                    session,
+                    progress=lambda n: bar.advance(task, n),
+                    stop=stop,
+                    warn=lambda text: print(text, file=sys.stderr),
+                )
             else:
                 status = _HilStatus(bar, task)
                 result = run_hil(
@@ -467,10 +483,12 @@ def fc_command(
     idle_exit: Annotated[
         float | None, typer.Option(help="Exit after this long without traffic [s].")
     ] = None,
+    rt_priority: _RtPriorityOption = 10,
 ) -> None:
     """Serve the control laws over MAVLink, as a flight controller in HIL mode would."""
     from vsqp_link.hil.fc_server import FlightControllerServer
     from vsqp_link.hil.link import open_link
+    from vsqp_link.hil.priority import realtime_priority
     from vsqp_link.hil.protocol import FC_COMPONENT
 
     af, _ = _airframe(airframe)
@@ -486,7 +504,9 @@ def fc_command(
         f"{port}{' (signed)' if key else ''}; Ctrl-C stops"
     )
     try:
-        with _stop_on_signals() as stop:
+        with _stop_on_signals() as stop, realtime_priority(rt_priority) as scheduling:
+            if scheduling.refused is not None:
+                err.print(f"vsqp-link fc: warning: {scheduling.refused}; answers may be late")
             server = FlightControllerServer(link, af, config, idle_exit_s=idle_exit, stop=stop)
             server.serve()
     finally:

@@ -39,6 +39,7 @@ from vsqp_link.hil.link import LinkStats, is_serial, open_link
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import MotorStepTest
+from vsqp_link.hil.priority import realtime_priority
 from vsqp_link.hil.protocol import LinkBudget, link_budget
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
@@ -117,6 +118,9 @@ class LoopbackSession:
     imu : ImuConfig
     realtime : bool
         Pace to the wall clock.
+    rt_priority : int
+        With ``realtime``: the ``SCHED_FIFO`` priority of the loop's thread while it
+        flies (:mod:`vsqp_link.hil.priority`); 0 for normal scheduling.
     """
 
     airframe: Airframe
@@ -132,6 +136,7 @@ class LoopbackSession:
     repetitions and order); None: each law of ``controllers`` flies ``sequence``."""
     sequence_toml: str = ""
     """The sequence file as TOML (kept in the log's metadata)."""
+    rt_priority: int = 10
 
     def flights(self) -> tuple[tuple[ControllerKind, Sequence], ...]:
         if self.runs is not None:
@@ -188,6 +193,7 @@ def run_loopback(
     progress: Callable[[int], None] | None = None,
     extra_sinks: Seq[Any] = (),
     stop: threading.Event | None = None,
+    warn: Callable[[str], None] = lambda text: None,
 ) -> SessionResult:
     """Fly every controller of the session in turn; Ctrl-C ends it with a readable log.
 
@@ -199,7 +205,7 @@ def run_loopback(
     """
     fc = LoopbackFlightController(session.airframe, session.controllers)
     clock: Clock = WallClock() if session.realtime else SimulatedClock()
-    return fly_session(session, fc, clock, "loopback", progress, extra_sinks, stop)
+    return fly_session(session, fc, clock, "loopback", progress, extra_sinks, stop, warn=warn)
 
 
 @contextlib.contextmanager
@@ -232,6 +238,7 @@ def fly_session(
     stop: threading.Event | None = None,
     metadata: dict[str, dict[str, str]] | None = None,
     attach: Callable[[McapRecorder], None] | None = None,
+    warn: Callable[[str], None] = lambda text: None,
 ) -> SessionResult:
     """The one session loop: every controller of ``session`` flies, by ``fc``, into one log.
 
@@ -239,7 +246,8 @@ def fly_session(
     HIL link's); ``attach`` is given the recorder before the first run (the MAVLink
     flight controller logs its events and raw frames there). A
     :class:`~vsqp_link.errors.LinkError` or a full disk ends the session with
-    ``error`` set, the log finished.
+    ``error`` set, the log finished. Paced to the wall clock, the loop runs at the
+    session's real-time priority; ``warn`` is told when it cannot.
     """
     import scipy.signal  # noqa: F401 - the filters' design, imported before the clock starts
 
@@ -259,9 +267,18 @@ def fly_session(
     with (
         McapRecorder(session.out, n, meta, chunk_size=chunk, compression=compression) as rec,
         _no_gc_pauses(paced),
+        realtime_priority(session.rt_priority if paced else 0) as scheduling,
     ):
         if attach is not None:
             attach(rec)
+        if scheduling.refused is not None:
+            warn(f"warning: {scheduling.refused}; ticks may be missed")
+        if paced:
+            rec.event(
+                0,
+                f"loop scheduling: {scheduling.describe()}",
+                LogLevel.INFO if scheduling.refused is None else LogLevel.WARNING,
+            )
         bridge = Bridge(
             session.airframe,
             session.plant,
@@ -482,6 +499,7 @@ def run_hil(
             stop,
             {"link": options.metadata(n_channels)},
             attach,
+            warn,
         )
         with contextlib.suppress(LinkError):
             fc.set_armed(False)

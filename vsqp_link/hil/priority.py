@@ -1,0 +1,79 @@
+"""Real-time scheduling for the loops that keep the wall clock.
+
+A loop paced at 1 kHz keeps its ticks only if the operating system runs it when its
+sleep ends. Under normal (time-shared) scheduling another process can take the core
+for a few milliseconds: several ticks missed at once. ``SCHED_FIFO`` (POSIX real-time
+scheduling, as ``ros2_control`` and PX4's SITL use) runs the thread ahead of every
+normal one, and without the timer slack of normal threads. The loop sleeps between
+ticks, so it does not starve the machine; Linux keeps 5 % of each second for normal
+threads in any case (``kernel.sched_rt_runtime_us``).
+
+It needs the right to raise priority (root, ``CAP_SYS_NICE``, or ``rtprio`` in
+``/etc/security/limits.conf``); without it the loop runs at normal priority, and says
+so.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from vsqp_link.errors import ConfigError
+
+__all__ = ["Scheduling", "realtime_priority"]
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    """How the calling thread ended up scheduled.
+
+    Attributes
+    ----------
+    priority : int
+        The ``SCHED_FIFO`` priority obtained; 0 for normal scheduling.
+    refused : str or None
+        Why a requested priority could not be had (one line), or None.
+    """
+
+    priority: int = 0
+    refused: str | None = None
+
+    def describe(self) -> str:
+        if self.priority:
+            return f"SCHED_FIFO priority {self.priority}"
+        return "normal" + (f" ({self.refused})" if self.refused else "")
+
+
+@contextlib.contextmanager
+def realtime_priority(priority: int) -> Iterator[Scheduling]:
+    """``SCHED_FIFO`` at ``priority`` for the calling thread while the block runs.
+
+    ``priority`` 0 asks for nothing. The thread's scheduling is restored afterwards (a
+    caller that runs other work after a real-time session is not left real-time).
+    """
+    if priority == 0:
+        yield Scheduling()
+        return
+    setter = getattr(os, "sched_setscheduler", None)
+    if setter is None:
+        yield Scheduling(refused="real-time scheduling is not available on this system")
+        return
+    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    if not lo <= priority <= hi:
+        raise ConfigError(f"--rt-priority must be 0 (off) or {lo}..{hi}, got {priority}")
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        setter(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        yield Scheduling(
+            refused=f"SCHED_FIFO priority {priority} not permitted: {exc.strerror}; "
+            "run as root, or grant rtprio"
+        )
+        return
+    try:
+        yield Scheduling(priority)
+    finally:
+        with contextlib.suppress(OSError):
+            setter(0, policy, param)
