@@ -147,3 +147,28 @@ def test_a_batch_of_three_equals_three_single_runs(vsqp):
             np.testing.assert_allclose(
                 batch.array(name)[:, i], single.array(name)[:, 0], rtol=1e-12, atol=1e-12
             )
+
+
+def test_quaternion_helpers_agree_with_scipy_rotations():
+    from vsqp_link.rotations import (
+        body_z_in_ned,
+        heading_rad,
+        ned_to_body,
+        quat_multiply,
+        rotate_by_rate,
+    )
+
+    rng = np.random.default_rng(11)
+    a, b = Rotation.random(64, random_state=rng), Rotation.random(64, random_state=rng)
+    qa, qb = a.as_quat(scalar_first=True), b.as_quat(scalar_first=True)
+    product = Rotation.from_quat(quat_multiply(qa, qb), scalar_first=True)
+    assert np.allclose((product * (a * b).inv()).magnitude(), 0.0, atol=1e-12)
+    v = rng.normal(size=(64, 3))
+    assert np.allclose(ned_to_body(qa, v), a.inv().apply(v), atol=1e-12)
+    assert np.allclose(body_z_in_ned(qa), a.apply([0.0, 0.0, 1.0]), atol=1e-12)
+    assert np.allclose(heading_rad(qa), a.as_euler("ZYX")[:, 0], atol=1e-12)
+    w, dt = rng.normal(scale=3.0, size=(64, 3)), 0.01
+    turned = Rotation.from_quat(rotate_by_rate(qa, w, dt), scalar_first=True)
+    expected = a * Rotation.from_rotvec(w * dt)  # the body rate turns in body axes
+    assert np.allclose((turned * expected.inv()).magnitude(), 0.0, atol=1e-12)
+    assert np.allclose(np.linalg.norm(rotate_by_rate(qa, w, dt), axis=1), 1.0, atol=1e-14)

@@ -1,9 +1,10 @@
 """Quaternion helpers shared by the plant and the controllers.
 
 Quaternions are ``[w, x, y, z]`` arrays of shape (B, 4), Hamilton convention, rotating
-body (FRD) vectors into the world (NED) frame. The products are written as matrix
-products with constant tensors: on arrays of a few elements numpy's cost is per call,
-not per element, so fewer calls is faster.
+body (FRD) vectors into the world (NED) frame. Each product is one flattened outer
+product times a constant matrix: on arrays of a few elements numpy's cost is per call,
+not per element, so fewer calls is faster; and for a batch it is one (B, 16) x (16, k)
+matrix product, where a stack of B tiny matrix products would go one by one.
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ import numpy as np
 __all__ = ["body_z_in_ned", "heading_rad", "ned_to_body", "quat_multiply", "rotate_by_rate"]
 
 
-def _left_tensor() -> np.ndarray:
-    # L(q) with q r = L(q) r, as q @ T reshaped to (4, 4)
+def _product_tensor() -> np.ndarray:
+    # (q r)[row] = sum over i, j of q[i] r[j] P[4 i + j, row]
     T = np.zeros((4, 4, 4))
     signs = {
         (0, 0, 0): 1,
@@ -35,11 +36,13 @@ def _left_tensor() -> np.ndarray:
         (3, 0, 3): 1,
     }  # (row of the product, component of q, component of r)
     for (row, qi, ri), s in signs.items():
-        T[qi, row, ri] = s
-    return T.reshape(4, 16)
+        T[qi, ri, row] = s
+    return T.reshape(16, 4)
 
 
-_LEFT = _left_tensor()
+_PRODUCT = _product_tensor()
+# q [0, w] for a pure quaternion: the rows of _PRODUCT with j = 1, 2, 3
+_PRODUCT_PURE = _PRODUCT.reshape(4, 4, 4)[:, 1:, :].reshape(12, 4)
 
 # body z axis in NED = q^T S q per component, as the flattened outer product times _BODY_Z
 _BODY_Z = np.zeros((16, 3))
@@ -63,8 +66,7 @@ _ONES3 = np.ones(3)
 
 def quat_multiply(q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Hamilton product ``q r``, shape (B, 4)."""
-    left = (q @ _LEFT).reshape(-1, 4, 4)
-    return (left @ r[:, :, None])[:, :, 0]
+    return (q[:, :, None] * r[:, None, :]).reshape(-1, 16) @ _PRODUCT
 
 
 def heading_rad(q: np.ndarray) -> np.ndarray:
@@ -97,5 +99,5 @@ def rotate_by_rate(q: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
     half = norm * (0.5 * dt)
     # sin(|w| dt/2) / |w| -> dt/2 as |w| -> 0; sin is accurate for tiny arguments
     scale = np.sin(half) / np.maximum(norm, 1e-300)
-    q_w = ((q @ _LEFT).reshape(-1, 4, 4)[:, :, 1:] @ w[:, :, None])[:, :, 0]
+    q_w = (q[:, :, None] * w[:, None, :]).reshape(-1, 12) @ _PRODUCT_PURE
     return np.cos(half)[:, None] * q + scale[:, None] * q_w

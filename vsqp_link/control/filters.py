@@ -43,6 +43,8 @@ class Butterworth2:
         sos = signal.butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")[0]
         self.b = sos[:3] / sos[3]
         self.a = sos[3:] / sos[3]
+        # as Python floats: unpacking an array makes new numpy scalars every sample
+        self._coefficients = (*map(float, self.b), *map(float, self.a[1:]))
         self.cutoff_hz = cutoff_hz
         self._s1: np.ndarray | None = None
         self._s2: np.ndarray | None = None
@@ -59,8 +61,7 @@ class Butterworth2:
         if self._s1 is None or self._s2 is None:
             self.reset(x)
         assert self._s1 is not None and self._s2 is not None
-        b0, b1, b2 = self.b
-        _, a1, a2 = self.a
+        b0, b1, b2, a1, a2 = self._coefficients
         y = b0 * x + self._s1
         self._s1 = b1 * x - a1 * y + self._s2
         self._s2 = b2 * x - a2 * y

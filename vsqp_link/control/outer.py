@@ -108,7 +108,7 @@ class OuterLoops:
         """
         batch = attitude.shape[0]
         released = self._active_prev & ~ref_active
-        outer_on = outer_active is not None and bool(np.any(outer_active))
+        outer_on = outer_active is not None and bool(outer_active.any())
         if outer_on or self._outer_prev is not None:
             prev = self._outer_prev if self._outer_prev is not None else np.zeros(6, bool)
             now = outer_active if outer_active is not None else np.zeros(6, bool)
@@ -143,7 +143,8 @@ class OuterLoops:
                 assert outer is not None and outer_active is not None
                 rate_loop = self.kd_att * (outer[3:] - rates)
                 demand = np.where(outer_active[3:], rate_loop, demand)
-            y_d[:, 1:] = np.clip(demand, -self.max_angular_accel, self.max_angular_accel)
+            lim = self.max_angular_accel
+            y_d[:, 1:] = np.minimum(np.maximum(demand, -lim), lim)
         if cfg.altitude:
             xy = attitude[:, 1:3]
             r33 = 1.0 - 2.0 * (xy * xy) @ _ONES2
