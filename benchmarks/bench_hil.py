@@ -17,14 +17,18 @@ Figures (``--json`` keys):
   fc`` for ``realtime_s`` seconds: the error of each tick's period against 1 ms, and
   the ticks that started a whole period late; both ends at their default real-time
   priority (``--rt-priority 10``, ``SCHED_FIFO``), as a user runs them;
-  ``realtime_scheduling`` says what the bridge got;
+  ``realtime_scheduling`` says what the bridge got; ``realtime_steal_ms``: the CPU
+  time the hypervisor took from this (virtual) machine during the run, which no
+  priority inside it can win back (``/proc/stat``; a noisy host shows here);
 - ``normal_priority_p99_period_error_ms``, ``normal_priority_missed_ticks``: the same
-  run in the same benchmark with ``--rt-priority 0`` at both ends (the baseline).
+  run in the same benchmark with ``--rt-priority 0`` at both ends (the baseline), and
+  ``normal_priority_steal_ms``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import socket
 import subprocess
 import sys
@@ -163,6 +167,16 @@ def pingpong(n: int = 5000) -> float:
     return n / elapsed
 
 
+def _steal_ms() -> float:
+    """CPU time stolen from this virtual machine so far, over all cores [ms]."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            fields = f.readline().split()
+    except OSError:
+        return float("nan")
+    return float(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+
+
 def realtime(
     duration_s: float = 60.0, rate_hz: float = 1000.0, rt_priority: int = 10
 ) -> dict[str, float | str]:
@@ -183,9 +197,11 @@ def realtime(
             realtime=True,
             rt_priority=rt_priority,
         )
+        steal = _steal_ms()
         result = run_hil(
             session, HilOptions(f"udpout:127.0.0.1:{port}", settings=settings), keep_times=True
         )
+        steal = _steal_ms() - steal
         _, events = read_topic(session.out, "/vsqp/events")
         scheduling = [m["message"] for m in events if m["message"].startswith("loop scheduling")]
     if result.error:
@@ -200,6 +216,7 @@ def realtime(
         "realtime_missing_commands": float(result.counters.missing),
         "realtime_late_commands": float(result.counters.late),
         "realtime_scheduling": scheduling[0].split(": ", 1)[1] if scheduling else "?",
+        "realtime_steal_ms": steal,
     }
 
 
@@ -213,6 +230,7 @@ def run_all(realtime_s: float = 60.0) -> dict[str, float | str]:
     baseline = realtime(realtime_s, rt_priority=0)
     results["normal_priority_p99_period_error_ms"] = baseline["realtime_p99_period_error_ms"]
     results["normal_priority_missed_ticks"] = baseline["realtime_missed_ticks"]
+    results["normal_priority_steal_ms"] = baseline["realtime_steal_ms"]
     return results
 
 
