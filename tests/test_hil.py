@@ -571,8 +571,8 @@ def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(tmp_p
     # the loop flew at real-time priority (or said why not), and gave it back after
     _, events = read_topic(tmp_path / "rt.mcap", "/vsqp/events")
     (scheduling,) = [e["message"] for e in events if e["message"].startswith("loop scheduling")]
-    if "not permitted" in scheduling:
-        assert "not permitted" in err
+    if "refused" in scheduling:
+        assert "refused" in err
     else:
         assert scheduling == "loop scheduling: SCHED_FIFO priority 10"
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
@@ -602,7 +602,7 @@ def test_realtime_priority_is_had_or_refused_and_always_given_back():
     if got.refused is None:
         assert got.priority == 12 and seen["inside"] == (os.SCHED_FIFO, 12)
     else:
-        assert got.priority == 0 and "not permitted" in got.refused
+        assert got.priority == 0 and "refused" in got.refused
         assert seen["inside"][0] == os.SCHED_OTHER
     assert seen["after"] == os.SCHED_OTHER
     assert _scheduling_in_thread(0)["inside"] == (os.SCHED_OTHER, 0)
@@ -624,7 +624,7 @@ def test_realtime_priority_without_the_right_to_it_is_refused_in_one_line():
     assert proc.returncode == 0, proc.stderr
     priority, refused, policy = json.loads(proc.stdout)
     assert priority == 0 and policy == os.SCHED_OTHER
-    assert "not permitted" in refused and "\n" not in refused
+    assert refused.startswith("SCHED_FIFO priority 10 refused") and "\n" not in refused
 
 
 # -- the wire ------------------------------------------------------------------------

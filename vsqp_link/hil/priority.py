@@ -68,8 +68,8 @@ def realtime_priority(priority: int) -> Iterator[Scheduling]:
         setter(0, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as exc:
         yield Scheduling(
-            refused=f"SCHED_FIFO priority {priority} not permitted: {exc.strerror}; "
-            "run as root, or grant rtprio"
+            refused=f"SCHED_FIFO priority {priority} refused ({exc.strerror}): it needs "
+            "root, CAP_SYS_NICE or an rtprio limit"
         )
         return
     try:
