@@ -36,7 +36,7 @@ from vsqp_link.hil.link import load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
 from vsqp_link.hil.priority import realtime_priority
 from vsqp_link.hil.protocol import LinkRates, link_budget, mavlink
-from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil, run_loopback
 from vsqp_link.hil.wire import SingleWire, single
 from vsqp_link.logs.reader import read_metadata, read_topic
 from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
@@ -585,9 +585,9 @@ def _scheduling_in_thread(priority):
 
     def body():
         with realtime_priority(priority) as got:
-            seen["got"] = got
+            seen["got"], seen["held"] = got, got.priority
             seen["inside"] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
-        seen["after"] = os.sched_getscheduler(0)
+        seen["after"] = os.sched_getscheduler(0), got.priority
 
     t = threading.Thread(target=body)
     t.start()
@@ -600,12 +600,63 @@ def test_realtime_priority_is_had_or_refused_and_always_given_back():
     seen = _scheduling_in_thread(12)
     got = seen["got"]
     if got.refused is None:
-        assert got.priority == 12 and seen["inside"] == (os.SCHED_FIFO, 12)
+        assert seen["held"] == 12 and seen["inside"] == (os.SCHED_FIFO, 12)
     else:
-        assert got.priority == 0 and "refused" in got.refused
+        assert seen["held"] == 0 and "refused" in got.refused
         assert seen["inside"][0] == os.SCHED_OTHER
-    assert seen["after"] == os.SCHED_OTHER
+    assert seen["after"] == (os.SCHED_OTHER, 0)
     assert _scheduling_in_thread(0)["inside"] == (os.SCHED_OTHER, 0)
+
+
+class _SlowSink:
+    """A sink that makes every tick 5 ms long (the period is 2 ms), and notes the
+    thread's scheduling at each tick."""
+
+    def __init__(self):
+        self.policies = []
+
+    def record(self, *args):
+        self.policies.append(os.sched_getscheduler(0))
+        time.sleep(0.005)
+
+    def marker(self, marker):
+        pass
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="no POSIX scheduling here")
+def test_a_real_time_loop_that_cannot_keep_up_gives_its_priority_back(tmp_path):
+    af = default_airframe()
+    kind = ControllerKind.ANDI
+    seq = Sequence("slow", 1.0, ())
+    session = LoopbackSession(
+        af,
+        default_airframe_text(),
+        seq,
+        {kind: ControllerConfig(LawConfig(kind=kind))},
+        tmp_path / "slow.mcap",
+        realtime=True,
+    )
+    sink, warnings, done = _SlowSink(), [], {}
+
+    def fly():  # in a thread of its own: the test's thread is never made real-time
+        done["result"] = run_loopback(session, extra_sinks=[sink], warn=warnings.append)
+
+    t = threading.Thread(target=fly)
+    t.start()
+    t.join()
+    assert done["result"].error is None
+    _, events = read_topic(session.out, "/vsqp/events")
+    texts = [e["message"] for e in events]
+    if any("refused" in x for x in texts):
+        pytest.skip("real-time priority is not permitted here")
+    assert sink.policies[0] == os.SCHED_FIFO and sink.policies[-1] == os.SCHED_OTHER
+    # each tick 5 to 10 ms for a 2 ms period: 3 to 8 ms behind per tick, so 0.5 s behind
+    # (the drop) after 62 to 167 ticks of the 500
+    dropped = sink.policies.index(os.SCHED_OTHER)
+    assert 62 <= dropped <= 168
+    (warning,) = [w for w in warnings if "priority dropped" in w]
+    assert "behind the wall clock" in warning
+    assert sum("real-time priority dropped" in x for x in texts) == 1
 
 
 @pytest.mark.skipif(not hasattr(os, "getuid") or os.getuid() != 0, reason="needs root to drop root")

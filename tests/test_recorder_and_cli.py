@@ -214,8 +214,16 @@ def test_wall_clock_paces_each_tick_and_counts_late_ones():
     clock.wait_until(5.002)
     assert slept == [pytest.approx(0.0015)]
     wall[0] += 0.010  # a slow tick: 10 ms for the next 2 ms
+    overruns = []
+    clock.on_overrun = lambda t, behind: overruns.append((t, behind))
     clock.wait_until(5.004)
     assert len(slept) == 1 and clock.late_ticks == 1
+    assert overruns == []  # 8 ms behind is late, not an overrun (0.5 s)
+    wall[0] += 0.6
+    clock.wait_until(5.006)
+    clock.wait_until(5.008)
+    # told once, with how far behind: 612 ms of wall since the start against 6 ms of ticks
+    assert overruns == [(5.006, pytest.approx(0.612 - 0.006))]
 
 
 def test_realtime_run_is_paced_by_the_wall_clock(tmp_path, monkeypatch):

@@ -151,6 +151,9 @@ class WallClock:
         Keep the wall time of every tick start (``times``), for timing statistics.
     now, sleep : callables
         The time source [s] and the way to wait (``time.perf_counter``, ``time.sleep``).
+    overrun_s : float
+        How far behind the wall counts as not keeping up at all: ``on_overrun`` is
+        called, once, with the simulation time and how far behind the loop is [s].
     """
 
     def __init__(
@@ -159,8 +162,11 @@ class WallClock:
         now: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
         keep_times: bool = False,
+        overrun_s: float = 0.5,
     ) -> None:
         self.tolerance_s = tolerance_s
+        self.overrun_s = overrun_s
+        self.on_overrun: Callable[[float, float], None] | None = None
         self.late_ticks = 0
         self.times: list[float] | None = [] if keep_times else None
         """With ``keep_times``: the wall time [s] at which each tick began."""
@@ -180,6 +186,9 @@ class WallClock:
             self._sleep(ahead)
         elif ahead < -self.tolerance_s:
             self.late_ticks += 1
+            if ahead < -self.overrun_s and self.on_overrun is not None:
+                overrun, self.on_overrun = self.on_overrun, None
+                overrun(sim_time_s, -ahead)
         if self.times is not None:
             self.times.append(self._now())
 

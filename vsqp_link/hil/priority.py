@@ -8,6 +8,9 @@ normal one, and without the timer slack of normal threads. The loop sleeps betwe
 ticks, so it does not starve the machine; Linux keeps 5 % of each second for normal
 threads in any case (``kernel.sched_rt_runtime_us``).
 
+A loop that falls far behind the wall (it cannot keep its rate here at all) gets
+nothing from real time: :meth:`Scheduling.drop` gives the priority back early.
+
 It needs the right to raise priority (root, ``CAP_SYS_NICE``, or ``rtprio`` in
 ``/etc/security/limits.conf``); without it the loop runs at normal priority, and says
 so.
@@ -17,28 +20,37 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 
 from vsqp_link.errors import ConfigError
 
 __all__ = ["Scheduling", "realtime_priority"]
 
 
-@dataclass(frozen=True)
+@dataclass
 class Scheduling:
-    """How the calling thread ended up scheduled.
+    """How the calling thread is scheduled.
 
     Attributes
     ----------
     priority : int
-        The ``SCHED_FIFO`` priority obtained; 0 for normal scheduling.
+        The ``SCHED_FIFO`` priority held; 0 for normal scheduling.
     refused : str or None
         Why a requested priority could not be had (one line), or None.
     """
 
     priority: int = 0
     refused: str | None = None
+    _restore: Callable[[], None] | None = field(default=None, repr=False, compare=False)
+
+    def drop(self) -> None:
+        """Back to the thread's scheduling from before, now. A loop that cannot keep
+        the wall clock at all gains nothing from real time, and would hold a core."""
+        if self._restore is not None:
+            restore, self._restore = self._restore, None
+            self.priority = 0
+            restore()
 
     def describe(self) -> str:
         if self.priority:
@@ -72,8 +84,13 @@ def realtime_priority(priority: int) -> Iterator[Scheduling]:
             "root, CAP_SYS_NICE or an rtprio limit"
         )
         return
-    try:
-        yield Scheduling(priority)
-    finally:
+
+    def restore() -> None:
         with contextlib.suppress(OSError):
             setter(0, policy, param)
+
+    scheduling = Scheduling(priority, _restore=restore)
+    try:
+        yield scheduling
+    finally:
+        scheduling.drop()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as _dt
+import functools
 import gc
 import json
 import threading
@@ -39,7 +40,7 @@ from vsqp_link.hil.link import LinkStats, is_serial, open_link
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import MotorStepTest
-from vsqp_link.hil.priority import realtime_priority
+from vsqp_link.hil.priority import Scheduling, realtime_priority
 from vsqp_link.hil.protocol import LinkBudget, link_budget
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
@@ -208,6 +209,23 @@ def run_loopback(
     return fly_session(session, fc, clock, "loopback", progress, extra_sinks, stop, warn=warn)
 
 
+def _overrun(
+    scheduling: Scheduling,
+    rec: McapRecorder,
+    warn: Callable[[str], None],
+    sim_time_s: float,
+    behind_s: float,
+) -> None:
+    """The loop is far behind the wall: real time buys it nothing; give the core back."""
+    scheduling.drop()
+    text = (
+        f"the loop is {behind_s:.2f} s behind the wall clock: it cannot keep this rate "
+        "here; real-time priority dropped"
+    )
+    warn(f"warning: {text}")
+    rec.event(int(round(sim_time_s * 1e6)), text, LogLevel.WARNING)
+
+
 @contextlib.contextmanager
 def _no_gc_pauses(on: bool) -> Iterator[None]:
     """No cyclic garbage collection while the loop keeps the wall clock.
@@ -279,6 +297,8 @@ def fly_session(
                 f"loop scheduling: {scheduling.describe()}",
                 LogLevel.INFO if scheduling.refused is None else LogLevel.WARNING,
             )
+        if isinstance(clock, WallClock) and scheduling.priority:
+            clock.on_overrun = functools.partial(_overrun, scheduling, rec, warn)
         bridge = Bridge(
             session.airframe,
             session.plant,
