@@ -133,6 +133,17 @@ _RtPriorityOption = Annotated[
         "scheduling); without the right to it, normal, with a warning.",
     ),
 ]
+_FcRtPriorityOption = Annotated[
+    int,
+    typer.Option(
+        "--rt-priority",
+        min=0,
+        max=99,
+        help="SCHED_FIFO priority of the serving loop, so answers are not late when "
+        "another process has the core (0: normal scheduling); without the right to it, "
+        "normal, with a warning.",
+    ),
+]
 
 
 def _law_config(
@@ -483,7 +494,7 @@ def fc_command(
     idle_exit: Annotated[
         float | None, typer.Option(help="Exit after this long without traffic [s].")
     ] = None,
-    rt_priority: _RtPriorityOption = 10,
+    rt_priority: _FcRtPriorityOption = 10,
 ) -> None:
     """Serve the control laws over MAVLink, as a flight controller in HIL mode would."""
     from vsqp_link.hil.fc_server import FlightControllerServer
