@@ -650,10 +650,11 @@ def test_a_real_time_loop_that_cannot_keep_up_gives_its_priority_back(tmp_path):
     if any("refused" in x for x in texts):
         pytest.skip("real-time priority is not permitted here")
     assert sink.policies[0] == os.SCHED_FIFO and sink.policies[-1] == os.SCHED_OTHER
-    # each tick 5 to 10 ms for a 2 ms period: 3 to 8 ms behind per tick, so 0.5 s behind
-    # (the drop) after 62 to 167 ticks of the 500
+    # each tick at least 5 ms for a 2 ms period: at least 3 ms behind per tick, so 0.5 s
+    # behind (the drop) within 167 ticks of the 500; not at the first late tick (that
+    # would take ticks of 50 ms, even on a loaded machine)
     dropped = sink.policies.index(os.SCHED_OTHER)
-    assert 62 <= dropped <= 168
+    assert 10 <= dropped <= 168
     (warning,) = [w for w in warnings if "priority dropped" in w]
     assert "behind the wall clock" in warning
     assert sum("real-time priority dropped" in x for x in texts) == 1
