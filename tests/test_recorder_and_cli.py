@@ -174,6 +174,16 @@ def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys, tmp_path, mo
     assert not (tmp_path / "logs").exists()  # nothing was run, nothing recorded
 
 
+def test_out_under_a_file_says_the_file_is_no_folder(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs").write_text("a file where a folder was meant")
+    assert main(["hil", "--out", "runs/x.mcap"]) == 2
+    err = capsys.readouterr().err
+    assert err == "vsqp-link: error: cannot write log runs/x.mcap: runs is a file, not a folder\n"
+    assert main(["hil", "--out", "runs/deeper/x.mcap"]) == 2
+    assert "cannot make folder runs/deeper" in capsys.readouterr().err
+
+
 def test_bad_airframe_file_names_the_file_and_field(tmp_path, capsys):
     bad = tmp_path / "heavy.toml"
     from vsqp_link.airframe import default_airframe_text

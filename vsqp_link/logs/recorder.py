@@ -134,6 +134,15 @@ class McapRecorder:
     def __enter__(self) -> McapRecorder:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise RecorderError(
+                f"cannot write log {self.path}: {self.path.parent} is a file, not a folder"
+            ) from None
+        except OSError as exc:
+            raise RecorderError(
+                f"cannot write log {self.path}: cannot make folder {exc.filename}: {exc.strerror}"
+            ) from None
+        try:
             self._file = self._open_file(self.path, "wb")
         except OSError as exc:
             raise RecorderError(f"cannot write log {self.path}: {exc.strerror}") from None
