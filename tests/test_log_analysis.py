@@ -134,6 +134,21 @@ def test_plots_are_written_per_step(paper_logs, tmp_path, capsys):
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_one_repetition_has_no_spread_rather_than_a_zero_one(tmp_path, capsys):
+    log = tmp_path / "once.mcap"
+    assert main(["hil", "-c", "indi", "--out", str(log), "--json"]) == 0
+    steps, _ = _analyze(log, capsys)
+    (step,) = steps.values()
+    assert step["repetitions"] == 1 and step["rise_time_s"] > 0
+    assert step["rise_time_std_s"] is None and step["peak_az_std"] is None
+    assert set(step["peak_std"].values()) == {None}
+    assert main(["logs", "analyze", str(log)]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if "indi" in line)
+    assert "+/-" not in row
+    assert main(["logs", "plot", str(log), "-o", str(tmp_path / "plots")]) == 0
+    assert list((tmp_path / "plots").glob("*.png"))
+
+
 def test_export_columns_equal_the_messages(paper_logs, tmp_path):
     out = tmp_path / "cols.npz"
     assert (

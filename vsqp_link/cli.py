@@ -1198,11 +1198,9 @@ def logs_analyze(
     ):
         table.add_column(col, justify="right")
     for s in stats:
-        rise = (
-            "-"
-            if s.rise_time_s is None
-            else (f"{s.rise_time_s * 1e3:.1f} +/- {(s.rise_time_std_s or 0) * 1e3:.1f}")
-        )
+        rise = _optional(None if s.rise_time_s is None else s.rise_time_s * 1e3, ".1f")
+        if s.rise_time_std_s is not None:
+            rise += f" +/- {s.rise_time_std_s * 1e3:.1f}"
         table.add_row(
             s.controller,
             s.sequence,
@@ -1213,7 +1211,7 @@ def logs_analyze(
             _optional(s.overshoot, ".1%"),
             "-" if s.settling_time_s is None else f"{s.settling_time_s * 1e3:.0f}",
             f"{s.peak_mean['a_z']:+.4f}",
-            f"{s.peak_std['a_z']:.4f}",
+            _optional(s.peak_std["a_z"], ".4f"),
             _optional(s.peak_az_ratio_to_indi, ".3f"),
         )
     out.print(table)

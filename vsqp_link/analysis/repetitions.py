@@ -52,13 +52,13 @@ class StepStatistics:
     repetitions: int
     t_s: np.ndarray  # (T,)
     mean: np.ndarray  # (T, 4), deviations from the step start, filtered
-    std: np.ndarray  # (T, 4)
+    std: np.ndarray  # (T, 4); NaN with one repetition (no spread to estimate)
     rise_time_s: float | None
     rise_time_std_s: float | None
     overshoot: float | None
     settling_time_s: float | None
     peak_mean: dict[str, float]
-    peak_std: dict[str, float]
+    peak_std: dict[str, float | None]
     peak_az_ratio_to_indi: float | None = None
 
     def as_json(self) -> dict[str, object]:
@@ -150,7 +150,8 @@ def step_statistics(
         rises.append(_rise_time(t[during], dev[during, j], first.amplitude))
         peaks.append(_signed_peak(dev[during]))
     mean = stack.mean(axis=0)
-    std = stack.std(axis=0, ddof=1) if len(reps) > 1 else np.zeros_like(mean)
+    # one repetition has no spread to estimate: NaN and None, never a reassuring 0
+    std = stack.std(axis=0, ddof=1) if len(reps) > 1 else np.full_like(mean, np.nan)
     ok = [r for r in rises if r is not None]
     y_mean = mean[during, j]
     sign = math.copysign(1.0, first.amplitude)
@@ -167,12 +168,12 @@ def step_statistics(
         mean=mean,
         std=std,
         rise_time_s=float(np.mean(ok)) if ok else None,
-        rise_time_std_s=float(np.std(ok, ddof=1)) if len(ok) > 1 else (0.0 if ok else None),
+        rise_time_std_s=float(np.std(ok, ddof=1)) if len(ok) > 1 else None,
         overshoot=overshoot,
         settling_time_s=_settling_time(t[during], y_mean, first.amplitude),
         peak_mean={name: float(peaks_arr[:, i].mean()) for i, name in enumerate(OUTPUTS)},
         peak_std={
-            name: float(peaks_arr[:, i].std(ddof=1)) if len(reps) > 1 else 0.0
+            name: float(peaks_arr[:, i].std(ddof=1)) if len(reps) > 1 else None
             for i, name in enumerate(OUTPUTS)
         },
     )
