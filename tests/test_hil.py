@@ -215,6 +215,8 @@ def _packet(t_us: int) -> SensorPacket:
         np.array([[1.0, 0.0, 0.0, 0.0]]),
         np.zeros((1, 3)),
         np.zeros((1, 3)),
+        rates_rad_s=np.zeros((1, 3)),
+        specific_force_m_s2=np.array([[0.0, 0.0, -9.81]]),
     )
 
 

@@ -53,6 +53,8 @@ def _tick_frames(signing_key: bytes | None) -> tuple[bytes, list]:
             q.tolist(),
             rng.normal(size=3).tolist(),
             rng.normal(size=3).tolist(),
+            rng.normal(size=3).tolist(),
+            rng.normal(size=3).tolist(),
         )
         for m in builder.tick(k, 1_000_000 + 2000 * k, row):
             frames.append(bridge.pack(m))

@@ -42,6 +42,10 @@ class SensorPacket:
         Ground-truth velocity, NED [m/s].
     motors_pprz : numpy.ndarray, shape (B, n), or None
         Measured motor state (ESC telemetry, an optical probe on a test bench) [pprz].
+    rates_rad_s, specific_force_m_s2 : numpy.ndarray, shape (B, 3), or None
+        Ground-truth body rates [rad/s] and specific force [m/s^2], FRD: what the IMU
+        measures, without its noise and bias (``HIL_STATE_QUATERNION``). None where
+        not known (a packet decoded from ``HIL_SENSOR``).
     """
 
     time_us: int
@@ -51,6 +55,8 @@ class SensorPacket:
     position_ned_m: np.ndarray
     velocity_ned_m_s: np.ndarray
     motors_pprz: np.ndarray | None = None
+    rates_rad_s: np.ndarray | None = None
+    specific_force_m_s2: np.ndarray | None = None
 
 
 OUTER_AXES: tuple[str, ...] = ("roll", "pitch", "yaw", "p", "q", "r")

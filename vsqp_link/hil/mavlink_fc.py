@@ -340,12 +340,17 @@ class MavlinkFlightController:
         if self._reference_us == t or self._tick % self.builder.reference_every == 0:
             # on change, and again at 10 Hz: a lost reference is not lost for long
             msgs.append(self.builder.reference(self._reference_us, reference))
+        assert packet.rates_rad_s is not None and packet.specific_force_m_s2 is not None, (
+            "HIL_STATE_QUATERNION needs the packet's ground truth"
+        )
         row = (
             packet.accel[0].tolist(),
             packet.gyro[0].tolist(),
             packet.attitude[0].tolist(),
             packet.position_ned_m[0].tolist(),
             packet.velocity_ned_m_s[0].tolist(),
+            packet.rates_rad_s[0].tolist(),
+            packet.specific_force_m_s2[0].tolist(),
         )
         msgs += self.builder.tick(self._tick, t, row)
         self._tick += 1

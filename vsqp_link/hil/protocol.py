@@ -146,14 +146,17 @@ class SensorMessages:
     def tick(self, tick: int, time_us: int, packet_row: tuple) -> list[mavlink.MAVLink_message]:
         """The messages of tick ``tick``, ``HIL_SENSOR`` last.
 
-        ``packet_row`` is ``(accel, gyro, attitude, position, velocity)`` of one vehicle,
-        as float lists.
+        ``packet_row`` is ``(accel, gyro, attitude, position, velocity, rates,
+        specific_force)`` of one vehicle, as float lists: the IMU's measurements, then
+        the ground truth (true body rates and specific force).
         """
-        accel, gyro, q, pos, vel = packet_row
+        accel, gyro, q, pos, vel, rates, force = packet_row
         mav = self.mav
         ms = (time_us // 1000) & 0xFFFFFFFF
         out = [
-            mav.attitude_quaternion_encode(ms, q[0], q[1], q[2], q[3], gyro[0], gyro[1], gyro[2]),
+            mav.attitude_quaternion_encode(
+                ms, q[0], q[1], q[2], q[3], rates[0], rates[1], rates[2]
+            ),
             mav.local_position_ned_encode(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]),
         ]
         altitude = HOME_ALT_M - pos[2]
@@ -166,9 +169,9 @@ class SensorMessages:
                 mav.hil_state_quaternion_encode(
                     time_us,
                     q,
-                    gyro[0],
-                    gyro[1],
-                    gyro[2],
+                    rates[0],
+                    rates[1],
+                    rates[2],
                     round(lat * 1e7),
                     round(lon * 1e7),
                     round(altitude * 1000),
@@ -177,9 +180,9 @@ class SensorMessages:
                     _int16(vel[2] * 100),
                     0,
                     0,
-                    _int16(accel[0] / 9.80665 * 1000),
-                    _int16(accel[1] / 9.80665 * 1000),
-                    _int16(accel[2] / 9.80665 * 1000),
+                    _int16(force[0] / 9.80665 * 1000),
+                    _int16(force[1] / 9.80665 * 1000),
+                    _int16(force[2] / 9.80665 * 1000),
                 )
             )
         if gps:
@@ -301,6 +304,8 @@ def link_budget(
         [1.0, 0.01, 0.01, 0.01],
         [1.0, 1.0, -1.0],
         [0.1, 0.1, 0.1],
+        [0.01, 0.01, 0.01],
+        [0.1, -0.1, -9.8],
     )
     msgs = builder.tick(0, 1_000_000, row)
     size = {type(m).__name__: _frame_len(m, signed) for m in msgs}

@@ -36,7 +36,8 @@ class SingleWire:
 
     def packet(self, packet: SensorPacket) -> SensorPacket:
         """The sensor packet as ``HIL_SENSOR``, ``ATTITUDE_QUATERNION`` and
-        ``LOCAL_POSITION_NED`` carry it (the measured motor state is not sent)."""
+        ``LOCAL_POSITION_NED`` carry it (the measured motor state is not sent; the
+        ground truth of ``HIL_STATE_QUATERNION`` is kept as it is, no law reads it)."""
         row = single(
             np.concatenate(
                 [
@@ -57,6 +58,8 @@ class SingleWire:
             row[:, 10:13],
             row[:, 13:16],
             packet.motors_pprz,
+            packet.rates_rad_s,
+            packet.specific_force_m_s2,
         )
 
     def reference(self, reference: Reference) -> Reference:

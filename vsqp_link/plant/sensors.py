@@ -75,4 +75,6 @@ class Imu:
             position_ned_m=state.position_ned_m,
             velocity_ned_m_s=state.velocity_ned_m_s,
             motors_pprz=motors,
+            rates_rad_s=state.rates_rad_s,
+            specific_force_m_s2=truth.specific_force_m_s2,
         )
