@@ -118,6 +118,7 @@ def test_hil_state_quaternion_is_the_ground_truth_not_the_noisy_imu(noisy_hil_lo
         assert np.abs(np.array([m.xacc, m.yacc, m.zacc]) - mg).max() <= 0.5
         v = np.array(s["velocity_ned_m_s"]) * 100
         assert np.abs(np.array([m.vx, m.vy, m.vz]) - v).max() <= 0.5
+        assert m.true_airspeed == m.ind_airspeed == round(np.linalg.norm(v))  # no wind
         north, east, down = s["position_ned_m"]
         assert m.alt == round((HOME_ALT_M - down) * 1000)
         here = _haversine_m(HOME_LAT_DEG, HOME_LON_DEG, m.lat * 1e-7, m.lon * 1e-7)

@@ -165,6 +165,7 @@ class SensorMessages:
             lat = HOME_LAT_DEG + math.degrees(pos[0] / EARTH_RADIUS_M)
             lon = HOME_LON_DEG + math.degrees(pos[1] / (EARTH_RADIUS_M * _COS_HOME_LAT))
         if truth:
+            airspeed = min(round(math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2) * 100), 65535)
             out.append(
                 mav.hil_state_quaternion_encode(
                     time_us,
@@ -178,8 +179,8 @@ class SensorMessages:
                     _int16(vel[0] * 100),
                     _int16(vel[1] * 100),
                     _int16(vel[2] * 100),
-                    0,
-                    0,
+                    airspeed,  # indicated and true airspeed: no wind
+                    airspeed,
                     _int16(force[0] / 9.80665 * 1000),
                     _int16(force[1] / 9.80665 * 1000),
                     _int16(force[2] / 9.80665 * 1000),
