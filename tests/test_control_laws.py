@@ -10,7 +10,7 @@ from scipy import signal
 from vsqp_link.control import ActuatorGain, Allocation, ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.plant import ImuConfig
 from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
-from vsqp_link.studies import filtering_study, saturation_study
+from vsqp_link.studies import attainable_output, filtering_study, saturation_study
 
 STEP = Sequence("unit-yaw", 0.6, (Step("r_dot", 1.0, 0.1, 0.5),))
 STEP_TICK = 50  # 0.1 s at 500 Hz
@@ -129,6 +129,19 @@ def test_filtering_report_synchronous_degrades_andi_complementary_does_not(vsqp)
     assert max(indi) / min(indi) < 1.01
 
 
+def test_attainable_yaw_is_the_slow_motors_alone_carrying_the_weight(vsqp):
+    # the closed form for the VSQP: fast motors off, the slow pair carrying m g,
+    # r_dot = 2 tau_1 u_1 / Izz with 2 k_1 u_1 = m g
+    slow = next(m for m in vsqp.motors if m.corner_frequency_rad_s == 22.0)
+    closed = (slow.yaw_torque_nm_per_pprz * vsqp.mass_kg * 9.80665) / (
+        slow.thrust_n_per_pprz * vsqp.inertia_kg_m2[2]
+    )
+    assert attainable_output(vsqp, 3, +1.0) == pytest.approx(closed, rel=1e-9)
+    # the other way the slow motors stop first; a_z and roll, pitch held at hover
+    down = attainable_output(vsqp, 3, -1.0)
+    assert down < -closed < 0
+
+
 def test_saturating_yaw_step_wls_keeps_az_with_andi(vsqp):
     result = saturation_study(vsqp)
     assert result.saturated_fraction["andi"] > 0.5  # the fast motors really sit at a limit
@@ -136,6 +149,16 @@ def test_saturating_yaw_step_wls_keeps_az_with_andi(vsqp):
     assert result.max_az_error["indi"] > 100 * result.max_az_error["andi"]
     # LL-INDI keeps a_z too: its filter only ever blends allocated, feasible commands
     assert result.max_az_error["ll-indi"] < 1e-3
+    # but it is slow to use what the motors allow (the paper's section 6): the
+    # allocation does not know the lag it commands through
+    attained = result.time_to_attain_s
+    assert result.attainable < result.amplitude
+    assert attained["ll-indi"] > 1.5 * attained["andi"] > 0
+    assert attained["indi"] <= attained["andi"]  # INDI pays for its speed with a_z
+    # a step the motors can follow: the same step shape, ANDI and LL-INDI alike
+    within = Sequence("within", 3.0, (Step("r_dot", 1.0, 1.0, 0.5),))
+    linear = saturation_study(vsqp, within).time_to_attain_s
+    assert linear["ll-indi"] == pytest.approx(linear["andi"], rel=0.1)
 
 
 def test_pseudo_inverse_in_saturation_loses_az(vsqp):

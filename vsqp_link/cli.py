@@ -860,7 +860,7 @@ def study_saturation(
 ) -> None:
     """A yaw step that saturates the fast motors, WLS allocation weighted to a_z."""
     from vsqp_link.sequences import Sequence, Step
-    from vsqp_link.studies import saturation_study
+    from vsqp_link.studies import ATTAIN_FRACTION, saturation_study
 
     af, _ = _airframe(airframe)
     seq = Sequence("yaw-step-saturating", 3.0, (Step("r_dot", amplitude, 1.0, 0.5),))
@@ -870,17 +870,33 @@ def study_saturation(
             json.dumps(
                 {
                     "amplitude": r.amplitude,
+                    "attainable": r.attainable,
                     "max_az_error": r.max_az_error,
+                    "time_to_attain_s": r.time_to_attain_s,
                     "saturated_fraction": r.saturated_fraction,
                 }
             )
         )
         return
-    table = Table(title=f"yaw step {amplitude:+g} rad/s^2, WLS allocation")
-    for col in ("controller", "max |a_z - demand| (m/s^2)", "ticks with a motor at a limit"):
+    table = Table(
+        title=f"yaw step {amplitude:+g} rad/s^2, WLS allocation; the motors allow "
+        f"{r.attainable:+.3f} rad/s^2 at hover"
+    )
+    for col in (
+        "controller",
+        "max |a_z - demand| (m/s^2)",
+        f"to {ATTAIN_FRACTION:.0%} of attainable r_dot (ms)",
+        "ticks with a motor at a limit",
+    ):
         table.add_column(col, justify="right")
     for k, v in r.max_az_error.items():
-        table.add_row(k, f"{v:.2e}", f"{r.saturated_fraction[k]:.0%}")
+        attained = r.time_to_attain_s[k]
+        table.add_row(
+            k,
+            f"{v:.2e}",
+            _optional(None if attained is None else attained * 1e3, ".0f"),
+            f"{r.saturated_fraction[k]:.0%}",
+        )
     out.print(table)
 
 

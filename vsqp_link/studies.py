@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsqp_link.airframe import Airframe
+from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.analysis.montecarlo import (
     MonteCarloSummary,
     parse_parameters,
@@ -31,6 +31,7 @@ from vsqp_link.control import (
     OuterLoopConfig,
     PipelineConfig,
 )
+from vsqp_link.errors import ConfigError
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.trace import Trace
@@ -41,6 +42,7 @@ __all__ = [
     "MonteCarloRun",
     "monte_carlo",
     "SaturationResult",
+    "attainable_output",
     "filtering_study",
     "fly",
     "saturation_study",
@@ -110,29 +112,75 @@ def filtering_study(
 
 @dataclass(frozen=True)
 class SaturationResult:
-    """Largest |a_z - a_z demand| during the saturating step, per law [m/s^2]."""
+    """How each law flies a step beyond what the motors allow.
+
+    Attributes
+    ----------
+    amplitude : float
+        The demanded step.
+    attainable : float
+        The largest steady output on the stepped axis, of the step's sign, that the
+        motor limits allow with the other outputs at hover (:func:`attainable_output`).
+    max_az_error : dict
+        Per law, the largest |a_z - a_z demand| during the step [m/s^2].
+    time_to_attain_s : dict
+        Per law, the time from the step start until the stepped output first reaches
+        95 % of ``attainable`` (of the amplitude, if that is smaller) [s]; None: never.
+    saturated_fraction : dict
+        Per law, the share of the step's ticks with a motor command at a limit.
+    """
 
     amplitude: float
+    attainable: float
     max_az_error: dict[str, float]
+    time_to_attain_s: dict[str, float | None]
     saturated_fraction: dict[str, float]
+
+
+ATTAIN_FRACTION = 0.95
+
+
+def attainable_output(airframe: Airframe, axis: int, sign: float) -> float:
+    """The largest (``sign`` > 0) or smallest steady output ``axis`` within the motor
+    limits while the other outputs hold hover: a linear programme over ``F_u u`` with
+    ``u_min <= u <= u_max`` (scipy's HiGHS)."""
+    from scipy.optimize import linprog
+
+    F_u = airframe.F_u
+    others = [i for i in range(F_u.shape[0]) if i != axis]
+    result = linprog(
+        -np.sign(sign) * F_u[axis],
+        A_eq=F_u[others],
+        b_eq=airframe.hover_outputs[others],
+        bounds=list(zip(airframe.u_min, airframe.u_max, strict=True)),
+    )
+    if not result.success:
+        raise ConfigError(f"{airframe.name}: no motor command holds hover ({result.message})")
+    return float(F_u[axis] @ result.x)
 
 
 def saturation_study(airframe: Airframe, sequence: Sequence | None = None) -> SaturationResult:
     """Fly the large yaw step with WLS allocation (a_z weighted above yaw)."""
     sequence = sequence or BUILTIN_SEQUENCES["yaw-step-large"]
     step = sequence.steps[0]
-    errors, saturated = {}, {}
+    axis = OUTPUTS.index(step.axis)
+    sign = float(np.sign(step.amplitude))
+    attainable = attainable_output(airframe, axis, sign)
+    target = ATTAIN_FRACTION * min(abs(step.amplitude), abs(attainable))
+    errors, saturated, attained = {}, {}, {}
     for kind in (ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI):
         trace = Trace()
         cfg = ControllerConfig(LawConfig(kind=kind, allocation=Allocation.WLS))
         fly(airframe, cfg, sequence, trace)
-        _, y = trace.window("outputs", step.start_s, step.end_s)
+        t, y = trace.window("outputs", step.start_s, step.end_s)
         _, yd = trace.window("y_desired", step.start_s, step.end_s)
         _, cmd = trace.window("command", step.start_s, step.end_s)
         errors[kind.value] = float(np.abs(y[:, 0, 0] - yd[:, 0, 0]).max())
+        reached = np.nonzero(sign * y[:, 0, axis] >= target)[0]
+        attained[kind.value] = float(t[reached[0]] - step.start_s) if len(reached) else None
         at_limit = (cmd <= airframe.u_min + 1e-6) | (cmd >= airframe.u_max - 1e-6)
         saturated[kind.value] = float(at_limit.any(axis=-1).mean())
-    return SaturationResult(step.amplitude, errors, saturated)
+    return SaturationResult(step.amplitude, attainable, errors, attained, saturated)
 
 
 @dataclass(frozen=True)
