@@ -39,6 +39,7 @@ from vsqp_link.hil.protocol import LinkRates, link_budget, mavlink
 from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil, run_loopback
 from vsqp_link.hil.wire import SingleWire, single
 from vsqp_link.logs.reader import read_metadata, read_topic
+from vsqp_link.plant import Imu, ImuConfig, Plant
 from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
 from vsqp_link.signals import Reference, SensorPacket
 
@@ -208,16 +209,10 @@ def _scripted_fc(fc_link, answer, stop: threading.Event) -> threading.Thread:
 
 
 def _packet(t_us: int) -> SensorPacket:
-    return SensorPacket(
-        t_us,
-        np.array([[0.0, 0.0, -9.81]]),
-        np.zeros((1, 3)),
-        np.array([[1.0, 0.0, 0.0, 0.0]]),
-        np.zeros((1, 3)),
-        np.zeros((1, 3)),
-        rates_rad_s=np.zeros((1, 3)),
-        specific_force_m_s2=np.array([[0.0, 0.0, -9.81]]),
-    )
+    """A hovering vehicle's packet, with the sensors a MAVLink flight controller reads."""
+    plant = Plant(default_airframe())
+    state = plant.hover_state()
+    return Imu(ImuConfig(navigation=True)).sample(state, plant.truth(state), t_us)
 
 
 HOVER_REF = Reference(default_airframe().hover_outputs, np.zeros(4, dtype=bool))

@@ -1,10 +1,11 @@
 """What the bridge tells a flight controller, field by field, against the physics.
 
-A lockstep run with a noisy IMU against ``vsqp-link fc``; every frame sent is in the
-log. Each field of ``HIL_SENSOR``, ``HIL_STATE_QUATERNION`` and ``HIL_GPS`` is checked
-against the log's ground truth and IMU channels through computations of its own:
-scipy's rotations for the magnetometer, the ISA from its constants for the barometer,
-the haversine distance for the geodetic position.
+Lockstep runs against ``vsqp-link fc``, with perfect and with noisy sensors; every
+frame sent is in the log. Each field of ``HIL_SENSOR``, ``HIL_STATE_QUATERNION`` and
+``HIL_GPS`` is checked against the log's ground truth and IMU channels through
+computations of its own: scipy's rotations for the magnetometer, the ISA from its
+constants for the barometer, the haversine distance for the geodetic position; with
+noise, the errors' spread against the configured one.
 """
 
 from __future__ import annotations
@@ -17,8 +18,10 @@ from hil_peer import fc_process, free_udp_port, read_frames
 from scipy.spatial.transform import Rotation
 
 from vsqp_link.cli import main
-from vsqp_link.hil.protocol import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, MAG_NED_GAUSS, mavlink
+from vsqp_link.hil.protocol import mavlink
 from vsqp_link.logs.reader import read_topic
+from vsqp_link.plant import ImuConfig
+from vsqp_link.plant.sensors import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, MAG_NED_GAUSS
 
 G0 = 9.80665
 EARTH_RADIUS_M = 6_371_000.0  # the mean radius; the haversine check is independent of it
@@ -44,29 +47,13 @@ def _haversine_m(lat1, lon1, lat2, lon2) -> float:
     return 2 * EARTH_RADIUS_M * math.asin(math.sqrt(a))
 
 
-@pytest.fixture(scope="module")
-def noisy_hil_log(tmp_path_factory):
-    log = tmp_path_factory.mktemp("hilmsg") / "noisy.mcap"
+def _fly(folder, noise: bool):
+    log = folder / f"noise-{noise}.mcap"
     port = free_udp_port()
     with fc_process(f"udpin:127.0.0.1:{port}"):
-        code = main(
-            [
-                "hil",
-                "--port",
-                f"udpout:127.0.0.1:{port}",
-                "-c",
-                "andi",
-                "-s",
-                "roll-step",
-                "--noise",
-                "--seed",
-                "7",
-                "--out",
-                str(log),
-                "--json",
-            ]
-        )
-    assert code == 0
+        args = ["hil", "--port", f"udpout:127.0.0.1:{port}", "-c", "andi", "-s", "roll-step"]
+        args += ["--seed", "7", "--out", str(log), "--json"]
+        assert main([*args, "--noise"] if noise else args) == 0
     sent: dict[str, dict[int, object]] = {}
     parser = mavlink.MAVLink(None)
     for data in read_frames(log)["to_fc"]:
@@ -84,8 +71,18 @@ def noisy_hil_log(tmp_path_factory):
     return sent, by_time["/vsqp/truth"], by_time["/vsqp/imu"]
 
 
-def test_hil_sensor_carries_the_imu_and_the_field_and_pressure_of_the_true_state(noisy_hil_log):
-    sent, truth, imu = noisy_hil_log
+@pytest.fixture(scope="module")
+def exact_hil_log(tmp_path_factory):
+    return _fly(tmp_path_factory.mktemp("hilmsg"), noise=False)
+
+
+@pytest.fixture(scope="module")
+def noisy_hil_log(tmp_path_factory):
+    return _fly(tmp_path_factory.mktemp("hilmsg"), noise=True)
+
+
+def test_hil_sensor_carries_the_imu_and_the_field_and_pressure_of_the_true_state(exact_hil_log):
+    sent, truth, imu = exact_hil_log
     sensors = sent["HIL_SENSOR"]
     assert len(sensors) == 1500  # 3 s at 500 Hz
     for t, m in list(sensors.items())[::50]:
@@ -141,8 +138,8 @@ def test_the_state_messages_of_every_tick_are_the_true_state(noisy_hil_log):
         assert_single_of([p.vx, p.vy, p.vz], s["velocity_ned_m_s"])
 
 
-def test_hil_gps_gives_the_true_position_and_velocity(noisy_hil_log):
-    sent, truth, _ = noisy_hil_log
+def test_hil_gps_gives_the_true_position_and_velocity(exact_hil_log):
+    sent, truth, _ = exact_hil_log
     fixes = sent["HIL_GPS"]
     assert len(fixes) == 30
     for t, m in fixes.items():
@@ -158,3 +155,38 @@ def test_hil_gps_gives_the_true_position_and_velocity(noisy_hil_log):
         assert m.alt == round((HOME_ALT_M - down) * 1000)
         assert [m.vn, m.ve, m.vd] == [round(vn * 100), round(ve * 100), round(vd * 100)]
         assert m.vel == min(round(math.hypot(vn, ve) * 100), 65534)
+
+
+def test_noisy_navigation_sensors_scatter_as_configured_about_the_truth(noisy_hil_log):
+    sent, truth, _ = noisy_hil_log
+    c = ImuConfig.noisy()
+    mag_error, baro_error = [], []
+    for t, m in sent["HIL_SENSOR"].items():
+        s = truth[t]
+        q = s["attitude"]
+        field = Rotation.from_quat([q["x"], q["y"], q["z"], q["w"]]).inv().apply(MAG_NED_GAUSS)
+        mag_error.append(np.array([m.xmag, m.ymag, m.zmag]) - field)
+        h = HOME_ALT_M - s["position_ned_m"][2]
+        baro_error.append(m.pressure_alt - h)
+        # the pressure is the noisy altitude's; the temperature the true one's
+        assert m.abs_pressure == pytest.approx(_isa_pressure_hpa(m.pressure_alt), abs=2e-3)
+        assert m.temperature == pytest.approx(15.0 - 0.0065 * h, abs=1e-4)
+    mag_error, baro_error = np.array(mag_error), np.array(baro_error)  # 1500 ticks
+    # white noise of the configured spread: the sample std within 10 %, mean about 0
+    np.testing.assert_allclose(mag_error.std(axis=0), c.mag_noise_gauss, rtol=0.1)
+    assert np.abs(mag_error.mean(axis=0)).max() < 4 * c.mag_noise_gauss / np.sqrt(1500)
+    assert baro_error.std() == pytest.approx(c.baro_noise_m, rel=0.1)
+    assert abs(baro_error.mean()) < 4 * c.baro_noise_m / np.sqrt(1500)
+    # successive samples independent (white): lag-1 correlation near 0
+    assert abs(np.corrcoef(baro_error[:-1], baro_error[1:])[0, 1]) < 0.1
+    gps_error, vel_error = [], []
+    for t, m in sent["HIL_GPS"].items():
+        s = truth[t]
+        north, east, down = s["position_ned_m"]
+        north_error = math.radians(m.lat * 1e-7 - HOME_LAT_DEG) * EARTH_RADIUS_M - north
+        gps_error.append([north_error, m.alt / 1000 - (HOME_ALT_M - down)])
+        vel_error.append(np.array([m.vn, m.ve, m.vd]) / 100 - s["velocity_ned_m_s"])
+    gps_error, vel_error = np.array(gps_error), np.array(vel_error)  # 30 fixes
+    assert 0.5 * c.gps_noise_m < gps_error[:, 0].std() < 1.6 * c.gps_noise_m
+    assert 0.5 * c.gps_noise_m < gps_error[:, 1].std() < 1.6 * c.gps_noise_m
+    assert 0.5 * c.gps_velocity_noise_m_s < vel_error.std() < 1.6 * c.gps_velocity_noise_m_s

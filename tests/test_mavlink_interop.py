@@ -17,6 +17,7 @@ from hil_peer import link_pair
 
 from vsqp_link.hil.link import load_signing_key
 from vsqp_link.hil.protocol import LinkRates, SensorMessages, mavlink
+from vsqp_link.signals import NavigationSample
 
 INTEROP = Path(__file__).parent / "interop"
 pytestmark = [
@@ -56,7 +57,17 @@ def _tick_frames(signing_key: bytes | None) -> tuple[bytes, list]:
             rng.normal(size=3).tolist(),
             rng.normal(size=3).tolist(),
         )
-        for m in builder.tick(k, 1_000_000 + 2000 * k, row):
+        navigation = NavigationSample(
+            mag_gauss=rng.normal(size=(1, 3)),
+            pressure_hpa=rng.uniform(900, 1100, size=1),
+            pressure_altitude_m=rng.uniform(0, 500, size=1),
+            temperature_c=rng.uniform(-10, 40, size=1),
+            latitude_deg=rng.uniform(-89, 89, size=1),
+            longitude_deg=rng.uniform(-179, 179, size=1),
+            gps_altitude_m=rng.uniform(0, 500, size=1),
+            gps_velocity_ned_m_s=rng.normal(size=(1, 3)),
+        )
+        for m in builder.tick(k, 1_000_000 + 2000 * k, row, navigation):
             frames.append(bridge.pack(m))
             msgs.append(m)
     return b"".join(frames), msgs

@@ -172,3 +172,65 @@ def test_quaternion_helpers_agree_with_scipy_rotations():
     expected = a * Rotation.from_rotvec(w * dt)  # the body rate turns in body axes
     assert np.allclose((turned * expected.inv()).magnitude(), 0.0, atol=1e-12)
     assert np.allclose(np.linalg.norm(rotate_by_rate(qa, w, dt), axis=1), 1.0, atol=1e-14)
+
+
+def _random_states(plant, n, seed):
+    rng = np.random.default_rng(seed)
+    state = plant.hover_state(n)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return replace(
+        state,
+        attitude=q,
+        position_ned_m=rng.uniform(-300, 300, size=(n, 3)) - [0, 0, 310],
+        velocity_ned_m_s=rng.normal(size=(n, 3)),
+    )
+
+
+def test_navigation_sensors_without_noise_are_the_field_the_isa_and_the_map(vsqp):
+    from vsqp_link.plant.sensors import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, MAG_NED_GAUSS
+
+    state = _random_states(Plant(vsqp), 50, seed=5)
+    nav = Imu(ImuConfig(navigation=True)).navigation(state)
+    quat_xyzw = state.attitude[:, [1, 2, 3, 0]]
+    field = Rotation.from_quat(quat_xyzw).inv().apply(MAG_NED_GAUSS)
+    np.testing.assert_allclose(nav.mag_gauss, field, atol=1e-12)
+    height = HOME_ALT_M - state.position_ned_m[:, 2]
+    # the ISA troposphere from its constants
+    exponent = 9.80665 * 0.0289644 / (8.3144598 * 0.0065)
+    isa = 1013.25 * (1.0 - 0.0065 * height / 288.15) ** exponent
+    np.testing.assert_allclose(nav.pressure_hpa, isa, atol=2e-3)  # 2 cm of altitude
+    np.testing.assert_allclose(nav.pressure_altitude_m, height)
+    np.testing.assert_allclose(nav.temperature_c, 15.0 - 0.0065 * height)
+    np.testing.assert_allclose(nav.gps_altitude_m, height)
+    np.testing.assert_array_equal(nav.gps_velocity_ned_m_s, state.velocity_ned_m_s)
+    # the fix is as far from home as the vehicle (haversine on the sphere), in its direction
+    lat1, lon1 = np.radians(HOME_LAT_DEG), np.radians(HOME_LON_DEG)
+    lat2, lon2 = np.radians(nav.latitude_deg), np.radians(nav.longitude_deg)
+    a = (
+        np.sin((lat2 - lat1) / 2) ** 2
+        + np.cos(lat1) * np.cos(lat2) * np.sin((lon2 - lon1) / 2) ** 2
+    )
+    distance = 2 * 6_371_000.0 * np.arcsin(np.sqrt(a))
+    np.testing.assert_allclose(distance, np.hypot(*state.position_ned_m[:, :2].T), atol=0.02)
+    assert np.all((lat2 - lat1) * state.position_ned_m[:, 0] > 0)
+    assert np.all((lon2 - lon1) * state.position_ned_m[:, 1] > 0)
+
+
+def test_navigation_noise_is_seeded_and_leaves_the_imu_noise_as_it_was(vsqp):
+    plant = Plant(vsqp)
+    state = _random_states(plant, 4, seed=6)
+    truth = plant.truth(state)
+    config = ImuConfig.noisy(seed=9)
+    without = Imu(config).sample(state, truth, 0)
+    with_nav = Imu(replace(config, navigation=True)).sample(state, truth, 0)
+    assert without.navigation is None
+    np.testing.assert_array_equal(with_nav.accel, without.accel)
+    np.testing.assert_array_equal(with_nav.gyro, without.gyro)
+    again = Imu(replace(config, navigation=True)).sample(state, truth, 0).navigation
+    other = Imu(replace(config, navigation=True, seed=10)).sample(state, truth, 0).navigation
+    assert with_nav.navigation is not None and again is not None and other is not None
+    np.testing.assert_array_equal(again.mag_gauss, with_nav.navigation.mag_gauss)
+    assert not np.allclose(other.mag_gauss, again.mag_gauss)
+    exact = Imu(ImuConfig(navigation=True)).navigation(state)
+    assert 0 < np.abs(again.mag_gauss - exact.mag_gauss).max() < 6 * config.mag_noise_gauss

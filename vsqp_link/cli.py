@@ -247,7 +247,14 @@ def hil(
     actuators: Annotated[
         ActuatorModel, typer.Option(help="Plant motors: first-order or realistic.")
     ] = ActuatorModel.FIRST_ORDER,
-    noise: Annotated[bool, typer.Option("--noise/--no-noise", help="IMU noise.")] = False,
+    noise: Annotated[
+        bool,
+        typer.Option(
+            "--noise/--no-noise",
+            help="Sensor noise: IMU and motor speed; on a HIL link also magnetometer, "
+            "barometer and GPS.",
+        ),
+    ] = False,
     outer_loops: _OuterLoopsOption = True,
 ) -> None:
     """Fly the simulated VSQP against a flight controller, record MCAP.

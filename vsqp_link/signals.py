@@ -16,9 +16,37 @@ __all__ = [
     "ActuatorCommand",
     "ControllerInternals",
     "Marker",
+    "NavigationSample",
     "Reference",
     "SensorPacket",
 ]
+
+
+@dataclass(frozen=True)
+class NavigationSample:
+    """The navigation sensors of a batch of vehicles: what a flight controller's own
+    estimator reads (``HIL_SENSOR``'s magnetometer and barometer, ``HIL_GPS``).
+
+    Attributes
+    ----------
+    mag_gauss : numpy.ndarray, shape (B, 3)
+        Magnetometer, FRD body axes [gauss].
+    pressure_hpa, pressure_altitude_m, temperature_c : numpy.ndarray, shape (B,)
+        Barometer: static pressure [hPa], the altitude it gives (ISA) [m], temperature.
+    latitude_deg, longitude_deg, gps_altitude_m : numpy.ndarray, shape (B,)
+        GPS fix; altitude above mean sea level [m].
+    gps_velocity_ned_m_s : numpy.ndarray, shape (B, 3)
+        GPS velocity, NED [m/s].
+    """
+
+    mag_gauss: np.ndarray
+    pressure_hpa: np.ndarray
+    pressure_altitude_m: np.ndarray
+    temperature_c: np.ndarray
+    latitude_deg: np.ndarray
+    longitude_deg: np.ndarray
+    gps_altitude_m: np.ndarray
+    gps_velocity_ned_m_s: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -46,6 +74,8 @@ class SensorPacket:
         Ground-truth body rates [rad/s] and specific force [m/s^2], FRD: what the IMU
         measures, without its noise and bias (``HIL_STATE_QUATERNION``). None where
         not known (a packet decoded from ``HIL_SENSOR``).
+    navigation : NavigationSample or None
+        Magnetometer, barometer and GPS, where sampled (for the HIL link).
     """
 
     time_us: int
@@ -57,6 +87,7 @@ class SensorPacket:
     motors_pprz: np.ndarray | None = None
     rates_rad_s: np.ndarray | None = None
     specific_force_m_s2: np.ndarray | None = None
+    navigation: NavigationSample | None = None
 
 
 OUTER_AXES: tuple[str, ...] = ("roll", "pitch", "yaw", "p", "q", "r")

@@ -325,6 +325,8 @@ class MavlinkFlightController:
 
     answers_in_wire_units = True
     """Commands come decoded from float32 controls: the bridge rounds nothing again."""
+    reads_navigation = True
+    """``HIL_SENSOR`` and ``HIL_GPS`` carry the magnetometer, barometer and GPS."""
 
     def exchange(
         self,
@@ -343,6 +345,7 @@ class MavlinkFlightController:
         assert packet.rates_rad_s is not None and packet.specific_force_m_s2 is not None, (
             "HIL_STATE_QUATERNION needs the packet's ground truth"
         )
+        assert packet.navigation is not None, "HIL_SENSOR and HIL_GPS need ImuConfig.navigation"
         row = (
             packet.accel[0].tolist(),
             packet.gyro[0].tolist(),
@@ -352,7 +355,7 @@ class MavlinkFlightController:
             packet.rates_rad_s[0].tolist(),
             packet.specific_force_m_s2[0].tolist(),
         )
-        msgs += self.builder.tick(self._tick, t, row)
+        msgs += self.builder.tick(self._tick, t, row, packet.navigation)
         self._tick += 1
         self.counters.ticks += 1
         self.heartbeat()

@@ -36,8 +36,8 @@ import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from vsqp_link.control import ControllerKind  # noqa: E402
-from vsqp_link.rotations import ned_to_body  # noqa: E402
-from vsqp_link.signals import Reference  # noqa: E402
+from vsqp_link.plant.sensors import geodetic  # noqa: E402
+from vsqp_link.signals import NavigationSample, Reference  # noqa: E402
 
 __all__ = [
     "ARMED",
@@ -73,13 +73,6 @@ LAW_MODES: dict[ControllerKind, int] = {
 
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
-# Where the simulated vehicle is: the TU Delft campus, 0 m above mean sea level
-HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 51.9906, 4.3768, 0.0
-EARTH_RADIUS_M = 6_371_000.0
-_COS_HOME_LAT = math.cos(math.radians(HOME_LAT_DEG))
-MAG_NED_GAUSS = np.array([0.18, 0.003, 0.45])
-"""Earth's field at home, NED [gauss] (about IGRF's for Delft)."""
-
 
 def mode_law(custom_mode: int) -> ControllerKind | None:
     """The control law of a custom mode, or None."""
@@ -87,11 +80,6 @@ def mode_law(custom_mode: int) -> ControllerKind | None:
         if mode == custom_mode:
             return kind
     return None
-
-
-def _pressure_hpa(altitude_m: float) -> float:
-    """ISA static pressure [hPa] at ``altitude_m`` above mean sea level."""
-    return 1013.25 * (1.0 - 2.25577e-5 * altitude_m) ** 5.25588
 
 
 @dataclass(frozen=True)
@@ -143,12 +131,15 @@ class SensorMessages:
             time_us, REFERENCE_NAME.encode(), self._reference_id, data
         )
 
-    def tick(self, tick: int, time_us: int, packet_row: tuple) -> list[mavlink.MAVLink_message]:
+    def tick(
+        self, tick: int, time_us: int, packet_row: tuple, navigation: NavigationSample
+    ) -> list[mavlink.MAVLink_message]:
         """The messages of tick ``tick``, ``HIL_SENSOR`` last.
 
         ``packet_row`` is ``(accel, gyro, attitude, position, velocity, rates,
         specific_force)`` of one vehicle, as float lists: the IMU's measurements, then
-        the ground truth (true body rates and specific force).
+        the ground truth (true body rates and specific force). ``navigation`` holds the
+        magnetometer, barometer and GPS of that vehicle (batch of one).
         """
         accel, gyro, q, pos, vel, rates, force = packet_row
         mav = self.mav
@@ -159,12 +150,8 @@ class SensorMessages:
             ),
             mav.local_position_ned_encode(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]),
         ]
-        altitude = HOME_ALT_M - pos[2]
-        truth, gps = tick % self.truth_every == 0, tick % self.gps_every == 0
-        if truth or gps:  # the geodetic position only on the ticks that send it
-            lat = HOME_LAT_DEG + math.degrees(pos[0] / EARTH_RADIUS_M)
-            lon = HOME_LON_DEG + math.degrees(pos[1] / (EARTH_RADIUS_M * _COS_HOME_LAT))
-        if truth:
+        if tick % self.truth_every == 0:
+            lat, lon, altitude = (float(x[0]) for x in geodetic(np.asarray([pos])))
             airspeed = min(round(math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2) * 100), 65535)
             out.append(
                 mav.hil_state_quaternion_encode(
@@ -186,27 +173,29 @@ class SensorMessages:
                     _int16(force[2] / 9.80665 * 1000),
                 )
             )
-        if gps:
-            ground_speed = math.hypot(vel[0], vel[1])
-            cog = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
+        nav = navigation
+        if tick % self.gps_every == 0:
+            vn, ve, vd = nav.gps_velocity_ned_m_s[0].tolist()
+            ground_speed = math.hypot(vn, ve)
+            cog = math.degrees(math.atan2(ve, vn)) % 360.0
             out.append(
                 mav.hil_gps_encode(
                     time_us,
                     3,
-                    round(lat * 1e7),
-                    round(lon * 1e7),
-                    round(altitude * 1000),
+                    round(float(nav.latitude_deg[0]) * 1e7),
+                    round(float(nav.longitude_deg[0]) * 1e7),
+                    round(float(nav.gps_altitude_m[0]) * 1000),
                     30,
                     40,
                     min(round(ground_speed * 100), 65534),
-                    _int16(vel[0] * 100),
-                    _int16(vel[1] * 100),
-                    _int16(vel[2] * 100),
+                    _int16(vn * 100),
+                    _int16(ve * 100),
+                    _int16(vd * 100),
                     round(cog * 100) % 36000 if ground_speed > 0.05 else 65535,
                     12,
                 )
             )
-        mag = ned_to_body(np.asarray([q]), MAG_NED_GAUSS[None, :])[0]
+        mag = nav.mag_gauss[0].tolist()
         out.append(
             mav.hil_sensor_encode(
                 time_us,
@@ -216,13 +205,13 @@ class SensorMessages:
                 gyro[0],
                 gyro[1],
                 gyro[2],
-                float(mag[0]),
-                float(mag[1]),
-                float(mag[2]),
-                _pressure_hpa(altitude),
+                mag[0],
+                mag[1],
+                mag[2],
+                float(nav.pressure_hpa[0]),
                 0.0,
-                altitude,
-                15.0 - 0.0065 * altitude,
+                float(nav.pressure_altitude_m[0]),
+                float(nav.temperature_c[0]),
                 0x1FFF,
                 0,
             )
@@ -308,7 +297,18 @@ def link_budget(
         [0.01, 0.01, 0.01],
         [0.1, -0.1, -9.8],
     )
-    msgs = builder.tick(0, 1_000_000, row)
+    one = np.ones(1)
+    navigation = NavigationSample(
+        mag_gauss=np.array([[0.18, 0.01, 0.45]]),
+        pressure_hpa=1013.0 * one,
+        pressure_altitude_m=1.0 * one,
+        temperature_c=15.0 * one,
+        latitude_deg=51.99 * one,
+        longitude_deg=4.37 * one,
+        gps_altitude_m=1.0 * one,
+        gps_velocity_ned_m_s=np.array([[0.1, 0.1, 0.1]]),
+    )
+    msgs = builder.tick(0, 1_000_000, row, navigation)
     size = {type(m).__name__: _frame_len(m, signed) for m in msgs}
     per_tick = sum(
         n for name, n in size.items() if "hil_state" not in name and "hil_gps" not in name

@@ -37,7 +37,8 @@ class SingleWire:
     def packet(self, packet: SensorPacket) -> SensorPacket:
         """The sensor packet as ``HIL_SENSOR``, ``ATTITUDE_QUATERNION`` and
         ``LOCAL_POSITION_NED`` carry it (the measured motor state is not sent; the
-        ground truth of ``HIL_STATE_QUATERNION`` is kept as it is, no law reads it)."""
+        ground truth of ``HIL_STATE_QUATERNION`` and the navigation sensors are kept as
+        they are: no law reads them)."""
         row = single(
             np.concatenate(
                 [
@@ -60,6 +61,7 @@ class SingleWire:
             packet.motors_pprz,
             packet.rates_rad_s,
             packet.specific_force_m_s2,
+            packet.navigation,
         )
 
     def reference(self, reference: Reference) -> Reference:

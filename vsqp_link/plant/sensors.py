@@ -1,19 +1,64 @@
-"""Sensors of the simulated vehicle: an IMU with white noise and constant bias, and a
-motor-speed sensor (ESC telemetry, or the optical probe of a motor test bench).
+"""Sensors of the simulated vehicle: an IMU with white noise and constant bias, a
+motor-speed sensor (ESC telemetry, or the optical probe of a motor test bench), and the
+navigation sensors a flight controller's own estimator reads (magnetometer, barometer,
+GPS), sampled only where they are sent (``ImuConfig.navigation``: the HIL link).
 
-Every random draw comes from a :class:`numpy.random.Generator` made from the seed.
+Every random draw comes from a :class:`numpy.random.Generator` made from the seed; the
+navigation sensors draw from a stream of their own, so switching them on leaves the
+IMU's noise as it was.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from vsqp_link.plant.rigid_body import PlantState, Truth
-from vsqp_link.signals import SensorPacket
+from vsqp_link.rotations import ned_to_body
+from vsqp_link.signals import NavigationSample, SensorPacket
 
-__all__ = ["Imu", "ImuConfig"]
+__all__ = [
+    "EARTH_RADIUS_M",
+    "HOME_ALT_M",
+    "HOME_LAT_DEG",
+    "HOME_LON_DEG",
+    "MAG_NED_GAUSS",
+    "Imu",
+    "ImuConfig",
+    "geodetic",
+    "isa_pressure_hpa",
+    "isa_temperature_c",
+]
+
+# Where the simulated vehicle is: the TU Delft campus, 0 m above mean sea level
+HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 51.9906, 4.3768, 0.0
+EARTH_RADIUS_M = 6_371_000.0
+"""The mean radius: the flat-earth map about home is good to millimetres over a test
+area of a few hundred metres."""
+_COS_HOME_LAT = math.cos(math.radians(HOME_LAT_DEG))
+MAG_NED_GAUSS = np.array([0.18, 0.003, 0.45])
+"""Earth's field at home, NED [gauss] (about IGRF's for Delft)."""
+
+
+def isa_pressure_hpa(altitude_m: np.ndarray | float) -> np.ndarray | float:
+    """ISA static pressure [hPa] at ``altitude_m`` above mean sea level (troposphere)."""
+    return 1013.25 * (1.0 - 2.25577e-5 * np.asarray(altitude_m)) ** 5.25588
+
+
+def isa_temperature_c(altitude_m: np.ndarray | float) -> np.ndarray | float:
+    """ISA temperature [degC] at ``altitude_m`` (troposphere)."""
+    return 15.0 - 0.0065 * np.asarray(altitude_m)
+
+
+def geodetic(position_ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Latitude and longitude [deg] and altitude above mean sea level [m] of NED
+    positions (B, 3) about home, on a local flat-earth map."""
+    p = np.asarray(position_ned_m, dtype=float)
+    lat = HOME_LAT_DEG + np.degrees(p[:, 0] / EARTH_RADIUS_M)
+    lon = HOME_LON_DEG + np.degrees(p[:, 1] / (EARTH_RADIUS_M * _COS_HOME_LAT))
+    return lat, lon, HOME_ALT_M - p[:, 2]
 
 
 @dataclass(frozen=True)
@@ -29,6 +74,16 @@ class ImuConfig:
     accel_bias_m_s2, gyro_bias_rad_s : tuple of 3 floats, or array (B, 3)
         Constant bias per axis (per vehicle when given with a batch dimension).
     seed : int
+    navigation : bool
+        Also sample the magnetometer, barometer and GPS into the packet (the HIL link
+        sends them; no law here reads them).
+    mag_noise_gauss : float
+        Standard deviation of the magnetometer's white noise per axis [gauss].
+    baro_noise_m : float
+        Standard deviation of the barometer's white noise, as altitude [m] (the
+        pressure carries the same error).
+    gps_noise_m, gps_velocity_noise_m_s : float
+        Standard deviation of the GPS fix's white noise per NED axis [m], [m/s].
     """
 
     accel_noise_m_s2: float = 0.0
@@ -37,11 +92,26 @@ class ImuConfig:
     accel_bias_m_s2: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)
     gyro_bias_rad_s: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)
     seed: int = 0
+    navigation: bool = False
+    mag_noise_gauss: float = 0.0
+    baro_noise_m: float = 0.0
+    gps_noise_m: float = 0.0
+    gps_velocity_noise_m_s: float = 0.0
 
     @classmethod
     def noisy(cls, seed: int = 0) -> ImuConfig:
-        """A consumer MEMS IMU sampled at 500 Hz (about the VSQP's)."""
-        return cls(accel_noise_m_s2=0.05, gyro_noise_rad_s=0.002, motor_noise_pprz=20.0, seed=seed)
+        """A consumer MEMS IMU sampled at 500 Hz (about the VSQP's), with the
+        magnetometer, barometer and GPS of a small flight controller."""
+        return cls(
+            accel_noise_m_s2=0.05,
+            gyro_noise_rad_s=0.002,
+            motor_noise_pprz=20.0,
+            seed=seed,
+            mag_noise_gauss=0.003,
+            baro_noise_m=0.1,
+            gps_noise_m=0.3,
+            gps_velocity_noise_m_s=0.05,
+        )
 
 
 class Imu:
@@ -56,6 +126,12 @@ class Imu:
         self._noisy = c.accel_noise_m_s2 > 0 or c.gyro_noise_rad_s > 0
         self._motor_noise = c.motor_noise_pprz
         self._sigma = np.repeat([c.accel_noise_m_s2, c.gyro_noise_rad_s], 3)
+        # the navigation sensors' own stream: the IMU's draws stay the same without them
+        self._nav_rng = np.random.default_rng([c.seed, 1])
+        nav_sigma = [c.mag_noise_gauss] * 3 + [c.baro_noise_m]
+        nav_sigma += [c.gps_noise_m] * 3 + [c.gps_velocity_noise_m_s] * 3
+        self._nav_sigma = np.array(nav_sigma)
+        self._nav_noisy = bool(self._nav_sigma.any())
 
     def sample(self, state: PlantState, truth: Truth, time_us: int) -> SensorPacket:
         accel = truth.specific_force_m_s2 + self._accel_bias
@@ -77,4 +153,29 @@ class Imu:
             motors_pprz=motors,
             rates_rad_s=state.rates_rad_s,
             specific_force_m_s2=truth.specific_force_m_s2,
+            navigation=self.navigation(state) if self.config.navigation else None,
+        )
+
+    def navigation(self, state: PlantState) -> NavigationSample:
+        """Magnetometer, barometer and GPS of the vehicles in ``state``."""
+        mag = ned_to_body(state.attitude, MAG_NED_GAUSS)
+        position, velocity = state.position_ned_m, state.velocity_ned_m_s
+        altitude = HOME_ALT_M - position[:, 2]
+        baro_altitude = altitude
+        if self._nav_noisy:
+            noise = self._nav_rng.standard_normal((position.shape[0], 10)) * self._nav_sigma
+            mag = mag + noise[:, 0:3]
+            baro_altitude = altitude + noise[:, 3]
+            position = position + noise[:, 4:7]
+            velocity = velocity + noise[:, 7:10]
+        lat, lon, gps_altitude = geodetic(position)
+        return NavigationSample(
+            mag_gauss=mag,
+            pressure_hpa=np.asarray(isa_pressure_hpa(baro_altitude)),
+            pressure_altitude_m=baro_altitude,
+            temperature_c=np.asarray(isa_temperature_c(altitude)),
+            latitude_deg=lat,
+            longitude_deg=lon,
+            gps_altitude_m=gps_altitude,
+            gps_velocity_ned_m_s=velocity,
         )
