@@ -63,12 +63,12 @@ def _fly(folder, noise: bool):
             elif m.get_type() in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):  # 2 ms apart
                 sent.setdefault(m.get_type(), {})[m.time_boot_ms * 1000] = m
     by_time = {}
-    for topic in ("/vsqp/truth", "/vsqp/imu"):
+    for topic in ("/vsqp/truth", "/vsqp/imu", "/vsqp/navigation"):
         _, msgs = read_topic(log, topic)
         by_time[topic] = {
             m["timestamp"]["sec"] * 1_000_000 + m["timestamp"]["nsec"] // 1000: m for m in msgs
         }
-    return sent, by_time["/vsqp/truth"], by_time["/vsqp/imu"]
+    return sent, by_time["/vsqp/truth"], by_time["/vsqp/imu"], by_time["/vsqp/navigation"]
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +82,7 @@ def noisy_hil_log(tmp_path_factory):
 
 
 def test_hil_sensor_carries_the_imu_and_the_field_and_pressure_of_the_true_state(exact_hil_log):
-    sent, truth, imu = exact_hil_log
+    sent, truth, imu, _ = exact_hil_log
     sensors = sent["HIL_SENSOR"]
     assert len(sensors) == 1500  # 3 s at 500 Hz
     for t, m in list(sensors.items())[::50]:
@@ -100,7 +100,7 @@ def test_hil_sensor_carries_the_imu_and_the_field_and_pressure_of_the_true_state
 
 
 def test_hil_state_quaternion_is_the_ground_truth_not_the_noisy_imu(noisy_hil_log):
-    sent, truth, imu = noisy_hil_log
+    sent, truth, imu, _ = noisy_hil_log
     states = sent["HIL_STATE_QUATERNION"]
     assert len(states) == 30  # 10 Hz over 3 s
     gyro_gap = []
@@ -125,7 +125,7 @@ def test_hil_state_quaternion_is_the_ground_truth_not_the_noisy_imu(noisy_hil_lo
 
 
 def test_the_state_messages_of_every_tick_are_the_true_state(noisy_hil_log):
-    sent, truth, _ = noisy_hil_log
+    sent, truth, _, _ = noisy_hil_log
     attitudes, positions = sent["ATTITUDE_QUATERNION"], sent["LOCAL_POSITION_NED"]
     assert len(attitudes) == len(positions) == 1500
     for t, m in attitudes.items():
@@ -139,7 +139,7 @@ def test_the_state_messages_of_every_tick_are_the_true_state(noisy_hil_log):
 
 
 def test_hil_gps_gives_the_true_position_and_velocity(exact_hil_log):
-    sent, truth, _ = exact_hil_log
+    sent, truth, _, _ = exact_hil_log
     fixes = sent["HIL_GPS"]
     assert len(fixes) == 30
     for t, m in fixes.items():
@@ -158,7 +158,7 @@ def test_hil_gps_gives_the_true_position_and_velocity(exact_hil_log):
 
 
 def test_noisy_navigation_sensors_scatter_as_configured_about_the_truth(noisy_hil_log):
-    sent, truth, _ = noisy_hil_log
+    sent, truth, _, _ = noisy_hil_log
     c = ImuConfig.noisy()
     mag_error, baro_error = [], []
     for t, m in sent["HIL_SENSOR"].items():
@@ -190,3 +190,24 @@ def test_noisy_navigation_sensors_scatter_as_configured_about_the_truth(noisy_hi
     assert 0.5 * c.gps_noise_m < gps_error[:, 0].std() < 1.6 * c.gps_noise_m
     assert 0.5 * c.gps_noise_m < gps_error[:, 1].std() < 1.6 * c.gps_noise_m
     assert 0.5 * c.gps_velocity_noise_m_s < vel_error.std() < 1.6 * c.gps_velocity_noise_m_s
+
+
+@pytest.mark.parametrize("which", ["exact", "noisy"])
+def test_the_log_records_the_navigation_sensors_as_sent(which, request):
+    sent, _, _, navigation = request.getfixturevalue(f"{which}_hil_log")
+    assert len(navigation) == len(sent["HIL_SENSOR"]) == 1500
+    for t, m in sent["HIL_SENSOR"].items():
+        n = navigation[t]
+        assert_single_of([m.xmag, m.ymag, m.zmag], n["mag_gauss"])
+        assert_single_of(
+            [m.abs_pressure, m.pressure_alt], [n["pressure_hpa"], n["pressure_altitude_m"]]
+        )
+        assert m.temperature == pytest.approx(n["temperature_c"], rel=1e-7)
+    for t, m in sent["HIL_GPS"].items():
+        gps = navigation[t]["gps"]
+        # the log's 10 significant digits of a latitude are 1e-8 deg: the 1e-7 deg of
+        # the wire may round the other way
+        assert abs(m.lat - gps["latitude_deg"] * 1e7) <= 0.6
+        assert abs(m.lon - gps["longitude_deg"] * 1e7) <= 0.6
+        assert m.alt == round(gps["altitude_m"] * 1000)
+        assert [m.vn, m.ve, m.vd] == [round(v * 100) for v in gps["velocity_ned_m_s"]]

@@ -151,6 +151,7 @@ def test_a_batch_of_three_equals_three_single_runs(vsqp):
 
 def test_quaternion_helpers_agree_with_scipy_rotations():
     from vsqp_link.rotations import (
+        FixedWorldVector,
         body_z_in_ned,
         heading_rad,
         ned_to_body,
@@ -165,6 +166,8 @@ def test_quaternion_helpers_agree_with_scipy_rotations():
     assert np.allclose((product * (a * b).inv()).magnitude(), 0.0, atol=1e-12)
     v = rng.normal(size=(64, 3))
     assert np.allclose(ned_to_body(qa, v), a.inv().apply(v), atol=1e-12)
+    fixed = FixedWorldVector(v[0])
+    assert np.allclose(fixed.in_body(qa), a.inv().apply(v[0]), atol=1e-12)
     assert np.allclose(body_z_in_ned(qa), a.apply([0.0, 0.0, 1.0]), atol=1e-12)
     assert np.allclose(heading_rad(qa), a.as_euler("ZYX")[:, 0], atol=1e-12)
     w, dt = rng.normal(scale=3.0, size=(64, 3)), 0.01

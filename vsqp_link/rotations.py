@@ -11,7 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["body_z_in_ned", "heading_rad", "ned_to_body", "quat_multiply", "rotate_by_rate"]
+__all__ = [
+    "FixedWorldVector",
+    "body_z_in_ned",
+    "heading_rad",
+    "ned_to_body",
+    "quat_multiply",
+    "rotate_by_rate",
+]
 
 
 def _product_tensor() -> np.ndarray:
@@ -101,3 +108,49 @@ def rotate_by_rate(q: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
     scale = np.sin(half) / np.maximum(norm, 1e-300)
     q_w = (q[:, :, None] * w[:, None, :]).reshape(-1, 12) @ _PRODUCT_PURE
     return np.cos(half)[:, None] * q + scale[:, None] * q_w
+
+
+def _rotation_forms() -> np.ndarray:
+    """``S`` (3, 3, 16): ``R(q)[i, j] = outer(q, q).ravel() @ S[i, j]`` for unit ``q``.
+
+    ``R`` is the body-to-NED rotation matrix, each entry written as a homogeneous
+    quadratic form (``1 = w^2 + x^2 + y^2 + z^2``).
+    """
+    S = np.zeros((3, 3, 4, 4))
+    w, x, y, z = range(4)
+
+    def put(i: int, j: int, terms: list[tuple[int, int, float]]) -> None:
+        for a, b, c in terms:
+            if a == b:
+                S[i, j, a, a] += c
+            else:  # c a b, split over the two symmetric entries of the outer product
+                S[i, j, a, b] += c / 2
+                S[i, j, b, a] += c / 2
+
+    put(0, 0, [(w, w, 1), (x, x, 1), (y, y, -1), (z, z, -1)])
+    put(0, 1, [(x, y, 2), (w, z, -2)])
+    put(0, 2, [(x, z, 2), (w, y, 2)])
+    put(1, 0, [(x, y, 2), (w, z, 2)])
+    put(1, 1, [(w, w, 1), (x, x, -1), (y, y, 1), (z, z, -1)])
+    put(1, 2, [(y, z, 2), (w, x, -2)])
+    put(2, 0, [(x, z, 2), (w, y, -2)])
+    put(2, 1, [(y, z, 2), (w, x, 2)])
+    put(2, 2, [(w, w, 1), (x, x, -1), (y, y, -1), (z, z, 1)])
+    return S.reshape(3, 3, 16)
+
+
+_ROTATION_FORMS = _rotation_forms()
+
+
+class FixedWorldVector:
+    """A constant NED vector ``v`` (3,), seen in body axes: ``R(q)^T v`` as one flattened
+    outer product times a (16, 3) matrix made once (the magnetic field, gravity)."""
+
+    def __init__(self, v: np.ndarray) -> None:
+        self.ned = np.asarray(v, dtype=float)
+        # (R^T v)_i = sum_j R[j, i] v_j
+        self._form = np.einsum("jik,j->ki", _ROTATION_FORMS, self.ned)
+
+    def in_body(self, q: np.ndarray) -> np.ndarray:
+        """The vector in the body axes of attitudes ``q`` (B, 4), shape (B, 3)."""
+        return (q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ self._form

@@ -119,6 +119,11 @@ class McapRecorder:
             f'"motors_pprz":{vn},"on_ground":%s}}'
         )
         self._imu_fmt = f'{_TS}"accel_m_s2":{v3},"gyro_rad_s":{v3}}}'
+        self._nav_fmt = (
+            f'{_TS}"mag_gauss":{v3},"pressure_hpa":{_F},"pressure_altitude_m":{_F},'
+            f'"temperature_c":{_F},"gps":{{"latitude_deg":{_F},"longitude_deg":{_F},'
+            f'"altitude_m":{_F},"velocity_ned_m_s":{v3}}}}}'
+        )
         self._act_fmt = f'{_TS}"command_pprz":{vn},"measured_pprz":{vn},"armed":%s}}'
         self._ctl_fmt = (
             f'{_TS}"controller":"%s","y_measured":{v4},"y_used":{v4},"y_desired":{v4},'
@@ -319,6 +324,21 @@ class McapRecorder:
         self._write("/vsqp/truth", time_us, self._truth_fmt % (*ts, *row, ground))
         imu = np.concatenate([packet.accel[0], packet.gyro[0]]).tolist()
         self._write("/vsqp/imu", time_us, self._imu_fmt % (*ts, *imu))
+        nav = packet.navigation
+        if nav is not None:
+            row = np.concatenate(
+                [
+                    nav.mag_gauss[0],
+                    nav.pressure_hpa[:1],
+                    nav.pressure_altitude_m[:1],
+                    nav.temperature_c[:1],
+                    nav.latitude_deg[:1],
+                    nav.longitude_deg[:1],
+                    nav.gps_altitude_m[:1],
+                    nav.gps_velocity_ned_m_s[0],
+                ]
+            ).tolist()
+            self._write("/vsqp/navigation", time_us, self._nav_fmt % (*ts, *row))
         if self._ticks % self.pose_every == 0:
             p = state.position_ned_m[0].tolist()
             w, x, y, z = state.attitude[0].tolist()

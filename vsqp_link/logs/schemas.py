@@ -76,6 +76,32 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "gyro_rad_s": _vec("Gyroscope, body rates p, q, r [rad/s]", 3),
         },
     ),
+    "vsqp_link.Navigation": _schema(
+        "vsqp_link.Navigation",
+        "Magnetometer, barometer and GPS sent to the flight controller (HIL runs)",
+        {
+            "mag_gauss": _vec("Magnetometer, body x, y, z [gauss]", 3),
+            "pressure_hpa": {"type": "number", "description": "Static pressure [hPa]"},
+            "pressure_altitude_m": {
+                "type": "number",
+                "description": "Barometric altitude above mean sea level (ISA) [m]",
+            },
+            "temperature_c": {"type": "number", "description": "Temperature [degC]"},
+            "gps": {
+                "type": "object",
+                "description": "GPS fix (sent at the GPS rate; sampled every tick)",
+                "properties": {
+                    "latitude_deg": {"type": "number"},
+                    "longitude_deg": {"type": "number"},
+                    "altitude_m": {
+                        "type": "number",
+                        "description": "Above mean sea level [m]",
+                    },
+                    "velocity_ned_m_s": _vec("Velocity north, east, down [m/s]", 3),
+                },
+            },
+        },
+    ),
     "vsqp_link.Actuators": _schema(
         "vsqp_link.Actuators",
         "Actuator commands received from the flight controller, and the motor state measured",
@@ -216,6 +242,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 TOPICS: dict[str, str] = {
     "/vsqp/truth": "vsqp_link.Truth",
     "/vsqp/imu": "vsqp_link.Imu",
+    "/vsqp/navigation": "vsqp_link.Navigation",
     "/vsqp/actuators": "vsqp_link.Actuators",
     "/vsqp/controller": "vsqp_link.Controller",
     "/vsqp/reference": "vsqp_link.Reference",

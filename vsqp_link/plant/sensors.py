@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsqp_link.plant.rigid_body import PlantState, Truth
-from vsqp_link.rotations import ned_to_body
+from vsqp_link.rotations import FixedWorldVector
 from vsqp_link.signals import NavigationSample, SensorPacket
 
 __all__ = [
@@ -40,6 +40,16 @@ area of a few hundred metres."""
 _COS_HOME_LAT = math.cos(math.radians(HOME_LAT_DEG))
 MAG_NED_GAUSS = np.array([0.18, 0.003, 0.45])
 """Earth's field at home, NED [gauss] (about IGRF's for Delft)."""
+_MAG = FixedWorldVector(MAG_NED_GAUSS)
+# NED position to [latitude, longitude] about home on the flat-earth map [deg/m]
+_TO_LAT_LON = np.array(
+    [
+        [math.degrees(1.0 / EARTH_RADIUS_M), 0.0],
+        [0.0, math.degrees(1.0 / EARTH_RADIUS_M) / _COS_HOME_LAT],
+        [0.0, 0.0],
+    ]
+)
+_HOME_LAT_LON = np.array([HOME_LAT_DEG, HOME_LON_DEG])
 
 
 def isa_pressure_hpa(altitude_m: np.ndarray | float) -> np.ndarray | float:
@@ -56,9 +66,8 @@ def geodetic(position_ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     """Latitude and longitude [deg] and altitude above mean sea level [m] of NED
     positions (B, 3) about home, on a local flat-earth map."""
     p = np.asarray(position_ned_m, dtype=float)
-    lat = HOME_LAT_DEG + np.degrees(p[:, 0] / EARTH_RADIUS_M)
-    lon = HOME_LON_DEG + np.degrees(p[:, 1] / (EARTH_RADIUS_M * _COS_HOME_LAT))
-    return lat, lon, HOME_ALT_M - p[:, 2]
+    lat_lon = p @ _TO_LAT_LON + _HOME_LAT_LON
+    return lat_lon[:, 0], lat_lon[:, 1], HOME_ALT_M - p[:, 2]
 
 
 @dataclass(frozen=True)
@@ -158,7 +167,7 @@ class Imu:
 
     def navigation(self, state: PlantState) -> NavigationSample:
         """Magnetometer, barometer and GPS of the vehicles in ``state``."""
-        mag = ned_to_body(state.attitude, MAG_NED_GAUSS)
+        mag = _MAG.in_body(state.attitude)
         position, velocity = state.position_ned_m, state.velocity_ned_m_s
         altitude = HOME_ALT_M - position[:, 2]
         baro_altitude = altitude
