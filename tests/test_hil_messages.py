@@ -10,6 +10,7 @@ noise, the errors' spread against the configured one.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -19,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from vsqp_link.cli import main
 from vsqp_link.hil.protocol import mavlink
-from vsqp_link.logs.reader import read_topic
+from vsqp_link.logs.reader import read_metadata, read_topic
 from vsqp_link.plant import ImuConfig
 from vsqp_link.plant.sensors import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, MAG_NED_GAUSS
 
@@ -68,6 +69,8 @@ def _fly(folder, noise: bool):
         by_time[topic] = {
             m["timestamp"]["sec"] * 1_000_000 + m["timestamp"]["nsec"] // 1000: m for m in msgs
         }
+    # the log says what was sent
+    assert json.loads(read_metadata(log)["run"]["imu"])["navigation"] is True
     return sent, by_time["/vsqp/truth"], by_time["/vsqp/imu"], by_time["/vsqp/navigation"]
 
 

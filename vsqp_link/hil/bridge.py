@@ -290,10 +290,10 @@ class Bridge:
         self.abort_hold_s = 2.0
         """After an abort, hover this long [s] before the run ends."""
 
-    def _imu(self, run_index: int, navigation: bool) -> Imu:
+    def _imu(self, run_index: int) -> Imu:
         c = self.imu_config
         seed = int(np.random.SeedSequence([c.seed, run_index]).generate_state(1)[0])
-        return Imu(replace(c, seed=seed, navigation=c.navigation or navigation))
+        return Imu(replace(c, seed=seed))
 
     def _hover_reference(self) -> Reference:
         ref = Reference(self.airframe.hover_outputs.copy(), np.zeros(4, dtype=bool))
@@ -382,8 +382,7 @@ class Bridge:
         for e in schedule.events:
             events.setdefault(e.tick, []).append(e)
         state = self.plant.hover_state(self.batch)
-        # the magnetometer, barometer and GPS only for a flight controller that reads them
-        imu = self._imu(run_index, bool(getattr(fc, "reads_navigation", False)))
+        imu = self._imu(run_index)
         wire = self.wire
         fc.select(kind)
         outcome = RunOutcome(kind.value, sequence.name, run_index, start_us, start_us)

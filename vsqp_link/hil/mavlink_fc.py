@@ -325,8 +325,6 @@ class MavlinkFlightController:
 
     answers_in_wire_units = True
     """Commands come decoded from float32 controls: the bridge rounds nothing again."""
-    reads_navigation = True
-    """``HIL_SENSOR`` and ``HIL_GPS`` carry the magnetometer, barometer and GPS."""
 
     def exchange(
         self,

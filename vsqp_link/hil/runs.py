@@ -509,6 +509,10 @@ def run_hil(
             fc.log = rec
             rec.event(0, f"HIL link: {options.port}; {options.budget(n_channels).describe()}")
 
+        # the link sends the magnetometer, barometer and GPS too (and the log says so)
+        session = dataclasses.replace(
+            session, imu=dataclasses.replace(session.imu, navigation=True)
+        )
         base = fly_session(
             session,
             fc,
