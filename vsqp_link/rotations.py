@@ -71,9 +71,19 @@ for (i, j), col, c in [
 _ONES3 = np.ones(3)
 
 
+# the flattened outer products a[:, i] b[:, j], (i, j) row-major, by two column takes:
+# faster than broadcasting (B, m, 1) * (B, 1, n) for one vehicle and for a thousand
+_I4, _J4 = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)
+_I43, _J43 = np.repeat(np.arange(4), 3), np.tile(np.arange(3), 4)
+
+
+def _outer44(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a.take(_I4, axis=1) * b.take(_J4, axis=1)
+
+
 def quat_multiply(q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Hamilton product ``q r``, shape (B, 4)."""
-    return (q[:, :, None] * r[:, None, :]).reshape(-1, 16) @ _PRODUCT
+    return _outer44(q, r) @ _PRODUCT
 
 
 def heading_rad(q: np.ndarray) -> np.ndarray:
@@ -84,8 +94,7 @@ def heading_rad(q: np.ndarray) -> np.ndarray:
 
 def body_z_in_ned(q: np.ndarray) -> np.ndarray:
     """The body z axis in NED (third column of the rotation matrix), shape (B, 3)."""
-    outer = (q[:, :, None] * q[:, None, :]).reshape(-1, 16)
-    return outer @ _BODY_Z
+    return _outer44(q, q) @ _BODY_Z
 
 
 def ned_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -106,7 +115,7 @@ def rotate_by_rate(q: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
     half = norm * (0.5 * dt)
     # sin(|w| dt/2) / |w| -> dt/2 as |w| -> 0; sin is accurate for tiny arguments
     scale = np.sin(half) / np.maximum(norm, 1e-300)
-    q_w = (q[:, :, None] * w[:, None, :]).reshape(-1, 12) @ _PRODUCT_PURE
+    q_w = (q.take(_I43, axis=1) * w.take(_J43, axis=1)) @ _PRODUCT_PURE
     return np.cos(half)[:, None] * q + scale[:, None] * q_w
 
 
@@ -153,4 +162,4 @@ class FixedWorldVector:
 
     def in_body(self, q: np.ndarray) -> np.ndarray:
         """The vector in the body axes of attitudes ``q`` (B, 4), shape (B, 3)."""
-        return (q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ self._form
+        return _outer44(q, q) @ self._form

@@ -140,9 +140,8 @@ class Plant:
         self._inv_inertia = 1.0 / self.inertia
         Ixx, Iyy, Izz = self.inertia
         self._gyro_coeff = np.array([Izz - Iyy, Ixx - Izz, Iyy - Ixx])
-        # w x (I w) = (w P1) * (w P2) * coeff, with P1, P2 the permutations (y,z,x), (z,x,y)
-        eye = np.eye(3)
-        self._perm1, self._perm2 = eye[:, [1, 2, 0]], eye[:, [2, 0, 1]]
+        # w x (I w) = w[(y,z,x)] * w[(z,x,y)] * coeff
+        self._perm1, self._perm2 = np.array([1, 2, 0]), np.array([2, 0, 1])
         self._k_over_m = k / self.mass
         self._moment_u = moment_u
         self._moment_udot = moment_udot
@@ -192,7 +191,7 @@ class Plant:
 
     def _gyroscopic(self, w: np.ndarray) -> np.ndarray:
         """``w x (I w)`` for a diagonal inertia."""
-        return (w @ self._perm1) * (w @ self._perm2) * self._gyro_coeff
+        return w.take(self._perm1, axis=1) * w.take(self._perm2, axis=1) * self._gyro_coeff
 
     def _motor_rate(self, u: np.ndarray, target: np.ndarray) -> np.ndarray:
         if self._rate_limit is None:
