@@ -72,7 +72,8 @@ def geodetic(position_ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
 @dataclass(frozen=True)
 class ImuConfig:
-    """IMU error model, per sample at the control rate.
+    """Sensor error model: the IMU, the motor-speed sensor and the navigation sensors,
+    per sample at the control rate.
 
     Attributes
     ----------
