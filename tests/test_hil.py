@@ -229,6 +229,9 @@ class Log:
     def frames(self, time_us: int, direction: str, data: bytes, count: int) -> None:
         self.raw.append((direction, data))
 
+    def location(self, time_us: int, *fix: float) -> None:
+        pass
+
 
 def test_bad_controls_are_rejected_or_clamped_and_other_systems_ignored():
     af = default_airframe()

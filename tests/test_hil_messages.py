@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 
+import jsonschema
 import numpy as np
 import pytest
 from hil_peer import fc_process, free_udp_port, read_frames
@@ -21,6 +22,7 @@ from scipy.spatial.transform import Rotation
 from vsqp_link.cli import main
 from vsqp_link.hil.protocol import mavlink
 from vsqp_link.logs.reader import read_metadata, read_topic
+from vsqp_link.logs.schemas import SCHEMAS
 from vsqp_link.plant import ImuConfig
 from vsqp_link.plant.sensors import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, MAG_NED_GAUSS
 
@@ -64,13 +66,24 @@ def _fly(folder, noise: bool):
             elif m.get_type() in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):  # 2 ms apart
                 sent.setdefault(m.get_type(), {})[m.time_boot_ms * 1000] = m
     by_time = {}
-    for topic in ("/vsqp/truth", "/vsqp/imu", "/vsqp/navigation"):
+    for topic in ("/vsqp/truth", "/vsqp/imu", "/vsqp/navigation", "/vsqp/gps"):
         _, msgs = read_topic(log, topic)
         by_time[topic] = {
             m["timestamp"]["sec"] * 1_000_000 + m["timestamp"]["nsec"] // 1000: m for m in msgs
         }
     # the log says what was sent
     assert json.loads(read_metadata(log)["run"]["imu"])["navigation"] is True
+    # the fixes sent, as Foxglove's Map panel reads them
+    validate = jsonschema.Draft202012Validator(SCHEMAS["foxglove.LocationFix"]).validate
+    assert sorted(by_time["/vsqp/gps"]) == sorted(sent["HIL_GPS"])
+    for t, fix in by_time["/vsqp/gps"].items():
+        validate(fix)
+        m = sent["HIL_GPS"][t]
+        assert fix["latitude"] == pytest.approx(m.lat * 1e-7, abs=1e-12)
+        assert fix["longitude"] == pytest.approx(m.lon * 1e-7, abs=1e-12)
+        assert fix["altitude"] == pytest.approx(m.alt * 1e-3, abs=1e-9)
+        h, v = (m.eph / 100) ** 2, (m.epv / 100) ** 2
+        assert fix["position_covariance"] == pytest.approx([h, 0, 0, 0, h, 0, 0, 0, v])
     return sent, by_time["/vsqp/truth"], by_time["/vsqp/imu"], by_time["/vsqp/navigation"]
 
 

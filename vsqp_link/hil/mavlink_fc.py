@@ -117,6 +117,16 @@ class EventSink(Protocol):
 
     def frames(self, time_us: int, direction: str, data: bytes, count: int) -> None: ...
 
+    def location(
+        self,
+        time_us: int,
+        latitude_deg: float,
+        longitude_deg: float,
+        altitude_m: float,
+        horizontal_std_m: float,
+        vertical_std_m: float,
+    ) -> None: ...
+
 
 _WARNING = 3
 
@@ -354,6 +364,12 @@ class MavlinkFlightController:
             packet.specific_force_m_s2[0].tolist(),
         )
         msgs += self.builder.tick(self._tick, t, row, packet.navigation)
+        if self.log is not None:
+            for m in msgs:
+                if m.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_GPS:  # the fix, as sent
+                    self.log.location(
+                        t, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.eph / 100, m.epv / 100
+                    )
         self._tick += 1
         self.counters.ticks += 1
         self.heartbeat()

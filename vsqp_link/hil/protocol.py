@@ -45,6 +45,8 @@ __all__ = [
     "BRIDGE_SYSTEM",
     "FC_COMPONENT",
     "FC_SYSTEM",
+    "GPS_EPH_M",
+    "GPS_EPV_M",
     "LAW_MODES",
     "REFERENCE_NAME",
     "LinkBudget",
@@ -72,6 +74,9 @@ LAW_MODES: dict[ControllerKind, int] = {
 """Custom mode of each control law (``MAV_CMD_DO_SET_MODE`` param 2, ``HEARTBEAT``)."""
 
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+GPS_EPH_M, GPS_EPV_M = 0.3, 0.4
+"""The horizontal and vertical accuracy ``HIL_GPS`` claims (its ``eph``, ``epv``) [m]."""
 
 
 def mode_law(custom_mode: int) -> ControllerKind | None:
@@ -185,8 +190,8 @@ class SensorMessages:
                     round(float(nav.latitude_deg[0]) * 1e7),
                     round(float(nav.longitude_deg[0]) * 1e7),
                     round(float(nav.gps_altitude_m[0]) * 1000),
-                    30,
-                    40,
+                    round(GPS_EPH_M * 100),
+                    round(GPS_EPV_M * 100),
                     min(round(ground_speed * 100), 65534),
                     _int16(vn * 100),
                     _int16(ve * 100),

@@ -248,6 +248,30 @@ class McapRecorder:
         # base64 may spell "nan" or "inf": no JSON clean-up here
         self._add("/vsqp/mavlink", time_us, text.encode())
 
+    def location(
+        self,
+        time_us: int,
+        latitude_deg: float,
+        longitude_deg: float,
+        altitude_m: float,
+        horizontal_std_m: float,
+        vertical_std_m: float,
+    ) -> None:
+        """A GPS fix as sent to the flight controller, on ``/vsqp/gps``
+        (``foxglove.LocationFix``, its covariance from the accuracy the fix claims)."""
+        sec, usec = divmod(time_us, 1_000_000)
+        h, v = horizontal_std_m**2, vertical_std_m**2
+        body = {
+            "timestamp": {"sec": sec, "nsec": usec * 1000},
+            "frame_id": "gps",
+            "latitude": latitude_deg,
+            "longitude": longitude_deg,
+            "altitude": altitude_m,
+            "position_covariance": [h, 0.0, 0.0, 0.0, h, 0.0, 0.0, 0.0, v],
+            "position_covariance_type": 1,  # APPROXIMATED: from the claimed accuracy
+        }
+        self._write("/vsqp/gps", time_us, json.dumps(body))
+
     def _reference(self, time_us: int, reference: Reference) -> None:
         sec, usec = divmod(time_us, 1_000_000)
         body = {

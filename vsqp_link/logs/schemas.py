@@ -1,8 +1,9 @@
 """JSON Schemas of the log's channels (message encoding ``json``).
 
 Foxglove's own schemas are used where one fits (``foxglove.Log`` for events,
-``foxglove.PoseInFrame`` for the vehicle pose); the rest are vsqp-link's, with the unit
-of every field in its description. Vectors are arrays in the order the description
+``foxglove.PoseInFrame`` for the vehicle pose, ``foxglove.LocationFix`` for the GPS
+fixes, which the Map panel shows); the rest are vsqp-link's, with the unit of every
+field in its description. Vectors are arrays in the order the description
 gives; output vectors are ``[a_z, p_dot, q_dot, r_dot]``.
 """
 
@@ -214,6 +215,35 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "line": {"type": "integer", "minimum": 0},
         },
     },
+    "foxglove.LocationFix": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "foxglove.LocationFix",
+        "description": "A navigation satellite fix for any Global Navigation Satellite System",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "frame_id": {"type": "string"},
+            "latitude": {"type": "number", "description": "Latitude in degrees"},
+            "longitude": {"type": "number", "description": "Longitude in degrees"},
+            "altitude": {"type": "number", "description": "Altitude in meters"},
+            "position_covariance": {
+                "type": "array",
+                "items": {"type": "number"},
+                "minItems": 9,
+                "maxItems": 9,
+                "description": "Position covariance (m^2), East, North, Up, row-major",
+            },
+            "position_covariance_type": {
+                "title": "foxglove.PositionCovarianceType",
+                "oneOf": [
+                    {"title": "UNKNOWN", "const": 0},
+                    {"title": "APPROXIMATED", "const": 1},
+                    {"title": "DIAGONAL_KNOWN", "const": 2},
+                    {"title": "KNOWN", "const": 3},
+                ],
+            },
+        },
+    },
     "foxglove.PoseInFrame": {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "foxglove.PoseInFrame",
@@ -243,6 +273,7 @@ TOPICS: dict[str, str] = {
     "/vsqp/truth": "vsqp_link.Truth",
     "/vsqp/imu": "vsqp_link.Imu",
     "/vsqp/navigation": "vsqp_link.Navigation",
+    "/vsqp/gps": "foxglove.LocationFix",
     "/vsqp/actuators": "vsqp_link.Actuators",
     "/vsqp/controller": "vsqp_link.Controller",
     "/vsqp/reference": "vsqp_link.Reference",
