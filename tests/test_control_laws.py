@@ -7,6 +7,7 @@ import pytest
 from conftest import fly, ideal_inner_loop
 from scipy import signal
 
+from vsqp_link.airframe import GRAVITY_M_S2
 from vsqp_link.control import ActuatorGain, Allocation, ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.plant import ImuConfig
 from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
@@ -140,6 +141,8 @@ def test_attainable_yaw_is_the_slow_motors_alone_carrying_the_weight(vsqp):
     # the other way the slow motors stop first; a_z and roll, pitch held at hover
     down = attainable_output(vsqp, 3, -1.0)
     assert down < -closed < 0
+    # steps are from hover: a_z can rise by g at most (all motors off, free fall)
+    assert attainable_output(vsqp, 0, +1.0) == pytest.approx(GRAVITY_M_S2, rel=1e-9)
 
 
 def test_saturating_yaw_step_wls_keeps_az_with_andi(vsqp):

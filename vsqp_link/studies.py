@@ -119,8 +119,9 @@ class SaturationResult:
     amplitude : float
         The demanded step.
     attainable : float
-        The largest steady output on the stepped axis, of the step's sign, that the
-        motor limits allow with the other outputs at hover (:func:`attainable_output`).
+        The largest steady step from hover on the stepped axis, of the step's sign,
+        that the motor limits allow with the other outputs at hover
+        (:func:`attainable_output`).
     max_az_error : dict
         Per law, the largest |a_z - a_z demand| during the step [m/s^2].
     time_to_attain_s : dict
@@ -141,9 +142,9 @@ ATTAIN_FRACTION = 0.95
 
 
 def attainable_output(airframe: Airframe, axis: int, sign: float) -> float:
-    """The largest (``sign`` > 0) or smallest steady output ``axis`` within the motor
-    limits while the other outputs hold hover: a linear programme over ``F_u u`` with
-    ``u_min <= u <= u_max`` (scipy's HiGHS)."""
+    """The largest (``sign`` > 0) or most negative steady step from hover of output
+    ``axis`` within the motor limits while the other outputs hold hover: a linear
+    programme over ``F_u u`` with ``u_min <= u <= u_max`` (scipy's HiGHS)."""
     from scipy.optimize import linprog
 
     F_u = airframe.F_u
@@ -156,7 +157,7 @@ def attainable_output(airframe: Airframe, axis: int, sign: float) -> float:
     )
     if not result.success:
         raise ConfigError(f"{airframe.name}: no motor command holds hover ({result.message})")
-    return float(F_u[axis] @ result.x)
+    return float(F_u[axis] @ result.x - airframe.hover_outputs[axis])
 
 
 def saturation_study(airframe: Airframe, sequence: Sequence | None = None) -> SaturationResult:
@@ -176,7 +177,8 @@ def saturation_study(airframe: Airframe, sequence: Sequence | None = None) -> Sa
         _, yd = trace.window("y_desired", step.start_s, step.end_s)
         _, cmd = trace.window("command", step.start_s, step.end_s)
         errors[kind.value] = float(np.abs(y[:, 0, 0] - yd[:, 0, 0]).max())
-        reached = np.nonzero(sign * y[:, 0, axis] >= target)[0]
+        step_from_hover = y[:, 0, axis] - airframe.hover_outputs[axis]
+        reached = np.nonzero(sign * step_from_hover >= target)[0]
         attained[kind.value] = float(t[reached[0]] - step.start_s) if len(reached) else None
         at_limit = (cmd <= airframe.u_min + 1e-6) | (cmd >= airframe.u_max - 1e-6)
         saturated[kind.value] = float(at_limit.any(axis=-1).mean())
