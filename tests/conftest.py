@@ -53,3 +53,10 @@ def ideal_inner_loop(kind: ControllerKind, **law) -> ControllerConfig:
     """Inner loop only, no filter, complementary pipeline (exact with perfect sensors)."""
     pipeline = PipelineConfig(cutoff_hz=None)
     return ControllerConfig(LawConfig(kind=kind, pipeline=pipeline, **law), INNER_ONLY)
+
+
+def isa_pressure_hpa(altitude_m):
+    """The ISA troposphere from its physical constants (not the code's rounded ones)."""
+    p0, t0, lapse = 1013.25, 288.15, 0.0065
+    g, molar, r = 9.80665, 0.0289644, 8.3144598
+    return p0 * (1.0 - lapse * altitude_m / t0) ** (g * molar / (r * lapse))

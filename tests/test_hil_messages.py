@@ -16,6 +16,7 @@ import math
 import jsonschema
 import numpy as np
 import pytest
+from conftest import isa_pressure_hpa
 from hil_peer import fc_process, free_udp_port, read_frames
 from scipy.spatial.transform import Rotation
 
@@ -34,13 +35,6 @@ def assert_single_of(sent, logged) -> None:
     """``sent`` is ``logged`` in single precision: within half an ulp of float32, and
     the log's 10 significant digits."""
     np.testing.assert_allclose(sent, logged, rtol=2**-24 + 1e-9, atol=0)
-
-
-def _isa_pressure_hpa(h_m: float) -> float:
-    """The ISA troposphere from its constants (not the rounded exponent)."""
-    p0, t0, lapse = 1013.25, 288.15, 0.0065
-    g, molar, r = 9.80665, 0.0289644, 8.3144598
-    return p0 * (1.0 - lapse * h_m / t0) ** (g * molar / (r * lapse))
 
 
 def _haversine_m(lat1, lon1, lat2, lon2) -> float:
@@ -110,7 +104,7 @@ def test_hil_sensor_carries_the_imu_and_the_field_and_pressure_of_the_true_state
         mag = body_to_ned.inv().apply(MAG_NED_GAUSS)
         np.testing.assert_allclose([m.xmag, m.ymag, m.zmag], mag, rtol=0, atol=1e-6)
         h = HOME_ALT_M - s["position_ned_m"][2]
-        assert m.abs_pressure == pytest.approx(_isa_pressure_hpa(h), abs=2e-3)
+        assert m.abs_pressure == pytest.approx(isa_pressure_hpa(h), abs=2e-3)
         assert m.pressure_alt == pytest.approx(h, abs=1e-5)
         assert m.fields_updated & 0x1FFF == 0x1FFF
 
@@ -185,7 +179,7 @@ def test_noisy_navigation_sensors_scatter_as_configured_about_the_truth(noisy_hi
         h = HOME_ALT_M - s["position_ned_m"][2]
         baro_error.append(m.pressure_alt - h)
         # the pressure is the noisy altitude's; the temperature the true one's
-        assert m.abs_pressure == pytest.approx(_isa_pressure_hpa(m.pressure_alt), abs=2e-3)
+        assert m.abs_pressure == pytest.approx(isa_pressure_hpa(m.pressure_alt), abs=2e-3)
         assert m.temperature == pytest.approx(15.0 - 0.0065 * h, abs=1e-4)
     mag_error, baro_error = np.array(mag_error), np.array(baro_error)  # 1500 ticks
     # white noise of the configured spread: the sample std within 10 %, mean about 0

@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import fly
+from conftest import fly, isa_pressure_hpa
 from scipy.spatial.transform import Rotation
 
 from vsqp_link.airframe import GRAVITY_M_S2
@@ -199,10 +199,9 @@ def test_navigation_sensors_without_noise_are_the_field_the_isa_and_the_map(vsqp
     field = Rotation.from_quat(quat_xyzw).inv().apply(MAG_NED_GAUSS)
     np.testing.assert_allclose(nav.mag_gauss, field, atol=1e-12)
     height = HOME_ALT_M - state.position_ned_m[:, 2]
-    # the ISA troposphere from its constants
-    exponent = 9.80665 * 0.0289644 / (8.3144598 * 0.0065)
-    isa = 1013.25 * (1.0 - 0.0065 * height / 288.15) ** exponent
-    np.testing.assert_allclose(nav.pressure_hpa, isa, atol=2e-3)  # 2 cm of altitude
+    np.testing.assert_allclose(
+        nav.pressure_hpa, isa_pressure_hpa(height), atol=2e-3
+    )  # 2 cm of altitude
     np.testing.assert_allclose(nav.pressure_altitude_m, height)
     np.testing.assert_allclose(nav.temperature_c, 15.0 - 0.0065 * height)
     np.testing.assert_allclose(nav.gps_altitude_m, height)

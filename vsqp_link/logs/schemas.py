@@ -34,6 +34,15 @@ def _vec(description: str, n: int | None = None) -> dict[str, Any]:
 _OUT = "[a_z m/s^2, p_dot rad/s^2, q_dot rad/s^2, r_dot rad/s^2]"
 
 
+def _enum(title: str, names: list[str], description: str | None = None) -> dict[str, Any]:
+    """An integer enum as Foxglove's JSON schemas write it: ``oneOf`` titled constants."""
+    e: dict[str, Any] = {"title": title}
+    if description is not None:
+        e["description"] = description
+    e["oneOf"] = [{"title": name, "const": i} for i, name in enumerate(names)]
+    return e
+
+
 def _schema(title: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -197,53 +206,32 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "type": "object",
         "properties": {
             "timestamp": _TIME,
-            "level": {
-                "title": "foxglove.LogLevel",
-                "description": "Log level",
-                "oneOf": [
-                    {"title": "UNKNOWN", "const": 0},
-                    {"title": "DEBUG", "const": 1},
-                    {"title": "INFO", "const": 2},
-                    {"title": "WARNING", "const": 3},
-                    {"title": "ERROR", "const": 4},
-                    {"title": "FATAL", "const": 5},
-                ],
-            },
+            "level": _enum(
+                "foxglove.LogLevel",
+                ["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"],
+                "Log level",
+            ),
             "message": {"type": "string"},
             "name": {"type": "string"},
             "file": {"type": "string"},
             "line": {"type": "integer", "minimum": 0},
         },
     },
-    "foxglove.LocationFix": {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": "foxglove.LocationFix",
-        "description": "A navigation satellite fix for any Global Navigation Satellite System",
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
+    "foxglove.LocationFix": _schema(
+        "foxglove.LocationFix",
+        "A navigation satellite fix for any Global Navigation Satellite System",
+        {
             "frame_id": {"type": "string"},
             "latitude": {"type": "number", "description": "Latitude in degrees"},
             "longitude": {"type": "number", "description": "Longitude in degrees"},
             "altitude": {"type": "number", "description": "Altitude in meters"},
-            "position_covariance": {
-                "type": "array",
-                "items": {"type": "number"},
-                "minItems": 9,
-                "maxItems": 9,
-                "description": "Position covariance (m^2), East, North, Up, row-major",
-            },
-            "position_covariance_type": {
-                "title": "foxglove.PositionCovarianceType",
-                "oneOf": [
-                    {"title": "UNKNOWN", "const": 0},
-                    {"title": "APPROXIMATED", "const": 1},
-                    {"title": "DIAGONAL_KNOWN", "const": 2},
-                    {"title": "KNOWN", "const": 3},
-                ],
-            },
+            "position_covariance": _vec("Position covariance (m^2), East, North, Up, row-major", 9),
+            "position_covariance_type": _enum(
+                "foxglove.PositionCovarianceType",
+                ["UNKNOWN", "APPROXIMATED", "DIAGONAL_KNOWN", "KNOWN"],
+            ),
         },
-    },
+    ),
     "foxglove.PoseInFrame": {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "foxglove.PoseInFrame",
