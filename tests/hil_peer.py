@@ -85,35 +85,27 @@ def link_pair(bridge_key: bytes | None = None, fc_key: bytes | None = None) -> t
     return bridge, fc
 
 
-class CorruptingUdpProxy:
-    """Forwards UDP both ways between a client and ``target``, flipping bytes.
+class UdpProxy:
+    """Forwards UDP both ways between a client and ``target``; subclasses change the
+    datagrams on the way (:meth:`upstream` to the target, :meth:`downstream` back)."""
 
-    Each byte is flipped (XOR with a random non-zero value) with probability
-    ``rate``, from a seeded generator.
-    """
-
-    def __init__(self, target_port: int, rate: float, seed: int = 0) -> None:
+    def __init__(self, target_port: int) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.port = int(self.sock.getsockname()[1])
         self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.up.bind(("127.0.0.1", 0))
         self.target = ("127.0.0.1", target_port)
-        self.rate = rate
-        self.rng = random.Random(seed)
-        self.flipped = 0
         self.client: tuple[str, int] | None = None
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
-    def _corrupt(self, data: bytes) -> bytes:
-        out = bytearray(data)
-        for i in range(len(out)):
-            if self.rng.random() < self.rate:
-                out[i] ^= self.rng.randrange(1, 256)
-                self.flipped += 1
-        return bytes(out)
+    def upstream(self, data: bytes) -> bytes:
+        return data
+
+    def downstream(self, data: bytes) -> bytes:
+        return data
 
     def _run(self) -> None:
         while not self.stop.is_set():
@@ -126,15 +118,61 @@ class CorruptingUdpProxy:
                 with contextlib.suppress(OSError):
                     if s is self.sock:
                         self.client = addr
-                        self.up.sendto(self._corrupt(data), self.target)
+                        self.up.sendto(self.upstream(data), self.target)
                     elif self.client is not None:
-                        self.sock.sendto(self._corrupt(data), self.client)
+                        self.sock.sendto(self.downstream(data), self.client)
 
     def close(self) -> None:
         self.stop.set()
         self.thread.join(timeout=2)
         self.sock.close()
         self.up.close()
+
+
+class CorruptingUdpProxy(UdpProxy):
+    """Flips bytes both ways: each byte (XOR with a random non-zero value) with
+    probability ``rate``, from a seeded generator."""
+
+    def __init__(self, target_port: int, rate: float, seed: int = 0) -> None:
+        self.rate = rate
+        self.rng = random.Random(seed)
+        self.flipped = 0
+        super().__init__(target_port)
+
+    def _corrupt(self, data: bytes) -> bytes:
+        out = bytearray(data)
+        for i in range(len(out)):
+            if self.rng.random() < self.rate:
+                out[i] ^= self.rng.randrange(1, 256)
+                self.flipped += 1
+        return bytes(out)
+
+    upstream = downstream = _corrupt
+
+
+class FrameDroppingUdpProxy(UdpProxy):
+    """Drops chosen MAVLink frames on the way to the target: the first frame of each
+    ``(message type, time_boot_ms)`` in ``drop``, once (a resent one goes through)."""
+
+    def __init__(self, target_port: int, drop: set[tuple[str, int]]) -> None:
+        from vsqp_link.hil.protocol import mavlink
+
+        self.pending = set(drop)
+        self.dropped: list[tuple[str, int]] = []
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        super().__init__(target_port)
+
+    def upstream(self, data: bytes) -> bytes:
+        kept = []
+        for m in self.parser.parse_buffer(data) or []:
+            key = (m.get_type(), getattr(m, "time_boot_ms", -1))
+            if key in self.pending:
+                self.pending.discard(key)
+                self.dropped.append(key)
+                continue
+            kept.append(bytes(m.get_msgbuf()))
+        return b"".join(kept)
 
 
 class PtyCable:

@@ -190,5 +190,10 @@ def test_authority_is_where_the_first_motor_reaches_a_limit(vsqp):
                 )
             )
         assert any(touches)
-    # yaw is the weak axis: the fast motors run out first (3194 pprz of headroom)
-    assert vsqp.authority[3] == pytest.approx(1.4876, abs=1e-3)
+    # yaw is the weak axis: the fast motors run out first (their trim is their
+    # headroom), and the slow pair alone carries m g, r_dot = tau_1 m g / (k_1 Izz)
+    slow = next(m for m in vsqp.motors if m.corner_frequency_rad_s == 22.0)
+    closed = (slow.yaw_torque_nm_per_pprz * vsqp.mass_kg * GRAVITY_M_S2) / (
+        slow.thrust_n_per_pprz * vsqp.inertia_kg_m2[2]
+    )
+    assert vsqp.authority[3] == pytest.approx(closed, rel=1e-9)

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from hil_peer import (
     CorruptingUdpProxy,
+    FrameDroppingUdpProxy,
     PtyCable,
     fc_process,
     free_tcp_port,
@@ -53,6 +54,19 @@ def run_cli(capsys, *args: str) -> tuple[int, str, str]:
 def commands(path: Path) -> np.ndarray:
     _, msgs = read_topic(path, "/vsqp/actuators")
     return np.array([m["command_pprz"] for m in msgs])
+
+
+@pytest.fixture(scope="module")
+def loopback_indi_peak_az() -> float:
+    """INDI's ``peak_az`` on the built-in yaw step, flown in-process (the reference a
+    HIL run against ``vsqp-link fc`` should reproduce)."""
+    from vsqp_link.studies import fly
+
+    airframe = default_airframe()
+    config = ControllerConfig(LawConfig(kind=ControllerKind.INDI))
+    peak, _ = fly(airframe, config, BUILTIN_SEQUENCES["yaw-step"])
+    assert peak > 0.01  # INDI's coupling, clearly there
+    return peak
 
 
 def assert_same_results(a: list[dict], b: list[dict], rtol: float = 1e-6) -> None:
@@ -159,7 +173,7 @@ def test_link_budget_counts_the_frames_the_spec_defines():
 
 
 # -- faults ---------------------------------------------------------------------------
-def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys):
+def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys, loopback_indi_peak_az):
     port = free_udp_port()
     with fc_process(f"udpin:127.0.0.1:{port}"):
         proxy = CorruptingUdpProxy(port, rate=1e-3, seed=1)
@@ -185,7 +199,43 @@ def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys):
     assert link["resent"] > 0 and link["failsafes"] == 0
     (step,) = doc["results"]
     # INDI's coupling survives a few held attitude samples
-    assert step["peak_az"] == pytest.approx(0.0640, rel=0.05)
+    assert step["peak_az"] == pytest.approx(loopback_indi_peak_az, rel=0.05)
+
+
+def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(tmp_path, capsys):
+    # The state of the first tick (before it, the flight controller has none) and of a
+    # tick in the step, lost on the way: the flight controller must not fly its law on
+    # no state or on the state of another tick, but wait for the tick to come again.
+    port = free_udp_port()
+    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
+    code, out, _ = run_cli(capsys, "hil", "--controller", "indi", "--json", "--out", str(loop_log))
+    assert code == 0
+    loopback = json.loads(out)
+    drop = {("LOCAL_POSITION_NED", 0), ("ATTITUDE_QUATERNION", 1200)}
+    with fc_process(f"udpin:127.0.0.1:{port}") as proc:
+        proxy = FrameDroppingUdpProxy(port, drop)
+        try:
+            code, out, err = run_cli(
+                capsys,
+                "hil",
+                "--port",
+                f"udpout:127.0.0.1:{proxy.port}",
+                "--controller",
+                "indi",
+                "--json",
+                "--out",
+                str(hil_log),
+            )
+        finally:
+            proxy.close()
+    assert code == 0, err
+    assert sorted(proxy.dropped) == sorted(drop)
+    hil = json.loads(out)
+    assert hil["link"]["resent"] >= 2 and hil["link"]["failsafes"] == 0
+    assert_same_results(loopback["results"], hil["results"])
+    np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
+    said = " ".join(proc.stderr.read().split())  # (rich wraps lines at 80 columns)
+    assert "answered 2000 sensor packets, left 2 without their state unanswered" in said
 
 
 def _scripted_fc(fc_link, answer, stop: threading.Event) -> threading.Thread:
@@ -542,7 +592,9 @@ def test_fc_traffic_is_forwarded_to_another_ground_station(tmp_path):
 
 
 # -- real time -----------------------------------------------------------------------
-def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(tmp_path, capsys):
+def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(
+    tmp_path, capsys, loopback_indi_peak_az
+):
     port = free_udp_port()
     with fc_process(f"udpin:127.0.0.1:{port}"):
         t0 = time.monotonic()
@@ -567,7 +619,8 @@ def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(tmp_p
     assert link["ticks"] == 2000
     assert read_metadata(tmp_path / "rt.mcap")["link"]["clock"] == "realtime"
     (step,) = doc["results"]
-    assert step["peak_az"] == pytest.approx(0.064, rel=0.2)
+    # late commands (a held answer now and then) change INDI's coupling only a little
+    assert step["peak_az"] == pytest.approx(loopback_indi_peak_az, rel=0.2)
     # the loop flew at real-time priority (or said why not), and gave it back after
     _, events = read_topic(tmp_path / "rt.mcap", "/vsqp/events")
     (scheduling,) = [e["message"] for e in events if e["message"].startswith("loop scheduling")]

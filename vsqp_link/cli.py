@@ -529,7 +529,10 @@ def fc_command(
             server.serve()
     finally:
         link.close()
-    err.print(f"vsqp-link fc: answered {server.answered} sensor packets")
+    incomplete = (
+        f", left {server.incomplete} without their state unanswered" if server.incomplete else ""
+    )
+    err.print(f"vsqp-link fc: answered {server.answered} sensor packets{incomplete}")
 
 
 param_app = typer.Typer(help="Flight-controller parameters over MAVLink.", no_args_is_help=True)

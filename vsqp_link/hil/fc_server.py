@@ -7,7 +7,11 @@ takes the step reference from ``DEBUG_FLOAT_ARRAY`` ``VSQP_REF``, serves paramet
 (``PARAM_REQUEST_LIST``, ``PARAM_REQUEST_READ``, ``PARAM_SET``) and sends a heartbeat
 once a second. A sensor packet not newer than the last one answered gets the same
 answer again without running the law (a repeated packet must not step the filters
-twice).
+twice). Armed, the law runs on a sensor packet only with the state of the same tick
+(``ATTITUDE_QUATERNION`` and ``LOCAL_POSITION_NED`` stamped with its millisecond): a
+tick whose state was lost gets no answer, as if its ``HIL_SENSOR`` were lost, and the
+bridge sends it again. A law flown on the state of another tick, or on no state at all
+before the first one arrives, would hold a wrong altitude.
 """
 
 from __future__ import annotations
@@ -144,9 +148,14 @@ class FlightControllerServer:
         self._attitude = np.array([[1.0, 0.0, 0.0, 0.0]])
         self._position = np.zeros((1, 3))
         self._velocity = np.zeros((1, 3))
+        # the millisecond stamps of the state received last (None: none yet)
+        self._attitude_ms: int | None = None
+        self._position_ms: int | None = None
         self._last_time_us: int | None = None
         self._last_reply: Any = None
         self.answered = 0
+        self.incomplete = 0
+        """Sensor packets left unanswered for want of their tick's state."""
         self.peers: set[tuple[int, int]] = set()
 
     # -- replies ------------------------------------------------------------------------
@@ -195,9 +204,11 @@ class FlightControllerServer:
             self._sensor(msg)
         elif name == "ATTITUDE_QUATERNION":
             self._attitude = np.array([[msg.q1, msg.q2, msg.q3, msg.q4]])
+            self._attitude_ms = msg.time_boot_ms
         elif name == "LOCAL_POSITION_NED":
             self._position = np.array([[msg.x, msg.y, msg.z]])
             self._velocity = np.array([[msg.vx, msg.vy, msg.vz]])
+            self._position_ms = msg.time_boot_ms
         elif name == "DEBUG_FLOAT_ARRAY":
             ref = decode_reference(msg)
             if ref is not None:
@@ -243,6 +254,10 @@ class FlightControllerServer:
         if self._last_time_us is not None and t_us <= self._last_time_us:
             if t_us == self._last_time_us and self._last_reply is not None:
                 self.link.send(self._last_reply)  # packed again: a new sequence number
+            return
+        ms = (t_us // 1000) & 0xFFFFFFFF
+        if self.armed and not (self._attitude_ms == ms and self._position_ms == ms):
+            self.incomplete += 1  # no answer: the bridge sends the tick again
             return
         packet = SensorPacket(
             time_us=t_us,
