@@ -8,6 +8,12 @@ Figures (``--json`` keys):
   tick of each part (plant: two plant steps, the truth and the IMU sample);
 - ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
   measured in the same run, and the recorder's share of the loop;
+- ``record_floor_us_per_tick``: the least a tick's records can cost: the text of its
+  messages (truth, IMU, actuators, controller internals, the pose every 10th tick)
+  formatted from Python floats with the recorder's own templates and written by the
+  ``mcap`` library into a file, with nothing else; ``sim_x_realtime_ceiling``: the
+  multiple of real time a loop that records every tick could reach if its plant and
+  its laws cost nothing (one control period over the floor);
 - ``numpy_op_us``: a baseline of this machine, the cost of one small numpy operation,
   so that figures from different machines can be compared as ``tick_us / numpy_op_us``;
 - ``peak_rss_mb``, ``rss_growth_mb``: peak resident memory of a long hover run with
@@ -57,6 +63,42 @@ def numpy_op_us() -> float:
     a, b = np.ones((1, 4)), np.ones((1, 4))
     n = 200_000
     return min(timeit.repeat(lambda: a * b, number=n, repeat=3)) / n * 1e6
+
+
+def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
+    """The recorder's floor (module docstring): one tick's messages, text and mcap only."""
+    from vsqp_link.logs.recorder import McapRecorder
+
+    airframe = default_airframe()
+    n = airframe.n_actuators
+    rng = np.random.default_rng(seed)
+
+    def values(k: int) -> list[float]:  # full-precision floats, as a flight gives
+        return (rng.standard_normal(k) * 10.0).tolist()
+
+    with tempfile.TemporaryDirectory() as tmp, McapRecorder(Path(tmp) / "f.mcap", n) as rec:
+        # the recorder's private templates and writer: exactly what record() ends in
+        plant = [
+            (rec._truth_fmt, "/vsqp/truth", (*values(23 + n), "false")),
+            (rec._imu_fmt, "/vsqp/imu", tuple(values(6))),
+        ]
+        command = [
+            (rec._act_fmt, "/vsqp/actuators", (*values(2 * n), "true")),
+            (rec._ctl_fmt, "/vsqp/controller", ("andi", *values(16 + 2 * n))),
+        ]
+        pose = (rec._pose_fmt, "/vsqp/pose", tuple(values(7)))
+        t0 = time.perf_counter()
+        for k in range(ticks):
+            t_us = 2000 * k
+            sec, usec = divmod(t_us, 1_000_000)
+            messages = plant + command if k % rec.pose_every else [*plant, pose, *command]
+            for fmt, topic, args in messages:
+                rec._write(topic, t_us, fmt % (sec, usec * 1000, *args))
+        floor = (time.perf_counter() - t0) / ticks * 1e6
+    return {
+        "record_floor_us_per_tick": floor,
+        "sim_x_realtime_ceiling": 1e6 / airframe.control_rate_hz / floor,
+    }
 
 
 def speed(with_recorder: bool) -> dict[str, float]:
@@ -278,6 +320,7 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
     bare = speed(with_recorder=False)
     results["sim_x_realtime_no_recorder"] = bare["sim_x_realtime"]
     results["recorder_share"] = results["tick_us_recorder"] / results["tick_us_total"]
+    results.update(recording_floor())
     results["tick_total_in_numpy_ops"] = results["tick_us_total"] / results["numpy_op_us"]
     results.update(batch_throughput())
     results.update(coupling_time())
