@@ -525,7 +525,14 @@ def fc_command(
         with _stop_on_signals() as stop, realtime_priority(rt_priority) as scheduling:
             if scheduling.refused is not None:
                 err.print(f"vsqp-link fc: warning: {scheduling.refused}; answers may be late")
-            server = FlightControllerServer(link, af, config, idle_exit_s=idle_exit, stop=stop)
+            server = FlightControllerServer(
+                link,
+                af,
+                config,
+                idle_exit_s=idle_exit,
+                stop=stop,
+                warn=lambda line: err.print(f"vsqp-link fc: warning: {line}"),
+            )
             server.serve()
     finally:
         link.close()

@@ -124,6 +124,8 @@ class FlightControllerServer:
     idle_exit_s : float, optional
         Stop after this long without a frame, once something was heard.
     stop : threading.Event, optional
+    warn : callable, optional
+        Told once, in a line, when sensor packets come without the state of their tick.
     """
 
     def __init__(
@@ -134,6 +136,7 @@ class FlightControllerServer:
         idle_exit_s: float | None = None,
         stop: threading.Event | None = None,
         now: Callable[[], float] = time.monotonic,
+        warn: Callable[[str], None] | None = None,
     ) -> None:
         self.link = link
         self.airframe = airframe
@@ -141,6 +144,7 @@ class FlightControllerServer:
         self.idle_exit_s = idle_exit_s
         self.stop = stop or threading.Event()
         self._now = now
+        self._warn = warn
         self.armed = False
         self.controller: Controller | None = None
         self.hover = Reference(airframe.hover_outputs.copy(), np.zeros(4, dtype=bool))
@@ -258,6 +262,12 @@ class FlightControllerServer:
         ms = (t_us // 1000) & 0xFFFFFFFF
         if self.armed and not (self._attitude_ms == ms and self._position_ms == ms):
             self.incomplete += 1  # no answer: the bridge sends the tick again
+            if self.incomplete == 1 and self._warn is not None:
+                self._warn(
+                    f"HIL_SENSOR at {t_us} us came without the ATTITUDE_QUATERNION and "
+                    "LOCAL_POSITION_NED of its tick: not answered until they come "
+                    "(docs/protocol.md)"
+                )
             return
         packet = SensorPacket(
             time_us=t_us,
