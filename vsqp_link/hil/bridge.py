@@ -195,7 +195,12 @@ class WallClock:
 
 @dataclass
 class LoopTiming:
-    """Wall time spent per part of the loop [s], and ticks run."""
+    """Wall time spent per part of the loop [s], and ticks run.
+
+    ``controller_s``: the flight controller's exchange, with the wire's rounding of its
+    answer; ``plant_s``: the plant's steps, its truth and the sensor packet (with the
+    wire's rounding of it); ``sinks_s``: the step observer and the sinks (recorder).
+    """
 
     controller_s: float = 0.0
     plant_s: float = 0.0
@@ -467,14 +472,14 @@ class Bridge:
                 command = fc.exchange(packet, reference, before)
                 if not before.done:
                     before()
-                t2 = perf()
-                if wire is not None and not wire_exact:
+                if wire is not None and not wire_exact:  # (the answer's way over the wire)
                     command = ActuatorCommand(
                         command.time_us,
                         wire.command(command.u_pprz),
                         command.armed,
                         command.internals,
                     )
+                t2 = perf()
                 for split in split_sinks:
                     split.record_command(t_us, state, packet, command)
                 for sink in whole_sinks:
