@@ -85,8 +85,18 @@ def test_montecarlo_json_contract_and_plot(tmp_path, capsys):
         (["montecarlo", "--parameter", "e3"], "2 motor type"),
         (["coupling", "--sweep", "e3/e1=1:4"], "--sweep"),
         (["coupling", "--rate", "-5"], "--rate must be positive"),
+        (["montecarlo", "--seed", "-1"], "'--seed': Input should be greater than"),
     ],
-    ids=["zero-uncertainty", "large-uncertainty", "n", "parameter", "motor-type", "sweep", "rate"],
+    ids=[
+        "zero-uncertainty",
+        "large-uncertainty",
+        "n",
+        "parameter",
+        "motor-type",
+        "sweep",
+        "rate",
+        "seed",
+    ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
     assert main(argv) == 2

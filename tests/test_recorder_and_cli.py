@@ -154,6 +154,8 @@ def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, caps
         (["hil", "--cutoff", "fast"], "--cutoff"),
         (["hil", "--cutoff", "400"], "cut-off must be in"),
         (["airframe", "show", "/etc/hostname"], "invalid TOML"),
+        (["hil", "--noise", "--seed", "-1"], "'--seed': Input should be greater than"),
+        (["motor-test", "--seed", "-1"], "'--seed': Input should be greater than"),
     ],
     ids=[
         "controller",
@@ -165,6 +167,8 @@ def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, caps
         "cutoff",
         "cutoff-nyquist",
         "airframe-not-toml",
+        "negative-seed",
+        "negative-seed-bench",
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys, tmp_path, monkeypatch):

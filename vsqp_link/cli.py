@@ -193,7 +193,7 @@ def hil(
     out_path: Annotated[
         Path | None, typer.Option("--out", "-o", help="MCAP file (default: logs/...).")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of every random source.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of every random source.")] = 0,
     realtime: Annotated[
         bool,
         typer.Option(
@@ -1062,7 +1062,7 @@ def montecarlo(
     ] = None,
     uncertainty: Annotated[float, typer.Option(help="Relative, uniform +/- (0 to 1).")] = 0.25,
     n: Annotated[int, typer.Option("--n", help="Realisations.")] = 500,
-    seed: Annotated[int, typer.Option(help="Seed of the draws.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the draws.")] = 0,
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
     plot: Annotated[Path | None, typer.Option(help="Envelope figure (PNG), like Fig. 8.")] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
@@ -1373,7 +1373,7 @@ def motor_test(
         ActuatorModel, typer.Option(help="Motors: first-order or realistic.")
     ] = ActuatorModel.REALISTIC,
     noise_pprz: Annotated[float, typer.Option(help="Motor-speed sensor noise [pprz].")] = 20.0,
-    seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the sensor noise.")] = 0,
 ) -> None:
     """A motor test bench: step commands of several magnitudes, the vehicle clamped."""
     from vsqp_link.hil.motorbench import MotorBench, motor_step_test
