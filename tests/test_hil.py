@@ -173,24 +173,29 @@ def test_link_budget_counts_the_frames_the_spec_defines():
 
 
 # -- faults ---------------------------------------------------------------------------
+def indi_through(capsys, proxy, log: Path) -> tuple[int, str, str]:
+    """``vsqp-link hil --controller indi`` through a UDP ``proxy``, closed after."""
+    try:
+        return run_cli(
+            capsys,
+            "hil",
+            "--port",
+            f"udpout:127.0.0.1:{proxy.port}",
+            "--controller",
+            "indi",
+            "--json",
+            "--out",
+            str(log),
+        )
+    finally:
+        proxy.close()
+
+
 def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys, loopback_indi_peak_az):
     port = free_udp_port()
     with fc_process(f"udpin:127.0.0.1:{port}"):
         proxy = CorruptingUdpProxy(port, rate=1e-3, seed=1)
-        try:
-            code, out, err = run_cli(
-                capsys,
-                "hil",
-                "--port",
-                f"udpout:127.0.0.1:{proxy.port}",
-                "--controller",
-                "indi",
-                "--json",
-                "--out",
-                str(tmp_path / "noisy.mcap"),
-            )
-        finally:
-            proxy.close()
+        code, out, err = indi_through(capsys, proxy, tmp_path / "noisy.mcap")
     assert code == 0, err
     doc = json.loads(out)
     link = doc["link"]
@@ -198,7 +203,7 @@ def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys, loopb
     assert link["crc_errors"] > 10
     assert link["resent"] > 0 and link["failsafes"] == 0
     (step,) = doc["results"]
-    # INDI's coupling survives a few held attitude samples
+    # lost state costs resends; a lost reference is held until its 10 Hz repeat
     assert step["peak_az"] == pytest.approx(loopback_indi_peak_az, rel=0.05)
 
 
@@ -214,20 +219,7 @@ def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(tmp_p
     drop = {("LOCAL_POSITION_NED", 0), ("ATTITUDE_QUATERNION", 1200)}
     with fc_process(f"udpin:127.0.0.1:{port}") as proc:
         proxy = FrameDroppingUdpProxy(port, drop)
-        try:
-            code, out, err = run_cli(
-                capsys,
-                "hil",
-                "--port",
-                f"udpout:127.0.0.1:{proxy.port}",
-                "--controller",
-                "indi",
-                "--json",
-                "--out",
-                str(hil_log),
-            )
-        finally:
-            proxy.close()
+        code, out, err = indi_through(capsys, proxy, hil_log)
     assert code == 0, err
     assert sorted(proxy.dropped) == sorted(drop)
     hil = json.loads(out)
