@@ -179,10 +179,15 @@ class PtyCable:
     """Two pseudo-terminals joined like a serial cable at ``baud`` (8N1: baud / 10 B/s).
 
     ``a`` and ``b`` are the device paths to open; bytes written to one come out of the
-    other no faster than the baud rate allows.
+    other no faster than the baud rate allows. With ``flip_rate``, each byte is flipped
+    on the way (XOR with a random non-zero value) with that probability, from a
+    generator seeded with ``seed``: a noisy cable.
     """
 
-    def __init__(self, baud: int = 921600) -> None:
+    def __init__(self, baud: int = 921600, flip_rate: float = 0.0, seed: int = 0) -> None:
+        self.flip_rate = flip_rate
+        self.rng = random.Random(seed)
+        self.flipped = 0
         self.ma, sa = os.openpty()
         self.mb, sb = os.openpty()
         for fd in (self.ma, self.mb, sa, sb):
@@ -213,8 +218,14 @@ class PtyCable:
                 budget[fd] = min(budget[fd] + (now - last) * self.bytes_per_s, 4096.0)
                 n = min(len(pending[fd]), int(budget[fd]))
                 if n > 0:
+                    chunk = bytearray(pending[fd][:n])
+                    if self.flip_rate:
+                        for i in range(n):
+                            if self.rng.random() < self.flip_rate:
+                                chunk[i] ^= self.rng.randrange(1, 256)
+                                self.flipped += 1
                     try:
-                        written = os.write(other[fd], bytes(pending[fd][:n]))
+                        written = os.write(other[fd], bytes(chunk))
                     except OSError:
                         written = 0
                     del pending[fd][:written]

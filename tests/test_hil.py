@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import random
 import socket
 import subprocess
 import sys
@@ -138,6 +139,95 @@ def test_lockstep_over_a_serial_cable_at_921600_baud_equals_loopback(tmp_path, c
     assert_same_results(loopback["results"], hil["results"])
     np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
     assert hil["link"]["crc_errors"] == 0
+
+
+def test_lockstep_over_a_noisy_serial_cable_flies_as_in_loopback(
+    tmp_path, capsys, loopback_indi_peak_az
+):
+    # One byte in a thousand flipped, both ways: frames lost, and stream parsers thrown
+    # into false frames. Before the resync, a parser could misread every resend of a
+    # tick the same way until the failsafe cut the motors (4 runs in 6 here).
+    cable = PtyCable(baud=921600, flip_rate=1e-3, seed=3)
+    try:
+        with fc_process(cable.b, "--baud", "921600"):
+            code, out, err = run_cli(
+                capsys,
+                "hil",
+                "--port",
+                cable.a,
+                "--baud",
+                "921600",
+                "--yes",
+                "--controller",
+                "indi",
+                "--json",
+                "--out",
+                str(tmp_path / "noisy.mcap"),
+            )
+    finally:
+        cable.close()
+    assert code == 0, err
+    assert cable.flipped > 300
+    link = json.loads(out)["link"]
+    assert link["crc_errors"] > 50 and link["resent"] > 50
+    assert link["failsafes"] == 0 and link["answers"] == link["ticks"] == 2000
+    (step,) = json.loads(out)["results"]
+    assert step["peak_az"] == pytest.approx(loopback_indi_peak_az, rel=0.05)
+
+
+def test_resync_ends_any_false_frame_a_stream_parser_is_in():
+    # on a clean line its zeros are no error, and the frame after them arrives
+    bridge, fc = link_pair()
+    try:
+        bridge.resync()
+        bridge.send(bridge.mav.heartbeat_encode(6, 8, 0, 0, 0))
+        got = []
+        while fc.wait_readable(0.05):
+            got += fc.poll()
+        assert [m.get_type() for m in got] == ["HEARTBEAT"] and fc.stats.crc_errors == 0
+    finally:
+        bridge.close()
+        fc.close()
+    rng = random.Random(7)
+    lost_without = 0
+    for trial in range(120):
+        bridge, fc = link_pair()
+        try:
+            mav = bridge.mav
+            tick = [
+                mav.attitude_quaternion_encode(trial, *(rng.uniform(-1, 1) for _ in range(7))),
+                mav.local_position_ned_encode(trial, *(rng.uniform(-9, 9) for _ in range(6))),
+                mav.heartbeat_encode(6, 8, 0, 0, 0),
+            ]
+            # what a noisy line leaves in the far parser: a frame cut short, a frame
+            # with a flipped byte, or a false start with any length and flags
+            frame = bytearray(bridge.pack(tick[rng.randrange(3)]))
+            kind = trial % 3
+            if kind == 0:
+                junk = bytes(frame[: rng.randrange(1, len(frame))])
+            elif kind == 1:
+                frame[rng.randrange(len(frame))] ^= rng.randrange(1, 256)
+                junk = bytes(frame)
+            else:
+                junk = bytes([0xFD, rng.randrange(256), rng.choice([0, 1])]) + rng.randbytes(7)
+            bridge.write(junk, 0)
+            resync = trial % 2 == 0
+            if resync:
+                bridge.resync()
+            bridge.send(*tick)
+            got: list = []
+            while fc.wait_readable(0.005):
+                got += fc.poll()
+            types = [m.get_type() for m in got]
+            complete = all(types.count(m.get_type()) >= 1 for m in tick)
+            if resync:
+                assert complete, (trial, junk.hex(), types)
+            elif not complete:
+                lost_without += 1
+        finally:
+            bridge.close()
+            fc.close()
+    assert lost_without > 10  # without it, the junk eats frames that follow it
 
 
 def test_link_budget_is_refused_above_90_percent_of_the_baud_rate(tmp_path, capsys):

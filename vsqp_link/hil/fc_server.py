@@ -257,6 +257,8 @@ class FlightControllerServer:
         t_us = int(msg.time_usec)
         if self._last_time_us is not None and t_us <= self._last_time_us:
             if t_us == self._last_time_us and self._last_reply is not None:
+                # the answer was lost: a stream parser on the far side may be stuck
+                self.link.resync()
                 self.link.send(self._last_reply)  # packed again: a new sequence number
             return
         ms = (t_us // 1000) & 0xFFFFFFFF

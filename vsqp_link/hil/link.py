@@ -117,6 +117,10 @@ def load_signing_key(path: str | Path) -> bytes:
     return hashlib.sha256(text.encode()).digest()
 
 
+# zero bytes, more than the longest MAVLink frame (2.0, a full payload, signed)
+_RESYNC = bytes(mavlink.HEADER_LEN_V2 + 255 + 2 + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN)
+
+
 @dataclass
 class LinkStats:
     """Counters of one link."""
@@ -126,7 +130,7 @@ class LinkStats:
     bytes_out: int = 0
     bytes_in: int = 0
     crc_errors: int = 0
-    """Frames with a bad checksum, and runs of bytes that are no frame."""
+    """Frames with a bad checksum, and runs of bytes that are no frame (each run once)."""
     signature_rejected: int = 0
     """Frames unsigned or wrongly signed while signing is on."""
     foreign: int = 0
@@ -171,6 +175,7 @@ class Link:
         self.stats = LinkStats()
         self.mav = mavlink.MAVLink(None, system, component)
         self.mav.robust_parsing = True
+        self._in_junk = False
         self.signed = signing_key is not None
         if signing_key is not None:
             s = self.mav.signing
@@ -203,6 +208,20 @@ class Link:
         self.stats.bytes_out += len(data)
         if self.tap is not None:
             self.tap("out", data, frames)
+
+    def resync(self) -> None:
+        """On a byte stream, end whatever frame the far side's parser believes it is in.
+
+        A corrupted length or start byte can leave a stream parser inside a false frame.
+        The parser then eats the frame's claimed length and starts again where that
+        ends, so a run of writes of the same shape (one tick, sent again and again) can
+        be misread in the same way each time: a cycle that never yields a frame. Zero
+        bytes, more than the longest frame, end any false frame and are then skipped as
+        no frame, up to the next real start. Sent before a repeat; on datagram links,
+        whose parser starts afresh with each datagram, nothing is sent.
+        """
+        if not self.datagrams:
+            self.write(_RESYNC, 0)
 
     # -- receiving -----------------------------------------------------------------------
     def wait_readable(self, timeout_s: float) -> bool:
@@ -254,11 +273,16 @@ class Link:
         stats = self.stats
         for m in msgs:
             if isinstance(m, mavlink.MAVLink_bad_data):
-                if "signature" in str(m.reason).lower():
+                reason = str(m.reason)
+                junk = reason == "Bad prefix"  # bytes before a start: one run, once
+                zeros = junk and not any(m.data)  # a resync (see resync): no error
+                if "signature" in reason.lower():
                     stats.signature_rejected += 1
-                else:
+                elif not (zeros or (junk and self._in_junk)):  # (a run, several reads)
                     stats.crc_errors += 1
+                self._in_junk = junk and not zeros
                 continue
+            self._in_junk = False
             if isinstance(m, mavlink.MAVLink_unknown):
                 continue
             if self.peer_system is not None and m.get_srcSystem() != self.peer_system:

@@ -464,9 +464,10 @@ class MavlinkFlightController:
         A lost or corrupted frame costs a resend, not a failsafe: the tick's frames go
         again every ``resend_s`` (the flight controller answers a repeated packet
         without stepping its law twice). Until the first answer the first packet is
-        repeated at the tick rate. Resent frames are packed again, with new sequence
-        numbers: identical bytes could keep a desynchronised stream parser in the same
-        cycle.
+        repeated at the tick rate. Once locked, a resend on a byte stream starts with
+        :meth:`Link.resync`: a tick sent again has the shape it had, so a parser that
+        misread it once misreads it again the same way, for good. Resent frames are
+        packed again, with new sequence numbers.
         """
         s = self.settings
         start = self._now()
@@ -491,6 +492,8 @@ class MavlinkFlightController:
             if self._now() - last_send >= resend_s:
                 last_send = self._now()
                 self.heartbeat()
+                if self._locked:  # (not at the tick rate while connecting)
+                    self.link.resync()
                 self.link.send(*msgs)
                 self.counters.resent += 1
         if not self._locked:
