@@ -110,28 +110,22 @@ def test_lockstep_over_udp_against_fc_process_equals_loopback(tmp_path, capsys):
     assert link["port"] == f"udpout:127.0.0.1:{port}" and link["clock"] == "lockstep"
 
 
-def test_lockstep_over_a_serial_cable_at_921600_baud_equals_loopback(tmp_path, capsys):
-    cable = PtyCable(baud=921600)
-    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
-    args = ["--controller", "andi", "--controller", "indi", "--json"]
+def hil_over_cable(capsys, cable: PtyCable, *args: str) -> tuple[int, str, str]:
+    """``vsqp-link hil ARGS`` at 921600 baud over ``cable`` against ``vsqp-link fc`` on
+    its other end; the cable is closed after."""
     try:
-        code, out, _ = run_cli(capsys, "hil", *args, "--out", str(loop_log))
-        loopback = json.loads(out)
         with fc_process(cable.b, "--baud", "921600"):
-            code, out, err = run_cli(
-                capsys,
-                "hil",
-                "--port",
-                cable.a,
-                "--baud",
-                "921600",
-                "--yes",
-                *args,
-                "--out",
-                str(hil_log),
-            )
+            return run_cli(capsys, "hil", "--port", cable.a, "--baud", "921600", "--yes", *args)
     finally:
         cable.close()
+
+
+def test_lockstep_over_a_serial_cable_at_921600_baud_equals_loopback(tmp_path, capsys):
+    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
+    args = ["--controller", "andi", "--controller", "indi", "--json"]
+    code, out, _ = run_cli(capsys, "hil", *args, "--out", str(loop_log))
+    loopback = json.loads(out)
+    code, out, err = hil_over_cable(capsys, PtyCable(baud=921600), *args, "--out", str(hil_log))
     assert code == 0, err
     # within the budget, with a warning (it is above half of what the link carries)
     assert "warning: link budget" in err and "%" in err
@@ -148,24 +142,9 @@ def test_lockstep_over_a_noisy_serial_cable_flies_as_in_loopback(
     # into false frames. Before the resync, a parser could misread every resend of a
     # tick the same way until the failsafe cut the motors (4 runs in 6 here).
     cable = PtyCable(baud=921600, flip_rate=1e-3, seed=3)
-    try:
-        with fc_process(cable.b, "--baud", "921600"):
-            code, out, err = run_cli(
-                capsys,
-                "hil",
-                "--port",
-                cable.a,
-                "--baud",
-                "921600",
-                "--yes",
-                "--controller",
-                "indi",
-                "--json",
-                "--out",
-                str(tmp_path / "noisy.mcap"),
-            )
-    finally:
-        cable.close()
+    code, out, err = hil_over_cable(
+        capsys, cable, "--controller", "indi", "--json", "--out", str(tmp_path / "noisy.mcap")
+    )
     assert code == 0, err
     assert cable.flipped > 300
     link = json.loads(out)["link"]
