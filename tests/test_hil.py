@@ -198,7 +198,7 @@ def test_resync_ends_any_false_frame_a_stream_parser_is_in():
             while fc.wait_readable(0.005):
                 got += fc.poll()
             types = [m.get_type() for m in got]
-            complete = all(types.count(m.get_type()) >= 1 for m in tick)
+            complete = {m.get_type() for m in tick} <= set(types)
             if resync:
                 assert complete, (trial, junk.hex(), types)
             elif not complete:
