@@ -254,6 +254,45 @@ def test_identify_separates_spin_up_from_spin_down(tmp_path, capsys):
         assert fits[m.name]["spin_up_rad_s"] > fits[m.name]["spin_down_rad_s"] * 1.2
 
 
+def test_identify_fits_across_runs_and_gaps_as_if_each_piece_were_alone():
+    # two runs of a first-order actuator (scipy's ZOH discretisation of e/(s+e)), the
+    # second restarted from another state, and 40 samples missing from the first
+    from scipy import signal
+
+    from vsqp_link.analysis.identify import fit_first_order
+
+    e, dt = 25.0, 0.002
+    zoh = signal.cont2discrete(tuple(np.array([[v]]) for v in (-e, e, 1.0, 0.0)), dt, "zoh")
+    rng = np.random.default_rng(7)
+    commands = np.repeat(rng.uniform(1000, 8000, size=(40, 1)), 25, axis=0)
+    runs = [signal.dlsim(zoh, commands, x0=[x0])[1] for x0 in (2000.0, 7000.0)]
+    t = np.arange(2000) * dt
+    c, y = np.vstack([commands, commands]), np.vstack(runs)
+    keep = np.ones(2000, dtype=bool)
+    keep[300:340] = False
+    fit = fit_first_order(t[keep], c[keep], y[keep], ["m"], breaks_s=np.array([2.0]))[0]
+    assert fit.corner_frequency_rad_s == pytest.approx(e, rel=1e-6)
+    assert fit.residual_rms_pprz < 1e-6
+    # without its run start, the recursion carries the first run's state into the second
+    carried = fit_first_order(t[keep], c[keep], y[keep], ["m"])[0]
+    assert carried.residual_rms_pprz > 10
+
+
+def test_identify_on_a_log_of_several_runs_recovers_the_plant_motors(paper_logs, capsys):
+    # three runs, each from hover, motor speeds read with the noisy IMU's sensor noise. A
+    # fit that ran across the runs' starts left more than the noise in its residual here
+    # (and was off by 12 % on the default `vsqp-link hil` log)
+    from vsqp_link.plant.sensors import ImuConfig
+
+    assert main(["logs", "identify", str(paper_logs["yaw-x10"]), "--json"]) == 0
+    fits = {f["actuator"]: f for f in json.loads(capsys.readouterr().out)["actuators"]}
+    noise = ImuConfig.noisy().motor_noise_pprz
+    for m in parse_airframe(default_airframe_text()).motors:
+        fit = fits[m.name]
+        assert fit["corner_frequency_rad_s"] == pytest.approx(m.corner_frequency_rad_s, rel=0.01)
+        assert fit["residual_rms_pprz"] == pytest.approx(noise, rel=0.05)
+
+
 def test_bad_input_to_the_analysis_commands(paper_logs, tmp_path, capsys):
     no_steps = tmp_path / "hover.mcap"
     assert main(["hil", "--sequence", "hover", "--controller", "andi", "--out", str(no_steps)]) == 0

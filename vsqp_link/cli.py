@@ -1322,8 +1322,11 @@ def logs_identify(
     measured = np.array([m.get("measured_pprz", [np.nan]) for m in msgs], dtype=float)
     if measured.shape != commands.shape or not np.all(np.isfinite(measured)):
         raise ConfigError(f"{log}: the log has no measured motor state (measured_pprz)")
+    # every run starts from hover again: the fit's recursion must too
+    marker_times, markers = read_topic(log, "/vsqp/markers")
+    run_starts = marker_times[[m.get("kind") == "run_start" for m in markers]] * 1e-9
     fits = fit_first_order(
-        times * 1e-9, commands, measured, [m.name for m in af.motors], asymmetric
+        times * 1e-9, commands, measured, [m.name for m in af.motors], asymmetric, run_starts
     )
     if write_airframe is not None:
         motors = tuple(

@@ -5,7 +5,11 @@ errors between a first-order model driven by the recorded commands and the measu
 motor state, over the whole data set (``scipy.optimize.least_squares``). The model is
 the zero-order-hold discretisation at the sample rate,
 ``u[k+1] = u[k] + (1 - exp(-e dt)) (c[k] - u[k])``, started from a fitted initial
-state. With ``asymmetric``, spin-up and spin-down have their own corner frequencies
+state in every segment: a log of several runs starts each run from hover again, and a
+sample missing from the log breaks the recursion, so the data are cut there (at the
+``breaks_s`` given and wherever the time steps by more than 1.5 sample periods), and
+each piece gets its own initial state while the corner frequency is shared. With
+``asymmetric``, spin-up and spin-down have their own corner frequencies
 (``e_up`` while the command is above the state, ``e_down`` below). Confidence intervals
 come from the Jacobian at the optimum (95 %, normal approximation).
 """
@@ -54,13 +58,21 @@ def _simulate(c: np.ndarray, u0: float, e_up: float, e_down: float, dt: float) -
     return u
 
 
-def _fit(c: np.ndarray, y: np.ndarray, dt: float, asymmetric: bool, e0: float):
+def _fit(c: np.ndarray, y: np.ndarray, bounds: list[int], dt: float, asymmetric: bool, e0: float):
+    pieces = list(zip(bounds[:-1], bounds[1:], strict=True))
+    n_e = 2 if asymmetric else 1
+
     def residual(p: np.ndarray) -> np.ndarray:
         e_up, e_down = (p[0], p[1]) if asymmetric else (p[0], p[0])
-        return _simulate(c, p[-1], e_up, e_down, dt) - y
+        return np.concatenate(
+            [
+                _simulate(c[a:b], u0, e_up, e_down, dt) - y[a:b]
+                for (a, b), u0 in zip(pieces, p[n_e:], strict=True)
+            ]
+        )
 
-    p0 = np.array([e0, e0, y[0]] if asymmetric else [e0, y[0]])
-    lower = [1e-3, 1e-3, -np.inf] if asymmetric else [1e-3, -np.inf]
+    p0 = np.array([e0] * n_e + [y[a] for a, _ in pieces])
+    lower = [1e-3] * n_e + [-np.inf] * len(pieces)
     res = optimize.least_squares(residual, p0, bounds=(lower, np.inf), x_scale="jac")
     dof = max(len(y) - len(p0), 1)
     sigma2 = float(res.fun @ res.fun) / dof
@@ -72,17 +84,38 @@ def _fit(c: np.ndarray, y: np.ndarray, dt: float, asymmetric: bool, e0: float):
     return res.x, ci, float(np.sqrt(np.mean(res.fun**2)))
 
 
+def _pieces(t_s: np.ndarray, dt: float, breaks_s: np.ndarray | None) -> list[int]:
+    """Start indices of the pieces the recursion runs over, and the end."""
+    cuts = set((np.flatnonzero(np.diff(t_s) > 1.5 * dt) + 1).tolist())
+    if breaks_s is not None:
+        cuts.update(np.searchsorted(t_s, breaks_s).tolist())
+    # a piece needs two samples: one for its fitted start, one for the recursion
+    bounds = [0]
+    for k in sorted(cuts):
+        if 0 < k < len(t_s) and k - bounds[-1] >= 2:
+            bounds.append(k)
+    if len(t_s) - bounds[-1] < 2 and len(bounds) > 1:
+        bounds.pop()
+    return [*bounds, len(t_s)]
+
+
 def fit_first_order(
     t_s: np.ndarray,
     commands: np.ndarray,
     measured: np.ndarray,
     names: list[str],
     asymmetric: bool = False,
+    breaks_s: np.ndarray | None = None,
 ) -> list[ActuatorFit]:
-    """Fit every actuator (columns of ``commands`` and ``measured``, shape (T, n))."""
+    """Fit every actuator (columns of ``commands`` and ``measured``, shape (T, n)).
+
+    ``breaks_s`` are the times where the actuators may have been reset (the starts of
+    a log's runs): the recursion starts afresh there.
+    """
     if len(t_s) < 10:
         raise ConfigError("too few samples to identify the actuators")
     dt = float(np.median(np.diff(t_s)))
+    bounds = _pieces(t_s, dt, breaks_s)
     fits = []
     for j, name in enumerate(names):
         c, y = commands[:, j], measured[:, j]
@@ -93,11 +126,10 @@ def fit_first_order(
                 f"actuator {name!r} was never stepped (its command moved by "
                 f"{np.ptp(c):.3g}): nothing to identify"
             )
-        # a starting guess from the first step: the time to 63 % of it
-        p_sym, ci_sym, rms = _fit(c, y, dt, False, 20.0)
+        p_sym, ci_sym, rms = _fit(c, y, bounds, dt, False, 20.0)
         up = down = up_ci = down_ci = None
         if asymmetric:
-            p_asym, ci_asym, rms = _fit(c, y, dt, True, float(p_sym[0]))
+            p_asym, ci_asym, rms = _fit(c, y, bounds, dt, True, float(p_sym[0]))
             up, down = float(p_asym[0]), float(p_asym[1])
             up_ci, down_ci = float(ci_asym[0]), float(ci_asym[1])
         fits.append(
