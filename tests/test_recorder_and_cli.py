@@ -265,3 +265,38 @@ def test_realtime_run_is_paced_by_the_wall_clock(tmp_path, monkeypatch):
     # the wall clock is anchored after the first tick, then waited on for every other
     assert len(waits) == 3.0 * 500 - 1 and waits[0] == pytest.approx(0.004)
     assert np.all(np.diff(waits) == pytest.approx(0.002))
+
+
+def test_every_unit_in_an_option_help_is_shown_by_help():
+    # Rich reads a lowercase "[s]" as a style tag and drops it: "[s]" is strikethrough
+    import re
+
+    import click
+    import typer
+    from typer.testing import CliRunner
+
+    from vsqp_link.cli import app
+
+    def commands(group, path):
+        for name, cmd in group.commands.items():
+            if isinstance(cmd, click.Group):
+                yield from commands(cmd, [*path, name])
+            else:
+                yield [*path, name], cmd
+
+    runner, checked = CliRunner(), 0
+    for path, cmd in commands(typer.main.get_command(app), []):
+        units = [
+            unit
+            for p in cmd.params
+            for unit in re.findall(
+                r"\[[^\]]+\]", (getattr(p, "help", None) or "").replace("\\[", "[")
+            )
+        ]
+        if not units:
+            continue
+        shown = runner.invoke(app, [*path, "--help"], env={"COLUMNS": "300"}).output
+        for unit in units:
+            assert unit in shown, (path, unit)
+            checked += 1
+    assert checked >= 8

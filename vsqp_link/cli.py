@@ -226,12 +226,12 @@ def hil(
         typer.Option(help="Forward the flight controller's traffic to this ground station URL."),
     ] = None,
     timeout: Annotated[
-        float, typer.Option(help="Flight controller silence before the failsafe [s].")
+        float, typer.Option(help="Flight controller silence before the failsafe \\[s].")
     ] = 0.5,
     failsafe: Annotated[
         Failsafe, typer.Option(help="While silent: cut the motors, or hold (then cut).")
     ] = Failsafe.CUT,
-    hold: Annotated[float, typer.Option(help="How long --failsafe hold holds [s].")] = 1.0,
+    hold: Annotated[float, typer.Option(help="How long --failsafe hold holds \\[s].")] = 1.0,
     fc_sysid: Annotated[int, typer.Option(help="The flight controller's system id.")] = 1,
     rt_priority: _RtPriorityOption = 10,
     dry_run: Annotated[
@@ -499,7 +499,7 @@ def fc_command(
     signing_key: Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")] = None,
     sysid: Annotated[int, typer.Option(help="Our system id.")] = 1,
     idle_exit: Annotated[
-        float | None, typer.Option(help="Exit after this long without traffic [s].")
+        float | None, typer.Option(help="Exit after this long without traffic \\[s].")
     ] = None,
     rt_priority: _FcRtPriorityOption = 10,
 ) -> None:
@@ -872,7 +872,7 @@ def study_filtering(
 @study_app.command("saturation")
 def study_saturation(
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
-    amplitude: Annotated[float, typer.Option(help="Yaw step [rad/s^2].")] = 2.5,
+    amplitude: Annotated[float, typer.Option(help="Yaw step \\[rad/s^2].")] = 2.5,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """A yaw step that saturates the fast motors, WLS allocation weighted to a_z."""
@@ -1202,7 +1202,7 @@ def logs_recover(
 def logs_analyze(
     log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
     cutoff: Annotated[
-        str, typer.Option(help="Zero-phase post-filter cut-off [rad/s], or 'none'.")
+        str, typer.Option(help="Zero-phase post-filter cut-off \\[rad/s], or 'none'.")
     ] = "40",
     axis: Annotated[str | None, typer.Option(help="Only steps on this axis.")] = None,
     controller: Annotated[str | None, typer.Option(help="Only this controller.")] = None,
@@ -1254,7 +1254,7 @@ def logs_analyze(
 def logs_plot(
     log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Folder for the PNGs.")],
-    cutoff: Annotated[str, typer.Option(help="Post-filter cut-off [rad/s] or 'none'.")] = "40",
+    cutoff: Annotated[str, typer.Option(help="Post-filter cut-off \\[rad/s] or 'none'.")] = "40",
 ) -> None:
     """Figures like the paper's Fig. 6, 7, 10, 11: mean and +/- 1 std per controller."""
     from vsqp_link.analysis import plots
@@ -1375,7 +1375,7 @@ def motor_test(
     actuators: Annotated[
         ActuatorModel, typer.Option(help="Motors: first-order or realistic.")
     ] = ActuatorModel.REALISTIC,
-    noise_pprz: Annotated[float, typer.Option(help="Motor-speed sensor noise [pprz].")] = 20.0,
+    noise_pprz: Annotated[float, typer.Option(help="Motor-speed sensor noise \\[pprz].")] = 20.0,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the sensor noise.")] = 0,
 ) -> None:
     """A motor test bench: step commands of several magnitudes, the vehicle clamped."""
