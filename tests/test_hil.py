@@ -603,6 +603,9 @@ def test_params_arm_and_disarm_against_fc(capsys):
         assert out.strip() == "VSQP_CUTOFF 12.5"
         code, _, err = run_cli(capsys, "param", "set", "VSQP_FILT", "7", "--port", url)
         assert code == 2 and "kept VSQP_FILT = 1" in err
+        # a negative value is sent as the value (and refused), not taken for an option
+        code, _, err = run_cli(capsys, "param", "set", "VSQP_CUTOFF", "-5", "--port", url)
+        assert code == 2 and "kept VSQP_CUTOFF = 12.5 (refused -5)" in err
         assert run_cli(capsys, "arm", "--port", url)[0] == 0
         assert run_cli(capsys, "disarm", "--port", url)[0] == 0
 

@@ -596,7 +596,8 @@ def param_get(
         out.print(f"{name} {gs.param_get(name):g}")
 
 
-@param_app.command("set")
+# a negative value ("-5") is the value, not an unknown option
+@param_app.command("set", context_settings={"ignore_unknown_options": True})
 def param_set(
     name: Annotated[str, typer.Argument(help="Parameter name.")],
     value: Annotated[float, typer.Argument(help="New value.")],
