@@ -205,7 +205,7 @@ BAD = [
     (
         "wrong-unit",
         GOOD.replace("1 rad/s^2", "1 m/s^2"),
-        "segments[0].amplitude: m/s^2 is a unit of acceleration, expected a angular acceleration",
+        "segments[0].amplitude: m/s^2 is a unit of acceleration, expected an angular acceleration",
     ),
     (
         "unknown-unit",
@@ -216,6 +216,22 @@ BAD = [
         "negative-duration",
         GOOD.replace('duration = "1 s"', 'duration = "-1 s"'),
         "bad.toml:17: segments[0].duration: must be positive, got '-1 s'",
+    ),
+    (
+        "duration-under-a-tick",
+        GOOD.replace('duration = "1 s"', 'duration = "1 ms"'),
+        "bad.toml:17: segments[0].duration: '1 ms' is shorter than one control tick "
+        "(2 ms at 500 Hz)",
+    ),
+    (
+        "infinite-amplitude",
+        GOOD.replace('amplitude = "1 rad/s^2"', "amplitude = inf"),
+        "bad.toml:16: segments[0].amplitude: expected a finite number, got inf",
+    ),
+    (
+        "overflowing-amplitude",
+        GOOD.replace("1 rad/s^2", "1e400 rad/s^2"),
+        "segments[0].amplitude: expected a finite number, got '1e400 rad/s^2'",
     ),
     (
         "wrong-type-duration",

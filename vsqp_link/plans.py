@@ -112,6 +112,13 @@ _SI = {
     "angle": "rad",
     "rate": "rad/s",
 }
+
+
+def _a(noun: str) -> str:
+    """The noun with its indefinite article: "an angular acceleration", "a time"."""
+    return f"{'an' if noun[:1] in 'aeiou' else 'a'} {noun}"
+
+
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z/^0-9]+)\s*$")
 
 
@@ -412,6 +419,8 @@ class _Parser:
         self, value: Any, dimension: str, table: str | None, index: int, key: str
     ) -> float:
         unit = _EXAMPLE[dimension]
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self.loc.error(f"expected a finite number, got {value!r}", table, index, key)
         if isinstance(value, bool) or isinstance(value, int | float):
             raise self.loc.error(
                 f'missing unit: write it with the number, as {key} = "{value} {unit}"',
@@ -421,7 +430,7 @@ class _Parser:
             )
         if not isinstance(value, str):
             raise self.loc.error(
-                f'expected a {dimension} with its unit, like "1 {unit}", got '
+                f'expected {_a(dimension)} with its unit, like "1 {unit}", got '
                 f"{type(value).__name__}",
                 table,
                 index,
@@ -436,16 +445,18 @@ class _Parser:
                 key,
             )
         number, unit_text = float(m.group(1)), m.group(2)
+        if not math.isfinite(number):
+            raise self.loc.error(f"expected a finite number, got {value!r}", table, index, key)
         if unit_text not in _UNITS:
             known = ", ".join(u for u, (d, _) in _UNITS.items() if d == dimension)
             raise self.loc.error(
-                f"unknown unit {unit_text!r} (a {dimension}: {known})", table, index, key
+                f"unknown unit {unit_text!r} ({_a(dimension)}: {known})", table, index, key
             )
         got_dimension, scale = _UNITS[unit_text]
         if got_dimension != dimension:
             known = ", ".join(u for u, (d, _) in _UNITS.items() if d == dimension)
             raise self.loc.error(
-                f"{unit_text} is a unit of {got_dimension}, expected a {dimension} ({known})",
+                f"{unit_text} is a unit of {got_dimension}, expected {_a(dimension)} ({known})",
                 table,
                 index,
                 key,
@@ -613,6 +624,15 @@ class _Parser:
         duration = self.quantity(raw["duration"], "time", "segments", i, "duration")
         if duration <= 0:
             raise loc.error(f"must be positive, got {raw['duration']!r}", "segments", i, "duration")
+        if self.airframe is not None and duration * self.airframe.control_rate_hz < 1:
+            rate = self.airframe.control_rate_hz
+            raise loc.error(
+                f"{raw['duration']!r} is shorter than one control tick "
+                f"({1e3 / rate:g} ms at {rate:g} Hz): the segment would vanish",
+                "segments",
+                i,
+                "duration",
+            )
         kw["duration_s"] = duration
         if kind is SegmentKind.MOTOR:
             kw["command_pprz"] = self.quantity(raw["command"], "command", "segments", i, "command")
