@@ -303,7 +303,7 @@ def test_bad_input_to_the_analysis_commands(paper_logs, tmp_path, capsys):
         (["logs", "analyze", str(no_steps)], "no complete step"),
         (["logs", "analyze", str(paper_logs["roll-x10"]), "--axis", "q_dot"], "no q_dot step"),
         (["logs", "analyze", str(paper_logs["roll-x10"]), "--axis", "yaw"], "unknown axis"),
-        (["logs", "analyze", str(not_mcap)], "not a readable MCAP"),
+        (["logs", "analyze", str(not_mcap)], "not an MCAP file"),
         (["logs", "identify", str(no_steps)], "never stepped"),
         (
             ["logs", "export", str(no_steps), "-o", str(tmp_path / "e"), "--channels", "/x"],
@@ -317,3 +317,19 @@ def test_bad_input_to_the_analysis_commands(paper_logs, tmp_path, capsys):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and match in err, (argv, err)
+    # every reading command, on a file shorter than MCAP's magic and on a log cut short
+    tiny = tmp_path / "tiny.mcap"
+    tiny.write_bytes(b"hi\n")
+    cut = tmp_path / "cut.mcap"
+    data = no_steps.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    for log, match in ((tiny, "not an MCAP file"), (cut, "logs recover")):
+        for argv in (
+            ["logs", "analyze", str(log)],
+            ["logs", "plot", str(log), "-o", str(tmp_path / "p")],
+            ["logs", "identify", str(log)],
+            ["logs", "export", str(log), "-o", str(tmp_path / "e")],
+        ):
+            assert main(argv) == 2, argv
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1 and match in err, (argv, err)

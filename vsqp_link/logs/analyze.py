@@ -14,12 +14,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
 
 from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.repetitions import Repetition, StepStatistics, step_statistics
 from vsqp_link.errors import ConfigError, RecorderError
+from vsqp_link.logs.reader import open_log
 
 __all__ = ["analyze_log", "read_repetitions"]
 
@@ -42,73 +41,66 @@ def read_repetitions(
     """
     if axis is not None and axis not in OUTPUTS:
         raise ConfigError(f"--axis: unknown axis {axis!r} (expected one of {', '.join(OUTPUTS)})")
-    try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-            if summary is None:
-                raise RecorderError(
-                    f"{path}: no summary (a truncated log? run `vsqp-link logs recover`)"
+    with open_log(path) as reader:
+        summary = reader.get_summary()
+        if summary is None:
+            raise RecorderError(
+                f"{path}: no summary (a truncated log? run `vsqp-link logs recover`)"
+            )
+        topics = {c.topic for c in summary.channels.values()}
+        if TRUTH not in topics or MARKERS not in topics:
+            raise ConfigError(f"{path}: no {TRUTH} or {MARKERS} channel: not a vsqp-link log")
+        markers = [
+            (m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages(topics=[MARKERS])
+        ]
+        runs_end = {body["run_index"]: t for t, body in markers if body["kind"] == "run_end"}
+        open_steps: dict[tuple[int, int], tuple[int, dict]] = {}
+        windows = []
+        for t, body in markers:
+            key = (body["run_index"], body.get("step_index"))
+            if body["kind"] == "step_start":
+                open_steps[key] = (t, body)
+            elif body["kind"] == "step_end" and key in open_steps:
+                start, start_body = open_steps.pop(key)
+                windows.append((start, t, start_body, runs_end.get(body["run_index"])))
+        if not windows:
+            raise ConfigError(f"{path}: no complete step (step_start and step_end markers)")
+        windows = [
+            w
+            for w in windows
+            if (axis is None or w[2]["axis"] == axis)
+            and (controller is None or w[2]["controller"] == controller)
+        ]
+        if not windows:
+            what = " ".join(x for x in (controller, axis) if x)
+            raise ConfigError(f"{path}: no {what} step in the log")
+        reps = []
+        rate = None
+        for start, end, body, run_end in windows:
+            lo = max(start - int(pre_s * 1e9), 0)
+            hi = end + int(post_s * 1e9)
+            if run_end is not None:
+                hi = min(hi, run_end)
+            times, rows = [], []
+            window = reader.iter_messages(topics=[TRUTH], starting_at=lo, ending_at=hi)
+            for _, _, m in window:
+                out = json.loads(m.data)["outputs"]
+                times.append(m.log_time)
+                rows.append([out[k] for k in OUTPUTS])
+            t_rel = (np.array(times, dtype=np.int64) - start) * 1e-9
+            if rate is None and len(t_rel) > 1:
+                rate = 1.0 / float(np.median(np.diff(t_rel)))
+            reps.append(
+                Repetition(
+                    body["controller"],
+                    body["sequence"],
+                    body["axis"],
+                    float(body["amplitude"]),
+                    (end - start) * 1e-9,
+                    t_rel,
+                    np.array(rows, dtype=float),
                 )
-            topics = {c.topic for c in summary.channels.values()}
-            if TRUTH not in topics or MARKERS not in topics:
-                raise ConfigError(f"{path}: no {TRUTH} or {MARKERS} channel: not a vsqp-link log")
-            markers = [
-                (m.log_time, json.loads(m.data))
-                for _, _, m in reader.iter_messages(topics=[MARKERS])
-            ]
-            runs_end = {body["run_index"]: t for t, body in markers if body["kind"] == "run_end"}
-            open_steps: dict[tuple[int, int], tuple[int, dict]] = {}
-            windows = []
-            for t, body in markers:
-                key = (body["run_index"], body.get("step_index"))
-                if body["kind"] == "step_start":
-                    open_steps[key] = (t, body)
-                elif body["kind"] == "step_end" and key in open_steps:
-                    start, start_body = open_steps.pop(key)
-                    windows.append((start, t, start_body, runs_end.get(body["run_index"])))
-            if not windows:
-                raise ConfigError(f"{path}: no complete step (step_start and step_end markers)")
-            windows = [
-                w
-                for w in windows
-                if (axis is None or w[2]["axis"] == axis)
-                and (controller is None or w[2]["controller"] == controller)
-            ]
-            if not windows:
-                what = " ".join(x for x in (controller, axis) if x)
-                raise ConfigError(f"{path}: no {what} step in the log")
-            reps = []
-            rate = None
-            for start, end, body, run_end in windows:
-                lo = max(start - int(pre_s * 1e9), 0)
-                hi = end + int(post_s * 1e9)
-                if run_end is not None:
-                    hi = min(hi, run_end)
-                times, rows = [], []
-                window = reader.iter_messages(topics=[TRUTH], starting_at=lo, ending_at=hi)
-                for _, _, m in window:
-                    out = json.loads(m.data)["outputs"]
-                    times.append(m.log_time)
-                    rows.append([out[k] for k in OUTPUTS])
-                t_rel = (np.array(times, dtype=np.int64) - start) * 1e-9
-                if rate is None and len(t_rel) > 1:
-                    rate = 1.0 / float(np.median(np.diff(t_rel)))
-                reps.append(
-                    Repetition(
-                        body["controller"],
-                        body["sequence"],
-                        body["axis"],
-                        float(body["amplitude"]),
-                        (end - start) * 1e-9,
-                        t_rel,
-                        np.array(rows, dtype=float),
-                    )
-                )
-    except OSError as exc:
-        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
-    except McapError as exc:
-        raise RecorderError(f"{path}: not a readable MCAP file: {exc}") from None
+            )
     return reps, rate or 500.0
 
 

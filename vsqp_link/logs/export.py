@@ -9,10 +9,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
 
 from vsqp_link.errors import ConfigError, RecorderError
+from vsqp_link.logs.reader import open_log
 
 __all__ = ["export", "flatten"]
 
@@ -31,8 +30,8 @@ def flatten(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
 
 def _columns(path: Path, topic: str) -> dict[str, list[Any]]:
     cols: dict[str, list[Any]] = {"log_time_ns": []}
-    with open(path, "rb") as f:
-        for _, _, m in make_reader(f).iter_messages(topics=[topic]):
+    with open_log(path) as reader:
+        for _, _, m in reader.iter_messages(topics=[topic]):
             cols["log_time_ns"].append(m.log_time)
             for key, v in flatten(json.loads(m.data)):
                 cols.setdefault(key, []).append(v)
@@ -53,13 +52,8 @@ def export(path: str | Path, out: str | Path, fmt: str, channels: list[str] | No
     path, out = Path(path), Path(out)
     if fmt not in ("csv", "npz"):
         raise ConfigError(f"--format: expected csv or npz, got {fmt!r}")
-    try:
-        with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
-    except OSError as exc:
-        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
-    except (McapError, ValueError):
-        raise RecorderError(f"{path}: not a readable MCAP file") from None
+    with open_log(path) as reader:
+        summary = reader.get_summary()
     if summary is None:
         raise RecorderError(f"{path}: no summary (a truncated log? run `vsqp-link logs recover`)")
     topics = sorted({c.topic for c in summary.channels.values()})

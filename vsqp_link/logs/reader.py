@@ -3,32 +3,55 @@
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import McapReader, make_reader
 
-from vsqp_link.errors import RecorderError
+from vsqp_link.errors import RecorderError, VsqpLinkError
+from vsqp_link.logs.integrity import MAGIC
 
-__all__ = ["iter_messages", "read_metadata", "read_topic"]
+__all__ = ["iter_messages", "open_log", "read_metadata", "read_topic"]
+
+
+def _damaged(path: str | Path, exc: Exception) -> RecorderError:
+    return RecorderError(
+        f"{path}: a damaged or truncated MCAP file ({exc}); "
+        f"`vsqp-link logs recover {path} -o FIXED.mcap` saves its complete messages"
+    )
+
+
+@contextmanager
+def open_log(path: str | Path) -> Iterator[McapReader]:
+    """An mcap reader on ``path``; whatever goes wrong reading it ends in one
+    :class:`RecorderError` (the mcap library raises ``struct.error`` on a file shorter
+    than its magic, and its own errors on damage)."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(len(MAGIC)) != MAGIC:
+                raise RecorderError(f"{path}: not an MCAP file (no MCAP magic at the start)")
+            f.seek(0)
+            yield make_reader(f)
+    except VsqpLinkError:  # ours (a RecorderError is an OSError too): as it is
+        raise
+    except OSError as exc:
+        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
+    except (McapError, struct.error) as exc:
+        raise _damaged(path, exc) from None
 
 
 def iter_messages(
     path: str | Path, topics: list[str] | None = None
 ) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """``(topic, log_time_ns, decoded JSON)`` in log-time order."""
-    try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            for _schema, channel, message in reader.iter_messages(topics=topics):
-                yield channel.topic, message.log_time, json.loads(message.data)
-    except OSError as exc:
-        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
-    except McapError as exc:
-        raise RecorderError(f"{path}: not a readable MCAP file: {exc}") from None
+    with open_log(path) as reader:
+        for _schema, channel, message in reader.iter_messages(topics=topics):
+            yield channel.topic, message.log_time, json.loads(message.data)
 
 
 def read_topic(path: str | Path, topic: str) -> tuple[np.ndarray, list[dict[str, Any]]]:
@@ -42,9 +65,5 @@ def read_topic(path: str | Path, topic: str) -> tuple[np.ndarray, list[dict[str,
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     """The log's metadata records, by name."""
-    try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    except OSError as exc:
-        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
+    with open_log(path) as reader:
+        return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
