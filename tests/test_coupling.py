@@ -167,14 +167,20 @@ def test_coupling_json_contract(capsys):
     assert len(data["peaks"]) == 3 * 12 and len(data["bandwidths"]) == 3 * 4
 
 
-def test_coupling_plots_are_written(tmp_path):
+def test_coupling_plots_are_written_and_named(tmp_path, capsys):
     assert main(["coupling", "--plot", str(tmp_path)]) == 0
     names = {p.name for p in tmp_path.iterdir()}
-    assert {
+    assert names == {
         "bode-indi.png",
         "bode-andi.png",
         "bode-ll-indi.png",
         "fig4-diagonal.png",
         "fig5-coupling.png",
-    } <= names
+    }
     assert (tmp_path / "fig5-coupling.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    told = capsys.readouterr().err
+    assert str(tmp_path) in told and all(n in told for n in names)
+    # a file name where a folder goes: refused, nothing made
+    assert main(["coupling", "--plot", str(tmp_path / "c.png")]) == 2
+    assert "a folder for the figures" in capsys.readouterr().err
+    assert not (tmp_path / "c.png").exists()

@@ -961,6 +961,10 @@ def coupling(
             raise ConfigError(f"--rate must be positive, got {rate}")
         af = dataclasses.replace(af, control_rate_hz=rate)
     if plot is not None:
+        if plot.suffix.lower() in (".png", ".pdf", ".svg", ".jpg"):
+            raise ConfigError(
+                f"--plot: a folder for the figures (there are several), got the file name {plot}"
+            )
         try:
             plot.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -971,6 +975,7 @@ def coupling(
             plots.sweep(rows, f"{af.name}: strongest INDI coupling").savefig(
                 plot / "sweep.png", dpi=110
             )
+            err.print(f"figure written to {plot / 'sweep.png'}")
         if as_json:
             print(
                 json.dumps(
@@ -1013,6 +1018,11 @@ def coupling(
         plots.off_diagonal_peak(
             loop, strongest, f"INDI {strongest.input} to {strongest.output} (paper Fig. 5)"
         ).savefig(plot / "fig5-coupling.png", dpi=110)
+        names = [f"bode-{name}.png" for name in report.loops] + [
+            "fig4-diagonal.png",
+            "fig5-coupling.png",
+        ]
+        err.print(f"figures written to {plot}: {', '.join(names)}")
     if as_json:
         print(json.dumps(report.as_json()))
         return
