@@ -77,6 +77,11 @@ out = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
 err = Console(stderr=True, highlight=False)
 
 
+def _count(n: int, noun: str) -> str:
+    """``1 run``, ``3 runs``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _airframe(path: Path | None) -> tuple[Airframe, str]:
     if path is None:
         return default_airframe(), default_airframe_text()
@@ -785,8 +790,8 @@ def sequence_check(
     runs = plan.runs()
     total = sum(seq.duration_s for _, seq in runs)
     out.print(
-        f"{file}: ok: {plan.name}, {len(plan.segments)} segments x {plan.repetitions} "
-        f"repetitions, {len(runs)} runs, {total:g} s"
+        f"{file}: ok: {plan.name}, {_count(len(plan.segments), 'segment')} x "
+        f"{_count(plan.repetitions, 'repetition')}, {_count(len(runs), 'run')}, {total:g} s"
     )
 
 
@@ -1282,7 +1287,8 @@ def logs_plot(
     for (seq, ax, amp), group in groups.items():
         reps = max(g.repetitions for g in group)
         fig = plots.repetitions(
-            group, f"{seq}: {ax} step {amp:+g}, {reps} repetitions, post-filter {cutoff} rad/s"
+            group,
+            f"{seq}: {ax} step {amp:+g}, {_count(reps, 'repetition')}, post-filter {cutoff} rad/s",
         )
         target = output / f"{seq}-{ax}{'' if amp >= 0 else '-neg'}.png"
         fig.savefig(target, dpi=110)
