@@ -298,6 +298,32 @@ def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(tmp_p
     said = " ".join(proc.stderr.read().split())  # (rich wraps lines at 80 columns)
     assert said.count("warning: HIL_SENSOR at 0 us came without the ATTITUDE_QUATERNION") == 1
     assert "answered 2000 sensor packets, left 2 without their state unanswered" in said
+    assert "discretised for" not in said  # lost packets are no other rate
+
+
+def test_fc_warns_once_when_packets_come_at_another_rate_than_its_laws(tmp_path, capsys):
+    port = free_udp_port()
+    with fc_process(f"udpin:127.0.0.1:{port}", "--rate", "250", idle_exit=1.0) as proc:
+        code, _, err = run_cli(
+            capsys,
+            "hil",
+            "--port",
+            f"udpout:127.0.0.1:{port}",
+            "-c",
+            "andi",
+            "--out",
+            str(tmp_path / "rates.mcap"),
+        )
+        assert code == 0, err
+        proc.wait(timeout=20)
+    said = " ".join(proc.stderr.read().split())
+    assert (
+        said.count(
+            "warning: sensor packets come every 2 ms, but the laws are "
+            "discretised for 250 Hz (4 ms)"
+        )
+        == 1
+    )
 
 
 def _scripted_fc(fc_link, answer, stop: threading.Event) -> threading.Thread:

@@ -125,7 +125,8 @@ class FlightControllerServer:
         Stop after this long without a frame, once something was heard.
     stop : threading.Event, optional
     warn : callable, optional
-        Told once, in a line, when sensor packets come without the state of their tick.
+        Told once, in a line, when sensor packets come without the state of their tick,
+        and once when they come at another rate than the laws are discretised for.
     """
 
     def __init__(
@@ -160,6 +161,8 @@ class FlightControllerServer:
         self.answered = 0
         self.incomplete = 0
         """Sensor packets left unanswered for want of their tick's state."""
+        self._off_rate = 0  # consecutive packets at a step other than the laws' period
+        self._rate_warned = False
         self.peers: set[tuple[int, int]] = set()
 
     # -- replies ------------------------------------------------------------------------
@@ -261,6 +264,8 @@ class FlightControllerServer:
                 self.link.resync()
                 self.link.send(self._last_reply)  # packed again: a new sequence number
             return
+        if self._last_time_us is not None:
+            self._check_rate(t_us - self._last_time_us)
         ms = (t_us // 1000) & 0xFFFFFFFF
         if self.armed and not (self._attitude_ms == ms and self._position_ms == ms):
             self.incomplete += 1  # no answer: the bridge sends the tick again
@@ -292,6 +297,21 @@ class FlightControllerServer:
         self.link.send(reply)
         self._last_time_us, self._last_reply = t_us, reply
         self.answered += 1
+
+    def _check_rate(self, step_us: int) -> None:
+        """Warn once when packets keep coming at a step the laws are not discretised for.
+
+        A lost packet doubles one step; ten in a row at another step is another rate.
+        """
+        period_us = 1e6 / self.airframe.control_rate_hz
+        self._off_rate = self._off_rate + 1 if abs(step_us - period_us) > 0.05 * period_us else 0
+        if self._off_rate == 10 and not self._rate_warned and self._warn is not None:
+            self._rate_warned = True
+            self._warn(
+                f"sensor packets come every {step_us / 1e3:g} ms, but the laws are "
+                f"discretised for {self.airframe.control_rate_hz:g} Hz "
+                f"({period_us / 1e3:g} ms): give the bridge and `vsqp-link fc` one --rate"
+            )
 
     # -- the loop -----------------------------------------------------------------------
     def serve(self) -> None:
