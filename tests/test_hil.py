@@ -518,6 +518,29 @@ def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_com
 
 
 # -- signing --------------------------------------------------------------------------
+def test_key_files_a_user_can_get_wrong_are_one_clear_line(tmp_path):
+    import hashlib
+
+    from vsqp_link.errors import LinkError
+
+    hexkey, phrase = tmp_path / "hex", tmp_path / "phrase"
+    hexkey.write_text(bytes(range(32)).hex() + "\n")
+    phrase.write_text("correct horse\n")
+    assert load_signing_key(hexkey) == bytes(range(32))
+    assert load_signing_key(phrase) == hashlib.sha256(b"correct horse").digest()
+    empty, binary = tmp_path / "empty", tmp_path / "binary"
+    empty.write_text("\n")
+    binary.write_bytes(b"\xff\xfe\x00")
+    for path, match in (
+        (empty, "is empty"),
+        (binary, "cannot read signing key"),
+        (tmp_path / "missing", "No such file or directory"),
+    ):
+        with pytest.raises(LinkError, match=match) as info:
+            load_signing_key(path)
+        assert "\n" not in str(info.value) and "Errno" not in str(info.value)
+
+
 def test_signed_frames_are_accepted_with_the_key_and_rejected_without():
     key, other = bytes(range(32)), bytes(range(1, 33))
     for bridge_key, fc_key, accepted in [

@@ -106,7 +106,8 @@ def load_signing_key(path: str | Path) -> bytes:
     try:
         text = path.read_text(encoding="utf-8").strip()
     except (OSError, UnicodeDecodeError) as exc:
-        raise LinkError(f"cannot read signing key {path}: {exc}") from None
+        why = getattr(exc, "strerror", None) or exc  # a UnicodeDecodeError has none
+        raise LinkError(f"cannot read signing key {path}: {why}") from None
     if not text:
         raise LinkError(f"signing key {path} is empty")
     if len(text) == 64:
