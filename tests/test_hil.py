@@ -533,7 +533,7 @@ def test_key_files_a_user_can_get_wrong_are_one_clear_line(tmp_path):
     binary.write_bytes(b"\xff\xfe\x00")
     for path, match in (
         (empty, "is empty"),
-        (binary, "cannot read signing key"),
+        (binary, "not a text file"),
         (tmp_path / "missing", "No such file or directory"),
     ):
         with pytest.raises(LinkError, match=match) as info:

@@ -545,3 +545,19 @@ duration = "2 s"
     rate = (t > 4.2) & (t < 5.0)
     assert np.all(np.abs(np.degrees(w[rate, 2]) - 20.0) < 0.5)
     assert abs(roll[-1]) < 0.5  # level again
+
+
+def test_a_sequence_file_that_cannot_be_read_says_why_in_words(tmp_path):
+    from vsqp_link.plans import load_plan
+
+    folder, binary = tmp_path / "folder.toml", tmp_path / "binary.toml"
+    folder.mkdir()
+    binary.write_bytes(b"\xff\xfe")
+    for path, match in (
+        (folder, "cannot read sequence file: Is a directory"),
+        (tmp_path / "missing.toml", "cannot read sequence file: No such file or directory"),
+        (binary, "not a text file"),
+    ):
+        with pytest.raises(SequenceError, match=match) as info:
+            load_plan(path)
+        assert str(info.value).startswith(str(path)) and "Errno" not in str(info.value)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from vsqp_link.errors import AirframeError
+from vsqp_link.errors import AirframeError, read_text_file
 
 __all__ = [
     "GRAVITY_M_S2",
@@ -481,12 +481,7 @@ def parse_airframe(text: str, source: str = "<airframe>") -> Airframe:
 def load_airframe(path: str | Path) -> Airframe:
     """Read and validate an airframe file."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise AirframeError(f"{path}: cannot read airframe file: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise AirframeError(f"{path}: not a text file") from None
+    text = read_text_file(path, "airframe file", AirframeError)
     return parse_airframe(text, source=str(path))
 
 

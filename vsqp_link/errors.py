@@ -7,7 +7,10 @@ one line on stderr and an exit code.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 __all__ = [
+    "read_text_file",
     "AirframeError",
     "ConfigError",
     "LinkError",
@@ -39,3 +42,14 @@ class RecorderError(VsqpLinkError, OSError):
 
 class LinkError(VsqpLinkError, OSError):
     """A MAVLink port cannot be opened, or the flight controller does not answer."""
+
+
+def read_text_file(path: Path, what: str, error: type[VsqpLinkError]) -> str:
+    """The UTF-8 text of a file a user named, or ``error`` saying in words why not
+    (``what``: "airframe file", "sequence file", ...)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: not a text file (the {what} must be UTF-8 text)") from None

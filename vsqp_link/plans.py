@@ -25,7 +25,7 @@ import numpy as np
 
 from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.control import ControllerKind
-from vsqp_link.errors import SequenceError
+from vsqp_link.errors import SequenceError, read_text_file
 from vsqp_link.sequences import Action, Limits, Sequence, Step
 
 __all__ = [
@@ -714,11 +714,7 @@ def parse_plan(text: str, source: str = "<sequence>", airframe: Airframe | None 
 
 def load_plan(path: str | Path, airframe: Airframe | None = None) -> Plan:
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SequenceError(f"{path}: cannot read sequence file: {exc}") from None
-    return parse_plan(text, str(path), airframe)
+    return parse_plan(read_text_file(path, "sequence file", SequenceError), str(path), airframe)
 
 
 def _q(value: float, unit: str) -> str:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from vsqp_link.errors import LinkError
+from vsqp_link.errors import LinkError, read_text_file
 from vsqp_link.hil.protocol import mavlink
 
 __all__ = ["Link", "LinkStats", "load_signing_key", "open_link"]
@@ -103,11 +103,7 @@ def load_signing_key(path: str | Path) -> bytes:
     SHA-256 is the key, as Mission Planner and MAVProxy derive it.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8").strip()
-    except (OSError, UnicodeDecodeError) as exc:
-        why = getattr(exc, "strerror", None) or exc  # a UnicodeDecodeError has none
-        raise LinkError(f"cannot read signing key {path}: {why}") from None
+    text = read_text_file(path, "signing key", LinkError).strip()
     if not text:
         raise LinkError(f"signing key {path} is empty")
     if len(text) == 64:
