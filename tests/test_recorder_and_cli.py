@@ -300,3 +300,32 @@ def test_every_unit_in_an_option_help_is_shown_by_help():
             assert unit in shown, (path, unit)
             checked += 1
     assert checked >= 8
+
+
+def test_a_step_with_commands_at_their_limits_is_noted_with_the_fraction_in_the_log(
+    tmp_path, capsys
+):
+    import re
+
+    from vsqp_link.logs.reader import read_topic
+
+    log = tmp_path / "large.mcap"
+    argv = ["hil", "-s", "yaw-step-large", "-c", "andi", "--allocation", "wls", "--out", str(log)]
+    assert main(argv) == 0
+    shown = capsys.readouterr().out
+    (percent,) = re.findall(r"note: andi r_dot \+2\.5: a command at its limit in (\d+)%", shown)
+    # the same fraction counted from the log: ticks of the step with a command at 0 or 9600
+    from vsqp_link.airframe import default_airframe
+
+    af = default_airframe()
+    marker_t, markers = read_topic(log, "/vsqp/markers")
+    kinds = [m["kind"] for m in markers]
+    start, end = marker_t[kinds.index("step_start")], marker_t[kinds.index("step_end")]
+    t, msgs = read_topic(log, "/vsqp/actuators")
+    u = np.array([m["command_pprz"] for m in msgs])[(t >= start) & (t < end)]
+    at = ((u <= af.u_min) | (u >= af.u_max)).any(axis=1)
+    assert int(percent) == round(100 * at.mean())
+    assert 0.5 < at.mean() < 1.0
+    # the default yaw step stays inside the limits: no note
+    assert main(["hil", "-c", "andi", "--out", str(tmp_path / "small.mcap")]) == 0
+    assert "note:" not in capsys.readouterr().out

@@ -392,6 +392,17 @@ def hil(
                 ratio,
             )
         out.print(table)
+        for s in steps:
+            if s.at_limit_fraction > 0:
+                out.print(
+                    f"note: {s.controller} {s.axis} {s.amplitude:+g}: a command at its limit "
+                    f"in {s.at_limit_fraction:.0%} of the step's ticks"
+                    + (
+                        " (pinv clips; --allocation wls allocates within the limits)"
+                        if port is None and allocation is Allocation.PINV
+                        else ""
+                    )
+                )
         t = result.timing
         sim_s = t.ticks / af.control_rate_hz
         out.print(

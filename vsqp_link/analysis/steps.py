@@ -3,7 +3,9 @@
 For each step: the rise time on the stepped axis (time to ``1 - 1/e``, about 63 %, of
 the commanded amplitude, interpolated between samples) and the largest deviation of
 ``a_z`` from its value at the step start (signed, m/s^2, positive down in FRD), both
-from the ground-truth outputs.
+from the ground-truth outputs. Also the fraction of the step's ticks in which some
+actuator command sat at a limit: figures of a step whose allocation was clipped
+compare laws less than they seem to.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ class StepResult:
     rise_time_s: float | None
     peak_az: float
     peak_abs_deviation: dict[str, float]
+    at_limit_fraction: float = 0.0
+    """Fraction of the step's ticks with an actuator command at a limit."""
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -58,6 +62,8 @@ class _Open:
         self.peak = np.zeros_like(y0)  # signed deviation of largest magnitude, per output
         self.prev_t = marker_time_us
         self.prev_y = y0[:, self.j].copy()
+        self.ticks = 0
+        self.at_limit = np.zeros(batch)
 
 
 class StepObserver:
@@ -85,6 +91,15 @@ class StepObserver:
                 t = s.prev_t + np.clip(frac, 0.0, 1.0) * (time_us - s.prev_t)
                 s.rise = np.where(crossed, (t - s.start_us) * 1e-6, s.rise)
             s.prev_t, s.prev_y = time_us, y
+
+    def command(self, u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+        """The actuator commands (B, n) of a tick, and their limits (n,)."""
+        if not self._open:
+            return
+        at = ((u <= lower) | (u >= upper)).any(axis=1)
+        for s in self._open.values():
+            s.ticks += 1
+            s.at_limit += at
 
     def step_started(
         self,
@@ -118,6 +133,7 @@ class StepObserver:
                     peak_abs_deviation={
                         name: float(abs(s.peak[b, i])) for i, name in enumerate(OUTPUTS)
                     },
+                    at_limit_fraction=float(s.at_limit[b]) / s.ticks if s.ticks else 0.0,
                 )
             )
         self.results.extend(out)

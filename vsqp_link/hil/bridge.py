@@ -409,6 +409,7 @@ class Bridge:
         n_ticks = schedule.n_ticks
         dynamic = schedule.dynamic_ticks
         limits = sequence.limits if sequence.limits.any else None
+        u_min, u_max = self.airframe.u_min, self.airframe.u_max
         try:
             stop = self.stop
             while tick < n_ticks:
@@ -479,6 +480,7 @@ class Bridge:
                         command.armed,
                         command.internals,
                     )
+                observer.command(command.u_pprz, u_min, u_max)
                 t2 = perf()
                 for split in split_sinks:
                     split.record_command(t_us, state, packet, command)
