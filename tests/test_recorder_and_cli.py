@@ -329,3 +329,27 @@ def test_a_step_with_commands_at_their_limits_is_noted_with_the_fraction_in_the_
     # the default yaw step stays inside the limits: no note
     assert main(["hil", "-c", "andi", "--out", str(tmp_path / "small.mcap")]) == 0
     assert "note:" not in capsys.readouterr().out
+
+
+def test_hover_reports_how_well_each_law_held_attitude_and_altitude(tmp_path, capsys):
+    from vsqp_link.logs.reader import read_topic
+
+    log = tmp_path / "hover.mcap"
+    assert main(["hil", "-s", "hover", "--noise", "--seed", "2", "--out", str(log), "--json"]) == 0
+    holds = json.loads(capsys.readouterr().out)["holds"]
+    assert [h["controller"] for h in holds] == ["andi", "indi", "ll-indi"]
+    # the same excursions computed from the log's ground truth, run by run
+    marker_t, markers = read_topic(log, "/vsqp/markers")
+    starts = [t for t, m in zip(marker_t, markers, strict=True) if m["kind"] == "run_start"]
+    t, truth = read_topic(log, "/vsqp/truth")
+    q = np.array([[m["attitude"][k] for k in "wxyz"] for m in truth])
+    z = np.array([m["position_ned_m"][2] for m in truth])
+    for h, lo, hi in zip(holds, starts, [*starts[1:], np.inf], strict=True):
+        run = (t >= lo) & (t < hi)
+        angle = np.degrees(2 * np.arccos(np.clip(np.abs(q[run] @ q[run][0]), 0, 1))).max()
+        dz = np.abs(z[run] - z[run][0]).max()
+        assert h["max_attitude_deg"] == pytest.approx(angle, rel=0.01, abs=1e-6)
+        assert h["max_altitude_dev_m"] == pytest.approx(dz, rel=0.01, abs=1e-9)
+        assert h["duration_s"] == pytest.approx(10.0)
+        # issue 2: hover within 0.5 deg and 5 cm over 10 s, here with a noisy IMU
+        assert h["max_attitude_deg"] < 0.5 and h["max_altitude_dev_m"] < 0.05

@@ -360,8 +360,11 @@ def hil(
                     else None,
                 )
     steps = [s for o in result.outcomes for s in o.steps]
+    holds = [h for o in result.outcomes for h in o.holds]
     if as_json:
         doc: dict[str, object] = {"log": str(result.log), "results": [s.as_json() for s in steps]}
+        if holds:
+            doc["holds"] = [h.as_json() for h in holds]
         if isinstance(result, HilResult):
             doc["link"] = {
                 **dataclasses.asdict(result.counters),
@@ -391,7 +394,19 @@ def hil(
                 f"{s.peak_az:+.4f}",
                 ratio,
             )
-        out.print(table)
+        if steps:
+            out.print(table)
+        for h in holds:
+            out.print(
+                f"{h.sequence}: {h.controller} held its attitude within "
+                f"{h.max_attitude_deg:.2f} deg and its altitude within "
+                f"{h.max_altitude_dev_m * 100:.2f} cm over {h.duration_s:g} s"
+            )
+        if not steps and not holds and not (result.interrupted or result.error is not None):
+            out.print(
+                f"{seq.name}: no step on an inner-loop output (a_z, p_dot, q_dot, r_dot) to "
+                "measure; its segments are in the log's markers"
+            )
         for s in steps:
             if s.at_limit_fraction > 0:
                 out.print(

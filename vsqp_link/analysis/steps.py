@@ -17,7 +17,7 @@ import numpy as np
 
 from vsqp_link.airframe import OUTPUTS
 
-__all__ = ["RISE_FRACTION", "StepObserver", "StepResult"]
+__all__ = ["RISE_FRACTION", "HoldObserver", "HoldResult", "StepObserver", "StepResult"]
 
 RISE_FRACTION = 1.0 - math.exp(-1.0)
 """Fraction of the step that defines the rise time: one time constant of a first order."""
@@ -142,3 +142,41 @@ class StepObserver:
     def abandon(self) -> None:
         """Drop steps that never ended (an interrupted run)."""
         self._open.clear()
+
+
+@dataclass(frozen=True)
+class HoldResult:
+    """How well a run without steps held its start (one vehicle of the batch)."""
+
+    controller: str
+    sequence: str
+    duration_s: float
+    max_attitude_deg: float
+    """Largest rotation from the start attitude (any axis)."""
+    max_altitude_dev_m: float
+    """Largest change of altitude from the start."""
+
+    def as_json(self) -> dict[str, object]:
+        return dict(self.__dict__)
+
+
+class HoldObserver:
+    """The largest attitude and altitude excursions of a run from its start state."""
+
+    def __init__(self, attitude: np.ndarray, position_ned_m: np.ndarray) -> None:
+        self.q0 = attitude.copy()
+        self.z0 = position_ned_m[:, 2].copy()
+        self.cos_half = np.ones(len(attitude))  # smallest |<q, q0>| so far
+        self.dz = np.zeros(len(attitude))
+
+    def observe(self, attitude: np.ndarray, position_ned_m: np.ndarray) -> None:
+        dot = np.abs(np.sum(attitude * self.q0, axis=1))
+        np.minimum(self.cos_half, dot, out=self.cos_half)
+        np.maximum(self.dz, np.abs(position_ned_m[:, 2] - self.z0), out=self.dz)
+
+    def results(self, controller: str, sequence: str, duration_s: float) -> list[HoldResult]:
+        angle = np.degrees(2.0 * np.arccos(np.clip(self.cos_half, 0.0, 1.0)))
+        return [
+            HoldResult(controller, sequence, duration_s, float(a), float(d))
+            for a, d in zip(angle, self.dz, strict=True)
+        ]

@@ -27,7 +27,7 @@ from typing import Protocol, cast
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.analysis.steps import StepObserver, StepResult
+from vsqp_link.analysis.steps import HoldObserver, HoldResult, StepObserver, StepResult
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil.wire import SingleWire
@@ -232,6 +232,8 @@ class RunOutcome:
     final_state: PlantState | None = None
     aborted: str | None = None
     """Why the run was aborted (a limit of the sequence), or None."""
+    holds: list[HoldResult] = field(default_factory=list)
+    """For a run without steps on the inner-loop outputs: how well it held its start."""
 
 
 class Bridge:
@@ -410,6 +412,8 @@ class Bridge:
         dynamic = schedule.dynamic_ticks
         limits = sequence.limits if sequence.limits.any else None
         u_min, u_max = self.airframe.u_min, self.airframe.u_max
+        steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
+        hold = None if steps else HoldObserver(state.attitude, state.position_ned_m)
         try:
             stop = self.stop
             while tick < n_ticks:
@@ -418,6 +422,8 @@ class Bridge:
                 t_us = start_us + tick * tick_us
                 t0 = perf()
                 truth = plant.truth(state)
+                if hold is not None:
+                    hold.observe(state.attitude, state.position_ned_m)
                 if limits is not None and outcome.aborted is None:
                     cause = limits.breach(
                         state.attitude,
@@ -525,6 +531,9 @@ class Bridge:
             end_us = start_us + tick * tick_us
             outcome.end_us = end_us
             outcome.final_state = state
+            if hold is not None and tick > 0:
+                hold.observe(state.attitude, state.position_ned_m)
+                outcome.holds = hold.results(kind.value, sequence.name, tick * tick_us * 1e-6)
             observer.abandon()
             self._emit(
                 Marker(
