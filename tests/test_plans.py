@@ -339,6 +339,20 @@ def test_show_prints_the_timeline_and_plots_the_references(tmp_path, capsys):
     assert not (tmp_path / "never.mcap").exists()
 
 
+def test_show_gives_attitude_and_rate_steps_in_the_degrees_they_were_written_in(capsys):
+    text = GOOD.replace(
+        'axis = "r_dot"\namplitude = "1 rad/s^2"', 'axis = "roll"\namplitude = "5 deg"'
+    ).replace('kind = "hold"\n', 'kind = "step"\naxis = "r"\namplitude = "-20 deg/s"\n')
+    plan = parse_plan(text, "deg.toml", AF)
+    roll, rate = plan.segments
+    assert roll.amplitude == pytest.approx(math.radians(5))
+    assert rate.amplitude == pytest.approx(math.radians(-20))
+    from vsqp_link.plans import _amplitude_text
+
+    assert _amplitude_text(roll) == "+0.08727 rad (+5 deg)"
+    assert _amplitude_text(rate) == "-0.3491 rad/s (-20 deg/s)"
+
+
 # -- property-based -------------------------------------------------------------------
 AMPLITUDE = st.floats(-1.0, 1.0, allow_nan=False).filter(lambda a: abs(a) > 1e-3)
 DURATION = st.floats(0.01, 3.0, allow_nan=False)

@@ -372,6 +372,8 @@ def _amplitude_text(s: Segment) -> str:
     assert s.axis is not None
     unit = _SI[AXIS_DIMENSION[s.axis]]
     text = f"{s.amplitude:+g} {unit}"
+    if unit in ("rad", "rad/s"):  # attitude and rate steps are written in degrees
+        text = f"{s.amplitude:+.4g} {unit} ({math.degrees(s.amplitude):+.4g} deg{unit[3:]})"
     if s.kind is SegmentKind.CHIRP:
         text += f", {s.f0_hz:g}-{s.f1_hz:g} Hz"
     return text
