@@ -628,6 +628,18 @@ def test_a_busy_serial_port_is_reported(tmp_path, capsys):
     assert code == 2 and "busy" in err and err.count("\n") == 1
 
 
+def test_a_udp_port_another_program_listens_on_is_reported(tmp_path, capsys):
+    # held as pymavlink holds it (SO_REUSEADDR), which lets a second bind share it
+    port = free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        holder.bind(("127.0.0.1", port))
+        for cmd in (["fc"], ["hil", "--out", str(tmp_path / "x.mcap")]):
+            code, _, err = run_cli(capsys, *cmd, "--port", f"udpin:127.0.0.1:{port}")
+            assert code == 2 and "the port is in use" in err and err.count("\n") == 1, cmd
+    assert not (tmp_path / "x.mcap").exists()
+
+
 def test_no_flight_controller_ends_with_an_error_and_a_finished_log(tmp_path, capsys):
     port = free_udp_port()
     out = tmp_path / "alone.mcap"

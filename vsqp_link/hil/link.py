@@ -14,6 +14,7 @@ import errno
 import hashlib
 import os
 import select
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -67,10 +68,31 @@ class _Serial:
         self.port.close()
 
 
+def _udp_port_taken(url: str) -> bool:
+    """Whether another socket holds the UDP port ``url`` listens on.
+
+    pymavlink binds with ``SO_REUSEADDR``, so a second ``udpin`` on a port in use
+    succeeds and the two processes share (or steal) each other's datagrams; a bind
+    without it fails while any other socket holds the port.
+    """
+    host, port = url.split(":", 1)[1].rsplit(":", 1)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.bind((host, int(port)))
+        except OSError as exc:
+            return exc.errno == errno.EADDRINUSE
+    return False
+
+
 class _Network:
     def __init__(self, url: str) -> None:
         from pymavlink import mavutil
 
+        if url.startswith(("udpin:", "udp:")) and _udp_port_taken(url):
+            raise LinkError(
+                f"cannot open {url}: the port is in use by another program (a `vsqp-link fc` "
+                "or a ground station still running?)"
+            )
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=255, dialect="common")
         except (OSError, ValueError) as exc:
