@@ -35,6 +35,7 @@ from vsqp_link.airframe import (
     load_airframe,
     parse_airframe,
 )
+from vsqp_link.analysis.steps import HoldResult, StepResult
 from vsqp_link.control import (
     ActuatorGain,
     Allocation,
@@ -80,6 +81,37 @@ err = Console(stderr=True, highlight=False)
 def _count(n: int, noun: str) -> str:
     """``1 run``, ``3 runs``."""
     return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+def _print_holds_and_limits(
+    name: str,
+    steps: list[StepResult],
+    holds: list[HoldResult],
+    ended: bool,
+    allocation: Allocation | None,
+) -> None:
+    """Under the summary table: how runs without steps held hover, and the steps whose
+    commands sat at a limit (with a hint when the loopback law clipped a pseudo-inverse;
+    ``allocation`` is None when the flight controller allocates)."""
+    for h in holds:
+        out.print(
+            f"{h.sequence}: {h.controller} held its attitude within "
+            f"{h.max_attitude_deg:.2f} deg and its altitude within "
+            f"{h.max_altitude_dev_m * 100:.2f} cm over {h.duration_s:g} s"
+        )
+    if not steps and not holds and ended:
+        out.print(
+            f"{name}: no step on an inner-loop output (a_z, p_dot, q_dot, r_dot) to "
+            "measure; its segments are in the log's markers"
+        )
+    hint = " (pinv clips; --allocation wls allocates within the limits)"
+    for s in steps:
+        if s.at_limit_fraction > 0:
+            out.print(
+                f"note: {s.controller} {s.axis} {s.amplitude:+g}: a command at its limit "
+                f"in {s.at_limit_fraction:.0%} of the step's ticks"
+                + (hint if allocation is Allocation.PINV else "")
+            )
 
 
 def _airframe(path: Path | None) -> tuple[Airframe, str]:
@@ -396,28 +428,8 @@ def hil(
             )
         if steps:
             out.print(table)
-        for h in holds:
-            out.print(
-                f"{h.sequence}: {h.controller} held its attitude within "
-                f"{h.max_attitude_deg:.2f} deg and its altitude within "
-                f"{h.max_altitude_dev_m * 100:.2f} cm over {h.duration_s:g} s"
-            )
-        if not steps and not holds and not (result.interrupted or result.error is not None):
-            out.print(
-                f"{seq.name}: no step on an inner-loop output (a_z, p_dot, q_dot, r_dot) to "
-                "measure; its segments are in the log's markers"
-            )
-        for s in steps:
-            if s.at_limit_fraction > 0:
-                out.print(
-                    f"note: {s.controller} {s.axis} {s.amplitude:+g}: a command at its limit "
-                    f"in {s.at_limit_fraction:.0%} of the step's ticks"
-                    + (
-                        " (pinv clips; --allocation wls allocates within the limits)"
-                        if port is None and allocation is Allocation.PINV
-                        else ""
-                    )
-                )
+        ended = not (result.interrupted or result.error is not None)
+        _print_holds_and_limits(seq.name, steps, holds, ended, allocation if port is None else None)
         t = result.timing
         sim_s = t.ticks / af.control_rate_hz
         out.print(
