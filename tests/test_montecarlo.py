@@ -116,3 +116,18 @@ def test_singular_effectiveness_is_refused(tmp_path, capsys):
     for cmd in ("coupling", "montecarlo"):
         assert main([cmd, "--airframe", str(path)]) == 2
         assert "rank-deficient" in capsys.readouterr().err
+
+
+def test_plot_paths_a_user_can_get_wrong(tmp_path, capsys):
+    # matplotlib writes "FOLDER.png" beside a folder and adds ".png" without a word
+    for cmd in (["montecarlo", "--n", "3"], ["sequence", "show", "yaw-step"]):
+        assert main([*cmd, "--plot", str(tmp_path)]) == 2, cmd
+        assert "is a folder" in capsys.readouterr().err
+        assert not tmp_path.with_suffix(".png").exists()
+        bare = tmp_path / f"{cmd[0]}-figure"
+        assert main([*cmd, "--plot", str(bare)]) == 0, cmd
+        captured = capsys.readouterr()
+        assert f"{bare}.png" in captured.out + captured.err
+        assert bare.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
+    assert main(["montecarlo", "--n", "3", "--plot", str(tmp_path / "f.xyz")]) == 2
+    assert "not supported" in capsys.readouterr().err

@@ -17,7 +17,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -74,8 +74,10 @@ app.add_typer(sequence_app, name="sequence")
 app.add_typer(logs_app, name="logs")
 
 # piped output gets room for the wider tables; a terminal keeps its own width
-out = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
-err = Console(stderr=True, highlight=False)
+# soft_wrap: a line of text is never broken (a path cut in two cannot be copied or
+# grepped); tables are still laid out to the width
+out = Console(highlight=False, width=None if sys.stdout.isatty() else 140, soft_wrap=True)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 
 def _count(n: int, noun: str) -> str:
@@ -112,6 +114,29 @@ def _print_holds_and_limits(
                 f"in {s.at_limit_fraction:.0%} of the step's ticks"
                 + (hint if allocation is Allocation.PINV else "")
             )
+
+
+def _figure_path(path: Path) -> Path:
+    """The file a ``--plot FILE`` figure goes to, checked before any work is done.
+
+    A name without an extension gets ``.png`` (as matplotlib would add silently); a
+    folder is refused, where matplotlib would write ``FOLDER.png`` beside it.
+    """
+    if path.is_dir():
+        raise ConfigError(f"--plot: {path} is a folder; give a file name, such as {path}/fig.png")
+    return path if path.suffix else path.with_suffix(".png")
+
+
+def _save_figure(fig: Any, path: Path, dpi: int) -> Path:
+    """Save a figure where ``--plot`` says, and return the file written."""
+    path = _figure_path(path)
+    try:
+        fig.savefig(path, dpi=dpi)
+    except OSError as exc:
+        raise ConfigError(f"--plot: cannot write {path}: {exc.strerror}") from None
+    except ValueError as exc:  # an extension matplotlib has no writer for
+        raise ConfigError(f"--plot: {exc}") from None
+    return path
 
 
 def _airframe(path: Path | None) -> tuple[Airframe, str]:
@@ -856,12 +881,8 @@ def sequence_show(
     if plot is not None:
         from vsqp_link.analysis.plots import reference_figure
 
-        fig = reference_figure(plan.runs(kinds), af)
-        try:
-            fig.savefig(plot, dpi=120)
-        except OSError as exc:
-            raise ConfigError(f"--plot: cannot write {plot}: {exc.strerror}") from None
-        out.print(f"references drawn to {plot}")
+        written = _save_figure(reference_figure(plan.runs(kinds), af), plot, dpi=120)
+        out.print(f"references drawn to {written}")
 
 
 @study_app.command("filtering")
@@ -1127,6 +1148,8 @@ def montecarlo(
     af, _ = _airframe(airframe)
     names = [p for item in (parameter or ["e2"]) for p in item.split(",") if p.strip()]
     total = int(round(UNIT_YAW_STEP.duration_s * af.control_rate_hz))
+    if plot is not None:
+        _figure_path(plot)  # before the realisations, not after
     with _progress(quiet=as_json) as bar:
         task = bar.add_task(f"{n} realisations", total=total)
         run = monte_carlo(af, names, uncertainty, n, seed, lambda k: bar.advance(task, k))
@@ -1141,10 +1164,7 @@ def montecarlo(
             run.andi_az,
             f"{af.name}: yaw step, {', '.join(names)} +/- {uncertainty:.0%}",
         )
-        try:
-            fig.savefig(plot, dpi=110)
-        except OSError as exc:
-            raise ConfigError(f"--plot: cannot write {plot}: {exc.strerror}") from None
+        err.print(f"envelope drawn to {_save_figure(fig, plot, dpi=110)}")
     if as_json:
         print(json.dumps(s.as_json()))
         return
