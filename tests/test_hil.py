@@ -295,7 +295,7 @@ def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(tmp_p
     assert hil["link"]["resent"] >= 2 and hil["link"]["failsafes"] == 0
     assert_same_results(loopback["results"], hil["results"])
     np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
-    said = " ".join(proc.stderr.read().split())  # (rich wraps lines at 80 columns)
+    said = " ".join(proc.stderr.read().split())
     assert said.count("warning: HIL_SENSOR at 0 us came without the ATTITUDE_QUATERNION") == 1
     assert "answered 2000 sensor packets, left 2 without their state unanswered" in said
     assert "discretised for" not in said  # lost packets are no other rate
