@@ -271,7 +271,6 @@ def test_every_unit_in_an_option_help_is_shown_by_help():
     # Rich reads a lowercase "[s]" as a style tag and drops it: "[s]" is strikethrough
     import re
 
-    import click
     import typer
     from typer.testing import CliRunner
 
@@ -279,7 +278,7 @@ def test_every_unit_in_an_option_help_is_shown_by_help():
 
     def commands(group, path):
         for name, cmd in group.commands.items():
-            if isinstance(cmd, click.Group):
+            if hasattr(cmd, "commands"):  # a group (typer's click, maybe vendored)
                 yield from commands(cmd, [*path, name])
             else:
                 yield [*path, name], cmd
