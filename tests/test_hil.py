@@ -883,7 +883,7 @@ def test_the_bridge_listens_where_px4_connects_its_simulator_tcp(tmp_path, capsy
     args = ["--controller", "andi", "--json"]
     code, out, _ = run_cli(capsys, "hil", *args, "--out", str(tmp_path / "loop.mcap"))
     loopback = json.loads(out)
-    with fc_process(f"tcp:127.0.0.1:{port}"):
+    with fc_process(f"tcp:127.0.0.1:{port}", idle_exit=30.0) as fc:
         code, out, err = run_cli(
             capsys,
             "hil",
@@ -893,8 +893,17 @@ def test_the_bridge_listens_where_px4_connects_its_simulator_tcp(tmp_path, capsy
             "--out",
             str(tmp_path / "tcp.mcap"),
         )
+        # the bridge closes the connection: the flight controller ends (long before its
+        # idle exit), instead of reading the dead socket in a loop
+        t0 = time.monotonic()
+        fc.wait(timeout=10)
+        ended_s = time.monotonic() - t0
+        fc_out, fc_err = fc.stdout.read(), fc.stderr.read()
     assert code == 0, err
     assert_same_results(loopback["results"], json.loads(out)["results"])
+    assert fc.returncode == 0 and ended_s < 5
+    assert "the other side closed the connection" in fc_err
+    assert fc_out == "" and "pymavlink" not in fc_err  # (its prints went to stdout)
 
 
 PLAN = """name = "mixed"

@@ -607,6 +607,8 @@ def fc_command(
     incomplete = (
         f", left {server.incomplete} without their state unanswered" if server.incomplete else ""
     )
+    if server.closed_by_peer:
+        err.print(f"vsqp-link fc: {port}: the other side closed the connection")
     err.print(f"vsqp-link fc: answered {server.answered} sensor packets{incomplete}")
 
 

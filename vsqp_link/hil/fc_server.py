@@ -33,7 +33,7 @@ from vsqp_link.control import (
     FilterForm,
     PipelineConfig,
 )
-from vsqp_link.hil.link import Link
+from vsqp_link.hil.link import ConnectionClosed, Link
 from vsqp_link.hil.protocol import ARMED, LAW_MODES, decode_reference, mavlink, mode_law
 from vsqp_link.signals import Reference, SensorPacket
 
@@ -161,6 +161,7 @@ class FlightControllerServer:
         self.answered = 0
         self.incomplete = 0
         """Sensor packets left unanswered for want of their tick's state."""
+        self.closed_by_peer = False
         self._off_rate = 0  # consecutive packets at a step other than the laws' period
         self._rate_warned = False
         self.peers: set[tuple[int, int]] = set()
@@ -315,7 +316,8 @@ class FlightControllerServer:
 
     # -- the loop -----------------------------------------------------------------------
     def serve(self) -> None:
-        """Answer until ``stop`` is set (or idle for ``idle_exit_s`` after traffic)."""
+        """Answer until ``stop`` is set (or idle for ``idle_exit_s`` after traffic, or
+        until the peer of a TCP connection closes it: :attr:`closed_by_peer`)."""
         last_beat = -1e9
         heard: float | None = None
         while not self.stop.is_set():
@@ -323,7 +325,11 @@ class FlightControllerServer:
             if now - last_beat >= 1.0:
                 last_beat = now
                 self._heartbeat()
-            msgs = self.link.poll(0.1)
+            try:
+                msgs = self.link.poll(0.1)
+            except ConnectionClosed:
+                self.closed_by_peer = True
+                return
             if msgs:
                 heard = self._now()
             for m in msgs:

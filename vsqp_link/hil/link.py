@@ -15,6 +15,7 @@ import hashlib
 import os
 import select
 import socket
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -84,24 +85,72 @@ def _udp_port_taken(url: str) -> bool:
     return False
 
 
+class _PymavlinkPrint:
+    """What pymavlink's ``mavutil`` prints ("EOF on TCP socket", "[Errno 111]
+    Connection refused sleeping"), sent to stderr instead of stdout, which ``--json``
+    keeps for one JSON object; silent while a connection is opened, whose failure ends
+    in our own one line."""
+
+    quiet = False
+
+    def __call__(self, *args: object, **kwargs: Any) -> None:
+        if not self.quiet:
+            print("pymavlink:", *args, file=sys.stderr)
+
+
+_pymavlink_print = _PymavlinkPrint()
+
+
+class ConnectionClosed(LinkError):
+    """The peer of a TCP connection closed it."""
+
+
 class _Network:
     def __init__(self, url: str) -> None:
         from pymavlink import mavutil
+
+        self.url = url
+
+        mavutil.print = _pymavlink_print  # type: ignore[attr-defined]  # (module global)
 
         if url.startswith(("udpin:", "udp:")) and _udp_port_taken(url):
             raise LinkError(
                 f"cannot open {url}: the port is in use by another program (a `vsqp-link fc` "
                 "or a ground station still running?)"
             )
+        _pymavlink_print.quiet = True
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=255, dialect="common")
         except (OSError, ValueError) as exc:
             reason = getattr(exc, "strerror", None) or str(exc)
             raise LinkError(f"cannot open {url}: {reason}") from None
+        finally:
+            _pymavlink_print.quiet = False
 
     def recv(self, n: int) -> bytes:
+        from pymavlink import mavutil
+
+        conn = self.conn
+        # a TCP peer that went away: pymavlink would report it on stdout at every read
+        # of the dead socket, which select calls readable for ever (a busy loop)
+        if isinstance(conn, mavutil.mavtcp | mavutil.mavtcpin) and conn.port is not None:
+            try:
+                data = conn.port.recv(n)
+            except BlockingIOError:
+                return b""
+            except OSError:
+                data = b""
+            if data:
+                return bytes(data)
+            if isinstance(conn, mavutil.mavtcp):
+                raise ConnectionClosed(f"{self.url}: the other side closed the connection")
+            # tcpin: listen for the next peer, as pymavlink does after a read error
+            conn.port.close()
+            conn.port = None
+            conn.fd = conn.listen.fileno()
+            return b""
         try:
-            data = self.conn.recv(n)
+            data = conn.recv(n)
         except OSError as exc:
             if exc.errno in (errno.ECONNRESET, errno.ECONNREFUSED):
                 return b""
@@ -264,6 +313,8 @@ class Link:
         for _ in range(64):
             try:
                 data = self.transport.recv(65536)
+            except ConnectionClosed:
+                raise
             except OSError as exc:
                 raise LinkError(f"cannot read from {self.url}: {exc.strerror or exc}") from None
             if not data:
