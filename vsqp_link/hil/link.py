@@ -110,9 +110,7 @@ class _Network:
         from pymavlink import mavutil
 
         self.url = url
-
         mavutil.print = _pymavlink_print  # type: ignore[attr-defined]  # (module global)
-
         if url.startswith(("udpin:", "udp:")) and _udp_port_taken(url):
             raise LinkError(
                 f"cannot open {url}: the port is in use by another program (a `vsqp-link fc` "
@@ -126,14 +124,17 @@ class _Network:
             raise LinkError(f"cannot open {url}: {reason}") from None
         finally:
             _pymavlink_print.quiet = False
+        self._tcp: str | None = None  # "client" (tcp:) or "server" (tcpin:)
+        if isinstance(self.conn, mavutil.mavtcp):
+            self._tcp = "client"
+        elif isinstance(self.conn, mavutil.mavtcpin):
+            self._tcp = "server"
 
     def recv(self, n: int) -> bytes:
-        from pymavlink import mavutil
-
         conn = self.conn
         # a TCP peer that went away: pymavlink would report it on stdout at every read
         # of the dead socket, which select calls readable for ever (a busy loop)
-        if isinstance(conn, mavutil.mavtcp | mavutil.mavtcpin) and conn.port is not None:
+        if self._tcp is not None and conn.port is not None:
             try:
                 data = conn.port.recv(n)
             except BlockingIOError:
@@ -142,7 +143,7 @@ class _Network:
                 data = b""
             if data:
                 return bytes(data)
-            if isinstance(conn, mavutil.mavtcp):
+            if self._tcp == "client":
                 raise ConnectionClosed(f"{self.url}: the other side closed the connection")
             # tcpin: listen for the next peer, as pymavlink does after a read error
             conn.port.close()
