@@ -128,6 +128,15 @@ def test_unfiltered_statistics_agree_with_an_independent_reading(paper_logs, cap
     assert steps["indi"]["peak_az_std"] == pytest.approx(np.std(peaks, ddof=1), rel=1e-6)
 
 
+def test_reading_the_steps_reports_its_progress_to_the_last_step(paper_logs):
+    from vsqp_link.logs.analyze import read_repetitions
+
+    calls = []
+    reps, _ = read_repetitions(paper_logs["yaw-x10"], progress=lambda *a: calls.append(a))
+    assert len(reps) == 30  # 3 laws x 10 repetitions
+    assert calls == [(k, 30) for k in range(1, 31)]
+
+
 def test_plots_are_written_per_step(paper_logs, tmp_path, capsys):
     assert main(["logs", "plot", str(paper_logs["roll-x10"]), "-o", str(tmp_path)]) == 0
     png = tmp_path / "roll-x10-p_dot.png"

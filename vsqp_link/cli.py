@@ -15,7 +15,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -234,6 +234,19 @@ def _progress(quiet: bool) -> Progress:
         transient=True,
         disable=quiet or not err.is_terminal,
     )
+
+
+def _steps_read(bar: Progress) -> Callable[[int, int], None]:
+    """A progress callback (done, total) for reading a log's steps."""
+    task: TaskID | None = None
+
+    def update(done: int, total: int) -> None:
+        nonlocal task
+        if task is None:
+            task = bar.add_task("reading steps", total=total)
+        bar.update(task, completed=done)
+
+    return update
 
 
 def _fmt(value: float | None, scale: float = 1.0, spec: str = ".3f") -> str:
@@ -1287,7 +1300,10 @@ def logs_analyze(
     """Step statistics over repetitions: mean, std, rise, overshoot, settling, coupling."""
     from vsqp_link.logs.analyze import analyze_log
 
-    stats = analyze_log(_existing(log), _cutoff(cutoff, "rad/s"), axis, controller)
+    with _progress(quiet=as_json) as bar:
+        stats = analyze_log(
+            _existing(log), _cutoff(cutoff, "rad/s"), axis, controller, _steps_read(bar)
+        )
     if as_json:
         print(json.dumps({"log": str(log), "steps": [s.as_json() for s in stats]}))
         return
@@ -1336,7 +1352,8 @@ def logs_plot(
     from vsqp_link.analysis import plots
     from vsqp_link.logs.analyze import analyze_log
 
-    stats = analyze_log(_existing(log), _cutoff(cutoff, "rad/s"))
+    with _progress(quiet=False) as bar:
+        stats = analyze_log(_existing(log), _cutoff(cutoff, "rad/s"), progress=_steps_read(bar))
     try:
         output.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

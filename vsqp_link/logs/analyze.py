@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,8 +33,11 @@ def read_repetitions(
     post_s: float = 0.0,
     axis: str | None = None,
     controller: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[list[Repetition], float]:
     """Every step of the log as a :class:`Repetition`, and the sample rate [Hz].
+
+    ``progress``, when given, is called with (steps read, steps in all) after each step.
 
     A window runs from ``pre_s`` before the step start to ``post_s`` after its end; by
     default it stops at the end, so that what the outer loops do after a step (and the
@@ -76,7 +80,7 @@ def read_repetitions(
             raise ConfigError(f"{path}: no {what} step in the log")
         reps = []
         rate = None
-        for start, end, body, run_end in windows:
+        for done, (start, end, body, run_end) in enumerate(windows, 1):
             lo = max(start - int(pre_s * 1e9), 0)
             hi = end + int(post_s * 1e9)
             if run_end is not None:
@@ -101,6 +105,8 @@ def read_repetitions(
                     np.array(rows, dtype=float),
                 )
             )
+            if progress is not None:
+                progress(done, len(windows))
     return reps, rate or 500.0
 
 
@@ -109,9 +115,10 @@ def analyze_log(
     cutoff_rad_s: float | None = 40.0,
     axis: str | None = None,
     controller: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> list[StepStatistics]:
     """Statistics per controller x sequence x step, with peaks relative to INDI's."""
-    reps, rate = read_repetitions(path, axis=axis, controller=controller)
+    reps, rate = read_repetitions(path, axis=axis, controller=controller, progress=progress)
     groups: dict[tuple[str, str, str, float], list[Repetition]] = defaultdict(list)
     for r in reps:
         groups[r.controller, r.sequence, r.axis, r.amplitude].append(r)
