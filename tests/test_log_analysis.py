@@ -137,6 +137,25 @@ def test_reading_the_steps_reports_its_progress_to_the_last_step(paper_logs):
     assert calls == [(k, 30) for k in range(1, 31)]
 
 
+def test_an_80_column_terminal_gets_every_figure_uncut(paper_logs, capsys, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    from vsqp_link import cli
+
+    assert main(["logs", "analyze", str(paper_logs["yaw-x10"]), "--json"]) == 0
+    steps = json.loads(capsys.readouterr().out)["steps"]
+    for width in (80, 200):
+        screen = io.StringIO()
+        monkeypatch.setattr(cli, "out", Console(file=screen, width=width, soft_wrap=True))
+        assert main(["logs", "analyze", str(paper_logs["yaw-x10"])]) == 0
+        text = screen.getvalue()
+        assert "…" not in text, width
+        for step in steps:
+            assert f"{step['peak_az_mean']:+.4f}" in text, (width, step["controller"])
+
+
 def test_plots_are_written_per_step(paper_logs, tmp_path, capsys):
     assert main(["logs", "plot", str(paper_logs["roll-x10"]), "-o", str(tmp_path)]) == 0
     png = tmp_path / "roll-x10-p_dot.png"

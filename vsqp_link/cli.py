@@ -22,6 +22,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 from rich.console import Console
+from rich.measure import Measurement
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -234,6 +235,19 @@ def _progress(quiet: bool) -> Progress:
         transient=True,
         disable=quiet or not err.is_terminal,
     )
+
+
+def _print_table(table: Table, headers: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
+    """The table, or, on a terminal too narrow for it (where Rich would cut figures to
+    "-0.0…"), each row on a line of its own as ``header value`` pairs."""
+    need = Measurement.get(out, out.options.update(max_width=10_000), table).minimum
+    if need <= out.width:
+        out.print(table)
+        return
+    if table.title:
+        out.print(str(table.title))
+    for row in rows:
+        out.print("; ".join(f"{h} {v}" for h, v in zip(headers, row, strict=True)))
 
 
 def _steps_read(bar: Progress) -> Callable[[int, int], None]:
@@ -1308,7 +1322,7 @@ def logs_analyze(
         print(json.dumps({"log": str(log), "steps": [s.as_json() for s in stats]}))
         return
     table = Table(title=f"{log}: steps (post-filter {cutoff} rad/s, zero phase)")
-    for col in (
+    headers = (
         "controller",
         "sequence",
         "axis",
@@ -1320,26 +1334,31 @@ def logs_analyze(
         "peak a_z",
         "std",
         "/ INDI",
-    ):
+    )
+    for col in headers:
         table.add_column(col, justify="right")
+    rows: list[tuple[str, ...]] = []
     for s in stats:
         rise = _optional(None if s.rise_time_s is None else s.rise_time_s * 1e3, ".1f")
         if s.rise_time_std_s is not None:
             rise += f" +/- {s.rise_time_std_s * 1e3:.1f}"
-        table.add_row(
-            s.controller,
-            s.sequence,
-            s.axis,
-            f"{s.amplitude:+g}",
-            str(s.repetitions),
-            rise,
-            _optional(s.overshoot, ".1%"),
-            "-" if s.settling_time_s is None else f"{s.settling_time_s * 1e3:.0f}",
-            f"{s.peak_mean['a_z']:+.4f}",
-            _optional(s.peak_std["a_z"], ".4f"),
-            _optional(s.peak_az_ratio_to_indi, ".3f"),
+        rows.append(
+            (
+                s.controller,
+                s.sequence,
+                s.axis,
+                f"{s.amplitude:+g}",
+                str(s.repetitions),
+                rise,
+                _optional(s.overshoot, ".1%"),
+                "-" if s.settling_time_s is None else f"{s.settling_time_s * 1e3:.0f}",
+                f"{s.peak_mean['a_z']:+.4f}",
+                _optional(s.peak_std["a_z"], ".4f"),
+                _optional(s.peak_az_ratio_to_indi, ".3f"),
+            )
         )
-    out.print(table)
+        table.add_row(*rows[-1])
+    _print_table(table, headers, rows)
 
 
 @logs_app.command("plot")
