@@ -237,15 +237,20 @@ def _progress(quiet: bool) -> Progress:
     )
 
 
-def _print_table(table: Table, headers: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
-    """The table, or, on a terminal too narrow for it (where Rich would cut figures to
-    "-0.0…"), each row on a line of its own as ``header value`` pairs."""
+def _print_table(title: str, headers: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
+    """A table of right-justified columns, or, on a terminal too narrow for it (where Rich
+    would cut figures to "-0.0…"), each row on a line of its own as ``header value``
+    pairs."""
+    table = Table(title=title)
+    for col in headers:
+        table.add_column(col, justify="right")
+    for row in rows:
+        table.add_row(*row)
     need = Measurement.get(out, out.options.update(max_width=10_000), table).minimum
     if need <= out.width:
         out.print(table)
         return
-    if table.title:
-        out.print(str(table.title))
+    out.print(title)
     for row in rows:
         out.print("; ".join(f"{h} {v}" for h, v in zip(headers, row, strict=True)))
 
@@ -1091,30 +1096,36 @@ def coupling(
         return
     report = coupling_report(af, discrete=discrete)
     if plot is not None:
+        names: list[str] = []
+
+        def save(fig: Any, name: str) -> None:
+            fig.savefig(plot / name, dpi=110)
+            names.append(name)
+
         for name, loop in report.loops.items():
-            plots.bode_matrix(loop, f"{name}: closed loop, {af.name}").savefig(
-                plot / f"bode-{name}.png", dpi=110
-            )
+            save(plots.bode_matrix(loop, f"{name}: closed loop, {af.name}"), f"bode-{name}.png")
         strongest = report.strongest("indi")
         loop = report.loops["indi"]
         j = OUTPUTS.index(strongest.input)
         band = next(
             b for b in report.bandwidths if b.controller == "indi" and b.output == strongest.input
         )
-        plots.diagonal_vs_first_orders(
-            loop,
-            j,
-            band.slowest_actuator_rad_s,
-            band.fastest_actuator_rad_s,
-            f"INDI {strongest.input}: between first orders (paper Fig. 4)",
-        ).savefig(plot / "fig4-diagonal.png", dpi=110)
-        plots.off_diagonal_peak(
-            loop, strongest, f"INDI {strongest.input} to {strongest.output} (paper Fig. 5)"
-        ).savefig(plot / "fig5-coupling.png", dpi=110)
-        names = [f"bode-{name}.png" for name in report.loops] + [
+        save(
+            plots.diagonal_vs_first_orders(
+                loop,
+                j,
+                band.slowest_actuator_rad_s,
+                band.fastest_actuator_rad_s,
+                f"INDI {strongest.input}: between first orders (paper Fig. 4)",
+            ),
             "fig4-diagonal.png",
+        )
+        save(
+            plots.off_diagonal_peak(
+                loop, strongest, f"INDI {strongest.input} to {strongest.output} (paper Fig. 5)"
+            ),
             "fig5-coupling.png",
-        ]
+        )
         err.print(f"figures written to {plot}: {', '.join(names)}")
     if as_json:
         print(json.dumps(report.as_json()))
@@ -1321,7 +1332,6 @@ def logs_analyze(
     if as_json:
         print(json.dumps({"log": str(log), "steps": [s.as_json() for s in stats]}))
         return
-    table = Table(title=f"{log}: steps (post-filter {cutoff} rad/s, zero phase)")
     headers = (
         "controller",
         "sequence",
@@ -1335,8 +1345,6 @@ def logs_analyze(
         "std",
         "/ INDI",
     )
-    for col in headers:
-        table.add_column(col, justify="right")
     rows: list[tuple[str, ...]] = []
     for s in stats:
         rise = _optional(None if s.rise_time_s is None else s.rise_time_s * 1e3, ".1f")
@@ -1357,8 +1365,7 @@ def logs_analyze(
                 _optional(s.peak_az_ratio_to_indi, ".3f"),
             )
         )
-        table.add_row(*rows[-1])
-    _print_table(table, headers, rows)
+    _print_table(f"{log}: steps (post-filter {cutoff} rad/s, zero phase)", headers, rows)
 
 
 @logs_app.command("plot")

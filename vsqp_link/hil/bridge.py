@@ -412,8 +412,8 @@ class Bridge:
         dynamic = schedule.dynamic_ticks
         limits = sequence.limits if sequence.limits.any else None
         u_min, u_max = self.airframe.u_min, self.airframe.u_max
-        steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
-        hold = None if steps else HoldObserver(state.attitude, state.position_ned_m)
+        has_steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
+        hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
         try:
             stop = self.stop
             while tick < n_ticks:

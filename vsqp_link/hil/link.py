@@ -25,7 +25,7 @@ from typing import Any, Protocol
 from vsqp_link.errors import LinkError, read_text_file
 from vsqp_link.hil.protocol import mavlink
 
-__all__ = ["Link", "LinkStats", "load_signing_key", "open_link"]
+__all__ = ["ConnectionClosed", "Link", "LinkStats", "load_signing_key", "open_link"]
 
 NETWORK_SCHEMES = ("udpin:", "udpout:", "udp:", "tcpin:", "tcp:")
 
