@@ -118,9 +118,13 @@ class UdpProxy:
                 with contextlib.suppress(OSError):
                     if s is self.sock:
                         self.client = addr
-                        self.up.sendto(self.upstream(data), self.target)
+                        out, to, via = self.upstream(data), self.target, self.up
                     elif self.client is not None:
-                        self.sock.sendto(self.downstream(data), self.client)
+                        out, to, via = self.downstream(data), self.client, self.sock
+                    else:
+                        continue
+                    if out:  # (every frame dropped: no empty datagram)
+                        via.sendto(out, to)
 
     def close(self) -> None:
         self.stop.set()
@@ -151,28 +155,39 @@ class CorruptingUdpProxy(UdpProxy):
 
 
 class FrameDroppingUdpProxy(UdpProxy):
-    """Drops chosen MAVLink frames on the way to the target: the first frame of each
-    ``(message type, time_boot_ms)`` in ``drop``, once (a resent one goes through)."""
+    """Drops chosen MAVLink frames, either way: the first frame of each ``(message type,
+    millisecond)`` in ``drop``, once (a resent one goes through). The millisecond is
+    the frame's ``time_boot_ms``, or its ``time_usec`` // 1000."""
 
     def __init__(self, target_port: int, drop: set[tuple[str, int]]) -> None:
         from vsqp_link.hil.protocol import mavlink
 
         self.pending = set(drop)
         self.dropped: list[tuple[str, int]] = []
-        self.parser = mavlink.MAVLink(None)
-        self.parser.robust_parsing = True
+        self.parsers = {way: mavlink.MAVLink(None) for way in ("up", "down")}
+        for parser in self.parsers.values():
+            parser.robust_parsing = True
         super().__init__(target_port)
 
-    def upstream(self, data: bytes) -> bytes:
+    def _drop(self, way: str, data: bytes) -> bytes:
         kept = []
-        for m in self.parser.parse_buffer(data) or []:
-            key = (m.get_type(), getattr(m, "time_boot_ms", -1))
+        for m in self.parsers[way].parse_buffer(data) or []:
+            ms = getattr(m, "time_boot_ms", None)
+            if ms is None:
+                ms = getattr(m, "time_usec", -1000) // 1000
+            key = (m.get_type(), ms)
             if key in self.pending:
                 self.pending.discard(key)
                 self.dropped.append(key)
                 continue
             kept.append(bytes(m.get_msgbuf()))
         return b"".join(kept)
+
+    def upstream(self, data: bytes) -> bytes:
+        return self._drop("up", data)
+
+    def downstream(self, data: bytes) -> bytes:
+        return self._drop("down", data)
 
 
 class PtyCable:

@@ -34,10 +34,19 @@ from hil_peer import (
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.hil.fc_server import FlightControllerServer
 from vsqp_link.hil.link import load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
 from vsqp_link.hil.priority import realtime_priority
-from vsqp_link.hil.protocol import LinkRates, link_budget, mavlink
+from vsqp_link.hil.protocol import (
+    LinkRates,
+    SensorMessages,
+    decode_reference,
+    decode_reference_ack,
+    link_budget,
+    mavlink,
+    reference_ack,
+)
 from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil, run_loopback
 from vsqp_link.hil.wire import SingleWire, single
 from vsqp_link.logs.reader import read_metadata, read_topic
@@ -68,6 +77,22 @@ def loopback_indi_peak_az() -> float:
     peak, _ = fly(airframe, config, BUILTIN_SEQUENCES["yaw-step"])
     assert peak > 0.01  # INDI's coupling, clearly there
     return peak
+
+
+@pytest.fixture(scope="module")
+def loopback_indi(tmp_path_factory) -> tuple[list[dict], np.ndarray]:
+    """The results and the actuator commands of ``vsqp-link hil --controller indi``
+    in-process: what a lockstep HIL run against ``vsqp-link fc`` must give, lost or
+    corrupted frames or not."""
+    import contextlib
+    import io
+
+    log = tmp_path_factory.mktemp("loopback") / "indi.mcap"
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["hil", "--controller", "indi", "--json", "--out", str(log)])
+    assert code == 0
+    return json.loads(out.getvalue())["results"], commands(log)
 
 
 def assert_same_results(a: list[dict], b: list[dict], rtol: float = 1e-6) -> None:
@@ -135,23 +160,25 @@ def test_lockstep_over_a_serial_cable_at_921600_baud_equals_loopback(tmp_path, c
     assert hil["link"]["crc_errors"] == 0
 
 
-def test_lockstep_over_a_noisy_serial_cable_flies_as_in_loopback(
-    tmp_path, capsys, loopback_indi_peak_az
-):
+def test_lockstep_over_a_noisy_serial_cable_flies_as_in_loopback(tmp_path, capsys, loopback_indi):
     # One byte in a thousand flipped, both ways: frames lost, and stream parsers thrown
     # into false frames. Before the resync, a parser could misread every resend of a
-    # tick the same way until the failsafe cut the motors (4 runs in 6 here).
+    # tick the same way until the failsafe cut the motors (4 runs in 6 here). Every
+    # loss costs a resend, never a tick flown on other inputs: the loopback run's
+    # commands, bit for bit.
     cable = PtyCable(baud=921600, flip_rate=1e-3, seed=3)
+    log = tmp_path / "noisy.mcap"
     code, out, err = hil_over_cable(
-        capsys, cable, "--controller", "indi", "--json", "--out", str(tmp_path / "noisy.mcap")
+        capsys, cable, "--controller", "indi", "--json", "--out", str(log)
     )
     assert code == 0, err
     assert cable.flipped > 300
     link = json.loads(out)["link"]
     assert link["crc_errors"] > 50 and link["resent"] > 50
     assert link["failsafes"] == 0 and link["answers"] == link["ticks"] == 2000
-    (step,) = json.loads(out)["results"]
-    assert step["peak_az"] == pytest.approx(loopback_indi_peak_az, rel=0.05)
+    results, loop_commands = loopback_indi
+    assert_same_results(results, json.loads(out)["results"])
+    np.testing.assert_allclose(commands(log), loop_commands, rtol=1e-9, atol=1e-9)
 
 
 def test_resync_ends_any_false_frame_a_stream_parser_is_in():
@@ -228,11 +255,12 @@ def test_link_budget_counts_the_frames_the_spec_defines():
     # fields_updated = 0x00001FFF (little endian) and id = 0: 62 on the wire, a 74-byte
     # frame as DESIGN.md says; ATTITUDE_QUATERNION 32 (+16 zero extension), LOCAL_POSITION_NED
     # 28, HIL_STATE_QUATERNION 64, HIL_GPS 36 (+3 zero extension), DEBUG_FLOAT_ARRAY 20
-    # + 4 values and the mask (5 floats) = 40, HEARTBEAT 9, HIL_ACTUATOR_CONTROLS 81.
+    # + 4 values and the mask (5 floats) = 40, HEARTBEAT 9, HIL_ACTUATOR_CONTROLS 81,
+    # NAMED_VALUE_INT 18 (its name "VSQP_RACK" ends in one zero byte) = 17, one per VSQP_REF.
     rates = LinkRates(sensor_hz=500, truth_hz=10, gps_hz=10, reference_hz=10, heartbeat_hz=1)
     per_tick = (62 + 12) + (32 + 12) + (28 + 12)
     to_fc = per_tick * 500 + (64 + 12) * 10 + (36 + 12) * 10 + (40 + 12) * 10 + (9 + 12)
-    from_fc = (81 + 12) * 500 + (9 + 12)
+    from_fc = (81 + 12) * 500 + (17 + 12) * 10 + (9 + 12)
     b = link_budget(rates, 4, 921600)
     assert b.to_fc_bytes_s == to_fc and b.from_fc_bytes_s == from_fc
     assert b.load == pytest.approx(to_fc / 92160)
@@ -260,20 +288,22 @@ def indi_through(capsys, proxy, log: Path) -> tuple[int, str, str]:
         proxy.close()
 
 
-def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys, loopback_indi_peak_az):
+def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys, loopback_indi):
     port = free_udp_port()
+    log = tmp_path / "noisy.mcap"
     with fc_process(f"udpin:127.0.0.1:{port}"):
         proxy = CorruptingUdpProxy(port, rate=1e-3, seed=1)
-        code, out, err = indi_through(capsys, proxy, tmp_path / "noisy.mcap")
+        code, out, err = indi_through(capsys, proxy, log)
     assert code == 0, err
     doc = json.loads(out)
     link = doc["link"]
     assert proxy.flipped > 100
     assert link["crc_errors"] > 10
     assert link["resent"] > 0 and link["failsafes"] == 0
-    (step,) = doc["results"]
-    # lost state costs resends; a lost reference is held until its 10 Hz repeat
-    assert step["peak_az"] == pytest.approx(loopback_indi_peak_az, rel=0.05)
+    # lost state, references and answers cost resends, nothing else
+    results, loop_commands = loopback_indi
+    assert_same_results(results, doc["results"])
+    np.testing.assert_allclose(commands(log), loop_commands, rtol=1e-9, atol=1e-9)
 
 
 def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(tmp_path, capsys):
@@ -301,6 +331,28 @@ def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(tmp_p
     assert "discretised for" not in said  # lost packets are no other rate
 
 
+def test_a_lost_reference_is_sent_again_and_the_step_starts_on_its_tick(tmp_path, capsys):
+    # The reference of the yaw step's start (1 s) lost on the way to the flight
+    # controller, and the acknowledgement of the step's end (2 s) on the way back.
+    # Held until its 10 Hz repeat instead, the step would start 100 ms late and its
+    # rise time would grow by as much.
+    port = free_udp_port()
+    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
+    code, out, _ = run_cli(capsys, "hil", "--controller", "indi", "--json", "--out", str(loop_log))
+    assert code == 0
+    loopback = json.loads(out)
+    drop = {("DEBUG_FLOAT_ARRAY", 1000), ("NAMED_VALUE_INT", 2000)}
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        proxy = FrameDroppingUdpProxy(port, drop)
+        code, out, err = indi_through(capsys, proxy, hil_log)
+    assert code == 0, err
+    assert sorted(proxy.dropped) == sorted(drop)
+    hil = json.loads(out)
+    assert hil["link"]["reference_resent"] >= 2 and hil["link"]["failsafes"] == 0
+    assert_same_results(loopback["results"], hil["results"])
+    np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
+
+
 def test_fc_warns_once_when_packets_come_at_another_rate_than_its_laws(tmp_path, capsys):
     port = free_udp_port()
     with fc_process(f"udpin:127.0.0.1:{port}", "--rate", "250", idle_exit=1.0) as proc:
@@ -326,8 +378,9 @@ def test_fc_warns_once_when_packets_come_at_another_rate_than_its_laws(tmp_path,
     )
 
 
-def _scripted_fc(fc_link, answer, stop: threading.Event) -> threading.Thread:
-    """A flight controller that acks commands and answers sensors with ``answer(msg)``."""
+def _scripted_fc(fc_link, answer, stop: threading.Event, reference=None) -> threading.Thread:
+    """A flight controller that acks commands and answers sensors with ``answer(msg)``;
+    ``reference(msg)``, when given, gets each ``VSQP_REF`` (and may answer it)."""
 
     def run() -> None:
         while not stop.is_set():
@@ -338,6 +391,10 @@ def _scripted_fc(fc_link, answer, stop: threading.Event) -> threading.Thread:
                     )
                 elif m.get_type() == "HIL_SENSOR":
                     reply = answer(m)
+                    if reply is not None:
+                        fc_link.send(reply)
+                elif m.get_type() == "DEBUG_FLOAT_ARRAY" and reference is not None:
+                    reply = reference(m)
                     if reply is not None:
                         fc_link.send(reply)
 
@@ -414,6 +471,127 @@ def test_bad_controls_are_rejected_or_clamped_and_other_systems_ignored():
     texts = [e[1] for e in log.events]
     assert any("rejected non-finite" in t for t in texts)
     assert any("clamped" in t for t in texts)
+
+
+def _steps_of_references() -> list[Reference]:
+    """Five ticks' references: hover, a yaw step (twice: not new), a roll step, hover."""
+    hover = default_airframe().hover_outputs
+    yaw, roll = hover.copy(), hover.copy()
+    yaw[3], roll[1] = 1.0, 0.5
+    step = Reference(yaw, np.array([False, False, False, True]))
+    return [
+        HOVER_REF,
+        step,
+        step,
+        Reference(roll, np.array([False, True, False, False])),
+        HOVER_REF,
+    ]
+
+
+@pytest.mark.parametrize("lose", [False, True])
+def test_in_lockstep_each_tick_finds_its_reference_at_the_flight_controller(lose):
+    # What the flight controller holds when each HIL_SENSOR comes must be the reference
+    # the bridge flies that tick with, also when the first copy of each new reference
+    # is lost on the way (a flight controller that does not hear it, nor acknowledge it).
+    af = default_airframe()
+    bridge_link, fc_link = link_pair()
+    stop = threading.Event()
+    held: list[Reference | None] = [None]
+    seen: set[int] = set()
+    at_sensor: dict[int, Reference | None] = {}
+    controls = [0.4] * 4 + [0.0] * 12
+
+    def on_reference(m):
+        if lose and m.array_id not in seen:
+            seen.add(m.array_id)
+            return None  # lost: neither held nor acknowledged
+        held[0] = decode_reference(m)
+        return reference_ack(fc_link.mav, m)
+
+    def answer(m):
+        at_sensor[m.time_usec] = held[0]
+        return fc_link.mav.hil_actuator_controls_encode(m.time_usec, controls, 128, 0)
+
+    thread = _scripted_fc(fc_link, answer, stop, on_reference)
+    fc = MavlinkFlightController(bridge_link, af, HilSettings(connect_timeout_s=3), Log())
+    references = _steps_of_references()
+    try:
+        fc.select(ControllerKind.ANDI)
+        for k, ref in enumerate(references):
+            fc.exchange(_packet(k * 2000), ref)
+    finally:
+        stop.set()
+        thread.join()
+    for k, ref in enumerate(references):
+        got = at_sensor[k * 2000]
+        assert got is not None
+        np.testing.assert_array_equal(got.values, single(ref.values))
+        np.testing.assert_array_equal(got.active, ref.active)
+    # four new references (the repeated step is not new), each lost once
+    assert fc.counters.reference_resent == (4 if lose else 0)
+    assert fc.counters.resent == 0
+
+
+def test_references_are_numbered_1_to_65535_and_acknowledged_with_their_number():
+    mav = mavlink.MAVLink(None, 255, 190)
+    builder = SensorMessages(mav, LinkRates())
+    ids = [builder.reference(k, HOVER_REF).array_id for k in range(65537)]
+    assert ids[:2] == [1, 2] and ids[65534:] == [65535, 1, 2]  # 0 is never a number
+    # vsqp-link fc answers every copy, with its number and its millisecond
+    bridge_link, fc_link = link_pair()
+    server = FlightControllerServer(fc_link, default_airframe())
+    ref = builder.reference(1_234_567, HOVER_REF)
+    for _ in range(2):
+        bridge_link.send(ref)
+        (got,) = fc_link.poll(1.0)
+        server.handle(got)
+        (ack,) = [m for m in bridge_link.poll(1.0) if m.get_type() == "NAMED_VALUE_INT"]
+        assert decode_reference_ack(ack) == ref.array_id == 3
+        assert ack.time_boot_ms == 1234
+    np.testing.assert_array_equal(server.reference.values, single(HOVER_REF.values))
+
+
+def test_a_flight_controller_that_does_not_acknowledge_references_is_warned_of_once():
+    af = default_airframe()
+    bridge_link, fc_link = link_pair()
+    stop = threading.Event()
+    held: list[Reference | None] = [None]
+    at_sensor: dict[int, Reference | None] = {}
+    controls = [0.4] * 4 + [0.0] * 12
+
+    def on_reference(m):
+        held[0] = decode_reference(m)  # held, never acknowledged
+
+    def answer(m):
+        at_sensor[m.time_usec] = held[0]
+        return fc_link.mav.hil_actuator_controls_encode(m.time_usec, controls, 128, 0)
+
+    thread = _scripted_fc(fc_link, answer, stop, on_reference)
+    log, warnings = Log(), []
+    fc = MavlinkFlightController(
+        bridge_link, af, HilSettings(connect_timeout_s=3), log, warn=warnings.append
+    )
+    references = _steps_of_references()
+    try:
+        fc.select(ControllerKind.ANDI)
+        t0 = time.monotonic()
+        fc.exchange(_packet(0), references[0])
+        assert time.monotonic() - t0 >= 0.5  # the first reference waited for its ack
+        resent = fc.counters.reference_resent
+        for k, ref in enumerate(references[1:], 1):
+            fc.exchange(_packet(k * 2000), ref)
+    finally:
+        stop.set()
+        thread.join()
+    # then each new reference went with its tick, with no wait and no resend
+    assert fc.counters.reference_resent == resent
+    for k, ref in enumerate(references):
+        got = at_sensor[k * 2000]
+        assert got is not None
+        np.testing.assert_array_equal(got.values, single(ref.values))
+    (warning,) = warnings
+    assert "does not acknowledge VSQP_REF with VSQP_RACK" in warning
+    assert sum("does not acknowledge" in e[1] for e in log.events) == 1
 
 
 @pytest.mark.parametrize("policy", [Failsafe.CUT, Failsafe.HOLD])

@@ -802,6 +802,7 @@ def _hil_summary(result: HilResult) -> str:
         f"link: {link.frames_out} frames out, {link.frames_in} in; {c.answers} answers; "
         f"{c.missing} missing, {c.late} late; {link.crc_errors} CRC errors, "
         f"{link.signature_rejected} bad signatures, {link.foreign} foreign; "
+        f"{c.resent} ticks and {c.reference_resent} references sent again; "
         f"{c.rejected_controls} rejected and {c.clamped_controls} clamped controls; "
         f"{c.failsafes} failsafes"
     )

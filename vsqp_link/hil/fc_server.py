@@ -3,7 +3,9 @@
 The server is the flight-controller side of docs/protocol.md: it answers each
 ``HIL_SENSOR`` with one ``HIL_ACTUATOR_CONTROLS`` (same ``time_usec``), takes the law
 from ``MAV_CMD_DO_SET_MODE``, arms and disarms on ``MAV_CMD_COMPONENT_ARM_DISARM``,
-takes the step reference from ``DEBUG_FLOAT_ARRAY`` ``VSQP_REF``, serves parameters
+takes the step reference from ``DEBUG_FLOAT_ARRAY`` ``VSQP_REF`` (and acknowledges each
+with ``NAMED_VALUE_INT`` ``VSQP_RACK``: in lockstep the bridge sends a tick whose
+reference changed only once its reference is acknowledged), serves parameters
 (``PARAM_REQUEST_LIST``, ``PARAM_REQUEST_READ``, ``PARAM_SET``) and sends a heartbeat
 once a second. A sensor packet not newer than the last one answered gets the same
 answer again without running the law (a repeated packet must not step the filters
@@ -34,7 +36,14 @@ from vsqp_link.control import (
     PipelineConfig,
 )
 from vsqp_link.hil.link import ConnectionClosed, Link
-from vsqp_link.hil.protocol import ARMED, LAW_MODES, decode_reference, mavlink, mode_law
+from vsqp_link.hil.protocol import (
+    ARMED,
+    LAW_MODES,
+    decode_reference,
+    mavlink,
+    mode_law,
+    reference_ack,
+)
 from vsqp_link.signals import Reference, SensorPacket
 
 __all__ = ["FcParameters", "FlightControllerServer", "PARAMETERS"]
@@ -221,6 +230,8 @@ class FlightControllerServer:
             ref = decode_reference(msg)
             if ref is not None:
                 self.reference = ref
+                # every copy: a lost acknowledgement is made good by the next one
+                self.link.send(reference_ack(self.link.mav, msg))
         elif name == "COMMAND_LONG" and self._for_us(msg):
             self._command(msg)
         elif name == "PARAM_REQUEST_LIST" and self._for_us(msg):

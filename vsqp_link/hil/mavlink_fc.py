@@ -7,7 +7,9 @@ actuator commands the flight controller answers with. Two clock modes:
 - **lockstep**: the plant waits for the answer to each sensor packet (its
   ``time_usec`` is the flight controller's clock). Until the first answer of a run the
   first packet is repeated at the wall-clock tick rate (a flight controller may boot
-  on the wall clock), then the loop locks.
+  on the wall clock), then the loop locks. A tick whose reference changed waits, before
+  it is sent, for the flight controller to acknowledge the new ``VSQP_REF``: a
+  reference lost on the way is sent again, and no tick is flown on the old one.
 - **real time**: the bridge's wall clock paces the plant; each tick flies the answer
   to the previous packet (a fixed one-tick transport delay). Ticks without a new
   command are *missing*, ticks flown on an older one are *late*.
@@ -42,6 +44,7 @@ from vsqp_link.hil.protocol import (
     LAW_MODES,
     LinkRates,
     SensorMessages,
+    decode_reference_ack,
     mavlink,
 )
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
@@ -105,6 +108,8 @@ class HilCounters:
     """Lockstep: answers to an earlier packet (repeats), ignored."""
     resent: int = 0
     """Lockstep: ticks sent again for want of an answer (lost or corrupted frames)."""
+    reference_resent: int = 0
+    """Lockstep: new references sent again for want of their acknowledgement."""
     rejected_controls: int = 0
     clamped_controls: int = 0
     failsafes: int = 0
@@ -130,6 +135,10 @@ class EventSink(Protocol):
 
 _WARNING = 3
 
+_ACK_PROBE_S = 0.5
+"""How long the first reference of a session waits for its ``VSQP_RACK`` before the
+flight controller is taken for one that does not acknowledge references [s]."""
+
 
 class MavlinkFlightController:
     """The bridge's side of the HIL link.
@@ -148,6 +157,9 @@ class MavlinkFlightController:
         and its traffic to the flight controller.
     now : callable
         Wall clock [s].
+    warn : callable, optional
+        Told, in one line, what the user should know of the link (a flight controller
+        that does not acknowledge references).
     """
 
     def __init__(
@@ -158,8 +170,10 @@ class MavlinkFlightController:
         log: EventSink | None = None,
         gcs: Link | None = None,
         now: Callable[[], float] = time.monotonic,
+        warn: Callable[[str], None] | None = None,
     ) -> None:
         self.link = link
+        self._warn = warn
         self.airframe = airframe
         self.settings = settings or HilSettings()
         self.log = log
@@ -175,6 +189,9 @@ class MavlinkFlightController:
         self.want_armed = True
         self._reference: Reference | None = None
         self._reference_us = 0
+        self._reference_msg: Any = None
+        self._reference_acked: int | None = None  # the array_id acknowledged last
+        self._acks_references: bool | None = None  # None: not known yet
         self._tick = 0
         self._locked = False
         self._last_u = airframe.hover_trim[None, :].copy()
@@ -250,6 +267,10 @@ class MavlinkFlightController:
                 continue
             if name == "COMMAND_ACK":
                 self._acks.append(m)
+            elif name == "NAMED_VALUE_INT":
+                acked = decode_reference_ack(m)
+                if acked is not None:
+                    self._reference_acked = acked
             elif name == "HEARTBEAT" and m.get_srcComponent() == self.settings.fc_component:
                 self.fc_heartbeat = m
             elif name == "STATUSTEXT":
@@ -344,12 +365,19 @@ class MavlinkFlightController:
     ) -> ActuatorCommand:
         t = self._t_us = packet.time_us
         msgs = []
+        delivered = False
         if reference is not self._reference:
             self._reference = reference
             self._reference_us = t
-        if self._reference_us == t or self._tick % self.builder.reference_every == 0:
-            # on change, and again at 10 Hz: a lost reference is not lost for long
-            msgs.append(self.builder.reference(self._reference_us, reference))
+            self._reference_msg = self.builder.reference(t, reference)
+            if self.settings.lockstep:
+                delivered = self._deliver_reference(t)
+        if not delivered and (
+            self._reference_us == t or self._tick % self.builder.reference_every == 0
+        ):
+            # on change (unless acknowledged already), and again at 10 Hz: in real
+            # time, a lost reference is not lost for long
+            msgs.append(self._reference_msg)
         assert packet.rates_rad_s is not None and packet.specific_force_m_s2 is not None, (
             "HIL_STATE_QUATERNION needs the packet's ground truth"
         )
@@ -386,6 +414,51 @@ class MavlinkFlightController:
         self._flush_out(t)
         self._flush_in(t)
         return ActuatorCommand(t, u, armed)
+
+    def _deliver_reference(self, t_us: int) -> bool:
+        """Lockstep: send the new reference alone until the flight controller
+        acknowledges it (``VSQP_RACK``), before the tick it applies to; True once it has.
+
+        A flight controller silent for the timeout gets the tick anyway (with the
+        reference in it), whose wait starts the failsafe; in the failsafe nothing
+        waits. One that never acknowledges the first reference of the session is taken
+        for one that does not, with a warning: its references then go with their tick,
+        as in real time.
+        """
+        if self._acks_references is False or self._failsafe_since is not None:
+            return False
+        want = self._reference_msg.array_id
+        limit = _ACK_PROBE_S if self._acks_references is None else self.settings.timeout_s
+        resend_s = max(5 * self.period_s, 0.01)
+        start = self._now()
+        sent_before = False
+        while self._now() - start < limit:
+            if sent_before:
+                self.counters.reference_resent += 1
+                if self._locked:
+                    self.link.resync()
+            self.heartbeat()
+            self.link.send(self._reference_msg)
+            sent_before = True
+            sent = self._now()
+            while True:
+                if self._reference_acked == want:
+                    self._acks_references = True
+                    return True
+                wait = min(sent + resend_s, start + limit) - self._now()
+                if wait <= 0:
+                    break
+                self.counters.stale += len(self._receive(wait))  # answers to a resend
+        if self._acks_references is None:
+            self._acks_references = False
+            text = (
+                "the flight controller does not acknowledge VSQP_REF with VSQP_RACK: a "
+                "reference lost on the way is held until its 10 Hz repeat (docs/protocol.md)"
+            )
+            self._event(t_us, text)
+            if self._warn is not None:
+                self._warn(f"warning: {text}")
+        return False
 
     # -- answers ------------------------------------------------------------------------
     def _controls(self, t_us: int, msg: Any) -> tuple[np.ndarray, bool] | None:

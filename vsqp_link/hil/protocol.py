@@ -8,7 +8,8 @@ Bridge to flight controller, every tick, in this order (the last one triggers th
 flight controller's step):
 
 - ``DEBUG_FLOAT_ARRAY`` named ``VSQP_REF``: the step reference, when it changes and
-  again at 10 Hz (a lost frame must not lose a step);
+  again at 10 Hz; in lockstep a new reference goes first, alone, and its tick waits
+  for the acknowledgement (a lost frame must not lose a step, or shift it);
 - ``ATTITUDE_QUATERNION`` and ``LOCAL_POSITION_NED``: the vehicle's true attitude,
   position and velocity in single precision, the state estimate our outer loops use
   (``HIL_STATE_QUATERNION`` carries position and velocity in cm and cm/s only);
@@ -18,6 +19,7 @@ flight controller's step):
 Flight controller to bridge: ``HIL_ACTUATOR_CONTROLS`` answering each ``HIL_SENSOR``
 with its ``time_usec``; the armed bit is ``MAV_MODE_FLAG_SAFETY_ARMED`` in ``mode``.
 ``flags`` is not read (on hardware it is a motor mask, not a lockstep bit).
+``NAMED_VALUE_INT`` named ``VSQP_RACK`` answers each ``VSQP_REF`` with its ``array_id``.
 
 Commands: the control law is the custom mode of ``MAV_CMD_DO_SET_MODE`` (1 ANDI,
 2 INDI, 3 LL-INDI; selecting a law starts it from hover); arming is
@@ -48,11 +50,14 @@ __all__ = [
     "GPS_EPH_M",
     "GPS_EPV_M",
     "LAW_MODES",
+    "REFERENCE_ACK_NAME",
     "REFERENCE_NAME",
     "LinkBudget",
     "LinkRates",
     "SensorMessages",
     "decode_reference",
+    "decode_reference_ack",
+    "reference_ack",
     "link_budget",
     "mavlink",
     "mode_law",
@@ -65,6 +70,8 @@ FC_SYSTEM, FC_COMPONENT = 1, mavlink.MAV_COMP_ID_AUTOPILOT1
 
 REFERENCE_NAME = "VSQP_REF"
 """``DEBUG_FLOAT_ARRAY.name`` of the step reference."""
+REFERENCE_ACK_NAME = "VSQP_RACK"
+"""``NAMED_VALUE_INT.name`` of the flight controller's acknowledgement of a reference."""
 
 LAW_MODES: dict[ControllerKind, int] = {
     ControllerKind.ANDI: 1,
@@ -125,13 +132,14 @@ class SensorMessages:
         mask of what follows the reference (bits 0-3 ``a_z`` ... ``r_dot``, bits 4-9
         the outer-loop axes ``roll, pitch, yaw, p, q, r``), ``data[5:11]`` the
         outer-loop references (attitude [rad], yaw relative to the held heading; rates
-        [rad/s]); ``array_id`` counts the references sent.
+        [rad/s]); ``array_id`` numbers the references built here, 1 to 65535 and
+        round again: a repeat is the same message, with the same number.
         """
         flags = [*np.asarray(reference.active), *np.asarray(reference.outer_active)]
         mask = sum(1 << i for i, a in enumerate(flags) if a)
         data = [float(v) for v in reference.values] + [float(mask)]
         data += [float(v) for v in reference.outer] + [0.0] * 47
-        self._reference_id = (self._reference_id + 1) % 65536
+        self._reference_id = self._reference_id % 65535 + 1
         return self.mav.debug_float_array_encode(
             time_us, REFERENCE_NAME.encode(), self._reference_id, data
         )
@@ -228,12 +236,16 @@ def _int16(x: float) -> int:
     return max(-32768, min(32767, round(x)))
 
 
-def decode_reference(msg: mavlink.MAVLink_debug_float_array_message) -> Reference | None:
-    """The step reference of a ``VSQP_REF`` ``DEBUG_FLOAT_ARRAY``, or None for another."""
+def _name(msg: mavlink.MAVLink_message) -> str:
     name = msg.name
     if isinstance(name, bytes):
         name = name.decode(errors="replace")
-    if name.rstrip("\x00") != REFERENCE_NAME:
+    return str(name).rstrip("\x00")
+
+
+def decode_reference(msg: mavlink.MAVLink_debug_float_array_message) -> Reference | None:
+    """The step reference of a ``VSQP_REF`` ``DEBUG_FLOAT_ARRAY``, or None for another."""
+    if _name(msg) != REFERENCE_NAME:
         return None
     data = list(msg.data)
     mask = int(data[4])
@@ -243,6 +255,25 @@ def decode_reference(msg: mavlink.MAVLink_debug_float_array_message) -> Referenc
         np.array(data[5:11], dtype=float),
         np.array([bool(mask >> i & 1) for i in range(4, 10)]),
     )
+
+
+def reference_ack(
+    mav: mavlink.MAVLink, reference: mavlink.MAVLink_debug_float_array_message
+) -> mavlink.MAVLink_named_value_int_message:
+    """``NAMED_VALUE_INT`` ``VSQP_RACK``: the flight controller holds ``reference``.
+
+    ``value`` is the reference's ``array_id``; ``time_boot_ms`` is from when it applies.
+    """
+    return mav.named_value_int_encode(
+        (int(reference.time_usec) // 1000) & 0xFFFFFFFF,
+        REFERENCE_ACK_NAME.encode(),
+        int(reference.array_id),
+    )
+
+
+def decode_reference_ack(msg: mavlink.MAVLink_named_value_int_message) -> int | None:
+    """The ``array_id`` a ``VSQP_RACK`` acknowledges, or None for another value."""
+    return int(msg.value) if _name(msg) == REFERENCE_ACK_NAME else None
 
 
 # -- link budget --------------------------------------------------------------------
@@ -334,5 +365,10 @@ def link_budget(
     )
     controls = [0.5] * n_channels + [0.0] * (16 - n_channels)
     actuator = _frame_len(mav.hil_actuator_controls_encode(1, controls, ARMED, 0), signed)
-    from_fc = actuator * rates.sensor_hz + heartbeat * rates.heartbeat_hz
+    ack = _frame_len(reference_ack(mav, builder.reference(1, ref)), signed)
+    from_fc = (
+        actuator * rates.sensor_hz
+        + ack * rates.sensor_hz / rates.every(rates.reference_hz)
+        + heartbeat * rates.heartbeat_hz
+    )
     return LinkBudget(to_fc, from_fc, None if baud is None else baud / 10.0)

@@ -495,7 +495,7 @@ def run_hil(
             confirm()  # the port is open and the budget fits: ask before flying
         if options.gcs is not None:
             gcs = open_link(options.gcs)
-        fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs)
+        fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs, warn=warn)
         if watch is not None:
             watch(fc)
         # real time: a tick that starts a whole period late is a missed tick
