@@ -845,6 +845,18 @@ def test_params_arm_and_disarm_against_fc(capsys):
         # a negative value is sent as the value (and refused), not taken for an option
         code, _, err = run_cli(capsys, "param", "set", "VSQP_CUTOFF", "-5", "--port", url)
         assert code == 2 and "kept VSQP_CUTOFF = 12.5 (refused -5)" in err
+        # a name the flight controller does not know gets no answer in MAVLink's
+        # parameter protocol: its list tells the name wrong, not the link silent
+        wait = ("--port", url, "--timeout", "0.5")
+        code, _, err = run_cli(capsys, "param", "get", "VSQP_CUTOF", *wait)
+        assert code == 2
+        assert err.strip().endswith("has no parameter VSQP_CUTOF; did you mean VSQP_CUTOFF?")
+        code, _, err = run_cli(capsys, "param", "set", "NOPE", "1", *wait)
+        assert code == 2 and "has no parameter NOPE (`vsqp-link param list` shows its 6)" in err
+        # a name param_id cannot carry is refused before anything is sent
+        code, _, err = run_cli(capsys, "param", "get", "X" * 17, "--port", url)
+        assert code == 2 and "has 17 characters; MAVLink's param_id holds 1 to 16" in err
+        assert len(err.strip().splitlines()) == 1
         assert run_cli(capsys, "arm", "--port", url)[0] == 0
         assert run_cli(capsys, "disarm", "--port", url)[0] == 0
 

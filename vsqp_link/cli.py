@@ -651,18 +651,24 @@ _PortOption = Annotated[str, typer.Option("--port", "-p", help="Serial device or
 _BaudOption = Annotated[int, typer.Option(help="Serial baud rate.")]
 _KeyOption = Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")]
 _SysidOption = Annotated[int, typer.Option(help="The flight controller's system id.")]
+_WaitOption = Annotated[
+    float,
+    typer.Option(
+        "--timeout", min=0.1, help="How long to wait for the flight controller's answer \\[s]."
+    ),
+]
 
 
 @contextlib.contextmanager
 def _ground_station(
-    port: str, baud: int, signing_key: Path | None, fc_sysid: int
+    port: str, baud: int, signing_key: Path | None, fc_sysid: int, timeout_s: float
 ) -> Iterator[GroundStation]:
     from vsqp_link.hil.link import open_link
 
     key = None if signing_key is None else load_signing_key(signing_key)
     link = open_link(port, baud, peer_system=fc_sysid, signing_key=key)
     try:
-        yield GroundStation(link, fc_system=fc_sysid)
+        yield GroundStation(link, fc_system=fc_sysid, timeout_s=timeout_s)
     finally:
         link.close()
 
@@ -673,10 +679,11 @@ def param_list(
     baud: _BaudOption = 921600,
     signing_key: _KeyOption = None,
     fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Every parameter of the flight controller."""
-    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
         values = gs.param_list()
     if as_json:
         print(json.dumps(values))
@@ -692,9 +699,10 @@ def param_get(
     baud: _BaudOption = 921600,
     signing_key: _KeyOption = None,
     fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
 ) -> None:
     """One parameter of the flight controller."""
-    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
         out.print(f"{name} {gs.param_get(name):g}")
 
 
@@ -707,9 +715,10 @@ def param_set(
     baud: _BaudOption = 921600,
     signing_key: _KeyOption = None,
     fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
 ) -> None:
     """Set a parameter; prints the value the flight controller reports back."""
-    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
         out.print(f"{name} {gs.param_set(name, value):g}")
 
 
@@ -719,9 +728,10 @@ def arm(
     baud: _BaudOption = 921600,
     signing_key: _KeyOption = None,
     fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
 ) -> None:
     """Arm the flight controller."""
-    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
         gs.arm(True)
     out.print("armed")
 
@@ -732,9 +742,10 @@ def disarm(
     baud: _BaudOption = 921600,
     signing_key: _KeyOption = None,
     fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
 ) -> None:
     """Disarm the flight controller."""
-    with _ground_station(port, baud, signing_key, fc_sysid) as gs:
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
         gs.arm(False)
     out.print("disarmed")
 

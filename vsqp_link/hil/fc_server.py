@@ -43,6 +43,7 @@ from vsqp_link.hil.protocol import (
     mavlink,
     mode_law,
     reference_ack,
+    text,
 )
 from vsqp_link.signals import Reference, SensorPacket
 
@@ -238,14 +239,14 @@ class FlightControllerServer:
             for p in PARAMETERS:
                 self.link.send(self._param_value(p.name))
         elif name == "PARAM_REQUEST_READ" and self._for_us(msg):
-            pname = _text(msg.param_id)
+            pname = text(msg.param_id)
             if msg.param_index >= 0 and pname == "":
                 if msg.param_index < len(PARAMETERS):
                     pname = PARAMETERS[msg.param_index].name
             if pname in self.params.values:
                 self.link.send(self._param_value(pname))
         elif name == "PARAM_SET" and self._for_us(msg):
-            pname = _text(msg.param_id)
+            pname = text(msg.param_id)
             if self.params.set(pname, float(msg.param_value)) is None:
                 self.controller = None  # new settings from the next packet on
             if pname in self.params.values:
@@ -351,9 +352,3 @@ class FlightControllerServer:
                 and self._now() - heard > self.idle_exit_s
             ):
                 break
-
-
-def _text(value: Any) -> str:
-    if isinstance(value, bytes):
-        value = value.decode(errors="replace")
-    return str(value).rstrip("\x00")

@@ -46,6 +46,7 @@ from vsqp_link.hil.protocol import (
     SensorMessages,
     decode_reference_ack,
     mavlink,
+    text,
 )
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 
@@ -239,9 +240,9 @@ class MavlinkFlightController:
         self._in.clear()
         self._n_in = 0
 
-    def _event(self, time_us: int, text: str, level: int = _WARNING) -> None:
+    def _event(self, time_us: int, message: str, level: int = _WARNING) -> None:
         if self.log is not None:
-            self.log.event(time_us, text, level)
+            self.log.event(time_us, message, level)
 
     def heartbeat(self) -> None:
         """Send our ground-station heartbeat if one is due (1 Hz of wall time)."""
@@ -274,8 +275,7 @@ class MavlinkFlightController:
             elif name == "HEARTBEAT" and m.get_srcComponent() == self.settings.fc_component:
                 self.fc_heartbeat = m
             elif name == "STATUSTEXT":
-                text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
-                self._event(self._t_us, f"flight controller: {text.rstrip(chr(0))}", 2)
+                self._event(self._t_us, f"flight controller: {text(m.text)}", 2)
             if self.gcs is not None:
                 self.gcs.write(bytes(m.get_msgbuf()))
         if self.gcs is not None:
@@ -451,13 +451,13 @@ class MavlinkFlightController:
                 self.counters.stale += len(self._receive(wait))  # answers to a resend
         if self._acks_references is None:
             self._acks_references = False
-            text = (
+            note = (
                 "the flight controller does not acknowledge VSQP_REF with VSQP_RACK: a "
                 "reference lost on the way is held until its 10 Hz repeat (docs/protocol.md)"
             )
-            self._event(t_us, text)
+            self._event(t_us, note)
             if self._warn is not None:
-                self._warn(f"warning: {text}")
+                self._warn(f"warning: {note}")
         return False
 
     # -- answers ------------------------------------------------------------------------

@@ -61,6 +61,7 @@ __all__ = [
     "link_budget",
     "mavlink",
     "mode_law",
+    "text",
 ]
 
 BRIDGE_SYSTEM, BRIDGE_COMPONENT = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER
@@ -236,16 +237,16 @@ def _int16(x: float) -> int:
     return max(-32768, min(32767, round(x)))
 
 
-def _name(msg: mavlink.MAVLink_message) -> str:
-    name = msg.name
-    if isinstance(name, bytes):
-        name = name.decode(errors="replace")
-    return str(name).rstrip("\x00")
+def text(value: str | bytes) -> str:
+    """A MAVLink ``char[N]`` field as text: decoded, the zero padding cut."""
+    if isinstance(value, bytes):
+        value = value.decode(errors="replace")
+    return str(value).rstrip("\x00")
 
 
 def decode_reference(msg: mavlink.MAVLink_debug_float_array_message) -> Reference | None:
     """The step reference of a ``VSQP_REF`` ``DEBUG_FLOAT_ARRAY``, or None for another."""
-    if _name(msg) != REFERENCE_NAME:
+    if text(msg.name) != REFERENCE_NAME:
         return None
     data = list(msg.data)
     mask = int(data[4])
@@ -273,7 +274,7 @@ def reference_ack(
 
 def decode_reference_ack(msg: mavlink.MAVLink_named_value_int_message) -> int | None:
     """The ``array_id`` a ``VSQP_RACK`` acknowledges, or None for another value."""
-    return int(msg.value) if _name(msg) == REFERENCE_ACK_NAME else None
+    return int(msg.value) if text(msg.name) == REFERENCE_ACK_NAME else None
 
 
 # -- link budget --------------------------------------------------------------------
