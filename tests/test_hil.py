@@ -306,51 +306,49 @@ def test_corrupted_bytes_are_counted_and_the_run_goes_on(tmp_path, capsys, loopb
     np.testing.assert_allclose(commands(log), loop_commands, rtol=1e-9, atol=1e-9)
 
 
-def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(tmp_path, capsys):
-    # The state of the first tick (before it, the flight controller has none) and of a
-    # tick in the step, lost on the way: the flight controller must not fly its law on
-    # no state or on the state of another tick, but wait for the tick to come again.
+def dropping(capsys, log: Path, drop: set[tuple[str, int]], loopback) -> tuple[dict, str]:
+    """``vsqp-link hil --controller indi`` against ``vsqp-link fc``, the frames ``drop``
+    lost on the way; checks that it flew as in loopback, and returns its ``--json``
+    document and what the flight controller said."""
     port = free_udp_port()
-    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
-    code, out, _ = run_cli(capsys, "hil", "--controller", "indi", "--json", "--out", str(loop_log))
-    assert code == 0
-    loopback = json.loads(out)
-    drop = {("LOCAL_POSITION_NED", 0), ("ATTITUDE_QUATERNION", 1200)}
     with fc_process(f"udpin:127.0.0.1:{port}") as proc:
         proxy = FrameDroppingUdpProxy(port, drop)
-        code, out, err = indi_through(capsys, proxy, hil_log)
+        code, out, err = indi_through(capsys, proxy, log)
     assert code == 0, err
     assert sorted(proxy.dropped) == sorted(drop)
     hil = json.loads(out)
-    assert hil["link"]["resent"] >= 2 and hil["link"]["failsafes"] == 0
-    assert_same_results(loopback["results"], hil["results"])
-    np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
-    said = " ".join(proc.stderr.read().split())
+    assert hil["link"]["failsafes"] == 0
+    results, loop_commands = loopback
+    assert_same_results(results, hil["results"])
+    np.testing.assert_allclose(commands(log), loop_commands, rtol=1e-9, atol=1e-9)
+    assert proc.stderr is not None
+    return hil, " ".join(proc.stderr.read().split())
+
+
+def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(
+    tmp_path, capsys, loopback_indi
+):
+    # The state of the first tick (before it, the flight controller has none) and of a
+    # tick in the step, lost on the way: the flight controller must not fly its law on
+    # no state or on the state of another tick, but wait for the tick to come again.
+    drop = {("LOCAL_POSITION_NED", 0), ("ATTITUDE_QUATERNION", 1200)}
+    hil, said = dropping(capsys, tmp_path / "hil.mcap", drop, loopback_indi)
+    assert hil["link"]["resent"] >= 2
     assert said.count("warning: HIL_SENSOR at 0 us came without the ATTITUDE_QUATERNION") == 1
     assert "answered 2000 sensor packets, left 2 without their state unanswered" in said
     assert "discretised for" not in said  # lost packets are no other rate
 
 
-def test_a_lost_reference_is_sent_again_and_the_step_starts_on_its_tick(tmp_path, capsys):
+def test_a_lost_reference_is_sent_again_and_the_step_starts_on_its_tick(
+    tmp_path, capsys, loopback_indi
+):
     # The reference of the yaw step's start (1 s) lost on the way to the flight
     # controller, and the acknowledgement of the step's end (2 s) on the way back.
     # Held until its 10 Hz repeat instead, the step would start 100 ms late and its
     # rise time would grow by as much.
-    port = free_udp_port()
-    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
-    code, out, _ = run_cli(capsys, "hil", "--controller", "indi", "--json", "--out", str(loop_log))
-    assert code == 0
-    loopback = json.loads(out)
     drop = {("DEBUG_FLOAT_ARRAY", 1000), ("NAMED_VALUE_INT", 2000)}
-    with fc_process(f"udpin:127.0.0.1:{port}"):
-        proxy = FrameDroppingUdpProxy(port, drop)
-        code, out, err = indi_through(capsys, proxy, hil_log)
-    assert code == 0, err
-    assert sorted(proxy.dropped) == sorted(drop)
-    hil = json.loads(out)
-    assert hil["link"]["reference_resent"] >= 2 and hil["link"]["failsafes"] == 0
-    assert_same_results(loopback["results"], hil["results"])
-    np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
+    hil, _ = dropping(capsys, tmp_path / "hil.mcap", drop, loopback_indi)
+    assert hil["link"]["reference_resent"] >= 2
 
 
 def test_fc_warns_once_when_packets_come_at_another_rate_than_its_laws(tmp_path, capsys):
