@@ -906,6 +906,41 @@ def test_fc_traffic_is_forwarded_to_another_ground_station(tmp_path):
 
 
 # -- real time -----------------------------------------------------------------------
+def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(
+    tmp_path, capsys
+):
+    # In real time nothing waits: the step's reference lost on the way is held until
+    # its 10 Hz repeat, 50 ticks later, and the flight controller's acknowledgement,
+    # which comes before its answer to the reference's tick, tells the bridge so.
+    port = free_udp_port()
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        proxy = FrameDroppingUdpProxy(port, {("DEBUG_FLOAT_ARRAY", 1000)})
+        try:
+            code, out, err = run_cli(
+                capsys,
+                "hil",
+                "--realtime",
+                "--port",
+                f"udpout:127.0.0.1:{proxy.port}",
+                "--controller",
+                "indi",
+                "--json",
+                "--out",
+                str(tmp_path / "rt.mcap"),
+            )
+        finally:
+            proxy.close()
+    assert code == 0, err
+    assert proxy.dropped == [("DEBUG_FLOAT_ARRAY", 1000)]
+    doc = json.loads(out)
+    assert doc["link"]["reference_late"] == 50
+    warnings = [line for line in err.splitlines() if "before it had their reference" in line]
+    assert len(warnings) == 1
+    assert "computed 50 answers before it had their reference (from 1.000 s" in warnings[0]
+    _, events = read_topic(tmp_path / "rt.mcap", "/vsqp/events")
+    assert sum("before it had their reference" in e["message"] for e in events) == 1
+
+
 def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(
     tmp_path, capsys, loopback_indi_peak_az
 ):
@@ -931,6 +966,7 @@ def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(
     link = doc["link"]
     assert link["answers"] > 0.9 * link["ticks"]
     assert link["ticks"] == 2000
+    assert link["reference_late"] == 0  # every reference came with its tick
     assert read_metadata(tmp_path / "rt.mcap")["link"]["clock"] == "realtime"
     (step,) = doc["results"]
     # late commands (a held answer now and then) change INDI's coupling only a little

@@ -811,7 +811,8 @@ def _hil_summary(result: HilResult) -> str:
     c, link = result.counters, result.link
     return (
         f"link: {link.frames_out} frames out, {link.frames_in} in; {c.answers} answers; "
-        f"{c.missing} missing, {c.late} late; {link.crc_errors} CRC errors, "
+        f"{c.missing} missing, {c.late} late, {c.reference_late} before their reference; "
+        f"{link.crc_errors} CRC errors, "
         f"{link.signature_rejected} bad signatures, {link.foreign} foreign; "
         f"{c.resent} ticks and {c.reference_resent} references sent again; "
         f"{c.rejected_controls} rejected and {c.clamped_controls} clamped controls; "

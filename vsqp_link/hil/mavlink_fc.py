@@ -111,6 +111,9 @@ class HilCounters:
     """Lockstep: ticks sent again for want of an answer (lost or corrupted frames)."""
     reference_resent: int = 0
     """Lockstep: new references sent again for want of their acknowledgement."""
+    reference_late: int = 0
+    """Real time: answers to a tick the flight controller computed before it had the
+    tick's reference (a lost ``VSQP_REF``, made good by its 10 Hz repeat)."""
     rejected_controls: int = 0
     clamped_controls: int = 0
     failsafes: int = 0
@@ -193,6 +196,8 @@ class MavlinkFlightController:
         self._reference_msg: Any = None
         self._reference_acked: int | None = None  # the array_id acknowledged last
         self._acks_references: bool | None = None  # None: not known yet
+        self._late_answers = 0  # answers before the acknowledgement of the reference
+        self._late_warned = False
         self._tick = 0
         self._locked = False
         self._last_u = airframe.hover_trim[None, :].copy()
@@ -264,6 +269,9 @@ class MavlinkFlightController:
         for m in msgs:
             name = m.get_type()
             if name == "HIL_ACTUATOR_CONTROLS":
+                # its acknowledgement comes before the answer to the reference's tick
+                if self._unacknowledged() and m.time_usec >= self._reference_us:
+                    self._late_answers += 1
                 actuators.append(m)
                 continue
             if name == "COMMAND_ACK":
@@ -271,7 +279,7 @@ class MavlinkFlightController:
             elif name == "NAMED_VALUE_INT":
                 acked = decode_reference_ack(m)
                 if acked is not None:
-                    self._reference_acked = acked
+                    self._acknowledged(acked)
             elif name == "HEARTBEAT" and m.get_srcComponent() == self.settings.fc_component:
                 self.fc_heartbeat = m
             elif name == "STATUSTEXT":
@@ -414,6 +422,33 @@ class MavlinkFlightController:
         self._flush_out(t)
         self._flush_in(t)
         return ActuatorCommand(t, u, armed)
+
+    def _unacknowledged(self) -> bool:
+        """The flight controller acknowledges references, and not yet the current one."""
+        return bool(
+            self._acks_references
+            and self._reference_msg is not None
+            and self._reference_acked != self._reference_msg.array_id
+        )
+
+    def _acknowledged(self, array_id: int) -> None:
+        was_waiting = self._unacknowledged()
+        self._reference_acked = array_id
+        self._acks_references = True
+        if was_waiting and not self._unacknowledged() and self._late_answers:
+            n, self._late_answers = self._late_answers, 0
+            self.counters.reference_late += n
+            note = (
+                f"the flight controller computed {n} answers before it had their "
+                f"reference (from {self._reference_us / 1e6:.3f} s; a VSQP_REF lost on "
+                "the way, made good by its 10 Hz repeat): what they fly is late by as much"
+            )
+            self._event(self._t_us, note)
+            if self._warn is not None and not self._late_warned:
+                self._late_warned = True
+                self._warn(f"warning: {note} (in lockstep, each tick waits for its reference)")
+        elif not was_waiting:
+            self._late_answers = 0
 
     def _deliver_reference(self, t_us: int) -> bool:
         """Lockstep: send the new reference alone until the flight controller
