@@ -16,8 +16,8 @@ import pytest
 from hil_peer import link_pair
 
 from vsqp_link.hil.link import load_signing_key
-from vsqp_link.hil.protocol import LinkRates, SensorMessages, mavlink
-from vsqp_link.signals import NavigationSample
+from vsqp_link.hil.protocol import LinkRates, SensorMessages, mavlink, reference_ack
+from vsqp_link.signals import NavigationSample, Reference
 
 INTEROP = Path(__file__).parent / "interop"
 pytestmark = [
@@ -112,6 +112,32 @@ def test_node_mavlink_reads_our_frames_as_pymavlink_does(tmp_path):
         assert not other["signed"]
         for py_name, js_name in _FIELDS[mine.get_type()]:
             assert float(other["fields"][js_name]) == float(getattr(mine, py_name)), py_name
+
+
+def test_node_mavlink_reads_our_reference_and_its_acknowledgement(tmp_path):
+    bridge, fc = link_pair()
+    builder = SensorMessages(bridge.mav, LinkRates())
+    values = np.array([-9.81, 0.5, -0.25, 1.0])
+    reference = Reference(
+        values, np.array([False, True, False, True]), np.full(6, 0.125), np.ones(6, bool)
+    )
+    ref = builder.reference(1_002_000, reference)
+    data = bridge.pack(ref) + fc.pack(reference_ack(fc.mav, ref))
+    path = tmp_path / "reference.bin"
+    path.write_bytes(data)
+    theirs = node("read", path)
+    assert theirs["crcErrors"] == 0
+    sent, acked = theirs["packets"]
+    assert sent["name"] == "DEBUG_FLOAT_ARRAY" and acked["name"] == "NAMED_VALUE_INT"
+    f = sent["fields"]
+    assert f["name"].rstrip("\x00") == "VSQP_REF" and int(f["arrayId"]) == ref.array_id
+    assert int(f["timeUsec"]) == 1_002_000
+    # values, the mask (bits 1 and 3, then all six outer-loop bits) and the outer loop
+    expected = [*values.astype(np.float32), float(0b1111111010), *[0.125] * 6]
+    assert [float(x) for x in f["data"][:11]] == [float(x) for x in expected]
+    g = acked["fields"]
+    assert g["name"].rstrip("\x00") == "VSQP_RACK" and int(g["value"]) == ref.array_id
+    assert int(g["timeBootMs"]) == 1002 and acked["sysid"] == 1
 
 
 def test_node_mavlink_checks_our_signatures(tmp_path):
