@@ -937,8 +937,11 @@ def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(
     warnings = [line for line in err.splitlines() if "before it had their reference" in line]
     assert len(warnings) == 1
     assert "computed 50 answers before it had their reference (from 1.000 s" in warnings[0]
-    _, events = read_topic(tmp_path / "rt.mcap", "/vsqp/events")
-    assert sum("before it had their reference" in e["message"] for e in events) == 1
+    # and the log says so where a reader of it looks first
+    assert main(["logs", "info", str(tmp_path / "rt.mcap"), "--json"]) == 0
+    warned = json.loads(capsys.readouterr().out)["warnings"]
+    (late,) = [w for w in warned if "before it had their reference" in w["message"]]
+    assert late["level"] == "warning" and late["time_s"] == pytest.approx(1.1, abs=0.01)
 
 
 def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(

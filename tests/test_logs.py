@@ -24,7 +24,7 @@ from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
 from vsqp_link.logs.integrity import check, recover, scan
-from vsqp_link.logs.recorder import McapRecorder
+from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.sequences import BUILTIN_SEQUENCES
 
 INTEROP = Path(__file__).parent / "interop"
@@ -228,6 +228,25 @@ def test_sigkill_leaves_a_recoverable_log(tmp_path):
     assert check(tmp_path / "r.mcap").valid
 
 
+def test_logs_info_lists_the_warnings_and_errors_of_a_run(tmp_path, capsys):
+    path = tmp_path / "events.mcap"
+    with McapRecorder(path, 4) as rec:
+        rec.event(1_000, "armed", LogLevel.INFO)
+        rec.event(2_500_000, "flight controller silent for 0.50 s", LogLevel.WARNING)
+        rec.event(3_000_000, "sequence aborted (roll 31 deg)", LogLevel.ERROR)
+        rec.event(4_000_000, "debug detail", LogLevel.DEBUG)
+    assert main(["logs", "info", str(path), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)["warnings"]
+    assert got == [
+        {"time_s": 2.5, "level": "warning", "message": "flight controller silent for 0.50 s"},
+        {"time_s": 3.0, "level": "error", "message": "sequence aborted (roll 31 deg)"},
+    ]
+    assert main(["logs", "info", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "warnings and errors" in text and "sequence aborted (roll 31 deg)" in text
+    assert "armed" not in text and "debug detail" not in text
+
+
 def test_logs_commands_and_exit_codes(small_log, tmp_path, capsys):
     assert main(["logs", "check", str(small_log)]) == 0
     assert "valid" in capsys.readouterr().out
@@ -237,6 +256,7 @@ def test_logs_commands_and_exit_codes(small_log, tmp_path, capsys):
     kinds = [m["kind"] for m in data["markers"]]
     assert kinds == ["run_start", "step_start", "step_end", "run_end"] * 2
     assert {"airframe", "controllers", "run"} <= set(data["metadata"])
+    assert data["warnings"] == []  # a clean loopback run
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(small_log.read_bytes()[:100_000])
     assert main(["logs", "check", str(cut)]) == 1

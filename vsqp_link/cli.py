@@ -1281,6 +1281,13 @@ def logs_info(
                 str(m.get("note") or ""),
             )
         out.print(table)
+    if i.warnings:
+        table = Table(title="warnings and errors")
+        for col in ("time (s)", "level", "message"):
+            table.add_column(col)
+        for w in i.warnings:
+            table.add_row(f"{w['time_s']:.3f}", str(w["level"]), str(w["message"]))
+        out.print(table)
     for name, data in i.metadata.items():
         keys = ", ".join(k for k in data if k != "toml")
         out.print(f"metadata {name}: {keys}")

@@ -31,6 +31,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from vsqp_link.errors import RecorderError
+from vsqp_link.logs.recorder import LogLevel
 
 __all__ = ["CheckReport", "LogInfo", "Scan", "check", "info", "recover", "scan"]
 
@@ -266,6 +267,8 @@ class LogInfo:
     end_ns: int | None
     markers: tuple[dict[str, object], ...]
     metadata: dict[str, dict[str, str]]
+    warnings: tuple[dict[str, object], ...] = ()
+    """The events of level warning and above: ``time_s``, ``level``, ``message``."""
 
     @property
     def duration_s(self) -> float:
@@ -284,6 +287,7 @@ class LogInfo:
             "channels": list(self.channels),
             "markers": list(self.markers),
             "metadata": self.metadata,
+            "warnings": list(self.warnings),
         }
 
 
@@ -293,14 +297,27 @@ def info(path: str | Path) -> LogInfo:
     if found.header is None:
         raise RecorderError(f"{path}: {found.error or 'not an MCAP file'}")
     counts: dict[int, int] = {}
-    markers = []
+    markers, warnings = [], []
     for m in found.messages:
         counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
         channel = found.channels.get(m.channel_id)
-        if channel is not None and channel.topic == "/vsqp/markers":
+        if channel is None:
+            continue
+        if channel.topic == "/vsqp/markers":
             body = json.loads(m.data)
             body.pop("timestamp", None)
             markers.append({"time_s": m.log_time * 1e-9, **body})
+        elif channel.topic == "/vsqp/events":
+            body = json.loads(m.data)
+            level = body.get("level")
+            if isinstance(level, int) and level >= LogLevel.WARNING:
+                warnings.append(
+                    {
+                        "time_s": m.log_time * 1e-9,
+                        "level": _LEVELS.get(level, str(level)),
+                        "message": str(body.get("message", "")),
+                    }
+                )
     channels = tuple(
         {
             "topic": c.topic,
@@ -320,4 +337,8 @@ def info(path: str | Path) -> LogInfo:
         end_ns=max(times) if times else None,
         markers=tuple(markers),
         metadata={m.name: dict(m.metadata) for m in found.metadata},
+        warnings=tuple(warnings),
     )
+
+
+_LEVELS = {LogLevel.WARNING: "warning", LogLevel.ERROR: "error", LogLevel.FATAL: "fatal"}
