@@ -7,6 +7,7 @@ second process gives the log of the in-process loopback run. Everything here bin
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import os
@@ -691,6 +692,28 @@ def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_com
     _, acts = read_topic(session.out, "/vsqp/actuators")
     assert len(acts) == int(seq.duration_s * af.control_rate_hz)
     assert any(not a["armed"] for a in acts)
+    # the new flight controller got the step's reference with the tick after re-arming,
+    # not at its 10 Hz repeat (up to 50 ticks later, flying hover in the step meanwhile)
+    rearmed = min(
+        e["timestamp"]["sec"] * 1e6 + e["timestamp"]["nsec"] / 1e3
+        for e in events
+        if "selecting the law and arming" in e["message"]
+    )
+    parser = mavlink.MAVLink(None)
+    _, raw = read_topic(session.out, "/vsqp/mavlink")
+    after = [
+        m
+        for r in raw
+        if r["direction"] == "to_fc"
+        and r["timestamp"]["sec"] * 1e6 + r["timestamp"]["nsec"] / 1e3 > rearmed
+        for m in parser.parse_buffer(base64.b64decode(r["data"])) or []
+        if m.get_type() == "DEBUG_FLOAT_ARRAY"
+    ]
+    first = after[0]
+    ref = decode_reference(first)
+    assert ref is not None and ref.active[3]  # the yaw step, not hover
+    # sent anew from the next tick on (a 10 Hz repeat would carry the step's 1.0 s)
+    assert rearmed < first.time_usec <= rearmed + 2000
 
 
 # -- signing --------------------------------------------------------------------------

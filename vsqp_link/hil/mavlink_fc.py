@@ -541,6 +541,9 @@ class MavlinkFlightController:
             self._last_rearm = now
             self._event(t_us, "flight controller is disarmed: selecting the law and arming")
             self._send_mode_and_arm(wait=False)
+            # and its reference, which selecting the law resets to hover: sent as new
+            # with the next tick (in lockstep, acknowledged before it)
+            self._reference = None
         self._last_u = u
         return u, armed
 
