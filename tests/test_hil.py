@@ -929,9 +929,7 @@ def test_fc_traffic_is_forwarded_to_another_ground_station(tmp_path):
 
 
 # -- real time -----------------------------------------------------------------------
-def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(
-    tmp_path, capsys
-):
+def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(tmp_path, capsys):
     # In real time nothing waits: the step's reference lost on the way is held until
     # its 10 Hz repeat, 50 ticks later, and the flight controller's acknowledgement,
     # which comes before its answer to the reference's tick, tells the bridge so.
@@ -965,6 +963,13 @@ def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(
     warned = json.loads(capsys.readouterr().out)["warnings"]
     (late,) = [w for w in warned if "before it had their reference" in w["message"]]
     assert late["level"] == "warning" and late["time_s"] == pytest.approx(1.1, abs=0.01)
+    # and the step statistics of it carry the note (the step started 100 ms late)
+    assert main(["logs", "analyze", str(tmp_path / "rt.mcap"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["warnings"] == warned
+    assert main(["logs", "analyze", str(tmp_path / "rt.mcap")]) == 0
+    note = capsys.readouterr().out.split("note: ", 1)[1].splitlines()[0]
+    assert f"at {warned[0]['time_s']:.3f} s: {warned[0]['message']}" in note
+    assert f"`vsqp-link logs info {tmp_path / 'rt.mcap'}` lists" in note
 
 
 def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(

@@ -145,7 +145,9 @@ def test_an_80_column_terminal_gets_every_figure_uncut(paper_logs, capsys, monke
     from vsqp_link import cli
 
     assert main(["logs", "analyze", str(paper_logs["yaw-x10"]), "--json"]) == 0
-    steps = json.loads(capsys.readouterr().out)["steps"]
+    doc = json.loads(capsys.readouterr().out)
+    steps = doc["steps"]
+    assert doc["warnings"] == []  # clean runs: no note under the table
     for width in (80, 200):
         screen = io.StringIO()
         monkeypatch.setattr(cli, "out", Console(file=screen, width=width, soft_wrap=True))
@@ -154,6 +156,7 @@ def test_an_80_column_terminal_gets_every_figure_uncut(paper_logs, capsys, monke
         assert "…" not in text, width
         for step in steps:
             assert f"{step['peak_az_mean']:+.4f}" in text, (width, step["controller"])
+        assert "note:" not in text
 
 
 def test_plots_are_written_per_step(paper_logs, tmp_path, capsys):

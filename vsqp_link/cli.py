@@ -1344,13 +1344,17 @@ def logs_analyze(
 ) -> None:
     """Step statistics over repetitions: mean, std, rise, overshoot, settling, coupling."""
     from vsqp_link.logs.analyze import analyze_log
+    from vsqp_link.logs.reader import read_warnings
 
     with _progress(quiet=as_json) as bar:
         stats = analyze_log(
             _existing(log), _cutoff(cutoff, "rad/s"), axis, controller, _steps_read(bar)
         )
+    # what went wrong in the runs (a failsafe, a late reference) changes what the steps show
+    warned = read_warnings(log)
     if as_json:
-        print(json.dumps({"log": str(log), "steps": [s.as_json() for s in stats]}))
+        steps = [s.as_json() for s in stats]
+        print(json.dumps({"log": str(log), "steps": steps, "warnings": warned}))
         return
     headers = (
         "controller",
@@ -1386,6 +1390,16 @@ def logs_analyze(
             )
         )
     _print_table(f"{log}: steps (post-filter {cutoff} rad/s, zero phase)", headers, rows)
+    if warned:
+        first, level = warned[0], str(warned[0]["level"])
+        if len(warned) == 1:
+            what, them = f"{'an' if level[0] in 'aeiou' else 'a'} {level}", "it"
+        else:
+            what, them = f"{len(warned)} warnings and errors, the first", "them"
+        out.print(
+            f"note: {what} in this log's runs, at {first['time_s']:.3f} s: "
+            f"{first['message']}; `vsqp-link logs info {log}` lists {them}"
+        )
 
 
 @logs_app.command("plot")

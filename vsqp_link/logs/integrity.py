@@ -33,7 +33,7 @@ from mcap.writer import Writer
 from vsqp_link.errors import RecorderError
 from vsqp_link.logs.recorder import LogLevel
 
-__all__ = ["CheckReport", "LogInfo", "Scan", "check", "info", "recover", "scan"]
+__all__ = ["CheckReport", "LogInfo", "Scan", "check", "info", "recover", "scan", "warning_event"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -308,16 +308,9 @@ def info(path: str | Path) -> LogInfo:
             body.pop("timestamp", None)
             markers.append({"time_s": m.log_time * 1e-9, **body})
         elif channel.topic == "/vsqp/events":
-            body = json.loads(m.data)
-            level = body.get("level")
-            if isinstance(level, int) and level >= LogLevel.WARNING:
-                warnings.append(
-                    {
-                        "time_s": m.log_time * 1e-9,
-                        "level": _LEVELS.get(level, str(level)),
-                        "message": str(body.get("message", "")),
-                    }
-                )
+            warning = warning_event(m.log_time, json.loads(m.data))
+            if warning is not None:
+                warnings.append(warning)
     channels = tuple(
         {
             "topic": c.topic,
@@ -342,3 +335,16 @@ def info(path: str | Path) -> LogInfo:
 
 
 _LEVELS = {LogLevel.WARNING: "warning", LogLevel.ERROR: "error", LogLevel.FATAL: "fatal"}
+
+
+def warning_event(log_time_ns: int, body: dict[str, object]) -> dict[str, object] | None:
+    """A ``/vsqp/events`` message of level warning and above, as ``logs info`` lists it
+    (``time_s``, ``level``, ``message``); None for one below."""
+    level = body.get("level")
+    if not isinstance(level, int) or level < LogLevel.WARNING:
+        return None
+    return {
+        "time_s": log_time_ns * 1e-9,
+        "level": _LEVELS.get(level, str(level)),
+        "message": str(body.get("message", "")),
+    }

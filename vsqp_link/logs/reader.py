@@ -14,9 +14,9 @@ from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 
 from vsqp_link.errors import RecorderError, VsqpLinkError
-from vsqp_link.logs.integrity import MAGIC
+from vsqp_link.logs.integrity import MAGIC, warning_event
 
-__all__ = ["iter_messages", "open_log", "read_metadata", "read_topic"]
+__all__ = ["iter_messages", "open_log", "read_metadata", "read_topic", "read_warnings"]
 
 
 def _damaged(path: str | Path, exc: Exception) -> RecorderError:
@@ -67,3 +67,10 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     """The log's metadata records, by name."""
     with open_log(path) as reader:
         return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+
+
+def read_warnings(path: str | Path) -> list[dict[str, object]]:
+    """The events of level warning and above, as ``logs info`` lists them (by the
+    index: only the ``/vsqp/events`` chunks are read)."""
+    found = (warning_event(t, body) for _, t, body in iter_messages(path, ["/vsqp/events"]))
+    return [w for w in found if w is not None]
