@@ -18,12 +18,14 @@ from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import MessageIndex
 from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
 
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
 from vsqp_link.logs.integrity import check, recover, scan
+from vsqp_link.logs.reader import read_metadata, read_warnings
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.sequences import BUILTIN_SEQUENCES
 
@@ -245,6 +247,26 @@ def test_logs_info_lists_the_warnings_and_errors_of_a_run(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "warnings and errors" in text and "sequence aborted (roll 31 deg)" in text
     assert "armed" not in text and "debug detail" not in text
+    # the recorder keeps them in a metadata record too, which a reader finds without
+    # reading the whole file: the same list
+    assert read_metadata(path)["warnings"]["count"] == "2"
+    assert read_warnings(path) == got
+
+
+def test_warnings_of_a_log_without_their_record_are_read_from_its_events(tmp_path):
+    # a log recovered after a crash has no record: the events are the source
+    path = tmp_path / "bare.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema = writer.register_schema("foxglove.Log", "jsonschema", b"{}")
+        channel = writer.register_channel("/vsqp/events", "json", schema)
+        for t_ns, level, text in ((1_000_000, 2, "fine"), (2_000_000, 4, "motors cut")):
+            body = {"timestamp": {"sec": 0, "nsec": t_ns}, "level": level, "message": text}
+            writer.add_message(channel, t_ns, json.dumps(body).encode(), t_ns)
+        writer.finish()
+    assert "warnings" not in read_metadata(path)
+    assert read_warnings(path) == [{"time_s": 0.002, "level": "error", "message": "motors cut"}]
 
 
 def test_logs_commands_and_exit_codes(small_log, tmp_path, capsys):

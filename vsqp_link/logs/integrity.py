@@ -31,9 +31,9 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from vsqp_link.errors import RecorderError
-from vsqp_link.logs.recorder import LogLevel
+from vsqp_link.logs.recorder import warning_event
 
-__all__ = ["CheckReport", "LogInfo", "Scan", "check", "info", "recover", "scan", "warning_event"]
+__all__ = ["CheckReport", "LogInfo", "Scan", "check", "info", "recover", "scan"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -333,18 +333,3 @@ def info(path: str | Path) -> LogInfo:
         warnings=tuple(warnings),
     )
 
-
-_LEVELS = {LogLevel.WARNING: "warning", LogLevel.ERROR: "error", LogLevel.FATAL: "fatal"}
-
-
-def warning_event(log_time_ns: int, body: dict[str, object]) -> dict[str, object] | None:
-    """A ``/vsqp/events`` message of level warning and above, as ``logs info`` lists it
-    (``time_s``, ``level``, ``message``); None for one below."""
-    level = body.get("level")
-    if not isinstance(level, int) or level < LogLevel.WARNING:
-        return None
-    return {
-        "time_s": log_time_ns * 1e-9,
-        "level": _LEVELS.get(level, str(level)),
-        "message": str(body.get("message", "")),
-    }

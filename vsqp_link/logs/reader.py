@@ -14,7 +14,8 @@ from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 
 from vsqp_link.errors import RecorderError, VsqpLinkError
-from vsqp_link.logs.integrity import MAGIC, warning_event
+from vsqp_link.logs.integrity import MAGIC
+from vsqp_link.logs.recorder import warning_event
 
 __all__ = ["iter_messages", "open_log", "read_metadata", "read_topic", "read_warnings"]
 
@@ -70,7 +71,14 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
 
 
 def read_warnings(path: str | Path) -> list[dict[str, object]]:
-    """The events of level warning and above, as ``logs info`` lists them (by the
-    index: only the ``/vsqp/events`` chunks are read)."""
+    """The events of level warning and above, as ``logs info`` lists them.
+
+    From the ``warnings`` metadata record the recorder writes as it finishes the file
+    (the first 100); a log without it (one recovered after a crash, or older) has its
+    events read instead, which takes as long as reading most of the file.
+    """
+    record = read_metadata(path).get("warnings")
+    if record is not None:
+        return list(json.loads(record["events"]))
     found = (warning_event(t, body) for _, t, body in iter_messages(path, ["/vsqp/events"]))
     return [w for w in found if w is not None]

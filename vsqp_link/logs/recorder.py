@@ -7,8 +7,10 @@ reference changes; ``/vsqp/markers`` at run and step boundaries; ``/vsqp/events`
 (``foxglove.Log``) for what a person should read; ``/vsqp/mavlink``, in HIL runs, the
 raw MAVLink frames of each tick in each direction. Log and publish times are
 nanoseconds of simulation time. Metadata records: ``airframe`` (the TOML text),
-``controllers`` (settings per law), ``run`` (software version, sequence, seed, ...) and,
-in HIL runs, ``link`` (port, rates, clock mode, signing, link budget).
+``controllers`` (settings per law), ``run`` (software version, sequence, seed, ...),
+in HIL runs ``link`` (port, rates, clock mode, signing, link budget), and, as the file
+is finished, ``warnings`` (the events of level warning and above: their count and the
+first 100).
 
 The recorder is a context manager: the file is started on enter and finished on exit,
 also when the run ends by an error or Ctrl-C.
@@ -40,13 +42,30 @@ from vsqp_link.logs.schemas import SCHEMAS, TOPICS
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 
-__all__ = ["McapRecorder", "LogLevel"]
+__all__ = ["LogLevel", "McapRecorder", "warning_event"]
 
 
 class LogLevel:
     """``foxglove.LogLevel`` values."""
 
     DEBUG, INFO, WARNING, ERROR, FATAL = 1, 2, 3, 4, 5
+
+
+_LEVEL_NAMES = {LogLevel.WARNING: "warning", LogLevel.ERROR: "error", LogLevel.FATAL: "fatal"}
+_WARNINGS_KEPT = 100
+
+
+def warning_event(log_time_ns: int, body: dict[str, Any]) -> dict[str, Any] | None:
+    """An event (a ``foxglove.Log`` body) of level warning and above, as ``logs info``
+    lists it: ``time_s``, ``level``, ``message``; None for one below."""
+    level = body.get("level")
+    if not isinstance(level, int) or level < LogLevel.WARNING:
+        return None
+    return {
+        "time_s": log_time_ns * 1e-9,
+        "level": _LEVEL_NAMES.get(level, str(level)),
+        "message": str(body.get("message", "")),
+    }
 
 
 _TS = '{"timestamp":{"sec":%d,"nsec":%d},'
@@ -108,6 +127,9 @@ class McapRecorder:
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}
         self._ticks = 0
+        self.warnings: list[dict[str, Any]] = []
+        """The events of level warning and above written so far (the first 100)."""
+        self._warning_count = 0
         n = n_actuators
         v3, v4 = f"[{_floats(3)}]", f"[{_floats(4)}]"
         vn = f"[{_floats(n)}]"
@@ -187,6 +209,12 @@ class McapRecorder:
             writer, self._writer = self._writer, None
             try:
                 if not self._failed:
+                    # what went wrong in the runs, where a reader finds it without
+                    # reading the events of the whole log (they sit in most chunks)
+                    writer.add_metadata(
+                        "warnings",
+                        {"count": str(self._warning_count), "events": json.dumps(self.warnings)},
+                    )
                     writer.finish()
             except OSError:
                 self._failed = True
@@ -236,6 +264,11 @@ class McapRecorder:
             "line": 0,
         }
         self._write("/vsqp/events", time_us, json.dumps(body))
+        warning = warning_event(time_us * 1000, body)
+        if warning is not None:
+            self._warning_count += 1
+            if len(self.warnings) < _WARNINGS_KEPT:
+                self.warnings.append(warning)
 
     def frames(self, time_us: int, direction: str, data: bytes, count: int) -> None:
         """Raw MAVLink frames on ``/vsqp/mavlink``: ``direction`` ``to_fc`` or ``from_fc``."""
