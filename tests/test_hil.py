@@ -271,8 +271,8 @@ def test_link_budget_counts_the_frames_the_spec_defines():
 
 
 # -- faults ---------------------------------------------------------------------------
-def indi_through(capsys, proxy, log: Path) -> tuple[int, str, str]:
-    """``vsqp-link hil --controller indi`` through a UDP ``proxy``, closed after."""
+def indi_through(capsys, proxy, log: Path, *args: str) -> tuple[int, str, str]:
+    """``vsqp-link hil --controller indi ARGS`` through a UDP ``proxy``, closed after."""
     try:
         return run_cli(
             capsys,
@@ -284,6 +284,7 @@ def indi_through(capsys, proxy, log: Path) -> tuple[int, str, str]:
             "--json",
             "--out",
             str(log),
+            *args,
         )
     finally:
         proxy.close()
@@ -936,21 +937,7 @@ def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(tm
     port = free_udp_port()
     with fc_process(f"udpin:127.0.0.1:{port}"):
         proxy = FrameDroppingUdpProxy(port, {("DEBUG_FLOAT_ARRAY", 1000)})
-        try:
-            code, out, err = run_cli(
-                capsys,
-                "hil",
-                "--realtime",
-                "--port",
-                f"udpout:127.0.0.1:{proxy.port}",
-                "--controller",
-                "indi",
-                "--json",
-                "--out",
-                str(tmp_path / "rt.mcap"),
-            )
-        finally:
-            proxy.close()
+        code, out, err = indi_through(capsys, proxy, tmp_path / "rt.mcap", "--realtime")
     assert code == 0, err
     assert proxy.dropped == [("DEBUG_FLOAT_ARRAY", 1000)]
     doc = json.loads(out)
