@@ -447,8 +447,6 @@ class MavlinkFlightController:
             if self._warn is not None and not self._late_warned:
                 self._late_warned = True
                 self._warn(f"warning: {note} (in lockstep, each tick waits for its reference)")
-        elif not was_waiting:
-            self._late_answers = 0
 
     def _deliver_reference(self, t_us: int) -> bool:
         """Lockstep: send the new reference alone until the flight controller

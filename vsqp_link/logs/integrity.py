@@ -332,4 +332,3 @@ def info(path: str | Path) -> LogInfo:
         metadata={m.name: dict(m.metadata) for m in found.metadata},
         warnings=tuple(warnings),
     )
-

@@ -127,8 +127,7 @@ class McapRecorder:
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}
         self._ticks = 0
-        self.warnings: list[dict[str, Any]] = []
-        """The events of level warning and above written so far (the first 100)."""
+        self._warnings: list[dict[str, Any]] = []  # level warning and above: the first 100
         self._warning_count = 0
         n = n_actuators
         v3, v4 = f"[{_floats(3)}]", f"[{_floats(4)}]"
@@ -213,7 +212,7 @@ class McapRecorder:
                     # reading the events of the whole log (they sit in most chunks)
                     writer.add_metadata(
                         "warnings",
-                        {"count": str(self._warning_count), "events": json.dumps(self.warnings)},
+                        {"count": str(self._warning_count), "events": json.dumps(self._warnings)},
                     )
                     writer.finish()
             except OSError:
@@ -267,8 +266,8 @@ class McapRecorder:
         warning = warning_event(time_us * 1000, body)
         if warning is not None:
             self._warning_count += 1
-            if len(self.warnings) < _WARNINGS_KEPT:
-                self.warnings.append(warning)
+            if len(self._warnings) < _WARNINGS_KEPT:
+                self._warnings.append(warning)
 
     def frames(self, time_us: int, direction: str, data: bytes, count: int) -> None:
         """Raw MAVLink frames on ``/vsqp/mavlink``: ``direction`` ``to_fc`` or ``from_fc``."""
