@@ -12,7 +12,7 @@ from vsqp_link.airframe import default_airframe_text, parse_airframe
 from vsqp_link.cli import main
 
 
-def _repeated(name, axis, amplitude, step_s, rest_s, reps=10):
+def _repeated(name, axis, amplitude, step_s, rest_s, reps=10, saturate=False):
     """A sequence file: ``reps`` steps, the first 0.5 s in, ``rest_s`` of hover after each."""
     unit = "m/s^2" if axis == "a_z" else "rad/s^2"
     return (
@@ -27,6 +27,7 @@ def _repeated(name, axis, amplitude, step_s, rest_s, reps=10):
                 f'axis = "{axis}"',
                 f'amplitude = "{amplitude} {unit}"',
                 f'duration = "{step_s} s"',
+                *(["saturate = true"] if saturate else []),
             ]
         )
         + "\n"
@@ -178,6 +179,76 @@ def test_one_repetition_has_no_spread_rather_than_a_zero_one(tmp_path, capsys):
     assert "+/-" not in row
     assert main(["logs", "plot", str(log), "-o", str(tmp_path / "plots")]) == 0
     assert list((tmp_path / "plots").glob("*.png"))
+
+
+def _without_limit_counts(src, dst):
+    """``src`` copied as a log written before step ends carried their limit counts."""
+    from mcap.writer import Writer
+
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        writer = Writer(out)
+        writer.start()
+        channels = {}
+        for schema, channel, m in make_reader(f).iter_messages():
+            if channel.id not in channels:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data)
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, sid
+                )
+            data = m.data
+            if channel.topic == "/vsqp/markers":
+                body = json.loads(data)
+                body.pop("ticks", None), body.pop("ticks_at_limit", None)
+                data = json.dumps(body).encode()
+            writer.add_message(channels[channel.id], m.log_time, data, m.publish_time)
+        writer.finish()
+
+
+def test_analyze_gives_each_step_its_share_of_ticks_with_a_command_at_a_limit(
+    paper_logs, tmp_path, capsys
+):
+    from vsqp_link.airframe import default_airframe
+    from vsqp_link.logs.reader import read_topic
+
+    seq, log = tmp_path / "large-x2.toml", tmp_path / "large.mcap"
+    seq.write_text(_repeated("large-x2", "r_dot", 2.5, 0.5, 1.0, reps=2, saturate=True))
+    assert main(["hil", "-s", str(seq), "-c", "andi", "--out", str(log), "--json"]) == 0
+    steps, _ = _analyze(log, capsys)
+    fraction, peak = steps["andi"]["at_limit_fraction"], steps["andi"]["peak_az_mean"]
+    # counted again from the recorded commands: the ticks of both steps with a command
+    # at 0 or 9600
+    af = default_airframe()
+    marker_t, markers = read_topic(log, "/vsqp/markers")
+    starts = [t for t, m in zip(marker_t, markers, strict=True) if m["kind"] == "step_start"]
+    ends = [t for t, m in zip(marker_t, markers, strict=True) if m["kind"] == "step_end"]
+    t, msgs = read_topic(log, "/vsqp/actuators")
+    u = np.array([m["command_pprz"] for m in msgs])
+    at = ((u <= af.u_min) | (u >= af.u_max)).any(axis=1)
+    inside = np.zeros(len(t), dtype=bool)
+    for a, b in zip(starts, ends, strict=True):
+        inside |= (t >= a) & (t < b)
+    assert len(starts) == 2 and inside.sum() == 2 * 250
+    assert fraction == pytest.approx(at[inside].mean(), abs=1e-12)
+    assert 0.5 < fraction < 1.0
+    assert main(["logs", "analyze", str(log)]) == 0
+    shown = capsys.readouterr().out
+    assert (
+        f"note: andi r_dot +2.5: a command at its limit in {fraction:.0%} of the ticks "
+        "of its 2 steps" in shown
+    )
+    # steps inside the limits: 0, and no note
+    inside_limits, _ = _analyze(paper_logs["yaw-x10"], capsys)
+    assert {s["at_limit_fraction"] for s in inside_limits.values()} == {0.0}
+    assert main(["logs", "analyze", str(paper_logs["yaw-x10"])]) == 0
+    assert "at its limit" not in capsys.readouterr().out
+    # a log whose step ends do not say: unknown, not 0
+    old = tmp_path / "old.mcap"
+    _without_limit_counts(log, old)
+    steps, _ = _analyze(old, capsys)
+    assert steps["andi"]["at_limit_fraction"] is None
+    assert steps["andi"]["peak_az_mean"] == peak
+    assert main(["logs", "analyze", str(old)]) == 0
+    assert "at its limit" not in capsys.readouterr().out
 
 
 def test_export_columns_equal_the_messages(paper_logs, tmp_path):

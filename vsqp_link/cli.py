@@ -111,10 +111,18 @@ def _print_holds_and_limits(
     for s in steps:
         if s.at_limit_fraction > 0:
             out.print(
-                f"note: {s.controller} {s.axis} {s.amplitude:+g}: a command at its limit "
-                f"in {s.at_limit_fraction:.0%} of the step's ticks"
+                _at_limit_note(s.controller, s.axis, s.amplitude, s.at_limit_fraction, 1)
                 + (hint if allocation is Allocation.PINV else "")
             )
+
+
+def _at_limit_note(
+    controller: str, axis: str, amplitude: float, fraction: float, steps: int
+) -> str:
+    """The note on steps whose commands sat at a limit (``hil``, ``logs analyze``)."""
+    share = "under 1%" if fraction < 0.005 else f"{fraction:.0%}"
+    where = "the step's ticks" if steps == 1 else f"the ticks of its {steps} steps"
+    return f"note: {controller} {axis} {amplitude:+g}: a command at its limit in {share} of {where}"
 
 
 def _figure_path(path: Path) -> Path:
@@ -1390,6 +1398,13 @@ def logs_analyze(
             )
         )
     _print_table(f"{log}: steps (post-filter {cutoff} rad/s, zero phase)", headers, rows)
+    for s in stats:
+        if s.at_limit_fraction:
+            out.print(
+                _at_limit_note(
+                    s.controller, s.axis, s.amplitude, s.at_limit_fraction, s.repetitions
+                )
+            )
     if warned:
         first, level = warned[0], str(warned[0]["level"])
         if len(warned) == 1:

@@ -189,6 +189,10 @@ class Marker:
     note : str
         Free text: the repetition and segment name of a step, the shape of a segment,
         the cause of an abort, ``interrupted`` or ``aborted`` on a run's end.
+    ticks, ticks_at_limit : int or None
+        On a step's end: the control ticks of the step, and those in which some actuator
+        command sat at a limit (``logs analyze`` reports the share without decoding the
+        commands). None elsewhere, and for a batch of vehicles.
     """
 
     time_us: int
@@ -201,3 +205,5 @@ class Marker:
     amplitude: float | None = None
     step_index: int | None = None
     note: str = ""
+    ticks: int | None = None
+    ticks_at_limit: int | None = None

@@ -9,7 +9,8 @@ step with one standard deviation.
 Figures on the stepped axis (per repetition, then mean and std): rise time to
 ``1 - 1/e`` of the commanded amplitude, overshoot beyond it (fraction of the
 amplitude), and settling time into a band of 5 % of the amplitude around it. On every
-other axis: the signed peak deviation.
+other axis: the signed peak deviation. Where the repetitions carry their count of ticks
+with an actuator command at a limit, the share of such ticks over all of them.
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ class Repetition:
     duration_s: float
     t_s: np.ndarray
     outputs: np.ndarray
+    ticks: int | None = None
+    """Control ticks of the step, where the log says (its ``step_end`` marker)."""
+    ticks_at_limit: int | None = None
+    """Of these, the ticks with an actuator command at a limit."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +65,9 @@ class StepStatistics:
     peak_mean: dict[str, float]
     peak_std: dict[str, float | None]
     peak_az_ratio_to_indi: float | None = None
+    at_limit_fraction: float | None = None
+    """Share of the repetitions' ticks with an actuator command at a limit; None when
+    some repetition does not say (a log written before the count was recorded)."""
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -75,6 +83,7 @@ class StepStatistics:
             "peak_az_mean": self.peak_mean["a_z"],
             "peak_az_std": self.peak_std["a_z"],
             "peak_az_ratio_to_indi": self.peak_az_ratio_to_indi,
+            "at_limit_fraction": self.at_limit_fraction,
             "peak_mean": self.peak_mean,
             "peak_std": self.peak_std,
         }
@@ -158,6 +167,13 @@ def step_statistics(
     peak_stepped = float(np.max(sign * y_mean))
     overshoot = max(0.0, (peak_stepped - abs(first.amplitude)) / abs(first.amplitude))
     peaks_arr = np.array(peaks)
+    counted = [r for r in reps if r.ticks is not None and r.ticks_at_limit is not None]
+    ticks = sum(r.ticks or 0 for r in counted)
+    at_limit = (
+        sum(r.ticks_at_limit or 0 for r in counted) / ticks
+        if len(counted) == len(reps) and ticks
+        else None
+    )
     return StepStatistics(
         controller=first.controller,
         sequence=first.sequence,
@@ -176,4 +192,5 @@ def step_statistics(
             name: float(peaks_arr[:, i].std(ddof=1)) if len(reps) > 1 else None
             for i, name in enumerate(OUTPUTS)
         },
+        at_limit_fraction=at_limit,
     )

@@ -37,6 +37,10 @@ class StepResult:
     peak_abs_deviation: dict[str, float]
     at_limit_fraction: float = 0.0
     """Fraction of the step's ticks with an actuator command at a limit."""
+    ticks: int = 0
+    """Control ticks of the step."""
+    ticks_at_limit: int = 0
+    """Of these, the ticks with an actuator command at a limit."""
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -63,7 +67,7 @@ class _Open:
         self.prev_t = marker_time_us
         self.prev_y = y0[:, self.j].copy()
         self.ticks = 0
-        self.at_limit = np.zeros(batch)
+        self.at_limit = np.zeros(batch, dtype=np.int64)
 
 
 class StepObserver:
@@ -134,6 +138,8 @@ class StepObserver:
                         name: float(abs(s.peak[b, i])) for i, name in enumerate(OUTPUTS)
                     },
                     at_limit_fraction=float(s.at_limit[b]) / s.ticks if s.ticks else 0.0,
+                    ticks=s.ticks,
+                    ticks_at_limit=int(s.at_limit[b]),
                 )
             )
         self.results.extend(out)

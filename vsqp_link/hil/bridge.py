@@ -339,6 +339,14 @@ class Bridge:
             note = (
                 e.step.label if is_step else " ".join(x for x in (e.step.shape, e.step.label) if x)
             )
+            # a step's end carries its count of ticks at a limit (one vehicle only)
+            ended = (
+                self.observer.step_ended(e.step_index)
+                if is_step and e.kind is EventKind.STEP_END
+                else []
+            )
+            outcome.steps.extend(ended)
+            counted = ended[0] if len(ended) == 1 else None
             self._emit(
                 Marker(
                     t_us,
@@ -351,11 +359,11 @@ class Bridge:
                     amplitude=e.step.amplitude,
                     step_index=e.step_index,
                     note=note,
+                    ticks=None if counted is None else counted.ticks,
+                    ticks_at_limit=None if counted is None else counted.ticks_at_limit,
                 )
             )
-            if not is_step:
-                continue
-            if e.kind is EventKind.STEP_START:
+            if is_step and e.kind is EventKind.STEP_START:
                 self.observer.step_started(
                     t_us,
                     e.step_index,
@@ -365,8 +373,6 @@ class Bridge:
                     sequence.name,
                     truth.outputs,
                 )
-            else:
-                outcome.steps.extend(self.observer.step_ended(e.step_index))
 
     def fly(
         self,

@@ -1,8 +1,9 @@
 """``vsqp-link logs analyze``: step statistics over repetitions, read from a log.
 
 Reads the step markers, then only the ground-truth messages inside each step's window
-(the indexed reader skips the chunks outside them), groups the steps by controller,
-sequence, axis and amplitude, and hands each group to
+(the indexed reader skips the chunks outside them); a step's count of ticks with a
+command at a limit comes from its ``step_end`` marker, not from the commands. Groups the
+steps by controller, sequence, axis and amplitude, and hands each group to
 :func:`vsqp_link.analysis.repetitions.step_statistics`.
 """
 
@@ -66,7 +67,7 @@ def read_repetitions(
                 open_steps[key] = (t, body)
             elif body["kind"] == "step_end" and key in open_steps:
                 start, start_body = open_steps.pop(key)
-                windows.append((start, t, start_body, runs_end.get(body["run_index"])))
+                windows.append((start, t, start_body, runs_end.get(body["run_index"]), body))
         if not windows:
             raise ConfigError(f"{path}: no complete step (step_start and step_end markers)")
         windows = [
@@ -80,7 +81,7 @@ def read_repetitions(
             raise ConfigError(f"{path}: no {what} step in the log")
         reps = []
         rate = None
-        for done, (start, end, body, run_end) in enumerate(windows, 1):
+        for done, (start, end, body, run_end, end_body) in enumerate(windows, 1):
             lo = max(start - int(pre_s * 1e9), 0)
             hi = end + int(post_s * 1e9)
             if run_end is not None:
@@ -103,6 +104,8 @@ def read_repetitions(
                     (end - start) * 1e-9,
                     t_rel,
                     np.array(rows, dtype=float),
+                    end_body.get("ticks"),
+                    end_body.get("ticks_at_limit"),
                 )
             )
             if progress is not None:

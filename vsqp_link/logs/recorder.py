@@ -326,6 +326,9 @@ class McapRecorder:
             "step_index": marker.step_index,
             "note": marker.note,
         }
+        if marker.ticks is not None:
+            body["ticks"] = marker.ticks
+            body["ticks_at_limit"] = marker.ticks_at_limit
         self._write("/vsqp/markers", marker.time_us, json.dumps(body))
         self._reference(marker.time_us, marker.reference)
         self._controller = marker.controller

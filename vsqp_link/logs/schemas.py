@@ -180,6 +180,15 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             },
             "step_index": {"type": ["integer", "null"]},
             "note": {"type": "string"},
+            "ticks": {
+                "type": "integer",
+                "description": "step_end: the control ticks of the step",
+            },
+            "ticks_at_limit": {
+                "type": "integer",
+                "description": "step_end: the ticks in which some actuator command sat at "
+                "a limit (the step's figures then show the allocation clipped)",
+            },
         },
     ),
     "vsqp_link.MavlinkFrames": _schema(
