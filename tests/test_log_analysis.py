@@ -342,6 +342,10 @@ def test_identify_recovers_the_corner_frequencies_under_noise(tmp_path, capsys):
     np.testing.assert_allclose(
         identified.eps_u, [fits[m.name]["corner_frequency_rad_s"] for m in identified.motors]
     )
+    # first-order motors: the two phases agree, and no note says otherwise
+    assert not any(f["phases_differ"] for f in fits.values())
+    assert main(["logs", "identify", str(log)]) == 0
+    assert "note:" not in capsys.readouterr().out
 
 
 def test_identify_separates_spin_up_from_spin_down(tmp_path, capsys):
@@ -354,6 +358,12 @@ def test_identify_separates_spin_up_from_spin_down(tmp_path, capsys):
         assert fits[m.name]["spin_up_rad_s"] == pytest.approx(m.spin_up_rad_s, rel=0.02)
         assert fits[m.name]["spin_down_rad_s"] == pytest.approx(m.spin_down_rad_s, rel=0.02)
         assert fits[m.name]["spin_up_rad_s"] > fits[m.name]["spin_down_rad_s"] * 1.2
+        assert fits[m.name]["phases_differ"]
+    # asked for one corner frequency, the user is told that one does not describe them
+    assert main(["logs", "identify", str(log)]) == 0
+    shown = capsys.readouterr().out
+    assert "note: spin-up and spin-down differ (front, right, back, left)" in shown
+    assert "--asymmetric fits both" in shown
 
 
 def test_identify_fits_across_runs_and_gaps_as_if_each_piece_were_alone():

@@ -1533,6 +1533,13 @@ def logs_identify(
             f"{f.residual_rms_pprz:.2f}",
         )
     out.print(table)
+    differ = [f.actuator for f in fits if f.phases_differ]
+    if differ and not asymmetric:
+        out.print(
+            f"note: spin-up and spin-down differ ({', '.join(differ)}): a single corner "
+            "frequency is a compromise between them, and its interval understates its "
+            "error; --asymmetric fits both"
+        )
     if write_airframe is not None:
         out.print(f"wrote {write_airframe}")
 

@@ -12,6 +12,11 @@ each piece gets its own initial state while the corner frequency is shared. With
 ``asymmetric``, spin-up and spin-down have their own corner frequencies
 (``e_up`` while the command is above the state, ``e_down`` below). Confidence intervals
 come from the Jacobian at the optimum (95 %, normal approximation).
+
+The two-phase fit is made in any case: where its spin-up and spin-down intervals do not
+overlap, the actuator is not first-order (``phases_differ``), and the single corner
+frequency is a compromise whose interval, computed as if the model were right,
+understates its error.
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ class ActuatorFit:
     spin_down_ci95: float | None
     residual_rms_pprz: float
     samples: int
+    phases_differ: bool = False
+    """Spin-up and spin-down corner frequencies differ beyond both 95 % intervals."""
 
     def as_json(self) -> dict[str, object]:
         return dict(self.__dict__)
@@ -127,14 +134,25 @@ def fit_first_order(
                 f"{np.ptp(c):.3g}): nothing to identify"
             )
         p_sym, ci_sym, rms = _fit(c, y, bounds, dt, False, 20.0)
+        p_asym, ci_asym, rms_asym = _fit(c, y, bounds, dt, True, float(p_sym[0]))
+        differ = bool(abs(p_asym[0] - p_asym[1]) > ci_asym[0] + ci_asym[1])
         up = down = up_ci = down_ci = None
         if asymmetric:
-            p_asym, ci_asym, rms = _fit(c, y, bounds, dt, True, float(p_sym[0]))
             up, down = float(p_asym[0]), float(p_asym[1])
             up_ci, down_ci = float(ci_asym[0]), float(ci_asym[1])
+            rms = rms_asym
         fits.append(
             ActuatorFit(
-                name, float(p_sym[0]), float(ci_sym[0]), up, up_ci, down, down_ci, rms, len(y)
+                name,
+                float(p_sym[0]),
+                float(ci_sym[0]),
+                up,
+                up_ci,
+                down,
+                down_ci,
+                rms,
+                len(y),
+                differ,
             )
         )
     return fits
