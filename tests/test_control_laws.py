@@ -182,3 +182,48 @@ def test_holding_hover_after_a_yaw_step_saturates_nothing(vsqp):
     assert np.abs(y[:, 0, 0] - y[0, 0, 0]).max() < 1e-3  # ANDI keeps a_z while braking
     _, yd = trace.window("y_desired", 2.0, 4.0)
     assert np.abs(yd[:, 0, 3]).max() <= 0.5 * vsqp.authority[3] + 1e-9
+
+
+def test_after_a_yaw_step_the_vehicle_brakes_and_holds_the_heading_where_it_stops(vsqp):
+    # the yaw-step leaves the vehicle turning at about 1 rad/s. Reduced model of what
+    # follows: ANDI makes r_dot a first order at eps_y[r_dot] of the demand, which is the
+    # attitude loop's rate damping clipped to half the authority until |r| < 0.05 rad/s,
+    # then its heading hold at the heading reached (scipy's integrator, not the loop)
+    from scipy.integrate import solve_ivp
+
+    from vsqp_link.control import OuterLoopConfig
+    from vsqp_link.rotations import heading_rad
+
+    _, trace = fly(
+        vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)), BUILTIN_SEQUENCES["yaw-step"]
+    )
+    t, r = trace.array("time_s"), trace.array("rates")[:, 0, 2]
+    r_dot = trace.array("outputs")[:, 0, 3]
+    heading = np.unwrap(heading_rad(trace.array("attitude")[:, 0]))
+    end = np.searchsorted(t, 2.0)  # the step ends
+    cfg = OuterLoopConfig()
+    kp, kd = cfg.yaw_w_n_rad_s**2, 2 * cfg.damping * cfg.yaw_w_n_rad_s
+    a, eps = cfg.authority_fraction * vsqp.authority[3], vsqp.eps_y[3]
+
+    def braking(_, x):  # heading, rate, r_dot
+        return [x[1], x[2], eps * (np.clip(-kd * x[1], -a, a) - x[2])]
+
+    def slow(_, x):
+        return abs(x[1]) - cfg.yaw_capture_rate_rad_s
+
+    slow.terminal, slow.direction = True, -1
+    first = solve_ivp(braking, (0, 3), [0.0, r[end], r_dot[end]], events=slow, max_step=1e-3)
+    t_stop, travel = first.t[-1], first.y[0, -1]
+    stopped = end + np.flatnonzero(np.abs(r[end:]) < cfg.yaw_capture_rate_rad_s)[0]
+    assert t[stopped] - t[end] == pytest.approx(t_stop, rel=0.05)
+    turned = heading[stopped:] - heading[end]
+    assert turned[0] == pytest.approx(travel, rel=0.05)
+
+    def hold(_, x):
+        return [x[1], x[2], eps * (np.clip(-kp * (x[0] - travel) - kd * x[1], -a, a) - x[2])]
+
+    second = solve_ivp(hold, (0, 2), first.y[:, -1], max_step=1e-3)
+    assert turned[-1] == pytest.approx(second.y[0, -1], rel=0.05)
+    # no turn back through the overshoot: what held the heading of the step's end did
+    assert np.abs(turned - turned[0]).max() < 0.02
+    assert np.abs(r[-50:]).max() < 0.01

@@ -504,6 +504,15 @@ def test_the_paper_protocol_in_one_command_reproduces_results_1_and_2(tmp_path, 
     assert code == 0, err
     results = json.loads(out)["results"]
     assert len(results) == 3 * 2 * 10
+    # every step starts from hover: each has its rise time, and the truth on its axis
+    # just before it is within 5 % of its amplitude of the hover value (0)
+    assert all(r["rise_time_s"] is not None for r in results)
+    marker_t, markers = read_topic(log, "/vsqp/markers")
+    t, truth = read_topic(log, "/vsqp/truth")
+    for when, m in zip(marker_t, markers, strict=True):
+        if m["kind"] == "step_start":
+            y = [x["outputs"][m["axis"]] for x in truth[np.searchsorted(t, when) - 10 :][:11]]
+            assert np.abs(y).max() < 0.05 * m["amplitude"], m
     code, out, err = run_cli(capsys, "logs", "analyze", str(log), "--json", "--cutoff", "none")
     assert code == 0, err
     groups = {(g["controller"], g["axis"]): g for g in json.loads(out)["steps"]}

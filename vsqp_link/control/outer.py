@@ -4,7 +4,13 @@ Each loop turns a state error into an inner-loop demand with a critically damped
 second-order law, ``y_d = w_n^2 (x_ref - x) - 2 zeta w_n x_dot``:
 
 - attitude hold: body angular-acceleration demands ``p_dot, q_dot, r_dot`` from the
-  attitude error (level, at the heading captured when the yaw axis is released);
+  attitude error (level, at a held heading). When a step on the yaw axis ends, the
+  vehicle still turns: the loop first brakes the yaw rate (the held heading follows
+  the vehicle's), and holds the heading where the rate has fallen below
+  ``yaw_capture_rate_rad_s``. Holding the heading of the step's end instead made the
+  vehicle turn back through its overshoot, with demands clipped to the authority: after
+  a 1 s yaw-acceleration step it was still turning 3 s later, and the next step of a
+  sequence started from a turning vehicle, not from hover;
 - altitude hold: the body-z specific force ``a_z`` that gives the demanded vertical
   acceleration at the current tilt.
 
@@ -44,6 +50,9 @@ class OuterLoopConfig:
         fraction of what the airframe can give on each axis from hover
         (``Airframe.authority``), so that holding hover does not saturate the motors
         and leaves the rest to the other axes.
+    yaw_capture_rate_rad_s : float
+        After a step on the yaw axis, the yaw rate below which the heading is held
+        (above it, the loop brakes the rate).
     """
 
     attitude: bool = True
@@ -53,6 +62,7 @@ class OuterLoopConfig:
     altitude_w_n_rad_s: float = 2.0
     damping: float = 0.9
     authority_fraction: float = 0.5
+    yaw_capture_rate_rad_s: float = 0.05
 
 
 class OuterLoops:
@@ -87,6 +97,7 @@ class OuterLoops:
         self._active_prev = np.zeros(4, dtype=bool)
         self._outer_prev: np.ndarray | None = None
         self._q_ref_conj = np.zeros((1, 4))
+        self._braking: np.ndarray | None = None  # (B,): yaw still braked after a step
 
     def update(
         self,
@@ -116,8 +127,19 @@ class OuterLoops:
                 released = released.copy()
                 released[3] = True
             self._outer_prev = np.array(now, dtype=bool) if outer_on else None
-        if self.heading_ref is None or released[3]:
-            self.heading_ref = heading_rad(attitude)
+        if self.heading_ref is None or released[3] or self._braking is not None:
+            # a braking vehicle's held heading follows its own: the yaw loop then damps
+            # the rate alone, and the heading is kept once the rate is small
+            heading = heading_rad(attitude)
+            if self.heading_ref is None:
+                self.heading_ref = heading
+            else:
+                braking = np.full(batch, bool(released[3]))
+                if self._braking is not None:
+                    braking |= self._braking
+                self.heading_ref = np.where(braking, heading, self.heading_ref)
+                braking &= np.abs(rates[:, 2]) >= self.config.yaw_capture_rate_rad_s
+                self._braking = braking if braking.any() else None
             half = 0.5 * self.heading_ref
             # conj(q_ref) for q_ref the pure rotation about z to the held heading
             self._q_ref_conj = np.zeros((batch, 4))
