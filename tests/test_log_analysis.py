@@ -251,6 +251,30 @@ def test_analyze_gives_each_step_its_share_of_ticks_with_a_command_at_a_limit(
     assert "at its limit" not in capsys.readouterr().out
 
 
+def test_a_step_flown_before_the_vehicle_settled_is_noted_by_hil_and_analyze(tmp_path, capsys):
+    from vsqp_link.logs.reader import read_topic
+
+    # 0.3 s after a 1 s yaw step the vehicle is still braking its yaw rate
+    seq, log = tmp_path / "tight.toml", tmp_path / "tight.mcap"
+    seq.write_text(_repeated("tight", "r_dot", 1.0, 1.0, 0.3, reps=2))
+    capsys.readouterr()
+    assert main(["hil", "-s", str(seq), "-c", "andi", "--out", str(log)]) == 0
+    shown = capsys.readouterr().out
+    # the truth before each step start, read from the log
+    marker_t, markers = read_topic(log, "/vsqp/markers")
+    starts = [t for t, m in zip(marker_t, markers, strict=True) if m["kind"] == "step_start"]
+    t, truth = read_topic(log, "/vsqp/truth")
+    r_dot = np.array([m["outputs"]["r_dot"] for m in truth])
+    before = [r_dot[(t > s - 20_000_000) & (t <= s)].mean() for s in starts]
+    assert abs(before[0]) < 0.02 and before[1] < -0.5
+    assert "note: andi r_dot +1: 1 of 2 steps started before the vehicle settled" in shown
+    steps, _ = _analyze(log, capsys)
+    assert steps["andi"]["unsettled_repetitions"] == 1
+    assert steps["andi"]["start_offset_max"] == pytest.approx(before[1], abs=0.02)
+    assert main(["logs", "analyze", str(log)]) == 0
+    assert "1 of 2 steps started before the vehicle settled" in capsys.readouterr().out
+
+
 def test_export_columns_equal_the_messages(paper_logs, tmp_path):
     out = tmp_path / "cols.npz"
     assert (

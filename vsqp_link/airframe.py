@@ -25,7 +25,9 @@ from vsqp_link.errors import AirframeError, read_text_file
 
 __all__ = [
     "GRAVITY_M_S2",
+    "HOVER_OUTPUTS",
     "OUTPUTS",
+    "OUTPUT_UNITS",
     "Airframe",
     "Motor",
     "acting",
@@ -43,6 +45,9 @@ OUTPUTS: tuple[str, ...] = ("a_z", "p_dot", "q_dot", "r_dot")
 """Names of the controlled outputs, in the order of the rows of ``F_u``."""
 
 OUTPUT_UNITS: tuple[str, ...] = ("m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
+
+HOVER_OUTPUTS: tuple[float, ...] = (-GRAVITY_M_S2, 0.0, 0.0, 0.0)
+"""The outputs in hover: ``a_z = -g`` (specific force, FRD), no rotation."""
 
 _NONZERO_RTOL = 1e-9
 
@@ -241,9 +246,7 @@ class Airframe:
     @cached_property
     def hover_outputs(self) -> np.ndarray:
         """The outputs in hover: ``a_z = -g`` (specific force, FRD), no rotation."""
-        y = np.zeros(len(OUTPUTS))
-        y[0] = -GRAVITY_M_S2
-        return y
+        return np.array(HOVER_OUTPUTS)
 
     @cached_property
     def hover_trim(self) -> np.ndarray:

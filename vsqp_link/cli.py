@@ -28,6 +28,7 @@ from rich.table import Table
 
 from vsqp_link import __version__
 from vsqp_link.airframe import (
+    OUTPUT_UNITS,
     OUTPUTS,
     Airframe,
     airframe_to_toml,
@@ -114,6 +115,27 @@ def _print_holds_and_limits(
                 _at_limit_note(s.controller, s.axis, s.amplitude, s.at_limit_fraction, 1)
                 + (hint if allocation is Allocation.PINV else "")
             )
+    groups: dict[tuple[str, str, float], list[StepResult]] = {}
+    for s in steps:
+        groups.setdefault((s.controller, s.axis, s.amplitude), []).append(s)
+    for (controller, axis, amplitude), group in groups.items():
+        late = [s.start_offset for s in group if s.unsettled]
+        if late:
+            worst = max(late, key=abs)
+            out.print(_unsettled_note(controller, axis, amplitude, len(late), len(group), worst))
+
+
+def _unsettled_note(
+    controller: str, axis: str, amplitude: float, unsettled: int, steps: int, worst: float
+) -> str:
+    """The note on steps that started before the vehicle settled (``hil``, ``analyze``)."""
+    unit = OUTPUT_UNITS[OUTPUTS.index(axis)]
+    which = "the step" if steps == 1 else f"{unsettled} of {steps} steps"
+    return (
+        f"note: {controller} {axis} {amplitude:+g}: {which} started before the vehicle "
+        f"settled ({axis} up to {worst:+.2g} {unit} from hover at the start), so the "
+        "figures are measured from a moving start; rest longer before the step"
+    )
 
 
 def _at_limit_note(
@@ -1403,6 +1425,17 @@ def logs_analyze(
             out.print(
                 _at_limit_note(
                     s.controller, s.axis, s.amplitude, s.at_limit_fraction, s.repetitions
+                )
+            )
+        if s.unsettled_repetitions:
+            out.print(
+                _unsettled_note(
+                    s.controller,
+                    s.axis,
+                    s.amplitude,
+                    s.unsettled_repetitions,
+                    s.repetitions,
+                    s.start_offset_max,
                 )
             )
     if warned:

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from vsqp_link.airframe import OUTPUTS
+from vsqp_link.airframe import OUTPUT_UNITS, OUTPUTS
 from vsqp_link.analysis.coupling import Loop, Peak, frequency_grid, frequency_response
 from vsqp_link.analysis.repetitions import StepStatistics
 
@@ -151,7 +151,7 @@ def envelope(
     return fig
 
 
-_UNITS = {"a_z": "m/s^2", "p_dot": "rad/s^2", "q_dot": "rad/s^2", "r_dot": "rad/s^2"}
+_UNITS = dict(zip(OUTPUTS, OUTPUT_UNITS, strict=True))
 _COLOURS = {"andi": "m", "indi": "b", "ll-indi": "g"}
 
 

@@ -10,7 +10,10 @@ Figures on the stepped axis (per repetition, then mean and std): rise time to
 ``1 - 1/e`` of the commanded amplitude, overshoot beyond it (fraction of the
 amplitude), and settling time into a band of 5 % of the amplitude around it. On every
 other axis: the signed peak deviation. Where the repetitions carry their count of ticks
-with an actuator command at a limit, the share of such ticks over all of them.
+with an actuator command at a limit, the share of such ticks over all of them. And the
+repetitions that started before the vehicle settled: their stepped axis, averaged over
+the last ``SETTLE_AVERAGE_S`` before the step, further than ``UNSETTLED_FRACTION`` of the
+amplitude from its hover value.
 """
 
 from __future__ import annotations
@@ -20,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsqp_link.airframe import OUTPUTS
-from vsqp_link.analysis.steps import RISE_FRACTION
+from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
+from vsqp_link.analysis.steps import RISE_FRACTION, SETTLE_AVERAGE_S, UNSETTLED_FRACTION
 from vsqp_link.errors import ConfigError
 
 __all__ = ["Repetition", "StepStatistics", "step_statistics"]
@@ -68,6 +71,11 @@ class StepStatistics:
     at_limit_fraction: float | None = None
     """Share of the repetitions' ticks with an actuator command at a limit; None when
     some repetition does not say (a log written before the count was recorded)."""
+    unsettled_repetitions: int = 0
+    """Repetitions whose stepped axis started further than ``UNSETTLED_FRACTION`` of the
+    amplitude from hover: the vehicle had not settled from what came before."""
+    start_offset_max: float = 0.0
+    """The start offset of largest magnitude, signed (raw outputs, SI unit of the axis)."""
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -84,6 +92,8 @@ class StepStatistics:
             "peak_az_std": self.peak_std["a_z"],
             "peak_az_ratio_to_indi": self.peak_az_ratio_to_indi,
             "at_limit_fraction": self.at_limit_fraction,
+            "unsettled_repetitions": self.unsettled_repetitions,
+            "start_offset_max": self.start_offset_max,
             "peak_mean": self.peak_mean,
             "peak_std": self.peak_std,
         }
@@ -138,13 +148,17 @@ def step_statistics(
     first = reps[0]
     j = OUTPUTS.index(first.axis)
     n = min(len(r.t_s) for r in reps)
-    filtered = []
+    filtered, offsets = [], []
     for r in reps:
         # deviation from the raw value at the step start (the last sample before the step
         # acts), then the zero-phase filter: a filtered baseline would already hold part
         # of the step, smeared backwards
         at_start = int(np.argmin(np.abs(r.t_s[:n])))
         dev = r.outputs[:n] - r.outputs[at_start]
+        # averaged as the loop's observer does: noise moves single samples
+        before = (r.t_s[:n] > -SETTLE_AVERAGE_S) & (r.t_s[:n] <= r.t_s[at_start])
+        start = r.outputs[:n][before, j].mean() if before.any() else r.outputs[at_start, j]
+        offsets.append(float(start) - HOVER_OUTPUTS[j])
         if cutoff_rad_s is not None:
             from scipy import signal  # imported here: scipy.signal takes a second to import
 
@@ -193,4 +207,8 @@ def step_statistics(
             for i, name in enumerate(OUTPUTS)
         },
         at_limit_fraction=at_limit,
+        unsettled_repetitions=sum(
+            abs(o) > UNSETTLED_FRACTION * abs(first.amplitude) for o in offsets
+        ),
+        start_offset_max=max(offsets, key=abs),
     )

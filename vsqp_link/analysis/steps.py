@@ -5,7 +5,9 @@ the commanded amplitude, interpolated between samples) and the largest deviation
 ``a_z`` from its value at the step start (signed, m/s^2, positive down in FRD), both
 from the ground-truth outputs. Also the fraction of the step's ticks in which some
 actuator command sat at a limit: figures of a step whose allocation was clipped
-compare laws less than they seem to.
+compare laws less than they seem to. And how far from hover the stepped axis was at the
+step start (``start_offset``): a step that starts while the vehicle has not settled
+measures its figures from a moving start.
 """
 
 from __future__ import annotations
@@ -15,12 +17,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsqp_link.airframe import OUTPUTS
+from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
 
-__all__ = ["RISE_FRACTION", "HoldObserver", "HoldResult", "StepObserver", "StepResult"]
+__all__ = [
+    "RISE_FRACTION",
+    "SETTLE_AVERAGE_S",
+    "UNSETTLED_FRACTION",
+    "HoldObserver",
+    "HoldResult",
+    "StepObserver",
+    "StepResult",
+]
 
 RISE_FRACTION = 1.0 - math.exp(-1.0)
 """Fraction of the step that defines the rise time: one time constant of a first order."""
+
+UNSETTLED_FRACTION = 0.1
+"""A step whose axis starts further than this fraction of its amplitude from hover
+started before the vehicle settled (its figures are noted as such)."""
+
+SETTLE_AVERAGE_S = 0.02
+"""The start of a step, for telling whether the vehicle had settled, is the outputs
+averaged over about this long before it (sensor noise moves single samples)."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +59,14 @@ class StepResult:
     """Control ticks of the step."""
     ticks_at_limit: int = 0
     """Of these, the ticks with an actuator command at a limit."""
+    start_offset: float = 0.0
+    """The stepped axis just before the step (averaged over ``SETTLE_AVERAGE_S``) minus
+    its hover value (SI unit of the axis)."""
+
+    @property
+    def unsettled(self) -> bool:
+        """Whether the step started before the vehicle settled on its axis."""
+        return abs(self.start_offset) > UNSETTLED_FRACTION * abs(self.amplitude)
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -68,6 +94,7 @@ class _Open:
         self.prev_y = y0[:, self.j].copy()
         self.ticks = 0
         self.at_limit = np.zeros(batch, dtype=np.int64)
+        self.start_offset = np.zeros(batch)  # (B,): averaged stepped axis minus hover
 
 
 class StepObserver:
@@ -76,13 +103,19 @@ class StepObserver:
     def __init__(self) -> None:
         self.results: list[StepResult] = []
         self._open: dict[int, _Open] = {}
-        self._last_outputs: np.ndarray | None = None
+        self._recent: np.ndarray | None = None  # outputs averaged (SETTLE_AVERAGE_S)
+        self._recent_us = 0
         self._controller = ""
         self._sequence = ""
 
     def observe(self, time_us: int, outputs: np.ndarray) -> None:
         """Ground-truth outputs (B, 4) at ``time_us``."""
-        self._last_outputs = outputs
+        if self._recent is None:
+            self._recent = outputs.copy()
+        else:
+            a = 1.0 - math.exp((self._recent_us - time_us) * 1e-6 / SETTLE_AVERAGE_S)
+            self._recent += a * (outputs - self._recent)
+        self._recent_us = time_us
         for s in self._open.values():
             dev = outputs - s.y0
             bigger = np.abs(dev) > np.abs(s.peak)
@@ -116,7 +149,10 @@ class StepObserver:
         outputs: np.ndarray,
     ) -> None:
         self._controller, self._sequence = controller, sequence
-        self._open[index] = _Open(time_us, axis, amplitude, outputs)
+        step = _Open(time_us, axis, amplitude, outputs)
+        recent = outputs if self._recent is None else self._recent
+        step.start_offset = recent[:, step.j] - HOVER_OUTPUTS[step.j]
+        self._open[index] = step
 
     def step_ended(self, index: int) -> list[StepResult]:
         s = self._open.pop(index, None)
@@ -140,6 +176,7 @@ class StepObserver:
                     at_limit_fraction=float(s.at_limit[b]) / s.ticks if s.ticks else 0.0,
                     ticks=s.ticks,
                     ticks_at_limit=int(s.at_limit[b]),
+                    start_offset=float(s.start_offset[b]),
                 )
             )
         self.results.extend(out)
