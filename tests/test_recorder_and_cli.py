@@ -352,3 +352,47 @@ def test_hover_reports_how_well_each_law_held_attitude_and_altitude(tmp_path, ca
         assert h["duration_s"] == pytest.approx(10.0)
         # issue 2: hover within 0.5 deg and 5 cm over 10 s, here with a noisy IMU
         assert h["max_attitude_deg"] < 0.5 and h["max_altitude_dev_m"] < 0.05
+
+
+def test_the_summary_compares_each_step_with_indi_on_the_same_step(tmp_path, capsys):
+    # two yaw steps of different size and an a_z step: each law's coupling ratio is
+    # against INDI's peak on the same step, and an a_z step (its peak is the step) has none
+    seq = tmp_path / "mixed.toml"
+    seq.write_text(
+        'name = "mixed"\ncontrollers = ["andi", "indi"]\nlead = "1 s"\nrest = "1.5 s"\n'
+        + "".join(
+            f'[[segments]]\nkind = "step"\naxis = "{axis}"\namplitude = "{amp}"\n'
+            'duration = "0.5 s"\n'
+            for axis, amp in (
+                ("r_dot", "1 rad/s^2"),
+                ("r_dot", "-0.5 rad/s^2"),
+                ("a_z", "-1 m/s^2"),
+            )
+        )
+    )
+    log = tmp_path / "mixed.mcap"
+    assert main(["hil", "-s", str(seq), "--out", str(log), "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)["results"]
+    indi = {(r["axis"], r["amplitude"]): r["peak_az"] for r in results if r["controller"] == "indi"}
+    assert main(["hil", "-s", str(seq), "--out", str(log)]) == 0
+    rows = [
+        [cell.strip() for cell in line.split("│")[1:-1]]
+        for line in capsys.readouterr().out.splitlines()
+        if line.startswith("│")
+    ]
+    assert len(rows) == 6
+    for controller, axis, step, *_, ratio in rows:
+        r = next(
+            x
+            for x in results
+            if (x["controller"], x["axis"], f"{x['amplitude']:+g}") == (controller, axis, step)
+        )
+        if axis == "a_z":
+            assert ratio == "-"
+        else:
+            expected = abs(r["peak_az"]) / abs(indi[axis, r["amplitude"]])
+            assert float(ratio) == pytest.approx(expected, abs=6e-4)
+    assert {row[-1] for row in rows if row[0] == "indi" and row[1] == "r_dot"} == {"1.000"}
+    assert main(["logs", "analyze", str(log), "--json"]) == 0
+    groups = json.loads(capsys.readouterr().out)["steps"]
+    assert [g["peak_az_ratio_to_indi"] for g in groups if g["axis"] == "a_z"] == [None, None]

@@ -491,7 +491,13 @@ def hil(
             }
         print(json.dumps(doc))
     else:
-        indi = {s.axis: s.peak_az for s in steps if s.controller == ControllerKind.INDI.value}
+        # the coupling into a_z of a step on another axis, against INDI's on the same step
+        # (on an a_z step the peak is the step itself: no ratio)
+        indi = {
+            (s.axis, s.amplitude): s.peak_az
+            for s in steps
+            if s.controller == ControllerKind.INDI.value and s.axis != "a_z"
+        }
         table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
         for col in (
             "controller",
@@ -503,7 +509,7 @@ def hil(
         ):
             table.add_column(col, justify="right" if col != "controller" else "left")
         for s in steps:
-            ref = indi.get(s.axis)
+            ref = indi.get((s.axis, s.amplitude))
             ratio = "-" if not ref else f"{abs(s.peak_az) / abs(ref):.3f}"
             table.add_row(
                 s.controller,

@@ -126,10 +126,11 @@ def analyze_log(
     for r in reps:
         groups[r.controller, r.sequence, r.axis, r.amplitude].append(r)
     stats = [step_statistics(g, rate, cutoff_rad_s) for g in groups.values()]
+    # on an a_z step the peak is the step itself: no coupling ratio
     indi = {
         (s.sequence, s.axis, s.amplitude): s.peak_mean["a_z"]
         for s in stats
-        if s.controller == "indi"
+        if s.controller == "indi" and s.axis != "a_z"
     }
     out = []
     for s in stats:
