@@ -13,6 +13,7 @@ measures its figures from a moving start.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +39,7 @@ started before the vehicle settled (its figures are noted as such)."""
 
 SETTLE_AVERAGE_S = 0.02
 """The start of a step, for telling whether the vehicle had settled, is the outputs
-averaged over about this long before it (sensor noise moves single samples)."""
+averaged over this long before it (sensor noise moves single samples)."""
 
 
 @dataclass(frozen=True)
@@ -103,19 +104,15 @@ class StepObserver:
     def __init__(self) -> None:
         self.results: list[StepResult] = []
         self._open: dict[int, _Open] = {}
-        self._recent: np.ndarray | None = None  # outputs averaged (SETTLE_AVERAGE_S)
-        self._recent_us = 0
+        # the last outputs, for their average before a step (a deque costs a tick less
+        # than a running average in numpy)
+        self._history: deque[tuple[int, np.ndarray]] = deque(maxlen=64)
         self._controller = ""
         self._sequence = ""
 
     def observe(self, time_us: int, outputs: np.ndarray) -> None:
         """Ground-truth outputs (B, 4) at ``time_us``."""
-        if self._recent is None:
-            self._recent = outputs.copy()
-        else:
-            a = 1.0 - math.exp((self._recent_us - time_us) * 1e-6 / SETTLE_AVERAGE_S)
-            self._recent += a * (outputs - self._recent)
-        self._recent_us = time_us
+        self._history.append((time_us, outputs))
         for s in self._open.values():
             dev = outputs - s.y0
             bigger = np.abs(dev) > np.abs(s.peak)
@@ -150,8 +147,10 @@ class StepObserver:
     ) -> None:
         self._controller, self._sequence = controller, sequence
         step = _Open(time_us, axis, amplitude, outputs)
-        recent = outputs if self._recent is None else self._recent
-        step.start_offset = recent[:, step.j] - HOVER_OUTPUTS[step.j]
+        since = time_us - SETTLE_AVERAGE_S * 1e6
+        recent = [y[:, step.j] for t, y in self._history if since < t <= time_us]
+        start = np.mean(recent, axis=0) if recent else outputs[:, step.j]
+        step.start_offset = start - HOVER_OUTPUTS[step.j]
         self._open[index] = step
 
     def step_ended(self, index: int) -> list[StepResult]:

@@ -5,12 +5,12 @@ second-order law, ``y_d = w_n^2 (x_ref - x) - 2 zeta w_n x_dot``:
 
 - attitude hold: body angular-acceleration demands ``p_dot, q_dot, r_dot`` from the
   attitude error (level, at a held heading). When a step on the yaw axis ends, the
-  vehicle still turns: the loop first brakes the yaw rate (the held heading follows
-  the vehicle's), and holds the heading where the rate has fallen below
-  ``yaw_capture_rate_rad_s``. Holding the heading of the step's end instead made the
-  vehicle turn back through its overshoot, with demands clipped to the authority: after
-  a 1 s yaw-acceleration step it was still turning 3 s later, and the next step of a
-  sequence started from a turning vehicle, not from hover;
+  vehicle still turns: the loop first brakes the yaw rate (rate damping alone on yaw),
+  and holds the heading where the rate has fallen below ``yaw_capture_rate_rad_s``.
+  Holding the heading of the step's end instead made the vehicle turn back through its
+  overshoot, with demands clipped to the authority: after a 1 s yaw-acceleration step
+  it was still turning 3 s later, and the next step of a sequence started from a
+  turning vehicle, not from hover;
 - altitude hold: the body-z specific force ``a_z`` that gives the demanded vertical
   acceleration at the current tilt.
 
@@ -127,19 +127,23 @@ class OuterLoops:
                 released = released.copy()
                 released[3] = True
             self._outer_prev = np.array(now, dtype=bool) if outer_on else None
-        if self.heading_ref is None or released[3] or self._braking is not None:
-            # a braking vehicle's held heading follows its own: the yaw loop then damps
-            # the rate alone, and the heading is kept once the rate is small
-            heading = heading_rad(attitude)
-            if self.heading_ref is None:
-                self.heading_ref = heading
-            else:
-                braking = np.full(batch, bool(released[3]))
-                if self._braking is not None:
-                    braking |= self._braking
-                self.heading_ref = np.where(braking, heading, self.heading_ref)
-                braking &= np.abs(rates[:, 2]) >= self.config.yaw_capture_rate_rad_s
-                self._braking = braking if braking.any() else None
+        # after a step on the yaw axis the yaw loop brakes the rate alone (below), and
+        # the heading is captured once the rate is small
+        capture = None
+        braking = self._braking
+        if released[3] and self.heading_ref is not None:
+            braking = np.ones(batch, dtype=bool)
+        if braking is not None:
+            still = braking & (np.abs(rates[:, 2]) >= self.config.yaw_capture_rate_rad_s)
+            capture = braking & ~still
+            braking = self._braking = still if still.any() else None
+        captured = self.heading_ref is None
+        if self.heading_ref is None:
+            self.heading_ref = heading_rad(attitude)
+        elif capture is not None and capture.any():
+            self.heading_ref = np.where(capture, heading_rad(attitude), self.heading_ref)
+            captured = True
+        if captured:
             half = 0.5 * self.heading_ref
             # conj(q_ref) for q_ref the pure rotation about z to the held heading
             self._q_ref_conj = np.zeros((batch, 4))
@@ -161,6 +165,8 @@ class OuterLoops:
             # rotation vector of the error (small angles), shortest way round
             err = np.copysign(2.0, q_err[:, :1]) * q_err[:, 1:]
             demand = -self.kp_att * err - self.kd_att * rates
+            if braking is not None:
+                demand[:, 2] = np.where(braking, -self.kd_att[2] * rates[:, 2], demand[:, 2])
             if outer_on:
                 assert outer is not None and outer_active is not None
                 rate_loop = self.kd_att * (outer[3:] - rates)
