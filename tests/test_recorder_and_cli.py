@@ -396,3 +396,32 @@ def test_the_summary_compares_each_step_with_indi_on_the_same_step(tmp_path, cap
     assert main(["logs", "analyze", str(log), "--json"]) == 0
     groups = json.loads(capsys.readouterr().out)["steps"]
     assert [g["peak_az_ratio_to_indi"] for g in groups if g["axis"] == "a_z"] == [None, None]
+
+
+def test_repetitions_of_a_step_are_one_row_with_their_mean_and_spread(tmp_path, capsys):
+    seq = tmp_path / "three.toml"
+    seq.write_text(
+        'name = "three"\ncontrollers = ["andi", "indi"]\nrepetitions = 3\nlead = "0.5 s"\n'
+        'rest = "1.5 s"\n[[segments]]\nkind = "step"\naxis = "r_dot"\n'
+        'amplitude = "1 rad/s^2"\nduration = "0.5 s"\n'
+    )
+    argv = ["hil", "-s", str(seq), "--noise", "--seed", "3", "--out", str(tmp_path / "x.mcap")]
+    assert main([*argv, "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)["results"]
+    assert len(results) == 6
+    assert main(argv) == 0
+    rows = [
+        [cell.strip() for cell in line.split("│")[1:-1]]
+        for line in capsys.readouterr().out.splitlines()
+        if line.startswith("│")
+    ]
+    assert [row[:4] for row in rows] == [["andi", "r_dot", "+1", "3"], ["indi", "r_dot", "+1", "3"]]
+    peaks = {}
+    for row in rows:
+        mine = [r for r in results if r["controller"] == row[0]]
+        rise = np.array([r["rise_time_s"] for r in mine]) * 1e3
+        assert row[4] == f"{rise.mean():.1f} +/- {rise.std(ddof=1):.1f}"
+        peak = np.array([r["peak_az"] for r in mine])
+        assert row[5] == f"{peak.mean():+.4f} +/- {peak.std(ddof=1):.4f}"
+        peaks[row[0]] = peak.mean()
+    assert float(rows[0][6]) == pytest.approx(abs(peaks["andi"] / peaks["indi"]), abs=6e-4)

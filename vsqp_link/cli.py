@@ -109,20 +109,39 @@ def _print_holds_and_limits(
             "measure; its segments are in the log's markers"
         )
     hint = " (pinv clips; --allocation wls allocates within the limits)"
-    for s in steps:
-        if s.at_limit_fraction > 0:
+    groups = _step_groups(steps)
+    for (controller, axis, amplitude), group in groups.items():
+        ticks = sum(s.ticks for s in group)
+        at_limit = sum(s.ticks_at_limit for s in group)
+        if at_limit:
             out.print(
-                _at_limit_note(s.controller, s.axis, s.amplitude, s.at_limit_fraction, 1)
+                _at_limit_note(controller, axis, amplitude, at_limit / ticks, len(group))
                 + (hint if allocation is Allocation.PINV else "")
             )
-    groups: dict[tuple[str, str, float], list[StepResult]] = {}
-    for s in steps:
-        groups.setdefault((s.controller, s.axis, s.amplitude), []).append(s)
     for (controller, axis, amplitude), group in groups.items():
         late = [s.start_offset for s in group if s.unsettled]
         if late:
             worst = max(late, key=abs)
             out.print(_unsettled_note(controller, axis, amplitude, len(late), len(group), worst))
+
+
+def _step_groups(steps: list[StepResult]) -> dict[tuple[str, str, float], list[StepResult]]:
+    """The steps by controller, axis and amplitude (the repetitions of one step), in the
+    order they first flew."""
+    groups: dict[tuple[str, str, float], list[StepResult]] = {}
+    for s in steps:
+        groups.setdefault((s.controller, s.axis, s.amplitude), []).append(s)
+    return groups
+
+
+def _mean_std(values: list[float], scale: float, spec: str) -> str:
+    """``mean +/- std`` of ``values`` times ``scale`` (the std only from two or more)."""
+    if not values:
+        return "-"
+    mean = f"{np.mean(values) * scale:{spec}}"
+    if len(values) < 2:
+        return mean
+    return f"{mean} +/- {np.std(values, ddof=1) * scale:{spec.lstrip('+')}}"
 
 
 def _unsettled_note(
@@ -491,32 +510,42 @@ def hil(
             }
         print(json.dumps(doc))
     else:
-        # the coupling into a_z of a step on another axis, against INDI's on the same step
-        # (on an a_z step the peak is the step itself: no ratio)
+        # repetitions of a step are one row (mean +/- std); the coupling into a_z of a
+        # step on another axis is against INDI's on the same step (on an a_z step the
+        # peak is the step itself: no ratio)
+        groups = _step_groups(steps)
+        peak = {k: float(np.mean([s.peak_az for s in g])) for k, g in groups.items()}
         indi = {
-            (s.axis, s.amplitude): s.peak_az
-            for s in steps
-            if s.controller == ControllerKind.INDI.value and s.axis != "a_z"
+            (axis, amp): p
+            for (c, axis, amp), p in peak.items()
+            if c == ControllerKind.INDI.value and axis != "a_z"
         }
+        repeated = any(len(g) > 1 for g in groups.values())
         table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
         for col in (
             "controller",
             "axis",
             "step",
+            *(["reps"] if repeated else []),
             "rise time (ms)",
             "peak a_z (m/s^2)",
             "|peak a_z| / INDI",
         ):
             table.add_column(col, justify="right" if col != "controller" else "left")
-        for s in steps:
-            ref = indi.get((s.axis, s.amplitude))
-            ratio = "-" if not ref else f"{abs(s.peak_az) / abs(ref):.3f}"
+        for (law, axis, amplitude), group in groups.items():
+            ref = indi.get((axis, amplitude))
+            ratio = "-" if not ref else f"{abs(peak[law, axis, amplitude]) / abs(ref):.3f}"
+            rises = [s.rise_time_s for s in group if s.rise_time_s is not None]
+            rise = _mean_std(rises, 1e3, ".1f")
+            if rises and len(rises) < len(group):
+                rise += f" ({len(rises)} of {len(group)})"
             table.add_row(
-                s.controller,
-                s.axis,
-                f"{s.amplitude:+g}",
-                _fmt(s.rise_time_s, 1e3, ".1f"),
-                f"{s.peak_az:+.4f}",
+                law,
+                axis,
+                f"{amplitude:+g}",
+                *([str(len(group))] if repeated else []),
+                rise,
+                _mean_std([s.peak_az for s in group], 1.0, "+.4f"),
                 ratio,
             )
         if steps:
