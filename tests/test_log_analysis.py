@@ -273,6 +273,23 @@ def test_a_step_flown_before_the_vehicle_settled_is_noted_by_hil_and_analyze(tmp
     assert steps["andi"]["start_offset_max"] == pytest.approx(before[1], abs=0.02)
     assert main(["logs", "analyze", str(log)]) == 0
     assert "1 of 2 steps started before the vehicle settled" in capsys.readouterr().out
+    # the noisy IMU makes a hovering vehicle's a_z wander by a tenth of a small step:
+    # that is not a step started unsettled
+    seq.write_text(_repeated("small", "a_z", 0.2, 0.5, 1.5, reps=5))
+    argv = ["hil", "-s", str(seq), "-c", "indi", "--noise", "--out", str(log), "--json"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    marker_t, markers = read_topic(log, "/vsqp/markers")
+    t, truth = read_topic(log, "/vsqp/truth")
+    a_z = np.array([m["outputs"]["a_z"] for m in truth]) + 9.80665
+    wander = [
+        abs(a_z[(t > s - 100_000_000) & (t <= s)].mean())
+        for s, m in zip(marker_t, markers, strict=True)
+        if m["kind"] == "step_start"
+    ]
+    assert 0.05 * 0.2 < max(wander) < 0.25 * 0.2
+    steps, _ = _analyze(log, capsys)
+    assert steps["indi"]["unsettled_repetitions"] == 0
 
 
 def test_export_columns_equal_the_messages(paper_logs, tmp_path):

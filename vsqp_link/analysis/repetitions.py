@@ -11,9 +11,9 @@ Figures on the stepped axis (per repetition, then mean and std): rise time to
 amplitude), and settling time into a band of 5 % of the amplitude around it. On every
 other axis: the signed peak deviation. Where the repetitions carry their count of ticks
 with an actuator command at a limit, the share of such ticks over all of them. And the
-repetitions that started before the vehicle settled: their stepped axis, averaged over
-the last ``SETTLE_AVERAGE_S`` before the step, further than ``UNSETTLED_FRACTION`` of the
-amplitude from its hover value.
+repetitions that started before the vehicle settled (``steps.is_unsettled``: the
+stepped axis over the last ``SETTLE_AVERAGE_S`` before the step, off its hover value
+by more than a quarter of the amplitude and more than its own scatter there allows).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
-from vsqp_link.analysis.steps import RISE_FRACTION, SETTLE_AVERAGE_S, UNSETTLED_FRACTION
+from vsqp_link.analysis.steps import RISE_FRACTION, SETTLE_AVERAGE_S, is_unsettled
 from vsqp_link.errors import ConfigError
 
 __all__ = ["Repetition", "StepStatistics", "step_statistics"]
@@ -72,10 +72,11 @@ class StepStatistics:
     """Share of the repetitions' ticks with an actuator command at a limit; None when
     some repetition does not say (a log written before the count was recorded)."""
     unsettled_repetitions: int = 0
-    """Repetitions whose stepped axis started further than ``UNSETTLED_FRACTION`` of the
-    amplitude from hover: the vehicle had not settled from what came before."""
+    """Repetitions that started before the vehicle settled from what came before
+    (``steps.is_unsettled``)."""
     start_offset_max: float = 0.0
-    """The start offset of largest magnitude, signed (raw outputs, SI unit of the axis)."""
+    """Of those, the start offset (mean of the axis before the step, minus its hover
+    value) of largest magnitude, signed, SI unit of the axis; 0 when none."""
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -155,10 +156,10 @@ def step_statistics(
         # of the step, smeared backwards
         at_start = int(np.argmin(np.abs(r.t_s[:n])))
         dev = r.outputs[:n] - r.outputs[at_start]
-        # averaged as the loop's observer does: noise moves single samples
+        # the axis before the step, as the loop's observer takes it: mean and scatter
         before = (r.t_s[:n] > -SETTLE_AVERAGE_S) & (r.t_s[:n] <= r.t_s[at_start])
-        start = r.outputs[:n][before, j].mean() if before.any() else r.outputs[at_start, j]
-        offsets.append(float(start) - HOVER_OUTPUTS[j])
+        y0 = r.outputs[:n][before, j] if before.any() else r.outputs[at_start : at_start + 1, j]
+        offsets.append((float(y0.mean()) - HOVER_OUTPUTS[j], float(y0.std())))
         if cutoff_rad_s is not None:
             from scipy import signal  # imported here: scipy.signal takes a second to import
 
@@ -181,6 +182,7 @@ def step_statistics(
     peak_stepped = float(np.max(sign * y_mean))
     overshoot = max(0.0, (peak_stepped - abs(first.amplitude)) / abs(first.amplitude))
     peaks_arr = np.array(peaks)
+    unsettled = [o for o, sd in offsets if is_unsettled(o, sd, first.amplitude)]
     counted = [r for r in reps if r.ticks is not None and r.ticks_at_limit is not None]
     ticks = sum(r.ticks or 0 for r in counted)
     at_limit = (
@@ -207,8 +209,6 @@ def step_statistics(
             for i, name in enumerate(OUTPUTS)
         },
         at_limit_fraction=at_limit,
-        unsettled_repetitions=sum(
-            abs(o) > UNSETTLED_FRACTION * abs(first.amplitude) for o in offsets
-        ),
-        start_offset_max=max(offsets, key=abs),
+        unsettled_repetitions=len(unsettled),
+        start_offset_max=max(unsettled, key=abs, default=0.0),
     )

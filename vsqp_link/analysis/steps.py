@@ -24,22 +24,35 @@ __all__ = [
     "RISE_FRACTION",
     "SETTLE_AVERAGE_S",
     "UNSETTLED_FRACTION",
+    "UNSETTLED_SPREADS",
     "HoldObserver",
     "HoldResult",
     "StepObserver",
     "StepResult",
+    "is_unsettled",
 ]
 
 RISE_FRACTION = 1.0 - math.exp(-1.0)
 """Fraction of the step that defines the rise time: one time constant of a first order."""
 
-UNSETTLED_FRACTION = 0.1
+UNSETTLED_FRACTION = 0.25
 """A step whose axis starts further than this fraction of its amplitude from hover
-started before the vehicle settled (its figures are noted as such)."""
+started before the vehicle settled (its figures are noted as such)..."""
 
-SETTLE_AVERAGE_S = 0.02
-"""The start of a step, for telling whether the vehicle had settled, is the outputs
-averaged over this long before it (sensor noise moves single samples)."""
+UNSETTLED_SPREADS = 3.0
+"""... if the offset also stands out of the axis's scatter before the step by this many
+standard deviations (noise alone does not make a step unsettled)."""
+
+SETTLE_AVERAGE_S = 0.1
+"""The start of a step, for telling whether the vehicle had settled, is the stepped
+axis over this long before it: its mean and its scatter."""
+
+
+def is_unsettled(offset: float, spread: float, amplitude: float) -> bool:
+    """Whether a step started before the vehicle settled: the mean ``offset`` from hover
+    of its axis before it, beyond ``UNSETTLED_FRACTION`` of the ``amplitude`` and beyond
+    ``UNSETTLED_SPREADS`` times the axis's standard deviation ``spread`` there."""
+    return abs(offset) > max(UNSETTLED_FRACTION * abs(amplitude), UNSETTLED_SPREADS * spread)
 
 
 @dataclass(frozen=True)
@@ -61,13 +74,15 @@ class StepResult:
     ticks_at_limit: int = 0
     """Of these, the ticks with an actuator command at a limit."""
     start_offset: float = 0.0
-    """The stepped axis just before the step (averaged over ``SETTLE_AVERAGE_S``) minus
+    """The stepped axis just before the step (its mean over ``SETTLE_AVERAGE_S``) minus
     its hover value (SI unit of the axis)."""
+    start_spread: float = 0.0
+    """The standard deviation of the stepped axis over the same time."""
 
     @property
     def unsettled(self) -> bool:
         """Whether the step started before the vehicle settled on its axis."""
-        return abs(self.start_offset) > UNSETTLED_FRACTION * abs(self.amplitude)
+        return is_unsettled(self.start_offset, self.start_spread, self.amplitude)
 
     def as_json(self) -> dict[str, object]:
         return {
@@ -95,7 +110,8 @@ class _Open:
         self.prev_y = y0[:, self.j].copy()
         self.ticks = 0
         self.at_limit = np.zeros(batch, dtype=np.int64)
-        self.start_offset = np.zeros(batch)  # (B,): averaged stepped axis minus hover
+        self.start_offset = np.zeros(batch)  # (B,): stepped axis before, mean minus hover
+        self.start_spread = np.zeros(batch)  # (B,): and its standard deviation
 
 
 class StepObserver:
@@ -106,7 +122,7 @@ class StepObserver:
         self._open: dict[int, _Open] = {}
         # the last outputs, for their average before a step (a deque costs a tick less
         # than a running average in numpy)
-        self._history: deque[tuple[int, np.ndarray]] = deque(maxlen=64)
+        self._history: deque[tuple[int, np.ndarray]] = deque(maxlen=256)
         self._controller = ""
         self._sequence = ""
 
@@ -149,8 +165,9 @@ class StepObserver:
         step = _Open(time_us, axis, amplitude, outputs)
         since = time_us - SETTLE_AVERAGE_S * 1e6
         recent = [y[:, step.j] for t, y in self._history if since < t <= time_us]
-        start = np.mean(recent, axis=0) if recent else outputs[:, step.j]
-        step.start_offset = start - HOVER_OUTPUTS[step.j]
+        before = np.array(recent) if recent else outputs[None, :, step.j]
+        step.start_offset = before.mean(axis=0) - HOVER_OUTPUTS[step.j]
+        step.start_spread = before.std(axis=0)
         self._open[index] = step
 
     def step_ended(self, index: int) -> list[StepResult]:
@@ -176,6 +193,7 @@ class StepObserver:
                     ticks=s.ticks,
                     ticks_at_limit=int(s.at_limit[b]),
                     start_offset=float(s.start_offset[b]),
+                    start_spread=float(s.start_spread[b]),
                 )
             )
         self.results.extend(out)
