@@ -67,8 +67,6 @@ class StepResult:
     rise_time_s: float | None
     peak_az: float
     peak_abs_deviation: dict[str, float]
-    at_limit_fraction: float = 0.0
-    """Fraction of the step's ticks with an actuator command at a limit."""
     ticks: int = 0
     """Control ticks of the step."""
     ticks_at_limit: int = 0
@@ -78,6 +76,11 @@ class StepResult:
     its hover value (SI unit of the axis)."""
     start_spread: float = 0.0
     """The standard deviation of the stepped axis over the same time."""
+
+    @property
+    def at_limit_fraction(self) -> float:
+        """Fraction of the step's ticks with an actuator command at a limit."""
+        return self.ticks_at_limit / self.ticks if self.ticks else 0.0
 
     @property
     def unsettled(self) -> bool:
@@ -189,7 +192,6 @@ class StepObserver:
                     peak_abs_deviation={
                         name: float(abs(s.peak[b, i])) for i, name in enumerate(OUTPUTS)
                     },
-                    at_limit_fraction=float(s.at_limit[b]) / s.ticks if s.ticks else 0.0,
                     ticks=s.ticks,
                     ticks_at_limit=int(s.at_limit[b]),
                     start_offset=float(s.start_offset[b]),
