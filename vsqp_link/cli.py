@@ -94,9 +94,10 @@ def _print_holds_and_limits(
     ended: bool,
     allocation: Allocation | None,
 ) -> None:
-    """Under the summary table: how runs without steps held hover, and the steps whose
+    """Under the summary table: how runs without steps held hover, the steps whose
     commands sat at a limit (with a hint when the loopback law clipped a pseudo-inverse;
-    ``allocation`` is None when the flight controller allocates)."""
+    ``allocation`` is None when the flight controller allocates), and the steps that
+    started before the vehicle settled."""
     for h in holds:
         out.print(
             f"{h.sequence}: {h.controller} held its attitude within "

@@ -123,8 +123,8 @@ class StepObserver:
     def __init__(self) -> None:
         self.results: list[StepResult] = []
         self._open: dict[int, _Open] = {}
-        # the last outputs, for their average before a step (a deque costs a tick less
-        # than a running average in numpy)
+        # the last ticks' outputs, for the stepped axis's mean and scatter before a step
+        # (a deque: no numpy work on the ticks between steps)
         self._history: deque[tuple[int, np.ndarray]] = deque(maxlen=256)
         self._controller = ""
         self._sequence = ""
