@@ -796,7 +796,8 @@ def test_hil_with_a_signing_key_against_a_signed_fc(tmp_path, capsys):
             "--out",
             str(tmp_path / "wrong.mcap"),
         )
-    assert code == 2 and "no answer from the flight controller" in err
+    # (after "waiting for a flight controller", if it took a while to start)
+    assert code == 2 and "signed with our key" in err.splitlines()[-1]
 
 
 # -- bad ports ------------------------------------------------------------------------
@@ -840,13 +841,22 @@ def test_a_udp_port_another_program_listens_on_is_reported(tmp_path, capsys):
     assert not (tmp_path / "x.mcap").exists()
 
 
-def test_no_flight_controller_ends_with_an_error_and_a_finished_log(tmp_path, capsys):
+def test_no_flight_controller_ends_with_one_line_and_no_empty_log(tmp_path, capsys):
     port = free_udp_port()
     out = tmp_path / "alone.mcap"
-    code, _, err = run_cli(capsys, "hil", "--port", f"udpout:127.0.0.1:{port}", "--out", str(out))
-    assert code == 2 and "no answer from the flight controller" in err
-    _, events = read_topic(out, "/vsqp/events")
-    assert any("no answer" in e["message"] for e in events)
+    code, _, err = run_cli(
+        capsys,
+        "hil",
+        "--port",
+        f"udpout:127.0.0.1:{port}",
+        "--connect-timeout",
+        "1.5",
+        "--out",
+        str(out),
+    )
+    assert code == 2 and "no HEARTBEAT from a flight controller" in err
+    assert err.splitlines()[-1].startswith("vsqp-link: error:") and "Traceback" not in err
+    assert not out.exists()  # nothing flew: no log of nothing
 
 
 # -- ground-station duties ------------------------------------------------------------

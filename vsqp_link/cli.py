@@ -53,8 +53,8 @@ from vsqp_link.errors import ConfigError, VsqpLinkError
 from vsqp_link.hil.gcs import GroundStation
 from vsqp_link.hil.link import is_serial, load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
-from vsqp_link.hil.protocol import LinkRates
-from vsqp_link.hil.runs import HilResult, LoopbackSession
+from vsqp_link.hil.protocol import Dialect, LinkRates
+from vsqp_link.hil.runs import SERVE_S, HilResult, LoopbackSession
 from vsqp_link.plans import BUILTIN_PLANS, Plan, plan_to_toml, resolve_plan
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.signals import Marker
@@ -325,8 +325,14 @@ def _fmt(value: float | None, scale: float = 1.0, spec: str = ".3f") -> str:
 @app.command()
 def hil(
     sequence: Annotated[
-        str, typer.Option("--sequence", "-s", help="Built-in sequence name or a TOML file.")
-    ] = "yaw-step",
+        str | None,
+        typer.Option(
+            "--sequence",
+            "-s",
+            help="Built-in sequence name or a TOML file (default: yaw-step; with PX4, "
+            "none: the bridge serves as PX4's simulator until stopped).",
+        ),
+    ] = None,
     controller: Annotated[
         list[str] | None,
         typer.Option("--controller", "-c", help="andi, indi or ll-indi; repeat for several."),
@@ -377,6 +383,22 @@ def hil(
     ] = Failsafe.CUT,
     hold: Annotated[float, typer.Option(help="How long --failsafe hold holds \\[s].")] = 1.0,
     fc_sysid: Annotated[int, typer.Option(help="The flight controller's system id.")] = 1,
+    fc: Annotated[
+        Dialect,
+        typer.Option(
+            "--fc",
+            help="What the flight controller speaks: PX4's simulator contract, the VSQP "
+            "protocol, or auto (from its HEARTBEAT).",
+        ),
+    ] = Dialect.AUTO,
+    duration: Annotated[
+        float | None,
+        typer.Option(help="With PX4 and no --sequence: serve this long \\[s of simulated time]."),
+    ] = None,
+    connect_timeout: Annotated[
+        float,
+        typer.Option(help="How long to wait for the flight controller to be heard \\[s]."),
+    ] = 30.0,
     rt_priority: _RtPriorityOption = 10,
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Print the timeline (and link budget); fly nothing.")
@@ -409,6 +431,7 @@ def hil(
     from vsqp_link.hil.runs import (
         HilOptions,
         LoopbackSession,
+        connect_hil,
         default_log_path,
         run_hil,
         run_loopback,
@@ -417,7 +440,11 @@ def hil(
     af, af_text = _airframe(airframe)
     if rate is not None:
         af = _with_rate(af, rate)
-    plan = resolve_plan(sequence, af)
+    if duration is not None and not (np.isfinite(duration) and duration > 0):
+        raise ConfigError(f"--duration must be a positive number of seconds, got {duration:g}")
+    if duration is not None and (port is None or sequence is not None):
+        raise ConfigError("--duration is for serving PX4 without a --sequence (with --port)")
+    plan = resolve_plan(sequence or "yaw-step", af)
     kinds = plan.kinds(_kinds(controller) if controller else None)
     if plan.bench:
         if port is not None:
@@ -463,8 +490,19 @@ def hil(
             failsafe=failsafe,
             hold_s=hold,
             fc_system=fc_sysid,
+            connect_timeout_s=connect_timeout,
         )
-        options = HilOptions(port, baud, settings, key, _loopback_url(gcs))
+        options = HilOptions(
+            port,
+            baud,
+            settings,
+            key,
+            _loopback_url(gcs),
+            dialect=fc,
+            sequence_given=sequence is not None,
+            duration_s=duration,
+            rate_hz=rate,
+        )
     elif signing_key is not None or gcs is not None:
         raise ConfigError("--signing-key and --gcs need --port (a MAVLink flight controller)")
     if dry_run:
@@ -473,38 +511,63 @@ def hil(
             out.print(options.budget(int(af.channels.max()) + 1).describe())
         return
     ask = options is not None and is_serial(port or "") and not yes
-    total = session.n_ticks
-    with _progress(quiet=as_json) as bar:
+
+    def can_ask() -> None:  # (before waiting for a flight controller that may never come)
+        if ask and not sys.stdin.isatty():
+            raise ConfigError(_NO_TERMINAL.format(port=port))
+
+    connection = None
+    if options is not None:
+        connection = connect_hil(
+            session, options, warn=lambda text: print(text, file=sys.stderr), ready=can_ask
+        )
+        session, seq = connection.session, connection.session.sequence
+        af = session.airframe
+    total = None if connection is not None and connection.serve else session.n_ticks
+    with contextlib.ExitStack() as stack:
+        if connection is not None:
+            stack.callback(connection.close)
+        bar = stack.enter_context(_progress(quiet=as_json))
         task = bar.add_task(f"flying {seq.name}", total=total)
-        with _stop_on_signals() as stop:
-            if options is None:
-                result = run_loopback(
-                    session,
-                    progress=lambda n: bar.advance(task, n),
-                    stop=stop,
-                    warn=lambda text: print(text, file=sys.stderr),
-                )
-            else:
-                status = _HilStatus(bar, task)
-                result = run_hil(
-                    session,
-                    options,
-                    progress=status.update,
-                    extra_sinks=[status],
-                    stop=stop,
-                    warn=lambda text: print(text, file=sys.stderr),
-                    watch=status.watch,
-                    confirm=functools.partial(_confirm, plan, session, port or "", bar)
-                    if ask
-                    else None,
-                )
-    steps = [s for o in result.outcomes for s in o.steps]
-    holds = [h for o in result.outcomes for h in o.holds]
+        stop = stack.enter_context(_stop_on_signals())
+        if options is None:
+            result = run_loopback(
+                session,
+                progress=lambda n: bar.advance(task, n),
+                stop=stop,
+                warn=lambda text: print(text, file=sys.stderr),
+            )
+        else:
+            status = _HilStatus(bar, task)
+            result = run_hil(
+                session,
+                options,
+                progress=status.update,
+                extra_sinks=[status],
+                stop=stop,
+                warn=lambda text: print(text, file=sys.stderr),
+                watch=status.watch,
+                confirm=functools.partial(_confirm, plan, session, port or "", bar)
+                if ask
+                else None,
+                connection=connection,
+            )
+    # a run the flight controller never armed flew nothing: its figures would be those of
+    # a vehicle falling or at rest, not of a law
+    disarmed = [o for o in result.outcomes if o.ticks and not o.armed_ticks]
+    flown = [o for o in result.outcomes if o not in disarmed]
+    steps = [s for o in flown for s in o.steps]
+    holds = [h for o in flown for h in o.holds]
+    rate_hz = af.control_rate_hz
     if as_json:
         doc: dict[str, object] = {"log": str(result.log), "results": [s.as_json() for s in steps]}
         if holds:
             doc["holds"] = [h.as_json() for h in holds]
+        if disarmed:
+            doc["disarmed_runs"] = [o.controller for o in disarmed]
         if isinstance(result, HilResult):
+            doc["flight_controller"] = result.dialect.value
+            doc["armed_s"] = sum(o.armed_ticks for o in result.outcomes) / rate_hz
             doc["link"] = {
                 **dataclasses.asdict(result.counters),
                 **dataclasses.asdict(result.link),
@@ -553,6 +616,17 @@ def hil(
             out.print(table)
         ended = not (result.interrupted or result.error is not None)
         _print_holds_and_limits(seq.name, steps, holds, ended, allocation if port is None else None)
+        for o in disarmed:
+            out.print(
+                f"{o.controller}: the flight controller stayed disarmed through the run "
+                f"({o.ticks / rate_hz:.1f} s): nothing was flown, no figures"
+            )
+        for o in flown:
+            if o.armed_ticks < o.ticks:
+                out.print(
+                    f"{o.controller}: armed for {o.armed_ticks / rate_hz:.1f} s of "
+                    f"{o.ticks / rate_hz:.1f} s"
+                )
         t = result.timing
         sim_s = t.ticks / af.control_rate_hz
         out.print(
@@ -565,6 +639,9 @@ def hil(
     if result.error is not None:
         _fail(result.error)
         raise typer.Exit(2)
+    if result.interrupted and isinstance(result, HilResult) and result.serve:
+        err.print(f"stopped: the log {result.log} is complete")  # how a serving run ends
+        return
     if result.interrupted:
         err.print(f"interrupted: the log {result.log} is complete up to the interruption")
         raise typer.Exit(130)
@@ -573,17 +650,23 @@ def hil(
         raise typer.Exit(3)
 
 
+_NO_TERMINAL = (
+    "flying real hardware on {port} needs a confirmation: run on a terminal, or pass --yes"
+)
+
+
 def _confirm(plan: Plan, session: LoopbackSession, port: str, bar: Progress) -> None:
     """Ask before the first step on real hardware (a serial port)."""
     minutes = session.n_ticks / session.airframe.control_rate_hz / 60.0
+    what = f"{len(session.flights())} runs, {minutes:.1f} min"
+    if session.sequence.duration_s >= SERVE_S:
+        what = "as its simulator, until stopped"
     question = (
-        f"About to fly {plan.name} ({len(session.flights())} runs, {minutes:.1f} min) with the "
-        f"flight controller on {port}. Type 'yes' to go on: "
+        f"About to fly {session.sequence.name} ({what}) with the flight controller on "
+        f"{port}. Type 'yes' to go on: "
     )
     if not sys.stdin.isatty():
-        raise ConfigError(
-            f"flying real hardware on {port} needs a confirmation: run on a terminal, or pass --yes"
-        )
+        raise ConfigError(_NO_TERMINAL.format(port=port))
     bar.stop()  # the prompt gets the terminal to itself
     try:
         answer = input(question)
@@ -875,6 +958,20 @@ def _loopback_url(url: str | None) -> str | None:
 
 def _hil_summary(result: HilResult) -> str:
     c, link = result.counters, result.link
+    if result.dialect is Dialect.PX4:
+        lock = (
+            "not locked"
+            if c.locked_at_us is None
+            else f"locked at {c.locked_at_us / 1e6:.3f} s of simulated time"
+        )
+        said = f"; PX4 said last: {result.fc_said!r}" if result.fc_said else ""
+        return (
+            f"PX4 link: {link.frames_out} frames out, {link.frames_in} in; {lock}; "
+            f"{c.answers} answers ({c.late} late, {c.superseded} superseded, "
+            f"{c.unmatched} matching no step); {c.unanswered} steps unanswered, "
+            f"{c.missing} ticks without a new answer; {link.crc_errors} CRC errors; "
+            f"{c.failsafes} failsafes{said}"
+        )
     return (
         f"link: {link.frames_out} frames out, {link.frames_in} in; {c.answers} answers; "
         f"{c.missing} missing, {c.late} late, {c.reference_late} before their reference; "

@@ -50,8 +50,9 @@ __all__ = [
 class FlightController(Protocol):
     """What the bridge needs of a flight controller, in-process or over MAVLink."""
 
-    def select(self, kind: ControllerKind) -> None:
-        """Switch to the control law ``kind``, starting from hover."""
+    def select(self, kind: ControllerKind | str) -> None:
+        """Switch to the control law ``kind``, starting from hover (a flight controller
+        that flies its own laws, such as PX4, is named instead)."""
 
     def exchange(
         self,
@@ -234,6 +235,9 @@ class RunOutcome:
     """Why the run was aborted (a limit of the sequence), or None."""
     holds: list[HoldResult] = field(default_factory=list)
     """For a run without steps on the inner-loop outputs: how well it held its start."""
+    armed_ticks: int = 0
+    """Ticks flown on commands of an armed flight controller."""
+    ticks: int = 0
 
 
 class Bridge:
@@ -314,7 +318,7 @@ class Bridge:
         self,
         events: list[Event],
         t_us: int,
-        kind: ControllerKind,
+        label: str,
         sequence: Sequence,
         run_index: int,
         reference: Reference,
@@ -324,9 +328,7 @@ class Bridge:
     ) -> None:
         for e in events:
             if e.step is None:  # arm, disarm
-                self._emit(
-                    Marker(t_us, e.kind.value, kind.value, sequence.name, run_index, reference)
-                )
+                self._emit(Marker(t_us, e.kind.value, label, sequence.name, run_index, reference))
                 set_armed = getattr(fc, "set_armed", None)
                 if set_armed is not None:
                     set_armed(e.kind is EventKind.ARM)
@@ -351,7 +353,7 @@ class Bridge:
                 Marker(
                     t_us,
                     marker_kind,
-                    kind.value,
+                    label,
                     sequence.name,
                     run_index,
                     reference,
@@ -369,7 +371,7 @@ class Bridge:
                     e.step_index,
                     e.step.axis,
                     e.step.amplitude,
-                    kind.value,
+                    label,
                     sequence.name,
                     truth.outputs,
                 )
@@ -377,7 +379,7 @@ class Bridge:
     def fly(
         self,
         fc: FlightController,
-        kind: ControllerKind,
+        kind: ControllerKind | str,
         sequence: Sequence,
         start_us: int = 0,
         run_index: int = 0,
@@ -389,20 +391,20 @@ class Bridge:
         ticks. Ctrl-C ends the run with a ``run_end`` marker noted ``interrupted`` and
         is raised again.
         """
-        kind = ControllerKind(kind)
+        label = kind.value if isinstance(kind, ControllerKind) else str(kind)
         schedule = sequence.schedule(self.airframe.control_rate_hz, self.airframe.hover_outputs)
         events: dict[int, list[Event]] = {}
         for e in schedule.events:
             events.setdefault(e.tick, []).append(e)
-        state = self.plant.hover_state(self.batch)
+        state = self.plant.initial_state(self.batch)
         imu = self._imu(run_index)
         wire = self.wire
         fc.select(kind)
-        outcome = RunOutcome(kind.value, sequence.name, run_index, start_us, start_us)
+        outcome = RunOutcome(label, sequence.name, run_index, start_us, start_us)
         reference = schedule.reference(0)
         if wire is not None:
             reference = wire.reference(reference)
-        self._emit(Marker(start_us, "run_start", kind.value, sequence.name, run_index, reference))
+        self._emit(Marker(start_us, "run_start", label, sequence.name, run_index, reference))
         observer = self.observer
         plant, substeps, tick_us = self.plant, self.substeps, self.tick_us
         split_sinks = [cast(SplitSink, s) for s in self.sinks if hasattr(s, "record_plant")]
@@ -449,7 +451,7 @@ class Bridge:
                             Marker(
                                 t_us,
                                 "abort",
-                                kind.value,
+                                label,
                                 sequence.name,
                                 run_index,
                                 reference,
@@ -467,7 +469,7 @@ class Bridge:
                     self._events(
                         events[tick],
                         t_us,
-                        kind,
+                        label,
                         sequence,
                         run_index,
                         reference,
@@ -493,6 +495,7 @@ class Bridge:
                         command.internals,
                     )
                 observer.command(command.u_pprz, u_min, u_max)
+                outcome.armed_ticks += command.armed
                 t2 = perf()
                 for split in split_sinks:
                     split.record_command(t_us, state, packet, command)
@@ -525,7 +528,7 @@ class Bridge:
                 if wire is not None:
                     reference = wire.reference(reference)
                 self._events(
-                    events[tick], t_us, kind, sequence, run_index, reference, truth, outcome, fc
+                    events[tick], t_us, label, sequence, run_index, reference, truth, outcome, fc
                 )
         except KeyboardInterrupt:
             outcome.interrupted = True
@@ -536,16 +539,17 @@ class Bridge:
             timing.ticks += tick
             end_us = start_us + tick * tick_us
             outcome.end_us = end_us
+            outcome.ticks = tick
             outcome.final_state = state
             if hold is not None and tick > 0:
                 hold.observe(state.attitude, state.position_ned_m)
-                outcome.holds = hold.results(kind.value, sequence.name, tick * tick_us * 1e-6)
+                outcome.holds = hold.results(label, sequence.name, tick * tick_us * 1e-6)
             observer.abandon()
             self._emit(
                 Marker(
                     end_us,
                     "run_end",
-                    kind.value,
+                    label,
                     sequence.name,
                     run_index,
                     reference,

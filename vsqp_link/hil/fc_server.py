@@ -216,7 +216,10 @@ class FlightControllerServer:
     # -- handling -----------------------------------------------------------------------
     def handle(self, msg: Any) -> None:
         """Act on one frame."""
-        self.peers.add((msg.get_srcSystem(), msg.get_srcComponent()))
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if peer not in self.peers:
+            self.peers.add(peer)
+            self._heartbeat()  # who we are, at once: the bridge tells its dialect by it
         name = msg.get_type()
         if name == "HIL_SENSOR":
             self._sensor(msg)

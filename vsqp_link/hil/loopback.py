@@ -41,7 +41,7 @@ class LoopbackFlightController:
         kind = ControllerKind(kind)
         return self.configs.get(kind, ControllerConfig(law=LawConfig(kind=kind)))
 
-    def select(self, kind: ControllerKind) -> None:
+    def select(self, kind: ControllerKind | str) -> None:
         self.kind = ControllerKind(kind)
         self.controller = None
         self.armed = True

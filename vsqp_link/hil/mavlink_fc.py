@@ -119,6 +119,16 @@ class HilCounters:
     failsafes: int = 0
     resumptions: int = 0
     failsafe_ticks: int = 0
+    unanswered: int = 0
+    """PX4, lockstep: steps PX4 did not answer (its control loop did not run on them),
+    followed by the next step; never sent again with their old time."""
+    unmatched: int = 0
+    """PX4, lockstep: answers whose ``time_usec`` is that of no step sent."""
+    superseded: int = 0
+    """PX4, real time: answers replaced by a newer one before a tick could fly them."""
+    locked_at_us: int | None = None
+    """Lockstep: the simulation time of the first answer [us], when the plant stopped
+    stepping at wall pace and began stepping once per answer."""
 
 
 class EventSink(Protocol):
@@ -212,6 +222,10 @@ class MavlinkFlightController:
         self._n_in = 0
         self._n_out = 0
         self.fc_heartbeat: Any = None
+        """The flight controller's last ``HEARTBEAT``."""
+        self.fc_said = ""
+        """The text of the flight controller's last ``STATUSTEXT``."""
+        self._last_armed = False
         self._t_us = 0
         link.tap = self._tap
         self.u_min = airframe.u_min[None, :]
@@ -283,13 +297,52 @@ class MavlinkFlightController:
             elif name == "HEARTBEAT" and m.get_srcComponent() == self.settings.fc_component:
                 self.fc_heartbeat = m
             elif name == "STATUSTEXT":
-                self._event(self._t_us, f"flight controller: {text(m.text)}", 2)
+                said = text(m.text)
+                self.fc_said = said
+                # MAV_SEVERITY 0..7 (emergency..debug) as the log's levels 1..5 (debug..fatal)
+                level = (5, 5, 5, 4, 3, 3, 2, 1)[min(int(m.severity), 7)]
+                self._event(self._t_us, f"flight controller: {said}", level)
+                if self._warn is not None and m.severity <= mavlink.MAV_SEVERITY_NOTICE:
+                    self._warn(f"flight controller: {said}")
+            elif name == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                self._set_interval(m)
             if self.gcs is not None:
                 self.gcs.write(bytes(m.get_msgbuf()))
         if self.gcs is not None:
             for m in self.gcs.poll(0.0):
                 self.link.write(bytes(m.get_msgbuf()))
         return actuators
+
+    def _set_interval(self, msg: Any) -> None:
+        """``MAV_CMD_SET_MESSAGE_INTERVAL`` (PX4 asks for ``HIL_STATE_QUATERNION`` at
+        200 Hz on connecting): honoured for the messages the bridge streams, and
+        acknowledged (PX4's simulator link reads no acknowledgement; others may)."""
+        taken = self.builder.set_interval(int(msg.param1), float(msg.param2))
+        if taken:
+            self._event(
+                self._t_us,
+                f"the flight controller asks for message {int(msg.param1)} every "
+                f"{msg.param2:g} us: so sent (on the tick due, {self.period_s * 1e6:g} us apart)",
+                2,
+            )
+        result = mavlink.MAV_RESULT_ACCEPTED if taken else mavlink.MAV_RESULT_UNSUPPORTED
+        self.link.send(
+            self.link.mav.command_ack_encode(
+                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
+
+    def describe_peer(self) -> str:
+        """What is known of the flight controller on the link, for a message: its
+        autopilot, armed or not, and what it said last."""
+        hb = self.fc_heartbeat
+        if hb is None:
+            return "nothing heard from it"
+        autopilot = mavlink.enums["MAV_AUTOPILOT"].get(hb.autopilot)
+        name = autopilot.name.removeprefix("MAV_AUTOPILOT_") if autopilot else str(hb.autopilot)
+        armed = "armed" if hb.base_mode & ARMED else "disarmed"
+        said = f"; it said last: {self.fc_said!r}" if self.fc_said else ""
+        return f"connected: autopilot {name}, {armed}{said}"
 
     def _command_msg(self, command: int, *params: float) -> Any:
         """A ``COMMAND_LONG`` to the flight controller, params padded to seven."""
@@ -312,13 +365,19 @@ class MavlinkFlightController:
                     if ack.command == command:
                         self._acks.clear()
                         return ack
+        if self.fc_heartbeat is not None:
+            raise LinkError(
+                f"the flight controller on {self.link.url} does not acknowledge "
+                f"{mavlink.enums['MAV_CMD'][command].name} within {s.connect_timeout_s:g} s "
+                f"({self.describe_peer()}); if it is PX4, pass --fc px4"
+            )
         raise LinkError(
             f"no answer from the flight controller on {self.link.url} within "
             f"{s.connect_timeout_s:g} s (is it running, in HIL mode, on this port?)"
         )
 
     # -- the FlightController protocol --------------------------------------------------
-    def select(self, kind: ControllerKind) -> None:
+    def select(self, kind: ControllerKind | str) -> None:
         """Select the law (``MAV_CMD_DO_SET_MODE``) and arm; both acknowledged."""
         kind = ControllerKind(kind)
         self.kind = kind
@@ -386,6 +445,21 @@ class MavlinkFlightController:
             # on change (unless acknowledged already), and again at 10 Hz: in real
             # time, a lost reference is not lost for long
             msgs.append(self._reference_msg)
+        msgs = self._send_tick(packet, msgs, meanwhile)
+        if self.settings.lockstep:
+            u, armed = self._lockstep(t, msgs)
+        else:
+            u, armed = self._realtime(t)
+        self._flush_out(t)
+        self._flush_in(t)
+        return ActuatorCommand(t, u, armed)
+
+    def _send_tick(
+        self, packet: SensorPacket, msgs: list[Any], meanwhile: Callable[[], None] | None
+    ) -> list[Any]:
+        """Send the tick's sensor messages after ``msgs``, in one write; call
+        ``meanwhile`` while the far side computes; return what was sent."""
+        t = packet.time_us
         assert packet.rates_rad_s is not None and packet.specific_force_m_s2 is not None, (
             "HIL_STATE_QUATERNION needs the packet's ground truth"
         )
@@ -399,7 +473,7 @@ class MavlinkFlightController:
             packet.rates_rad_s[0].tolist(),
             packet.specific_force_m_s2[0].tolist(),
         )
-        msgs += self.builder.tick(self._tick, t, row, packet.navigation)
+        msgs = msgs + self.builder.tick(self._tick, t, row, packet.navigation)
         if self.log is not None:
             for m in msgs:
                 if m.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_GPS:  # the fix, as sent
@@ -415,13 +489,7 @@ class MavlinkFlightController:
         if meanwhile is not None:
             meanwhile()
         self._flush_out(t)
-        if self.settings.lockstep:
-            u, armed = self._lockstep(t, msgs)
-        else:
-            u, armed = self._realtime(t)
-        self._flush_out(t)
-        self._flush_in(t)
-        return ActuatorCommand(t, u, armed)
+        return msgs
 
     def _unacknowledged(self) -> bool:
         """The flight controller acknowledges references, and not yet the current one."""
@@ -534,6 +602,7 @@ class MavlinkFlightController:
         if decoded is None:
             return self._last_u, True
         u, armed = decoded
+        self._last_armed = armed
         if not armed and self.want_armed and self.kind is not None and now - self._last_rearm > 0.5:
             # a flight controller that restarted comes back disarmed, in its default law
             self._last_rearm = now
@@ -608,7 +677,7 @@ class MavlinkFlightController:
         if not self._locked:
             raise LinkError(
                 f"no HIL_ACTUATOR_CONTROLS from the flight controller on {self.link.url} "
-                f"within {s.connect_timeout_s:g} s"
+                f"within {s.connect_timeout_s:g} s ({self.describe_peer()})"
             )
         return self._failsafe(t_us)
 

@@ -56,7 +56,7 @@ class MotorBench:
     def __init__(self, test: MotorStepTest) -> None:
         self.test = test
 
-    def select(self, kind: ControllerKind) -> None:
+    def select(self, kind: ControllerKind | str) -> None:
         pass  # no control law on a bench
 
     def exchange(

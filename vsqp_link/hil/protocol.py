@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from enum import StrEnum
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -43,6 +44,10 @@ from vsqp_link.signals import NavigationSample, Reference  # noqa: E402
 
 __all__ = [
     "ARMED",
+    "Dialect",
+    "PX4_SENSOR_HZ",
+    "PX4_TRUTH_HZ",
+    "dialect_of",
     "BRIDGE_COMPONENT",
     "BRIDGE_SYSTEM",
     "FC_COMPONENT",
@@ -87,6 +92,32 @@ GPS_EPH_M, GPS_EPV_M = 0.3, 0.4
 """The horizontal and vertical accuracy ``HIL_GPS`` claims (its ``eph``, ``epv``) [m]."""
 
 
+class Dialect(StrEnum):
+    """What the flight controller on the link speaks."""
+
+    AUTO = "auto"
+    """Tell from its ``HEARTBEAT``."""
+    PX4 = "px4"
+    """PX4's simulator contract: PX4 runs its own estimator and controllers, and the
+    bridge is its simulator (``SimulatorMavlink``; docs/protocol.md, "PX4")."""
+    VSQP = "vsqp"
+    """The VSQP protocol: references, their acknowledgements, law selection (a firmware
+    that runs our laws, such as ``vsqp-link fc``)."""
+
+
+PX4_SENSOR_HZ = 250.0
+"""The sensor rate PX4 SITL is made for (its simulators step at 4 ms), and the bridge's
+tick rate with PX4 unless ``--rate`` says otherwise [Hz]."""
+PX4_TRUTH_HZ = 200.0
+"""The ``HIL_STATE_QUATERNION`` rate PX4 asks for on connecting (5000 us) [Hz]."""
+
+
+def dialect_of(heartbeat: mavlink.MAVLink_heartbeat_message) -> Dialect:
+    """The dialect of a flight controller by its ``HEARTBEAT``: PX4 by its autopilot
+    (``MAV_AUTOPILOT_PX4``), the VSQP protocol for any other."""
+    return Dialect.PX4 if heartbeat.autopilot == mavlink.MAV_AUTOPILOT_PX4 else Dialect.VSQP
+
+
 def mode_law(custom_mode: int) -> ControllerKind | None:
     """The control law of a custom mode, or None."""
     for kind, mode in LAW_MODES.items():
@@ -116,15 +147,70 @@ class LinkRates:
 
 
 class SensorMessages:
-    """Builds the bridge's messages of one tick from the sensor packet (one vehicle)."""
+    """Builds the bridge's messages of one tick from the sensor packet (one vehicle).
 
-    def __init__(self, mav: mavlink.MAVLink, rates: LinkRates) -> None:
+    Parameters
+    ----------
+    mav : MAVLink
+    rates : LinkRates
+    state_messages : bool
+        Send ``ATTITUDE_QUATERNION`` and ``LOCAL_POSITION_NED`` every tick, the state
+        estimate of a flight controller that runs our laws (the VSQP protocol); PX4 runs
+        its own estimator and reads neither on its simulator link.
+    utc_start_us : int
+        UTC time [us since 1970] at simulation time 0: ``HIL_GPS.time_usec`` is a UTC
+        time (PX4 stores it as the fix's ``time_utc_usec``).
+    """
+
+    def __init__(
+        self,
+        mav: mavlink.MAVLink,
+        rates: LinkRates,
+        state_messages: bool = True,
+        utc_start_us: int = 0,
+    ) -> None:
         self.mav = mav
         self.rates = rates
-        self.truth_every = rates.every(rates.truth_hz)
-        self.gps_every = rates.every(rates.gps_hz)
+        self.state_messages = state_messages
+        self.utc_start_us = utc_start_us
         self.reference_every = rates.every(rates.reference_hz)
         self._reference_id = 0
+        # HIL_STATE_QUATERNION and HIL_GPS: [interval, next due] [us], on the tick due
+        # (a 200 Hz interval on 250 Hz ticks goes with four ticks in five)
+        self._truth = [1e6 / rates.truth_hz, -math.inf]
+        self._gps = [1e6 / rates.gps_hz, -math.inf]
+
+    @property
+    def truth_interval_us(self) -> float:
+        return self._truth[0]
+
+    @property
+    def gps_interval_us(self) -> float:
+        return self._gps[0]
+
+    def set_interval(self, message_id: int, interval_us: float) -> bool:
+        """Honour ``MAV_CMD_SET_MESSAGE_INTERVAL`` for ``HIL_STATE_QUATERNION`` or
+        ``HIL_GPS`` (``interval_us`` > 0; at most one message a tick); False for
+        another message or interval (0 "default" and -1 "off" are not taken)."""
+        if interval_us <= 0 or not math.isfinite(interval_us):
+            return False
+        if message_id == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+            self._truth[0] = float(interval_us)
+        elif message_id == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+            self._gps[0] = float(interval_us)
+        else:
+            return False
+        return True
+
+    @staticmethod
+    def _due(schedule: list[float], time_us: int) -> bool:
+        """Whether a message at ``schedule`` = [interval, next due] goes at ``time_us``;
+        its next time is one interval on (or from now, after a gap longer than one)."""
+        interval, due = schedule
+        if time_us + 0.5 < due:  # (half a microsecond: the tick grid's rounding)
+            return False
+        schedule[1] = due + interval if time_us - due < interval else time_us + interval
+        return True
 
     def reference(self, time_us: int, reference: Reference) -> mavlink.MAVLink_message:
         """``DEBUG_FLOAT_ARRAY`` ``VSQP_REF``: the reference from ``time_us`` on.
@@ -158,13 +244,17 @@ class SensorMessages:
         accel, gyro, q, pos, vel, rates, force = packet_row
         mav = self.mav
         ms = (time_us // 1000) & 0xFFFFFFFF
-        out = [
-            mav.attitude_quaternion_encode(
-                ms, q[0], q[1], q[2], q[3], rates[0], rates[1], rates[2]
-            ),
-            mav.local_position_ned_encode(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]),
-        ]
-        if tick % self.truth_every == 0:
+        out = []
+        if self.state_messages:
+            out.append(
+                mav.attitude_quaternion_encode(
+                    ms, q[0], q[1], q[2], q[3], rates[0], rates[1], rates[2]
+                )
+            )
+            out.append(
+                mav.local_position_ned_encode(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2])
+            )
+        if self._due(self._truth, time_us):
             lat, lon, altitude = (float(x[0]) for x in geodetic(np.asarray([pos])))
             airspeed = min(round(math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2) * 100), 65535)
             out.append(
@@ -188,13 +278,13 @@ class SensorMessages:
                 )
             )
         nav = navigation
-        if tick % self.gps_every == 0:
+        if self._due(self._gps, time_us):
             vn, ve, vd = nav.gps_velocity_ned_m_s[0].tolist()
             ground_speed = math.hypot(vn, ve)
             cog = math.degrees(math.atan2(ve, vn)) % 360.0
             out.append(
                 mav.hil_gps_encode(
-                    time_us,
+                    self.utc_start_us + time_us,
                     3,
                     round(float(nav.latitude_deg[0]) * 1e7),
                     round(float(nav.longitude_deg[0]) * 1e7),
@@ -316,15 +406,23 @@ def _frame_len(msg: mavlink.MAVLink_message, signed: bool) -> int:
 
 
 def link_budget(
-    rates: LinkRates, n_channels: int, baud: int | None, signed: bool = False
+    rates: LinkRates,
+    n_channels: int,
+    baud: int | None,
+    signed: bool = False,
+    dialect: Dialect = Dialect.VSQP,
 ) -> LinkBudget:
     """The bytes per second of the HIL traffic at ``rates``, from real frames.
 
     A hover packet and controls with every used channel non-zero give the frame
-    lengths (MAVLink 2 drops trailing zero bytes of a payload).
+    lengths (MAVLink 2 drops trailing zero bytes of a payload). With PX4 there are no
+    state messages, references or acknowledgements.
     """
+    vsqp = dialect is not Dialect.PX4
     mav = mavlink.MAVLink(None, BRIDGE_SYSTEM, BRIDGE_COMPONENT)
-    builder = SensorMessages(mav, LinkRates(sensor_hz=1.0, truth_hz=1.0, gps_hz=1.0))
+    builder = SensorMessages(
+        mav, LinkRates(sensor_hz=1.0, truth_hz=1.0, gps_hz=1.0), state_messages=vsqp
+    )
     row = (
         [0.1, -0.1, -9.8],
         [0.01, 0.01, 0.01],
@@ -359,9 +457,9 @@ def link_budget(
     reference = _frame_len(builder.reference(1, ref), signed)
     to_fc = (
         per_tick * rates.sensor_hz
-        + reference * rates.sensor_hz / rates.every(rates.reference_hz)
-        + truth * rates.sensor_hz / rates.every(rates.truth_hz)
-        + gps * rates.sensor_hz / rates.every(rates.gps_hz)
+        + vsqp * reference * rates.sensor_hz / rates.every(rates.reference_hz)
+        + truth * min(rates.truth_hz, rates.sensor_hz)
+        + gps * min(rates.gps_hz, rates.sensor_hz)
         + heartbeat * rates.heartbeat_hz
     )
     controls = [0.5] * n_channels + [0.0] * (16 - n_channels)
@@ -369,7 +467,7 @@ def link_budget(
     ack = _frame_len(reference_ack(mav, builder.reference(1, ref)), signed)
     from_fc = (
         actuator * rates.sensor_hz
-        + ack * rates.sensor_hz / rates.every(rates.reference_hz)
+        + vsqp * ack * rates.sensor_hz / rates.every(rates.reference_hz)
         + heartbeat * rates.heartbeat_hz
     )
     return LinkBudget(to_fc, from_fc, None if baud is None else baud / 10.0)

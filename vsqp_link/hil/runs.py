@@ -36,22 +36,37 @@ from vsqp_link.hil.bridge import (
     SimulatedClock,
     WallClock,
 )
-from vsqp_link.hil.link import LinkStats, is_serial, open_link
+from vsqp_link.hil.link import Link, LinkStats, is_serial, open_link
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import MotorStepTest
 from vsqp_link.hil.priority import Scheduling, realtime_priority
-from vsqp_link.hil.protocol import LinkBudget, link_budget
+from vsqp_link.hil.protocol import (
+    PX4_SENSOR_HZ,
+    PX4_TRUTH_HZ,
+    Dialect,
+    LinkBudget,
+    LinkRates,
+    dialect_of,
+    link_budget,
+)
+from vsqp_link.hil.px4 import PX4_LABEL, Px4FlightController, wait_for_heartbeat
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.sequences import Sequence
 
+SERVE_S = 1e6
+"""How long PX4's simulator runs without a sequence: until stopped (11.6 days) [s]."""
+
 __all__ = [
     "BenchSession",
     "HilOptions",
     "HilResult",
+    "HilConnection",
+    "connect_hil",
     "fly_session",
+    "px4_session",
     "run_hil",
     "LoopbackSession",
     "SessionResult",
@@ -132,14 +147,14 @@ class LoopbackSession:
     plant: PlantConfig = field(default_factory=PlantConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     realtime: bool = False
-    runs: tuple[tuple[ControllerKind, Sequence], ...] | None = None
+    runs: tuple[tuple[ControllerKind | str, Sequence], ...] | None = None
     """What flies, in order: a law and its timeline each (a sequence file's
     repetitions and order); None: each law of ``controllers`` flies ``sequence``."""
     sequence_toml: str = ""
     """The sequence file as TOML (kept in the log's metadata)."""
     rt_priority: int = 10
 
-    def flights(self) -> tuple[tuple[ControllerKind, Sequence], ...]:
+    def flights(self) -> tuple[tuple[ControllerKind | str, Sequence], ...]:
         if self.runs is not None:
             return self.runs
         return tuple((k, self.sequence) for k in self.controllers)
@@ -160,10 +175,10 @@ class LoopbackSession:
                 "flight_controller": "loopback",
                 "sequence": self.sequence.name,
                 "sequence_definition": json.dumps(
-                    [{"controller": k.value, "timeline": jsonable(q)} for k, q in self.flights()]
+                    [{"controller": str(k), "timeline": jsonable(q)} for k, q in self.flights()]
                 ),
                 "sequence_toml": self.sequence_toml,
-                "controllers": ",".join(k.value for k in self.controllers),
+                "controllers": ",".join(dict.fromkeys(str(k) for k, _ in self.flights())),
                 "plant": json.dumps(jsonable(self.plant)),
                 "imu": json.dumps(jsonable(self.imu)),
                 "seed": str(self.imu.seed),
@@ -257,6 +272,7 @@ def fly_session(
     metadata: dict[str, dict[str, str]] | None = None,
     attach: Callable[[McapRecorder], None] | None = None,
     warn: Callable[[str], None] = lambda text: None,
+    start_us: int = 0,
 ) -> SessionResult:
     """The one session loop: every controller of ``session`` flies, by ``fc``, into one log.
 
@@ -265,7 +281,8 @@ def fly_session(
     flight controller logs its events and raw frames there). A
     :class:`~vsqp_link.errors.LinkError` or a full disk ends the session with
     ``error`` set, the log finished. Paced to the wall clock, the loop runs at the
-    session's real-time priority; ``warn`` is told when it cannot.
+    session's real-time priority; ``warn`` is told when it cannot. The first tick is
+    at ``start_us`` (PX4 takes a sensor time of 0 for no data).
     """
     import scipy.signal  # noqa: F401 - the filters' design, imported before the clock starts
 
@@ -312,9 +329,9 @@ def fly_session(
             0,
             f"vsqp-link {__version__}: {what} session, sequence "
             f"{session.sequence.name}, controllers "
-            f"{', '.join(k.value for k in session.controllers)}",
+            f"{', '.join(dict.fromkeys(str(k) for k, _ in session.flights()))}",
         )
-        start_us = 0
+        first_us = start_us
         try:
             for i, (kind, timeline) in enumerate(session.flights()):
                 outcome = bridge.fly(fc, kind, timeline, start_us, i, progress)
@@ -335,13 +352,14 @@ def fly_session(
             result.error = str(exc)
             if isinstance(exc, LinkError):
                 with contextlib.suppress(RecorderError):
-                    rec.event(bridge.timing.ticks * bridge.tick_us, str(exc), LogLevel.ERROR)
+                    at_us = first_us + bridge.timing.ticks * bridge.tick_us
+                    rec.event(at_us, str(exc), LogLevel.ERROR)
         except KeyboardInterrupt:
             result.interrupted = True
             if bridge.interrupted_run is not None:
                 result.outcomes.append(bridge.interrupted_run)
             rec.event(
-                bridge.timing.ticks * bridge.tick_us,
+                first_us + bridge.timing.ticks * bridge.tick_us,
                 "interrupted by the user (Ctrl-C)",
                 LogLevel.WARNING,
             )
@@ -412,6 +430,14 @@ class HilOptions:
         MAVLink 2 signing key (``--signing-key FILE``).
     gcs : str, optional
         URL of another ground station to forward the flight controller's traffic to.
+    dialect : Dialect
+        What the flight controller speaks (``--fc``); ``auto`` tells by its HEARTBEAT.
+    sequence_given : bool
+        The user named a sequence; with PX4 and none, the bridge serves as PX4's
+        simulator for ``duration_s`` (None: until stopped).
+    duration_s : float, optional
+    rate_hz : float, optional
+        The tick rate the user asked for (``--rate``); with PX4 and none, PX4's.
     """
 
     port: str
@@ -419,15 +445,22 @@ class HilOptions:
     settings: HilSettings = field(default_factory=HilSettings)
     signing_key: bytes | None = None
     gcs: str | None = None
+    dialect: Dialect = Dialect.AUTO
+    sequence_given: bool = True
+    duration_s: float | None = None
+    rate_hz: float | None = None
 
     def budget(self, n_channels: int) -> LinkBudget:
         baud = self.baud if is_serial(self.port) else None
-        return link_budget(self.settings.rates, n_channels, baud, self.signing_key is not None)
+        return link_budget(
+            self.settings.rates, n_channels, baud, self.signing_key is not None, self.dialect
+        )
 
     def metadata(self, n_channels: int) -> dict[str, str]:
         s = self.settings
         return {
             "port": self.port,
+            "dialect": self.dialect.value,
             "baud": str(self.baud) if is_serial(self.port) else "",
             "clock": "lockstep" if s.lockstep else "realtime",
             "sensor_rate_hz": f"{s.rates.sensor_hz:g}",
@@ -452,6 +485,111 @@ class HilResult(SessionResult):
     link: LinkStats = field(default_factory=LinkStats)
     tick_times_s: list[float] | None = None
     """Real time with ``keep_times``: the wall time each tick began [s]."""
+    dialect: Dialect = Dialect.VSQP
+    serve: bool = False
+    """PX4's simulator without a sequence: it ran until stopped."""
+    fc_said: str = ""
+    """What the flight controller said last (``STATUSTEXT``)."""
+
+
+@dataclass
+class HilConnection:
+    """An open link to a flight controller, known by its HEARTBEAT, and what flies on it
+    (:func:`connect_hil`)."""
+
+    link: Link
+    options: HilOptions
+    session: LoopbackSession
+    heartbeat: Any = None
+    serve: bool = False
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[LoopbackSession, bool]:
+    """The session as PX4's simulator, and whether it runs until stopped.
+
+    PX4 flies its own controllers: one run, named ``px4``, of a sequence of holds (one
+    that steps our laws' references cannot be flown on PX4), or without a sequence
+    for ``duration_s`` or until stopped. The vehicle starts at rest on the ground,
+    its sensors as PX4's checks take real ones (:meth:`ImuConfig.px4`), at PX4's sensor
+    rate unless ``--rate`` was given.
+    """
+    serve = not options.sequence_given
+    if serve:
+        duration = options.duration_s if options.duration_s is not None else SERVE_S
+        seq = Sequence(PX4_LABEL, duration, description="PX4's simulator")
+        serve = options.duration_s is None
+    else:
+        stepped = [q.name for _, q in session.flights() if q.steps or q.actions]
+        if stepped:
+            raise ConfigError(
+                f"sequence {stepped[0]} steps the references of our laws (or arms them), "
+                "which PX4 does not take: PX4 flies its own controllers. Run without "
+                "--sequence to serve PX4 as its simulator (--duration S to stop)"
+            )
+        seq = session.sequence
+    airframe = session.airframe
+    rate = options.rate_hz or PX4_SENSOR_HZ
+    if rate != airframe.control_rate_hz:
+        airframe = airframe.with_control_rate(rate)
+    px4 = dataclasses.replace(
+        session,
+        airframe=airframe,
+        sequence=seq,
+        controllers={},
+        runs=((PX4_LABEL, seq),),
+        plant=dataclasses.replace(session.plant, initial_altitude_m=0.0),
+        imu=ImuConfig.px4(session.imu.seed),
+    )
+    return px4, serve
+
+
+def connect_hil(
+    session: LoopbackSession,
+    options: HilOptions,
+    warn: Callable[[str], None] = lambda text: None,
+    ready: Callable[[], None] | None = None,
+) -> HilConnection:
+    """Open the port and learn which flight controller is on it (``auto``: from its
+    HEARTBEAT); with PX4, the session becomes PX4's simulator (:func:`px4_session`).
+
+    The link budget is checked (refused above 90 %, ``warn`` told above 50 %) before
+    anything is waited for, and again for PX4's rates; ``ready``, when given, is called
+    between the first check and the wait (it raises to call the session off).
+    """
+    link = open_link(
+        options.port,
+        options.baud,
+        peer_system=options.settings.fc_system,
+        signing_key=options.signing_key,
+    )
+    try:
+        heartbeat = None
+        dialect = options.dialect
+        n_channels = int(session.airframe.channels.max()) + 1
+        check_budget(options.budget(n_channels), warn)
+        if ready is not None:
+            ready()
+        if dialect is Dialect.AUTO:
+            heartbeat = wait_for_heartbeat(link, options.settings, waiting=warn)
+            dialect = dialect_of(heartbeat)
+        serve = False
+        if dialect is Dialect.PX4:
+            session, serve = px4_session(session, options)
+            rate = session.airframe.control_rate_hz
+            settings = dataclasses.replace(
+                options.settings,
+                rates=LinkRates(sensor_hz=rate, truth_hz=min(PX4_TRUTH_HZ, rate)),
+            )
+            options = dataclasses.replace(options, settings=settings, dialect=dialect)
+            check_budget(options.budget(n_channels), warn)
+        options = dataclasses.replace(options, dialect=dialect)
+        return HilConnection(link, options, session, heartbeat, serve)
+    except BaseException:
+        link.close()
+        raise
 
 
 def check_budget(budget: LinkBudget, warn: Callable[[str], None]) -> None:
@@ -472,30 +610,32 @@ def run_hil(
     watch: Callable[[MavlinkFlightController], None] | None = None,
     keep_times: bool = False,
     confirm: Callable[[], None] | None = None,
+    connection: HilConnection | None = None,
 ) -> HilResult:
     """Fly every controller of ``session`` by the flight controller on ``options.port``.
 
-    ``confirm``, when given, is called once the port is open and the budget checked,
-    before anything flies; it raises to call the session off.
+    ``connection``, when given, is the port already open (:func:`connect_hil`), whose
+    session and options then replace these. ``confirm``, when given, is called once the
+    port is open and the budget checked, before anything flies; it raises to call the
+    session off.
     """
-    airframe = session.airframe
-    n_channels = int(airframe.channels.max()) + 1
     if session.realtime != (not options.settings.lockstep):
         raise ConfigError("session and link disagree on the clock (lockstep or real time)")
-    link = open_link(
-        options.port,
-        options.baud,
-        peer_system=options.settings.fc_system,
-        signing_key=options.signing_key,
-    )
+    if connection is None:
+        connection = connect_hil(session, options, warn)
+    session, options, link = connection.session, connection.options, connection.link
+    airframe = session.airframe
+    n_channels = int(airframe.channels.max()) + 1
+    px4 = options.dialect is Dialect.PX4
     gcs = None
     try:
-        check_budget(options.budget(n_channels), warn)
         if confirm is not None:
             confirm()  # the port is open and the budget fits: ask before flying
         if options.gcs is not None:
             gcs = open_link(options.gcs)
-        fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs, warn=warn)
+        kind = Px4FlightController if px4 else MavlinkFlightController
+        fc = kind(link, airframe, options.settings, gcs=gcs, warn=warn)
+        fc.fc_heartbeat = connection.heartbeat
         if watch is not None:
             watch(fc)
         # real time: a tick that starts a whole period late is a missed tick
@@ -524,9 +664,11 @@ def run_hil(
             {"link": options.metadata(n_channels)},
             attach,
             warn,
+            start_us=fc.tick_us if px4 else 0,
         )
-        with contextlib.suppress(LinkError):
-            fc.set_armed(False)
+        if not px4:
+            with contextlib.suppress(LinkError):
+                fc.set_armed(False)
     finally:
         link.close()
         if gcs is not None:
@@ -535,4 +677,7 @@ def run_hil(
     result.counters = fc.counters
     result.link = link.stats
     result.tick_times_s = getattr(clock, "times", None)
+    result.dialect = options.dialect
+    result.serve = connection.serve
+    result.fc_said = fc.fc_said
     return result

@@ -51,7 +51,9 @@ class PlantConfig:
         Plant integration rate [Hz]; a multiple of the control rate.
     actuators : ActuatorModel
     initial_altitude_m : float
-        Height above ground of the initial hover [m].
+        Height above ground of the initial hover [m]; 0 starts at rest on the ground,
+        motors stopped (as PX4 expects to boot), and the vehicle lifts off once its
+        thrust exceeds its weight.
     bench : bool
         Clamped on a motor test bench: the body does not move, only the motors do.
     """
@@ -171,6 +173,20 @@ class Plant:
         self._gravity = np.array([0.0, 0.0, GRAVITY_M_S2])
 
     # -- initial state -------------------------------------------------------------------
+    def initial_state(self, batch: int = 1) -> PlantState:
+        """Level, heading north, at the configured altitude: hovering at trim, or (at 0 m)
+        at rest on the ground with the motors stopped."""
+        if self.config.initial_altitude_m > 0:
+            return self.hover_state(batch)
+        state = self.hover_state(batch)
+        stopped = np.broadcast_to(self.u_min, state.motors_pprz.shape).copy()
+        return replace(
+            state,
+            motors_pprz=stopped,
+            command_pprz=stopped.copy(),
+            on_ground=np.ones(batch, dtype=bool),
+        )
+
     def hover_state(self, batch: int = 1) -> PlantState:
         """Hovering at trim, level, heading north, at the configured altitude."""
         n = self.airframe.n_actuators
@@ -252,7 +268,8 @@ class Plant:
         v_new = v + acc * dt
         p_new = state.position_ned_m + (v + v_new) * (0.5 * dt)
 
-        # ground at z = 0: no sinking; resting (no motion) while pressed onto it
+        # ground at z = 0: no sinking; resting (no motion, no turning: a flat contact
+        # holds the attitude) while pressed onto it
         on_ground = p_new[:, 2] >= 0.0
         if np.count_nonzero(on_ground):  # (the cheapest test on small arrays)
             pressed = on_ground & (acc[:, 2] >= 0.0)
@@ -260,6 +277,8 @@ class Plant:
             p_new[on_ground, 2] = 0.0
             v_new = np.where(pressed[:, None], 0.0, v_new)
             w_new = np.where(pressed[:, None], 0.0, w_new)
+            resting = pressed & state.on_ground
+            q_new = np.where(resting[:, None], state.attitude, q_new)
             on_ground = pressed
 
         return PlantState(

@@ -11,7 +11,7 @@ IMU's noise as it was.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -24,9 +24,13 @@ __all__ = [
     "HOME_ALT_M",
     "HOME_LAT_DEG",
     "HOME_LON_DEG",
+    "MAG_DECLINATION_DEG",
+    "MAG_INCLINATION_DEG",
     "MAG_NED_GAUSS",
+    "MAG_STRENGTH_GAUSS",
     "Imu",
     "ImuConfig",
+    "field_ned_gauss",
     "geodetic",
     "isa_pressure_hpa",
     "isa_temperature_c",
@@ -38,8 +42,23 @@ EARTH_RADIUS_M = 6_371_000.0
 """The mean radius: the flat-earth map about home is good to millimetres over a test
 area of a few hundred metres."""
 _COS_HOME_LAT = math.cos(math.radians(HOME_LAT_DEG))
-MAG_NED_GAUSS = np.array([0.18, 0.003, 0.45])
-"""Earth's field at home, NED [gauss] (about IGRF's for Delft)."""
+MAG_DECLINATION_DEG, MAG_INCLINATION_DEG, MAG_STRENGTH_GAUSS = 2.250, 66.962, 0.49353
+"""Earth's field at home: the World Magnetic Model (WMM-2020 at 2024.4) as PX4 v1.16
+tabulates it (``src/lib/world_magnetic_model/geo_magnetic_tables.hpp``, 10-degree grid)
+and interpolates it (bilinearly, ``geo_mag_declination.cpp``). A flight controller's
+estimator takes its heading from the field it expects here: a simulated field off
+by a degree is a heading off by a degree."""
+
+
+def field_ned_gauss(declination_deg: float, inclination_deg: float, strength: float) -> np.ndarray:
+    """The NED field vector of a declination (east of north), an inclination (down from
+    the horizontal) and a strength."""
+    d, i = math.radians(declination_deg), math.radians(inclination_deg)
+    return strength * np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)])
+
+
+MAG_NED_GAUSS = field_ned_gauss(MAG_DECLINATION_DEG, MAG_INCLINATION_DEG, MAG_STRENGTH_GAUSS)
+"""Earth's field at home, NED [gauss]."""
 _MAG = FixedWorldVector(MAG_NED_GAUSS)
 # NED position to [latitude, longitude] about home on the flat-earth map [deg/m]
 _TO_LAT_LON = np.array(
@@ -121,6 +140,19 @@ class ImuConfig:
             baro_noise_m=0.1,
             gps_noise_m=0.3,
             gps_velocity_noise_m_s=0.05,
+        )
+
+    @classmethod
+    def px4(cls, seed: int = 0) -> ImuConfig:
+        """What PX4's sensor checks take for real sensors: :meth:`noisy` (no value
+        repeats, so nothing is "stale"), small constant biases of the IMU (within what
+        PX4's estimator learns without a "high bias" warning), and the navigation
+        sensors on."""
+        return replace(
+            cls.noisy(seed),
+            accel_bias_m_s2=(0.02, -0.015, 0.01),
+            gyro_bias_rad_s=(0.001, -0.0008, 0.0005),
+            navigation=True,
         )
 
 
