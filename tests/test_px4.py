@@ -1,0 +1,190 @@
+"""The bridge as PX4's simulator, against stand-ins written from PX4 v1.16's source
+(``tests/px4_peer.py``: SITL's simulator link over TCP, HITL over a serial cable)."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hil_peer import PtyCable, free_tcp_port, link_pair
+from px4_peer import Px4HitlPeer, Px4SitlPeer
+
+from vsqp_link.airframe import GRAVITY_M_S2, default_airframe
+from vsqp_link.cli import main
+from vsqp_link.hil.mavlink_fc import HilSettings, MavlinkFlightController
+from vsqp_link.hil.protocol import mavlink
+from vsqp_link.logs.reader import read_topic
+from vsqp_link.plant import Plant, PlantConfig
+from vsqp_link.plant.sensors import MAG_NED_GAUSS
+
+IDLE = [0.1] * 4 + [0.0] * 12
+"""Armed controls of the stand-ins: motors at 10 %, far below the thrust of hover."""
+
+
+def run_cli(capsys, *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _arm_after(peer: Px4SitlPeer, clock_s: float) -> threading.Thread:
+    """Arm the stand-in once its clock (the simulation's) passes ``clock_s``, as a user
+    would on PX4's ground-station link once it is ready."""
+
+    def run() -> None:
+        if peer.wait_until(lambda r: r.clock_us > clock_s * 1e6, timeout_s=60):
+            peer.arm()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
+
+
+def _truth(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[bool]]:
+    _, msgs = read_topic(path, "/vsqp/truth")
+    pos = np.array([m["position_ned_m"] for m in msgs])
+    vel = np.array([m["velocity_ned_m_s"] for m in msgs])
+    att = np.array([[m["attitude"][k] for k in "wxyz"] for m in msgs])
+    return pos, vel, att, [m["on_ground"] for m in msgs]
+
+
+def test_px4_sitl_lockstep_flies_60_s_over_tcp_with_no_stall(tmp_path, capsys):
+    port = free_tcp_port()
+    # its rate loop capped at 100 Hz: at 250 Hz it runs on every third gyro sample
+    peer = Px4SitlPeer(port, gyro_rate_max_hz=100.0, armed_controls=IDLE)
+    peer.start()
+    _arm_after(peer, 2.0)
+    log = tmp_path / "px4.mcap"
+    try:
+        code, out, err = run_cli(
+            capsys, "hil", "--port", f"tcpin:127.0.0.1:{port}", "--duration", "60", "--json",
+            "--out", str(log),
+        )  # fmt: skip
+    finally:
+        rep = peer.stop()
+    assert code == 0, err
+    doc = json.loads(out)
+    link = doc["link"]
+    assert doc["flight_controller"] == "px4" and doc["results"] == []
+    # PX4's rules: no time 0, none that fails to increase, no command on this link
+    assert rep.zero_time == 0 and rep.non_increasing == 0 and rep.commands_ignored == 0
+    assert rep.sensors_accepted == 60 * 250 and not any(rep.stale.values())
+    # it answered only when its loop ran; every answer was flown, none waited for in vain
+    assert 0.25 < rep.answers / rep.sensors_accepted < 0.5
+    assert set(rep.answer_times_us) <= set(rep.sensor_times_us)
+    assert link["answers"] == rep.answers and link["unmatched"] == 0
+    assert link["failsafes"] == 0 and link["resent"] == 0
+    locked_ticks = (rep.sensor_times_us[-1] - link["locked_at_us"]) // 4000 + 1
+    assert link["answers"] - link["late"] + link["unanswered"] == locked_ticks
+    assert link["locked_at_us"] <= 200_000  # the lock within 0.2 s of simulated time
+    # HIL_STATE_QUATERNION at the 200 Hz it asked for; HIL_GPS stamped in UTC
+    states = np.diff(rep.state_times_us[len(rep.state_times_us) // 10 :])
+    assert np.mean(states) == pytest.approx(5000, rel=0.01)
+    assert abs(rep.last_gps_time_usec * 1e-6 - time.time()) < 300
+    # armed after 2 s at idle: the vehicle sat still on the ground throughout
+    assert 55 < doc["armed_s"] < 58.5
+    pos, vel, att, on_ground = _truth(log)
+    assert np.all(pos == 0) and np.all(vel == 0) and all(on_ground)
+    np.testing.assert_array_equal(att, np.tile([1.0, 0.0, 0.0, 0.0], (len(att), 1)))
+
+
+def test_px4_hitl_real_time_flies_60_s_over_a_serial_cable(tmp_path, capsys):
+    cable = PtyCable(baud=921600)
+    peer = Px4HitlPeer(cable.b, rate_hz=250.0)  # on its own clock
+    peer.start()
+    log = tmp_path / "hitl.mcap"
+    try:
+        code, out, err = run_cli(
+            capsys, "hil", "--port", cable.a, "--realtime", "--yes", "--duration", "60",
+            "--json", "--out", str(log),
+        )  # fmt: skip
+    finally:
+        rep = peer.stop()
+        cable.close()
+    assert code == 0, err
+    link = json.loads(out)["link"]
+    assert rep.zero_time == 0 and rep.non_increasing == 0 and not any(rep.stale.values())
+    assert rep.sensors_accepted == 60 * 250
+    assert link["failsafes"] == 0 and link["failsafe_ticks"] == 0
+    # each answer flown or replaced by a newer one before a tick came (a few in flight
+    # when the run ended)
+    assert 0 <= rep.answers - (link["answers"] + link["superseded"]) <= 5
+    assert link["answers"] > 0.9 * 60 * 250
+    _, events = read_topic(log, "/vsqp/events")
+    assert any("ready" in e["message"] for e in events)  # what PX4 said is in the log
+
+
+def test_px4_stayed_disarmed_is_said_not_measured(tmp_path, capsys):
+    port = free_tcp_port()
+    peer = Px4SitlPeer(port)
+    peer.start()
+    try:
+        code, out, err = run_cli(
+            capsys, "hil", "--port", f"tcpin:127.0.0.1:{port}", "--duration", "2",
+            "--out", str(tmp_path / "disarmed.mcap"),
+        )  # fmt: skip
+    finally:
+        peer.stop()
+    assert code == 0, err
+    assert "px4: the flight controller stayed disarmed through the run (2.0 s)" in out
+    assert "PX4 link:" in out and "0 failsafes" in out
+
+
+def test_a_sequence_of_steps_is_refused_with_px4_in_one_line(tmp_path, capsys):
+    port = free_tcp_port()
+    peer = Px4SitlPeer(port)
+    peer.start()
+    out = tmp_path / "steps.mcap"
+    try:
+        code, _, err = run_cli(
+            capsys, "hil", "--port", f"tcpin:127.0.0.1:{port}", "-s", "yaw-step",
+            "--out", str(out),
+        )  # fmt: skip
+    finally:
+        peer.stop()
+    assert code == 2 and err.count("\n") == 1 and "PX4 flies its own controllers" in err
+    assert not out.exists()
+
+
+def test_statustext_reaches_the_user_and_the_log():
+    bridge_link, fc_link = link_pair()
+    warnings: list[str] = []
+    events: list[str] = []
+
+    class Log:
+        def event(self, time_us: int, message: str, level: int = 2) -> None:
+            events.append(message)
+
+    fc = MavlinkFlightController(
+        bridge_link, default_airframe(), HilSettings(), Log(), warn=warnings.append
+    )  # type: ignore[arg-type]
+    said = "Preflight Fail: No valid data from Accel 0"
+    fc_link.send(fc_link.mav.statustext_encode(mavlink.MAV_SEVERITY_CRITICAL, said.encode()))
+    fc_link.send(fc_link.mav.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"[ekf2] aligned"))
+    deadline = time.monotonic() + 2
+    while len(events) < 2 and time.monotonic() < deadline:
+        fc._receive(0.05)
+    assert warnings == [f"flight controller: {said}"]  # only from "notice" up
+    assert events == [f"flight controller: {said}", "flight controller: [ekf2] aligned"]
+
+
+def test_the_field_at_home_is_the_world_magnetic_model_px4_uses():
+    # PX4 v1.16 (WMM-2020 at 2024.4, its 10-degree table interpolated at 51.9906 N,
+    # 4.3768 E): declination 2.25 deg, inclination 66.96 deg, 0.4935 gauss
+    north, east, down = MAG_NED_GAUSS
+    assert math.degrees(math.atan2(east, north)) == pytest.approx(2.25, abs=0.05)
+    assert math.degrees(math.atan2(down, math.hypot(north, east))) == pytest.approx(66.96, abs=0.05)
+    assert np.linalg.norm(MAG_NED_GAUSS) == pytest.approx(0.4935, rel=0.005)
+
+
+def test_at_rest_the_accelerometer_reads_gravity_up():
+    """The ground holds the vehicle: the specific force is -g along body z."""
+    plant = Plant(default_airframe(), PlantConfig(initial_altitude_m=0.0))
+    state = plant.initial_state()
+    f = plant.truth(state).specific_force_m_s2[0]
+    np.testing.assert_allclose(f, [0.0, 0.0, -GRAVITY_M_S2])
