@@ -236,3 +236,34 @@ def test_navigation_noise_is_seeded_and_leaves_the_imu_noise_as_it_was(vsqp):
     assert not np.allclose(other.mag_gauss, again.mag_gauss)
     exact = Imu(ImuConfig(navigation=True)).navigation(state)
     assert 0 < np.abs(again.mag_gauss - exact.mag_gauss).max() < 6 * config.mag_noise_gauss
+
+
+def test_at_rest_on_the_ground_nothing_moves_below_the_weight(vsqp):
+    """Started on the ground with uneven motors pushing less than the weight (a net
+    moment too), the vehicle neither sinks, bounces, drifts nor turns."""
+    plant = Plant(vsqp, PlantConfig(initial_altitude_m=0.0))
+    state = plant.initial_state()
+    assert state.on_ground.all() and np.all(state.motors_pprz == vsqp.u_min)
+    u = vsqp.hover_trim[None, :] * np.array([0.9, 0.3, 0.6, 0.2])  # below the weight
+    for _ in range(5000):  # 5 s
+        state = plant.step(state, u)
+    assert state.on_ground.all()
+    np.testing.assert_array_equal(state.position_ned_m, 0.0)
+    np.testing.assert_array_equal(state.velocity_ned_m_s, 0.0)
+    np.testing.assert_array_equal(state.rates_rad_s, 0.0)
+    np.testing.assert_array_equal(state.attitude, [[1.0, 0.0, 0.0, 0.0]])
+
+
+def test_thrust_above_the_weight_lifts_off_at_the_net_acceleration(vsqp):
+    """Motors held at 1.2 times the hover trim from the start: the vehicle leaves the
+    ground and climbs at (T - m g) / m, T the motors' summed thrust (closed form)."""
+    plant = Plant(vsqp, PlantConfig(initial_altitude_m=0.0))
+    u = 1.2 * vsqp.hover_trim[None, :]
+    state = replace(plant.initial_state(), motors_pprz=u.copy(), command_pprz=u.copy())
+    thrust = sum(m.thrust_n_per_pprz * x for m, x in zip(vsqp.motors, u[0], strict=True))
+    a_up = thrust / vsqp.mass_kg - GRAVITY_M_S2
+    for _ in range(1000):  # 1 s
+        state = plant.step(state, u)
+    assert not state.on_ground.any()
+    assert -state.position_ned_m[0, 2] == pytest.approx(0.5 * a_up * 1.0**2, rel=1e-9)
+    assert -state.velocity_ned_m_s[0, 2] == pytest.approx(a_up * 1.0, rel=1e-9)

@@ -80,7 +80,8 @@ def test_px4_sitl_lockstep_flies_60_s_over_tcp_with_no_stall(tmp_path, capsys):
     assert link["answers"] == rep.answers and link["unmatched"] == 0
     assert link["failsafes"] == 0 and link["resent"] == 0
     locked_ticks = (rep.sensor_times_us[-1] - link["locked_at_us"]) // 4000 + 1
-    assert link["answers"] - link["late"] + link["unanswered"] == locked_ticks
+    # each locked step flew an answer (its own, or a late one of an earlier step) or none
+    assert link["answers"] + link["unanswered"] == locked_ticks
     assert link["locked_at_us"] <= 200_000  # the lock within 0.2 s of simulated time
     # HIL_STATE_QUATERNION at the 200 Hz it asked for; HIL_GPS stamped in UTC
     states = np.diff(rep.state_times_us[len(rep.state_times_us) // 10 :])
@@ -96,7 +97,9 @@ def test_px4_sitl_lockstep_flies_60_s_over_tcp_with_no_stall(tmp_path, capsys):
 def test_px4_hitl_real_time_flies_60_s_over_a_serial_cable(tmp_path, capsys):
     cable = PtyCable(baud=921600)
     peer = Px4HitlPeer(cable.b, rate_hz=250.0)  # on its own clock
-    peer.start()
+    # switched on once the bridge has the port open (opening a serial port drops what
+    # came before), so that its STATUSTEXT at boot comes through
+    threading.Timer(1.5, peer.start).start()
     log = tmp_path / "hitl.mcap"
     try:
         code, out, err = run_cli(
@@ -111,9 +114,10 @@ def test_px4_hitl_real_time_flies_60_s_over_a_serial_cable(tmp_path, capsys):
     assert rep.zero_time == 0 and rep.non_increasing == 0 and not any(rep.stale.values())
     assert rep.sensors_accepted == 60 * 250
     assert link["failsafes"] == 0 and link["failsafe_ticks"] == 0
-    # each answer flown or replaced by a newer one before a tick came (a few in flight
-    # when the run ended)
-    assert 0 <= rep.answers - (link["answers"] + link["superseded"]) <= 5
+    # each answer flown or replaced by a newer one before a tick came, but those it sent
+    # before the bridge heard its first 1 Hz HEARTBEAT (up to 250: they are not for the
+    # run) and a few in flight when the run ended
+    assert 0 <= rep.answers - (link["answers"] + link["superseded"]) <= 250 + 5
     assert link["answers"] > 0.9 * 60 * 250
     _, events = read_topic(log, "/vsqp/events")
     assert any("ready" in e["message"] for e in events)  # what PX4 said is in the log
@@ -188,3 +192,46 @@ def test_at_rest_the_accelerometer_reads_gravity_up():
     state = plant.initial_state()
     f = plant.truth(state).specific_force_m_s2[0]
     np.testing.assert_allclose(f, [0.0, 0.0, -GRAVITY_M_S2])
+
+
+def test_a_px4_that_never_answers_is_described_not_taken_for_absent(tmp_path, capsys):
+    """Heard (a PX4 HEARTBEAT and a STATUSTEXT) but silent: the error says what it is."""
+    import socket
+
+    port = free_tcp_port()
+    said = "Preflight Fail: No valid data from Accel 0"
+
+    def silent_px4() -> None:
+        mav = mavlink.MAVLink(None, 1, 1)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                sock = socket.create_connection(("127.0.0.1", port), timeout=1)
+                break
+            except OSError:
+                time.sleep(0.01)
+        else:
+            return
+        with sock:
+            sock.sendall(mav.heartbeat_encode(0, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(mav))
+            sock.sendall(mav.statustext_encode(2, said.encode()).pack(mav))
+            sock.settimeout(0.2)
+            end = time.monotonic() + 5
+            while time.monotonic() < end:  # reads the steps, answers none
+                try:
+                    if not sock.recv(65536):
+                        return
+                except OSError:
+                    pass
+
+    thread = threading.Thread(target=silent_px4, daemon=True)
+    thread.start()
+    code, _, err = run_cli(
+        capsys, "hil", "--port", f"tcpin:127.0.0.1:{port}", "--connect-timeout", "1",
+        "--out", str(tmp_path / "silent.mcap"),
+    )  # fmt: skip
+    thread.join(timeout=10)
+    last = err.splitlines()[-1]
+    assert code == 2 and "sent no HIL_ACTUATOR_CONTROLS" in last
+    assert "autopilot PX4, disarmed" in last and said in last
+    assert f"flight controller: {said}" in err  # and it reached the user as it came

@@ -277,8 +277,12 @@ class MavlinkFlightController:
     # -- receiving ------------------------------------------------------------------------
     def _receive(self, timeout_s: float) -> list[Any]:
         """Frames within ``timeout_s``; actuator messages returned, the rest handled."""
+        return self.handle(self.link.poll(timeout_s))
+
+    def handle(self, msgs: list[Any]) -> list[Any]:
+        """Act on frames received (also those heard before this object was made, such
+        as PX4's request for ``HIL_STATE_QUATERNION``); return the actuator messages."""
         actuators = []
-        msgs = self.link.poll(timeout_s)
         self._n_in += len(msgs)
         for m in msgs:
             name = m.get_type()

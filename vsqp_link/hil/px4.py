@@ -65,8 +65,9 @@ def wait_for_heartbeat(
     settings: HilSettings,
     now: Callable[[], float] = time.monotonic,
     waiting: Callable[[str], None] | None = None,
-) -> Any:
-    """The first ``HEARTBEAT`` of the flight controller's component on ``link``.
+) -> tuple[Any, list[Any]]:
+    """The first ``HEARTBEAT`` of the flight controller's component on ``link``, and the
+    other frames heard until then (PX4 may ask for ``HIL_STATE_QUATERNION`` first).
 
     Our ground-station heartbeat goes out five times a second meanwhile (a flight
     controller listening on UDP learns where we are from it). ``waiting`` is told once,
@@ -75,11 +76,21 @@ def wait_for_heartbeat(
     beat = link.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     start = last = now()
     told = False
+    before: list[Any] = []
     link.send(beat)
     while now() - start < settings.connect_timeout_s:
+        heartbeat = None
         for m in link.poll(0.05):
-            if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == settings.fc_component:
-                return m
+            if (
+                heartbeat is None
+                and m.get_type() == "HEARTBEAT"
+                and m.get_srcComponent() == settings.fc_component
+            ):
+                heartbeat = m
+            else:
+                before.append(m)  # (also those read with it, after it)
+        if heartbeat is not None:
+            return heartbeat, before
         if link.signed and link.stats.signature_rejected and not link.stats.frames_in:
             raise LinkError(
                 f"the flight controller on {link.url} answers, but none of its "

@@ -502,6 +502,8 @@ class HilConnection:
     session: LoopbackSession
     heartbeat: Any = None
     serve: bool = False
+    heard: list[Any] = field(default_factory=list)
+    """Frames heard before the HEARTBEAT, for the flight controller to act on."""
 
     def close(self) -> None:
         self.link.close()
@@ -566,14 +568,15 @@ def connect_hil(
         signing_key=options.signing_key,
     )
     try:
-        heartbeat = None
+        heartbeat: Any = None
+        heard: list[Any] = []
         dialect = options.dialect
         n_channels = int(session.airframe.channels.max()) + 1
         check_budget(options.budget(n_channels), warn)
         if ready is not None:
             ready()
         if dialect is Dialect.AUTO:
-            heartbeat = wait_for_heartbeat(link, options.settings, waiting=warn)
+            heartbeat, heard = wait_for_heartbeat(link, options.settings, waiting=warn)
             dialect = dialect_of(heartbeat)
         serve = False
         if dialect is Dialect.PX4:
@@ -586,7 +589,7 @@ def connect_hil(
             options = dataclasses.replace(options, settings=settings, dialect=dialect)
             check_budget(options.budget(n_channels), warn)
         options = dataclasses.replace(options, dialect=dialect)
-        return HilConnection(link, options, session, heartbeat, serve)
+        return HilConnection(link, options, session, heartbeat, serve, heard)
     except BaseException:
         link.close()
         raise
@@ -648,6 +651,7 @@ def run_hil(
         def attach(rec: McapRecorder) -> None:
             fc.log = rec
             rec.event(0, f"HIL link: {options.port}; {options.budget(n_channels).describe()}")
+            fc.handle(connection.heard)  # what it said and asked for before the log opened
 
         # the link sends the magnetometer, barometer and GPS too (and the log says so)
         session = dataclasses.replace(

@@ -147,12 +147,16 @@ class ImuConfig:
         """What PX4's sensor checks take for real sensors: :meth:`noisy` (no value
         repeats, so nothing is "stale"), small constant biases of the IMU (within what
         PX4's estimator learns without a "high bias" warning), and the navigation
-        sensors on."""
+        sensors on. The GPS fix's white noise is 5 cm: a real receiver's error drifts
+        slowly, and PX4 reads white noise of 0.3 m at 10 Hz as a fix drifting too fast
+        to fly on ("GPS Horizontal Pos Drift too high")."""
         return replace(
             cls.noisy(seed),
             accel_bias_m_s2=(0.02, -0.015, 0.01),
             gyro_bias_rad_s=(0.001, -0.0008, 0.0005),
             navigation=True,
+            gps_noise_m=0.05,
+            gps_velocity_noise_m_s=0.02,
         )
 
 
