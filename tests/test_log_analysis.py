@@ -105,15 +105,17 @@ def test_roll_step_ll_indi_rises_later_than_andi_beyond_both_spreads(paper_logs,
 def test_unfiltered_statistics_agree_with_an_independent_reading(paper_logs, capsys):
     # mean peak a_z of INDI from the raw messages, computed here without the analysis code
     path = paper_logs["yaw-x10"]
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders  # an independent decoder
+
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, decoder_factories=[Ros2Decoders()])
         markers = [
             (m.log_time, json.loads(m.data))
             for _, _, m in reader.iter_messages(topics=["/vsqp/markers"])
         ]
         truth = [
-            (m.log_time, json.loads(m.data)["outputs"]["a_z"])
-            for _, _, m in reader.iter_messages(topics=["/vsqp/truth"])
+            (m.log_time, body.outputs.a_z)
+            for _, _, m, body in reader.iter_decoded_messages(topics=["/vsqp/truth"])
         ]
     t = np.array([x[0] for x in truth])
     az = np.array([x[1] for x in truth])
@@ -311,15 +313,16 @@ def test_export_columns_equal_the_messages(paper_logs, tmp_path):
         == 0
     )
     cols = np.load(out)
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders  # an independent decoder
+
     with open(paper_logs["roll-x10"], "rb") as f:
-        msgs = [
-            json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/vsqp/truth"])
-        ]
+        reader = make_reader(f, decoder_factories=[Ros2Decoders()])
+        msgs = [body for *_, body in reader.iter_decoded_messages(topics=["/vsqp/truth"])]
     np.testing.assert_array_equal(
-        cols["/vsqp/truth/outputs.p_dot"], [m["outputs"]["p_dot"] for m in msgs]
+        cols["/vsqp/truth/outputs.p_dot"], [m.outputs.p_dot for m in msgs]
     )
     np.testing.assert_array_equal(
-        cols["/vsqp/truth/motors_pprz[3]"], [m["motors_pprz"][3] for m in msgs]
+        cols["/vsqp/truth/motors_pprz[3]"], [m.motors_pprz[3] for m in msgs]
     )
     csv_dir = tmp_path / "csv"
     assert (

@@ -332,3 +332,58 @@ def test_mcap_core_reads_our_logs_with_crc_validation(which, small_log, tmp_path
     assert theirs["counts"] == ours
     assert theirs["statistics"] == sum(ours.values())
     assert theirs["schemas"]["/vsqp/events"] == "foxglove.Log"
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+@pytest.mark.skipif(
+    not (INTEROP / "node_modules" / "@foxglove" / "rosmsg2-serialization").is_dir(),
+    reason="@foxglove/rosmsg2-serialization is not installed (npm install --prefix tests/interop)",
+)
+def test_foxglove_decoders_read_the_binary_channels_as_flown(tmp_path):
+    """Foxglove's own ROS 2 decoders read the CDR channels, and find exactly the values
+    of the run (kept at full precision in memory, beside the log)."""
+    from vsqp_link.hil.trace import Trace
+
+    af = default_airframe()
+    kind = ControllerKind.INDI
+    path = tmp_path / "cdr.mcap"
+    session = LoopbackSession(
+        af,
+        default_airframe_text(),
+        BUILTIN_SEQUENCES["yaw-step"],
+        {kind: ControllerConfig(LawConfig(kind=kind))},
+        path,
+    )
+    trace = Trace()
+    run_loopback(session, extra_sinks=[trace])
+    every = 50
+    result = subprocess.run(
+        ["node", str(INTEROP / "decode_cdr.mjs"), str(path), str(every)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    theirs = json.loads(result.stdout)
+    truth, actuators = theirs["/vsqp/truth"], theirs["/vsqp/actuators"]
+    ticks = len(trace.columns["time_s"])
+    assert len(truth) == len(actuators) == -(-ticks // every)
+    for i, (t, a) in enumerate(zip(truth, actuators, strict=True)):
+        k = i * every
+        body = t["body"]
+        assert int(t["log_time_ns"]) == round(trace.array("time_s")[k] * 1e9)
+        assert body["timestamp"]["sec"] * 10**9 + body["timestamp"]["nanosec"] == int(
+            t["log_time_ns"]
+        )
+        assert body["position_ned_m"] == trace.array("position")[k, 0].tolist()
+        q = body["attitude"]
+        assert [q["w"], q["x"], q["y"], q["z"]] == trace.array("attitude")[k, 0].tolist()
+        assert body["motors_pprz"] == trace.array("motors")[k, 0].tolist()
+        out = body["outputs"]
+        assert [out[n] for n in ("a_z", "p_dot", "q_dot", "r_dot")] == trace.array("outputs")[
+            k, 0
+        ].tolist()
+        assert a["body"]["command_pprz"] == trace.array("command")[k, 0].tolist()
+    controller = theirs["/vsqp/controller"]
+    assert {c["body"]["controller"] for c in controller} == {"indi"}
+    assert controller[3]["body"]["y_desired"] == trace.array("y_desired")[3 * every, 0].tolist()

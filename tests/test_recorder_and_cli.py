@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 
 from vsqp_link.airframe import parse_airframe
 from vsqp_link.cli import main
+from vsqp_link.logs.reader import Decoders
 from vsqp_link.logs.recorder import McapRecorder
 from vsqp_link.logs.schemas import SCHEMAS
 
@@ -28,6 +29,13 @@ def hil_run(tmp_path_factory):
         code = main(["hil", "--out", str(path), "--json"])
     assert code == 0
     return path, json.loads(buf.getvalue())
+
+
+def _truth_az(schema, message):
+    """a_z of a truth message, decoded by mcap-ros2-support (not by the project)."""
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
+
+    return Ros2Decoders().decoder_for("cdr", schema)(message.data).outputs.a_z
 
 
 def _messages(path):
@@ -67,15 +75,45 @@ def test_log_has_every_channel_with_its_schema_and_one_message_per_tick(hil_run)
     assert counts["/vsqp/markers"] == 12  # run start, step start, step end, run end x 3
 
 
-def test_every_message_is_valid_json_of_its_schema_with_matching_times(hil_run):
+def _ros2_dict(value):
+    """A message decoded by mcap-ros2-support (an independent CDR decoder) as a dict of
+    ours: nested messages as dicts, the stamp's ``nanosec`` as ``nsec``."""
+    if hasattr(value, "__slots__"):
+        out = {k: _ros2_dict(getattr(value, k)) for k in value.__slots__}
+        return {"nsec" if k == "nanosec" else k: v for k, v in out.items()}
+    if isinstance(value, list | tuple):
+        return [_ros2_dict(v) for v in value]
+    return value
+
+
+def test_every_message_decodes_by_its_schema_with_matching_times(hil_run):
+    """JSON messages validate against their JSON Schema; CDR messages decode with an
+    independent implementation (mcap-ros2-support) to what our reader decodes."""
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
+
     path, _ = hil_run
     _, msgs = _messages(path)
     validators = {name: jsonschema.Draft202012Validator(s) for name, s in SCHEMAS.items()}
+    ours, theirs = Decoders(), Ros2Decoders()
+    decoders: dict[int, tuple] = {}
     last = {}
+    seen = set()
     for i, (schema, channel, message) in enumerate(msgs):
-        data = json.loads(message.data)
-        if i % 97 == 0 or channel.topic in ("/vsqp/markers", "/vsqp/events"):
-            validators[schema.name].validate(data)
+        if channel.message_encoding == "cdr":
+            if schema.id not in decoders:
+                decoders[schema.id] = (
+                    ours.decoder_for("cdr", schema),
+                    theirs.decoder_for("cdr", schema),
+                )
+            mine, independent = decoders[schema.id]
+            data = mine(message.data)
+            if i % 97 == 0 or channel.topic not in seen:
+                assert data == _ros2_dict(independent(message.data)), channel.topic
+            seen.add(channel.topic)
+        else:
+            data = json.loads(message.data)
+            if i % 97 == 0 or channel.topic in ("/vsqp/markers", "/vsqp/events"):
+                validators[schema.name].validate(data)
         ts = data["timestamp"]
         assert message.log_time == ts["sec"] * 10**9 + ts["nsec"]
         assert message.log_time >= last.get(channel.topic, -1)
@@ -88,11 +126,7 @@ def test_peak_az_recomputed_from_the_log_matches_the_summary(hil_run):
     markers = [
         json.loads(m.data) | {"t": m.log_time} for _, c, m in msgs if c.topic == "/vsqp/markers"
     ]
-    truth = [
-        (m.log_time, json.loads(m.data)["outputs"]["a_z"])
-        for _, c, m in msgs
-        if c.topic == "/vsqp/truth"
-    ]
+    truth = [(m.log_time, _truth_az(s, m)) for s, c, m in msgs if c.topic == "/vsqp/truth"]
     t = np.array([x[0] for x in truth])
     az = np.array([x[1] for x in truth])
     starts = [m for m in markers if m["kind"] == "step_start"]

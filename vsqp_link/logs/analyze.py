@@ -87,9 +87,9 @@ def read_repetitions(
             if run_end is not None:
                 hi = min(hi, run_end)
             times, rows = [], []
-            window = reader.iter_messages(topics=[TRUTH], starting_at=lo, ending_at=hi)
-            for _, _, m in window:
-                out = json.loads(m.data)["outputs"]
+            window = reader.iter_decoded_messages(topics=[TRUTH], starting_at=lo, ending_at=hi)
+            for _, _, m, truth in window:
+                out = truth["outputs"]
                 times.append(m.log_time)
                 rows.append([out[k] for k in OUTPUTS])
             t_rel = (np.array(times, dtype=np.int64) - start) * 1e-9

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -31,9 +30,9 @@ def flatten(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
 def _columns(path: Path, topic: str) -> dict[str, list[Any]]:
     cols: dict[str, list[Any]] = {"log_time_ns": []}
     with open_log(path) as reader:
-        for _, _, m in reader.iter_messages(topics=[topic]):
+        for _, _, m, body in reader.iter_decoded_messages(topics=[topic]):
             cols["log_time_ns"].append(m.log_time)
-            for key, v in flatten(json.loads(m.data)):
+            for key, v in flatten(body):
                 cols.setdefault(key, []).append(v)
     return cols
 

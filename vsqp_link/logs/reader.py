@@ -4,20 +4,48 @@ from __future__ import annotations
 
 import json
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
+from mcap.records import Schema
 
 from vsqp_link.errors import RecorderError, VsqpLinkError
+from vsqp_link.logs.cdr import CdrLayout
 from vsqp_link.logs.integrity import MAGIC
 from vsqp_link.logs.recorder import warning_event
 
-__all__ = ["iter_messages", "open_log", "read_metadata", "read_topic", "read_warnings"]
+__all__ = [
+    "Decoders",
+    "iter_messages",
+    "open_log",
+    "read_metadata",
+    "read_topic",
+    "read_warnings",
+]
+
+
+class Decoders(DecoderFactory):
+    """The mcap reader's decoders of vsqp-link's messages, as dicts: ``json``, and
+    ``cdr`` by the ``ros2msg`` schema the file holds (:class:`CdrLayout`), so logs of
+    every version decode alike."""
+
+    def decoder_for(
+        self, message_encoding: str, schema: Schema | None
+    ) -> Callable[[bytes], Any] | None:
+        if message_encoding == "json":
+            return json.loads
+        if message_encoding == "cdr" and schema is not None and schema.encoding == "ros2msg":
+            try:
+                return CdrLayout(schema.data.decode()).decode
+            except (ValueError, UnicodeDecodeError) as exc:
+                raise McapError(f"schema {schema.name}: {exc}") from None
+        return None
 
 
 def _damaged(path: str | Path, exc: Exception) -> RecorderError:
@@ -37,7 +65,7 @@ def open_log(path: str | Path) -> Iterator[McapReader]:
             if f.read(len(MAGIC)) != MAGIC:
                 raise RecorderError(f"{path}: not an MCAP file (no MCAP magic at the start)")
             f.seek(0)
-            yield make_reader(f)
+            yield make_reader(f, decoder_factories=[Decoders()])
     except VsqpLinkError:  # ours (a RecorderError is an OSError too): as it is
         raise
     except OSError as exc:
@@ -49,10 +77,10 @@ def open_log(path: str | Path) -> Iterator[McapReader]:
 def iter_messages(
     path: str | Path, topics: list[str] | None = None
 ) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """``(topic, log_time_ns, decoded JSON)`` in log-time order."""
+    """``(topic, log_time_ns, decoded message)`` in log-time order (:class:`Decoders`)."""
     with open_log(path) as reader:
-        for _schema, channel, message in reader.iter_messages(topics=topics):
-            yield channel.topic, message.log_time, json.loads(message.data)
+        for _schema, channel, message, body in reader.iter_decoded_messages(topics=topics):
+            yield channel.topic, message.log_time, body
 
 
 def read_topic(path: str | Path, topic: str) -> tuple[np.ndarray, list[dict[str, Any]]]:

@@ -1,7 +1,9 @@
-"""The MCAP recorder: every signal of a run, as JSON messages Foxglove reads.
+"""The MCAP recorder: every signal of a run, in encodings Foxglove reads.
 
-Channels (see :mod:`vsqp_link.logs.schemas`): ``/vsqp/truth``, ``/vsqp/imu``,
-``/vsqp/actuators`` and ``/vsqp/controller`` at every control tick; ``/vsqp/pose``
+Channels: ``/vsqp/truth``, ``/vsqp/imu``, ``/vsqp/actuators`` and ``/vsqp/controller`` at
+every control tick (and ``/vsqp/navigation`` in HIL runs), ROS 2 messages in CDR
+(:mod:`vsqp_link.logs.cdr`: a fifth of the bytes of JSON, and exact doubles); the
+low-rate ones JSON with JSON Schemas (:mod:`vsqp_link.logs.schemas`): ``/vsqp/pose``
 (``foxglove.PoseInFrame``) at 50 Hz for the 3D panel; ``/vsqp/reference`` when the
 reference changes; ``/vsqp/markers`` at run and step boundaries; ``/vsqp/events``
 (``foxglove.Log``) for what a person should read; ``/vsqp/mavlink``, in HIL runs, the
@@ -38,7 +40,8 @@ from mcap.writer import CompressionType, Writer
 
 from vsqp_link import __version__
 from vsqp_link.errors import ConfigError, RecorderError
-from vsqp_link.logs.schemas import SCHEMAS, TOPICS
+from vsqp_link.logs.cdr import CdrLayout, definition
+from vsqp_link.logs.schemas import CDR_TOPICS, SCHEMAS, TOPICS
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 
@@ -74,10 +77,6 @@ _TS = '{"timestamp":{"sec":%d,"nsec":%d},'
 # ten significant digits: a third of the cost of repr() per float, and finer than any
 # sensor; the in-memory trace keeps full precision where a test needs it
 _F = "%.10g"
-
-
-def _floats(n: int) -> str:
-    return ",".join([_F] * n)
 
 
 class McapRecorder:
@@ -129,27 +128,16 @@ class McapRecorder:
         self._ticks = 0
         self._warnings: list[dict[str, Any]] = []  # level warning and above: the first 100
         self._warning_count = 0
-        n = n_actuators
-        v3, v4 = f"[{_floats(3)}]", f"[{_floats(4)}]"
-        vn = f"[{_floats(n)}]"
-        self._truth_fmt = (
-            f'{_TS}"position_ned_m":{v3},"velocity_ned_m_s":{v3},'
-            f'"attitude":{{"w":{_F},"x":{_F},"y":{_F},"z":{_F}}},"rates_rad_s":{v3},'
-            f'"specific_force_m_s2":{v3},"angular_accel_rad_s2":{v3},'
-            f'"outputs":{{"a_z":{_F},"p_dot":{_F},"q_dot":{_F},"r_dot":{_F}}},'
-            f'"motors_pprz":{vn},"on_ground":%s}}'
-        )
-        self._imu_fmt = f'{_TS}"accel_m_s2":{v3},"gyro_rad_s":{v3}}}'
-        self._nav_fmt = (
-            f'{_TS}"mag_gauss":{v3},"pressure_hpa":{_F},"pressure_altitude_m":{_F},'
-            f'"temperature_c":{_F},"gps":{{"latitude_deg":{_F},"longitude_deg":{_F},'
-            f'"altitude_m":{_F},"velocity_ned_m_s":{v3}}}}}'
-        )
-        self._act_fmt = f'{_TS}"command_pprz":{vn},"measured_pprz":{vn},"armed":%s}}'
-        self._ctl_fmt = (
-            f'{_TS}"controller":"%s","y_measured":{v4},"y_used":{v4},"y_desired":{v4},'
-            f'"pseudo_control":{v4},"du_pprz":{vn},"u_model_pprz":{vn}}}'
-        )
+        # the high-rate channels: ros2msg schemas, CDR messages (vsqp_link.logs.cdr)
+        self._schema_text = {
+            name: definition(name, n_actuators) for name in set(CDR_TOPICS.values())
+        }
+        layout = {name: CdrLayout(text) for name, text in self._schema_text.items()}
+        self._truth = layout[CDR_TOPICS["/vsqp/truth"]].pack
+        self._imu = layout[CDR_TOPICS["/vsqp/imu"]].pack
+        self._nav = layout[CDR_TOPICS["/vsqp/navigation"]].pack
+        self._act = layout[CDR_TOPICS["/vsqp/actuators"]].pack
+        self._ctl = layout[CDR_TOPICS["/vsqp/controller"]].pack
         self._pose_fmt = (
             f'{_TS}"frame_id":"ned","pose":{{"position":{{"x":{_F},"y":{_F},"z":{_F}}},'
             f'"orientation":{{"x":{_F},"y":{_F},"z":{_F},"w":{_F}}}}}}}'
@@ -181,6 +169,10 @@ class McapRecorder:
             }
             for topic, schema in TOPICS.items():
                 self._channels[topic] = writer.register_channel(topic, "json", schema_ids[schema])
+            for name, text in sorted(self._schema_text.items()):
+                schema_ids[name] = writer.register_schema(name, "ros2msg", text.encode())
+            for topic, schema in CDR_TOPICS.items():
+                self._channels[topic] = writer.register_channel(topic, "cdr", schema_ids[schema])
             for name, data in self.metadata.items():
                 writer.add_metadata(name, data)
             self._writer = writer
@@ -379,10 +371,10 @@ class McapRecorder:
                 state.motors_pprz[0],
             ]
         ).tolist()
-        ground = "true" if state.on_ground[0] else "false"
-        self._write("/vsqp/truth", time_us, self._truth_fmt % (*ts, *row, ground))
+        ground = bool(state.on_ground[0])
+        self._add("/vsqp/truth", time_us, self._truth(*ts, row, ground))
         imu = np.concatenate([packet.accel[0], packet.gyro[0]]).tolist()
-        self._write("/vsqp/imu", time_us, self._imu_fmt % (*ts, *imu))
+        self._add("/vsqp/imu", time_us, self._imu(*ts, imu))
         nav = packet.navigation
         if nav is not None:
             row = np.concatenate(
@@ -397,7 +389,7 @@ class McapRecorder:
                     nav.gps_velocity_ned_m_s[0],
                 ]
             ).tolist()
-            self._write("/vsqp/navigation", time_us, self._nav_fmt % (*ts, *row))
+            self._add("/vsqp/navigation", time_us, self._nav(*ts, row))
         if self._ticks % self.pose_every == 0:
             p = state.position_ned_m[0].tolist()
             w, x, y, z = state.attitude[0].tolist()
@@ -410,12 +402,9 @@ class McapRecorder:
         """The flight controller's answer: actuator commands and, in-process, internals."""
         sec, usec = divmod(time_us, 1_000_000)
         ts = (sec, usec * 1000)
-        armed = "true" if command.armed else "false"
-        cmd = command.u_pprz[0].tolist()
         measured = (state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz)[0]
-        self._write(
-            "/vsqp/actuators", time_us, self._act_fmt % (*ts, *cmd, *measured.tolist(), armed)
-        )
+        row = np.concatenate([command.u_pprz[0], measured]).tolist()
+        self._add("/vsqp/actuators", time_us, self._act(*ts, row, bool(command.armed)))
         c = command.internals
         if c is not None:
             inner = np.concatenate(
@@ -428,9 +417,7 @@ class McapRecorder:
                     c.u_model[0],
                 ]
             ).tolist()
-            self._write(
-                "/vsqp/controller", time_us, self._ctl_fmt % (*ts, self._controller, *inner)
-            )
+            self._add("/vsqp/controller", time_us, self._ctl(*ts, inner, self._controller))
 
 
 _NON_FINITE = re.compile(r"(?<![\w\"])-?(?:nan|inf)(?![\w\"])")

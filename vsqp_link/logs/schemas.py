@@ -1,4 +1,5 @@
-"""JSON Schemas of the log's channels (message encoding ``json``).
+"""JSON Schemas of the log's low-rate channels (message encoding ``json``); the
+high-rate ones are ROS 2 messages in CDR (:mod:`vsqp_link.logs.cdr`, ``CDR_TOPICS``).
 
 Foxglove's own schemas are used where one fits (``foxglove.Log`` for events,
 ``foxglove.PoseInFrame`` for the vehicle pose, ``foxglove.LocationFix`` for the GPS
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["SCHEMAS", "TOPICS"]
+__all__ = ["CDR_TOPICS", "SCHEMAS", "TOPICS"]
 
 _TIME = {
     "type": "object",
@@ -54,89 +55,6 @@ def _schema(title: str, description: str, properties: dict[str, Any]) -> dict[st
 
 
 SCHEMAS: dict[str, dict[str, Any]] = {
-    "vsqp_link.Truth": _schema(
-        "vsqp_link.Truth",
-        "Ground truth of the simulated vehicle at the control tick (NED world, FRD body)",
-        {
-            "position_ned_m": _vec("Position north, east, down [m]", 3),
-            "velocity_ned_m_s": _vec("Velocity north, east, down [m/s]", 3),
-            "attitude": {
-                "type": "object",
-                "description": "Quaternion body to NED (Hamilton)",
-                "properties": {k: {"type": "number"} for k in "wxyz"},
-            },
-            "rates_rad_s": _vec("Body rates p, q, r [rad/s]", 3),
-            "specific_force_m_s2": _vec("Body specific force x, y, z [m/s^2]", 3),
-            "angular_accel_rad_s2": _vec("Body angular acceleration [rad/s^2]", 3),
-            "outputs": {
-                "type": "object",
-                "description": "Controlled outputs: a_z [m/s^2, positive down], "
-                "p_dot, q_dot, r_dot [rad/s^2]",
-                "properties": {k: {"type": "number"} for k in ("a_z", "p_dot", "q_dot", "r_dot")},
-            },
-            "motors_pprz": _vec("Motor states, airframe order [pprz]"),
-            "on_ground": {"type": "boolean"},
-        },
-    ),
-    "vsqp_link.Imu": _schema(
-        "vsqp_link.Imu",
-        "IMU sample sent to the flight controller",
-        {
-            "accel_m_s2": _vec("Accelerometer, body specific force x, y, z [m/s^2]", 3),
-            "gyro_rad_s": _vec("Gyroscope, body rates p, q, r [rad/s]", 3),
-        },
-    ),
-    "vsqp_link.Navigation": _schema(
-        "vsqp_link.Navigation",
-        "Magnetometer, barometer and GPS sent to the flight controller (HIL runs)",
-        {
-            "mag_gauss": _vec("Magnetometer, body x, y, z [gauss]", 3),
-            "pressure_hpa": {"type": "number", "description": "Static pressure [hPa]"},
-            "pressure_altitude_m": {
-                "type": "number",
-                "description": "Barometric altitude above mean sea level (ISA) [m]",
-            },
-            "temperature_c": {"type": "number", "description": "Temperature [degC]"},
-            "gps": {
-                "type": "object",
-                "description": "GPS fix (sent at the GPS rate; sampled every tick)",
-                "properties": {
-                    "latitude_deg": {"type": "number"},
-                    "longitude_deg": {"type": "number"},
-                    "altitude_m": {
-                        "type": "number",
-                        "description": "Above mean sea level [m]",
-                    },
-                    "velocity_ned_m_s": _vec("Velocity north, east, down [m/s]", 3),
-                },
-            },
-        },
-    ),
-    "vsqp_link.Actuators": _schema(
-        "vsqp_link.Actuators",
-        "Actuator commands received from the flight controller, and the motor state measured",
-        {
-            "command_pprz": _vec("Commands, airframe motor order [pprz]"),
-            "measured_pprz": _vec("Measured motor state (with sensor noise) [pprz]"),
-            "armed": {"type": "boolean"},
-        },
-    ),
-    "vsqp_link.Controller": _schema(
-        "vsqp_link.Controller",
-        "Internals of an in-process control law",
-        {
-            "controller": {"type": "string", "description": "andi, indi or ll-indi"},
-            "y_measured": _vec(f"Outputs from the sensors, unfiltered {_OUT}", 4),
-            "y_used": _vec(f"Outputs the law used (filtered or estimated) {_OUT}", 4),
-            "y_desired": _vec(f"Inner-loop demand y_d (ANDI) or nu (INDI) {_OUT}", 4),
-            "pseudo_control": _vec(
-                "ANDI: v = eps_y (y_d - y) [output unit/s]; INDI, LL-INDI: nu - y [output unit]",
-                4,
-            ),
-            "du_pprz": _vec("Actuator increments [pprz]"),
-            "u_model_pprz": _vec("Actuator state the controller believes [pprz]"),
-        },
-    ),
     "vsqp_link.Reference": _schema(
         "vsqp_link.Reference",
         "Step reference sent to the flight controller; written when it changes (sample and hold)",
@@ -267,16 +185,20 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 TOPICS: dict[str, str] = {
-    "/vsqp/truth": "vsqp_link.Truth",
-    "/vsqp/imu": "vsqp_link.Imu",
-    "/vsqp/navigation": "vsqp_link.Navigation",
     "/vsqp/gps": "foxglove.LocationFix",
-    "/vsqp/actuators": "vsqp_link.Actuators",
-    "/vsqp/controller": "vsqp_link.Controller",
     "/vsqp/reference": "vsqp_link.Reference",
     "/vsqp/markers": "vsqp_link.Marker",
     "/vsqp/events": "foxglove.Log",
     "/vsqp/pose": "foxglove.PoseInFrame",
     "/vsqp/mavlink": "vsqp_link.MavlinkFrames",
 }
-"""Channel topic to schema name."""
+"""Channel topic to schema name: the JSON channels."""
+
+CDR_TOPICS: dict[str, str] = {
+    "/vsqp/truth": "vsqp_link/msg/Truth",
+    "/vsqp/imu": "vsqp_link/msg/Imu",
+    "/vsqp/navigation": "vsqp_link/msg/Navigation",
+    "/vsqp/actuators": "vsqp_link/msg/Actuators",
+    "/vsqp/controller": "vsqp_link/msg/Controller",
+}
+"""The high-rate channels, ROS 2 messages in CDR (:mod:`vsqp_link.logs.cdr`)."""
