@@ -8,10 +8,10 @@ Figures (``--json`` keys):
   tick of each part (plant: two plant steps, the truth and the IMU sample);
 - ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
   measured in the same run, and the recorder's share of the loop;
-- ``record_floor_us_per_tick``: the least a tick's records can cost: the text of its
-  messages (truth, IMU, actuators, controller internals, the pose every 10th tick)
-  formatted from Python floats with the recorder's own templates and written by the
-  ``mcap`` library into a file, with nothing else; ``sim_x_realtime_ceiling``: the
+- ``record_floor_us_per_tick``: the least a tick's records can cost: its messages
+  (truth, IMU, actuators, controller internals in CDR, the pose every 10th tick in
+  JSON) packed from Python floats with the recorder's own packers and templates and
+  written by the ``mcap`` library into a file, with nothing else; ``sim_x_realtime_ceiling``: the
   multiple of real time a loop that records every tick could reach if its plant and
   its laws cost nothing (one control period over the floor);
 - ``numpy_op_us``: a baseline of this machine, the cost of one small numpy operation,
@@ -77,23 +77,22 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
         return (rng.standard_normal(k) * 10.0).tolist()
 
     with tempfile.TemporaryDirectory() as tmp, McapRecorder(Path(tmp) / "f.mcap", n) as rec:
-        # the recorder's private templates and writer: exactly what record() ends in
-        plant = [
-            (rec._truth_fmt, "/vsqp/truth", (*values(23 + n), "false")),
-            (rec._imu_fmt, "/vsqp/imu", tuple(values(6))),
+        # the recorder's private packers and writer: exactly what record() ends in
+        binary = [
+            (rec._truth, "/vsqp/truth", (values(23 + n), False)),
+            (rec._imu, "/vsqp/imu", (values(6),)),
+            (rec._act, "/vsqp/actuators", (values(2 * n), True)),
+            (rec._ctl, "/vsqp/controller", (values(16 + 2 * n), "andi")),
         ]
-        command = [
-            (rec._act_fmt, "/vsqp/actuators", (*values(2 * n), "true")),
-            (rec._ctl_fmt, "/vsqp/controller", ("andi", *values(16 + 2 * n))),
-        ]
-        pose = (rec._pose_fmt, "/vsqp/pose", tuple(values(7)))
+        pose = tuple(values(7))
         t0 = time.perf_counter()
         for k in range(ticks):
             t_us = 2000 * k
             sec, usec = divmod(t_us, 1_000_000)
-            messages = plant + command if k % rec.pose_every else [*plant, pose, *command]
-            for fmt, topic, args in messages:
-                rec._write(topic, t_us, fmt % (sec, usec * 1000, *args))
+            for pack, topic, args in binary:
+                rec._add(topic, t_us, pack(sec, usec * 1000, *args))
+            if k % rec.pose_every == 0:
+                rec._write("/vsqp/pose", t_us, rec._pose_fmt % (sec, usec * 1000, *pose))
         floor = (time.perf_counter() - t0) / ticks * 1e6
     return {
         "record_floor_us_per_tick": floor,
