@@ -615,6 +615,9 @@ def hil(
         if steps:
             out.print(table)
         ended = not (result.interrupted or result.error is not None)
+        px4 = isinstance(result, HilResult) and result.dialect is Dialect.PX4
+        if px4:  # PX4's simulator: there is no step of ours to measure, nor hover to hold
+            holds, ended = [], False
         _print_holds_and_limits(seq.name, steps, holds, ended, allocation if port is None else None)
         for o in disarmed:
             out.print(
