@@ -1,25 +1,9 @@
 // Reads an MCAP file with Foxglove's TypeScript implementation (@mcap/core), validating
 // CRCs, and prints what it found as JSON: the independent reader of the test suite.
-import { open } from "node:fs/promises";
-import { McapIndexedReader } from "@mcap/core";
-import { decompress as zstdDecompress } from "fzstd";
-import lz4 from "lz4js";
+import { openMcap } from "./open_mcap.mjs";
 
 const path = process.argv[2];
-const handle = await open(path, "r");
-const readable = {
-  size: async () => BigInt((await handle.stat()).size),
-  read: async (offset, length) => {
-    const buffer = new Uint8Array(Number(length));
-    await handle.read(buffer, 0, Number(length), Number(offset));
-    return buffer;
-  },
-};
-const decompressHandlers = {
-  zstd: (data, size) => zstdDecompress(data, new Uint8Array(Number(size))),
-  lz4: (data, size) => lz4.decompress(data, Number(size)),
-};
-const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers });
+const { reader, close } = await openMcap(path);
 const counts = {};
 const topics = new Map([...reader.channelsById].map(([id, c]) => [id, c.topic]));
 let first = null;
@@ -48,4 +32,4 @@ console.log(JSON.stringify({
   statistics: reader.statistics ? Number(reader.statistics.messageCount) : null,
   metadata: reader.metadataIndexes.map((m) => m.name),
 }));
-await handle.close();
+await close();
