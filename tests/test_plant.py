@@ -150,14 +150,7 @@ def test_a_batch_of_three_equals_three_single_runs(vsqp):
 
 
 def test_quaternion_helpers_agree_with_scipy_rotations():
-    from vsqp_link.rotations import (
-        FixedWorldVector,
-        body_z_in_ned,
-        heading_rad,
-        ned_to_body,
-        quat_multiply,
-        rotate_by_rate,
-    )
+    from vsqp_link.rotations import FixedWorldVector, heading_rad, ned_to_body, quat_multiply
 
     rng = np.random.default_rng(11)
     a, b = Rotation.random(64, random_state=rng), Rotation.random(64, random_state=rng)
@@ -168,13 +161,28 @@ def test_quaternion_helpers_agree_with_scipy_rotations():
     assert np.allclose(ned_to_body(qa, v), a.inv().apply(v), atol=1e-12)
     fixed = FixedWorldVector(v[0])
     assert np.allclose(fixed.in_body(qa), a.inv().apply(v[0]), atol=1e-12)
-    assert np.allclose(body_z_in_ned(qa), a.apply([0.0, 0.0, 1.0]), atol=1e-12)
     assert np.allclose(heading_rad(qa), a.as_euler("ZYX")[:, 0], atol=1e-12)
-    w, dt = rng.normal(scale=3.0, size=(64, 3)), 0.01
-    turned = Rotation.from_quat(rotate_by_rate(qa, w, dt), scalar_first=True)
-    expected = a * Rotation.from_rotvec(w * dt)  # the body rate turns in body axes
+
+
+def test_a_plant_step_turns_and_pushes_as_scipy_rotations_say(vsqp):
+    """One step of 64 vehicles at random attitudes and rates, motors held at trim: the
+    attitude turns by the step's mean body rate (in body axes), and the velocity changes
+    by gravity and the thrust along the body -z axis of the start."""
+    rng = np.random.default_rng(12)
+    a = Rotation.random(64, random_state=rng)
+    plant = Plant(vsqp)
+    base = plant.hover_state(64)
+    w = rng.normal(scale=3.0, size=(64, 3))
+    state = replace(base, attitude=a.as_quat(scalar_first=True), rates_rad_s=w)
+    new = plant.step(state, base.command_pprz)
+    dt = plant.dt
+    turned = Rotation.from_quat(new.attitude, scalar_first=True)
+    expected = a * Rotation.from_rotvec(0.5 * (w + new.rates_rad_s) * dt)
     assert np.allclose((turned * expected.inv()).magnitude(), 0.0, atol=1e-12)
-    assert np.allclose(np.linalg.norm(rotate_by_rate(qa, w, dt), axis=1), 1.0, atol=1e-14)
+    assert np.allclose(np.linalg.norm(new.attitude, axis=1), 1.0, atol=1e-14)
+    thrust = sum(m.thrust_n_per_pprz * u for m, u in zip(vsqp.motors, vsqp.hover_trim, strict=True))
+    accel = np.array([0.0, 0.0, GRAVITY_M_S2]) - a.apply([0.0, 0.0, 1.0]) * thrust / vsqp.mass_kg
+    np.testing.assert_allclose(new.velocity_ned_m_s, accel * dt, rtol=1e-12, atol=1e-15)
 
 
 def _random_states(plant, n, seed):
@@ -267,3 +275,18 @@ def test_thrust_above_the_weight_lifts_off_at_the_net_acceleration(vsqp):
     assert not state.on_ground.any()
     assert -state.position_ned_m[0, 2] == pytest.approx(0.5 * a_up * 1.0**2, rel=1e-9)
     assert -state.velocity_ned_m_s[0, 2] == pytest.approx(a_up * 1.0, rel=1e-9)
+
+
+def test_a_missing_kernel_is_said_in_one_line(monkeypatch, capsys, tmp_path):
+    """Without the compiled extension, a command says so and how to rebuild; nothing runs."""
+    import sys
+
+    import vsqp_link.plant
+    from vsqp_link.cli import main
+
+    monkeypatch.setitem(sys.modules, "vsqp_link.plant._kernel", None)  # its import fails
+    monkeypatch.delattr(vsqp_link.plant, "_kernel", raising=False)
+    assert main(["hil", "--out", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "compiled plant kernel is missing" in err
+    assert "pip install -e ." in err and not (tmp_path / "x.mcap").exists()

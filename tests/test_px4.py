@@ -118,7 +118,8 @@ def test_px4_hitl_real_time_flies_60_s_over_a_serial_cable(tmp_path, capsys):
     # before the bridge heard its first 1 Hz HEARTBEAT (up to 250: they are not for the
     # run) and a few in flight when the run ended
     assert 0 <= rep.answers - (link["answers"] + link["superseded"]) <= 250 + 5
-    assert link["answers"] > 0.9 * 60 * 250
+    # two 250 Hz clocks beat: a tick finds no new answer, one, or two; most find one
+    assert link["missing"] < 0.25 * 60 * 250
     _, events = read_topic(log, "/vsqp/events")
     assert any("ready" in e["message"] for e in events)  # what PX4 said is in the log
 

@@ -1,4 +1,5 @@
-"""Find the benchmarks: ``benchmarks/`` of a source checkout, or the copy in a wheel."""
+"""Find the benchmarks: ``benchmarks/`` of the source checkout the package is installed
+from (``pip install -e .``)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from vsqp_link.errors import ConfigError
 
 def load_benchmarks() -> ModuleType:
     here = Path(__file__).resolve().parent
-    for folder in (here.parent / "benchmarks", here / "_benchmarks"):
+    for folder in (here.parent / "benchmarks",):
         main = folder / "bench_loop.py"
         if main.is_file():
             spec = importlib.util.spec_from_file_location("vsqp_link_benchmarks", main)

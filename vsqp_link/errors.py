@@ -12,6 +12,7 @@ from pathlib import Path
 __all__ = [
     "read_text_file",
     "AirframeError",
+    "BuildError",
     "ConfigError",
     "LinkError",
     "RecorderError",
@@ -26,6 +27,10 @@ class VsqpLinkError(Exception):
 
 class AirframeError(VsqpLinkError, ValueError):
     """An airframe file or value is invalid; the message names the field."""
+
+
+class BuildError(VsqpLinkError, ImportError):
+    """A compiled part of the package was not built (the message says how to build it)."""
 
 
 class SequenceError(VsqpLinkError, ValueError):

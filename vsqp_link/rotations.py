@@ -13,11 +13,9 @@ import numpy as np
 
 __all__ = [
     "FixedWorldVector",
-    "body_z_in_ned",
     "heading_rad",
     "ned_to_body",
     "quat_multiply",
-    "rotate_by_rate",
 ]
 
 
@@ -48,33 +46,10 @@ def _product_tensor() -> np.ndarray:
 
 
 _PRODUCT = _product_tensor()
-# q [0, w] for a pure quaternion: the rows of _PRODUCT with j = 1, 2, 3
-_PRODUCT_PURE = _PRODUCT.reshape(4, 4, 4)[:, 1:, :].reshape(12, 4)
-
-# body z axis in NED = q^T S q per component, as the flattened outer product times _BODY_Z
-_BODY_Z = np.zeros((16, 3))
-for (i, j), col, c in [
-    ((1, 3), 0, 1.0),
-    ((3, 1), 0, 1.0),
-    ((0, 2), 0, 1.0),
-    ((2, 0), 0, 1.0),
-    ((2, 3), 1, 1.0),
-    ((3, 2), 1, 1.0),
-    ((0, 1), 1, -1.0),
-    ((1, 0), 1, -1.0),
-    ((0, 0), 2, 1.0),
-    ((1, 1), 2, -1.0),
-    ((2, 2), 2, -1.0),
-    ((3, 3), 2, 1.0),
-]:
-    _BODY_Z[4 * i + j, col] = c
-_ONES3 = np.ones(3)
-
 
 # the flattened outer products a[:, i] b[:, j], (i, j) row-major, by two column takes:
 # faster than broadcasting (B, m, 1) * (B, 1, n) for one vehicle and for a thousand
 _I4, _J4 = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)
-_I43, _J43 = np.repeat(np.arange(4), 3), np.tile(np.arange(3), 4)
 
 
 def _outer44(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -92,31 +67,12 @@ def heading_rad(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def body_z_in_ned(q: np.ndarray) -> np.ndarray:
-    """The body z axis in NED (third column of the rotation matrix), shape (B, 3)."""
-    return _outer44(q, q) @ _BODY_Z
-
-
 def ned_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate NED vectors ``v`` (3,) or (B, 3) into body axes, shape (B, 3)."""
     conj = q * np.array([1.0, -1.0, -1.0, -1.0])
     pure = np.zeros_like(q)
     pure[:, 1:] = v
     return quat_multiply(quat_multiply(conj, pure), q)[:, 1:]
-
-
-def rotate_by_rate(q: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
-    """``q exp(w dt / 2)``: turn by the body rate ``w`` (B, 3) held over ``dt``.
-
-    ``exp`` is evaluated exactly, ``cos(|w| dt/2) q + sin(|w| dt/2)/|w| q [0, w]``, so the
-    result stays a unit quaternion to rounding without renormalising.
-    """
-    norm = np.sqrt((w * w) @ _ONES3)
-    half = norm * (0.5 * dt)
-    # sin(|w| dt/2) / |w| -> dt/2 as |w| -> 0; sin is accurate for tiny arguments
-    scale = np.sin(half) / np.maximum(norm, 1e-300)
-    q_w = (q.take(_I43, axis=1) * w.take(_J43, axis=1)) @ _PRODUCT_PURE
-    return np.cos(half)[:, None] * q + scale[:, None] * q_w
 
 
 def _rotation_forms() -> np.ndarray:

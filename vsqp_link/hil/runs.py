@@ -53,7 +53,7 @@ from vsqp_link.hil.protocol import (
 from vsqp_link.hil.px4 import PX4_LABEL, Px4FlightController, wait_for_heartbeat
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
-from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
+from vsqp_link.plant import ActuatorModel, ImuConfig, Plant, PlantConfig
 from vsqp_link.sequences import Sequence
 
 SERVE_S = 1e6
@@ -286,9 +286,11 @@ def fly_session(
     """
     import scipy.signal  # noqa: F401 - the filters' design, imported before the clock starts
 
-    # build every law once before the log is opened: a bad setting runs nothing
+    # build every law and the plant once before the log is opened: a bad setting (or a
+    # kernel that was not built) runs nothing
     for config in session.controllers.values():
         Controller(session.airframe, config)
+    Plant(session.airframe, session.plant)
     result = SessionResult(log=session.out)
     meta = session.metadata()
     meta["run"]["flight_controller"] = what

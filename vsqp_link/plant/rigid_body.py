@@ -6,7 +6,8 @@ NED. Every motor pushes along body -z with thrust ``k u``; its moment is
 body z (drag and propeller inertia). Forces and moments are computed here from the
 motor geometry, independently of the effectiveness matrices the controllers invert.
 
-Integration over one plant step ``dt`` with the command held (zero-order hold):
+Integration over one plant step ``dt`` with the command held (zero-order hold), in the
+compiled kernel ``plant/_kernel.pyx`` (built at install time; it loops over the batch):
 
 - motors, first-order: the exact exponential ``u' = u_c + (u - u_c) exp(-e dt)``;
   the realistic option picks the spin-up or spin-down corner frequency by the sign of
@@ -27,9 +28,23 @@ from functools import cached_property
 import numpy as np
 
 from vsqp_link.airframe import GRAVITY_M_S2, Airframe
-from vsqp_link.rotations import body_z_in_ned, ned_to_body, rotate_by_rate
+from vsqp_link.errors import BuildError
+from vsqp_link.rotations import ned_to_body
 
-__all__ = ["ActuatorModel", "Plant", "PlantConfig", "PlantState", "Truth"]
+__all__ = ["ActuatorModel", "Plant", "PlantConfig", "PlantState", "Truth", "compiled_kernel"]
+
+
+def compiled_kernel():  # type: ignore[no-untyped-def]
+    """The compiled plant kernel module; a :class:`~vsqp_link.errors.BuildError` in one
+    line when it was not built."""
+    try:
+        from vsqp_link.plant import _kernel  # type: ignore[attr-defined]
+    except ImportError as exc:
+        raise BuildError(
+            f"the compiled plant kernel is missing ({exc}): rebuild with "
+            "`python -m pip install -e .` (it needs a C compiler and the Python headers)"
+        ) from None
+    return _kernel
 
 
 class ActuatorModel(StrEnum):
@@ -171,6 +186,33 @@ class Plant:
         self._m_up = (1.0 - self._a_up) / (self._e_up * dt)
         self._m_down = (1.0 - self._a_down) / (self._e_down * dt)
         self._gravity = np.array([0.0, 0.0, GRAVITY_M_S2])
+        self._kernel = self._compiled()
+
+    def _compiled(self):  # type: ignore[no-untyped-def]
+        """The compiled kernel with this plant's constants."""
+        kernel = compiled_kernel()
+        f = np.ascontiguousarray
+        realistic = self._rate_limit is not None
+        return kernel.PlantKernel(
+            self.dt,
+            GRAVITY_M_S2,
+            f(self._k_over_m),
+            f(self._inv_inertia),
+            f(self._gyro_coeff, dtype=float),
+            f(self._moment_u),
+            f(self._moment_udot),
+            f(self._e_up, dtype=float),
+            f(self._e_down, dtype=float),
+            f(self._a_up, dtype=float),
+            f(self._a_down, dtype=float),
+            f(self._m_up, dtype=float),
+            f(self._m_down, dtype=float),
+            f(self._rate_limit if realistic else np.zeros(len(self._k_over_m))),
+            f(self.u_min, dtype=float),
+            f(self.u_max, dtype=float),
+            realistic,
+            self.config.bench,
+        )
 
     # -- initial state -------------------------------------------------------------------
     def initial_state(self, batch: int = 1) -> PlantState:
@@ -233,60 +275,29 @@ class Plant:
 
     # -- one step -----------------------------------------------------------------------
     def step(self, state: PlantState, u_command: np.ndarray) -> PlantState:
-        """Advance by one plant step ``dt`` with ``u_command`` (B, n) [pprz] held."""
-        dt = self.dt
+        """Advance by one plant step ``dt`` with ``u_command`` (B, n) [pprz] held.
+
+        The equations are the compiled kernel's (``plant/_kernel.pyx``), which loops
+        over the batch; the module docstring states them.
+        """
+        e = np.empty_like
+        p, v, q, w = state.position_ned_m, state.velocity_ned_m_s, state.attitude, state.rates_rad_s
         u = state.motors_pprz
-        target = np.minimum(np.maximum(u_command, self.u_min), self.u_max)
-        gap = u - target
-        if self._rate_limit is None:
-            u_new = target + gap * self._a_up
-            u_mean = target + gap * self._m_up
-        else:
-            up = gap < 0
-            u_new = target + gap * np.where(up, self._a_up, self._a_down)
-            u_mean = target + gap * np.where(up, self._m_up, self._m_down)
-            max_step = self._rate_limit * dt
-            limited = np.abs(u_new - u) > max_step
-            u_new = np.where(limited, u + np.clip(u_new - u, -max_step, max_step), u_new)
-            u_mean = np.where(limited, 0.5 * (u + u_new), u_mean)
-
-        if self.config.bench:
-            return replace(state, motors_pprz=u_new, command_pprz=target)
-
-        # rotation: exact integral of the motor moments over the step
-        w = state.rates_rad_s
-        impulse = np.concatenate([u_mean, u_new - u], 1) @ self._impulse
-        # gyroscopic term at the midpoint rate (second order)
-        w_half = w + (0.5 * impulse - self._gyroscopic(w) * (0.5 * dt)) * self._inv_inertia
-        w_new = w + (impulse - self._gyroscopic(w_half) * dt) * self._inv_inertia
-        q_new = rotate_by_rate(state.attitude, 0.5 * (w + w_new), dt)
-
-        # translation: thrust along body -z from the mean motor state, gravity
-        thrust = u_mean @ self._k_over_m
-        acc = self._gravity - body_z_in_ned(state.attitude) * thrust[:, None]
-        v = state.velocity_ned_m_s
-        v_new = v + acc * dt
-        p_new = state.position_ned_m + (v + v_new) * (0.5 * dt)
-
-        # ground at z = 0: no sinking; resting (no motion, no turning: a flat contact
-        # holds the attitude) while pressed onto it
-        on_ground = p_new[:, 2] >= 0.0
-        if np.count_nonzero(on_ground):  # (the cheapest test on small arrays)
-            pressed = on_ground & (acc[:, 2] >= 0.0)
-            p_new = p_new.copy()
-            p_new[on_ground, 2] = 0.0
-            v_new = np.where(pressed[:, None], 0.0, v_new)
-            w_new = np.where(pressed[:, None], 0.0, w_new)
-            resting = pressed & state.on_ground
-            q_new = np.where(resting[:, None], state.attitude, q_new)
-            on_ground = pressed
-
-        return PlantState(
-            position_ned_m=p_new,
-            velocity_ned_m_s=v_new,
-            attitude=q_new,
-            rates_rad_s=w_new,
-            motors_pprz=u_new,
-            command_pprz=target,
-            on_ground=on_ground,
+        out = PlantState(e(p), e(v), e(q), e(w), e(u), e(u), np.empty(len(p), dtype=bool))
+        self._kernel.step(
+            p,
+            v,
+            q,
+            w,
+            u,
+            np.ascontiguousarray(u_command, dtype=float),
+            state.on_ground.view(np.uint8),
+            out.position_ned_m,
+            out.velocity_ned_m_s,
+            out.attitude,
+            out.rates_rad_s,
+            out.motors_pprz,
+            out.command_pprz,
+            out.on_ground.view(np.uint8),
         )
+        return out
