@@ -40,6 +40,7 @@ import tempfile
 import time
 import timeit
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -294,9 +295,16 @@ def run_all(
     progress: bool = True,
     only: str | None = None,
     realtime_s: float = 60.0,
-) -> dict[str, float]:
-    """Every figure; ``only``: ``loop`` (this module's) or ``hil`` (bench_hil's)."""
-    results: dict[str, float] = {}
+) -> dict[str, Any]:
+    """Every figure; ``only``: ``loop`` (this module's) or ``hil`` (bench_hil's).
+
+    ``kernel`` names what ran compiled (the import fails in one line if it was not
+    built): the plant's step; the laws, the IMU and the recorder are Python and numpy.
+    """
+    from vsqp_link.plant import compiled_kernel
+
+    compiled_kernel()
+    results: dict[str, Any] = {"kernel": "compiled", "kernel_parts": "plant step"}
     if only in (None, "loop"):
         results.update(_loop(minutes, progress))
     if only in (None, "hil"):
