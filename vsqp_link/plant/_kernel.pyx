@@ -26,18 +26,18 @@ cdef class PlantKernel:
     cdef double dt, gravity
     cdef double[::1] k_over_m, inv_inertia, gyro_coeff
     cdef double[:, ::1] moment_u, moment_udot
-    cdef double[::1] e_up, e_down, a_up, a_down, m_up, m_down, rate_limit, u_min, u_max
+    cdef double[::1] a_up, a_down, m_up, m_down, rate_limit, u_min, u_max
     cdef bint realistic, bench
 
     def __init__(self, double dt, double gravity, k_over_m, inv_inertia, gyro_coeff,
-                 moment_u, moment_udot, e_up, e_down, a_up, a_down, m_up, m_down,
+                 moment_u, moment_udot, a_up, a_down, m_up, m_down,
                  rate_limit, u_min, u_max, bint realistic, bint bench):
         self.dt, self.gravity = dt, gravity
         self.k_over_m = k_over_m
         self.n = self.k_over_m.shape[0]
         self.inv_inertia, self.gyro_coeff = inv_inertia, gyro_coeff
         self.moment_u, self.moment_udot = moment_u, moment_udot
-        self.e_up, self.e_down, self.a_up, self.a_down = e_up, e_down, a_up, a_down
+        self.a_up, self.a_down = a_up, a_down
         self.m_up, self.m_down, self.rate_limit = m_up, m_down, rate_limit
         self.u_min, self.u_max = u_min, u_max
         self.realistic, self.bench = realistic, bench
@@ -53,13 +53,13 @@ cdef class PlantKernel:
         cdef int n = self.n
         cdef double dt = self.dt
         cdef double gap, a, m, du, max_step, c, lo, hi
+        cdef double u_mean_i
         cdef double imp[3]
         cdef double g[3]
         cdef double wh[3]
         cdef double wm[3]
         cdef double thrust, norm, half, scale, ch
         cdef double qw, qx, qy, qz, zx, zy, zz, acc0, acc1, acc2
-        cdef double u_mean_i
         for b in range(p.shape[0]):
             thrust = 0.0
             imp[0] = 0.0

@@ -162,8 +162,6 @@ class Plant:
         self._k_over_m = k / self.mass
         self._moment_u = moment_u
         self._moment_udot = moment_udot
-        # angular impulse over a step from [u_mean, du]
-        self._impulse = np.vstack([moment_u * dt, moment_udot])
         self.u_min = airframe.u_min
         self.u_max = airframe.u_max
         e = airframe.eps_u
@@ -201,8 +199,6 @@ class Plant:
             f(self._gyro_coeff, dtype=float),
             f(self._moment_u),
             f(self._moment_udot),
-            f(self._e_up, dtype=float),
-            f(self._e_down, dtype=float),
             f(self._a_up, dtype=float),
             f(self._a_down, dtype=float),
             f(self._m_up, dtype=float),
