@@ -67,7 +67,7 @@ def _tick_frames(signing_key: bytes | None) -> tuple[bytes, list]:
             gps_altitude_m=rng.uniform(0, 500, size=1),
             gps_velocity_ned_m_s=rng.normal(size=(1, 3)),
         )
-        for m in builder.tick(k, 1_000_000 + 2000 * k, row, navigation):
+        for m in builder.tick(1_000_000 + 2000 * k, row, navigation):
             frames.append(bridge.pack(m))
             msgs.append(m)
     return b"".join(frames), msgs

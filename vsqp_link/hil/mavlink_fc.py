@@ -477,7 +477,7 @@ class MavlinkFlightController:
             packet.rates_rad_s[0].tolist(),
             packet.specific_force_m_s2[0].tolist(),
         )
-        msgs = msgs + self.builder.tick(self._tick, t, row, packet.navigation)
+        msgs = msgs + self.builder.tick(t, row, packet.navigation)
         if self.log is not None:
             for m in msgs:
                 if m.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_GPS:  # the fix, as sent

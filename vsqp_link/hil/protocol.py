@@ -232,9 +232,10 @@ class SensorMessages:
         )
 
     def tick(
-        self, tick: int, time_us: int, packet_row: tuple, navigation: NavigationSample
+        self, time_us: int, packet_row: tuple, navigation: NavigationSample
     ) -> list[mavlink.MAVLink_message]:
-        """The messages of tick ``tick``, ``HIL_SENSOR`` last.
+        """The messages of the tick at ``time_us``, ``HIL_SENSOR`` last (the lower-rate
+        ones on the ticks their intervals fall due).
 
         ``packet_row`` is ``(accel, gyro, attitude, position, velocity, rates,
         specific_force)`` of one vehicle, as float lists: the IMU's measurements, then
@@ -443,7 +444,7 @@ def link_budget(
         gps_altitude_m=1.0 * one,
         gps_velocity_ned_m_s=np.array([[0.1, 0.1, 0.1]]),
     )
-    msgs = builder.tick(0, 1_000_000, row, navigation)
+    msgs = builder.tick(1_000_000, row, navigation)
     size = {type(m).__name__: _frame_len(m, signed) for m in msgs}
     per_tick = sum(
         n for name, n in size.items() if "hil_state" not in name and "hil_gps" not in name
