@@ -653,7 +653,10 @@ def run_hil(
         def attach(rec: McapRecorder) -> None:
             fc.log = rec
             rec.event(0, f"HIL link: {options.port}; {options.budget(n_channels).describe()}")
-            fc.handle(connection.heard)  # what it said and asked for before the log opened
+            # what it said and asked for before the log opened (and its HEARTBEAT, which
+            # a ground station on --gcs is owed as much as the rest of its traffic)
+            first = [] if connection.heartbeat is None else [connection.heartbeat]
+            fc.handle([*first, *connection.heard])
 
         # the link sends the magnetometer, barometer and GPS too (and the log says so)
         session = dataclasses.replace(
