@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from vsqp_link.airframe import Airframe
 from vsqp_link.control.allocation import WlsWeights
 from vsqp_link.control.laws import (
@@ -21,7 +23,8 @@ from vsqp_link.control.laws import (
 )
 from vsqp_link.control.outer import OuterLoopConfig, OuterLoops
 from vsqp_link.control.pipeline import FilterForm, PipelineConfig
-from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
+from vsqp_link.kernels import load
+from vsqp_link.signals import ActuatorCommand, ControllerInternals, Reference, SensorPacket
 
 __all__ = [
     "ActuatorGain",
@@ -57,24 +60,48 @@ class Controller:
     airframe : Airframe
     config : ControllerConfig
     batch : int
+
+    The constants are designed by :class:`~vsqp_link.control.laws.InnerLoop` and
+    :class:`~vsqp_link.control.outer.OuterLoops`; a tick runs in the compiled control
+    kernel (``control/_kernel.pyx``), every vehicle of the batch in one call.
     """
 
     def __init__(self, airframe: Airframe, config: ControllerConfig, batch: int = 1) -> None:
         self.config = config
         self.inner = InnerLoop(airframe, config.law, batch)
         self.outer = OuterLoops(config.outer, airframe.hover_outputs, airframe.authority)
+        self.batch = batch
+        self.n = airframe.n_actuators
+        self.m = self.inner.pipeline.m
+        self.kernel = load("vsqp_link.control._kernel").ControlKernel(
+            **self.inner.kernel_arguments(), **self.outer.kernel_arguments()
+        )
 
     def update(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
         """One control tick: sensor packet and reference in, actuator commands out."""
-        y_d = self.outer.update(
-            packet.attitude,
-            packet.gyro,
-            packet.position_ned_m,
-            packet.velocity_ned_m_s,
-            reference.values,
-            reference.active,
-            reference.outer,
-            reference.outer_active,
+        m, n = self.m, self.n
+        u_c = np.empty((self.batch, n))
+        out = np.empty((self.batch, 4 * m + 2 * n))
+        f = np.ascontiguousarray
+        self.kernel.update(
+            f(packet.accel, dtype=float),
+            f(packet.gyro, dtype=float),
+            f(packet.attitude, dtype=float),
+            f(packet.position_ned_m, dtype=float),
+            f(packet.velocity_ned_m_s, dtype=float),
+            f(reference.values, dtype=float),
+            reference.active.view(np.uint8),
+            f(reference.outer, dtype=float),
+            reference.outer_active.view(np.uint8),
+            u_c,
+            out,
         )
-        u_c, internals = self.inner.update(packet.accel, packet.gyro, y_d)
+        internals = ControllerInternals(
+            y_measured=out[:, :m],
+            y_used=out[:, m : 2 * m],
+            y_desired=out[:, 2 * m : 3 * m],
+            pseudo_control=out[:, 3 * m : 4 * m],
+            du=out[:, 4 * m : 4 * m + n],
+            u_model=out[:, 4 * m + n :],
+        )
         return ActuatorCommand(packet.time_us, u_c, True, internals)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsqp_link.errors import ConfigError
+from vsqp_link.kernels import load
 
 __all__ = ["PseudoInverse", "WeightedLeastSquares", "WlsWeights", "wls_solve"]
 
@@ -39,19 +40,21 @@ def wls_solve(
     b: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
-    x0: np.ndarray | None = None,
     max_iter: int = 100,
 ) -> tuple[np.ndarray, int]:
-    """Bounded linear least squares ``min ||A x - b||`` by a primal active-set method.
+    """Bounded linear least squares ``min ||A x - b||`` by a primal active-set method
+    (compiled: ``control/_kernel.pyx``, ``_wls``, the same solver a control tick runs).
+
+    From ``x = clip(0)``, with the bounds it touches active, each iteration solves the
+    unconstrained problem on the free variables (Householder QR); if that stays inside
+    the bounds, the bound with the most negative multiplier is freed (done when none
+    is negative), otherwise the step stops at the first bound met, which becomes active.
 
     Parameters
     ----------
     A : numpy.ndarray, shape (k, n), full column rank
     b : numpy.ndarray, shape (k,)
     lower, upper : numpy.ndarray, shape (n,)
-    x0 : numpy.ndarray, shape (n,), optional
-        Starting point (clipped into the bounds); the working set starts with the
-        bounds it touches.
     max_iter : int
         Iteration limit; the best feasible point so far is returned when reached.
 
@@ -60,38 +63,13 @@ def wls_solve(
     x : numpy.ndarray, shape (n,)
     iterations : int
     """
-    n = A.shape[1]
-    x = np.clip(np.zeros(n) if x0 is None else x0, lower, upper)
-    # working set: -1 lower bound active, +1 upper bound active, 0 free
-    W = np.where(x <= lower, -1, np.where(x >= upper, 1, 0))
-    for it in range(1, max_iter + 1):
-        free = W == 0
-        r = b - A @ x
-        p = np.zeros(n)
-        if free.any():
-            p[free] = np.linalg.lstsq(A[:, free], r, rcond=None)[0]
-        x_opt = x + p
-        inside = (x_opt >= lower) & (x_opt <= upper)
-        if np.all(inside[free]):
-            x = x_opt
-            grad = A.T @ (A @ x - b)
-            # multipliers of the active bounds: must be >= 0 at the optimum
-            lam = np.where(W == -1, grad, np.where(W == 1, -grad, np.inf))
-            i = int(np.argmin(lam))
-            if lam[i] >= -1e-12 * max(1.0, float(np.abs(grad).max())):
-                return x, it
-            W[i] = 0
-        else:
-            # step to the first bound the direction meets, and hold it
-            with np.errstate(divide="ignore", invalid="ignore"):
-                dist = np.where(p < 0, (lower - x) / p, np.where(p > 0, (upper - x) / p, np.inf))
-            dist[~free] = np.inf
-            i = int(np.argmin(dist))
-            alpha = float(np.clip(dist[i], 0.0, 1.0))
-            x = np.clip(x + alpha * p, lower, upper)
-            W[i] = -1 if p[i] < 0 else 1
-            x[i] = lower[i] if p[i] < 0 else upper[i]
-    return x, max_iter
+    f = np.ascontiguousarray
+    A = f(A, dtype=float)
+    x = np.empty(A.shape[1])
+    it = load("vsqp_link.control._kernel").wls_solve_into(
+        A, f(b, dtype=float), f(lower, dtype=float), f(upper, dtype=float), x, max_iter
+    )
+    return x, it
 
 
 @dataclass(frozen=True)
@@ -141,17 +119,19 @@ class WeightedLeastSquares:
         self.Wu = w_u
         self.B = B
         self.max_iter = max_iter
-        self.iterations = 0
+        # the stacked problem min ||A du - [W_v rhs; 0]||, A = [W_v B; W_u], (Bb, m + n, n)
+        # or (m + n, n): what the control kernel solves each tick
+        reg = np.broadcast_to(np.diag(w_u), (*B.shape[:-2], n, n))
+        self.A = np.concatenate([self.Wv[..., :, None] * B, reg], axis=-2)
 
     def allocate(self, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """``du`` (Bb, n) for demands ``rhs`` (Bb, m) within the bounds (Bb, n)."""
         batch, n = lower.shape
         out = np.empty_like(lower)
-        Bb = np.broadcast_to(self.B, (batch, *self.B.shape[-2:]))
+        A = np.broadcast_to(self.A, (batch, *self.A.shape[-2:]))
         Wv = np.broadcast_to(self.Wv, rhs.shape)
-        reg = np.diag(self.Wu)
         zeros = np.zeros(n)
         for i in range(batch):
-            A = np.vstack([Wv[i][:, None] * Bb[i], reg])
             b = np.concatenate([Wv[i] * rhs[i], zeros])
-            out[i], self.iterations = wls_solve(A, b, lower[i], upper[i], max_iter=self.max_iter)
+            out[i] = wls_solve(A[i], b, lower[i], upper[i], max_iter=self.max_iter)[0]
         return out

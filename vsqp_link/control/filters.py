@@ -1,15 +1,25 @@
-"""Discrete filters used by the control laws, stepped one sample at a time.
+"""Discrete filters used by the control laws: their design, and one sample at a time.
 
 Each filter works on arrays of shape ``(B, c)``: a batch of vehicles, ``c`` channels.
-Design comes from scipy (``scipy.signal.butter``); stepping is hand-written because
-the loop needs one sample at a time with the state kept between calls.
+Design comes from scipy (``scipy.signal.butter``) and the closed forms below; the
+stepping equations are in the compiled control kernel (``control/_kernel.pyx``), which
+runs them inside a control tick and, through the ``step`` methods here, one filter at
+a time (the tests hold each against scipy).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from vsqp_link.kernels import load
+
 __all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag", "PassThrough"]
+
+_KERNEL = "vsqp_link.control._kernel"
+
+def _rows(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``x`` broadcast to ``shape``, contiguous float (a kernel argument)."""
+    return np.array(np.broadcast_to(np.asarray(x, dtype=float), shape), order="C")  # owned
 
 
 class PassThrough:
@@ -43,29 +53,27 @@ class Butterworth2:
         sos = signal.butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")[0]
         self.b = sos[:3] / sos[3]
         self.a = sos[3:] / sos[3]
-        # as Python floats: unpacking an array makes new numpy scalars every sample
-        self._coefficients = (*map(float, self.b), *map(float, self.a[1:]))
+        self.coefficients = np.array([*self.b, *self.a[1:]])
+        """``(b0, b1, b2, a1, a2)``, as the kernel takes them."""
         self.cutoff_hz = cutoff_hz
         self._s1: np.ndarray | None = None
         self._s2: np.ndarray | None = None
 
+    def _step(self, x: np.ndarray, reset: bool) -> np.ndarray:
+        x = np.ascontiguousarray(np.atleast_2d(x), dtype=float)
+        if reset or self._s1 is None or self._s2 is None:
+            self._s1, self._s2, reset = np.empty_like(x), np.empty_like(x), True
+        y = np.empty_like(x)
+        load(_KERNEL).biquad_block(self.coefficients, self._s1, self._s2, x, y, reset)
+        return y
+
     def reset(self, x0: np.ndarray) -> None:
         """Start at rest at the value ``x0`` (output equals input, no transient)."""
-        b0, b1, b2 = self.b
-        _, a1, a2 = self.a
-        x0 = np.asarray(x0, dtype=float)
-        self._s2 = (b2 - a2) * x0
-        self._s1 = (1.0 - b0) * x0
+        self._step(x0, True)  # one sample of x0 from rest at x0 leaves it at rest there
 
     def step(self, x: np.ndarray) -> np.ndarray:
-        if self._s1 is None or self._s2 is None:
-            self.reset(x)
-        assert self._s1 is not None and self._s2 is not None
-        b0, b1, b2, a1, a2 = self._coefficients
-        y = b0 * x + self._s1
-        self._s1 = b1 * x - a1 * y + self._s2
-        self._s2 = b2 * x - a2 * y
-        return y
+        """One sample; the first starts at rest at its value."""
+        return self._step(x, False)
 
 
 class FirstOrderActuatorModel:
@@ -93,22 +101,36 @@ class FirstOrderActuatorModel:
         self.u_prev = self.u.copy()
         self.u_c_prev = self.u.copy()
 
+    def _run(self, u_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        shape = self.u.shape
+        mean, rate = np.empty(shape), np.empty(shape)
+        load(_KERNEL).model_block(
+            _rows(self.phi, shape),
+            _rows(self.eps_u, shape),
+            _rows(self.mean_fraction, shape),
+            self.u,
+            self.u_prev,
+            self.u_c_prev,
+            u_c,
+            mean,
+            rate,
+        )
+        return mean, rate
+
     def update(self, u_c: np.ndarray) -> None:
         """Advance one sample with the command ``u_c`` held over it."""
-        self.u_prev = self.u
-        self.u_c_prev = u_c
-        self.u = self.u + self.phi * (u_c - self.u)
+        self._run(_rows(u_c, self.u.shape))
 
     @property
     def u_mean_last_interval(self) -> np.ndarray:
         """Mean of the modelled state over the last interval (what a differentiated gyro
         sees: ``(w[k] - w[k-1]) f_s`` is the mean angular acceleration over it)."""
-        return self.u_prev + self.mean_fraction * (self.u_c_prev - self.u_prev)
+        return self._run(np.empty((0, self.u.shape[1])))[0]
 
     @property
     def u_dot(self) -> np.ndarray:
         """Rate of the modelled state just before the next command [pprz/s]."""
-        return self.eps_u * (self.u_c_prev - self.u)
+        return self._run(np.empty((0, self.u.shape[1])))[1]
 
 
 class LeadLag:
@@ -132,7 +154,15 @@ class LeadLag:
         self.y_prev = self.x_prev.copy()
 
     def step(self, x: np.ndarray) -> np.ndarray:
-        y = self.gain * (x - self.zero * self.x_prev) + self.pole * self.y_prev
-        self.x_prev = x
-        self.y_prev = y
+        shape = self.x_prev.shape
+        y = np.empty(shape)
+        load(_KERNEL).lead_lag_block(
+            _rows(self.gain, shape),
+            _rows(self.zero, shape),
+            _rows(self.pole, shape),
+            self.x_prev,
+            self.y_prev,
+            _rows(x, shape),
+            y,
+        )
         return y

@@ -18,9 +18,8 @@ import numpy as np
 from vsqp_link.airframe import Airframe, slowest_acting
 from vsqp_link.control.allocation import PseudoInverse, WeightedLeastSquares, WlsWeights
 from vsqp_link.control.filters import FirstOrderActuatorModel, LeadLag
-from vsqp_link.control.pipeline import MeasurementPipeline, PipelineConfig, rows_times
+from vsqp_link.control.pipeline import MeasurementPipeline, PipelineConfig
 from vsqp_link.errors import ConfigError
-from vsqp_link.signals import ControllerInternals
 
 __all__ = [
     "ActuatorGain",
@@ -110,7 +109,8 @@ def _belief(
 
 
 class InnerLoop:
-    """One of the three laws, stepped once per control tick.
+    """One of the three laws: its constants, designed here, and run by the control
+    kernel once per control tick (:meth:`kernel_arguments`).
 
     Parameters
     ----------
@@ -162,43 +162,43 @@ class InnerLoop:
         self.u_max = airframe.u_max
         self.du_prev = np.zeros((batch, n))
 
-    def update(
-        self, accel: np.ndarray, gyro: np.ndarray, y_desired: np.ndarray
-    ) -> tuple[np.ndarray, ControllerInternals]:
-        """One control tick.
+    def kernel_arguments(self) -> dict[str, object]:
+        """The law's constants for the control kernel, every per-vehicle one (B, .).
 
-        Parameters
-        ----------
-        accel, gyro : numpy.ndarray, shape (B, 3)
-            IMU sample [m/s^2], [rad/s].
-        y_desired : numpy.ndarray, shape (B, m)
-            Demanded outputs: ANDI's ``y_d``, INDI's ``nu``.
-
-        Returns
-        -------
-        u_c : numpy.ndarray, shape (B, n)
-            Actuator commands inside the limits [pprz].
-        internals : ControllerInternals
+        The tick itself, in ``control/_kernel.pyx`` (``ControlKernel._inner``): ANDI's
+        ``v = eps_y (y_d - y)`` (7)-(8) and ``rhs = v + F_udot f_s eps_u du[k-1]`` (5)
+        with ``F_x x_dot = 0``; INDI's ``v = nu - y``, ``rhs = v + F_udot f_s du[k-1]``
+        (10); ``du`` allocated within ``u_min - u, u_max - u``; the command
+        ``clip(u + du)``, through LL-INDI's lead-lag (28) after the allocation (which
+        does not know it); the actuator model advanced with the command.
         """
-        y_meas, y, u = self.pipeline.update(accel, gyro, self.model)
-        if self.kind is ControllerKind.ANDI:
-            v = self.eps_y * (y_desired - y)  # (7)-(8): v = eps_y (y_d - y)
-            rhs = v + rows_times(self.eps_a * self.du_prev, self.F_udot_fs_T)  # (5), F_x x_dot = 0
-        else:
-            v = y_desired - y
-            rhs = v + rows_times(self.du_prev, self.F_udot_fs_T)  # (10)
-        du = self.allocator.allocate(rhs, self.u_min - u, self.u_max - u)
-        u_c = np.minimum(np.maximum(u + du, self.u_min), self.u_max)
-        if self.lead_lag is not None:  # (28), after the allocation, which does not know it
-            u_c = np.minimum(np.maximum(self.lead_lag.step(u_c), self.u_min), self.u_max)
-        self.du_prev = du
-        internals = ControllerInternals(
-            y_measured=y_meas,
-            y_used=y,
-            y_desired=y_desired,
-            pseudo_control=v,
-            du=du,
-            u_model=u,
-        )
-        self.model.update(u_c)
-        return u_c, internals
+        batch, n = self.du_prev.shape
+        m = self.airframe.F_u.shape[0]
+
+        def rows(x: np.ndarray, *shape: int) -> np.ndarray:
+            return np.array(np.broadcast_to(x, (batch, *shape)), dtype=float, order="C")  # owned
+
+        andi = self.kind is ControllerKind.ANDI
+        wls = isinstance(self.allocator, WeightedLeastSquares)
+        ll = self.lead_lag
+        return {
+            **self.pipeline.kernel_arguments(),
+            "kind": {ControllerKind.ANDI: 0, ControllerKind.INDI: 1}.get(self.kind, 2),
+            "eps": rows(self.model.eps_u, n),
+            "phi": rows(self.model.phi, n),
+            "mean_fraction": rows(self.model.mean_fraction, n),
+            "eps_a": rows(self.eps_a if andi else np.ones(n), n),
+            "eps_y": rows(self.eps_y if andi else np.ones(m), m),
+            "F_udot_fs": rows(np.swapaxes(self.F_udot_fs_T, -1, -2), m, n),
+            "allocation": 1 if wls else 0,
+            "P": rows(self.allocator.P if isinstance(self.allocator, PseudoInverse) else 0.0, n, m),
+            "A_wls": rows(self.allocator.A if wls else 0.0, m + n, n),  # type: ignore[union-attr]
+            "wv": rows(self.allocator.Wv if wls else 0.0, m),  # type: ignore[union-attr]
+            "max_iter": self.allocator.max_iter if wls else 0,  # type: ignore[union-attr]
+            "ll_gain": None if ll is None else rows(ll.gain, n),
+            "ll_zero": None if ll is None else rows(ll.zero, n),
+            "ll_pole": None if ll is None else rows(ll.pole, n),
+            "u_min": np.ascontiguousarray(self.u_min, dtype=float),
+            "u_max": np.ascontiguousarray(self.u_max, dtype=float),
+            "u0": rows(self.model.u, n),
+        }

@@ -26,12 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsqp_link.airframe import GRAVITY_M_S2
-from vsqp_link.rotations import heading_rad, quat_multiply
 
 __all__ = ["OuterLoopConfig", "OuterLoops"]
-
-_ONES2 = np.ones(2)
-
 
 @dataclass(frozen=True)
 class OuterLoopConfig:
@@ -66,7 +62,8 @@ class OuterLoopConfig:
 
 
 class OuterLoops:
-    """Attitude and altitude hold for a batch of vehicles.
+    """Attitude and altitude hold for a batch of vehicles: the gains, run by the control
+    kernel (:meth:`kernel_arguments`).
 
     Parameters
     ----------
@@ -92,110 +89,27 @@ class OuterLoops:
         self.kd_att = 2.0 * config.damping * np.array([w_att, w_att, w_yaw])
         self.kp_alt = config.altitude_w_n_rad_s**2
         self.kd_alt = 2.0 * config.damping * config.altitude_w_n_rad_s
-        self.heading_ref: np.ndarray | None = None
-        self.altitude_ref: np.ndarray | None = None
-        self._active_prev = np.zeros(4, dtype=bool)
-        self._outer_prev: np.ndarray | None = None
-        self._q_ref_conj = np.zeros((1, 4))
-        self._braking: np.ndarray | None = None  # (B,): yaw still braked after a step
 
-    def update(
-        self,
-        attitude: np.ndarray,
-        rates: np.ndarray,
-        position_ned: np.ndarray,
-        velocity_ned: np.ndarray,
-        ref_values: np.ndarray,
-        ref_active: np.ndarray,
-        outer: np.ndarray | None = None,
-        outer_active: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Inner-loop demand ``y_d``, shape (B, 4), with stepped axes from the reference.
+    def kernel_arguments(self) -> dict[str, object]:
+        """The loops' gains for the control kernel.
 
-        ``outer``/``outer_active`` (6,): outer-loop references on ``roll, pitch, yaw``
-        [rad] (yaw relative to the held heading) and body rates ``p, q, r`` [rad/s];
-        an active rate axis is a rate loop (gain ``2 zeta w_n``), an active angle is
-        held instead of level or the heading.
+        The tick itself, in ``control/_kernel.pyx`` (``ControlKernel._outer``): the
+        attitude error ``q_err = conj(q_ref) q`` as a rotation vector
+        ``2 sign(q_err_w) q_err_xyz``, the demand ``-kp err - kd w`` clipped to the
+        authority (on a braked yaw, ``-kd r``; on an active outer rate axis,
+        ``kd (rate_ref - w)``; on active outer angles, ``q_ref`` from them), and
+        ``a_z = (kp_alt (z_ref - z) - kd_alt v_z - g) / max(R33, 0.2)``.
         """
-        batch = attitude.shape[0]
-        released = self._active_prev & ~ref_active
-        outer_on = outer_active is not None and bool(outer_active.any())
-        if outer_on or self._outer_prev is not None:
-            prev = self._outer_prev if self._outer_prev is not None else np.zeros(6, bool)
-            now = outer_active if outer_active is not None else np.zeros(6, bool)
-            if prev[5] and not now[5]:  # a yaw-rate step ends: hold the heading reached
-                released = released.copy()
-                released[3] = True
-            self._outer_prev = np.array(now, dtype=bool) if outer_on else None
-        # after a step on the yaw axis the yaw loop brakes the rate alone (below), and
-        # the heading is captured once the rate is small
-        capture = None
-        braking = self._braking
-        if released[3] and self.heading_ref is not None:
-            braking = np.ones(batch, dtype=bool)
-        if braking is not None:
-            still = braking & (np.abs(rates[:, 2]) >= self.config.yaw_capture_rate_rad_s)
-            capture = braking & ~still
-            braking = self._braking = still if still.any() else None
-        captured = self.heading_ref is None
-        if self.heading_ref is None:
-            self.heading_ref = heading_rad(attitude)
-        elif capture is not None and capture.any():
-            self.heading_ref = np.where(capture, heading_rad(attitude), self.heading_ref)
-            captured = True
-        if captured:
-            half = 0.5 * self.heading_ref
-            # conj(q_ref) for q_ref the pure rotation about z to the held heading
-            self._q_ref_conj = np.zeros((batch, 4))
-            self._q_ref_conj[:, 0] = np.cos(half)
-            self._q_ref_conj[:, 3] = -np.sin(half)
-        if self.altitude_ref is None or released[0]:
-            self.altitude_ref = position_ned[:, 2].copy()
-        self._active_prev = ref_active
-        y_d = np.empty((batch, 4))
-        y_d[:] = self.hover
-        cfg = self.config
-        if cfg.attitude:
-            q_ref_conj = self._q_ref_conj
-            if outer_on:
-                assert outer is not None and outer_active is not None
-                angles = np.where(outer_active[:3], outer[:3], 0.0)
-                q_ref_conj = _euler_conj(angles, self.heading_ref)
-            q_err = quat_multiply(q_ref_conj, attitude)
-            # rotation vector of the error (small angles), shortest way round
-            err = np.copysign(2.0, q_err[:, :1]) * q_err[:, 1:]
-            demand = -self.kp_att * err - self.kd_att * rates
-            if braking is not None:
-                demand[:, 2] = np.where(braking, -self.kd_att[2] * rates[:, 2], demand[:, 2])
-            if outer_on:
-                assert outer is not None and outer_active is not None
-                rate_loop = self.kd_att * (outer[3:] - rates)
-                demand = np.where(outer_active[3:], rate_loop, demand)
-            lim = self.max_angular_accel
-            y_d[:, 1:] = np.minimum(np.maximum(demand, -lim), lim)
-        if cfg.altitude:
-            xy = attitude[:, 1:3]
-            r33 = 1.0 - 2.0 * (xy * xy) @ _ONES2
-            a_down = self.kp_alt * (self.altitude_ref - position_ned[:, 2])
-            a_down -= self.kd_alt * velocity_ned[:, 2]
-            y_d[:, 0] = (a_down - GRAVITY_M_S2) / np.maximum(r33, 0.2)
-        return np.where(ref_active, ref_values, y_d)
-
-
-def _euler_conj(angles: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """conj(q_ref), q_ref = yaw(heading + angles[2]) pitch(angles[1]) roll(angles[0]),
-    shape (B, 4) (ZYX Euler angles, FRD body to NED)."""
-    roll, pitch = 0.5 * angles[0], 0.5 * angles[1]
-    yaw = 0.5 * (heading + angles[2])
-    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    q = np.stack(
-        [
-            cy * cp * cr + sy * sp * sr,
-            cy * cp * sr - sy * sp * cr,
-            cy * sp * cr + sy * cp * sr,
-            sy * cp * cr - cy * sp * sr,
-        ],
-        axis=-1,
-    )
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
+        c = self.config
+        return {
+            "attitude": c.attitude,
+            "altitude": c.altitude,
+            "kp_att": self.kp_att,
+            "kd_att": self.kd_att,
+            "max_angular_accel": self.max_angular_accel,
+            "kp_alt": float(self.kp_alt),
+            "kd_alt": float(self.kd_alt),
+            "capture_rate": float(c.yaw_capture_rate_rad_s),
+            "hover": self.hover,
+            "gravity": GRAVITY_M_S2,
+        }

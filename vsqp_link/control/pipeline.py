@@ -30,10 +30,10 @@ from enum import StrEnum
 
 import numpy as np
 
-from vsqp_link.control.filters import Butterworth2, FirstOrderActuatorModel, PassThrough
+from vsqp_link.control.filters import Butterworth2, PassThrough
 from vsqp_link.errors import ConfigError
 
-__all__ = ["FilterForm", "MeasurementPipeline", "PipelineConfig", "rows_times"]
+__all__ = ["FilterForm", "MeasurementPipeline", "PipelineConfig"]
 
 
 class FilterForm(StrEnum):
@@ -58,25 +58,19 @@ class PipelineConfig:
     cutoff_hz: float | None = 20.0
 
 
-# where each output is measured: a_z <- accelerometer z (row 0); p_dot, q_dot, r_dot <-
-# the differentiated gyro x, y, z (rows 1 to 3)
-_ACCEL_ROWS = np.array([0])
-_GYRO_ROWS = np.array([1, 2, 3])
-
-
-def rows_times(x: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """``x[b] @ M[b]`` for each vehicle ``b``; ``M`` is (k, m), shared, or (B, k, m)."""
-    if M.ndim == 2:
-        return x @ M
-    return (x[:, None, :] @ M)[:, 0, :]
-
-
 class MeasurementPipeline:
-    """Turns sensor samples and the actuator model into what a law uses.
+    """Turns sensor samples and the actuator model into what a law uses: the design
+    (the low-pass); the equations of the module docstring run in the control kernel
+    (``control/_kernel.pyx``, ``ControlKernel._inner``).
+
+    ``y_meas`` row 0 is the accelerometer's z, rows 1 to 3 the differentiated gyro x, y,
+    z: the gyro rows' prediction is the model averaged over the interval, the
+    accelerometer's the instantaneous model.
 
     Parameters
     ----------
-    F_u, F_udot : numpy.ndarray, shape (m, n), or (B, m, n) for a batch of beliefs
+    F_u, F_udot : numpy.ndarray, shape (m, n)
+        The effectiveness the prediction uses (the airframe's).
     fs_hz : float
     config : PipelineConfig
     """
@@ -85,57 +79,30 @@ class MeasurementPipeline:
         self, F_u: np.ndarray, F_udot: np.ndarray, fs_hz: float, config: PipelineConfig
     ) -> None:
         m = F_u.shape[-2]
-        if m != len(_ACCEL_ROWS) + len(_GYRO_ROWS):
+        if m != 4:
             raise ConfigError(f"measurement pipeline: expected 4 outputs, F_u has {m} rows")
         self.config = config
         self.fs_hz = fs_hz
         self.m = m
+        self.F_u = np.ascontiguousarray(F_u, dtype=float)
+        self.F_udot = np.ascontiguousarray(F_udot, dtype=float)
+        self.lpf: Butterworth2 | PassThrough
         if config.cutoff_hz is None:
-            self.lpf: Butterworth2 | PassThrough = PassThrough()
+            self.lpf = PassThrough()
         else:
             try:
                 self.lpf = Butterworth2(config.cutoff_hz, fs_hz)
             except ValueError as exc:
                 raise ConfigError(f"filter cut-off: {exc}") from None
-        self.F_u_T = np.swapaxes(F_u, -1, -2)
-        self.F_udot_T = np.swapaxes(F_udot, -1, -2)
-        # prediction of the measured outputs from [u_mean, u, du_interval * fs, u_dot]:
-        # gyro rows see interval means, accelerometer rows the instantaneous state
-        gyro = np.zeros((m, 1), dtype=bool)
-        gyro[_GYRO_ROWS] = True
-        G_mean = np.where(gyro, F_u, 0.0)
-        G_inst = np.where(gyro, 0.0, F_u)
-        Gd_mean = np.where(gyro, F_udot, 0.0)
-        Gd_inst = np.where(gyro, 0.0, F_udot)
-        self._predict_meas_T = np.swapaxes(
-            np.concatenate([G_mean, G_inst, Gd_mean, Gd_inst], axis=-1), -1, -2
-        )
-        self._gyro_prev: np.ndarray | None = None
 
-    def measure(self, accel: np.ndarray, gyro: np.ndarray) -> np.ndarray:
-        """``y_meas`` from one sample: accelerometer z and the differentiated gyro."""
-        if self._gyro_prev is None:
-            self._gyro_prev = gyro
-        y = np.concatenate([accel[:, 2:3], (gyro - self._gyro_prev) * self.fs_hz], axis=1)
-        self._gyro_prev = gyro
-        return y
-
-    def update(
-        self, accel: np.ndarray, gyro: np.ndarray, model: FirstOrderActuatorModel
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One sample in; ``(y_meas, y_used, u_used)`` out, all (B, .)."""
-        y_meas = self.measure(accel, gyro)
-        m = self.m
-        if self.config.form is FilterForm.SYNCHRONOUS:
-            filtered = self.lpf.step(np.concatenate([y_meas, model.u], axis=1))
-            return y_meas, filtered[:, :m], filtered[:, m:]
-        u_dot = model.u_dot
-        y_model = rows_times(model.u, self.F_u_T) + rows_times(u_dot, self.F_udot_T)
-        stacked = np.concatenate(
-            [model.u_mean_last_interval, model.u, (model.u - model.u_prev) * self.fs_hz, u_dot],
-            axis=1,
-        )
-        y_model_meas = rows_times(stacked, self._predict_meas_T)
-        filtered = self.lpf.step(np.concatenate([y_meas, y_model_meas], axis=1))
-        y_est = y_model + filtered[:, :m] - filtered[:, m:]
-        return y_meas, y_est, model.u
+    def kernel_arguments(self) -> dict[str, object]:
+        """What :class:`~vsqp_link.control.Controller` hands the control kernel."""
+        filtered = isinstance(self.lpf, Butterworth2)
+        return {
+            "form": 0 if self.config.form is FilterForm.SYNCHRONOUS else 1,
+            "filtered": filtered,
+            "lpf": self.lpf.coefficients if isinstance(self.lpf, Butterworth2) else np.zeros(5),
+            "F_u": self.F_u,
+            "F_udot": self.F_udot,
+            "fs": float(self.fs_hz),
+        }

@@ -16,7 +16,12 @@ Per vehicle and plant step ``dt``, command held (zero-order hold):
   start, gravity; the flat ground at z = 0 holds a vehicle pressed onto it.
 """
 
+cimport numpy as cnp
 from libc.math cimport cos, exp, fabs, sin, sqrt
+
+from vsqp_link._arrays cimport _data, _flags
+
+cnp.import_array()
 
 
 cdef class PlantKernel:
@@ -26,11 +31,11 @@ cdef class PlantKernel:
     cdef double dt, gravity
     cdef double[::1] k_over_m, inv_inertia, gyro_coeff
     cdef double[:, ::1] moment_u, moment_udot
-    cdef double[::1] a_up, a_down, m_up, m_down, rate_limit, u_min, u_max
+    cdef double[::1] a_up, a_down, m_up, m_down, e_up, e_down, rate_limit, u_min, u_max
     cdef bint realistic, bench
 
     def __init__(self, double dt, double gravity, k_over_m, inv_inertia, gyro_coeff,
-                 moment_u, moment_udot, a_up, a_down, m_up, m_down,
+                 moment_u, moment_udot, a_up, a_down, m_up, m_down, e_up, e_down,
                  rate_limit, u_min, u_max, bint realistic, bint bench):
         self.dt, self.gravity = dt, gravity
         self.k_over_m = k_over_m
@@ -39,108 +44,249 @@ cdef class PlantKernel:
         self.moment_u, self.moment_udot = moment_u, moment_udot
         self.a_up, self.a_down = a_up, a_down
         self.m_up, self.m_down, self.rate_limit = m_up, m_down, rate_limit
+        self.e_up, self.e_down = e_up, e_down
         self.u_min, self.u_max = u_min, u_max
         self.realistic, self.bench = realistic, bench
 
-    def step(self, const double[:, ::1] p, const double[:, ::1] v, const double[:, ::1] q,
-             const double[:, ::1] w, const double[:, ::1] u, const double[:, ::1] u_cmd,
-             const unsigned char[::1] was_on_ground,
-             double[:, ::1] p_new, double[:, ::1] v_new, double[:, ::1] q_new,
-             double[:, ::1] w_new, double[:, ::1] u_new, double[:, ::1] target,
-             unsigned char[::1] on_ground):
-        """One plant step of every vehicle, into the ``*_new`` arrays (all (B, .))."""
+    def step(self, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray q_, cnp.ndarray w_,
+             cnp.ndarray u_, cnp.ndarray u_cmd_, cnp.ndarray was_on_ground_,
+             cnp.ndarray p_new_, cnp.ndarray v_new_, cnp.ndarray q_new_, cnp.ndarray w_new_,
+             cnp.ndarray u_new_, cnp.ndarray target_, cnp.ndarray on_ground_, int steps=1):
+        """``steps`` plant steps of every vehicle with ``u_cmd`` held, into the
+        ``*_new`` arrays (all (B, .), C-contiguous; ``on_ground`` bytes)."""
+        cdef Py_ssize_t B = cnp.PyArray_DIM(p_, 0)
+        cdef int n = self.n
+        cdef double* p = _data(p_, 3 * B, False)
+        cdef double* v = _data(v_, 3 * B, False)
+        cdef double* q = _data(q_, 4 * B, False)
+        cdef double* w = _data(w_, 3 * B, False)
+        cdef double* u = _data(u_, n * B, False)
+        cdef double* u_cmd = _data(u_cmd_, n * B, False)
+        cdef unsigned char* was_on_ground = _flags(was_on_ground_, B, False)
+        cdef double* p_new = _data(p_new_, 3 * B, True)
+        cdef double* v_new = _data(v_new_, 3 * B, True)
+        cdef double* q_new = _data(q_new_, 4 * B, True)
+        cdef double* w_new = _data(w_new_, 3 * B, True)
+        cdef double* u_new = _data(u_new_, n * B, True)
+        cdef double* target = _data(target_, n * B, True)
+        cdef unsigned char* on_ground = _flags(on_ground_, B, True)
         cdef Py_ssize_t b, i, j
+        cdef int k
+        cdef double c
+        cdef double x[13]
+        cdef double uu[64]
+        cdef double cc[64]
+        cdef unsigned char ground
+        if n > 64:
+            raise ValueError("the plant kernel takes at most 64 motors")
+        for b in range(B):
+            for j in range(3):
+                x[j], x[3 + j], x[10 + j] = p[3 * b + j], v[3 * b + j], w[3 * b + j]
+            for j in range(4):
+                x[6 + j] = q[4 * b + j]
+            for i in range(n):
+                c = u_cmd[n * b + i]
+                cc[i] = self.u_min[i] if c < self.u_min[i] else (
+                    self.u_max[i] if c > self.u_max[i] else c)
+                uu[i] = u[n * b + i]
+                target[n * b + i] = cc[i]
+            ground = was_on_ground[b]
+            for k in range(steps):
+                ground = self._step(x, uu, cc, ground)
+            for j in range(3):
+                p_new[3 * b + j], v_new[3 * b + j], w_new[3 * b + j] = x[j], x[3 + j], x[10 + j]
+            for j in range(4):
+                q_new[4 * b + j] = x[6 + j]
+            for i in range(n):
+                u_new[n * b + i] = uu[i]
+            on_ground[b] = ground
+
+    cdef unsigned char _step(self, double* x, double* u, const double* c,
+                             unsigned char was_on_ground) noexcept:
+        """One plant step of one vehicle, in place: ``x = [p, v, q, w]`` (13), motors
+        ``u`` (n), clipped command ``c`` (n); returns whether it rests on the ground."""
+        cdef Py_ssize_t i, j
         cdef int n = self.n
         cdef double dt = self.dt
-        cdef double gap, a, m, du, max_step, c, lo, hi
-        cdef double u_mean_i
+        cdef double gap, a, m, du, max_step, u_old, u_mean_i
         cdef double imp[3]
         cdef double g[3]
         cdef double wh[3]
         cdef double wm[3]
         cdef double thrust, norm, half, scale, ch
-        cdef double qw, qx, qy, qz, zx, zy, zz, acc0, acc1, acc2
-        for b in range(p.shape[0]):
-            thrust = 0.0
-            imp[0] = 0.0
-            imp[1] = 0.0
-            imp[2] = 0.0
-            for i in range(n):
-                c = u_cmd[b, i]
-                lo, hi = self.u_min[i], self.u_max[i]
-                c = lo if c < lo else (hi if c > hi else c)
-                target[b, i] = c
-                gap = u[b, i] - c
-                if self.realistic and gap < 0:
-                    a, m = self.a_up[i], self.m_up[i]
-                elif self.realistic:
-                    a, m = self.a_down[i], self.m_down[i]
-                else:
-                    a, m = self.a_up[i], self.m_up[i]
-                u_new[b, i] = c + gap * a
-                u_mean_i = c + gap * m
-                if self.realistic:
-                    max_step = self.rate_limit[i] * dt
-                    du = u_new[b, i] - u[b, i]
-                    if fabs(du) > max_step:
-                        du = max_step if du > 0 else -max_step
-                        u_new[b, i] = u[b, i] + du
-                        u_mean_i = 0.5 * (u[b, i] + u_new[b, i])
-                du = u_new[b, i] - u[b, i]
-                thrust += u_mean_i * self.k_over_m[i]
+        cdef double qw, qx, qy, qz, zx, zy, zz, acc0, acc1, acc2, v0, v1, v2
+        cdef double* p = x
+        cdef double* v = x + 3
+        cdef double* q = x + 6
+        cdef double* w = x + 10
+        cdef unsigned char on_ground
+        thrust = 0.0
+        imp[0] = 0.0
+        imp[1] = 0.0
+        imp[2] = 0.0
+        for i in range(n):
+            u_old = u[i]
+            gap = u_old - c[i]
+            if self.realistic and gap < 0:
+                a, m = self.a_up[i], self.m_up[i]
+            elif self.realistic:
+                a, m = self.a_down[i], self.m_down[i]
+            else:
+                a, m = self.a_up[i], self.m_up[i]
+            u[i] = c[i] + gap * a
+            u_mean_i = c[i] + gap * m
+            if self.realistic:
+                max_step = self.rate_limit[i] * dt
+                du = u[i] - u_old
+                if fabs(du) > max_step:
+                    du = max_step if du > 0 else -max_step
+                    u[i] = u_old + du
+                    u_mean_i = 0.5 * (u_old + u[i])
+            du = u[i] - u_old
+            thrust += u_mean_i * self.k_over_m[i]
+            for j in range(3):
+                imp[j] += u_mean_i * (self.moment_u[i, j] * dt) + du * self.moment_udot[i, j]
+        if self.bench:
+            return was_on_ground
+        # rotation: the motors' impulse; w x (I w) at the midpoint rate
+        self._gyroscopic(w[0], w[1], w[2], g)
+        for j in range(3):
+            wh[j] = w[j] + (0.5 * imp[j] - g[j] * (0.5 * dt)) * self.inv_inertia[j]
+        self._gyroscopic(wh[0], wh[1], wh[2], g)
+        for j in range(3):
+            wm[j] = w[j]
+            w[j] = w[j] + (imp[j] - g[j] * dt) * self.inv_inertia[j]
+            wm[j] = 0.5 * (wm[j] + w[j])
+        # attitude: q exp(w_mean dt / 2)
+        qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+        norm = sqrt(wm[0] * wm[0] + wm[1] * wm[1] + wm[2] * wm[2])
+        half = norm * (0.5 * dt)
+        scale = sin(half) / (norm if norm > 1e-300 else 1e-300)
+        ch = cos(half)
+        q[0] = ch * qw + scale * (-(qx * wm[0] + qy * wm[1] + qz * wm[2]))
+        q[1] = ch * qx + scale * (qw * wm[0] + qy * wm[2] - qz * wm[1])
+        q[2] = ch * qy + scale * (qw * wm[1] + qz * wm[0] - qx * wm[2])
+        q[3] = ch * qz + scale * (qw * wm[2] + qx * wm[1] - qy * wm[0])
+        # translation: thrust along body -z at the start's attitude, and gravity
+        zx = 2.0 * (qx * qz + qw * qy)
+        zy = 2.0 * (qy * qz - qw * qx)
+        zz = qw * qw - qx * qx - qy * qy + qz * qz
+        acc0 = -zx * thrust
+        acc1 = -zy * thrust
+        acc2 = self.gravity - zz * thrust
+        v0, v1, v2 = v[0], v[1], v[2]
+        v[0] = v0 + acc0 * dt
+        v[1] = v1 + acc1 * dt
+        v[2] = v2 + acc2 * dt
+        p[0] = p[0] + (v0 + v[0]) * (0.5 * dt)
+        p[1] = p[1] + (v1 + v[1]) * (0.5 * dt)
+        p[2] = p[2] + (v2 + v[2]) * (0.5 * dt)
+        # the ground at z = 0: no sinking; pressed onto it, no motion and no turning
+        on_ground = 0
+        if p[2] >= 0.0:
+            p[2] = 0.0
+            if acc2 >= 0.0:
+                on_ground = 1
                 for j in range(3):
-                    imp[j] += u_mean_i * (self.moment_u[i, j] * dt) + du * self.moment_udot[i, j]
-            if self.bench:
-                for j in range(3):
-                    p_new[b, j], v_new[b, j], w_new[b, j] = p[b, j], v[b, j], w[b, j]
-                for j in range(4):
-                    q_new[b, j] = q[b, j]
-                on_ground[b] = was_on_ground[b]
-                continue
-            # rotation: the motors' impulse; w x (I w) at the midpoint rate
-            self._gyroscopic(w[b, 0], w[b, 1], w[b, 2], g)
-            for j in range(3):
-                wh[j] = w[b, j] + (0.5 * imp[j] - g[j] * (0.5 * dt)) * self.inv_inertia[j]
-            self._gyroscopic(wh[0], wh[1], wh[2], g)
-            for j in range(3):
-                w_new[b, j] = w[b, j] + (imp[j] - g[j] * dt) * self.inv_inertia[j]
-                wm[j] = 0.5 * (w[b, j] + w_new[b, j])
-            # attitude: q exp(w_mean dt / 2)
-            qw, qx, qy, qz = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
-            norm = sqrt(wm[0] * wm[0] + wm[1] * wm[1] + wm[2] * wm[2])
-            half = norm * (0.5 * dt)
-            scale = sin(half) / (norm if norm > 1e-300 else 1e-300)
-            ch = cos(half)
-            q_new[b, 0] = ch * qw + scale * (-(qx * wm[0] + qy * wm[1] + qz * wm[2]))
-            q_new[b, 1] = ch * qx + scale * (qw * wm[0] + qy * wm[2] - qz * wm[1])
-            q_new[b, 2] = ch * qy + scale * (qw * wm[1] + qz * wm[0] - qx * wm[2])
-            q_new[b, 3] = ch * qz + scale * (qw * wm[2] + qx * wm[1] - qy * wm[0])
-            # translation: thrust along body -z at the start's attitude, and gravity
-            zx = 2.0 * (qx * qz + qw * qy)
-            zy = 2.0 * (qy * qz - qw * qx)
-            zz = qw * qw - qx * qx - qy * qy + qz * qz
-            acc0 = -zx * thrust
-            acc1 = -zy * thrust
-            acc2 = self.gravity - zz * thrust
-            v_new[b, 0] = v[b, 0] + acc0 * dt
-            v_new[b, 1] = v[b, 1] + acc1 * dt
-            v_new[b, 2] = v[b, 2] + acc2 * dt
-            for j in range(3):
-                p_new[b, j] = p[b, j] + (v[b, j] + v_new[b, j]) * (0.5 * dt)
-            # the ground at z = 0: no sinking; pressed onto it, no motion and no turning
-            on_ground[b] = 0
-            if p_new[b, 2] >= 0.0:
-                p_new[b, 2] = 0.0
-                if acc2 >= 0.0:
-                    on_ground[b] = 1
-                    for j in range(3):
-                        v_new[b, j] = 0.0
-                        w_new[b, j] = 0.0
-                    if was_on_ground[b]:
-                        for j in range(4):
-                            q_new[b, j] = q[b, j]
+                    v[j] = 0.0
+                    w[j] = 0.0
+                if was_on_ground:
+                    q[0], q[1], q[2], q[3] = qw, qx, qy, qz
+        return on_ground
 
-    cdef inline void _gyroscopic(self, double w0, double w1, double w2, double* g):
+    def truth(self, cnp.ndarray q_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray target_,
+              cnp.ndarray on_ground_, cnp.ndarray force_, cnp.ndarray alpha_,
+              cnp.ndarray u_dot_):
+        """Specific force, angular acceleration and motor rates at an instant (B, .):
+        thrust ``-sum k u / m`` along body z, ``(moment(u, u_dot) - w x (I w)) / I``;
+        resting on the ground, the ground's reaction ``-R^T g`` and no rotation."""
+        cdef Py_ssize_t B = cnp.PyArray_DIM(q_, 0)
+        cdef Py_ssize_t n = self.n
+        cdef double* q = _data(q_, 4 * B, False)
+        cdef double* w = _data(w_, 3 * B, False)
+        cdef double* u = _data(u_, n * B, False)
+        cdef double* target = _data(target_, n * B, False)
+        cdef unsigned char* on_ground = _flags(on_ground_, B, False)
+        cdef double* force = _data(force_, 3 * B, True)
+        cdef double* alpha = _data(alpha_, 3 * B, True)
+        cdef double* u_dot = _data(u_dot_, n * B, True)
+        cdef Py_ssize_t b, i, j
+        cdef double rate, e, thrust, ui, ti
+        cdef double mom[3]
+        cdef double g[3]
+        cdef double* qb
+        for b in range(B):
+            thrust = 0.0
+            mom[0] = 0.0
+            mom[1] = 0.0
+            mom[2] = 0.0
+            for i in range(n):
+                ui, ti = u[n * b + i], target[n * b + i]
+                if self.realistic:
+                    e = self.e_up[i] if ti > ui else self.e_down[i]
+                    rate = (ti - ui) * e
+                    if rate > self.rate_limit[i]:
+                        rate = self.rate_limit[i]
+                    elif rate < -self.rate_limit[i]:
+                        rate = -self.rate_limit[i]
+                else:
+                    rate = (ti - ui) * self.e_up[i]
+                u_dot[n * b + i] = rate
+                thrust += ui * self.k_over_m[i]
+                for j in range(3):
+                    mom[j] += ui * self.moment_u[i, j] + rate * self.moment_udot[i, j]
+            if on_ground[b]:
+                # -R^T (0, 0, g): gravity's direction in the body, reversed
+                qb = q + 4 * b
+                force[3 * b] = -self.gravity * 2.0 * (qb[1] * qb[3] - qb[0] * qb[2])
+                force[3 * b + 1] = -self.gravity * 2.0 * (qb[2] * qb[3] + qb[0] * qb[1])
+                force[3 * b + 2] = -self.gravity * (qb[0] * qb[0] - qb[1] * qb[1]
+                                                    - qb[2] * qb[2] + qb[3] * qb[3])
+                for j in range(3):
+                    alpha[3 * b + j] = 0.0
+                continue
+            force[3 * b] = 0.0
+            force[3 * b + 1] = 0.0
+            force[3 * b + 2] = -thrust
+            self._gyroscopic(w[3 * b], w[3 * b + 1], w[3 * b + 2], g)
+            for j in range(3):
+                alpha[3 * b + j] = (mom[j] - g[j]) * self.inv_inertia[j]
+
+    cdef inline void _gyroscopic(self, double w0, double w1, double w2, double* g) noexcept:
         g[0] = w1 * w2 * self.gyro_coeff[0]
         g[1] = w2 * w0 * self.gyro_coeff[1]
         g[2] = w0 * w1 * self.gyro_coeff[2]
+
+
+def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray accel_bias_,
+               cnp.ndarray gyro_bias_, cnp.ndarray imu_noise_, const double[::1] sigma,
+               cnp.ndarray motor_noise_, double motor_sigma, cnp.ndarray accel_,
+               cnp.ndarray gyro_, cnp.ndarray motors_):
+    """The IMU and motor-speed samples (B, .): truth plus bias plus ``sigma`` times the
+    standard normal draws ``imu_noise`` (B, 6: accelerometer x y z, gyro x y z) and
+    ``motor_sigma`` times ``motor_noise`` (B, n); a noise array with no elements: none."""
+    cdef Py_ssize_t B = cnp.PyArray_DIM(u_, 0), n = cnp.PyArray_DIM(u_, 1)
+    cdef bint noisy = cnp.PyArray_SIZE(imu_noise_) > 0
+    cdef bint motor_noisy = cnp.PyArray_SIZE(motor_noise_) > 0
+    cdef double* force = _data(force_, 3 * B, False)
+    cdef double* w = _data(w_, 3 * B, False)
+    cdef double* u = _data(u_, n * B, False)
+    cdef double* accel_bias = _data(accel_bias_, 3 * B, False)
+    cdef double* gyro_bias = _data(gyro_bias_, 3 * B, False)
+    cdef double* imu_noise = _data(imu_noise_, 6 * B, False) if noisy else NULL
+    cdef double* motor_noise = _data(motor_noise_, n * B, False) if motor_noisy else NULL
+    cdef double* accel = _data(accel_, 3 * B, True)
+    cdef double* gyro = _data(gyro_, 3 * B, True)
+    cdef double* motors = _data(motors_, n * B, True)
+    cdef Py_ssize_t b, j
+    for b in range(B):
+        for j in range(3):
+            accel[3 * b + j] = force[3 * b + j] + accel_bias[3 * b + j]
+            gyro[3 * b + j] = w[3 * b + j] + gyro_bias[3 * b + j]
+            if noisy:
+                accel[3 * b + j] = accel[3 * b + j] + imu_noise[6 * b + j] * sigma[j]
+                gyro[3 * b + j] = gyro[3 * b + j] + imu_noise[6 * b + 3 + j] * sigma[3 + j]
+        for j in range(n):
+            motors[n * b + j] = u[n * b + j]
+            if motor_noisy:
+                motors[n * b + j] = u[n * b + j] + motor_noise[n * b + j] * motor_sigma

@@ -28,8 +28,7 @@ from functools import cached_property
 import numpy as np
 
 from vsqp_link.airframe import GRAVITY_M_S2, Airframe
-from vsqp_link.errors import BuildError
-from vsqp_link.rotations import ned_to_body
+from vsqp_link.kernels import load
 
 __all__ = ["ActuatorModel", "Plant", "PlantConfig", "PlantState", "Truth", "compiled_kernel"]
 
@@ -37,14 +36,7 @@ __all__ = ["ActuatorModel", "Plant", "PlantConfig", "PlantState", "Truth", "comp
 def compiled_kernel():  # type: ignore[no-untyped-def]
     """The compiled plant kernel module; a :class:`~vsqp_link.errors.BuildError` in one
     line when it was not built."""
-    try:
-        from vsqp_link.plant import _kernel  # type: ignore[attr-defined]
-    except ImportError as exc:
-        raise BuildError(
-            f"the compiled plant kernel is missing ({exc}): rebuild with "
-            "`python -m pip install -e .` (it needs a C compiler and the Python headers)"
-        ) from None
-    return _kernel
+    return load("vsqp_link.plant._kernel")
 
 
 class ActuatorModel(StrEnum):
@@ -157,8 +149,6 @@ class Plant:
         self._inv_inertia = 1.0 / self.inertia
         Ixx, Iyy, Izz = self.inertia
         self._gyro_coeff = np.array([Izz - Iyy, Ixx - Izz, Iyy - Ixx])
-        # w x (I w) = w[(y,z,x)] * w[(z,x,y)] * coeff
-        self._perm1, self._perm2 = np.array([1, 2, 0]), np.array([2, 0, 1])
         self._k_over_m = k / self.mass
         self._moment_u = moment_u
         self._moment_udot = moment_udot
@@ -183,13 +173,14 @@ class Plant:
         # mean of the state over a step, as a fraction of (u - u_c): (1 - a)/(e dt)
         self._m_up = (1.0 - self._a_up) / (self._e_up * dt)
         self._m_down = (1.0 - self._a_down) / (self._e_down * dt)
-        self._gravity = np.array([0.0, 0.0, GRAVITY_M_S2])
         self._kernel = self._compiled()
 
     def _compiled(self):  # type: ignore[no-untyped-def]
         """The compiled kernel with this plant's constants."""
         kernel = compiled_kernel()
-        f = np.ascontiguousarray
+        def f(x: np.ndarray, dtype: type = float) -> np.ndarray:  # owned, writable
+            return np.array(x, dtype=dtype, order="C")
+
         realistic = self._rate_limit is not None
         return kernel.PlantKernel(
             self.dt,
@@ -203,6 +194,8 @@ class Plant:
             f(self._a_down, dtype=float),
             f(self._m_up, dtype=float),
             f(self._m_down, dtype=float),
+            f(self._e_up, dtype=float),
+            f(self._e_down, dtype=float),
             f(self._rate_limit if realistic else np.zeros(len(self._k_over_m))),
             f(self.u_min, dtype=float),
             f(self.u_max, dtype=float),
@@ -243,35 +236,28 @@ class Plant:
             on_ground=np.zeros(batch, dtype=bool),
         )
 
-    def _gyroscopic(self, w: np.ndarray) -> np.ndarray:
-        """``w x (I w)`` for a diagonal inertia."""
-        return w.take(self._perm1, axis=1) * w.take(self._perm2, axis=1) * self._gyro_coeff
-
-    def _motor_rate(self, u: np.ndarray, target: np.ndarray) -> np.ndarray:
-        if self._rate_limit is None:
-            return (target - u) * self._e_up
-        e = np.where(target > u, self._e_up, self._e_down)
-        return np.clip((target - u) * e, -self._rate_limit, self._rate_limit)
-
     # -- outputs ------------------------------------------------------------------------
     def truth(self, state: PlantState) -> Truth:
-        """Specific force and angular acceleration at the instant of ``state``."""
+        """Specific force and angular acceleration at the instant of ``state`` (the
+        compiled kernel's ``truth``)."""
         u = state.motors_pprz
-        u_dot = self._motor_rate(u, state.command_pprz)
         w = state.rates_rad_s
-        f = np.zeros_like(w)
-        f[:, 2] = -(u @ self._k_over_m)
-        moment = u @ self._moment_u + u_dot @ self._moment_udot
-        alpha = (moment - self._gyroscopic(w)) * self._inv_inertia
-        if np.count_nonzero(state.on_ground):
-            g = state.on_ground[:, None]
-            f = np.where(g, -ned_to_body(state.attitude, self._gravity), f)
-            alpha = np.where(g, 0.0, alpha)
-        return Truth(f, alpha, u_dot)
+        force, alpha, u_dot = np.empty_like(w), np.empty_like(w), np.empty_like(u)
+        self._kernel.truth(
+            state.attitude,
+            w,
+            u,
+            state.command_pprz,
+            state.on_ground.view(np.uint8),
+            force,
+            alpha,
+            u_dot,
+        )
+        return Truth(force, alpha, u_dot)
 
     # -- one step -----------------------------------------------------------------------
-    def step(self, state: PlantState, u_command: np.ndarray) -> PlantState:
-        """Advance by one plant step ``dt`` with ``u_command`` (B, n) [pprz] held.
+    def step(self, state: PlantState, u_command: np.ndarray, steps: int = 1) -> PlantState:
+        """Advance by ``steps`` plant steps ``dt`` with ``u_command`` (B, n) [pprz] held.
 
         The equations are the compiled kernel's (``plant/_kernel.pyx``), which loops
         over the batch; the module docstring states them.
@@ -295,5 +281,6 @@ class Plant:
             out.motors_pprz,
             out.command_pprz,
             out.on_ground.view(np.uint8),
+            steps,
         )
         return out

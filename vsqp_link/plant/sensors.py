@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from vsqp_link.kernels import load
 from vsqp_link.plant.rigid_body import PlantState, Truth
 from vsqp_link.rotations import FixedWorldVector
 from vsqp_link.signals import NavigationSample, SensorPacket
@@ -160,6 +161,15 @@ class ImuConfig:
         )
 
 
+_NONE = np.empty((0, 0))
+_BLOCK_DRAWS = 1 << 15
+"""Standard normal draws taken from the generator at once (a few hundred ticks)."""
+
+
+def _rows(x: np.ndarray, batch: int) -> np.ndarray:
+    return np.array(np.broadcast_to(x, (batch, 3)), dtype=float, order="C")
+
+
 class Imu:
     """Samples a :class:`SensorPacket` from the plant state."""
 
@@ -178,17 +188,57 @@ class Imu:
         nav_sigma += [c.gps_noise_m] * 3 + [c.gps_velocity_noise_m_s] * 3
         self._nav_sigma = np.array(nav_sigma)
         self._nav_noisy = bool(self._nav_sigma.any())
+        self._kernel = load("vsqp_link.plant._kernel")
+        self._block: np.ndarray | None = None
+        self._row = 0
+        self._shape = (0, 0)
+        self._bias_shape = -1
+        self._accel_bias_rows = self._gyro_bias_rows = _NONE
+
+    def _draws(self, batch: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """This sample's standard normal draws for the IMU (B, 6) and the motors (B, n),
+        taken from blocks drawn ahead: the generator's stream, in the order one draw
+        per sample would take it (the IMU's, then the motors')."""
+        if self._block is None or self._row >= len(self._block) or self._shape != (batch, n):
+            width = (6 * batch if self._noisy else 0) + (n * batch if self._motor_noise > 0 else 0)
+            rows = max(1, _BLOCK_DRAWS // max(width, 1))
+            self._block = self.rng.standard_normal((rows, width))
+            self._row, self._shape = 0, (batch, n)
+        row = self._block[self._row]
+        self._row += 1
+        k = 6 * batch if self._noisy else 0
+        imu = row[:k].reshape(batch, 6) if self._noisy else _NONE
+        motors = row[k:].reshape(batch, n) if self._motor_noise > 0 else _NONE
+        return imu, motors
 
     def sample(self, state: PlantState, truth: Truth, time_us: int) -> SensorPacket:
-        accel = truth.specific_force_m_s2 + self._accel_bias
-        gyro = state.rates_rad_s + self._gyro_bias
-        if self._noisy:
-            noise = self.rng.standard_normal((accel.shape[0], 6)) * self._sigma
-            accel = accel + noise[:, :3]
-            gyro = gyro + noise[:, 3:]
-        motors = state.motors_pprz
-        if self._motor_noise > 0:
-            motors = motors + self.rng.standard_normal(motors.shape) * self._motor_noise
+        """The packet at ``time_us``: truth plus bias plus noise (the compiled
+        ``plant/_kernel.pyx`` ``imu_sample``)."""
+        w, u = state.rates_rad_s, state.motors_pprz
+        batch, n = u.shape
+        accel, gyro, motors = np.empty_like(w), np.empty_like(w), np.empty_like(u)
+        if self._noisy or self._motor_noise > 0:
+            imu_noise, motor_noise = self._draws(batch, n)
+        else:
+            imu_noise = motor_noise = _NONE
+        if self._bias_shape != batch:
+            self._accel_bias_rows = _rows(self._accel_bias, batch)
+            self._gyro_bias_rows = _rows(self._gyro_bias, batch)
+            self._bias_shape = batch
+        self._kernel.imu_sample(
+            truth.specific_force_m_s2,
+            w,
+            u,
+            self._accel_bias_rows,
+            self._gyro_bias_rows,
+            imu_noise,
+            self._sigma,
+            motor_noise,
+            float(self._motor_noise),
+            accel,
+            gyro,
+            motors,
+        )
         return SensorPacket(
             time_us=time_us,
             accel=accel,

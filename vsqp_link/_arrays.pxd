@@ -1,0 +1,25 @@
+# cython: language_level=3
+"""How the kernels take numpy arrays: a checked pointer to the data, through numpy's C
+API (a typed memoryview costs about half a microsecond per argument and call)."""
+
+cimport numpy as cnp
+
+
+cdef inline double* _data(cnp.ndarray a, Py_ssize_t size, bint write) except NULL:
+    """The data of a C-contiguous float64 array of ``size`` elements (writable when
+    ``write``): taking it costs far less than a typed memoryview."""
+    if (cnp.PyArray_TYPE(a) != cnp.NPY_DOUBLE or not cnp.PyArray_IS_C_CONTIGUOUS(a)
+            or cnp.PyArray_SIZE(a) != size or (write and not cnp.PyArray_ISWRITEABLE(a))):
+        raise ValueError(f"kernel argument: expected {size} contiguous float64"
+                         f"{' writable' if write else ''}, got {(<object> a).dtype} "
+                         f"{(<object> a).shape}")
+    return <double*> cnp.PyArray_DATA(a)
+
+
+cdef inline unsigned char* _flags(cnp.ndarray a, Py_ssize_t size, bint write) except NULL:
+    """The same for an array of flags (bool or uint8)."""
+    if (cnp.PyArray_ITEMSIZE(a) != 1 or not cnp.PyArray_IS_C_CONTIGUOUS(a)
+            or cnp.PyArray_SIZE(a) != size or (write and not cnp.PyArray_ISWRITEABLE(a))):
+        raise ValueError(f"kernel argument: expected {size} contiguous bytes, "
+                         f"got {(<object> a).dtype}")
+    return <unsigned char*> cnp.PyArray_DATA(a)

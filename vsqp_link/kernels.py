@@ -1,0 +1,28 @@
+"""The compiled kernels, and the one-line error when they were not built.
+
+``plant/_kernel.pyx`` steps the vehicles; ``control/_kernel.pyx`` runs a control tick.
+Both are Cython, compiled by ``python -m pip install -e .`` (``setup.py``); there is no
+slower fallback that could run unnoticed.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from vsqp_link.errors import BuildError
+
+__all__ = ["KERNELS", "load"]
+
+KERNELS = ("vsqp_link.plant._kernel", "vsqp_link.control._kernel")
+
+
+def load(name: str) -> ModuleType:
+    """The compiled module ``name``; a :class:`BuildError` in one line when missing."""
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:
+        raise BuildError(
+            f"the compiled {name.split('.')[1]} kernel is missing ({exc}): rebuild with "
+            "`python -m pip install -e .` (it needs a C compiler and the Python headers)"
+        ) from None
