@@ -10,7 +10,7 @@ Figures (``--json`` keys):
   measured in the same run, and the recorder's share of the loop;
 - ``record_floor_us_per_tick``: the least a tick's records can cost: its messages
   (truth, IMU, actuators, controller internals in CDR, the pose every 10th tick in
-  JSON) packed from Python floats with the recorder's own packers and templates and
+  JSON) packed from float arrays with the recorder's own packers and templates and
   written by the ``mcap`` library into a file, with nothing else; ``sim_x_realtime_ceiling``: the
   multiple of real time a loop that records every tick could reach if its plant and
   its laws cost nothing (one control period over the floor);
@@ -75,7 +75,7 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
     rng = np.random.default_rng(seed)
 
     def values(k: int) -> list[float]:  # full-precision floats, as a flight gives
-        return (rng.standard_normal(k) * 10.0).tolist()
+        return rng.standard_normal(k) * 10.0
 
     with tempfile.TemporaryDirectory() as tmp, McapRecorder(Path(tmp) / "f.mcap", n) as rec:
         # the recorder's private packers and writer: exactly what record() ends in
@@ -85,7 +85,7 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
             (rec._act, "/vsqp/actuators", (values(2 * n), True)),
             (rec._ctl, "/vsqp/controller", (values(16 + 2 * n), "andi")),
         ]
-        pose = tuple(values(7))
+        pose = tuple(values(7).tolist())
         t0 = time.perf_counter()
         for k in range(ticks):
             t_us = 2000 * k

@@ -122,9 +122,10 @@ class Reference:
     outer_active: np.ndarray = field(default_factory=lambda: _NO_OUTER_ACTIVE)
 
 
-@dataclass(frozen=True)
 class ControllerInternals:
-    """What a loopback controller computed, for the log (all shape (B, .)).
+    """What a loopback controller computed, for the log (all shape (B, .)), held as the
+    one array the control kernel writes, ``packed`` (B, 4 m + 2 n): the six below side
+    by side, in this order (the log's controller message has the same order).
 
     Attributes
     ----------
@@ -137,12 +138,37 @@ class ControllerInternals:
     u_model : the actuator state the controller believes [pprz].
     """
 
-    y_measured: np.ndarray
-    y_used: np.ndarray
-    y_desired: np.ndarray
-    pseudo_control: np.ndarray
-    du: np.ndarray
-    u_model: np.ndarray
+    __slots__ = ("packed", "m")
+
+    def __init__(self, packed: np.ndarray, m: int) -> None:
+        self.packed = packed
+        self.m = m
+
+    @property
+    def y_measured(self) -> np.ndarray:
+        return self.packed[:, : self.m]
+
+    @property
+    def y_used(self) -> np.ndarray:
+        return self.packed[:, self.m : 2 * self.m]
+
+    @property
+    def y_desired(self) -> np.ndarray:
+        return self.packed[:, 2 * self.m : 3 * self.m]
+
+    @property
+    def pseudo_control(self) -> np.ndarray:
+        return self.packed[:, 3 * self.m : 4 * self.m]
+
+    @property
+    def du(self) -> np.ndarray:
+        n = (self.packed.shape[1] - 4 * self.m) // 2
+        return self.packed[:, 4 * self.m : 4 * self.m + n]
+
+    @property
+    def u_model(self) -> np.ndarray:
+        n = (self.packed.shape[1] - 4 * self.m) // 2
+        return self.packed[:, 4 * self.m + n :]
 
 
 @dataclass(frozen=True)

@@ -82,26 +82,21 @@ class Controller:
         m, n = self.m, self.n
         u_c = np.empty((self.batch, n))
         out = np.empty((self.batch, 4 * m + 2 * n))
-        f = np.ascontiguousarray
-        self.kernel.update(
-            f(packet.accel, dtype=float),
-            f(packet.gyro, dtype=float),
-            f(packet.attitude, dtype=float),
-            f(packet.position_ned_m, dtype=float),
-            f(packet.velocity_ned_m_s, dtype=float),
-            f(reference.values, dtype=float),
-            reference.active.view(np.uint8),
-            f(reference.outer, dtype=float),
-            reference.outer_active.view(np.uint8),
-            u_c,
-            out,
+        args = (
+            packet.accel,
+            packet.gyro,
+            packet.attitude,
+            packet.position_ned_m,
+            packet.velocity_ned_m_s,
+            reference.values,
+            reference.active,
+            reference.outer,
+            reference.outer_active,
         )
-        internals = ControllerInternals(
-            y_measured=out[:, :m],
-            y_used=out[:, m : 2 * m],
-            y_desired=out[:, 2 * m : 3 * m],
-            pseudo_control=out[:, 3 * m : 4 * m],
-            du=out[:, 4 * m : 4 * m + n],
-            u_model=out[:, 4 * m + n :],
-        )
+        try:
+            self.kernel.update(*args, u_c, out)
+        except ValueError:  # a packet decoded into other layouts: contiguous copies
+            f = np.ascontiguousarray
+            self.kernel.update(*(f(a, dtype=bool if a.dtype == bool else float) for a in args), u_c, out)
+        internals = ControllerInternals(out, m)
         return ActuatorCommand(packet.time_us, u_c, True, internals)

@@ -295,7 +295,7 @@ cdef class ControlKernel:
     cdef double[:, :, ::1] F_udot_fs, P, A_wls
     cdef double[::1] u_min, u_max
     cdef double[:, ::1] ll_gain, ll_zero, ll_pole
-    cdef bint lead_lag
+    cdef bint lead_lag, shared
     # state (B, .)
     cdef double[:, ::1] u, u_prev, u_c_prev, du_prev, gyro_prev, s1, s2, ll_x, ll_y
     # outer loops
@@ -311,14 +311,17 @@ cdef class ControlKernel:
     cdef unsigned char active_prev[4]
     cdef unsigned char outer_prev[6]
     cdef double* scratch
+    cdef double* work
     cdef int* wset
 
     def __cinit__(self):
         self.scratch = NULL
+        self.work = NULL
         self.wset = NULL
 
     def __dealloc__(self):
         free(self.scratch)
+        free(self.work)
         free(self.wset)
 
     def __init__(self, *, int kind, int form, bint filtered, lpf, F_u, F_udot, double fs,
@@ -342,7 +345,10 @@ cdef class ControlKernel:
         if self.lead_lag:
             self.ll_gain, self.ll_zero, self.ll_pole = ll_gain, ll_zero, ll_pole
         self.u_min, self.u_max = u_min, u_max
-        self.B = self.eps.shape[0]
+        self.B = u0.shape[0]
+        # constants (1, .): one belief for the whole batch, read once (a tick of a large
+        # batch streams its state, not B copies of the same constants)
+        self.shared = self.eps.shape[0] == 1
         B, n, m = self.B, self.n, self.m
         self.u = np.array(u0, dtype=float)
         self.u_prev = np.array(u0, dtype=float)
@@ -358,6 +364,7 @@ cdef class ControlKernel:
         k = m + n
         # rhs, lower, upper, b of the WLS problem, then _wls's own scratch
         self.scratch = <double*> malloc((m + 2 * n + k + k * n + 3 * k + 3 * n) * sizeof(double))
+        self.work = <double*> malloc(3 * n * sizeof(double))
         self.wset = <int*> malloc(2 * n * sizeof(int))
         self.attitude_on, self.altitude_on = attitude, altitude
         for i in range(3):
@@ -509,8 +516,12 @@ cdef class ControlKernel:
         cdef double* upper = lower + n
         cdef double* bvec = upper + n
         cdef double* wls_scratch = bvec + m + n
-        cdef double x, ud, acc, model, meas, mean_u
+        cdef double* ud_ = self.work
+        cdef double* mean_ = ud_ + n
+        cdef double* dfs_ = mean_ + n
+        cdef double x, acc, model, meas
         cdef bint reset = not self.started
+        cdef Py_ssize_t cb = 0 if self.shared else b
         # y_meas = [accelerometer z, (w[k] - w[k-1]) f_s]
         if reset:
             for i in range(3):
@@ -528,34 +539,33 @@ cdef class ControlKernel:
         else:
             # y_est = y_m + LPF(y_meas) - LPF(y_m_meas); the gyro rows' prediction is
             # the model averaged over the last interval, as differentiation averages
+            for j in range(n):
+                ud_[j] = _model_rate(self.eps[cb, j], self.u_c_prev[b, j], self.u[b, j])
+                mean_[j] = _interval_mean(self.mean_fraction[cb, j], self.u_prev[b, j],
+                                          self.u_c_prev[b, j])
+                dfs_[j] = (self.u[b, j] - self.u_prev[b, j]) * self.fs
             for i in range(m):
                 model = 0.0
                 meas = 0.0
                 for j in range(n):
-                    ud = _model_rate(self.eps[b, j], self.u_c_prev[b, j], self.u[b, j])
-                    model += self.F_u[i, j] * self.u[b, j] + self.F_udot[i, j] * ud
-                    if i == 0:
-                        meas = model
-                    else:
-                        mean_u = _interval_mean(self.mean_fraction[b, j], self.u_prev[b, j],
-                                                self.u_c_prev[b, j])
-                        meas += self.F_u[i, j] * mean_u + self.F_udot[i, j] * (
-                            (self.u[b, j] - self.u_prev[b, j]) * self.fs)
+                    model += self.F_u[i, j] * self.u[b, j] + self.F_udot[i, j] * ud_[j]
+                    meas += self.F_u[i, j] * mean_[j] + self.F_udot[i, j] * dfs_[j]
+                if i == 0:  # the accelerometer sees the instantaneous state
+                    meas = model
                 y[i] = model + self._lpf(b, i, y_meas[i], reset) - self._lpf(b, m + i, meas, reset)
             for j in range(n):
                 u[j] = self.u[b, j]
         # the law: ANDI (7)-(8) and (5) with F_x x_dot = 0; INDI and LL-INDI (10)
+        for j in range(n):
+            dfs_[j] = self.du_prev[b, j] * (self.eps_a[cb, j] if self.kind == ANDI else 1.0)
         for i in range(m):
             if self.kind == ANDI:
-                v[i] = self.eps_y[b, i] * (y_d[i] - y[i])
+                v[i] = self.eps_y[cb, i] * (y_d[i] - y[i])
             else:
                 v[i] = y_d[i] - y[i]
             acc = v[i]
             for j in range(n):
-                if self.kind == ANDI:
-                    acc += self.F_udot_fs[b, i, j] * (self.eps_a[b, j] * self.du_prev[b, j])
-                else:
-                    acc += self.F_udot_fs[b, i, j] * self.du_prev[b, j]
+                acc += self.F_udot_fs[cb, i, j] * dfs_[j]
             rhs[i] = acc
         for j in range(n):
             lower[j] = self.u_min[j] - u[j]
@@ -564,27 +574,27 @@ cdef class ControlKernel:
             for j in range(n):
                 acc = 0.0
                 for i in range(m):
-                    acc += self.P[b, j, i] * rhs[i]
+                    acc += self.P[cb, j, i] * rhs[i]
                 du[j] = acc
         else:
             # min ||A du - [W_v rhs; 0]||, A = [W_v B; W_u] (allocation.py)
             for i in range(m):
-                bvec[i] = self.wv[b, i] * rhs[i]
+                bvec[i] = self.wv[cb, i] * rhs[i]
             for i in range(n):
                 bvec[m + i] = 0.0
-            _wls(&self.A_wls[b, 0, 0], bvec, m + n, n, lower, upper, self.max_iter, du,
+            _wls(&self.A_wls[cb, 0, 0], bvec, m + n, n, lower, upper, self.max_iter, du,
                  wls_scratch, self.wset)
         for j in range(n):
             x = u[j] + du[j]
             x = self.u_min[j] if x < self.u_min[j] else (self.u_max[j] if x > self.u_max[j] else x)
             if self.lead_lag:  # (28), after the allocation, which does not know it
-                acc = _lead_lag(self.ll_gain[b, j], self.ll_zero[b, j], self.ll_pole[b, j],
+                acc = _lead_lag(self.ll_gain[cb, j], self.ll_zero[cb, j], self.ll_pole[cb, j],
                                 &self.ll_x[b, j], &self.ll_y[b, j], x)
                 x = self.u_min[j] if acc < self.u_min[j] else (
                     self.u_max[j] if acc > self.u_max[j] else acc)
             u_c[j] = x
             self.du_prev[b, j] = du[j]
-            _model_step(self.phi[b, j], &self.u[b, j], &self.u_prev[b, j], &self.u_c_prev[b, j], x)
+            _model_step(self.phi[cb, j], &self.u[b, j], &self.u_prev[b, j], &self.u_c_prev[b, j], x)
 
     cdef inline double _lpf(self, Py_ssize_t b, Py_ssize_t i, double x, bint reset) noexcept:
         if not self.filtered:

@@ -174,9 +174,14 @@ class InnerLoop:
         """
         batch, n = self.du_prev.shape
         m = self.airframe.F_u.shape[0]
+        # one row of constants for the whole batch unless some belief differs per vehicle
+        per_vehicle = self.model.eps_u.ndim > 1 or self.F_udot_fs_T.ndim > 2
+        per_vehicle |= self.kind is ControllerKind.ANDI and self.eps_a.ndim > 1
+        per_vehicle |= np.ndim(getattr(self.allocator, "P", getattr(self.allocator, "A", 0))) > 2
+        count = batch if per_vehicle else 1
 
-        def rows(x: np.ndarray, *shape: int) -> np.ndarray:
-            return np.array(np.broadcast_to(x, (batch, *shape)), dtype=float, order="C")  # owned
+        def rows(x: np.ndarray, *shape: int, count: int = count) -> np.ndarray:
+            return np.array(np.broadcast_to(x, (count, *shape)), dtype=float, order="C")  # owned
 
         andi = self.kind is ControllerKind.ANDI
         wls = isinstance(self.allocator, WeightedLeastSquares)
@@ -200,5 +205,5 @@ class InnerLoop:
             "ll_pole": None if ll is None else rows(ll.pole, n),
             "u_min": np.ascontiguousarray(self.u_min, dtype=float),
             "u_max": np.ascontiguousarray(self.u_max, dtype=float),
-            "u0": rows(self.model.u, n),
+            "u0": rows(self.model.u, n, count=batch),
         }

@@ -422,6 +422,7 @@ class Bridge:
         u_min, u_max = self.airframe.u_min, self.airframe.u_max
         has_steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
         hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
+        next_truth = plant.truth(state)
         try:
             stop = self.stop
             while tick < n_ticks:
@@ -429,7 +430,7 @@ class Bridge:
                     raise KeyboardInterrupt
                 t_us = start_us + tick * tick_us
                 t0 = perf()
-                truth = plant.truth(state)
+                truth = next_truth
                 if hold is not None:
                     hold.observe(state.attitude, state.position_ned_m)
                 if limits is not None and outcome.aborted is None:
@@ -502,9 +503,7 @@ class Bridge:
                 for sink in whole_sinks:
                     sink.record(t_us, state, truth, packet, command)
                 t3 = perf()
-                u = command.u_pprz
-                for _ in range(substeps):
-                    state = plant.step(state, u)
+                state, next_truth = plant.advance(state, command.u_pprz, substeps)
                 t4 = perf()
                 # the records written during the exchange count as the sinks'
                 timing.controller_s += t2 - t1 - before.elapsed_s
@@ -521,7 +520,7 @@ class Bridge:
                 tick += 1
             # steps that end with the sequence end here, on the final state
             t_us = start_us + tick * tick_us
-            truth = plant.truth(state)
+            truth = next_truth
             observer.observe(t_us, truth.outputs)
             if tick in events:
                 reference = schedule.reference(tick)

@@ -172,6 +172,7 @@ class CdrLayout:
         fixed = f"<4siI{self.n_floats}d{len(self._bools)}?"
         self._struct = struct.Struct(fixed)
         self.fixed_size = self._struct.size
+        self._stamp = struct.Struct("<4siI")
 
     def _floats(self, f: _Field) -> int:
         if f.type == "float64":
@@ -181,10 +182,14 @@ class CdrLayout:
         raise ValueError(f"field {f.name}: type {f.type} is not float64 or a message of them")
 
     # -- writing ------------------------------------------------------------------------
-    def pack(self, sec: int, nsec: int, floats: list[float], *tail: bool | str) -> bytes:
-        """One CDR message: the stamp, the floats in field order, the bools, the strings."""
+    def pack(self, sec: int, nsec: int, row: Any, *tail: bool | str) -> bytes:
+        """One CDR message: the stamp, the floats in field order (one float64 numpy
+        array: its bytes are the CDR floats, little-endian and aligned by the 8-byte
+        stamp before them), the bools, the strings."""
         nb = len(self._bools)
-        data = self._struct.pack(_HEADER, sec, nsec, *floats, *tail[:nb])
+        data = self._stamp.pack(_HEADER, sec, nsec) + row.astype("<f8", copy=False).tobytes()
+        if nb:
+            data += bytes(bool(b) for b in tail[:nb])
         for s in tail[nb:]:
             raw = str(s).encode() + b"\x00"
             pad = -(len(data) - 4) % 4

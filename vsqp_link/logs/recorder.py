@@ -370,10 +370,10 @@ class McapRecorder:
                 outputs[0],
                 state.motors_pprz[0],
             ]
-        ).tolist()
+        )
         ground = bool(state.on_ground[0])
         self._add("/vsqp/truth", time_us, self._truth(*ts, row, ground))
-        imu = np.concatenate([packet.accel[0], packet.gyro[0]]).tolist()
+        imu = np.concatenate([packet.accel[0], packet.gyro[0]])
         self._add("/vsqp/imu", time_us, self._imu(*ts, imu))
         nav = packet.navigation
         if nav is not None:
@@ -388,7 +388,7 @@ class McapRecorder:
                     nav.gps_altitude_m[:1],
                     nav.gps_velocity_ned_m_s[0],
                 ]
-            ).tolist()
+            )
             self._add("/vsqp/navigation", time_us, self._nav(*ts, row))
         if self._ticks % self.pose_every == 0:
             p = state.position_ned_m[0].tolist()
@@ -403,20 +403,11 @@ class McapRecorder:
         sec, usec = divmod(time_us, 1_000_000)
         ts = (sec, usec * 1000)
         measured = (state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz)[0]
-        row = np.concatenate([command.u_pprz[0], measured]).tolist()
+        row = np.concatenate([command.u_pprz[0], measured])
         self._add("/vsqp/actuators", time_us, self._act(*ts, row, bool(command.armed)))
         c = command.internals
         if c is not None:
-            inner = np.concatenate(
-                [
-                    c.y_measured[0],
-                    c.y_used[0],
-                    c.y_desired[0],
-                    c.pseudo_control[0],
-                    c.du[0],
-                    c.u_model[0],
-                ]
-            ).tolist()
+            inner = c.packed[0]  # y_measured, y_used, y_desired, v, du, u_model
             self._add("/vsqp/controller", time_us, self._ctl(*ts, inner, self._controller))
 
 

@@ -51,9 +51,11 @@ cdef class PlantKernel:
     def step(self, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray q_, cnp.ndarray w_,
              cnp.ndarray u_, cnp.ndarray u_cmd_, cnp.ndarray was_on_ground_,
              cnp.ndarray p_new_, cnp.ndarray v_new_, cnp.ndarray q_new_, cnp.ndarray w_new_,
-             cnp.ndarray u_new_, cnp.ndarray target_, cnp.ndarray on_ground_, int steps=1):
+             cnp.ndarray u_new_, cnp.ndarray target_, cnp.ndarray on_ground_, int steps=1,
+             force_=None, alpha_=None, u_dot_=None):
         """``steps`` plant steps of every vehicle with ``u_cmd`` held, into the
-        ``*_new`` arrays (all (B, .), C-contiguous; ``on_ground`` bytes)."""
+        ``*_new`` arrays (all (B, .), C-contiguous; ``on_ground`` bytes); with ``force``,
+        ``alpha`` and ``u_dot``, also the truth of the new state (as :meth:`truth`)."""
         cdef Py_ssize_t B = cnp.PyArray_DIM(p_, 0)
         cdef int n = self.n
         cdef double* p = _data(p_, 3 * B, False)
@@ -70,6 +72,10 @@ cdef class PlantKernel:
         cdef double* u_new = _data(u_new_, n * B, True)
         cdef double* target = _data(target_, n * B, True)
         cdef unsigned char* on_ground = _flags(on_ground_, B, True)
+        cdef bint with_truth = force_ is not None
+        cdef double* force = _data(force_, 3 * B, True) if with_truth else NULL
+        cdef double* alpha = _data(alpha_, 3 * B, True) if with_truth else NULL
+        cdef double* u_dot = _data(u_dot_, n * B, True) if with_truth else NULL
         cdef Py_ssize_t b, i, j
         cdef int k
         cdef double c
@@ -100,6 +106,9 @@ cdef class PlantKernel:
             for i in range(n):
                 u_new[n * b + i] = uu[i]
             on_ground[b] = ground
+            if with_truth:
+                self._truth(x + 6, x + 10, uu, cc, ground, force + 3 * b, alpha + 3 * b,
+                            u_dot + n * b)
 
     cdef unsigned char _step(self, double* x, double* u, const double* c,
                              unsigned char was_on_ground) noexcept:
@@ -197,11 +206,9 @@ cdef class PlantKernel:
     def truth(self, cnp.ndarray q_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray target_,
               cnp.ndarray on_ground_, cnp.ndarray force_, cnp.ndarray alpha_,
               cnp.ndarray u_dot_):
-        """Specific force, angular acceleration and motor rates at an instant (B, .):
-        thrust ``-sum k u / m`` along body z, ``(moment(u, u_dot) - w x (I w)) / I``;
-        resting on the ground, the ground's reaction ``-R^T g`` and no rotation."""
+        """Specific force, angular acceleration and motor rates at an instant (B, .)."""
         cdef Py_ssize_t B = cnp.PyArray_DIM(q_, 0)
-        cdef Py_ssize_t n = self.n
+        cdef Py_ssize_t n = self.n, b
         cdef double* q = _data(q_, 4 * B, False)
         cdef double* w = _data(w_, 3 * B, False)
         cdef double* u = _data(u_, n * B, False)
@@ -210,47 +217,51 @@ cdef class PlantKernel:
         cdef double* force = _data(force_, 3 * B, True)
         cdef double* alpha = _data(alpha_, 3 * B, True)
         cdef double* u_dot = _data(u_dot_, n * B, True)
-        cdef Py_ssize_t b, i, j
-        cdef double rate, e, thrust, ui, ti
+        for b in range(B):
+            self._truth(q + 4 * b, w + 3 * b, u + n * b, target + n * b, on_ground[b],
+                        force + 3 * b, alpha + 3 * b, u_dot + n * b)
+
+    cdef void _truth(self, const double* q, const double* w, const double* u,
+                     const double* target, unsigned char on_ground, double* force,
+                     double* alpha, double* u_dot) noexcept:
+        """One vehicle's truth: thrust ``-sum k u / m`` along body z,
+        ``(moment(u, u_dot) - w x (I w)) / I``; resting on the ground, the ground's
+        reaction ``-R^T g`` and no rotation."""
+        cdef Py_ssize_t i, j
+        cdef double rate, e, thrust = 0.0
         cdef double mom[3]
         cdef double g[3]
-        cdef double* qb
-        for b in range(B):
-            thrust = 0.0
-            mom[0] = 0.0
-            mom[1] = 0.0
-            mom[2] = 0.0
-            for i in range(n):
-                ui, ti = u[n * b + i], target[n * b + i]
-                if self.realistic:
-                    e = self.e_up[i] if ti > ui else self.e_down[i]
-                    rate = (ti - ui) * e
-                    if rate > self.rate_limit[i]:
-                        rate = self.rate_limit[i]
-                    elif rate < -self.rate_limit[i]:
-                        rate = -self.rate_limit[i]
-                else:
-                    rate = (ti - ui) * self.e_up[i]
-                u_dot[n * b + i] = rate
-                thrust += ui * self.k_over_m[i]
-                for j in range(3):
-                    mom[j] += ui * self.moment_u[i, j] + rate * self.moment_udot[i, j]
-            if on_ground[b]:
-                # -R^T (0, 0, g): gravity's direction in the body, reversed
-                qb = q + 4 * b
-                force[3 * b] = -self.gravity * 2.0 * (qb[1] * qb[3] - qb[0] * qb[2])
-                force[3 * b + 1] = -self.gravity * 2.0 * (qb[2] * qb[3] + qb[0] * qb[1])
-                force[3 * b + 2] = -self.gravity * (qb[0] * qb[0] - qb[1] * qb[1]
-                                                    - qb[2] * qb[2] + qb[3] * qb[3])
-                for j in range(3):
-                    alpha[3 * b + j] = 0.0
-                continue
-            force[3 * b] = 0.0
-            force[3 * b + 1] = 0.0
-            force[3 * b + 2] = -thrust
-            self._gyroscopic(w[3 * b], w[3 * b + 1], w[3 * b + 2], g)
+        mom[0] = 0.0
+        mom[1] = 0.0
+        mom[2] = 0.0
+        for i in range(self.n):
+            if self.realistic:
+                e = self.e_up[i] if target[i] > u[i] else self.e_down[i]
+                rate = (target[i] - u[i]) * e
+                if rate > self.rate_limit[i]:
+                    rate = self.rate_limit[i]
+                elif rate < -self.rate_limit[i]:
+                    rate = -self.rate_limit[i]
+            else:
+                rate = (target[i] - u[i]) * self.e_up[i]
+            u_dot[i] = rate
+            thrust += u[i] * self.k_over_m[i]
             for j in range(3):
-                alpha[3 * b + j] = (mom[j] - g[j]) * self.inv_inertia[j]
+                mom[j] += u[i] * self.moment_u[i, j] + rate * self.moment_udot[i, j]
+        if on_ground:
+            # -R^T (0, 0, g): gravity's direction in the body, reversed
+            force[0] = -self.gravity * 2.0 * (q[1] * q[3] - q[0] * q[2])
+            force[1] = -self.gravity * 2.0 * (q[2] * q[3] + q[0] * q[1])
+            force[2] = -self.gravity * (q[0] * q[0] - q[1] * q[1] - q[2] * q[2] + q[3] * q[3])
+            for j in range(3):
+                alpha[j] = 0.0
+            return
+        force[0] = 0.0
+        force[1] = 0.0
+        force[2] = -thrust
+        self._gyroscopic(w[0], w[1], w[2], g)
+        for j in range(3):
+            alpha[j] = (mom[j] - g[j]) * self.inv_inertia[j]
 
     cdef inline void _gyroscopic(self, double w0, double w1, double w2, double* g) noexcept:
         g[0] = w1 * w2 * self.gyro_coeff[0]

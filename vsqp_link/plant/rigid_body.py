@@ -240,20 +240,19 @@ class Plant:
     def truth(self, state: PlantState) -> Truth:
         """Specific force and angular acceleration at the instant of ``state`` (the
         compiled kernel's ``truth``)."""
-        u = state.motors_pprz
-        w = state.rates_rad_s
-        force, alpha, u_dot = np.empty_like(w), np.empty_like(w), np.empty_like(u)
+        B, n = state.motors_pprz.shape
+        truth = Truth(np.empty((B, 3)), np.empty((B, 3)), np.empty((B, n)))
         self._kernel.truth(
             state.attitude,
-            w,
-            u,
+            state.rates_rad_s,
+            state.motors_pprz,
             state.command_pprz,
-            state.on_ground.view(np.uint8),
-            force,
-            alpha,
-            u_dot,
+            state.on_ground,
+            truth.specific_force_m_s2,
+            truth.angular_accel_rad_s2,
+            truth.motor_rate_pprz_s,
         )
-        return Truth(force, alpha, u_dot)
+        return truth
 
     # -- one step -----------------------------------------------------------------------
     def step(self, state: PlantState, u_command: np.ndarray, steps: int = 1) -> PlantState:
@@ -262,25 +261,44 @@ class Plant:
         The equations are the compiled kernel's (``plant/_kernel.pyx``), which loops
         over the batch; the module docstring states them.
         """
-        e = np.empty_like
-        p, v, q, w = state.position_ned_m, state.velocity_ned_m_s, state.attitude, state.rates_rad_s
-        u = state.motors_pprz
-        out = PlantState(e(p), e(v), e(q), e(w), e(u), e(u), np.empty(len(p), dtype=bool))
+        return self._step(state, u_command, steps, None)
+
+    def advance(
+        self, state: PlantState, u_command: np.ndarray, steps: int = 1
+    ) -> tuple[PlantState, Truth]:
+        """:meth:`step`, and the :meth:`truth` of the state it ends in, in one call."""
+        B, n = state.motors_pprz.shape
+        truth = Truth(np.empty((B, 3)), np.empty((B, 3)), np.empty((B, n)))
+        return self._step(state, u_command, steps, truth), truth
+
+    def _step(
+        self, state: PlantState, u_command: np.ndarray, steps: int, truth: Truth | None
+    ) -> PlantState:
+        B, n = state.motors_pprz.shape
+        e = np.empty
+        out = PlantState(
+            e((B, 3)), e((B, 3)), e((B, 4)), e((B, 3)), e((B, n)), e((B, n)), e(B, dtype=bool)
+        )
+        if u_command.dtype != np.float64 or not u_command.flags.c_contiguous:
+            u_command = np.ascontiguousarray(u_command, dtype=float)
         self._kernel.step(
-            p,
-            v,
-            q,
-            w,
-            u,
-            np.ascontiguousarray(u_command, dtype=float),
-            state.on_ground.view(np.uint8),
+            state.position_ned_m,
+            state.velocity_ned_m_s,
+            state.attitude,
+            state.rates_rad_s,
+            state.motors_pprz,
+            u_command,
+            state.on_ground,
             out.position_ned_m,
             out.velocity_ned_m_s,
             out.attitude,
             out.rates_rad_s,
             out.motors_pprz,
             out.command_pprz,
-            out.on_ground.view(np.uint8),
+            out.on_ground,
             steps,
+            *(() if truth is None else (
+                truth.specific_force_m_s2, truth.angular_accel_rad_s2, truth.motor_rate_pprz_s
+            )),
         )
         return out
