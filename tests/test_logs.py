@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import io
 import json
+import resource
 import shutil
 import signal
 import subprocess
@@ -144,27 +145,31 @@ def test_chunks_reach_the_disk_at_least_once_a_second(tmp_path):
         bridge.fly(LoopbackFlightController(af), ControllerKind.ANDI, BUILTIN_SEQUENCES["yaw-step"])
 
 
-class _FullDisk(io.FileIO):
-    """A file that refuses to grow past a size, as a full disk does."""
+def _file_size_limit(limit):
+    """A child's files cannot grow past ``limit`` bytes: its writes fail as on a full
+    disk (``EFBIG``), whoever makes them (the recorder writes from Rust)."""
 
-    limit = 400_000
+    def apply():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a kill
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    def write(self, b):
-        if self.tell() + len(b) > self.limit:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return super().write(b)
+    return apply
 
 
-def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path, monkeypatch):
-    import vsqp_link.hil.runs as runs
-
-    original = runs.McapRecorder
-    monkeypatch.setattr(
-        runs, "McapRecorder", lambda *a, **k: original(*a, open_file=_FullDisk, **k)
-    )
+def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path):
     path = tmp_path / "full.mcap"
-    result = run_loopback(_session(path))
-    assert result.error is not None and "No space left" in result.error
+    args = ["hil", "--sequence", "yaw-step", "--controller", "andi", "--out", str(path)]
+    done = subprocess.run(
+        [sys.executable, "-m", "vsqp_link", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=_file_size_limit(400_000),
+    )
+    assert done.returncode != 0
+    lines = done.stderr.strip().splitlines()
+    assert "File too large" in lines[-1] and "logs recover" in lines[-1]
+    assert "Traceback" not in done.stderr
     report = check(path)
     assert report.truncated and report.recoverable_messages > 1000
     assert recover(path, tmp_path / "saved.mcap") == report.recoverable_messages

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.writer import CompressionType
 
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
@@ -299,7 +298,7 @@ def fly_session(
     # paced to the wall: small chunks, compressed fast (a chunk's compression is a
     # pause of the loop); as fast as possible: zstd's smaller files
     chunk = 64 * 1024 if paced else 512 * 1024
-    compression = CompressionType.LZ4 if paced else CompressionType.ZSTD
+    compression = "lz4" if paced else "zstd"
     n = session.airframe.n_actuators
     with (
         McapRecorder(session.out, n, meta, chunk_size=chunk, compression=compression) as rec,

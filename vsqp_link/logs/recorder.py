@@ -28,15 +28,18 @@ from __future__ import annotations
 
 import base64
 import json
+import logging
 import re
 import time
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+import foxglove
 import numpy as np
-from mcap.writer import CompressionType, Writer
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from vsqp_link import __version__
 from vsqp_link.errors import ConfigError, RecorderError
@@ -71,6 +74,27 @@ def warning_event(log_time_ns: int, body: dict[str, Any]) -> dict[str, Any] | No
     }
 
 
+class _WriteFailures(logging.Filter):
+    """Foxglove's writer reports a failed write (a full disk) through Python's logging,
+    once per message, and carries on: the first marks the open recorders failed (they
+    raise at their next write), and none reaches the user's terminal."""
+
+    recorders: weakref.WeakSet[McapRecorder] = weakref.WeakSet()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        if not text.startswith("error logging message"):
+            return True
+        for recorder in self.recorders:
+            if recorder._write_error is None:
+                recorder._write_error = text
+        return False
+
+
+logging.getLogger("foxglove.log_sink_set").addFilter(_WriteFailures())
+
+_COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, None: None}
+
 _TS = '{"timestamp":{"sec":%d,"nsec":%d},'
 
 
@@ -91,12 +115,19 @@ class McapRecorder:
         Metadata records to write (name to key/value pairs).
     chunk_size : int
         Bytes per chunk before it is compressed and written.
+    compression : str or None
+        How chunks are compressed: ``"zstd"`` (smaller), ``"lz4"`` (faster), or ``None``.
     pose_every : int
         Write ``/vsqp/pose`` every this many ticks (10: 50 Hz at 500 Hz).
     flush_interval_s : float
         Close and write the chunk in progress at least this often (wall time) [s].
-    open_file, now : callables
-        How the file is opened and wall time read (``open``, ``time.monotonic``).
+    now : callable
+        How wall time is read (``time.monotonic``).
+
+    The writer is Foxglove's own (``foxglove-sdk``, written in Rust): a message costs
+    it about a microsecond, the ``mcap`` package's Python writer four. It keeps no
+    Python file: a write that fails shows when the chunk is flushed (at least once a
+    second), and raises :class:`~vsqp_link.errors.RecorderError` then.
     """
 
     def __init__(
@@ -105,10 +136,9 @@ class McapRecorder:
         n_actuators: int,
         metadata: dict[str, dict[str, str]] | None = None,
         chunk_size: int = 512 * 1024,
-        compression: CompressionType = CompressionType.ZSTD,
+        compression: str | None = "zstd",
         pose_every: int = 10,
         flush_interval_s: float = 1.0,
-        open_file: Callable[..., Any] = open,
         now: Callable[[], float] = time.monotonic,
     ) -> None:
         self.path = Path(path)
@@ -118,13 +148,14 @@ class McapRecorder:
         self.compression = compression
         self.pose_every = pose_every
         self.flush_interval_s = flush_interval_s
-        self._open_file, self._now = open_file, now
+        self._now = now
         self._last_flush = 0.0
         self._failed = False
+        self._write_error: str | None = None
         self.messages = 0
-        self._file: IO[bytes] | None = None
-        self._writer: Writer | None = None
-        self._channels: dict[str, int] = {}
+        self._context: foxglove.Context | None = None
+        self._writer: foxglove.mcap.MCAPWriter | None = None
+        self._channels: dict[str, foxglove.Channel] = {}
         self._ticks = 0
         self._warnings: list[dict[str, Any]] = []  # level warning and above: the first 100
         self._warning_count = 0
@@ -156,30 +187,45 @@ class McapRecorder:
             raise RecorderError(
                 f"cannot write log {self.path}: cannot make folder {exc.filename}: {exc.strerror}"
             ) from None
+        if self.path.is_dir():
+            raise RecorderError(f"cannot write log {self.path}: it is a folder")
+        options = MCAPWriteOptions(
+            compression=_COMPRESSION[self.compression],
+            chunk_size=self.chunk_size,
+            compression_threads=0,  # the loop has the other core's worth of work to do
+        )
+        context = foxglove.Context()
         try:
-            self._file = self._open_file(self.path, "wb")
-        except OSError as exc:
-            raise RecorderError(f"cannot write log {self.path}: {exc.strerror}") from None
-        writer = Writer(self._file, chunk_size=self.chunk_size, compression=self.compression)
+            writer = foxglove.open_mcap(
+                self.path, allow_overwrite=True, context=context, writer_options=options
+            )
+        except (OSError, RuntimeError) as exc:
+            raise RecorderError(f"cannot write log {self.path}: {_reason(exc)}") from None
+        self._context, self._writer = context, writer
+        _WriteFailures.recorders.add(self)
         try:
-            writer.start(profile="", library=f"vsqp-link {__version__}")
-            schema_ids = {
-                name: writer.register_schema(name, "jsonschema", json.dumps(s).encode())
-                for name, s in SCHEMAS.items()
-            }
             for topic, schema in TOPICS.items():
-                self._channels[topic] = writer.register_channel(topic, "json", schema_ids[schema])
-            for name, text in sorted(self._schema_text.items()):
-                schema_ids[name] = writer.register_schema(name, "ros2msg", text.encode())
+                text = json.dumps(SCHEMAS[schema]).encode()
+                self._channels[topic] = foxglove.Channel(
+                    topic,
+                    schema=foxglove.Schema(name=schema, encoding="jsonschema", data=text),
+                    message_encoding="json",
+                    context=context,
+                )
             for topic, schema in CDR_TOPICS.items():
-                self._channels[topic] = writer.register_channel(topic, "cdr", schema_ids[schema])
+                text = self._schema_text[schema].encode()
+                self._channels[topic] = foxglove.Channel(
+                    topic,
+                    schema=foxglove.Schema(name=schema, encoding="ros2msg", data=text),
+                    message_encoding="cdr",
+                    context=context,
+                )
             for name, data in self.metadata.items():
-                writer.add_metadata(name, data)
-            self._writer = writer
+                writer.write_metadata(name, data)
             self._flush()
-        except OSError as exc:
-            self._file.close()
-            raise RecorderError(f"cannot write log {self.path}: {exc.strerror}") from None
+        except RecorderError:
+            self.close()
+            raise
         return self
 
     def __exit__(
@@ -196,29 +242,46 @@ class McapRecorder:
         After a failed write (a full disk) the file is closed as it is: its complete
         chunks stay readable, and ``vsqp-link logs recover`` rebuilds a valid file.
         """
-        if self._writer is not None:
-            writer, self._writer = self._writer, None
-            try:
-                if not self._failed:
-                    # what went wrong in the runs, where a reader finds it without
-                    # reading the events of the whole log (they sit in most chunks)
-                    writer.add_metadata(
-                        "warnings",
-                        {"count": str(self._warning_count), "events": json.dumps(self._warnings)},
-                    )
-                    writer.finish()
-            except OSError:
-                self._failed = True
-            finally:
-                assert self._file is not None
-                try:
-                    self._file.close()
-                except OSError:
-                    self._failed = True
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        failed_before = self._failed or self._write_error is not None
+        error: BaseException | None = None
+        try:
+            if not failed_before:
+                # what went wrong in the runs, where a reader finds it without reading
+                # the events of the whole log (they sit in most chunks)
+                writer.write_metadata(
+                    "warnings",
+                    {"count": str(self._warning_count), "events": json.dumps(self._warnings)},
+                )
+            writer.close()
+        except (OSError, RuntimeError) as exc:
+            error = exc
+        finally:
+            for channel in self._channels.values():
+                channel.close()
+            self._channels.clear()
+            self._context = None
+            _WriteFailures.recorders.discard(self)
+        if error is not None or self._write_error is not None:
+            self._failed = True
+            if not failed_before:  # not said yet: the last chunk could not be written
+                raise RecorderError(
+                    f"cannot write log {self.path}: {_reason(error or self._write_error)}; "
+                    "the log keeps what was written before (vsqp-link logs recover)"
+                )
 
     def _flush(self) -> None:
         assert self._writer is not None
-        self._writer.flush()
+        try:
+            self._writer.flush()
+        except (OSError, RuntimeError) as exc:
+            self._failed = True
+            raise RecorderError(
+                f"cannot write log {self.path}: {_reason(exc)}; the log keeps what was "
+                "written before (vsqp-link logs recover)"
+            ) from None
         self._last_flush = self._now()
 
     # -- writing -------------------------------------------------------------------------
@@ -230,18 +293,16 @@ class McapRecorder:
     def _add(self, topic: str, time_us: int, data: bytes) -> None:
         if self._writer is None:
             raise RecorderError(f"log {self.path} is not open for writing")
-        t_ns = time_us * 1000
-        try:
-            self._writer.add_message(self._channels[topic], t_ns, data, t_ns)
-            if self._now() - self._last_flush >= self.flush_interval_s:
-                self._flush()
-        except OSError as exc:
+        self._channels[topic].log(data, log_time=time_us * 1000)
+        if self._write_error is not None:
             self._failed = True
             raise RecorderError(
-                f"cannot write log {self.path}: {exc.strerror or exc}; the log keeps what was "
-                "written before (vsqp-link logs recover)"
-            ) from None
+                f"cannot write log {self.path}: {_reason(self._write_error)}; the log keeps "
+                "what was written before (vsqp-link logs recover)"
+            )
         self.messages += 1
+        if self._now() - self._last_flush >= self.flush_interval_s:
+            self._flush()
 
     def event(self, time_us: int, message: str, level: int = LogLevel.INFO) -> None:
         """A human-readable event on ``/vsqp/events`` (``foxglove.Log``)."""
@@ -409,6 +470,17 @@ class McapRecorder:
         if c is not None:
             inner = c.packed[0]  # y_measured, y_used, y_desired, v, du, u_model
             self._add("/vsqp/controller", time_us, self._ctl(*ts, inner, self._controller))
+
+
+def _reason(exc: BaseException | str | None) -> str:
+    """What the writer said, without its wrapping (``FoxgloveError: MCAP error: ...``)."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror
+    text = str(exc)
+    for cause in ("No space left on device", "File too large", "Permission denied"):
+        if cause in text:
+            return cause
+    return text.removeprefix("FoxgloveError: ")
 
 
 _NON_FINITE = re.compile(r"(?<![\w\"])-?(?:nan|inf)(?![\w\"])")
