@@ -75,7 +75,7 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
     rng = np.random.default_rng(seed)
 
     def values(k: int) -> list[float]:  # full-precision floats, as a flight gives
-        return rng.standard_normal(k) * 10.0
+        return (rng.standard_normal(k) * 10.0,)
 
     with tempfile.TemporaryDirectory() as tmp, McapRecorder(Path(tmp) / "f.mcap", n) as rec:
         # the recorder's private packers and writer: exactly what record() ends in
@@ -85,7 +85,7 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
             (rec._act, "/vsqp/actuators", (values(2 * n), True)),
             (rec._ctl, "/vsqp/controller", (values(16 + 2 * n), "andi")),
         ]
-        pose = tuple(values(7).tolist())
+        pose = tuple(values(7)[0].tolist())
         t0 = time.perf_counter()
         for k in range(ticks):
             t_us = 2000 * k
@@ -301,10 +301,15 @@ def run_all(
     ``kernel`` names what ran compiled (the import fails in one line if it was not
     built): the plant's step; the laws, the IMU and the recorder are Python and numpy.
     """
-    from vsqp_link.plant import compiled_kernel
+    from vsqp_link.kernels import KERNELS, load
 
-    compiled_kernel()
-    results: dict[str, Any] = {"kernel": "compiled", "kernel_parts": "plant step"}
+    for name in KERNELS:  # a missing kernel is said in one line, before any figure
+        load(name)
+    results: dict[str, Any] = {
+        "kernel": "compiled",
+        "kernel_parts": "plant step and truth, IMU sample, control tick (outer loops, "
+        "pipeline, law, pinv/WLS allocation, actuator model)",
+    }
     if only in (None, "loop"):
         results.update(_loop(minutes, progress))
     if only in (None, "hil"):

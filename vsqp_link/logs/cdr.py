@@ -18,12 +18,15 @@ from __future__ import annotations
 
 import re
 import struct
+import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["CdrLayout", "MESSAGE_TYPES", "definition", "parse_definition"]
 
 _HEADER = b"\x00\x01\x00\x00"
+_LITTLE = sys.byteorder == "little"
 _SEPARATOR = "=" * 80
 
 _TIME = "builtin_interfaces/Time"
@@ -182,12 +185,21 @@ class CdrLayout:
         raise ValueError(f"field {f.name}: type {f.type} is not float64 or a message of them")
 
     # -- writing ------------------------------------------------------------------------
-    def pack(self, sec: int, nsec: int, row: Any, *tail: bool | str) -> bytes:
-        """One CDR message: the stamp, the floats in field order (one float64 numpy
-        array: its bytes are the CDR floats, little-endian and aligned by the 8-byte
-        stamp before them), the bools, the strings."""
+    def pack(self, sec: int, nsec: int, floats: Sequence[Any], *tail: bool | str) -> bytes:
+        """One CDR message: the stamp, the floats in field order, the bools, the strings.
+
+        ``floats`` is a sequence of float64 numpy arrays whose elements, one array after
+        the other, are the message's floats: their bytes are the CDR floats (little-endian,
+        aligned by the 8-byte stamp before them), joined without a copy into one array.
+        """
+        if _LITTLE:
+            body = b"".join([a.tobytes() for a in floats])
+        else:
+            body = b"".join([a.astype("<f8").tobytes() for a in floats])
+        if len(body) != 8 * self.n_floats:
+            raise ValueError(f"expected {self.n_floats} float64 values, got {len(body)} bytes")
+        data = self._stamp.pack(_HEADER, sec, nsec) + body
         nb = len(self._bools)
-        data = self._stamp.pack(_HEADER, sec, nsec) + row.astype("<f8", copy=False).tobytes()
         if nb:
             data += bytes(bool(b) for b in tail[:nb])
         for s in tail[nb:]:

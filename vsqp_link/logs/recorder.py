@@ -419,36 +419,30 @@ class McapRecorder:
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
         sec, usec = divmod(time_us, 1_000_000)
         ts = (sec, usec * 1000)
-        outputs = truth.outputs
-        row = np.concatenate(
-            [
-                state.position_ned_m[0],
-                state.velocity_ned_m_s[0],
-                state.attitude[0],
-                state.rates_rad_s[0],
-                truth.specific_force_m_s2[0],
-                truth.angular_accel_rad_s2[0],
-                outputs[0],
-                state.motors_pprz[0],
-            ]
-        )
+        row = (
+            state.position_ned_m,
+            state.velocity_ned_m_s,
+            state.attitude,
+            state.rates_rad_s,
+            truth.specific_force_m_s2,
+            truth.angular_accel_rad_s2,
+            truth.outputs,
+            state.motors_pprz,
+        )  # one vehicle: each array's bytes are its row's
         ground = bool(state.on_ground[0])
         self._add("/vsqp/truth", time_us, self._truth(*ts, row, ground))
-        imu = np.concatenate([packet.accel[0], packet.gyro[0]])
-        self._add("/vsqp/imu", time_us, self._imu(*ts, imu))
+        self._add("/vsqp/imu", time_us, self._imu(*ts, (packet.accel, packet.gyro)))
         nav = packet.navigation
         if nav is not None:
-            row = np.concatenate(
-                [
-                    nav.mag_gauss[0],
-                    nav.pressure_hpa[:1],
-                    nav.pressure_altitude_m[:1],
-                    nav.temperature_c[:1],
-                    nav.latitude_deg[:1],
-                    nav.longitude_deg[:1],
-                    nav.gps_altitude_m[:1],
-                    nav.gps_velocity_ned_m_s[0],
-                ]
+            row = (
+                nav.mag_gauss,
+                nav.pressure_hpa[:1],
+                nav.pressure_altitude_m[:1],
+                nav.temperature_c[:1],
+                nav.latitude_deg[:1],
+                nav.longitude_deg[:1],
+                nav.gps_altitude_m[:1],
+                nav.gps_velocity_ned_m_s,
             )
             self._add("/vsqp/navigation", time_us, self._nav(*ts, row))
         if self._ticks % self.pose_every == 0:
@@ -463,12 +457,12 @@ class McapRecorder:
         """The flight controller's answer: actuator commands and, in-process, internals."""
         sec, usec = divmod(time_us, 1_000_000)
         ts = (sec, usec * 1000)
-        measured = (state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz)[0]
-        row = np.concatenate([command.u_pprz[0], measured])
+        measured = state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz
+        row = (command.u_pprz, measured)
         self._add("/vsqp/actuators", time_us, self._act(*ts, row, bool(command.armed)))
         c = command.internals
         if c is not None:
-            inner = c.packed[0]  # y_measured, y_used, y_desired, v, du, u_model
+            inner = (c.packed,)  # y_measured, y_used, y_desired, v, du, u_model
             self._add("/vsqp/controller", time_us, self._ctl(*ts, inner, self._controller))
 
 
