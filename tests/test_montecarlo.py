@@ -9,7 +9,8 @@ import pytest
 from conftest import INNER_ONLY, fly
 
 from vsqp_link.cli import main
-from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.control import Allocation, ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.sequences import BUILTIN_SEQUENCES
 from vsqp_link.studies import UNIT_YAW_STEP, monte_carlo
 
 
@@ -52,6 +53,33 @@ def test_the_batch_equals_single_vehicle_runs(vsqp):
         law = LawConfig(kind=ControllerKind.ANDI, inversion_eps_u=beliefs[i])
         single, _ = fly(vsqp, ControllerConfig(law, INNER_ONLY), UNIT_YAW_STEP)
         assert batch.steps[i].peak_az == pytest.approx(single.steps[0].peak_az, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("kind", "allocation"),
+    [
+        (ControllerKind.INDI, Allocation.PINV),
+        (ControllerKind.LL_INDI, Allocation.PINV),
+        (ControllerKind.ANDI, Allocation.WLS),
+    ],
+)
+def test_per_vehicle_actuator_beliefs_reach_every_part_of_the_tick(vsqp, kind, allocation):
+    # the actuator model, LL-INDI's filter and ANDI's WLS problem all come from the
+    # believed corner frequencies: a batch of different beliefs flies as its vehicles
+    beliefs = np.array([[22.0 * f, 29.0, 22.0 * f, 29.0] for f in (0.9, 1.0, 1.15)])
+    seq = BUILTIN_SEQUENCES["yaw-step"]
+
+    def law(eps):
+        return ControllerConfig(LawConfig(kind=kind, allocation=allocation, eps_u_model=eps))
+
+    _, batch = fly(vsqp, law(beliefs), seq, batch=3)
+    for i in range(3):
+        _, single = fly(vsqp, law(beliefs[i]), seq)
+        for name in ("outputs", "command"):
+            np.testing.assert_allclose(
+                batch.array(name)[:, i], single.array(name)[:, 0], rtol=1e-12, atol=1e-9
+            )
+    assert not np.allclose(batch.array("command")[:, 0], batch.array("command")[:, 2])
 
 
 def test_several_parameters_at_once(vsqp):

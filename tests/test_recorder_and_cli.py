@@ -71,7 +71,7 @@ def test_log_has_every_channel_with_its_schema_and_one_message_per_tick(hil_run)
     for topic in ("/vsqp/truth", "/vsqp/imu", "/vsqp/actuators", "/vsqp/controller"):
         assert counts[topic] == ticks
     assert counts["/vsqp/pose"] == ticks / 10
-    assert "/vsqp/navigation" not in counts  # HIL only (a channel is written with its first message)
+    assert "/vsqp/navigation" not in counts  # HIL only (a channel comes with its first message)
     assert counts["/vsqp/markers"] == 12  # run start, step start, step end, run end x 3
 
 

@@ -96,7 +96,9 @@ class Controller:
         try:
             self.kernel.update(*args, u_c, out)
         except ValueError:  # a packet decoded into other layouts: contiguous copies
-            f = np.ascontiguousarray
-            self.kernel.update(*(f(a, dtype=bool if a.dtype == bool else float) for a in args), u_c, out)
+            copies = (
+                np.ascontiguousarray(a, dtype=bool if a.dtype == bool else float) for a in args
+            )
+            self.kernel.update(*copies, u_c, out)
         internals = ControllerInternals(out, m)
         return ActuatorCommand(packet.time_us, u_c, True, internals)

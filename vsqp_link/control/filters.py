@@ -17,6 +17,7 @@ __all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag", "PassThrough"]
 
 _KERNEL = "vsqp_link.control._kernel"
 
+
 def _rows(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """``x`` broadcast to ``shape``, contiguous float (a kernel argument)."""
     return np.array(np.broadcast_to(np.asarray(x, dtype=float), shape), order="C")  # owned

@@ -180,11 +180,13 @@ class InnerLoop:
         per_vehicle |= np.ndim(getattr(self.allocator, "P", getattr(self.allocator, "A", 0))) > 2
         count = batch if per_vehicle else 1
 
-        def rows(x: np.ndarray, *shape: int, count: int = count) -> np.ndarray:
+        def rows(x: np.ndarray | float, *shape: int, count: int = count) -> np.ndarray:
             return np.array(np.broadcast_to(x, (count, *shape)), dtype=float, order="C")  # owned
 
         andi = self.kind is ControllerKind.ANDI
-        wls = isinstance(self.allocator, WeightedLeastSquares)
+        alloc = self.allocator
+        wls = alloc if isinstance(alloc, WeightedLeastSquares) else None
+        pinv = alloc if isinstance(alloc, PseudoInverse) else None
         ll = self.lead_lag
         return {
             **self.pipeline.kernel_arguments(),
@@ -195,11 +197,11 @@ class InnerLoop:
             "eps_a": rows(self.eps_a if andi else np.ones(n), n),
             "eps_y": rows(self.eps_y if andi else np.ones(m), m),
             "F_udot_fs": rows(np.swapaxes(self.F_udot_fs_T, -1, -2), m, n),
-            "allocation": 1 if wls else 0,
-            "P": rows(self.allocator.P if isinstance(self.allocator, PseudoInverse) else 0.0, n, m),
-            "A_wls": rows(self.allocator.A if wls else 0.0, m + n, n),  # type: ignore[union-attr]
-            "wv": rows(self.allocator.Wv if wls else 0.0, m),  # type: ignore[union-attr]
-            "max_iter": self.allocator.max_iter if wls else 0,  # type: ignore[union-attr]
+            "allocation": 0 if wls is None else 1,
+            "P": rows(0.0 if pinv is None else pinv.P, n, m),
+            "A_wls": rows(0.0 if wls is None else wls.A, m + n, n),
+            "wv": rows(0.0 if wls is None else wls.Wv, m),
+            "max_iter": 0 if wls is None else wls.max_iter,
             "ll_gain": None if ll is None else rows(ll.gain, n),
             "ll_zero": None if ll is None else rows(ll.zero, n),
             "ll_pole": None if ll is None else rows(ll.pole, n),

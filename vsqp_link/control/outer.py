@@ -29,6 +29,7 @@ from vsqp_link.airframe import GRAVITY_M_S2
 
 __all__ = ["OuterLoopConfig", "OuterLoops"]
 
+
 @dataclass(frozen=True)
 class OuterLoopConfig:
     """Gains and switches of the outer loops.

@@ -35,13 +35,11 @@ import weakref
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import Any
 
 import foxglove
-import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
-from vsqp_link import __version__
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import CdrLayout, definition
 from vsqp_link.logs.schemas import CDR_TOPICS, SCHEMAS, TOPICS

@@ -178,6 +178,7 @@ class Plant:
     def _compiled(self):  # type: ignore[no-untyped-def]
         """The compiled kernel with this plant's constants."""
         kernel = compiled_kernel()
+
         def f(x: np.ndarray, dtype: type = float) -> np.ndarray:  # owned, writable
             return np.array(x, dtype=dtype, order="C")
 
@@ -297,8 +298,14 @@ class Plant:
             out.command_pprz,
             out.on_ground,
             steps,
-            *(() if truth is None else (
-                truth.specific_force_m_s2, truth.angular_accel_rad_s2, truth.motor_rate_pprz_s
-            )),
+            *(
+                ()
+                if truth is None
+                else (
+                    truth.specific_force_m_s2,
+                    truth.angular_accel_rad_s2,
+                    truth.motor_rate_pprz_s,
+                )
+            ),
         )
         return out
