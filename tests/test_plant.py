@@ -277,16 +277,18 @@ def test_thrust_above_the_weight_lifts_off_at_the_net_acceleration(vsqp):
     assert -state.velocity_ned_m_s[0, 2] == pytest.approx(a_up * 1.0, rel=1e-9)
 
 
-@pytest.mark.parametrize("part", ["plant", "control"])
-def test_a_missing_kernel_is_said_in_one_line(monkeypatch, capsys, tmp_path, part):
+@pytest.mark.parametrize(
+    ("part", "module"), [("plant", "_kernel"), ("control", "_kernel"), ("hil", "_wire")]
+)
+def test_a_missing_kernel_is_said_in_one_line(monkeypatch, capsys, tmp_path, part, module):
     """Without a compiled extension, a command says so and how to rebuild; nothing runs."""
     import importlib
     import sys
 
     from vsqp_link.cli import main
 
-    monkeypatch.setitem(sys.modules, f"vsqp_link.{part}._kernel", None)  # its import fails
-    monkeypatch.delattr(importlib.import_module(f"vsqp_link.{part}"), "_kernel", raising=False)
+    monkeypatch.setitem(sys.modules, f"vsqp_link.{part}.{module}", None)  # its import fails
+    monkeypatch.delattr(importlib.import_module(f"vsqp_link.{part}"), module, raising=False)
     assert main(["hil", "--out", str(tmp_path / "x.mcap")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"compiled {part} kernel is missing" in err

@@ -1,6 +1,8 @@
 """The compiled kernels, and the one-line error when they were not built.
 
-``plant/_kernel.pyx`` steps the vehicles; ``control/_kernel.pyx`` runs a control tick.
+``plant/_kernel.pyx`` steps the vehicles; ``control/_kernel.pyx`` runs a control tick;
+``hil/_wire.pyx`` rounds what crosses the flight-controller interface to MAVLink's
+single precision.
 Both are Cython, compiled by ``python -m pip install -e .`` (``setup.py``); there is no
 slower fallback that could run unnoticed.
 """
@@ -14,7 +16,7 @@ from vsqp_link.errors import BuildError
 
 __all__ = ["KERNELS", "load"]
 
-KERNELS = ("vsqp_link.plant._kernel", "vsqp_link.control._kernel")
+KERNELS = ("vsqp_link.plant._kernel", "vsqp_link.control._kernel", "vsqp_link.hil._wire")
 
 
 def load(name: str) -> ModuleType:

@@ -290,6 +290,7 @@ def fly_session(
     for config in session.controllers.values():
         Controller(session.airframe, config)
     Plant(session.airframe, session.plant)
+    wire = SingleWire(session.airframe)
     result = SessionResult(log=session.out)
     meta = session.metadata()
     meta["run"]["flight_controller"] = what
@@ -324,7 +325,7 @@ def fly_session(
             clock,
             [rec, *extra_sinks],
             stop=stop,
-            wire=SingleWire(session.airframe),
+            wire=wire,
         )
         rec.event(
             0,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from vsqp_link.airframe import Airframe
+from vsqp_link.kernels import load
 from vsqp_link.signals import Reference, SensorPacket
 
 __all__ = ["SingleWire", "single"]
@@ -32,32 +33,34 @@ class SingleWire:
         # Airframe.controls_from_pprz and pprz_from_controls on the used channels, with
         # the same arithmetic (so the same bits) as the MAVLink path
         c_min, scale = airframe._control_map
-        self._c_min, self._scale, self._u_min = c_min, scale, airframe.u_min
+        f = np.ascontiguousarray
+        self._c_min, self._scale = f(c_min, dtype=float), f(scale, dtype=float)
+        self._u_min = f(airframe.u_min, dtype=float)
+        self._kernel = load("vsqp_link.hil._wire")
 
     def packet(self, packet: SensorPacket) -> SensorPacket:
         """The sensor packet as ``HIL_SENSOR``, ``ATTITUDE_QUATERNION`` and
         ``LOCAL_POSITION_NED`` carry it (the measured motor state is not sent; the
         ground truth of ``HIL_STATE_QUATERNION`` and the navigation sensors are kept as
         they are: no law reads them)."""
-        row = single(
-            np.concatenate(
-                [
-                    packet.accel,
-                    packet.gyro,
-                    packet.attitude,
-                    packet.position_ned_m,
-                    packet.velocity_ned_m_s,
-                ],
-                axis=1,
-            )
+        sent: tuple[np.ndarray, ...] = (
+            packet.accel,
+            packet.gyro,
+            packet.attitude,
+            packet.position_ned_m,
+            packet.velocity_ned_m_s,
         )
+        if not all(a.dtype == np.float64 and a.flags.c_contiguous for a in sent):
+            sent = tuple(np.ascontiguousarray(a, dtype=float) for a in sent)
+        accel, gyro, attitude, position, velocity = rounded = tuple(np.empty(a.shape) for a in sent)
+        self._kernel.round_single(sent, rounded)
         return SensorPacket(
             packet.time_us,
-            row[:, 0:3],
-            row[:, 3:6],
-            row[:, 6:10],
-            row[:, 10:13],
-            row[:, 13:16],
+            accel,
+            gyro,
+            attitude,
+            position,
+            velocity,
             packet.motors_pprz,
             packet.rates_rad_s,
             packet.specific_force_m_s2,
@@ -79,6 +82,9 @@ class SingleWire:
         return single(self.airframe.controls_from_pprz(u_pprz))
 
     def command(self, u_pprz: np.ndarray) -> np.ndarray:
-        """Motor commands [pprz] after the round trip through normalised float32 controls."""
-        c = single(self._c_min + (np.asarray(u_pprz, dtype=float) - self._u_min) / self._scale)
-        return self._u_min + (c - self._c_min) * self._scale
+        """Motor commands [pprz] after the round trip through normalised float32 controls
+        (``c_min + (u - u_min) / scale`` in single precision, and back)."""
+        u = np.ascontiguousarray(u_pprz, dtype=float)
+        out = np.empty(u.shape)
+        self._kernel.round_command(u, self._c_min, self._scale, self._u_min, out)
+        return out

@@ -270,34 +270,35 @@ cdef class PlantKernel:
 
 
 def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray accel_bias_,
-               cnp.ndarray gyro_bias_, cnp.ndarray imu_noise_, const double[::1] sigma,
-               cnp.ndarray motor_noise_, double motor_sigma, cnp.ndarray accel_,
-               cnp.ndarray gyro_, cnp.ndarray motors_):
-    """The IMU and motor-speed samples (B, .): truth plus bias plus ``sigma`` times the
-    standard normal draws ``imu_noise`` (B, 6: accelerometer x y z, gyro x y z) and
-    ``motor_sigma`` times ``motor_noise`` (B, n); a noise array with no elements: none."""
+               cnp.ndarray gyro_bias_, cnp.ndarray draws_, bint imu_noisy, cnp.ndarray sigma_,
+               double motor_sigma, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray motors_):
+    """The IMU and motor-speed samples (B, .): truth plus bias plus noise. ``draws`` holds
+    this sample's standard normal draws: with ``imu_noisy``, (B, 6) for the IMU
+    (accelerometer x y z, gyro x y z) times ``sigma`` (6); then, with ``motor_sigma``
+    above 0, (B, n) for the motors times ``motor_sigma``."""
     cdef Py_ssize_t B = cnp.PyArray_DIM(u_, 0), n = cnp.PyArray_DIM(u_, 1)
-    cdef bint noisy = cnp.PyArray_SIZE(imu_noise_) > 0
-    cdef bint motor_noisy = cnp.PyArray_SIZE(motor_noise_) > 0
+    cdef bint motor_noisy = motor_sigma > 0
+    cdef Py_ssize_t size = (6 * B if imu_noisy else 0) + (n * B if motor_noisy else 0)
     cdef double* force = _data(force_, 3 * B, False)
     cdef double* w = _data(w_, 3 * B, False)
     cdef double* u = _data(u_, n * B, False)
     cdef double* accel_bias = _data(accel_bias_, 3 * B, False)
     cdef double* gyro_bias = _data(gyro_bias_, 3 * B, False)
-    cdef double* imu_noise = _data(imu_noise_, 6 * B, False) if noisy else NULL
-    cdef double* motor_noise = _data(motor_noise_, n * B, False) if motor_noisy else NULL
+    cdef double* draws = _data(draws_, size, False) if size else NULL
+    cdef double* sigma = _data(sigma_, 6, False)
     cdef double* accel = _data(accel_, 3 * B, True)
     cdef double* gyro = _data(gyro_, 3 * B, True)
     cdef double* motors = _data(motors_, n * B, True)
+    cdef double* motor_draws = draws + (6 * B if imu_noisy else 0)
     cdef Py_ssize_t b, j
     for b in range(B):
         for j in range(3):
             accel[3 * b + j] = force[3 * b + j] + accel_bias[3 * b + j]
             gyro[3 * b + j] = w[3 * b + j] + gyro_bias[3 * b + j]
-            if noisy:
-                accel[3 * b + j] = accel[3 * b + j] + imu_noise[6 * b + j] * sigma[j]
-                gyro[3 * b + j] = gyro[3 * b + j] + imu_noise[6 * b + 3 + j] * sigma[3 + j]
+            if imu_noisy:
+                accel[3 * b + j] = accel[3 * b + j] + draws[6 * b + j] * sigma[j]
+                gyro[3 * b + j] = gyro[3 * b + j] + draws[6 * b + 3 + j] * sigma[3 + j]
         for j in range(n):
             motors[n * b + j] = u[n * b + j]
             if motor_noisy:
-                motors[n * b + j] = u[n * b + j] + motor_noise[n * b + j] * motor_sigma
+                motors[n * b + j] = u[n * b + j] + motor_draws[n * b + j] * motor_sigma

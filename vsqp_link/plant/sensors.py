@@ -180,8 +180,8 @@ class Imu:
         self._accel_bias = np.asarray(c.accel_bias_m_s2, dtype=float)
         self._gyro_bias = np.asarray(c.gyro_bias_rad_s, dtype=float)
         self._noisy = c.accel_noise_m_s2 > 0 or c.gyro_noise_rad_s > 0
-        self._motor_noise = c.motor_noise_pprz
-        self._sigma = np.repeat([c.accel_noise_m_s2, c.gyro_noise_rad_s], 3)
+        self._motor_noise = float(c.motor_noise_pprz)
+        self._sigma = np.repeat([c.accel_noise_m_s2, c.gyro_noise_rad_s], 3).astype(float)
         # the navigation sensors' own stream: the IMU's draws stay the same without them
         self._nav_rng = np.random.default_rng([c.seed, 1])
         nav_sigma = [c.mag_noise_gauss] * 3 + [c.baro_noise_m]
@@ -189,38 +189,32 @@ class Imu:
         self._nav_sigma = np.array(nav_sigma)
         self._nav_noisy = bool(self._nav_sigma.any())
         self._kernel = load("vsqp_link.plant._kernel")
-        self._block: np.ndarray | None = None
+        self._block = _NONE
         self._row = 0
         self._shape = (0, 0)
         self._bias_shape = -1
         self._accel_bias_rows = self._gyro_bias_rows = _NONE
 
-    def _draws(self, batch: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """This sample's standard normal draws for the IMU (B, 6) and the motors (B, n),
-        taken from blocks drawn ahead: the generator's stream, in the order one draw
-        per sample would take it (the IMU's, then the motors')."""
-        if self._block is None or self._row >= len(self._block) or self._shape != (batch, n):
+    def _draws(self, batch: int, n: int) -> np.ndarray:
+        """This sample's standard normal draws, the IMU's (B, 6) then the motors' (B, n),
+        as one row of a block drawn ahead: the generator's stream, in the order one
+        draw per sample would take it."""
+        if self._row >= len(self._block) or self._shape != (batch, n):
             width = (6 * batch if self._noisy else 0) + (n * batch if self._motor_noise > 0 else 0)
             rows = max(1, _BLOCK_DRAWS // max(width, 1))
             self._block = self.rng.standard_normal((rows, width))
             self._row, self._shape = 0, (batch, n)
         row = self._block[self._row]
         self._row += 1
-        k = 6 * batch if self._noisy else 0
-        imu = row[:k].reshape(batch, 6) if self._noisy else _NONE
-        motors = row[k:].reshape(batch, n) if self._motor_noise > 0 else _NONE
-        return imu, motors
+        return row
 
     def sample(self, state: PlantState, truth: Truth, time_us: int) -> SensorPacket:
         """The packet at ``time_us``: truth plus bias plus noise (the compiled
         ``plant/_kernel.pyx`` ``imu_sample``)."""
         w, u = state.rates_rad_s, state.motors_pprz
         batch, n = u.shape
-        accel, gyro, motors = np.empty_like(w), np.empty_like(w), np.empty_like(u)
-        if self._noisy or self._motor_noise > 0:
-            imu_noise, motor_noise = self._draws(batch, n)
-        else:
-            imu_noise = motor_noise = _NONE
+        accel, gyro, motors = np.empty((batch, 3)), np.empty((batch, 3)), np.empty((batch, n))
+        draws = self._draws(batch, n) if self._noisy or self._motor_noise > 0 else _NONE
         if self._bias_shape != batch:
             self._accel_bias_rows = _rows(self._accel_bias, batch)
             self._gyro_bias_rows = _rows(self._gyro_bias, batch)
@@ -231,10 +225,10 @@ class Imu:
             u,
             self._accel_bias_rows,
             self._gyro_bias_rows,
-            imu_noise,
+            draws,
+            self._noisy,
             self._sigma,
-            motor_noise,
-            float(self._motor_noise),
+            self._motor_noise,
             accel,
             gyro,
             motors,

@@ -1,0 +1,44 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
+# cython: initializedcheck=False
+"""MAVLink's single precision, compiled: the rounding ``hil/wire.py`` applies to what
+crosses the flight-controller interface (a C cast to ``float`` rounds to nearest, as
+numpy's ``astype(float32)`` does; the way back to double is exact)."""
+
+cimport numpy as cnp
+
+from vsqp_link._arrays cimport _data
+
+cnp.import_array()
+
+
+def round_single(tuple sources, tuple targets):
+    """Each array of ``sources`` rounded to float32, into the float64 array of
+    ``targets`` at the same place (same sizes, C-contiguous)."""
+    cdef Py_ssize_t k, i, size
+    cdef double* src
+    cdef double* dst
+    for k in range(len(sources)):
+        size = cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
+        src = _data(sources[k], size, False)
+        dst = _data(targets[k], size, True)
+        for i in range(size):
+            dst[i] = <double> (<float> src[i])
+
+
+def round_command(cnp.ndarray u_, cnp.ndarray c_min_, cnp.ndarray scale_,
+                  cnp.ndarray u_min_, cnp.ndarray out_):
+    """Motor commands (B, n) [pprz] after the round trip through normalised float32
+    controls: ``c = float32(c_min + (u - u_min) / scale)``, ``u_min + (c - c_min) scale``
+    (the arithmetic of ``Airframe.controls_from_pprz`` and back, so the same bits)."""
+    cdef Py_ssize_t n = cnp.PyArray_SIZE(c_min_)
+    cdef Py_ssize_t size = cnp.PyArray_SIZE(u_), i, j
+    cdef double* u = _data(u_, size, False)
+    cdef double* c_min = _data(c_min_, n, False)
+    cdef double* scale = _data(scale_, n, False)
+    cdef double* u_min = _data(u_min_, n, False)
+    cdef double* out = _data(out_, size, True)
+    cdef double c
+    for i in range(size):
+        j = i % n
+        c = <double> (<float> (c_min[j] + (u[i] - u_min[j]) / scale[j]))
+        out[i] = u_min[j] + (c - c_min[j]) * scale[j]
