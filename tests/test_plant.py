@@ -293,3 +293,25 @@ def test_a_missing_kernel_is_said_in_one_line(monkeypatch, capsys, tmp_path, par
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"compiled {part} kernel is missing" in err
     assert "pip install -e ." in err and not (tmp_path / "x.mcap").exists()
+
+
+def test_the_extremes_the_limits_read_agree_with_scipy_rotations(vsqp):
+    """Plant.extremes: tilt, body rate, ground-relative acceleration, altitude of a batch."""
+    rng = np.random.default_rng(4)
+    plant = Plant(vsqp)
+    rot = Rotation.random(50, random_state=rng)
+    state = replace(
+        plant.hover_state(50),
+        attitude=rot.as_quat(scalar_first=True),
+        rates_rad_s=rng.normal(size=(50, 3)),
+        position_ned_m=rng.normal(size=(50, 3)) * 5.0,
+    )
+    force = rng.normal(size=(50, 3)) * 10.0
+    truth = replace(plant.truth(state), specific_force_m_s2=force)
+    tilt, rate, accel, altitude = plant.extremes(state, truth)
+    body_z = rot.apply([0.0, 0.0, 1.0])  # body z in NED
+    assert tilt == pytest.approx(np.max(np.arccos(np.clip(body_z[:, 2], -1, 1))), rel=1e-12)
+    assert rate == np.max(np.abs(state.rates_rad_s))
+    ground = rot.apply(force) + [0.0, 0.0, GRAVITY_M_S2]
+    assert accel == pytest.approx(np.max(np.linalg.norm(ground, axis=1)), rel=1e-12)
+    assert altitude == np.min(-state.position_ned_m[:, 2])

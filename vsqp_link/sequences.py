@@ -125,45 +125,35 @@ class Limits:
 
     def breach(
         self,
-        attitude: np.ndarray,
-        rates: np.ndarray,
-        position_ned: np.ndarray,
-        specific_force: np.ndarray,
+        tilt_rad: float,
+        rate_rad_s: float,
+        accel_m_s2: float,
+        altitude_m: float,
         time_s: float,
     ) -> str | None:
-        """The first limit a vehicle of the batch is past, as a sentence, or None."""
+        """The first limit past, as a sentence, or None, for the batch's extremes at
+        ``time_s`` (``Plant.extremes``): the largest tilt from level, the largest body
+        rate on any axis, the largest acceleration relative to the ground, and the
+        lowest altitude."""
         if self.max_time_s is not None and time_s > self.max_time_s:
             return f"time {time_s:.2f} s beyond the limit {self.max_time_s:g} s"
-        if self.max_attitude_rad is not None:
-            xy = attitude[:, 1:3]
-            r33 = np.clip(1.0 - 2.0 * np.sum(xy * xy, axis=1), -1.0, 1.0)
-            tilt = float(np.max(np.arccos(r33)))
-            if tilt > self.max_attitude_rad:
-                return (
-                    f"tilt {math.degrees(tilt):.1f} deg beyond the limit "
-                    f"{math.degrees(self.max_attitude_rad):g} deg"
-                )
-        if self.max_rate_rad_s is not None:
-            rate = float(np.max(np.abs(rates)))
-            if rate > self.max_rate_rad_s:
-                return (
-                    f"body rate {math.degrees(rate):.1f} deg/s beyond the limit "
-                    f"{math.degrees(self.max_rate_rad_s):g} deg/s"
-                )
-        if self.max_accel_m_s2 is not None:
-            # ground-relative acceleration: R f + g; |.|^2 = |f|^2 + g^2 + 2 g (R f)_z
-            w, x, y, z = attitude.T
-            row3 = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
-            f_down = np.sum(row3.T * specific_force, axis=1)
-            g = 9.80665
-            acc = np.sqrt(np.maximum(np.sum(specific_force**2, axis=1) + g * g + 2 * g * f_down, 0))
-            a = float(np.max(acc))
-            if a > self.max_accel_m_s2:
-                return f"acceleration {a:.2f} m/s^2 beyond the limit {self.max_accel_m_s2:g} m/s^2"
-        if self.min_altitude_m is not None:
-            alt = float(np.min(-position_ned[:, 2]))
-            if alt < self.min_altitude_m:
-                return f"altitude {alt:.2f} m below the limit {self.min_altitude_m:g} m"
+        if self.max_attitude_rad is not None and tilt_rad > self.max_attitude_rad:
+            return (
+                f"tilt {math.degrees(tilt_rad):.1f} deg beyond the limit "
+                f"{math.degrees(self.max_attitude_rad):g} deg"
+            )
+        if self.max_rate_rad_s is not None and rate_rad_s > self.max_rate_rad_s:
+            return (
+                f"body rate {math.degrees(rate_rad_s):.1f} deg/s beyond the limit "
+                f"{math.degrees(self.max_rate_rad_s):g} deg/s"
+            )
+        if self.max_accel_m_s2 is not None and accel_m_s2 > self.max_accel_m_s2:
+            return (
+                f"acceleration {accel_m_s2:.2f} m/s^2 beyond the limit "
+                f"{self.max_accel_m_s2:g} m/s^2"
+            )
+        if self.min_altitude_m is not None and altitude_m < self.min_altitude_m:
+            return f"altitude {altitude_m:.2f} m below the limit {self.min_altitude_m:g} m"
         return None
 
 

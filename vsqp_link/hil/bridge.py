@@ -434,13 +434,7 @@ class Bridge:
                 if hold is not None:
                     hold.observe(state.attitude, state.position_ned_m)
                 if limits is not None and outcome.aborted is None:
-                    cause = limits.breach(
-                        state.attitude,
-                        state.rates_rad_s,
-                        state.position_ned_m,
-                        truth.specific_force_m_s2,
-                        t_us * 1e-6,
-                    )
+                    cause = limits.breach(*plant.extremes(state, truth), t_us * 1e-6)
                     if cause is not None:
                         # stop stepping; the outer loops hold hover for a while, then end
                         outcome.aborted = cause

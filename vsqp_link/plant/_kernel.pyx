@@ -17,7 +17,7 @@ Per vehicle and plant step ``dt``, command held (zero-order hold):
 """
 
 cimport numpy as cnp
-from libc.math cimport cos, exp, fabs, sin, sqrt
+from libc.math cimport acos, cos, exp, fabs, INFINITY, sin, sqrt
 
 from vsqp_link._arrays cimport _data, _flags
 
@@ -262,6 +262,39 @@ cdef class PlantKernel:
         self._gyroscopic(w[0], w[1], w[2], g)
         for j in range(3):
             alpha[j] = (mom[j] - g[j]) * self.inv_inertia[j]
+
+    def extremes(self, cnp.ndarray q_, cnp.ndarray w_, cnp.ndarray p_, cnp.ndarray f_):
+        """The batch's extremes the abort limits are held to: the largest tilt from
+        level ``acos(R33)`` [rad], the largest body rate on any axis [rad/s], the
+        largest acceleration relative to the ground ``|R f + g|`` [m/s^2] (from the
+        specific force ``f``), and the lowest altitude ``-z`` [m]."""
+        cdef Py_ssize_t B = cnp.PyArray_DIM(q_, 0), b, j
+        cdef double* q = _data(q_, 4 * B, False)
+        cdef double* w = _data(w_, 3 * B, False)
+        cdef double* p = _data(p_, 3 * B, False)
+        cdef double* f = _data(f_, 3 * B, False)
+        cdef double tilt = 0.0, rate = 0.0, accel = 0.0, altitude = INFINITY
+        cdef double r31, r32, r33, a0, a1, a2, x
+        cdef double* qb
+        for b in range(B):
+            qb = q + 4 * b
+            # the third row of R (body to NED): the body axes' downward components
+            r31 = 2.0 * (qb[1] * qb[3] - qb[0] * qb[2])
+            r32 = 2.0 * (qb[2] * qb[3] + qb[0] * qb[1])
+            r33 = 1.0 - 2.0 * (qb[1] * qb[1] + qb[2] * qb[2])
+            x = acos(-1.0 if r33 < -1.0 else (1.0 if r33 > 1.0 else r33))
+            tilt = x if x > tilt else tilt
+            for j in range(3):
+                x = fabs(w[3 * b + j])
+                rate = x if x > rate else rate
+            # |R f + g|^2 = |f|^2 + g^2 + 2 g (R f)_z
+            a0, a1, a2 = f[3 * b], f[3 * b + 1], f[3 * b + 2]
+            x = a0 * a0 + a1 * a1 + a2 * a2 + self.gravity * self.gravity
+            x += 2.0 * self.gravity * (r31 * a0 + r32 * a1 + r33 * a2)
+            x = sqrt(x if x > 0.0 else 0.0)
+            accel = x if x > accel else accel
+            altitude = -p[3 * b + 2] if -p[3 * b + 2] < altitude else altitude
+        return tilt, rate, accel, altitude
 
     cdef inline void _gyroscopic(self, double w0, double w1, double w2, double* g) noexcept:
         g[0] = w1 * w2 * self.gyro_coeff[0]

@@ -255,6 +255,14 @@ class Plant:
         )
         return truth
 
+    def extremes(self, state: PlantState, truth: Truth) -> tuple[float, float, float, float]:
+        """The batch's largest tilt from level [rad], largest body rate [rad/s], largest
+        acceleration relative to the ground [m/s^2] and lowest altitude [m]: what the
+        abort limits of a sequence are held to (``Limits.breach``)."""
+        return self._kernel.extremes(  # type: ignore[no-any-return]
+            state.attitude, state.rates_rad_s, state.position_ned_m, truth.specific_force_m_s2
+        )
+
     # -- one step -----------------------------------------------------------------------
     def step(self, state: PlantState, u_command: np.ndarray, steps: int = 1) -> PlantState:
         """Advance by ``steps`` plant steps ``dt`` with ``u_command`` (B, n) [pprz] held.
