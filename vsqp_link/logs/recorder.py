@@ -472,7 +472,7 @@ def _reason(exc: BaseException | str | None) -> str:
     for cause in ("No space left on device", "File too large", "Permission denied"):
         if cause in text:
             return cause
-    return text.removeprefix("FoxgloveError: ")
+    return re.sub(r" \(os error \d+\)$", "", text.removeprefix("FoxgloveError: "))
 
 
 _NON_FINITE = re.compile(r"(?<![\w\"])-?(?:nan|inf)(?![\w\"])")
