@@ -190,16 +190,17 @@ def test_after_a_yaw_step_the_vehicle_brakes_and_holds_the_heading_where_it_stop
     # attitude loop's rate damping clipped to half the authority until |r| < 0.05 rad/s,
     # then its heading hold at the heading reached (scipy's integrator, not the loop)
     from scipy.integrate import solve_ivp
+    from scipy.spatial.transform import Rotation
 
     from vsqp_link.control import OuterLoopConfig
-    from vsqp_link.rotations import heading_rad
 
     _, trace = fly(
         vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)), BUILTIN_SEQUENCES["yaw-step"]
     )
     t, r = trace.array("time_s"), trace.array("rates")[:, 0, 2]
     r_dot = trace.array("outputs")[:, 0, 3]
-    heading = np.unwrap(heading_rad(trace.array("attitude")[:, 0]))
+    attitude = Rotation.from_quat(trace.array("attitude")[:, 0], scalar_first=True)
+    heading = np.unwrap(attitude.as_euler("ZYX")[:, 0])
     end = np.searchsorted(t, 2.0)  # the step ends
     cfg = OuterLoopConfig()
     kp, kd = cfg.yaw_w_n_rad_s**2, 2 * cfg.damping * cfg.yaw_w_n_rad_s

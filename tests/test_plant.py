@@ -149,19 +149,14 @@ def test_a_batch_of_three_equals_three_single_runs(vsqp):
             )
 
 
-def test_quaternion_helpers_agree_with_scipy_rotations():
-    from vsqp_link.rotations import FixedWorldVector, heading_rad, ned_to_body, quat_multiply
+def test_a_fixed_world_vector_in_body_axes_agrees_with_scipy_rotations():
+    from vsqp_link.rotations import FixedWorldVector
 
     rng = np.random.default_rng(11)
-    a, b = Rotation.random(64, random_state=rng), Rotation.random(64, random_state=rng)
-    qa, qb = a.as_quat(scalar_first=True), b.as_quat(scalar_first=True)
-    product = Rotation.from_quat(quat_multiply(qa, qb), scalar_first=True)
-    assert np.allclose((product * (a * b).inv()).magnitude(), 0.0, atol=1e-12)
-    v = rng.normal(size=(64, 3))
-    assert np.allclose(ned_to_body(qa, v), a.inv().apply(v), atol=1e-12)
-    fixed = FixedWorldVector(v[0])
-    assert np.allclose(fixed.in_body(qa), a.inv().apply(v[0]), atol=1e-12)
-    assert np.allclose(heading_rad(qa), a.as_euler("ZYX")[:, 0], atol=1e-12)
+    a = Rotation.random(64, random_state=rng)
+    qa = a.as_quat(scalar_first=True)
+    v = rng.normal(size=3)
+    assert np.allclose(FixedWorldVector(v).in_body(qa), a.inv().apply(v), atol=1e-12)
 
 
 def test_a_plant_step_turns_and_pushes_as_scipy_rotations_say(vsqp):

@@ -1,51 +1,19 @@
-"""Quaternion helpers shared by the plant and the controllers.
+"""A fixed world vector in body axes, for the navigation sensors (the magnetometer).
 
 Quaternions are ``[w, x, y, z]`` arrays of shape (B, 4), Hamilton convention, rotating
-body (FRD) vectors into the world (NED) frame. Each product is one flattened outer
-product times a constant matrix: on arrays of a few elements numpy's cost is per call,
-not per element, so fewer calls is faster; and for a batch it is one (B, 16) x (16, k)
-matrix product, where a stack of B tiny matrix products would go one by one.
+body (FRD) vectors into the world (NED) frame. The rotation is one flattened outer
+product of the quaternion with itself times a constant matrix: on arrays of a few
+elements numpy's cost is per call, not per element, and for a batch it is one
+(B, 16) x (16, 3) matrix product. (The tick's own rotations are in the compiled
+kernels.)
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = [
-    "FixedWorldVector",
-    "heading_rad",
-    "ned_to_body",
-    "quat_multiply",
-]
+__all__ = ["FixedWorldVector"]
 
-
-def _product_tensor() -> np.ndarray:
-    # (q r)[row] = sum over i, j of q[i] r[j] P[4 i + j, row]
-    T = np.zeros((4, 4, 4))
-    signs = {
-        (0, 0, 0): 1,
-        (0, 1, 1): -1,
-        (0, 2, 2): -1,
-        (0, 3, 3): -1,
-        (1, 1, 0): 1,
-        (1, 0, 1): 1,
-        (1, 3, 2): -1,
-        (1, 2, 3): 1,
-        (2, 2, 0): 1,
-        (2, 3, 1): 1,
-        (2, 0, 2): 1,
-        (2, 1, 3): -1,
-        (3, 3, 0): 1,
-        (3, 2, 1): -1,
-        (3, 1, 2): 1,
-        (3, 0, 3): 1,
-    }  # (row of the product, component of q, component of r)
-    for (row, qi, ri), s in signs.items():
-        T[qi, ri, row] = s
-    return T.reshape(16, 4)
-
-
-_PRODUCT = _product_tensor()
 
 # the flattened outer products a[:, i] b[:, j], (i, j) row-major, by two column takes:
 # faster than broadcasting (B, m, 1) * (B, 1, n) for one vehicle and for a thousand
@@ -54,25 +22,6 @@ _I4, _J4 = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)
 
 def _outer44(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a.take(_I4, axis=1) * b.take(_J4, axis=1)
-
-
-def quat_multiply(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Hamilton product ``q r``, shape (B, 4)."""
-    return _outer44(q, r) @ _PRODUCT
-
-
-def heading_rad(q: np.ndarray) -> np.ndarray:
-    """Yaw angle (ZYX Euler), shape (B,) [rad]."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def ned_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate NED vectors ``v`` (3,) or (B, 3) into body axes, shape (B, 3)."""
-    conj = q * np.array([1.0, -1.0, -1.0, -1.0])
-    pure = np.zeros_like(q)
-    pure[:, 1:] = v
-    return quat_multiply(quat_multiply(conj, pure), q)[:, 1:]
 
 
 def _rotation_forms() -> np.ndarray:

@@ -1,8 +1,9 @@
 # cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
 # cython: initializedcheck=False
-"""The plant's step and truth, compiled: the same equations as
-:class:`vsqp_link.plant.rigid_body.Plant` (the readable numpy reference; a test holds
-the two equal tick by tick), looping over the batch inside.
+"""The plant's equations, compiled, looping over the batch inside: its step and its
+truth (for :class:`vsqp_link.plant.rigid_body.Plant`, whose docstring states them), the
+IMU sample (for :class:`vsqp_link.plant.sensors.Imu`) and the extremes the abort limits
+read. The only implementation; the tests hold it against closed forms and scipy.
 
 Per vehicle and plant step ``dt``, command held (zero-order hold):
 
