@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import importlib
 from types import ModuleType
+from typing import Any
+
+import numpy as np
 
 from vsqp_link.errors import BuildError
 
-__all__ = ["KERNELS", "load"]
+__all__ = ["KERNELS", "argument", "load"]
 
 KERNELS = ("vsqp_link.plant._kernel", "vsqp_link.control._kernel", "vsqp_link.hil._wire")
 
@@ -28,3 +31,10 @@ def load(name: str) -> ModuleType:
             f"the compiled {name.split('.')[1]} kernel is missing ({exc}): rebuild with "
             "`python -m pip install -e .` (it needs a C compiler and the Python headers)"
         ) from None
+
+
+def argument(x: Any, *shape: int, dtype: Any = float) -> np.ndarray:
+    """``x`` as a kernel keeps it: broadcast to ``shape`` (when given), C-contiguous,
+    its own writable copy (a kernel's typed attributes refuse read-only views)."""
+    a = np.asarray(x, dtype=dtype)
+    return np.array(np.broadcast_to(a, shape) if shape else a, dtype=dtype, order="C")

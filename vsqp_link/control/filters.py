@@ -11,16 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsqp_link.kernels import load
+from vsqp_link.kernels import argument, load
 
 __all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag", "PassThrough"]
 
 _KERNEL = "vsqp_link.control._kernel"
-
-
-def _rows(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """``x`` broadcast to ``shape``, contiguous float (a kernel argument)."""
-    return np.array(np.broadcast_to(np.asarray(x, dtype=float), shape), order="C")  # owned
 
 
 class PassThrough:
@@ -106,9 +101,9 @@ class FirstOrderActuatorModel:
         shape = self.u.shape
         mean, rate = np.empty(shape), np.empty(shape)
         load(_KERNEL).model_block(
-            _rows(self.phi, shape),
-            _rows(self.eps_u, shape),
-            _rows(self.mean_fraction, shape),
+            argument(self.phi, *shape),
+            argument(self.eps_u, *shape),
+            argument(self.mean_fraction, *shape),
             self.u,
             self.u_prev,
             self.u_c_prev,
@@ -120,7 +115,7 @@ class FirstOrderActuatorModel:
 
     def update(self, u_c: np.ndarray) -> None:
         """Advance one sample with the command ``u_c`` held over it."""
-        self._run(_rows(u_c, self.u.shape))
+        self._run(argument(u_c, *self.u.shape))
 
     @property
     def u_mean_last_interval(self) -> np.ndarray:
@@ -158,12 +153,12 @@ class LeadLag:
         shape = self.x_prev.shape
         y = np.empty(shape)
         load(_KERNEL).lead_lag_block(
-            _rows(self.gain, shape),
-            _rows(self.zero, shape),
-            _rows(self.pole, shape),
+            argument(self.gain, *shape),
+            argument(self.zero, *shape),
+            argument(self.pole, *shape),
             self.x_prev,
             self.y_prev,
-            _rows(x, shape),
+            argument(x, *shape),
             y,
         )
         return y

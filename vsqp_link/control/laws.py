@@ -20,6 +20,7 @@ from vsqp_link.control.allocation import PseudoInverse, WeightedLeastSquares, Wl
 from vsqp_link.control.filters import FirstOrderActuatorModel, LeadLag
 from vsqp_link.control.pipeline import MeasurementPipeline, PipelineConfig
 from vsqp_link.errors import ConfigError
+from vsqp_link.kernels import argument
 
 __all__ = [
     "ActuatorGain",
@@ -181,7 +182,7 @@ class InnerLoop:
         count = batch if per_vehicle else 1
 
         def rows(x: np.ndarray | float, *shape: int, count: int = count) -> np.ndarray:
-            return np.array(np.broadcast_to(x, (count, *shape)), dtype=float, order="C")  # owned
+            return argument(x, count, *shape)
 
         andi = self.kind is ControllerKind.ANDI
         alloc = self.allocator
@@ -205,7 +206,7 @@ class InnerLoop:
             "ll_gain": None if ll is None else rows(ll.gain, n),
             "ll_zero": None if ll is None else rows(ll.zero, n),
             "ll_pole": None if ll is None else rows(ll.pole, n),
-            "u_min": np.ascontiguousarray(self.u_min, dtype=float),
-            "u_max": np.ascontiguousarray(self.u_max, dtype=float),
+            "u_min": argument(self.u_min),
+            "u_max": argument(self.u_max),
             "u0": rows(self.model.u, n, count=batch),
         }

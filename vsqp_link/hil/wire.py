@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.kernels import load
+from vsqp_link.kernels import argument, load
 from vsqp_link.signals import Reference, SensorPacket
 
 __all__ = ["SingleWire", "single"]
@@ -33,9 +33,7 @@ class SingleWire:
         # Airframe.controls_from_pprz and pprz_from_controls on the used channels, with
         # the same arithmetic (so the same bits) as the MAVLink path
         c_min, scale = airframe._control_map
-        f = np.ascontiguousarray
-        self._c_min, self._scale = f(c_min, dtype=float), f(scale, dtype=float)
-        self._u_min = f(airframe.u_min, dtype=float)
+        self._c_min, self._scale, self._u_min = map(argument, (c_min, scale, airframe.u_min))
         self._kernel = load("vsqp_link.hil._wire")
 
     def packet(self, packet: SensorPacket) -> SensorPacket:

@@ -291,7 +291,8 @@ class McapRecorder:
     def _add(self, topic: str, time_us: int, data: bytes) -> None:
         if self._writer is None:
             raise RecorderError(f"log {self.path} is not open for writing")
-        self._channels[topic].log(data, log_time=time_us * 1000)
+        # the channel's own log (Channel.log only checks the type of what it is given)
+        self._channels[topic].base.log(data, time_us * 1000)
         if self._write_error is not None:
             self._failed = True
             raise RecorderError(

@@ -28,7 +28,7 @@ from functools import cached_property
 import numpy as np
 
 from vsqp_link.airframe import GRAVITY_M_S2, Airframe
-from vsqp_link.kernels import load
+from vsqp_link.kernels import argument, load
 
 __all__ = ["ActuatorModel", "Plant", "PlantConfig", "PlantState", "Truth", "compiled_kernel"]
 
@@ -179,9 +179,7 @@ class Plant:
         """The compiled kernel with this plant's constants."""
         kernel = compiled_kernel()
 
-        def f(x: np.ndarray, dtype: type = float) -> np.ndarray:  # owned, writable
-            return np.array(x, dtype=dtype, order="C")
-
+        f = argument
         realistic = self._rate_limit is not None
         return kernel.PlantKernel(
             self.dt,

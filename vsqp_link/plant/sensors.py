@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from vsqp_link.kernels import load
+from vsqp_link.kernels import argument, load
 from vsqp_link.plant.rigid_body import PlantState, Truth
 from vsqp_link.rotations import FixedWorldVector
 from vsqp_link.signals import NavigationSample, SensorPacket
@@ -166,10 +166,6 @@ _BLOCK_DRAWS = 1 << 15
 """Standard normal draws taken from the generator at once (a few hundred ticks)."""
 
 
-def _rows(x: np.ndarray, batch: int) -> np.ndarray:
-    return np.array(np.broadcast_to(x, (batch, 3)), dtype=float, order="C")
-
-
 class Imu:
     """Samples a :class:`SensorPacket` from the plant state."""
 
@@ -216,8 +212,8 @@ class Imu:
         accel, gyro, motors = np.empty((batch, 3)), np.empty((batch, 3)), np.empty((batch, n))
         draws = self._draws(batch, n) if self._noisy or self._motor_noise > 0 else _NONE
         if self._bias_shape != batch:
-            self._accel_bias_rows = _rows(self._accel_bias, batch)
-            self._gyro_bias_rows = _rows(self._gyro_bias, batch)
+            self._accel_bias_rows = argument(self._accel_bias, batch, 3)
+            self._gyro_bias_rows = argument(self._gyro_bias, batch, 3)
             self._bias_shape = batch
         self._kernel.imu_sample(
             truth.specific_force_m_s2,
