@@ -307,8 +307,8 @@ def run_all(
         load(name)
     results: dict[str, Any] = {
         "kernel": "compiled",
-        "kernel_parts": "plant step and truth, IMU sample, control tick (outer loops, "
-        "pipeline, law, pinv/WLS allocation, actuator model)",
+        "kernel_parts": "plant step and truth, IMU sample, limits' extremes, control tick "
+        "(outer loops, pipeline, law, pinv/WLS allocation, actuator model), wire rounding",
     }
     if only in (None, "loop"):
         results.update(_loop(minutes, progress))
