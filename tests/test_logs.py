@@ -25,7 +25,7 @@ from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
 from vsqp_link.logs.integrity import check, recover, scan
-from vsqp_link.logs.reader import read_metadata, read_warnings
+from vsqp_link.logs.reader import open_log, read_markers, read_metadata, read_warnings
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.sequences import BUILTIN_SEQUENCES
 
@@ -391,3 +391,23 @@ def test_foxglove_decoders_read_the_binary_channels_as_flown(tmp_path):
     controller = theirs["/vsqp/controller"]
     assert {c["body"]["controller"] for c in controller} == {"indi"}
     assert controller[3]["body"]["y_desired"] == trace.array("y_desired")[3 * every, 0].tolist()
+
+
+def test_the_markers_index_holds_every_marker_of_the_channel(small_log, tmp_path):
+    with open_log(small_log) as reader:
+        indexed = read_markers(reader)
+        channel = [
+            (m.log_time, json.loads(m.data))
+            for _, _, m in reader.iter_messages(topics=["/vsqp/markers"])
+        ]
+    assert len(indexed) > 4 and indexed == channel
+    # a log without the index (recovered after a crash) reads the channel instead
+    saved = tmp_path / "saved.mcap"
+    data = small_log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 9 // 10])
+    recover(cut, saved)
+    with open_log(saved) as reader:
+        assert "markers" not in {m.name for m in reader.iter_metadata()}
+        found = read_markers(reader)
+    assert found and found == [m for m in channel if m[0] <= found[-1][0]]

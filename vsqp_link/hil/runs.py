@@ -297,8 +297,11 @@ def fly_session(
     meta.update(metadata or {})
     paced = isinstance(clock, WallClock)
     # paced to the wall: small chunks, compressed fast (a chunk's compression is a
-    # pause of the loop); as fast as possible: zstd's smaller files
-    chunk = 64 * 1024 if paced else 512 * 1024
+    # pause of the loop); as fast as possible: zstd's smaller files. Chunks of 128 KB
+    # (a third of a second at 500 Hz): `logs analyze` decodes whole chunks to read a
+    # step's window, and takes half the time it took with 512 KB ones, for a log 0.3 %
+    # larger
+    chunk = 64 * 1024 if paced else 128 * 1024
     compression = "lz4" if paced else "zstd"
     n = session.airframe.n_actuators
     with (

@@ -9,7 +9,6 @@ steps by controller, sequence, axis and amplitude, and hands each group to
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import replace
@@ -20,7 +19,7 @@ import numpy as np
 from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.repetitions import Repetition, StepStatistics, step_statistics
 from vsqp_link.errors import ConfigError, RecorderError
-from vsqp_link.logs.reader import open_log
+from vsqp_link.logs.reader import open_log, read_markers
 
 __all__ = ["analyze_log", "read_repetitions"]
 
@@ -55,11 +54,9 @@ def read_repetitions(
         topics = {c.topic for c in summary.channels.values()}
         if TRUTH not in topics or MARKERS not in topics:
             raise ConfigError(f"{path}: no {TRUTH} or {MARKERS} channel: not a vsqp-link log")
-        markers = [
-            (m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages(topics=[MARKERS])
-        ]
+        markers = read_markers(reader)
         runs_end = {body["run_index"]: t for t, body in markers if body["kind"] == "run_end"}
-        open_steps: dict[tuple[int, int], tuple[int, dict]] = {}
+        open_steps: dict[tuple[int, int | None], tuple[int, dict]] = {}
         windows = []
         for t, body in markers:
             key = (body["run_index"], body.get("step_index"))

@@ -23,6 +23,7 @@ from vsqp_link.logs.recorder import warning_event
 __all__ = [
     "Decoders",
     "iter_messages",
+    "read_markers",
     "open_log",
     "read_metadata",
     "read_topic",
@@ -46,6 +47,9 @@ class Decoders(DecoderFactory):
             except (ValueError, UnicodeDecodeError) as exc:
                 raise McapError(f"schema {schema.name}: {exc}") from None
         return None
+
+
+_MARKERS = "/vsqp/markers"
 
 
 def _damaged(path: str | Path, exc: Exception) -> RecorderError:
@@ -96,6 +100,21 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     """The log's metadata records, by name."""
     with open_log(path) as reader:
         return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+
+
+def read_markers(reader: McapReader) -> list[tuple[int, dict[str, Any]]]:
+    """Every ``/vsqp/markers`` message of an open log as ``(log_time_ns, body)``.
+
+    From the ``markers`` metadata record the recorder writes as it finishes the file;
+    a log without it (one recovered after a crash, or older) has the channel read
+    instead, which decodes every chunk that holds a marker.
+    """
+    for record in reader.iter_metadata():
+        if record.name == "markers":
+            found = json.loads(record.metadata["markers"])
+            if len(found) == int(record.metadata["count"]):
+                return [(int(t), body) for t, body in found]
+    return [(m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages(topics=[_MARKERS])]
 
 
 def read_warnings(path: str | Path) -> list[dict[str, object]]:

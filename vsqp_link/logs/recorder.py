@@ -12,7 +12,7 @@ nanoseconds of simulation time. Metadata records: ``airframe`` (the TOML text),
 ``controllers`` (settings per law), ``run`` (software version, sequence, seed, ...),
 in HIL runs ``link`` (port, rates, clock mode, signing, link budget), and, as the file
 is finished, ``warnings`` (the events of level warning and above: their count and the
-first 100).
+first 100) and ``markers`` (every marker, the index ``logs analyze`` reads).
 
 The recorder is a context manager: the file is started on enter and finished on exit,
 also when the run ends by an error or Ctrl-C.
@@ -57,6 +57,8 @@ class LogLevel:
 
 _LEVEL_NAMES = {LogLevel.WARNING: "warning", LogLevel.ERROR: "error", LogLevel.FATAL: "fatal"}
 _WARNINGS_KEPT = 100
+_MARKERS_INDEXED = 100_000
+"""Markers kept for the ``markers`` metadata record; a log with more has none."""
 
 
 def warning_event(log_time_ns: int, body: dict[str, Any]) -> dict[str, Any] | None:
@@ -155,6 +157,8 @@ class McapRecorder:
         self._writer: foxglove.mcap.MCAPWriter | None = None
         self._channels: dict[str, foxglove.Channel] = {}
         self._ticks = 0
+        self._markers: list[str] = []  # [log_time_ns, body] as JSON, for the index
+        self._markers_complete = True
         self._warnings: list[dict[str, Any]] = []  # level warning and above: the first 100
         self._warning_count = 0
         # the high-rate channels: ros2msg schemas, CDR messages (vsqp_link.logs.cdr)
@@ -253,6 +257,16 @@ class McapRecorder:
                     "warnings",
                     {"count": str(self._warning_count), "events": json.dumps(self._warnings)},
                 )
+                if self._markers_complete:
+                    # every marker, so that `logs analyze` finds the steps without
+                    # reading the chunks that hold them
+                    writer.write_metadata(
+                        "markers",
+                        {
+                            "count": str(len(self._markers)),
+                            "markers": "[" + ",".join(self._markers) + "]",
+                        },
+                    )
             writer.close()
         except (OSError, RuntimeError) as exc:
             error = exc
@@ -381,7 +395,12 @@ class McapRecorder:
         if marker.ticks is not None:
             body["ticks"] = marker.ticks
             body["ticks_at_limit"] = marker.ticks_at_limit
-        self._write("/vsqp/markers", marker.time_us, json.dumps(body))
+        text = json.dumps(body)
+        self._write("/vsqp/markers", marker.time_us, text)
+        if len(self._markers) < _MARKERS_INDEXED:
+            self._markers.append(f"[{marker.time_us * 1000},{text}]")
+        else:
+            self._markers_complete = False
         self._reference(marker.time_us, marker.reference)
         self._controller = marker.controller
         what = marker.kind.replace("_", " ")
