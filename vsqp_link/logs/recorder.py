@@ -194,7 +194,9 @@ class McapRecorder:
         options = MCAPWriteOptions(
             compression=_COMPRESSION[self.compression],
             chunk_size=self.chunk_size,
-            compression_threads=0,  # the loop has the other core's worth of work to do
+            # compress on the writing thread: zstd's own threads would take the second
+            # core from the loop and from a flight controller running beside it
+            compression_threads=0,
         )
         context = foxglove.Context()
         try:
