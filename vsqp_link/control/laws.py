@@ -95,6 +95,10 @@ class LawConfig:
     inversion_F_udot: np.ndarray | None = None
 
 
+_KERNEL_KIND = {ControllerKind.ANDI: 0, ControllerKind.INDI: 1, ControllerKind.LL_INDI: 2}
+"""The law's number in the kernel (its enum at the top of ``control/_kernel.pyx``)."""
+
+
 def _belief(
     value: np.ndarray | None, default: np.ndarray, name: str, shape: tuple[int, ...] | None = None
 ) -> np.ndarray:
@@ -164,7 +168,8 @@ class InnerLoop:
         self.du_prev = np.zeros((batch, n))
 
     def kernel_arguments(self) -> dict[str, object]:
-        """The law's constants for the control kernel, every per-vehicle one (B, .).
+        """The law's constants for the control kernel: each per-vehicle one as (B, .)
+        when some belief differs between the vehicles, else as one row (1, .).
 
         The tick itself, in ``control/_kernel.pyx`` (``ControlKernel._inner``): ANDI's
         ``v = eps_y (y_d - y)`` (7)-(8) and ``rhs = v + F_udot f_s eps_u du[k-1]`` (5)
@@ -191,7 +196,7 @@ class InnerLoop:
         ll = self.lead_lag
         return {
             **self.pipeline.kernel_arguments(),
-            "kind": {ControllerKind.ANDI: 0, ControllerKind.INDI: 1}.get(self.kind, 2),
+            "kind": _KERNEL_KIND[self.kind],
             "eps": rows(self.model.eps_u, n),
             "phi": rows(self.model.phi, n),
             "mean_fraction": rows(self.model.mean_fraction, n),
