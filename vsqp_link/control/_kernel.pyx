@@ -384,10 +384,6 @@ cdef class ControlKernel:
         self.q_ref_conj = np.zeros((B, 4))
         self.braking = np.zeros(B, dtype=np.uint8)
 
-    @property
-    def model_u(self):
-        return np.asarray(self.u)
-
     def update(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,
                cnp.ndarray position_, cnp.ndarray velocity_, cnp.ndarray ref_values_,
                cnp.ndarray ref_active_, cnp.ndarray outer_, cnp.ndarray outer_active_,

@@ -13,19 +13,9 @@ import numpy as np
 
 from vsqp_link.kernels import argument, load
 
-__all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag", "PassThrough"]
+__all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag"]
 
 _KERNEL = "vsqp_link.control._kernel"
-
-
-class PassThrough:
-    """The filter that is not there (cut-off ``None``)."""
-
-    def reset(self, x0: np.ndarray) -> None:
-        pass
-
-    def step(self, x: np.ndarray) -> np.ndarray:
-        return x
 
 
 class Butterworth2:

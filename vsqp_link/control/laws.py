@@ -145,7 +145,7 @@ class InnerLoop:
         # what the law inverts: the airframe, unless a belief is given for the inversion
         F_u = _belief(config.inversion_F_u, airframe.F_u, "inversion_F_u")
         F_udot = _belief(config.inversion_F_udot, airframe.F_udot, "inversion_F_udot")
-        self.F_udot_fs_T = np.swapaxes(F_udot * fs, -1, -2)
+        self.F_udot_fs = F_udot * fs
         B_indi = F_u + F_udot * fs  # (10)
         if self.kind is ControllerKind.ANDI:
             eps_inv = _belief(config.inversion_eps_u, eps, "inversion_eps_u", (n,))
@@ -165,7 +165,7 @@ class InnerLoop:
         self.lead_lag = LeadLag(eps, fs, u0) if self.kind is ControllerKind.LL_INDI else None
         self.u_min = airframe.u_min
         self.u_max = airframe.u_max
-        self.du_prev = np.zeros((batch, n))
+        self.batch = batch
 
     def kernel_arguments(self) -> dict[str, object]:
         """The law's constants for the control kernel: each per-vehicle one as (B, .)
@@ -178,10 +178,10 @@ class InnerLoop:
         ``clip(u + du)``, through LL-INDI's lead-lag (28) after the allocation (which
         does not know it); the actuator model advanced with the command.
         """
-        batch, n = self.du_prev.shape
+        batch, n = self.batch, self.airframe.n_actuators
         m = self.airframe.F_u.shape[0]
         # one row of constants for the whole batch unless some belief differs per vehicle
-        per_vehicle = self.model.eps_u.ndim > 1 or self.F_udot_fs_T.ndim > 2
+        per_vehicle = self.model.eps_u.ndim > 1 or self.F_udot_fs.ndim > 2
         per_vehicle |= self.kind is ControllerKind.ANDI and self.eps_a.ndim > 1
         per_vehicle |= np.ndim(getattr(self.allocator, "P", getattr(self.allocator, "A", 0))) > 2
         count = batch if per_vehicle else 1
@@ -202,7 +202,7 @@ class InnerLoop:
             "mean_fraction": rows(self.model.mean_fraction, n),
             "eps_a": rows(self.eps_a if andi else np.ones(n), n),
             "eps_y": rows(self.eps_y if andi else np.ones(m), m),
-            "F_udot_fs": rows(np.swapaxes(self.F_udot_fs_T, -1, -2), m, n),
+            "F_udot_fs": rows(self.F_udot_fs, m, n),
             "allocation": 0 if wls is None else 1,
             "P": rows(0.0 if pinv is None else pinv.P, n, m),
             "A_wls": rows(0.0 if wls is None else wls.A, m + n, n),

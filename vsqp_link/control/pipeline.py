@@ -30,8 +30,9 @@ from enum import StrEnum
 
 import numpy as np
 
-from vsqp_link.control.filters import Butterworth2, PassThrough
+from vsqp_link.control.filters import Butterworth2
 from vsqp_link.errors import ConfigError
+from vsqp_link.kernels import argument
 
 __all__ = ["FilterForm", "MeasurementPipeline", "PipelineConfig"]
 
@@ -84,12 +85,9 @@ class MeasurementPipeline:
         self.config = config
         self.fs_hz = fs_hz
         self.m = m
-        self.F_u = np.ascontiguousarray(F_u, dtype=float)
-        self.F_udot = np.ascontiguousarray(F_udot, dtype=float)
-        self.lpf: Butterworth2 | PassThrough
-        if config.cutoff_hz is None:
-            self.lpf = PassThrough()
-        else:
+        self.F_u, self.F_udot = argument(F_u), argument(F_udot)
+        self.lpf: Butterworth2 | None = None  # None: no low-pass
+        if config.cutoff_hz is not None:
             try:
                 self.lpf = Butterworth2(config.cutoff_hz, fs_hz)
             except ValueError as exc:
@@ -97,11 +95,10 @@ class MeasurementPipeline:
 
     def kernel_arguments(self) -> dict[str, object]:
         """What :class:`~vsqp_link.control.Controller` hands the control kernel."""
-        filtered = isinstance(self.lpf, Butterworth2)
         return {
             "form": 0 if self.config.form is FilterForm.SYNCHRONOUS else 1,
-            "filtered": filtered,
-            "lpf": self.lpf.coefficients if isinstance(self.lpf, Butterworth2) else np.zeros(5),
+            "filtered": self.lpf is not None,
+            "lpf": np.zeros(5) if self.lpf is None else self.lpf.coefficients,
             "F_u": self.F_u,
             "F_udot": self.F_udot,
             "fs": float(self.fs_hz),
