@@ -9,9 +9,9 @@ Figures (``--json`` keys):
 - ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
   measured in the same run, and the recorder's share of the loop;
 - ``record_floor_us_per_tick``: the least a tick's records can cost: its messages
-  (truth, IMU, actuators, controller internals in CDR, the pose every 10th tick in
-  JSON) packed from float arrays with the recorder's own packers and templates and
-  written by the ``mcap`` library into a file, with nothing else; ``sim_x_realtime_ceiling``: the
+  (the tick in CDR, the pose every 10th tick in JSON) packed from their floats with
+  the recorder's own packer and templates and written by its writer into a file, with
+  nothing else; ``sim_x_realtime_ceiling``: the
   multiple of real time a loop that records every tick could reach if its plant and
   its laws cost nothing (one control period over the floor);
 - ``numpy_op_us``: a baseline of this machine, the cost of one small numpy operation,
@@ -23,6 +23,9 @@ Figures (``--json`` keys):
   plant steps) times vehicles per second, 1000 vehicles flying one batch (the Monte
   Carlo path); ``single_vehicle_steps_per_s``: the same loop with one vehicle, measured
   in the same run; ``batch_speedup``: their ratio;
+- ``log_mb_per_min``: the size of the log of ``vsqp-link hil -s paper --noise`` (three
+  laws, 115.5 s of flight) per simulated minute; ``paper_noise_wall_s``: that command's
+  wall time, run as a user runs it, in its own process;
 - ``coupling_s``: the continuous coupling analysis of the default airframe (what
   ``vsqp-link coupling`` computes), and ``coupling_discrete_s`` with ``--discrete``.
 - ``analyze_10min_s``: ``vsqp-link logs analyze`` of the 10-minute log of the memory run
@@ -74,24 +77,16 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
     n = airframe.n_actuators
     rng = np.random.default_rng(seed)
 
-    def values(k: int) -> list[float]:  # full-precision floats, as a flight gives
-        return (rng.standard_normal(k) * 10.0,)
-
     with tempfile.TemporaryDirectory() as tmp, McapRecorder(Path(tmp) / "f.mcap", n) as rec:
-        # the recorder's private packers and writer: exactly what record() ends in
-        binary = [
-            (rec._truth, "/vsqp/truth", (values(23 + n), False)),
-            (rec._imu, "/vsqp/imu", (values(6),)),
-            (rec._act, "/vsqp/actuators", (values(2 * n), True)),
-            (rec._ctl, "/vsqp/controller", (values(16 + 2 * n), "andi")),
-        ]
-        pose = tuple(values(7)[0].tolist())
+        # the recorder's private packer and writer: exactly what record() ends in
+        width = (23 + 2 * n + 6) + (16 + 2 * n)  # the tick's floats: plant's, answer's
+        floats = (rng.standard_normal(width) * 10.0).astype("<f4").tobytes()
+        pose = tuple((rng.standard_normal(7) * 10.0).tolist())
         t0 = time.perf_counter()
         for k in range(ticks):
             t_us = 2000 * k
             sec, usec = divmod(t_us, 1_000_000)
-            for pack, topic, args in binary:
-                rec._add(topic, t_us, pack(sec, usec * 1000, *args))
+            rec._add("/vsqp/tick", t_us, rec._tick(sec, usec * 1000, floats, False, True, "andi"))
             if k % rec.pose_every == 0:
                 rec._write("/vsqp/pose", t_us, rec._pose_fmt % (sec, usec * 1000, *pose))
         floor = (time.perf_counter() - t0) / ticks * 1e6
@@ -265,6 +260,30 @@ def batch_throughput(n: int = 1000) -> dict[str, float]:
     }
 
 
+def paper_log() -> dict[str, float]:
+    """``vsqp-link hil -s paper --noise`` as a user runs it (its own process): the wall
+    time, and the log's size per simulated minute."""
+    import subprocess
+    import sys
+
+    from mcap.reader import make_reader
+
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "paper.mcap"
+        args = ["hil", "-s", "paper", "--noise", "--out", str(log), "--json"]
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "vsqp_link", *args], check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+        with open(log, "rb") as f:  # the runs follow each other on one clock
+            stats = make_reader(f).get_summary().statistics  # type: ignore[union-attr]
+        simulated_s = (stats.message_end_time - stats.message_start_time) * 1e-9
+        size = log.stat().st_size
+    return {
+        "paper_noise_wall_s": wall,
+        "log_mb_per_min": size / 1e6 / (simulated_s / 60.0),
+    }
+
+
 def coupling_time() -> dict[str, float]:
     from vsqp_link.analysis.coupling import coupling_report
 
@@ -335,6 +354,7 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
     results.update(recording_floor())
     results["tick_total_in_numpy_ops"] = results["tick_us_total"] / results["numpy_op_us"]
     results.update(batch_throughput())
+    results.update(paper_log())
     results.update(coupling_time())
     return results
 

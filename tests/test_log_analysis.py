@@ -114,8 +114,8 @@ def test_unfiltered_statistics_agree_with_an_independent_reading(paper_logs, cap
             for _, _, m in reader.iter_messages(topics=["/vsqp/markers"])
         ]
         truth = [
-            (m.log_time, body.outputs.a_z)
-            for _, _, m, body in reader.iter_decoded_messages(topics=["/vsqp/truth"])
+            (m.log_time, body.truth.specific_force_m_s2[2])
+            for _, _, m, body in reader.iter_decoded_messages(topics=["/vsqp/tick"])
         ]
     t = np.array([x[0] for x in truth])
     az = np.array([x[1] for x in truth])
@@ -305,7 +305,7 @@ def test_export_columns_equal_the_messages(paper_logs, tmp_path):
                 "--format",
                 "npz",
                 "--channels",
-                "/vsqp/truth",
+                "/vsqp/tick",
                 "-o",
                 str(out),
             ]
@@ -317,12 +317,13 @@ def test_export_columns_equal_the_messages(paper_logs, tmp_path):
 
     with open(paper_logs["roll-x10"], "rb") as f:
         reader = make_reader(f, decoder_factories=[Ros2Decoders()])
-        msgs = [body for *_, body in reader.iter_decoded_messages(topics=["/vsqp/truth"])]
+        msgs = [body for *_, body in reader.iter_decoded_messages(topics=["/vsqp/tick"])]
     np.testing.assert_array_equal(
-        cols["/vsqp/truth/outputs.p_dot"], [m.outputs.p_dot for m in msgs]
+        cols["/vsqp/tick/truth.angular_accel_rad_s2[0]"],
+        [m.truth.angular_accel_rad_s2[0] for m in msgs],
     )
     np.testing.assert_array_equal(
-        cols["/vsqp/truth/motors_pprz[3]"], [m.motors_pprz[3] for m in msgs]
+        cols["/vsqp/tick/truth.motors_pprz[3]"], [m.truth.motors_pprz[3] for m in msgs]
     )
     csv_dir = tmp_path / "csv"
     assert (

@@ -24,12 +24,21 @@ from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.logs.export import flatten
 from vsqp_link.logs.integrity import check, recover, scan
-from vsqp_link.logs.reader import open_log, read_markers, read_metadata, read_warnings
+from vsqp_link.logs.reader import (
+    PARTS,
+    open_log,
+    read_markers,
+    read_metadata,
+    read_topic,
+    read_warnings,
+)
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.sequences import BUILTIN_SEQUENCES
 
 INTEROP = Path(__file__).parent / "interop"
+DATA = Path(__file__).parent / "data"
 
 
 def _session(path, sequence="yaw-step", kinds=(ControllerKind.ANDI,)):
@@ -163,14 +172,14 @@ def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path):
         capture_output=True,
         text=True,
         timeout=120,
-        preexec_fn=_file_size_limit(400_000),
+        preexec_fn=_file_size_limit(200_000),
     )
     assert done.returncode != 0
     lines = done.stderr.strip().splitlines()
     assert "File too large" in lines[-1] and "logs recover" in lines[-1]
     assert "Traceback" not in done.stderr
     report = check(path)
-    assert report.truncated and report.recoverable_messages > 1000
+    assert report.truncated and report.recoverable_messages > 500
     assert recover(path, tmp_path / "saved.mcap") == report.recoverable_messages
 
 
@@ -229,7 +238,7 @@ def test_sigkill_leaves_a_recoverable_log(tmp_path):
     proc.kill()
     proc.communicate(timeout=60)
     report = check(path)
-    assert report.truncated and report.recoverable_messages > 1000
+    assert report.truncated and report.recoverable_messages > 500
     assert main(["logs", "recover", str(path), "-o", str(tmp_path / "r.mcap")]) == 0
     assert check(tmp_path / "r.mcap").valid
 
@@ -369,28 +378,29 @@ def test_foxglove_decoders_read_the_binary_channels_as_flown(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     theirs = json.loads(result.stdout)
-    truth, actuators = theirs["/vsqp/truth"], theirs["/vsqp/actuators"]
-    ticks = len(trace.columns["time_s"])
-    assert len(truth) == len(actuators) == -(-ticks // every)
-    for i, (t, a) in enumerate(zip(truth, actuators, strict=True)):
+    ticks = theirs["/vsqp/tick"]
+    assert len(ticks) == -(-len(trace.columns["time_s"]) // every)
+
+    def f32(name, k):  # what the log holds: the run's value as a float32
+        return np.float32(trace.array(name)[k, 0]).astype(float).tolist()
+
+    for i, tick in enumerate(ticks):
         k = i * every
-        body = t["body"]
-        assert int(t["log_time_ns"]) == round(trace.array("time_s")[k] * 1e9)
+        body = tick["body"]
+        assert int(tick["log_time_ns"]) == round(trace.array("time_s")[k] * 1e9)
         assert body["timestamp"]["sec"] * 10**9 + body["timestamp"]["nanosec"] == int(
-            t["log_time_ns"]
+            tick["log_time_ns"]
         )
-        assert body["position_ned_m"] == trace.array("position")[k, 0].tolist()
-        q = body["attitude"]
-        assert [q["w"], q["x"], q["y"], q["z"]] == trace.array("attitude")[k, 0].tolist()
-        assert body["motors_pprz"] == trace.array("motors")[k, 0].tolist()
-        out = body["outputs"]
-        assert [out[n] for n in ("a_z", "p_dot", "q_dot", "r_dot")] == trace.array("outputs")[
-            k, 0
-        ].tolist()
-        assert a["body"]["command_pprz"] == trace.array("command")[k, 0].tolist()
-    controller = theirs["/vsqp/controller"]
-    assert {c["body"]["controller"] for c in controller} == {"indi"}
-    assert controller[3]["body"]["y_desired"] == trace.array("y_desired")[3 * every, 0].tolist()
+        truth = body["truth"]
+        assert truth["position_ned_m"] == f32("position", k)
+        q = truth["attitude"]
+        assert [q["w"], q["x"], q["y"], q["z"]] == f32("attitude", k)
+        assert truth["motors_pprz"] == f32("motors", k)
+        outputs = [truth["specific_force_m_s2"][2], *truth["angular_accel_rad_s2"]]
+        assert outputs == f32("outputs", k)
+        assert body["actuators"]["command_pprz"] == f32("command", k)
+        assert body["controller"]["y_desired"] == f32("y_desired", k)
+        assert body["law"] == "indi" and body["armed"] is True
 
 
 def test_the_markers_index_holds_every_marker_of_the_channel(small_log, tmp_path):
@@ -411,3 +421,40 @@ def test_the_markers_index_holds_every_marker_of_the_channel(small_log, tmp_path
         assert "markers" not in {m.name for m in reader.iter_metadata()}
         found = read_markers(reader)
     assert found and found == [m for m in channel if m[0] <= found[-1][0]]
+
+
+def test_a_log_of_format_1_reads_as_the_same_flight_in_format_2(tmp_path, capsys):
+    """``data/format1-roll-step.mcap`` was written by vsqp-link before the tick message
+    (four float64 channels a tick); the same flight recorded now (one float32 tick)
+    reads the same by the old channels' names, and analyses the same."""
+    old = DATA / "format1-roll-step.mcap"
+    new = tmp_path / "new.mcap"
+    seq = str(DATA / "short-roll-step.toml")
+    assert main(["hil", "-s", seq, "-c", "indi", "--noise", "--out", str(new), "--json"]) == 0
+    capsys.readouterr()
+    assert "log_format" not in read_metadata(old)["run"]
+    assert read_metadata(new)["run"]["log_format"] == "2"
+    for topic in PARTS:
+        t_old, old_msgs = read_topic(old, topic)
+        t_new, new_msgs = read_topic(new, topic)
+        assert len(t_old) == 325 and np.array_equal(t_old, t_new), topic
+        for a, b in zip(old_msgs, new_msgs, strict=True):
+            fields_a, fields_b = dict(flatten(a)), dict(flatten(b))
+            assert fields_a.keys() == fields_b.keys(), topic
+            for key, value in fields_a.items():
+                if isinstance(value, float):  # the new log: the old double, as a float32
+                    assert np.float32(value) == fields_b[key], (topic, key)
+                else:
+                    assert value == fields_b[key], (topic, key)
+    for log in (old, new):  # every reader of the logs takes the old format
+        for args in (["info"], ["check"], ["export", "-o", str(tmp_path / log.stem)]):
+            assert main(["logs", args[0], str(log), *args[1:]]) == 0, args
+    capsys.readouterr()
+    figures = []
+    for log in (old, new):
+        assert main(["logs", "analyze", str(log), "--json"]) == 0
+        figures.append(json.loads(capsys.readouterr().out)["steps"][0])
+    assert figures[0].keys() == figures[1].keys()
+    for key in ("rise_time_s", "peak_az_mean", "settling_time_s", "overshoot"):
+        # a_z near 9.8 m/s^2 moves by up to a float32 step (1e-6) of a 5e-3 peak
+        assert figures[1][key] == pytest.approx(figures[0][key], rel=1e-3, abs=1e-9), key

@@ -10,6 +10,7 @@ import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
 
 from vsqp_link.airframe import parse_airframe
 from vsqp_link.cli import main
@@ -32,10 +33,11 @@ def hil_run(tmp_path_factory):
 
 
 def _truth_az(schema, message):
-    """a_z of a truth message, decoded by mcap-ros2-support (not by the project)."""
+    """a_z (the body z specific force) of a tick, decoded by mcap-ros2-support (not by
+    the project)."""
     from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
 
-    return Ros2Decoders().decoder_for("cdr", schema)(message.data).outputs.a_z
+    return Ros2Decoders().decoder_for("cdr", schema)(message.data).truth.specific_force_m_s2[2]
 
 
 def _messages(path):
@@ -68,8 +70,8 @@ def test_log_has_every_channel_with_its_schema_and_one_message_per_tick(hil_run)
     for _, c, _ in msgs:
         counts[c.topic] = counts.get(c.topic, 0) + 1
     ticks = 3 * 4.0 * 500  # three laws, 4 s, 500 Hz
-    for topic in ("/vsqp/truth", "/vsqp/imu", "/vsqp/actuators", "/vsqp/controller"):
-        assert counts[topic] == ticks
+    assert topics["/vsqp/tick"] == "vsqp_link/msg/Tick"
+    assert counts["/vsqp/tick"] == ticks
     assert counts["/vsqp/pose"] == ticks / 10
     assert "/vsqp/navigation" not in counts  # HIL only (a channel comes with its first message)
     assert counts["/vsqp/markers"] == 12  # run start, step start, step end, run end x 3
@@ -126,7 +128,7 @@ def test_peak_az_recomputed_from_the_log_matches_the_summary(hil_run):
     markers = [
         json.loads(m.data) | {"t": m.log_time} for _, c, m in msgs if c.topic == "/vsqp/markers"
     ]
-    truth = [(m.log_time, _truth_az(s, m)) for s, c, m in msgs if c.topic == "/vsqp/truth"]
+    truth = [(m.log_time, _truth_az(s, m)) for s, c, m in msgs if c.topic == "/vsqp/tick"]
     t = np.array([x[0] for x in truth])
     az = np.array([x[1] for x in truth])
     starts = [m for m in markers if m["kind"] == "step_start"]
@@ -136,7 +138,8 @@ def test_peak_az_recomputed_from_the_log_matches_the_summary(hil_run):
         sel = (t >= start["t"]) & (t <= end["t"])
         dev = az[sel] - az[sel][0]
         peak = dev[np.argmax(np.abs(dev))]
-        assert peak == pytest.approx(expected["peak_az"], abs=1e-7)
+        # the log's float32: a_z near 9.8 m/s^2 is within half a float32 step, 4.8e-7
+        assert peak == pytest.approx(expected["peak_az"], abs=1e-6)
 
 
 def test_metadata_holds_airframe_controllers_and_version(hil_run):
@@ -376,10 +379,17 @@ def test_hover_reports_how_well_each_law_held_attitude_and_altitude(tmp_path, ca
     starts = [t for t, m in zip(marker_t, markers, strict=True) if m["kind"] == "run_start"]
     t, truth = read_topic(log, "/vsqp/truth")
     q = np.array([[m["attitude"][k] for k in "wxyz"] for m in truth])
+    q /= np.linalg.norm(q, axis=1, keepdims=True)  # the log's float32 quaternions
     z = np.array([m["position_ned_m"][2] for m in truth])
     for h, lo, hi in zip(holds, starts, [*starts[1:], np.inf], strict=True):
         run = (t >= lo) & (t < hi)
-        angle = np.degrees(2 * np.arccos(np.clip(np.abs(q[run] @ q[run][0]), 0, 1))).max()
+        # the angle of q0^-1 q, from the norm of its vector part (arccos of the dot
+        # product is ill-conditioned near 0)
+        rel = (
+            Rotation.from_quat(q[run][:, [1, 2, 3, 0]])
+            * Rotation.from_quat(q[run][0, [1, 2, 3, 0]]).inv()
+        )
+        angle = np.degrees(rel.magnitude()).max()
         dz = np.abs(z[run] - z[run][0]).max()
         assert h["max_attitude_deg"] == pytest.approx(angle, rel=0.01, abs=1e-6)
         assert h["max_altitude_dev_m"] == pytest.approx(dz, rel=0.01, abs=1e-9)

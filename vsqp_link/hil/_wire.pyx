@@ -11,18 +11,24 @@ from vsqp_link._arrays cimport _data
 cnp.import_array()
 
 
-def round_single(tuple sources, tuple targets):
-    """Each array of ``sources`` rounded to float32, into the float64 array of
-    ``targets`` at the same place (same sizes, C-contiguous)."""
+def rounded(tuple sources):
+    """Each array of ``sources`` (C-contiguous float64) rounded to float32, as a new
+    float64 array of its shape: the tuple of them."""
     cdef Py_ssize_t k, i, size
     cdef double* src
     cdef double* dst
+    cdef cnp.ndarray a, b
+    out = []
     for k in range(len(sources)):
-        size = cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
-        src = _data(sources[k], size, False)
-        dst = _data(targets[k], size, True)
+        a = <cnp.ndarray> sources[k]
+        size = cnp.PyArray_SIZE(a)
+        src = _data(a, size, False)
+        b = cnp.PyArray_SimpleNew(cnp.PyArray_NDIM(a), cnp.PyArray_DIMS(a), cnp.NPY_DOUBLE)
+        dst = <double*> cnp.PyArray_DATA(b)
         for i in range(size):
             dst[i] = <double> (<float> src[i])
+        out.append(b)
+    return tuple(out)
 
 
 def round_command(cnp.ndarray u_, cnp.ndarray c_min_, cnp.ndarray scale_,

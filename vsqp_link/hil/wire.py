@@ -48,10 +48,11 @@ class SingleWire:
             packet.position_ned_m,
             packet.velocity_ned_m_s,
         )
-        if not all(a.dtype == np.float64 and a.flags.c_contiguous for a in sent):
+        try:
+            accel, gyro, attitude, position, velocity = self._kernel.rounded(sent)
+        except ValueError:  # not contiguous float64 (the IMU's own arrays always are)
             sent = tuple(np.ascontiguousarray(a, dtype=float) for a in sent)
-        accel, gyro, attitude, position, velocity = rounded = tuple(np.empty(a.shape) for a in sent)
-        self._kernel.round_single(sent, rounded)
+            accel, gyro, attitude, position, velocity = self._kernel.rounded(sent)
         return SensorPacket(
             packet.time_us,
             accel,

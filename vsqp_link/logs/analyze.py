@@ -1,10 +1,10 @@
 """``vsqp-link logs analyze``: step statistics over repetitions, read from a log.
 
-Reads the step markers, then only the ground-truth messages inside each step's window
-(the indexed reader skips the chunks outside them); a step's count of ticks with a
-command at a limit comes from its ``step_end`` marker, not from the commands. Groups the
-steps by controller, sequence, axis and amplitude, and hands each group to
-:func:`vsqp_link.analysis.repetitions.step_statistics`.
+Reads the step markers, then only the ticks inside each step's window (the indexed
+reader skips the chunks outside them), and of each only the outputs' floats; a step's
+count of ticks with a command at a limit comes from its ``step_end`` marker, not from
+the commands. Groups the steps by controller, sequence, axis and amplitude, and hands
+each group to :func:`vsqp_link.analysis.repetitions.step_statistics`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ import numpy as np
 from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.repetitions import Repetition, StepStatistics, step_statistics
 from vsqp_link.errors import ConfigError, RecorderError
-from vsqp_link.logs.reader import open_log, read_markers
+from vsqp_link.logs.cdr import CdrLayout
+from vsqp_link.logs.reader import TICK, open_log, read_markers
 
 __all__ = ["analyze_log", "read_repetitions"]
 
@@ -51,9 +52,11 @@ def read_repetitions(
             raise RecorderError(
                 f"{path}: no summary (a truncated log? run `vsqp-link logs recover`)"
             )
-        topics = {c.topic for c in summary.channels.values()}
-        if TRUTH not in topics or MARKERS not in topics:
-            raise ConfigError(f"{path}: no {TRUTH} or {MARKERS} channel: not a vsqp-link log")
+        channels = {c.topic: c for c in summary.channels.values()}
+        topic = TICK if TICK in channels else TRUTH  # format 2, or 1 (logs.schemas)
+        if topic not in channels or MARKERS not in channels:
+            raise ConfigError(f"{path}: no {TICK} or {MARKERS} channel: not a vsqp-link log")
+        pick = _outputs(CdrLayout(summary.schemas[channels[topic].schema_id].data.decode()))
         markers = read_markers(reader)
         runs_end = {body["run_index"]: t for t, body in markers if body["kind"] == "run_end"}
         open_steps: dict[tuple[int, int | None], tuple[int, dict]] = {}
@@ -84,11 +87,9 @@ def read_repetitions(
             if run_end is not None:
                 hi = min(hi, run_end)
             times, rows = [], []
-            window = reader.iter_decoded_messages(topics=[TRUTH], starting_at=lo, ending_at=hi)
-            for _, _, m, truth in window:
-                out = truth["outputs"]
+            for _, _, m in reader.iter_messages(topics=[topic], starting_at=lo, ending_at=hi):
                 times.append(m.log_time)
-                rows.append([out[k] for k in OUTPUTS])
+                rows.append(pick(m.data))
             t_rel = (np.array(times, dtype=np.int64) - start) * 1e-9
             if rate is None and len(t_rel) > 1:
                 rate = 1.0 / float(np.median(np.diff(t_rel)))
@@ -108,6 +109,19 @@ def read_repetitions(
             if progress is not None:
                 progress(done, len(windows))
     return reps, rate or 500.0
+
+
+def _outputs(layout: CdrLayout) -> Callable[[bytes], np.ndarray]:
+    """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]`` of a tick's (or a format-1
+    truth message's) bytes, read from the floats the schema places them at."""
+    if "outputs" in layout.slices:  # format 1: the truth message has them
+        start, _ = layout.slices["outputs"]
+        index = np.arange(start, start + len(OUTPUTS))
+    else:
+        force, _ = layout.slices["truth.specific_force_m_s2"]
+        accel, _ = layout.slices["truth.angular_accel_rad_s2"]
+        index = np.array([force + 2, accel, accel + 1, accel + 2])
+    return lambda data: layout.floats(data)[index]
 
 
 def analyze_log(

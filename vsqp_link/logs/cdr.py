@@ -1,12 +1,12 @@
 """The log's high-rate channels in a binary encoding Foxglove decodes: ROS 2 message
 definitions (schema encoding ``ros2msg``) and CDR messages (message encoding ``cdr``).
 
-A message here is a ``builtin_interfaces/Time`` stamp, then float64 scalars, fixed-size
-float64 arrays and nested messages of those, then at most a few ``bool`` and ``string``
-fields. Such a message has one fixed layout (its strings aside): the recorder packs it
-with one :class:`struct.Struct`, a reader decodes it from the schema text the file
-holds, never from this module's constants, so any log of this form opens. Units are in
-each field's comment.
+A message here is a ``builtin_interfaces/Time`` stamp, then float scalars, fixed-size
+float arrays and nested messages of those (all float32 or all float64), then at most a
+few ``bool`` and ``string`` fields. Such a message has one fixed layout (its strings
+aside): the recorder packs it with one :class:`struct.Struct`, a reader decodes it from
+the schema text the file holds, never from this module's constants, so any log of this
+form opens. Units are in each field's comment.
 
 CDR (OMG's Common Data Representation, as ROS 2 writes it): a 4-byte encapsulation
 header (``00 01 00 00``: little-endian CDR), then the fields in order, each aligned to
@@ -23,6 +23,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 __all__ = ["CdrLayout", "MESSAGE_TYPES", "definition", "parse_definition"]
 
 _HEADER = b"\x00\x01\x00\x00"
@@ -33,17 +35,41 @@ _TIME = "builtin_interfaces/Time"
 _TIME_TEXT = "int32 sec\nuint32 nanosec\n"
 
 _QUATERNION = "vsqp_link/Quaternion"
-_OUTPUTS = "vsqp_link/Outputs"
+_TRUTH = "vsqp_link/Truth"
+_IMU = "vsqp_link/Imu"
+_ACTUATORS = "vsqp_link/Actuators"
+_CONTROLLER = "vsqp_link/Controller"
 _GPS = "vsqp_link/GpsFix"
+
+_OUT = "[a_z m/s^2, p_dot, q_dot, r_dot rad/s^2]"
 
 _SUBTYPES: dict[str, str] = {
     _QUATERNION: "# A rotation as a unit quaternion (Hamilton, scalar first)\n"
-    "float64 w\nfloat64 x\nfloat64 y\nfloat64 z\n",
-    _OUTPUTS: "# The controlled outputs\n"
-    "float64 a_z  # vertical specific force, positive down [m/s^2]\n"
-    "float64 p_dot  # roll acceleration [rad/s^2]\n"
-    "float64 q_dot  # pitch acceleration [rad/s^2]\n"
-    "float64 r_dot  # yaw acceleration [rad/s^2]\n",
+    "float32 w\nfloat32 x\nfloat32 y\nfloat32 z\n",
+    _TRUTH: "# Ground truth of the simulated vehicle (NED world, FRD body). The controlled\n"
+    "# outputs are specific_force_m_s2[2] (a_z) and angular_accel_rad_s2 (p_dot, q_dot, r_dot)\n"
+    "float32[3] position_ned_m  # position north, east, down [m]\n"
+    "float32[3] velocity_ned_m_s  # velocity north, east, down [m/s]\n"
+    f"{_QUATERNION} attitude  # body to NED\n"
+    "float32[3] rates_rad_s  # body rates p, q, r [rad/s]\n"
+    "float32[3] specific_force_m_s2  # body specific force x, y, z [m/s^2]\n"
+    "float32[3] angular_accel_rad_s2  # body angular acceleration [rad/s^2]\n"
+    "float32[{n}] motors_pprz  # motor states, airframe order [pprz]\n",
+    _IMU: "# IMU sample sent to the flight controller\n"
+    "float32[3] accel_m_s2  # accelerometer, body specific force x, y, z [m/s^2]\n"
+    "float32[3] gyro_rad_s  # gyroscope, body rates p, q, r [rad/s]\n",
+    _ACTUATORS: "# Actuator commands received from the flight controller, and the motor state\n"
+    "# measured\n"
+    "float32[{n}] command_pprz  # commands, airframe motor order [pprz]\n"
+    "float32[{n}] measured_pprz  # measured motor state (with sensor noise) [pprz]\n",
+    _CONTROLLER: "# Internals of an in-process control law (NaN when the law runs elsewhere)\n"
+    f"float32[4] y_measured  # outputs from the sensors, unfiltered {_OUT}\n"
+    f"float32[4] y_used  # outputs the law used (filtered or estimated) {_OUT}\n"
+    f"float32[4] y_desired  # inner-loop demand y_d (ANDI) or nu (INDI) {_OUT}\n"
+    "float32[4] pseudo_control  # ANDI: v = eps_y (y_d - y) [output unit/s]; "
+    "INDI, LL-INDI: nu - y [output unit]\n"
+    "float32[{n}] du_pprz  # actuator increments [pprz]\n"
+    "float32[{n}] u_model_pprz  # actuator state the controller believes [pprz]\n",
     _GPS: "# A GPS fix (sent at the GPS rate; sampled every tick)\n"
     "float64 latitude_deg  # [deg]\n"
     "float64 longitude_deg  # [deg]\n"
@@ -51,25 +77,16 @@ _SUBTYPES: dict[str, str] = {
     "float64[3] velocity_ned_m_s  # velocity north, east, down [m/s]\n",
 }
 
-_OUT = "[a_z m/s^2, p_dot, q_dot, r_dot rad/s^2]"
-
 MESSAGE_TYPES: dict[str, str] = {
-    "vsqp_link/msg/Truth": "# Ground truth of the simulated vehicle at the control tick "
-    "(NED world, FRD body)\n"
+    "vsqp_link/msg/Tick": "# One control tick: the plant, what was sent, what came back\n"
     f"{_TIME} timestamp  # simulation time\n"
-    "float64[3] position_ned_m  # position north, east, down [m]\n"
-    "float64[3] velocity_ned_m_s  # velocity north, east, down [m/s]\n"
-    f"{_QUATERNION} attitude  # body to NED\n"
-    "float64[3] rates_rad_s  # body rates p, q, r [rad/s]\n"
-    "float64[3] specific_force_m_s2  # body specific force x, y, z [m/s^2]\n"
-    "float64[3] angular_accel_rad_s2  # body angular acceleration [rad/s^2]\n"
-    f"{_OUTPUTS} outputs  # a_z [m/s^2, positive down], p_dot, q_dot, r_dot [rad/s^2]\n"
-    "float64[{n}] motors_pprz  # motor states, airframe order [pprz]\n"
-    "bool on_ground  # resting on the ground\n",
-    "vsqp_link/msg/Imu": "# IMU sample sent to the flight controller\n"
-    f"{_TIME} timestamp  # simulation time\n"
-    "float64[3] accel_m_s2  # accelerometer, body specific force x, y, z [m/s^2]\n"
-    "float64[3] gyro_rad_s  # gyroscope, body rates p, q, r [rad/s]\n",
+    f"{_TRUTH} truth  # the plant at the tick\n"
+    f"{_IMU} imu  # the IMU sample sent\n"
+    f"{_ACTUATORS} actuators  # the commands answered\n"
+    f"{_CONTROLLER} controller  # the in-process law's internals\n"
+    "bool on_ground  # resting on the ground\n"
+    "bool armed  # the flight controller is armed\n"
+    "string law  # andi, indi or ll-indi; empty when the law runs elsewhere\n",
     "vsqp_link/msg/Navigation": "# Magnetometer, barometer and GPS sent to the flight "
     "controller (HIL runs)\n"
     f"{_TIME} timestamp  # simulation time\n"
@@ -78,35 +95,32 @@ MESSAGE_TYPES: dict[str, str] = {
     "float64 pressure_altitude_m  # barometric altitude above mean sea level (ISA) [m]\n"
     "float64 temperature_c  # temperature [degC]\n"
     f"{_GPS} gps  # the GPS fix\n",
-    "vsqp_link/msg/Actuators": "# Actuator commands received from the flight controller, "
-    "and the motor state measured\n"
-    f"{_TIME} timestamp  # simulation time\n"
-    "float64[{n}] command_pprz  # commands, airframe motor order [pprz]\n"
-    "float64[{n}] measured_pprz  # measured motor state (with sensor noise) [pprz]\n"
-    "bool armed  # the flight controller is armed\n",
-    "vsqp_link/msg/Controller": "# Internals of an in-process control law\n"
-    f"{_TIME} timestamp  # simulation time\n"
-    f"float64[4] y_measured  # outputs from the sensors, unfiltered {_OUT}\n"
-    f"float64[4] y_used  # outputs the law used (filtered or estimated) {_OUT}\n"
-    f"float64[4] y_desired  # inner-loop demand y_d (ANDI) or nu (INDI) {_OUT}\n"
-    "float64[4] pseudo_control  # ANDI: v = eps_y (y_d - y) [output unit/s]; "
-    "INDI, LL-INDI: nu - y [output unit]\n"
-    "float64[{n}] du_pprz  # actuator increments [pprz]\n"
-    "float64[{n}] u_model_pprz  # actuator state the controller believes [pprz]\n"
-    "string controller  # andi, indi or ll-indi\n",
 }
-"""The ROS 2 definition of each high-rate message; ``{n}`` is the number of motors."""
+"""The ROS 2 definition of each high-rate message; ``{n}`` is the number of motors.
+
+The tick is float32 (a sensor's precision, and half the bytes); the navigation message
+keeps float64 for the GPS's latitude and longitude. Logs of format 1 had ``/vsqp/truth``,
+``/vsqp/imu``, ``/vsqp/actuators`` and ``/vsqp/controller`` in float64 instead of the
+tick: :mod:`vsqp_link.logs.reader` reads both.
+"""
 
 
 def definition(name: str, n_actuators: int) -> str:
     """The full ``ros2msg`` schema text of message ``name``: its definition, then the
     definition of every type it uses, each after a separator line and ``MSG: type``."""
-    text = MESSAGE_TYPES[name].replace("{n}", str(n_actuators))
-    used = [t for t in (_TIME, *_SUBTYPES) if re.search(rf"^{re.escape(t)} ", text, re.M)]
+    bodies = {_TIME: _TIME_TEXT, **_SUBTYPES}
+    text = MESSAGE_TYPES[name]
+    used: list[str] = []
+    pending = [text]
+    while pending:  # the types used, and the types they use, each once
+        body = pending.pop(0)
+        for t in bodies:
+            if t not in used and re.search(rf"^{re.escape(t)} ", body, re.M):
+                used.append(t)
+                pending.append(bodies[t])
     for t in used:
-        body = _TIME_TEXT if t == _TIME else _SUBTYPES[t]
-        text += f"{_SEPARATOR}\nMSG: {t}\n{body}"
-    return text
+        text += f"{_SEPARATOR}\nMSG: {t}\n{bodies[t]}"
+    return text.replace("{n}", str(n_actuators))
 
 
 @dataclass(frozen=True)
@@ -155,7 +169,8 @@ class CdrLayout:
         it).
 
     Decoded messages are dicts shaped as the JSON messages of earlier logs: nested
-    types are dicts, arrays lists, the stamp ``{"sec", "nsec"}``.
+    types are dicts, arrays lists, the stamp ``{"sec", "nsec"}``. The floats of one
+    message are all float32 or all float64 (so that none needs padding).
     """
 
     def __init__(self, text: str) -> None:
@@ -163,7 +178,19 @@ class CdrLayout:
         if not main or main[0].type != _TIME:
             raise ValueError("a vsqp-link message starts with a builtin_interfaces/Time stamp")
         self._fields = main[1:]
-        self.n_floats = sum(self._floats(f) for f in self._fields if f.type not in _TAIL)
+        kinds: set[str] = set()
+        self.slices: dict[str, tuple[int, int]] = {}
+        """Each float field by its dotted path (``truth.rates_rad_s``): its first index
+        and its count among the message's floats (:meth:`floats`)."""
+        self.n_floats = 0
+        for f in self._fields:
+            if f.type not in _TAIL:
+                self.n_floats = self._place(f, f.name, self.n_floats, kinds)
+        if len(kinds) > 1:
+            raise ValueError("float32 and float64 fields in one message: not a fixed layout")
+        self.float_type = kinds.pop() if kinds else "float64"
+        code = "f" if self.float_type == "float32" else "d"
+        self.dtype = "<f4" if code == "f" else "<f8"
         tail = [f for f in self._fields if f.type in _TAIL]
         if any(f.type not in _TAIL for f in self._fields[len(self._fields) - len(tail) :]) or any(
             f.count is not None for f in tail
@@ -172,43 +199,74 @@ class CdrLayout:
         self._tail = tail
         self._bools = [f for f in tail if f.type == "bool"]
         self._strings = [f for f in tail if f.type == "string"]
-        fixed = f"<4siI{self.n_floats}d{len(self._bools)}?"
+        fixed = f"<4siI{self.n_floats}{code}{len(self._bools)}?"
         self._struct = struct.Struct(fixed)
         self.fixed_size = self._struct.size
         self._stamp = struct.Struct("<4siI")
+        self._tails: dict[tuple[bool | str, ...], bytes] = {}
 
-    def _floats(self, f: _Field) -> int:
-        if f.type == "float64":
-            return f.count or 1
-        if f.type in self._types:
-            return (f.count or 1) * sum(self._floats(g) for g in self._types[f.type])
-        raise ValueError(f"field {f.name}: type {f.type} is not float64 or a message of them")
+    def _place(self, f: _Field, path: str, at: int, kinds: set[str]) -> int:
+        """Record the slice of field ``f`` (and of its own fields) from float ``at``."""
+        if f.type in _FLOATS:
+            kinds.add(f.type)
+            self.slices[path] = (at, f.count or 1)
+            return at + (f.count or 1)
+        if f.type not in self._types:
+            raise ValueError(f"field {f.name}: type {f.type} is not a float or a message of them")
+        start = at
+        for i in range(f.count or 1):
+            item = path if f.count is None else f"{path}[{i}]"
+            for g in self._types[f.type]:
+                at = self._place(g, f"{item}.{g.name}", at, kinds)
+        self.slices[path] = (start, at - start)
+        return at
 
     # -- writing ------------------------------------------------------------------------
     def pack(self, sec: int, nsec: int, floats: Sequence[Any], *tail: bool | str) -> bytes:
         """One CDR message: the stamp, the floats in field order, the bools, the strings.
 
-        ``floats`` is a sequence of float64 numpy arrays whose elements, one array after
-        the other, are the message's floats: their bytes are the CDR floats (little-endian,
-        aligned by the 8-byte stamp before them), joined without a copy into one array.
+        ``floats`` is a sequence of numpy arrays of the message's float type (``dtype``)
+        whose elements, one array after the other, are the message's floats: their bytes
+        are the CDR floats (little-endian, aligned by the 8-byte stamp before them).
         """
+        return self.pack_floats(sec, nsec, self.float_bytes(floats), *tail)
+
+    def float_bytes(self, floats: Sequence[Any]) -> bytes:
+        """The bytes of ``floats`` (arrays of ``dtype``) as the message carries them."""
         if _LITTLE:
-            body = b"".join([a.tobytes() for a in floats])
-        else:
-            body = b"".join([a.astype("<f8").tobytes() for a in floats])
-        if len(body) != 8 * self.n_floats:
-            raise ValueError(f"expected {self.n_floats} float64 values, got {len(body)} bytes")
-        data = self._stamp.pack(_HEADER, sec, nsec) + body
+            return b"".join([a.tobytes() for a in floats])
+        return b"".join([a.astype(self.dtype).tobytes() for a in floats])
+
+    def pack_floats(self, sec: int, nsec: int, body: bytes, *tail: bool | str) -> bytes:
+        """One CDR message from the bytes of its floats (:meth:`float_bytes`)."""
+        if len(body) != self._struct.size - 12 - len(self._bools):
+            raise ValueError(
+                f"expected {self.n_floats} {self.float_type} values, got {len(body)} bytes"
+            )
+        end = self._tails.get(tail)
+        if end is None:  # a tick's bools and strings take few values: each packed once
+            end = self._tail_bytes(tail)
+            if len(self._tails) < 64:
+                self._tails[tail] = end
+        return self._stamp.pack(_HEADER, sec, nsec) + body + end
+
+    def _tail_bytes(self, tail: tuple[bool | str, ...]) -> bytes:
+        """The bytes after the floats: the bools, then each string aligned to 4 (counted
+        from the end of the 4-byte header, as CDR counts)."""
         nb = len(self._bools)
-        if nb:
-            data += bytes(bool(b) for b in tail[:nb])
+        start = self.fixed_size - nb  # where the bools begin in the message
+        data = bytes(bool(b) for b in tail[:nb])
         for s in tail[nb:]:
             raw = str(s).encode() + b"\x00"
-            pad = -(len(data) - 4) % 4
+            pad = -(start + len(data) - 4) % 4
             data += b"\x00" * pad + struct.pack("<I", len(raw)) + raw
         return data
 
     # -- reading ------------------------------------------------------------------------
+    def floats(self, data: bytes) -> Any:
+        """The message's floats as a numpy array (a view of ``data``), in field order."""
+        return np.frombuffer(data, self.dtype, self.n_floats, 12)
+
     def decode(self, data: bytes) -> dict[str, Any]:
         values = self._struct.unpack_from(data)
         out: dict[str, Any] = {"timestamp": {"sec": values[1], "nsec": values[2]}}
@@ -229,7 +287,7 @@ class CdrLayout:
         return out
 
     def _value(self, f: _Field, floats: tuple[float, ...], at: int) -> tuple[Any, int]:
-        if f.type == "float64":
+        if f.type in _FLOATS:
             if f.count is None:
                 return floats[at], at + 1
             return list(floats[at : at + f.count]), at + f.count
@@ -242,4 +300,5 @@ class CdrLayout:
         return (items[0] if f.count is None else items), at
 
 
+_FLOATS = ("float32", "float64")
 _TAIL = ("bool", "string")

@@ -22,6 +22,8 @@ from vsqp_link.logs.recorder import warning_event
 
 __all__ = [
     "Decoders",
+    "PARTS",
+    "TICK",
     "iter_messages",
     "read_markers",
     "open_log",
@@ -78,13 +80,57 @@ def open_log(path: str | Path) -> Iterator[McapReader]:
         raise _damaged(path, exc) from None
 
 
+TICK = "/vsqp/tick"
+PARTS = {
+    "/vsqp/truth": "truth",
+    "/vsqp/imu": "imu",
+    "/vsqp/actuators": "actuators",
+    "/vsqp/controller": "controller",
+}
+"""The channels of a format-1 log that a format-2 log holds as parts of ``/vsqp/tick``
+(:data:`vsqp_link.logs.schemas.LOG_FORMAT`): asked for by these names, a log of either
+format gives the same messages."""
+
+
+def _part(name: str, tick: dict[str, Any]) -> dict[str, Any] | None:
+    """Part ``name`` of a decoded tick, shaped as the format-1 message of its channel
+    (None for the internals of a law that ran elsewhere)."""
+    body = {"timestamp": tick["timestamp"], **tick[name]}
+    if name == "truth":
+        force, accel = body["specific_force_m_s2"], body["angular_accel_rad_s2"]
+        body["outputs"] = {"a_z": force[2], "p_dot": accel[0], "q_dot": accel[1], "r_dot": accel[2]}
+        body["on_ground"] = tick["on_ground"]
+    elif name == "actuators":
+        body["armed"] = tick["armed"]
+    elif name == "controller":
+        if not tick["law"]:
+            return None
+        body["controller"] = tick["law"]
+    return body
+
+
 def iter_messages(
     path: str | Path, topics: list[str] | None = None
 ) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """``(topic, log_time_ns, decoded message)`` in log-time order (:class:`Decoders`)."""
+    """``(topic, log_time_ns, decoded message)`` in log-time order (:class:`Decoders`).
+
+    ``topics`` may name the channels of format 1 (:data:`PARTS`): a log of format 2 gives
+    them from its ticks.
+    """
+    parts = [(t, PARTS[t]) for t in topics or () if t in PARTS]
+    wanted = None if topics is None else [*topics, TICK] if parts else topics
+    raw_tick = topics is None or TICK in topics
     with open_log(path) as reader:
-        for _schema, channel, message, body in reader.iter_decoded_messages(topics=topics):
-            yield channel.topic, message.log_time, body
+        for _schema, channel, message, body in reader.iter_decoded_messages(topics=wanted):
+            if channel.topic != TICK:
+                yield channel.topic, message.log_time, body
+                continue
+            if raw_tick:
+                yield TICK, message.log_time, body
+            for topic, name in parts:
+                part = _part(name, body)
+                if part is not None:
+                    yield topic, message.log_time, part
 
 
 def read_topic(path: str | Path, topic: str) -> tuple[np.ndarray, list[dict[str, Any]]]:

@@ -1,8 +1,8 @@
 """The MCAP recorder: every signal of a run, in encodings Foxglove reads.
 
-Channels: ``/vsqp/truth``, ``/vsqp/imu``, ``/vsqp/actuators`` and ``/vsqp/controller`` at
-every control tick (and ``/vsqp/navigation`` in HIL runs), ROS 2 messages in CDR
-(:mod:`vsqp_link.logs.cdr`: a fifth of the bytes of JSON, and exact doubles); the
+Channels: ``/vsqp/tick`` at every control tick, one message with the truth, the IMU
+sample, the actuators and the in-process law's internals (and ``/vsqp/navigation`` in
+HIL runs), ROS 2 messages in CDR (:mod:`vsqp_link.logs.cdr`, float32); the
 low-rate ones JSON with JSON Schemas (:mod:`vsqp_link.logs.schemas`): ``/vsqp/pose``
 (``foxglove.PoseInFrame``) at 50 Hz for the 3D panel; ``/vsqp/reference`` when the
 reference changes; ``/vsqp/markers`` at run and step boundaries; ``/vsqp/events``
@@ -38,11 +38,12 @@ from types import TracebackType
 from typing import Any
 
 import foxglove
+import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import CdrLayout, definition
-from vsqp_link.logs.schemas import CDR_TOPICS, SCHEMAS, TOPICS
+from vsqp_link.logs.schemas import CDR_TOPICS, LOG_FORMAT, SCHEMAS, TOPICS
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 
@@ -98,9 +99,8 @@ _COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, None: 
 _TS = '{"timestamp":{"sec":%d,"nsec":%d},'
 
 
-# ten significant digits: a third of the cost of repr() per float, and finer than any
-# sensor; the in-memory trace keeps full precision where a test needs it
-_F = "%.10g"
+# the pose for the 3D panel: seven significant digits, a float32's (as the tick's)
+_F = "%.7g"
 
 
 class McapRecorder:
@@ -143,7 +143,8 @@ class McapRecorder:
     ) -> None:
         self.path = Path(path)
         self.n = n_actuators
-        self.metadata = metadata or {}
+        self.metadata = dict(metadata or {})
+        self.metadata["run"] = {**self.metadata.get("run", {}), "log_format": str(LOG_FORMAT)}
         self.chunk_size = chunk_size
         self.compression = compression
         self.pose_every = pose_every
@@ -166,11 +167,15 @@ class McapRecorder:
             name: definition(name, n_actuators) for name in set(CDR_TOPICS.values())
         }
         layout = {name: CdrLayout(text) for name, text in self._schema_text.items()}
-        self._truth = layout[CDR_TOPICS["/vsqp/truth"]].pack
-        self._imu = layout[CDR_TOPICS["/vsqp/imu"]].pack
+        tick = layout[CDR_TOPICS["/vsqp/tick"]]
+        self._tick = tick.pack_floats
         self._nav = layout[CDR_TOPICS["/vsqp/navigation"]].pack
-        self._act = layout[CDR_TOPICS["/vsqp/actuators"]].pack
-        self._ctl = layout[CDR_TOPICS["/vsqp/controller"]].pack
+        internals = tick.slices["controller"][1]
+        self._no_internals = np.full(internals, np.nan, _F32).tobytes()
+        # the tick's floats, cast into float32 here: the plant's side, and the answer's
+        self._plant_row = np.empty((1, tick.slices["actuators"][0]), _F32)
+        self._answer_row = np.empty((1, 2 * n_actuators + internals), _F32)
+        self._plant_part: tuple[int, bytes, bool] | None = None  # (time_us, floats, on ground)
         self._pose_fmt = (
             f'{_TS}"frame_id":"ned","pose":{{"position":{{"x":{_F},"y":{_F},"z":{_F}}},'
             f'"orientation":{{"x":{_F},"y":{_F},"z":{_F},"w":{_F}}}}}}}'
@@ -446,15 +451,15 @@ class McapRecorder:
             state.rates_rad_s,
             truth.specific_force_m_s2,
             truth.angular_accel_rad_s2,
-            truth.outputs,
             state.motors_pprz,
-        )  # one vehicle: each array's bytes are its row's
-        ground = bool(state.on_ground[0])
-        self._add("/vsqp/truth", time_us, self._truth(*ts, row, ground))
-        self._add("/vsqp/imu", time_us, self._imu(*ts, (packet.accel, packet.gyro)))
+            packet.accel,
+            packet.gyro,
+        )  # one vehicle: each array is its row; the tick message is written with the answer
+        np.concatenate(row, axis=1, out=self._plant_row, casting="same_kind")
+        self._plant_part = (time_us, self._plant_row.tobytes(), bool(state.on_ground[0]))
         nav = packet.navigation
         if nav is not None:
-            row = (
+            fix = (
                 nav.mag_gauss,
                 nav.pressure_hpa[:1],
                 nav.pressure_altitude_m[:1],
@@ -464,7 +469,7 @@ class McapRecorder:
                 nav.gps_altitude_m[:1],
                 nav.gps_velocity_ned_m_s,
             )
-            self._add("/vsqp/navigation", time_us, self._nav(*ts, row))
+            self._add("/vsqp/navigation", time_us, self._nav(*ts, fix))
         if self._ticks % self.pose_every == 0:
             p = state.position_ned_m[0].tolist()
             w, x, y, z = state.attitude[0].tolist()
@@ -474,16 +479,30 @@ class McapRecorder:
     def record_command(
         self, time_us: int, state: PlantState, packet: SensorPacket, command: ActuatorCommand
     ) -> None:
-        """The flight controller's answer: actuator commands and, in-process, internals."""
+        """The flight controller's answer (actuator commands and, in-process, the law's
+        internals): with the plant's side of :meth:`record_plant`, the tick's message."""
+        part = self._plant_part
+        if part is None or part[0] != time_us:
+            raise RecorderError(f"log {self.path}: a tick's answer without its plant record")
+        self._plant_part = None
         sec, usec = divmod(time_us, 1_000_000)
-        ts = (sec, usec * 1000)
         measured = state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz
-        row = (command.u_pprz, measured)
-        self._add("/vsqp/actuators", time_us, self._act(*ts, row, bool(command.armed)))
         c = command.internals
-        if c is not None:
-            inner = (c.packed,)  # y_measured, y_used, y_desired, v, du, u_model
-            self._add("/vsqp/controller", time_us, self._ctl(*ts, inner, self._controller))
+        width = 2 * self.n
+        if c is None:
+            np.concatenate((command.u_pprz, measured), axis=1, out=self._answer_row[:, :width])
+            floats = part[1] + self._answer_row[:, :width].tobytes() + self._no_internals
+            law = ""
+        else:  # y_measured, y_used, y_desired, v, du, u_model
+            answer = (command.u_pprz, measured, c.packed)
+            np.concatenate(answer, axis=1, out=self._answer_row, casting="same_kind")
+            floats = part[1] + self._answer_row.tobytes()
+            law = self._controller
+        data = self._tick(sec, usec * 1000, floats, part[2], bool(command.armed), law)
+        self._add("/vsqp/tick", time_us, data)
+
+
+_F32 = np.dtype("<f4")
 
 
 def _reason(exc: BaseException | str | None) -> str:

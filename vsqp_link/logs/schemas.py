@@ -12,7 +12,12 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["CDR_TOPICS", "SCHEMAS", "TOPICS"]
+__all__ = ["CDR_TOPICS", "LOG_FORMAT", "SCHEMAS", "TOPICS"]
+
+LOG_FORMAT = 2
+"""The layout of the log's channels, in the ``run`` metadata record as ``log_format``.
+1: ``/vsqp/truth``, ``/vsqp/imu``, ``/vsqp/actuators``, ``/vsqp/controller`` (float64);
+2: one ``/vsqp/tick`` message per control tick (float32)."""
 
 _TIME = {
     "type": "object",
@@ -195,10 +200,7 @@ TOPICS: dict[str, str] = {
 """Channel topic to schema name: the JSON channels."""
 
 CDR_TOPICS: dict[str, str] = {
-    "/vsqp/truth": "vsqp_link/msg/Truth",
-    "/vsqp/imu": "vsqp_link/msg/Imu",
+    "/vsqp/tick": "vsqp_link/msg/Tick",
     "/vsqp/navigation": "vsqp_link/msg/Navigation",
-    "/vsqp/actuators": "vsqp_link/msg/Actuators",
-    "/vsqp/controller": "vsqp_link/msg/Controller",
 }
 """The high-rate channels, ROS 2 messages in CDR (:mod:`vsqp_link.logs.cdr`)."""
