@@ -25,6 +25,15 @@ from vsqp_link._arrays cimport _data, _flags
 cnp.import_array()
 
 
+cdef inline void _outputs(const double* force, const double* alpha, double* y) noexcept:
+    """The controlled outputs of one vehicle: ``a_z`` (body z specific force) and the
+    angular accelerations ``p_dot, q_dot, r_dot``."""
+    y[0] = force[2]
+    y[1] = alpha[0]
+    y[2] = alpha[1]
+    y[3] = alpha[2]
+
+
 cdef class PlantKernel:
     """The constants of one airframe's plant (built by ``Plant``)."""
 
@@ -53,10 +62,11 @@ cdef class PlantKernel:
              cnp.ndarray u_, cnp.ndarray u_cmd_, cnp.ndarray was_on_ground_,
              cnp.ndarray p_new_, cnp.ndarray v_new_, cnp.ndarray q_new_, cnp.ndarray w_new_,
              cnp.ndarray u_new_, cnp.ndarray target_, cnp.ndarray on_ground_, int steps=1,
-             force_=None, alpha_=None, u_dot_=None):
+             force_=None, alpha_=None, u_dot_=None, outputs_=None):
         """``steps`` plant steps of every vehicle with ``u_cmd`` held, into the
         ``*_new`` arrays (all (B, .), C-contiguous; ``on_ground`` bytes); with ``force``,
-        ``alpha`` and ``u_dot``, also the truth of the new state (as :meth:`truth`)."""
+        ``alpha``, ``u_dot`` and ``outputs``, also the truth of the new state (as
+        :meth:`truth`)."""
         cdef Py_ssize_t B = cnp.PyArray_DIM(p_, 0)
         cdef int n = self.n
         cdef double* p = _data(p_, 3 * B, False)
@@ -77,6 +87,7 @@ cdef class PlantKernel:
         cdef double* force = _data(force_, 3 * B, True) if with_truth else NULL
         cdef double* alpha = _data(alpha_, 3 * B, True) if with_truth else NULL
         cdef double* u_dot = _data(u_dot_, n * B, True) if with_truth else NULL
+        cdef double* outputs = _data(outputs_, 4 * B, True) if with_truth else NULL
         cdef Py_ssize_t b, i, j
         cdef int k
         cdef double c
@@ -110,6 +121,7 @@ cdef class PlantKernel:
             if with_truth:
                 self._truth(x + 6, x + 10, uu, cc, ground, force + 3 * b, alpha + 3 * b,
                             u_dot + n * b)
+                _outputs(force + 3 * b, alpha + 3 * b, outputs + 4 * b)
 
     cdef unsigned char _step(self, double* x, double* u, const double* c,
                              unsigned char was_on_ground) noexcept:
@@ -206,8 +218,9 @@ cdef class PlantKernel:
 
     def truth(self, cnp.ndarray q_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray target_,
               cnp.ndarray on_ground_, cnp.ndarray force_, cnp.ndarray alpha_,
-              cnp.ndarray u_dot_):
-        """Specific force, angular acceleration and motor rates at an instant (B, .)."""
+              cnp.ndarray u_dot_, cnp.ndarray outputs_):
+        """Specific force, angular acceleration, motor rates and the controlled outputs
+        ``[a_z, p_dot, q_dot, r_dot]`` at an instant (B, .)."""
         cdef Py_ssize_t B = cnp.PyArray_DIM(q_, 0)
         cdef Py_ssize_t n = self.n, b
         cdef double* q = _data(q_, 4 * B, False)
@@ -218,9 +231,11 @@ cdef class PlantKernel:
         cdef double* force = _data(force_, 3 * B, True)
         cdef double* alpha = _data(alpha_, 3 * B, True)
         cdef double* u_dot = _data(u_dot_, n * B, True)
+        cdef double* outputs = _data(outputs_, 4 * B, True)
         for b in range(B):
             self._truth(q + 4 * b, w + 3 * b, u + n * b, target + n * b, on_ground[b],
                         force + 3 * b, alpha + 3 * b, u_dot + n * b)
+            _outputs(force + 3 * b, alpha + 3 * b, outputs + 4 * b)
 
     cdef void _truth(self, const double* q, const double* w, const double* u,
                      const double* target, unsigned char on_ground, double* force,

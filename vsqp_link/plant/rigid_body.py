@@ -120,8 +120,27 @@ class Truth:
 
     @cached_property
     def outputs(self) -> np.ndarray:
-        """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]``, shape (B, 4)."""
+        """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]``, shape (B, 4).
+
+        The plant's kernel writes them with the rest (:meth:`computed`); a truth made
+        otherwise (``dataclasses.replace``) computes them from its fields when asked.
+        """
         return np.concatenate([self.specific_force_m_s2[:, 2:3], self.angular_accel_rad_s2], 1)
+
+    @classmethod
+    def computed(cls, batch: int, n: int) -> tuple[Truth, tuple[np.ndarray, ...]]:
+        """An empty truth for the kernel to fill, and the arrays it fills (its three
+        fields and its outputs, which are then read as a plain attribute)."""
+        e = np.empty
+        truth = cls(e((batch, 3)), e((batch, 3)), e((batch, n)))
+        outputs = e((batch, 4))
+        truth.__dict__["outputs"] = outputs  # the cached_property's own cache
+        return truth, (
+            truth.specific_force_m_s2,
+            truth.angular_accel_rad_s2,
+            truth.motor_rate_pprz_s,
+            outputs,
+        )
 
 
 class Plant:
@@ -239,17 +258,14 @@ class Plant:
     def truth(self, state: PlantState) -> Truth:
         """Specific force and angular acceleration at the instant of ``state`` (the
         compiled kernel's ``truth``)."""
-        B, n = state.motors_pprz.shape
-        truth = Truth(np.empty((B, 3)), np.empty((B, 3)), np.empty((B, n)))
+        truth, filled = Truth.computed(*state.motors_pprz.shape)
         self._kernel.truth(
             state.attitude,
             state.rates_rad_s,
             state.motors_pprz,
             state.command_pprz,
             state.on_ground,
-            truth.specific_force_m_s2,
-            truth.angular_accel_rad_s2,
-            truth.motor_rate_pprz_s,
+            *filled,
         )
         return truth
 
@@ -274,12 +290,15 @@ class Plant:
         self, state: PlantState, u_command: np.ndarray, steps: int = 1
     ) -> tuple[PlantState, Truth]:
         """:meth:`step`, and the :meth:`truth` of the state it ends in, in one call."""
-        B, n = state.motors_pprz.shape
-        truth = Truth(np.empty((B, 3)), np.empty((B, 3)), np.empty((B, n)))
-        return self._step(state, u_command, steps, truth), truth
+        truth, filled = Truth.computed(*state.motors_pprz.shape)
+        return self._step(state, u_command, steps, filled), truth
 
     def _step(
-        self, state: PlantState, u_command: np.ndarray, steps: int, truth: Truth | None
+        self,
+        state: PlantState,
+        u_command: np.ndarray,
+        steps: int,
+        truth: tuple[np.ndarray, ...] | None,
     ) -> PlantState:
         B, n = state.motors_pprz.shape
         e = np.empty
@@ -304,14 +323,6 @@ class Plant:
             out.command_pprz,
             out.on_ground,
             steps,
-            *(
-                ()
-                if truth is None
-                else (
-                    truth.specific_force_m_s2,
-                    truth.angular_accel_rad_s2,
-                    truth.motor_rate_pprz_s,
-                )
-            ),
+            *(truth or ()),
         )
         return out
