@@ -115,7 +115,7 @@ def test_cuts_at_random_offsets_are_reported_and_recover_every_complete_chunk(sm
         assert report.truncated and not report.valid
         expected = sum(n for end, n in chunks if end <= cut)
         out = tmp_path / "fixed.mcap"
-        saved = recover(cut_path, out)
+        saved = recover(cut_path, out).saved
         assert saved == expected == report.recoverable_messages
         assert check(out).valid
         with open(out, "rb") as f:
@@ -180,7 +180,7 @@ def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path):
     assert "Traceback" not in done.stderr
     report = check(path)
     assert report.truncated and report.recoverable_messages > 500
-    assert recover(path, tmp_path / "saved.mcap") == report.recoverable_messages
+    assert recover(path, tmp_path / "saved.mcap").saved == report.recoverable_messages
 
 
 def _start_hil(path):
@@ -229,6 +229,12 @@ def test_a_stop_signal_finishes_the_log(tmp_path, signum):
             json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/vsqp/markers"])
         ]
     assert markers[-1]["kind"] == "run_end" and markers[-1]["note"] == "interrupted"
+    # the log says what stopped the run
+    _, events = read_topic(path, "/vsqp/events")
+    said = [e["message"] for e in events if e["message"].startswith("interrupted by")]
+    assert said == [
+        f"interrupted by {'the user (Ctrl-C)' if signum == signal.SIGINT else 'Terminated'}"
+    ]
 
 
 def test_sigkill_leaves_a_recoverable_log(tmp_path):

@@ -106,13 +106,13 @@ def test_montecarlo_json_contract_and_plot(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["montecarlo", "--uncertainty", "0"], "must be in (0, 1)"),
-        (["montecarlo", "--uncertainty", "1.5"], "must be in (0, 1)"),
+        (["montecarlo", "--uncertainty", "0"], "must be above 0"),
+        (["montecarlo", "--uncertainty", "1.5"], "must be below 1"),
         (["montecarlo", "--n", "0"], "at least 1"),
         (["montecarlo", "--parameter", "mass"], "unknown parameter 'mass'"),
         (["montecarlo", "--parameter", "e3"], "2 motor type"),
         (["coupling", "--sweep", "e3/e1=1:4"], "--sweep"),
-        (["coupling", "--rate", "-5"], "--rate must be positive"),
+        (["coupling", "--rate", "-5"], "'--rate': must be above 0"),
         (["montecarlo", "--seed", "-1"], "'--seed': Input should be greater than"),
     ],
     ids=[

@@ -241,12 +241,22 @@ BAD = [
     (
         "repetitions-zero",
         GOOD.replace("repetitions = 2", "repetitions = 0"),
-        "bad.toml:5: repetitions: expected a whole number of at least 1, got 0",
+        "bad.toml:5: repetitions: expected a whole number from 1 to 10000, got 0",
     ),
     (
         "repetitions-float",
         GOOD.replace("repetitions = 2", "repetitions = 2.5"),
-        "repetitions: expected a whole number of at least 1, got 2.5",
+        "repetitions: expected a whole number from 1 to 10000, got 2.5",
+    ),
+    (
+        "repetitions-billion",
+        GOOD.replace("repetitions = 2", "repetitions = 1000000000"),
+        "repetitions: expected a whole number from 1 to 10000, got 1000000000",
+    ),
+    (
+        "no-controllers",
+        GOOD.replace('controllers = ["andi", "indi"]', "controllers = []"),
+        "bad.toml:3: controllers: an empty list flies no law",
     ),
     (
         "unknown-controller",

@@ -10,6 +10,7 @@ import contextlib
 import dataclasses
 import functools
 import json
+import math
 import re
 import signal
 import sys
@@ -50,8 +51,9 @@ from vsqp_link.control import (
     PipelineConfig,
 )
 from vsqp_link.errors import ConfigError, VsqpLinkError
+from vsqp_link.hil.bridge import StopRequest
 from vsqp_link.hil.gcs import GroundStation
-from vsqp_link.hil.link import is_serial, load_signing_key
+from vsqp_link.hil.link import check_url, is_serial, load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
 from vsqp_link.hil.protocol import Dialect, LinkRates
 from vsqp_link.hil.runs import SERVE_S, HilResult, LoopbackSession
@@ -214,20 +216,123 @@ def _kinds(names: list[str] | None) -> list[ControllerKind]:
 
 
 def _cutoff(value: str, unit: str = "Hz") -> float | None:
-    """``--cutoff``: a positive frequency in ``unit``, or 'none' (also 'off', '0')."""
-    if value.lower() in ("none", "off", "0"):
+    """``--cutoff``: a positive, finite frequency in ``unit``, or 'none' (also 'off')."""
+    if value.lower() in ("none", "off"):
         return None
     try:
         cut = float(value)
     except ValueError:
         raise ConfigError(f"--cutoff: expected {unit} or 'none', got {value!r}") from None
-    if not cut > 0:
-        raise ConfigError(f"--cutoff must be positive, got {cut}")
+    if not (cut > 0 and math.isfinite(cut)):
+        raise ConfigError(f"--cutoff must be a positive number of {unit} or 'none', got {value}")
     return cut
 
 
+def _in_range(
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    above: float | None = None,
+    below: float | None = None,
+) -> Callable[[Any], Any]:
+    """An option's check, run as the command line is parsed: the number is finite and
+    at least ``lo`` (or strictly above ``above``) and at most ``hi`` (or strictly below
+    ``below``); otherwise one line that says the range (click's "Invalid value for
+    '--rate': ...")."""
+
+    def check(value: Any) -> Any:
+        if value is None or isinstance(value, bool):
+            return value
+        for v in value if isinstance(value, list | tuple) else (value,):
+            if isinstance(v, float) and not math.isfinite(v):
+                raise typer.BadParameter(f"must be a finite number, got {v}")
+            if above is not None and not v > above:
+                raise typer.BadParameter(f"must be above {above:g}, got {v:g}")
+            if lo is not None and v < lo:
+                raise typer.BadParameter(f"must be at least {lo:g}, got {v:g}")
+            if hi is not None and v > hi:
+                raise typer.BadParameter(f"must be at most {hi:g}, got {v:g}")
+            if below is not None and not v < below:
+                raise typer.BadParameter(f"must be below {below:g}, got {v:g}")
+        return value
+
+    return check
+
+
+_SECONDS = _in_range(above=0, hi=1e7)
+"""A duration or timeout [s]: positive, at most about four months."""
+_SYSID = _in_range(1, 255)
+"""A MAVLink system id (0 is the broadcast address)."""
+_BAUD = _in_range(50, 20_000_000)
+_RATE_HZ = _in_range(above=0, hi=100_000)
+
+
+def _available_memory_bytes() -> int | None:
+    """What this process may still take: the smaller of the memory the system has
+    available and the address-space limit set on it (None where neither is known)."""
+    import resource
+
+    limits = []
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY:
+        with open("/proc/self/statm", encoding="ascii") as f:
+            size = int(f.read().split()[0]) * resource.getpagesize()
+        limits.append(soft - size)
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    limits.append(int(line.split()[1]) * 1024)
+    except OSError:
+        pass
+    return min(limits) if limits else None
+
+
+def _fits_in_memory(what: str, needed: int) -> None:
+    """Refuse up front, with the estimate, work that would not fit in memory."""
+    available = _available_memory_bytes()
+    if available is not None and needed > available:
+        raise ConfigError(
+            f"{what} needs about {needed / 1e9:.3g} GB of memory, and {available / 1e9:.3g} GB "
+            "is available"
+        )
+
+
+def _url(value: str | None) -> str | None:
+    """A ``--port`` or ``--gcs``: a network URL's port is checked as it is parsed."""
+    if value is None:
+        return value
+    try:
+        check_url(value)
+    except VsqpLinkError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    return value
+
+
 _FilterOption = Annotated[FilterForm, typer.Option("--filter", help="Measurement pipeline form.")]
-_CutoffOption = Annotated[str, typer.Option(help="Butterworth cut-off [Hz], or 'none'.")]
+
+
+def _cutoff_check(unit: str, hi: float) -> Callable[[str], str]:
+    """``--cutoff`` checked as the line is parsed (:func:`_cutoff`), and at most ``hi``
+    (the Nyquist frequency of the highest rate the loop takes, 100 kHz): the rate it
+    applies to is checked later."""
+
+    def check(value: str) -> str:
+        try:
+            cut = _cutoff(value, unit)
+        except ConfigError as exc:
+            raise typer.BadParameter(str(exc).removeprefix("--cutoff").lstrip(": ")) from None
+        if cut is not None and cut > hi:
+            raise typer.BadParameter(f"must be at most {hi:.6g} {unit}, got {value}")
+        return value
+
+    return check
+
+
+_CutoffOption = Annotated[
+    str,
+    typer.Option(help="Butterworth cut-off [Hz], or 'none'.", callback=_cutoff_check("Hz", 50_000)),
+]
 _AllocationOption = Annotated[
     Allocation, typer.Option(help="pinv, or wls (active set, actuator limits).")
 ]
@@ -360,12 +465,16 @@ def hil(
             "-p",
             help="Flight controller: serial device, or udpin:/udpout:/tcp:/tcpin:HOST:PORT. "
             "Without it, the laws run in-process (loopback).",
+            callback=_url,
         ),
     ] = None,
-    baud: Annotated[int, typer.Option(help="Serial baud rate.")] = 921600,
+    baud: Annotated[int, typer.Option(help="Serial baud rate.", callback=_BAUD)] = 921600,
     rate: Annotated[
         float | None,
-        typer.Option(help="Sensor (tick) rate [Hz]; default: the airframe's control rate."),
+        typer.Option(
+            help="Sensor (tick) rate [Hz]; default: the airframe's control rate.",
+            callback=_RATE_HZ,
+        ),
     ] = None,
     signing_key: Annotated[
         Path | None,
@@ -373,16 +482,27 @@ def hil(
     ] = None,
     gcs: Annotated[
         str | None,
-        typer.Option(help="Forward the flight controller's traffic to this ground station URL."),
+        typer.Option(
+            help="Forward the flight controller's traffic to this ground station URL.",
+            callback=_url,
+        ),
     ] = None,
     timeout: Annotated[
-        float, typer.Option(help="Flight controller silence before the failsafe \\[s].")
+        float,
+        typer.Option(
+            help="Flight controller silence before the failsafe \\[s].", callback=_SECONDS
+        ),
     ] = 0.5,
     failsafe: Annotated[
         Failsafe, typer.Option(help="While silent: cut the motors, or hold (then cut).")
     ] = Failsafe.CUT,
-    hold: Annotated[float, typer.Option(help="How long --failsafe hold holds \\[s].")] = 1.0,
-    fc_sysid: Annotated[int, typer.Option(help="The flight controller's system id.")] = 1,
+    hold: Annotated[
+        float,
+        typer.Option(help="How long --failsafe hold holds \\[s].", callback=_in_range(0, 1e7)),
+    ] = 1.0,
+    fc_sysid: Annotated[
+        int, typer.Option(help="The flight controller's system id.", callback=_SYSID)
+    ] = 1,
     fc: Annotated[
         Dialect,
         typer.Option(
@@ -393,11 +513,17 @@ def hil(
     ] = Dialect.AUTO,
     duration: Annotated[
         float | None,
-        typer.Option(help="With PX4 and no --sequence: serve this long \\[s of simulated time]."),
+        typer.Option(
+            help="With PX4 and no --sequence: serve this long \\[s of simulated time].",
+            callback=_SECONDS,
+        ),
     ] = None,
     connect_timeout: Annotated[
         float,
-        typer.Option(help="How long to wait for the flight controller to be heard \\[s]."),
+        typer.Option(
+            help="How long to wait for the flight controller to be heard \\[s].",
+            callback=_SECONDS,
+        ),
     ] = 30.0,
     rt_priority: _RtPriorityOption = 10,
     dry_run: Annotated[
@@ -680,11 +806,16 @@ def _confirm(plan: Plan, session: LoopbackSession, port: str, bar: Progress) -> 
         raise ConfigError("not confirmed: nothing flown")
 
 
+_TIMELINE_ROWS = 200
+"""Rows of a timeline ``--dry-run`` prints; a longer one is summed up after them."""
+
+
 def _print_timeline(plan: Plan, kinds: list[ControllerKind] | None = None) -> None:
     table = Table(title=f"{plan.name}: {plan.description}" if plan.description else plan.name)
     for col in ("segment", "axis", "start (s)", "duration (s)", "amplitude", "controller", "rep"):
         table.add_column(col, justify="right" if "(s)" in col or col == "rep" else "left")
-    for r in plan.timeline_rows(kinds):
+    rows = plan.timeline_rows(kinds)
+    for r in rows[:_TIMELINE_ROWS]:
         table.add_row(
             r.segment,
             r.axis,
@@ -695,6 +826,8 @@ def _print_timeline(plan: Plan, kinds: list[ControllerKind] | None = None) -> No
             str(r.repetition),
         )
     out.print(table)
+    if len(rows) > _TIMELINE_ROWS:
+        out.print(f"... and {len(rows) - _TIMELINE_ROWS} more segments, as above")
     total = sum(seq.duration_s for _, seq in plan.runs(kinds))
     lim = plan.limits
     out.print(
@@ -739,9 +872,10 @@ def fc_command(
     airframe: Annotated[
         Path | None, typer.Option("--airframe", "-a", help="Airframe TOML (default: VSQP).")
     ] = None,
-    baud: Annotated[int, typer.Option(help="Serial baud rate.")] = 921600,
+    baud: Annotated[int, typer.Option(help="Serial baud rate.", callback=_BAUD)] = 921600,
     rate: Annotated[
-        float | None, typer.Option(help="Control rate [Hz]; default: the airframe's.")
+        float | None,
+        typer.Option(help="Control rate [Hz]; default: the airframe's.", callback=_RATE_HZ),
     ] = None,
     filter_form: _FilterOption = FilterForm.COMPLEMENTARY,
     cutoff: _CutoffOption = "20",
@@ -749,9 +883,10 @@ def fc_command(
     andi_gain: _AndiGainOption = ActuatorGain.ZOH,
     outer_loops: _OuterLoopsOption = True,
     signing_key: Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")] = None,
-    sysid: Annotated[int, typer.Option(help="Our system id.")] = 1,
+    sysid: Annotated[int, typer.Option(help="Our system id.", callback=_SYSID)] = 1,
     idle_exit: Annotated[
-        float | None, typer.Option(help="Exit after this long without traffic \\[s].")
+        float | None,
+        typer.Option(help="Exit after this long without traffic \\[s].", callback=_SECONDS),
     ] = None,
     rt_priority: _FcRtPriorityOption = 10,
 ) -> None:
@@ -793,20 +928,28 @@ def fc_command(
     )
     if server.closed_by_peer:
         err.print(f"vsqp-link fc: {port}: the other side closed the connection")
-    err.print(f"vsqp-link fc: answered {server.answered} sensor packets{incomplete}")
+    rejected = link.stats.signature_rejected
+    refused = f", rejected {rejected} frames for their signature" if rejected else ""
+    err.print(f"vsqp-link fc: answered {server.answered} sensor packets{incomplete}{refused}")
 
 
 param_app = typer.Typer(help="Flight-controller parameters over MAVLink.", no_args_is_help=True)
 app.add_typer(param_app, name="param")
 
-_PortOption = Annotated[str, typer.Option("--port", "-p", help="Serial device or MAVLink URL.")]
-_BaudOption = Annotated[int, typer.Option(help="Serial baud rate.")]
+_PortOption = Annotated[
+    str, typer.Option("--port", "-p", help="Serial device or MAVLink URL.", callback=_url)
+]
+_BaudOption = Annotated[int, typer.Option(help="Serial baud rate.", callback=_BAUD)]
 _KeyOption = Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")]
-_SysidOption = Annotated[int, typer.Option(help="The flight controller's system id.")]
+_SysidOption = Annotated[
+    int, typer.Option(help="The flight controller's system id.", callback=_SYSID)
+]
 _WaitOption = Annotated[
     float,
     typer.Option(
-        "--timeout", min=0.1, help="How long to wait for the flight controller's answer \\[s]."
+        "--timeout",
+        help="How long to wait for the flight controller's answer \\[s].",
+        callback=_in_range(0.1, 3600),
     ),
 ]
 
@@ -862,7 +1005,7 @@ def param_get(
 @param_app.command("set", context_settings={"ignore_unknown_options": True})
 def param_set(
     name: Annotated[str, typer.Argument(help="Parameter name.")],
-    value: Annotated[float, typer.Argument(help="New value.")],
+    value: Annotated[float, typer.Argument(help="New value.", callback=_in_range())],
     port: _PortOption,
     baud: _BaudOption = 921600,
     signing_key: _KeyOption = None,
@@ -1150,7 +1293,9 @@ def study_filtering(
 @study_app.command("saturation")
 def study_saturation(
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
-    amplitude: Annotated[float, typer.Option(help="Yaw step \\[rad/s^2].")] = 2.5,
+    amplitude: Annotated[
+        float, typer.Option(help="Yaw step \\[rad/s^2].", callback=_in_range(-1e3, 1e3))
+    ] = 2.5,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """A yaw step that saturates the fast motors, WLS allocation weighted to a_z."""
@@ -1215,7 +1360,10 @@ def _optional(value: float | None, spec: str) -> str:
 def coupling(
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
     rate: Annotated[
-        float | None, typer.Option(help="Control rate [Hz] for --discrete (default: airframe's).")
+        float | None,
+        typer.Option(
+            help="Control rate [Hz] for --discrete (default: airframe's).", callback=_RATE_HZ
+        ),
     ] = None,
     discrete: Annotated[
         bool, typer.Option("--discrete", help="The loop as implemented, with filters and delays.")
@@ -1354,16 +1502,23 @@ def montecarlo(
         list[str] | None,
         typer.Option("--parameter", "-p", help="Uncertain: e1, e2, k1, k2, tau1, ...; repeat."),
     ] = None,
-    uncertainty: Annotated[float, typer.Option(help="Relative, uniform +/- (0 to 1).")] = 0.25,
-    n: Annotated[int, typer.Option("--n", help="Realisations.")] = 500,
+    uncertainty: Annotated[
+        float,
+        typer.Option(help="Relative, uniform +/- (0 to 1).", callback=_in_range(above=0, below=1)),
+    ] = 0.25,
+    n: Annotated[
+        int,
+        typer.Option("--n", help="Realisations.", callback=_in_range(1, 100_000_000)),
+    ] = 500,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the draws.")] = 0,
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
     plot: Annotated[Path | None, typer.Option(help="Envelope figure (PNG), like Fig. 8.")] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """ANDI with an uncertain actuator model inverted: yaw step, a_z peaks (Fig. 8)."""
-    from vsqp_link.studies import UNIT_YAW_STEP, monte_carlo
+    from vsqp_link.studies import UNIT_YAW_STEP, monte_carlo, monte_carlo_memory_bytes
 
+    _fits_in_memory(f"--n {n}", monte_carlo_memory_bytes(n))
     af, _ = _airframe(airframe)
     names = [p for item in (parameter or ["e2"]) for p in item.split(",") if p.strip()]
     total = int(round(UNIT_YAW_STEP.duration_s * af.control_rate_hz))
@@ -1494,15 +1649,21 @@ def logs_recover(
 
     if output.resolve() == _existing(log).resolve():
         raise ConfigError("--output must differ from the log being recovered")
-    saved = recover(log, output)
-    out.print(f"saved {saved} messages to {output}")
+    done = recover(log, output)
+    out.print(f"saved {done.saved} messages of {done.chunks} intact chunks to {output}")
+    for line in done.describe():
+        out.print(f"dropped: {line}")
 
 
 @logs_app.command("analyze")
 def logs_analyze(
     log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
     cutoff: Annotated[
-        str, typer.Option(help="Zero-phase post-filter cut-off \\[rad/s], or 'none'.")
+        str,
+        typer.Option(
+            help="Zero-phase post-filter cut-off \\[rad/s], or 'none'.",
+            callback=_cutoff_check("rad/s", math.pi * 100_000),
+        ),
     ] = "40",
     axis: Annotated[str | None, typer.Option(help="Only steps on this axis.")] = None,
     controller: Annotated[str | None, typer.Option(help="Only this controller.")] = None,
@@ -1590,7 +1751,13 @@ def logs_analyze(
 def logs_plot(
     log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Folder for the PNGs.")],
-    cutoff: Annotated[str, typer.Option(help="Post-filter cut-off \\[rad/s] or 'none'.")] = "40",
+    cutoff: Annotated[
+        str,
+        typer.Option(
+            help="Post-filter cut-off \\[rad/s] or 'none'.",
+            callback=_cutoff_check("rad/s", math.pi * 100_000),
+        ),
+    ] = "40",
 ) -> None:
     """Figures like the paper's Fig. 6, 7, 10, 11: mean and +/- 1 std per controller."""
     from vsqp_link.analysis import plots
@@ -1720,7 +1887,10 @@ def motor_test(
     actuators: Annotated[
         ActuatorModel, typer.Option(help="Motors: first-order or realistic.")
     ] = ActuatorModel.REALISTIC,
-    noise_pprz: Annotated[float, typer.Option(help="Motor-speed sensor noise \\[pprz].")] = 20.0,
+    noise_pprz: Annotated[
+        float,
+        typer.Option(help="Motor-speed sensor noise \\[pprz].", callback=_in_range(0, 1e4)),
+    ] = 20.0,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the sensor noise.")] = 0,
 ) -> None:
     """A motor test bench: step commands of several magnitudes, the vehicle clamped."""
@@ -1749,10 +1919,19 @@ def motor_test(
 @app.command()
 def bench(
     as_json: Annotated[bool, typer.Option("--json")] = False,
-    minutes: Annotated[float, typer.Option(help="Simulated minutes of the memory run.")] = 10.0,
+    minutes: Annotated[
+        float,
+        typer.Option(
+            help="Simulated minutes of the memory run.", callback=_in_range(above=0, hi=600)
+        ),
+    ] = 10.0,
     only: Annotated[str | None, typer.Option(help="Only these figures: 'loop' or 'hil'.")] = None,
     realtime_s: Annotated[
-        float, typer.Option(help="Wall seconds of the 1 kHz real-time HIL run.")
+        float,
+        typer.Option(
+            help="Wall seconds of the 1 kHz real-time HIL run.",
+            callback=_in_range(above=0, hi=3600),
+        ),
     ] = 60.0,
 ) -> None:
     """Speed and memory: the loopback loop, the MAVLink HIL path (benchmarks/)."""
@@ -1789,10 +1968,10 @@ def _fail(message: str) -> None:
 
 
 @contextlib.contextmanager
-def _stop_on_signals() -> Iterator[threading.Event]:
+def _stop_on_signals() -> Iterator[StopRequest]:
     """Ctrl-C and SIGTERM request a stop at the next tick, so the log stays consistent;
     a second one interrupts at once."""
-    stop = threading.Event()
+    stop = StopRequest()
     if threading.current_thread() is not threading.main_thread():
         yield stop
         return
@@ -1800,7 +1979,7 @@ def _stop_on_signals() -> Iterator[threading.Event]:
     def request(signum: int, frame: object) -> None:
         if stop.is_set():
             raise KeyboardInterrupt
-        stop.set()
+        stop.request("the user (Ctrl-C)" if signum == signal.SIGINT else signal.strsignal(signum))
 
     previous = {s: signal.signal(s, request) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -1825,7 +2004,28 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+_FLAG_PAIRS = (
+    ("--realtime", "--lockstep"),
+    ("--noise", "--no-noise"),
+    ("--outer-loops", "--no-outer-loops"),
+)
+"""Options that say yes and no to one thing: given both, a command line contradicts
+itself (the parser would take the last)."""
+
+
+def _contradiction(argv: list[str]) -> str | None:
+    given = set(argv[: argv.index("--")] if "--" in argv else argv)
+    for yes, no in _FLAG_PAIRS:
+        if yes in given and no in given:
+            return f"{yes} and {no} contradict each other: give one"
+    return None
+
+
 def _run(argv: list[str] | None) -> int:
+    contradiction = _contradiction(sys.argv[1:] if argv is None else argv)
+    if contradiction is not None:
+        _fail(contradiction)
+        return 2
     try:
         rv = app(args=argv, prog_name="vsqp-link", standalone_mode=False)
     except VsqpLinkError as exc:

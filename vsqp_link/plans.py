@@ -380,6 +380,11 @@ def _amplitude_text(s: Segment) -> str:
 
 
 # -- parsing ----------------------------------------------------------------------------
+MAX_REPETITIONS = 10_000
+MAX_SEGMENTS = 100_000
+"""The most segments a run of a plan may fly (its segments times its repetitions): a
+run's timeline is built in memory, a segment at a time (about 2 kB each)."""
+
 _TOP = {
     "name",
     "description",
@@ -483,9 +488,13 @@ class _Parser:
         if not isinstance(description, str):
             raise loc.error("expected a string", None, 0, "description")
         repetitions = data.get("repetitions", 1)
-        if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
+        if (
+            isinstance(repetitions, bool)
+            or not isinstance(repetitions, int)
+            or not 1 <= repetitions <= MAX_REPETITIONS
+        ):
             raise loc.error(
-                f"expected a whole number of at least 1, got {repetitions!r}",
+                f"expected a whole number from 1 to {MAX_REPETITIONS}, got {repetitions!r}",
                 None,
                 0,
                 "repetitions",
@@ -498,6 +507,13 @@ class _Parser:
         controllers = data.get("controllers", [])
         if not isinstance(controllers, list) or not all(isinstance(c, str) for c in controllers):
             raise loc.error("expected a list of law names", None, 0, "controllers")
+        if "controllers" in data and not controllers:
+            raise loc.error(
+                "an empty list flies no law (leave the key out to fly all three)",
+                None,
+                0,
+                "controllers",
+            )
         choices = [k.value for k in ControllerKind]
         for c in controllers:
             if c not in choices:
@@ -533,6 +549,14 @@ class _Parser:
             )
         if not raw:
             raise loc.error("no segments: an empty sequence flies nothing ([[segments]])")
+        if len(raw) * repetitions > MAX_SEGMENTS:
+            raise loc.error(
+                f"{len(raw)} segments x {repetitions} repetitions: at most {MAX_SEGMENTS} "
+                "segments a run",
+                None,
+                0,
+                "repetitions",
+            )
         segments = tuple(self.segment(i, s) for i, s in enumerate(raw))
         seen: set[str] = set()
         for i, s in enumerate(segments):

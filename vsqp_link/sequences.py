@@ -136,24 +136,24 @@ class Limits:
         rate on any axis, the largest acceleration relative to the ground, and the
         lowest altitude."""
         if self.max_time_s is not None and time_s > self.max_time_s:
-            return f"time {time_s:.2f} s beyond the limit {self.max_time_s:g} s"
+            return f"time {time_s:.4g} s beyond the limit {self.max_time_s:g} s"
         if self.max_attitude_rad is not None and tilt_rad > self.max_attitude_rad:
             return (
-                f"tilt {math.degrees(tilt_rad):.1f} deg beyond the limit "
+                f"tilt {math.degrees(tilt_rad):.4g} deg beyond the limit "
                 f"{math.degrees(self.max_attitude_rad):g} deg"
             )
         if self.max_rate_rad_s is not None and rate_rad_s > self.max_rate_rad_s:
             return (
-                f"body rate {math.degrees(rate_rad_s):.1f} deg/s beyond the limit "
+                f"body rate {math.degrees(rate_rad_s):.4g} deg/s beyond the limit "
                 f"{math.degrees(self.max_rate_rad_s):g} deg/s"
             )
         if self.max_accel_m_s2 is not None and accel_m_s2 > self.max_accel_m_s2:
             return (
-                f"acceleration {accel_m_s2:.2f} m/s^2 beyond the limit "
+                f"acceleration {accel_m_s2:.4g} m/s^2 beyond the limit "
                 f"{self.max_accel_m_s2:g} m/s^2"
             )
         if self.min_altitude_m is not None and altitude_m < self.min_altitude_m:
-            return f"altitude {altitude_m:.2f} m below the limit {self.min_altitude_m:g} m"
+            return f"altitude {altitude_m:.4g} m below the limit {self.min_altitude_m:g} m"
         return None
 
 

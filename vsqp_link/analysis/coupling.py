@@ -193,9 +193,14 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
     else:
         x_f = _Lin.stack(y_meas, mm)
     nxt: dict[str, _Lin] = {}
-    if filtered:
+    if pipe.cutoff_hz is not None:
         from scipy import signal  # imported here: scipy.signal takes a second to import
 
+        if not 0 < pipe.cutoff_hz < fs / 2:
+            raise ConfigError(
+                f"the pipeline's cut-off {pipe.cutoff_hz:g} Hz is not below the Nyquist "
+                f"frequency {fs / 2:g} Hz of the control rate {fs:g} Hz"
+            )
         sos = signal.butter(2, pipe.cutoff_hz, btype="low", fs=fs, output="sos")[0]
         b0, b1, b2 = sos[:3] / sos[3]
         a1, a2 = sos[4:] / sos[3]

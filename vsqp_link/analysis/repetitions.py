@@ -148,6 +148,11 @@ def step_statistics(
         raise ConfigError("no repetitions to analyse")
     first = reps[0]
     j = OUTPUTS.index(first.axis)
+    if cutoff_rad_s is not None and not 0 < cutoff_rad_s < np.pi * rate_hz:
+        raise ConfigError(
+            f"--cutoff {cutoff_rad_s:g} rad/s is not below the Nyquist frequency "
+            f"{np.pi * rate_hz:.0f} rad/s of the log's {rate_hz:.0f} Hz"
+        )
     n = min(len(r.t_s) for r in reps)
     filtered, offsets = [], []
     for r in reps:

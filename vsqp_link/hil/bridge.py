@@ -43,8 +43,20 @@ __all__ = [
     "RunOutcome",
     "SimulatedClock",
     "Sink",
+    "StopRequest",
     "WallClock",
 ]
+
+
+class StopRequest(threading.Event):
+    """The ``stop`` of a run: set by a signal handler, with what asked for the stop."""
+
+    reason = "the user (Ctrl-C)"
+
+    def request(self, reason: str | None) -> None:
+        """Stop at the next tick boundary; ``reason``: what asked (``Terminated``)."""
+        self.reason = reason or "a signal"
+        self.set()
 
 
 class FlightController(Protocol):

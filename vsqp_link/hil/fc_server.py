@@ -174,6 +174,7 @@ class FlightControllerServer:
         self.closed_by_peer = False
         self._off_rate = 0  # consecutive packets at a step other than the laws' period
         self._rate_warned = False
+        self._signature_warned = False
         self.peers: set[tuple[int, int]] = set()
 
     # -- replies ------------------------------------------------------------------------
@@ -349,6 +350,13 @@ class FlightControllerServer:
                 heard = self._now()
             for m in msgs:
                 self.handle(m)
+            if self.link.stats.signature_rejected and not self._signature_warned:
+                self._signature_warned = True
+                if self._warn is not None:
+                    self._warn(
+                        "frames from the bridge fail the signature check and are dropped: "
+                        "the two sides' signing keys differ (or one side has none)"
+                    )
             if (
                 self.idle_exit_s is not None
                 and heard is not None

@@ -10,8 +10,10 @@ sees every byte in both directions, for the log.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
+import ipaddress
 import os
 import select
 import socket
@@ -85,6 +87,19 @@ def _udp_port_taken(url: str) -> bool:
     return False
 
 
+def _bind_on_loopback(sock: socket.socket, url: str) -> None:
+    """A ``udpout`` to a loopback address sends from a loopback address: pymavlink
+    leaves the socket unbound, and the first send binds it to every interface."""
+    host = url.split(":", 1)[1].rpartition(":")[0]
+    try:
+        loopback = ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return
+    if loopback:
+        with contextlib.suppress(OSError):  # already bound (it has sent): leave it
+            sock.bind(("127.0.0.1", 0))
+
+
 class _PymavlinkPrint:
     """What pymavlink's ``mavutil`` prints ("EOF on TCP socket", "[Errno 111]
     Connection refused sleeping"), sent to stderr instead of stdout, which ``--json``
@@ -124,6 +139,8 @@ class _Network:
             raise LinkError(f"cannot open {url}: {reason}") from None
         finally:
             _pymavlink_print.quiet = False
+        if url.startswith("udpout:") and isinstance(self.conn, mavutil.mavudp):
+            _bind_on_loopback(self.conn.port, url)
         self._tcp: str | None = None  # "client" (tcp:) or "server" (tcpin:)
         if isinstance(self.conn, mavutil.mavtcp):
             self._tcp = "client"
@@ -382,8 +399,8 @@ def open_link(
     """
     transport: Transport
     if url.startswith(NETWORK_SCHEMES):
-        host_port = url.split(":", 1)[1]
-        if host_port.count(":") != 1 or not host_port.rsplit(":", 1)[1].isdigit():
+        check_url(url)
+        if url.split(":", 1)[1].count(":") != 1:
             raise LinkError(f"{url}: expected {url.split(':', 1)[0]}:HOST:PORT")
         transport = _Network(url)
     elif url.startswith(("/dev/", "COM")) or os.path.exists(url):
@@ -394,6 +411,20 @@ def open_link(
             "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT)"
         )
     return Link(transport, url, system, component, peer_system, signing_key, tap)
+
+
+def check_url(url: str) -> None:
+    """Raise :class:`~vsqp_link.errors.LinkError` (one line) unless ``url`` is a
+    network URL with a host and a port in 1..65535, or names a serial port; nothing is
+    opened."""
+    if not url.startswith(NETWORK_SCHEMES):
+        return  # a serial device: whether it exists is said when it is opened
+    scheme, host_port = url.split(":", 1)
+    host, _, port = host_port.rpartition(":")
+    if not host or not port.isdigit():
+        raise LinkError(f"{url}: expected {scheme}:HOST:PORT")
+    if not 1 <= int(port) <= 65535:
+        raise LinkError(f"{url}: port {int(port)} is outside 1..65535")
 
 
 def is_serial(url: str) -> bool:

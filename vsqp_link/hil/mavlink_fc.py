@@ -375,6 +375,13 @@ class MavlinkFlightController:
                 f"{mavlink.enums['MAV_CMD'][command].name} within {s.connect_timeout_s:g} s "
                 f"({self.describe_peer()}); if it is PX4, pass --fc px4"
             )
+        rejected = self.link.stats.signature_rejected
+        if rejected:
+            raise LinkError(
+                f"the flight controller on {self.link.url} answers, but {rejected} of its "
+                "frames failed the signature check: the two sides' signing keys differ "
+                "(or one side has none)"
+            )
         raise LinkError(
             f"no answer from the flight controller on {self.link.url} within "
             f"{s.connect_timeout_s:g} s (is it running, in HIL mode, on this port?)"

@@ -33,6 +33,7 @@ from vsqp_link.hil.bridge import (
     LoopTiming,
     RunOutcome,
     SimulatedClock,
+    StopRequest,
     WallClock,
 )
 from vsqp_link.hil.link import Link, LinkStats, is_serial, open_link
@@ -363,9 +364,10 @@ def fly_session(
             result.interrupted = True
             if bridge.interrupted_run is not None:
                 result.outcomes.append(bridge.interrupted_run)
+            by = stop.reason if isinstance(stop, StopRequest) else "the user (Ctrl-C)"
             rec.event(
                 first_us + bridge.timing.ticks * bridge.tick_us,
-                "interrupted by the user (Ctrl-C)",
+                f"interrupted by {by}",
                 LogLevel.WARNING,
             )
         result.timing = bridge.timing

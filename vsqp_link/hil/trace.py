@@ -18,10 +18,27 @@ class Trace:
 
     After the run, :meth:`array` stacks a field over time: shape (T, B, ...).
     Fields: ``time_s``, ``outputs``, ``y_desired``, ``y_used``, ``command``,
-    ``motors``, ``attitude``, ``position``, ``velocity``, ``rates``.
+    ``motors``, ``attitude``, ``position``, ``velocity``, ``rates``; ``fields`` keeps
+    only those named (and ``time_s``), as a large batch needs.
     """
 
-    def __init__(self) -> None:
+    FIELDS = (
+        "outputs",
+        "command",
+        "motors",
+        "attitude",
+        "position",
+        "velocity",
+        "rates",
+        "y_desired",
+        "y_used",
+    )
+
+    def __init__(self, fields: tuple[str, ...] | None = None) -> None:
+        unknown = set(fields or ()) - set(self.FIELDS)
+        if unknown:
+            raise ValueError(f"Trace: no field {', '.join(sorted(unknown))}")
+        self.fields = frozenset(self.FIELDS if fields is None else fields)
         self.columns: dict[str, list[np.ndarray]] = {}
         self.markers: list[Marker] = []
 
@@ -29,7 +46,8 @@ class Trace:
         self.markers.append(marker)
 
     def _add(self, name: str, value: np.ndarray) -> None:
-        self.columns.setdefault(name, []).append(value)
+        if name in self.fields or name == "time_s":
+            self.columns.setdefault(name, []).append(value)
 
     def record(
         self,

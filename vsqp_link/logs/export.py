@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from vsqp_link.errors import ConfigError, RecorderError
-from vsqp_link.logs.reader import open_log
+from vsqp_link.logs.reader import open_log, refuse_unless_whole
 
 __all__ = ["export", "flatten"]
 
@@ -51,6 +51,7 @@ def export(path: str | Path, out: str | Path, fmt: str, channels: list[str] | No
     path, out = Path(path), Path(out)
     if fmt not in ("csv", "npz"):
         raise ConfigError(f"--format: expected csv or npz, got {fmt!r}")
+    refuse_unless_whole(path)  # nothing exported comes from a damaged file
     with open_log(path) as reader:
         summary = reader.get_summary()
     if summary is None:
@@ -62,8 +63,18 @@ def export(path: str | Path, out: str | Path, fmt: str, channels: list[str] | No
         raise ConfigError(
             f"--channels: no channel {', '.join(missing)} in {path} (it has {', '.join(topics)})"
         )
+    try:
+        return _write(path, out, fmt, wanted)
+    except OSError as exc:
+        where = exc.filename or out
+        raise RecorderError(f"cannot write {where}: {exc.strerror or exc}") from None
+
+
+def _write(path: Path, out: Path, fmt: str, wanted: list[str]) -> list[Path]:
     written = []
     if fmt == "csv":
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"-o {out}: a file, not a folder (CSV export writes a folder)")
         out.mkdir(parents=True, exist_ok=True)
         for topic in wanted:
             cols = _columns(path, topic)
@@ -76,11 +87,17 @@ def export(path: str | Path, out: str | Path, fmt: str, channels: list[str] | No
                     w.writerow([c[i] if i < len(c) else "" for c in cols.values()])
             written.append(target)
     else:
+        if out.is_dir():
+            raise ConfigError(f"-o {out}: a folder, not a file (npz export writes one file)")
+        target = out if out.suffix == ".npz" else out.with_suffix(".npz")
+        if target.is_dir():
+            raise ConfigError(f"-o {target}: a folder, not a file")
+        if target.exists() and target.resolve() == path.resolve():
+            raise ConfigError(f"-o {target}: that is the log being exported")
         arrays = {}
         for topic in wanted:
             for key, values in _columns(path, topic).items():
                 arrays[f"{topic}/{key}"] = _array(values)
-        target = out if out.suffix == ".npz" else out.with_suffix(".npz")
         target.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(target, **arrays)  # type: ignore[arg-type]
         written.append(target)

@@ -17,11 +17,12 @@ from mcap.records import Schema
 
 from vsqp_link.errors import RecorderError, VsqpLinkError
 from vsqp_link.logs.cdr import CdrLayout
-from vsqp_link.logs.integrity import MAGIC
+from vsqp_link.logs.integrity import MAGIC, check, scan
 from vsqp_link.logs.recorder import warning_event
 
 __all__ = [
     "Decoders",
+    "refuse_unless_whole",
     "PARTS",
     "TICK",
     "iter_messages",
@@ -42,42 +43,77 @@ class Decoders(DecoderFactory):
         self, message_encoding: str, schema: Schema | None
     ) -> Callable[[bytes], Any] | None:
         if message_encoding == "json":
-            return json.loads
+            return _failing_as_damage(json.loads)
         if message_encoding == "cdr" and schema is not None and schema.encoding == "ros2msg":
             try:
-                return CdrLayout(schema.data.decode()).decode
+                return _failing_as_damage(CdrLayout(schema.data.decode()).decode)
             except (ValueError, UnicodeDecodeError) as exc:
                 raise McapError(f"schema {schema.name}: {exc}") from None
         return None
+
+
+def _failing_as_damage(decode: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
+    """``decode``, with a message that does not decode raised as the mcap reader's own
+    error (a damaged file), not as a ``ValueError`` of the decoder."""
+
+    def decoded(data: bytes) -> Any:
+        try:
+            return decode(data)
+        except (ValueError, struct.error) as exc:  # JSON, UTF-8 and CDR errors alike
+            raise McapError(f"a message does not decode ({exc})") from None
+
+    return decoded
 
 
 _MARKERS = "/vsqp/markers"
 
 
 def _damaged(path: str | Path, exc: Exception) -> RecorderError:
+    what = str(exc) or type(exc).__name__
     return RecorderError(
-        f"{path}: a damaged or truncated MCAP file ({exc}); "
-        f"`vsqp-link logs recover {path} -o FIXED.mcap` saves its complete messages"
+        f"{path}: a damaged MCAP file ({what}); "
+        f"`vsqp-link logs recover {path} -o FIXED.mcap` saves its intact messages"
     )
 
 
 @contextmanager
 def open_log(path: str | Path) -> Iterator[McapReader]:
-    """An mcap reader on ``path``; whatever goes wrong reading it ends in one
-    :class:`RecorderError` (the mcap library raises ``struct.error`` on a file shorter
-    than its magic, and its own errors on damage)."""
+    """An mcap reader on ``path`` that checks each chunk's CRC as it reads it.
+
+    Whatever goes wrong reading a damaged or cut-short file ends in one
+    :class:`RecorderError` that names ``logs recover``: the mcap library fails in many
+    ways on damage (its own errors, ``struct.error``, zstd's, a ``KeyError`` for a
+    channel a flipped bit made up). An error of another kind on a file that
+    :func:`~vsqp_link.logs.integrity.check` finds whole is raised as it is: a bug, not
+    damage.
+    """
     try:
         with open(path, "rb") as f:
             if f.read(len(MAGIC)) != MAGIC:
-                raise RecorderError(f"{path}: not an MCAP file (no MCAP magic at the start)")
+                if scan(path, keep_messages=False).header is None:
+                    raise RecorderError(f"{path}: not an MCAP file (no MCAP magic at the start)")
+                raise _damaged(path, ValueError("no MCAP magic at the start"))
             f.seek(0)
-            yield make_reader(f, decoder_factories=[Decoders()])
+            yield make_reader(f, validate_crcs=True, decoder_factories=[Decoders()])
     except VsqpLinkError:  # ours (a RecorderError is an OSError too): as it is
         raise
     except OSError as exc:
         raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
     except (McapError, struct.error) as exc:
-        raise _damaged(path, exc) from None
+        raise _refused(path, exc) from None
+    except Exception as exc:
+        if check(path).valid:
+            raise
+        raise _refused(path, exc) from None
+
+
+def _refused(path: str | Path, exc: Exception) -> RecorderError:
+    """The one line for a file that cannot be read as it is: cut short, or damaged."""
+    try:
+        refuse_unless_whole(path)
+    except RecorderError as refusal:
+        return refusal
+    return _damaged(path, exc)
 
 
 TICK = "/vsqp/tick"
@@ -107,6 +143,21 @@ def _part(name: str, tick: dict[str, Any]) -> dict[str, Any] | None:
             return None
         body["controller"] = tick["law"]
     return body
+
+
+def refuse_unless_whole(path: str | Path) -> None:
+    """Raise the one-line :class:`RecorderError` of :func:`open_log` unless
+    :func:`~vsqp_link.logs.integrity.check` finds ``path`` whole: for a command that
+    writes what it reads, so that nothing it writes comes from a damaged file."""
+    report = check(path)
+    if report.valid:
+        return
+    if report.truncated:
+        raise RecorderError(
+            f"{path}: cut short ({report.readable_bytes} of {report.size} bytes whole); "
+            f"`vsqp-link logs recover {path} -o FIXED.mcap` saves its complete messages"
+        )
+    raise _damaged(path, ValueError(report.problems[0]))
 
 
 def iter_messages(

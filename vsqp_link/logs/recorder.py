@@ -232,9 +232,15 @@ class McapRecorder:
             for name, data in self.metadata.items():
                 writer.write_metadata(name, data)
             self._flush()
+        except (OSError, RuntimeError) as exc:  # the writer's own error: as _flush says it
+            self._failed = True
+            self.close()
+            raise RecorderError(f"cannot write log {self.path}: {_reason(exc)}") from None
         except RecorderError:
             self.close()
             raise
+        finally:
+            del writer  # the writer is the recorder's (or gone): no frame keeps it
         return self
 
     def __exit__(
