@@ -145,7 +145,7 @@ def test_an_80_column_terminal_gets_every_figure_uncut(paper_logs, capsys, monke
 
     from rich.console import Console
 
-    from vsqp_link import cli
+    from vsqp_link.cli import _common, logs
 
     assert main(["logs", "analyze", str(paper_logs["yaw-x10"]), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -153,7 +153,9 @@ def test_an_80_column_terminal_gets_every_figure_uncut(paper_logs, capsys, monke
     assert doc["warnings"] == []  # clean runs: no note under the table
     for width in (80, 200):
         screen = io.StringIO()
-        monkeypatch.setattr(cli, "out", Console(file=screen, width=width, soft_wrap=True))
+        screen_console = Console(file=screen, width=width, soft_wrap=True)
+        for module in (_common, logs):  # the console, where the command and its tables print
+            monkeypatch.setattr(module, "out", screen_console)
         assert main(["logs", "analyze", str(paper_logs["yaw-x10"])]) == 0
         text = screen.getvalue()
         assert "…" not in text, width

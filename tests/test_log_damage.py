@@ -1,7 +1,7 @@
 """A log with one flipped bit or cut anywhere: no command prints a traceback, `logs check`
 calls it valid only when Foxglove's own indexed reader reads every message, `logs
-recover` keeps every chunk the damage did not touch, `logs export` writes nothing from
-a file `check` refuses."""
+recover` keeps every chunk the damage did not touch, `logs analyze` and `logs export`
+read nothing from a file `check` refuses."""
 
 from __future__ import annotations
 
@@ -139,7 +139,7 @@ def test_any_flipped_bit_or_cut(log, tmp_path, damage):
         code, err = _run(args)  # an exception out of main() fails the test here
         assert code in (0, 1, 2), args
         assert len(err.strip().splitlines()) <= 1, (args, err)
-        if args[1] == "export":
+        if args[1] in ("export", "analyze"):  # readers: only from a whole file
             assert (code == 0) == report.valid, (kind, at, err)
         if code == 2:
             assert err.startswith("vsqp-link: error: ") and "Traceback" not in err

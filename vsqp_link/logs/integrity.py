@@ -53,6 +53,7 @@ __all__ = [
     "Scan",
     "check",
     "info",
+    "quick_check",
     "recover",
     "scan",
 ]
@@ -373,6 +374,52 @@ def _take(result: Scan, record: object, keep_messages: bool, in_summary: bool) -
         result.message_count += 1
         if keep_messages:
             result.messages.append(record)
+
+
+def quick_check(path: str | Path) -> str | None:
+    """What is wrong with ``path`` that its two CRCs tell (None: both hold, or the file
+    has none to tell): the data section's in ``DataEnd`` (every byte before the summary:
+    header, chunks as stored, message indexes, metadata) and the summary's in the
+    footer. One pass of zlib's CRC over the file, in blocks: every reader runs it before
+    it reads, so that a file damaged outside what it reads is still refused.
+    """
+    block = 1 << 20
+    try:
+        with open(path, "rb") as f:
+            size = f.seek(0, io.SEEK_END)
+            tail = 9 + 20 + len(MAGIC)  # the footer record and the closing magic
+            if size < len(MAGIC) + tail:
+                return "cut short"
+            f.seek(size - tail)
+            end = f.read(tail)
+            if end[-len(MAGIC) :] != MAGIC or end[0] != _FOOTER:
+                return "cut short (no footer)"
+            summary_start, _, summary_crc = struct.unpack_from("<QQI", end, 9)
+            data_end = summary_start - 13 if summary_start else size - tail - 13
+            if data_end < len(MAGIC):
+                return "the footer points outside the file"
+            f.seek(data_end)
+            record = f.read(13)
+            if record[0] != _DATA_END or _U64.unpack_from(record, 1)[0] != 4:
+                return "no DataEnd record where the summary begins"
+            (data_crc,) = struct.unpack_from("<I", record, 9)
+            f.seek(0)
+            crc, left = 0, data_end
+            while left > 0:
+                chunk = f.read(min(block, left))
+                if not chunk:
+                    return "cut short"
+                crc, left = zlib.crc32(chunk, crc), left - len(chunk)
+            if data_crc and crc != data_crc:
+                return "data section CRC mismatch"
+            if summary_start and summary_crc:
+                f.seek(summary_start)
+                covered = f.read(size - len(MAGIC) - 4 - summary_start)  # to the CRC field
+                if zlib.crc32(covered) != summary_crc:
+                    return "summary CRC mismatch"
+    except OSError as exc:
+        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
+    return None
 
 
 @dataclass(frozen=True)

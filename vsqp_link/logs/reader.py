@@ -17,7 +17,7 @@ from mcap.records import Schema
 
 from vsqp_link.errors import RecorderError, VsqpLinkError
 from vsqp_link.logs.cdr import CdrLayout
-from vsqp_link.logs.integrity import MAGIC, check, scan
+from vsqp_link.logs.integrity import MAGIC, check, quick_check, scan
 from vsqp_link.logs.recorder import warning_event
 
 __all__ = [
@@ -94,6 +94,9 @@ def open_log(path: str | Path) -> Iterator[McapReader]:
                     raise RecorderError(f"{path}: not an MCAP file (no MCAP magic at the start)")
                 raise _damaged(path, ValueError("no MCAP magic at the start"))
             f.seek(0)
+            problem = quick_check(path)
+            if problem is not None:  # damage outside what the command reads, too
+                raise _refused(path, ValueError(problem))
             yield make_reader(f, validate_crcs=True, decoder_factories=[Decoders()])
     except VsqpLinkError:  # ours (a RecorderError is an OSError too): as it is
         raise
@@ -157,7 +160,7 @@ def refuse_unless_whole(path: str | Path) -> None:
             f"{path}: cut short ({report.readable_bytes} of {report.size} bytes whole); "
             f"`vsqp-link logs recover {path} -o FIXED.mcap` saves its complete messages"
         )
-    raise _damaged(path, ValueError(report.problems[0]))
+    raise _damaged(path, ValueError(report.problems[0].removeprefix("damaged: ")))
 
 
 def iter_messages(

@@ -1,0 +1,519 @@
+"""What the commands share: the app and its groups, the consoles, the checks of
+options as they are parsed, and the printing helpers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.measure import Measurement
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from vsqp_link.airframe import (
+    OUTPUT_UNITS,
+    OUTPUTS,
+    Airframe,
+    default_airframe,
+    default_airframe_text,
+    load_airframe,
+)
+from vsqp_link.analysis.steps import HoldResult, StepResult
+from vsqp_link.control import (
+    ActuatorGain,
+    Allocation,
+    ControllerConfig,
+    ControllerKind,
+    FilterForm,
+    LawConfig,
+    OuterLoopConfig,
+    PipelineConfig,
+)
+from vsqp_link.errors import ConfigError, VsqpLinkError
+from vsqp_link.hil.bridge import StopRequest
+from vsqp_link.hil.link import check_url
+from vsqp_link.plans import Plan
+
+app = typer.Typer(
+    name="vsqp-link",
+    help="MAVLink HIL bridge and ground station for ANDI, INDI and LL-INDI on the VSQP.",
+    pretty_exceptions_show_locals=False,
+    no_args_is_help=True,
+    add_completion=False,
+)
+
+
+airframe_app = typer.Typer(help="Inspect airframe files.", no_args_is_help=True)
+
+
+study_app = typer.Typer(help="Studies of the control laws (no log).", no_args_is_help=True)
+
+
+sequence_app = typer.Typer(help="Step sequences.", no_args_is_help=True)
+
+
+logs_app = typer.Typer(help="Inspect, validate and repair MCAP logs.", no_args_is_help=True)
+
+
+app.add_typer(airframe_app, name="airframe")
+
+
+app.add_typer(study_app, name="study")
+
+
+app.add_typer(sequence_app, name="sequence")
+
+
+app.add_typer(logs_app, name="logs")
+
+
+# piped output gets room for the wider tables; a terminal keeps its own width
+# soft_wrap: a line of text is never broken (a path cut in two cannot be copied or
+# grepped); tables are still laid out to the width
+out = Console(highlight=False, width=None if sys.stdout.isatty() else 140, soft_wrap=True)
+
+
+err = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 run``, ``3 runs``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+def _print_holds_and_limits(
+    name: str,
+    steps: list[StepResult],
+    holds: list[HoldResult],
+    ended: bool,
+    allocation: Allocation | None,
+) -> None:
+    """Under the summary table: how runs without steps held hover, the steps whose
+    commands sat at a limit (with a hint when the loopback law clipped a pseudo-inverse;
+    ``allocation`` is None when the flight controller allocates), and the steps that
+    started before the vehicle settled."""
+    for h in holds:
+        out.print(
+            f"{h.sequence}: {h.controller} held its attitude within "
+            f"{h.max_attitude_deg:.2f} deg and its altitude within "
+            f"{h.max_altitude_dev_m * 100:.2f} cm over {h.duration_s:g} s"
+        )
+    if not steps and not holds and ended:
+        out.print(
+            f"{name}: no step on an inner-loop output (a_z, p_dot, q_dot, r_dot) to "
+            "measure; its segments are in the log's markers"
+        )
+    hint = " (pinv clips; --allocation wls allocates within the limits)"
+    groups = _step_groups(steps)
+    for (controller, axis, amplitude), group in groups.items():
+        ticks = sum(s.ticks for s in group)
+        at_limit = sum(s.ticks_at_limit for s in group)
+        if at_limit:
+            out.print(
+                _at_limit_note(controller, axis, amplitude, at_limit / ticks, len(group))
+                + (hint if allocation is Allocation.PINV else "")
+            )
+    for (controller, axis, amplitude), group in groups.items():
+        late = [s.start_offset for s in group if s.unsettled]
+        if late:
+            worst = max(late, key=abs)
+            out.print(_unsettled_note(controller, axis, amplitude, len(late), len(group), worst))
+
+
+def _step_groups(steps: list[StepResult]) -> dict[tuple[str, str, float], list[StepResult]]:
+    """The steps by controller, axis and amplitude (the repetitions of one step), in the
+    order they first flew."""
+    groups: dict[tuple[str, str, float], list[StepResult]] = {}
+    for s in steps:
+        groups.setdefault((s.controller, s.axis, s.amplitude), []).append(s)
+    return groups
+
+
+def _mean_std(values: list[float], scale: float, spec: str) -> str:
+    """``mean +/- std`` of ``values`` times ``scale`` (the std only from two or more)."""
+    if not values:
+        return "-"
+    mean = f"{np.mean(values) * scale:{spec}}"
+    if len(values) < 2:
+        return mean
+    return f"{mean} +/- {np.std(values, ddof=1) * scale:{spec.lstrip('+')}}"
+
+
+def _unsettled_note(
+    controller: str, axis: str, amplitude: float, unsettled: int, steps: int, worst: float
+) -> str:
+    """The note on steps that started before the vehicle settled (``hil``, ``analyze``)."""
+    unit = OUTPUT_UNITS[OUTPUTS.index(axis)]
+    which = "the step" if steps == 1 else f"{unsettled} of {steps} steps"
+    return (
+        f"note: {controller} {axis} {amplitude:+g}: {which} started before the vehicle "
+        f"settled ({axis} up to {worst:+.2g} {unit} from hover at the start), so the "
+        "figures are measured from a moving start; rest longer before the step"
+    )
+
+
+def _at_limit_note(
+    controller: str, axis: str, amplitude: float, fraction: float, steps: int
+) -> str:
+    """The note on steps whose commands sat at a limit (``hil``, ``logs analyze``)."""
+    share = "under 1%" if fraction < 0.005 else f"{fraction:.0%}"
+    where = "the step's ticks" if steps == 1 else f"the ticks of its {steps} steps"
+    return f"note: {controller} {axis} {amplitude:+g}: a command at its limit in {share} of {where}"
+
+
+def _figure_path(path: Path) -> Path:
+    """The file a ``--plot FILE`` figure goes to, checked before any work is done.
+
+    A name without an extension gets ``.png`` (as matplotlib would add silently); a
+    folder is refused, where matplotlib would write ``FOLDER.png`` beside it.
+    """
+    if path.is_dir():
+        raise ConfigError(f"--plot: {path} is a folder; give a file name, such as {path}/fig.png")
+    return path if path.suffix else path.with_suffix(".png")
+
+
+def _save_figure(fig: Any, path: Path, dpi: int) -> Path:
+    """Save a figure where ``--plot`` says, and return the file written."""
+    path = _figure_path(path)
+    try:
+        fig.savefig(path, dpi=dpi)
+    except OSError as exc:
+        raise ConfigError(f"--plot: cannot write {path}: {exc.strerror}") from None
+    except ValueError as exc:  # an extension matplotlib has no writer for
+        raise ConfigError(f"--plot: {exc}") from None
+    return path
+
+
+def _airframe(path: Path | None) -> tuple[Airframe, str]:
+    if path is None:
+        return default_airframe(), default_airframe_text()
+    airframe = load_airframe(path)
+    return airframe, path.read_text(encoding="utf-8")
+
+
+def _kinds(names: list[str] | None) -> list[ControllerKind]:
+    if not names:
+        return [ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI]
+    kinds = []
+    for item in names:
+        for name in item.split(","):
+            try:
+                kinds.append(ControllerKind(name.strip().lower()))
+            except ValueError:
+                choices = ", ".join(k.value for k in ControllerKind)
+                raise ConfigError(
+                    f"--controller: unknown control law {name!r} (expected one of {choices})"
+                ) from None
+    return kinds
+
+
+def _cutoff(value: str, unit: str = "Hz") -> float | None:
+    """``--cutoff``: a positive, finite frequency in ``unit``, or 'none' (also 'off')."""
+    if value.lower() in ("none", "off"):
+        return None
+    try:
+        cut = float(value)
+    except ValueError:
+        raise ConfigError(f"--cutoff: expected {unit} or 'none', got {value!r}") from None
+    if not (cut > 0 and math.isfinite(cut)):
+        raise ConfigError(f"--cutoff must be a positive number of {unit} or 'none', got {value}")
+    return cut
+
+
+def _in_range(
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    above: float | None = None,
+    below: float | None = None,
+) -> Callable[[Any], Any]:
+    """An option's check, run as the command line is parsed: the number is finite and
+    at least ``lo`` (or strictly above ``above``) and at most ``hi`` (or strictly below
+    ``below``); otherwise one line that says the range (click's "Invalid value for
+    '--rate': ...")."""
+
+    def check(value: Any) -> Any:
+        if value is None or isinstance(value, bool):
+            return value
+        for v in value if isinstance(value, list | tuple) else (value,):
+            if isinstance(v, float) and not math.isfinite(v):
+                raise typer.BadParameter(f"must be a finite number, got {v}")
+            if above is not None and not v > above:
+                raise typer.BadParameter(f"must be above {above:g}, got {v:g}")
+            if lo is not None and v < lo:
+                raise typer.BadParameter(f"must be at least {lo:g}, got {v:g}")
+            if hi is not None and v > hi:
+                raise typer.BadParameter(f"must be at most {hi:g}, got {v:g}")
+            if below is not None and not v < below:
+                raise typer.BadParameter(f"must be below {below:g}, got {v:g}")
+        return value
+
+    return check
+
+
+_SECONDS = _in_range(above=0, hi=1e7)
+"""A duration or timeout [s]: positive, at most about four months."""
+
+
+_SYSID = _in_range(1, 255)
+"""A MAVLink system id (0 is the broadcast address)."""
+
+
+_BAUD = _in_range(50, 20_000_000)
+
+
+_RATE_HZ = _in_range(above=0, hi=100_000)
+
+
+def _available_memory_bytes() -> int | None:
+    """What this process may still take: the smaller of the memory the system has
+    available and the address-space limit set on it (None where neither is known)."""
+    import resource
+
+    limits = []
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY:
+        with open("/proc/self/statm", encoding="ascii") as f:
+            size = int(f.read().split()[0]) * resource.getpagesize()
+        limits.append(soft - size)
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    limits.append(int(line.split()[1]) * 1024)
+    except OSError:
+        pass
+    return min(limits) if limits else None
+
+
+def _fits_in_memory(what: str, needed: int) -> None:
+    """Refuse up front, with the estimate, work that would not fit in memory."""
+    available = _available_memory_bytes()
+    if available is not None and needed > available:
+        raise ConfigError(
+            f"{what} needs about {needed / 1e9:.3g} GB of memory, and {available / 1e9:.3g} GB "
+            "is available"
+        )
+
+
+def _url(value: str | None) -> str | None:
+    """A ``--port`` or ``--gcs``: a network URL's port is checked as it is parsed."""
+    if value is None:
+        return value
+    try:
+        check_url(value)
+    except VsqpLinkError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    return value
+
+
+_FilterOption = Annotated[FilterForm, typer.Option("--filter", help="Measurement pipeline form.")]
+
+
+def _cutoff_check(unit: str, hi: float) -> Callable[[str], str]:
+    """``--cutoff`` checked as the line is parsed (:func:`_cutoff`), and at most ``hi``
+    (the Nyquist frequency of the highest rate the loop takes, 100 kHz): the rate it
+    applies to is checked later."""
+
+    def check(value: str) -> str:
+        try:
+            cut = _cutoff(value, unit)
+        except ConfigError as exc:
+            raise typer.BadParameter(str(exc).removeprefix("--cutoff").lstrip(": ")) from None
+        if cut is not None and cut > hi:
+            raise typer.BadParameter(f"must be at most {hi:.6g} {unit}, got {value}")
+        return value
+
+    return check
+
+
+_CutoffOption = Annotated[
+    str,
+    typer.Option(help="Butterworth cut-off [Hz], or 'none'.", callback=_cutoff_check("Hz", 50_000)),
+]
+
+
+_AllocationOption = Annotated[
+    Allocation, typer.Option(help="pinv, or wls (active set, actuator limits).")
+]
+
+
+_AndiGainOption = Annotated[
+    ActuatorGain, typer.Option(help="eps_u ANDI inverts: zoh (exact) or continuous.")
+]
+
+
+_OuterLoopsOption = Annotated[
+    bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
+]
+
+
+_RtPriorityOption = Annotated[
+    int,
+    typer.Option(
+        min=0,
+        max=99,
+        help="SCHED_FIFO priority of the loop while it keeps the wall clock (0: normal "
+        "scheduling); without the right to it, normal, with a warning.",
+    ),
+]
+
+
+_FcRtPriorityOption = Annotated[
+    int,
+    typer.Option(
+        "--rt-priority",
+        min=0,
+        max=99,
+        help="SCHED_FIFO priority of the serving loop, so answers are not late when "
+        "another process has the core (0: normal scheduling); without the right to it, "
+        "normal, with a warning.",
+    ),
+]
+
+
+def _law_config(
+    kind: ControllerKind,
+    filter_form: FilterForm,
+    cutoff: str,
+    allocation: Allocation,
+    andi_gain: ActuatorGain,
+    outer_loops: bool,
+) -> ControllerConfig:
+    """The settings of one law from the law flags `hil` and `fc` share."""
+    outer = OuterLoopConfig() if outer_loops else OuterLoopConfig(attitude=False, altitude=False)
+    pipeline = PipelineConfig(form=filter_form, cutoff_hz=_cutoff(cutoff))
+    law = LawConfig(kind=kind, pipeline=pipeline, allocation=allocation, andi_gain=andi_gain)
+    return ControllerConfig(law, outer)
+
+
+def _progress(quiet: bool) -> Progress:
+    """A progress bar on stderr, shown only on a terminal and not with --json."""
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeRemainingColumn(),
+        console=err,
+        transient=True,
+        disable=quiet or not err.is_terminal,
+    )
+
+
+def _print_table(title: str, headers: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
+    """A table of right-justified columns, or, on a terminal too narrow for it (where Rich
+    would cut figures to "-0.0…"), each row on a line of its own as ``header value``
+    pairs."""
+    table = Table(title=title)
+    for col in headers:
+        table.add_column(col, justify="right")
+    for row in rows:
+        table.add_row(*row)
+    need = Measurement.get(out, out.options.update(max_width=10_000), table).minimum
+    if need <= out.width:
+        out.print(table)
+        return
+    out.print(title)
+    for row in rows:
+        out.print("; ".join(f"{h} {v}" for h, v in zip(headers, row, strict=True)))
+
+
+def _steps_read(bar: Progress) -> Callable[[int, int], None]:
+    """A progress callback (done, total) for reading a log's steps."""
+    task: TaskID | None = None
+
+    def update(done: int, total: int) -> None:
+        nonlocal task
+        if task is None:
+            task = bar.add_task("reading steps", total=total)
+        bar.update(task, completed=done)
+
+    return update
+
+
+def _fmt(value: float | None, scale: float = 1.0, spec: str = ".3f") -> str:
+    return "-" if value is None else format(value * scale, spec)
+
+
+_TIMELINE_ROWS = 200
+"""Rows of a timeline ``--dry-run`` prints; a longer one is summed up after them."""
+
+
+def _print_timeline(plan: Plan, kinds: list[ControllerKind] | None = None) -> None:
+    table = Table(title=f"{plan.name}: {plan.description}" if plan.description else plan.name)
+    for col in ("segment", "axis", "start (s)", "duration (s)", "amplitude", "controller", "rep"):
+        table.add_column(col, justify="right" if "(s)" in col or col == "rep" else "left")
+    rows = plan.timeline_rows(kinds)
+    for r in rows[:_TIMELINE_ROWS]:
+        table.add_row(
+            r.segment,
+            r.axis,
+            f"{r.start_s:.3f}",
+            f"{r.duration_s:.3f}",
+            r.amplitude,
+            r.controller if not plan.bench else "bench",
+            str(r.repetition),
+        )
+    out.print(table)
+    if len(rows) > _TIMELINE_ROWS:
+        out.print(f"... and {len(rows) - _TIMELINE_ROWS} more segments, as above")
+    total = sum(seq.duration_s for _, seq in plan.runs(kinds))
+    lim = plan.limits
+    out.print(
+        f"{len(plan.runs(kinds))} runs, {total:.1f} s simulated; order {plan.order.value}"
+        + (f", seed {plan.seed}" if plan.order.value == "random" else "")
+        + ("; abort limits set" if lim.any else "; no abort limits")
+    )
+
+
+param_app = typer.Typer(help="Flight-controller parameters over MAVLink.", no_args_is_help=True)
+
+
+app.add_typer(param_app, name="param")
+
+
+def _fail(message: str) -> None:
+    """One line on stderr, whatever the terminal width."""
+    print(f"vsqp-link: error: {' '.join(message.split())}", file=sys.stderr)
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[StopRequest]:
+    """Ctrl-C and SIGTERM request a stop at the next tick, so the log stays consistent;
+    a second one interrupts at once."""
+    stop = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def request(signum: int, frame: object) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.request("the user (Ctrl-C)" if signum == signal.SIGINT else signal.strsignal(signum))
+
+    previous = {s: signal.signal(s, request) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _optional(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _with_rate(af: Airframe, rate: float) -> Airframe:
+    if not rate > 0:
+        raise ConfigError(f"--rate must be positive, got {rate:g}")
+    return af.with_control_rate(rate)

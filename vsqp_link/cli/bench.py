@@ -1,0 +1,53 @@
+"""``vsqp-link bench``: the speed and memory figures."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from vsqp_link.cli._common import (
+    _in_range,
+    app,
+    out,
+)
+from vsqp_link.errors import ConfigError
+
+
+@app.command()
+def bench(
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+    minutes: Annotated[
+        float,
+        typer.Option(
+            help="Simulated minutes of the memory run.", callback=_in_range(above=0, hi=600)
+        ),
+    ] = 10.0,
+    only: Annotated[str | None, typer.Option(help="Only these figures: 'loop' or 'hil'.")] = None,
+    realtime_s: Annotated[
+        float,
+        typer.Option(
+            help="Wall seconds of the 1 kHz real-time HIL run.",
+            callback=_in_range(above=0, hi=3600),
+        ),
+    ] = 60.0,
+) -> None:
+    """Speed and memory: the loopback loop, the MAVLink HIL path (benchmarks/)."""
+    from vsqp_link._bench_loader import load_benchmarks
+
+    if only not in (None, "loop", "hil"):
+        raise ConfigError(f"--only: expected 'loop' or 'hil', got {only!r}")
+    results = load_benchmarks().run_all(
+        minutes=minutes, progress=not as_json, only=only, realtime_s=realtime_s
+    )
+    if as_json:
+        print(json.dumps(results))
+        return
+    table = Table(title="vsqp-link bench")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for k, v in results.items():
+        table.add_row(k, f"{v:.3g}" if isinstance(v, float) else str(v))
+    out.print(table)

@@ -1,0 +1,543 @@
+"""``vsqp-link hil``: fly the simulated VSQP against a flight controller, record MCAP."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.progress import Progress, TaskID
+from rich.table import Table
+
+from vsqp_link.airframe import (
+    Airframe,
+)
+from vsqp_link.cli._common import (
+    _BAUD,
+    _RATE_HZ,
+    _SECONDS,
+    _SYSID,
+    _airframe,
+    _AllocationOption,
+    _AndiGainOption,
+    _CutoffOption,
+    _fail,
+    _FilterOption,
+    _in_range,
+    _kinds,
+    _law_config,
+    _mean_std,
+    _OuterLoopsOption,
+    _print_holds_and_limits,
+    _print_timeline,
+    _progress,
+    _RtPriorityOption,
+    _step_groups,
+    _stop_on_signals,
+    _url,
+    _with_rate,
+    app,
+    err,
+    out,
+)
+from vsqp_link.control import (
+    ActuatorGain,
+    Allocation,
+    ControllerKind,
+    FilterForm,
+)
+from vsqp_link.errors import ConfigError
+from vsqp_link.hil.link import is_serial, load_signing_key
+from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
+from vsqp_link.hil.protocol import Dialect, LinkRates
+from vsqp_link.hil.runs import SERVE_S, HilResult, LoopbackSession
+from vsqp_link.plans import Plan, plan_to_toml, resolve_plan
+from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
+from vsqp_link.signals import Marker
+
+
+@app.command()
+def hil(
+    sequence: Annotated[
+        str | None,
+        typer.Option(
+            "--sequence",
+            "-s",
+            help="Built-in sequence name or a TOML file (default: yaw-step; with PX4, "
+            "none: the bridge serves as PX4's simulator until stopped).",
+        ),
+    ] = None,
+    controller: Annotated[
+        list[str] | None,
+        typer.Option("--controller", "-c", help="andi, indi or ll-indi; repeat for several."),
+    ] = None,
+    airframe: Annotated[
+        Path | None, typer.Option("--airframe", "-a", help="Airframe TOML (default: VSQP).")
+    ] = None,
+    out_path: Annotated[
+        Path | None, typer.Option("--out", "-o", help="MCAP file (default: logs/...).")
+    ] = None,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of every random source.")] = 0,
+    realtime: Annotated[
+        bool,
+        typer.Option(
+            "--realtime/--lockstep",
+            help="Pace to the wall clock; lockstep (default) steps the plant once per "
+            "answer (loopback: as fast as it can).",
+        ),
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    port: Annotated[
+        str | None,
+        typer.Option(
+            "--port",
+            "-p",
+            help="Flight controller: serial device, or udpin:/udpout:/tcp:/tcpin:HOST:PORT. "
+            "Without it, the laws run in-process (loopback).",
+            callback=_url,
+        ),
+    ] = None,
+    baud: Annotated[int, typer.Option(help="Serial baud rate.", callback=_BAUD)] = 921600,
+    rate: Annotated[
+        float | None,
+        typer.Option(
+            help="Sensor (tick) rate [Hz]; default: the airframe's control rate.",
+            callback=_RATE_HZ,
+        ),
+    ] = None,
+    signing_key: Annotated[
+        Path | None,
+        typer.Option(help="MAVLink 2 signing key file (64 hex digits, or a passphrase)."),
+    ] = None,
+    gcs: Annotated[
+        str | None,
+        typer.Option(
+            help="Forward the flight controller's traffic to this ground station URL.",
+            callback=_url,
+        ),
+    ] = None,
+    timeout: Annotated[
+        float,
+        typer.Option(
+            help="Flight controller silence before the failsafe \\[s].", callback=_SECONDS
+        ),
+    ] = 0.5,
+    failsafe: Annotated[
+        Failsafe, typer.Option(help="While silent: cut the motors, or hold (then cut).")
+    ] = Failsafe.CUT,
+    hold: Annotated[
+        float,
+        typer.Option(help="How long --failsafe hold holds \\[s].", callback=_in_range(0, 1e7)),
+    ] = 1.0,
+    fc_sysid: Annotated[
+        int, typer.Option(help="The flight controller's system id.", callback=_SYSID)
+    ] = 1,
+    fc: Annotated[
+        Dialect,
+        typer.Option(
+            "--fc",
+            help="What the flight controller speaks: PX4's simulator contract, the VSQP "
+            "protocol, or auto (from its HEARTBEAT).",
+        ),
+    ] = Dialect.AUTO,
+    duration: Annotated[
+        float | None,
+        typer.Option(
+            help="With PX4 and no --sequence: serve this long \\[s of simulated time].",
+            callback=_SECONDS,
+        ),
+    ] = None,
+    connect_timeout: Annotated[
+        float,
+        typer.Option(
+            help="How long to wait for the flight controller to be heard \\[s].",
+            callback=_SECONDS,
+        ),
+    ] = 30.0,
+    rt_priority: _RtPriorityOption = 10,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print the timeline (and link budget); fly nothing.")
+    ] = False,
+    yes: Annotated[
+        bool, typer.Option("--yes", "-y", help="No confirmation before flying real hardware.")
+    ] = False,
+    filter_form: _FilterOption = FilterForm.COMPLEMENTARY,
+    cutoff: _CutoffOption = "20",
+    allocation: _AllocationOption = Allocation.PINV,
+    andi_gain: _AndiGainOption = ActuatorGain.ZOH,
+    actuators: Annotated[
+        ActuatorModel, typer.Option(help="Plant motors: first-order or realistic.")
+    ] = ActuatorModel.FIRST_ORDER,
+    noise: Annotated[
+        bool,
+        typer.Option(
+            "--noise/--no-noise",
+            help="Sensor noise: IMU and motor speed; on a HIL link also magnetometer, "
+            "barometer and GPS.",
+        ),
+    ] = False,
+    outer_loops: _OuterLoopsOption = True,
+) -> None:
+    """Fly the simulated VSQP against a flight controller, record MCAP.
+
+    Without --port the control laws run in-process (loopback); with it, over MAVLink
+    (docs/protocol.md), for instance against `vsqp-link fc`.
+    """
+    from vsqp_link.hil.runs import (
+        HilOptions,
+        LoopbackSession,
+        connect_hil,
+        default_log_path,
+        run_hil,
+        run_loopback,
+    )
+
+    af, af_text = _airframe(airframe)
+    if rate is not None:
+        af = _with_rate(af, rate)
+    if duration is not None and not (np.isfinite(duration) and duration > 0):
+        raise ConfigError(f"--duration must be a positive number of seconds, got {duration:g}")
+    if duration is not None and (port is None or sequence is not None):
+        raise ConfigError("--duration is for serving PX4 without a --sequence (with --port)")
+    plan = resolve_plan(sequence or "yaw-step", af)
+    kinds = plan.kinds(_kinds(controller) if controller else None)
+    if plan.bench:
+        if port is not None:
+            raise ConfigError(
+                f"{plan.name} is a motor test-bench sequence: it runs in loopback only "
+                "(the vehicle clamped), without --port"
+            )
+        _bench_plan(plan, af, af_text, out_path, seed, dry_run)
+        return
+    runs = plan.runs(kinds)
+    seq = runs[0][1]
+    configs = {
+        k: _law_config(k, filter_form, cutoff, allocation, andi_gain, outer_loops) for k in kinds
+    }
+    imu = ImuConfig.noisy(seed) if noise else ImuConfig(seed=seed)
+    path = out_path or default_log_path(seq.name)
+    if path.suffix != ".mcap":
+        raise ConfigError(f"--out: {path} should end in .mcap")
+    session = LoopbackSession(
+        af,
+        af_text,
+        seq,
+        configs,
+        path,
+        PlantConfig(actuators=actuators),
+        imu,
+        realtime,
+        runs=runs,
+        sequence_toml=plan_to_toml(plan),
+        rt_priority=rt_priority,
+    )
+    options = None
+    if port is not None:
+        key = None if signing_key is None else load_signing_key(signing_key)
+        settings = HilSettings(
+            lockstep=not realtime,
+            # a ramp or chirp changes the reference every tick: budget it so
+            rates=LinkRates(
+                sensor_hz=af.control_rate_hz,
+                reference_hz=af.control_rate_hz if plan.changes_every_tick else 10.0,
+            ),
+            timeout_s=timeout,
+            failsafe=failsafe,
+            hold_s=hold,
+            fc_system=fc_sysid,
+            connect_timeout_s=connect_timeout,
+        )
+        options = HilOptions(
+            port,
+            baud,
+            settings,
+            key,
+            _loopback_url(gcs),
+            dialect=fc,
+            sequence_given=sequence is not None,
+            duration_s=duration,
+            rate_hz=rate,
+        )
+    elif signing_key is not None or gcs is not None:
+        raise ConfigError("--signing-key and --gcs need --port (a MAVLink flight controller)")
+    if dry_run:
+        _print_timeline(plan, kinds)
+        if options is not None:
+            out.print(options.budget(int(af.channels.max()) + 1).describe())
+        return
+    ask = options is not None and is_serial(port or "") and not yes
+
+    def can_ask() -> None:  # (before waiting for a flight controller that may never come)
+        if ask and not sys.stdin.isatty():
+            raise ConfigError(_NO_TERMINAL.format(port=port))
+
+    connection = None
+    if options is not None:
+        connection = connect_hil(
+            session, options, warn=lambda text: print(text, file=sys.stderr), ready=can_ask
+        )
+        session, seq = connection.session, connection.session.sequence
+        af = session.airframe
+    total = None if connection is not None and connection.serve else session.n_ticks
+    with contextlib.ExitStack() as stack:
+        if connection is not None:
+            stack.callback(connection.close)
+        bar = stack.enter_context(_progress(quiet=as_json))
+        task = bar.add_task(f"flying {seq.name}", total=total)
+        stop = stack.enter_context(_stop_on_signals())
+        if options is None:
+            result = run_loopback(
+                session,
+                progress=lambda n: bar.advance(task, n),
+                stop=stop,
+                warn=lambda text: print(text, file=sys.stderr),
+            )
+        else:
+            status = _HilStatus(bar, task)
+            result = run_hil(
+                session,
+                options,
+                progress=status.update,
+                extra_sinks=[status],
+                stop=stop,
+                warn=lambda text: print(text, file=sys.stderr),
+                watch=status.watch,
+                confirm=functools.partial(_confirm, plan, session, port or "", bar)
+                if ask
+                else None,
+                connection=connection,
+            )
+    # a run the flight controller never armed flew nothing: its figures would be those of
+    # a vehicle falling or at rest, not of a law
+    disarmed = [o for o in result.outcomes if o.ticks and not o.armed_ticks]
+    flown = [o for o in result.outcomes if o not in disarmed]
+    steps = [s for o in flown for s in o.steps]
+    holds = [h for o in flown for h in o.holds]
+    rate_hz = af.control_rate_hz
+    if as_json:
+        doc: dict[str, object] = {"log": str(result.log), "results": [s.as_json() for s in steps]}
+        if holds:
+            doc["holds"] = [h.as_json() for h in holds]
+        if disarmed:
+            doc["disarmed_runs"] = [o.controller for o in disarmed]
+        if isinstance(result, HilResult):
+            doc["flight_controller"] = result.dialect.value
+            doc["armed_s"] = sum(o.armed_ticks for o in result.outcomes) / rate_hz
+            doc["link"] = {
+                **dataclasses.asdict(result.counters),
+                **dataclasses.asdict(result.link),
+            }
+        print(json.dumps(doc))
+    else:
+        # repetitions of a step are one row (mean +/- std); the coupling into a_z of a
+        # step on another axis is against INDI's on the same step (on an a_z step the
+        # peak is the step itself: no ratio)
+        groups = _step_groups(steps)
+        peak = {k: float(np.mean([s.peak_az for s in g])) for k, g in groups.items()}
+        indi = {
+            (axis, amp): p
+            for (c, axis, amp), p in peak.items()
+            if c == ControllerKind.INDI.value and axis != "a_z"
+        }
+        repeated = any(len(g) > 1 for g in groups.values())
+        table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
+        for col in (
+            "controller",
+            "axis",
+            "step",
+            *(["reps"] if repeated else []),
+            "rise time (ms)",
+            "peak a_z (m/s^2)",
+            "|peak a_z| / INDI",
+        ):
+            table.add_column(col, justify="right" if col != "controller" else "left")
+        for (law, axis, amplitude), group in groups.items():
+            ref = indi.get((axis, amplitude))
+            ratio = "-" if not ref else f"{abs(peak[law, axis, amplitude]) / abs(ref):.3f}"
+            rises = [s.rise_time_s for s in group if s.rise_time_s is not None]
+            rise = _mean_std(rises, 1e3, ".1f")
+            if rises and len(rises) < len(group):
+                rise += f" ({len(rises)} of {len(group)})"
+            table.add_row(
+                law,
+                axis,
+                f"{amplitude:+g}",
+                *([str(len(group))] if repeated else []),
+                rise,
+                _mean_std([s.peak_az for s in group], 1.0, "+.4f"),
+                ratio,
+            )
+        if steps:
+            out.print(table)
+        ended = not (result.interrupted or result.error is not None)
+        px4 = isinstance(result, HilResult) and result.dialect is Dialect.PX4
+        if px4:  # PX4's simulator: there is no step of ours to measure, nor hover to hold
+            holds, ended = [], False
+        _print_holds_and_limits(seq.name, steps, holds, ended, allocation if port is None else None)
+        for o in disarmed:
+            out.print(
+                f"{o.controller}: the flight controller stayed disarmed through the run "
+                f"({o.ticks / rate_hz:.1f} s): nothing was flown, no figures"
+            )
+        for o in flown:
+            if o.armed_ticks < o.ticks:
+                out.print(
+                    f"{o.controller}: armed for {o.armed_ticks / rate_hz:.1f} s of "
+                    f"{o.ticks / rate_hz:.1f} s"
+                )
+        t = result.timing
+        sim_s = t.ticks / af.control_rate_hz
+        out.print(
+            f"{sim_s:.1f} s simulated in {t.total_s:.1f} s "
+            f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
+            f"{result.messages} messages recorded"
+        )
+        if isinstance(result, HilResult):
+            out.print(_hil_summary(result))
+    if result.error is not None:
+        _fail(result.error)
+        raise typer.Exit(2)
+    if result.interrupted and isinstance(result, HilResult) and result.serve:
+        err.print(f"stopped: the log {result.log} is complete")  # how a serving run ends
+        return
+    if result.interrupted:
+        err.print(f"interrupted: the log {result.log} is complete up to the interruption")
+        raise typer.Exit(130)
+    if result.aborted is not None:
+        _fail(f"sequence {plan.name} aborted: {result.aborted}; the log {result.log} is complete")
+        raise typer.Exit(3)
+
+
+_NO_TERMINAL = (
+    "flying real hardware on {port} needs a confirmation: run on a terminal, or pass --yes"
+)
+
+
+def _confirm(plan: Plan, session: LoopbackSession, port: str, bar: Progress) -> None:
+    """Ask before the first step on real hardware (a serial port)."""
+    minutes = session.n_ticks / session.airframe.control_rate_hz / 60.0
+    what = f"{len(session.flights())} runs, {minutes:.1f} min"
+    if session.sequence.duration_s >= SERVE_S:
+        what = "as its simulator, until stopped"
+    question = (
+        f"About to fly {session.sequence.name} ({what}) with the flight controller on "
+        f"{port}. Type 'yes' to go on: "
+    )
+    if not sys.stdin.isatty():
+        raise ConfigError(_NO_TERMINAL.format(port=port))
+    bar.stop()  # the prompt gets the terminal to itself
+    try:
+        answer = input(question)
+    except EOFError:
+        answer = ""
+    bar.start()
+    if answer.strip().lower() not in ("yes", "y"):
+        raise ConfigError("not confirmed: nothing flown")
+
+
+def _bench_plan(
+    plan: Plan, af: Airframe, af_text: str, out_path: Path | None, seed: int, dry_run: bool
+) -> None:
+    """A motor test-bench sequence: open-loop motor steps, the vehicle clamped."""
+    from vsqp_link.hil.motorbench import MotorBench
+    from vsqp_link.hil.runs import BenchSession, default_log_path, run_bench
+
+    if dry_run:
+        _print_timeline(plan)
+        return
+    test = plan.motor_test(af)
+    path = out_path or default_log_path(plan.name)
+    session = BenchSession(af, af_text, test, path, imu=ImuConfig(motor_noise_pprz=20.0, seed=seed))
+    result = run_bench(session, MotorBench(test))
+    out.print(
+        f"{test.duration_s:g} s of motor steps recorded to {result.log} ({result.messages} "
+        f"messages); identify with: vsqp-link logs identify {result.log}"
+    )
+    if result.error is not None:
+        _fail(result.error)
+        raise typer.Exit(2)
+
+
+class _HilStatus:
+    """The live status line of a HIL run: rates in and out, drops, errors, loop, step."""
+
+    def __init__(self, bar: Progress, task: TaskID) -> None:
+        self.bar, self.task = bar, task
+        self.fc: MavlinkFlightController | None = None
+        self.step = "hover"
+        self._last = (time.monotonic(), 0, 0, 0)
+
+    def watch(self, fc: MavlinkFlightController) -> None:
+        self.fc = fc
+
+    def marker(self, marker: Marker) -> None:
+        if marker.kind == "step_start":
+            self.step = f"{marker.controller} {marker.axis} {marker.amplitude:+g}"
+        elif marker.kind in ("step_end", "run_start"):
+            self.step = f"{marker.controller} hover"
+
+    def record(self, *args: object) -> None:
+        pass
+
+    def update(self, ticks: int) -> None:
+        fc = self.fc
+        if fc is None:
+            self.bar.advance(self.task, ticks)
+            return
+        st, c = fc.link.stats, fc.counters
+        now = time.monotonic()
+        t0, out0, in0, ticks0 = self._last
+        dt = max(now - t0, 1e-6)
+        self._last = (now, st.frames_out, st.frames_in, c.ticks)
+        text = (
+            f"{self.step} | out {(st.frames_out - out0) / dt:.0f}/s in "
+            f"{(st.frames_in - in0) / dt:.0f}/s | loop {(c.ticks - ticks0) / dt:.0f} Hz | "
+            f"drops {c.missing + c.late} | CRC {st.crc_errors} | failsafe {c.failsafes}"
+        )
+        self.bar.update(self.task, advance=ticks, description=text)
+
+
+def _loopback_url(url: str | None) -> str | None:
+    """``--gcs``: a URL, or a bare port (then on 127.0.0.1, UDP out)."""
+    if url is None:
+        return None
+    if url.isdigit():
+        return f"udpout:127.0.0.1:{url}"
+    scheme, _, rest = url.partition(":")
+    if rest.isdigit():
+        return f"{scheme}:127.0.0.1:{rest}"
+    return url
+
+
+def _hil_summary(result: HilResult) -> str:
+    c, link = result.counters, result.link
+    if result.dialect is Dialect.PX4:
+        lock = (
+            "not locked"
+            if c.locked_at_us is None
+            else f"locked at {c.locked_at_us / 1e6:.3f} s of simulated time"
+        )
+        said = f"; PX4 said last: {result.fc_said!r}" if result.fc_said else ""
+        return (
+            f"PX4 link: {link.frames_out} frames out, {link.frames_in} in; {lock}; "
+            f"{c.answers} answers ({c.late} late, {c.superseded} superseded, "
+            f"{c.unmatched} matching no step); {c.unanswered} steps unanswered, "
+            f"{c.missing} ticks without a new answer; {link.crc_errors} CRC errors; "
+            f"{c.failsafes} failsafes{said}"
+        )
+    return (
+        f"link: {link.frames_out} frames out, {link.frames_in} in; {c.answers} answers; "
+        f"{c.missing} missing, {c.late} late, {c.reference_late} before their reference; "
+        f"{link.crc_errors} CRC errors, "
+        f"{link.signature_rejected} bad signatures, {link.foreign} foreign; "
+        f"{c.resent} ticks and {c.reference_resent} references sent again; "
+        f"{c.rejected_controls} rejected and {c.clamped_controls} clamped controls; "
+        f"{c.failsafes} failsafes"
+    )

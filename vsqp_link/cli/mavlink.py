@@ -1,0 +1,235 @@
+"""The commands that talk to a flight controller over MAVLink: ``fc`` (serve the
+laws as one), ``param``, ``arm`` and ``disarm``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from vsqp_link.cli._common import (
+    _BAUD,
+    _RATE_HZ,
+    _SECONDS,
+    _SYSID,
+    _airframe,
+    _AllocationOption,
+    _AndiGainOption,
+    _CutoffOption,
+    _FcRtPriorityOption,
+    _FilterOption,
+    _in_range,
+    _kinds,
+    _law_config,
+    _OuterLoopsOption,
+    _stop_on_signals,
+    _url,
+    _with_rate,
+    app,
+    err,
+    out,
+    param_app,
+)
+from vsqp_link.control import (
+    ActuatorGain,
+    Allocation,
+    Controller,
+    FilterForm,
+)
+from vsqp_link.hil.gcs import GroundStation
+from vsqp_link.hil.link import load_signing_key
+
+
+@app.command("fc")
+def fc_command(
+    port: Annotated[
+        str,
+        typer.Option("--port", "-p", help="Where to serve: udpin:/udpout:/tcp:/tcpin: or serial."),
+    ],
+    controller: Annotated[
+        str, typer.Option("--controller", "-c", help="Law until the bridge selects one.")
+    ] = "andi",
+    airframe: Annotated[
+        Path | None, typer.Option("--airframe", "-a", help="Airframe TOML (default: VSQP).")
+    ] = None,
+    baud: Annotated[int, typer.Option(help="Serial baud rate.", callback=_BAUD)] = 921600,
+    rate: Annotated[
+        float | None,
+        typer.Option(help="Control rate [Hz]; default: the airframe's.", callback=_RATE_HZ),
+    ] = None,
+    filter_form: _FilterOption = FilterForm.COMPLEMENTARY,
+    cutoff: _CutoffOption = "20",
+    allocation: _AllocationOption = Allocation.PINV,
+    andi_gain: _AndiGainOption = ActuatorGain.ZOH,
+    outer_loops: _OuterLoopsOption = True,
+    signing_key: Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")] = None,
+    sysid: Annotated[int, typer.Option(help="Our system id.", callback=_SYSID)] = 1,
+    idle_exit: Annotated[
+        float | None,
+        typer.Option(help="Exit after this long without traffic \\[s].", callback=_SECONDS),
+    ] = None,
+    rt_priority: _FcRtPriorityOption = 10,
+) -> None:
+    """Serve the control laws over MAVLink, as a flight controller in HIL mode would."""
+    from vsqp_link.hil.fc_server import FlightControllerServer
+    from vsqp_link.hil.link import open_link
+    from vsqp_link.hil.priority import realtime_priority
+    from vsqp_link.hil.protocol import FC_COMPONENT
+
+    af, _ = _airframe(airframe)
+    if rate is not None:
+        af = _with_rate(af, rate)
+    kind = _kinds([controller])[0]
+    config = _law_config(kind, filter_form, cutoff, allocation, andi_gain, outer_loops)
+    Controller(af, config)  # a bad setting fails here, before the port opens
+    key = None if signing_key is None else load_signing_key(signing_key)
+    link = open_link(port, baud, system=sysid, component=FC_COMPONENT, signing_key=key)
+    err.print(
+        f"vsqp-link fc: serving {kind.value} for {af.name} at {af.control_rate_hz:g} Hz on "
+        f"{port}{' (signed)' if key else ''}; Ctrl-C stops"
+    )
+    try:
+        with _stop_on_signals() as stop, realtime_priority(rt_priority) as scheduling:
+            if scheduling.refused is not None:
+                err.print(f"vsqp-link fc: warning: {scheduling.refused}; answers may be late")
+            server = FlightControllerServer(
+                link,
+                af,
+                config,
+                idle_exit_s=idle_exit,
+                stop=stop,
+                warn=lambda line: err.print(f"vsqp-link fc: warning: {line}"),
+            )
+            server.serve()
+    finally:
+        link.close()
+    incomplete = (
+        f", left {server.incomplete} without their state unanswered" if server.incomplete else ""
+    )
+    if server.closed_by_peer:
+        err.print(f"vsqp-link fc: {port}: the other side closed the connection")
+    rejected = link.stats.signature_rejected
+    refused = f", rejected {rejected} frames for their signature" if rejected else ""
+    err.print(f"vsqp-link fc: answered {server.answered} sensor packets{incomplete}{refused}")
+
+
+_PortOption = Annotated[
+    str, typer.Option("--port", "-p", help="Serial device or MAVLink URL.", callback=_url)
+]
+
+
+_BaudOption = Annotated[int, typer.Option(help="Serial baud rate.", callback=_BAUD)]
+
+
+_KeyOption = Annotated[Path | None, typer.Option(help="MAVLink 2 signing key file.")]
+
+
+_SysidOption = Annotated[
+    int, typer.Option(help="The flight controller's system id.", callback=_SYSID)
+]
+
+
+_WaitOption = Annotated[
+    float,
+    typer.Option(
+        "--timeout",
+        help="How long to wait for the flight controller's answer \\[s].",
+        callback=_in_range(0.1, 3600),
+    ),
+]
+
+
+@contextlib.contextmanager
+def _ground_station(
+    port: str, baud: int, signing_key: Path | None, fc_sysid: int, timeout_s: float
+) -> Iterator[GroundStation]:
+    from vsqp_link.hil.link import open_link
+
+    key = None if signing_key is None else load_signing_key(signing_key)
+    link = open_link(port, baud, peer_system=fc_sysid, signing_key=key)
+    try:
+        yield GroundStation(link, fc_system=fc_sysid, timeout_s=timeout_s)
+    finally:
+        link.close()
+
+
+@param_app.command("list")
+def param_list(
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Every parameter of the flight controller."""
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
+        values = gs.param_list()
+    if as_json:
+        print(json.dumps(values))
+        return
+    for name, value in values.items():
+        out.print(f"{name:<16} {value:g}")
+
+
+@param_app.command("get")
+def param_get(
+    name: Annotated[str, typer.Argument(help="Parameter name.")],
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
+) -> None:
+    """One parameter of the flight controller."""
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
+        out.print(f"{name} {gs.param_get(name):g}")
+
+
+# a negative value ("-5") is the value, not an unknown option
+@param_app.command("set", context_settings={"ignore_unknown_options": True})
+def param_set(
+    name: Annotated[str, typer.Argument(help="Parameter name.")],
+    value: Annotated[float, typer.Argument(help="New value.", callback=_in_range())],
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
+) -> None:
+    """Set a parameter; prints the value the flight controller reports back."""
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
+        out.print(f"{name} {gs.param_set(name, value):g}")
+
+
+@app.command()
+def arm(
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
+) -> None:
+    """Arm the flight controller."""
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
+        gs.arm(True)
+    out.print("armed")
+
+
+@app.command()
+def disarm(
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
+) -> None:
+    """Disarm the flight controller."""
+    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
+        gs.arm(False)
+    out.print("disarmed")
