@@ -135,9 +135,10 @@ class Airframe:
                 f"got {self.inertia_kg_m2!r}"
             )
         object.__setattr__(self, "inertia_kg_m2", inertia)
-        if not (np.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
+        if not (np.isfinite(self.control_rate_hz) and 0 < self.control_rate_hz <= MAX_RATE_HZ):
             raise AirframeError(
-                f"{where}: control_rate_hz must be positive, got {self.control_rate_hz}"
+                f"{where}: control_rate_hz must be positive and at most {MAX_RATE_HZ:g}, "
+                f"got {self.control_rate_hz}"
             )
         if not self.motors:
             raise AirframeError(f"{where}: at least one [[motors]] entry is needed")
@@ -427,6 +428,11 @@ def _unknown(where: str, section: str, given: dict[str, Any], allowed: set[str])
             f"{', '.join(repr(k) for k in extra)} in {section} "
             f"(expected: {', '.join(sorted(allowed))})"
         )
+
+
+MAX_RATE_HZ = 100_000.0
+"""The highest control rate an airframe may have (and ``--rate`` take) [Hz]: a tick is
+a whole number of microseconds, and the plant steps at a multiple of the rate."""
 
 
 def _number(where: str, key: str, value: Any) -> float:

@@ -21,6 +21,7 @@ from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemaining
 from rich.table import Table
 
 from vsqp_link.airframe import (
+    MAX_RATE_HZ,
     OUTPUT_UNITS,
     OUTPUTS,
     Airframe,
@@ -272,7 +273,7 @@ _SYSID = _in_range(1, 255)
 _BAUD = _in_range(50, 20_000_000)
 
 
-_RATE_HZ = _in_range(above=0, hi=100_000)
+_RATE_HZ = _in_range(above=0, hi=MAX_RATE_HZ)
 
 
 def _available_memory_bytes() -> int | None:
@@ -339,7 +340,9 @@ def _cutoff_check(unit: str, hi: float) -> Callable[[str], str]:
 
 _CutoffOption = Annotated[
     str,
-    typer.Option(help="Butterworth cut-off [Hz], or 'none'.", callback=_cutoff_check("Hz", 50_000)),
+    typer.Option(
+        help="Butterworth cut-off [Hz], or 'none'.", callback=_cutoff_check("Hz", MAX_RATE_HZ / 2)
+    ),
 ]
 
 

@@ -17,6 +17,7 @@ from vsqp_link.airframe import (
     parse_airframe,
 )
 from vsqp_link.cli._common import (
+    MAX_RATE_HZ,
     _at_limit_note,
     _count,
     _cutoff,
@@ -134,7 +135,7 @@ def logs_analyze(
         str,
         typer.Option(
             help="Zero-phase post-filter cut-off \\[rad/s], or 'none'.",
-            callback=_cutoff_check("rad/s", math.pi * 100_000),
+            callback=_cutoff_check("rad/s", math.pi * MAX_RATE_HZ),
         ),
     ] = "40",
     axis: Annotated[str | None, typer.Option(help="Only steps on this axis.")] = None,
@@ -227,7 +228,7 @@ def logs_plot(
         str,
         typer.Option(
             help="Post-filter cut-off \\[rad/s] or 'none'.",
-            callback=_cutoff_check("rad/s", math.pi * 100_000),
+            callback=_cutoff_check("rad/s", math.pi * MAX_RATE_HZ),
         ),
     ] = "40",
 ) -> None:
