@@ -8,7 +8,7 @@ import pytest
 from vsqp_link.airframe import GRAVITY_M_S2, default_airframe_text, parse_airframe
 from vsqp_link.errors import AirframeError
 
-# MATH.md, "The default airframe"
+# docs/math.md, "The default airframe"
 K1, K2 = 5.005e-3, 1.370e-3
 TAU1, TAU2 = 0.150e-3, 0.258e-3
 BETA1, BETA2 = 2.774e-5, 3.711e-6
@@ -43,11 +43,11 @@ def test_hover_trim_carries_the_weight_with_yaw_balanced(vsqp):
     u1 = M * GRAVITY_M_S2 / (2 * K1 + 2 * K2 * TAU1 / TAU2)
     u2 = u1 * TAU1 / TAU2
     np.testing.assert_allclose(vsqp.hover_trim, [u1, u2, u1, u2], rtol=1e-10)
-    assert 5400 < u1 < 5600 and 3100 < u2 < 3300  # MATH.md: about 5500 and 3200
+    assert 5400 < u1 < 5600 and 3100 < u2 < 3300  # docs/math.md: about 5500 and 3200
 
 
 def test_predicted_indi_coupling_peak_is_the_papers_formula(vsqp):
-    # (26)-(27) with these parameters: 0.1242 at 25.26 rad/s (MATH.md)
+    # (26)-(27) with these parameters: 0.1242 at 25.26 rad/s (docs/math.md)
     K = IZZ * K1 * K2 * (E1 - E2) / (M * (K1 * TAU2 + K2 * TAU1))
     assert abs(K) / (E1 + E2) == pytest.approx(0.1242, abs=5e-5)
     # the same peak from the airframe's own matrices, G A(s) G^-1 on a frequency grid

@@ -61,7 +61,7 @@ def test_andi_with_the_paper_literal_gain_leaves_a_discretisation_residual(no_pr
     _, trace_indi = fly(no_prop_inertia, ideal_inner_loop(ControllerKind.INDI), STEP)
     _, az_indi = _response(trace_indi, 0)
     ratio = np.max(np.abs(az)) / np.max(np.abs(az_indi))
-    assert 0.005 < ratio < 0.05  # MATH.md: about 0.025, "the residual is discretisation"
+    assert 0.005 < ratio < 0.05  # an independent script: about 0.025 (docs/control.md)
 
 
 def test_ll_indi_decouples_by_slowing_every_axis_to_the_slow_motors(no_prop_inertia):
@@ -119,7 +119,7 @@ def test_hover_holds_attitude_and_altitude_for_ten_seconds(vsqp, noise):
 def test_filtering_report_synchronous_degrades_andi_complementary_does_not(vsqp):
     rows = {(r.form, r.cutoff_hz): r for r in filtering_study(vsqp, (5.0, 20.0, 50.0))}
     sync = [rows["synchronous", c].ratio for c in (5.0, 20.0, 50.0)]
-    assert sync[0] > sync[1] > sync[2] > 0.05  # MATH.md: 0.95, 0.30, 0.13
+    assert sync[0] > sync[1] > sync[2] > 0.05  # an independent script: 0.95, 0.30, 0.13
     assert sync[0] == pytest.approx(0.95, abs=0.15)
     assert sync[1] == pytest.approx(0.30, abs=0.05)
     assert sync[2] == pytest.approx(0.13, abs=0.05)

@@ -500,7 +500,7 @@ def default_airframe_text() -> str:
 
 
 def default_airframe() -> Airframe:
-    """The built-in VSQP airframe (MATH.md, "The default airframe")."""
+    """The built-in VSQP airframe (docs/math.md, "The default airframe")."""
     return parse_airframe(default_airframe_text(), source="vsqp.toml (built-in)")
 
 

@@ -1,7 +1,7 @@
 """Studies that fly the control laws through the bridge and report figures.
 
 - :func:`filtering_study`: ANDI's yaw-to-a_z coupling relative to INDI's under both
-  measurement-pipeline forms and several cut-offs (MATH.md, "Filtering").
+  measurement-pipeline forms and several cut-offs (docs/math.md, "The control laws": filtering).
 - :func:`saturation_study`: a yaw step that drives the fast motors into their limits,
   WLS allocation weighted to keep a_z (paper section 6).
 

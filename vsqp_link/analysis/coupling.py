@@ -3,7 +3,7 @@
 Two models of the loop from the desired outputs ``y_d`` (ANDI) or ``nu`` (INDI,
 LL-INDI) to the achieved outputs ``y = [a_z, p_dot, q_dot, r_dot]``:
 
-*continuous* (:func:`continuous_loop`): MATH.md's closed loop, ``F_udot = 0``, no
+*continuous* (:func:`continuous_loop`): the closed loop of docs/math.md, ``F_udot = 0``, no
     filters, no delays. INDI ``T = G A(s) G^+``, ANDI ``diag(eps_y/(s + eps_y))``,
     LL-INDI ``e1/(s + e1) I`` for the VSQP; built as state space, so any number of
     actuators works.
@@ -73,7 +73,7 @@ def _check_square_rank(G: np.ndarray, what: str) -> None:
 
 
 def continuous_loop(airframe: Airframe, kind: ControllerKind) -> Loop:
-    """MATH.md's continuous closed loop of ``kind`` (``F_udot = 0``, no filters)."""
+    """The continuous closed loop of ``kind`` (docs/math.md) (``F_udot = 0``, no filters)."""
     G = airframe.F_u
     _check_square_rank(G, airframe.name)
     e = airframe.eps_u

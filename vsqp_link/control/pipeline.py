@@ -4,7 +4,7 @@ Measured outputs ``y_meas = [a_z, p_dot, q_dot, r_dot]``: ``a_z`` is the acceler
 body-z reading; the angular accelerations are the gyro differentiated over one sample,
 ``(w[k] - w[k-1]) f_s``, which is the *mean* angular acceleration over the last interval.
 
-Two forms (MATH.md, "Filtering"):
+Two forms (docs/math.md, "The control laws"):
 
 *synchronous* (Smeur et al. 2016)
     The same second-order Butterworth on ``y_meas`` and on the modelled actuator state
