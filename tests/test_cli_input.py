@@ -9,6 +9,7 @@ import resource
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 import typer
@@ -148,3 +149,74 @@ def test_a_monte_carlo_beyond_memory_is_refused_with_its_estimate(capsys):
     estimate = monte_carlo_memory_bytes(n) / 1e9
     assert err.count("\n") == 1 and f"about {estimate:.3g} GB" in err
     assert math.isclose(estimate, 2000.2, rel_tol=0.01)
+
+
+_PATHS = ("/proc/no/such/x.png", "/dev/full", "/")
+"""Where no file can be written or read: a missing folder in /proc, a full device, a
+folder."""
+
+_FLIES = {"hil", "fc", "arm", "disarm", "param list", "param get", "param set"}
+"""Commands that open a link or fly: their paths are tried with ``--dry-run`` or not at
+all (the link would wait for a peer)."""
+
+
+def _path_cases():
+    from pathlib import Path
+
+    for path, cmd in _commands():
+        command = " ".join(path)
+        if command in _FLIES - {"hil"}:
+            continue
+        for p in cmd.params:
+            if p.type_descriptor.annotation in (Path, Path | None):
+                yield command, p.name
+
+
+@pytest.mark.parametrize(("command", "name"), list(_path_cases()))
+def test_every_path_that_cannot_be_used_ends_in_one_line(command, name, capsys, tmp_path):
+    """A file that cannot be written or read, wherever a command takes a path: one line,
+    exit code 1 or 2 (a check's verdict), or success where the path is only read."""
+    log = tmp_path / "small.mcap"
+    if not log.exists():
+        seq = str(Path(__file__).parent / "data" / "short-roll-step.toml")
+        assert main(["hil", "-s", seq, "-c", "indi", "--out", str(log), "--json"]) == 0
+        capsys.readouterr()
+    dummy = {
+        "file": [str(Path(__file__).parent / "data" / "short-roll-step.toml")],
+        "log": [str(log)],
+        "output": ["-o", str(tmp_path / "out")],
+    }
+    cmd = next(c for path, c in _commands() if " ".join(path) == command)
+    param = next(p for p in cmd.params if p.name == name)
+    for value in _PATHS:
+        if param.param_type_name == "argument":
+            args = [
+                value if p.name == name else dummy[p.name][0]
+                for p in cmd.params
+                if p.param_type_name == "argument"
+            ]
+            opts = [
+                x
+                for p in cmd.params
+                if p.required and p.param_type_name == "option"
+                for x in dummy[p.name]
+            ]
+        else:
+            args = [
+                x
+                for p in cmd.params
+                if p.required and p.param_type_name == "argument"
+                for x in dummy[p.name]
+            ]
+            opts = [
+                x
+                for p in cmd.params
+                if p.required and p.param_type_name == "option" and p.name != name
+                for x in dummy[p.name]
+            ]
+            opts += [max(param.opts, key=len), value]
+        argv = [*command.split(), *args, *opts] + (["--dry-run"] if command == "hil" else [])
+        code = main(argv)  # an exception out of main() fails the test here
+        err = capsys.readouterr().err
+        assert code in (0, 1, 2), (argv, err)
+        assert err.count("\n") <= 1 and "Traceback" not in err, (argv, err)

@@ -7,6 +7,7 @@ one line on stderr and an exit code.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 __all__ = [
@@ -49,11 +50,23 @@ class LinkError(VsqpLinkError, OSError):
     """A MAVLink port cannot be opened, or the flight controller does not answer."""
 
 
+MAX_TEXT_FILE_BYTES = 16 * 2**20
+"""The largest text file a user may name (an airframe, a sequence, a key): 16 MB."""
+
+
 def read_text_file(path: Path, what: str, error: type[VsqpLinkError]) -> str:
     """The UTF-8 text of a file a user named, or ``error`` saying in words why not
     (``what``: "airframe file", "sequence file", ...)."""
+    if os.path.isdir(path):
+        raise error(f"{path}: cannot read {what}: it is a folder")
+    if os.path.exists(path) and not os.path.isfile(path):  # a device or a pipe: no end
+        raise error(f"{path}: cannot read {what}: not a regular file")
     try:
-        return path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            data = f.read(MAX_TEXT_FILE_BYTES + 1)
+        if len(data) > MAX_TEXT_FILE_BYTES:
+            raise error(f"{path}: cannot read {what}: larger than {MAX_TEXT_FILE_BYTES} bytes")
+        return data.decode("utf-8")
     except OSError as exc:
         raise error(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
     except UnicodeDecodeError:

@@ -27,7 +27,7 @@ from vsqp_link.airframe import (
     Airframe,
     default_airframe,
     default_airframe_text,
-    load_airframe,
+    parse_airframe,
 )
 from vsqp_link.analysis.steps import HoldResult, StepResult
 from vsqp_link.control import (
@@ -40,7 +40,7 @@ from vsqp_link.control import (
     OuterLoopConfig,
     PipelineConfig,
 )
-from vsqp_link.errors import ConfigError, VsqpLinkError
+from vsqp_link.errors import AirframeError, ConfigError, VsqpLinkError, read_text_file
 from vsqp_link.hil.bridge import StopRequest
 from vsqp_link.hil.link import check_url
 from vsqp_link.plans import Plan
@@ -198,8 +198,8 @@ def _save_figure(fig: Any, path: Path, dpi: int) -> Path:
 def _airframe(path: Path | None) -> tuple[Airframe, str]:
     if path is None:
         return default_airframe(), default_airframe_text()
-    airframe = load_airframe(path)
-    return airframe, path.read_text(encoding="utf-8")
+    text = read_text_file(path, "airframe file", AirframeError)
+    return parse_airframe(text, source=str(path)), text
 
 
 def _kinds(names: list[str] | None) -> list[ControllerKind]:

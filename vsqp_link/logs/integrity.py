@@ -26,6 +26,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.records import (
@@ -128,6 +129,8 @@ class Scan:
 
 
 def _read(path: str | Path) -> bytes:
+    if Path(path).exists() and not Path(path).is_file():  # a device or a pipe: no end
+        raise RecorderError(f"cannot read log {path}: not a regular file")
     try:
         return Path(path).read_bytes()
     except OSError as exc:
@@ -605,11 +608,19 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
     found = scan(src)
     if found.header is None and not found.good_chunks:
         raise RecorderError(f"{src}: nothing to recover ({found.error or 'no MCAP header'})")
-    header = found.header or Header(profile="", library="")
     try:
         out = open(dst, "wb")  # noqa: SIM115 - closed below
     except OSError as exc:
         raise RecorderError(f"cannot write {dst}: {exc.strerror}") from None
+    try:
+        saved = _write_recovered(found, src, out)
+    except OSError as exc:
+        raise RecorderError(f"cannot write {dst}: {exc.strerror or exc}") from None
+    return Recovery(saved, found.chunks, tuple(found.damage), found.cut)
+
+
+def _write_recovered(found: Scan, src: str | Path, out: Any) -> int:
+    header = found.header or Header(profile="", library="")
     saved = 0
     with out:
         writer = Writer(out)
@@ -647,7 +658,7 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
                 )
                 saved += 1
         writer.finish()
-    return Recovery(saved, found.chunks, tuple(found.damage), found.cut)
+    return saved
 
 
 @dataclass(frozen=True)
