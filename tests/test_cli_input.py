@@ -220,3 +220,25 @@ def test_every_path_that_cannot_be_used_ends_in_one_line(command, name, capsys, 
         err = capsys.readouterr().err
         assert code in (0, 1, 2), (argv, err)
         assert err.count("\n") <= 1 and "Traceback" not in err, (argv, err)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["hil", "--port"],
+        ["hil", "--gcs"],
+        ["fc", "--port"],
+        ["arm", "--port"],
+        ["param", "list", "--port"],
+    ],
+    ids=["hil", "gcs", "fc", "arm", "param"],
+)
+@pytest.mark.parametrize(
+    "url",
+    ["udpin:127.0.0.1:70000", "udpout:127.0.0.1:0", "tcp:localhost:99999", "tcpin:127.0.0.1:x"],
+)
+def test_a_port_outside_1_to_65535_is_refused_as_the_line_is_parsed(argv, url, capsys):
+    assert main([*argv, url]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and url in err and "Traceback" not in err
+    assert "1..65535" in err or "HOST:PORT" in err
