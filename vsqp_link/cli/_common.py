@@ -517,6 +517,5 @@ def _optional(value: float | None, spec: str) -> str:
 
 
 def _with_rate(af: Airframe, rate: float) -> Airframe:
-    if not rate > 0:
-        raise ConfigError(f"--rate must be positive, got {rate:g}")
+    """The airframe at ``--rate`` (checked as the line is parsed: ``_RATE_HZ``)."""
     return af.with_control_rate(rate)

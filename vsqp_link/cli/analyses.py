@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import re
 from pathlib import Path
@@ -29,6 +28,7 @@ from vsqp_link.cli._common import (
     _optional,
     _progress,
     _save_figure,
+    _with_rate,
     app,
     err,
     out,
@@ -178,9 +178,7 @@ def coupling(
 
     af, _ = _airframe(airframe)
     if rate is not None:
-        if not rate > 0:
-            raise ConfigError(f"--rate must be positive, got {rate}")
-        af = dataclasses.replace(af, control_rate_hz=rate)
+        af = _with_rate(af, rate)
     if plot is not None:
         if plot.suffix.lower() in (".png", ".pdf", ".svg", ".jpg"):
             raise ConfigError(
@@ -374,8 +372,6 @@ def motor_test(
     from vsqp_link.hil.runs import BenchSession, default_log_path, run_bench
 
     af, af_text = _airframe(airframe)
-    if noise_pprz < 0:
-        raise ConfigError(f"--noise-pprz must be zero or positive, got {noise_pprz}")
     test = motor_step_test(af)
     path = out_path or default_log_path("motor-test")
     session = BenchSession(

@@ -202,8 +202,6 @@ def hil(
     af, af_text = _airframe(airframe)
     if rate is not None:
         af = _with_rate(af, rate)
-    if duration is not None and not (np.isfinite(duration) and duration > 0):
-        raise ConfigError(f"--duration must be a positive number of seconds, got {duration:g}")
     if duration is not None and (port is None or sequence is not None):
         raise ConfigError("--duration is for serving PX4 without a --sequence (with --port)")
     plan = resolve_plan(sequence or "yaw-step", af)
