@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -587,9 +588,10 @@ def test_a_sequence_file_that_cannot_be_read_says_why_in_words(tmp_path):
     folder.mkdir()
     binary.write_bytes(b"\xff\xfe")
     for path, match in (
-        (folder, "cannot read sequence file: Is a directory"),
+        (folder, "cannot read sequence file: it is a folder"),
         (tmp_path / "missing.toml", "cannot read sequence file: No such file or directory"),
         (binary, "not a text file"),
+        (Path("/dev/zero"), "cannot read sequence file: not a regular file"),  # no end
     ):
         with pytest.raises(SequenceError, match=match) as info:
             load_plan(path)

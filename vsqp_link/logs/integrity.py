@@ -322,9 +322,8 @@ def scan(path: str | Path, keep_messages: bool = True) -> Scan:
                     damaged(Damage(end, len(data) - end, "no closing magic after the footer"))
                 pos = len(data)
                 break
-            else:
-                if opcode not in (_MESSAGE_INDEX, _CHUNK):
-                    last_chunk = None
+            else:  # message indexes follow their chunk directly: this ends them
+                last_chunk = None
                 _take_outside(result, opcode, content, in_summary)
         except Exception as exc:  # noqa: BLE001 - a damaged record fails in many ways
             what = {_CHUNK: "damaged chunk"}.get(opcode, f"damaged record (opcode {opcode})")

@@ -442,9 +442,11 @@ class McapRecorder:
     def record_plant(
         self, time_us: int, state: PlantState, truth: Truth, packet: SensorPacket
     ) -> None:
-        """What is known before the flight controller answers: truth, IMU, pose.
+        """What is known before the flight controller answers: the truth and the IMU
+        sample, cast into the tick message's first floats (written with the answer), and
+        the navigation and the pose, written now.
 
-        The bridge writes it while a flight controller on a link computes.
+        The bridge calls it while a flight controller on a link computes.
         """
         if state.motors_pprz.shape[0] != 1:
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
