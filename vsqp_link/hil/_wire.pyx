@@ -5,6 +5,7 @@ crosses the flight-controller interface (a C cast to ``float`` rounds to nearest
 numpy's ``astype(float32)`` does; the way back to double is exact)."""
 
 cimport numpy as cnp
+from cpython.bytes cimport PyBytes_AS_STRING, PyBytes_FromStringAndSize
 
 from vsqp_link._arrays cimport _data
 
@@ -48,3 +49,22 @@ def round_command(cnp.ndarray u_, cnp.ndarray c_min_, cnp.ndarray scale_,
         j = i % n
         c = <double> (<float> (c_min[j] + (u[i] - u_min[j]) / scale[j]))
         out[i] = u_min[j] + (c - c_min[j]) * scale[j]
+
+
+def float32_bytes(tuple sources):
+    """The elements of the arrays of ``sources`` (C-contiguous float64), one array after
+    the other, as native float32 bytes (each rounded to nearest, as the wire rounds):
+    the floats of a log message, packed in one pass."""
+    cdef Py_ssize_t k, i, size, total = 0
+    for k in range(len(sources)):
+        total += cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
+    cdef bytes out = PyBytes_FromStringAndSize(NULL, 4 * total)
+    cdef float* dst = <float*> PyBytes_AS_STRING(out)
+    cdef double* src
+    for k in range(len(sources)):
+        size = cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
+        src = _data(sources[k], size, False)
+        for i in range(size):
+            dst[i] = <float> src[i]
+        dst += size
+    return out

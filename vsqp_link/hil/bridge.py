@@ -112,16 +112,13 @@ class _BeforeAnswer:
 
     __slots__ = ("observer", "sinks", "t_us", "state", "truth", "packet", "done", "elapsed_s")
 
-    def __init__(
-        self,
-        observer: StepObserver,
-        sinks: list[SplitSink],
-        t_us: int,
-        state: PlantState,
-        truth: Truth,
-        packet: SensorPacket,
-    ) -> None:
+    def __init__(self, observer: StepObserver, sinks: list[SplitSink]) -> None:
         self.observer, self.sinks = observer, sinks
+        self.done = False
+        self.elapsed_s = 0.0
+
+    def tick(self, t_us: int, state: PlantState, truth: Truth, packet: SensorPacket) -> None:
+        """Ready for the tick at ``t_us`` (one object serves a run's ticks)."""
         self.t_us, self.state, self.truth, self.packet = t_us, state, truth, packet
         self.done = False
         self.elapsed_s = 0.0
@@ -434,6 +431,7 @@ class Bridge:
         u_min, u_max = self.airframe.u_min, self.airframe.u_max
         has_steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
         hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
+        before = _BeforeAnswer(observer, split_sinks)
         next_truth = plant.truth(state)
         try:
             stop = self.stop
@@ -490,7 +488,7 @@ class Bridge:
                 t1 = perf()
 
                 # what is known before the answer is written while the far side computes
-                before = _BeforeAnswer(observer, split_sinks, t_us, state, truth, packet)
+                before.tick(t_us, state, truth, packet)
                 command = fc.exchange(packet, reference, before)
                 if not before.done:
                     before()

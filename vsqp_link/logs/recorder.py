@@ -30,6 +30,7 @@ import base64
 import json
 import logging
 import re
+import sys
 import time
 import weakref
 from collections.abc import Callable
@@ -42,6 +43,7 @@ import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from vsqp_link.errors import ConfigError, RecorderError
+from vsqp_link.kernels import load
 from vsqp_link.logs.cdr import CdrLayout, definition
 from vsqp_link.logs.schemas import CDR_TOPICS, LOG_FORMAT, SCHEMAS, TOPICS
 from vsqp_link.plant import PlantState, Truth
@@ -172,9 +174,6 @@ class McapRecorder:
         self._nav = layout[CDR_TOPICS["/vsqp/navigation"]].pack
         internals = tick.slices["controller"][1]
         self._no_internals = np.full(internals, np.nan, _F32).tobytes()
-        # the tick's floats, cast into float32 here: the plant's side, and the answer's
-        self._plant_row = np.empty((1, tick.slices["actuators"][0]), _F32)
-        self._answer_row = np.empty((1, 2 * n_actuators + internals), _F32)
         self._plant_part: tuple[int, bytes, bool] | None = None  # (time_us, floats, on ground)
         self._pose_fmt = (
             f'{_TS}"frame_id":"ned","pose":{{"position":{{"x":{_F},"y":{_F},"z":{_F}}},'
@@ -463,8 +462,7 @@ class McapRecorder:
             packet.accel,
             packet.gyro,
         )  # one vehicle: each array is its row; the tick message is written with the answer
-        np.concatenate(row, axis=1, out=self._plant_row, casting="same_kind")
-        self._plant_part = (time_us, self._plant_row.tobytes(), bool(state.on_ground[0]))
+        self._plant_part = (time_us, _float32_bytes(row), bool(state.on_ground[0]))
         nav = packet.navigation
         if nav is not None:
             fix = (
@@ -496,21 +494,38 @@ class McapRecorder:
         sec, usec = divmod(time_us, 1_000_000)
         measured = state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz
         c = command.internals
-        width = 2 * self.n
         if c is None:
-            np.concatenate((command.u_pprz, measured), axis=1, out=self._answer_row[:, :width])
-            floats = part[1] + self._answer_row[:, :width].tobytes() + self._no_internals
+            floats = part[1] + _float32_bytes((command.u_pprz, measured)) + self._no_internals
             law = ""
         else:  # y_measured, y_used, y_desired, v, du, u_model
-            answer = (command.u_pprz, measured, c.packed)
-            np.concatenate(answer, axis=1, out=self._answer_row, casting="same_kind")
-            floats = part[1] + self._answer_row.tobytes()
+            floats = part[1] + _float32_bytes((command.u_pprz, measured, c.packed))
             law = self._controller
         data = self._tick(sec, usec * 1000, floats, part[2], bool(command.armed), law)
         self._add("/vsqp/tick", time_us, data)
 
 
 _F32 = np.dtype("<f4")
+_PACK32: list[Callable[[tuple[np.ndarray, ...]], bytes]] = []
+"""The compiled float32 packer, loaded on first use (a missing kernel is said in one
+line by the command that needs it, not at import)."""
+
+
+def _float32_bytes(arrays: tuple[np.ndarray, ...]) -> bytes:
+    """The arrays' elements, one array after the other, as little-endian float32 bytes
+    (the compiled packer of ``hil/_wire.pyx``; numpy for arrays it does not take, or on
+    a big-endian host)."""
+    if sys.byteorder == "little":
+        if not _PACK32:
+            _PACK32.append(load("vsqp_link.hil._wire").float32_bytes)
+        try:
+            return _PACK32[0](arrays)
+        except ValueError:  # not C-contiguous float64
+            pass
+    return (
+        np.concatenate([np.asarray(a, float).reshape(1, -1) for a in arrays], 1)
+        .astype(_F32)
+        .tobytes()
+    )
 
 
 def _reason(exc: BaseException | str | None) -> str:

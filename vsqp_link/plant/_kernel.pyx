@@ -58,11 +58,38 @@ cdef class PlantKernel:
         self.u_min, self.u_max = u_min, u_max
         self.realistic, self.bench = realistic, bench
 
-    def step(self, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray q_, cnp.ndarray w_,
-             cnp.ndarray u_, cnp.ndarray u_cmd_, cnp.ndarray was_on_ground_,
-             cnp.ndarray p_new_, cnp.ndarray v_new_, cnp.ndarray q_new_, cnp.ndarray w_new_,
-             cnp.ndarray u_new_, cnp.ndarray target_, cnp.ndarray on_ground_, int steps=1,
-             force_=None, alpha_=None, u_dot_=None, outputs_=None):
+    def advance(self, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray q_, cnp.ndarray w_,
+                cnp.ndarray u_, cnp.ndarray u_cmd_, cnp.ndarray was_on_ground_, int steps):
+        """:meth:`step` into new arrays, with the truth of the new state: the tuple
+        ``(p, v, q, w, u, target, on_ground, force, alpha, u_dot, outputs)``, allocated
+        here (cheaper than from Python)."""
+        cdef cnp.npy_intp B = cnp.PyArray_DIM(p_, 0)
+        cdef cnp.npy_intp d[2]
+        d[0] = B
+        d[1] = 3
+        p_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        v_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        w_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        force = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        alpha = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        d[1] = 4
+        q_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        outputs = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        d[1] = self.n
+        u_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        target = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        u_dot = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        on_ground = cnp.PyArray_SimpleNew(1, d, cnp.NPY_BOOL)
+        self.step(p_, v_, q_, w_, u_, u_cmd_, was_on_ground_, p_new, v_new, q_new, w_new,
+                  u_new, target, on_ground, steps, force, alpha, u_dot, outputs)
+        return (p_new, v_new, q_new, w_new, u_new, target, on_ground, force, alpha, u_dot,
+                outputs)
+
+    cpdef step(self, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray q_, cnp.ndarray w_,
+               cnp.ndarray u_, cnp.ndarray u_cmd_, cnp.ndarray was_on_ground_,
+               cnp.ndarray p_new_, cnp.ndarray v_new_, cnp.ndarray q_new_, cnp.ndarray w_new_,
+               cnp.ndarray u_new_, cnp.ndarray target_, cnp.ndarray on_ground_, int steps=1,
+               force_=None, alpha_=None, u_dot_=None, outputs_=None):
         """``steps`` plant steps of every vehicle with ``u_cmd`` held, into the
         ``*_new`` arrays (all (B, .), C-contiguous; ``on_ground`` bytes); with ``force``,
         ``alpha``, ``u_dot`` and ``outputs``, also the truth of the new state (as

@@ -290,8 +290,21 @@ class Plant:
         self, state: PlantState, u_command: np.ndarray, steps: int = 1
     ) -> tuple[PlantState, Truth]:
         """:meth:`step`, and the :meth:`truth` of the state it ends in, in one call."""
-        truth, filled = Truth.computed(*state.motors_pprz.shape)
-        return self._step(state, u_command, steps, filled), truth
+        if u_command.dtype != np.float64 or not u_command.flags.c_contiguous:
+            u_command = np.ascontiguousarray(u_command, dtype=float)
+        p, v, q, w, u, target, ground, force, alpha, u_dot, outputs = self._kernel.advance(
+            state.position_ned_m,
+            state.velocity_ned_m_s,
+            state.attitude,
+            state.rates_rad_s,
+            state.motors_pprz,
+            u_command,
+            state.on_ground,
+            steps,
+        )  # the new arrays made by the kernel: cheaper than from here
+        truth = Truth(force, alpha, u_dot)
+        truth.__dict__["outputs"] = outputs  # the cached_property's own cache
+        return PlantState(p, v, q, w, u, target, ground), truth
 
     def _step(
         self,
