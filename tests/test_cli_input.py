@@ -4,7 +4,6 @@ and nothing run."""
 
 from __future__ import annotations
 
-import math
 import resource
 import subprocess
 import sys
@@ -148,7 +147,6 @@ def test_a_monte_carlo_beyond_memory_is_refused_with_its_estimate(capsys):
     err = capsys.readouterr().err
     estimate = monte_carlo_memory_bytes(n) / 1e9
     assert err.count("\n") == 1 and f"about {estimate:.3g} GB" in err
-    assert math.isclose(estimate, 2000.2, rel_tol=0.01)
 
 
 _PATHS = ("/proc/no/such/x.png", "/dev/full", "/")

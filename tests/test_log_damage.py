@@ -17,12 +17,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vsqp_link.airframe import default_airframe, default_airframe_text
+from vsqp_link.airframe import default_airframe
 from vsqp_link.cli import main
-from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.control import ControllerKind
 from vsqp_link.errors import RecorderError
-from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.hil.bridge import Bridge
+from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.logs.integrity import check, recover, scan
+from vsqp_link.logs.recorder import McapRecorder
 from vsqp_link.sequences import BUILTIN_SEQUENCES
 
 INTEROP = Path(__file__).parent / "interop"
@@ -33,24 +35,11 @@ FOXGLOVE = shutil.which("node") is not None and (INTEROP / "node_modules" / "@mc
 def log(tmp_path_factory):
     """A finished log of a yaw step, in chunks of 16 KB (so that damage falls between
     and inside many of them)."""
-    import vsqp_link.hil.runs as runs
-
     path = tmp_path_factory.mktemp("damage") / "good.mcap"
-    original = runs.McapRecorder
-
-    def small_chunks(*args, **kwargs):
-        kwargs["chunk_size"] = 16 * 1024
-        return original(*args, **kwargs)
-
-    runs.McapRecorder = small_chunks  # type: ignore[misc]
-    try:
-        af = default_airframe()
-        kind = ControllerKind.ANDI
-        cfg = {kind: ControllerConfig(LawConfig(kind=kind))}
+    af = default_airframe()
+    with McapRecorder(path, af.n_actuators, chunk_size=16 * 1024) as rec:
         seq = BUILTIN_SEQUENCES["yaw-step"]
-        run_loopback(LoopbackSession(af, default_airframe_text(), seq, cfg, path))
-    finally:
-        runs.McapRecorder = original  # type: ignore[misc]
+        Bridge(af, sinks=[rec]).fly(LoopbackFlightController(af), ControllerKind.ANDI, seq)
     return path
 
 

@@ -128,19 +128,18 @@ class Truth:
         return np.concatenate([self.specific_force_m_s2[:, 2:3], self.angular_accel_rad_s2], 1)
 
     @classmethod
-    def computed(cls, batch: int, n: int) -> tuple[Truth, tuple[np.ndarray, ...]]:
-        """An empty truth for the kernel to fill, and the arrays it fills (its three
-        fields and its outputs, which are then read as a plain attribute)."""
-        e = np.empty
-        truth = cls(e((batch, 3)), e((batch, 3)), e((batch, n)))
-        outputs = e((batch, 4))
-        truth.__dict__["outputs"] = outputs  # the cached_property's own cache
-        return truth, (
-            truth.specific_force_m_s2,
-            truth.angular_accel_rad_s2,
-            truth.motor_rate_pprz_s,
-            outputs,
-        )
+    def computed(
+        cls,
+        specific_force_m_s2: np.ndarray,
+        angular_accel_rad_s2: np.ndarray,
+        motor_rate_pprz_s: np.ndarray,
+        outputs: np.ndarray,
+    ) -> Truth:
+        """A truth with the outputs the kernel wrote beside its fields (then read as a
+        plain attribute, the cached_property's own cache)."""
+        truth = cls(specific_force_m_s2, angular_accel_rad_s2, motor_rate_pprz_s)
+        truth.__dict__["outputs"] = outputs
+        return truth
 
 
 class Plant:
@@ -258,7 +257,8 @@ class Plant:
     def truth(self, state: PlantState) -> Truth:
         """Specific force and angular acceleration at the instant of ``state`` (the
         compiled kernel's ``truth``)."""
-        truth, filled = Truth.computed(*state.motors_pprz.shape)
+        B, n = state.motors_pprz.shape
+        filled = (np.empty((B, 3)), np.empty((B, 3)), np.empty((B, n)), np.empty((B, 4)))
         self._kernel.truth(
             state.attitude,
             state.rates_rad_s,
@@ -267,7 +267,7 @@ class Plant:
             state.on_ground,
             *filled,
         )
-        return truth
+        return Truth.computed(*filled)
 
     def extremes(self, state: PlantState, truth: Truth) -> tuple[float, float, float, float]:
         """The batch's largest tilt from level [rad], largest body rate [rad/s], largest
@@ -284,7 +284,7 @@ class Plant:
         The equations are the compiled kernel's (``plant/_kernel.pyx``), which loops
         over the batch; the module docstring states them.
         """
-        return self._step(state, u_command, steps, None)
+        return self.advance(state, u_command, steps)[0]
 
     def advance(
         self, state: PlantState, u_command: np.ndarray, steps: int = 1
@@ -302,40 +302,6 @@ class Plant:
             state.on_ground,
             steps,
         )  # the new arrays made by the kernel: cheaper than from here
-        truth = Truth(force, alpha, u_dot)
-        truth.__dict__["outputs"] = outputs  # the cached_property's own cache
-        return PlantState(p, v, q, w, u, target, ground), truth
-
-    def _step(
-        self,
-        state: PlantState,
-        u_command: np.ndarray,
-        steps: int,
-        truth: tuple[np.ndarray, ...] | None,
-    ) -> PlantState:
-        B, n = state.motors_pprz.shape
-        e = np.empty
-        out = PlantState(
-            e((B, 3)), e((B, 3)), e((B, 4)), e((B, 3)), e((B, n)), e((B, n)), e(B, dtype=bool)
+        return PlantState(p, v, q, w, u, target, ground), Truth.computed(
+            force, alpha, u_dot, outputs
         )
-        if u_command.dtype != np.float64 or not u_command.flags.c_contiguous:
-            u_command = np.ascontiguousarray(u_command, dtype=float)
-        self._kernel.step(
-            state.position_ned_m,
-            state.velocity_ned_m_s,
-            state.attitude,
-            state.rates_rad_s,
-            state.motors_pprz,
-            u_command,
-            state.on_ground,
-            out.position_ned_m,
-            out.velocity_ned_m_s,
-            out.attitude,
-            out.rates_rad_s,
-            out.motors_pprz,
-            out.command_pprz,
-            out.on_ground,
-            steps,
-            *(truth or ()),
-        )
-        return out
