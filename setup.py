@@ -17,6 +17,7 @@ setup(
             Extension("vsqp_link.plant._kernel", ["vsqp_link/plant/_kernel.pyx"], **_numpy),
             Extension("vsqp_link.control._kernel", ["vsqp_link/control/_kernel.pyx"], **_numpy),
             Extension("vsqp_link.hil._wire", ["vsqp_link/hil/_wire.pyx"], **_numpy),
+            Extension("vsqp_link.analysis._kernel", ["vsqp_link/analysis/_kernel.pyx"], **_numpy),
         ],
         compiler_directives={"language_level": "3"},
     )

@@ -273,7 +273,8 @@ def test_thrust_above_the_weight_lifts_off_at_the_net_acceleration(vsqp):
 
 
 @pytest.mark.parametrize(
-    ("part", "module"), [("plant", "_kernel"), ("control", "_kernel"), ("hil", "_wire")]
+    ("part", "module"),
+    [("plant", "_kernel"), ("control", "_kernel"), ("hil", "_wire"), ("analysis", "_kernel")],
 )
 def test_a_missing_kernel_is_said_in_one_line(monkeypatch, capsys, tmp_path, part, module):
     """Without a compiled extension, a command says so and how to rebuild; nothing runs."""

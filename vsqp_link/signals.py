@@ -49,7 +49,7 @@ class NavigationSample:
     gps_velocity_ned_m_s: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class SensorPacket:
     """What the plant side sends the flight controller each control tick.
 
@@ -171,7 +171,7 @@ class ControllerInternals:
         return self.packed[:, 4 * self.m + n :]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ActuatorCommand:
     """What the flight controller sends back: one command per motor.
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
+from vsqp_link.kernels import load
 
 __all__ = [
     "RISE_FRACTION",
@@ -104,11 +105,12 @@ class _Open:
         self.axis = axis
         self.j = OUTPUTS.index(axis)
         self.amplitude = amplitude
-        self.y0 = y0.copy()
+        self.y0 = y0 = np.array(y0, dtype=float)  # the kernel's own copy
         self.target = y0[:, self.j] + RISE_FRACTION * amplitude
         batch = y0.shape[0]
         self.rise = np.full(batch, np.nan)
         self.peak = np.zeros_like(y0)  # signed deviation of largest magnitude, per output
+        self.sign = math.copysign(1.0, amplitude) if amplitude else 1.0
         self.prev_t = marker_time_us
         self.prev_y = y0[:, self.j].copy()
         self.ticks = 0
@@ -128,31 +130,40 @@ class StepObserver:
         self._history: deque[tuple[int, np.ndarray]] = deque(maxlen=256)
         self._controller = ""
         self._sequence = ""
+        self._kernel = load("vsqp_link.analysis._kernel")
 
     def observe(self, time_us: int, outputs: np.ndarray) -> None:
         """Ground-truth outputs (B, 4) at ``time_us``."""
         self._history.append((time_us, outputs))
+        if not self._open:
+            return
+        if outputs.dtype != np.float64 or not outputs.flags.c_contiguous:
+            outputs = np.ascontiguousarray(outputs, dtype=float)
         for s in self._open.values():
-            dev = outputs - s.y0
-            bigger = np.abs(dev) > np.abs(s.peak)
-            s.peak = np.where(bigger, dev, s.peak)
-            y = outputs[:, s.j]
-            sign = math.copysign(1.0, s.amplitude) if s.amplitude else 1.0
-            crossed = np.isnan(s.rise) & (sign * (y - s.target) >= 0)
-            if crossed.any():
-                frac = (s.target - s.prev_y) / np.where(y == s.prev_y, 1.0, y - s.prev_y)
-                t = s.prev_t + np.clip(frac, 0.0, 1.0) * (time_us - s.prev_t)
-                s.rise = np.where(crossed, (t - s.start_us) * 1e-6, s.rise)
-            s.prev_t, s.prev_y = time_us, y
+            self._kernel.observe(
+                outputs,
+                s.y0,
+                s.peak,
+                s.rise,
+                s.target,
+                s.prev_y,
+                s.j,
+                s.sign,
+                s.prev_t,
+                time_us,
+                s.start_us,
+            )
+            s.prev_t = time_us
 
     def command(self, u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """The actuator commands (B, n) of a tick, and their limits (n,)."""
         if not self._open:
             return
-        at = ((u <= lower) | (u >= upper)).any(axis=1)
+        if u.dtype != np.float64 or not u.flags.c_contiguous:
+            u = np.ascontiguousarray(u, dtype=float)
         for s in self._open.values():
             s.ticks += 1
-            s.at_limit += at
+            self._kernel.count_at_limit(u, lower, upper, s.at_limit)
 
     def step_started(
         self,

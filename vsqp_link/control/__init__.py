@@ -79,9 +79,6 @@ class Controller:
 
     def update(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
         """One control tick: sensor packet and reference in, actuator commands out."""
-        m, n = self.m, self.n
-        u_c = np.empty((self.batch, n))
-        out = np.empty((self.batch, 4 * m + 2 * n))
         args = (
             packet.accel,
             packet.gyro,
@@ -94,11 +91,10 @@ class Controller:
             reference.outer_active,
         )
         try:
-            self.kernel.update(*args, u_c, out)
+            u_c, out = self.kernel.tick(*args)
         except ValueError:  # a packet decoded into other layouts: contiguous copies
             copies = (
                 np.ascontiguousarray(a, dtype=bool if a.dtype == bool else float) for a in args
             )
-            self.kernel.update(*copies, u_c, out)
-        internals = ControllerInternals(out, m)
-        return ActuatorCommand(packet.time_us, u_c, True, internals)
+            u_c, out = self.kernel.tick(*copies)
+        return ActuatorCommand(packet.time_us, u_c, True, ControllerInternals(out, self.m))

@@ -384,7 +384,21 @@ cdef class ControlKernel:
         self.q_ref_conj = np.zeros((B, 4))
         self.braking = np.zeros(B, dtype=np.uint8)
 
-    def update(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,
+    def tick(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,
+             cnp.ndarray position_, cnp.ndarray velocity_, cnp.ndarray ref_values_,
+             cnp.ndarray ref_active_, cnp.ndarray outer_, cnp.ndarray outer_active_):
+        """:meth:`update` into arrays made here: ``(u_c, internals)``."""
+        cdef cnp.npy_intp d[2]
+        d[0] = self.B
+        d[1] = self.n
+        u_c = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        d[1] = 4 * self.m + 2 * self.n
+        internals = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        self.update(accel_, gyro_, attitude_, position_, velocity_, ref_values_, ref_active_,
+                    outer_, outer_active_, u_c, internals)
+        return u_c, internals
+
+    cpdef update(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,
                cnp.ndarray position_, cnp.ndarray velocity_, cnp.ndarray ref_values_,
                cnp.ndarray ref_active_, cnp.ndarray outer_, cnp.ndarray outer_active_,
                cnp.ndarray u_c_, cnp.ndarray internals_):

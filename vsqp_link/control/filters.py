@@ -9,6 +9,8 @@ a time (the tests hold each against scipy).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from vsqp_link.kernels import argument, load
@@ -16,6 +18,15 @@ from vsqp_link.kernels import argument, load
 __all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag"]
 
 _KERNEL = "vsqp_link.control._kernel"
+
+
+@lru_cache(maxsize=64)
+def _butter2_sos(cutoff_hz: float, fs_hz: float) -> tuple[float, ...]:
+    """scipy's second-order low-pass section (its design, once per cut-off and rate: a
+    Monte Carlo run builds a controller per realisation)."""
+    from scipy import signal  # imported here: scipy.signal takes a second to import
+
+    return tuple(signal.butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")[0].tolist())
 
 
 class Butterworth2:
@@ -34,9 +45,7 @@ class Butterworth2:
             raise ValueError(
                 f"Butterworth cut-off must be in (0, {fs_hz / 2:g}) Hz, got {cutoff_hz}"
             )
-        from scipy import signal  # imported here: scipy.signal takes a second to import
-
-        sos = signal.butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")[0]
+        sos = np.array(_butter2_sos(float(cutoff_hz), float(fs_hz)))
         self.b = sos[:3] / sos[3]
         self.a = sos[3:] / sos[3]
         self.coefficients = np.array([*self.b, *self.a[1:]])

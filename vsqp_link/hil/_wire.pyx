@@ -68,3 +68,41 @@ def float32_bytes(tuple sources):
             dst[i] = <float> src[i]
         dst += size
     return out
+
+
+def float32_message(bytes header, int sec, unsigned int nsec, tuple sources,
+                    Py_ssize_t count, bytes tail):
+    """One CDR message of float32 values in one pass: the 4-byte encapsulation
+    ``header``, the stamp (``sec``, ``nsec``), the elements of the arrays of
+    ``sources`` (C-contiguous float64, one array after the other, ``count`` in all, each
+    rounded to nearest as :func:`float32_bytes` rounds), then ``tail`` (the message's
+    bools and strings, already packed)."""
+    cdef Py_ssize_t k, i, size, total = 0
+    if len(header) != 4:
+        raise ValueError("a CDR encapsulation header is 4 bytes")
+    for k in range(len(sources)):
+        total += cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
+    if total != count:
+        raise ValueError(f"expected {count} float32 values, got {total}")
+    cdef Py_ssize_t tail_size = len(tail)
+    cdef bytes out = PyBytes_FromStringAndSize(NULL, 12 + 4 * total + tail_size)
+    cdef char* base = PyBytes_AS_STRING(out)
+    cdef const char* head = header
+    cdef const char* end = tail
+    cdef int* stamp = <int*> (base + 4)
+    cdef float* dst = <float*> (base + 12)
+    cdef double* src
+    for i in range(4):
+        base[i] = head[i]
+    stamp[0] = sec
+    (<unsigned int*> (base + 8))[0] = nsec
+    for k in range(len(sources)):
+        size = cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
+        src = _data(sources[k], size, False)
+        for i in range(size):
+            dst[i] = <float> src[i]
+        dst += size
+    base = <char*> dst
+    for i in range(tail_size):
+        base[i] = end[i]
+    return out

@@ -52,6 +52,7 @@ from vsqp_link.hil.protocol import (
 )
 from vsqp_link.hil.px4 import PX4_LABEL, Px4FlightController, wait_for_heartbeat
 from vsqp_link.hil.wire import SingleWire
+from vsqp_link.kernels import load_all
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.plant import ActuatorModel, ImuConfig, Plant, PlantConfig
 from vsqp_link.sequences import Sequence
@@ -288,6 +289,7 @@ def fly_session(
 
     # build every law and the plant once before the log is opened: a bad setting (or a
     # kernel that was not built) runs nothing
+    load_all()
     for config in session.controllers.values():
         Controller(session.airframe, config)
     Plant(session.airframe, session.plant)
@@ -407,6 +409,7 @@ class BenchSession:
 
 def run_bench(session: BenchSession, bench: FlightController) -> SessionResult:
     """Play a motor step test on the clamped vehicle, through the one bridge loop."""
+    load_all()
     result = SessionResult(log=session.out)
     plant = PlantConfig(actuators=session.actuators, bench=True)
     with McapRecorder(session.out, session.airframe.n_actuators, session.metadata()) as rec:

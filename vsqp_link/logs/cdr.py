@@ -25,9 +25,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CdrLayout", "MESSAGE_TYPES", "definition", "parse_definition"]
+__all__ = ["ENCAPSULATION", "CdrLayout", "MESSAGE_TYPES", "definition", "parse_definition"]
 
-_HEADER = b"\x00\x01\x00\x00"
+ENCAPSULATION = _HEADER = b"\x00\x01\x00\x00"
+"""The 4 bytes before a CDR message: little-endian plain CDR, no options."""
 _LITTLE = sys.byteorder == "little"
 _SEPARATOR = "=" * 80
 
@@ -243,12 +244,17 @@ class CdrLayout:
             raise ValueError(
                 f"expected {self.n_floats} {self.float_type} values, got {len(body)} bytes"
             )
+        return self._stamp.pack(_HEADER, sec, nsec) + body + self.tail(*tail)
+
+    def tail(self, *tail: bool | str) -> bytes:
+        """The bytes after the floats: the bools, then the strings (cached: a tick's
+        bools and strings take few values, each packed once)."""
         end = self._tails.get(tail)
-        if end is None:  # a tick's bools and strings take few values: each packed once
+        if end is None:
             end = self._tail_bytes(tail)
             if len(self._tails) < 64:
                 self._tails[tail] = end
-        return self._stamp.pack(_HEADER, sec, nsec) + body + end
+        return end
 
     def _tail_bytes(self, tail: tuple[bool | str, ...]) -> bytes:
         """The bytes after the floats: the bools, then each string aligned to 4 (counted

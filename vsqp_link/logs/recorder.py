@@ -44,7 +44,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.kernels import load
-from vsqp_link.logs.cdr import CdrLayout, definition
+from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
 from vsqp_link.logs.schemas import CDR_TOPICS, LOG_FORMAT, SCHEMAS, TOPICS
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
@@ -171,10 +171,14 @@ class McapRecorder:
         layout = {name: CdrLayout(text) for name, text in self._schema_text.items()}
         tick = layout[CDR_TOPICS["/vsqp/tick"]]
         self._tick = tick.pack_floats
+        self._tick_tail = tick.tail
+        self._tick_floats = tick.n_floats
         self._nav = layout[CDR_TOPICS["/vsqp/navigation"]].pack
         internals = tick.slices["controller"][1]
         self._no_internals = np.full(internals, np.nan, _F32).tobytes()
-        self._plant_part: tuple[int, bytes, bool] | None = None  # (time_us, floats, on ground)
+        self._no_internals_row = np.full((1, internals), np.nan)
+        # (time_us, the plant's arrays of the tick message, on ground)
+        self._plant_part: tuple[int, tuple[np.ndarray, ...], bool] | None = None
         self._pose_fmt = (
             f'{_TS}"frame_id":"ned","pose":{{"position":{{"x":{_F},"y":{_F},"z":{_F}}},'
             f'"orientation":{{"x":{_F},"y":{_F},"z":{_F},"w":{_F}}}}}}}'
@@ -462,7 +466,7 @@ class McapRecorder:
             packet.accel,
             packet.gyro,
         )  # one vehicle: each array is its row; the tick message is written with the answer
-        self._plant_part = (time_us, _float32_bytes(row), bool(state.on_ground[0]))
+        self._plant_part = (time_us, row, bool(state.on_ground[0]))
         nav = packet.navigation
         if nav is not None:
             fix = (
@@ -495,16 +499,30 @@ class McapRecorder:
         measured = state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz
         c = command.internals
         if c is None:
-            floats = part[1] + _float32_bytes((command.u_pprz, measured)) + self._no_internals
-            law = ""
+            answer, law = (command.u_pprz, measured, self._no_internals_row), ""
         else:  # y_measured, y_used, y_desired, v, du, u_model
-            floats = part[1] + _float32_bytes((command.u_pprz, measured, c.packed))
-            law = self._controller
-        data = self._tick(sec, usec * 1000, floats, part[2], bool(command.armed), law)
+            answer, law = (command.u_pprz, measured, c.packed), self._controller
+        tail = self._tick_tail(part[2], bool(command.armed), law)
+        arrays = part[1] + answer
+        data = None
+        if _LITTLE:
+            if not _MESSAGE32:
+                _MESSAGE32.append(load("vsqp_link.hil._wire").float32_message)
+            try:
+                n = self._tick_floats
+                data = _MESSAGE32[0](ENCAPSULATION, sec, usec * 1000, arrays, n, tail)
+            except ValueError:  # not C-contiguous float64: packed by numpy
+                pass
+        if data is None:
+            body = _float32_bytes(arrays)
+            data = self._tick(sec, usec * 1000, body, part[2], bool(command.armed), law)
         self._add("/vsqp/tick", time_us, data)
 
 
 _F32 = np.dtype("<f4")
+_LITTLE = sys.byteorder == "little"
+_MESSAGE32: list[Callable[..., bytes]] = []
+"""The compiled packer of a whole float32 message (``float32_message``), on first use."""
 _PACK32: list[Callable[[tuple[np.ndarray, ...]], bytes]] = []
 """The compiled float32 packer, loaded on first use (a missing kernel is said in one
 line by the command that needs it, not at import)."""

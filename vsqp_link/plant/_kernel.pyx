@@ -347,12 +347,21 @@ cdef class PlantKernel:
 
 def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray accel_bias_,
                cnp.ndarray gyro_bias_, cnp.ndarray draws_, bint imu_noisy, cnp.ndarray sigma_,
-               double motor_sigma, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray motors_):
-    """The IMU and motor-speed samples (B, .): truth plus bias plus noise. ``draws`` holds
-    this sample's standard normal draws: with ``imu_noisy``, (B, 6) for the IMU
-    (accelerometer x y z, gyro x y z) times ``sigma`` (6); then, with ``motor_sigma``
-    above 0, (B, n) for the motors times ``motor_sigma``."""
+               double motor_sigma):
+    """The IMU and motor-speed samples ``(accel, gyro, motors)``, (B, .) arrays made
+    here: truth plus bias plus noise. ``draws`` holds this sample's standard normal
+    draws: with ``imu_noisy``, (B, 6) for the IMU (accelerometer x y z, gyro x y z) times
+    ``sigma`` (6); then, with ``motor_sigma`` above 0, (B, n) for the motors times
+    ``motor_sigma``."""
     cdef Py_ssize_t B = cnp.PyArray_DIM(u_, 0), n = cnp.PyArray_DIM(u_, 1)
+    cdef cnp.npy_intp d[2]
+    cdef cnp.ndarray accel_, gyro_, motors_
+    d[0] = B
+    d[1] = 3
+    accel_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+    gyro_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+    d[1] = n
+    motors_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
     cdef bint motor_noisy = motor_sigma > 0
     cdef Py_ssize_t size = (6 * B if imu_noisy else 0) + (n * B if motor_noisy else 0)
     cdef double* force = _data(force_, 3 * B, False)
@@ -362,9 +371,9 @@ def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray a
     cdef double* gyro_bias = _data(gyro_bias_, 3 * B, False)
     cdef double* draws = _data(draws_, size, False) if size else NULL
     cdef double* sigma = _data(sigma_, 6, False)
-    cdef double* accel = _data(accel_, 3 * B, True)
-    cdef double* gyro = _data(gyro_, 3 * B, True)
-    cdef double* motors = _data(motors_, n * B, True)
+    cdef double* accel = <double*> cnp.PyArray_DATA(accel_)
+    cdef double* gyro = <double*> cnp.PyArray_DATA(gyro_)
+    cdef double* motors = <double*> cnp.PyArray_DATA(motors_)
     cdef double* motor_draws = draws + (6 * B if imu_noisy else 0)
     cdef Py_ssize_t b, j
     for b in range(B):
@@ -378,3 +387,4 @@ def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray a
             motors[n * b + j] = u[n * b + j]
             if motor_noisy:
                 motors[n * b + j] = u[n * b + j] + motor_draws[n * b + j] * motor_sigma
+    return accel_, gyro_, motors_

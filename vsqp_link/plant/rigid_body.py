@@ -23,7 +23,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from enum import StrEnum
-from functools import cached_property
 
 import numpy as np
 
@@ -71,7 +70,7 @@ class PlantConfig:
     bench: bool = False
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class PlantState:
     """State of a batch of vehicles at one instant (all arrays (B, .)).
 
@@ -100,7 +99,7 @@ class PlantState:
     on_ground: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True, init=False)
 class Truth:
     """Accelerations at one instant, under the command held (all (B, .)).
 
@@ -112,34 +111,29 @@ class Truth:
         Body angular acceleration.
     motor_rate_pprz_s : (B, n)
         Rate of change of the motor state.
+    outputs : (B, 4)
+        The controlled outputs ``[a_z, p_dot, q_dot, r_dot]``: the plant's kernel writes
+        them beside the rest; a truth made without them computes them from its fields.
     """
 
     specific_force_m_s2: np.ndarray
     angular_accel_rad_s2: np.ndarray
     motor_rate_pprz_s: np.ndarray
+    outputs: np.ndarray
 
-    @cached_property
-    def outputs(self) -> np.ndarray:
-        """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]``, shape (B, 4).
-
-        The plant's kernel writes them with the rest (:meth:`computed`); a truth made
-        otherwise (``dataclasses.replace``) computes them from its fields when asked.
-        """
-        return np.concatenate([self.specific_force_m_s2[:, 2:3], self.angular_accel_rad_s2], 1)
-
-    @classmethod
-    def computed(
-        cls,
+    def __init__(
+        self,
         specific_force_m_s2: np.ndarray,
         angular_accel_rad_s2: np.ndarray,
         motor_rate_pprz_s: np.ndarray,
-        outputs: np.ndarray,
-    ) -> Truth:
-        """A truth with the outputs the kernel wrote beside its fields (then read as a
-        plain attribute, the cached_property's own cache)."""
-        truth = cls(specific_force_m_s2, angular_accel_rad_s2, motor_rate_pprz_s)
-        truth.__dict__["outputs"] = outputs
-        return truth
+        outputs: np.ndarray | None = None,
+    ) -> None:
+        self.specific_force_m_s2 = specific_force_m_s2
+        self.angular_accel_rad_s2 = angular_accel_rad_s2
+        self.motor_rate_pprz_s = motor_rate_pprz_s
+        if outputs is None:
+            outputs = np.concatenate([specific_force_m_s2[:, 2:3], angular_accel_rad_s2], 1)
+        self.outputs = outputs
 
 
 class Plant:
@@ -267,7 +261,7 @@ class Plant:
             state.on_ground,
             *filled,
         )
-        return Truth.computed(*filled)
+        return Truth(*filled)
 
     def extremes(self, state: PlantState, truth: Truth) -> tuple[float, float, float, float]:
         """The batch's largest tilt from level [rad], largest body rate [rad/s], largest
@@ -302,6 +296,4 @@ class Plant:
             state.on_ground,
             steps,
         )  # the new arrays made by the kernel: cheaper than from here
-        return PlantState(p, v, q, w, u, target, ground), Truth.computed(
-            force, alpha, u_dot, outputs
-        )
+        return PlantState(p, v, q, w, u, target, ground), Truth(force, alpha, u_dot, outputs)

@@ -209,13 +209,12 @@ class Imu:
         ``plant/_kernel.pyx`` ``imu_sample``)."""
         w, u = state.rates_rad_s, state.motors_pprz
         batch, n = u.shape
-        accel, gyro, motors = np.empty((batch, 3)), np.empty((batch, 3)), np.empty((batch, n))
         draws = self._draws(batch, n) if self._noisy or self._motor_noise > 0 else _NONE
         if self._bias_shape != batch:
             self._accel_bias_rows = argument(self._accel_bias, batch, 3)
             self._gyro_bias_rows = argument(self._gyro_bias, batch, 3)
             self._bias_shape = batch
-        self._kernel.imu_sample(
+        accel, gyro, motors = self._kernel.imu_sample(
             truth.specific_force_m_s2,
             w,
             u,
@@ -225,21 +224,18 @@ class Imu:
             self._noisy,
             self._sigma,
             self._motor_noise,
-            accel,
-            gyro,
-            motors,
         )
         return SensorPacket(
-            time_us=time_us,
-            accel=accel,
-            gyro=gyro,
-            attitude=state.attitude,
-            position_ned_m=state.position_ned_m,
-            velocity_ned_m_s=state.velocity_ned_m_s,
-            motors_pprz=motors,
-            rates_rad_s=state.rates_rad_s,
-            specific_force_m_s2=truth.specific_force_m_s2,
-            navigation=self.navigation(state) if self.config.navigation else None,
+            time_us,
+            accel,
+            gyro,
+            state.attitude,
+            state.position_ned_m,
+            state.velocity_ned_m_s,
+            motors,
+            w,
+            truth.specific_force_m_s2,
+            self.navigation(state) if self.config.navigation else None,
         )
 
     def navigation(self, state: PlantState) -> NavigationSample:

@@ -1,0 +1,64 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
+"""The step observer's per-tick statistics (``analysis/steps.py``, ``StepObserver``),
+every vehicle of the batch in one call: the peak deviation of each output, the time
+the stepped output first reaches its rise target, and the ticks with a command at a
+limit."""
+
+cimport numpy as cnp
+from libc.math cimport fabs, isnan
+
+from vsqp_link._arrays cimport _data
+
+cnp.import_array()
+
+
+def observe(cnp.ndarray outputs_, cnp.ndarray y0_, cnp.ndarray peak_, cnp.ndarray rise_,
+            cnp.ndarray target_, cnp.ndarray prev_y_, int j, double sign, double prev_t,
+            double t, double start):
+    """One tick of an open step, for outputs (B, 4) at ``t`` [us]. ``peak`` (B, 4) keeps
+    the signed deviation from ``y0`` of largest magnitude; ``rise`` (B,), NaN until the
+    output ``j`` crosses ``target`` (B,) in the direction ``sign``, then the crossing's
+    time after ``start`` [s], interpolated linearly between the previous tick
+    (``prev_t``, ``prev_y``) and this one; ``prev_y`` becomes this tick's output ``j``."""
+    cdef Py_ssize_t B = cnp.PyArray_DIM(outputs_, 0), b, i
+    cdef double* y = _data(outputs_, 4 * B, False)
+    cdef double* y0 = _data(y0_, 4 * B, False)
+    cdef double* peak = _data(peak_, 4 * B, True)
+    cdef double* rise = _data(rise_, B, True)
+    cdef double* target = _data(target_, B, False)
+    cdef double* prev_y = _data(prev_y_, B, True)
+    cdef double dev, yj, frac, crossing
+    for b in range(B):
+        for i in range(4):
+            dev = y[4 * b + i] - y0[4 * b + i]
+            if fabs(dev) > fabs(peak[4 * b + i]):
+                peak[4 * b + i] = dev
+        yj = y[4 * b + j]
+        if isnan(rise[b]) and sign * (yj - target[b]) >= 0:
+            frac = (target[b] - prev_y[b]) / (1.0 if yj == prev_y[b] else yj - prev_y[b])
+            if frac < 0.0:
+                frac = 0.0
+            elif frac > 1.0:
+                frac = 1.0
+            crossing = prev_t + frac * (t - prev_t)
+            rise[b] = (crossing - start) * 1e-6
+        prev_y[b] = yj
+
+
+def count_at_limit(cnp.ndarray u_, cnp.ndarray lower_, cnp.ndarray upper_,
+                   cnp.ndarray counts_):
+    """Add one to ``counts`` (B,) int64 for each vehicle with a command of ``u`` (B, n)
+    at or beyond a limit ``lower`` / ``upper`` (n,)."""
+    cdef Py_ssize_t B = cnp.PyArray_DIM(u_, 0), n = cnp.PyArray_DIM(u_, 1), b, i
+    cdef double* u = _data(u_, n * B, False)
+    cdef double* lower = _data(lower_, n, False)
+    cdef double* upper = _data(upper_, n, False)
+    if (cnp.PyArray_TYPE(counts_) != cnp.NPY_INT64 or not cnp.PyArray_IS_C_CONTIGUOUS(counts_)
+            or cnp.PyArray_SIZE(counts_) != B or not cnp.PyArray_ISWRITEABLE(counts_)):
+        raise ValueError(f"kernel argument: expected {B} contiguous writable int64")
+    cdef cnp.int64_t* counts = <cnp.int64_t*> cnp.PyArray_DATA(counts_)
+    for b in range(B):
+        for i in range(n):
+            if u[n * b + i] <= lower[i] or u[n * b + i] >= upper[i]:
+                counts[b] += 1
+                break
