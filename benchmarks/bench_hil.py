@@ -22,7 +22,9 @@ Figures (``--json`` keys):
   priority inside it can win back (``/proc/stat``; a noisy host shows here);
 - ``normal_priority_p99_period_error_ms``, ``normal_priority_missed_ticks``: the same
   run in the same benchmark with ``--rt-priority 0`` at both ends (the baseline), and
-  ``normal_priority_steal_ms``.
+  ``normal_priority_steal_ms``;
+- ``live_client_p99_period_error_ms``, ``live_client_missed_ticks``: the real-time run
+  streaming live (``--live``) to a client that reads everything (``bench_live``).
 """
 
 from __future__ import annotations
@@ -167,6 +169,18 @@ def pingpong(n: int = 5000) -> float:
     return n / elapsed
 
 
+def _sibling(name: str):  # type: ignore[no-untyped-def]
+    """A module of this folder (not a package), loaded by path."""
+    import importlib.util
+
+    path = Path(__file__).with_name(f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"vsqp_link_benchmarks_{name}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _steal_ms() -> float:
     """CPU time stolen from this virtual machine so far, over all cores [ms]."""
     try:
@@ -178,8 +192,10 @@ def _steal_ms() -> float:
 
 
 def realtime(
-    duration_s: float = 60.0, rate_hz: float = 1000.0, rt_priority: int = 10
+    duration_s: float = 60.0, rate_hz: float = 1000.0, rt_priority: int = 10, live: bool = False
 ) -> dict[str, float | str]:
+    """The real-time loop against `vsqp-link fc`; ``live``: streaming to a client that
+    reads everything (``bench_live``)."""
     af = default_airframe().with_control_rate(rate_hz)
     seq = Sequence("realtime-bench", duration_s, (Step("r_dot", 1.0, 0.2 * duration_s, 1.0),))
     kind = ControllerKind.ANDI
@@ -187,7 +203,15 @@ def realtime(
     port = _free_port()
     settings = HilSettings(lockstep=False, rates=LinkRates(sensor_hz=rate_hz))
     fc_args = ("--rate", f"{rate_hz:g}", "--rt-priority", str(rt_priority))
-    with tempfile.TemporaryDirectory() as tmp, _fc(port, *fc_args):
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(tempfile.TemporaryDirectory())
+        stack.enter_context(_fc(port, *fc_args))
+        server = None
+        if live:
+            views = _sibling("bench_live")
+            server = views.server(af.n_actuators)
+            stack.callback(server.close)
+            stack.enter_context(views.reading_client(server.port))
         session = LoopbackSession(
             af,
             default_airframe_text(),
@@ -196,6 +220,7 @@ def realtime(
             Path(tmp) / "rt.mcap",
             realtime=True,
             rt_priority=rt_priority,
+            live=server,
         )
         steal = _steal_ms()
         result = run_hil(
@@ -227,6 +252,10 @@ def run_all(realtime_s: float = 60.0) -> dict[str, float | str]:
         results["pingpong_per_s"]
     )
     results.update(realtime(realtime_s))
+    watched = realtime(realtime_s, live=True)
+    results["live_client_p99_period_error_ms"] = watched["realtime_p99_period_error_ms"]
+    results["live_client_missed_ticks"] = watched["realtime_missed_ticks"]
+    results["live_client_steal_ms"] = watched["realtime_steal_ms"]
     baseline = realtime(realtime_s, rt_priority=0)
     results["normal_priority_p99_period_error_ms"] = baseline["realtime_p99_period_error_ms"]
     results["normal_priority_missed_ticks"] = baseline["realtime_missed_ticks"]

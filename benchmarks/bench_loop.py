@@ -3,7 +3,8 @@
 Figures (``--json`` keys):
 
 - ``sim_x_realtime``: simulated seconds per wall second, loopback with MCAP recording
-  (500 Hz control, 1 kHz plant, one core), the built-in ``yaw-step`` for each law;
+  (500 Hz control, 1 kHz plant, one core), the built-in ``yaw-step`` for each law (best
+  of five); ``live_stalled_client_x_realtime`` beside it (``bench_live``);
 - ``tick_us_controller``, ``tick_us_plant``, ``tick_us_recorder``: wall time per control
   tick of each part (plant: two plant steps, the truth and the IMU sample);
 - ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
@@ -96,14 +97,20 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
     }
 
 
-def speed(with_recorder: bool) -> dict[str, float]:
+def speed(with_recorder: bool, live: Any = None) -> dict[str, float]:
+    """One pass of the loop; ``live``: a live view it streams to as well."""
     airframe = default_airframe()
     seq = BUILTIN_SEQUENCES["yaw-step"]
     configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
     with tempfile.TemporaryDirectory() as tmp:
         if with_recorder:
             session = LoopbackSession(
-                airframe, default_airframe_text(), seq, configs, Path(tmp) / "bench.mcap"
+                airframe,
+                default_airframe_text(),
+                seq,
+                configs,
+                Path(tmp) / "bench.mcap",
+                live=live,
             )
             t0 = time.perf_counter()
             result = run_loopback(session)
@@ -337,6 +344,33 @@ def run_all(
     return results
 
 
+def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
+    """``speed(with_recorder=True)``, best of ``repeats``, interleaved with the same loop
+    streaming to a stalled live client (``bench_live``)."""
+    live = _sibling("bench_live")
+    best: dict[str, float] = {}
+    best_live = 0.0
+    server = live.server(default_airframe().n_actuators)
+    try:
+        with live.stalled_client(server.port):
+            server.wait_for_subscriber(5.0)
+            for _ in range(repeats):
+                alone = speed(with_recorder=True)
+                if alone["sim_x_realtime"] > best.get("sim_x_realtime", 0.0):
+                    best = alone
+                watched = speed(with_recorder=True, live=server)
+                best_live = max(best_live, watched["sim_x_realtime"])
+            stats = server.close()
+    finally:
+        server.close()
+    return {
+        **best,
+        "live_stalled_client_x_realtime": best_live,
+        "live_stalled_vs_none": best_live / best["sim_x_realtime"],
+        "live_stalled_dropped": float(stats.dropped),
+    }
+
+
 def _loop(minutes: float, progress: bool) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "long.mcap"
@@ -347,7 +381,7 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
         hour_log(log, hour, copies=max(1, round(60 / minutes)))
         results.update(analyze_hour_memory(hour))
     results["numpy_op_us"] = numpy_op_us()
-    results.update(speed(with_recorder=True))
+    results.update(_with_and_without_live())
     bare = speed(with_recorder=False)
     results["sim_x_realtime_no_recorder"] = bare["sim_x_realtime"]
     results["recorder_share"] = results["tick_us_recorder"] / results["tick_us_total"]

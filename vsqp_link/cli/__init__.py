@@ -19,7 +19,7 @@ from typing import Annotated
 import typer
 
 from vsqp_link import __version__
-from vsqp_link.cli._common import _fail, app
+from vsqp_link.cli._common import LIVE_DEFAULT, _fail, app
 
 # isort: off
 # the command groups, imported for their commands, in the order the help lists them
@@ -72,8 +72,22 @@ def _contradiction(argv: list[str]) -> str | None:
     return None
 
 
+def _live_alone(argv: list[str]) -> list[str]:
+    """``--live`` without its HOST:PORT (last, or before another option) takes the
+    default: the parser needs every option's value."""
+    args = list(argv)
+    for i, a in enumerate(args):
+        if a == "--":
+            break
+        if a == "--live" and (i + 1 == len(args) or args[i + 1].startswith("-")):
+            args.insert(i + 1, LIVE_DEFAULT)
+            break
+    return args
+
+
 def _run(argv: list[str] | None) -> int:
-    contradiction = _contradiction(sys.argv[1:] if argv is None else argv)
+    argv = _live_alone(sys.argv[1:] if argv is None else argv)
+    contradiction = _contradiction(argv)
     if contradiction is not None:
         _fail(contradiction)
         return 2

@@ -11,7 +11,7 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -44,6 +44,9 @@ from vsqp_link.errors import AirframeError, ConfigError, VsqpLinkError, read_tex
 from vsqp_link.hil.bridge import StopRequest
 from vsqp_link.hil.link import check_url
 from vsqp_link.plans import Plan
+
+if TYPE_CHECKING:
+    from vsqp_link.logs.live import LiveServer
 
 app = typer.Typer(
     name="vsqp-link",
@@ -359,6 +362,45 @@ _AndiGainOption = Annotated[
 _OuterLoopsOption = Annotated[
     bool, typer.Option("--outer-loops/--no-outer-loops", help="Hold hover.")
 ]
+
+
+LIVE_DEFAULT = "127.0.0.1:8765"
+"""Where ``--live`` given alone serves the live view."""
+
+
+def _live_check(value: str | None) -> str | None:
+    if value is not None:
+        from vsqp_link.logs.live import parse_address
+
+        try:
+            parse_address(value)
+        except ConfigError as exc:
+            raise typer.BadParameter(str(exc).removeprefix("--live: ")) from None
+    return value
+
+
+_LiveOption = Annotated[
+    str | None,
+    typer.Option(
+        "--live",
+        metavar="[HOST:PORT]",
+        help=f"Stream the log's channels live to Foxglove (its WebSocket protocol) at "
+        f"HOST:PORT; alone, {LIVE_DEFAULT}. A slow client loses messages, never the loop "
+        "a tick.",
+        callback=_live_check,
+    ),
+]
+
+
+def _live_server(address: str | None, n_actuators: int) -> LiveServer | None:
+    """The live view of ``--live``, listening; None without the option."""
+    if address is None:
+        return None
+    from vsqp_link.logs.live import LiveServer, parse_address
+    from vsqp_link.logs.recorder import channel_descriptions
+
+    host, port = parse_address(address)
+    return LiveServer(channel_descriptions(n_actuators), host, port).start()
 
 
 _RtPriorityOption = Annotated[

@@ -1,4 +1,5 @@
-"""The commands on files: ``airframe show``, ``sequence list``, ``check`` and ``show``."""
+"""The commands on files: ``airframe show``, ``sequence list``, ``check`` and ``show``,
+``layout``."""
 
 from __future__ import annotations
 
@@ -19,9 +20,11 @@ from vsqp_link.cli._common import (
     _print_timeline,
     _save_figure,
     airframe_app,
+    app,
     out,
     sequence_app,
 )
+from vsqp_link.errors import ConfigError
 from vsqp_link.plans import BUILTIN_PLANS, plan_to_toml, resolve_plan
 
 
@@ -135,3 +138,34 @@ def sequence_show(
 
         written = _save_figure(reference_figure(plan.runs(kinds), af), plot, dpi=120)
         out.print(f"references drawn to {written}")
+
+
+@app.command("layout")
+def layout_command(
+    output: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Layout file to write (default: print it)."),
+    ] = None,
+    airframe: Annotated[
+        Path | None, typer.Option("--airframe", "-a", help="Airframe TOML (default: VSQP).")
+    ] = None,
+) -> None:
+    """Write the Foxglove layout of the paper's views (live view and recorded logs).
+
+    In Foxglove: Layouts > Import from file; then open a log, or Open connection >
+    Foxglove WebSocket on the address of `vsqp-link hil --live`.
+    """
+    from vsqp_link.logs.layout import layout
+
+    af, _ = _airframe(airframe)
+    text = json.dumps(layout(af.n_actuators), indent=2) + "\n"
+    if output is None:
+        print(text, end="")
+        return
+    if output.is_dir():
+        raise ConfigError(f"--out: {output} is a folder; give a file name, such as layout.json")
+    try:
+        output.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"--out: cannot write {output}: {exc.strerror}") from None
+    out.print(f"wrote {output}: open it in Foxglove with Layouts > Import from file")

@@ -33,6 +33,8 @@ from vsqp_link.cli._common import (
     _in_range,
     _kinds,
     _law_config,
+    _live_server,
+    _LiveOption,
     _mean_std,
     _OuterLoopsOption,
     _print_holds_and_limits,
@@ -162,6 +164,15 @@ def hil(
         ),
     ] = 30.0,
     rt_priority: _RtPriorityOption = 10,
+    live: _LiveOption = None,
+    live_wait: Annotated[
+        float | None,
+        typer.Option(
+            help="With --live: before the first tick, wait up to this long for a client "
+            "to subscribe \\[s].",
+            callback=_SECONDS,
+        ),
+    ] = None,
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Print the timeline (and link budget); fly nothing.")
     ] = False,
@@ -276,15 +287,31 @@ def hil(
         if ask and not sys.stdin.isatty():
             raise ConfigError(_NO_TERMINAL.format(port=port))
 
+    # the live view listens before anything waits or flies: a taken port runs nothing
+    if live_wait is not None and live is None:
+        raise ConfigError("--live-wait needs --live")
+    live_server = _live_server(live, af.n_actuators)
+    session = dataclasses.replace(session, live=live_server)
     connection = None
     if options is not None:
-        connection = connect_hil(
-            session, options, warn=lambda text: print(text, file=sys.stderr), ready=can_ask
-        )
+        try:
+            connection = connect_hil(
+                session, options, warn=lambda text: print(text, file=sys.stderr), ready=can_ask
+            )
+        except BaseException:
+            if live_server is not None:
+                live_server.close()
+            raise
         session, seq = connection.session, connection.session.sequence
         af = session.airframe
+    if live_server is not None and live_wait is not None:
+        err.print(f"live view on ws://{live_server.host}:{live_server.port}: waiting for a client")
+        if not live_server.wait_for_subscriber(live_wait):
+            err.print(f"no client subscribed within {live_wait:g} s: flying without one")
     total = None if connection is not None and connection.serve else session.n_ticks
     with contextlib.ExitStack() as stack:
+        if live_server is not None:
+            stack.callback(live_server.close)
         if connection is not None:
             stack.callback(connection.close)
         bar = stack.enter_context(_progress(quiet=as_json))
@@ -319,8 +346,11 @@ def hil(
     steps = [s for o in flown for s in o.steps]
     holds = [h for o in flown for h in o.holds]
     rate_hz = af.control_rate_hz
+    live_stats = None if live_server is None else live_server.close()
     if as_json:
         doc: dict[str, object] = {"log": str(result.log), "results": [s.as_json() for s in steps]}
+        if live_stats is not None:
+            doc["live"] = live_stats.as_json()
         if holds:
             doc["holds"] = [h.as_json() for h in holds]
         if disarmed:
@@ -399,6 +429,8 @@ def hil(
         )
         if isinstance(result, HilResult):
             out.print(_hil_summary(result))
+        if live_stats is not None:
+            out.print(live_stats.describe())
     if result.error is not None:
         _fail(result.error)
         raise typer.Exit(2)

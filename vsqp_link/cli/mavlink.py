@@ -26,6 +26,8 @@ from vsqp_link.cli._common import (
     _in_range,
     _kinds,
     _law_config,
+    _live_server,
+    _LiveOption,
     _OuterLoopsOption,
     _stop_on_signals,
     _url,
@@ -74,8 +76,13 @@ def fc_command(
         typer.Option(help="Exit after this long without traffic \\[s].", callback=_SECONDS),
     ] = None,
     rt_priority: _FcRtPriorityOption = 10,
+    live: _LiveOption = None,
 ) -> None:
-    """Serve the control laws over MAVLink, as a flight controller in HIL mode would."""
+    """Serve the control laws over MAVLink, as a flight controller in HIL mode would.
+
+    With --live, the laws' view streams to Foxglove: a tick message per sensor packet
+    (what came in, what went out, the law's internals), and the events.
+    """
     from vsqp_link.hil.fc_server import FlightControllerServer
     from vsqp_link.hil.link import open_link
     from vsqp_link.hil.priority import realtime_priority
@@ -88,7 +95,13 @@ def fc_command(
     config = _law_config(kind, filter_form, cutoff, allocation, andi_gain, outer_loops)
     Controller(af, config)  # a bad setting fails here, before the port opens
     key = None if signing_key is None else load_signing_key(signing_key)
-    link = open_link(port, baud, system=sysid, component=FC_COMPONENT, signing_key=key)
+    live_server = _live_server(live, af.n_actuators)
+    try:
+        link = open_link(port, baud, system=sysid, component=FC_COMPONENT, signing_key=key)
+    except BaseException:
+        if live_server is not None:
+            live_server.close()
+        raise
     err.print(
         f"vsqp-link fc: serving {kind.value} for {af.name} at {af.control_rate_hz:g} Hz on "
         f"{port}{' (signed)' if key else ''}; Ctrl-C stops"
@@ -104,10 +117,13 @@ def fc_command(
                 idle_exit_s=idle_exit,
                 stop=stop,
                 warn=lambda line: err.print(f"vsqp-link fc: warning: {line}"),
+                live=live_server,
             )
             server.serve()
     finally:
         link.close()
+        if live_server is not None:
+            err.print(f"vsqp-link fc: {live_server.close().describe()}")
     incomplete = (
         f", left {server.incomplete} without their state unanswered" if server.incomplete else ""
     )

@@ -18,6 +18,7 @@ before the first one arrives, would hold a wrong altitude.
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Callable
@@ -45,6 +46,8 @@ from vsqp_link.hil.protocol import (
     reference_ack,
     text,
 )
+from vsqp_link.logs.live import LiveServer
+from vsqp_link.logs.recorder import LogLevel, TickPacker, event_body
 from vsqp_link.signals import Reference, SensorPacket
 
 __all__ = ["FcParameters", "FlightControllerServer", "PARAMETERS"]
@@ -148,6 +151,7 @@ class FlightControllerServer:
         stop: threading.Event | None = None,
         now: Callable[[], float] = time.monotonic,
         warn: Callable[[str], None] | None = None,
+        live: LiveServer | None = None,
     ) -> None:
         self.link = link
         self.airframe = airframe
@@ -155,7 +159,8 @@ class FlightControllerServer:
         self.idle_exit_s = idle_exit_s
         self.stop = stop or threading.Event()
         self._now = now
-        self._warn = warn
+        self._warn_line = warn
+        self._warn = self._warning if warn is not None or live is not None else None
         self.armed = False
         self.controller: Controller | None = None
         self.hover = Reference(airframe.hover_outputs.copy(), np.zeros(4, dtype=bool))
@@ -176,6 +181,44 @@ class FlightControllerServer:
         self._rate_warned = False
         self._signature_warned = False
         self.peers: set[tuple[int, int]] = set()
+        self.live = live
+        """Where the laws' view streams live (``vsqp-link fc --live``): a tick message a
+        sensor packet, NaN for what a flight controller does not know (the plant's
+        accelerations, the motors' state), and the events (law, arming, warnings)."""
+        n = airframe.n_actuators
+        self._packer = TickPacker.for_airframe(n)
+        self._unknown_truth = np.full((1, 9 + n), np.nan)  # rates, accelerations, motors
+        self._unknown_motors = np.full((1, n), np.nan)
+        self._no_internals = np.full((1, self._packer.internals), np.nan)
+        self._t_us = 0
+
+    # -- the live view ------------------------------------------------------------------
+    def _event(self, message: str, level: int = LogLevel.INFO) -> None:
+        if self.live is not None:
+            body = json.dumps(event_body(self._t_us, message, level)).encode()
+            self.live.publish("/vsqp/events", self._t_us * 1000, body)
+
+    def _warning(self, line: str) -> None:
+        self._event(line, LogLevel.WARNING)
+        if self._warn_line is not None:
+            self._warn_line(line)
+
+    def _publish_tick(self, packet: SensorPacket, u: np.ndarray, internals: Any) -> None:
+        assert self.live is not None
+        arrays = (
+            packet.position_ned_m,
+            packet.velocity_ned_m_s,
+            packet.attitude,
+            self._unknown_truth,
+            packet.accel,
+            packet.gyro,
+            np.ascontiguousarray(u, dtype=float),
+            self._unknown_motors,
+            self._no_internals if internals is None else internals.packed,
+        )
+        law = self.params.kind.value if self.armed else ""
+        data = self._packer.pack(packet.time_us, arrays, False, self.armed, law)
+        self.live.publish("/vsqp/tick", packet.time_us * 1000, data)
 
     # -- replies ------------------------------------------------------------------------
     def _heartbeat(self) -> None:
@@ -253,6 +296,7 @@ class FlightControllerServer:
             pname = text(msg.param_id)
             if self.params.set(pname, float(msg.param_value)) is None:
                 self.controller = None  # new settings from the next packet on
+                self._event(f"parameter {pname} set to {float(msg.param_value):g}")
             if pname in self.params.values:
                 self.link.send(self._param_value(pname))
 
@@ -267,9 +311,11 @@ class FlightControllerServer:
             self.reference = self.hover
             self._last_time_us = None
             self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+            self._event(f"law {kind.value} selected")
         elif msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = msg.param1 > 0.5
             self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+            self._event("armed" if self.armed else "disarmed")
         else:
             self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
 
@@ -301,13 +347,18 @@ class FlightControllerServer:
             position_ned_m=self._position,
             velocity_ned_m_s=self._velocity,
         )
+        internals = None
         if self.armed:
             if self.controller is None:
                 self.controller = Controller(self.airframe, self.params.config())
-            u = self.controller.update(packet, self.reference).u_pprz
+            command = self.controller.update(packet, self.reference)
+            u, internals = command.u_pprz, command.internals
         else:
             self.controller = None
             u = self.airframe.u_min[None, :]
+        self._t_us = t_us
+        if self.live is not None:
+            self._publish_tick(packet, u, internals)
         controls = self.airframe.controls_from_pprz(u)[0].tolist()
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
         reply = self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0)

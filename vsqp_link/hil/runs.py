@@ -53,6 +53,7 @@ from vsqp_link.hil.protocol import (
 from vsqp_link.hil.px4 import PX4_LABEL, Px4FlightController, wait_for_heartbeat
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.kernels import load_all
+from vsqp_link.logs.live import LiveServer
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.plant import ActuatorModel, ImuConfig, Plant, PlantConfig
 from vsqp_link.sequences import Sequence
@@ -154,6 +155,8 @@ class LoopbackSession:
     sequence_toml: str = ""
     """The sequence file as TOML (kept in the log's metadata)."""
     rt_priority: int = 10
+    live: LiveServer | None = None
+    """Where the log's messages also stream live as they are written (``--live``)."""
 
     def flights(self) -> tuple[tuple[ControllerKind | str, Sequence], ...]:
         if self.runs is not None:
@@ -312,6 +315,7 @@ def fly_session(
         _no_gc_pauses(paced),
         realtime_priority(session.rt_priority if paced else 0) as scheduling,
     ):
+        rec.live = session.live
         if attach is not None:
             attach(rec)
         if scheduling.refused is not None:

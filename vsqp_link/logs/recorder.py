@@ -45,6 +45,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.kernels import load
 from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
+from vsqp_link.logs.live import LiveServer
 from vsqp_link.logs.schemas import CDR_TOPICS, LOG_FORMAT, SCHEMAS, TOPICS
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
@@ -171,11 +172,9 @@ class McapRecorder:
         layout = {name: CdrLayout(text) for name, text in self._schema_text.items()}
         tick = layout[CDR_TOPICS["/vsqp/tick"]]
         self._tick = tick.pack_floats
-        self._tick_tail = tick.tail
-        self._tick_floats = tick.n_floats
+        self._ticks_packer = TickPacker(tick)
         self._nav = layout[CDR_TOPICS["/vsqp/navigation"]].pack
         internals = tick.slices["controller"][1]
-        self._no_internals = np.full(internals, np.nan, _F32).tobytes()
         self._no_internals_row = np.full((1, internals), np.nan)
         # (time_us, the plant's arrays of the tick message, on ground)
         self._plant_part: tuple[int, tuple[np.ndarray, ...], bool] | None = None
@@ -184,6 +183,12 @@ class McapRecorder:
             f'"orientation":{{"x":{_F},"y":{_F},"z":{_F},"w":{_F}}}}}}}'
         )
         self._controller = ""
+        self.live: LiveServer | None = None
+        """Where the messages also stream as they are written (``vsqp-link hil --live``)."""
+
+    def channel_descriptions(self) -> list[tuple[str, str, str, str, str]]:
+        """The log's channels (:func:`channel_descriptions`)."""
+        return channel_descriptions(self.n)
 
     # -- lifecycle -----------------------------------------------------------------------
     def __enter__(self) -> McapRecorder:
@@ -216,20 +221,13 @@ class McapRecorder:
         self._context, self._writer = context, writer
         _WriteFailures.recorders.add(self)
         try:
-            for topic, schema in TOPICS.items():
-                text = json.dumps(SCHEMAS[schema]).encode()
+            for topic, encoding, schema, schema_encoding, text in self.channel_descriptions():
                 self._channels[topic] = foxglove.Channel(
                     topic,
-                    schema=foxglove.Schema(name=schema, encoding="jsonschema", data=text),
-                    message_encoding="json",
-                    context=context,
-                )
-            for topic, schema in CDR_TOPICS.items():
-                text = self._schema_text[schema].encode()
-                self._channels[topic] = foxglove.Channel(
-                    topic,
-                    schema=foxglove.Schema(name=schema, encoding="ros2msg", data=text),
-                    message_encoding="cdr",
+                    schema=foxglove.Schema(
+                        name=schema, encoding=schema_encoding, data=text.encode()
+                    ),
+                    message_encoding=encoding,
                     context=context,
                 )
             for name, data in self.metadata.items():
@@ -323,6 +321,8 @@ class McapRecorder:
             raise RecorderError(f"log {self.path} is not open for writing")
         # the channel's own log (Channel.log only checks the type of what it is given)
         self._channels[topic].base.log(data, time_us * 1000)
+        if self.live is not None:
+            self.live.publish(topic, time_us * 1000, data)
         if self._write_error is not None:
             self._failed = True
             raise RecorderError(
@@ -335,15 +335,7 @@ class McapRecorder:
 
     def event(self, time_us: int, message: str, level: int = LogLevel.INFO) -> None:
         """A human-readable event on ``/vsqp/events`` (``foxglove.Log``)."""
-        sec, usec = divmod(time_us, 1_000_000)
-        body = {
-            "timestamp": {"sec": sec, "nsec": usec * 1000},
-            "level": level,
-            "message": message,
-            "name": "vsqp-link",
-            "file": "",
-            "line": 0,
-        }
+        body = event_body(time_us, message, level)
         self._write("/vsqp/events", time_us, json.dumps(body))
         warning = warning_event(time_us * 1000, body)
         if warning is not None:
@@ -495,28 +487,79 @@ class McapRecorder:
         if part is None or part[0] != time_us:
             raise RecorderError(f"log {self.path}: a tick's answer without its plant record")
         self._plant_part = None
-        sec, usec = divmod(time_us, 1_000_000)
         measured = state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz
         c = command.internals
         if c is None:
             answer, law = (command.u_pprz, measured, self._no_internals_row), ""
         else:  # y_measured, y_used, y_desired, v, du, u_model
             answer, law = (command.u_pprz, measured, c.packed), self._controller
-        tail = self._tick_tail(part[2], bool(command.armed), law)
-        arrays = part[1] + answer
-        data = None
+        data = self._ticks_packer.pack(time_us, part[1] + answer, part[2], command.armed, law)
+        self._add("/vsqp/tick", time_us, data)
+
+
+def event_body(time_us: int, message: str, level: int = 2) -> dict[str, Any]:
+    """An event of ``/vsqp/events`` (``foxglove.Log``; ``level`` 2 is info)."""
+    sec, usec = divmod(time_us, 1_000_000)
+    return {
+        "timestamp": {"sec": sec, "nsec": usec * 1000},
+        "level": level,
+        "message": message,
+        "name": "vsqp-link",
+        "file": "",
+        "line": 0,
+    }
+
+
+class TickPacker:
+    """Packs ``/vsqp/tick`` messages from float64 arrays (the recorder's, and the live
+    view of ``vsqp-link fc``): one compiled pass for the stamp, the floats as float32,
+    and the cached bools and law; numpy for arrays it does not take."""
+
+    def __init__(self, tick: CdrLayout) -> None:
+        self._layout = tick
+        self.n_floats = tick.n_floats
+        self.internals = tick.slices["controller"][1]
+
+    @classmethod
+    def for_airframe(cls, n_actuators: int) -> TickPacker:
+        return cls(CdrLayout(definition(CDR_TOPICS["/vsqp/tick"], n_actuators)))
+
+    def pack(
+        self,
+        time_us: int,
+        arrays: tuple[np.ndarray, ...],
+        on_ground: bool,
+        armed: bool,
+        law: str,
+    ) -> bytes:
+        """The message at ``time_us`` of the floats of ``arrays`` (truth, IMU, actuators,
+        controller internals, in the schema's order), then the tail."""
+        sec, usec = divmod(time_us, 1_000_000)
+        tail = self._layout.tail(bool(on_ground), bool(armed), law)
         if _LITTLE:
             if not _MESSAGE32:
                 _MESSAGE32.append(load("vsqp_link.hil._wire").float32_message)
             try:
-                n = self._tick_floats
-                data = _MESSAGE32[0](ENCAPSULATION, sec, usec * 1000, arrays, n, tail)
+                return _MESSAGE32[0](ENCAPSULATION, sec, usec * 1000, arrays, self.n_floats, tail)
             except ValueError:  # not C-contiguous float64: packed by numpy
                 pass
-        if data is None:
-            body = _float32_bytes(arrays)
-            data = self._tick(sec, usec * 1000, body, part[2], bool(command.armed), law)
-        self._add("/vsqp/tick", time_us, data)
+        body = _float32_bytes(arrays)
+        return self._layout.pack_floats(sec, usec * 1000, body, bool(on_ground), bool(armed), law)
+
+
+def channel_descriptions(n_actuators: int) -> list[tuple[str, str, str, str, str]]:
+    """The channels of a log of a vehicle of ``n_actuators`` motors: topic, message
+    encoding, schema name, schema encoding and schema text each (what the file declares,
+    and what the live view advertises)."""
+    json_channels = [
+        (topic, "json", schema, "jsonschema", json.dumps(SCHEMAS[schema]))
+        for topic, schema in TOPICS.items()
+    ]
+    cdr_channels = [
+        (topic, "cdr", schema, "ros2msg", definition(schema, n_actuators))
+        for topic, schema in CDR_TOPICS.items()
+    ]
+    return json_channels + cdr_channels
 
 
 _F32 = np.dtype("<f4")

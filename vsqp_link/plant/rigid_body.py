@@ -21,7 +21,7 @@ compiled kernel ``plant/_kernel.pyx`` (built at install time; it loops over the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -119,7 +119,7 @@ class Truth:
     specific_force_m_s2: np.ndarray
     angular_accel_rad_s2: np.ndarray
     motor_rate_pprz_s: np.ndarray
-    outputs: np.ndarray
+    outputs: np.ndarray = field(init=False)  # (dataclasses.replace computes them again)
 
     def __init__(
         self,
