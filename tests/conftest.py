@@ -1,21 +1,20 @@
-"""Shared fixtures: the standard airframe and the standard runs."""
+"""Shared fixtures: the standard airframe, the standard runs, the loopback references
+of the HIL tests (helpers the tests share are in ``helpers.py``)."""
 
 from __future__ import annotations
 
+import json
 import os
 
+import numpy as np
 import pytest
+from helpers import commands, fly
 from hypothesis import settings
 
 from vsqp_link.airframe import Airframe, default_airframe
-from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig, PipelineConfig
-from vsqp_link.control.outer import OuterLoopConfig
-from vsqp_link.hil.bridge import Bridge
-from vsqp_link.hil.loopback import LoopbackFlightController
-from vsqp_link.hil.trace import Trace
-from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence
-
-INNER_ONLY = OuterLoopConfig(attitude=False, altitude=False)
+from vsqp_link.cli import main
+from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.plans import builtin_timeline
 
 # Property tests draw the same examples on every machine, so CI is reproducible; set
 # HYPOTHESIS_PROFILE=explore to search afresh.
@@ -29,34 +28,41 @@ def vsqp() -> Airframe:
     return default_airframe()
 
 
-def fly(airframe: Airframe, config: ControllerConfig, sequence: Sequence, **bridge_kwargs):
-    """Fly one law, return (outcome, trace)."""
-    trace = Trace()
-    bridge = Bridge(airframe, sinks=[trace], **bridge_kwargs)
-    fc = LoopbackFlightController(airframe, {config.kind: config})
-    outcome = bridge.fly(fc, config.kind, sequence)
-    return outcome, trace
-
-
 @pytest.fixture(scope="session")
 def paper_runs(vsqp):
     """The built-in yaw and roll steps for each law, nominal plant, default settings."""
     runs = {}
     for seq in ("yaw-step", "roll-step"):
         for kind in ControllerKind:
-            outcome, _ = fly(vsqp, ControllerConfig(LawConfig(kind=kind)), BUILTIN_SEQUENCES[seq])
+            outcome, _ = fly(vsqp, ControllerConfig(LawConfig(kind=kind)), builtin_timeline(seq))
             runs[seq, kind] = outcome.steps[0]
     return runs
 
 
-def ideal_inner_loop(kind: ControllerKind, **law) -> ControllerConfig:
-    """Inner loop only, no filter, complementary pipeline (exact with perfect sensors)."""
-    pipeline = PipelineConfig(cutoff_hz=None)
-    return ControllerConfig(LawConfig(kind=kind, pipeline=pipeline, **law), INNER_ONLY)
+@pytest.fixture(scope="session")
+def loopback_indi_peak_az() -> float:
+    """INDI's ``peak_az`` on the built-in yaw step, flown in-process (the reference a
+    HIL run against ``vsqp-link fc`` should reproduce)."""
+    from vsqp_link.studies import fly
+
+    airframe = default_airframe()
+    config = ControllerConfig(LawConfig(kind=ControllerKind.INDI))
+    peak, _ = fly(airframe, config, builtin_timeline("yaw-step"))
+    assert peak > 0.01  # INDI's coupling, clearly there
+    return peak
 
 
-def isa_pressure_hpa(altitude_m):
-    """The ISA troposphere from its physical constants (not the code's rounded ones)."""
-    p0, t0, lapse = 1013.25, 288.15, 0.0065
-    g, molar, r = 9.80665, 0.0289644, 8.3144598
-    return p0 * (1.0 - lapse * altitude_m / t0) ** (g * molar / (r * lapse))
+@pytest.fixture(scope="session")
+def loopback_indi(tmp_path_factory) -> tuple[list[dict], np.ndarray]:
+    """The results and the actuator commands of ``vsqp-link hil --controller indi``
+    in-process: what a lockstep HIL run against ``vsqp-link fc`` must give, lost or
+    corrupted frames or not."""
+    import contextlib
+    import io
+
+    log = tmp_path_factory.mktemp("loopback") / "indi.mcap"
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["hil", "--controller", "indi", "--json", "--out", str(log)])
+    assert code == 0
+    return json.loads(out.getvalue())["results"], commands(log)

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import fly, ideal_inner_loop
+from helpers import fly, ideal_inner_loop
 from scipy import signal
 
 from vsqp_link.airframe import GRAVITY_M_S2
 from vsqp_link.control import ActuatorGain, Allocation, ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.plans import builtin_timeline
 from vsqp_link.plant import ImuConfig
-from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
 from vsqp_link.studies import attainable_output, filtering_study, saturation_study
+from vsqp_link.timeline import Step, Timeline
 
-STEP = Sequence("unit-yaw", 0.6, (Step("r_dot", 1.0, 0.1, 0.5),))
+STEP = Timeline("unit-yaw", 0.6, (Step("r_dot", 1.0, 0.1, 0.5),))
 STEP_TICK = 50  # 0.1 s at 500 Hz
 
 
@@ -106,7 +107,7 @@ def test_hover_holds_attitude_and_altitude_for_ten_seconds(vsqp, noise):
     _, trace = fly(
         vsqp,
         ControllerConfig(LawConfig(kind=ControllerKind.ANDI)),
-        BUILTIN_SEQUENCES["hover"],
+        builtin_timeline("hover"),
         imu_config=imu,
     )
     q = trace.array("attitude")[:, 0]
@@ -159,14 +160,14 @@ def test_saturating_yaw_step_wls_keeps_az_with_andi(vsqp):
     assert attained["ll-indi"] > 1.5 * attained["andi"] > 0
     assert attained["indi"] <= attained["andi"]  # INDI pays for its speed with a_z
     # a step the motors can follow: the same step shape, ANDI and LL-INDI alike
-    within = Sequence("within", 3.0, (Step("r_dot", 1.0, 1.0, 0.5),))
+    within = Timeline("within", 3.0, (Step("r_dot", 1.0, 1.0, 0.5),))
     linear = saturation_study(vsqp, within).time_to_attain_s
     assert linear["ll-indi"] == pytest.approx(linear["andi"], rel=0.1)
 
 
 def test_pseudo_inverse_in_saturation_loses_az(vsqp):
     cfg = ControllerConfig(LawConfig(kind=ControllerKind.ANDI, allocation=Allocation.PINV))
-    outcome, trace = fly(vsqp, cfg, BUILTIN_SEQUENCES["yaw-step-large"])
+    outcome, trace = fly(vsqp, cfg, builtin_timeline("yaw-step-large"))
     _, y = trace.window("outputs", 1.0, 1.5)
     _, yd = trace.window("y_desired", 1.0, 1.5)
     assert np.abs(y[:, 0, 0] - yd[:, 0, 0]).max() > 0.1
@@ -174,7 +175,7 @@ def test_pseudo_inverse_in_saturation_loses_az(vsqp):
 
 def test_holding_hover_after_a_yaw_step_saturates_nothing(vsqp):
     _, trace = fly(
-        vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)), BUILTIN_SEQUENCES["yaw-step"]
+        vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)), builtin_timeline("yaw-step")
     )
     _, y = trace.window("outputs", 2.0, 4.0)
     _, cmd = trace.window("command", 2.0, 4.0)
@@ -195,7 +196,7 @@ def test_after_a_yaw_step_the_vehicle_brakes_and_holds_the_heading_where_it_stop
     from vsqp_link.control import OuterLoopConfig
 
     _, trace = fly(
-        vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)), BUILTIN_SEQUENCES["yaw-step"]
+        vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)), builtin_timeline("yaw-step")
     )
     t, r = trace.array("time_s"), trace.array("rates")[:, 0, 2]
     r_dot = trace.array("outputs")[:, 0, 3]

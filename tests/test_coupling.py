@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import INNER_ONLY, fly
+from helpers import INNER_ONLY, fly
 from scipy import signal
 
 from vsqp_link.airframe import GRAVITY_M_S2, Airframe, Motor
@@ -27,7 +27,7 @@ from vsqp_link.control import (
     PipelineConfig,
 )
 from vsqp_link.errors import AirframeError
-from vsqp_link.sequences import Sequence, Step
+from vsqp_link.timeline import Step, Timeline
 
 A_Z, R_DOT = 0, 3
 
@@ -117,7 +117,7 @@ def test_indi_diagonals_lie_between_first_orders_andi_keeps_eps_y(vsqp):
         assert bw["ll-indi", out].bandwidth_rad_s == pytest.approx(22.0, rel=1e-6)
 
 
-STEP = Sequence("unit-yaw", 0.6, (Step("r_dot", 1.0, 0.1, 0.5),))
+STEP = Timeline("unit-yaw", 0.6, (Step("r_dot", 1.0, 0.1, 0.5),))
 
 
 @pytest.mark.parametrize("kind", list(ControllerKind), ids=lambda k: k.value)

@@ -16,7 +16,7 @@ import math
 import jsonschema
 import numpy as np
 import pytest
-from conftest import isa_pressure_hpa
+from helpers import isa_pressure_hpa
 from hil_peer import fc_process, free_udp_port, read_frames
 from scipy.spatial.transform import Rotation
 

@@ -7,7 +7,6 @@ reads loses messages (counted), never a tick.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import re
 import shutil
@@ -16,7 +15,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -24,12 +22,13 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from vsqp_link.airframe import default_airframe, default_airframe_text
+from vsqp_link.bench.live import stalled_client
 from vsqp_link.cli import _live_alone, main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
 from vsqp_link.logs.live import LiveServer, parse_address
 from vsqp_link.logs.recorder import channel_descriptions
-from vsqp_link.sequences import BUILTIN_SEQUENCES
+from vsqp_link.plans import builtin_timeline
 
 INTEROP = Path(__file__).parent / "interop"
 
@@ -157,36 +156,12 @@ def _schemas(path: Path) -> dict:
     return summary.schemas
 
 
-@contextlib.contextmanager
-def _stalled_client(port: int) -> Iterator[object]:
-    """A client that connects, subscribes to every channel, and never reads again (a
-    small receive buffer, so that the socket fills soon)."""
-    from websockets.sync.client import connect
-
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    sock.connect(("127.0.0.1", port))
-    with connect(
-        f"ws://127.0.0.1:{port}",
-        sock=sock,
-        subprotocols=["foxglove.websocket.v1"],  # type: ignore[list-item]
-        max_queue=1,
-        ping_interval=None,
-        close_timeout=0.5,
-    ) as ws:
-        ws.recv(timeout=5)  # serverInfo
-        channels = json.loads(ws.recv(timeout=5))["channels"]
-        subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(channels)]
-        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-        yield ws
-
-
 def _session(out: Path, server: LiveServer | None) -> LoopbackSession:
     configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
     return LoopbackSession(
         default_airframe(),
         default_airframe_text(),
-        BUILTIN_SEQUENCES["yaw-step"],
+        builtin_timeline("yaw-step"),
         configs,
         out,
         live=server,
@@ -199,7 +174,7 @@ def test_a_client_that_never_reads_loses_messages_not_ticks(tmp_path):
     alone = run_loopback(_session(tmp_path / "alone.mcap", None))
     server = LiveServer(channel_descriptions(4), "127.0.0.1", 0, backlog=64).start()
     try:
-        with _stalled_client(server.port):
+        with stalled_client(server.port):
             assert server.wait_for_subscriber(5.0)
             watched = run_loopback(_session(tmp_path / "watched.mcap", server))
             stats = server.close()

@@ -25,7 +25,7 @@ from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.logs.integrity import check, recover, scan
 from vsqp_link.logs.recorder import McapRecorder
-from vsqp_link.sequences import BUILTIN_SEQUENCES
+from vsqp_link.plans import builtin_timeline
 
 INTEROP = Path(__file__).parent / "interop"
 FOXGLOVE = shutil.which("node") is not None and (INTEROP / "node_modules" / "@mcap").is_dir()
@@ -38,7 +38,7 @@ def log(tmp_path_factory):
     path = tmp_path_factory.mktemp("damage") / "good.mcap"
     af = default_airframe()
     with McapRecorder(path, af.n_actuators, chunk_size=16 * 1024) as rec:
-        seq = BUILTIN_SEQUENCES["yaw-step"]
+        seq = builtin_timeline("yaw-step")
         Bridge(af, sinks=[rec]).fly(LoopbackFlightController(af), ControllerKind.ANDI, seq)
     return path
 

@@ -35,7 +35,7 @@ from vsqp_link.logs.reader import (
     read_warnings,
 )
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
-from vsqp_link.sequences import BUILTIN_SEQUENCES
+from vsqp_link.plans import builtin_timeline
 
 INTEROP = Path(__file__).parent / "interop"
 DATA = Path(__file__).parent / "data"
@@ -46,7 +46,7 @@ def _session(path, sequence="yaw-step", kinds=(ControllerKind.ANDI,)):
     return LoopbackSession(
         af,
         default_airframe_text(),
-        BUILTIN_SEQUENCES[sequence],
+        builtin_timeline(sequence),
         {k: ControllerConfig(LawConfig(kind=k)) for k in kinds},
         Path(path),
     )
@@ -130,16 +130,13 @@ def test_chunks_reach_the_disk_at_least_once_a_second(tmp_path):
     wall = [0.0]
     path = tmp_path / "live.mcap"
     af = default_airframe()
-    from vsqp_link.hil.bridge import Bridge
+    from vsqp_link.hil.bridge import Bridge, WholeTickSink
     from vsqp_link.hil.loopback import LoopbackFlightController
 
     with McapRecorder(path, 4, now=lambda: wall[0], chunk_size=64 * 1024 * 1024) as rec:
         written_at = []  # (fake wall time, messages recorded so far)
 
-        class Clocked:
-            def marker(self, marker):
-                pass
-
+        class Clocked(WholeTickSink):
             def record(self, *args):
                 wall[0] += 0.01  # each tick takes 10 ms of wall time
                 written_at.append((wall[0], rec.messages))
@@ -150,7 +147,7 @@ def test_chunks_reach_the_disk_at_least_once_a_second(tmp_path):
                     assert kept >= (older[-1] if older else 0)
 
         bridge = Bridge(af, sinks=[rec, Clocked()])
-        bridge.fly(LoopbackFlightController(af), ControllerKind.ANDI, BUILTIN_SEQUENCES["yaw-step"])
+        bridge.fly(LoopbackFlightController(af), ControllerKind.ANDI, builtin_timeline("yaw-step"))
 
 
 def _file_size_limit(limit):
@@ -369,7 +366,7 @@ def test_foxglove_decoders_read_the_binary_channels_as_flown(tmp_path):
     session = LoopbackSession(
         af,
         default_airframe_text(),
-        BUILTIN_SEQUENCES["yaw-step"],
+        builtin_timeline("yaw-step"),
         {kind: ControllerConfig(LawConfig(kind=kind))},
         path,
     )

@@ -6,11 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from conftest import INNER_ONLY, fly
+from helpers import INNER_ONLY, fly
 
 from vsqp_link.cli import main
 from vsqp_link.control import Allocation, ControllerConfig, ControllerKind, LawConfig
-from vsqp_link.sequences import BUILTIN_SEQUENCES
+from vsqp_link.plans import builtin_timeline
 from vsqp_link.studies import UNIT_YAW_STEP, monte_carlo
 
 
@@ -67,7 +67,7 @@ def test_per_vehicle_actuator_beliefs_reach_every_part_of_the_tick(vsqp, kind, a
     # the actuator model, LL-INDI's filter and ANDI's WLS problem all come from the
     # believed corner frequencies: a batch of different beliefs flies as its vehicles
     beliefs = np.array([[22.0 * f, 29.0, 22.0 * f, 29.0] for f in (0.9, 1.0, 1.15)])
-    seq = BUILTIN_SEQUENCES["yaw-step"]
+    seq = builtin_timeline("yaw-step")
 
     def law(eps):
         return ControllerConfig(LawConfig(kind=kind, allocation=allocation, eps_u_model=eps))

@@ -24,10 +24,11 @@ from vsqp_link.plans import (
     Plan,
     Segment,
     SegmentKind,
+    builtin_timeline,
     parse_plan,
     plan_to_toml,
 )
-from vsqp_link.sequences import BUILTIN_SEQUENCES, Limits
+from vsqp_link.timeline import Limits
 
 AF = default_airframe()
 HOVER = AF.hover_outputs
@@ -74,17 +75,28 @@ def test_a_good_file_compiles_into_interleaved_runs():
         assert seq.limits.max_attitude_rad == pytest.approx(math.radians(30))
 
 
-def test_the_builtin_yaw_step_is_the_paper_step_it_always_was():
-    (kind, seq), *_ = BUILTIN_PLANS["yaw-step"].runs()
-    old = BUILTIN_SEQUENCES["yaw-step"]
-    assert seq.duration_s == old.duration_s
-    (a,), (b,) = seq.steps, old.steps
-    assert (a.axis, a.amplitude, a.start_s, a.duration_s) == (
-        b.axis,
-        b.amplitude,
-        b.start_s,
-        b.duration_s,
-    )
+@pytest.mark.parametrize(
+    ("name", "duration_s", "step"),
+    [
+        # the paper's section 7: Fig. 6 (yaw) and Fig. 7 (roll); section 6's saturation
+        ("yaw-step", 4.0, ("r_dot", 1.0, 1.0, 1.0)),
+        ("roll-step", 3.0, ("p_dot", 4.0, 1.0, 0.25)),
+        ("yaw-step-large", 4.0, ("r_dot", 2.5, 1.0, 0.5)),
+        ("hover", 10.0, None),
+    ],
+)
+def test_the_builtin_timelines_are_the_paper_s_steps(name, duration_s, step):
+    """The built-ins exist once, as TOML files: each law flies the same timeline, with
+    the duration and the step of the paper's figure."""
+    runs = BUILTIN_PLANS[name].runs()
+    seq = builtin_timeline(name)
+    assert all(t == seq for _, t in runs)
+    assert seq.duration_s == pytest.approx(duration_s)
+    if step is None:
+        assert seq.steps == ()
+    else:
+        (a,) = seq.steps
+        assert (a.axis, a.amplitude, a.start_s, a.duration_s) == pytest.approx(step)
 
 
 def test_blocked_order_flies_every_repetition_of_a_law_in_one_run():

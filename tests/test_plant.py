@@ -6,13 +6,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import fly, isa_pressure_hpa
+from helpers import fly, isa_pressure_hpa
 from scipy.spatial.transform import Rotation
 
 from vsqp_link.airframe import GRAVITY_M_S2
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.plans import builtin_timeline
 from vsqp_link.plant import ActuatorModel, Imu, ImuConfig, Plant, PlantConfig
-from vsqp_link.sequences import BUILTIN_SEQUENCES
 
 
 def _run(plant, state, command, steps):
@@ -139,7 +139,7 @@ def test_imu_noise_is_seeded(vsqp):
 def test_a_batch_of_three_equals_three_single_runs(vsqp):
     biases = np.array([[0.0, 0.0, 0.0], [0.02, -0.01, 0.0], [-0.01, 0.0, 0.03]])
     cfg = ControllerConfig(LawConfig(kind=ControllerKind.INDI))
-    seq = BUILTIN_SEQUENCES["yaw-step"]
+    seq = builtin_timeline("yaw-step")
     _, batch = fly(vsqp, cfg, seq, imu_config=ImuConfig(gyro_bias_rad_s=biases), batch=3)
     for i in range(3):
         _, single = fly(vsqp, cfg, seq, imu_config=ImuConfig(gyro_bias_rad_s=tuple(biases[i])))

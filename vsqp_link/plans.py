@@ -2,7 +2,7 @@
 
 A plan says what is stepped, how much, for how long, how often, with which controllers
 and when to stop for safety. It compiles into *runs*, a control law and a timeline
-(:class:`~vsqp_link.sequences.Sequence`) each, that the one bridge loop flies in
+(:class:`~vsqp_link.timeline.Timeline`) each, that the one bridge loop flies in
 loopback, against ``vsqp-link fc`` or against a flight controller; the markers of those
 runs are what ``vsqp-link logs analyze`` aligns on.
 
@@ -26,11 +26,12 @@ import numpy as np
 from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import SequenceError, read_text_file
-from vsqp_link.sequences import Action, Limits, Sequence, Step
+from vsqp_link.timeline import Action, Limits, Step, Timeline
 
 __all__ = [
     "BUILTIN_NAMES",
     "BUILTIN_PLANS",
+    "builtin_timeline",
     "Order",
     "Plan",
     "Segment",
@@ -250,7 +251,7 @@ class Plan:
         return [ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI]
 
     # -- compiling ------------------------------------------------------------------------
-    def _timeline(self, repetitions: list[int]) -> Sequence:
+    def _timeline(self, repetitions: list[int]) -> Timeline:
         """One run: ``lead``, then each repetition's segments followed by ``rest``."""
         steps: list[Step] = []
         actions: list[Action] = []
@@ -276,7 +277,7 @@ class Plan:
                     actions.append(Action(t, s.kind.value))
                 t += s.duration_s
             t += self.rest_s
-        return Sequence(
+        return Timeline(
             self.name,
             max(t, 1e-3),
             tuple(steps),
@@ -307,7 +308,7 @@ class Plan:
 
     def runs(
         self, override: list[ControllerKind] | None = None
-    ) -> tuple[tuple[ControllerKind, Sequence], ...]:
+    ) -> tuple[tuple[ControllerKind, Timeline], ...]:
         """The runs to fly, in order: a law and its timeline each (each from hover)."""
         return tuple((k, self._timeline(reps)) for k, reps in self._order(override))
 
@@ -848,6 +849,11 @@ def builtin_text(name: str) -> str:
         .joinpath(f"sequences/{name}.toml")
         .read_text(encoding="utf-8")
     )
+
+
+def builtin_timeline(name: str) -> Timeline:
+    """The timeline one law flies in the built-in sequence ``name`` (its first run)."""
+    return BUILTIN_PLANS[name].runs()[0][1]
 
 
 def resolve_plan(name_or_path: str, airframe: Airframe | None = None) -> Plan:

@@ -35,7 +35,8 @@ from vsqp_link.errors import ConfigError
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.trace import Trace
-from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
+from vsqp_link.plans import builtin_timeline
+from vsqp_link.timeline import Step, Timeline
 
 __all__ = [
     "FilteringRow",
@@ -48,7 +49,7 @@ __all__ = [
     "saturation_study",
 ]
 
-UNIT_YAW_STEP = Sequence(
+UNIT_YAW_STEP = Timeline(
     "unit-yaw-step", 0.6, (Step("r_dot", 1.0, 0.1, 0.5),), "Unit yaw-acceleration step"
 )
 INNER_ONLY = OuterLoopConfig(attitude=False, altitude=False)
@@ -57,7 +58,7 @@ INNER_ONLY = OuterLoopConfig(attitude=False, altitude=False)
 def fly(
     airframe: Airframe,
     config: ControllerConfig,
-    sequence: Sequence,
+    sequence: Timeline,
     trace: Trace | None = None,
     **bridge_kwargs: object,
 ) -> tuple[float, float | None]:
@@ -160,9 +161,9 @@ def attainable_output(airframe: Airframe, axis: int, sign: float) -> float:
     return float(F_u[axis] @ result.x - airframe.hover_outputs[axis])
 
 
-def saturation_study(airframe: Airframe, sequence: Sequence | None = None) -> SaturationResult:
+def saturation_study(airframe: Airframe, sequence: Timeline | None = None) -> SaturationResult:
     """Fly the large yaw step with WLS allocation (a_z weighted above yaw)."""
-    sequence = sequence or BUILTIN_SEQUENCES["yaw-step-large"]
+    sequence = sequence or builtin_timeline("yaw-step-large")
     step = sequence.steps[0]
     axis = OUTPUTS.index(step.axis)
     sign = float(np.sign(step.amplitude))

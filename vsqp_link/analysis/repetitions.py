@@ -20,16 +20,47 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
-from vsqp_link.analysis.steps import RISE_FRACTION, SETTLE_AVERAGE_S, is_unsettled
+from vsqp_link.analysis.steps import RISE_FRACTION, SETTLE_AVERAGE_S, StepResult, is_unsettled
 from vsqp_link.errors import ConfigError
+from vsqp_link.serialize import fields_json
 
-__all__ = ["Repetition", "StepStatistics", "step_statistics"]
+__all__ = [
+    "Repetition",
+    "StepStatistics",
+    "StepSummary",
+    "group_steps",
+    "peak_az_ratios",
+    "step_statistics",
+    "summarize_steps",
+]
 
 SETTLING_BAND = 0.05
+
+_STATISTICS_JSON = (
+    "controller",
+    "sequence",
+    "axis",
+    "amplitude",
+    "repetitions",
+    "rise_time_s",
+    "rise_time_std_s",
+    "overshoot",
+    "settling_time_s",
+    "peak_az_mean",
+    "peak_az_std",
+    "peak_az_ratio_to_indi",
+    "at_limit_fraction",
+    "unsettled_repetitions",
+    "start_offset_max",
+    "peak_mean",
+    "peak_std",
+)
+"""The keys of :meth:`StepStatistics.as_json` (``logs analyze --json``), in order."""
 
 
 @dataclass(frozen=True)
@@ -78,26 +109,16 @@ class StepStatistics:
     """Of those, the start offset (mean of the axis before the step, minus its hover
     value) of largest magnitude, signed, SI unit of the axis; 0 when none."""
 
+    @property
+    def peak_az_mean(self) -> float:
+        return self.peak_mean["a_z"]
+
+    @property
+    def peak_az_std(self) -> float | None:
+        return self.peak_std["a_z"]
+
     def as_json(self) -> dict[str, object]:
-        return {
-            "controller": self.controller,
-            "sequence": self.sequence,
-            "axis": self.axis,
-            "amplitude": self.amplitude,
-            "repetitions": self.repetitions,
-            "rise_time_s": self.rise_time_s,
-            "rise_time_std_s": self.rise_time_std_s,
-            "overshoot": self.overshoot,
-            "settling_time_s": self.settling_time_s,
-            "peak_az_mean": self.peak_mean["a_z"],
-            "peak_az_std": self.peak_std["a_z"],
-            "peak_az_ratio_to_indi": self.peak_az_ratio_to_indi,
-            "at_limit_fraction": self.at_limit_fraction,
-            "unsettled_repetitions": self.unsettled_repetitions,
-            "start_offset_max": self.start_offset_max,
-            "peak_mean": self.peak_mean,
-            "peak_std": self.peak_std,
-        }
+        return fields_json(self, _STATISTICS_JSON)
 
 
 def _rise_time(t: np.ndarray, y: np.ndarray, amplitude: float) -> float | None:
@@ -217,3 +238,88 @@ def step_statistics(
         unsettled_repetitions=len(unsettled),
         start_offset_max=max(unsettled, key=abs, default=0.0),
     )
+
+
+@dataclass(frozen=True)
+class StepSummary:
+    """The repetitions of one step of one controller as the loop's observer measured
+    them (``analysis.steps.StepResult``): what ``vsqp-link hil`` prints a row of."""
+
+    controller: str
+    axis: str
+    amplitude: float
+    results: tuple[StepResult, ...]
+    rise_time_s: float | None
+    """Mean over the repetitions that reached the rise target (None: none did)."""
+    rise_time_std_s: float | None
+    """Their standard deviation (None from fewer than two)."""
+    rises: int
+    """Repetitions that reached the rise target."""
+    peak_az: float
+    peak_az_std: float | None
+    peak_az_ratio_to_indi: float | None
+
+    @property
+    def repetitions(self) -> int:
+        return len(self.results)
+
+
+def group_steps(steps: list[StepResult]) -> dict[tuple[str, str, float], list[StepResult]]:
+    """The steps by controller, axis and amplitude (the repetitions of one step), in the
+    order they first flew."""
+    groups: dict[tuple[str, str, float], list[StepResult]] = {}
+    for s in steps:
+        groups.setdefault((s.controller, s.axis, s.amplitude), []).append(s)
+    return groups
+
+
+def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
+    if not values:
+        return None, None
+    return float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else None
+
+
+def peak_az_ratios(
+    peaks: dict[tuple[str, str, Any], float],
+) -> dict[tuple[str, str, Any], float | None]:
+    """Each step's peak a_z against INDI's on the same step: keys ``(controller, axis,
+    step)``, ``step`` telling the step apart beyond its axis (its amplitude, and the
+    sequence where a log holds several). On an a_z step the peak is the step itself:
+    no ratio (None), nor where INDI did not fly the step."""
+    indi = {
+        (axis, step): p for (c, axis, step), p in peaks.items() if c == "indi" and axis != "a_z"
+    }
+    out: dict[tuple[str, str, Any], float | None] = {}
+    for (c, axis, step), p in peaks.items():
+        ref = indi.get((axis, step))
+        out[c, axis, step] = abs(p) / abs(ref) if ref else None
+    return out
+
+
+def summarize_steps(steps: list[StepResult]) -> list[StepSummary]:
+    """The repetitions of each step (controller, axis, amplitude): mean and spread of the
+    rise time and of the peak a_z, and the peak against INDI's on the same step."""
+    groups = group_steps(steps)
+    peaks = {
+        (c, axis, amp): float(np.mean([s.peak_az for s in g]))
+        for (c, axis, amp), g in groups.items()
+    }
+    ratios = peak_az_ratios(peaks)
+    out = []
+    for key, group in groups.items():
+        rises = [s.rise_time_s for s in group if s.rise_time_s is not None]
+        rise, rise_std = _mean_std(rises)
+        _, peak_std = _mean_std([s.peak_az for s in group])
+        out.append(
+            StepSummary(
+                *key,
+                results=tuple(group),
+                rise_time_s=rise,
+                rise_time_std_s=rise_std,
+                rises=len(rises),
+                peak_az=peaks[key],
+                peak_az_std=peak_std,
+                peak_az_ratio_to_indi=ratios[key],
+            )
+        )
+    return out

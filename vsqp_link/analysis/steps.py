@@ -20,6 +20,7 @@ import numpy as np
 
 from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
 from vsqp_link.kernels import load
+from vsqp_link.serialize import fields_json, jsonable
 
 __all__ = [
     "RISE_FRACTION",
@@ -89,14 +90,9 @@ class StepResult:
         return is_unsettled(self.start_offset, self.start_spread, self.amplitude)
 
     def as_json(self) -> dict[str, object]:
-        return {
-            "controller": self.controller,
-            "sequence": self.sequence,
-            "axis": self.axis,
-            "amplitude": self.amplitude,
-            "rise_time_s": self.rise_time_s,
-            "peak_az": self.peak_az,
-        }
+        return fields_json(
+            self, ("controller", "sequence", "axis", "amplitude", "rise_time_s", "peak_az")
+        )
 
 
 class _Open:
@@ -230,7 +226,7 @@ class HoldResult:
     """Largest change of altitude from the start."""
 
     def as_json(self) -> dict[str, object]:
-        return dict(self.__dict__)
+        return jsonable(self)  # type: ignore[no-any-return]
 
 
 class HoldObserver:

@@ -13,7 +13,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.measure import Measurement
@@ -29,6 +28,7 @@ from vsqp_link.airframe import (
     default_airframe_text,
     parse_airframe,
 )
+from vsqp_link.analysis.repetitions import group_steps
 from vsqp_link.analysis.steps import HoldResult, StepResult
 from vsqp_link.control import (
     ActuatorGain,
@@ -118,7 +118,7 @@ def _print_holds_and_limits(
             "measure; its segments are in the log's markers"
         )
     hint = " (pinv clips; --allocation wls allocates within the limits)"
-    groups = _step_groups(steps)
+    groups = group_steps(steps)
     for (controller, axis, amplitude), group in groups.items():
         ticks = sum(s.ticks for s in group)
         at_limit = sum(s.ticks_at_limit for s in group)
@@ -134,23 +134,12 @@ def _print_holds_and_limits(
             out.print(_unsettled_note(controller, axis, amplitude, len(late), len(group), worst))
 
 
-def _step_groups(steps: list[StepResult]) -> dict[tuple[str, str, float], list[StepResult]]:
-    """The steps by controller, axis and amplitude (the repetitions of one step), in the
-    order they first flew."""
-    groups: dict[tuple[str, str, float], list[StepResult]] = {}
-    for s in steps:
-        groups.setdefault((s.controller, s.axis, s.amplitude), []).append(s)
-    return groups
-
-
-def _mean_std(values: list[float], scale: float, spec: str) -> str:
-    """``mean +/- std`` of ``values`` times ``scale`` (the std only from two or more)."""
-    if not values:
+def _mean_std(mean: float | None, std: float | None, scale: float, spec: str) -> str:
+    """``mean +/- std`` times ``scale`` (``-`` without a mean, no std without one)."""
+    if mean is None:
         return "-"
-    mean = f"{np.mean(values) * scale:{spec}}"
-    if len(values) < 2:
-        return mean
-    return f"{mean} +/- {np.std(values, ddof=1) * scale:{spec.lstrip('+')}}"
+    text = f"{mean * scale:{spec}}"
+    return text if std is None else f"{text} +/- {std * scale:{spec.lstrip('+')}}"
 
 
 def _unsettled_note(

@@ -99,11 +99,11 @@ def study_saturation(
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """A yaw step that saturates the fast motors, WLS allocation weighted to a_z."""
-    from vsqp_link.sequences import Sequence, Step
     from vsqp_link.studies import ATTAIN_FRACTION, saturation_study
+    from vsqp_link.timeline import Step, Timeline
 
     af, _ = _airframe(airframe)
-    seq = Sequence("yaw-step-saturating", 3.0, (Step("r_dot", amplitude, 1.0, 0.5),))
+    seq = Timeline("yaw-step-saturating", 3.0, (Step("r_dot", amplitude, 1.0, 0.5),))
     r = saturation_study(af, seq)
     if as_json:
         print(

@@ -34,14 +34,12 @@ def bench(
         ),
     ] = 60.0,
 ) -> None:
-    """Speed and memory: the loopback loop, the MAVLink HIL path (benchmarks/)."""
-    from vsqp_link._bench_loader import load_benchmarks
+    """Speed and memory: the loopback loop, the MAVLink HIL path, the live view."""
+    from vsqp_link.bench import run_all
 
     if only not in (None, "loop", "hil"):
         raise ConfigError(f"--only: expected 'loop' or 'hil', got {only!r}")
-    results = load_benchmarks().run_all(
-        minutes=minutes, progress=not as_json, only=only, realtime_s=realtime_s
-    )
+    results = run_all(minutes=minutes, progress=not as_json, only=only, realtime_s=realtime_s)
     if as_json:
         print(json.dumps(results))
         return

@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 from rich.progress import Progress, TaskID
 from rich.table import Table
@@ -19,6 +18,7 @@ from rich.table import Table
 from vsqp_link.airframe import (
     Airframe,
 )
+from vsqp_link.analysis.repetitions import summarize_steps
 from vsqp_link.cli._common import (
     _BAUD,
     _RATE_HZ,
@@ -41,7 +41,6 @@ from vsqp_link.cli._common import (
     _print_timeline,
     _progress,
     _RtPriorityOption,
-    _step_groups,
     _stop_on_signals,
     _url,
     _with_rate,
@@ -52,10 +51,10 @@ from vsqp_link.cli._common import (
 from vsqp_link.control import (
     ActuatorGain,
     Allocation,
-    ControllerKind,
     FilterForm,
 )
 from vsqp_link.errors import ConfigError
+from vsqp_link.hil.bridge import WholeTickSink
 from vsqp_link.hil.link import is_serial, load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
 from vsqp_link.hil.protocol import Dialect, LinkRates
@@ -367,14 +366,8 @@ def hil(
         # repetitions of a step are one row (mean +/- std); the coupling into a_z of a
         # step on another axis is against INDI's on the same step (on an a_z step the
         # peak is the step itself: no ratio)
-        groups = _step_groups(steps)
-        peak = {k: float(np.mean([s.peak_az for s in g])) for k, g in groups.items()}
-        indi = {
-            (axis, amp): p
-            for (c, axis, amp), p in peak.items()
-            if c == ControllerKind.INDI.value and axis != "a_z"
-        }
-        repeated = any(len(g) > 1 for g in groups.values())
+        summaries = summarize_steps(steps)
+        repeated = any(s.repetitions > 1 for s in summaries)
         table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
         for col in (
             "controller",
@@ -386,21 +379,19 @@ def hil(
             "|peak a_z| / INDI",
         ):
             table.add_column(col, justify="right" if col != "controller" else "left")
-        for (law, axis, amplitude), group in groups.items():
-            ref = indi.get((axis, amplitude))
-            ratio = "-" if not ref else f"{abs(peak[law, axis, amplitude]) / abs(ref):.3f}"
-            rises = [s.rise_time_s for s in group if s.rise_time_s is not None]
-            rise = _mean_std(rises, 1e3, ".1f")
-            if rises and len(rises) < len(group):
-                rise += f" ({len(rises)} of {len(group)})"
+        for s in summaries:
+            ratio = s.peak_az_ratio_to_indi
+            rise = _mean_std(s.rise_time_s, s.rise_time_std_s, 1e3, ".1f")
+            if s.rises and s.rises < s.repetitions:
+                rise += f" ({s.rises} of {s.repetitions})"
             table.add_row(
-                law,
-                axis,
-                f"{amplitude:+g}",
-                *([str(len(group))] if repeated else []),
+                s.controller,
+                s.axis,
+                f"{s.amplitude:+g}",
+                *([str(s.repetitions)] if repeated else []),
                 rise,
-                _mean_std([s.peak_az for s in group], 1.0, "+.4f"),
-                ratio,
+                _mean_std(s.peak_az, s.peak_az_std, 1.0, "+.4f"),
+                "-" if ratio is None else f"{ratio:.3f}",
             )
         if steps:
             out.print(table)
@@ -495,7 +486,7 @@ def _bench_plan(
         raise typer.Exit(2)
 
 
-class _HilStatus:
+class _HilStatus(WholeTickSink):
     """The live status line of a HIL run: rates in and out, drops, errors, loop, step."""
 
     def __init__(self, bar: Progress, task: TaskID) -> None:
@@ -513,7 +504,10 @@ class _HilStatus:
         elif marker.kind in ("step_end", "run_start"):
             self.step = f"{marker.controller} hover"
 
-    def record(self, *args: object) -> None:
+    def record_plant(self, *args: object) -> None:
+        pass  # (the status line shows no value of a tick)
+
+    def record_command(self, *args: object) -> None:
         pass
 
     def update(self, ticks: int) -> None:

@@ -51,15 +51,17 @@ def round_command(cnp.ndarray u_, cnp.ndarray c_min_, cnp.ndarray scale_,
         out[i] = u_min[j] + (c - c_min[j]) * scale[j]
 
 
-def float32_bytes(tuple sources):
-    """The elements of the arrays of ``sources`` (C-contiguous float64), one array after
-    the other, as native float32 bytes (each rounded to nearest, as the wire rounds):
-    the floats of a log message, packed in one pass."""
-    cdef Py_ssize_t k, i, size, total = 0
+cdef Py_ssize_t _float_count(tuple sources) except -1:
+    cdef Py_ssize_t k, total = 0
     for k in range(len(sources)):
         total += cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
-    cdef bytes out = PyBytes_FromStringAndSize(NULL, 4 * total)
-    cdef float* dst = <float*> PyBytes_AS_STRING(out)
+    return total
+
+
+cdef int _pack_floats(tuple sources, float* dst) except -1:
+    """The elements of the arrays of ``sources`` (C-contiguous float64), one array
+    after the other, rounded to nearest float32 into ``dst``."""
+    cdef Py_ssize_t k, i, size
     cdef double* src
     for k in range(len(sources)):
         size = cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
@@ -67,6 +69,15 @@ def float32_bytes(tuple sources):
         for i in range(size):
             dst[i] = <float> src[i]
         dst += size
+    return 0
+
+
+def float32_bytes(tuple sources):
+    """The elements of the arrays of ``sources`` (C-contiguous float64), one array after
+    the other, as native float32 bytes (each rounded to nearest, as the wire rounds):
+    the floats of a log message, packed in one pass."""
+    cdef bytes out = PyBytes_FromStringAndSize(NULL, 4 * _float_count(sources))
+    _pack_floats(sources, <float*> PyBytes_AS_STRING(out))
     return out
 
 
@@ -77,11 +88,10 @@ def float32_message(bytes header, int sec, unsigned int nsec, tuple sources,
     ``sources`` (C-contiguous float64, one array after the other, ``count`` in all, each
     rounded to nearest as :func:`float32_bytes` rounds), then ``tail`` (the message's
     bools and strings, already packed)."""
-    cdef Py_ssize_t k, i, size, total = 0
+    cdef Py_ssize_t i
     if len(header) != 4:
         raise ValueError("a CDR encapsulation header is 4 bytes")
-    for k in range(len(sources)):
-        total += cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
+    cdef Py_ssize_t total = _float_count(sources)
     if total != count:
         raise ValueError(f"expected {count} float32 values, got {total}")
     cdef Py_ssize_t tail_size = len(tail)
@@ -89,20 +99,12 @@ def float32_message(bytes header, int sec, unsigned int nsec, tuple sources,
     cdef char* base = PyBytes_AS_STRING(out)
     cdef const char* head = header
     cdef const char* end = tail
-    cdef int* stamp = <int*> (base + 4)
-    cdef float* dst = <float*> (base + 12)
-    cdef double* src
     for i in range(4):
         base[i] = head[i]
-    stamp[0] = sec
+    (<int*> (base + 4))[0] = sec
     (<unsigned int*> (base + 8))[0] = nsec
-    for k in range(len(sources)):
-        size = cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
-        src = _data(sources[k], size, False)
-        for i in range(size):
-            dst[i] = <float> src[i]
-        dst += size
-    base = <char*> dst
+    _pack_floats(sources, <float*> (base + 12))
+    base = base + 12 + 4 * total
     for i in range(tail_size):
         base[i] = end[i]
     return out

@@ -1,15 +1,17 @@
 """The bridge loop: one loop for simulation and HIL.
 
-The bridge owns the plant, the clock, the sequence and the sinks (recorder, step
+The bridge owns the plant, the clock, the timeline and the sinks (recorder, step
 observer). The flight controller is behind :class:`FlightController`; with the
 in-process loopback controller and a simulated clock this loop *is* the simulation.
 
 One control tick ``k`` (at ``t_k``):
 
-1. the step schedule's events at ``k`` become markers, and the reference for ``k``;
+1. the sequence's abort limits are checked; the step schedule's events at ``k``
+   become markers, and the reference for ``k`` (as the wire rounds it);
 2. the IMU samples the plant state at ``t_k`` into a sensor packet;
 3. the flight controller answers the packet and the reference with commands;
-4. the sinks record ``t_k``: truth, packet, command;
+4. the sinks record ``t_k``: truth and packet (while a flight controller on a link
+   computes), then the command;
 5. the plant advances to ``t_{k+1}`` in ``plant_rate / control_rate`` steps with the
    commands held (zero-order hold);
 6. the clock waits, if it paces to the wall.
@@ -22,7 +24,7 @@ import time
 from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field, replace
-from typing import Protocol, cast
+from typing import Protocol
 
 import numpy as np
 
@@ -32,8 +34,8 @@ from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
-from vsqp_link.sequences import Event, EventKind, Sequence
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
+from vsqp_link.timeline import Event, EventKind, Timeline
 
 __all__ = [
     "Bridge",
@@ -45,6 +47,7 @@ __all__ = [
     "Sink",
     "StopRequest",
     "WallClock",
+    "WholeTickSink",
 ]
 
 
@@ -62,9 +65,16 @@ class StopRequest(threading.Event):
 class FlightController(Protocol):
     """What the bridge needs of a flight controller, in-process or over MAVLink."""
 
+    answers_in_wire_units: bool
+    """Its commands come decoded from MAVLink's float32 controls: the wire rounds them
+    no second time."""
+
     def select(self, kind: ControllerKind | str) -> None:
         """Switch to the control law ``kind``, starting from hover (a flight controller
         that flies its own laws, such as PX4, is named instead)."""
+
+    def set_armed(self, armed: bool) -> None:
+        """Arm or disarm (a sequence's ``arm`` and ``disarm`` segments)."""
 
     def exchange(
         self,
@@ -81,22 +91,15 @@ class FlightController(Protocol):
 
 
 class Sink(Protocol):
-    """Something that takes what the loop produces: a recorder, an observer."""
+    """Something that takes what the loop produces: a recorder, a trace, a status line.
+
+    A tick comes in two parts: what is known before the flight controller answers
+    (``record_plant``, while a flight controller on a link computes), then its answer
+    (``record_command``). A sink that wants the whole tick at once derives from
+    :class:`WholeTickSink`.
+    """
 
     def marker(self, marker: Marker) -> None: ...
-
-    def record(
-        self,
-        time_us: int,
-        state: PlantState,
-        truth: Truth,
-        packet: SensorPacket,
-        command: ActuatorCommand,
-    ) -> None: ...
-
-
-class SplitSink(Sink, Protocol):
-    """A sink that records the plant's side before the flight controller answers."""
 
     def record_plant(
         self, time_us: int, state: PlantState, truth: Truth, packet: SensorPacket
@@ -107,12 +110,42 @@ class SplitSink(Sink, Protocol):
     ) -> None: ...
 
 
+class WholeTickSink:
+    """A :class:`Sink` that takes each tick whole, in :meth:`record`, once answered."""
+
+    _truth: Truth | None = None
+
+    def marker(self, marker: Marker) -> None:
+        pass
+
+    def record_plant(
+        self, time_us: int, state: PlantState, truth: Truth, packet: SensorPacket
+    ) -> None:
+        self._truth = truth
+
+    def record_command(
+        self, time_us: int, state: PlantState, packet: SensorPacket, command: ActuatorCommand
+    ) -> None:
+        assert self._truth is not None, "record_plant comes first"
+        self.record(time_us, state, self._truth, packet, command)
+
+    def record(
+        self,
+        time_us: int,
+        state: PlantState,
+        truth: Truth,
+        packet: SensorPacket,
+        command: ActuatorCommand,
+    ) -> None:
+        """One whole tick."""
+
+
 class _BeforeAnswer:
     """The ``meanwhile`` of one tick: observe the outputs, record the plant's side."""
 
     __slots__ = ("observer", "sinks", "t_us", "state", "truth", "packet", "done", "elapsed_s")
 
-    def __init__(self, observer: StepObserver, sinks: list[SplitSink]) -> None:
+    def __init__(self, observer: StepObserver, sinks: list[Sink]) -> None:
         self.observer, self.sinks = observer, sinks
         self.done = False
         self.elapsed_s = 0.0
@@ -133,6 +166,13 @@ class _BeforeAnswer:
 
 
 class Clock(Protocol):
+    """How the loop keeps time: as fast as it can, or paced to the wall."""
+
+    late_ticks: int
+    """Ticks that finished later than the clock allows."""
+    times: list[float] | None
+    """The wall time [s] at which each tick began, when kept; else None."""
+
     def start(self, sim_time_s: float) -> None: ...
 
     def wait_until(self, sim_time_s: float) -> None: ...
@@ -142,6 +182,7 @@ class SimulatedClock:
     """Does not wait: the loop runs as fast as it can."""
 
     late_ticks = 0
+    times: list[float] | None = None
 
     def start(self, sim_time_s: float) -> None:
         pass
@@ -165,6 +206,9 @@ class WallClock:
         How far behind the wall counts as not keeping up at all: ``on_overrun`` is
         called, once, with the simulation time and how far behind the loop is [s].
     """
+
+    late_ticks: int
+    times: list[float] | None
 
     def __init__(
         self,
@@ -230,7 +274,7 @@ class LoopTiming:
 
 @dataclass
 class RunOutcome:
-    """What one run (one controller flying one sequence) gave."""
+    """What one run (one controller flying one timeline) gave."""
 
     controller: str
     sequence: str
@@ -315,9 +359,30 @@ class Bridge:
         seed = int(np.random.SeedSequence([c.seed, run_index]).generate_state(1)[0])
         return Imu(replace(c, seed=seed))
 
+    def _sent(self, reference: Reference) -> Reference:
+        """``reference`` as the flight controller gets it (the wire's rounding)."""
+        return reference if self.wire is None else self.wire.reference(reference)
+
     def _hover_reference(self) -> Reference:
-        ref = Reference(self.airframe.hover_outputs.copy(), np.zeros(4, dtype=bool))
-        return ref if self.wire is None else self.wire.reference(ref)
+        return self._sent(Reference(self.airframe.hover_outputs.copy(), np.zeros(4, dtype=bool)))
+
+    def _abort(
+        self,
+        cause: str,
+        tick: int,
+        t_us: int,
+        outcome: RunOutcome,
+        label: str,
+        timeline: Timeline,
+        run_index: int,
+    ) -> tuple[Reference, int]:
+        """A limit was breached at ``tick``: no step more; the reference of hover, and
+        the tick the run now ends at (after ``abort_hold_s`` of hover)."""
+        outcome.aborted = cause
+        self.observer.abandon()
+        reference = self._hover_reference()
+        self._emit(Marker(t_us, "abort", label, timeline.name, run_index, reference, note=cause))
+        return reference, tick + int(round(self.abort_hold_s * 1e6 / self.tick_us))
 
     def _emit(self, marker: Marker) -> None:
         for sink in self.sinks:
@@ -328,7 +393,7 @@ class Bridge:
         events: list[Event],
         t_us: int,
         label: str,
-        sequence: Sequence,
+        timeline: Timeline,
         run_index: int,
         reference: Reference,
         truth: Truth,
@@ -337,10 +402,8 @@ class Bridge:
     ) -> None:
         for e in events:
             if e.step is None:  # arm, disarm
-                self._emit(Marker(t_us, e.kind.value, label, sequence.name, run_index, reference))
-                set_armed = getattr(fc, "set_armed", None)
-                if set_armed is not None:
-                    set_armed(e.kind is EventKind.ARM)
+                self._emit(Marker(t_us, e.kind.value, label, timeline.name, run_index, reference))
+                fc.set_armed(e.kind is EventKind.ARM)
                 continue
             # steps are step_start / step_end; other shapes segment_start / segment_end,
             # with the shape in the note: the step analysis reads only steps
@@ -363,7 +426,7 @@ class Bridge:
                     t_us,
                     marker_kind,
                     label,
-                    sequence.name,
+                    timeline.name,
                     run_index,
                     reference,
                     axis=e.step.axis,
@@ -381,7 +444,7 @@ class Bridge:
                     e.step.axis,
                     e.step.amplitude,
                     label,
-                    sequence.name,
+                    timeline.name,
                     truth.outputs,
                 )
 
@@ -389,19 +452,19 @@ class Bridge:
         self,
         fc: FlightController,
         kind: ControllerKind | str,
-        sequence: Sequence,
+        timeline: Timeline,
         start_us: int = 0,
         run_index: int = 0,
         progress: Callable[[int], None] | None = None,
     ) -> RunOutcome:
-        """Fly ``sequence`` once with the law ``kind``, from hover; return its figures.
+        """Fly ``timeline`` once with the law ``kind``, from hover; return its figures.
 
         ``progress``, when given, is called with the number of ticks done every 100
         ticks. Ctrl-C ends the run with a ``run_end`` marker noted ``interrupted`` and
         is raised again.
         """
         label = kind.value if isinstance(kind, ControllerKind) else str(kind)
-        schedule = sequence.schedule(self.airframe.control_rate_hz, self.airframe.hover_outputs)
+        schedule = timeline.schedule(self.airframe.control_rate_hz, self.airframe.hover_outputs)
         events: dict[int, list[Event]] = {}
         for e in schedule.events:
             events.setdefault(e.tick, []).append(e)
@@ -409,17 +472,14 @@ class Bridge:
         imu = self._imu(run_index)
         wire = self.wire
         fc.select(kind)
-        outcome = RunOutcome(label, sequence.name, run_index, start_us, start_us)
-        reference = schedule.reference(0)
-        if wire is not None:
-            reference = wire.reference(reference)
-        self._emit(Marker(start_us, "run_start", label, sequence.name, run_index, reference))
+        outcome = RunOutcome(label, timeline.name, run_index, start_us, start_us)
+        reference = self._sent(schedule.reference(0))
+        self._emit(Marker(start_us, "run_start", label, timeline.name, run_index, reference))
         observer = self.observer
         plant, substeps, tick_us = self.plant, self.substeps, self.tick_us
-        split_sinks = [cast(SplitSink, s) for s in self.sinks if hasattr(s, "record_plant")]
-        whole_sinks = [s for s in self.sinks if not hasattr(s, "record_plant")]
+        sinks = self.sinks
         # a flight controller that answers in wire units needs no second rounding
-        wire_exact = bool(getattr(fc, "answers_in_wire_units", False))
+        wire_exact = fc.answers_in_wire_units
         timing = self.timing
         perf = time.perf_counter
         self.clock.start(start_us * 1e-6)
@@ -427,11 +487,11 @@ class Bridge:
         tick = 0
         n_ticks = schedule.n_ticks
         dynamic = schedule.dynamic_ticks
-        limits = sequence.limits if sequence.limits.any else None
+        limits = timeline.limits if timeline.limits.any else None
         u_min, u_max = self.airframe.u_min, self.airframe.u_max
         has_steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
         hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
-        before = _BeforeAnswer(observer, split_sinks)
+        before = _BeforeAnswer(observer, sinks)
         next_truth = plant.truth(state)
         try:
             stop = self.stop
@@ -443,51 +503,37 @@ class Bridge:
                 truth = next_truth
                 if hold is not None:
                     hold.observe(state.attitude, state.position_ned_m)
+                # 1. the abort limits; the schedule's events and the reference at k
                 if limits is not None and outcome.aborted is None:
                     cause = limits.breach(*plant.extremes(state, truth), t_us * 1e-6)
-                    if cause is not None:
-                        # stop stepping; the outer loops hold hover for a while, then end
-                        outcome.aborted = cause
+                    if cause is not None:  # stop stepping: hover for a while, then end
                         events, dynamic = {}, frozenset()
-                        observer.abandon()
-                        n_ticks = tick + int(round(self.abort_hold_s * 1e6 / tick_us))
-                        reference = self._hover_reference()
-                        self._emit(
-                            Marker(
-                                t_us,
-                                "abort",
-                                label,
-                                sequence.name,
-                                run_index,
-                                reference,
-                                note=cause,
-                            )
+                        reference, n_ticks = self._abort(
+                            cause, tick, t_us, outcome, label, timeline, run_index
                         )
                 if tick in dynamic:
-                    reference = schedule.reference(tick)
-                    if wire is not None:
-                        reference = wire.reference(reference)
+                    reference = self._sent(schedule.reference(tick))
                 if tick in events:
-                    reference = schedule.reference(tick)
-                    if wire is not None:
-                        reference = wire.reference(reference)
+                    reference = self._sent(schedule.reference(tick))
                     self._events(
                         events[tick],
                         t_us,
                         label,
-                        sequence,
+                        timeline,
                         run_index,
                         reference,
                         truth,
                         outcome,
                         fc,
                     )
+                # 2. the IMU samples the state at t_k
                 packet = imu.sample(state, truth, t_us)
                 if wire is not None:
                     packet = wire.packet(packet)
                 t1 = perf()
 
-                # what is known before the answer is written while the far side computes
+                # 3. the flight controller answers; what is known before the answer is
+                # recorded while the far side computes
                 before.tick(t_us, state, truth, packet)
                 command = fc.exchange(packet, reference, before)
                 if not before.done:
@@ -502,17 +548,18 @@ class Bridge:
                 observer.command(command.u_pprz, u_min, u_max)
                 outcome.armed_ticks += command.armed
                 t2 = perf()
-                for split in split_sinks:
-                    split.record_command(t_us, state, packet, command)
-                for sink in whole_sinks:
-                    sink.record(t_us, state, truth, packet, command)
+                # 4. the sinks record the answer
+                for sink in sinks:
+                    sink.record_command(t_us, state, packet, command)
                 t3 = perf()
+                # 5. the plant advances to t_{k+1}, the commands held
                 state, next_truth = plant.advance(state, command.u_pprz, substeps)
                 t4 = perf()
                 # the records written during the exchange count as the sinks'
                 timing.controller_s += t2 - t1 - before.elapsed_s
                 timing.plant_s += (t1 - t0) + (t4 - t3)
                 timing.sinks_s += t3 - t2 + before.elapsed_s
+                # 6. the clock waits, if it paces to the wall
                 if tick == 0:
                     # the wall clock starts after the first tick: the one-off start of a
                     # run (a flight controller's first answer) is not a late tick
@@ -522,16 +569,14 @@ class Bridge:
                 if progress is not None and tick % 100 == 99:
                     progress(100)
                 tick += 1
-            # steps that end with the sequence end here, on the final state
+            # steps that end with the timeline end here, on the final state
             t_us = start_us + tick * tick_us
             truth = next_truth
             observer.observe(t_us, truth.outputs)
             if tick in events:
-                reference = schedule.reference(tick)
-                if wire is not None:
-                    reference = wire.reference(reference)
+                reference = self._sent(schedule.reference(tick))
                 self._events(
-                    events[tick], t_us, label, sequence, run_index, reference, truth, outcome, fc
+                    events[tick], t_us, label, timeline, run_index, reference, truth, outcome, fc
                 )
         except KeyboardInterrupt:
             outcome.interrupted = True
@@ -546,14 +591,14 @@ class Bridge:
             outcome.final_state = state
             if hold is not None and tick > 0:
                 hold.observe(state.attitude, state.position_ned_m)
-                outcome.holds = hold.results(label, sequence.name, tick * tick_us * 1e-6)
+                outcome.holds = hold.results(label, timeline.name, tick * tick_us * 1e-6)
             observer.abandon()
             self._emit(
                 Marker(
                     end_us,
                     "run_end",
                     label,
-                    sequence.name,
+                    timeline.name,
                     run_index,
                     reference,
                     note="interrupted"

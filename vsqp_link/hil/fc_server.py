@@ -23,7 +23,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,9 +46,11 @@ from vsqp_link.hil.protocol import (
     reference_ack,
     text,
 )
-from vsqp_link.logs.live import LiveServer
 from vsqp_link.logs.recorder import LogLevel, TickPacker, event_body
 from vsqp_link.signals import Reference, SensorPacket
+
+if TYPE_CHECKING:
+    from vsqp_link.logs.live import LiveServer
 
 __all__ = ["FcParameters", "FlightControllerServer", "PARAMETERS"]
 

@@ -41,6 +41,9 @@ class LoopbackFlightController:
         kind = ControllerKind(kind)
         return self.configs.get(kind, ControllerConfig(law=LawConfig(kind=kind)))
 
+    answers_in_wire_units = False
+    """Its commands are doubles: the bridge's wire rounds them as MAVLink would."""
+
     def select(self, kind: ControllerKind | str) -> None:
         self.kind = ControllerKind(kind)
         self.controller = None

@@ -16,8 +16,8 @@ import numpy as np
 
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import ControllerKind
-from vsqp_link.sequences import Sequence
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
+from vsqp_link.timeline import Timeline
 
 __all__ = ["MotorBench", "MotorStepTest", "motor_step_test"]
 
@@ -30,8 +30,8 @@ class MotorStepTest:
     commands: np.ndarray
     duration_s: float
 
-    def sequence(self) -> Sequence:
-        return Sequence("motor-step-test", self.duration_s, (), "motor test bench, open loop")
+    def sequence(self) -> Timeline:
+        return Timeline("motor-step-test", self.duration_s, (), "motor test bench, open loop")
 
 
 def motor_step_test(
@@ -56,8 +56,13 @@ class MotorBench:
     def __init__(self, test: MotorStepTest) -> None:
         self.test = test
 
+    answers_in_wire_units = False
+
     def select(self, kind: ControllerKind | str) -> None:
         pass  # no control law on a bench
+
+    def set_armed(self, armed: bool) -> None:
+        pass  # the bench plays its commands, armed or not
 
     def exchange(
         self,

@@ -16,11 +16,8 @@ import threading
 from collections.abc import Callable, Iterator
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field
-from enum import Enum
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
@@ -53,10 +50,13 @@ from vsqp_link.hil.protocol import (
 from vsqp_link.hil.px4 import PX4_LABEL, Px4FlightController, wait_for_heartbeat
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.kernels import load_all
-from vsqp_link.logs.live import LiveServer
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
 from vsqp_link.plant import ActuatorModel, ImuConfig, Plant, PlantConfig
-from vsqp_link.sequences import Sequence
+from vsqp_link.serialize import jsonable
+from vsqp_link.timeline import Timeline
+
+if TYPE_CHECKING:
+    from vsqp_link.logs.live import LiveServer
 
 SERVE_S = 1e6
 """How long PX4's simulator runs without a sequence: until stopped (11.6 days) [s]."""
@@ -85,23 +85,6 @@ ALL_CONTROLLERS: tuple[ControllerKind, ...] = (
 )
 
 
-def jsonable(value: Any) -> Any:
-    """Dataclasses, enums and arrays as plain JSON values."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, Enum):
-        return value.value
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
 def default_log_path(sequence: str, folder: str | Path = "logs") -> Path:
     """``logs/<sequence>-<UTC time>.mcap``, not overwriting an existing file."""
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
@@ -128,7 +111,7 @@ class LoopbackSession:
     airframe : Airframe
     airframe_text : str
         The TOML the airframe came from (kept in the log's metadata).
-    sequence : Sequence
+    sequence : Timeline
     controllers : dict of ControllerKind to ControllerConfig
         The laws to fly, in order, with their settings.
     out : Path
@@ -143,13 +126,13 @@ class LoopbackSession:
 
     airframe: Airframe
     airframe_text: str
-    sequence: Sequence
+    sequence: Timeline
     controllers: dict[ControllerKind, ControllerConfig]
     out: Path
     plant: PlantConfig = field(default_factory=PlantConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     realtime: bool = False
-    runs: tuple[tuple[ControllerKind | str, Sequence], ...] | None = None
+    runs: tuple[tuple[ControllerKind | str, Timeline], ...] | None = None
     """What flies, in order: a law and its timeline each (a sequence file's
     repetitions and order); None: each law of ``controllers`` flies ``sequence``."""
     sequence_toml: str = ""
@@ -158,7 +141,7 @@ class LoopbackSession:
     live: LiveServer | None = None
     """Where the log's messages also stream live as they are written (``--live``)."""
 
-    def flights(self) -> tuple[tuple[ControllerKind | str, Sequence], ...]:
+    def flights(self) -> tuple[tuple[ControllerKind | str, Timeline], ...]:
         if self.runs is not None:
             return self.runs
         return tuple((k, self.sequence) for k in self.controllers)
@@ -378,7 +361,7 @@ def fly_session(
             )
         result.timing = bridge.timing
         result.messages = rec.messages
-        result.late_ticks = getattr(clock, "late_ticks", 0)
+        result.late_ticks = clock.late_ticks
     return result
 
 
@@ -535,7 +518,7 @@ def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[Loopback
     serve = not options.sequence_given
     if serve:
         duration = options.duration_s if options.duration_s is not None else SERVE_S
-        seq = Sequence(PX4_LABEL, duration, description="PX4's simulator")
+        seq = Timeline(PX4_LABEL, duration, description="PX4's simulator")
         serve = options.duration_s is None
     else:
         stepped = [q.name for _, q in session.flights() if q.steps or q.actions]
@@ -697,7 +680,7 @@ def run_hil(
     result = HilResult(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)})
     result.counters = fc.counters
     result.link = link.stats
-    result.tick_times_s = getattr(clock, "times", None)
+    result.tick_times_s = clock.times
     result.dialect = options.dialect
     result.serve = connection.serve
     result.fc_said = fc.fc_said

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from vsqp_link.hil.bridge import WholeTickSink
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, SensorPacket
 
 __all__ = ["Trace"]
 
 
-class Trace:
+class Trace(WholeTickSink):
     """A :class:`~vsqp_link.hil.bridge.Sink` keeping every tick in lists.
 
     After the run, :meth:`array` stacks a field over time: shape (T, B, ...).

@@ -17,7 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from vsqp_link.airframe import OUTPUTS
-from vsqp_link.analysis.repetitions import Repetition, StepStatistics, step_statistics
+from vsqp_link.analysis.repetitions import (
+    Repetition,
+    StepStatistics,
+    peak_az_ratios,
+    step_statistics,
+)
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import CdrLayout
 from vsqp_link.logs.reader import TICK, open_log, read_markers
@@ -137,15 +142,10 @@ def analyze_log(
     for r in reps:
         groups[r.controller, r.sequence, r.axis, r.amplitude].append(r)
     stats = [step_statistics(g, rate, cutoff_rad_s) for g in groups.values()]
-    # on an a_z step the peak is the step itself: no coupling ratio
-    indi = {
-        (s.sequence, s.axis, s.amplitude): s.peak_mean["a_z"]
+    ratios = peak_az_ratios(
+        {(s.controller, s.axis, (s.sequence, s.amplitude)): s.peak_az_mean for s in stats}
+    )
+    return [
+        replace(s, peak_az_ratio_to_indi=ratios[s.controller, s.axis, (s.sequence, s.amplitude)])
         for s in stats
-        if s.controller == "indi" and s.axis != "a_z"
-    }
-    out = []
-    for s in stats:
-        ref = indi.get((s.sequence, s.axis, s.amplitude))
-        ratio = None if not ref else abs(s.peak_mean["a_z"]) / abs(ref)
-        out.append(replace(s, peak_az_ratio_to_indi=ratio))
-    return out
+    ]

@@ -36,7 +36,7 @@ import weakref
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import foxglove
 import numpy as np
@@ -45,10 +45,12 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.kernels import load
 from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
-from vsqp_link.logs.live import LiveServer
 from vsqp_link.logs.schemas import CDR_TOPICS, LOG_FORMAT, SCHEMAS, TOPICS
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
+
+if TYPE_CHECKING:
+    from vsqp_link.logs.live import LiveServer
 
 __all__ = ["LogLevel", "McapRecorder", "warning_event"]
 

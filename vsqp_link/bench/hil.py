@@ -24,7 +24,7 @@ Figures (``--json`` keys):
   run in the same benchmark with ``--rt-priority 0`` at both ends (the baseline), and
   ``normal_priority_steal_ms``;
 - ``live_client_p99_period_error_ms``, ``live_client_missed_ticks``: the real-time run
-  streaming live (``--live``) to a client that reads everything (``bench_live``).
+  streaming live (``--live``) to a client that reads everything (:mod:`vsqp_link.bench.live`).
 """
 
 from __future__ import annotations
@@ -48,7 +48,8 @@ from vsqp_link.hil.mavlink_fc import HilSettings
 from vsqp_link.hil.protocol import LinkRates
 from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
 from vsqp_link.logs.reader import read_topic
-from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
+from vsqp_link.plans import builtin_timeline
+from vsqp_link.timeline import Step, Timeline
 
 
 def _free_port() -> int:
@@ -76,7 +77,7 @@ def lockstep() -> dict[str, float]:
         session = LoopbackSession(
             af,
             default_airframe_text(),
-            BUILTIN_SEQUENCES["yaw-step"],
+            builtin_timeline("yaw-step"),
             configs,
             Path(tmp) / "lockstep.mcap",
         )
@@ -169,18 +170,6 @@ def pingpong(n: int = 5000) -> float:
     return n / elapsed
 
 
-def _sibling(name: str):  # type: ignore[no-untyped-def]
-    """A module of this folder (not a package), loaded by path."""
-    import importlib.util
-
-    path = Path(__file__).with_name(f"{name}.py")
-    spec = importlib.util.spec_from_file_location(f"vsqp_link_benchmarks_{name}", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _steal_ms() -> float:
     """CPU time stolen from this virtual machine so far, over all cores [ms]."""
     try:
@@ -195,9 +184,9 @@ def realtime(
     duration_s: float = 60.0, rate_hz: float = 1000.0, rt_priority: int = 10, live: bool = False
 ) -> dict[str, float | str]:
     """The real-time loop against `vsqp-link fc`; ``live``: streaming to a client that
-    reads everything (``bench_live``)."""
+    reads everything (:mod:`vsqp_link.bench.live`)."""
     af = default_airframe().with_control_rate(rate_hz)
-    seq = Sequence("realtime-bench", duration_s, (Step("r_dot", 1.0, 0.2 * duration_s, 1.0),))
+    seq = Timeline("realtime-bench", duration_s, (Step("r_dot", 1.0, 0.2 * duration_s, 1.0),))
     kind = ControllerKind.ANDI
     configs = {kind: ControllerConfig(LawConfig(kind=kind))}
     port = _free_port()
@@ -208,7 +197,8 @@ def realtime(
         stack.enter_context(_fc(port, *fc_args))
         server = None
         if live:
-            views = _sibling("bench_live")
+            from vsqp_link.bench import live as views
+
             server = views.server(af.n_actuators)
             stack.callback(server.close)
             stack.enter_context(views.reading_client(server.port))

@@ -1,13 +1,14 @@
-"""Step sequences: what is stepped, how much, when; and the timed schedule they give.
+"""Timelines: what is stepped, how much, when; and the timed schedule they give.
 
-A sequence is a duration and a list of steps on the controlled outputs. A step's
+A timeline is a duration and a list of steps on the controlled outputs. A step's
 amplitude is relative to the hover demand of its axis (``a_z`` relative to ``-g``,
 angular accelerations relative to zero), in the axis' SI unit. While an axis is
 stepped the outer loop of that axis is out of the way; the others hold hover.
 
-These are the timelines the bridge flies; the sequence *files* (repetitions, order,
-shapes, units, abort limits) are :mod:`vsqp_link.plans`, which compiles them into
-timelines.
+These are what the bridge flies; the sequence *files* (repetitions, order, shapes,
+units, abort limits) are :mod:`vsqp_link.plans`, which compiles them into timelines;
+the built-in ones are TOML files too (``vsqp_link/data/sequences/``,
+``plans.builtin_timeline``).
 """
 
 from __future__ import annotations
@@ -23,13 +24,12 @@ from vsqp_link.errors import SequenceError
 from vsqp_link.signals import OUTER_AXES, Reference
 
 __all__ = [
-    "BUILTIN_SEQUENCES",
     "Event",
     "EventKind",
     "Action",
     "Limits",
     "Schedule",
-    "Sequence",
+    "Timeline",
     "Step",
 ]
 
@@ -166,7 +166,7 @@ class Action:
 
 
 @dataclass(frozen=True)
-class Sequence:
+class Timeline:
     """A named list of steps over a fixed duration; validated when built.
 
     ``limits`` end the run (and the session) when breached; ``actions`` arm and
@@ -250,7 +250,7 @@ class Schedule:
     every tick.
     """
 
-    def __init__(self, sequence: Sequence, rate_hz: float, hover_outputs: np.ndarray) -> None:
+    def __init__(self, sequence: Timeline, rate_hz: float, hover_outputs: np.ndarray) -> None:
         self.sequence = sequence
         self.rate_hz = rate_hz
         self.n_ticks = int(round(sequence.duration_s * rate_hz))
@@ -316,29 +316,3 @@ class Schedule:
             values[s.axis_index] = self._base[s.axis_index] + s.value((tick - t0) / self.rate_hz)
         n = len(OUTPUTS)
         return Reference(values[:n], ref.active, values[n:], ref.outer_active)
-
-
-BUILTIN_SEQUENCES: dict[str, Sequence] = {
-    s.name: s
-    for s in (
-        Sequence(
-            "yaw-step",
-            4.0,
-            (Step("r_dot", 1.0, 1.0, 1.0),),
-            "Paper section 7, Fig. 6: step in yaw acceleration, zero a_z demanded.",
-        ),
-        Sequence(
-            "roll-step",
-            3.0,
-            (Step("p_dot", 4.0, 1.0, 0.25),),
-            "Paper section 7, Fig. 7: step in roll acceleration (fast motors only).",
-        ),
-        Sequence(
-            "yaw-step-large",
-            4.0,
-            (Step("r_dot", 2.5, 1.0, 0.5),),
-            "A yaw step large enough to saturate the motors (paper section 6).",
-        ),
-        Sequence("hover", 10.0, (), "Hover with no step."),
-    )
-}

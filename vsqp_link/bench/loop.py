@@ -4,7 +4,7 @@ Figures (``--json`` keys):
 
 - ``sim_x_realtime``: simulated seconds per wall second, loopback with MCAP recording
   (500 Hz control, 1 kHz plant, one core), the built-in ``yaw-step`` for each law (best
-  of five); ``live_stalled_client_x_realtime`` beside it (``bench_live``);
+  of five); ``live_stalled_client_x_realtime`` beside it (:mod:`vsqp_link.bench.live`);
 - ``tick_us_controller``, ``tick_us_plant``, ``tick_us_recorder``: wall time per control
   tick of each part (plant: two plant steps, the truth and the IMU sample);
 - ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
@@ -53,7 +53,8 @@ from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
-from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
+from vsqp_link.plans import builtin_timeline
+from vsqp_link.timeline import Step, Timeline
 
 
 def _rss_mb() -> float:
@@ -100,7 +101,7 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
 def speed(with_recorder: bool, live: Any = None) -> dict[str, float]:
     """One pass of the loop; ``live``: a live view it streams to as well."""
     airframe = default_airframe()
-    seq = BUILTIN_SEQUENCES["yaw-step"]
+    seq = builtin_timeline("yaw-step")
     configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
     with tempfile.TemporaryDirectory() as tmp:
         if with_recorder:
@@ -136,11 +137,11 @@ def speed(with_recorder: bool, live: Any = None) -> dict[str, float]:
     }
 
 
-def long_sequence(minutes: float) -> Sequence:
+def long_sequence(minutes: float) -> Timeline:
     """Hover with a 0.5 s yaw step every 10 s."""
     n = int(minutes * 6)
     steps = tuple(Step("r_dot", 1.0, 5.0 + 10.0 * k, 0.5) for k in range(n))
-    return Sequence("yaw-every-10s", minutes * 60.0, steps, "long run for the benchmarks")
+    return Timeline("yaw-every-10s", minutes * 60.0, steps, "long run for the benchmarks")
 
 
 def memory(minutes: float, progress: bool, log: Path) -> dict[str, float]:
@@ -247,7 +248,7 @@ def analyze_hour_memory(log: Path) -> dict[str, float]:
 
 def batch_throughput(n: int = 1000) -> dict[str, float]:
     airframe = default_airframe()
-    seq = Sequence("yaw", 0.4, (Step("r_dot", 1.0, 0.1, 0.3),))
+    seq = Timeline("yaw", 0.4, (Step("r_dot", 1.0, 0.1, 0.3),))
     cfg = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
     rates = {}
     # warm up: the first run pays for imports and the filter design
@@ -282,7 +283,9 @@ def paper_log() -> dict[str, float]:
         subprocess.run([sys.executable, "-m", "vsqp_link", *args], check=True, capture_output=True)
         wall = time.perf_counter() - t0
         with open(log, "rb") as f:  # the runs follow each other on one clock
-            stats = make_reader(f).get_summary().statistics  # type: ignore[union-attr]
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics is not None
+        stats = summary.statistics
         simulated_s = (stats.message_end_time - stats.message_start_time) * 1e-9
         size = log.stat().st_size
     return {
@@ -303,26 +306,13 @@ def coupling_time() -> dict[str, float]:
     return out
 
 
-def _sibling(name: str):  # type: ignore[no-untyped-def]
-    """A module of this folder, loaded by path (the folder is not a package)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        f"vsqp_link_benchmarks_{name}", Path(__file__).with_name(f"{name}.py")
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def run_all(
     minutes: float = 10.0,
     progress: bool = True,
     only: str | None = None,
     realtime_s: float = 60.0,
 ) -> dict[str, Any]:
-    """Every figure; ``only``: ``loop`` (this module's) or ``hil`` (bench_hil's).
+    """Every figure; ``only``: ``loop`` (this module's) or ``hil`` (``vsqp_link.bench.hil``'s).
 
     ``kernel`` names what ran compiled (the import fails in one line if it was not
     built): the plant's step; the laws, the IMU and the recorder are Python and numpy.
@@ -339,15 +329,18 @@ def run_all(
     if only in (None, "loop"):
         results.update(_loop(minutes, progress))
     if only in (None, "hil"):
-        results.update(_sibling("bench_hil").run_all(realtime_s=realtime_s))
+        from vsqp_link.bench import hil
+
+        results.update(hil.run_all(realtime_s=realtime_s))
     results["peak_rss_mb_all"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return results
 
 
 def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
     """``speed(with_recorder=True)``, best of ``repeats``, interleaved with the same loop
-    streaming to a stalled live client (``bench_live``)."""
-    live = _sibling("bench_live")
+    streaming to a stalled live client (:mod:`vsqp_link.bench.live`)."""
+    from vsqp_link.bench import live
+
     best: dict[str, float] = {}
     best_live = 0.0
     server = live.server(default_airframe().n_actuators)

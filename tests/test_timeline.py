@@ -6,19 +6,18 @@ import numpy as np
 import pytest
 
 from vsqp_link.errors import SequenceError
-from vsqp_link.plans import resolve_plan
-from vsqp_link.sequences import (
-    BUILTIN_SEQUENCES,
+from vsqp_link.plans import builtin_timeline, resolve_plan
+from vsqp_link.timeline import (
     EventKind,
-    Sequence,
     Step,
+    Timeline,
 )
 
 HOVER = np.array([-9.80665, 0.0, 0.0, 0.0])
 
 
 def test_yaw_step_schedule_steps_r_dot_and_leaves_the_rest_to_the_outer_loops():
-    s = BUILTIN_SEQUENCES["yaw-step"].schedule(500.0, HOVER)
+    s = builtin_timeline("yaw-step").schedule(500.0, HOVER)
     before, during, after = s.reference(499), s.reference(500), s.reference(1000)
     assert not before.active.any() and not after.active.any()
     np.testing.assert_array_equal(during.active, [False, False, False, True])
@@ -31,13 +30,13 @@ def test_yaw_step_schedule_steps_r_dot_and_leaves_the_rest_to_the_outer_loops():
 
 
 def test_a_z_step_is_relative_to_hover():
-    seq = Sequence("az", 1.0, (Step("a_z", 0.5, 0.2, 0.3),))
+    seq = Timeline("az", 1.0, (Step("a_z", 0.5, 0.2, 0.3),))
     ref = seq.schedule(500.0, HOVER).reference(150)
     assert ref.values[0] == pytest.approx(-9.80665 + 0.5)
 
 
 def test_back_to_back_steps_hand_over_at_one_tick():
-    seq = Sequence("two", 1.0, (Step("p_dot", 1.0, 0.1, 0.2), Step("p_dot", -1.0, 0.3, 0.2)))
+    seq = Timeline("two", 1.0, (Step("p_dot", 1.0, 0.1, 0.2), Step("p_dot", -1.0, 0.3, 0.2)))
     s = seq.schedule(500.0, HOVER)
     assert s.reference(149).values[1] == 1.0 and s.reference(149).active[1]
     assert s.reference(150).values[1] == -1.0 and s.reference(150).active[1]

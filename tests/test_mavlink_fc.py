@@ -1,8 +1,7 @@
-"""The MAVLink HIL bridge, end to end and fault by fault.
-
-The best test of the bridge (DESIGN.md): a lockstep run against ``vsqp-link fc`` in a
-second process gives the log of the in-process loopback run. Everything here binds to
-127.0.0.1 and stops by itself.
+"""The bridge against a flight controller over MAVLink (``hil/mavlink_fc.py``, and
+``vsqp-link fc``, ``hil/fc_server.py``): lockstep equals loopback, over UDP and serial;
+lost, corrupted and repeated frames; references; failsafes; real time. Everything
+binds to 127.0.0.1 and stops by itself.
 """
 
 from __future__ import annotations
@@ -11,8 +10,6 @@ import base64
 import json
 import math
 import os
-import random
-import socket
 import subprocess
 import sys
 import threading
@@ -21,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import assert_same_results, commands, run_cli
 from hil_peer import (
     CorruptingUdpProxy,
     FrameDroppingUdpProxy,
     PtyCable,
     fc_process,
-    free_tcp_port,
     free_udp_port,
     link_pair,
     read_frames,
@@ -36,72 +33,22 @@ from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.fc_server import FlightControllerServer
-from vsqp_link.hil.link import load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
-from vsqp_link.hil.priority import realtime_priority
 from vsqp_link.hil.protocol import (
     LinkRates,
     SensorMessages,
     decode_reference,
     decode_reference_ack,
-    link_budget,
     mavlink,
     reference_ack,
 )
-from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil, run_loopback
-from vsqp_link.hil.wire import SingleWire, single
+from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.hil.wire import single
 from vsqp_link.logs.reader import read_metadata, read_topic
+from vsqp_link.plans import builtin_timeline
 from vsqp_link.plant import Imu, ImuConfig, Plant
-from vsqp_link.sequences import BUILTIN_SEQUENCES, Sequence, Step
 from vsqp_link.signals import Reference, SensorPacket
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    code = main(list(args))
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def commands(path: Path) -> np.ndarray:
-    _, msgs = read_topic(path, "/vsqp/actuators")
-    return np.array([m["command_pprz"] for m in msgs])
-
-
-@pytest.fixture(scope="module")
-def loopback_indi_peak_az() -> float:
-    """INDI's ``peak_az`` on the built-in yaw step, flown in-process (the reference a
-    HIL run against ``vsqp-link fc`` should reproduce)."""
-    from vsqp_link.studies import fly
-
-    airframe = default_airframe()
-    config = ControllerConfig(LawConfig(kind=ControllerKind.INDI))
-    peak, _ = fly(airframe, config, BUILTIN_SEQUENCES["yaw-step"])
-    assert peak > 0.01  # INDI's coupling, clearly there
-    return peak
-
-
-@pytest.fixture(scope="module")
-def loopback_indi(tmp_path_factory) -> tuple[list[dict], np.ndarray]:
-    """The results and the actuator commands of ``vsqp-link hil --controller indi``
-    in-process: what a lockstep HIL run against ``vsqp-link fc`` must give, lost or
-    corrupted frames or not."""
-    import contextlib
-    import io
-
-    log = tmp_path_factory.mktemp("loopback") / "indi.mcap"
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        code = main(["hil", "--controller", "indi", "--json", "--out", str(log)])
-    assert code == 0
-    return json.loads(out.getvalue())["results"], commands(log)
-
-
-def assert_same_results(a: list[dict], b: list[dict], rtol: float = 1e-6) -> None:
-    assert len(a) == len(b) > 0
-    for x, y in zip(a, b, strict=True):
-        assert (x["controller"], x["axis"]) == (y["controller"], y["axis"])
-        for key in ("rise_time_s", "peak_az"):
-            assert y[key] == pytest.approx(x[key], rel=rtol, abs=1e-12), (x, y)
+from vsqp_link.timeline import Step, Timeline
 
 
 # -- lockstep equality ---------------------------------------------------------------
@@ -180,94 +127,6 @@ def test_lockstep_over_a_noisy_serial_cable_flies_as_in_loopback(tmp_path, capsy
     results, loop_commands = loopback_indi
     assert_same_results(results, json.loads(out)["results"])
     np.testing.assert_allclose(commands(log), loop_commands, rtol=1e-9, atol=1e-9)
-
-
-def test_resync_ends_any_false_frame_a_stream_parser_is_in():
-    # on a clean line its zeros are no error, and the frame after them arrives
-    bridge, fc = link_pair()
-    try:
-        bridge.resync()
-        bridge.send(bridge.mav.heartbeat_encode(6, 8, 0, 0, 0))
-        got = []
-        while fc.wait_readable(0.05):
-            got += fc.poll()
-        assert [m.get_type() for m in got] == ["HEARTBEAT"] and fc.stats.crc_errors == 0
-    finally:
-        bridge.close()
-        fc.close()
-    rng = random.Random(7)
-    lost_without = 0
-    for trial in range(120):
-        bridge, fc = link_pair()
-        try:
-            mav = bridge.mav
-            tick = [
-                mav.attitude_quaternion_encode(trial, *(rng.uniform(-1, 1) for _ in range(7))),
-                mav.local_position_ned_encode(trial, *(rng.uniform(-9, 9) for _ in range(6))),
-                mav.heartbeat_encode(6, 8, 0, 0, 0),
-            ]
-            # what a noisy line leaves in the far parser: a frame cut short, a frame
-            # with a flipped byte, or a false start with any length and flags
-            frame = bytearray(bridge.pack(tick[rng.randrange(3)]))
-            kind = trial % 3
-            if kind == 0:
-                junk = bytes(frame[: rng.randrange(1, len(frame))])
-            elif kind == 1:
-                frame[rng.randrange(len(frame))] ^= rng.randrange(1, 256)
-                junk = bytes(frame)
-            else:
-                junk = bytes([0xFD, rng.randrange(256), rng.choice([0, 1])]) + rng.randbytes(7)
-            bridge.write(junk, 0)
-            resync = trial % 2 == 0
-            if resync:
-                bridge.resync()
-            bridge.send(*tick)
-            got: list = []
-            while fc.wait_readable(0.005):
-                got += fc.poll()
-            types = [m.get_type() for m in got]
-            complete = {m.get_type() for m in tick} <= set(types)
-            if resync:
-                assert complete, (trial, junk.hex(), types)
-            elif not complete:
-                lost_without += 1
-        finally:
-            bridge.close()
-            fc.close()
-    assert lost_without > 10  # without it, the junk eats frames that follow it
-
-
-def test_link_budget_is_refused_above_90_percent_of_the_baud_rate(tmp_path, capsys):
-    cable = PtyCable(baud=115200)
-    try:
-        code, _, err = run_cli(
-            capsys, "hil", "--port", cable.a, "--baud", "115200", "--out", str(tmp_path / "x.mcap")
-        )
-    finally:
-        cable.close()
-    assert code == 2
-    assert err.count("\n") == 1 and "above 90 %" in err
-    assert not (tmp_path / "x.mcap").exists()
-
-
-def test_link_budget_counts_the_frames_the_spec_defines():
-    # MAVLink 2 frame: 10 header + payload (trailing zeros dropped) + 2 CRC (+ 13 signed).
-    # Payloads from the common dialect's field lists: HIL_SENSOR 65, ending in
-    # fields_updated = 0x00001FFF (little endian) and id = 0: 62 on the wire, a 74-byte
-    # frame as DESIGN.md says; ATTITUDE_QUATERNION 32 (+16 zero extension), LOCAL_POSITION_NED
-    # 28, HIL_STATE_QUATERNION 64, HIL_GPS 36 (+3 zero extension), DEBUG_FLOAT_ARRAY 20
-    # + 4 values and the mask (5 floats) = 40, HEARTBEAT 9, HIL_ACTUATOR_CONTROLS 81,
-    # NAMED_VALUE_INT 18 (its name "VSQP_RACK" ends in one zero byte) = 17, one per VSQP_REF.
-    rates = LinkRates(sensor_hz=500, truth_hz=10, gps_hz=10, reference_hz=10, heartbeat_hz=1)
-    per_tick = (62 + 12) + (32 + 12) + (28 + 12)
-    to_fc = per_tick * 500 + (64 + 12) * 10 + (36 + 12) * 10 + (40 + 12) * 10 + (9 + 12)
-    from_fc = (81 + 12) * 500 + (17 + 12) * 10 + (9 + 12)
-    b = link_budget(rates, 4, 921600)
-    assert b.to_fc_bytes_s == to_fc and b.from_fc_bytes_s == from_fc
-    assert b.load == pytest.approx(to_fc / 92160)
-    signed = link_budget(rates, 4, 921600, signed=True)
-    assert signed.to_fc_bytes_s == to_fc + 13 * (3 * 500 + 10 + 10 + 10 + 1)
-    assert link_budget(rates, 4, None).load == 0.0
 
 
 # -- faults ---------------------------------------------------------------------------
@@ -643,7 +502,7 @@ def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_com
 ):
     port = free_udp_port()
     af = default_airframe()
-    seq = Sequence("long-yaw", 5.0, (Step("r_dot", 1.0, 1.0, 3.0),))
+    seq = Timeline("long-yaw", 5.0, (Step("r_dot", 1.0, 1.0, 3.0),))
     configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
     session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "r.mcap")
     options = HilOptions(f"udpout:127.0.0.1:{port}", settings=HilSettings(timeout_s=0.3))
@@ -717,228 +576,6 @@ def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_com
     assert rearmed < first.time_usec <= rearmed + 2000
 
 
-# -- signing --------------------------------------------------------------------------
-def test_key_files_a_user_can_get_wrong_are_one_clear_line(tmp_path):
-    import hashlib
-
-    from vsqp_link.errors import LinkError
-
-    hexkey, phrase = tmp_path / "hex", tmp_path / "phrase"
-    hexkey.write_text(bytes(range(32)).hex() + "\n")
-    phrase.write_text("correct horse\n")
-    assert load_signing_key(hexkey) == bytes(range(32))
-    assert load_signing_key(phrase) == hashlib.sha256(b"correct horse").digest()
-    empty, binary = tmp_path / "empty", tmp_path / "binary"
-    empty.write_text("\n")
-    binary.write_bytes(b"\xff\xfe\x00")
-    for path, match in (
-        (empty, "is empty"),
-        (binary, "not a text file"),
-        (tmp_path / "missing", "No such file or directory"),
-    ):
-        with pytest.raises(LinkError, match=match) as info:
-            load_signing_key(path)
-        assert "\n" not in str(info.value) and "Errno" not in str(info.value)
-
-
-def test_signed_frames_are_accepted_with_the_key_and_rejected_without():
-    key, other = bytes(range(32)), bytes(range(1, 33))
-    for bridge_key, fc_key, accepted in [
-        (key, key, True),
-        (None, key, False),  # unsigned to a signed receiver
-        (other, key, False),  # wrongly signed
-    ]:
-        bridge, fc = link_pair(bridge_key, fc_key)
-        bridge.send(bridge.mav.heartbeat_encode(6, 8, 0, 0, 0))
-        got = fc.poll(1.0)
-        assert bool(got) is accepted
-        assert fc.stats.signature_rejected == (0 if accepted else 1)
-        if accepted:
-            # what a signed link sends carries a signature block
-            assert got[0].get_signed()
-
-
-def test_hil_with_a_signing_key_against_a_signed_fc(tmp_path, capsys):
-    port = free_udp_port()
-    key_file = tmp_path / "key.txt"
-    key_file.write_text("correct horse battery staple\n")
-    wrong = tmp_path / "wrong.txt"
-    wrong.write_text("another passphrase\n")
-    args = ["--controller", "andi", "--json", "--sequence", "yaw-step"]
-    with fc_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file)):
-        code, out, err = run_cli(
-            capsys,
-            "hil",
-            "--port",
-            f"udpout:127.0.0.1:{port}",
-            "--signing-key",
-            str(key_file),
-            *args,
-            "--out",
-            str(tmp_path / "signed.mcap"),
-        )
-        assert code == 0, err
-        assert json.loads(out)["link"]["signature_rejected"] == 0
-        frames = read_frames(tmp_path / "signed.mcap")
-        parser = mavlink.MAVLink(None)
-        parser.signing.secret_key = load_signing_key(key_file)
-        msgs = [m for d in frames["to_fc"][:20] for m in parser.parse_buffer(d) or []]
-        assert msgs and all(m.get_signed() for m in msgs)
-    with fc_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file)):
-        code, _, err = run_cli(
-            capsys,
-            "hil",
-            "--port",
-            f"udpout:127.0.0.1:{port}",
-            "--signing-key",
-            str(wrong),
-            *args,
-            "--out",
-            str(tmp_path / "wrong.mcap"),
-        )
-    # (after "waiting for a flight controller", if it took a while to start)
-    assert code == 2 and "signed with our key" in err.splitlines()[-1]
-
-
-# -- bad ports ------------------------------------------------------------------------
-@pytest.mark.parametrize(
-    "port, message",
-    [
-        ("/dev/ttyNOPE0", "does not exist"),
-        ("udpin:10.255.255.1:14550", "cannot open udpin:10.255.255.1:14550"),
-        ("bogus", "not a port"),
-        ("udpin:127.0.0.1", "expected udpin:HOST:PORT"),
-    ],
-)
-def test_ports_that_cannot_open_end_in_one_line(tmp_path, capsys, port, message):
-    code, _, err = run_cli(capsys, "hil", "--port", port, "--out", str(tmp_path / "x.mcap"))
-    assert code == 2
-    assert err.count("\n") == 1 and message in err and "Traceback" not in err
-
-
-def test_a_busy_serial_port_is_reported(tmp_path, capsys):
-    import serial
-
-    cable = PtyCable()
-    holder = serial.Serial(cable.a, 921600, exclusive=True)
-    try:
-        code, _, err = run_cli(capsys, "hil", "--port", cable.a, "--out", str(tmp_path / "x.mcap"))
-    finally:
-        holder.close()
-        cable.close()
-    assert code == 2 and "busy" in err and err.count("\n") == 1
-
-
-def test_a_udp_port_another_program_listens_on_is_reported(tmp_path, capsys):
-    # held as pymavlink holds it (SO_REUSEADDR), which lets a second bind share it
-    port = free_udp_port()
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
-        holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        holder.bind(("127.0.0.1", port))
-        for cmd in (["fc"], ["hil", "--out", str(tmp_path / "x.mcap")]):
-            code, _, err = run_cli(capsys, *cmd, "--port", f"udpin:127.0.0.1:{port}")
-            assert code == 2 and "the port is in use" in err and err.count("\n") == 1, cmd
-    assert not (tmp_path / "x.mcap").exists()
-
-
-def test_no_flight_controller_ends_with_one_line_and_no_empty_log(tmp_path, capsys):
-    port = free_udp_port()
-    out = tmp_path / "alone.mcap"
-    code, _, err = run_cli(
-        capsys,
-        "hil",
-        "--port",
-        f"udpout:127.0.0.1:{port}",
-        "--connect-timeout",
-        "1.5",
-        "--out",
-        str(out),
-    )
-    assert code == 2 and "no HEARTBEAT from a flight controller" in err
-    assert err.splitlines()[-1].startswith("vsqp-link: error:") and "Traceback" not in err
-    assert not out.exists()  # nothing flew: no log of nothing
-
-
-# -- ground-station duties ------------------------------------------------------------
-def test_params_arm_and_disarm_against_fc(capsys):
-    port = free_udp_port()
-    url = f"udpout:127.0.0.1:{port}"
-    with fc_process(f"udpin:127.0.0.1:{port}"):
-        code, out, err = run_cli(capsys, "param", "list", "--port", url, "--json")
-        assert code == 0, err
-        values = json.loads(out)
-        assert values["VSQP_LAW"] == 1 and values["VSQP_CUTOFF"] == 20
-        code, out, _ = run_cli(capsys, "param", "set", "VSQP_CUTOFF", "12.5", "--port", url)
-        assert code == 0 and out.strip() == "VSQP_CUTOFF 12.5"
-        code, out, _ = run_cli(capsys, "param", "get", "VSQP_CUTOFF", "--port", url)
-        assert out.strip() == "VSQP_CUTOFF 12.5"
-        code, _, err = run_cli(capsys, "param", "set", "VSQP_FILT", "7", "--port", url)
-        assert code == 2 and "kept VSQP_FILT = 1" in err
-        # a negative value is sent as the value (and refused), not taken for an option
-        code, _, err = run_cli(capsys, "param", "set", "VSQP_CUTOFF", "-5", "--port", url)
-        assert code == 2 and "kept VSQP_CUTOFF = 12.5 (refused -5)" in err
-        # a name the flight controller does not know gets no answer in MAVLink's
-        # parameter protocol: its list tells the name wrong, not the link silent
-        wait = ("--port", url, "--timeout", "0.5")
-        code, _, err = run_cli(capsys, "param", "get", "VSQP_CUTOF", *wait)
-        assert code == 2
-        assert err.strip().endswith("has no parameter VSQP_CUTOF; did you mean VSQP_CUTOFF?")
-        code, _, err = run_cli(capsys, "param", "set", "NOPE", "1", *wait)
-        assert code == 2 and "has no parameter NOPE (`vsqp-link param list` shows its 6)" in err
-        # a name param_id cannot carry is refused before anything is sent
-        code, _, err = run_cli(capsys, "param", "get", "X" * 17, "--port", url)
-        assert code == 2 and "has 17 characters; MAVLink's param_id holds 1 to 16" in err
-        assert len(err.strip().splitlines()) == 1
-        assert run_cli(capsys, "arm", "--port", url)[0] == 0
-        assert run_cli(capsys, "disarm", "--port", url)[0] == 0
-
-
-def test_fc_traffic_is_forwarded_to_another_ground_station(tmp_path):
-    port, gcs_port = free_udp_port(), free_udp_port()
-    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    gcs.bind(("127.0.0.1", gcs_port))
-    gcs.settimeout(0.2)
-    seen: list[str] = []
-    replies: list[str] = []
-    stop = threading.Event()
-    parser = mavlink.MAVLink(None, 200, 190)
-
-    def listen() -> None:
-        asked = False
-        while not stop.is_set():
-            try:
-                data, addr = gcs.recvfrom(65536)
-            except TimeoutError:
-                continue
-            for m in parser.parse_buffer(data) or []:
-                seen.append(m.get_type())
-                if m.get_type() == "PARAM_VALUE":
-                    replies.append(m.param_id)
-            if not asked and "HEARTBEAT" in seen:
-                asked = True
-                req = parser.param_request_read_encode(1, 1, b"VSQP_LAW", -1)
-                gcs.sendto(bytes(req.pack(parser)), addr)
-
-    thread = threading.Thread(target=listen, daemon=True)
-    thread.start()
-    af = default_airframe()
-    seq = Sequence("short-yaw", 3.0, (Step("r_dot", 0.5, 1.0, 1.0),))
-    configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
-    session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "g.mcap")
-    options = HilOptions(f"udpout:127.0.0.1:{port}", gcs=f"udpout:127.0.0.1:{gcs_port}")
-    try:
-        with fc_process(f"udpin:127.0.0.1:{port}"):
-            result = run_hil(session, options)
-    finally:
-        stop.set()
-        thread.join()
-        gcs.close()
-    assert result.error is None
-    assert "HEARTBEAT" in seen  # the flight controller's, through the bridge
-    assert "HIL_ACTUATOR_CONTROLS" not in seen  # HIL traffic stays on the HIL link
-    assert any(str(r).rstrip("\x00") == "VSQP_LAW" for r in replies)
-
-
 # -- real time -----------------------------------------------------------------------
 def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(tmp_path, capsys):
     # In real time nothing waits: the step's reference lost on the way is held until
@@ -990,7 +627,7 @@ def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(
         wall = time.monotonic() - t0
     assert code == 0, err
     doc = json.loads(out)
-    assert wall >= BUILTIN_SEQUENCES["yaw-step"].duration_s
+    assert wall >= builtin_timeline("yaw-step").duration_s
     link = doc["link"]
     assert link["answers"] > 0.9 * link["ticks"]
     assert link["ticks"] == 2000
@@ -1007,245 +644,3 @@ def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(
     else:
         assert scheduling == "loop scheduling: SCHED_FIFO priority 10"
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
-
-
-def _scheduling_in_thread(priority):
-    """Inside and after ``realtime_priority`` in a thread of its own (a thread's own
-    scheduling: the test's thread is never made real-time)."""
-    seen = {}
-
-    def body():
-        with realtime_priority(priority) as got:
-            seen["got"], seen["held"] = got, got.priority
-            seen["inside"] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
-        seen["after"] = os.sched_getscheduler(0), got.priority
-
-    t = threading.Thread(target=body)
-    t.start()
-    t.join()
-    return seen
-
-
-@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="no POSIX scheduling here")
-def test_realtime_priority_is_had_or_refused_and_always_given_back():
-    seen = _scheduling_in_thread(12)
-    got = seen["got"]
-    if got.refused is None:
-        assert seen["held"] == 12 and seen["inside"] == (os.SCHED_FIFO, 12)
-    else:
-        assert seen["held"] == 0 and "refused" in got.refused
-        assert seen["inside"][0] == os.SCHED_OTHER
-    assert seen["after"] == (os.SCHED_OTHER, 0)
-    assert _scheduling_in_thread(0)["inside"] == (os.SCHED_OTHER, 0)
-
-
-class _SlowSink:
-    """A sink that makes every tick 5 ms long (the period is 2 ms), and notes the
-    thread's scheduling at each tick."""
-
-    def __init__(self):
-        self.policies = []
-
-    def record(self, *args):
-        self.policies.append(os.sched_getscheduler(0))
-        time.sleep(0.005)
-
-    def marker(self, marker):
-        pass
-
-
-@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="no POSIX scheduling here")
-def test_a_real_time_loop_that_cannot_keep_up_gives_its_priority_back(tmp_path):
-    af = default_airframe()
-    kind = ControllerKind.ANDI
-    seq = Sequence("slow", 1.0, ())
-    session = LoopbackSession(
-        af,
-        default_airframe_text(),
-        seq,
-        {kind: ControllerConfig(LawConfig(kind=kind))},
-        tmp_path / "slow.mcap",
-        realtime=True,
-    )
-    sink, warnings, done = _SlowSink(), [], {}
-
-    def fly():  # in a thread of its own: the test's thread is never made real-time
-        done["result"] = run_loopback(session, extra_sinks=[sink], warn=warnings.append)
-
-    t = threading.Thread(target=fly)
-    t.start()
-    t.join()
-    assert done["result"].error is None
-    _, events = read_topic(session.out, "/vsqp/events")
-    texts = [e["message"] for e in events]
-    if any("refused" in x for x in texts):
-        pytest.skip("real-time priority is not permitted here")
-    assert sink.policies[0] == os.SCHED_FIFO and sink.policies[-1] == os.SCHED_OTHER
-    # each tick at least 5 ms for a 2 ms period: at least 3 ms behind per tick, so 0.5 s
-    # behind (the drop) within 167 ticks of the 500; not at the first late tick (that
-    # would take ticks of 50 ms, even on a loaded machine)
-    dropped = sink.policies.index(os.SCHED_OTHER)
-    assert 10 <= dropped <= 168
-    (warning,) = [w for w in warnings if "priority dropped" in w]
-    assert "behind the wall clock" in warning
-    assert sum("real-time priority dropped" in x for x in texts) == 1
-
-
-@pytest.mark.skipif(not hasattr(os, "getuid") or os.getuid() != 0, reason="needs root to drop root")
-def test_realtime_priority_without_the_right_to_it_is_refused_in_one_line():
-    # a process that gives up root (and its capabilities) and any rtprio limit asks for
-    # real time
-    code = (
-        "import json, os, resource\n"
-        "from vsqp_link.hil.priority import realtime_priority\n"
-        "resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))\n"
-        "os.setuid(65534)\n"
-        "with realtime_priority(10) as s:\n"
-        "    print(json.dumps([s.priority, s.refused, os.sched_getscheduler(0)]))\n"
-    )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    priority, refused, policy = json.loads(proc.stdout)
-    assert priority == 0 and policy == os.SCHED_OTHER
-    assert refused.startswith("SCHED_FIFO priority 10 refused") and "\n" not in refused
-
-
-# -- the wire ------------------------------------------------------------------------
-def test_wire_rounding_is_what_the_mavlink_round_trip_gives():
-    af = default_airframe()
-    wire = SingleWire(af)
-    rng = np.random.default_rng(3)
-    u = rng.uniform(0, 9600, size=(50, 4))
-    controls = wire.controls(u)
-    # pack and unpack through pymavlink: float32 on the wire
-    mav = mavlink.MAVLink(None)
-    for row_u, row_c in zip(u, controls, strict=True):
-        msg = mav.hil_actuator_controls_encode(1, af.controls_from_pprz(row_u[None])[0], 128, 0)
-        (back,) = mavlink.MAVLink(None).parse_buffer(msg.pack(mav))
-        np.testing.assert_array_equal(np.array(back.controls), row_c)
-    # applying the wire twice changes nothing
-    once = wire.command(u)
-    np.testing.assert_array_equal(wire.command(once), once)
-    assert np.max(np.abs(once - u)) < 9600 * 2**-24
-
-
-def test_the_bridge_listens_where_px4_connects_its_simulator_tcp(tmp_path, capsys):
-    # PX4 SITL connects to its simulator on TCP 4560; here a free port, same roles
-    port = free_tcp_port()
-    args = ["--controller", "andi", "--json"]
-    code, out, _ = run_cli(capsys, "hil", *args, "--out", str(tmp_path / "loop.mcap"))
-    loopback = json.loads(out)
-    with fc_process(f"tcp:127.0.0.1:{port}", idle_exit=30.0) as fc:
-        code, out, err = run_cli(
-            capsys,
-            "hil",
-            "--port",
-            f"tcpin:127.0.0.1:{port}",
-            *args,
-            "--out",
-            str(tmp_path / "tcp.mcap"),
-        )
-        # the bridge closes the connection: the flight controller ends (long before its
-        # idle exit), instead of reading the dead socket in a loop
-        t0 = time.monotonic()
-        fc.wait(timeout=10)
-        ended_s = time.monotonic() - t0
-        fc_out, fc_err = fc.stdout.read(), fc.stderr.read()
-    assert code == 0, err
-    assert_same_results(loopback["results"], json.loads(out)["results"])
-    assert fc.returncode == 0 and ended_s < 5
-    assert "the other side closed the connection" in fc_err
-    assert fc_out == "" and "pymavlink" not in fc_err  # (its prints went to stdout)
-
-
-PLAN = """name = "mixed"
-controllers = ["andi", "indi"]
-order = "random"
-seed = 4
-repetitions = 2
-lead = "0.5 s"
-rest = "0.5 s"
-
-[[segments]]
-kind = "doublet"
-axis = "q_dot"
-amplitude = "3 rad/s^2"
-duration = "400 ms"
-
-[[segments]]
-kind = "step"
-name = "yaw"
-axis = "r_dot"
-amplitude = "1 rad/s^2"
-duration = "500 ms"
-
-[[segments]]
-kind = "ramp"
-axis = "a_z"
-amplitude = "-0.5 m/s^2"
-duration = "300 ms"
-
-[[segments]]
-kind = "step"
-axis = "roll"
-amplitude = "5 deg"
-duration = "400 ms"
-"""
-
-
-def _markers(path: Path) -> list[tuple]:
-    _, msgs = read_topic(path, "/vsqp/markers")
-    return [
-        (
-            m["timestamp"]["sec"],
-            m["timestamp"]["nsec"],
-            m["kind"],
-            m["controller"],
-            m["axis"],
-            m["amplitude"],
-            m["note"],
-        )
-        for m in msgs
-    ]
-
-
-def test_a_sequence_file_gives_the_same_markers_in_loopback_and_against_fc(tmp_path, capsys):
-    plan = tmp_path / "mixed.toml"
-    plan.write_text(PLAN)
-    port = free_udp_port()
-    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
-    code, out, err = run_cli(capsys, "hil", "-s", str(plan), "--json", "--out", str(loop_log))
-    assert code == 0, err
-    loopback = json.loads(out)
-    with fc_process(f"udpin:127.0.0.1:{port}"):
-        code, out, err = run_cli(
-            capsys,
-            "hil",
-            "-s",
-            str(plan),
-            "--port",
-            f"udpout:127.0.0.1:{port}",
-            "--json",
-            "--out",
-            str(hil_log),
-        )
-    assert code == 0, err
-    a, b = _markers(loop_log), _markers(hil_log)
-    assert a == b
-    kinds = [m[2] for m in a]
-    # steps on outputs are steps; doublets, ramps and outer-loop steps are segments
-    assert kinds.count("step_start") == 4 and kinds.count("segment_start") == 12
-    assert_same_results(loopback["results"], json.loads(out)["results"])
-    # the ramp's reference changes every tick: those ticks' commands still agree
-    np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
-
-
-def test_real_hardware_needs_a_confirmation(tmp_path, capsys):
-    cable = PtyCable()
-    try:
-        code, _, err = run_cli(capsys, "hil", "--port", cable.a, "--out", str(tmp_path / "x.mcap"))
-    finally:
-        cable.close()
-    assert code == 2 and "needs a confirmation" in err and "--yes" in err
-    assert err.count("\n") == 2  # the budget warning, then the error
-    assert not (tmp_path / "x.mcap").exists()  # asked before anything was opened or flown

@@ -1,0 +1,61 @@
+"""Helpers the tests share (imported as a module: conftest holds fixtures only)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vsqp_link.airframe import Airframe
+from vsqp_link.cli import main
+from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig, PipelineConfig
+from vsqp_link.control.outer import OuterLoopConfig
+from vsqp_link.hil.bridge import Bridge
+from vsqp_link.hil.loopback import LoopbackFlightController
+from vsqp_link.hil.trace import Trace
+from vsqp_link.logs.reader import read_topic
+from vsqp_link.timeline import Timeline
+
+INNER_ONLY = OuterLoopConfig(attitude=False, altitude=False)
+
+
+def fly(airframe: Airframe, config: ControllerConfig, sequence: Timeline, **bridge_kwargs):
+    """Fly one law, return (outcome, trace)."""
+    trace = Trace()
+    bridge = Bridge(airframe, sinks=[trace], **bridge_kwargs)
+    fc = LoopbackFlightController(airframe, {config.kind: config})
+    outcome = bridge.fly(fc, config.kind, sequence)
+    return outcome, trace
+
+
+def ideal_inner_loop(kind: ControllerKind, **law) -> ControllerConfig:
+    """Inner loop only, no filter, complementary pipeline (exact with perfect sensors)."""
+    pipeline = PipelineConfig(cutoff_hz=None)
+    return ControllerConfig(LawConfig(kind=kind, pipeline=pipeline, **law), INNER_ONLY)
+
+
+def isa_pressure_hpa(altitude_m):
+    """The ISA troposphere from its physical constants (not the code's rounded ones)."""
+    p0, t0, lapse = 1013.25, 288.15, 0.0065
+    g, molar, r = 9.80665, 0.0289644, 8.3144598
+    return p0 * (1.0 - lapse * altitude_m / t0) ** (g * molar / (r * lapse))
+
+
+def run_cli(capsys, *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def commands(path: Path) -> np.ndarray:
+    _, msgs = read_topic(path, "/vsqp/actuators")
+    return np.array([m["command_pprz"] for m in msgs])
+
+
+def assert_same_results(a: list[dict], b: list[dict], rtol: float = 1e-6) -> None:
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b, strict=True):
+        assert (x["controller"], x["axis"]) == (y["controller"], y["axis"])
+        for key in ("rise_time_s", "peak_az"):
+            assert y[key] == pytest.approx(x[key], rel=rtol, abs=1e-12), (x, y)

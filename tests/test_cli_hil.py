@@ -1,0 +1,141 @@
+"""``vsqp-link hil`` as a user runs it: PX4's simulator port, a sequence file in
+loopback and against ``vsqp-link fc``, confirmation before real hardware."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from helpers import assert_same_results, commands, run_cli
+from hil_peer import (
+    PtyCable,
+    fc_process,
+    free_tcp_port,
+    free_udp_port,
+)
+
+from vsqp_link.logs.reader import read_topic
+
+
+def test_the_bridge_listens_where_px4_connects_its_simulator_tcp(tmp_path, capsys):
+    # PX4 SITL connects to its simulator on TCP 4560; here a free port, same roles
+    port = free_tcp_port()
+    args = ["--controller", "andi", "--json"]
+    code, out, _ = run_cli(capsys, "hil", *args, "--out", str(tmp_path / "loop.mcap"))
+    loopback = json.loads(out)
+    with fc_process(f"tcp:127.0.0.1:{port}", idle_exit=30.0) as fc:
+        code, out, err = run_cli(
+            capsys,
+            "hil",
+            "--port",
+            f"tcpin:127.0.0.1:{port}",
+            *args,
+            "--out",
+            str(tmp_path / "tcp.mcap"),
+        )
+        # the bridge closes the connection: the flight controller ends (long before its
+        # idle exit), instead of reading the dead socket in a loop
+        t0 = time.monotonic()
+        fc.wait(timeout=10)
+        ended_s = time.monotonic() - t0
+        fc_out, fc_err = fc.stdout.read(), fc.stderr.read()
+    assert code == 0, err
+    assert_same_results(loopback["results"], json.loads(out)["results"])
+    assert fc.returncode == 0 and ended_s < 5
+    assert "the other side closed the connection" in fc_err
+    assert fc_out == "" and "pymavlink" not in fc_err  # (its prints went to stdout)
+
+
+PLAN = """name = "mixed"
+controllers = ["andi", "indi"]
+order = "random"
+seed = 4
+repetitions = 2
+lead = "0.5 s"
+rest = "0.5 s"
+
+[[segments]]
+kind = "doublet"
+axis = "q_dot"
+amplitude = "3 rad/s^2"
+duration = "400 ms"
+
+[[segments]]
+kind = "step"
+name = "yaw"
+axis = "r_dot"
+amplitude = "1 rad/s^2"
+duration = "500 ms"
+
+[[segments]]
+kind = "ramp"
+axis = "a_z"
+amplitude = "-0.5 m/s^2"
+duration = "300 ms"
+
+[[segments]]
+kind = "step"
+axis = "roll"
+amplitude = "5 deg"
+duration = "400 ms"
+"""
+
+
+def _markers(path: Path) -> list[tuple]:
+    _, msgs = read_topic(path, "/vsqp/markers")
+    return [
+        (
+            m["timestamp"]["sec"],
+            m["timestamp"]["nsec"],
+            m["kind"],
+            m["controller"],
+            m["axis"],
+            m["amplitude"],
+            m["note"],
+        )
+        for m in msgs
+    ]
+
+
+def test_a_sequence_file_gives_the_same_markers_in_loopback_and_against_fc(tmp_path, capsys):
+    plan = tmp_path / "mixed.toml"
+    plan.write_text(PLAN)
+    port = free_udp_port()
+    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
+    code, out, err = run_cli(capsys, "hil", "-s", str(plan), "--json", "--out", str(loop_log))
+    assert code == 0, err
+    loopback = json.loads(out)
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        code, out, err = run_cli(
+            capsys,
+            "hil",
+            "-s",
+            str(plan),
+            "--port",
+            f"udpout:127.0.0.1:{port}",
+            "--json",
+            "--out",
+            str(hil_log),
+        )
+    assert code == 0, err
+    a, b = _markers(loop_log), _markers(hil_log)
+    assert a == b
+    kinds = [m[2] for m in a]
+    # steps on outputs are steps; doublets, ramps and outer-loop steps are segments
+    assert kinds.count("step_start") == 4 and kinds.count("segment_start") == 12
+    assert_same_results(loopback["results"], json.loads(out)["results"])
+    # the ramp's reference changes every tick: those ticks' commands still agree
+    np.testing.assert_allclose(commands(hil_log), commands(loop_log), rtol=1e-9, atol=1e-9)
+
+
+def test_real_hardware_needs_a_confirmation(tmp_path, capsys):
+    cable = PtyCable()
+    try:
+        code, _, err = run_cli(capsys, "hil", "--port", cable.a, "--out", str(tmp_path / "x.mcap"))
+    finally:
+        cable.close()
+    assert code == 2 and "needs a confirmation" in err and "--yes" in err
+    assert err.count("\n") == 2  # the budget warning, then the error
+    assert not (tmp_path / "x.mcap").exists()  # asked before anything was opened or flown
