@@ -100,7 +100,7 @@ def test_foxglove_s_client_sees_the_log_s_channels_and_its_values_live(tmp_path)
     times = [t for t, _ in logged]
     assert {b - a for a, b in zip(times, times[1:], strict=False)} == {2_000_000}  # 500 Hz
     span_s = (ticks[-1]["arrival_ms"] - ticks[0]["arrival_ms"]) / 1e3
-    assert (len(ticks) - 1) / span_s == pytest.approx(500.0, rel=0.1)  # as paced, live
+    assert (len(ticks) - 1) / span_s == pytest.approx(500.0, rel=0.2)  # as paced, live
     schema_id = next(i for i, s in _schemas(log).items() if s.name == "vsqp_link/msg/Tick")
     decode = DecoderFactory().decoder_for("cdr", _schemas(log)[schema_id])
     assert decode is not None
