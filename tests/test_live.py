@@ -299,7 +299,7 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
     port, mav_port = _free_port(), _free_port()
     client = subprocess.Popen(
         ["node", str(INTEROP / "live_client.mjs"), f"ws://127.0.0.1:{port}"]
-        + ["/vsqp/tick,/vsqp/events", "60"],
+        + ["/vsqp/tick,/vsqp/events,/vsqp/pose", "60"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -356,3 +356,12 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
         assert body["truth"]["specific_force_m_s2"] == [None] * 3  # not known there
     events = [m["body"]["message"] for m in live["messages"] if m["topic"] == "/vsqp/events"]
     assert "law andi selected" in events and "armed" in events
+    # the pose at 50 Hz for the 3D panel, where the state says the vehicle is
+    poses = [m for m in live["messages"] if m["topic"] == "/vsqp/pose"]
+    assert len(poses) == pytest.approx(len(ticks) / 10, abs=2)
+    for m in poses[::20]:
+        want = logged[int(m["log_time_ns"])]
+        position = m["body"]["pose"]["position"]
+        got = [position["x"], position["y"], position["z"]]
+        assert got == pytest.approx(list(want.truth.position_ned_m), rel=1e-6, abs=1e-6)
+        assert m["body"]["pose"]["orientation"]["w"] == pytest.approx(want.truth.attitude.w)

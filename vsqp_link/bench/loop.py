@@ -73,7 +73,7 @@ def numpy_op_us() -> float:
 
 def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
     """The recorder's floor (module docstring): one tick's messages, text and mcap only."""
-    from vsqp_link.logs.recorder import McapRecorder
+    from vsqp_link.logs.recorder import McapRecorder, pose_text
 
     airframe = default_airframe()
     n = airframe.n_actuators
@@ -83,14 +83,14 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
         # the recorder's private packer and writer: exactly what record() ends in
         width = (23 + 2 * n + 6) + (16 + 2 * n)  # the tick's floats: plant's, answer's
         floats = (rng.standard_normal(width) * 10.0).astype("<f4").tobytes()
-        pose = tuple((rng.standard_normal(7) * 10.0).tolist())
+        pose = (rng.standard_normal(7) * 10.0).tolist()
         t0 = time.perf_counter()
         for k in range(ticks):
             t_us = 2000 * k
             sec, usec = divmod(t_us, 1_000_000)
             rec._add("/vsqp/tick", t_us, rec._tick(sec, usec * 1000, floats, False, True, "andi"))
             if k % rec.pose_every == 0:
-                rec._write("/vsqp/pose", t_us, rec._pose_fmt % (sec, usec * 1000, *pose))
+                rec._add("/vsqp/pose", t_us, pose_text(t_us, pose[:3], pose[3:]).encode())
         floor = (time.perf_counter() - t0) / ticks * 1e6
     return {
         "record_floor_us_per_tick": floor,

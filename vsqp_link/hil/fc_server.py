@@ -46,7 +46,7 @@ from vsqp_link.hil.protocol import (
     reference_ack,
     text,
 )
-from vsqp_link.logs.recorder import LogLevel, TickPacker, event_body
+from vsqp_link.logs.recorder import LogLevel, TickPacker, event_body, pose_text
 from vsqp_link.signals import Reference, SensorPacket
 
 if TYPE_CHECKING:
@@ -193,6 +193,7 @@ class FlightControllerServer:
         self._unknown_motors = np.full((1, n), np.nan)
         self._no_internals = np.full((1, self._packer.internals), np.nan)
         self._t_us = 0
+        self._live_ticks = 0
 
     # -- the live view ------------------------------------------------------------------
     def _event(self, message: str, level: int = LogLevel.INFO) -> None:
@@ -221,6 +222,12 @@ class FlightControllerServer:
         law = self.params.kind.value if self.armed else ""
         data = self._packer.pack(packet.time_us, arrays, False, self.armed, law)
         self.live.publish("/vsqp/tick", packet.time_us * 1000, data)
+        if self._live_ticks % 10 == 0:  # the pose at 50 Hz, as the bridge's log has it
+            text = pose_text(
+                packet.time_us, packet.position_ned_m[0].tolist(), packet.attitude[0].tolist()
+            )
+            self.live.publish("/vsqp/pose", packet.time_us * 1000, text.encode())
+        self._live_ticks += 1
 
     # -- replies ------------------------------------------------------------------------
     def _heartbeat(self) -> None:

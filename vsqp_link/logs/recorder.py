@@ -33,7 +33,7 @@ import re
 import sys
 import time
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
@@ -106,6 +106,20 @@ _TS = '{"timestamp":{"sec":%d,"nsec":%d},'
 
 # the pose for the 3D panel: seven significant digits, a float32's (as the tick's)
 _F = "%.7g"
+_POSE = (
+    f'{_TS}"frame_id":"ned","pose":{{"position":{{"x":{_F},"y":{_F},"z":{_F}}},'
+    f'"orientation":{{"x":{_F},"y":{_F},"z":{_F},"w":{_F}}}}}}}'
+)
+
+
+def pose_text(time_us: int, position_ned_m: Sequence[float], attitude: Sequence[float]) -> str:
+    """The ``/vsqp/pose`` message (``foxglove.PoseInFrame``, frame ``ned``) of a vehicle
+    at ``position_ned_m`` [m] with the attitude quaternion ``[w, x, y, z]``; a non-finite
+    value is ``null``."""
+    sec, usec = divmod(time_us, 1_000_000)
+    w, x, y, z = attitude
+    text = _POSE % (sec, usec * 1000, *position_ned_m, x, y, z, w)
+    return _json_safe(text) if "nan" in text or "inf" in text else text
 
 
 class McapRecorder:
@@ -180,10 +194,6 @@ class McapRecorder:
         self._no_internals_row = np.full((1, internals), np.nan)
         # (time_us, the plant's arrays of the tick message, on ground)
         self._plant_part: tuple[int, tuple[np.ndarray, ...], bool] | None = None
-        self._pose_fmt = (
-            f'{_TS}"frame_id":"ned","pose":{{"position":{{"x":{_F},"y":{_F},"z":{_F}}},'
-            f'"orientation":{{"x":{_F},"y":{_F},"z":{_F},"w":{_F}}}}}}}'
-        )
         self._controller = ""
         self.live: LiveServer | None = None
         """Where the messages also stream as they are written (``vsqp-link hil --live``)."""
@@ -475,9 +485,8 @@ class McapRecorder:
             )
             self._add("/vsqp/navigation", time_us, self._nav(*ts, fix))
         if self._ticks % self.pose_every == 0:
-            p = state.position_ned_m[0].tolist()
-            w, x, y, z = state.attitude[0].tolist()
-            self._write("/vsqp/pose", time_us, self._pose_fmt % (*ts, *p, x, y, z, w))
+            text = pose_text(time_us, state.position_ned_m[0].tolist(), state.attitude[0].tolist())
+            self._add("/vsqp/pose", time_us, text.encode())
         self._ticks += 1
 
     def record_command(
