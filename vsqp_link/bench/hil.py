@@ -8,7 +8,8 @@ Figures (``--json`` keys):
   --port`` runs it;
 - ``pingpong_per_s``: in the same run, a bare pymavlink ping-pong between two processes
   over UDP loopback: ``HIL_SENSOR`` out, ``HIL_ACTUATOR_CONTROLS`` back, nothing else
-  (the transport's and the codec's limit); ``lockstep_vs_pingpong``: their ratio;
+  (the transport's and the codec's limit); ``lockstep_vs_pingpong``: their ratio (each
+  the best of three, interleaved);
 - ``lockstep_exchange_us_per_tick``, ``lockstep_rest_us_per_tick``: where a lockstep
   tick goes: the exchange (packing, sending, waiting for the answer while the log is
   written, decoding), and the rest of the bridge (plant, IMU, the command's records);
@@ -235,12 +236,19 @@ def realtime(
     }
 
 
-def run_all(realtime_s: float = 60.0) -> dict[str, float | str]:
-    results: dict[str, float | str] = {**lockstep()}
-    results["pingpong_per_s"] = pingpong()
-    results["lockstep_vs_pingpong"] = float(results["lockstep_ticks_per_s"]) / float(
-        results["pingpong_per_s"]
-    )
+def run_all(realtime_s: float = 60.0, repeats: int = 3) -> dict[str, float | str]:
+    """Every figure of this module; the lockstep and the ping-pong best of ``repeats``,
+    interleaved (the host moves a single pass by a third)."""
+    best: dict[str, float] = {"lockstep_ticks_per_s": 0.0}
+    best_pingpong = 0.0
+    for _ in range(repeats):
+        run = lockstep()
+        if run["lockstep_ticks_per_s"] > best["lockstep_ticks_per_s"]:
+            best = run
+        best_pingpong = max(best_pingpong, pingpong())
+    results: dict[str, float | str] = {**best}
+    results["pingpong_per_s"] = best_pingpong
+    results["lockstep_vs_pingpong"] = best["lockstep_ticks_per_s"] / best_pingpong
     results.update(realtime(realtime_s))
     watched = realtime(realtime_s, live=True)
     results["live_client_p99_period_error_ms"] = watched["realtime_p99_period_error_ms"]

@@ -8,7 +8,8 @@ Figures (``--json`` keys):
 - ``tick_us_controller``, ``tick_us_plant``, ``tick_us_recorder``: wall time per control
   tick of each part (plant: two plant steps, the truth and the IMU sample);
 - ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
-  measured in the same run, and the recorder's share of the loop;
+  measured in the same run (best of five, interleaved), and the recorder's share of the
+  loop;
 - ``record_floor_us_per_tick``: the least a tick's records can cost: its messages
   (the tick in CDR, the pose every 10th tick in JSON) packed from their floats with
   the recorder's own packer and templates and written by its writer into a file, with
@@ -23,7 +24,7 @@ Figures (``--json`` keys):
 - ``batch_vehicle_steps_per_s``: closed-loop steps (one control tick: controller and two
   plant steps) times vehicles per second, 1000 vehicles flying one batch (the Monte
   Carlo path); ``single_vehicle_steps_per_s``: the same loop with one vehicle, measured
-  in the same run; ``batch_speedup``: their ratio;
+  in the same run (best of three each, interleaved); ``batch_speedup``: their ratio;
 - ``log_mb_per_min``: the size of the log of ``vsqp-link hil -s paper --noise`` (three
   laws, 115.5 s of flight) per simulated minute; ``paper_noise_wall_s``: that command's
   wall time, run as a user runs it, in its own process;
@@ -246,20 +247,21 @@ def analyze_hour_memory(log: Path) -> dict[str, float]:
     return {"analyze_1h_peak_rss_mb": peak, "analyze_1h_s": wall}
 
 
-def batch_throughput(n: int = 1000) -> dict[str, float]:
+def batch_throughput(n: int = 1000, repeats: int = 3) -> dict[str, float]:
     airframe = default_airframe()
     seq = Timeline("yaw", 0.4, (Step("r_dot", 1.0, 0.1, 0.3),))
     cfg = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
-    rates = {}
+    rates = {1: 0.0, n: 0.0}
     # warm up: the first run pays for imports and the filter design
     Bridge(airframe).fly(LoopbackFlightController(airframe, cfg), ControllerKind.ANDI, seq)
-    for batch in (1, n):
-        bridge = Bridge(airframe, batch=batch)
-        fc = LoopbackFlightController(airframe, cfg)
-        t0 = time.perf_counter()
-        bridge.fly(fc, ControllerKind.ANDI, seq)
-        wall = time.perf_counter() - t0
-        rates[batch] = bridge.timing.ticks * batch / wall
+    for _ in range(repeats):  # best of each, interleaved
+        for batch in (1, n):
+            bridge = Bridge(airframe, batch=batch)
+            fc = LoopbackFlightController(airframe, cfg)
+            t0 = time.perf_counter()
+            bridge.fly(fc, ControllerKind.ANDI, seq)
+            wall = time.perf_counter() - t0
+            rates[batch] = max(rates[batch], bridge.timing.ticks * batch / wall)
     return {
         "batch_vehicle_steps_per_s": rates[n],
         "single_vehicle_steps_per_s": rates[1],
@@ -338,11 +340,12 @@ def run_all(
 
 def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
     """``speed(with_recorder=True)``, best of ``repeats``, interleaved with the same loop
-    streaming to a stalled live client (:mod:`vsqp_link.bench.live`)."""
+    streaming to a stalled live client (:mod:`vsqp_link.bench.live`) and with the loop
+    without a recorder (the host moves the figures of a single pass by a third)."""
     from vsqp_link.bench import live
 
     best: dict[str, float] = {}
-    best_live = 0.0
+    best_live = best_bare = 0.0
     server = live.server(default_airframe().n_actuators)
     try:
         with live.stalled_client(server.port):
@@ -353,11 +356,13 @@ def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
                     best = alone
                 watched = speed(with_recorder=True, live=server)
                 best_live = max(best_live, watched["sim_x_realtime"])
+                best_bare = max(best_bare, speed(with_recorder=False)["sim_x_realtime"])
             stats = server.close()
     finally:
         server.close()
     return {
         **best,
+        "sim_x_realtime_no_recorder": best_bare,
         "live_stalled_client_x_realtime": best_live,
         "live_stalled_vs_none": best_live / best["sim_x_realtime"],
         "live_stalled_dropped": float(stats.dropped),
@@ -375,8 +380,6 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
         results.update(analyze_hour_memory(hour))
     results["numpy_op_us"] = numpy_op_us()
     results.update(_with_and_without_live())
-    bare = speed(with_recorder=False)
-    results["sim_x_realtime_no_recorder"] = bare["sim_x_realtime"]
     results["recorder_share"] = results["tick_us_recorder"] / results["tick_us_total"]
     results.update(recording_floor())
     results["tick_total_in_numpy_ops"] = results["tick_us_total"] / results["numpy_op_us"]
