@@ -16,8 +16,9 @@ Figures (``--json`` keys):
   nothing else; ``sim_x_realtime_ceiling``: the
   multiple of real time a loop that records every tick could reach if its plant and
   its laws cost nothing (one control period over the floor);
-- ``numpy_op_us``: a baseline of this machine, the cost of one small numpy operation,
-  so that figures from different machines can be compared as ``tick_us / numpy_op_us``;
+- ``numpy_op_us``: a baseline of this machine, the cost of one small numpy operation
+  (the least of five, each measured beside a pass of the loop), so that figures from
+  different machines can be compared as ``tick_us / numpy_op_us``;
 - ``peak_rss_mb``, ``rss_growth_mb``: peak resident memory of a long hover run with
   recording (run first), and the growth of resident memory between 10 % and 100 % of
   it (flat: about 0); ``peak_rss_mb_all``: the peak over the whole benchmark.
@@ -346,11 +347,15 @@ def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
 
     best: dict[str, float] = {}
     best_live = best_bare = 0.0
+    op_us = float("inf")
     server = live.server(default_airframe().n_actuators)
     try:
         with live.stalled_client(server.port):
             server.wait_for_subscriber(5.0)
             for _ in range(repeats):
+                # the baseline beside each pass: the tick in numpy operations is a ratio
+                # of two figures the host moves
+                op_us = min(op_us, numpy_op_us())
                 alone = speed(with_recorder=True)
                 if alone["sim_x_realtime"] > best.get("sim_x_realtime", 0.0):
                     best = alone
@@ -362,6 +367,7 @@ def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
         server.close()
     return {
         **best,
+        "numpy_op_us": op_us,
         "sim_x_realtime_no_recorder": best_bare,
         "live_stalled_client_x_realtime": best_live,
         "live_stalled_vs_none": best_live / best["sim_x_realtime"],
@@ -378,7 +384,6 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
         hour = Path(tmp) / "hour.mcap"
         hour_log(log, hour, copies=max(1, round(60 / minutes)))
         results.update(analyze_hour_memory(hour))
-    results["numpy_op_us"] = numpy_op_us()
     results.update(_with_and_without_live())
     results["recorder_share"] = results["tick_us_recorder"] / results["tick_us_total"]
     results.update(recording_floor())
