@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from vsqp_link.airframe import default_airframe, default_airframe_text
+from vsqp_link.bench import live as views
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.mavlink_fc import HilSettings
 from vsqp_link.hil.protocol import LinkRates
@@ -198,8 +199,6 @@ def realtime(
         stack.enter_context(_fc(port, *fc_args))
         server = None
         if live:
-            from vsqp_link.bench import live as views
-
             server = views.server(af.n_actuators)
             stack.callback(server.close)
             stack.enter_context(views.reading_client(server.port))

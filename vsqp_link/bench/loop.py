@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from vsqp_link.airframe import default_airframe, default_airframe_text
+from vsqp_link.bench import hil, live
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
@@ -332,8 +333,6 @@ def run_all(
     if only in (None, "loop"):
         results.update(_loop(minutes, progress))
     if only in (None, "hil"):
-        from vsqp_link.bench import hil
-
         results.update(hil.run_all(realtime_s=realtime_s))
     results["peak_rss_mb_all"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return results
@@ -343,7 +342,6 @@ def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
     """``speed(with_recorder=True)``, best of ``repeats``, interleaved with the same loop
     streaming to a stalled live client (:mod:`vsqp_link.bench.live`) and with the loop
     without a recorder (the host moves the figures of a single pass by a third)."""
-    from vsqp_link.bench import live
 
     best: dict[str, float] = {}
     best_live = best_bare = 0.0

@@ -134,7 +134,7 @@ def _print_holds_and_limits(
             out.print(_unsettled_note(controller, axis, amplitude, len(late), len(group), worst))
 
 
-def _mean_std(mean: float | None, std: float | None, scale: float, spec: str) -> str:
+def _mean_std_text(mean: float | None, std: float | None, scale: float, spec: str) -> str:
     """``mean +/- std`` times ``scale`` (``-`` without a mean, no std without one)."""
     if mean is None:
         return "-"

@@ -35,7 +35,7 @@ from vsqp_link.cli._common import (
     _law_config,
     _live_server,
     _LiveOption,
-    _mean_std,
+    _mean_std_text,
     _OuterLoopsOption,
     _print_holds_and_limits,
     _print_timeline,
@@ -381,7 +381,7 @@ def hil(
             table.add_column(col, justify="right" if col != "controller" else "left")
         for s in summaries:
             ratio = s.peak_az_ratio_to_indi
-            rise = _mean_std(s.rise_time_s, s.rise_time_std_s, 1e3, ".1f")
+            rise = _mean_std_text(s.rise_time_s, s.rise_time_std_s, 1e3, ".1f")
             if s.rises and s.rises < s.repetitions:
                 rise += f" ({s.rises} of {s.repetitions})"
             table.add_row(
@@ -390,7 +390,7 @@ def hil(
                 f"{s.amplitude:+g}",
                 *([str(s.repetitions)] if repeated else []),
                 rise,
-                _mean_std(s.peak_az, s.peak_az_std, 1.0, "+.4f"),
+                _mean_std_text(s.peak_az, s.peak_az_std, 1.0, "+.4f"),
                 "-" if ratio is None else f"{ratio:.3f}",
             )
         if steps:

@@ -191,7 +191,6 @@ class FlightControllerServer:
         self._packer = TickPacker.for_airframe(n)
         self._unknown_truth = np.full((1, 9 + n), np.nan)  # rates, accelerations, motors
         self._unknown_motors = np.full((1, n), np.nan)
-        self._no_internals = np.full((1, self._packer.internals), np.nan)
         self._t_us = 0
         self._live_ticks = 0
 
@@ -217,7 +216,7 @@ class FlightControllerServer:
             packet.gyro,
             np.ascontiguousarray(u, dtype=float),
             self._unknown_motors,
-            self._no_internals if internals is None else internals.packed,
+            self._packer.no_internals if internals is None else internals.packed,
         )
         law = self.params.kind.value if self.armed else ""
         data = self._packer.pack(packet.time_us, arrays, False, self.armed, law)

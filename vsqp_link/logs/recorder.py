@@ -190,8 +190,6 @@ class McapRecorder:
         self._tick = tick.pack_floats
         self._ticks_packer = TickPacker(tick)
         self._nav = layout[CDR_TOPICS["/vsqp/navigation"]].pack
-        internals = tick.slices["controller"][1]
-        self._no_internals_row = np.full((1, internals), np.nan)
         # (time_us, the plant's arrays of the tick message, on ground)
         self._plant_part: tuple[int, tuple[np.ndarray, ...], bool] | None = None
         self._controller = ""
@@ -501,7 +499,7 @@ class McapRecorder:
         measured = state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz
         c = command.internals
         if c is None:
-            answer, law = (command.u_pprz, measured, self._no_internals_row), ""
+            answer, law = (command.u_pprz, measured, self._ticks_packer.no_internals), ""
         else:  # y_measured, y_used, y_desired, v, du, u_model
             answer, law = (command.u_pprz, measured, c.packed), self._controller
         data = self._ticks_packer.pack(time_us, part[1] + answer, part[2], command.armed, law)
@@ -529,7 +527,9 @@ class TickPacker:
     def __init__(self, tick: CdrLayout) -> None:
         self._layout = tick
         self.n_floats = tick.n_floats
-        self.internals = tick.slices["controller"][1]
+        self.no_internals = np.full((1, tick.slices["controller"][1]), np.nan)
+        """The controller's floats of a tick whose law ran elsewhere (NaN), as an array
+        :meth:`pack` takes."""
 
     @classmethod
     def for_airframe(cls, n_actuators: int) -> TickPacker:
