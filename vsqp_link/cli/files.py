@@ -140,6 +140,35 @@ def sequence_show(
         out.print(f"references drawn to {written}")
 
 
+@airframe_app.command("px4-params")
+def airframe_px4_params(
+    file: Annotated[Path | None, typer.Argument(help="Airframe TOML (default: VSQP).")] = None,
+    output: Annotated[
+        Path | None, typer.Option("--output", "-o", help="Write here (default: stdout).")
+    ] = None,
+    target: Annotated[
+        str, typer.Option(help="sitl (PWM_MAIN_FUNCn outputs) or hitl (HIL_ACT_FUNCn).")
+    ] = "sitl",
+) -> None:
+    """PX4 v1.16 parameters for the airframe (control allocation, outputs, gains), as a
+    QGroundControl .params file; load it with `vsqp-link param load`."""
+    from vsqp_link.px4_params import px4_parameters, write_params
+
+    af, _ = _airframe(file)
+    text = write_params(
+        px4_parameters(af, target),
+        f"vsqp-link airframe px4-params: airframe {af.name} ({file or 'built-in'}), {target}",
+    )
+    if output is None:
+        print(text, end="")
+        return
+    try:
+        output.write_text(text)
+    except OSError as e:
+        raise ConfigError(f"{output}: cannot write: {e.strerror or e}") from None
+    out.print(f"wrote {output}")
+
+
 @app.command("layout")
 def layout_command(
     output: Annotated[
