@@ -183,6 +183,8 @@ def test_every_path_that_cannot_be_used_ends_in_one_line(command, name, capsys, 
         "file": [str(Path(__file__).parent / "data" / "short-roll-step.toml")],
         "log": [str(log)],
         "output": ["-o", str(tmp_path / "out")],
+        # (param load reads its file before it opens the link)
+        "port": ["--port", "udpout:127.0.0.1:9"],
     }
     cmd = next(c for path, c in _commands() if " ".join(path) == command)
     param = next(p for p in cmd.params if p.name == name)

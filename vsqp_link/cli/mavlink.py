@@ -29,6 +29,7 @@ from vsqp_link.cli._common import (
     _live_server,
     _LiveOption,
     _OuterLoopsOption,
+    _progress,
     _stop_on_signals,
     _url,
     _with_rate,
@@ -221,6 +222,40 @@ def param_set(
     """Set a parameter; prints the value the flight controller reports back."""
     with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
         out.print(f"{name} {gs.param_set(name, value):g}")
+
+
+@param_app.command("load")
+def param_load(
+    file: Annotated[Path, typer.Argument(help="QGroundControl .params file.")],
+    port: _PortOption,
+    baud: _BaudOption = 921600,
+    signing_key: _KeyOption = None,
+    fc_sysid: _SysidOption = 1,
+    timeout: _WaitOption = 5.0,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Upload a .params file (`vsqp-link airframe px4-params` writes one), read each value
+    back, and report what the flight controller refused or does not know (exit 1)."""
+    from vsqp_link.px4_params import read_params
+
+    params = [(p.name, p.value, p.type) for p in read_params(file)]
+    with (
+        _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs,
+        _progress(quiet=as_json) as bar,
+    ):
+        task = bar.add_task(f"loading {file.name}", total=None)
+        report = gs.load(params, lambda done, total: bar.update(task, completed=done, total=total))
+    if as_json:
+        print(json.dumps({"file": str(file), **report.as_json()}))
+    else:
+        out.print(f"{len(report.taken)} of {len(params)} parameters set and read back equal")
+        for name, why in report.refused.items():
+            out.print(f"refused  {name}: {why}")
+        for name in report.unknown:
+            hint = report.hints.get(name)
+            out.print(f"unknown  {name}" + (f" (did you mean {hint}?)" if hint else ""))
+    if not report.ok:
+        raise typer.Exit(1)
 
 
 @app.command()

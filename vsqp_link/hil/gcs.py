@@ -7,8 +7,10 @@ parameter and command protocols as any ground station speaks them, with retries.
 from __future__ import annotations
 
 import difflib
+import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -17,7 +19,64 @@ from vsqp_link.errors import ConfigError, LinkError
 from vsqp_link.hil.link import Link
 from vsqp_link.hil.protocol import FC_COMPONENT, FC_SYSTEM, mavlink, text
 
-__all__ = ["GroundStation"]
+__all__ = ["GroundStation", "LoadReport", "param_value"]
+
+_INTEGER_TYPES = {1: "B", 2: "b", 3: "H", 4: "h", 5: "I", 6: "i"}
+"""MAV_PARAM_TYPE UINT8 .. INT32 as ``struct`` formats."""
+
+
+def param_value(value: float, kind: int) -> float:
+    """A ``PARAM_VALUE``'s number: an integer type's bytes are those of the integer
+    in the float's four (MAVLink's byte-wise encoding, PX4's
+    ``MavlinkParametersManager::send_param``); a float is itself."""
+    fmt = _INTEGER_TYPES.get(int(kind))
+    if fmt is None:
+        return float(value)
+    raw = struct.pack("<f", value)
+    return float(struct.unpack("<" + fmt, raw[: struct.calcsize(fmt)])[0])
+
+
+def wire_value(value: float, kind: int) -> float:
+    """``value`` as ``PARAM_SET`` carries it (:func:`param_value`'s inverse)."""
+    fmt = _INTEGER_TYPES.get(int(kind))
+    if fmt is None:
+        return float(value)
+    raw = struct.pack("<" + fmt, int(round(value))).ljust(4, b"\0")
+    return float(struct.unpack("<f", raw)[0])
+
+
+def _same(a: float, b: float, kind: int) -> bool:
+    if int(kind) in _INTEGER_TYPES:
+        return int(round(a)) == int(round(b))
+    return bool(np.float32(a) == np.float32(b))
+
+
+_TYPE_NAMES = {1: "UINT8", 2: "INT8", 3: "UINT16", 4: "INT16", 5: "UINT32", 6: "INT32", 9: "REAL32"}
+
+
+@dataclass
+class LoadReport:
+    """What :meth:`GroundStation.load` found, by parameter name."""
+
+    taken: list[str] = field(default_factory=list)
+    """Set, and read back equal."""
+    refused: dict[str, str] = field(default_factory=dict)
+    """Known to the flight controller, not taken: why, in words."""
+    unknown: list[str] = field(default_factory=list)
+    """Not parameters of the flight controller (with a close name, where one is)."""
+    hints: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.refused and not self.unknown
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "taken": self.taken,
+            "refused": self.refused,
+            "unknown": self.unknown,
+            "did_you_mean": self.hints,
+        }
 
 
 def _param_id(name: str) -> bytes:
@@ -113,8 +172,12 @@ class GroundStation:
     def param_list(self, timeout_s: float | None = None) -> dict[str, float]:
         """Every parameter, by ``PARAM_REQUEST_LIST`` (``timeout_s``: for the first
         value, and again for the rest; the ground station's by default)."""
+        return {name: value for name, (value, _) in self.param_table(timeout_s).items()}
+
+    def param_table(self, timeout_s: float | None = None) -> dict[str, tuple[float, int]]:
+        """Every parameter and its ``MAV_PARAM_TYPE``, by ``PARAM_REQUEST_LIST``."""
         timeout_s = self.timeout_s if timeout_s is None else timeout_s
-        values: dict[str, float] = {}
+        values: dict[str, tuple[float, int]] = {}
         total: int | None = None
         request = self.link.mav.param_request_list_encode(self.fc_system, self.fc_component)
 
@@ -122,7 +185,8 @@ class GroundStation:
             nonlocal total
             if m.get_type() != "PARAM_VALUE":
                 return False
-            values[text(m.param_id)] = float(m.param_value)
+            kind = int(m.param_type)
+            values[text(m.param_id)] = (param_value(m.param_value, kind), kind)
             total = m.param_count
             return True
 
@@ -141,23 +205,87 @@ class GroundStation:
         request = self.link.mav.param_request_read_encode(
             self.fc_system, self.fc_component, _param_id(name), -1
         )
-        return float(self._parameter(name, "reading", request).param_value)
+        m = self._parameter(name, "reading", request)
+        return param_value(m.param_value, m.param_type)
 
-    def param_set(self, name: str, value: float) -> float:
-        """Set a parameter; return the value the flight controller reports back."""
+    def param_set(self, name: str, value: float, kind: int | None = None) -> float:
+        """Set a parameter; return the value the flight controller reports back.
+
+        ``kind`` is its ``MAV_PARAM_TYPE`` (the flight controller's, read first, when
+        not given: PX4 ignores a ``PARAM_SET`` of another type)."""
+        if kind is None:
+            m = self._parameter(
+                name,
+                "reading",
+                self.link.mav.param_request_read_encode(
+                    self.fc_system, self.fc_component, _param_id(name), -1
+                ),
+            )
+            kind = int(m.param_type)
         request = self.link.mav.param_set_encode(
-            self.fc_system,
-            self.fc_component,
-            _param_id(name),
-            float(value),
-            mavlink.MAV_PARAM_TYPE_REAL32,
+            self.fc_system, self.fc_component, _param_id(name), wire_value(value, kind), kind
         )
-        got = float(self._parameter(name, "setting", request).param_value)
-        if np.float32(got) != np.float32(value):
+        m = self._parameter(name, "setting", request)
+        got = param_value(m.param_value, m.param_type)
+        if not _same(got, value, kind):
             raise ConfigError(
                 f"the flight controller kept {name} = {got:g} (refused {float(value):g})"
             )
         return got
+
+    def load(
+        self,
+        params: Sequence[tuple[str, float, int]],
+        progress: Callable[[int, int], None] | None = None,
+    ) -> LoadReport:
+        """Upload ``(name, value, MAV_PARAM_TYPE)`` triples and read each back.
+
+        The flight controller's list says which names it knows and their types
+        (PX4 answers no ``PARAM_SET`` of an unknown name, or of a known one with another
+        type). Each known one is set (its echo awaited, with retries), then read back
+        with ``PARAM_REQUEST_READ``; one whose type differs, or that reads back another
+        value, is refused. ``progress`` is called with (done, total) after each.
+        """
+        table = self.param_table()
+        report = LoadReport()
+        known = list(table)
+        for name, _, _ in params:
+            if name not in table:
+                report.unknown.append(name)
+                close = difflib.get_close_matches(name, known, n=1)
+                if close:
+                    report.hints[name] = close[0]
+        todo = [(n, v, k) for n, v, k in params if n in table]
+        for done, (name, value, kind) in enumerate(todo, 1):
+            theirs = table[name][1]
+            if int(kind) != theirs:
+                report.refused[name] = (
+                    f"type {_TYPE_NAMES.get(int(kind), kind)} in the file, "
+                    f"{_TYPE_NAMES.get(theirs, theirs)} on the flight controller"
+                )
+            else:
+                try:
+                    self.param_set(name, value, theirs)
+                except ConfigError as e:
+                    report.refused[name] = str(e).removeprefix("the flight controller ")
+                except LinkError:
+                    report.refused[name] = "no answer to setting it"
+            if progress is not None:
+                progress(done, 2 * len(todo))
+        for done, (name, value, _kind) in enumerate(todo, len(todo) + 1):
+            if name not in report.refused:
+                try:
+                    back = self.param_get(name)
+                except (ConfigError, LinkError):
+                    report.refused[name] = "no answer to reading it back"
+                else:
+                    if _same(back, value, table[name][1]):
+                        report.taken.append(name)
+                    else:
+                        report.refused[name] = f"reads back {back:g}, not {value:g}"
+            if progress is not None:
+                progress(done, 2 * len(todo))
+        return report
 
     def arm(self, armed: bool = True) -> None:
         """Arm or disarm (``MAV_CMD_COMPONENT_ARM_DISARM``), acknowledged."""
