@@ -15,14 +15,18 @@ cnp.import_array()
 def observe(cnp.ndarray outputs_, cnp.ndarray y0_, cnp.ndarray peak_, cnp.ndarray rise_,
             cnp.ndarray target_, cnp.ndarray prev_y_, int j, double sign, double prev_t,
             double t, double start):
-    """One tick of an open step, for outputs (B, 4) at ``t`` [us]. ``peak`` (B, 4) keeps
-    the signed deviation from ``y0`` of largest magnitude; ``rise`` (B,), NaN until the
+    """One tick of an open step, for signals (B, W) at ``t`` [us]: the four outputs,
+    then (W = 7) the body rates. ``peak`` (B, 4) keeps each output's signed deviation
+    from ``y0`` (B, W) of largest magnitude; ``rise`` (B,), NaN until the
     output ``j`` crosses ``target`` (B,) in the direction ``sign``, then the crossing's
     time after ``start`` [s], interpolated linearly between the previous tick
     (``prev_t``, ``prev_y``) and this one; ``prev_y`` becomes this tick's output ``j``."""
     cdef Py_ssize_t B = cnp.PyArray_DIM(outputs_, 0), b, i
-    cdef double* y = _data(outputs_, 4 * B, False)
-    cdef double* y0 = _data(y0_, 4 * B, False)
+    cdef Py_ssize_t W = cnp.PyArray_DIM(outputs_, 1) if cnp.PyArray_NDIM(outputs_) == 2 else 0
+    if W < 4 or not 0 <= j < W:
+        raise ValueError(f"kernel argument: expected (B, W >= 4) signals and 0 <= j < W")
+    cdef double* y = _data(outputs_, W * B, False)
+    cdef double* y0 = _data(y0_, W * B, False)
     cdef double* peak = _data(peak_, 4 * B, True)
     cdef double* rise = _data(rise_, B, True)
     cdef double* target = _data(target_, B, False)
@@ -30,10 +34,10 @@ def observe(cnp.ndarray outputs_, cnp.ndarray y0_, cnp.ndarray peak_, cnp.ndarra
     cdef double dev, yj, frac, crossing
     for b in range(B):
         for i in range(4):
-            dev = y[4 * b + i] - y0[4 * b + i]
+            dev = y[W * b + i] - y0[W * b + i]
             if fabs(dev) > fabs(peak[4 * b + i]):
                 peak[4 * b + i] = dev
-        yj = y[4 * b + j]
+        yj = y[W * b + j]
         if isnan(rise[b]) and sign * (yj - target[b]) >= 0:
             frac = (target[b] - prev_y[b]) / (1.0 if yj == prev_y[b] else yj - prev_y[b])
             if frac < 0.0:

@@ -24,8 +24,15 @@ from typing import Any
 
 import numpy as np
 
-from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
-from vsqp_link.analysis.steps import RISE_FRACTION, SETTLE_AVERAGE_S, StepResult, is_unsettled
+from vsqp_link.airframe import OUTPUTS
+from vsqp_link.analysis.steps import (
+    RISE_FRACTION,
+    SETTLE_AVERAGE_S,
+    STEPPED_AXES,
+    STEPPED_HOVER,
+    StepResult,
+    is_unsettled,
+)
 from vsqp_link.errors import ConfigError
 from vsqp_link.serialize import fields_json
 
@@ -34,6 +41,7 @@ __all__ = [
     "StepStatistics",
     "StepSummary",
     "group_steps",
+    "indi_peaks",
     "peak_az_ratios",
     "step_statistics",
     "summarize_steps",
@@ -65,7 +73,9 @@ _STATISTICS_JSON = (
 
 @dataclass(frozen=True)
 class Repetition:
-    """One step of one run: times from the step start [s] and outputs (T, 4)."""
+    """One step of one run: times from the step start [s] and the signals of
+    :data:`~vsqp_link.analysis.steps.STEPPED_AXES` (T, 7): the outputs, then the body
+    rates (T, 4: the outputs only, in a log that steps no rate)."""
 
     controller: str
     sequence: str
@@ -90,8 +100,8 @@ class StepStatistics:
     amplitude: float
     repetitions: int
     t_s: np.ndarray  # (T,)
-    mean: np.ndarray  # (T, 4), deviations from the step start, filtered
-    std: np.ndarray  # (T, 4); NaN with one repetition (no spread to estimate)
+    mean: np.ndarray  # (T, 7), deviations from the step start, filtered (STEPPED_AXES)
+    std: np.ndarray  # (T, 7); NaN with one repetition (no spread to estimate)
     rise_time_s: float | None
     rise_time_std_s: float | None
     overshoot: float | None
@@ -168,7 +178,7 @@ def step_statistics(
     if not reps:
         raise ConfigError("no repetitions to analyse")
     first = reps[0]
-    j = OUTPUTS.index(first.axis)
+    j = STEPPED_AXES.index(first.axis)
     if cutoff_rad_s is not None and not 0 < cutoff_rad_s < np.pi * rate_hz:
         raise ConfigError(
             f"--cutoff {cutoff_rad_s:g} rad/s is not below the Nyquist frequency "
@@ -185,7 +195,7 @@ def step_statistics(
         # the axis before the step, as the loop's observer takes it: mean and scatter
         before = (r.t_s[:n] > -SETTLE_AVERAGE_S) & (r.t_s[:n] <= r.t_s[at_start])
         y0 = r.outputs[:n][before, j] if before.any() else r.outputs[at_start : at_start + 1, j]
-        offsets.append((float(y0.mean()) - HOVER_OUTPUTS[j], float(y0.std())))
+        offsets.append((float(y0.mean()) - STEPPED_HOVER[j], float(y0.std())))
         if cutoff_rad_s is not None:
             from scipy import signal  # imported here: scipy.signal takes a second to import
 
@@ -198,7 +208,7 @@ def step_statistics(
     rises, peaks = [], []
     for dev in stack:
         rises.append(_rise_time(t[during], dev[during, j], first.amplitude))
-        peaks.append(_signed_peak(dev[during]))
+        peaks.append(_signed_peak(dev[during, : len(OUTPUTS)]))
     mean = stack.mean(axis=0)
     # one repetition has no spread to estimate: NaN and None, never a reassuring 0
     std = stack.std(axis=0, ddof=1) if len(reps) > 1 else np.full_like(mean, np.nan)
@@ -296,15 +306,50 @@ def peak_az_ratios(
     return out
 
 
-def summarize_steps(steps: list[StepResult]) -> list[StepSummary]:
+def _step_key(axis: str, amplitude: float) -> tuple[str, float]:
+    return axis, float(f"{amplitude:.9g}")
+
+
+def indi_peaks(stats: list[StepStatistics]) -> dict[tuple[str, float], float]:
+    """INDI's mean peak a_z by step (axis, amplitude): what another run's coupling is
+    held against when its own log has no INDI (``--compare LOG``)."""
+    return {
+        _step_key(s.axis, s.amplitude): s.peak_az_mean
+        for s in stats
+        if s.controller == "indi" and s.axis != "a_z"
+    }
+
+
+def against_indi(
+    ratio: float | None,
+    controller: str,
+    axis: str,
+    amplitude: float,
+    peak: float,
+    indi: dict[tuple[str, float], float] | None,
+) -> float | None:
+    """``ratio``, or where it is None, ``peak`` against INDI's on the same step in
+    ``indi`` (:func:`indi_peaks` of another log)."""
+    if ratio is not None or indi is None or controller == "indi":
+        return ratio
+    ref = indi.get(_step_key(axis, amplitude))
+    return abs(peak) / abs(ref) if ref else None
+
+
+def summarize_steps(
+    steps: list[StepResult], indi: dict[tuple[str, float], float] | None = None
+) -> list[StepSummary]:
     """The repetitions of each step (controller, axis, amplitude): mean and spread of the
-    rise time and of the peak a_z, and the peak against INDI's on the same step."""
+    rise time and of the peak a_z, and the peak against INDI's on the same step (in
+    ``steps``, or else in ``indi``, :func:`indi_peaks` of another log)."""
     groups = group_steps(steps)
     peaks = {
         (c, axis, amp): float(np.mean([s.peak_az for s in g]))
         for (c, axis, amp), g in groups.items()
     }
-    ratios = peak_az_ratios(peaks)
+    ratios = {
+        key: against_indi(r, *key, peaks[key], indi) for key, r in peak_az_ratios(peaks).items()
+    }
     out = []
     for key, group in groups.items():
         rises = [s.rise_time_s for s in group if s.rise_time_s is not None]

@@ -3,7 +3,9 @@
 For each step: the rise time on the stepped axis (time to ``1 - 1/e``, about 63 %, of
 the commanded amplitude, interpolated between samples) and the largest deviation of
 ``a_z`` from its value at the step start (signed, m/s^2, positive down in FRD), both
-from the ground-truth outputs. Also the fraction of the step's ticks in which some
+from the ground truth. The stepped axis is a controlled output or a body rate
+(:data:`STEPPED_AXES`): a rate step is how a controller that is given no acceleration
+reference (PX4's) is stepped. Also the fraction of the step's ticks in which some
 actuator command sat at a limit: figures of a step whose allocation was clipped
 compare laws less than they seem to. And how far from hover the stepped axis was at the
 step start (``start_offset``): a step that starts while the vehicle has not settled
@@ -18,12 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
+from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUT_UNITS, OUTPUTS
 from vsqp_link.kernels import load
 from vsqp_link.serialize import fields_json, jsonable
 
 __all__ = [
     "RISE_FRACTION",
+    "STEPPED_AXES",
+    "STEPPED_HOVER",
+    "STEPPED_UNITS",
     "SETTLE_AVERAGE_S",
     "UNSETTLED_FRACTION",
     "UNSETTLED_SPREADS",
@@ -33,6 +38,11 @@ __all__ = [
     "StepResult",
     "is_unsettled",
 ]
+
+STEPPED_AXES: tuple[str, ...] = (*OUTPUTS, "p", "q", "r")
+"""What a step's figures are measured on: the outputs, then the body rates [rad/s]."""
+STEPPED_HOVER: tuple[float, ...] = (*HOVER_OUTPUTS, 0.0, 0.0, 0.0)
+STEPPED_UNITS: tuple[str, ...] = (*OUTPUT_UNITS, "rad/s", "rad/s", "rad/s")
 
 RISE_FRACTION = 1.0 - math.exp(-1.0)
 """Fraction of the step that defines the rise time: one time constant of a first order."""
@@ -95,17 +105,28 @@ class StepResult:
         )
 
 
+def _signals(outputs: np.ndarray, rates: np.ndarray | None, j: int) -> np.ndarray:
+    """What a step on axis ``j`` of :data:`STEPPED_AXES` observes: the outputs (B, 4),
+    and for a rate step the body rates after them (B, 7)."""
+    if j < len(OUTPUTS):
+        return outputs
+    if rates is None:
+        raise ValueError("a rate step needs the body rates")
+    return np.concatenate((outputs, rates), axis=1)
+
+
 class _Open:
     def __init__(self, marker_time_us: int, axis: str, amplitude: float, y0: np.ndarray) -> None:
         self.start_us = marker_time_us
         self.axis = axis
-        self.j = OUTPUTS.index(axis)
+        self.j = STEPPED_AXES.index(axis)
         self.amplitude = amplitude
         self.y0 = y0 = np.array(y0, dtype=float)  # the kernel's own copy
         self.target = y0[:, self.j] + RISE_FRACTION * amplitude
         batch = y0.shape[0]
         self.rise = np.full(batch, np.nan)
-        self.peak = np.zeros_like(y0)  # signed deviation of largest magnitude, per output
+        # signed deviation of largest magnitude, per output
+        self.peak = np.zeros((batch, len(OUTPUTS)))
         self.sign = math.copysign(1.0, amplitude) if amplitude else 1.0
         self.prev_t = marker_time_us
         self.prev_y = y0[:, self.j].copy()
@@ -121,23 +142,23 @@ class StepObserver:
     def __init__(self) -> None:
         self.results: list[StepResult] = []
         self._open: dict[int, _Open] = {}
-        # the last ticks' outputs, for the stepped axis's mean and scatter before a step
-        # (a deque: no numpy work on the ticks between steps)
-        self._history: deque[tuple[int, np.ndarray]] = deque(maxlen=256)
+        # the last ticks' outputs and rates, for the stepped axis's mean and scatter
+        # before a step (a deque: no numpy work on the ticks between steps)
+        self._history: deque[tuple[int, np.ndarray, np.ndarray | None]] = deque(maxlen=256)
         self._controller = ""
         self._sequence = ""
         self._kernel = load("vsqp_link.analysis._kernel")
 
-    def observe(self, time_us: int, outputs: np.ndarray) -> None:
-        """Ground-truth outputs (B, 4) at ``time_us``."""
-        self._history.append((time_us, outputs))
+    def observe(self, time_us: int, outputs: np.ndarray, rates: np.ndarray | None = None) -> None:
+        """Ground-truth outputs (B, 4) and body rates (B, 3) at ``time_us``."""
+        self._history.append((time_us, outputs, rates))
         if not self._open:
             return
         if outputs.dtype != np.float64 or not outputs.flags.c_contiguous:
             outputs = np.ascontiguousarray(outputs, dtype=float)
         for s in self._open.values():
             self._kernel.observe(
-                outputs,
+                _signals(outputs, rates, s.j),
                 s.y0,
                 s.peak,
                 s.rise,
@@ -170,13 +191,15 @@ class StepObserver:
         controller: str,
         sequence: str,
         outputs: np.ndarray,
+        rates: np.ndarray | None = None,
     ) -> None:
         self._controller, self._sequence = controller, sequence
-        step = _Open(time_us, axis, amplitude, outputs)
+        j = STEPPED_AXES.index(axis)
+        step = _Open(time_us, axis, amplitude, _signals(outputs, rates, j))
         since = time_us - SETTLE_AVERAGE_S * 1e6
-        recent = [y[:, step.j] for t, y in self._history if since < t <= time_us]
-        before = np.array(recent) if recent else outputs[None, :, step.j]
-        step.start_offset = before.mean(axis=0) - HOVER_OUTPUTS[step.j]
+        recent = [_signals(y, w, j)[:, j] for t, y, w in self._history if since < t <= time_us]
+        before = np.array(recent) if recent else step.y0[None, :, j]
+        step.start_offset = before.mean(axis=0) - STEPPED_HOVER[step.j]
         step.start_spread = before.std(axis=0)
         self._open[index] = step
 

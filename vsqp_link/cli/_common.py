@@ -21,15 +21,13 @@ from rich.table import Table
 
 from vsqp_link.airframe import (
     MAX_RATE_HZ,
-    OUTPUT_UNITS,
-    OUTPUTS,
     Airframe,
     default_airframe,
     default_airframe_text,
     parse_airframe,
 )
 from vsqp_link.analysis.repetitions import group_steps
-from vsqp_link.analysis.steps import HoldResult, StepResult
+from vsqp_link.analysis.steps import STEPPED_AXES, STEPPED_UNITS, HoldResult, StepResult
 from vsqp_link.control import (
     ActuatorGain,
     Allocation,
@@ -146,7 +144,7 @@ def _unsettled_note(
     controller: str, axis: str, amplitude: float, unsettled: int, steps: int, worst: float
 ) -> str:
     """The note on steps that started before the vehicle settled (``hil``, ``analyze``)."""
-    unit = OUTPUT_UNITS[OUTPUTS.index(axis)]
+    unit = STEPPED_UNITS[STEPPED_AXES.index(axis)]
     which = "the step" if steps == 1 else f"{unsettled} of {steps} steps"
     return (
         f"note: {controller} {axis} {amplitude:+g}: {which} started before the vehicle "

@@ -140,6 +140,13 @@ def logs_analyze(
     ] = "40",
     axis: Annotated[str | None, typer.Option(help="Only steps on this axis.")] = None,
     controller: Annotated[str | None, typer.Option(help="Only this controller.")] = None,
+    compare: Annotated[
+        Path | None,
+        typer.Option(
+            help="A log whose INDI steps the coupling is held against, where this "
+            "log has none (a PX4 flight against yaw-rate-step, say)."
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Step statistics over repetitions: mean, std, rise, overshoot, settling, coupling."""
@@ -148,7 +155,12 @@ def logs_analyze(
 
     with _progress(quiet=as_json) as bar:
         stats = analyze_log(
-            _existing(log), _cutoff(cutoff, "rad/s"), axis, controller, _steps_read(bar)
+            _existing(log),
+            _cutoff(cutoff, "rad/s"),
+            axis,
+            controller,
+            _steps_read(bar),
+            None if compare is None else _existing(compare),
         )
     # what went wrong in the runs (a failsafe, a late reference) changes what the steps show
     warned = read_warnings(log)

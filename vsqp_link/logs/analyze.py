@@ -20,9 +20,12 @@ from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.repetitions import (
     Repetition,
     StepStatistics,
+    against_indi,
+    indi_peaks,
     peak_az_ratios,
     step_statistics,
 )
+from vsqp_link.analysis.steps import STEPPED_AXES
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import CdrLayout
 from vsqp_link.logs.reader import TICK, open_log, read_markers
@@ -49,8 +52,10 @@ def read_repetitions(
     default it stops at the end, so that what the outer loops do after a step (and the
     zero-phase filter would smear backwards) stays out of the step's figures.
     """
-    if axis is not None and axis not in OUTPUTS:
-        raise ConfigError(f"--axis: unknown axis {axis!r} (expected one of {', '.join(OUTPUTS)})")
+    if axis is not None and axis not in STEPPED_AXES:
+        raise ConfigError(
+            f"--axis: unknown axis {axis!r} (expected one of {', '.join(STEPPED_AXES)})"
+        )
     with open_log(path) as reader:
         summary = reader.get_summary()
         if summary is None:
@@ -117,15 +122,18 @@ def read_repetitions(
 
 
 def _outputs(layout: CdrLayout) -> Callable[[bytes], np.ndarray]:
-    """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]`` of a tick's (or a format-1
-    truth message's) bytes, read from the floats the schema places them at."""
+    """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]`` and the body rates
+    ``[p, q, r]`` (:data:`~vsqp_link.analysis.steps.STEPPED_AXES`) of a tick's bytes, read
+    from the floats the schema places them at; of a format-1 truth message, the outputs
+    (its logs step no rate)."""
     if "outputs" in layout.slices:  # format 1: the truth message has them
         start, _ = layout.slices["outputs"]
         index = np.arange(start, start + len(OUTPUTS))
     else:
         force, _ = layout.slices["truth.specific_force_m_s2"]
         accel, _ = layout.slices["truth.angular_accel_rad_s2"]
-        index = np.array([force + 2, accel, accel + 1, accel + 2])
+        rates, _ = layout.slices["truth.rates_rad_s"]
+        index = np.array([force + 2, accel, accel + 1, accel + 2, rates, rates + 1, rates + 2])
     return lambda data: layout.floats(data)[index]
 
 
@@ -135,8 +143,11 @@ def analyze_log(
     axis: str | None = None,
     controller: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    compare: str | Path | None = None,
 ) -> list[StepStatistics]:
-    """Statistics per controller x sequence x step, with peaks relative to INDI's."""
+    """Statistics per controller x sequence x step, with peaks relative to INDI's (in
+    this log, or else, on the same axis and amplitude, in the log ``compare``)."""
+    indi = None if compare is None else indi_peaks(analyze_log(compare, cutoff_rad_s, axis, "indi"))
     reps, rate = read_repetitions(path, axis=axis, controller=controller, progress=progress)
     groups: dict[tuple[str, str, str, float], list[Repetition]] = defaultdict(list)
     for r in reps:
@@ -146,6 +157,16 @@ def analyze_log(
         {(s.controller, s.axis, (s.sequence, s.amplitude)): s.peak_az_mean for s in stats}
     )
     return [
-        replace(s, peak_az_ratio_to_indi=ratios[s.controller, s.axis, (s.sequence, s.amplitude)])
+        replace(
+            s,
+            peak_az_ratio_to_indi=against_indi(
+                ratios[s.controller, s.axis, (s.sequence, s.amplitude)],
+                s.controller,
+                s.axis,
+                s.amplitude,
+                s.peak_az_mean,
+                indi,
+            ),
+        )
         for s in stats
     ]
