@@ -470,3 +470,159 @@ class Px4HitlPeer(_PeerBase):
         if result is not None:  # MavlinkReceiver::acknowledge via Commander::answer_command
             mav.command_ack_send(m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent())
             self.book.r.acks.append((int(m.command), int(result)))
+
+
+# commander/px4_custom_mode.h: main modes and AUTO's sub modes in HEARTBEAT.custom_mode.
+MAIN_OFFBOARD, MAIN_AUTO, AUTO_LOITER, AUTO_LAND = 6, 4, 3, 6
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+@dataclass
+class OffboardReport:
+    setpoints: list[tuple[int, str, tuple[float, ...]]] = field(default_factory=list)
+    """(clock us, SET_POSITION_TARGET_LOCAL_NED or SET_ATTITUDE_TARGET, values)."""
+    modes: list[tuple[int, int]] = field(default_factory=list)
+    """(clock us, custom_mode) at each change."""
+    commands: list[tuple[int, int, int]] = field(default_factory=list)
+    """(clock us, command, MAV_RESULT) of each COMMAND_LONG."""
+    left_offboard_us: int | None = None
+
+
+class Px4OffboardPeer:
+    """PX4's API link (SITL's `mavlink start -m onboard -u 14580 -o 14540`) and the
+    commander's offboard rules, on the clock of a `Px4SitlPeer` (PX4's lockstep clock):
+
+    - offboard is available while an offboard setpoint is younger than COM_OF_LOSS_T (1 s)
+      (HealthAndArmingChecks/checks/offboardCheck.cpp); a switch to it without one is
+      refused (TEMPORARILY_REJECTED), and in it, a setpoint older than that leaves it for
+      the failsafe's hold (AUTO.LOITER);
+    - arming is taken in offboard, where the SITL peer's sensors let it arm;
+    - MAV_CMD_NAV_LAND is AUTO.LAND, and the vehicle disarms COM_DISARM_LAND (2 s) after
+      its land detector (here: 2 s after the command) sees it down;
+    - HEARTBEAT (1 Hz, custom mode as px4_custom_mode.h), LOCAL_POSITION_NED and
+      ATTITUDE (50 Hz) of the vehicle at rest at the origin, as the onboard stream sends."""
+
+    COM_OF_LOSS_T_US = 1_000_000
+    LAND_DISARM_US = 2_000_000
+
+    def __init__(self, sitl: Px4SitlPeer, pilot_port: int, sys_id: int = 1, comp_id: int = 1):
+        self.sitl, self.pilot_port = sitl, pilot_port
+        self.sys_id, self.comp_id = sys_id, comp_id
+        self.r = OffboardReport()
+        self.custom_mode = px4_custom_mode(MAIN_AUTO, AUTO_LOITER)
+        self.last_setpoint_us: int | None = None
+        self.land_at_us: int | None = None
+        self._lock, self._stop = threading.Lock(), threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._main, name="Px4OffboardPeer", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> OffboardReport:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        return self.r
+
+    def _clock(self) -> int:
+        return self.sitl.report().clock_us
+
+    def _set_mode(self, clock: int, mode: int) -> None:
+        if mode != self.custom_mode:
+            self.custom_mode = mode
+            self.r.modes.append((clock, mode))
+
+    def _main(self) -> None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        sock.setblocking(False)
+        dest = ("127.0.0.1", self.pilot_port)
+        mav = mavlink.MAVLink(None, srcSystem=self.sys_id, srcComponent=self.comp_id)
+        mav.robust_parsing = True
+
+        def send(msg: Any) -> None:
+            try:
+                sock.sendto(msg.pack(mav), dest)
+            except OSError:
+                pass
+
+        next_beat = next_state = -1
+        try:
+            while not self._stop.is_set():
+                clock = self._clock()
+                armed = self.sitl.report().armed
+                with self._lock:
+                    if (
+                        self.custom_mode == px4_custom_mode(MAIN_OFFBOARD)
+                        and self.last_setpoint_us is not None
+                        and clock - self.last_setpoint_us > self.COM_OF_LOSS_T_US
+                    ):
+                        self.r.left_offboard_us = clock
+                        self._set_mode(clock, px4_custom_mode(MAIN_AUTO, AUTO_LOITER))
+                    if (
+                        self.land_at_us is not None
+                        and clock - self.land_at_us > self.LAND_DISARM_US
+                    ):
+                        self.sitl.disarm()
+                        self.land_at_us = None
+                    if clock >= next_beat or next_beat < 0:
+                        next_beat = clock + 1_000_000
+                        base = CUSTOM | (ARMED if armed else 0)
+                        send(mav.heartbeat_encode(2, 12, base, self.custom_mode, 4))
+                    if clock >= next_state:
+                        next_state = clock + 20_000
+                        ms = clock // 1000
+                        send(mav.local_position_ned_encode(ms, 0, 0, 0, 0, 0, 0))
+                        send(mav.attitude_encode(ms, 0, 0, 0, 0, 0, 0))
+                if not select.select([sock], [], [], 0.002)[0]:
+                    continue
+                try:
+                    data = sock.recv(65535)
+                except BlockingIOError:
+                    continue
+                with self._lock:
+                    for m in mav.parse_buffer(data) or []:
+                        self._handle(mav, send, m, self._clock())
+        finally:
+            sock.close()
+
+    def _handle(self, mav: Any, send: Callable[[Any], None], m: Any, clock: int) -> None:
+        kind = m.get_type()
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self.last_setpoint_us = clock
+            self.r.setpoints.append((clock, kind, (m.x, m.y, m.z, m.yaw)))
+        elif kind == "SET_ATTITUDE_TARGET":
+            self.last_setpoint_us = clock
+            values = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
+            self.r.setpoints.append((clock, kind, values))
+        elif kind == "COMMAND_LONG":
+            result = self._command(m, clock)
+            self.r.commands.append((clock, m.command, result))
+            send(mav.command_ack_encode(m.command, result, 0, 0, m.get_srcSystem(), 0))
+
+    def _command(self, m: Any, clock: int) -> int:
+        recent = (
+            self.last_setpoint_us is not None
+            and clock - self.last_setpoint_us <= self.COM_OF_LOSS_T_US
+        )
+        if m.command == mavlink.MAV_CMD_DO_SET_MODE and int(m.param2) == MAIN_OFFBOARD:
+            if not recent:
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            self._set_mode(clock, px4_custom_mode(MAIN_OFFBOARD))
+            return mavlink.MAV_RESULT_ACCEPTED
+        if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if m.param1 < 0.5:
+                self.sitl.disarm()
+                return mavlink.MAV_RESULT_ACCEPTED
+            if self.custom_mode != px4_custom_mode(MAIN_OFFBOARD) or not self.sitl.arm():
+                return mavlink.MAV_RESULT_DENIED
+            return mavlink.MAV_RESULT_ACCEPTED
+        if m.command == mavlink.MAV_CMD_NAV_LAND:
+            self._set_mode(clock, px4_custom_mode(MAIN_AUTO, AUTO_LAND))
+            self.land_at_us = clock
+            return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_UNSUPPORTED

@@ -52,10 +52,15 @@ class SegmentKind(StrEnum):
     CHIRP = "chirp"
     ARM = "arm"
     DISARM = "disarm"
+    TAKEOFF = "takeoff"
+    LAND = "land"
     MOTOR = "motor"
 
 
 EXCITATIONS = (SegmentKind.STEP, SegmentKind.DOUBLET, SegmentKind.RAMP, SegmentKind.CHIRP)
+ACTIONS = (SegmentKind.ARM, SegmentKind.DISARM, SegmentKind.TAKEOFF, SegmentKind.LAND)
+"""Segments that command the flight controller: ``takeoff`` and ``land`` fly on PX4."""
+PX4_ONLY = (SegmentKind.TAKEOFF, SegmentKind.LAND)
 
 
 class Order(StrEnum):
@@ -189,6 +194,8 @@ class Segment:
     name : str
     saturate : bool
         The amplitude is beyond what the airframe can hold, on purpose.
+    height_m : float
+        Height above the ground a ``takeoff`` climbs to.
     """
 
     kind: SegmentKind
@@ -201,6 +208,7 @@ class Segment:
     motors: tuple[str, ...] = ()
     name: str = ""
     saturate: bool = False
+    height_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -238,6 +246,11 @@ class Plan:
         return any(s.kind is SegmentKind.MOTOR for s in self.segments)
 
     @property
+    def px4_flight(self) -> bool:
+        """A flight of PX4 (``takeoff`` and ``land`` segments), through offboard."""
+        return any(s.kind in PX4_ONLY for s in self.segments)
+
+    @property
     def changes_every_tick(self) -> bool:
         """Whether a ramp or chirp changes the reference at every tick."""
         return any(s.kind in (SegmentKind.RAMP, SegmentKind.CHIRP) for s in self.segments)
@@ -273,8 +286,8 @@ class Plan:
                             label,
                         )
                     )
-                elif s.kind in (SegmentKind.ARM, SegmentKind.DISARM):
-                    actions.append(Action(t, s.kind.value))
+                elif s.kind in ACTIONS:
+                    actions.append(Action(t, s.kind.value, s.height_m))
                 t += s.duration_s
             t += self.rest_s
         return Timeline(
@@ -293,7 +306,7 @@ class Plan:
         """Which law flies which repetitions, run by run."""
         kinds = self.kinds(override)
         reps = list(range(self.repetitions))
-        if self.bench:  # one open-loop run on the bench, whatever the laws
+        if self.bench or self.px4_flight:  # one run: the bench's, or PX4's own controllers
             return [(kinds[0], reps)]
         if self.order is Order.BLOCKED:
             return [(k, reps) for k in kinds]
@@ -413,6 +426,8 @@ _SEGMENT_KEYS: dict[SegmentKind, set[str]] = {
     SegmentKind.CHIRP: {"axis", "amplitude", "duration", "f0", "f1", "saturate"},
     SegmentKind.ARM: set(),
     SegmentKind.DISARM: set(),
+    SegmentKind.TAKEOFF: {"height", "duration"},
+    SegmentKind.LAND: {"duration"},
     SegmentKind.MOTOR: {"command", "duration", "motors"},
 }
 
@@ -661,6 +676,21 @@ class _Parser:
                 "duration",
             )
         kw["duration_s"] = duration
+        if kind is SegmentKind.TAKEOFF:
+            if "height" not in raw:
+                raise loc.error("missing key 'height' for a takeoff segment", "segments", i)
+            height = self.quantity(raw["height"], "length", "segments", i, "height")
+            if not 0 < height <= 100:
+                raise loc.error(
+                    f"must be above 0 and at most 100 m, got {raw['height']!r}",
+                    "segments",
+                    i,
+                    "height",
+                )
+            kw["height_m"] = height
+            return Segment(**kw)
+        if kind is SegmentKind.LAND:
+            return Segment(**kw)
         if kind is SegmentKind.MOTOR:
             kw["command_pprz"] = self.quantity(raw["command"], "command", "segments", i, "command")
             motors = raw.get("motors", [])
@@ -782,6 +812,8 @@ def plan_to_toml(plan: Plan) -> str:
         if s.kind in (SegmentKind.ARM, SegmentKind.DISARM):
             continue
         lines.append(f"duration = {_q(s.duration_s, 's')}")
+        if s.kind is SegmentKind.TAKEOFF:
+            lines.append(f"height = {_q(s.height_m, 'm')}")
         if s.kind is SegmentKind.MOTOR:
             lines.append(f"command = {_q(s.command_pprz, 'pprz')}")
             if s.motors:
@@ -824,7 +856,16 @@ def _builtin(name: str) -> Plan:
     return parse_plan(text, f"{name} (built-in)")
 
 
-BUILTIN_NAMES = ("yaw-step", "roll-step", "yaw-step-large", "hover", "paper", "motor-id")
+BUILTIN_NAMES = (
+    "yaw-step",
+    "roll-step",
+    "yaw-step-large",
+    "hover",
+    "paper",
+    "motor-id",
+    "yaw-rate-step",
+    "px4-yaw-step",
+)
 
 
 class _Library(dict[str, Plan]):

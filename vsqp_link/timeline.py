@@ -159,10 +159,12 @@ class Limits:
 
 @dataclass(frozen=True)
 class Action:
-    """A command to the flight controller at ``time_s``: ``arm`` or ``disarm``."""
+    """A command to the flight controller at ``time_s``: ``arm``, ``disarm``, and on
+    PX4 ``takeoff`` (to ``height_m`` above the ground) and ``land``."""
 
     time_s: float
     kind: str
+    height_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -224,6 +226,8 @@ class EventKind(StrEnum):
     STEP_END = "step_end"
     ARM = "arm"
     DISARM = "disarm"
+    TAKEOFF = "takeoff"
+    LAND = "land"
 
 
 @dataclass(frozen=True)
@@ -234,6 +238,7 @@ class Event:
     kind: EventKind
     step_index: int
     step: Step | None
+    action: Action | None = None
 
 
 def _reference(values: np.ndarray, active: np.ndarray) -> Reference:
@@ -259,7 +264,7 @@ class Schedule:
             events.append(Event(int(round(s.start_s * rate_hz)), EventKind.STEP_START, i, s))
             events.append(Event(int(round(s.end_s * rate_hz)), EventKind.STEP_END, i, s))
         for a in sequence.actions:
-            events.append(Event(int(round(a.time_s * rate_hz)), EventKind(a.kind), -1, None))
+            events.append(Event(int(round(a.time_s * rate_hz)), EventKind(a.kind), -1, None, a))
         # at one tick, ends before starts, so that back-to-back steps hand over cleanly
         events.sort(key=lambda e: (e.tick, e.kind is EventKind.STEP_START))
         self.events = tuple(events)

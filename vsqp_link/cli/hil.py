@@ -124,6 +124,14 @@ def hil(
             callback=_url,
         ),
     ] = None,
+    offboard: Annotated[
+        str,
+        typer.Option(
+            help="PX4's API link, where a sequence that takes off flies PX4 through "
+            "offboard setpoints (PX4 SITL streams it to UDP 14540).",
+            callback=_url,
+        ),
+    ] = "udpin:127.0.0.1:14540",
     timeout: Annotated[
         float,
         typer.Option(
@@ -164,6 +172,13 @@ def hil(
     ] = 30.0,
     rt_priority: _RtPriorityOption = 10,
     live: _LiveOption = None,
+    compare: Annotated[
+        Path | None,
+        typer.Option(
+            help="A log whose INDI steps the coupling is held against, where this run "
+            "flies none (PX4's px4-yaw-step against a yaw-rate-step log, say).",
+        ),
+    ] = None,
     live_wait: Annotated[
         float | None,
         typer.Option(
@@ -214,6 +229,15 @@ def hil(
         af = _with_rate(af, rate)
     if duration is not None and (port is None or sequence is not None):
         raise ConfigError("--duration is for serving PX4 without a --sequence (with --port)")
+    indi = None
+    if compare is not None:  # read before flying: a log without INDI flies nothing
+        from vsqp_link.analysis.repetitions import indi_peaks
+        from vsqp_link.logs.analyze import analyze_log
+
+        if not compare.is_file():
+            raise ConfigError(f"--compare: {compare}: no such log file")
+        # the loop's figures are unfiltered: the other log's, the same
+        indi = indi_peaks(analyze_log(compare, None, controller="indi"))
     plan = resolve_plan(sequence or "yaw-step", af)
     kinds = plan.kinds(_kinds(controller) if controller else None)
     if plan.bench:
@@ -226,6 +250,11 @@ def hil(
         return
     runs = plan.runs(kinds)
     seq = runs[0][1]
+    if plan.px4_flight and port is None and not dry_run:
+        raise ConfigError(
+            f"{plan.name} takes off and lands: PX4 flies it, with --port to PX4 "
+            "(SITL: --port tcpin:127.0.0.1:4560, then start PX4)"
+        )
     configs = {
         k: _law_config(k, filter_form, cutoff, allocation, andi_gain, outer_loops) for k in kinds
     }
@@ -272,6 +301,7 @@ def hil(
             sequence_given=sequence is not None,
             duration_s=duration,
             rate_hz=rate,
+            offboard=offboard,
         )
     elif signing_key is not None or gcs is not None:
         raise ConfigError("--signing-key and --gcs need --port (a MAVLink flight controller)")
@@ -366,7 +396,7 @@ def hil(
         # repetitions of a step are one row (mean +/- std); the coupling into a_z of a
         # step on another axis is against INDI's on the same step (on an a_z step the
         # peak is the step itself: no ratio)
-        summaries = summarize_steps(steps)
+        summaries = summarize_steps(steps, indi)
         repeated = any(s.repetitions > 1 for s in summaries)
         table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
         for col in (

@@ -29,7 +29,13 @@ from typing import Protocol
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.analysis.steps import HoldObserver, HoldResult, StepObserver, StepResult
+from vsqp_link.analysis.steps import (
+    STEPPED_AXES,
+    HoldObserver,
+    HoldResult,
+    StepObserver,
+    StepResult,
+)
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil.wire import SingleWire
@@ -75,6 +81,10 @@ class FlightController(Protocol):
 
     def set_armed(self, armed: bool) -> None:
         """Arm or disarm (a sequence's ``arm`` and ``disarm`` segments)."""
+
+    def maneuver(self, kind: str, height_m: float = 0.0) -> None:
+        """A sequence's ``takeoff`` (to ``height_m`` above the ground) or ``land``
+        segment; a flight controller that flies none raises :class:`ConfigError`."""
 
     def exchange(
         self,
@@ -159,7 +169,7 @@ class _BeforeAnswer:
     def __call__(self) -> None:
         t0 = time.perf_counter()
         self.done = True
-        self.observer.observe(self.t_us, self.truth.outputs)
+        self.observer.observe(self.t_us, self.truth.outputs, self.state.rates_rad_s)
         for sink in self.sinks:
             sink.record_plant(self.t_us, self.state, self.truth, self.packet)
         self.elapsed_s = time.perf_counter() - t0
@@ -396,19 +406,23 @@ class Bridge:
         timeline: Timeline,
         run_index: int,
         reference: Reference,
+        state: PlantState,
         truth: Truth,
         outcome: RunOutcome,
         fc: FlightController,
     ) -> None:
         for e in events:
-            if e.step is None:  # arm, disarm
+            if e.step is None:  # arm, disarm, takeoff, land
                 self._emit(Marker(t_us, e.kind.value, label, timeline.name, run_index, reference))
-                fc.set_armed(e.kind is EventKind.ARM)
+                if e.kind in (EventKind.ARM, EventKind.DISARM):
+                    fc.set_armed(e.kind is EventKind.ARM)
+                else:
+                    fc.maneuver(e.kind.value, e.action.height_m if e.action else 0.0)
                 continue
             # steps are step_start / step_end; other shapes segment_start / segment_end,
-            # with the shape in the note: the step analysis reads only steps
-            # (the step analysis measures inner-loop outputs: outer-loop steps are segments)
-            is_step = e.step.shape == "step" and e.step.inner
+            # with the shape in the note: the step analysis reads only steps (of the
+            # outputs and the body rates: attitude steps are segments)
+            is_step = e.step.shape == "step" and e.step.axis in STEPPED_AXES
             marker_kind = e.kind.value if is_step else e.kind.value.replace("step", "segment")
             note = (
                 e.step.label if is_step else " ".join(x for x in (e.step.shape, e.step.label) if x)
@@ -446,6 +460,7 @@ class Bridge:
                     label,
                     timeline.name,
                     truth.outputs,
+                    state.rates_rad_s,
                 )
 
     def fly(
@@ -522,6 +537,7 @@ class Bridge:
                         timeline,
                         run_index,
                         reference,
+                        state,
                         truth,
                         outcome,
                         fc,
@@ -572,11 +588,20 @@ class Bridge:
             # steps that end with the timeline end here, on the final state
             t_us = start_us + tick * tick_us
             truth = next_truth
-            observer.observe(t_us, truth.outputs)
+            observer.observe(t_us, truth.outputs, state.rates_rad_s)
             if tick in events:
                 reference = self._sent(schedule.reference(tick))
                 self._events(
-                    events[tick], t_us, label, timeline, run_index, reference, truth, outcome, fc
+                    events[tick],
+                    t_us,
+                    label,
+                    timeline,
+                    run_index,
+                    reference,
+                    state,
+                    truth,
+                    outcome,
+                    fc,
                 )
         except KeyboardInterrupt:
             outcome.interrupted = True

@@ -8,6 +8,7 @@ import numpy as np
 
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import Controller, ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.errors import ConfigError
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 
 __all__ = ["LoopbackFlightController"]
@@ -54,6 +55,10 @@ class LoopbackFlightController:
         if armed and not self.armed:
             self.controller = None
         self.armed = armed
+
+    def maneuver(self, kind: str, height_m: float = 0.0) -> None:
+        """Takeoff and land are flown by PX4 (its offboard setpoints), not here."""
+        raise ConfigError(f"a {kind} segment flies on PX4 only (hil --port to PX4)")
 
     def exchange(
         self,

@@ -432,6 +432,10 @@ class MavlinkFlightController:
             self._command_msg(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0)
         )
 
+    def maneuver(self, kind: str, height_m: float = 0.0) -> None:
+        """Takeoff and land are flown by PX4 (its offboard setpoints), not here."""
+        raise ConfigError(f"a {kind} segment flies on PX4 only (hil --port to PX4)")
+
     answers_in_wire_units = True
     """Commands come decoded from float32 controls: the bridge rounds nothing again."""
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import ControllerKind
+from vsqp_link.errors import ConfigError
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 from vsqp_link.timeline import Timeline
 
@@ -63,6 +64,10 @@ class MotorBench:
 
     def set_armed(self, armed: bool) -> None:
         pass  # the bench plays its commands, armed or not
+
+    def maneuver(self, kind: str, height_m: float = 0.0) -> None:
+        """Takeoff and land are flown by PX4 (its offboard setpoints), not here."""
+        raise ConfigError(f"a {kind} segment flies on PX4 only (hil --port to PX4)")
 
     def exchange(
         self,

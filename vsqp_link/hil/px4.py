@@ -43,6 +43,7 @@ from vsqp_link.control import ControllerKind
 from vsqp_link.errors import LinkError
 from vsqp_link.hil.link import Link
 from vsqp_link.hil.mavlink_fc import EventSink, HilSettings, MavlinkFlightController
+from vsqp_link.hil.offboard import Px4Pilot
 from vsqp_link.hil.protocol import Dialect, SensorMessages, mavlink
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 
@@ -118,6 +119,8 @@ class Px4FlightController(MavlinkFlightController):
 
     Parameters are those of :class:`MavlinkFlightController`; ``utc_start_us`` is the
     UTC time of simulation time 0 [us since 1970] (``HIL_GPS`` carries UTC).
+    ``offboard``, when given, is PX4's API link: a :class:`Px4Pilot` on it flies the
+    sequence's arm, takeoff, land and disarm segments and its rate steps.
     """
 
     dialect = Dialect.PX4
@@ -132,8 +135,20 @@ class Px4FlightController(MavlinkFlightController):
         now: Callable[[], float] = time.monotonic,
         warn: Callable[[str], None] | None = None,
         utc_start_us: int | None = None,
+        offboard: Link | None = None,
     ) -> None:
         super().__init__(link, airframe, settings, log, gcs, now, warn)
+        self.pilot = (
+            None
+            if offboard is None
+            else Px4Pilot(
+                offboard,
+                airframe,
+                lambda t, text, level: self._event(t, text, level),
+                self.settings.fc_system,
+                self.settings.fc_component,
+            )
+        )
         if utc_start_us is None:
             utc_start_us = int(time.time() * 1e6)
         self.builder = SensorMessages(
@@ -153,12 +168,25 @@ class Px4FlightController(MavlinkFlightController):
         self.kind = None
 
     def set_armed(self, armed: bool) -> None:
-        """Not on the simulator link (PX4 takes commands on its ground-station link)."""
+        """By the pilot on PX4's API link; without one, not at all (PX4 takes no
+        command on the simulator link)."""
+        if self.pilot is not None:
+            (self.pilot.arm if armed else self.pilot.disarm)(self._t_us)
+            return
         self._event(
             self._t_us,
             f"{'arm' if armed else 'disarm'}: PX4 is armed and disarmed on its "
             "ground-station link, not on the simulator's",
         )
+
+    def maneuver(self, kind: str, height_m: float = 0.0) -> None:
+        """``takeoff`` to ``height_m`` or ``land``, by the pilot."""
+        if self.pilot is None:
+            raise LinkError(f"{kind}: PX4 is flown through its API link (--offboard)")
+        if kind == "takeoff":
+            self.pilot.takeoff(self._t_us, height_m)
+        else:
+            self.pilot.land(self._t_us)
 
     def exchange(
         self,
@@ -182,6 +210,8 @@ class Px4FlightController(MavlinkFlightController):
             u, armed = self._step(t, sent)
         else:
             u, armed = self._newest(t)
+        if self.pilot is not None:
+            self.pilot.tick(t, reference)
         self._flush_out(t)
         self._flush_in(t)
         return ActuatorCommand(t, u, armed)

@@ -37,6 +37,7 @@ from vsqp_link.hil.link import Link, LinkStats, is_serial, open_link
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import MotorStepTest
+from vsqp_link.hil.offboard import OFFBOARD_URL
 from vsqp_link.hil.priority import Scheduling, realtime_priority
 from vsqp_link.hil.protocol import (
     PX4_SENSOR_HZ,
@@ -435,6 +436,9 @@ class HilOptions:
     duration_s : float, optional
     rate_hz : float, optional
         The tick rate the user asked for (``--rate``); with PX4 and none, PX4's.
+    offboard : str, optional
+        PX4's API link (``--offboard``), where a sequence that takes off flies PX4
+        through offboard setpoints (:class:`~vsqp_link.hil.offboard.Px4Pilot`).
     """
 
     port: str
@@ -446,6 +450,7 @@ class HilOptions:
     sequence_given: bool = True
     duration_s: float | None = None
     rate_hz: float | None = None
+    offboard: str = OFFBOARD_URL
 
     def budget(self, n_channels: int) -> LinkBudget:
         baud = self.baud if is_serial(self.port) else None
@@ -470,6 +475,7 @@ class HilOptions:
             "fc_system": str(s.fc_system),
             "fc_component": str(s.fc_component),
             "gcs": self.gcs or "",
+            "offboard": self.offboard if self.dialect is Dialect.PX4 else "",
             "budget": self.budget(n_channels).describe(),
         }
 
@@ -521,14 +527,21 @@ def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[Loopback
         seq = Timeline(PX4_LABEL, duration, description="PX4's simulator")
         serve = options.duration_s is None
     else:
-        stepped = [q.name for _, q in session.flights() if q.steps or q.actions]
-        if stepped:
+        seq = session.sequence
+        if flies_px4(seq):
+            inner = [s for s in seq.steps if s.axis not in PX4_STEP_AXES]
+            if inner:
+                raise ConfigError(
+                    f"sequence {seq.name} steps {inner[0].axis}: PX4 is stepped in body "
+                    f"rates ({', '.join(PX4_STEP_AXES)}), through offboard setpoints"
+                )
+        elif seq.steps or seq.actions:
             raise ConfigError(
-                f"sequence {stepped[0]} steps the references of our laws (or arms them), "
-                "which PX4 does not take: PX4 flies its own controllers. Run without "
+                f"sequence {seq.name} steps the references of our laws (or arms them), "
+                "which PX4 does not take: PX4 flies its own controllers, and a sequence "
+                "for PX4 takes off (a takeoff segment, as in px4-yaw-step). Run without "
                 "--sequence to serve PX4 as its simulator (--duration S to stop)"
             )
-        seq = session.sequence
     airframe = session.airframe
     rate = options.rate_hz or PX4_SENSOR_HZ
     if rate != airframe.control_rate_hz:
@@ -543,6 +556,15 @@ def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[Loopback
         imu=ImuConfig.px4(session.imu.seed),
     )
     return px4, serve
+
+
+PX4_STEP_AXES = ("p", "q", "r")
+"""What a sequence steps on PX4: body rates, as offboard ``SET_ATTITUDE_TARGET``."""
+
+
+def flies_px4(timeline: Timeline) -> bool:
+    """Whether ``timeline`` takes off or lands: a flight of PX4 through offboard."""
+    return any(a.kind in ("takeoff", "land") for a in timeline.actions)
 
 
 def connect_hil(
@@ -586,6 +608,11 @@ def connect_hil(
             options = dataclasses.replace(options, settings=settings, dialect=dialect)
             check_budget(options.budget(n_channels), warn)
         options = dataclasses.replace(options, dialect=dialect)
+        if dialect is not Dialect.PX4 and any(flies_px4(q) for _, q in session.flights()):
+            raise ConfigError(
+                f"sequence {session.sequence.name} takes off and lands: it flies PX4, and "
+                f"the flight controller on {options.port} is not PX4 (its HEARTBEAT)"
+            )
         return HilConnection(link, options, session, heartbeat, serve, heard)
     except BaseException:
         link.close()
@@ -627,14 +654,21 @@ def run_hil(
     airframe = session.airframe
     n_channels = int(airframe.channels.max()) + 1
     px4 = options.dialect is Dialect.PX4
-    gcs = None
+    gcs = offboard = None
     try:
         if confirm is not None:
             confirm()  # the port is open and the budget fits: ask before flying
         if options.gcs is not None:
             gcs = open_link(options.gcs)
-        kind = Px4FlightController if px4 else MavlinkFlightController
-        fc = kind(link, airframe, options.settings, gcs=gcs, warn=warn)
+        fc: MavlinkFlightController
+        if px4:
+            if flies_px4(session.sequence):
+                offboard = open_link(options.offboard, peer_system=options.settings.fc_system)
+            fc = Px4FlightController(
+                link, airframe, options.settings, gcs=gcs, warn=warn, offboard=offboard
+            )
+        else:
+            fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs, warn=warn)
         fc.fc_heartbeat = connection.heartbeat
         if watch is not None:
             watch(fc)
@@ -677,6 +711,8 @@ def run_hil(
         link.close()
         if gcs is not None:
             gcs.close()
+        if offboard is not None:
+            offboard.close()
     result = HilResult(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)})
     result.counters = fc.counters
     result.link = link.stats

@@ -1,0 +1,282 @@
+"""PX4 flown by the bridge: parameters for its control allocation and gains
+(``px4_params``), ``param load``, and sequences through offboard setpoints, against
+stand-ins written from PX4 v1.16's source (``tests/px4_peer.py``)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import run_cli
+from hil_peer import fc_process, free_tcp_port, free_udp_port
+from px4_peer import MAIN_OFFBOARD, Px4OffboardPeer, Px4SitlPeer, px4_custom_mode
+from scipy import signal
+
+from vsqp_link.airframe import GRAVITY_M_S2, default_airframe, parse_airframe
+from vsqp_link.errors import ConfigError
+from vsqp_link.hil import offboard
+from vsqp_link.hil.protocol import mavlink
+from vsqp_link.px4_params import (
+    MAV_PARAM_TYPE_INT32,
+    parse_params,
+    px4_allocation,
+    px4_parameters,
+    write_params,
+)
+
+
+def _ring(n: int) -> str:
+    """An airframe of ``n`` motors on a ring, spinning in turn, channels reversed."""
+    motors = []
+    for i in range(n):
+        a = math.radians(360 / n * i + 180 / n)
+        motors.append(
+            f"""
+[[motors]]
+name = "m{i}"
+channel = {n - 1 - i}
+position_m = [{0.4 * math.cos(a):.6f}, {0.4 * math.sin(a):.6f}, -0.05]
+yaw_sign = {1 if i % 2 else -1}
+thrust_n_per_pprz = 1.2e-3
+yaw_torque_nm_per_pprz = 0.03e-3
+prop_inertia_nm_per_pprz_s = 1e-6
+corner_frequency_rad_s = {30 + 5 * (i % 2)}
+"""
+        )
+    head = 'name = "ring"\nmass_kg = 3.0\ninertia_kg_m2 = [0.05, 0.05, 0.09]\n'
+    return head + "control_rate_hz = 250.0\n" + "".join(motors)
+
+
+HEXA = (Path(__file__).parents[1] / "docs" / "examples" / "hexa.toml").read_text()
+"""The example of a second airframe (docs/px4.md): an X hexacopter."""
+
+
+def _params(airframe) -> dict[str, float]:
+    return {p.name: p.value for p in px4_parameters(airframe)}
+
+
+@pytest.mark.parametrize("text", [None, HEXA], ids=["vsqp", "hexa"])
+def test_the_parameter_file_round_trips(text):
+    af = default_airframe() if text is None else parse_airframe(text)
+    params = px4_parameters(af)
+    back = parse_params(write_params(params, "a title"), "x.params")
+    assert [(p.name, p.type) for p in back] == [(p.name, p.type) for p in params]
+    for a, b in zip(params, back, strict=True):
+        assert np.float32(a.value) == np.float32(b.value), a.name
+    # every derived value says where it comes from, in a comment QGroundControl skips
+    assert "# MPC_THR_HOVER: weight" in write_params(params)
+
+
+@pytest.mark.parametrize("text", [None, HEXA], ids=["vsqp", "hexa"])
+def test_the_allocation_is_the_airframes_effectiveness(text):
+    """PX4's effectiveness from the generated CA_ROTORn_* (its formula, written here
+    again) equals the airframe's own F_u scaled to commands 0..1; PX4's hover thrust
+    gives the airframe's own hover trim."""
+    af = default_airframe() if text is None else parse_airframe(text)
+    p = _params(af)
+    n = int(p["CA_ROTOR_COUNT"])
+    assert n == af.n_actuators
+    e = np.zeros((6, n))
+    for i in range(n):
+        pos = np.array([p[f"CA_ROTOR{i}_P{k}"] for k in "XYZ"])
+        axis = np.array([p[f"CA_ROTOR{i}_A{k}"] for k in "XYZ"])
+        ct, km = p[f"CA_ROTOR{i}_CT"], p[f"CA_ROTOR{i}_KM"]
+        e[:3, i] = ct * np.cross(pos, axis) - ct * km * axis
+        e[3:, i] = ct * axis
+    span = np.array([m.max_pprz - m.min_pprz for m in af.motors])
+    # a_z = F_z / m; p_dot, q_dot, r_dot = moment / J (the static part of F_u)
+    np.testing.assert_allclose(e[5] / af.mass_kg / span, af.F_u[0], rtol=1e-6)
+    for j in range(3):
+        np.testing.assert_allclose(
+            e[j] / af.inertia_kg_m2[j] / span, af.F_u[j + 1], rtol=1e-6, atol=1e-12
+        )
+    # the motor channels: output c+1 runs motor i when the airframe says channel c
+    for i, c in enumerate(af.channels):
+        assert p[f"PWM_MAIN_FUNC{c + 1}"] == 101 + i
+    assert sum(1 for k, v in p.items() if k.startswith("PWM_MAIN_FUNC") and v) == n
+    # hover: the normalised collective times PX4's mix gives the airframe's trim
+    alloc = px4_allocation(af)
+    np.testing.assert_allclose(alloc.effectiveness, e, rtol=1e-6)
+    hover = alloc.mix[:, 5] * -p["MPC_THR_HOVER"]
+    np.testing.assert_allclose(hover * span, af.hover_trim, rtol=1e-6)
+    assert np.sum(-e[5] * hover) == pytest.approx(af.mass_kg * GRAVITY_M_S2)
+
+
+@pytest.mark.parametrize("axis, j", [("ROLL", 0), ("PITCH", 1), ("YAW", 2)])
+def test_the_rate_loops_cross_over_below_the_motors_with_margin(axis, j):
+    """Each rate loop with the generated gains, on the axis' plant (normalised torque to
+    body rate, through the slowest acting motor's first order): it crosses over at a
+    quarter of that motor's corner, with 60 degrees of phase margin or more."""
+    af = default_airframe()
+    p = _params(af)
+    alloc = px4_allocation(af)
+    b = alloc.torque_per_unit_nm[j] / af.inertia_kg_m2[j]
+    wm = float(af.eps_y[j + 1])
+    k = p[f"MC_{axis}RATE_K"]
+    for name in ("P", "I", "D", "FF"):
+        assert p[f"MC_{axis}RATE_{name}"] >= 0
+    assert 0.01 <= k <= 5.0 and p[f"MC_{axis}RATE_P"] <= 0.6  # PX4's documented ranges
+    kp, ki = k * p[f"MC_{axis}RATE_P"], k * p[f"MC_{axis}RATE_I"]
+    # L(s) = (kp s + ki) / s * b / (s (s / wm + 1))
+    loop = signal.TransferFunction([kp * b, ki * b], np.polymul([1, 0, 0], [1 / wm, 1]))
+    w = np.logspace(-1, 3, 20000)
+    _, h = signal.freqresp(loop, w)
+    cross = w[np.argmin(np.abs(np.abs(h) - 1))]
+    assert cross == pytest.approx(wm / 4, rel=0.1)
+    margin = 180 + np.degrees(np.angle(h[np.argmin(np.abs(np.abs(h) - 1))]))
+    assert margin > 60
+    closed = signal.TransferFunction(loop.num, np.polyadd(loop.den, loop.num))
+    assert np.all(np.real(closed.poles) < 0)
+
+
+def test_an_airframe_or_target_px4_cannot_take_is_refused():
+    with pytest.raises(ConfigError, match="13 motors; PX4's CA_ROTOR_COUNT takes at most 12"):
+        px4_parameters(parse_airframe(_ring(13)))
+    with pytest.raises(ConfigError, match="target 'x'"):
+        px4_parameters(default_airframe(), "x")
+
+
+def test_a_bad_parameter_line_is_named():
+    with pytest.raises(ConfigError, match=r"^f.params:2: expected 5 columns"):
+        parse_params("# c\n1\t1\tMPC_XY_P\n", "f.params")
+    with pytest.raises(ConfigError, match=r"^f.params:2: MPC_XY_P again \(first on line 1\)"):
+        parse_params("1 1 MPC_XY_P 1 9\n1 1 MPC_XY_P 2 9\n", "f.params")
+    with pytest.raises(ConfigError, match="not a number"):
+        parse_params("1 1 MPC_XY_P x 9\n", "f.params")
+
+
+def test_px4_params_writes_the_file(tmp_path, capsys):
+    out = tmp_path / "vsqp.params"
+    code, _, err = run_cli(capsys, "airframe", "px4-params", "-o", str(out), "--target", "hitl")
+    assert code == 0, err
+    names = {p.name: p for p in parse_params(out.read_text())}
+    assert names["HIL_ACT_FUNC1"].value == 101 and names["HIL_ACT_FUNC1"].type == 6
+    assert "PWM_MAIN_FUNC1" not in names
+
+
+def test_param_load_reports_what_the_fc_refused_and_does_not_know(tmp_path, capsys):
+    port = free_udp_port()
+    url = f"udpout:127.0.0.1:{port}"
+    f = tmp_path / "mine.params"
+    f.write_text(
+        "# a QGroundControl file\n"
+        "1\t1\tVSQP_CUTOFF\t12.5\t9\n"  # taken
+        "1\t1\tVSQP_FILT\t7\t9\n"  # refused: the fc keeps 1 (its filter forms are 0, 1)
+        f"1\t1\tVSQP_LAW\t2\t{MAV_PARAM_TYPE_INT32}\n"  # refused: the fc's is REAL32
+        "1\t1\tVSQP_CUTOF\t3\t9\n"  # unknown
+    )
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        code, out, err = run_cli(capsys, "param", "load", str(f), "--port", url, "--json")
+        code2, out2, _ = run_cli(capsys, "param", "get", "VSQP_CUTOFF", "--port", url)
+    assert code == 1, err
+    doc = json.loads(out)
+    assert doc["taken"] == ["VSQP_CUTOFF"] and doc["unknown"] == ["VSQP_CUTOF"]
+    assert doc["did_you_mean"] == {"VSQP_CUTOF": "VSQP_CUTOFF"}
+    assert set(doc["refused"]) == {"VSQP_FILT", "VSQP_LAW"}
+    assert "kept VSQP_FILT = 1" in doc["refused"]["VSQP_FILT"]
+    assert doc["refused"]["VSQP_LAW"] == "type INT32 in the file, REAL32 on the flight controller"
+    assert code2 == 0 and out2.strip() == "VSQP_CUTOFF 12.5"  # read back by another command
+
+
+_SHORT = """
+name = "px4-short"
+lead = "1 s"
+rest = "0.5 s"
+[[segments]]
+kind = "arm"
+[[segments]]
+kind = "hold"
+duration = "2.5 s"
+[[segments]]
+kind = "takeoff"
+height = "1.5 m"
+duration = "2 s"
+[[segments]]
+kind = "step"
+axis = "r"
+amplitude = "10 deg/s"
+duration = "1 s"
+[[segments]]
+kind = "hold"
+duration = "1 s"
+[[segments]]
+kind = "land"
+duration = "3 s"
+[[segments]]
+kind = "disarm"
+"""
+
+
+def _fly(tmp_path, capsys, period_us=None, monkeypatch=None):
+    seq = tmp_path / "short.toml"
+    seq.write_text(_SHORT)
+    port, pilot = free_tcp_port(), free_udp_port()
+    sitl = Px4SitlPeer(port, armed_controls=[0.1] * 4 + [0.0] * 12)
+    peer = Px4OffboardPeer(sitl, pilot)
+    if period_us is not None:
+        monkeypatch.setattr(offboard, "SETPOINT_PERIOD_US", period_us)
+    sitl.start()
+    peer.start()
+    try:
+        code, out, err = run_cli(
+            capsys, "hil", "--port", f"tcpin:127.0.0.1:{port}", "-s", str(seq),
+            "--offboard", f"udpin:127.0.0.1:{pilot}", "--json", "--out",
+            str(tmp_path / "short.mcap"),
+        )  # fmt: skip
+    finally:
+        rep = peer.stop()
+        sitl.stop()
+    return code, out, err, rep, sitl.report()
+
+
+def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, capsys):
+    code, out, err, rep, sitl = _fly(tmp_path, capsys)
+    assert code == 0, err
+    offboard_mode = px4_custom_mode(MAIN_OFFBOARD)
+    # offboard from the switch to the land command, never lost
+    assert rep.left_offboard_us is None
+    switched = next(t for t, m in rep.modes if m == offboard_mode)
+    landed = next(t for t, c, _ in rep.commands if c == mavlink.MAV_CMD_NAV_LAND)
+    assert 1.0e6 < switched < 2.0e6 and landed == pytest.approx(7.5e6, abs=12000)
+    times = np.array([t for t, _, _ in rep.setpoints])
+    # the stream starts at the arm segment and ends at the land segment, a setpoint
+    # every 50 ms of PX4's clock (on the 4 ms ticks, and read by the peer up to a tick
+    # later): far within COM_OF_LOSS_T
+    assert times[0] == pytest.approx(1.0e6, abs=12000) and times[-1] < landed
+    gaps = np.diff(times)
+    assert gaps.max() <= offboard.SETPOINT_PERIOD_US + 12000
+    assert gaps.mean() == pytest.approx(offboard.SETPOINT_PERIOD_US, rel=0.02)
+    # the commands, each accepted: offboard, arm, land (PX4 then disarmed by itself)
+    results = [(c, r) for _, c, r in rep.commands]
+    assert results[:2] == [
+        (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED),
+        (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_ACCEPTED),
+    ]
+    assert results[-1] == (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_ACCEPTED)
+    assert not sitl.armed
+    # position holds before and after the step, at 1.5 m above where it armed (z up is
+    # negative); during the step, body rates: yaw 10 deg/s, PX4's hover thrust
+    af = default_airframe()
+    pos = [(t, v) for t, k, v in rep.setpoints if k == "SET_POSITION_TARGET_LOCAL_NED"]
+    rates = [(t, v) for t, k, v in rep.setpoints if k == "SET_ATTITUDE_TARGET"]
+    assert all(v[2] == pytest.approx(-1.5) for t, v in pos if t > 3.6e6)
+    assert all(v[2] == 0.0 for t, v in pos if t < 3.4e6)
+    assert rates and all(5.5e6 <= t < 6.52e6 for t, _ in rates)
+    assert len(rates) == pytest.approx(20, abs=1)
+    hover = _params(af)["MPC_THR_HOVER"]
+    for _, (p, q, r, thrust) in rates:
+        assert (p, q) == (0.0, 0.0) and r == pytest.approx(math.radians(10), rel=1e-6)
+        assert thrust == pytest.approx(hover, rel=1e-6)
+    doc = json.loads(out)
+    assert doc["flight_controller"] == "px4"
+    assert [s["axis"] for s in doc["results"]] == ["r"]  # a PX4 step, measured
+
+
+def test_a_stream_slower_than_px4_allows_ends_the_flight_in_one_line(tmp_path, capsys, monkeypatch):
+    code, _, err, rep, _ = _fly(tmp_path, capsys, 1_500_000, monkeypatch)
+    assert rep.left_offboard_us is not None
+    assert code != 0 and err.count("\n") == 1 and "PX4 left offboard" in err
+    assert (tmp_path / "short.mcap").exists()  # what was recorded is kept
