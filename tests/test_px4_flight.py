@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 from helpers import run_cli
@@ -19,6 +20,8 @@ from vsqp_link.airframe import GRAVITY_M_S2, default_airframe, parse_airframe
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil import offboard
 from vsqp_link.hil.protocol import mavlink
+from vsqp_link.logs.reader import read_topic
+from vsqp_link.logs.schemas import SCHEMAS
 from vsqp_link.px4_params import (
     MAV_PARAM_TYPE_INT32,
     parse_params,
@@ -245,7 +248,7 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     # the stream starts at the arm segment and ends at the land segment, a setpoint
     # every 50 ms of PX4's clock (on the 4 ms ticks, and read by the peer up to a tick
     # later): far within COM_OF_LOSS_T
-    assert times[0] == pytest.approx(1.0e6, abs=12000) and times[-1] < landed
+    assert times[0] == pytest.approx(1.0e6, abs=12000) and times[-1] <= landed
     gaps = np.diff(times)
     assert gaps.max() <= offboard.SETPOINT_PERIOD_US + 12000
     assert gaps.mean() == pytest.approx(offboard.SETPOINT_PERIOD_US, rel=0.02)
@@ -273,6 +276,15 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     doc = json.loads(out)
     assert doc["flight_controller"] == "px4"
     assert [s["axis"] for s in doc["results"]] == ["r"]  # a PX4 step, measured
+    # the log's markers of the flight, each valid by the log's own schema
+    _, markers = read_topic(tmp_path / "short.mcap", "/vsqp/markers")
+    check = jsonschema.Draft202012Validator(SCHEMAS["vsqp_link.Marker"]).validate
+    for m in markers:
+        check(m)
+    kinds = [m["kind"] for m in markers]
+    assert [k for k in kinds if k in ("arm", "takeoff", "land", "disarm")] == [
+        "arm", "takeoff", "land", "disarm"
+    ]  # fmt: skip
 
 
 def test_a_stream_slower_than_px4_allows_ends_the_flight_in_one_line(tmp_path, capsys, monkeypatch):

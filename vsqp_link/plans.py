@@ -342,7 +342,7 @@ class Plan:
                             start + t,
                             s.duration_s,
                             _amplitude_text(s),
-                            kind.value,
+                            "px4" if self.px4_flight else kind.value,  # its own laws
                             r + 1,
                         )
                     )

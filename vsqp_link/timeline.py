@@ -217,6 +217,11 @@ class Timeline:
                         f"{b.start_s:g}-{b.end_s:g} s)"
                     )
 
+    @property
+    def flies_px4(self) -> bool:
+        """Whether it takes off or lands: a flight of PX4 through offboard setpoints."""
+        return any(a.kind in ("takeoff", "land") for a in self.actions)
+
     def schedule(self, rate_hz: float, hover_outputs: np.ndarray) -> Schedule:
         return Schedule(self, rate_hz, hover_outputs)
 

@@ -44,6 +44,7 @@ from vsqp_link.signals import OUTER_AXES, Reference
 
 __all__ = [
     "OFFBOARD_URL",
+    "RATE_AXES",
     "Px4Pilot",
     "SETPOINT_PERIOD_US",
     "px4_mode_name",
@@ -88,8 +89,9 @@ PX4_AUTO_MODES = {
 OFFBOARD = 6
 _POSITION_MASK = 0b0000_1101_1111_1000  # use x, y, z and yaw; ignore the rest
 _RATES_MASK = 0b1000_0000  # use body rates and thrust; ignore the attitude
-_RATE_AXES = ("p", "q", "r")
-_RATE_INDEX = [OUTER_AXES.index(a) for a in _RATE_AXES]
+RATE_AXES = ("p", "q", "r")
+"""What a sequence steps on PX4: the body rates of ``SET_ATTITUDE_TARGET``."""
+_RATE_INDEX = [OUTER_AXES.index(a) for a in RATE_AXES]
 
 
 def px4_mode_name(custom_mode: int) -> str:

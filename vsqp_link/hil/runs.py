@@ -37,7 +37,7 @@ from vsqp_link.hil.link import Link, LinkStats, is_serial, open_link
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import MotorStepTest
-from vsqp_link.hil.offboard import OFFBOARD_URL
+from vsqp_link.hil.offboard import OFFBOARD_URL, RATE_AXES
 from vsqp_link.hil.priority import Scheduling, realtime_priority
 from vsqp_link.hil.protocol import (
     PX4_SENSOR_HZ,
@@ -528,12 +528,12 @@ def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[Loopback
         serve = options.duration_s is None
     else:
         seq = session.sequence
-        if flies_px4(seq):
-            inner = [s for s in seq.steps if s.axis not in PX4_STEP_AXES]
+        if seq.flies_px4:
+            inner = [s for s in seq.steps if s.axis not in RATE_AXES]
             if inner:
                 raise ConfigError(
                     f"sequence {seq.name} steps {inner[0].axis}: PX4 is stepped in body "
-                    f"rates ({', '.join(PX4_STEP_AXES)}), through offboard setpoints"
+                    f"rates ({', '.join(RATE_AXES)}), through offboard setpoints"
                 )
         elif seq.steps or seq.actions:
             raise ConfigError(
@@ -556,15 +556,6 @@ def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[Loopback
         imu=ImuConfig.px4(session.imu.seed),
     )
     return px4, serve
-
-
-PX4_STEP_AXES = ("p", "q", "r")
-"""What a sequence steps on PX4: body rates, as offboard ``SET_ATTITUDE_TARGET``."""
-
-
-def flies_px4(timeline: Timeline) -> bool:
-    """Whether ``timeline`` takes off or lands: a flight of PX4 through offboard."""
-    return any(a.kind in ("takeoff", "land") for a in timeline.actions)
 
 
 def connect_hil(
@@ -608,7 +599,7 @@ def connect_hil(
             options = dataclasses.replace(options, settings=settings, dialect=dialect)
             check_budget(options.budget(n_channels), warn)
         options = dataclasses.replace(options, dialect=dialect)
-        if dialect is not Dialect.PX4 and any(flies_px4(q) for _, q in session.flights()):
+        if dialect is not Dialect.PX4 and any(q.flies_px4 for _, q in session.flights()):
             raise ConfigError(
                 f"sequence {session.sequence.name} takes off and lands: it flies PX4, and "
                 f"the flight controller on {options.port} is not PX4 (its HEARTBEAT)"
@@ -662,7 +653,7 @@ def run_hil(
             gcs = open_link(options.gcs)
         fc: MavlinkFlightController
         if px4:
-            if flies_px4(session.sequence):
+            if session.sequence.flies_px4:
                 offboard = open_link(options.offboard, peer_system=options.settings.fc_system)
             fc = Px4FlightController(
                 link, airframe, options.settings, gcs=gcs, warn=warn, offboard=offboard

@@ -87,11 +87,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                     "segment_end",
                     "arm",
                     "disarm",
+                    "takeoff",
+                    "land",
                     "abort",
                 ],
-                "description": "step_*: steps (the step analysis reads these); segment_*: "
-                "doublets, ramps and chirps (the shape in note); abort: a limit was "
-                "breached (the cause in note)",
+                "description": "step_*: steps of the outputs and the body rates (the step "
+                "analysis reads these); segment_*: doublets, ramps, chirps and attitude "
+                "steps (the shape in note); takeoff, land: PX4's (offboard); abort: a "
+                "limit was breached (the cause in note)",
             },
             "controller": {"type": "string"},
             "sequence": {"type": "string"},
