@@ -482,8 +482,9 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
 
 @dataclass
 class OffboardReport:
-    setpoints: list[tuple[int, str, tuple[float, ...]]] = field(default_factory=list)
-    """(clock us, SET_POSITION_TARGET_LOCAL_NED or SET_ATTITUDE_TARGET, values)."""
+    setpoints: list[tuple[int, str, tuple[float, ...], int]] = field(default_factory=list)
+    """(clock us when read, SET_POSITION_TARGET_LOCAL_NED or SET_ATTITUDE_TARGET, values,
+    its own time_boot_ms)."""
     modes: list[tuple[int, int]] = field(default_factory=list)
     """(clock us, custom_mode) at each change."""
     commands: list[tuple[int, int, int]] = field(default_factory=list)
@@ -594,11 +595,11 @@ class Px4OffboardPeer:
         kind = m.get_type()
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
             self.last_setpoint_us = clock
-            self.r.setpoints.append((clock, kind, (m.x, m.y, m.z, m.yaw)))
+            self.r.setpoints.append((clock, kind, (m.x, m.y, m.z, m.yaw), m.time_boot_ms))
         elif kind == "SET_ATTITUDE_TARGET":
             self.last_setpoint_us = clock
             values = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
-            self.r.setpoints.append((clock, kind, values))
+            self.r.setpoints.append((clock, kind, values, m.time_boot_ms))
         elif kind == "COMMAND_LONG":
             result = self._command(m, clock)
             self.r.commands.append((clock, m.command, result))

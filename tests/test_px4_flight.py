@@ -243,14 +243,16 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     assert rep.left_offboard_us is None
     switched = next(t for t, m in rep.modes if m == offboard_mode)
     landed = next(t for t, c, _ in rep.commands if c == mavlink.MAV_CMD_NAV_LAND)
-    assert 1.0e6 < switched < 2.0e6 and landed == pytest.approx(7.5e6, abs=12000)
-    times = np.array([t for t, _, _ in rep.setpoints])
+    # (read on the stand-in's clock: up to a few ticks after they were sent)
+    assert 1.0e6 < switched < 2.0e6 and 7.5e6 <= landed < 7.6e6
     # the stream starts at the arm segment and ends at the land segment, a setpoint
-    # every 50 ms of PX4's clock (on the 4 ms ticks, and read by the peer up to a tick
-    # later): far within COM_OF_LOSS_T
-    assert times[0] == pytest.approx(1.0e6, abs=12000) and times[-1] <= landed
-    gaps = np.diff(times)
-    assert gaps.max() <= offboard.SETPOINT_PERIOD_US + 12000
+    # every 50 ms of PX4's clock, as stamped (on the 4 ms ticks): far within
+    # COM_OF_LOSS_T, which the stand-in kept on its clock as it read them (above)
+    sent = np.array([ms * 1000 for _, _, _, ms in rep.setpoints])
+    assert sent[-1] < landed
+    assert sent[0] == 1_004_000  # (PX4's first step is at one tick: 4 ms, not 0)
+    gaps = np.diff(sent)
+    assert gaps.max() <= offboard.SETPOINT_PERIOD_US + 4000
     assert gaps.mean() == pytest.approx(offboard.SETPOINT_PERIOD_US, rel=0.02)
     # the commands, each accepted: offboard, arm, land (PX4 then disarmed by itself)
     results = [(c, r) for _, c, r in rep.commands]
@@ -263,11 +265,11 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     # position holds before and after the step, at 1.5 m above where it armed (z up is
     # negative); during the step, body rates: yaw 10 deg/s, PX4's hover thrust
     af = default_airframe()
-    pos = [(t, v) for t, k, v in rep.setpoints if k == "SET_POSITION_TARGET_LOCAL_NED"]
-    rates = [(t, v) for t, k, v in rep.setpoints if k == "SET_ATTITUDE_TARGET"]
+    pos = [(ms * 1000, v) for _, k, v, ms in rep.setpoints if k == "SET_POSITION_TARGET_LOCAL_NED"]
+    rates = [(ms * 1000, v) for _, k, v, ms in rep.setpoints if k == "SET_ATTITUDE_TARGET"]
     assert all(v[2] == pytest.approx(-1.5) for t, v in pos if t > 3.6e6)
     assert all(v[2] == 0.0 for t, v in pos if t < 3.4e6)
-    assert rates and all(5.5e6 <= t < 6.52e6 for t, _ in rates)
+    assert rates and all(5.504e6 <= t < 6.504e6 for t, _ in rates)  # (one tick in)
     assert len(rates) == pytest.approx(20, abs=1)
     hover = _params(af)["MPC_THR_HOVER"]
     for _, (p, q, r, thrust) in rates:
