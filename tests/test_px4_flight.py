@@ -198,6 +198,9 @@ kind = "takeoff"
 height = "1.5 m"
 duration = "2 s"
 [[segments]]
+kind = "hold"
+duration = "0.5 s"
+[[segments]]
 kind = "step"
 axis = "r"
 amplitude = "10 deg/s"
@@ -244,7 +247,7 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     switched = next(t for t, m in rep.modes if m == offboard_mode)
     landed = next(t for t, c, _ in rep.commands if c == mavlink.MAV_CMD_NAV_LAND)
     # (read on the stand-in's clock: up to a few ticks after they were sent)
-    assert 1.0e6 < switched < 2.0e6 and 7.5e6 <= landed < 7.6e6
+    assert 1.0e6 < switched < 2.0e6 and 8.0e6 <= landed < 8.1e6
     # the stream starts at the arm segment and ends at the land segment, a setpoint
     # every 50 ms of PX4's clock, as stamped (on the 4 ms ticks): far within
     # COM_OF_LOSS_T, which the stand-in kept on its clock as it read them (above)
@@ -269,7 +272,7 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     rates = [(ms * 1000, v) for _, k, v, ms in rep.setpoints if k == "SET_ATTITUDE_TARGET"]
     assert all(v[2] == pytest.approx(-1.5) for t, v in pos if t > 3.6e6)
     assert all(v[2] == 0.0 for t, v in pos if t < 3.4e6)
-    assert rates and all(5.504e6 <= t < 6.504e6 for t, _ in rates)  # (one tick in)
+    assert rates and all(6.004e6 <= t < 7.004e6 for t, _ in rates)  # (one tick in)
     assert len(rates) == pytest.approx(20, abs=1)
     hover = _params(af)["MPC_THR_HOVER"]
     for _, (p, q, r, thrust) in rates:
@@ -278,6 +281,13 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     doc = json.loads(out)
     assert doc["flight_controller"] == "px4"
     assert [s["axis"] for s in doc["results"]] == ["r"]  # a PX4 step, measured
+    # the hover after the takeoff: from its end (5.5 s) to the step (6 s); the stand-in
+    # at idle left the vehicle on the ground
+    (hover,) = doc["hovers"]
+    assert hover["target_m"] == 1.5 and hover["start_s"] == pytest.approx(5.5)
+    assert hover["duration_s"] == pytest.approx(0.5)
+    assert hover["min_altitude_m"] == hover["max_altitude_m"] == 0.0
+    assert hover["max_error_m"] == 1.5
     # the log's markers of the flight, each valid by the log's own schema
     _, markers = read_topic(tmp_path / "short.mcap", "/vsqp/markers")
     check = jsonschema.Draft202012Validator(SCHEMAS["vsqp_link.Marker"]).validate
@@ -294,3 +304,16 @@ def test_a_stream_slower_than_px4_allows_ends_the_flight_in_one_line(tmp_path, c
     assert rep.left_offboard_us is not None
     assert code != 0 and err.count("\n") == 1 and "PX4 left offboard" in err
     assert (tmp_path / "short.mcap").exists()  # what was recorded is kept
+
+
+def test_the_hover_window_runs_from_the_takeoffs_end_to_the_next_step_or_landing():
+    from vsqp_link.timeline import Action, Step, Timeline
+
+    up = Action(2.0, "takeoff", 3.0, 4.0)
+    down = Action(20.0, "land", 0.0, 5.0)
+    with_step = Timeline("a", 30.0, (Step("r", 0.1, 12.0, 1.0),), actions=(up, down))
+    assert with_step.hover_window() == (3.0, 6.0, 12.0)
+    assert Timeline("b", 30.0, actions=(up, down)).hover_window() == (3.0, 6.0, 20.0)
+    assert Timeline("c", 30.0, actions=(up,)).hover_window() == (3.0, 6.0, 30.0)
+    assert Timeline("d", 30.0, actions=(Action(1.0, "arm"),)).hover_window() is None
+    assert Timeline("e", 6.0, actions=(up,)).hover_window() is None  # no time left

@@ -287,7 +287,7 @@ class Plan:
                         )
                     )
                 elif s.kind in ACTIONS:
-                    actions.append(Action(t, s.kind.value, s.height_m))
+                    actions.append(Action(t, s.kind.value, s.height_m, s.duration_s))
                 t += s.duration_s
             t += self.rest_s
         return Timeline(

@@ -165,6 +165,8 @@ class Action:
     time_s: float
     kind: str
     height_m: float = 0.0
+    duration_s: float = 0.0
+    """How long the segment lasts (a takeoff's climb)."""
 
 
 @dataclass(frozen=True)
@@ -216,6 +218,18 @@ class Timeline:
                         f"{where}: steps on {axis} overlap ({a.start_s:g}-{a.end_s:g} s and "
                         f"{b.start_s:g}-{b.end_s:g} s)"
                     )
+
+    def hover_window(self) -> tuple[float, float, float] | None:
+        """After the first takeoff: (height [m], start [s], end [s]) of the hover from
+        the takeoff segment's end to the next step or landing; None without one."""
+        takeoff = next((a for a in self.actions if a.kind == "takeoff"), None)
+        if takeoff is None:
+            return None
+        start = takeoff.time_s + takeoff.duration_s
+        later = [s.start_s for s in self.steps if s.start_s >= start - 1e-9]
+        later += [a.time_s for a in self.actions if a.kind == "land" and a.time_s >= start]
+        end = min(later, default=self.duration_s)
+        return (takeoff.height_m, start, end) if end > start + 1e-9 else None
 
     @property
     def flies_px4(self) -> bool:

@@ -34,6 +34,8 @@ __all__ = [
     "UNSETTLED_SPREADS",
     "HoldObserver",
     "HoldResult",
+    "HoverObserver",
+    "HoverResult",
     "StepObserver",
     "StepResult",
     "is_unsettled",
@@ -271,4 +273,51 @@ class HoldObserver:
         return [
             HoldResult(controller, sequence, duration_s, float(a), float(d))
             for a, d in zip(angle, self.dz, strict=True)
+        ]
+
+
+@dataclass(frozen=True)
+class HoverResult:
+    """The altitude band of a hover after a takeoff, before the next step or landing
+    (one vehicle of the batch)."""
+
+    controller: str
+    target_m: float
+    """The height the takeoff climbed to [m above the ground]."""
+    start_s: float
+    duration_s: float
+    min_altitude_m: float
+    max_altitude_m: float
+
+    @property
+    def max_error_m(self) -> float:
+        """The largest distance from the target height [m]."""
+        return max(
+            abs(self.min_altitude_m - self.target_m), abs(self.max_altitude_m - self.target_m)
+        )
+
+    def as_json(self) -> dict[str, object]:
+        return {**jsonable(self), "max_error_m": self.max_error_m}
+
+
+class HoverObserver:
+    """The lowest and highest altitude (-z, NED) over a window of ticks."""
+
+    def __init__(self, batch: int) -> None:
+        self.low = np.full(batch, np.inf)
+        self.high = np.full(batch, -np.inf)
+        self.ticks = 0
+
+    def observe(self, position_ned_m: np.ndarray) -> None:
+        altitude = -position_ned_m[:, 2]
+        np.minimum(self.low, altitude, out=self.low)
+        np.maximum(self.high, altitude, out=self.high)
+        self.ticks += 1
+
+    def results(
+        self, controller: str, target_m: float, start_s: float, duration_s: float
+    ) -> list[HoverResult]:
+        return [
+            HoverResult(controller, target_m, start_s, duration_s, float(lo), float(hi))
+            for lo, hi in zip(self.low, self.high, strict=True)
         ]

@@ -374,6 +374,7 @@ def hil(
     flown = [o for o in result.outcomes if o not in disarmed]
     steps = [s for o in flown for s in o.steps]
     holds = [h for o in flown for h in o.holds]
+    hovers = [h for o in flown for h in o.hovers]
     rate_hz = af.control_rate_hz
     live_stats = None if live_server is None else live_server.close()
     if as_json:
@@ -382,6 +383,8 @@ def hil(
             doc["live"] = live_stats.as_json()
         if holds:
             doc["holds"] = [h.as_json() for h in holds]
+        if hovers:
+            doc["hovers"] = [h.as_json() for h in hovers]
         if disarmed:
             doc["disarmed_runs"] = [o.controller for o in disarmed]
         if isinstance(result, HilResult):
@@ -430,6 +433,12 @@ def hil(
         if px4:  # PX4's simulator: there is no step of ours to measure, nor hover to hold
             holds, ended = [], False
         _print_holds_and_limits(seq.name, steps, holds, ended, allocation if port is None else None)
+        for h in hovers:
+            out.print(
+                f"{h.controller}: hover after the takeoff to {h.target_m:g} m: "
+                f"{h.min_altitude_m:.3f} to {h.max_altitude_m:.3f} m for {h.duration_s:.1f} s "
+                f"from {h.start_s:.1f} s (at most {h.max_error_m:.3f} m off)"
+            )
         for o in disarmed:
             out.print(
                 f"{o.controller}: the flight controller stayed disarmed through the run "

@@ -33,6 +33,8 @@ from vsqp_link.analysis.steps import (
     STEPPED_AXES,
     HoldObserver,
     HoldResult,
+    HoverObserver,
+    HoverResult,
     StepObserver,
     StepResult,
 )
@@ -298,6 +300,8 @@ class RunOutcome:
     """Why the run was aborted (a limit of the sequence), or None."""
     holds: list[HoldResult] = field(default_factory=list)
     """For a run without steps on the inner-loop outputs: how well it held its start."""
+    hovers: list[HoverResult] = field(default_factory=list)
+    """For a run that takes off: the altitude band of its hover after the takeoff."""
     armed_ticks: int = 0
     """Ticks flown on commands of an armed flight controller."""
     ticks: int = 0
@@ -506,6 +510,14 @@ class Bridge:
         u_min, u_max = self.airframe.u_min, self.airframe.u_max
         has_steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
         hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
+        window = timeline.hover_window()
+        hover = None if window is None else HoverObserver(self.batch)
+        hover_ticks = (
+            range(0)
+            if window is None
+            else range(int(round(window[1] * self.airframe.control_rate_hz)),
+                       int(round(window[2] * self.airframe.control_rate_hz)))
+        )  # fmt: skip
         before = _BeforeAnswer(observer, sinks)
         next_truth = plant.truth(state)
         try:
@@ -518,6 +530,8 @@ class Bridge:
                 truth = next_truth
                 if hold is not None:
                     hold.observe(state.attitude, state.position_ned_m)
+                if hover is not None and tick in hover_ticks:
+                    hover.observe(state.position_ned_m)
                 # 1. the abort limits; the schedule's events and the reference at k
                 if limits is not None and outcome.aborted is None:
                     cause = limits.breach(*plant.extremes(state, truth), t_us * 1e-6)
@@ -617,6 +631,11 @@ class Bridge:
             if hold is not None and tick > 0:
                 hold.observe(state.attitude, state.position_ned_m)
                 outcome.holds = hold.results(label, timeline.name, tick * tick_us * 1e-6)
+            if hover is not None and window is not None and hover.ticks:
+                # (an abort or an interruption cuts the hover short: what was flown)
+                outcome.hovers = hover.results(
+                    label, window[0], window[1], hover.ticks / self.airframe.control_rate_hz
+                )
             observer.abandon()
             self._emit(
                 Marker(
