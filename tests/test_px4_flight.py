@@ -317,3 +317,24 @@ def test_the_hover_window_runs_from_the_takeoffs_end_to_the_next_step_or_landing
     assert Timeline("c", 30.0, actions=(up,)).hover_window() == (3.0, 6.0, 30.0)
     assert Timeline("d", 30.0, actions=(Action(1.0, "arm"),)).hover_window() is None
     assert Timeline("e", 6.0, actions=(up,)).hover_window() is None  # no time left
+
+
+def test_a_command_px4_never_acknowledges_ends_the_flight_after_six_tries():
+    from hil_peer import link_pair
+
+    from vsqp_link.errors import LinkError
+    from vsqp_link.signals import Reference
+
+    ours, theirs = link_pair()
+    pilot = offboard.Px4Pilot(ours, default_airframe())
+    hover = Reference(default_airframe().hover_outputs, np.zeros(4, dtype=bool))
+    pilot.land(0)
+    with pytest.raises(LinkError, match=r"PX4 did not acknowledge landing \(6 tries\)"):
+        for t in range(0, 10_000_000, 4000):
+            pilot.tick(t, hover)
+    lands = [m for m in theirs.poll(0.1) if m.get_type() == "COMMAND_LONG"]
+    # sent every RESEND_US of simulated time, the confirmation field counting them
+    assert [m.confirmation for m in lands] == list(range(6))
+    assert t == pytest.approx(6 * offboard.RESEND_US, abs=4000)
+    ours.close()
+    theirs.close()

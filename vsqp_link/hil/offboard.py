@@ -295,8 +295,9 @@ class Px4Pilot:
             return  # armed in offboard, once PX4 has switched
         if t_us - c.sent_us < RESEND_US:
             return
-        if c.tries >= 6 and c.until_us is None:
-            self._fail(f"PX4 did not acknowledge {c.what} (6 tries){self._because()}")
+        if c.tries >= 6 and (c.until_us is None or t_us >= c.until_us):
+            self._pending.pop(0)
+            self._fail(f"PX4 did not acknowledge {c.what} ({c.tries} tries){self._because()}")
             return
         c.sent_us = t_us
         c.tries += 1
