@@ -140,7 +140,6 @@ class Px4Pilot:
         self._event = event or (lambda t, s, level: None)
         self.armed = False
         self.mode = ""
-        self.heard = False
         self.position_ned: np.ndarray | None = None
         self.yaw_rad: float | None = None
         self.streaming = False
@@ -149,6 +148,7 @@ class Px4Pilot:
         self.target_yaw: float | None = None
         self.ground_z: float | None = None
         self.setpoints = 0
+        """Setpoints sent so far."""
         self._rates = False
         self._next_setpoint_us = 0
         self._next_beat_us = 0
@@ -188,7 +188,9 @@ class Px4Pilot:
         if not self.armed:
             self._fail(f"takeoff at {t_us * 1e-6:.2f} s, but PX4 is not armed{self._because()}")
             return
-        assert self.position_ned is not None
+        if self.position_ned is None:
+            self._fail(f"takeoff at {t_us * 1e-6:.2f} s: PX4 sends no LOCAL_POSITION_NED")
+            return
         ground = self.ground_z if self.ground_z is not None else float(self.position_ned[2])
         self.target_ned = np.array([self.position_ned[0], self.position_ned[1], ground - height_m])
         self._event(t_us, f"offboard: take off to {height_m:g} m", 2)
@@ -314,7 +316,6 @@ class Px4Pilot:
         if m.get_srcSystem() != self.fc_system:
             return
         if kind == "HEARTBEAT" and m.get_srcComponent() == self.fc_component:
-            self.heard = True
             armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             mode = px4_mode_name(int(m.custom_mode))
             if armed != self.armed:
