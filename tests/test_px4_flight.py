@@ -263,7 +263,10 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
         (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED),
         (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_ACCEPTED),
     ]
-    assert results[-1] == (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_ACCEPTED)
+    land = results.index((mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_ACCEPTED))
+    # after it, at most the disarm segment's own (when PX4's 1 Hz heartbeat had not yet
+    # said it disarmed itself)
+    assert results[land + 1 :] in ([], [(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)])
     assert not sitl.armed
     # position holds before and after the step, at 1.5 m above where it armed (z up is
     # negative); during the step, body rates: yaw 10 deg/s, PX4's hover thrust
