@@ -341,3 +341,16 @@ def test_a_command_px4_never_acknowledges_ends_the_flight_after_six_tries():
     assert t == pytest.approx(6 * offboard.RESEND_US, abs=4000)
     ours.close()
     theirs.close()
+
+
+@pytest.mark.parametrize("value", [0, 1, 101, -1, 2**31 - 1, -(2**31)])
+def test_integers_travel_byte_wise_as_px4_encodes_them(value):
+    """An INT32 parameter's bits in PARAM_VALUE's float (PX4's send_param memcpy), read
+    here with numpy's view of the same four bytes."""
+    from vsqp_link.hil.gcs import param_value, wire_value
+
+    carried = wire_value(value, MAV_PARAM_TYPE_INT32)
+    bits = np.array([carried], dtype="<f4").view("<i4")[0]
+    assert bits == value
+    assert param_value(carried, MAV_PARAM_TYPE_INT32) == value
+    assert param_value(0.25, 9) == 0.25  # a REAL32 is itself
