@@ -246,7 +246,7 @@ class Plan:
         return any(s.kind is SegmentKind.MOTOR for s in self.segments)
 
     @property
-    def px4_flight(self) -> bool:
+    def flies_px4(self) -> bool:
         """A flight of PX4 (``takeoff`` and ``land`` segments), through offboard."""
         return any(s.kind in PX4_ONLY for s in self.segments)
 
@@ -306,7 +306,7 @@ class Plan:
         """Which law flies which repetitions, run by run."""
         kinds = self.kinds(override)
         reps = list(range(self.repetitions))
-        if self.bench or self.px4_flight:  # one run: the bench's, or PX4's own controllers
+        if self.bench or self.flies_px4:  # one run: the bench's, or PX4's own controllers
             return [(kinds[0], reps)]
         if self.order is Order.BLOCKED:
             return [(k, reps) for k in kinds]
@@ -342,7 +342,7 @@ class Plan:
                             start + t,
                             s.duration_s,
                             _amplitude_text(s),
-                            "px4" if self.px4_flight else kind.value,  # its own laws
+                            "px4" if self.flies_px4 else kind.value,  # its own laws
                             r + 1,
                         )
                     )

@@ -199,7 +199,12 @@ class StepObserver:
         j = STEPPED_AXES.index(axis)
         step = _Open(time_us, axis, amplitude, _signals(outputs, rates, j))
         since = time_us - SETTLE_AVERAGE_S * 1e6
-        recent = [_signals(y, w, j)[:, j] for t, y, w in self._history if since < t <= time_us]
+        n = len(OUTPUTS)  # the stepped column alone: no concatenation per tick of history
+        recent = [
+            y[:, j] if w is None or j < n else w[:, j - n]
+            for t, y, w in self._history
+            if since < t <= time_us and (j < n or w is not None)
+        ]
         before = np.array(recent) if recent else step.y0[None, :, j]
         step.start_offset = before.mean(axis=0) - STEPPED_HOVER[step.j]
         step.start_spread = before.std(axis=0)

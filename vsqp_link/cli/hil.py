@@ -250,7 +250,7 @@ def hil(
         return
     runs = plan.runs(kinds)
     seq = runs[0][1]
-    if plan.px4_flight and port is None and not dry_run:
+    if plan.flies_px4 and port is None and not dry_run:
         raise ConfigError(
             f"{plan.name} takes off and lands: PX4 flies it, with --port to PX4 "
             "(SITL: --port tcpin:127.0.0.1:4560, then start PX4)"

@@ -147,8 +147,6 @@ class Px4Pilot:
         self.target_ned: np.ndarray | None = None
         self.target_yaw: float | None = None
         self.ground_z: float | None = None
-        self.setpoints = 0
-        """Setpoints sent so far."""
         self._rates = False
         self._next_setpoint_us = 0
         self._next_beat_us = 0
@@ -287,7 +285,6 @@ class Px4Pilot:
                     0.0,
                 )
             )
-        self.setpoints += 1
 
     def _commands(self, t_us: int) -> None:
         if not self._pending:
