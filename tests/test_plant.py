@@ -149,16 +149,6 @@ def test_a_batch_of_three_equals_three_single_runs(vsqp):
             )
 
 
-def test_a_fixed_world_vector_in_body_axes_agrees_with_scipy_rotations():
-    from vsqp_link.rotations import FixedWorldVector
-
-    rng = np.random.default_rng(11)
-    a = Rotation.random(64, random_state=rng)
-    qa = a.as_quat(scalar_first=True)
-    v = rng.normal(size=3)
-    assert np.allclose(FixedWorldVector(v).in_body(qa), a.inv().apply(v), atol=1e-12)
-
-
 def test_a_plant_step_turns_and_pushes_as_scipy_rotations_say(vsqp):
     """One step of 64 vehicles at random attitudes and rates, motors held at trim: the
     attitude turns by the step's mean body rate (in body axes), and the velocity changes

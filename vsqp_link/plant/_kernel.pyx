@@ -18,7 +18,7 @@ Per vehicle and plant step ``dt``, command held (zero-order hold):
 """
 
 cimport numpy as cnp
-from libc.math cimport acos, cos, exp, fabs, INFINITY, sin, sqrt
+from libc.math cimport acos, cos, exp, fabs, INFINITY, pow, sin, sqrt
 
 from vsqp_link._arrays cimport _data, _flags
 
@@ -388,3 +388,112 @@ def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray a
             if motor_noisy:
                 motors[n * b + j] = u[n * b + j] + motor_draws[n * b + j] * motor_sigma
     return accel_, gyro_, motors_
+
+
+def navigation_sample(cnp.ndarray q_, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray draws_,
+                      cnp.ndarray sigma_, cnp.ndarray mag_ned_, cnp.ndarray home_):
+    """The navigation sensors of a batch, arrays made here: ``(mag (B, 3), pressure_hpa,
+    pressure_altitude_m, temperature_c, latitude_deg, longitude_deg, gps_altitude_m (B,)
+    each, gps_velocity (B, 3))``.
+
+    - magnetometer: the NED field ``mag_ned`` in body axes, ``R(q)^T m``, each entry of
+      ``R`` a homogeneous quadratic form of ``q``;
+    - barometer: the altitude ``alt0 - z`` and the ISA troposphere at it: ``1013.25 (1 -
+      2.25577e-5 h)^5.25588`` hPa, ``15 - 0.0065 h`` degC (the temperature at the true
+      altitude, the pressure at the noisy one);
+    - GPS: the flat-earth map about home (:func:`geodetic`) of the position, and the
+      velocity.
+
+    ``draws`` (B, 10) are standard normal (or empty: no noise), times ``sigma``
+    (magnetometer x y z, barometer, GPS position N E D, GPS velocity N E D), added to
+    each. ``home`` is ``(lat0, lon0, alt0, deg per m north, deg per m east)``."""
+    cdef Py_ssize_t B = cnp.PyArray_DIM(q_, 0), b, j
+    cdef double* q = _data(q_, 4 * B, False)
+    cdef double* p = _data(p_, 3 * B, False)
+    cdef double* v = _data(v_, 3 * B, False)
+    cdef bint noisy = cnp.PyArray_SIZE(draws_) > 0
+    cdef double* draws = _data(draws_, 10 * B, False) if noisy else NULL
+    cdef double* sigma = _data(sigma_, 10, False)
+    cdef double* m = _data(mag_ned_, 3, False)
+    cdef double* home = _data(home_, 5, False)
+    cdef cnp.npy_intp d[2]
+    d[0] = B
+    d[1] = 3
+    mag_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+    vel_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+    pressure_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    baro_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    temperature_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    lat_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    lon_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    alt_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    cdef double* mag = <double*> cnp.PyArray_DATA(mag_)
+    cdef double* vel = <double*> cnp.PyArray_DATA(vel_)
+    cdef double* pressure = <double*> cnp.PyArray_DATA(pressure_)
+    cdef double* baro = <double*> cnp.PyArray_DATA(baro_)
+    cdef double* temperature = <double*> cnp.PyArray_DATA(temperature_)
+    cdef double* lat = <double*> cnp.PyArray_DATA(lat_)
+    cdef double* lon = <double*> cnp.PyArray_DATA(lon_)
+    cdef double* alt = <double*> cnp.PyArray_DATA(alt_)
+    cdef double w, x, y, z, altitude, h
+    cdef double pos[3]
+    cdef double* noise
+    for b in range(B):
+        w, x, y, z = q[4 * b], q[4 * b + 1], q[4 * b + 2], q[4 * b + 3]
+        # (R^T m)_i = sum_j R[j, i] m_j
+        mag[3 * b] = ((w * w + x * x - y * y - z * z) * m[0] + 2.0 * (x * y + w * z) * m[1]
+                      + 2.0 * (x * z - w * y) * m[2])
+        mag[3 * b + 1] = (2.0 * (x * y - w * z) * m[0] + (w * w - x * x + y * y - z * z) * m[1]
+                          + 2.0 * (y * z + w * x) * m[2])
+        mag[3 * b + 2] = (2.0 * (x * z + w * y) * m[0] + 2.0 * (y * z - w * x) * m[1]
+                          + (w * w - x * x - y * y + z * z) * m[2])
+        altitude = home[2] - p[3 * b + 2]
+        h = altitude
+        for j in range(3):
+            pos[j] = p[3 * b + j]
+            vel[3 * b + j] = v[3 * b + j]
+        if noisy:
+            noise = draws + 10 * b
+            for j in range(3):
+                mag[3 * b + j] = mag[3 * b + j] + noise[j] * sigma[j]
+                pos[j] = pos[j] + noise[4 + j] * sigma[4 + j]
+                vel[3 * b + j] = vel[3 * b + j] + noise[7 + j] * sigma[7 + j]
+            h = altitude + noise[3] * sigma[3]
+        baro[b] = h
+        pressure[b] = _isa_pressure_hpa(h)
+        temperature[b] = 15.0 - 0.0065 * altitude
+        _geodetic(pos, home, &lat[b], &lon[b], &alt[b])
+    return mag_, pressure_, baro_, temperature_, lat_, lon_, alt_, vel_
+
+
+cdef inline double _isa_pressure_hpa(double altitude_m) noexcept:
+    """ISA static pressure [hPa] at ``altitude_m`` above mean sea level (troposphere)."""
+    return 1013.25 * pow(1.0 - 2.25577e-5 * altitude_m, 5.25588)
+
+
+cdef inline void _geodetic(const double* p, const double* home, double* lat, double* lon,
+                           double* alt) noexcept:
+    """Latitude, longitude [deg] and altitude [m] of the NED position ``p`` about home
+    on a flat-earth map: ``lat0 + k_n p_n``, ``lon0 + k_e p_e``, ``alt0 - p_d``."""
+    lat[0] = p[0] * home[3] + home[0]
+    lon[0] = p[1] * home[4] + home[1]
+    alt[0] = home[2] - p[2]
+
+
+def geodetic(cnp.ndarray p_, cnp.ndarray home_):
+    """:func:`_geodetic` of positions (B, 3): ``(lat, lon, alt)``, (B,) arrays made
+    here; ``home`` as :func:`navigation_sample` takes it."""
+    cdef Py_ssize_t B = cnp.PyArray_DIM(p_, 0), b
+    cdef double* p = _data(p_, 3 * B, False)
+    cdef double* home = _data(home_, 5, False)
+    cdef cnp.npy_intp d[1]
+    d[0] = B
+    lat_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    lon_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    alt_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    cdef double* lat = <double*> cnp.PyArray_DATA(lat_)
+    cdef double* lon = <double*> cnp.PyArray_DATA(lon_)
+    cdef double* alt = <double*> cnp.PyArray_DATA(alt_)
+    for b in range(B):
+        _geodetic(p + 3 * b, home, &lat[b], &lon[b], &alt[b])
+    return lat_, lon_, alt_

@@ -17,7 +17,6 @@ import numpy as np
 
 from vsqp_link.kernels import argument, load
 from vsqp_link.plant.rigid_body import PlantState, Truth
-from vsqp_link.rotations import FixedWorldVector
 from vsqp_link.signals import NavigationSample, SensorPacket
 
 __all__ = [
@@ -33,8 +32,6 @@ __all__ = [
     "ImuConfig",
     "field_ned_gauss",
     "geodetic",
-    "isa_pressure_hpa",
-    "isa_temperature_c",
 ]
 
 # Where the simulated vehicle is: the TU Delft campus, 0 m above mean sea level
@@ -60,34 +57,24 @@ def field_ned_gauss(declination_deg: float, inclination_deg: float, strength: fl
 
 MAG_NED_GAUSS = field_ned_gauss(MAG_DECLINATION_DEG, MAG_INCLINATION_DEG, MAG_STRENGTH_GAUSS)
 """Earth's field at home, NED [gauss]."""
-_MAG = FixedWorldVector(MAG_NED_GAUSS)
-# NED position to [latitude, longitude] about home on the flat-earth map [deg/m]
-_TO_LAT_LON = np.array(
+# home, for the kernel's flat-earth map: lat0, lon0, alt0 and degrees per metre north, east
+_HOME = np.array(
     [
-        [math.degrees(1.0 / EARTH_RADIUS_M), 0.0],
-        [0.0, math.degrees(1.0 / EARTH_RADIUS_M) / _COS_HOME_LAT],
-        [0.0, 0.0],
+        HOME_LAT_DEG,
+        HOME_LON_DEG,
+        HOME_ALT_M,
+        math.degrees(1.0 / EARTH_RADIUS_M),
+        math.degrees(1.0 / EARTH_RADIUS_M) / _COS_HOME_LAT,
     ]
 )
-_HOME_LAT_LON = np.array([HOME_LAT_DEG, HOME_LON_DEG])
-
-
-def isa_pressure_hpa(altitude_m: np.ndarray | float) -> np.ndarray | float:
-    """ISA static pressure [hPa] at ``altitude_m`` above mean sea level (troposphere)."""
-    return 1013.25 * (1.0 - 2.25577e-5 * np.asarray(altitude_m)) ** 5.25588
-
-
-def isa_temperature_c(altitude_m: np.ndarray | float) -> np.ndarray | float:
-    """ISA temperature [degC] at ``altitude_m`` (troposphere)."""
-    return 15.0 - 0.0065 * np.asarray(altitude_m)
 
 
 def geodetic(position_ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Latitude and longitude [deg] and altitude above mean sea level [m] of NED
-    positions (B, 3) about home, on a local flat-earth map."""
-    p = np.asarray(position_ned_m, dtype=float)
-    lat_lon = p @ _TO_LAT_LON + _HOME_LAT_LON
-    return lat_lon[:, 0], lat_lon[:, 1], HOME_ALT_M - p[:, 2]
+    positions (B, 3) about home, on a local flat-earth map (the compiled
+    ``plant/_kernel.pyx`` ``geodetic``, which the navigation sample uses too)."""
+    p = np.ascontiguousarray(position_ned_m, dtype=float)
+    return load("vsqp_link.plant._kernel").geodetic(p, _HOME)  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)
@@ -239,25 +226,29 @@ class Imu:
         )
 
     def navigation(self, state: PlantState) -> NavigationSample:
-        """Magnetometer, barometer and GPS of the vehicles in ``state``."""
-        mag = _MAG.in_body(state.attitude)
-        position, velocity = state.position_ned_m, state.velocity_ned_m_s
-        altitude = HOME_ALT_M - position[:, 2]
-        baro_altitude = altitude
-        if self._nav_noisy:
-            noise = self._nav_rng.standard_normal((position.shape[0], 10)) * self._nav_sigma
-            mag = mag + noise[:, 0:3]
-            baro_altitude = altitude + noise[:, 3]
-            position = position + noise[:, 4:7]
-            velocity = velocity + noise[:, 7:10]
-        lat, lon, gps_altitude = geodetic(position)
+        """Magnetometer, barometer and GPS of the vehicles in ``state`` (the compiled
+        ``plant/_kernel.pyx`` ``navigation_sample``, which states the equations: Earth's
+        field at home in body axes, the ISA barometer, the flat-earth GPS fix)."""
+        position = state.position_ned_m
+        draws = self._nav_rng.standard_normal((position.shape[0], 10)) if self._nav_noisy else _NONE
+        mag, pressure, baro, temperature, lat, lon, altitude, velocity = (
+            self._kernel.navigation_sample(
+                state.attitude,
+                position,
+                state.velocity_ned_m_s,
+                draws,
+                self._nav_sigma,
+                MAG_NED_GAUSS,
+                _HOME,
+            )
+        )
         return NavigationSample(
             mag_gauss=mag,
-            pressure_hpa=np.asarray(isa_pressure_hpa(baro_altitude)),
-            pressure_altitude_m=baro_altitude,
-            temperature_c=np.asarray(isa_temperature_c(altitude)),
+            pressure_hpa=pressure,
+            pressure_altitude_m=baro,
+            temperature_c=temperature,
             latitude_deg=lat,
             longitude_deg=lon,
-            gps_altitude_m=gps_altitude,
+            gps_altitude_m=altitude,
             gps_velocity_ned_m_s=velocity,
         )
