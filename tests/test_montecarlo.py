@@ -159,3 +159,31 @@ def test_plot_paths_a_user_can_get_wrong(tmp_path, capsys):
         assert bare.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
     assert main(["montecarlo", "--n", "3", "--plot", str(tmp_path / "f.xyz")]) == 2
     assert "not supported" in capsys.readouterr().err
+
+
+def test_a_batch_keeps_its_heap_between_ticks(vsqp):
+    """A batch's tick frees the last tick's arrays and makes new ones of the same sizes:
+    with the heap kept (``keep_freed_memory``), their pages are reused instead of given
+    back to the kernel and faulted in again. Measured the benchmark's way (a single
+    vehicle's flight between batch flights): without it, 15.6 faults a tick at 1000
+    vehicles, flight after flight; with it, none after the first flight."""
+    import resource
+
+    from vsqp_link.hil.bridge import Bridge
+    from vsqp_link.hil.loopback import LoopbackFlightController
+    from vsqp_link.kernels import keep_freed_memory
+    from vsqp_link.timeline import Step, Timeline
+
+    if not keep_freed_memory():
+        pytest.skip("not glibc: its malloc's trim threshold does not apply")
+    cfg = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
+    seq = Timeline("yaw", 0.4, (Step("r_dot", 1.0, 0.1, 0.3),))
+    faults = []
+    for _ in range(3):
+        for n in (1, 1000):
+            bridge = Bridge(vsqp, batch=n)
+            before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+            bridge.fly(LoopbackFlightController(vsqp, cfg), ControllerKind.ANDI, seq)
+            after = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+            faults.append((after - before) / bridge.timing.ticks)
+    assert faults[-1] < 2.0, faults

@@ -9,6 +9,8 @@ slower fallback that could run unnoticed.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import importlib
 from types import ModuleType
 from typing import Any
@@ -17,7 +19,7 @@ import numpy as np
 
 from vsqp_link.errors import BuildError
 
-__all__ = ["KERNELS", "argument", "load", "load_all"]
+__all__ = ["KERNELS", "argument", "keep_freed_memory", "load", "load_all"]
 
 KERNELS = (
     "vsqp_link.plant._kernel",
@@ -50,3 +52,37 @@ def argument(x: Any, *shape: int, dtype: Any = float) -> np.ndarray:
     its own writable copy (a kernel's typed attributes refuse read-only views)."""
     a = np.asarray(x, dtype=dtype)
     return np.array(np.broadcast_to(a, shape) if shape else a, dtype=dtype, order="C")
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+_KEPT: list[bool] = []
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc's malloc keep the memory a batch's tick frees, for the next tick.
+
+    A tick of a batch makes its arrays anew (a kernel's outputs, 8 bytes x the batch
+    each) and frees the last tick's. glibc gives the top of its heap back to the
+    kernel once more than 128 KB of it is free (``M_TRIM_THRESHOLD``), so at 1000
+    vehicles every tick gave back the pages the next one faulted in again: 16 page
+    faults a tick, a sixth of the loop's time. Here the heap keeps up to 64 MB free,
+    and arrays up to 32 MB (glibc's own ceiling for the threshold it adjusts itself)
+    come from the heap instead of a fresh mapping each.
+
+    Once per process; True where it took (glibc), False elsewhere (musl, macOS), where
+    it changes nothing.
+    """
+    if not _KEPT:
+        ok = False
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            mallopt = libc.mallopt
+        except (OSError, AttributeError):
+            pass
+        else:
+            mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+            ok = bool(mallopt(_M_MMAP_THRESHOLD, 32 << 20)) and bool(
+                mallopt(_M_TRIM_THRESHOLD, 64 << 20)
+            )
+        _KEPT.append(ok)
+    return _KEPT[0]

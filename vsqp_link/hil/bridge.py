@@ -41,6 +41,7 @@ from vsqp_link.analysis.steps import (
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil.wire import SingleWire
+from vsqp_link.kernels import keep_freed_memory
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 from vsqp_link.timeline import Event, EventKind, Timeline
@@ -350,6 +351,8 @@ class Bridge:
         self.clock = clock or SimulatedClock()
         self.sinks = list(sinks)
         self.batch = batch
+        if batch > 1:  # a tick's arrays are large: the heap keeps what it frees
+            keep_freed_memory()
         fs = airframe.control_rate_hz
         ratio = self.plant.config.rate_hz / fs
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
