@@ -25,6 +25,26 @@ from vsqp_link._arrays cimport _data, _flags
 cnp.import_array()
 
 
+cdef double _SERIES_H2 = 0.05 * 0.05
+"""Below this h^2 (h < 0.05 rad: |w| below 100 rad/s at 1 kHz) the attitude step takes
+``sin(h) / h`` and ``cos(h)`` from their Taylor series to the h^8 and h^10 terms: the
+first terms left out are below 3e-21 and 6e-25 of 1, past double precision. No square
+root, no division and no ``sincos`` call, which were a fifth of a batch's plant step;
+the same values to the last bit or two (``libm`` is within an ulp as well)."""
+
+
+cdef inline double _sin_over(double h2) noexcept:
+    """``sin(h) / h`` of ``h^2``: 1 - h^2/3! + h^4/5! - h^6/7! + h^8/9! (Horner)."""
+    return 1.0 - h2 * (1.0 / 6.0) * (1.0 - h2 * (1.0 / 20.0) * (
+        1.0 - h2 * (1.0 / 42.0) * (1.0 - h2 * (1.0 / 72.0))))
+
+
+cdef inline double _cos_of(double h2) noexcept:
+    """``cos(h)`` of ``h^2``: 1 - h^2/2! + h^4/4! - ... - h^10/10! (Horner)."""
+    return 1.0 - h2 * 0.5 * (1.0 - h2 * (1.0 / 12.0) * (1.0 - h2 * (1.0 / 30.0) * (
+        1.0 - h2 * (1.0 / 56.0) * (1.0 - h2 * (1.0 / 90.0)))))
+
+
 cdef inline void _outputs(const double* force, const double* alpha, double* y) noexcept:
     """The controlled outputs of one vehicle: ``a_z`` (body z specific force) and the
     angular accelerations ``p_dot, q_dot, r_dot``."""
@@ -162,7 +182,7 @@ cdef class PlantKernel:
         cdef double g[3]
         cdef double wh[3]
         cdef double wm[3]
-        cdef double thrust, norm, half, scale, ch
+        cdef double thrust, h2, half, scale, ch
         cdef double qw, qx, qy, qz, zx, zy, zz, acc0, acc1, acc2, v0, v1, v2
         cdef double* p = x
         cdef double* v = x + 3
@@ -208,10 +228,15 @@ cdef class PlantKernel:
             wm[j] = 0.5 * (wm[j] + w[j])
         # attitude: q exp(w_mean dt / 2)
         qw, qx, qy, qz = q[0], q[1], q[2], q[3]
-        norm = sqrt(wm[0] * wm[0] + wm[1] * wm[1] + wm[2] * wm[2])
-        half = norm * (0.5 * dt)
-        scale = sin(half) / (norm if norm > 1e-300 else 1e-300)
-        ch = cos(half)
+        # with h = |w_mean| dt / 2: cos(h), and sin(h) / |w_mean| = (dt / 2) sin(h) / h
+        h2 = (wm[0] * wm[0] + wm[1] * wm[1] + wm[2] * wm[2]) * (0.25 * dt * dt)
+        if h2 < _SERIES_H2:
+            scale = (0.5 * dt) * _sin_over(h2)
+            ch = _cos_of(h2)
+        else:
+            half = sqrt(h2)
+            scale = (0.5 * dt) * sin(half) / half
+            ch = cos(half)
         q[0] = ch * qw + scale * (-(qx * wm[0] + qy * wm[1] + qz * wm[2]))
         q[1] = ch * qx + scale * (qw * wm[0] + qy * wm[2] - qz * wm[1])
         q[2] = ch * qy + scale * (qw * wm[1] + qz * wm[0] - qx * wm[2])
