@@ -9,8 +9,6 @@ slower fallback that could run unnoticed.
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import importlib
 from types import ModuleType
 from typing import Any
@@ -73,6 +71,9 @@ def keep_freed_memory() -> bool:
     it changes nothing.
     """
     if not _KEPT:
+        import ctypes  # (here: a command that flies no batch does not import it)
+        import ctypes.util
+
         ok = False
         try:
             libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
