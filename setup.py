@@ -14,7 +14,12 @@ _numpy = {
 setup(
     ext_modules=cythonize(
         [
-            Extension("vsqp_link.plant._kernel", ["vsqp_link/plant/_kernel.pyx"], **_numpy),
+            Extension(
+                "vsqp_link.plant._kernel",
+                ["vsqp_link/plant/_kernel.pyx"],
+                depends=["vsqp_link/plant/_step4.h"],  # the step of four vehicles, in C
+                **_numpy,
+            ),
             Extension("vsqp_link.control._kernel", ["vsqp_link/control/_kernel.pyx"], **_numpy),
             Extension("vsqp_link.hil._wire", ["vsqp_link/hil/_wire.pyx"], **_numpy),
             Extension("vsqp_link.analysis._kernel", ["vsqp_link/analysis/_kernel.pyx"], **_numpy),

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from vsqp_link.airframe import GRAVITY_M_S2
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.plans import builtin_timeline
-from vsqp_link.plant import ActuatorModel, Imu, ImuConfig, Plant, PlantConfig
+from vsqp_link.plant import ActuatorModel, Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
 
 
 def _run(plant, state, command, steps):
@@ -147,6 +147,67 @@ def test_a_batch_of_three_equals_three_single_runs(vsqp):
             np.testing.assert_allclose(
                 batch.array(name)[:, i], single.array(name)[:, 0], rtol=1e-12, atol=1e-12
             )
+
+
+@pytest.mark.parametrize("actuators", list(ActuatorModel))
+def test_a_vehicle_steps_alike_alone_and_in_a_batch(vsqp, actuators):
+    """The kernel steps four vehicles at a time, one a lane: each vehicle's new state and
+    truth are those it gets stepped alone, to the bit, whatever its neighbours do (on
+    the ground, turning fast enough for the libm branch, commands beyond the motors'
+    range, spinning up or down) and in a last block of fewer than four."""
+    plant = Plant(vsqp, PlantConfig(actuators=actuators))
+    rng = np.random.default_rng(21)
+    n = 7
+    base = plant.hover_state(n)
+    position = rng.uniform(-5, 5, size=(n, 3))
+    position[:, 2] = rng.uniform(-3.0, -0.5, size=n)
+    position[[1, 4], 2] = 0.0  # two at rest on the ground
+    rates = rng.normal(scale=2.0, size=(n, 3))
+    rates[2] = [150.0, -90.0, 60.0]  # |w| dt / 2 past the series' range
+    rates[[1, 4]] = 0.0
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[[1, 4]] = [1.0, 0.0, 0.0, 0.0]
+    on_ground = np.zeros(n, dtype=bool)
+    on_ground[[1, 4]] = True
+    lo, hi = vsqp.u_min, vsqp.u_max
+    state = replace(
+        base,
+        position_ned_m=position,
+        velocity_ned_m_s=rng.normal(size=(n, 3)) * (~on_ground)[:, None],
+        attitude=q,
+        rates_rad_s=rates,
+        motors_pprz=np.where(on_ground[:, None], lo, rng.uniform(lo, hi, size=(n, len(lo)))),
+        on_ground=on_ground,
+    )
+    command = rng.uniform(lo - 0.2 * (hi - lo), hi + 0.2 * (hi - lo), size=(n, len(lo)))
+    command[[1, 4]] = lo  # stopped: they stay on the ground
+    together, truth = plant.advance(state, command, 2)
+    for b in range(n):
+        alone_state = PlantState(*(np.ascontiguousarray(getattr(state, f)[b : b + 1])
+                                   for f in PlantState.__slots__))  # fmt: skip
+        alone, alone_truth = plant.advance(alone_state, command[b : b + 1], 2)
+        for f in PlantState.__slots__:
+            np.testing.assert_array_equal(getattr(together, f)[b], getattr(alone, f)[0], f)
+        for f in Truth.__slots__:
+            np.testing.assert_array_equal(getattr(truth, f)[b], getattr(alone_truth, f)[0], f)
+    assert together.on_ground[[1, 4]].all() and not together.on_ground[[0, 2, 3, 5, 6]].any()
+    np.testing.assert_array_equal(together.command_pprz, np.clip(command, lo, hi))
+
+
+def test_a_fast_turn_is_the_rotation_of_its_mean_rate(vsqp):
+    """Past the series' range (|w| dt / 2 above 0.05) the attitude step takes libm's
+    sine and cosine: the same rotation by the step's mean body rate, as scipy says."""
+    plant = Plant(vsqp)
+    base = plant.hover_state(3)
+    rng = np.random.default_rng(22)
+    a = Rotation.random(3, random_state=rng)
+    w = np.array([[150.0, -90.0, 60.0], [0.0, 0.0, 120.0], [99.0, 5.0, -2.0]])
+    state = replace(base, attitude=a.as_quat(scalar_first=True), rates_rad_s=w)
+    new = plant.step(state, base.command_pprz)
+    turned = Rotation.from_quat(new.attitude, scalar_first=True)
+    expected = a * Rotation.from_rotvec(0.5 * (w + new.rates_rad_s) * plant.dt)
+    assert np.allclose((turned * expected.inv()).magnitude(), 0.0, atol=1e-12)
 
 
 def test_a_plant_step_turns_and_pushes_as_scipy_rotations_say(vsqp):

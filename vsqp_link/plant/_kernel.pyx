@@ -15,34 +15,41 @@ Per vehicle and plant step ``dt``, command held (zero-order hold):
 - attitude: ``q exp(w_mean dt / 2)``;
 - translation: thrust from the mean motor state along body -z at the attitude of the
   start, gravity; the flat ground at z = 0 holds a vehicle pressed onto it.
+
+The step is written in C, in ``_step4.h``: four vehicles at a time, one a lane of a
+vector (built for AVX2 and for the baseline, chosen when the module loads), each lane
+computing what a scalar step computes, to the bit. The truth, the IMU sample and the
+extremes are here.
 """
 
 cimport numpy as cnp
-from libc.math cimport acos, cos, exp, fabs, INFINITY, pow, sin, sqrt
+from libc.math cimport acos, fabs, INFINITY, pow, sqrt
 
 from vsqp_link._arrays cimport _data, _flags
 
 cnp.import_array()
 
 
-cdef double _SERIES_H2 = 0.05 * 0.05
-"""Below this h^2 (h < 0.05 rad: |w| below 100 rad/s at 1 kHz) the attitude step takes
-``sin(h) / h`` and ``cos(h)`` from their Taylor series to the h^8 and h^10 terms: the
-first terms left out are below 3e-21 and 6e-25 of 1, past double precision. No square
-root, no division and no ``sincos`` call, which were a fifth of a batch's plant step;
-the same values to the last bit or two (``libm`` is within an ulp as well)."""
-
-
-cdef inline double _sin_over(double h2) noexcept:
-    """``sin(h) / h`` of ``h^2``: 1 - h^2/3! + h^4/5! - h^6/7! + h^8/9! (Horner)."""
-    return 1.0 - h2 * (1.0 / 6.0) * (1.0 - h2 * (1.0 / 20.0) * (
-        1.0 - h2 * (1.0 / 42.0) * (1.0 - h2 * (1.0 / 72.0))))
-
-
-cdef inline double _cos_of(double h2) noexcept:
-    """``cos(h)`` of ``h^2``: 1 - h^2/2! + h^4/4! - ... - h^10/10! (Horner)."""
-    return 1.0 - h2 * 0.5 * (1.0 - h2 * (1.0 / 12.0) * (1.0 - h2 * (1.0 / 30.0) * (
-        1.0 - h2 * (1.0 / 56.0) * (1.0 - h2 * (1.0 / 90.0)))))
+cdef extern from "_step4.h":
+    ctypedef struct vsqp_plant:
+        int n
+        int realistic, bench
+        double dt, gravity
+        const double* k_over_m
+        const double* inv_inertia
+        const double* gyro_coeff
+        const double* moment_u
+        const double* moment_udot
+        const double* a_up
+        const double* a_down
+        const double* m_up
+        const double* m_down
+        const double* rate_limit
+    void vsqp_steps(const vsqp_plant* k, int steps, int lanes, const double* p,
+                    const double* v, const double* q, const double* w, const double* u,
+                    const double* c, const unsigned char* ground, double* p_new,
+                    double* v_new, double* q_new, double* w_new, double* u_new,
+                    unsigned char* ground_new) noexcept nogil
 
 
 cdef inline void _outputs(const double* force, const double* alpha, double* y) noexcept:
@@ -63,6 +70,7 @@ cdef class PlantKernel:
     cdef double[:, ::1] moment_u, moment_udot
     cdef double[::1] a_up, a_down, m_up, m_down, e_up, e_down, rate_limit, u_min, u_max
     cdef bint realistic, bench
+    cdef vsqp_plant consts
 
     def __init__(self, double dt, double gravity, k_over_m, inv_inertia, gyro_coeff,
                  moment_u, moment_udot, a_up, a_down, m_up, m_down, e_up, e_down,
@@ -77,6 +85,17 @@ cdef class PlantKernel:
         self.e_up, self.e_down = e_up, e_down
         self.u_min, self.u_max = u_min, u_max
         self.realistic, self.bench = realistic, bench
+        # the step's constants as _step4.h takes them (the memoryviews keep the arrays)
+        self.consts.n, self.consts.realistic, self.consts.bench = self.n, realistic, bench
+        self.consts.dt, self.consts.gravity = dt, gravity
+        self.consts.k_over_m = &self.k_over_m[0]
+        self.consts.inv_inertia = &self.inv_inertia[0]
+        self.consts.gyro_coeff = &self.gyro_coeff[0]
+        self.consts.moment_u = &self.moment_u[0, 0]
+        self.consts.moment_udot = &self.moment_udot[0, 0]
+        self.consts.a_up, self.consts.a_down = &self.a_up[0], &self.a_down[0]
+        self.consts.m_up, self.consts.m_down = &self.m_up[0], &self.m_down[0]
+        self.consts.rate_limit = &self.rate_limit[0]
 
     def advance(self, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray q_, cnp.ndarray w_,
                 cnp.ndarray u_, cnp.ndarray u_cmd_, cnp.ndarray was_on_ground_, int steps):
@@ -135,138 +154,28 @@ cdef class PlantKernel:
         cdef double* alpha = _data(alpha_, 3 * B, True) if with_truth else NULL
         cdef double* u_dot = _data(u_dot_, n * B, True) if with_truth else NULL
         cdef double* outputs = _data(outputs_, 4 * B, True) if with_truth else NULL
-        cdef Py_ssize_t b, i, j
-        cdef int k
+        cdef Py_ssize_t b, b0, i
+        cdef int lanes
         cdef double c
-        cdef double x[13]
-        cdef double uu[64]
-        cdef double cc[64]
-        cdef unsigned char ground
+        cdef const double* u_min = &self.u_min[0]
+        cdef const double* u_max = &self.u_max[0]
         if n > 64:
             raise ValueError("the plant kernel takes at most 64 motors")
-        for b in range(B):
-            for j in range(3):
-                x[j], x[3 + j], x[10 + j] = p[3 * b + j], v[3 * b + j], w[3 * b + j]
-            for j in range(4):
-                x[6 + j] = q[4 * b + j]
+        for b in range(B):  # the commands held: clipped to the motors' range
             for i in range(n):
                 c = u_cmd[n * b + i]
-                cc[i] = self.u_min[i] if c < self.u_min[i] else (
-                    self.u_max[i] if c > self.u_max[i] else c)
-                uu[i] = u[n * b + i]
-                target[n * b + i] = cc[i]
-            ground = was_on_ground[b]
-            for k in range(steps):
-                ground = self._step(x, uu, cc, ground)
-            for j in range(3):
-                p_new[3 * b + j], v_new[3 * b + j], w_new[3 * b + j] = x[j], x[3 + j], x[10 + j]
-            for j in range(4):
-                q_new[4 * b + j] = x[6 + j]
-            for i in range(n):
-                u_new[n * b + i] = uu[i]
-            on_ground[b] = ground
-            if with_truth:
-                self._truth(x + 6, x + 10, uu, cc, ground, force + 3 * b, alpha + 3 * b,
-                            u_dot + n * b)
+                target[n * b + i] = u_min[i] if c < u_min[i] else (u_max[i] if c > u_max[i] else c)
+        for b0 in range(0, B, 4):  # four vehicles a block (_step4.h), the last block fewer
+            lanes = <int> (B - b0 if B - b0 < 4 else 4)
+            vsqp_steps(&self.consts, steps, lanes, p + 3 * b0, v + 3 * b0, q + 4 * b0,
+                       w + 3 * b0, u + n * b0, target + n * b0, was_on_ground + b0,
+                       p_new + 3 * b0, v_new + 3 * b0, q_new + 4 * b0, w_new + 3 * b0,
+                       u_new + n * b0, on_ground + b0)
+        if with_truth:
+            for b in range(B):
+                self._truth(q_new + 4 * b, w_new + 3 * b, u_new + n * b, target + n * b,
+                            on_ground[b], force + 3 * b, alpha + 3 * b, u_dot + n * b)
                 _outputs(force + 3 * b, alpha + 3 * b, outputs + 4 * b)
-
-    cdef unsigned char _step(self, double* x, double* u, const double* c,
-                             unsigned char was_on_ground) noexcept:
-        """One plant step of one vehicle, in place: ``x = [p, v, q, w]`` (13), motors
-        ``u`` (n), clipped command ``c`` (n); returns whether it rests on the ground."""
-        cdef Py_ssize_t i, j
-        cdef int n = self.n
-        cdef double dt = self.dt
-        cdef double gap, a, m, du, max_step, u_old, u_mean_i
-        cdef double imp[3]
-        cdef double g[3]
-        cdef double wh[3]
-        cdef double wm[3]
-        cdef double thrust, h2, half, scale, ch
-        cdef double qw, qx, qy, qz, zx, zy, zz, acc0, acc1, acc2, v0, v1, v2
-        cdef double* p = x
-        cdef double* v = x + 3
-        cdef double* q = x + 6
-        cdef double* w = x + 10
-        cdef unsigned char on_ground
-        thrust = 0.0
-        imp[0] = 0.0
-        imp[1] = 0.0
-        imp[2] = 0.0
-        for i in range(n):
-            u_old = u[i]
-            gap = u_old - c[i]
-            if self.realistic and gap < 0:
-                a, m = self.a_up[i], self.m_up[i]
-            elif self.realistic:
-                a, m = self.a_down[i], self.m_down[i]
-            else:
-                a, m = self.a_up[i], self.m_up[i]
-            u[i] = c[i] + gap * a
-            u_mean_i = c[i] + gap * m
-            if self.realistic:
-                max_step = self.rate_limit[i] * dt
-                du = u[i] - u_old
-                if fabs(du) > max_step:
-                    du = max_step if du > 0 else -max_step
-                    u[i] = u_old + du
-                    u_mean_i = 0.5 * (u_old + u[i])
-            du = u[i] - u_old
-            thrust += u_mean_i * self.k_over_m[i]
-            for j in range(3):
-                imp[j] += u_mean_i * (self.moment_u[i, j] * dt) + du * self.moment_udot[i, j]
-        if self.bench:
-            return was_on_ground
-        # rotation: the motors' impulse; w x (I w) at the midpoint rate
-        self._gyroscopic(w[0], w[1], w[2], g)
-        for j in range(3):
-            wh[j] = w[j] + (0.5 * imp[j] - g[j] * (0.5 * dt)) * self.inv_inertia[j]
-        self._gyroscopic(wh[0], wh[1], wh[2], g)
-        for j in range(3):
-            wm[j] = w[j]
-            w[j] = w[j] + (imp[j] - g[j] * dt) * self.inv_inertia[j]
-            wm[j] = 0.5 * (wm[j] + w[j])
-        # attitude: q exp(w_mean dt / 2)
-        qw, qx, qy, qz = q[0], q[1], q[2], q[3]
-        # with h = |w_mean| dt / 2: cos(h), and sin(h) / |w_mean| = (dt / 2) sin(h) / h
-        h2 = (wm[0] * wm[0] + wm[1] * wm[1] + wm[2] * wm[2]) * (0.25 * dt * dt)
-        if h2 < _SERIES_H2:
-            scale = (0.5 * dt) * _sin_over(h2)
-            ch = _cos_of(h2)
-        else:
-            half = sqrt(h2)
-            scale = (0.5 * dt) * sin(half) / half
-            ch = cos(half)
-        q[0] = ch * qw + scale * (-(qx * wm[0] + qy * wm[1] + qz * wm[2]))
-        q[1] = ch * qx + scale * (qw * wm[0] + qy * wm[2] - qz * wm[1])
-        q[2] = ch * qy + scale * (qw * wm[1] + qz * wm[0] - qx * wm[2])
-        q[3] = ch * qz + scale * (qw * wm[2] + qx * wm[1] - qy * wm[0])
-        # translation: thrust along body -z at the start's attitude, and gravity
-        zx = 2.0 * (qx * qz + qw * qy)
-        zy = 2.0 * (qy * qz - qw * qx)
-        zz = qw * qw - qx * qx - qy * qy + qz * qz
-        acc0 = -zx * thrust
-        acc1 = -zy * thrust
-        acc2 = self.gravity - zz * thrust
-        v0, v1, v2 = v[0], v[1], v[2]
-        v[0] = v0 + acc0 * dt
-        v[1] = v1 + acc1 * dt
-        v[2] = v2 + acc2 * dt
-        p[0] = p[0] + (v0 + v[0]) * (0.5 * dt)
-        p[1] = p[1] + (v1 + v[1]) * (0.5 * dt)
-        p[2] = p[2] + (v2 + v[2]) * (0.5 * dt)
-        # the ground at z = 0: no sinking; pressed onto it, no motion and no turning
-        on_ground = 0
-        if p[2] >= 0.0:
-            p[2] = 0.0
-            if acc2 >= 0.0:
-                on_ground = 1
-                for j in range(3):
-                    v[j] = 0.0
-                    w[j] = 0.0
-                if was_on_ground:
-                    q[0], q[1], q[2], q[3] = qw, qx, qy, qz
-        return on_ground
 
     def truth(self, cnp.ndarray q_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray target_,
               cnp.ndarray on_ground_, cnp.ndarray force_, cnp.ndarray alpha_,

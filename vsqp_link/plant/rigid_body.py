@@ -7,7 +7,8 @@ body z (drag and propeller inertia). Forces and moments are computed here from t
 motor geometry, independently of the effectiveness matrices the controllers invert.
 
 Integration over one plant step ``dt`` with the command held (zero-order hold), in the
-compiled kernel ``plant/_kernel.pyx`` (built at install time; it loops over the batch):
+compiled kernel ``plant/_kernel.pyx`` and its ``_step4.h`` (built at install time; it
+steps the batch four vehicles at a time):
 
 - motors, first-order: the exact exponential ``u' = u_c + (u - u_c) exp(-e dt)``;
   the realistic option picks the spin-up or spin-down corner frequency by the sign of

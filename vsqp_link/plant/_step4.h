@@ -1,0 +1,222 @@
+/* One plant step of four vehicles at once, one vehicle a lane of GCC's vector types.
+ *
+ * The equations of the plant step (plant/_kernel.pyx states them; rigid_body.py's
+ * docstring derives them), written once, for the whole batch: the kernel puts four
+ * vehicles' states side by side, steps them here and takes them back (a batch that is
+ * not a multiple of four fills its last block with copies of its last vehicle). Each
+ * lane computes exactly what a scalar step computes, operation for operation, so a
+ * vehicle's result does not depend on its neighbours or on the instruction set; the
+ * branches of one vehicle (which way a realistic motor turns, its rate limit, the
+ * ground) are selects between lanes' values.
+ *
+ * Built twice (GCC's target_clones, chosen when the module loads): for AVX2, where a
+ * vector is one register and a block of four costs about what one vehicle costs in
+ * scalar code, and for the baseline instruction set. Neither contracts a multiply and
+ * an add into an FMA (the baseline has none, and "avx2" does not enable them), so both
+ * give the same bits.
+ */
+#ifndef VSQP_STEP4_H
+#define VSQP_STEP4_H
+
+#include <math.h>
+
+/* the helpers take and return vectors: inlined into each clone, so no ABI is crossed */
+#pragma GCC diagnostic ignored "-Wpsabi"
+
+typedef double vsqp_v4 __attribute__((vector_size(32)));
+typedef long long vsqp_m4 __attribute__((vector_size(32)));
+
+/* The constants of one airframe's plant, the kernel's arrays. */
+typedef struct {
+    int n;
+    int realistic, bench;
+    double dt, gravity;
+    const double *k_over_m, *inv_inertia, *gyro_coeff;
+    const double *moment_u, *moment_udot; /* (n, 3) */
+    const double *a_up, *a_down, *m_up, *m_down, *rate_limit;
+} vsqp_plant;
+
+/* Below this h^2 (h = |w_mean| dt / 2 < 0.05 rad: |w| below 100 rad/s at 1 kHz) the
+ * attitude step takes sin(h) / h and cos(h) from their Taylor series to the h^8 and
+ * h^10 terms: the first terms left out are below 3e-21 and 6e-25 of 1, past double
+ * precision. No square root, division or sincos call; within half an ulp of libm. */
+#define VSQP_SERIES_H2 (0.05 * 0.05)
+
+static inline vsqp_v4 vsqp_select(vsqp_m4 mask, vsqp_v4 a, vsqp_v4 b)
+{
+    return (vsqp_v4)(((vsqp_m4)a & mask) | ((vsqp_m4)b & ~mask));
+}
+
+static inline vsqp_v4 vsqp_splat(double x)
+{
+    return (vsqp_v4){x, x, x, x};
+}
+
+/* sin(h) / h of h^2: 1 - h^2/3! + h^4/5! - h^6/7! + h^8/9! (Horner) */
+static inline vsqp_v4 vsqp_sin_over(vsqp_v4 h2)
+{
+    return 1.0 - h2 * (1.0 / 6.0) * (1.0 - h2 * (1.0 / 20.0) * (
+        1.0 - h2 * (1.0 / 42.0) * (1.0 - h2 * (1.0 / 72.0))));
+}
+
+/* cos(h) of h^2: 1 - h^2/2! + h^4/4! - ... - h^10/10! (Horner) */
+static inline vsqp_v4 vsqp_cos_of(vsqp_v4 h2)
+{
+    return 1.0 - h2 * 0.5 * (1.0 - h2 * (1.0 / 12.0) * (1.0 - h2 * (1.0 / 30.0) * (
+        1.0 - h2 * (1.0 / 56.0) * (1.0 - h2 * (1.0 / 90.0)))));
+}
+
+static inline void vsqp_gyroscopic(const vsqp_plant *k, vsqp_v4 w0, vsqp_v4 w1, vsqp_v4 w2,
+                                   vsqp_v4 *g)
+{
+    g[0] = w1 * w2 * k->gyro_coeff[0];
+    g[1] = w2 * w0 * k->gyro_coeff[1];
+    g[2] = w0 * w1 * k->gyro_coeff[2];
+}
+
+/* One plant step of four vehicles, in place: x = [p, v, q, w] (13 lanes' vectors),
+ * motors u (n), clipped commands c (n); ground: whether each rests on the ground
+ * (all ones or zero per lane), before the step and after it. */
+__attribute__((target_clones("avx2", "default")))
+static void vsqp_step4(const vsqp_plant *k, vsqp_v4 *x, vsqp_v4 *u, const vsqp_v4 *c,
+                       vsqp_m4 *ground)
+{
+    const double dt = k->dt;
+    vsqp_v4 *p = x, *v = x + 3, *q = x + 6, *w = x + 10;
+    vsqp_v4 thrust = vsqp_splat(0.0);
+    vsqp_v4 imp[3] = {vsqp_splat(0.0), vsqp_splat(0.0), vsqp_splat(0.0)};
+    vsqp_v4 g[3], wh[3], wm[3];
+    int i, j, l;
+    /* motors: the exact first-order response to the held command, its mean over the
+     * step; realistic motors spin up and down at their own rates, rate limited */
+    for (i = 0; i < k->n; i++) {
+        vsqp_v4 u_old = u[i];
+        vsqp_v4 gap = u_old - c[i];
+        vsqp_v4 a = vsqp_splat(k->a_up[i]), m = vsqp_splat(k->m_up[i]);
+        vsqp_v4 u_mean_i, du;
+        if (k->realistic) {
+            vsqp_m4 up = gap < 0.0;
+            a = vsqp_select(up, a, vsqp_splat(k->a_down[i]));
+            m = vsqp_select(up, m, vsqp_splat(k->m_down[i]));
+        }
+        u[i] = c[i] + gap * a;
+        u_mean_i = c[i] + gap * m;
+        if (k->realistic) {
+            double max_step = k->rate_limit[i] * dt;
+            vsqp_m4 over, rising;
+            du = u[i] - u_old;
+            over = vsqp_select(du < 0.0, -du, du) > max_step;
+            rising = du > 0.0;
+            du = vsqp_select(rising, vsqp_splat(max_step), vsqp_splat(-max_step));
+            u[i] = vsqp_select(over, u_old + du, u[i]);
+            u_mean_i = vsqp_select(over, 0.5 * (u_old + u[i]), u_mean_i);
+        }
+        du = u[i] - u_old;
+        thrust += u_mean_i * k->k_over_m[i];
+        for (j = 0; j < 3; j++)
+            imp[j] += u_mean_i * (k->moment_u[3 * i + j] * dt) + du * k->moment_udot[3 * i + j];
+    }
+    if (k->bench)
+        return;
+    /* rotation: the motors' impulse; w x (I w) at the midpoint rate */
+    vsqp_gyroscopic(k, w[0], w[1], w[2], g);
+    for (j = 0; j < 3; j++)
+        wh[j] = w[j] + (0.5 * imp[j] - g[j] * (0.5 * dt)) * k->inv_inertia[j];
+    vsqp_gyroscopic(k, wh[0], wh[1], wh[2], g);
+    for (j = 0; j < 3; j++) {
+        wm[j] = w[j];
+        w[j] = w[j] + (imp[j] - g[j] * dt) * k->inv_inertia[j];
+        wm[j] = 0.5 * (wm[j] + w[j]);
+    }
+    /* attitude: q exp(w_mean dt / 2); with h = |w_mean| dt / 2: cos(h), and
+     * sin(h) / |w_mean| = (dt / 2) sin(h) / h */
+    vsqp_v4 qw = q[0], qx = q[1], qy = q[2], qz = q[3];
+    vsqp_v4 h2 = (wm[0] * wm[0] + wm[1] * wm[1] + wm[2] * wm[2]) * (0.25 * dt * dt);
+    vsqp_v4 scale = (0.5 * dt) * vsqp_sin_over(h2);
+    vsqp_v4 ch = vsqp_cos_of(h2);
+    for (l = 0; l < 4; l++) {
+        if (!(h2[l] < VSQP_SERIES_H2)) { /* a fast turn: libm */
+            double half = sqrt(h2[l]);
+            scale[l] = (0.5 * dt) * sin(half) / half;
+            ch[l] = cos(half);
+        }
+    }
+    q[0] = ch * qw + scale * (-(qx * wm[0] + qy * wm[1] + qz * wm[2]));
+    q[1] = ch * qx + scale * (qw * wm[0] + qy * wm[2] - qz * wm[1]);
+    q[2] = ch * qy + scale * (qw * wm[1] + qz * wm[0] - qx * wm[2]);
+    q[3] = ch * qz + scale * (qw * wm[2] + qx * wm[1] - qy * wm[0]);
+    /* translation: thrust along body -z at the start's attitude, and gravity */
+    vsqp_v4 zx = 2.0 * (qx * qz + qw * qy);
+    vsqp_v4 zy = 2.0 * (qy * qz - qw * qx);
+    vsqp_v4 zz = qw * qw - qx * qx - qy * qy + qz * qz;
+    vsqp_v4 acc0 = -zx * thrust;
+    vsqp_v4 acc1 = -zy * thrust;
+    vsqp_v4 acc2 = k->gravity - zz * thrust;
+    vsqp_v4 v0 = v[0], v1 = v[1], v2 = v[2];
+    v[0] = v0 + acc0 * dt;
+    v[1] = v1 + acc1 * dt;
+    v[2] = v2 + acc2 * dt;
+    p[0] = p[0] + (v0 + v[0]) * (0.5 * dt);
+    p[1] = p[1] + (v1 + v[1]) * (0.5 * dt);
+    p[2] = p[2] + (v2 + v[2]) * (0.5 * dt);
+    /* the ground at z = 0: no sinking; pressed onto it, no motion and no turning */
+    vsqp_m4 below = p[2] >= 0.0;
+    vsqp_m4 resting = below & (acc2 >= 0.0);
+    vsqp_m4 stays = resting & *ground;
+    p[2] = vsqp_select(below, vsqp_splat(0.0), p[2]);
+    for (j = 0; j < 3; j++) {
+        v[j] = vsqp_select(resting, vsqp_splat(0.0), v[j]);
+        w[j] = vsqp_select(resting, vsqp_splat(0.0), w[j]);
+    }
+    q[0] = vsqp_select(stays, qw, q[0]);
+    q[1] = vsqp_select(stays, qx, q[1]);
+    q[2] = vsqp_select(stays, qy, q[2]);
+    q[3] = vsqp_select(stays, qz, q[3]);
+    *ground = resting;
+}
+
+/* ``steps`` plant steps of ``lanes`` (1 to 4) vehicles, one after the other in the
+ * batch's arrays (p, v, w (lanes, 3), q (lanes, 4), u and the clipped commands c
+ * (lanes, n, at most 64 motors), ground (lanes)): put side by side (the unused lanes
+ * copies of the last vehicle), stepped, and written into the new arrays. */
+static void vsqp_steps(const vsqp_plant *k, int steps, int lanes, const double *p,
+                       const double *v, const double *q, const double *w, const double *u,
+                       const double *c, const unsigned char *ground, double *p_new,
+                       double *v_new, double *q_new, double *w_new, double *u_new,
+                       unsigned char *ground_new)
+{
+    vsqp_v4 X[13], U[64], C[64];
+    vsqp_m4 G;
+    int s, j, l, n = k->n;
+    for (l = 0; l < 4; l++) {
+        int b = l < lanes ? l : lanes - 1;
+        for (j = 0; j < 3; j++) {
+            X[j][l] = p[3 * b + j];
+            X[3 + j][l] = v[3 * b + j];
+            X[10 + j][l] = w[3 * b + j];
+        }
+        for (j = 0; j < 4; j++)
+            X[6 + j][l] = q[4 * b + j];
+        for (j = 0; j < n; j++) {
+            U[j][l] = u[n * b + j];
+            C[j][l] = c[n * b + j];
+        }
+        G[l] = ground[b] ? -1 : 0;
+    }
+    for (s = 0; s < steps; s++)
+        vsqp_step4(k, X, U, C, &G);
+    for (l = 0; l < lanes; l++) {
+        for (j = 0; j < 3; j++) {
+            p_new[3 * l + j] = X[j][l];
+            v_new[3 * l + j] = X[3 + j][l];
+            w_new[3 * l + j] = X[10 + j][l];
+        }
+        for (j = 0; j < 4; j++)
+            q_new[4 * l + j] = X[6 + j][l];
+        for (j = 0; j < n; j++)
+            u_new[n * l + j] = U[j][l];
+        ground_new[l] = G[l] != 0;
+    }
+}
+
+#endif
