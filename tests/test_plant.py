@@ -187,6 +187,10 @@ def test_a_vehicle_steps_alike_alone_and_in_a_batch(vsqp, actuators):
         alone_state = PlantState(*(np.ascontiguousarray(getattr(state, f)[b : b + 1])
                                    for f in PlantState.__slots__))  # fmt: skip
         alone, alone_truth = plant.advance(alone_state, command[b : b + 1], 2)
+        for f in Truth.__slots__:  # the truth of a state, as the run's first tick takes it
+            np.testing.assert_array_equal(
+                getattr(plant.truth(state), f)[b], getattr(plant.truth(alone_state), f)[0], f
+            )
         for f in PlantState.__slots__:
             np.testing.assert_array_equal(getattr(together, f)[b], getattr(alone, f)[0], f)
         for f in Truth.__slots__:

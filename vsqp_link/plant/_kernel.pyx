@@ -18,8 +18,8 @@ Per vehicle and plant step ``dt``, command held (zero-order hold):
 
 The step is written in C, in ``_step4.h``: four vehicles at a time, one a lane of a
 vector (built for AVX2 and for the baseline, chosen when the module loads), each lane
-computing what a scalar step computes, to the bit. The truth, the IMU sample and the
-extremes are here.
+computing what a scalar step computes, to the bit. So is the truth of a state;
+the IMU sample and the extremes are here.
 """
 
 cimport numpy as cnp
@@ -44,21 +44,18 @@ cdef extern from "_step4.h":
         const double* a_down
         const double* m_up
         const double* m_down
+        const double* e_up
+        const double* e_down
         const double* rate_limit
     void vsqp_steps(const vsqp_plant* k, int steps, int lanes, const double* p,
                     const double* v, const double* q, const double* w, const double* u,
                     const double* c, const unsigned char* ground, double* p_new,
                     double* v_new, double* q_new, double* w_new, double* u_new,
-                    unsigned char* ground_new) noexcept nogil
-
-
-cdef inline void _outputs(const double* force, const double* alpha, double* y) noexcept:
-    """The controlled outputs of one vehicle: ``a_z`` (body z specific force) and the
-    angular accelerations ``p_dot, q_dot, r_dot``."""
-    y[0] = force[2]
-    y[1] = alpha[0]
-    y[2] = alpha[1]
-    y[3] = alpha[2]
+                    unsigned char* ground_new, double* force, double* alpha, double* u_dot,
+                    double* outputs) noexcept nogil
+    void vsqp_truths(const vsqp_plant* k, int lanes, const double* q, const double* w,
+                     const double* u, const double* target, const unsigned char* ground,
+                     double* force, double* alpha, double* u_dot, double* outputs) noexcept nogil
 
 
 cdef class PlantKernel:
@@ -95,6 +92,7 @@ cdef class PlantKernel:
         self.consts.moment_udot = &self.moment_udot[0, 0]
         self.consts.a_up, self.consts.a_down = &self.a_up[0], &self.a_down[0]
         self.consts.m_up, self.consts.m_down = &self.m_up[0], &self.m_down[0]
+        self.consts.e_up, self.consts.e_down = &self.e_up[0], &self.e_down[0]
         self.consts.rate_limit = &self.rate_limit[0]
 
     def advance(self, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray q_, cnp.ndarray w_,
@@ -170,12 +168,11 @@ cdef class PlantKernel:
             vsqp_steps(&self.consts, steps, lanes, p + 3 * b0, v + 3 * b0, q + 4 * b0,
                        w + 3 * b0, u + n * b0, target + n * b0, was_on_ground + b0,
                        p_new + 3 * b0, v_new + 3 * b0, q_new + 4 * b0, w_new + 3 * b0,
-                       u_new + n * b0, on_ground + b0)
-        if with_truth:
-            for b in range(B):
-                self._truth(q_new + 4 * b, w_new + 3 * b, u_new + n * b, target + n * b,
-                            on_ground[b], force + 3 * b, alpha + 3 * b, u_dot + n * b)
-                _outputs(force + 3 * b, alpha + 3 * b, outputs + 4 * b)
+                       u_new + n * b0, on_ground + b0,
+                       force + 3 * b0 if with_truth else NULL,
+                       alpha + 3 * b0 if with_truth else NULL,
+                       u_dot + n * b0 if with_truth else NULL,
+                       outputs + 4 * b0 if with_truth else NULL)
 
     def truth(self, cnp.ndarray q_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray target_,
               cnp.ndarray on_ground_, cnp.ndarray force_, cnp.ndarray alpha_,
@@ -193,52 +190,11 @@ cdef class PlantKernel:
         cdef double* alpha = _data(alpha_, 3 * B, True)
         cdef double* u_dot = _data(u_dot_, n * B, True)
         cdef double* outputs = _data(outputs_, 4 * B, True)
-        for b in range(B):
-            self._truth(q + 4 * b, w + 3 * b, u + n * b, target + n * b, on_ground[b],
-                        force + 3 * b, alpha + 3 * b, u_dot + n * b)
-            _outputs(force + 3 * b, alpha + 3 * b, outputs + 4 * b)
-
-    cdef void _truth(self, const double* q, const double* w, const double* u,
-                     const double* target, unsigned char on_ground, double* force,
-                     double* alpha, double* u_dot) noexcept:
-        """One vehicle's truth: thrust ``-sum k u / m`` along body z,
-        ``(moment(u, u_dot) - w x (I w)) / I``; resting on the ground, the ground's
-        reaction ``-R^T g`` and no rotation."""
-        cdef Py_ssize_t i, j
-        cdef double rate, e, thrust = 0.0
-        cdef double mom[3]
-        cdef double g[3]
-        mom[0] = 0.0
-        mom[1] = 0.0
-        mom[2] = 0.0
-        for i in range(self.n):
-            if self.realistic:
-                e = self.e_up[i] if target[i] > u[i] else self.e_down[i]
-                rate = (target[i] - u[i]) * e
-                if rate > self.rate_limit[i]:
-                    rate = self.rate_limit[i]
-                elif rate < -self.rate_limit[i]:
-                    rate = -self.rate_limit[i]
-            else:
-                rate = (target[i] - u[i]) * self.e_up[i]
-            u_dot[i] = rate
-            thrust += u[i] * self.k_over_m[i]
-            for j in range(3):
-                mom[j] += u[i] * self.moment_u[i, j] + rate * self.moment_udot[i, j]
-        if on_ground:
-            # -R^T (0, 0, g): gravity's direction in the body, reversed
-            force[0] = -self.gravity * 2.0 * (q[1] * q[3] - q[0] * q[2])
-            force[1] = -self.gravity * 2.0 * (q[2] * q[3] + q[0] * q[1])
-            force[2] = -self.gravity * (q[0] * q[0] - q[1] * q[1] - q[2] * q[2] + q[3] * q[3])
-            for j in range(3):
-                alpha[j] = 0.0
-            return
-        force[0] = 0.0
-        force[1] = 0.0
-        force[2] = -thrust
-        self._gyroscopic(w[0], w[1], w[2], g)
-        for j in range(3):
-            alpha[j] = (mom[j] - g[j]) * self.inv_inertia[j]
+        cdef Py_ssize_t b0
+        for b0 in range(0, B, 4):  # four vehicles a block (_step4.h), the last block fewer
+            vsqp_truths(&self.consts, <int> (B - b0 if B - b0 < 4 else 4), q + 4 * b0,
+                        w + 3 * b0, u + n * b0, target + n * b0, on_ground + b0,
+                        force + 3 * b0, alpha + 3 * b0, u_dot + n * b0, outputs + 4 * b0)
 
     def extremes(self, cnp.ndarray q_, cnp.ndarray w_, cnp.ndarray p_, cnp.ndarray f_):
         """The batch's extremes the abort limits are held to: the largest tilt from

@@ -1,7 +1,7 @@
 /* One plant step of four vehicles at once, one vehicle a lane of GCC's vector types.
  *
- * The equations of the plant step (plant/_kernel.pyx states them; rigid_body.py's
- * docstring derives them), written once, for the whole batch: the kernel puts four
+ * The equations of the plant step and of the truth it ends in (plant/_kernel.pyx states
+ * them; rigid_body.py's docstring derives them), written once, for the whole batch: the kernel puts four
  * vehicles' states side by side, steps them here and takes them back (a batch that is
  * not a multiple of four fills its last block with copies of its last vehicle). Each
  * lane computes exactly what a scalar step computes, operation for operation, so a
@@ -33,7 +33,7 @@ typedef struct {
     double dt, gravity;
     const double *k_over_m, *inv_inertia, *gyro_coeff;
     const double *moment_u, *moment_udot; /* (n, 3) */
-    const double *a_up, *a_down, *m_up, *m_down, *rate_limit;
+    const double *a_up, *a_down, *m_up, *m_down, *e_up, *e_down, *rate_limit;
 } vsqp_plant;
 
 /* Below this h^2 (h = |w_mean| dt / 2 < 0.05 rad: |w| below 100 rad/s at 1 kHz) the
@@ -175,6 +175,71 @@ static void vsqp_step4(const vsqp_plant *k, vsqp_v4 *x, vsqp_v4 *u, const vsqp_v
     *ground = resting;
 }
 
+/* The truth of four vehicles at an instant: thrust -sum k u / m along body z,
+ * (moment(u, u_dot) - w x (I w)) / I, the motors' rates towards their targets (spin-up
+ * or spin-down and the rate limit for realistic motors); resting on the ground, the
+ * ground's reaction -R^T g and no rotation. */
+__attribute__((target_clones("avx2", "default")))
+static void vsqp_truth4(const vsqp_plant *k, const vsqp_v4 *q, const vsqp_v4 *w,
+                        const vsqp_v4 *u, const vsqp_v4 *target, const vsqp_m4 *on_ground,
+                        vsqp_v4 *force, vsqp_v4 *alpha, vsqp_v4 *u_dot)
+{
+    /* (by address: a vector passed by value would cross the clones' two ABIs) */
+    vsqp_m4 ground = *on_ground;
+    vsqp_v4 thrust = vsqp_splat(0.0);
+    vsqp_v4 mom[3] = {vsqp_splat(0.0), vsqp_splat(0.0), vsqp_splat(0.0)};
+    vsqp_v4 g[3];
+    int i, j;
+    for (i = 0; i < k->n; i++) {
+        vsqp_v4 rate;
+        if (k->realistic) {
+            vsqp_v4 e = vsqp_select(target[i] > u[i], vsqp_splat(k->e_up[i]),
+                                    vsqp_splat(k->e_down[i]));
+            vsqp_v4 limit = vsqp_splat(k->rate_limit[i]);
+            rate = (target[i] - u[i]) * e;
+            rate = vsqp_select(rate > limit, limit, vsqp_select(rate < -limit, -limit, rate));
+        } else {
+            rate = (target[i] - u[i]) * k->e_up[i];
+        }
+        u_dot[i] = rate;
+        thrust += u[i] * k->k_over_m[i];
+        for (j = 0; j < 3; j++)
+            mom[j] += u[i] * k->moment_u[3 * i + j] + rate * k->moment_udot[3 * i + j];
+    }
+    vsqp_gyroscopic(k, w[0], w[1], w[2], g);
+    /* -R^T (0, 0, g): gravity's direction in the body, reversed */
+    force[0] = vsqp_select(ground, -k->gravity * 2.0 * (q[1] * q[3] - q[0] * q[2]),
+                           vsqp_splat(0.0));
+    force[1] = vsqp_select(ground, -k->gravity * 2.0 * (q[2] * q[3] + q[0] * q[1]),
+                           vsqp_splat(0.0));
+    force[2] = vsqp_select(ground,
+                           -k->gravity * (q[0] * q[0] - q[1] * q[1] - q[2] * q[2] + q[3] * q[3]),
+                           -thrust);
+    for (j = 0; j < 3; j++)
+        alpha[j] = vsqp_select(ground, vsqp_splat(0.0), (mom[j] - g[j]) * k->inv_inertia[j]);
+}
+
+/* The truth's arrays of ``lanes`` vehicles from their lanes: specific force and angular
+ * acceleration (lanes, 3), motor rates (lanes, n), the controlled outputs
+ * [a_z, p_dot, q_dot, r_dot] (lanes, 4). */
+static void vsqp_put_truth(int lanes, int n, const vsqp_v4 *F, const vsqp_v4 *A,
+                           const vsqp_v4 *D, double *force, double *alpha, double *u_dot,
+                           double *outputs)
+{
+    int l, j;
+    for (l = 0; l < lanes; l++) {
+        for (j = 0; j < 3; j++) {
+            force[3 * l + j] = F[j][l];
+            alpha[3 * l + j] = A[j][l];
+        }
+        for (j = 0; j < n; j++)
+            u_dot[n * l + j] = D[j][l];
+        outputs[4 * l] = F[2][l];
+        for (j = 0; j < 3; j++)
+            outputs[4 * l + 1 + j] = A[j][l];
+    }
+}
+
 /* ``steps`` plant steps of ``lanes`` (1 to 4) vehicles, one after the other in the
  * batch's arrays (p, v, w (lanes, 3), q (lanes, 4), u and the clipped commands c
  * (lanes, n, at most 64 motors), ground (lanes)): put side by side (the unused lanes
@@ -183,9 +248,10 @@ static void vsqp_steps(const vsqp_plant *k, int steps, int lanes, const double *
                        const double *v, const double *q, const double *w, const double *u,
                        const double *c, const unsigned char *ground, double *p_new,
                        double *v_new, double *q_new, double *w_new, double *u_new,
-                       unsigned char *ground_new)
+                       unsigned char *ground_new, double *force, double *alpha,
+                       double *u_dot, double *outputs)
 {
-    vsqp_v4 X[13], U[64], C[64];
+    vsqp_v4 X[13], U[64], C[64], F[3], A[3], D[64];
     vsqp_m4 G;
     int s, j, l, n = k->n;
     for (l = 0; l < 4; l++) {
@@ -217,6 +283,35 @@ static void vsqp_steps(const vsqp_plant *k, int steps, int lanes, const double *
             u_new[n * l + j] = U[j][l];
         ground_new[l] = G[l] != 0;
     }
+    if (force != NULL) { /* the truth of the new state */
+        vsqp_truth4(k, X + 6, X + 10, U, C, &G, F, A, D);
+        vsqp_put_truth(lanes, n, F, A, D, force, alpha, u_dot, outputs);
+    }
+}
+
+/* The truth of ``lanes`` (1 to 4) vehicles at an instant, from the batch's arrays q
+ * (lanes, 4), w (lanes, 3), u and target (lanes, n), ground (lanes). */
+static void vsqp_truths(const vsqp_plant *k, int lanes, const double *q, const double *w,
+                        const double *u, const double *target, const unsigned char *ground,
+                        double *force, double *alpha, double *u_dot, double *outputs)
+{
+    vsqp_v4 Q[4], W[3], U[64], T[64], F[3], A[3], D[64];
+    vsqp_m4 G;
+    int j, l, n = k->n;
+    for (l = 0; l < 4; l++) {
+        int b = l < lanes ? l : lanes - 1;
+        for (j = 0; j < 4; j++)
+            Q[j][l] = q[4 * b + j];
+        for (j = 0; j < 3; j++)
+            W[j][l] = w[3 * b + j];
+        for (j = 0; j < n; j++) {
+            U[j][l] = u[n * b + j];
+            T[j][l] = target[n * b + j];
+        }
+        G[l] = ground[b] ? -1 : 0;
+    }
+    vsqp_truth4(k, Q, W, U, T, &G, F, A, D);
+    vsqp_put_truth(lanes, n, F, A, D, force, alpha, u_dot, outputs);
 }
 
 #endif
