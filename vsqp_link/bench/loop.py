@@ -319,7 +319,7 @@ def run_all(
     """Every figure; ``only``: ``loop`` (this module's) or ``hil`` (``vsqp_link.bench.hil``'s).
 
     ``kernel`` names what ran compiled (the import fails in one line if it was not
-    built): the plant's step; the laws, the IMU and the recorder are Python and numpy.
+    built), ``kernel_parts`` which parts of a tick that is.
     """
     from vsqp_link.kernels import KERNELS, load
 
@@ -327,8 +327,9 @@ def run_all(
         load(name)
     results: dict[str, Any] = {
         "kernel": "compiled",
-        "kernel_parts": "plant step and truth, IMU sample, limits' extremes, control tick "
-        "(outer loops, pipeline, law, pinv/WLS allocation, actuator model), wire rounding",
+        "kernel_parts": "plant step and truth (four vehicles a vector), IMU and navigation "
+        "sample, limits' extremes, control tick (outer loops, pipeline, law, pinv/WLS "
+        "allocation, actuator model), step observer, wire rounding, tick message packing",
     }
     if only in (None, "loop"):
         results.update(_loop(minutes, progress))
