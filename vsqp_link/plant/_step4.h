@@ -19,9 +19,20 @@
 #define VSQP_STEP4_H
 
 #include <math.h>
+#include <stddef.h>
 
 /* the helpers take and return vectors: inlined into each clone, so no ABI is crossed */
+#if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wpsabi"
+#endif
+
+/* an AVX2 build beside the baseline one, picked when the module loads (GCC's ifunc, on
+ * x86-64 Linux); elsewhere the vectors are the compiler's generic ones */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define VSQP_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define VSQP_CLONES
+#endif
 
 typedef double vsqp_v4 __attribute__((vector_size(32)));
 typedef long long vsqp_m4 __attribute__((vector_size(32)));
@@ -77,7 +88,7 @@ static inline void vsqp_gyroscopic(const vsqp_plant *k, vsqp_v4 w0, vsqp_v4 w1, 
 /* One plant step of four vehicles, in place: x = [p, v, q, w] (13 lanes' vectors),
  * motors u (n), clipped commands c (n); ground: whether each rests on the ground
  * (all ones or zero per lane), before the step and after it. */
-__attribute__((target_clones("avx2", "default")))
+VSQP_CLONES
 static void vsqp_step4(const vsqp_plant *k, vsqp_v4 *x, vsqp_v4 *u, const vsqp_v4 *c,
                        vsqp_m4 *ground)
 {
@@ -179,7 +190,7 @@ static void vsqp_step4(const vsqp_plant *k, vsqp_v4 *x, vsqp_v4 *u, const vsqp_v
  * (moment(u, u_dot) - w x (I w)) / I, the motors' rates towards their targets (spin-up
  * or spin-down and the rate limit for realistic motors); resting on the ground, the
  * ground's reaction -R^T g and no rotation. */
-__attribute__((target_clones("avx2", "default")))
+VSQP_CLONES
 static void vsqp_truth4(const vsqp_plant *k, const vsqp_v4 *q, const vsqp_v4 *w,
                         const vsqp_v4 *u, const vsqp_v4 *target, const vsqp_m4 *on_ground,
                         vsqp_v4 *force, vsqp_v4 *alpha, vsqp_v4 *u_dot)
