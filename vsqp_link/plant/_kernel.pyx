@@ -75,6 +75,8 @@ cdef class PlantKernel:
         self.dt, self.gravity = dt, gravity
         self.k_over_m = k_over_m
         self.n = self.k_over_m.shape[0]
+        if self.n > 64:  # (_step4.h holds a block's motors in arrays of 64)
+            raise ValueError("the plant kernel takes at most 64 motors")
         self.inv_inertia, self.gyro_coeff = inv_inertia, gyro_coeff
         self.moment_u, self.moment_udot = moment_u, moment_udot
         self.a_up, self.a_down = a_up, a_down
@@ -157,8 +159,6 @@ cdef class PlantKernel:
         cdef double c
         cdef const double* u_min = &self.u_min[0]
         cdef const double* u_max = &self.u_max[0]
-        if n > 64:
-            raise ValueError("the plant kernel takes at most 64 motors")
         for b in range(B):  # the commands held: clipped to the motors' range
             for i in range(n):
                 c = u_cmd[n * b + i]
@@ -180,7 +180,7 @@ cdef class PlantKernel:
         """Specific force, angular acceleration, motor rates and the controlled outputs
         ``[a_z, p_dot, q_dot, r_dot]`` at an instant (B, .)."""
         cdef Py_ssize_t B = cnp.PyArray_DIM(q_, 0)
-        cdef Py_ssize_t n = self.n, b
+        cdef Py_ssize_t n = self.n
         cdef double* q = _data(q_, 4 * B, False)
         cdef double* w = _data(w_, 3 * B, False)
         cdef double* u = _data(u_, n * B, False)
@@ -229,10 +229,6 @@ cdef class PlantKernel:
             altitude = -p[3 * b + 2] if -p[3 * b + 2] < altitude else altitude
         return tilt, rate, accel, altitude
 
-    cdef inline void _gyroscopic(self, double w0, double w1, double w2, double* g) noexcept:
-        g[0] = w1 * w2 * self.gyro_coeff[0]
-        g[1] = w2 * w0 * self.gyro_coeff[1]
-        g[2] = w0 * w1 * self.gyro_coeff[2]
 
 
 def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray accel_bias_,
