@@ -221,7 +221,7 @@ class McapRecorder:
             # core from the loop and from a flight controller running beside it
             compression_threads=0,
             # zstd's level 1, not its default 3: a tick's message costs the loop 1.3 us
-            # instead of 2.0 us, for a log 0.5 % larger (noisy floats barely compress
+            # instead of 2.0 us, for a log 1 % larger (noisy floats barely compress
             # at any level; docs/performance.md)
             compression_level=1 if self.compression == "zstd" else 0,
         )
