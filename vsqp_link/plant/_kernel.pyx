@@ -62,17 +62,14 @@ cdef class PlantKernel:
     """The constants of one airframe's plant (built by ``Plant``)."""
 
     cdef int n
-    cdef double dt, gravity
     cdef double[::1] k_over_m, inv_inertia, gyro_coeff
     cdef double[:, ::1] moment_u, moment_udot
     cdef double[::1] a_up, a_down, m_up, m_down, e_up, e_down, rate_limit, u_min, u_max
-    cdef bint realistic, bench
-    cdef vsqp_plant consts
+    cdef vsqp_plant consts  # the constants as _step4.h takes them (the memoryviews keep them)
 
     def __init__(self, double dt, double gravity, k_over_m, inv_inertia, gyro_coeff,
                  moment_u, moment_udot, a_up, a_down, m_up, m_down, e_up, e_down,
                  rate_limit, u_min, u_max, bint realistic, bint bench):
-        self.dt, self.gravity = dt, gravity
         self.k_over_m = k_over_m
         self.n = self.k_over_m.shape[0]
         if self.n > 64:  # (_step4.h holds a block's motors in arrays of 64)
@@ -83,8 +80,6 @@ cdef class PlantKernel:
         self.m_up, self.m_down, self.rate_limit = m_up, m_down, rate_limit
         self.e_up, self.e_down = e_up, e_down
         self.u_min, self.u_max = u_min, u_max
-        self.realistic, self.bench = realistic, bench
-        # the step's constants as _step4.h takes them (the memoryviews keep the arrays)
         self.consts.n, self.consts.realistic, self.consts.bench = self.n, realistic, bench
         self.consts.dt, self.consts.gravity = dt, gravity
         self.consts.k_over_m = &self.k_over_m[0]
@@ -208,6 +203,7 @@ cdef class PlantKernel:
         cdef double* f = _data(f_, 3 * B, False)
         cdef double tilt = 0.0, rate = 0.0, accel = 0.0, altitude = INFINITY
         cdef double r31, r32, r33, a0, a1, a2, x
+        cdef double g = self.consts.gravity
         cdef double* qb
         for b in range(B):
             qb = q + 4 * b
@@ -222,8 +218,8 @@ cdef class PlantKernel:
                 rate = x if x > rate else rate
             # |R f + g|^2 = |f|^2 + g^2 + 2 g (R f)_z
             a0, a1, a2 = f[3 * b], f[3 * b + 1], f[3 * b + 2]
-            x = a0 * a0 + a1 * a1 + a2 * a2 + self.gravity * self.gravity
-            x += 2.0 * self.gravity * (r31 * a0 + r32 * a1 + r33 * a2)
+            x = a0 * a0 + a1 * a1 + a2 * a2 + g * g
+            x += 2.0 * g * (r31 * a0 + r32 * a1 + r33 * a2)
             x = sqrt(x if x > 0.0 else 0.0)
             accel = x if x > accel else accel
             altitude = -p[3 * b + 2] if -p[3 * b + 2] < altitude else altitude
