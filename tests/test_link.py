@@ -217,3 +217,95 @@ def test_no_flight_controller_ends_with_one_line_and_no_empty_log(tmp_path, caps
     assert code == 2 and "no HEARTBEAT from a flight controller" in err
     assert err.splitlines()[-1].startswith("vsqp-link: error:") and "Traceback" not in err
     assert not out.exists()  # nothing flew: no log of nothing
+
+
+class _Waits:
+    """``select.select`` as the link calls it, recording each call's timeout."""
+
+    def __init__(self) -> None:
+        import select
+
+        self.select = select.select
+        self.timeouts: list[float] = []
+
+    def __call__(self, r, w, x, timeout):
+        self.timeouts.append(timeout)
+        return self.select(r, w, x, timeout)
+
+
+@pytest.mark.parametrize("spin_s", [0.0, 0.004])
+def test_a_wait_polls_for_its_spin_then_sleeps_the_rest(monkeypatch, spin_s):
+    import vsqp_link.hil.link as link_module
+
+    bridge, fc = link_pair()
+    try:
+        fc.spin_s = spin_s
+        waits = _Waits()
+        monkeypatch.setattr(link_module.select, "select", waits)
+        assert not fc.wait_readable(0.02)  # nothing comes
+        polls, sleeps = waits.timeouts[:-1], waits.timeouts[-1]
+        if spin_s == 0:
+            assert polls == [] and sleeps == pytest.approx(0.02)
+        else:  # polled without sleeping, then slept what the spin left of the timeout
+            assert len(polls) > 1 and set(polls) == {0.0}
+            assert 0 < sleeps <= 0.02 - spin_s
+        # bytes already there are seen by the first poll, whatever the spin
+        bridge.send(bridge.mav.heartbeat_encode(6, 8, 0, 0, 0))
+        waits.timeouts.clear()
+        assert fc.wait_readable(0.02)
+        assert waits.timeouts == ([0.0] if spin_s else [pytest.approx(0.02)])
+        assert [m.get_type() for m in fc.poll()] == ["HEARTBEAT"]
+        # a spin longer than the wait polls only for the wait
+        fc.spin_s = 1.0
+        waits.timeouts.clear()
+        assert not fc.wait_readable(0.01)
+        assert waits.timeouts[-1] == 0.0
+    finally:
+        bridge.close()
+        fc.close()
+
+
+def test_one_core_waits_asleep_and_a_negative_spin_is_refused(monkeypatch, capsys):
+    import vsqp_link.hil.link as link_module
+    from vsqp_link.errors import ConfigError
+    from vsqp_link.hil.mavlink_fc import HilSettings
+
+    monkeypatch.setattr(link_module.os, "sched_getaffinity", lambda pid: {0})
+    assert link_module.default_spin_s() == 0.0 and HilSettings().spin_s == 0.0
+    monkeypatch.setattr(link_module.os, "sched_getaffinity", lambda pid: {0, 1})
+    assert HilSettings().spin_s == link_module.SPIN_S > 0
+    with pytest.raises(ConfigError, match="spin_s"):
+        HilSettings(spin_s=-1e-3)
+    code, _, err = run_cli(capsys, "fc", "--port", "udpin:127.0.0.1:9", "--spin-us", "-5")
+    assert code != 0 and "--spin-us" in err
+
+
+def test_a_peer_slower_than_the_spin_is_waited_for_asleep(monkeypatch):
+    # a peer in real time sends a period later: after one such wait, the next sleeps
+    # at once; an answer within the spin again (lockstep) brings the polling back
+    import threading
+
+    import vsqp_link.hil.link as link_module
+
+    bridge, fc = link_pair()
+    try:
+        fc.spin_s = 0.004
+        heartbeat = bridge.mav.heartbeat_encode(6, 8, 0, 0, 0)
+        later = threading.Timer(0.05, lambda: bridge.send(heartbeat))
+        later.start()
+        assert fc.wait_readable(5.0)  # found asleep, 50 ms on: longer than the spin
+        later.join()
+        fc.poll()
+        waits = _Waits()
+        monkeypatch.setattr(link_module.select, "select", waits)
+        assert not fc.wait_readable(0.01)
+        assert waits.timeouts == [pytest.approx(0.01)]  # no poll: asleep at once
+        bridge.send(heartbeat)  # an answer at once
+        assert fc.wait_readable(0.01)
+        fc.poll()
+        waits.timeouts.clear()
+        assert not fc.wait_readable(0.01)
+        assert len(waits.timeouts) > 1 and waits.timeouts[0] == 0.0  # polling again
+    finally:
+        bridge.close()
+        fc.close()

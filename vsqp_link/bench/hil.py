@@ -13,6 +13,10 @@ Figures (``--json`` keys):
 - ``lockstep_exchange_us_per_tick``, ``lockstep_rest_us_per_tick``: where a lockstep
   tick goes: the exchange (packing, sending, waiting for the answer while the log is
   written, decoding), and the rest of the bridge (plant, IMU, the command's records);
+- ``lockstep_spin_us``: how long each end's wait polls before it sleeps (their default,
+  ``--spin-us``); ``lockstep_sleeping_ticks_per_s``: the same lockstep run with both ends
+  sleeping at once (``--spin-us 0``), in the same run; ``polling_pingpong_per_s``: the
+  ping-pong with both ends polling as long first, and ``lockstep_vs_polling_pingpong``;
 - ``realtime_p50_period_error_ms``, ``realtime_p99_period_error_ms``,
   ``realtime_missed_ticks``: real time at 1 kHz (``--rate 1000``) against ``vsqp-link
   fc`` for ``realtime_s`` seconds: the error of each tick's period against 1 ms, and
@@ -46,6 +50,7 @@ import numpy as np
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.bench import live as views
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.hil.link import default_spin_s
 from vsqp_link.hil.mavlink_fc import HilSettings
 from vsqp_link.hil.protocol import LinkRates
 from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
@@ -71,11 +76,15 @@ def _fc(port: int, *args: str) -> Iterator[None]:
         proc.wait(timeout=20)
 
 
-def lockstep() -> dict[str, float]:
+def lockstep(spin_s: float | None = None) -> dict[str, float]:
+    """The lockstep run; ``spin_s``: how long both ends poll before they sleep (None:
+    their default, as a user runs them)."""
     af = default_airframe()
     configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
     port = _free_port()
-    with tempfile.TemporaryDirectory() as tmp, _fc(port):
+    spin = () if spin_s is None else ("--spin-us", f"{spin_s * 1e6:g}")
+    settings = HilSettings() if spin_s is None else HilSettings(spin_s=spin_s)
+    with tempfile.TemporaryDirectory() as tmp, _fc(port, *spin):
         session = LoopbackSession(
             af,
             default_airframe_text(),
@@ -83,7 +92,7 @@ def lockstep() -> dict[str, float]:
             configs,
             Path(tmp) / "lockstep.mcap",
         )
-        result = run_hil(session, HilOptions(f"udpout:127.0.0.1:{port}"))
+        result = run_hil(session, HilOptions(f"udpout:127.0.0.1:{port}", settings=settings))
     if result.error:
         raise RuntimeError(result.error)
     t = result.timing
@@ -98,15 +107,20 @@ def lockstep() -> dict[str, float]:
 
 _ECHO = textwrap.dedent(
     """
-    import os, socket, sys
+    import os, select, socket, sys, time
     os.environ["MAVLINK20"] = "1"
     from pymavlink.dialects.v20 import common as mavlink
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", int(sys.argv[1])))
+    spin = float(sys.argv[2])
     mav = mavlink.MAVLink(None, 1, 1)
     controls = [0.4] * 4 + [0.0] * 12
     print("ready", flush=True)
     while True:
+        end = time.perf_counter() + spin
+        while spin > 0 and time.perf_counter() < end:
+            if select.select([sock], [], [], 0.0)[0]:
+                break
         data, addr = sock.recvfrom(65536)
         for m in mav.parse_buffer(data) or []:
             if m.get_type() == "HIL_SENSOR":
@@ -118,13 +132,16 @@ _ECHO = textwrap.dedent(
 )
 
 
-def pingpong(n: int = 5000) -> float:
-    """Round trips per second of the two HIL messages, pymavlink only, two processes."""
+def pingpong(n: int = 5000, spin_s: float = 0.0) -> float:
+    """Round trips per second of the two HIL messages, pymavlink only, two processes;
+    ``spin_s``: how long each end polls before it sleeps (0: a blocking read)."""
+    import select
+
     from vsqp_link.hil.protocol import mavlink
 
     port = _free_port()
     proc = subprocess.Popen(
-        [sys.executable, "-c", _ECHO, str(port)], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", _ECHO, str(port), str(spin_s)], stdout=subprocess.PIPE, text=True
     )
     assert proc.stdout is not None
     proc.stdout.readline()
@@ -154,6 +171,10 @@ def pingpong(n: int = 5000) -> float:
             )
             sock.send(msg.pack(mav))
             while True:
+                end = time.perf_counter() + spin_s
+                while spin_s > 0 and time.perf_counter() < end:
+                    if select.select([sock], [], [], 0.0)[0]:
+                        break
                 data = sock.recv(65536)
                 for m in mav.parse_buffer(data) or []:
                     if m.get_type() == "HIL_ACTUATOR_CONTROLS" and m.time_usec == t_us:
@@ -239,15 +260,23 @@ def run_all(realtime_s: float = 60.0, repeats: int = 3) -> dict[str, float | str
     """Every figure of this module; the lockstep and the ping-pong best of ``repeats``,
     interleaved (the host moves a single pass by a third)."""
     best: dict[str, float] = {"lockstep_ticks_per_s": 0.0}
-    best_pingpong = 0.0
+    best_pingpong = best_polling = best_sleeping = 0.0
+    spin = default_spin_s()
     for _ in range(repeats):
         run = lockstep()
         if run["lockstep_ticks_per_s"] > best["lockstep_ticks_per_s"]:
             best = run
         best_pingpong = max(best_pingpong, pingpong())
+        # the same, both ends sleeping at once; and a ping-pong that polls as they do
+        best_sleeping = max(best_sleeping, lockstep(spin_s=0.0)["lockstep_ticks_per_s"])
+        best_polling = max(best_polling, pingpong(spin_s=spin))
     results: dict[str, float | str] = {**best}
     results["pingpong_per_s"] = best_pingpong
     results["lockstep_vs_pingpong"] = best["lockstep_ticks_per_s"] / best_pingpong
+    results["lockstep_spin_us"] = spin * 1e6
+    results["lockstep_sleeping_ticks_per_s"] = best_sleeping
+    results["polling_pingpong_per_s"] = best_polling
+    results["lockstep_vs_polling_pingpong"] = best["lockstep_ticks_per_s"] / best_polling
     results.update(realtime(realtime_s))
     watched = realtime(realtime_s, live=True)
     results["live_client_p99_period_error_ms"] = watched["realtime_p99_period_error_ms"]

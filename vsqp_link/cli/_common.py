@@ -401,6 +401,25 @@ _RtPriorityOption = Annotated[
 ]
 
 
+_SpinOption = Annotated[
+    float | None,
+    typer.Option(
+        "--spin-us",
+        min=0,
+        help="How long a wait for the other side polls before it sleeps \\[us]; polling "
+        "reads an answer without waking a sleeping process (default: 500 with two cores "
+        "or more, else 0).",
+    ),
+]
+
+
+def _spin_s(spin_us: float | None) -> float:
+    """``--spin-us`` in seconds; the machine's default without it."""
+    from vsqp_link.hil.link import default_spin_s
+
+    return default_spin_s() if spin_us is None else spin_us * 1e-6
+
+
 _FcRtPriorityOption = Annotated[
     int,
     typer.Option(

@@ -41,6 +41,8 @@ from vsqp_link.cli._common import (
     _print_timeline,
     _progress,
     _RtPriorityOption,
+    _spin_s,
+    _SpinOption,
     _stop_on_signals,
     _url,
     _with_rate,
@@ -171,6 +173,7 @@ def hil(
         ),
     ] = 30.0,
     rt_priority: _RtPriorityOption = 10,
+    spin_us: _SpinOption = None,
     live: _LiveOption = None,
     compare: Annotated[
         Path | None,
@@ -290,6 +293,7 @@ def hil(
             hold_s=hold,
             fc_system=fc_sysid,
             connect_timeout_s=connect_timeout,
+            spin_s=_spin_s(spin_us),
         )
         options = HilOptions(
             port,

@@ -30,6 +30,8 @@ from vsqp_link.cli._common import (
     _LiveOption,
     _OuterLoopsOption,
     _progress,
+    _spin_s,
+    _SpinOption,
     _stop_on_signals,
     _url,
     _with_rate,
@@ -77,6 +79,7 @@ def fc_command(
         typer.Option(help="Exit after this long without traffic \\[s].", callback=_SECONDS),
     ] = None,
     rt_priority: _FcRtPriorityOption = 10,
+    spin_us: _SpinOption = None,
     live: _LiveOption = None,
 ) -> None:
     """Serve the control laws over MAVLink, as a flight controller in HIL mode would.
@@ -98,7 +101,14 @@ def fc_command(
     key = None if signing_key is None else load_signing_key(signing_key)
     live_server = _live_server(live, af.n_actuators)
     try:
-        link = open_link(port, baud, system=sysid, component=FC_COMPONENT, signing_key=key)
+        link = open_link(
+            port,
+            baud,
+            system=sysid,
+            component=FC_COMPONENT,
+            signing_key=key,
+            spin_s=_spin_s(spin_us),
+        )
     except BaseException:
         if live_server is not None:
             live_server.close()

@@ -223,6 +223,25 @@ class LinkStats:
     """Frames from a system id other than the peer's."""
 
 
+SPIN_S = 0.0005
+"""How long a wait for the peer polls before it sleeps, by default [s]: longer than a
+lockstep peer on the same machine takes to answer (150 to 300 us), shorter than the
+wait for a peer in real time at up to 2 kHz, which then sleeps (``Link.wait_readable``)."""
+
+
+_yield: Callable[[], None] = getattr(os, "sched_yield", lambda: None)
+
+
+def default_spin_s() -> float:
+    """:data:`SPIN_S` on a machine where this process may run on two cores or more; 0 on
+    one core, where polling would hold the core the peer needs to answer."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # (not Linux)
+        cores = os.cpu_count() or 1
+    return SPIN_S if cores >= 2 else 0.0
+
+
 class Link:
     """One MAVLink 2 link to a peer system.
 
@@ -241,6 +260,9 @@ class Link:
     tap : callable, optional
         ``tap(direction, data, frames)`` sees every byte sent (``"out"``, with the
         number of frames) and read (``"in"``, frames 0: not parsed yet).
+    spin_s : float
+        How long a wait polls before it sleeps [s] (:meth:`wait_readable`); 0 sleeps at
+        once.
     """
 
     def __init__(
@@ -252,9 +274,12 @@ class Link:
         peer_system: int | None = None,
         signing_key: bytes | None = None,
         tap: Callable[[str, bytes, int], None] | None = None,
+        spin_s: float = 0.0,
     ) -> None:
         self.transport = transport
         self.url = url
+        self.spin_s = spin_s
+        self._polling = True  # the last wait that found bytes took at most spin_s
         self.peer_system = peer_system
         self.tap = tap
         self.datagrams = url.startswith(("udpin:", "udpout:", "udp:"))
@@ -311,12 +336,35 @@ class Link:
 
     # -- receiving -----------------------------------------------------------------------
     def wait_readable(self, timeout_s: float) -> bool:
-        """Whether bytes can be read within ``timeout_s``."""
+        """Whether bytes can be read within ``timeout_s``.
+
+        The first ``spin_s`` of the wait polls, the rest sleeps: bytes that come while
+        it polls are read without waking a sleeping process, which costs about 100 us
+        each way on a virtual machine (docs/performance.md, "Lockstep"). It polls only
+        while the peer answers within ``spin_s`` (a lockstep peer): after a wait that
+        found bytes later, the next sleeps at once (a peer in real time sends a period
+        later, and polling through the period would hold a core for nothing). While it
+        polls it yields the core to any process of its priority that wakes there.
+        """
+        timeout_s = max(timeout_s, 0.0)
         try:
-            ready, _, _ = select.select([self.transport.fileno()], [], [], max(timeout_s, 0.0))
+            fd = [self.transport.fileno()]
+            start = now = time.perf_counter()
+            if self._polling and self.spin_s > 0 and timeout_s > 0:
+                end = start + min(self.spin_s, timeout_s)
+                while True:
+                    if select.select(fd, [], [], 0.0)[0]:
+                        return True
+                    _yield()
+                    now = time.perf_counter()
+                    if now >= end:
+                        break
+            ready, _, _ = select.select(fd, [], [], max(start + timeout_s - now, 0.0))
         except (OSError, ValueError):
-            time.sleep(max(timeout_s, 0.0))
+            time.sleep(timeout_s)
             return False
+        if ready and timeout_s > 0 and self.spin_s > 0:  # (within the spin: found polling)
+            self._polling = time.perf_counter() - start <= self.spin_s
         return bool(ready)
 
     def poll(self, timeout_s: float = 0.0) -> list[mavlink.MAVLink_message]:
@@ -392,8 +440,10 @@ def open_link(
     peer_system: int | None = None,
     signing_key: bytes | None = None,
     tap: Callable[[str, bytes, int], None] | None = None,
+    spin_s: float = 0.0,
 ) -> Link:
-    """Open ``url``: a pymavlink network URL or a serial port's path.
+    """Open ``url``: a pymavlink network URL or a serial port's path (``spin_s``:
+    :class:`Link`'s).
 
     Raises :class:`~vsqp_link.errors.LinkError` with one line a user can act on.
     """
@@ -410,7 +460,7 @@ def open_link(
             f"{url}: not a port; give a serial device (/dev/ttyACM0) or a pymavlink URL "
             "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT)"
         )
-    return Link(transport, url, system, component, peer_system, signing_key, tap)
+    return Link(transport, url, system, component, peer_system, signing_key, tap, spin_s)
 
 
 def check_url(url: str) -> None:

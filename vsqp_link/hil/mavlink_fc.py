@@ -36,7 +36,7 @@ import numpy as np
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError, LinkError
-from vsqp_link.hil.link import Link
+from vsqp_link.hil.link import Link, default_spin_s
 from vsqp_link.hil.protocol import (
     ARMED,
     FC_COMPONENT,
@@ -78,6 +78,9 @@ class HilSettings:
         How long to wait for the flight controller to answer at all [s].
     fc_system, fc_component : int
         The flight controller's ids; frames from other systems are ignored.
+    spin_s : float
+        How long a wait for the flight controller polls before it sleeps [s]
+        (:class:`~vsqp_link.hil.link.Link`); by default 0.5 ms, 0 on one core.
     """
 
     lockstep: bool = True
@@ -88,11 +91,14 @@ class HilSettings:
     connect_timeout_s: float = 10.0
     fc_system: int = FC_SYSTEM
     fc_component: int = FC_COMPONENT
+    spin_s: float = field(default_factory=default_spin_s)
 
     def __post_init__(self) -> None:
         for name in ("timeout_s", "hold_s", "connect_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.spin_s >= 0:
+            raise ConfigError(f"spin_s must be 0 or more, got {self.spin_s}")
 
 
 @dataclass

@@ -576,6 +576,7 @@ def connect_hil(
         options.baud,
         peer_system=options.settings.fc_system,
         signing_key=options.signing_key,
+        spin_s=options.settings.spin_s,
     )
     try:
         heartbeat: Any = None
