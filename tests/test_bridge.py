@@ -37,6 +37,35 @@ def test_wall_clock_paces_each_tick_and_counts_late_ones():
     assert overruns == [(5.006, pytest.approx(0.612 - 0.006))]
 
 
+def test_wall_clock_polls_the_last_of_its_wait_and_sleeps_the_rest():
+    from vsqp_link.hil.bridge import WallClock
+
+    wall = [100.0]
+    slept = []
+
+    def now():  # each reading of the clock takes 10 us of wall time
+        wall[0] += 1e-5
+        return wall[0]
+
+    def sleep(s):
+        slept.append(s)
+        wall[0] += s
+
+    clock = WallClock(tolerance_s=0.002, now=now, sleep=sleep, spin_s=0.0002)
+    clock.start(5.0)
+    start = wall[0]
+    wall[0] += 0.0005  # the tick's work: 0.5 ms of 2 ms
+    clock.wait_until(5.002)
+    # slept all but the spin, then read the clock until the tick was due, not past it
+    assert slept == [pytest.approx(0.002 - 0.0005 - 1e-5 - 0.0002)]
+    assert start + 0.002 <= wall[0] <= start + 0.002 + 1e-5
+    slept.clear()
+    wall[0] += 0.0019  # a wait shorter than the spin: polled whole, no sleep
+    clock.wait_until(5.004)
+    assert slept == [] and start + 0.004 <= wall[0] <= start + 0.004 + 1e-5
+    assert clock.late_ticks == 0
+
+
 def test_realtime_run_is_paced_by_the_wall_clock(tmp_path, monkeypatch):
     from vsqp_link.hil import bridge as bridge_module
 

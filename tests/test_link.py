@@ -266,14 +266,14 @@ def test_a_wait_polls_for_its_spin_then_sleeps_the_rest(monkeypatch, spin_s):
 
 
 def test_one_core_waits_asleep_and_a_negative_spin_is_refused(monkeypatch, capsys):
-    import vsqp_link.hil.link as link_module
+    import vsqp_link.hil.priority as priority
     from vsqp_link.errors import ConfigError
     from vsqp_link.hil.mavlink_fc import HilSettings
 
-    monkeypatch.setattr(link_module.os, "sched_getaffinity", lambda pid: {0})
-    assert link_module.default_spin_s() == 0.0 and HilSettings().spin_s == 0.0
-    monkeypatch.setattr(link_module.os, "sched_getaffinity", lambda pid: {0, 1})
-    assert HilSettings().spin_s == link_module.SPIN_S > 0
+    monkeypatch.setattr(priority.os, "sched_getaffinity", lambda pid: {0})
+    assert priority.default_spin_s() == 0.0 and HilSettings().spin_s == 0.0
+    monkeypatch.setattr(priority.os, "sched_getaffinity", lambda pid: {0, 1})
+    assert HilSettings().spin_s == priority.SPIN_S > 0
     with pytest.raises(ConfigError, match="spin_s"):
         HilSettings(spin_s=-1e-3)
     code, _, err = run_cli(capsys, "fc", "--port", "udpin:127.0.0.1:9", "--spin-us", "-5")

@@ -50,8 +50,8 @@ import numpy as np
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.bench import live as views
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
-from vsqp_link.hil.link import default_spin_s
 from vsqp_link.hil.mavlink_fc import HilSettings
+from vsqp_link.hil.priority import default_spin_s
 from vsqp_link.hil.protocol import LinkRates
 from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
 from vsqp_link.logs.reader import read_topic

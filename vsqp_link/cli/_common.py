@@ -415,7 +415,7 @@ _SpinOption = Annotated[
 
 def _spin_s(spin_us: float | None) -> float:
     """``--spin-us`` in seconds; the machine's default without it."""
-    from vsqp_link.hil.link import default_spin_s
+    from vsqp_link.hil.priority import default_spin_s
 
     return default_spin_s() if spin_us is None else spin_us * 1e-6
 

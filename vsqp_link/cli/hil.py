@@ -277,6 +277,7 @@ def hil(
         runs=runs,
         sequence_toml=plan_to_toml(plan),
         rt_priority=rt_priority,
+        spin_s=_spin_s(spin_us),
     )
     options = None
     if port is not None:

@@ -218,6 +218,9 @@ class WallClock:
     overrun_s : float
         How far behind the wall counts as not keeping up at all: ``on_overrun`` is
         called, once, with the simulation time and how far behind the loop is [s].
+    spin_s : float
+        The last part of each wait [s], polled on ``now`` instead of slept: a sleep
+        ends late by the wakeup of a sleeping process (``hil.priority.CLOCK_SPIN_S``).
     """
 
     late_ticks: int
@@ -230,9 +233,11 @@ class WallClock:
         sleep: Callable[[float], None] = time.sleep,
         keep_times: bool = False,
         overrun_s: float = 0.5,
+        spin_s: float = 0.0,
     ) -> None:
         self.tolerance_s = tolerance_s
         self.overrun_s = overrun_s
+        self.spin_s = spin_s
         self.on_overrun: Callable[[float, float], None] | None = None
         self.late_ticks = 0
         self.times: list[float] | None = [] if keep_times else None
@@ -248,9 +253,15 @@ class WallClock:
 
     def wait_until(self, sim_time_s: float) -> None:
         """Return when ``sim_time_s`` has come on the wall clock."""
-        ahead = (sim_time_s - self._sim0) - (self._now() - self._t0)
+        due = self._t0 + (sim_time_s - self._sim0)
+        ahead = due - self._now()
         if ahead > 0:
-            self._sleep(ahead)
+            if ahead > self.spin_s:
+                self._sleep(ahead - self.spin_s)
+            if self.spin_s > 0:
+                now = self._now
+                while now() < due:
+                    pass
         elif ahead < -self.tolerance_s:
             self.late_ticks += 1
             if ahead < -self.overrun_s and self.on_overrun is not None:

@@ -223,23 +223,7 @@ class LinkStats:
     """Frames from a system id other than the peer's."""
 
 
-SPIN_S = 0.0005
-"""How long a wait for the peer polls before it sleeps, by default [s]: longer than a
-lockstep peer on the same machine takes to answer (150 to 300 us), shorter than the
-wait for a peer in real time at up to 2 kHz, which then sleeps (``Link.wait_readable``)."""
-
-
 _yield: Callable[[], None] = getattr(os, "sched_yield", lambda: None)
-
-
-def default_spin_s() -> float:
-    """:data:`SPIN_S` on a machine where this process may run on two cores or more; 0 on
-    one core, where polling would hold the core the peer needs to answer."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # (not Linux)
-        cores = os.cpu_count() or 1
-    return SPIN_S if cores >= 2 else 0.0
 
 
 class Link:

@@ -36,7 +36,8 @@ import numpy as np
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError, LinkError
-from vsqp_link.hil.link import Link, default_spin_s
+from vsqp_link.hil.link import Link
+from vsqp_link.hil.priority import default_spin_s
 from vsqp_link.hil.protocol import (
     ARMED,
     FC_COMPONENT,

@@ -11,6 +11,11 @@ threads in any case (``kernel.sched_rt_runtime_us``).
 A loop that falls far behind the wall (it cannot keep its rate here at all) gets
 nothing from real time: :meth:`Scheduling.drop` gives the priority back early.
 
+Waits poll before they sleep, where there is a second core: the last part of a wait
+for the wall clock (:data:`CLOCK_SPIN_S`), and the first part of a wait for the
+peer's answer (:data:`SPIN_S`). Waking a sleeping process takes 50 to 150 us on a
+virtual machine; polling sees the time or the bytes within a microsecond or two.
+
 It needs the right to raise priority (root, ``CAP_SYS_NICE``, or ``rtprio`` in
 ``/etc/security/limits.conf``); without it the loop runs at normal priority, and says
 so.
@@ -25,7 +30,29 @@ from dataclasses import dataclass, field
 
 from vsqp_link.errors import ConfigError
 
-__all__ = ["Scheduling", "realtime_priority"]
+__all__ = ["CLOCK_SPIN_S", "SPIN_S", "Scheduling", "default_spin_s", "realtime_priority"]
+
+
+SPIN_S = 0.0005
+"""How long a wait for the peer polls before it sleeps, by default [s]: longer than a
+lockstep peer on the same machine takes to answer (150 to 300 us), shorter than the
+wait for a peer in real time at up to 2 kHz, which then sleeps
+(:meth:`vsqp_link.hil.link.Link.wait_readable`)."""
+
+CLOCK_SPIN_S = 0.0002
+"""How much of a wait for the wall clock polls, at most, instead of sleeping [s]: a
+sleep on a virtual machine ends 50 to 150 us late, now and then more, and the ticks
+of a real-time loop come as late (:class:`vsqp_link.hil.bridge.WallClock`)."""
+
+
+def default_spin_s() -> float:
+    """:data:`SPIN_S` where this process may run on two cores or more; 0 on one core,
+    where polling would hold the core the peer needs to answer."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # (not Linux)
+        cores = os.cpu_count() or 1
+    return SPIN_S if cores >= 2 else 0.0
 
 
 @dataclass

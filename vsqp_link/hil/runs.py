@@ -38,7 +38,7 @@ from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import MotorStepTest
 from vsqp_link.hil.offboard import OFFBOARD_URL, RATE_AXES
-from vsqp_link.hil.priority import Scheduling, realtime_priority
+from vsqp_link.hil.priority import CLOCK_SPIN_S, Scheduling, default_spin_s, realtime_priority
 from vsqp_link.hil.protocol import (
     PX4_SENSOR_HZ,
     PX4_TRUTH_HZ,
@@ -123,6 +123,10 @@ class LoopbackSession:
     rt_priority : int
         With ``realtime``: the ``SCHED_FIFO`` priority of the loop's thread while it
         flies (:mod:`vsqp_link.hil.priority`); 0 for normal scheduling.
+    spin_s : float
+        With ``realtime``: how long a wait may poll before it sleeps [s]; the wall
+        clock polls the last ``min(spin_s, CLOCK_SPIN_S)`` of each tick's wait
+        (:mod:`vsqp_link.hil.priority`).
     """
 
     airframe: Airframe
@@ -141,6 +145,7 @@ class LoopbackSession:
     rt_priority: int = 10
     live: LiveServer | None = None
     """Where the log's messages also stream live as they are written (``--live``)."""
+    spin_s: float = field(default_factory=default_spin_s)
 
     def flights(self) -> tuple[tuple[ControllerKind | str, Timeline], ...]:
         if self.runs is not None:
@@ -208,7 +213,11 @@ def run_loopback(
     * sequence ticks``).
     """
     fc = LoopbackFlightController(session.airframe, session.controllers)
-    clock: Clock = WallClock() if session.realtime else SimulatedClock()
+    clock: Clock = (
+        WallClock(spin_s=min(CLOCK_SPIN_S, session.spin_s))
+        if session.realtime
+        else SimulatedClock()
+    )
     return fly_session(session, fc, clock, "loopback", progress, extra_sinks, stop, warn=warn)
 
 
@@ -668,7 +677,11 @@ def run_hil(
         clock: Clock = (
             SimulatedClock()
             if options.settings.lockstep
-            else WallClock(tolerance_s=fc.period_s, keep_times=keep_times)
+            else WallClock(
+                tolerance_s=fc.period_s,
+                keep_times=keep_times,
+                spin_s=min(CLOCK_SPIN_S, options.settings.spin_s),
+            )
         )
 
         def attach(rec: McapRecorder) -> None:
