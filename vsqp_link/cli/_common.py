@@ -405,7 +405,7 @@ _SpinOption = Annotated[
     float | None,
     typer.Option(
         "--spin-us",
-        min=0,
+        callback=_in_range(0, 1e6),
         help="How long a wait for the other side polls before it sleeps \\[us]; polling "
         "reads an answer without waking a sleeping process (default: 500 with two cores "
         "or more, else 0).",
