@@ -406,9 +406,10 @@ _SpinOption = Annotated[
     typer.Option(
         "--spin-us",
         callback=_in_range(0, 1e6),
-        help="How long a wait for the other side polls before it sleeps \\[us]; polling "
-        "reads an answer without waking a sleeping process (default: 500 with two cores "
-        "or more, else 0).",
+        help="How long a wait polls before it sleeps \\[us]: the start of a wait for the "
+        "other side's answer, the end (200 at most) of a real-time tick's wait; polling "
+        "sees the bytes or the time without waking a sleeping process (default: 500 with "
+        "two cores or more, else 0; 0 turns polling off).",
     ),
 ]
 
