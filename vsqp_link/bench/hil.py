@@ -193,7 +193,7 @@ def pingpong(n: int = 5000, spin_s: float = 0.0) -> float:
     return n / elapsed
 
 
-def _steal_ms() -> float:
+def steal_ms() -> float:
     """CPU time stolen from this virtual machine so far, over all cores [ms]."""
     try:
         with open("/proc/stat", encoding="ascii") as f:
@@ -233,11 +233,11 @@ def realtime(
             rt_priority=rt_priority,
             live=server,
         )
-        steal = _steal_ms()
+        steal = steal_ms()
         result = run_hil(
             session, HilOptions(f"udpout:127.0.0.1:{port}", settings=settings), keep_times=True
         )
-        steal = _steal_ms() - steal
+        steal = steal_ms() - steal
         _, events = read_topic(session.out, "/vsqp/events")
         scheduling = [m["message"] for m in events if m["message"].startswith("loop scheduling")]
     if result.error:

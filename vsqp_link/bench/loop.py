@@ -37,10 +37,15 @@ Figures (``--json`` keys):
   ``record_us_per_tick``: the recorder's cost per tick in that run;
   ``analyze_1h_peak_rss_mb``: peak memory of ``analyze`` in its own process on a
   1-hour log (the 10-minute one six times over).
+- ``bench_wall_s``, ``bench_steal_ms``, ``bench_steal_share``: the whole benchmark's
+  wall time, the CPU time the hypervisor took from this virtual machine meanwhile
+  (all cores, ``/proc/stat``), and its share of the machine's time: the state of the
+  host, which moves every figure.
 """
 
 from __future__ import annotations
 
+import os
 import resource
 import tempfile
 import time
@@ -325,6 +330,7 @@ def run_all(
 
     for name in KERNELS:  # a missing kernel is said in one line, before any figure
         load(name)
+    steal0, wall0 = hil.steal_ms(), time.perf_counter()
     results: dict[str, Any] = {
         "kernel": "compiled",
         "kernel_parts": "plant step and truth (four vehicles a vector), IMU and navigation "
@@ -336,6 +342,11 @@ def run_all(
     if only in (None, "hil"):
         results.update(hil.run_all(realtime_s=realtime_s))
     results["peak_rss_mb_all"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    # how busy the host was: every figure moves with it
+    wall = time.perf_counter() - wall0
+    results["bench_wall_s"] = wall
+    results["bench_steal_ms"] = hil.steal_ms() - steal0
+    results["bench_steal_share"] = results["bench_steal_ms"] / (wall * 1e3 * (os.cpu_count() or 1))
     return results
 
 
