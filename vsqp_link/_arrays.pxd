@@ -23,3 +23,18 @@ cdef inline unsigned char* _flags(cnp.ndarray a, Py_ssize_t size, bint write) ex
         raise ValueError(f"kernel argument: expected {size} contiguous bytes, "
                          f"got {(<object> a).dtype}")
     return <unsigned char*> cnp.PyArray_DATA(a)
+
+
+cdef inline cnp.ndarray _matrix(cnp.npy_intp rows, cnp.npy_intp cols):
+    """A new C-contiguous float64 array (rows, cols), not initialised: a kernel's output."""
+    cdef cnp.npy_intp d[2]
+    d[0] = rows
+    d[1] = cols
+    return <cnp.ndarray> cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+
+
+cdef inline cnp.ndarray _vector(cnp.npy_intp size, int typenum=cnp.NPY_DOUBLE):
+    """A new array (size,) of ``typenum`` (float64 by default), not initialised."""
+    cdef cnp.npy_intp d[1]
+    d[0] = size
+    return <cnp.ndarray> cnp.PyArray_SimpleNew(1, d, typenum)

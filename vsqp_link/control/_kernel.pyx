@@ -18,7 +18,7 @@ cimport numpy as cnp
 from libc.math cimport atan2, copysign, cos, fabs, INFINITY, sin, sqrt
 from libc.stdlib cimport free, malloc
 
-from vsqp_link._arrays cimport _data, _flags
+from vsqp_link._arrays cimport _data, _flags, _matrix
 
 import numpy as np
 
@@ -388,12 +388,7 @@ cdef class ControlKernel:
              cnp.ndarray position_, cnp.ndarray velocity_, cnp.ndarray ref_values_,
              cnp.ndarray ref_active_, cnp.ndarray outer_, cnp.ndarray outer_active_):
         """:meth:`update` into arrays made here: ``(u_c, internals)``."""
-        cdef cnp.npy_intp d[2]
-        d[0] = self.B
-        d[1] = self.n
-        u_c = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        d[1] = 4 * self.m + 2 * self.n
-        internals = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+        u_c, internals = _matrix(self.B, self.n), _matrix(self.B, 4 * self.m + 2 * self.n)
         self.update(accel_, gyro_, attitude_, position_, velocity_, ref_values_, ref_active_,
                     outer_, outer_active_, u_c, internals)
         return u_c, internals

@@ -25,7 +25,7 @@ the IMU sample and the extremes are here.
 cimport numpy as cnp
 from libc.math cimport acos, fabs, INFINITY, pow, sqrt
 
-from vsqp_link._arrays cimport _data, _flags
+from vsqp_link._arrays cimport _data, _flags, _matrix, _vector
 
 cnp.import_array()
 
@@ -98,22 +98,11 @@ cdef class PlantKernel:
         ``(p, v, q, w, u, target, on_ground, force, alpha, u_dot, outputs)``, allocated
         here (cheaper than from Python)."""
         cdef cnp.npy_intp B = cnp.PyArray_DIM(p_, 0)
-        cdef cnp.npy_intp d[2]
-        d[0] = B
-        d[1] = 3
-        p_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        v_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        w_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        force = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        alpha = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        d[1] = 4
-        q_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        outputs = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        d[1] = self.n
-        u_new = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        target = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        u_dot = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-        on_ground = cnp.PyArray_SimpleNew(1, d, cnp.NPY_BOOL)
+        p_new, v_new, w_new = _matrix(B, 3), _matrix(B, 3), _matrix(B, 3)
+        force, alpha = _matrix(B, 3), _matrix(B, 3)
+        q_new, outputs = _matrix(B, 4), _matrix(B, 4)
+        u_new, target, u_dot = _matrix(B, self.n), _matrix(B, self.n), _matrix(B, self.n)
+        on_ground = _vector(B, cnp.NPY_BOOL)
         self.step(p_, v_, q_, w_, u_, u_cmd_, was_on_ground_, p_new, v_new, q_new, w_new,
                   u_new, target, on_ground, steps, force, alpha, u_dot, outputs)
         return (p_new, v_new, q_new, w_new, u_new, target, on_ground, force, alpha, u_dot,
@@ -236,14 +225,7 @@ def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray a
     ``sigma`` (6); then, with ``motor_sigma`` above 0, (B, n) for the motors times
     ``motor_sigma``."""
     cdef Py_ssize_t B = cnp.PyArray_DIM(u_, 0), n = cnp.PyArray_DIM(u_, 1)
-    cdef cnp.npy_intp d[2]
-    cdef cnp.ndarray accel_, gyro_, motors_
-    d[0] = B
-    d[1] = 3
-    accel_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-    gyro_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-    d[1] = n
-    motors_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
+    cdef cnp.ndarray accel_ = _matrix(B, 3), gyro_ = _matrix(B, 3), motors_ = _matrix(B, n)
     cdef bint motor_noisy = motor_sigma > 0
     cdef Py_ssize_t size = (6 * B if imu_noisy else 0) + (n * B if motor_noisy else 0)
     cdef double* force = _data(force_, 3 * B, False)
@@ -298,17 +280,9 @@ def navigation_sample(cnp.ndarray q_, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarra
     cdef double* sigma = _data(sigma_, 10, False)
     cdef double* m = _data(mag_ned_, 3, False)
     cdef double* home = _data(home_, 5, False)
-    cdef cnp.npy_intp d[2]
-    d[0] = B
-    d[1] = 3
-    mag_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-    vel_ = cnp.PyArray_SimpleNew(2, d, cnp.NPY_DOUBLE)
-    pressure_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
-    baro_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
-    temperature_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
-    lat_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
-    lon_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
-    alt_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    mag_, vel_ = _matrix(B, 3), _matrix(B, 3)
+    pressure_, baro_, temperature_ = _vector(B), _vector(B), _vector(B)
+    lat_, lon_, alt_ = _vector(B), _vector(B), _vector(B)
     cdef double* mag = <double*> cnp.PyArray_DATA(mag_)
     cdef double* vel = <double*> cnp.PyArray_DATA(vel_)
     cdef double* pressure = <double*> cnp.PyArray_DATA(pressure_)
@@ -368,11 +342,7 @@ def geodetic(cnp.ndarray p_, cnp.ndarray home_):
     cdef Py_ssize_t B = cnp.PyArray_DIM(p_, 0), b
     cdef double* p = _data(p_, 3 * B, False)
     cdef double* home = _data(home_, 5, False)
-    cdef cnp.npy_intp d[1]
-    d[0] = B
-    lat_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
-    lon_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
-    alt_ = cnp.PyArray_SimpleNew(1, d, cnp.NPY_DOUBLE)
+    lat_, lon_, alt_ = _vector(B), _vector(B), _vector(B)
     cdef double* lat = <double*> cnp.PyArray_DATA(lat_)
     cdef double* lon = <double*> cnp.PyArray_DATA(lon_)
     cdef double* alt = <double*> cnp.PyArray_DATA(alt_)
