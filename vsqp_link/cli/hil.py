@@ -265,6 +265,7 @@ def hil(
     path = out_path or default_log_path(seq.name)
     if path.suffix != ".mcap":
         raise ConfigError(f"--out: {path} should end in .mcap")
+    spin_s = _spin_s(spin_us)  # the loop's clock and, with --port, the link's waits
     session = LoopbackSession(
         af,
         af_text,
@@ -277,7 +278,7 @@ def hil(
         runs=runs,
         sequence_toml=plan_to_toml(plan),
         rt_priority=rt_priority,
-        spin_s=_spin_s(spin_us),
+        spin_s=spin_s,
     )
     options = None
     if port is not None:
@@ -294,7 +295,7 @@ def hil(
             hold_s=hold,
             fc_system=fc_sysid,
             connect_timeout_s=connect_timeout,
-            spin_s=_spin_s(spin_us),
+            spin_s=spin_s,
         )
         options = HilOptions(
             port,
