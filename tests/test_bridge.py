@@ -90,3 +90,69 @@ def test_realtime_run_is_paced_by_the_wall_clock(tmp_path, monkeypatch):
     # the wall clock is anchored after the first tick, then waited on for every other
     assert len(waits) == 3.0 * 500 - 1 and waits[0] == pytest.approx(0.004)
     assert np.all(np.diff(waits) == pytest.approx(0.002))
+
+
+def _noisy_andi_run(vsqp, sinks=(), wire=None):
+    from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+    from vsqp_link.hil.bridge import Bridge
+    from vsqp_link.hil.loopback import LoopbackFlightController
+    from vsqp_link.plans import builtin_timeline
+    from vsqp_link.plant import ImuConfig
+
+    kind = ControllerKind.ANDI
+    bridge = Bridge(vsqp, imu_config=ImuConfig.noisy(seed=3), sinks=sinks, wire=wire)
+    fc = LoopbackFlightController(vsqp, {kind: ControllerConfig(LawConfig(kind=kind))})
+    sequence = builtin_timeline("yaw-step")
+    return bridge, bridge.fly(fc, kind, sequence), sequence
+
+
+def test_the_loop_in_place_equals_a_loop_of_new_arrays_tick_for_tick(vsqp):
+    """The bridge's ticks write two frames in place; the same flight stepped here with
+    the allocating calls (``Plant.advance``, ``Imu.sample``, a new array per value)
+    gives the same states and commands, to the bit."""
+    from vsqp_link.control import Controller, ControllerConfig, ControllerKind, LawConfig
+    from vsqp_link.hil.trace import Trace
+    from vsqp_link.plant import Imu
+
+    trace = Trace()
+    bridge, outcome, sequence = _noisy_andi_run(vsqp, sinks=[trace])
+    imu = Imu(bridge._imu(0).config)  # the run's seed, as the bridge derives it
+    plant = bridge.plant
+    controller = Controller(vsqp, ControllerConfig(LawConfig(kind=ControllerKind.ANDI)))
+    schedule = sequence.schedule(vsqp.control_rate_hz, vsqp.hover_outputs)
+    state = plant.initial_state()
+    truth = plant.truth(state)
+    positions, commands = [], []
+    for k in range(schedule.n_ticks):
+        packet = imu.sample(state, truth, k * bridge.tick_us)
+        u = controller.update(packet, schedule.reference(k)).u_pprz.copy()
+        positions.append(state.position_ned_m)
+        commands.append(u)
+        state, truth = plant.advance(state, u, bridge.substeps)
+    np.testing.assert_array_equal(trace.array("position"), np.stack(positions))
+    np.testing.assert_array_equal(trace.array("command"), np.stack(commands))
+    np.testing.assert_array_equal(outcome.final_state.attitude, state.attitude)
+
+
+def test_a_tick_makes_no_array_the_frames_are_written_in_place(vsqp):
+    """Over a whole flight the flight controller sees the arrays of two frames only,
+    and the run's final state is a copy the next flight leaves as it is."""
+    from vsqp_link.hil.bridge import WholeTickSink
+
+    class Arrays(WholeTickSink):
+        def __init__(self):
+            self.ids = set()
+
+        def record(self, time_us, state, truth, packet, command):
+            self.ids.add((id(state.position_ned_m), id(truth.outputs), id(packet.accel)))
+
+    seen = Arrays()
+    bridge, first, sequence = _noisy_andi_run(vsqp, sinks=[seen])
+    assert len(seen.ids) == 2
+    kept = first.final_state.copy()
+    from vsqp_link.control import ControllerKind
+    from vsqp_link.hil.loopback import LoopbackFlightController
+
+    bridge.fly(LoopbackFlightController(vsqp), ControllerKind.INDI, sequence, run_index=1)
+    for a, b in zip(first.final_state.arrays(), kept.arrays(), strict=True):
+        np.testing.assert_array_equal(a, b)

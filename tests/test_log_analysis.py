@@ -492,3 +492,32 @@ def test_bad_input_to_the_analysis_commands(paper_logs, tmp_path, capsys):
             assert main(argv) == 2, argv
             err = capsys.readouterr().err
             assert err.count("\n") == 1 and match in err, (argv, err)
+
+
+@pytest.mark.parametrize("axis", ["r_dot", "q"])
+def test_a_step_starts_from_the_ticks_before_it_though_the_loop_writes_one_array(axis):
+    """The observer is given the same two arrays every tick, written again in between
+    (as the bridge's frames are): the mean and scatter of the stepped axis before the
+    step are still those of the values it was shown, over the last 0.1 s (numpy)."""
+    from vsqp_link.analysis.steps import SETTLE_AVERAGE_S, STEPPED_AXES, STEPPED_HOVER, StepObserver
+
+    rng = np.random.default_rng(7)
+    observer = StepObserver()
+    outputs, rates = np.empty((2, 4)), np.empty((2, 3))
+    shown = []
+    tick_us = 2000
+    for k in range(400):
+        outputs[:] = rng.standard_normal((2, 4))
+        rates[:] = rng.standard_normal((2, 3))
+        observer.observe(k * tick_us, outputs, rates)
+        shown.append((k * tick_us, np.concatenate((outputs, rates), 1)))
+    start = 399 * tick_us
+    observer.step_started(start, 0, axis, 1.0, "andi", "test", outputs, rates)
+    j = STEPPED_AXES.index(axis)
+    window = np.array([v[:, j] for t, v in shown if start - SETTLE_AVERAGE_S * 1e6 < t <= start])
+    assert len(window) == 50
+    results = observer.step_ended(0)  # one per vehicle
+    offsets = [r.start_offset for r in results]
+    spreads = [r.start_spread for r in results]
+    np.testing.assert_allclose(offsets, window.mean(axis=0) - STEPPED_HOVER[j])
+    np.testing.assert_allclose(spreads, window.std(axis=0))

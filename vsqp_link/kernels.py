@@ -49,7 +49,11 @@ def argument(x: Any, *shape: int, dtype: Any = float) -> np.ndarray:
     """``x`` as a kernel keeps it: broadcast to ``shape`` (when given), C-contiguous,
     its own writable copy (a kernel's typed attributes refuse read-only views)."""
     a = np.asarray(x, dtype=dtype)
-    return np.array(np.broadcast_to(a, shape) if shape else a, dtype=dtype, order="C")
+    if not shape or a.shape == shape:
+        return np.array(a, dtype=dtype, order="C")
+    out = np.empty(shape, dtype=dtype)
+    out[...] = a  # broadcast as numpy does (and refused where it would refuse)
+    return out
 
 
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
@@ -59,11 +63,12 @@ _KEPT: list[bool] = []
 def keep_freed_memory() -> bool:
     """Let glibc's malloc keep the memory a batch's tick frees, for the next tick.
 
-    A tick of a batch makes its arrays anew (a kernel's outputs, 8 bytes x the batch
-    each) and frees the last tick's. glibc gives the top of its heap back to the
-    kernel once more than 128 KB of it is free (``M_TRIM_THRESHOLD``), so at 1000
-    vehicles every tick gave back the pages the next one faulted in again: 16 page
-    faults a tick, a sixth of the loop's time. Here the heap keeps up to 64 MB free,
+    What a tick of a batch makes beside its frames (the observers' numpy work, 8
+    bytes x the batch an array) it frees again. glibc gives the top of its heap back to
+    the kernel once more than 128 KB of it is free (``M_TRIM_THRESHOLD``): at 1000
+    vehicles, when a tick still made every array anew, every tick gave back the pages
+    the next one faulted in again, 16 page faults a tick, a sixth of the loop's time.
+    Here the heap keeps up to 64 MB free,
     and arrays up to 32 MB (glibc's own ceiling for the threshold it adjusts itself)
     come from the heap instead of a fresh mapping each.
 

@@ -5,7 +5,7 @@ the stepped output first reaches its rise target, and the ticks with a command a
 limit."""
 
 cimport numpy as cnp
-from libc.math cimport fabs, isnan
+from libc.math cimport NAN, fabs, isnan
 
 from vsqp_link._arrays cimport _data
 
@@ -66,3 +66,23 @@ def count_at_limit(cnp.ndarray u_, cnp.ndarray lower_, cnp.ndarray upper_,
             if u[n * b + i] <= lower[i] or u[n * b + i] >= upper[i]:
                 counts[b] += 1
                 break
+
+
+def remember(cnp.ndarray ring_, Py_ssize_t slot, cnp.ndarray outputs_, rates_):
+    """Copy one tick's outputs (B, 4) and body rates (B, 3) into row ``slot`` of the
+    ring (S, B, 7) of the last ticks (NaN rates where ``rates`` is None): the observer
+    keeps values, not the arrays the loop writes again next tick."""
+    cdef Py_ssize_t S = cnp.PyArray_DIM(ring_, 0)
+    cdef Py_ssize_t B = cnp.PyArray_DIM(outputs_, 0), b, i
+    if cnp.PyArray_NDIM(ring_) != 3 or not 0 <= slot < S:
+        raise ValueError("kernel argument: expected a ring (S, B, 7) and 0 <= slot < S")
+    cdef double* ring = _data(ring_, S * B * 7, True) + slot * B * 7
+    cdef double* y = _data(outputs_, 4 * B, False)
+    cdef double* w = NULL
+    if rates_ is not None:
+        w = _data(<cnp.ndarray> rates_, 3 * B, False)
+    for b in range(B):
+        for i in range(4):
+            ring[7 * b + i] = y[4 * b + i]
+        for i in range(3):
+            ring[7 * b + 4 + i] = w[3 * b + i] if w != NULL else NAN

@@ -15,7 +15,6 @@ measures its figures from a moving start.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +59,9 @@ standard deviations (noise alone does not make a step unsettled)."""
 SETTLE_AVERAGE_S = 0.1
 """The start of a step, for telling whether the vehicle had settled, is the stepped
 axis over this long before it: its mean and its scatter."""
+
+_HISTORY = 256
+"""Ticks the step observer keeps for :data:`SETTLE_AVERAGE_S` (0.1 s up to 2.5 kHz)."""
 
 
 def is_unsettled(offset: float, spread: float, amplitude: float) -> bool:
@@ -145,19 +147,35 @@ class StepObserver:
         self.results: list[StepResult] = []
         self._open: dict[int, _Open] = {}
         # the last ticks' outputs and rates, for the stepped axis's mean and scatter
-        # before a step (a deque: no numpy work on the ticks between steps)
-        self._history: deque[tuple[int, np.ndarray, np.ndarray | None]] = deque(maxlen=256)
+        # before a step: copied into a ring (S, B, 7) in one compiled call a tick (the
+        # loop writes its arrays again next tick), their times and whether rates came
+        self._ring = np.empty((0, 0, 7))
+        self._times: list[int | None] = [None] * _HISTORY
+        self._with_rates = [False] * _HISTORY
+        self._slot = 0
         self._controller = ""
         self._sequence = ""
         self._kernel = load("vsqp_link.analysis._kernel")
 
     def observe(self, time_us: int, outputs: np.ndarray, rates: np.ndarray | None = None) -> None:
-        """Ground-truth outputs (B, 4) and body rates (B, 3) at ``time_us``."""
-        self._history.append((time_us, outputs, rates))
+        """Ground-truth outputs (B, 4) and body rates (B, 3) at ``time_us`` (copied:
+        the arrays may be written again after the call)."""
+        slot = self._slot
+        try:  # (the kernel checks the arrays: the loop's always pass)
+            self._kernel.remember(self._ring, slot, outputs, rates)
+        except ValueError:  # the first tick of a batch size, or arrays of other layouts
+            outputs = np.ascontiguousarray(outputs, dtype=float)
+            if rates is not None:
+                rates = np.ascontiguousarray(rates, dtype=float)
+            if self._ring.shape[1] != outputs.shape[0]:
+                self._ring = np.empty((_HISTORY, outputs.shape[0], 7))
+                self._times = [None] * _HISTORY
+            self._kernel.remember(self._ring, slot, outputs, rates)
+        self._times[slot] = time_us
+        self._with_rates[slot] = rates is not None
+        self._slot = slot + 1 if slot + 1 < _HISTORY else 0
         if not self._open:
             return
-        if outputs.dtype != np.float64 or not outputs.flags.c_contiguous:
-            outputs = np.ascontiguousarray(outputs, dtype=float)
         for s in self._open.values():
             self._kernel.observe(
                 _signals(outputs, rates, s.j),
@@ -199,11 +217,14 @@ class StepObserver:
         j = STEPPED_AXES.index(axis)
         step = _Open(time_us, axis, amplitude, _signals(outputs, rates, j))
         since = time_us - SETTLE_AVERAGE_S * 1e6
-        n = len(OUTPUTS)  # the stepped column alone: no concatenation per tick of history
+        n = len(OUTPUTS)  # the ring's columns: the outputs, then the rates
+        order = [*range(self._slot, _HISTORY), *range(self._slot)]  # oldest first
         recent = [
-            y[:, j] if w is None or j < n else w[:, j - n]
-            for t, y, w in self._history
-            if since < t <= time_us and (j < n or w is not None)
+            self._ring[k, :, j]
+            for k in order
+            if (t := self._times[k]) is not None
+            and since < t <= time_us
+            and (j < n or self._with_rates[k])
         ]
         before = np.array(recent) if recent else step.y0[None, :, j]
         step.start_offset = before.mean(axis=0) - STEPPED_HOVER[step.j]

@@ -76,9 +76,19 @@ class Controller:
         self.kernel = load("vsqp_link.control._kernel").ControlKernel(
             **self.inner.kernel_arguments(), **self.outer.kernel_arguments()
         )
+        # what a tick writes: the same arrays and command every tick
+        self._u_c = np.empty((batch, self.n))
+        self._internals = np.empty((batch, 4 * self.m + 2 * self.n))
+        self._command = ActuatorCommand(
+            0, self._u_c, True, ControllerInternals(self._internals, self.m)
+        )
 
     def update(self, packet: SensorPacket, reference: Reference) -> ActuatorCommand:
-        """One control tick: sensor packet and reference in, actuator commands out."""
+        """One control tick: sensor packet and reference in, actuator commands out.
+
+        The command is the controller's own, written again by the next tick: what
+        keeps it past the tick copies it.
+        """
         args = (
             packet.accel,
             packet.gyro,
@@ -91,10 +101,12 @@ class Controller:
             reference.outer_active,
         )
         try:
-            u_c, out = self.kernel.tick(*args)
+            self.kernel.update(*args, self._u_c, self._internals)
         except ValueError:  # a packet decoded into other layouts: contiguous copies
             copies = (
                 np.ascontiguousarray(a, dtype=bool if a.dtype == bool else float) for a in args
             )
-            u_c, out = self.kernel.tick(*copies)
-        return ActuatorCommand(packet.time_us, u_c, True, ControllerInternals(out, self.m))
+            self.kernel.update(*copies, self._u_c, self._internals)
+        command = self._command
+        command.time_us = packet.time_us
+        return command

@@ -12,20 +12,26 @@ from vsqp_link._arrays cimport _data
 cnp.import_array()
 
 
-def rounded(tuple sources):
-    """Each array of ``sources`` (C-contiguous float64) rounded to float32, as a new
-    float64 array of its shape: the tuple of them."""
+def rounded(tuple sources, tuple into=None):
+    """Each array of ``sources`` (C-contiguous float64) rounded to float32, back in
+    float64: into the arrays of ``into`` (as many, each of its source's size), or into
+    new arrays of the sources' shapes; the tuple of them."""
     cdef Py_ssize_t k, i, size
     cdef double* src
     cdef double* dst
     cdef cnp.ndarray a, b
+    if into is not None and len(into) != len(sources):
+        raise ValueError(f"rounded: {len(sources)} sources, {len(into)} outputs")
     out = []
     for k in range(len(sources)):
         a = <cnp.ndarray> sources[k]
         size = cnp.PyArray_SIZE(a)
         src = _data(a, size, False)
-        b = cnp.PyArray_SimpleNew(cnp.PyArray_NDIM(a), cnp.PyArray_DIMS(a), cnp.NPY_DOUBLE)
-        dst = <double*> cnp.PyArray_DATA(b)
+        if into is None:
+            b = cnp.PyArray_SimpleNew(cnp.PyArray_NDIM(a), cnp.PyArray_DIMS(a), cnp.NPY_DOUBLE)
+        else:
+            b = <cnp.ndarray> into[k]
+        dst = _data(b, size, True)
         for i in range(size):
             dst[i] = <double> (<float> src[i])
         out.append(b)

@@ -15,6 +15,13 @@ One control tick ``k`` (at ``t_k``):
 5. the plant advances to ``t_{k+1}`` in ``plant_rate / control_rate`` steps with the
    commands held (zero-order hold);
 6. the clock waits, if it paces to the wall.
+
+A tick makes no array: the state, its truth and its packets live in two frames made
+once a run, tick ``k`` reading frame ``k % 2`` and the plant writing tick ``k + 1``'s
+into the other (the compiled kernels take their outputs). So the state, truth, packet
+and command a sink or a flight controller is given hold only until the tick after
+next; whatever keeps one copies it (``Trace`` does, ``RunOutcome.final_state`` is a
+copy).
 """
 
 from __future__ import annotations
@@ -151,6 +158,18 @@ class WholeTickSink:
         command: ActuatorCommand,
     ) -> None:
         """One whole tick."""
+
+
+class _Frame:
+    """The arrays of one tick of a run: the state, its truth, the sensor packet and the
+    packet as the wire sends it (written in place by the plant, the IMU and the wire)."""
+
+    __slots__ = ("state", "truth", "packet", "sent")
+
+    def __init__(self, state: PlantState, truth: Truth, imu: Imu, wire: SingleWire | None):
+        self.state, self.truth = state, truth
+        self.packet = imu.packet_for(state, truth)
+        self.sent = self.packet if wire is None else wire.packet_for(self.packet)
 
 
 class _BeforeAnswer:
@@ -504,6 +523,19 @@ class Bridge:
         state = self.plant.initial_state(self.batch)
         imu = self._imu(run_index)
         wire = self.wire
+        # the two frames the ticks alternate between (module docstring)
+        shape = state.motors_pprz.shape
+        frames = (
+            _Frame(state, self.plant.truth(state), imu, wire),
+            _Frame(
+                PlantState(*(np.empty_like(a) for a in state.arrays())),
+                Truth.empty(*shape),
+                imu,
+                wire,
+            ),
+        )
+        # the commands as the wire brings them back, when it rounds them
+        wired = ActuatorCommand(start_us, np.empty(shape))
         fc.select(kind)
         outcome = RunOutcome(label, timeline.name, run_index, start_us, start_us)
         reference = self._sent(schedule.reference(0))
@@ -533,7 +565,6 @@ class Bridge:
                        int(round(window[2] * self.airframe.control_rate_hz)))
         )  # fmt: skip
         before = _BeforeAnswer(observer, sinks)
-        next_truth = plant.truth(state)
         try:
             stop = self.stop
             while tick < n_ticks:
@@ -541,7 +572,8 @@ class Bridge:
                     raise KeyboardInterrupt
                 t_us = start_us + tick * tick_us
                 t0 = perf()
-                truth = next_truth
+                frame, following = frames[tick & 1], frames[(tick & 1) ^ 1]
+                state, truth = frame.state, frame.truth
                 if hold is not None:
                     hold.observe(state.attitude, state.position_ned_m)
                 if hover is not None and tick in hover_ticks:
@@ -571,9 +603,9 @@ class Bridge:
                         fc,
                     )
                 # 2. the IMU samples the state at t_k
-                packet = imu.sample(state, truth, t_us)
+                packet = imu.sample_into(state, truth, t_us, frame.packet)
                 if wire is not None:
-                    packet = wire.packet(packet)
+                    packet = wire.packet(packet, frame.sent)
                 t1 = perf()
 
                 # 3. the flight controller answers; what is known before the answer is
@@ -583,12 +615,10 @@ class Bridge:
                 if not before.done:
                     before()
                 if wire is not None and not wire_exact:  # (the answer's way over the wire)
-                    command = ActuatorCommand(
-                        command.time_us,
-                        wire.command(command.u_pprz),
-                        command.armed,
-                        command.internals,
-                    )
+                    wire.command(command.u_pprz, wired.u_pprz)
+                    wired.time_us, wired.armed = command.time_us, command.armed
+                    wired.internals = command.internals
+                    command = wired
                 observer.command(command.u_pprz, u_min, u_max)
                 outcome.armed_ticks += command.armed
                 t2 = perf()
@@ -597,7 +627,9 @@ class Bridge:
                     sink.record_command(t_us, state, packet, command)
                 t3 = perf()
                 # 5. the plant advances to t_{k+1}, the commands held
-                state, next_truth = plant.advance(state, command.u_pprz, substeps)
+                plant.advance_into(
+                    state, command.u_pprz, substeps, following.state, following.truth
+                )
                 t4 = perf()
                 # the records written during the exchange count as the sinks'
                 timing.controller_s += t2 - t1 - before.elapsed_s
@@ -615,7 +647,7 @@ class Bridge:
                 tick += 1
             # steps that end with the timeline end here, on the final state
             t_us = start_us + tick * tick_us
-            truth = next_truth
+            state, truth = frames[tick & 1].state, frames[tick & 1].truth
             observer.observe(t_us, truth.outputs, state.rates_rad_s)
             if tick in events:
                 reference = self._sent(schedule.reference(tick))
@@ -641,7 +673,8 @@ class Bridge:
             end_us = start_us + tick * tick_us
             outcome.end_us = end_us
             outcome.ticks = tick
-            outcome.final_state = state
+            state = frames[tick & 1].state  # the state at tick `tick`, the last flown to
+            outcome.final_state = state.copy()
             if hold is not None and tick > 0:
                 hold.observe(state.attitude, state.position_ned_m)
                 outcome.holds = hold.results(label, timeline.name, tick * tick_us * 1e-6)

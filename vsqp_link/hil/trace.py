@@ -47,8 +47,8 @@ class Trace(WholeTickSink):
         self.markers.append(marker)
 
     def _add(self, name: str, value: np.ndarray) -> None:
-        if name in self.fields or name == "time_s":
-            self.columns.setdefault(name, []).append(value)
+        if name in self.fields or name == "time_s":  # a copy: the loop writes its arrays again
+            self.columns.setdefault(name, []).append(np.array(value))
 
     def record(
         self,

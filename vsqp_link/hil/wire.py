@@ -36,11 +36,15 @@ class SingleWire:
         self._c_min, self._scale, self._u_min = map(argument, (c_min, scale, airframe.u_min))
         self._kernel = load("vsqp_link.hil._wire")
 
-    def packet(self, packet: SensorPacket) -> SensorPacket:
+    def packet(self, packet: SensorPacket, into: SensorPacket | None = None) -> SensorPacket:
         """The sensor packet as ``HIL_SENSOR``, ``ATTITUDE_QUATERNION`` and
         ``LOCAL_POSITION_NED`` carry it (the measured motor state is not sent; the
         ground truth of ``HIL_STATE_QUATERNION`` and the navigation sensors are kept as
-        they are: no law reads them)."""
+        they are: no law reads them).
+
+        ``into``: a packet of :meth:`packet_for` to write it into (the loop's way, no
+        array made); else a new packet.
+        """
         sent: tuple[np.ndarray, ...] = (
             packet.accel,
             packet.gyro,
@@ -48,23 +52,43 @@ class SingleWire:
             packet.position_ned_m,
             packet.velocity_ned_m_s,
         )
+        arrays = None
+        if into is not None:
+            arrays = (into.accel, into.gyro, into.attitude, into.position_ned_m,
+                      into.velocity_ned_m_s)  # fmt: skip
         try:
-            accel, gyro, attitude, position, velocity = self._kernel.rounded(sent)
+            accel, gyro, attitude, position, velocity = self._kernel.rounded(sent, arrays)
         except ValueError:  # not contiguous float64 (the IMU's own arrays always are)
             sent = tuple(np.ascontiguousarray(a, dtype=float) for a in sent)
-            accel, gyro, attitude, position, velocity = self._kernel.rounded(sent)
-        return SensorPacket(
-            packet.time_us,
-            accel,
-            gyro,
-            attitude,
-            position,
-            velocity,
-            packet.motors_pprz,
-            packet.rates_rad_s,
-            packet.specific_force_m_s2,
-            packet.navigation,
-        )
+            accel, gyro, attitude, position, velocity = self._kernel.rounded(sent, arrays)
+        if into is None:
+            return SensorPacket(
+                packet.time_us,
+                accel,
+                gyro,
+                attitude,
+                position,
+                velocity,
+                packet.motors_pprz,
+                packet.rates_rad_s,
+                packet.specific_force_m_s2,
+                packet.navigation,
+            )
+        into.time_us = packet.time_us
+        into.motors_pprz = packet.motors_pprz
+        into.rates_rad_s = packet.rates_rad_s
+        into.specific_force_m_s2 = packet.specific_force_m_s2
+        into.navigation = packet.navigation
+        return into
+
+    @staticmethod
+    def packet_for(packet: SensorPacket) -> SensorPacket:
+        """A packet that :meth:`packet` can write ``packet``'s rounding into, its arrays
+        of the same shapes (made once a run)."""
+        shapes = (packet.accel, packet.gyro, packet.attitude, packet.position_ned_m,
+                  packet.velocity_ned_m_s)  # fmt: skip
+        accel, gyro, attitude, position, velocity = (np.empty(a.shape) for a in shapes)
+        return SensorPacket(packet.time_us, accel, gyro, attitude, position, velocity)
 
     def reference(self, reference: Reference) -> Reference:
         """The step reference as its ``DEBUG_FLOAT_ARRAY`` carries it."""
@@ -80,10 +104,12 @@ class SingleWire:
         shape (B, 16) (channels no motor uses are 0)."""
         return single(self.airframe.controls_from_pprz(u_pprz))
 
-    def command(self, u_pprz: np.ndarray) -> np.ndarray:
+    def command(self, u_pprz: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Motor commands [pprz] after the round trip through normalised float32 controls
-        (``c_min + (u - u_min) / scale`` in single precision, and back)."""
+        (``c_min + (u - u_min) / scale`` in single precision, and back); into ``out``
+        (contiguous float64 of ``u_pprz``'s shape) when given."""
         u = np.ascontiguousarray(u_pprz, dtype=float)
-        out = np.empty(u.shape)
+        if out is None:
+            out = np.empty(u.shape)
         self._kernel.round_command(u, self._c_min, self._scale, self._u_min, out)
         return out

@@ -176,6 +176,9 @@ class McapRecorder:
         self._context: foxglove.Context | None = None
         self._writer: foxglove.mcap.MCAPWriter | None = None
         self._channels: dict[str, foxglove.Channel] = {}
+        # each channel's own log (Channel.log only checks the type of what it is given),
+        # while the file is open
+        self._logs: dict[str, Callable[[bytes, int], None]] = {}
         self._ticks = 0
         self._markers: list[str] = []  # [log_time_ns, body] as JSON, for the index
         self._markers_complete = True
@@ -244,6 +247,7 @@ class McapRecorder:
                     message_encoding=encoding,
                     context=context,
                 )
+                self._logs[topic] = self._channels[topic].base.log
             for name, data in self.metadata.items():
                 writer.write_metadata(name, data)
             self._flush()
@@ -299,6 +303,7 @@ class McapRecorder:
         except (OSError, RuntimeError) as exc:
             error = exc
         finally:
+            self._logs.clear()
             for channel in self._channels.values():
                 channel.close()
             self._channels.clear()
@@ -331,10 +336,10 @@ class McapRecorder:
         self._add(topic, time_us, text.encode())
 
     def _add(self, topic: str, time_us: int, data: bytes) -> None:
-        if self._writer is None:
+        log = self._logs.get(topic)
+        if log is None:
             raise RecorderError(f"log {self.path} is not open for writing")
-        # the channel's own log (Channel.log only checks the type of what it is given)
-        self._channels[topic].base.log(data, time_us * 1000)
+        log(data, time_us * 1000)
         if self.live is not None:
             self.live.publish(topic, time_us * 1000, data)
         if self._write_error is not None:

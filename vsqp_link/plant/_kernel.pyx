@@ -218,14 +218,17 @@ cdef class PlantKernel:
 
 def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray accel_bias_,
                cnp.ndarray gyro_bias_, cnp.ndarray draws_, bint imu_noisy, cnp.ndarray sigma_,
-               double motor_sigma):
-    """The IMU and motor-speed samples ``(accel, gyro, motors)``, (B, .) arrays made
-    here: truth plus bias plus noise. ``draws`` holds this sample's standard normal
-    draws: with ``imu_noisy``, (B, 6) for the IMU (accelerometer x y z, gyro x y z) times
-    ``sigma`` (6); then, with ``motor_sigma`` above 0, (B, n) for the motors times
-    ``motor_sigma``."""
+               double motor_sigma, cnp.ndarray accel_=None, cnp.ndarray gyro_=None,
+               cnp.ndarray motors_=None):
+    """The IMU and motor-speed samples ``(accel, gyro, motors)``, (B, .) arrays: truth
+    plus bias plus noise, written into ``accel``, ``gyro`` and ``motors`` when given
+    (all three), else into arrays made here. ``draws`` holds this sample's standard
+    normal draws: with ``imu_noisy``, (B, 6) for the IMU (accelerometer x y z, gyro x y
+    z) times ``sigma`` (6); then, with ``motor_sigma`` above 0, (B, n) for the motors
+    times ``motor_sigma``."""
     cdef Py_ssize_t B = cnp.PyArray_DIM(u_, 0), n = cnp.PyArray_DIM(u_, 1)
-    cdef cnp.ndarray accel_ = _matrix(B, 3), gyro_ = _matrix(B, 3), motors_ = _matrix(B, n)
+    if accel_ is None:
+        accel_, gyro_, motors_ = _matrix(B, 3), _matrix(B, 3), _matrix(B, n)
     cdef bint motor_noisy = motor_sigma > 0
     cdef Py_ssize_t size = (6 * B if imu_noisy else 0) + (n * B if motor_noisy else 0)
     cdef double* force = _data(force_, 3 * B, False)
@@ -235,9 +238,9 @@ def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray a
     cdef double* gyro_bias = _data(gyro_bias_, 3 * B, False)
     cdef double* draws = _data(draws_, size, False) if size else NULL
     cdef double* sigma = _data(sigma_, 6, False)
-    cdef double* accel = <double*> cnp.PyArray_DATA(accel_)
-    cdef double* gyro = <double*> cnp.PyArray_DATA(gyro_)
-    cdef double* motors = <double*> cnp.PyArray_DATA(motors_)
+    cdef double* accel = _data(accel_, 3 * B, True)
+    cdef double* gyro = _data(gyro_, 3 * B, True)
+    cdef double* motors = _data(motors_, n * B, True)
     cdef double* motor_draws = draws + (6 * B if imu_noisy else 0)
     cdef Py_ssize_t b, j
     for b in range(B):

@@ -99,6 +99,22 @@ class PlantState:
     command_pprz: np.ndarray
     on_ground: np.ndarray
 
+    def copy(self) -> PlantState:
+        """A state with arrays of its own (the loop writes its states again)."""
+        return PlantState(*(np.array(a) for a in self.arrays()))
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The seven arrays, in the order of the fields."""
+        return (
+            self.position_ned_m,
+            self.velocity_ned_m_s,
+            self.attitude,
+            self.rates_rad_s,
+            self.motors_pprz,
+            self.command_pprz,
+            self.on_ground,
+        )
+
 
 @dataclass(slots=True, init=False)
 class Truth:
@@ -135,6 +151,13 @@ class Truth:
         if outputs is None:
             outputs = np.concatenate([specific_force_m_s2[:, 2:3], angular_accel_rad_s2], 1)
         self.outputs = outputs
+
+    @classmethod
+    def empty(cls, batch: int, n: int) -> Truth:
+        """A truth of ``batch`` vehicles of ``n`` motors, its arrays not yet written
+        (:meth:`Plant.advance_into` writes them)."""
+        return cls(np.empty((batch, 3)), np.empty((batch, 3)), np.empty((batch, n)),
+                   np.empty((batch, 4)))  # fmt: skip
 
 
 class Plant:
@@ -280,6 +303,41 @@ class Plant:
         over the batch; the module docstring states them.
         """
         return self.advance(state, u_command, steps)[0]
+
+    def advance_into(
+        self,
+        state: PlantState,
+        u_command: np.ndarray,
+        steps: int,
+        out: PlantState,
+        truth: Truth,
+    ) -> None:
+        """:meth:`advance`, writing the new state into ``out`` and its truth into
+        ``truth`` (arrays of ``state``'s shapes, not ``state``'s own): the loop's way, a
+        tick making no array."""
+        if u_command.dtype != np.float64 or not u_command.flags.c_contiguous:
+            u_command = np.ascontiguousarray(u_command, dtype=float)
+        self._kernel.step(
+            state.position_ned_m,
+            state.velocity_ned_m_s,
+            state.attitude,
+            state.rates_rad_s,
+            state.motors_pprz,
+            u_command,
+            state.on_ground,
+            out.position_ned_m,
+            out.velocity_ned_m_s,
+            out.attitude,
+            out.rates_rad_s,
+            out.motors_pprz,
+            out.command_pprz,
+            out.on_ground,
+            steps,
+            truth.specific_force_m_s2,
+            truth.angular_accel_rad_s2,
+            truth.motor_rate_pprz_s,
+            truth.outputs,
+        )
 
     def advance(
         self, state: PlantState, u_command: np.ndarray, steps: int = 1

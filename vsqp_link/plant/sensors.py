@@ -166,7 +166,7 @@ class Imu:
         self._motor_noise = float(c.motor_noise_pprz)
         self._sigma = np.repeat([c.accel_noise_m_s2, c.gyro_noise_rad_s], 3).astype(float)
         # the navigation sensors' own stream: the IMU's draws stay the same without them
-        self._nav_rng = np.random.default_rng([c.seed, 1])
+        self._nav_rng: np.random.Generator | None = None  # made on the first navigation
         nav_sigma = [c.mag_noise_gauss] * 3 + [c.baro_noise_m]
         nav_sigma += [c.gps_noise_m] * 3 + [c.gps_velocity_noise_m_s] * 3
         self._nav_sigma = np.array(nav_sigma)
@@ -193,17 +193,42 @@ class Imu:
 
     def sample(self, state: PlantState, truth: Truth, time_us: int) -> SensorPacket:
         """The packet at ``time_us``: truth plus bias plus noise (the compiled
-        ``plant/_kernel.pyx`` ``imu_sample``)."""
-        w, u = state.rates_rad_s, state.motors_pprz
+        ``plant/_kernel.pyx`` ``imu_sample``), in a packet of its own."""
+        return self.sample_into(state, truth, time_us, self.packet_for(state, truth))
+
+    def packet_for(self, state: PlantState, truth: Truth) -> SensorPacket:
+        """A packet that :meth:`sample_into` fills from ``state`` and ``truth``: arrays
+        of its own for the samples, ``state``'s and ``truth``'s for the rest (made once
+        a run, for each of the loop's two states)."""
+        batch, n = state.motors_pprz.shape
+        return SensorPacket(
+            0,
+            np.empty((batch, 3)),
+            np.empty((batch, 3)),
+            state.attitude,
+            state.position_ned_m,
+            state.velocity_ned_m_s,
+            np.empty((batch, n)),
+            state.rates_rad_s,
+            truth.specific_force_m_s2,
+            None,
+        )
+
+    def sample_into(
+        self, state: PlantState, truth: Truth, time_us: int, packet: SensorPacket
+    ) -> SensorPacket:
+        """:meth:`sample`, written into ``packet`` (made by :meth:`packet_for` for this
+        ``state`` and ``truth``): the same draws, the same values, no array made."""
+        u = state.motors_pprz
         batch, n = u.shape
         draws = self._draws(batch, n) if self._noisy or self._motor_noise > 0 else _NONE
         if self._bias_shape != batch:
             self._accel_bias_rows = argument(self._accel_bias, batch, 3)
             self._gyro_bias_rows = argument(self._gyro_bias, batch, 3)
             self._bias_shape = batch
-        accel, gyro, motors = self._kernel.imu_sample(
+        self._kernel.imu_sample(
             truth.specific_force_m_s2,
-            w,
+            state.rates_rad_s,
             u,
             self._accel_bias_rows,
             self._gyro_bias_rows,
@@ -211,26 +236,25 @@ class Imu:
             self._noisy,
             self._sigma,
             self._motor_noise,
+            packet.accel,
+            packet.gyro,
+            packet.motors_pprz,
         )
-        return SensorPacket(
-            time_us,
-            accel,
-            gyro,
-            state.attitude,
-            state.position_ned_m,
-            state.velocity_ned_m_s,
-            motors,
-            w,
-            truth.specific_force_m_s2,
-            self.navigation(state) if self.config.navigation else None,
-        )
+        packet.time_us = time_us
+        if self.config.navigation:
+            packet.navigation = self.navigation(state)
+        return packet
 
     def navigation(self, state: PlantState) -> NavigationSample:
         """Magnetometer, barometer and GPS of the vehicles in ``state`` (the compiled
         ``plant/_kernel.pyx`` ``navigation_sample``, which states the equations: Earth's
         field at home in body axes, the ISA barometer, the flat-earth GPS fix)."""
         position = state.position_ned_m
-        draws = self._nav_rng.standard_normal((position.shape[0], 10)) if self._nav_noisy else _NONE
+        draws = _NONE
+        if self._nav_noisy:
+            if self._nav_rng is None:
+                self._nav_rng = np.random.default_rng([self.config.seed, 1])
+            draws = self._nav_rng.standard_normal((position.shape[0], 10))
         mag, pressure, baro, temperature, lat, lon, altitude, velocity = (
             self._kernel.navigation_sample(
                 state.attitude,
