@@ -156,3 +156,24 @@ def test_a_tick_makes_no_array_the_frames_are_written_in_place(vsqp):
     bridge.fly(LoopbackFlightController(vsqp), ControllerKind.INDI, sequence, run_index=1)
     for a, b in zip(first.final_state.arrays(), kept.arrays(), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_ticks_parts_are_timed_when_asked_and_only_then(vsqp):
+    """The parts' clock reads cost the loop a twentieth of a recorded tick: the bridge
+    times them for the benchmark only; the whole loop it times always."""
+    from vsqp_link.control import ControllerKind
+    from vsqp_link.hil.bridge import Bridge
+    from vsqp_link.hil.loopback import LoopbackFlightController
+    from vsqp_link.plans import builtin_timeline
+
+    sequence = builtin_timeline("yaw-step")
+    for parts in (False, True):
+        bridge = Bridge(vsqp, time_parts=parts)
+        bridge.fly(LoopbackFlightController(vsqp), ControllerKind.ANDI, sequence)
+        t = bridge.timing
+        timed = t.controller_s + t.plant_s + t.sinks_s
+        assert t.ticks == round(sequence.duration_s * vsqp.control_rate_hz) and t.total_s > 0
+        if parts:
+            assert min(t.controller_s, t.plant_s, t.sinks_s) > 0 and timed < t.total_s
+        else:
+            assert timed == 0.0

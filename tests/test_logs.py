@@ -181,6 +181,8 @@ def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path):
 
 
 def _start_hil(path):
+    # in real time, as a HIL run that gets killed flies: simulated, the 10 s hover takes
+    # less time than the polling below, and would end before its signal
     return subprocess.Popen(
         [
             sys.executable,
@@ -191,6 +193,7 @@ def _start_hil(path):
             "hover",
             "--controller",
             "andi",
+            "--realtime",
             "--out",
             str(path),
         ],
@@ -461,3 +464,23 @@ def test_a_log_of_format_1_reads_as_the_same_flight_in_format_2(tmp_path, capsys
     for key in ("rise_time_s", "peak_az_mean", "settling_time_s", "overshoot"):
         # a_z near 9.8 m/s^2 moves by up to a float32 step (1e-6) of a 5e-3 peak
         assert figures[1][key] == pytest.approx(figures[0][key], rel=1e-3, abs=1e-9), key
+
+
+def test_the_compiled_pose_message_is_the_text_pythons_formatting_writes():
+    """The recorder formats ``/vsqp/pose`` with C's snprintf; Python's ``%`` formatting
+    of the same template gives the same text for any value, tiny, huge, signed zero,
+    and the non-finite ones (null)."""
+    from vsqp_link.logs.recorder import McapRecorder, pose_text
+    from vsqp_link.plant import PlantState
+
+    rng = np.random.default_rng(11)
+    values = rng.standard_normal(7000) * 10.0 ** rng.integers(-12, 13, 7000)
+    specials = [0.0, -0.0, 1e-5, 9.9999995e-5, 1234567.5, np.nan, -np.nan, np.inf, -np.inf]
+    values[: len(specials) * 7 : 7] = specials
+    recorder = McapRecorder("unused.mcap", 4)  # (not entered: no file is written)
+    for k, v in enumerate(values.reshape(-1, 7)):
+        state = PlantState(v[None, :3].copy(), None, v[None, 3:].copy(), None, None, None, None)
+        t_us = 1_000_003 * k
+        expected = pose_text(t_us, v[:3].tolist(), v[3:].tolist()).encode()
+        assert recorder._pose(t_us, state) == expected
+        json.loads(expected)  # (and it is JSON)

@@ -10,6 +10,7 @@ slower fallback that could run unnoticed.
 from __future__ import annotations
 
 import importlib
+import sys
 from types import ModuleType
 from typing import Any
 
@@ -29,6 +30,9 @@ KERNELS = (
 
 def load(name: str) -> ModuleType:
     """The compiled module ``name``; a :class:`BuildError` in one line when missing."""
+    module = sys.modules.get(name)  # (loaded: what import_module would return, sooner)
+    if module is not None:
+        return module
     try:
         return importlib.import_module(name)
     except ImportError as exc:

@@ -61,7 +61,10 @@ SETTLE_AVERAGE_S = 0.1
 axis over this long before it: its mean and its scatter."""
 
 _HISTORY = 256
-"""Ticks the step observer keeps for :data:`SETTLE_AVERAGE_S` (0.1 s up to 2.5 kHz)."""
+"""Ticks a step observer keeps for :data:`SETTLE_AVERAGE_S` when not told its rate (0.1 s
+up to 2.5 kHz)."""
+_NO_TIME = -(1 << 62)
+"""The time of a slot of the ring not written yet: before any window."""
 
 
 def is_unsettled(offset: float, spread: float, amplitude: float) -> bool:
@@ -141,17 +144,22 @@ class _Open:
 
 
 class StepObserver:
-    """Collects :class:`StepResult` from ``step_start`` / ``step_end`` markers and ticks."""
+    """Collects :class:`StepResult` from ``step_start`` / ``step_end`` markers and ticks.
 
-    def __init__(self) -> None:
+    ``rate_hz``: the rate of the ticks it is shown, for how many it keeps of the last
+    :data:`SETTLE_AVERAGE_S` (by default enough for 2.5 kHz).
+    """
+
+    def __init__(self, rate_hz: float | None = None) -> None:
+        self._size = _HISTORY if rate_hz is None else math.ceil(SETTLE_AVERAGE_S * rate_hz) + 2
         self.results: list[StepResult] = []
         self._open: dict[int, _Open] = {}
         # the last ticks' outputs and rates, for the stepped axis's mean and scatter
         # before a step: copied into a ring (S, B, 7) in one compiled call a tick (the
         # loop writes its arrays again next tick), their times and whether rates came
         self._ring = np.empty((0, 0, 7))
-        self._times: list[int | None] = [None] * _HISTORY
-        self._with_rates = [False] * _HISTORY
+        self._times = [_NO_TIME] * self._size
+        self._with_rates = [False] * self._size
         self._slot = 0
         self._controller = ""
         self._sequence = ""
@@ -168,12 +176,12 @@ class StepObserver:
             if rates is not None:
                 rates = np.ascontiguousarray(rates, dtype=float)
             if self._ring.shape[1] != outputs.shape[0]:
-                self._ring = np.empty((_HISTORY, outputs.shape[0], 7))
-                self._times = [None] * _HISTORY
+                self._ring = np.empty((self._size, outputs.shape[0], 7))
+                self._times = [_NO_TIME] * self._size
             self._kernel.remember(self._ring, slot, outputs, rates)
         self._times[slot] = time_us
         self._with_rates[slot] = rates is not None
-        self._slot = slot + 1 if slot + 1 < _HISTORY else 0
+        self._slot = slot + 1 if slot + 1 < self._size else 0
         if not self._open:
             return
         for s in self._open.values():
@@ -196,11 +204,13 @@ class StepObserver:
         """The actuator commands (B, n) of a tick, and their limits (n,)."""
         if not self._open:
             return
-        if u.dtype != np.float64 or not u.flags.c_contiguous:
-            u = np.ascontiguousarray(u, dtype=float)
         for s in self._open.values():
             s.ticks += 1
-            self._kernel.count_at_limit(u, lower, upper, s.at_limit)
+            try:  # (the kernel checks the arrays)
+                self._kernel.count_at_limit(u, lower, upper, s.at_limit)
+            except (ValueError, TypeError):  # commands of other layouts
+                u = np.ascontiguousarray(u, dtype=float)
+                self._kernel.count_at_limit(u, lower, upper, s.at_limit)
 
     def step_started(
         self,
@@ -217,16 +227,12 @@ class StepObserver:
         j = STEPPED_AXES.index(axis)
         step = _Open(time_us, axis, amplitude, _signals(outputs, rates, j))
         since = time_us - SETTLE_AVERAGE_S * 1e6
-        n = len(OUTPUTS)  # the ring's columns: the outputs, then the rates
-        order = [*range(self._slot, _HISTORY), *range(self._slot)]  # oldest first
-        recent = [
-            self._ring[k, :, j]
-            for k in order
-            if (t := self._times[k]) is not None
-            and since < t <= time_us
-            and (j < n or self._with_rates[k])
-        ]
-        before = np.array(recent) if recent else step.y0[None, :, j]
+        # the ring's ticks in the window (the ring's columns: the outputs, then the rates)
+        times = np.array(self._times, dtype=np.int64)
+        kept = (times > since) & (times <= time_us)
+        if j >= len(OUTPUTS):
+            kept &= np.array(self._with_rates)
+        before = self._ring[kept, :, j] if kept.any() else step.y0[None, :, j]
         step.start_offset = before.mean(axis=0) - STEPPED_HOVER[step.j]
         step.start_spread = before.std(axis=0)
         self._open[index] = step

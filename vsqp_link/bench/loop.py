@@ -5,11 +5,14 @@ Figures (``--json`` keys):
 - ``sim_x_realtime``: simulated seconds per wall second, loopback with MCAP recording
   (500 Hz control, 1 kHz plant, one core), the built-in ``yaw-step`` for each law (best
   of five); ``live_stalled_client_x_realtime`` beside it (:mod:`vsqp_link.bench.live`);
-- ``tick_us_controller``, ``tick_us_plant``, ``tick_us_recorder``: wall time per control
-  tick of each part (plant: two plant steps, the truth and the IMU sample);
+- ``tick_us_total``: the wall time of a recorded tick (the same pass);
+  ``tick_us_controller``, ``tick_us_plant``, ``tick_us_recorder``: wall time per control
+  tick of each part (plant: two plant steps, the truth and the IMU sample), from passes
+  that time the parts as well (their seven clock reads a tick, not the loop's work, are
+  left out of the whole tick's figure), ``tick_us_total_parts_timed`` their whole tick;
 - ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
   measured in the same run (best of five, interleaved), and the recorder's share of the
-  loop;
+  loop (of a pass timing its parts);
 - ``record_floor_us_per_tick``: the least a tick's records can cost: its messages
   (the tick in CDR, the pose every 10th tick in JSON) packed from their floats with
   the recorder's own packer and templates and written by its writer into a file, with
@@ -25,7 +28,8 @@ Figures (``--json`` keys):
 - ``batch_vehicle_steps_per_s``: closed-loop steps (one control tick: controller and two
   plant steps) times vehicles per second, 1000 vehicles flying one batch (the Monte
   Carlo path); ``single_vehicle_steps_per_s``: the same loop with one vehicle, measured
-  in the same run (best of three each, interleaved); ``batch_speedup``: their ratio;
+  in the same run (best of three passes each, interleaved, a single vehicle's pass ten
+  flights of a millisecond); ``batch_speedup``: their ratio;
 - ``log_mb_per_min``: the size of the log of ``vsqp-link hil -s paper --noise`` (three
   laws, 115.5 s of flight) per simulated minute; ``paper_noise_wall_s``: that command's
   wall time, run as a user runs it, in its own process;
@@ -106,8 +110,9 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
     }
 
 
-def speed(with_recorder: bool, live: Any = None) -> dict[str, float]:
-    """One pass of the loop; ``live``: a live view it streams to as well."""
+def speed(with_recorder: bool, live: Any = None, parts: bool = False) -> dict[str, float]:
+    """One pass of the loop; ``live``: a live view it streams to as well; ``parts``: each
+    part of a tick timed too (its clock reads cost the loop: a pass of its own)."""
     airframe = default_airframe()
     seq = builtin_timeline("yaw-step")
     configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
@@ -120,13 +125,14 @@ def speed(with_recorder: bool, live: Any = None) -> dict[str, float]:
                 configs,
                 Path(tmp) / "bench.mcap",
                 live=live,
+                time_parts=parts,
             )
             t0 = time.perf_counter()
             result = run_loopback(session)
             wall = time.perf_counter() - t0
             timing = result.timing
         else:
-            bridge = Bridge(airframe)
+            bridge = Bridge(airframe, time_parts=parts)
             fc = LoopbackFlightController(airframe, configs)
             t0 = time.perf_counter()
             start = 0
@@ -172,6 +178,7 @@ def memory(minutes: float, progress: bool, log: Path) -> dict[str, float]:
         seq,
         {ControllerKind.INDI: ControllerConfig(LawConfig(kind=ControllerKind.INDI))},
         log,
+        time_parts=True,  # (for the recorder's cost a tick)
     )
     result = run_loopback(session, progress=tick)
     if progress:
@@ -254,7 +261,11 @@ def analyze_hour_memory(log: Path) -> dict[str, float]:
     return {"analyze_1h_peak_rss_mb": peak, "analyze_1h_s": wall}
 
 
-def batch_throughput(n: int = 1000, repeats: int = 3) -> dict[str, float]:
+def batch_throughput(n: int = 1000, repeats: int = 3, single_flights: int = 10) -> dict[str, float]:
+    """The batch of ``n`` and the single vehicle, best of ``repeats`` each, interleaved;
+    a single vehicle's pass is ``single_flights`` flights one after the other (each
+    timed, the best kept): its flight takes a millisecond, and the first after a batch
+    of ``n`` finds every cache holding the batch's arrays."""
     airframe = default_airframe()
     seq = Timeline("yaw", 0.4, (Step("r_dot", 1.0, 0.1, 0.3),))
     cfg = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
@@ -263,12 +274,13 @@ def batch_throughput(n: int = 1000, repeats: int = 3) -> dict[str, float]:
     Bridge(airframe).fly(LoopbackFlightController(airframe, cfg), ControllerKind.ANDI, seq)
     for _ in range(repeats):  # best of each, interleaved
         for batch in (1, n):
-            bridge = Bridge(airframe, batch=batch)
-            fc = LoopbackFlightController(airframe, cfg)
-            t0 = time.perf_counter()
-            bridge.fly(fc, ControllerKind.ANDI, seq)
-            wall = time.perf_counter() - t0
-            rates[batch] = max(rates[batch], bridge.timing.ticks * batch / wall)
+            for _ in range(single_flights if batch == 1 else 1):
+                bridge = Bridge(airframe, batch=batch)
+                fc = LoopbackFlightController(airframe, cfg)
+                t0 = time.perf_counter()
+                bridge.fly(fc, ControllerKind.ANDI, seq)
+                wall = time.perf_counter() - t0
+                rates[batch] = max(rates[batch], bridge.timing.ticks * batch / wall)
     return {
         "batch_vehicle_steps_per_s": rates[n],
         "single_vehicle_steps_per_s": rates[1],
@@ -352,10 +364,13 @@ def run_all(
 
 def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
     """``speed(with_recorder=True)``, best of ``repeats``, interleaved with the same loop
-    streaming to a stalled live client (:mod:`vsqp_link.bench.live`) and with the loop
-    without a recorder (the host moves the figures of a single pass by a third)."""
+    streaming to a stalled live client (:mod:`vsqp_link.bench.live`), with the loop
+    without a recorder, and with the loop timing its parts (the host moves the figures
+    of a single pass by a third). The tick's parts are the last pass's, the whole tick
+    the first's: the parts' clock reads are not a tick's work."""
 
     best: dict[str, float] = {}
+    timed: dict[str, float] = {}
     best_live = best_bare = 0.0
     op_us = float("inf")
     server = live.server(default_airframe().n_actuators)
@@ -369,14 +384,21 @@ def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
                 alone = speed(with_recorder=True)
                 if alone["sim_x_realtime"] > best.get("sim_x_realtime", 0.0):
                     best = alone
+                parted = speed(with_recorder=True, parts=True)
+                if parted["tick_us_total"] < timed.get("tick_us_total", float("inf")):
+                    timed = parted
                 watched = speed(with_recorder=True, live=server)
                 best_live = max(best_live, watched["sim_x_realtime"])
                 best_bare = max(best_bare, speed(with_recorder=False)["sim_x_realtime"])
             stats = server.close()
     finally:
         server.close()
+    parts = ("tick_us_controller", "tick_us_plant", "tick_us_recorder")
     return {
         **best,
+        **{key: timed[key] for key in parts},
+        "tick_us_total_parts_timed": timed["tick_us_total"],
+        "recorder_share": timed["tick_us_recorder"] / timed["tick_us_total"],
         "numpy_op_us": op_us,
         "sim_x_realtime_no_recorder": best_bare,
         "live_stalled_client_x_realtime": best_live,
@@ -395,7 +417,6 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
         hour_log(log, hour, copies=max(1, round(60 / minutes)))
         results.update(analyze_hour_memory(hour))
     results.update(_with_and_without_live())
-    results["recorder_share"] = results["tick_us_recorder"] / results["tick_us_total"]
     results.update(recording_floor())
     results["tick_total_in_numpy_ops"] = results["tick_us_total"] / results["numpy_op_us"]
     results.update(batch_throughput())

@@ -2,10 +2,13 @@
 # cython: initializedcheck=False
 """MAVLink's single precision, compiled: the rounding ``hil/wire.py`` applies to what
 crosses the flight-controller interface (a C cast to ``float`` rounds to nearest, as
-numpy's ``astype(float32)`` does; the way back to double is exact)."""
+numpy's ``astype(float32)`` does; the way back to double is exact), and the log's
+messages packed from the loop's floats (the tick's CDR, the pose's JSON)."""
 
 cimport numpy as cnp
 from cpython.bytes cimport PyBytes_AS_STRING, PyBytes_FromStringAndSize
+from libc.math cimport isfinite
+from libc.stdio cimport snprintf
 
 from vsqp_link._arrays cimport _data
 
@@ -87,14 +90,21 @@ def float32_bytes(tuple sources):
     return out
 
 
-def float32_message(bytes header, int sec, unsigned int nsec, tuple sources,
-                    Py_ssize_t count, bytes tail):
+def float32_message(bytes header, long long time_us, tuple sources, Py_ssize_t count,
+                    bytes tail):
     """One CDR message of float32 values in one pass: the 4-byte encapsulation
-    ``header``, the stamp (``sec``, ``nsec``), the elements of the arrays of
+    ``header``, the stamp of ``time_us`` (``sec`` and ``nanosec``, as ``divmod`` splits
+    it), the elements of the arrays of
     ``sources`` (C-contiguous float64, one array after the other, ``count`` in all, each
     rounded to nearest as :func:`float32_bytes` rounds), then ``tail`` (the message's
     bools and strings, already packed)."""
     cdef Py_ssize_t i
+    cdef long long sec = time_us / 1000000, usec = time_us - sec * 1000000
+    if usec < 0:  # (floored, as divmod floors)
+        sec -= 1
+        usec += 1000000
+    if not -2147483648 <= sec <= 2147483647:
+        raise OverflowError(f"a CDR stamp holds int32 seconds, got {sec}")
     if len(header) != 4:
         raise ValueError("a CDR encapsulation header is 4 bytes")
     cdef Py_ssize_t total = _float_count(sources)
@@ -107,10 +117,37 @@ def float32_message(bytes header, int sec, unsigned int nsec, tuple sources,
     cdef const char* end = tail
     for i in range(4):
         base[i] = head[i]
-    (<int*> (base + 4))[0] = sec
-    (<unsigned int*> (base + 8))[0] = nsec
+    (<int*> (base + 4))[0] = <int> sec
+    (<unsigned int*> (base + 8))[0] = <unsigned int> (usec * 1000)
     _pack_floats(sources, <float*> (base + 12))
     base = base + 12 + 4 * total
     for i in range(tail_size):
         base[i] = end[i]
     return out
+
+
+def pose_json(bytes template, long long sec, long long nsec, cnp.ndarray position_,
+              cnp.ndarray attitude_):
+    """The pose message of ``recorder._POSE`` from the first row of ``position`` (B, 3)
+    and ``attitude`` (B, 4) ``[w, x, y, z]``, formatted by C's ``snprintf`` in one call:
+    ``template`` holds two ``%lld`` (the stamp) then seven ``%.7g`` (x, y, z of the
+    position, then x, y, z, w of the attitude), as Python's ``%`` writes them for every
+    finite value; None when a value is not finite (JSON has no NaN: the caller writes
+    null)."""
+    cdef double* p = _data(position_, cnp.PyArray_SIZE(position_), False)
+    cdef double* q = _data(attitude_, cnp.PyArray_SIZE(attitude_), False)
+    if cnp.PyArray_SIZE(position_) < 3 or cnp.PyArray_SIZE(attitude_) < 4:
+        raise ValueError("pose_json: expected a position of 3 and an attitude of 4 values")
+    cdef int i
+    for i in range(3):
+        if not isfinite(p[i]):
+            return None
+    for i in range(4):
+        if not isfinite(q[i]):
+            return None
+    cdef char buf[512]
+    cdef int n = snprintf(buf, sizeof(buf), template, sec, nsec, p[0], p[1], p[2],
+                          q[1], q[2], q[3], q[0])
+    if n < 0 or n >= <int> sizeof(buf):
+        raise ValueError("pose_json: the message does not fit its buffer")
+    return PyBytes_FromStringAndSize(buf, n)

@@ -67,6 +67,9 @@ __all__ = [
 ]
 
 
+_perf = time.perf_counter
+
+
 class StopRequest(threading.Event):
     """The ``stop`` of a run: set by a signal handler, with what asked for the stop."""
 
@@ -175,10 +178,12 @@ class _Frame:
 class _BeforeAnswer:
     """The ``meanwhile`` of one tick: observe the outputs, record the plant's side."""
 
-    __slots__ = ("observer", "sinks", "t_us", "state", "truth", "packet", "done", "elapsed_s")
+    __slots__ = (
+        "observer", "sinks", "timed", "t_us", "state", "truth", "packet", "done", "elapsed_s"
+    )  # fmt: skip
 
-    def __init__(self, observer: StepObserver, sinks: list[Sink]) -> None:
-        self.observer, self.sinks = observer, sinks
+    def __init__(self, observer: StepObserver, sinks: list[Sink], timed: bool) -> None:
+        self.observer, self.sinks, self.timed = observer, sinks, timed
         self.done = False
         self.elapsed_s = 0.0
 
@@ -189,12 +194,15 @@ class _BeforeAnswer:
         self.elapsed_s = 0.0
 
     def __call__(self) -> None:
-        t0 = time.perf_counter()
+        if self.timed:
+            t0 = _perf()
         self.done = True
-        self.observer.observe(self.t_us, self.truth.outputs, self.state.rates_rad_s)
+        t_us, state, truth = self.t_us, self.state, self.truth
+        self.observer.observe(t_us, truth.outputs, state.rates_rad_s)
         for sink in self.sinks:
-            sink.record_plant(self.t_us, self.state, self.truth, self.packet)
-        self.elapsed_s = time.perf_counter() - t0
+            sink.record_plant(t_us, state, truth, self.packet)
+        if self.timed:
+            self.elapsed_s = _perf() - t0
 
 
 class Clock(Protocol):
@@ -297,6 +305,8 @@ class LoopTiming:
     ``controller_s``: the flight controller's exchange, with the wire's rounding of its
     answer; ``plant_s``: the plant's steps, its truth and the sensor packet (with the
     wire's rounding of it); ``sinks_s``: the step observer and the sinks (recorder).
+    The parts are timed only when the bridge is asked to (``Bridge(time_parts=True)``:
+    seven clock reads a tick, a twentieth of a recorded tick); ``total_s`` always.
     """
 
     controller_s: float = 0.0
@@ -360,6 +370,9 @@ class Bridge:
         Rounds the sensor packet, the reference and the commands as MAVLink carries
         them (``hil.wire``), for every flight controller alike; ``None`` keeps double
         precision.
+    time_parts : bool
+        Time each part of every tick into :attr:`timing` (the benchmark's breakdown);
+        without it only the whole loop is timed.
     """
 
     def __init__(
@@ -372,8 +385,10 @@ class Bridge:
         batch: int = 1,
         stop: threading.Event | None = None,
         wire: SingleWire | None = None,
+        time_parts: bool = False,
     ) -> None:
         self.airframe = airframe
+        self.time_parts = time_parts
         self.stop = stop
         self.wire = wire
         self.plant = Plant(airframe, plant_config)
@@ -396,7 +411,7 @@ class Bridge:
             raise ConfigError(f"control rate {fs:g} Hz must give a whole number of microseconds")
         self.tick_us = int(round(tick_us))
         self.timing = LoopTiming()
-        self.observer = StepObserver()
+        self.observer = StepObserver(fs)
         self.interrupted_run: RunOutcome | None = None
         self.abort_hold_s = 2.0
         """After an abort, hover this long [s] before the run ends."""
@@ -564,14 +579,21 @@ class Bridge:
             else range(int(round(window[1] * self.airframe.control_rate_hz)),
                        int(round(window[2] * self.airframe.control_rate_hz)))
         )  # fmt: skip
-        before = _BeforeAnswer(observer, sinks)
+        parts = self.time_parts
+        before = _BeforeAnswer(observer, sinks, parts)
+        # the loop's calls, looked up once; a simulated clock is not called at all
+        sample, advance, exchange = imu.sample_into, plant.advance_into, fc.exchange
+        clock = self.clock
+        wait_until = None if isinstance(clock, SimulatedClock) else clock.wait_until
+        controller_s = plant_s = sinks_s = 0.0  # (added to self.timing at the end)
         try:
             stop = self.stop
             while tick < n_ticks:
                 if stop is not None and stop.is_set():
                     raise KeyboardInterrupt
                 t_us = start_us + tick * tick_us
-                t0 = perf()
+                if parts:
+                    t0 = perf()
                 frame, following = frames[tick & 1], frames[(tick & 1) ^ 1]
                 state, truth = frame.state, frame.truth
                 if hold is not None:
@@ -603,15 +625,16 @@ class Bridge:
                         fc,
                     )
                 # 2. the IMU samples the state at t_k
-                packet = imu.sample_into(state, truth, t_us, frame.packet)
+                packet = sample(state, truth, t_us, frame.packet)
                 if wire is not None:
                     packet = wire.packet(packet, frame.sent)
-                t1 = perf()
+                if parts:
+                    t1 = perf()
 
                 # 3. the flight controller answers; what is known before the answer is
                 # recorded while the far side computes
                 before.tick(t_us, state, truth, packet)
-                command = fc.exchange(packet, reference, before)
+                command = exchange(packet, reference, before)
                 if not before.done:
                     before()
                 if wire is not None and not wire_exact:  # (the answer's way over the wire)
@@ -621,27 +644,27 @@ class Bridge:
                     command = wired
                 observer.command(command.u_pprz, u_min, u_max)
                 outcome.armed_ticks += command.armed
-                t2 = perf()
+                if parts:
+                    t2 = perf()
                 # 4. the sinks record the answer
                 for sink in sinks:
                     sink.record_command(t_us, state, packet, command)
-                t3 = perf()
+                if parts:
+                    t3 = perf()
                 # 5. the plant advances to t_{k+1}, the commands held
-                plant.advance_into(
-                    state, command.u_pprz, substeps, following.state, following.truth
-                )
-                t4 = perf()
-                # the records written during the exchange count as the sinks'
-                timing.controller_s += t2 - t1 - before.elapsed_s
-                timing.plant_s += (t1 - t0) + (t4 - t3)
-                timing.sinks_s += t3 - t2 + before.elapsed_s
+                advance(state, command.u_pprz, substeps, following.state, following.truth)
+                if parts:  # (the records written during the exchange count as the sinks')
+                    t4 = perf()
+                    controller_s += t2 - t1 - before.elapsed_s
+                    plant_s += (t1 - t0) + (t4 - t3)
+                    sinks_s += t3 - t2 + before.elapsed_s
                 # 6. the clock waits, if it paces to the wall
                 if tick == 0:
                     # the wall clock starts after the first tick: the one-off start of a
                     # run (a flight controller's first answer) is not a late tick
-                    self.clock.start((t_us + tick_us) * 1e-6)
-                else:
-                    self.clock.wait_until((t_us + tick_us) * 1e-6)
+                    clock.start((t_us + tick_us) * 1e-6)
+                elif wait_until is not None:
+                    wait_until((t_us + tick_us) * 1e-6)
                 if progress is not None and tick % 100 == 99:
                     progress(100)
                 tick += 1
@@ -669,6 +692,9 @@ class Bridge:
             raise
         finally:
             timing.total_s += perf() - t_loop
+            timing.controller_s += controller_s
+            timing.plant_s += plant_s
+            timing.sinks_s += sinks_s
             timing.ticks += tick
             end_us = start_us + tick * tick_us
             outcome.end_us = end_us

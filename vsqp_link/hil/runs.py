@@ -146,6 +146,9 @@ class LoopbackSession:
     live: LiveServer | None = None
     """Where the log's messages also stream live as they are written (``--live``)."""
     spin_s: float = field(default_factory=default_spin_s)
+    time_parts: bool = False
+    """Time each part of a tick (``LoopTiming``: the benchmark's breakdown); the whole
+    tick is timed always."""
 
     def flights(self) -> tuple[tuple[ControllerKind | str, Timeline], ...]:
         if self.runs is not None:
@@ -329,6 +332,7 @@ def fly_session(
             [rec, *extra_sinks],
             stop=stop,
             wire=wire,
+            time_parts=session.time_parts,
         )
         rec.event(
             0,

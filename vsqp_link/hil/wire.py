@@ -108,8 +108,11 @@ class SingleWire:
         """Motor commands [pprz] after the round trip through normalised float32 controls
         (``c_min + (u - u_min) / scale`` in single precision, and back); into ``out``
         (contiguous float64 of ``u_pprz``'s shape) when given."""
-        u = np.ascontiguousarray(u_pprz, dtype=float)
         if out is None:
-            out = np.empty(u.shape)
-        self._kernel.round_command(u, self._c_min, self._scale, self._u_min, out)
+            out = np.empty(np.shape(u_pprz))
+        try:  # (the kernel checks the arrays)
+            self._kernel.round_command(u_pprz, self._c_min, self._scale, self._u_min, out)
+        except (ValueError, TypeError):  # commands of other layouts (or not an array)
+            u = np.ascontiguousarray(u_pprz, dtype=float)
+            self._kernel.round_command(u, self._c_min, self._scale, self._u_min, out)
         return out

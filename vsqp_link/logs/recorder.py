@@ -112,6 +112,10 @@ _POSE = (
 )
 
 
+_POSE_C = _POSE.replace("%d", "%lld").encode()
+"""The same template for C's ``snprintf`` (``hil/_wire.pyx``, ``pose_json``)."""
+
+
 def pose_text(time_us: int, position_ned_m: Sequence[float], attitude: Sequence[float]) -> str:
     """The ``/vsqp/pose`` message (``foxglove.PoseInFrame``, frame ``ned``) of a vehicle
     at ``position_ned_m`` [m] with the attitude quaternion ``[w, x, y, z]``; a non-finite
@@ -193,8 +197,9 @@ class McapRecorder:
         self._tick = tick.pack_floats
         self._ticks_packer = TickPacker(tick)
         self._nav = layout[CDR_TOPICS["/vsqp/navigation"]].pack
-        # (time_us, the plant's arrays of the tick message, on ground)
-        self._plant_part: tuple[int, tuple[np.ndarray, ...], bool] | None = None
+        self._pose_json = load("vsqp_link.hil._wire").pose_json
+        # (time_us, state, truth, packet) of the tick whose answer is awaited
+        self._plant_part: tuple[int, PlantState, Truth, SensorPacket] | None = None
         self._controller = ""
         self.live: LiveServer | None = None
         """Where the messages also stream as they are written (``vsqp-link hil --live``)."""
@@ -457,29 +462,19 @@ class McapRecorder:
         self, time_us: int, state: PlantState, truth: Truth, packet: SensorPacket
     ) -> None:
         """What is known before the flight controller answers: the truth and the IMU
-        sample, cast into the tick message's first floats (written with the answer), and
-        the navigation and the pose, written now.
+        sample, kept for the tick message (written with the answer), and the navigation
+        and the pose, written now.
 
         The bridge calls it while a flight controller on a link computes.
         """
-        if state.motors_pprz.shape[0] != 1:
+        if len(state.on_ground) != 1:
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
-        sec, usec = divmod(time_us, 1_000_000)
-        ts = (sec, usec * 1000)
-        row = (
-            state.position_ned_m,
-            state.velocity_ned_m_s,
-            state.attitude,
-            state.rates_rad_s,
-            truth.specific_force_m_s2,
-            truth.angular_accel_rad_s2,
-            state.motors_pprz,
-            packet.accel,
-            packet.gyro,
-        )  # one vehicle: each array is its row; the tick message is written with the answer
-        self._plant_part = (time_us, row, bool(state.on_ground[0]))
+        # the tick message is written with the answer, from the same arrays: the loop
+        # writes them again two ticks on, not before
+        self._plant_part = (time_us, state, truth, packet)
         nav = packet.navigation
         if nav is not None:
+            sec, usec = divmod(time_us, 1_000_000)
             fix = (
                 nav.mag_gauss,
                 nav.pressure_hpa[:1],
@@ -490,11 +485,25 @@ class McapRecorder:
                 nav.gps_altitude_m[:1],
                 nav.gps_velocity_ned_m_s,
             )
-            self._add("/vsqp/navigation", time_us, self._nav(*ts, fix))
+            self._add("/vsqp/navigation", time_us, self._nav(sec, usec * 1000, fix))
         if self._ticks % self.pose_every == 0:
-            text = pose_text(time_us, state.position_ned_m[0].tolist(), state.attitude[0].tolist())
-            self._add("/vsqp/pose", time_us, text.encode())
+            self._add("/vsqp/pose", time_us, self._pose(time_us, state))
         self._ticks += 1
+
+    def _pose(self, time_us: int, state: PlantState) -> bytes:
+        """The pose message of :func:`pose_text`, formatted by the compiled ``pose_json``
+        (the same text)."""
+        sec, usec = divmod(time_us, 1_000_000)
+        try:
+            data: bytes | None = self._pose_json(
+                _POSE_C, sec, usec * 1000, state.position_ned_m, state.attitude
+            )
+        except ValueError:  # arrays of other layouts
+            data = None
+        if data is None:  # (or a value not finite: Python's text, its null)
+            p, q = state.position_ned_m.tolist()[0], state.attitude.tolist()[0]
+            return pose_text(time_us, p, q).encode()
+        return data
 
     def record_command(
         self, time_us: int, state: PlantState, packet: SensorPacket, command: ActuatorCommand
@@ -505,13 +514,28 @@ class McapRecorder:
         if part is None or part[0] != time_us:
             raise RecorderError(f"log {self.path}: a tick's answer without its plant record")
         self._plant_part = None
-        measured = state.motors_pprz if packet.motors_pprz is None else packet.motors_pprz
+        _, state, truth, sent = part
+        measured = state.motors_pprz if sent.motors_pprz is None else sent.motors_pprz
         c = command.internals
         if c is None:
-            answer, law = (command.u_pprz, measured, self._ticks_packer.no_internals), ""
+            internals, law = self._ticks_packer.no_internals, ""
         else:  # y_measured, y_used, y_desired, v, du, u_model
-            answer, law = (command.u_pprz, measured, c.packed), self._controller
-        data = self._ticks_packer.pack(time_us, part[1] + answer, part[2], command.armed, law)
+            internals, law = c.packed, self._controller
+        row = (  # one vehicle: each array is its row
+            state.position_ned_m,
+            state.velocity_ned_m_s,
+            state.attitude,
+            state.rates_rad_s,
+            truth.specific_force_m_s2,
+            truth.angular_accel_rad_s2,
+            state.motors_pprz,
+            sent.accel,
+            sent.gyro,
+            command.u_pprz,
+            measured,
+            internals,
+        )
+        data = self._ticks_packer.pack(time_us, row, state.on_ground.item(), command.armed, law)
         self._add("/vsqp/tick", time_us, data)
 
 
@@ -536,6 +560,10 @@ class TickPacker:
     def __init__(self, tick: CdrLayout) -> None:
         self._layout = tick
         self.n_floats = tick.n_floats
+        # the compiled packer of a whole message (the floats as float32 in one pass)
+        self._message32 = load("vsqp_link.hil._wire").float32_message if _LITTLE else None
+        # tails by (on_ground, armed, law): the layout's, without its call
+        self._tails: dict[tuple[bool, bool, str], bytes] = {}
         self.no_internals = np.full((1, tick.slices["controller"][1]), np.nan)
         """The controller's floats of a tick whose law ran elsewhere (NaN), as an array
         :meth:`pack` takes."""
@@ -554,15 +582,17 @@ class TickPacker:
     ) -> bytes:
         """The message at ``time_us`` of the floats of ``arrays`` (truth, IMU, actuators,
         controller internals, in the schema's order), then the tail."""
-        sec, usec = divmod(time_us, 1_000_000)
-        tail = self._layout.tail(bool(on_ground), bool(armed), law)
-        if _LITTLE:
-            if not _MESSAGE32:
-                _MESSAGE32.append(load("vsqp_link.hil._wire").float32_message)
+        tail = self._tails.get((on_ground, armed, law))
+        if tail is None:
+            tail = self._layout.tail(bool(on_ground), bool(armed), law)
+            if len(self._tails) < 64:
+                self._tails[(on_ground, armed, law)] = tail
+        if self._message32 is not None:
             try:
-                return _MESSAGE32[0](ENCAPSULATION, sec, usec * 1000, arrays, self.n_floats, tail)
+                return self._message32(ENCAPSULATION, time_us, arrays, self.n_floats, tail)
             except ValueError:  # not C-contiguous float64: packed by numpy
                 pass
+        sec, usec = divmod(time_us, 1_000_000)
         body = _float32_bytes(arrays)
         return self._layout.pack_floats(sec, usec * 1000, body, bool(on_ground), bool(armed), law)
 
@@ -584,8 +614,6 @@ def channel_descriptions(n_actuators: int) -> list[tuple[str, str, str, str, str
 
 _F32 = np.dtype("<f4")
 _LITTLE = sys.byteorder == "little"
-_MESSAGE32: list[Callable[..., bytes]] = []
-"""The compiled packer of a whole float32 message (``float32_message``), on first use."""
 _PACK32: list[Callable[[tuple[np.ndarray, ...]], bytes]] = []
 """The compiled float32 packer, loaded on first use (a missing kernel is said in one
 line by the command that needs it, not at import)."""

@@ -174,9 +174,11 @@ class Plant:
         beta = sign * np.array([m.prop_inertia_nm_per_pprz_s for m in motors])
         r = np.array([m.position_m for m in motors], dtype=float)
         n = len(motors)
-        thrust_vec = np.zeros((n, 3))
-        thrust_vec[:, 2] = -k
-        moment_u = np.cross(r, thrust_vec)  # (n, 3): r x F per pprz
+        # (n, 3): r x F per pprz, F = (0, 0, -k): (-k r_y, k r_x, 0) (np.cross's terms
+        # without its products by zero)
+        moment_u = np.zeros((n, 3))
+        moment_u[:, 0] = -k * r[:, 1]
+        moment_u[:, 1] = k * r[:, 0]
         moment_u[:, 2] += tau
         moment_udot = np.zeros((n, 3))
         moment_udot[:, 2] = beta
@@ -315,15 +317,24 @@ class Plant:
         """:meth:`advance`, writing the new state into ``out`` and its truth into
         ``truth`` (arrays of ``state``'s shapes, not ``state``'s own): the loop's way, a
         tick making no array."""
-        if u_command.dtype != np.float64 or not u_command.flags.c_contiguous:
+        try:  # (the kernel checks every array; commands of other layouts are copied)
+            self._step_into(state, u_command, steps, out, truth)
+        except ValueError:
+            if u_command.dtype == np.float64 and u_command.flags.c_contiguous:
+                raise
             u_command = np.ascontiguousarray(u_command, dtype=float)
+            self._step_into(state, u_command, steps, out, truth)
+
+    def _step_into(
+        self, state: PlantState, u: np.ndarray, steps: int, out: PlantState, truth: Truth
+    ) -> None:
         self._kernel.step(
             state.position_ned_m,
             state.velocity_ned_m_s,
             state.attitude,
             state.rates_rad_s,
             state.motors_pprz,
-            u_command,
+            u,
             state.on_ground,
             out.position_ned_m,
             out.velocity_ned_m_s,

@@ -158,7 +158,7 @@ class Imu:
 
     def __init__(self, config: ImuConfig | None = None) -> None:
         self.config = config or ImuConfig()
-        self.rng = np.random.default_rng(self.config.seed)
+        self._rng: np.random.Generator | None = None  # made on the first noisy sample
         c = self.config
         self._accel_bias = np.asarray(c.accel_bias_m_s2, dtype=float)
         self._gyro_bias = np.asarray(c.gyro_bias_rad_s, dtype=float)
@@ -177,6 +177,13 @@ class Imu:
         self._shape = (0, 0)
         self._bias_shape = -1
         self._accel_bias_rows = self._gyro_bias_rows = _NONE
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The generator of the IMU's and the motors' noise (seeded by the config)."""
+        if self._rng is None:
+            self._rng = np.random.default_rng(self.config.seed)
+        return self._rng
 
     def _draws(self, batch: int, n: int) -> np.ndarray:
         """This sample's standard normal draws, the IMU's (B, 6) then the motors' (B, n),
