@@ -91,6 +91,7 @@ def lockstep(spin_s: float | None = None) -> dict[str, float]:
             builtin_timeline("yaw-step"),
             configs,
             Path(tmp) / "lockstep.mcap",
+            time_parts=True,  # (the exchange's share; its clock reads are 0.3 us of 250)
         )
         result = run_hil(session, HilOptions(f"udpout:127.0.0.1:{port}", settings=settings))
     if result.error:
