@@ -496,9 +496,7 @@ def test_bad_input_to_the_analysis_commands(paper_logs, tmp_path, capsys):
 
 @pytest.mark.parametrize("rate_hz", [None, 500.0])
 @pytest.mark.parametrize("axis", ["r_dot", "q"])
-def test_a_step_starts_from_the_ticks_before_it_though_the_loop_writes_one_array(
-    axis, rate_hz
-):
+def test_a_step_starts_from_the_ticks_before_it_though_the_loop_writes_one_array(axis, rate_hz):
     """The observer is given the same two arrays every tick, written again in between
     (as the bridge's frames are): the mean and scatter of the stepped axis before the
     step are still those of the values it was shown, over the last 0.1 s (numpy)."""

@@ -19,9 +19,9 @@ One control tick ``k`` (at ``t_k``):
 A tick makes no array: the state, its truth and its packets live in two frames made
 once a run, tick ``k`` reading frame ``k % 2`` and the plant writing tick ``k + 1``'s
 into the other (the compiled kernels take their outputs). So the state, truth, packet
-and command a sink or a flight controller is given hold only until the tick after
-next; whatever keeps one copies it (``Trace`` does, ``RunOutcome.final_state`` is a
-copy).
+and command a sink or a flight controller is given hold through their own tick only
+(the next one writes them again); whatever keeps one copies it (``Trace`` does,
+``RunOutcome.final_state`` is a copy).
 """
 
 from __future__ import annotations
@@ -119,7 +119,8 @@ class Sink(Protocol):
     A tick comes in two parts: what is known before the flight controller answers
     (``record_plant``, while a flight controller on a link computes), then its answer
     (``record_command``). A sink that wants the whole tick at once derives from
-    :class:`WholeTickSink`.
+    :class:`WholeTickSink`. The arrays it is given are the loop's frames, written again
+    from the next tick on: a sink that keeps values copies them.
     """
 
     def marker(self, marker: Marker) -> None: ...

@@ -470,7 +470,7 @@ class McapRecorder:
         if len(state.on_ground) != 1:
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
         # the tick message is written with the answer, from the same arrays: the loop
-        # writes them again two ticks on, not before
+        # writes them again in the next tick, not before
         self._plant_part = (time_us, state, truth, packet)
         nav = packet.navigation
         if nav is not None:
