@@ -16,12 +16,13 @@ One control tick ``k`` (at ``t_k``):
    commands held (zero-order hold);
 6. the clock waits, if it paces to the wall.
 
-A tick makes no array: the state, its truth and its packets live in two frames made
-once a run, tick ``k`` reading frame ``k % 2`` and the plant writing tick ``k + 1``'s
-into the other (the compiled kernels take their outputs). So the state, truth, packet
-and command a sink or a flight controller is given hold through their own tick only
-(the next one writes them again); whatever keeps one copies it (``Trace`` does,
-``RunOutcome.final_state`` is a copy).
+A tick makes no array of its state, truth, packets or commands (the navigation
+sample of a HIL link aside): they live in two frames made once a run, tick ``k``
+reading frame ``k % 2`` and the plant writing tick ``k + 1``'s into the other (the
+compiled kernels take their outputs). So the state, truth, packet and command a sink
+or a flight controller is given hold through their own tick only (the next one writes
+them again); whatever keeps one copies it (``Trace`` does, ``RunOutcome.final_state``
+is a copy).
 """
 
 from __future__ import annotations
