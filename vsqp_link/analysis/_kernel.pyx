@@ -6,6 +6,7 @@ limit."""
 
 cimport numpy as cnp
 from libc.math cimport NAN, fabs, isnan
+from libc.string cimport memcpy
 
 from vsqp_link._arrays cimport _data
 
@@ -68,21 +69,22 @@ def count_at_limit(cnp.ndarray u_, cnp.ndarray lower_, cnp.ndarray upper_,
                 break
 
 
-def remember(cnp.ndarray ring_, Py_ssize_t slot, cnp.ndarray outputs_, rates_):
+def remember(cnp.ndarray outputs_ring_, cnp.ndarray rates_ring_, Py_ssize_t slot,
+             cnp.ndarray outputs_, rates_):
     """Copy one tick's outputs (B, 4) and body rates (B, 3) into row ``slot`` of the
-    ring (S, B, 7) of the last ticks (NaN rates where ``rates`` is None): the observer
-    keeps values, not the arrays the loop writes again next tick."""
-    cdef Py_ssize_t S = cnp.PyArray_DIM(ring_, 0)
-    cdef Py_ssize_t B = cnp.PyArray_DIM(outputs_, 0), b, i
-    if cnp.PyArray_NDIM(ring_) != 3 or not 0 <= slot < S:
-        raise ValueError("kernel argument: expected a ring (S, B, 7) and 0 <= slot < S")
-    cdef double* ring = _data(ring_, S * B * 7, True) + slot * B * 7
+    rings (S, B, 4) and (S, B, 3) of the last ticks (NaN rates where ``rates`` is None):
+    the observer keeps values, not the arrays the loop writes again next tick."""
+    cdef Py_ssize_t S = cnp.PyArray_DIM(outputs_ring_, 0)
+    cdef Py_ssize_t B = cnp.PyArray_DIM(outputs_, 0), i
+    if (cnp.PyArray_NDIM(outputs_ring_) != 3 or cnp.PyArray_NDIM(rates_ring_) != 3
+            or cnp.PyArray_DIM(rates_ring_, 0) != S or not 0 <= slot < S):
+        raise ValueError("kernel argument: expected rings (S, B, 4), (S, B, 3), 0 <= slot < S")
+    cdef double* y_ring = _data(outputs_ring_, S * B * 4, True) + slot * B * 4
+    cdef double* w_ring = _data(rates_ring_, S * B * 3, True) + slot * B * 3
     cdef double* y = _data(outputs_, 4 * B, False)
-    cdef double* w = NULL
-    if rates_ is not None:
-        w = _data(<cnp.ndarray> rates_, 3 * B, False)
-    for b in range(B):
-        for i in range(4):
-            ring[7 * b + i] = y[4 * b + i]
-        for i in range(3):
-            ring[7 * b + 4 + i] = w[3 * b + i] if w != NULL else NAN
+    memcpy(y_ring, y, 4 * B * sizeof(double))
+    if rates_ is None:
+        for i in range(3 * B):
+            w_ring[i] = NAN
+    else:
+        memcpy(w_ring, _data(<cnp.ndarray> rates_, 3 * B, False), 3 * B * sizeof(double))

@@ -155,9 +155,11 @@ class StepObserver:
         self.results: list[StepResult] = []
         self._open: dict[int, _Open] = {}
         # the last ticks' outputs and rates, for the stepped axis's mean and scatter
-        # before a step: copied into a ring (S, B, 7) in one compiled call a tick (the
-        # loop writes its arrays again next tick), their times and whether rates came
-        self._ring = np.empty((0, 0, 7))
+        # before a step: copied into two rings, (S, B, 4) and (S, B, 3), in one compiled
+        # call a tick (the loop writes its arrays again next tick), their times and
+        # whether rates came
+        self._outputs_ring = np.empty((0, 0, 4))
+        self._rates_ring = np.empty((0, 0, 3))
         self._times = [_NO_TIME] * self._size
         self._with_rates = [False] * self._size
         self._slot = 0
@@ -170,15 +172,16 @@ class StepObserver:
         the arrays may be written again after the call)."""
         slot = self._slot
         try:  # (the kernel checks the arrays: the loop's always pass)
-            self._kernel.remember(self._ring, slot, outputs, rates)
+            self._kernel.remember(self._outputs_ring, self._rates_ring, slot, outputs, rates)
         except ValueError:  # the first tick of a batch size, or arrays of other layouts
             outputs = np.ascontiguousarray(outputs, dtype=float)
             if rates is not None:
                 rates = np.ascontiguousarray(rates, dtype=float)
-            if self._ring.shape[1] != outputs.shape[0]:
-                self._ring = np.empty((self._size, outputs.shape[0], 7))
+            if self._outputs_ring.shape[1] != outputs.shape[0]:
+                self._outputs_ring = np.empty((self._size, outputs.shape[0], 4))
+                self._rates_ring = np.empty((self._size, outputs.shape[0], 3))
                 self._times = [_NO_TIME] * self._size
-            self._kernel.remember(self._ring, slot, outputs, rates)
+            self._kernel.remember(self._outputs_ring, self._rates_ring, slot, outputs, rates)
         self._times[slot] = time_us
         self._with_rates[slot] = rates is not None
         self._slot = slot + 1 if slot + 1 < self._size else 0
@@ -227,12 +230,14 @@ class StepObserver:
         j = STEPPED_AXES.index(axis)
         step = _Open(time_us, axis, amplitude, _signals(outputs, rates, j))
         since = time_us - SETTLE_AVERAGE_S * 1e6
-        # the ring's ticks in the window (the ring's columns: the outputs, then the rates)
+        # the rings' ticks in the window, the stepped column of the outputs or the rates
         times = np.array(self._times, dtype=np.int64)
         kept = (times > since) & (times <= time_us)
-        if j >= len(OUTPUTS):
+        n = len(OUTPUTS)
+        if j >= n:
             kept &= np.array(self._with_rates)
-        before = self._ring[kept, :, j] if kept.any() else step.y0[None, :, j]
+        ring, column = (self._outputs_ring, j) if j < n else (self._rates_ring, j - n)
+        before = ring[kept, :, column] if kept.any() else step.y0[None, :, j]
         step.start_offset = before.mean(axis=0) - STEPPED_HOVER[step.j]
         step.start_spread = before.std(axis=0)
         self._open[index] = step
