@@ -137,7 +137,9 @@ def test_the_loop_in_place_equals_a_loop_of_new_arrays_tick_for_tick(vsqp):
 def test_a_tick_makes_no_array_the_frames_are_written_in_place(vsqp):
     """Over a whole flight the flight controller sees the arrays of two frames only,
     and the run's final state is a copy the next flight leaves as it is."""
+    from vsqp_link.control import ControllerKind
     from vsqp_link.hil.bridge import WholeTickSink
+    from vsqp_link.hil.loopback import LoopbackFlightController
 
     class Arrays(WholeTickSink):
         def __init__(self):
@@ -150,9 +152,6 @@ def test_a_tick_makes_no_array_the_frames_are_written_in_place(vsqp):
     bridge, first, sequence = _noisy_andi_run(vsqp, sinks=[seen])
     assert len(seen.ids) == 2
     kept = first.final_state.copy()
-    from vsqp_link.control import ControllerKind
-    from vsqp_link.hil.loopback import LoopbackFlightController
-
     bridge.fly(LoopbackFlightController(vsqp), ControllerKind.INDI, sequence, run_index=1)
     for a, b in zip(first.final_state.arrays(), kept.arrays(), strict=True):
         np.testing.assert_array_equal(a, b)

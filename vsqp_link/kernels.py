@@ -72,9 +72,9 @@ def keep_freed_memory() -> bool:
     the kernel once more than 128 KB of it is free (``M_TRIM_THRESHOLD``): at 1000
     vehicles, when a tick still made every array anew, every tick gave back the pages
     the next one faulted in again, 16 page faults a tick, a sixth of the loop's time.
-    Here the heap keeps up to 64 MB free,
-    and arrays up to 32 MB (glibc's own ceiling for the threshold it adjusts itself)
-    come from the heap instead of a fresh mapping each.
+    Here the heap keeps up to 64 MB free, and arrays up to 32 MB (glibc's own ceiling
+    for the threshold it adjusts itself) come from the heap instead of a fresh mapping
+    each.
 
     Once per process; True where it took (glibc), False elsewhere (musl, macOS), where
     it changes nothing.

@@ -87,4 +87,4 @@ def remember(cnp.ndarray outputs_ring_, cnp.ndarray rates_ring_, Py_ssize_t slot
         for i in range(3 * B):
             w_ring[i] = NAN
     else:
-        memcpy(w_ring, _data(<cnp.ndarray> rates_, 3 * B, False), 3 * B * sizeof(double))
+        memcpy(w_ring, _data(<cnp.ndarray?> rates_, 3 * B, False), 3 * B * sizeof(double))

@@ -366,8 +366,8 @@ def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
     """``speed(with_recorder=True)``, best of ``repeats``, interleaved with the same loop
     streaming to a stalled live client (:mod:`vsqp_link.bench.live`), with the loop
     without a recorder, and with the loop timing its parts (the host moves the figures
-    of a single pass by a third). The tick's parts are the last pass's, the whole tick
-    the first's: the parts' clock reads are not a tick's work."""
+    of a single pass by a third). The whole tick comes from the passes that do not time
+    its parts, the parts from those that do: their clock reads are not a tick's work."""
 
     best: dict[str, float] = {}
     timed: dict[str, float] = {}

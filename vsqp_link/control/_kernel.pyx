@@ -384,15 +384,6 @@ cdef class ControlKernel:
         self.q_ref_conj = np.zeros((B, 4))
         self.braking = np.zeros(B, dtype=np.uint8)
 
-    def tick(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,
-             cnp.ndarray position_, cnp.ndarray velocity_, cnp.ndarray ref_values_,
-             cnp.ndarray ref_active_, cnp.ndarray outer_, cnp.ndarray outer_active_):
-        """:meth:`update` into arrays made here: ``(u_c, internals)``."""
-        u_c, internals = _matrix(self.B, self.n), _matrix(self.B, 4 * self.m + 2 * self.n)
-        self.update(accel_, gyro_, attitude_, position_, velocity_, ref_values_, ref_active_,
-                    outer_, outer_active_, u_c, internals)
-        return u_c, internals
-
     cpdef update(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,
                cnp.ndarray position_, cnp.ndarray velocity_, cnp.ndarray ref_values_,
                cnp.ndarray ref_active_, cnp.ndarray outer_, cnp.ndarray outer_active_,

@@ -27,13 +27,13 @@ def rounded(tuple sources, tuple into=None):
         raise ValueError(f"rounded: {len(sources)} sources, {len(into)} outputs")
     out = []
     for k in range(len(sources)):
-        a = <cnp.ndarray> sources[k]
+        a = <cnp.ndarray?> sources[k]
         size = cnp.PyArray_SIZE(a)
         src = _data(a, size, False)
         if into is None:
             b = cnp.PyArray_SimpleNew(cnp.PyArray_NDIM(a), cnp.PyArray_DIMS(a), cnp.NPY_DOUBLE)
         else:
-            b = <cnp.ndarray> into[k]
+            b = <cnp.ndarray?> into[k]
         dst = _data(b, size, True)
         for i in range(size):
             dst[i] = <double> (<float> src[i])

@@ -562,8 +562,6 @@ class TickPacker:
         self.n_floats = tick.n_floats
         # the compiled packer of a whole message (the floats as float32 in one pass)
         self._message32 = load("vsqp_link.hil._wire").float32_message if _LITTLE else None
-        # tails by (on_ground, armed, law): the layout's, without its call
-        self._tails: dict[tuple[bool, bool, str], bytes] = {}
         self.no_internals = np.full((1, tick.slices["controller"][1]), np.nan)
         """The controller's floats of a tick whose law ran elsewhere (NaN), as an array
         :meth:`pack` takes."""
@@ -582,11 +580,7 @@ class TickPacker:
     ) -> bytes:
         """The message at ``time_us`` of the floats of ``arrays`` (truth, IMU, actuators,
         controller internals, in the schema's order), then the tail."""
-        tail = self._tails.get((on_ground, armed, law))
-        if tail is None:
-            tail = self._layout.tail(bool(on_ground), bool(armed), law)
-            if len(self._tails) < 64:
-                self._tails[(on_ground, armed, law)] = tail
+        tail = self._layout.tail(bool(on_ground), bool(armed), law)  # (cached there)
         if self._message32 is not None:
             try:
                 return self._message32(ENCAPSULATION, time_us, arrays, self.n_floats, tail)

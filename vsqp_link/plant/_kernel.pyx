@@ -227,8 +227,10 @@ def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray a
     z) times ``sigma`` (6); then, with ``motor_sigma`` above 0, (B, n) for the motors
     times ``motor_sigma``."""
     cdef Py_ssize_t B = cnp.PyArray_DIM(u_, 0), n = cnp.PyArray_DIM(u_, 1)
-    if accel_ is None:
+    if accel_ is None and gyro_ is None and motors_ is None:
         accel_, gyro_, motors_ = _matrix(B, 3), _matrix(B, 3), _matrix(B, n)
+    elif accel_ is None or gyro_ is None or motors_ is None:
+        raise ValueError("imu_sample: give all three outputs or none")
     cdef bint motor_noisy = motor_sigma > 0
     cdef Py_ssize_t size = (6 * B if imu_noisy else 0) + (n * B if motor_noisy else 0)
     cdef double* force = _data(force_, 3 * B, False)
