@@ -59,3 +59,41 @@ def assert_same_results(a: list[dict], b: list[dict], rtol: float = 1e-6) -> Non
         assert (x["controller"], x["axis"]) == (y["controller"], y["axis"])
         for key in ("rise_time_s", "peak_az"):
             assert y[key] == pytest.approx(x[key], rel=rtol, abs=1e-12), (x, y)
+
+
+TICK_RESOLUTION: dict[str, int | None] = {
+    "truth.position_ned_m": -14,
+    "truth.velocity_ned_m_s": -14,
+    "truth.attitude": -18,
+    "truth.rates_rad_s": -14,
+    "truth.specific_force_m_s2": None,
+    "truth.angular_accel_rad_s2": -16,
+    "truth.motors_pprz": 0,
+    "imu.accel_m_s2": -8,
+    "imu.gyro_rad_s": -13,
+    "actuators.command_pprz": -2,
+    "actuators.measured_pprz": 0,
+    "controller.y_measured": -8,
+    "controller.y_used": -10,
+    "controller.y_desired": -10,
+    "controller.pseudo_control": -8,
+    "controller.du_pprz": 0,
+    "controller.u_model_pprz": 0,
+}
+"""What ``/vsqp/tick`` keeps of each field: rounded to 2^k (None: float32 as it is),
+the table of docs/logs.md."""
+
+
+def logged(values, field: str, rounded: bool = True) -> list[float]:
+    """What a log holds of ``values`` (float64) of a tick's ``field``: each rounded to the
+    nearest multiple of its resolution, ties to even (Python's ``round``; exact, the
+    resolution a power of two), then to the nearest float32 (``struct``)."""
+    import struct
+
+    k = TICK_RESOLUTION[field] if rounded else None
+    out = []
+    for x in np.asarray(values, float).reshape(-1).tolist():
+        if k is not None and np.isfinite(x):
+            x = round(x / 2.0**k) * 2.0**k
+        out.append(struct.unpack("<f", struct.pack("<f", x))[0])
+    return out

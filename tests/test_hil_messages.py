@@ -49,7 +49,8 @@ def _fly(folder, noise: bool):
     port = free_udp_port()
     with fc_process(f"udpin:127.0.0.1:{port}"):
         args = ["hil", "--port", f"udpout:127.0.0.1:{port}", "-c", "andi", "-s", "roll-step"]
-        args += ["--seed", "7", "--out", str(log), "--json"]
+        # every value as float32 holds it, to hold the frames sent against
+        args += ["--seed", "7", "--out", str(log), "--exact-log", "--json"]
         assert main([*args, "--noise"] if noise else args) == 0
     sent: dict[str, dict[int, object]] = {}
     parser = mavlink.MAVLink(None)

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import TICK_RESOLUTION
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -349,8 +350,11 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
         body = m["body"]
         assert body["imu"]["accel_m_s2"] == list(want.imu.accel_m_s2)  # float32, as sent
         assert body["imu"]["gyro_rad_s"] == list(want.imu.gyro_rad_s)
+        # the flight controller's double, and the float32 the bridge received, each
+        # rounded to the tick's resolution: the same, or one step apart
+        step = 2.0 ** TICK_RESOLUTION["actuators.command_pprz"]
         assert body["actuators"]["command_pprz"] == pytest.approx(
-            list(want.actuators.command_pprz), rel=1e-6
+            list(want.actuators.command_pprz), rel=0, abs=step
         )
         assert body["law"] == "andi" and None not in body["controller"]["y_used"]
         assert body["truth"]["specific_force_m_s2"] == [None] * 3  # not known there
@@ -363,5 +367,9 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
         want = logged[int(m["log_time_ns"])]
         position = m["body"]["pose"]["position"]
         got = [position["x"], position["y"], position["z"]]
-        assert got == pytest.approx(list(want.truth.position_ned_m), rel=1e-6, abs=1e-6)
-        assert m["body"]["pose"]["orientation"]["w"] == pytest.approx(want.truth.attitude.w)
+        # the state the flight controller received, and the log's tick, rounded
+        step = 2.0 ** TICK_RESOLUTION["truth.position_ned_m"]
+        assert got == pytest.approx(list(want.truth.position_ned_m), rel=1e-6, abs=step)
+        step = 2.0 ** TICK_RESOLUTION["truth.attitude"]
+        w = m["body"]["pose"]["orientation"]["w"]
+        assert w == pytest.approx(want.truth.attitude.w, rel=1e-6, abs=step)

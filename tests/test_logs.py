@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import TICK_RESOLUTION, logged
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import MessageIndex
@@ -169,7 +170,7 @@ def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path):
         capture_output=True,
         text=True,
         timeout=120,
-        preexec_fn=_file_size_limit(200_000),
+        preexec_fn=_file_size_limit(70_000),  # half the log
     )
     assert done.returncode != 0
     lines = done.stderr.strip().splitlines()
@@ -387,8 +388,8 @@ def test_foxglove_decoders_read_the_binary_channels_as_flown(tmp_path):
     ticks = theirs["/vsqp/tick"]
     assert len(ticks) == -(-len(trace.columns["time_s"]) // every)
 
-    def f32(name, k):  # what the log holds: the run's value as a float32
-        return np.float32(trace.array(name)[k, 0]).astype(float).tolist()
+    def f32(name, k, field):  # what the log holds of the run's value
+        return logged(trace.array(name)[k, 0], field)
 
     for i, tick in enumerate(ticks):
         k = i * every
@@ -398,14 +399,15 @@ def test_foxglove_decoders_read_the_binary_channels_as_flown(tmp_path):
             tick["log_time_ns"]
         )
         truth = body["truth"]
-        assert truth["position_ned_m"] == f32("position", k)
+        assert truth["position_ned_m"] == f32("position", k, "truth.position_ned_m")
         q = truth["attitude"]
-        assert [q["w"], q["x"], q["y"], q["z"]] == f32("attitude", k)
-        assert truth["motors_pprz"] == f32("motors", k)
-        outputs = [truth["specific_force_m_s2"][2], *truth["angular_accel_rad_s2"]]
-        assert outputs == f32("outputs", k)
-        assert body["actuators"]["command_pprz"] == f32("command", k)
-        assert body["controller"]["y_desired"] == f32("y_desired", k)
+        assert [q["w"], q["x"], q["y"], q["z"]] == f32("attitude", k, "truth.attitude")
+        assert truth["motors_pprz"] == f32("motors", k, "truth.motors_pprz")
+        outputs = trace.array("outputs")[k, 0]
+        assert truth["specific_force_m_s2"][2] == logged(outputs[0], "truth.specific_force_m_s2")[0]
+        assert truth["angular_accel_rad_s2"] == logged(outputs[1:], "truth.angular_accel_rad_s2")
+        assert body["actuators"]["command_pprz"] == f32("command", k, "actuators.command_pprz")
+        assert body["controller"]["y_desired"] == f32("y_desired", k, "controller.y_desired")
         assert body["law"] == "indi" and body["armed"] is True
 
 
@@ -447,9 +449,16 @@ def test_a_log_of_format_1_reads_as_the_same_flight_in_format_2(tmp_path, capsys
         for a, b in zip(old_msgs, new_msgs, strict=True):
             fields_a, fields_b = dict(flatten(a)), dict(flatten(b))
             assert fields_a.keys() == fields_b.keys(), topic
+            part = topic.rsplit("/", 1)[1]  # truth, imu, actuators, controller
             for key, value in fields_a.items():
-                if isinstance(value, float):  # the new log: the old double, as a float32
-                    assert np.float32(value) == fields_b[key], (topic, key)
+                if isinstance(value, float):  # the new log: the old double, as a tick keeps it
+                    field = f"{part}.{key.split('[')[0].split('.')[0]}"
+                    if field == "truth.outputs":  # a_z, p_dot, q_dot, r_dot
+                        force = key == "outputs.a_z"
+                        field = (
+                            f"truth.{'specific_force_m_s2' if force else 'angular_accel_rad_s2'}"
+                        )
+                    assert logged(value, field) == [fields_b[key]], (topic, key)
                 else:
                     assert value == fields_b[key], (topic, key)
     for log in (old, new):  # every reader of the logs takes the old format
@@ -464,6 +473,91 @@ def test_a_log_of_format_1_reads_as_the_same_flight_in_format_2(tmp_path, capsys
     for key in ("rise_time_s", "peak_az_mean", "settling_time_s", "overshoot"):
         # a_z near 9.8 m/s^2 moves by up to a float32 step (1e-6) of a 5e-3 peak
         assert figures[1][key] == pytest.approx(figures[0][key], rel=1e-3, abs=1e-9), key
+
+
+def _tick_layout(rounded=True):
+    from vsqp_link.logs.cdr import CdrLayout, definition
+
+    text = definition("vsqp_link/msg/Tick", 4, rounded)
+    return text, CdrLayout(text)
+
+
+def test_the_ticks_schema_states_each_fields_resolution_as_the_docs_table_gives():
+    import re
+
+    text, layout = _tick_layout()
+    fields = [k for k in layout.slices if k.count(".") == 1 and "attitude." not in k]
+    assert sorted(fields) == sorted(TICK_RESOLUTION)  # every float field is in the table
+    for field, k in TICK_RESOLUTION.items():
+        leaf = field.split(".")[1]
+        if leaf == "attitude":  # a quaternion: its four fields say it
+            lines = [f"float32 {c}  " for c in "wxyz"]
+        else:
+            lines = [f" {leaf}  "]
+        for start in lines:
+            (line,) = [x for x in text.splitlines() if start in x and x.startswith("float32")]
+            stated = re.findall(r"\(rounded to 2\^(-?\d+)", line)
+            assert stated == ([] if k is None else [str(k)]), line
+    plain, _ = _tick_layout(rounded=False)
+    assert "rounded" not in plain and len(plain.splitlines()) == len(text.splitlines())
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("rounded", [True, False])
+def test_a_tick_keeps_each_value_to_its_fields_resolution_ties_to_even(compiled, rounded):
+    """Random values of every magnitude a field takes, ties of its resolution, and values
+    that are not finite, packed by the recorder's packer (compiled, or numpy for arrays
+    it does not take); the message holds Python's rounding of each, then float32's."""
+    from vsqp_link.logs.recorder import TickPacker
+
+    _, layout = _tick_layout(rounded)
+    packer = TickPacker(layout)
+    rng = np.random.default_rng(7)
+    n = layout.n_floats
+    for trial in range(200):
+        x = rng.normal(0.0, 10.0 ** rng.uniform(-4, 3.8), n)
+        if trial % 4 == 1:  # ties: odd multiples of half the resolution
+            for field, k in TICK_RESOLUTION.items():
+                a, m = layout.slices[field]
+                if k is not None:
+                    x[a : a + m] = (rng.integers(-4000, 4000, m) + 0.5) * 2.0**k
+        if trial % 4 == 2:
+            x[rng.integers(0, n, 3)] = [np.nan, np.inf, -np.inf]
+        row = x.reshape(1, n)
+        if not compiled:  # a view the compiled packer refuses (not C-contiguous)
+            row = np.repeat(row, 2, axis=1)[:, ::2]
+            assert not row.flags.c_contiguous
+        data = packer.pack(1_234_567, (row,), False, True, "andi")
+        got = layout.floats(data)
+        assert layout.decode(data)["law"] == "andi"
+        for field in TICK_RESOLUTION:
+            a, m = layout.slices[field]
+            want = logged(x[a : a + m], field, rounded)
+            np.testing.assert_array_equal(got[a : a + m], want, err_msg=field)
+
+
+def test_a_rounded_log_analyses_as_the_exact_one_and_motor_tests_are_exact(tmp_path, capsys):
+    """What ``logs analyze`` prints of a log of rounded ticks is what it prints of the
+    same flight kept exact (``--exact-log``): roll-step, whose a_z peaks of 0.017 m/s^2
+    gave a ratio to INDI one digit off when a_z was rounded to 2^-18. A motor test keeps
+    its values exact (identification reads their change tick by tick)."""
+    tables = []
+    for extra in ([], ["--exact-log"]):
+        log = tmp_path / f"roll{len(extra)}.mcap"
+        assert main(["hil", "-s", "roll-step", "--out", str(log), *extra]) == 0
+        capsys.readouterr()
+        assert main(["logs", "analyze", str(log)]) == 0
+        tables.append(capsys.readouterr().out.split("\n", 1)[1])  # (past the file's name)
+        with open_log(log) as reader:
+            schema = next(s for s in reader.get_summary().schemas.values() if "Tick" in s.name)
+        assert ("rounded to" in schema.data.decode()) == (not extra)
+    assert tables[0] == tables[1] and "roll-step" in tables[0]
+    bench = tmp_path / "bench.mcap"
+    assert main(["motor-test", "--out", str(bench)]) == 0
+    capsys.readouterr()
+    with open_log(bench) as reader:
+        schema = next(s for s in reader.get_summary().schemas.values() if "Tick" in s.name)
+    assert "rounded to" not in schema.data.decode()
 
 
 def test_the_compiled_pose_message_is_the_text_pythons_formatting_writes():

@@ -317,7 +317,8 @@ def test_hover_reports_how_well_each_law_held_attitude_and_altitude(tmp_path, ca
     from vsqp_link.logs.reader import read_topic
 
     log = tmp_path / "hover.mcap"
-    assert main(["hil", "-s", "hover", "--noise", "--seed", "2", "--out", str(log), "--json"]) == 0
+    args = ["hil", "-s", "hover", "--noise", "--seed", "2", "--out", str(log), "--exact-log"]
+    assert main([*args, "--json"]) == 0  # (the excursions are tenths of a millimetre)
     holds = json.loads(capsys.readouterr().out)["holds"]
     assert [h["controller"] for h in holds] == ["andi", "indi", "ll-indi"]
     # the same excursions computed from the log's ground truth, run by run

@@ -379,15 +379,16 @@ _LiveOption = Annotated[
 ]
 
 
-def _live_server(address: str | None, n_actuators: int) -> LiveServer | None:
-    """The live view of ``--live``, listening; None without the option."""
+def _live_server(address: str | None, n_actuators: int, rounded: bool = True) -> LiveServer | None:
+    """The live view of ``--live``, listening; None without the option. ``rounded``: as
+    the log's ticks are (``--exact-log``)."""
     if address is None:
         return None
     from vsqp_link.logs.live import LiveServer, parse_address
     from vsqp_link.logs.recorder import channel_descriptions
 
     host, port = parse_address(address)
-    return LiveServer(channel_descriptions(n_actuators), host, port).start()
+    return LiveServer(channel_descriptions(n_actuators, rounded), host, port).start()
 
 
 _RtPriorityOption = Annotated[

@@ -87,6 +87,14 @@ def hil(
     out_path: Annotated[
         Path | None, typer.Option("--out", "-o", help="MCAP file (default: logs/...).")
     ] = None,
+    exact_log: Annotated[
+        bool,
+        typer.Option(
+            "--exact-log",
+            help="Keep every value of the log's ticks as float32 holds it, not rounded to "
+            "the resolution its schema gives (a log about 1.6 times as large).",
+        ),
+    ] = False,
     seed: Annotated[int, typer.Option(min=0, help="Seed of every random source.")] = 0,
     realtime: Annotated[
         bool,
@@ -279,6 +287,7 @@ def hil(
         sequence_toml=plan_to_toml(plan),
         rt_priority=rt_priority,
         spin_s=spin_s,
+        exact_log=exact_log,
     )
     options = None
     if port is not None:
@@ -325,7 +334,7 @@ def hil(
     # the live view listens before anything waits or flies: a taken port runs nothing
     if live_wait is not None and live is None:
         raise ConfigError("--live-wait needs --live")
-    live_server = _live_server(live, af.n_actuators)
+    live_server = _live_server(live, af.n_actuators, rounded=not exact_log)
     session = dataclasses.replace(session, live=live_server)
     connection = None
     if options is not None:

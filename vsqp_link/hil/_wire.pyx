@@ -7,7 +7,7 @@ messages packed from the loop's floats (the tick's CDR, the pose's JSON)."""
 
 cimport numpy as cnp
 from cpython.bytes cimport PyBytes_AS_STRING, PyBytes_FromStringAndSize
-from libc.math cimport isfinite
+from libc.math cimport copysign, fabs, isfinite, rint
 from libc.stdio cimport snprintf
 
 from vsqp_link._arrays cimport _data
@@ -67,16 +67,39 @@ cdef Py_ssize_t _float_count(tuple sources) except -1:
     return total
 
 
-cdef int _pack_floats(tuple sources, float* dst) except -1:
+cdef inline double _to_even(double y) noexcept nogil:
+    """``rint(y)`` in the default rounding mode (to nearest, ties to even), inlined: below
+    2^51, adding and taking away 1.5 * 2^52 leaves no bits below the unit (IEEE double
+    arithmetic, as x86-64's SSE2 and aarch64 do it, without -ffast-math), and the sign
+    is put back so that -0.3 gives -0.0 as ``rint`` does; above, or not finite, ``rint``
+    itself (a libm call)."""
+    if fabs(y) < 2251799813685248.0:
+        return copysign((fabs(y) + 6755399441055744.0) - 6755399441055744.0, y)
+    return rint(y)
+
+
+cdef int _pack_floats(tuple sources, float* dst, const double* scale,
+                      Py_ssize_t count) except -1:
     """The elements of the arrays of ``sources`` (C-contiguous float64), one array
-    after the other, rounded to nearest float32 into ``dst``."""
+    after the other, rounded to nearest float32 into ``dst``; with ``scale`` (or NULL:
+    ``count`` scales of powers of two, then their ``count`` inverses), each element
+    whose scale is not 0 first rounded to the nearest multiple of its inverse
+    (``rint(x * scale) * inverse``: exact but for ``rint``'s rounding, to nearest with
+    ties to even)."""
     cdef Py_ssize_t k, i, size
     cdef double* src
+    cdef double s
     for k in range(len(sources)):
         size = cnp.PyArray_SIZE(<cnp.ndarray> sources[k])
         src = _data(sources[k], size, False)
-        for i in range(size):
-            dst[i] = <float> src[i]
+        if scale == NULL:
+            for i in range(size):
+                dst[i] = <float> src[i]
+        else:
+            for i in range(size):
+                s = scale[i]
+                dst[i] = <float> (_to_even(src[i] * s) * scale[count + i] if s != 0.0 else src[i])
+            scale += size
         dst += size
     return 0
 
@@ -86,18 +109,26 @@ def float32_bytes(tuple sources):
     the other, as native float32 bytes (each rounded to nearest, as the wire rounds):
     the floats of a log message, packed in one pass."""
     cdef bytes out = PyBytes_FromStringAndSize(NULL, 4 * _float_count(sources))
-    _pack_floats(sources, <float*> PyBytes_AS_STRING(out))
+    _pack_floats(sources, <float*> PyBytes_AS_STRING(out), NULL, 0)
     return out
 
 
 def float32_message(bytes header, long long time_us, tuple sources, Py_ssize_t count,
-                    bytes tail):
+                    bytes tail, cnp.ndarray scales=None):
     """One CDR message of float32 values in one pass: the 4-byte encapsulation
     ``header``, the stamp of ``time_us`` (``sec`` and ``nanosec``, as ``divmod`` splits
     it), the elements of the arrays of
     ``sources`` (C-contiguous float64, one array after the other, ``count`` in all, each
     rounded to nearest as :func:`float32_bytes` rounds), then ``tail`` (the message's
-    bools and strings, already packed)."""
+    bools and strings, already packed). ``scales`` (optional, float64 (2, ``count``):
+    each element's scale, a power of two or 0, and its inverse): each element whose
+    scale is not 0 is first rounded to the nearest multiple of the inverse
+    (``CdrLayout.scales``: the schema's resolutions)."""
+    cdef const double* scale = NULL
+    if scales is not None:
+        if cnp.PyArray_SIZE(scales) != 2 * count:
+            raise ValueError(f"expected 2 x {count} scales, got {cnp.PyArray_SIZE(scales)}")
+        scale = _data(scales, 2 * count, False)
     cdef Py_ssize_t i
     cdef long long sec = time_us / 1000000, usec = time_us - sec * 1000000
     if usec < 0:  # (floored, as divmod floors)
@@ -119,7 +150,7 @@ def float32_message(bytes header, long long time_us, tuple sources, Py_ssize_t c
         base[i] = head[i]
     (<int*> (base + 4))[0] = <int> sec
     (<unsigned int*> (base + 8))[0] = <unsigned int> (usec * 1000)
-    _pack_floats(sources, <float*> (base + 12))
+    _pack_floats(sources, <float*> (base + 12), scale, count)
     base = base + 12 + 4 * total
     for i in range(tail_size):
         base[i] = end[i]

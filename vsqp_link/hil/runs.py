@@ -149,6 +149,9 @@ class LoopbackSession:
     time_parts: bool = False
     """Time each part of a tick (``LoopTiming``: the benchmark's breakdown); the whole
     tick is timed always."""
+    exact_log: bool = False
+    """Keep each value of the log's ticks as float32 holds it, not rounded to the
+    resolutions its schema gives (``McapRecorder(rounded=False)``; docs/logs.md)."""
 
     def flights(self) -> tuple[tuple[ControllerKind | str, Timeline], ...]:
         if self.runs is not None:
@@ -307,7 +310,14 @@ def fly_session(
     compression = "lz4" if paced else "zstd"
     n = session.airframe.n_actuators
     with (
-        McapRecorder(session.out, n, meta, chunk_size=chunk, compression=compression) as rec,
+        McapRecorder(
+            session.out,
+            n,
+            meta,
+            chunk_size=chunk,
+            compression=compression,
+            rounded=not session.exact_log,
+        ) as rec,
         _no_gc_pauses(paced),
         realtime_priority(session.rt_priority if paced else 0) as scheduling,
     ):
@@ -413,7 +423,10 @@ def run_bench(session: BenchSession, bench: FlightController) -> SessionResult:
     load_all()
     result = SessionResult(log=session.out)
     plant = PlantConfig(actuators=session.actuators, bench=True)
-    with McapRecorder(session.out, session.airframe.n_actuators, session.metadata()) as rec:
+    # every value as float32 holds it: identifying a motor's lag reads the change of
+    # its state tick by tick, which the log's rounding would bias (docs/logs.md)
+    n = session.airframe.n_actuators
+    with McapRecorder(session.out, n, session.metadata(), rounded=False) as rec:
         bridge = Bridge(session.airframe, plant, session.imu, SimulatedClock(), [rec])
         try:
             result.outcomes.append(bridge.fly(bench, ControllerKind.ANDI, session.test.sequence()))

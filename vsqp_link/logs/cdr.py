@@ -6,7 +6,9 @@ float arrays and nested messages of those (all float32 or all float64), then at 
 few ``bool`` and ``string`` fields. Such a message has one fixed layout (its strings
 aside): the recorder packs it with one :class:`struct.Struct`, a reader decodes it from
 the schema text the file holds, never from this module's constants, so any log of this
-form opens. Units are in each field's comment.
+form opens. Units are in each field's comment, and the resolution a value was rounded
+to before float32 took it, ``(rounded to 2^k ...)``, where it was (the tick's fields;
+docs/logs.md, "What a tick keeps").
 
 CDR (OMG's Common Data Representation, as ROS 2 writes it): a 4-byte encapsulation
 header (``00 01 00 00``: little-endian CDR), then the fields in order, each aligned to
@@ -46,31 +48,40 @@ _OUT = "[a_z m/s^2, p_dot, q_dot, r_dot rad/s^2]"
 
 _SUBTYPES: dict[str, str] = {
     _QUATERNION: "# A rotation as a unit quaternion (Hamilton, scalar first)\n"
-    "float32 w\nfloat32 x\nfloat32 y\nfloat32 z\n",
+    "float32 w  # scalar part (rounded to 2^-18)\n"
+    "float32 x  # vector part x (rounded to 2^-18)\n"
+    "float32 y  # vector part y (rounded to 2^-18)\n"
+    "float32 z  # vector part z (rounded to 2^-18)\n",
     _TRUTH: "# Ground truth of the simulated vehicle (NED world, FRD body). The controlled\n"
     "# outputs are specific_force_m_s2[2] (a_z) and angular_accel_rad_s2 (p_dot, q_dot, r_dot)\n"
-    "float32[3] position_ned_m  # position north, east, down [m]\n"
-    "float32[3] velocity_ned_m_s  # velocity north, east, down [m/s]\n"
+    "float32[3] position_ned_m  # position north, east, down [m] (rounded to 2^-14 m)\n"
+    "float32[3] velocity_ned_m_s  # velocity north, east, down [m/s] (rounded to 2^-14 m/s)\n"
     f"{_QUATERNION} attitude  # body to NED\n"
-    "float32[3] rates_rad_s  # body rates p, q, r [rad/s]\n"
+    "float32[3] rates_rad_s  # body rates p, q, r [rad/s] (rounded to 2^-14 rad/s)\n"
     "float32[3] specific_force_m_s2  # body specific force x, y, z [m/s^2]\n"
-    "float32[3] angular_accel_rad_s2  # body angular acceleration [rad/s^2]\n"
-    "float32[{n}] motors_pprz  # motor states, airframe order [pprz]\n",
+    "float32[3] angular_accel_rad_s2  # body angular acceleration [rad/s^2] "
+    "(rounded to 2^-16 rad/s^2)\n"
+    "float32[{n}] motors_pprz  # motor states, airframe order [pprz] (rounded to 2^0 pprz)\n",
     _IMU: "# IMU sample sent to the flight controller\n"
-    "float32[3] accel_m_s2  # accelerometer, body specific force x, y, z [m/s^2]\n"
-    "float32[3] gyro_rad_s  # gyroscope, body rates p, q, r [rad/s]\n",
+    "float32[3] accel_m_s2  # accelerometer, body specific force x, y, z [m/s^2] "
+    "(rounded to 2^-8 m/s^2)\n"
+    "float32[3] gyro_rad_s  # gyroscope, body rates p, q, r [rad/s] (rounded to 2^-13 rad/s)\n",
     _ACTUATORS: "# Actuator commands received from the flight controller, and the motor state\n"
     "# measured\n"
-    "float32[{n}] command_pprz  # commands, airframe motor order [pprz]\n"
-    "float32[{n}] measured_pprz  # measured motor state (with sensor noise) [pprz]\n",
+    "float32[{n}] command_pprz  # commands, airframe motor order [pprz] (rounded to 2^-2 pprz)\n"
+    "float32[{n}] measured_pprz  # measured motor state (with sensor noise) [pprz] "
+    "(rounded to 2^0 pprz)\n",
     _CONTROLLER: "# Internals of an in-process control law (NaN when the law runs elsewhere)\n"
-    f"float32[4] y_measured  # outputs from the sensors, unfiltered {_OUT}\n"
-    f"float32[4] y_used  # outputs the law used (filtered or estimated) {_OUT}\n"
-    f"float32[4] y_desired  # inner-loop demand y_d (ANDI) or nu (INDI) {_OUT}\n"
+    f"float32[4] y_measured  # outputs from the sensors, unfiltered {_OUT} (rounded to 2^-8)\n"
+    f"float32[4] y_used  # outputs the law used (filtered or estimated) {_OUT} "
+    "(rounded to 2^-10)\n"
+    f"float32[4] y_desired  # inner-loop demand y_d (ANDI) or nu (INDI) {_OUT} "
+    "(rounded to 2^-10)\n"
     "float32[4] pseudo_control  # ANDI: v = eps_y (y_d - y) [output unit/s]; "
-    "INDI, LL-INDI: nu - y [output unit]\n"
-    "float32[{n}] du_pprz  # actuator increments [pprz]\n"
-    "float32[{n}] u_model_pprz  # actuator state the controller believes [pprz]\n",
+    "INDI, LL-INDI: nu - y [output unit] (rounded to 2^-8)\n"
+    "float32[{n}] du_pprz  # actuator increments [pprz] (rounded to 2^0 pprz)\n"
+    "float32[{n}] u_model_pprz  # actuator state the controller believes [pprz] "
+    "(rounded to 2^0 pprz)\n",
     _GPS: "# A GPS fix (sent at the GPS rate; sampled every tick)\n"
     "float64 latitude_deg  # [deg]\n"
     "float64 longitude_deg  # [deg]\n"
@@ -99,16 +110,20 @@ MESSAGE_TYPES: dict[str, str] = {
 }
 """The ROS 2 definition of each high-rate message; ``{n}`` is the number of motors.
 
-The tick is float32 (a sensor's precision, and half the bytes); the navigation message
+The tick is float32 (a sensor's precision, and half the bytes), each value rounded to
+the resolution its comment states (``definition(..., rounded=False)`` states none, and
+its values are kept as float32 holds them); the navigation message
 keeps float64 for the GPS's latitude and longitude. Logs of format 1 had ``/vsqp/truth``,
 ``/vsqp/imu``, ``/vsqp/actuators`` and ``/vsqp/controller`` in float64 instead of the
 tick: :mod:`vsqp_link.logs.reader` reads both.
 """
 
 
-def definition(name: str, n_actuators: int) -> str:
+def definition(name: str, n_actuators: int, rounded: bool = True) -> str:
     """The full ``ros2msg`` schema text of message ``name``: its definition, then the
-    definition of every type it uses, each after a separator line and ``MSG: type``."""
+    definition of every type it uses, each after a separator line and ``MSG: type``.
+    ``rounded=False``: without the fields' resolutions (every value kept as float32
+    holds it)."""
     bodies = {_TIME: _TIME_TEXT, **_SUBTYPES}
     text = MESSAGE_TYPES[name]
     used: list[str] = []
@@ -121,7 +136,14 @@ def definition(name: str, n_actuators: int) -> str:
                 pending.append(bodies[t])
     for t in used:
         text += f"{_SEPARATOR}\nMSG: {t}\n{bodies[t]}"
+    if not rounded:
+        text = _ROUNDED.sub("", text)
     return text.replace("{n}", str(n_actuators))
+
+
+_ROUNDED = re.compile(r" ?\(rounded to 2\^(-?\d+)[^)]*\)")
+"""A field's resolution in its comment: the value was rounded to the nearest multiple of
+``2^k`` (ties to even) before float32 took it."""
 
 
 @dataclass(frozen=True)
@@ -129,6 +151,7 @@ class _Field:
     type: str
     name: str
     count: int | None  # None: a scalar; N: a fixed array of N
+    exponent: int | None = None  # rounded to 2^exponent (its comment says); None: not
 
 
 def parse_definition(text: str) -> tuple[list[_Field], dict[str, list[_Field]]]:
@@ -139,7 +162,10 @@ def parse_definition(text: str) -> tuple[list[_Field], dict[str, list[_Field]]]:
     for i, section in enumerate(sections):
         fields, name = [], None
         for line in section.splitlines():
-            line = line.split("#", 1)[0].strip()
+            line, _, comment = line.partition("#")
+            line = line.strip()
+            rounded = _ROUNDED.search(comment)
+            exponent = None if rounded is None else int(rounded.group(1))
             if not line:
                 continue
             if line.startswith("MSG:"):
@@ -148,11 +174,11 @@ def parse_definition(text: str) -> tuple[list[_Field], dict[str, list[_Field]]]:
             kind, field_name = line.split()[:2]
             m = re.fullmatch(r"(.+?)\[(\d+)\]", kind)
             if m is not None:
-                fields.append(_Field(m.group(1), field_name, int(m.group(2))))
+                fields.append(_Field(m.group(1), field_name, int(m.group(2)), exponent))
             elif kind.endswith("]"):
                 raise ValueError(f"unbounded array {kind} {field_name}: not a fixed layout")
             else:
-                fields.append(_Field(kind, field_name, None))
+                fields.append(_Field(kind, field_name, None, exponent))
         if i == 0:
             main = fields
         elif name is not None:
@@ -184,9 +210,17 @@ class CdrLayout:
         """Each float field by its dotted path (``truth.rates_rad_s``): its first index
         and its count among the message's floats (:meth:`floats`)."""
         self.n_floats = 0
+        scales: list[float] = []
         for f in self._fields:
             if f.type not in _TAIL:
-                self.n_floats = self._place(f, f.name, self.n_floats, kinds)
+                self.n_floats = self._place(f, f.name, self.n_floats, kinds, scales)
+        scale = np.array(scales, float)
+        self.scales = np.stack(
+            [scale, np.divide(1.0, scale, np.zeros_like(scale), where=scale != 0)]
+        )
+        """Each float's ``2^-k`` of its field's resolution ``2^k`` (0 where the schema gives
+        none), and in the second row its inverse: the writer rounds ``x`` to
+        ``rint(x * scale) * inverse``."""
         if len(kinds) > 1:
             raise ValueError("float32 and float64 fields in one message: not a fixed layout")
         self.float_type = kinds.pop() if kinds else "float64"
@@ -206,11 +240,14 @@ class CdrLayout:
         self._stamp = struct.Struct("<4siI")
         self._tails: dict[tuple[bool | str, ...], bytes] = {}
 
-    def _place(self, f: _Field, path: str, at: int, kinds: set[str]) -> int:
-        """Record the slice of field ``f`` (and of its own fields) from float ``at``."""
+    def _place(self, f: _Field, path: str, at: int, kinds: set[str], scales: list[float]) -> int:
+        """Record the slice of field ``f`` (and of its own fields) from float ``at``, and
+        the scale of each of its floats."""
         if f.type in _FLOATS:
             kinds.add(f.type)
             self.slices[path] = (at, f.count or 1)
+            scale = 0.0 if f.exponent is None else 2.0**-f.exponent
+            scales += [scale] * (f.count or 1)
             return at + (f.count or 1)
         if f.type not in self._types:
             raise ValueError(f"field {f.name}: type {f.type} is not a float or a message of them")
@@ -218,7 +255,7 @@ class CdrLayout:
         for i in range(f.count or 1):
             item = path if f.count is None else f"{path}[{i}]"
             for g in self._types[f.type]:
-                at = self._place(g, f"{item}.{g.name}", at, kinds)
+                at = self._place(g, f"{item}.{g.name}", at, kinds, scales)
         self.slices[path] = (start, at - start)
         return at
 

@@ -146,6 +146,10 @@ class McapRecorder:
         Close and write the chunk in progress at least this often (wall time) [s].
     now : callable
         How wall time is read (``time.monotonic``).
+    rounded : bool
+        Round each value of ``/vsqp/tick`` to the resolution its schema gives (the
+        default: a log a third smaller, every value kept far finer than the noisy
+        sensors' noise, docs/logs.md); False keeps every value as float32 holds it.
 
     The writer is Foxglove's own (``foxglove-sdk``, written in Rust): a message costs
     it about a microsecond, the ``mcap`` package's Python writer four. It keeps no
@@ -163,9 +167,11 @@ class McapRecorder:
         pose_every: int = 10,
         flush_interval_s: float = 1.0,
         now: Callable[[], float] = time.monotonic,
+        rounded: bool = True,
     ) -> None:
         self.path = Path(path)
         self.n = n_actuators
+        self.rounded = rounded
         self.metadata = dict(metadata or {})
         self.metadata["run"] = {**self.metadata.get("run", {}), "log_format": str(LOG_FORMAT)}
         self.chunk_size = chunk_size
@@ -190,7 +196,7 @@ class McapRecorder:
         self._warning_count = 0
         # the high-rate channels: ros2msg schemas, CDR messages (vsqp_link.logs.cdr)
         self._schema_text = {
-            name: definition(name, n_actuators) for name in set(CDR_TOPICS.values())
+            name: definition(name, n_actuators, rounded) for name in set(CDR_TOPICS.values())
         }
         layout = {name: CdrLayout(text) for name, text in self._schema_text.items()}
         tick = layout[CDR_TOPICS["/vsqp/tick"]]
@@ -206,7 +212,7 @@ class McapRecorder:
 
     def channel_descriptions(self) -> list[tuple[str, str, str, str, str]]:
         """The log's channels (:func:`channel_descriptions`)."""
-        return channel_descriptions(self.n)
+        return channel_descriptions(self.n, self.rounded)
 
     # -- lifecycle -----------------------------------------------------------------------
     def __enter__(self) -> McapRecorder:
@@ -562,6 +568,8 @@ class TickPacker:
         self.n_floats = tick.n_floats
         # the compiled packer of a whole message (the floats as float32 in one pass)
         self._message32 = load("vsqp_link.hil._wire").float32_message if _LITTLE else None
+        # each float's resolution, as the schema gives it (None: none has one)
+        self._scales = tick.scales if tick.scales.any() else None
         self.no_internals = np.full((1, tick.slices["controller"][1]), np.nan)
         """The controller's floats of a tick whose law ran elsewhere (NaN), as an array
         :meth:`pack` takes."""
@@ -579,28 +587,42 @@ class TickPacker:
         law: str,
     ) -> bytes:
         """The message at ``time_us`` of the floats of ``arrays`` (truth, IMU, actuators,
-        controller internals, in the schema's order), then the tail."""
+        controller internals, in the schema's order), each rounded to the resolution the
+        schema gives it, then the tail."""
         tail = self._layout.tail(bool(on_ground), bool(armed), law)  # (cached there)
+        scales = self._scales
         if self._message32 is not None:
             try:
-                return self._message32(ENCAPSULATION, time_us, arrays, self.n_floats, tail)
+                return self._message32(ENCAPSULATION, time_us, arrays, self.n_floats, tail, scales)
             except ValueError:  # not C-contiguous float64: packed by numpy
                 pass
         sec, usec = divmod(time_us, 1_000_000)
-        body = _float32_bytes(arrays)
+        if scales is None:
+            body = _float32_bytes(arrays)
+        else:  # the compiled packer's arithmetic: rint(x * scale) * inverse
+            x = np.concatenate([np.asarray(a, float).reshape(-1) for a in arrays])
+            if x.size != self.n_floats:
+                raise ValueError(f"expected {self.n_floats} float32 values, got {x.size}")
+            scale, inverse = scales
+            with np.errstate(invalid="ignore"):
+                kept = np.where(scale != 0.0, np.rint(x * scale) * inverse, x)
+            body = kept.astype(_F32).tobytes()
         return self._layout.pack_floats(sec, usec * 1000, body, bool(on_ground), bool(armed), law)
 
 
-def channel_descriptions(n_actuators: int) -> list[tuple[str, str, str, str, str]]:
+def channel_descriptions(
+    n_actuators: int, rounded: bool = True
+) -> list[tuple[str, str, str, str, str]]:
     """The channels of a log of a vehicle of ``n_actuators`` motors: topic, message
     encoding, schema name, schema encoding and schema text each (what the file declares,
-    and what the live view advertises)."""
+    and what the live view advertises). ``rounded``: the tick's values are rounded to
+    the resolutions its schema gives (:func:`~vsqp_link.logs.cdr.definition`)."""
     json_channels = [
         (topic, "json", schema, "jsonschema", json.dumps(SCHEMAS[schema]))
         for topic, schema in TOPICS.items()
     ]
     cdr_channels = [
-        (topic, "cdr", schema, "ros2msg", definition(schema, n_actuators))
+        (topic, "cdr", schema, "ros2msg", definition(schema, n_actuators, rounded))
         for topic, schema in CDR_TOPICS.items()
     ]
     return json_channels + cdr_channels
