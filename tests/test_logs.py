@@ -551,13 +551,22 @@ def test_a_rounded_log_analyses_as_the_exact_one_and_motor_tests_are_exact(tmp_p
         with open_log(log) as reader:
             schema = next(s for s in reader.get_summary().schemas.values() if "Tick" in s.name)
         assert ("rounded to" in schema.data.decode()) == (not extra)
+        assert _tick_rounded(log, capsys) == (not extra)
     assert tables[0] == tables[1] and "roll-step" in tables[0]
     bench = tmp_path / "bench.mcap"
     assert main(["motor-test", "--out", str(bench)]) == 0
     capsys.readouterr()
-    with open_log(bench) as reader:
-        schema = next(s for s in reader.get_summary().schemas.values() if "Tick" in s.name)
-    assert "rounded to" not in schema.data.decode()
+    assert _tick_rounded(bench, capsys) is False
+
+
+def _tick_rounded(log, capsys):
+    """What ``logs info`` says of the tick's values: rounded, or kept whole."""
+    assert main(["logs", "info", str(log), "--json"]) == 0
+    (tick,) = [c for c in json.loads(capsys.readouterr().out)["channels"] if "tick" in c["topic"]]
+    assert main(["logs", "info", str(log)]) == 0
+    said = "/vsqp/tick: each value rounded" in capsys.readouterr().out
+    assert said == tick["rounded"]
+    return tick["rounded"]
 
 
 def test_the_compiled_pose_message_is_the_text_pythons_formatting_writes():

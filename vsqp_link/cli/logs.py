@@ -59,6 +59,9 @@ def logs_info(
     for c in i.channels:
         table.add_row(str(c["topic"]), str(c["schema"]), str(c["encoding"]), str(c["messages"]))
     out.print(table)
+    for c in i.channels:
+        if c.get("rounded"):
+            out.print(f"{c['topic']}: each value rounded to the resolution its schema states")
     if i.markers:
         table = Table(title="markers")
         for col in ("time (s)", "kind", "controller", "sequence", "axis", "amplitude", "note"):

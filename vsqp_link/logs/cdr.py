@@ -27,7 +27,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ENCAPSULATION", "CdrLayout", "MESSAGE_TYPES", "definition", "parse_definition"]
+__all__ = [
+    "ENCAPSULATION",
+    "ROUNDED",
+    "CdrLayout",
+    "MESSAGE_TYPES",
+    "definition",
+    "parse_definition",
+]
 
 ENCAPSULATION = _HEADER = b"\x00\x01\x00\x00"
 """The 4 bytes before a CDR message: little-endian plain CDR, no options."""
@@ -137,11 +144,11 @@ def definition(name: str, n_actuators: int, rounded: bool = True) -> str:
     for t in used:
         text += f"{_SEPARATOR}\nMSG: {t}\n{bodies[t]}"
     if not rounded:
-        text = _ROUNDED.sub("", text)
+        text = ROUNDED.sub("", text)
     return text.replace("{n}", str(n_actuators))
 
 
-_ROUNDED = re.compile(r" ?\(rounded to 2\^(-?\d+)[^)]*\)")
+ROUNDED = re.compile(r" ?\(rounded to 2\^(-?\d+)[^)]*\)")
 """A field's resolution in its comment: the value was rounded to the nearest multiple of
 ``2^k`` (ties to even) before float32 took it."""
 
@@ -164,7 +171,7 @@ def parse_definition(text: str) -> tuple[list[_Field], dict[str, list[_Field]]]:
         for line in section.splitlines():
             line, _, comment = line.partition("#")
             line = line.strip()
-            rounded = _ROUNDED.search(comment)
+            rounded = ROUNDED.search(comment)
             exponent = None if rounded is None else int(rounded.group(1))
             if not line:
                 continue

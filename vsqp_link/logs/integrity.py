@@ -44,6 +44,7 @@ from mcap.records import (
 from mcap.writer import Writer
 
 from vsqp_link.errors import RecorderError
+from vsqp_link.logs.cdr import ROUNDED
 from vsqp_link.logs.recorder import warning_event
 
 __all__ = [
@@ -716,12 +717,16 @@ def info(path: str | Path) -> LogInfo:
             warning = warning_event(m.log_time, json.loads(m.data))
             if warning is not None:
                 warnings.append(warning)
+    schemas = found.schemas
     channels = tuple(
         {
             "topic": c.topic,
-            "schema": found.schemas[c.schema_id].name if c.schema_id in found.schemas else "",
+            "schema": schemas[c.schema_id].name if c.schema_id in schemas else "",
             "encoding": c.message_encoding,
             "messages": counts.get(cid, 0),
+            # the values rounded to resolutions the schema states (cdr.definition)
+            "rounded": c.schema_id in schemas
+            and ROUNDED.search(schemas[c.schema_id].data.decode(errors="replace")) is not None,
         }
         for cid, c in sorted(found.channels.items())
     )
