@@ -104,22 +104,13 @@ cdef int _pack_floats(tuple sources, float* dst, const double* scale,
     return 0
 
 
-def float32_bytes(tuple sources):
-    """The elements of the arrays of ``sources`` (C-contiguous float64), one array after
-    the other, as native float32 bytes (each rounded to nearest, as the wire rounds):
-    the floats of a log message, packed in one pass."""
-    cdef bytes out = PyBytes_FromStringAndSize(NULL, 4 * _float_count(sources))
-    _pack_floats(sources, <float*> PyBytes_AS_STRING(out), NULL, 0)
-    return out
-
-
 def float32_message(bytes header, long long time_us, tuple sources, Py_ssize_t count,
                     bytes tail, cnp.ndarray scales=None):
     """One CDR message of float32 values in one pass: the 4-byte encapsulation
     ``header``, the stamp of ``time_us`` (``sec`` and ``nanosec``, as ``divmod`` splits
     it), the elements of the arrays of
     ``sources`` (C-contiguous float64, one array after the other, ``count`` in all, each
-    rounded to nearest as :func:`float32_bytes` rounds), then ``tail`` (the message's
+    rounded to nearest float32, as the wire rounds), then ``tail`` (the message's
     bools and strings, already packed). ``scales`` (optional, float64 (2, ``count``):
     each element's scale, a power of two or 0, and its inverse): each element whose
     scale is not 0 is first rounded to the nearest multiple of the inverse

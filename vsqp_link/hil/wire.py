@@ -45,17 +45,8 @@ class SingleWire:
         ``into``: a packet of :meth:`packet_for` to write it into (the loop's way, no
         array made); else a new packet.
         """
-        sent: tuple[np.ndarray, ...] = (
-            packet.accel,
-            packet.gyro,
-            packet.attitude,
-            packet.position_ned_m,
-            packet.velocity_ned_m_s,
-        )
-        arrays = None
-        if into is not None:
-            arrays = (into.accel, into.gyro, into.attitude, into.position_ned_m,
-                      into.velocity_ned_m_s)  # fmt: skip
+        sent = _carried(packet)
+        arrays = None if into is None else _carried(into)
         try:
             accel, gyro, attitude, position, velocity = self._kernel.rounded(sent, arrays)
         except ValueError:  # not contiguous float64 (the IMU's own arrays always are)
@@ -85,9 +76,7 @@ class SingleWire:
     def packet_for(packet: SensorPacket) -> SensorPacket:
         """A packet that :meth:`packet` can write ``packet``'s rounding into, its arrays
         of the same shapes (made once a run)."""
-        shapes = (packet.accel, packet.gyro, packet.attitude, packet.position_ned_m,
-                  packet.velocity_ned_m_s)  # fmt: skip
-        accel, gyro, attitude, position, velocity = (np.empty(a.shape) for a in shapes)
+        accel, gyro, attitude, position, velocity = (np.empty(a.shape) for a in _carried(packet))
         return SensorPacket(packet.time_us, accel, gyro, attitude, position, velocity)
 
     def reference(self, reference: Reference) -> Reference:
@@ -116,3 +105,15 @@ class SingleWire:
             u = np.ascontiguousarray(u_pprz, dtype=float)
             self._kernel.round_command(u, self._c_min, self._scale, self._u_min, out)
         return out
+
+
+def _carried(packet: SensorPacket) -> tuple[np.ndarray, ...]:
+    """The packet's arrays the wire rounds (the IMU sample, attitude, position and
+    velocity), in the order :meth:`SingleWire.packet` takes them."""
+    return (
+        packet.accel,
+        packet.gyro,
+        packet.attitude,
+        packet.position_ned_m,
+        packet.velocity_ned_m_s,
+    )

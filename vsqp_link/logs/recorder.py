@@ -596,17 +596,16 @@ class TickPacker:
                 return self._message32(ENCAPSULATION, time_us, arrays, self.n_floats, tail, scales)
             except ValueError:  # not C-contiguous float64: packed by numpy
                 pass
-        sec, usec = divmod(time_us, 1_000_000)
-        if scales is None:
-            body = _float32_bytes(arrays)
-        else:  # the compiled packer's arithmetic: rint(x * scale) * inverse
-            x = np.concatenate([np.asarray(a, float).reshape(-1) for a in arrays])
-            if x.size != self.n_floats:
-                raise ValueError(f"expected {self.n_floats} float32 values, got {x.size}")
+        # numpy (or a big-endian host): the compiled packer's arithmetic
+        x = np.concatenate([np.asarray(a, float).reshape(-1) for a in arrays])
+        if x.size != self.n_floats:
+            raise ValueError(f"expected {self.n_floats} float32 values, got {x.size}")
+        if scales is not None:  # rint(x * scale) * inverse, where a scale is given
             scale, inverse = scales
             with np.errstate(invalid="ignore"):
-                kept = np.where(scale != 0.0, np.rint(x * scale) * inverse, x)
-            body = kept.astype(_F32).tobytes()
+                x = np.where(scale != 0.0, np.rint(x * scale) * inverse, x)
+        body = x.astype(_F32).tobytes()
+        sec, usec = divmod(time_us, 1_000_000)
         return self._layout.pack_floats(sec, usec * 1000, body, bool(on_ground), bool(armed), law)
 
 
@@ -630,27 +629,6 @@ def channel_descriptions(
 
 _F32 = np.dtype("<f4")
 _LITTLE = sys.byteorder == "little"
-_PACK32: list[Callable[[tuple[np.ndarray, ...]], bytes]] = []
-"""The compiled float32 packer, loaded on first use (a missing kernel is said in one
-line by the command that needs it, not at import)."""
-
-
-def _float32_bytes(arrays: tuple[np.ndarray, ...]) -> bytes:
-    """The arrays' elements, one array after the other, as little-endian float32 bytes
-    (the compiled packer of ``hil/_wire.pyx``; numpy for arrays it does not take, or on
-    a big-endian host)."""
-    if sys.byteorder == "little":
-        if not _PACK32:
-            _PACK32.append(load("vsqp_link.hil._wire").float32_bytes)
-        try:
-            return _PACK32[0](arrays)
-        except ValueError:  # not C-contiguous float64
-            pass
-    return (
-        np.concatenate([np.asarray(a, float).reshape(1, -1) for a in arrays], 1)
-        .astype(_F32)
-        .tobytes()
-    )
 
 
 def _reason(exc: BaseException | str | None) -> str:
