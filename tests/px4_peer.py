@@ -492,6 +492,39 @@ class OffboardReport:
     left_offboard_us: int | None = None
 
 
+# Commander::run: "publish states (armed, control_mode, vehicle_status, ...) at 2 Hz or
+# immediately when changed": when now >= vehicle_status.timestamp + 500_ms, checked once a
+# loop (px4_usleep(COMMANDER_MONITORING_INTERVAL), 10 ms); a change of the offboard
+# setpoint's kind is not a change of nav_state, so it waits for that publication.
+COMMANDER_STATE_US = 500_000
+COMMANDER_LOOP_US = 10_000
+
+
+def control_mode_publications(
+    start_us: int, end_us: int, phase_us: int, period_us: int = COMMANDER_STATE_US
+) -> list[int]:
+    """When commander publishes vehicle_control_mode from ``start_us + phase_us`` to
+    ``end_us``: every ``period_us``, between 500 ms and 500 ms and a loop (510 ms)."""
+    assert COMMANDER_STATE_US <= period_us <= COMMANDER_STATE_US + COMMANDER_LOOP_US
+    return list(range(start_us + phase_us, end_us, period_us))
+
+
+def rate_controller_follows(
+    setpoints: Sequence[tuple[int, str]], t_us: int, publications: Sequence[int]
+) -> bool:
+    """Whether PX4's rate controller follows the body-rate setpoints at ``t_us``
+    (control_mode.cpp, NAVIGATION_STATE_OFFBOARD: offboard_control_mode.body_rate alone
+    leaves flag_control_attitude_enabled off, so MulticopterAttitudeControl stops writing
+    vehicle_rates_setpoint): the control mode last published before ``t_us`` was made
+    from a SET_ATTITUDE_TARGET, the newest offboard setpoint when it was published.
+    ``setpoints``: (time us, message name), in time order."""
+    published = [p for p in publications if p <= t_us]
+    if not published:
+        return False
+    made = [kind for t, kind in setpoints if t < published[-1]]
+    return bool(made) and made[-1] == "SET_ATTITUDE_TARGET"
+
+
 class Px4OffboardPeer:
     """PX4's API link (SITL's `mavlink start -m onboard -u 14580 -o 14540`) and the
     commander's offboard rules, on the clock of a `Px4SitlPeer` (PX4's lockstep clock):

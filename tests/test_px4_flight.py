@@ -13,7 +13,16 @@ import numpy as np
 import pytest
 from helpers import run_cli
 from hil_peer import fc_process, free_tcp_port, free_udp_port
-from px4_peer import MAIN_OFFBOARD, Px4OffboardPeer, Px4SitlPeer, px4_custom_mode
+from px4_peer import (
+    COMMANDER_LOOP_US,
+    COMMANDER_STATE_US,
+    MAIN_OFFBOARD,
+    Px4OffboardPeer,
+    Px4SitlPeer,
+    control_mode_publications,
+    px4_custom_mode,
+    rate_controller_follows,
+)
 from scipy import signal
 
 from vsqp_link.airframe import GRAVITY_M_S2, default_airframe, parse_airframe
@@ -199,7 +208,7 @@ height = "1.5 m"
 duration = "2 s"
 [[segments]]
 kind = "hold"
-duration = "0.5 s"
+duration = "1 s"
 [[segments]]
 kind = "step"
 axis = "r"
@@ -216,9 +225,9 @@ kind = "disarm"
 """
 
 
-def _fly(tmp_path, capsys, period_us=None, monkeypatch=None):
+def _fly(tmp_path, capsys, period_us=None, monkeypatch=None, sequence=_SHORT):
     seq = tmp_path / "short.toml"
-    seq.write_text(_SHORT)
+    seq.write_text(sequence)
     port, pilot = free_tcp_port(), free_udp_port()
     sitl = Px4SitlPeer(port, armed_controls=[0.1] * 4 + [0.0] * 12)
     peer = Px4OffboardPeer(sitl, pilot)
@@ -247,7 +256,7 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     switched = next(t for t, m in rep.modes if m == offboard_mode)
     landed = next(t for t, c, _ in rep.commands if c == mavlink.MAV_CMD_NAV_LAND)
     # (read on the stand-in's clock: up to a few ticks after they were sent)
-    assert 1.0e6 < switched < 2.0e6 and 8.0e6 <= landed < 8.1e6
+    assert 1.0e6 < switched < 2.0e6 and 8.5e6 <= landed < 8.6e6
     # the stream starts at the arm segment and ends at the land segment, a setpoint
     # every 50 ms of PX4's clock, as stamped (on the 4 ms ticks): far within
     # COM_OF_LOSS_T, which the stand-in kept on its clock as it read them (above)
@@ -275,20 +284,39 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     rates = [(ms * 1000, v) for _, k, v, ms in rep.setpoints if k == "SET_ATTITUDE_TARGET"]
     assert all(v[2] == pytest.approx(-1.5) for t, v in pos if t > 3.6e6)
     assert all(v[2] == 0.0 for t, v in pos if t < 3.4e6)
-    assert rates and all(6.004e6 <= t < 7.004e6 for t, _ in rates)  # (one tick in)
-    assert len(rates) == pytest.approx(20, abs=1)
+    # body rates from RATE_LEAD_US before the step (6.5 s) to as long after it (7.5 s),
+    # at zero but for the step's own setpoints
+    lead = offboard.RATE_LEAD_US
+    assert rates and all(6.5e6 - lead <= t < 7.5e6 + lead for t, _ in rates)
+    assert len(rates) == pytest.approx((1e6 + 2 * lead) / offboard.SETPOINT_PERIOD_US, abs=1)
+    stepped = [(t, v) for t, v in rates if v[2] != 0.0]
+    assert all(6.504e6 <= t < 7.504e6 for t, _ in stepped)  # (one tick in)
+    # the step's start and its end are sent on the tick they come, not on the grid
+    assert stepped[0][0] == 6_504_000
+    assert next(t for t, _ in rates if t > stepped[-1][0]) == 7_504_000
+    assert len(stepped) == pytest.approx(20, abs=1)
     hover = _params(af)["MPC_THR_HOVER"]
     for _, (p, q, r, thrust) in rates:
-        assert (p, q) == (0.0, 0.0) and r == pytest.approx(math.radians(10), rel=1e-6)
-        assert thrust == pytest.approx(hover, rel=1e-6)
+        assert (p, q) == (0.0, 0.0) and thrust == pytest.approx(hover, rel=1e-6)
+        assert r == 0.0 or r == pytest.approx(math.radians(10), rel=1e-6)
+    # PX4's rate controller follows them from the step's start to the first setpoint
+    # of its return to zero, at whatever phase commander's 2 Hz publication of the
+    # control mode runs (tests/px4_peer.py)
+    kinds = [(ms * 1000, k) for _, k, _, ms in rep.setpoints]
+    back = next(t for t, v in rates if t > stepped[-1][0])
+    for period in (COMMANDER_STATE_US, COMMANDER_STATE_US + COMMANDER_LOOP_US):
+        for phase in range(0, period, 10_000):
+            published = control_mode_publications(sent[0], int(landed), phase, period)
+            for t in (6_500_000, *(t for t, _ in stepped), back):
+                assert rate_controller_follows(kinds, t, published), (period, phase, t)
     doc = json.loads(out)
     assert doc["flight_controller"] == "px4"
     assert [s["axis"] for s in doc["results"]] == ["r"]  # a PX4 step, measured
-    # the hover after the takeoff: from its end (5.5 s) to the step (6 s); the stand-in
-    # at idle left the vehicle on the ground
+    # the hover after the takeoff: from its end (5.5 s) to the step (6.5 s); the
+    # stand-in at idle left the vehicle on the ground
     (hover,) = doc["hovers"]
     assert hover["target_m"] == 1.5 and hover["start_s"] == pytest.approx(5.5)
-    assert hover["duration_s"] == pytest.approx(0.5)
+    assert hover["duration_s"] == pytest.approx(1.0)
     assert hover["min_altitude_m"] == hover["max_altitude_m"] == 0.0
     assert hover["max_error_m"] == 1.5
     # the log's markers of the flight, each valid by the log's own schema
@@ -300,6 +328,36 @@ def test_a_px4_sequence_streams_offboard_setpoints_within_px4s_rule(tmp_path, ca
     assert [k for k in kinds if k in ("arm", "takeoff", "land", "disarm")] == [
         "arm", "takeoff", "land", "disarm"
     ]  # fmt: skip
+
+
+def test_the_steps_alone_would_be_taken_late_by_px4s_rate_controller():
+    """The model of commander's 2 Hz switch the flight test holds the pilot to: a rate
+    step sent with no lead (position holds until its start) is not followed at its
+    start at most phases of the publication."""
+    setpoints = [(t, "SET_POSITION_TARGET_LOCAL_NED") for t in range(0, 6_000_000, 50_000)]
+    setpoints += [(t, "SET_ATTITUDE_TARGET") for t in range(6_000_000, 7_000_000, 50_000)]
+    follows = [
+        rate_controller_follows(setpoints, 6_000_000, control_mode_publications(0, 8_000_000, p))
+        for p in range(0, COMMANDER_STATE_US, 10_000)
+    ]
+    assert not any(follows)
+    later = [
+        rate_controller_follows(setpoints, 6_520_000, control_mode_publications(0, 8_000_000, p))
+        for p in range(0, COMMANDER_STATE_US, 10_000)
+    ]
+    assert all(later)  # half a second (and a setpoint) after it, whatever the phase
+
+
+def test_a_rate_step_too_near_the_takeoff_is_refused_in_one_line(tmp_path, capsys):
+    near = _SHORT.replace(
+        'duration = "1 s"\n[[segments]]\nkind = "step"',
+        'duration = "0.5 s"\n[[segments]]\nkind = "step"',
+    )
+    assert near != _SHORT
+    code, _, err, rep, _ = _fly(tmp_path, capsys, sequence=near)
+    assert code != 0 and err.count("\n") == 1
+    assert "the r step at 6 s is 0.50 s after the takeoff ends" in err
+    assert not rep.setpoints  # refused before anything flew
 
 
 def test_a_stream_slower_than_px4_allows_ends_the_flight_in_one_line(tmp_path, capsys, monkeypatch):

@@ -22,6 +22,14 @@ Facts from PX4 v1.16's source:
   ``COM_DISARM_LAND`` seconds after it detects the landing. ``HEARTBEAT.custom_mode``
   carries the main mode in bits 16-23 and the sub mode in 24-31 (``px4_custom_mode.h``).
 
+- Commander publishes ``vehicle_control_mode`` at 2 Hz, or at once when the navigation
+  state changes (``Commander.cpp``: "publish states ... at 2 Hz or immediately when
+  changed"), not when the kind of offboard setpoint changes: a body-rate setpoint
+  after a position hold is followed by PX4's rate controller up to 0.5 s after it
+  came, its attitude controller writing its own rate setpoint until then. So the
+  pilot flies body rates at zero :data:`RATE_LEAD_US` before each rate step and after
+  it: the step starts on PX4's rate controller, and its return to zero ends on it.
+
 A rate step's thrust is PX4's hover thrust as ``vsqp-link airframe px4-params`` derives
 it (``MPC_THR_HOVER``): PX4's rate mode holds no altitude, so the collective stays at
 hover and what a_z does during the step is the coupling the step causes.
@@ -29,7 +37,7 @@ hover and what a_z does during the step is the coupling the step causes.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,10 +49,12 @@ from vsqp_link.hil.link import Link
 from vsqp_link.hil.protocol import FC_COMPONENT, FC_SYSTEM, mavlink, text
 from vsqp_link.px4_params import hover_thrust
 from vsqp_link.signals import OUTER_AXES, Reference
+from vsqp_link.timeline import Step
 
 __all__ = [
     "OFFBOARD_URL",
     "RATE_AXES",
+    "RATE_LEAD_US",
     "Px4Pilot",
     "SETPOINT_PERIOD_US",
     "px4_mode_name",
@@ -57,6 +67,10 @@ SETPOINT_PERIOD_US = 50_000
 """A setpoint every 50 ms of simulated time (20 Hz): twenty within PX4's default
 ``COM_OF_LOSS_T``."""
 HEARTBEAT_PERIOD_US = 500_000
+RATE_LEAD_US = 600_000
+"""Body rates at zero this long before a rate step and after it [us of simulated
+time]: commander's 2 Hz publication of the control mode (0.5 s, on its 10 ms loop),
+and margin."""
 RESEND_US = 500_000
 """A command not acknowledged is sent again after this much simulated time."""
 MODE_AFTER_US = 300_000
@@ -120,6 +134,9 @@ class _Command:
 class Px4Pilot:
     """Flies PX4 through offboard setpoints on ``link``, on the simulation's clock.
 
+    ``steps`` are the sequence's steps: around those on body rates the pilot flies body
+    rates (:data:`RATE_LEAD_US`).
+
     ``event(time_us, text, level)`` records what happens (the log's events). A failure
     PX4 reports, or a flight the pilot cannot go on with, is raised as
     :class:`LinkError` from :meth:`tick`.
@@ -132,6 +149,7 @@ class Px4Pilot:
         event: Callable[[int, str, int], None] | None = None,
         fc_system: int = FC_SYSTEM,
         fc_component: int = FC_COMPONENT,
+        steps: Sequence[Step] = (),
     ) -> None:
         self.link = link
         self.mav = link.mav
@@ -148,6 +166,14 @@ class Px4Pilot:
         self.target_yaw: float | None = None
         self.ground_z: float | None = None
         self._rates = False
+        self._rate_windows = [
+            (round(s.start_s * 1e6) - RATE_LEAD_US, round(s.end_s * 1e6) + RATE_LEAD_US)
+            for s in steps
+            if s.axis in RATE_AXES
+        ]
+        """Where the pilot flies body rates [us]: each rate step and its leads."""
+        self._kind: tuple[bool, ...] = (False, False, False, False)
+        """What the last setpoint was: body rates, and which axes stepped."""
         self._next_setpoint_us = 0
         self._next_beat_us = 0
         self._pending: list[_Command] = []
@@ -215,12 +241,22 @@ class Px4Pilot:
                     mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
                 )
             )
-        if self.streaming and t_us >= self._next_setpoint_us and self.position_ned is not None:
-            # on a fixed grid, so that ticks of another period do not stretch it
-            self._next_setpoint_us = max(
-                self._next_setpoint_us + SETPOINT_PERIOD_US, t_us - SETPOINT_PERIOD_US // 2
-            )
-            self._setpoint(t_us, reference)
+        if self.streaming and self.position_ned is not None:
+            active = reference.outer_active[_RATE_INDEX]
+            rates = bool(active.any()) or any(a <= t_us < b for a, b in self._rate_windows)
+            kind = (rates, *active.tolist())
+            if kind != self._kind:
+                # a step's start or end, or a switch of mode, goes at once, and the grid
+                # starts again from it: PX4 sees the step on the tick it starts
+                self._kind = kind
+                self._next_setpoint_us = t_us + SETPOINT_PERIOD_US
+                self._setpoint(t_us, reference, rates)
+            elif t_us >= self._next_setpoint_us:
+                # on a fixed grid, so that ticks of another period do not stretch it
+                self._next_setpoint_us = max(
+                    self._next_setpoint_us + SETPOINT_PERIOD_US, t_us - SETPOINT_PERIOD_US // 2
+                )
+                self._setpoint(t_us, reference, rates)
         if (
             self._want_offboard
             and not self._asked_offboard
@@ -238,10 +274,10 @@ class Px4Pilot:
             )
         self._commands(t_us)
 
-    def _setpoint(self, t_us: int, reference: Reference) -> None:
+    def _setpoint(self, t_us: int, reference: Reference, body_rates: bool) -> None:
         assert self.position_ned is not None
-        active = reference.outer_active[_RATE_INDEX]
-        if active.any():
+        if body_rates:
+            active = reference.outer_active[_RATE_INDEX]
             rates = np.where(active, reference.outer[_RATE_INDEX], 0.0)
             self._rates = True
             self.link.send(

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -46,6 +46,7 @@ from vsqp_link.hil.mavlink_fc import EventSink, HilSettings, MavlinkFlightContro
 from vsqp_link.hil.offboard import Px4Pilot
 from vsqp_link.hil.protocol import Dialect, SensorMessages, mavlink
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
+from vsqp_link.timeline import Step
 
 __all__ = ["PX4_LABEL", "Px4FlightController", "wait_for_heartbeat"]
 
@@ -120,7 +121,7 @@ class Px4FlightController(MavlinkFlightController):
     Parameters are those of :class:`MavlinkFlightController`; ``utc_start_us`` is the
     UTC time of simulation time 0 [us since 1970] (``HIL_GPS`` carries UTC).
     ``offboard``, when given, is PX4's API link: a :class:`Px4Pilot` on it flies the
-    sequence's arm, takeoff, land and disarm segments and its rate steps.
+    sequence's arm, takeoff, land and disarm segments and its rate ``steps``.
     """
 
     dialect = Dialect.PX4
@@ -136,6 +137,7 @@ class Px4FlightController(MavlinkFlightController):
         warn: Callable[[str], None] | None = None,
         utc_start_us: int | None = None,
         offboard: Link | None = None,
+        steps: Sequence[Step] = (),
     ) -> None:
         super().__init__(link, airframe, settings, log, gcs, now, warn)
         self.pilot = (
@@ -147,6 +149,7 @@ class Px4FlightController(MavlinkFlightController):
                 lambda t, text, level: self._event(t, text, level),
                 self.settings.fc_system,
                 self.settings.fc_component,
+                steps,
             )
         )
         if utc_start_us is None:
