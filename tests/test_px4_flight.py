@@ -360,6 +360,37 @@ def test_a_rate_step_too_near_the_takeoff_is_refused_in_one_line(tmp_path, capsy
     assert not rep.setpoints  # refused before anything flew
 
 
+def test_an_aborted_flight_of_px4_holds_where_it_is_then_lands_and_ends_once_down(tmp_path, capsys):
+    """A limit breached in the takeoff (5 s): no step flies; the pilot holds where PX4
+    is for the bridge's 2 s, then lands; the run ends when PX4 has disarmed, within the
+    sequence's landing segment (3 s), and says why in one line."""
+    aborting = _SHORT.replace('rest = "0.5 s"', 'rest = "0.5 s"\n[limits]\nmax_time = "5 s"')
+    assert aborting != _SHORT
+    code, _, err, rep, sitl = _fly(tmp_path, capsys, sequence=aborting)
+    assert code == 3 and err.count("\n") == 1
+    assert "aborted: time 5.004 s beyond the limit 5 s" in err
+    lands = [t for t, c, r in rep.commands if c == mavlink.MAV_CMD_NAV_LAND]
+    assert len(lands) == 1 and 7.0e6 <= lands[0] < 7.1e6  # the abort at 5 s, 2 s of hold
+    assert (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_ACCEPTED) in [
+        (c, r) for _, c, r in rep.commands
+    ]
+    assert not sitl.armed  # PX4 disarmed itself once down
+    kinds = {k for _, k, _, _ in rep.setpoints}
+    assert kinds == {"SET_POSITION_TARGET_LOCAL_NED"}  # the step (and its lead) never flew
+    # before the abort, the takeoff's target (1.5 m up); after it, where PX4 is (the
+    # stand-in rests at its origin)
+    held = [(ms * 1000, v) for _, _, v, ms in rep.setpoints]
+    assert all(v[2] == pytest.approx(-1.5) for t, v in held if 3.6e6 < t <= 5.0e6)
+    assert [v[2] for t, v in held if t > 5.01e6] and all(v[2] == 0.0 for t, v in held if t > 5.01e6)
+    assert held[-1][0] < lands[0]  # the stream stops with the land command
+    _, markers = read_topic(tmp_path / "short.mcap", "/vsqp/markers")
+    kinds = [m["kind"] for m in markers]
+    assert kinds.index("abort") < kinds.index("land") and "disarm" not in kinds
+    end = next(m for m in markers if m["kind"] == "run_end")
+    end_s = end["timestamp"]["sec"] + end["timestamp"]["nsec"] * 1e-9
+    assert lands[0] * 1e-6 + 2.0 <= end_s < lands[0] * 1e-6 + 3.0  # PX4 down, then the end
+
+
 def test_a_stream_slower_than_px4_allows_ends_the_flight_in_one_line(tmp_path, capsys, monkeypatch):
     code, _, err, rep, _ = _fly(tmp_path, capsys, 1_500_000, monkeypatch)
     assert rep.left_offboard_us is not None
@@ -378,6 +409,43 @@ def test_the_hover_window_runs_from_the_takeoffs_end_to_the_next_step_or_landing
     assert Timeline("c", 30.0, actions=(up,)).hover_window() == (3.0, 6.0, 30.0)
     assert Timeline("d", 30.0, actions=(Action(1.0, "arm"),)).hover_window() is None
     assert Timeline("e", 6.0, actions=(up,)).hover_window() is None  # no time left
+
+
+def test_a_hold_in_a_rate_step_sends_zero_rates_until_px4_can_switch_then_holds_there():
+    """An abort mid-step: PX4 follows its last rate setpoint until commander's next
+    publication of the control mode, so the pilot sends rates at zero at once, for
+    RATE_LEAD_US, then the position PX4 had at the abort."""
+    from hil_peer import link_pair
+
+    from vsqp_link.signals import Reference
+    from vsqp_link.timeline import Step
+
+    ours, theirs = link_pair()
+    step = Step("r", math.radians(10), 1.0, 2.0)
+    pilot = offboard.Px4Pilot(ours, default_airframe(), steps=[step])
+    pilot.streaming, pilot.position_ned, pilot.yaw_rad = True, np.array([1.0, 2.0, -3.0]), 0.5
+    outer, active = np.zeros(6), np.zeros(6, dtype=bool)
+    outer[5], active[5] = step.amplitude, True
+    stepping = Reference(np.zeros(4), np.zeros(4, dtype=bool), outer, active)
+    hover = Reference(np.zeros(4), np.zeros(4, dtype=bool))
+    for t in range(1_000_000, 1_500_000, 4000):
+        pilot.tick(t, stepping)
+    pilot.position_ned = np.array([1.5, 2.5, -3.5])  # where PX4 is at the abort
+    pilot.hold(1_500_000)
+    for t in range(1_500_000, 3_000_000, 4000):
+        pilot.tick(t, hover)
+    sent = [m for m in theirs.poll(0.2) if m.get_type().startswith("SET_")]
+    after = [m for m in sent if m.time_boot_ms >= 1500]
+    assert after[0].get_type() == "SET_ATTITUDE_TARGET" and after[0].time_boot_ms == 1500
+    rates = [m for m in after if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert all(m.body_yaw_rate == 0.0 for m in rates)
+    assert max(m.time_boot_ms for m in rates) < 1500 + offboard.RATE_LEAD_US // 1000
+    held = [m for m in after if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert held[0].time_boot_ms == 1500 + offboard.RATE_LEAD_US // 1000  # at once, then
+    assert all((m.x, m.y, m.z) == (1.5, 2.5, -3.5) for m in held)
+    assert all(m.get_type() == "SET_ATTITUDE_TARGET" for m in sent if m.time_boot_ms < 1500)
+    ours.close()
+    theirs.close()
 
 
 def test_a_command_px4_never_acknowledges_ends_the_flight_after_six_tries():

@@ -52,7 +52,7 @@ from vsqp_link.hil.wire import SingleWire
 from vsqp_link.kernels import keep_freed_memory
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
-from vsqp_link.timeline import Event, EventKind, Timeline
+from vsqp_link.timeline import Action, Event, EventKind, Timeline
 
 __all__ = [
     "Bridge",
@@ -82,6 +82,11 @@ class StopRequest(threading.Event):
         self.set()
 
 
+ABORT_LANDING_S = 15.0
+"""How long an aborted flight of PX4 is given to land, when its sequence has no landing
+segment to say [s]."""
+
+
 class FlightController(Protocol):
     """What the bridge needs of a flight controller, in-process or over MAVLink."""
 
@@ -98,7 +103,8 @@ class FlightController(Protocol):
 
     def maneuver(self, kind: str, height_m: float = 0.0) -> None:
         """A sequence's ``takeoff`` (to ``height_m`` above the ground) or ``land``
-        segment; a flight controller that flies none raises :class:`ConfigError`."""
+        segment, or ``hold`` (an abort: no step more, hold the position); a flight
+        controller that flies none raises :class:`ConfigError`."""
 
     def exchange(
         self,
@@ -416,7 +422,8 @@ class Bridge:
         self.observer = StepObserver(fs)
         self.interrupted_run: RunOutcome | None = None
         self.abort_hold_s = 2.0
-        """After an abort, hover this long [s] before the run ends."""
+        """After an abort, hover this long [s] before the run ends (or, on PX4 in the
+        air, before it lands)."""
 
     def _imu(self, run_index: int) -> Imu:
         c = self.imu_config
@@ -439,14 +446,32 @@ class Bridge:
         label: str,
         timeline: Timeline,
         run_index: int,
-    ) -> tuple[Reference, int]:
-        """A limit was breached at ``tick``: no step more; the reference of hover, and
-        the tick the run now ends at (after ``abort_hold_s`` of hover)."""
+        fc: FlightController,
+        land_tick: int | None,
+    ) -> tuple[Reference, int, dict[int, list[Event]]]:
+        """A limit was breached at ``tick``: no step more; the reference of hover, the
+        tick the run now ends at (after ``abort_hold_s`` of hover), and the events left.
+
+        A flight of PX4 (a sequence that takes off) holds its position, then lands: the
+        run goes on for the sequence's landing segment (15 s without one), and ends
+        once PX4 says it is disarmed. One that was landing already (``land_tick``) goes
+        on landing.
+        """
         outcome.aborted = cause
         self.observer.abandon()
         reference = self._hover_reference()
         self._emit(Marker(t_us, "abort", label, timeline.name, run_index, reference, note=cause))
-        return reference, tick + int(round(self.abort_hold_s * 1e6 / self.tick_us))
+        hold = tick + int(round(self.abort_hold_s * 1e6 / self.tick_us))
+        if not timeline.flies_px4:
+            return reference, hold, {}
+        land = next((a for a in timeline.actions if a.kind == "land"), None)
+        duration_s = land.duration_s if land is not None else ABORT_LANDING_S
+        landing = int(round(duration_s * 1e6 / self.tick_us))
+        if land_tick is not None:
+            return reference, max(hold, land_tick + landing), {}
+        fc.maneuver("hold")
+        action = Action(hold * self.tick_us * 1e-6, "land", 0.0, duration_s)
+        return reference, hold + landing, {hold: [Event(hold, EventKind.LAND, -1, None, action)]}
 
     def _emit(self, marker: Marker) -> None:
         for sink in self.sinks:
@@ -572,6 +597,8 @@ class Bridge:
         limits = timeline.limits if timeline.limits.any else None
         u_min, u_max = self.airframe.u_min, self.airframe.u_max
         has_steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
+        land_tick: int | None = None  # when the landing began, on PX4
+        end_on_disarm = False  # an aborted flight of PX4 ends once PX4 is down
         hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
         window = timeline.hover_window()
         hover = None if window is None else HoverObserver(self.batch)
@@ -606,14 +633,17 @@ class Bridge:
                 if limits is not None and outcome.aborted is None:
                     cause = limits.breach(*plant.extremes(state, truth), t_us * 1e-6)
                     if cause is not None:  # stop stepping: hover for a while, then end
-                        events, dynamic = {}, frozenset()
-                        reference, n_ticks = self._abort(
-                            cause, tick, t_us, outcome, label, timeline, run_index
+                        dynamic = frozenset()
+                        reference, n_ticks, events = self._abort(
+                            cause, tick, t_us, outcome, label, timeline, run_index, fc, land_tick
                         )
+                        end_on_disarm = timeline.flies_px4
                 if tick in dynamic:
                     reference = self._sent(schedule.reference(tick))
                 if tick in events:
                     reference = self._sent(schedule.reference(tick))
+                    if any(e.kind is EventKind.LAND for e in events[tick]):
+                        land_tick = tick
                     self._events(
                         events[tick],
                         t_us,
@@ -646,6 +676,9 @@ class Bridge:
                     command = wired
                 observer.command(command.u_pprz, u_min, u_max)
                 outcome.armed_ticks += command.armed
+                if end_on_disarm and land_tick is not None and tick > land_tick:
+                    if not command.armed:  # (an aborted flight of PX4, down)
+                        n_ticks = tick + 1
                 if parts:
                     t2 = perf()
                 # 4. the sinks record the answer

@@ -219,6 +219,20 @@ class Px4Pilot:
         self.target_ned = np.array([self.position_ned[0], self.position_ned[1], ground - height_m])
         self._event(t_us, f"offboard: take off to {height_m:g} m", 2)
 
+    def hold(self, t_us: int) -> None:
+        """An abort: no rate step more; hold the position PX4 has now, and its heading.
+
+        Flying body rates, PX4 goes on following the last rate setpoint until commander
+        next publishes the control mode: the pilot sends body rates at zero for
+        :data:`RATE_LEAD_US` first (they take at once), then the hold."""
+        flying_rates = self._kind[0]
+        self._rate_windows = [(t_us, t_us + RATE_LEAD_US)] if flying_rates else []
+        if self.position_ned is not None:
+            self.target_ned = self.position_ned.copy()
+        if not flying_rates:
+            self.target_yaw = self.yaw_rad  # (after rates: the heading they leave)
+        self._event(t_us, "offboard: hold where PX4 is", 2)
+
     def land(self, t_us: int) -> None:
         """AUTO.LAND: PX4 lands where it is and disarms itself."""
         self._pending.append(_Command("landing", mavlink.MAV_CMD_NAV_LAND, ()))

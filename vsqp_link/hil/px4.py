@@ -183,11 +183,13 @@ class Px4FlightController(MavlinkFlightController):
         )
 
     def maneuver(self, kind: str, height_m: float = 0.0) -> None:
-        """``takeoff`` to ``height_m`` or ``land``, by the pilot."""
+        """``takeoff`` to ``height_m``, ``hold`` or ``land``, by the pilot."""
         if self.pilot is None:
             raise LinkError(f"{kind}: PX4 is flown through its API link (--offboard)")
         if kind == "takeoff":
             self.pilot.takeoff(self._t_us, height_m)
+        elif kind == "hold":
+            self.pilot.hold(self._t_us)
         else:
             self.pilot.land(self._t_us)
 
