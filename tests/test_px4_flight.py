@@ -411,6 +411,19 @@ def test_the_hover_window_runs_from_the_takeoffs_end_to_the_next_step_or_landing
     assert Timeline("e", 6.0, actions=(up,)).hover_window() is None  # no time left
 
 
+def test_an_abort_before_px4_is_armed_lands_nothing(tmp_path, capsys):
+    """Before the arm segment (at 1 s) there is nothing to land: the bridge's hold of
+    2 s, and the end."""
+    aborting = _SHORT.replace('rest = "0.5 s"', 'rest = "0.5 s"\n[limits]\nmax_time = "0.5 s"')
+    code, _, err, rep, sitl = _fly(tmp_path, capsys, sequence=aborting)
+    assert code == 3 and err.count("\n") == 1 and "aborted: time" in err
+    assert not rep.commands and not rep.setpoints and not sitl.armed
+    _, markers = read_topic(tmp_path / "short.mcap", "/vsqp/markers")
+    assert [m["kind"] for m in markers] == ["run_start", "abort", "run_end"]
+    end = markers[-1]["timestamp"]
+    assert end["sec"] + end["nsec"] * 1e-9 == pytest.approx(2.504, abs=0.005)
+
+
 def test_a_hold_in_a_rate_step_sends_zero_rates_until_px4_can_switch_then_holds_there():
     """An abort mid-step: PX4 follows its last rate setpoint until commander's next
     publication of the control mode, so the pilot sends rates at zero at once, for

@@ -448,21 +448,22 @@ class Bridge:
         run_index: int,
         fc: FlightController,
         land_tick: int | None,
+        armed: bool,
     ) -> tuple[Reference, int, dict[int, list[Event]]]:
         """A limit was breached at ``tick``: no step more; the reference of hover, the
         tick the run now ends at (after ``abort_hold_s`` of hover), and the events left.
 
-        A flight of PX4 (a sequence that takes off) holds its position, then lands: the
-        run goes on for the sequence's landing segment (15 s without one), and ends
-        once PX4 says it is disarmed. One that was landing already (``land_tick``) goes
-        on landing.
+        A flight of PX4 (a sequence that takes off), ``armed`` at the last tick, holds
+        its position, then lands: the run goes on for the sequence's landing segment
+        (15 s without one), and ends once PX4 says it is disarmed. One that was landing
+        already (``land_tick``) goes on landing.
         """
         outcome.aborted = cause
         self.observer.abandon()
         reference = self._hover_reference()
         self._emit(Marker(t_us, "abort", label, timeline.name, run_index, reference, note=cause))
         hold = tick + int(round(self.abort_hold_s * 1e6 / self.tick_us))
-        if not timeline.flies_px4:
+        if not (timeline.flies_px4 and armed):
             return reference, hold, {}
         land = next((a for a in timeline.actions if a.kind == "land"), None)
         duration_s = land.duration_s if land is not None else ABORT_LANDING_S
@@ -599,6 +600,7 @@ class Bridge:
         has_steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
         land_tick: int | None = None  # when the landing began, on PX4
         end_on_disarm = False  # an aborted flight of PX4 ends once PX4 is down
+        armed = False  # as the last answer said
         hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
         window = timeline.hover_window()
         hover = None if window is None else HoverObserver(self.batch)
@@ -635,9 +637,18 @@ class Bridge:
                     if cause is not None:  # stop stepping: hover for a while, then end
                         dynamic = frozenset()
                         reference, n_ticks, events = self._abort(
-                            cause, tick, t_us, outcome, label, timeline, run_index, fc, land_tick
+                            cause,
+                            tick,
+                            t_us,
+                            outcome,
+                            label,
+                            timeline,
+                            run_index,
+                            fc,
+                            land_tick,
+                            armed,
                         )
-                        end_on_disarm = timeline.flies_px4
+                        end_on_disarm = timeline.flies_px4 and armed
                 if tick in dynamic:
                     reference = self._sent(schedule.reference(tick))
                 if tick in events:
@@ -676,6 +687,7 @@ class Bridge:
                     command = wired
                 observer.command(command.u_pprz, u_min, u_max)
                 outcome.armed_ticks += command.armed
+                armed = command.armed
                 if end_on_disarm and land_tick is not None and tick > land_tick:
                     if not command.armed:  # (an aborted flight of PX4, down)
                         n_ticks = tick + 1
