@@ -391,6 +391,27 @@ def test_an_aborted_flight_of_px4_holds_where_it_is_then_lands_and_ends_once_dow
     assert lands[0] * 1e-6 + 2.0 <= end_s < lands[0] * 1e-6 + 3.0  # PX4 down, then the end
 
 
+def test_sequence_check_refuses_what_the_pilot_cannot_fly_on_px4(tmp_path, capsys):
+    """The checks a PX4 flight makes when it starts, made by `sequence check` too."""
+    good, near, inner = tmp_path / "good.toml", tmp_path / "near.toml", tmp_path / "inner.toml"
+    good.write_text(_SHORT)
+    near.write_text(
+        _SHORT.replace('"1 s"\n[[segments]]\nkind = "step"', '"0.2 s"\n[[segments]]\nkind = "step"')
+    )
+    inner.write_text(
+        _SHORT.replace(
+            'axis = "r"\namplitude = "10 deg/s"', 'axis = "r_dot"\namplitude = "1 rad/s^2"'
+        )
+    )
+    code, out, _ = run_cli(capsys, "sequence", "check", str(good))
+    assert code == 0 and "ok: px4-short" in out
+    code, _, err = run_cli(capsys, "sequence", "check", str(near))
+    assert code != 0 and err.count("\n") == 1
+    assert "the r step at 5.7 s is 0.20 s after the takeoff ends" in err
+    code, _, err = run_cli(capsys, "sequence", "check", str(inner))
+    assert code != 0 and "steps r_dot: PX4 is stepped in body rates" in err
+
+
 def test_a_stream_slower_than_px4_allows_ends_the_flight_in_one_line(tmp_path, capsys, monkeypatch):
     code, _, err, rep, _ = _fly(tmp_path, capsys, 1_500_000, monkeypatch)
     assert rep.left_offboard_us is not None

@@ -106,6 +106,11 @@ def sequence_check(
     af, _ = _airframe(airframe)
     plan = resolve_plan(file, af)
     runs = plan.runs()
+    if plan.flies_px4:
+        from vsqp_link.hil.offboard import check_px4_sequence
+
+        for _, seq in runs:
+            check_px4_sequence(seq)
     total = sum(seq.duration_s for _, seq in runs)
     out.print(
         f"{file}: ok: {plan.name}, {_count(len(plan.segments), 'segment')} x "

@@ -44,15 +44,16 @@ from typing import Any
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.errors import LinkError
+from vsqp_link.errors import ConfigError, LinkError
 from vsqp_link.hil.link import Link
 from vsqp_link.hil.protocol import FC_COMPONENT, FC_SYSTEM, mavlink, text
 from vsqp_link.px4_params import hover_thrust
 from vsqp_link.signals import OUTER_AXES, Reference
-from vsqp_link.timeline import Step
+from vsqp_link.timeline import Step, Timeline
 
 __all__ = [
     "OFFBOARD_URL",
+    "check_px4_sequence",
     "RATE_AXES",
     "RATE_LEAD_US",
     "Px4Pilot",
@@ -106,6 +107,34 @@ _RATES_MASK = 0b1000_0000  # use body rates and thrust; ignore the attitude
 RATE_AXES = ("p", "q", "r")
 """What a sequence steps on PX4: the body rates of ``SET_ATTITUDE_TARGET``."""
 _RATE_INDEX = [OUTER_AXES.index(a) for a in RATE_AXES]
+
+
+def check_px4_sequence(seq: Timeline) -> None:
+    """Refuse, in one line (:class:`ConfigError`), a sequence the pilot cannot fly on
+    PX4: a step of another axis than the body rates, or a rate step within
+    :data:`RATE_LEAD_US` of the end of a takeoff or of a landing, where the pilot's body
+    rates at zero would cut into the maneuver."""
+    inner = [s for s in seq.steps if s.axis not in RATE_AXES]
+    if inner:
+        raise ConfigError(
+            f"sequence {seq.name} steps {inner[0].axis}: PX4 is stepped in body "
+            f"rates ({', '.join(RATE_AXES)}), through offboard setpoints"
+        )
+    lead = RATE_LEAD_US * 1e-6
+    for step in seq.steps:
+        for a in seq.actions:
+            if a.kind == "takeoff" and a.time_s <= step.start_s < a.time_s + a.duration_s + lead:
+                gap, where = step.start_s - a.time_s - a.duration_s, "after the takeoff ends"
+            elif a.kind == "land" and step.start_s < a.time_s < step.end_s + lead:
+                gap, where = a.time_s - step.end_s, "before the landing"
+            else:
+                continue
+            raise ConfigError(
+                f"sequence {seq.name}: the {step.axis} step at {step.start_s:g} s is "
+                f"{gap:.2f} s {where}; PX4 flies body rates from {lead:g} s before a rate "
+                f"step to {lead:g} s after it (its commander takes a new kind of setpoint "
+                f"at 2 Hz): hold {lead:g} s or more between them"
+            )
 
 
 def px4_mode_name(custom_mode: int) -> str:

@@ -37,7 +37,7 @@ from vsqp_link.hil.link import Link, LinkStats, is_serial, open_link
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import MotorStepTest
-from vsqp_link.hil.offboard import OFFBOARD_URL, RATE_AXES, RATE_LEAD_US
+from vsqp_link.hil.offboard import OFFBOARD_URL, check_px4_sequence
 from vsqp_link.hil.priority import CLOCK_SPIN_S, Scheduling, default_spin_s, realtime_priority
 from vsqp_link.hil.protocol import (
     PX4_SENSOR_HZ,
@@ -538,27 +538,6 @@ class HilConnection:
         self.link.close()
 
 
-def _check_rate_leads(seq: Timeline) -> None:
-    """Refuse a PX4 sequence whose rate step comes within :data:`RATE_LEAD_US` of the
-    end of a takeoff or of a landing, where the pilot's body rates at zero would cut into
-    the maneuver."""
-    lead = RATE_LEAD_US * 1e-6
-    for step in seq.steps:
-        for a in seq.actions:
-            if a.kind == "takeoff" and a.time_s <= step.start_s < a.time_s + a.duration_s + lead:
-                gap, where = step.start_s - a.time_s - a.duration_s, "after the takeoff ends"
-            elif a.kind == "land" and step.start_s < a.time_s < step.end_s + lead:
-                gap, where = a.time_s - step.end_s, "before the landing"
-            else:
-                continue
-            raise ConfigError(
-                f"sequence {seq.name}: the {step.axis} step at {step.start_s:g} s is "
-                f"{gap:.2f} s {where}; PX4 flies body rates from {lead:g} s before a rate "
-                f"step to {lead:g} s after it (its commander takes a new kind of setpoint "
-                f"at 2 Hz): hold {lead:g} s or more between them"
-            )
-
-
 def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[LoopbackSession, bool]:
     """The session as PX4's simulator, and whether it runs until stopped.
 
@@ -576,13 +555,7 @@ def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[Loopback
     else:
         seq = session.sequence
         if seq.flies_px4:
-            inner = [s for s in seq.steps if s.axis not in RATE_AXES]
-            if inner:
-                raise ConfigError(
-                    f"sequence {seq.name} steps {inner[0].axis}: PX4 is stepped in body "
-                    f"rates ({', '.join(RATE_AXES)}), through offboard setpoints"
-                )
-            _check_rate_leads(seq)
+            check_px4_sequence(seq)
         elif seq.steps or seq.actions:
             raise ConfigError(
                 f"sequence {seq.name} steps the references of our laws (or arms them), "
