@@ -650,6 +650,8 @@ class Px4OffboardPeer:
             return mavlink.MAV_RESULT_ACCEPTED
         if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if m.param1 < 0.5:
+                if self.land_at_us is not None:  # Commander::disarm: "not landed" yet
+                    return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
                 self.sitl.disarm()
                 return mavlink.MAV_RESULT_ACCEPTED
             if self.custom_mode != px4_custom_mode(MAIN_OFFBOARD) or not self.sitl.arm():

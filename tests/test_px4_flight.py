@@ -412,6 +412,19 @@ def test_sequence_check_refuses_what_the_pilot_cannot_fly_on_px4(tmp_path, capsy
     assert code != 0 and "steps r_dot: PX4 is stepped in body rates" in err
 
 
+def test_a_disarm_segment_while_px4_is_landing_still_leaves_it_to_disarm_itself(tmp_path, capsys):
+    """PX4 refuses a disarm until it is down (the stand-in: 2 s after the land command);
+    a landing segment of 1 s brings the disarm segment first: no disarm is sent."""
+    quick = _SHORT.replace('kind = "land"\nduration = "3 s"', 'kind = "land"\nduration = "1 s"')
+    assert quick != _SHORT
+    code, _, err, rep, _ = _fly(tmp_path, capsys, sequence=quick)
+    assert code == 0, err
+    disarms = [c for _, c, _ in rep.commands if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    assert len(disarms) == 1  # the arming only
+    _, events = read_topic(tmp_path / "short.mcap", "/vsqp/events")
+    assert any("landing still" in m["message"] for m in events)
+
+
 def test_a_stream_slower_than_px4_allows_ends_the_flight_in_one_line(tmp_path, capsys, monkeypatch):
     code, _, err, rep, _ = _fly(tmp_path, capsys, 1_500_000, monkeypatch)
     assert rep.left_offboard_us is not None

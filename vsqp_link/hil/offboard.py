@@ -229,8 +229,12 @@ class Px4Pilot:
         )
 
     def disarm(self, t_us: int) -> None:
-        """Disarm, unless PX4 already did after landing."""
-        if self.armed:
+        """Disarm, unless PX4 already did after landing, or is landing still: it refuses
+        a disarm until its land detector sees it down ("Disarming denied: not landed",
+        ``Commander::disarm``), then disarms itself."""
+        if self.armed and self.mode == "auto.land":
+            self._event(t_us, "PX4 is landing still: it disarms itself once down", 2)
+        elif self.armed:
             self._pending.append(
                 _Command("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,))
             )
