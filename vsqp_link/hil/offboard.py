@@ -194,7 +194,6 @@ class Px4Pilot:
         self.target_ned: np.ndarray | None = None
         self.target_yaw: float | None = None
         self.ground_z: float | None = None
-        self._rates = False
         self._rate_windows = [
             (round(s.start_s * 1e6) - RATE_LEAD_US, round(s.end_s * 1e6) + RATE_LEAD_US)
             for s in steps
@@ -263,7 +262,7 @@ class Px4Pilot:
         if self.position_ned is not None:
             self.target_ned = self.position_ned.copy()
         if not flying_rates:
-            self.target_yaw = self.yaw_rad  # (after rates: the heading they leave)
+            self.target_yaw = self.yaw_rad  # (after rates: the heading they leave, in tick)
         self._event(t_us, "offboard: hold where PX4 is", 2)
 
     def land(self, t_us: int) -> None:
@@ -295,6 +294,8 @@ class Px4Pilot:
             if kind != self._kind:
                 # a step's start or end, or a switch of mode, goes at once, and the grid
                 # starts again from it: PX4 sees the step on the tick it starts
+                if self._kind[0] and not rates:
+                    self.target_yaw = None  # after body rates: hold the heading they left
                 self._kind = kind
                 self._next_setpoint_us = t_us + SETPOINT_PERIOD_US
                 self._setpoint(t_us, reference, rates)
@@ -326,7 +327,6 @@ class Px4Pilot:
         if body_rates:
             active = reference.outer_active[_RATE_INDEX]
             rates = np.where(active, reference.outer[_RATE_INDEX], 0.0)
-            self._rates = True
             self.link.send(
                 self.mav.set_attitude_target_encode(
                     t_us // 1000,
@@ -341,10 +341,9 @@ class Px4Pilot:
                 )
             )
         else:
-            if self._rates or self.target_yaw is None:
-                # after a rate step (or at first): hold the heading it left
+            if self.target_yaw is None:
+                # at first, or after body rates: hold the heading PX4 has
                 self.target_yaw = self.yaw_rad if self.yaw_rad is not None else 0.0
-            self._rates = False
             if self.target_ned is None:
                 self.target_ned = self.position_ned.copy()
             x, y, z = (float(v) for v in self.target_ned)
