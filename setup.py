@@ -1,9 +1,19 @@
-"""The compiled kernels, built with Cython at install time (``pip install -e .``);
-everything else about the package is in pyproject.toml."""
+"""The compiled kernels, built with Cython at install time; everything else about the
+package is in pyproject.toml.
+
+The plant's step (``plant/_step4.h``) is written with GCC's vector extensions, which
+GCC and Clang compile and MSVC does not: on Windows the build uses ``clang-cl`` (LLVM's
+drop-in for MSVC's compiler, installed with Visual Studio's "C++ Clang tools"), and
+says so in one line when it is not there.
+"""
+
+import shutil
+import sys
 
 import numpy
 from Cython.Build import cythonize
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
 
 # the kernels take their arrays through numpy's C API (cheaper per call than memoryviews)
 _numpy = {
@@ -11,19 +21,41 @@ _numpy = {
     "define_macros": [("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
 }
 
+
+class BuildKernels(build_ext):
+    """``build_ext``, with clang-cl in place of MSVC's ``cl.exe`` on Windows."""
+
+    def build_extensions(self) -> None:
+        if self.compiler.compiler_type == "msvc":
+            clang = shutil.which("clang-cl")
+            if clang is None:
+                sys.exit(
+                    "vsqp-link: building the kernels on Windows needs clang-cl (Visual "
+                    "Studio's 'C++ Clang tools for Windows', or LLVM) on PATH"
+                )
+            self.compiler.initialize()
+            self.compiler.cc = clang
+        super().build_extensions()
+
+
 setup(
+    cmdclass={"build_ext": BuildKernels},
     ext_modules=cythonize(
         [
             Extension(
                 "vsqp_link.plant._kernel",
-                ["vsqp_link/plant/_kernel.pyx"],
-                depends=["vsqp_link/plant/_step4.h"],  # the step of four vehicles, in C
+                ["src/vsqp_link/plant/_kernel.pyx"],
+                depends=["src/vsqp_link/plant/_step4.h"],  # four vehicles' step, in C
                 **_numpy,
             ),
-            Extension("vsqp_link.control._kernel", ["vsqp_link/control/_kernel.pyx"], **_numpy),
-            Extension("vsqp_link.hil._wire", ["vsqp_link/hil/_wire.pyx"], **_numpy),
-            Extension("vsqp_link.analysis._kernel", ["vsqp_link/analysis/_kernel.pyx"], **_numpy),
+            Extension(
+                "vsqp_link.control._kernel", ["src/vsqp_link/control/_kernel.pyx"], **_numpy
+            ),
+            Extension("vsqp_link.hil._wire", ["src/vsqp_link/hil/_wire.pyx"], **_numpy),
+            Extension(
+                "vsqp_link.analysis._kernel", ["src/vsqp_link/analysis/_kernel.pyx"], **_numpy
+            ),
         ],
         compiler_directives={"language_level": "3"},
-    )
+    ),
 )

@@ -1,5 +1,5 @@
 """The benchmarks, as ``vsqp-link bench --json`` runs them (they live in
-``vsqp_link/bench/``, installed with the package): ``python benchmarks/run.py [--only
+``src/vsqp_link/bench/``, installed with the package): ``python benchmarks/run.py [--only
 loop|hil]`` prints the figures as JSON."""
 
 import json
