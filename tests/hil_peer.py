@@ -32,14 +32,51 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
+class FcProcess(subprocess.Popen):
+    """``vsqp-link fc`` in a second process; what it says on stderr is read as it comes
+    (so a chatty one never blocks on a full pipe), kept in :meth:`said`."""
+
+    def __init__(self, cmd: list[str]) -> None:
+        super().__init__(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self._lines: list[str] = []
+        self.serving = threading.Event()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.stderr is not None
+        for line in self.stderr:
+            self._lines.append(line)
+            if line.startswith("vsqp-link fc: serving"):
+                self.serving.set()
+
+    def said(self) -> str:
+        """Everything it wrote on stderr (all of it once it has ended)."""
+        if self.poll() is not None:
+            self._reader.join(timeout=10)
+        return "".join(self._lines)
+
+    def wait_serving(self, timeout: float = 120.0) -> None:
+        """Until it says it serves (its port open): a peer started after that finds
+        it there, however slowly this machine started it."""
+        deadline = time.monotonic() + timeout
+        while not self.serving.wait(0.05):
+            if self.poll() is not None or time.monotonic() > deadline:
+                self.kill()
+                self.wait()
+                raise AssertionError(f"vsqp-link fc did not start serving: {self.said()}")
+
+
 @contextlib.contextmanager
-def fc_process(port: str, *args: str, idle_exit: float = 10.0) -> Iterator[subprocess.Popen]:
-    """``vsqp-link fc --port PORT ARGS`` in a second process, stopped at the end."""
+def fc_process(port: str, *args: str, idle_exit: float = 10.0) -> Iterator[FcProcess]:
+    """``vsqp-link fc --port PORT ARGS`` in a second process, stopped at the end. When
+    it listens (everything but a TCP client, which connects to the bridge), the block
+    starts once it serves."""
     cmd = [sys.executable, "-m", "vsqp_link", "fc", "--port", port, "--idle-exit", str(idle_exit)]
-    proc = subprocess.Popen(
-        [*cmd, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    proc = FcProcess([*cmd, *args])
     try:
+        if not port.startswith("tcp:"):
+            proc.wait_serving()
         yield proc
     finally:
         if proc.poll() is None:
@@ -49,6 +86,7 @@ def fc_process(port: str, *args: str, idle_exit: float = 10.0) -> Iterator[subpr
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        proc.said()  # (joins the reader)
 
 
 class SocketTransport:

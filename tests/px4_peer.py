@@ -388,6 +388,7 @@ class Px4HitlPeer(_PeerBase):
         self.device, self.period_us, self.max_runtime_s = device, 1e6 / rate_hz, max_runtime_s
         self._t0, self._next_hb, self._next_act = time.monotonic(), 0.0, 0.0
         self._last_rx_us, self._text_id = -(10**9), 0
+        self._on = False
 
     def _now(self) -> int:
         return max(1, int((time.monotonic() - self._t0) * 1e6))
@@ -413,11 +414,20 @@ class Px4HitlPeer(_PeerBase):
         self.book.r.statustexts.append(text)
 
     def _hello(self, mav: Any) -> None:
+        # Silent until the bridge's first HEARTBEAT: it is switched on once the bridge
+        # has the port open (opening a serial port drops what came before), so that its
+        # STATUSTEXT at boot comes through, however long the bridge took to start.
+        self._on = False
+
+    def _switch_on(self, mav: Any) -> None:
+        self._on = True
         self._t0 = time.monotonic()
         self._next_hb, self._next_act = 0.0, self.period_us
         self._text(mav, mavlink.MAV_SEVERITY_INFO, "[hitl peer] ready")
 
     def _tick(self, mav: Any) -> float:
+        if not self._on:
+            return 0.05
         now = self.book.r.clock_us = self._now()
         armed = self.book.r.armed
         if now >= self._next_hb:  # streams/HEARTBEAT.hpp at 1 Hz: custom | HIL | armed
@@ -437,6 +447,10 @@ class Px4HitlPeer(_PeerBase):
         return min(max((min(self._next_hb, self._next_act) - now) / 1e6, 0.0), 0.05)
 
     def _handle(self, mav: Any, m: Any, kind: str) -> None:
+        if not self._on:
+            if kind == "HEARTBEAT":
+                self._switch_on(mav)
+            return
         # MavlinkReceiver::handle_message: HIL_* only while HIL is enabled (SYS_HITL=1).
         if kind == "HIL_SENSOR" and self.book.hil_sensor(m):
             self._last_rx_us = self._now()

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from helpers import assert_same_results, commands, run_cli
 from hil_peer import (
     PtyCable,
@@ -40,7 +41,7 @@ def test_the_bridge_listens_where_px4_connects_its_simulator_tcp(tmp_path, capsy
         t0 = time.monotonic()
         fc.wait(timeout=10)
         ended_s = time.monotonic() - t0
-        fc_out, fc_err = fc.stdout.read(), fc.stderr.read()
+        fc_out, fc_err = fc.stdout.read(), fc.said()
     assert code == 0, err
     assert_same_results(loopback["results"], json.loads(out)["results"])
     assert fc.returncode == 0 and ended_s < 5
@@ -99,6 +100,7 @@ def _markers(path: Path) -> list[tuple]:
     ]
 
 
+@pytest.mark.slow
 def test_a_sequence_file_gives_the_same_markers_in_loopback_and_against_fc(tmp_path, capsys):
     plan = tmp_path / "mixed.toml"
     plan.write_text(PLAN)

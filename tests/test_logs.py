@@ -181,9 +181,23 @@ def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path):
     assert recover(path, tmp_path / "saved.mcap").saved == report.recoverable_messages
 
 
+_LONG_HOVER = """\
+name = "long-hover"
+description = "A hover longer than any wait of these tests."
+lead = "0 s"
+rest = "0 s"
+
+[[segments]]
+kind = "hold"
+duration = "600 s"
+"""
+
+
 def _start_hil(path):
-    # in real time, as a HIL run that gets killed flies: simulated, the 10 s hover takes
-    # less time than the polling below, and would end before its signal
+    # in real time, as a HIL run that gets killed flies, and long enough that the signal
+    # lands while it flies however slow the machine is (it is always stopped by one)
+    plan = path.with_suffix(".toml")
+    plan.write_text(_LONG_HOVER)
     return subprocess.Popen(
         [
             sys.executable,
@@ -191,7 +205,7 @@ def _start_hil(path):
             "vsqp_link",
             "hil",
             "--sequence",
-            "hover",
+            str(plan),
             "--controller",
             "andi",
             "--realtime",
@@ -204,18 +218,21 @@ def _start_hil(path):
     )
 
 
-def _wait_for_data(proc, path, size=300_000, timeout=60.0):
+def _wait_for_data(proc, path, messages=500, timeout=120.0):
+    """Until the log being written holds ``messages`` complete messages (whole chunks,
+    as `logs check` counts them): what the run reports of itself, on any machine."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if path.exists() and path.stat().st_size > size:
-            return
         if proc.poll() is not None:
             pytest.fail(f"vsqp-link hil ended early: {proc.stderr.read()}")
+        if path.exists() and check(path).recoverable_messages > messages:
+            return
         time.sleep(0.05)
     proc.kill()
-    pytest.fail("no data written in time")
+    pytest.fail(f"fewer than {messages} messages in the log after {timeout} s")
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
 def test_a_stop_signal_finishes_the_log(tmp_path, signum):
     path = tmp_path / "term.mcap"
@@ -238,6 +255,7 @@ def test_a_stop_signal_finishes_the_log(tmp_path, signum):
     ]
 
 
+@pytest.mark.realtime
 def test_sigkill_leaves_a_recoverable_log(tmp_path):
     path = tmp_path / "killed.mcap"
     proc = _start_hil(path)
@@ -325,6 +343,7 @@ def test_logs_commands_and_exit_codes(small_log, tmp_path, capsys):
     not (INTEROP / "node_modules" / "@mcap" / "core").is_dir(),
     reason="@mcap/core is not installed (npm install --prefix tests/interop)",
 )
+@pytest.mark.interop
 @pytest.mark.parametrize("which", ["small", "recovered", "full-run"])
 def test_mcap_core_reads_our_logs_with_crc_validation(which, small_log, tmp_path):
     if which == "small":
@@ -359,6 +378,7 @@ def test_mcap_core_reads_our_logs_with_crc_validation(which, small_log, tmp_path
     not (INTEROP / "node_modules" / "@foxglove" / "rosmsg2-serialization").is_dir(),
     reason="@foxglove/rosmsg2-serialization is not installed (npm install --prefix tests/interop)",
 )
+@pytest.mark.interop
 def test_foxglove_decoders_read_the_binary_channels_as_flown(tmp_path):
     """Foxglove's own ROS 2 decoders read the CDR channels, and find exactly the values
     of the run (kept at full precision in memory, beside the log)."""

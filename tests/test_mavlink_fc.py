@@ -182,8 +182,7 @@ def dropping(capsys, log: Path, drop: set[tuple[str, int]], loopback) -> tuple[d
     results, loop_commands = loopback
     assert_same_results(results, hil["results"])
     np.testing.assert_allclose(commands(log), loop_commands, rtol=1e-9, atol=1e-9)
-    assert proc.stderr is not None
-    return hil, " ".join(proc.stderr.read().split())
+    return hil, " ".join(proc.said().split())
 
 
 def test_a_tick_whose_state_is_lost_is_sent_again_and_flown_as_in_loopback(
@@ -227,7 +226,7 @@ def test_fc_warns_once_when_packets_come_at_another_rate_than_its_laws(tmp_path,
         )
         assert code == 0, err
         proc.wait(timeout=20)
-    said = " ".join(proc.stderr.read().split())
+    said = " ".join(proc.said().split())
     assert (
         said.count(
             "warning: sensor packets come every 2 ms, but the laws are "
@@ -497,12 +496,16 @@ def test_silence_starts_the_failsafe_and_answers_end_it(policy):
     assert "failsafe" in texts and "back after" in texts
 
 
+@pytest.mark.slow
 def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_complete(
     tmp_path,
 ):
     port = free_udp_port()
     af = default_airframe()
-    seq = Timeline("long-yaw", 5.0, (Step("r_dot", 1.0, 1.0, 3.0),))
+    # In the failsafe the run is paced to the wall, so the new flight controller comes
+    # back as far into the run as it takes to start: the step lasts long enough that it
+    # is still on however slow that is.
+    seq = Timeline("long-yaw", 20.0, (Step("r_dot", 1.0, 1.0, 19.0),))
     configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
     session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "r.mcap")
     options = HilOptions(f"udpout:127.0.0.1:{port}", settings=HilSettings(timeout_s=0.3))
@@ -577,6 +580,7 @@ def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_com
 
 
 # -- real time -----------------------------------------------------------------------
+@pytest.mark.realtime
 def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(tmp_path, capsys):
     # In real time nothing waits: the step's reference lost on the way is held until
     # its 10 Hz repeat, 50 ticks later, and the flight controller's acknowledgement,
@@ -606,6 +610,7 @@ def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(tm
     assert f"`vsqp-link logs info {tmp_path / 'rt.mcap'}` lists" in note
 
 
+@pytest.mark.realtime
 def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(
     tmp_path, capsys, loopback_indi_peak_az
 ):

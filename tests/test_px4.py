@@ -53,6 +53,7 @@ def _truth(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[bool]]:
     return pos, vel, att, [m["on_ground"] for m in msgs]
 
 
+@pytest.mark.slow
 def test_px4_sitl_lockstep_flies_60_s_over_tcp_with_no_stall(tmp_path, capsys):
     port = free_tcp_port()
     # its rate loop capped at 100 Hz: at 250 Hz it runs on every third gyro sample
@@ -94,12 +95,11 @@ def test_px4_sitl_lockstep_flies_60_s_over_tcp_with_no_stall(tmp_path, capsys):
     np.testing.assert_array_equal(att, np.tile([1.0, 0.0, 0.0, 0.0], (len(att), 1)))
 
 
+@pytest.mark.realtime
 def test_px4_hitl_real_time_flies_60_s_over_a_serial_cable(tmp_path, capsys):
     cable = PtyCable(baud=921600)
-    peer = Px4HitlPeer(cable.b, rate_hz=250.0)  # on its own clock
-    # switched on once the bridge has the port open (opening a serial port drops what
-    # came before), so that its STATUSTEXT at boot comes through
-    threading.Timer(1.5, peer.start).start()
+    peer = Px4HitlPeer(cable.b, rate_hz=250.0)  # on its own clock, from the bridge's call
+    peer.start()
     log = tmp_path / "hitl.mcap"
     try:
         code, out, err = run_cli(
