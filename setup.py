@@ -48,9 +48,7 @@ setup(
                 depends=["src/vsqp_link/plant/_step4.h"],  # four vehicles' step, in C
                 **_numpy,
             ),
-            Extension(
-                "vsqp_link.control._kernel", ["src/vsqp_link/control/_kernel.pyx"], **_numpy
-            ),
+            Extension("vsqp_link.control._kernel", ["src/vsqp_link/control/_kernel.pyx"], **_numpy),
             Extension("vsqp_link.hil._wire", ["src/vsqp_link/hil/_wire.pyx"], **_numpy),
             Extension(
                 "vsqp_link.analysis._kernel", ["src/vsqp_link/analysis/_kernel.pyx"], **_numpy

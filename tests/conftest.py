@@ -22,6 +22,25 @@ settings.register_profile("default", derandomize=True, print_blob=True)
 settings.register_profile("explore", derandomize=False, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
+_SLOW = ("realtime", "interop", "packaging")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test that keeps the wall clock, runs another implementation or builds the wheel
+    is slow too (``-m "not slow"`` leaves them out); those that keep the wall clock run
+    one after another on one worker, so none is another's load."""
+    for item in items:
+        if any(item.get_closest_marker(m) for m in _SLOW):
+            item.add_marker(pytest.mark.slow)
+        if item.get_closest_marker("realtime"):
+            item.add_marker(pytest.mark.xdist_group("wall-clock"))
+
+
+def pytest_report_header() -> str:
+    import vsqp_link
+
+    return f"vsqp_link under test: {os.path.dirname(vsqp_link.__file__)}"
+
 
 @pytest.fixture(scope="session")
 def vsqp() -> Airframe:

@@ -66,6 +66,7 @@ def test_wall_clock_polls_the_last_of_its_wait_and_sleeps_the_rest():
     assert clock.late_ticks == 0
 
 
+@pytest.mark.realtime
 def test_realtime_run_is_paced_by_the_wall_clock(tmp_path, monkeypatch):
     from vsqp_link.hil import bridge as bridge_module
 

@@ -100,6 +100,7 @@ def test_every_number_is_checked_as_it_is_parsed(command, name, capsys, tmp_path
     assert not (tmp_path / "logs").exists()  # nothing was flown
 
 
+@pytest.mark.slow
 def test_a_billion_repetitions_are_refused_in_one_line_within_500_mb(tmp_path):
     """``repetitions = 1000000000``: `sequence check`, `sequence show` and `hil --dry-run`
     say the limit in one line, under an address-space limit of 500 MB; the largest plan

@@ -167,6 +167,7 @@ def test_coupling_json_contract(capsys):
     assert len(data["peaks"]) == 3 * 12 and len(data["bandwidths"]) == 3 * 4
 
 
+@pytest.mark.slow
 def test_coupling_plots_are_written_and_named(tmp_path, capsys):
     assert main(["coupling", "--plot", str(tmp_path)]) == 0
     names = {p.name for p in tmp_path.iterdir()}

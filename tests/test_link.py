@@ -118,6 +118,7 @@ def test_signed_frames_are_accepted_with_the_key_and_rejected_without():
             assert got[0].get_signed()
 
 
+@pytest.mark.slow
 def test_hil_with_a_signing_key_against_a_signed_fc(tmp_path, capsys):
     port = free_udp_port()
     key_file = tmp_path / "key.txt"

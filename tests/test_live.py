@@ -60,6 +60,8 @@ def _log(path: Path) -> tuple[dict[str, tuple], list[tuple[str, int, bytes]]]:
     not (INTEROP / "node_modules" / "@foxglove" / "ws-protocol").is_dir(),
     reason="@foxglove/ws-protocol is not installed (npm install --prefix tests/interop)",
 )
+@pytest.mark.realtime
+@pytest.mark.interop
 def test_foxglove_s_client_sees_the_log_s_channels_and_its_values_live(tmp_path):
     port = _free_port()
     topics = "/vsqp/tick,/vsqp/markers,/vsqp/events"
@@ -294,6 +296,7 @@ def test_every_panel_of_the_layout_reads_a_topic_and_field_a_log_has(tmp_path, c
     not (INTEROP / "node_modules" / "@foxglove" / "ws-protocol").is_dir(),
     reason="@foxglove/ws-protocol is not installed (npm install --prefix tests/interop)",
 )
+@pytest.mark.interop
 def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_path):
     """`vsqp-link fc --live`: a tick message per sensor packet (the IMU sample as it
     came, the commands it answered, its law's internals) and its events."""

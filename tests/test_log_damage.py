@@ -83,6 +83,7 @@ def test_the_good_log_is_valid_for_us_and_for_foxglove(log):
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
+@pytest.mark.slow
 @given(damage)
 def test_any_flipped_bit_or_cut(log, tmp_path, damage):
     kind, where, bit = damage

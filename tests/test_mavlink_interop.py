@@ -21,6 +21,7 @@ from vsqp_link.signals import NavigationSample, Reference
 
 INTEROP = Path(__file__).parent / "interop"
 pytestmark = [
+    pytest.mark.interop,
     pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed"),
     pytest.mark.skipif(
         not (INTEROP / "node_modules" / "node-mavlink").is_dir(),

@@ -62,6 +62,7 @@ class _SlowSink(WholeTickSink):
         time.sleep(0.005)
 
 
+@pytest.mark.realtime
 @pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="no POSIX scheduling here")
 def test_a_real_time_loop_that_cannot_keep_up_gives_its_priority_back(tmp_path):
     af = default_airframe()

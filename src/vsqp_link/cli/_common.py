@@ -269,14 +269,17 @@ _RATE_HZ = _in_range(above=0, hi=MAX_RATE_HZ)
 def _available_memory_bytes() -> int | None:
     """What this process may still take: the smaller of the memory the system has
     available and the address-space limit set on it (None where neither is known)."""
-    import resource
-
     limits = []
-    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-    if soft != resource.RLIM_INFINITY:
-        with open("/proc/self/statm", encoding="ascii") as f:
-            size = int(f.read().split()[0]) * resource.getpagesize()
-        limits.append(soft - size)
+    try:
+        import resource  # (POSIX; Linux's /proc below)
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft != resource.RLIM_INFINITY:
+            with open("/proc/self/statm", encoding="ascii") as f:
+                size = int(f.read().split()[0]) * resource.getpagesize()
+            limits.append(soft - size)
+    except (ImportError, OSError):
+        pass
     try:
         with open("/proc/meminfo", encoding="ascii") as f:
             for line in f:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from typing import Annotated
 
 import typer
@@ -35,6 +36,10 @@ def bench(
     ] = 60.0,
 ) -> None:
     """Speed and memory: the loopback loop, the MAVLink HIL path, the live view."""
+    if not sys.platform.startswith("linux"):
+        raise ConfigError(
+            f"vsqp-link bench measures through Linux's /proc and getrusage; this is {sys.platform}"
+        )
     from vsqp_link.bench import run_all
 
     if only not in (None, "loop", "hil"):
