@@ -7,6 +7,7 @@ from the sdist); without it, this test builds one from the tree.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -90,3 +91,25 @@ def test_the_package_under_test_is_the_installed_one_not_the_tree():
     # (.ci/run sets it: the suite runs against the wheel in a fresh environment)
     here = Path(vsqp_link.__file__).resolve()
     assert SOURCE not in here.parents and "site-packages" in here.parts, here
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("cibuildwheel") is None, reason="cibuildwheel is not installed"
+)
+def test_cibuildwheel_builds_cpython_3_11_to_3_13_on_every_platform_and_architecture():
+    # what [tool.cibuildwheel] selects, as cibuildwheel itself reads it (no build)
+    pythons = ("cp311", "cp312", "cp313")
+    platforms = {
+        "linux": ("manylinux_x86_64", "manylinux_aarch64"),
+        "macos": ("macosx_x86_64", "macosx_arm64"),
+        "windows": ("win_amd64",),
+    }
+    for platform, tags in platforms.items():
+        done = subprocess.run(
+            [sys.executable, "-m", "cibuildwheel", "--print-build-identifiers"]
+            + ["--platform", platform, str(SOURCE.parents[1])],
+            capture_output=True,
+            text=True,
+        )
+        assert done.returncode == 0, done.stderr
+        assert set(done.stdout.split()) == {f"{p}-{t}" for p in pythons for t in tags}
