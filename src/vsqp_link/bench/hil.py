@@ -110,7 +110,7 @@ _ECHO = textwrap.dedent(
     """
     import os, select, socket, sys, time
     os.environ["MAVLINK20"] = "1"
-    from pymavlink.dialects.v20 import common as mavlink
+    from pymavlink.dialects.v20 import development as mavlink
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", int(sys.argv[1])))
     spin = float(sys.argv[2])

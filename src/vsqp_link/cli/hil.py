@@ -130,7 +130,8 @@ def hil(
     gcs: Annotated[
         str | None,
         typer.Option(
-            help="Forward the flight controller's traffic to this ground station URL.",
+            help="Show the vehicle to a ground station at this URL (with --port, the "
+            "flight controller's own traffic; without, the loopback's).",
             callback=_url,
         ),
     ] = None,
@@ -318,8 +319,8 @@ def hil(
             rate_hz=rate,
             offboard=offboard,
         )
-    elif signing_key is not None or gcs is not None:
-        raise ConfigError("--signing-key and --gcs need --port (a MAVLink flight controller)")
+    elif signing_key is not None:
+        raise ConfigError("--signing-key needs --port (a MAVLink flight controller)")
     if dry_run:
         _print_timeline(plan, kinds)
         if options is not None:
@@ -367,6 +368,7 @@ def hil(
                 progress=lambda n: bar.advance(task, n),
                 stop=stop,
                 warn=lambda text: print(text, file=sys.stderr),
+                gcs=_loopback_url(gcs),
             )
         else:
             status = _HilStatus(bar, task)

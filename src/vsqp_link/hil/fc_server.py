@@ -40,12 +40,15 @@ from vsqp_link.hil.link import ConnectionClosed, Link
 from vsqp_link.hil.protocol import (
     ARMED,
     LAW_MODES,
+    LAW_NAMES,
+    GpsFix,
     decode_reference,
     mavlink,
     mode_law,
     reference_ack,
     text,
 )
+from vsqp_link.hil.telemetry import Mode, Telemetry, VehicleView, throttle
 from vsqp_link.logs.recorder import LogLevel, TickPacker, event_body, pose_text
 from vsqp_link.signals import Reference, SensorPacket
 
@@ -193,6 +196,18 @@ class FlightControllerServer:
         self._unknown_motors = np.full((1, n), np.nan)
         self._t_us = 0
         self._live_ticks = 0
+        self._gps: GpsFix | None = None
+        self._view_us: int | None = None  # the time of the last packet answered
+        self._gyro = np.zeros(3)
+        self._u = airframe.u_min[None, :]
+        self.telemetry = Telemetry(
+            link.mav,
+            link.send,
+            [Mode(LAW_NAMES[kind], mode) for kind, mode in LAW_MODES.items()],
+            source=self._view,
+        )
+        """What a ground station is sent, from what this flight controller knows: the
+        state and GPS fix it is sent, the rates its gyro measured (docs/protocol.md)."""
 
     # -- the live view ------------------------------------------------------------------
     def _event(self, message: str, level: int = LogLevel.INFO) -> None:
@@ -288,7 +303,11 @@ class FlightControllerServer:
                 self.reference = ref
                 # every copy: a lost acknowledgement is made good by the next one
                 self.link.send(reference_ack(self.link.mav, msg))
-        elif name == "COMMAND_LONG" and self._for_us(msg):
+        elif name == "HIL_GPS":
+            self._gps = GpsFix.from_hil_gps(msg)
+        elif self.telemetry.handle(msg, self._for_us(msg)):
+            pass
+        elif name in ("COMMAND_LONG", "COMMAND_INT") and self._for_us(msg):
             self._command(msg)
         elif name == "PARAM_REQUEST_LIST" and self._for_us(msg):
             for p in PARAMETERS:
@@ -367,12 +386,31 @@ class FlightControllerServer:
         self._t_us = t_us
         if self.live is not None:
             self._publish_tick(packet, u, internals)
+        self._view_us, self._gyro, self._u = t_us, packet.gyro[0], u
+        self.telemetry.tick(t_us, LAW_MODES[self.params.kind])
         controls = self.airframe.controls_from_pprz(u)[0].tolist()
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
         reply = self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0)
         self.link.send(reply)
         self._last_time_us, self._last_reply = t_us, reply
         self.answered += 1
+
+    def _view(self) -> VehicleView | None:
+        """What this flight controller knows of itself, at the last packet answered."""
+        if self._view_us is None:
+            return None
+        return VehicleView(
+            self._view_us,
+            self._attitude[0],
+            self._gyro,
+            self._position[0],
+            self._velocity[0],
+            self.armed,
+            LAW_MODES[self.params.kind],
+            self._gps,
+            landed=not self.armed,
+            thrust=throttle(self.airframe, self._u),
+        )
 
     def _check_rate(self, step_us: int) -> None:
         """Warn once when packets keep coming at a step the laws are not discretised for.

@@ -49,6 +49,7 @@ from vsqp_link.hil.protocol import (
     mavlink,
     text,
 )
+from vsqp_link.hil.relay import GroundStationRelay
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 
 __all__ = ["Failsafe", "HilCounters", "HilSettings", "MavlinkFlightController"]
@@ -175,6 +176,7 @@ class MavlinkFlightController:
         Gets events (failsafe, resumption, bad controls) and the raw frames per tick.
     gcs : Link, optional
         Another ground station: the flight controller's non-HIL traffic goes there,
+        numbered afresh per sender (:class:`~vsqp_link.hil.relay.GroundStationRelay`),
         and its traffic to the flight controller.
     now : callable
         Wall clock [s].
@@ -199,6 +201,7 @@ class MavlinkFlightController:
         self.settings = settings or HilSettings()
         self.log = log
         self.gcs = gcs
+        self._relay = GroundStationRelay(gcs) if gcs is not None else None
         self._now = now
         self.counters = HilCounters()
         self.builder = SensorMessages(link.mav, self.settings.rates)
@@ -317,8 +320,8 @@ class MavlinkFlightController:
                     self._warn(f"flight controller: {said}")
             elif name == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
                 self._set_interval(m)
-            if self.gcs is not None:
-                self.gcs.write(bytes(m.get_msgbuf()))
+            if self._relay is not None:
+                self._relay.forward(m)
         if self.gcs is not None:
             for m in self.gcs.poll(0.0):
                 self.link.write(bytes(m.get_msgbuf()))

@@ -36,7 +36,7 @@ from enum import StrEnum
 os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import development as mavlink  # noqa: E402
 
 from vsqp_link.control import ControllerKind  # noqa: E402
 from vsqp_link.plant.sensors import geodetic  # noqa: E402
@@ -54,7 +54,9 @@ __all__ = [
     "FC_SYSTEM",
     "GPS_EPH_M",
     "GPS_EPV_M",
+    "GpsFix",
     "LAW_MODES",
+    "LAW_NAMES",
     "REFERENCE_ACK_NAME",
     "REFERENCE_NAME",
     "LinkBudget",
@@ -85,6 +87,13 @@ LAW_MODES: dict[ControllerKind, int] = {
     ControllerKind.LL_INDI: 3,
 }
 """Custom mode of each control law (``MAV_CMD_DO_SET_MODE`` param 2, ``HEARTBEAT``)."""
+
+LAW_NAMES: dict[ControllerKind, str] = {
+    ControllerKind.ANDI: "ANDI",
+    ControllerKind.INDI: "INDI",
+    ControllerKind.LL_INDI: "LL-INDI",
+}
+"""Each law's mode name, as ``AVAILABLE_MODES`` gives it to a ground station."""
 
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
@@ -144,6 +153,56 @@ class LinkRates:
     def every(self, rate_hz: float) -> int:
         """Ticks between two messages sent at ``rate_hz``."""
         return max(1, round(self.sensor_hz / rate_hz))
+
+
+@dataclass(frozen=True)
+class GpsFix:
+    """A GPS fix as ``HIL_GPS`` and ``GPS_RAW_INT`` carry it (MAVLink's units)."""
+
+    lat_e7: int
+    lon_e7: int
+    alt_mm: int
+    eph_cm: int
+    epv_cm: int
+    speed_cm_s: int
+    """Ground speed; 65535 unknown."""
+    cog_cdeg: int
+    """Course over ground [cdeg]; 65535 unknown (standing still)."""
+    fix_type: int
+    satellites: int
+
+    @classmethod
+    def from_navigation(cls, nav: NavigationSample, row: int = 0) -> GpsFix:
+        """The fix of vehicle ``row`` of a navigation sample: a 3D fix of 12
+        satellites, with the accuracy the GPS model has (``GPS_EPH_M``)."""
+        vn, ve, _ = nav.gps_velocity_ned_m_s[row].tolist()
+        ground_speed = math.hypot(vn, ve)
+        cog = math.degrees(math.atan2(ve, vn)) % 360.0
+        return cls(
+            round(float(nav.latitude_deg[row]) * 1e7),
+            round(float(nav.longitude_deg[row]) * 1e7),
+            round(float(nav.gps_altitude_m[row]) * 1000),
+            round(GPS_EPH_M * 100),
+            round(GPS_EPV_M * 100),
+            min(round(ground_speed * 100), 65534),
+            round(cog * 100) % 36000 if ground_speed > 0.05 else 65535,
+            3,
+            12,
+        )
+
+    @classmethod
+    def from_hil_gps(cls, msg: mavlink.MAVLink_hil_gps_message) -> GpsFix:
+        return cls(
+            msg.lat,
+            msg.lon,
+            msg.alt,
+            msg.eph,
+            msg.epv,
+            msg.vel,
+            msg.cog,
+            msg.fix_type,
+            msg.satellites_visible,
+        )
 
 
 class SensorMessages:
@@ -280,24 +339,23 @@ class SensorMessages:
             )
         nav = navigation
         if self._due(self._gps, time_us):
+            fix = GpsFix.from_navigation(nav)
             vn, ve, vd = nav.gps_velocity_ned_m_s[0].tolist()
-            ground_speed = math.hypot(vn, ve)
-            cog = math.degrees(math.atan2(ve, vn)) % 360.0
             out.append(
                 mav.hil_gps_encode(
                     self.utc_start_us + time_us,
-                    3,
-                    round(float(nav.latitude_deg[0]) * 1e7),
-                    round(float(nav.longitude_deg[0]) * 1e7),
-                    round(float(nav.gps_altitude_m[0]) * 1000),
-                    round(GPS_EPH_M * 100),
-                    round(GPS_EPV_M * 100),
-                    min(round(ground_speed * 100), 65534),
+                    fix.fix_type,
+                    fix.lat_e7,
+                    fix.lon_e7,
+                    fix.alt_mm,
+                    fix.eph_cm,
+                    fix.epv_cm,
+                    fix.speed_cm_s,
                     _int16(vn * 100),
                     _int16(ve * 100),
                     _int16(vd * 100),
-                    round(cog * 100) % 36000 if ground_speed > 0.05 else 65535,
-                    12,
+                    fix.cog_cdeg,
+                    fix.satellites,
                 )
             )
         mag = nav.mag_gauss[0].tolist()

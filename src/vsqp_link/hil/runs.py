@@ -49,6 +49,7 @@ from vsqp_link.hil.protocol import (
     link_budget,
 )
 from vsqp_link.hil.px4 import PX4_LABEL, Px4FlightController, wait_for_heartbeat
+from vsqp_link.hil.served import ServedFlightController
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.kernels import load_all
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
@@ -209,6 +210,7 @@ def run_loopback(
     extra_sinks: Seq[Any] = (),
     stop: threading.Event | None = None,
     warn: Callable[[str], None] = lambda text: None,
+    gcs: str | None = None,
 ) -> SessionResult:
     """Fly every controller of the session in turn; Ctrl-C ends it with a readable log.
 
@@ -216,15 +218,36 @@ def run_loopback(
     ``error`` set; what was recorded before stays in the file.
 
     ``progress`` is called with ticks done as the runs go (total: ``len(controllers)
-    * sequence ticks``).
+    * sequence ticks``). ``gcs``, a MAVLink URL, shows the vehicle to a ground station
+    there (:class:`~vsqp_link.hil.served.ServedFlightController`).
     """
-    fc = LoopbackFlightController(session.airframe, session.controllers)
+    fc: FlightController = LoopbackFlightController(session.airframe, session.controllers)
     clock: Clock = (
         WallClock(spin_s=min(CLOCK_SPIN_S, session.spin_s))
         if session.realtime
         else SimulatedClock()
     )
-    return fly_session(session, fc, clock, "loopback", progress, extra_sinks, stop, warn=warn)
+    if gcs is None:
+        return fly_session(session, fc, clock, "loopback", progress, extra_sinks, stop, warn=warn)
+    link = open_link(gcs)
+    try:
+        fc = ServedFlightController(fc, session.airframe, link)
+        # the ground station is shown the GPS fix a flight controller would have
+        session = dataclasses.replace(
+            session, imu=dataclasses.replace(session.imu, navigation=True)
+        )
+        return fly_session(
+            session,
+            fc,
+            clock,
+            f"loopback, served on {gcs}",
+            progress,
+            extra_sinks,
+            stop,
+            warn=warn,
+        )
+    finally:
+        link.close()
 
 
 def _overrun(
