@@ -14,11 +14,13 @@ import pytest
 import typer
 
 from vsqp_link.cli import app, main
+from vsqp_link.hil.protocol import mavlink
 
 _DUMMY = {  # values for a command's required parameters, valid as the line is parsed
     "port": ["--port", "udpin:127.0.0.1:14999"],
     "file": ["x.toml"],
     "log": ["x.mcap"],
+    "source": ["x.tlog"],
     "output": ["-o", "out"],
     "name": ["NAME"],
     "value": ["1"],
@@ -180,9 +182,13 @@ def test_every_path_that_cannot_be_used_ends_in_one_line(command, name, capsys, 
         seq = str(Path(__file__).parent / "data" / "short-roll-step.toml")
         assert main(["hil", "-s", seq, "-c", "indi", "--out", str(log), "--json"]) == 0
         capsys.readouterr()
+    tlog = tmp_path / "small.tlog"  # one heartbeat after its receive time
+    heartbeat = mavlink.MAVLink(None, 1, 1).heartbeat_encode(2, 12, 0, 0, 4)
+    tlog.write_bytes((1).to_bytes(8, "big") + bytes(heartbeat.pack(mavlink.MAVLink(None, 1, 1))))
     dummy = {
         "file": [str(Path(__file__).parent / "data" / "short-roll-step.toml")],
         "log": [str(log)],
+        "source": [str(tlog)],
         "output": ["-o", str(tmp_path / "out")],
         # (param load reads its file before it opens the link)
         "port": ["--port", "udpout:127.0.0.1:9"],

@@ -1,7 +1,7 @@
 """The ``vsqp-link`` command line: parse, call, print.
 
 One module per command group, all on the one ``app`` of :mod:`vsqp_link.cli._common`
-(with the checks of options they share): ``hil``; ``mavlink`` (``fc``, ``param``,
+(with the checks of options they share): ``hil``; ``watch``; ``mavlink`` (``fc``, ``param``,
 ``arm``, ``disarm``); ``logs``; ``analyses`` (``coupling``, ``montecarlo``, ``study``,
 ``motor-test``); ``files`` (``airframe``, ``sequence``); ``bench``.
 
@@ -23,7 +23,7 @@ from vsqp_link.cli._common import LIVE_DEFAULT, _fail, app
 
 # isort: off
 # the command groups, imported for their commands, in the order the help lists them
-from vsqp_link.cli import hil, mavlink, analyses, bench, files, logs  # noqa: F401
+from vsqp_link.cli import hil, watch, mavlink, analyses, bench, files, logs  # noqa: F401
 
 # isort: on
 from vsqp_link.errors import VsqpLinkError

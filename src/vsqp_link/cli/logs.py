@@ -131,6 +131,30 @@ def logs_recover(
         out.print(f"dropped: {line}")
 
 
+@logs_app.command("import")
+def logs_import(
+    source: Annotated[Path, typer.Argument(help="A ground station's telemetry log (.tlog).")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="The MCAP to write.")],
+) -> None:
+    """A MAVProxy or QGroundControl telemetry log (.tlog) as an MCAP with the channels
+    `vsqp-link watch` records."""
+    from vsqp_link.logs.telemetry import import_tlog
+
+    if source.suffix.lower() != ".tlog":
+        raise ConfigError(
+            f"{source}: not a .tlog; logs import reads MAVLink telemetry logs (MAVProxy's, "
+            "QGroundControl's)"
+        )
+    if output.suffix != ".mcap":
+        raise ConfigError(f"-o {output}: the log is an MCAP file (name it .mcap)")
+    if output.resolve() == source.resolve():
+        raise ConfigError("--output must differ from the file imported")
+    with _progress(quiet=False) as bar:
+        task = bar.add_task(f"importing {source.name}", total=None)
+        frames = import_tlog(_existing(source), output, lambda n: bar.update(task, completed=n))
+    out.print(f"imported {frames:,} frames of {source} to {output}")
+
+
 @logs_app.command("analyze")
 def logs_analyze(
     log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],

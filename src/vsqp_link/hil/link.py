@@ -133,7 +133,7 @@ class _Network:
             )
         _pymavlink_print.quiet = True
         try:
-            self.conn = mavutil.mavlink_connection(url, source_system=255, dialect="common")
+            self.conn = mavutil.mavlink_connection(url, source_system=255, dialect="development")
         except (OSError, ValueError) as exc:
             reason = getattr(exc, "strerror", None) or str(exc)
             raise LinkError(f"cannot open {url}: {reason}") from None
@@ -221,6 +221,8 @@ class LinkStats:
     """Frames unsigned or wrongly signed while signing is on."""
     foreign: int = 0
     """Frames from a system id other than the peer's."""
+    unknown: int = 0
+    """Frames of messages the dialect lacks (left out unless kept)."""
 
 
 _yield: Callable[[], None] = getattr(os, "sched_yield", lambda: None)
@@ -247,6 +249,11 @@ class Link:
     spin_s : float
         How long a wait polls before it sleeps [s] (:meth:`wait_readable`); 0 sleeps at
         once.
+    dialect : module, optional
+        The pymavlink dialect frames are decoded with (the project's, by default).
+    keep_unknown : bool
+        Return frames of messages the dialect lacks too (``MAVLink_unknown``: the raw
+        frame, undecoded), instead of leaving them out.
     """
 
     def __init__(
@@ -259,8 +266,12 @@ class Link:
         signing_key: bytes | None = None,
         tap: Callable[[str, bytes, int], None] | None = None,
         spin_s: float = 0.0,
+        dialect: Any = None,
+        keep_unknown: bool = False,
     ) -> None:
         self.transport = transport
+        self.dialect = mavlink if dialect is None else dialect
+        self.keep_unknown = keep_unknown
         self.url = url
         self.spin_s = spin_s
         self._polling = True  # the last wait that found bytes took at most spin_s
@@ -268,7 +279,7 @@ class Link:
         self.tap = tap
         self.datagrams = url.startswith(("udpin:", "udpout:", "udp:"))
         self.stats = LinkStats()
-        self.mav = mavlink.MAVLink(None, system, component)
+        self.mav = self.dialect.MAVLink(None, system, component)
         self.mav.robust_parsing = True
         self._in_junk = False
         self.signed = signing_key is not None
@@ -385,14 +396,15 @@ class Link:
         mav = self.mav
         mav.buf = bytearray()
         mav.buf_index = 0
-        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.expected_length = self.dialect.HEADER_LEN_V1 + 2
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         msgs = self.mav.parse_buffer(data) or []
         good = []
         stats = self.stats
+        dialect = self.dialect
         for m in msgs:
-            if isinstance(m, mavlink.MAVLink_bad_data):
+            if isinstance(m, dialect.MAVLink_bad_data):
                 reason = str(m.reason)
                 junk = reason == "Bad prefix"  # bytes before a start: one run, once
                 zeros = junk and not any(m.data)  # a resync (see resync): no error
@@ -403,7 +415,8 @@ class Link:
                 self._in_junk = junk and not zeros
                 continue
             self._in_junk = False
-            if isinstance(m, mavlink.MAVLink_unknown):
+            if isinstance(m, dialect.MAVLink_unknown) and not self.keep_unknown:
+                stats.unknown += 1
                 continue
             if self.peer_system is not None and m.get_srcSystem() != self.peer_system:
                 stats.foreign += 1
@@ -425,6 +438,8 @@ def open_link(
     signing_key: bytes | None = None,
     tap: Callable[[str, bytes, int], None] | None = None,
     spin_s: float = 0.0,
+    dialect: Any = None,
+    keep_unknown: bool = False,
 ) -> Link:
     """Open ``url``: a pymavlink network URL or a serial port's path (``spin_s``:
     :class:`Link`'s).
@@ -444,7 +459,18 @@ def open_link(
             f"{url}: not a port; give a serial device (/dev/ttyACM0) or a pymavlink URL "
             "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT)"
         )
-    return Link(transport, url, system, component, peer_system, signing_key, tap, spin_s)
+    return Link(
+        transport,
+        url,
+        system,
+        component,
+        peer_system,
+        signing_key,
+        tap,
+        spin_s,
+        dialect,
+        keep_unknown,
+    )
 
 
 def check_url(url: str) -> None:
