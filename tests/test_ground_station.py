@@ -499,3 +499,45 @@ def test_mavproxy_counts_no_loss_finds_no_mission_and_reads_the_parameters(tmp_p
     assert bridge.returncode == 130 and "interrupted" in err, err  # Ctrl-C, as a user stops it
     assert int(link.group(1)) > 50 and int(link.group(2)) == 0, link.group(0)
     assert not any("FTP" in line for line in lines), "".join(lines)
+
+
+@pytest.mark.realtime
+def test_the_loopback_is_served_to_a_ground_station_that_may_look_but_not_fly(tmp_path):
+    from vsqp_link.hil.link import open_link
+
+    gcs_port = free_udp_port()
+    station = open_link(f"udpin:127.0.0.1:{gcs_port}")
+    bridge = _bridge(tmp_path, 0, f"udpout:127.0.0.1:{gcs_port}")
+    got: list = []
+
+    def until(what, timeout: float = 120.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            assert bridge.poll() is None, bridge.stderr.read()
+            for m in station.poll(0.1):
+                got.append(m)
+                if what(m):
+                    return m
+        raise AssertionError(f"no answer in {timeout} s: {Counter(m.get_type() for m in got)}")
+
+    try:
+        until(lambda m: m.get_type() == "HEARTBEAT")
+        mav = station.mav
+        station.send(mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, *[0] * 7))
+        ack = until(lambda m: m.get_type() == "COMMAND_ACK")
+        assert (ack.command, ack.result) == (M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_RESULT_DENIED)
+        request = (M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        station.send(mav.command_long_encode(1, 1, *request, *[0] * 6))
+        until(lambda m: m.get_type() == "AUTOPILOT_VERSION")
+        station.send(mav.param_request_list_encode(1, 1))
+        until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == m.param_count - 1)
+        station.send(mav.param_set_encode(1, 1, b"VSQP_LAW", 2.0, M.MAV_PARAM_TYPE_REAL32))
+        kept = until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "VSQP_LAW")
+        assert kept.param_value == 1.0  # the run's law holds
+        until(lambda m: m.get_type() == "GPS_RAW_INT" and m.fix_type == 3)
+        mode = until(lambda m: m.get_type() == "CURRENT_MODE")
+        assert mode.custom_mode == 1  # ANDI
+    finally:
+        err = _stop(bridge)
+        station.close()
+    assert bridge.returncode == 130 and "interrupted" in err, err

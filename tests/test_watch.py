@@ -376,3 +376,56 @@ def test_mavproxys_tlog_imports_to_what_watch_records_of_the_same_link(tmp_path)
         assert sa[topic] == sb[topic], topic
     vehicle_topics = {f"/mavlink/{f['name']}" for f in from_vehicle}
     assert vehicle_topics <= set(sb), vehicle_topics - set(sb)
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+@pytest.mark.skipif(
+    not (INTEROP / "node_modules" / "@foxglove" / "ws-protocol").is_dir(),
+    reason="@foxglove/ws-protocol is not installed (npm install --prefix tests/interop)",
+)
+@pytest.mark.interop
+@pytest.mark.realtime
+def test_watch_live_streams_what_it_records_to_foxgloves_client(tmp_path):
+    fc_port, gcs_port = free_udp_port(), free_udp_port()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        live_port = s.getsockname()[1]
+    log = tmp_path / "watch.mcap"
+    topics = "/mavlink/ATTITUDE,/mavlink/HEARTBEAT"
+    client = subprocess.Popen(
+        ["node", str(INTEROP / "live_client.mjs"), f"ws://127.0.0.1:{live_port}", topics, "120"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    watch = _vsqp(
+        "watch",
+        "--port",
+        f"udpin:127.0.0.1:{gcs_port}",
+        "--out",
+        str(log),
+        "--live",
+        f"127.0.0.1:{live_port}",
+    )
+    with fc_process(f"udpin:127.0.0.1:{fc_port}", idle_exit=30.0):
+        watch.wait_for(r"listening on")
+        bridge = _bridge(tmp_path, fc_port, gcs_port)
+        try:
+            watch.wait_for(r"showing vehicle 1:1")
+            _wait_for_messages(log, watch, 400)
+            assert watch.interrupt() == 0, "".join(watch.lines)
+        finally:
+            bridge.interrupt()
+    out, err = client.communicate(timeout=60)
+    assert client.returncode == 0, err
+    live = json.loads(out)
+    advertised = {c["topic"]: c for c in live["channels"]}
+    assert advertised["/mavlink/ATTITUDE"]["schemaName"] == "mavlink.ATTITUDE"
+    logged = {}
+    for t, body in _read(log)["/mavlink/ATTITUDE"]:
+        logged.setdefault(t, []).append(body)
+    streamed = [m for m in live["messages"] if m["topic"] == "/mavlink/ATTITUDE"]
+    assert len(streamed) >= 20
+    for m in streamed:  # each as recorded, at its log time (JSON: 0.0 comes as 0)
+        assert m["body"] in logged[int(m["log_time_ns"])]
+    assert any(m["topic"] == "/mavlink/HEARTBEAT" for m in live["messages"])
