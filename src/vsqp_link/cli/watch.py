@@ -38,6 +38,16 @@ _SENSORS = (
 )
 
 
+_ESTIMATES = (  # ESTIMATOR_STATUS_FLAGS a vehicle that holds its position has
+    ("attitude", 1),
+    ("horizontal velocity", 2),
+    ("vertical velocity", 4),
+    ("horizontal position", 8),
+    ("vertical position", 32),
+)
+_ESTIMATOR_FAULTS = (("GPS glitch", 1024), ("accelerometer error", 2048))
+
+
 def _deg(rad: float) -> str:
     return f"{math.degrees(rad):+7.2f}°"
 
@@ -117,8 +127,15 @@ def _rows(w: Any) -> list[tuple[str, str]]:  # noqa: C901  (one row a subsystem)
         ]
         rows.append(("health", "unhealthy: " + ", ".join(bad) if bad else "every sensor healthy"))
     if "ESTIMATOR_STATUS" in last:
-        e = last["ESTIMATOR_STATUS"]
-        rows.append(("estimator", f"flags 0x{e.flags:04x}"))
+        flags = last["ESTIMATOR_STATUS"].flags
+        missing = [name for name, bit in _ESTIMATES if not flags & bit]
+        faults = [name for name, bit in _ESTIMATOR_FAULTS if flags & bit]
+        text = (
+            "attitude, velocity and position estimated"
+            if not missing
+            else ("no " + ", ".join(missing))
+        )
+        rows.append(("estimator", text + ("; " + ", ".join(faults) if faults else "")))
     rows.append(("link", f"{traffic}, lost {v.lost:,} of its {v.frames + v.lost:,}"))
     if heard:
         rows.append(("also heard", heard))
