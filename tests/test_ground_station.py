@@ -541,3 +541,23 @@ def test_the_loopback_is_served_to_a_ground_station_that_may_look_but_not_fly(tm
         err = _stop(bridge)
         station.close()
     assert bridge.returncode == 130 and "interrupted" in err, err
+
+
+def test_a_view_that_cannot_be_encoded_is_not_sent_and_nothing_dies():
+    sent = Sent()
+    tel = Telemetry(sent.mav, sent, MODES)
+    nan = float("nan")
+    tel.update(_view(0, q=(nan, 0.0, 0.0, 0.0), pos=(nan, 0.0, -10.0)))
+    assert tel.unsent > 0 and "GLOBAL_POSITION_INT" not in {m.get_type() for m in sent}
+    _fly(tel, 2.0, start_us=1_000_000)  # finite again: home is taken, all goes out
+    assert {m.get_type() for m in sent} >= {"GLOBAL_POSITION_INT", "HOME_POSITION"}
+
+
+def test_a_request_with_non_finite_parameters_is_denied():
+    sent = Sent()
+    tel = Telemetry(sent.mav, sent, MODES)
+    tel.update(_view(0))
+    nan = float("nan")
+    for command in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_SET_MESSAGE_INTERVAL):
+        assert tel.handle(_request(command, nan, nan), True)
+        assert sent.of("COMMAND_ACK")[-1].result == M.MAV_RESULT_DENIED

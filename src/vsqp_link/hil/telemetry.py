@@ -186,6 +186,7 @@ class Telemetry:
         self._modes_seq = 0
         self._last_mode: int | None = None
         self.sent = 0
+        self.unsent = 0
 
     # -- the streams ----------------------------------------------------------------------
     def tick(self, time_us: int, custom_mode: int) -> None:
@@ -201,24 +202,35 @@ class Telemetry:
     def update(self, view: VehicleView) -> None:
         """Take the vehicle's view at ``view.time_us``; send what falls due then."""
         self.view = view
-        if self._home is None:
+        if self._home is None and np.all(np.isfinite(view.position_ned_m)):
             # home where the flight controller first knew its position (PX4 sets it
             # at arming; this vehicle takes off from where it starts)
             self._home_ned = tuple(float(v) for v in view.position_ned_m)  # type: ignore[assignment]
             lat, lon, alt = geodetic(np.asarray([view.position_ned_m], dtype=float))
             self._home = (float(lat[0]), float(lon[0]), float(alt[0]))
         if self._last_mode is not None and view.custom_mode != self._last_mode:
-            self._send(self._message(M.MAVLINK_MSG_ID_CURRENT_MODE))  # at once, as PX4
+            self._send_message(M.MAVLINK_MSG_ID_CURRENT_MODE)  # at once, as PX4
         self._last_mode = view.custom_mode
         next_due = math.inf
         for mid, stream in self.streams.items():
             if stream.interval_us <= 0:
                 continue
             if SensorMessages._due(stream.schedule, view.time_us):
-                self._send(self._message(mid))
-                self.sent += 1
+                self._send_message(mid)
             next_due = min(next_due, stream.schedule[1])
         self._next_due = next_due
+
+    def _send_message(self, mid: int) -> None:
+        """Send message ``mid`` of the view; one whose values cannot be encoded (a
+        non-finite estimate, out of its integer field's range) is not sent, counted in
+        :attr:`unsent`."""
+        try:
+            msg = self._message(mid)
+        except (ValueError, OverflowError):
+            self.unsent += 1
+            return
+        self._send(msg)
+        self.sent += 1
 
     def set_interval(self, message_id: int, interval_us: float) -> bool:
         """``MAV_CMD_SET_MESSAGE_INTERVAL``: ``interval_us`` > 0, -1 off, 0 the default;
@@ -313,6 +325,13 @@ class Telemetry:
         )
 
     def _command(self, msg: Any) -> bool:
+        try:
+            return self._answer(msg)
+        except (ValueError, OverflowError):  # a parameter no number can be made of
+            self._ack(msg, M.MAV_RESULT_DENIED)
+            return True
+
+    def _answer(self, msg: Any) -> bool:
         command = msg.command
         if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             ok = self.set_interval(int(msg.param1), float(msg.param2))
@@ -336,12 +355,12 @@ class Telemetry:
                     self._ack(msg, M.MAV_RESULT_TEMPORARILY_REJECTED)  # nothing known yet
                     return True
                 self._ack(msg, M.MAV_RESULT_ACCEPTED)
-                self._send(self._message(mid))
+                self._send_message(mid)
             else:
                 self._ack(msg, M.MAV_RESULT_UNSUPPORTED)
         elif command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(msg, M.MAV_RESULT_ACCEPTED)
-            self._send(self._message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
+            self._send_message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         else:
             return False
         return True
@@ -370,7 +389,12 @@ class Telemetry:
                 self.uid,
             )
         v = self.view
-        assert v is not None and self._home is not None
+        assert v is not None
+        if self._home is None and mid in (
+            M.MAVLINK_MSG_ID_HOME_POSITION,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        ):
+            raise ValueError("no home yet: no finite position known")
         ms = (v.time_us // 1000) & 0xFFFFFFFF
         if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
             return mav.sys_status_encode(
@@ -423,6 +447,7 @@ class Telemetry:
                 g.satellites,
             )
         if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
+            assert self._home is not None
             home_lat, home_lon, home_alt = self._home
             x, y, z = self._home_ned
             return mav.home_position_encode(
