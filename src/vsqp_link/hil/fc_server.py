@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
@@ -36,6 +37,7 @@ from vsqp_link.control import (
     FilterForm,
     PipelineConfig,
 )
+from vsqp_link.errors import VsqpLinkError
 from vsqp_link.hil.link import ConnectionClosed, Link
 from vsqp_link.hil.protocol import (
     ARMED,
@@ -43,6 +45,7 @@ from vsqp_link.hil.protocol import (
     LAW_NAMES,
     GpsFix,
     decode_reference,
+    frame_problem,
     mavlink,
     mode_law,
     reference_ack,
@@ -81,11 +84,21 @@ _ALLOCS = (Allocation.PINV, Allocation.WLS)
 
 
 class FcParameters:
-    """The parameters as values, and the controller settings they stand for."""
+    """The parameters as values, and the controller settings they stand for.
 
-    def __init__(self, config: ControllerConfig) -> None:
+    ``check``, when given, is tried on the settings a new value would give (a
+    controller built from them): a value it refuses is not taken (a cut-off above the
+    laws' Nyquist frequency, say), so no later packet finds the laws unbuildable.
+    """
+
+    def __init__(
+        self,
+        config: ControllerConfig,
+        check: Callable[[ControllerConfig], object] | None = None,
+    ) -> None:
         law = config.law
         self.base = config
+        self._check = check
         self.values: dict[str, float] = {
             "VSQP_LAW": float(LAW_MODES[law.kind]),
             "VSQP_FILT": float(_FORMS.index(law.pipeline.form)),
@@ -106,7 +119,13 @@ class FcParameters:
             return f"{name} must be one of {', '.join(f'{c:g}' for c in spec.choices)}"
         if spec.minimum is not None and value < spec.minimum:
             return f"{name} must be at least {spec.minimum:g}"
-        self.values[name] = float(value)
+        old, self.values[name] = self.values[name], float(value)
+        if self._check is not None:
+            try:
+                self._check(self.config())
+            except (ValueError, VsqpLinkError) as exc:
+                self.values[name] = old
+                return f"{name} {value:g}: {exc}"
         return None
 
     @property
@@ -160,7 +179,9 @@ class FlightControllerServer:
     ) -> None:
         self.link = link
         self.airframe = airframe
-        self.params = FcParameters(config or ControllerConfig())
+        self.params = FcParameters(
+            config or ControllerConfig(), check=lambda c: Controller(airframe, c)
+        )
         self.idle_exit_s = idle_exit_s
         self.stop = stop or threading.Event()
         self._now = now
@@ -182,6 +203,11 @@ class FlightControllerServer:
         self.incomplete = 0
         """Sensor packets left unanswered for want of their tick's state."""
         self.closed_by_peer = False
+        self.dropped: Counter[str] = Counter()
+        """Frames dropped for a value no flight controller should take, by message."""
+        self.stale: Counter[str] = Counter()
+        """Frames older than what they would replace (duplicated, reordered), by message."""
+        self._reference_us = -1
         self._off_rate = 0  # consecutive packets at a step other than the laws' period
         self._rate_warned = False
         self._signature_warned = False
@@ -281,6 +307,17 @@ class FlightControllerServer:
         return ts in (0, self.link.mav.srcSystem) and tc in (0, self.link.mav.srcComponent)
 
     # -- handling -----------------------------------------------------------------------
+    def _drop(self, name: str, why: str, stale: bool = False) -> None:
+        """A frame not taken: counted by message; the first of each kind said once."""
+        counts = self.stale if stale else self.dropped
+        counts[name] += 1
+        if counts[name] == 1 and self._warn is not None:
+            what = "stale" if stale else "bad"
+            self._warn(
+                f"dropped a {what} {name} ({why}); every such frame is dropped and counted, "
+                "and the last good values fly"
+            )
+
     def handle(self, msg: Any) -> None:
         """Act on one frame."""
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -288,21 +325,37 @@ class FlightControllerServer:
             self.peers.add(peer)
             self._heartbeat()  # who we are, at once: the bridge tells its dialect by it
         name = msg.get_type()
+        why = frame_problem(msg)
+        if why is not None:
+            self._drop(name, why)
+            return
         if name == "HIL_SENSOR":
             self._sensor(msg)
         elif name == "ATTITUDE_QUATERNION":
+            if self._attitude_ms is not None and msg.time_boot_ms < self._attitude_ms:
+                self._drop(name, "older than the state held", stale=True)
+                return
             self._attitude = np.array([[msg.q1, msg.q2, msg.q3, msg.q4]])
             self._attitude_ms = msg.time_boot_ms
         elif name == "LOCAL_POSITION_NED":
+            if self._position_ms is not None and msg.time_boot_ms < self._position_ms:
+                self._drop(name, "older than the state held", stale=True)
+                return
             self._position = np.array([[msg.x, msg.y, msg.z]])
             self._velocity = np.array([[msg.vx, msg.vy, msg.vz]])
             self._position_ms = msg.time_boot_ms
         elif name == "DEBUG_FLOAT_ARRAY":
             ref = decode_reference(msg)
-            if ref is not None:
-                self.reference = ref
-                # every copy: a lost acknowledgement is made good by the next one
-                self.link.send(reference_ack(self.link.mav, msg))
+            if ref is None:
+                return
+            if msg.time_usec < self._reference_us:
+                # a copy of an older reference, late (duplicated, reordered): the newer
+                # one holds
+                self._drop(name, "a reference older than the one held", stale=True)
+                return
+            self.reference, self._reference_us = ref, int(msg.time_usec)
+            # every copy: a lost acknowledgement is made good by the next one
+            self.link.send(reference_ack(self.link.mav, msg))
         elif name == "HIL_GPS":
             self._gps = GpsFix.from_hil_gps(msg)
         elif self.telemetry.handle(msg, self._for_us(msg)):
@@ -321,9 +374,23 @@ class FlightControllerServer:
                 self.link.send(self._param_value(pname))
         elif name == "PARAM_SET" and self._for_us(msg):
             pname = text(msg.param_id)
-            if self.params.set(pname, float(msg.param_value)) is None:
+            refused = self.params.set(pname, float(msg.param_value))
+            if refused is None:
                 self.controller = None  # new settings from the next packet on
                 self._event(f"parameter {pname} set to {float(msg.param_value):g}")
+            elif pname in self.params.values:
+                # the old value is echoed (as PX4 does), and why in PARAM_ERROR
+                self._event(f"parameter {refused}: refused", LogLevel.WARNING)
+                index = [p.name for p in PARAMETERS].index(pname)
+                self.link.send(
+                    self.link.mav.param_error_encode(
+                        msg.get_srcSystem(),
+                        msg.get_srcComponent(),
+                        pname.encode(),
+                        index,
+                        mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+                    )
+                )
             if pname in self.params.values:
                 self.link.send(self._param_value(pname))
 
@@ -335,8 +402,9 @@ class FlightControllerServer:
                 return
             self.params.set("VSQP_LAW", float(LAW_MODES[kind]))
             self.controller = None
-            self.reference = self.hover
+            self.reference, self._reference_us = self.hover, -1
             self._last_time_us = None
+            self._attitude_ms = self._position_ms = None  # a new run's clock starts again
             self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
             self._event(f"law {kind.value} selected")
         elif msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:

@@ -63,6 +63,7 @@ __all__ = [
     "LinkRates",
     "SensorMessages",
     "decode_reference",
+    "frame_problem",
     "decode_reference_ack",
     "reference_ack",
     "link_budget",
@@ -391,6 +392,68 @@ def text(value: str | bytes) -> str:
     if isinstance(value, bytes):
         value = value.decode(errors="replace")
     return str(value).rstrip("\x00")
+
+
+# -- what a frame may hold ------------------------------------------------------------
+ACCEL_LIMIT_M_S2 = 2000.0
+"""|specific force| an IMU sample may claim (about 200 g) [m/s^2]."""
+GYRO_LIMIT_RAD_S = 100.0
+"""|body rate| (about 5,700 deg/s) [rad/s]."""
+POSITION_LIMIT_M = 1e7
+VELOCITY_LIMIT_M_S = 1e4
+REFERENCE_LIMIT = 1e6
+"""|value| of a reference's demand, SI units."""
+
+
+def _within(limit: float, *values: float) -> bool:
+    # (a chained comparison is False for NaN and for +-inf)
+    return all(-limit < v < limit for v in values)
+
+
+def frame_problem(msg: mavlink.MAVLink_message) -> str | None:
+    """Why ``msg`` must be dropped before its values are used (a non-finite or
+    out-of-range field), or None. Covers every message either end of the HIL link
+    takes values from; others pass."""
+    name = msg.get_type()
+    if name == "HIL_SENSOR":
+        if not _within(ACCEL_LIMIT_M_S2, msg.xacc, msg.yacc, msg.zacc):
+            return f"accelerations ({msg.xacc}, {msg.yacc}, {msg.zacc}) m/s^2"
+        if not _within(GYRO_LIMIT_RAD_S, msg.xgyro, msg.ygyro, msg.zgyro):
+            return f"rates ({msg.xgyro}, {msg.ygyro}, {msg.zgyro}) rad/s"
+        if not _within(1e4, msg.xmag, msg.ymag, msg.zmag, msg.temperature):
+            return "magnetometer or temperature not finite"
+        if not (0 <= msg.abs_pressure < 1e4 and -1e5 < msg.pressure_alt < 1e5):
+            return f"pressure {msg.abs_pressure} hPa, altitude {msg.pressure_alt} m"
+    elif name == "ATTITUDE_QUATERNION":
+        q = (msg.q1, msg.q2, msg.q3, msg.q4)
+        if not _within(1.5, *q) or not 0.9 < math.fsum(c * c for c in q) < 1.1:
+            return f"quaternion {q} (not a unit quaternion)"
+        if not _within(GYRO_LIMIT_RAD_S, msg.rollspeed, msg.pitchspeed, msg.yawspeed):
+            return "rates out of range"
+    elif name == "LOCAL_POSITION_NED":
+        if not _within(POSITION_LIMIT_M, msg.x, msg.y, msg.z):
+            return f"position ({msg.x}, {msg.y}, {msg.z}) m"
+        if not _within(VELOCITY_LIMIT_M_S, msg.vx, msg.vy, msg.vz):
+            return f"velocity ({msg.vx}, {msg.vy}, {msg.vz}) m/s"
+    elif name == "HIL_GPS":
+        if not (-90e7 <= msg.lat <= 90e7 and -180e7 <= msg.lon <= 180e7):
+            return f"latitude {msg.lat}, longitude {msg.lon} (1e-7 deg)"
+    elif name == "DEBUG_FLOAT_ARRAY" and text(msg.name) == REFERENCE_NAME:
+        data = list(msg.data)
+        if not _within(REFERENCE_LIMIT, *data[:4], *data[5:11]):
+            return "a demand not finite or beyond 1e6"
+        if not (0 <= data[4] < 1024 and data[4] == int(data[4])):
+            return f"mask {data[4]} (an integer 0..1023)"
+    elif name in ("COMMAND_LONG", "COMMAND_INT"):
+        if msg.command in (
+            mavlink.MAV_CMD_DO_SET_MODE,
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+        ) and not _within(1e9, msg.param1, msg.param2):
+            return f"parameters {msg.param1}, {msg.param2}"
+    elif name == "PARAM_SET":
+        if not math.isfinite(msg.param_value):
+            return f"value {msg.param_value}"
+    return None
 
 
 def decode_reference(msg: mavlink.MAVLink_debug_float_array_message) -> Reference | None:

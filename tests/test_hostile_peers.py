@@ -1,0 +1,183 @@
+"""A peer that lies: every value from the link is checked before it is used
+(``hil/protocol.py`` ``frame_problem``); ``vsqp-link fc`` drops a bad or stale frame,
+counts it, and flies on its last good inputs, never poisoned by one frame."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hil_peer import link_pair
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from vsqp_link.airframe import default_airframe
+from vsqp_link.control import ControllerKind
+from vsqp_link.hil.fc_server import FlightControllerServer
+from vsqp_link.hil.protocol import LAW_MODES, REFERENCE_NAME, mavlink
+
+M = mavlink
+HOSTILE = [math.nan, math.inf, -math.inf, 1e30, -1e30]
+
+
+class Peer:
+    """The bridge's end of a link to an in-process ``FlightControllerServer``."""
+
+    def __init__(self) -> None:
+        self.bridge, fc_link = link_pair()
+        self.warnings: list[str] = []
+        self.fc = FlightControllerServer(fc_link, default_airframe(), warn=self.warnings.append)
+        self.mav = self.bridge.mav
+        self.t_us = 0
+        self.answers: list = []
+        self.send(self.command(M.MAV_CMD_DO_SET_MODE, 1, LAW_MODES[ControllerKind.ANDI]))
+        self.send(self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+
+    def command(self, command: int, *params: float):
+        p = [*params, *[0.0] * (7 - len(params))]
+        return self.mav.command_long_encode(1, 1, command, 0, *p)
+
+    def send(self, *msgs) -> list:
+        """Frames to the flight controller, handled there; its replies."""
+        for m in msgs:
+            self.bridge.send(m)
+        for m in self.fc.link.poll(0.2):
+            self.fc.handle(m)
+        got = self.bridge.poll(0.2)
+        self.answers += [m for m in got if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+        return got
+
+    def tick_frames(self, **bad):
+        """One tick's state and sensor packet (hover at 10 m), fields replaced by ``bad``."""
+        self.t_us += 2000
+        ms = self.t_us // 1000
+        q = self.mav.attitude_quaternion_encode(ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        pos = self.mav.local_position_ned_encode(ms, 0.0, 0.0, -10.0, 0.0, 0.0, 0.0)
+        sensor = self.mav.hil_sensor_encode(
+            self.t_us,
+            0.0,
+            0.0,
+            -9.81,
+            0.0,
+            0.0,
+            0.0,
+            0.2,
+            0.0,
+            0.4,
+            1012.0,
+            0.0,
+            10.0,
+            20.0,
+            0x1FFF,
+            0,
+        )
+        for m in (q, pos, sensor):
+            for field, value in bad.get(m.get_type(), {}).items():
+                if isinstance(getattr(m, field), list):
+                    getattr(m, field)[0] = value
+                else:
+                    setattr(m, field, value)
+        return [q, pos, sensor]
+
+    def tick(self, **bad) -> None:
+        self.send(*self.tick_frames(**bad))
+
+    def reference(self, t_us: int, values, mask: float = 1.0):
+        data = [*values, mask, *[0.0] * 6, *[0.0] * 47]
+        return self.mav.debug_float_array_encode(t_us, REFERENCE_NAME.encode(), 1, data)
+
+
+def _finite(answers) -> bool:
+    return all(math.isfinite(c) for a in answers for c in a.controls)
+
+
+def test_one_bad_frame_of_each_kind_is_dropped_and_the_flight_controller_flies_on():
+    peer = Peer()
+    for _ in range(5):
+        peer.tick()
+    good = len(peer.answers)
+    assert good == 5 and _finite(peer.answers)
+    cases = [
+        {"HIL_SENSOR": {"xacc": math.nan}},
+        {"HIL_SENSOR": {"zgyro": math.inf}},
+        {"HIL_SENSOR": {"abs_pressure": -1e30}},
+        {"ATTITUDE_QUATERNION": {"q1": math.nan}},
+        {"ATTITUDE_QUATERNION": {"q2": 3.0}},  # not a unit quaternion
+        {"LOCAL_POSITION_NED": {"z": math.inf}},
+        {"LOCAL_POSITION_NED": {"vx": 1e30}},
+    ]
+    for bad in cases:
+        peer.tick(**bad)
+    for value in HOSTILE:
+        peer.send(peer.reference(peer.t_us, [value, 0.0, 0.0, 0.0]))
+        peer.send(peer.reference(peer.t_us, [0.0, 0.0, 0.0, 0.0], mask=value))
+        peer.send(peer.command(M.MAV_CMD_DO_SET_MODE, 1, value))
+    for _ in range(20):
+        peer.tick()
+    assert _finite(peer.answers)
+    # a tick whose sensor packet was bad is not answered; one whose state was bad is
+    # not either (no state of its tick); the rest are
+    assert len(peer.answers) == good + 20
+    dropped = peer.fc.dropped
+    assert dropped["HIL_SENSOR"] == 3 and dropped["ATTITUDE_QUATERNION"] == 2
+    assert dropped["LOCAL_POSITION_NED"] == 2
+    assert dropped["DEBUG_FLOAT_ARRAY"] == 2 * len(HOSTILE)
+    assert dropped["COMMAND_LONG"] == len(HOSTILE)
+    # each kind said once
+    assert len([w for w in peer.warnings if w.startswith("dropped a bad HIL_SENSOR")]) == 1
+    assert peer.fc.params.kind is ControllerKind.ANDI  # no mode taken from a NaN
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    kind=st.sampled_from(["HIL_SENSOR", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]),
+    index=st.integers(0, 12),
+    value=st.sampled_from(HOSTILE),
+)
+def test_any_float_field_of_any_frame_the_fc_reads_can_be_hostile(kind, index, value):
+    peer = Peer()
+    peer.tick()
+    frames = peer.tick_frames()
+    msg = next(m for m in frames if m.get_type() == kind)
+    lengths = dict(zip(msg.ordered_fieldnames, msg.array_lengths, strict=True))
+    floats = [
+        f
+        for f, t in zip(msg.fieldnames, msg.fieldtypes, strict=True)
+        if t == "float" and not lengths.get(f)
+    ]
+    field = floats[index % len(floats)]
+    peer.send(*peer.tick_frames(**{kind: {field: value}}))
+    for _ in range(3):
+        peer.tick()
+    assert _finite(peer.answers) and len(peer.answers) >= 4
+    # out of range or not finite: dropped, or harmless where the field is not read
+    assert sum(peer.fc.dropped.values()) <= 1
+
+
+def test_a_late_copy_of_an_older_reference_does_not_take_the_place_of_the_newer():
+    peer = Peer()
+    old = peer.reference(2000, [0.0, 0.0, 0.0, 1.0])
+    new = peer.reference(4000, [0.0, 0.0, 0.0, 2.0])
+    acks = [m for m in peer.send(old, new) if m.get_type() == "NAMED_VALUE_INT"]
+    assert len(acks) == 2
+    late = [m for m in peer.send(old) if m.get_type() == "NAMED_VALUE_INT"]
+    assert late == []  # not acknowledged: it is not held
+    assert peer.fc.reference.values[3] == 2.0 and peer.fc.stale["DEBUG_FLOAT_ARRAY"] == 1
+    # the same reference again is acknowledged again (a lost acknowledgement)
+    assert [m.get_type() for m in peer.send(new)] == ["NAMED_VALUE_INT"]
+
+
+def test_a_parameter_the_laws_cannot_take_is_refused_with_the_old_value_echoed():
+    peer = Peer()
+    got = peer.send(peer.mav.param_set_encode(1, 1, b"VSQP_CUTOFF", 300.0, 9))
+    error = next(m for m in got if m.get_type() == "PARAM_ERROR")
+    assert error.error == M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
+    value = next(m for m in got if m.get_type() == "PARAM_VALUE")
+    assert value.param_value == pytest.approx(20.0)  # kept
+    for _ in range(3):
+        peer.tick()
+    assert len(peer.answers) == 3 and _finite(peer.answers)  # the laws still build
+    got = peer.send(peer.mav.param_set_encode(1, 1, b"VSQP_CUTOFF", math.nan, 9))
+    assert not [m for m in got if m.get_type() == "PARAM_VALUE"]  # dropped: not finite
+    assert np.isclose(peer.fc.params.values["VSQP_CUTOFF"], 20.0)
