@@ -4,7 +4,9 @@ nothing it is given."""
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import re
 import signal
 import socket
@@ -448,6 +450,14 @@ def test_mavproxy_counts_no_loss_finds_no_mission_and_reads_the_parameters(tmp_p
     port, gcs_port = free_udp_port(), free_udp_port()
     cmd = [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{gcs_port}"]
     cmd += ["--nowait", f"--state-basedir={tmp_path / 'mavproxy'}"]
+    # pymavlink names a custom mode by vehicle type, from ArduPilot's tables unless its
+    # user's map says otherwise (docs/ground-station.md): the map of this vehicle's laws
+    home = tmp_path / "home"
+    (home / ".pymavlink").mkdir(parents=True)
+    names = {str(m.custom_mode): m.name for m in MODES}
+    (home / ".pymavlink" / "custom_mode_map.json").write_text(
+        json.dumps({str(M.MAV_TYPE_QUADROTOR): names})
+    )
     proxy = subprocess.Popen(
         cmd,
         stdin=subprocess.PIPE,
@@ -455,6 +465,7 @@ def test_mavproxy_counts_no_loss_finds_no_mission_and_reads_the_parameters(tmp_p
         stderr=subprocess.STDOUT,
         text=True,
         cwd=tmp_path,
+        env={**os.environ, "HOME": str(home)},
     )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proxy.stdout), daemon=True)
@@ -481,6 +492,7 @@ def test_mavproxy_counts_no_loss_finds_no_mission_and_reads_the_parameters(tmp_p
             bridge = _bridge(tmp_path, port, f"udpout:127.0.0.1:{gcs_port}")
             try:
                 wait_for(r"online system 1")
+                wait_for(r"Mode ANDI")  # the law flown, named
                 wait_for(r"Received 6 parameters")  # by the parameter protocol (no FTP)
                 say("wp list")
                 wait_for(r"Requesting 0 waypoints")
