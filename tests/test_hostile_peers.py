@@ -4,11 +4,15 @@ counts it, and flies on its last good inputs, never poisoned by one frame."""
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
-from hil_peer import link_pair
+from hil_peer import PtyCable, fc_process, free_tcp_port, free_udp_port, link_pair
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -16,6 +20,8 @@ from vsqp_link.airframe import default_airframe
 from vsqp_link.control import ControllerKind
 from vsqp_link.hil.fc_server import FlightControllerServer
 from vsqp_link.hil.protocol import LAW_MODES, REFERENCE_NAME, mavlink
+from vsqp_link.logs.integrity import check
+from vsqp_link.logs.reader import read_topic
 
 M = mavlink
 HOSTILE = [math.nan, math.inf, -math.inf, 1e30, -1e30]
@@ -181,3 +187,75 @@ def test_a_parameter_the_laws_cannot_take_is_refused_with_the_old_value_echoed()
     got = peer.send(peer.mav.param_set_encode(1, 1, b"VSQP_CUTOFF", math.nan, 9))
     assert not [m for m in got if m.get_type() == "PARAM_VALUE"]  # dropped: not finite
     assert np.isclose(peer.fc.params.values["VSQP_CUTOFF"], 20.0)
+
+
+# -- a flight controller that goes away -------------------------------------------------
+_LONG_HOVER = """\
+name = "long-hover"
+description = "A hover longer than any wait of these tests."
+lead = "0 s"
+rest = "0 s"
+
+[[segments]]
+kind = "hold"
+duration = "600 s"
+"""
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("transport", ["udp", "tcp", "pty"])
+def test_a_flight_controller_that_dies_mid_run_ends_it_with_what_was_flown(tmp_path, transport):
+    plan = tmp_path / "hover.toml"
+    plan.write_text(_LONG_HOVER)
+    log = tmp_path / "run.mcap"
+    cable = None
+    if transport == "udp":
+        port = free_udp_port()
+        fc_url, bridge_url = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
+    elif transport == "tcp":
+        port = free_tcp_port()
+        fc_url, bridge_url = f"tcp:127.0.0.1:{port}", f"tcpin:127.0.0.1:{port}"
+    else:
+        cable = PtyCable()
+        fc_url, bridge_url = cable.a, cable.b
+    cmd = [sys.executable, "-m", "vsqp_link", "hil", "--sequence", str(plan), "-c", "andi"]
+    cmd += ["--port", bridge_url, "--realtime", "--json", "--out", str(log), "--yes"]
+    bridge = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        with fc_process(fc_url, idle_exit=60.0) as fc:
+            _wait_for_messages(log, bridge, 2000)
+            fc.kill()  # mid-flight, as a crash does
+            fc.wait()
+            if cable is not None:
+                cable.close()  # and the device with it (an unplugged cable)
+            out, err = bridge.communicate(timeout=120)
+    finally:
+        if bridge.poll() is None:
+            bridge.kill()
+            bridge.communicate()
+        if cable is not None:
+            cable.close()
+    assert bridge.returncode == 4, err
+    lines = [line for line in err.splitlines() if line.startswith("vsqp-link: error:")]
+    assert len(lines) == 1 and ("went silent" in lines[0] or "went away" in lines[0]), err
+    assert "Traceback" not in err
+    doc = json.loads(out)
+    (run,) = doc["runs"]
+    assert run["ended"] == "lost" and doc["lost"] in lines[0]
+    report = check(log)
+    assert report.valid, report.problems
+    # the armed time it reports is the armed time the log's ticks show
+    _, ticks = read_topic(log, "/vsqp/tick")
+    armed = sum(1 for t in ticks if t["armed"]) / default_airframe().control_rate_hz
+    assert run["armed_s"] == pytest.approx(armed, abs=0.1)
+    assert doc["armed_s"] == pytest.approx(armed, abs=0.1) and armed > 1.0
+
+
+def _wait_for_messages(path, proc, messages: int, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        if path.exists() and check(path).recoverable_messages > messages:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"fewer than {messages} messages in {path} after {timeout} s")

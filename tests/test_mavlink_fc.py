@@ -10,6 +10,7 @@ import base64
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -32,6 +33,7 @@ from hil_peer import (
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.errors import LinkError, PeerGone
 from vsqp_link.hil.fc_server import FlightControllerServer
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
 from vsqp_link.hil.protocol import (
@@ -469,7 +471,9 @@ def test_silence_starts_the_failsafe_and_answers_end_it(policy):
         stop,
     )
     log = Log()
-    settings = HilSettings(timeout_s=0.2, failsafe=policy, hold_s=0.1, connect_timeout_s=3)
+    settings = HilSettings(
+        timeout_s=0.2, failsafe=policy, hold_s=0.1, lost_after_s=30.0, connect_timeout_s=3
+    )
     fc = MavlinkFlightController(bridge_link, af, settings, log)
     held = af.pprz_from_controls(single(np.array([controls])))  # float32 on the wire
     try:
@@ -508,7 +512,9 @@ def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_com
     seq = Timeline("long-yaw", 20.0, (Step("r_dot", 1.0, 1.0, 19.0),))
     configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
     session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "r.mcap")
-    options = HilOptions(f"udpout:127.0.0.1:{port}", settings=HilSettings(timeout_s=0.3))
+    # (the failsafe waits for it as long as it takes to start again)
+    settings = HilSettings(timeout_s=0.3, lost_after_s=60.0)
+    options = HilOptions(f"udpout:127.0.0.1:{port}", settings=settings)
     cmd = [
         sys.executable,
         "-m",
@@ -649,3 +655,115 @@ def test_realtime_against_fc_holds_the_wall_clock_and_counts_late_commands(
     else:
         assert scheduling == "loop scheduling: SCHED_FIFO priority 10"
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_silence_past_the_failsafe_ends_the_run_with_what_was_flown():
+    af = default_airframe()
+    bridge_link, fc_link = link_pair()
+    stop = threading.Event()
+    silent = threading.Event()
+    controls = [0.4] * 4 + [0.0] * 12
+    thread = _scripted_fc(
+        fc_link,
+        lambda m: (
+            None
+            if silent.is_set()
+            else fc_link.mav.hil_actuator_controls_encode(m.time_usec, controls, 128, 0)
+        ),
+        stop,
+    )
+    settings = HilSettings(timeout_s=0.2, hold_s=0.3, connect_timeout_s=3)
+    fc = MavlinkFlightController(bridge_link, af, settings, Log())
+    try:
+        fc.select(ControllerKind.ANDI)
+        fc.exchange(_packet(0), HOVER_REF)
+        fc.exchange(_packet(2000), HOVER_REF)
+        silent.set()
+        with pytest.raises(PeerGone, match=r"went silent at 0\.002 s \(simulated\)"):
+            for k in range(2, 10_000):  # the failsafe paces the ticks to the wall
+                fc.exchange(_packet(2000 * k), HOVER_REF)
+    finally:
+        stop.set()
+        thread.join()
+    assert fc.counters.failsafes == 1
+
+
+@pytest.mark.parametrize("cause", ["future", "signature", "nothing"])
+def test_the_cause_of_a_silence_is_named_with_its_count(cause):
+    af = default_airframe()
+    keys = (bytes(32), bytes([1] * 32)) if cause == "signature" else (None, None)
+    bridge_link, fc_link = link_pair(*keys)
+    stop = threading.Event()
+    controls = [0.4] * 4 + [0.0] * 12
+    quiet = threading.Event()
+
+    def answer(m):
+        if quiet.is_set() and cause == "nothing":
+            return None
+        t = m.time_usec + (10_000_000 if quiet.is_set() and cause == "future" else 0)
+        return fc_link.mav.hil_actuator_controls_encode(t, controls, 128, 0)
+
+    thread = _scripted_fc(fc_link, answer, stop)
+    settings = HilSettings(lockstep=False, timeout_s=0.2, hold_s=0.2, connect_timeout_s=3)
+    if cause == "signature":
+        # both sides sign, with different keys: nothing either sends is taken, and
+        # the flight controller's heartbeats are rejected as they come
+        def beat() -> None:
+            while not stop.is_set():
+                fc_link.send(fc_link.mav.heartbeat_encode(2, 0, 0, 1, 3))
+                time.sleep(0.05)
+
+        threading.Thread(target=beat, daemon=True).start()
+        with pytest.raises(LinkError, match=r"\d+ of its frames failed the signature check"):
+            MavlinkFlightController(bridge_link, af, settings, Log()).select(ControllerKind.ANDI)
+        stop.set()
+        thread.join()
+        return
+    fc = MavlinkFlightController(bridge_link, af, settings, Log())
+    try:
+        fc.select(ControllerKind.ANDI)
+        t = 0
+        while fc.counters.answers < 20:  # answered, in real time
+            t += 2000
+            fc.exchange(_packet(t), HOVER_REF)
+            time.sleep(0.002)
+        quiet.set()
+        with pytest.raises(PeerGone) as gone:
+            for _ in range(100_000):
+                t += 2000
+                fc.exchange(_packet(t), HOVER_REF)
+                time.sleep(0.002)
+    finally:
+        stop.set()
+        thread.join()
+    text = str(gone.value)
+    if cause == "future":
+        assert re.search(
+            r"\d+ answers stamped later than any tick sent \(another time base\)", text
+        )
+        assert len(fc._answers) <= 64 and fc.counters.future > 0
+    else:
+        assert "nothing at all heard" in text
+
+
+def test_a_flood_of_status_text_is_said_five_lines_a_second_and_kept_whole_in_the_log():
+    af = default_airframe()
+    bridge_link, fc_link = link_pair()
+    said: list[str] = []
+    log = Log()
+    clock = [0.0]
+    fc = MavlinkFlightController(
+        bridge_link, af, HilSettings(), log, now=lambda: clock[0], warn=said.append
+    )
+    mav = fc_link.mav
+    for k in range(2000):  # 2,000 lines in two seconds
+        clock[0] = k / 1000
+        fc.handle([_decode(mav.statustext_encode(4, f"line {k}".encode()))])
+    assert len(said) == 10  # five a second
+    assert "lines more, in the log" in said[5] and "1995" not in said[5]
+    assert len([e for e in log.events if e[1].startswith("flight controller: line")]) == 2000
+
+
+def _decode(msg):
+    mav = mavlink.MAVLink(None, 1, 1)
+    return mavlink.MAVLink(None, 0, 0).decode(bytearray(msg.pack(mav)))

@@ -17,6 +17,7 @@ __all__ = [
     "ConfigError",
     "LinkError",
     "RecorderError",
+    "PeerGone",
     "SequenceError",
     "VsqpLinkError",
 ]
@@ -48,6 +49,11 @@ class RecorderError(VsqpLinkError, OSError):
 
 class LinkError(VsqpLinkError, OSError):
     """A MAVLink port cannot be opened, or the flight controller does not answer."""
+
+
+class PeerGone(LinkError):
+    """The flight controller went away mid-run (a closed connection, or silence past the
+    failsafe): the run ends with what was flown (``vsqp-link hil`` exits 4)."""
 
 
 MAX_TEXT_FILE_BYTES = 16 * 2**20

@@ -156,6 +156,14 @@ def hil(
         float,
         typer.Option(help="How long --failsafe hold holds \\[s].", callback=_in_range(0, 1e7)),
     ] = 1.0,
+    lost_after: Annotated[
+        float | None,
+        typer.Option(
+            help="How long the failsafe waits for a silent flight controller to come back "
+            "before the run ends (exit 4) \\[s] (default: --hold).",
+            callback=_in_range(above=0, hi=1e7),
+        ),
+    ] = None,
     fc_sysid: Annotated[
         int, typer.Option(help="The flight controller's system id.", callback=_SYSID)
     ] = 1,
@@ -303,6 +311,7 @@ def hil(
             timeout_s=timeout,
             failsafe=failsafe,
             hold_s=hold,
+            lost_after_s=lost_after,
             fc_system=fc_sysid,
             connect_timeout_s=connect_timeout,
             spin_s=spin_s,
@@ -404,6 +413,21 @@ def hil(
             doc["hovers"] = [h.as_json() for h in hovers]
         if disarmed:
             doc["disarmed_runs"] = [o.controller for o in disarmed]
+        doc["runs"] = [
+            {
+                "controller": o.controller,
+                "sequence": o.sequence,
+                "flown_s": o.ticks / rate_hz,
+                "armed_s": o.armed_ticks / rate_hz,
+                "steps": len(o.steps),
+                "ended": "interrupted"
+                if o.interrupted
+                else ("aborted" if o.aborted else ("lost" if o.lost else "completed")),
+            }
+            for o in result.outcomes
+        ]
+        if result.lost is not None:
+            doc["lost"] = result.lost
         if isinstance(result, HilResult):
             doc["flight_controller"] = result.dialect.value
             doc["armed_s"] = sum(o.armed_ticks for o in result.outcomes) / rate_hz
@@ -490,6 +514,9 @@ def hil(
     if result.aborted is not None:
         _fail(f"sequence {plan.name} aborted: {result.aborted}; the log {result.log} is complete")
         raise typer.Exit(3)
+    if result.lost is not None:
+        _fail(f"{result.lost}; the log {result.log} is complete")
+        raise typer.Exit(4)
 
 
 _NO_TERMINAL = (

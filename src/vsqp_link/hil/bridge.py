@@ -47,7 +47,7 @@ from vsqp_link.analysis.steps import (
     StepResult,
 )
 from vsqp_link.control import ControllerKind
-from vsqp_link.errors import ConfigError
+from vsqp_link.errors import ConfigError, PeerGone
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.kernels import keep_freed_memory
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
@@ -354,6 +354,8 @@ class RunOutcome:
     armed_ticks: int = 0
     """Ticks flown on commands of an armed flight controller."""
     ticks: int = 0
+    lost: str | None = None
+    """How the flight controller went away, ending the run (:class:`PeerGone`), or None."""
 
 
 class Bridge:
@@ -737,6 +739,10 @@ class Bridge:
             outcome.interrupted = True
             self.interrupted_run = outcome
             raise
+        except PeerGone as gone:
+            outcome.lost = str(gone)
+            self.interrupted_run = outcome
+            raise
         finally:
             timing.total_s += perf() - t_loop
             timing.controller_s += controller_s
@@ -767,7 +773,11 @@ class Bridge:
                     reference,
                     note="interrupted"
                     if outcome.interrupted
-                    else ("aborted" if outcome.aborted else ""),
+                    else (
+                        "aborted"
+                        if outcome.aborted
+                        else ("flight controller lost" if outcome.lost else "")
+                    ),
                 )
             )
         return outcome

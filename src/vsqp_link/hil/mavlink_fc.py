@@ -35,7 +35,7 @@ import numpy as np
 
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import ControllerKind
-from vsqp_link.errors import ConfigError, LinkError
+from vsqp_link.errors import ConfigError, LinkError, PeerGone
 from vsqp_link.hil.link import Link
 from vsqp_link.hil.priority import default_spin_s
 from vsqp_link.hil.protocol import (
@@ -76,6 +76,9 @@ class HilSettings:
     failsafe : Failsafe
     hold_s : float
         How long ``hold`` keeps the last command before cutting [s].
+    lost_after_s : float or None
+        How long the failsafe waits for the flight controller to come back before the
+        run ends (:class:`~vsqp_link.errors.PeerGone`) [s]; None: ``hold_s``.
     connect_timeout_s : float
         How long to wait for the flight controller to answer at all [s].
     fc_system, fc_component : int
@@ -90,6 +93,7 @@ class HilSettings:
     timeout_s: float = 0.5
     failsafe: Failsafe = Failsafe.CUT
     hold_s: float = 1.0
+    lost_after_s: float | None = None
     connect_timeout_s: float = 10.0
     fc_system: int = FC_SYSTEM
     fc_component: int = FC_COMPONENT
@@ -101,6 +105,13 @@ class HilSettings:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if not self.spin_s >= 0:
             raise ConfigError(f"spin_s must be 0 or more, got {self.spin_s}")
+        if self.lost_after_s is not None and not self.lost_after_s > 0:
+            raise ConfigError(f"lost_after_s must be positive, got {self.lost_after_s}")
+
+    @property
+    def lost_after(self) -> float:
+        """Silence past the failsafe's start after which the run ends [s]."""
+        return self.hold_s if self.lost_after_s is None else self.lost_after_s
 
 
 @dataclass
@@ -122,6 +133,8 @@ class HilCounters:
     reference_late: int = 0
     """Real time: answers to a tick the flight controller computed before it had the
     tick's reference (a lost ``VSQP_REF``, made good by its 10 Hz repeat)."""
+    future: int = 0
+    """Answers stamped later than any tick sent (another time base): refused."""
     rejected_controls: int = 0
     clamped_controls: int = 0
     failsafes: int = 0
@@ -156,6 +169,9 @@ class EventSink(Protocol):
 
 
 _WARNING = 3
+
+_SAY_PER_S = 5
+"""STATUSTEXT lines of the flight controller on stderr per second, at most."""
 
 _ACK_PROBE_S = 0.5
 """How long the first reference of a session waits for its ``VSQP_RACK`` before the
@@ -201,7 +217,7 @@ class MavlinkFlightController:
         self.settings = settings or HilSettings()
         self.log = log
         self.gcs = gcs
-        self._relay = GroundStationRelay(gcs) if gcs is not None else None
+        self._relay = GroundStationRelay(gcs, warn) if gcs is not None else None
         self._now = now
         self.counters = HilCounters()
         self.builder = SensorMessages(link.mav, self.settings.rates)
@@ -234,9 +250,14 @@ class MavlinkFlightController:
         self.fc_heartbeat: Any = None
         """The flight controller's last ``HEARTBEAT``."""
         self.fc_said = ""
+        self._said_since = -1e9
+        self._said_lines = 0
+        self._unsaid = 0
         """The text of the flight controller's last ``STATUSTEXT``."""
         self._last_armed = False
         self._t_us = 0
+        self._answered_us = 0  # the tick of the last answer
+        self._at_answer = (0, 0, 0, 0)  # what :meth:`_heard` read then
         link.tap = self._tap
         self.u_min = airframe.u_min[None, :]
         c_min = [m.control_min for m in airframe.motors]
@@ -317,15 +338,34 @@ class MavlinkFlightController:
                 level = (5, 5, 5, 4, 3, 3, 2, 1)[min(int(m.severity), 7)]
                 self._event(self._t_us, f"flight controller: {said}", level)
                 if self._warn is not None and m.severity <= mavlink.MAV_SEVERITY_NOTICE:
-                    self._warn(f"flight controller: {said}")
+                    self._say(said)
             elif name == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
                 self._set_interval(m)
             if self._relay is not None:
                 self._relay.forward(m)
         if self.gcs is not None:
-            for m in self.gcs.poll(0.0):
+            try:
+                from_gcs = self.gcs.poll(0.0)
+            except LinkError:
+                from_gcs = []  # (a ground station gone: the relay says so)
+            for m in from_gcs:
                 self.link.write(bytes(m.get_msgbuf()))
         return actuators
+
+    def _say(self, said: str) -> None:
+        """A flight controller's STATUSTEXT on stderr: at most ``_SAY_PER_S`` lines a
+        second; the rest counted, and said with the next line (all are in the log)."""
+        now = self._now()
+        if now - self._said_since >= 1.0:
+            self._said_since, self._said_lines = now, 0
+        if self._said_lines >= _SAY_PER_S:
+            self._unsaid += 1
+            return
+        self._said_lines += 1
+        more = f" (and {self._unsaid} lines more, in the log)" if self._unsaid else ""
+        self._unsaid = 0
+        assert self._warn is not None
+        self._warn(f"flight controller: {said}{more}")
 
     def _set_interval(self, msg: Any) -> None:
         """``MAV_CMD_SET_MESSAGE_INTERVAL`` (PX4 asks for ``HIL_STATE_QUATERNION`` at
@@ -454,6 +494,27 @@ class MavlinkFlightController:
         packet: SensorPacket,
         reference: Reference,
         meanwhile: Callable[[], None] | None = None,
+    ) -> ActuatorCommand:
+        """One tick. A link that fails once the loop is locked (a connection the flight
+        controller closed, a serial device unplugged, a pty closed) ends the run:
+        :class:`~vsqp_link.errors.PeerGone`, as silence past the failsafe does."""
+        try:
+            return self._exchange(packet, reference, meanwhile)
+        except PeerGone:
+            raise
+        except LinkError as exc:
+            if not self.counters.answers:  # never answered: not gone, never there
+                raise
+            raise PeerGone(
+                f"the flight controller on {self.link.url} went away at "
+                f"{self._t_us / 1e6:.3f} s ({exc}): the run ends there"
+            ) from None
+
+    def _exchange(
+        self,
+        packet: SensorPacket,
+        reference: Reference,
+        meanwhile: Callable[[], None] | None,
     ) -> ActuatorCommand:
         t = self._t_us = packet.time_us
         msgs = []
@@ -611,8 +672,34 @@ class MavlinkFlightController:
             return self.u_min.copy(), False
         return self._u_lo + (np.array([clipped]) - self._c_min) * self._scale, True
 
+    def _heard(self) -> tuple[int, int, int, int]:
+        st = self.link.stats
+        return (st.frames_in, st.crc_errors, st.signature_rejected, self.counters.future)
+
+    def silence(self) -> str:
+        """What came instead of answers since the last one: the cause of a silence,
+        named with its counts (answers on another time base, bad signatures, corrupt
+        frames, other traffic, or nothing at all)."""
+        frames, crc, signatures, future = (
+            now - then for now, then in zip(self._heard(), self._at_answer, strict=True)
+        )
+        causes = []
+        if future:
+            causes.append(f"{future} answers stamped later than any tick sent (another time base)")
+        if signatures:
+            causes.append(f"{signatures} frames failed the signature check (the keys differ)")
+        if crc:
+            causes.append(f"{crc} corrupt frames (CRC errors)")
+        if causes:
+            return "; ".join(causes)
+        if frames:
+            return f"{frames} frames heard, none an answer"
+        return "nothing at all heard"
+
     def _answer(self, t_us: int, msg: Any) -> tuple[np.ndarray, bool]:
         self.counters.answers += 1
+        self._answered_us = t_us
+        self._at_answer = self._heard()
         now = self._now()
         self._last_answer_wall = now
         if self._failsafe_since is not None:
@@ -653,9 +740,16 @@ class MavlinkFlightController:
             )
             self._event(
                 t_us,
-                f"flight controller silent for {now - self._last_answer_wall:.2f} s: "
-                f"failsafe, {policy}",
+                f"flight controller silent for {now - self._last_answer_wall:.2f} s "
+                f"({self.silence()}): failsafe, {policy}",
                 4,
+            )
+        silent = now - self._last_answer_wall
+        if silent >= s.timeout_s + s.lost_after:
+            raise PeerGone(
+                f"the flight controller on {self.link.url} went silent at "
+                f"{self._answered_us / 1e6:.3f} s (simulated) and did not come back within "
+                f"{silent:.1f} s ({self.silence()}): the run ends there"
             )
         if s.failsafe is Failsafe.HOLD and now - self._failsafe_since < s.hold_s:
             return self._last_u, True
@@ -691,7 +785,10 @@ class MavlinkFlightController:
                 if m.time_usec == t_us:
                     self._locked = True
                     return self._answer(t_us, m)
-                self.counters.stale += 1
+                if m.time_usec > t_us:
+                    self.counters.future += 1
+                else:
+                    self.counters.stale += 1
             if self._now() - last_send >= resend_s:
                 last_send = self._now()
                 self.heartbeat()
@@ -702,7 +799,7 @@ class MavlinkFlightController:
         if not self._locked:
             raise LinkError(
                 f"no HIL_ACTUATOR_CONTROLS from the flight controller on {self.link.url} "
-                f"within {s.connect_timeout_s:g} s ({self.describe_peer()})"
+                f"within {s.connect_timeout_s:g} s ({self.silence()}; {self.describe_peer()})"
             )
         return self._failsafe(t_us)
 
@@ -716,7 +813,15 @@ class MavlinkFlightController:
         """
         s = self.settings
         for m in self._receive(0.0):
+            if m.time_usec > t_us:
+                # an answer to a tick not sent yet: a flight controller on another time
+                # base; refused, so that nothing keyed by time grows
+                self.counters.future += 1
+                continue
             self._answers[m.time_usec] = m
+        if len(self._answers) > 64:  # (answers never flown: the oldest go)
+            for k in sorted(self._answers)[:-64]:
+                del self._answers[k]
         target = t_us - self.tick_us
         usable = [k for k in self._answers if k <= target]
         if not usable or max(usable) == self._flown_us:

@@ -12,8 +12,10 @@ bridge.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
+from vsqp_link.errors import LinkError
 from vsqp_link.hil.protocol import REFERENCE_ACK_NAME, REFERENCE_NAME, mavlink, text
 
 __all__ = ["GroundStationRelay", "stays_on_hil_link"]
@@ -57,12 +59,18 @@ def renumbered(frame: bytes, seq: int) -> bytes:
 
 
 class GroundStationRelay:
-    """Forwards frames to a ground station's link, each sender numbered on its own."""
+    """Forwards frames to a ground station's link, each sender numbered on its own.
 
-    def __init__(self, link: Any) -> None:
+    A ground station that goes away (its port closed: the send fails) costs the run
+    nothing: ``warn`` is told once, the frames not sent are counted in :attr:`unsent`.
+    """
+
+    def __init__(self, link: Any, warn: Callable[[str], None] | None = None) -> None:
         self.link = link
+        self._warn = warn
         self._seq: dict[tuple[int, int], int] = {}
         self.forwarded = 0
+        self.unsent = 0
 
     def forward(self, msg: Any) -> None:
         if stays_on_hil_link(msg):
@@ -74,5 +82,11 @@ class GroundStationRelay:
             frame = renumbered(bytes(msg.get_msgbuf()), seq)
         except (KeyError, ValueError, IndexError):
             return  # a frame pymavlink could not place in the dialect: not forwarded
-        self.link.write(frame)
+        try:
+            self.link.write(frame)
+        except LinkError as exc:
+            self.unsent += 1
+            if self.unsent == 1 and self._warn is not None:
+                self._warn(f"warning: the ground station is gone ({exc}); the run goes on")
+            return
         self.forwarded += 1

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import Controller, ControllerConfig, ControllerKind
-from vsqp_link.errors import ConfigError, LinkError, RecorderError
+from vsqp_link.errors import ConfigError, LinkError, PeerGone, RecorderError
 from vsqp_link.hil.bridge import (
     Bridge,
     Clock,
@@ -202,6 +202,8 @@ class SessionResult:
     error: str | None = None
     aborted: str | None = None
     """Why a limit of the sequence ended the session, or None."""
+    lost: str | None = None
+    """How the flight controller went away mid-run, ending the session, or None."""
 
 
 def run_loopback(
@@ -388,6 +390,12 @@ def fly_session(
                         LogLevel.ERROR,
                     )
                     break
+        except PeerGone as gone:
+            # the flight controller went away mid-run: what was flown is the result
+            result.lost = str(gone)
+            if bridge.interrupted_run is not None:
+                result.outcomes.append(bridge.interrupted_run)
+            rec.event(first_us + bridge.timing.ticks * bridge.tick_us, str(gone), LogLevel.ERROR)
         except (RecorderError, LinkError) as exc:
             # a full disk, a flight controller that never answers: stop here; the
             # chunks written so far stay readable
