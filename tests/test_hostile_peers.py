@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -259,3 +260,94 @@ def _wait_for_messages(path, proc, messages: int, timeout: float = 120.0) -> Non
             return
         time.sleep(0.05)
     raise AssertionError(f"fewer than {messages} messages in {path} after {timeout} s")
+
+
+@pytest.mark.realtime
+def test_ctrl_c_at_any_moment_of_the_first_second_ends_in_130(tmp_path):
+    log = str(tmp_path / "ctrl-c.mcap")
+    rng = np.random.default_rng(20)
+    # from the first line of vsqp-link's own code on (the interpreter's start, its
+    # first ~30 ms, is Python's: a Ctrl-C there is its KeyboardInterrupt)
+    moments = np.sort(rng.uniform(0.08, 1.0, size=20))
+    for moment in moments:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "vsqp_link", "hil", "-s", "hover", "--realtime", "--out", log],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        time.sleep(moment)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, (moment, proc.returncode, err)
+        assert "Traceback" not in err, (moment, err)
+
+
+# -- plans and airframes checked in full before anything connects ------------------------
+def _airframe_with(text: str, tmp_path):
+    from vsqp_link.airframe import default_airframe_text
+
+    path = tmp_path / "af.toml"
+    path.write_text(default_airframe_text() + text)
+    return path
+
+
+def _many_motors(n: int) -> str:
+    # motors with no channel, around a ring: their index is their channel
+    out = []
+    for i in range(n):
+        a = 2 * math.pi * i / n
+        out.append(
+            f"""
+[[motors]]
+name = "extra{i}"
+position_m = [{0.3 * math.cos(a):.4f}, {0.3 * math.sin(a):.4f}, 0.0]
+yaw_sign = {1 if i % 2 else -1}
+thrust_n_per_pprz = 1e-4
+yaw_torque_nm_per_pprz = 1e-6
+prop_inertia_nm_per_pprz_s = 1e-7
+corner_frequency_rad_s = 30.0
+"""
+        )
+    return "".join(out)
+
+
+def test_airframes_and_plans_beyond_the_wire_are_refused_in_one_line_at_once(capsys, tmp_path):
+    from vsqp_link.cli import main
+
+    seventeen = _airframe_with(_many_motors(13), tmp_path)  # 4 + 13 motors
+    fast = tmp_path / "fast.toml"
+    from vsqp_link.airframe import default_airframe_text
+
+    fast.write_text(
+        default_airframe_text().replace(
+            "corner_frequency_rad_s = 22.0", "corner_frequency_rad_s = 1e9", 1
+        )
+    )
+    huge = tmp_path / "huge.toml"
+    huge.write_text(
+        'name = "huge"\ndescription = "x"\nlead = "0 s"\nrest = "0 s"\n\n[[segments]]\n'
+        'kind = "step"\naxis = "yaw"\namplitude = "1e41 deg"\nduration = "1 s"\n'
+    )
+    saturating = tmp_path / "saturating.toml"
+    saturating.write_text(
+        'name = "sat"\ndescription = "x"\nlead = "0 s"\nrest = "0 s"\n\n[[segments]]\n'
+        'kind = "step"\naxis = "a_z"\namplitude = "1e300 m/s^2"\nduration = "1 s"\n'
+        "saturate = true\n"
+    )
+    nowhere = ["--port", "udpout:127.0.0.1:9", "--connect-timeout", "30"]
+    cases = [
+        (["airframe", "show", str(seventeen)], "at most 16 motors"),
+        (["hil", "--airframe", str(seventeen), *nowhere], "at most 16 motors"),
+        (["airframe", "show", str(fast)], "beyond any motor's"),
+        (["sequence", "check", str(huge)], "beyond any test's range"),
+        (["hil", "-s", str(huge), *nowhere], "beyond any test's range"),
+        (["sequence", "check", str(saturating)], "beyond any test's range"),
+        (["hil", "-s", str(saturating)], "beyond any test's range"),
+    ]
+    for argv, said in cases:
+        code = main(argv)
+        err = capsys.readouterr().err
+        # the plan's or the airframe's own line: refused before any wait for a peer
+        # (which would end in "no answer from the flight controller")
+        assert code == 2 and said in err and err.count("\n") == 1, (argv, err)

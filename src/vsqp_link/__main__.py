@@ -1,5 +1,5 @@
 """``python -m vsqp_link``: the same as the ``vsqp-link`` command."""
 
-from vsqp_link.cli import entry
+from vsqp_link._entry import entry
 
 entry()

@@ -104,6 +104,10 @@ class Motor:
 
 
 N_CONTROL_CHANNELS = 16
+
+MAX_CORNER_FREQUENCY_RAD_S = 1e4
+"""The fastest motor an airframe may have: 1.6 kHz, eight times a 1 kHz control rate's
+Nyquist frequency (a multirotor's motors are 5 to 200 rad/s)."""
 """Controls in one ``HIL_ACTUATOR_CONTROLS`` message."""
 
 
@@ -148,6 +152,15 @@ class Airframe:
         for i, m in enumerate(self.motors):
             _check_motor(where, i, m)
         channels = self.channels.tolist()
+        beyond = [i for i, c in enumerate(channels) if c >= N_CONTROL_CHANNELS]
+        if beyond:
+            i = beyond[0]
+            raise AirframeError(
+                f"{where}: motors[{i}] ('{self.motors[i].name}') has no channel, and its "
+                f"index {i} is beyond the {N_CONTROL_CHANNELS} channels of "
+                f"HIL_ACTUATOR_CONTROLS (0..{N_CONTROL_CHANNELS - 1}): at most "
+                f"{N_CONTROL_CHANNELS} motors"
+            )
         if len(set(channels)) != len(channels):
             raise AirframeError(
                 f"{where}: control channels must differ between motors, got {channels}"
@@ -378,6 +391,13 @@ def _check_motor(where: str, i: int, m: Motor) -> None:
         value = getattr(m, name)
         if not (np.isfinite(value) and value > 0):
             raise AirframeError(f"{label}: {name} must be positive, got {value}")
+    for name in ("corner_frequency_rad_s", "spin_up_rad_s", "spin_down_rad_s"):
+        value = getattr(m, name)
+        if value is not None and value > MAX_CORNER_FREQUENCY_RAD_S:
+            raise AirframeError(
+                f"{label}: {name} {value:g} rad/s is beyond any motor's (at most "
+                f"{MAX_CORNER_FREQUENCY_RAD_S:g} rad/s)"
+            )
     for name in ("yaw_torque_nm_per_pprz", "prop_inertia_nm_per_pprz_s"):
         value = getattr(m, name)
         if not (np.isfinite(value) and value >= 0):

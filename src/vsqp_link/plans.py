@@ -112,6 +112,17 @@ AXIS_DIMENSION = {
     "r": "rate",
 }
 AXES = tuple(AXIS_DIMENSION)
+AMPLITUDE_LIMIT = {
+    "acceleration": 200.0,
+    "angular acceleration": 1e4,
+    "angle": math.pi,
+    "rate": 50.0,
+}
+"""The largest amplitude of each dimension a plan may ask for, saturation tests
+included (SI): a vertical acceleration of 20 g, an angular acceleration no motor set
+gives, half a turn (yaw is relative to the held heading), half the rate the HIL link
+carries (its gyro limit, 100 rad/s); beyond them the plant's float64 state would not
+stay finite, and the wire's float32 not exact."""
 _SI = {
     "acceleration": "m/s^2",
     "angular acceleration": "rad/s^2",
@@ -733,6 +744,16 @@ class _Parser:
                 kw[f"{key}_hz"] = self.quantity(raw[key], "frequency", "segments", i, key)
                 if kw[f"{key}_hz"] <= 0:
                     raise loc.error(f"must be positive, got {raw[key]!r}", "segments", i, key)
+        limit = AMPLITUDE_LIMIT[AXIS_DIMENSION[axis]]
+        if not abs(kw["amplitude"]) <= limit:
+            unit = _SI[AXIS_DIMENSION[axis]]
+            raise loc.error(
+                f"{abs(kw['amplitude']):g} {unit} on {axis} is beyond any test's range "
+                f"(at most {limit:.4g} {unit}, saturation tests included)",
+                "segments",
+                i,
+                "amplitude",
+            )
         if axis in ("roll", "pitch") and abs(kw["amplitude"]) >= math.radians(60):
             raise loc.error(
                 f"{math.degrees(abs(kw['amplitude'])):g} deg of {axis}: the outer loops fly "

@@ -1,0 +1,30 @@
+"""The ``vsqp-link`` command's first moments: a Ctrl-C (or SIGTERM) that comes while
+the command line is still being loaded ends it as one during a run does, with exit
+code 130 and no traceback: nothing has started, nothing is lost.
+
+The handlers are the process's only until :func:`vsqp_link.cli.main` is called, which
+handles signals itself from then on.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+
+def _before_start(signum: int, frame: object) -> None:
+    # (os.write: the signal may come in the middle of a write to sys.stderr)
+    os.write(2, b"vsqp-link: interrupted before it started: nothing was run\n")
+    os._exit(130)
+
+
+def entry() -> None:
+    """Console script ``vsqp-link`` (and ``python -m vsqp_link``)."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _before_start)
+    from vsqp_link.cli import main
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    sys.exit(main())
