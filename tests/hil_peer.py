@@ -305,3 +305,34 @@ def read_frames(path: Path) -> dict[str, list[bytes]]:
     for m in msgs:
         out[m["direction"]].append(base64.b64decode(m["data"]))
     return out
+
+
+class DuplicatingUdpProxy(UdpProxy):
+    """Duplicates datagrams both ways, each with probability ``rate`` (a seeded
+    generator): the copy goes after one to four datagrams more, so it comes late and
+    out of order (a reference's copy after a newer reference)."""
+
+    def __init__(self, target_port: int, rate: float, seed: int = 0) -> None:
+        self.rate = rate
+        self.rng = random.Random(seed)
+        self.held: dict[str, list[list]] = {"up": [], "down": []}  # [datagrams to wait, data]
+        self.duplicated = 0
+        super().__init__(target_port)
+
+    def _duplicate(self, way: str, data: bytes) -> bytes:
+        out = data
+        for copy in self.held[way]:
+            copy[0] -= 1
+            if copy[0] == 0:
+                out += copy[1]
+        self.held[way] = [c for c in self.held[way] if c[0] > 0]
+        if self.rng.random() < self.rate:
+            self.held[way].append([self.rng.randint(1, 4), data])
+            self.duplicated += 1
+        return out
+
+    def upstream(self, data: bytes) -> bytes:
+        return self._duplicate("up", data)
+
+    def downstream(self, data: bytes) -> bytes:
+        return self._duplicate("down", data)

@@ -351,3 +351,51 @@ def test_airframes_and_plans_beyond_the_wire_are_refused_in_one_line_at_once(cap
         # the plan's or the airframe's own line: refused before any wait for a peer
         # (which would end in "no answer from the flight controller")
         assert code == 2 and said in err and err.count("\n") == 1, (argv, err)
+
+
+_CHANGING = {
+    "ramp": '[[segments]]\nkind = "ramp"\naxis = "r_dot"\namplitude = "1 rad/s^2"\n'
+    'duration = "1.5 s"\n',
+    "chirp": '[[segments]]\nkind = "chirp"\naxis = "p_dot"\namplitude = "0.5 rad/s^2"\n'
+    'duration = "1.5 s"\nf0 = "0.5 Hz"\nf1 = "5 Hz"\n',
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["ramp", "chirp"])
+def test_lockstep_through_duplication_and_reordering_equals_loopback(tmp_path, capsys, kind):
+    """A reference that changes every tick, through a link that sends 10 % of its
+    datagrams twice, the copy late: the same commands as in loopback, bit for bit."""
+    from helpers import commands, run_cli
+    from hil_peer import DuplicatingUdpProxy
+
+    plan = tmp_path / f"{kind}.toml"
+    plan.write_text(
+        f'name = "{kind}"\ndescription = "changes every tick"\nlead = "0.5 s"\n'
+        f'rest = "0.5 s"\n\n{_CHANGING[kind]}'
+    )
+    loop_log, hil_log = tmp_path / "loop.mcap", tmp_path / "hil.mcap"
+    args = ["-s", str(plan), "-c", "andi", "--json"]
+    code, _, err = run_cli(capsys, "hil", *args, "--out", str(loop_log))
+    assert code == 0, err
+    port = free_udp_port()
+    proxy = DuplicatingUdpProxy(port, 0.1, seed=3)
+    try:
+        with fc_process(f"udpin:127.0.0.1:{port}"):
+            code, out, err = run_cli(
+                capsys,
+                "hil",
+                *args,
+                "--port",
+                f"udpout:127.0.0.1:{proxy.port}",
+                "--out",
+                str(hil_log),
+            )
+    finally:
+        proxy.close()
+    assert code == 0, err
+    assert proxy.duplicated > 100
+    a, b = commands(loop_log), commands(hil_log)
+    assert a.shape == b.shape
+    np.testing.assert_array_equal(b, a)
+    assert json.loads(out)["link"]["stale"] > 0  # the copies were seen, and not flown
