@@ -7,9 +7,11 @@ from __future__ import annotations
 import json
 import math
 import signal
+import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -399,3 +401,137 @@ def test_lockstep_through_duplication_and_reordering_equals_loopback(tmp_path, c
     assert a.shape == b.shape
     np.testing.assert_array_equal(b, a)
     assert json.loads(out)["link"]["stale"] > 0  # the copies were seen, and not flown
+
+
+def _fly_measured(cmd: list[str]) -> tuple[int, str, str, int]:
+    """Run ``cmd``; its exit code, output, errors and peak resident memory [kB] (its
+    own, as the kernel counted it when it ended: ``wait4``)."""
+    import os
+    import threading
+
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    got: dict[str, str] = {}
+    readers = [
+        threading.Thread(target=lambda: got.update(out=proc.stdout.read())),
+        threading.Thread(target=lambda: got.update(err=proc.stderr.read())),
+    ]
+    for r in readers:
+        r.start()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    for r in readers:
+        r.join()
+    return proc.returncode, got["out"], got["err"], int(usage.ru_maxrss)
+
+
+@pytest.mark.realtime
+def test_a_lying_flooding_flight_controller_never_poisons_the_bridge_or_its_log(tmp_path):
+    af = default_airframe()
+    plan = tmp_path / "hover.toml"
+    plan.write_text(_LONG_HOVER.replace('"600 s"', '"6 s"'))
+    base = [sys.executable, "-m", "vsqp_link", "hil", "-s", str(plan), "-c", "andi"]
+    base += ["--realtime", "--json"]
+    # the hostile one
+    port = free_udp_port()
+    here = Path(__file__).parent
+    fc = subprocess.Popen(
+        [sys.executable, str(here / "hostile_fc.py"), f"udpin:127.0.0.1:{port}", "7"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert fc.stderr is not None and "serving" in fc.stderr.readline()
+        log = tmp_path / "hostile.mcap"
+        code, out, err, hostile_kb = _fly_measured(
+            [*base, "--port", f"udpout:127.0.0.1:{port}", "--out", str(log)]
+        )
+    finally:
+        fc.terminate()
+        fc.wait(timeout=10)
+    assert "Traceback" not in err, err
+    assert code == 0, err
+    # a clean run against vsqp-link fc, for the memory it takes
+    port = free_udp_port()
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        clean_code, _, clean_err, clean_kb = _fly_measured(
+            [*base, "--port", f"udpout:127.0.0.1:{port}", "--out", str(tmp_path / "clean.mcap")]
+        )
+    assert clean_code == 0, clean_err
+    assert hostile_kb < clean_kb + 10_000, (hostile_kb, clean_kb)
+    link = json.loads(out)["link"]
+    # the counts name what happened
+    assert link["rejected_controls"] > 0 and link["clamped_controls"] > 0
+    assert link["foreign"] > 0 and link["crc_errors"] > 0
+    assert link["stale"] + link["future"] > 0
+    # a flood of text is said five lines a second
+    assert err.count("flight controller: flooding") <= 5 * 10
+    # only finite ticks in the log
+    report = check(log)
+    assert report.valid, report.problems
+    _, ticks = read_topic(log, "/vsqp/tick")
+    assert len(ticks) >= 6 * af.control_rate_hz * 0.9
+    for t in ticks:
+        for part in ("truth", "actuators"):
+            for values in t[part].values():
+                flat = values if isinstance(values, list) else [values]
+                flat = [v for x in flat for v in (x.values() if isinstance(x, dict) else [x])]
+                assert all(math.isfinite(v) for v in flat if isinstance(v, float)), (part, t)
+
+
+@pytest.mark.realtime
+def test_vsqp_link_fc_survives_a_flood_of_lies_and_then_flies_a_clean_run(tmp_path, capsys):
+    from helpers import run_cli
+
+    port = free_udp_port()
+    rng = np.random.default_rng(9)
+    mav = M.MAVLink(None, 255, 190)
+
+    def lie() -> bytes:
+        k = int(rng.integers(0, 7))
+        v = float(rng.choice(HOSTILE))
+        t = int(rng.integers(0, 2**40))
+        if k == 0:
+            m = mav.hil_sensor_encode(t, v, 0, -9.8, 0, v, 0, 0, 0, 0, 1000, 0, v, 20, 0x1FFF, 0)
+        elif k == 1:
+            m = mav.debug_float_array_encode(t, REFERENCE_NAME.encode(), 1, [v] * 58)
+        elif k == 2:
+            m = mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, v, 0, 0, 0, 0, 0)
+        elif k == 3:
+            m = mav.param_set_encode(1, 1, b"VSQP_CUTOFF", v, 9)
+        elif k == 4:
+            m = mav.attitude_quaternion_encode(t // 1000 & 0xFFFFFFFF, v, v, 0, 0, 0, 0, v)
+        elif k == 5:
+            return bytes(rng.integers(0, 256, int(rng.integers(1, 80)), dtype=np.uint8))
+        else:
+            frame = bytes(mav.local_position_ned_encode(1, v, 0, 0, 0, 0, 0).pack(mav))
+            return frame[: int(rng.integers(1, len(frame)))]
+        buf = bytes(m.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+        return buf
+
+    with fc_process(f"udpin:127.0.0.1:{port}") as fc:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        start = time.monotonic()
+        sent = 0
+        while sent < 30_000:  # 10,000 frames a second, 20 a datagram
+            sock.sendto(b"".join(lie() for _ in range(20)), ("127.0.0.1", port))
+            sent += 20
+            delay = start + sent / 10_000 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        sock.close()
+        code, out, err = run_cli(
+            capsys,
+            "hil",
+            "--port",
+            f"udpout:127.0.0.1:{port}",
+            "--json",
+            "--out",
+            str(tmp_path / "after.mcap"),
+        )
+        assert fc.poll() is None  # alive
+    assert code == 0, err
+    said = fc.said()
+    assert "Traceback" not in said, said
+    assert "dropped a bad" in said  # what it refused, said once a kind
+    assert json.loads(out)["link"]["answers"] == 6000
