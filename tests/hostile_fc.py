@@ -6,7 +6,8 @@ It acknowledges every command and reference (so the bridge connects and flies), 
 answers each ``HIL_SENSOR`` with one of: good controls, NaN, infinities, 1e30, a time
 in the future, a time in the past, controls beyond their range; between the answers it
 floods the link at about 10,000 frames a second: answers with random times, frames of
-other system ids, ``STATUSTEXT``, frames cut short (a wrong length), garbage bytes.
+other system ids, ``STATUSTEXT``, frames cut short (a wrong length), garbage bytes,
+``MAV_CMD_SET_MESSAGE_INTERVAL`` with parameters that are no numbers.
 It prints "hostile fc: serving" once listening, and stops on SIGTERM.
 """
 
@@ -71,7 +72,7 @@ def main() -> None:
         if n:
             last_flood = now
             for _ in range(min(n, 500)):
-                kind = rng.randrange(6)
+                kind = rng.randrange(7)
                 if kind == 0:
                     t = rng.randrange(0, 2**40)
                     controls = [rng.choice([*HOSTILE, 0.5])] * 16
@@ -86,8 +87,12 @@ def main() -> None:
                     conn.write(frame[: rng.randrange(1, len(frame))])  # cut short
                 elif kind == 4:
                     conn.write(rng.randbytes(rng.randrange(1, 64)))
-                else:
+                elif kind == 5:
                     send(mav.heartbeat_encode(2, 0, 0x80, 1, 4))
+                else:  # a request the bridge takes values from, with values that are none
+                    v = rng.choice(HOSTILE)
+                    command = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+                    send(mav.command_long_encode(255, 0, command, 0, v, v, 0, 0, 0, 0, 0))
 
 
 if __name__ == "__main__":

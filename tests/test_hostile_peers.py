@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import signal
 import socket
 import subprocess
@@ -27,6 +28,8 @@ from vsqp_link.logs.integrity import check
 from vsqp_link.logs.reader import read_topic
 
 M = mavlink
+INTEROP = Path(__file__).parent / "interop"
+FOXGLOVE = shutil.which("node") is not None and (INTEROP / "node_modules" / "@mcap").is_dir()
 HOSTILE = [math.nan, math.inf, -math.inf, 1e30, -1e30]
 
 
@@ -247,6 +250,10 @@ def test_a_flight_controller_that_dies_mid_run_ends_it_with_what_was_flown(tmp_p
     assert run["ended"] == "lost" and doc["lost"] in lines[0]
     report = check(log)
     assert report.valid, report.problems
+    if FOXGLOVE:  # Foxglove's own reader finds it whole, CRCs checked
+        subprocess.run(
+            ["node", str(INTEROP / "read_mcap.mjs"), str(log)], check=True, capture_output=True
+        )
     # the armed time it reports is the armed time the log's ticks show
     _, ticks = read_topic(log, "/vsqp/tick")
     armed = sum(1 for t in ticks if t["armed"]) / default_airframe().control_rate_hz
@@ -535,3 +542,33 @@ def test_vsqp_link_fc_survives_a_flood_of_lies_and_then_flies_a_clean_run(tmp_pa
     assert "Traceback" not in said, said
     assert "dropped a bad" in said  # what it refused, said once a kind
     assert json.loads(out)["link"]["answers"] == 6000
+
+
+@pytest.mark.realtime
+def test_px4s_stand_in_gone_mid_flight_ends_the_run_with_what_was_flown(tmp_path):
+    from px4_peer import Px4HitlPeer
+
+    cable = PtyCable(baud=921600)
+    peer = Px4HitlPeer(cable.b, rate_hz=250.0)
+    peer.start()
+    log = tmp_path / "hitl.mcap"
+    cmd = [sys.executable, "-m", "vsqp_link", "hil", "--port", cable.a, "--realtime", "--yes"]
+    cmd += ["--duration", "600", "--json", "--out", str(log)]
+    bridge = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_messages(log, bridge, 2000)
+        peer.stop()  # PX4 gone, and its cable with it
+        cable.close()
+        out, err = bridge.communicate(timeout=120)
+    finally:
+        if bridge.poll() is None:
+            bridge.kill()
+            bridge.communicate()
+        cable.close()
+    assert bridge.returncode == 4, err
+    doc = json.loads(out)
+    assert doc["runs"][0]["ended"] == "lost" and "Traceback" not in err
+    assert check(log).valid
+    _, ticks = read_topic(log, "/vsqp/tick")
+    armed = sum(1 for t in ticks if t["armed"]) / 250.0
+    assert doc["armed_s"] == pytest.approx(armed, abs=0.1)

@@ -46,6 +46,7 @@ from vsqp_link.hil.protocol import (
     LinkRates,
     SensorMessages,
     decode_reference_ack,
+    frame_problem,
     mavlink,
     text,
 )
@@ -340,7 +341,8 @@ class MavlinkFlightController:
                 if self._warn is not None and m.severity <= mavlink.MAV_SEVERITY_NOTICE:
                     self._say(said)
             elif name == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-                self._set_interval(m)
+                if frame_problem(m) is None:  # (a parameter that is no number: dropped)
+                    self._set_interval(m)
             if self._relay is not None:
                 self._relay.forward(m)
         if self.gcs is not None:

@@ -448,6 +448,7 @@ def frame_problem(msg: mavlink.MAVLink_message) -> str | None:
         if msg.command in (
             mavlink.MAV_CMD_DO_SET_MODE,
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
         ) and not _within(1e9, msg.param1, msg.param2):
             return f"parameters {msg.param1}, {msg.param2}"
     elif name == "PARAM_SET":

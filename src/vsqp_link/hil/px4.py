@@ -193,11 +193,11 @@ class Px4FlightController(MavlinkFlightController):
         else:
             self.pilot.land(self._t_us)
 
-    def exchange(
+    def _exchange(
         self,
         packet: SensorPacket,
         reference: Reference,
-        meanwhile: Callable[[], None] | None = None,
+        meanwhile: Callable[[], None] | None,
     ) -> ActuatorCommand:
         t = self._t_us = packet.time_us
         if t <= self._last_time_us:
