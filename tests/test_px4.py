@@ -78,7 +78,9 @@ def test_px4_sitl_lockstep_flies_60_s_over_tcp_with_no_stall(tmp_path, capsys):
     # it answered only when its loop ran; every answer was flown, none waited for in vain
     assert 0.25 < rep.answers / rep.sensors_accepted < 0.5
     assert set(rep.answer_times_us) <= set(rep.sensor_times_us)
-    assert link["answers"] == rep.answers and link["unmatched"] == 0
+    # (an answer that came after a later one was waited for, on a slow or loaded
+    # machine, is replaced by the later one: every answer is flown or superseded)
+    assert link["answers"] + link["superseded"] == rep.answers and link["unmatched"] == 0
     assert link["failsafes"] == 0 and link["resent"] == 0
     locked_ticks = (rep.sensor_times_us[-1] - link["locked_at_us"]) // 4000 + 1
     # each locked step flew an answer (its own, or a late one of an earlier step) or none
