@@ -108,8 +108,9 @@ class FcParameters:
             "VSQP_OUT_ALT": float(config.outer.altitude),
         }
 
-    def set(self, name: str, value: float) -> str | None:
-        """Set a parameter; return why it cannot be set, or None."""
+    def set(self, name: str, value: float, check: bool = True) -> str | None:
+        """Set a parameter; return why it cannot be set, or None (``check``: try the
+        settings it gives on the laws first; a law chosen by its mode needs not)."""
         spec = next((p for p in PARAMETERS if p.name == name), None)
         if spec is None:
             return f"unknown parameter {name}"
@@ -120,7 +121,7 @@ class FcParameters:
         if spec.minimum is not None and value < spec.minimum:
             return f"{name} must be at least {spec.minimum:g}"
         old, self.values[name] = self.values[name], float(value)
-        if self._check is not None:
+        if check and self._check is not None:
             try:
                 self._check(self.config())
             except (ValueError, VsqpLinkError) as exc:
@@ -400,7 +401,8 @@ class FlightControllerServer:
             if kind is None:
                 self._ack(msg, mavlink.MAV_RESULT_DENIED)
                 return
-            self.params.set("VSQP_LAW", float(LAW_MODES[kind]))
+            # (any law builds from settings that were taken: no controller is tried)
+            self.params.set("VSQP_LAW", float(LAW_MODES[kind]), check=False)
             self.controller = None
             self.reference, self._reference_us = self.hover, -1
             self._last_time_us = None

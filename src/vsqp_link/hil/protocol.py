@@ -32,6 +32,7 @@ import math
 import os
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -410,51 +411,95 @@ def _within(limit: float, *values: float) -> bool:
     return all(-limit < v < limit for v in values)
 
 
+# each check written out, comparisons chained: the three of every tick cost the flight
+# controller under a microsecond each (a generator would cost three)
+_A, _G = ACCEL_LIMIT_M_S2, GYRO_LIMIT_RAD_S
+_P, _V = POSITION_LIMIT_M, VELOCITY_LIMIT_M_S
+
+
+def _sensor_problem(m: Any) -> str | None:
+    if not (-_A < m.xacc < _A and -_A < m.yacc < _A and -_A < m.zacc < _A):
+        return f"accelerations ({m.xacc}, {m.yacc}, {m.zacc}) m/s^2"
+    if not (-_G < m.xgyro < _G and -_G < m.ygyro < _G and -_G < m.zgyro < _G):
+        return f"rates ({m.xgyro}, {m.ygyro}, {m.zgyro}) rad/s"
+    if not (-1e4 < m.xmag < 1e4 and -1e4 < m.ymag < 1e4 and -1e4 < m.zmag < 1e4):
+        return "magnetometer not finite or beyond 1e4 gauss"
+    if not (
+        0 <= m.abs_pressure < 1e4 and -1e5 < m.pressure_alt < 1e5 and -1e4 < m.temperature < 1e4
+    ):
+        return f"pressure {m.abs_pressure} hPa, altitude {m.pressure_alt} m, {m.temperature} C"
+    return None
+
+
+def _attitude_problem(m: Any) -> str | None:
+    q1, q2, q3, q4 = m.q1, m.q2, m.q3, m.q4
+    if not 0.9 < q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4 < 1.1:  # (False for NaN, inf)
+        return f"quaternion ({q1}, {q2}, {q3}, {q4}) (not a unit quaternion)"
+    if not (-_G < m.rollspeed < _G and -_G < m.pitchspeed < _G and -_G < m.yawspeed < _G):
+        return "rates out of range"
+    return None
+
+
+def _position_problem(m: Any) -> str | None:
+    if not (-_P < m.x < _P and -_P < m.y < _P and -_P < m.z < _P):
+        return f"position ({m.x}, {m.y}, {m.z}) m"
+    if not (-_V < m.vx < _V and -_V < m.vy < _V and -_V < m.vz < _V):
+        return f"velocity ({m.vx}, {m.vy}, {m.vz}) m/s"
+    return None
+
+
+def _gps_problem(m: Any) -> str | None:
+    if not (-90e7 <= m.lat <= 90e7 and -180e7 <= m.lon <= 180e7):
+        return f"latitude {m.lat}, longitude {m.lon} (1e-7 deg)"
+    return None
+
+
+def _reference_problem(m: Any) -> str | None:
+    if text(m.name) != REFERENCE_NAME:
+        return None
+    data = list(m.data)
+    if not _within(REFERENCE_LIMIT, *data[:4], *data[5:11]):
+        return "a demand not finite or beyond 1e6"
+    if not (0 <= data[4] < 1024 and data[4] == int(data[4])):
+        return f"mask {data[4]} (an integer 0..1023)"
+    return None
+
+
+_NUMERIC_COMMANDS = (
+    mavlink.MAV_CMD_DO_SET_MODE,
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+)
+
+
+def _command_problem(m: Any) -> str | None:
+    if m.command in _NUMERIC_COMMANDS and not (-1e9 < m.param1 < 1e9 and -1e9 < m.param2 < 1e9):
+        return f"parameters {m.param1}, {m.param2}"
+    return None
+
+
+def _param_problem(m: Any) -> str | None:
+    return None if math.isfinite(m.param_value) else f"value {m.param_value}"
+
+
+_PROBLEMS: dict[int, Any] = {
+    mavlink.MAVLINK_MSG_ID_HIL_SENSOR: _sensor_problem,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_problem,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _position_problem,
+    mavlink.MAVLINK_MSG_ID_HIL_GPS: _gps_problem,
+    mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY: _reference_problem,
+    mavlink.MAVLINK_MSG_ID_COMMAND_LONG: _command_problem,
+    mavlink.MAVLINK_MSG_ID_COMMAND_INT: _command_problem,
+    mavlink.MAVLINK_MSG_ID_PARAM_SET: _param_problem,
+}
+
+
 def frame_problem(msg: mavlink.MAVLink_message) -> str | None:
     """Why ``msg`` must be dropped before its values are used (a non-finite or
     out-of-range field), or None. Covers every message either end of the HIL link
     takes values from; others pass."""
-    name = msg.get_type()
-    if name == "HIL_SENSOR":
-        if not _within(ACCEL_LIMIT_M_S2, msg.xacc, msg.yacc, msg.zacc):
-            return f"accelerations ({msg.xacc}, {msg.yacc}, {msg.zacc}) m/s^2"
-        if not _within(GYRO_LIMIT_RAD_S, msg.xgyro, msg.ygyro, msg.zgyro):
-            return f"rates ({msg.xgyro}, {msg.ygyro}, {msg.zgyro}) rad/s"
-        if not _within(1e4, msg.xmag, msg.ymag, msg.zmag, msg.temperature):
-            return "magnetometer or temperature not finite"
-        if not (0 <= msg.abs_pressure < 1e4 and -1e5 < msg.pressure_alt < 1e5):
-            return f"pressure {msg.abs_pressure} hPa, altitude {msg.pressure_alt} m"
-    elif name == "ATTITUDE_QUATERNION":
-        q = (msg.q1, msg.q2, msg.q3, msg.q4)
-        if not _within(1.5, *q) or not 0.9 < math.fsum(c * c for c in q) < 1.1:
-            return f"quaternion {q} (not a unit quaternion)"
-        if not _within(GYRO_LIMIT_RAD_S, msg.rollspeed, msg.pitchspeed, msg.yawspeed):
-            return "rates out of range"
-    elif name == "LOCAL_POSITION_NED":
-        if not _within(POSITION_LIMIT_M, msg.x, msg.y, msg.z):
-            return f"position ({msg.x}, {msg.y}, {msg.z}) m"
-        if not _within(VELOCITY_LIMIT_M_S, msg.vx, msg.vy, msg.vz):
-            return f"velocity ({msg.vx}, {msg.vy}, {msg.vz}) m/s"
-    elif name == "HIL_GPS":
-        if not (-90e7 <= msg.lat <= 90e7 and -180e7 <= msg.lon <= 180e7):
-            return f"latitude {msg.lat}, longitude {msg.lon} (1e-7 deg)"
-    elif name == "DEBUG_FLOAT_ARRAY" and text(msg.name) == REFERENCE_NAME:
-        data = list(msg.data)
-        if not _within(REFERENCE_LIMIT, *data[:4], *data[5:11]):
-            return "a demand not finite or beyond 1e6"
-        if not (0 <= data[4] < 1024 and data[4] == int(data[4])):
-            return f"mask {data[4]} (an integer 0..1023)"
-    elif name in ("COMMAND_LONG", "COMMAND_INT"):
-        if msg.command in (
-            mavlink.MAV_CMD_DO_SET_MODE,
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-        ) and not _within(1e9, msg.param1, msg.param2):
-            return f"parameters {msg.param1}, {msg.param2}"
-    elif name == "PARAM_SET":
-        if not math.isfinite(msg.param_value):
-            return f"value {msg.param_value}"
-    return None
+    check = _PROBLEMS.get(msg.get_msgId())
+    return None if check is None else check(msg)
 
 
 def decode_reference(msg: mavlink.MAVLink_debug_float_array_message) -> Reference | None:
