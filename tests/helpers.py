@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,6 +20,36 @@ from vsqp_link.logs.reader import read_topic
 from vsqp_link.timeline import Timeline
 
 INNER_ONLY = OuterLoopConfig(attitude=False, altitude=False)
+
+LONG_HOVER = """\
+name = "long-hover"
+description = "A hover longer than any wait of these tests."
+lead = "0 s"
+rest = "0 s"
+
+[[segments]]
+kind = "hold"
+duration = "600 s"
+"""
+"""A plan for real-time runs a test stops itself: long enough that a slow machine
+cannot end it before the test is done with it."""
+
+
+def wait_for_messages(path: Path, proc: Any, messages: int, timeout: float = 120.0) -> None:
+    """Until the log ``proc`` writes at ``path`` holds ``messages`` whole messages (whole
+    chunks, as `logs check` counts them): what the run reports of itself, on any
+    machine. Fails if ``proc`` ends first."""
+    from vsqp_link.logs.integrity import check
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            pytest.fail(f"{proc.args[:4]} ended early: {proc.stderr.read() if proc.stderr else ''}")
+        if path.exists() and check(path).recoverable_messages > messages:
+            return
+        time.sleep(0.05)
+    proc.kill()
+    pytest.fail(f"fewer than {messages} messages in {path} after {timeout} s")
 
 
 def fly(airframe: Airframe, config: ControllerConfig, sequence: Timeline, **bridge_kwargs):

@@ -18,6 +18,7 @@ from collections import Counter, defaultdict
 
 import numpy as np
 import pytest
+from helpers import LONG_HOVER
 from hil_peer import fc_process, free_udp_port, link_pair, read_frames
 from scipy.spatial.transform import Rotation
 
@@ -326,23 +327,13 @@ def test_a_ground_station_on_the_bridge_sees_the_flight_controllers_telemetry(tm
 
 
 # -- real ground stations ---------------------------------------------------------------
-_LONG_HOVER = """\
-name = "long-hover"
-description = "A hover longer than any wait of these tests."
-lead = "0 s"
-rest = "0 s"
-
-[[segments]]
-kind = "hold"
-duration = "600 s"
-"""
 
 
 def _bridge(tmp_path, fc_port: int, gcs_url: str) -> subprocess.Popen:
     """``vsqp-link hil`` in real time to the flight controller on ``fc_port`` (or the
     loopback for 0), its ground station on ``gcs_url``; a hover it is always stopped in."""
     plan = tmp_path / "hover.toml"
-    plan.write_text(_LONG_HOVER)
+    plan.write_text(LONG_HOVER)
     port = ["--port", f"udpout:127.0.0.1:{fc_port}"] if fc_port else []
     cmd = [sys.executable, "-m", "vsqp_link", "hil", "--sequence", str(plan), "-c", "andi"]
     cmd += [*port, "--gcs", gcs_url, "--realtime", "--out", str(tmp_path / "run.mcap")]

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import LONG_HOVER, wait_for_messages
 from hil_peer import PtyCable, fc_process, free_tcp_port, free_udp_port, link_pair
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -196,23 +197,13 @@ def test_a_parameter_the_laws_cannot_take_is_refused_with_the_old_value_echoed()
 
 
 # -- a flight controller that goes away -------------------------------------------------
-_LONG_HOVER = """\
-name = "long-hover"
-description = "A hover longer than any wait of these tests."
-lead = "0 s"
-rest = "0 s"
-
-[[segments]]
-kind = "hold"
-duration = "600 s"
-"""
 
 
 @pytest.mark.realtime
 @pytest.mark.parametrize("transport", ["udp", "tcp", "pty"])
 def test_a_flight_controller_that_dies_mid_run_ends_it_with_what_was_flown(tmp_path, transport):
     plan = tmp_path / "hover.toml"
-    plan.write_text(_LONG_HOVER)
+    plan.write_text(LONG_HOVER)
     log = tmp_path / "run.mcap"
     cable = None
     if transport == "udp":
@@ -229,7 +220,7 @@ def test_a_flight_controller_that_dies_mid_run_ends_it_with_what_was_flown(tmp_p
     bridge = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         with fc_process(fc_url, idle_exit=60.0) as fc:
-            _wait_for_messages(log, bridge, 2000)
+            wait_for_messages(log, bridge, 2000)
             fc.kill()  # mid-flight, as a crash does
             fc.wait()
             if cable is not None:
@@ -259,16 +250,6 @@ def test_a_flight_controller_that_dies_mid_run_ends_it_with_what_was_flown(tmp_p
     armed = sum(1 for t in ticks if t["armed"]) / default_airframe().control_rate_hz
     assert run["armed_s"] == pytest.approx(armed, abs=0.1)
     assert doc["armed_s"] == pytest.approx(armed, abs=0.1) and armed > 1.0
-
-
-def _wait_for_messages(path, proc, messages: int, timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read()
-        if path.exists() and check(path).recoverable_messages > messages:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"fewer than {messages} messages in {path} after {timeout} s")
 
 
 @pytest.mark.realtime
@@ -435,7 +416,7 @@ def _fly_measured(cmd: list[str]) -> tuple[int, str, str, int]:
 def test_a_lying_flooding_flight_controller_never_poisons_the_bridge_or_its_log(tmp_path):
     af = default_airframe()
     plan = tmp_path / "hover.toml"
-    plan.write_text(_LONG_HOVER.replace('"600 s"', '"6 s"'))
+    plan.write_text(LONG_HOVER.replace('"600 s"', '"6 s"'))
     base = [sys.executable, "-m", "vsqp_link", "hil", "-s", str(plan), "-c", "andi"]
     base += ["--realtime", "--json"]
     # the hostile one
@@ -556,7 +537,7 @@ def test_px4s_stand_in_gone_mid_flight_ends_the_run_with_what_was_flown(tmp_path
     cmd += ["--duration", "600", "--json", "--out", str(log)]
     bridge = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _wait_for_messages(log, bridge, 2000)
+        wait_for_messages(log, bridge, 2000)
         peer.stop()  # PX4 gone, and its cable with it
         cable.close()
         out, err = bridge.communicate(timeout=120)

@@ -9,12 +9,11 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import TICK_RESOLUTION, logged
+from helpers import LONG_HOVER, TICK_RESOLUTION, logged, wait_for_messages
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import MessageIndex
@@ -181,23 +180,11 @@ def test_a_full_disk_ends_the_run_cleanly_and_keeps_what_was_written(tmp_path):
     assert recover(path, tmp_path / "saved.mcap").saved == report.recoverable_messages
 
 
-_LONG_HOVER = """\
-name = "long-hover"
-description = "A hover longer than any wait of these tests."
-lead = "0 s"
-rest = "0 s"
-
-[[segments]]
-kind = "hold"
-duration = "600 s"
-"""
-
-
 def _start_hil(path):
     # in real time, as a HIL run that gets killed flies, and long enough that the signal
     # lands while it flies however slow the machine is (it is always stopped by one)
     plan = path.with_suffix(".toml")
-    plan.write_text(_LONG_HOVER)
+    plan.write_text(LONG_HOVER)
     return subprocess.Popen(
         [
             sys.executable,
@@ -219,17 +206,7 @@ def _start_hil(path):
 
 
 def _wait_for_data(proc, path, messages=500, timeout=120.0):
-    """Until the log being written holds ``messages`` complete messages (whole chunks,
-    as `logs check` counts them): what the run reports of itself, on any machine."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            pytest.fail(f"vsqp-link hil ended early: {proc.stderr.read()}")
-        if path.exists() and check(path).recoverable_messages > messages:
-            return
-        time.sleep(0.05)
-    proc.kill()
-    pytest.fail(f"fewer than {messages} messages in the log after {timeout} s")
+    wait_for_messages(path, proc, messages, timeout)
 
 
 @pytest.mark.realtime

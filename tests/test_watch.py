@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import LONG_HOVER, wait_for_messages
 from hil_peer import fc_process, free_udp_port
 from pymavlink.dialects.v20 import all as pymavlink_all
 
@@ -30,17 +31,6 @@ from vsqp_link.logs.telemetry import TelemetryRecorder, import_tlog, read_tlog
 INTEROP = Path(__file__).parent / "interop"
 FOXGLOVE = shutil.which("node") is not None and (INTEROP / "node_modules" / "@mcap").is_dir()
 D = pymavlink_all
-
-_LONG_HOVER = """\
-name = "long-hover"
-description = "A hover longer than any wait of these tests."
-lead = "0 s"
-rest = "0 s"
-
-[[segments]]
-kind = "hold"
-duration = "600 s"
-"""
 
 
 class Process(subprocess.Popen):
@@ -81,7 +71,7 @@ def _vsqp(*args: str, **kw) -> Process:
 
 def _bridge(tmp_path: Path, fc_port: int, gcs_port: int) -> Process:
     plan = tmp_path / "hover.toml"
-    plan.write_text(_LONG_HOVER)
+    plan.write_text(LONG_HOVER)
     return _vsqp(
         "hil",
         "--sequence",
@@ -96,17 +86,6 @@ def _bridge(tmp_path: Path, fc_port: int, gcs_port: int) -> Process:
         "--out",
         str(tmp_path / "run.mcap"),
     )
-
-
-def _wait_for_messages(path: Path, proc: Process, messages: int, timeout: float = 120.0):
-    """Until the log being written holds ``messages`` whole messages (what it reports)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, "".join(proc.lines + proc.out)
-        if path.exists() and check(path).recoverable_messages > messages:
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"fewer than {messages} messages in {path} after {timeout} s")
 
 
 def _expected_body(msg) -> dict:
@@ -171,7 +150,7 @@ def test_watch_records_every_message_the_vehicle_sent_and_ends_on_ctrl_c(tmp_pat
         bridge = _bridge(tmp_path, fc_port, gcs_port)
         try:
             watch.wait_for(r"showing vehicle 1:1")
-            _wait_for_messages(log, watch, 400)
+            wait_for_messages(log, watch, 400)
             code = watch.interrupt()
         finally:
             bridge.interrupt()
@@ -276,7 +255,7 @@ def test_watch_through_a_flood_of_garbage_and_strangers_then_silence(tmp_path):
             time.sleep(delay)
     sock.close()
     watch.wait_for(r"showing vehicle 1:1")
-    _wait_for_messages(log, watch, 1000)
+    wait_for_messages(log, watch, 1000)
     watch.wait_for(r"vehicle 1:1 lost: nothing heard for \d+ s")  # it went silent
     code = watch.interrupt()  # and the user ends it
     assert code == 0, "".join(watch.lines)
@@ -351,7 +330,7 @@ def test_mavproxys_tlog_imports_to_what_watch_records_of_the_same_link(tmp_path)
             try:
                 proxy.wait_for(r"online system 1")
                 watch.wait_for(r"showing vehicle 1:1")
-                _wait_for_messages(watched, watch, 400)
+                wait_for_messages(watched, watch, 400)
             finally:
                 bridge.interrupt()
     finally:
@@ -412,7 +391,7 @@ def test_watch_live_streams_what_it_records_to_foxgloves_client(tmp_path):
         bridge = _bridge(tmp_path, fc_port, gcs_port)
         try:
             watch.wait_for(r"showing vehicle 1:1")
-            _wait_for_messages(log, watch, 400)
+            wait_for_messages(log, watch, 400)
             assert watch.interrupt() == 0, "".join(watch.lines)
         finally:
             bridge.interrupt()
