@@ -564,3 +564,19 @@ def test_a_request_with_non_finite_parameters_is_denied():
     for command in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_SET_MESSAGE_INTERVAL):
         assert tel.handle(_request(command, nan, nan), True)
         assert sent.of("COMMAND_ACK")[-1].result == M.MAV_RESULT_DENIED
+
+
+def test_a_ground_station_gone_costs_the_run_nothing_and_is_said_once():
+    from vsqp_link.errors import LinkError
+
+    class Gone:
+        def write(self, data: bytes) -> None:
+            raise LinkError("cannot send on udpout:127.0.0.1:14550: Connection refused")
+
+    said: list[str] = []
+    relay = GroundStationRelay(Gone(), said.append)
+    mav = M.MAVLink(None, 1, 1)
+    for k in range(5):
+        relay.forward(_decoded(mav.attitude_encode(k, 0, 0, 0, 0, 0, 0)))
+    assert relay.unsent == 5 and relay.forwarded == 0
+    assert len(said) == 1 and "the ground station is gone" in said[0]
