@@ -580,3 +580,22 @@ def test_a_ground_station_gone_costs_the_run_nothing_and_is_said_once():
         relay.forward(_decoded(mav.attitude_encode(k, 0, 0, 0, 0, 0, 0)))
     assert relay.unsent == 5 and relay.forwarded == 0
     assert len(said) == 1 and "the ground station is gone" in said[0]
+
+
+def test_without_a_ground_station_the_flight_controllers_telemetry_is_turned_off(tmp_path):
+    port = free_udp_port()
+    af = default_airframe()
+    seq = Timeline("short-yaw", 2.0, (Step("r_dot", 0.5, 1.0, 1.0),))
+    configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
+    log = tmp_path / "quiet.mcap"
+    session = LoopbackSession(af, default_airframe_text(), seq, configs, log)
+    with fc_process(f"udpin:127.0.0.1:{port}"):
+        result = run_hil(session, HilOptions(f"udpout:127.0.0.1:{port}"))
+    assert result.error is None
+    rx = M.MAVLink(None, 0, 0)
+    got = Counter(
+        m.get_type() for d in read_frames(log)["from_fc"] for m in rx.parse_buffer(d) or []
+    )
+    assert got["HIL_ACTUATOR_CONTROLS"] == 1000
+    streamed = {M.mavlink_map[mid].msgname for mid in DEFAULT_RATES_HZ}
+    assert not streamed & set(got), got  # asked off (SET_MESSAGE_INTERVAL -1), and off

@@ -227,9 +227,12 @@ class FlightControllerServer:
         self._view_us: int | None = None  # the time of the last packet answered
         self._gyro = np.zeros(3)
         self._u = airframe.u_min[None, :]
+        # what the telemetry sends goes out with the next reply, in one write: on UDP one
+        # datagram, so that the bridge wakes once a tick, not once more for each message
+        self._outbox: list[Any] = []
         self.telemetry = Telemetry(
             link.mav,
-            link.send,
+            self._outbox.append,
             [Mode(LAW_NAMES[kind], mode) for kind, mode in LAW_MODES.items()],
             source=self._view,
         )
@@ -320,7 +323,13 @@ class FlightControllerServer:
             )
 
     def handle(self, msg: Any) -> None:
-        """Act on one frame."""
+        """Act on one frame (what it has the telemetry say, at once)."""
+        self._handle(msg)
+        if self._outbox:
+            self.link.send(*self._outbox)
+            self._outbox.clear()
+
+    def _handle(self, msg: Any) -> None:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if peer not in self.peers:
             self.peers.add(peer)
@@ -461,7 +470,8 @@ class FlightControllerServer:
         controls = self.airframe.controls_from_pprz(u)[0].tolist()
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
         reply = self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0)
-        self.link.send(reply)
+        self.link.send(reply, *self._outbox)  # (the answer first)
+        self._outbox.clear()
         self._last_time_us, self._last_reply = t_us, reply
         self.answered += 1
 

@@ -51,6 +51,7 @@ from vsqp_link.hil.protocol import (
     text,
 )
 from vsqp_link.hil.relay import GroundStationRelay
+from vsqp_link.hil.telemetry import DEFAULT_RATES_HZ
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 
 __all__ = ["Failsafe", "HilCounters", "HilSettings", "MavlinkFlightController"]
@@ -219,6 +220,7 @@ class MavlinkFlightController:
         self.log = log
         self.gcs = gcs
         self._relay = GroundStationRelay(gcs, warn) if gcs is not None else None
+        self._streams_off = False
         self._now = now
         self.counters = HilCounters()
         self.builder = SensorMessages(link.mav, self.settings.rates)
@@ -446,12 +448,24 @@ class MavlinkFlightController:
         self.kind = kind
         self.want_armed = True
         self._acks.clear()
+        if self.gcs is None and not self._streams_off:
+            self._telemetry_off()
         self._send_mode_and_arm(wait=True)
         self._locked = False
         self._reference = None
         self._answers.clear()
         self._flown_us = None
         self._last_answer_wall = self._now()
+
+    def _telemetry_off(self) -> None:
+        """No ground station on ``--gcs``: nobody reads the flight controller's
+        telemetry streams on this link, so they are turned off
+        (``MAV_CMD_SET_MESSAGE_INTERVAL`` -1, each; a flight controller that does not
+        stream them answers UNSUPPORTED). The loop then parses and logs only the HIL
+        traffic, a frame a tick."""
+        self._streams_off = True
+        for mid in DEFAULT_RATES_HZ:
+            self.link.send(self._command_msg(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mid, -1))
 
     def _send_mode_and_arm(self, wait: bool) -> None:
         assert self.kind is not None
@@ -721,6 +735,8 @@ class MavlinkFlightController:
             # a flight controller that restarted comes back disarmed, in its default law
             self._last_rearm = now
             self._event(t_us, "flight controller is disarmed: selecting the law and arming")
+            if self.gcs is None:
+                self._telemetry_off()  # (a restarted one streams again)
             self._send_mode_and_arm(wait=False)
             # and its reference, which selecting the law resets to hover: sent as new
             # with the next tick (in lockstep, acknowledged before it)
