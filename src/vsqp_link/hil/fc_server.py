@@ -129,6 +129,27 @@ class FcParameters:
                 return f"{name} {value:g}: {exc}"
         return None
 
+    def message(self, mav: Any, name: str) -> Any:
+        """The ``PARAM_VALUE`` of parameter ``name`` (every one a REAL32)."""
+        names = [p.name for p in PARAMETERS]
+        return mav.param_value_encode(
+            name.encode(),
+            self.values[name],
+            mavlink.MAV_PARAM_TYPE_REAL32,
+            len(names),
+            names.index(name),
+        )
+
+    @staticmethod
+    def asked_for(msg: Any) -> str:
+        """The name a ``PARAM_REQUEST_READ`` (or ``PARAM_SET``) asks for: its
+        ``param_id``, or the name at its ``param_index`` when the id is empty."""
+        name = text(msg.param_id)
+        index = getattr(msg, "param_index", -1)
+        if name == "" and 0 <= index < len(PARAMETERS):
+            name = PARAMETERS[index].name
+        return name
+
     @property
     def kind(self) -> ControllerKind:
         kind = mode_law(int(self.values["VSQP_LAW"]))
@@ -289,14 +310,7 @@ class FlightControllerServer:
         )
 
     def _param_value(self, name: str) -> Any:
-        names = [p.name for p in PARAMETERS]
-        return self.link.mav.param_value_encode(
-            name.encode(),
-            self.params.values[name],
-            mavlink.MAV_PARAM_TYPE_REAL32,
-            len(names),
-            names.index(name),
-        )
+        return self.params.message(self.link.mav, name)
 
     def _ack(self, msg: Any, result: int) -> None:
         self.link.send(
@@ -376,10 +390,7 @@ class FlightControllerServer:
             for p in PARAMETERS:
                 self.link.send(self._param_value(p.name))
         elif name == "PARAM_REQUEST_READ" and self._for_us(msg):
-            pname = text(msg.param_id)
-            if msg.param_index >= 0 and pname == "":
-                if msg.param_index < len(PARAMETERS):
-                    pname = PARAMETERS[msg.param_index].name
+            pname = self.params.asked_for(msg)
             if pname in self.params.values:
                 self.link.send(self._param_value(pname))
         elif name == "PARAM_SET" and self._for_us(msg):

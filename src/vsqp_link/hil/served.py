@@ -29,7 +29,6 @@ from vsqp_link.hil.protocol import (
     LAW_NAMES,
     GpsFix,
     mavlink,
-    text,
 )
 from vsqp_link.hil.telemetry import Mode, Telemetry, VehicleView, throttle
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
@@ -149,16 +148,6 @@ class ServedFlightController:
         tc = getattr(msg, "target_component", 0)
         return ts in (0, FC_SYSTEM) and tc in (0, FC_COMPONENT)
 
-    def _param_value(self, name: str) -> Any:
-        names = [p.name for p in PARAMETERS]
-        return self.mav.param_value_encode(
-            name.encode(),
-            self.params.values[name],
-            mavlink.MAV_PARAM_TYPE_REAL32,
-            len(names),
-            names.index(name),
-        )
-
     def _handle(self, msg: Any) -> None:
         name = msg.get_type()
         for_us = self._for_us(msg)
@@ -181,12 +170,9 @@ class ServedFlightController:
             )
         elif name == "PARAM_REQUEST_LIST":
             for p in PARAMETERS:
-                self._send(self._param_value(p.name))
+                self._send(self.params.message(self.mav, p.name))
         elif name in ("PARAM_REQUEST_READ", "PARAM_SET"):
-            pname = text(msg.param_id)
-            if name == "PARAM_REQUEST_READ" and pname == "" and 0 <= msg.param_index:
-                if msg.param_index < len(PARAMETERS):
-                    pname = PARAMETERS[msg.param_index].name
+            pname = self.params.asked_for(msg)
             if pname in self.params.values:
                 # a PARAM_SET is answered with the value kept: the run's options hold
-                self._send(self._param_value(pname))
+                self._send(self.params.message(self.mav, pname))
