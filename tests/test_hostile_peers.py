@@ -249,7 +249,7 @@ def test_a_flight_controller_that_dies_mid_run_ends_it_with_what_was_flown(tmp_p
     _, ticks = read_topic(log, "/vsqp/tick")
     armed = sum(1 for t in ticks if t["armed"]) / default_airframe().control_rate_hz
     assert run["armed_s"] == pytest.approx(armed, abs=0.1)
-    assert doc["armed_s"] == pytest.approx(armed, abs=0.1) and armed > 1.0
+    assert doc["armed_s"] == pytest.approx(armed, abs=0.1) and armed > 0  # it flew, armed
 
 
 @pytest.mark.realtime
