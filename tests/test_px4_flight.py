@@ -527,3 +527,13 @@ def test_integers_travel_byte_wise_as_px4_encodes_them(value):
     assert bits == value
     assert param_value(carried, MAV_PARAM_TYPE_INT32) == value
     assert param_value(0.25, 9) == 0.25  # a REAL32 is itself
+
+
+def test_the_parameters_log_what_step_analysis_needs():
+    """``SDLOG_PROFILE``: PX4 v1.16's ``SDLogProfileMask`` (``logger/logged_topics.h``)
+    has DEFAULT 1 << 0, SYSTEM_IDENTIFICATION 1 << 3 (vehicle_acceleration at full
+    rate) and HIGH_RATE 1 << 4 (the angular velocity, the motors and the rate setpoints
+    at full rate); all three, and nothing else, an integer."""
+    (p,) = [p for p in px4_parameters(default_airframe()) if p.name == "SDLOG_PROFILE"]
+    assert p.type == 6  # MAV_PARAM_TYPE_INT32
+    assert int(p.value) == (1 << 0) | (1 << 3) | (1 << 4)

@@ -47,6 +47,7 @@ from vsqp_link.errors import ConfigError, read_text_file
 __all__ = [
     "MAV_PARAM_TYPE_INT32",
     "MAV_PARAM_TYPE_REAL32",
+    "LOG_PROFILE",
     "Px4Allocation",
     "Px4Parameter",
     "hover_thrust",
@@ -74,6 +75,17 @@ OUTPUT_CHANNELS = 16
 (``HIL_ACT_FUNC1..16``)."""
 MOTOR_FUNCTION = 101
 """PX4's output function of motor 1 (``Motor1``; motor ``i`` is ``101 + i``)."""
+SDLOG_DEFAULT = 1 << 0
+SDLOG_SYSTEM_IDENTIFICATION = 1 << 3
+SDLOG_HIGH_RATE = 1 << 4
+"""Bits of PX4's ``SDLOG_PROFILE`` (``SDLogProfileMask``, ``logger/logged_topics.h``).
+The default profile logs ``vehicle_angular_velocity`` every 20 ms,
+``vehicle_acceleration`` every 50 ms and ``actuator_motors`` every 100 ms; high rate logs
+the angular velocity, the motors, the rate setpoints and ``esc_status`` at the rate
+they are published, system identification ``vehicle_acceleration`` too
+(``logged_topics.cpp``)."""
+LOG_PROFILE = SDLOG_DEFAULT | SDLOG_SYSTEM_IDENTIFICATION | SDLOG_HIGH_RATE
+"""The profile step analysis and motor identification need (``logs analyze`` of a ULog)."""
 _RATE_P_MAX = 0.5
 """The largest ``MC_*RATE_P`` within every axis' documented range: a larger loop gain
 goes into ``MC_*RATE_K``."""
@@ -275,6 +287,13 @@ def px4_parameters(airframe: Airframe, target: str = "sitl") -> list[Px4Paramete
     add("MPC_XY_VEL_I_ACC", velocity * INTEGRATOR_OF_CROSSOVER, "zero at a fifth of it")
     add("MPC_XY_VEL_D_ACC", 0.0)
     add("MPC_XY_P", velocity * ATTITUDE_OF_RATE, "horizontal position loop: a quarter of it")
+    add(
+        "SDLOG_PROFILE",
+        LOG_PROFILE,
+        "log: default, system identification and high rate (the rates, their derivative, "
+        "a_z and the motors at the rate loop's rate, for `vsqp-link logs analyze` of the ULog)",
+        True,
+    )
     return out
 
 
