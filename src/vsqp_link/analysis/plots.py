@@ -10,9 +10,10 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from vsqp_link.airframe import OUTPUT_UNITS, OUTPUTS
+from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.coupling import Loop, Peak, frequency_grid, frequency_response
 from vsqp_link.analysis.repetitions import StepStatistics
+from vsqp_link.analysis.steps import STEPPED_AXES, STEPPED_UNITS
 
 __all__ = [
     "bode_matrix",
@@ -151,8 +152,8 @@ def envelope(
     return fig
 
 
-_UNITS = dict(zip(OUTPUTS, OUTPUT_UNITS, strict=True))
-_COLOURS = {"andi": "m", "indi": "b", "ll-indi": "g"}
+_UNITS = dict(zip(STEPPED_AXES, STEPPED_UNITS, strict=True))
+_COLOURS = {"andi": "m", "indi": "b", "ll-indi": "g", "px4": "tab:orange"}
 
 
 def repetitions(stats: Sequence[StepStatistics], title: str) -> Figure:
@@ -165,7 +166,7 @@ def repetitions(stats: Sequence[StepStatistics], title: str) -> Figure:
     fig = Figure(figsize=(8, 6), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
     for ax, name in zip(axes, (stepped, coupled), strict=True):
-        i = OUTPUTS.index(name)
+        i = STEPPED_AXES.index(name)  # a rate step's figure too (PX4's, yaw-rate-step)
         for s in stats:
             colour = _COLOURS.get(s.controller, None)
             mean, std = s.mean[:, i], s.std[:, i]

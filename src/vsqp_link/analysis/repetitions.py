@@ -9,11 +9,15 @@ step with one standard deviation.
 Figures on the stepped axis (per repetition, then mean and std): rise time to
 ``1 - 1/e`` of the commanded amplitude, overshoot beyond it (fraction of the
 amplitude), and settling time into a band of 5 % of the amplitude around it. On every
-other axis: the signed peak deviation. Where the repetitions carry their count of ticks
-with an actuator command at a limit, the share of such ticks over all of them. And the
-repetitions that started before the vehicle settled (``steps.is_unsettled``: the
-stepped axis over the last ``SETTLE_AVERAGE_S`` before the step, off its hover value
-by more than a quarter of the amplitude and more than its own scatter there allows).
+other axis: the signed peak deviation, per repetition (mean and std), and of the mean
+response. Signals a sensor measured (a flight controller's log) are noisy: their
+baseline is the mean of the samples before the step, and the peak of the mean response
+is the figure to read (the noise's own peaks are in every single repetition's). Where
+the repetitions carry their count of ticks with an actuator command at a limit, the
+share of such ticks over all of them. And the repetitions that started before the
+vehicle settled (``steps.is_unsettled``: the stepped axis over the last
+``SETTLE_AVERAGE_S`` before the step, off its hover value by more than a quarter of
+the amplitude and more than its own scatter there allows).
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ from vsqp_link.errors import ConfigError
 from vsqp_link.serialize import fields_json
 
 __all__ = [
+    "RATE_PER_CUTOFF",
+    "Comparison",
+    "compare_steps",
     "Repetition",
     "StepStatistics",
     "StepSummary",
@@ -48,6 +55,11 @@ __all__ = [
 ]
 
 SETTLING_BAND = 0.05
+RATE_PER_CUTOFF = 2.5
+"""A log is fine enough for step figures at a post-filter cut-off ``w`` [rad/s] when
+it is sampled at ``RATE_PER_CUTOFF * w`` Hz or faster: then a component at the
+cut-off moves by at most ``w T / 2 = 0.2`` rad between samples, and a peak read from
+the samples is off by at most ``1 - cos(0.2)``, 2 % (100 Hz for the default 40 rad/s)."""
 
 _STATISTICS_JSON = (
     "controller",
@@ -67,6 +79,7 @@ _STATISTICS_JSON = (
     "start_offset_max",
     "peak_mean",
     "peak_std",
+    "peak_of_mean",
 )
 """The keys of :meth:`StepStatistics.as_json` (``logs analyze --json``), in order."""
 
@@ -88,6 +101,9 @@ class Repetition:
     """Control ticks of the step, where the log says (its ``step_end`` marker)."""
     ticks_at_limit: int | None = None
     """Of these, the ticks with an actuator command at a limit."""
+    measured: bool = False
+    """The signals are a sensor's (a flight controller's log), not the truth: noisy, so
+    their baseline is the mean of the samples before the step, not the one at it."""
 
 
 @dataclass(frozen=True)
@@ -108,6 +124,10 @@ class StepStatistics:
     settling_time_s: float | None
     peak_mean: dict[str, float]
     peak_std: dict[str, float | None]
+    peak_of_mean: dict[str, float]
+    """The signed peak of the mean response (:attr:`mean`) on each output: where the
+    signals are a sensor's, the peaks of single repetitions hold the noise's own peaks,
+    the mean's are ``sqrt(repetitions)`` times smaller."""
     peak_az_ratio_to_indi: float | None = None
     at_limit_fraction: float | None = None
     """Share of the repetitions' ticks with an actuator command at a limit; None when
@@ -191,7 +211,11 @@ def step_statistics(
         # acts), then the zero-phase filter: a filtered baseline would already hold part
         # of the step, smeared backwards
         at_start = int(np.argmin(np.abs(r.t_s[:n])))
-        dev = r.outputs[:n] - r.outputs[at_start]
+        if r.measured:  # a noisy sensor: the mean before the step (none of it acts yet)
+            base = r.outputs[:n][r.t_s[:n] <= r.t_s[at_start]].mean(axis=0)
+        else:
+            base = r.outputs[at_start]
+        dev = r.outputs[:n] - base
         # the axis before the step, as the loop's observer takes it: mean and scatter
         before = (r.t_s[:n] > -SETTLE_AVERAGE_S) & (r.t_s[:n] <= r.t_s[at_start])
         y0 = r.outputs[:n][before, j] if before.any() else r.outputs[at_start : at_start + 1, j]
@@ -244,6 +268,9 @@ def step_statistics(
             name: float(peaks_arr[:, i].std(ddof=1)) if len(reps) > 1 else None
             for i, name in enumerate(OUTPUTS)
         },
+        peak_of_mean=dict(
+            zip(OUTPUTS, _signed_peak(mean[during, : len(OUTPUTS)]).tolist(), strict=True)
+        ),
         at_limit_fraction=at_limit,
         unsettled_repetitions=len(unsettled),
         start_offset_max=max(unsettled, key=abs, default=0.0),
@@ -307,7 +334,74 @@ def peak_az_ratios(
 
 
 def _step_key(axis: str, amplitude: float) -> tuple[str, float]:
-    return axis, float(f"{amplitude:.9g}")
+    """A step told apart by its axis and amplitude, to 6 digits: what float32 keeps of
+    it (a flight controller's log holds its setpoints so)."""
+    return axis, float(f"{amplitude:.6g}")
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One step of one log beside the same step (axis and amplitude) of another: a
+    flight against its simulation, the paper's real-against-simulated table."""
+
+    axis: str
+    amplitude: float
+    controller: str
+    other_controller: str
+    repetitions: int
+    other_repetitions: int
+    rise_time_s: float | None
+    other_rise_time_s: float | None
+    peak_of_mean_az: float
+    other_peak_of_mean_az: float
+
+    @property
+    def rise_time_difference_s(self) -> float | None:
+        if self.rise_time_s is None or self.other_rise_time_s is None:
+            return None
+        return self.rise_time_s - self.other_rise_time_s
+
+    @property
+    def peak_az_ratio(self) -> float | None:
+        """This log's peak of the mean a_z over the other's (None where that is 0)."""
+        return (
+            self.peak_of_mean_az / self.other_peak_of_mean_az
+            if self.other_peak_of_mean_az
+            else None
+        )
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            **self.__dict__,
+            "rise_time_difference_s": self.rise_time_difference_s,
+            "peak_az_ratio": self.peak_az_ratio,
+        }
+
+
+def compare_steps(stats: list[StepStatistics], other: list[StepStatistics]) -> list[Comparison]:
+    """Each step of ``stats`` beside every step of ``other`` on the same axis and
+    amplitude (each controller of ``other``: INDI and ANDI in a loopback log, PX4's in a
+    bridge log of a PX4 flight)."""
+    rows = []
+    for s in stats:
+        for o in other:
+            if _step_key(o.axis, o.amplitude) != _step_key(s.axis, s.amplitude):
+                continue
+            rows.append(
+                Comparison(
+                    s.axis,
+                    s.amplitude,
+                    s.controller,
+                    o.controller,
+                    s.repetitions,
+                    o.repetitions,
+                    s.rise_time_s,
+                    o.rise_time_s,
+                    s.peak_of_mean["a_z"],
+                    o.peak_of_mean["a_z"],
+                )
+            )
+    return rows
 
 
 def indi_peaks(stats: list[StepStatistics]) -> dict[tuple[str, float], float]:

@@ -38,6 +38,7 @@ __all__ = [
     "StepObserver",
     "StepResult",
     "is_unsettled",
+    "setpoint_steps",
 ]
 
 STEPPED_AXES: tuple[str, ...] = (*OUTPUTS, "p", "q", "r")
@@ -65,6 +66,48 @@ _HISTORY = 256
 up to 2.5 kHz)."""
 _NO_TIME = -(1 << 62)
 """The time of a slot of the ring not written yet: before any window."""
+
+
+SETPOINT_HOLD_S = 0.1
+"""A step found in a setpoint (:func:`setpoint_steps`) holds its level at least this
+long."""
+
+
+def setpoint_steps(
+    t_s: np.ndarray, y: np.ndarray, min_amplitude: float = 0.5 * math.pi / 180.0
+) -> list[tuple[int, int, float]]:
+    """The steps of a logged setpoint: ``(start, end, amplitude)``, ``start`` the index
+    of the first sample at the step's level, ``end`` of the first after it.
+
+    A step is a level held (each sample within ``1e-6`` of relative and absolute error
+    of the one before, as a scripted setpoint repeats itself) for
+    :data:`SETPOINT_HOLD_S` or more, ``min_amplitude`` or more away from the level
+    before it, which the setpoint takes again right after it. An attitude loop's
+    setpoints hold no level, so they hold no step; nor is a step's return to the level
+    before one (what follows that is not the step's level again). How long the level
+    before was held is not asked: PX4 takes an offboard rate setpoint only when its
+    control mode is next published (2 Hz), so the held zero before a scripted step
+    may be short.
+    """
+    y = np.asarray(y, dtype=np.float64)
+    if len(y) < 3:
+        return []
+    t_s = np.asarray(t_s, dtype=np.float64)
+    # holds: runs of samples each within the tolerance of the one before
+    change = np.abs(np.diff(y)) > 1e-6 * np.maximum(np.abs(y[1:]), 1.0)
+    a = np.concatenate([[0], np.nonzero(change)[0] + 1])
+    b = np.concatenate([a[1:], [len(y)]])
+    level = y[a]
+    duration = np.where(b < len(y), t_s[np.minimum(b, len(y) - 1)], t_s[-1]) - t_s[a]
+    if len(a) < 3:
+        return []
+    before, step, after = level[:-2], level[1:-1], level[2:]
+    keep = (
+        (duration[1:-1] >= SETPOINT_HOLD_S)
+        & (np.abs(after - before) <= 1e-6 * np.maximum(np.abs(before), 1.0))
+        & (np.abs(step - before) >= min_amplitude)
+    )
+    return [(int(a[k + 1]), int(b[k + 1]), float(step[k] - before[k])) for k in np.nonzero(keep)[0]]
 
 
 def is_unsettled(offset: float, spread: float, amplitude: float) -> bool:

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -13,11 +17,14 @@ import typer
 from rich.table import Table
 
 from vsqp_link.airframe import (
+    Airframe,
     airframe_to_toml,
     parse_airframe,
 )
 from vsqp_link.cli._common import (
     MAX_RATE_HZ,
+    _airframe,
+    _in_range,
     _at_limit_note,
     _count,
     _cutoff,
@@ -39,20 +46,68 @@ def _existing(path: Path) -> Path:
     return path
 
 
+_ULOG_SUFFIX = ".ulg"
+
+
+@contextmanager
+def _mcap_of(
+    log: Path, airframe: Path | None = None, rpm_at_full: float | None = None
+) -> Iterator[Path]:
+    """``log`` itself, or where it is a PX4 ULog, its import (``logs import``) in a
+    folder that goes with the command."""
+    from vsqp_link.logs.ulog import import_ulog, is_ulog
+
+    _existing(log)
+    if log.suffix.lower() != _ULOG_SUFFIX and not is_ulog(log):
+        yield log
+        return
+    af, _ = _airframe(airframe)
+    with tempfile.TemporaryDirectory(prefix="vsqp-ulog-") as folder:
+        target = Path(folder) / f"{log.stem}.mcap"
+        import_ulog(log, target, af, rpm_at_full)
+        try:
+            yield target
+        except ConfigError as exc:  # said of the file the user named, not of the import
+            raise ConfigError(str(exc).replace(str(target), str(log))) from None
+
+
+_RPM_AT_FULL = typer.Option(
+    help="Of a PX4 ULog: the motors' speed at full command \\[rpm], which maps its ESC "
+    "telemetry (esc_status) to motor states.",
+    callback=_in_range(above=0, hi=1e6),
+)
+_ULOG_AIRFRAME = typer.Option(
+    "--airframe",
+    "-a",
+    help="Of a PX4 ULog: the airframe whose units its motor commands take (default: VSQP).",
+)
+
+
 @logs_app.command("info")
 def logs_info(
-    log: Annotated[Path, typer.Argument(help="MCAP file.")],
+    log: Annotated[Path, typer.Argument(help="MCAP file, or a PX4 ULog.")],
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Channels, message counts, duration, markers and metadata of a log."""
     from vsqp_link.logs.integrity import info
 
-    i = info(_existing(log))
+    with _mcap_of(log) as mcap:
+        i = dataclasses.replace(info(mcap), path=str(log))
     if as_json:
         print(json.dumps(i.as_json()))
         return
     state = "valid" if i.valid else "NOT valid (run `vsqp-link logs check`)"
     out.print(f"{i.path}: {i.messages} messages over {i.duration_s:.3f} s, {state}")
+    imported = i.metadata.get("import", {})
+    if imported.get("format") == "ulog":
+        px4 = i.metadata.get("px4", {})
+        version = px4.get("version") or px4.get("ver_sw", "?")[:12]
+        out.print(
+            f"from PX4: the ULog {imported.get('source')} (PX4 {version}, "
+            f"{px4.get('ver_hw', '?')}), imported; no truth, no law's internals"
+        )
+        for note in json.loads(imported.get("notes", "[]")):
+            out.print(f"note: {note}")
     table = Table(title="channels")
     for col in ("topic", "schema", "encoding", "messages"):
         table.add_column(col, justify="right" if col == "messages" else "left")
@@ -133,31 +188,65 @@ def logs_recover(
 
 @logs_app.command("import")
 def logs_import(
-    source: Annotated[Path, typer.Argument(help="A ground station's telemetry log (.tlog).")],
+    source: Annotated[
+        Path, typer.Argument(help="A PX4 flight log (.ulg) or a ground station's (.tlog).")
+    ],
     output: Annotated[Path, typer.Option("--output", "-o", help="The MCAP to write.")],
+    airframe: Annotated[Path | None, _ULOG_AIRFRAME] = None,
+    rpm_at_full: Annotated[float | None, _RPM_AT_FULL] = None,
+    partial: Annotated[
+        bool,
+        typer.Option(
+            "--partial", help="Of a ULog cut short: import the whole messages before the cut."
+        ),
+    ] = False,
 ) -> None:
-    """A MAVProxy or QGroundControl telemetry log (.tlog) as an MCAP with the channels
-    `vsqp-link watch` records."""
+    """A PX4 flight log (.ulg) as an MCAP of the project's channels (docs/logs.md), or
+    a MAVProxy or QGroundControl telemetry log (.tlog) as `vsqp-link watch` records it."""
     from vsqp_link.logs.telemetry import import_tlog
+    from vsqp_link.logs.ulog import import_ulog, is_ulog
 
-    if source.suffix.lower() != ".tlog":
+    _existing(source)
+    ulog = source.suffix.lower() == _ULOG_SUFFIX or is_ulog(source)
+    if not ulog and source.suffix.lower() != ".tlog":
         raise ConfigError(
-            f"{source}: not a .tlog; logs import reads MAVLink telemetry logs (MAVProxy's, "
-            "QGroundControl's)"
+            f"{source}: neither a PX4 ULog (.ulg) nor a telemetry log (.tlog), the logs "
+            "`logs import` reads"
         )
     if output.suffix != ".mcap":
         raise ConfigError(f"-o {output}: the log is an MCAP file (name it .mcap)")
     if output.resolve() == source.resolve():
         raise ConfigError("--output must differ from the file imported")
+    if ulog:
+        af, _ = _airframe(airframe)
+        with _progress(quiet=False) as bar:
+            task = bar.add_task(f"importing {source.name}", total=None)
+            done = import_ulog(
+                source,
+                output,
+                af,
+                rpm_at_full,
+                partial,
+                lambda stage: bar.update(task, description=f"{stage} {source.name}"),
+            )
+        out.print(
+            f"imported {done.messages:,} messages over {done.duration_s:.1f} s of {source} "
+            f"to {output}: {_count(done.steps, 'step')} found in the rate setpoints"
+        )
+        for topic, c in done.channels.items():
+            out.print(f"  {topic}: {c['px4_topic']}, {c['messages']:,} at {c['rate_hz']:g} Hz")
+        for note in done.notes:
+            out.print(f"note: {note}")
+        return
     with _progress(quiet=False) as bar:
         task = bar.add_task(f"importing {source.name}", total=None)
-        frames = import_tlog(_existing(source), output, lambda n: bar.update(task, completed=n))
+        frames = import_tlog(source, output, lambda n: bar.update(task, completed=n))
     out.print(f"imported {frames:,} frames of {source} to {output}")
 
 
 @logs_app.command("analyze")
 def logs_analyze(
-    log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
+    log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link, or a PX4 ULog.")],
     cutoff: Annotated[
         str,
         typer.Option(
@@ -170,30 +259,36 @@ def logs_analyze(
     compare: Annotated[
         Path | None,
         typer.Option(
-            help="A log whose INDI steps the coupling is held against, where this "
-            "log has none (a PX4 flight against yaw-rate-step, say)."
+            help="Another log of the same steps (a PX4 flight against its bridge log or "
+            "a loopback run): each step beside it, and the coupling held against its "
+            "INDI steps where this log has none."
         ),
     ] = None,
+    airframe: Annotated[Path | None, _ULOG_AIRFRAME] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Step statistics over repetitions: mean, std, rise, overshoot, settling, coupling."""
-    from vsqp_link.logs.analyze import analyze_log
+    from vsqp_link.analysis.repetitions import compare_steps
+    from vsqp_link.logs.analyze import analyze_pair
     from vsqp_link.logs.reader import read_warnings
 
-    with _progress(quiet=as_json) as bar:
-        stats = analyze_log(
-            _existing(log),
-            _cutoff(cutoff, "rad/s"),
-            axis,
-            controller,
-            _steps_read(bar),
-            None if compare is None else _existing(compare),
-        )
-    # what went wrong in the runs (a failsafe, a late reference) changes what the steps show
-    warned = read_warnings(log)
+    with contextlib.ExitStack() as files:
+        mcap = files.enter_context(_mcap_of(log, airframe))
+        other = None if compare is None else files.enter_context(_mcap_of(compare, airframe))
+        with _progress(quiet=as_json) as bar:
+            stats, against = analyze_pair(
+                mcap, other, _cutoff(cutoff, "rad/s"), axis, controller, _steps_read(bar)
+            )
+        # what went wrong in the runs (a failsafe, a late reference) changes what the
+        # steps show
+        warned = read_warnings(mcap)
+    compared = compare_steps(stats, against)
     if as_json:
         steps = [s.as_json() for s in stats]
-        print(json.dumps({"log": str(log), "steps": steps, "warnings": warned}))
+        body: dict[str, object] = {"log": str(log), "steps": steps, "warnings": warned}
+        if compare is not None:
+            body["compared"] = [c.as_json() for c in compared]
+        print(json.dumps(body))
         return
     headers = (
         "controller",
@@ -206,6 +301,7 @@ def logs_analyze(
         "settling (ms)",
         "peak a_z",
         "std",
+        "of mean",
         "/ INDI",
     )
     rows: list[tuple[str, ...]] = []
@@ -225,10 +321,13 @@ def logs_analyze(
                 "-" if s.settling_time_s is None else f"{s.settling_time_s * 1e3:.0f}",
                 f"{s.peak_mean['a_z']:+.4f}",
                 _optional(s.peak_std["a_z"], ".4f"),
+                f"{s.peak_of_mean['a_z']:+.4f}",
                 _optional(s.peak_az_ratio_to_indi, ".3f"),
             )
         )
     _print_table(f"{log}: steps (post-filter {cutoff} rad/s, zero phase)", headers, rows)
+    if compare is not None:
+        _print_compared(log, compare, compared)
     for s in stats:
         if s.at_limit_fraction:
             out.print(
@@ -259,9 +358,46 @@ def logs_analyze(
         )
 
 
+def _print_compared(log: Path, compare: Path, compared: list) -> None:
+    """The steps of ``log`` beside the same steps of ``compare``."""
+    if not compared:
+        out.print(f"note: {compare} has none of the steps of {log} (same axis and amplitude)")
+        return
+    rows: list[tuple[str, ...]] = []
+    for c in compared:
+        diff = c.rise_time_difference_s
+        rows.append(
+            (
+                f"{c.axis} {c.amplitude:+g}",
+                f"{c.controller} ({c.repetitions})",
+                f"{c.other_controller} ({c.other_repetitions})",
+                _optional(None if c.rise_time_s is None else c.rise_time_s * 1e3, ".1f"),
+                _optional(
+                    None if c.other_rise_time_s is None else c.other_rise_time_s * 1e3, ".1f"
+                ),
+                "-" if diff is None else f"{diff * 1e3:+.1f}",
+                f"{c.peak_of_mean_az:+.4f}",
+                f"{c.other_peak_of_mean_az:+.4f}",
+                _optional(c.peak_az_ratio, ".2f"),
+            )
+        )
+    headers = (
+        "step",
+        "this log",
+        "compared",
+        "rise (ms)",
+        "compared",
+        "difference",
+        "peak a_z of mean",
+        "compared",
+        "ratio",
+    )
+    _print_table(f"{log} against {compare}", headers, rows)
+
+
 @logs_app.command("plot")
 def logs_plot(
-    log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link.")],
+    log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link, or a PX4 ULog.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Folder for the PNGs.")],
     cutoff: Annotated[
         str,
@@ -270,13 +406,14 @@ def logs_plot(
             callback=_cutoff_check("rad/s", math.pi * MAX_RATE_HZ),
         ),
     ] = "40",
+    airframe: Annotated[Path | None, _ULOG_AIRFRAME] = None,
 ) -> None:
     """Figures like the paper's Fig. 6, 7, 10, 11: mean and +/- 1 std per controller."""
     from vsqp_link.analysis import plots
     from vsqp_link.logs.analyze import analyze_log
 
-    with _progress(quiet=False) as bar:
-        stats = analyze_log(_existing(log), _cutoff(cutoff, "rad/s"), progress=_steps_read(bar))
+    with _mcap_of(log, airframe) as mcap, _progress(quiet=False) as bar:
+        stats = analyze_log(mcap, _cutoff(cutoff, "rad/s"), progress=_steps_read(bar))
     try:
         output.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -297,50 +434,92 @@ def logs_plot(
 
 @logs_app.command("export")
 def logs_export(
-    log: Annotated[Path, typer.Argument(help="MCAP file.")],
+    log: Annotated[Path, typer.Argument(help="MCAP file, or a PX4 ULog.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Folder (csv) or .npz file.")],
     fmt: Annotated[str, typer.Option("--format", help="csv or npz.")] = "csv",
     channels: Annotated[
         list[str] | None, typer.Option("--channels", help="Topics to export; repeat.")
     ] = None,
+    airframe: Annotated[Path | None, _ULOG_AIRFRAME] = None,
 ) -> None:
     """The log's channels as columns (one CSV per channel, or one .npz)."""
     from vsqp_link.logs.export import export
 
     names = [c for item in channels or [] for c in item.split(",") if c]
-    for path in export(_existing(log), output, fmt, names or None):
+    with _mcap_of(log, airframe) as mcap:
+        written = export(mcap, output, fmt, names or None)
+    for path in written:
         out.print(f"wrote {path}")
+
+
+def _flight_motors(
+    log: Path, mcap: Path, meta: dict[str, dict[str, str]], af: Airframe
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times [ns], commands and measured states of a flight controller's log: at the
+    measurements' times, each with the command last sent before it (the ESC holds it)."""
+    from vsqp_link.logs.reader import read_topic
+    from vsqp_link.px4_params import LOG_PROFILE
+
+    t_state, states = read_topic(mcap, "/vsqp/motor_states")
+    if not states:
+        why = "; ".join(n for n in json.loads(meta["import"].get("notes", "[]")) if "motor" in n)
+        raise ConfigError(f"{log}: no measured motor state ({why or 'no esc_status'})")
+    t_cmd, cmds = read_topic(mcap, "/vsqp/motor_commands")
+    if not cmds:
+        raise ConfigError(f"{log}: no motor commands (actuator_motors) to identify from")
+    fastest = max(m.corner_frequency_rad_s for m in af.motors)
+    for what, t in (("esc_status", t_state), ("actuator_motors", t_cmd)):
+        rate = 1e9 / float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        if rate < fastest:  # the state would settle between two samples
+            raise ConfigError(
+                f"{log}: {what} is logged at {rate:.0f} Hz, too coarse to identify motors "
+                f"of {fastest:g} rad/s (it needs {fastest:.0f} Hz: one sample per time "
+                f"constant); SDLOG_PROFILE {LOG_PROFILE} logs it at the rate it is published"
+            )
+    command = np.array([m["command_pprz"] for m in cmds], dtype=float)
+    measured = np.array([m["measured_pprz"] for m in states], dtype=float)
+    last = np.searchsorted(t_cmd, t_state, side="right") - 1
+    keep = (last >= 0) & np.all(np.isfinite(command[np.maximum(last, 0)]), axis=1)
+    return t_state[keep], command[last[keep]], measured[keep]
 
 
 @logs_app.command("identify")
 def logs_identify(
-    log: Annotated[Path, typer.Argument(help="MCAP file with actuator steps (motor-test).")],
+    log: Annotated[
+        Path,
+        typer.Argument(help="MCAP file with actuator steps (motor-test), or a PX4 ULog."),
+    ],
     asymmetric: Annotated[
         bool, typer.Option("--asymmetric", help="Fit spin-up and spin-down separately.")
     ] = False,
     write_airframe: Annotated[
         Path | None, typer.Option(help="Write the log's airframe with the fitted values.")
     ] = None,
+    airframe: Annotated[Path | None, _ULOG_AIRFRAME] = None,
+    rpm_at_full: Annotated[float | None, _RPM_AT_FULL] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """First-order corner frequency of each actuator, least squares over all its steps."""
     from vsqp_link.analysis.identify import fit_first_order
     from vsqp_link.logs.reader import read_metadata, read_topic
 
-    _existing(log)
-    meta = read_metadata(log)
-    if "airframe" not in meta:
-        raise ConfigError(f"{log}: no airframe metadata: not a vsqp-link log")
-    af = parse_airframe(meta["airframe"]["toml"], source=f"{log} (airframe metadata)")
-    times, msgs = read_topic(log, "/vsqp/actuators")
-    if not msgs:
-        raise ConfigError(f"{log}: no /vsqp/actuators messages to identify from")
-    commands = np.array([m["command_pprz"] for m in msgs], dtype=float)
-    measured = np.array([m.get("measured_pprz", [np.nan]) for m in msgs], dtype=float)
-    if measured.shape != commands.shape or not np.all(np.isfinite(measured)):
-        raise ConfigError(f"{log}: the log has no measured motor state (measured_pprz)")
-    # every run starts from hover again: the fit's recursion must too
-    marker_times, markers = read_topic(log, "/vsqp/markers")
+    with _mcap_of(log, airframe, rpm_at_full) as mcap:
+        meta = read_metadata(mcap)
+        if "airframe" not in meta:
+            raise ConfigError(f"{log}: no airframe metadata: not a vsqp-link log")
+        af = parse_airframe(meta["airframe"]["toml"], source=f"{log} (airframe metadata)")
+        if meta.get("import", {}).get("format") == "ulog":
+            times, commands, measured = _flight_motors(log, mcap, meta, af)
+        else:
+            times, msgs = read_topic(mcap, "/vsqp/actuators")
+            if not msgs:
+                raise ConfigError(f"{log}: no /vsqp/actuators messages to identify from")
+            commands = np.array([m["command_pprz"] for m in msgs], dtype=float)
+            measured = np.array([m.get("measured_pprz", [np.nan]) for m in msgs], dtype=float)
+            if measured.shape != commands.shape or not np.all(np.isfinite(measured)):
+                raise ConfigError(f"{log}: the log has no measured motor state (measured_pprz)")
+        # every run starts from hover again: the fit's recursion must too
+        marker_times, markers = read_topic(mcap, "/vsqp/markers")
     run_starts = marker_times[[m.get("kind") == "run_start" for m in markers]] * 1e-9
     fits = fit_first_order(
         times * 1e-9, commands, measured, [m.name for m in af.motors], asymmetric, run_starts

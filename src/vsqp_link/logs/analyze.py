@@ -5,6 +5,13 @@ reader skips the chunks outside them), and of each only the outputs' floats; a s
 count of ticks with a command at a limit comes from its ``step_end`` marker, not from
 the commands. Groups the steps by controller, sequence, axis and amplitude, and hands
 each group to :func:`vsqp_link.analysis.repetitions.step_statistics`.
+
+A flight controller's own log (a PX4 ULog, imported: :mod:`vsqp_link.logs.ulog`) has
+no ticks: its figures are measured on what the flight controller logged, the body
+rates and their derivative (``/vsqp/rates``) at their times, with a_z
+(``/vsqp/specific_force``) interpolated linearly onto them. Both must be sampled at
+:data:`~vsqp_link.analysis.repetitions.RATE_PER_CUTOFF` times the post-filter's cut-off
+or faster, or the step is refused in one line that says what to log.
 """
 
 from __future__ import annotations
@@ -13,11 +20,13 @@ from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.repetitions import (
+    RATE_PER_CUTOFF,
     Repetition,
     StepStatistics,
     against_indi,
@@ -29,8 +38,11 @@ from vsqp_link.analysis.steps import STEPPED_AXES
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import CdrLayout
 from vsqp_link.logs.reader import TICK, open_log, read_markers
+from vsqp_link.logs.schemas import FLIGHT_TOPICS
 
-__all__ = ["analyze_log", "read_repetitions"]
+RATES, FORCE = list(FLIGHT_TOPICS)[:2]
+
+__all__ = ["analyze_log", "analyze_pair", "read_repetitions"]
 
 TRUTH = "/vsqp/truth"
 MARKERS = "/vsqp/markers"
@@ -43,8 +55,12 @@ def read_repetitions(
     axis: str | None = None,
     controller: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    cutoff_rad_s: float | None = 40.0,
 ) -> tuple[list[Repetition], float]:
     """Every step of the log as a :class:`Repetition`, and the sample rate [Hz].
+
+    ``cutoff_rad_s`` is the post-filter's the figures will be taken with: a flight
+    controller's log sampled too coarsely for it is refused (:func:`_fine_enough`).
 
     ``progress``, when given, is called with (steps read, steps in all) after each step.
 
@@ -64,9 +80,17 @@ def read_repetitions(
             )
         channels = {c.topic: c for c in summary.channels.values()}
         topic = TICK if TICK in channels else TRUTH  # format 2, or 1 (logs.schemas)
-        if topic not in channels or MARKERS not in channels:
+        flight = topic not in channels and RATES in channels and FORCE in channels
+        if (topic not in channels and not flight) or MARKERS not in channels:
             raise ConfigError(f"{path}: no {TICK} or {MARKERS} channel: not a vsqp-link log")
-        pick = _outputs(CdrLayout(summary.schemas[channels[topic].schema_id].data.decode()))
+        if flight:
+            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            layouts = {
+                t: CdrLayout(summary.schemas[channels[t].schema_id].data.decode())
+                for t in (RATES, FORCE)
+            }
+        else:
+            pick = _outputs(CdrLayout(summary.schemas[channels[topic].schema_id].data.decode()))
         markers = read_markers(reader)
         runs_end = {body["run_index"]: t for t, body in markers if body["kind"] == "run_end"}
         open_steps: dict[tuple[int, int | None], tuple[int, dict]] = {}
@@ -96,11 +120,16 @@ def read_repetitions(
             hi = end + int(post_s * 1e9)
             if run_end is not None:
                 hi = min(hi, run_end)
-            times, rows = [], []
-            for _, _, m in reader.iter_messages(topics=[topic], starting_at=lo, ending_at=hi):
-                times.append(m.log_time)
-                rows.append(pick(m.data))
-            t_rel = (np.array(times, dtype=np.int64) - start) * 1e-9
+            if flight:
+                times, outputs = _flight_window(path, reader, layouts, meta, lo, hi, cutoff_rad_s)
+            else:
+                times_list, rows = [], []
+                for _, _, m in reader.iter_messages(topics=[topic], starting_at=lo, ending_at=hi):
+                    times_list.append(m.log_time)
+                    rows.append(pick(m.data))
+                times = np.array(times_list, dtype=np.int64)
+                outputs = np.array(rows, dtype=float)
+            t_rel = (times - start) * 1e-9
             if rate is None and len(t_rel) > 1:
                 rate = 1.0 / float(np.median(np.diff(t_rel)))
             reps.append(
@@ -111,14 +140,74 @@ def read_repetitions(
                     float(body["amplitude"]),
                     (end - start) * 1e-9,
                     t_rel,
-                    np.array(rows, dtype=float),
+                    outputs,
                     end_body.get("ticks"),
                     end_body.get("ticks_at_limit"),
+                    measured=flight,
                 )
             )
             if progress is not None:
                 progress(done, len(windows))
     return reps, rate or 500.0
+
+
+def _flight_window(
+    path: str | Path,
+    reader: Any,
+    layouts: dict[str, CdrLayout],
+    meta: dict[str, dict[str, str]],
+    lo: int,
+    hi: int,
+    cutoff_rad_s: float | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Log times [ns] and the signals of :data:`STEPPED_AXES` in ``[lo, hi]`` of a
+    flight controller's log: at the rates' times, a_z interpolated onto them."""
+    got: dict[str, tuple[list[int], list[np.ndarray]]] = {RATES: ([], []), FORCE: ([], [])}
+    for _, channel, m in reader.iter_messages(topics=[RATES, FORCE], starting_at=lo, ending_at=hi):
+        times, rows = got[channel.topic]
+        times.append(m.log_time)
+        rows.append(layouts[channel.topic].floats(m.data))
+    for topic, (times, _) in got.items():
+        _fine_enough(path, meta, topic, np.array(times, dtype=np.int64), cutoff_rad_s)
+    t_rates = np.array(got[RATES][0], dtype=np.int64)
+    rates = np.array(got[RATES][1], dtype=float)  # p, q, r, p_dot, q_dot, r_dot
+    t_force = np.array(got[FORCE][0], dtype=np.int64)
+    a_z = np.interp(t_rates, t_force, np.array(got[FORCE][1], dtype=float)[:, 2])
+    return t_rates, np.column_stack([a_z, rates[:, 3:], rates[:, :3]])
+
+
+def _fine_enough(
+    path: str | Path,
+    meta: dict[str, dict[str, str]],
+    topic: str,
+    times_ns: np.ndarray,
+    cutoff_rad_s: float | None,
+) -> None:
+    """Refuse, in one line, a channel sampled too coarsely for the figures (and say
+    what to log instead, where the log is PX4's)."""
+    from vsqp_link.logs.ulog import px4_topic_of
+    from vsqp_link.px4_params import LOG_PROFILE
+
+    what = "a_z" if topic == FORCE else "the body rates"
+    if len(times_ns) < 2:
+        raise ConfigError(f"{path}: {topic} ({what}) has no samples in a step's window")
+    cutoff = 40.0 if cutoff_rad_s is None else cutoff_rad_s
+    rate = 1e9 / float(np.median(np.diff(times_ns)))
+    need = RATE_PER_CUTOFF * cutoff
+    if rate >= need * (1.0 - 1e-3):
+        return
+    px4 = px4_topic_of(meta, topic)
+    fix = (
+        f"; PX4 logged it as {px4}: SDLOG_PROFILE {LOG_PROFILE} (default + system "
+        "identification + high rate) logs it at the rate loop's rate, and `vsqp-link "
+        "airframe px4-params` sets it"
+        if px4
+        else ""
+    )
+    raise ConfigError(
+        f"{path}: {topic} ({what}) is logged at {rate:.0f} Hz, too coarse for step "
+        f"figures at a {cutoff:g} rad/s post-filter (they need {need:.0f} Hz){fix}"
+    )
 
 
 def _outputs(layout: CdrLayout) -> Callable[[bytes], np.ndarray]:
@@ -147,8 +236,25 @@ def analyze_log(
 ) -> list[StepStatistics]:
     """Statistics per controller x sequence x step, with peaks relative to INDI's (in
     this log, or else, on the same axis and amplitude, in the log ``compare``)."""
-    indi = None if compare is None else indi_peaks(analyze_log(compare, cutoff_rad_s, axis, "indi"))
-    reps, rate = read_repetitions(path, axis=axis, controller=controller, progress=progress)
+    return analyze_pair(path, compare, cutoff_rad_s, axis, controller, progress)[0]
+
+
+def analyze_pair(
+    path: str | Path,
+    compare: str | Path | None,
+    cutoff_rad_s: float | None = 40.0,
+    axis: str | None = None,
+    controller: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[list[StepStatistics], list[StepStatistics]]:
+    """:func:`analyze_log` of ``path``, and of ``compare`` (every controller; none
+    without it): the second's INDI steps are what the first's peaks are held against
+    where the first has none."""
+    other = [] if compare is None else analyze_pair(compare, None, cutoff_rad_s, axis)[0]
+    indi = indi_peaks(other) if compare is not None else None
+    reps, rate = read_repetitions(
+        path, axis=axis, controller=controller, progress=progress, cutoff_rad_s=cutoff_rad_s
+    )
     groups: dict[tuple[str, str, str, float], list[Repetition]] = defaultdict(list)
     for r in reps:
         groups[r.controller, r.sequence, r.axis, r.amplitude].append(r)
@@ -169,4 +275,4 @@ def analyze_log(
             ),
         )
         for s in stats
-    ]
+    ], other

@@ -114,6 +114,28 @@ MESSAGE_TYPES: dict[str, str] = {
     "float64 pressure_altitude_m  # barometric altitude above mean sea level (ISA) [m]\n"
     "float64 temperature_c  # temperature [degC]\n"
     f"{_GPS} gps  # the GPS fix\n",
+    # a flight controller's own log (PX4's ULog, imported): each at its logged times
+    "vsqp_link/msg/BodyRates": "# Body rates and their derivative as the flight controller "
+    "filtered them\n"
+    f"{_TIME} timestamp  # time of the sample\n"
+    "float32[3] rates_rad_s  # body rates p, q, r, FRD [rad/s]\n"
+    "float32[3] angular_accel_rad_s2  # their derivative p_dot, q_dot, r_dot [rad/s^2]\n",
+    "vsqp_link/msg/SpecificForce": "# Accelerometer as the flight controller filtered it\n"
+    f"{_TIME} timestamp  # time of the sample\n"
+    "float32[3] specific_force_m_s2  # body specific force x, y, z, FRD, with gravity "
+    "(a_z is z) [m/s^2]\n",
+    "vsqp_link/msg/MotorCommands": "# Motor commands of the flight controller\n"
+    f"{_TIME} timestamp  # time of the command\n"
+    "float32[{n}] command_pprz  # commands, airframe motor order; NaN: motor stopped "
+    "(disarmed) [pprz]\n",
+    "vsqp_link/msg/MotorStates": "# Motor states measured (ESC telemetry)\n"
+    f"{_TIME} timestamp  # time of the measurement\n"
+    "float32[{n}] measured_pprz  # motor states, airframe motor order [pprz]\n",
+    "vsqp_link/msg/RatesSetpoint": "# The rate controller's setpoint\n"
+    f"{_TIME} timestamp  # time of the setpoint\n"
+    "float32[3] rates_rad_s  # body rates p, q, r demanded, FRD [rad/s]\n"
+    "float32[3] thrust_body  # thrust demanded, body FRD, normalised (-1..1; "
+    "hover about -MPC_THR_HOVER on z)\n",
 }
 """The ROS 2 definition of each high-rate message; ``{n}`` is the number of motors.
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["CDR_TOPICS", "LOG_FORMAT", "SCHEMAS", "TOPICS"]
+__all__ = ["CDR_TOPICS", "FLIGHT_TOPICS", "LOG_FORMAT", "SCHEMAS", "TOPICS"]
 
 LOG_FORMAT = 2
 """The layout of the log's channels, in the ``run`` metadata record as ``log_format``.
@@ -207,3 +207,14 @@ CDR_TOPICS: dict[str, str] = {
     "/vsqp/navigation": "vsqp_link/msg/Navigation",
 }
 """The high-rate channels, ROS 2 messages in CDR (:mod:`vsqp_link.logs.cdr`)."""
+
+FLIGHT_TOPICS: dict[str, str] = {
+    "/vsqp/rates": "vsqp_link/msg/BodyRates",
+    "/vsqp/specific_force": "vsqp_link/msg/SpecificForce",
+    "/vsqp/motor_commands": "vsqp_link/msg/MotorCommands",
+    "/vsqp/motor_states": "vsqp_link/msg/MotorStates",
+    "/vsqp/rates_setpoint": "vsqp_link/msg/RatesSetpoint",
+}
+"""The channels of a flight controller's own log (a PX4 ULog, ``logs import``), CDR like
+``CDR_TOPICS``: what the flight controller measured and commanded, each at its own
+logged times. Such a log has no ``/vsqp/tick``: no truth, no law's internals."""
