@@ -24,11 +24,11 @@ from vsqp_link.airframe import (
 from vsqp_link.cli._common import (
     MAX_RATE_HZ,
     _airframe,
-    _in_range,
     _at_limit_note,
     _count,
     _cutoff,
     _cutoff_check,
+    _in_range,
     _optional,
     _print_table,
     _progress,
