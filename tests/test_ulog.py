@@ -225,9 +225,9 @@ def test_sitl_esc_telemetry_is_no_motor_state_and_identify_says_so(capsys):
 
 def test_identify_recovers_the_corner_frequencies_from_esc_telemetry(tmp_path, capsys):
     """The flight's motor commands, and ESC telemetry as a board would log it: each
-    motor a first-order lag of its command at the airframe's corner frequency
-    (simulated here with scipy, exactly, between the logged commands), its speed the
-    square root of its state (thrust ~ rpm^2, linear in the command)."""
+    motor a first-order lag of its command at the airframe's corner frequency (its
+    closed-form response over each interval between the logged commands), its speed
+    the square root of its state (thrust ~ rpm^2, linear in the command)."""
     af = default_airframe()
     ulog = ULog(str(FLIGHT))
     ulog.msg_info_dict["ver_hw"] = "CUBEPILOT_CUBEORANGE"  # a board: ESC telemetry measures
@@ -235,13 +235,13 @@ def test_identify_recovers_the_corner_frequencies_from_esc_telemetry(tmp_path, c
     esc = ulog.get_dataset("esc_status")
     t_cmd = motors.data["timestamp_sample"].astype(float) * 1e-6
     armed = np.all(np.isfinite([motors.data[f"control[{i}]"] for i in range(4)]), axis=0)
-    # the ESC reports every command period, 1 ms after each command
-    t_esc = t_cmd[armed] + 1e-3
+    # the ESC reports its state as each command comes, before the command acts
+    t_esc = motors.data["timestamp_sample"][armed]
     rpm_full = 12000.0
     new = {}
     for key, values in esc.data.items():
         new[key] = np.resize(values, len(t_esc))
-    new["timestamp"] = (t_esc * 1e6).astype(np.uint64)
+    new["timestamp"] = t_esc
     for i, m in enumerate(af.motors):
         c = motors.data[f"control[{i}]"][armed].astype(float)
         e = m.corner_frequency_rad_s
@@ -251,9 +251,7 @@ def test_identify_recovers_the_corner_frequencies_from_esc_telemetry(tmp_path, c
         dt = np.diff(t_cmd[armed])
         for k in range(1, len(c)):
             u[k] = c[k - 1] + (u[k - 1] - c[k - 1]) * np.exp(-e * dt[k - 1])
-        # sampled 1 ms after each command: the state has moved towards the new one
-        state = c + (u - c) * np.exp(-e * 1e-3)
-        new[f"esc[{i}].esc_rpm"] = (rpm_full * np.sqrt(np.clip(state, 0, None))).astype(np.int32)
+        new[f"esc[{i}].esc_rpm"] = np.rint(rpm_full * np.sqrt(np.clip(u, 0, None))).astype(np.int32)
     esc.data = new
     board = tmp_path / "board.ulg"
     ulog.write_ulog(str(board))
@@ -272,8 +270,9 @@ def test_identify_recovers_the_corner_frequencies_from_esc_telemetry(tmp_path, c
     assert code == 0, err
     fits = {f["actuator"]: f for f in json.loads(out)["actuators"]}
     for m in af.motors:
+        # (the rpm is an integer: the state to about 1e-4 of its range)
         assert fits[m.name]["corner_frequency_rad_s"] == pytest.approx(
-            m.corner_frequency_rad_s, rel=0.05
+            m.corner_frequency_rad_s, rel=0.01
         ), m.name
 
 
