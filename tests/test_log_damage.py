@@ -116,7 +116,7 @@ def test_any_flipped_bit_or_cut(log, tmp_path, damage):
         assert not untouched, (kind, at)
     else:
         assert done.chunks >= len(untouched), (kind, at)
-        assert done.saved >= sum(len(c.messages) for c in untouched)
+        assert done.saved >= sum(c.message_count for c in untouched)
         assert check(saved).valid
 
     for args in (

@@ -142,7 +142,7 @@ def test_chunks_reach_the_disk_at_least_once_a_second(tmp_path):
                 written_at.append((wall[0], rec.messages))
                 if len(written_at) % 50 == 0:
                     # what a SIGKILL now would leave: the bytes on disk
-                    kept = scan(path, keep_messages=False).message_count
+                    kept = scan(path).message_count
                     older = [n for t, n in written_at if t <= wall[0] - 1.0]
                     assert kept >= (older[-1] if older else 0)
 

@@ -447,9 +447,11 @@ def logs_export(
 
     names = [c for item in channels or [] for c in item.split(",") if c]
     with _mcap_of(log, airframe) as mcap:
-        written = export(mcap, output, fmt, names or None)
-    for path in written:
+        done = export(mcap, output, fmt, names or None)
+    for path in done.written:
         out.print(f"wrote {path}")
+    if done.skipped:
+        out.print(f"skipped {', '.join(done.skipped)}: no decoder for their encoding or schema")
 
 
 def _flight_motors(

@@ -35,9 +35,9 @@ from vsqp_link.analysis.repetitions import (
     step_statistics,
 )
 from vsqp_link.analysis.steps import STEPPED_AXES
-from vsqp_link.errors import ConfigError, RecorderError
+from vsqp_link.errors import ConfigError
 from vsqp_link.logs.cdr import CdrLayout
-from vsqp_link.logs.reader import TICK, open_log, read_markers
+from vsqp_link.logs.reader import TICK, channels_of, open_log, read_markers
 from vsqp_link.logs.schemas import FLIGHT_TOPICS
 
 RATES, FORCE = list(FLIGHT_TOPICS)[:2]
@@ -73,25 +73,24 @@ def read_repetitions(
             f"--axis: unknown axis {axis!r} (expected one of {', '.join(STEPPED_AXES)})"
         )
     with open_log(path) as reader:
-        summary = reader.get_summary()
-        if summary is None:
-            raise RecorderError(
-                f"{path}: no summary (a truncated log? run `vsqp-link logs recover`)"
-            )
-        channels = {c.topic: c for c in summary.channels.values()}
+        channels = channels_of(path, reader)
         topic = TICK if TICK in channels else TRUTH  # format 2, or 1 (logs.schemas)
         flight = topic not in channels and RATES in channels and FORCE in channels
         if (topic not in channels and not flight) or MARKERS not in channels:
             raise ConfigError(f"{path}: no {TICK} or {MARKERS} channel: not a vsqp-link log")
         if flight:
             meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            layouts = {
-                t: CdrLayout(summary.schemas[channels[t].schema_id].data.decode())
-                for t in (RATES, FORCE)
-            }
+            layouts = {t: _layout(path, t, channels[t][1]) for t in (RATES, FORCE)}
         else:
-            pick = _outputs(CdrLayout(summary.schemas[channels[topic].schema_id].data.decode()))
+            pick = _outputs(path, topic, channels[topic][1])
         markers = read_markers(reader)
+        for _, body in markers:
+            lacking = sorted(_MARKER_KEYS - set(body) if isinstance(body, dict) else _MARKER_KEYS)
+            if lacking:
+                raise ConfigError(
+                    f"{path}: {MARKERS} holds a message without {', '.join(lacking)}: "
+                    "not vsqp-link's markers"
+                )
         runs_end = {body["run_index"]: t for t, body in markers if body["kind"] == "run_end"}
         open_steps: dict[tuple[int, int | None], tuple[int, dict]] = {}
         windows = []
@@ -210,11 +209,31 @@ def _fine_enough(
     )
 
 
-def _outputs(layout: CdrLayout) -> Callable[[bytes], np.ndarray]:
+_MARKER_KEYS = {"kind", "run_index", "controller", "sequence"}
+"""What every marker of vsqp-link's carries (``vsqp_link.Marker``)."""
+_TICK_FIELDS = ("truth.specific_force_m_s2", "truth.angular_accel_rad_s2", "truth.rates_rad_s")
+
+
+def _layout(path: str | Path, topic: str, schema: Any) -> CdrLayout:
+    """The CDR layout of a channel's schema, or one line: the channel is not ours."""
+    try:
+        return CdrLayout(schema.data.decode())
+    except (AttributeError, ValueError, UnicodeDecodeError) as exc:
+        raise ConfigError(
+            f"{path}: {topic} is not vsqp-link's (its schema: {exc or 'none'})"
+        ) from None
+
+
+def _outputs(path: str | Path, topic: str, schema: Any) -> Callable[[bytes], np.ndarray]:
     """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]`` and the body rates
     ``[p, q, r]`` (:data:`~vsqp_link.analysis.steps.STEPPED_AXES`) of a tick's bytes, read
     from the floats the schema places them at; of a format-1 truth message, the outputs
-    (its logs step no rate)."""
+    (its logs step no rate). A channel of that name whose schema lacks them is refused
+    in one line (another tool's log)."""
+    layout = _layout(path, topic, schema)
+    if "outputs" not in layout.slices and not all(f in layout.slices for f in _TICK_FIELDS):
+        lacking = [f for f in _TICK_FIELDS if f not in layout.slices]
+        raise ConfigError(f"{path}: {topic} is not vsqp-link's (no {', '.join(lacking)})")
     if "outputs" in layout.slices:  # format 1: the truth message has them
         start, _ = layout.slices["outputs"]
         index = np.arange(start, start + len(OUTPUTS))

@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import struct
 import zlib
-from collections.abc import Callable
+from array import array
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,6 +56,7 @@ __all__ = [
     "Recovery",
     "Scan",
     "check",
+    "chunk_messages",
     "info",
     "quick_check",
     "recover",
@@ -96,15 +99,23 @@ class _GoodChunk:
     compression: str
     compressed_size: int
     uncompressed_size: int
-    messages: dict[int, tuple[int, int]]  # offset in the records: (channel id, log time)
-    indexes: dict[int, tuple[int, MessageIndex]] = field(default_factory=dict)
-    """The message index records after the chunk: channel id to (offset, record)."""
+    counts: dict[int, int]
+    """Messages per channel id."""
+    message_count: int = 0
+    indexes: dict[int, int] = field(default_factory=dict)
+    """The message index records after the chunk: channel id to their offset."""
     indexes_length: int = 0
+    problems: list[str] = field(default_factory=list)
+    """What its message indexes and time range say against its messages."""
+    duplicate_of: int | None = None
+    """The offset of an earlier chunk with the very same content: this one is a copy."""
 
 
 @dataclass
 class Scan:
-    """What a record-by-record read of a file found."""
+    """What a record-by-record read of a file found (never its messages: what is kept
+    of a chunk is its place, its counts and its checks, so memory does not grow with
+    the messages)."""
 
     size: int
     readable_bytes: int = 0
@@ -113,10 +124,10 @@ class Scan:
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
     metadata: list[Metadata] = field(default_factory=list)
-    messages: list[Message] = field(default_factory=list)  # only with keep_messages
     message_count: int = 0
+    """Messages of the intact chunks (each chunk once) and outside chunks."""
     chunks: int = 0
-    """Chunks read whole (CRC, decompression and records)."""
+    """Chunks read whole (CRC, decompression and records), each once."""
     footer: bool = False
     error: str | None = None
     """The first damage met, or None."""
@@ -124,25 +135,81 @@ class Scan:
     cut: bool = False
     """The file ends inside a record (cut short)."""
     good_chunks: list[_GoodChunk] = field(default_factory=list)
+    """Every chunk read whole, in file order, copies too (``duplicate_of``)."""
+    loose: array = field(default_factory=lambda: array("Q"))
+    """The offsets of message records outside any chunk (an unchunked file)."""
+    loose_counts: dict[int, int] = field(default_factory=dict)
+    loose_times: tuple[int, int] | None = None
+    """The first and last log time of the messages outside chunks."""
     data_end: tuple[int, int] | None = None
     """Where the ``DataEnd`` record is and the data section CRC it holds."""
+    data_crc: int | None = None
+    """The CRC of the bytes before the ``DataEnd``, as read (None: a part was skipped)."""
     footer_record: tuple[int, Footer] | None = None
 
+    @property
+    def kept_chunks(self) -> list[_GoodChunk]:
+        """The good chunks, each once."""
+        return [c for c in self.good_chunks if c.duplicate_of is None]
 
-def _read(path: str | Path) -> bytes:
-    if Path(path).exists() and not Path(path).is_file():  # a device or a pipe: no end
-        raise RecorderError(f"cannot read log {path}: not a regular file")
-    try:
-        return Path(path).read_bytes()
-    except OSError as exc:
-        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
+    def counts(self) -> dict[int, int]:
+        """Messages per channel id, in the kept chunks and outside chunks."""
+        out = dict(self.loose_counts)
+        for c in self.kept_chunks:
+            for channel, n in c.counts.items():
+                out[channel] = out.get(channel, 0) + n
+        return out
+
+
+_MAX_RECORD = 1 << 30
+"""A record longer than this is no record of a log (a damaged length): the walk looks
+for the next good one. Longer records of other kinds (an attachment) are skipped."""
+_BLOCK = 1 << 22
+
+
+class _Source:
+    """The file, read where asked: nothing of it is held but the record at hand."""
+
+    def __init__(self, path: str | Path) -> None:
+        p = Path(path)
+        if p.exists() and not p.is_file():  # a device or a pipe: no end
+            raise RecorderError(f"cannot read log {path}: not a regular file")
+        try:
+            self._f = open(p, "rb")  # noqa: SIM115 - closed by close()
+        except OSError as exc:
+            raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
+        self.size = os.fstat(self._f.fileno()).st_size
+
+    def at(self, offset: int, n: int) -> bytes:
+        self._f.seek(offset)
+        return self._f.read(n)
+
+    def crc(self, start: int, end: int, crc: int = 0) -> int:
+        """zlib's CRC of bytes ``[start, end)``, read in blocks."""
+        self._f.seek(start)
+        left = end - start
+        while left > 0:
+            block = self._f.read(min(_BLOCK, left))
+            if not block:
+                break
+            crc, left = zlib.crc32(block, crc), left - len(block)
+        return crc
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> _Source:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _stream(data: bytes | memoryview) -> ReadDataStream:
     return ReadDataStream(io.BytesIO(data))
 
 
-def _parse(reader: Callable[[ReadDataStream], object], content: memoryview) -> object:
+def _parse(reader: Callable[[ReadDataStream], object], content: bytes | memoryview) -> object:
     """A record's content parsed whole: every byte used, none missing."""
     stream = _stream(content)
     record = reader(stream)
@@ -201,49 +268,89 @@ def _chunk_records(data: bytes) -> list[tuple[int, object]]:
     return records
 
 
-def _read_chunk(content: memoryview) -> tuple[Chunk, list[tuple[int, object]]]:
+def _read_chunk(content: bytes | memoryview) -> tuple[Chunk, list[tuple[int, object]]]:
     chunk = _parse(Chunk.read, content)
     assert isinstance(chunk, Chunk)
     return chunk, _chunk_records(_decompress(chunk))
 
 
-def _next_good(data: bytes, after: int) -> int | None:
-    """The offset of the next chunk whose CRC holds (or of the ``DataEnd``), after a
-    record whose length was damaged; None when there is none."""
-    view = memoryview(data)
+def chunk_messages(path: str | Path, chunk: _GoodChunk) -> list[Message]:
+    """The messages of a chunk :func:`scan` found whole, read again from the file."""
+    with _Source(path) as src:
+        record = src.at(chunk.offset, chunk.length)
+    _, records = _read_chunk(memoryview(record)[9:])
+    return [r for _, r in records if isinstance(r, Message)]
+
+
+def _plausible_chunk(head: bytes) -> bool:
+    """What the fixed fields of a chunk's content say before it is read: a time range
+    in order, and a compressed size within the record."""
+    if len(head) < 9 + 40:
+        return False
+    (length,) = _U64.unpack_from(head, 1)
+    start, end, size, _crc = struct.unpack_from("<QQQI", head, 9)
+    return start <= end and size < (1 << 40) and length >= 40
+
+
+def _next_good(src: _Source, after: int) -> int | None:
+    """The offset of the next chunk whose CRC holds (or of a ``DataEnd``), after bytes
+    that are no record; None when there is none. Read in blocks."""
     at = after
-    while True:
-        candidates = [x for x in (data.find(b"\x06", at), data.find(b"\x0f", at)) if x >= 0]
-        if not candidates:
+    while at < src.size:
+        block = src.at(at, _BLOCK + 64)
+        if not block:
             return None
-        x = min(candidates)
-        at = x + 1
-        if x + 9 > len(data):
-            continue
-        (length,) = _U64.unpack_from(data, x + 1)
-        end = x + 9 + length
-        if data[x] == _DATA_END:
-            if length == 4 and end <= len(data):
-                return x
-            continue
-        if end > len(data) or length < 40:
-            continue
-        try:
-            chunk, _ = _read_chunk(view[x + 9 : end])
-        except Exception:  # noqa: BLE001 - not a chunk here: look further
-            continue
-        if chunk.uncompressed_crc:  # only a CRC that holds is evidence of a chunk
-            return x
+        for x in sorted(i for marker in (b"\x06", b"\x0f") for i in _find_all(block, marker)):
+            if x >= _BLOCK:
+                break
+            where = at + x
+            head = block[x : x + 9 + 40] if x + 49 <= len(block) else src.at(where, 49)
+            if len(head) < 9:
+                continue
+            (length,) = _U64.unpack_from(head, 1)
+            if where + 9 + length > src.size:
+                continue
+            if head[0] == _DATA_END:
+                if length == 4:
+                    return where
+                continue
+            if length > _MAX_RECORD or not _plausible_chunk(head):
+                continue
+            try:
+                chunk, _ = _read_chunk(src.at(where + 9, length))
+            except Exception:  # noqa: BLE001 - not a chunk here: look further
+                continue
+            if chunk.uncompressed_crc:  # only a CRC that holds is evidence of a chunk
+                return where
+        at += _BLOCK
+    return None
 
 
-def scan(path: str | Path, keep_messages: bool = True) -> Scan:
-    """Read the file record by record (module docstring); never raises on damage."""
-    data = _read(path)
-    result = Scan(size=len(data))
-    view = memoryview(data)
+def _find_all(data: bytes, marker: bytes) -> Iterator[int]:
+    i = data.find(marker)
+    while i >= 0:
+        yield i
+        i = data.find(marker, i + 1)
+
+
+def scan(path: str | Path) -> Scan:
+    """Read the file record by record (module docstring); never raises on damage.
+
+    Memory holds one record at a time and a few numbers per chunk: where a chunk's
+    messages are wanted, :func:`chunk_messages` reads them again.
+    """
+    with _Source(path) as src:
+        return _scan(src)
+
+
+def _scan(src: _Source) -> Scan:
+    result = Scan(size=src.size)
     pos = len(MAGIC)
     in_summary = False
     last_chunk: _GoodChunk | None = None
+    last_messages: dict[int, tuple[int, int]] = {}  # the last chunk's: offset: channel, time
+    seen: dict[tuple[object, ...], int] = {}
+    crc, crc_at = 0, 0  # the data section's CRC, over the bytes read in a row from 0
 
     def damaged(d: Damage) -> None:
         if result.error is None:
@@ -251,40 +358,74 @@ def scan(path: str | Path, keep_messages: bool = True) -> Scan:
             result.readable_bytes = d.offset
         result.damage.append(d)
 
-    if not data.startswith(MAGIC):
-        # a damaged magic before a header record that parses is damage, not another format
-        try:
-            (length,) = _U64.unpack_from(data, pos + 1)
-            _parse(Header.read, view[pos + 9 : pos + 9 + length])
-            if data[pos] != _HEADER:
-                raise ValueError
-        except Exception:  # noqa: BLE001
-            result.error = "not an MCAP file (no MCAP magic at the start)"
-            return result
-        damaged(Damage(0, len(MAGIC), "damaged MCAP magic"))
+    def fed(start: int, data: bytes) -> None:
+        nonlocal crc, crc_at
+        if start == crc_at and not in_summary:
+            crc, crc_at = zlib.crc32(data, crc), start + len(data)
 
-    while pos < len(data):
-        if pos + 9 > len(data):
+    def indexes_end() -> None:
+        """The message indexes after the last chunk are over: hold them to it."""
+        nonlocal last_chunk
+        if last_chunk is not None:
+            _chunk_problems(last_chunk, last_messages)
+        last_chunk = None
+
+    first = src.at(0, len(MAGIC) + 9)
+    if not first.startswith(MAGIC):
+        header_ok = False
+        if len(first) == len(MAGIC) + 9 and first[len(MAGIC)] == _HEADER:
+            (length,) = _U64.unpack_from(first, len(MAGIC) + 1)
+            try:
+                _parse(Header.read, src.at(len(MAGIC) + 9, min(length, 1 << 20)))
+                header_ok = True
+            except Exception:  # noqa: BLE001
+                header_ok = False
+        if header_ok:
+            damaged(Damage(0, len(MAGIC), "damaged MCAP magic"))
+        else:
+            found = _next_good(src, 0)
+            if found is None:
+                result.error = "not an MCAP file (no MCAP magic at the start, and no chunk)"
+                return result
+            damaged(Damage(0, found, "unreadable bytes (no MCAP magic nor header)"))
+            pos = found
+    else:
+        fed(0, first[: len(MAGIC)])
+
+    while pos < src.size:
+        head = src.at(pos, 9)
+        if len(head) < 9:
             result.cut = True
             break
-        opcode = data[pos]
-        (length,) = _U64.unpack_from(data, pos + 1)
+        opcode = head[0]
+        (length,) = _U64.unpack_from(head, 1)
         end = pos + 9 + length
-        if opcode not in _KNOWN or end > len(data):
-            found = _next_good(data, pos + 1)
+        if opcode not in _KNOWN or end > src.size or (length > _MAX_RECORD and opcode != 9):
+            indexes_end()
+            found = _next_good(src, pos + 1)
             if found is None:
                 # nothing good after it: the file was cut here (or its tail is lost)
                 result.cut = opcode in _KNOWN and result.footer_record is None
                 if not result.cut:
-                    damaged(Damage(pos, len(data) - pos, "unreadable bytes to the end"))
+                    damaged(Damage(pos, src.size - pos, "unreadable bytes to the end"))
                 break
             damaged(Damage(pos, found - pos, "unreadable bytes"))
             pos = found
-            last_chunk = None
             continue
-        content = view[pos + 9 : end]
+        if opcode == 9 and length > _BLOCK:  # an attachment: its bytes, not its content
+            indexes_end()
+            fed(pos, head)
+            if crc_at == pos + 9 and not in_summary:
+                crc, crc_at = src.crc(pos + 9, end, crc), end
+            pos = end
+            continue
+        content = src.at(pos + 9, length)
+        crc_before = crc if crc_at == pos and not in_summary else None
+        fed(pos, head)
+        fed(pos + 9, content)
         try:
             if opcode == _CHUNK:
+                indexes_end()
                 chunk, records = _read_chunk(content)
                 good = _GoodChunk(
                     pos,
@@ -296,35 +437,66 @@ def scan(path: str | Path, keep_messages: bool = True) -> Scan:
                     chunk.uncompressed_size,
                     {},
                 )
+                last_messages = {}
                 for offset, rec in records:
-                    _take(result, rec, keep_messages, in_summary)
                     if isinstance(rec, Message):
-                        good.messages[offset] = (rec.channel_id, rec.log_time)
-                result.chunks += 1
+                        good.counts[rec.channel_id] = good.counts.get(rec.channel_id, 0) + 1
+                        good.message_count += 1
+                        last_messages[offset] = (rec.channel_id, rec.log_time)
+                    else:
+                        _take(result, rec, in_summary)
+                key = (
+                    good.start_ns,
+                    good.end_ns,
+                    good.compression,
+                    good.uncompressed_size,
+                    chunk.uncompressed_crc or zlib.crc32(chunk.data),
+                )
+                good.duplicate_of = seen.get(key)
+                seen.setdefault(key, pos)
+                if good.duplicate_of is None:
+                    result.chunks += 1
+                    result.message_count += good.message_count
                 result.good_chunks.append(good)
                 last_chunk = good
             elif opcode == _MESSAGE_INDEX:
                 index = _parse(MessageIndex.read, content)
                 assert isinstance(index, MessageIndex)
                 if last_chunk is not None:
-                    last_chunk.indexes[index.channel_id] = (pos, index)
+                    last_chunk.indexes[index.channel_id] = pos
                     last_chunk.indexes_length += end - pos
+                    _index_problems(last_chunk, index, last_messages)
+            elif opcode == _MESSAGE:  # outside any chunk: an unchunked file
+                indexes_end()
+                if length < 22:
+                    raise ValueError("a message record shorter than its fields")
+                message = Message.read(_stream(content), length)
+                result.loose.append(pos)
+                channel = message.channel_id
+                result.loose_counts[channel] = result.loose_counts.get(channel, 0) + 1
+                result.message_count += 1
+                t = message.log_time
+                span = result.loose_times
+                result.loose_times = (t, t) if span is None else (min(span[0], t), max(span[1], t))
             elif opcode == _DATA_END:
-                (crc,) = struct.unpack_from("<I", content) if length >= 4 else (0,)
-                result.data_end = (pos, crc)
+                indexes_end()
+                (stored,) = struct.unpack_from("<I", content) if length >= 4 else (0,)
+                result.data_end = (pos, stored)
+                result.data_crc = crc_before  # of every byte before the DataEnd
                 in_summary = True
-                last_chunk = None
             elif opcode == _FOOTER:
+                indexes_end()
                 footer = _parse(Footer.read, content)
                 assert isinstance(footer, Footer)
                 result.footer_record = (pos, footer)
-                result.footer = data.endswith(MAGIC) and end + len(MAGIC) == len(data)
+                tail = src.at(end, len(MAGIC) + 1)
+                result.footer = tail == MAGIC
                 if not result.footer:
-                    damaged(Damage(end, len(data) - end, "no closing magic after the footer"))
-                pos = len(data)
+                    damaged(Damage(end, src.size - end, "no closing magic after the footer"))
+                pos = src.size
                 break
             else:  # message indexes follow their chunk directly: this ends them
-                last_chunk = None
+                indexes_end()
                 _take_outside(result, opcode, content, in_summary)
         except Exception as exc:  # noqa: BLE001 - a damaged record fails in many ways
             what = {_CHUNK: "damaged chunk"}.get(opcode, f"damaged record (opcode {opcode})")
@@ -337,9 +509,36 @@ def scan(path: str | Path, keep_messages: bool = True) -> Scan:
             if opcode == _CHUNK:
                 last_chunk = None
         pos = end
+    indexes_end()
     if result.error is None:  # whole up to where the walk ended (the cut, or the end)
-        result.readable_bytes = min(pos, len(data))
+        result.readable_bytes = min(pos, src.size)
     return result
+
+
+def _index_problems(
+    chunk: _GoodChunk, index: MessageIndex, messages: dict[int, tuple[int, int]]
+) -> None:
+    """A message index against the messages of its chunk (offset and time of each)."""
+    entries = {offset: t for t, offset in index.records}
+    mine = {o: t for o, (ch, t) in messages.items() if ch == index.channel_id}
+    if len(entries) != len(index.records) or entries != mine:
+        chunk.problems.append(
+            f"chunk at byte {chunk.offset}: the message index of channel "
+            f"{index.channel_id} does not match its messages (offset or time)"
+        )
+
+
+def _chunk_problems(chunk: _GoodChunk, messages: dict[int, tuple[int, int]]) -> None:
+    """The chunk's time range and the channels its indexes cover, against its messages."""
+    where = f"chunk at byte {chunk.offset}"
+    times = [t for _, t in messages.values()]
+    if times and (min(times) < chunk.start_ns or max(times) > chunk.end_ns):
+        chunk.problems.append(f"{where}: messages outside the time range its header gives")
+    if chunk.indexes and set(chunk.indexes) != set(chunk.counts):  # (indexes are optional)
+        chunk.problems.append(
+            f"{where}: message indexes for channels {sorted(chunk.indexes)}, "
+            f"messages of channels {sorted(chunk.counts)}"
+        )
 
 
 def _reason(exc: Exception) -> str:
@@ -347,7 +546,7 @@ def _reason(exc: Exception) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def _take_outside(result: Scan, opcode: int, content: memoryview, in_summary: bool) -> None:
+def _take_outside(result: Scan, opcode: int, content: bytes | memoryview, in_summary: bool) -> None:
     """A record outside the chunks: the header, metadata, schemas and channels (the
     summary repeats these: they serve where the chunk that held them is lost)."""
     readers: dict[int, Callable[[ReadDataStream], object]] = {
@@ -361,10 +560,10 @@ def _take_outside(result: Scan, opcode: int, content: memoryview, in_summary: bo
     reader = readers.get(opcode)
     if reader is None:
         return  # attachments, indexes of metadata and attachments, summary offsets
-    _take(result, _parse(reader, content), True, in_summary)
+    _take(result, _parse(reader, content), in_summary)
 
 
-def _take(result: Scan, record: object, keep_messages: bool, in_summary: bool) -> None:
+def _take(result: Scan, record: object, in_summary: bool) -> None:
     if isinstance(record, Header):
         result.header = record
     elif isinstance(record, Schema):
@@ -373,10 +572,6 @@ def _take(result: Scan, record: object, keep_messages: bool, in_summary: bool) -
         result.channels.setdefault(record.id, record)
     elif isinstance(record, Metadata) and not in_summary:
         result.metadata.append(record)
-    elif isinstance(record, Message):
-        result.message_count += 1
-        if keep_messages:
-            result.messages.append(record)
 
 
 def quick_check(path: str | Path) -> str | None:
@@ -445,25 +640,31 @@ class CheckReport:
 
 
 def check(path: str | Path) -> CheckReport:
-    """Everything a reader relies on (module docstring); valid only when it all holds."""
-    data = _read(path)
-    found = scan(path, keep_messages=False)
-    problems: list[str] = []
-    summary_messages = None
-    if found.header is None:
-        problems.append(found.error or "no MCAP header")
-    truncated = found.header is not None and found.cut
-    if truncated:
-        problems.append(
-            f"truncated: {found.readable_bytes} of {found.size} bytes readable, "
-            f"{found.chunks} complete chunks, {found.message_count} messages recoverable"
+    """Everything a reader relies on (module docstring); valid only when it all holds.
+    Reads the file once, a record at a time, and its summary once more."""
+    with _Source(path) as src:
+        found = _scan(src)
+        problems: list[str] = []
+        summary_messages = None
+        if found.header is None:
+            problems.append(found.error or "no MCAP header")
+        truncated = found.header is not None and found.cut
+        if truncated:
+            problems.append(
+                f"truncated: {found.readable_bytes} of {found.size} bytes readable, "
+                f"{found.chunks} complete chunks, {found.message_count} messages recoverable"
+            )
+        damaged_chunks = sum(1 for d in found.damage if d.what.startswith("damaged chunk"))
+        problems.extend(f"damaged: {d.describe()}" for d in found.damage)
+        problems.extend(
+            f"damaged: the chunk at byte {c.offset} is a copy of the chunk at byte {c.duplicate_of}"
+            for c in found.good_chunks
+            if c.duplicate_of is not None
         )
-    damaged_chunks = sum(1 for d in found.damage if d.what.startswith("damaged chunk"))
-    problems.extend(f"damaged: {d.describe()}" for d in found.damage)
-    if found.header is not None and not truncated:
-        problems.extend(_data_problems(data, found))
-        summary_messages, more = _summary_problems(data, found)
-        problems.extend(more)
+        if found.header is not None and not truncated:
+            problems.extend(_data_problems(found))
+            summary_messages, more = _summary_problems(src, found)
+            problems.extend(more)
     return CheckReport(
         path=str(path),
         valid=not problems,
@@ -478,59 +679,41 @@ def check(path: str | Path) -> CheckReport:
     )
 
 
-def _data_problems(data: bytes, found: Scan) -> list[str]:
+def _data_problems(found: Scan) -> list[str]:
     """The data section's CRC, and each chunk's time range and message indexes."""
     problems = []
     if found.data_end is None:
         problems.append("no DataEnd record (the data section does not end)")
     else:
-        at, crc = found.data_end
-        if crc and zlib.crc32(data[:at]) != crc:
+        _, stored = found.data_end
+        if stored and found.data_crc is not None and found.data_crc != stored:
             problems.append("data section CRC mismatch: a record outside the chunks is damaged")
     for c in found.good_chunks:
-        where = f"chunk at byte {c.offset}"
-        times = [t for _, t in c.messages.values()]
-        if times and (min(times) < c.start_ns or max(times) > c.end_ns):
-            problems.append(f"{where}: messages outside the time range its header gives")
-        by_channel: dict[int, dict[int, int]] = {}
-        for offset, (channel, t) in c.messages.items():
-            by_channel.setdefault(channel, {})[offset] = t
-        if set(c.indexes) != set(by_channel):
-            problems.append(
-                f"{where}: message indexes for channels {sorted(c.indexes)}, "
-                f"messages of channels {sorted(by_channel)}"
-            )
-        for channel, (_, index) in c.indexes.items():
-            entries = dict((offset, t) for t, offset in index.records)
-            if len(entries) != len(index.records) or entries != by_channel.get(channel, {}):
-                problems.append(
-                    f"{where}: the message index of channel {channel} does not match its "
-                    "messages (offset or time)"
-                )
+        problems.extend(c.problems)
     return problems
 
 
-def _summary_problems(data: bytes, found: Scan) -> tuple[int | None, list[str]]:
-    """The summary section against the data: its CRC, the chunk indexes, the statistics."""
+def _summary_problems(src: _Source, found: Scan) -> tuple[int | None, list[str]]:
+    """The summary section against the data: its CRC, the chunk indexes, the statistics.
+    A file without a summary (the spec allows it) has nothing here to disagree."""
     if found.footer_record is None:
         return None, ["no footer"]
     at, footer = found.footer_record
     if footer.summary_start == 0:
-        return None, ["no summary section"]
+        return found.message_count, []  # no summary: readers read the data section
     if not (0 < footer.summary_start <= at):
         return None, ["the footer points outside the file"]
-    if footer.summary_crc and zlib.crc32(data[footer.summary_start : at + 9 + 16]) != (
-        footer.summary_crc
-    ):
+    summary = src.at(footer.summary_start, at + 9 + 16 - footer.summary_start)
+    if footer.summary_crc and zlib.crc32(summary) != footer.summary_crc:
         return None, ["summary CRC mismatch"]
     chunk_indexes: list[ChunkIndex] = []
     statistics: Statistics | None = None
-    view = memoryview(data)
-    pos = footer.summary_start
+    view = memoryview(summary)
+    pos = 0
     try:
-        while pos < at:
-            opcode = data[pos]
-            (length,) = _U64.unpack_from(data, pos + 1)
+        while pos < at - footer.summary_start:
+            opcode = summary[pos]
+            (length,) = _U64.unpack_from(summary, pos + 1)
             content = view[pos + 9 : pos + 9 + length]
             if opcode == _CHUNK_INDEX:
                 chunk_indexes.append(_parse(ChunkIndex.read, content))  # type: ignore[arg-type]
@@ -541,38 +724,32 @@ def _summary_problems(data: bytes, found: Scan) -> tuple[int | None, list[str]]:
         return None, [f"summary unreadable: {_reason(exc)}"]
     problems = []
     chunks = {c.offset: c for c in found.good_chunks}
-    if len(chunk_indexes) != len(found.good_chunks):
-        problems.append(
-            f"the summary indexes {len(chunk_indexes)} chunks, the file has {len(chunks)}"
-        )
+    if chunk_indexes or found.good_chunks:
+        if len(chunk_indexes) != len(found.good_chunks):
+            problems.append(
+                f"the summary indexes {len(chunk_indexes)} chunks, the file has {len(chunks)}"
+            )
     for ci in chunk_indexes:
         c = chunks.get(ci.chunk_start_offset)
         if c is None:
             problems.append(f"a chunk index points at byte {ci.chunk_start_offset}: no chunk")
             continue
-        offsets = {ch: off for ch, (off, _) in c.indexes.items()}
         if (
             (ci.chunk_length, ci.message_start_time, ci.message_end_time)
             != (c.length, c.start_ns, c.end_ns)
             or (ci.compression, ci.compressed_size, ci.uncompressed_size)
             != (c.compression, c.compressed_size, c.uncompressed_size)
-            or ci.message_index_offsets != offsets
+            or ci.message_index_offsets != c.indexes
             or ci.message_index_length != c.indexes_length
         ):
             problems.append(f"the chunk index of the chunk at byte {c.offset} disagrees with it")
     if statistics is None:
-        problems.append("no statistics in the summary")
-        return None, problems
-    counts: dict[int, int] = {}
-    times = []
-    for c in found.good_chunks:
-        for channel, _ in c.messages.values():
-            counts[channel] = counts.get(channel, 0) + 1
-        if c.messages:
-            times += [c.start_ns, c.end_ns]
+        return found.message_count, problems  # optional: a writer may leave it out
+    counts = {k: v for k, v in found.counts().items() if v}
+    times = [t for c in found.kept_chunks if c.message_count for t in (c.start_ns, c.end_ns)]
     if (
         statistics.message_count != found.message_count
-        or statistics.chunk_count != len(found.good_chunks)
+        or statistics.chunk_count != found.chunks
         or {k: v for k, v in statistics.channel_message_counts.items() if v} != counts
         or (
             times
@@ -604,25 +781,31 @@ class Recovery:
 
 
 def recover(src: str | Path, dst: str | Path) -> Recovery:
-    """Write every message of every good chunk of ``src`` into a new valid MCAP ``dst``."""
+    """Write every message of every good chunk of ``src`` (each chunk once), and every
+    message outside chunks, into a new valid MCAP ``dst``; in two passes over ``src``
+    (where the records are, then their messages), a chunk in memory at a time."""
     found = scan(src)
-    if found.header is None and not found.good_chunks:
+    if found.header is None and not found.good_chunks and not found.loose:
         raise RecorderError(f"{src}: nothing to recover ({found.error or 'no MCAP header'})")
+    copies = [c for c in found.good_chunks if c.duplicate_of is not None]
+    dropped = tuple(found.damage) + tuple(
+        Damage(c.offset, c.length, f"a copy of the chunk at byte {c.duplicate_of}") for c in copies
+    )
     try:
         out = open(dst, "wb")  # noqa: SIM115 - closed below
     except OSError as exc:
         raise RecorderError(f"cannot write {dst}: {exc.strerror}") from None
     try:
-        saved = _write_recovered(found, src, out)
+        saved = _write_recovered(found, src, out, dropped)
     except OSError as exc:
         raise RecorderError(f"cannot write {dst}: {exc.strerror or exc}") from None
-    return Recovery(saved, found.chunks, tuple(found.damage), found.cut)
+    return Recovery(saved, found.chunks, dropped, found.cut)
 
 
-def _write_recovered(found: Scan, src: str | Path, out: Any) -> int:
+def _write_recovered(found: Scan, src: str | Path, out: Any, dropped: tuple[Damage, ...]) -> int:
     header = found.header or Header(profile="", library="")
     saved = 0
-    with out:
+    with out, _Source(src) as source:
         writer = Writer(out)
         writer.start(profile=header.profile, library=header.library)
         schema_ids = {
@@ -637,17 +820,19 @@ def _write_recovered(found: Scan, src: str | Path, out: Any) -> int:
         }
         for m in found.metadata:
             writer.add_metadata(m.name, dict(m.metadata))
-        if found.error is not None or not found.footer:
+        if found.error is not None or not found.footer or dropped:
             writer.add_metadata(
                 "recovery",
                 {
                     "source": str(src),
-                    "reason": found.error or "truncated",
-                    "messages": json.dumps(len(found.messages)),
-                    "dropped": json.dumps([d.describe() for d in found.damage]),
+                    "reason": found.error or ("truncated" if not found.footer else "copies"),
+                    "messages": json.dumps(found.message_count),
+                    "dropped": json.dumps([d.describe() for d in dropped]),
                 },
             )
-        for msg in sorted(found.messages, key=lambda m: m.log_time):
+
+        def add(msg: Message) -> None:
+            nonlocal saved
             if msg.channel_id in channel_ids:
                 writer.add_message(
                     channel_ids[msg.channel_id],
@@ -657,6 +842,17 @@ def _write_recovered(found: Scan, src: str | Path, out: Any) -> int:
                     msg.sequence,
                 )
                 saved += 1
+
+        for c in found.kept_chunks:
+            record = source.at(c.offset, c.length)
+            _, records = _read_chunk(memoryview(record)[9:])
+            for msg in sorted(
+                (r for _, r in records if isinstance(r, Message)), key=lambda m: m.log_time
+            ):
+                add(msg)
+        for offset in found.loose:
+            (length,) = _U64.unpack_from(source.at(offset + 1, 8))
+            add(Message.read(_stream(source.at(offset + 9, length)), length))
         writer.finish()
     return saved
 
@@ -698,26 +894,45 @@ class LogInfo:
 
 
 def info(path: str | Path) -> LogInfo:
-    """Channels, counts, duration, markers and metadata; works on damaged logs too."""
+    """Channels, counts, duration, markers and metadata; works on damaged logs too.
+    The markers and events are read again from the chunks that hold them."""
     found = scan(path)
-    if found.header is None:
+    if found.header is None and not found.good_chunks:
         raise RecorderError(f"{path}: {found.error or 'not an MCAP file'}")
-    counts: dict[int, int] = {}
+    wanted = {
+        cid for cid, c in found.channels.items() if c.topic in ("/vsqp/markers", "/vsqp/events")
+    }
     markers, warnings = [], []
-    for m in found.messages:
-        counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
-        channel = found.channels.get(m.channel_id)
-        if channel is None:
-            continue
-        if channel.topic == "/vsqp/markers":
+    with _Source(path) as source:
+        messages: list[Message] = []
+        for c in found.kept_chunks:
+            if wanted & set(c.counts):
+                _, records = _read_chunk(memoryview(source.at(c.offset, c.length))[9:])
+                messages += [
+                    r for _, r in records if isinstance(r, Message) and r.channel_id in wanted
+                ]
+        for offset in found.loose:
+            (length,) = _U64.unpack_from(source.at(offset + 1, 8))
+            m = Message.read(_stream(source.at(offset + 9, length)), length)
+            if m.channel_id in wanted:
+                messages.append(m)
+    for m in sorted(messages, key=lambda m: m.log_time):
+        topic = found.channels[m.channel_id].topic
+        try:
             body = json.loads(m.data)
+        except ValueError:
+            continue  # not ours: a foreign channel of that name
+        if not isinstance(body, dict):
+            continue
+        if topic == "/vsqp/markers":
             body.pop("timestamp", None)
             markers.append({"time_s": m.log_time * 1e-9, **body})
-        elif channel.topic == "/vsqp/events":
-            warning = warning_event(m.log_time, json.loads(m.data))
+        else:
+            warning = warning_event(m.log_time, body)
             if warning is not None:
                 warnings.append(warning)
     schemas = found.schemas
+    counts = found.counts()
     channels = tuple(
         {
             "topic": c.topic,
@@ -730,12 +945,14 @@ def info(path: str | Path) -> LogInfo:
         }
         for cid, c in sorted(found.channels.items())
     )
-    times = [m.log_time for m in found.messages]
+    times = [t for c in found.kept_chunks if c.message_count for t in (c.start_ns, c.end_ns)]
+    if found.loose_times is not None:
+        times += list(found.loose_times)
     return LogInfo(
         path=str(path),
         valid=found.footer and found.error is None,
         channels=channels,
-        messages=len(found.messages),
+        messages=found.message_count,
         start_ns=min(times) if times else None,
         end_ns=max(times) if times else None,
         markers=tuple(markers),

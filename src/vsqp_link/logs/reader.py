@@ -13,7 +13,7 @@ import numpy as np
 from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
-from mcap.records import Schema
+from mcap.records import Channel, Schema
 
 from vsqp_link.errors import RecorderError, VsqpLinkError
 from vsqp_link.logs.cdr import CdrLayout
@@ -22,6 +22,8 @@ from vsqp_link.logs.recorder import warning_event
 
 __all__ = [
     "Decoders",
+    "channels_of",
+    "readable",
     "refuse_unless_whole",
     "PARTS",
     "TICK",
@@ -50,6 +52,25 @@ class Decoders(DecoderFactory):
             except (ValueError, UnicodeDecodeError) as exc:
                 raise McapError(f"schema {schema.name}: {exc}") from None
         return None
+
+
+def readable(channel: Channel, schema: Schema | None) -> bool:
+    """Whether :class:`Decoders` decodes the channel's messages (a foreign channel, of
+    an encoding or a schema it does not know, is skipped by every command)."""
+    try:
+        return Decoders().decoder_for(channel.message_encoding, schema) is not None
+    except McapError:
+        return False
+
+
+def channels_of(path: str | Path, reader: McapReader) -> dict[str, tuple[Channel, Schema | None]]:
+    """The log's channels by topic, each with its schema: from the summary, or where
+    the file has none (the format allows it), from a walk of its records."""
+    summary = reader.get_summary()
+    if summary is not None and summary.channels:
+        return {c.topic: (c, summary.schemas.get(c.schema_id)) for c in summary.channels.values()}
+    found = scan(path)
+    return {c.topic: (c, found.schemas.get(c.schema_id)) for c in found.channels.values()}
 
 
 def _failing_as_damage(decode: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
@@ -90,7 +111,7 @@ def open_log(path: str | Path) -> Iterator[McapReader]:
     try:
         with open(path, "rb") as f:
             if f.read(len(MAGIC)) != MAGIC:
-                if scan(path, keep_messages=False).header is None:
+                if scan(path).header is None:
                     raise RecorderError(f"{path}: not an MCAP file (no MCAP magic at the start)")
                 raise _damaged(path, ValueError("no MCAP magic at the start"))
             f.seek(0)
@@ -133,7 +154,9 @@ format gives the same messages."""
 
 def _part(name: str, tick: dict[str, Any]) -> dict[str, Any] | None:
     """Part ``name`` of a decoded tick, shaped as the format-1 message of its channel
-    (None for the internals of a law that ran elsewhere)."""
+    (None for the internals of a law that ran elsewhere, or a tick that is not ours)."""
+    if not isinstance(tick.get(name), dict) or not {"on_ground", "armed", "law"} <= set(tick):
+        return None
     body = {"timestamp": tick["timestamp"], **tick[name]}
     if name == "truth":
         force, accel = body["specific_force_m_s2"], body["angular_accel_rad_s2"]
@@ -175,7 +198,18 @@ def iter_messages(
     wanted = None if topics is None else [*topics, TICK] if parts else topics
     raw_tick = topics is None or TICK in topics
     with open_log(path) as reader:
-        for _schema, channel, message, body in reader.iter_decoded_messages(topics=wanted):
+        decoders: dict[int, Callable[[bytes], Any] | None] = {}
+        for schema, channel, message in reader.iter_messages(topics=wanted):
+            if channel.id not in decoders:  # a foreign channel (no decoder): skipped
+                decoders[channel.id] = (
+                    Decoders().decoder_for(channel.message_encoding, schema)
+                    if readable(channel, schema)
+                    else None
+                )
+            decode = decoders[channel.id]
+            if decode is None:
+                continue
+            body = decode(message.data)
             if channel.topic != TICK:
                 yield channel.topic, message.log_time, body
                 continue

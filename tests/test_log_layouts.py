@@ -1,0 +1,329 @@
+"""Files a user has: a vsqp-link log as the `mcap` library writes it in every layout it
+offers (unchunked, chunked, each compression, with and without summary, with foreign
+channels beside), damaged in the ways files are (a zeroed header, a duplicated or
+swapped chunk), and every `logs` command on them.
+
+What the commands find is held to an independent walk of the same file with the `mcap`
+library (its non-seeking reader, which reads the records in order and needs no index).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.writer import CompressionType, IndexType, Writer
+
+from vsqp_link.airframe import default_airframe
+from vsqp_link.cli import main
+from vsqp_link.control import ControllerKind
+from vsqp_link.hil.bridge import Bridge
+from vsqp_link.hil.loopback import LoopbackFlightController
+from vsqp_link.logs.analyze import analyze_log
+from vsqp_link.logs.integrity import check, recover
+from vsqp_link.logs.recorder import McapRecorder
+from vsqp_link.plans import builtin_timeline
+
+INTEROP = Path(__file__).parent / "interop"
+FOXGLOVE = shutil.which("node") is not None and (INTEROP / "node_modules" / "@mcap").is_dir()
+
+
+@pytest.fixture(scope="module")
+def ours(tmp_path_factory):
+    """A log of two laws' yaw step, by vsqp-link's recorder, in chunks of 16 KB."""
+    path = tmp_path_factory.mktemp("layouts") / "ours.mcap"
+    af = default_airframe()
+    seq = builtin_timeline("yaw-step")
+    with McapRecorder(path, af.n_actuators, chunk_size=16 * 1024) as rec:
+        bridge = Bridge(af, sinks=[rec])
+        start = 0  # the runs follow each other on one clock, as a session flies them
+        for i, kind in enumerate((ControllerKind.INDI, ControllerKind.ANDI)):
+            outcome = bridge.fly(LoopbackFlightController(af), kind, seq, start, i)
+            start = outcome.end_us
+    return path
+
+
+def _run(*args: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(args))
+    return code, out.getvalue(), err.getvalue()
+
+
+def _records(path: Path):
+    """Every message of ``path`` as (topic, log time, data), in file order, read by the
+    mcap library's non-seeking reader (no index, no summary needed)."""
+    with open(path, "rb") as f:
+        return [
+            (c.topic, m.log_time, m.data)
+            for _, c, m in NonSeekingReader(f, validate_crcs=True).iter_messages()
+        ]
+
+
+def _rewrite(src: Path, dst: Path, foreign: bool, **options) -> None:
+    """``src`` copied record by record by the mcap library's own writer, with its
+    ``options`` (and, with ``foreign``, three channels vsqp-link does not decode)."""
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        writer = Writer(g, **options)
+        writer.start("", "another tool")
+        schemas = {
+            s.id: writer.register_schema(s.name, s.encoding, s.data)
+            for s in summary.schemas.values()
+        }
+        channels = {
+            c.id: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id])
+            for c in summary.channels.values()
+        }
+        for m in reader.iter_metadata():
+            writer.add_metadata(m.name, dict(m.metadata))
+        extra = []
+        if foreign:
+            proto = writer.register_schema("pkg.Thing", "protobuf", b"\x0a\x00")
+            ros = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+            extra = [
+                (writer.register_channel("/other/proto", "protobuf", proto), b"\x08\x01"),
+                (
+                    writer.register_channel("/other/string", "cdr", ros),
+                    b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00",
+                ),
+                (writer.register_channel("/other/flat", "flatbuffer", 0), b"\x00" * 8),
+            ]
+        for n, (_, c, m) in enumerate(reader.iter_messages(log_time_order=False)):
+            writer.add_message(channels[c.id], m.log_time, m.data, m.publish_time)
+            if extra and n % 50 == 0:
+                for channel, data in extra:
+                    writer.add_message(channel, m.log_time, data, m.log_time)
+        writer.finish()
+
+
+LAYOUTS = {
+    "unchunked": {"use_chunking": False},
+    "chunked-none": {"compression": CompressionType.NONE, "chunk_size": 8192},
+    "chunked-lz4": {"compression": CompressionType.LZ4, "chunk_size": 8192},
+    "chunked-zstd": {"compression": CompressionType.ZSTD},
+    "no-summary-index": {
+        "index_types": IndexType.NONE,
+        "use_statistics": False,
+        "use_summary_offsets": False,
+        "repeat_channels": False,
+        "repeat_schemas": False,
+    },
+}
+
+
+@pytest.mark.parametrize("foreign", [False, True], ids=["ours", "with-foreign"])
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+def test_every_layout_the_mcap_library_writes_is_read(ours, tmp_path, layout, foreign):
+    path = tmp_path / f"{layout}.mcap"
+    _rewrite(ours, path, foreign, **LAYOUTS[layout])
+    expected = _records(path)
+    counts: dict[str, int] = {}
+    for topic, _, _ in expected:
+        counts[topic] = counts.get(topic, 0) + 1
+
+    code, out, err = _run("logs", "check", str(path))
+    assert code == 0, err + out
+    report = check(path)
+    assert report.recoverable_messages == len(expected)
+
+    code, out, err = _run("logs", "info", str(path), "--json")
+    assert code == 0, err
+    info = json.loads(out)
+    assert {c["topic"]: c["messages"] for c in info["channels"]} == counts
+    assert info["messages"] == len(expected)
+    markers = [m for m in info["markers"] if m["kind"] == "step_start"]
+    assert len(markers) == 2
+
+    saved = tmp_path / "saved.mcap"
+    code, out, err = _run("logs", "recover", str(path), "-o", str(saved))
+    assert code == 0, err
+    assert sorted(_records(saved)) == sorted(expected)
+
+    code, out, err = _run("logs", "export", str(path), "-o", str(tmp_path / "csv"))
+    assert code == 0, err
+    for topic, n in counts.items():
+        target = tmp_path / "csv" / (topic.strip("/").replace("/", "_") + ".csv")
+        if topic.startswith("/other/"):
+            assert not target.exists() and "skipped" in out
+            continue
+        with open(target, newline="") as f:
+            assert sum(1 for _ in csv.reader(f)) - 1 == n
+
+    stats = analyze_log(path)
+    assert {s.controller for s in stats} == {"indi", "andi"}
+
+
+FOREIGN_TICK = (
+    b"builtin_interfaces/Time stamp\nfloat32 x\n"
+    + b"=" * 80
+    + b"\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+)
+"""Another tool's message on ``/vsqp/tick``: a stamp and one float."""
+
+
+def test_a_foreign_tick_channel_is_refused_in_one_line(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as g:
+        writer = Writer(g)
+        writer.start("", "another tool")
+        schema = writer.register_schema(
+            "x/msg/Tick",
+            "ros2msg",
+            FOREIGN_TICK,
+        )
+        tick = writer.register_channel("/vsqp/tick", "cdr", schema)
+        marks = writer.register_channel("/vsqp/markers", "json", 0)
+        for i in range(10):
+            writer.add_message(tick, i, b"\x00\x01\x00\x00" + bytes(12), i)
+        writer.add_message(marks, 3, json.dumps({"kind": "step_start"}).encode(), 3)
+        writer.finish()
+    for command in ("analyze", "plot"):
+        args = ["logs", command, str(path)] + (
+            ["-o", str(tmp_path / "png")] if command == "plot" else []
+        )
+        code, _, err = _run(*args)
+        assert code == 2 and err.count("\n") == 1, err
+        assert "not vsqp-link's" in err
+
+
+def _chunks(path: Path) -> list[tuple[int, int]]:
+    """(offset, length) of every chunk record, from the summary's chunk indexes (mcap)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+def test_recover_finds_the_chunks_behind_a_zeroed_header(ours, tmp_path):
+    """The first 4 KB zeroed (magic, header, the first chunk's start): every chunk
+    after them is found by its structure, and its messages kept."""
+    original = ours.read_bytes()
+    data = bytearray(original)
+    data[:4096] = bytes(4096)
+    path = tmp_path / "zeroed.mcap"
+    path.write_bytes(bytes(data))
+    intact = [(o, n) for o, n in _chunks(ours) if o >= 4096]
+    expected = [m for o, n in intact for m in _chunk_messages(original[o : o + n])]
+    saved = tmp_path / "saved.mcap"
+    code, out, err = _run("logs", "recover", str(path), "-o", str(saved))
+    assert code == 0, err
+    assert "unreadable bytes" in out
+    got = {(t, d) for _, t, d in _records(saved)}
+    assert set(expected) <= got and len(expected) > 0
+    assert check(saved).valid
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    what=st.sampled_from(["duplicate", "swap", "remove"]),
+    pick=st.integers(0, 10_000),
+)
+def test_recover_keeps_each_intact_chunk_once(ours, tmp_path, what, pick):
+    """A chunk duplicated, two swapped or one removed (the summary then lies about
+    them): `recover` keeps each chunk's messages once, counted against the mcap
+    library's reading of the chunk records themselves."""
+    data = ours.read_bytes()
+    chunks = _chunks(ours)
+    i = pick % len(chunks)
+    j = (i + 1 + pick // len(chunks)) % len(chunks)
+    pieces = [data[o : o + n] for o, n in chunks]
+    start, end = chunks[0][0], chunks[-1][0] + chunks[-1][1]
+    # chunks follow each other with their message indexes between: take each with them
+    spans = [
+        (o, (chunks[k + 1][0] if k + 1 < len(chunks) else end)) for k, (o, _) in enumerate(chunks)
+    ]
+    blocks = [data[a:b] for a, b in spans]
+    if what == "duplicate":
+        blocks.insert(i + 1, blocks[i])
+    elif what == "swap" and i != j:
+        blocks[i], blocks[j] = blocks[j], blocks[i]
+    elif what == "remove":
+        del blocks[i]
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(data[:start] + b"".join(blocks) + data[end:])
+    kept = pieces if what != "remove" else pieces[:i] + pieces[i + 1 :]
+    expected = []
+    for piece in kept:
+        expected += _chunk_messages(piece)
+    saved = tmp_path / "saved.mcap"
+    recover(damaged, saved)
+    got = sorted((t, d) for _, t, d in _records(saved))
+    assert got == sorted(expected)
+    assert check(saved).valid
+    if FOXGLOVE:  # and Foxglove's own indexed reader agrees, CRCs validated
+        done = subprocess.run(
+            ["node", str(INTEROP / "read_mcap.mjs"), str(saved)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert done.returncode == 0, done.stderr
+        assert sum(json.loads(done.stdout)["counts"].values()) == len(expected)
+
+
+def _chunk_messages(record: bytes) -> list[tuple[int, bytes]]:
+    """The messages of one chunk record, by the mcap library's own chunk reader."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    chunk = Chunk.read(ReadDataStream(io.BytesIO(record[9:])))
+    return [
+        (r.log_time, r.data)
+        for r in breakup_chunk(chunk, validate_crc=True)
+        if isinstance(r, Message)
+    ]
+
+
+def test_export_puts_every_value_on_its_own_row(ours, tmp_path):
+    """A marker's optional fields (`ticks` on step_end only): every row has every
+    column, a value only on the rows whose message holds it, in CSV and npz alike,
+    checked against the markers read with the mcap library."""
+    with open(ours, "rb") as f:
+        markers = [
+            (m.log_time, json.loads(m.data))
+            for _, _, m in make_reader(f).iter_messages(topics=["/vsqp/markers"])
+        ]
+    code, _, err = _run(
+        "logs", "export", str(ours), "-o", str(tmp_path / "csv"), "--channels", "/vsqp/markers"
+    )
+    assert code == 0, err
+    with open(tmp_path / "csv" / "vsqp_markers.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(markers)
+    code, _, err = _run(
+        "logs",
+        "export",
+        str(ours),
+        "-o",
+        str(tmp_path / "m.npz"),
+        "--format",
+        "npz",
+        "--channels",
+        "/vsqp/markers",
+    )
+    assert code == 0, err
+    arrays = np.load(tmp_path / "m.npz")
+    assert all(len(arrays[k]) == len(markers) for k in arrays.files)
+    for k, ((t, body), row) in enumerate(zip(markers, rows, strict=True)):
+        assert int(row["log_time_ns"]) == t == arrays["/vsqp/markers/log_time_ns"][k]
+        assert row["kind"] == body["kind"] == arrays["/vsqp/markers/kind"][k]
+        ticks = body.get("ticks")
+        assert row["ticks"] == ("" if ticks is None else str(ticks))
+        if ticks is None:
+            assert np.isnan(arrays["/vsqp/markers/ticks"][k])
+        else:
+            assert arrays["/vsqp/markers/ticks"][k] == ticks
