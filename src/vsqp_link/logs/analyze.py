@@ -112,22 +112,23 @@ def read_repetitions(
         if not windows:
             what = " ".join(x for x in (controller, axis) if x)
             raise ConfigError(f"{path}: no {what} step in the log")
-        reps = []
-        rate = None
-        for done, (start, end, body, run_end, end_body) in enumerate(windows, 1):
+        spans = []
+        for start, end, _body, run_end, _end_body in windows:
             lo = max(start - int(pre_s * 1e9), 0)
             hi = end + int(post_s * 1e9)
-            if run_end is not None:
-                hi = min(hi, run_end)
-            if flight:
-                times, outputs = _flight_window(path, reader, layouts, meta, lo, hi, cutoff_rad_s)
-            else:
-                times_list, rows = [], []
-                for _, _, m in reader.iter_messages(topics=[topic], starting_at=lo, ending_at=hi):
-                    times_list.append(m.log_time)
-                    rows.append(pick(m.data))
-                times = np.array(times_list, dtype=np.int64)
-                outputs = np.array(rows, dtype=float)
+            spans.append((lo, hi if run_end is None else min(hi, run_end)))
+        if flight:
+            samples = [
+                _flight_window(path, reader, layouts, meta, lo, hi, cutoff_rad_s)
+                for lo, hi in spans
+            ]
+        else:
+            samples = _sweep(reader, topic, pick, spans, progress)
+        reps = []
+        rate = None
+        for done, ((start, end, body, _, end_body), (times, outputs)) in enumerate(
+            zip(windows, samples, strict=True), 1
+        ):
             t_rel = (times - start) * 1e-9
             if rate is None and len(t_rel) > 1:
                 rate = 1.0 / float(np.median(np.diff(t_rel)))
@@ -145,9 +146,49 @@ def read_repetitions(
                     measured=flight,
                 )
             )
-            if progress is not None:
+            if progress is not None and flight:
                 progress(done, len(windows))
     return reps, rate or 500.0
+
+
+def _sweep(
+    reader: Any,
+    topic: str,
+    pick: Callable[[bytes], np.ndarray],
+    spans: list[tuple[int, int]],
+    progress: Callable[[int, int], None] | None,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each span's ticks ``[lo, hi]`` (times [ns], signals), in one pass over the
+    channel in time order: linear in the log, however many steps it holds (a read of
+    the index per step is linear in the chunks each time)."""
+    order = sorted(range(len(spans)), key=lambda i: spans[i])
+    got: list[tuple[list[int], list[np.ndarray]]] = [([], []) for _ in spans]
+    active: list[int] = []
+    k = done = 0
+    if spans:
+        first = min(lo for lo, _ in spans)
+        last = max(hi for _, hi in spans)
+        for _, _, m in reader.iter_messages(topics=[topic], starting_at=first, ending_at=last):
+            t = m.log_time
+            while k < len(order) and spans[order[k]][0] <= t:
+                active.append(order[k])
+                k += 1
+            if not active:
+                continue
+            still = [i for i in active if spans[i][1] >= t]
+            if len(still) != len(active):
+                done += len(active) - len(still)
+                active = still
+                if progress is not None:
+                    progress(done, len(spans))
+            if active:
+                row = pick(m.data)
+                for i in active:
+                    got[i][0].append(t)
+                    got[i][1].append(row)
+    if progress is not None:
+        progress(len(spans), len(spans))
+    return [(np.array(t, dtype=np.int64), np.array(r, dtype=float)) for t, r in got]
 
 
 def _flight_window(

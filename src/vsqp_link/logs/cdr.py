@@ -239,6 +239,9 @@ class CdrLayout:
         """Each float field by its dotted path (``truth.rates_rad_s``): its first index
         and its count among the message's floats (:meth:`floats`)."""
         self.n_floats = 0
+        self.names: list[str] = []
+        """Each float's name as :func:`~vsqp_link.logs.export.flatten` names the decoded
+        message's (``truth.position_ned_m[0]``), in field order."""
         scales: list[float] = []
         for f in self._fields:
             if f.type not in _TAIL:
@@ -275,6 +278,7 @@ class CdrLayout:
         if f.type in _FLOATS:
             kinds.add(f.type)
             self.slices[path] = (at, f.count or 1)
+            self.names += [path] if f.count is None else [f"{path}[{i}]" for i in range(f.count)]
             scale = 0.0 if f.exponent is None else 2.0**-f.exponent
             scales += [scale] * (f.count or 1)
             return at + (f.count or 1)
@@ -338,6 +342,27 @@ class CdrLayout:
     def floats(self, data: bytes) -> Any:
         """The message's floats as a numpy array (a view of ``data``), in field order."""
         return np.frombuffer(data, self.dtype, self.n_floats, 12)
+
+    @property
+    def string_names(self) -> list[str]:
+        return [f.name for f in self._strings]
+
+    @property
+    def tail_names(self) -> list[str]:
+        """The names of the bools, then the strings, after the floats."""
+        return [f.name for f in self._bools] + [f.name for f in self._strings]
+
+    def tail_values(self, data: bytes) -> list[bool | str]:
+        """The message's bools, then its strings (:attr:`tail_names`)."""
+        values = self._struct.unpack_from(data)
+        out: list[bool | str] = [bool(v) for v in values[3 + self.n_floats :]]
+        offset = self.fixed_size
+        for _ in self._strings:
+            offset += -(offset - 4) % 4
+            (length,) = struct.unpack_from("<I", data, offset)
+            out.append(data[offset + 4 : offset + 3 + length].decode(errors="replace"))
+            offset += 4 + length
+        return out
 
     def decode(self, data: bytes) -> dict[str, Any]:
         values = self._struct.unpack_from(data)

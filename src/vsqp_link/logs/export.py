@@ -11,6 +11,7 @@ do not decode (foreign encodings) are skipped, and said.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import tempfile
 import zipfile
@@ -22,6 +23,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from vsqp_link.errors import ConfigError, RecorderError
+from vsqp_link.logs.cdr import CdrLayout
 from vsqp_link.logs.reader import (
     channels_of,
     iter_messages,
@@ -103,6 +105,129 @@ def _layout(path: Path, topic: str) -> _Layout:
     return layout
 
 
+class _Channel:
+    """How one channel's messages become rows: a CDR channel of vsqp-link's form in
+    batches through numpy (its columns from its schema), any other decodable one
+    message by message as dicts (its columns the union of its messages' fields)."""
+
+    def __init__(self, topic: str, cdr: CdrLayout | None, decode: Any) -> None:
+        self.topic, self.cdr, self.decode = topic, cdr, decode
+        self.layout = _Layout()  # of a dict channel: its columns, from the first read
+        self.widths: list[int] = []  # of a CDR channel: its strings', from the first read
+        self.times: list[int] = []
+        self.datas: list[bytes] = []
+        if cdr is not None:
+            self.n_bools = len(cdr.tail_names) - len(cdr.string_names)
+            self.widths = [1] * len(cdr.string_names)
+            self.fixed = np.dtype(
+                [
+                    ("head", "V4"),
+                    ("sec", "<i4"),
+                    ("nsec", "<u4"),
+                    ("floats", cdr.dtype, (cdr.n_floats,)),
+                    ("bools", "?", (self.n_bools,)),
+                ]
+            )
+            assert self.fixed.itemsize == cdr.fixed_size
+
+    @property
+    def keys(self) -> list[str]:
+        if self.cdr is None:
+            return ["log_time_ns", *self.layout.columns]
+        cdr = self.cdr
+        return ["log_time_ns", "timestamp.sec", "timestamp.nsec", *cdr.names, *cdr.tail_names]
+
+    @property
+    def types(self) -> list[np.dtype]:
+        if self.cdr is None:
+            rows = self.layout.rows
+            return [np.dtype("<i8")] + [c.dtype(rows) for c in self.layout.columns.values()]
+        return (
+            [np.dtype("<i8")] * 3
+            + [np.dtype("<f8")] * self.cdr.n_floats
+            + [np.dtype("?")] * self.n_bools
+            + [np.dtype(f"<U{w}") for w in self.widths]
+        )
+
+    def survey(self, data: bytes) -> None:
+        """The first read: a dict channel's columns, a CDR channel's string widths."""
+        if self.cdr is None:
+            self.layout.rows += 1
+            columns = self.layout.columns
+            for key, v in flatten(self.decode(data)):
+                column = columns.get(key)
+                if column is None:
+                    column = columns[key] = _Column()
+                column.take(v)
+        elif self.widths:
+            for j, v in enumerate(self.cdr.tail_values(data)[self.n_bools :]):
+                self.widths[j] = max(self.widths[j], len(str(v)))
+
+    def row(self, t: int, data: bytes) -> list[Any]:
+        """A dict channel's message as a row of every column (None: missing)."""
+        row = dict(flatten(self.decode(data)))
+        row["log_time_ns"] = t
+        return [row.get(k) for k in self.keys]
+
+    def columns(self, path: Path) -> list[Any]:
+        """The CDR messages gathered so far as columns (arrays, and lists of strings),
+        and the gathering started again."""
+        assert self.cdr is not None
+        cdr, datas = self.cdr, self.datas
+        size = cdr.fixed_size
+        if any(len(d) < size for d in datas):
+            raise RecorderError(f"{path}: a message of {self.topic} is shorter than its schema")
+        rows = np.frombuffer(b"".join(d[:size] for d in datas), self.fixed)
+        strings = [cdr.tail_values(d)[self.n_bools :] for d in datas] if self.widths else []
+        out = [
+            np.array(self.times, dtype=np.int64),
+            rows["sec"].astype(np.int64),
+            rows["nsec"].astype(np.int64),
+            *rows["floats"].astype(np.float64).T,
+            *rows["bools"].T,
+            *(list(c) for c in zip(*strings, strict=True)),
+        ]
+        self.times, self.datas = [], []
+        return out
+
+
+def _channels(path: Path, wanted: list[str]) -> dict[int, _Channel]:
+    """The wanted channels by channel id (a topic may have several)."""
+    from vsqp_link.logs.reader import Decoders
+
+    out: dict[int, _Channel] = {}
+    with open_log(path) as reader:
+        summary = reader.get_summary()
+        found = (
+            [(c, summary.schemas.get(c.schema_id)) for c in summary.channels.values()]
+            if summary is not None and summary.channels
+            else list(channels_of(path, reader).values())
+        )
+    for channel, schema in found:
+        if channel.topic not in wanted or not readable(channel, schema):
+            continue
+        if any(c.topic == channel.topic for c in out.values()):
+            continue  # a second channel of a topic (another tool's): the first is exported
+        cdr = None
+        if channel.message_encoding == "cdr" and schema is not None:
+            try:
+                cdr = CdrLayout(schema.data.decode())
+            except (ValueError, UnicodeDecodeError):
+                cdr = None
+        decode = Decoders().decoder_for(channel.message_encoding, schema)
+        out[channel.id] = _Channel(channel.topic, cdr, decode)
+    return out
+
+
+def _messages(path: Path, wanted: list[str]) -> Iterator[tuple[int, int, bytes]]:
+    """(channel id, log time, data) of the wanted topics in log-time order: one read of
+    the file for every channel exported (the mcap reader's file order holds every
+    chunk in memory)."""
+    with open_log(path) as reader:
+        for _, channel, m in reader.iter_messages(topics=wanted):
+            yield channel.id, m.log_time, m.data
+
+
 @dataclass(frozen=True)
 class Exported:
     """What :func:`export` wrote, and the channels it skipped (no decoder)."""
@@ -140,23 +265,47 @@ def export(path: str | Path, out: str | Path, fmt: str, channels: list[str] | No
 
 
 def _write(path: Path, out: Path, fmt: str, wanted: list[str]) -> list[Path]:
-    written = []
+    channels = _channels(path, wanted)
+    if fmt == "npz" or any(c.cdr is None for c in channels.values()):
+        for cid, _, data in _messages(path, wanted):  # the first read: columns, widths
+            ch = channels.get(cid)
+            if ch is not None and (ch.cdr is None or (fmt == "npz" and ch.widths)):
+                ch.survey(data)
+    by_topic: dict[str, list[_Channel]] = {}
+    for ch in channels.values():
+        by_topic.setdefault(ch.topic, []).append(ch)
     if fmt == "csv":
         if out.exists() and not out.is_dir():
             raise ConfigError(f"-o {out}: a file, not a folder (CSV export writes a folder)")
         out.mkdir(parents=True, exist_ok=True)
-        for topic in wanted:
-            keys = ["log_time_ns", *_layout(path, topic).columns]
-            target = out / (topic.strip("/").replace("/", "_") + ".csv")
-            with open(target, "w", newline="", encoding="utf-8") as f:
-                w = csv.writer(f)
-                w.writerow(keys)
-                for _, t, body in iter_messages(path, [topic]):
-                    row = dict(flatten(body))
-                    row["log_time_ns"] = t
-                    w.writerow(["" if row.get(k) is None else row[k] for k in keys])
-            written.append(target)
-        return written
+        targets = {t: out / (t.strip("/").replace("/", "_") + ".csv") for t in wanted}
+        with contextlib.ExitStack() as files:
+            writers = {}
+            for topic, target in targets.items():
+                writers[topic] = csv.writer(
+                    files.enter_context(open(target, "w", newline="", encoding="utf-8"))
+                )
+                writers[topic].writerow(by_topic[topic][0].keys if by_topic.get(topic) else [])
+
+            def flush_csv(ch: _Channel) -> None:
+                cols = [c if isinstance(c, list) else c.tolist() for c in ch.columns(path)]
+                writers[ch.topic].writerows(zip(*cols, strict=True))
+
+            for cid, t, data in _messages(path, wanted):
+                ch = channels.get(cid)
+                if ch is None:
+                    continue
+                if ch.cdr is None:
+                    writers[ch.topic].writerow(["" if v is None else v for v in ch.row(t, data)])
+                    continue
+                ch.times.append(t)
+                ch.datas.append(data)
+                if len(ch.datas) == _BATCH:
+                    flush_csv(ch)
+            for ch in channels.values():
+                if ch.cdr is not None and ch.datas:
+                    flush_csv(ch)
+        return list(targets.values())
     if out.is_dir():
         raise ConfigError(f"-o {out}: a folder, not a file (npz export writes one file)")
     target = out if out.suffix == ".npz" else out.with_suffix(".npz")
@@ -168,50 +317,63 @@ def _write(path: Path, out: Path, fmt: str, wanted: list[str]) -> list[Path]:
     with (
         tempfile.TemporaryDirectory(dir=target.parent, prefix=".export-") as folder,
         zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as archive,
+        contextlib.ExitStack() as files,
     ):
+        # a topic's columns, each to a file of its own as the rows come
+        sinks: dict[str, list[BinaryIO]] = {}
+        counts: dict[str, int] = {}
         for topic in wanted:
-            _npz_channel(path, topic, Path(folder), archive)
-    written.append(target)
-    return written
+            first = by_topic[topic][0]
+            sinks[topic] = [
+                files.enter_context(open(Path(folder) / f"{len(sinks)}-{i}.bin", "wb"))
+                for i in range(len(first.keys))
+            ]
+            counts[topic] = 0
 
+        def flush_npz(ch: _Channel, columns: list[Any]) -> None:
+            for f, values, dtype in zip(sinks[ch.topic], columns, ch.types, strict=True):
+                f.write(np.asarray(values, dtype=dtype).tobytes())
+            counts[ch.topic] += len(columns[0])
 
-def _npz_channel(path: Path, topic: str, folder: Path, archive: zipfile.ZipFile) -> None:
-    """The arrays ``<topic>/<column>`` of one channel into the archive: each column
-    written to a file of its own as the rows come, then copied in as a ``.npy``."""
-    layout = _layout(path, topic)
-    types = {"log_time_ns": np.dtype("<i8")}
-    types.update({k: c.dtype(layout.rows) for k, c in layout.columns.items()})
-    files: dict[str, BinaryIO] = {}
-    batches: dict[str, list[Any]] = {k: [] for k in types}
-    try:
-        for i, key in enumerate(types):
-            files[key] = open(folder / f"{i}.bin", "wb")  # noqa: SIM115 - closed below
-
-        def flush() -> None:
-            for key, values in batches.items():
-                if values:
-                    files[key].write(np.asarray(values, dtype=types[key]).tobytes())
-                    values.clear()
-
-        for n, (_, t, body) in enumerate(iter_messages(path, [topic]), 1):
-            row = dict(flatten(body))
-            row["log_time_ns"] = t
-            for key, values in batches.items():
-                v = row.get(key)
-                values.append(_missing(types[key]) if v is None else v)
-            if n % _BATCH == 0:
-                flush()
-        flush()
-    finally:
-        for f in files.values():
+        pending: dict[int, list[list[Any]]] = {cid: [] for cid in channels}
+        for cid, t, data in _messages(path, wanted):
+            ch = channels.get(cid)
+            if ch is None:
+                continue
+            if ch.cdr is not None:
+                ch.times.append(t)
+                ch.datas.append(data)
+                if len(ch.datas) == _BATCH:
+                    flush_npz(ch, ch.columns(path))
+                continue
+            rows = pending[cid]
+            rows.append(
+                [
+                    _missing(d) if v is None else v
+                    for v, d in zip(ch.row(t, data), ch.types, strict=True)
+                ]
+            )
+            if len(rows) == _BATCH:
+                flush_npz(ch, [list(c) for c in zip(*rows, strict=True)])
+                rows.clear()
+        for cid, ch in channels.items():
+            if ch.cdr is not None and ch.datas:
+                flush_npz(ch, ch.columns(path))
+            elif pending[cid]:
+                flush_npz(ch, [list(c) for c in zip(*pending[cid], strict=True)])
+        for f in [f for group in sinks.values() for f in group]:
             f.close()
-    for i, (key, dtype) in enumerate(types.items()):
-        with (
-            archive.open(f"{topic}/{key}.npy", "w", force_zip64=True) as member,
-            open(folder / f"{i}.bin", "rb") as data,
-        ):
-            header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False}
-            np.lib.format.write_array_header_1_0(member, {**header, "shape": (layout.rows,)})
-            while block := data.read(1 << 20):
-                member.write(block)
-        (folder / f"{i}.bin").unlink()
+        for n, topic in enumerate(wanted):
+            first = by_topic[topic][0]
+            for i, (key, dtype) in enumerate(zip(first.keys, first.types, strict=True)):
+                part = Path(folder) / f"{n}-{i}.bin"
+                with archive.open(f"{topic}/{key}.npy", "w", force_zip64=True) as member:
+                    header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False}
+                    np.lib.format.write_array_header_1_0(
+                        member, {**header, "shape": (counts[topic],)}
+                    )
+                    with open(part, "rb") as column:
+                        while block := column.read(1 << 20):
+                            member.write(block)
+                part.unlink()
+    return [target]
