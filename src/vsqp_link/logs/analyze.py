@@ -17,7 +17,7 @@ or faster, or the step is refused in one line that says what to log.
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -42,7 +42,7 @@ from vsqp_link.logs.schemas import FLIGHT_TOPICS
 
 RATES, FORCE = list(FLIGHT_TOPICS)[:2]
 
-__all__ = ["analyze_log", "analyze_pair", "read_repetitions"]
+__all__ = ["analyze_log", "analyze_pair", "iter_repetitions", "read_repetitions"]
 
 TRUTH = "/vsqp/truth"
 MARKERS = "/vsqp/markers"
@@ -57,7 +57,37 @@ def read_repetitions(
     progress: Callable[[int, int], None] | None = None,
     cutoff_rad_s: float | None = 40.0,
 ) -> tuple[list[Repetition], float]:
-    """Every step of the log as a :class:`Repetition`, and the sample rate [Hz].
+    """Every step of the log as a :class:`Repetition`, in the order of the steps, and
+    the sample rate [Hz] (:func:`iter_repetitions`, gathered)."""
+    found = sorted(
+        iter_repetitions(path, pre_s, post_s, axis, controller, progress, cutoff_rad_s),
+        key=lambda x: x[1],
+    )
+    reps = [rep for rep, *_ in found]
+    return reps, _rate(reps)
+
+
+def _rate(reps: list[Repetition]) -> float:
+    """The sample rate of the first repetition with two samples [Hz] (500 without)."""
+    for r in reps:
+        if len(r.t_s) > 1:
+            return 1.0 / float(np.median(np.diff(r.t_s)))
+    return 500.0
+
+
+def iter_repetitions(
+    path: str | Path,
+    pre_s: float = 0.1,
+    post_s: float = 0.0,
+    axis: str | None = None,
+    controller: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    cutoff_rad_s: float | None = 40.0,
+) -> Iterator[tuple[Repetition, int, tuple[str, str, str, float], int]]:
+    """Every step of the log as ``(repetition, its index among the steps, its group
+    (controller, sequence, axis, amplitude), the repetitions of that group)``, each
+    as soon as its window is read: a caller that computes a group once it is whole
+    holds only the groups still open, not the log.
 
     ``cutoff_rad_s`` is the post-filter's the figures will be taken with: a flight
     controller's log sampled too coarsely for it is refused (:func:`_fine_enough`).
@@ -118,37 +148,36 @@ def read_repetitions(
             hi = end + int(post_s * 1e9)
             spans.append((lo, hi if run_end is None else min(hi, run_end)))
         if flight:
-            samples = [
-                _flight_window(path, reader, layouts, meta, lo, hi, cutoff_rad_s)
-                for lo, hi in spans
-            ]
-        else:
-            samples = _sweep(reader, topic, pick, spans, progress)
-        reps = []
-        rate = None
-        for done, ((start, end, body, _, end_body), (times, outputs)) in enumerate(
-            zip(windows, samples, strict=True), 1
-        ):
-            t_rel = (times - start) * 1e-9
-            if rate is None and len(t_rel) > 1:
-                rate = 1.0 / float(np.median(np.diff(t_rel)))
-            reps.append(
-                Repetition(
-                    body["controller"],
-                    body["sequence"],
-                    body["axis"],
-                    float(body["amplitude"]),
-                    (end - start) * 1e-9,
-                    t_rel,
-                    outputs,
-                    end_body.get("ticks"),
-                    end_body.get("ticks_at_limit"),
-                    measured=flight,
-                )
+            samples: Iterator[tuple[int, np.ndarray, np.ndarray]] = (
+                (i, *_flight_window(path, reader, layouts, meta, lo, hi, cutoff_rad_s))
+                for i, (lo, hi) in enumerate(spans)
             )
-            if progress is not None and flight:
+        else:
+            samples = _sweep(reader, topic, pick, spans)
+        keys = [
+            (b["controller"], b["sequence"], b["axis"], float(b["amplitude"]))
+            for _, _, b, _, _ in windows
+        ]
+        sizes: dict[tuple[str, str, str, float], int] = defaultdict(int)
+        for group in keys:
+            sizes[group] += 1
+        for done, (i, times, outputs) in enumerate(samples, 1):
+            start, end, body, _, end_body = windows[i]
+            rep = Repetition(
+                body["controller"],
+                body["sequence"],
+                body["axis"],
+                float(body["amplitude"]),
+                (end - start) * 1e-9,
+                (times - start) * 1e-9,
+                outputs,
+                end_body.get("ticks"),
+                end_body.get("ticks_at_limit"),
+                measured=flight,
+            )
+            yield rep, i, keys[i], sizes[keys[i]]
+            if progress is not None:
                 progress(done, len(windows))
-    return reps, rate or 500.0
 
 
 def _sweep(
@@ -156,39 +185,47 @@ def _sweep(
     topic: str,
     pick: Callable[[bytes], np.ndarray],
     spans: list[tuple[int, int]],
-    progress: Callable[[int, int], None] | None,
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each span's ticks ``[lo, hi]`` (times [ns], signals), in one pass over the
-    channel in time order: linear in the log, however many steps it holds (a read of
-    the index per step is linear in the chunks each time)."""
+) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """Each span's ticks ``[lo, hi]`` as ``(its index, times [ns], signals)``, as soon
+    as the span is over, in one pass over the channel in time order: linear in the log,
+    however many steps it holds (a read of the index per step is linear in the chunks
+    each time). A span's signals are kept as the bytes the log holds while it is open."""
     order = sorted(range(len(spans)), key=lambda i: spans[i])
-    got: list[tuple[list[int], list[np.ndarray]]] = [([], []) for _ in spans]
-    active: list[int] = []
-    k = done = 0
-    if spans:
-        first = min(lo for lo, _ in spans)
-        last = max(hi for _, hi in spans)
-        for _, _, m in reader.iter_messages(topics=[topic], starting_at=first, ending_at=last):
-            t = m.log_time
-            while k < len(order) and spans[order[k]][0] <= t:
-                active.append(order[k])
-                k += 1
-            if not active:
-                continue
-            still = [i for i in active if spans[i][1] >= t]
-            if len(still) != len(active):
-                done += len(active) - len(still)
-                active = still
-                if progress is not None:
-                    progress(done, len(spans))
-            if active:
-                row = pick(m.data)
-                for i in active:
-                    got[i][0].append(t)
-                    got[i][1].append(row)
-    if progress is not None:
-        progress(len(spans), len(spans))
-    return [(np.array(t, dtype=np.int64), np.array(r, dtype=float)) for t, r in got]
+    times: dict[int, list[int]] = {}
+    rows: dict[int, bytearray] = {}
+    k = 0
+    width = len(STEPPED_AXES)  # the signals a tick gives (a format-1 log: the outputs)
+    dtype = np.dtype(np.float32)  # as the log holds them (format 1: float64)
+
+    def close(i: int) -> tuple[int, np.ndarray, np.ndarray]:
+        data = np.frombuffer(bytes(rows.pop(i)), dtype).reshape(-1, width)
+        return i, np.array(times.pop(i), dtype=np.int64), data.astype(float)
+
+    if not spans:
+        return
+    first = min(lo for lo, _ in spans)
+    last = max(hi for _, hi in spans)
+    for _, _, m in reader.iter_messages(topics=[topic], starting_at=first, ending_at=last):
+        t = m.log_time
+        while k < len(order) and spans[order[k]][0] <= t:
+            times[order[k]], rows[order[k]] = [], bytearray()
+            k += 1
+        if not times:
+            continue
+        for i in [i for i in times if spans[i][1] < t]:
+            yield close(i)
+        if times:
+            values = pick(m.data)
+            width, dtype = len(values), values.dtype
+            row = values.tobytes()
+            for i in times:
+                times[i].append(t)
+                rows[i] += row
+    while k < len(order):  # spans the channel's messages never reached
+        times[order[k]], rows[order[k]] = [], bytearray()
+        k += 1
+    for i in sorted(times):
+        yield close(i)
 
 
 def _flight_window(
@@ -312,13 +349,21 @@ def analyze_pair(
     where the first has none."""
     other = [] if compare is None else analyze_pair(compare, None, cutoff_rad_s, axis)[0]
     indi = indi_peaks(other) if compare is not None else None
-    reps, rate = read_repetitions(
+    # each group computed once whole, so that only the open groups are held
+    groups: dict[tuple[str, str, str, float], list[tuple[int, Repetition]]] = defaultdict(list)
+    done: list[tuple[int, StepStatistics]] = []
+    rate = None
+    for rep, index, key, size in iter_repetitions(
         path, axis=axis, controller=controller, progress=progress, cutoff_rad_s=cutoff_rad_s
-    )
-    groups: dict[tuple[str, str, str, float], list[Repetition]] = defaultdict(list)
-    for r in reps:
-        groups[r.controller, r.sequence, r.axis, r.amplitude].append(r)
-    stats = [step_statistics(g, rate, cutoff_rad_s) for g in groups.values()]
+    ):
+        if rate is None and len(rep.t_s) > 1:
+            rate = _rate([rep])
+        groups[key].append((index, rep))
+        if len(groups[key]) == size:
+            group = sorted(groups.pop(key), key=lambda x: x[0])
+            reps = [r for _, r in group]
+            done.append((group[0][0], step_statistics(reps, rate or 500.0, cutoff_rad_s)))
+    stats = [s for _, s in sorted(done, key=lambda x: x[0])]  # in the order of the steps
     ratios = peak_az_ratios(
         {(s.controller, s.axis, (s.sequence, s.amplitude)): s.peak_az_mean for s in stats}
     )
