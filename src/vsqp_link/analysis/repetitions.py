@@ -43,6 +43,7 @@ from vsqp_link.serialize import fields_json
 __all__ = [
     "RATE_PER_CUTOFF",
     "Comparison",
+    "StepAccumulator",
     "compare_steps",
     "Repetition",
     "StepStatistics",
@@ -197,16 +198,48 @@ def step_statistics(
     """
     if not reps:
         raise ConfigError("no repetitions to analyse")
-    first = reps[0]
-    j = STEPPED_AXES.index(first.axis)
-    if cutoff_rad_s is not None and not 0 < cutoff_rad_s < np.pi * rate_hz:
-        raise ConfigError(
-            f"--cutoff {cutoff_rad_s:g} rad/s is not below the Nyquist frequency "
-            f"{np.pi * rate_hz:.0f} rad/s of the log's {rate_hz:.0f} Hz"
-        )
-    n = min(len(r.t_s) for r in reps)
-    filtered, offsets = [], []
+    acc = StepAccumulator(min(len(r.t_s) for r in reps), rate_hz, cutoff_rad_s)
     for r in reps:
+        acc.add(r)
+    return acc.result()
+
+
+class StepAccumulator:
+    """:func:`step_statistics` one repetition at a time, in memory of one: each is
+    filtered and its figures taken as it is added, the mean and spread per time step
+    kept as running sums (Welford's), so a group of any size costs its length.
+
+    ``n`` is the samples every repetition is taken to (the shortest's: the caller
+    knows it, from a first read of the windows' lengths).
+    """
+
+    def __init__(self, n: int, rate_hz: float, cutoff_rad_s: float | None = 40.0) -> None:
+        if cutoff_rad_s is not None and not 0 < cutoff_rad_s < np.pi * rate_hz:
+            raise ConfigError(
+                f"--cutoff {cutoff_rad_s:g} rad/s is not below the Nyquist frequency "
+                f"{np.pi * rate_hz:.0f} rad/s of the log's {rate_hz:.0f} Hz"
+            )
+        self.n, self.rate_hz, self.cutoff_rad_s = n, rate_hz, cutoff_rad_s
+        self.first: Repetition | None = None
+        self.count = 0
+        self._mean: np.ndarray | None = None
+        self._m2: np.ndarray | None = None
+        self._rises: list[float | None] = []
+        self._peaks: list[np.ndarray] = []
+        self._offsets: list[tuple[float, float]] = []
+        self._ticks: list[tuple[int | None, int | None]] = []
+        self._filter: tuple[np.ndarray, np.ndarray] | None = None
+        if cutoff_rad_s is not None:
+            from scipy import signal  # imported here: scipy.signal takes a second to import
+
+            self._filter = signal.butter(2, cutoff_rad_s / (2 * np.pi), fs=rate_hz)
+
+    def add(self, r: Repetition) -> None:
+        n = self.n
+        if self.first is None:
+            self.first = r
+        first = self.first
+        j = STEPPED_AXES.index(first.axis)
         # deviation from the raw value at the step start (the last sample before the step
         # acts), then the zero-phase filter: a filtered baseline would already hold part
         # of the step, smeared backwards
@@ -219,62 +252,76 @@ def step_statistics(
         # the axis before the step, as the loop's observer takes it: mean and scatter
         before = (r.t_s[:n] > -SETTLE_AVERAGE_S) & (r.t_s[:n] <= r.t_s[at_start])
         y0 = r.outputs[:n][before, j] if before.any() else r.outputs[at_start : at_start + 1, j]
-        offsets.append((float(y0.mean()) - STEPPED_HOVER[j], float(y0.std())))
-        if cutoff_rad_s is not None:
-            from scipy import signal  # imported here: scipy.signal takes a second to import
+        self._offsets.append((float(y0.mean()) - STEPPED_HOVER[j], float(y0.std())))
+        if self._filter is not None:
+            from scipy import signal
 
-            b, a = signal.butter(2, cutoff_rad_s / (2 * np.pi), fs=rate_hz)
+            b, a = self._filter
             dev = signal.filtfilt(b, a, dev, axis=0)
-        filtered.append(dev)
-    stack = np.stack(filtered)  # (R, T, 4)
-    t = first.t_s[:n]
-    during = (t >= 0) & (t <= first.duration_s + 1e-9)
-    rises, peaks = [], []
-    for dev in stack:
-        rises.append(_rise_time(t[during], dev[during, j], first.amplitude))
-        peaks.append(_signed_peak(dev[during, : len(OUTPUTS)]))
-    mean = stack.mean(axis=0)
-    # one repetition has no spread to estimate: NaN and None, never a reassuring 0
-    std = stack.std(axis=0, ddof=1) if len(reps) > 1 else np.full_like(mean, np.nan)
-    ok = [r for r in rises if r is not None]
-    y_mean = mean[during, j]
-    sign = math.copysign(1.0, first.amplitude)
-    peak_stepped = float(np.max(sign * y_mean))
-    overshoot = max(0.0, (peak_stepped - abs(first.amplitude)) / abs(first.amplitude))
-    peaks_arr = np.array(peaks)
-    unsettled = [o for o, sd in offsets if is_unsettled(o, sd, first.amplitude)]
-    counted = [r for r in reps if r.ticks is not None and r.ticks_at_limit is not None]
-    ticks = sum(r.ticks or 0 for r in counted)
-    at_limit = (
-        sum(r.ticks_at_limit or 0 for r in counted) / ticks
-        if len(counted) == len(reps) and ticks
-        else None
-    )
-    return StepStatistics(
-        controller=first.controller,
-        sequence=first.sequence,
-        axis=first.axis,
-        amplitude=first.amplitude,
-        repetitions=len(reps),
-        t_s=t,
-        mean=mean,
-        std=std,
-        rise_time_s=float(np.mean(ok)) if ok else None,
-        rise_time_std_s=float(np.std(ok, ddof=1)) if len(ok) > 1 else None,
-        overshoot=overshoot,
-        settling_time_s=_settling_time(t[during], y_mean, first.amplitude),
-        peak_mean={name: float(peaks_arr[:, i].mean()) for i, name in enumerate(OUTPUTS)},
-        peak_std={
-            name: float(peaks_arr[:, i].std(ddof=1)) if len(reps) > 1 else None
-            for i, name in enumerate(OUTPUTS)
-        },
-        peak_of_mean=dict(
-            zip(OUTPUTS, _signed_peak(mean[during, : len(OUTPUTS)]).tolist(), strict=True)
-        ),
-        at_limit_fraction=at_limit,
-        unsettled_repetitions=len(unsettled),
-        start_offset_max=max(unsettled, key=abs, default=0.0),
-    )
+        t = first.t_s[:n]
+        during = (t >= 0) & (t <= first.duration_s + 1e-9)
+        self._rises.append(_rise_time(t[during], dev[during, j], first.amplitude))
+        self._peaks.append(_signed_peak(dev[during, : len(OUTPUTS)]))
+        self._ticks.append((r.ticks, r.ticks_at_limit))
+        # Welford: the running mean and sum of squared deviations per time step
+        self.count += 1
+        if self._mean is None:
+            self._mean, self._m2 = dev.copy(), np.zeros_like(dev)
+        else:
+            assert self._m2 is not None
+            delta = dev - self._mean
+            self._mean += delta / self.count
+            self._m2 += delta * (dev - self._mean)
+
+    def result(self) -> StepStatistics:
+        if self.first is None or self._mean is None or self._m2 is None:
+            raise ConfigError("no repetitions to analyse")
+        first, n = self.first, self.n
+        j = STEPPED_AXES.index(first.axis)
+        t = first.t_s[:n]
+        during = (t >= 0) & (t <= first.duration_s + 1e-9)
+        mean = self._mean
+        # one repetition has no spread to estimate: NaN and None, never a reassuring 0
+        std = np.sqrt(self._m2 / (self.count - 1)) if self.count > 1 else np.full_like(mean, np.nan)
+        ok = [r for r in self._rises if r is not None]
+        y_mean = mean[during, j]
+        sign = math.copysign(1.0, first.amplitude)
+        peak_stepped = float(np.max(sign * y_mean))
+        overshoot = max(0.0, (peak_stepped - abs(first.amplitude)) / abs(first.amplitude))
+        peaks_arr = np.array(self._peaks)
+        unsettled = [o for o, sd in self._offsets if is_unsettled(o, sd, first.amplitude)]
+        counted = [(k, lim) for k, lim in self._ticks if k is not None and lim is not None]
+        ticks = sum(k or 0 for k, _ in counted)
+        at_limit = (
+            sum(lim or 0 for _, lim in counted) / ticks
+            if len(counted) == self.count and ticks
+            else None
+        )
+        return StepStatistics(
+            controller=first.controller,
+            sequence=first.sequence,
+            axis=first.axis,
+            amplitude=first.amplitude,
+            repetitions=self.count,
+            t_s=t,
+            mean=mean,
+            std=std,
+            rise_time_s=float(np.mean(ok)) if ok else None,
+            rise_time_std_s=float(np.std(ok, ddof=1)) if len(ok) > 1 else None,
+            overshoot=overshoot,
+            settling_time_s=_settling_time(t[during], y_mean, first.amplitude),
+            peak_mean={name: float(peaks_arr[:, i].mean()) for i, name in enumerate(OUTPUTS)},
+            peak_std={
+                name: float(peaks_arr[:, i].std(ddof=1)) if self.count > 1 else None
+                for i, name in enumerate(OUTPUTS)
+            },
+            peak_of_mean=dict(
+                zip(OUTPUTS, _signed_peak(mean[during, : len(OUTPUTS)]).tolist(), strict=True)
+            ),
+            at_limit_fraction=at_limit,
+            unsettled_repetitions=len(unsettled),
+            start_offset_max=max(unsettled, key=abs, default=0.0),
+        )
 
 
 @dataclass(frozen=True)

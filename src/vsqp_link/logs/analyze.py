@@ -28,11 +28,11 @@ from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.repetitions import (
     RATE_PER_CUTOFF,
     Repetition,
+    StepAccumulator,
     StepStatistics,
     against_indi,
     indi_peaks,
     peak_az_ratios,
-    step_statistics,
 )
 from vsqp_link.analysis.steps import STEPPED_AXES
 from vsqp_link.errors import ConfigError
@@ -63,7 +63,7 @@ def read_repetitions(
         iter_repetitions(path, pre_s, post_s, axis, controller, progress, cutoff_rad_s),
         key=lambda x: x[1],
     )
-    reps = [rep for rep, *_ in found]
+    reps = [x[0] for x in found]
     return reps, _rate(reps)
 
 
@@ -83,11 +83,12 @@ def iter_repetitions(
     controller: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     cutoff_rad_s: float | None = 40.0,
-) -> Iterator[tuple[Repetition, int, tuple[str, str, str, float], int]]:
+) -> Iterator[tuple[Repetition, int, tuple[str, str, str, float], int, int]]:
     """Every step of the log as ``(repetition, its index among the steps, its group
-    (controller, sequence, axis, amplitude), the repetitions of that group)``, each
-    as soon as its window is read: a caller that computes a group once it is whole
-    holds only the groups still open, not the log.
+    (controller, sequence, axis, amplitude), the repetitions of that group, the
+    samples of its group's shortest)``, each as soon as its window is read: a caller
+    that takes each into a group's :class:`StepAccumulator` holds a window at a time,
+    not the log. The lengths come from a first read of the windows (a count).
 
     ``cutoff_rad_s`` is the post-filter's the figures will be taken with: a flight
     controller's log sampled too coarsely for it is refused (:func:`_fine_enough`).
@@ -147,20 +148,25 @@ def iter_repetitions(
             lo = max(start - int(pre_s * 1e9), 0)
             hi = end + int(post_s * 1e9)
             spans.append((lo, hi if run_end is None else min(hi, run_end)))
-        if flight:
-            samples: Iterator[tuple[int, np.ndarray, np.ndarray]] = (
+        if flight:  # a flight controller's log: few steps, each read by the index
+            read = [
                 (i, *_flight_window(path, reader, layouts, meta, lo, hi, cutoff_rad_s))
                 for i, (lo, hi) in enumerate(spans)
-            )
+            ]
+            lengths = [len(times) for _, times, _ in read]
+            samples: Iterator[tuple[int, np.ndarray, np.ndarray]] = iter(read)
         else:
+            lengths = _lengths(reader, topic, spans)
             samples = _sweep(reader, topic, pick, spans)
         keys = [
             (b["controller"], b["sequence"], b["axis"], float(b["amplitude"]))
             for _, _, b, _, _ in windows
         ]
         sizes: dict[tuple[str, str, str, float], int] = defaultdict(int)
-        for group in keys:
+        shortest: dict[tuple[str, str, str, float], int] = {}
+        for group, length in zip(keys, lengths, strict=True):
             sizes[group] += 1
+            shortest[group] = min(shortest.get(group, length), length)
         for done, (i, times, outputs) in enumerate(samples, 1):
             start, end, body, _, end_body = windows[i]
             rep = Repetition(
@@ -175,9 +181,30 @@ def iter_repetitions(
                 end_body.get("ticks_at_limit"),
                 measured=flight,
             )
-            yield rep, i, keys[i], sizes[keys[i]]
+            yield rep, i, keys[i], sizes[keys[i]], shortest[keys[i]]
             if progress is not None:
                 progress(done, len(windows))
+
+
+def _lengths(reader: Any, topic: str, spans: list[tuple[int, int]]) -> list[int]:
+    """The ticks in each span ``[lo, hi]``: one pass over the channel's times."""
+    counts = [0] * len(spans)
+    if not spans:
+        return counts
+    order = sorted(range(len(spans)), key=lambda i: spans[i])
+    active: list[int] = []
+    k = 0
+    first = min(lo for lo, _ in spans)
+    last = max(hi for _, hi in spans)
+    for _, _, m in reader.iter_messages(topics=[topic], starting_at=first, ending_at=last):
+        t = m.log_time
+        while k < len(order) and spans[order[k]][0] <= t:
+            active.append(order[k])
+            k += 1
+        active = [i for i in active if spans[i][1] >= t]
+        for i in active:
+            counts[i] += 1
+    return counts
 
 
 def _sweep(
@@ -349,20 +376,22 @@ def analyze_pair(
     where the first has none."""
     other = [] if compare is None else analyze_pair(compare, None, cutoff_rad_s, axis)[0]
     indi = indi_peaks(other) if compare is not None else None
-    # each group computed once whole, so that only the open groups are held
-    groups: dict[tuple[str, str, str, float], list[tuple[int, Repetition]]] = defaultdict(list)
+    # each repetition into its group's accumulator as it is read: a window at a time
+    groups: dict[tuple[str, str, str, float], tuple[int, StepAccumulator]] = {}
     done: list[tuple[int, StepStatistics]] = []
     rate = None
-    for rep, index, key, size in iter_repetitions(
+    for rep, index, key, size, shortest in iter_repetitions(
         path, axis=axis, controller=controller, progress=progress, cutoff_rad_s=cutoff_rad_s
     ):
-        if rate is None and len(rep.t_s) > 1:
+        if rate is None:
             rate = _rate([rep])
-        groups[key].append((index, rep))
-        if len(groups[key]) == size:
-            group = sorted(groups.pop(key), key=lambda x: x[0])
-            reps = [r for _, r in group]
-            done.append((group[0][0], step_statistics(reps, rate or 500.0, cutoff_rad_s)))
+        if key not in groups:
+            groups[key] = (index, StepAccumulator(shortest, rate, cutoff_rad_s))
+        first, acc = groups[key]
+        acc.add(rep)
+        if acc.count == size:
+            done.append((first, acc.result()))
+            del groups[key]
     stats = [s for _, s in sorted(done, key=lambda x: x[0])]  # in the order of the steps
     ratios = peak_az_ratios(
         {(s.controller, s.axis, (s.sequence, s.amplitude)): s.peak_az_mean for s in stats}
