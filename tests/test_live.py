@@ -376,3 +376,133 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
         step = 2.0 ** TICK_RESOLUTION["truth.attitude"]
         w = m["body"]["pose"]["orientation"]["w"]
         assert w == pytest.approx(want.truth.attitude.w, rel=1e-6, abs=step)
+
+
+class _SlowClient(threading.Thread):
+    """A WebSocket client on 127.0.0.1 that subscribes to every channel and reads one
+    message a millisecond or slower, through a small receive buffer, until the server
+    closes the connection: a view slower than the loop. ``received``: (topic, log time
+    [ns], bytes) of each message, in the order they came."""
+
+    def __init__(self, port: int, pause_s: float = 0.001) -> None:
+        super().__init__(daemon=True)
+        self.port, self.pause_s = port, pause_s
+        self.received: list[tuple[str, int, bytes]] = []
+        self.subscribed = threading.Event()
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        import struct
+
+        from websockets.exceptions import ConnectionClosed
+        from websockets.sync.client import connect
+
+        try:
+            sock = socket.create_connection(("127.0.0.1", self.port), timeout=10)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8192)
+            with connect(
+                f"ws://127.0.0.1:{self.port}",
+                sock=sock,
+                subprotocols=["foxglove.websocket.v1"],  # type: ignore[list-item]
+                max_queue=4,
+            ) as ws:
+                ws.recv(timeout=10)  # serverInfo
+                channels = json.loads(ws.recv(timeout=10))["channels"]
+                topic = {c["id"]: c["topic"] for c in channels}
+                subs = [{"id": 100 + c["id"], "channelId": c["id"]} for c in channels]
+                ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                self.subscribed.set()
+                try:
+                    for message in ws:
+                        if isinstance(message, bytes):
+                            op, sid, log_time = struct.unpack_from("<BIQ", message)
+                            assert op == 1
+                            self.received.append((topic[sid - 100], log_time, message[13:]))
+                        time.sleep(self.pause_s)
+                except ConnectionClosed:
+                    pass
+        except BaseException as exc:  # (seen by the test)
+            self.error = exc
+            self.subscribed.set()
+
+
+def test_a_slow_client_gets_every_marker_and_event_and_each_channel_at_the_kept_rate(tmp_path):
+    """`paper` (126 markers, 127 events in the issue's run) as fast as the loop goes, to
+    a client far slower: it is sent every marker and event the log holds, in order (the
+    log read with the mcap library), every channel at KEEP_RATE_HZ of log time or more
+    where the log has it, and the rest thinned; the drops are counted per channel."""
+    from vsqp_link.logs.live import KEEP_RATE_HZ, KEPT_TOPICS
+    from vsqp_link.plans import resolve_plan
+
+    af = default_airframe()
+    plan = resolve_plan("paper", af)
+    kinds = plan.kinds(None)
+    runs = plan.runs(kinds)
+    server = LiveServer(channel_descriptions(4), "127.0.0.1", 0).start()
+    client = _SlowClient(server.port)
+    try:
+        client.start()
+        assert client.subscribed.wait(30) and client.error is None
+        assert server.wait_for_subscriber(30)
+        session = LoopbackSession(
+            af,
+            default_airframe_text(),
+            runs[0][1],
+            {k: ControllerConfig(LawConfig(kind=k)) for k in kinds},
+            tmp_path / "paper.mcap",
+            runs=runs,
+            live=server,
+        )
+        run_loopback(session)
+        stats = server.close()
+    finally:
+        server.close()
+    client.join(60)
+    assert not client.is_alive() and client.error is None
+    _, logged = _log(tmp_path / "paper.mcap")
+    by_topic: dict[str, list[tuple[int, bytes]]] = {}
+    for topic, t, data in logged:
+        by_topic.setdefault(topic, []).append((t, data))
+    got: dict[str, list[tuple[int, bytes]]] = {}
+    for topic, t, data in client.received:
+        got.setdefault(topic, []).append((t, data))
+    # the markers and events: every one, in the log's order
+    assert len(by_topic["/vsqp/markers"]) > 100 and len(by_topic["/vsqp/events"]) > 100
+    for topic in KEPT_TOPICS & set(by_topic):
+        assert got[topic] == by_topic[topic], topic
+    # the loop outran the client: the tick stream was thinned, and counted so
+    assert stats.dropped_by_topic["/vsqp/tick"] > len(by_topic["/vsqp/tick"]) // 2
+    assert stats.dropped == sum(stats.dropped_by_topic.values())
+    period_ns = 1e9 / KEEP_RATE_HZ
+    for topic, messages in by_topic.items():
+        received = got.get(topic, [])
+        # what it was sent, it received; the rest is counted as dropped
+        assert stats.sent_by_topic[topic] == len(received), topic
+        assert stats.sent_by_topic[topic] + stats.dropped_by_topic[topic] == len(messages)
+        # a subsequence of the log's messages of the channel, in their order
+        it = iter(messages)
+        assert all(m in it for m in received), topic
+        # at the stated rate or more: no gap longer than its period and the channel's own
+        times = [t for t, _ in messages]
+        own_gap = max((b - a for a, b in zip(times, times[1:], strict=False)), default=0)
+        seen = [times[0], *(t for t, _ in received), times[-1]]
+        gaps = [b - a for a, b in zip(seen, seen[1:], strict=False)]
+        assert max(gaps) <= period_ns + own_gap, topic
+    text = stats.describe()
+    assert "by channel: /vsqp/tick" in text and "every marker and event delivered" in text
+
+
+def test_a_client_too_far_behind_on_the_kept_messages_is_disconnected_not_thinned(tmp_path):
+    server = LiveServer(channel_descriptions(4), "127.0.0.1", 0, kept_limit=4096).start()
+    try:
+        with stalled_client(server.port):
+            assert server.wait_for_subscriber(5.0)
+            run_loopback(_session(tmp_path / "x.mcap", server))
+            stats = server.close()
+    finally:
+        server.close()
+    _, messages = _log(tmp_path / "x.mcap")
+    assert stats.cut_off == 1 and stats.clients == 1
+    assert stats.sent + stats.dropped <= len(messages)
+    assert stats.as_json()["cut_off"] == 1
+    assert "1 disconnected, too far behind on the markers and events" in stats.describe()
