@@ -185,3 +185,41 @@ def test_coupling_plots_are_written_and_named(tmp_path, capsys):
     assert main(["coupling", "--plot", str(tmp_path / "c.png")]) == 2
     assert "a folder for the figures" in capsys.readouterr().err
     assert not (tmp_path / "c.png").exists()
+
+
+def test_no_figure_of_coupling_plot_shows_a_literal_backslash_n(vsqp):
+    """`coupling --plot`'s figures, as the command makes them: every text on them (the
+    Bode matrix's axis labels break onto two lines), none with the two characters
+    backslash and n."""
+    from matplotlib.text import Text
+
+    from vsqp_link.airframe import OUTPUTS
+    from vsqp_link.analysis import plots
+
+    report = coupling_report(vsqp)
+    loop = report.loops["indi"]
+    strongest = report.strongest("indi")
+    band = next(
+        b for b in report.bandwidths if b.controller == "indi" and b.output == strongest.input
+    )
+    figures = [plots.bode_matrix(lp, name) for name, lp in report.loops.items()]
+    figures += [
+        plots.diagonal_vs_first_orders(
+            loop,
+            OUTPUTS.index(strongest.input),
+            band.slowest_actuator_rad_s,
+            band.fastest_actuator_rad_s,
+            "fig4",
+        ),
+        plots.off_diagonal_peak(loop, strongest, "fig5"),
+    ]
+    for fig in figures:
+        texts = [t.get_text() for t in fig.findobj(Text)]
+        assert texts and not [t for t in texts if "\\n" in t]
+    bode = figures[0]
+    assert sorted(a.get_xlabel() for a in bode.axes if a.get_xlabel()) == sorted(
+        f"rad/s\ninput {o}" for o in OUTPUTS
+    )
+    assert sorted(a.get_ylabel() for a in bode.axes if a.get_ylabel()) == sorted(
+        f"{o}\ndB" for o in OUTPUTS
+    )

@@ -47,9 +47,9 @@ def bode_matrix(loop: Loop, title: str) -> Figure:
             )
             ax.grid(True, which="both", alpha=0.3)
             if i == m - 1:
-                ax.set_xlabel(f"rad/s\\ninput {OUTPUTS[j]}")
+                ax.set_xlabel(f"rad/s\ninput {OUTPUTS[j]}")
             if j == 0:
-                ax.set_ylabel(f"{OUTPUTS[i]}\\ndB")
+                ax.set_ylabel(f"{OUTPUTS[i]}\ndB")
     fig.suptitle(title)
     return fig
 
