@@ -416,3 +416,24 @@ def test_repetitions_of_a_step_are_one_row_with_their_mean_and_spread(tmp_path, 
         assert row[5] == f"{peak.mean():+.4f} +/- {peak.std(ddof=1):.4f}"
         peaks[row[0]] = peak.mean()
     assert float(rows[0][6]) == pytest.approx(abs(peaks["andi"] / peaks["indi"]), abs=6e-4)
+
+
+@pytest.mark.parametrize("argv", [[], ["logs"], ["study"]], ids=["bare", "logs", "study"])
+def test_a_command_group_without_a_command_prints_its_help_and_says_what_to_type(argv, capsys):
+    code = main(argv)
+    captured = capsys.readouterr()
+    assert code == 2
+    assert "Usage:" in captured.out and "COMMAND" in captured.out  # the help, listing them
+    (line,) = captured.err.splitlines()
+    path = " ".join(["vsqp-link", *argv])
+    assert line.startswith("vsqp-link: error: ") and line != "vsqp-link: error: "
+    assert f"type {path} COMMAND" in line and f"{path} COMMAND --help" in line
+
+
+def test_bare_vsqp_link_as_a_user_runs_it_ends_in_a_line_that_says_what_to_type():
+    run = subprocess.run([sys.executable, "-m", "vsqp_link"], capture_output=True, text=True)
+    assert run.returncode == 2 and "Usage:" in run.stdout
+    assert run.stderr.splitlines() == [
+        "vsqp-link: error: no command given: type vsqp-link COMMAND, one of those listed "
+        "above (vsqp-link COMMAND --help for its options)"
+    ]

@@ -104,10 +104,21 @@ def _run(argv: list[str] | None) -> int:
     except Exception as exc:
         # usage errors (bad flag or value) of Typer's command-line parser
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
-            _fail(exc.format_message())
+            _fail(exc.format_message() or _what_to_type(exc))
             return int(exc.exit_code)
         raise
     return rv if isinstance(rv, int) else 0
+
+
+def _what_to_type(exc: Exception) -> str:
+    """The line for a usage error the parser gave no message: a group given no command
+    (``vsqp-link``, ``vsqp-link logs``), its help printed above."""
+    ctx = getattr(exc, "ctx", None)
+    path = getattr(ctx, "command_path", None) or "vsqp-link"
+    return (
+        f"no command given: type {path} COMMAND, one of those listed above "
+        f"({path} COMMAND --help for its options)"
+    )
 
 
 def entry() -> None:
