@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from vsqp_link.airframe import Airframe
 from vsqp_link.cli import main
@@ -129,3 +131,29 @@ def logged(values, field: str, rounded: bool = True) -> list[float]:
             x = round(x / 2.0**k) * 2.0**k
         out.append(struct.unpack("<f", struct.pack("<f", x))[0])
     return out
+
+
+G_STEP = float(np.spacing(np.float32(9.80665)))
+"""float32's step near g: what the log keeps of a_z, and what the law is sent of it."""
+
+
+def indi_az_peak(path: Path) -> float:
+    """INDI's peak a_z deviation in its step, from the log's ticks as the mcap library
+    decodes them (no analysis code): the deviation from the step's first tick."""
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[Ros2Decoders()])
+        markers = [
+            (m.log_time, json.loads(m.data))
+            for _, _, m in reader.iter_messages(topics=["/vsqp/markers"])
+        ]
+        ticks = [
+            (m.log_time, body.truth.specific_force_m_s2[2])
+            for _, _, m, body in reader.iter_decoded_messages(topics=["/vsqp/tick"])
+        ]
+    start = next(t for t, b in markers if b["kind"] == "step_start" and b["controller"] == "indi")
+    end = next(t for t, b in markers if b["kind"] == "step_end" and b["controller"] == "indi")
+    az = np.array([a for t, a in ticks if start <= t <= end])
+    dev = az - az[0]
+    return float(dev[np.argmax(np.abs(dev))])

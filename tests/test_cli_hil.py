@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import assert_same_results, commands, run_cli
+from helpers import G_STEP, assert_same_results, commands, indi_az_peak, run_cli
 from hil_peer import (
     PtyCable,
     fc_process,
@@ -141,3 +141,73 @@ def test_real_hardware_needs_a_confirmation(tmp_path, capsys):
     assert code == 2 and "needs a confirmation" in err and "--yes" in err
     assert err.count("\n") == 2  # the budget warning, then the error
     assert not (tmp_path / "x.mcap").exists()  # asked before anything was opened or flown
+
+
+HEXA = Path(__file__).parents[1] / "docs" / "examples" / "hexa.toml"
+
+
+def _table(out: str) -> list[list[str]]:
+    return [
+        [c.strip() for c in line.strip().strip("│").split("│")]
+        for line in out.splitlines()
+        if line.startswith("│")
+    ]
+
+
+def test_a_ratio_to_an_indi_peak_within_the_resolution_is_na_and_says_why_once(tmp_path, capsys):
+    """The hexacopter's equal motors do not couple yaw into a_z: INDI's peak on the
+    yaw step, 5e-7, is below two of float32's steps of g (the law's and the log's
+    rounding of a_z). Its table prints n/a for every ratio and one line under it; the
+    JSON null and the reason, against the same reference."""
+    code, out, err = run_cli(
+        capsys, "hil", "-a", str(HEXA), "--json", "--out", str(tmp_path / "j.mcap")
+    )
+    assert code == 0, err
+    doc = json.loads(out)
+    indi = next(r["peak_az"] for r in doc["results"] if r["controller"] == "indi")
+    assert abs(indi) <= 2 * G_STEP
+    assert [s["controller"] for s in doc["steps"]] == ["andi", "indi", "ll-indi"]
+    for s in doc["steps"]:
+        assert s["peak_az_ratio_to_indi"] is None
+        assert s["peak_az_ratio_reason"] == "INDI's peak a_z is within the resolution"
+        assert s["reference_peak_az"] == indi
+    code, out, err = run_cli(capsys, "hil", "-a", str(HEXA), "--out", str(tmp_path / "t.mcap"))
+    assert code == 0, err
+    rows = _table(out)
+    assert len(rows) == 3 and [r[-1] for r in rows] == ["n/a"] * 3
+    text = " ".join(out.split())
+    assert text.count("n/a:") == 1
+    assert f"r_dot +1 ({indi:+.1e} m/s^2)" in text and f"{2 * G_STEP:.1e} m/s^2" in text
+
+
+def test_hil_json_carries_the_table_with_compare_s_ratios(tmp_path, capsys):
+    """`hil --compare LOG`: the ratio of ANDI's peak to the INDI peak of LOG (read from
+    its ticks with the mcap library), in the JSON's steps as in the table's row."""
+    other = tmp_path / "indi.mcap"
+    code, _, err = run_cli(capsys, "hil", "-s", "roll-step", "-c", "indi", "--out", str(other))
+    assert code == 0, err
+    reference = indi_az_peak(other)
+    args = ["hil", "-s", "roll-step", "-c", "andi", "--compare", str(other)]
+    code, out, err = run_cli(capsys, *args, "--json", "--out", str(tmp_path / "j.mcap"))
+    assert code == 0, err
+    doc = json.loads(out)
+    (step,) = doc["steps"]
+    (result,) = doc["results"]
+    assert doc["compare"] == str(other)
+    assert step["reference_peak_az"] == pytest.approx(reference, rel=1e-6)
+    assert step["peak_az_ratio_to_indi"] == pytest.approx(
+        abs(result["peak_az"]) / abs(reference), rel=1e-6
+    )
+    assert step["peak_az_ratio_reason"] is None
+    code, out, err = run_cli(capsys, *args, "--out", str(tmp_path / "t.mcap"))
+    assert code == 0, err
+    (row,) = _table(out)
+    assert row == [
+        "andi",
+        "p_dot",
+        "+4",
+        f"{step['rise_time_s'] * 1e3:.1f}",
+        f"{step['peak_az']:+.4f}",
+        f"{step['peak_az_ratio_to_indi']:.3f}",
+    ]
+    assert f"{doc['messages']} messages recorded" in out

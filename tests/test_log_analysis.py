@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import G_STEP, indi_az_peak
 from mcap.reader import make_reader
 
 from vsqp_link.airframe import default_airframe_text, parse_airframe
@@ -522,3 +524,72 @@ def test_a_step_starts_from_the_ticks_before_it_though_the_loop_writes_one_array
     spreads = [r.start_spread for r in results]
     np.testing.assert_allclose(offsets, window.mean(axis=0) - STEPPED_HOVER[j])
     np.testing.assert_allclose(spreads, window.std(axis=0))
+
+
+HEXA = Path(__file__).parents[1] / "docs" / "examples" / "hexa.toml"
+
+
+def test_a_reference_within_two_float32_steps_of_g_gives_no_ratio_one_above_it_does():
+    """Constructed peaks: INDI's at twice float32's step near g (the log's rounding and
+    the law's, each half a step at both ends of the deviation) is no reference; at three
+    it is."""
+    from vsqp_link.analysis.repetitions import (
+        NO_RATIO_UNRESOLVED,
+        against_indi,
+        peak_az_ratio_reasons,
+        peak_az_ratios,
+    )
+
+    law = 2.7e-3
+    peaks = {
+        ("px4", "r", 0.17): law,
+        ("indi", "r", 0.17): -2 * G_STEP,
+        ("px4", "p_dot", 4.0): law,
+        ("indi", "p_dot", 4.0): 3 * G_STEP,
+    }
+    explained = peak_az_ratio_reasons(peaks)
+    assert explained["px4", "r", 0.17] == (None, NO_RATIO_UNRESOLVED, -2 * G_STEP)
+    assert explained["indi", "r", 0.17][:2] == (None, NO_RATIO_UNRESOLVED)
+    assert explained["px4", "p_dot", 4.0] == (law / (3 * G_STEP), None, 3 * G_STEP)
+    assert peak_az_ratios(peaks)["px4", "r", 0.17] is None
+    # against another log's INDI (`hil --compare`, `logs analyze --compare`)
+    assert against_indi(None, "px4", "r", 0.17, law, {("r", 0.17): 2 * G_STEP}) is None
+    ratio = against_indi(None, "px4", "r", 0.17, law, {("r", 0.17): -3 * G_STEP})
+    assert ratio == pytest.approx(law / (3 * G_STEP), rel=1e-12)
+
+
+def test_analyze_of_the_hexacopter_prints_na_where_indi_s_peak_is_rounding(tmp_path, capsys):
+    """The hexacopter's equal motors do not couple yaw into a_z: in its log INDI's peak
+    is within float32's rounding of g. `logs analyze` gives no ratio to it: null and a
+    reason in the JSON, `n/a` in the table and one line under it that says why."""
+    log = tmp_path / "hexa.mcap"
+    assert main(["hil", "-a", str(HEXA), "--out", str(log), "--json"]) == 0
+    assert abs(indi_az_peak(log)) <= G_STEP  # the log holds rounding, not a coupling
+    for cutoff in ("none", "40"):
+        steps, _ = _analyze(log, capsys, "--cutoff", cutoff)
+        assert set(steps) == {"andi", "indi", "ll-indi"}
+        for s in steps.values():
+            assert s["peak_az_ratio_to_indi"] is None
+            assert s["peak_az_ratio_reason"] == "INDI's peak a_z is within the resolution"
+            assert s["reference_peak_az"] == steps["indi"]["peak_az_mean"]
+            assert abs(s["reference_peak_az"]) <= 2 * G_STEP
+        capsys.readouterr()
+        assert main(["logs", "analyze", str(log), "--cutoff", cutoff]) == 0
+        out = capsys.readouterr().out
+        rows = [line for line in out.splitlines() if line.startswith("│")]
+        assert len(rows) == 3 and all(line.split("│")[-2].strip() == "n/a" for line in rows)
+        text = " ".join(out.split())
+        assert text.count("n/a:") == 1
+        assert f"{2 * G_STEP:.1e} m/s^2" in text and "r_dot +1" in text
+
+
+def test_analyze_of_the_vsqp_holds_each_law_against_indi_s_resolved_peak(tmp_path, capsys):
+    log = tmp_path / "vsqp.mcap"
+    assert main(["hil", "-s", "roll-step", "--out", str(log), "--json"]) == 0
+    capsys.readouterr()
+    indi = indi_az_peak(log)
+    assert abs(indi) > 1000 * G_STEP
+    steps, _ = _analyze(log, capsys, "--cutoff", "none")
+    for s in steps.values():
+        assert s["peak_az_ratio_reason"] is None and s["reference_peak_az"] == pytest.approx(indi)
+        assert s["peak_az_ratio_to_indi"] == pytest.approx(abs(s["peak_az_mean"] / indi))

@@ -18,17 +18,21 @@ share of such ticks over all of them. And the repetitions that started before th
 vehicle settled (``steps.is_unsettled``: the stepped axis over the last
 ``SETTLE_AVERAGE_S`` before the step, off its hover value by more than a quarter of
 the amplitude and more than its own scatter there allows).
+
+A peak of a_z is held against INDI's on the same step only where INDI's is above the
+resolution of a peak of a_z (:func:`az_peak_resolution`): below it, INDI's figure may be
+the rounding alone, and a ratio to it (1346 for a law's 3e-3 against 2e-6) says nothing.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from vsqp_link.airframe import OUTPUTS
+from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
 from vsqp_link.analysis.steps import (
     RISE_FRACTION,
     SETTLE_AVERAGE_S,
@@ -41,15 +45,22 @@ from vsqp_link.errors import ConfigError
 from vsqp_link.serialize import fields_json
 
 __all__ = [
+    "NO_RATIO_AZ_STEP",
+    "NO_RATIO_NO_INDI",
+    "NO_RATIO_UNRESOLVED",
     "RATE_PER_CUTOFF",
     "Comparison",
     "compare_steps",
     "Repetition",
     "StepStatistics",
     "StepSummary",
+    "az_peak_resolution",
+    "explain_peak_az_ratios",
     "group_steps",
     "indi_peaks",
+    "peak_az_ratio_reasons",
     "peak_az_ratios",
+    "unresolved_note",
     "step_statistics",
     "summarize_steps",
 ]
@@ -60,6 +71,36 @@ RATE_PER_CUTOFF = 2.5
 it is sampled at ``RATE_PER_CUTOFF * w`` Hz or faster: then a component at the
 cut-off moves by at most ``w T / 2 = 0.2`` rad between samples, and a peak read from
 the samples is off by at most ``1 - cos(0.2)``, 2 % (100 Hz for the default 40 rad/s)."""
+
+NO_RATIO_UNRESOLVED = "INDI's peak a_z is within the resolution"
+"""Why a step has no ratio to INDI: INDI's peak a_z is not above
+:func:`az_peak_resolution` (``n/a`` in the tables)."""
+NO_RATIO_AZ_STEP = "a step of a_z: its peak is the step itself"
+NO_RATIO_NO_INDI = "INDI flew no such step"
+
+
+def az_peak_resolution(peak: float = 0.0) -> float:
+    """The resolution of a peak ``peak`` of a_z [m/s^2]: what rounding alone can make of
+    one.
+
+    a_z is float32 where it is kept and where the law is given it: the tick's
+    ``truth.specific_force_m_s2`` keeps float32 as it is (docs/logs.md, "What a tick
+    keeps": no coarser rounding), and the law is sent its accelerometer as float32
+    (``HIL_SENSOR``, rounded by the wire in a loopback run too). Near hover a value
+    ``|a_z| ~ g`` is one of float32's steps ``e = spacing(float32(g + |peak|))`` apart,
+    2^-20 (9.5e-7) m/s^2 from 8 to 16. Each value a figure is made of is thus rounded by
+    up to ``e / 2`` in the log, and held by the law to within the ``e / 2`` its
+    measurement is rounded by: ``e``; a peak is the difference of two such values (the
+    one at the step start and the one of largest deviation), so it is known to ``2 e``
+    (1.9e-6 m/s^2 near g). The loop's own figures are of the truth in float64, but
+    of the same loop: the law's rounding is in them, and they are what the log holds.
+    """
+    return 2.0 * float(np.spacing(np.float32(abs(HOVER_OUTPUTS[0]) + abs(peak))))
+
+
+def _resolved(reference: float) -> bool:
+    return abs(reference) > az_peak_resolution(reference)
+
 
 _STATISTICS_JSON = (
     "controller",
@@ -80,6 +121,9 @@ _STATISTICS_JSON = (
     "peak_mean",
     "peak_std",
     "peak_of_mean",
+    "peak_az_ratio_reason",
+    "reference_peak_az",
+    "peak_az_resolution",
 )
 """The keys of :meth:`StepStatistics.as_json` (``logs analyze --json``), in order."""
 
@@ -138,6 +182,17 @@ class StepStatistics:
     start_offset_max: float = 0.0
     """Of those, the start offset (mean of the axis before the step, minus its hover
     value) of largest magnitude, signed, SI unit of the axis; 0 when none."""
+    peak_az_ratio_reason: str | None = None
+    """Why :attr:`peak_az_ratio_to_indi` is None (``NO_RATIO_*``), once
+    :func:`explain_peak_az_ratios` has said; None where there is a ratio."""
+    reference_peak_az: float | None = None
+    """INDI's mean peak a_z the ratio is held against (this log's, or another's), once
+    :func:`explain_peak_az_ratios` has said; None where INDI flew no such step."""
+
+    @property
+    def peak_az_resolution(self) -> float:
+        """The resolution of :attr:`peak_az_mean` (:func:`az_peak_resolution`)."""
+        return az_peak_resolution(self.peak_az_mean)
 
     @property
     def peak_az_mean(self) -> float:
@@ -295,10 +350,42 @@ class StepSummary:
     peak_az: float
     peak_az_std: float | None
     peak_az_ratio_to_indi: float | None
+    peak_az_ratio_reason: str | None = None
+    """Why there is no ratio (``NO_RATIO_*``); None where there is one."""
+    reference_peak_az: float | None = None
+    """INDI's peak a_z the ratio is held against (this run's or another log's); None
+    where INDI flew no such step."""
 
     @property
     def repetitions(self) -> int:
         return len(self.results)
+
+    @property
+    def at_limit_fraction(self) -> float:
+        """Share of the repetitions' ticks with an actuator command at a limit."""
+        ticks = sum(r.ticks for r in self.results)
+        return sum(r.ticks_at_limit for r in self.results) / ticks if ticks else 0.0
+
+    def as_json(self) -> dict[str, object]:
+        """The row of ``vsqp-link hil``'s table (``--json``'s ``steps``)."""
+        return {
+            "controller": self.controller,
+            "sequence": self.results[0].sequence,
+            "axis": self.axis,
+            "amplitude": self.amplitude,
+            "repetitions": self.repetitions,
+            "rise_time_s": self.rise_time_s,
+            "rise_time_std_s": self.rise_time_std_s,
+            "rises": self.rises,
+            "peak_az": self.peak_az,
+            "peak_az_std": self.peak_az_std,
+            "peak_az_ratio_to_indi": self.peak_az_ratio_to_indi,
+            "peak_az_ratio_reason": self.peak_az_ratio_reason,
+            "reference_peak_az": self.reference_peak_az,
+            "peak_az_resolution": az_peak_resolution(self.peak_az),
+            "at_limit_fraction": self.at_limit_fraction,
+            "unsettled_repetitions": sum(r.unsettled for r in self.results),
+        }
 
 
 def group_steps(steps: list[StepResult]) -> dict[tuple[str, str, float], list[StepResult]]:
@@ -316,21 +403,57 @@ def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
     return float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else None
 
 
-def peak_az_ratios(
+def peak_az_ratio_reasons(
     peaks: dict[tuple[str, str, Any], float],
-) -> dict[tuple[str, str, Any], float | None]:
+) -> dict[tuple[str, str, Any], tuple[float | None, str | None, float | None]]:
     """Each step's peak a_z against INDI's on the same step: keys ``(controller, axis,
     step)``, ``step`` telling the step apart beyond its axis (its amplitude, and the
-    sequence where a log holds several). On an a_z step the peak is the step itself:
-    no ratio (None), nor where INDI did not fly the step."""
+    sequence where a log holds several); values ``(ratio, reason, reference)``. No ratio
+    (None, and the reason why, ``NO_RATIO_*``) on an a_z step (the peak is the step
+    itself), where INDI did not fly the step, nor where INDI's peak is within
+    :func:`az_peak_resolution`. ``reference``: INDI's peak, where it flew the step."""
     indi = {
         (axis, step): p for (c, axis, step), p in peaks.items() if c == "indi" and axis != "a_z"
     }
-    out: dict[tuple[str, str, Any], float | None] = {}
+    out: dict[tuple[str, str, Any], tuple[float | None, str | None, float | None]] = {}
     for (c, axis, step), p in peaks.items():
         ref = indi.get((axis, step))
-        out[c, axis, step] = abs(p) / abs(ref) if ref else None
+        out[c, axis, step] = _ratio(p, ref, axis)
     return out
+
+
+def _ratio(
+    peak: float, ref: float | None, axis: str
+) -> tuple[float | None, str | None, float | None]:
+    if axis == "a_z":
+        return None, NO_RATIO_AZ_STEP, None
+    if ref is None:
+        return None, NO_RATIO_NO_INDI, None
+    if not _resolved(ref):
+        return None, NO_RATIO_UNRESOLVED, ref
+    return abs(peak) / abs(ref), None, ref
+
+
+def peak_az_ratios(
+    peaks: dict[tuple[str, str, Any], float],
+) -> dict[tuple[str, str, Any], float | None]:
+    """The ratios of :func:`peak_az_ratio_reasons` (None where there is none)."""
+    return {key: ratio for key, (ratio, _, _) in peak_az_ratio_reasons(peaks).items()}
+
+
+def unresolved_note(references: list[tuple[str, float, float]], whose: str = "INDI's") -> str:
+    """The one line under a table with ``n/a`` ratios: the steps ``(axis, amplitude,
+    reference peak a_z)`` whose reference (``whose`` peak: INDI's) is within the
+    resolution, and why that leaves no ratio."""
+    steps = ", ".join(
+        f"{axis} {amplitude:+g} ({ref:+.1e} m/s^2)" for axis, amplitude, ref in references
+    )
+    resolution = max(az_peak_resolution(ref) for _, _, ref in references)
+    return (
+        f"n/a: {whose} peak a_z on {steps} is within the resolution of a peak of a_z, "
+        f"{resolution:.1e} m/s^2 (two of float32's steps near g: the log's rounding and "
+        "the law's): a ratio to it would be a ratio to rounding"
+    )
 
 
 def _step_key(axis: str, amplitude: float) -> tuple[str, float]:
@@ -363,18 +486,27 @@ class Comparison:
 
     @property
     def peak_az_ratio(self) -> float | None:
-        """This log's peak of the mean a_z over the other's (None where that is 0)."""
-        return (
-            self.peak_of_mean_az / self.other_peak_of_mean_az
-            if self.other_peak_of_mean_az
-            else None
-        )
+        """This log's peak of the mean a_z over the other's (None where that is within
+        :func:`az_peak_resolution`: :attr:`peak_az_ratio_reason`)."""
+        if self.peak_az_ratio_reason is not None:
+            return None
+        return self.peak_of_mean_az / self.other_peak_of_mean_az
+
+    @property
+    def peak_az_ratio_reason(self) -> str | None:
+        """Why there is no :attr:`peak_az_ratio`; None where there is one."""
+        if self.axis == "a_z":
+            return NO_RATIO_AZ_STEP
+        if not _resolved(self.other_peak_of_mean_az):
+            return "the compared peak a_z is within the resolution"
+        return None
 
     def as_json(self) -> dict[str, object]:
         return {
             **self.__dict__,
             "rise_time_difference_s": self.rise_time_difference_s,
             "peak_az_ratio": self.peak_az_ratio,
+            "peak_az_ratio_reason": self.peak_az_ratio_reason,
         }
 
 
@@ -423,11 +555,47 @@ def against_indi(
     indi: dict[tuple[str, float], float] | None,
 ) -> float | None:
     """``ratio``, or where it is None, ``peak`` against INDI's on the same step in
-    ``indi`` (:func:`indi_peaks` of another log)."""
-    if ratio is not None or indi is None or controller == "indi":
-        return ratio
+    ``indi`` (:func:`indi_peaks` of another log), where that is above the resolution."""
+    return _against_indi((ratio, None, None), controller, axis, amplitude, peak, indi)[0]
+
+
+def _against_indi(
+    explained: tuple[float | None, str | None, float | None],
+    controller: str,
+    axis: str,
+    amplitude: float,
+    peak: float,
+    indi: dict[tuple[str, float], float] | None,
+) -> tuple[float | None, str | None, float | None]:
+    """:func:`against_indi` with the reason and the reference (``(ratio, reason,
+    reference)`` of :func:`peak_az_ratio_reasons`)."""
+    if explained[0] is not None or indi is None or controller == "indi" or axis == "a_z":
+        return explained
     ref = indi.get(_step_key(axis, amplitude))
-    return abs(peak) / abs(ref) if ref else None
+    if ref is None:
+        return explained
+    return _ratio(peak, ref, axis)
+
+
+def explain_peak_az_ratios(
+    stats: list[StepStatistics], other: list[StepStatistics] | None = None
+) -> list[StepStatistics]:
+    """``stats`` with the reason of each missing ``peak_az_ratio_to_indi``
+    (``peak_az_ratio_reason``), as :func:`peak_az_ratio_reasons` and
+    :func:`against_indi` (INDI's steps in ``other``, another log's) made them."""
+    peaks = {(s.controller, s.axis, (s.sequence, s.amplitude)): s.peak_az_mean for s in stats}
+    explained = peak_az_ratio_reasons(peaks)
+    indi = None if other is None else indi_peaks(other)
+    out = []
+    for s in stats:
+        key = (s.controller, s.axis, (s.sequence, s.amplitude))
+        _, reason, reference = _against_indi(
+            explained[key], s.controller, s.axis, s.amplitude, s.peak_az_mean, indi
+        )
+        if s.peak_az_ratio_to_indi is not None:
+            reason = None
+        out.append(replace(s, peak_az_ratio_reason=reason, reference_peak_az=reference))
+    return out
 
 
 def summarize_steps(
@@ -435,20 +603,23 @@ def summarize_steps(
 ) -> list[StepSummary]:
     """The repetitions of each step (controller, axis, amplitude): mean and spread of the
     rise time and of the peak a_z, and the peak against INDI's on the same step (in
-    ``steps``, or else in ``indi``, :func:`indi_peaks` of another log)."""
+    ``steps``, or else in ``indi``, :func:`indi_peaks` of another log), where INDI's is
+    above the resolution (:func:`az_peak_resolution`)."""
     groups = group_steps(steps)
     peaks = {
         (c, axis, amp): float(np.mean([s.peak_az for s in g]))
         for (c, axis, amp), g in groups.items()
     }
     ratios = {
-        key: against_indi(r, *key, peaks[key], indi) for key, r in peak_az_ratios(peaks).items()
+        key: _against_indi(r, *key, peaks[key], indi)
+        for key, r in peak_az_ratio_reasons(peaks).items()
     }
     out = []
     for key, group in groups.items():
         rises = [s.rise_time_s for s in group if s.rise_time_s is not None]
         rise, rise_std = _mean_std(rises)
         _, peak_std = _mean_std([s.peak_az for s in group])
+        ratio, reason, reference = ratios[key]
         out.append(
             StepSummary(
                 *key,
@@ -458,7 +629,9 @@ def summarize_steps(
                 rises=len(rises),
                 peak_az=peaks[key],
                 peak_az_std=peak_std,
-                peak_az_ratio_to_indi=ratios[key],
+                peak_az_ratio_to_indi=ratio,
+                peak_az_ratio_reason=reason,
+                reference_peak_az=reference,
             )
         )
     return out

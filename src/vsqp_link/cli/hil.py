@@ -18,7 +18,12 @@ from rich.table import Table
 from vsqp_link.airframe import (
     Airframe,
 )
-from vsqp_link.analysis.repetitions import summarize_steps
+from vsqp_link.analysis.repetitions import (
+    NO_RATIO_UNRESOLVED,
+    StepSummary,
+    summarize_steps,
+    unresolved_note,
+)
 from vsqp_link.cli._common import (
     _BAUD,
     _RATE_HZ,
@@ -403,8 +408,19 @@ def hil(
     hovers = [h for o in flown for h in o.hovers]
     rate_hz = af.control_rate_hz
     live_stats = None if live_server is None else live_server.close()
+    # repetitions of a step are one row (mean +/- std); the coupling into a_z of a step on
+    # another axis is against INDI's on the same step, where INDI's is above the
+    # resolution (on an a_z step the peak is the step itself: no ratio)
+    summaries = summarize_steps(steps, indi)
+    t = result.timing
+    sim_s = t.ticks / af.control_rate_hz
     if as_json:
         doc: dict[str, object] = {"log": str(result.log), "results": [s.as_json() for s in steps]}
+        doc["steps"] = [s.as_json() for s in summaries]  # the table's rows
+        if compare is not None:
+            doc["compare"] = str(compare)
+        doc["simulated_s"], doc["wall_s"] = sim_s, t.total_s
+        doc["messages"] = result.messages
         if live_stats is not None:
             doc["live"] = live_stats.as_json()
         if holds:
@@ -437,38 +453,11 @@ def hil(
             }
         print(json.dumps(doc))
     else:
-        # repetitions of a step are one row (mean +/- std); the coupling into a_z of a
-        # step on another axis is against INDI's on the same step (on an a_z step the
-        # peak is the step itself: no ratio)
-        summaries = summarize_steps(steps, indi)
-        repeated = any(s.repetitions > 1 for s in summaries)
-        table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
-        for col in (
-            "controller",
-            "axis",
-            "step",
-            *(["reps"] if repeated else []),
-            "rise time (ms)",
-            "peak a_z (m/s^2)",
-            "|peak a_z| / INDI",
-        ):
-            table.add_column(col, justify="right" if col != "controller" else "left")
-        for s in summaries:
-            ratio = s.peak_az_ratio_to_indi
-            rise = _mean_std_text(s.rise_time_s, s.rise_time_std_s, 1e3, ".1f")
-            if s.rises and s.rises < s.repetitions:
-                rise += f" ({s.rises} of {s.repetitions})"
-            table.add_row(
-                s.controller,
-                s.axis,
-                f"{s.amplitude:+g}",
-                *([str(s.repetitions)] if repeated else []),
-                rise,
-                _mean_std_text(s.peak_az, s.peak_az_std, 1.0, "+.4f"),
-                "-" if ratio is None else f"{ratio:.3f}",
-            )
         if steps:
+            table, note = _step_table(f"{seq.name} on {af.name}  (log: {result.log})", summaries)
             out.print(table)
+            if note is not None:
+                out.print(note)
         ended = not (result.interrupted or result.error is not None)
         px4 = isinstance(result, HilResult) and result.dialect is Dialect.PX4
         if px4:  # PX4's simulator: there is no step of ours to measure, nor hover to hold
@@ -491,8 +480,6 @@ def hil(
                     f"{o.controller}: armed for {o.armed_ticks / rate_hz:.1f} s of "
                     f"{o.ticks / rate_hz:.1f} s"
                 )
-        t = result.timing
-        sim_s = t.ticks / af.control_rate_hz
         out.print(
             f"{sim_s:.1f} s simulated in {t.total_s:.1f} s "
             f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
@@ -517,6 +504,45 @@ def hil(
     if result.lost is not None:
         _fail(f"{result.lost}; the log {result.log} is complete")
         raise typer.Exit(4)
+
+
+def _step_table(title: str, summaries: list[StepSummary]) -> tuple[Table, str | None]:
+    """The steps' table, and under it the note on the ratios with no reference above
+    the resolution (``n/a``: once for all of them)."""
+    repeated = any(s.repetitions > 1 for s in summaries)
+    table = Table(title=title)
+    for col in (
+        "controller",
+        "axis",
+        "step",
+        *(["reps"] if repeated else []),
+        "rise time (ms)",
+        "peak a_z (m/s^2)",
+        "|peak a_z| / INDI",
+    ):
+        table.add_column(col, justify="right" if col != "controller" else "left")
+    unresolved: dict[tuple[str, float], float] = {}
+    for s in summaries:
+        ratio = s.peak_az_ratio_to_indi
+        rise = _mean_std_text(s.rise_time_s, s.rise_time_std_s, 1e3, ".1f")
+        if s.rises and s.rises < s.repetitions:
+            rise += f" ({s.rises} of {s.repetitions})"
+        cell = "-" if ratio is None else f"{ratio:.3f}"
+        if s.peak_az_ratio_reason == NO_RATIO_UNRESOLVED and s.reference_peak_az is not None:
+            cell = "n/a"
+            unresolved.setdefault((s.axis, s.amplitude), s.reference_peak_az)
+        table.add_row(
+            s.controller,
+            s.axis,
+            f"{s.amplitude:+g}",
+            *([str(s.repetitions)] if repeated else []),
+            rise,
+            _mean_std_text(s.peak_az, s.peak_az_std, 1.0, "+.4f"),
+            cell,
+        )
+    if not unresolved:
+        return table, None
+    return table, unresolved_note([(a, amp, ref) for (a, amp), ref in unresolved.items()])
 
 
 _NO_TERMINAL = (

@@ -268,7 +268,12 @@ def logs_analyze(
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Step statistics over repetitions: mean, std, rise, overshoot, settling, coupling."""
-    from vsqp_link.analysis.repetitions import compare_steps
+    from vsqp_link.analysis.repetitions import (
+        NO_RATIO_UNRESOLVED,
+        compare_steps,
+        explain_peak_az_ratios,
+        unresolved_note,
+    )
     from vsqp_link.logs.analyze import analyze_pair
     from vsqp_link.logs.reader import read_warnings
 
@@ -282,6 +287,7 @@ def logs_analyze(
         # what went wrong in the runs (a failsafe, a late reference) changes what the
         # steps show
         warned = read_warnings(mcap)
+    stats = explain_peak_az_ratios(stats, against if compare is not None else None)
     compared = compare_steps(stats, against)
     if as_json:
         steps = [s.as_json() for s in stats]
@@ -305,7 +311,12 @@ def logs_analyze(
         "/ INDI",
     )
     rows: list[tuple[str, ...]] = []
+    unresolved: dict[tuple[str, float], float] = {}
     for s in stats:
+        ratio = _optional(s.peak_az_ratio_to_indi, ".3f")
+        if s.peak_az_ratio_reason == NO_RATIO_UNRESOLVED and s.reference_peak_az is not None:
+            ratio = "n/a"
+            unresolved.setdefault((s.axis, s.amplitude), s.reference_peak_az)
         rise = _optional(None if s.rise_time_s is None else s.rise_time_s * 1e3, ".1f")
         if s.rise_time_std_s is not None:
             rise += f" +/- {s.rise_time_std_s * 1e3:.1f}"
@@ -322,10 +333,12 @@ def logs_analyze(
                 f"{s.peak_mean['a_z']:+.4f}",
                 _optional(s.peak_std["a_z"], ".4f"),
                 f"{s.peak_of_mean['a_z']:+.4f}",
-                _optional(s.peak_az_ratio_to_indi, ".3f"),
+                ratio,
             )
         )
     _print_table(f"{log}: steps (post-filter {cutoff} rad/s, zero phase)", headers, rows)
+    if unresolved:
+        out.print(unresolved_note([(a, amp, ref) for (a, amp), ref in unresolved.items()]))
     if compare is not None:
         _print_compared(log, compare, compared)
     for s in stats:
@@ -378,7 +391,9 @@ def _print_compared(log: Path, compare: Path, compared: list) -> None:
                 "-" if diff is None else f"{diff * 1e3:+.1f}",
                 f"{c.peak_of_mean_az:+.4f}",
                 f"{c.other_peak_of_mean_az:+.4f}",
-                _optional(c.peak_az_ratio, ".2f"),
+                "n/a"
+                if c.peak_az_ratio is None and c.axis != "a_z"
+                else _optional(c.peak_az_ratio, ".2f"),
             )
         )
     headers = (
@@ -393,6 +408,16 @@ def _print_compared(log: Path, compare: Path, compared: list) -> None:
         "ratio",
     )
     _print_table(f"{log} against {compare}", headers, rows)
+    unresolved = {
+        (c.axis, c.amplitude): c.other_peak_of_mean_az
+        for c in compared
+        if c.peak_az_ratio is None and c.axis != "a_z"
+    }
+    if unresolved:
+        from vsqp_link.analysis.repetitions import unresolved_note
+
+        refs = [(a, amp, ref) for (a, amp), ref in unresolved.items()]
+        out.print(unresolved_note(refs, "the compared log's mean"))
 
 
 @logs_app.command("plot")
