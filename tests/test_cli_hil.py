@@ -211,3 +211,37 @@ def test_hil_json_carries_the_table_with_compare_s_ratios(tmp_path, capsys):
         f"{step['peak_az_ratio_to_indi']:.3f}",
     ]
     assert f"{doc['messages']} messages recorded" in out
+
+
+TILTY = """name = "tilty"
+lead = "0.5 s"
+rest = "0.5 s"
+[limits]
+max_attitude = "2 deg"
+[[segments]]
+kind = "step"
+axis = "p_dot"
+amplitude = "4 rad/s^2"
+duration = "0.5 s"
+"""
+"""A roll step that tilts the vehicle beyond its limit: aborted inside the step."""
+
+
+def test_an_aborted_run_says_what_it_flew_not_that_it_had_no_step(tmp_path, capsys):
+    seq = tmp_path / "tilty.toml"
+    seq.write_text(TILTY)
+    log = tmp_path / "tilty.mcap"
+    code, out, err = run_cli(capsys, "hil", "-s", str(seq), "-c", "andi", "--out", str(log))
+    assert code == 3 and "aborted: tilt" in err
+    text = " ".join(out.split())
+    assert "no step on an inner-loop output" not in text  # it had one: the abort ended it
+    _, markers = read_topic(log, "/vsqp/markers")
+    (abort,) = [m for m in markers if m["kind"] == "abort"]
+    at_s = abort["timestamp"]["sec"] + abort["timestamp"]["nsec"] * 1e-9
+    # 0.5 s of lead, the 0.5 s step, 0.5 s of rest: 1.5 s
+    assert f"andi: aborted at {at_s:.1f} s of 1.5 s ({abort['note']}): 0 of 1 step flown" in text
+    code, out, _ = run_cli(
+        capsys, "hil", "-s", str(seq), "-c", "andi", "--json", "--out", str(tmp_path / "j.mcap")
+    )
+    (run,) = json.loads(out)["runs"]
+    assert run["abort"] == abort["note"] and run["aborted_at_s"] == pytest.approx(at_s)

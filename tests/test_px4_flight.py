@@ -225,7 +225,7 @@ kind = "disarm"
 """
 
 
-def _fly(tmp_path, capsys, period_us=None, monkeypatch=None, sequence=_SHORT):
+def _fly(tmp_path, capsys, period_us=None, monkeypatch=None, sequence=_SHORT, as_json=True):
     seq = tmp_path / "short.toml"
     seq.write_text(sequence)
     port, pilot = free_tcp_port(), free_udp_port()
@@ -238,8 +238,8 @@ def _fly(tmp_path, capsys, period_us=None, monkeypatch=None, sequence=_SHORT):
     try:
         code, out, err = run_cli(
             capsys, "hil", "--port", f"tcpin:127.0.0.1:{port}", "-s", str(seq),
-            "--offboard", f"udpin:127.0.0.1:{pilot}", "--json", "--out",
-            str(tmp_path / "short.mcap"),
+            "--offboard", f"udpin:127.0.0.1:{pilot}", *(["--json"] if as_json else []),
+            "--out", str(tmp_path / "short.mcap"),
         )  # fmt: skip
     finally:
         rep = peer.stop()
@@ -537,3 +537,48 @@ def test_the_parameters_log_what_step_analysis_needs():
     (p,) = [p for p in px4_parameters(default_airframe()) if p.name == "SDLOG_PROFILE"]
     assert p.type == 6  # MAV_PARAM_TYPE_INT32
     assert int(p.value) == (1 << 0) | (1 << 3) | (1 << 4)
+
+
+def _aborting(limit_s: float) -> str:
+    aborting = _SHORT.replace(
+        'rest = "0.5 s"', f'rest = "0.5 s"\n[limits]\nmax_time = "{limit_s:g} s"'
+    )
+    assert aborting != _SHORT
+    return aborting
+
+
+def test_an_abort_before_the_hover_says_what_flew_and_prints_no_hover(tmp_path, capsys):
+    """_SHORT's hover after the takeoff runs from 5.5 s (1 s of lead, 2.5 s of hold, 2 s
+    of takeoff) to its step at 6.5 s; an abort at 5 s comes before it: what follows is
+    the abort's hold and landing, not that hover. No hover line (it printed `hover ...
+    for 1.0 s` of the abort's hold), a line that says what was flown."""
+    code, out, err, _, _ = _fly(tmp_path, capsys, sequence=_aborting(5), as_json=False)
+    assert code == 3 and "aborted: time 5.004 s beyond the limit 5 s" in err
+    assert "hover after the takeoff to" not in out
+    (line,) = [ln for ln in " ".join(out.split()).split("px4: ") if ln.startswith("aborted")]
+    assert line.startswith("aborted at 5.0 s of ")
+    assert "(time 5.004 s beyond the limit 5 s): 0 of 1 step flown" in line
+    assert "the hover after the takeoff (from 5.5 s) was not reached" in line
+    code, out, err, _, _ = _fly(tmp_path, capsys, sequence=_aborting(5))
+    doc = json.loads(out)
+    assert "hovers" not in doc
+    (run,) = doc["runs"]
+    assert run["ended"] == "aborted" and run["abort"] == "time 5.004 s beyond the limit 5 s"
+    assert run["aborted_at_s"] == pytest.approx(5.0, abs=0.01)
+
+
+def test_a_hover_an_abort_cut_short_says_so_and_how_much_of_it_flew(tmp_path, capsys):
+    """An abort at 6 s, half-way through the hover from 5.5 s to 6.5 s: the hover line
+    gives the half flown, of the whole, cut short by the abort."""
+    code, out, err, _, _ = _fly(tmp_path, capsys, sequence=_aborting(6), as_json=False)
+    assert code == 3, err
+    text = " ".join(out.split())
+    assert (
+        "px4: hover after the takeoff to 1.5 m: 0.000 to 0.000 m for 0.5 s of 1.0 s, cut "
+        "short by the abort, from 5.5 s" in text
+    )  # (the stand-in at idle leaves the vehicle on the ground: at 0 m, not -0)
+    assert "0 of 1 step flown" in text and "was not reached" not in text
+    code, out, err, _, _ = _fly(tmp_path, capsys, sequence=_aborting(6))
+    (hover,) = json.loads(out)["hovers"]
+    assert hover["cut_short"] == "abort" and hover["planned_s"] == pytest.approx(1.0)
+    assert 0.5 <= hover["duration_s"] <= 0.51  # 5.5 s to the abort's tick at 6.004 s

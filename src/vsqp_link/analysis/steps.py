@@ -366,8 +366,15 @@ class HoverResult:
     """The height the takeoff climbed to [m above the ground]."""
     start_s: float
     duration_s: float
+    """How long it was flown [s] (the planned :attr:`planned_s`, or less when cut short)."""
     min_altitude_m: float
     max_altitude_m: float
+    planned_s: float | None = None
+    """How long the sequence holds it [s]."""
+    cut_short: str | None = None
+    """What ended it before :attr:`planned_s` (``abort``, ``interruption``, ``flight
+    controller's loss``); None when it was flown whole. After an abort the vehicle flies
+    the abort's hold, not the hover: it is not observed."""
 
     @property
     def max_error_m(self) -> float:
@@ -395,9 +402,25 @@ class HoverObserver:
         self.ticks += 1
 
     def results(
-        self, controller: str, target_m: float, start_s: float, duration_s: float
+        self,
+        controller: str,
+        target_m: float,
+        start_s: float,
+        duration_s: float,
+        planned_s: float | None = None,
+        cut_short: str | None = None,
     ) -> list[HoverResult]:
+        # (+ 0.0: the ground is at 0 m, not -0 m)
         return [
-            HoverResult(controller, target_m, start_s, duration_s, float(lo), float(hi))
+            HoverResult(
+                controller,
+                target_m,
+                start_s,
+                duration_s,
+                float(lo) + 0.0,
+                float(hi) + 0.0,
+                planned_s,
+                cut_short,
+            )
             for lo, hi in zip(self.low, self.high, strict=True)
         ]

@@ -61,7 +61,7 @@ from vsqp_link.control import (
     FilterForm,
 )
 from vsqp_link.errors import ConfigError
-from vsqp_link.hil.bridge import WholeTickSink
+from vsqp_link.hil.bridge import RunOutcome, WholeTickSink
 from vsqp_link.hil.link import is_serial, load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
 from vsqp_link.hil.protocol import Dialect, LinkRates
@@ -69,6 +69,7 @@ from vsqp_link.hil.runs import SERVE_S, HilResult, LoopbackSession
 from vsqp_link.plans import Plan, plan_to_toml, resolve_plan
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.signals import Marker
+from vsqp_link.timeline import Timeline
 
 
 @app.command()
@@ -439,6 +440,11 @@ def hil(
                 "ended": "interrupted"
                 if o.interrupted
                 else ("aborted" if o.aborted else ("lost" if o.lost else "completed")),
+                **(
+                    {}
+                    if o.aborted is None or o.abort_us is None
+                    else {"abort": o.aborted, "aborted_at_s": (o.abort_us - o.start_us) / 1e6}
+                ),
             }
             for o in result.outcomes
         ]
@@ -458,17 +464,24 @@ def hil(
             out.print(table)
             if note is not None:
                 out.print(note)
-        ended = not (result.interrupted or result.error is not None)
+        # (an aborted run ended before its steps: the line on the abort says so)
+        ended = not (result.interrupted or result.error is not None or result.aborted)
         px4 = isinstance(result, HilResult) and result.dialect is Dialect.PX4
         if px4:  # PX4's simulator: there is no step of ours to measure, nor hover to hold
             holds, ended = [], False
         _print_holds_and_limits(seq.name, steps, holds, ended, allocation if port is None else None)
         for h in hovers:
+            span = f"{h.duration_s:.1f} s"
+            if h.cut_short is not None and h.planned_s is not None:
+                span += f" of {h.planned_s:.1f} s, cut short by the {h.cut_short},"
             out.print(
                 f"{h.controller}: hover after the takeoff to {h.target_m:g} m: "
-                f"{h.min_altitude_m:.3f} to {h.max_altitude_m:.3f} m for {h.duration_s:.1f} s "
+                f"{h.min_altitude_m:.3f} to {h.max_altitude_m:.3f} m for {span} "
                 f"from {h.start_s:.1f} s (at most {h.max_error_m:.3f} m off)"
             )
+        for o in result.outcomes:
+            if o.aborted is not None:
+                out.print(_aborted_line(o, session.flights()[o.run_index][1]))
         for o in disarmed:
             out.print(
                 f"{o.controller}: the flight controller stayed disarmed through the run "
@@ -504,6 +517,22 @@ def hil(
     if result.lost is not None:
         _fail(f"{result.lost}; the log {result.log} is complete")
         raise typer.Exit(4)
+
+
+def _aborted_line(outcome: RunOutcome, timeline: Timeline) -> str:
+    """What an aborted run flew: when it stopped, of what, and why; its steps; the
+    hover after a takeoff it did not reach."""
+    at_s = ((outcome.abort_us or outcome.end_us) - outcome.start_us) / 1e6
+    steps = len(timeline.steps)
+    text = (
+        f"{outcome.controller}: aborted at {at_s:.1f} s of {timeline.duration_s:.1f} s "
+        f"({outcome.aborted}): {len(outcome.steps)} of {steps} step{'s' if steps != 1 else ''} "
+        "flown"
+    )
+    window = timeline.hover_window()
+    if window is not None and not outcome.hovers:
+        text += f"; the hover after the takeoff (from {window[1]:.1f} s) was not reached"
+    return text
 
 
 def _step_table(title: str, summaries: list[StepSummary]) -> tuple[Table, str | None]:

@@ -347,6 +347,8 @@ class RunOutcome:
     final_state: PlantState | None = None
     aborted: str | None = None
     """Why the run was aborted (a limit of the sequence), or None."""
+    abort_us: int | None = None
+    """When it was aborted [us of the session's clock], or None."""
     holds: list[HoldResult] = field(default_factory=list)
     """For a run without steps on the inner-loop outputs: how well it held its start."""
     hovers: list[HoverResult] = field(default_factory=list)
@@ -460,7 +462,7 @@ class Bridge:
         (15 s without one), and ends once PX4 says it is disarmed. One that was landing
         already (``land_tick``) goes on landing.
         """
-        outcome.aborted = cause
+        outcome.aborted, outcome.abort_us = cause, t_us
         self.observer.abandon()
         reference = self._hover_reference()
         self._emit(Marker(t_us, "abort", label, timeline.name, run_index, reference, note=cause))
@@ -631,8 +633,8 @@ class Bridge:
                 state, truth = frame.state, frame.truth
                 if hold is not None:
                     hold.observe(state.attitude, state.position_ned_m)
-                if hover is not None and tick in hover_ticks:
-                    hover.observe(state.position_ned_m)
+                if hover is not None and tick in hover_ticks and outcome.aborted is None:
+                    hover.observe(state.position_ned_m)  # (after an abort: the abort's hold)
                 # 1. the abort limits; the schedule's events and the reference at k
                 if limits is not None and outcome.aborted is None:
                     cause = limits.breach(*plant.extremes(state, truth), t_us * 1e-6)
@@ -759,8 +761,17 @@ class Bridge:
                 outcome.holds = hold.results(label, timeline.name, tick * tick_us * 1e-6)
             if hover is not None and window is not None and hover.ticks:
                 # (an abort or an interruption cuts the hover short: what was flown)
+                rate = self.airframe.control_rate_hz
+                cut = None
+                if hover.ticks < len(hover_ticks):
+                    if outcome.aborted:
+                        cut = "abort"
+                    elif outcome.interrupted:
+                        cut = "interruption"
+                    elif outcome.lost:
+                        cut = "flight controller's loss"
                 outcome.hovers = hover.results(
-                    label, window[0], window[1], hover.ticks / self.airframe.control_rate_hz
+                    label, window[0], window[1], hover.ticks / rate, len(hover_ticks) / rate, cut
                 )
             observer.abandon()
             self._emit(
