@@ -142,6 +142,30 @@ def test_px4_stayed_disarmed_is_said_not_measured(tmp_path, capsys):
     assert "PX4 link:" in out and "0 failsafes" in out
 
 
+def test_a_served_run_s_default_log_is_named_after_what_flew(tmp_path, capsys, monkeypatch):
+    """Without --sequence and --out, PX4 served as its simulator: the log is named after
+    the run its metadata records (px4), not after our laws' default sequence."""
+    from mcap.reader import make_reader
+
+    monkeypatch.chdir(tmp_path)
+    port = free_tcp_port()
+    peer = Px4SitlPeer(port)
+    peer.start()
+    try:
+        code, _, err = run_cli(
+            capsys, "hil", "--port", f"tcpin:127.0.0.1:{port}", "--duration", "1"
+        )
+    finally:
+        peer.stop()
+    assert code == 0, err
+    (log,) = (tmp_path / "logs").iterdir()
+    with open(log, "rb") as f:
+        run = next(m for m in make_reader(f).iter_metadata() if m.name == "run").metadata
+    assert run["sequence"] == "px4"
+    assert log.name.startswith(f"{run['sequence']}-") and log.suffix == ".mcap"
+    assert "yaw-step" not in log.name
+
+
 def test_a_sequence_of_steps_is_refused_with_px4_in_one_line(tmp_path, capsys):
     port = free_tcp_port()
     peer = Px4SitlPeer(port)

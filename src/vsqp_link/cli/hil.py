@@ -362,6 +362,13 @@ def hil(
             if live_server is not None:
                 live_server.close()
             raise
+        if out_path is None and connection.session.sequence.name != seq.name:
+            # the log is named after what flies: PX4 served as its simulator is no
+            # yaw-step (the default sequence of our laws)
+            served = dataclasses.replace(
+                connection.session, out=default_log_path(connection.session.sequence.name)
+            )
+            connection = dataclasses.replace(connection, session=served)
         session, seq = connection.session, connection.session.sequence
         af = session.airframe
     if live_server is not None and live_wait is not None:
