@@ -18,7 +18,12 @@ from rich.table import Table
 from vsqp_link.airframe import (
     Airframe,
 )
-from vsqp_link.analysis.repetitions import summarize_steps
+from vsqp_link.analysis.repetitions import (
+    NO_RATIO_UNRESOLVED,
+    StepSummary,
+    summarize_steps,
+    unresolved_note,
+)
 from vsqp_link.cli._common import (
     _BAUD,
     _RATE_HZ,
@@ -56,7 +61,7 @@ from vsqp_link.control import (
     FilterForm,
 )
 from vsqp_link.errors import ConfigError
-from vsqp_link.hil.bridge import WholeTickSink
+from vsqp_link.hil.bridge import RunOutcome, WholeTickSink
 from vsqp_link.hil.link import is_serial, load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
 from vsqp_link.hil.protocol import Dialect, LinkRates
@@ -64,6 +69,7 @@ from vsqp_link.hil.runs import SERVE_S, HilResult, LoopbackSession
 from vsqp_link.plans import Plan, plan_to_toml, resolve_plan
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.signals import Marker
+from vsqp_link.timeline import Timeline
 
 
 @app.command()
@@ -356,6 +362,13 @@ def hil(
             if live_server is not None:
                 live_server.close()
             raise
+        if out_path is None and connection.session.sequence.name != seq.name:
+            # the log is named after what flies: PX4 served as its simulator is no
+            # yaw-step (the default sequence of our laws)
+            served = dataclasses.replace(
+                connection.session, out=default_log_path(connection.session.sequence.name)
+            )
+            connection = dataclasses.replace(connection, session=served)
         session, seq = connection.session, connection.session.sequence
         af = session.airframe
     if live_server is not None and live_wait is not None:
@@ -403,8 +416,19 @@ def hil(
     hovers = [h for o in flown for h in o.hovers]
     rate_hz = af.control_rate_hz
     live_stats = None if live_server is None else live_server.close()
+    # repetitions of a step are one row (mean +/- std); the coupling into a_z of a step on
+    # another axis is against INDI's on the same step, where INDI's is above the
+    # resolution (on an a_z step the peak is the step itself: no ratio)
+    summaries = summarize_steps(steps, indi)
+    t = result.timing
+    sim_s = t.ticks / af.control_rate_hz
     if as_json:
         doc: dict[str, object] = {"log": str(result.log), "results": [s.as_json() for s in steps]}
+        doc["steps"] = [s.as_json() for s in summaries]  # the table's rows
+        if compare is not None:
+            doc["compare"] = str(compare)
+        doc["simulated_s"], doc["wall_s"] = sim_s, t.total_s
+        doc["messages"] = result.messages
         if live_stats is not None:
             doc["live"] = live_stats.as_json()
         if holds:
@@ -423,6 +447,11 @@ def hil(
                 "ended": "interrupted"
                 if o.interrupted
                 else ("aborted" if o.aborted else ("lost" if o.lost else "completed")),
+                **(
+                    {}
+                    if o.aborted is None or o.abort_us is None
+                    else {"abort": o.aborted, "aborted_at_s": (o.abort_us - o.start_us) / 1e6}
+                ),
             }
             for o in result.outcomes
         ]
@@ -437,49 +466,29 @@ def hil(
             }
         print(json.dumps(doc))
     else:
-        # repetitions of a step are one row (mean +/- std); the coupling into a_z of a
-        # step on another axis is against INDI's on the same step (on an a_z step the
-        # peak is the step itself: no ratio)
-        summaries = summarize_steps(steps, indi)
-        repeated = any(s.repetitions > 1 for s in summaries)
-        table = Table(title=f"{seq.name} on {af.name}  (log: {result.log})")
-        for col in (
-            "controller",
-            "axis",
-            "step",
-            *(["reps"] if repeated else []),
-            "rise time (ms)",
-            "peak a_z (m/s^2)",
-            "|peak a_z| / INDI",
-        ):
-            table.add_column(col, justify="right" if col != "controller" else "left")
-        for s in summaries:
-            ratio = s.peak_az_ratio_to_indi
-            rise = _mean_std_text(s.rise_time_s, s.rise_time_std_s, 1e3, ".1f")
-            if s.rises and s.rises < s.repetitions:
-                rise += f" ({s.rises} of {s.repetitions})"
-            table.add_row(
-                s.controller,
-                s.axis,
-                f"{s.amplitude:+g}",
-                *([str(s.repetitions)] if repeated else []),
-                rise,
-                _mean_std_text(s.peak_az, s.peak_az_std, 1.0, "+.4f"),
-                "-" if ratio is None else f"{ratio:.3f}",
-            )
         if steps:
+            table, note = _step_table(f"{seq.name} on {af.name}  (log: {result.log})", summaries)
             out.print(table)
-        ended = not (result.interrupted or result.error is not None)
+            if note is not None:
+                out.print(note)
+        # (an aborted run ended before its steps: the line on the abort says so)
+        ended = not (result.interrupted or result.error is not None or result.aborted)
         px4 = isinstance(result, HilResult) and result.dialect is Dialect.PX4
         if px4:  # PX4's simulator: there is no step of ours to measure, nor hover to hold
             holds, ended = [], False
         _print_holds_and_limits(seq.name, steps, holds, ended, allocation if port is None else None)
         for h in hovers:
+            span = f"{h.duration_s:.1f} s"
+            if h.cut_short is not None and h.planned_s is not None:
+                span += f" of {h.planned_s:.1f} s, cut short by the {h.cut_short},"
             out.print(
                 f"{h.controller}: hover after the takeoff to {h.target_m:g} m: "
-                f"{h.min_altitude_m:.3f} to {h.max_altitude_m:.3f} m for {h.duration_s:.1f} s "
+                f"{h.min_altitude_m:.3f} to {h.max_altitude_m:.3f} m for {span} "
                 f"from {h.start_s:.1f} s (at most {h.max_error_m:.3f} m off)"
             )
+        for o in result.outcomes:
+            if o.aborted is not None:
+                out.print(_aborted_line(o, session.flights()[o.run_index][1]))
         for o in disarmed:
             out.print(
                 f"{o.controller}: the flight controller stayed disarmed through the run "
@@ -491,8 +500,6 @@ def hil(
                     f"{o.controller}: armed for {o.armed_ticks / rate_hz:.1f} s of "
                     f"{o.ticks / rate_hz:.1f} s"
                 )
-        t = result.timing
-        sim_s = t.ticks / af.control_rate_hz
         out.print(
             f"{sim_s:.1f} s simulated in {t.total_s:.1f} s "
             f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
@@ -517,6 +524,61 @@ def hil(
     if result.lost is not None:
         _fail(f"{result.lost}; the log {result.log} is complete")
         raise typer.Exit(4)
+
+
+def _aborted_line(outcome: RunOutcome, timeline: Timeline) -> str:
+    """What an aborted run flew: when it stopped, of what, and why; its steps; the
+    hover after a takeoff it did not reach."""
+    at_s = ((outcome.abort_us or outcome.end_us) - outcome.start_us) / 1e6
+    steps = len(timeline.steps)
+    text = (
+        f"{outcome.controller}: aborted at {at_s:.1f} s of {timeline.duration_s:.1f} s "
+        f"({outcome.aborted}): {len(outcome.steps)} of {steps} step{'s' if steps != 1 else ''} "
+        "flown"
+    )
+    window = timeline.hover_window()
+    if window is not None and not outcome.hovers:
+        text += f"; the hover after the takeoff (from {window[1]:.1f} s) was not reached"
+    return text
+
+
+def _step_table(title: str, summaries: list[StepSummary]) -> tuple[Table, str | None]:
+    """The steps' table, and under it the note on the ratios with no reference above
+    the resolution (``n/a``: once for all of them)."""
+    repeated = any(s.repetitions > 1 for s in summaries)
+    table = Table(title=title)
+    for col in (
+        "controller",
+        "axis",
+        "step",
+        *(["reps"] if repeated else []),
+        "rise time (ms)",
+        "peak a_z (m/s^2)",
+        "|peak a_z| / INDI",
+    ):
+        table.add_column(col, justify="right" if col != "controller" else "left")
+    unresolved: dict[tuple[str, float], float] = {}
+    for s in summaries:
+        ratio = s.peak_az_ratio_to_indi
+        rise = _mean_std_text(s.rise_time_s, s.rise_time_std_s, 1e3, ".1f")
+        if s.rises and s.rises < s.repetitions:
+            rise += f" ({s.rises} of {s.repetitions})"
+        cell = "-" if ratio is None else f"{ratio:.3f}"
+        if s.peak_az_ratio_reason == NO_RATIO_UNRESOLVED and s.reference_peak_az is not None:
+            cell = "n/a"
+            unresolved.setdefault((s.axis, s.amplitude), s.reference_peak_az)
+        table.add_row(
+            s.controller,
+            s.axis,
+            f"{s.amplitude:+g}",
+            *([str(s.repetitions)] if repeated else []),
+            rise,
+            _mean_std_text(s.peak_az, s.peak_az_std, 1.0, "+.4f"),
+            cell,
+        )
+    if not unresolved:
+        return table, None
+    return table, unresolved_note([(a, amp, ref) for (a, amp), ref in unresolved.items()])
 
 
 _NO_TERMINAL = (
