@@ -11,8 +11,6 @@ Actuator unit: pprz (0..9600 on the VSQP). Every motor pushes along body -z.
 
 from __future__ import annotations
 
-import json
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from importlib import resources
@@ -22,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from vsqp_link.errors import AirframeError, read_text_file
+from vsqp_link.usertext import load_toml, toml_comment, toml_string
 
 __all__ = [
     "GRAVITY_M_S2",
@@ -463,10 +462,7 @@ def _number(where: str, key: str, value: Any) -> float:
 
 def parse_airframe(text: str, source: str = "<airframe>") -> Airframe:
     """Build an :class:`Airframe` from TOML text; ``source`` names it in errors."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise AirframeError(f"{source}: invalid TOML: {exc}") from None
+    data = load_toml(text, source, AirframeError)
     _unknown(source, "the top level", data, _TOP_KEYS)
     for key in ("name", "mass_kg", "inertia_kg_m2", "motors"):
         if key not in data:
@@ -530,10 +526,10 @@ def airframe_to_toml(airframe: Airframe, header: str = "") -> str:
     def num(v: float) -> str:
         return repr(float(v))
 
-    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    lines = [toml_comment(header)] if header else []
     lines += [
-        f"name = {json.dumps(airframe.name)}",
-        f"description = {json.dumps(airframe.description)}",
+        f"name = {toml_string(airframe.name)}",
+        f"description = {toml_string(airframe.description)}",
         f"mass_kg = {num(airframe.mass_kg)}",
         f"inertia_kg_m2 = [{', '.join(num(v) for v in airframe.inertia_kg_m2)}]",
         f"control_rate_hz = {num(airframe.control_rate_hz)}",
@@ -542,7 +538,7 @@ def airframe_to_toml(airframe: Airframe, header: str = "") -> str:
         lines += [
             "",
             "[[motors]]",
-            f"name = {json.dumps(m.name)}",
+            f"name = {toml_string(m.name)}",
             f"position_m = [{', '.join(num(v) for v in m.position_m)}]",
             f"yaw_sign = {int(m.yaw_sign)}",
         ]

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from enum import StrEnum
 from importlib import resources
@@ -27,6 +26,7 @@ from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import SequenceError, read_text_file
 from vsqp_link.timeline import Action, Limits, Step, Timeline
+from vsqp_link.usertext import load_toml, toml_string
 
 __all__ = [
     "BUILTIN_NAMES",
@@ -783,10 +783,7 @@ def parse_plan(text: str, source: str = "<sequence>", airframe: Airframe | None 
 
     With ``airframe``, amplitudes are checked against what it can hold.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SequenceError(f"{source}: invalid TOML: {exc}") from None
+    data = load_toml(text, source, SequenceError)
     return _Parser(text, source, airframe).parse(data)
 
 
@@ -801,11 +798,11 @@ def _q(value: float, unit: str) -> str:
 
 def plan_to_toml(plan: Plan) -> str:
     """The plan as TOML that :func:`parse_plan` reads back to an equal plan."""
-    lines = [f"name = {_toml_str(plan.name)}"]
+    lines = [f"name = {toml_string(plan.name)}"]
     if plan.description:
-        lines.append(f"description = {_toml_str(plan.description)}")
+        lines.append(f"description = {toml_string(plan.description)}")
     if plan.controllers:
-        lines.append(f"controllers = [{', '.join(_toml_str(c) for c in plan.controllers)}]")
+        lines.append(f"controllers = [{', '.join(toml_string(c) for c in plan.controllers)}]")
     lines += [
         f'order = "{plan.order.value}"',
         f"seed = {plan.seed}",
@@ -829,7 +826,7 @@ def plan_to_toml(plan: Plan) -> str:
     for s in plan.segments:
         lines += ["", "[[segments]]", f'kind = "{s.kind.value}"']
         if s.name:
-            lines.append(f"name = {_toml_str(s.name)}")
+            lines.append(f"name = {toml_string(s.name)}")
         if s.kind in (SegmentKind.ARM, SegmentKind.DISARM):
             continue
         lines.append(f"duration = {_q(s.duration_s, 's')}")
@@ -838,7 +835,7 @@ def plan_to_toml(plan: Plan) -> str:
         if s.kind is SegmentKind.MOTOR:
             lines.append(f"command = {_q(s.command_pprz, 'pprz')}")
             if s.motors:
-                lines.append(f"motors = [{', '.join(_toml_str(m) for m in s.motors)}]")
+                lines.append(f"motors = [{', '.join(toml_string(m) for m in s.motors)}]")
         elif s.kind in EXCITATIONS:
             assert s.axis is not None
             lines += [
@@ -852,19 +849,6 @@ def plan_to_toml(plan: Plan) -> str:
     if limit_lines:
         lines += ["", "[limits]", *limit_lines]
     return "\n".join(lines) + "\n"
-
-
-def _toml_str(text: str) -> str:
-    """A TOML basic string: quotes, backslashes and control characters escaped."""
-    out = []
-    for ch in text:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif (ord(ch) < 0x20 and ch != "\t") or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04x}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
 
 
 # -- the library -------------------------------------------------------------------------
