@@ -129,3 +129,40 @@ def logged(values, field: str, rounded: bool = True) -> list[float]:
             x = round(x / 2.0**k) * 2.0**k
         out.append(struct.unpack("<f", struct.pack("<f", x))[0])
     return out
+
+
+_BIDI_CONTROLS = {"LRE", "RLE", "LRO", "RLO", "PDF", "LRI", "RLI", "FSI", "PDI"}
+
+
+def acts_on_terminal(c: str) -> bool:
+    """What a terminal acts on rather than shows, from the Unicode database: controls
+    (C0, DEL, C1), line and paragraph separators, lone surrogates, and the bidirectional
+    controls (embeddings, overrides, isolates and the marks LRM, RLM, ALM)."""
+    import unicodedata
+
+    return (
+        unicodedata.category(c) in ("Cc", "Zl", "Zp", "Cs")
+        or unicodedata.bidirectional(c) in _BIDI_CONTROLS
+        or c in "\u200e\u200f\u061c"
+    )
+
+
+def as_shown(text: str) -> str:
+    """``text`` as the commands must print it: each character a terminal acts on as its
+    Python escape (``\\t``, ``\\n``, ``\\r``, ``\\xNN``, ``\\uNNNN``), the rest as it is."""
+    short = {"\t": "\\t", "\n": "\\n", "\r": "\\r"}
+    return "".join(
+        (short.get(c) or (f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}"))
+        if acts_on_terminal(c)
+        else c
+        for c in text
+    )
+
+
+def toml_basic(text: str) -> str:
+    """``text`` as a TOML basic string, from the TOML specification's escapes."""
+    body = "".join(
+        "\\" + c if c in '"\\' else f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c
+        for c in text
+    )
+    return f'"{body}"'

@@ -7,9 +7,9 @@ from __future__ import annotations
 import subprocess
 import sys
 import tomllib
-import unicodedata
 
 import pytest
+from helpers import acts_on_terminal, as_shown, toml_basic
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -35,15 +35,6 @@ _TEXT = st.text(
 )
 
 
-def _basic(text: str) -> str:
-    """A TOML basic string, written here from the TOML specification's escapes."""
-    body = "".join(
-        "\\" + c if c in '"\\' else f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c
-        for c in text
-    )
-    return f'"{body}"'
-
-
 def _string(text: str, form: int) -> str:
     """``text`` as one of TOML's four string forms where it can be one."""
     if form == 1 and "'" not in text and "\n" not in text and text.isprintable():
@@ -52,12 +43,12 @@ def _string(text: str, form: int) -> str:
         return f'"""\n{text}"""'  # (one or two quotes may end it, inside the closing ones)
     if form == 3 and "'''" not in text and text.isprintable():
         return f"'''{text}'''"
-    return _basic(text)
+    return toml_basic(text)
 
 
 _KEY = st.one_of(
     st.from_regex(r"[A-Za-z0-9_-]{1,8}", fullmatch=True),
-    st.builds(_basic, _TEXT),
+    st.builds(toml_basic, _TEXT),
 )
 
 
@@ -204,31 +195,12 @@ def test_toml_strings_and_comments_read_back_as_written(text, comment):
     assert tomllib.loads(doc) == {"name": text}
 
 
-def _acts(c: str) -> bool:
-    """What a terminal acts on rather than shows, from the Unicode database: controls
-    (C0, DEL, C1), line and paragraph separators, and the bidirectional controls
-    (class LRE, RLE, LRO, RLO, PDF, LRI, RLI, FSI, PDI, and the marks LRM, RLM, ALM)."""
-    bidi = {"LRE", "RLE", "LRO", "RLO", "PDF", "LRI", "RLI", "FSI", "PDI"}
-    return (
-        unicodedata.category(c) in ("Cc", "Zl", "Zp", "Cs")
-        or unicodedata.bidirectional(c) in bidi
-        or c in "\u200e\u200f\u061c"
-    )
-
-
 @settings(max_examples=300, deadline=None)
 @given(st.text(st.characters(), max_size=40))
 def test_shown_text_escapes_what_a_terminal_acts_on_and_keeps_the_rest(text):
     out = shown(text)
-    assert not any(_acts(c) for c in out)
-    expected = "".join(
-        {"\t": "\\t", "\n": "\\n", "\r": "\\r"}.get(c)
-        or (f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}")
-        if _acts(c)
-        else c
-        for c in text
-    )
-    assert out == expected
+    assert not any(acts_on_terminal(c) for c in out)
+    assert out == as_shown(text)
 
 
 def test_a_lone_surrogate_is_shown_escaped():

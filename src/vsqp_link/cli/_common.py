@@ -16,8 +16,17 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from rich.console import Console
 from rich.measure import Measurement
-from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    Progress,
+    ProgressColumn,
+    Task,
+    TaskID,
+    TextColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
+from rich.text import Text
 
 from vsqp_link.airframe import (
     MAX_RATE_HZ,
@@ -42,6 +51,7 @@ from vsqp_link.errors import AirframeError, ConfigError, VsqpLinkError, read_tex
 from vsqp_link.hil.bridge import StopRequest
 from vsqp_link.hil.link import check_url
 from vsqp_link.plans import Plan
+from vsqp_link.usertext import shown
 
 if TYPE_CHECKING:
     from vsqp_link.logs.live import LiveServer
@@ -79,13 +89,28 @@ app.add_typer(sequence_app, name="sequence")
 app.add_typer(logs_app, name="logs")
 
 
+class _TextConsole(Console):
+    """A console that prints every string as the text it is, its own and a user's alike
+    (names, descriptions, messages and paths come from files, logs and flight
+    controllers): no markup, no emoji codes, no highlighting, and the characters a
+    terminal acts on escaped (:func:`~vsqp_link.usertext.shown`). ``[deg/s]`` stays,
+    ``[/bold]`` is no error, an escape sequence moves no cursor."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(markup=False, emoji=False, highlight=False, **kwargs)
+
+    def render_str(self, text: str, **kwargs: Any) -> Text:
+        # (every string printed, a table's cells and titles among them, passes here)
+        return super().render_str(shown(text), **kwargs)
+
+
 # piped output gets room for the wider tables; a terminal keeps its own width
 # soft_wrap: a line of text is never broken (a path cut in two cannot be copied or
 # grepped); tables are still laid out to the width
-out = Console(highlight=False, width=None if sys.stdout.isatty() else 140, soft_wrap=True)
+out = _TextConsole(width=None if sys.stdout.isatty() else 140, soft_wrap=True)
 
 
-err = Console(stderr=True, highlight=False, soft_wrap=True)
+err = _TextConsole(stderr=True, soft_wrap=True)
 
 
 def _count(n: int, noun: str) -> str:
@@ -453,10 +478,18 @@ def _law_config(
     return ControllerConfig(law, outer)
 
 
+class _DescriptionColumn(ProgressColumn):
+    """A task's description as text (it names a sequence or a file): as
+    :class:`_TextConsole` prints it."""
+
+    def render(self, task: Task) -> Text:
+        return Text(shown(task.description))
+
+
 def _progress(quiet: bool) -> Progress:
     """A progress bar on stderr, shown only on a terminal and not with --json."""
     return Progress(
-        TextColumn("{task.description}"),
+        _DescriptionColumn(),
         BarColumn(),
         TextColumn("{task.percentage:>3.0f}%"),
         TimeRemainingColumn(),
@@ -538,9 +571,15 @@ param_app = typer.Typer(help="Flight-controller parameters over MAVLink.", no_ar
 app.add_typer(param_app, name="param")
 
 
+def _warn(text: str) -> None:
+    """A warning of a run (a flight controller's, a link's) on stderr, as text."""
+    print(shown(text), file=sys.stderr)
+
+
 def _fail(message: str) -> None:
-    """One line on stderr, whatever the terminal width."""
-    print(f"vsqp-link: error: {' '.join(message.split())}", file=sys.stderr)
+    """One line on stderr, whatever the terminal width and whatever the message quotes
+    (the characters a terminal acts on escaped)."""
+    print(f"vsqp-link: error: {shown(' '.join(message.split()))}", file=sys.stderr)
 
 
 @contextlib.contextmanager

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from vsqp_link.airframe import (
     OUTPUTS,
@@ -26,6 +27,7 @@ from vsqp_link.cli._common import (
 )
 from vsqp_link.errors import ConfigError
 from vsqp_link.plans import BUILTIN_PLANS, plan_to_toml, resolve_plan
+from vsqp_link.usertext import shown
 
 
 @airframe_app.command("show")
@@ -54,7 +56,7 @@ def airframe_show(
             )
         )
         return
-    out.print(f"[bold]{af.name}[/bold]  {af.description}")
+    out.print(Text.assemble((shown(af.name), "bold"), "  ", shown(af.description)))
     out.print(
         f"mass {af.mass_kg:g} kg, inertia {af.inertia_kg_m2.tolist()} kg m^2, "
         f"control rate {af.control_rate_hz:g} Hz"

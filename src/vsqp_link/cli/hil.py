@@ -45,6 +45,7 @@ from vsqp_link.cli._common import (
     _SpinOption,
     _stop_on_signals,
     _url,
+    _warn,
     _with_rate,
     app,
     err,
@@ -349,9 +350,7 @@ def hil(
     connection = None
     if options is not None:
         try:
-            connection = connect_hil(
-                session, options, warn=lambda text: print(text, file=sys.stderr), ready=can_ask
-            )
+            connection = connect_hil(session, options, warn=_warn, ready=can_ask)
         except BaseException:
             if live_server is not None:
                 live_server.close()
@@ -376,7 +375,7 @@ def hil(
                 session,
                 progress=lambda n: bar.advance(task, n),
                 stop=stop,
-                warn=lambda text: print(text, file=sys.stderr),
+                warn=_warn,
                 gcs=_loopback_url(gcs),
             )
         else:
@@ -387,7 +386,7 @@ def hil(
                 progress=status.update,
                 extra_sinks=[status],
                 stop=stop,
-                warn=lambda text: print(text, file=sys.stderr),
+                warn=_warn,
                 watch=status.watch,
                 confirm=functools.partial(_confirm, plan, session, port or "", bar)
                 if ask

@@ -157,15 +157,15 @@ def logs_check(
     if as_json:
         print(json.dumps(report.as_json()))
     elif report.valid:
-        print(
+        out.print(
             f"{report.path}: valid, {report.summary_messages} messages in "
             f"{report.complete_chunks} chunks; CRCs, summary and index agree"
         )
     else:
         for problem in report.problems:
-            print(f"{report.path}: {problem}")
+            out.print(f"{report.path}: {problem}")
         if report.truncated:
-            print(f"recover with: vsqp-link logs recover {report.path} -o FIXED.mcap")
+            out.print(f"recover with: vsqp-link logs recover {report.path} -o FIXED.mcap")
     if not report.valid:
         raise typer.Exit(1)
 

@@ -22,6 +22,7 @@ from vsqp_link.cli._common import (
     _url,
     app,
     err,
+    out,
 )
 from vsqp_link.errors import ConfigError
 
@@ -208,7 +209,9 @@ def watch(
         err.print(f"vsqp-link watch: listening on {port}; Ctrl-C stops")
         interactive = sys.stdout.isatty()
         display = (
-            stack.enter_context(Live(_table(watcher), refresh_per_second=4, transient=False))
+            stack.enter_context(
+                Live(_table(watcher), console=out, refresh_per_second=4, transient=False)
+            )
             if interactive
             else None
         )
@@ -243,5 +246,5 @@ def watch(
         line += f"; {recorder.messages:,} messages recorded to {out_path}"
     if not interactive:
         for key, value in _rows(watcher):
-            print(f"{key}: {value}")
-    print(line)
+            out.print(f"{key}: {value}")
+    out.print(line)
