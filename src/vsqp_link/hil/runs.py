@@ -91,7 +91,7 @@ def default_log_path(sequence: str, folder: str | Path = "logs") -> Path:
     """``logs/<sequence>-<UTC time>.mcap``, not overwriting an existing file."""
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
     base = Path(folder) / f"{sequence}-{stamp}"
-    path = base.with_suffix(".mcap")
+    path = Path(f"{base}.mcap")  # (with_suffix would cut a name with a dot: "v1.2-...")
     i = 1
     while path.exists():
         path = Path(f"{base}-{i}.mcap")
