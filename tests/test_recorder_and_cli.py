@@ -185,7 +185,7 @@ def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, caps
         (["hil", "--controller", "pid"], "unknown control law 'pid'"),
         (["hil", "--sequence", "loop-the-loop"], "unknown sequence 'loop-the-loop'"),
         (["hil", "--airframe", "/nonexistent/vsqp.toml"], "cannot read airframe file"),
-        (["hil", "--out", "/proc/no/such/dir/x.mcap"], "cannot write log"),
+        (["hil", "--out", "/proc/no/such/dir/x.mcap"], "cannot write in /proc"),
         (["hil", "--out", "log.txt"], "should end in .mcap"),
         (["hil", "--filter", "kalman"], "Invalid value for '--filter'"),
         (["hil", "--cutoff", "fast"], "--cutoff"),
@@ -221,9 +221,10 @@ def test_out_under_a_file_says_the_file_is_no_folder(tmp_path, capsys, monkeypat
     (tmp_path / "runs").write_text("a file where a folder was meant")
     assert main(["hil", "--out", "runs/x.mcap"]) == 2
     err = capsys.readouterr().err
-    assert err == "vsqp-link: error: cannot write log runs/x.mcap: runs is a file, not a folder\n"
+    assert err == "vsqp-link: error: --out runs/x.mcap: runs is a file, not a folder\n"
     assert main(["hil", "--out", "runs/deeper/x.mcap"]) == 2
-    assert "cannot make folder runs/deeper" in capsys.readouterr().err
+    said = capsys.readouterr().err
+    assert said == "vsqp-link: error: --out runs/deeper/x.mcap: runs is a file, not a folder\n"
 
 
 def test_bad_airframe_file_names_the_file_and_field(tmp_path, capsys):

@@ -13,6 +13,7 @@ name the file, the line and the key, and say what was expected.
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -910,7 +911,7 @@ def resolve_plan(name_or_path: str, airframe: Airframe | None = None) -> Plan:
             plan = parse_plan(builtin_text(name_or_path), plan.source, airframe)
         return plan
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    if path.suffix == ".toml" or os.path.exists(path):  # (False, not an error, for any name)
         return load_plan(path, airframe)
     raise SequenceError(
         f"unknown sequence {name_or_path!r}: not a built-in "

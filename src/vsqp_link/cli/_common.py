@@ -5,11 +5,13 @@ options as they are parsed, and the printing helpers.
 from __future__ import annotations
 
 import contextlib
+import io
 import math
+import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -37,6 +39,7 @@ from vsqp_link.airframe import (
 )
 from vsqp_link.analysis.repetitions import group_steps
 from vsqp_link.analysis.steps import STEPPED_AXES, STEPPED_UNITS, HoldResult, StepResult
+from vsqp_link.cli._paths import figure_kind, output_file, write_output
 from vsqp_link.control import (
     ActuatorGain,
     Allocation,
@@ -187,26 +190,30 @@ def _at_limit_note(
     return f"note: {controller} {axis} {amplitude:+g}: a command at its limit in {share} of {where}"
 
 
-def _figure_path(path: Path) -> Path:
-    """The file a ``--plot FILE`` figure goes to, checked before any work is done.
+def _figure_path(path: Path, option: str = "--plot", inputs: Iterable[Path | None] = ()) -> Path:
+    """The file a ``--plot FILE`` figure goes to, checked before any work is done
+    (:func:`~vsqp_link.cli._paths.output_file`; ``inputs``: what the command reads).
 
     A name without an extension gets ``.png`` (as matplotlib would add silently); a
     folder is refused, where matplotlib would write ``FOLDER.png`` beside it.
     """
-    if path.is_dir():
-        raise ConfigError(f"--plot: {path} is a folder; give a file name, such as {path}/fig.png")
-    return path if path.suffix else path.with_suffix(".png")
+    if not path.suffix and path.name not in ("", ".", "..") and not os.path.isdir(path):
+        path = path.with_suffix(".png")
+    return output_file(path, option, figure_kind(path), inputs)
 
 
-def _save_figure(fig: Any, path: Path, dpi: int) -> Path:
-    """Save a figure where ``--plot`` says, and return the file written."""
-    path = _figure_path(path)
+def _save_figure(
+    fig: Any, path: Path, dpi: int, option: str = "--plot", inputs: Iterable[Path | None] = ()
+) -> Path:
+    """Save a figure where ``--plot`` says (checked again: :func:`_figure_path`), in the
+    format its extension names, and return the file written."""
+    path = _figure_path(path, option, inputs)
+    buffer = io.BytesIO()
     try:
-        fig.savefig(path, dpi=dpi)
-    except OSError as exc:
-        raise ConfigError(f"--plot: cannot write {path}: {exc.strerror}") from None
+        fig.savefig(buffer, format=path.suffix.lstrip(".").lower(), dpi=dpi)
     except ValueError as exc:  # an extension matplotlib has no writer for
-        raise ConfigError(f"--plot: {exc}") from None
+        raise ConfigError(f"{option}: {exc}") from None
+    write_output(path, buffer.getvalue(), option)
     return path
 
 

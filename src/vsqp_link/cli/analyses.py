@@ -34,6 +34,7 @@ from vsqp_link.cli._common import (
     out,
     study_app,
 )
+from vsqp_link.cli._paths import MCAP_LOG, output_file, output_folder
 from vsqp_link.control import (
     ActuatorGain,
 )
@@ -184,17 +185,16 @@ def coupling(
             raise ConfigError(
                 f"--plot: a folder for the figures (there are several), got the file name {plot}"
             )
+        output_folder(plot, "--plot", [airframe])
         try:
             plot.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ConfigError(f"--plot: cannot create {plot}: {exc.strerror}") from None
+            raise ConfigError(f"--plot {plot}: cannot make it: {exc.strerror}") from None
     if sweep is not None:
         rows = heterogeneity_sweep(af, _parse_sweep(sweep))
         if plot is not None:
-            plots.sweep(rows, f"{af.name}: strongest INDI coupling").savefig(
-                plot / "sweep.png", dpi=110
-            )
-            err.print(f"figure written to {plot / 'sweep.png'}")
+            fig = plots.sweep(rows, f"{af.name}: strongest INDI coupling")
+            err.print(f"figure written to {_save_figure(fig, plot / 'sweep.png', 110)}")
         if as_json:
             print(
                 json.dumps(
@@ -220,7 +220,7 @@ def coupling(
         names: list[str] = []
 
         def save(fig: Any, name: str) -> None:
-            fig.savefig(plot / name, dpi=110)
+            _save_figure(fig, plot / name, 110)
             names.append(name)
 
         for name, loop in report.loops.items():
@@ -317,7 +317,7 @@ def montecarlo(
     names = [p for item in (parameter or ["e2"]) for p in item.split(",") if p.strip()]
     total = int(round(UNIT_YAW_STEP.duration_s * af.control_rate_hz))
     if plot is not None:
-        _figure_path(plot)  # before the realisations, not after
+        _figure_path(plot, "--plot", [airframe])  # before the realisations, not after
     with _progress(quiet=as_json) as bar:
         task = bar.add_task(f"{n} realisations", total=total)
         run = monte_carlo(af, names, uncertainty, n, seed, lambda k: bar.advance(task, k))
@@ -332,7 +332,7 @@ def montecarlo(
             run.andi_az,
             f"{af.name}: yaw step, {', '.join(names)} +/- {uncertainty:.0%}",
         )
-        err.print(f"envelope drawn to {_save_figure(fig, plot, dpi=110)}")
+        err.print(f"envelope drawn to {_save_figure(fig, plot, 110, '--plot', [airframe])}")
     if as_json:
         print(json.dumps(s.as_json()))
         return
@@ -373,7 +373,9 @@ def motor_test(
 
     af, af_text = _airframe(airframe)
     test = motor_step_test(af)
-    path = out_path or default_log_path("motor-test")
+    path = output_file(
+        out_path or default_log_path("motor-test"), "--out", MCAP_LOG, [airframe], make_folders=True
+    )
     session = BenchSession(
         af, af_text, test, path, actuators, ImuConfig(motor_noise_pprz=noise_pprz, seed=seed)
     )

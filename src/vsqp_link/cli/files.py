@@ -17,6 +17,7 @@ from vsqp_link.airframe import (
 from vsqp_link.cli._common import (
     _airframe,
     _count,
+    _figure_path,
     _kinds,
     _print_timeline,
     _save_figure,
@@ -25,7 +26,7 @@ from vsqp_link.cli._common import (
     out,
     sequence_app,
 )
-from vsqp_link.errors import ConfigError
+from vsqp_link.cli._paths import JSON_TEXT, PARAMS_FILE, output_file, write_output
 from vsqp_link.plans import BUILTIN_PLANS, plan_to_toml, resolve_plan
 from vsqp_link.usertext import shown
 
@@ -136,6 +137,8 @@ def sequence_show(
     af, _ = _airframe(airframe)
     plan = resolve_plan(file, af)
     kinds = _kinds(controller) if controller else None
+    if plot is not None:  # before drawing
+        _figure_path(plot, "--plot", [Path(file), airframe])
     if toml:
         print(plan_to_toml(plan), end="")
         return
@@ -143,7 +146,8 @@ def sequence_show(
     if plot is not None:
         from vsqp_link.analysis.plots import reference_figure
 
-        written = _save_figure(reference_figure(plan.runs(kinds), af), plot, dpi=120)
+        figure = reference_figure(plan.runs(kinds), af)
+        written = _save_figure(figure, plot, 120, "--plot", [Path(file), airframe])
         out.print(f"references drawn to {written}")
 
 
@@ -162,6 +166,8 @@ def airframe_px4_params(
     from vsqp_link.px4_params import px4_parameters, write_params
 
     af, _ = _airframe(file)
+    if output is not None:
+        output_file(output, "--output", PARAMS_FILE, [file])
     text = write_params(
         px4_parameters(af, target),
         f"vsqp-link airframe px4-params: airframe {af.name} ({file or 'built-in'}), {target}",
@@ -169,10 +175,7 @@ def airframe_px4_params(
     if output is None:
         print(text, end="")
         return
-    try:
-        output.write_text(text)
-    except OSError as e:
-        raise ConfigError(f"{output}: cannot write: {e.strerror or e}") from None
+    write_output(output, text.encode("utf-8"), "--output")
     out.print(f"wrote {output}")
 
 
@@ -194,14 +197,11 @@ def layout_command(
     from vsqp_link.logs.layout import layout
 
     af, _ = _airframe(airframe)
+    if output is not None:
+        output_file(output, "--out", JSON_TEXT, [airframe])
     text = json.dumps(layout(af.n_actuators), indent=2) + "\n"
     if output is None:
         print(text, end="")
         return
-    if output.is_dir():
-        raise ConfigError(f"--out: {output} is a folder; give a file name, such as layout.json")
-    try:
-        output.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"--out: cannot write {output}: {exc.strerror}") from None
+    write_output(output, text.encode("utf-8"), "--out")
     out.print(f"wrote {output}: open it in Foxglove with Layouts > Import from file")

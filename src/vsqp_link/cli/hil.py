@@ -51,6 +51,7 @@ from vsqp_link.cli._common import (
     err,
     out,
 )
+from vsqp_link.cli._paths import MCAP_LOG, file_name_part, input_file, output_file
 from vsqp_link.control import (
     ActuatorGain,
     Allocation,
@@ -255,19 +256,19 @@ def hil(
         from vsqp_link.analysis.repetitions import indi_peaks
         from vsqp_link.logs.analyze import analyze_log
 
-        if not compare.is_file():
-            raise ConfigError(f"--compare: {compare}: no such log file")
+        input_file(compare, "log file")
         # the loop's figures are unfiltered: the other log's, the same
         indi = indi_peaks(analyze_log(compare, None, controller="indi"))
     plan = resolve_plan(sequence or "yaw-step", af)
     kinds = plan.kinds(_kinds(controller) if controller else None)
+    read = [airframe, compare, signing_key, Path(sequence) if sequence else None]  # (inputs)
     if plan.bench:
         if port is not None:
             raise ConfigError(
                 f"{plan.name} is a motor test-bench sequence: it runs in loopback only "
                 "(the vehicle clamped), without --port"
             )
-        _bench_plan(plan, af, af_text, out_path, seed, dry_run)
+        _bench_plan(plan, af, af_text, out_path, seed, dry_run, read)
         return
     runs = plan.runs(kinds)
     seq = runs[0][1]
@@ -280,9 +281,10 @@ def hil(
         k: _law_config(k, filter_form, cutoff, allocation, andi_gain, outer_loops) for k in kinds
     }
     imu = ImuConfig.noisy(seed) if noise else ImuConfig(seed=seed)
-    path = out_path or default_log_path(seq.name)
+    path = out_path or default_log_path(file_name_part(seq.name))
     if path.suffix != ".mcap":
         raise ConfigError(f"--out: {path} should end in .mcap")
+    output_file(path, "--out", MCAP_LOG, read, make_folders=True)
     spin_s = _spin_s(spin_us)  # the loop's clock and, with --port, the link's waits
     session = LoopbackSession(
         af,
@@ -546,17 +548,24 @@ def _confirm(plan: Plan, session: LoopbackSession, port: str, bar: Progress) -> 
 
 
 def _bench_plan(
-    plan: Plan, af: Airframe, af_text: str, out_path: Path | None, seed: int, dry_run: bool
+    plan: Plan,
+    af: Airframe,
+    af_text: str,
+    out_path: Path | None,
+    seed: int,
+    dry_run: bool,
+    read: list[Path | None],
 ) -> None:
     """A motor test-bench sequence: open-loop motor steps, the vehicle clamped."""
     from vsqp_link.hil.motorbench import MotorBench
     from vsqp_link.hil.runs import BenchSession, default_log_path, run_bench
 
+    path = out_path or default_log_path(file_name_part(plan.name))
+    output_file(path, "--out", MCAP_LOG, read, make_folders=True)
     if dry_run:
         _print_timeline(plan)
         return
     test = plan.motor_test(af)
-    path = out_path or default_log_path(plan.name)
     session = BenchSession(af, af_text, test, path, imu=ImuConfig(motor_noise_pprz=20.0, seed=seed))
     result = run_bench(session, MotorBench(test))
     out.print(

@@ -32,18 +32,27 @@ from vsqp_link.cli._common import (
     _optional,
     _print_table,
     _progress,
+    _save_figure,
     _steps_read,
     _unsettled_note,
     logs_app,
     out,
 )
+from vsqp_link.cli._paths import (
+    MCAP_LOG,
+    NPZ_ARCHIVE,
+    TOML_TEXT,
+    file_name_part,
+    input_file,
+    output_file,
+    output_folder,
+    write_output,
+)
 from vsqp_link.errors import ConfigError
 
 
 def _existing(path: Path) -> Path:
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such log file")
-    return path
+    return input_file(path, "log file")
 
 
 _ULOG_SUFFIX = ".ulg"
@@ -178,8 +187,7 @@ def logs_recover(
     """Write every complete message of a truncated or damaged log to a valid MCAP."""
     from vsqp_link.logs.integrity import recover
 
-    if output.resolve() == _existing(log).resolve():
-        raise ConfigError("--output must differ from the log being recovered")
+    output_file(output, "--output", MCAP_LOG, [_existing(log)])
     done = recover(log, output)
     out.print(f"saved {done.saved} messages of {done.chunks} intact chunks to {output}")
     for line in done.describe():
@@ -215,8 +223,7 @@ def logs_import(
         )
     if output.suffix != ".mcap":
         raise ConfigError(f"-o {output}: the log is an MCAP file (name it .mcap)")
-    if output.resolve() == source.resolve():
-        raise ConfigError("--output must differ from the file imported")
+    output_file(output, "--output", MCAP_LOG, [source, airframe], make_folders=True)
     if ulog:
         af, _ = _airframe(airframe)
         with _progress(quiet=False) as bar:
@@ -412,12 +419,13 @@ def logs_plot(
     from vsqp_link.analysis import plots
     from vsqp_link.logs.analyze import analyze_log
 
+    output_folder(output, "--output", [_existing(log), airframe])
     with _mcap_of(log, airframe) as mcap, _progress(quiet=False) as bar:
         stats = analyze_log(mcap, _cutoff(cutoff, "rad/s"), progress=_steps_read(bar))
     try:
         output.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ConfigError(f"--output: cannot create {output}: {exc.strerror}") from None
+        raise ConfigError(f"--output {output}: cannot make it: {exc.strerror}") from None
     groups: dict[tuple[str, str, float], list] = {}
     for s in stats:
         groups.setdefault((s.sequence, s.axis, s.amplitude), []).append(s)
@@ -427,9 +435,9 @@ def logs_plot(
             group,
             f"{seq}: {ax} step {amp:+g}, {_count(reps, 'repetition')}, post-filter {cutoff} rad/s",
         )
-        target = output / f"{seq}-{ax}{'' if amp >= 0 else '-neg'}.png"
-        fig.savefig(target, dpi=110)
-        out.print(f"wrote {target}")
+        # (the name from the log: no separator takes it out of the folder)
+        target = output / f"{file_name_part(seq)}-{ax}{'' if amp >= 0 else '-neg'}.png"
+        out.print(f"wrote {_save_figure(fig, target, 110, '--output', [log, airframe])}")
 
 
 @logs_app.command("export")
@@ -446,6 +454,12 @@ def logs_export(
     from vsqp_link.logs.export import export
 
     names = [c for item in channels or [] for c in item.split(",") if c]
+    inputs = [_existing(log), airframe]
+    if fmt == "csv":
+        output_folder(output, "--output", inputs)
+    elif fmt == "npz":  # (export adds the extension)
+        npz = output if output.suffix == ".npz" else output.with_suffix(".npz")
+        output_file(npz, "--output", NPZ_ARCHIVE, inputs, make_folders=True)
     with _mcap_of(log, airframe) as mcap:
         written = export(mcap, output, fmt, names or None)
     for path in written:
@@ -503,6 +517,8 @@ def logs_identify(
     from vsqp_link.analysis.identify import fit_first_order
     from vsqp_link.logs.reader import read_metadata, read_topic
 
+    if write_airframe is not None:
+        output_file(write_airframe, "--write-airframe", TOML_TEXT, [_existing(log), airframe])
     with _mcap_of(log, airframe, rpm_at_full) as mcap:
         meta = read_metadata(mcap)
         if "airframe" not in meta:
@@ -536,12 +552,7 @@ def logs_identify(
         )
         fitted = dataclasses.replace(af, motors=motors)
         text = airframe_to_toml(fitted, f"{af.name}, corner frequencies identified from {log}")
-        try:
-            write_airframe.write_text(text, encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(
-                f"--write-airframe: cannot write {write_airframe}: {exc.strerror}"
-            ) from None
+        write_output(write_airframe, text.encode("utf-8"), "--write-airframe")
     if as_json:
         print(json.dumps({"log": str(log), "actuators": [f.as_json() for f in fits]}))
         return

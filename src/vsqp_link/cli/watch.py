@@ -24,6 +24,7 @@ from vsqp_link.cli._common import (
     err,
     out,
 )
+from vsqp_link.cli._paths import MCAP_LOG, output_file
 from vsqp_link.errors import ConfigError
 
 _SEVERITY = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
@@ -186,8 +187,10 @@ def watch(
     from vsqp_link.logs.live import LiveServer, parse_address
     from vsqp_link.logs.telemetry import DIALECT, TelemetryRecorder, all_channel_descriptions
 
-    if out_path is not None and out_path.suffix != ".mcap":
-        raise ConfigError(f"--out {out_path}: the log is an MCAP file (name it .mcap)")
+    if out_path is not None:
+        if out_path.suffix != ".mcap":
+            raise ConfigError(f"--out {out_path}: the log is an MCAP file (name it .mcap)")
+        output_file(out_path, "--out", MCAP_LOG, make_folders=True)
     with contextlib.ExitStack() as stack:
         link = open_link(port, baud, dialect=DIALECT, keep_unknown=True)
         stack.callback(link.close)

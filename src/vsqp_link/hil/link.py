@@ -46,7 +46,7 @@ class _Serial:
     def __init__(self, path: str, baud: int) -> None:
         import serial
 
-        if not Path(path).exists():
+        if not os.path.exists(path):  # (False for a name too long, too)
             raise LinkError(f"serial port {path} does not exist")
         try:
             self.port = serial.Serial(path, baud, timeout=0, write_timeout=1.0, exclusive=True)
