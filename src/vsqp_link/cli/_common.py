@@ -5,19 +5,30 @@ options as they are parsed, and the printing helpers.
 from __future__ import annotations
 
 import contextlib
+import io
 import math
+import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.measure import Measurement
-from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    Progress,
+    ProgressColumn,
+    Task,
+    TaskID,
+    TextColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
+from rich.text import Text
 
 from vsqp_link.airframe import (
     MAX_RATE_HZ,
@@ -28,6 +39,7 @@ from vsqp_link.airframe import (
 )
 from vsqp_link.analysis.repetitions import group_steps
 from vsqp_link.analysis.steps import STEPPED_AXES, STEPPED_UNITS, HoldResult, StepResult
+from vsqp_link.cli._paths import figure_kind, output_file, write_output
 from vsqp_link.control import (
     ActuatorGain,
     Allocation,
@@ -42,6 +54,7 @@ from vsqp_link.errors import AirframeError, ConfigError, VsqpLinkError, read_tex
 from vsqp_link.hil.bridge import StopRequest
 from vsqp_link.hil.link import check_url
 from vsqp_link.plans import Plan
+from vsqp_link.usertext import shown
 
 if TYPE_CHECKING:
     from vsqp_link.logs.live import LiveServer
@@ -79,13 +92,28 @@ app.add_typer(sequence_app, name="sequence")
 app.add_typer(logs_app, name="logs")
 
 
+class _TextConsole(Console):
+    """A console that prints every string as the text it is, its own and a user's alike
+    (names, descriptions, messages and paths come from files, logs and flight
+    controllers): no markup, no emoji codes, no highlighting, and the characters a
+    terminal acts on escaped (:func:`~vsqp_link.usertext.shown`). ``[deg/s]`` stays,
+    ``[/bold]`` is no error, an escape sequence moves no cursor."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(markup=False, emoji=False, highlight=False, **kwargs)
+
+    def render_str(self, text: str, **kwargs: Any) -> Text:
+        # (every string printed, a table's cells and titles among them, passes here)
+        return super().render_str(shown(text), **kwargs)
+
+
 # piped output gets room for the wider tables; a terminal keeps its own width
 # soft_wrap: a line of text is never broken (a path cut in two cannot be copied or
 # grepped); tables are still laid out to the width
-out = Console(highlight=False, width=None if sys.stdout.isatty() else 140, soft_wrap=True)
+out = _TextConsole(width=None if sys.stdout.isatty() else 140, soft_wrap=True)
 
 
-err = Console(stderr=True, highlight=False, soft_wrap=True)
+err = _TextConsole(stderr=True, soft_wrap=True)
 
 
 def _count(n: int, noun: str) -> str:
@@ -162,26 +190,30 @@ def _at_limit_note(
     return f"note: {controller} {axis} {amplitude:+g}: a command at its limit in {share} of {where}"
 
 
-def _figure_path(path: Path) -> Path:
-    """The file a ``--plot FILE`` figure goes to, checked before any work is done.
+def _figure_path(path: Path, option: str = "--plot", inputs: Iterable[Path | None] = ()) -> Path:
+    """The file a ``--plot FILE`` figure goes to, checked before any work is done
+    (:func:`~vsqp_link.cli._paths.output_file`; ``inputs``: what the command reads).
 
     A name without an extension gets ``.png`` (as matplotlib would add silently); a
     folder is refused, where matplotlib would write ``FOLDER.png`` beside it.
     """
-    if path.is_dir():
-        raise ConfigError(f"--plot: {path} is a folder; give a file name, such as {path}/fig.png")
-    return path if path.suffix else path.with_suffix(".png")
+    if not path.suffix and path.name not in ("", ".", "..") and not os.path.isdir(path):
+        path = path.with_suffix(".png")
+    return output_file(path, option, figure_kind(path), inputs)
 
 
-def _save_figure(fig: Any, path: Path, dpi: int) -> Path:
-    """Save a figure where ``--plot`` says, and return the file written."""
-    path = _figure_path(path)
+def _save_figure(
+    fig: Any, path: Path, dpi: int, option: str = "--plot", inputs: Iterable[Path | None] = ()
+) -> Path:
+    """Save a figure where ``--plot`` says (checked again: :func:`_figure_path`), in the
+    format its extension names, and return the file written."""
+    path = _figure_path(path, option, inputs)
+    buffer = io.BytesIO()
     try:
-        fig.savefig(path, dpi=dpi)
-    except OSError as exc:
-        raise ConfigError(f"--plot: cannot write {path}: {exc.strerror}") from None
+        fig.savefig(buffer, format=path.suffix.lstrip(".").lower(), dpi=dpi)
     except ValueError as exc:  # an extension matplotlib has no writer for
-        raise ConfigError(f"--plot: {exc}") from None
+        raise ConfigError(f"{option}: {exc}") from None
+    write_output(path, buffer.getvalue(), option)
     return path
 
 
@@ -453,10 +485,18 @@ def _law_config(
     return ControllerConfig(law, outer)
 
 
+class _DescriptionColumn(ProgressColumn):
+    """A task's description as text (it names a sequence or a file): as
+    :class:`_TextConsole` prints it."""
+
+    def render(self, task: Task) -> Text:
+        return Text(shown(task.description))
+
+
 def _progress(quiet: bool) -> Progress:
     """A progress bar on stderr, shown only on a terminal and not with --json."""
     return Progress(
-        TextColumn("{task.description}"),
+        _DescriptionColumn(),
         BarColumn(),
         TextColumn("{task.percentage:>3.0f}%"),
         TimeRemainingColumn(),
@@ -538,9 +578,15 @@ param_app = typer.Typer(help="Flight-controller parameters over MAVLink.", no_ar
 app.add_typer(param_app, name="param")
 
 
+def _warn(text: str) -> None:
+    """A warning of a run (a flight controller's, a link's) on stderr, as text."""
+    print(shown(text), file=sys.stderr)
+
+
 def _fail(message: str) -> None:
-    """One line on stderr, whatever the terminal width."""
-    print(f"vsqp-link: error: {' '.join(message.split())}", file=sys.stderr)
+    """One line on stderr, whatever the terminal width and whatever the message quotes
+    (the characters a terminal acts on escaped)."""
+    print(f"vsqp-link: error: {shown(' '.join(message.split()))}", file=sys.stderr)
 
 
 @contextlib.contextmanager

@@ -22,7 +22,9 @@ from vsqp_link.cli._common import (
     _url,
     app,
     err,
+    out,
 )
+from vsqp_link.cli._paths import MCAP_LOG, output_file
 from vsqp_link.errors import ConfigError
 
 _SEVERITY = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
@@ -185,8 +187,10 @@ def watch(
     from vsqp_link.logs.live import LiveServer, parse_address
     from vsqp_link.logs.telemetry import DIALECT, TelemetryRecorder, all_channel_descriptions
 
-    if out_path is not None and out_path.suffix != ".mcap":
-        raise ConfigError(f"--out {out_path}: the log is an MCAP file (name it .mcap)")
+    if out_path is not None:
+        if out_path.suffix != ".mcap":
+            raise ConfigError(f"--out {out_path}: the log is an MCAP file (name it .mcap)")
+        output_file(out_path, "--out", MCAP_LOG, make_folders=True)
     with contextlib.ExitStack() as stack:
         link = open_link(port, baud, dialect=DIALECT, keep_unknown=True)
         stack.callback(link.close)
@@ -208,7 +212,9 @@ def watch(
         err.print(f"vsqp-link watch: listening on {port}; Ctrl-C stops")
         interactive = sys.stdout.isatty()
         display = (
-            stack.enter_context(Live(_table(watcher), refresh_per_second=4, transient=False))
+            stack.enter_context(
+                Live(_table(watcher), console=out, refresh_per_second=4, transient=False)
+            )
             if interactive
             else None
         )
@@ -243,5 +249,5 @@ def watch(
         line += f"; {recorder.messages:,} messages recorded to {out_path}"
     if not interactive:
         for key, value in _rows(watcher):
-            print(f"{key}: {value}")
-    print(line)
+            out.print(f"{key}: {value}")
+    out.print(line)
