@@ -327,3 +327,74 @@ def test_export_puts_every_value_on_its_own_row(ours, tmp_path):
             assert np.isnan(arrays["/vsqp/markers/ticks"][k])
         else:
             assert arrays["/vsqp/markers/ticks"][k] == ticks
+
+
+_REPEATED = """
+name = "repeated-yaw"
+description = "The yaw step, {n} times per law."
+repetitions = {n}
+lead = "0.5 s"
+rest = "0.5 s"
+
+[[segments]]
+kind = "step"
+axis = "r_dot"
+amplitude = "1 rad/s^2"
+duration = "0.5 s"
+"""
+
+
+def _peak_rss_kb(args: list[str], cwd: Path) -> tuple[int, int]:
+    """Exit code and peak RSS [KB] of ``vsqp-link ARGS`` under a 500 MB address-space
+    limit (what the kernel reports of the child: ``wait4``'s rusage)."""
+    import os
+    import resource
+    import sys
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (500 * 2**20, 500 * 2**20))
+
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vsqp_link", *args],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=limit,
+    )
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, usage.ru_maxrss
+
+
+@pytest.mark.slow
+def test_every_command_reads_in_memory_that_does_not_grow_with_the_log(tmp_path):
+    """Two logs of the same steps, one four times the other: each `logs` command ends
+    well under a 500 MB address-space limit, and takes about the same memory for both
+    (well under what the larger file's bytes would take, were it held)."""
+    sizes = {}
+    for n in (100, 400):
+        plan = tmp_path / f"plan{n}.toml"
+        plan.write_text(_REPEATED.format(n=n))
+        log = tmp_path / f"log{n}.mcap"
+        code, _, err = _run("hil", "-s", str(plan), "--out", str(log), "--json")
+        assert code == 0, err
+        sizes[n] = log.stat().st_size
+    assert sizes[400] > 3.5 * sizes[100]
+    growth = sizes[400] - sizes[100]
+    for command in (
+        ["check", "{log}"],
+        ["info", "{log}", "--json"],
+        ["recover", "{log}", "-o", "{log}.saved.mcap"],
+        ["analyze", "{log}", "--json"],
+        ["export", "{log}", "-o", "{log}.npz", "--format", "npz"],
+    ):
+        peaks = []
+        for n in (100, 400):
+            args = ["logs", *(a.format(log=tmp_path / f"log{n}.mcap") for a in command)]
+            code, peak = _peak_rss_kb(args, tmp_path)
+            assert code == 0, command
+            peaks.append(peak * 1024)
+        # a quarter of what holding the larger file's extra bytes once would take
+        assert peaks[1] - peaks[0] < growth / 4, (command, peaks, growth)

@@ -23,6 +23,10 @@ def entry() -> None:
     """Console script ``vsqp-link`` (and ``python -m vsqp_link``)."""
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, _before_start)
+    # one BLAS thread unless the user says otherwise: nothing here is BLAS-bound, and
+    # OpenBLAS reserves its buffers per thread (80 MB of address space on two cores, what
+    # a `logs` command under a memory limit needs for the log)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from vsqp_link.cli import main
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
