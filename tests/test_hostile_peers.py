@@ -256,21 +256,27 @@ def test_a_flight_controller_that_dies_mid_run_ends_it_with_what_was_flown(tmp_p
 def test_ctrl_c_at_any_moment_of_the_first_second_ends_in_130(tmp_path):
     log = str(tmp_path / "ctrl-c.mcap")
     rng = np.random.default_rng(20)
-    # from the first line of vsqp-link's own code on (the interpreter's start, its
-    # first ~30 ms, is Python's: a Ctrl-C there is its KeyboardInterrupt)
-    moments = np.sort(rng.uniform(0.08, 1.0, size=20))
+    # from the first line of vsqp-link's own code on: the moments count from when the
+    # interpreter says it has imported vsqp-link's entry (-X importtime, on stderr), not
+    # from the process's start, which a loaded machine makes as long as it likes
+    moments = np.sort(rng.uniform(0.0, 0.9, size=20))
     for moment in moments:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "vsqp_link", "hil", "-s", "hover", "--realtime", "--out", log],
+            [sys.executable, "-X", "importtime", "-m", "vsqp_link", "hil", "-s", "hover"]
+            + ["--realtime", "--out", log],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
         )
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if line.rstrip().endswith("vsqp_link._entry"):
+                break
         time.sleep(moment)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 130, (moment, proc.returncode, err)
-        assert "Traceback" not in err, (moment, err)
+        assert proc.returncode == 130, (moment, proc.returncode, err[-2000:])
+        assert "Traceback" not in err, (moment, err[-2000:])
 
 
 # -- plans and airframes checked in full before anything connects ------------------------
