@@ -131,7 +131,12 @@ def iter_repetitions(
                 open_steps[key] = (t, body)
             elif body["kind"] == "step_end" and key in open_steps:
                 start, start_body = open_steps.pop(key)
-                windows.append((start, t, start_body, runs_end.get(body["run_index"]), body))
+                # what the figures need of the two markers, not the markers (a log of
+                # 30,000 steps holds 60,000 of them)
+                slim = {k: start_body[k] for k in ("controller", "sequence", "axis", "amplitude")}
+                counts = {k: body.get(k) for k in ("ticks", "ticks_at_limit")}
+                windows.append((start, t, slim, runs_end.get(body["run_index"]), counts))
+        del markers, open_steps
         if not windows:
             raise ConfigError(f"{path}: no complete step (step_start and step_end markers)")
         windows = [
