@@ -56,7 +56,6 @@ __all__ = [
     "Recovery",
     "Scan",
     "check",
-    "chunk_messages",
     "info",
     "quick_check",
     "recover",
@@ -274,14 +273,6 @@ def _read_chunk(content: bytes | memoryview) -> tuple[Chunk, list[tuple[int, obj
     return chunk, _chunk_records(_decompress(chunk))
 
 
-def chunk_messages(path: str | Path, chunk: _GoodChunk) -> list[Message]:
-    """The messages of a chunk :func:`scan` found whole, read again from the file."""
-    with _Source(path) as src:
-        record = src.at(chunk.offset, chunk.length)
-    _, records = _read_chunk(memoryview(record)[9:])
-    return [r for _, r in records if isinstance(r, Message)]
-
-
 def _plausible_chunk(head: bytes) -> bool:
     """What the fixed fields of a chunk's content say before it is read: a time range
     in order, and a compressed size within the record."""
@@ -337,7 +328,7 @@ def scan(path: str | Path) -> Scan:
     """Read the file record by record (module docstring); never raises on damage.
 
     Memory holds one record at a time and a few numbers per chunk: where a chunk's
-    messages are wanted, :func:`chunk_messages` reads them again.
+    messages are wanted (``recover``, ``info``), the chunk is read again by its offset.
     """
     with _Source(path) as src:
         return _scan(src)
