@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 import time
 from pathlib import Path
 from typing import Any
@@ -137,9 +139,9 @@ G_STEP = float(np.spacing(np.float32(9.80665)))
 """float32's step near g: what the log keeps of a_z, and what the law is sent of it."""
 
 
-def indi_az_peak(path: Path) -> float:
-    """INDI's peak a_z deviation in its step, from the log's ticks as the mcap library
-    decodes them (no analysis code): the deviation from the step's first tick."""
+def markers_and_az(path: Path) -> tuple[list[tuple[int, dict]], list[tuple[int, float]]]:
+    """A log's markers and its truth's a_z at each tick, read by the mcap library with
+    its own ROS 2 decoder (no code of the project's)."""
     from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
 
     with open(path, "rb") as f:
@@ -152,11 +154,35 @@ def indi_az_peak(path: Path) -> float:
             (m.log_time, body.truth.specific_force_m_s2[2])
             for _, _, m, body in reader.iter_decoded_messages(topics=["/vsqp/tick"])
         ]
+    return markers, ticks
+
+
+def indi_az_peak(path: Path) -> float:
+    """INDI's peak a_z deviation in its step, from the log's ticks as the mcap library
+    decodes them (no analysis code): the deviation from the step's first tick."""
+    markers, ticks = markers_and_az(path)
     start = next(t for t, b in markers if b["kind"] == "step_start" and b["controller"] == "indi")
     end = next(t for t, b in markers if b["kind"] == "step_end" and b["controller"] == "indi")
     az = np.array([a for t, a in ticks if start <= t <= end])
     dev = az - az[0]
     return float(dev[np.argmax(np.abs(dev))])
+
+
+INTEROP = Path(__file__).parent / "interop"
+FOXGLOVE = shutil.which("node") is not None and (INTEROP / "node_modules" / "@mcap").is_dir()
+"""Foxglove's readers (``npm ci --prefix tests/interop``) are here to read with."""
+
+
+def foxglove_counts(path: Path) -> dict[str, int] | None:
+    """Messages per topic as Foxglove's `@mcap/core` indexed reader reads ``path``,
+    validating CRCs (None: it refused the file)."""
+    done = subprocess.run(
+        ["node", str(INTEROP / "read_mcap.mjs"), str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    return json.loads(done.stdout)["counts"] if done.returncode == 0 else None
 
 
 _BIDI_CONTROLS = {"LRE", "RLE", "LRO", "RLO", "PDF", "LRI", "RLI", "FSI", "PDI"}

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import G_STEP, indi_az_peak
+from helpers import G_STEP, indi_az_peak, markers_and_az
 from mcap.reader import make_reader
 
 from vsqp_link.airframe import default_airframe_text, parse_airframe
@@ -107,18 +107,7 @@ def test_roll_step_ll_indi_rises_later_than_andi_beyond_both_spreads(paper_logs,
 def test_unfiltered_statistics_agree_with_an_independent_reading(paper_logs, capsys):
     # mean peak a_z of INDI from the raw messages, computed here without the analysis code
     path = paper_logs["yaw-x10"]
-    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders  # an independent decoder
-
-    with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[Ros2Decoders()])
-        markers = [
-            (m.log_time, json.loads(m.data))
-            for _, _, m in reader.iter_messages(topics=["/vsqp/markers"])
-        ]
-        truth = [
-            (m.log_time, body.truth.specific_force_m_s2[2])
-            for _, _, m, body in reader.iter_decoded_messages(topics=["/vsqp/tick"])
-        ]
+    markers, truth = markers_and_az(path)  # an independent decoder
     t = np.array([x[0] for x in truth])
     az = np.array([x[1] for x in truth])
     starts = [tm for tm, b in markers if b["kind"] == "step_start" and b["controller"] == "indi"]

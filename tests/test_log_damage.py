@@ -7,13 +7,11 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import os
-import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
+from helpers import FOXGLOVE, foxglove_counts
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -26,9 +24,6 @@ from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.logs.integrity import check, recover, scan
 from vsqp_link.logs.recorder import McapRecorder
 from vsqp_link.plans import builtin_timeline
-
-INTEROP = Path(__file__).parent / "interop"
-FOXGLOVE = shutil.which("node") is not None and (INTEROP / "node_modules" / "@mcap").is_dir()
 
 
 @pytest.fixture(scope="module")
@@ -46,16 +41,8 @@ def log(tmp_path_factory):
 def _foxglove_reads_every_message(path: Path, expected: int) -> bool:
     """Foxglove's `@mcap/core` indexed reader, validating CRCs, reads ``expected``
     messages from ``path`` (and does not fail)."""
-    done = subprocess.run(
-        ["node", str(INTEROP / "read_mcap.mjs"), str(path)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    if done.returncode != 0:
-        return False
-    found = json.loads(done.stdout)
-    return sum(found["counts"].values()) == expected
+    counts = foxglove_counts(path)
+    return counts is not None and sum(counts.values()) == expected
 
 
 def _run(args: list[str]) -> tuple[int, str]:

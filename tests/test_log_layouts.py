@@ -13,12 +13,12 @@ import contextlib
 import csv
 import io
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import FOXGLOVE, foxglove_counts
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import NonSeekingReader, make_reader
@@ -33,9 +33,6 @@ from vsqp_link.logs.analyze import analyze_log
 from vsqp_link.logs.integrity import check, recover
 from vsqp_link.logs.recorder import McapRecorder
 from vsqp_link.plans import builtin_timeline
-
-INTEROP = Path(__file__).parent / "interop"
-FOXGLOVE = shutil.which("node") is not None and (INTEROP / "node_modules" / "@mcap").is_dir()
 
 
 @pytest.fixture(scope="module")
@@ -264,14 +261,8 @@ def test_recover_keeps_each_intact_chunk_once(ours, tmp_path, what, pick):
     assert got == sorted(expected)
     assert check(saved).valid
     if FOXGLOVE:  # and Foxglove's own indexed reader agrees, CRCs validated
-        done = subprocess.run(
-            ["node", str(INTEROP / "read_mcap.mjs"), str(saved)],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert done.returncode == 0, done.stderr
-        assert sum(json.loads(done.stdout)["counts"].values()) == len(expected)
+        counts = foxglove_counts(saved)
+        assert counts is not None and sum(counts.values()) == len(expected)
 
 
 def _chunk_messages(record: bytes) -> list[tuple[int, bytes]]:

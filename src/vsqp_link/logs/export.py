@@ -1,11 +1,12 @@
 """``vsqp-link logs export``: the log's channels as columns for other tools.
 
-Every row of a channel gets every column its messages have (the union of their fields,
-in the order they first appear: a JSON channel's optional fields too), a missing value
-empty in CSV and NaN (numbers) or "" (text) in npz, the rows in the log's order. The
-file is read twice, a message at a time: once for the columns and their types, once
-to write them (CSV row by row; npz column by column into files of their own, then
-each into the archive), so memory does not grow with the log. Channels the readers
+Every row of a channel gets every column it has: a CDR channel's from its schema, any
+other's the union of its messages' fields in the order they first appear (a JSON
+channel's optional fields too); a missing value empty in CSV and NaN (numbers) or ""
+(text) in npz, the rows in the log's order. The file is read a message at a time, one
+read for all channels exported: once to learn the columns and types where the schema
+does not give them, once to write (CSV row by row; npz column by column into files of
+their own, then each into the archive), so memory does not grow with the log. Channels the readers
 do not decode (foreign encodings) are skipped, and said.
 """
 
@@ -26,7 +27,6 @@ from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import CdrLayout
 from vsqp_link.logs.reader import (
     channels_of,
-    iter_messages,
     open_log,
     readable,
     refuse_unless_whole,
@@ -89,20 +89,6 @@ def _missing(dtype: np.dtype) -> Any:
 class _Layout:
     rows: int = 0
     columns: dict[str, _Column] = field(default_factory=dict)
-
-
-def _layout(path: Path, topic: str) -> _Layout:
-    """The columns of ``topic``, their types and the rows: the first of the two reads."""
-    layout = _Layout()
-    columns = layout.columns
-    for _, _, body in iter_messages(path, [topic]):
-        layout.rows += 1
-        for key, v in flatten(body):
-            column = columns.get(key)
-            if column is None:
-                column = columns[key] = _Column()
-            column.take(v)
-    return layout
 
 
 class _Channel:
