@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
+import functools
 import io
 import json
 import subprocess
@@ -67,9 +69,11 @@ def _records(path: Path):
         ]
 
 
-def _rewrite(src: Path, dst: Path, foreign: bool, **options) -> None:
+def _rewrite(src: Path, dst: Path, foreign: bool, shuffled: bool = False, **options) -> None:
     """``src`` copied record by record by the mcap library's own writer, with its
-    ``options`` (and, with ``foreign``, three channels vsqp-link does not decode)."""
+    ``options`` (and, with ``foreign``, three channels vsqp-link does not decode). With
+    ``shuffled``, the messages are written out of time order (each pair of blocks of 97
+    swapped), so that chunks overlap in time and hold their messages out of order."""
     with open(src, "rb") as f, open(dst, "wb") as g:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -97,7 +101,13 @@ def _rewrite(src: Path, dst: Path, foreign: bool, **options) -> None:
                 ),
                 (writer.register_channel("/other/flat", "flatbuffer", 0), b"\x00" * 8),
             ]
-        for n, (_, c, m) in enumerate(reader.iter_messages(log_time_order=False)):
+        found = list(reader.iter_messages(log_time_order=False))
+        if shuffled:
+            blocks = [found[k : k + 97] for k in range(0, len(found), 97)]
+            for k in range(0, len(blocks) - 1, 2):
+                blocks[k], blocks[k + 1] = blocks[k + 1], blocks[k][::-1]
+            found = [x for b in blocks for x in b]
+        for n, (_, c, m) in enumerate(found):
             writer.add_message(channels[c.id], m.log_time, m.data, m.publish_time)
             if extra and n % 50 == 0:
                 for channel, data in extra:
@@ -110,6 +120,8 @@ LAYOUTS = {
     "chunked-none": {"compression": CompressionType.NONE, "chunk_size": 8192},
     "chunked-lz4": {"compression": CompressionType.LZ4, "chunk_size": 8192},
     "chunked-zstd": {"compression": CompressionType.ZSTD},
+    "chunk-index-only": {"index_types": IndexType.CHUNK, "chunk_size": 8192},
+    "out-of-order": {"shuffled": True, "chunk_size": 8192},
     "no-summary-index": {
         "index_types": IndexType.NONE,
         "use_statistics": False,
@@ -158,8 +170,18 @@ def test_every_layout_the_mcap_library_writes_is_read(ours, tmp_path, layout, fo
         with open(target, newline="") as f:
             assert sum(1 for _ in csv.reader(f)) - 1 == n
 
+    # the figures of the same messages are the same, however the file lays them out
     stats = analyze_log(path)
     assert {s.controller for s in stats} == {"indi", "andi"}
+    np.testing.assert_equal(
+        [dataclasses.asdict(x) for x in stats],
+        [dataclasses.asdict(x) for x in original_figures(ours)],
+    )
+
+
+@functools.cache
+def original_figures(path: Path):
+    return analyze_log(path)
 
 
 FOREIGN_TICK = (
@@ -261,6 +283,46 @@ def test_recover_keeps_each_intact_chunk_once(ours, tmp_path, what, pick):
     assert got == sorted(expected)
     assert check(saved).valid
     if FOXGLOVE:  # and Foxglove's own indexed reader agrees, CRCs validated
+        counts = foxglove_counts(saved)
+        assert counts is not None and sum(counts.values()) == len(expected)
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    what=st.sampled_from(["zero", "insert"]),
+    at=st.integers(0, 2**32),
+    pages=st.integers(1, 3),
+    garbage=st.binary(min_size=1, max_size=6000),
+)
+def test_recover_keeps_exactly_the_chunks_damage_leaves_intact(
+    ours, tmp_path, what, at, pages, garbage
+):
+    """Pages of 4 KB zeroed anywhere (the header, a chunk, the summary), or garbage
+    inserted anywhere: `recover` keeps the messages of every chunk the damage leaves
+    whole, each once, and none of a chunk it touched (counted with the mcap library's
+    own chunk reader on the original file)."""
+    data = ours.read_bytes()
+    chunks = _chunks(ours)
+    if what == "zero":
+        lo = (at % (len(data) // 4096 + 1)) * 4096
+        hi = min(lo + pages * 4096, len(data))
+        damaged = data[:lo] + bytes(hi - lo) + data[hi:]
+        intact = [(o, n) for o, n in chunks if o + n <= lo or o >= hi]
+    else:
+        lo = hi = at % (len(data) + 1)
+        damaged = data[:lo] + garbage + data[lo:]
+        intact = [(o, n) for o, n in chunks if o + n <= lo or o >= lo]
+    path = tmp_path / "damaged.mcap"
+    path.write_bytes(damaged)
+    expected = [m for o, n in intact for m in _chunk_messages(data[o : o + n])]
+    saved = tmp_path / "saved.mcap"
+    recover(path, saved)
+    got = sorted((t, d) for _, t, d in _records(saved))
+    assert got == sorted(expected)
+    assert check(saved).valid
+    if FOXGLOVE:
         counts = foxglove_counts(saved)
         assert counts is not None and sum(counts.values()) == len(expected)
 

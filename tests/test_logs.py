@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import LONG_HOVER, TICK_RESOLUTION, logged, wait_for_messages
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import MessageIndex
@@ -28,6 +30,8 @@ from vsqp_link.logs.export import flatten
 from vsqp_link.logs.integrity import check, recover, scan
 from vsqp_link.logs.reader import (
     PARTS,
+    _json_elements,
+    open_indexed,
     open_log,
     read_markers,
     read_metadata,
@@ -416,6 +420,8 @@ def test_the_markers_index_holds_every_marker_of_the_channel(small_log, tmp_path
             for _, _, m in reader.iter_messages(topics=["/vsqp/markers"])
         ]
     assert len(indexed) > 4 and indexed == channel
+    with open_indexed(small_log) as log:  # the record decoded as it is read
+        assert list(log.markers()) == channel
     # a log without the index (recovered after a crash) reads the channel instead
     saved = tmp_path / "saved.mcap"
     data = small_log.read_bytes()
@@ -426,6 +432,30 @@ def test_the_markers_index_holds_every_marker_of_the_channel(small_log, tmp_path
         assert "markers" not in {m.name for m in reader.iter_metadata()}
         found = read_markers(reader)
     assert found and found == [m for m in channel if m[0] <= found[-1][0]]
+
+
+_JSON_VALUE = st.one_of(st.text(), st.floats(allow_nan=False), st.integers(), st.none())
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    elements=st.lists(
+        st.one_of(
+            st.tuples(st.integers(0, 2**63 - 1), st.dictionaries(st.text(max_size=6), _JSON_VALUE)),
+            _JSON_VALUE,  # (an element that is a number may be cut at a block's end)
+        ),
+        max_size=30,
+    ),
+    block=st.integers(1, 64),
+    spaced=st.booleans(),
+)
+def test_the_markers_record_decodes_block_by_block_as_json_does_whole(elements, block, spaced):
+    """Elements, numbers and multi-byte characters cut at every block boundary: the
+    streamed decoding gives what ``json.loads`` gives of the whole text."""
+    text = json.dumps(elements, indent=1 if spaced else None).encode()
+    stream = io.BytesIO(text)
+    got = list(_json_elements(stream.read, len(text), block))
+    assert got == json.loads(text)
 
 
 def test_a_log_of_format_1_reads_as_the_same_flight_in_format_2(tmp_path, capsys):

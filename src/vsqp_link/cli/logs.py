@@ -547,7 +547,7 @@ def logs_identify(
     if write_airframe is not None:
         output_file(write_airframe, "--write-airframe", TOML_TEXT, [_existing(log), airframe])
     with _mcap_of(log, airframe, rpm_at_full) as mcap:
-        meta = read_metadata(mcap)
+        meta = read_metadata(mcap, ["airframe", "import"])
         if "airframe" not in meta:
             raise ConfigError(f"{log}: no airframe metadata: not a vsqp-link log")
         af = parse_airframe(meta["airframe"]["toml"], source=f"{log} (airframe metadata)")

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.records import Channel
 
 from vsqp_link.airframe import OUTPUTS
 from vsqp_link.analysis.repetitions import (
@@ -37,7 +38,7 @@ from vsqp_link.analysis.repetitions import (
 from vsqp_link.analysis.steps import STEPPED_AXES
 from vsqp_link.errors import ConfigError
 from vsqp_link.logs.cdr import CdrLayout
-from vsqp_link.logs.reader import TICK, channels_of, open_log, read_markers
+from vsqp_link.logs.reader import TICK, OpenLog, open_indexed
 from vsqp_link.logs.schemas import FLIGHT_TOPICS
 
 RATES, FORCE = list(FLIGHT_TOPICS)[:2]
@@ -103,40 +104,41 @@ def iter_repetitions(
         raise ConfigError(
             f"--axis: unknown axis {axis!r} (expected one of {', '.join(STEPPED_AXES)})"
         )
-    with open_log(path) as reader:
-        channels = channels_of(path, reader)
+    with open_indexed(path) as log:
+        reader = log.reader
+        channels = log.channels()
         topic = TICK if TICK in channels else TRUTH  # format 2, or 1 (logs.schemas)
         flight = topic not in channels and RATES in channels and FORCE in channels
         if (topic not in channels and not flight) or MARKERS not in channels:
             raise ConfigError(f"{path}: no {TICK} or {MARKERS} channel: not a vsqp-link log")
         if flight:
-            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            meta = log.metadata(["import"])
             layouts = {t: _layout(path, t, channels[t][1]) for t in (RATES, FORCE)}
         else:
-            pick = _outputs(path, topic, channels[topic][1])
-        markers = read_markers(reader)
-        for _, body in markers:
+            offsets, dtype = _outputs(path, topic, channels[topic][1])
+        runs_end: dict[int, int] = {}
+        open_steps: dict[tuple[int, int | None], tuple[int, dict]] = {}
+        windows = []
+        for t, body in log.markers():  # one at a time: a log may hold 60,000
             lacking = sorted(_MARKER_KEYS - set(body) if isinstance(body, dict) else _MARKER_KEYS)
             if lacking:
                 raise ConfigError(
                     f"{path}: {MARKERS} holds a message without {', '.join(lacking)}: "
                     "not vsqp-link's markers"
                 )
-        runs_end = {body["run_index"]: t for t, body in markers if body["kind"] == "run_end"}
-        open_steps: dict[tuple[int, int | None], tuple[int, dict]] = {}
-        windows = []
-        for t, body in markers:
             key = (body["run_index"], body.get("step_index"))
-            if body["kind"] == "step_start":
+            if body["kind"] == "run_end":
+                runs_end[body["run_index"]] = t
+            elif body["kind"] == "step_start":
                 open_steps[key] = (t, body)
             elif body["kind"] == "step_end" and key in open_steps:
                 start, start_body = open_steps.pop(key)
-                # what the figures need of the two markers, not the markers (a log of
-                # 30,000 steps holds 60,000 of them)
+                # what the figures need of the two markers, not the markers
                 slim = {k: start_body[k] for k in ("controller", "sequence", "axis", "amplitude")}
                 counts = {k: body.get(k) for k in ("ticks", "ticks_at_limit")}
-                windows.append((start, t, slim, runs_end.get(body["run_index"]), counts))
-        del markers, open_steps
+                windows.append((start, t, slim, body["run_index"], counts))
+        del open_steps
+        windows = [(s, e, b, runs_end.get(run), c) for s, e, b, run, c in windows]
         if not windows:
             raise ConfigError(f"{path}: no complete step (step_start and step_end markers)")
         windows = [
@@ -161,8 +163,8 @@ def iter_repetitions(
             lengths = [len(times) for _, times, _ in read]
             samples: Iterator[tuple[int, np.ndarray, np.ndarray]] = iter(read)
         else:
-            lengths = _lengths(reader, topic, spans)
-            samples = _sweep(reader, topic, pick, spans)
+            lengths = _lengths(log, channels[topic][0], spans)
+            samples = _sweep(log, channels[topic][0], offsets, dtype, spans)
         keys = [
             (b["controller"], b["sequence"], b["axis"], float(b["amplitude"]))
             for _, _, b, _, _ in windows
@@ -191,73 +193,76 @@ def iter_repetitions(
                 progress(done, len(windows))
 
 
-def _lengths(reader: Any, topic: str, spans: list[tuple[int, int]]) -> list[int]:
-    """The ticks in each span ``[lo, hi]``: one pass over the channel's times."""
+def _lengths(log: OpenLog, channel: Channel, spans: list[tuple[int, int]]) -> list[int]:
+    """The ticks in each span ``[lo, hi]``: one pass over the channel's times (its
+    message indexes, where the log has them)."""
     counts = [0] * len(spans)
     if not spans:
         return counts
-    order = sorted(range(len(spans)), key=lambda i: spans[i])
-    active: list[int] = []
-    k = 0
-    first = min(lo for lo, _ in spans)
-    last = max(hi for _, hi in spans)
-    for _, _, m in reader.iter_messages(topics=[topic], starting_at=first, ending_at=last):
-        t = m.log_time
-        while k < len(order) and spans[order[k]][0] <= t:
-            active.append(order[k])
-            k += 1
-        active = [i for i in active if spans[i][1] >= t]
-        for i in active:
-            counts[i] += 1
+    los = np.array([lo for lo, _ in spans], dtype=np.int64)
+    his = np.array([hi for _, hi in spans], dtype=np.int64)
+    for batch in log.batches(channel, int(los.min()), int(his.max()), with_data=False):
+        if not len(batch.times):
+            continue
+        first, last = int(batch.times[0]), int(batch.times[-1])
+        for i in np.flatnonzero((los <= last) & (his >= first)):
+            lo = np.searchsorted(batch.times, los[i], side="left")
+            hi = np.searchsorted(batch.times, his[i], side="right")
+            counts[i] += int(hi - lo)
     return counts
 
 
 def _sweep(
-    reader: Any,
-    topic: str,
-    pick: Callable[[bytes], np.ndarray],
+    log: OpenLog,
+    channel: Channel,
+    offsets: np.ndarray,
+    dtype: str,
     spans: list[tuple[int, int]],
 ) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     """Each span's ticks ``[lo, hi]`` as ``(its index, times [ns], signals)``, as soon
     as the span is over, in one pass over the channel in time order: linear in the log,
-    however many steps it holds (a read of the index per step is linear in the chunks
-    each time). A span's signals are kept as the bytes the log holds while it is open."""
-    order = sorted(range(len(spans)), key=lambda i: spans[i])
-    times: dict[int, list[int]] = {}
-    rows: dict[int, bytearray] = {}
-    k = 0
-    width = len(STEPPED_AXES)  # the signals a tick gives (a format-1 log: the outputs)
-    dtype = np.dtype(np.float32)  # as the log holds them (format 1: float64)
-
-    def close(i: int) -> tuple[int, np.ndarray, np.ndarray]:
-        data = np.frombuffer(bytes(rows.pop(i)), dtype).reshape(-1, width)
-        return i, np.array(times.pop(i), dtype=np.int64), data.astype(float)
-
+    however many steps it holds. Of each tick only the signals' floats are read (at
+    their ``offsets`` in its data), a run of chunks at a time."""
     if not spans:
         return
-    first = min(lo for lo, _ in spans)
-    last = max(hi for _, hi in spans)
-    for _, _, m in reader.iter_messages(topics=[topic], starting_at=first, ending_at=last):
-        t = m.log_time
-        while k < len(order) and spans[order[k]][0] <= t:
-            times[order[k]], rows[order[k]] = [], bytearray()
-            k += 1
-        if not times:
+    order = sorted(range(len(spans)), key=lambda i: spans[i])
+    los = np.array([spans[i][0] for i in order], dtype=np.int64)
+    his = np.array([spans[i][1] for i in order], dtype=np.int64)
+    parts: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+    k = 0  # spans opened so far (in ``order``)
+
+    def close(j: int) -> tuple[int, np.ndarray, np.ndarray]:
+        times, values = parts.pop(j)
+        data = np.concatenate(values) if values else np.empty((0, len(offsets)))
+        t = np.concatenate(times) if times else np.empty(0, np.int64)
+        return order[j], t, data.astype(float)
+
+    for batch in log.batches(channel, int(los.min()), int(his.max())):
+        if not len(batch.times):
             continue
-        for i in [i for i in times if spans[i][1] < t]:
-            yield close(i)
-        if times:
-            values = pick(m.data)
-            width, dtype = len(values), values.dtype
-            row = values.tobytes()
-            for i in times:
-                times[i].append(t)
-                rows[i] += row
+        first, last = int(batch.times[0]), int(batch.times[-1])
+        for j in sorted(parts):  # spans over before this batch
+            if his[j] < first:
+                yield close(j)
+        while k < len(order) and los[k] <= last:
+            parts[k] = ([], [])
+            k += 1
+        if not parts:
+            continue
+        values = batch.values(offsets, dtype)
+        for j in sorted(parts):
+            lo = np.searchsorted(batch.times, los[j], side="left")
+            hi = np.searchsorted(batch.times, his[j], side="right")
+            if hi > lo:
+                parts[j][0].append(batch.times[lo:hi])
+                parts[j][1].append(values[lo:hi])
+            if his[j] <= last:
+                yield close(j)
     while k < len(order):  # spans the channel's messages never reached
-        times[order[k]], rows[order[k]] = [], bytearray()
+        parts[k] = ([], [])
         k += 1
-    for i in sorted(times):
-        yield close(i)
+    for j in sorted(parts):
+        yield close(j)
 
 
 def _flight_window(
@@ -334,12 +339,13 @@ def _layout(path: str | Path, topic: str, schema: Any) -> CdrLayout:
         ) from None
 
 
-def _outputs(path: str | Path, topic: str, schema: Any) -> Callable[[bytes], np.ndarray]:
-    """The controlled outputs ``[a_z, p_dot, q_dot, r_dot]`` and the body rates
-    ``[p, q, r]`` (:data:`~vsqp_link.analysis.steps.STEPPED_AXES`) of a tick's bytes, read
-    from the floats the schema places them at; of a format-1 truth message, the outputs
-    (its logs step no rate). A channel of that name whose schema lacks them is refused
-    in one line (another tool's log)."""
+def _outputs(path: str | Path, topic: str, schema: Any) -> tuple[np.ndarray, str]:
+    """Where in a tick's data (byte offsets) and of which type the controlled outputs
+    ``[a_z, p_dot, q_dot, r_dot]`` and the body rates ``[p, q, r]``
+    (:data:`~vsqp_link.analysis.steps.STEPPED_AXES`) lie, from the floats the schema
+    places them at; of a format-1 truth message, the outputs (its logs step no rate).
+    A channel of that name whose schema lacks them is refused in one line (another
+    tool's log)."""
     layout = _layout(path, topic, schema)
     if "outputs" not in layout.slices and not all(f in layout.slices for f in _TICK_FIELDS):
         lacking = [f for f in _TICK_FIELDS if f not in layout.slices]
@@ -352,7 +358,7 @@ def _outputs(path: str | Path, topic: str, schema: Any) -> Callable[[bytes], np.
         accel, _ = layout.slices["truth.angular_accel_rad_s2"]
         rates, _ = layout.slices["truth.rates_rad_s"]
         index = np.array([force + 2, accel, accel + 1, accel + 2, rates, rates + 1, rates + 2])
-    return lambda data: layout.floats(data)[index]
+    return layout.float_offset + index * np.dtype(layout.dtype).itemsize, layout.dtype
 
 
 def analyze_log(

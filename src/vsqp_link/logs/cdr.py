@@ -339,9 +339,12 @@ class CdrLayout:
         return data
 
     # -- reading ------------------------------------------------------------------------
+    float_offset = 12
+    """Where a message's floats begin in its data: after the CDR header and the stamp."""
+
     def floats(self, data: bytes) -> Any:
         """The message's floats as a numpy array (a view of ``data``), in field order."""
-        return np.frombuffer(data, self.dtype, self.n_floats, 12)
+        return np.frombuffer(data, self.dtype, self.n_floats, self.float_offset)
 
     @property
     def string_names(self) -> list[str]:

@@ -25,17 +25,10 @@ import numpy as np
 
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import CdrLayout
-from vsqp_link.logs.reader import (
-    channels_of,
-    open_log,
-    readable,
-    refuse_unless_whole,
-)
+from vsqp_link.logs.indexed import Batch
+from vsqp_link.logs.reader import open_indexed, readable, refuse_unless_whole
 
 __all__ = ["Exported", "export", "flatten"]
-
-_BATCH = 8192
-"""Rows gathered per column before they are written (npz)."""
 
 
 def flatten(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
@@ -100,8 +93,6 @@ class _Channel:
         self.topic, self.cdr, self.decode = topic, cdr, decode
         self.layout = _Layout()  # of a dict channel: its columns, from the first read
         self.widths: list[int] = []  # of a CDR channel: its strings', from the first read
-        self.times: list[int] = []
-        self.datas: list[bytes] = []
         if cdr is not None:
             self.n_bools = len(cdr.tail_names) - len(cdr.string_names)
             self.widths = [1] * len(cdr.string_names)
@@ -135,19 +126,20 @@ class _Channel:
             + [np.dtype(f"<U{w}") for w in self.widths]
         )
 
-    def survey(self, data: bytes) -> None:
+    def survey(self, batch: Batch) -> None:
         """The first read: a dict channel's columns, a CDR channel's string widths."""
         if self.cdr is None:
-            self.layout.rows += 1
             columns = self.layout.columns
-            for key, v in flatten(self.decode(data)):
-                column = columns.get(key)
-                if column is None:
-                    column = columns[key] = _Column()
-                column.take(v)
+            for k in range(len(batch.times)):
+                self.layout.rows += 1
+                for key, v in flatten(self.decode(batch.data(k))):
+                    column = columns.get(key)
+                    if column is None:
+                        column = columns[key] = _Column()
+                    column.take(v)
         elif self.widths:
-            for j, v in enumerate(self.cdr.tail_values(data)[self.n_bools :]):
-                self.widths[j] = max(self.widths[j], len(str(v)))
+            for j, values in enumerate(self.strings(batch)):
+                self.widths[j] = max([self.widths[j], *map(len, values)])
 
     def row(self, t: int, data: bytes) -> list[Any]:
         """A dict channel's message as a row of every column (None: missing)."""
@@ -155,26 +147,40 @@ class _Channel:
         row["log_time_ns"] = t
         return [row.get(k) for k in self.keys]
 
-    def columns(self, path: Path) -> list[Any]:
-        """The CDR messages gathered so far as columns (arrays, and lists of strings),
-        and the gathering started again."""
+    def strings(self, batch: Batch) -> list[list[str]]:
+        """A CDR channel's strings of every message of ``batch``, column by column:
+        each distinct tail (the bytes after the fixed part) decoded once."""
         assert self.cdr is not None
-        cdr, datas = self.cdr, self.datas
-        size = cdr.fixed_size
-        if any(len(d) < size for d in datas):
-            raise RecorderError(f"{path}: a message of {self.topic} is shorter than its schema")
-        rows = np.frombuffer(b"".join(d[:size] for d in datas), self.fixed)
-        strings = [cdr.tail_values(d)[self.n_bools :] for d in datas] if self.widths else []
-        out = [
-            np.array(self.times, dtype=np.int64),
+        cdr, size = self.cdr, self.cdr.fixed_size
+        columns: list[list[str]] = [[""] * len(batch.times) for _ in self.widths]
+        for length in np.unique(batch.size):
+            rows = np.flatnonzero(batch.size == length)
+            whole = batch.buf[batch.at[rows, None] + np.arange(int(length))]
+            tails, inverse = np.unique(whole[:, size:], axis=0, return_inverse=True)
+            decoded = [cdr.tail_values(whole[0, :size].tobytes() + t.tobytes()) for t in tails]
+            for row, k in zip(rows.tolist(), inverse.ravel().tolist(), strict=True):
+                for j, v in enumerate(decoded[k][self.n_bools :]):
+                    columns[j][row] = str(v)
+        return columns
+
+    def columns(self, path: Path, batch: Batch) -> list[Any]:
+        """A CDR channel's messages of ``batch`` as columns (arrays, and lists of
+        strings)."""
+        assert self.cdr is not None
+        try:
+            rows = batch.prefix(self.cdr.fixed_size).view(self.fixed).ravel()
+        except ValueError:
+            raise RecorderError(
+                f"{path}: a message of {self.topic} is shorter than its schema"
+            ) from None
+        return [
+            batch.times,
             rows["sec"].astype(np.int64),
             rows["nsec"].astype(np.int64),
             *rows["floats"].astype(np.float64).T,
             *rows["bools"].T,
-            *(list(c) for c in zip(*strings, strict=True)),
+            *(self.strings(batch) if self.widths else []),
         ]
-        self.times, self.datas = [], []
-        return out
 
 
 def _channels(path: Path, wanted: list[str]) -> dict[int, _Channel]:
@@ -182,13 +188,8 @@ def _channels(path: Path, wanted: list[str]) -> dict[int, _Channel]:
     from vsqp_link.logs.reader import Decoders
 
     out: dict[int, _Channel] = {}
-    with open_log(path) as reader:
-        summary = reader.get_summary()
-        found = (
-            [(c, summary.schemas.get(c.schema_id)) for c in summary.channels.values()]
-            if summary is not None and summary.channels
-            else list(channels_of(path, reader).values())
-        )
+    with open_indexed(path) as log:
+        found = log.channels_by_id()
     for channel, schema in found:
         if channel.topic not in wanted or not readable(channel, schema):
             continue
@@ -205,13 +206,14 @@ def _channels(path: Path, wanted: list[str]) -> dict[int, _Channel]:
     return out
 
 
-def _messages(path: Path, wanted: list[str]) -> Iterator[tuple[int, int, bytes]]:
-    """(channel id, log time, data) of the wanted topics in log-time order: one read of
-    the file for every channel exported (the mcap reader's file order holds every
-    chunk in memory)."""
-    with open_log(path) as reader:
-        for _, channel, m in reader.iter_messages(topics=wanted):
-            yield channel.id, m.log_time, m.data
+def _batches(path: Path, channels: dict[int, _Channel]) -> Iterator[tuple[_Channel, Batch]]:
+    """Each exported channel's messages in log-time order, a run of chunks at a time,
+    one channel after the other (each goes to files of its own)."""
+    with open_indexed(path) as log:
+        found = {c.id: c for c, _ in log.channels().values()}
+        for cid, ch in channels.items():
+            for batch in log.batches(found[cid]):
+                yield ch, batch
 
 
 @dataclass(frozen=True)
@@ -228,8 +230,8 @@ def export(path: str | Path, out: str | Path, fmt: str, channels: list[str] | No
     if fmt not in ("csv", "npz"):
         raise ConfigError(f"--format: expected csv or npz, got {fmt!r}")
     refuse_unless_whole(path)  # nothing exported comes from a damaged file
-    with open_log(path) as reader:
-        ours = {t: readable(c, schema) for t, (c, schema) in channels_of(path, reader).items()}
+    with open_indexed(path) as log:
+        ours = {t: readable(c, schema) for t, (c, schema) in log.channels().items()}
     topics = sorted(ours)
     missing = [c for c in channels or [] if c not in ours]
     if missing:
@@ -253,10 +255,13 @@ def export(path: str | Path, out: str | Path, fmt: str, channels: list[str] | No
 def _write(path: Path, out: Path, fmt: str, wanted: list[str]) -> list[Path]:
     channels = _channels(path, wanted)
     if fmt == "npz" or any(c.cdr is None for c in channels.values()):
-        for cid, _, data in _messages(path, wanted):  # the first read: columns, widths
-            ch = channels.get(cid)
-            if ch is not None and (ch.cdr is None or (fmt == "npz" and ch.widths)):
-                ch.survey(data)
+        surveyed = {
+            cid: ch
+            for cid, ch in channels.items()
+            if ch.cdr is None or (fmt == "npz" and ch.widths)
+        }
+        for ch, batch in _batches(path, surveyed):  # the first read: columns, widths
+            ch.survey(batch)
     by_topic: dict[str, list[_Channel]] = {}
     for ch in channels.values():
         by_topic.setdefault(ch.topic, []).append(ch)
@@ -273,24 +278,15 @@ def _write(path: Path, out: Path, fmt: str, wanted: list[str]) -> list[Path]:
                 )
                 writers[topic].writerow(by_topic[topic][0].keys if by_topic.get(topic) else [])
 
-            def flush_csv(ch: _Channel) -> None:
-                cols = [c if isinstance(c, list) else c.tolist() for c in ch.columns(path)]
-                writers[ch.topic].writerows(zip(*cols, strict=True))
-
-            for cid, t, data in _messages(path, wanted):
-                ch = channels.get(cid)
-                if ch is None:
-                    continue
+            for ch, batch in _batches(path, channels):
                 if ch.cdr is None:
-                    writers[ch.topic].writerow(["" if v is None else v for v in ch.row(t, data)])
+                    writers[ch.topic].writerows(
+                        ["" if v is None else v for v in ch.row(int(t), batch.data(k))]
+                        for k, t in enumerate(batch.times)
+                    )
                     continue
-                ch.times.append(t)
-                ch.datas.append(data)
-                if len(ch.datas) == _BATCH:
-                    flush_csv(ch)
-            for ch in channels.values():
-                if ch.cdr is not None and ch.datas:
-                    flush_csv(ch)
+                cols = [c if isinstance(c, list) else c.tolist() for c in ch.columns(path, batch)]
+                writers[ch.topic].writerows(zip(*cols, strict=True))
         return list(targets.values())
     if out.is_dir():
         raise ConfigError(f"-o {out}: a folder, not a file (npz export writes one file)")
@@ -321,32 +317,19 @@ def _write(path: Path, out: Path, fmt: str, wanted: list[str]) -> list[Path]:
                 f.write(np.asarray(values, dtype=dtype).tobytes())
             counts[ch.topic] += len(columns[0])
 
-        pending: dict[int, list[list[Any]]] = {cid: [] for cid in channels}
-        for cid, t, data in _messages(path, wanted):
-            ch = channels.get(cid)
-            if ch is None:
-                continue
+        for ch, batch in _batches(path, channels):
             if ch.cdr is not None:
-                ch.times.append(t)
-                ch.datas.append(data)
-                if len(ch.datas) == _BATCH:
-                    flush_npz(ch, ch.columns(path))
+                flush_npz(ch, ch.columns(path, batch))
                 continue
-            rows = pending[cid]
-            rows.append(
+            rows = [
                 [
                     _missing(d) if v is None else v
-                    for v, d in zip(ch.row(t, data), ch.types, strict=True)
+                    for v, d in zip(ch.row(int(t), batch.data(k)), ch.types, strict=True)
                 ]
-            )
-            if len(rows) == _BATCH:
+                for k, t in enumerate(batch.times)
+            ]
+            if rows:
                 flush_npz(ch, [list(c) for c in zip(*rows, strict=True)])
-                rows.clear()
-        for cid, ch in channels.items():
-            if ch.cdr is not None and ch.datas:
-                flush_npz(ch, ch.columns(path))
-            elif pending[cid]:
-                flush_npz(ch, [list(c) for c in zip(*pending[cid], strict=True)])
         for f in [f for group in sinks.values() for f in group]:
             f.close()
         for n, topic in enumerate(wanted):

@@ -28,10 +28,12 @@ from array import array
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, TypeVar
 
 from mcap.data_stream import ReadDataStream
 from mcap.records import (
+    Attachment,
+    AttachmentIndex,
     Channel,
     Chunk,
     ChunkIndex,
@@ -40,8 +42,10 @@ from mcap.records import (
     Message,
     MessageIndex,
     Metadata,
+    MetadataIndex,
     Schema,
     Statistics,
+    SummaryOffset,
 )
 from mcap.writer import Writer
 
@@ -56,8 +60,10 @@ __all__ = [
     "Recovery",
     "Scan",
     "check",
+    "decompress",
     "info",
     "quick_check",
+    "parse_record",
     "recover",
     "scan",
 ]
@@ -66,8 +72,10 @@ MAGIC = b"\x89MCAP0\r\n"
 
 _HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX = 1, 2, 3, 4, 5, 6, 7
 _CHUNK_INDEX, _STATISTICS, _METADATA, _DATA_END = 8, 11, 12, 15
+_ATTACHMENT, _ATTACHMENT_INDEX, _METADATA_INDEX, _SUMMARY_OFFSET = 9, 10, 13, 14
 _KNOWN = frozenset(range(1, 16))
 _U64 = struct.Struct("<Q")
+_R = TypeVar("_R")
 
 
 @dataclass(frozen=True)
@@ -89,7 +97,7 @@ class Damage:
         return f"{self.what} at byte {self.offset} ({self.length} bytes{times})"
 
 
-@dataclass
+@dataclass(slots=True)  # (a 2 GB log has 115,000 of them)
 class _GoodChunk:
     offset: int
     length: int  # of the whole record
@@ -208,7 +216,7 @@ def _stream(data: bytes | memoryview) -> ReadDataStream:
     return ReadDataStream(io.BytesIO(data))
 
 
-def _parse(reader: Callable[[ReadDataStream], object], content: bytes | memoryview) -> object:
+def parse_record(reader: Callable[[ReadDataStream], _R], content: bytes | memoryview) -> _R:
     """A record's content parsed whole: every byte used, none missing."""
     stream = _stream(content)
     record = reader(stream)
@@ -217,7 +225,7 @@ def _parse(reader: Callable[[ReadDataStream], object], content: bytes | memoryvi
     return record
 
 
-def _decompress(chunk: Chunk) -> bytes:
+def decompress(chunk: Chunk) -> bytes:
     if chunk.compression == "zstd":
         import zstandard
 
@@ -239,8 +247,19 @@ def _decompress(chunk: Chunk) -> bytes:
     return data
 
 
-def _chunk_records(data: bytes) -> list[tuple[int, object]]:
-    """The records inside a decompressed chunk, with their offsets (or an error)."""
+class _Head(NamedTuple):
+    """What a scan needs of a message record: not its data."""
+
+    channel_id: int
+    log_time: int
+
+
+_MESSAGE_FIELDS = struct.Struct("<H4xQ")  # channel id, (sequence), log time
+
+
+def _chunk_records(data: bytes, heads: bool = False) -> list[tuple[int, object]]:
+    """The records inside a decompressed chunk, with their offsets (or an error); with
+    ``heads``, each message as its :class:`_Head` alone."""
     view = memoryview(data)
     records: list[tuple[int, object]] = []
     pos = 0
@@ -256,21 +275,26 @@ def _chunk_records(data: bytes) -> list[tuple[int, object]]:
         if opcode == _MESSAGE:
             if length < 22:
                 raise ValueError("a message record shorter than its fields")
-            records.append((pos, Message.read(_stream(content), length)))
+            if heads:
+                records.append((pos, _Head(*_MESSAGE_FIELDS.unpack_from(data, pos + 9))))
+            else:
+                records.append((pos, Message.read(_stream(content), length)))
         elif opcode == _SCHEMA:
-            records.append((pos, _parse(Schema.read, content)))
+            records.append((pos, parse_record(Schema.read, content)))
         elif opcode == _CHANNEL:
-            records.append((pos, _parse(Channel.read, content)))
+            records.append((pos, parse_record(Channel.read, content)))
         elif opcode not in _KNOWN:
             raise ValueError(f"unknown record opcode {opcode} in a chunk")
         pos = end
     return records
 
 
-def _read_chunk(content: bytes | memoryview) -> tuple[Chunk, list[tuple[int, object]]]:
-    chunk = _parse(Chunk.read, content)
+def _read_chunk(
+    content: bytes | memoryview, heads: bool = False
+) -> tuple[Chunk, list[tuple[int, object]]]:
+    chunk = parse_record(Chunk.read, content)
     assert isinstance(chunk, Chunk)
-    return chunk, _chunk_records(_decompress(chunk))
+    return chunk, _chunk_records(decompress(chunk), heads)
 
 
 def _plausible_chunk(head: bytes) -> bool:
@@ -342,6 +366,7 @@ def _scan(src: _Source) -> Scan:
     last_messages: dict[int, tuple[int, int]] = {}  # the last chunk's: offset: channel, time
     seen: dict[tuple[object, ...], int] = {}
     crc, crc_at = 0, 0  # the data section's CRC, over the bytes read in a row from 0
+    good_at: int | None = None  # after damage: where the next good chunk begins
 
     def damaged(d: Damage) -> None:
         if result.error is None:
@@ -367,7 +392,7 @@ def _scan(src: _Source) -> Scan:
         if len(first) == len(MAGIC) + 9 and first[len(MAGIC)] == _HEADER:
             (length,) = _U64.unpack_from(first, len(MAGIC) + 1)
             try:
-                _parse(Header.read, src.at(len(MAGIC) + 9, min(length, 1 << 20)))
+                parse_record(Header.read, src.at(len(MAGIC) + 9, min(length, 1 << 20)))
                 header_ok = True
             except Exception:  # noqa: BLE001
                 header_ok = False
@@ -391,6 +416,15 @@ def _scan(src: _Source) -> Scan:
         opcode = head[0]
         (length,) = _U64.unpack_from(head, 1)
         end = pos + 9 + length
+        if good_at is not None and pos >= good_at:
+            good_at = None  # back on records that follow each other
+        if good_at is not None and end > good_at:
+            # after damage, a record whose length runs over the next good chunk is
+            # not one (bytes that parse by chance): the walk goes on at the chunk
+            indexes_end()
+            damaged(Damage(pos, good_at - pos, "unreadable bytes"))
+            pos, good_at = good_at, None
+            continue
         if opcode not in _KNOWN or end > src.size or (length > _MAX_RECORD and opcode != 9):
             indexes_end()
             found = _next_good(src, pos + 1)
@@ -417,7 +451,7 @@ def _scan(src: _Source) -> Scan:
         try:
             if opcode == _CHUNK:
                 indexes_end()
-                chunk, records = _read_chunk(content)
+                chunk, records = _read_chunk(content, heads=True)
                 good = _GoodChunk(
                     pos,
                     end - pos,
@@ -430,7 +464,7 @@ def _scan(src: _Source) -> Scan:
                 )
                 last_messages = {}
                 for offset, rec in records:
-                    if isinstance(rec, Message):
+                    if isinstance(rec, _Head):
                         good.counts[rec.channel_id] = good.counts.get(rec.channel_id, 0) + 1
                         good.message_count += 1
                         last_messages[offset] = (rec.channel_id, rec.log_time)
@@ -451,7 +485,7 @@ def _scan(src: _Source) -> Scan:
                 result.good_chunks.append(good)
                 last_chunk = good
             elif opcode == _MESSAGE_INDEX:
-                index = _parse(MessageIndex.read, content)
+                index = parse_record(MessageIndex.read, content)
                 assert isinstance(index, MessageIndex)
                 if last_chunk is not None:
                     last_chunk.indexes[index.channel_id] = pos
@@ -477,7 +511,7 @@ def _scan(src: _Source) -> Scan:
                 in_summary = True
             elif opcode == _FOOTER:
                 indexes_end()
-                footer = _parse(Footer.read, content)
+                footer = parse_record(Footer.read, content)
                 assert isinstance(footer, Footer)
                 result.footer_record = (pos, footer)
                 tail = src.at(end, len(MAGIC) + 1)
@@ -499,6 +533,13 @@ def _scan(src: _Source) -> Scan:
             damaged(Damage(pos, end - pos, f"{what}: {_reason(exc)}", start_ns, end_ns))
             if opcode == _CHUNK:
                 last_chunk = None
+            # its length is as damaged as the rest may be: a good chunk that begins
+            # before the end it claims is where the walk goes on (bytes inserted into
+            # a record shift the next one, and a skip by the length lands off it)
+            found = _next_good(src, pos + 1)
+            if found is not None and found < end:
+                end = found
+            good_at = found
         pos = end
     indexes_end()
     if result.error is None:  # whole up to where the walk ended (the cut, or the end)
@@ -547,11 +588,15 @@ def _take_outside(result: Scan, opcode: int, content: bytes | memoryview, in_sum
         _METADATA: Metadata.read,
         _CHUNK_INDEX: ChunkIndex.read,
         _STATISTICS: Statistics.read,
+        # not kept, but parsed: a record is known by its structure as well
+        _ATTACHMENT: Attachment.read,
+        _ATTACHMENT_INDEX: AttachmentIndex.read,
+        _METADATA_INDEX: MetadataIndex.read,
+        _SUMMARY_OFFSET: SummaryOffset.read,
     }
     reader = readers.get(opcode)
-    if reader is None:
-        return  # attachments, indexes of metadata and attachments, summary offsets
-    _take(result, _parse(reader, content), in_summary)
+    if reader is not None:
+        _take(result, parse_record(reader, content), in_summary)
 
 
 def _take(result: Scan, record: object, in_summary: bool) -> None:
@@ -684,6 +729,23 @@ def _data_problems(found: Scan) -> list[str]:
     return problems
 
 
+def _index_problem(ci: ChunkIndex, chunks: dict[int, _GoodChunk]) -> str | None:
+    """What a chunk index of the summary says against the chunk it points at."""
+    c = chunks.get(ci.chunk_start_offset)
+    if c is None:
+        return f"a chunk index points at byte {ci.chunk_start_offset}: no chunk"
+    if (
+        (ci.chunk_length, ci.message_start_time, ci.message_end_time)
+        != (c.length, c.start_ns, c.end_ns)
+        or (ci.compression, ci.compressed_size, ci.uncompressed_size)
+        != (c.compression, c.compressed_size, c.uncompressed_size)
+        or ci.message_index_offsets != c.indexes
+        or ci.message_index_length != c.indexes_length
+    ):
+        return f"the chunk index of the chunk at byte {c.offset} disagrees with it"
+    return None
+
+
 def _summary_problems(src: _Source, found: Scan) -> tuple[int | None, list[str]]:
     """The summary section against the data: its CRC, the chunk indexes, the statistics.
     A file without a summary (the spec allows it) has nothing here to disagree."""
@@ -697,8 +759,10 @@ def _summary_problems(src: _Source, found: Scan) -> tuple[int | None, list[str]]
     summary = src.at(footer.summary_start, at + 9 + 16 - footer.summary_start)
     if footer.summary_crc and zlib.crc32(summary) != footer.summary_crc:
         return None, ["summary CRC mismatch"]
-    chunk_indexes: list[ChunkIndex] = []
     statistics: Statistics | None = None
+    problems = []
+    chunks = {c.offset: c for c in found.good_chunks}
+    indexed = 0
     view = memoryview(summary)
     pos = 0
     try:
@@ -706,34 +770,18 @@ def _summary_problems(src: _Source, found: Scan) -> tuple[int | None, list[str]]
             opcode = summary[pos]
             (length,) = _U64.unpack_from(summary, pos + 1)
             content = view[pos + 9 : pos + 9 + length]
-            if opcode == _CHUNK_INDEX:
-                chunk_indexes.append(_parse(ChunkIndex.read, content))  # type: ignore[arg-type]
+            if opcode == _CHUNK_INDEX:  # each held against its chunk, and let go
+                indexed += 1
+                problem = _index_problem(parse_record(ChunkIndex.read, content), chunks)
+                if problem is not None:
+                    problems.append(problem)
             elif opcode == _STATISTICS:
-                statistics = _parse(Statistics.read, content)  # type: ignore[assignment]
+                statistics = parse_record(Statistics.read, content)
             pos += 9 + length
     except Exception as exc:  # noqa: BLE001
         return None, [f"summary unreadable: {_reason(exc)}"]
-    problems = []
-    chunks = {c.offset: c for c in found.good_chunks}
-    if chunk_indexes or found.good_chunks:
-        if len(chunk_indexes) != len(found.good_chunks):
-            problems.append(
-                f"the summary indexes {len(chunk_indexes)} chunks, the file has {len(chunks)}"
-            )
-    for ci in chunk_indexes:
-        c = chunks.get(ci.chunk_start_offset)
-        if c is None:
-            problems.append(f"a chunk index points at byte {ci.chunk_start_offset}: no chunk")
-            continue
-        if (
-            (ci.chunk_length, ci.message_start_time, ci.message_end_time)
-            != (c.length, c.start_ns, c.end_ns)
-            or (ci.compression, ci.compressed_size, ci.uncompressed_size)
-            != (c.compression, c.compressed_size, c.uncompressed_size)
-            or ci.message_index_offsets != c.indexes
-            or ci.message_index_length != c.indexes_length
-        ):
-            problems.append(f"the chunk index of the chunk at byte {c.offset} disagrees with it")
+    if (indexed or found.good_chunks) and indexed != len(found.good_chunks):
+        problems.insert(0, f"the summary indexes {indexed} chunks, the file has {len(chunks)}")
     if statistics is None:
         return found.message_count, problems  # optional: a writer may leave it out
     counts = {k: v for k, v in found.counts().items() if v}
@@ -893,35 +941,40 @@ def info(path: str | Path) -> LogInfo:
     wanted = {
         cid for cid, c in found.channels.items() if c.topic in ("/vsqp/markers", "/vsqp/events")
     }
-    markers, warnings = [], []
-    with _Source(path) as source:
-        messages: list[Message] = []
-        for c in found.kept_chunks:
-            if wanted & set(c.counts):
-                _, records = _read_chunk(memoryview(source.at(c.offset, c.length))[9:])
-                messages += [
-                    r for _, r in records if isinstance(r, Message) and r.channel_id in wanted
-                ]
-        for offset in found.loose:
-            (length,) = _U64.unpack_from(source.at(offset + 1, 8))
-            m = Message.read(_stream(source.at(offset + 9, length)), length)
-            if m.channel_id in wanted:
-                messages.append(m)
-    for m in sorted(messages, key=lambda m: m.log_time):
+    markers: list[tuple[int, dict[str, Any]]] = []
+    warnings: list[tuple[int, dict[str, object]]] = []
+
+    def take(m: Message) -> None:  # each message as it is read: none is held
         topic = found.channels[m.channel_id].topic
         try:
             body = json.loads(m.data)
         except ValueError:
-            continue  # not ours: a foreign channel of that name
+            return  # not ours: a foreign channel of that name
         if not isinstance(body, dict):
-            continue
+            return
         if topic == "/vsqp/markers":
             body.pop("timestamp", None)
-            markers.append({"time_s": m.log_time * 1e-9, **body})
+            markers.append((m.log_time, {"time_s": m.log_time * 1e-9, **body}))
         else:
             warning = warning_event(m.log_time, body)
             if warning is not None:
-                warnings.append(warning)
+                warnings.append((m.log_time, warning))
+
+    with _Source(path) as source:
+        for c in found.kept_chunks:
+            if wanted & set(c.counts):
+                _, records = _read_chunk(memoryview(source.at(c.offset, c.length))[9:])
+                for _, r in records:
+                    if isinstance(r, Message) and r.channel_id in wanted:
+                        take(r)
+                del records
+        for offset in found.loose:
+            (length,) = _U64.unpack_from(source.at(offset + 1, 8))
+            m = Message.read(_stream(source.at(offset + 9, length)), length)
+            if m.channel_id in wanted:
+                take(m)
+    markers.sort(key=lambda x: x[0])  # (stable: the file's order where times tie)
+    warnings.sort(key=lambda x: x[0])
     schemas = found.schemas
     counts = found.counts()
     channels = tuple(
@@ -946,7 +999,7 @@ def info(path: str | Path) -> LogInfo:
         messages=found.message_count,
         start_ns=min(times) if times else None,
         end_ns=max(times) if times else None,
-        markers=tuple(markers),
+        markers=tuple(m for _, m in markers),
         metadata={m.name: dict(m.metadata) for m in found.metadata},
-        warnings=tuple(warnings),
+        warnings=tuple(w for _, w in warnings),
     )

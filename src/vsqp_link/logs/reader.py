@@ -2,22 +2,25 @@
 
 from __future__ import annotations
 
+import codecs
 import json
 import struct
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
-from mcap.records import Channel, Schema
+from mcap.records import Channel, Metadata, Schema
 
 from vsqp_link.errors import RecorderError, VsqpLinkError
 from vsqp_link.logs.cdr import CdrLayout
-from vsqp_link.logs.integrity import MAGIC, check, quick_check, scan
+from vsqp_link.logs.indexed import Batch, IndexedSummary, batches, read_summary
+from vsqp_link.logs.integrity import MAGIC, check, parse_record, quick_check, scan
 from vsqp_link.logs.recorder import warning_event
 
 __all__ = [
@@ -29,7 +32,9 @@ __all__ = [
     "TICK",
     "iter_messages",
     "read_markers",
+    "open_indexed",
     "open_log",
+    "OpenLog",
     "read_metadata",
     "read_topic",
     "read_warnings",
@@ -87,6 +92,7 @@ def _failing_as_damage(decode: Callable[[bytes], Any]) -> Callable[[bytes], Any]
 
 
 _MARKERS = "/vsqp/markers"
+_METADATA_OPCODE = 12
 
 
 def _damaged(path: str | Path, exc: Exception) -> RecorderError:
@@ -95,6 +101,34 @@ def _damaged(path: str | Path, exc: Exception) -> RecorderError:
         f"{path}: a damaged MCAP file ({what}); "
         f"`vsqp-link logs recover {path} -o FIXED.mcap` saves its intact messages"
     )
+
+
+@contextmanager
+def _opened(path: str | Path) -> Iterator[BinaryIO]:
+    """The file, checked as :func:`open_log` says, with its errors made one line."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(len(MAGIC)) != MAGIC:
+                if scan(path).header is None:
+                    raise RecorderError(f"{path}: not an MCAP file (no MCAP magic at the start)")
+                raise _damaged(path, ValueError("no MCAP magic at the start"))
+            f.seek(0)
+            problem = quick_check(path)
+            if problem is not None:  # damage outside what the command reads, too
+                raise _refused(path, ValueError(problem))
+            yield f
+    except VsqpLinkError:  # ours (a RecorderError is an OSError too): as it is
+        raise
+    except OSError as exc:
+        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
+    except (McapError, struct.error) as exc:
+        raise _refused(path, exc) from None
+    except MemoryError:  # (a limit the user set: not damage, and no check would fit)
+        raise RecorderError(f"cannot read log {path}: out of memory") from None
+    except Exception as exc:
+        if check(path).valid:
+            raise
+        raise _refused(path, exc) from None
 
 
 @contextmanager
@@ -108,27 +142,200 @@ def open_log(path: str | Path) -> Iterator[McapReader]:
     :func:`~vsqp_link.logs.integrity.check` finds whole is raised as it is: a bug, not
     damage.
     """
-    try:
-        with open(path, "rb") as f:
-            if f.read(len(MAGIC)) != MAGIC:
-                if scan(path).header is None:
-                    raise RecorderError(f"{path}: not an MCAP file (no MCAP magic at the start)")
-                raise _damaged(path, ValueError("no MCAP magic at the start"))
-            f.seek(0)
-            problem = quick_check(path)
-            if problem is not None:  # damage outside what the command reads, too
-                raise _refused(path, ValueError(problem))
-            yield make_reader(f, validate_crcs=True, decoder_factories=[Decoders()])
-    except VsqpLinkError:  # ours (a RecorderError is an OSError too): as it is
-        raise
-    except OSError as exc:
-        raise RecorderError(f"cannot read log {path}: {exc.strerror}") from None
-    except (McapError, struct.error) as exc:
-        raise _refused(path, exc) from None
-    except Exception as exc:
-        if check(path).valid:
+    with _opened(path) as f:
+        yield make_reader(f, validate_crcs=True, decoder_factories=[Decoders()])
+
+
+@dataclass(frozen=True)
+class OpenLog:
+    """A log open for the indexed read (:mod:`vsqp_link.logs.indexed`): the file, its
+    summary as arrays (None for a layout without chunk indexes) and an mcap reader for
+    such layouts and for the few records read once."""
+
+    path: Path
+    file: BinaryIO
+    summary: IndexedSummary | None
+    reader: McapReader
+
+    def channels(self) -> dict[str, tuple[Channel, Schema | None]]:
+        """The channels by topic (:func:`channels_of`)."""
+        if self.summary is not None and self.summary.channels:
+            return self.summary.by_topic()
+        return channels_of(self.path, self.reader)
+
+    def channels_by_id(self) -> list[tuple[Channel, Schema | None]]:
+        """Every channel with its schema, in the order of their ids (a topic may have
+        more than one in another tool's log)."""
+        if self.summary is not None and self.summary.channels:
+            found = self.summary
+        else:
+            found = scan(self.path)  # type: ignore[assignment]
+        return [(c, found.schemas.get(c.schema_id)) for _, c in sorted(found.channels.items())]
+
+    def batches(
+        self,
+        channel: Channel,
+        start_ns: int = 0,
+        end_ns: int = (1 << 63) - 1,
+        with_data: bool = True,
+    ) -> Iterator[Batch]:
+        """The channel's messages in ``[start_ns, end_ns]`` in log-time order, a run of
+        chunks at a time (:func:`vsqp_link.logs.indexed.batches`); a layout without
+        chunk indexes through the mcap library, 4096 messages at a time."""
+        topic = channel.topic
+        if self.summary is not None:
+            yield from batches(self.file, self.summary, channel.id, start_ns, end_ns, with_data)
+            return
+        times: list[int] = []
+        sizes: list[int] = []
+        data = bytearray()
+        found = self.reader.iter_messages(topics=[topic], starting_at=start_ns, ending_at=end_ns)
+        for _, got, m in found:
+            if got.id != channel.id:
+                continue
+            times.append(m.log_time)
+            sizes.append(len(m.data))
+            data += m.data
+            if len(times) == 4096:
+                yield _batch(channel.id, times, sizes, data)
+                times, sizes, data = [], [], bytearray()
+        if times:
+            yield _batch(channel.id, times, sizes, data)
+
+    def metadata(self, names: Collection[str] | None = None) -> dict[str, dict[str, str]]:
+        """The metadata records by name: all, or those of ``names`` the log has, each
+        read by its place in the summary where it has one (the ``markers`` record of
+        a long log is tens of MB, which a command that wants the airframe need not
+        hold)."""
+        places = None if self.summary is None else self.summary.metadata
+        if names is None or not places:
+            found = self.reader.iter_metadata()
+            return {m.name: dict(m.metadata) for m in found if names is None or m.name in names}
+        out = {}
+        for name in names:
+            if name in places:
+                offset, length = places[name]
+                self.file.seek(offset)
+                record = self.file.read(length)
+                if len(record) != length or record[0] != _METADATA_OPCODE:
+                    raise ValueError("the metadata index points at no metadata record")
+                out[name] = dict(parse_record(Metadata.read, memoryview(record)[9:]).metadata)
+        return out
+
+    def markers(self) -> Iterator[tuple[int, dict[str, Any]]]:
+        """Every ``/vsqp/markers`` message as ``(log_time_ns, body)``, in log-time order,
+        one at a time (:func:`read_markers`): the ``markers`` metadata record decoded
+        as it is read, not whole (a log of 30,000 steps holds 60,000 markers)."""
+        place = None if self.summary is None else self.summary.metadata.get("markers")
+        if place is None:
+            yield from read_markers(self.reader)
+            return
+        yield from _metadata_markers(self.file, *place)
+
+
+def _batch(channel_id: int, times: list[int], sizes: list[int], data: bytearray) -> Batch:
+    size = np.array(sizes, dtype=np.int64)
+    at = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
+    buf = np.frombuffer(bytes(data), dtype=np.uint8)
+    return Batch(channel_id, np.array(times, dtype=np.int64), at, size, buf)
+
+
+@contextmanager
+def open_indexed(path: str | Path) -> Iterator[OpenLog]:
+    """:func:`open_log`, for the indexed read (:class:`OpenLog`)."""
+    with _opened(path) as f:
+        summary = read_summary(f)
+        f.seek(0)
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[Decoders()])
+        yield OpenLog(Path(path), f, summary, reader)
+
+
+def _metadata_markers(
+    f: BinaryIO, offset: int, length: int
+) -> Iterator[tuple[int, dict[str, Any]]]:
+    """The markers of the ``markers`` metadata record at ``offset``: its map's value
+    ``markers`` (a JSON array of ``[log_time_ns, body]``) decoded a block at a time,
+    checked against its ``count`` at the end."""
+    f.seek(offset)
+    head = f.read(9)
+    if len(head) != 9 or head[0] != _METADATA_OPCODE:
+        raise ValueError("the metadata index points at no metadata record")
+    left = length - 9
+
+    def take(n: int) -> bytes:
+        nonlocal left
+        got = f.read(n)
+        if len(got) != n or n > left:
+            raise ValueError("a metadata record cut short")
+        left -= n
+        return got
+
+    (name_len,) = struct.unpack("<I", take(4))
+    take(name_len)
+    (map_left,) = struct.unpack("<I", take(4))
+    count, found = None, 0
+    while map_left > 0:
+        (key_len,) = struct.unpack("<I", take(4))
+        key = take(key_len).decode()
+        (value_len,) = struct.unpack("<I", take(4))
+        map_left -= 8 + key_len + value_len
+        if key == "count":
+            count = int(take(value_len))
+        elif key == "markers":
+            for t, body in _json_elements(take, value_len):
+                found += 1
+                yield int(t), body
+        else:
+            take(value_len)
+    if count is not None and count != found:
+        raise ValueError(f"the markers record holds {found} markers, {count} declared")
+
+
+def _json_elements(take: Callable[[int], bytes], size: int, block: int = 1 << 20) -> Iterator[Any]:
+    """The elements of the JSON array of ``size`` bytes that ``take`` reads, ``block``
+    bytes at a time: what is held is a block and an element."""
+    decoder = json.JSONDecoder()
+    utf8 = codecs.getincrementaldecoder("utf-8")()
+    text, pos, left = "", 0, size
+    opened = False
+
+    def more() -> bool:
+        nonlocal text, pos, left
+        if left == 0:
+            return False
+        n = min(left, block)
+        left -= n
+        text = text[pos:] + utf8.decode(take(n), final=left == 0)
+        pos = 0
+        return True
+
+    while True:
+        while pos < len(text) and text[pos] in " \t\r\n,":
+            pos += 1
+        if pos == len(text):
+            if not more():
+                raise ValueError("the markers record ends inside its array")
+            continue
+        if not opened:
+            if text[pos] != "[":
+                raise ValueError("the markers record is no JSON array")
+            opened, pos = True, pos + 1
+            continue
+        if text[pos] == "]":
+            return
+        try:
+            value, end = decoder.raw_decode(text, pos)
+        except json.JSONDecodeError:
+            if more():
+                continue
             raise
-        raise _refused(path, exc) from None
+        after = end
+        while after < len(text) and text[after] in " \t\r\n":
+            after += 1
+        if (after == len(text) or text[after] not in ",]") and more():
+            continue  # (a number may go on in the next block: 0 of 0.5)
+        pos = end
+        yield value
 
 
 def _refused(path: str | Path, exc: Exception) -> RecorderError:
@@ -230,10 +437,13 @@ def read_topic(path: str | Path, topic: str) -> tuple[np.ndarray, list[dict[str,
     return np.array(times, dtype=np.int64), msgs
 
 
-def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
-    """The log's metadata records, by name."""
-    with open_log(path) as reader:
-        return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+def read_metadata(
+    path: str | Path, names: Collection[str] | None = None
+) -> dict[str, dict[str, str]]:
+    """The log's metadata records by name: all, or those of ``names`` it has
+    (:meth:`OpenLog.metadata`)."""
+    with open_indexed(path) as log:
+        return log.metadata(names)
 
 
 def read_markers(reader: McapReader) -> list[tuple[int, dict[str, Any]]]:
@@ -258,7 +468,7 @@ def read_warnings(path: str | Path) -> list[dict[str, object]]:
     (the first 100); a log without it (one recovered after a crash, or older) has its
     events read instead, which takes as long as reading most of the file.
     """
-    record = read_metadata(path).get("warnings")
+    record = read_metadata(path, ["warnings"]).get("warnings")
     if record is not None:
         return list(json.loads(record["events"]))
     found = (warning_event(t, body) for _, t, body in iter_messages(path, ["/vsqp/events"]))
