@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import FOXGLOVE, foxglove_counts
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, IndexType, Writer
@@ -69,11 +69,19 @@ def _records(path: Path):
         ]
 
 
-def _rewrite(src: Path, dst: Path, foreign: bool, shuffled: bool = False, **options) -> None:
+def _rewrite(
+    src: Path,
+    dst: Path,
+    foreign: bool,
+    shuffled: bool = False,
+    bodies: list[dict] | None = None,
+    **options,
+) -> None:
     """``src`` copied record by record by the mcap library's own writer, with its
     ``options`` (and, with ``foreign``, three channels vsqp-link does not decode). With
     ``shuffled``, the messages are written out of time order (each pair of blocks of 97
-    swapped), so that chunks overlap in time and hold their messages out of order."""
+    swapped), so that chunks overlap in time and hold their messages out of order. With
+    ``bodies``, a JSON channel ``/other/json`` of those messages, spread over the log."""
     with open(src, "rb") as f, open(dst, "wb") as g:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -102,6 +110,10 @@ def _rewrite(src: Path, dst: Path, foreign: bool, shuffled: bool = False, **opti
                 (writer.register_channel("/other/flat", "flatbuffer", 0), b"\x00" * 8),
             ]
         found = list(reader.iter_messages(log_time_order=False))
+        if bodies:
+            own = writer.register_channel("/other/json", "json", 0)
+            every = max(1, len(found) // len(bodies))
+            extra += [(own, json.dumps(b).encode()) for b in bodies]
         if shuffled:
             blocks = [found[k : k + 97] for k in range(0, len(found), 97)]
             for k in range(0, len(blocks) - 1, 2):
@@ -109,9 +121,12 @@ def _rewrite(src: Path, dst: Path, foreign: bool, shuffled: bool = False, **opti
             found = [x for b in blocks for x in b]
         for n, (_, c, m) in enumerate(found):
             writer.add_message(channels[c.id], m.log_time, m.data, m.publish_time)
-            if extra and n % 50 == 0:
-                for channel, data in extra:
+            if foreign and n % 50 == 0:
+                for channel, data in extra[:3]:
                     writer.add_message(channel, m.log_time, data, m.log_time)
+            if bodies and n % every == 0 and n // every < len(bodies):
+                channel, data = extra[-len(bodies) + n // every]
+                writer.add_message(channel, m.log_time, data, m.log_time)
         writer.finish()
 
 
@@ -380,6 +395,103 @@ def test_export_puts_every_value_on_its_own_row(ours, tmp_path):
             assert np.isnan(arrays["/vsqp/markers/ticks"][k])
         else:
             assert arrays["/vsqp/markers/ticks"][k] == ticks
+
+
+def _flat(value, prefix=""):
+    """A decoded message's leaves as ``(column, value)``, named as `logs export` names
+    them (``a.b``, ``c[2]``): of a JSON body (dicts and lists), or of a ROS 2 message as
+    the mcap library's own decoder gives it (its fields in the schema's order, the stamp
+    ``timestamp.sec``/``timestamp.nsec`` as the JSON logs name it)."""
+    fields = getattr(type(value), "__slots__", None)
+    if isinstance(value, dict) or fields is not None:
+        items = (
+            value.items() if isinstance(value, dict) else [(f, getattr(value, f)) for f in fields]
+        )
+        for k, v in items:
+            key = f"{prefix}.{k}" if prefix else k
+            yield from _flat(v, "timestamp.nsec" if key == "timestamp.nanosec" else key)
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            yield from _flat(v, f"{prefix}[{i}]")
+    else:
+        yield prefix, value
+
+
+_LEAF = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(),
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.text(max_size=8),
+)
+_BODY = st.dictionaries(
+    st.sampled_from(["kind", "n", "x", "note"]),
+    st.one_of(
+        _LEAF,
+        st.lists(_LEAF, max_size=3),
+        st.dictionaries(st.sampled_from(["a", "b"]), _LEAF, max_size=2),
+    ),
+    max_size=4,
+)
+
+
+@settings(
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(bodies=st.lists(_BODY, min_size=1, max_size=12))
+@example(bodies=[{"n": 2**70}, {"n": 1}])  # (an int that no int64 holds: text)
+@example(bodies=[{"n": True}, {"n": 2}, {"x": [1.5, None]}])
+def test_every_exported_column_equals_an_independent_read_of_the_log(ours, tmp_path, bodies):
+    """Every channel (the CDR tick, the JSON ones, and one of arbitrary messages whose
+    fields come and go, of any type), in CSV and npz: each column of each row is what
+    the mcap library reads of that message (its ROS 2 decoder for CDR, ``json`` for
+    JSON), a field a message lacks empty (CSV) or NaN / "" (npz), the columns the
+    union of the fields in the order they first come."""
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
+
+    path = tmp_path / "extra.mcap"
+    _rewrite(ours, path, False, bodies=bodies)
+    expected: dict[str, list[tuple[int, dict]]] = {}
+    with open(path, "rb") as f:
+        ros2: dict[int, object] = {}
+        for schema, channel, m in make_reader(f).iter_messages():
+            if channel.message_encoding == "json":
+                body = json.loads(m.data)
+            else:
+                if channel.id not in ros2:
+                    ros2[channel.id] = Ros2Decoders().decoder_for("cdr", schema)
+                body = ros2[channel.id](m.data)
+            row = {"log_time_ns": m.log_time, **dict(_flat(body))}
+            expected.setdefault(channel.topic, []).append((m.log_time, row))
+    for topic in expected:  # the log's order (time, then file order)
+        expected[topic].sort(key=lambda x: x[0])
+    code, _, err = _run("logs", "export", str(path), "-o", str(tmp_path / "csv"))
+    assert code == 0, err
+    code, _, err = _run(
+        "logs", "export", str(path), "-o", str(tmp_path / "a.npz"), "--format", "npz"
+    )
+    assert code == 0, err
+    arrays = np.load(tmp_path / "a.npz")
+    for topic, found in expected.items():
+        rows = [r for _, r in found]
+        columns = list(dict.fromkeys(k for r in rows for k in r))
+        with open(
+            tmp_path / "csv" / (topic.strip("/").replace("/", "_") + ".csv"), newline=""
+        ) as f:
+            table = list(csv.reader(f))
+        assert table[0] == columns, topic
+        assert len(table) - 1 == len(rows), topic
+        for line, row in zip(table[1:], rows, strict=True):
+            assert line == ["" if row.get(c) is None else str(row[c]) for c in columns]
+        for c in columns:
+            got = arrays[f"{topic}/{c}"]
+            assert len(got) == len(rows), (topic, c)
+            values = [r.get(c) for r in rows]
+            if got.dtype.kind == "U":
+                assert got.tolist() == ["" if v is None else str(v) for v in values]
+            else:
+                want = np.array([np.nan if v is None else float(v) for v in values])
+                np.testing.assert_array_equal(got.astype(float), want, err_msg=f"{topic} {c}")
 
 
 _REPEATED = """

@@ -6,6 +6,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import sys
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -92,6 +93,11 @@ _ULOG_AIRFRAME = typer.Option(
 )
 
 
+_MARKERS_SHOWN = 200
+"""Markers ``logs info`` lists in its table: the first and last half of them (a long
+plan's log has tens of thousands; ``--json`` gives all)."""
+
+
 @logs_app.command("info")
 def logs_info(
     log: Annotated[Path, typer.Argument(help="MCAP file, or a PX4 ULog.")],
@@ -103,7 +109,9 @@ def logs_info(
     with _mcap_of(log) as mcap:
         i = dataclasses.replace(info(mcap), path=str(log))
     if as_json:
-        print(json.dumps(i.as_json()))
+        for piece in i.iter_json():
+            sys.stdout.write(piece)
+        sys.stdout.write("\n")
         return
     state = "valid" if i.valid else "NOT valid (run `vsqp-link logs check`)"
     out.print(f"{i.path}: {i.messages} messages over {i.duration_s:.3f} s, {state}")
@@ -130,7 +138,12 @@ def logs_info(
         table = Table(title="markers")
         for col in ("time (s)", "kind", "controller", "sequence", "axis", "amplitude", "note"):
             table.add_column(col)
-        for m in i.markers:
+        shown = _MARKERS_SHOWN // 2
+        few = len(i.markers) <= _MARKERS_SHOWN
+        for k, m in enumerate(i.markers if few else [*i.markers[:shown], *i.markers[-shown:]]):
+            if not few and k == shown:
+                more = len(i.markers) - 2 * shown
+                table.add_row("...", *[""] * 5, f"{more} more markers: logs info --json lists all")
             amp = m.get("amplitude")
             table.add_row(
                 f"{m['time_s']:.3f}",

@@ -119,6 +119,7 @@ def iter_repetitions(
         runs_end: dict[int, int] = {}
         open_steps: dict[tuple[int, int | None], tuple[int, dict]] = {}
         windows = []
+        groups: dict[tuple[Any, ...], tuple[Any, ...]] = {}
         for t, body in log.markers():  # one at a time: a log may hold 60,000
             lacking = sorted(_MARKER_KEYS - set(body) if isinstance(body, dict) else _MARKER_KEYS)
             if lacking:
@@ -134,9 +135,11 @@ def iter_repetitions(
             elif body["kind"] == "step_end" and key in open_steps:
                 start, start_body = open_steps.pop(key)
                 # what the figures need of the two markers, not the markers
-                slim = {k: start_body[k] for k in ("controller", "sequence", "axis", "amplitude")}
-                counts = {k: body.get(k) for k in ("ticks", "ticks_at_limit")}
-                windows.append((start, t, slim, body["run_index"], counts))
+                group = tuple(start_body[k] for k in ("controller", "sequence", "axis"))
+                group = (*group, float(start_body["amplitude"]))
+                group = groups.setdefault(group, group)  # one tuple per group, shared
+                counts = (body.get("ticks"), body.get("ticks_at_limit"))
+                windows.append((start, t, group, body["run_index"], counts))
         del open_steps
         windows = [(s, e, b, runs_end.get(run), c) for s, e, b, run, c in windows]
         if not windows:
@@ -144,8 +147,7 @@ def iter_repetitions(
         windows = [
             w
             for w in windows
-            if (axis is None or w[2]["axis"] == axis)
-            and (controller is None or w[2]["controller"] == controller)
+            if (axis is None or w[2][2] == axis) and (controller is None or w[2][0] == controller)
         ]
         if not windows:
             what = " ".join(x for x in (controller, axis) if x)
@@ -165,27 +167,24 @@ def iter_repetitions(
         else:
             lengths = _lengths(log, channels[topic][0], spans)
             samples = _sweep(log, channels[topic][0], offsets, dtype, spans)
-        keys = [
-            (b["controller"], b["sequence"], b["axis"], float(b["amplitude"]))
-            for _, _, b, _, _ in windows
-        ]
+        keys = [group for _, _, group, _, _ in windows]
         sizes: dict[tuple[str, str, str, float], int] = defaultdict(int)
         shortest: dict[tuple[str, str, str, float], int] = {}
         for group, length in zip(keys, lengths, strict=True):
             sizes[group] += 1
             shortest[group] = min(shortest.get(group, length), length)
         for done, (i, times, outputs) in enumerate(samples, 1):
-            start, end, body, _, end_body = windows[i]
+            start, end, (law, sequence, stepped, amplitude), _, (ticks, at_limit) = windows[i]
             rep = Repetition(
-                body["controller"],
-                body["sequence"],
-                body["axis"],
-                float(body["amplitude"]),
+                law,
+                sequence,
+                stepped,
+                amplitude,
                 (end - start) * 1e-9,
                 (times - start) * 1e-9,
                 outputs,
-                end_body.get("ticks"),
-                end_body.get("ticks_at_limit"),
+                ticks,
+                at_limit,
                 measured=flight,
             )
             yield rep, i, keys[i], sizes[keys[i]], shortest[keys[i]]

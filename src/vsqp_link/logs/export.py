@@ -65,6 +65,8 @@ class _Column:
             self.real, self.boolean = True, False
         else:
             self.boolean = False
+            if not -(2**63) <= v < 2**63:  # no int64 holds it: kept exactly, as text
+                self.text = True
 
     def dtype(self, rows: int) -> np.dtype:
         if self.text:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import io
 import struct
+from array import array
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import BinaryIO
@@ -76,8 +77,8 @@ def read_summary(f: BinaryIO) -> IndexedSummary | None:
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
     metadata: dict[str, tuple[int, int]] = {}
-    fixed: list[tuple[int, int, int, int]] = []
-    indexes: list[list[tuple[int, int]]] = []
+    fixed = array("q")  # per chunk: start, end, offset, length
+    pairs = array("q")  # per message index: its chunk's row, channel id, offset
     reader = f  # buffered: a record at a time
     while left >= 9:
         opcode, length = _HEAD.unpack(reader.read(9))
@@ -86,11 +87,12 @@ def read_summary(f: BinaryIO) -> IndexedSummary | None:
             raise ValueError("a summary record cut short")
         left -= 9 + length
         if opcode == _CHUNK_INDEX:
-            start, stop, at, n = struct.unpack_from("<QQQQ", content)
+            row = len(fixed) // 4
+            fixed.extend(struct.unpack_from("<QQQQ", content))
             (map_len,) = struct.unpack_from("<I", content, 32)
-            pairs = [struct.unpack_from("<HQ", content, 36 + 10 * k) for k in range(map_len // 10)]
-            fixed.append((start, stop, at, n))
-            indexes.append(pairs)
+            for k in range(map_len // 10):
+                cid, at = struct.unpack_from("<HQ", content, 36 + 10 * k)
+                pairs.extend((row, cid, at))
         elif opcode == _CHANNEL:
             channel = parse_record(Channel.read, content)
             channels[channel.id] = channel
@@ -102,12 +104,13 @@ def read_summary(f: BinaryIO) -> IndexedSummary | None:
             metadata[content[20 : 20 + name_len].decode()] = (at, n)
     if not fixed:
         return None
-    table = np.array(fixed, dtype=np.int64).reshape(-1, 4)
-    columns = {cid: k for k, cid in enumerate(sorted({c for p in indexes for c, _ in p}))}
-    index_offset = np.full((len(fixed), len(columns)), -1, dtype=np.int64)
-    for row, pairs in enumerate(indexes):
-        for cid, at in pairs:
-            index_offset[row, columns[cid]] = at
+    table = np.frombuffer(fixed, dtype=np.int64).reshape(-1, 4)
+    found = np.frombuffer(pairs, dtype=np.int64).reshape(-1, 3)
+    ids = np.unique(found[:, 1])
+    columns = {int(cid): k for k, cid in enumerate(ids)}
+    index_offset = np.full((len(table), len(columns)), -1, dtype=np.int64)
+    index_offset[found[:, 0], np.searchsorted(ids, found[:, 1])] = found[:, 2]
+    del found, pairs
     order = np.argsort(table[:, 0], kind="stable")
     table, index_offset = table[order], index_offset[order]
     return IndexedSummary(

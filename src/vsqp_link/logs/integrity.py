@@ -25,10 +25,10 @@ import os
 import struct
 import zlib
 from array import array
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple, TypeVar
+from typing import Any, NamedTuple, TypeVar, overload
 
 from mcap.data_stream import ReadDataStream
 from mcap.records import (
@@ -906,7 +906,8 @@ class LogInfo:
     messages: int
     start_ns: int | None
     end_ns: int | None
-    markers: tuple[dict[str, object], ...]
+    markers: Sequence[dict[str, object]]
+    """Each marker: ``time_s`` and its fields (:class:`Markers`)."""
     metadata: dict[str, dict[str, str]]
     warnings: tuple[dict[str, object], ...] = ()
     """The events of level warning and above: ``time_s``, ``level``, ``message``."""
@@ -931,6 +932,43 @@ class LogInfo:
             "warnings": list(self.warnings),
         }
 
+    def iter_json(self) -> Iterator[str]:
+        """:meth:`as_json` as JSON text, in pieces: a marker at a time (the text of a
+        log's 120,000 markers is not held whole, nor their dicts)."""
+        head = json.dumps({**self.as_json(), "markers": []})
+        before, after = head.split('"markers": []', 1)
+        yield before + '"markers": ['
+        for k, marker in enumerate(self.markers):
+            yield ("" if k == 0 else ", ") + json.dumps(marker)
+        yield "]" + after
+
+
+class Markers(Sequence[dict[str, object]]):
+    """The markers of a log as ``logs info`` shows them (``time_s`` and the marker's
+    fields), held as the bytes the log holds them in and decoded when asked for: a
+    2 GB log has 120,000 of them, 120 MB as dicts."""
+
+    def __init__(self, found: list[tuple[int, bytes]]) -> None:
+        self._found = found
+
+    def __len__(self) -> int:
+        return len(self._found)
+
+    @overload
+    def __getitem__(self, k: int) -> dict[str, object]: ...
+    @overload
+    def __getitem__(self, k: slice) -> list[dict[str, object]]: ...
+    def __getitem__(self, k: int | slice) -> dict[str, object] | list[dict[str, object]]:
+        if isinstance(k, slice):
+            return [self._decoded(*x) for x in self._found[k]]
+        return self._decoded(*self._found[k])
+
+    @staticmethod
+    def _decoded(t: int, data: bytes) -> dict[str, object]:
+        body = json.loads(data)
+        body.pop("timestamp", None)
+        return {"time_s": t * 1e-9, **body}
+
 
 def info(path: str | Path) -> LogInfo:
     """Channels, counts, duration, markers and metadata; works on damaged logs too.
@@ -941,7 +979,7 @@ def info(path: str | Path) -> LogInfo:
     wanted = {
         cid for cid, c in found.channels.items() if c.topic in ("/vsqp/markers", "/vsqp/events")
     }
-    markers: list[tuple[int, dict[str, Any]]] = []
+    markers: list[tuple[int, bytes]] = []
     warnings: list[tuple[int, dict[str, object]]] = []
 
     def take(m: Message) -> None:  # each message as it is read: none is held
@@ -953,8 +991,7 @@ def info(path: str | Path) -> LogInfo:
         if not isinstance(body, dict):
             return
         if topic == "/vsqp/markers":
-            body.pop("timestamp", None)
-            markers.append((m.log_time, {"time_s": m.log_time * 1e-9, **body}))
+            markers.append((m.log_time, bytes(m.data)))
         else:
             warning = warning_event(m.log_time, body)
             if warning is not None:
@@ -999,7 +1036,7 @@ def info(path: str | Path) -> LogInfo:
         messages=found.message_count,
         start_ns=min(times) if times else None,
         end_ns=max(times) if times else None,
-        markers=tuple(m for _, m in markers),
+        markers=Markers(markers),
         metadata={m.name: dict(m.metadata) for m in found.metadata},
         warnings=tuple(w for _, w in warnings),
     )

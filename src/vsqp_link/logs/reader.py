@@ -227,10 +227,15 @@ class OpenLog:
         one at a time (:func:`read_markers`): the ``markers`` metadata record decoded
         as it is read, not whole (a log of 30,000 steps holds 60,000 markers)."""
         place = None if self.summary is None else self.summary.metadata.get("markers")
-        if place is None:
+        if place is not None:
+            yield from _metadata_markers(self.file, *place)
+        elif self.summary is None:
             yield from read_markers(self.reader)
-            return
-        yield from _metadata_markers(self.file, *place)
+        elif _MARKERS in (channels := self.channels()):
+            # no record (a recovered log, or more markers than it holds): the channel
+            for batch in self.batches(channels[_MARKERS][0]):
+                for k, t in enumerate(batch.times.tolist()):
+                    yield t, json.loads(batch.data(k))
 
 
 def _batch(channel_id: int, times: list[int], sizes: list[int], data: bytearray) -> Batch:
