@@ -257,9 +257,12 @@ class _Head(NamedTuple):
 _MESSAGE_FIELDS = struct.Struct("<H4xQ")  # channel id, (sequence), log time
 
 
-def _chunk_records(data: bytes, heads: bool = False) -> list[tuple[int, object]]:
+def _chunk_records(
+    data: bytes, heads: bool = False, keep: frozenset[int] = frozenset()
+) -> list[tuple[int, object]]:
     """The records inside a decompressed chunk, with their offsets (or an error); with
-    ``heads``, each message as its :class:`_Head` alone."""
+    ``heads``, each message as its :class:`_Head` alone, but those of the channels in
+    ``keep``."""
     view = memoryview(data)
     records: list[tuple[int, object]] = []
     pos = 0
@@ -275,8 +278,9 @@ def _chunk_records(data: bytes, heads: bool = False) -> list[tuple[int, object]]
         if opcode == _MESSAGE:
             if length < 22:
                 raise ValueError("a message record shorter than its fields")
-            if heads:
-                records.append((pos, _Head(*_MESSAGE_FIELDS.unpack_from(data, pos + 9))))
+            head = _Head(*_MESSAGE_FIELDS.unpack_from(data, pos + 9))
+            if heads and head.channel_id not in keep:
+                records.append((pos, head))
             else:
                 records.append((pos, Message.read(_stream(content), length)))
         elif opcode == _SCHEMA:
@@ -290,11 +294,11 @@ def _chunk_records(data: bytes, heads: bool = False) -> list[tuple[int, object]]
 
 
 def _read_chunk(
-    content: bytes | memoryview, heads: bool = False
+    content: bytes | memoryview, heads: bool = False, keep: frozenset[int] = frozenset()
 ) -> tuple[Chunk, list[tuple[int, object]]]:
     chunk = parse_record(Chunk.read, content)
     assert isinstance(chunk, Chunk)
-    return chunk, _chunk_records(decompress(chunk), heads)
+    return chunk, _chunk_records(decompress(chunk), heads, keep)
 
 
 def _plausible_chunk(head: bytes) -> bool:
@@ -918,7 +922,8 @@ class LogInfo:
             return 0.0
         return (self.end_ns - self.start_ns) * 1e-9
 
-    def as_json(self) -> dict[str, object]:
+    def as_json(self, markers: bool = True) -> dict[str, object]:
+        """The JSON ``logs info --json`` prints (without ``markers``: their list empty)."""
         return {
             "log": self.path,
             "valid": self.valid,
@@ -927,7 +932,7 @@ class LogInfo:
             "start_ns": self.start_ns,
             "end_ns": self.end_ns,
             "channels": list(self.channels),
-            "markers": list(self.markers),
+            "markers": list(self.markers) if markers else [],
             "metadata": self.metadata,
             "warnings": list(self.warnings),
         }
@@ -935,7 +940,7 @@ class LogInfo:
     def iter_json(self) -> Iterator[str]:
         """:meth:`as_json` as JSON text, in pieces: a marker at a time (the text of a
         log's 120,000 markers is not held whole, nor their dicts)."""
-        head = json.dumps({**self.as_json(), "markers": []})
+        head = json.dumps(self.as_json(markers=False))
         before, after = head.split('"markers": []', 1)
         yield before + '"markers": ['
         for k, marker in enumerate(self.markers):
@@ -976,9 +981,9 @@ def info(path: str | Path) -> LogInfo:
     found = scan(path)
     if found.header is None and not found.good_chunks:
         raise RecorderError(f"{path}: {found.error or 'not an MCAP file'}")
-    wanted = {
+    wanted = frozenset(
         cid for cid, c in found.channels.items() if c.topic in ("/vsqp/markers", "/vsqp/events")
-    }
+    )
     markers: list[tuple[int, bytes]] = []
     warnings: list[tuple[int, dict[str, object]]] = []
 
@@ -1000,9 +1005,10 @@ def info(path: str | Path) -> LogInfo:
     with _Source(path) as source:
         for c in found.kept_chunks:
             if wanted & set(c.counts):
-                _, records = _read_chunk(memoryview(source.at(c.offset, c.length))[9:])
+                record = memoryview(source.at(c.offset, c.length))[9:]
+                _, records = _read_chunk(record, heads=True, keep=wanted)
                 for _, r in records:
-                    if isinstance(r, Message) and r.channel_id in wanted:
+                    if isinstance(r, Message):
                         take(r)
                 del records
         for offset in found.loose:
