@@ -8,8 +8,9 @@ Figures (``--json`` keys):
   --port`` runs it;
 - ``pingpong_per_s``: in the same run, a bare pymavlink ping-pong between two processes
   over UDP loopback: ``HIL_SENSOR`` out, ``HIL_ACTUATOR_CONTROLS`` back, nothing else
-  (the transport's and the codec's limit); ``lockstep_vs_pingpong``: their ratio (each
-  the best of three, interleaved);
+  (the transport's and the codec's limit); ``lockstep_vs_pingpong``: their ratio, pass
+  by pass (five passes of each, interleaved; every repeated figure is the median, with
+  ``_min`` and ``_max`` beside it);
 - ``lockstep_exchange_us_per_tick``, ``lockstep_rest_us_per_tick``: where a lockstep
   tick goes: the exchange (packing, sending, waiting for the answer while the log is
   written, decoding), and the rest of the bridge (plant, IMU, the command's records);
@@ -49,6 +50,7 @@ import numpy as np
 
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.bench import live as views
+from vsqp_link.bench.spread import spread, spreads
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.mavlink_fc import HilSettings
 from vsqp_link.hil.priority import default_spin_s
@@ -257,27 +259,33 @@ def realtime(
     }
 
 
-def run_all(realtime_s: float = 60.0, repeats: int = 3) -> dict[str, float | str]:
-    """Every figure of this module; the lockstep and the ping-pong best of ``repeats``,
-    interleaved (the host moves a single pass by a third)."""
-    best: dict[str, float] = {"lockstep_ticks_per_s": 0.0}
-    best_pingpong = best_polling = best_sleeping = 0.0
+def run_all(realtime_s: float = 60.0, repeats: int = 5) -> dict[str, float | str]:
+    """Every figure of this module; the lockstep and the ping-pong ``repeats`` times,
+    interleaved, each the median with its least and most (the host moves a single pass
+    by a third), their ratios taken pass by pass."""
+    runs: list[dict[str, float]] = []
+    pingpongs: list[float] = []
+    polling: list[float] = []
+    sleeping: list[float] = []
     spin = default_spin_s()
     for _ in range(repeats):
-        run = lockstep()
-        if run["lockstep_ticks_per_s"] > best["lockstep_ticks_per_s"]:
-            best = run
-        best_pingpong = max(best_pingpong, pingpong())
+        runs.append(lockstep())
+        pingpongs.append(pingpong())
         # the same, both ends sleeping at once; and a ping-pong that polls as they do
-        best_sleeping = max(best_sleeping, lockstep(spin_s=0.0)["lockstep_ticks_per_s"])
-        best_polling = max(best_polling, pingpong(spin_s=spin))
-    results: dict[str, float | str] = {**best}
-    results["pingpong_per_s"] = best_pingpong
-    results["lockstep_vs_pingpong"] = best["lockstep_ticks_per_s"] / best_pingpong
-    results["lockstep_spin_us"] = spin * 1e6
-    results["lockstep_sleeping_ticks_per_s"] = best_sleeping
-    results["polling_pingpong_per_s"] = best_polling
-    results["lockstep_vs_polling_pingpong"] = best["lockstep_ticks_per_s"] / best_polling
+        sleeping.append(lockstep(spin_s=0.0)["lockstep_ticks_per_s"])
+        polling.append(pingpong(spin_s=spin))
+    ticks = [r["lockstep_ticks_per_s"] for r in runs]
+    results: dict[str, float | str] = {
+        **spreads(runs, list(runs[0])),
+        **spread("pingpong_per_s", pingpongs),
+        **spread("lockstep_vs_pingpong", [t / p for t, p in zip(ticks, pingpongs, strict=True)]),
+        "lockstep_spin_us": spin * 1e6,
+        **spread("lockstep_sleeping_ticks_per_s", sleeping),
+        **spread("polling_pingpong_per_s", polling),
+        **spread(
+            "lockstep_vs_polling_pingpong", [t / p for t, p in zip(ticks, polling, strict=True)]
+        ),
+    }
     results.update(realtime(realtime_s))
     watched = realtime(realtime_s, live=True)
     results["live_client_p99_period_error_ms"] = watched["realtime_p99_period_error_ms"]

@@ -3,7 +3,7 @@
 - ``live_stalled_client_x_realtime``: ``sim_x_realtime``'s loop (loopback, recording,
   the built-in ``yaw-step`` for each law) streaming live to a client that subscribed to
   every channel and never reads, measured in the same run beside the loop without a
-  live view (best of five each, interleaved); ``live_stalled_vs_none`` their ratio, and
+  live view (five passes each, interleaved, medians); ``live_stalled_vs_none`` their ratio, and
   ``live_stalled_dropped`` the messages the client lost;
 - ``live_client_p99_period_error_ms`` (``hil``): the real-time loop's p99 period
   error with a client connected that reads everything, beside

@@ -1,17 +1,19 @@
 """Speed and memory of the loopback loop with recording; run by ``vsqp-link bench``.
 
-Figures (``--json`` keys):
+Figures (``--json`` keys). A figure measured in several passes is their median (what a
+target is judged on), with the least and the most beside it as ``<key>_min`` and
+``<key>_max`` (:func:`vsqp_link.bench.spread.spread`); a ratio is taken pass by pass.
 
 - ``sim_x_realtime``: simulated seconds per wall second, loopback with MCAP recording
-  (500 Hz control, 1 kHz plant, one core), the built-in ``yaw-step`` for each law (best
-  of five); ``live_stalled_client_x_realtime`` beside it (:mod:`vsqp_link.bench.live`);
+  (500 Hz control, 1 kHz plant, one core), the built-in ``yaw-step`` for each law (five
+  passes); ``live_stalled_client_x_realtime`` beside it (:mod:`vsqp_link.bench.live`);
 - ``tick_us_total``: the wall time of a recorded tick (the same pass);
   ``tick_us_controller``, ``tick_us_plant``, ``tick_us_recorder``: wall time per control
   tick of each part (plant: two plant steps, the truth and the IMU sample), from passes
   that time the parts as well (their seven clock reads a tick, not the loop's work, are
   left out of the whole tick's figure), ``tick_us_total_parts_timed`` their whole tick;
 - ``sim_x_realtime_no_recorder``, ``recorder_share``: the same loop without a log,
-  measured in the same run (best of five, interleaved), and the recorder's share of the
+  measured in the same run (five passes, interleaved), and the recorder's share of the
   loop (of a pass timing its parts);
 - ``record_floor_us_per_tick``: the least a tick's records can cost: its messages
   (the tick in CDR, the pose every 10th tick in JSON) packed from their floats with
@@ -28,7 +30,7 @@ Figures (``--json`` keys):
 - ``batch_vehicle_steps_per_s``: closed-loop steps (one control tick: controller and two
   plant steps) times vehicles per second, 1000 vehicles flying one batch (the Monte
   Carlo path); ``single_vehicle_steps_per_s``: the same loop with one vehicle, measured
-  in the same run (best of three passes each, interleaved, a single vehicle's pass ten
+  in the same run (five passes each, interleaved, a single vehicle's pass ten
   flights of a millisecond); ``batch_speedup``: their ratio;
 - ``log_mb_per_min``: the size of the log of ``vsqp-link hil -s paper --noise`` (three
   laws, 115.5 s of flight) per simulated minute; ``paper_noise_wall_s``: that command's
@@ -37,7 +39,9 @@ Figures (``--json`` keys):
   ``vsqp-link coupling`` computes), and ``coupling_discrete_s`` with ``--discrete``.
 - ``analyze_10min_s``: ``vsqp-link logs analyze`` of the 10-minute log of the memory run
   (all channels at 500 Hz, a yaw step every 10 s); ``bare_read_10min_s``: iterating over
-  every message of the same file with the ``mcap`` reader, no decoding (the floor);
+  every message of the same file with the ``mcap`` reader, no decoding (its floor);
+  ``indexed_read_10min_s``: the same with the indexed read (:mod:`vsqp_link.logs.indexed`),
+  every channel's messages as arrays (three passes each);
   ``record_us_per_tick``: the recorder's cost per tick in that run;
   ``analyze_1h_peak_rss_mb``: peak memory of ``analyze`` in its own process on a
   1-hour log (the 10-minute one six times over).
@@ -61,6 +65,7 @@ import numpy as np
 
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.bench import hil, live
+from vsqp_link.bench.spread import spread, spreads
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
@@ -194,22 +199,39 @@ def memory(minutes: float, progress: bool, log: Path) -> dict[str, float]:
     }
 
 
-def analyze_speed(log: Path) -> dict[str, float]:
+def analyze_speed(log: Path, repeats: int = 3) -> dict[str, float]:
+    """``analyze`` of the 10-minute log, the mcap reader's bare read of every message,
+    and the indexed read's (:mod:`vsqp_link.logs.indexed`), ``repeats`` times each,
+    interleaved."""
     from mcap.reader import make_reader
 
     from vsqp_link.logs.analyze import analyze_log
+    from vsqp_link.logs.reader import open_indexed
 
-    t0 = time.perf_counter()
-    with open(log, "rb") as f:
-        n = sum(1 for _ in make_reader(f).iter_messages())
-    bare = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    analyze_log(log)
-    analyze = time.perf_counter() - t0
+    bare, indexed, analyze = [], [], []
+    n = 0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        with open(log, "rb") as f:
+            n = sum(1 for _ in make_reader(f).iter_messages())
+        bare.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        with open_indexed(log) as opened:
+            got = sum(
+                len(b.times)
+                for channel, _ in opened.channels().values()
+                for b in opened.batches(channel)
+            )
+        indexed.append(time.perf_counter() - t0)
+        assert got == n, (got, n)
+        t0 = time.perf_counter()
+        analyze_log(log)
+        analyze.append(time.perf_counter() - t0)
     return {
-        "analyze_10min_s": analyze,
-        "bare_read_10min_s": bare,
-        "analyze_over_bare_read": analyze / bare,
+        **spread("analyze_10min_s", analyze),
+        **spread("bare_read_10min_s", bare),
+        **spread("indexed_read_10min_s", indexed),
+        **spread("analyze_over_bare_read", [a / b for a, b in zip(analyze, bare, strict=True)]),
         "log_messages_10min": float(n),
     }
 
@@ -261,30 +283,33 @@ def analyze_hour_memory(log: Path) -> dict[str, float]:
     return {"analyze_1h_peak_rss_mb": peak, "analyze_1h_s": wall}
 
 
-def batch_throughput(n: int = 1000, repeats: int = 3, single_flights: int = 10) -> dict[str, float]:
-    """The batch of ``n`` and the single vehicle, best of ``repeats`` each, interleaved;
-    a single vehicle's pass is ``single_flights`` flights one after the other (each
-    timed, the best kept): its flight takes a millisecond, and the first after a batch
-    of ``n`` finds every cache holding the batch's arrays."""
+def batch_throughput(n: int = 1000, repeats: int = 5, single_flights: int = 10) -> dict[str, float]:
+    """The batch of ``n`` and the single vehicle, ``repeats`` passes each, interleaved
+    (medians, with the least and most); a single vehicle's pass is ``single_flights``
+    flights one after the other (each timed, the best kept): its flight takes a
+    millisecond, and the first after a batch of ``n`` finds every cache holding the
+    batch's arrays."""
     airframe = default_airframe()
     seq = Timeline("yaw", 0.4, (Step("r_dot", 1.0, 0.1, 0.3),))
     cfg = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
-    rates = {1: 0.0, n: 0.0}
+    rates: dict[int, list[float]] = {1: [], n: []}
     # warm up: the first run pays for imports and the filter design
     Bridge(airframe).fly(LoopbackFlightController(airframe, cfg), ControllerKind.ANDI, seq)
-    for _ in range(repeats):  # best of each, interleaved
+    for _ in range(repeats):  # interleaved
         for batch in (1, n):
+            best = 0.0  # of a pass: a single flight lasts a millisecond, a batch's longer
             for _ in range(single_flights if batch == 1 else 1):
                 bridge = Bridge(airframe, batch=batch)
                 fc = LoopbackFlightController(airframe, cfg)
                 t0 = time.perf_counter()
                 bridge.fly(fc, ControllerKind.ANDI, seq)
                 wall = time.perf_counter() - t0
-                rates[batch] = max(rates[batch], bridge.timing.ticks * batch / wall)
+                best = max(best, bridge.timing.ticks * batch / wall)
+            rates[batch].append(best)
     return {
-        "batch_vehicle_steps_per_s": rates[n],
-        "single_vehicle_steps_per_s": rates[1],
-        "batch_speedup": rates[n] / rates[1],
+        **spread("batch_vehicle_steps_per_s", rates[n]),
+        **spread("single_vehicle_steps_per_s", rates[1]),
+        **spread("batch_speedup", [b / s for b, s in zip(rates[n], rates[1], strict=True)]),
         "batch_n": float(n),
     }
 
@@ -363,16 +388,18 @@ def run_all(
 
 
 def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
-    """``speed(with_recorder=True)``, best of ``repeats``, interleaved with the same loop
+    """``speed(with_recorder=True)`` ``repeats`` times, interleaved with the same loop
     streaming to a stalled live client (:mod:`vsqp_link.bench.live`), with the loop
-    without a recorder, and with the loop timing its parts (the host moves the figures
-    of a single pass by a third). The whole tick comes from the passes that do not time
-    its parts, the parts from those that do: their clock reads are not a tick's work."""
+    without a recorder, and with the loop timing its parts: each figure the median of
+    its passes, with their least and most (:func:`~vsqp_link.bench.spread.spread`). The
+    whole tick comes from the passes that do not time its parts, the parts from those
+    that do: their clock reads are not a tick's work."""
 
-    best: dict[str, float] = {}
-    timed: dict[str, float] = {}
-    best_live = best_bare = 0.0
-    op_us = float("inf")
+    alone: list[dict[str, float]] = []
+    parted: list[dict[str, float]] = []
+    watched: list[float] = []
+    bare: list[float] = []
+    ops: list[float] = []
     server = live.server(default_airframe().n_actuators)
     try:
         with live.stalled_client(server.port):
@@ -380,29 +407,27 @@ def _with_and_without_live(repeats: int = 5) -> dict[str, float]:
             for _ in range(repeats):
                 # the baseline beside each pass: the tick in numpy operations is a ratio
                 # of two figures the host moves
-                op_us = min(op_us, numpy_op_us())
-                alone = speed(with_recorder=True)
-                if alone["sim_x_realtime"] > best.get("sim_x_realtime", 0.0):
-                    best = alone
-                parted = speed(with_recorder=True, parts=True)
-                if parted["tick_us_total"] < timed.get("tick_us_total", float("inf")):
-                    timed = parted
-                watched = speed(with_recorder=True, live=server)
-                best_live = max(best_live, watched["sim_x_realtime"])
-                best_bare = max(best_bare, speed(with_recorder=False)["sim_x_realtime"])
+                ops.append(numpy_op_us())
+                alone.append(speed(with_recorder=True))
+                parted.append(speed(with_recorder=True, parts=True))
+                watched.append(speed(with_recorder=True, live=server)["sim_x_realtime"])
+                bare.append(speed(with_recorder=False)["sim_x_realtime"])
             stats = server.close()
     finally:
         server.close()
     parts = ("tick_us_controller", "tick_us_plant", "tick_us_recorder")
+    ratios = [w / a["sim_x_realtime"] for w, a in zip(watched, alone, strict=True)]
+    per_op = [a["tick_us_total"] / op for a, op in zip(alone, ops, strict=True)]
     return {
-        **best,
-        **{key: timed[key] for key in parts},
-        "tick_us_total_parts_timed": timed["tick_us_total"],
-        "recorder_share": timed["tick_us_recorder"] / timed["tick_us_total"],
-        "numpy_op_us": op_us,
-        "sim_x_realtime_no_recorder": best_bare,
-        "live_stalled_client_x_realtime": best_live,
-        "live_stalled_vs_none": best_live / best["sim_x_realtime"],
+        **spreads(alone, ("sim_x_realtime", "tick_us_total")),
+        **spreads(parted, parts),
+        **spread("tick_us_total_parts_timed", [p["tick_us_total"] for p in parted]),
+        **spread("recorder_share", [p["tick_us_recorder"] / p["tick_us_total"] for p in parted]),
+        **spread("numpy_op_us", ops),
+        **spread("tick_total_in_numpy_ops", per_op),
+        **spread("sim_x_realtime_no_recorder", bare),
+        **spread("live_stalled_client_x_realtime", watched),
+        **spread("live_stalled_vs_none", ratios),
         "live_stalled_dropped": float(stats.dropped),
     }
 
@@ -418,7 +443,6 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
         results.update(analyze_hour_memory(hour))
     results.update(_with_and_without_live())
     results.update(recording_floor())
-    results["tick_total_in_numpy_ops"] = results["tick_us_total"] / results["numpy_op_us"]
     results.update(batch_throughput())
     results.update(paper_log())
     results.update(coupling_time())

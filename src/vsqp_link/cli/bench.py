@@ -48,9 +48,18 @@ def bench(
     if as_json:
         print(json.dumps(results))
         return
-    table = Table(title="vsqp-link bench")
+    table = Table(title="vsqp-link bench (a repeated figure: its median, and the range)")
     table.add_column("figure")
     table.add_column("value", justify="right")
+    table.add_column("min - max", justify="right")
+
+    def shown(v: object) -> str:
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
     for k, v in results.items():
-        table.add_row(k, f"{v:.3g}" if isinstance(v, float) else str(v))
+        if k.endswith(("_min", "_max")) and k.rsplit("_", 1)[0] in results:
+            continue
+        low, high = results.get(f"{k}_min"), results.get(f"{k}_max")
+        extent = "" if low is None else f"{shown(low)} - {shown(high)}"
+        table.add_row(k, shown(v), extent)
     out.print(table)
