@@ -23,9 +23,10 @@ import io
 import json
 import os
 import struct
+import sys
 import zlib
 from array import array
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, MutableMapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple, TypeVar, overload
@@ -97,6 +98,30 @@ class Damage:
         return f"{self.what} at byte {self.offset} ({self.length} bytes{times})"
 
 
+class _Pairs(Mapping[int, int]):
+    """A chunk's small map of channel id to a number (its messages, or its message
+    index's offset), packed once the chunk is read: a 2 GB log has 115,000 chunks, and
+    their two maps as dicts took 100 MB."""
+
+    __slots__ = ("_data",)
+    _ITEM = struct.Struct("<HQ")
+
+    def __init__(self, items: Mapping[int, int]) -> None:
+        self._data = b"".join(self._ITEM.pack(k, v) for k, v in items.items())
+
+    def __getitem__(self, key: int) -> int:
+        for k, v in self._ITEM.iter_unpack(self._data):
+            if k == key:
+                return int(v)
+        raise KeyError(key)
+
+    def __iter__(self) -> Iterator[int]:
+        return (int(k) for k, _ in self._ITEM.iter_unpack(self._data))
+
+    def __len__(self) -> int:
+        return len(self._data) // self._ITEM.size
+
+
 @dataclass(slots=True)  # (a 2 GB log has 115,000 of them)
 class _GoodChunk:
     offset: int
@@ -106,10 +131,10 @@ class _GoodChunk:
     compression: str
     compressed_size: int
     uncompressed_size: int
-    counts: dict[int, int]
+    counts: MutableMapping[int, int] | _Pairs
     """Messages per channel id."""
     message_count: int = 0
-    indexes: dict[int, int] = field(default_factory=dict)
+    indexes: MutableMapping[int, int] | _Pairs = field(default_factory=dict)
     """The message index records after the chunk: channel id to their offset."""
     indexes_length: int = 0
     problems: list[str] = field(default_factory=list)
@@ -388,6 +413,8 @@ def _scan(src: _Source) -> Scan:
         nonlocal last_chunk
         if last_chunk is not None:
             _chunk_problems(last_chunk, last_messages)
+            last_chunk.counts = _Pairs(last_chunk.counts)
+            last_chunk.indexes = _Pairs(last_chunk.indexes)
         last_chunk = None
 
     first = src.at(0, len(MAGIC) + 9)
@@ -456,20 +483,21 @@ def _scan(src: _Source) -> Scan:
             if opcode == _CHUNK:
                 indexes_end()
                 chunk, records = _read_chunk(content, heads=True)
+                counts: dict[int, int] = {}
                 good = _GoodChunk(
                     pos,
                     end - pos,
                     chunk.message_start_time,
                     chunk.message_end_time,
-                    chunk.compression,
+                    sys.intern(chunk.compression),
                     len(chunk.data),
                     chunk.uncompressed_size,
-                    {},
+                    counts,
                 )
                 last_messages = {}
                 for offset, rec in records:
                     if isinstance(rec, _Head):
-                        good.counts[rec.channel_id] = good.counts.get(rec.channel_id, 0) + 1
+                        counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
                         good.message_count += 1
                         last_messages[offset] = (rec.channel_id, rec.log_time)
                     else:
@@ -492,7 +520,9 @@ def _scan(src: _Source) -> Scan:
                 index = parse_record(MessageIndex.read, content)
                 assert isinstance(index, MessageIndex)
                 if last_chunk is not None:
-                    last_chunk.indexes[index.channel_id] = pos
+                    indexes = last_chunk.indexes
+                    assert isinstance(indexes, dict)  # (packed when its indexes end)
+                    indexes[index.channel_id] = pos
                     last_chunk.indexes_length += end - pos
                     _index_problems(last_chunk, index, last_messages)
             elif opcode == _MESSAGE:  # outside any chunk: an unchunked file
