@@ -52,7 +52,7 @@ from mcap.writer import Writer
 
 from vsqp_link.errors import RecorderError
 from vsqp_link.logs.cdr import ROUNDED
-from vsqp_link.logs.recorder import warning_event
+from vsqp_link.logs.events import warning_event
 
 __all__ = [
     "CheckReport",

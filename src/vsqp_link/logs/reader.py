@@ -19,9 +19,9 @@ from mcap.records import Channel, Metadata, Schema
 
 from vsqp_link.errors import RecorderError, VsqpLinkError
 from vsqp_link.logs.cdr import CdrLayout
+from vsqp_link.logs.events import warning_event
 from vsqp_link.logs.indexed import Batch, IndexedSummary, batches, read_summary
 from vsqp_link.logs.integrity import MAGIC, check, parse_record, quick_check, scan
-from vsqp_link.logs.recorder import warning_event
 
 __all__ = [
     "Decoders",

@@ -38,46 +38,28 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-import foxglove
 import numpy as np
-from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.kernels import load
 from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
+from vsqp_link.logs.events import LogLevel, warning_event
 from vsqp_link.logs.schemas import CDR_TOPICS, LOG_FORMAT, SCHEMAS, TOPICS
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 
 if TYPE_CHECKING:
+    import foxglove
+    import foxglove.mcap
+
     from vsqp_link.logs.live import LiveServer
 
 __all__ = ["LogLevel", "McapRecorder", "warning_event"]
 
 
-class LogLevel:
-    """``foxglove.LogLevel`` values."""
-
-    DEBUG, INFO, WARNING, ERROR, FATAL = 1, 2, 3, 4, 5
-
-
-_LEVEL_NAMES = {LogLevel.WARNING: "warning", LogLevel.ERROR: "error", LogLevel.FATAL: "fatal"}
 _WARNINGS_KEPT = 100
 _MARKERS_INDEXED = 100_000
 """Markers kept for the ``markers`` metadata record; a log with more has none."""
-
-
-def warning_event(log_time_ns: int, body: dict[str, Any]) -> dict[str, Any] | None:
-    """An event (a ``foxglove.Log`` body) of level warning and above, as ``logs info``
-    lists it: ``time_s``, ``level``, ``message``; None for one below."""
-    level = body.get("level")
-    if not isinstance(level, int) or level < LogLevel.WARNING:
-        return None
-    return {
-        "time_s": log_time_ns * 1e-9,
-        "level": _LEVEL_NAMES.get(level, str(level)),
-        "message": str(body.get("message", "")),
-    }
 
 
 class _WriteFailures(logging.Filter):
@@ -99,7 +81,6 @@ class _WriteFailures(logging.Filter):
 
 logging.getLogger("foxglove.log_sink_set").addFilter(_WriteFailures())
 
-_COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, None: None}
 
 _TS = '{"timestamp":{"sec":%d,"nsec":%d},'
 
@@ -228,8 +209,13 @@ class McapRecorder:
             ) from None
         if self.path.is_dir():
             raise RecorderError(f"cannot write log {self.path}: it is a folder")
+        # Foxglove's SDK, imported where a log is written (a reader needs none of it)
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        compressions = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, None: None}
         options = MCAPWriteOptions(
-            compression=_COMPRESSION[self.compression],
+            compression=compressions[self.compression],
             chunk_size=self.chunk_size,
             # compress on the writing thread: zstd's own threads would take the second
             # core from the loop and from a flight controller running beside it

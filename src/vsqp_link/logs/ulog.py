@@ -45,16 +45,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import foxglove
 import numpy as np
-from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe, airframe_to_toml
 from vsqp_link.analysis.steps import setpoint_steps
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
-from vsqp_link.logs.recorder import LogLevel, event_body, pose_text, warning_event
+from vsqp_link.logs.events import LogLevel, warning_event
+from vsqp_link.logs.recorder import event_body, pose_text
 from vsqp_link.logs.schemas import FLIGHT_TOPICS, SCHEMAS, TOPICS
 from vsqp_link.px4_params import LOG_PROFILE, px4_allocation
 
@@ -218,6 +217,10 @@ class _Writer:
         except OSError as exc:
             raise RecorderError(f"cannot write log {path}: {exc.strerror or exc}") from None
         self.path, self.n, self.messages = path, n, 0
+        import foxglove  # (here: `logs` commands on an MCAP need none of it)
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        self._foxglove = foxglove
         self._context = foxglove.Context()
         options = MCAPWriteOptions(
             compression=MCAPCompression.Zstd, compression_threads=0, compression_level=1
@@ -237,17 +240,17 @@ class _Writer:
         if channel is None:
             if topic in FLIGHT_TOPICS:
                 name = FLIGHT_TOPICS[topic]
-                schema = foxglove.Schema(
+                schema = self._foxglove.Schema(
                     name=name, encoding="ros2msg", data=definition(name, self.n).encode()
                 )
                 encoding = "cdr"
             else:
                 name = TOPICS[topic]
-                schema = foxglove.Schema(
+                schema = self._foxglove.Schema(
                     name=name, encoding="jsonschema", data=json.dumps(SCHEMAS[name]).encode()
                 )
                 encoding = "json"
-            channel = foxglove.Channel(
+            channel = self._foxglove.Channel(
                 topic, schema=schema, message_encoding=encoding, context=self._context
             )
             self._channels[topic] = channel
