@@ -29,6 +29,14 @@ def entry() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from vsqp_link.cli import main
 
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    sys.exit(main())
+    try:
+        # a Ctrl-C that came during the last of the import is handled when the handler
+        # changes, by the new one: its KeyboardInterrupt is caught here, not left to
+        # kill the interpreter (exit -2) before main() handles signals itself
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        code = main()
+    except KeyboardInterrupt:
+        os.write(2, b"vsqp-link: interrupted before it started: nothing was run\n")
+        code = 130
+    sys.exit(code)
