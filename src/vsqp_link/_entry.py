@@ -39,4 +39,24 @@ def entry() -> None:
     except KeyboardInterrupt:
         os.write(2, b"vsqp-link: interrupted before it started: nothing was run\n")
         code = 130
+    if code == 130:
+        _exit_interrupted()
     sys.exit(code)
+
+
+def _exit_interrupted() -> None:
+    """Exit with 130 after a Ctrl-C, whatever CPython noted of it. A KeyboardInterrupt
+    raised inside code run through ``eval`` of a string (the parser resolving the
+    commands' annotations, say) marks the interpreter as interrupted for good, even
+    when it is caught: at its exit the interpreter then kills itself with SIGINT
+    (exit -2, nothing said), though the command ended as it should. The exit hooks run
+    and the streams are flushed first: only the interpreter's own teardown is left out."""
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(130)
