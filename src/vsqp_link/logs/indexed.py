@@ -2,7 +2,7 @@
 channel's messages a chunk at a time, as numpy arrays of times and of bytes.
 
 The ``mcap`` library's reader keeps every chunk index of the summary as an object (a
-2 GB log has about 115,000 of them: 90 MB) and orders the messages of the chunks it
+2 GB log has 130,000 of them: about 100 MB) and orders the messages of the chunks it
 reads through a heap, message by message (most of an analysis's time). What the
 analysis needs is plainer: the chunks whose time range meets a window, and in each the
 messages of one channel, whose offsets and times the chunk's message index lists. This

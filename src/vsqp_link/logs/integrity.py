@@ -100,8 +100,8 @@ class Damage:
 
 class _Pairs(Mapping[int, int]):
     """A chunk's small map of channel id to a number (its messages, or its message
-    index's offset), packed once the chunk is read: a 2 GB log has 115,000 chunks, and
-    their two maps as dicts took 100 MB."""
+    index's offset), packed once the chunk is read: a 2 GB log has 130,000 chunks, and
+    as dicts their two maps took 57 MB more."""
 
     __slots__ = ("_data",)
     _ITEM = struct.Struct("<HQ")
@@ -122,7 +122,7 @@ class _Pairs(Mapping[int, int]):
         return len(self._data) // self._ITEM.size
 
 
-@dataclass(slots=True)  # (a 2 GB log has 115,000 of them)
+@dataclass(slots=True)  # (a 2 GB log has 130,000 of them)
 class _GoodChunk:
     offset: int
     length: int  # of the whole record
