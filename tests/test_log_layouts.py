@@ -563,3 +563,22 @@ def test_every_command_reads_in_memory_that_does_not_grow_with_the_log(tmp_path)
             peaks.append(peak * 1024)
         # a quarter of what holding the larger file's extra bytes once would take
         assert peaks[1] - peaks[0] < growth / 4, (command, peaks, growth)
+
+
+def test_export_of_a_topic_with_two_channels_takes_the_first(tmp_path):
+    """Another tool's log may give a topic two channels: export writes the first one's
+    messages (the lower channel id), not a KeyError."""
+    path = tmp_path / "two.mcap"
+    with open(path, "wb") as g:
+        writer = Writer(g)
+        writer.start("", "another tool")
+        first = writer.register_channel("/x", "json", 0)
+        second = writer.register_channel("/x", "json", 0)
+        for i in range(3):
+            writer.add_message(first, i, json.dumps({"n": i}).encode(), i)
+            writer.add_message(second, i, json.dumps({"m": i}).encode(), i)
+        writer.finish()
+    code, _, err = _run("logs", "export", str(path), "-o", str(tmp_path / "csv"))
+    assert code == 0, err
+    with open(tmp_path / "csv" / "x.csv", newline="") as f:
+        assert list(csv.reader(f)) == [["log_time_ns", "n"], ["0", "0"], ["1", "1"], ["2", "2"]]

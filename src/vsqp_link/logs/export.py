@@ -212,7 +212,7 @@ def _batches(path: Path, channels: dict[int, _Channel]) -> Iterator[tuple[_Chann
     """Each exported channel's messages in log-time order, a run of chunks at a time,
     one channel after the other (each goes to files of its own)."""
     with open_indexed(path) as log:
-        found = {c.id: c for c, _ in log.channels().values()}
+        found = {c.id: c for c, _ in log.channels_by_id()}  # (a topic may have two)
         for cid, ch in channels.items():
             for batch in log.batches(found[cid]):
                 yield ch, batch
