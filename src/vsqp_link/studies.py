@@ -10,7 +10,7 @@ Both run the same loop as ``vsqp-link hil``, without a log.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,8 +18,9 @@ import numpy as np
 from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.analysis.montecarlo import (
     MonteCarloSummary,
+    beliefs,
+    draw_factors,
     parse_parameters,
-    sample_beliefs,
     summarize,
 )
 from vsqp_link.control import (
@@ -37,10 +38,12 @@ from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.trace import Trace
 from vsqp_link.plans import builtin_timeline
 from vsqp_link.timeline import Step, Timeline
+from vsqp_link.workers import run, split
 
 __all__ = [
     "FilteringRow",
     "MonteCarloRun",
+    "SATURATION_LAWS",
     "monte_carlo",
     "SaturationResult",
     "attainable_output",
@@ -89,26 +92,37 @@ def filtering_study(
     airframe: Airframe,
     cutoffs_hz: Iterable[float | None] = (5.0, 10.0, 20.0, 50.0),
     forms: Iterable[FilterForm] = (FilterForm.SYNCHRONOUS, FilterForm.COMPLEMENTARY),
-    **law: object,
+    laws: Sequence[Mapping[str, object]] = ({},),
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
 ) -> list[FilteringRow]:
     """ANDI/INDI a_z peak on a unit yaw-acceleration step, perfect sensors, inner loop only.
 
-    ``law`` overrides other :class:`LawConfig` fields (e.g. ``andi_gain``).
+    A row per law of ``laws`` (overrides of other :class:`LawConfig` fields, e.g.
+    ``{"andi_gain": ActuatorGain.FIXED}``), form and cut-off, in that order. The rows
+    fly on ``workers`` processes; ``progress`` is told of each row done.
     """
-    rows = []
-    for form in forms:
-        for cutoff in cutoffs_hz:
-            pipe = PipelineConfig(form=FilterForm(form), cutoff_hz=cutoff)
-            peaks = {}
-            for kind in (ControllerKind.INDI, ControllerKind.ANDI):
-                cfg = ControllerConfig(LawConfig(kind=kind, pipeline=pipe, **law), INNER_ONLY)  # type: ignore[arg-type]
-                peaks[kind], _ = fly(airframe, cfg, UNIT_YAW_STEP)
-            rows.append(
-                FilteringRow(
-                    form.value, cutoff, peaks[ControllerKind.INDI], peaks[ControllerKind.ANDI]
-                )
-            )
-    return rows
+    pieces = [
+        (airframe, FilterForm(form), cutoff, dict(law))
+        for law in laws
+        for form in forms
+        for cutoff in cutoffs_hz
+    ]
+    return run(_filtering_row, pieces, workers, progress)
+
+
+def _filtering_row(
+    piece: tuple[Airframe, FilterForm, float | None, dict[str, object]],
+    count: Callable[[int], None],
+) -> FilteringRow:
+    airframe, form, cutoff, law = piece
+    pipe = PipelineConfig(form=form, cutoff_hz=cutoff)
+    peaks = {}
+    for kind in (ControllerKind.INDI, ControllerKind.ANDI):
+        cfg = ControllerConfig(LawConfig(kind=kind, pipeline=pipe, **law), INNER_ONLY)  # type: ignore[arg-type]
+        peaks[kind], _ = fly(airframe, cfg, UNIT_YAW_STEP)
+    count(1)
+    return FilteringRow(form.value, cutoff, peaks[ControllerKind.INDI], peaks[ControllerKind.ANDI])
 
 
 @dataclass(frozen=True)
@@ -161,29 +175,59 @@ def attainable_output(airframe: Airframe, axis: int, sign: float) -> float:
     return float(F_u[axis] @ result.x - airframe.hover_outputs[axis])
 
 
-def saturation_study(airframe: Airframe, sequence: Timeline | None = None) -> SaturationResult:
-    """Fly the large yaw step with WLS allocation (a_z weighted above yaw)."""
+SATURATION_LAWS = (ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI)
+
+
+def saturation_study(
+    airframe: Airframe,
+    sequence: Timeline | None = None,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> SaturationResult:
+    """Fly the large yaw step with WLS allocation (a_z weighted above yaw), each law of
+    :data:`SATURATION_LAWS` on one of ``workers`` processes; ``progress`` is told of
+    each law done."""
     sequence = sequence or builtin_timeline("yaw-step-large")
     step = sequence.steps[0]
     axis = OUTPUTS.index(step.axis)
     sign = float(np.sign(step.amplitude))
     attainable = attainable_output(airframe, axis, sign)
     target = ATTAIN_FRACTION * min(abs(step.amplitude), abs(attainable))
-    errors, saturated, attained = {}, {}, {}
-    for kind in (ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI):
-        trace = Trace()
-        cfg = ControllerConfig(LawConfig(kind=kind, allocation=Allocation.WLS))
-        fly(airframe, cfg, sequence, trace)
-        t, y = trace.window("outputs", step.start_s, step.end_s)
-        _, yd = trace.window("y_desired", step.start_s, step.end_s)
-        _, cmd = trace.window("command", step.start_s, step.end_s)
-        errors[kind.value] = float(np.abs(y[:, 0, 0] - yd[:, 0, 0]).max())
-        step_from_hover = y[:, 0, axis] - airframe.hover_outputs[axis]
-        reached = np.nonzero(sign * step_from_hover >= target)[0]
-        attained[kind.value] = float(t[reached[0]] - step.start_s) if len(reached) else None
-        at_limit = (cmd <= airframe.u_min + 1e-6) | (cmd >= airframe.u_max - 1e-6)
-        saturated[kind.value] = float(at_limit.any(axis=-1).mean())
-    return SaturationResult(step.amplitude, attainable, errors, attained, saturated)
+    pieces = [(airframe, sequence, kind, target) for kind in SATURATION_LAWS]
+    figures = dict(
+        zip(SATURATION_LAWS, run(_saturation_flight, pieces, workers, progress), strict=True)
+    )
+    return SaturationResult(
+        step.amplitude,
+        attainable,
+        max_az_error={k.value: f[0] for k, f in figures.items()},
+        time_to_attain_s={k.value: f[1] for k, f in figures.items()},
+        saturated_fraction={k.value: f[2] for k, f in figures.items()},
+    )
+
+
+def _saturation_flight(
+    piece: tuple[Airframe, Timeline, ControllerKind, float], count: Callable[[int], None]
+) -> tuple[float, float | None, float]:
+    """One law of :func:`saturation_study`: its largest |a_z error|, its time to
+    attain ``target`` (None: never), its share of ticks with a motor at a limit."""
+    airframe, sequence, kind, target = piece
+    step = sequence.steps[0]
+    axis = OUTPUTS.index(step.axis)
+    sign = float(np.sign(step.amplitude))
+    trace = Trace()
+    cfg = ControllerConfig(LawConfig(kind=kind, allocation=Allocation.WLS))
+    fly(airframe, cfg, sequence, trace)
+    t, y = trace.window("outputs", step.start_s, step.end_s)
+    _, yd = trace.window("y_desired", step.start_s, step.end_s)
+    _, cmd = trace.window("command", step.start_s, step.end_s)
+    error = float(np.abs(y[:, 0, 0] - yd[:, 0, 0]).max())
+    step_from_hover = y[:, 0, axis] - airframe.hover_outputs[axis]
+    reached = np.nonzero(sign * step_from_hover >= target)[0]
+    attained = float(t[reached[0]] - step.start_s) if len(reached) else None
+    at_limit = (cmd <= airframe.u_min + 1e-6) | (cmd >= airframe.u_max - 1e-6)
+    count(1)
+    return error, attained, float(at_limit.any(axis=-1).mean())
 
 
 @dataclass(frozen=True)
@@ -197,10 +241,18 @@ class MonteCarloRun:
     andi_az: np.ndarray  # (T, n)
 
 
-MONTE_CARLO_BYTES_PER_REALISATION = 40_000
-"""Memory a realisation of :func:`monte_carlo` takes at most: its beliefs and the law's
-constants, the plant's and the law's state, its a_z over the step and its step result
-(measured: 30 kB each, peak resident memory at 2,000 and 8,000 realisations)."""
+MONTE_CARLO_BYTES_PER_REALISATION = 5_000
+"""Memory a realisation of :func:`monte_carlo` keeps at most: its draws, its a_z over
+the step and its step result; a batch's arrays are :data:`MONTE_CARLO_LANES`
+realisations' at a time (measured: 4.4 kB each, peak resident memory at 10,000 and
+40,000 realisations on one worker)."""
+
+
+MONTE_CARLO_LANES = 1000
+"""Realisations flown as one batch at most. A tick's arrays of 1,000 vehicles stay in
+the caches, and a worker's first batch faults in fewer fresh pages: 10,000
+realisations on one worker took 1.43 s in one batch and 1.26 s in ten, on two workers
+0.69 s (measured, ``vsqp_link.bench.loop.montecarlo_workers``)."""
 
 
 def monte_carlo_memory_bytes(n: int) -> int:
@@ -215,53 +267,73 @@ def monte_carlo(
     n: int = 500,
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
+    workers: int = 1,
 ) -> MonteCarloRun:
     """Yaw step (Fig. 8): INDI, nominal ANDI, and ``n`` ANDI with perturbed inversions.
 
     The plant keeps the true parameters; each realisation's ANDI inverts perturbed ones
-    (its actuator model and estimator keep the true ones, as in the paper). The ``n``
-    realisations fly as one batch through the same bridge, plant and law code as a
-    single vehicle. Perfect sensors, inner loop only, default pipeline.
+    (its actuator model and estimator keep the true ones, as in the paper). The
+    realisations fly in batches, one a worker, through the same bridge, plant and law
+    code as a single vehicle: a vehicle of a batch flies alone, so the figures do not
+    depend on ``workers``. Perfect sensors, inner loop only, default pipeline.
+    ``progress`` counts realisation-ticks: ``n`` times the step's ticks in all.
     """
     parsed = parse_parameters(airframe, parameters)
-    beliefs = sample_beliefs(airframe, parsed, uncertainty, n, np.random.default_rng(seed))
-    sequence = UNIT_YAW_STEP
-    step = sequence.steps[0]
-
-    def az(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
-        t, y = trace.window("outputs", step.start_s, step.end_s)
-        return t - t[0], y[:, :, 0] - y[:1, :, 0]
-
-    traces = {}
-    peaks = {}
-    for kind in (ControllerKind.INDI, ControllerKind.ANDI):
-        trace = Trace()
-        cfg = ControllerConfig(LawConfig(kind=kind), INNER_ONLY)
-        peaks[kind], _ = fly(airframe, cfg, sequence, trace)
-        traces[kind] = trace
-    # as in the paper, the perturbed values enter ANDI's inversion only
-    law = LawConfig(
-        kind=ControllerKind.ANDI,
-        inversion_eps_u=beliefs.eps_u,
-        inversion_F_u=beliefs.F_u,
-        inversion_F_udot=beliefs.F_udot,
+    factors = draw_factors(parsed, uncertainty, n, np.random.default_rng(seed))
+    # the two nominal flights first: they are short, and the batches end together
+    pieces: list[_MonteCarloPiece] = [
+        (airframe, None, ControllerKind.INDI),
+        (airframe, None, ControllerKind.ANDI),
+    ]
+    per_worker = -(-n // (MONTE_CARLO_LANES * workers))  # batches a worker flies
+    pieces += [(airframe, parsed, factors[rows]) for rows in split(n, per_worker * workers)]
+    (indi_peak, t, indi), (nominal_peak, _, nominal), *batches = run(
+        _fly_monte_carlo_piece, pieces, workers, progress
     )
-    batch_trace = Trace(fields=("outputs",))  # a_z over the step is all the envelope needs
-    bridge = Bridge(airframe, sinks=[batch_trace], batch=n)
-    fc = LoopbackFlightController(
-        airframe, {ControllerKind.ANDI: ControllerConfig(law, INNER_ONLY)}
-    )
-    outcome = bridge.fly(fc, ControllerKind.ANDI, sequence, progress=progress)
-    batch_peaks = np.array([s.peak_az for s in outcome.steps])
+    batch_peaks = np.concatenate([peaks for peaks, _, _ in batches])
     summary = summarize(
-        parameters,
-        uncertainty,
-        seed,
-        peaks[ControllerKind.INDI],
-        peaks[ControllerKind.ANDI],
-        batch_peaks,
+        parameters, uncertainty, seed, float(indi_peak[0]), float(nominal_peak[0]), batch_peaks
     )
-    t, indi = az(traces[ControllerKind.INDI])
-    _, nominal = az(traces[ControllerKind.ANDI])
-    _, batch = az(batch_trace)
+    batch = np.concatenate([az for _, _, az in batches], axis=1)
     return MonteCarloRun(summary, t, indi[:, 0], nominal[:, 0], batch)
+
+
+_MonteCarloPiece = tuple[
+    Airframe, "list[tuple[str, np.ndarray]] | None", "np.ndarray | ControllerKind"
+]
+
+
+def _fly_monte_carlo_piece(
+    piece: _MonteCarloPiece, count: Callable[[int], None]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One piece of :func:`monte_carlo`: the batch of realisations of the rows of
+    multipliers given, or one nominal law (``(airframe, None, kind)``). Its step's
+    signed a_z peaks, and the time and a_z over the step, ``(T,)`` and ``(T, B)``."""
+    airframe, parsed, what = piece
+    step = UNIT_YAW_STEP.steps[0]
+    if isinstance(what, ControllerKind):
+        law, batch = LawConfig(kind=what), 1
+        trace = Trace()
+    else:
+        assert parsed is not None
+        # as in the paper, the perturbed values enter ANDI's inversion only
+        believed = beliefs(airframe, parsed, what)
+        law = LawConfig(
+            kind=ControllerKind.ANDI,
+            inversion_eps_u=believed.eps_u,
+            inversion_F_u=believed.F_u,
+            inversion_F_udot=believed.F_udot,
+        )
+        batch = len(what)
+        trace = Trace(fields=("outputs",))  # a_z over the step is all the envelope needs
+    bridge = Bridge(airframe, sinks=[trace], batch=batch)
+    fc = LoopbackFlightController(airframe, {law.kind: ControllerConfig(law, INNER_ONLY)})
+    outcome = bridge.fly(
+        fc,
+        law.kind,
+        UNIT_YAW_STEP,
+        progress=None if batch == 1 else (lambda k: count(k * batch)),
+    )
+    t, y = trace.window("outputs", step.start_s, step.end_s)
+    peaks = np.array([s.peak_az for s in outcome.steps])
+    return peaks, t - t[0], y[:, :, 0] - y[:1, :, 0]

@@ -19,6 +19,7 @@ Frequency responses are shaped (outputs, inputs, frequencies), as python-control
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -28,6 +29,7 @@ from vsqp_link.airframe import OUTPUTS, Airframe, acting, slowest_acting
 from vsqp_link.control.laws import ActuatorGain, ControllerKind, LawConfig
 from vsqp_link.control.pipeline import FilterForm
 from vsqp_link.errors import ConfigError
+from vsqp_link.workers import run, split
 
 __all__ = [
     "DECOUPLED",
@@ -484,12 +486,26 @@ def coupling_report(
     return CouplingReport(airframe.name, discrete, rate, tuple(peaks), tuple(bands), loops)
 
 
-def heterogeneity_sweep(airframe: Airframe, ratios: np.ndarray) -> list[tuple[float, Peak]]:
+def heterogeneity_sweep(
+    airframe: Airframe,
+    ratios: np.ndarray,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> list[tuple[float, Peak]]:
     """The strongest INDI coupling as the fast motors get faster, ``e2 = ratio e1``.
 
     The slowest motors keep their corner frequency; every faster motor is set to
-    ``ratio`` times it (continuous analysis).
+    ``ratio`` times it (continuous analysis). The ratios are shared among ``workers``
+    processes; ``progress`` is told of each ratio done.
     """
+    pieces = [(airframe, ratios[rows]) for rows in split(len(ratios), workers)]
+    return [row for rows in run(_sweep_piece, pieces, workers, progress) for row in rows]
+
+
+def _sweep_piece(
+    piece: tuple[Airframe, np.ndarray], count: Callable[[int], None]
+) -> list[tuple[float, Peak]]:
+    airframe, ratios = piece
     e = airframe.eps_u
     slow = e == e.min()
     out = []
@@ -498,4 +514,5 @@ def heterogeneity_sweep(airframe: Airframe, ratios: np.ndarray) -> list[tuple[fl
         loop = continuous_loop(swept, ControllerKind.INDI)
         best = max(off_diagonal_peaks(swept, loop), key=lambda p: p.magnitude)
         out.append((float(ratio), best))
+        count(1)
     return out

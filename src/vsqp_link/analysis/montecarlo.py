@@ -20,7 +20,15 @@ import numpy as np
 from vsqp_link.airframe import Airframe
 from vsqp_link.errors import ConfigError
 
-__all__ = ["Beliefs", "MonteCarloSummary", "parse_parameters", "sample_beliefs", "summarize"]
+__all__ = [
+    "Beliefs",
+    "MonteCarloSummary",
+    "beliefs",
+    "draw_factors",
+    "parse_parameters",
+    "sample_beliefs",
+    "summarize",
+]
 
 _FIELDS = {
     "e": "corner_frequency_rad_s",
@@ -66,18 +74,25 @@ class Beliefs:
     factors: np.ndarray  # (n, parameters): the multipliers drawn
 
 
-def sample_beliefs(
-    airframe: Airframe,
+def draw_factors(
     parameters: list[tuple[str, np.ndarray]],
     uncertainty: float,
     n: int,
     rng: np.random.Generator,
-) -> Beliefs:
+) -> np.ndarray:
+    """The multipliers of ``n`` realisations, ``(n, parameters)``: uniform in
+    ``1 +/- uncertainty``, row after row from ``rng``."""
     if not 0 < uncertainty < 1:
         raise ConfigError(f"--uncertainty must be in (0, 1), got {uncertainty}")
     if n < 1:
         raise ConfigError(f"--n must be at least 1, got {n}")
-    factors = 1.0 + rng.uniform(-uncertainty, uncertainty, size=(n, len(parameters)))
+    return 1.0 + rng.uniform(-uncertainty, uncertainty, size=(n, len(parameters)))
+
+
+def beliefs(
+    airframe: Airframe, parameters: list[tuple[str, np.ndarray]], factors: np.ndarray
+) -> Beliefs:
+    """What a controller believes of ``airframe`` with each row of ``factors`` applied."""
     eps, F_u, F_udot = [], [], []
     for row in factors:
         motors = list(airframe.motors)
@@ -89,6 +104,17 @@ def sample_beliefs(
         F_u.append(believed.F_u)
         F_udot.append(believed.F_udot)
     return Beliefs(np.array(eps), np.array(F_u), np.array(F_udot), factors)
+
+
+def sample_beliefs(
+    airframe: Airframe,
+    parameters: list[tuple[str, np.ndarray]],
+    uncertainty: float,
+    n: int,
+    rng: np.random.Generator,
+) -> Beliefs:
+    """:func:`beliefs` of ``n`` realisations drawn by :func:`draw_factors`."""
+    return beliefs(airframe, parameters, draw_factors(parameters, uncertainty, n, rng))
 
 
 @dataclass(frozen=True)

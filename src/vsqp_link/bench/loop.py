@@ -314,6 +314,42 @@ def batch_throughput(n: int = 1000, repeats: int = 5, single_flights: int = 10) 
     }
 
 
+def montecarlo_workers(n: int = 10_000, repeats: int = 5) -> dict[str, float]:
+    """``n`` Monte Carlo realisations on one worker and on every core, ``repeats``
+    passes interleaved (the analysis alone, in this process: a command adds its
+    interpreter's start). ``montecarlo_workers_identical`` is 1 if every pass gave the
+    same figures and envelope as the first."""
+    from vsqp_link.studies import monte_carlo
+    from vsqp_link.workers import available
+
+    airframe = default_airframe()
+    cores = available()
+    monte_carlo(airframe, ["e2"], n=100)  # warm up: the filter design, first allocations
+    times: dict[int, list[float]] = {1: [], cores: []}
+    first = None
+    same = True
+    for _ in range(repeats):
+        for workers in (1, cores):
+            t0 = time.perf_counter()
+            run = monte_carlo(airframe, ["e2"], 0.25, n, seed=0, workers=workers)
+            times[workers].append(time.perf_counter() - t0)
+            if first is None:
+                first = run
+            same = (
+                same and run.summary == first.summary and np.array_equal(run.andi_az, first.andi_az)
+            )
+    return {
+        **spread(f"montecarlo_{n // 1000}k_1_worker_s", times[1]),
+        **spread(f"montecarlo_{n // 1000}k_workers_s", times[cores]),
+        **spread(
+            "montecarlo_workers_speedup",
+            [a / b for a, b in zip(times[1], times[cores], strict=True)],
+        ),
+        "montecarlo_workers": float(cores),
+        "montecarlo_workers_identical": float(same),
+    }
+
+
 def paper_log() -> dict[str, float]:
     """``vsqp-link hil -s paper --noise`` as a user runs it (its own process): the wall
     time, and the log's size per simulated minute."""
@@ -444,6 +480,7 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
     results.update(_with_and_without_live())
     results.update(recording_floor())
     results.update(batch_throughput())
+    results.update(montecarlo_workers())
     results.update(paper_log())
     results.update(coupling_time())
     return results

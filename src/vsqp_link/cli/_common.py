@@ -493,8 +493,12 @@ class _DescriptionColumn(ProgressColumn):
         return Text(shown(task.description))
 
 
-def _progress(quiet: bool) -> Progress:
-    """A progress bar on stderr, shown only on a terminal and not with --json."""
+def _progress(quiet: bool, thread: bool = True) -> Progress:
+    """A progress bar on stderr, shown only on a terminal and not with --json.
+
+    ``thread=False``: the bar is drawn by :func:`_advancing` alone, not by a thread of
+    its own; work shared with forked workers (``vsqp_link.workers``) asks for it.
+    """
     return Progress(
         _DescriptionColumn(),
         BarColumn(),
@@ -503,7 +507,44 @@ def _progress(quiet: bool) -> Progress:
         console=err,
         transient=True,
         disable=quiet or not err.is_terminal,
+        auto_refresh=thread,
     )
+
+
+def _advancing(bar: Progress, description: str, total: int) -> Callable[[int], None]:
+    """A task of ``total`` on ``bar``, and the callback that advances it and draws it."""
+    task = bar.add_task(description, total=total)
+
+    def advance(k: int) -> None:
+        bar.advance(task, k)
+        bar.refresh()
+
+    return advance
+
+
+def _check_workers(value: int | None) -> int | None:
+    if value is not None and value < 1:
+        raise typer.BadParameter(f"must be at least 1, got {value}")
+    return value
+
+
+_WorkersOption = Annotated[
+    int | None,
+    typer.Option(
+        "--workers",
+        "-j",
+        help="Processes to share the work (default: every core this process may use).",
+        callback=_check_workers,
+        show_default=False,
+    ),
+]
+
+
+def _workers(value: int | None) -> int:
+    """The ``--workers`` given, or every core."""
+    from vsqp_link.workers import available
+
+    return available() if value is None else value
 
 
 def _print_table(title: str, headers: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:

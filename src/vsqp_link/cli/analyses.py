@@ -18,6 +18,7 @@ from vsqp_link.airframe import (
 )
 from vsqp_link.cli._common import (
     _RATE_HZ,
+    _advancing,
     _airframe,
     _cutoff,
     _fail,
@@ -29,6 +30,8 @@ from vsqp_link.cli._common import (
     _progress,
     _save_figure,
     _with_rate,
+    _workers,
+    _WorkersOption,
     app,
     err,
     out,
@@ -48,14 +51,27 @@ def study_filtering(
     cutoffs: Annotated[
         str, typer.Option(help="Comma-separated cut-offs [Hz]; 'none' = off.")
     ] = "5,10,20,50,none",
+    workers: _WorkersOption = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """ANDI/INDI a_z peak on a unit yaw step, per filter form, cut-off and ANDI gain."""
+    from vsqp_link.control import FilterForm
     from vsqp_link.studies import filtering_study
 
     af, _ = _airframe(airframe)
     cuts = [_cutoff(c.strip()) for c in cutoffs.split(",")]
-    rows = [(gain, r) for gain in ActuatorGain for r in filtering_study(af, cuts, andi_gain=gain)]
+    forms = tuple(FilterForm)
+    gains = [gain for gain in ActuatorGain for _ in forms for _ in cuts]
+    with _progress(quiet=as_json, thread=False) as bar:
+        found = filtering_study(
+            af,
+            cuts,
+            forms,
+            laws=[{"andi_gain": gain} for gain in ActuatorGain],
+            workers=_workers(workers),
+            progress=_advancing(bar, "filter forms and cut-offs", len(gains)),
+        )
+    rows = list(zip(gains, found, strict=True))
     if as_json:
         print(
             json.dumps(
@@ -97,15 +113,22 @@ def study_saturation(
     amplitude: Annotated[
         float, typer.Option(help="Yaw step \\[rad/s^2].", callback=_in_range(-1e3, 1e3))
     ] = 2.5,
+    workers: _WorkersOption = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """A yaw step that saturates the fast motors, WLS allocation weighted to a_z."""
-    from vsqp_link.studies import ATTAIN_FRACTION, saturation_study
+    from vsqp_link.studies import ATTAIN_FRACTION, SATURATION_LAWS, saturation_study
     from vsqp_link.timeline import Step, Timeline
 
     af, _ = _airframe(airframe)
     seq = Timeline("yaw-step-saturating", 3.0, (Step("r_dot", amplitude, 1.0, 0.5),))
-    r = saturation_study(af, seq)
+    with _progress(quiet=as_json, thread=False) as bar:
+        r = saturation_study(
+            af,
+            seq,
+            workers=_workers(workers),
+            progress=_advancing(bar, "laws", len(SATURATION_LAWS)),
+        )
     if as_json:
         print(
             json.dumps(
@@ -169,6 +192,7 @@ def coupling(
     sweep: Annotated[
         str | None, typer.Option(help="Strongest INDI coupling over e2/e1=LO:HI[:POINTS].")
     ] = None,
+    workers: _WorkersOption = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Closed-loop coupling of INDI, ANDI and LL-INDI, predicted from the airframe."""
@@ -191,7 +215,11 @@ def coupling(
         except OSError as exc:
             raise ConfigError(f"--plot {plot}: cannot make it: {exc.strerror}") from None
     if sweep is not None:
-        rows = heterogeneity_sweep(af, _parse_sweep(sweep))
+        ratios = _parse_sweep(sweep)
+        with _progress(quiet=as_json, thread=False) as bar:
+            rows = heterogeneity_sweep(
+                af, ratios, _workers(workers), _advancing(bar, "e2/e1 ratios", len(ratios))
+            )
         if plot is not None:
             fig = plots.sweep(rows, f"{af.name}: strongest INDI coupling")
             err.print(f"figure written to {_save_figure(fig, plot / 'sweep.png', 110)}")
@@ -307,6 +335,7 @@ def montecarlo(
     seed: Annotated[int, typer.Option(min=0, help="Seed of the draws.")] = 0,
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
     plot: Annotated[Path | None, typer.Option(help="Envelope figure (PNG), like Fig. 8.")] = None,
+    workers: _WorkersOption = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """ANDI with an uncertain actuator model inverted: yaw step, a_z peaks (Fig. 8)."""
@@ -318,9 +347,9 @@ def montecarlo(
     total = int(round(UNIT_YAW_STEP.duration_s * af.control_rate_hz))
     if plot is not None:
         _figure_path(plot, "--plot", [airframe])  # before the realisations, not after
-    with _progress(quiet=as_json) as bar:
-        task = bar.add_task(f"{n} realisations", total=total)
-        run = monte_carlo(af, names, uncertainty, n, seed, lambda k: bar.advance(task, k))
+    with _progress(quiet=as_json, thread=False) as bar:
+        advance = _advancing(bar, f"{n} realisations", total * n)
+        run = monte_carlo(af, names, uncertainty, n, seed, advance, _workers(workers))
     s = run.summary
     if plot is not None:
         from vsqp_link.analysis import plots  # matplotlib only when plotting

@@ -1,0 +1,146 @@
+"""Independent pieces of one analysis on every core, with one progress count.
+
+:func:`run` maps a module-level function over a list of pieces in worker processes and
+returns the results in the pieces' order. A piece is handed its own progress callback;
+what the workers count reaches the caller's ``progress`` in the calling process, so one
+bar covers the whole sweep. With one worker (or one piece) the pieces run here, in
+order, through the same function: the results of any number of workers are those of
+one, as long as a piece's result depends on the piece alone (the analyses draw their
+random values in the caller, before the split).
+
+Workers are forked on Linux (the caller's modules are loaded already: no second
+second of imports) and spawned elsewhere. A fork is made before any thread of the
+caller's may hold a lock, so the caller's progress display must not run a thread of
+its own (``cli._common._progress(..., thread=False)``). Ctrl-C stops the workers (they
+ignore SIGINT themselves) and is raised here.
+"""
+
+from __future__ import annotations
+
+import gc
+import multiprocessing
+import os
+import signal
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection, wait
+from typing import TYPE_CHECKING, TypeVar
+
+if TYPE_CHECKING:  # (no ForkContext on Windows)
+    from multiprocessing.context import ForkContext, SpawnContext
+
+__all__ = ["available", "run", "split"]
+
+T = TypeVar("T")
+P = TypeVar("P")
+
+Progress = Callable[[int], None]
+
+
+def available() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def split(n: int, parts: int) -> list[range]:
+    """``range(n)`` in ``parts`` consecutive ranges as equal as they come (none empty)."""
+    parts = max(1, min(parts, n))
+    bounds = [n * k // parts for k in range(parts + 1)]
+    return [range(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def _serve(fn: Callable[[P, Progress], T], pieces: list[tuple[int, P]], conn: Connection) -> None:
+    """A worker: each of its pieces, in order; counts and results go back on ``conn``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller stops the workers
+    _mask_ctrl_c(signal.SIG_UNBLOCK)
+    try:
+        for index, piece in pieces:
+            conn.send(("result", index, fn(piece, lambda k: conn.send(("count", k)))))
+    except BaseException as exc:  # the caller raises it
+        where = traceback.format_exc()
+        try:
+            conn.send(("error", exc, where))
+        except Exception:  # an exception that does not pickle
+            conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}"), where))
+    finally:
+        conn.close()
+
+
+def _mask_ctrl_c(how: int) -> None:
+    """Hold back (or let through) SIGINT: a Ctrl-C to the terminal's process group
+    between a fork and the worker's ignoring it would end the worker in a traceback."""
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(how, {signal.SIGINT})
+
+
+def run(
+    fn: Callable[[P, Progress], T],
+    pieces: Sequence[P],
+    workers: int,
+    progress: Progress | None = None,
+) -> list[T]:
+    """``[fn(piece, count) for piece in pieces]``, on up to ``workers`` processes.
+
+    Piece ``i`` goes to worker ``i % workers``, so pieces of equal work share the
+    workers equally. ``fn`` must be a module-level function and the results picklable
+    (and the pieces, where workers are spawned); ``count(k)`` adds ``k`` to the
+    caller's ``progress``. A worker's exception is raised here, the others stopped.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    report: Progress = progress if progress is not None else (lambda k: None)
+    if workers == 1 or len(pieces) <= 1:
+        return [fn(piece, report) for piece in pieces]
+    ctx: ForkContext | SpawnContext
+    if sys.platform == "linux":
+        ctx = multiprocessing.get_context("fork")
+    else:
+        ctx = multiprocessing.get_context("spawn")
+    n = min(workers, len(pieces))
+    numbered = list(enumerate(pieces))
+    processes, links = [], []
+    results: dict[int, T] = {}
+    gc.freeze()  # a worker's collections leave the caller's objects (and pages) alone
+    try:
+        for w in range(n):
+            receive, send = ctx.Pipe(duplex=False)
+            process = ctx.Process(target=_serve, args=(fn, numbered[w::n], send), daemon=True)
+            _mask_ctrl_c(signal.SIG_BLOCK)
+            try:
+                process.start()
+            finally:
+                _mask_ctrl_c(signal.SIG_UNBLOCK)  # a Ctrl-C held back is raised here
+            send.close()
+            processes.append(process)
+            links.append(receive)
+        while links:
+            for conn in wait(links):
+                assert isinstance(conn, Connection)
+                try:
+                    message = conn.recv()
+                except EOFError:  # the worker is done (or died: its pieces are missing)
+                    links.remove(conn)
+                    continue
+                if message[0] == "count":
+                    report(message[1])
+                elif message[0] == "result":
+                    results[message[1]] = message[2]
+                else:
+                    exc = message[1]
+                    exc.add_note(f"raised in a worker process:\n{message[2]}")
+                    raise exc
+        missing = len(pieces) - len(results)
+        if missing:
+            codes = [p.exitcode for p in processes]
+            raise RuntimeError(f"{missing} of {len(pieces)} pieces lost: worker exit codes {codes}")
+        return [results[i] for i in range(len(pieces))]
+    finally:
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+            process.join()
+        gc.unfreeze()

@@ -1,0 +1,173 @@
+"""Sweeps on every core: the same results as one worker, one progress count, errors
+raised where the sweep was asked for."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from vsqp_link import studies
+from vsqp_link.analysis.coupling import heterogeneity_sweep
+from vsqp_link.cli import main
+from vsqp_link.errors import ConfigError
+from vsqp_link.studies import filtering_study, monte_carlo
+from vsqp_link.workers import run, split
+
+
+def _square(piece: int, count) -> tuple[int, int]:
+    count(piece)
+    return piece, os.getpid()
+
+
+def _fails_on_three(piece: int, count) -> int:
+    if piece == 3:
+        raise ConfigError(f"piece {piece} is bad")
+    return piece
+
+
+def _slow(piece: float, count) -> float:
+    time.sleep(piece)
+    return piece
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 10])
+@pytest.mark.parametrize("parts", [1, 2, 3, 4, 20])
+def test_split_covers_the_range_once_in_order_nearly_equally(n, parts):
+    ranges = split(n, parts)
+    assert [i for r in ranges for i in r] == list(range(n))
+    sizes = [len(r) for r in ranges]
+    assert min(sizes) >= 1 and max(sizes) - min(sizes) <= 1
+    assert len(ranges) == min(n, parts)
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_results_come_back_in_order_and_every_count_reaches_the_caller(workers):
+    counted: list[int] = []
+    pieces = list(range(1, 9))
+    results = run(_square, pieces, workers, counted.append)
+    assert [r for r, _ in results] == pieces
+    assert sorted(counted) == pieces
+    pids = {pid for _, pid in results}
+    if workers == 1:
+        assert pids == {os.getpid()}  # one worker: here, no process
+    else:
+        assert os.getpid() not in pids and len(pids) == workers
+
+
+def test_a_workers_error_is_raised_in_the_caller_with_its_message():
+    with pytest.raises(ConfigError, match="piece 3 is bad") as info:
+        run(_fails_on_three, [1, 2, 3, 4], 2)
+    assert any("worker process" in note for note in info.value.__notes__)
+
+
+def test_no_worker_outlives_the_sweep():
+    before = set(_children())
+    run(_square, list(range(6)), 3)
+    assert set(_children()) <= before
+
+
+def _children() -> list[int]:
+    path = f"/proc/{os.getpid()}/task/{os.getpid()}/children"
+    with open(path) as f:
+        return [int(p) for p in f.read().split()]
+
+
+def test_monte_carlo_on_any_number_of_workers_and_batches_is_one_batchs(vsqp, monkeypatch):
+    one = monte_carlo(vsqp, ["e2", "k1"], 0.3, n=23, seed=4, workers=1)
+    monkeypatch.setattr(studies, "MONTE_CARLO_LANES", 23)  # every realisation in one batch
+    whole = monte_carlo(vsqp, ["e2", "k1"], 0.3, n=23, seed=4, workers=1)
+    monkeypatch.setattr(studies, "MONTE_CARLO_LANES", 4)  # batches of 4 at most
+    for workers in (1, 2, 3):
+        split_run = monte_carlo(vsqp, ["e2", "k1"], 0.3, n=23, seed=4, workers=workers)
+        for other in (one, whole):
+            assert split_run.summary == other.summary
+            np.testing.assert_array_equal(split_run.andi_az, other.andi_az)
+            np.testing.assert_array_equal(split_run.indi_az, other.indi_az)
+            np.testing.assert_array_equal(split_run.t_s, other.t_s)
+
+
+def test_monte_carlo_counts_every_realisation_tick_once(vsqp, monkeypatch):
+    monkeypatch.setattr(studies, "MONTE_CARLO_LANES", 5)
+    counted: list[int] = []
+    monte_carlo(vsqp, ["e2"], n=12, workers=2, progress=counted.append)
+    ticks = round(studies.UNIT_YAW_STEP.duration_s * vsqp.control_rate_hz)
+    # the bridge counts every 100 ticks: each batch's whole hundreds, times its lanes
+    batches = [len(r) for r in split(12, 4)]
+    assert sum(counted) == sum(b * (ticks // 100) * 100 for b in batches)
+
+
+def test_sweeps_and_studies_on_two_workers_equal_one(vsqp):
+    ratios = np.linspace(1.0, 8.0, 5)
+    assert heterogeneity_sweep(vsqp, ratios, 2) == heterogeneity_sweep(vsqp, ratios, 1)
+    laws = ({}, {"andi_gain": "fixed"})
+    assert filtering_study(vsqp, (10.0, None), laws=laws, workers=2) == filtering_study(
+        vsqp, (10.0, None), laws=laws, workers=1
+    )
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["montecarlo", "--n", "30", "--json"],
+        ["coupling", "--sweep", "e2/e1=1:5:6", "--json"],
+        ["study", "filtering", "--cutoffs", "10,none", "--json"],
+        ["study", "saturation", "--json"],
+    ],
+    ids=["montecarlo", "coupling-sweep", "study-filtering", "study-saturation"],
+)
+def test_the_commands_json_is_the_same_on_one_worker_and_on_three(argv, capsys):
+    outputs = []
+    for workers in ("1", "3"):
+        assert main([*argv, "--workers", workers]) == 0
+        outputs.append(json.loads(capsys.readouterr().out))
+    assert outputs[0] == outputs[1]
+
+
+def test_no_workers_is_one_line_and_exit_code_2(capsys):
+    assert main(["montecarlo", "--n", "3", "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "must be at least 1" in err and "Traceback" not in err
+
+
+def test_ctrl_c_stops_the_workers_and_ends_in_130():
+    # a sweep long enough to be interrupted while the workers fly it
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vsqp_link", "montecarlo", "--n", "400000", "--workers", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # a group of its own, as a terminal's command has
+    )
+    # the workers are the command's children: wait until both run, as /proc says
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
+                workers = [int(p) for p in f.read().split()]
+        except FileNotFoundError:
+            break
+        if len(workers) == 2:
+            break
+        time.sleep(0.02)
+    assert len(workers) == 2, proc.communicate(timeout=60)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the terminal signals the whole group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err, err[-2000:]
+    for pid in workers:  # gone, not orphaned
+        assert not os.path.exists(f"/proc/{pid}") or _zombie_or_gone(pid)
+
+
+def _zombie_or_gone(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] in ("Z", "X")
+    except FileNotFoundError:
+        return True
