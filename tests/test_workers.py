@@ -171,3 +171,16 @@ def _zombie_or_gone(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] in ("Z", "X")
     except FileNotFoundError:
         return True
+
+
+def test_a_parallel_command_writes_nothing_on_stderr():
+    # a worker ended while it closed its pipe printed a traceback (the caller's SIGTERM
+    # handler, inherited): the workers are now joined, and their signals their own
+    for _ in range(3):
+        done = subprocess.run(
+            [sys.executable, "-m", "vsqp_link", "montecarlo", "--n", "50", "-j", "2", "--json"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert done.returncode == 0 and done.stderr == "", done.stderr[-2000:]

@@ -56,7 +56,8 @@ def split(n: int, parts: int) -> list[range]:
 def _serve(fn: Callable[[P, Progress], T], pieces: list[tuple[int, P]], conn: Connection) -> None:
     """A worker: each of its pieces, in order; counts and results go back on ``conn``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller stops the workers
-    _mask_ctrl_c(signal.SIG_UNBLOCK)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # and ends them so, with no traceback
+    _hold_signals(signal.SIG_UNBLOCK)
     try:
         for index, piece in pieces:
             conn.send(("result", index, fn(piece, lambda k: conn.send(("count", k)))))
@@ -70,11 +71,12 @@ def _serve(fn: Callable[[P, Progress], T], pieces: list[tuple[int, P]], conn: Co
         conn.close()
 
 
-def _mask_ctrl_c(how: int) -> None:
-    """Hold back (or let through) SIGINT: a Ctrl-C to the terminal's process group
-    between a fork and the worker's ignoring it would end the worker in a traceback."""
+def _hold_signals(how: int) -> None:
+    """Hold back (or let through) SIGINT and SIGTERM: between a fork and the worker's
+    own handling of them, the caller's handlers would end the worker in a traceback
+    (a Ctrl-C reaches the terminal's whole process group)."""
     if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(how, {signal.SIGINT})
+        signal.pthread_sigmask(how, {signal.SIGINT, signal.SIGTERM})
 
 
 def run(
@@ -109,11 +111,11 @@ def run(
         for w in range(n):
             receive, send = ctx.Pipe(duplex=False)
             process = ctx.Process(target=_serve, args=(fn, numbered[w::n], send), daemon=True)
-            _mask_ctrl_c(signal.SIG_BLOCK)
+            _hold_signals(signal.SIG_BLOCK)
             try:
                 process.start()
             finally:
-                _mask_ctrl_c(signal.SIG_UNBLOCK)  # a Ctrl-C held back is raised here
+                _hold_signals(signal.SIG_UNBLOCK)  # a signal held back acts here
             send.close()
             processes.append(process)
             links.append(receive)
@@ -133,14 +135,19 @@ def run(
                     exc = message[1]
                     exc.add_note(f"raised in a worker process:\n{message[2]}")
                     raise exc
+        for process in processes:  # each has sent all it had: it is ending
+            process.join()
         missing = len(pieces) - len(results)
         if missing:
             codes = [p.exitcode for p in processes]
             raise RuntimeError(f"{missing} of {len(pieces)} pieces lost: worker exit codes {codes}")
         return [results[i] for i in range(len(pieces))]
-    finally:
+    except BaseException:
         for process in processes:
             if process.is_alive():
                 process.terminate()
+        raise
+    finally:
+        for process in processes:
             process.join()
         gc.unfreeze()
