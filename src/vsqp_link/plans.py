@@ -765,7 +765,11 @@ class _Parser:
             )
         if self.airframe is not None and not saturate and axis in OUTPUTS:
             j = OUTPUTS.index(axis)
-            reach = float(self.airframe.capability[j])
+            # within the pseudo-inverse's reach it is within any allocation's; only above
+            # it is the linear programme (and scipy.optimize's import) needed
+            reach = float(self.airframe.authority[j])
+            if abs(kw["amplitude"]) > reach * (1 + 1e-9):
+                reach = float(self.airframe.capability[j])
             if abs(kw["amplitude"]) > reach * (1 + 1e-9):
                 unit = _SI[AXIS_DIMENSION[axis]]
                 raise loc.error(
