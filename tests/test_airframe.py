@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsqp_link.airframe import GRAVITY_M_S2, default_airframe_text, parse_airframe
+from vsqp_link.airframe import (
+    GRAVITY_M_S2,
+    default_airframe,
+    default_airframe_text,
+    parse_airframe,
+)
 from vsqp_link.errors import AirframeError
 
 # docs/math.md, "The default airframe"
@@ -197,3 +202,10 @@ def test_authority_is_where_the_first_motor_reaches_a_limit(vsqp):
         slow.thrust_n_per_pprz * vsqp.inertia_kg_m2[2]
     )
     assert vsqp.authority[3] == pytest.approx(closed, rel=1e-9)
+
+
+def test_one_vehicles_control_row_is_the_batch_arithmetic_to_the_bit():
+    af = default_airframe()
+    rng = np.random.default_rng(3)
+    for u in rng.uniform(af.u_min - 500, af.u_max + 500, size=(200, af.n_actuators)):
+        assert af.control_row(u.tolist()) == af.controls_from_pprz(u[None, :])[0].tolist()

@@ -11,6 +11,7 @@ Actuator unit: pprz (0..9600 on the VSQP). Every motor pushes along body -z.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from importlib import resources
@@ -335,6 +336,21 @@ class Airframe:
         controls = np.zeros((u.shape[0], N_CONTROL_CHANNELS))
         controls[:, self.channels] = c_min + (u - self.u_min) / scale
         return controls
+
+    @cached_property
+    def _control_lists(self) -> tuple[list[int], list[float], list[float], list[float]]:
+        c_min, scale = self._control_map
+        return self.channels.tolist(), c_min.tolist(), scale.tolist(), self.u_min.tolist()
+
+    def control_row(self, u_pprz: Sequence[float]) -> list[float]:
+        """:meth:`controls_from_pprz` of one vehicle's commands, as the 16 floats of
+        its ``HIL_ACTUATOR_CONTROLS``: the same arithmetic, float by float (numpy on a
+        (1, n) array costs a flight controller 3 us a tick)."""
+        channels, c_min, scale, u_min = self._control_lists
+        out = [0.0] * N_CONTROL_CHANNELS
+        for ch, cm, s, lo, x in zip(channels, c_min, scale, u_min, u_pprz, strict=True):
+            out[ch] = cm + (x - lo) / s
+        return out
 
     def pprz_from_controls(self, controls: np.ndarray) -> np.ndarray:
         """Motor commands [pprz], shape (B, n), from normalised controls (B, 16).

@@ -478,7 +478,7 @@ class FlightControllerServer:
             self._publish_tick(packet, u, internals)
         self._view_us, self._gyro, self._u = t_us, packet.gyro[0], u
         self.telemetry.tick(t_us, LAW_MODES[self.params.kind])
-        controls = self.airframe.controls_from_pprz(u)[0].tolist()
+        controls = self.airframe.control_row(u[0].tolist())
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
         reply = self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0)
         self.link.send(reply, *self._outbox)  # (the answer first)

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from vsqp_link.errors import LinkError, read_text_file
+from vsqp_link.hil.frames import Frames
 from vsqp_link.hil.protocol import mavlink
 
 __all__ = ["ConnectionClosed", "Link", "LinkStats", "load_signing_key", "open_link"]
@@ -281,6 +282,7 @@ class Link:
         self.stats = LinkStats()
         self.mav = self.dialect.MAVLink(None, system, component)
         self.mav.robust_parsing = True
+        self._frames = _frames_of(self.dialect)
         self._in_junk = False
         self.signed = signing_key is not None
         if signing_key is not None:
@@ -294,7 +296,7 @@ class Link:
     # -- sending -------------------------------------------------------------------------
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """One frame with our ids, the next sequence number and, if on, a signature."""
-        buf = bytes(msg.pack(self.mav))
+        buf = self._frames.pack(msg, self.mav) or bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
         return buf
 
@@ -399,7 +401,11 @@ class Link:
         mav.expected_length = self.dialect.HEADER_LEN_V1 + 2
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
-        msgs = self.mav.parse_buffer(data) or []
+        msgs = None
+        if self.datagrams and not self.signed:  # (a datagram holds whole frames)
+            msgs = self._frames.split(data, self.mav)
+        if msgs is None:
+            msgs = self.mav.parse_buffer(data) or []
         good = []
         stats = self.stats
         dialect = self.dialect
@@ -427,6 +433,17 @@ class Link:
 
     def close(self) -> None:
         self.transport.close()
+
+
+_FRAMES: dict[Any, Frames] = {}
+
+
+def _frames_of(dialect: Any) -> Frames:
+    """The hot messages' frames of ``dialect``, built once a dialect."""
+    frames = _FRAMES.get(dialect)
+    if frames is None:
+        frames = _FRAMES[dialect] = Frames(dialect)
+    return frames
 
 
 def open_link(

@@ -268,10 +268,13 @@ class MavlinkFlightController:
         self._c_lo = [min(a, b) for a, b in zip(c_min, c_max, strict=True)]
         self._c_hi = [max(a, b) for a, b in zip(c_min, c_max, strict=True)]
         self._channels = airframe.channels.tolist()
-        # Airframe.pprz_from_controls, on the used channels only
-        self._c_min = np.array(c_min)
-        self._u_lo = airframe.u_min
-        self._scale = (airframe.u_max - airframe.u_min) / (np.array(c_max) - self._c_min)
+        # Airframe.pprz_from_controls, on the used channels only, float by float (numpy
+        # on a (1, n) array is 2 us of a lockstep tick's critical path)
+        self._c_min = c_min
+        self._u_lo = airframe.u_min.tolist()
+        self._scale = (
+            (airframe.u_max - airframe.u_min) / (np.array(c_max) - np.array(c_min))
+        ).tolist()
 
     # -- bookkeeping --------------------------------------------------------------------
     def _tap(self, direction: str, data: bytes, frames: int) -> None:
@@ -686,7 +689,11 @@ class MavlinkFlightController:
             self._bad_kind = None
         if not armed:
             return self.u_min.copy(), False
-        return self._u_lo + (np.array([clipped]) - self._c_min) * self._scale, True
+        u = [
+            lo + (x - c0) * s
+            for x, lo, c0, s in zip(clipped, self._u_lo, self._c_min, self._scale, strict=True)
+        ]
+        return np.array([u]), True
 
     def _heard(self) -> tuple[int, int, int, int]:
         st = self.link.stats
