@@ -289,25 +289,32 @@ class StepObserver:
         s = self._open.pop(index, None)
         if s is None:
             return []
+        # each vehicle's figures as Python floats, taken from lists (a numpy scalar a
+        # figure cost a batch of 1,000 a fifth of its flight)
+        rises = s.rise.tolist()
+        peaks = s.peak.tolist()
+        at_limit = s.at_limit.tolist()
+        offsets = s.start_offset.tolist()
+        spreads = s.start_spread.tolist()
+        start_s = s.start_us * 1e-6
         out = []
         for b in range(s.y0.shape[0]):
-            rise = None if np.isnan(s.rise[b]) else float(s.rise[b])
+            rise = rises[b]
+            peak = peaks[b]
             out.append(
                 StepResult(
                     controller=self._controller,
                     sequence=self._sequence,
                     axis=s.axis,
                     amplitude=s.amplitude,
-                    start_s=s.start_us * 1e-6,
-                    rise_time_s=rise,
-                    peak_az=float(s.peak[b, 0]),
-                    peak_abs_deviation={
-                        name: float(abs(s.peak[b, i])) for i, name in enumerate(OUTPUTS)
-                    },
+                    start_s=start_s,
+                    rise_time_s=None if rise != rise else rise,  # (NaN: never rose)
+                    peak_az=peak[0],
+                    peak_abs_deviation={name: abs(peak[i]) for i, name in enumerate(OUTPUTS)},
                     ticks=s.ticks,
-                    ticks_at_limit=int(s.at_limit[b]),
-                    start_offset=float(s.start_offset[b]),
-                    start_spread=float(s.start_spread[b]),
+                    ticks_at_limit=int(at_limit[b]),
+                    start_offset=offsets[b],
+                    start_spread=spreads[b],
                 )
             )
         self.results.extend(out)
