@@ -376,6 +376,47 @@ def paper_log() -> dict[str, float]:
     }
 
 
+def first_hil(repeats: int = 3) -> dict[str, float]:
+    """``vsqp-link hil`` as a user first runs it, in a process of its own (the default
+    run: yaw-step, three laws, the log): its wall time, the median of ``repeats``; and,
+    from ``-X importtime`` of one more run, how long the imports took, scipy's among
+    them (the default run designs its filters with ``scipy.signal``)."""
+    import re
+    import subprocess
+    import sys
+
+    walls = []
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "vsqp_link", "hil", "--out", str(Path(tmp) / "a.mcap")]
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            walls.append(time.perf_counter() - t0)
+        done = subprocess.run(
+            [sys.executable, "-X", "importtime", *cmd[1:]], check=True, capture_output=True
+        )
+    top, scipy = 0.0, 0.0
+    ancestors: list[tuple[int, str]] = []  # (level, name), read from the last line back
+    for line in reversed(done.stderr.decode(errors="replace").splitlines()):
+        match = re.match(r"import time:\s+\d+ \|\s+(\d+) \|( +)(\S+)", line)
+        if match is None:
+            continue
+        seconds, level, name = int(match.group(1)) * 1e-6, len(match.group(2)) // 2, match.group(3)
+        while ancestors and ancestors[-1][0] >= level:
+            ancestors.pop()
+        parent = ancestors[-1][1] if ancestors else None
+        ancestors.append((level, name))
+        if parent is None:
+            top += seconds
+        if name.split(".")[0] == "scipy" and (parent is None or parent.split(".")[0] != "scipy"):
+            scipy += seconds
+    return {
+        **spread("first_hil_s", walls),
+        "first_hil_imports_s": top,
+        "first_hil_scipy_import_s": scipy,
+    }
+
+
 def coupling_time() -> dict[str, float]:
     from vsqp_link.analysis.coupling import coupling_report
 
@@ -482,6 +523,7 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
     results.update(batch_throughput())
     results.update(montecarlo_workers())
     results.update(paper_log())
+    results.update(first_hil())
     results.update(coupling_time())
     return results
 
