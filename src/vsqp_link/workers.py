@@ -8,11 +8,13 @@ order, through the same function: the results of any number of workers are those
 one, as long as a piece's result depends on the piece alone (the analyses draw their
 random values in the caller, before the split).
 
-Workers are forked on Linux (the caller's modules are loaded already: no second
-second of imports) and spawned elsewhere. A fork is made before any thread of the
-caller's may hold a lock, so the caller's progress display must not run a thread of
-its own (``cli._common._progress(..., thread=False)``). Ctrl-C stops the workers (they
-ignore SIGINT themselves) and is raised here.
+Workers are forked on Linux, where they find the caller's modules loaded (a spawned
+worker would import them again, about a second), and spawned elsewhere. A fork copies
+only the forking thread: a lock another thread of the caller's held at that moment
+stays held in the worker for good. So the caller runs no other thread while it forks;
+its progress bar is drawn as counts arrive (``cli._common._progress(...,
+thread=False)``), not by a thread of its own. Ctrl-C stops the workers (they ignore
+SIGINT themselves) and is raised here.
 """
 
 from __future__ import annotations
@@ -87,8 +89,8 @@ def run(
 ) -> list[T]:
     """``[fn(piece, count) for piece in pieces]``, on up to ``workers`` processes.
 
-    Piece ``i`` goes to worker ``i % workers``, so pieces of equal work share the
-    workers equally. ``fn`` must be a module-level function and the results picklable
+    Piece ``i`` goes to worker ``i % w`` of ``w = min(workers, len(pieces))``, so
+    pieces of equal work share the workers equally. ``fn`` must be a module-level function and the results picklable
     (and the pieces, where workers are spawned); ``count(k)`` adds ``k`` to the
     caller's ``progress``. A worker's exception is raised here, the others stopped.
     """

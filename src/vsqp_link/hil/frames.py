@@ -90,10 +90,12 @@ class Frames:
         self._by_class = {}
         self._by_id = {}
         for name in HOT_MESSAGES:
-            if name in by_name:
+            try:
                 layout = _Layout(by_name[name])
-                self._by_class[layout.cls] = layout
-                self._by_id[layout.msg_id] = layout
+            except (KeyError, ValueError):  # a dialect without it, or of another layout
+                continue  # (pymavlink packs and parses it)
+            self._by_class[layout.cls] = layout
+            self._by_id[layout.msg_id] = layout
 
     def _crc(self, data: bytes) -> int:
         if self._mcrf4xx is not None:
