@@ -90,9 +90,10 @@ def run(
     """``[fn(piece, count) for piece in pieces]``, on up to ``workers`` processes.
 
     Piece ``i`` goes to worker ``i % w`` of ``w = min(workers, len(pieces))``, so
-    pieces of equal work share the workers equally. ``fn`` must be a module-level function and the results picklable
-    (and the pieces, where workers are spawned); ``count(k)`` adds ``k`` to the
-    caller's ``progress``. A worker's exception is raised here, the others stopped.
+    pieces of equal work share the workers equally. ``fn`` must be a module-level
+    function and the results picklable (and the pieces, where workers are spawned);
+    ``count(k)`` adds ``k`` to the caller's ``progress``. A worker's exception is
+    raised here, the others stopped.
     """
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
