@@ -35,6 +35,12 @@ class BuildKernels(build_ext):
                 )
             self.compiler.initialize()
             self.compiler.cc = clang
+        else:
+            # no multiply and add contracted into an FMA (where the instruction set has
+            # one): the batch's lanes (plant/_step4.h, control/_inner4.h) and a vehicle
+            # alone then compute the same bits, on every machine
+            for ext in self.extensions:
+                ext.extra_compile_args = [*ext.extra_compile_args, "-ffp-contract=off"]
         super().build_extensions()
 
 
@@ -48,7 +54,12 @@ setup(
                 depends=["src/vsqp_link/plant/_step4.h"],  # four vehicles' step, in C
                 **_numpy,
             ),
-            Extension("vsqp_link.control._kernel", ["src/vsqp_link/control/_kernel.pyx"], **_numpy),
+            Extension(
+                "vsqp_link.control._kernel",
+                ["src/vsqp_link/control/_kernel.pyx"],
+                depends=["src/vsqp_link/control/_inner4.h"],  # four vehicles' inner loop, in C
+                **_numpy,
+            ),
             Extension("vsqp_link.hil._wire", ["src/vsqp_link/hil/_wire.pyx"], **_numpy),
             Extension(
                 "vsqp_link.analysis._kernel", ["src/vsqp_link/analysis/_kernel.pyx"], **_numpy

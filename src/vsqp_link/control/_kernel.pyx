@@ -25,6 +25,41 @@ import numpy as np
 cnp.import_array()
 
 
+cdef extern from "_inner4.h":
+    ctypedef struct vsqp_law:
+        Py_ssize_t m, n, c
+        int andi, complementary, filtered, lead_lag, shared, reset
+        double fs
+        double lpf[5]
+        const double* F_u
+        const double* F_udot
+        const double* eps
+        const double* mean_fraction
+        const double* phi
+        const double* eps_a
+        const double* eps_y
+        const double* F_udot_fs
+        const double* P
+        const double* ll_gain
+        const double* ll_zero
+        const double* ll_pole
+        const double* u_min
+        const double* u_max
+        double* u
+        double* u_prev
+        double* u_c_prev
+        double* du_prev
+        double* gyro_prev
+        double* s1
+        double* s2
+        double* ll_x
+        double* ll_y
+    int VSQP_LAW_MAX_N
+    int VSQP_LAW_MAX_M
+    void vsqp_inner4(const vsqp_law* k, Py_ssize_t b0, int lanes, const double* accel,
+                     const double* gyro, double* internals, double* u_c) noexcept nogil
+
+
 # law kinds and forms, as the Python side numbers them
 cdef enum:
     ANDI = 0
@@ -313,6 +348,9 @@ cdef class ControlKernel:
     cdef double* scratch
     cdef double* work
     cdef int* wset
+    # the inner loop of four vehicles at once (_inner4.h), for a batch with pinv allocation
+    cdef bint lanes
+    cdef vsqp_law law
 
     def __cinit__(self):
         self.scratch = NULL
@@ -383,6 +421,37 @@ cdef class ControlKernel:
         self.altitude_ref = np.zeros(B)
         self.q_ref_conj = np.zeros((B, 4))
         self.braking = np.zeros(B, dtype=np.uint8)
+        self._lanes()
+
+    cdef void _lanes(self):
+        """The constants and state as ``_inner4.h`` takes them (the memoryviews keep
+        the arrays): for a batch of four or more with pseudo-inverse allocation."""
+        self.lanes = (self.B >= 4 and self.allocation == PINV and self.n <= VSQP_LAW_MAX_N
+                      and self.m <= VSQP_LAW_MAX_M)
+        if not self.lanes:
+            return
+        cdef vsqp_law* k = &self.law
+        cdef int i
+        k.m, k.n, k.c = self.m, self.n, self.s1.shape[1]
+        k.andi, k.complementary = self.kind == ANDI, self.form == COMPLEMENTARY
+        k.filtered, k.lead_lag, k.shared = self.filtered, self.lead_lag, self.shared
+        k.reset = True
+        k.fs = self.fs
+        for i in range(5):
+            k.lpf[i] = self.lpf[i]
+        k.F_u, k.F_udot = &self.F_u[0, 0], &self.F_udot[0, 0]
+        k.eps, k.mean_fraction = &self.eps[0, 0], &self.mean_fraction[0, 0]
+        k.phi, k.eps_a, k.eps_y = &self.phi[0, 0], &self.eps_a[0, 0], &self.eps_y[0, 0]
+        k.F_udot_fs, k.P = &self.F_udot_fs[0, 0, 0], &self.P[0, 0, 0]
+        k.ll_gain = k.ll_zero = k.ll_pole = NULL
+        k.ll_x = k.ll_y = NULL
+        if self.lead_lag:
+            k.ll_gain, k.ll_zero, k.ll_pole = &self.ll_gain[0, 0], &self.ll_zero[0, 0], &self.ll_pole[0, 0]
+            k.ll_x, k.ll_y = &self.ll_x[0, 0], &self.ll_y[0, 0]
+        k.u_min, k.u_max = &self.u_min[0], &self.u_max[0]
+        k.u, k.u_prev, k.u_c_prev = &self.u[0, 0], &self.u_prev[0, 0], &self.u_c_prev[0, 0]
+        k.du_prev, k.gyro_prev = &self.du_prev[0, 0], &self.gyro_prev[0, 0]
+        k.s1, k.s2 = &self.s1[0, 0], &self.s2[0, 0]
 
     cpdef update(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,
                cnp.ndarray position_, cnp.ndarray velocity_, cnp.ndarray ref_values_,
@@ -425,10 +494,21 @@ cdef class ControlKernel:
             self.active_prev[i] = ref_active[i]
         first = not self.have_refs
         self.have_refs = True
-        for b in range(B):
-            self._outer(b, first, released, attitude + 4 * b, gyro + 3 * b, position + 3 * b,
-                        velocity + 3 * b, ref_values, ref_active, outer, outer_active, outer_on,
-                        internals + w * b + 2 * m)
+        cdef Py_ssize_t blocks = 0
+        if self.lanes:  # the outer loops of all, then the inner loop four vehicles a block
+            blocks = B // 4
+            for b in range(B):
+                self._outer(b, first, released, attitude + 4 * b, gyro + 3 * b,
+                            position + 3 * b, velocity + 3 * b, ref_values, ref_active, outer,
+                            outer_active, outer_on, internals + w * b + 2 * m)
+            self.law.reset = not self.started
+            for b in range(blocks):
+                vsqp_inner4(&self.law, 4 * b, 4, accel, gyro, internals, u_c)
+        for b in range(4 * blocks, B):  # (a vehicle at a time: the rest of a batch)
+            if not self.lanes:
+                self._outer(b, first, released, attitude + 4 * b, gyro + 3 * b,
+                            position + 3 * b, velocity + 3 * b, ref_values, ref_active, outer,
+                            outer_active, outer_on, internals + w * b + 2 * m)
             self._inner(b, accel + 3 * b, gyro + 3 * b, internals + w * b, u_c + n * b)
         self.started = True
 

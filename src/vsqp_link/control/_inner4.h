@@ -1,0 +1,280 @@
+/* The inner loop of a control tick of four vehicles at once, one vehicle a lane of
+ * GCC's vector types: the measurement pipeline, the law (ANDI, INDI, LL-INDI), the
+ * pseudo-inverse allocation, LL-INDI's lead-lag and the actuator model.
+ *
+ * control/_kernel.pyx holds the equations, in ``ControlKernel._inner`` (a vehicle at a
+ * time, the path of a single vehicle, of WLS allocation and of a batch's last vehicles
+ * that do not fill a block). This is that function over four lanes, operation for
+ * operation and in the same order, so a vehicle's commands do not depend on its
+ * neighbours, on the block it falls in or on the instruction set: the tests hold a
+ * batch to its vehicles flown alone, to the bit. The kernel gathers four vehicles'
+ * state into lanes, steps them here and puts them back.
+ *
+ * Built twice (GCC's target_clones, chosen when the module loads), for AVX2 and for
+ * the baseline, as plant/_step4.h is; neither contracts a multiply and an add into an
+ * FMA (the build says -ffp-contract=off), so both give the scalar code's bits.
+ */
+#ifndef VSQP_INNER4_H
+#define VSQP_INNER4_H
+
+#include <stddef.h>
+
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wpsabi"
+#endif
+
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define VSQP_INNER_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define VSQP_INNER_CLONES
+#endif
+
+/* the most actuators and outputs a block holds (the kernel takes the scalar path above) */
+#define VSQP_LAW_MAX_N 16
+#define VSQP_LAW_MAX_M 4
+
+typedef double vsqp_l4 __attribute__((vector_size(32)));
+typedef long long vsqp_lm4 __attribute__((vector_size(32)));
+
+/* One controller's constants and state, the kernel's arrays (rows of its memoryviews). */
+typedef struct {
+    ptrdiff_t m, n, c; /* outputs, actuators, filter channels */
+    int andi, complementary, filtered, lead_lag, shared, reset;
+    double fs;
+    double lpf[5]; /* b0, b1, b2, a1, a2 */
+    const double *F_u, *F_udot; /* (m, n): the pipeline's model */
+    /* per vehicle, (B, .), or one row for all (shared) */
+    const double *eps, *mean_fraction, *phi, *eps_a; /* (., n) */
+    const double *eps_y; /* (., m) */
+    const double *F_udot_fs; /* (., m, n) */
+    const double *P; /* (., n, m) */
+    const double *ll_gain, *ll_zero, *ll_pole; /* (., n) */
+    const double *u_min, *u_max; /* (n) */
+    /* state, (B, .) */
+    double *u, *u_prev, *u_c_prev, *du_prev, *gyro_prev, *s1, *s2, *ll_x, *ll_y;
+} vsqp_law;
+
+static inline vsqp_l4 vsqp_law_select(vsqp_lm4 mask, vsqp_l4 a, vsqp_l4 b)
+{
+    return (vsqp_l4)(((vsqp_lm4)a & mask) | ((vsqp_lm4)b & ~mask));
+}
+
+/* _clip: u_min if x < u_min, else u_max if x > u_max, else x (NaN stays NaN) */
+static inline vsqp_l4 vsqp_law_clip(vsqp_l4 x, double lo, double hi)
+{
+    vsqp_l4 vlo = {lo, lo, lo, lo}, vhi = {hi, hi, hi, hi};
+    return vsqp_law_select((vsqp_lm4)(x < vlo), vlo, vsqp_law_select((vsqp_lm4)(x > vhi), vhi, x));
+}
+
+/* _lpf: the second-order section of channel ``s1``/``s2`` (_biquad, _biquad_reset) */
+static inline vsqp_l4 vsqp_law_lpf(const vsqp_law *k, vsqp_l4 *s1, vsqp_l4 *s2, vsqp_l4 x)
+{
+    const double *c = k->lpf;
+    vsqp_l4 y;
+    if (!k->filtered)
+        return x;
+    if (k->reset) {
+        *s2 = (c[2] - c[4]) * x;
+        *s1 = (1.0 - c[0]) * x;
+    }
+    y = c[0] * x + *s1;
+    *s1 = c[1] * x - c[3] * y + *s2;
+    *s2 = c[2] * x - c[4] * y;
+    return y;
+}
+
+/* Four lanes' values, built in registers: a vector stored a lane at a time and then
+ * read whole would wait for the stores to retire (no store forwarding). */
+#define VSQP_GATHER(src, i0, i1, i2, i3) ((vsqp_l4){(src)[i0], (src)[i1], (src)[i2], (src)[i3]})
+
+/* A per-vehicle constant of each lane: row ``r[l]`` of a (., width) array, column j
+ * (one row for all: broadcast). */
+#define VSQP_LANES(dst, src, width, j)                                                   \
+    do {                                                                                 \
+        if (k->shared) {                                                                 \
+            double x_ = (src)[(j)];                                                      \
+            (dst) = (vsqp_l4){x_, x_, x_, x_};                                           \
+        } else {                                                                         \
+            (dst) = VSQP_GATHER((src), r[0] * (width) + (j), r[1] * (width) + (j),       \
+                                r[2] * (width) + (j), r[3] * (width) + (j));             \
+        }                                                                                \
+    } while (0)
+
+/* Vehicles b0 .. b0 + lanes - 1 (lanes 1 to 4; a block of fewer lanes computes copies of
+ * its last vehicle and keeps nothing of them). ``accel``, ``gyro`` (B, 3); ``internals``
+ * (B, 4 m + 2 n), its y_d already written by the outer loops; ``u_c`` (B, n). */
+static void VSQP_INNER_CLONES vsqp_inner4(const vsqp_law *k, ptrdiff_t b0, int lanes,
+                                          const double *accel, const double *gyro,
+                                          double *internals, double *u_c)
+{
+    const ptrdiff_t m = k->m, n = k->n, c = k->c, w = 4 * m + 2 * n;
+    const double fs = k->fs;
+    ptrdiff_t b[4], r[4];
+    vsqp_l4 U[VSQP_LAW_MAX_N], Up[VSQP_LAW_MAX_N], Ucp[VSQP_LAW_MAX_N], Dup[VSQP_LAW_MAX_N];
+    vsqp_l4 uu[VSQP_LAW_MAX_N], du[VSQP_LAW_MAX_N], dfs[VSQP_LAW_MAX_N];
+    vsqp_l4 ud[VSQP_LAW_MAX_N], mean[VSQP_LAW_MAX_N], Lx[VSQP_LAW_MAX_N], Ly[VSQP_LAW_MAX_N];
+    vsqp_l4 S1[VSQP_LAW_MAX_M + VSQP_LAW_MAX_N], S2[VSQP_LAW_MAX_M + VSQP_LAW_MAX_N];
+    vsqp_l4 G[3], Gp[3], ymeas[VSQP_LAW_MAX_M], y[VSQP_LAW_MAX_M], yd[VSQP_LAW_MAX_M];
+    vsqp_l4 v[VSQP_LAW_MAX_M], rhs[VSQP_LAW_MAX_M];
+    vsqp_l4 model, meas, acc, x, cst, cst2;
+    ptrdiff_t i, j;
+    int l;
+
+    for (l = 0; l < 4; l++) {
+        b[l] = b0 + (l < lanes ? l : lanes - 1);
+        r[l] = k->shared ? 0 : b[l];
+    }
+    /* the lanes' state and inputs */
+    for (j = 0; j < n; j++) {
+        const ptrdiff_t i0 = b[0] * n + j, i1 = b[1] * n + j, i2 = b[2] * n + j,
+                        i3 = b[3] * n + j;
+        U[j] = VSQP_GATHER(k->u, i0, i1, i2, i3);
+        Up[j] = VSQP_GATHER(k->u_prev, i0, i1, i2, i3);
+        Ucp[j] = VSQP_GATHER(k->u_c_prev, i0, i1, i2, i3);
+        Dup[j] = VSQP_GATHER(k->du_prev, i0, i1, i2, i3);
+        if (k->lead_lag) {
+            Lx[j] = VSQP_GATHER(k->ll_x, i0, i1, i2, i3);
+            Ly[j] = VSQP_GATHER(k->ll_y, i0, i1, i2, i3);
+        }
+    }
+    for (i = 0; i < 3; i++) {
+        const ptrdiff_t i0 = 3 * b[0] + i, i1 = 3 * b[1] + i, i2 = 3 * b[2] + i,
+                        i3 = 3 * b[3] + i;
+        G[i] = VSQP_GATHER(gyro, i0, i1, i2, i3);
+        Gp[i] = VSQP_GATHER(k->gyro_prev, i0, i1, i2, i3);
+    }
+    ymeas[0] = VSQP_GATHER(accel, 3 * b[0] + 2, 3 * b[1] + 2, 3 * b[2] + 2, 3 * b[3] + 2);
+    if (k->filtered)
+        for (i = 0; i < c; i++) {
+            const ptrdiff_t i0 = b[0] * c + i, i1 = b[1] * c + i, i2 = b[2] * c + i,
+                            i3 = b[3] * c + i;
+            S1[i] = VSQP_GATHER(k->s1, i0, i1, i2, i3);
+            S2[i] = VSQP_GATHER(k->s2, i0, i1, i2, i3);
+        }
+    for (i = 0; i < m; i++)
+        yd[i] = VSQP_GATHER(internals, w * b[0] + 2 * m + i, w * b[1] + 2 * m + i,
+                            w * b[2] + 2 * m + i, w * b[3] + 2 * m + i);
+    /* y_meas = [accelerometer z, (w[k] - w[k-1]) f_s] */
+    if (k->reset)
+        for (i = 0; i < 3; i++)
+            Gp[i] = G[i];
+    for (i = 0; i < 3; i++) {
+        ymeas[1 + i] = (G[i] - Gp[i]) * fs;
+        Gp[i] = G[i];
+    }
+    if (!k->complementary) {
+        for (i = 0; i < m; i++)
+            y[i] = vsqp_law_lpf(k, &S1[i], &S2[i], ymeas[i]);
+        for (j = 0; j < n; j++)
+            uu[j] = vsqp_law_lpf(k, &S1[m + j], &S2[m + j], U[j]);
+    } else {
+        for (j = 0; j < n; j++) {
+            VSQP_LANES(cst, k->eps, n, j);
+            ud[j] = cst * (Ucp[j] - U[j]);
+            VSQP_LANES(cst, k->mean_fraction, n, j);
+            mean[j] = Up[j] + cst * (Ucp[j] - Up[j]);
+            dfs[j] = (U[j] - Up[j]) * fs;
+        }
+        for (i = 0; i < m; i++) {
+            vsqp_l4 f1, f2;
+            model = (vsqp_l4){0.0, 0.0, 0.0, 0.0};
+            meas = (vsqp_l4){0.0, 0.0, 0.0, 0.0};
+            for (j = 0; j < n; j++) {
+                model = model + (k->F_u[i * n + j] * U[j] + k->F_udot[i * n + j] * ud[j]);
+                meas = meas + (k->F_u[i * n + j] * mean[j] + k->F_udot[i * n + j] * dfs[j]);
+            }
+            if (i == 0) /* the accelerometer sees the instantaneous state */
+                meas = model;
+            f1 = vsqp_law_lpf(k, &S1[i], &S2[i], ymeas[i]);
+            f2 = vsqp_law_lpf(k, &S1[m + i], &S2[m + i], meas);
+            y[i] = model + f1 - f2;
+        }
+        for (j = 0; j < n; j++)
+            uu[j] = U[j];
+    }
+    /* the law: ANDI (7)-(8) and (5) with F_x x_dot = 0; INDI and LL-INDI (10) */
+    for (j = 0; j < n; j++) {
+        if (k->andi) {
+            VSQP_LANES(cst, k->eps_a, n, j);
+            dfs[j] = Dup[j] * cst;
+        } else {
+            dfs[j] = Dup[j] * 1.0;
+        }
+    }
+    for (i = 0; i < m; i++) {
+        if (k->andi) {
+            VSQP_LANES(cst, k->eps_y, m, i);
+            v[i] = cst * (yd[i] - y[i]);
+        } else {
+            v[i] = yd[i] - y[i];
+        }
+        acc = v[i];
+        for (j = 0; j < n; j++) {
+            VSQP_LANES(cst, k->F_udot_fs, m * n, i * n + j);
+            acc = acc + cst * dfs[j];
+        }
+        rhs[i] = acc;
+    }
+    for (j = 0; j < n; j++) {
+        acc = (vsqp_l4){0.0, 0.0, 0.0, 0.0};
+        for (i = 0; i < m; i++) {
+            VSQP_LANES(cst, k->P, n * m, j * m + i);
+            acc = acc + cst * rhs[i];
+        }
+        du[j] = acc;
+    }
+    for (j = 0; j < n; j++) {
+        x = vsqp_law_clip(uu[j] + du[j], k->u_min[j], k->u_max[j]);
+        if (k->lead_lag) { /* (28), after the allocation, which does not know it */
+            VSQP_LANES(cst, k->ll_gain, n, j);
+            VSQP_LANES(cst2, k->ll_zero, n, j);
+            acc = cst * (x - cst2 * Lx[j]);
+            VSQP_LANES(cst, k->ll_pole, n, j);
+            acc = acc + cst * Ly[j];
+            Lx[j] = x;
+            Ly[j] = acc;
+            x = vsqp_law_clip(acc, k->u_min[j], k->u_max[j]);
+        }
+        Dup[j] = du[j];
+        VSQP_LANES(cst, k->phi, n, j);
+        Up[j] = U[j];
+        Ucp[j] = x;
+        U[j] = U[j] + cst * (x - U[j]);
+        for (l = 0; l < lanes; l++)
+            u_c[b[l] * n + j] = x[l];
+    }
+    /* the lanes' state and internals back, of the vehicles the block holds */
+    for (l = 0; l < lanes; l++) {
+        const ptrdiff_t bl = b[l];
+        double *out = internals + w * bl;
+        for (j = 0; j < n; j++) {
+            k->u[bl * n + j] = U[j][l];
+            k->u_prev[bl * n + j] = Up[j][l];
+            k->u_c_prev[bl * n + j] = Ucp[j][l];
+            k->du_prev[bl * n + j] = Dup[j][l];
+            if (k->lead_lag) {
+                k->ll_x[bl * n + j] = Lx[j][l];
+                k->ll_y[bl * n + j] = Ly[j][l];
+            }
+            out[4 * m + j] = du[j][l];
+            out[4 * m + n + j] = uu[j][l];
+        }
+        for (i = 0; i < 3; i++)
+            k->gyro_prev[3 * bl + i] = Gp[i][l];
+        if (k->filtered)
+            for (i = 0; i < c; i++) {
+                k->s1[bl * c + i] = S1[i][l];
+                k->s2[bl * c + i] = S2[i][l];
+            }
+        for (i = 0; i < m; i++) {
+            out[i] = ymeas[i][l];
+            out[m + i] = y[i][l];
+            out[3 * m + i] = v[i][l];
+        }
+    }
+}
+
+#undef VSQP_LANES
+#undef VSQP_GATHER
+
+#endif

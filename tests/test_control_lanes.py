@@ -1,0 +1,127 @@
+"""A batch's control tick runs four vehicles a block (``control/_inner4.h``); each
+vehicle's commands and internals are, to the bit, those of the same vehicle flown
+alone (the scalar path, ``ControlKernel._inner``), whatever block it falls in."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vsqp_link.analysis.montecarlo import beliefs, parse_parameters
+from vsqp_link.control import (
+    Allocation,
+    Controller,
+    ControllerConfig,
+    ControllerKind,
+    FilterForm,
+    LawConfig,
+    PipelineConfig,
+)
+from vsqp_link.signals import Reference, SensorPacket
+
+TICKS = 60
+
+
+def _inputs(airframe, batch: int, seed: int):
+    """``TICKS`` packets of ``batch`` vehicles near hover, each vehicle its own walk,
+    and the references: a step on r_dot and a_z halfway, released later."""
+    rng = np.random.default_rng(seed)
+    hover = np.array([1.0, 0.0, 0.0, 0.0])
+    packets = []
+    for t in range(TICKS):
+        q = hover + 0.02 * rng.standard_normal((batch, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        packets.append(
+            SensorPacket(
+                time_us=t * 2000,
+                accel=np.array([0.0, 0.0, -9.81]) + 0.5 * rng.standard_normal((batch, 3)),
+                gyro=0.2 * rng.standard_normal((batch, 3)),
+                attitude=q,
+                position_ned_m=0.1 * rng.standard_normal((batch, 3)),
+                velocity_ned_m_s=0.1 * rng.standard_normal((batch, 3)),
+            )
+        )
+    refs = []
+    for t in range(TICKS):
+        values = airframe.hover_outputs.copy()
+        active = np.zeros(4, dtype=bool)
+        if TICKS // 3 <= t < 2 * TICKS // 3:
+            values[3] += 1.5
+            values[0] -= 0.5
+            active[[0, 3]] = True
+        refs.append(Reference(values, active))
+    return packets, refs
+
+
+def _row(packet: SensorPacket, b: int) -> SensorPacket:
+    return SensorPacket(
+        packet.time_us,
+        packet.accel[b : b + 1].copy(),
+        packet.gyro[b : b + 1].copy(),
+        packet.attitude[b : b + 1].copy(),
+        packet.position_ned_m[b : b + 1].copy(),
+        packet.velocity_ned_m_s[b : b + 1].copy(),
+    )
+
+
+def _law(kind, form, cutoff, believed, b=None, allocation=Allocation.PINV):
+    kw = {}
+    if believed is not None:
+        pick = (lambda a: a) if b is None else (lambda a: a[b : b + 1])
+        kw = {
+            "inversion_eps_u": pick(believed.eps_u),
+            "inversion_F_u": pick(believed.F_u),
+            "inversion_F_udot": pick(believed.F_udot),
+        }
+    pipe = PipelineConfig(form=form, cutoff_hz=cutoff)
+    return ControllerConfig(LawConfig(kind=kind, pipeline=pipe, allocation=allocation, **kw))
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+@pytest.mark.parametrize("form", list(FilterForm))
+@pytest.mark.parametrize("cutoff", [None, 20.0])
+@pytest.mark.parametrize("beliefs_differ", [False, True], ids=["shared", "per-vehicle"])
+def test_each_vehicle_of_a_batch_is_that_vehicle_alone_to_the_bit(
+    vsqp, kind, form, cutoff, beliefs_differ
+):
+    batch = 9  # two blocks of four and one vehicle on the scalar path
+    believed = None
+    if beliefs_differ:
+        parsed = parse_parameters(vsqp, ["e1", "e2", "k1"])
+        factors = 1 + np.random.default_rng(5).uniform(-0.3, 0.3, size=(batch, len(parsed)))
+        believed = beliefs(vsqp, parsed, factors)
+    packets, refs = _inputs(vsqp, batch, seed=11)
+    together = Controller(vsqp, _law(kind, form, cutoff, believed), batch)
+    alone = [Controller(vsqp, _law(kind, form, cutoff, believed, b), 1) for b in range(batch)]
+    for packet, ref in zip(packets, refs, strict=True):
+        command = together.update(packet, ref)
+        u, internals = command.u_pprz.copy(), command.internals.packed.copy()
+        for b, single in enumerate(alone):
+            mine = single.update(_row(packet, b), ref)
+            np.testing.assert_array_equal(u[b], mine.u_pprz[0])
+            np.testing.assert_array_equal(internals[b], mine.internals.packed[0])
+
+
+@pytest.mark.parametrize("batch", [4, 5, 6, 7, 8])
+def test_a_batch_that_does_not_fill_its_last_block_keeps_its_vehicles_apart(vsqp, batch):
+    packets, refs = _inputs(vsqp, batch, seed=batch)
+    cfg = _law(ControllerKind.ANDI, FilterForm.COMPLEMENTARY, 20.0, None)
+    together = Controller(vsqp, cfg, batch)
+    alone = [Controller(vsqp, cfg, 1) for _ in range(batch)]
+    for packet, ref in zip(packets, refs, strict=True):
+        u = together.update(packet, ref).u_pprz.copy()
+        for b, single in enumerate(alone):
+            np.testing.assert_array_equal(u[b], single.update(_row(packet, b), ref).u_pprz[0])
+
+
+def test_wls_allocation_in_a_batch_is_each_vehicle_alone(vsqp):
+    # (WLS stays a vehicle at a time: its active set iterates per vehicle)
+    batch = 5
+    packets, refs = _inputs(vsqp, batch, seed=3)
+    cfg = _law(ControllerKind.ANDI, FilterForm.COMPLEMENTARY, 20.0, None, allocation=Allocation.WLS)
+    together = Controller(vsqp, cfg, batch)
+    alone = [Controller(vsqp, cfg, 1) for _ in range(batch)]
+    for packet, ref in zip(packets, refs, strict=True):
+        u = together.update(packet, ref).u_pprz.copy()
+        for b, single in enumerate(alone):
+            np.testing.assert_array_equal(u[b], single.update(_row(packet, b), ref).u_pprz[0])
