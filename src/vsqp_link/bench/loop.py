@@ -314,11 +314,59 @@ def batch_throughput(n: int = 1000, repeats: int = 5, single_flights: int = 10) 
     }
 
 
+_HALF = """
+import sys, time
+from vsqp_link.airframe import default_airframe
+from vsqp_link.studies import monte_carlo
+airframe = default_airframe()
+monte_carlo(airframe, ["e2"], n=100)
+print("ready", flush=True)
+sys.stdin.readline()
+t0 = time.perf_counter()
+monte_carlo(airframe, ["e2"], 0.25, int(sys.argv[1]), seed=0, workers=1)
+print(time.perf_counter() - t0, flush=True)
+"""
+
+
+def _two_process_ceiling(n: int) -> float:
+    """What two processes gain on this machine: each flies ``n / 2`` realisations on
+    one worker, alone and then both at once (started together); ``2 t_alone /
+    t_together``. The workers' speedup can be no better (the host's cores, caches and
+    memory are shared)."""
+    import subprocess
+    import sys
+
+    def started() -> subprocess.Popen[str]:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _HALF, str(n // 2)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert proc.stdout is not None
+        proc.stdout.readline()  # warmed up
+        return proc
+
+    def timed(procs: list[subprocess.Popen[str]]) -> float:
+        for proc in procs:
+            assert proc.stdin is not None
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+        out = [float(proc.communicate(timeout=300)[0]) for proc in procs]
+        return max(out)
+
+    alone = timed([started()])
+    together = timed([started(), started()])
+    return 2 * alone / together
+
+
 def montecarlo_workers(n: int = 10_000, repeats: int = 5) -> dict[str, float]:
     """``n`` Monte Carlo realisations on one worker and on every core, ``repeats``
     passes interleaved (the analysis alone, in this process: a command adds its
     interpreter's start). ``montecarlo_workers_identical`` is 1 if every pass gave the
-    same figures and envelope as the first."""
+    same figures and envelope as the first. ``montecarlo_two_process_ceiling``: what
+    two processes of this work gain on this machine at most
+    (:func:`_two_process_ceiling`, three times)."""
     from vsqp_link.studies import monte_carlo
     from vsqp_link.workers import available
 
@@ -338,7 +386,9 @@ def montecarlo_workers(n: int = 10_000, repeats: int = 5) -> dict[str, float]:
             same = (
                 same and run.summary == first.summary and np.array_equal(run.andi_az, first.andi_az)
             )
+    ceiling = [_two_process_ceiling(n) for _ in range(3)]
     return {
+        **spread("montecarlo_two_process_ceiling", ceiling),
         **spread(f"montecarlo_{n // 1000}k_1_worker_s", times[1]),
         **spread(f"montecarlo_{n // 1000}k_workers_s", times[cores]),
         **spread(
