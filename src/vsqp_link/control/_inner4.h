@@ -29,6 +29,15 @@
 #define VSQP_INNER_CLONES
 #endif
 
+/* the helpers take and return vectors: inlined into each clone whole, so that no call
+ * (GCC would split a helper's tail into a function of its own, built for the baseline)
+ * crosses between the AVX2 build and the baseline's ABI */
+#if defined(__GNUC__)
+#define VSQP_INNER_INLINE static inline __attribute__((always_inline))
+#else
+#define VSQP_INNER_INLINE static inline
+#endif
+
 /* the most actuators and outputs a block holds (the kernel takes the scalar path above) */
 #define VSQP_LAW_MAX_N 16
 #define VSQP_LAW_MAX_M 4
@@ -54,20 +63,20 @@ typedef struct {
     double *u, *u_prev, *u_c_prev, *du_prev, *gyro_prev, *s1, *s2, *ll_x, *ll_y;
 } vsqp_law;
 
-static inline vsqp_l4 vsqp_law_select(vsqp_lm4 mask, vsqp_l4 a, vsqp_l4 b)
+VSQP_INNER_INLINE vsqp_l4 vsqp_law_select(vsqp_lm4 mask, vsqp_l4 a, vsqp_l4 b)
 {
     return (vsqp_l4)(((vsqp_lm4)a & mask) | ((vsqp_lm4)b & ~mask));
 }
 
 /* _clip: u_min if x < u_min, else u_max if x > u_max, else x (NaN stays NaN) */
-static inline vsqp_l4 vsqp_law_clip(vsqp_l4 x, double lo, double hi)
+VSQP_INNER_INLINE vsqp_l4 vsqp_law_clip(vsqp_l4 x, double lo, double hi)
 {
     vsqp_l4 vlo = {lo, lo, lo, lo}, vhi = {hi, hi, hi, hi};
     return vsqp_law_select((vsqp_lm4)(x < vlo), vlo, vsqp_law_select((vsqp_lm4)(x > vhi), vhi, x));
 }
 
 /* _lpf: the second-order section of channel ``s1``/``s2`` (_biquad, _biquad_reset) */
-static inline vsqp_l4 vsqp_law_lpf(const vsqp_law *k, vsqp_l4 *s1, vsqp_l4 *s2, vsqp_l4 x)
+VSQP_INNER_INLINE vsqp_l4 vsqp_law_lpf(const vsqp_law *k, vsqp_l4 *s1, vsqp_l4 *s2, vsqp_l4 x)
 {
     const double *c = k->lpf;
     vsqp_l4 y;
