@@ -446,7 +446,8 @@ cdef class ControlKernel:
         k.ll_gain = k.ll_zero = k.ll_pole = NULL
         k.ll_x = k.ll_y = NULL
         if self.lead_lag:
-            k.ll_gain, k.ll_zero, k.ll_pole = &self.ll_gain[0, 0], &self.ll_zero[0, 0], &self.ll_pole[0, 0]
+            k.ll_gain, k.ll_zero = &self.ll_gain[0, 0], &self.ll_zero[0, 0]
+            k.ll_pole = &self.ll_pole[0, 0]
             k.ll_x, k.ll_y = &self.ll_x[0, 0], &self.ll_y[0, 0]
         k.u_min, k.u_max = &self.u_min[0], &self.u_max[0]
         k.u, k.u_prev, k.u_c_prev = &self.u[0, 0], &self.u_prev[0, 0], &self.u_c_prev[0, 0]
