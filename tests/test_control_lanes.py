@@ -102,26 +102,23 @@ def test_each_vehicle_of_a_batch_is_that_vehicle_alone_to_the_bit(
             np.testing.assert_array_equal(internals[b], mine.internals.packed[0])
 
 
-@pytest.mark.parametrize("batch", [4, 5, 6, 7, 8])
-def test_a_batch_that_does_not_fill_its_last_block_keeps_its_vehicles_apart(vsqp, batch):
-    packets, refs = _inputs(vsqp, batch, seed=batch)
-    cfg = _law(ControllerKind.ANDI, FilterForm.COMPLEMENTARY, 20.0, None)
+def _fly_apart(vsqp, cfg, batch: int, seed: int) -> None:
+    """A batch with ``cfg`` against each of its vehicles alone: the same commands."""
+    packets, refs = _inputs(vsqp, batch, seed=seed)
     together = Controller(vsqp, cfg, batch)
     alone = [Controller(vsqp, cfg, 1) for _ in range(batch)]
     for packet, ref in zip(packets, refs, strict=True):
         u = together.update(packet, ref).u_pprz.copy()
         for b, single in enumerate(alone):
             np.testing.assert_array_equal(u[b], single.update(_row(packet, b), ref).u_pprz[0])
+
+
+@pytest.mark.parametrize("batch", [4, 5, 6, 7, 8])
+def test_a_batch_that_does_not_fill_its_last_block_keeps_its_vehicles_apart(vsqp, batch):
+    _fly_apart(vsqp, _law(ControllerKind.ANDI, FilterForm.COMPLEMENTARY, 20.0, None), batch, batch)
 
 
 def test_wls_allocation_in_a_batch_is_each_vehicle_alone(vsqp):
     # (WLS stays a vehicle at a time: its active set iterates per vehicle)
-    batch = 5
-    packets, refs = _inputs(vsqp, batch, seed=3)
     cfg = _law(ControllerKind.ANDI, FilterForm.COMPLEMENTARY, 20.0, None, allocation=Allocation.WLS)
-    together = Controller(vsqp, cfg, batch)
-    alone = [Controller(vsqp, cfg, 1) for _ in range(batch)]
-    for packet, ref in zip(packets, refs, strict=True):
-        u = together.update(packet, ref).u_pprz.copy()
-        for b, single in enumerate(alone):
-            np.testing.assert_array_equal(u[b], single.update(_row(packet, b), ref).u_pprz[0])
+    _fly_apart(vsqp, cfg, batch=5, seed=3)

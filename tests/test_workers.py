@@ -99,8 +99,7 @@ def test_monte_carlo_counts_every_realisation_tick_once(vsqp, monkeypatch):
     monte_carlo(vsqp, ["e2"], n=12, workers=2, progress=counted.append)
     ticks = round(studies.UNIT_YAW_STEP.duration_s * vsqp.control_rate_hz)
     # the bridge counts every 100 ticks: each batch's whole hundreds, times its lanes
-    batches = [len(r) for r in split(12, 4)]
-    assert sum(counted) == sum(b * (ticks // 100) * 100 for b in batches)
+    assert sum(counted) == 12 * (ticks // 100) * 100
 
 
 def test_sweeps_and_studies_on_two_workers_equal_one(vsqp):

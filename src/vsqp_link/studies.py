@@ -251,8 +251,9 @@ realisations' at a time (measured: 4.4 kB each, peak resident memory at 10,000 a
 MONTE_CARLO_LANES = 1000
 """Realisations flown as one batch at most. A tick's arrays of 1,000 vehicles stay in
 the caches, and a worker's first batch faults in fewer fresh pages: 10,000
-realisations on one worker took 1.43 s in one batch and 1.26 s in ten, on two workers
-0.69 s (measured, ``vsqp_link.bench.loop.montecarlo_workers``)."""
+realisations on one worker took 1.43 s in one batch and 1.26 s in ten (measured before
+the control tick ran in lanes; ``vsqp_link.bench.loop.montecarlo_workers`` times one
+and several workers)."""
 
 
 def monte_carlo_memory_bytes(n: int) -> int:
@@ -273,9 +274,10 @@ def monte_carlo(
 
     The plant keeps the true parameters; each realisation's ANDI inverts perturbed ones
     (its actuator model and estimator keep the true ones, as in the paper). The
-    realisations fly in batches, one a worker, through the same bridge, plant and law
-    code as a single vehicle: a vehicle of a batch flies alone, so the figures do not
-    depend on ``workers``. Perfect sensors, inner loop only, default pipeline.
+    realisations fly in batches of at most :data:`MONTE_CARLO_LANES`, shared equally
+    among ``workers`` processes, through the same bridge, plant and law code as a
+    single vehicle: a vehicle of a batch flies alone, so the figures do not depend on
+    ``workers``. Perfect sensors, inner loop only, default pipeline.
     ``progress`` counts realisation-ticks: ``n`` times the step's ticks in all.
     """
     parsed = parse_parameters(airframe, parameters)

@@ -26,7 +26,6 @@ __all__ = [
     "beliefs",
     "draw_factors",
     "parse_parameters",
-    "sample_beliefs",
     "summarize",
 ]
 
@@ -104,17 +103,6 @@ def beliefs(
         F_u.append(believed.F_u)
         F_udot.append(believed.F_udot)
     return Beliefs(np.array(eps), np.array(F_u), np.array(F_udot), factors)
-
-
-def sample_beliefs(
-    airframe: Airframe,
-    parameters: list[tuple[str, np.ndarray]],
-    uncertainty: float,
-    n: int,
-    rng: np.random.Generator,
-) -> Beliefs:
-    """:func:`beliefs` of ``n`` realisations drawn by :func:`draw_factors`."""
-    return beliefs(airframe, parameters, draw_factors(parameters, uncertainty, n, rng))
 
 
 @dataclass(frozen=True)
