@@ -51,16 +51,26 @@ setup(
             Extension(
                 "vsqp_link.plant._kernel",
                 ["src/vsqp_link/plant/_kernel.pyx"],
-                depends=["src/vsqp_link/plant/_step4.h"],  # four vehicles' step, in C
+                depends=["src/vsqp_link/plant/_step4.h", "src/vsqp_link/plant/_plant.h"],
                 **_numpy,
             ),
             Extension(
                 "vsqp_link.control._kernel",
                 ["src/vsqp_link/control/_kernel.pyx"],
-                depends=["src/vsqp_link/control/_inner4.h"],  # four vehicles' inner loop, in C
+                # four vehicles' inner loop, in C
+                depends=["src/vsqp_link/control/_inner4.h", "src/vsqp_link/control/_law.h"],
                 **_numpy,
             ),
             Extension("vsqp_link.hil._wire", ["src/vsqp_link/hil/_wire.pyx"], **_numpy),
+            Extension(
+                # a tick of loopback in one call: the kernels above, called from C (their
+                # .pxd declare them; the headers give their C structures)
+                "vsqp_link.hil._crossing",
+                ["src/vsqp_link/hil/_crossing.pyx"],
+                depends=["src/vsqp_link/plant/_plant.h", "src/vsqp_link/control/_law.h"],
+                include_dirs=[*_numpy["include_dirs"], "src/vsqp_link/plant", "src/vsqp_link/control"],
+                define_macros=_numpy["define_macros"],
+            ),
             Extension(
                 "vsqp_link.analysis._kernel", ["src/vsqp_link/analysis/_kernel.pyx"], **_numpy
             ),

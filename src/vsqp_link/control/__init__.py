@@ -107,6 +107,16 @@ class Controller:
                 np.ascontiguousarray(a, dtype=bool if a.dtype == bool else float) for a in args
             )
             self.kernel.update(*copies, self._u_c, self._internals)
+        return self.answered(packet.time_us)
+
+    @property
+    def outputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The arrays a tick writes: the commands (B, n) and the internals (B, 4 m + 2
+        n), for a caller that runs :attr:`kernel` itself (the bridge's compiled tick)."""
+        return self._u_c, self._internals
+
+    def answered(self, time_us: int) -> ActuatorCommand:
+        """The command of the tick the kernel has just computed, stamped ``time_us``."""
         command = self._command
-        command.time_us = packet.time_us
+        command.time_us = time_us
         return command

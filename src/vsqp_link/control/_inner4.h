@@ -19,6 +19,8 @@
 
 #include <stddef.h>
 
+#include "_law.h" /* vsqp_law: the constants and state, the block limits */
+
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wpsabi"
 #endif
@@ -38,30 +40,8 @@
 #define VSQP_INNER_INLINE static inline
 #endif
 
-/* the most actuators and outputs a block holds (the kernel takes the scalar path above) */
-#define VSQP_LAW_MAX_N 16
-#define VSQP_LAW_MAX_M 4
-
 typedef double vsqp_l4 __attribute__((vector_size(32)));
 typedef long long vsqp_lm4 __attribute__((vector_size(32)));
-
-/* One controller's constants and state, the kernel's arrays (rows of its memoryviews). */
-typedef struct {
-    ptrdiff_t m, n, c; /* outputs, actuators, filter channels */
-    int andi, complementary, filtered, lead_lag, shared, reset;
-    double fs;
-    double lpf[5]; /* b0, b1, b2, a1, a2 */
-    const double *F_u, *F_udot; /* (m, n): the pipeline's model */
-    /* per vehicle, (B, .), or one row for all (shared) */
-    const double *eps, *mean_fraction, *phi, *eps_a; /* (., n) */
-    const double *eps_y; /* (., m) */
-    const double *F_udot_fs; /* (., m, n) */
-    const double *P; /* (., n, m) */
-    const double *ll_gain, *ll_zero, *ll_pole; /* (., n) */
-    const double *u_min, *u_max; /* (n) */
-    /* state, (B, .) */
-    double *u, *u_prev, *u_c_prev, *du_prev, *gyro_prev, *s1, *s2, *ll_x, *ll_y;
-} vsqp_law;
 
 VSQP_INNER_INLINE vsqp_l4 vsqp_law_select(vsqp_lm4 mask, vsqp_l4 a, vsqp_l4 b)
 {

@@ -26,36 +26,6 @@ cnp.import_array()
 
 
 cdef extern from "_inner4.h":
-    ctypedef struct vsqp_law:
-        Py_ssize_t m, n, c
-        int andi, complementary, filtered, lead_lag, shared, reset
-        double fs
-        double lpf[5]
-        const double* F_u
-        const double* F_udot
-        const double* eps
-        const double* mean_fraction
-        const double* phi
-        const double* eps_a
-        const double* eps_y
-        const double* F_udot_fs
-        const double* P
-        const double* ll_gain
-        const double* ll_zero
-        const double* ll_pole
-        const double* u_min
-        const double* u_max
-        double* u
-        double* u_prev
-        double* u_c_prev
-        double* du_prev
-        double* gyro_prev
-        double* s1
-        double* s2
-        double* ll_x
-        double* ll_y
-    int VSQP_LAW_MAX_N
-    int VSQP_LAW_MAX_M
     void vsqp_inner4(const vsqp_law* k, Py_ssize_t b0, int lanes, const double* accel,
                      const double* gyro, double* internals, double* u_c) noexcept nogil
 
@@ -88,6 +58,17 @@ cdef inline void _biquad_reset(const double* c, double* s1, double* s2, double x
     """At rest at ``x0``: output equals input, no transient."""
     s2[0] = (c[2] - c[4]) * x0
     s1[0] = (1.0 - c[0]) * x0
+
+
+cdef inline double _lpf(bint filtered, const double* c, double* s1, double* s2, double x,
+                       bint reset) noexcept nogil:
+    """One channel's low-pass (its state ``s1``, ``s2``), started at ``x`` on ``reset``;
+    the identity where the pipeline has none."""
+    if not filtered:
+        return x
+    if reset:
+        _biquad_reset(c, s1, s2, x)
+    return _biquad(c, s1, s2, x)
 
 
 def biquad_block(const double[::1] coefficients, double[:, ::1] s1, double[:, ::1] s2,
@@ -316,41 +297,8 @@ def wls_solve_into(const double[:, ::1] A, const double[::1] b, const double[::1
 
 # -- the controller ------------------------------------------------------------------------
 cdef class ControlKernel:
-    """State and constants of one controller for a batch (built by ``Controller``)."""
-
-    cdef Py_ssize_t B, n, m
-    cdef double fs
-    cdef int kind, form, allocation, max_iter
-    cdef bint filtered, started
-    cdef double lpf[5]
-    # the pipeline's model of the outputs: the airframe's effectiveness (m, n)
-    cdef double[:, ::1] F_u, F_udot
-    # per vehicle: the actuator model, the law's inversion, the allocator
-    cdef double[:, ::1] eps, phi, mean_fraction, eps_a, eps_y, wv
-    cdef double[:, :, ::1] F_udot_fs, P, A_wls
-    cdef double[::1] u_min, u_max
-    cdef double[:, ::1] ll_gain, ll_zero, ll_pole
-    cdef bint lead_lag, shared
-    # state (B, .)
-    cdef double[:, ::1] u, u_prev, u_c_prev, du_prev, gyro_prev, s1, s2, ll_x, ll_y
-    # outer loops
-    cdef bint attitude_on, altitude_on, have_refs, have_outer_prev
-    cdef double kp_att[3]
-    cdef double kd_att[3]
-    cdef double max_acc[3]
-    cdef double kp_alt, kd_alt, capture_rate, gravity
-    cdef double hover[4]
-    cdef double[::1] heading_ref, altitude_ref
-    cdef double[:, ::1] q_ref_conj
-    cdef unsigned char[::1] braking
-    cdef unsigned char active_prev[4]
-    cdef unsigned char outer_prev[6]
-    cdef double* scratch
-    cdef double* work
-    cdef int* wset
-    # the inner loop of four vehicles at once (_inner4.h), for a batch with pinv allocation
-    cdef bint lanes
-    cdef vsqp_law law
+    """State and constants of one controller for a batch (built by ``Controller``; its
+    fields are declared in ``_kernel.pxd``)."""
 
     def __cinit__(self):
         self.scratch = NULL
@@ -475,6 +423,18 @@ cdef class ControlKernel:
         cdef double* u_c = _data(u_c_, n * B, True)
         cdef Py_ssize_t w = 4 * m + 2 * n
         cdef double* internals = _data(internals_, w * B, True)
+        self._update(accel, gyro, attitude, position, velocity, ref_values, ref_active, outer,
+                     outer_active, u_c, internals)
+
+    cdef void _update(self, const double* accel, const double* gyro, const double* attitude,
+                      const double* position, const double* velocity,
+                      const double* ref_values, const unsigned char* ref_active,
+                      const double* outer, const unsigned char* outer_active, double* u_c,
+                      double* internals) noexcept:
+        """:meth:`update` on the arrays' data, for a caller in C (``hil/_crossing.pyx``)
+        that has checked them once."""
+        cdef Py_ssize_t B = self.B, m = self.m, n = self.n
+        cdef Py_ssize_t w = 4 * m + 2 * n
         cdef Py_ssize_t b
         cdef unsigned char released[4]
         cdef bint outer_on = False, first
@@ -599,6 +559,9 @@ cdef class ControlKernel:
         cdef double x, acc, model, meas
         cdef bint reset = not self.started
         cdef Py_ssize_t cb = 0 if self.shared else b
+        cdef bint filtered = self.filtered
+        cdef double* s1 = &self.s1[b, 0]
+        cdef double* s2 = &self.s2[b, 0]
         # y_meas = [accelerometer z, (w[k] - w[k-1]) f_s]
         if reset:
             for i in range(3):
@@ -610,9 +573,9 @@ cdef class ControlKernel:
         if self.form == SYNCHRONOUS:
             # the same low-pass on y_meas and on the modelled actuator state
             for i in range(m):
-                y[i] = self._lpf(b, i, y_meas[i], reset)
+                y[i] = _lpf(filtered, lpf, s1 + i, s2 + i, y_meas[i], reset)
             for j in range(n):
-                u[j] = self._lpf(b, m + j, self.u[b, j], reset)
+                u[j] = _lpf(filtered, lpf, s1 + m + j, s2 + m + j, self.u[b, j], reset)
         else:
             # y_est = y_m + LPF(y_meas) - LPF(y_m_meas); the gyro rows' prediction is
             # the model averaged over the last interval, as differentiation averages
@@ -629,7 +592,8 @@ cdef class ControlKernel:
                     meas += self.F_u[i, j] * mean_[j] + self.F_udot[i, j] * dfs_[j]
                 if i == 0:  # the accelerometer sees the instantaneous state
                     meas = model
-                y[i] = model + self._lpf(b, i, y_meas[i], reset) - self._lpf(b, m + i, meas, reset)
+                y[i] = (model + _lpf(filtered, lpf, s1 + i, s2 + i, y_meas[i], reset)
+                        - _lpf(filtered, lpf, s1 + m + i, s2 + m + i, meas, reset))
             for j in range(n):
                 u[j] = self.u[b, j]
         # the law: ANDI (7)-(8) and (5) with F_x x_dot = 0; INDI and LL-INDI (10)
@@ -673,12 +637,6 @@ cdef class ControlKernel:
             self.du_prev[b, j] = du[j]
             _model_step(self.phi[cb, j], &self.u[b, j], &self.u_prev[b, j], &self.u_c_prev[b, j], x)
 
-    cdef inline double _lpf(self, Py_ssize_t b, Py_ssize_t i, double x, bint reset) noexcept:
-        if not self.filtered:
-            return x
-        if reset:
-            _biquad_reset(self.lpf, &self.s1[b, i], &self.s2[b, i], x)
-        return _biquad(self.lpf, &self.s1[b, i], &self.s2[b, i], x)
 
 
 cdef inline void _quat_multiply(const double* q, const double* r, double* out) noexcept nogil:

@@ -35,10 +35,16 @@ def rounded(tuple sources, tuple into=None):
         else:
             b = <cnp.ndarray?> into[k]
         dst = _data(b, size, True)
-        for i in range(size):
-            dst[i] = <double> (<float> src[i])
+        _single(src, dst, size)
         out.append(b)
     return tuple(out)
+
+
+cdef void _single(const double* src, double* dst, Py_ssize_t size) noexcept nogil:
+    """``size`` doubles rounded to float32 and back (for a caller in C too)."""
+    cdef Py_ssize_t i
+    for i in range(size):
+        dst[i] = <double> (<float> src[i])
 
 
 def round_command(cnp.ndarray u_, cnp.ndarray c_min_, cnp.ndarray scale_,
@@ -47,12 +53,21 @@ def round_command(cnp.ndarray u_, cnp.ndarray c_min_, cnp.ndarray scale_,
     controls: ``c = float32(c_min + (u - u_min) / scale)``, ``u_min + (c - c_min) scale``
     (the arithmetic of ``Airframe.controls_from_pprz`` and back, so the same bits)."""
     cdef Py_ssize_t n = cnp.PyArray_SIZE(c_min_)
-    cdef Py_ssize_t size = cnp.PyArray_SIZE(u_), i, j
+    cdef Py_ssize_t size = cnp.PyArray_SIZE(u_)
     cdef double* u = _data(u_, size, False)
     cdef double* c_min = _data(c_min_, n, False)
     cdef double* scale = _data(scale_, n, False)
     cdef double* u_min = _data(u_min_, n, False)
     cdef double* out = _data(out_, size, True)
+    _command(u, c_min, scale, u_min, out, size, n)
+
+
+cdef void _command(const double* u, const double* c_min, const double* scale,
+                   const double* u_min, double* out, Py_ssize_t size,
+                   Py_ssize_t n) noexcept nogil:
+    """:func:`round_command` on the arrays' data (``size`` commands, ``n`` a vehicle),
+    for a caller in C too."""
+    cdef Py_ssize_t i, j
     cdef double c
     for i in range(size):
         j = i % n

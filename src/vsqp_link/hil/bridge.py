@@ -48,8 +48,9 @@ from vsqp_link.analysis.steps import (
 )
 from vsqp_link.control import ControllerKind
 from vsqp_link.errors import ConfigError, PeerGone
+from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.wire import SingleWire
-from vsqp_link.kernels import keep_freed_memory
+from vsqp_link.kernels import keep_freed_memory, load
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 from vsqp_link.timeline import Action, Event, EventKind, Timeline
@@ -213,6 +214,24 @@ class _BeforeAnswer:
             self.elapsed_s = _perf() - t0
 
 
+class CompiledTick(Protocol):
+    """``hil/_crossing.pyx``'s ``Crossing``: a tick of the in-process flight controller
+    in one call (the sample, the wire, the law, the plant's steps into the other frame)."""
+
+    def tick(
+        self,
+        parity: int,
+        time_us: int,
+        law: object,
+        u_c: np.ndarray,
+        internals: np.ndarray,
+        ref_values: np.ndarray,
+        ref_active: np.ndarray,
+        outer: np.ndarray,
+        outer_active: np.ndarray,
+    ) -> None: ...
+
+
 class Clock(Protocol):
     """How the loop keeps time: as fast as it can, or paced to the wall."""
 
@@ -322,6 +341,8 @@ class LoopTiming:
     sinks_s: float = 0.0
     total_s: float = 0.0
     ticks: int = 0
+    compiled_ticks: int = 0
+    """Of :attr:`ticks`, those run in one compiled call (``Bridge(compiled=True)``)."""
 
     def per_tick_us(self) -> dict[str, float]:
         n = max(self.ticks, 1)
@@ -384,7 +405,13 @@ class Bridge:
         precision.
     time_parts : bool
         Time each part of every tick into :attr:`timing` (the benchmark's breakdown);
-        without it only the whole loop is timed.
+        without it only the whole loop is timed. A pass that times the parts takes
+        them one by one, as ``compiled=False``.
+    compiled : bool
+        Run each tick of the in-process flight controller (armed) in one compiled
+        call (``hil/_crossing.pyx``: the sample, the wire, the law, the plant's
+        steps); False takes them kernel by kernel from Python, the path of a flight
+        controller on a link. The same arithmetic: the same bits either way.
     """
 
     def __init__(
@@ -398,9 +425,11 @@ class Bridge:
         stop: threading.Event | None = None,
         wire: SingleWire | None = None,
         time_parts: bool = False,
+        compiled: bool = True,
     ) -> None:
         self.airframe = airframe
         self.time_parts = time_parts
+        self.compiled = compiled and not time_parts
         self.stop = stop
         self.wire = wire
         self.plant = Plant(airframe, plant_config)
@@ -477,6 +506,29 @@ class Bridge:
         fc.maneuver("hold")
         action = Action(hold * self.tick_us * 1e-6, "land", 0.0, duration_s)
         return reference, hold + landing, {hold: [Event(hold, EventKind.LAND, -1, None, action)]}
+
+    def _crossing(
+        self,
+        fc: FlightController,
+        imu: Imu,
+        frames: tuple[_Frame, _Frame],
+        wired: ActuatorCommand,
+        wire_exact: bool,
+    ) -> CompiledTick | None:
+        """The compiled tick of a run (``hil/_crossing.pyx``) where the flight
+        controller is the in-process one, else None."""
+        if not isinstance(fc, LoopbackFlightController) or imu.config.navigation:
+            return None
+        wire = self.wire
+        crossing: CompiledTick = load("vsqp_link.hil._crossing").Crossing(
+            self.plant.kernel,
+            self.substeps,
+            imu.kernel_arguments(self.batch),
+            tuple((f.state, f.truth, f.packet, f.sent) for f in frames),
+            None if wire is None else wire.constants,
+            None if wire is None or wire_exact else wired.u_pprz,
+        )
+        return crossing
 
     def _emit(self, marker: Marker) -> None:
         for sink in self.sinks:
@@ -618,9 +670,19 @@ class Bridge:
         before = _BeforeAnswer(observer, sinks, parts)
         # the loop's calls, looked up once; a simulated clock is not called at all
         sample, advance, exchange = imu.sample_into, plant.advance_into, fc.exchange
+        # the in-process flight controller's ticks in one compiled call (module
+        # docstring); a pass that times the parts of a tick takes them one by one
+        crossing = self._crossing(fc, imu, frames, wired, wire_exact) if self.compiled else None
+        in_process = (
+            fc.controller_for
+            if crossing is not None and isinstance(fc, LoopbackFlightController)
+            else None
+        )
+        batch = self.batch
         clock = self.clock
         wait_until = None if isinstance(clock, SimulatedClock) else clock.wait_until
         controller_s = plant_s = sinks_s = 0.0  # (added to self.timing at the end)
+        compiled_ticks = 0
         try:
             stop = self.stop
             while tick < n_ticks:
@@ -671,21 +733,42 @@ class Bridge:
                         outcome,
                         fc,
                     )
-                # 2. the IMU samples the state at t_k
-                packet = sample(state, truth, t_us, frame.packet)
-                if wire is not None:
-                    packet = wire.packet(packet, frame.sent)
-                if parts:
-                    t1 = perf()
-
-                # 3. the flight controller answers; what is known before the answer is
-                # recorded while the far side computes
-                before.tick(t_us, state, truth, packet)
-                command = exchange(packet, reference, before)
-                if not before.done:
+                controller = None if in_process is None else in_process(batch)
+                if controller is not None and crossing is not None:
+                    # 2, 3 and 5 in one call: the sample, the law's answer (its way
+                    # over the wire) and the plant's steps into the other frame
+                    crossing.tick(
+                        tick & 1,
+                        t_us,
+                        controller.kernel,
+                        *controller.outputs,
+                        reference.values,
+                        reference.active,
+                        reference.outer,
+                        reference.outer_active,
+                    )
+                    packet = frame.sent
+                    before.tick(t_us, state, truth, packet)
                     before()
-                if wire is not None and not wire_exact:  # (the answer's way over the wire)
-                    wire.command(command.u_pprz, wired.u_pprz)
+                    command = controller.answered(t_us)
+                    compiled_ticks += 1
+                else:
+                    # 2. the IMU samples the state at t_k
+                    packet = sample(state, truth, t_us, frame.packet)
+                    if wire is not None:
+                        packet = wire.packet(packet, frame.sent)
+                    if parts:
+                        t1 = perf()
+
+                    # 3. the flight controller answers; what is known before the answer
+                    # is recorded while the far side computes
+                    before.tick(t_us, state, truth, packet)
+                    command = exchange(packet, reference, before)
+                    if not before.done:
+                        before()
+                    if wire is not None and not wire_exact:  # (the answer's way back)
+                        wire.command(command.u_pprz, wired.u_pprz)
+                if wire is not None and not wire_exact:  # (the answer as the wire brings it)
                     wired.time_us, wired.armed = command.time_us, command.armed
                     wired.internals = command.internals
                     command = wired
@@ -703,7 +786,8 @@ class Bridge:
                 if parts:
                     t3 = perf()
                 # 5. the plant advances to t_{k+1}, the commands held
-                advance(state, command.u_pprz, substeps, following.state, following.truth)
+                if controller is None:  # (the compiled tick has)
+                    advance(state, command.u_pprz, substeps, following.state, following.truth)
                 if parts:  # (the records written during the exchange count as the sinks')
                     t4 = perf()
                     controller_s += t2 - t1 - before.elapsed_s
@@ -751,6 +835,7 @@ class Bridge:
             timing.plant_s += plant_s
             timing.sinks_s += sinks_s
             timing.ticks += tick
+            timing.compiled_ticks += compiled_ticks
             end_us = start_us + tick * tick_us
             outcome.end_us = end_us
             outcome.ticks = tick

@@ -68,14 +68,21 @@ class LoopbackFlightController:
     ) -> ActuatorCommand:
         if meanwhile is not None:
             meanwhile()
-        if not self.armed:
-            u = np.broadcast_to(
-                self.airframe.u_min, (packet.accel.shape[0], self.airframe.n_actuators)
-            )
+        batch = packet.accel.shape[0]
+        controller = self.controller_for(batch)
+        if controller is None:
+            u = np.broadcast_to(self.airframe.u_min, (batch, self.airframe.n_actuators))
             return ActuatorCommand(packet.time_us, u.copy(), False, None)
+        return controller.update(packet, reference)
+
+    def controller_for(self, batch: int) -> Controller | None:
+        """The controller that answers the next packet of ``batch`` vehicles (built on
+        the first after :meth:`select` or arming), or None while disarmed: what
+        :meth:`exchange` runs, and the bridge's compiled tick runs in its place."""
+        if not self.armed:
+            return None
         if self.controller is None:
             if self.kind is None:
                 raise RuntimeError("select() a control law before the first exchange")
-            batch = packet.accel.shape[0]
             self.controller = Controller(self.airframe, self.config_for(self.kind), batch)
-        return self.controller.update(packet, reference)
+        return self.controller

@@ -36,6 +36,12 @@ class SingleWire:
         self._c_min, self._scale, self._u_min = map(argument, (c_min, scale, airframe.u_min))
         self._kernel = load("vsqp_link.hil._wire")
 
+    @property
+    def constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(c_min, scale, u_min)`` (n,) each: the commands' map to normalised controls,
+        as the compiled rounding takes it."""
+        return self._c_min, self._scale, self._u_min
+
     def packet(self, packet: SensorPacket, into: SensorPacket | None = None) -> SensorPacket:
         """The sensor packet as ``HIL_SENSOR``, ``ATTITUDE_QUATERNION`` and
         ``LOCAL_POSITION_NED`` carry it (the measured motor state is not sent; the
@@ -75,9 +81,21 @@ class SingleWire:
     @staticmethod
     def packet_for(packet: SensorPacket) -> SensorPacket:
         """A packet that :meth:`packet` can write ``packet``'s rounding into, its arrays
-        of the same shapes (made once a run)."""
+        of the same shapes (made once a run), and ``packet``'s own for what the wire
+        does not round (as :meth:`packet` gives them)."""
         accel, gyro, attitude, position, velocity = (np.empty(a.shape) for a in _carried(packet))
-        return SensorPacket(packet.time_us, accel, gyro, attitude, position, velocity)
+        return SensorPacket(
+            packet.time_us,
+            accel,
+            gyro,
+            attitude,
+            position,
+            velocity,
+            packet.motors_pprz,
+            packet.rates_rad_s,
+            packet.specific_force_m_s2,
+            packet.navigation,
+        )
 
     def reference(self, reference: Reference) -> Reference:
         """The step reference as its ``DEBUG_FLOAT_ARRAY`` carries it."""

@@ -31,22 +31,6 @@ cnp.import_array()
 
 
 cdef extern from "_step4.h":
-    ctypedef struct vsqp_plant:
-        int n
-        int realistic, bench
-        double dt, gravity
-        const double* k_over_m
-        const double* inv_inertia
-        const double* gyro_coeff
-        const double* moment_u
-        const double* moment_udot
-        const double* a_up
-        const double* a_down
-        const double* m_up
-        const double* m_down
-        const double* e_up
-        const double* e_down
-        const double* rate_limit
     void vsqp_steps(const vsqp_plant* k, int steps, int lanes, const double* p,
                     const double* v, const double* q, const double* w, const double* u,
                     const double* c, const unsigned char* ground, double* p_new,
@@ -59,13 +43,8 @@ cdef extern from "_step4.h":
 
 
 cdef class PlantKernel:
-    """The constants of one airframe's plant (built by ``Plant``)."""
-
-    cdef int n
-    cdef double[::1] k_over_m, inv_inertia, gyro_coeff
-    cdef double[:, ::1] moment_u, moment_udot
-    cdef double[::1] a_up, a_down, m_up, m_down, e_up, e_down, rate_limit, u_min, u_max
-    cdef vsqp_plant consts  # the constants as _step4.h takes them (the memoryviews keep them)
+    """The constants of one airframe's plant (built by ``Plant``; its fields are
+    declared in ``_kernel.pxd``)."""
 
     def __init__(self, double dt, double gravity, k_over_m, inv_inertia, gyro_coeff,
                  moment_u, moment_udot, a_up, a_down, m_up, m_down, e_up, e_down,
@@ -138,6 +117,19 @@ cdef class PlantKernel:
         cdef double* alpha = _data(alpha_, 3 * B, True) if with_truth else NULL
         cdef double* u_dot = _data(u_dot_, n * B, True) if with_truth else NULL
         cdef double* outputs = _data(outputs_, 4 * B, True) if with_truth else NULL
+        self._step(B, steps, p, v, q, w, u, u_cmd, was_on_ground, p_new, v_new, q_new, w_new,
+                   u_new, target, on_ground, force, alpha, u_dot, outputs)
+
+    cdef void _step(self, Py_ssize_t B, int steps, const double* p, const double* v,
+                    const double* q, const double* w, const double* u, const double* u_cmd,
+                    const unsigned char* was_on_ground, double* p_new, double* v_new,
+                    double* q_new, double* w_new, double* u_new, double* target,
+                    unsigned char* on_ground, double* force, double* alpha, double* u_dot,
+                    double* outputs) noexcept:
+        """:meth:`step` on the arrays' data (``force`` NULL: no truth), for a caller in
+        C (``hil/_crossing.pyx``) that has checked them once."""
+        cdef int n = self.n
+        cdef bint with_truth = force != NULL
         cdef Py_ssize_t b, b0, i
         cdef int lanes
         cdef double c
@@ -243,7 +235,19 @@ def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray a
     cdef double* accel = _data(accel_, 3 * B, True)
     cdef double* gyro = _data(gyro_, 3 * B, True)
     cdef double* motors = _data(motors_, n * B, True)
-    cdef double* motor_draws = draws + (6 * B if imu_noisy else 0)
+    _imu(B, n, force, w, u, accel_bias, gyro_bias, draws, imu_noisy, sigma, motor_sigma,
+         accel, gyro, motors)
+    return accel_, gyro_, motors_
+
+
+cdef void _imu(Py_ssize_t B, Py_ssize_t n, const double* force, const double* w,
+               const double* u, const double* accel_bias, const double* gyro_bias,
+               const double* draws, bint imu_noisy, const double* sigma, double motor_sigma,
+               double* accel, double* gyro, double* motors) noexcept:
+    """:func:`imu_sample` on the arrays' data, for a caller in C that has checked them
+    (``draws`` NULL where there is no noise)."""
+    cdef bint motor_noisy = motor_sigma > 0
+    cdef const double* motor_draws = draws + (6 * B if imu_noisy else 0)
     cdef Py_ssize_t b, j
     for b in range(B):
         for j in range(3):
@@ -256,7 +260,6 @@ def imu_sample(cnp.ndarray force_, cnp.ndarray w_, cnp.ndarray u_, cnp.ndarray a
             motors[n * b + j] = u[n * b + j]
             if motor_noisy:
                 motors[n * b + j] = u[n * b + j] + motor_draws[n * b + j] * motor_sigma
-    return accel_, gyro_, motors_
 
 
 def navigation_sample(cnp.ndarray q_, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray draws_,

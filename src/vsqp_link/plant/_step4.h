@@ -21,6 +21,8 @@
 #include <math.h>
 #include <stddef.h>
 
+#include "_plant.h" /* vsqp_plant: the constants */
+
 /* the helpers take and return vectors: inlined into each clone, so no ABI is crossed */
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wpsabi"
@@ -36,16 +38,6 @@
 
 typedef double vsqp_v4 __attribute__((vector_size(32)));
 typedef long long vsqp_m4 __attribute__((vector_size(32)));
-
-/* The constants of one airframe's plant, the kernel's arrays. */
-typedef struct {
-    int n;
-    int realistic, bench;
-    double dt, gravity;
-    const double *k_over_m, *inv_inertia, *gyro_coeff;
-    const double *moment_u, *moment_udot; /* (n, 3) */
-    const double *a_up, *a_down, *m_up, *m_down, *e_up, *e_down, *rate_limit;
-} vsqp_plant;
 
 /* Below this h^2 (h = |w_mean| dt / 2 < 0.05 rad: |w| below 100 rad/s at 1 kHz) the
  * attitude step takes sin(h) / h and cos(h) from their Taylor series to the h^8 and

@@ -213,6 +213,11 @@ class Plant:
         self._m_down = (1.0 - self._a_down) / (self._e_down * dt)
         self._kernel = self._compiled()
 
+    @property
+    def kernel(self):  # type: ignore[no-untyped-def]
+        """The compiled kernel with this plant's constants (for a caller in C)."""
+        return self._kernel
+
     def _compiled(self):  # type: ignore[no-untyped-def]
         """The compiled kernel with this plant's constants."""
         kernel = compiled_kernel()

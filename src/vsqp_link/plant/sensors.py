@@ -11,6 +11,7 @@ IMU's noise as it was.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -229,16 +230,13 @@ class Imu:
         u = state.motors_pprz
         batch, n = u.shape
         draws = self._draws(batch, n) if self._noisy or self._motor_noise > 0 else _NONE
-        if self._bias_shape != batch:
-            self._accel_bias_rows = argument(self._accel_bias, batch, 3)
-            self._gyro_bias_rows = argument(self._gyro_bias, batch, 3)
-            self._bias_shape = batch
+        accel_bias, gyro_bias = self._bias_rows(batch)
         self._kernel.imu_sample(
             truth.specific_force_m_s2,
             state.rates_rad_s,
             u,
-            self._accel_bias_rows,
-            self._gyro_bias_rows,
+            accel_bias,
+            gyro_bias,
             draws,
             self._noisy,
             self._sigma,
@@ -251,6 +249,27 @@ class Imu:
         if self.config.navigation:
             packet.navigation = self.navigation(state)
         return packet
+
+    def _bias_rows(self, batch: int) -> tuple[np.ndarray, np.ndarray]:
+        """The accelerometer's and the gyro's biases, a row (3,) for each vehicle."""
+        if self._bias_shape != batch:
+            self._accel_bias_rows = argument(self._accel_bias, batch, 3)
+            self._gyro_bias_rows = argument(self._gyro_bias, batch, 3)
+            self._bias_shape = batch
+        return self._accel_bias_rows, self._gyro_bias_rows
+
+    def kernel_arguments(
+        self, batch: int
+    ) -> tuple[np.ndarray, np.ndarray, bool, np.ndarray, float, Callable[[int, int], np.ndarray]]:
+        """What the compiled sample takes besides the state, for a caller in C (the
+        bridge's compiled tick, ``hil/_crossing.pyx``), which then samples as
+        :meth:`sample_into` does, from the same stream: the biases (B, 3) each, whether
+        the IMU is noisy, its six sigmas, the motors' sigma and the callable of a
+        sample's draws (called only where there is noise)."""
+        if self.config.navigation:
+            raise ValueError("the compiled tick samples no navigation sensors")
+        accel_bias, gyro_bias = self._bias_rows(batch)
+        return accel_bias, gyro_bias, self._noisy, self._sigma, self._motor_noise, self._draws
 
     def navigation(self, state: PlantState) -> NavigationSample:
         """Magnetometer, barometer and GPS of the vehicles in ``state`` (the compiled

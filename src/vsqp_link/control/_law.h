@@ -1,0 +1,32 @@
+/* The control kernel's constants and state as its C takes them: _inner4.h computes
+ * with them, and a module that calls the kernel from C (hil/_crossing.pyx) sees
+ * ControlKernel's layout through control/_kernel.pxd, which takes this header, not the
+ * lanes' code. */
+#ifndef VSQP_LAW_H
+#define VSQP_LAW_H
+
+#include <stddef.h>
+
+/* the most actuators and outputs a block holds (the kernel takes the scalar path above) */
+#define VSQP_LAW_MAX_N 16
+#define VSQP_LAW_MAX_M 4
+
+/* One controller's constants and state, the kernel's arrays (rows of its memoryviews). */
+typedef struct {
+    ptrdiff_t m, n, c; /* outputs, actuators, filter channels */
+    int andi, complementary, filtered, lead_lag, shared, reset;
+    double fs;
+    double lpf[5]; /* b0, b1, b2, a1, a2 */
+    const double *F_u, *F_udot; /* (m, n): the pipeline's model */
+    /* per vehicle, (B, .), or one row for all (shared) */
+    const double *eps, *mean_fraction, *phi, *eps_a; /* (., n) */
+    const double *eps_y; /* (., m) */
+    const double *F_udot_fs; /* (., m, n) */
+    const double *P; /* (., n, m) */
+    const double *ll_gain, *ll_zero, *ll_pole; /* (., n) */
+    const double *u_min, *u_max; /* (n) */
+    /* state, (B, .) */
+    double *u, *u_prev, *u_c_prev, *du_prev, *gyro_prev, *s1, *s2, *ll_x, *ll_y;
+} vsqp_law;
+
+#endif

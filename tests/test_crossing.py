@@ -1,0 +1,161 @@
+"""The compiled tick (``hil/_crossing.pyx``): a tick of the in-process flight
+controller run in one call gives, to the bit, what the same tick gives kernel by kernel
+from Python (``Bridge(compiled=False)``, the path of a flight controller on a link),
+every tick, for every law, form, allocation, batch, wire, noise and arming."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from vsqp_link.airframe import default_airframe
+from vsqp_link.control import (
+    Allocation,
+    ControllerConfig,
+    ControllerKind,
+    FilterForm,
+    LawConfig,
+    PipelineConfig,
+)
+from vsqp_link.hil.bridge import Bridge
+from vsqp_link.hil.loopback import LoopbackFlightController
+from vsqp_link.hil.trace import Trace
+from vsqp_link.hil.wire import SingleWire
+from vsqp_link.kernels import load
+from vsqp_link.logs.recorder import McapRecorder
+from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
+from vsqp_link.timeline import Action, Step, Timeline
+
+NOISY = ImuConfig(accel_noise_m_s2=0.05, gyro_noise_rad_s=0.002, motor_noise_pprz=20.0, seed=3)
+
+# a rate step and an output step, with the vehicle disarmed for a while between
+TIMELINE = Timeline(
+    "crossing",
+    0.5,
+    (Step("r_dot", 1.5, 0.05, 0.15), Step("a_z", -1.0, 0.3, 0.1)),
+    actions=(Action(0.22, "disarm"), Action(0.25, "arm")),
+)
+
+
+def _fly(compiled: bool, kind, *, batch=1, wire=False, imu=None, plant=None, law=None):
+    airframe = default_airframe()
+    trace = Trace()
+    bridge = Bridge(
+        airframe,
+        plant_config=plant,
+        imu_config=imu,
+        sinks=[trace],
+        batch=batch,
+        wire=SingleWire(airframe) if wire else None,
+        compiled=compiled,
+    )
+    config = ControllerConfig(law or LawConfig(kind=kind))
+    outcome = bridge.fly(LoopbackFlightController(airframe, {kind: config}), kind, TIMELINE)
+    return bridge, trace, outcome
+
+
+def _same_flights(**kw):
+    kind = kw.pop("kind", ControllerKind.ANDI)
+    fast, fast_trace, fast_outcome = _fly(True, kind, **kw)
+    slow, slow_trace, slow_outcome = _fly(False, kind, **kw)
+    # the compiled path ran every armed tick, the other none
+    assert slow.timing.compiled_ticks == 0
+    assert 0 < fast.timing.compiled_ticks < fast.timing.ticks == slow.timing.ticks
+    assert fast_outcome.armed_ticks == slow_outcome.armed_ticks
+    assert fast.timing.compiled_ticks == fast_outcome.armed_ticks
+    for name in Trace.FIELDS:
+        a, b = fast_trace.array(name), slow_trace.array(name)
+        assert a.shape == b.shape and a.tobytes() == b.tobytes(), name  # bits, NaN too
+    for x, y in zip(
+        fast_outcome.final_state.arrays(), slow_outcome.final_state.arrays(), strict=True
+    ):
+        assert x.tobytes() == y.tobytes()
+    assert [s.as_json() for s in fast_outcome.steps] == [s.as_json() for s in slow_outcome.steps]
+    assert fast_outcome.steps, "the steps were observed"
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+@pytest.mark.parametrize("wire", [False, True])
+def test_each_law_with_and_without_the_wire(kind, wire):
+    _same_flights(kind=kind, wire=wire, imu=NOISY)
+
+
+@pytest.mark.parametrize("batch", [1, 3, 4, 9])
+def test_a_batch_in_lanes_and_alone(batch):
+    _same_flights(batch=batch, wire=True, imu=NOISY)
+
+
+@pytest.mark.parametrize(
+    "law",
+    [
+        LawConfig(kind=ControllerKind.ANDI, allocation=Allocation.WLS),
+        LawConfig(kind=ControllerKind.INDI, pipeline=PipelineConfig(FilterForm.SYNCHRONOUS)),
+        LawConfig(kind=ControllerKind.ANDI, pipeline=PipelineConfig(cutoff_hz=None)),
+    ],
+    ids=["wls", "synchronous", "unfiltered"],
+)
+def test_allocations_and_forms(law):
+    _same_flights(kind=law.kind, law=law, batch=5, imu=NOISY)
+
+
+def test_realistic_motors_without_noise():
+    _same_flights(plant=PlantConfig(actuators=ActuatorModel.REALISTIC), wire=True)
+
+
+def test_the_log_is_the_same(tmp_path):
+    """Every message the recorder writes, byte for byte (the tick's CDR among them)."""
+    airframe = default_airframe()
+    kind = ControllerKind.LL_INDI
+    payloads = []
+    for compiled in (True, False):
+        path = tmp_path / f"{compiled}.mcap"
+        with McapRecorder(path, airframe.n_actuators) as rec:
+            bridge = Bridge(
+                airframe,
+                imu_config=NOISY,
+                sinks=[rec],
+                wire=SingleWire(airframe),
+                compiled=compiled,
+            )
+            bridge.fly(LoopbackFlightController(airframe), kind, TIMELINE)
+        with open(path, "rb") as f:
+            payloads.append(
+                [
+                    (channel.topic, message.log_time, message.data)
+                    for _, channel, message in make_reader(f).iter_messages(log_time_order=False)
+                    if channel.topic != "/vsqp/events"  # (events hold wall times)
+                ]
+            )
+    fast, slow = payloads
+    assert sum(topic == "/vsqp/tick" for topic, _, _ in fast) == 250
+    assert fast == slow
+
+
+def test_a_law_of_another_batch_is_refused():
+    """The crossing checks what it is given each tick: a law built for another batch
+    is one clear error, not a write past an array."""
+    airframe = default_airframe()
+    bridge = Bridge(airframe, batch=2)
+    fc = LoopbackFlightController(airframe)
+    fc.select(ControllerKind.ANDI)
+    state = bridge.plant.initial_state(2)
+    from vsqp_link.hil.bridge import _Frame  # the loop's own frames
+
+    imu = bridge._imu(0)
+    frames = (_Frame(state, bridge.plant.truth(state), imu, None),) * 2
+    crossing = load("vsqp_link.hil._crossing").Crossing(
+        bridge.plant.kernel,
+        bridge.substeps,
+        imu.kernel_arguments(2),
+        tuple((f.state, f.truth, f.packet, f.sent) for f in frames),
+        None,
+        None,
+    )
+    law = fc.controller_for(3)  # three vehicles
+    ref = bridge._hover_reference()
+    with pytest.raises(ValueError, match="3 x 4"):
+        crossing.tick(
+            0, 0, law.kernel, *law.outputs, ref.values, ref.active, ref.outer, ref.outer_active
+        )
+    assert np.isfinite(state.position_ned_m).all()
