@@ -153,9 +153,8 @@ def test_a_law_of_another_batch_is_refused():
         None,
     )
     law = fc.controller_for(3)  # three vehicles
-    ref = bridge._hover_reference()
     with pytest.raises(ValueError, match="3 x 4"):
-        crossing.tick(
-            0, 0, law.kernel, *law.outputs, ref.values, ref.active, ref.outer, ref.outer_active
-        )
+        crossing.bind(law.kernel, *law.outputs)
+    with pytest.raises(ValueError, match="bind"):
+        crossing.tick(0, 0, bridge._hover_reference())
     assert np.isfinite(state.position_ned_m).all()

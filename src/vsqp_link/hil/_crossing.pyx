@@ -89,6 +89,10 @@ cdef class Crossing:
     cdef const double* scale
     cdef const double* u_min
     cdef double* wired
+    cdef ControlKernel law
+    cdef tuple law_arrays
+    cdef double* u_c
+    cdef double* internals
 
     def __init__(self, PlantKernel plant, int substeps, tuple imu, tuple frames, wire,
                  wired):
@@ -147,24 +151,34 @@ cdef class Crossing:
         self.packets = (frames[0][2], frames[1][2])
         self.sents = (frames[0][3], frames[1][3])
 
-    def tick(self, int parity, long long time_us, ControlKernel law, cnp.ndarray u_c_,
-             cnp.ndarray internals_, cnp.ndarray ref_values_, cnp.ndarray ref_active_,
-             cnp.ndarray outer_, cnp.ndarray outer_active_):
-        """The tick at ``time_us`` from frame ``parity``: sample, the law's answer into
-        ``u_c`` and ``internals`` (its controller's arrays), the plant's steps into the
-        other frame. The packets' ``time_us`` are set; the rest of the packet that the
-        wire carries is the frame's from the start."""
+    def bind(self, ControlKernel law, cnp.ndarray u_c, cnp.ndarray internals):
+        """The law that answers the ticks from now on, and its controller's arrays for
+        the commands (B, n) and the internals (B, 4 m + 2 n)."""
         cdef Py_ssize_t B = self.B, n = self.n
-        cdef _Side* s = &self.sides[parity & 1]
-        cdef _Side* t = &self.sides[(parity & 1) ^ 1]
         if law.B != B or law.n != n:
             raise ValueError(f"a law of {law.B} x {law.n} for a run of {B} x {n}")
-        cdef double* u_c = _data(u_c_, n * B, True)
-        cdef double* internals = _data(internals_, (4 * law.m + 2 * n) * B, True)
-        cdef double* ref_values = _data(ref_values_, law.m, False)
-        cdef unsigned char* ref_active = _flags(ref_active_, law.m, False)
-        cdef double* outer = _data(outer_, 6, False)
-        cdef unsigned char* outer_active = _flags(outer_active_, 6, False)
+        self.u_c = _data(u_c, n * B, True)
+        self.internals = _data(internals, (4 * law.m + 2 * n) * B, True)
+        self.law = law
+        self.law_arrays = (u_c, internals)
+
+    def tick(self, int parity, long long time_us, reference):
+        """The tick at ``time_us`` from frame ``parity``: the sample, the answer of the
+        law :meth:`bind` gave to ``reference`` (a ``Reference``: values, active, outer,
+        outer_active) into its controller's arrays, the plant's steps into the other
+        frame. The packets' ``time_us`` are set; the rest of the packet that the wire
+        carries is the frame's from the start."""
+        cdef Py_ssize_t B = self.B, n = self.n
+        cdef ControlKernel law = self.law
+        if law is None:
+            raise ValueError("bind() a law before the first tick")
+        cdef _Side* s = &self.sides[parity & 1]
+        cdef _Side* t = &self.sides[(parity & 1) ^ 1]
+        cdef double* u_c = self.u_c
+        cdef double* ref_values = _data(reference.values, law.m, False)
+        cdef unsigned char* ref_active = _flags(reference.active, law.m, False)
+        cdef double* outer = _data(reference.outer, 6, False)
+        cdef unsigned char* outer_active = _flags(reference.outer_active, 6, False)
         cdef const double* draws = NULL
         cdef const double* held = u_c
         if self.n_draws:
@@ -184,7 +198,7 @@ cdef class Crossing:
         # 2. the law's answer, and its way back over the wire
         law._update(s.sent_accel, s.sent_gyro, s.sent_attitude, s.sent_position,
                     s.sent_velocity, ref_values, ref_active, outer, outer_active, u_c,
-                    internals)
+                    self.internals)
         if self.wired != NULL:
             _command(u_c, self.c_min, self.scale, self.u_min, self.wired, n * B, n)
             held = self.wired

@@ -46,7 +46,7 @@ from vsqp_link.analysis.steps import (
     StepObserver,
     StepResult,
 )
-from vsqp_link.control import ControllerKind
+from vsqp_link.control import Controller, ControllerKind
 from vsqp_link.errors import ConfigError, PeerGone
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.wire import SingleWire
@@ -218,18 +218,9 @@ class CompiledTick(Protocol):
     """``hil/_crossing.pyx``'s ``Crossing``: a tick of the in-process flight controller
     in one call (the sample, the wire, the law, the plant's steps into the other frame)."""
 
-    def tick(
-        self,
-        parity: int,
-        time_us: int,
-        law: object,
-        u_c: np.ndarray,
-        internals: np.ndarray,
-        ref_values: np.ndarray,
-        ref_active: np.ndarray,
-        outer: np.ndarray,
-        outer_active: np.ndarray,
-    ) -> None: ...
+    def bind(self, law: object, u_c: np.ndarray, internals: np.ndarray) -> None: ...
+
+    def tick(self, parity: int, time_us: int, reference: Reference) -> None: ...
 
 
 class Clock(Protocol):
@@ -683,6 +674,8 @@ class Bridge:
         wait_until = None if isinstance(clock, SimulatedClock) else clock.wait_until
         controller_s = plant_s = sinks_s = 0.0  # (added to self.timing at the end)
         compiled_ticks = 0
+        answer: Controller | None = None  # the in-process law, where the crossing runs it
+        stale = True
         try:
             stop = self.stop
             while tick < n_ticks:
@@ -733,24 +726,21 @@ class Bridge:
                         outcome,
                         fc,
                     )
-                controller = None if in_process is None else in_process(batch)
-                if controller is not None and crossing is not None:
+                    stale = True  # (an event may have armed or disarmed it)
+                if stale:  # the in-process law that answers from now on, if armed
+                    answer = None if in_process is None else in_process(batch)
+                    if answer is not None and crossing is not None:
+                        crossing.bind(answer.kernel, *answer.outputs)
+                    stale = False
+                if answer is not None and crossing is not None:
                     # 2, 3 and 5 in one call: the sample, the law's answer (its way
                     # over the wire) and the plant's steps into the other frame
-                    crossing.tick(
-                        tick & 1,
-                        t_us,
-                        controller.kernel,
-                        *controller.outputs,
-                        reference.values,
-                        reference.active,
-                        reference.outer,
-                        reference.outer_active,
-                    )
+                    crossing.tick(tick & 1, t_us, reference)
                     packet = frame.sent
-                    before.tick(t_us, state, truth, packet)
-                    before()
-                    command = controller.answered(t_us)
+                    observer.observe(t_us, truth.outputs, state.rates_rad_s)
+                    for sink in sinks:
+                        sink.record_plant(t_us, state, truth, packet)
+                    command = answer.answered(t_us)
                     compiled_ticks += 1
                 else:
                     # 2. the IMU samples the state at t_k
@@ -786,7 +776,7 @@ class Bridge:
                 if parts:
                     t3 = perf()
                 # 5. the plant advances to t_{k+1}, the commands held
-                if controller is None:  # (the compiled tick has)
+                if answer is None:  # (the compiled tick has)
                     advance(state, command.u_pprz, substeps, following.state, following.truth)
                 if parts:  # (the records written during the exchange count as the sinks')
                     t4 = perf()
