@@ -59,8 +59,8 @@ def _same_flights(**kw):
     kind = kw.pop("kind", ControllerKind.ANDI)
     fast, fast_trace, fast_outcome = _fly(True, kind, **kw)
     slow, slow_trace, slow_outcome = _fly(False, kind, **kw)
-    # the compiled path ran every armed tick, the other none
-    assert slow.timing.compiled_ticks == 0
+    # the compiled path ran every armed tick, the other none; with a sink, no segment
+    assert slow.timing.compiled_ticks == 0 and fast.timing.segments == 0
     assert 0 < fast.timing.compiled_ticks < fast.timing.ticks == slow.timing.ticks
     assert fast_outcome.armed_ticks == slow_outcome.armed_ticks
     assert fast.timing.compiled_ticks == fast_outcome.armed_ticks
@@ -158,3 +158,71 @@ def test_a_law_of_another_batch_is_refused():
     with pytest.raises(ValueError, match="bind"):
         crossing.tick(0, 0, bridge._hover_reference())
     assert np.isfinite(state.position_ned_m).all()
+
+
+# Without a sink, the ticks between events run in segments (``Crossing.run``), the step
+# observer's rings and open steps written in C: a rate step (the observer's widest
+# signals), a ramp (a reference that moves every tick: no segment over it), an output
+# step and the disarmed stretch
+SEGMENTED = Timeline(
+    "segments",
+    0.8,
+    (
+        Step("r", 0.2, 0.05, 0.2),
+        Step("p_dot", 2.0, 0.3, 0.1, shape="ramp"),
+        Step("a_z", -1.0, 0.45, 0.2),
+    ),
+    actions=(Action(0.62, "disarm"), Action(0.66, "arm")),
+)
+
+
+def _fly_alone(compiled: bool, kind, batch: int, wire: bool):
+    airframe = default_airframe()
+    bridge = Bridge(
+        airframe,
+        imu_config=NOISY,
+        batch=batch,
+        wire=SingleWire(airframe) if wire else None,
+        compiled=compiled,
+    )
+    done: list[int] = []
+    outcome = bridge.fly(LoopbackFlightController(airframe), kind, SEGMENTED, progress=done.append)
+    return bridge, outcome, done
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+@pytest.mark.parametrize(("batch", "wire"), [(1, True), (1, False), (6, True)])
+def test_segments_fly_what_ticks_one_by_one_fly(kind, batch, wire):
+    fast, fast_outcome, fast_done = _fly_alone(True, kind, batch, wire)
+    slow, slow_outcome, slow_done = _fly_alone(False, kind, batch, wire)
+    assert fast.timing.ticks == slow.timing.ticks == 400
+    assert fast_outcome.armed_ticks == slow_outcome.armed_ticks == fast.timing.compiled_ticks
+    assert fast_done == slow_done == [100, 100, 100, 100]
+    assert slow.timing.segments == 0 and 0 < fast.timing.segments < 400 - 50  # (the ramp)
+    for x, y in zip(
+        fast_outcome.final_state.arrays(), slow_outcome.final_state.arrays(), strict=True
+    ):
+        assert x.tobytes() == y.tobytes()
+    steps = [s.as_json() for s in fast_outcome.steps]
+    assert steps == [s.as_json() for s in slow_outcome.steps]
+    assert [s["axis"] for s in steps[::batch]] == ["r", "a_z"]  # (the ramp is a segment)
+    # the figures counted in C: the ticks and those at a limit, the start's scatter
+    fields = ("ticks", "ticks_at_limit", "start_offset", "start_spread", "rise_time_s")
+    for a, b in zip(fast_outcome.steps, slow_outcome.steps, strict=True):
+        assert [getattr(a, f) for f in fields] == [getattr(b, f) for f in fields]
+    assert fast_outcome.steps[0].ticks == 100
+
+
+def test_a_segment_observes_what_a_step_started_after_it_reads():
+    """The rings a segment writes are those a step's start reads back (its offset and
+    scatter over the last ticks): a step right after a long segment."""
+    airframe = default_airframe()
+    timeline = Timeline("late", 0.5, (Step("q_dot", 1.0, 0.41, 0.05),))
+    results = []
+    for compiled in (True, False):
+        bridge = Bridge(airframe, imu_config=NOISY, compiled=compiled)
+        outcome = bridge.fly(LoopbackFlightController(airframe), ControllerKind.INDI, timeline)
+        results.append(outcome.steps[0])
+    fast, slow = results
+    assert fast.start_spread > 0 and fast.start_spread == slow.start_spread
+    assert fast.start_offset == slow.start_offset and fast.peak_az == slow.peak_az

@@ -25,6 +25,7 @@ KERNELS = (
     "vsqp_link.control._kernel",
     "vsqp_link.hil._wire",
     "vsqp_link.analysis._kernel",
+    "vsqp_link.hil._crossing",
 )
 
 

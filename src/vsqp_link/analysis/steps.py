@@ -203,9 +203,12 @@ class StepObserver:
         # whether rates came
         self._outputs_ring = np.empty((0, 0, 4))
         self._rates_ring = np.empty((0, 0, 3))
-        self._times = [_NO_TIME] * self._size
-        self._with_rates = [False] * self._size
-        self._slot = 0
+        # each row's time, whether it has rates, and the row the next tick takes: arrays
+        # the kernel writes (the bridge's compiled segments advance them too)
+        self._times = np.full(self._size, _NO_TIME, dtype=np.int64)
+        self._with_rates = np.zeros(self._size, dtype=np.uint8)
+        self._cursor = np.zeros(1, dtype=np.int64)
+        self._rings = self._ring_arrays()
         self._controller = ""
         self._sequence = ""
         self._kernel = load("vsqp_link.analysis._kernel")
@@ -213,21 +216,14 @@ class StepObserver:
     def observe(self, time_us: int, outputs: np.ndarray, rates: np.ndarray | None = None) -> None:
         """Ground-truth outputs (B, 4) and body rates (B, 3) at ``time_us`` (copied:
         the arrays may be written again after the call)."""
-        slot = self._slot
         try:  # (the kernel checks the arrays: the loop's always pass)
-            self._kernel.remember(self._outputs_ring, self._rates_ring, slot, outputs, rates)
+            self._kernel.remember(self._rings, time_us, outputs, rates)
         except ValueError:  # the first tick of a batch size, or arrays of other layouts
             outputs = np.ascontiguousarray(outputs, dtype=float)
             if rates is not None:
                 rates = np.ascontiguousarray(rates, dtype=float)
-            if self._outputs_ring.shape[1] != outputs.shape[0]:
-                self._outputs_ring = np.empty((self._size, outputs.shape[0], 4))
-                self._rates_ring = np.empty((self._size, outputs.shape[0], 3))
-                self._times = [_NO_TIME] * self._size
-            self._kernel.remember(self._outputs_ring, self._rates_ring, slot, outputs, rates)
-        self._times[slot] = time_us
-        self._with_rates[slot] = rates is not None
-        self._slot = slot + 1 if slot + 1 < self._size else 0
+            self._rings_for(outputs.shape[0])
+            self._kernel.remember(self._rings, time_us, outputs, rates)
         if not self._open:
             return
         for s in self._open.values():
@@ -246,6 +242,18 @@ class StepObserver:
             )
             s.prev_t = time_us
 
+    def _rings_for(self, batch: int) -> None:
+        """The rings of the last ticks, for ``batch`` vehicles (emptied when it changes)."""
+        if self._outputs_ring.shape[1] != batch:
+            self._outputs_ring = np.empty((self._size, batch, 4))
+            self._rates_ring = np.empty((self._size, batch, 3))
+            self._times[:] = _NO_TIME
+            self._rings = self._ring_arrays()
+
+    def _ring_arrays(self) -> tuple[np.ndarray, ...]:
+        """What the kernel's ``remember`` writes a tick into (its docstring)."""
+        return (self._outputs_ring, self._rates_ring, self._times, self._with_rates, self._cursor)
+
     def command(self, u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """The actuator commands (B, n) of a tick, and their limits (n,)."""
         if not self._open:
@@ -257,6 +265,28 @@ class StepObserver:
             except (ValueError, TypeError):  # commands of other layouts
                 u = np.ascontiguousarray(u, dtype=float)
                 self._kernel.count_at_limit(u, lower, upper, s.at_limit)
+
+    def segment(self, batch: int, lower: np.ndarray, upper: np.ndarray) -> tuple[object, ...]:
+        """What a caller in C that observes ticks as :meth:`observe` and :meth:`command`
+        do (the bridge's compiled segments, ``hil/_crossing.pyx``) writes into: the
+        rings of ``batch`` vehicles, their times, flags and cursor, each open step's
+        ``(y0, peak, rise, target, prev_y, j, sign, prev_t, start_us, at_limit)``, and
+        the commands' limits. :meth:`segment_done` then moves the steps on."""
+        self._rings_for(batch)
+        steps = tuple(
+            (s.y0, s.peak, s.rise, s.target, s.prev_y, s.j, s.sign, s.prev_t, s.start_us,
+             s.at_limit)
+            for s in self._open.values()
+        )  # fmt: skip
+        return (*self._rings, steps, lower, upper)
+
+    def segment_done(self, ticks: int, last_us: int) -> None:
+        """``ticks`` ticks observed through :meth:`segment`'s arrays, the last at
+        ``last_us``: each open step's count of ticks and its last time."""
+        if ticks:
+            for s in self._open.values():
+                s.ticks += ticks
+                s.prev_t = last_us
 
     def step_started(
         self,
@@ -274,11 +304,11 @@ class StepObserver:
         step = _Open(time_us, axis, amplitude, _signals(outputs, rates, j))
         since = time_us - SETTLE_AVERAGE_S * 1e6
         # the rings' ticks in the window, the stepped column of the outputs or the rates
-        times = np.array(self._times, dtype=np.int64)
+        times = self._times
         kept = (times > since) & (times <= time_us)
         n = len(OUTPUTS)
         if j >= n:
-            kept &= np.array(self._with_rates)
+            kept &= self._with_rates.astype(bool)
         ring, column = (self._outputs_ring, j) if j < n else (self._rates_ring, j - n)
         before = ring[kept, :, column] if kept.any() else step.y0[None, :, j]
         step.start_offset = before.mean(axis=0) - STEPPED_HOVER[step.j]

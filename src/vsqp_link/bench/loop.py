@@ -499,7 +499,8 @@ def run_all(
         "kernel": "compiled",
         "kernel_parts": "plant step and truth (four vehicles a vector), IMU and navigation "
         "sample, limits' extremes, control tick (outer loops, pipeline, law, pinv/WLS "
-        "allocation, actuator model), step observer, wire rounding, tick message packing",
+        "allocation, actuator model), step observer, wire rounding, tick message packing; "
+        "an in-process tick's sample, wire, law and plant steps in one call (hil/_crossing)",
     }
     if only in (None, "loop"):
         results.update(_loop(minutes, progress))
@@ -568,10 +569,14 @@ def _loop(minutes: float, progress: bool) -> dict[str, float]:
         hour = Path(tmp) / "hour.mcap"
         hour_log(log, hour, copies=max(1, round(60 / minutes)))
         results.update(analyze_hour_memory(hour))
-    results.update(_with_and_without_live())
-    results.update(recording_floor())
+    # the batch's figures before the live view's passes: a process that has streamed to
+    # a stalled client runs vector code about a third slower from then on (the batch's
+    # kernels, numpy's own; the loop's passes move by a few percent), measured on this
+    # machine and not explained
     results.update(batch_throughput())
     results.update(montecarlo_workers())
+    results.update(_with_and_without_live())
+    results.update(recording_floor())
     results.update(paper_log())
     results.update(first_hil())
     results.update(coupling_time())

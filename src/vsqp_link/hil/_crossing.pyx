@@ -18,6 +18,7 @@ between: a tick reads frame ``k & 1`` and writes the state of the next into the 
 cimport numpy as cnp
 
 from vsqp_link._arrays cimport _data, _flags
+from vsqp_link.analysis._kernel cimport _count_at_limit, _observe, _remember
 from vsqp_link.control._kernel cimport ControlKernel
 from vsqp_link.hil._wire cimport _command, _single
 from vsqp_link.plant._kernel cimport PlantKernel, _imu
@@ -47,6 +48,31 @@ cdef struct _Side:
     double* sent_attitude
     double* sent_position
     double* sent_velocity
+
+
+cdef struct _Reference:
+    # the reference of a tick, as the law takes it (the caller holds its arrays)
+    const double* values
+    const unsigned char* active
+    const double* outer
+    const unsigned char* outer_active
+
+
+cdef struct _Open:
+    # an open step of the step observer (``analysis/steps.py``, ``_Open``)
+    Py_ssize_t W
+    int j
+    double sign, prev_t, start
+    const double* y0
+    double* peak
+    double* rise
+    const double* target
+    double* prev_y
+    cnp.int64_t* at_limit
+
+
+cdef enum:
+    _MAX_STEPS = 16  # steps open at once in a segment (a sequence's overlap on distinct axes)
 
 
 cdef class Crossing:
@@ -168,17 +194,101 @@ cdef class Crossing:
         outer_active) into its controller's arrays, the plant's steps into the other
         frame. The packets' ``time_us`` are set; the rest of the packet that the wire
         carries is the frame's from the start."""
-        cdef Py_ssize_t B = self.B, n = self.n
+        cdef _Reference r = self._reference(reference)
+        self._tick(parity & 1, &r)
+        self._stamp(parity & 1, time_us)
+
+    def run(self, int parity, long long time_us, long long tick_us, Py_ssize_t ticks,
+            reference, tuple observer):
+        """``ticks`` ticks from frame ``parity`` at ``time_us``, ``tick_us`` apart, with
+        ``reference`` held, each observed as the step observer observes a tick before
+        its answer and counts its commands after it: a segment of a run that has no sink
+        and no event between its ticks, in one call.
+
+        ``observer``: ``StepObserver.segment()``'s rings (outputs, rates, times, with
+        rates, cursor) and open steps (each ``(y0, peak, rise, target, prev_y, j, sign,
+        prev_t, start_us, at_limit)``), and the commands' limits (n,) each. The arrays
+        are written as :meth:`StepObserver.observe` and :meth:`~StepObserver.command`
+        write them; the steps' ``prev_t`` and tick counts are the caller's to move on
+        (``StepObserver.segment_done``)."""
+        cdef Py_ssize_t B = self.B, n = self.n, k, i, S, W
+        cdef _Reference r = self._reference(reference)
+        outputs_ring, rates_ring, times_, with_rates_, cursor_, steps, lower_, upper_ = observer
+        S = cnp.PyArray_DIM(<cnp.ndarray?> outputs_ring, 0)
+        if (cnp.PyArray_NDIM(outputs_ring) != 3 or cnp.PyArray_DIM(outputs_ring, 1) != B
+                or cnp.PyArray_SIZE(times_) != S or cnp.PyArray_SIZE(with_rates_) != S
+                or cnp.PyArray_SIZE(cursor_) != 1):
+            raise ValueError(f"the observer's rings are not of {B} vehicles")
+        cdef double* y_ring = _data(outputs_ring, S * B * 4, True)
+        cdef double* w_ring = _data(rates_ring, S * B * 3, True)
+        cdef cnp.int64_t* times = _int64s(times_, S)
+        cdef cnp.int64_t* cursor = _int64s(cursor_, 1)
+        cdef unsigned char* with_rates = _flags(with_rates_, S, True)
+        cdef const double* lower = _data(lower_, n, False)
+        cdef const double* upper = _data(upper_, n, False)
+        cdef Py_ssize_t m = len(steps)
+        if m > _MAX_STEPS:
+            raise ValueError(f"at most {_MAX_STEPS} steps open at once in a segment")
+        cdef _Open opens[_MAX_STEPS]
+        for i in range(m):
+            y0, peak, rise, target, prev_y, j, sign, prev_t, start_us, at_limit = steps[i]
+            W = cnp.PyArray_DIM(<cnp.ndarray?> y0, 1)
+            opens[i].W, opens[i].j = W, j
+            if not (4 <= W <= 7 and 0 <= j < W):
+                raise ValueError("a step's signals: (B, 4 to 7), its axis among them")
+            opens[i].y0 = _data(y0, W * B, False)
+            opens[i].peak = _data(peak, 4 * B, True)
+            opens[i].rise = _data(rise, B, True)
+            opens[i].target = _data(target, B, False)
+            opens[i].prev_y = _data(prev_y, B, True)
+            opens[i].at_limit = _int64s(at_limit, B)
+            opens[i].sign, opens[i].prev_t, opens[i].start = sign, prev_t, start_us
+        if not 0 <= cursor[0] < S:
+            raise ValueError(f"the observer's cursor {cursor[0]} is outside 0 to {S}")
+        cdef const double* held
+        cdef long long t
+        cdef _Side* side
+        for k in range(ticks):
+            t = time_us + k * tick_us
+            side = &self.sides[(parity + k) & 1]
+            _remember(S, B, y_ring, w_ring, times, with_rates, cursor, t, side.outputs,
+                      side.w)
+            for i in range(m):
+                _observe(B, side.outputs, 4, side.w, 3, opens[i].y0, opens[i].W,
+                         opens[i].peak, opens[i].rise, opens[i].target, opens[i].prev_y,
+                         opens[i].j, opens[i].sign, opens[i].prev_t, <double> t,
+                         opens[i].start)
+                opens[i].prev_t = <double> t
+            held = self._tick((parity + k) & 1, &r)
+            for i in range(m):
+                _count_at_limit(B, n, held, lower, upper, opens[i].at_limit)
+        if ticks > 0:  # the packets of the last two ticks, as the ticks leave them
+            self._stamp((parity + ticks - 1) & 1, time_us + (ticks - 1) * tick_us)
+            if ticks > 1:
+                self._stamp((parity + ticks) & 1, time_us + (ticks - 2) * tick_us)
+
+    cdef _Reference _reference(self, reference) except *:
         cdef ControlKernel law = self.law
         if law is None:
             raise ValueError("bind() a law before the first tick")
-        cdef _Side* s = &self.sides[parity & 1]
-        cdef _Side* t = &self.sides[(parity & 1) ^ 1]
+        cdef _Reference r
+        r.values = _data(reference.values, law.m, False)
+        r.active = _flags(reference.active, law.m, False)
+        r.outer = _data(reference.outer, 6, False)
+        r.outer_active = _flags(reference.outer_active, 6, False)
+        return r
+
+    cdef void _stamp(self, int parity, long long time_us) except *:
+        self.packets[parity].time_us = time_us
+        if self.round_packet:
+            self.sents[parity].time_us = time_us
+
+    cdef const double* _tick(self, int parity, _Reference* r) except NULL:
+        """One tick from frame ``parity``; the commands the plant held (the wire's)."""
+        cdef Py_ssize_t B = self.B, n = self.n
+        cdef _Side* s = &self.sides[parity]
+        cdef _Side* t = &self.sides[parity ^ 1]
         cdef double* u_c = self.u_c
-        cdef double* ref_values = _data(reference.values, law.m, False)
-        cdef unsigned char* ref_active = _flags(reference.active, law.m, False)
-        cdef double* outer = _data(reference.outer, 6, False)
-        cdef unsigned char* outer_active = _flags(reference.outer_active, 6, False)
         cdef const double* draws = NULL
         cdef const double* held = u_c
         if self.n_draws:
@@ -187,18 +297,16 @@ cdef class Crossing:
         # 1. the sample at t_k, as the wire carries it
         _imu(B, n, s.force, s.w, s.u, self.accel_bias, self.gyro_bias, draws, self.imu_noisy,
              self.sigma, self.motor_sigma, s.accel, s.gyro, s.motors)
-        self.packets[parity & 1].time_us = time_us
         if self.round_packet:
             _single(s.accel, s.sent_accel, 3 * B)
             _single(s.gyro, s.sent_gyro, 3 * B)
             _single(s.q, s.sent_attitude, 4 * B)
             _single(s.p, s.sent_position, 3 * B)
             _single(s.v, s.sent_velocity, 3 * B)
-            self.sents[parity & 1].time_us = time_us
         # 2. the law's answer, and its way back over the wire
-        law._update(s.sent_accel, s.sent_gyro, s.sent_attitude, s.sent_position,
-                    s.sent_velocity, ref_values, ref_active, outer, outer_active, u_c,
-                    self.internals)
+        self.law._update(s.sent_accel, s.sent_gyro, s.sent_attitude, s.sent_position,
+                         s.sent_velocity, r.values, r.active, r.outer, r.outer_active, u_c,
+                         self.internals)
         if self.wired != NULL:
             _command(u_c, self.c_min, self.scale, self.u_min, self.wired, n * B, n)
             held = self.wired
@@ -206,3 +314,13 @@ cdef class Crossing:
         self.plant._step(B, self.substeps, s.p, s.v, s.q, s.w, s.u, held, s.ground, t.p, t.v,
                          t.q, t.w, t.u, t.command, t.ground, t.force, t.alpha, t.u_dot,
                          t.outputs)
+        return held
+
+
+cdef cnp.int64_t* _int64s(object a, Py_ssize_t size) except NULL:
+    """The data of a C-contiguous writable int64 array of ``size`` elements."""
+    cdef cnp.ndarray x = <cnp.ndarray?> a
+    if (cnp.PyArray_TYPE(x) != cnp.NPY_INT64 or not cnp.PyArray_IS_C_CONTIGUOUS(x)
+            or cnp.PyArray_SIZE(x) != size or not cnp.PyArray_ISWRITEABLE(x)):
+        raise ValueError(f"expected {size} contiguous writable int64")
+    return <cnp.int64_t*> cnp.PyArray_DATA(x)

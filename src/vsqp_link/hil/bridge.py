@@ -16,6 +16,11 @@ One control tick ``k`` (at ``t_k``):
    commands held (zero-order hold);
 6. the clock waits, if it paces to the wall.
 
+With the in-process flight controller armed, 2, 3 and 5 are one compiled call
+(``hil/_crossing.pyx``: each kernel's own C, on the run's arrays, checked once a run);
+the loop keeps the events, the observers, the sinks and the clock. A flight controller
+on a link takes them one by one. The two give the same bits.
+
 A tick makes no array of its state, truth, packets or commands (the navigation
 sample of a HIL link aside): they live in two frames made once a run, tick ``k``
 reading frame ``k % 2`` and the plant writing tick ``k + 1``'s into the other (the
@@ -222,6 +227,16 @@ class CompiledTick(Protocol):
 
     def tick(self, parity: int, time_us: int, reference: Reference) -> None: ...
 
+    def run(
+        self,
+        parity: int,
+        time_us: int,
+        tick_us: int,
+        ticks: int,
+        reference: Reference,
+        observer: tuple[object, ...],
+    ) -> None: ...
+
 
 class Clock(Protocol):
     """How the loop keeps time: as fast as it can, or paced to the wall."""
@@ -333,7 +348,10 @@ class LoopTiming:
     total_s: float = 0.0
     ticks: int = 0
     compiled_ticks: int = 0
-    """Of :attr:`ticks`, those run in one compiled call (``Bridge(compiled=True)``)."""
+    """Of :attr:`ticks`, those run compiled (``Bridge(compiled=True)``): one call a tick,
+    or one a segment."""
+    segments: int = 0
+    """Segments of ticks run in one compiled call each (a run with no sink)."""
 
     def per_tick_us(self) -> dict[str, float]:
         n = max(self.ticks, 1)
@@ -673,9 +691,22 @@ class Bridge:
         clock = self.clock
         wait_until = None if isinstance(clock, SimulatedClock) else clock.wait_until
         controller_s = plant_s = sinks_s = 0.0  # (added to self.timing at the end)
-        compiled_ticks = 0
+        compiled_ticks = segments = 0
         answer: Controller | None = None  # the in-process law, where the crossing runs it
         stale = True
+        # a run with nothing to record or to watch tick by tick flies the ticks between
+        # its events in compiled segments (``Crossing.run``); the loop takes the events
+        segmented = (
+            crossing is not None
+            and not sinks
+            and hold is None
+            and hover is None
+            and limits is None
+            and wait_until is None
+        )
+        special = sorted(set(events) | set(dynamic)) if segmented else []
+        upcoming = 0  # the first of `special` after the tick
+        limited = (batch, u_min, u_max)
         try:
             stop = self.stop
             while tick < n_ticks:
@@ -732,6 +763,27 @@ class Bridge:
                     if answer is not None and crossing is not None:
                         crossing.bind(answer.kernel, *answer.outputs)
                     stale = False
+                if segmented and answer is not None and tick > 0:
+                    # the ticks up to the next event, dynamic reference or hundredth
+                    # tick in one compiled call, each observed as below
+                    while upcoming < len(special) and special[upcoming] <= tick:
+                        upcoming += 1
+                    end = min(n_ticks, (tick // 100 + 1) * 100)
+                    if upcoming < len(special):
+                        end = min(end, special[upcoming])
+                    count = end - tick
+                    crossing.run(  # type: ignore[union-attr]
+                        tick & 1, t_us, tick_us, count, reference, observer.segment(*limited)
+                    )
+                    observer.segment_done(count, t_us + (count - 1) * tick_us)
+                    outcome.armed_ticks += count
+                    armed = True
+                    compiled_ticks += count
+                    segments += 1
+                    tick = end
+                    if progress is not None and tick % 100 == 0:
+                        progress(100)
+                    continue
                 if answer is not None and crossing is not None:
                     # 2, 3 and 5 in one call: the sample, the law's answer (its way
                     # over the wire) and the plant's steps into the other frame
@@ -826,6 +878,7 @@ class Bridge:
             timing.sinks_s += sinks_s
             timing.ticks += tick
             timing.compiled_ticks += compiled_ticks
+            timing.segments += segments
             end_us = start_us + tick * tick_us
             outcome.end_us = end_us
             outcome.ticks = tick
