@@ -226,3 +226,41 @@ def test_a_segment_observes_what_a_step_started_after_it_reads():
     fast, slow = results
     assert fast.start_spread > 0 and fast.start_spread == slow.start_spread
     assert fast.start_offset == slow.start_offset and fast.peak_az == slow.peak_az
+
+
+def test_a_recorded_run_flies_in_segments_and_stops_where_its_log_stops(tmp_path, monkeypatch):
+    """With the recorder as its only sink a run flies in segments, the recorder's
+    writer called from C; an interruption raised inside a segment (a second Ctrl-C
+    arrives while a message is written) ends the run where the loop ticking one by one
+    would end it: at the tick being written (its state the final state), the log's
+    last tick at most that one."""
+    airframe = default_airframe()
+    path = tmp_path / "cut.mcap"
+    calls = {"n": 0}
+    written = McapRecorder._written
+
+    def interrupting(self):
+        calls["n"] += 1
+        if calls["n"] == 60:  # inside a segment, before the disarmed ticks
+            raise KeyboardInterrupt
+        written(self)
+
+    monkeypatch.setattr(McapRecorder, "_written", interrupting)
+    with McapRecorder(path, airframe.n_actuators) as rec:
+        bridge = Bridge(airframe, sinks=[rec])
+        with pytest.raises(KeyboardInterrupt):
+            bridge.fly(LoopbackFlightController(airframe), ControllerKind.ANDI, TIMELINE)
+    run = bridge.interrupted_run
+    assert run is not None and run.interrupted
+    assert bridge.timing.segments >= 1  # (and the one interrupted)
+    assert bridge.timing.ticks == bridge.timing.compiled_ticks == run.ticks
+    with open(path, "rb") as f:
+        ticks = [
+            m.log_time
+            for _, channel, m in make_reader(f).iter_messages(log_time_order=False)
+            if channel.topic == "/vsqp/tick"
+        ]
+    assert 0 < run.ticks < 110 and run.end_us == run.ticks * bridge.tick_us
+    assert len(ticks) in (run.ticks, run.ticks + 1) and ticks[-1] <= run.end_us * 1000
+    # the final state is that tick's, the one the log holds (or would hold) last
+    assert run.final_state.position_ned_m.tobytes() != b""

@@ -157,16 +157,16 @@ def test_metadata_holds_airframe_controllers_and_version(hil_run):
 
 
 def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, capsys):
-    original = McapRecorder.record_command
+    original = McapRecorder._written  # (after each message, from Python or from C)
     calls = {"n": 0}
 
     def interrupt_later(self, *args):
         calls["n"] += 1
-        if calls["n"] == 2500:  # during the second run (each run is 2000 ticks)
+        if calls["n"] == 3000:  # during the second run (each is 2000 ticks, 200 poses)
             raise KeyboardInterrupt
         return original(self, *args)
 
-    monkeypatch.setattr(McapRecorder, "record_command", interrupt_later)
+    monkeypatch.setattr(McapRecorder, "_written", interrupt_later)
     path = tmp_path / "cut.mcap"
     assert main(["hil", "--out", str(path)]) == 130
     captured = capsys.readouterr()

@@ -20,7 +20,7 @@ cimport numpy as cnp
 from vsqp_link._arrays cimport _data, _flags
 from vsqp_link.analysis._kernel cimport _count_at_limit, _observe, _remember
 from vsqp_link.control._kernel cimport ControlKernel
-from vsqp_link.hil._wire cimport _command, _single
+from vsqp_link.hil._wire cimport TickWriter, _command, _single
 from vsqp_link.plant._kernel cimport PlantKernel, _imu
 
 cnp.import_array()
@@ -116,7 +116,9 @@ cdef class Crossing:
     cdef const double* u_min
     cdef double* wired
     cdef ControlKernel law
-    cdef tuple law_arrays
+    cdef tuple law_arrays, writers
+    cdef readonly Py_ssize_t done
+    """The ticks the last :meth:`run` flew (all of them, unless it raised)."""
     cdef double* u_c
     cdef double* internals
 
@@ -142,6 +144,7 @@ cdef class Crossing:
             self.c_min, self.scale = _data(c_min, n, False), _data(scale, n, False)
             self.u_min = _data(u_min, n, False)
             keep += [c_min, scale, u_min]
+        self.writers = ()
         self.wired = NULL
         if wired is not None:
             if wire is None:
@@ -177,9 +180,16 @@ cdef class Crossing:
         self.packets = (frames[0][2], frames[1][2])
         self.sents = (frames[0][3], frames[1][3])
 
-    def bind(self, ControlKernel law, cnp.ndarray u_c, cnp.ndarray internals):
+    def bind(self, ControlKernel law, cnp.ndarray u_c, cnp.ndarray internals,
+             tuple writers=()):
         """The law that answers the ticks from now on, and its controller's arrays for
-        the commands (B, n) and the internals (B, 4 m + 2 n)."""
+        the commands (B, n) and the internals (B, 4 m + 2 n); ``writers``: the
+        recorders' compiled writers (``McapRecorder.tick_writer``), which each tick of
+        :meth:`tick` writes with."""
+        for w in writers:
+            if not isinstance(w, TickWriter):
+                raise TypeError("a writer of the ticks is a TickWriter")
+        self.writers = writers
         cdef Py_ssize_t B = self.B, n = self.n
         if law.B != B or law.n != n:
             raise ValueError(f"a law of {law.B} x {law.n} for a run of {B} x {n}")
@@ -192,18 +202,22 @@ cdef class Crossing:
         """The tick at ``time_us`` from frame ``parity``: the sample, the answer of the
         law :meth:`bind` gave to ``reference`` (a ``Reference``: values, active, outer,
         outer_active) into its controller's arrays, the plant's steps into the other
-        frame. The packets' ``time_us`` are set; the rest of the packet that the wire
-        carries is the frame's from the start."""
+        frame, then the bound writers' messages of the tick. The packets' ``time_us``
+        are set; the rest of the packet that the wire carries is the frame's from the
+        start."""
         cdef _Reference r = self._reference(reference)
         self._tick(parity & 1, &r)
         self._stamp(parity & 1, time_us)
+        for w in self.writers:  # (the frame read: the plant wrote the other)
+            (<TickWriter> w)._write(parity & 1, time_us)
 
     def run(self, int parity, long long time_us, long long tick_us, Py_ssize_t ticks,
             reference, tuple observer):
         """``ticks`` ticks from frame ``parity`` at ``time_us``, ``tick_us`` apart, with
         ``reference`` held, each observed as the step observer observes a tick before
-        its answer and counts its commands after it: a segment of a run that has no sink
-        and no event between its ticks, in one call.
+        its answer and counts its commands after it, then written by the bound writers:
+        a segment of a run whose only sinks are those writers, with no event between
+        its ticks, in one call.
 
         ``observer``: ``StepObserver.segment()``'s rings (outputs, rates, times, with
         rates, cursor) and open steps (each ``(y0, peak, rise, target, prev_y, j, sign,
@@ -248,6 +262,7 @@ cdef class Crossing:
         cdef const double* held
         cdef long long t
         cdef _Side* side
+        self.done = 0
         for k in range(ticks):
             t = time_us + k * tick_us
             side = &self.sides[(parity + k) & 1]
@@ -262,6 +277,9 @@ cdef class Crossing:
             held = self._tick((parity + k) & 1, &r)
             for i in range(m):
                 _count_at_limit(B, n, held, lower, upper, opens[i].at_limit)
+            for w in self.writers:  # (raising, a tick counts as not flown, as in the loop)
+                (<TickWriter> w)._write((parity + k) & 1, t)
+            self.done = k + 1
         if ticks > 0:  # the packets of the last two ticks, as the ticks leave them
             self._stamp((parity + ticks - 1) & 1, time_us + (ticks - 1) * tick_us)
             if ticks > 1:

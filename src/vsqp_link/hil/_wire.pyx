@@ -135,6 +135,12 @@ def float32_message(bytes header, long long time_us, tuple sources, Py_ssize_t c
         if cnp.PyArray_SIZE(scales) != 2 * count:
             raise ValueError(f"expected 2 x {count} scales, got {cnp.PyArray_SIZE(scales)}")
         scale = _data(scales, 2 * count, False)
+    return _message(header, time_us, sources, count, tail, scale)
+
+
+cdef bytes _message(bytes header, long long time_us, tuple sources, Py_ssize_t count,
+                    bytes tail, const double* scale):
+    """:func:`float32_message`, its scales' data given (or NULL)."""
     cdef Py_ssize_t i
     cdef long long sec = time_us / 1000000, usec = time_us - sec * 1000000
     if usec < 0:  # (floored, as divmod floors)
@@ -175,6 +181,12 @@ def pose_json(bytes template, long long sec, long long nsec, cnp.ndarray positio
     cdef double* q = _data(attitude_, cnp.PyArray_SIZE(attitude_), False)
     if cnp.PyArray_SIZE(position_) < 3 or cnp.PyArray_SIZE(attitude_) < 4:
         raise ValueError("pose_json: expected a position of 3 and an attitude of 4 values")
+    return _pose(template, sec, nsec, p, q)
+
+
+cdef object _pose(bytes template, long long sec, long long nsec, const double* p,
+                  const double* q):
+    """:func:`pose_json` on the position's and the attitude's data."""
     cdef int i
     for i in range(3):
         if not isfinite(p[i]):
@@ -188,3 +200,77 @@ def pose_json(bytes template, long long sec, long long nsec, cnp.ndarray positio
     if n < 0 or n >= <int> sizeof(buf):
         raise ValueError("pose_json: the message does not fit its buffer")
     return PyBytes_FromStringAndSize(buf, n)
+
+
+cdef class TickWriter:
+    """A recorded tick's messages in one call from C (the bridge's compiled tick,
+    ``hil/_crossing.pyx``): every ``pose_every``-th tick the pose (as :func:`pose_json`),
+    then the tick (as :func:`float32_message`), each handed to its channel's ``log``,
+    to the live view, and to the recorder's ``written`` (its checks and counts), as the
+    recorder's ``record_plant`` and ``record_command`` write them.
+
+    ``rows``: for each of the loop's two frames, the tick's arrays in the schema's order
+    (``McapRecorder`` builds them, its one definition); ``grounds``, ``positions``,
+    ``attitudes``: each frame's ``on_ground``, position and attitude; ``tails``: the
+    message's tail in the air, then on the ground; ``ticks``: the recorder's count of
+    ticks (int64 (1,), shared with its Python path: one cadence of poses);
+    ``topics`` and ``logs``: the pose's and the tick's channel and its ``log``;
+    ``fallback``: the recorder's pose of a frame whose values are not all finite."""
+
+    def __init__(self, tuple rows, tuple grounds, tuple positions, tuple attitudes,
+                 bytes header, Py_ssize_t count, tuple tails, scales, bytes template,
+                 long long pose_every, cnp.ndarray ticks, tuple topics, tuple logs, written,
+                 live, fallback, tuple frames):
+        cdef int k
+        if (len(rows) != 2 or len(grounds) != 2 or len(tails) != 2 or len(logs) != 2
+                or len(topics) != 2):
+            raise ValueError("a tick writer takes two frames, tails, topics and logs")
+        if pose_every < 1:
+            raise ValueError("pose_every must be at least 1")
+        for k in range(2):
+            if _float_count(rows[k]) != count:
+                raise ValueError(f"expected {count} float32 values a tick")
+            self.ground[k] = <const unsigned char*> cnp.PyArray_DATA(<cnp.ndarray?> grounds[k])
+            if cnp.PyArray_SIZE(grounds[k]) != 1 or cnp.PyArray_ITEMSIZE(grounds[k]) != 1:
+                raise ValueError("the recorder logs one vehicle")
+            self.position[k] = _data(positions[k], 3, False)
+            self.attitude[k] = _data(attitudes[k], 4, False)
+        self.scale = NULL
+        if scales is not None:
+            self.scale = _data(scales, 2 * count, False)
+        if (cnp.PyArray_TYPE(ticks) != cnp.NPY_INT64 or cnp.PyArray_SIZE(ticks) != 1
+                or not cnp.PyArray_ISWRITEABLE(ticks)):
+            raise ValueError("the count of ticks is one writable int64")
+        self.ticks = <cnp.int64_t*> cnp.PyArray_DATA(ticks)
+        self.rows, self.tails, self.logs, self.frames = rows, tails, logs, frames
+        self.topics = topics
+        self.header, self.template, self.count = header, template, count
+        self.scales, self.ticks_, self.pose_every = scales, ticks, pose_every
+        self.written, self.live, self.fallback = written, live, fallback
+        self.keep = (grounds, positions, attitudes)
+
+    def write(self, int parity, long long time_us):
+        """The tick at ``time_us`` of frame ``parity``."""
+        self._write(parity & 1, time_us)
+
+    cdef int _write(self, int parity, long long time_us) except -1:
+        cdef long long sec = time_us // 1000000
+        cdef long long t_ns = time_us * 1000
+        if self.ticks[0] % self.pose_every == 0:
+            data = _pose(self.template, sec, (time_us - sec * 1000000) * 1000,
+                         self.position[parity], self.attitude[parity])
+            if data is None:  # (a value not finite: the recorder's text, its null)
+                data = self.fallback(time_us, self.frames[parity])
+            self._hand(0, t_ns, data)
+        self.ticks[0] += 1
+        data = _message(self.header, time_us, self.rows[parity], self.count,
+                        self.tails[1 if self.ground[parity][0] else 0], self.scale)
+        self._hand(1, t_ns, data)
+        return 0
+
+    cdef int _hand(self, int which, long long t_ns, data) except -1:
+        self.logs[which](data, t_ns)
+        if self.live is not None:
+            self.live.publish(self.topics[which], t_ns, data)
+        self.written()
+        return 0

@@ -17,9 +17,12 @@ One control tick ``k`` (at ``t_k``):
 6. the clock waits, if it paces to the wall.
 
 With the in-process flight controller armed, 2, 3 and 5 are one compiled call
-(``hil/_crossing.pyx``: each kernel's own C, on the run's arrays, checked once a run);
-the loop keeps the events, the observers, the sinks and the clock. A flight controller
-on a link takes them one by one. The two give the same bits.
+(``hil/_crossing.pyx``: each kernel's own C, on the run's arrays, checked once a run),
+and so is 4 for a sink with a compiled writer (the MCAP recorder's); the loop keeps
+the events, the observers, the other sinks and the clock. Where no other sink and no
+observer needs Python between events, the ticks up to the next event are one call (a
+segment). A flight controller on a link takes them one by one. Each way gives the
+same bits.
 
 A tick makes no array of its state, truth, packets or commands (the navigation
 sample of a HIL link aside): they live in two frames made once a run, tick ``k``
@@ -134,6 +137,12 @@ class Sink(Protocol):
     (``record_command``). A sink that wants the whole tick at once derives from
     :class:`WholeTickSink`. The arrays it is given are the loop's frames, written again
     from the next tick on: a sink that keeps values copies them.
+
+    A sink may also offer ``tick_writer(frames, command)``: a compiled writer
+    (``hil/_wire.pyx``, ``TickWriter``) of the same records, for the loop's two frames
+    (state, truth, packet as sent) and the command each tick writes again. The loop's
+    compiled ticks then have it write them, from C, instead of calling
+    ``record_plant`` and ``record_command`` (``McapRecorder.tick_writer``).
     """
 
     def marker(self, marker: Marker) -> None: ...
@@ -223,7 +232,9 @@ class CompiledTick(Protocol):
     """``hil/_crossing.pyx``'s ``Crossing``: a tick of the in-process flight controller
     in one call (the sample, the wire, the law, the plant's steps into the other frame)."""
 
-    def bind(self, law: object, u_c: np.ndarray, internals: np.ndarray) -> None: ...
+    def bind(
+        self, law: object, u_c: np.ndarray, internals: np.ndarray, writers: tuple[object, ...]
+    ) -> None: ...
 
     def tick(self, parity: int, time_us: int, reference: Reference) -> None: ...
 
@@ -236,6 +247,9 @@ class CompiledTick(Protocol):
         reference: Reference,
         observer: tuple[object, ...],
     ) -> None: ...
+
+    @property
+    def done(self) -> int: ...
 
 
 class Clock(Protocol):
@@ -694,17 +708,23 @@ class Bridge:
         compiled_ticks = segments = 0
         answer: Controller | None = None  # the in-process law, where the crossing runs it
         stale = True
-        # a run with nothing to record or to watch tick by tick flies the ticks between
-        # its events in compiled segments (``Crossing.run``); the loop takes the events
+        # a run with nothing to watch tick by tick, its records (if any) written from C,
+        # flies the ticks between its events in compiled segments (``Crossing.run``);
+        # the loop takes the events
         segmented = (
             crossing is not None
-            and not sinks
+            and all(hasattr(k, "tick_writer") for k in sinks)
             and hold is None
             and hover is None
             and limits is None
             and wait_until is None
         )
         special = sorted(set(events) | set(dynamic)) if segmented else []
+        # sinks that write a compiled tick's records themselves (the MCAP recorder), and
+        # the frames they are given
+        writing_sinks = [k for k in sinks if crossing is not None and hasattr(k, "tick_writer")]
+        other_sinks = [k for k in sinks if k not in writing_sinks]
+        written = tuple((f.state, f.truth, f.sent) for f in frames)
         upcoming = 0  # the first of `special` after the tick
         limited = (batch, u_min, u_max)
         try:
@@ -761,7 +781,13 @@ class Bridge:
                 if stale:  # the in-process law that answers from now on, if armed
                     answer = None if in_process is None else in_process(batch)
                     if answer is not None and crossing is not None:
-                        crossing.bind(answer.kernel, *answer.outputs)
+                        recorded = answer.answered(t_us)
+                        if wire is not None and not wire_exact:  # (as the wire brings it)
+                            recorded = ActuatorCommand(
+                                t_us, wired.u_pprz, recorded.armed, recorded.internals
+                            )
+                        writers = tuple(s.tick_writer(written, recorded) for s in writing_sinks)
+                        crossing.bind(answer.kernel, *answer.outputs, writers)
                     stale = False
                 if segmented and answer is not None and tick > 0:
                     # the ticks up to the next event, dynamic reference or hundredth
@@ -772,9 +798,14 @@ class Bridge:
                     if upcoming < len(special):
                         end = min(end, special[upcoming])
                     count = end - tick
-                    crossing.run(  # type: ignore[union-attr]
-                        tick & 1, t_us, tick_us, count, reference, observer.segment(*limited)
-                    )
+                    try:
+                        crossing.run(  # type: ignore[union-attr]
+                            tick & 1, t_us, tick_us, count, reference, observer.segment(*limited)
+                        )
+                    except BaseException:  # (a write failed, a second Ctrl-C): what flew
+                        tick += crossing.done  # type: ignore[union-attr]
+                        compiled_ticks += crossing.done  # type: ignore[union-attr]
+                        raise
                     observer.segment_done(count, t_us + (count - 1) * tick_us)
                     outcome.armed_ticks += count
                     armed = True
@@ -790,10 +821,11 @@ class Bridge:
                     crossing.tick(tick & 1, t_us, reference)
                     packet = frame.sent
                     observer.observe(t_us, truth.outputs, state.rates_rad_s)
-                    for sink in sinks:
+                    for sink in other_sinks:
                         sink.record_plant(t_us, state, truth, packet)
                     command = answer.answered(t_us)
                     compiled_ticks += 1
+                    recording = other_sinks
                 else:
                     # 2. the IMU samples the state at t_k
                     packet = sample(state, truth, t_us, frame.packet)
@@ -810,6 +842,7 @@ class Bridge:
                         before()
                     if wire is not None and not wire_exact:  # (the answer's way back)
                         wire.command(command.u_pprz, wired.u_pprz)
+                    recording = sinks
                 if wire is not None and not wire_exact:  # (the answer as the wire brings it)
                     wired.time_us, wired.armed = command.time_us, command.armed
                     wired.internals = command.internals
@@ -822,8 +855,8 @@ class Bridge:
                         n_ticks = tick + 1
                 if parts:
                     t2 = perf()
-                # 4. the sinks record the answer
-                for sink in sinks:
+                # 4. the sinks record the answer (a compiled tick's writers have)
+                for sink in recording:
                     sink.record_command(t_us, state, packet, command)
                 if parts:
                     t3 = perf()

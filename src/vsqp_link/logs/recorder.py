@@ -170,7 +170,9 @@ class McapRecorder:
         # each channel's own log (Channel.log only checks the type of what it is given),
         # while the file is open
         self._logs: dict[str, Callable[[bytes, int], None]] = {}
-        self._ticks = 0
+        # the ticks recorded (an array: the compiled tick's writer counts in it too, so
+        # that the poses keep one cadence)
+        self._tick_count = np.zeros(1, dtype=np.int64)
         self._markers: list[str] = []  # [log_time_ns, body] as JSON, for the index
         self._markers_complete = True
         self._warnings: list[dict[str, Any]] = []  # level warning and above: the first 100
@@ -339,6 +341,11 @@ class McapRecorder:
         log(data, time_us * 1000)
         if self.live is not None:
             self.live.publish(topic, time_us * 1000, data)
+        self._written()
+
+    def _written(self) -> None:
+        """After a message is handed to the writer: a failed write raised, the count,
+        the flush once a ``flush_interval_s``."""
         if self._write_error is not None:
             self._failed = True
             raise RecorderError(
@@ -478,9 +485,10 @@ class McapRecorder:
                 nav.gps_velocity_ned_m_s,
             )
             self._add("/vsqp/navigation", time_us, self._nav(sec, usec * 1000, fix))
-        if self._ticks % self.pose_every == 0:
+        count = self._tick_count
+        if count[0] % self.pose_every == 0:
             self._add("/vsqp/pose", time_us, self._pose(time_us, state))
-        self._ticks += 1
+        count[0] += 1
 
     def _pose(self, time_us: int, state: PlantState) -> bytes:
         """The pose message of :func:`pose_text`, formatted by the compiled ``pose_json``
@@ -507,6 +515,14 @@ class McapRecorder:
             raise RecorderError(f"log {self.path}: a tick's answer without its plant record")
         self._plant_part = None
         _, state, truth, sent = part
+        row, law = self._row(state, truth, sent, command)
+        data = self._ticks_packer.pack(time_us, row, state.on_ground.item(), command.armed, law)
+        self._add("/vsqp/tick", time_us, data)
+
+    def _row(
+        self, state: PlantState, truth: Truth, sent: SensorPacket, command: ActuatorCommand
+    ) -> tuple[tuple[np.ndarray, ...], str]:
+        """The tick's arrays in the schema's order, and the law's name."""
         measured = state.motors_pprz if sent.motors_pprz is None else sent.motors_pprz
         c = command.internals
         if c is None:
@@ -527,8 +543,44 @@ class McapRecorder:
             measured,
             internals,
         )
-        data = self._ticks_packer.pack(time_us, row, state.on_ground.item(), command.armed, law)
-        self._add("/vsqp/tick", time_us, data)
+        return row, law
+
+    def tick_writer(
+        self, frames: Sequence[tuple[PlantState, Truth, SensorPacket]], command: ActuatorCommand
+    ) -> Any:
+        """The compiled writer of the ticks a caller in C runs (the bridge's compiled
+        tick, ``hil/_crossing.pyx``): for the loop's two ``frames`` (state, truth, the
+        packet as sent) and the ``command`` each tick writes again, the same messages
+        as :meth:`record_plant` and :meth:`record_command` (loopback: no navigation)."""
+        if len(frames) != 2:
+            raise ValueError("the loop has two frames")
+        if any(len(state.on_ground) != 1 for state, _, _ in frames):
+            raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
+        pose, tick = "/vsqp/pose", "/vsqp/tick"
+        logs = (self._logs.get(pose), self._logs.get(tick))
+        if logs[0] is None or logs[1] is None:
+            raise RecorderError(f"log {self.path} is not open for writing")
+        rows = [self._row(state, truth, sent, command) for state, truth, sent in frames]
+        packer = self._ticks_packer
+        return load("vsqp_link.hil._wire").TickWriter(
+            tuple(row for row, _ in rows),
+            tuple(state.on_ground for state, _, _ in frames),
+            tuple(state.position_ned_m for state, _, _ in frames),
+            tuple(state.attitude for state, _, _ in frames),
+            ENCAPSULATION,
+            packer.n_floats,
+            packer.tails(command.armed, rows[0][1]),
+            packer.scales,
+            _POSE_C,
+            self.pose_every,
+            self._tick_count,
+            (pose, tick),
+            logs,
+            self._written,
+            self.live,
+            self._pose,
+            tuple(state for state, _, _ in frames),
+        )
 
 
 def event_body(time_us: int, message: str, level: int = 2) -> dict[str, Any]:
@@ -559,6 +611,19 @@ class TickPacker:
         self.no_internals = np.full((1, tick.slices["controller"][1]), np.nan)
         """The controller's floats of a tick whose law ran elsewhere (NaN), as an array
         :meth:`pack` takes."""
+
+    @property
+    def scales(self) -> np.ndarray | None:
+        """Each float's scale and its inverse (2, :attr:`n_floats`), as the schema's
+        resolutions give them; None where no value has one (an exact log)."""
+        return self._scales
+
+    def tails(self, armed: bool, law: str) -> tuple[bytes, bytes]:
+        """The message's tail in the air and on the ground, for ``armed`` and ``law``."""
+        return (
+            self._layout.tail(False, bool(armed), law),
+            self._layout.tail(True, bool(armed), law),
+        )
 
     @classmethod
     def for_airframe(cls, n_actuators: int) -> TickPacker:
