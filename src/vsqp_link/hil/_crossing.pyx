@@ -226,6 +226,7 @@ cdef class Crossing:
         write them; the steps' ``prev_t`` and tick counts are the caller's to move on
         (``StepObserver.segment_done``)."""
         cdef Py_ssize_t B = self.B, n = self.n, k, i, S, W
+        self.done = 0
         cdef _Reference r = self._reference(reference)
         outputs_ring, rates_ring, times_, with_rates_, cursor_, steps, lower_, upper_ = observer
         S = cnp.PyArray_DIM(<cnp.ndarray?> outputs_ring, 0)
@@ -262,7 +263,6 @@ cdef class Crossing:
         cdef const double* held
         cdef long long t
         cdef _Side* side
-        self.done = 0
         for k in range(ticks):
             t = time_us + k * tick_us
             side = &self.sides[(parity + k) & 1]

@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -66,6 +66,7 @@ from vsqp_link.timeline import Action, Event, EventKind, Timeline
 __all__ = [
     "Bridge",
     "Clock",
+    "CompiledSink",
     "FlightController",
     "LoopTiming",
     "RunOutcome",
@@ -138,10 +139,10 @@ class Sink(Protocol):
     :class:`WholeTickSink`. The arrays it is given are the loop's frames, written again
     from the next tick on: a sink that keeps values copies them.
 
-    A sink may also offer ``tick_writer(frames, command)``: a compiled writer
-    (``hil/_wire.pyx``, ``TickWriter``) of the same records, for the loop's two frames
-    (state, truth, packet as sent) and the command each tick writes again. The loop's
-    compiled ticks then have it write them, from C, instead of calling
+    A :class:`CompiledSink` also offers ``tick_writer(frames, command)``: a compiled
+    writer (``hil/_wire.pyx``, ``TickWriter``) of the same records, for the loop's two
+    frames (state, truth, packet as sent) and the command each tick writes again. The
+    loop's compiled ticks then have it write them, from C, instead of calling
     ``record_plant`` and ``record_command`` (``McapRecorder.tick_writer``).
     """
 
@@ -154,6 +155,19 @@ class Sink(Protocol):
     def record_command(
         self, time_us: int, state: PlantState, packet: SensorPacket, command: ActuatorCommand
     ) -> None: ...
+
+
+@runtime_checkable
+class CompiledSink(Sink, Protocol):
+    """A :class:`Sink` that writes the compiled ticks' records itself, from C, where
+    :attr:`writes_compiled` (the MCAP recorder)."""
+
+    @property
+    def writes_compiled(self) -> bool: ...
+
+    def tick_writer(
+        self, frames: Seq[tuple[PlantState, Truth, SensorPacket]], command: ActuatorCommand
+    ) -> object: ...
 
 
 class WholeTickSink:
@@ -365,7 +379,8 @@ class LoopTiming:
     """Of :attr:`ticks`, those run compiled (``Bridge(compiled=True)``): one call a tick,
     or one a segment."""
     segments: int = 0
-    """Segments of ticks run in one compiled call each (a run with no sink)."""
+    """Segments of ticks run in one compiled call each (a run whose only sinks, if any,
+    write from C)."""
 
     def per_tick_us(self) -> dict[str, float]:
         n = max(self.ticks, 1)
@@ -713,7 +728,7 @@ class Bridge:
         # the loop takes the events
         segmented = (
             crossing is not None
-            and all(hasattr(k, "tick_writer") for k in sinks)
+            and all(isinstance(k, CompiledSink) and k.writes_compiled for k in sinks)
             and hold is None
             and hover is None
             and limits is None
@@ -722,7 +737,11 @@ class Bridge:
         special = sorted(set(events) | set(dynamic)) if segmented else []
         # sinks that write a compiled tick's records themselves (the MCAP recorder), and
         # the frames they are given
-        writing_sinks = [k for k in sinks if crossing is not None and hasattr(k, "tick_writer")]
+        writing_sinks = [
+            k
+            for k in sinks
+            if crossing is not None and isinstance(k, CompiledSink) and k.writes_compiled
+        ]
         other_sinks = [k for k in sinks if k not in writing_sinks]
         written = tuple((f.state, f.truth, f.sent) for f in frames)
         upcoming = 0  # the first of `special` after the tick
@@ -786,7 +805,7 @@ class Bridge:
                             recorded = ActuatorCommand(
                                 t_us, wired.u_pprz, recorded.armed, recorded.internals
                             )
-                        writers = tuple(s.tick_writer(written, recorded) for s in writing_sinks)
+                        writers = tuple(k.tick_writer(written, recorded) for k in writing_sinks)
                         crossing.bind(answer.kernel, *answer.outputs, writers)
                     stale = False
                 if segmented and answer is not None and tick > 0:
@@ -798,9 +817,10 @@ class Bridge:
                     if upcoming < len(special):
                         end = min(end, special[upcoming])
                     count = end - tick
+                    observed = observer.segment(*limited)
                     try:
                         crossing.run(  # type: ignore[union-attr]
-                            tick & 1, t_us, tick_us, count, reference, observer.segment(*limited)
+                            tick & 1, t_us, tick_us, count, reference, observed
                         )
                     except BaseException:  # (a write failed, a second Ctrl-C): what flew
                         tick += crossing.done  # type: ignore[union-attr]

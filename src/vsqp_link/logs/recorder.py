@@ -545,6 +545,12 @@ class McapRecorder:
         )
         return row, law
 
+    @property
+    def writes_compiled(self) -> bool:
+        """Whether :meth:`tick_writer` serves on this host: its packer writes the
+        little-endian CDR the log holds in the machine's own byte order."""
+        return _LITTLE
+
     def tick_writer(
         self, frames: Sequence[tuple[PlantState, Truth, SensorPacket]], command: ActuatorCommand
     ) -> Any:
@@ -552,8 +558,8 @@ class McapRecorder:
         tick, ``hil/_crossing.pyx``): for the loop's two ``frames`` (state, truth, the
         packet as sent) and the ``command`` each tick writes again, the same messages
         as :meth:`record_plant` and :meth:`record_command` (loopback: no navigation)."""
-        if len(frames) != 2:
-            raise ValueError("the loop has two frames")
+        if len(frames) != 2 or not self.writes_compiled:
+            raise ValueError("the compiled writer takes the loop's two frames, little-endian")
         if any(len(state.on_ground) != 1 for state, _, _ in frames):
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
         pose, tick = "/vsqp/pose", "/vsqp/tick"
