@@ -68,7 +68,11 @@ setup(
                 "vsqp_link.hil._crossing",
                 ["src/vsqp_link/hil/_crossing.pyx"],
                 depends=["src/vsqp_link/plant/_plant.h", "src/vsqp_link/control/_law.h"],
-                include_dirs=[*_numpy["include_dirs"], "src/vsqp_link/plant", "src/vsqp_link/control"],
+                include_dirs=[
+                    *_numpy["include_dirs"],
+                    "src/vsqp_link/plant",
+                    "src/vsqp_link/control",
+                ],
                 define_macros=_numpy["define_macros"],
             ),
             Extension(
