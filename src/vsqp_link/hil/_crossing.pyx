@@ -175,7 +175,12 @@ cdef class Crossing:
             s.sent_velocity = _data(sent.velocity_ned_m_s, 3 * B, True)
             if (wire is None) != (sent is packet):
                 raise ValueError("the packet the law gets is the sample's own without a wire")
-            keep += [state, truth, packet, sent]
+            # the arrays themselves, not their holders: an array a holder let go of
+            # stays where the pointers point
+            keep += [*state.arrays(), truth.specific_force_m_s2, truth.angular_accel_rad_s2,
+                     truth.motor_rate_pprz_s, truth.outputs, packet.accel, packet.gyro,
+                     packet.motors_pprz, sent.accel, sent.gyro, sent.attitude,
+                     sent.position_ned_m, sent.velocity_ned_m_s]
         self.keep = tuple(keep)
         self.packets = (frames[0][2], frames[1][2])
         self.sents = (frames[0][3], frames[1][3])
