@@ -25,6 +25,16 @@ cdef inline unsigned char* _flags(cnp.ndarray a, Py_ssize_t size, bint write) ex
     return <unsigned char*> cnp.PyArray_DATA(a)
 
 
+cdef inline cnp.int64_t* _int64s(object a, Py_ssize_t size) except NULL:
+    """The data of a C-contiguous writable int64 array of ``size`` elements (a count,
+    a time, a cursor the kernel moves on)."""
+    cdef cnp.ndarray x = <cnp.ndarray?> a
+    if (cnp.PyArray_TYPE(x) != cnp.NPY_INT64 or not cnp.PyArray_IS_C_CONTIGUOUS(x)
+            or cnp.PyArray_SIZE(x) != size or not cnp.PyArray_ISWRITEABLE(x)):
+        raise ValueError(f"kernel argument: expected {size} contiguous writable int64")
+    return <cnp.int64_t*> cnp.PyArray_DATA(x)
+
+
 cdef inline cnp.ndarray _matrix(cnp.npy_intp rows, cnp.npy_intp cols):
     """A new C-contiguous float64 array (rows, cols), not initialised: a kernel's output."""
     cdef cnp.npy_intp d[2]

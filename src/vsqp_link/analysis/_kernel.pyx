@@ -8,7 +8,7 @@ cimport numpy as cnp
 from libc.math cimport NAN, fabs, isnan
 from libc.string cimport memcpy
 
-from vsqp_link._arrays cimport _data, _flags
+from vsqp_link._arrays cimport _data, _flags, _int64s
 
 cnp.import_array()
 
@@ -126,10 +126,3 @@ cdef void _remember(Py_ssize_t S, Py_ssize_t B, double* y_ring, double* w_ring,
     times[slot] = time_us
     with_rates[slot] = w != NULL
     cursor[0] = slot + 1 if slot + 1 < S else 0
-
-
-cdef cnp.int64_t* _int64s(cnp.ndarray a, Py_ssize_t size) except NULL:
-    if (cnp.PyArray_TYPE(a) != cnp.NPY_INT64 or not cnp.PyArray_IS_C_CONTIGUOUS(a)
-            or cnp.PyArray_SIZE(a) != size or not cnp.PyArray_ISWRITEABLE(a)):
-        raise ValueError(f"kernel argument: expected {size} contiguous writable int64")
-    return <cnp.int64_t*> cnp.PyArray_DATA(a)

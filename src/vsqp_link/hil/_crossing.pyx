@@ -17,7 +17,7 @@ between: a tick reads frame ``k & 1`` and writes the state of the next into the 
 
 cimport numpy as cnp
 
-from vsqp_link._arrays cimport _data, _flags
+from vsqp_link._arrays cimport _data, _flags, _int64s
 from vsqp_link.analysis._kernel cimport _count_at_limit, _observe, _remember
 from vsqp_link.control._kernel cimport ControlKernel
 from vsqp_link.hil._wire cimport TickWriter, _command, _single
@@ -338,12 +338,3 @@ cdef class Crossing:
                          t.q, t.w, t.u, t.command, t.ground, t.force, t.alpha, t.u_dot,
                          t.outputs)
         return held
-
-
-cdef cnp.int64_t* _int64s(object a, Py_ssize_t size) except NULL:
-    """The data of a C-contiguous writable int64 array of ``size`` elements."""
-    cdef cnp.ndarray x = <cnp.ndarray?> a
-    if (cnp.PyArray_TYPE(x) != cnp.NPY_INT64 or not cnp.PyArray_IS_C_CONTIGUOUS(x)
-            or cnp.PyArray_SIZE(x) != size or not cnp.PyArray_ISWRITEABLE(x)):
-        raise ValueError(f"expected {size} contiguous writable int64")
-    return <cnp.int64_t*> cnp.PyArray_DATA(x)

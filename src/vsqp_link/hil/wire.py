@@ -11,6 +11,8 @@ keeps double precision, as the analysis tests need.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from vsqp_link.airframe import Airframe
@@ -59,18 +61,7 @@ class SingleWire:
             sent = tuple(np.ascontiguousarray(a, dtype=float) for a in sent)
             accel, gyro, attitude, position, velocity = self._kernel.rounded(sent, arrays)
         if into is None:
-            return SensorPacket(
-                packet.time_us,
-                accel,
-                gyro,
-                attitude,
-                position,
-                velocity,
-                packet.motors_pprz,
-                packet.rates_rad_s,
-                packet.specific_force_m_s2,
-                packet.navigation,
-            )
+            return _carrying(packet, (accel, gyro, attitude, position, velocity))
         into.time_us = packet.time_us
         into.motors_pprz = packet.motors_pprz
         into.rates_rad_s = packet.rates_rad_s
@@ -83,19 +74,7 @@ class SingleWire:
         """A packet that :meth:`packet` can write ``packet``'s rounding into, its arrays
         of the same shapes (made once a run), and ``packet``'s own for what the wire
         does not round (as :meth:`packet` gives them)."""
-        accel, gyro, attitude, position, velocity = (np.empty(a.shape) for a in _carried(packet))
-        return SensorPacket(
-            packet.time_us,
-            accel,
-            gyro,
-            attitude,
-            position,
-            velocity,
-            packet.motors_pprz,
-            packet.rates_rad_s,
-            packet.specific_force_m_s2,
-            packet.navigation,
-        )
+        return _carrying(packet, tuple(np.empty(a.shape) for a in _carried(packet)))
 
     def reference(self, reference: Reference) -> Reference:
         """The step reference as its ``DEBUG_FLOAT_ARRAY`` carries it."""
@@ -123,6 +102,20 @@ class SingleWire:
             u = np.ascontiguousarray(u_pprz, dtype=float)
             self._kernel.round_command(u, self._c_min, self._scale, self._u_min, out)
         return out
+
+
+def _carrying(packet: SensorPacket, arrays: tuple[np.ndarray, ...]) -> SensorPacket:
+    """``packet`` with ``arrays`` in place of those :func:`_carried` gives, the rest its
+    own."""
+    accel, gyro, attitude, position, velocity = arrays
+    return dataclasses.replace(
+        packet,
+        accel=accel,
+        gyro=gyro,
+        attitude=attitude,
+        position_ned_m=position,
+        velocity_ned_m_s=velocity,
+    )
 
 
 def _carried(packet: SensorPacket) -> tuple[np.ndarray, ...]:
