@@ -593,9 +593,12 @@ def test_without_a_ground_station_the_flight_controllers_telemetry_is_turned_off
         result = run_hil(session, HilOptions(f"udpout:127.0.0.1:{port}"))
     assert result.error is None
     rx = M.MAVLink(None, 0, 0)
-    got = Counter(
-        m.get_type() for d in read_frames(log)["from_fc"] for m in rx.parse_buffer(d) or []
-    )
-    assert got["HIL_ACTUATOR_CONTROLS"] == 1000
+    heard = [m for d in read_frames(log)["from_fc"] for m in rx.parse_buffer(d) or []]
+    got = Counter(m.get_type() for m in heard)
+    # every tick answered; on a loaded host a slow answer makes the bridge send its tick
+    # again, and the flight controller answers the repeat too (at most one per resend)
+    answered = [m.time_usec for m in heard if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    assert len(set(answered)) == 1000
+    assert len(answered) - 1000 <= result.counters.resent
     streamed = {M.mavlink_map[mid].msgname for mid in DEFAULT_RATES_HZ}
     assert not streamed & set(got), got  # asked off (SET_MESSAGE_INTERVAL -1), and off
