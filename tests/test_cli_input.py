@@ -8,6 +8,7 @@ import resource
 import subprocess
 import sys
 import textwrap
+import typing
 from pathlib import Path
 
 import pytest
@@ -41,10 +42,16 @@ def _commands():
     yield from walk(typer.main.get_command(app), [])
 
 
+def _annotation(cmd, param):
+    """The type a command's function declares for one of its parameters (from the
+    function itself: typer's own record of it is private and changes between releases)."""
+    return typing.get_type_hints(cmd.callback)[param.name]
+
+
 def _numeric_parameters():
     for path, cmd in _commands():
         for p in cmd.params:
-            kind = p.type_descriptor.annotation
+            kind = _annotation(cmd, p)
             numeric = kind in (int, float, int | None, float | None) or p.name == "cutoff"
             if numeric:
                 yield path, cmd, p
@@ -169,7 +176,7 @@ def _path_cases():
         if command in _FLIES - {"hil"}:
             continue
         for p in cmd.params:
-            if p.type_descriptor.annotation in (Path, Path | None):
+            if _annotation(cmd, p) in (Path, Path | None):
                 yield command, p.name
 
 

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_cli_input import _commands
+from test_cli_input import _annotation, _commands
 
 from vsqp_link.airframe import default_airframe_text
 from vsqp_link.cli import main
@@ -122,7 +122,7 @@ def _path_parameters() -> set[tuple[str, str]]:
         (" ".join(path), p.name)
         for path, cmd in _commands()
         for p in cmd.params
-        if p.type_descriptor.annotation in (Path, Path | None)
+        if _annotation(cmd, p) in (Path, Path | None)
     }
 
 

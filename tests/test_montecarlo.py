@@ -113,7 +113,7 @@ def test_montecarlo_json_contract_and_plot(tmp_path, capsys):
         (["montecarlo", "--parameter", "e3"], "2 motor type"),
         (["coupling", "--sweep", "e3/e1=1:4"], "--sweep"),
         (["coupling", "--rate", "-5"], "'--rate': must be above 0"),
-        (["montecarlo", "--seed", "-1"], "'--seed': Input should be greater than"),
+        (["montecarlo", "--seed", "-1"], "Invalid value for '--seed'"),
     ],
     ids=[
         "zero-uncertainty",

@@ -191,8 +191,8 @@ def test_ctrl_c_finishes_the_log_and_prints_what_ran(tmp_path, monkeypatch, caps
         (["hil", "--cutoff", "fast"], "--cutoff"),
         (["hil", "--cutoff", "400"], "cut-off must be in"),
         (["airframe", "show", "/etc/hostname"], "invalid TOML"),
-        (["hil", "--noise", "--seed", "-1"], "'--seed': Input should be greater than"),
-        (["motor-test", "--seed", "-1"], "'--seed': Input should be greater than"),
+        (["hil", "--noise", "--seed", "-1"], "Invalid value for '--seed'"),
+        (["motor-test", "--seed", "-1"], "Invalid value for '--seed'"),
     ],
     ids=[
         "controller",
