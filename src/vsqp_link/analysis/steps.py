@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import repeat
 
 import numpy as np
 
@@ -117,9 +118,13 @@ def is_unsettled(offset: float, spread: float, amplitude: float) -> bool:
     return abs(offset) > max(UNSETTLED_FRACTION * abs(amplitude), UNSETTLED_SPREADS * spread)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class StepResult:
-    """Figures of one step of one run (one vehicle of the batch)."""
+    """Figures of one step of one run (one vehicle of the batch).
+
+    Not frozen: a frozen dataclass sets each field through ``object.__setattr__``, and a
+    batch of 1,000 vehicles makes 1,000 of these at each step's end (1.0 against 0.14 ms).
+    """
 
     controller: str
     sequence: str
@@ -320,33 +325,19 @@ class StepObserver:
         if s is None:
             return []
         # each vehicle's figures as Python floats, taken from lists (a numpy scalar a
-        # figure cost a batch of 1,000 a fifth of its flight)
-        rises = s.rise.tolist()
-        peaks = s.peak.tolist()
-        at_limit = s.at_limit.tolist()
-        offsets = s.start_offset.tolist()
-        spreads = s.start_spread.tolist()
-        start_s = s.start_us * 1e-6
-        out = []
-        for b in range(s.y0.shape[0]):
-            rise = rises[b]
-            peak = peaks[b]
-            out.append(
-                StepResult(
-                    controller=self._controller,
-                    sequence=self._sequence,
-                    axis=s.axis,
-                    amplitude=s.amplitude,
-                    start_s=start_s,
-                    rise_time_s=None if rise != rise else rise,  # (NaN: never rose)
-                    peak_az=peak[0],
-                    peak_abs_deviation={name: abs(peak[i]) for i, name in enumerate(OUTPUTS)},
-                    ticks=s.ticks,
-                    ticks_at_limit=int(at_limit[b]),
-                    start_offset=offsets[b],
-                    start_spread=spreads[b],
-                )
-            )
+        # figure cost a batch of 1,000 a fifth of its flight), the results made by one
+        # `map` over the columns, in the order of StepResult's fields
+        n = s.y0.shape[0]
+        same = (self._controller, self._sequence, s.axis, s.amplitude, s.start_us * 1e-6)
+        rises = [None if r != r else r for r in s.rise.tolist()]  # (NaN: never rose)
+        peaks_az = s.peak[:, 0].tolist()
+        deviations = [dict(zip(OUTPUTS, d, strict=True)) for d in np.abs(s.peak).tolist()]
+        at_limit = s.at_limit.tolist()  # (int64: Python ints)
+        columns = (rises, peaks_az, deviations, repeat(s.ticks, n), at_limit)
+        firsts = (repeat(v, n) for v in same)
+        out = list(
+            map(StepResult, *firsts, *columns, s.start_offset.tolist(), s.start_spread.tolist())
+        )
         self.results.extend(out)
         return out
 
