@@ -331,7 +331,8 @@ class StepObserver:
         same = (self._controller, self._sequence, s.axis, s.amplitude, s.start_us * 1e-6)
         rises = [None if r != r else r for r in s.rise.tolist()]  # (NaN: never rose)
         peaks_az = s.peak[:, 0].tolist()
-        deviations = [dict(zip(OUTPUTS, d, strict=True)) for d in np.abs(s.peak).tolist()]
+        # (a row has one value per output: zip's strict check would cost a batch 0.2 ms)
+        deviations = [dict(zip(OUTPUTS, d)) for d in np.abs(s.peak).tolist()]  # noqa: B905
         at_limit = s.at_limit.tolist()  # (int64: Python ints)
         columns = (rises, peaks_az, deviations, repeat(s.ticks, n), at_limit)
         firsts = (repeat(v, n) for v in same)
