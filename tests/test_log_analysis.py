@@ -10,7 +10,7 @@ import pytest
 from helpers import G_STEP, indi_az_peak, markers_and_az
 from mcap.reader import make_reader
 
-from vsqp_link.airframe import default_airframe_text, parse_airframe
+from vsqp_link.airframe import OUTPUTS, default_airframe_text, parse_airframe
 from vsqp_link.cli import main
 
 
@@ -513,6 +513,48 @@ def test_a_step_starts_from_the_ticks_before_it_though_the_loop_writes_one_array
     spreads = [r.start_spread for r in results]
     np.testing.assert_allclose(offsets, window.mean(axis=0) - STEPPED_HOVER[j])
     np.testing.assert_allclose(spreads, window.std(axis=0))
+
+
+def test_each_vehicle_of_a_batch_gets_its_own_step_figures():
+    """Three vehicles through one yaw step, their signals made up: each result holds that
+    vehicle's figures (numpy's, from the signals shown), in the field they belong to."""
+    from vsqp_link.analysis.steps import RISE_FRACTION, STEPPED_HOVER, StepObserver
+
+    rng = np.random.default_rng(3)
+    observer = StepObserver(500.0)
+    tick_us, start = 2000, 200 * 2000
+    before = rng.normal(0.0, [[0.01], [0.02], [0.03]], (3, 4)) + np.array(STEPPED_HOVER[:4])
+    for k in range(201):  # the ticks up to the step: steady at `before`
+        observer.observe(k * tick_us, before)
+    observer.step_started(start, 0, "r_dot", 2.0, "andi", "made-up", before)
+    slopes = np.array([10.0, 0.0, 40.0])  # r_dot's rise a second; the second never rises
+    lower, upper = np.zeros(4), np.full(4, 9600.0)
+    shown = []
+    for k in range(1, 101):
+        t = start + k * tick_us
+        y = before + rng.normal(0.0, 0.05, (3, 4))
+        y[:, 3] = before[:, 3] + np.minimum(slopes * k * tick_us * 1e-6, 2.0)
+        observer.observe(t, y)
+        u = np.full((3, 4), 5000.0)
+        u[0, 1] = 0.0 if k % 5 == 0 else 5000.0  # the first at a limit a tick in five,
+        u[1, 2] = 9600.0 if k % 4 == 0 else 5000.0  # the second one in four
+        observer.command(u, lower, upper)
+        shown.append(y - before)
+    results = observer.step_ended(0)
+    deviation = np.array(shown)  # (ticks, B, 4)
+    worst = np.take_along_axis(deviation, np.abs(deviation).argmax(axis=0)[None], 0)[0]
+    for b, r in enumerate(results):
+        assert (r.controller, r.sequence, r.axis, r.amplitude) == ("andi", "made-up", "r_dot", 2.0)
+        assert r.start_s == start * 1e-6 and r.ticks == 100
+        assert r.peak_az == worst[b, 0]
+        assert r.peak_abs_deviation == dict(zip(OUTPUTS, np.abs(worst[b]).tolist(), strict=True))
+        assert r.ticks_at_limit == (20, 25, 0)[b]
+        assert r.start_offset == pytest.approx(before[b, 3] - STEPPED_HOVER[3], abs=1e-12)
+        assert r.start_spread == pytest.approx(0.0, abs=1e-12)
+        if slopes[b]:
+            assert r.rise_time_s == pytest.approx(2.0 * RISE_FRACTION / slopes[b], abs=2e-3)
+        else:
+            assert r.rise_time_s is None
 
 
 HEXA = Path(__file__).parents[1] / "docs" / "examples" / "hexa.toml"
