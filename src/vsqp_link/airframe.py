@@ -11,6 +11,7 @@ Actuator unit: pprz (0..9600 on the VSQP). Every motor pushes along body -z.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
@@ -130,7 +131,7 @@ class Airframe:
 
     def __post_init__(self) -> None:
         where = self.source or self.name
-        if not (np.isfinite(self.mass_kg) and self.mass_kg > 0):
+        if not (math.isfinite(self.mass_kg) and self.mass_kg > 0):
             raise AirframeError(f"{where}: mass_kg must be positive, got {self.mass_kg}")
         inertia = np.asarray(self.inertia_kg_m2, dtype=float)
         if inertia.shape != (3,) or not np.all(np.isfinite(inertia) & (inertia > 0)):
@@ -139,7 +140,7 @@ class Airframe:
                 f"got {self.inertia_kg_m2!r}"
             )
         object.__setattr__(self, "inertia_kg_m2", inertia)
-        if not (np.isfinite(self.control_rate_hz) and 0 < self.control_rate_hz <= MAX_RATE_HZ):
+        if not (math.isfinite(self.control_rate_hz) and 0 < self.control_rate_hz <= MAX_RATE_HZ):
             raise AirframeError(
                 f"{where}: control_rate_hz must be positive and at most {MAX_RATE_HZ:g}, "
                 f"got {self.control_rate_hz}"
@@ -404,7 +405,7 @@ def _check_motor(where: str, i: int, m: Motor) -> None:
         raise AirframeError(f"{label}: yaw_sign must be 1 or -1, got {m.yaw_sign!r}")
     for name in ("thrust_n_per_pprz", "corner_frequency_rad_s"):
         value = getattr(m, name)
-        if not (np.isfinite(value) and value > 0):
+        if not (math.isfinite(value) and value > 0):
             raise AirframeError(f"{label}: {name} must be positive, got {value}")
     for name in ("corner_frequency_rad_s", "spin_up_rad_s", "spin_down_rad_s"):
         value = getattr(m, name)
@@ -415,15 +416,15 @@ def _check_motor(where: str, i: int, m: Motor) -> None:
             )
     for name in ("yaw_torque_nm_per_pprz", "prop_inertia_nm_per_pprz_s"):
         value = getattr(m, name)
-        if not (np.isfinite(value) and value >= 0):
+        if not (math.isfinite(value) and value >= 0):
             raise AirframeError(f"{label}: {name} must be zero or positive, got {value}")
-    if not (np.isfinite(m.min_pprz) and np.isfinite(m.max_pprz) and m.min_pprz < m.max_pprz):
+    if not (math.isfinite(m.min_pprz) and math.isfinite(m.max_pprz) and m.min_pprz < m.max_pprz):
         raise AirframeError(
             f"{label}: min_pprz ({m.min_pprz}) must be finite and below max_pprz ({m.max_pprz})"
         )
     for name in ("spin_up_rad_s", "spin_down_rad_s", "rate_limit_pprz_s"):
         value = getattr(m, name)
-        if value is not None and not (np.isfinite(value) and value > 0):
+        if value is not None and not (math.isfinite(value) and value > 0):
             raise AirframeError(f"{label}: {name} must be positive when given, got {value}")
     if m.channel is not None and (
         isinstance(m.channel, bool)
@@ -434,7 +435,9 @@ def _check_motor(where: str, i: int, m: Motor) -> None:
             f"{label}: channel must be an integer 0..{N_CONTROL_CHANNELS - 1}, got {m.channel!r}"
         )
     if not (
-        np.isfinite(m.control_min) and np.isfinite(m.control_max) and m.control_min != m.control_max
+        math.isfinite(m.control_min)
+        and math.isfinite(m.control_max)
+        and m.control_min != m.control_max
     ):
         raise AirframeError(
             f"{label}: control_min ({m.control_min}) and control_max ({m.control_max}) "
