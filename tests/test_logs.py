@@ -29,7 +29,6 @@ from vsqp_link.hil.runs import LoopbackSession, run_loopback
 from vsqp_link.logs.export import flatten
 from vsqp_link.logs.integrity import check, recover, scan
 from vsqp_link.logs.reader import (
-    PARTS,
     _json_elements,
     open_indexed,
     open_log,
@@ -39,6 +38,7 @@ from vsqp_link.logs.reader import (
     read_warnings,
 )
 from vsqp_link.logs.recorder import LogLevel, McapRecorder
+from vsqp_link.logs.schemas import FORMAT_1_PARTS
 from vsqp_link.plans import builtin_timeline
 
 INTEROP = Path(__file__).parent / "interop"
@@ -469,7 +469,7 @@ def test_a_log_of_format_1_reads_as_the_same_flight_in_format_2(tmp_path, capsys
     capsys.readouterr()
     assert "log_format" not in read_metadata(old)["run"]
     assert read_metadata(new)["run"]["log_format"] == "2"
-    for topic in PARTS:
+    for topic in FORMAT_1_PARTS:
         t_old, old_msgs = read_topic(old, topic)
         t_new, new_msgs = read_topic(new, topic)
         assert len(t_old) == 325 and np.array_equal(t_old, t_new), topic

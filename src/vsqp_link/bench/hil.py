@@ -57,6 +57,7 @@ from vsqp_link.hil.priority import default_spin_s
 from vsqp_link.hil.protocol import LinkRates
 from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
 from vsqp_link.logs.reader import read_topic
+from vsqp_link.logs.schemas import EVENTS
 from vsqp_link.plans import builtin_timeline
 from vsqp_link.timeline import Step, Timeline
 
@@ -241,7 +242,7 @@ def realtime(
             session, HilOptions(f"udpout:127.0.0.1:{port}", settings=settings), keep_times=True
         )
         steal = steal_ms() - steal
-        _, events = read_topic(session.out, "/vsqp/events")
+        _, events = read_topic(session.out, EVENTS)
         scheduling = [m["message"] for m in events if m["message"].startswith("loop scheduling")]
     if result.error:
         raise RuntimeError(result.error)

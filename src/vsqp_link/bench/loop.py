@@ -70,6 +70,7 @@ from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.logs.schemas import MARKERS, POSE, TICK
 from vsqp_link.plans import builtin_timeline
 from vsqp_link.timeline import Step, Timeline
 
@@ -105,9 +106,9 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
         for k in range(ticks):
             t_us = 2000 * k
             sec, usec = divmod(t_us, 1_000_000)
-            rec._add("/vsqp/tick", t_us, rec._tick(sec, usec * 1000, floats, False, True, "andi"))
+            rec._add(TICK, t_us, rec._tick(sec, usec * 1000, floats, False, True, "andi"))
             if k % rec.pose_every == 0:
-                rec._add("/vsqp/pose", t_us, pose_text(t_us, pose[:3], pose[3:]).encode())
+                rec._add(POSE, t_us, pose_text(t_us, pose[:3], pose[3:]).encode())
         floor = (time.perf_counter() - t0) / ticks * 1e6
     return {
         "record_floor_us_per_tick": floor,
@@ -257,7 +258,7 @@ def hour_log(src: Path, dst: Path, copies: int = 6) -> None:
             cid: w.register_channel(c.topic, c.message_encoding, schemas[c.schema_id])
             for cid, c in summary.channels.items()
         }
-        markers = {cid for cid, c in summary.channels.items() if c.topic == "/vsqp/markers"}
+        markers = {cid for cid, c in summary.channels.items() if c.topic == MARKERS}
         for copy in range(copies):
             with open(src, "rb") as f:
                 for _, channel, m in make_reader(f).iter_messages():

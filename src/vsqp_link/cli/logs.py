@@ -50,6 +50,7 @@ from vsqp_link.cli._paths import (
     write_output,
 )
 from vsqp_link.errors import ConfigError
+from vsqp_link.logs.schemas import ACTUATORS, MARKERS, MOTOR_COMMANDS, MOTOR_STATES
 
 
 def _existing(path: Path) -> Path:
@@ -514,11 +515,11 @@ def _flight_motors(
     from vsqp_link.logs.reader import read_topic
     from vsqp_link.px4_params import LOG_PROFILE
 
-    t_state, states = read_topic(mcap, "/vsqp/motor_states")
+    t_state, states = read_topic(mcap, MOTOR_STATES)
     if not states:
         why = "; ".join(n for n in json.loads(meta["import"].get("notes", "[]")) if "motor" in n)
         raise ConfigError(f"{log}: no measured motor state ({why or 'no esc_status'})")
-    t_cmd, cmds = read_topic(mcap, "/vsqp/motor_commands")
+    t_cmd, cmds = read_topic(mcap, MOTOR_COMMANDS)
     if not cmds:
         raise ConfigError(f"{log}: no motor commands (actuator_motors) to identify from")
     fastest = max(m.corner_frequency_rad_s for m in af.motors)
@@ -567,15 +568,15 @@ def logs_identify(
         if meta.get("import", {}).get("format") == "ulog":
             times, commands, measured = _flight_motors(log, mcap, meta, af)
         else:
-            times, msgs = read_topic(mcap, "/vsqp/actuators")
+            times, msgs = read_topic(mcap, ACTUATORS)
             if not msgs:
-                raise ConfigError(f"{log}: no /vsqp/actuators messages to identify from")
+                raise ConfigError(f"{log}: no {ACTUATORS} messages to identify from")
             commands = np.array([m["command_pprz"] for m in msgs], dtype=float)
             measured = np.array([m.get("measured_pprz", [np.nan]) for m in msgs], dtype=float)
             if measured.shape != commands.shape or not np.all(np.isfinite(measured)):
                 raise ConfigError(f"{log}: the log has no measured motor state (measured_pprz)")
         # every run starts from hover again: the fit's recursion must too
-        marker_times, markers = read_topic(mcap, "/vsqp/markers")
+        marker_times, markers = read_topic(mcap, MARKERS)
     run_starts = marker_times[[m.get("kind") == "run_start" for m in markers]] * 1e-9
     fits = fit_first_order(
         times * 1e-9, commands, measured, [m.name for m in af.motors], asymmetric, run_starts

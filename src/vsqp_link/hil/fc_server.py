@@ -53,6 +53,7 @@ from vsqp_link.hil.protocol import (
 )
 from vsqp_link.hil.telemetry import Mode, Telemetry, VehicleView, throttle
 from vsqp_link.logs.recorder import LogLevel, TickPacker, event_body, pose_text
+from vsqp_link.logs.schemas import EVENTS, POSE, TICK
 from vsqp_link.signals import Reference, SensorPacket
 
 if TYPE_CHECKING:
@@ -264,7 +265,7 @@ class FlightControllerServer:
     def _event(self, message: str, level: int = LogLevel.INFO) -> None:
         if self.live is not None:
             body = json.dumps(event_body(self._t_us, message, level)).encode()
-            self.live.publish("/vsqp/events", self._t_us * 1000, body)
+            self.live.publish(EVENTS, self._t_us * 1000, body)
 
     def _warning(self, line: str) -> None:
         self._event(line, LogLevel.WARNING)
@@ -286,12 +287,12 @@ class FlightControllerServer:
         )
         law = self.params.kind.value if self.armed else ""
         data = self._packer.pack(packet.time_us, arrays, False, self.armed, law)
-        self.live.publish("/vsqp/tick", packet.time_us * 1000, data)
+        self.live.publish(TICK, packet.time_us * 1000, data)
         if self._live_ticks % 10 == 0:  # the pose at 50 Hz, as the bridge's log has it
             text = pose_text(
                 packet.time_us, packet.position_ned_m[0].tolist(), packet.attitude[0].tolist()
             )
-            self.live.publish("/vsqp/pose", packet.time_us * 1000, text.encode())
+            self.live.publish(POSE, packet.time_us * 1000, text.encode())
         self._live_ticks += 1
 
     # -- replies ------------------------------------------------------------------------

@@ -38,15 +38,11 @@ from vsqp_link.analysis.repetitions import (
 from vsqp_link.analysis.steps import STEPPED_AXES
 from vsqp_link.errors import ConfigError
 from vsqp_link.logs.cdr import CdrLayout
-from vsqp_link.logs.reader import TICK, OpenLog, open_indexed
-from vsqp_link.logs.schemas import FLIGHT_TOPICS
-
-RATES, FORCE = list(FLIGHT_TOPICS)[:2]
+from vsqp_link.logs.reader import OpenLog, open_indexed
+from vsqp_link.logs.schemas import MARKERS, RATES, TICK, TRUTH
+from vsqp_link.logs.schemas import SPECIFIC_FORCE as FORCE
 
 __all__ = ["analyze_log", "analyze_pair", "iter_repetitions", "read_repetitions"]
-
-TRUTH = "/vsqp/truth"
-MARKERS = "/vsqp/markers"
 
 
 def read_repetitions(

@@ -53,6 +53,7 @@ from mcap.writer import Writer
 from vsqp_link.errors import RecorderError
 from vsqp_link.logs.cdr import ROUNDED
 from vsqp_link.logs.events import warning_event
+from vsqp_link.logs.schemas import EVENTS, MARKERS
 
 __all__ = [
     "CheckReport",
@@ -1011,9 +1012,7 @@ def info(path: str | Path) -> LogInfo:
     found = scan(path)
     if found.header is None and not found.good_chunks:
         raise RecorderError(f"{path}: {found.error or 'not an MCAP file'}")
-    wanted = frozenset(
-        cid for cid, c in found.channels.items() if c.topic in ("/vsqp/markers", "/vsqp/events")
-    )
+    wanted = frozenset(cid for cid, c in found.channels.items() if c.topic in (MARKERS, EVENTS))
     markers: list[tuple[int, bytes]] = []
     warnings: list[tuple[int, dict[str, object]]] = []
 
@@ -1025,7 +1024,7 @@ def info(path: str | Path) -> LogInfo:
             return  # not ours: a foreign channel of that name
         if not isinstance(body, dict):
             return
-        if topic == "/vsqp/markers":
+        if topic == MARKERS:
             markers.append((m.log_time, bytes(m.data)))
         else:
             warning = warning_event(m.log_time, body)

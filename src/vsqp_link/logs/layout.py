@@ -17,15 +17,15 @@ from __future__ import annotations
 from typing import Any
 
 from vsqp_link.control import ControllerKind
+from vsqp_link.logs.schemas import EVENTS, MARKERS, POSE, REFERENCE, TICK
 
 __all__ = ["layout", "message_paths"]
 
-_TICK = "/vsqp/tick"
 _LAWS = tuple(k.value for k in ControllerKind)
 
 
 def _per_law(field: str, label: str) -> list[dict[str, Any]]:
-    return [_path(f'{_TICK}{{law=="{law}"}}.{field}', f"{label} {law}") for law in _LAWS]
+    return [_path(f'{TICK}{{law=="{law}"}}.{field}', f"{label} {law}") for law in _LAWS]
 
 
 def _path(value: str, label: str) -> dict[str, Any]:
@@ -68,46 +68,46 @@ def layout(n_actuators: int = 4) -> dict[str, Any]:
         "Plot!demand": _plot(
             "demand and output, in-process laws (y_desired, y_used: a_z, r_dot)",
             [
-                _path(f"{_TICK}.controller.y_desired[0]", "a_z demanded"),
-                _path(f"{_TICK}.controller.y_used[0]", "a_z used"),
-                _path(f"{_TICK}.controller.y_desired[3]", "r_dot demanded"),
-                _path(f"{_TICK}.controller.y_used[3]", "r_dot used"),
+                _path(f"{TICK}.controller.y_desired[0]", "a_z demanded"),
+                _path(f"{TICK}.controller.y_used[0]", "a_z used"),
+                _path(f"{TICK}.controller.y_desired[3]", "r_dot demanded"),
+                _path(f"{TICK}.controller.y_used[3]", "r_dot used"),
             ],
         ),
         "Plot!commands": _plot(
             "motor commands [pprz]",
-            [_path(f"{_TICK}.actuators.command_pprz[{i}]", f"command {i + 1}") for i in motors],
+            [_path(f"{TICK}.actuators.command_pprz[{i}]", f"command {i + 1}") for i in motors],
         ),
         "Plot!motors": _plot(
             "motor states [pprz] (roll motors fast, pitch motors slow)",
-            [_path(f"{_TICK}.truth.motors_pprz[{i}]", f"motor {i + 1}") for i in motors],
+            [_path(f"{TICK}.truth.motors_pprz[{i}]", f"motor {i + 1}") for i in motors],
         ),
         "Plot!attitude": _plot(
             "attitude (quaternion, body to NED)",
-            [_path(f"{_TICK}.truth.attitude.{c}", c) for c in "wxyz"],
+            [_path(f"{TICK}.truth.attitude.{c}", c) for c in "wxyz"],
         ),
         "Plot!rates": _plot(
             "body rates [rad/s]",
-            [_path(f"{_TICK}.truth.rates_rad_s[{i}]", n) for i, n in enumerate("pqr")],
+            [_path(f"{TICK}.truth.rates_rad_s[{i}]", n) for i, n in enumerate("pqr")],
         ),
         "Plot!reference": _plot(
             "reference (stepped outputs)",
             [
-                _path(f"/vsqp/reference.values[{i}]", n)
+                _path(f"{REFERENCE}.values[{i}]", n)
                 for i, n in enumerate(("a_z", "p_dot", "q_dot", "r_dot"))
             ],
         ),
         "3D!pose": {
             "followTf": "ned",
             "followMode": "follow-pose",
-            "topics": {"/vsqp/pose": {"visible": True, "type": "axis", "axisScale": 0.5}},
+            "topics": {POSE: {"visible": True, "type": "axis", "axisScale": 0.5}},
             "scene": {"transforms": {"showLabel": False}},
         },
         "StateTransitions!markers": {
-            "paths": [{"value": "/vsqp/markers.kind", "timestampMethod": "receiveTime"}],
+            "paths": [{"value": f"{MARKERS}.kind", "timestampMethod": "receiveTime"}],
             "isSynced": True,
         },
-        "Log!events": {"topicToRender": "/vsqp/events"},
+        "Log!events": {"topicToRender": EVENTS},
     }
     tree = _split(
         _split(

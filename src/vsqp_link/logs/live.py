@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vsqp_link.errors import ConfigError
+from vsqp_link.logs.schemas import EVENTS, MARKERS
 
 __all__ = [
     "KEEP_BURST",
@@ -58,7 +59,7 @@ __all__ = [
 
 SUBPROTOCOL = "foxglove.websocket.v1"
 DEFAULT_ADDRESS = "127.0.0.1:8765"
-KEPT_TOPICS = frozenset({"/vsqp/markers", "/vsqp/events", "/mavlink/STATUSTEXT"})
+KEPT_TOPICS = frozenset({MARKERS, EVENTS, "/mavlink/STATUSTEXT"})
 """Channels of which every message reaches a client that stays connected: the run's
 markers (steps, segments, aborts, arming) and its events (and a watched vehicle's
 STATUSTEXT), what a person reads."""

@@ -22,14 +22,13 @@ from vsqp_link.logs.cdr import CdrLayout
 from vsqp_link.logs.events import warning_event
 from vsqp_link.logs.indexed import Batch, IndexedSummary, batches, read_summary
 from vsqp_link.logs.integrity import MAGIC, check, parse_record, quick_check, scan
+from vsqp_link.logs.schemas import EVENTS, FORMAT_1_PARTS, MARKERS, TICK
 
 __all__ = [
     "Decoders",
     "channels_of",
     "readable",
     "refuse_unless_whole",
-    "PARTS",
-    "TICK",
     "iter_messages",
     "read_markers",
     "open_indexed",
@@ -91,7 +90,6 @@ def _failing_as_damage(decode: Callable[[bytes], Any]) -> Callable[[bytes], Any]
     return decoded
 
 
-_MARKERS = "/vsqp/markers"
 _METADATA_OPCODE = 12
 
 
@@ -231,9 +229,9 @@ class OpenLog:
             yield from _metadata_markers(self.file, *place)
         elif self.summary is None:
             yield from read_markers(self.reader)
-        elif _MARKERS in (channels := self.channels()):
+        elif MARKERS in (channels := self.channels()):
             # no record (a recovered log, or more markers than it holds): the channel
-            for batch in self.batches(channels[_MARKERS][0]):
+            for batch in self.batches(channels[MARKERS][0]):
                 for k, t in enumerate(batch.times.tolist()):
                     yield t, json.loads(batch.data(k))
 
@@ -352,18 +350,6 @@ def _refused(path: str | Path, exc: Exception) -> RecorderError:
     return _damaged(path, exc)
 
 
-TICK = "/vsqp/tick"
-PARTS = {
-    "/vsqp/truth": "truth",
-    "/vsqp/imu": "imu",
-    "/vsqp/actuators": "actuators",
-    "/vsqp/controller": "controller",
-}
-"""The channels of a format-1 log that a format-2 log holds as parts of ``/vsqp/tick``
-(:data:`vsqp_link.logs.schemas.LOG_FORMAT`): asked for by these names, a log of either
-format gives the same messages."""
-
-
 def _part(name: str, tick: dict[str, Any]) -> dict[str, Any] | None:
     """Part ``name`` of a decoded tick, shaped as the format-1 message of its channel
     (None for the internals of a law that ran elsewhere, or a tick that is not ours)."""
@@ -403,10 +389,11 @@ def iter_messages(
 ) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """``(topic, log_time_ns, decoded message)`` in log-time order (:class:`Decoders`).
 
-    ``topics`` may name the channels of format 1 (:data:`PARTS`): a log of format 2 gives
-    them from its ticks.
+    ``topics`` may name the channels of format 1
+    (:data:`~vsqp_link.logs.schemas.FORMAT_1_PARTS`): asked for by these names, a log
+    of format 2 gives them from its ticks.
     """
-    parts = [(t, PARTS[t]) for t in topics or () if t in PARTS]
+    parts = [(t, FORMAT_1_PARTS[t]) for t in topics or () if t in FORMAT_1_PARTS]
     wanted = None if topics is None else [*topics, TICK] if parts else topics
     raw_tick = topics is None or TICK in topics
     with open_log(path) as reader:
@@ -463,7 +450,7 @@ def read_markers(reader: McapReader) -> list[tuple[int, dict[str, Any]]]:
             found = json.loads(record.metadata["markers"])
             if len(found) == int(record.metadata["count"]):
                 return [(int(t), body) for t, body in found]
-    return [(m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages(topics=[_MARKERS])]
+    return [(m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages(topics=[MARKERS])]
 
 
 def read_warnings(path: str | Path) -> list[dict[str, object]]:
@@ -476,5 +463,5 @@ def read_warnings(path: str | Path) -> list[dict[str, object]]:
     record = read_metadata(path, ["warnings"]).get("warnings")
     if record is not None:
         return list(json.loads(record["events"]))
-    found = (warning_event(t, body) for _, t, body in iter_messages(path, ["/vsqp/events"]))
+    found = (warning_event(t, body) for _, t, body in iter_messages(path, [EVENTS]))
     return [w for w in found if w is not None]

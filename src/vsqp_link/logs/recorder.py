@@ -44,7 +44,20 @@ from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.kernels import load
 from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
 from vsqp_link.logs.events import LogLevel, warning_event
-from vsqp_link.logs.schemas import CDR_TOPICS, LOG_FORMAT, SCHEMAS, TOPICS
+from vsqp_link.logs.schemas import (
+    CDR_TOPICS,
+    EVENTS,
+    GPS,
+    LOG_FORMAT,
+    MARKERS,
+    MAVLINK,
+    NAVIGATION,
+    POSE,
+    REFERENCE,
+    SCHEMAS,
+    TICK,
+    TOPICS,
+)
 from vsqp_link.plant import PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 
@@ -182,10 +195,10 @@ class McapRecorder:
             name: definition(name, n_actuators, rounded) for name in set(CDR_TOPICS.values())
         }
         layout = {name: CdrLayout(text) for name, text in self._schema_text.items()}
-        tick = layout[CDR_TOPICS["/vsqp/tick"]]
+        tick = layout[CDR_TOPICS[TICK]]
         self._tick = tick.pack_floats
         self._ticks_packer = TickPacker(tick)
-        self._nav = layout[CDR_TOPICS["/vsqp/navigation"]].pack
+        self._nav = layout[CDR_TOPICS[NAVIGATION]].pack
         self._pose_json = load("vsqp_link.hil._wire").pose_json
         # (time_us, state, truth, packet) of the tick whose answer is awaited
         self._plant_part: tuple[int, PlantState, Truth, SensorPacket] | None = None
@@ -359,7 +372,7 @@ class McapRecorder:
     def event(self, time_us: int, message: str, level: int = LogLevel.INFO) -> None:
         """A human-readable event on ``/vsqp/events`` (``foxglove.Log``)."""
         body = event_body(time_us, message, level)
-        self._write("/vsqp/events", time_us, json.dumps(body))
+        self._write(EVENTS, time_us, json.dumps(body))
         warning = warning_event(time_us * 1000, body)
         if warning is not None:
             self._warning_count += 1
@@ -375,7 +388,7 @@ class McapRecorder:
             f'"count":{count},"data":"{b64}"}}'
         )
         # base64 may spell "nan" or "inf": no JSON clean-up here
-        self._add("/vsqp/mavlink", time_us, text.encode())
+        self._add(MAVLINK, time_us, text.encode())
 
     def location(
         self,
@@ -399,7 +412,7 @@ class McapRecorder:
             "position_covariance": [h, 0.0, 0.0, 0.0, h, 0.0, 0.0, 0.0, v],
             "position_covariance_type": 1,  # APPROXIMATED: from the claimed accuracy
         }
-        self._write("/vsqp/gps", time_us, json.dumps(body))
+        self._write(GPS, time_us, json.dumps(body))
 
     def _reference(self, time_us: int, reference: Reference) -> None:
         sec, usec = divmod(time_us, 1_000_000)
@@ -408,7 +421,7 @@ class McapRecorder:
             "values": [float(v) for v in reference.values],
             "active": [bool(a) for a in reference.active],
         }
-        self._write("/vsqp/reference", time_us, json.dumps(body))
+        self._write(REFERENCE, time_us, json.dumps(body))
 
     def marker(self, marker: Marker) -> None:
         sec, usec = divmod(marker.time_us, 1_000_000)
@@ -427,7 +440,7 @@ class McapRecorder:
             body["ticks"] = marker.ticks
             body["ticks_at_limit"] = marker.ticks_at_limit
         text = json.dumps(body)
-        self._write("/vsqp/markers", marker.time_us, text)
+        self._write(MARKERS, marker.time_us, text)
         if len(self._markers) < _MARKERS_INDEXED:
             self._markers.append(f"[{marker.time_us * 1000},{text}]")
         else:
@@ -484,10 +497,10 @@ class McapRecorder:
                 nav.gps_altitude_m[:1],
                 nav.gps_velocity_ned_m_s,
             )
-            self._add("/vsqp/navigation", time_us, self._nav(sec, usec * 1000, fix))
+            self._add(NAVIGATION, time_us, self._nav(sec, usec * 1000, fix))
         count = self._tick_count
         if count[0] % self.pose_every == 0:
-            self._add("/vsqp/pose", time_us, self._pose(time_us, state))
+            self._add(POSE, time_us, self._pose(time_us, state))
         count[0] += 1
 
     def _pose(self, time_us: int, state: PlantState) -> bytes:
@@ -517,7 +530,7 @@ class McapRecorder:
         _, state, truth, sent = part
         row, law = self._row(state, truth, sent, command)
         data = self._ticks_packer.pack(time_us, row, state.on_ground.item(), command.armed, law)
-        self._add("/vsqp/tick", time_us, data)
+        self._add(TICK, time_us, data)
 
     def _row(
         self, state: PlantState, truth: Truth, sent: SensorPacket, command: ActuatorCommand
@@ -562,7 +575,7 @@ class McapRecorder:
             raise ValueError("the compiled writer takes the loop's two frames, little-endian")
         if any(len(state.on_ground) != 1 for state, _, _ in frames):
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
-        pose, tick = "/vsqp/pose", "/vsqp/tick"
+        pose, tick = POSE, TICK
         logs = (self._logs.get(pose), self._logs.get(tick))
         if logs[0] is None or logs[1] is None:
             raise RecorderError(f"log {self.path} is not open for writing")
@@ -633,7 +646,7 @@ class TickPacker:
 
     @classmethod
     def for_airframe(cls, n_actuators: int) -> TickPacker:
-        return cls(CdrLayout(definition(CDR_TOPICS["/vsqp/tick"], n_actuators)))
+        return cls(CdrLayout(definition(CDR_TOPICS[TICK], n_actuators)))
 
     def pack(
         self,

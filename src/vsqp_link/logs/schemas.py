@@ -12,7 +12,54 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["CDR_TOPICS", "FLIGHT_TOPICS", "LOG_FORMAT", "SCHEMAS", "TOPICS"]
+__all__ = [
+    "ACTUATORS",
+    "CDR_TOPICS",
+    "CONTROLLER",
+    "EVENTS",
+    "FLIGHT_TOPICS",
+    "FORMAT_1_PARTS",
+    "GPS",
+    "IMU",
+    "LOG_FORMAT",
+    "MARKERS",
+    "MAVLINK",
+    "MOTOR_COMMANDS",
+    "MOTOR_STATES",
+    "NAVIGATION",
+    "POSE",
+    "RATES",
+    "RATES_SETPOINT",
+    "REFERENCE",
+    "SCHEMAS",
+    "SPECIFIC_FORCE",
+    "TICK",
+    "TOPICS",
+    "TRUTH",
+]
+
+# The log's channels, by name: the one place a topic's string is written.
+# - low-rate, JSON (TOPICS)
+GPS = "/vsqp/gps"
+REFERENCE = "/vsqp/reference"
+MARKERS = "/vsqp/markers"
+EVENTS = "/vsqp/events"
+POSE = "/vsqp/pose"
+MAVLINK = "/vsqp/mavlink"
+# - high-rate, CDR (CDR_TOPICS)
+TICK = "/vsqp/tick"
+NAVIGATION = "/vsqp/navigation"
+# - a flight controller's own log, CDR (FLIGHT_TOPICS)
+RATES = "/vsqp/rates"
+SPECIFIC_FORCE = "/vsqp/specific_force"
+MOTOR_COMMANDS = "/vsqp/motor_commands"
+MOTOR_STATES = "/vsqp/motor_states"
+RATES_SETPOINT = "/vsqp/rates_setpoint"
+# - a format-1 log's tick, in four channels (FORMAT_1_PARTS)
+TRUTH = "/vsqp/truth"
+IMU = "/vsqp/imu"
+ACTUATORS = "/vsqp/actuators"
+CONTROLLER = "/vsqp/controller"
 
 LOG_FORMAT = 2
 """The layout of the log's channels, in the ``run`` metadata record as ``log_format``.
@@ -193,28 +240,37 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 TOPICS: dict[str, str] = {
-    "/vsqp/gps": "foxglove.LocationFix",
-    "/vsqp/reference": "vsqp_link.Reference",
-    "/vsqp/markers": "vsqp_link.Marker",
-    "/vsqp/events": "foxglove.Log",
-    "/vsqp/pose": "foxglove.PoseInFrame",
-    "/vsqp/mavlink": "vsqp_link.MavlinkFrames",
+    GPS: "foxglove.LocationFix",
+    REFERENCE: "vsqp_link.Reference",
+    MARKERS: "vsqp_link.Marker",
+    EVENTS: "foxglove.Log",
+    POSE: "foxglove.PoseInFrame",
+    MAVLINK: "vsqp_link.MavlinkFrames",
 }
 """Channel topic to schema name: the JSON channels."""
 
 CDR_TOPICS: dict[str, str] = {
-    "/vsqp/tick": "vsqp_link/msg/Tick",
-    "/vsqp/navigation": "vsqp_link/msg/Navigation",
+    TICK: "vsqp_link/msg/Tick",
+    NAVIGATION: "vsqp_link/msg/Navigation",
 }
 """The high-rate channels, ROS 2 messages in CDR (:mod:`vsqp_link.logs.cdr`)."""
 
 FLIGHT_TOPICS: dict[str, str] = {
-    "/vsqp/rates": "vsqp_link/msg/BodyRates",
-    "/vsqp/specific_force": "vsqp_link/msg/SpecificForce",
-    "/vsqp/motor_commands": "vsqp_link/msg/MotorCommands",
-    "/vsqp/motor_states": "vsqp_link/msg/MotorStates",
-    "/vsqp/rates_setpoint": "vsqp_link/msg/RatesSetpoint",
+    RATES: "vsqp_link/msg/BodyRates",
+    SPECIFIC_FORCE: "vsqp_link/msg/SpecificForce",
+    MOTOR_COMMANDS: "vsqp_link/msg/MotorCommands",
+    MOTOR_STATES: "vsqp_link/msg/MotorStates",
+    RATES_SETPOINT: "vsqp_link/msg/RatesSetpoint",
 }
 """The channels of a flight controller's own log (a PX4 ULog, ``logs import``), CDR like
 ``CDR_TOPICS``: what the flight controller measured and commanded, each at its own
 logged times. Such a log has no ``/vsqp/tick``: no truth, no law's internals."""
+
+FORMAT_1_PARTS: dict[str, str] = {
+    TRUTH: "truth",
+    IMU: "imu",
+    ACTUATORS: "actuators",
+    CONTROLLER: "controller",
+}
+"""The channels of a format-1 log that a format-2 log holds as parts of :data:`TICK`
+(:data:`LOG_FORMAT`), and the name of each part."""

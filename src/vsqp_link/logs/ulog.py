@@ -54,7 +54,7 @@ from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
 from vsqp_link.logs.events import LogLevel, warning_event
 from vsqp_link.logs.recorder import event_body, pose_text
-from vsqp_link.logs.schemas import FLIGHT_TOPICS, SCHEMAS, TOPICS
+from vsqp_link.logs.schemas import EVENTS, FLIGHT_TOPICS, MARKERS, POSE, SCHEMAS, TOPICS
 from vsqp_link.px4_params import LOG_PROFILE, px4_allocation
 
 __all__ = ["MAGIC", "ImportedFlight", "import_ulog", "is_ulog", "px4_topic_of"]
@@ -414,7 +414,7 @@ def import_ulog(
             cdr(STATES, "esc_status", t, low + span * (rpm / rpm_at_full) ** 2)
         pose = _pose(ulog)
         if pose is not None:
-            channel("/vsqp/pose", "vehicle_attitude, vehicle_local_position", *pose)
+            channel(POSE, "vehicle_attitude, vehicle_local_position", *pose)
         markers = _markers(ulog, setpoints, name, airframe)
         start = int(ulog.start_timestamp)
         events = [(start, event_body(start, f"import: {note}")) for note in notes]
@@ -426,7 +426,7 @@ def import_ulog(
                 (int(m.timestamp), {**body, "name": f"px4/{module}" if module else "px4"})
             )
         events.sort(key=lambda e: e[0])
-        for topic, rows in (("/vsqp/events", events), ("/vsqp/markers", markers)):
+        for topic, rows in ((EVENTS, events), (MARKERS, markers)):
             if rows:
                 writer.write(
                     topic,
