@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -268,29 +268,24 @@ def param_load(
         raise typer.Exit(1)
 
 
-@app.command()
-def arm(
-    port: _PortOption,
-    baud: _BaudOption = 921600,
-    signing_key: _KeyOption = None,
-    fc_sysid: _SysidOption = 1,
-    timeout: _WaitOption = 5.0,
-) -> None:
-    """Arm the flight controller."""
-    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
-        gs.arm(True)
-    out.print("armed")
+def _arming(on: bool) -> Callable[..., None]:
+    """The command that arms (``on``) or disarms the flight controller."""
+    word = "armed" if on else "disarmed"
+
+    def command(
+        port: _PortOption,
+        baud: _BaudOption = 921600,
+        signing_key: _KeyOption = None,
+        fc_sysid: _SysidOption = 1,
+        timeout: _WaitOption = 5.0,
+    ) -> None:
+        with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
+            gs.arm(on)
+        out.print(word)
+
+    command.__doc__ = f"{'Arm' if on else 'Disarm'} the flight controller."
+    return command
 
 
-@app.command()
-def disarm(
-    port: _PortOption,
-    baud: _BaudOption = 921600,
-    signing_key: _KeyOption = None,
-    fc_sysid: _SysidOption = 1,
-    timeout: _WaitOption = 5.0,
-) -> None:
-    """Disarm the flight controller."""
-    with _ground_station(port, baud, signing_key, fc_sysid, timeout) as gs:
-        gs.arm(False)
-    out.print("disarmed")
+app.command("arm")(_arming(True))
+app.command("disarm")(_arming(False))

@@ -14,7 +14,19 @@ from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 __all__ = ["LoopbackFlightController"]
 
 
-class LoopbackFlightController:
+class InProcess:
+    """What the flight controllers that run in the bridge's process share: commands
+    in doubles (the bridge's wire rounds them as MAVLink would), and no takeoff or
+    landing of their own."""
+
+    answers_in_wire_units = False
+
+    def maneuver(self, kind: str, height_m: float = 0.0) -> None:
+        """Takeoff and land are flown by PX4 (its offboard setpoints), not here."""
+        raise ConfigError(f"a {kind} segment flies on PX4 only (hil --port to PX4)")
+
+
+class LoopbackFlightController(InProcess):
     """Runs :class:`~vsqp_link.control.Controller` in the bridge's process.
 
     Parameters
@@ -42,9 +54,6 @@ class LoopbackFlightController:
         kind = ControllerKind(kind)
         return self.configs.get(kind, ControllerConfig(law=LawConfig(kind=kind)))
 
-    answers_in_wire_units = False
-    """Its commands are doubles: the bridge's wire rounds them as MAVLink would."""
-
     def select(self, kind: ControllerKind | str) -> None:
         self.kind = ControllerKind(kind)
         self.controller = None
@@ -55,10 +64,6 @@ class LoopbackFlightController:
         if armed and not self.armed:
             self.controller = None
         self.armed = armed
-
-    def maneuver(self, kind: str, height_m: float = 0.0) -> None:
-        """Takeoff and land are flown by PX4 (its offboard setpoints), not here."""
-        raise ConfigError(f"a {kind} segment flies on PX4 only (hil --port to PX4)")
 
     def exchange(
         self,

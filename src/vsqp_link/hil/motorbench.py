@@ -16,7 +16,7 @@ import numpy as np
 
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import ControllerKind
-from vsqp_link.errors import ConfigError
+from vsqp_link.hil.loopback import InProcess
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 from vsqp_link.timeline import Timeline
 
@@ -51,23 +51,17 @@ def motor_step_test(
     return MotorStepTest(start, commands, len(levels) * hold_s)
 
 
-class MotorBench:
+class MotorBench(InProcess):
     """The flight controller of the bench: plays a :class:`MotorStepTest`, open loop."""
 
     def __init__(self, test: MotorStepTest) -> None:
         self.test = test
-
-    answers_in_wire_units = False
 
     def select(self, kind: ControllerKind | str) -> None:
         pass  # no control law on a bench
 
     def set_armed(self, armed: bool) -> None:
         pass  # the bench plays its commands, armed or not
-
-    def maneuver(self, kind: str, height_m: float = 0.0) -> None:
-        """Takeoff and land are flown by PX4 (its offboard setpoints), not here."""
-        raise ConfigError(f"a {kind} segment flies on PX4 only (hil --port to PX4)")
 
     def exchange(
         self,

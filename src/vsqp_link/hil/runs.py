@@ -80,12 +80,6 @@ __all__ = [
     "run_loopback",
 ]
 
-ALL_CONTROLLERS: tuple[ControllerKind, ...] = (
-    ControllerKind.ANDI,
-    ControllerKind.INDI,
-    ControllerKind.LL_INDI,
-)
-
 
 def default_log_path(sequence: str, folder: str | Path = "logs") -> Path:
     """``logs/<sequence>-<UTC time>.mcap``, not overwriting an existing file."""
