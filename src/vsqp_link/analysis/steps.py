@@ -118,13 +118,11 @@ def is_unsettled(offset: float, spread: float, amplitude: float) -> bool:
     return abs(offset) > max(UNSETTLED_FRACTION * abs(amplitude), UNSETTLED_SPREADS * spread)
 
 
+# (not frozen: a frozen dataclass sets each field through object.__setattr__, and a
+# batch of 1,000 vehicles makes 1,000 of these at each step's end: 1.0 against 0.14 ms)
 @dataclass(slots=True)
 class StepResult:
-    """Figures of one step of one run (one vehicle of the batch).
-
-    Not frozen: a frozen dataclass sets each field through ``object.__setattr__``, and a
-    batch of 1,000 vehicles makes 1,000 of these at each step's end (1.0 against 0.14 ms).
-    """
+    """Figures of one step of one run (one vehicle of the batch)."""
 
     controller: str
     sequence: str
