@@ -336,9 +336,24 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
     _, fc_err = fc.communicate(timeout=30)
     out, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
-    assert "1 client, " in fc_err and "none lost" in fc_err
+    # a client slower than the loop (a loaded host) is sent fewer ticks and poses, and
+    # told so; never fewer markers or events
+    assert "1 client, " in fc_err, fc_err
+    dropped = {"/vsqp/tick": 0, "/vsqp/pose": 0}
+    if "none lost" not in fc_err:
+        assert "every marker and event delivered" in fc_err, fc_err
+        by_channel = re.search(r"by channel: ([^)]*)\)", fc_err)
+        assert by_channel is not None, fc_err
+        for item in by_channel.group(1).split(", "):
+            topic, n = item.rsplit(" ", 1)
+            assert topic in dropped, fc_err
+            dropped[topic] = int(n.replace(",", ""))
+    answered = re.search(r"answered (\d+) sensor packets", fc_err)
+    assert answered is not None, fc_err
     live = json.loads(out)
     ticks = [m for m in live["messages"] if m["topic"] == "/vsqp/tick"]
+    # a tick published per packet answered (one sent again is answered, not published)
+    assert len(ticks) + dropped["/vsqp/tick"] == int(answered.group(1)) == 2000
     schemas = _schemas(log)
     decode = DecoderFactory().decoder_for(
         "cdr", next(s for s in schemas.values() if s.name == "vsqp_link/msg/Tick")
@@ -347,7 +362,8 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
     _, messages = _log(log)
     logged = {t: decode(d) for topic, t, d in messages if topic == "/vsqp/tick"}
     armed = [m for m in ticks if m["body"]["armed"]]
-    assert len(armed) >= 1990  # every tick the bridge flew (the first ones may precede arming)
+    # every tick the bridge flew that the client was sent (the first may precede arming)
+    assert len(armed) >= 1990 - dropped["/vsqp/tick"]
     for m in armed:
         want = logged[int(m["log_time_ns"])]
         body = m["body"]
@@ -365,7 +381,8 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
     assert "law andi selected" in events and "armed" in events
     # the pose at 50 Hz for the 3D panel, where the state says the vehicle is
     poses = [m for m in live["messages"] if m["topic"] == "/vsqp/pose"]
-    assert len(poses) == pytest.approx(len(ticks) / 10, abs=2)
+    published = len(ticks) + dropped["/vsqp/tick"]
+    assert len(poses) + dropped["/vsqp/pose"] == pytest.approx(published / 10, abs=2)
     for m in poses[::20]:
         want = logged[int(m["log_time_ns"])]
         position = m["body"]["pose"]["position"]
