@@ -575,8 +575,7 @@ class McapRecorder:
             raise ValueError("the compiled writer takes the loop's two frames, little-endian")
         if any(len(state.on_ground) != 1 for state, _, _ in frames):
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
-        pose, tick = POSE, TICK
-        logs = (self._logs.get(pose), self._logs.get(tick))
+        logs = (self._logs.get(POSE), self._logs.get(TICK))
         if logs[0] is None or logs[1] is None:
             raise RecorderError(f"log {self.path} is not open for writing")
         rows = [self._row(state, truth, sent, command) for state, truth, sent in frames]
@@ -593,7 +592,7 @@ class McapRecorder:
             _POSE_C,
             self.pose_every,
             self._tick_count,
-            (pose, tick),
+            (POSE, TICK),
             logs,
             self._written,
             self.live,
