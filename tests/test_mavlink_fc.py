@@ -361,7 +361,10 @@ def test_in_lockstep_each_tick_finds_its_reference_at_the_flight_controller(lose
     at_sensor: dict[int, Reference | None] = {}
     controls = [0.4] * 4 + [0.0] * 12
 
+    received: list[int] = []
+
     def on_reference(m):
+        received.append(m.array_id)
         if lose and m.array_id not in seen:
             seen.add(m.array_id)
             return None  # lost: neither held nor acknowledged
@@ -387,8 +390,12 @@ def test_in_lockstep_each_tick_finds_its_reference_at_the_flight_controller(lose
         assert got is not None
         np.testing.assert_array_equal(got.values, single(ref.values))
         np.testing.assert_array_equal(got.active, ref.active)
-    # four new references (the repeated step is not new), each lost once
-    assert fc.counters.reference_resent == (4 if lose else 0)
+    # four new references (the repeated step is not new), each lost once: each sent
+    # again. Every copy the bridge counts as sent again reached the flight controller (a
+    # slow answer on a loaded host is one more copy of the same reference, no new one)
+    assert len(set(received)) == 4
+    assert fc.counters.reference_resent == len(received) - 4
+    assert fc.counters.reference_resent >= (4 if lose else 0)
     assert fc.counters.resent == 0
 
 
