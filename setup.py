@@ -61,7 +61,7 @@ setup(
                 depends=["src/vsqp_link/control/_inner4.h", "src/vsqp_link/control/_law.h"],
                 **_numpy,
             ),
-            Extension("vsqp_link.hil._wire", ["src/vsqp_link/hil/_wire.pyx"], **_numpy),
+            Extension("vsqp_link._wire", ["src/vsqp_link/_wire.pyx"], **_numpy),
             Extension(
                 # a tick of loopback in one call: the kernels above, called from C (their
                 # .pxd declare them; the headers give their C structures)

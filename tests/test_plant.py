@@ -328,18 +328,25 @@ def test_thrust_above_the_weight_lifts_off_at_the_net_acceleration(vsqp):
 
 
 @pytest.mark.parametrize(
-    ("part", "module"),
-    [("plant", "_kernel"), ("control", "_kernel"), ("hil", "_wire"), ("analysis", "_kernel")],
+    ("name", "part"),
+    [
+        ("vsqp_link.plant._kernel", "plant"),
+        ("vsqp_link.control._kernel", "control"),
+        ("vsqp_link._wire", "wire"),
+        ("vsqp_link.analysis._kernel", "analysis"),
+        ("vsqp_link.hil._crossing", "hil"),
+    ],
 )
-def test_a_missing_kernel_is_said_in_one_line(monkeypatch, capsys, tmp_path, part, module):
+def test_a_missing_kernel_is_said_in_one_line(monkeypatch, capsys, tmp_path, name, part):
     """Without a compiled extension, a command says so and how to rebuild; nothing runs."""
     import importlib
     import sys
 
     from vsqp_link.cli import main
 
-    monkeypatch.setitem(sys.modules, f"vsqp_link.{part}.{module}", None)  # its import fails
-    monkeypatch.delattr(importlib.import_module(f"vsqp_link.{part}"), module, raising=False)
+    package, module = name.rsplit(".", 1)
+    monkeypatch.setitem(sys.modules, name, None)  # its import fails
+    monkeypatch.delattr(importlib.import_module(package), module, raising=False)
     assert main(["hil", "--out", str(tmp_path / "x.mcap")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"compiled {part} kernel is missing" in err

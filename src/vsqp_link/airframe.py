@@ -207,12 +207,14 @@ class Airframe:
     @cached_property
     def yaw_torque(self) -> np.ndarray:
         """Signed drag torque per motor, ``yaw_sign * tau``, shape (n,) [Nm/pprz]."""
-        return self._column("yaw_sign") * self._column("yaw_torque_nm_per_pprz")
+        out: np.ndarray = self._column("yaw_sign") * self._column("yaw_torque_nm_per_pprz")
+        return out
 
     @cached_property
     def prop_inertia(self) -> np.ndarray:
         """Signed ``yaw_sign * beta`` per motor, shape (n,) [Nm/(pprz/s)]."""
-        return self._column("yaw_sign") * self._column("prop_inertia_nm_per_pprz_s")
+        out: np.ndarray = self._column("yaw_sign") * self._column("prop_inertia_nm_per_pprz_s")
+        return out
 
     @cached_property
     def eps_u(self) -> np.ndarray:
@@ -244,14 +246,16 @@ class Airframe:
         forces_moments = np.vstack(
             [-self.thrust, -y * self.thrust, x * self.thrust, self.yaw_torque]
         )
-        return self.J @ forces_moments
+        out: np.ndarray = self.J @ forces_moments
+        return out
 
     @cached_property
     def F_udot(self) -> np.ndarray:
         """Effectiveness of the actuator rate on the outputs (13), shape (4, n)."""
         rows = np.zeros((len(OUTPUTS), self.n_actuators))
         rows[3] = self.prop_inertia
-        return self.J @ rows
+        out: np.ndarray = self.J @ rows
+        return out
 
     @cached_property
     def eps_y(self) -> np.ndarray:
@@ -270,7 +274,8 @@ class Airframe:
         The minimum-norm solution of ``F_u u = [-g, 0, 0, 0]`` (unique for four motors).
         """
         trim, *_ = np.linalg.lstsq(self.F_u, self.hover_outputs, rcond=None)
-        return trim
+        out: np.ndarray = trim
+        return out
 
     @cached_property
     def authority(self) -> np.ndarray:
@@ -360,7 +365,8 @@ class Airframe:
         """
         c_min, scale = self._control_map
         c = np.asarray(controls, dtype=float)[:, self.channels]
-        return self.u_min + (c - c_min) * scale
+        out: np.ndarray = self.u_min + (c - c_min) * scale
+        return out
 
     def with_control_rate(self, rate_hz: float) -> Airframe:
         """The same vehicle flown by a controller at ``rate_hz``."""
@@ -385,7 +391,8 @@ class Airframe:
 
 def acting(F_u: np.ndarray) -> np.ndarray:
     """Which actuators act on which output: ``G[i, n] != 0`` (relative to the row)."""
-    return np.abs(F_u) > _NONZERO_RTOL * np.abs(F_u).max(axis=-1, keepdims=True)
+    out: np.ndarray = np.abs(F_u) > _NONZERO_RTOL * np.abs(F_u).max(axis=-1, keepdims=True)
+    return out
 
 
 def slowest_acting(F_u: np.ndarray, eps_u: np.ndarray) -> np.ndarray:
@@ -393,7 +400,8 @@ def slowest_acting(F_u: np.ndarray, eps_u: np.ndarray) -> np.ndarray:
 
     ``eps_u`` may carry a batch dimension, (B, n), giving (B, m).
     """
-    return np.where(acting(F_u), np.asarray(eps_u)[..., None, :], np.inf).min(axis=-1)
+    out: np.ndarray = np.where(acting(F_u), np.asarray(eps_u)[..., None, :], np.inf).min(axis=-1)
+    return out
 
 
 def _check_motor(where: str, i: int, m: Motor) -> None:

@@ -1,8 +1,11 @@
 """The compiled kernels, and the one-line error when they were not built.
 
 ``plant/_kernel.pyx`` steps the vehicles; ``control/_kernel.pyx`` runs a control tick;
-``hil/_wire.pyx`` rounds what crosses the flight-controller interface to MAVLink's
-single precision; ``analysis/_kernel.pyx`` keeps the step observer's statistics.
+``_wire.pyx`` rounds what crosses the flight-controller interface to MAVLink's
+single precision and packs the log's messages (at the package's root: ``hil`` and
+``logs`` both use it); ``analysis/_kernel.pyx`` keeps the step observer's statistics;
+``hil/_crossing.pyx`` runs a tick of loopback in one call. Each has a stub (``.pyi``)
+beside it, held to the compiled module by ``tests/test_kernels.py``.
 All are Cython, compiled by ``python -m pip install -e .`` (``setup.py``); there is no
 slower fallback that could run unnoticed.
 """
@@ -18,12 +21,12 @@ import numpy as np
 
 from vsqp_link.errors import BuildError
 
-__all__ = ["KERNELS", "argument", "keep_freed_memory", "load", "load_all"]
+__all__ = ["KERNELS", "argument", "compiled", "keep_freed_memory", "load", "load_all"]
 
 KERNELS = (
     "vsqp_link.plant._kernel",
     "vsqp_link.control._kernel",
-    "vsqp_link.hil._wire",
+    "vsqp_link._wire",
     "vsqp_link.analysis._kernel",
     "vsqp_link.hil._crossing",
 )
@@ -37,10 +40,33 @@ def load(name: str) -> ModuleType:
     try:
         return importlib.import_module(name)
     except ImportError as exc:
+        part = name.split(".")[1].lstrip("_")
         raise BuildError(
-            f"the compiled {name.split('.')[1]} kernel is missing ({exc}): rebuild with "
+            f"the compiled {part} kernel is missing ({exc}): rebuild with "
             "`python -m pip install -e .` (it needs a C compiler and the Python headers)"
         ) from None
+
+
+class _Compiled(ModuleType):
+    """A compiled module, loaded (or said missing) at each use of one of its names."""
+
+    def __getattr__(self, attr: str) -> Any:
+        return getattr(load(self.__name__), attr)
+
+
+def compiled(name: str) -> ModuleType:
+    """The compiled module ``name``, as a module whose names load it when first read: a
+    module of the core binds it at import, typed by the kernel's stub, thus::
+
+        if TYPE_CHECKING:
+            from vsqp_link.plant import _kernel as _compiled
+        else:
+            _compiled = compiled("vsqp_link.plant._kernel")
+
+    and a kernel that was not built is a :class:`BuildError` where it is first needed,
+    not an import error of every command. (A caller in a tick's path keeps what it reads
+    of it, as it would keep a bound method.)"""
+    return _Compiled(name)
 
 
 def load_all() -> None:

@@ -122,7 +122,8 @@ class Px4Allocation:
     @property
     def torque_per_unit_nm(self) -> np.ndarray:
         """Roll, pitch, yaw torque of a normalised torque setpoint of 1 [Nm]."""
-        return 1.0 / self.scale[:3]
+        out: np.ndarray = 1.0 / self.scale[:3]
+        return out
 
     @property
     def thrust_per_unit_n(self) -> float:

@@ -266,7 +266,8 @@ def frequency_response(loop: Loop, w_rad_s: np.ndarray) -> np.ndarray:
     M = s[:, None, None] * np.eye(nx) - loop.A
     X = np.linalg.solve(M, np.broadcast_to(loop.B, (len(w), *loop.B.shape)))
     T = loop.C @ X
-    return np.moveaxis(T, 0, -1)
+    out: np.ndarray = np.moveaxis(T, 0, -1)
+    return out
 
 
 @dataclass(frozen=True)
@@ -389,7 +390,8 @@ def find_bandwidth(
 
 def acting_corner_frequencies(airframe: Airframe, output: int) -> np.ndarray:
     """Corner frequencies of the actuators that act on ``output``."""
-    return airframe.eps_u[acting(airframe.F_u)[output]]
+    out: np.ndarray = airframe.eps_u[acting(airframe.F_u)[output]]
+    return out
 
 
 @dataclass(frozen=True)

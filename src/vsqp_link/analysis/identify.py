@@ -56,7 +56,8 @@ def _simulate(c: np.ndarray, u0: float, e_up: float, e_down: float, dt: float) -
     if e_up == e_down:  # linear: a first-order recursion, u[k+1] = (1 - a) u[k] + a c[k]
         from scipy import signal
 
-        return signal.lfilter([0.0, a_up], [1.0, a_up - 1.0], c, zi=[u0])[0]
+        out: np.ndarray = signal.lfilter([0.0, a_up], [1.0, a_up - 1.0], c, zi=[u0])[0]
+        return out
     u = np.empty_like(c)
     x = u0
     for k in range(len(c)):
@@ -65,7 +66,9 @@ def _simulate(c: np.ndarray, u0: float, e_up: float, e_down: float, dt: float) -
     return u
 
 
-def _fit(c: np.ndarray, y: np.ndarray, bounds: list[int], dt: float, asymmetric: bool, e0: float):
+def _fit(
+    c: np.ndarray, y: np.ndarray, bounds: list[int], dt: float, asymmetric: bool, e0: float
+) -> tuple[np.ndarray, np.ndarray, float]:
     pieces = list(zip(bounds[:-1], bounds[1:], strict=True))
     n_e = 2 if asymmetric else 1
 

@@ -6,14 +6,18 @@ Uses the non-interactive Agg canvas, so nothing here needs a display.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from vsqp_link.airframe import OUTPUTS
+from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.analysis.coupling import Loop, Peak, frequency_grid, frequency_response
 from vsqp_link.analysis.repetitions import StepStatistics
 from vsqp_link.analysis.steps import STEPPED_AXES, STEPPED_UNITS
+
+if TYPE_CHECKING:
+    from vsqp_link.timeline import Timeline
 
 __all__ = [
     "bode_matrix",
@@ -180,7 +184,7 @@ def repetitions(stats: Sequence[StepStatistics], title: str) -> Figure:
     return fig
 
 
-def reference_figure(runs: Sequence, airframe) -> Figure:  # type: ignore[no-untyped-def]
+def reference_figure(runs: Sequence[tuple[str, Timeline]], airframe: Airframe) -> Figure:
     """The demanded outputs over the session: one panel per output, the stepped parts
     (the reference) drawn over hover, each run's controller named."""
     rate = airframe.control_rate_hz

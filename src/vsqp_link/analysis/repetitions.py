@@ -232,7 +232,8 @@ def _settling_time(t: np.ndarray, y: np.ndarray, amplitude: float) -> float | No
 def _signed_peak(dev: np.ndarray) -> np.ndarray:
     """Per column, the deviation of largest magnitude, with its sign."""
     idx = np.argmax(np.abs(dev), axis=0)
-    return dev[idx, np.arange(dev.shape[1])]
+    out: np.ndarray = dev[idx, np.arange(dev.shape[1])]
+    return out
 
 
 def step_statistics(

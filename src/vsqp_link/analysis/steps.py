@@ -17,12 +17,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from itertools import repeat
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUT_UNITS, OUTPUTS
-from vsqp_link.kernels import load
+from vsqp_link.kernels import compiled
 from vsqp_link.serialize import fields_json, jsonable
+
+if TYPE_CHECKING:
+    from vsqp_link.analysis import _kernel as _compiled
+else:
+    _compiled = compiled("vsqp_link.analysis._kernel")
 
 __all__ = [
     "RISE_FRACTION",
@@ -214,23 +220,24 @@ class StepObserver:
         self._rings = self._ring_arrays()
         self._controller = ""
         self._sequence = ""
-        self._kernel = load("vsqp_link.analysis._kernel")
+        k = _compiled  # (what a tick calls, bound once)
+        self._remember, self._observe, self._count = k.remember, k.observe, k.count_at_limit
 
     def observe(self, time_us: int, outputs: np.ndarray, rates: np.ndarray | None = None) -> None:
         """Ground-truth outputs (B, 4) and body rates (B, 3) at ``time_us`` (copied:
         the arrays may be written again after the call)."""
         try:  # (the kernel checks the arrays: the loop's always pass)
-            self._kernel.remember(self._rings, time_us, outputs, rates)
+            self._remember(self._rings, time_us, outputs, rates)
         except ValueError:  # the first tick of a batch size, or arrays of other layouts
             outputs = np.ascontiguousarray(outputs, dtype=float)
             if rates is not None:
                 rates = np.ascontiguousarray(rates, dtype=float)
             self._rings_for(outputs.shape[0])
-            self._kernel.remember(self._rings, time_us, outputs, rates)
+            self._remember(self._rings, time_us, outputs, rates)
         if not self._open:
             return
         for s in self._open.values():
-            self._kernel.observe(
+            self._observe(
                 _signals(outputs, rates, s.j),
                 s.y0,
                 s.peak,
@@ -264,10 +271,10 @@ class StepObserver:
         for s in self._open.values():
             s.ticks += 1
             try:  # (the kernel checks the arrays)
-                self._kernel.count_at_limit(u, lower, upper, s.at_limit)
+                self._count(u, lower, upper, s.at_limit)
             except (ValueError, TypeError):  # commands of other layouts
                 u = np.ascontiguousarray(u, dtype=float)
-                self._kernel.count_at_limit(u, lower, upper, s.at_limit)
+                self._count(u, lower, upper, s.at_limit)
 
     def segment(self, batch: int, lower: np.ndarray, upper: np.ndarray) -> tuple[object, ...]:
         """What a caller in C that observes ticks as :meth:`observe` and :meth:`command`

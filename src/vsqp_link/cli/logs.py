@@ -18,12 +18,13 @@ import typer
 from rich.table import Table
 
 from vsqp_link.airframe import (
+    MAX_RATE_HZ,
     Airframe,
     airframe_to_toml,
     parse_airframe,
 )
+from vsqp_link.analysis.repetitions import Comparison, StepStatistics
 from vsqp_link.cli._common import (
-    MAX_RATE_HZ,
     _airframe,
     _at_limit_note,
     _count,
@@ -392,7 +393,7 @@ def logs_analyze(
         )
 
 
-def _print_compared(log: Path, compare: Path, compared: list) -> None:
+def _print_compared(log: Path, compare: Path, compared: list[Comparison]) -> None:
     """The steps of ``log`` beside the same steps of ``compare``."""
     if not compared:
         out.print(f"note: {compare} has none of the steps of {log} (same axis and amplitude)")
@@ -465,7 +466,7 @@ def logs_plot(
         output.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"--output {output}: cannot make it: {exc.strerror}") from None
-    groups: dict[tuple[str, str, float], list] = {}
+    groups: dict[tuple[str, str, float], list[StepStatistics]] = {}
     for s in stats:
         groups.setdefault((s.sequence, s.axis, s.amplitude), []).append(s)
     for (seq, ax, amp), group in groups.items():

@@ -9,6 +9,7 @@ packet and a step reference into actuator commands. To add a law, see
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,8 +24,13 @@ from vsqp_link.control.laws import (
 )
 from vsqp_link.control.outer import OuterLoopConfig, OuterLoops
 from vsqp_link.control.pipeline import FilterForm, PipelineConfig
-from vsqp_link.kernels import load
+from vsqp_link.kernels import compiled
 from vsqp_link.signals import ActuatorCommand, ControllerInternals, Reference, SensorPacket
+
+if TYPE_CHECKING:
+    from vsqp_link.control import _kernel as _compiled
+else:
+    _compiled = compiled("vsqp_link.control._kernel")
 
 __all__ = [
     "ActuatorGain",
@@ -73,8 +79,10 @@ class Controller:
         self.batch = batch
         self.n = airframe.n_actuators
         self.m = self.inner.pipeline.m
-        self.kernel = load("vsqp_link.control._kernel").ControlKernel(
-            **self.inner.kernel_arguments(), **self.outer.kernel_arguments()
+        self.kernel = _compiled.ControlKernel(
+            **self.inner.pipeline.kernel_arguments(),
+            **self.inner.kernel_arguments(),
+            **self.outer.kernel_arguments(),
         )
         # what a tick writes: the same arrays and command every tick
         self._u_c = np.empty((batch, self.n))
@@ -103,10 +111,12 @@ class Controller:
         try:
             self.kernel.update(*args, self._u_c, self._internals)
         except ValueError:  # a packet decoded into other layouts: contiguous copies
-            copies = (
-                np.ascontiguousarray(a, dtype=bool if a.dtype == bool else float) for a in args
+            a, g, q, p, v, values, active, outer, outer_active = (
+                np.ascontiguousarray(x, dtype=bool if x.dtype == bool else float) for x in args
             )
-            self.kernel.update(*copies, self._u_c, self._internals)
+            self.kernel.update(
+                a, g, q, p, v, values, active, outer, outer_active, self._u_c, self._internals
+            )
         return self.answered(packet.time_us)
 
     @property

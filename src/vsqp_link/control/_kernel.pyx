@@ -30,17 +30,17 @@ cdef extern from "_inner4.h":
                      const double* gyro, double* internals, double* u_c) noexcept nogil
 
 
-# law kinds and forms, as the Python side numbers them
-cdef enum:
+# the kernel's laws, filter forms and allocators: defined here only, read by the Python
+# side from the compiled module (Python IntEnums of the same names and values)
+cpdef enum Law:
     ANDI = 0
-    INDI = 1
-    LL_INDI = 2
+    INDI = 1  # INDI and LL-INDI (whose lead-lag is a constant the kernel is given)
 
-cdef enum:
+cpdef enum Form:
     SYNCHRONOUS = 0
     COMPLEMENTARY = 1
 
-cdef enum:
+cpdef enum Allocator:
     PINV = 0
     WLS = 1
 

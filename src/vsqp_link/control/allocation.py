@@ -16,11 +16,17 @@ Shapes: ``B`` is ``(m, n)`` or ``(Bb, m, n)``; ``rhs`` is ``(Bb, m)``; bounds ``
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vsqp_link.errors import ConfigError
-from vsqp_link.kernels import load
+from vsqp_link.kernels import compiled
+
+if TYPE_CHECKING:
+    from vsqp_link.control import _kernel as _compiled
+else:
+    _compiled = compiled("vsqp_link.control._kernel")
 
 __all__ = ["PseudoInverse", "WeightedLeastSquares", "WlsWeights", "wls_solve"]
 
@@ -32,7 +38,8 @@ class PseudoInverse:
         self.P = np.linalg.pinv(B)
 
     def allocate(self, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-        return (self.P @ rhs[..., None])[..., 0]
+        out: np.ndarray = (self.P @ rhs[..., None])[..., 0]
+        return out
 
 
 def wls_solve(
@@ -66,7 +73,7 @@ def wls_solve(
     f = np.ascontiguousarray
     A = f(A, dtype=float)
     x = np.empty(A.shape[1])
-    it = load("vsqp_link.control._kernel").wls_solve_into(
+    it = _compiled.wls_solve_into(
         A, f(b, dtype=float), f(lower, dtype=float), f(upper, dtype=float), x, max_iter
     )
     return x, it

@@ -10,14 +10,18 @@ a time (the tests hold each against scipy).
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vsqp_link.kernels import argument, load
+from vsqp_link.kernels import argument, compiled
+
+if TYPE_CHECKING:
+    from vsqp_link.control import _kernel as _compiled
+else:
+    _compiled = compiled("vsqp_link.control._kernel")
 
 __all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag"]
-
-_KERNEL = "vsqp_link.control._kernel"
 
 
 @lru_cache(maxsize=64)
@@ -59,7 +63,7 @@ class Butterworth2:
         if reset or self._s1 is None or self._s2 is None:
             self._s1, self._s2, reset = np.empty_like(x), np.empty_like(x), True
         y = np.empty_like(x)
-        load(_KERNEL).biquad_block(self.coefficients, self._s1, self._s2, x, y, reset)
+        _compiled.biquad_block(self.coefficients, self._s1, self._s2, x, y, reset)
         return y
 
     def reset(self, x0: np.ndarray) -> None:
@@ -99,7 +103,7 @@ class FirstOrderActuatorModel:
     def _run(self, u_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         shape = self.u.shape
         mean, rate = np.empty(shape), np.empty(shape)
-        load(_KERNEL).model_block(
+        _compiled.model_block(
             argument(self.phi, *shape),
             argument(self.eps_u, *shape),
             argument(self.mean_fraction, *shape),
@@ -151,7 +155,7 @@ class LeadLag:
     def step(self, x: np.ndarray) -> np.ndarray:
         shape = self.x_prev.shape
         y = np.empty(shape)
-        load(_KERNEL).lead_lag_block(
+        _compiled.lead_lag_block(
             argument(self.gain, *shape),
             argument(self.zero, *shape),
             argument(self.pole, *shape),

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,7 +21,13 @@ from vsqp_link.control.allocation import PseudoInverse, WeightedLeastSquares, Wl
 from vsqp_link.control.filters import FirstOrderActuatorModel, LeadLag
 from vsqp_link.control.pipeline import MeasurementPipeline, PipelineConfig
 from vsqp_link.errors import ConfigError
-from vsqp_link.kernels import argument
+from vsqp_link.kernels import argument, compiled
+
+if TYPE_CHECKING:
+    from vsqp_link.control import _kernel as _compiled
+    from vsqp_link.control._kernel import LawArguments
+else:
+    _compiled = compiled("vsqp_link.control._kernel")
 
 __all__ = [
     "ActuatorGain",
@@ -95,10 +102,6 @@ class LawConfig:
     inversion_F_udot: np.ndarray | None = None
 
 
-_KERNEL_KIND = {ControllerKind.ANDI: 0, ControllerKind.INDI: 1, ControllerKind.LL_INDI: 2}
-"""The law's number in the kernel (its enum at the top of ``control/_kernel.pyx``)."""
-
-
 def _belief(
     value: np.ndarray | None, default: np.ndarray, name: str, shape: tuple[int, ...] | None = None
 ) -> np.ndarray:
@@ -167,7 +170,7 @@ class InnerLoop:
         self.u_max = airframe.u_max
         self.batch = batch
 
-    def kernel_arguments(self) -> dict[str, object]:
+    def kernel_arguments(self) -> LawArguments:
         """The law's constants for the control kernel: each per-vehicle one as (B, .)
         when some belief differs between the vehicles, else as one row (1, .).
 
@@ -194,16 +197,16 @@ class InnerLoop:
         wls = alloc if isinstance(alloc, WeightedLeastSquares) else None
         pinv = alloc if isinstance(alloc, PseudoInverse) else None
         ll = self.lead_lag
+        law, allocator = _compiled.Law, _compiled.Allocator  # (the kernel's own enums)
         return {
-            **self.pipeline.kernel_arguments(),
-            "kind": _KERNEL_KIND[self.kind],
+            "kind": law.ANDI if andi else law.INDI,
             "eps": rows(self.model.eps_u, n),
             "phi": rows(self.model.phi, n),
             "mean_fraction": rows(self.model.mean_fraction, n),
             "eps_a": rows(self.eps_a if andi else np.ones(n), n),
             "eps_y": rows(self.eps_y if andi else np.ones(m), m),
             "F_udot_fs": rows(self.F_udot_fs, m, n),
-            "allocation": 0 if wls is None else 1,
+            "allocation": allocator.PINV if wls is None else allocator.WLS,
             "P": rows(0.0 if pinv is None else pinv.P, n, m),
             "A_wls": rows(0.0 if wls is None else wls.A, m + n, n),
             "wv": rows(0.0 if wls is None else wls.Wv, m),

@@ -22,10 +22,14 @@ state estimation is not the subject here.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vsqp_link.airframe import GRAVITY_M_S2
+
+if TYPE_CHECKING:
+    from vsqp_link.control._kernel import OuterArguments
 
 __all__ = ["OuterLoopConfig", "OuterLoops"]
 
@@ -91,7 +95,7 @@ class OuterLoops:
         self.kp_alt = config.altitude_w_n_rad_s**2
         self.kd_alt = 2.0 * config.damping * config.altitude_w_n_rad_s
 
-    def kernel_arguments(self) -> dict[str, object]:
+    def kernel_arguments(self) -> OuterArguments:
         """The loops' gains for the control kernel.
 
         The tick itself, in ``control/_kernel.pyx`` (``ControlKernel._outer``): the

@@ -27,12 +27,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vsqp_link.control.filters import Butterworth2
 from vsqp_link.errors import ConfigError
-from vsqp_link.kernels import argument
+from vsqp_link.kernels import argument, compiled
+
+if TYPE_CHECKING:
+    from vsqp_link.control import _kernel as _compiled
+    from vsqp_link.control._kernel import PipelineArguments
+else:
+    _compiled = compiled("vsqp_link.control._kernel")
 
 __all__ = ["FilterForm", "MeasurementPipeline", "PipelineConfig"]
 
@@ -93,10 +100,13 @@ class MeasurementPipeline:
             except ValueError as exc:
                 raise ConfigError(f"filter cut-off: {exc}") from None
 
-    def kernel_arguments(self) -> dict[str, object]:
+    def kernel_arguments(self) -> PipelineArguments:
         """What :class:`~vsqp_link.control.Controller` hands the control kernel."""
+        form = _compiled.Form  # (the kernel's own enum)
         return {
-            "form": 0 if self.config.form is FilterForm.SYNCHRONOUS else 1,
+            "form": form.SYNCHRONOUS
+            if self.config.form is FilterForm.SYNCHRONOUS
+            else form.COMPLEMENTARY,
             "filtered": self.lpf is not None,
             "lpf": np.zeros(5) if self.lpf is None else self.lpf.coefficients,
             "F_u": self.F_u,

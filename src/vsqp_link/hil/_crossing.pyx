@@ -7,7 +7,7 @@ The bridge's loop (``hil/bridge.py``, ``Bridge.fly``) calls :meth:`Crossing.tick
 tick where the flight controller is the in-process one; everything else of a tick
 (events, observers, sinks, the clock) stays in the loop. No equation is written here:
 each part is its kernel's own C (``plant/_kernel.pyx``, ``control/_kernel.pyx``,
-``hil/_wire.pyx``), called on the data of the run's arrays, checked once when the
+``_wire.pyx``), called on the data of the run's arrays, checked once when the
 crossing is made rather than on every call. What the loop paid a tick in Python between
 the kernels (about a dozen calls, forty array checks) is one call.
 
@@ -20,7 +20,7 @@ cimport numpy as cnp
 from vsqp_link._arrays cimport _data, _flags, _int64s
 from vsqp_link.analysis._kernel cimport _count_at_limit, _observe, _remember
 from vsqp_link.control._kernel cimport ControlKernel
-from vsqp_link.hil._wire cimport TickWriter, _command, _single
+from vsqp_link._wire cimport TickWriter, _command, _single
 from vsqp_link.plant._kernel cimport PlantKernel, _imu
 
 cnp.import_array()

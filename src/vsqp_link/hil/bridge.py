@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field, replace
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -58,10 +58,17 @@ from vsqp_link.control import Controller, ControllerKind
 from vsqp_link.errors import ConfigError, PeerGone
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.wire import SingleWire
-from vsqp_link.kernels import keep_freed_memory, load
+from vsqp_link.kernels import compiled, keep_freed_memory
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
 from vsqp_link.timeline import Action, Event, EventKind, Timeline
+
+if TYPE_CHECKING:
+    from vsqp_link._wire import TickWriter
+    from vsqp_link.hil import _crossing
+    from vsqp_link.hil._crossing import Crossing
+else:
+    _crossing = compiled("vsqp_link.hil._crossing")
 
 __all__ = [
     "Bridge",
@@ -140,7 +147,7 @@ class Sink(Protocol):
     from the next tick on: a sink that keeps values copies them.
 
     A :class:`CompiledSink` also offers ``tick_writer(frames, command)``: a compiled
-    writer (``hil/_wire.pyx``, ``TickWriter``) of the same records, for the loop's two
+    writer (``_wire.pyx``, ``TickWriter``) of the same records, for the loop's two
     frames (state, truth, packet as sent) and the command each tick writes again. The
     loop's compiled ticks then have it write them, from C, instead of calling
     ``record_plant`` and ``record_command`` (``McapRecorder.tick_writer``).
@@ -167,7 +174,7 @@ class CompiledSink(Sink, Protocol):
 
     def tick_writer(
         self, frames: Seq[tuple[PlantState, Truth, SensorPacket]], command: ActuatorCommand
-    ) -> object: ...
+    ) -> TickWriter: ...
 
 
 class WholeTickSink:
@@ -240,30 +247,6 @@ class _BeforeAnswer:
             sink.record_plant(t_us, state, truth, self.packet)
         if self.timed:
             self.elapsed_s = _perf() - t0
-
-
-class CompiledTick(Protocol):
-    """``hil/_crossing.pyx``'s ``Crossing``: a tick of the in-process flight controller
-    in one call (the sample, the wire, the law, the plant's steps into the other frame)."""
-
-    def bind(
-        self, law: object, u_c: np.ndarray, internals: np.ndarray, writers: tuple[object, ...]
-    ) -> None: ...
-
-    def tick(self, parity: int, time_us: int, reference: Reference) -> None: ...
-
-    def run(
-        self,
-        parity: int,
-        time_us: int,
-        tick_us: int,
-        ticks: int,
-        reference: Reference,
-        observer: tuple[object, ...],
-    ) -> None: ...
-
-    @property
-    def done(self) -> int: ...
 
 
 class Clock(Protocol):
@@ -552,13 +535,13 @@ class Bridge:
         frames: tuple[_Frame, _Frame],
         wired: ActuatorCommand,
         wire_exact: bool,
-    ) -> CompiledTick | None:
+    ) -> Crossing | None:
         """The compiled tick of a run (``hil/_crossing.pyx``) where the flight
         controller is the in-process one, else None."""
         if not isinstance(fc, LoopbackFlightController) or imu.config.navigation:
             return None
         wire = self.wire
-        crossing: CompiledTick = load("vsqp_link.hil._crossing").Crossing(
+        return _crossing.Crossing(
             self.plant.kernel,
             self.substeps,
             imu.kernel_arguments(self.batch),
@@ -566,7 +549,6 @@ class Bridge:
             None if wire is None else wire.constants,
             None if wire is None or wire_exact else wired.u_pprz,
         )
-        return crossing
 
     def _emit(self, marker: Marker) -> None:
         for sink in self.sinks:

@@ -55,8 +55,8 @@ class _Layout:
         self.arguments = _arguments([(starts[n], arrays[n]) for n in cls.fieldnames])
 
 
-def _wire_values(ordered: list[str], arrays: dict[str, int]) -> Callable[[Any], tuple]:
-    def values(msg: Any) -> tuple:
+def _wire_values(ordered: list[str], arrays: dict[str, int]) -> Callable[[Any], tuple[Any, ...]]:
+    def values(msg: Any) -> tuple[Any, ...]:
         out: list[Any] = []
         for name in ordered:
             if arrays[name]:
@@ -68,12 +68,12 @@ def _wire_values(ordered: list[str], arrays: dict[str, int]) -> Callable[[Any], 
     return values
 
 
-def _arguments(spans: list[tuple[int, int]]) -> Callable[[tuple], list]:
+def _arguments(spans: list[tuple[int, int]]) -> Callable[[tuple[Any, ...]], list[Any]]:
     if all(length == 0 for _, length in spans):
         order = [start for start, _ in spans]
         return lambda t: [t[i] for i in order]
 
-    def arguments(t: tuple) -> list:
+    def arguments(t: tuple[Any, ...]) -> list[Any]:
         return [t[s] if n == 0 else list(t[s : s + n]) for s, n in spans]
 
     return arguments

@@ -126,7 +126,7 @@ class _Network:
         from pymavlink import mavutil
 
         self.url = url
-        mavutil.print = _pymavlink_print  # type: ignore[attr-defined]  # (module global)
+        mavutil.print = _pymavlink_print  # (a module global of its own)
         if url.startswith(("udpin:", "udp:")) and _udp_port_taken(url):
             raise LinkError(
                 f"cannot open {url}: the port is in use by another program (a `vsqp-link fc` "

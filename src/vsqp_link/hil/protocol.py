@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
@@ -293,7 +294,7 @@ class SensorMessages:
         )
 
     def tick(
-        self, time_us: int, packet_row: tuple, navigation: NavigationSample
+        self, time_us: int, packet_row: tuple[Sequence[float], ...], navigation: NavigationSample
     ) -> list[mavlink.MAVLink_message]:
         """The messages of the tick at ``time_us``, ``HIL_SENSOR`` last (the lower-rate
         ones on the ticks their intervals fall due).

@@ -258,7 +258,7 @@ class Telemetry:
     def handle(self, msg: Any, for_us: bool) -> bool:
         """Answer ``msg`` if it belongs to these protocols (True), else leave it
         (False: the flight controller's own commands, arming and modes)."""
-        name = msg.get_type()
+        name: str = msg.get_type()
         if self._source is not None and name in ("COMMAND_LONG", "COMMAND_INT"):
             view = self._source()  # a message asked for is of now
             if view is not None:

@@ -12,12 +12,18 @@ keeps double precision, as the analysis tests need.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.kernels import argument, load
+from vsqp_link.kernels import argument, compiled
 from vsqp_link.signals import Reference, SensorPacket
+
+if TYPE_CHECKING:
+    from vsqp_link import _wire
+else:
+    _wire = compiled("vsqp_link._wire")
 
 __all__ = ["SingleWire", "single"]
 
@@ -36,7 +42,7 @@ class SingleWire:
         # the same arithmetic (so the same bits) as the MAVLink path
         c_min, scale = airframe._control_map
         self._c_min, self._scale, self._u_min = map(argument, (c_min, scale, airframe.u_min))
-        self._kernel = load("vsqp_link.hil._wire")
+        self._rounded, self._round_command = _wire.rounded, _wire.round_command
 
     @property
     def constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -56,10 +62,10 @@ class SingleWire:
         sent = _carried(packet)
         arrays = None if into is None else _carried(into)
         try:
-            accel, gyro, attitude, position, velocity = self._kernel.rounded(sent, arrays)
+            accel, gyro, attitude, position, velocity = self._rounded(sent, arrays)
         except ValueError:  # not contiguous float64 (the IMU's own arrays always are)
             sent = tuple(np.ascontiguousarray(a, dtype=float) for a in sent)
-            accel, gyro, attitude, position, velocity = self._kernel.rounded(sent, arrays)
+            accel, gyro, attitude, position, velocity = self._rounded(sent, arrays)
         if into is None:
             return _carrying(packet, (accel, gyro, attitude, position, velocity))
         into.time_us = packet.time_us
@@ -97,10 +103,10 @@ class SingleWire:
         if out is None:
             out = np.empty(np.shape(u_pprz))
         try:  # (the kernel checks the arrays)
-            self._kernel.round_command(u_pprz, self._c_min, self._scale, self._u_min, out)
+            self._round_command(u_pprz, self._c_min, self._scale, self._u_min, out)
         except (ValueError, TypeError):  # commands of other layouts (or not an array)
             u = np.ascontiguousarray(u_pprz, dtype=float)
-            self._kernel.round_command(u, self._c_min, self._scale, self._u_min, out)
+            self._round_command(u, self._c_min, self._scale, self._u_min, out)
         return out
 
 

@@ -113,7 +113,7 @@ def iter_repetitions(
         else:
             offsets, dtype = _outputs(path, topic, channels[topic][1])
         runs_end: dict[int, int] = {}
-        open_steps: dict[tuple[int, int | None], tuple[int, dict]] = {}
+        open_steps: dict[tuple[int, int | None], tuple[int, dict[str, Any]]] = {}
         windows = []
         groups: dict[tuple[Any, ...], tuple[Any, ...]] = {}
         for t, body in log.markers():  # one at a time: a log may hold 60,000

@@ -142,7 +142,8 @@ class Batch:
         array (every message must be as long)."""
         if len(self.size) and int(self.size.min()) < width:
             raise ValueError(f"a message of {int(self.size.min())} bytes, {width} expected")
-        return self.buf[self.at[:, None] + np.arange(width)]
+        out: np.ndarray = self.buf[self.at[:, None] + np.arange(width)]
+        return out
 
     def values(self, offsets: np.ndarray, dtype: str) -> np.ndarray:
         """The values of type ``dtype`` at byte ``offsets`` of every message's data,
@@ -152,7 +153,8 @@ class Batch:
         if len(where) and len(self.size) and int(self.size.min()) <= int(where.max()):
             raise ValueError(f"a message of {int(self.size.min())} bytes: too short")
         raw = self.buf[self.at[:, None] + where]
-        return raw.view(dtype).reshape(len(self.at), len(offsets))
+        out: np.ndarray = raw.view(dtype).reshape(len(self.at), len(offsets))
+        return out
 
     def data(self, k: int) -> bytes:
         """Message ``k``'s data."""
@@ -160,7 +162,8 @@ class Batch:
 
 
 def _gather_u64(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
-    return buf[at[:, None] + np.arange(8)].view("<u8").ravel()
+    out: np.ndarray = buf[at[:, None] + np.arange(8)].view("<u8").ravel()
+    return out
 
 
 def _index_entries(f: BinaryIO, at: int) -> tuple[np.ndarray, np.ndarray]:

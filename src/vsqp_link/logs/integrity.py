@@ -169,7 +169,7 @@ class Scan:
     """The file ends inside a record (cut short)."""
     good_chunks: list[_GoodChunk] = field(default_factory=list)
     """Every chunk read whole, in file order, copies too (``duplicate_of``)."""
-    loose: array = field(default_factory=lambda: array("Q"))
+    loose: array[int] = field(default_factory=lambda: array("Q"))
     """The offsets of message records outside any chunk (an unchunked file)."""
     loose_counts: dict[int, int] = field(default_factory=dict)
     loose_times: tuple[int, int] | None = None
@@ -334,7 +334,8 @@ def _plausible_chunk(head: bytes) -> bool:
         return False
     (length,) = _U64.unpack_from(head, 1)
     start, end, size, _crc = struct.unpack_from("<QQQI", head, 9)
-    return start <= end and size < (1 << 40) and length >= 40
+    out: bool = start <= end and size < (1 << 40) and length >= 40
+    return out
 
 
 def _next_good(src: _Source, after: int) -> int | None:

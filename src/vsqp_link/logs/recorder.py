@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from vsqp_link.errors import ConfigError, RecorderError
-from vsqp_link.kernels import load
+from vsqp_link.kernels import compiled
 from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
 from vsqp_link.logs.events import LogLevel, warning_event
 from vsqp_link.logs.schemas import (
@@ -65,7 +65,10 @@ if TYPE_CHECKING:
     import foxglove
     import foxglove.mcap
 
+    from vsqp_link import _wire
     from vsqp_link.logs.live import LiveServer
+else:
+    _wire = compiled("vsqp_link._wire")
 
 __all__ = ["LogLevel", "McapRecorder", "warning_event"]
 
@@ -199,7 +202,7 @@ class McapRecorder:
         self._tick = tick.pack_floats
         self._ticks_packer = TickPacker(tick)
         self._nav = layout[CDR_TOPICS[NAVIGATION]].pack
-        self._pose_json = load("vsqp_link.hil._wire").pose_json
+        self._pose_json = _wire.pose_json
         # (time_us, state, truth, packet) of the tick whose answer is awaited
         self._plant_part: tuple[int, PlantState, Truth, SensorPacket] | None = None
         self._controller = ""
@@ -566,7 +569,7 @@ class McapRecorder:
 
     def tick_writer(
         self, frames: Sequence[tuple[PlantState, Truth, SensorPacket]], command: ActuatorCommand
-    ) -> Any:
+    ) -> _wire.TickWriter:
         """The compiled writer of the ticks a caller in C runs (the bridge's compiled
         tick, ``hil/_crossing.pyx``): for the loop's two ``frames`` (state, truth, the
         packet as sent) and the ``command`` each tick writes again, the same messages
@@ -575,12 +578,13 @@ class McapRecorder:
             raise ValueError("the compiled writer takes the loop's two frames, little-endian")
         if any(len(state.on_ground) != 1 for state, _, _ in frames):
             raise ConfigError("the MCAP recorder logs one vehicle; run batches without it")
-        logs = (self._logs.get(POSE), self._logs.get(TICK))
-        if logs[0] is None or logs[1] is None:
+        pose_log, tick_log = self._logs.get(POSE), self._logs.get(TICK)
+        if pose_log is None or tick_log is None:
             raise RecorderError(f"log {self.path} is not open for writing")
+        logs = (pose_log, tick_log)
         rows = [self._row(state, truth, sent, command) for state, truth, sent in frames]
         packer = self._ticks_packer
-        return load("vsqp_link.hil._wire").TickWriter(
+        return _wire.TickWriter(
             tuple(row for row, _ in rows),
             tuple(state.on_ground for state, _, _ in frames),
             tuple(state.position_ned_m for state, _, _ in frames),
@@ -623,7 +627,7 @@ class TickPacker:
         self._layout = tick
         self.n_floats = tick.n_floats
         # the compiled packer of a whole message (the floats as float32 in one pass)
-        self._message32 = load("vsqp_link.hil._wire").float32_message if _LITTLE else None
+        self._message32 = _wire.float32_message if _LITTLE else None
         # each float's resolution, as the schema gives it (None: none has one)
         self._scales = tick.scales if tick.scales.any() else None
         self.no_internals = np.full((1, tick.slices["controller"][1]), np.nan)

@@ -105,7 +105,8 @@ def px4_topic_of(metadata: dict[str, dict[str, str]], channel: str) -> str | Non
     record = metadata.get("import")
     if record is None or record.get("format") != "ulog":
         return None
-    return json.loads(record.get("channels", "{}")).get(channel, {}).get("px4_topic")
+    out: str | None = json.loads(record.get("channels", "{}")).get(channel, {}).get("px4_topic")
+    return out
 
 
 @dataclass

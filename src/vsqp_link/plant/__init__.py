@@ -6,7 +6,6 @@ from vsqp_link.plant.rigid_body import (
     PlantConfig,
     PlantState,
     Truth,
-    compiled_kernel,
 )
 from vsqp_link.plant.sensors import Imu, ImuConfig
 
@@ -18,5 +17,4 @@ __all__ = [
     "PlantConfig",
     "PlantState",
     "Truth",
-    "compiled_kernel",
 ]

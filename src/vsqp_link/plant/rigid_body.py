@@ -24,19 +24,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vsqp_link.airframe import GRAVITY_M_S2, Airframe
-from vsqp_link.kernels import argument, load
+from vsqp_link.kernels import argument, compiled
 
-__all__ = ["ActuatorModel", "Plant", "PlantConfig", "PlantState", "Truth", "compiled_kernel"]
+if TYPE_CHECKING:
+    from vsqp_link.plant import _kernel as _compiled
+    from vsqp_link.plant._kernel import PlantKernel
+else:
+    _compiled = compiled("vsqp_link.plant._kernel")
 
-
-def compiled_kernel():  # type: ignore[no-untyped-def]
-    """The compiled plant kernel module; a :class:`~vsqp_link.errors.BuildError` in one
-    line when it was not built."""
-    return load("vsqp_link.plant._kernel")
+__all__ = ["ActuatorModel", "Plant", "PlantConfig", "PlantState", "Truth"]
 
 
 class ActuatorModel(StrEnum):
@@ -214,17 +215,15 @@ class Plant:
         self._kernel = self._compiled()
 
     @property
-    def kernel(self):  # type: ignore[no-untyped-def]
+    def kernel(self) -> PlantKernel:
         """The compiled kernel with this plant's constants (for a caller in C)."""
         return self._kernel
 
-    def _compiled(self):  # type: ignore[no-untyped-def]
+    def _compiled(self) -> PlantKernel:
         """The compiled kernel with this plant's constants."""
-        kernel = compiled_kernel()
-
         f = argument
         realistic = self._rate_limit is not None
-        return kernel.PlantKernel(
+        return _compiled.PlantKernel(
             self.dt,
             GRAVITY_M_S2,
             f(self._k_over_m),
@@ -298,7 +297,7 @@ class Plant:
         """The batch's largest tilt from level [rad], largest body rate [rad/s], largest
         acceleration relative to the ground [m/s^2] and lowest altitude [m]: what the
         abort limits of a sequence are held to (``Limits.breach``)."""
-        return self._kernel.extremes(  # type: ignore[no-any-return]
+        return self._kernel.extremes(
             state.attitude, state.rates_rad_s, state.position_ned_m, truth.specific_force_m_s2
         )
 

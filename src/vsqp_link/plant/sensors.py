@@ -13,12 +13,18 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vsqp_link.kernels import argument, load
+from vsqp_link.kernels import argument, compiled
 from vsqp_link.plant.rigid_body import PlantState, Truth
 from vsqp_link.signals import NavigationSample, SensorPacket
+
+if TYPE_CHECKING:
+    from vsqp_link.plant import _kernel as _compiled
+else:
+    _compiled = compiled("vsqp_link.plant._kernel")
 
 __all__ = [
     "EARTH_RADIUS_M",
@@ -53,7 +59,10 @@ def field_ned_gauss(declination_deg: float, inclination_deg: float, strength: fl
     """The NED field vector of a declination (east of north), an inclination (down from
     the horizontal) and a strength."""
     d, i = math.radians(declination_deg), math.radians(inclination_deg)
-    return strength * np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)])
+    out: np.ndarray = strength * np.array(
+        [math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)]
+    )
+    return out
 
 
 MAG_NED_GAUSS = field_ned_gauss(MAG_DECLINATION_DEG, MAG_INCLINATION_DEG, MAG_STRENGTH_GAUSS)
@@ -75,7 +84,7 @@ def geodetic(position_ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     positions (B, 3) about home, on a local flat-earth map (the compiled
     ``plant/_kernel.pyx`` ``geodetic``, which the navigation sample uses too)."""
     p = np.ascontiguousarray(position_ned_m, dtype=float)
-    return load("vsqp_link.plant._kernel").geodetic(p, _HOME)  # type: ignore[no-any-return]
+    return _compiled.geodetic(p, _HOME)
 
 
 @dataclass(frozen=True)
@@ -172,7 +181,7 @@ class Imu:
         nav_sigma += [c.gps_noise_m] * 3 + [c.gps_velocity_noise_m_s] * 3
         self._nav_sigma = np.array(nav_sigma)
         self._nav_noisy = bool(self._nav_sigma.any())
-        self._kernel = load("vsqp_link.plant._kernel")
+        self._imu_sample = _compiled.imu_sample  # (and a missing kernel said here)
         self._block = _NONE
         self._row = 0
         self._shape = (0, 0)
@@ -197,7 +206,8 @@ class Imu:
             self._row, self._shape = 0, (batch, n)
         row = self._block[self._row]
         self._row += 1
-        return row
+        out: np.ndarray = row
+        return out
 
     def sample(self, state: PlantState, truth: Truth, time_us: int) -> SensorPacket:
         """The packet at ``time_us``: truth plus bias plus noise (the compiled
@@ -231,7 +241,7 @@ class Imu:
         batch, n = u.shape
         draws = self._draws(batch, n) if self._noisy or self._motor_noise > 0 else _NONE
         accel_bias, gyro_bias = self._bias_rows(batch)
-        self._kernel.imu_sample(
+        self._imu_sample(
             truth.specific_force_m_s2,
             state.rates_rad_s,
             u,
@@ -282,7 +292,7 @@ class Imu:
                 self._nav_rng = np.random.default_rng([self.config.seed, 1])
             draws = self._nav_rng.standard_normal((position.shape[0], 10))
         mag, pressure, baro, temperature, lat, lon, altitude, velocity = (
-            self._kernel.navigation_sample(
+            _compiled.navigation_sample(
                 state.attitude,
                 position,
                 state.velocity_ned_m_s,
