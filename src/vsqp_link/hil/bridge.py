@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -61,7 +61,7 @@ from vsqp_link.hil.wire import SingleWire
 from vsqp_link.kernels import compiled, keep_freed_memory
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
-from vsqp_link.timeline import Action, Event, EventKind, Timeline
+from vsqp_link.timeline import Action, Event, EventKind, Limits, Schedule, Timeline
 
 if TYPE_CHECKING:
     from vsqp_link._wire import TickWriter
@@ -402,6 +402,160 @@ class RunOutcome:
     """How the flight controller went away, ending the run (:class:`PeerGone`), or None."""
 
 
+class _Flight:
+    """One run in flight: what the steps of :meth:`Bridge.fly` share, tick to tick
+    (the loop's numbered steps, in the module docstring)."""
+
+    # the run, as begun
+    fc: FlightController
+    label: str
+    timeline: Timeline
+    run_index: int
+    start_us: int
+    schedule: Schedule
+    outcome: RunOutcome
+    imu: Imu
+    frames: tuple[_Frame, _Frame]
+    wired: ActuatorCommand
+    """The commands as the wire brings them back, where it rounds them."""
+    wire_exact: bool
+    limits: Limits | None
+    watched: bool
+    """A hold or a hover to observe each tick."""
+    hold: HoldObserver | None
+    hover: HoverObserver | None
+    hover_ticks: range
+    window: tuple[float, float, float] | None
+    before: _BeforeAnswer
+    # its compiled path (:meth:`compiled_path`)
+    crossing: Crossing | None
+    in_process: Callable[[int], Controller | None] | None
+    segmented: bool
+    special: list[int]
+    writing_sinks: list[CompiledSink]
+    other_sinks: list[Sink]
+    written: tuple[tuple[PlantState, Truth, SensorPacket], ...]
+    wait_until: Callable[[float], None] | None
+    t_loop: float
+    # what the ticks move on
+    events: dict[int, list[Event]]
+    dynamic: frozenset[int]
+    n_ticks: int
+    reference: Reference
+    tick: int
+    upcoming: int
+    t_us: int
+    state: PlantState
+    truth: Truth
+    packet: SensorPacket
+    recording: list[Sink]
+    answer: Controller | None
+    stale: bool
+    armed: bool
+    land_tick: int | None
+    end_on_disarm: bool
+    # the parts' timing (Bridge(time_parts=True))
+    t0: float
+    t1: float
+    t2: float
+    t3: float
+    controller_s: float
+    plant_s: float
+    sinks_s: float
+    compiled_ticks: int
+    segments: int
+
+    __slots__ = tuple(__annotations__)
+
+    def __init__(
+        self, bridge: Bridge, fc: FlightController, label: str, timeline: Timeline, start_us: int
+    ) -> None:
+        """The run's schedule, its events by tick, its limits and hover, nothing flown."""
+        rate, hover_outputs = bridge.airframe.control_rate_hz, bridge.airframe.hover_outputs
+        self.fc, self.label, self.timeline, self.start_us = fc, label, timeline, start_us
+        self.schedule = schedule = timeline.schedule(rate, hover_outputs)
+        self.events: dict[int, list[Event]] = {}
+        for e in schedule.events:
+            self.events.setdefault(e.tick, []).append(e)
+        self.dynamic, self.n_ticks = schedule.dynamic_ticks, schedule.n_ticks
+        self.limits = timeline.limits if timeline.limits.any else None
+        self.tick = self.compiled_ticks = self.segments = self.upcoming = 0
+        self.controller_s = self.plant_s = self.sinks_s = 0.0  # (to Bridge.timing at the end)
+        self.land_tick: int | None = None  # when the landing began, on PX4
+        self.end_on_disarm = False  # an aborted flight of PX4 ends once PX4 is down
+        self.armed = False  # as the last answer said
+        self.answer: Controller | None = None  # the in-process law, where the crossing runs it
+        self.stale = True
+        self.window = window = timeline.hover_window()
+        self.hover = None if window is None else HoverObserver(bridge.batch)
+        self.hover_ticks = (
+            range(0)
+            if window is None
+            else range(int(round(window[1] * rate)), int(round(window[2] * rate)))
+        )
+
+    def frames_for(self, bridge: Bridge, run_index: int) -> None:
+        """The run's IMU and the two frames the ticks alternate between (module
+        docstring), with the commands as the wire brings them back."""
+        self.run_index = run_index
+        state = bridge.plant.initial_state(bridge.batch)
+        self.imu = imu = bridge._imu(run_index)
+        wire, shape = bridge.wire, state.motors_pprz.shape
+        empty = PlantState(*(np.empty_like(a) for a in state.arrays()))
+        self.frames = (
+            _Frame(state, bridge.plant.truth(state), imu, wire),
+            _Frame(empty, Truth.empty(*shape), imu, wire),
+        )
+        self.wired = ActuatorCommand(self.start_us, np.empty(shape))
+        has_steps = any(e.kind is EventKind.STEP_START for e in self.schedule.events)
+        self.hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
+        self.watched = self.hold is not None or self.hover is not None
+
+    def compiled_path(self, bridge: Bridge) -> None:
+        """The in-process flight controller's ticks in one compiled call each, or its
+        segments between events in one (module docstring); a pass that times the parts
+        of a tick takes them one by one."""
+        fc, sinks = self.fc, bridge.sinks
+        crossing = self.crossing = (
+            bridge._crossing(fc, self.imu, self.frames, self.wired, self.wire_exact)
+            if bridge.compiled
+            else None
+        )
+        self.in_process = (
+            fc.controller_for
+            if crossing is not None and isinstance(fc, LoopbackFlightController)
+            else None
+        )
+        clock = bridge.clock
+        self.wait_until = None if isinstance(clock, SimulatedClock) else clock.wait_until
+        # the sinks that write a compiled tick's records themselves (the MCAP recorder)
+        self.writing_sinks: list[CompiledSink] = [
+            k
+            for k in sinks
+            if crossing is not None and isinstance(k, CompiledSink) and k.writes_compiled
+        ]
+        self.other_sinks = [k for k in sinks if k not in self.writing_sinks]
+        self.written = tuple((f.state, f.truth, f.sent) for f in self.frames)
+        # a run with nothing to watch tick by tick, its records (if any) written from C,
+        # flies the ticks between its events in segments (``Crossing.run``)
+        self.segmented = (
+            crossing is not None
+            and len(self.writing_sinks) == len(sinks)
+            and self.hold is None
+            and self.hover is None
+            and self.limits is None
+            and self.wait_until is None
+        )
+        self.special = sorted(set(self.events) | set(self.dynamic)) if self.segmented else []
+
+    def ended(self) -> str:
+        """How the run ended, as its ``run_end`` marker notes it."""
+        o = self.outcome
+        if o.interrupted:
+            return "interrupted"
+        return "aborted" if o.aborted else ("flight controller lost" if o.lost else "")
+
+
 class Bridge:
     """Runs flight controllers against the simulated vehicle.
 
@@ -491,42 +645,36 @@ class Bridge:
     def _hover_reference(self) -> Reference:
         return self._sent(Reference(self.airframe.hover_outputs.copy(), np.zeros(4, dtype=bool)))
 
-    def _abort(
-        self,
-        cause: str,
-        tick: int,
-        t_us: int,
-        outcome: RunOutcome,
-        label: str,
-        timeline: Timeline,
-        run_index: int,
-        fc: FlightController,
-        land_tick: int | None,
-        armed: bool,
-    ) -> tuple[Reference, int, dict[int, list[Event]]]:
-        """A limit was breached at ``tick``: no step more; the reference of hover, the
-        tick the run now ends at (after ``abort_hold_s`` of hover), and the events left.
+    def _abort(self, f: _Flight, cause: str) -> None:
+        """A limit was breached at ``f.tick``: no step more; the reference of hover, the
+        run ends after ``abort_hold_s`` of hover, and no event is left.
 
-        A flight of PX4 (a sequence that takes off), ``armed`` at the last tick, holds
-        its position, then lands: the run goes on for the sequence's landing segment
-        (15 s without one), and ends once PX4 says it is disarmed. One that was landing
-        already (``land_tick``) goes on landing.
+        A flight of PX4 (a sequence that takes off), armed at the last tick, holds its
+        position, then lands: the run goes on for the sequence's landing segment (15 s
+        without one), and ends once PX4 says it is disarmed. One that was landing
+        already (``f.land_tick``) goes on landing.
         """
+        outcome, timeline, t_us = f.outcome, f.timeline, f.t_us
         outcome.aborted, outcome.abort_us = cause, t_us
         self.observer.abandon()
-        reference = self._hover_reference()
-        self._emit(Marker(t_us, "abort", label, timeline.name, run_index, reference, note=cause))
-        hold = tick + int(round(self.abort_hold_s * 1e6 / self.tick_us))
-        if not (timeline.flies_px4 and armed):
-            return reference, hold, {}
+        f.dynamic, f.events = frozenset(), {}
+        f.reference = self._hover_reference()
+        self._emit(self._marker(f, "abort", note=cause))
+        hold = f.tick + int(round(self.abort_hold_s * 1e6 / self.tick_us))
+        f.n_ticks = hold
+        f.end_on_disarm = flies_px4 = timeline.flies_px4 and f.armed
+        if not flies_px4:
+            return
         land = next((a for a in timeline.actions if a.kind == "land"), None)
         duration_s = land.duration_s if land is not None else ABORT_LANDING_S
         landing = int(round(duration_s * 1e6 / self.tick_us))
-        if land_tick is not None:
-            return reference, max(hold, land_tick + landing), {}
-        fc.maneuver("hold")
+        if f.land_tick is not None:
+            f.n_ticks = max(hold, f.land_tick + landing)
+            return
+        f.fc.maneuver("hold")
         action = Action(hold * self.tick_us * 1e-6, "land", 0.0, duration_s)
-        return reference, hold + landing, {hold: [Event(hold, EventKind.LAND, -1, None, action)]}
+        f.n_ticks = hold + landing
+        f.events = {hold: [Event(hold, EventKind.LAND, -1, None, action)]}
 
     def _crossing(
         self,
@@ -554,70 +702,65 @@ class Bridge:
         for sink in self.sinks:
             sink.marker(marker)
 
-    def _events(
-        self,
-        events: list[Event],
-        t_us: int,
-        label: str,
-        timeline: Timeline,
-        run_index: int,
-        reference: Reference,
-        state: PlantState,
-        truth: Truth,
-        outcome: RunOutcome,
-        fc: FlightController,
-    ) -> None:
+    def _marker(self, f: _Flight, kind: str, **details: Any) -> Marker:
+        """A marker of the run at ``f.t_us``, with the reference it flies."""
+        return Marker(f.t_us, kind, f.label, f.timeline.name, f.run_index, f.reference, **details)
+
+    def _take_events(self, f: _Flight) -> None:
+        """The schedule's events at ``f.tick`` (if any): the reference of the tick, then
+        each event's marker and what it does (arm, disarm, a maneuver, a step's start,
+        which the step observer opens, or its end, which it closes)."""
+        events = f.events.get(f.tick)
+        if events is None:
+            return
+        f.reference = self._sent(f.schedule.reference(f.tick))
+        if any(e.kind is EventKind.LAND for e in events):
+            f.land_tick = f.tick
+        f.stale = True  # (an event may have armed or disarmed the flight controller)
         for e in events:
             if e.step is None:  # arm, disarm, takeoff, land
-                self._emit(Marker(t_us, e.kind.value, label, timeline.name, run_index, reference))
+                self._emit(self._marker(f, e.kind.value))
                 if e.kind in (EventKind.ARM, EventKind.DISARM):
-                    fc.set_armed(e.kind is EventKind.ARM)
+                    f.fc.set_armed(e.kind is EventKind.ARM)
                 else:
-                    fc.maneuver(e.kind.value, e.action.height_m if e.action else 0.0)
-                continue
-            # steps are step_start / step_end; other shapes segment_start / segment_end,
-            # with the shape in the note: the step analysis reads only steps (of the
-            # outputs and the body rates: attitude steps are segments)
-            is_step = e.step.shape == "step" and e.step.axis in STEPPED_AXES
-            marker_kind = e.kind.value if is_step else e.kind.value.replace("step", "segment")
-            note = (
-                e.step.label if is_step else " ".join(x for x in (e.step.shape, e.step.label) if x)
+                    f.fc.maneuver(e.kind.value, e.action.height_m if e.action else 0.0)
+            else:
+                self._step_event(f, e)
+
+    def _step_event(self, f: _Flight, e: Event) -> None:
+        """A step's start or end. Steps are step_start / step_end; other shapes
+        segment_start / segment_end, with the shape in the note: the step analysis
+        reads only steps (of the outputs and the body rates: attitude steps are
+        segments). A step's end carries its count of ticks at a limit (one vehicle)."""
+        step = e.step
+        assert step is not None
+        is_step = step.shape == "step" and step.axis in STEPPED_AXES
+        marker_kind = e.kind.value if is_step else e.kind.value.replace("step", "segment")
+        note = step.label if is_step else " ".join(x for x in (step.shape, step.label) if x)
+        ended = (
+            self.observer.step_ended(e.step_index)
+            if is_step and e.kind is EventKind.STEP_END
+            else []
+        )
+        f.outcome.steps.extend(ended)
+        counted = ended[0] if len(ended) == 1 else None
+        self._emit(
+            self._marker(
+                f,
+                marker_kind,
+                axis=step.axis,
+                amplitude=step.amplitude,
+                step_index=e.step_index,
+                note=note,
+                ticks=None if counted is None else counted.ticks,
+                ticks_at_limit=None if counted is None else counted.ticks_at_limit,
             )
-            # a step's end carries its count of ticks at a limit (one vehicle only)
-            ended = (
-                self.observer.step_ended(e.step_index)
-                if is_step and e.kind is EventKind.STEP_END
-                else []
-            )
-            outcome.steps.extend(ended)
-            counted = ended[0] if len(ended) == 1 else None
-            self._emit(
-                Marker(
-                    t_us,
-                    marker_kind,
-                    label,
-                    timeline.name,
-                    run_index,
-                    reference,
-                    axis=e.step.axis,
-                    amplitude=e.step.amplitude,
-                    step_index=e.step_index,
-                    note=note,
-                    ticks=None if counted is None else counted.ticks,
-                    ticks_at_limit=None if counted is None else counted.ticks_at_limit,
-                )
-            )
-            if is_step and e.kind is EventKind.STEP_START:
-                self.observer.step_started(
-                    t_us,
-                    e.step_index,
-                    e.step.axis,
-                    e.step.amplitude,
-                    label,
-                    timeline.name,
-                    truth.outputs,
-                    state.rates_rad_s,
-                )
+        )
+        if is_step and e.kind is EventKind.STEP_START:
+            self.observer.step_started(
+                f.t_us, e.step_index, step.axis, step.amplitude, f.label, f.timeline.name,
+                f.truth.outputs, f.state.rates_rad_s,
+            )  # fmt: skip
 
     def fly(
         self,
@@ -634,324 +777,262 @@ class Bridge:
         ticks. Ctrl-C ends the run with a ``run_end`` marker noted ``interrupted`` and
         is raised again.
         """
-        label = kind.value if isinstance(kind, ControllerKind) else str(kind)
-        schedule = timeline.schedule(self.airframe.control_rate_hz, self.airframe.hover_outputs)
-        events: dict[int, list[Event]] = {}
-        for e in schedule.events:
-            events.setdefault(e.tick, []).append(e)
-        state = self.plant.initial_state(self.batch)
-        imu = self._imu(run_index)
-        wire = self.wire
-        # the two frames the ticks alternate between (module docstring)
-        shape = state.motors_pprz.shape
-        frames = (
-            _Frame(state, self.plant.truth(state), imu, wire),
-            _Frame(
-                PlantState(*(np.empty_like(a) for a in state.arrays())),
-                Truth.empty(*shape),
-                imu,
-                wire,
-            ),
-        )
-        # the commands as the wire brings them back, when it rounds them
-        wired = ActuatorCommand(start_us, np.empty(shape))
-        fc.select(kind)
-        outcome = RunOutcome(label, timeline.name, run_index, start_us, start_us)
-        reference = self._sent(schedule.reference(0))
-        self._emit(Marker(start_us, "run_start", label, timeline.name, run_index, reference))
-        observer = self.observer
-        plant, substeps, tick_us = self.plant, self.substeps, self.tick_us
-        sinks = self.sinks
-        # a flight controller that answers in wire units needs no second rounding
-        wire_exact = fc.answers_in_wire_units
-        timing = self.timing
-        perf = time.perf_counter
-        self.clock.start(start_us * 1e-6)
-        t_loop = perf()
-        tick = 0
-        n_ticks = schedule.n_ticks
-        dynamic = schedule.dynamic_ticks
-        limits = timeline.limits if timeline.limits.any else None
-        u_min, u_max = self.airframe.u_min, self.airframe.u_max
-        has_steps = any(e.kind is EventKind.STEP_START for e in schedule.events)
-        land_tick: int | None = None  # when the landing began, on PX4
-        end_on_disarm = False  # an aborted flight of PX4 ends once PX4 is down
-        armed = False  # as the last answer said
-        hold = None if has_steps else HoldObserver(state.attitude, state.position_ned_m)
-        window = timeline.hover_window()
-        hover = None if window is None else HoverObserver(self.batch)
-        hover_ticks = (
-            range(0)
-            if window is None
-            else range(int(round(window[1] * self.airframe.control_rate_hz)),
-                       int(round(window[2] * self.airframe.control_rate_hz)))
-        )  # fmt: skip
-        parts = self.time_parts
-        before = _BeforeAnswer(observer, sinks, parts)
-        # the loop's calls, looked up once; a simulated clock is not called at all
-        sample, advance, exchange = imu.sample_into, plant.advance_into, fc.exchange
-        # the in-process flight controller's ticks in one compiled call (module
-        # docstring); a pass that times the parts of a tick takes them one by one
-        crossing = self._crossing(fc, imu, frames, wired, wire_exact) if self.compiled else None
-        in_process = (
-            fc.controller_for
-            if crossing is not None and isinstance(fc, LoopbackFlightController)
-            else None
-        )
-        batch = self.batch
-        clock = self.clock
-        wait_until = None if isinstance(clock, SimulatedClock) else clock.wait_until
-        controller_s = plant_s = sinks_s = 0.0  # (added to self.timing at the end)
-        compiled_ticks = segments = 0
-        answer: Controller | None = None  # the in-process law, where the crossing runs it
-        stale = True
-        # a run with nothing to watch tick by tick, its records (if any) written from C,
-        # flies the ticks between its events in compiled segments (``Crossing.run``);
-        # the loop takes the events
-        segmented = (
-            crossing is not None
-            and all(isinstance(k, CompiledSink) and k.writes_compiled for k in sinks)
-            and hold is None
-            and hover is None
-            and limits is None
-            and wait_until is None
-        )
-        special = sorted(set(events) | set(dynamic)) if segmented else []
-        # sinks that write a compiled tick's records themselves (the MCAP recorder), and
-        # the frames they are given
-        writing_sinks = [
-            k
-            for k in sinks
-            if crossing is not None and isinstance(k, CompiledSink) and k.writes_compiled
-        ]
-        other_sinks = [k for k in sinks if k not in writing_sinks]
-        written = tuple((f.state, f.truth, f.sent) for f in frames)
-        upcoming = 0  # the first of `special` after the tick
-        limited = (batch, u_min, u_max)
+        f = self._begin(fc, kind, timeline, start_us, run_index)
         try:
-            stop = self.stop
-            while tick < n_ticks:
-                if stop is not None and stop.is_set():
-                    raise KeyboardInterrupt
-                t_us = start_us + tick * tick_us
-                if parts:
-                    t0 = perf()
-                frame, following = frames[tick & 1], frames[(tick & 1) ^ 1]
-                state, truth = frame.state, frame.truth
-                if hold is not None:
-                    hold.observe(state.attitude, state.position_ned_m)
-                if hover is not None and tick in hover_ticks and outcome.aborted is None:
-                    hover.observe(state.position_ned_m)  # (after an abort: the abort's hold)
-                # 1. the abort limits; the schedule's events and the reference at k
-                if limits is not None and outcome.aborted is None:
-                    cause = limits.breach(*plant.extremes(state, truth), t_us * 1e-6)
-                    if cause is not None:  # stop stepping: hover for a while, then end
-                        dynamic = frozenset()
-                        reference, n_ticks, events = self._abort(
-                            cause,
-                            tick,
-                            t_us,
-                            outcome,
-                            label,
-                            timeline,
-                            run_index,
-                            fc,
-                            land_tick,
-                            armed,
-                        )
-                        end_on_disarm = timeline.flies_px4 and armed
-                if tick in dynamic:
-                    reference = self._sent(schedule.reference(tick))
-                if tick in events:
-                    reference = self._sent(schedule.reference(tick))
-                    if any(e.kind is EventKind.LAND for e in events[tick]):
-                        land_tick = tick
-                    self._events(
-                        events[tick],
-                        t_us,
-                        label,
-                        timeline,
-                        run_index,
-                        reference,
-                        state,
-                        truth,
-                        outcome,
-                        fc,
-                    )
-                    stale = True  # (an event may have armed or disarmed it)
-                if stale:  # the in-process law that answers from now on, if armed
-                    answer = None if in_process is None else in_process(batch)
-                    if answer is not None and crossing is not None:
-                        recorded = answer.answered(t_us)
-                        if wire is not None and not wire_exact:  # (as the wire brings it)
-                            recorded = ActuatorCommand(
-                                t_us, wired.u_pprz, recorded.armed, recorded.internals
-                            )
-                        writers = tuple(k.tick_writer(written, recorded) for k in writing_sinks)
-                        crossing.bind(answer.kernel, *answer.outputs, writers)
-                    stale = False
-                if segmented and answer is not None and tick > 0:
-                    # the ticks up to the next event, dynamic reference or hundredth
-                    # tick in one compiled call, each observed as below
-                    while upcoming < len(special) and special[upcoming] <= tick:
-                        upcoming += 1
-                    end = min(n_ticks, (tick // 100 + 1) * 100)
-                    if upcoming < len(special):
-                        end = min(end, special[upcoming])
-                    count = end - tick
-                    observed = observer.segment(*limited)
-                    try:
-                        crossing.run(  # type: ignore[union-attr]
-                            tick & 1, t_us, tick_us, count, reference, observed
-                        )
-                    except BaseException:  # (a write failed, a second Ctrl-C): what flew
-                        tick += crossing.done  # type: ignore[union-attr]
-                        compiled_ticks += crossing.done  # type: ignore[union-attr]
-                        raise
-                    observer.segment_done(count, t_us + (count - 1) * tick_us)
-                    outcome.armed_ticks += count
-                    armed = True
-                    compiled_ticks += count
-                    segments += 1
-                    tick = end
-                    if progress is not None and tick % 100 == 0:
-                        progress(100)
-                    continue
-                if answer is not None and crossing is not None:
-                    # 2, 3 and 5 in one call: the sample, the law's answer (its way
-                    # over the wire) and the plant's steps into the other frame
-                    crossing.tick(tick & 1, t_us, reference)
-                    packet = frame.sent
-                    observer.observe(t_us, truth.outputs, state.rates_rad_s)
-                    for sink in other_sinks:
-                        sink.record_plant(t_us, state, truth, packet)
-                    command = answer.answered(t_us)
-                    compiled_ticks += 1
-                    recording = other_sinks
-                else:
-                    # 2. the IMU samples the state at t_k
-                    packet = sample(state, truth, t_us, frame.packet)
-                    if wire is not None:
-                        packet = wire.packet(packet, frame.sent)
-                    if parts:
-                        t1 = perf()
-
-                    # 3. the flight controller answers; what is known before the answer
-                    # is recorded while the far side computes
-                    before.tick(t_us, state, truth, packet)
-                    command = exchange(packet, reference, before)
-                    if not before.done:
-                        before()
-                    if wire is not None and not wire_exact:  # (the answer's way back)
-                        wire.command(command.u_pprz, wired.u_pprz)
-                    recording = sinks
-                if wire is not None and not wire_exact:  # (the answer as the wire brings it)
-                    wired.time_us, wired.armed = command.time_us, command.armed
-                    wired.internals = command.internals
-                    command = wired
-                observer.command(command.u_pprz, u_min, u_max)
-                outcome.armed_ticks += command.armed
-                armed = command.armed
-                if end_on_disarm and land_tick is not None and tick > land_tick:
-                    if not command.armed:  # (an aborted flight of PX4, down)
-                        n_ticks = tick + 1
-                if parts:
-                    t2 = perf()
-                # 4. the sinks record the answer (a compiled tick's writers have)
-                for sink in recording:
-                    sink.record_command(t_us, state, packet, command)
-                if parts:
-                    t3 = perf()
-                # 5. the plant advances to t_{k+1}, the commands held
-                if answer is None:  # (the compiled tick has)
-                    advance(state, command.u_pprz, substeps, following.state, following.truth)
-                if parts:  # (the records written during the exchange count as the sinks')
-                    t4 = perf()
-                    controller_s += t2 - t1 - before.elapsed_s
-                    plant_s += (t1 - t0) + (t4 - t3)
-                    sinks_s += t3 - t2 + before.elapsed_s
-                # 6. the clock waits, if it paces to the wall
-                if tick == 0:
-                    # the wall clock starts after the first tick: the one-off start of a
-                    # run (a flight controller's first answer) is not a late tick
-                    clock.start((t_us + tick_us) * 1e-6)
-                elif wait_until is not None:
-                    wait_until((t_us + tick_us) * 1e-6)
-                if progress is not None and tick % 100 == 99:
-                    progress(100)
-                tick += 1
+            self._ticks(f, progress)
             # steps that end with the timeline end here, on the final state
-            t_us = start_us + tick * tick_us
-            state, truth = frames[tick & 1].state, frames[tick & 1].truth
-            observer.observe(t_us, truth.outputs, state.rates_rad_s)
-            if tick in events:
-                reference = self._sent(schedule.reference(tick))
-                self._events(
-                    events[tick],
-                    t_us,
-                    label,
-                    timeline,
-                    run_index,
-                    reference,
-                    state,
-                    truth,
-                    outcome,
-                    fc,
-                )
+            self._at_tick(f)
+            self.observer.observe(f.t_us, f.truth.outputs, f.state.rates_rad_s)
+            self._take_events(f)
         except KeyboardInterrupt:
-            outcome.interrupted = True
-            self.interrupted_run = outcome
+            f.outcome.interrupted = True
+            self.interrupted_run = f.outcome
             raise
         except PeerGone as gone:
-            outcome.lost = str(gone)
-            self.interrupted_run = outcome
+            f.outcome.lost = str(gone)
+            self.interrupted_run = f.outcome
             raise
         finally:
-            timing.total_s += perf() - t_loop
-            timing.controller_s += controller_s
-            timing.plant_s += plant_s
-            timing.sinks_s += sinks_s
-            timing.ticks += tick
-            timing.compiled_ticks += compiled_ticks
-            timing.segments += segments
-            end_us = start_us + tick * tick_us
-            outcome.end_us = end_us
-            outcome.ticks = tick
-            state = frames[tick & 1].state  # the state at tick `tick`, the last flown to
-            outcome.final_state = state.copy()
-            if hold is not None and tick > 0:
-                hold.observe(state.attitude, state.position_ned_m)
-                outcome.holds = hold.results(label, timeline.name, tick * tick_us * 1e-6)
-            if hover is not None and window is not None and hover.ticks:
-                # (an abort or an interruption cuts the hover short: what was flown)
-                rate = self.airframe.control_rate_hz
-                cut = None
-                if hover.ticks < len(hover_ticks):
-                    if outcome.aborted:
-                        cut = "abort"
-                    elif outcome.interrupted:
-                        cut = "interruption"
-                    elif outcome.lost:
-                        cut = "flight controller's loss"
-                outcome.hovers = hover.results(
-                    label, window[0], window[1], hover.ticks / rate, len(hover_ticks) / rate, cut
+            self._land(f)
+        return f.outcome
+
+    def _begin(
+        self,
+        fc: FlightController,
+        kind: ControllerKind | str,
+        timeline: Timeline,
+        start_us: int,
+        run_index: int,
+    ) -> _Flight:
+        """A run ready for its first tick: its schedule, frames and observers, the law
+        selected, its ``run_start`` marked, the clock started."""
+        label = kind.value if isinstance(kind, ControllerKind) else str(kind)
+        f = _Flight(self, fc, label, timeline, start_us)
+        f.frames_for(self, run_index)
+        fc.select(kind)
+        f.outcome = RunOutcome(label, timeline.name, run_index, start_us, start_us)
+        f.reference = self._sent(f.schedule.reference(0))
+        f.t_us = start_us
+        self._emit(self._marker(f, "run_start"))
+        # a flight controller that answers in wire units needs no second rounding
+        f.wire_exact = fc.answers_in_wire_units
+        self.clock.start(start_us * 1e-6)
+        f.t_loop = _perf()
+        f.before = _BeforeAnswer(self.observer, self.sinks, self.time_parts)
+        f.compiled_path(self)
+        return f
+
+    def _at_tick(self, f: _Flight) -> None:
+        """``f`` at its tick: the time, and the state and truth it reads."""
+        tick = f.tick
+        f.t_us = f.start_us + tick * self.tick_us
+        frame = f.frames[tick & 1]
+        f.state, f.truth = frame.state, frame.truth
+
+    def _ticks(self, f: _Flight, progress: Callable[[int], None] | None) -> None:
+        """The run's ticks, each as the module docstring numbers its steps; what is
+        rare (events, aborts, a segment, an exchange over a link) in the calls."""
+        stop, tick_us, frames, outcome = self.stop, self.tick_us, f.frames, f.outcome
+        observe, limited = self.observer.observe, self.observer.command
+        u_min, u_max, plant = self.airframe.u_min, self.airframe.u_max, self.plant
+        rounds, wired, limits = self.wire is not None and not f.wire_exact, f.wired, f.limits
+        watched, substeps = f.watched, self.substeps
+        while (tick := f.tick) < f.n_ticks:
+            if stop is not None and stop.is_set():
+                raise KeyboardInterrupt
+            t_us = f.t_us = f.start_us + tick * tick_us
+            frame = frames[tick & 1]
+            state, truth = f.state, f.truth = frame.state, frame.truth
+            if watched:
+                self._watch(f)  # 1. a hold, a hover
+            if limits is not None and outcome.aborted is None:  # 1. the abort limits
+                cause = limits.breach(*plant.extremes(state, truth), t_us * 1e-6)
+                if cause is not None:  # stop stepping: hover for a while, then end
+                    self._abort(f, cause)
+            if f.stale or tick in f.events or tick in f.dynamic:
+                self._schedule(f)  # 1. the reference, the events, the law bound anew
+            answer, crossing = f.answer, f.crossing
+            if answer is not None and crossing is not None:
+                if f.segmented and tick > 0:
+                    self._segment(f, progress)
+                    continue
+                crossing.tick(tick & 1, t_us, f.reference)  # 2, 3 and 5 in one call
+                packet = frame.sent
+                observe(t_us, truth.outputs, state.rates_rad_s)
+                recording = f.other_sinks
+                for sink in recording:
+                    sink.record_plant(t_us, state, truth, packet)
+                command = answer.answered(t_us)
+                f.compiled_ticks += 1
+            else:
+                packet, command = self._exchange(f, frame)  # 2 and 3
+                recording = self.sinks
+            if rounds:  # (the answer as the wire brings it)
+                wired.time_us, wired.armed = command.time_us, command.armed
+                wired.internals = command.internals
+                command = wired
+            limited(command.u_pprz, u_min, u_max)
+            outcome.armed_ticks += command.armed
+            f.armed = command.armed
+            if f.end_on_disarm and f.land_tick is not None and tick > f.land_tick:
+                if not command.armed:  # (an aborted flight of PX4, down)
+                    f.n_ticks = tick + 1
+            timed = self.time_parts and self._timed(f, 2)
+            for sink in recording:  # 4. (a compiled tick's writers have)
+                sink.record_command(t_us, state, packet, command)
+            if answer is None:  # 5. (the compiled tick has)
+                following = frames[(tick & 1) ^ 1]
+                timed = timed and self._timed(f, 3)
+                plant.advance_into(
+                    state, command.u_pprz, substeps, following.state, following.truth
                 )
-            observer.abandon()
-            self._emit(
-                Marker(
-                    end_us,
-                    "run_end",
-                    label,
-                    timeline.name,
-                    run_index,
-                    reference,
-                    note="interrupted"
-                    if outcome.interrupted
-                    else (
-                        "aborted"
-                        if outcome.aborted
-                        else ("flight controller lost" if outcome.lost else "")
-                    ),
-                )
-            )
-        return outcome
+            if timed:
+                self._timed(f, 4)
+            self._pace(f, tick, progress)  # 6.
+            f.tick = tick + 1
+
+    def _watch(self, f: _Flight) -> None:
+        """1. the observers of a hold and a hover (after an abort: the abort's hold)."""
+        state = f.state
+        if f.hold is not None:
+            f.hold.observe(state.attitude, state.position_ned_m)
+        if f.hover is not None and f.tick in f.hover_ticks and f.outcome.aborted is None:
+            f.hover.observe(state.position_ned_m)
+
+    def _schedule(self, f: _Flight) -> None:
+        """1. the reference at the tick and the schedule's events; the in-process law
+        bound anew where an event may have armed or disarmed it."""
+        if f.tick in f.dynamic:
+            f.reference = self._sent(f.schedule.reference(f.tick))
+        if f.tick in f.events:
+            self._take_events(f)
+        if f.stale:  # the in-process law that answers from now on, if armed
+            self._bind(f)
+
+    def _exchange(self, f: _Flight, frame: _Frame) -> tuple[SensorPacket, ActuatorCommand]:
+        """2. the IMU samples the state; 3. the flight controller answers (what is known
+        before the answer recorded while the far side computes), kernel by kernel."""
+        state, truth, wire, t_us = frame.state, frame.truth, self.wire, f.t_us
+        if self.time_parts:
+            f.t0 = _perf()
+        packet = f.imu.sample_into(state, truth, t_us, frame.packet)
+        if wire is not None:
+            packet = wire.packet(packet, frame.sent)
+        if self.time_parts:
+            f.t1 = _perf()
+        before = f.before
+        before.tick(t_us, state, truth, packet)
+        command = f.fc.exchange(packet, f.reference, before)
+        if not before.done:
+            before()
+        if wire is not None and not f.wire_exact:  # (the answer's way back)
+            wire.command(command.u_pprz, f.wired.u_pprz)
+        return packet, command
+
+    def _timed(self, f: _Flight, part: int) -> bool:
+        """The clock read after the answer (2), after the records (3), after the plant's
+        steps (4), the parts of the tick added up at the last (``Bridge(time_parts=True)``:
+        the records written during the exchange count as the sinks')."""
+        now = _perf()
+        if part == 2:
+            f.t2 = now
+        elif part == 3:
+            f.t3 = now
+        else:
+            before = f.before
+            f.controller_s += f.t2 - f.t1 - before.elapsed_s
+            f.plant_s += (f.t1 - f.t0) + (now - f.t3)
+            f.sinks_s += f.t3 - f.t2 + before.elapsed_s
+        return True
+
+    def _pace(self, f: _Flight, tick: int, progress: Callable[[int], None] | None) -> None:
+        """6. the clock waits, if it paces to the wall; the progress every 100 ticks."""
+        if tick == 0:
+            # the wall clock starts after the first tick: the one-off start of a run (a
+            # flight controller's first answer) is not a late tick
+            self.clock.start((f.t_us + self.tick_us) * 1e-6)
+        elif f.wait_until is not None:
+            f.wait_until((f.t_us + self.tick_us) * 1e-6)
+        if progress is not None and tick % 100 == 99:
+            progress(100)
+
+    def _bind(self, f: _Flight) -> None:
+        """The in-process law that answers from the tick on (None where disarmed), bound
+        to the compiled tick with the writers of its records."""
+        f.answer = answer = None if f.in_process is None else f.in_process(self.batch)
+        f.stale = False
+        if answer is None or f.crossing is None:
+            return
+        recorded = answer.answered(f.t_us)
+        if self.wire is not None and not f.wire_exact:  # (as the wire brings it)
+            recorded = ActuatorCommand(f.t_us, f.wired.u_pprz, recorded.armed, recorded.internals)
+        writers = tuple(k.tick_writer(f.written, recorded) for k in f.writing_sinks)
+        f.crossing.bind(answer.kernel, *answer.outputs, writers)
+
+    def _segment(self, f: _Flight, progress: Callable[[int], None] | None) -> None:
+        """The ticks up to the next event, dynamic reference or hundredth tick in one
+        compiled call, each observed as a tick alone is."""
+        crossing, tick, special = f.crossing, f.tick, f.special
+        assert crossing is not None
+        while f.upcoming < len(special) and special[f.upcoming] <= tick:
+            f.upcoming += 1
+        end = min(f.n_ticks, (tick // 100 + 1) * 100)
+        if f.upcoming < len(special):
+            end = min(end, special[f.upcoming])
+        count = end - tick
+        observed = self.observer.segment(self.batch, self.airframe.u_min, self.airframe.u_max)
+        try:
+            crossing.run(tick & 1, f.t_us, self.tick_us, count, f.reference, observed)
+        except BaseException:  # (a write failed, a second Ctrl-C): what flew
+            f.tick += crossing.done
+            f.compiled_ticks += crossing.done
+            raise
+        self.observer.segment_done(count, f.t_us + (count - 1) * self.tick_us)
+        f.outcome.armed_ticks += count
+        f.armed = True
+        f.compiled_ticks += count
+        f.segments += 1
+        f.tick = end
+        if progress is not None and end % 100 == 0:
+            progress(100)
+
+    def _land(self, f: _Flight) -> None:
+        """The run's end, however it came: its timing added to the bridge's, its
+        outcome's ticks, final state, holds and hovers, its ``run_end`` marked."""
+        timing, tick, outcome = self.timing, f.tick, f.outcome
+        timing.total_s += _perf() - f.t_loop
+        timing.controller_s += f.controller_s
+        timing.plant_s += f.plant_s
+        timing.sinks_s += f.sinks_s
+        timing.ticks += tick
+        timing.compiled_ticks += f.compiled_ticks
+        timing.segments += f.segments
+        outcome.end_us = f.t_us = f.start_us + tick * self.tick_us
+        outcome.ticks = tick
+        state = f.frames[tick & 1].state  # the state at tick `tick`, the last flown to
+        outcome.final_state = state.copy()
+        if f.hold is not None and tick > 0:
+            f.hold.observe(state.attitude, state.position_ned_m)
+            outcome.holds = f.hold.results(f.label, f.timeline.name, tick * self.tick_us * 1e-6)
+        if f.hover is not None and f.window is not None and f.hover.ticks:
+            self._hovered(f)
+        self.observer.abandon()
+        self._emit(self._marker(f, "run_end", note=f.ended()))
+
+    def _hovered(self, f: _Flight) -> None:
+        """The hover after a takeoff, as flown (an abort, an interruption or a lost
+        flight controller cuts it short)."""
+        outcome, hover, window = f.outcome, f.hover, f.window
+        assert hover is not None and window is not None
+        cut = None
+        if hover.ticks < len(f.hover_ticks):
+            if outcome.aborted:
+                cut = "abort"
+            elif outcome.interrupted:
+                cut = "interruption"
+            elif outcome.lost:
+                cut = "flight controller's loss"
+        rate = self.airframe.control_rate_hz
+        outcome.hovers = hover.results(
+            f.label, window[0], window[1], hover.ticks / rate, len(f.hover_ticks) / rate, cut
+        )
