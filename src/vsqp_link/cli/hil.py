@@ -9,7 +9,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.progress import Progress, TaskID
@@ -24,6 +24,7 @@ from vsqp_link.analysis.repetitions import (
     summarize_steps,
     unresolved_note,
 )
+from vsqp_link.analysis.steps import HoverResult
 from vsqp_link.cli._common import (
     _BAUD,
     _RATE_HZ,
@@ -60,18 +61,34 @@ from vsqp_link.cli._paths import MCAP_LOG, file_name_part, input_file, output_fi
 from vsqp_link.control import (
     ActuatorGain,
     Allocation,
+    ControllerConfig,
+    ControllerKind,
     FilterForm,
 )
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil.bridge import RunOutcome, WholeTickSink
 from vsqp_link.hil.link import is_serial, load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
-from vsqp_link.hil.protocol import Dialect, LinkRates
-from vsqp_link.hil.runs import SERVE_S, HilResult, LoopbackSession
+from vsqp_link.hil.protocol import Dialect
+from vsqp_link.hil.runs import (
+    SERVE_S,
+    HilOptions,
+    HilResult,
+    LoopbackSession,
+    SessionResult,
+    check_duration,
+    check_plan_link,
+    flown_and_disarmed,
+    link_rates,
+    run_ended,
+)
 from vsqp_link.plans import Plan, plan_to_toml, resolve_plan
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
 from vsqp_link.signals import Marker
 from vsqp_link.timeline import Timeline
+
+if TYPE_CHECKING:
+    from vsqp_link.logs.live import LiveServer, LiveStats
 
 
 @app.command()
@@ -243,80 +260,38 @@ def hil(
     Without --port the control laws run in-process (loopback); with it, over MAVLink
     (docs/protocol.md), for instance against `vsqp-link fc`.
     """
-    from vsqp_link.hil.runs import (
-        HilOptions,
-        LoopbackSession,
-        connect_hil,
-        default_log_path,
-        run_hil,
-        run_loopback,
-    )
-
     af, af_text = _airframe(airframe)
     if rate is not None:
         af = _with_rate(af, rate)
-    if duration is not None and (port is None or sequence is not None):
-        raise ConfigError("--duration is for serving PX4 without a --sequence (with --port)")
-    indi = None
-    if compare is not None:  # read before flying: a log without INDI flies nothing
-        from vsqp_link.analysis.repetitions import indi_peaks
-        from vsqp_link.logs.analyze import analyze_log
-
-        input_file(compare, "log file")
-        # the loop's figures are unfiltered: the other log's, the same
-        indi = indi_peaks(analyze_log(compare, None, controller="indi"))
+    check_duration(duration, port, sequence)
+    indi = None if compare is None else _indi_peaks_of(compare)  # (read before flying)
     plan = resolve_plan(sequence or "yaw-step", af)
     kinds = plan.kinds(_kinds(controller) if controller else None)
     read = [airframe, compare, signing_key, Path(sequence) if sequence else None]  # (inputs)
+    check_plan_link(plan, port, dry_run)
     if plan.bench:
-        if port is not None:
-            raise ConfigError(
-                f"{plan.name} is a motor test-bench sequence: it runs in loopback only "
-                "(the vehicle clamped), without --port"
-            )
         _bench_plan(plan, af, af_text, out_path, seed, dry_run, read)
         return
-    runs = plan.runs(kinds)
-    seq = runs[0][1]
-    if plan.flies_px4 and port is None and not dry_run:
-        raise ConfigError(
-            f"{plan.name} takes off and lands: PX4 flies it, with --port to PX4 "
-            "(SITL: --port tcpin:127.0.0.1:4560, then start PX4)"
-        )
-    configs = {
-        k: _law_config(k, filter_form, cutoff, allocation, andi_gain, outer_loops) for k in kinds
-    }
-    imu = ImuConfig.noisy(seed) if noise else ImuConfig(seed=seed)
-    path = out_path or default_log_path(file_name_part(seq.name))
-    if path.suffix != ".mcap":
-        raise ConfigError(f"--out: {path} should end in .mcap")
-    output_file(path, "--out", MCAP_LOG, read, make_folders=True)
-    spin_s = _spin_s(spin_us)  # the loop's clock and, with --port, the link's waits
-    session = LoopbackSession(
+    session = _session(
+        plan,
+        {k: _law_config(k, filter_form, cutoff, allocation, andi_gain, outer_loops) for k in kinds},
         af,
         af_text,
-        seq,
-        configs,
-        path,
+        out_path,
+        read,
         PlantConfig(actuators=actuators),
-        imu,
+        ImuConfig.noisy(seed) if noise else ImuConfig(seed=seed),
         realtime,
-        runs=runs,
-        sequence_toml=plan_to_toml(plan),
-        rt_priority=rt_priority,
-        spin_s=spin_s,
-        exact_log=exact_log,
+    )
+    spin_s = _spin_s(spin_us)  # the loop's clock and, with --port, the link's waits
+    session = dataclasses.replace(
+        session, rt_priority=rt_priority, spin_s=spin_s, exact_log=exact_log
     )
     options = None
     if port is not None:
-        key = None if signing_key is None else load_signing_key(signing_key)
         settings = HilSettings(
             lockstep=not realtime,
-            # a ramp or chirp changes the reference every tick: budget it so
-            rates=LinkRates(
-                sensor_hz=af.control_rate_hz,
-                reference_hz=af.control_rate_hz if plan.changes_every_tick else 10.0,
-            ),
+            rates=link_rates(af, plan),
             timeout_s=timeout,
             failsafe=failsafe,
             hold_s=hold,
@@ -329,7 +304,7 @@ def hil(
             port,
             baud,
             settings,
-            key,
+            None if signing_key is None else load_signing_key(signing_key),
             _loopback_url(gcs),
             dialect=fc,
             sequence_given=sequence is not None,
@@ -344,118 +319,168 @@ def hil(
         if options is not None:
             out.print(options.budget(int(af.channels.max()) + 1).describe())
         return
-    ask = options is not None and is_serial(port or "") and not yes
-
-    def can_ask() -> None:  # (before waiting for a flight controller that may never come)
-        if ask and not sys.stdin.isatty():
-            raise ConfigError(_NO_TERMINAL.format(port=port))
-
-    # the live view listens before anything waits or flies: a taken port runs nothing
     if live_wait is not None and live is None:
         raise ConfigError("--live-wait needs --live")
+    # the live view listens before anything waits or flies: a taken port runs nothing
     live_server = _live_server(live, af.n_actuators, rounded=not exact_log)
+    ask = options is not None and is_serial(port or "") and not yes
     session = dataclasses.replace(session, live=live_server)
-    connection = None
-    if options is not None:
-        try:
-            connection = connect_hil(session, options, warn=_warn, ready=can_ask)
-        except BaseException:
-            if live_server is not None:
-                live_server.close()
-            raise
-        if out_path is None and connection.session.sequence.name != seq.name:
-            # the log is named after what flies: PX4 served as its simulator is no
-            # yaw-step (the default sequence of our laws)
-            served = dataclasses.replace(
-                connection.session, out=default_log_path(connection.session.sequence.name)
-            )
-            connection = dataclasses.replace(connection, session=served)
-        session, seq = connection.session, connection.session.sequence
-        af = session.airframe
-    if live_server is not None and live_wait is not None:
-        err.print(f"live view on ws://{live_server.host}:{live_server.port}: waiting for a client")
-        if not live_server.wait_for_subscriber(live_wait):
-            err.print(f"no client subscribed within {live_wait:g} s: flying without one")
-    total = None if connection is not None and connection.serve else session.n_ticks
+    result, session = _fly(session, options, plan, ask, gcs, as_json, live_wait, out_path is None)
+    report = _Report(result, session, indi, None if live_server is None else live_server.close())
+    if as_json:
+        print(json.dumps(report.as_json(compare)))
+    else:
+        report.print(allocation if port is None else None)
+    _exit_as_ended(result, plan)
+
+
+def _indi_peaks_of(compare: Path) -> dict[tuple[str, float], float]:
+    """The INDI peaks of a log this run's coupling is held against (its figures
+    unfiltered, as the loop's are)."""
+    from vsqp_link.analysis.repetitions import indi_peaks
+    from vsqp_link.logs.analyze import analyze_log
+
+    input_file(compare, "log file")
+    return indi_peaks(analyze_log(compare, None, controller="indi"))
+
+
+def _session(
+    plan: Plan,
+    laws: dict[ControllerKind, ControllerConfig],
+    af: Airframe,
+    af_text: str,
+    out_path: Path | None,
+    read: list[Path | None],
+    plant: PlantConfig,
+    imu: ImuConfig,
+    realtime: bool,
+) -> LoopbackSession:
+    """The session the plan flies, logged to ``out_path`` (refused where it would write
+    over what the run reads)."""
+    from vsqp_link.hil.runs import default_log_path
+
+    runs = plan.runs(list(laws))
+    seq = runs[0][1]
+    path = out_path or default_log_path(file_name_part(seq.name))
+    if path.suffix != ".mcap":
+        raise ConfigError(f"--out: {path} should end in .mcap")
+    output_file(path, "--out", MCAP_LOG, read, make_folders=True)
+    return LoopbackSession(
+        af,
+        af_text,
+        seq,
+        laws,
+        path,
+        plant,
+        imu,
+        realtime,
+        runs=runs,
+        sequence_toml=plan_to_toml(plan),
+    )
+
+
+def _fly(
+    session: LoopbackSession,
+    options: HilOptions | None,
+    plan: Plan,
+    ask: bool,
+    gcs: str | None,
+    quiet: bool,
+    live_wait: float | None,
+    named_by_what_flies: bool,
+) -> tuple[SessionResult, LoopbackSession]:
+    """Fly the session, in loopback or over the link (connected first), with a
+    progress bar; the result, and the session as it flew. A log named by default is
+    named after what flies: PX4 served as its simulator is no yaw-step (the default
+    sequence of our laws)."""
+    from vsqp_link.hil.runs import connect_hil, default_log_path, run_hil, run_loopback
+
+    port, live_server, connection = "" if options is None else options.port, session.live, None
     with contextlib.ExitStack() as stack:
         if live_server is not None:
             stack.callback(live_server.close)
-        if connection is not None:
+        if options is not None:
+
+            def can_ask() -> None:  # (before waiting for one that may never come)
+                if ask and not sys.stdin.isatty():
+                    raise ConfigError(_NO_TERMINAL.format(port=port))
+
+            connection = connect_hil(session, options, warn=_warn, ready=can_ask)
             stack.callback(connection.close)
-        bar = stack.enter_context(_progress(quiet=as_json))
-        task = bar.add_task(f"flying {seq.name}", total=total)
+            flies = connection.session.sequence.name
+            if named_by_what_flies and flies != session.sequence.name:
+                served = dataclasses.replace(connection.session, out=default_log_path(flies))
+                connection = dataclasses.replace(connection, session=served)
+            session = connection.session
+        _wait_for_live_client(live_server, live_wait)
+        total = None if connection is not None and connection.serve else session.n_ticks
+        bar = stack.enter_context(_progress(quiet=quiet))
+        task = bar.add_task(f"flying {session.sequence.name}", total=total)
         stop = stack.enter_context(_stop_on_signals())
         if options is None:
+            progress = functools.partial(bar.advance, task)
             result = run_loopback(
-                session,
-                progress=lambda n: bar.advance(task, n),
-                stop=stop,
-                warn=_warn,
-                gcs=_loopback_url(gcs),
+                session, progress=progress, stop=stop, warn=_warn, gcs=_loopback_url(gcs)
             )
-        else:
-            status = _HilStatus(bar, task)
-            result = run_hil(
-                session,
-                options,
-                progress=status.update,
-                extra_sinks=[status],
-                stop=stop,
-                warn=_warn,
-                watch=status.watch,
-                confirm=functools.partial(_confirm, plan, session, port or "", bar)
-                if ask
-                else None,
-                connection=connection,
-            )
-    # a run the flight controller never armed flew nothing: its figures would be those of
-    # a vehicle falling or at rest, not of a law
-    disarmed = [o for o in result.outcomes if o.ticks and not o.armed_ticks]
-    flown = [o for o in result.outcomes if o not in disarmed]
-    steps = [s for o in flown for s in o.steps]
-    holds = [h for o in flown for h in o.holds]
-    hovers = [h for o in flown for h in o.hovers]
-    rate_hz = af.control_rate_hz
-    live_stats = None if live_server is None else live_server.close()
-    # repetitions of a step are one row (mean +/- std); the coupling into a_z of a step on
-    # another axis is against INDI's on the same step, where INDI's is above the
-    # resolution (on an a_z step the peak is the step itself: no ratio)
-    summaries = summarize_steps(steps, indi)
-    t = result.timing
-    sim_s = t.ticks / af.control_rate_hz
-    if as_json:
-        doc: dict[str, object] = {"log": str(result.log), "results": [s.as_json() for s in steps]}
-        doc["steps"] = [s.as_json() for s in summaries]  # the table's rows
+            return result, session
+        status = _HilStatus(bar, task)
+        confirm = functools.partial(_confirm, plan, session, port, bar) if ask else None
+        result = run_hil(
+            session,
+            options,
+            progress=status.update,
+            extra_sinks=[status],
+            stop=stop,
+            warn=_warn,
+            watch=status.watch,
+            confirm=confirm,
+            connection=connection,
+        )
+        return result, session
+
+
+class _Report:
+    """What a session gave, as `vsqp-link hil` prints it: its steps (repetitions one row,
+    mean +/- std; the coupling into a_z of a step on another axis against INDI's on the
+    same step, where INDI's is above the resolution), holds and hovers of the runs that
+    flew, and how each run ended."""
+
+    def __init__(
+        self,
+        result: SessionResult,
+        session: LoopbackSession,
+        indi: dict[tuple[str, float], float] | None,
+        live: LiveStats | None,
+    ) -> None:
+        self.result, self.session, self.live = result, session, live
+        self.flown, self.disarmed = flown_and_disarmed(result.outcomes)
+        self.steps = [s for o in self.flown for s in o.steps]
+        self.holds = [h for o in self.flown for h in o.holds]
+        self.hovers = [h for o in self.flown for h in o.hovers]
+        self.summaries = summarize_steps(self.steps, indi)
+        self.rate_hz = session.airframe.control_rate_hz
+        self.sim_s = result.timing.ticks / self.rate_hz
+
+    def as_json(self, compare: Path | None) -> dict[str, object]:
+        result, rate_hz = self.result, self.rate_hz
+        doc: dict[str, object] = {
+            "log": str(result.log),
+            "results": [s.as_json() for s in self.steps],
+        }
+        doc["steps"] = [s.as_json() for s in self.summaries]  # the table's rows
         if compare is not None:
             doc["compare"] = str(compare)
-        doc["simulated_s"], doc["wall_s"] = sim_s, t.total_s
+        doc["simulated_s"], doc["wall_s"] = self.sim_s, result.timing.total_s
         doc["messages"] = result.messages
-        if live_stats is not None:
-            doc["live"] = live_stats.as_json()
-        if holds:
-            doc["holds"] = [h.as_json() for h in holds]
-        if hovers:
-            doc["hovers"] = [h.as_json() for h in hovers]
-        if disarmed:
-            doc["disarmed_runs"] = [o.controller for o in disarmed]
-        doc["runs"] = [
-            {
-                "controller": o.controller,
-                "sequence": o.sequence,
-                "flown_s": o.ticks / rate_hz,
-                "armed_s": o.armed_ticks / rate_hz,
-                "steps": len(o.steps),
-                "ended": "interrupted"
-                if o.interrupted
-                else ("aborted" if o.aborted else ("lost" if o.lost else "completed")),
-                **(
-                    {}
-                    if o.aborted is None or o.abort_us is None
-                    else {"abort": o.aborted, "aborted_at_s": (o.abort_us - o.start_us) / 1e6}
-                ),
-            }
-            for o in result.outcomes
-        ]
+        if self.live is not None:
+            doc["live"] = self.live.as_json()
+        if self.holds:
+            doc["holds"] = [h.as_json() for h in self.holds]
+        if self.hovers:
+            doc["hovers"] = [h.as_json() for h in self.hovers]
+        if self.disarmed:
+            doc["disarmed_runs"] = [o.controller for o in self.disarmed]
+        doc["runs"] = [_run_json(o, rate_hz) for o in result.outcomes]
         if result.lost is not None:
             doc["lost"] = result.lost
         if isinstance(result, HilResult):
@@ -465,51 +490,82 @@ def hil(
                 **dataclasses.asdict(result.counters),
                 **dataclasses.asdict(result.link),
             }
-        print(json.dumps(doc))
-    else:
-        if steps:
-            table, note = _step_table(f"{seq.name} on {af.name}  (log: {result.log})", summaries)
+        return doc
+
+    def print(self, allocation: Allocation | None) -> None:
+        result, session, rate_hz = self.result, self.session, self.rate_hz
+        name, t = session.sequence.name, result.timing
+        if self.steps:
+            title = f"{name} on {session.airframe.name}  (log: {result.log})"
+            table, note = _step_table(title, self.summaries)
             out.print(table)
             if note is not None:
                 out.print(note)
         # (an aborted run ended before its steps: the line on the abort says so)
         ended = not (result.interrupted or result.error is not None or result.aborted)
-        px4 = isinstance(result, HilResult) and result.dialect is Dialect.PX4
-        if px4:  # PX4's simulator: there is no step of ours to measure, nor hover to hold
-            holds, ended = [], False
-        _print_holds_and_limits(seq.name, steps, holds, ended, allocation if port is None else None)
-        for h in hovers:
-            span = f"{h.duration_s:.1f} s"
-            if h.cut_short is not None and h.planned_s is not None:
-                span += f" of {h.planned_s:.1f} s, cut short by the {h.cut_short},"
-            out.print(
-                f"{h.controller}: hover after the takeoff to {h.target_m:g} m: "
-                f"{h.min_altitude_m:.3f} to {h.max_altitude_m:.3f} m for {span} "
-                f"from {h.start_s:.1f} s (at most {h.max_error_m:.3f} m off)"
-            )
+        holds = self.holds
+        if isinstance(result, HilResult) and result.dialect is Dialect.PX4:
+            holds, ended = [], False  # PX4's simulator: no step of ours, nor hover to hold
+        _print_holds_and_limits(name, self.steps, holds, ended, allocation)
+        for h in self.hovers:
+            out.print(_hover_line(h))
         for o in result.outcomes:
             if o.aborted is not None:
                 out.print(_aborted_line(o, session.flights()[o.run_index][1]))
-        for o in disarmed:
+        for o in self.disarmed:
             out.print(
                 f"{o.controller}: the flight controller stayed disarmed through the run "
                 f"({o.ticks / rate_hz:.1f} s): nothing was flown, no figures"
             )
-        for o in flown:
+        for o in self.flown:
             if o.armed_ticks < o.ticks:
                 out.print(
                     f"{o.controller}: armed for {o.armed_ticks / rate_hz:.1f} s of "
                     f"{o.ticks / rate_hz:.1f} s"
                 )
         out.print(
-            f"{sim_s:.1f} s simulated in {t.total_s:.1f} s "
-            f"({sim_s / max(t.total_s, 1e-9):.1f}x real time), "
+            f"{self.sim_s:.1f} s simulated in {t.total_s:.1f} s "
+            f"({self.sim_s / max(t.total_s, 1e-9):.1f}x real time), "
             f"{result.messages} messages recorded"
         )
         if isinstance(result, HilResult):
             out.print(_hil_summary(result))
-        if live_stats is not None:
-            out.print(live_stats.describe())
+        if self.live is not None:
+            out.print(self.live.describe())
+
+
+def _run_json(o: RunOutcome, rate_hz: float) -> dict[str, object]:
+    """A run of the session, as the JSON's ``runs`` lists it."""
+    return {
+        "controller": o.controller,
+        "sequence": o.sequence,
+        "flown_s": o.ticks / rate_hz,
+        "armed_s": o.armed_ticks / rate_hz,
+        "steps": len(o.steps),
+        "ended": run_ended(o),
+        **(
+            {}
+            if o.aborted is None or o.abort_us is None
+            else {"abort": o.aborted, "aborted_at_s": (o.abort_us - o.start_us) / 1e6}
+        ),
+    }
+
+
+def _hover_line(h: HoverResult) -> str:
+    """The hover after a takeoff, as flown."""
+    span = f"{h.duration_s:.1f} s"
+    if h.cut_short is not None and h.planned_s is not None:
+        span += f" of {h.planned_s:.1f} s, cut short by the {h.cut_short},"
+    return (
+        f"{h.controller}: hover after the takeoff to {h.target_m:g} m: "
+        f"{h.min_altitude_m:.3f} to {h.max_altitude_m:.3f} m for {span} "
+        f"from {h.start_s:.1f} s (at most {h.max_error_m:.3f} m off)"
+    )
+
+
+def _exit_as_ended(result: SessionResult, plan: Plan) -> None:
+    """The exit of a session as it ended: 0, or 2 (an error), 130 (interrupted; a PX4
+    served until stopped ends so, with 0), 3 (aborted), 4 (the flight controller lost)."""
     if result.error is not None:
         _fail(result.error)
         raise typer.Exit(2)
@@ -525,6 +581,14 @@ def hil(
     if result.lost is not None:
         _fail(f"{result.lost}; the log {result.log} is complete")
         raise typer.Exit(4)
+
+
+def _wait_for_live_client(live: LiveServer | None, wait_s: float | None) -> None:
+    """With --live-wait, before the first tick: up to that long for a client."""
+    if live is not None and wait_s is not None:
+        err.print(f"live view on ws://{live.host}:{live.port}: waiting for a client")
+        if not live.wait_for_subscriber(wait_s):
+            err.print(f"no client subscribed within {wait_s:g} s: flying without one")
 
 
 def _aborted_line(outcome: RunOutcome, timeline: Timeline) -> str:

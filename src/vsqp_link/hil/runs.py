@@ -59,12 +59,18 @@ from vsqp_link.timeline import Timeline
 
 if TYPE_CHECKING:
     from vsqp_link.logs.live import LiveServer
+    from vsqp_link.plans import Plan
 
 SERVE_S = 1e6
 """How long PX4's simulator runs without a sequence: until stopped (11.6 days) [s]."""
 
 __all__ = [
     "BenchSession",
+    "check_duration",
+    "check_plan_link",
+    "flown_and_disarmed",
+    "link_rates",
+    "run_ended",
     "HilOptions",
     "HilResult",
     "HilConnection",
@@ -79,6 +85,50 @@ __all__ = [
     "run_bench",
     "run_loopback",
 ]
+
+
+# -- what `vsqp-link hil` asks for, and what counts as flown -------------------------------
+def check_duration(duration_s: float | None, port: str | None, sequence: str | None) -> None:
+    """``--duration`` serves PX4 for that long: only with a link and no sequence."""
+    if duration_s is not None and (port is None or sequence is not None):
+        raise ConfigError("--duration is for serving PX4 without a --sequence (with --port)")
+
+
+def check_plan_link(plan: Plan, port: str | None, dry_run: bool) -> None:
+    """A motor test-bench plan flies in loopback only (the vehicle clamped); one that
+    takes off and lands flies PX4, over a link (a dry run may print it without)."""
+    if plan.bench and port is not None:
+        raise ConfigError(
+            f"{plan.name} is a motor test-bench sequence: it runs in loopback only "
+            "(the vehicle clamped), without --port"
+        )
+    if plan.flies_px4 and port is None and not dry_run:
+        raise ConfigError(
+            f"{plan.name} takes off and lands: PX4 flies it, with --port to PX4 "
+            "(SITL: --port tcpin:127.0.0.1:4560, then start PX4)"
+        )
+
+
+def link_rates(airframe: Airframe, plan: Plan) -> LinkRates:
+    """The link's rates for a plan: the sensors at the tick rate, the reference at 10
+    Hz, or each tick where a ramp or a chirp changes it each tick (budgeted so)."""
+    rate = airframe.control_rate_hz
+    return LinkRates(sensor_hz=rate, reference_hz=rate if plan.changes_every_tick else 10.0)
+
+
+def flown_and_disarmed(outcomes: Seq[RunOutcome]) -> tuple[list[RunOutcome], list[RunOutcome]]:
+    """The runs that flew, and those the flight controller never armed: these flew
+    nothing, and their figures would be those of a vehicle falling or at rest, not of a
+    law."""
+    disarmed = [o for o in outcomes if o.ticks and not o.armed_ticks]
+    return [o for o in outcomes if o not in disarmed], disarmed
+
+
+def run_ended(outcome: RunOutcome) -> str:
+    """How a run ended: interrupted, aborted, lost (its flight controller) or completed."""
+    if outcome.interrupted:
+        return "interrupted"
+    return "aborted" if outcome.aborted else ("lost" if outcome.lost else "completed")
 
 
 def default_log_path(sequence: str, folder: str | Path = "logs") -> Path:
