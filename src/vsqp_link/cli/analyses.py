@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -15,6 +15,7 @@ from rich.table import Table
 
 from vsqp_link.airframe import (
     OUTPUTS,
+    Airframe,
 )
 from vsqp_link.cli._common import (
     _RATE_HZ,
@@ -43,6 +44,9 @@ from vsqp_link.control import (
 )
 from vsqp_link.errors import ConfigError
 from vsqp_link.plant import ActuatorModel, ImuConfig
+
+if TYPE_CHECKING:
+    from vsqp_link.analysis.coupling import CouplingReport
 
 
 @study_app.command("filtering")
@@ -196,89 +200,103 @@ def coupling(
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Closed-loop coupling of INDI, ANDI and LL-INDI, predicted from the airframe."""
-    from vsqp_link.analysis.coupling import coupling_report, heterogeneity_sweep
-
-    if plot is not None:
-        from vsqp_link.analysis import plots  # matplotlib only when plotting
+    from vsqp_link.analysis.coupling import coupling_report
 
     af, _ = _airframe(airframe)
     if rate is not None:
         af = _with_rate(af, rate)
     if plot is not None:
-        if plot.suffix.lower() in (".png", ".pdf", ".svg", ".jpg"):
-            raise ConfigError(
-                f"--plot: a folder for the figures (there are several), got the file name {plot}"
-            )
-        output_folder(plot, "--plot", [airframe])
-        try:
-            plot.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ConfigError(f"--plot {plot}: cannot make it: {exc.strerror}") from None
+        _figures_folder(plot, [airframe])
     if sweep is not None:
-        ratios = _parse_sweep(sweep)
-        with _progress(quiet=as_json, thread=False) as bar:
-            rows = heterogeneity_sweep(
-                af, ratios, _workers(workers), _advancing(bar, "e2/e1 ratios", len(ratios))
-            )
-        if plot is not None:
-            fig = plots.sweep(rows, f"{af.name}: strongest INDI coupling")
-            err.print(f"figure written to {_save_figure(fig, plot / 'sweep.png', 110)}")
-        if as_json:
-            print(
-                json.dumps(
-                    {"airframe": af.name, "sweep": [{"ratio": r, **p.as_json()} for r, p in rows]}
-                )
-            )
-            return
-        table = Table(title=f"{af.name}: strongest INDI coupling as e2/e1 grows (e1 kept)")
-        for col in ("e2/e1", "entry", "peak", "at (rad/s)", "closed form"):
-            table.add_column(col, justify="right")
-        for r, p in rows:
-            table.add_row(
-                f"{r:.2f}",
-                "decoupled" if p.decoupled else f"{p.input} to {p.output}",
-                f"{p.magnitude:.4g}",
-                f"{p.frequency_rad_s:.2f}",
-                _optional(p.predicted_magnitude, ".4g"),
-            )
-        out.print(table)
+        _coupling_sweep(af, _parse_sweep(sweep), _workers(workers), plot, as_json)
         return
     report = coupling_report(af, discrete=discrete)
     if plot is not None:
-        names: list[str] = []
-
-        def save(fig: Any, name: str) -> None:
-            _save_figure(fig, plot / name, 110)
-            names.append(name)
-
-        for name, loop in report.loops.items():
-            save(plots.bode_matrix(loop, f"{name}: closed loop, {af.name}"), f"bode-{name}.png")
-        strongest = report.strongest("indi")
-        loop = report.loops["indi"]
-        j = OUTPUTS.index(strongest.input)
-        band = next(
-            b for b in report.bandwidths if b.controller == "indi" and b.output == strongest.input
-        )
-        save(
-            plots.diagonal_vs_first_orders(
-                loop,
-                j,
-                band.slowest_actuator_rad_s,
-                band.fastest_actuator_rad_s,
-                f"INDI {strongest.input}: between first orders (paper Fig. 4)",
-            ),
-            "fig4-diagonal.png",
-        )
-        save(
-            plots.off_diagonal_peak(
-                loop, strongest, f"INDI {strongest.input} to {strongest.output} (paper Fig. 5)"
-            ),
-            "fig5-coupling.png",
-        )
-        err.print(f"figures written to {plot}: {', '.join(names)}")
+        _coupling_figures(report, af, plot)
     if as_json:
         print(json.dumps(report.as_json()))
+    else:
+        _print_coupling(report, af, discrete)
+
+
+def _figures_folder(plot: Path, read: list[Path | None]) -> None:
+    """``--plot``: a folder for the figures, made (refused: a file name, a folder that
+    cannot be made or would hold what the command reads)."""
+    if plot.suffix.lower() in (".png", ".pdf", ".svg", ".jpg"):
+        raise ConfigError(
+            f"--plot: a folder for the figures (there are several), got the file name {plot}"
+        )
+    output_folder(plot, "--plot", read)
+    try:
+        plot.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--plot {plot}: cannot make it: {exc.strerror}") from None
+
+
+def _coupling_sweep(
+    af: Airframe, ratios: np.ndarray, workers: int, plot: Path | None, as_json: bool
+) -> None:
+    """``coupling --sweep``: INDI's strongest coupling as e2/e1 grows, on every core."""
+    from vsqp_link.analysis.coupling import heterogeneity_sweep
+
+    with _progress(quiet=as_json, thread=False) as bar:
+        rows = heterogeneity_sweep(
+            af, ratios, workers, _advancing(bar, "e2/e1 ratios", len(ratios))
+        )
+    if plot is not None:
+        from vsqp_link.analysis import plots  # matplotlib only when plotting
+
+        fig = plots.sweep(rows, f"{af.name}: strongest INDI coupling")
+        err.print(f"figure written to {_save_figure(fig, plot / 'sweep.png', 110)}")
+    if as_json:
+        sweep = [{"ratio": r, **p.as_json()} for r, p in rows]
+        print(json.dumps({"airframe": af.name, "sweep": sweep}))
         return
+    table = Table(title=f"{af.name}: strongest INDI coupling as e2/e1 grows (e1 kept)")
+    for col in ("e2/e1", "entry", "peak", "at (rad/s)", "closed form"):
+        table.add_column(col, justify="right")
+    for r, p in rows:
+        table.add_row(
+            f"{r:.2f}",
+            "decoupled" if p.decoupled else f"{p.input} to {p.output}",
+            f"{p.magnitude:.4g}",
+            f"{p.frequency_rad_s:.2f}",
+            _optional(p.predicted_magnitude, ".4g"),
+        )
+    out.print(table)
+
+
+def _coupling_figures(report: CouplingReport, af: Airframe, plot: Path) -> None:
+    """The Bode matrices of each loop, and INDI's diagonal between its first orders and
+    its strongest coupling (the paper's Fig. 4 and 5), into ``plot``."""
+    from vsqp_link.analysis import plots  # matplotlib only when plotting
+
+    names: list[str] = []
+
+    def save(fig: Any, name: str) -> None:
+        _save_figure(fig, plot / name, 110)
+        names.append(name)
+
+    for name, loop in report.loops.items():
+        save(plots.bode_matrix(loop, f"{name}: closed loop, {af.name}"), f"bode-{name}.png")
+    strongest = report.strongest("indi")
+    loop = report.loops["indi"]
+    j = OUTPUTS.index(strongest.input)
+    band = next(
+        b for b in report.bandwidths if b.controller == "indi" and b.output == strongest.input
+    )
+    title = f"INDI {strongest.input}: between first orders (paper Fig. 4)"
+    fastest = band.fastest_actuator_rad_s
+    fig4 = plots.diagonal_vs_first_orders(loop, j, band.slowest_actuator_rad_s, fastest, title)
+    save(fig4, "fig4-diagonal.png")
+    title = f"INDI {strongest.input} to {strongest.output} (paper Fig. 5)"
+    save(plots.off_diagonal_peak(loop, strongest, title), "fig5-coupling.png")
+    err.print(f"figures written to {plot}: {', '.join(names)}")
+
+
+def _print_coupling(report: CouplingReport, af: Airframe, discrete: bool) -> None:
+    """The off-diagonal peaks (against their closed forms), how many entries each law
+    decouples, and the diagonal's bandwidths."""
     mode = f"discrete, {af.control_rate_hz:g} Hz" if discrete else "continuous"
     table = Table(title=f"{af.name}: off-diagonal peaks ({mode})")
     for col in ("controller", "input", "output", "peak", "at (rad/s)", "closed form", "at"):
@@ -296,7 +314,7 @@ def coupling(
             _optional(p.predicted_frequency_rad_s, ".2f"),
         )
     out.print(table)
-    for name in ("indi", "andi", "ll-indi"):
+    for name in dict.fromkeys(p.controller for p in report.peaks):
         n_dec = sum(1 for p in report.peaks if p.controller == name and p.decoupled)
         n_all = sum(1 for p in report.peaks if p.controller == name)
         out.print(f"{name}: {n_dec} of {n_all} off-diagonal entries decoupled (< 1e-9)")
