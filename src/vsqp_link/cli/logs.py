@@ -291,10 +291,8 @@ def logs_analyze(
 ) -> None:
     """Step statistics over repetitions: mean, std, rise, overshoot, settling, coupling."""
     from vsqp_link.analysis.repetitions import (
-        NO_RATIO_UNRESOLVED,
         compare_steps,
         explain_peak_az_ratios,
-        unresolved_note,
     )
     from vsqp_link.logs.analyze import analyze_pair
     from vsqp_link.logs.reader import read_warnings
@@ -318,6 +316,19 @@ def logs_analyze(
             body["compared"] = [c.as_json() for c in compared]
         print(json.dumps(body))
         return
+    _print_steps(log, stats, cutoff)
+    if compare is not None:
+        _print_compared(log, compare, compared)
+    _print_step_notes(stats)
+    if warned:
+        _print_warned(log, warned)
+
+
+def _print_steps(log: Path, stats: list[StepStatistics], cutoff: str) -> None:
+    """The steps' table: a row per controller, axis and amplitude over its repetitions;
+    the coupling ratio to INDI where INDI's peak is resolved (a note where not)."""
+    from vsqp_link.analysis.repetitions import NO_RATIO_UNRESOLVED, unresolved_note
+
     headers = (
         "controller",
         "sequence",
@@ -361,8 +372,10 @@ def logs_analyze(
     _print_table(f"{log}: steps (post-filter {cutoff} rad/s, zero phase)", headers, rows)
     if unresolved:
         out.print(unresolved_note([(a, amp, ref) for (a, amp), ref in unresolved.items()]))
-    if compare is not None:
-        _print_compared(log, compare, compared)
+
+
+def _print_step_notes(stats: list[StepStatistics]) -> None:
+    """A note for each step held at a command limit or unsettled in a repetition."""
     for s in stats:
         if s.at_limit_fraction:
             out.print(
@@ -381,16 +394,20 @@ def logs_analyze(
                     s.start_offset_max,
                 )
             )
-    if warned:
-        first, level = warned[0], str(warned[0]["level"])
-        if len(warned) == 1:
-            what, them = f"{'an' if level[0] in 'aeiou' else 'a'} {level}", "it"
-        else:
-            what, them = f"{len(warned)} warnings and errors, the first", "them"
-        out.print(
-            f"note: {what} in this log's runs, at {first['time_s']:.3f} s: "
-            f"{first['message']}; `vsqp-link logs info {log}` lists {them}"
-        )
+
+
+def _print_warned(log: Path, warned: list[dict[str, object]]) -> None:
+    """A note on what went wrong in the log's runs (a failsafe, a late reference): it
+    changes what the steps show."""
+    first, level = warned[0], str(warned[0]["level"])
+    if len(warned) == 1:
+        what, them = f"{'an' if level[0] in 'aeiou' else 'a'} {level}", "it"
+    else:
+        what, them = f"{len(warned)} warnings and errors, the first", "them"
+    out.print(
+        f"note: {what} in this log's runs, at {first['time_s']:.3f} s: "
+        f"{first['message']}; `vsqp-link logs info {log}` lists {them}"
+    )
 
 
 def _print_compared(log: Path, compare: Path, compared: list[Comparison]) -> None:
