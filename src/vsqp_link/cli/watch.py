@@ -54,7 +54,7 @@ def _deg(rad: float) -> str:
     return f"{math.degrees(rad):+7.2f}°"
 
 
-def _rows(w: Any) -> list[tuple[str, str]]:  # noqa: C901  (one row a subsystem)
+def _rows(w: Any) -> list[tuple[str, str]]:
     from vsqp_link.hil.watch import mode_name
 
     v = w.shown()
@@ -85,7 +85,22 @@ def _rows(w: Any) -> list[tuple[str, str]]:  # noqa: C901  (one row a subsystem)
             f"{v.system}:{v.component}  {name} {kind_name}  mode {mode_name(v)}  {armed}  {state}",
         )
     )
-    last = v.last
+    rows += _motion_rows(v.last)
+    rows += _health_rows(v.last)
+    rows.append(("link", f"{traffic}, lost {v.lost:,} of its {v.frames + v.lost:,}"))
+    if heard:
+        rows.append(("also heard", heard))
+    for severity, text in v.said:
+        rows.append(("said", f"[{_SEVERITY[min(severity, 7)]}] {text}"))
+    return rows
+
+
+def _motion_rows(last: dict[str, Any]) -> list[tuple[str, str]]:
+    """The attitude, the position (global, else local), the battery and the GPS fix, of
+    the last messages heard of each."""
+    from vsqp_link.logs.telemetry import DIALECT as D
+
+    rows: list[tuple[str, str]] = []
     if "ATTITUDE" in last:
         a = last["ATTITUDE"]
         rows.append(("attitude", f"roll {_deg(a.roll)}  pitch {_deg(a.pitch)}  yaw {_deg(a.yaw)}"))
@@ -111,7 +126,9 @@ def _rows(w: Any) -> list[tuple[str, str]]:  # noqa: C901  (one row a subsystem)
                 s.voltage_battery / 1000 if s is not None and s.voltage_battery != 65535 else None
             )
         )
-        remaining = b.battery_remaining if b is not None else s.battery_remaining
+        held = b if b is not None else s
+        assert held is not None  # (one of the two was heard)
+        remaining = held.battery_remaining
         text = "voltage unknown" if volts is None else f"{volts:.2f} V"
         text += "" if remaining < 0 else f"  {remaining} %"
         rows.append(("battery", text))
@@ -121,6 +138,12 @@ def _rows(w: Any) -> list[tuple[str, str]]:  # noqa: C901  (one row a subsystem)
         fix_name = fix.name.removeprefix("GPS_FIX_TYPE_") if fix else str(g.fix_type)
         sats = "?" if g.satellites_visible == 255 else str(g.satellites_visible)
         rows.append(("GPS", f"{fix_name}, {sats} satellites"))
+    return rows
+
+
+def _health_rows(last: dict[str, Any]) -> list[tuple[str, str]]:
+    """The sensors' health and what the estimator estimates, as last heard."""
+    rows: list[tuple[str, str]] = []
     if "SYS_STATUS" in last:
         s = last["SYS_STATUS"]
         watched = s.onboard_control_sensors_present & s.onboard_control_sensors_enabled
@@ -138,11 +161,6 @@ def _rows(w: Any) -> list[tuple[str, str]]:  # noqa: C901  (one row a subsystem)
             else ("no " + ", ".join(missing))
         )
         rows.append(("estimator", text + ("; " + ", ".join(faults) if faults else "")))
-    rows.append(("link", f"{traffic}, lost {v.lost:,} of its {v.frames + v.lost:,}"))
-    if heard:
-        rows.append(("also heard", heard))
-    for severity, text in v.said:
-        rows.append(("said", f"[{_SEVERITY[min(severity, 7)]}] {text}"))
     return rows
 
 

@@ -881,11 +881,8 @@ class Bridge:
             for sink in recording:  # 4. (a compiled tick's writers have)
                 sink.record_command(t_us, state, packet, command)
             if answer is None:  # 5. (the compiled tick has)
-                following = frames[(tick & 1) ^ 1]
-                timed = timed and self._timed(f, 3)
-                plant.advance_into(
-                    state, command.u_pprz, substeps, following.state, following.truth
-                )
+                timed, into = timed and self._timed(f, 3), frames[(tick & 1) ^ 1]
+                plant.advance_into(state, command.u_pprz, substeps, into.state, into.truth)
             if timed:
                 self._timed(f, 4)
             self._pace(f, tick, progress)  # 6.
