@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from vsqp_link.airframe import default_airframe
 from vsqp_link.control import ControllerKind
 from vsqp_link.hil.fc_server import FlightControllerServer
-from vsqp_link.hil.protocol import LAW_MODES, REFERENCE_NAME, mavlink
+from vsqp_link.hil.protocol import REFERENCE_NAME, law_mode, mavlink
 from vsqp_link.logs.integrity import check
 from vsqp_link.logs.reader import read_topic
 
@@ -44,7 +44,7 @@ class Peer:
         self.mav = self.bridge.mav
         self.t_us = 0
         self.answers: list = []
-        self.send(self.command(M.MAV_CMD_DO_SET_MODE, 1, LAW_MODES[ControllerKind.ANDI]))
+        self.send(self.command(M.MAV_CMD_DO_SET_MODE, 1, law_mode(ControllerKind.ANDI)))
         self.send(self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
 
     def command(self, command: int, *params: float):
@@ -139,7 +139,7 @@ def test_one_bad_frame_of_each_kind_is_dropped_and_the_flight_controller_flies_o
     assert dropped["COMMAND_LONG"] == len(HOSTILE)
     # each kind said once
     assert len([w for w in peer.warnings if w.startswith("dropped a bad HIL_SENSOR")]) == 1
-    assert peer.fc.params.kind is ControllerKind.ANDI  # no mode taken from a NaN
+    assert peer.fc.params.kind == ControllerKind.ANDI  # no mode taken from a NaN
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -126,3 +126,13 @@ def test_the_python_side_passes_the_kernels_own_enums(vsqp):
                 assert (args["kind"] is _kernel.Law.ANDI) == (kind is ControllerKind.ANDI)
                 assert args["allocation"] is _kernel.Allocator[allocation.name]
                 assert args["form"] is _kernel.Form[form.name]
+
+
+def test_the_registry_s_kernel_laws_are_the_kernel_s():
+    """A law of the registry names the right-hand side it computes by the kernel's own
+    enum member (``control/_kernel.pyx`` ``Law``); the registry refuses any other."""
+    from vsqp_link.control import LAWS, _kernel
+    from vsqp_link.control.laws import _KERNEL_LAWS
+
+    assert _KERNEL_LAWS == tuple(m.name for m in _kernel.Law)
+    assert {law.kernel for law in LAWS.values()} <= set(_KERNEL_LAWS)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from vsqp_link.airframe import OUTPUTS, Airframe
-from vsqp_link.control import ControllerKind
+from vsqp_link.control import LAWS, LawName, law_of
 from vsqp_link.errors import SequenceError, read_text_file
 from vsqp_link.timeline import Action, Limits, Step, Timeline
 from vsqp_link.usertext import load_toml, toml_string
@@ -267,13 +267,13 @@ class Plan:
         """Whether a ramp or chirp changes the reference at every tick."""
         return any(s.kind in (SegmentKind.RAMP, SegmentKind.CHIRP) for s in self.segments)
 
-    def kinds(self, override: list[ControllerKind] | None = None) -> list[ControllerKind]:
+    def kinds(self, override: list[LawName] | None = None) -> list[LawName]:
         """The laws that fly: ``override`` (``--controller``), the plan's, or all three."""
         if override:
             return list(override)
         if self.controllers:
-            return [ControllerKind(c) for c in self.controllers]
-        return [ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI]
+            return [law_of(c).name for c in self.controllers]
+        return list(LAWS)
 
     # -- compiling ------------------------------------------------------------------------
     def _timeline(self, repetitions: list[int]) -> Timeline:
@@ -312,9 +312,7 @@ class Plan:
             tuple(actions),
         )
 
-    def _order(
-        self, override: list[ControllerKind] | None
-    ) -> list[tuple[ControllerKind, list[int]]]:
+    def _order(self, override: list[LawName] | None) -> list[tuple[LawName, list[int]]]:
         """Which law flies which repetitions, run by run."""
         kinds = self.kinds(override)
         reps = list(range(self.repetitions))
@@ -331,13 +329,11 @@ class Plan:
             out += [(k, [r]) for k in order]
         return out
 
-    def runs(
-        self, override: list[ControllerKind] | None = None
-    ) -> tuple[tuple[ControllerKind, Timeline], ...]:
+    def runs(self, override: list[LawName] | None = None) -> tuple[tuple[LawName, Timeline], ...]:
         """The runs to fly, in order: a law and its timeline each (each from hover)."""
         return tuple((k, self._timeline(reps)) for k, reps in self._order(override))
 
-    def timeline_rows(self, override: list[ControllerKind] | None = None) -> list[TimelineRow]:
+    def timeline_rows(self, override: list[LawName] | None = None) -> list[TimelineRow]:
         """Every segment of every run, with its start on the session's clock."""
         rows = []
         start = 0.0
@@ -354,7 +350,7 @@ class Plan:
                             start + t,
                             s.duration_s,
                             _amplitude_text(s),
-                            "px4" if self.flies_px4 else kind.value,  # its own laws
+                            "px4" if self.flies_px4 else str(kind),  # its own laws
                             r + 1,
                         )
                     )
@@ -542,7 +538,7 @@ class _Parser:
                 0,
                 "controllers",
             )
-        choices = [k.value for k in ControllerKind]
+        choices = list(LAWS)
         for c in controllers:
             if c not in choices:
                 raise loc.error(

@@ -26,6 +26,7 @@ import numpy as np
 from scipy import optimize
 
 from vsqp_link.airframe import OUTPUTS, Airframe, acting, slowest_acting
+from vsqp_link.control import LawName, law_of
 from vsqp_link.control.laws import ActuatorGain, ControllerKind, LawConfig
 from vsqp_link.control.pipeline import FilterForm
 from vsqp_link.errors import ConfigError
@@ -56,7 +57,7 @@ DECOUPLED = 1e-9
 class Loop:
     """A closed loop as state space ``x' = A x + B r, y = C x`` (``dt`` None: continuous)."""
 
-    kind: ControllerKind
+    kind: LawName
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
@@ -74,20 +75,21 @@ def _check_square_rank(G: np.ndarray, what: str) -> None:
         )
 
 
-def continuous_loop(airframe: Airframe, kind: ControllerKind) -> Loop:
+def continuous_loop(airframe: Airframe, kind: LawName) -> Loop:
     """The continuous closed loop of ``kind`` (docs/math.md) (``F_udot = 0``, no filters)."""
     G = airframe.F_u
     _check_square_rank(G, airframe.name)
     e = airframe.eps_u
     E = np.diag(e)
     n = len(e)
-    kind = ControllerKind(kind)
-    if kind is ControllerKind.ANDI:
+    law = law_of(kind)
+    kind = law.name
+    if law.inverts_actuators:
         # u' = E du, du = (G E)^+ eps_y (y_d - G u)
         K = E @ np.linalg.pinv(G @ E) @ np.diag(airframe.eps_y)
         return Loop(kind, -K @ G, K, G)
     Gp = np.linalg.pinv(G)
-    if kind is ControllerKind.INDI:
+    if not law.lead_lag:
         # u' = E (u_c - u), u_c - u = G^+ (nu - G u)
         return Loop(kind, -E @ Gp @ G, E @ Gp, G)
     # LL-INDI: H_n = (e1/e_n)(1 + (e_n - e1)/(s + e1)) on every command, then E
@@ -148,7 +150,7 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
     m, n = G.shape
     fs = airframe.control_rate_hz
     Tc = 1.0 / fs
-    kind = ControllerKind(config.kind)
+    law = law_of(config.kind)
     e_true = airframe.eps_u
     e = e_true if config.eps_u_model is None else np.asarray(config.eps_u_model, dtype=float)
     if e.ndim != 1:
@@ -161,7 +163,7 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
     nf = 2 * m if pipe.form is FilterForm.COMPLEMENTARY else m + n
     if filtered:
         sizes |= {"s1": nf, "s2": nf}
-    if kind is ControllerKind.LL_INDI:
+    if law.lead_lag:
         sizes |= {"lx": n, "ly": n}
     offsets, nx = {}, 0
     for name, size in sizes.items():
@@ -224,7 +226,7 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
     if F_inv.ndim != 2 or Fd_inv.ndim != 2 or e_inv.ndim != 1:
         raise ConfigError("the discrete analysis takes one belief, not a batch")
     Fd_fs = Fd_inv * fs
-    if kind is ControllerKind.ANDI:
+    if law.inverts_actuators:
         phi_inv = 1.0 - np.exp(-e_inv * Tc)
         eps_a = phi_inv * fs if config.andi_gain is ActuatorGain.ZOH else e_inv
         P = np.linalg.pinv((F_inv + Fd_fs) * eps_a)  # (5)
@@ -235,7 +237,7 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
         rhs = (r - y_used) + Fd_fs @ dp
     du = P @ rhs
     uc = u_used + du
-    if kind is ControllerKind.LL_INDI:
+    if law.lead_lag:
         a_n, a_s = np.exp(-e * Tc), np.exp(-e.min() * Tc)
         lx, ly = var("lx"), var("ly")
         uc_f = (uc - lx.scale(a_n)).scale((1 - a_s) / (1 - a_n)) + ly.scale(a_s)
@@ -255,7 +257,7 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
     AB = np.vstack([nxt[name].M for name in sizes])
     # truth outputs at the sample: y = G u + F_udot u_dot, u_dot = e (c - u)
     y = G @ u + Gd @ (c - u).scale(e_true)
-    return Loop(kind, AB[:, :nx], AB[:, nx:], y.M[:, :nx], dt=Tc)
+    return Loop(law.name, AB[:, :nx], AB[:, nx:], y.M[:, :nx], dt=Tc)
 
 
 def frequency_response(loop: Loop, w_rad_s: np.ndarray) -> np.ndarray:
@@ -432,10 +434,10 @@ def off_diagonal_peaks(
             if i == j:
                 continue
             mag, freq = find_peak(loop, i, j, response=response)
-            pred = closed_form_peak(airframe, i, j) if loop.kind is ControllerKind.INDI else None
+            pred = closed_form_peak(airframe, i, j) if loop.kind == ControllerKind.INDI else None
             peaks.append(
                 Peak(
-                    loop.kind.value,
+                    str(loop.kind),
                     OUTPUTS[j],
                     OUTPUTS[i],
                     mag,
@@ -450,7 +452,7 @@ def off_diagonal_peaks(
 def coupling_report(
     airframe: Airframe,
     discrete: bool = False,
-    laws: dict[ControllerKind, LawConfig] | None = None,
+    laws: dict[LawName, LawConfig] | None = None,
 ) -> CouplingReport:
     """Analyse the three laws on ``airframe``, continuous or as implemented."""
     peaks: list[Peak] = []
@@ -472,7 +474,7 @@ def coupling_report(
             lo_e, hi_e = float(acting.min()), float(acting.max())
             bw = find_bandwidth(loop, i, response=response)
             between = None
-            if kind is ControllerKind.INDI:
+            if kind == ControllerKind.INDI:
                 mag = np.abs(T[i, i])
                 slow = np.abs(lo_e / (1j * grid + lo_e))
                 fast = np.abs(hi_e / (1j * grid + hi_e))

@@ -15,6 +15,7 @@ from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.analysis.coupling import Loop, Peak, frequency_grid, frequency_response
 from vsqp_link.analysis.repetitions import StepStatistics
 from vsqp_link.analysis.steps import STEPPED_AXES, STEPPED_UNITS
+from vsqp_link.control.laws import ControllerKind
 
 if TYPE_CHECKING:
     from vsqp_link.timeline import Timeline
@@ -66,7 +67,7 @@ def diagonal_vs_first_orders(
     T = np.abs(frequency_response(loop, w)[output, output])
     fig = Figure(figsize=(7, 4.5), layout="constrained")
     ax = fig.subplots()
-    ax.semilogx(w, 20 * np.log10(T), label=f"{loop.kind.value}: {OUTPUTS[output]} / demand")
+    ax.semilogx(w, 20 * np.log10(T), label=f"{loop.kind}: {OUTPUTS[output]} / demand")
     ax.semilogx(
         w, 20 * np.log10(np.abs(slow / (1j * w + slow))), "--", label=f"first order, {slow:g} rad/s"
     )
@@ -157,7 +158,12 @@ def envelope(
 
 
 _UNITS = dict(zip(STEPPED_AXES, STEPPED_UNITS, strict=True))
-_COLOURS = {"andi": "m", "indi": "b", "ll-indi": "g", "px4": "tab:orange"}
+_COLOURS = {
+    ControllerKind.ANDI: "m",
+    ControllerKind.INDI: "b",
+    ControllerKind.LL_INDI: "g",
+    "px4": "tab:orange",
+}
 
 
 def repetitions(stats: Sequence[StepStatistics], title: str) -> Figure:

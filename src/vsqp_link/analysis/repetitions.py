@@ -41,6 +41,7 @@ from vsqp_link.analysis.steps import (
     StepResult,
     is_unsettled,
 )
+from vsqp_link.control.laws import ControllerKind
 from vsqp_link.errors import ConfigError
 from vsqp_link.serialize import fields_json
 
@@ -461,7 +462,9 @@ def peak_az_ratio_reasons(
     itself), where INDI did not fly the step, nor where INDI's peak is within
     :func:`az_peak_resolution`. ``reference``: INDI's peak, where it flew the step."""
     indi = {
-        (axis, step): p for (c, axis, step), p in peaks.items() if c == "indi" and axis != "a_z"
+        (axis, step): p
+        for (c, axis, step), p in peaks.items()
+        if c == ControllerKind.INDI and axis != "a_z"
     }
     out: dict[tuple[str, str, Any], tuple[float | None, str | None, float | None]] = {}
     for (c, axis, step), p in peaks.items():
@@ -590,7 +593,7 @@ def indi_peaks(stats: list[StepStatistics]) -> dict[tuple[str, float], float]:
     return {
         _step_key(s.axis, s.amplitude): s.peak_az_mean
         for s in stats
-        if s.controller == "indi" and s.axis != "a_z"
+        if s.controller == ControllerKind.INDI and s.axis != "a_z"
     }
 
 
@@ -617,7 +620,12 @@ def _against_indi(
 ) -> tuple[float | None, str | None, float | None]:
     """:func:`against_indi` with the reason and the reference (``(ratio, reason,
     reference)`` of :func:`peak_az_ratio_reasons`)."""
-    if explained[0] is not None or indi is None or controller == "indi" or axis == "a_z":
+    if (
+        explained[0] is not None
+        or indi is None
+        or controller == ControllerKind.INDI
+        or axis == "a_z"
+    ):
         return explained
     ref = indi.get(_step_key(axis, amplitude))
     if ref is None:

@@ -51,7 +51,7 @@ import numpy as np
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.bench import live as views
 from vsqp_link.bench.spread import spread, spreads
-from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.control import LAWS, ControllerConfig, ControllerKind, LawConfig, LawName
 from vsqp_link.hil.mavlink_fc import HilSettings
 from vsqp_link.hil.priority import default_spin_s
 from vsqp_link.hil.protocol import LinkRates
@@ -83,7 +83,7 @@ def lockstep(spin_s: float | None = None) -> dict[str, float]:
     """The lockstep run; ``spin_s``: how long both ends poll before they sleep (None:
     their default, as a user runs them)."""
     af = default_airframe()
-    configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
+    configs = {k: ControllerConfig(LawConfig(kind=k)) for k in LAWS}
     port = _free_port()
     spin = () if spin_s is None else ("--spin-us", f"{spin_s * 1e6:g}")
     settings = HilSettings() if spin_s is None else HilSettings(spin_s=spin_s)
@@ -214,7 +214,7 @@ def realtime(
     reads everything (:mod:`vsqp_link.bench.live`)."""
     af = default_airframe().with_control_rate(rate_hz)
     seq = Timeline("realtime-bench", duration_s, (Step("r_dot", 1.0, 0.2 * duration_s, 1.0),))
-    kind = ControllerKind.ANDI
+    kind: LawName = ControllerKind.ANDI
     configs = {kind: ControllerConfig(LawConfig(kind=kind))}
     port = _free_port()
     settings = HilSettings(lockstep=False, rates=LinkRates(sensor_hz=rate_hz))

@@ -66,7 +66,7 @@ import numpy as np
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.bench import hil, live
 from vsqp_link.bench.spread import spread, spreads
-from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.control import LAWS, ControllerConfig, ControllerKind, LawConfig, LawName
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.runs import LoopbackSession, run_loopback
@@ -106,7 +106,9 @@ def recording_floor(ticks: int = 5000, seed: int = 0) -> dict[str, float]:
         for k in range(ticks):
             t_us = 2000 * k
             sec, usec = divmod(t_us, 1_000_000)
-            rec._add(TICK, t_us, rec._tick(sec, usec * 1000, floats, False, True, "andi"))
+            rec._add(
+                TICK, t_us, rec._tick(sec, usec * 1000, floats, False, True, ControllerKind.ANDI)
+            )
             if k % rec.pose_every == 0:
                 rec._add(POSE, t_us, pose_text(t_us, pose[:3], pose[3:]).encode())
         floor = (time.perf_counter() - t0) / ticks * 1e6
@@ -121,7 +123,7 @@ def speed(with_recorder: bool, live: Any = None, parts: bool = False) -> dict[st
     part of a tick timed too (its clock reads cost the loop: a pass of its own)."""
     airframe = default_airframe()
     seq = builtin_timeline("yaw-step")
-    configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
+    configs = {k: ControllerConfig(LawConfig(kind=k)) for k in LAWS}
     with tempfile.TemporaryDirectory() as tmp:
         if with_recorder:
             session = LoopbackSession(
@@ -292,7 +294,9 @@ def batch_throughput(n: int = 1000, repeats: int = 5, single_flights: int = 10) 
     batch's arrays."""
     airframe = default_airframe()
     seq = Timeline("yaw", 0.4, (Step("r_dot", 1.0, 0.1, 0.3),))
-    cfg = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
+    cfg: dict[LawName, ControllerConfig] = {
+        ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))
+    }
     rates: dict[int, list[float]] = {1: [], n: []}
     # warm up: the first run pays for imports and the filter design
     Bridge(airframe).fly(LoopbackFlightController(airframe, cfg), ControllerKind.ANDI, seq)

@@ -41,14 +41,16 @@ from vsqp_link.analysis.repetitions import group_steps
 from vsqp_link.analysis.steps import STEPPED_AXES, STEPPED_UNITS, HoldResult, StepResult
 from vsqp_link.cli._paths import figure_kind, output_file, write_output
 from vsqp_link.control import (
+    LAWS,
     ActuatorGain,
     Allocation,
     ControllerConfig,
-    ControllerKind,
     FilterForm,
     LawConfig,
+    LawName,
     OuterLoopConfig,
     PipelineConfig,
+    law_of,
 )
 from vsqp_link.errors import AirframeError, ConfigError, VsqpLinkError, read_text_file
 from vsqp_link.hil.bridge import StopRequest
@@ -224,20 +226,15 @@ def _airframe(path: Path | None) -> tuple[Airframe, str]:
     return parse_airframe(text, source=str(path)), text
 
 
-def _kinds(names: list[str] | None) -> list[ControllerKind]:
+def _kinds(names: list[str] | None) -> list[LawName]:
+    """``--controller``: the laws named (repeated, or comma-separated); every law of the
+    registry where none is."""
     if not names:
-        return [ControllerKind.ANDI, ControllerKind.INDI, ControllerKind.LL_INDI]
-    kinds = []
-    for item in names:
-        for name in item.split(","):
-            try:
-                kinds.append(ControllerKind(name.strip().lower()))
-            except ValueError:
-                choices = ", ".join(k.value for k in ControllerKind)
-                raise ConfigError(
-                    f"--controller: unknown control law {name!r} (expected one of {choices})"
-                ) from None
-    return kinds
+        return list(LAWS)
+    try:
+        return [law_of(name).name for item in names for name in item.split(",")]
+    except ConfigError as exc:
+        raise ConfigError(f"--controller: {exc}") from None
 
 
 def _cutoff(value: str, unit: str = "Hz") -> float | None:
@@ -471,7 +468,7 @@ _FcRtPriorityOption = Annotated[
 
 
 def _law_config(
-    kind: ControllerKind,
+    kind: LawName,
     filter_form: FilterForm,
     cutoff: str,
     allocation: Allocation,
@@ -586,7 +583,7 @@ _TIMELINE_ROWS = 200
 """Rows of a timeline ``--dry-run`` prints; a longer one is summed up after them."""
 
 
-def _print_timeline(plan: Plan, kinds: list[ControllerKind] | None = None) -> None:
+def _print_timeline(plan: Plan, kinds: list[LawName] | None = None) -> None:
     table = Table(title=f"{plan.name}: {plan.description}" if plan.description else plan.name)
     for col in ("segment", "axis", "start (s)", "duration (s)", "amplitude", "controller", "rep"):
         table.add_column(col, justify="right" if "(s)" in col or col == "rep" else "left")

@@ -41,6 +41,7 @@ from vsqp_link.cli._common import (
 from vsqp_link.cli._paths import MCAP_LOG, output_file, output_folder
 from vsqp_link.control import (
     ActuatorGain,
+    ControllerKind,
 )
 from vsqp_link.errors import ConfigError
 from vsqp_link.plant import ActuatorModel, ImuConfig
@@ -279,11 +280,13 @@ def _coupling_figures(report: CouplingReport, af: Airframe, plot: Path) -> None:
 
     for name, loop in report.loops.items():
         save(plots.bode_matrix(loop, f"{name}: closed loop, {af.name}"), f"bode-{name}.png")
-    strongest = report.strongest("indi")
-    loop = report.loops["indi"]
+    strongest = report.strongest(ControllerKind.INDI)
+    loop = report.loops[ControllerKind.INDI]
     j = OUTPUTS.index(strongest.input)
     band = next(
-        b for b in report.bandwidths if b.controller == "indi" and b.output == strongest.input
+        b
+        for b in report.bandwidths
+        if b.controller == ControllerKind.INDI and b.output == strongest.input
     )
     title = f"INDI {strongest.input}: between first orders (paper Fig. 4)"
     fastest = band.fastest_actuator_rad_s

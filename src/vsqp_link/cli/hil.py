@@ -64,6 +64,7 @@ from vsqp_link.control import (
     ControllerConfig,
     ControllerKind,
     FilterForm,
+    LawName,
 )
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil.bridge import RunOutcome, WholeTickSink
@@ -341,12 +342,12 @@ def _indi_peaks_of(compare: Path) -> dict[tuple[str, float], float]:
     from vsqp_link.logs.analyze import analyze_log
 
     input_file(compare, "log file")
-    return indi_peaks(analyze_log(compare, None, controller="indi"))
+    return indi_peaks(analyze_log(compare, None, controller=ControllerKind.INDI))
 
 
 def _session(
     plan: Plan,
-    laws: dict[ControllerKind, ControllerConfig],
+    laws: dict[LawName, ControllerConfig],
     af: Airframe,
     af_text: str,
     out_path: Path | None,

@@ -44,6 +44,7 @@ from vsqp_link.control import (
     ActuatorGain,
     Allocation,
     Controller,
+    ControllerKind,
     FilterForm,
 )
 from vsqp_link.hil.gcs import GroundStation
@@ -58,7 +59,7 @@ def fc_command(
     ],
     controller: Annotated[
         str, typer.Option("--controller", "-c", help="Law until the bridge selects one.")
-    ] = "andi",
+    ] = ControllerKind.ANDI.value,
     airframe: Annotated[
         Path | None, typer.Option("--airframe", "-a", help="Airframe TOML (default: VSQP).")
     ] = None,
@@ -114,7 +115,7 @@ def fc_command(
             live_server.close()
         raise
     err.print(
-        f"vsqp-link fc: serving {kind.value} for {af.name} at {af.control_rate_hz:g} Hz on "
+        f"vsqp-link fc: serving {kind} for {af.name} at {af.control_rate_hz:g} Hz on "
         f"{port}{' (signed)' if key else ''}; Ctrl-C stops"
     )
     try:

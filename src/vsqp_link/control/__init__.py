@@ -16,11 +16,16 @@ import numpy as np
 from vsqp_link.airframe import Airframe
 from vsqp_link.control.allocation import WlsWeights
 from vsqp_link.control.laws import (
+    LAWS,
     ActuatorGain,
     Allocation,
     ControllerKind,
     InnerLoop,
+    Law,
     LawConfig,
+    LawName,
+    law_of,
+    register_law,
 )
 from vsqp_link.control.outer import OuterLoopConfig, OuterLoops
 from vsqp_link.control.pipeline import FilterForm, PipelineConfig
@@ -33,16 +38,21 @@ else:
     _compiled = compiled("vsqp_link.control._kernel")
 
 __all__ = [
+    "LAWS",
     "ActuatorGain",
     "Allocation",
     "Controller",
     "ControllerConfig",
     "ControllerKind",
     "FilterForm",
+    "Law",
     "LawConfig",
+    "LawName",
     "OuterLoopConfig",
     "PipelineConfig",
     "WlsWeights",
+    "law_of",
+    "register_law",
 ]
 
 
@@ -54,7 +64,7 @@ class ControllerConfig:
     outer: OuterLoopConfig = field(default_factory=OuterLoopConfig)
 
     @property
-    def kind(self) -> ControllerKind:
+    def kind(self) -> LawName:
         return self.law.kind
 
 

@@ -30,20 +30,101 @@ else:
     _compiled = compiled("vsqp_link.control._kernel")
 
 __all__ = [
+    "LAWS",
     "ActuatorGain",
     "Allocation",
     "ControllerKind",
     "InnerLoop",
+    "Law",
     "LawConfig",
+    "LawName",
+    "law_of",
+    "register_law",
 ]
+
+LawName = str
+"""A law's name, as the command line, the logs and the registry (:data:`LAWS`) spell it."""
 
 
 class ControllerKind(StrEnum):
-    """The control law."""
+    """The names of the paper's three laws, for code that means one of them (the
+    laws themselves, and any other, are the entries of :data:`LAWS`)."""
 
     ANDI = "andi"
     INDI = "indi"
     LL_INDI = "ll-indi"
+
+
+@dataclass(frozen=True)
+class Law:
+    """A control law, as every command, the MAVLink protocol and `vsqp-link fc` know it.
+
+    Attributes
+    ----------
+    name : str
+        The command line's, the sequence files' and the logs' name (``andi``).
+    label : str
+        The name a ground station shows for its mode (``ANDI``).
+    kernel : str
+        The right-hand side the control kernel computes: a member of its ``Law`` enum
+        (``control/_kernel.pyx``): ``ANDI`` (5) with (7)-(8), or ``INDI`` (10).
+    lead_lag : bool
+        LL-INDI's lead-lag (28) on the commands, after the allocation.
+    mode : int
+        Its MAVLink custom mode (``HEARTBEAT``, ``MAV_CMD_DO_SET_MODE``), and its
+        value of `vsqp-link fc`'s ``VSQP_LAW`` parameter.
+    doc : str
+        One line on what it is, for ``--help`` and the docs.
+    """
+
+    name: str
+    label: str
+    kernel: str
+    lead_lag: bool
+    mode: int
+    doc: str
+
+    @property
+    def inverts_actuators(self) -> bool:
+        """Whether it inverts the actuators' dynamics (ANDI's (5)), not only the
+        outputs' effectiveness (INDI's (10))."""
+        return self.kernel == "ANDI"
+
+
+LAWS: dict[LawName, Law] = {}
+"""Every law, by name, in the order the commands fly them when none is named."""
+
+
+def register_law(law: Law) -> Law:
+    """Add ``law`` to :data:`LAWS`: every command, the protocol and `vsqp-link fc` then
+    know it. A name or a mode already taken, or a kernel law the kernel does not have,
+    is a :class:`ConfigError`."""
+    taken = next((k for k in LAWS.values() if law.mode == k.mode), None)
+    if law.name in LAWS or taken is not None:
+        raise ConfigError(f"law {law.name} (mode {law.mode}): its name or mode is taken")
+    if law.kernel not in _KERNEL_LAWS or not 0 < law.mode < 2**31:
+        raise ConfigError(
+            f"law {law.name}: kernel {law.kernel!r} and mode {law.mode}: expected one of "
+            f"{', '.join(_KERNEL_LAWS)} and a mode from 1"
+        )
+    LAWS[law.name] = law
+    return law
+
+
+def law_of(name: LawName) -> Law:
+    """The law named ``name``; a :class:`ConfigError` naming the laws there are."""
+    law = LAWS.get(str(name).strip().lower())
+    if law is None:
+        raise ConfigError(f"unknown control law {name!r}: expected one of {', '.join(LAWS)}")
+    return law
+
+
+_KERNEL_LAWS = ("ANDI", "INDI")  # (control/_kernel.pyx's Law; tests/test_kernels.py holds it)
+
+_K = ControllerKind
+register_law(Law(_K.ANDI, "ANDI", "ANDI", False, 1, "actuator NDI: decoupled (5)-(9)"))
+register_law(Law(_K.INDI, "INDI", "INDI", False, 2, "incremental NDI, the paper's (10)"))
+register_law(Law(_K.LL_INDI, "LL-INDI", "INDI", True, 3, "INDI with a lead-lag (28)"))
 
 
 class Allocation(StrEnum):
@@ -73,7 +154,8 @@ class LawConfig:
 
     Attributes
     ----------
-    kind : ControllerKind
+    kind : str
+        The law's name (an entry of :data:`LAWS`).
     pipeline : PipelineConfig
         Filtering of measurements and actuator state.
     allocation : Allocation
@@ -91,7 +173,7 @@ class LawConfig:
         Effectiveness used only in the law's inversion and its ``F_udot`` term.
     """
 
-    kind: ControllerKind = ControllerKind.ANDI
+    kind: LawName = ControllerKind.ANDI
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     allocation: Allocation = Allocation.PINV
     wls: WlsWeights = field(default_factory=WlsWeights)
@@ -135,7 +217,8 @@ class InnerLoop:
     ) -> None:
         self.airframe = airframe
         self.config = config
-        self.kind = ControllerKind(config.kind)
+        self.law = law = law_of(config.kind)
+        self.kind = law.name
         fs = airframe.control_rate_hz
         self.fs = fs
         n = airframe.n_actuators
@@ -150,7 +233,7 @@ class InnerLoop:
         F_udot = _belief(config.inversion_F_udot, airframe.F_udot, "inversion_F_udot")
         self.F_udot_fs = F_udot * fs
         B_indi = F_u + F_udot * fs  # (10)
-        if self.kind is ControllerKind.ANDI:
+        if law.inverts_actuators:
             eps_inv = _belief(config.inversion_eps_u, eps, "inversion_eps_u", (n,))
             phi_inv = 1.0 - np.exp(-eps_inv / fs)
             self.eps_a = phi_inv * fs if config.andi_gain is ActuatorGain.ZOH else eps_inv
@@ -165,7 +248,7 @@ class InnerLoop:
             )
         else:
             self.allocator = PseudoInverse(B)
-        self.lead_lag = LeadLag(eps, fs, u0) if self.kind is ControllerKind.LL_INDI else None
+        self.lead_lag = LeadLag(eps, fs, u0) if law.lead_lag else None
         self.u_min = airframe.u_min
         self.u_max = airframe.u_max
         self.batch = batch
@@ -185,21 +268,21 @@ class InnerLoop:
         m = self.airframe.F_u.shape[0]
         # one row of constants for the whole batch unless some belief differs per vehicle
         per_vehicle = self.model.eps_u.ndim > 1 or self.F_udot_fs.ndim > 2
-        per_vehicle |= self.kind is ControllerKind.ANDI and self.eps_a.ndim > 1
+        andi = self.law.inverts_actuators
+        per_vehicle |= andi and self.eps_a.ndim > 1
         per_vehicle |= np.ndim(getattr(self.allocator, "P", getattr(self.allocator, "A", 0))) > 2
         count = batch if per_vehicle else 1
 
         def rows(x: np.ndarray | float, *shape: int, count: int = count) -> np.ndarray:
             return argument(x, count, *shape)
 
-        andi = self.kind is ControllerKind.ANDI
         alloc = self.allocator
         wls = alloc if isinstance(alloc, WeightedLeastSquares) else None
         pinv = alloc if isinstance(alloc, PseudoInverse) else None
         ll = self.lead_lag
         law, allocator = _compiled.Law, _compiled.Allocator  # (the kernel's own enums)
         return {
-            "kind": law.ANDI if andi else law.INDI,
+            "kind": law[self.law.kernel],
             "eps": rows(self.model.eps_u, n),
             "phi": rows(self.model.phi, n),
             "mean_fraction": rows(self.model.mean_fraction, n),

@@ -54,7 +54,7 @@ from vsqp_link.analysis.steps import (
     StepObserver,
     StepResult,
 )
-from vsqp_link.control import Controller, ControllerKind
+from vsqp_link.control import Controller, LawName
 from vsqp_link.errors import ConfigError, PeerGone
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.wire import SingleWire
@@ -111,7 +111,7 @@ class FlightController(Protocol):
     """Its commands come decoded from MAVLink's float32 controls: the wire rounds them
     no second time."""
 
-    def select(self, kind: ControllerKind | str) -> None:
+    def select(self, kind: LawName) -> None:
         """Switch to the control law ``kind``, starting from hover (a flight controller
         that flies its own laws, such as PX4, is named instead)."""
 
@@ -765,7 +765,7 @@ class Bridge:
     def fly(
         self,
         fc: FlightController,
-        kind: ControllerKind | str,
+        kind: LawName,
         timeline: Timeline,
         start_us: int = 0,
         run_index: int = 0,
@@ -799,14 +799,14 @@ class Bridge:
     def _begin(
         self,
         fc: FlightController,
-        kind: ControllerKind | str,
+        kind: LawName,
         timeline: Timeline,
         start_us: int,
         run_index: int,
     ) -> _Flight:
         """A run ready for its first tick: its schedule, frames and observers, the law
         selected, its ``run_start`` marked, the clock started."""
-        label = kind.value if isinstance(kind, ControllerKind) else str(kind)
+        label = str(kind)
         f = _Flight(self, fc, label, timeline, start_us)
         f.frames_for(self, run_index)
         fc.select(kind)

@@ -22,7 +22,7 @@ import json
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -30,22 +30,23 @@ import numpy as np
 
 from vsqp_link.airframe import Airframe
 from vsqp_link.control import (
+    LAWS,
     Allocation,
     Controller,
     ControllerConfig,
-    ControllerKind,
     FilterForm,
+    LawName,
     PipelineConfig,
 )
 from vsqp_link.errors import VsqpLinkError
 from vsqp_link.hil.link import ConnectionClosed, Link
 from vsqp_link.hil.protocol import (
     ARMED,
-    LAW_MODES,
-    LAW_NAMES,
     GpsFix,
     decode_reference,
     frame_problem,
+    law_mode,
+    law_modes,
     mavlink,
     mode_law,
     reference_ack,
@@ -62,16 +63,30 @@ if TYPE_CHECKING:
 __all__ = ["FcParameters", "FlightControllerServer", "PARAMETERS"]
 
 
+class _LawModes(Collection[float]):
+    """The laws' custom modes, as the registry holds them when asked (a law registered
+    after this module was imported is one of them)."""
+
+    def __contains__(self, value: object) -> bool:
+        return any(law.mode == value for law in LAWS.values())
+
+    def __iter__(self) -> Iterator[float]:
+        return iter([float(law.mode) for law in LAWS.values()])
+
+    def __len__(self) -> int:
+        return len(LAWS)
+
+
 @dataclass(frozen=True)
 class ParameterSpec:
     name: str
     description: str
-    choices: tuple[float, ...] | None = None
+    choices: Collection[float] | None = None
     minimum: float | None = None
 
 
 PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec("VSQP_LAW", "control law: 1 ANDI, 2 INDI, 3 LL-INDI", (1, 2, 3)),
+    ParameterSpec("VSQP_LAW", "control law: its custom mode (control.LAWS)", _LawModes()),
     ParameterSpec("VSQP_FILT", "measurement pipeline: 0 synchronous, 1 complementary", (0, 1)),
     ParameterSpec("VSQP_CUTOFF", "Butterworth cut-off [Hz]; 0: none", minimum=0.0),
     ParameterSpec("VSQP_ALLOC", "allocation: 0 pseudo-inverse, 1 WLS", (0, 1)),
@@ -101,7 +116,7 @@ class FcParameters:
         self.base = config
         self._check = check
         self.values: dict[str, float] = {
-            "VSQP_LAW": float(LAW_MODES[law.kind]),
+            "VSQP_LAW": float(law_mode(law.kind)),
             "VSQP_FILT": float(_FORMS.index(law.pipeline.form)),
             "VSQP_CUTOFF": float(law.pipeline.cutoff_hz or 0.0),
             "VSQP_ALLOC": float(_ALLOCS.index(law.allocation)),
@@ -152,7 +167,7 @@ class FcParameters:
         return name
 
     @property
-    def kind(self) -> ControllerKind:
+    def kind(self) -> LawName:
         kind = mode_law(int(self.values["VSQP_LAW"]))
         assert kind is not None
         return kind
@@ -255,7 +270,7 @@ class FlightControllerServer:
         self.telemetry = Telemetry(
             link.mav,
             self._outbox.append,
-            [Mode(LAW_NAMES[kind], mode) for kind, mode in LAW_MODES.items()],
+            [Mode(label, mode) for label, mode in law_modes()],
             source=self._view,
         )
         """What a ground station is sent, from what this flight controller knows: the
@@ -285,7 +300,7 @@ class FlightControllerServer:
             self._unknown_motors,
             self._packer.no_internals if internals is None else internals.packed,
         )
-        law = self.params.kind.value if self.armed else ""
+        law = str(self.params.kind) if self.armed else ""
         data = self._packer.pack(packet.time_us, arrays, False, self.armed, law)
         self.live.publish(TICK, packet.time_us * 1000, data)
         if self._live_ticks % 10 == 0:  # the pose at 50 Hz, as the bridge's log has it
@@ -305,7 +320,7 @@ class FlightControllerServer:
                 mavlink.MAV_TYPE_QUADROTOR,
                 mavlink.MAV_AUTOPILOT_GENERIC,
                 base,
-                LAW_MODES[self.params.kind],
+                law_mode(self.params.kind),
                 mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY,
             )
         )
@@ -423,13 +438,13 @@ class FlightControllerServer:
                 self._ack(msg, mavlink.MAV_RESULT_DENIED)
                 return
             # (any law builds from settings that were taken: no controller is tried)
-            self.params.set("VSQP_LAW", float(LAW_MODES[kind]), check=False)
+            self.params.set("VSQP_LAW", float(law_mode(kind)), check=False)
             self.controller = None
             self.reference, self._reference_us = self.hover, -1
             self._last_time_us = None
             self._attitude_ms = self._position_ms = None  # a new run's clock starts again
             self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
-            self._event(f"law {kind.value} selected")
+            self._event(f"law {kind} selected")
         elif msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = msg.param1 > 0.5
             self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
@@ -478,7 +493,7 @@ class FlightControllerServer:
         if self.live is not None:
             self._publish_tick(packet, u, internals)
         self._view_us, self._gyro, self._u = t_us, packet.gyro[0], u
-        self.telemetry.tick(t_us, LAW_MODES[self.params.kind])
+        self.telemetry.tick(t_us, law_mode(self.params.kind))
         controls = self.airframe.control_row(u[0].tolist())
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
         reply = self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0)
@@ -498,7 +513,7 @@ class FlightControllerServer:
             self._position[0],
             self._velocity[0],
             self.armed,
-            LAW_MODES[self.params.kind],
+            law_mode(self.params.kind),
             self._gps,
             landed=not self.armed,
             thrust=throttle(self.airframe, self._u),

@@ -7,7 +7,13 @@ from collections.abc import Callable, Mapping
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.control import Controller, ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.control import (
+    Controller,
+    ControllerConfig,
+    LawConfig,
+    LawName,
+    law_of,
+)
 from vsqp_link.errors import ConfigError
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 
@@ -32,7 +38,7 @@ class LoopbackFlightController(InProcess):
     Parameters
     ----------
     airframe : Airframe
-    configs : mapping of ControllerKind to ControllerConfig, optional
+    configs : mapping of law names to ControllerConfig, optional
         Settings per law; a law not listed gets the defaults.
 
     The controller is built on the first packet after :meth:`select`, for as many
@@ -42,20 +48,20 @@ class LoopbackFlightController(InProcess):
     def __init__(
         self,
         airframe: Airframe,
-        configs: Mapping[ControllerKind, ControllerConfig] | None = None,
+        configs: Mapping[LawName, ControllerConfig] | None = None,
     ) -> None:
         self.airframe = airframe
         self.configs = dict(configs or {})
-        self.kind: ControllerKind | None = None
+        self.kind: LawName | None = None
         self.controller: Controller | None = None
         self.armed = True
 
-    def config_for(self, kind: ControllerKind) -> ControllerConfig:
-        kind = ControllerKind(kind)
+    def config_for(self, kind: LawName) -> ControllerConfig:
+        kind = law_of(kind).name
         return self.configs.get(kind, ControllerConfig(law=LawConfig(kind=kind)))
 
-    def select(self, kind: ControllerKind | str) -> None:
-        self.kind = ControllerKind(kind)
+    def select(self, kind: LawName) -> None:
+        self.kind = law_of(kind).name
         self.controller = None
         self.armed = True
 

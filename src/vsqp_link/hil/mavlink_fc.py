@@ -34,7 +34,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.control import ControllerKind
+from vsqp_link.control import LawName, law_of
 from vsqp_link.errors import ConfigError, LinkError, PeerGone
 from vsqp_link.hil.link import Link
 from vsqp_link.hil.priority import default_spin_s
@@ -42,11 +42,11 @@ from vsqp_link.hil.protocol import (
     ARMED,
     FC_COMPONENT,
     FC_SYSTEM,
-    LAW_MODES,
     LinkRates,
     SensorMessages,
     decode_reference_ack,
     frame_problem,
+    law_mode,
     mavlink,
     text,
 )
@@ -228,7 +228,7 @@ class MavlinkFlightController:
         self.tick_us = round(1e6 * self.period_s)
         self._answers: dict[int, Any] = {}
         self._flown_us: int | None = None
-        self.kind: ControllerKind | None = None
+        self.kind: LawName | None = None
         self.want_armed = True
         self._reference: Reference | None = None
         self._reference_us = 0
@@ -445,9 +445,9 @@ class MavlinkFlightController:
         )
 
     # -- the FlightController protocol --------------------------------------------------
-    def select(self, kind: ControllerKind | str) -> None:
+    def select(self, kind: LawName) -> None:
         """Select the law (``MAV_CMD_DO_SET_MODE``) and arm; both acknowledged."""
-        kind = ControllerKind(kind)
+        kind = law_of(kind).name
         self.kind = kind
         self.want_armed = True
         self._acks.clear()
@@ -472,12 +472,12 @@ class MavlinkFlightController:
 
     def _send_mode_and_arm(self, wait: bool) -> None:
         assert self.kind is not None
-        mode = LAW_MODES[self.kind]
+        mode = law_mode(self.kind)
         steps = (
             (
                 mavlink.MAV_CMD_DO_SET_MODE,
                 (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)),
-                f"control law {self.kind.value}",
+                f"control law {self.kind}",
             ),
             (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arming"),
         )

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.control import ControllerKind
+from vsqp_link.control import LawName
 from vsqp_link.hil.loopback import InProcess
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 from vsqp_link.timeline import Timeline
@@ -57,7 +57,7 @@ class MotorBench(InProcess):
     def __init__(self, test: MotorStepTest) -> None:
         self.test = test
 
-    def select(self, kind: ControllerKind | str) -> None:
+    def select(self, kind: LawName) -> None:
         pass  # no control law on a bench
 
     def set_armed(self, armed: bool) -> None:

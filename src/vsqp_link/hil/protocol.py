@@ -40,7 +40,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import development as mavlink  # noqa: E402
 
-from vsqp_link.control import ControllerKind  # noqa: E402
+from vsqp_link.control import LAWS, LawName, law_of  # noqa: E402
 from vsqp_link.plant.sensors import geodetic  # noqa: E402
 from vsqp_link.signals import NavigationSample, Reference  # noqa: E402
 
@@ -57,8 +57,6 @@ __all__ = [
     "GPS_EPH_M",
     "GPS_EPV_M",
     "GpsFix",
-    "LAW_MODES",
-    "LAW_NAMES",
     "REFERENCE_ACK_NAME",
     "REFERENCE_NAME",
     "LinkBudget",
@@ -66,6 +64,8 @@ __all__ = [
     "SensorMessages",
     "decode_reference",
     "frame_problem",
+    "law_mode",
+    "law_modes",
     "decode_reference_ack",
     "reference_ack",
     "link_budget",
@@ -84,19 +84,18 @@ REFERENCE_NAME = "VSQP_REF"
 REFERENCE_ACK_NAME = "VSQP_RACK"
 """``NAMED_VALUE_INT.name`` of the flight controller's acknowledgement of a reference."""
 
-LAW_MODES: dict[ControllerKind, int] = {
-    ControllerKind.ANDI: 1,
-    ControllerKind.INDI: 2,
-    ControllerKind.LL_INDI: 3,
-}
-"""Custom mode of each control law (``MAV_CMD_DO_SET_MODE`` param 2, ``HEARTBEAT``)."""
 
-LAW_NAMES: dict[ControllerKind, str] = {
-    ControllerKind.ANDI: "ANDI",
-    ControllerKind.INDI: "INDI",
-    ControllerKind.LL_INDI: "LL-INDI",
-}
-"""Each law's mode name, as ``AVAILABLE_MODES`` gives it to a ground station."""
+def law_mode(kind: LawName) -> int:
+    """The custom mode of a law (``MAV_CMD_DO_SET_MODE`` param 2, ``HEARTBEAT``), as the
+    registry (``control.LAWS``) gives it; an unknown law is a one-line ConfigError."""
+    return law_of(kind).mode
+
+
+def law_modes() -> list[tuple[str, int]]:
+    """Each law's mode name (as ``AVAILABLE_MODES`` gives it to a ground station) and
+    its custom mode, in the registry's order."""
+    return [(law.label, law.mode) for law in LAWS.values()]
+
 
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
@@ -130,12 +129,9 @@ def dialect_of(heartbeat: mavlink.MAVLink_heartbeat_message) -> Dialect:
     return Dialect.PX4 if heartbeat.autopilot == mavlink.MAV_AUTOPILOT_PX4 else Dialect.VSQP
 
 
-def mode_law(custom_mode: int) -> ControllerKind | None:
+def mode_law(custom_mode: int) -> LawName | None:
     """The control law of a custom mode, or None."""
-    for kind, mode in LAW_MODES.items():
-        if mode == custom_mode:
-            return kind
-    return None
+    return next((law.name for law in LAWS.values() if law.mode == custom_mode), None)
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.control import ControllerKind
+from vsqp_link.control import LawName
 from vsqp_link.errors import LinkError
 from vsqp_link.hil.link import Link
 from vsqp_link.hil.mavlink_fc import EventSink, HilSettings, MavlinkFlightController
@@ -166,7 +166,7 @@ class Px4FlightController(MavlinkFlightController):
         self._first_send: float | None = None
 
     # -- the FlightController protocol --------------------------------------------------
-    def select(self, kind: ControllerKind | str) -> None:
+    def select(self, kind: LawName) -> None:
         """PX4 flies its own controllers: nothing to select, nothing to arm."""
         self.kind = None
 

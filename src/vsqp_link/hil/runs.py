@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
-from vsqp_link.control import Controller, ControllerConfig, ControllerKind
+from vsqp_link.control import Controller, ControllerConfig, ControllerKind, LawName
 from vsqp_link.errors import ConfigError, LinkError, PeerGone, RecorderError
 from vsqp_link.hil.bridge import (
     Bridge,
@@ -158,7 +158,7 @@ class LoopbackSession:
     airframe_text : str
         The TOML the airframe came from (kept in the log's metadata).
     sequence : Timeline
-    controllers : dict of ControllerKind to ControllerConfig
+    controllers : dict of law names to ControllerConfig
         The laws to fly, in order, with their settings.
     out : Path
     plant : PlantConfig
@@ -177,12 +177,12 @@ class LoopbackSession:
     airframe: Airframe
     airframe_text: str
     sequence: Timeline
-    controllers: dict[ControllerKind, ControllerConfig]
+    controllers: dict[LawName, ControllerConfig]
     out: Path
     plant: PlantConfig = field(default_factory=PlantConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     realtime: bool = False
-    runs: tuple[tuple[ControllerKind | str, Timeline], ...] | None = None
+    runs: tuple[tuple[LawName, Timeline], ...] | None = None
     """What flies, in order: a law and its timeline each (a sequence file's
     repetitions and order); None: each law of ``controllers`` flies ``sequence``."""
     sequence_toml: str = ""
@@ -198,7 +198,7 @@ class LoopbackSession:
     """Keep each value of the log's ticks as float32 holds it, not rounded to the
     resolutions its schema gives (``McapRecorder(rounded=False)``; docs/logs.md)."""
 
-    def flights(self) -> tuple[tuple[ControllerKind | str, Timeline], ...]:
+    def flights(self) -> tuple[tuple[LawName, Timeline], ...]:
         if self.runs is not None:
             return self.runs
         return tuple((k, self.sequence) for k in self.controllers)
@@ -212,7 +212,7 @@ class LoopbackSession:
     def metadata(self) -> dict[str, dict[str, str]]:
         return {
             "airframe": airframe_metadata(self.airframe, self.airframe_text),
-            "controllers": {k.value: json.dumps(jsonable(c)) for k, c in self.controllers.items()},
+            "controllers": {str(k): json.dumps(jsonable(c)) for k, c in self.controllers.items()},
             "run": {
                 "software": "vsqp-link",
                 "version": __version__,

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from typing import Any
 
 from vsqp_link.airframe import Airframe
-from vsqp_link.control import ControllerConfig, ControllerKind
+from vsqp_link.control import ControllerConfig, LawName, law_of
 from vsqp_link.hil.bridge import FlightController
 from vsqp_link.hil.fc_server import PARAMETERS, FcParameters
 from vsqp_link.hil.link import Link
@@ -25,9 +25,9 @@ from vsqp_link.hil.protocol import (
     ARMED,
     FC_COMPONENT,
     FC_SYSTEM,
-    LAW_MODES,
-    LAW_NAMES,
     GpsFix,
+    law_mode,
+    law_modes,
     mavlink,
 )
 from vsqp_link.hil.telemetry import Mode, Telemetry, VehicleView, throttle
@@ -59,11 +59,11 @@ class ServedFlightController:
         self.telemetry = Telemetry(
             self.mav,
             self._send,
-            [Mode(LAW_NAMES[kind], mode) for kind, mode in LAW_MODES.items()],
+            [Mode(label, mode) for label, mode in law_modes()],
             source=self._view,
         )
         self._last: tuple[SensorPacket, ActuatorCommand] | None = None
-        self.kind: ControllerKind | None = None
+        self.kind: LawName | None = None
         self.armed = False
         self._last_beat = -1e9
 
@@ -73,10 +73,10 @@ class ServedFlightController:
         self.link.write(buf)
 
     # -- the FlightController protocol ----------------------------------------------------
-    def select(self, kind: ControllerKind | str) -> None:
+    def select(self, kind: LawName) -> None:
         self.fc.select(kind)
-        self.kind = ControllerKind(kind)
-        self.params.set("VSQP_LAW", float(LAW_MODES[self.kind]))
+        self.kind = law_of(kind).name
+        self.params.set("VSQP_LAW", float(law_mode(self.kind)))
         self.armed = True
 
     def set_armed(self, armed: bool) -> None:
@@ -98,7 +98,7 @@ class ServedFlightController:
 
     # -- the ground station ---------------------------------------------------------------
     def _custom_mode(self) -> int:
-        return LAW_MODES[self.kind] if self.kind is not None else 0
+        return law_mode(self.kind) if self.kind is not None else 0
 
     def _heartbeat(self) -> None:
         now = self._now()

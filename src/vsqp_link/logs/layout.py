@@ -16,16 +16,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from vsqp_link.control import ControllerKind
+from vsqp_link.control import LAWS
 from vsqp_link.logs.schemas import EVENTS, MARKERS, POSE, REFERENCE, TICK
 
 __all__ = ["layout", "message_paths"]
 
-_LAWS = tuple(k.value for k in ControllerKind)
-
 
 def _per_law(field: str, label: str) -> list[dict[str, Any]]:
-    return [_path(f'{TICK}{{law=="{law}"}}.{field}', f"{label} {law}") for law in _LAWS]
+    # every law the registry holds when the layout is made
+    return [_path(f'{TICK}{{law=="{law}"}}.{field}', f"{label} {law}") for law in LAWS]
 
 
 def _path(value: str, label: str) -> dict[str, Any]:
