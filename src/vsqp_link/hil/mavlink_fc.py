@@ -52,6 +52,7 @@ from vsqp_link.hil.protocol import (
 )
 from vsqp_link.hil.relay import GroundStationRelay
 from vsqp_link.hil.telemetry import DEFAULT_RATES_HZ
+from vsqp_link.logs.events import LogLevel
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 
 __all__ = ["Failsafe", "HilCounters", "HilSettings", "MavlinkFlightController"]
@@ -155,7 +156,7 @@ class HilCounters:
 
 
 class EventSink(Protocol):
-    def event(self, time_us: int, message: str, level: int = 2) -> None: ...
+    def event(self, time_us: int, message: str, level: int = LogLevel.INFO) -> None: ...
 
     def frames(self, time_us: int, direction: str, data: bytes, count: int) -> None: ...
 
@@ -169,8 +170,6 @@ class EventSink(Protocol):
         vertical_std_m: float,
     ) -> None: ...
 
-
-_WARNING = 3
 
 _SAY_PER_S = 5
 """STATUSTEXT lines of the flight controller on stderr per second, at most."""
@@ -296,7 +295,7 @@ class MavlinkFlightController:
         self._in.clear()
         self._n_in = 0
 
-    def _event(self, time_us: int, message: str, level: int = _WARNING) -> None:
+    def _event(self, time_us: int, message: str, level: int = LogLevel.WARNING) -> None:
         if self.log is not None:
             self.log.event(time_us, message, level)
 

@@ -605,7 +605,7 @@ class McapRecorder:
         )
 
 
-def event_body(time_us: int, message: str, level: int = 2) -> dict[str, Any]:
+def event_body(time_us: int, message: str, level: int = LogLevel.INFO) -> dict[str, Any]:
     """An event of ``/vsqp/events`` (``foxglove.Log``; ``level`` 2 is info)."""
     sec, usec = divmod(time_us, 1_000_000)
     return {
