@@ -208,3 +208,42 @@ def test_the_logs_channel_table_lists_every_channel_a_log_can_have():
     listed = re.findall(r"^\| `(/[\w/]+)` \| `([^`]+)`", table, flags=re.M)
     assert sorted(t for t, _ in listed) == sorted({**TOPICS, **CDR_TOPICS})
     assert {t: s for t, s in listed} == {**TOPICS, **CDR_TOPICS}
+
+
+def test_the_api_reference_refuses_a_parameters_section_that_leaves_one_out():
+    """``docs/api/conf.py``'s check, on docstrings as napoleon writes them for Sphinx: a
+    Parameters section names every parameter of the signature (``.ci/run`` builds the
+    reference with warnings as errors)."""
+    pytest.importorskip("sphinx")
+    import importlib.util
+    import inspect
+
+    from sphinx.ext.napoleon import Config
+    from sphinx.ext.napoleon.docstring import NumpyDocstring
+
+    conf = Path(__file__).resolve().parents[1] / "docs" / "api" / "conf.py"
+    spec = importlib.util.spec_from_file_location("vsqp_api_conf", conf)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+
+    def fly(airframe, law, seconds=1.0, *rest, **options):
+        """Fly.
+
+        Parameters
+        ----------
+        airframe, law : str
+            What flies.
+        """
+
+    lines = NumpyDocstring(inspect.cleandoc(fly.__doc__), Config(napoleon_use_param=True)).lines()
+    assert module._documented(lines) == {"airframe", "law"}
+    assert module._parameters(fly) == ["airframe", "law", "seconds"]
+    warned: list[str] = []
+    module._log = type("Log", (), {"warning": staticmethod(warned.append)})()
+    module._check_parameters(None, "function", "x.fly", fly, None, lines)
+    assert warned == ["x.fly: parameters not in its docstring: seconds"]
+    warned.clear()
+    fly.__doc__ = fly.__doc__.replace("airframe, law : str", "airframe, law, seconds : str")
+    lines = NumpyDocstring(inspect.cleandoc(fly.__doc__), Config(napoleon_use_param=True)).lines()
+    module._check_parameters(None, "function", "x.fly", fly, None, lines)
+    assert warned == []

@@ -71,15 +71,18 @@ class ControllerConfig:
 class Controller:
     """Outer loops plus one inner-loop law, for a batch of vehicles.
 
-    Parameters
-    ----------
-    airframe : Airframe
-    config : ControllerConfig
-    batch : int
-
     The constants are designed by :class:`~vsqp_link.control.laws.InnerLoop` and
     :class:`~vsqp_link.control.outer.OuterLoops`; a tick runs in the compiled control
     kernel (``control/_kernel.pyx``), every vehicle of the batch in one call.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle the law is designed for.
+    config : ControllerConfig
+        The law and the outer loops.
+    batch : int
+        Vehicles controlled at once.
     """
 
     def __init__(self, airframe: Airframe, config: ControllerConfig, batch: int = 1) -> None:
