@@ -15,6 +15,7 @@ import dataclasses
 import functools
 import io
 import json
+import re
 import subprocess
 from pathlib import Path
 
@@ -582,3 +583,39 @@ def test_export_of_a_topic_with_two_channels_takes_the_first(tmp_path):
     assert code == 0, err
     with open(tmp_path / "csv" / "x.csv", newline="") as f:
         assert list(csv.reader(f)) == [["log_time_ns", "n"], ["0", "0"], ["1", "1"], ["2", "2"]]
+
+
+def test_a_writer_s_arrays_take_the_tick_s_order_from_its_schema():
+    """The recorder and `vsqp-link fc` name the parts of a tick by their paths in the
+    schema; the order of their arrays is the schema's (``CdrLayout.row_order``), and a
+    part left out, given twice or not in the schema is refused."""
+    from vsqp_link.hil.fc_server import _KNOWN_PARTS, _UNKNOWN_PARTS
+    from vsqp_link.logs.cdr import CdrLayout, definition
+    from vsqp_link.logs.recorder import _TICK_PARTS
+    from vsqp_link.logs.schemas import CDR_TOPICS, TICK
+
+    layout = CdrLayout(definition(CDR_TOPICS[TICK], 4))
+    text = definition(CDR_TOPICS[TICK], 4)
+    order = layout.row_order(_TICK_PARTS)
+
+    # the schema's own order, read from its text: the line that declares each field
+    def first_line(path: str) -> int:
+        name = path.rpartition(".")[2]
+        declares = re.compile(rf"^\S+ {re.escape(name)}\b")
+        return next(i for i, line in enumerate(text.splitlines()) if declares.match(line))
+
+    truth_lines = [first_line(p) for p in order if p.startswith("truth.")]
+    assert truth_lines == sorted(truth_lines)
+    assert [p.split(".")[0] for p in order] == (
+        ["truth"] * 7 + ["imu"] * 2 + ["actuators"] * 2 + ["controller"]
+    )
+    assert layout.row_order(_KNOWN_PARTS | _UNKNOWN_PARTS) == order
+    assert not _KNOWN_PARTS & _UNKNOWN_PARTS
+    for bad, why in (
+        ({*_TICK_PARTS} - {"imu.gyro_rad_s"}, "starts at float"),
+        ({*_TICK_PARTS} - {"controller"}, "floats of the message"),
+        ({*_TICK_PARTS, "imu.gyro"}, "not fields of the message"),
+        ({*_TICK_PARTS, "truth.attitude.w"}, "starts at float"),
+    ):
+        with pytest.raises(ValueError, match=why):
+            layout.row_order(bad)

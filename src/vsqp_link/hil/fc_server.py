@@ -95,6 +95,18 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 """The server's parameters (all ``MAV_PARAM_TYPE_REAL32``)."""
 
+_KNOWN_PARTS = frozenset(
+    ("truth.position_ned_m", "truth.velocity_ned_m_s", "truth.attitude", "imu.accel_m_s2")
+    + ("imu.gyro_rad_s", "actuators.command_pprz", "controller")
+)
+"""The parts of the live view's tick a flight controller knows (the packet it was sent,
+its answer, its law's internals), by their paths in the tick's schema."""
+_UNKNOWN_PARTS = frozenset(
+    ("truth.rates_rad_s", "truth.specific_force_m_s2", "truth.angular_accel_rad_s2")
+    + ("truth.motors_pprz", "actuators.measured_pprz")
+)
+"""The parts it does not know (the plant's): NaN in the live view."""
+
 _FORMS = (FilterForm.SYNCHRONOUS, FilterForm.COMPLEMENTARY)
 _ALLOCS = (Allocation.PINV, Allocation.WLS)
 
@@ -254,10 +266,12 @@ class FlightControllerServer:
         """Where the laws' view streams live (``vsqp-link fc --live``): a tick message a
         sensor packet, NaN for what a flight controller does not know (the plant's
         accelerations, the motors' state), and the events (law, arming, warnings)."""
-        n = airframe.n_actuators
-        self._packer = TickPacker.for_airframe(n)
-        self._unknown_truth = np.full((1, 9 + n), np.nan)  # rates, accelerations, motors
-        self._unknown_motors = np.full((1, n), np.nan)
+        self._packer = packer = TickPacker.for_airframe(airframe.n_actuators)
+        # the tick's parts in the schema's order (CdrLayout.row_order): what a flight
+        # controller knows by name, NaN for the rest
+        order = packer.layout.row_order(_KNOWN_PARTS | _UNKNOWN_PARTS)
+        self._unknown = {p: np.full((1, packer.layout.slices[p][1]), np.nan) for p in order}
+        self._tick_order = order
         self._t_us = 0
         self._live_ticks = 0
         self._gps: GpsFix | None = None
@@ -289,17 +303,16 @@ class FlightControllerServer:
 
     def _publish_tick(self, packet: SensorPacket, u: np.ndarray, internals: Any) -> None:
         assert self.live is not None
-        arrays = (
-            packet.position_ned_m,
-            packet.velocity_ned_m_s,
-            packet.attitude,
-            self._unknown_truth,
-            packet.accel,
-            packet.gyro,
-            np.ascontiguousarray(u, dtype=float),
-            self._unknown_motors,
-            self._packer.no_internals if internals is None else internals.packed,
-        )
+        known = {
+            "truth.position_ned_m": packet.position_ned_m,
+            "truth.velocity_ned_m_s": packet.velocity_ned_m_s,
+            "truth.attitude": packet.attitude,
+            "imu.accel_m_s2": packet.accel,
+            "imu.gyro_rad_s": packet.gyro,
+            "actuators.command_pprz": np.ascontiguousarray(u, dtype=float),
+            "controller": self._packer.no_internals if internals is None else internals.packed,
+        }
+        arrays = tuple(known.get(p, self._unknown[p]) for p in self._tick_order)
         law = str(self.params.kind) if self.armed else ""
         data = self._packer.pack(packet.time_us, arrays, False, self.armed, law)
         self.live.publish(TICK, packet.time_us * 1000, data)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import re
 import struct
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -291,6 +291,25 @@ class CdrLayout:
                 at = self._place(g, f"{item}.{g.name}", at, kinds, scales)
         self.slices[path] = (start, at - start)
         return at
+
+    def row_order(self, paths: Iterable[str]) -> tuple[str, ...]:
+        """``paths`` (fields, or messages of fields, by dotted path: ``truth.rates_rad_s``,
+        ``controller``) in the order of the message's floats, checked to hold each float
+        once: the one order a writer's arrays take, from the schema (a path the schema
+        has not, a float left out or one given twice is a ``ValueError``)."""
+        unknown = [p for p in paths if p not in self.slices]
+        if unknown:
+            raise ValueError(f"not fields of the message: {', '.join(unknown)}")
+        order = tuple(sorted(paths, key=lambda p: self.slices[p][0]))
+        at = 0
+        for p in order:
+            start, count = self.slices[p]
+            if start != at:
+                raise ValueError(f"{p} starts at float {start}, float {at} expected")
+            at += count
+        if at != self.n_floats:
+            raise ValueError(f"the paths hold {at} floats of the message's {self.n_floats}")
+        return order
 
     # -- writing ------------------------------------------------------------------------
     def pack(self, sec: int, nsec: int, floats: Sequence[Any], *tail: bool | str) -> bytes:

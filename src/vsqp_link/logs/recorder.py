@@ -36,7 +36,7 @@ import weakref
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -201,6 +201,7 @@ class McapRecorder:
         tick = layout[CDR_TOPICS[TICK]]
         self._tick = tick.pack_floats
         self._ticks_packer = TickPacker(tick)
+        self._row_getters = tuple(_TICK_PARTS[p] for p in tick.row_order(_TICK_PARTS))
         self._nav = layout[CDR_TOPICS[NAVIGATION]].pack
         self._pose_json = _wire.pose_json
         # (time_us, state, truth, packet) of the tick whose answer is awaited
@@ -545,21 +546,8 @@ class McapRecorder:
             internals, law = self._ticks_packer.no_internals, ""
         else:  # y_measured, y_used, y_desired, v, du, u_model
             internals, law = c.packed, self._controller
-        row = (  # one vehicle: each array is its row
-            state.position_ned_m,
-            state.velocity_ned_m_s,
-            state.attitude,
-            state.rates_rad_s,
-            truth.specific_force_m_s2,
-            truth.angular_accel_rad_s2,
-            state.motors_pprz,
-            sent.accel,
-            sent.gyro,
-            command.u_pprz,
-            measured,
-            internals,
-        )
-        return row, law
+        parts = _TickParts(state, truth, sent, command, measured, internals)
+        return tuple(get(parts) for get in self._row_getters), law  # (one vehicle: rows)
 
     @property
     def writes_compiled(self) -> bool:
@@ -618,13 +606,42 @@ def event_body(time_us: int, message: str, level: int = LogLevel.INFO) -> dict[s
     }
 
 
+class _TickParts(NamedTuple):
+    """What a recorded tick is made of."""
+
+    state: PlantState
+    truth: Truth
+    sent: SensorPacket
+    command: ActuatorCommand
+    measured: np.ndarray
+    internals: np.ndarray
+
+
+_TICK_PARTS: dict[str, Callable[[_TickParts], np.ndarray]] = {
+    # what the recorder logs as each part of the tick, by its path in the schema (the
+    # Tick of logs/cdr.py, whose order CdrLayout.row_order gives the row)
+    "truth.position_ned_m": lambda p: p.state.position_ned_m,
+    "truth.velocity_ned_m_s": lambda p: p.state.velocity_ned_m_s,
+    "truth.attitude": lambda p: p.state.attitude,
+    "truth.rates_rad_s": lambda p: p.state.rates_rad_s,
+    "truth.specific_force_m_s2": lambda p: p.truth.specific_force_m_s2,
+    "truth.angular_accel_rad_s2": lambda p: p.truth.angular_accel_rad_s2,
+    "truth.motors_pprz": lambda p: p.state.motors_pprz,
+    "imu.accel_m_s2": lambda p: p.sent.accel,
+    "imu.gyro_rad_s": lambda p: p.sent.gyro,
+    "actuators.command_pprz": lambda p: p.command.u_pprz,
+    "actuators.measured_pprz": lambda p: p.measured,
+    "controller": lambda p: p.internals,  # (ControllerInternals.packed, in the schema's order)
+}
+
+
 class TickPacker:
     """Packs ``/vsqp/tick`` messages from float64 arrays (the recorder's, and the live
     view of ``vsqp-link fc``): one compiled pass for the stamp, the floats as float32,
     and the cached bools and law; numpy for arrays it does not take."""
 
     def __init__(self, tick: CdrLayout) -> None:
-        self._layout = tick
+        self._layout = self.layout = tick
         self.n_floats = tick.n_floats
         # the compiled packer of a whole message (the floats as float32 in one pass)
         self._message32 = _wire.float32_message if _LITTLE else None
