@@ -8,6 +8,7 @@ as on MAVLink.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -16,6 +17,7 @@ __all__ = [
     "ActuatorCommand",
     "ControllerInternals",
     "Marker",
+    "MarkerKind",
     "NavigationSample",
     "Reference",
     "SensorPacket",
@@ -192,6 +194,26 @@ class ActuatorCommand:
     internals: ControllerInternals | None = None
 
 
+class MarkerKind(StrEnum):
+    """What a marker marks (the ``kind`` of the log's ``/vsqp/markers``)."""
+
+    RUN_START = "run_start"
+    RUN_END = "run_end"
+    STEP_START = "step_start"
+    """A step of an output or a body rate (the step analysis reads these)."""
+    STEP_END = "step_end"
+    SEGMENT_START = "segment_start"
+    """A doublet, a ramp, a chirp or an attitude step (its shape in the note)."""
+    SEGMENT_END = "segment_end"
+    ARM = "arm"
+    DISARM = "disarm"
+    TAKEOFF = "takeoff"
+    """PX4's (offboard), as LAND."""
+    LAND = "land"
+    ABORT = "abort"
+    """A limit was breached (the cause in the note)."""
+
+
 @dataclass(frozen=True)
 class Marker:
     """A point of interest in a run: run start/end, step start/end.
@@ -199,9 +221,7 @@ class Marker:
     Attributes
     ----------
     time_us : int
-    kind : str
-        ``run_start``, ``run_end``, ``step_start``, ``step_end``; ``segment_start``,
-        ``segment_end`` (doublets, ramps, chirps); ``arm``, ``disarm``; ``abort``.
+    kind : MarkerKind
     controller, sequence : str
     run_index : int
         Which run of the log (controllers fly one after another).
@@ -222,7 +242,7 @@ class Marker:
     """
 
     time_us: int
-    kind: str
+    kind: MarkerKind
     controller: str
     sequence: str
     run_index: int

@@ -85,7 +85,7 @@ from vsqp_link.hil.runs import (
 )
 from vsqp_link.plans import Plan, plan_to_toml, resolve_plan
 from vsqp_link.plant import ActuatorModel, ImuConfig, PlantConfig
-from vsqp_link.signals import Marker
+from vsqp_link.signals import Marker, MarkerKind
 from vsqp_link.timeline import Timeline
 
 if TYPE_CHECKING:
@@ -717,9 +717,9 @@ class _HilStatus(WholeTickSink):
         self.fc = fc
 
     def marker(self, marker: Marker) -> None:
-        if marker.kind == "step_start":
+        if marker.kind is MarkerKind.STEP_START:
             self.step = f"{marker.controller} {marker.axis} {marker.amplitude:+g}"
-        elif marker.kind in ("step_end", "run_start"):
+        elif marker.kind in (MarkerKind.STEP_END, MarkerKind.RUN_START):
             self.step = f"{marker.controller} hover"
 
     def record_plant(self, *args: object) -> None:

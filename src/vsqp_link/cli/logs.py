@@ -52,6 +52,7 @@ from vsqp_link.cli._paths import (
 )
 from vsqp_link.errors import ConfigError
 from vsqp_link.logs.schemas import ACTUATORS, MARKERS, MOTOR_COMMANDS, MOTOR_STATES
+from vsqp_link.signals import MarkerKind
 
 
 def _existing(path: Path) -> Path:
@@ -595,7 +596,7 @@ def logs_identify(
                 raise ConfigError(f"{log}: the log has no measured motor state (measured_pprz)")
         # every run starts from hover again: the fit's recursion must too
         marker_times, markers = read_topic(mcap, MARKERS)
-    run_starts = marker_times[[m.get("kind") == "run_start" for m in markers]] * 1e-9
+    run_starts = marker_times[[m.get("kind") == MarkerKind.RUN_START for m in markers]] * 1e-9
     fits = fit_first_order(
         times * 1e-9, commands, measured, [m.name for m in af.motors], asymmetric, run_starts
     )

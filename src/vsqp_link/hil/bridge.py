@@ -60,7 +60,7 @@ from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.wire import SingleWire
 from vsqp_link.kernels import compiled, keep_freed_memory
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
-from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
+from vsqp_link.signals import ActuatorCommand, Marker, MarkerKind, Reference, SensorPacket
 from vsqp_link.timeline import Action, Event, EventKind, Limits, Schedule, Timeline
 
 if TYPE_CHECKING:
@@ -205,6 +205,13 @@ class WholeTickSink:
         command: ActuatorCommand,
     ) -> None:
         """One whole tick."""
+
+
+_SEGMENTS = {
+    EventKind.STEP_START: MarkerKind.SEGMENT_START,
+    EventKind.STEP_END: MarkerKind.SEGMENT_END,
+}
+"""The markers of a segment (a doublet, a ramp, a chirp, an attitude step): not steps."""
 
 
 class _Frame:
@@ -659,7 +666,7 @@ class Bridge:
         self.observer.abandon()
         f.dynamic, f.events = frozenset(), {}
         f.reference = self._hover_reference()
-        self._emit(self._marker(f, "abort", note=cause))
+        self._emit(self._marker(f, MarkerKind.ABORT, note=cause))
         hold = f.tick + int(round(self.abort_hold_s * 1e6 / self.tick_us))
         f.n_ticks = hold
         f.end_on_disarm = flies_px4 = timeline.flies_px4 and f.armed
@@ -702,7 +709,7 @@ class Bridge:
         for sink in self.sinks:
             sink.marker(marker)
 
-    def _marker(self, f: _Flight, kind: str, **details: Any) -> Marker:
+    def _marker(self, f: _Flight, kind: MarkerKind, **details: Any) -> Marker:
         """A marker of the run at ``f.t_us``, with the reference it flies."""
         return Marker(f.t_us, kind, f.label, f.timeline.name, f.run_index, f.reference, **details)
 
@@ -719,7 +726,7 @@ class Bridge:
         f.stale = True  # (an event may have armed or disarmed the flight controller)
         for e in events:
             if e.step is None:  # arm, disarm, takeoff, land
-                self._emit(self._marker(f, e.kind.value))
+                self._emit(self._marker(f, MarkerKind(e.kind)))
                 if e.kind in (EventKind.ARM, EventKind.DISARM):
                     f.fc.set_armed(e.kind is EventKind.ARM)
                 else:
@@ -735,7 +742,7 @@ class Bridge:
         step = e.step
         assert step is not None
         is_step = step.shape == "step" and step.axis in STEPPED_AXES
-        marker_kind = e.kind.value if is_step else e.kind.value.replace("step", "segment")
+        marker_kind = MarkerKind(e.kind) if is_step else _SEGMENTS[e.kind]
         note = step.label if is_step else " ".join(x for x in (step.shape, step.label) if x)
         ended = (
             self.observer.step_ended(e.step_index)
@@ -813,7 +820,7 @@ class Bridge:
         f.outcome = RunOutcome(label, timeline.name, run_index, start_us, start_us)
         f.reference = self._sent(f.schedule.reference(0))
         f.t_us = start_us
-        self._emit(self._marker(f, "run_start"))
+        self._emit(self._marker(f, MarkerKind.RUN_START))
         # a flight controller that answers in wire units needs no second rounding
         f.wire_exact = fc.answers_in_wire_units
         self.clock.start(start_us * 1e-6)
@@ -1014,7 +1021,7 @@ class Bridge:
         if f.hover is not None and f.window is not None and f.hover.ticks:
             self._hovered(f)
         self.observer.abandon()
-        self._emit(self._marker(f, "run_end", note=f.ended()))
+        self._emit(self._marker(f, MarkerKind.RUN_END, note=f.ended()))
 
     def _hovered(self, f: _Flight) -> None:
         """The hover after a takeoff, as flown (an abort, an interruption or a lost

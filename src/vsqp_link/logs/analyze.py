@@ -41,6 +41,7 @@ from vsqp_link.logs.cdr import CdrLayout
 from vsqp_link.logs.reader import OpenLog, open_indexed
 from vsqp_link.logs.schemas import MARKERS, RATES, TICK, TRUTH
 from vsqp_link.logs.schemas import SPECIFIC_FORCE as FORCE
+from vsqp_link.signals import MarkerKind
 
 __all__ = ["analyze_log", "analyze_pair", "iter_repetitions", "read_repetitions"]
 
@@ -124,11 +125,11 @@ def iter_repetitions(
                     "not vsqp-link's markers"
                 )
             key = (body["run_index"], body.get("step_index"))
-            if body["kind"] == "run_end":
+            if body["kind"] == MarkerKind.RUN_END:
                 runs_end[body["run_index"]] = t
-            elif body["kind"] == "step_start":
+            elif body["kind"] == MarkerKind.STEP_START:
                 open_steps[key] = (t, body)
-            elif body["kind"] == "step_end" and key in open_steps:
+            elif body["kind"] == MarkerKind.STEP_END and key in open_steps:
                 start, start_body = open_steps.pop(key)
                 # what the figures need of the two markers, not the markers
                 group = tuple(start_body[k] for k in ("controller", "sequence", "axis"))

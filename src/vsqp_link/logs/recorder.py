@@ -59,7 +59,7 @@ from vsqp_link.logs.schemas import (
     TOPICS,
 )
 from vsqp_link.plant import PlantState, Truth
-from vsqp_link.signals import ActuatorCommand, Marker, Reference, SensorPacket
+from vsqp_link.signals import ActuatorCommand, Marker, MarkerKind, Reference, SensorPacket
 
 if TYPE_CHECKING:
     import foxglove
@@ -455,7 +455,7 @@ class McapRecorder:
         if marker.axis is not None:
             what += f" {marker.axis} {marker.amplitude:+g}"
         note = f" ({marker.note})" if marker.note else ""
-        if marker.kind == "abort":
+        if marker.kind is MarkerKind.ABORT:
             level = LogLevel.ERROR
         elif marker.note in ("interrupted", "aborted"):
             level = LogLevel.WARNING

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from vsqp_link.signals import MarkerKind
+
 __all__ = [
     "ACTUATORS",
     "CDR_TOPICS",
@@ -125,19 +127,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         {
             "kind": {
                 "type": "string",
-                "enum": [
-                    "run_start",
-                    "run_end",
-                    "step_start",
-                    "step_end",
-                    "segment_start",
-                    "segment_end",
-                    "arm",
-                    "disarm",
-                    "takeoff",
-                    "land",
-                    "abort",
-                ],
+                "enum": [k.value for k in MarkerKind],
                 "description": "step_*: steps of the outputs and the body rates (the step "
                 "analysis reads these); segment_*: doublets, ramps, chirps and attitude "
                 "steps (the shape in note); takeoff, land: PX4's (offboard); abort: a "

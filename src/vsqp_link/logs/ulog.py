@@ -56,6 +56,7 @@ from vsqp_link.logs.events import LogLevel, warning_event
 from vsqp_link.logs.recorder import event_body, pose_text
 from vsqp_link.logs.schemas import EVENTS, FLIGHT_TOPICS, MARKERS, POSE, SCHEMAS, TOPICS
 from vsqp_link.px4_params import LOG_PROFILE, px4_allocation
+from vsqp_link.signals import MarkerKind
 
 __all__ = ["MAGIC", "ImportedFlight", "import_ulog", "is_ulog", "px4_topic_of"]
 
@@ -457,7 +458,7 @@ def import_ulog(
         output,
         writer.messages,
         (ulog.last_timestamp - ulog.start_timestamp) * 1e-6,
-        sum(1 for _, b in markers if b["kind"] == "step_start"),
+        sum(1 for _, b in markers if b["kind"] == MarkerKind.STEP_START),
         channels,
         notes,
     )
@@ -510,7 +511,7 @@ def _markers(
         body.update(more)
         return t_us, body
 
-    found = [marker("run_start", start), marker("run_end", end)]
+    found = [marker(MarkerKind.RUN_START, start), marker(MarkerKind.RUN_END, end)]
     status = _dataset(ulog, "vehicle_status")
     if status is not None:
         armed = np.asarray(status.data["arming_state"]) == 2  # ARMING_STATE_ARMED
@@ -541,10 +542,14 @@ def _markers(
         field_name = axes.get(axis, "thrust_body[2]")
         note = f"step {k + 1}, from vehicle_rates_setpoint.{field_name}"
         found.append(
-            marker("step_start", int(t[i0]), axis=axis, amplitude=amp, step_index=k, note=note)
+            marker(
+                MarkerKind.STEP_START, int(t[i0]), axis=axis, amplitude=amp, step_index=k, note=note
+            )
         )
         found.append(
-            marker("step_end", int(t[i1]), axis=axis, amplitude=amp, step_index=k, note=note)
+            marker(
+                MarkerKind.STEP_END, int(t[i1]), axis=axis, amplitude=amp, step_index=k, note=note
+            )
         )
     found.sort(key=lambda m: m[0])
     return found
