@@ -26,7 +26,7 @@ import numpy as np
 from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.control import LAWS, LawName, law_of
 from vsqp_link.errors import SequenceError, read_text_file
-from vsqp_link.timeline import Action, Limits, Step, Timeline
+from vsqp_link.timeline import Action, ActionKind, Limits, Shape, Step, Timeline
 from vsqp_link.usertext import load_toml, toml_string
 
 __all__ = [
@@ -292,14 +292,14 @@ class Plan:
                             s.amplitude,
                             t,
                             s.duration_s,
-                            s.kind.value,
+                            Shape(s.kind.value),
                             s.f0_hz,
                             s.f1_hz,
                             label,
                         )
                     )
                 elif s.kind in ACTIONS:
-                    actions.append(Action(t, s.kind.value, s.height_m, s.duration_s))
+                    actions.append(Action(t, ActionKind(s.kind.value), s.height_m, s.duration_s))
                 t += s.duration_s
             t += self.rest_s
         return Timeline(

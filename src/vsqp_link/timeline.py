@@ -24,6 +24,8 @@ from vsqp_link.errors import SequenceError
 from vsqp_link.signals import OUTER_AXES, Reference
 
 __all__ = [
+    "ActionKind",
+    "Shape",
     "Event",
     "EventKind",
     "Action",
@@ -32,6 +34,24 @@ __all__ = [
     "Timeline",
     "Step",
 ]
+
+
+class Shape(StrEnum):
+    """The waveform of a step (:meth:`Step.value`)."""
+
+    STEP = "step"
+    DOUBLET = "doublet"
+    RAMP = "ramp"
+    CHIRP = "chirp"
+
+
+class ActionKind(StrEnum):
+    """What an :class:`Action` asks of the flight controller."""
+
+    ARM = "arm"
+    DISARM = "disarm"
+    TAKEOFF = "takeoff"
+    LAND = "land"
 
 
 @dataclass(frozen=True)
@@ -52,7 +72,7 @@ class Step:
     amplitude: float
     start_s: float
     duration_s: float
-    shape: str = "step"
+    shape: Shape = Shape.STEP
     f0_hz: float = 0.0
     f1_hz: float = 0.0
     label: str = ""
@@ -65,11 +85,11 @@ class Step:
         ``chirp``: a sine of the amplitude sweeping linearly from ``f0_hz`` to ``f1_hz``.
         """
         a, d = self.amplitude, self.duration_s
-        if self.shape == "doublet":
+        if self.shape == Shape.DOUBLET:
             return a if t_s < 0.5 * d else -a
-        if self.shape == "ramp":
+        if self.shape == Shape.RAMP:
             return a * min(max(t_s / d, 0.0), 1.0)
-        if self.shape == "chirp":
+        if self.shape == Shape.CHIRP:
             phase = self.f0_hz * t_s + 0.5 * (self.f1_hz - self.f0_hz) * t_s * t_s / d
             return a * math.sin(2.0 * math.pi * phase)
         return a
@@ -163,7 +183,7 @@ class Action:
     PX4 ``takeoff`` (to ``height_m`` above the ground) and ``land``."""
 
     time_s: float
-    kind: str
+    kind: ActionKind
     height_m: float = 0.0
     duration_s: float = 0.0
     """How long the segment lasts (a takeoff's climb)."""
@@ -222,19 +242,19 @@ class Timeline:
     def hover_window(self) -> tuple[float, float, float] | None:
         """After the first takeoff: (height [m], start [s], end [s]) of the hover from
         the takeoff segment's end to the next step or landing; None without one."""
-        takeoff = next((a for a in self.actions if a.kind == "takeoff"), None)
+        takeoff = next((a for a in self.actions if a.kind == ActionKind.TAKEOFF), None)
         if takeoff is None:
             return None
         start = takeoff.time_s + takeoff.duration_s
         later = [s.start_s for s in self.steps if s.start_s >= start - 1e-9]
-        later += [a.time_s for a in self.actions if a.kind == "land" and a.time_s >= start]
+        later += [a.time_s for a in self.actions if a.kind == ActionKind.LAND and a.time_s >= start]
         end = min(later, default=self.duration_s)
         return (takeoff.height_m, start, end) if end > start + 1e-9 else None
 
     @property
     def flies_px4(self) -> bool:
         """Whether it takes off or lands: a flight of PX4 through offboard setpoints."""
-        return any(a.kind in ("takeoff", "land") for a in self.actions)
+        return any(a.kind in (ActionKind.TAKEOFF, ActionKind.LAND) for a in self.actions)
 
     def schedule(self, rate_hz: float, hover_outputs: np.ndarray) -> Schedule:
         return Schedule(self, rate_hz, hover_outputs)
@@ -293,11 +313,11 @@ class Schedule:
         self._dynamic: list[tuple[int, int, Step]] = []
         for s in sequence.steps:
             t0, t1 = int(round(s.start_s * rate_hz)), int(round(s.end_s * rate_hz))
-            if s.shape in ("ramp", "chirp"):
+            if s.shape in (Shape.RAMP, Shape.CHIRP):
                 self._dynamic.append((t0, t1, s))
             bounds.append((t0, 1, s))
             bounds.append((t1, -1, s))
-            if s.shape == "doublet":
+            if s.shape == Shape.DOUBLET:
                 bounds.append((int(round((s.start_s + 0.5 * s.duration_s) * rate_hz)), 0, s))
         bounds.sort(key=lambda b: (b[0], b[1] > 0))
         self._segments: list[tuple[int, Reference]] = []

@@ -61,7 +61,16 @@ from vsqp_link.hil.wire import SingleWire
 from vsqp_link.kernels import compiled, keep_freed_memory
 from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig, PlantState, Truth
 from vsqp_link.signals import ActuatorCommand, Marker, MarkerKind, Reference, SensorPacket
-from vsqp_link.timeline import Action, Event, EventKind, Limits, Schedule, Timeline
+from vsqp_link.timeline import (
+    Action,
+    ActionKind,
+    Event,
+    EventKind,
+    Limits,
+    Schedule,
+    Shape,
+    Timeline,
+)
 
 if TYPE_CHECKING:
     from vsqp_link._wire import TickWriter
@@ -672,14 +681,14 @@ class Bridge:
         f.end_on_disarm = flies_px4 = timeline.flies_px4 and f.armed
         if not flies_px4:
             return
-        land = next((a for a in timeline.actions if a.kind == "land"), None)
+        land = next((a for a in timeline.actions if a.kind == ActionKind.LAND), None)
         duration_s = land.duration_s if land is not None else ABORT_LANDING_S
         landing = int(round(duration_s * 1e6 / self.tick_us))
         if f.land_tick is not None:
             f.n_ticks = max(hold, f.land_tick + landing)
             return
         f.fc.maneuver("hold")
-        action = Action(hold * self.tick_us * 1e-6, "land", 0.0, duration_s)
+        action = Action(hold * self.tick_us * 1e-6, ActionKind.LAND, 0.0, duration_s)
         f.n_ticks = hold + landing
         f.events = {hold: [Event(hold, EventKind.LAND, -1, None, action)]}
 
@@ -741,7 +750,7 @@ class Bridge:
         segments). A step's end carries its count of ticks at a limit (one vehicle)."""
         step = e.step
         assert step is not None
-        is_step = step.shape == "step" and step.axis in STEPPED_AXES
+        is_step = step.shape == Shape.STEP and step.axis in STEPPED_AXES
         marker_kind = MarkerKind(e.kind) if is_step else _SEGMENTS[e.kind]
         note = step.label if is_step else " ".join(x for x in (step.shape, step.label) if x)
         ended = (

@@ -49,7 +49,7 @@ from vsqp_link.hil.link import Link
 from vsqp_link.hil.protocol import FC_COMPONENT, FC_SYSTEM, mavlink, text
 from vsqp_link.px4_params import hover_thrust
 from vsqp_link.signals import OUTER_AXES, Reference
-from vsqp_link.timeline import Step, Timeline
+from vsqp_link.timeline import ActionKind, Step, Timeline
 
 __all__ = [
     "OFFBOARD_URL",
@@ -123,9 +123,12 @@ def check_px4_sequence(seq: Timeline) -> None:
     lead = RATE_LEAD_US * 1e-6
     for step in seq.steps:
         for a in seq.actions:
-            if a.kind == "takeoff" and a.time_s <= step.start_s < a.time_s + a.duration_s + lead:
+            if (
+                a.kind == ActionKind.TAKEOFF
+                and a.time_s <= step.start_s < a.time_s + a.duration_s + lead
+            ):
                 gap, where = step.start_s - a.time_s - a.duration_s, "after the takeoff ends"
-            elif a.kind == "land" and step.start_s < a.time_s < step.end_s + lead:
+            elif a.kind == ActionKind.LAND and step.start_s < a.time_s < step.end_s + lead:
                 gap, where = a.time_s - step.end_s, "before the landing"
             else:
                 continue

@@ -523,7 +523,8 @@ def _markers(
         landed = np.asarray(land.data["landed"]).astype(bool)
         tl = np.asarray(land.data["timestamp"], dtype=np.int64)
         for i in np.nonzero(np.diff(landed.astype(int)))[0] + 1:
-            found.append(marker("land" if landed[i] else "takeoff", int(tl[i])))
+            kind = MarkerKind.LAND if landed[i] else MarkerKind.TAKEOFF
+            found.append(marker(kind, int(tl[i])))
     t = np.asarray(setpoints.data["timestamp"], dtype=np.int64)
     axes = {"p": "roll", "q": "pitch", "r": "yaw"}
     steps = []
