@@ -1,9 +1,10 @@
 """The ``vsqp-link`` command line: parse, call, print.
 
-One module per command group, all on the one ``app`` of :mod:`vsqp_link.cli._common`
-(with the checks of options they share): ``hil``; ``watch``; ``mavlink`` (``fc``, ``param``,
+One module per command group: ``hil``; ``watch``; ``mavlink`` (``fc``, ``param``,
 ``arm``, ``disarm``); ``logs``; ``analyses`` (``coupling``, ``montecarlo``, ``study``,
-``motor-test``); ``files`` (``airframe``, ``sequence``); ``bench``.
+``motor-test``); ``files`` (``airframe``, ``sequence``, ``layout``); ``bench``; the
+checks of options they share in :mod:`vsqp_link.cli._common`. The app, its groups and
+which function each command is are all here (:data:`COMMANDS`).
 
 Errors a user can cause end in one line on stderr and exit code 2; Ctrl-C during a
 run finishes the log, prints what ran and exits 130.
@@ -14,21 +15,74 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from typing import Annotated
 
 import typer
 
 from vsqp_link import __version__
-from vsqp_link.cli._common import LIVE_DEFAULT, _fail, app
-
-# isort: off
-# the command groups, imported for their commands, in the order the help lists them
-from vsqp_link.cli import hil, watch, mavlink, analyses, bench, files, logs  # noqa: F401
-
-# isort: on
+from vsqp_link.cli import analyses, bench, files, hil, logs, mavlink, watch
+from vsqp_link.cli._common import LIVE_DEFAULT, _fail
 from vsqp_link.errors import VsqpLinkError
 
-__all__ = ["app", "entry", "main"]
+__all__ = ["COMMANDS", "app", "entry", "main"]
+
+app = typer.Typer(
+    name="vsqp-link",
+    help="MAVLink HIL bridge and ground station for ANDI, INDI and LL-INDI on the VSQP.",
+    pretty_exceptions_show_locals=False,
+    no_args_is_help=True,
+    add_completion=False,
+)
+_GROUPS = {
+    "airframe": typer.Typer(help="Inspect airframe files.", no_args_is_help=True),
+    "study": typer.Typer(help="Studies of the control laws (no log).", no_args_is_help=True),
+    "sequence": typer.Typer(help="Step sequences.", no_args_is_help=True),
+    "logs": typer.Typer(help="Inspect, validate and repair MCAP logs.", no_args_is_help=True),
+    "param": typer.Typer(help="Flight-controller parameters over MAVLink.", no_args_is_help=True),
+}
+for _name, _group in _GROUPS.items():
+    app.add_typer(_group, name=_name)
+
+COMMANDS: tuple[tuple[str | None, str, Callable[..., None]], ...] = (
+    # (group, or None for the app; the command's name; its function), in --help's order
+    (None, "hil", hil.hil),
+    (None, "watch", watch.watch),
+    (None, "fc", mavlink.fc_command),
+    ("param", "list", mavlink.param_list),
+    ("param", "get", mavlink.param_get),
+    ("param", "set", mavlink.param_set),
+    ("param", "load", mavlink.param_load),
+    (None, "arm", mavlink.arm_command),
+    (None, "disarm", mavlink.disarm_command),
+    ("study", "filtering", analyses.study_filtering),
+    ("study", "saturation", analyses.study_saturation),
+    (None, "coupling", analyses.coupling),
+    (None, "montecarlo", analyses.montecarlo),
+    (None, "motor-test", analyses.motor_test),
+    (None, "bench", bench.bench),
+    ("airframe", "show", files.airframe_show),
+    ("sequence", "list", files.sequence_list),
+    ("sequence", "check", files.sequence_check),
+    ("sequence", "show", files.sequence_show),
+    ("airframe", "px4-params", files.airframe_px4_params),
+    (None, "layout", files.layout_command),
+    ("logs", "info", logs.logs_info),
+    ("logs", "check", logs.logs_check),
+    ("logs", "recover", logs.logs_recover),
+    ("logs", "import", logs.logs_import),
+    ("logs", "analyze", logs.logs_analyze),
+    ("logs", "plot", logs.logs_plot),
+    ("logs", "export", logs.logs_export),
+    ("logs", "identify", logs.logs_identify),
+)
+"""Every command: the group it is in, its name, the function that parses and prints it."""
+_SETTINGS: dict[tuple[str | None, str], dict[str, object]] = {
+    ("param", "set"): {"ignore_unknown_options": True}  # (a value may start with -)
+}
+for _group_name, _command, _function in COMMANDS:
+    _into = app if _group_name is None else _GROUPS[_group_name]
+    _into.command(_command, context_settings=_SETTINGS.get((_group_name, _command)))(_function)
 
 
 @app.callback(invoke_without_command=True)

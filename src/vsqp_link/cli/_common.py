@@ -1,4 +1,4 @@
-"""What the commands share: the app and its groups, the consoles, the checks of
+"""What the commands share: the consoles, the checks of
 options as they are parsed, and the printing helpers.
 """
 
@@ -60,38 +60,6 @@ from vsqp_link.usertext import shown
 
 if TYPE_CHECKING:
     from vsqp_link.logs.live import LiveServer
-
-app = typer.Typer(
-    name="vsqp-link",
-    help="MAVLink HIL bridge and ground station for ANDI, INDI and LL-INDI on the VSQP.",
-    pretty_exceptions_show_locals=False,
-    no_args_is_help=True,
-    add_completion=False,
-)
-
-
-airframe_app = typer.Typer(help="Inspect airframe files.", no_args_is_help=True)
-
-
-study_app = typer.Typer(help="Studies of the control laws (no log).", no_args_is_help=True)
-
-
-sequence_app = typer.Typer(help="Step sequences.", no_args_is_help=True)
-
-
-logs_app = typer.Typer(help="Inspect, validate and repair MCAP logs.", no_args_is_help=True)
-
-
-app.add_typer(airframe_app, name="airframe")
-
-
-app.add_typer(study_app, name="study")
-
-
-app.add_typer(sequence_app, name="sequence")
-
-
-app.add_typer(logs_app, name="logs")
 
 
 class _TextConsole(Console):
@@ -608,12 +576,6 @@ def _print_timeline(plan: Plan, kinds: list[LawName] | None = None) -> None:
         + (f", seed {plan.seed}" if plan.order.value == "random" else "")
         + ("; abort limits set" if lim.any else "; no abort limits")
     )
-
-
-param_app = typer.Typer(help="Flight-controller parameters over MAVLink.", no_args_is_help=True)
-
-
-app.add_typer(param_app, name="param")
 
 
 def _warn(text: str) -> None:

@@ -33,10 +33,8 @@ from vsqp_link.cli._common import (
     _with_rate,
     _workers,
     _WorkersOption,
-    app,
     err,
     out,
-    study_app,
 )
 from vsqp_link.cli._paths import MCAP_LOG, output_file, output_folder
 from vsqp_link.control import (
@@ -50,7 +48,6 @@ if TYPE_CHECKING:
     from vsqp_link.analysis.coupling import CouplingReport
 
 
-@study_app.command("filtering")
 def study_filtering(
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
     cutoffs: Annotated[
@@ -112,7 +109,6 @@ def study_filtering(
     out.print(table)
 
 
-@study_app.command("saturation")
 def study_saturation(
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
     amplitude: Annotated[
@@ -181,7 +177,6 @@ def _parse_sweep(text: str) -> np.ndarray:
     return np.linspace(lo, hi, points)
 
 
-@app.command()
 def coupling(
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
     rate: Annotated[
@@ -339,7 +334,6 @@ def _print_coupling(report: CouplingReport, af: Airframe, discrete: bool) -> Non
     out.print(table)
 
 
-@app.command()
 def montecarlo(
     parameter: Annotated[
         list[str] | None,
@@ -404,7 +398,6 @@ def montecarlo(
     )
 
 
-@app.command("motor-test")
 def motor_test(
     airframe: Annotated[Path | None, typer.Option("--airframe", "-a")] = None,
     out_path: Annotated[Path | None, typer.Option("--out", "-o", help="MCAP file.")] = None,

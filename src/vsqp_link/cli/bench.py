@@ -11,13 +11,11 @@ from rich.table import Table
 
 from vsqp_link.cli._common import (
     _in_range,
-    app,
     out,
 )
 from vsqp_link.errors import ConfigError
 
 
-@app.command()
 def bench(
     as_json: Annotated[bool, typer.Option("--json")] = False,
     minutes: Annotated[

@@ -21,17 +21,13 @@ from vsqp_link.cli._common import (
     _kinds,
     _print_timeline,
     _save_figure,
-    airframe_app,
-    app,
     out,
-    sequence_app,
 )
 from vsqp_link.cli._paths import JSON_TEXT, PARAMS_FILE, output_file, write_output
 from vsqp_link.plans import BUILTIN_PLANS, plan_to_toml, resolve_plan
 from vsqp_link.usertext import shown
 
 
-@airframe_app.command("show")
 def airframe_show(
     file: Annotated[Path | None, typer.Argument(help="Airframe TOML (default: VSQP).")] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
@@ -81,7 +77,6 @@ def airframe_show(
     )
 
 
-@sequence_app.command("list")
 def sequence_list() -> None:
     """The built-in sequences (`vsqp-link sequence show NAME` prints one)."""
     table = Table()
@@ -98,7 +93,6 @@ def sequence_list() -> None:
     out.print(table)
 
 
-@sequence_app.command("check")
 def sequence_check(
     file: Annotated[str, typer.Argument(help="Sequence file (or a built-in name).")],
     airframe: Annotated[
@@ -121,7 +115,6 @@ def sequence_check(
     )
 
 
-@sequence_app.command("show")
 def sequence_show(
     file: Annotated[str, typer.Argument(help="Sequence file or built-in name.")],
     controller: Annotated[
@@ -151,7 +144,6 @@ def sequence_show(
         out.print(f"references drawn to {written}")
 
 
-@airframe_app.command("px4-params")
 def airframe_px4_params(
     file: Annotated[Path | None, typer.Argument(help="Airframe TOML (default: VSQP).")] = None,
     output: Annotated[
@@ -179,7 +171,6 @@ def airframe_px4_params(
     out.print(f"wrote {output}")
 
 
-@app.command("layout")
 def layout_command(
     output: Annotated[
         Path | None,

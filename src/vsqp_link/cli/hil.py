@@ -53,7 +53,6 @@ from vsqp_link.cli._common import (
     _url,
     _warn,
     _with_rate,
-    app,
     err,
     out,
 )
@@ -92,7 +91,6 @@ if TYPE_CHECKING:
     from vsqp_link.logs.live import LiveServer, LiveStats
 
 
-@app.command()
 def hil(
     sequence: Annotated[
         str | None,

@@ -37,7 +37,6 @@ from vsqp_link.cli._common import (
     _save_figure,
     _steps_read,
     _unsettled_note,
-    logs_app,
     out,
 )
 from vsqp_link.cli._paths import (
@@ -101,7 +100,6 @@ _MARKERS_SHOWN = 200
 plan's log has tens of thousands; ``--json`` gives all)."""
 
 
-@logs_app.command("info")
 def logs_info(
     log: Annotated[Path, typer.Argument(help="MCAP file, or a PX4 ULog.")],
     as_json: Annotated[bool, typer.Option("--json")] = False,
@@ -170,7 +168,6 @@ def logs_info(
         out.print(f"metadata {name}: {keys}")
 
 
-@logs_app.command("check")
 def logs_check(
     log: Annotated[Path, typer.Argument(help="MCAP file.")],
     as_json: Annotated[bool, typer.Option("--json")] = False,
@@ -195,7 +192,6 @@ def logs_check(
         raise typer.Exit(1)
 
 
-@logs_app.command("recover")
 def logs_recover(
     log: Annotated[Path, typer.Argument(help="A truncated or damaged MCAP file.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="The valid MCAP to write.")],
@@ -210,7 +206,6 @@ def logs_recover(
         out.print(f"dropped: {line}")
 
 
-@logs_app.command("import")
 def logs_import(
     source: Annotated[
         Path, typer.Argument(help="A PX4 flight log (.ulg) or a ground station's (.tlog).")
@@ -267,7 +262,6 @@ def logs_import(
     out.print(f"imported {frames:,} frames of {source} to {output}")
 
 
-@logs_app.command("analyze")
 def logs_analyze(
     log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link, or a PX4 ULog.")],
     cutoff: Annotated[
@@ -460,7 +454,6 @@ def _print_compared(log: Path, compare: Path, compared: list[Comparison]) -> Non
         out.print(unresolved_note(refs, "the compared log's mean"))
 
 
-@logs_app.command("plot")
 def logs_plot(
     log: Annotated[Path, typer.Argument(help="MCAP file of vsqp-link, or a PX4 ULog.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Folder for the PNGs.")],
@@ -498,7 +491,6 @@ def logs_plot(
         out.print(f"wrote {_save_figure(fig, target, 110, '--output', [log, airframe])}")
 
 
-@logs_app.command("export")
 def logs_export(
     log: Annotated[Path, typer.Argument(help="MCAP file, or a PX4 ULog.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Folder (csv) or .npz file.")],
@@ -557,7 +549,6 @@ def _flight_motors(
     return t_state[keep], command[last[keep]], measured[keep]
 
 
-@logs_app.command("identify")
 def logs_identify(
     log: Annotated[
         Path,

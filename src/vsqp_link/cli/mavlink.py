@@ -35,10 +35,8 @@ from vsqp_link.cli._common import (
     _stop_on_signals,
     _url,
     _with_rate,
-    app,
     err,
     out,
-    param_app,
 )
 from vsqp_link.control import (
     ActuatorGain,
@@ -51,7 +49,6 @@ from vsqp_link.hil.gcs import GroundStation
 from vsqp_link.hil.link import load_signing_key
 
 
-@app.command("fc")
 def fc_command(
     port: Annotated[
         str,
@@ -186,7 +183,6 @@ def _ground_station(
         link.close()
 
 
-@param_app.command("list")
 def param_list(
     port: _PortOption,
     baud: _BaudOption = 921600,
@@ -205,7 +201,6 @@ def param_list(
         out.print(f"{name:<16} {value:g}")
 
 
-@param_app.command("get")
 def param_get(
     name: Annotated[str, typer.Argument(help="Parameter name.")],
     port: _PortOption,
@@ -220,7 +215,6 @@ def param_get(
 
 
 # a negative value ("-5") is the value, not an unknown option
-@param_app.command("set", context_settings={"ignore_unknown_options": True})
 def param_set(
     name: Annotated[str, typer.Argument(help="Parameter name.")],
     value: Annotated[float, typer.Argument(help="New value.", callback=_in_range())],
@@ -235,7 +229,6 @@ def param_set(
         out.print(f"{name} {gs.param_set(name, value):g}")
 
 
-@param_app.command("load")
 def param_load(
     file: Annotated[Path, typer.Argument(help="QGroundControl .params file.")],
     port: _PortOption,
@@ -288,5 +281,5 @@ def _arming(on: bool) -> Callable[..., None]:
     return command
 
 
-app.command("arm")(_arming(True))
-app.command("disarm")(_arming(False))
+arm_command = _arming(True)
+disarm_command = _arming(False)

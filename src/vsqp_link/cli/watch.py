@@ -20,7 +20,6 @@ from vsqp_link.cli._common import (
     _LiveOption,
     _stop_on_signals,
     _url,
-    app,
     err,
     out,
 )
@@ -173,7 +172,6 @@ def _table(w: Any) -> Table:
     return table
 
 
-@app.command("watch")
 def watch(
     port: Annotated[
         str,
