@@ -26,7 +26,7 @@ import numpy as np
 from vsqp_link.airframe import OUTPUTS, Airframe
 from vsqp_link.control import LAWS, LawName, law_of
 from vsqp_link.errors import SequenceError, read_text_file
-from vsqp_link.timeline import Action, ActionKind, Limits, Shape, Step, Timeline
+from vsqp_link.timeline import Action, ActionKind, Limits, MotorStepTest, Shape, Step, Timeline
 from vsqp_link.usertext import load_toml, toml_string
 
 __all__ = [
@@ -359,10 +359,8 @@ class Plan:
             start += self._timeline(reps).duration_s
         return rows
 
-    def motor_test(self, airframe: Airframe) -> Any:
-        """The :class:`~vsqp_link.hil.motorbench.MotorStepTest` of a bench plan."""
-        from vsqp_link.hil.motorbench import MotorStepTest
-
+    def motor_test(self, airframe: Airframe) -> MotorStepTest:
+        """The :class:`~vsqp_link.timeline.MotorStepTest` of a bench plan."""
         names = [m.name for m in airframe.motors]
         current = np.clip(
             np.full(airframe.n_actuators, self.segments[0].command_pprz),

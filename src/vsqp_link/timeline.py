@@ -24,6 +24,7 @@ from vsqp_link.errors import SequenceError
 from vsqp_link.signals import OUTER_AXES, Reference
 
 __all__ = [
+    "MotorStepTest",
     "ActionKind",
     "Shape",
     "Event",
@@ -360,3 +361,16 @@ class Schedule:
             values[s.axis_index] = self._base[s.axis_index] + s.value((tick - t0) / self.rate_hz)
         n = len(OUTPUTS)
         return Reference(values[:n], ref.active, values[n:], ref.outer_active)
+
+
+@dataclass(frozen=True)
+class MotorStepTest:
+    """A motor test bench's schedule: commands over time, ``commands[i]`` (n,) from
+    ``start_s[i]`` on, open loop (``hil/motorbench.py`` plays it)."""
+
+    start_s: np.ndarray
+    commands: np.ndarray
+    duration_s: float
+
+    def sequence(self) -> Timeline:
+        return Timeline("motor-step-test", self.duration_s, (), "motor test bench, open loop")

@@ -10,7 +10,6 @@ controller that plays it, open loop, through the ordinary bridge (with
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,21 +17,9 @@ from vsqp_link.airframe import Airframe
 from vsqp_link.control import LawName
 from vsqp_link.hil.loopback import InProcess
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
-from vsqp_link.timeline import Timeline
+from vsqp_link.timeline import MotorStepTest
 
 __all__ = ["MotorBench", "MotorStepTest", "motor_step_test"]
-
-
-@dataclass(frozen=True)
-class MotorStepTest:
-    """Commands over time: ``commands[i]`` (n,) from ``start_s[i]`` on."""
-
-    start_s: np.ndarray
-    commands: np.ndarray
-    duration_s: float
-
-    def sequence(self) -> Timeline:
-        return Timeline("motor-step-test", self.duration_s, (), "motor test bench, open loop")
 
 
 def motor_step_test(
