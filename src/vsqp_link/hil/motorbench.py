@@ -19,7 +19,10 @@ from vsqp_link.hil.loopback import InProcess
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 from vsqp_link.timeline import MotorStepTest
 
-__all__ = ["MotorBench", "MotorStepTest", "motor_step_test"]
+__all__ = ["BENCH_LABEL", "MotorBench", "MotorStepTest", "motor_step_test"]
+
+BENCH_LABEL = "bench"
+"""What flies a motor test, as its log's markers name it: no control law."""
 
 
 def motor_step_test(

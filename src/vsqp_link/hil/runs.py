@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from vsqp_link import __version__
 from vsqp_link.airframe import Airframe
-from vsqp_link.control import Controller, ControllerConfig, ControllerKind, LawName
+from vsqp_link.control import Controller, ControllerConfig, LawName
 from vsqp_link.errors import ConfigError, LinkError, PeerGone, RecorderError
 from vsqp_link.hil.bridge import (
     Bridge,
@@ -36,7 +36,7 @@ from vsqp_link.hil.bridge import (
 from vsqp_link.hil.link import Link, LinkStats, is_serial, open_link
 from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
-from vsqp_link.hil.motorbench import MotorStepTest
+from vsqp_link.hil.motorbench import BENCH_LABEL, MotorStepTest
 from vsqp_link.hil.offboard import OFFBOARD_URL, check_px4_sequence
 from vsqp_link.hil.priority import CLOCK_SPIN_S, Scheduling, default_spin_s, realtime_priority
 from vsqp_link.hil.protocol import (
@@ -504,7 +504,7 @@ def run_bench(session: BenchSession, bench: FlightController) -> SessionResult:
     with McapRecorder(session.out, n, session.metadata(), rounded=False) as rec:
         bridge = Bridge(session.airframe, plant, session.imu, SimulatedClock(), [rec])
         try:
-            result.outcomes.append(bridge.fly(bench, ControllerKind.ANDI, session.test.sequence()))
+            result.outcomes.append(bridge.fly(bench, BENCH_LABEL, session.test.sequence()))
         except RecorderError as exc:
             result.error = str(exc)
         except KeyboardInterrupt:
