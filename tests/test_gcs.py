@@ -17,7 +17,7 @@ from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.protocol import (
     mavlink,
 )
-from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.hil.runs import HilOptions, Session, run_hil
 from vsqp_link.timeline import Step, Timeline
 
 
@@ -86,7 +86,7 @@ def test_fc_traffic_is_forwarded_to_another_ground_station(tmp_path):
     af = default_airframe()
     seq = Timeline("short-yaw", 3.0, (Step("r_dot", 0.5, 1.0, 1.0),))
     configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
-    session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "g.mcap")
+    session = Session(af, default_airframe_text(), seq, configs, tmp_path / "g.mcap")
     options = HilOptions(f"udpout:127.0.0.1:{port}", gcs=f"udpout:127.0.0.1:{gcs_port}")
     try:
         with fc_process(f"udpin:127.0.0.1:{port}"):

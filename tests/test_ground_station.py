@@ -27,7 +27,7 @@ from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.fc_server import FlightControllerServer
 from vsqp_link.hil.protocol import mavlink
 from vsqp_link.hil.relay import GroundStationRelay, renumbered
-from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.hil.runs import HilOptions, Session, run_hil
 from vsqp_link.hil.telemetry import DEFAULT_RATES_HZ, Mode, Telemetry, VehicleView
 from vsqp_link.timeline import Step, Timeline
 
@@ -283,7 +283,7 @@ def test_a_ground_station_on_the_bridge_sees_the_flight_controllers_telemetry(tm
     seq = Timeline("short-yaw", 4.0, (Step("r_dot", 0.5, 1.0, 1.0),))
     configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
     log = tmp_path / "g.mcap"
-    session = LoopbackSession(af, default_airframe_text(), seq, configs, log)
+    session = Session(af, default_airframe_text(), seq, configs, log)
     options = HilOptions(f"udpout:127.0.0.1:{port}", gcs=f"udpout:127.0.0.1:{gcs_port}")
     try:
         with fc_process(f"udpin:127.0.0.1:{port}"):
@@ -588,7 +588,7 @@ def test_without_a_ground_station_the_flight_controllers_telemetry_is_turned_off
     seq = Timeline("short-yaw", 2.0, (Step("r_dot", 0.5, 1.0, 1.0),))
     configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
     log = tmp_path / "quiet.mcap"
-    session = LoopbackSession(af, default_airframe_text(), seq, configs, log)
+    session = Session(af, default_airframe_text(), seq, configs, log)
     with fc_process(f"udpin:127.0.0.1:{port}"):
         result = run_hil(session, HilOptions(f"udpout:127.0.0.1:{port}"))
     assert result.error is None

@@ -26,7 +26,7 @@ from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.bench.live import stalled_client
 from vsqp_link.cli import _live_alone, main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
-from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.hil.runs import Session, run_loopback
 from vsqp_link.logs.live import LiveServer, parse_address
 from vsqp_link.logs.recorder import channel_descriptions
 from vsqp_link.plans import builtin_timeline
@@ -159,9 +159,9 @@ def _schemas(path: Path) -> dict:
     return summary.schemas
 
 
-def _session(out: Path, server: LiveServer | None) -> LoopbackSession:
+def _session(out: Path, server: LiveServer | None) -> Session:
     configs = {k: ControllerConfig(LawConfig(kind=k)) for k in ControllerKind}
-    return LoopbackSession(
+    return Session(
         default_airframe(),
         default_airframe_text(),
         builtin_timeline("yaw-step"),
@@ -461,7 +461,7 @@ def test_a_slow_client_gets_every_marker_and_event_and_each_channel_at_the_kept_
         client.start()
         assert client.subscribed.wait(30) and client.error is None
         assert server.wait_for_subscriber(30)
-        session = LoopbackSession(
+        session = Session(
             af,
             default_airframe_text(),
             runs[0][1],

@@ -25,7 +25,7 @@ from mcap.writer import Writer
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.cli import main
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
-from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.hil.runs import Session, run_loopback
 from vsqp_link.logs.export import flatten
 from vsqp_link.logs.integrity import check, recover, scan
 from vsqp_link.logs.reader import (
@@ -47,7 +47,7 @@ DATA = Path(__file__).parent / "data"
 
 def _session(path, sequence="yaw-step", kinds=(ControllerKind.ANDI,)):
     af = default_airframe()
-    return LoopbackSession(
+    return Session(
         af,
         default_airframe_text(),
         builtin_timeline(sequence),
@@ -368,7 +368,7 @@ def test_foxglove_decoders_read_the_binary_channels_as_flown(tmp_path):
     af = default_airframe()
     kind = ControllerKind.INDI
     path = tmp_path / "cdr.mcap"
-    session = LoopbackSession(
+    session = Session(
         af,
         default_airframe_text(),
         builtin_timeline("yaw-step"),

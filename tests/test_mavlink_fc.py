@@ -44,7 +44,7 @@ from vsqp_link.hil.protocol import (
     mavlink,
     reference_ack,
 )
-from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.hil.runs import HilOptions, Session, run_hil
 from vsqp_link.hil.wire import single
 from vsqp_link.logs.reader import read_metadata, read_topic
 from vsqp_link.plans import builtin_timeline
@@ -396,7 +396,9 @@ def test_in_lockstep_each_tick_finds_its_reference_at_the_flight_controller(lose
     assert len(set(received)) == 4
     assert fc.counters.reference_resent == len(received) - 4
     assert fc.counters.reference_resent >= (4 if lose else 0)
-    assert fc.counters.resent == 0
+    # every tick answered once (a tick sent again for a slow answer, on a loaded host,
+    # is answered once too: its repeat's answer is a stale one)
+    assert fc.counters.ticks == fc.counters.answers == len(references)
 
 
 def test_references_are_numbered_1_to_65535_and_acknowledged_with_their_number():
@@ -518,7 +520,7 @@ def test_a_flight_controller_that_restarts_mid_run_is_rearmed_and_the_log_is_com
     # is still on however slow that is.
     seq = Timeline("long-yaw", 20.0, (Step("r_dot", 1.0, 1.0, 19.0),))
     configs = {ControllerKind.ANDI: ControllerConfig(LawConfig(kind=ControllerKind.ANDI))}
-    session = LoopbackSession(af, default_airframe_text(), seq, configs, tmp_path / "r.mcap")
+    session = Session(af, default_airframe_text(), seq, configs, tmp_path / "r.mcap")
     # (the failsafe waits for it as long as it takes to start again)
     settings = HilSettings(timeout_s=0.3, lost_after_s=60.0)
     options = HilOptions(f"udpout:127.0.0.1:{port}", settings=settings)

@@ -15,7 +15,7 @@ from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.bridge import WholeTickSink
 from vsqp_link.hil.priority import realtime_priority
-from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.hil.runs import Session, run_loopback
 from vsqp_link.logs.reader import read_topic
 from vsqp_link.timeline import Timeline
 
@@ -68,7 +68,7 @@ def test_a_real_time_loop_that_cannot_keep_up_gives_its_priority_back(tmp_path):
     af = default_airframe()
     kind = ControllerKind.ANDI
     seq = Timeline("slow", 1.0, ())
-    session = LoopbackSession(
+    session = Session(
         af,
         default_airframe_text(),
         seq,

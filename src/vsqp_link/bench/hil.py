@@ -55,7 +55,7 @@ from vsqp_link.control import LAWS, ControllerConfig, ControllerKind, LawConfig,
 from vsqp_link.hil.mavlink_fc import HilSettings
 from vsqp_link.hil.priority import default_spin_s
 from vsqp_link.hil.protocol import LinkRates
-from vsqp_link.hil.runs import HilOptions, LoopbackSession, run_hil
+from vsqp_link.hil.runs import HilOptions, Session, run_hil
 from vsqp_link.logs.reader import read_topic
 from vsqp_link.logs.schemas import EVENTS
 from vsqp_link.plans import builtin_timeline
@@ -88,7 +88,7 @@ def lockstep(spin_s: float | None = None) -> dict[str, float]:
     spin = () if spin_s is None else ("--spin-us", f"{spin_s * 1e6:g}")
     settings = HilSettings() if spin_s is None else HilSettings(spin_s=spin_s)
     with tempfile.TemporaryDirectory() as tmp, _fc(port, *spin):
-        session = LoopbackSession(
+        session = Session(
             af,
             default_airframe_text(),
             builtin_timeline("yaw-step"),
@@ -227,7 +227,7 @@ def realtime(
             server = views.server(af.n_actuators)
             stack.callback(server.close)
             stack.enter_context(views.reading_client(server.port))
-        session = LoopbackSession(
+        session = Session(
             af,
             default_airframe_text(),
             seq,

@@ -69,7 +69,7 @@ from vsqp_link.bench.spread import spread, spreads
 from vsqp_link.control import LAWS, ControllerConfig, ControllerKind, LawConfig, LawName
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
-from vsqp_link.hil.runs import LoopbackSession, run_loopback
+from vsqp_link.hil.runs import Session, run_loopback
 from vsqp_link.logs.schemas import MARKERS, POSE, TICK
 from vsqp_link.plans import builtin_timeline
 from vsqp_link.timeline import Step, Timeline
@@ -126,7 +126,7 @@ def speed(with_recorder: bool, live: Any = None, parts: bool = False) -> dict[st
     configs = {k: ControllerConfig(LawConfig(kind=k)) for k in LAWS}
     with tempfile.TemporaryDirectory() as tmp:
         if with_recorder:
-            session = LoopbackSession(
+            session = Session(
                 airframe,
                 default_airframe_text(),
                 seq,
@@ -180,7 +180,7 @@ def memory(minutes: float, progress: bool, log: Path) -> dict[str, float]:
             if progress:
                 print(f"\r  memory run: {done[0] / ticks:5.1%}", end="", flush=True)
 
-    session = LoopbackSession(
+    session = Session(
         airframe,
         default_airframe_text(),
         seq,

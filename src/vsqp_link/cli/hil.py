@@ -74,7 +74,7 @@ from vsqp_link.hil.runs import (
     SERVE_S,
     HilOptions,
     HilResult,
-    LoopbackSession,
+    Session,
     SessionResult,
     check_duration,
     check_plan_link,
@@ -353,7 +353,7 @@ def _session(
     plant: PlantConfig,
     imu: ImuConfig,
     realtime: bool,
-) -> LoopbackSession:
+) -> Session:
     """The session the plan flies, logged to ``out_path`` (refused where it would write
     over what the run reads)."""
     from vsqp_link.hil.runs import default_log_path
@@ -364,7 +364,7 @@ def _session(
     if path.suffix != ".mcap":
         raise ConfigError(f"--out: {path} should end in .mcap")
     output_file(path, "--out", MCAP_LOG, read, make_folders=True)
-    return LoopbackSession(
+    return Session(
         af,
         af_text,
         seq,
@@ -379,7 +379,7 @@ def _session(
 
 
 def _fly(
-    session: LoopbackSession,
+    session: Session,
     options: HilOptions | None,
     plan: Plan,
     ask: bool,
@@ -387,7 +387,7 @@ def _fly(
     quiet: bool,
     live_wait: float | None,
     named_by_what_flies: bool,
-) -> tuple[SessionResult, LoopbackSession]:
+) -> tuple[SessionResult, Session]:
     """Fly the session, in loopback or over the link (connected first), with a
     progress bar; the result, and the session as it flew. A log named by default is
     named after what flies: PX4 served as its simulator is no yaw-step (the default
@@ -447,7 +447,7 @@ class _Report:
     def __init__(
         self,
         result: SessionResult,
-        session: LoopbackSession,
+        session: Session,
         indi: dict[tuple[str, float], float] | None,
         live: LiveStats | None,
     ) -> None:
@@ -650,7 +650,7 @@ _NO_TERMINAL = (
 )
 
 
-def _confirm(plan: Plan, session: LoopbackSession, port: str, bar: Progress) -> None:
+def _confirm(plan: Plan, session: Session, port: str, bar: Progress) -> None:
     """Ask before the first step on real hardware (a serial port)."""
     minutes = session.n_ticks / session.airframe.control_rate_hz / 60.0
     what = f"{len(session.flights())} runs, {minutes:.1f} min"

@@ -78,7 +78,7 @@ __all__ = [
     "fly_session",
     "px4_session",
     "run_hil",
-    "LoopbackSession",
+    "Session",
     "SessionResult",
     "default_log_path",
     "jsonable",
@@ -149,8 +149,9 @@ def airframe_metadata(airframe: Airframe, text: str) -> dict[str, str]:
 
 
 @dataclass(frozen=True)
-class LoopbackSession:
-    """Settings of a loopback session.
+class Session:
+    """What a session flies, and how: in loopback, or over a link (with
+    :class:`HilOptions`). The laws' runs, the vehicle, the sensors, the clock and the log.
 
     Attributes
     ----------
@@ -251,7 +252,7 @@ class SessionResult:
 
 
 def run_loopback(
-    session: LoopbackSession,
+    session: Session,
     progress: Callable[[int], None] | None = None,
     extra_sinks: Seq[Any] = (),
     stop: threading.Event | None = None,
@@ -334,7 +335,7 @@ def _no_gc_pauses(on: bool) -> Iterator[None]:
 
 
 def fly_session(
-    session: LoopbackSession,
+    session: Session,
     fc: FlightController,
     clock: Clock,
     what: str,
@@ -603,7 +604,7 @@ class HilConnection:
 
     link: Link
     options: HilOptions
-    session: LoopbackSession
+    session: Session
     heartbeat: Any = None
     serve: bool = False
     heard: list[Any] = field(default_factory=list)
@@ -613,7 +614,7 @@ class HilConnection:
         self.link.close()
 
 
-def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[LoopbackSession, bool]:
+def px4_session(session: Session, options: HilOptions) -> tuple[Session, bool]:
     """The session as PX4's simulator, and whether it runs until stopped.
 
     PX4 flies its own controllers: one run, named ``px4``, of a sequence of holds (one
@@ -655,7 +656,7 @@ def px4_session(session: LoopbackSession, options: HilOptions) -> tuple[Loopback
 
 
 def connect_hil(
-    session: LoopbackSession,
+    session: Session,
     options: HilOptions,
     warn: Callable[[str], None] = lambda text: None,
     ready: Callable[[], None] | None = None,
@@ -716,7 +717,7 @@ def check_budget(budget: LinkBudget, warn: Callable[[str], None]) -> None:
 
 
 def run_hil(
-    session: LoopbackSession,
+    session: Session,
     options: HilOptions,
     progress: Callable[[int], None] | None = None,
     extra_sinks: Seq[Any] = (),
