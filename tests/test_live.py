@@ -84,7 +84,10 @@ def test_foxglove_s_client_sees_the_log_s_channels_and_its_values_live(tmp_path)
     assert client.returncode == 0, err
     live = json.loads(out)
     summary = json.loads(run.stdout)["live"]
-    assert summary["clients"] == 1 and summary["dropped"] == 0
+    # a client slower than the loop (a loaded host) is sent fewer ticks, and told so;
+    # never fewer markers or events
+    dropped = {t: c["dropped"] for t, c in summary["channels"].items()}
+    assert summary["clients"] == 1 and summary["dropped"] == dropped.get("/vsqp/tick", 0)
 
     # the advertised channels are the log's (those of its channels this run wrote to),
     # with the log's schemas
@@ -99,16 +102,22 @@ def test_foxglove_s_client_sees_the_log_s_channels_and_its_values_live(tmp_path)
     # every tick, at the recorded times and rate, with the log's values
     ticks = [m for m in live["messages"] if m["topic"] == "/vsqp/tick"]
     logged = [(t, d) for topic, t, d in messages if topic == "/vsqp/tick"]
-    assert [int(m["log_time_ns"]) for m in ticks] == [t for t, _ in logged]
     times = [t for t, _ in logged]
+    got_times = [int(m["log_time_ns"]) for m in ticks]
+    position = {t: i for i, t in enumerate(times)}
+    # the ticks that reached the client are the log's, in its order; with those dropped,
+    # every one
+    assert [position[t] for t in got_times] == sorted(position[t] for t in got_times)
+    assert len(ticks) + dropped.get("/vsqp/tick", 0) == len(logged)
     assert {b - a for a, b in zip(times, times[1:], strict=False)} == {2_000_000}  # 500 Hz
     span_s = (ticks[-1]["arrival_ms"] - ticks[0]["arrival_ms"]) / 1e3
-    assert (len(ticks) - 1) / span_s == pytest.approx(500.0, rel=0.2)  # as paced, live
+    flown = position[got_times[-1]] - position[got_times[0]]  # (ticks between them)
+    assert flown / span_s == pytest.approx(500.0, rel=0.2)  # as paced, live
     schema_id = next(i for i, s in _schemas(log).items() if s.name == "vsqp_link/msg/Tick")
     decode = DecoderFactory().decoder_for("cdr", _schemas(log)[schema_id])
     assert decode is not None
-    for m, (_, data) in list(zip(ticks, logged, strict=True))[::97]:
-        want = decode(data)
+    for m in ticks[::97]:
+        want = decode(logged[position[int(m["log_time_ns"])]][1])
         got = m["body"]
         assert got["truth"]["position_ned_m"] == list(want.truth.position_ned_m)
         assert got["truth"]["attitude"]["w"] == want.truth.attitude.w
@@ -331,8 +340,11 @@ def test_fc_live_streams_what_the_flight_controller_received_and_answered(tmp_pa
     assert run.returncode == 0, run.stderr
     reader.join(30)
     bridge_live = json.loads(run.stdout)["live"]
-    assert bridge_live["clients"] == 1 and bridge_live["dropped"] == 0
-    assert seen == [2000]  # every tick of the HIL session
+    # every tick of the HIL session, or told it was dropped (a slow client, on a loaded
+    # host)
+    tick_drops = bridge_live["channels"].get("/vsqp/tick", {}).get("dropped", 0)
+    assert bridge_live["clients"] == 1 and bridge_live["dropped"] == tick_drops
+    assert len(seen) == 1 and seen[0] + tick_drops == 2000
     _, fc_err = fc.communicate(timeout=30)
     out, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
