@@ -270,7 +270,9 @@ class FlightControllerServer:
         # the tick's parts in the schema's order (CdrLayout.row_order): what a flight
         # controller knows by name, NaN for the rest
         order = packer.layout.row_order(_KNOWN_PARTS | _UNKNOWN_PARTS)
-        self._unknown = {p: np.full((1, packer.layout.slices[p][1]), np.nan) for p in order}
+        self._unknown = {
+            p: np.full((1, packer.layout.slices[p][1]), np.nan) for p in _UNKNOWN_PARTS
+        }
         self._tick_order = order
         self._t_us = 0
         self._live_ticks = 0
@@ -312,7 +314,8 @@ class FlightControllerServer:
             "actuators.command_pprz": np.ascontiguousarray(u, dtype=float),
             "controller": self._packer.no_internals if internals is None else internals.packed,
         }
-        arrays = tuple(known.get(p, self._unknown[p]) for p in self._tick_order)
+        parts = {**self._unknown, **known}
+        arrays = tuple(parts[p] for p in self._tick_order)
         law = str(self.params.kind) if self.armed else ""
         data = self._packer.pack(packet.time_us, arrays, False, self.armed, law)
         self.live.publish(TICK, packet.time_us * 1000, data)
