@@ -36,6 +36,7 @@ from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.errors import LinkError, PeerGone
 from vsqp_link.hil.fc_server import FlightControllerServer
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
+from vsqp_link.hil.priority import ClockMode
 from vsqp_link.hil.protocol import (
     LinkRates,
     SensorMessages,
@@ -713,7 +714,7 @@ def test_the_cause_of_a_silence_is_named_with_its_count(cause):
         return fc_link.mav.hil_actuator_controls_encode(t, controls, 128, 0)
 
     thread = _scripted_fc(fc_link, answer, stop)
-    settings = HilSettings(lockstep=False, timeout_s=0.2, hold_s=0.2, connect_timeout_s=3)
+    settings = HilSettings(timeout_s=0.2, hold_s=0.2, connect_timeout_s=3)
     if cause == "signature":
         # both sides sign, with different keys: nothing either sends is taken, and
         # the flight controller's heartbeats are rejected as they come
@@ -724,11 +725,13 @@ def test_the_cause_of_a_silence_is_named_with_its_count(cause):
 
         threading.Thread(target=beat, daemon=True).start()
         with pytest.raises(LinkError, match=r"\d+ of its frames failed the signature check"):
-            MavlinkFlightController(bridge_link, af, settings, Log()).select(ControllerKind.ANDI)
+            MavlinkFlightController(
+                bridge_link, af, settings, Log(), clock_mode=ClockMode.WALL
+            ).select(ControllerKind.ANDI)
         stop.set()
         thread.join()
         return
-    fc = MavlinkFlightController(bridge_link, af, settings, Log())
+    fc = MavlinkFlightController(bridge_link, af, settings, Log(), clock_mode=ClockMode.WALL)
     try:
         fc.select(ControllerKind.ANDI)
         t = 0

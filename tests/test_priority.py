@@ -14,7 +14,7 @@ import pytest
 from vsqp_link.airframe import default_airframe, default_airframe_text
 from vsqp_link.control import ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.hil.bridge import WholeTickSink
-from vsqp_link.hil.priority import realtime_priority
+from vsqp_link.hil.priority import ClockMode, realtime_priority
 from vsqp_link.hil.runs import Session, run_loopback
 from vsqp_link.logs.reader import read_topic
 from vsqp_link.timeline import Timeline
@@ -74,7 +74,7 @@ def test_a_real_time_loop_that_cannot_keep_up_gives_its_priority_back(tmp_path):
         seq,
         {kind: ControllerConfig(LawConfig(kind=kind))},
         tmp_path / "slow.mcap",
-        realtime=True,
+        clock_mode=ClockMode.WALL,
     )
     sink, warnings, done = _SlowSink(), [], {}
 

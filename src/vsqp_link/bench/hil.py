@@ -53,7 +53,7 @@ from vsqp_link.bench import live as views
 from vsqp_link.bench.spread import spread, spreads
 from vsqp_link.control import LAWS, ControllerConfig, ControllerKind, LawConfig, LawName
 from vsqp_link.hil.mavlink_fc import HilSettings
-from vsqp_link.hil.priority import default_spin_s
+from vsqp_link.hil.priority import ClockMode, default_spin_s
 from vsqp_link.hil.protocol import LinkRates
 from vsqp_link.hil.runs import HilOptions, Session, run_hil
 from vsqp_link.logs.reader import read_topic
@@ -217,7 +217,7 @@ def realtime(
     kind: LawName = ControllerKind.ANDI
     configs = {kind: ControllerConfig(LawConfig(kind=kind))}
     port = _free_port()
-    settings = HilSettings(lockstep=False, rates=LinkRates(sensor_hz=rate_hz))
+    settings = HilSettings(rates=LinkRates(sensor_hz=rate_hz))
     fc_args = ("--rate", f"{rate_hz:g}", "--rt-priority", str(rt_priority))
     with contextlib.ExitStack() as stack:
         tmp = stack.enter_context(tempfile.TemporaryDirectory())
@@ -233,7 +233,7 @@ def realtime(
             seq,
             configs,
             Path(tmp) / "rt.mcap",
-            realtime=True,
+            clock_mode=ClockMode.WALL,
             rt_priority=rt_priority,
             live=server,
         )

@@ -69,6 +69,7 @@ from vsqp_link.errors import ConfigError
 from vsqp_link.hil.bridge import RunOutcome, WholeTickSink
 from vsqp_link.hil.link import is_serial, load_signing_key
 from vsqp_link.hil.mavlink_fc import Failsafe, HilSettings, MavlinkFlightController
+from vsqp_link.hil.priority import ClockMode
 from vsqp_link.hil.protocol import Dialect
 from vsqp_link.hil.runs import (
     SERVE_S,
@@ -280,7 +281,7 @@ def hil(
         read,
         PlantConfig(actuators=actuators),
         ImuConfig.noisy(seed) if noise else ImuConfig(seed=seed),
-        realtime,
+        ClockMode.WALL if realtime else ClockMode.SIMULATED,
     )
     spin_s = _spin_s(spin_us)  # the loop's clock and, with --port, the link's waits
     session = dataclasses.replace(
@@ -289,7 +290,6 @@ def hil(
     options = None
     if port is not None:
         settings = HilSettings(
-            lockstep=not realtime,
             rates=link_rates(af, plan),
             timeout_s=timeout,
             failsafe=failsafe,
@@ -352,7 +352,7 @@ def _session(
     read: list[Path | None],
     plant: PlantConfig,
     imu: ImuConfig,
-    realtime: bool,
+    clock_mode: ClockMode,
 ) -> Session:
     """The session the plan flies, logged to ``out_path`` (refused where it would write
     over what the run reads)."""
@@ -372,7 +372,7 @@ def _session(
         path,
         plant,
         imu,
-        realtime,
+        clock_mode,
         runs=runs,
         sequence_toml=plan_to_toml(plan),
     )
@@ -406,15 +406,15 @@ def _fly(
 
             connection = connect_hil(session, options, warn=_warn, ready=can_ask)
             stack.callback(connection.close)
-            flies = connection.session.sequence.name
-            if named_by_what_flies and flies != session.sequence.name:
+            flies = connection.session.timeline.name
+            if named_by_what_flies and flies != session.timeline.name:
                 served = dataclasses.replace(connection.session, out=default_log_path(flies))
                 connection = dataclasses.replace(connection, session=served)
             session = connection.session
         _wait_for_live_client(live_server, live_wait)
         total = None if connection is not None and connection.serve else session.n_ticks
         bar = stack.enter_context(_progress(quiet=quiet))
-        task = bar.add_task(f"flying {session.sequence.name}", total=total)
+        task = bar.add_task(f"flying {session.timeline.name}", total=total)
         stop = stack.enter_context(_stop_on_signals())
         if options is None:
             progress = functools.partial(bar.advance, task)
@@ -493,7 +493,7 @@ class _Report:
 
     def print(self, allocation: Allocation | None) -> None:
         result, session, rate_hz = self.result, self.session, self.rate_hz
-        name, t = session.sequence.name, result.timing
+        name, t = session.timeline.name, result.timing
         if self.steps:
             title = f"{name} on {session.airframe.name}  (log: {result.log})"
             table, note = _step_table(title, self.summaries)
@@ -654,10 +654,10 @@ def _confirm(plan: Plan, session: Session, port: str, bar: Progress) -> None:
     """Ask before the first step on real hardware (a serial port)."""
     minutes = session.n_ticks / session.airframe.control_rate_hz / 60.0
     what = f"{len(session.flights())} runs, {minutes:.1f} min"
-    if session.sequence.duration_s >= SERVE_S:
+    if session.timeline.duration_s >= SERVE_S:
         what = "as its simulator, until stopped"
     question = (
-        f"About to fly {session.sequence.name} ({what}) with the flight controller on "
+        f"About to fly {session.timeline.name} ({what}) with the flight controller on "
         f"{port}. Type 'yes' to go on: "
     )
     if not sys.stdin.isatty():

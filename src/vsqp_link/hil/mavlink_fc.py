@@ -37,7 +37,7 @@ from vsqp_link.airframe import Airframe
 from vsqp_link.control import LawName, law_of
 from vsqp_link.errors import ConfigError, LinkError, PeerGone
 from vsqp_link.hil.link import Link
-from vsqp_link.hil.priority import default_spin_s
+from vsqp_link.hil.priority import ClockMode, default_spin_s
 from vsqp_link.hil.protocol import (
     ARMED,
     FC_COMPONENT,
@@ -71,8 +71,6 @@ class HilSettings:
 
     Attributes
     ----------
-    lockstep : bool
-        Lockstep (True) or real time.
     rates : LinkRates
     timeout_s : float
         Silence [s of wall time] after which the failsafe starts.
@@ -91,7 +89,6 @@ class HilSettings:
         (:class:`~vsqp_link.hil.link.Link`); by default 0.5 ms, 0 on one core.
     """
 
-    lockstep: bool = True
     rates: LinkRates = field(default_factory=LinkRates)
     timeout_s: float = 0.5
     failsafe: Failsafe = Failsafe.CUT
@@ -200,6 +197,9 @@ class MavlinkFlightController:
     warn : callable, optional
         Told, in one line, what the user should know of the link (a flight controller
         that does not acknowledge references).
+    clock_mode : ClockMode
+        The session's clock: simulated (lockstep, each tick waits for its answer) or
+        the wall's (real time).
     """
 
     def __init__(
@@ -211,11 +211,14 @@ class MavlinkFlightController:
         gcs: Link | None = None,
         now: Callable[[], float] = time.monotonic,
         warn: Callable[[str], None] | None = None,
+        clock_mode: ClockMode = ClockMode.SIMULATED,
     ) -> None:
         self.link = link
         self._warn = warn
         self.airframe = airframe
         self.settings = settings or HilSettings()
+        self.lockstep = clock_mode is ClockMode.SIMULATED
+        """Each tick waits for its answer (the session's clock is simulated)."""
         self.log = log
         self.gcs = gcs
         self._relay = GroundStationRelay(gcs, warn) if gcs is not None else None
@@ -541,7 +544,7 @@ class MavlinkFlightController:
             self._reference = reference
             self._reference_us = t
             self._reference_msg = self.builder.reference(t, reference)
-            if self.settings.lockstep:
+            if self.lockstep:
                 delivered = self._deliver_reference(t)
         if not delivered and (
             self._reference_us == t or self._tick % self.builder.reference_every == 0
@@ -550,7 +553,7 @@ class MavlinkFlightController:
             # time, a lost reference is not lost for long
             msgs.append(self._reference_msg)
         msgs = self._send_tick(packet, msgs, meanwhile)
-        if self.settings.lockstep:
+        if self.lockstep:
             u, armed = self._lockstep(t, msgs)
         else:
             u, armed = self._realtime(t)

@@ -27,10 +27,30 @@ import contextlib
 import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 from vsqp_link.errors import ConfigError
 
-__all__ = ["CLOCK_SPIN_S", "SPIN_S", "Scheduling", "default_spin_s", "realtime_priority"]
+__all__ = [
+    "CLOCK_SPIN_S",
+    "SPIN_S",
+    "ClockMode",
+    "Scheduling",
+    "default_spin_s",
+    "realtime_priority",
+]
+
+
+class ClockMode(StrEnum):
+    """How a session's time passes: one choice for the loop and the link
+    (``vsqp-link hil --realtime/--lockstep``)."""
+
+    SIMULATED = "simulated"
+    """The loop runs as fast as it can. In loopback, on the simulated clock alone; over a
+    link, in lockstep: each tick waits for the flight controller's answer."""
+    WALL = "wall"
+    """Paced to the wall clock; over a link the flight controller answers as it can,
+    and a tick without a new command flies on the last one."""
 
 
 SPIN_S = 0.0005

@@ -44,6 +44,7 @@ from vsqp_link.errors import LinkError
 from vsqp_link.hil.link import Link
 from vsqp_link.hil.mavlink_fc import EventSink, HilSettings, MavlinkFlightController
 from vsqp_link.hil.offboard import Px4Pilot
+from vsqp_link.hil.priority import ClockMode
 from vsqp_link.hil.protocol import Dialect, SensorMessages, mavlink
 from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 from vsqp_link.timeline import Step
@@ -138,8 +139,9 @@ class Px4FlightController(MavlinkFlightController):
         utc_start_us: int | None = None,
         offboard: Link | None = None,
         steps: Sequence[Step] = (),
+        clock_mode: ClockMode = ClockMode.SIMULATED,
     ) -> None:
-        super().__init__(link, airframe, settings, log, gcs, now, warn)
+        super().__init__(link, airframe, settings, log, gcs, now, warn, clock_mode)
         self.pilot = (
             None
             if offboard is None
@@ -211,7 +213,7 @@ class Px4FlightController(MavlinkFlightController):
         self._sent_us.append(t)
         if self._first_send is None:
             self._first_send = sent
-        if self.settings.lockstep:
+        if self.lockstep:
             u, armed = self._step(t, sent)
         else:
             u, armed = self._newest(t)

@@ -38,7 +38,13 @@ from vsqp_link.hil.loopback import LoopbackFlightController
 from vsqp_link.hil.mavlink_fc import HilCounters, HilSettings, MavlinkFlightController
 from vsqp_link.hil.motorbench import BENCH_LABEL, MotorStepTest
 from vsqp_link.hil.offboard import OFFBOARD_URL, check_px4_sequence
-from vsqp_link.hil.priority import CLOCK_SPIN_S, Scheduling, default_spin_s, realtime_priority
+from vsqp_link.hil.priority import (
+    CLOCK_SPIN_S,
+    ClockMode,
+    Scheduling,
+    default_spin_s,
+    realtime_priority,
+)
 from vsqp_link.hil.protocol import (
     PX4_SENSOR_HZ,
     PX4_TRUTH_HZ,
@@ -158,34 +164,34 @@ class Session:
     airframe : Airframe
     airframe_text : str
         The TOML the airframe came from (kept in the log's metadata).
-    sequence : Timeline
+    timeline : Timeline
     controllers : dict of law names to ControllerConfig
         The laws to fly, in order, with their settings.
     out : Path
     plant : PlantConfig
     imu : ImuConfig
-    realtime : bool
-        Pace to the wall clock.
+    clock_mode : ClockMode
+        Simulated (as fast as it runs; over a link, lockstep) or paced to the wall.
     rt_priority : int
-        With ``realtime``: the ``SCHED_FIFO`` priority of the loop's thread while it
+        On the wall's clock: the ``SCHED_FIFO`` priority of the loop's thread while it
         flies (:mod:`vsqp_link.hil.priority`); 0 for normal scheduling.
     spin_s : float
-        With ``realtime``: how long a wait may poll before it sleeps [s]; the wall
+        On the wall's clock: how long a wait may poll before it sleeps [s]; the wall
         clock polls the last ``min(spin_s, CLOCK_SPIN_S)`` of each tick's wait
         (:mod:`vsqp_link.hil.priority`).
     """
 
     airframe: Airframe
     airframe_text: str
-    sequence: Timeline
+    timeline: Timeline
     controllers: dict[LawName, ControllerConfig]
     out: Path
     plant: PlantConfig = field(default_factory=PlantConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
-    realtime: bool = False
+    clock_mode: ClockMode = ClockMode.SIMULATED
     runs: tuple[tuple[LawName, Timeline], ...] | None = None
     """What flies, in order: a law and its timeline each (a sequence file's
-    repetitions and order); None: each law of ``controllers`` flies ``sequence``."""
+    repetitions and order); None: each law of ``controllers`` flies ``timeline``."""
     sequence_toml: str = ""
     """The sequence file as TOML (kept in the log's metadata)."""
     rt_priority: int = 10
@@ -202,7 +208,7 @@ class Session:
     def flights(self) -> tuple[tuple[LawName, Timeline], ...]:
         if self.runs is not None:
             return self.runs
-        return tuple((k, self.sequence) for k in self.controllers)
+        return tuple((k, self.timeline) for k in self.controllers)
 
     @property
     def n_ticks(self) -> int:
@@ -218,7 +224,7 @@ class Session:
                 "software": "vsqp-link",
                 "version": __version__,
                 "flight_controller": "loopback",
-                "sequence": self.sequence.name,
+                "sequence": self.timeline.name,
                 "sequence_definition": json.dumps(
                     [{"controller": str(k), "timeline": jsonable(q)} for k, q in self.flights()]
                 ),
@@ -227,7 +233,7 @@ class Session:
                 "plant": json.dumps(jsonable(self.plant)),
                 "imu": json.dumps(jsonable(self.imu)),
                 "seed": str(self.imu.seed),
-                "clock": "wall" if self.realtime else "simulated",
+                "clock": self.clock_mode.value,
                 "control_rate_hz": f"{self.airframe.control_rate_hz:g}",
                 "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             },
@@ -271,7 +277,7 @@ def run_loopback(
     fc: FlightController = LoopbackFlightController(session.airframe, session.controllers)
     clock: Clock = (
         WallClock(spin_s=min(CLOCK_SPIN_S, session.spin_s))
-        if session.realtime
+        if session.clock_mode is ClockMode.WALL
         else SimulatedClock()
     )
     if gcs is None:
@@ -417,7 +423,7 @@ def fly_session(
         rec.event(
             0,
             f"vsqp-link {__version__}: {what} session, sequence "
-            f"{session.sequence.name}, controllers "
+            f"{session.timeline.name}, controllers "
             f"{', '.join(dict.fromkeys(str(k) for k, _ in session.flights()))}",
         )
         first_us = start_us
@@ -505,7 +511,7 @@ def run_bench(session: BenchSession, bench: FlightController) -> SessionResult:
     with McapRecorder(session.out, n, session.metadata(), rounded=False) as rec:
         bridge = Bridge(session.airframe, plant, session.imu, SimulatedClock(), [rec])
         try:
-            result.outcomes.append(bridge.fly(bench, BENCH_LABEL, session.test.sequence()))
+            result.outcomes.append(bridge.fly(bench, BENCH_LABEL, session.test.timeline()))
         except RecorderError as exc:
             result.error = str(exc)
         except KeyboardInterrupt:
@@ -560,13 +566,13 @@ class HilOptions:
             self.settings.rates, n_channels, baud, self.signing_key is not None, self.dialect
         )
 
-    def metadata(self, n_channels: int) -> dict[str, str]:
+    def metadata(self, n_channels: int, clock_mode: ClockMode) -> dict[str, str]:
         s = self.settings
         return {
             "port": self.port,
             "dialect": self.dialect.value,
             "baud": str(self.baud) if is_serial(self.port) else "",
-            "clock": "lockstep" if s.lockstep else "realtime",
+            "clock": "lockstep" if clock_mode is ClockMode.SIMULATED else "realtime",
             "sensor_rate_hz": f"{s.rates.sensor_hz:g}",
             "truth_rate_hz": f"{s.rates.truth_hz:g}",
             "gps_rate_hz": f"{s.rates.gps_hz:g}",
@@ -629,7 +635,7 @@ def px4_session(session: Session, options: HilOptions) -> tuple[Session, bool]:
         seq = Timeline(PX4_LABEL, duration, description="PX4's simulator")
         serve = options.duration_s is None
     else:
-        seq = session.sequence
+        seq = session.timeline
         if seq.flies_px4:
             check_px4_sequence(seq)
         elif seq.steps or seq.actions:
@@ -646,7 +652,7 @@ def px4_session(session: Session, options: HilOptions) -> tuple[Session, bool]:
     px4 = dataclasses.replace(
         session,
         airframe=airframe,
-        sequence=seq,
+        timeline=seq,
         controllers={},
         runs=((PX4_LABEL, seq),),
         plant=dataclasses.replace(session.plant, initial_altitude_m=0.0),
@@ -699,7 +705,7 @@ def connect_hil(
         options = dataclasses.replace(options, dialect=dialect)
         if dialect is not Dialect.PX4 and any(q.flies_px4 for _, q in session.flights()):
             raise ConfigError(
-                f"sequence {session.sequence.name} takes off and lands: it flies PX4, and "
+                f"sequence {session.timeline.name} takes off and lands: it flies PX4, and "
                 f"the flight controller on {options.port} is not PX4 (its HEARTBEAT)"
             )
         return HilConnection(link, options, session, heartbeat, serve, heard)
@@ -735,8 +741,6 @@ def run_hil(
     port is open and the budget checked, before anything flies; it raises to call the
     session off.
     """
-    if session.realtime != (not options.settings.lockstep):
-        raise ConfigError("session and link disagree on the clock (lockstep or real time)")
     if connection is None:
         connection = connect_hil(session, options, warn)
     session, options, link = connection.session, connection.options, connection.link
@@ -751,7 +755,7 @@ def run_hil(
             gcs = open_link(options.gcs)
         fc: MavlinkFlightController
         if px4:
-            if session.sequence.flies_px4:
+            if session.timeline.flies_px4:
                 offboard = open_link(options.offboard, peer_system=options.settings.fc_system)
             fc = Px4FlightController(
                 link,
@@ -760,17 +764,20 @@ def run_hil(
                 gcs=gcs,
                 warn=warn,
                 offboard=offboard,
-                steps=session.sequence.steps,
+                steps=session.timeline.steps,
+                clock_mode=session.clock_mode,
             )
         else:
-            fc = MavlinkFlightController(link, airframe, options.settings, gcs=gcs, warn=warn)
+            fc = MavlinkFlightController(
+                link, airframe, options.settings, gcs=gcs, warn=warn, clock_mode=session.clock_mode
+            )
         fc.fc_heartbeat = connection.heartbeat
         if watch is not None:
             watch(fc)
         # real time: a tick that starts a whole period late is a missed tick
         clock: Clock = (
             SimulatedClock()
-            if options.settings.lockstep
+            if session.clock_mode is ClockMode.SIMULATED
             else WallClock(
                 tolerance_s=fc.period_s,
                 keep_times=keep_times,
@@ -798,7 +805,7 @@ def run_hil(
             progress,
             extra_sinks,
             stop,
-            {"link": options.metadata(n_channels)},
+            {"link": options.metadata(n_channels, session.clock_mode)},
             attach,
             warn,
             start_us=fc.tick_us if px4 else 0,
