@@ -60,6 +60,8 @@ class Motor:
     Attributes
     ----------
     name : str
+        The motor's name, unique within its airframe (a bench plan's motor steps name
+        motors by it).
     position_m : numpy.ndarray, shape (3,)
         Position relative to the centre of gravity, FRD body frame [m].
     yaw_sign : int
@@ -78,7 +80,8 @@ class Motor:
         Corner frequencies when speeding up / slowing down, used by the plant's
         realistic-actuator option; ``None`` means ``corner_frequency_rad_s``.
     rate_limit_pprz_s : float or None
-        Largest rate of change of the motor state in the realistic-actuator option.
+        Largest rate of change of the motor state in the realistic-actuator option
+        [pprz/s]; ``None`` means no limit.
     channel : int or None
         Index of this motor's control in MAVLink's ``HIL_ACTUATOR_CONTROLS.controls``
         (0..15); ``None`` means the motor's position in the list.
@@ -105,11 +108,11 @@ class Motor:
 
 
 N_CONTROL_CHANNELS = 16
+"""Controls in one ``HIL_ACTUATOR_CONTROLS`` message."""
 
 MAX_CORNER_FREQUENCY_RAD_S = 1e4
-"""The fastest motor an airframe may have: 1.6 kHz, eight times a 1 kHz control rate's
-Nyquist frequency (a multirotor's motors are 5 to 200 rad/s)."""
-"""Controls in one ``HIL_ACTUATOR_CONTROLS`` message."""
+"""The fastest motor an airframe may have: 1.6 kHz, about three times a 1 kHz control
+rate's Nyquist frequency (a multirotor's motors are 5 to 200 rad/s)."""
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,27 @@ class Airframe:
     Build it with :func:`parse_airframe`, :func:`load_airframe` or
     :func:`default_airframe`; the constructor validates and raises
     :class:`~vsqp_link.errors.AirframeError` naming the bad field.
+
+    Attributes
+    ----------
+    name : str
+        The vehicle's name (errors name it when there is no ``source``).
+    mass_kg : float
+        Mass [kg].
+    inertia_kg_m2 : numpy.ndarray
+        Principal moments of inertia ``[Ixx, Iyy, Izz]`` about the FRD body axes, shape
+        (3,) [kg m^2].
+    motors : tuple of Motor
+        The ``n`` motors, at least one; their order is the order of the actuator columns
+        (``F_u``, the commands).
+    control_rate_hz : float
+        Rate of the control loop that flies the vehicle [Hz], at most
+        :data:`MAX_RATE_HZ`.
+    description : str
+        A line of free text about the vehicle.
+    source : str
+        Where the airframe was read from (a file's path), named in errors; not compared
+        when airframes are.
     """
 
     name: str
@@ -336,6 +360,12 @@ class Airframe:
         """Normalised controls, shape (B, 16), for motor commands ``u_pprz`` (B, n).
 
         Channels no motor uses are 0.
+
+        Parameters
+        ----------
+        u_pprz : numpy.ndarray
+            Motor commands of ``B`` vehicles, shape (B, n), in the order of
+            :attr:`motors` [pprz].
         """
         c_min, scale = self._control_map
         u = np.asarray(u_pprz, dtype=float)
@@ -351,7 +381,13 @@ class Airframe:
     def control_row(self, u_pprz: Sequence[float]) -> list[float]:
         """:meth:`controls_from_pprz` of one vehicle's commands, as the 16 floats of
         its ``HIL_ACTUATOR_CONTROLS``: the same arithmetic, float by float (numpy on a
-        (1, n) array costs a flight controller 3 us a tick)."""
+        (1, n) array costs a flight controller 3 us a tick).
+
+        Parameters
+        ----------
+        u_pprz : Sequence[float]
+            The vehicle's ``n`` motor commands, in the order of :attr:`motors` [pprz].
+        """
         channels, c_min, scale, u_min = self._control_lists
         out = [0.0] * N_CONTROL_CHANNELS
         for ch, cm, s, lo, x in zip(channels, c_min, scale, u_min, u_pprz, strict=True):
@@ -362,6 +398,12 @@ class Airframe:
         """Motor commands [pprz], shape (B, n), from normalised controls (B, 16).
 
         The inverse of :meth:`controls_from_pprz`; not clipped to the motors' range.
+
+        Parameters
+        ----------
+        controls : numpy.ndarray
+            Normalised controls of ``B`` vehicles, shape (B, 16), indexed by channel (as
+            ``HIL_ACTUATOR_CONTROLS.controls``).
         """
         c_min, scale = self._control_map
         c = np.asarray(controls, dtype=float)[:, self.channels]
@@ -369,11 +411,24 @@ class Airframe:
         return out
 
     def with_control_rate(self, rate_hz: float) -> Airframe:
-        """The same vehicle flown by a controller at ``rate_hz``."""
+        """The same vehicle flown by a controller at ``rate_hz``.
+
+        Parameters
+        ----------
+        rate_hz : float
+            The new ``control_rate_hz`` [Hz].
+        """
         return replace(self, control_rate_hz=float(rate_hz))
 
     def with_corner_frequencies(self, eps_u: np.ndarray) -> Airframe:
-        """A copy with other corner frequencies (for model-error studies)."""
+        """A copy with other corner frequencies (for model-error studies).
+
+        Parameters
+        ----------
+        eps_u : numpy.ndarray
+            The new ``corner_frequency_rad_s`` of each motor, shape (n,), in the order of
+            :attr:`motors` [rad/s].
+        """
         motors = tuple(
             replace(m, corner_frequency_rad_s=float(e))
             for m, e in zip(self.motors, eps_u, strict=True)
@@ -381,7 +436,13 @@ class Airframe:
         return replace(self, motors=motors)
 
     def with_prop_inertia(self, scale: float) -> Airframe:
-        """A copy with every ``beta`` multiplied by ``scale`` (0 turns F_udot off)."""
+        """A copy with every ``beta`` multiplied by ``scale`` (0 turns F_udot off).
+
+        Parameters
+        ----------
+        scale : float
+            Factor on every motor's ``prop_inertia_nm_per_pprz_s``.
+        """
         motors = tuple(
             replace(m, prop_inertia_nm_per_pprz_s=m.prop_inertia_nm_per_pprz_s * scale)
             for m in self.motors
@@ -390,7 +451,14 @@ class Airframe:
 
 
 def acting(F_u: np.ndarray) -> np.ndarray:
-    """Which actuators act on which output: ``G[i, n] != 0`` (relative to the row)."""
+    """Which actuators act on which output: ``G[i, n] != 0`` (relative to the row).
+
+    Parameters
+    ----------
+    F_u : numpy.ndarray
+        Effectiveness, shape (m, n); an entry counts as nonzero above ``1e-9`` times the
+        largest magnitude of its row.
+    """
     out: np.ndarray = np.abs(F_u) > _NONZERO_RTOL * np.abs(F_u).max(axis=-1, keepdims=True)
     return out
 
@@ -399,6 +467,13 @@ def slowest_acting(F_u: np.ndarray, eps_u: np.ndarray) -> np.ndarray:
     """Rule (8): ``eps_y[i] = min{ eps_u[n] : G[i, n] != 0 }``.
 
     ``eps_u`` may carry a batch dimension, (B, n), giving (B, m).
+
+    Parameters
+    ----------
+    F_u : numpy.ndarray
+        Effectiveness, shape (m, n); which entries act is :func:`acting`'s.
+    eps_u : numpy.ndarray
+        Actuator corner frequencies, shape (n,) or (B, n) [rad/s].
     """
     out: np.ndarray = np.where(acting(F_u), np.asarray(eps_u)[..., None, :], np.inf).min(axis=-1)
     return out
@@ -488,7 +563,16 @@ def _number(where: str, key: str, value: Any) -> float:
 
 
 def parse_airframe(text: str, source: str = "<airframe>") -> Airframe:
-    """Build an :class:`Airframe` from TOML text; ``source`` names it in errors."""
+    """Build an :class:`Airframe` from TOML text; ``source`` names it in errors.
+
+    Parameters
+    ----------
+    text : str
+        The airframe's TOML.
+    source : str
+        Where the text came from; errors name it, and it becomes the airframe's
+        ``source``.
+    """
     data = load_toml(text, source, AirframeError)
     _unknown(source, "the top level", data, _TOP_KEYS)
     for key in ("name", "mass_kg", "inertia_kg_m2", "motors"):
@@ -531,7 +615,14 @@ def parse_airframe(text: str, source: str = "<airframe>") -> Airframe:
 
 
 def load_airframe(path: str | Path) -> Airframe:
-    """Read and validate an airframe file."""
+    """Read and validate an airframe file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The airframe's TOML file; errors name it, and it becomes the airframe's
+        ``source``.
+    """
     path = Path(path)
     text = read_text_file(path, "airframe file", AirframeError)
     return parse_airframe(text, source=str(path))
@@ -548,7 +639,15 @@ def default_airframe() -> Airframe:
 
 
 def airframe_to_toml(airframe: Airframe, header: str = "") -> str:
-    """The airframe as TOML that :func:`parse_airframe` reads back to an equal airframe."""
+    """The airframe as TOML that :func:`parse_airframe` reads back to an equal airframe.
+
+    Parameters
+    ----------
+    airframe : Airframe
+    header : str
+        Text written above the airframe as TOML comment lines, one per line of it; ``""``
+        writes none.
+    """
 
     def num(v: float) -> str:
         return repr(float(v))

@@ -62,7 +62,18 @@ MAX_TEXT_FILE_BYTES = 16 * 2**20
 
 def read_text_file(path: Path, what: str, error: type[VsqpLinkError]) -> str:
     """The UTF-8 text of a file a user named, or ``error`` saying in words why not
-    (``what``: "airframe file", "sequence file", ...)."""
+    (``what``: "airframe file", "sequence file", ...).
+
+    Parameters
+    ----------
+    path : Path
+        The file; the error's message starts with it.
+    what : str
+        What the file is, in the error's words.
+    error : type[VsqpLinkError]
+        The error raised when the file cannot be read, is larger than 16 MB
+        (:data:`MAX_TEXT_FILE_BYTES`) or is not UTF-8 text.
+    """
     if os.path.isdir(path):
         raise error(f"{path}: cannot read {what}: it is a folder")
     if os.path.exists(path) and not os.path.isfile(path):  # a device or a pipe: no end

@@ -67,6 +67,14 @@ class Step:
         Relative to the hover demand of the axis, SI unit of the axis.
     start_s, duration_s : float
         [s] from the start of the sequence.
+    shape : Shape
+        The waveform (:meth:`value`).
+    f0_hz, f1_hz : float
+        A ``chirp``'s frequencies at its start and its end [Hz]; other shapes ignore
+        them.
+    label : str
+        A note the step's log markers carry (a plan's ``rep 2`` and segment name); may
+        be empty.
     """
 
     axis: str
@@ -84,6 +92,11 @@ class Step:
         ``step``: the amplitude; ``doublet``: the amplitude for the first half, its
         opposite for the second; ``ramp``: from 0 to the amplitude, linearly;
         ``chirp``: a sine of the amplitude sweeping linearly from ``f0_hz`` to ``f1_hz``.
+
+        Parameters
+        ----------
+        t_s : float
+            Time since the step's start [s].
         """
         a, d = self.amplitude, self.duration_s
         if self.shape == Shape.DOUBLET:
@@ -118,11 +131,16 @@ class Limits:
 
     Attributes
     ----------
-    max_attitude_rad : largest tilt from level (roll and pitch together).
-    max_rate_rad_s : largest body rate on any axis.
-    max_accel_m_s2 : largest acceleration relative to the ground (NED), any direction.
-    min_altitude_m : lowest altitude above the ground.
-    max_time_s : longest time from the start of the session.
+    max_attitude_rad : float or None
+        Largest tilt from level (roll and pitch together) [rad].
+    max_rate_rad_s : float or None
+        Largest body rate on any axis [rad/s].
+    max_accel_m_s2 : float or None
+        Largest acceleration relative to the ground (NED), any direction [m/s^2].
+    min_altitude_m : float or None
+        Lowest altitude above the ground [m].
+    max_time_s : float or None
+        Longest time from the start of the session [s].
     """
 
     max_attitude_rad: float | None = None
@@ -155,7 +173,21 @@ class Limits:
         """The first limit past, as a sentence, or None, for the batch's extremes at
         ``time_s`` (``Plant.extremes``): the largest tilt from level, the largest body
         rate on any axis, the largest acceleration relative to the ground, and the
-        lowest altitude."""
+        lowest altitude.
+
+        Parameters
+        ----------
+        tilt_rad : float
+            Largest tilt from level [rad].
+        rate_rad_s : float
+            Largest body rate on any axis [rad/s].
+        accel_m_s2 : float
+            Largest acceleration relative to the ground [m/s^2].
+        altitude_m : float
+            Lowest altitude above the ground [m].
+        time_s : float
+            Time from the start of the session [s].
+        """
         if self.max_time_s is not None and time_s > self.max_time_s:
             return f"time {time_s:.4g} s beyond the limit {self.max_time_s:g} s"
         if self.max_attitude_rad is not None and tilt_rad > self.max_attitude_rad:
@@ -181,13 +213,23 @@ class Limits:
 @dataclass(frozen=True)
 class Action:
     """A command to the flight controller at ``time_s``: ``arm``, ``disarm``, and on
-    PX4 ``takeoff`` (to ``height_m`` above the ground) and ``land``."""
+    PX4 ``takeoff`` (to ``height_m`` above the ground) and ``land``.
+
+    Attributes
+    ----------
+    time_s : float
+        When, from the start of the sequence [s].
+    kind : ActionKind
+    height_m : float
+        A takeoff's height above the ground [m].
+    duration_s : float
+        How long the segment lasts (a takeoff's climb, a landing) [s].
+    """
 
     time_s: float
     kind: ActionKind
     height_m: float = 0.0
     duration_s: float = 0.0
-    """How long the segment lasts (a takeoff's climb)."""
 
 
 @dataclass(frozen=True)
@@ -196,6 +238,23 @@ class Timeline:
 
     ``limits`` end the run (and the session) when breached; ``actions`` arm and
     disarm the flight controller on the way.
+
+    Attributes
+    ----------
+    name : str
+        The timeline's name (errors name it when there is no ``source``).
+    duration_s : float
+        Length of the sequence [s], positive; every step ends within it.
+    steps : tuple of Step
+        The steps; steps on one axis may not overlap.
+    description : str
+        A line of free text about the sequence.
+    source : str
+        Where it was read from (a sequence file's path), named in errors.
+    limits : Limits
+        The abort limits; the default has none.
+    actions : tuple of Action
+        The commands to the flight controller.
     """
 
     name: str
@@ -272,7 +331,20 @@ class EventKind(StrEnum):
 
 @dataclass(frozen=True)
 class Event:
-    """A step boundary or an action, at the control tick ``tick`` of the sequence."""
+    """A step boundary or an action, at the control tick ``tick`` of the sequence.
+
+    Attributes
+    ----------
+    tick : int
+        Control tick, from the start of the sequence.
+    kind : EventKind
+    step_index : int
+        Index of the step in ``Timeline.steps``; -1 for an action.
+    step : Step or None
+        The step that starts or ends; ``None`` for an action.
+    action : Action or None
+        The action; ``None`` for a step's start or end.
+    """
 
     tick: int
     kind: EventKind
@@ -287,23 +359,33 @@ def _reference(values: np.ndarray, active: np.ndarray) -> Reference:
 
 
 class Schedule:
-    """A sequence turned into control ticks: the reference at each tick, and events.
+    """A timeline turned into control ticks: the reference at each tick, and events.
 
     The reference is piecewise constant while only ``step`` and ``doublet`` shapes
     are active; :meth:`reference` returns the same object until it changes, so a
     caller can tell a change by identity. During a ``ramp`` or ``chirp`` it changes
     every tick.
+
+    Parameters
+    ----------
+    timeline : Timeline
+        What flies.
+    rate_hz : float
+        Control rate [Hz]: ticks per second.
+    hover_outputs : numpy.ndarray
+        The demand of the outputs in hover, shape (4,) (``Airframe.hover_outputs``),
+        which the steps' amplitudes are relative to.
     """
 
-    def __init__(self, sequence: Timeline, rate_hz: float, hover_outputs: np.ndarray) -> None:
-        self.sequence = sequence
+    def __init__(self, timeline: Timeline, rate_hz: float, hover_outputs: np.ndarray) -> None:
+        self.timeline = timeline
         self.rate_hz = rate_hz
-        self.n_ticks = int(round(sequence.duration_s * rate_hz))
+        self.n_ticks = int(round(timeline.duration_s * rate_hz))
         events = []
-        for i, s in enumerate(sequence.steps):
+        for i, s in enumerate(timeline.steps):
             events.append(Event(int(round(s.start_s * rate_hz)), EventKind.STEP_START, i, s))
             events.append(Event(int(round(s.end_s * rate_hz)), EventKind.STEP_END, i, s))
-        for a in sequence.actions:
+        for a in timeline.actions:
             events.append(Event(int(round(a.time_s * rate_hz)), EventKind(a.kind), -1, None, a))
         # at one tick, ends before starts, so that back-to-back steps hand over cleanly
         events.sort(key=lambda e: (e.tick, e.kind is EventKind.STEP_START))
@@ -312,7 +394,7 @@ class Schedule:
         # piecewise-constant pieces: every boundary, and the middle of each doublet
         bounds: list[tuple[int, int, Step | None]] = []  # (tick, +1 start / -1 end, step)
         self._dynamic: list[tuple[int, int, Step]] = []
-        for s in sequence.steps:
+        for s in timeline.steps:
             t0, t1 = int(round(s.start_s * rate_hz)), int(round(s.end_s * rate_hz))
             if s.shape in (Shape.RAMP, Shape.CHIRP):
                 self._dynamic.append((t0, t1, s))
@@ -366,11 +448,23 @@ class Schedule:
 @dataclass(frozen=True)
 class MotorStepTest:
     """A motor test bench's schedule: commands over time, ``commands[i]`` (n,) from
-    ``start_s[i]`` on, open loop (``hil/motorbench.py`` plays it)."""
+    ``start_s[i]`` on, open loop (``hil/motorbench.py`` plays it).
+
+    Attributes
+    ----------
+    start_s : numpy.ndarray
+        Start of each command, shape (k,), ascending, from the start of the test [s].
+    commands : numpy.ndarray
+        The motor commands, shape (k, n) [pprz].
+    duration_s : float
+        Length of the test [s].
+    """
 
     start_s: np.ndarray
     commands: np.ndarray
     duration_s: float
 
-    def sequence(self) -> Timeline:
+    def timeline(self) -> Timeline:
+        """What the bridge flies for the test: its length, with no steps (the bench
+        plays the commands)."""
         return Timeline("motor-step-test", self.duration_s, (), "motor test bench, open loop")

@@ -58,6 +58,7 @@ class PlantConfig:
     rate_hz : float
         Plant integration rate [Hz]; a multiple of the control rate.
     actuators : ActuatorModel
+        How the motors respond to commands.
     initial_altitude_m : float
         Height above ground of the initial hover [m]; 0 starts at rest on the ground,
         motors stopped (as PX4 expects to boot), and the vehicle lifts off once its
@@ -79,6 +80,7 @@ class PlantState:
     Attributes
     ----------
     position_ned_m, velocity_ned_m_s : (B, 3)
+        Position [m] and velocity [m/s], NED.
     attitude : (B, 4)
         Quaternion ``[w, x, y, z]``, body to NED.
     rates_rad_s : (B, 3)
@@ -156,13 +158,29 @@ class Truth:
     @classmethod
     def empty(cls, batch: int, n: int) -> Truth:
         """A truth of ``batch`` vehicles of ``n`` motors, its arrays not yet written
-        (:meth:`Plant.advance_into` writes them)."""
+        (:meth:`Plant.advance_into` writes them).
+
+        Parameters
+        ----------
+        batch : int
+            Number of vehicles ``B``.
+        n : int
+            Number of motors of each.
+        """
         return cls(np.empty((batch, 3)), np.empty((batch, 3)), np.empty((batch, n)),
                    np.empty((batch, 4)))  # fmt: skip
 
 
 class Plant:
-    """The simulated vehicle; :meth:`step` advances a batch by one plant step."""
+    """The simulated vehicle; :meth:`step` advances a batch by one plant step.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle simulated: its geometry, mass, inertia and motors.
+    config : PlantConfig or None
+        The plant's settings; ``None`` means ``PlantConfig()``.
+    """
 
     def __init__(self, airframe: Airframe, config: PlantConfig | None = None) -> None:
         self.airframe = airframe
@@ -247,7 +265,13 @@ class Plant:
     # -- initial state -------------------------------------------------------------------
     def initial_state(self, batch: int = 1) -> PlantState:
         """Level, heading north, at the configured altitude: hovering at trim, or (at 0 m)
-        at rest on the ground with the motors stopped."""
+        at rest on the ground with the motors stopped.
+
+        Parameters
+        ----------
+        batch : int
+            Number of vehicles ``B``.
+        """
         if self.config.initial_altitude_m > 0:
             return self.hover_state(batch)
         state = self.hover_state(batch)
@@ -260,7 +284,13 @@ class Plant:
         )
 
     def hover_state(self, batch: int = 1) -> PlantState:
-        """Hovering at trim, level, heading north, at the configured altitude."""
+        """Hovering at trim, level, heading north, at the configured altitude.
+
+        Parameters
+        ----------
+        batch : int
+            Number of vehicles ``B``.
+        """
         n = self.airframe.n_actuators
         u = np.broadcast_to(self.airframe.hover_trim, (batch, n)).copy()
         attitude = np.zeros((batch, 4))
@@ -280,7 +310,13 @@ class Plant:
     # -- outputs ------------------------------------------------------------------------
     def truth(self, state: PlantState) -> Truth:
         """Specific force and angular acceleration at the instant of ``state`` (the
-        compiled kernel's ``truth``)."""
+        compiled kernel's ``truth``).
+
+        Parameters
+        ----------
+        state : PlantState
+            The vehicles, under the command they hold (``command_pprz``).
+        """
         B, n = state.motors_pprz.shape
         filled = (np.empty((B, 3)), np.empty((B, 3)), np.empty((B, n)), np.empty((B, 4)))
         self._kernel.truth(
@@ -296,7 +332,15 @@ class Plant:
     def extremes(self, state: PlantState, truth: Truth) -> tuple[float, float, float, float]:
         """The batch's largest tilt from level [rad], largest body rate [rad/s], largest
         acceleration relative to the ground [m/s^2] and lowest altitude [m]: what the
-        abort limits of a sequence are held to (``Limits.breach``)."""
+        abort limits of a sequence are held to (``Limits.breach``).
+
+        Parameters
+        ----------
+        state : PlantState
+        truth : Truth
+            The truth at the instant of ``state``; the acceleration is its specific force
+            rotated to NED, plus gravity.
+        """
         return self._kernel.extremes(
             state.attitude, state.rates_rad_s, state.position_ned_m, truth.specific_force_m_s2
         )
@@ -307,6 +351,15 @@ class Plant:
 
         The equations are the compiled kernel's (``plant/_kernel.pyx``), which loops
         over the batch; the module docstring states them.
+
+        Parameters
+        ----------
+        state : PlantState
+            The state to start from; the new state has arrays of its own.
+        u_command : numpy.ndarray
+            Motor commands, shape (B, n) [pprz]; clipped to each motor's range.
+        steps : int
+            Number of plant steps (each ``1 / PlantConfig.rate_hz``).
         """
         return self.advance(state, u_command, steps)[0]
 
@@ -320,7 +373,21 @@ class Plant:
     ) -> None:
         """:meth:`advance`, writing the new state into ``out`` and its truth into
         ``truth`` (arrays of ``state``'s shapes, not ``state``'s own): the loop's way, a
-        tick making no array."""
+        tick making no array.
+
+        Parameters
+        ----------
+        state : PlantState
+            The state to start from.
+        u_command : numpy.ndarray
+            Motor commands, shape (B, n) [pprz]; clipped to each motor's range.
+        steps : int
+            Number of plant steps (each ``1 / PlantConfig.rate_hz``).
+        out : PlantState
+            Written with the new state.
+        truth : Truth
+            Written with the truth of the new state.
+        """
         try:  # (the kernel checks every array; commands of other layouts are copied)
             self._step_into(state, u_command, steps, out, truth)
         except ValueError:
@@ -357,7 +424,17 @@ class Plant:
     def advance(
         self, state: PlantState, u_command: np.ndarray, steps: int = 1
     ) -> tuple[PlantState, Truth]:
-        """:meth:`step`, and the :meth:`truth` of the state it ends in, in one call."""
+        """:meth:`step`, and the :meth:`truth` of the state it ends in, in one call.
+
+        Parameters
+        ----------
+        state : PlantState
+            The state to start from; the new state has arrays of its own.
+        u_command : numpy.ndarray
+            Motor commands, shape (B, n) [pprz]; clipped to each motor's range.
+        steps : int
+            Number of plant steps (each ``1 / PlantConfig.rate_hz``).
+        """
         if u_command.dtype != np.float64 or not u_command.flags.c_contiguous:
             u_command = np.ascontiguousarray(u_command, dtype=float)
         p, v, q, w, u, target, ground, force, alpha, u_dot, outputs = self._kernel.advance(

@@ -101,6 +101,8 @@ class ImuConfig:
     accel_bias_m_s2, gyro_bias_rad_s : tuple of 3 floats, or array (B, 3)
         Constant bias per axis (per vehicle when given with a batch dimension).
     seed : int
+        Seed of the noise: the IMU's and the motors' stream, and the navigation sensors'
+        stream of their own.
     navigation : bool
         Also sample the magnetometer, barometer and GPS into the packet (the HIL link
         sends them; no law here reads them).
@@ -128,7 +130,13 @@ class ImuConfig:
     @classmethod
     def noisy(cls, seed: int = 0) -> ImuConfig:
         """A consumer MEMS IMU sampled at 500 Hz (about the VSQP's), with the
-        magnetometer, barometer and GPS of a small flight controller."""
+        magnetometer, barometer and GPS of a small flight controller.
+
+        Parameters
+        ----------
+        seed : int
+            Seed of the noise (``ImuConfig.seed``).
+        """
         return cls(
             accel_noise_m_s2=0.05,
             gyro_noise_rad_s=0.002,
@@ -147,7 +155,13 @@ class ImuConfig:
         PX4's estimator learns without a "high bias" warning), and the navigation
         sensors on. The GPS fix's white noise is 5 cm: a real receiver's error drifts
         slowly, and PX4 reads white noise of 0.3 m at 10 Hz as a fix drifting too fast
-        to fly on ("GPS Horizontal Pos Drift too high")."""
+        to fly on ("GPS Horizontal Pos Drift too high").
+
+        Parameters
+        ----------
+        seed : int
+            Seed of the noise (``ImuConfig.seed``).
+        """
         return replace(
             cls.noisy(seed),
             accel_bias_m_s2=(0.02, -0.015, 0.01),
@@ -164,7 +178,14 @@ _BLOCK_DRAWS = 1 << 15
 
 
 class Imu:
-    """Samples a :class:`SensorPacket` from the plant state."""
+    """Samples a :class:`SensorPacket` from the plant state.
+
+    Parameters
+    ----------
+    config : ImuConfig or None
+        The sensor error model; ``None`` means ``ImuConfig()``: no noise, no bias, no
+        navigation sensors.
+    """
 
     def __init__(self, config: ImuConfig | None = None) -> None:
         self.config = config or ImuConfig()
@@ -211,13 +232,33 @@ class Imu:
 
     def sample(self, state: PlantState, truth: Truth, time_us: int) -> SensorPacket:
         """The packet at ``time_us``: truth plus bias plus noise (the compiled
-        ``plant/_kernel.pyx`` ``imu_sample``), in a packet of its own."""
+        ``plant/_kernel.pyx`` ``imu_sample``), in a packet of its own.
+
+        Parameters
+        ----------
+        state : PlantState
+            The vehicles sampled.
+        truth : Truth
+            The truth at the instant of ``state`` (its specific force is what the
+            accelerometer reads).
+        time_us : int
+            Simulation time of the sample, the packet's ``time_us`` [us].
+        """
         return self.sample_into(state, truth, time_us, self.packet_for(state, truth))
 
     def packet_for(self, state: PlantState, truth: Truth) -> SensorPacket:
         """A packet that :meth:`sample_into` fills from ``state`` and ``truth``: arrays
         of its own for the samples, ``state``'s and ``truth``'s for the rest (made once
-        a run, for each of the loop's two states)."""
+        a run, for each of the loop's two states).
+
+        Parameters
+        ----------
+        state : PlantState
+            The state the packet is sampled from; the packet holds its attitude,
+            position, velocity and rates.
+        truth : Truth
+            The truth the packet is sampled from; the packet holds its specific force.
+        """
         batch, n = state.motors_pprz.shape
         return SensorPacket(
             0,
@@ -236,7 +277,19 @@ class Imu:
         self, state: PlantState, truth: Truth, time_us: int, packet: SensorPacket
     ) -> SensorPacket:
         """:meth:`sample`, written into ``packet`` (made by :meth:`packet_for` for this
-        ``state`` and ``truth``): the same draws, the same values, no array made."""
+        ``state`` and ``truth``): the same draws, the same values, no array made.
+
+        Parameters
+        ----------
+        state : PlantState
+            The vehicles sampled.
+        truth : Truth
+            The truth at the instant of ``state``.
+        time_us : int
+            Simulation time of the sample, the packet's ``time_us`` [us].
+        packet : SensorPacket
+            Written with the sample, and returned.
+        """
         u = state.motors_pprz
         batch, n = u.shape
         draws = self._draws(batch, n) if self._noisy or self._motor_noise > 0 else _NONE
@@ -275,7 +328,13 @@ class Imu:
         bridge's compiled tick, ``hil/_crossing.pyx``), which then samples as
         :meth:`sample_into` does, from the same stream: the biases (B, 3) each, whether
         the IMU is noisy, its six sigmas, the motors' sigma and the callable of a
-        sample's draws (called only where there is noise)."""
+        sample's draws (called only where there is noise).
+
+        Parameters
+        ----------
+        batch : int
+            Number of vehicles ``B``.
+        """
         if self.config.navigation:
             raise ValueError("the compiled tick samples no navigation sensors")
         accel_bias, gyro_bias = self._bias_rows(batch)
@@ -284,7 +343,13 @@ class Imu:
     def navigation(self, state: PlantState) -> NavigationSample:
         """Magnetometer, barometer and GPS of the vehicles in ``state`` (the compiled
         ``plant/_kernel.pyx`` ``navigation_sample``, which states the equations: Earth's
-        field at home in body axes, the ISA barometer, the flat-earth GPS fix)."""
+        field at home in body axes, the ISA barometer, the flat-earth GPS fix).
+
+        Parameters
+        ----------
+        state : PlantState
+            The vehicles sampled.
+        """
         position = state.position_ned_m
         draws = _NONE
         if self._nav_noisy:
