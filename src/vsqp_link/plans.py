@@ -225,7 +225,28 @@ class Segment:
 
 @dataclass(frozen=True)
 class TimelineRow:
-    """One row of ``vsqp-link sequence show``."""
+    """One row of ``vsqp-link sequence show``.
+
+    Attributes
+    ----------
+    segment : str
+        The segment's name, or its kind where it has none.
+    axis : str
+        The stepped axis; ``all`` for a ``motor`` segment, ``-`` for any other segment
+        that steps none.
+    start_s : float
+        Start on the session's clock, the runs one after another [s].
+    duration_s : float
+        The segment's duration [s].
+    amplitude : str
+        The amplitude as printed, with its unit (also in degrees for an angle or a rate,
+        with the band of a chirp, in pprz for a ``motor`` segment); ``-`` for a segment
+        that steps nothing.
+    controller : str
+        The law that flies the run; ``px4`` for a plan PX4 flies with its own laws.
+    repetition : int
+        The repetition, from 1.
+    """
 
     segment: str
     axis: str
@@ -238,7 +259,34 @@ class TimelineRow:
 
 @dataclass(frozen=True)
 class Plan:
-    """A flight-test plan: segments, repetitions, controllers, order and limits."""
+    """A flight-test plan: segments, repetitions, controllers, order and limits.
+
+    Attributes
+    ----------
+    name : str
+        The sequence's name, which every run's timeline takes.
+    segments : tuple of Segment
+        One repetition's segments, in the order they fly.
+    description : str
+        Free text, which every run's timeline takes.
+    repetitions : int
+        How many times the segments are flown (1 to 10,000 in a sequence file).
+    lead_s : float
+        Hover before a run's first segment [s].
+    rest_s : float
+        Hover after each repetition [s].
+    controllers : tuple of str
+        The laws that fly, by name; empty: every law of :data:`~vsqp_link.control.LAWS`.
+    order : Order
+        How the repetitions of several laws are split into runs.
+    seed : int
+        Seed of the ``random`` order.
+    limits : Limits
+        Abort limits of every run.
+    source : str
+        Where the plan was read from (a file's path, or ``NAME (built-in)``), for error
+        messages; not compared.
+    """
 
     name: str
     segments: tuple[Segment, ...]
@@ -268,7 +316,13 @@ class Plan:
         return any(s.kind in (SegmentKind.RAMP, SegmentKind.CHIRP) for s in self.segments)
 
     def kinds(self, override: list[LawName] | None = None) -> list[LawName]:
-        """The laws that fly: ``override`` (``--controller``), the plan's, or all three."""
+        """The laws that fly: ``override`` (``--controller``), the plan's, or all three.
+
+        Parameters
+        ----------
+        override : list of str or None
+            Laws to fly in place of the plan's, by name; ``None`` or empty: the plan's.
+        """
         if override:
             return list(override)
         if self.controllers:
@@ -330,11 +384,25 @@ class Plan:
         return out
 
     def runs(self, override: list[LawName] | None = None) -> tuple[tuple[LawName, Timeline], ...]:
-        """The runs to fly, in order: a law and its timeline each (each from hover)."""
+        """The runs to fly, in order: a law and its timeline each (each from hover).
+
+        Parameters
+        ----------
+        override : list of str or None
+            Laws to fly in place of the plan's (:meth:`kinds`); ``None`` or empty: the
+            plan's. A bench or PX4 plan flies one run, with the first of them.
+        """
         return tuple((k, self._timeline(reps)) for k, reps in self._order(override))
 
     def timeline_rows(self, override: list[LawName] | None = None) -> list[TimelineRow]:
-        """Every segment of every run, with its start on the session's clock."""
+        """Every segment of every run, with its start on the session's clock.
+
+        Parameters
+        ----------
+        override : list of str or None
+            Laws to fly in place of the plan's (:meth:`kinds`); ``None`` or empty: the
+            plan's.
+        """
         rows = []
         start = 0.0
         for kind, reps in self._order(override):
@@ -360,7 +428,14 @@ class Plan:
         return rows
 
     def motor_test(self, airframe: Airframe) -> MotorStepTest:
-        """The :class:`~vsqp_link.timeline.MotorStepTest` of a bench plan."""
+        """The :class:`~vsqp_link.timeline.MotorStepTest` of a bench plan.
+
+        Parameters
+        ----------
+        airframe : Airframe
+            The vehicle on the bench: its motors by name, and the limits each command is
+            clipped to.
+        """
         names = [m.name for m in airframe.motors]
         current = np.clip(
             np.full(airframe.n_actuators, self.segments[0].command_pprz),
@@ -781,6 +856,17 @@ def parse_plan(text: str, source: str = "<sequence>", airframe: Airframe | None 
     """Build a :class:`Plan` from TOML text; errors name ``source``, line and key.
 
     With ``airframe``, amplitudes are checked against what it can hold.
+
+    Parameters
+    ----------
+    text : str
+        The sequence, as TOML.
+    source : str
+        Where the text comes from (a file's path), as errors name it.
+    airframe : Airframe or None
+        The vehicle to check the plan against: inner-loop amplitudes within what it can
+        hold from hover (unless ``saturate``), durations of at least one control tick,
+        motor names it has; ``None``: none of these checks.
     """
     data = load_toml(text, source, SequenceError)
     return _Parser(text, source, airframe).parse(data)
@@ -796,7 +882,13 @@ def _q(value: float, unit: str) -> str:
 
 
 def plan_to_toml(plan: Plan) -> str:
-    """The plan as TOML that :func:`parse_plan` reads back to an equal plan."""
+    """The plan as TOML that :func:`parse_plan` reads back to an equal plan.
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan to write (its ``source`` is not written).
+    """
     lines = [f"name = {toml_string(plan.name)}"]
     if plan.description:
         lines.append(f"description = {toml_string(plan.description)}")
@@ -897,12 +989,27 @@ def builtin_text(name: str) -> str:
 
 
 def builtin_timeline(name: str) -> Timeline:
-    """The timeline one law flies in the built-in sequence ``name`` (its first run)."""
+    """The timeline one law flies in the built-in sequence ``name`` (its first run).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BUILTIN_NAMES`.
+    """
     return BUILTIN_PLANS[name].runs()[0][1]
 
 
 def resolve_plan(name_or_path: str, airframe: Airframe | None = None) -> Plan:
-    """A built-in sequence by name, or a sequence file by path."""
+    """A built-in sequence by name, or a sequence file by path.
+
+    Parameters
+    ----------
+    name_or_path : str
+        One of :data:`BUILTIN_NAMES`, or the path of a sequence file.
+    airframe : Airframe or None
+        The vehicle to check the plan against, as :func:`parse_plan` does; ``None``:
+        none of those checks.
+    """
     if name_or_path in BUILTIN_NAMES:
         plan = BUILTIN_PLANS[name_or_path]
         if airframe is not None:  # check the amplitudes against this airframe

@@ -58,7 +58,15 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Everything that defines a controller: the law and the outer loops."""
+    """Everything that defines a controller: the law and the outer loops.
+
+    Attributes
+    ----------
+    law : LawConfig
+        The inner-loop law and its settings.
+    outer : OuterLoopConfig
+        The outer loops that hold hover around it.
+    """
 
     law: LawConfig = field(default_factory=LawConfig)
     outer: OuterLoopConfig = field(default_factory=OuterLoopConfig)
@@ -109,6 +117,15 @@ class Controller:
 
         The command is the controller's own, written again by the next tick: what
         keeps it past the tick copies it.
+
+        Parameters
+        ----------
+        packet : SensorPacket
+            The tick's sensor samples, one row per vehicle of the batch; the outer loops
+            read its ground-truth attitude, position and velocity.
+        reference : Reference
+            The outputs and outer-loop axes stepped, and their demands; the others hold
+            hover.
         """
         args = (
             packet.accel,
@@ -139,7 +156,13 @@ class Controller:
         return self._u_c, self._internals
 
     def answered(self, time_us: int) -> ActuatorCommand:
-        """The command of the tick the kernel has just computed, stamped ``time_us``."""
+        """The command of the tick the kernel has just computed, stamped ``time_us``.
+
+        Parameters
+        ----------
+        time_us : int
+            Time of the sensor packet the command answers [us].
+        """
         command = self._command
         command.time_us = time_us
         return command

@@ -88,8 +88,9 @@ class WlsWeights:
     output : tuple of float
         Diagonal of ``W_v``, one per output (larger: that output is kept closer to
         its demand when the actuators cannot meet all of them).
-    actuator : tuple of float
-        Diagonal of ``W_u``, one per actuator (regularisation).
+    actuator : tuple of float or None
+        Diagonal of ``W_u``, one per actuator (regularisation); ``None``: 1 for every
+        actuator.
     gamma : float
         Priority of the outputs over the actuator regularisation.
     """

@@ -98,7 +98,14 @@ LAWS: dict[LawName, Law] = {}
 def register_law(law: Law) -> Law:
     """Add ``law`` to :data:`LAWS`: every command, the protocol and `vsqp-link fc` then
     know it. A name or a mode already taken, or a kernel law the kernel does not have,
-    is a :class:`ConfigError`."""
+    is a :class:`ConfigError`.
+
+    Parameters
+    ----------
+    law : Law
+        The law; its ``kernel`` one of the kernel's (``ANDI``, ``INDI``), its ``mode``
+        from 1 and below ``2**31``.
+    """
     taken = next((k for k in LAWS.values() if law.mode == k.mode), None)
     if law.name in LAWS or taken is not None:
         raise ConfigError(f"law {law.name} (mode {law.mode}): its name or mode is taken")
@@ -112,7 +119,13 @@ def register_law(law: Law) -> Law:
 
 
 def law_of(name: LawName) -> Law:
-    """The law named ``name``; a :class:`ConfigError` naming the laws there are."""
+    """The law named ``name``; a :class:`ConfigError` naming the laws there are.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`LAWS`, in any case, with blanks around it ignored.
+    """
     law = LAWS.get(str(name).strip().lower())
     if law is None:
         raise ConfigError(f"unknown control law {name!r}: expected one of {', '.join(LAWS)}")

@@ -48,6 +48,16 @@ class Decoders(DecoderFactory):
     def decoder_for(
         self, message_encoding: str, schema: Schema | None
     ) -> Callable[[bytes], Any] | None:
+        """The decoder of a channel's messages, or None for one it does not decode; a
+        ``ros2msg`` schema it cannot read is an ``McapError``.
+
+        Parameters
+        ----------
+        message_encoding : str
+            The channel's message encoding: ``json`` or ``cdr`` decode, any other not.
+        schema : Schema or None
+            The channel's schema: a ``cdr`` channel decodes by its ``ros2msg`` text.
+        """
         if message_encoding == "json":
             return _failing_as_damage(json.loads)
         if message_encoding == "cdr" and schema is not None and schema.encoding == "ros2msg":
@@ -60,7 +70,15 @@ class Decoders(DecoderFactory):
 
 def readable(channel: Channel, schema: Schema | None) -> bool:
     """Whether :class:`Decoders` decodes the channel's messages (a foreign channel, of
-    an encoding or a schema it does not know, is skipped by every command)."""
+    an encoding or a schema it does not know, is skipped by every command).
+
+    Parameters
+    ----------
+    channel : Channel
+        The channel, for its message encoding.
+    schema : Schema or None
+        Its schema (``None``: it has none).
+    """
     try:
         return Decoders().decoder_for(channel.message_encoding, schema) is not None
     except McapError:
@@ -69,7 +87,15 @@ def readable(channel: Channel, schema: Schema | None) -> bool:
 
 def channels_of(path: str | Path, reader: McapReader) -> dict[str, tuple[Channel, Schema | None]]:
     """The log's channels by topic, each with its schema: from the summary, or where
-    the file has none (the format allows it), from a walk of its records."""
+    the file has none (the format allows it), from a walk of its records.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file, walked where its summary lists no channels.
+    reader : McapReader
+        An mcap reader on ``path`` (:func:`open_log`).
+    """
     summary = reader.get_summary()
     if summary is not None and summary.channels:
         return {c.topic: (c, summary.schemas.get(c.schema_id)) for c in summary.channels.values()}
@@ -139,6 +165,11 @@ def open_log(path: str | Path) -> Iterator[McapReader]:
     channel a flipped bit made up). An error of another kind on a file that
     :func:`~vsqp_link.logs.integrity.check` finds whole is raised as it is: a bug, not
     damage.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
     """
     with _opened(path) as f:
         yield make_reader(f, validate_crcs=True, decoder_factories=[Decoders()])
@@ -148,7 +179,20 @@ def open_log(path: str | Path) -> Iterator[McapReader]:
 class OpenLog:
     """A log open for the indexed read (:mod:`vsqp_link.logs.indexed`): the file, its
     summary as arrays (None for a layout without chunk indexes) and an mcap reader for
-    such layouts and for the few records read once."""
+    such layouts and for the few records read once.
+
+    Attributes
+    ----------
+    path : Path
+        The log file.
+    file : BinaryIO
+        The file, open for reading in binary: what the indexed read reads.
+    summary : IndexedSummary or None
+        Its summary as arrays (:func:`~vsqp_link.logs.indexed.read_summary`); ``None``
+        for a file without a summary or without chunk indexes.
+    reader : McapReader
+        An mcap reader on ``file`` that checks each chunk's CRC, with :class:`Decoders`.
+    """
 
     path: Path
     file: BinaryIO
@@ -179,7 +223,18 @@ class OpenLog:
     ) -> Iterator[Batch]:
         """The channel's messages in ``[start_ns, end_ns]`` in log-time order, a run of
         chunks at a time (:func:`vsqp_link.logs.indexed.batches`); a layout without
-        chunk indexes through the mcap library, 4096 messages at a time."""
+        chunk indexes through the mcap library, 4096 messages at a time.
+
+        Parameters
+        ----------
+        channel : Channel
+            The channel read (:meth:`channels`, :meth:`channels_by_id`).
+        start_ns, end_ns : int
+            Log-time bounds [ns], both included; by default, every message.
+        with_data : bool
+            Whether the messages' data is read; without it only their times are sure to
+            be filled (a count).
+        """
         topic = channel.topic
         if self.summary is not None:
             yield from batches(self.file, self.summary, channel.id, start_ns, end_ns, with_data)
@@ -204,7 +259,13 @@ class OpenLog:
         """The metadata records by name: all, or those of ``names`` the log has, each
         read by its place in the summary where it has one (the ``markers`` record of
         a long log is tens of MB, which a command that wants the airframe need not
-        hold)."""
+        hold).
+
+        Parameters
+        ----------
+        names : collection of str or None
+            The records wanted; ``None``: all.
+        """
         places = None if self.summary is None else self.summary.metadata
         if names is None or not places:
             found = self.reader.iter_metadata()
@@ -245,7 +306,13 @@ def _batch(channel_id: int, times: list[int], sizes: list[int], data: bytearray)
 
 @contextmanager
 def open_indexed(path: str | Path) -> Iterator[OpenLog]:
-    """:func:`open_log`, for the indexed read (:class:`OpenLog`)."""
+    """:func:`open_log`, for the indexed read (:class:`OpenLog`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
+    """
     with _opened(path) as f:
         summary = read_summary(f)
         f.seek(0)
@@ -372,7 +439,13 @@ def _part(name: str, tick: dict[str, Any]) -> dict[str, Any] | None:
 def refuse_unless_whole(path: str | Path) -> None:
     """Raise the one-line :class:`RecorderError` of :func:`open_log` unless
     :func:`~vsqp_link.logs.integrity.check` finds ``path`` whole: for a command that
-    writes what it reads, so that nothing it writes comes from a damaged file."""
+    writes what it reads, so that nothing it writes comes from a damaged file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
+    """
     report = check(path)
     if report.valid:
         return
@@ -392,6 +465,13 @@ def iter_messages(
     ``topics`` may name the channels of format 1
     (:data:`~vsqp_link.logs.schemas.FORMAT_1_PARTS`): asked for by these names, a log
     of format 2 gives them from its ticks.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
+    topics : list of str or None
+        The topics read; ``None``: every topic, its ticks as they are.
     """
     parts = [(t, FORMAT_1_PARTS[t]) for t in topics or () if t in FORMAT_1_PARTS]
     wanted = None if topics is None else [*topics, TICK] if parts else topics
@@ -421,7 +501,15 @@ def iter_messages(
 
 
 def read_topic(path: str | Path, topic: str) -> tuple[np.ndarray, list[dict[str, Any]]]:
-    """All messages of one topic: log times [ns] and decoded messages."""
+    """All messages of one topic: log times [ns] and decoded messages.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
+    topic : str
+        The topic; a channel of format 1 too (:func:`iter_messages`).
+    """
     times, msgs = [], []
     for _, t, m in iter_messages(path, [topic]):
         times.append(t)
@@ -433,7 +521,15 @@ def read_metadata(
     path: str | Path, names: Collection[str] | None = None
 ) -> dict[str, dict[str, str]]:
     """The log's metadata records by name: all, or those of ``names`` it has
-    (:meth:`OpenLog.metadata`)."""
+    (:meth:`OpenLog.metadata`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
+    names : collection of str or None
+        The records wanted; ``None``: all.
+    """
     with open_indexed(path) as log:
         return log.metadata(names)
 
@@ -444,6 +540,11 @@ def read_markers(reader: McapReader) -> list[tuple[int, dict[str, Any]]]:
     From the ``markers`` metadata record the recorder writes as it finishes the file;
     a log without it (one recovered after a crash, or older) has the channel read
     instead, which decodes every chunk that holds a marker.
+
+    Parameters
+    ----------
+    reader : McapReader
+        An mcap reader on the log (:func:`open_log`).
     """
     for record in reader.iter_metadata():
         if record.name == "markers":
@@ -459,6 +560,11 @@ def read_warnings(path: str | Path) -> list[dict[str, object]]:
     From the ``warnings`` metadata record the recorder writes as it finishes the file
     (the first 100); a log without it (one recovered after a crash, or older) has its
     events read instead, which takes as long as reading most of the file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
     """
     record = read_metadata(path, ["warnings"]).get("warnings")
     if record is not None:
