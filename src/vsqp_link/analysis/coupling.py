@@ -55,7 +55,22 @@ DECOUPLED = 1e-9
 
 @dataclass(frozen=True)
 class Loop:
-    """A closed loop as state space ``x' = A x + B r, y = C x`` (``dt`` None: continuous)."""
+    """A closed loop as state space ``x' = A x + B r, y = C x`` (``dt`` None: continuous).
+
+    Attributes
+    ----------
+    kind : LawName
+        The law's name.
+    A : numpy.ndarray
+        State matrix, shape (nx, nx).
+    B : numpy.ndarray
+        Input matrix, shape (nx, 4): the reference ``r``, ``y_d`` (ANDI) or ``nu``
+        (INDI, LL-INDI), on the outputs.
+    C : numpy.ndarray
+        Output matrix, shape (4, nx): the achieved outputs ``y``.
+    dt : float or None
+        The sample period of a discrete loop (the control period) [s]; None: continuous.
+    """
 
     kind: LawName
     A: np.ndarray
@@ -76,7 +91,15 @@ def _check_square_rank(G: np.ndarray, what: str) -> None:
 
 
 def continuous_loop(airframe: Airframe, kind: LawName) -> Loop:
-    """The continuous closed loop of ``kind`` (docs/math.md) (``F_udot = 0``, no filters)."""
+    """The continuous closed loop of ``kind`` (docs/math.md) (``F_udot = 0``, no filters).
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle; its ``F_u`` of full row rank (a ``ConfigError`` else).
+    kind : LawName
+        The law, by name (:func:`~vsqp_link.control.laws.law_of`).
+    """
     G = airframe.F_u
     _check_square_rank(G, airframe.name)
     e = airframe.eps_u
@@ -144,6 +167,15 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
 
     The law is ``config`` (pseudo-inverse allocation; the WLS active set is not
     linear). The plant is the airframe's true one, first-order motors, sampled exactly.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle and its control rate; its ``F_u`` of full row rank (a
+        ``ConfigError`` else).
+    config : LawConfig
+        The law and its settings: its pipeline, ANDI's gain, the actuator model and the
+        inversion it believes (one each, not a batch). Its allocation is not read.
     """
     G, Gd = airframe.F_u, airframe.F_udot
     _check_square_rank(G, airframe.name)
@@ -261,7 +293,15 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
 
 
 def frequency_response(loop: Loop, w_rad_s: np.ndarray) -> np.ndarray:
-    """``T(jw)`` (continuous) or ``T(exp(jw dt))`` (discrete), shape (outputs, inputs, F)."""
+    """``T(jw)`` (continuous) or ``T(exp(jw dt))`` (discrete), shape (outputs, inputs, F).
+
+    Parameters
+    ----------
+    loop : Loop
+        The closed loop.
+    w_rad_s : numpy.ndarray
+        The frequencies [rad/s], shape (F,) (a scalar is one frequency).
+    """
     w = np.atleast_1d(np.asarray(w_rad_s, dtype=float))
     s = 1j * w if loop.dt is None else np.exp(1j * w * loop.dt)
     nx = loop.A.shape[0]
@@ -274,7 +314,22 @@ def frequency_response(loop: Loop, w_rad_s: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Peak:
-    """Largest magnitude of one entry, where it is, and the closed form beside it."""
+    """Largest magnitude of one entry, where it is, and the closed form beside it.
+
+    Attributes
+    ----------
+    controller : str
+        The law's name.
+    input, output : str
+        The entry: the reference's output and the achieved output (names of ``OUTPUTS``).
+    magnitude : float
+        The largest ``|T[output, input]|`` (:func:`find_peak`).
+    frequency_rad_s : float
+        Where it is [rad/s].
+    predicted_magnitude, predicted_frequency_rad_s : float or None
+        The closed form's peak and its frequency [rad/s] (:func:`closed_form_peak`);
+        None where there is none (a law other than INDI, or where it does not apply).
+    """
 
     controller: str
     input: str
@@ -293,7 +348,18 @@ class Peak:
 
 
 def frequency_grid(loop: Loop, lo: float = 0.01, hi: float = 1e4, points: int = 2000) -> np.ndarray:
-    """Log-spaced frequencies [rad/s] from ``lo`` to ``hi``, below Nyquist for a discrete loop."""
+    """Log-spaced frequencies [rad/s] from ``lo`` to ``hi``, below Nyquist for a discrete loop.
+
+    Parameters
+    ----------
+    loop : Loop
+        The closed loop, for its Nyquist frequency.
+    lo, hi : float
+        The first and last frequency [rad/s]; a ``hi`` at or above a discrete loop's
+        Nyquist frequency is taken just below it.
+    points : int
+        How many frequencies.
+    """
     return np.geomspace(lo, min(hi, loop.nyquist_rad_s * 0.999999), points)
 
 
@@ -309,7 +375,22 @@ def find_peak(
     """``(magnitude, frequency)`` of the largest ``|T[output, input]|``.
 
     Found on a log grid from ``lo`` to ``hi`` (or Nyquist) and refined between the grid
-    points around the maximum. ``response`` is ``(grid, T)`` already computed.
+    points around the maximum.
+
+    Parameters
+    ----------
+    loop : Loop
+        The closed loop.
+    output, input : int
+        The entry: its row and its column of ``T`` (indices of ``OUTPUTS``).
+    lo, hi : float
+        The grid's first and last frequency [rad/s] (:func:`frequency_grid`).
+    points : int
+        How many frequencies the grid holds.
+    response : tuple[numpy.ndarray, numpy.ndarray] or None
+        ``(grid, T)`` already computed (:func:`frequency_grid`,
+        :func:`frequency_response`): then ``lo``, ``hi`` and ``points`` are not used;
+        ``None``: computed here.
     """
     grid, T = response if response is not None else _response_on_grid(loop, lo, hi, points)
     mag = np.abs(T[output, input])
@@ -343,6 +424,13 @@ def closed_form_peak(airframe: Airframe, output: int, input: int) -> tuple[float
     where ``c_t`` sums ``G[i,n] G^-1[n,j]`` over the motors of type ``t``; off the diagonal
     ``c1 + c2 = 0``, so ``T_ij = c1 (e1 - e2) s / ((s+e1)(s+e2))`` (22): peak
     ``|c1 (e1 - e2)| / (e1 + e2)`` at ``sqrt(e1 e2)``. ``None`` where it does not apply.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle: a square ``F_u`` and motors of two corner frequencies, or no peak.
+    output, input : int
+        The entry ``T[output, input]`` (indices of ``OUTPUTS``), off the diagonal.
     """
     G = airframe.F_u
     if G.shape[0] != G.shape[1] or output == input:
@@ -359,7 +447,24 @@ def closed_form_peak(airframe: Airframe, output: int, input: int) -> tuple[float
 
 @dataclass(frozen=True)
 class Bandwidth:
-    """-3 dB bandwidth of a diagonal entry, and INDI's first-order bounds (Fig. 4)."""
+    """-3 dB bandwidth of a diagonal entry, and INDI's first-order bounds (Fig. 4).
+
+    Attributes
+    ----------
+    controller : str
+        The law's name.
+    output : str
+        The entry's output (a name of ``OUTPUTS``).
+    bandwidth_rad_s : float or None
+        The bandwidth [rad/s] (:func:`find_bandwidth`); None where the grid holds none.
+    slowest_actuator_rad_s, fastest_actuator_rad_s : float
+        The smallest and largest corner frequency of the actuators that act on the
+        output [rad/s].
+    between_first_orders : bool or None
+        INDI's: whether the bandwidth lies between those two and ``|T_ii|`` between
+        their two first orders (below half the Nyquist frequency); None for the other
+        laws.
+    """
 
     controller: str
     output: str
@@ -375,7 +480,18 @@ class Bandwidth:
 def find_bandwidth(
     loop: Loop, output: int, response: tuple[np.ndarray, np.ndarray] | None = None
 ) -> float | None:
-    """Frequency where ``|T_ii|`` first falls 3 dB below its low-frequency value."""
+    """Frequency where ``|T_ii|`` first falls 3 dB below its low-frequency value.
+
+    Parameters
+    ----------
+    loop : Loop
+        The closed loop.
+    output : int
+        The entry ``T[output, output]`` (an index of ``OUTPUTS``).
+    response : tuple[numpy.ndarray, numpy.ndarray] or None
+        ``(grid, T)`` already computed (:func:`frequency_grid`,
+        :func:`frequency_response`); ``None``: computed here, on the default grid.
+    """
     grid, T = response if response is not None else _response_on_grid(loop)
     mag = np.abs(T[output, output])
     target = mag[0] / np.sqrt(2.0)
@@ -398,7 +514,24 @@ def acting_corner_frequencies(airframe: Airframe, output: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class CouplingReport:
-    """Peaks of every off-diagonal entry and bandwidths of every diagonal one."""
+    """Peaks of every off-diagonal entry and bandwidths of every diagonal one.
+
+    Attributes
+    ----------
+    airframe : str
+        The airframe's name.
+    discrete : bool
+        Whether the loops are the ones the code runs (:func:`discrete_loop`), not the
+        continuous ones (:func:`continuous_loop`).
+    rate_hz : float or None
+        The control rate of the discrete loops [Hz]; None for continuous ones.
+    peaks : tuple of Peak
+        Every off-diagonal entry's peak, law by law.
+    bandwidths : tuple of Bandwidth
+        Every diagonal entry's bandwidth, law by law.
+    loops : dict[str, Loop]
+        The loops, by law name.
+    """
 
     airframe: str
     discrete: bool
@@ -454,7 +587,19 @@ def coupling_report(
     discrete: bool = False,
     laws: dict[LawName, LawConfig] | None = None,
 ) -> CouplingReport:
-    """Analyse the three laws on ``airframe``, continuous or as implemented."""
+    """Analyse the three laws on ``airframe``, continuous or as implemented.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle.
+    discrete : bool
+        Analyse the loops the code runs (:func:`discrete_loop`), not the continuous ones.
+    laws : dict[LawName, LawConfig] or None
+        In the discrete analysis, each law's settings by name; a law it leaves out (all,
+        for ``None``) takes the defaults of :class:`~vsqp_link.control.laws.LawConfig`.
+        Not read by the continuous one.
+    """
     peaks: list[Peak] = []
     bands: list[Bandwidth] = []
     loops: dict[str, Loop] = {}
@@ -501,6 +646,17 @@ def heterogeneity_sweep(
     The slowest motors keep their corner frequency; every faster motor is set to
     ``ratio`` times it (continuous analysis). The ratios are shared among ``workers``
     processes; ``progress`` is told of each ratio done.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle swept.
+    ratios : numpy.ndarray
+        The ratios ``e2 / e1``, shape (R,).
+    workers : int
+        Processes, at least 1 (1: this one).
+    progress : Callable[[int], None] or None
+        Called with the count of ratios just done; ``None``: not told.
     """
     pieces = [(airframe, ratios[rows]) for rows in split(len(ratios), workers)]
     return [row for rows in run(_sweep_piece, pieces, workers, progress) for row in rows]

@@ -6,11 +6,11 @@ start, post-filtered with a second-order Butterworth (40 rad/s by default) appli
 forward and backward (``scipy.signal.filtfilt``, zero phase), and averaged per time
 step with one standard deviation.
 
-Figures on the stepped axis (per repetition, then mean and std): rise time to
-``1 - 1/e`` of the commanded amplitude, overshoot beyond it (fraction of the
-amplitude), and settling time into a band of 5 % of the amplitude around it. On every
-other axis: the signed peak deviation, per repetition (mean and std), and of the mean
-response. Signals a sensor measured (a flight controller's log) are noisy: their
+Figures on the stepped axis: rise time to ``1 - 1/e`` of the commanded amplitude (per
+repetition, then mean and std), and of the mean response, overshoot beyond the amplitude
+(fraction of it) and settling time into a band of 5 % of the amplitude around it. On
+every other axis: the signed peak deviation, per repetition (mean and std), and of the
+mean response. Signals a sensor measured (a flight controller's log) are noisy: their
 baseline is the mean of the samples before the step, and the peak of the mean response
 is the figure to read (the noise's own peaks are in every single repetition's). Where
 the repetitions carry their count of ticks with an actuator command at a limit, the
@@ -96,6 +96,12 @@ def az_peak_resolution(peak: float = 0.0) -> float:
     one at the step start and the one of largest deviation), so it is known to ``2 e``
     (1.9e-6 m/s^2 near g). The loop's own figures are of the truth in float64, but
     of the same loop: the law's rounding is in them, and they are what the log holds.
+
+    Parameters
+    ----------
+    peak : float
+        The peak of a_z [m/s^2], of either sign; by default 0: a small peak, at
+        ``|a_z| = g``.
     """
     return 2.0 * float(np.spacing(np.float32(abs(HOVER_OUTPUTS[0]) + abs(peak))))
 
@@ -134,7 +140,32 @@ _STATISTICS_JSON = (
 class Repetition:
     """One step of one run: times from the step start [s] and the signals of
     :data:`~vsqp_link.analysis.steps.STEPPED_AXES` (T, 7): the outputs, then the body
-    rates (T, 4: the outputs only, in a log that steps no rate)."""
+    rates (T, 4: the outputs only, in a log that steps no rate).
+
+    Attributes
+    ----------
+    controller : str
+        The name of the law flown.
+    sequence : str
+        The name of the sequence flown.
+    axis : str
+        The stepped axis, one of :data:`~vsqp_link.analysis.steps.STEPPED_AXES`.
+    amplitude : float
+        The commanded step (SI unit of the axis).
+    duration_s : float
+        The step's duration, from its ``step_start`` marker to its ``step_end`` [s].
+    t_s : numpy.ndarray
+        The samples' times from the step start [s], shape (T,): negative before it.
+    outputs : numpy.ndarray
+        The signals at ``t_s``, shape (T, 7) or (T, 4) (above).
+    ticks : int or None
+        Control ticks of the step, where the log says (its ``step_end`` marker).
+    ticks_at_limit : int or None
+        Of these, the ticks with an actuator command at a limit.
+    measured : bool
+        The signals are a sensor's (a flight controller's log), not the truth: noisy, so
+        their baseline is the mean of the samples before the step, not the one at it.
+    """
 
     controller: str
     sequence: str
@@ -144,17 +175,74 @@ class Repetition:
     t_s: np.ndarray
     outputs: np.ndarray
     ticks: int | None = None
-    """Control ticks of the step, where the log says (its ``step_end`` marker)."""
     ticks_at_limit: int | None = None
-    """Of these, the ticks with an actuator command at a limit."""
     measured: bool = False
-    """The signals are a sensor's (a flight controller's log), not the truth: noisy, so
-    their baseline is the mean of the samples before the step, not the one at it."""
 
 
 @dataclass(frozen=True)
 class StepStatistics:
-    """Statistics of the repetitions of one step of one controller."""
+    """Statistics of the repetitions of one step of one controller.
+
+    Attributes
+    ----------
+    controller : str
+        The name of the law flown.
+    sequence : str
+        The name of the sequence flown.
+    axis : str
+        The stepped axis, one of :data:`~vsqp_link.analysis.steps.STEPPED_AXES`.
+    amplitude : float
+        The commanded step (SI unit of the axis).
+    repetitions : int
+        Repetitions of the step.
+    t_s : numpy.ndarray
+        Times from the step start [s], shape (T,): the first repetition's, to the
+        shortest's length.
+    mean : numpy.ndarray
+        The repetitions' deviations from the step start, filtered, averaged per time
+        step: the signals of :class:`Repetition`, shape (T, 7) or (T, 4).
+    std : numpy.ndarray
+        Their standard deviation per time step, shape of :attr:`mean`; NaN with one
+        repetition (no spread to estimate).
+    rise_time_s : float or None
+        Mean over the repetitions that reached the rise target [s] (None: none did).
+    rise_time_std_s : float or None
+        Their standard deviation [s] (None from fewer than two).
+    overshoot : float or None
+        How far the mean response on the stepped axis went beyond the amplitude, as a
+        fraction of it; 0 where it did not.
+    settling_time_s : float or None
+        Time from the step start after which the mean response on the stepped axis stays
+        within 5 % of the amplitude around it until the step's end [s]; None where it is
+        outside that band at the end.
+    peak_mean : dict[str, float]
+        By output (``OUTPUTS``), the mean over the repetitions of the signed peak
+        deviation during the step (SI unit of the output).
+    peak_std : dict[str, float or None]
+        Their standard deviation; None with one repetition.
+    peak_of_mean : dict[str, float]
+        The signed peak of the mean response (:attr:`mean`) on each output: where the
+        signals are a sensor's, the peaks of single repetitions hold the noise's own
+        peaks, the mean's are ``sqrt(repetitions)`` times smaller.
+    peak_az_ratio_to_indi : float or None
+        ``|peak a_z|`` (:attr:`peak_az_mean`) over INDI's on the same step (this log's,
+        or another's); None where there is no ratio (:attr:`peak_az_ratio_reason`).
+    at_limit_fraction : float or None
+        Share of the repetitions' ticks with an actuator command at a limit; None when
+        some repetition does not say (a log written before the count was recorded).
+    unsettled_repetitions : int
+        Repetitions that started before the vehicle settled from what came before
+        (``steps.is_unsettled``).
+    start_offset_max : float
+        Of those, the start offset (mean of the axis before the step, minus its hover
+        value) of largest magnitude, signed, SI unit of the axis; 0 when none.
+    peak_az_ratio_reason : str or None
+        Why :attr:`peak_az_ratio_to_indi` is None (``NO_RATIO_*``), once
+        :func:`explain_peak_az_ratios` has said; None where there is a ratio.
+    reference_peak_az : float or None
+        INDI's mean peak a_z the ratio is held against (this log's, or another's), once
+        :func:`explain_peak_az_ratios` has said; None where INDI flew no such step.
+    """
 
     controller: str
     sequence: str
@@ -171,25 +259,12 @@ class StepStatistics:
     peak_mean: dict[str, float]
     peak_std: dict[str, float | None]
     peak_of_mean: dict[str, float]
-    """The signed peak of the mean response (:attr:`mean`) on each output: where the
-    signals are a sensor's, the peaks of single repetitions hold the noise's own peaks,
-    the mean's are ``sqrt(repetitions)`` times smaller."""
     peak_az_ratio_to_indi: float | None = None
     at_limit_fraction: float | None = None
-    """Share of the repetitions' ticks with an actuator command at a limit; None when
-    some repetition does not say (a log written before the count was recorded)."""
     unsettled_repetitions: int = 0
-    """Repetitions that started before the vehicle settled from what came before
-    (``steps.is_unsettled``)."""
     start_offset_max: float = 0.0
-    """Of those, the start offset (mean of the axis before the step, minus its hover
-    value) of largest magnitude, signed, SI unit of the axis; 0 when none."""
     peak_az_ratio_reason: str | None = None
-    """Why :attr:`peak_az_ratio_to_indi` is None (``NO_RATIO_*``), once
-    :func:`explain_peak_az_ratios` has said; None where there is a ratio."""
     reference_peak_az: float | None = None
-    """INDI's mean peak a_z the ratio is held against (this log's, or another's), once
-    :func:`explain_peak_az_ratios` has said; None where INDI flew no such step."""
 
     @property
     def peak_az_resolution(self) -> float:
@@ -266,8 +341,16 @@ class StepAccumulator:
     filtered and its figures taken as it is added, the mean and spread per time step
     kept as running sums (Welford's), so a group of any size costs its length.
 
-    ``n`` is the samples every repetition is taken to (the shortest's: the caller
-    knows it, from a first read of the windows' lengths).
+    Parameters
+    ----------
+    n : int
+        The samples every repetition is taken to (the shortest's: the caller knows it,
+        from a first read of the windows' lengths).
+    rate_hz : float
+        Sample rate of the repetitions' signals [Hz].
+    cutoff_rad_s : float or None
+        Post-filter cut-off [rad/s], below the Nyquist frequency ``pi rate_hz`` (a
+        ``ConfigError`` else); ``None``: no post-filter.
     """
 
     def __init__(self, n: int, rate_hz: float, cutoff_rad_s: float | None = 40.0) -> None:
@@ -384,26 +467,51 @@ class StepAccumulator:
 @dataclass(frozen=True)
 class StepSummary:
     """The repetitions of one step of one controller as the loop's observer measured
-    them (``analysis.steps.StepResult``): what ``vsqp-link hil`` prints a row of."""
+    them (``analysis.steps.StepResult``): what ``vsqp-link hil`` prints a row of.
+
+    Attributes
+    ----------
+    controller : str
+        The name of the law flown.
+    axis : str
+        The stepped axis, one of :data:`~vsqp_link.analysis.steps.STEPPED_AXES`.
+    amplitude : float
+        The commanded step (SI unit of the axis).
+    results : tuple of StepResult
+        The repetitions' figures, in the order they flew.
+    rise_time_s : float or None
+        Mean over the repetitions that reached the rise target (None: none did).
+    rise_time_std_s : float or None
+        Their standard deviation (None from fewer than two).
+    rises : int
+        Repetitions that reached the rise target.
+    peak_az : float
+        Mean of the repetitions' signed peak a_z (``StepResult.peak_az``) [m/s^2].
+    peak_az_std : float or None
+        The standard deviation of the repetitions' peak a_z [m/s^2] (None from fewer
+        than two).
+    peak_az_ratio_to_indi : float or None
+        ``|peak_az|`` over INDI's on the same step (this run's or another log's); None
+        where there is no ratio (:attr:`peak_az_ratio_reason`).
+    peak_az_ratio_reason : str or None
+        Why there is no ratio (``NO_RATIO_*``); None where there is one.
+    reference_peak_az : float or None
+        INDI's peak a_z the ratio is held against (this run's or another log's); None
+        where INDI flew no such step.
+    """
 
     controller: str
     axis: str
     amplitude: float
     results: tuple[StepResult, ...]
     rise_time_s: float | None
-    """Mean over the repetitions that reached the rise target (None: none did)."""
     rise_time_std_s: float | None
-    """Their standard deviation (None from fewer than two)."""
     rises: int
-    """Repetitions that reached the rise target."""
     peak_az: float
     peak_az_std: float | None
     peak_az_ratio_to_indi: float | None
     peak_az_ratio_reason: str | None = None
-    """Why there is no ratio (``NO_RATIO_*``); None where there is one."""
     reference_peak_az: float | None = None
-    """INDI's peak a_z the ratio is held against (this run's or another log's); None
-    where INDI flew no such step."""
 
     @property
     def repetitions(self) -> int:
@@ -439,7 +547,13 @@ class StepSummary:
 
 def group_steps(steps: list[StepResult]) -> dict[tuple[str, str, float], list[StepResult]]:
     """The steps by controller, axis and amplitude (the repetitions of one step), in the
-    order they first flew."""
+    order they first flew.
+
+    Parameters
+    ----------
+    steps : list of StepResult
+        The steps' figures, as the loop's observer measured them.
+    """
     groups: dict[tuple[str, str, float], list[StepResult]] = {}
     for s in steps:
         groups.setdefault((s.controller, s.axis, s.amplitude), []).append(s)
@@ -460,7 +574,13 @@ def peak_az_ratio_reasons(
     sequence where a log holds several); values ``(ratio, reason, reference)``. No ratio
     (None, and the reason why, ``NO_RATIO_*``) on an a_z step (the peak is the step
     itself), where INDI did not fly the step, nor where INDI's peak is within
-    :func:`az_peak_resolution`. ``reference``: INDI's peak, where it flew the step."""
+    :func:`az_peak_resolution`. ``reference``: INDI's peak, where it flew the step.
+
+    Parameters
+    ----------
+    peaks : dict[tuple[str, str, Any], float]
+        Each step's peak a_z [m/s^2], keyed as above.
+    """
     indi = {
         (axis, step): p
         for (c, axis, step), p in peaks.items()
@@ -488,14 +608,30 @@ def _ratio(
 def peak_az_ratios(
     peaks: dict[tuple[str, str, Any], float],
 ) -> dict[tuple[str, str, Any], float | None]:
-    """The ratios of :func:`peak_az_ratio_reasons` (None where there is none)."""
+    """The ratios of :func:`peak_az_ratio_reasons` (None where there is none).
+
+    Parameters
+    ----------
+    peaks : dict[tuple[str, str, Any], float]
+        Each step's peak a_z [m/s^2], keyed ``(controller, axis, step)`` as
+        :func:`peak_az_ratio_reasons` takes them.
+    """
     return {key: ratio for key, (ratio, _, _) in peak_az_ratio_reasons(peaks).items()}
 
 
 def unresolved_note(references: list[tuple[str, float, float]], whose: str = "INDI's") -> str:
     """The one line under a table with ``n/a`` ratios: the steps ``(axis, amplitude,
     reference peak a_z)`` whose reference (``whose`` peak: INDI's) is within the
-    resolution, and why that leaves no ratio."""
+    resolution, and why that leaves no ratio.
+
+    Parameters
+    ----------
+    references : list of tuple[str, float, float]
+        The steps, each ``(axis, amplitude, reference peak a_z [m/s^2])``; not empty.
+    whose : str
+        Whose peaks the references are, as the line names them (``logs analyze
+        --compare``: ``the compared log's mean``).
+    """
     steps = ", ".join(
         f"{axis} {amplitude:+g} ({ref:+.1e} m/s^2)" for axis, amplitude, ref in references
     )
@@ -516,7 +652,25 @@ def _step_key(axis: str, amplitude: float) -> tuple[str, float]:
 @dataclass(frozen=True)
 class Comparison:
     """One step of one log beside the same step (axis and amplitude) of another: a
-    flight against its simulation, the paper's real-against-simulated table."""
+    flight against its simulation, the paper's real-against-simulated table.
+
+    Attributes
+    ----------
+    axis : str
+        The stepped axis, one of :data:`~vsqp_link.analysis.steps.STEPPED_AXES`.
+    amplitude : float
+        The commanded step (SI unit of the axis), as this log's step has it.
+    controller, other_controller : str
+        The name of the law that flew it, in this log and in the other.
+    repetitions, other_repetitions : int
+        Its repetitions in each.
+    rise_time_s, other_rise_time_s : float or None
+        Its mean rise time in each (:attr:`StepStatistics.rise_time_s`) [s]; None where
+        no repetition reached the rise target.
+    peak_of_mean_az, other_peak_of_mean_az : float
+        The signed peak a_z of its mean response in each
+        (:attr:`StepStatistics.peak_of_mean`) [m/s^2].
+    """
 
     axis: str
     amplitude: float
@@ -564,7 +718,15 @@ class Comparison:
 def compare_steps(stats: list[StepStatistics], other: list[StepStatistics]) -> list[Comparison]:
     """Each step of ``stats`` beside every step of ``other`` on the same axis and
     amplitude (each controller of ``other``: INDI and ANDI in a loopback log, PX4's in a
-    bridge log of a PX4 flight)."""
+    bridge log of a PX4 flight).
+
+    Parameters
+    ----------
+    stats : list of StepStatistics
+        This log's steps.
+    other : list of StepStatistics
+        The other log's steps.
+    """
     rows = []
     for s in stats:
         for o in other:
@@ -589,7 +751,13 @@ def compare_steps(stats: list[StepStatistics], other: list[StepStatistics]) -> l
 
 def indi_peaks(stats: list[StepStatistics]) -> dict[tuple[str, float], float]:
     """INDI's mean peak a_z by step (axis, amplitude): what another run's coupling is
-    held against when its own log has no INDI (``--compare LOG``)."""
+    held against when its own log has no INDI (``--compare LOG``).
+
+    Parameters
+    ----------
+    stats : list of StepStatistics
+        A log's steps, of every controller: INDI's on an axis other than a_z are taken.
+    """
     return {
         _step_key(s.axis, s.amplitude): s.peak_az_mean
         for s in stats
@@ -638,7 +806,16 @@ def explain_peak_az_ratios(
 ) -> list[StepStatistics]:
     """``stats`` with the reason of each missing ``peak_az_ratio_to_indi``
     (``peak_az_ratio_reason``), as :func:`peak_az_ratio_reasons` and
-    :func:`against_indi` (INDI's steps in ``other``, another log's) made them."""
+    :func:`against_indi` (INDI's steps in ``other``, another log's) made them.
+
+    Parameters
+    ----------
+    stats : list of StepStatistics
+        A log's steps, with their ratios to INDI (``peak_az_ratio_to_indi``) as found:
+        one with a ratio is given no reason.
+    other : list of StepStatistics or None
+        Another log's steps (``--compare LOG``); ``None``: no other log.
+    """
     peaks = {(s.controller, s.axis, (s.sequence, s.amplitude)): s.peak_az_mean for s in stats}
     explained = peak_az_ratio_reasons(peaks)
     indi = None if other is None else indi_peaks(other)
@@ -660,7 +837,16 @@ def summarize_steps(
     """The repetitions of each step (controller, axis, amplitude): mean and spread of the
     rise time and of the peak a_z, and the peak against INDI's on the same step (in
     ``steps``, or else in ``indi``, :func:`indi_peaks` of another log), where INDI's is
-    above the resolution (:func:`az_peak_resolution`)."""
+    above the resolution (:func:`az_peak_resolution`).
+
+    Parameters
+    ----------
+    steps : list of StepResult
+        The steps' figures, as the loop's observer measured them (every controller's).
+    indi : dict[tuple[str, float], float] or None
+        INDI's mean peak a_z [m/s^2] by step ``(axis, amplitude)`` in another log
+        (:func:`indi_peaks`); ``None``: no other log.
+    """
     groups = group_steps(steps)
     peaks = {
         (c, axis, amp): float(np.mean([s.peak_az for s in g]))

@@ -95,6 +95,16 @@ def setpoint_steps(
     before was held is not asked: PX4 takes an offboard rate setpoint only when its
     control mode is next published (2 Hz), so the held zero before a scripted step
     may be short.
+
+    Parameters
+    ----------
+    t_s : numpy.ndarray
+        The samples' times [s], shape (N,).
+    y : numpy.ndarray
+        The setpoint's samples, shape (N,).
+    min_amplitude : float
+        The smallest change from the level before that is a step, in the unit of ``y``
+        (by default 0.5 deg/s, for a rate setpoint in rad/s).
     """
     y = np.asarray(y, dtype=np.float64)
     if len(y) < 3:
@@ -120,7 +130,18 @@ def setpoint_steps(
 def is_unsettled(offset: float, spread: float, amplitude: float) -> bool:
     """Whether a step started before the vehicle settled: the mean ``offset`` from hover
     of its axis before it, beyond ``UNSETTLED_FRACTION`` of the ``amplitude`` and beyond
-    ``UNSETTLED_SPREADS`` times the axis's standard deviation ``spread`` there."""
+    ``UNSETTLED_SPREADS`` times the axis's standard deviation ``spread`` there.
+
+    Parameters
+    ----------
+    offset : float
+        The stepped axis's mean over the last ``SETTLE_AVERAGE_S`` before the step, minus
+        its hover value (SI unit of the axis).
+    spread : float
+        Its standard deviation over the same time.
+    amplitude : float
+        The commanded step (SI unit of the axis).
+    """
     return abs(offset) > max(UNSETTLED_FRACTION * abs(amplitude), UNSETTLED_SPREADS * spread)
 
 
@@ -128,7 +149,40 @@ def is_unsettled(offset: float, spread: float, amplitude: float) -> bool:
 # batch of 1,000 vehicles makes 1,000 of these at each step's end: 1.0 against 0.14 ms)
 @dataclass(slots=True)
 class StepResult:
-    """Figures of one step of one run (one vehicle of the batch)."""
+    """Figures of one step of one run (one vehicle of the batch).
+
+    Attributes
+    ----------
+    controller : str
+        The name of the law flown.
+    sequence : str
+        The name of the sequence flown.
+    axis : str
+        The stepped axis, one of :data:`STEPPED_AXES`.
+    amplitude : float
+        The commanded step (SI unit of the axis).
+    start_s : float
+        Time of the step's start (its ``step_start`` marker) [s].
+    rise_time_s : float or None
+        Time from the step start until the stepped axis first reached its value there
+        plus ``RISE_FRACTION`` of the amplitude, interpolated between ticks [s]; None: it
+        never did.
+    peak_az : float
+        The signed deviation of a_z of largest magnitude from its value at the step
+        start [m/s^2].
+    peak_abs_deviation : dict[str, float]
+        By output (``OUTPUTS``), the largest magnitude of its deviation from its value at
+        the step start (SI unit of the output).
+    ticks : int
+        Control ticks of the step.
+    ticks_at_limit : int
+        Of these, the ticks with an actuator command at a limit.
+    start_offset : float
+        The stepped axis just before the step (its mean over ``SETTLE_AVERAGE_S``) minus
+        its hover value (SI unit of the axis).
+    start_spread : float
+        The standard deviation of the stepped axis over the same time.
+    """
 
     controller: str
     sequence: str
@@ -139,14 +193,9 @@ class StepResult:
     peak_az: float
     peak_abs_deviation: dict[str, float]
     ticks: int = 0
-    """Control ticks of the step."""
     ticks_at_limit: int = 0
-    """Of these, the ticks with an actuator command at a limit."""
     start_offset: float = 0.0
-    """The stepped axis just before the step (its mean over ``SETTLE_AVERAGE_S``) minus
-    its hover value (SI unit of the axis)."""
     start_spread: float = 0.0
-    """The standard deviation of the stepped axis over the same time."""
 
     @property
     def at_limit_fraction(self) -> float:
@@ -198,8 +247,11 @@ class _Open:
 class StepObserver:
     """Collects :class:`StepResult` from ``step_start`` / ``step_end`` markers and ticks.
 
-    ``rate_hz``: the rate of the ticks it is shown, for how many it keeps of the last
-    :data:`SETTLE_AVERAGE_S` (by default enough for 2.5 kHz).
+    Parameters
+    ----------
+    rate_hz : float or None
+        The rate of the ticks it is shown [Hz], for how many it keeps of the last
+        :data:`SETTLE_AVERAGE_S`; None: enough for 2.5 kHz.
     """
 
     def __init__(self, rate_hz: float | None = None) -> None:
@@ -225,7 +277,18 @@ class StepObserver:
 
     def observe(self, time_us: int, outputs: np.ndarray, rates: np.ndarray | None = None) -> None:
         """Ground-truth outputs (B, 4) and body rates (B, 3) at ``time_us`` (copied:
-        the arrays may be written again after the call)."""
+        the arrays may be written again after the call).
+
+        Parameters
+        ----------
+        time_us : int
+            The tick's time [us].
+        outputs : numpy.ndarray
+            The controlled outputs ``[a_z, p_dot, q_dot, r_dot]``, shape (B, 4).
+        rates : numpy.ndarray or None
+            The body rates ``[p, q, r]`` [rad/s], shape (B, 3); None: not given (a
+            ``ValueError`` while a rate step is open).
+        """
         try:  # (the kernel checks the arrays: the loop's always pass)
             self._remember(self._rings, time_us, outputs, rates)
         except ValueError:  # the first tick of a batch size, or arrays of other layouts
@@ -265,7 +328,15 @@ class StepObserver:
         return (self._outputs_ring, self._rates_ring, self._times, self._with_rates, self._cursor)
 
     def command(self, u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
-        """The actuator commands (B, n) of a tick, and their limits (n,)."""
+        """The actuator commands (B, n) of a tick, and their limits (n,).
+
+        Parameters
+        ----------
+        u : numpy.ndarray
+            The tick's actuator commands [pprz], shape (B, n).
+        lower, upper : numpy.ndarray
+            Their limits [pprz], shape (n,): a command at or beyond one is at a limit.
+        """
         if not self._open:
             return
         for s in self._open.values():
@@ -281,7 +352,15 @@ class StepObserver:
         do (the bridge's compiled segments, ``hil/_crossing.pyx``) writes into: the
         rings of ``batch`` vehicles, their times, flags and cursor, each open step's
         ``(y0, peak, rise, target, prev_y, j, sign, prev_t, start_us, at_limit)``, and
-        the commands' limits. :meth:`segment_done` then moves the steps on."""
+        the commands' limits. :meth:`segment_done` then moves the steps on.
+
+        Parameters
+        ----------
+        batch : int
+            Vehicles in the batch (the rings are made anew, empty, when it changes).
+        lower, upper : numpy.ndarray
+            The actuator commands' limits [pprz], shape (n,), handed on to the caller.
+        """
         self._rings_for(batch)
         steps = tuple(
             (s.y0, s.peak, s.rise, s.target, s.prev_y, s.j, s.sign, s.prev_t, s.start_us,
@@ -292,7 +371,15 @@ class StepObserver:
 
     def segment_done(self, ticks: int, last_us: int) -> None:
         """``ticks`` ticks observed through :meth:`segment`'s arrays, the last at
-        ``last_us``: each open step's count of ticks and its last time."""
+        ``last_us``: each open step's count of ticks and its last time.
+
+        Parameters
+        ----------
+        ticks : int
+            Ticks the caller observed (0: none, nothing moves).
+        last_us : int
+            Time of the last of them [us].
+        """
         if ticks:
             for s in self._open.values():
                 s.ticks += ticks
@@ -354,22 +441,42 @@ class StepObserver:
 
 @dataclass(frozen=True)
 class HoldResult:
-    """How well a run without steps held its start (one vehicle of the batch)."""
+    """How well a run without steps held its start (one vehicle of the batch).
+
+    Attributes
+    ----------
+    controller : str
+        The name of the law flown.
+    sequence : str
+        The name of the sequence flown.
+    duration_s : float
+        How long the run flew [s].
+    max_attitude_deg : float
+        Largest rotation from the start attitude (any axis) [deg].
+    max_altitude_dev_m : float
+        Largest change of altitude from the start [m].
+    """
 
     controller: str
     sequence: str
     duration_s: float
     max_attitude_deg: float
-    """Largest rotation from the start attitude (any axis)."""
     max_altitude_dev_m: float
-    """Largest change of altitude from the start."""
 
     def as_json(self) -> dict[str, object]:
         return jsonable(self)  # type: ignore[no-any-return]
 
 
 class HoldObserver:
-    """The largest attitude and altitude excursions of a run from its start state."""
+    """The largest attitude and altitude excursions of a run from its start state.
+
+    Parameters
+    ----------
+    attitude : numpy.ndarray
+        The start attitudes, quaternions ``[w, x, y, z]`` body to NED, shape (B, 4).
+    position_ned_m : numpy.ndarray
+        The start positions, NED [m], shape (B, 3): their altitudes are held against.
+    """
 
     def __init__(self, attitude: np.ndarray, position_ned_m: np.ndarray) -> None:
         self.q0 = attitude.copy()
@@ -393,22 +500,36 @@ class HoldObserver:
 @dataclass(frozen=True)
 class HoverResult:
     """The altitude band of a hover after a takeoff, before the next step or landing
-    (one vehicle of the batch)."""
+    (one vehicle of the batch).
+
+    Attributes
+    ----------
+    controller : str
+        The name of the law flown.
+    target_m : float
+        The height the takeoff climbed to [m above the ground].
+    start_s : float
+        When the hover began, the takeoff's climb over [s from the start of the sequence].
+    duration_s : float
+        How long it was flown [s] (the planned :attr:`planned_s`, or less when cut short).
+    min_altitude_m, max_altitude_m : float
+        The lowest and highest altitude (-z, NED) over the hover's ticks [m].
+    planned_s : float or None
+        How long the sequence holds it [s].
+    cut_short : str or None
+        What ended it before :attr:`planned_s` (``abort``, ``interruption``, ``flight
+        controller's loss``); None when it was flown whole. After an abort the vehicle
+        flies the abort's hold, not the hover: it is not observed.
+    """
 
     controller: str
     target_m: float
-    """The height the takeoff climbed to [m above the ground]."""
     start_s: float
     duration_s: float
-    """How long it was flown [s] (the planned :attr:`planned_s`, or less when cut short)."""
     min_altitude_m: float
     max_altitude_m: float
     planned_s: float | None = None
-    """How long the sequence holds it [s]."""
     cut_short: str | None = None
-    """What ended it before :attr:`planned_s` (``abort``, ``interruption``, ``flight
-    controller's loss``); None when it was flown whole. After an abort the vehicle flies
-    the abort's hold, not the hover: it is not observed."""
 
     @property
     def max_error_m(self) -> float:
@@ -422,7 +543,13 @@ class HoverResult:
 
 
 class HoverObserver:
-    """The lowest and highest altitude (-z, NED) over a window of ticks."""
+    """The lowest and highest altitude (-z, NED) over a window of ticks.
+
+    Parameters
+    ----------
+    batch : int
+        Vehicles in the batch.
+    """
 
     def __init__(self, batch: int) -> None:
         self.low = np.full(batch, np.inf)
