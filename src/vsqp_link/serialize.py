@@ -13,7 +13,15 @@ __all__ = ["fields_json", "jsonable"]
 
 
 def jsonable(value: Any) -> Any:
-    """Dataclasses, enums and arrays as plain JSON values."""
+    """Dataclasses, enums and arrays as plain JSON values.
+
+    Parameters
+    ----------
+    value : Any
+        A dataclass (its fields by name), an enum (its value), a numpy array or scalar, a
+        dict (keys as text), list or tuple (converted element by element), or a plain
+        value (returned as it is).
+    """
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, Enum):

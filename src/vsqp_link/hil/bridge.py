@@ -103,7 +103,14 @@ class StopRequest(threading.Event):
     reason = "the user (Ctrl-C)"
 
     def request(self, reason: str | None) -> None:
-        """Stop at the next tick boundary; ``reason``: what asked (``Terminated``)."""
+        """Stop at the next tick boundary; ``reason``: what asked (``Terminated``).
+
+        Parameters
+        ----------
+        reason : str or None
+            What asked for the stop, as the log's event names it (a signal's name:
+            ``Terminated``); None: ``a signal``.
+        """
         self.reason = reason or "a signal"
         self.set()
 
@@ -122,15 +129,35 @@ class FlightController(Protocol):
 
     def select(self, kind: LawName) -> None:
         """Switch to the control law ``kind``, starting from hover (a flight controller
-        that flies its own laws, such as PX4, is named instead)."""
+        that flies its own laws, such as PX4, is named instead).
+
+        Parameters
+        ----------
+        kind : LawName
+            The law's name (or a label where there is no law of ours: ``px4``, ``bench``).
+        """
 
     def set_armed(self, armed: bool) -> None:
-        """Arm or disarm (a sequence's ``arm`` and ``disarm`` segments)."""
+        """Arm or disarm (a sequence's ``arm`` and ``disarm`` segments).
+
+        Parameters
+        ----------
+        armed : bool
+            True arms, False disarms.
+        """
 
     def maneuver(self, kind: str, height_m: float = 0.0) -> None:
         """A sequence's ``takeoff`` (to ``height_m`` above the ground) or ``land``
         segment, or ``hold`` (an abort: no step more, hold the position); a flight
-        controller that flies none raises :class:`ConfigError`."""
+        controller that flies none raises :class:`ConfigError`.
+
+        Parameters
+        ----------
+        kind : str
+            ``takeoff``, ``land`` or ``hold``.
+        height_m : float
+            The takeoff's height above the ground [m]; the other maneuvers ignore it.
+        """
 
     def exchange(
         self,
@@ -143,6 +170,16 @@ class FlightController(Protocol):
         ``meanwhile``, when given, is called exactly once, as soon as the packet is
         on its way: a flight controller on a link calls it before it waits for the
         answer, so the bridge records while the far side computes.
+
+        Parameters
+        ----------
+        packet : SensorPacket
+            The tick's sensor packet, as the wire rounds it where it does.
+        reference : Reference
+            The reference in force at the tick.
+        meanwhile : Callable[[], None] or None
+            What the bridge does while the answer is computed (the step observer, the
+            sinks' ``record_plant``); None: nothing.
         """
 
 
@@ -213,7 +250,25 @@ class WholeTickSink:
         packet: SensorPacket,
         command: ActuatorCommand,
     ) -> None:
-        """One whole tick."""
+        """One whole tick.
+
+        The arguments are the loop's frames, written again from the next tick on: a sink
+        that keeps values copies them.
+
+        Parameters
+        ----------
+        time_us : int
+            The tick's time [us of the session's clock].
+        state : PlantState
+            The plant's state at the tick.
+        truth : Truth
+            Its accelerations and outputs under the command held.
+        packet : SensorPacket
+            The sensor packet as sent to the flight controller (as the wire rounds it
+            where it does).
+        command : ActuatorCommand
+            The flight controller's answer, as the wire brings it back.
+        """
 
 
 _SEGMENTS = {
@@ -334,12 +389,27 @@ class WallClock:
         self._sim0 = 0.0
 
     def start(self, sim_time_s: float) -> None:
-        """Anchor simulation time ``sim_time_s`` to the wall clock now."""
+        """Anchor simulation time ``sim_time_s`` to the wall clock now.
+
+        Parameters
+        ----------
+        sim_time_s : float
+            The simulation time that is now on the wall clock [s].
+        """
         self._t0 = self._now()
         self._sim0 = sim_time_s
 
     def wait_until(self, sim_time_s: float) -> None:
-        """Return when ``sim_time_s`` has come on the wall clock."""
+        """Return when ``sim_time_s`` has come on the wall clock.
+
+        A call that comes more than ``tolerance_s`` after that time counts a late tick;
+        with ``keep_times``, the wall time of the return is kept.
+
+        Parameters
+        ----------
+        sim_time_s : float
+            The simulation time to wait for [s].
+        """
         due = self._t0 + (sim_time_s - self._sim0)
         ahead = due - self._now()
         if ahead > 0:
@@ -362,11 +432,28 @@ class WallClock:
 class LoopTiming:
     """Wall time spent per part of the loop [s], and ticks run.
 
-    ``controller_s``: the flight controller's exchange, with the wire's rounding of its
-    answer; ``plant_s``: the plant's steps, its truth and the sensor packet (with the
-    wire's rounding of it); ``sinks_s``: the step observer and the sinks (recorder).
     The parts are timed only when the bridge is asked to (``Bridge(time_parts=True)``:
     seven clock reads a tick, a twentieth of a recorded tick); ``total_s`` always.
+
+    Attributes
+    ----------
+    controller_s : float
+        The flight controller's exchange, with the wire's rounding of its answer [s].
+    plant_s : float
+        The plant's steps, its truth and the sensor packet (with the wire's rounding of
+        it) [s].
+    sinks_s : float
+        The step observer and the sinks (recorder) [s].
+    total_s : float
+        The runs' loops, whole, from each run's first tick to its end [s].
+    ticks : int
+        Control ticks run, over all the bridge's runs.
+    compiled_ticks : int
+        Of :attr:`ticks`, those run compiled (``Bridge(compiled=True)``): one call a tick,
+        or one a segment.
+    segments : int
+        Segments of ticks run in one compiled call each (a run whose only sinks, if any,
+        write from C).
     """
 
     controller_s: float = 0.0
@@ -375,11 +462,7 @@ class LoopTiming:
     total_s: float = 0.0
     ticks: int = 0
     compiled_ticks: int = 0
-    """Of :attr:`ticks`, those run compiled (``Bridge(compiled=True)``): one call a tick,
-    or one a segment."""
     segments: int = 0
-    """Segments of ticks run in one compiled call each (a run whose only sinks, if any,
-    write from C)."""
 
     def per_tick_us(self) -> dict[str, float]:
         n = max(self.ticks, 1)
@@ -393,7 +476,41 @@ class LoopTiming:
 
 @dataclass
 class RunOutcome:
-    """What one run (one controller flying one timeline) gave."""
+    """What one run (one controller flying one timeline) gave.
+
+    Attributes
+    ----------
+    controller : str
+        The run's label: the law's name (or ``px4``, ``bench`` where no law of ours
+        flies).
+    sequence : str
+        The name of the timeline flown.
+    run_index : int
+        The run's place in the session, from 0.
+    start_us, end_us : int
+        The run's first tick, and the tick after its last (where the next run starts)
+        [us of the session's clock].
+    steps : list[StepResult]
+        The figures of the steps it ended, one per step and vehicle of the batch.
+    interrupted : bool
+        Ctrl-C (or the bridge's ``stop``) ended it.
+    final_state : PlantState or None
+        A copy of the state at the last tick it flew to; None until it ends.
+    aborted : str or None
+        Why the run was aborted (a limit of the sequence), or None.
+    abort_us : int or None
+        When it was aborted [us of the session's clock], or None.
+    holds : list[HoldResult]
+        For a run without steps on the inner-loop outputs: how well it held its start.
+    hovers : list[HoverResult]
+        For a run that takes off: the altitude band of its hover after the takeoff.
+    armed_ticks : int
+        Ticks flown on commands of an armed flight controller.
+    ticks : int
+        Control ticks flown.
+    lost : str or None
+        How the flight controller went away, ending the run (:class:`PeerGone`), or None.
+    """
 
     controller: str
     sequence: str
@@ -404,18 +521,12 @@ class RunOutcome:
     interrupted: bool = False
     final_state: PlantState | None = None
     aborted: str | None = None
-    """Why the run was aborted (a limit of the sequence), or None."""
     abort_us: int | None = None
-    """When it was aborted [us of the session's clock], or None."""
     holds: list[HoldResult] = field(default_factory=list)
-    """For a run without steps on the inner-loop outputs: how well it held its start."""
     hovers: list[HoverResult] = field(default_factory=list)
-    """For a run that takes off: the altitude band of its hover after the takeoff."""
     armed_ticks: int = 0
-    """Ticks flown on commands of an armed flight controller."""
     ticks: int = 0
     lost: str | None = None
-    """How the flight controller went away, ending the run (:class:`PeerGone`), or None."""
 
 
 class _Flight:
@@ -792,6 +903,24 @@ class Bridge:
         ``progress``, when given, is called with the number of ticks done every 100
         ticks. Ctrl-C ends the run with a ``run_end`` marker noted ``interrupted`` and
         is raised again.
+
+        Parameters
+        ----------
+        fc : FlightController
+            The flight controller that flies the run.
+        kind : LawName
+            The law it flies (selected at the start); its name labels the run's markers
+            and its :class:`RunOutcome`.
+        timeline : Timeline
+            The sequence flown.
+        start_us : int
+            Time of the run's first tick [us of the session's clock].
+        run_index : int
+            The run's place in the session, from 0: with the IMU's seed, it seeds the
+            run's sensor noise; the run's markers carry it.
+        progress : Callable[[int], None] or None
+            Called with 100 each time another 100 ticks of the run are done; None: not
+            told.
         """
         f = self._begin(fc, kind, timeline, start_us, run_index)
         try:

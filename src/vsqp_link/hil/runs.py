@@ -95,14 +95,34 @@ __all__ = [
 
 # -- what `vsqp-link hil` asks for, and what counts as flown -------------------------------
 def check_duration(duration_s: float | None, port: str | None, sequence: str | None) -> None:
-    """``--duration`` serves PX4 for that long: only with a link and no sequence."""
+    """``--duration`` serves PX4 for that long: only with a link and no sequence.
+
+    Parameters
+    ----------
+    duration_s : float or None
+        ``--duration`` [s]; None: not given.
+    port : str or None
+        ``--port``; None: loopback.
+    sequence : str or None
+        ``--sequence``; None: not given.
+    """
     if duration_s is not None and (port is None or sequence is not None):
         raise ConfigError("--duration is for serving PX4 without a --sequence (with --port)")
 
 
 def check_plan_link(plan: Plan, port: str | None, dry_run: bool) -> None:
     """A motor test-bench plan flies in loopback only (the vehicle clamped); one that
-    takes off and lands flies PX4, over a link (a dry run may print it without)."""
+    takes off and lands flies PX4, over a link (a dry run may print it without).
+
+    Parameters
+    ----------
+    plan : Plan
+        The sequence to fly.
+    port : str or None
+        ``--port``; None: loopback.
+    dry_run : bool
+        ``--dry-run``: the plan is printed, not flown.
+    """
     if plan.bench and port is not None:
         raise ConfigError(
             f"{plan.name} is a motor test-bench sequence: it runs in loopback only "
@@ -117,7 +137,15 @@ def check_plan_link(plan: Plan, port: str | None, dry_run: bool) -> None:
 
 def link_rates(airframe: Airframe, plan: Plan) -> LinkRates:
     """The link's rates for a plan: the sensors at the tick rate, the reference at 10
-    Hz, or each tick where a ramp or a chirp changes it each tick (budgeted so)."""
+    Hz, or each tick where a ramp or a chirp changes it each tick (budgeted so).
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle, whose control rate is the tick rate.
+    plan : Plan
+        The sequence to fly.
+    """
     rate = airframe.control_rate_hz
     return LinkRates(sensor_hz=rate, reference_hz=rate if plan.changes_every_tick else 10.0)
 
@@ -125,20 +153,40 @@ def link_rates(airframe: Airframe, plan: Plan) -> LinkRates:
 def flown_and_disarmed(outcomes: Seq[RunOutcome]) -> tuple[list[RunOutcome], list[RunOutcome]]:
     """The runs that flew, and those the flight controller never armed: these flew
     nothing, and their figures would be those of a vehicle falling or at rest, not of a
-    law."""
+    law.
+
+    Parameters
+    ----------
+    outcomes : Sequence[RunOutcome]
+        A session's runs.
+    """
     disarmed = [o for o in outcomes if o.ticks and not o.armed_ticks]
     return [o for o in outcomes if o not in disarmed], disarmed
 
 
 def run_ended(outcome: RunOutcome) -> str:
-    """How a run ended: interrupted, aborted, lost (its flight controller) or completed."""
+    """How a run ended: interrupted, aborted, lost (its flight controller) or completed.
+
+    Parameters
+    ----------
+    outcome : RunOutcome
+        The run.
+    """
     if outcome.interrupted:
         return "interrupted"
     return "aborted" if outcome.aborted else ("lost" if outcome.lost else "completed")
 
 
 def default_log_path(sequence: str, folder: str | Path = "logs") -> Path:
-    """``logs/<sequence>-<UTC time>.mcap``, not overwriting an existing file."""
+    """``logs/<sequence>-<UTC time>.mcap``, not overwriting an existing file.
+
+    Parameters
+    ----------
+    sequence : str
+        What the file's name starts with (the sequence's name, as a file name takes it).
+    folder : str or Path
+        The folder of the log (relative: to the working directory).
+    """
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
     base = Path(folder) / f"{sequence}-{stamp}"
     path = Path(f"{base}.mcap")  # (with_suffix would cut a name with a dot: "v1.2-...")
@@ -172,13 +220,27 @@ class Session:
     imu : ImuConfig
     clock_mode : ClockMode
         Simulated (as fast as it runs; over a link, lockstep) or paced to the wall.
+    runs : tuple of (law name, Timeline) pairs, or None
+        What flies, in order: a law and its timeline each (a sequence file's
+        repetitions and order); None: each law of ``controllers`` flies ``timeline``.
+    sequence_toml : str
+        The sequence file as TOML (kept in the log's metadata).
     rt_priority : int
         On the wall's clock: the ``SCHED_FIFO`` priority of the loop's thread while it
         flies (:mod:`vsqp_link.hil.priority`); 0 for normal scheduling.
+    live : LiveServer or None
+        Where the log's messages also stream live as they are written (``--live``).
     spin_s : float
-        On the wall's clock: how long a wait may poll before it sleeps [s]; the wall
-        clock polls the last ``min(spin_s, CLOCK_SPIN_S)`` of each tick's wait
-        (:mod:`vsqp_link.hil.priority`).
+        On the wall's clock, in loopback: how long the end of each tick's wait polls
+        instead of sleeping [s]; the wall clock polls the last ``min(spin_s,
+        CLOCK_SPIN_S)`` of it (:mod:`vsqp_link.hil.priority`). Over a link,
+        ``HilSettings.spin_s`` is taken instead.
+    time_parts : bool
+        Time each part of a tick (``LoopTiming``: the benchmark's breakdown); the whole
+        tick is timed always.
+    exact_log : bool
+        Keep each value of the log's ticks as float32 holds it, not rounded to the
+        resolutions its schema gives (``McapRecorder(rounded=False)``; docs/logs.md).
     """
 
     airframe: Airframe
@@ -190,20 +252,12 @@ class Session:
     imu: ImuConfig = field(default_factory=ImuConfig)
     clock_mode: ClockMode = ClockMode.SIMULATED
     runs: tuple[tuple[LawName, Timeline], ...] | None = None
-    """What flies, in order: a law and its timeline each (a sequence file's
-    repetitions and order); None: each law of ``controllers`` flies ``timeline``."""
     sequence_toml: str = ""
-    """The sequence file as TOML (kept in the log's metadata)."""
     rt_priority: int = 10
     live: LiveServer | None = None
-    """Where the log's messages also stream live as they are written (``--live``)."""
     spin_s: float = field(default_factory=default_spin_s)
     time_parts: bool = False
-    """Time each part of a tick (``LoopTiming``: the benchmark's breakdown); the whole
-    tick is timed always."""
     exact_log: bool = False
-    """Keep each value of the log's ticks as float32 holds it, not rounded to the
-    resolutions its schema gives (``McapRecorder(rounded=False)``; docs/logs.md)."""
 
     def flights(self) -> tuple[tuple[LawName, Timeline], ...]:
         if self.runs is not None:
@@ -242,7 +296,31 @@ class Session:
 
 @dataclass
 class SessionResult:
-    """What a session gave: the log, the runs' figures, timing, and whether cut short."""
+    """What a session gave: the log, the runs' figures, timing, and whether cut short.
+
+    Attributes
+    ----------
+    log : Path
+        The MCAP log written.
+    outcomes : list[RunOutcome]
+        The runs' figures, in the order flown (an interrupted run, or one whose flight
+        controller went away, included).
+    timing : LoopTiming
+        Wall time spent per part of the loop, and ticks run.
+    messages : int
+        Messages written to the log.
+    interrupted : bool
+        Ctrl-C (or ``stop``) ended the session.
+    late_ticks : int
+        Ticks the wall clock counted late (0 on the simulated clock).
+    error : str or None
+        Why the log or the link ended the session (a full disk, a flight controller
+        that does not answer), or None.
+    aborted : str or None
+        Why a limit of the sequence ended the session, or None.
+    lost : str or None
+        How the flight controller went away mid-run, ending the session, or None.
+    """
 
     log: Path
     outcomes: list[RunOutcome] = field(default_factory=list)
@@ -252,9 +330,7 @@ class SessionResult:
     late_ticks: int = 0
     error: str | None = None
     aborted: str | None = None
-    """Why a limit of the sequence ended the session, or None."""
     lost: str | None = None
-    """How the flight controller went away mid-run, ending the session, or None."""
 
 
 def run_loopback(
@@ -270,9 +346,23 @@ def run_loopback(
     A log that cannot be written any more (a full disk) ends the session with
     ``error`` set; what was recorded before stays in the file.
 
-    ``progress`` is called with ticks done as the runs go (total: ``len(controllers)
-    * sequence ticks``). ``gcs``, a MAVLink URL, shows the vehicle to a ground station
-    there (:class:`~vsqp_link.hil.served.ServedFlightController`).
+    Parameters
+    ----------
+    session : Session
+        What flies, and how.
+    progress : Callable[[int], None] or None
+        Called with the ticks done as the runs go: 100 each time a run has flown
+        another 100 (the session's ticks: :attr:`Session.n_ticks`); None: not told.
+    extra_sinks : sequence of Sink
+        Sinks given each tick beside the log's recorder (a status line).
+    stop : threading.Event or None
+        When set, the run ends at the next tick boundary as Ctrl-C ends it (a
+        :class:`~vsqp_link.hil.bridge.StopRequest` says what asked, in the log).
+    warn : Callable[[str], None]
+        Told a warning line: real-time priority refused, or a loop far behind the wall.
+    gcs : str or None
+        A MAVLink URL where a ground station is shown the vehicle
+        (:class:`~vsqp_link.hil.served.ServedFlightController`); None: none.
     """
     fc: FlightController = LoopbackFlightController(session.airframe, session.controllers)
     clock: Clock = (
@@ -355,13 +445,39 @@ def fly_session(
 ) -> SessionResult:
     """The one session loop: every controller of ``session`` flies, by ``fc``, into one log.
 
-    ``what`` names the flight controller in the log; ``metadata`` adds records (the
-    HIL link's); ``attach`` is given the recorder before the first run (the MAVLink
-    flight controller logs its events and raw frames there). A
-    :class:`~vsqp_link.errors.LinkError` or a full disk ends the session with
+    A :class:`~vsqp_link.errors.LinkError` or a full disk ends the session with
     ``error`` set, the log finished. Paced to the wall clock, the loop runs at the
-    session's real-time priority; ``warn`` is told when it cannot. The first tick is
-    at ``start_us`` (PX4 takes a sensor time of 0 for no data).
+    session's real-time priority.
+
+    Parameters
+    ----------
+    session : Session
+        What flies, and how.
+    fc : FlightController
+        The flight controller that flies every run.
+    clock : Clock
+        The loop's clock: a :class:`~vsqp_link.hil.bridge.WallClock` paces it to the
+        wall.
+    what : str
+        The flight controller's name in the log (its metadata and first event).
+    progress : Callable[[int], None] or None
+        Called with the ticks done as the runs go: 100 each time a run has flown
+        another 100; None: not told.
+    extra_sinks : sequence of Sink
+        Sinks given each tick beside the log's recorder (a status line).
+    stop : threading.Event or None
+        When set, the run ends at the next tick boundary as Ctrl-C ends it (a
+        :class:`~vsqp_link.hil.bridge.StopRequest` says what asked, in the log).
+    metadata : dict[str, dict[str, str]] or None
+        Metadata records added to the session's, by name (the HIL link's); None: none.
+    attach : Callable[[McapRecorder], None] or None
+        Given the recorder before the first run (the MAVLink flight controller logs
+        its events and raw frames there); None: nothing is.
+    warn : Callable[[str], None]
+        Told a warning line: real-time priority refused, or a loop far behind the wall.
+    start_us : int
+        Time of the first tick [us]; each run starts where the one before ended (PX4
+        takes a sensor time of 0 for no data).
     """
     import scipy.signal  # noqa: F401 - the filters' design, imported before the clock starts
 
@@ -473,7 +589,21 @@ def fly_session(
 
 @dataclass(frozen=True)
 class BenchSession:
-    """A motor test bench session: the vehicle clamped, open-loop motor steps."""
+    """A motor test bench session: the vehicle clamped, open-loop motor steps.
+
+    Attributes
+    ----------
+    airframe : Airframe
+    airframe_text : str
+        The TOML the airframe came from (kept in the log's metadata).
+    test : MotorStepTest
+        The motor commands played, and when.
+    out : Path
+        The MCAP log to write.
+    actuators : ActuatorModel
+        How the plant's motors respond to the commands.
+    imu : ImuConfig
+    """
 
     airframe: Airframe
     airframe_text: str
@@ -501,7 +631,16 @@ class BenchSession:
 
 
 def run_bench(session: BenchSession, bench: FlightController) -> SessionResult:
-    """Play a motor step test on the clamped vehicle, through the one bridge loop."""
+    """Play a motor step test on the clamped vehicle, through the one bridge loop.
+
+    Parameters
+    ----------
+    session : BenchSession
+        The test, the vehicle and the log.
+    bench : FlightController
+        What plays the test's commands
+        (:class:`~vsqp_link.hil.motorbench.MotorBench`).
+    """
     load_all()
     result = SessionResult(log=session.out)
     plant = PlantConfig(actuators=session.actuators, bench=True)
@@ -590,23 +729,73 @@ class HilOptions:
 
 @dataclass
 class HilResult(SessionResult):
-    """A session result with the link's counters."""
+    """A session result with the link's counters.
+
+    Attributes
+    ----------
+    log : Path
+        The MCAP log written.
+    outcomes : list[RunOutcome]
+        The runs' figures, in the order flown (an interrupted run, or one whose flight
+        controller went away, included).
+    timing : LoopTiming
+        Wall time spent per part of the loop, and ticks run.
+    messages : int
+        Messages written to the log.
+    interrupted : bool
+        Ctrl-C (or ``stop``) ended the session.
+    late_ticks : int
+        Ticks the wall clock counted late (0 on the simulated clock).
+    error : str or None
+        Why the log or the link ended the session (a full disk, a flight controller
+        that does not answer), or None.
+    aborted : str or None
+        Why a limit of the sequence ended the session, or None.
+    lost : str or None
+        How the flight controller went away mid-run, ending the session, or None.
+    counters : HilCounters
+        What happened on the HIL link during the session.
+    link : LinkStats
+        The link's counters: frames, bytes, errors.
+    tick_times_s : list[float] or None
+        Real time with ``keep_times``: the wall time each tick began [s].
+    dialect : Dialect
+        What the flight controller spoke.
+    serve : bool
+        PX4's simulator without a sequence: it ran until stopped.
+    fc_said : str
+        What the flight controller said last (``STATUSTEXT``).
+    """
 
     counters: HilCounters = field(default_factory=HilCounters)
     link: LinkStats = field(default_factory=LinkStats)
     tick_times_s: list[float] | None = None
-    """Real time with ``keep_times``: the wall time each tick began [s]."""
     dialect: Dialect = Dialect.VSQP
     serve: bool = False
-    """PX4's simulator without a sequence: it ran until stopped."""
     fc_said: str = ""
-    """What the flight controller said last (``STATUSTEXT``)."""
 
 
 @dataclass
 class HilConnection:
     """An open link to a flight controller, known by its HEARTBEAT, and what flies on it
-    (:func:`connect_hil`)."""
+    (:func:`connect_hil`).
+
+    Attributes
+    ----------
+    link : Link
+        The open link to the flight controller.
+    options : HilOptions
+        The link's options, with the dialect told (on PX4, with PX4's rates).
+    session : Session
+        What flies: on PX4, the session as PX4's simulator (:func:`px4_session`).
+    heartbeat : Any
+        The flight controller's ``HEARTBEAT`` (a pymavlink message); None where the
+        dialect was given (``--fc``), not told by it.
+    serve : bool
+        PX4's simulator without a sequence or ``--duration``: it runs until stopped.
+    heard : list[Any]
+        Frames heard before the HEARTBEAT, for the flight controller to act on.
+    """
 
     link: Link
     options: HilOptions
@@ -614,7 +803,6 @@ class HilConnection:
     heartbeat: Any = None
     serve: bool = False
     heard: list[Any] = field(default_factory=list)
-    """Frames heard before the HEARTBEAT, for the flight controller to act on."""
 
     def close(self) -> None:
         self.link.close()
@@ -628,6 +816,13 @@ def px4_session(session: Session, options: HilOptions) -> tuple[Session, bool]:
     for ``duration_s`` or until stopped. The vehicle starts at rest on the ground,
     its sensors as PX4's checks take real ones (:meth:`ImuConfig.px4`), at PX4's sensor
     rate unless ``--rate`` was given.
+
+    Parameters
+    ----------
+    session : Session
+        The session asked for.
+    options : HilOptions
+        The link's options: whether a sequence was given, ``duration_s`` and ``rate_hz``.
     """
     serve = not options.sequence_given
     if serve:
@@ -673,6 +868,18 @@ def connect_hil(
     The link budget is checked (refused above 90 %, ``warn`` told above 50 %) before
     anything is waited for, and again for PX4's rates; ``ready``, when given, is called
     between the first check and the wait (it raises to call the session off).
+
+    Parameters
+    ----------
+    session : Session
+        What flies.
+    options : HilOptions
+        The link: its port, and the dialect (``auto``: told by the HEARTBEAT).
+    warn : Callable[[str], None]
+        Told a warning line: a link loaded above 50 %, and that we wait for the
+        HEARTBEAT.
+    ready : Callable[[], None] or None
+        Called between the first budget check and the wait; None: nothing is.
     """
     link = open_link(
         options.port,
@@ -736,10 +943,35 @@ def run_hil(
 ) -> HilResult:
     """Fly every controller of ``session`` by the flight controller on ``options.port``.
 
-    ``connection``, when given, is the port already open (:func:`connect_hil`), whose
-    session and options then replace these. ``confirm``, when given, is called once the
-    port is open and the budget checked, before anything flies; it raises to call the
-    session off.
+    Parameters
+    ----------
+    session : Session
+        What flies, and how.
+    options : HilOptions
+        The MAVLink side: the port, the dialect, the link's settings.
+    progress : Callable[[int], None] or None
+        Called with the ticks done as the runs go: 100 each time a run has flown
+        another 100; None: not told.
+    extra_sinks : sequence of Sink
+        Sinks given each tick beside the log's recorder (a status line).
+    stop : threading.Event or None
+        When set, the run ends at the next tick boundary as Ctrl-C ends it (a
+        :class:`~vsqp_link.hil.bridge.StopRequest` says what asked, in the log).
+    warn : Callable[[str], None]
+        Told a line to show: a warning (the link's load, the loop's scheduling, the
+        link's exchanges) or what the flight controller says (``STATUSTEXT``).
+    watch : Callable[[MavlinkFlightController], None] or None
+        Given the flight controller once it is made, before anything flies (a status
+        line reads its counters); None: nothing is.
+    keep_times : bool
+        On the wall's clock: keep the wall time each tick began
+        (:attr:`HilResult.tick_times_s`).
+    confirm : Callable[[], None] or None
+        Called once the port is open and the budget checked, before anything flies; it
+        raises to call the session off. None: nothing is asked.
+    connection : HilConnection or None
+        The port already open (:func:`connect_hil`), whose session and options then
+        replace these; None: it is opened here.
     """
     if connection is None:
         connection = connect_hil(session, options, warn)
