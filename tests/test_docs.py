@@ -7,6 +7,8 @@ be that: a README figure the command no longer prints fails here."""
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import json
 import re
 from decimal import ROUND_HALF_UP, Decimal
@@ -210,10 +212,11 @@ def test_the_logs_channel_table_lists_every_channel_a_log_can_have():
     assert {t: s for t, s in listed} == {**TOPICS, **CDR_TOPICS}
 
 
-def test_the_api_reference_refuses_a_parameters_section_that_leaves_one_out():
+def test_the_api_reference_refuses_a_docstring_that_leaves_a_parameter_out():
     """``docs/api/conf.py``'s check, on docstrings as napoleon writes them for Sphinx: a
-    Parameters section names every parameter of the signature (``.ci/run`` builds the
-    reference with warnings as errors)."""
+    function names every parameter of its signature under Parameters, a dataclass every
+    field under Attributes, an enum is exempt (``.ci/run`` builds the reference with
+    warnings as errors)."""
     pytest.importorskip("sphinx")
     import importlib.util
     import inspect
@@ -246,4 +249,39 @@ def test_the_api_reference_refuses_a_parameters_section_that_leaves_one_out():
     fly.__doc__ = fly.__doc__.replace("airframe, law : str", "airframe, law, seconds : str")
     lines = NumpyDocstring(inspect.cleandoc(fly.__doc__), Config(napoleon_use_param=True)).lines()
     module._check_parameters(None, "function", "x.fly", fly, None, lines)
+    assert warned == []
+
+    def land(height_m):
+        """Land, from a docstring with no Parameters section at all."""
+
+    lines = NumpyDocstring(inspect.cleandoc(land.__doc__), Config(napoleon_use_param=True)).lines()
+    module._check_parameters(None, "function", "x.land", land, None, lines)
+    assert warned == ["x.land: parameters not in its docstring: height_m"]
+    warned.clear()
+
+    @dataclasses.dataclass
+    class Hold:
+        """A hold.
+
+        Attributes
+        ----------
+        start_s, duration_s : float
+            When.
+        """
+
+        start_s: float
+        duration_s: float
+        height_m: float = 0.0
+
+    lines = NumpyDocstring(inspect.cleandoc(Hold.__doc__), Config(napoleon_use_param=True)).lines()
+    module._check_parameters(None, "class", "x.Hold", Hold, None, lines)
+    assert warned == ["x.Hold: parameters not in its docstring: height_m"]
+    warned.clear()
+
+    class Gear(enum.Enum):
+        """An enum: its signature is the enum machinery's, its members are its doc."""
+
+        UP = "up"
+
+    module._check_parameters(None, "class", "x.Gear", Gear, None, ["An enum."])
     assert warned == []

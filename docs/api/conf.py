@@ -2,12 +2,16 @@
 
 Built from the installed package's docstrings (numpy style, through napoleon), with
 warnings as errors (``sphinx-build -W``, as ``.ci/run`` builds it): a reference that
-does not resolve, a docstring Sphinx cannot read, or a ``Parameters`` section that
-leaves out a parameter of the signature fails the build.
+does not resolve, a docstring Sphinx cannot read, or a parameter of a public callable
+that its docstring leaves out fails the build: a function or method names each of its
+parameters under ``Parameters``, a dataclass each of its fields under ``Attributes``
+(or ``Parameters``). Enums are exempt: their signature is the enum machinery's, and
+their members document themselves.
 """
 
 from __future__ import annotations
 
+import enum
 import inspect
 from typing import Any
 
@@ -33,12 +37,15 @@ _log = logging.getLogger("vsqp_link.api")
 
 
 def _documented(lines: list[str]) -> set[str]:
-    """The parameters a docstring (as napoleon wrote it) documents."""
+    """The parameters and attributes a docstring (as napoleon wrote it) documents."""
     names: set[str] = set()
     for line in lines:
         if line.startswith(":param "):
             spec = line[len(":param ") :].split(":", 1)[0]
             names.update(n.split()[-1].lstrip("*") for n in spec.split(",") if n.strip())
+        elif line.startswith(".. attribute:: "):
+            spec = line[len(".. attribute:: ") :]
+            names.update(n.strip().lstrip("*") for n in spec.split(",") if n.strip())
     return names
 
 
@@ -57,12 +64,12 @@ def _parameters(obj: Any) -> list[str]:
 def _check_parameters(
     app: Sphinx, what: str, name: str, obj: Any, options: Any, lines: list[str]
 ) -> None:
-    """A docstring with a Parameters section names every parameter of its signature."""
+    """A public callable's docstring names every parameter of its signature."""
     if what not in ("function", "method", "class"):
         return
-    documented = _documented(lines)
-    if not documented:
+    if isinstance(obj, type) and issubclass(obj, enum.Enum):
         return
+    documented = _documented(lines)
     missing = [p for p in _parameters(obj) if p not in documented]
     if missing:
         _log.warning(f"{name}: parameters not in its docstring: {', '.join(missing)}")
