@@ -15,6 +15,7 @@ import dataclasses
 import functools
 import io
 import json
+import operator
 import re
 import subprocess
 from pathlib import Path
@@ -585,37 +586,72 @@ def test_export_of_a_topic_with_two_channels_takes_the_first(tmp_path):
         assert list(csv.reader(f)) == [["log_time_ns", "n"], ["0", "0"], ["1", "1"], ["2", "2"]]
 
 
-def test_a_writer_s_arrays_take_the_tick_s_order_from_its_schema():
-    """The recorder and `vsqp-link fc` name the parts of a tick by their paths in the
-    schema; the order of their arrays is the schema's (``CdrLayout.row_order``), and a
-    part left out, given twice or not in the schema is refused."""
-    from vsqp_link.hil.fc_server import _KNOWN_PARTS, _UNKNOWN_PARTS
-    from vsqp_link.logs.cdr import CdrLayout, definition
-    from vsqp_link.logs.recorder import _TICK_PARTS
+def test_the_tick_is_described_once_and_its_writers_take_their_arrays_from_it():
+    """``TICK_ARRAYS`` (logs/cdr.py) is the tick: the schema's Tick message and its
+    groups are written from it, in its order, with its comments (read back here from the
+    schema text, line by line); what the recorder and a flight controller take each
+    array from exists on real parts, of the size the schema gives; a flight controller
+    knows what it is sent and what it answers, not the plant's own; a set of arrays
+    that leaves one out, gives one twice or is not in the schema is refused."""
+    from vsqp_link.logs.cdr import TICK_ARRAYS, CdrLayout, TickParts, definition, tick_array
     from vsqp_link.logs.schemas import CDR_TOPICS, TICK
+    from vsqp_link.plant import Imu, ImuConfig, Plant, PlantConfig
+    from vsqp_link.signals import ActuatorCommand
 
-    layout = CdrLayout(definition(CDR_TOPICS[TICK], 4))
-    text = definition(CDR_TOPICS[TICK], 4)
-    order = layout.row_order(_TICK_PARTS)
+    n = 4
+    text = definition(CDR_TOPICS[TICK], n)
+    layout = CdrLayout(text)
+    paths = tuple(a.path for a in TICK_ARRAYS)
+    assert layout.row_order(paths) == paths  # the table's order is the schema's
 
-    # the schema's own order, read from its text: the line that declares each field
-    def first_line(path: str) -> int:
-        name = path.rpartition(".")[2]
-        declares = re.compile(rf"^\S+ {re.escape(name)}\b")
-        return next(i for i, line in enumerate(text.splitlines()) if declares.match(line))
-
-    truth_lines = [first_line(p) for p in order if p.startswith("truth.")]
-    assert truth_lines == sorted(truth_lines)
-    assert [p.split(".")[0] for p in order] == (
-        ["truth"] * 7 + ["imu"] * 2 + ["actuators"] * 2 + ["controller"]
+    # the schema's text: each array declared, with its comment, in its group's message
+    blocks = dict(
+        (b.splitlines()[0].removeprefix("MSG: "), b) for b in text.split("=" * 80 + "\n")[1:]
     )
-    assert layout.row_order(_KNOWN_PARTS | _UNKNOWN_PARTS) == order
-    assert not _KNOWN_PARTS & _UNKNOWN_PARTS
+    tick = text.split("=" * 80)[0]
+    for a in TICK_ARRAYS:
+        line = f"{a.type.replace('{n}', str(n))} {a.name}  # {a.comment}"
+        if a.group:
+            group_type = re.search(rf"^(\S+) {a.group}  #", tick, re.M).group(1)
+            assert line in blocks[group_type].splitlines(), a.path
+        else:
+            assert line in tick.splitlines(), a.path
+    groups = [a.group for a in TICK_ARRAYS if a.group]
+    assert groups == sorted(groups, key=groups.index)  # each group's arrays side by side
+    declared = re.findall(r"^\S+ (\w+)  #", tick, re.M)
+    assert declared == ["timestamp", *dict.fromkeys(a.group or a.name for a in TICK_ARRAYS)] + [
+        "on_ground",
+        "armed",
+        "law",
+    ]
+
+    # the parts the recorder and a flight controller take the arrays from, made for real
+    af = default_airframe()
+    plant = Plant(af, PlantConfig())
+    state = plant.hover_state()
+    truth = plant.truth(state)
+    sent = Imu(ImuConfig(seed=1)).sample(state, truth, 0)
+    command = ActuatorCommand(0, af.u_min[None, :].copy())
+    internals = np.zeros((1, layout.slices[tick_array("internals").path][1]))
+    parts = TickParts(state, truth, sent, command, state.motors_pprz, internals)
+    fc_parts = TickParts(None, None, sent, command, None, internals)
+    for a in TICK_ARRAYS:
+        size = layout.slices[a.path][1]
+        assert np.asarray(operator.attrgetter(a.logged)(parts)).size == size, a.path
+        if a.known is not None:
+            assert np.asarray(operator.attrgetter(a.known)(fc_parts)).size == size, a.path
+    assert {a.path for a in TICK_ARRAYS if a.known is None} == {
+        "truth.rates_rad_s",
+        "truth.specific_force_m_s2",
+        "truth.angular_accel_rad_s2",
+        "truth.motors_pprz",
+        "actuators.measured_pprz",
+    }
     for bad, why in (
-        ({*_TICK_PARTS} - {"imu.gyro_rad_s"}, "starts at float"),
-        ({*_TICK_PARTS} - {"controller"}, "floats of the message"),
-        ({*_TICK_PARTS, "imu.gyro"}, "not fields of the message"),
-        ({*_TICK_PARTS, "truth.attitude.w"}, "starts at float"),
+        ({*paths} - {"imu.gyro_rad_s"}, "starts at float"),
+        ({*paths} - {"controller"}, "floats of the message"),
+        ({*paths, "imu.gyro"}, "not fields of the message"),
+        ({*paths, "truth.attitude.w"}, "starts at float"),
     ):
         with pytest.raises(ValueError, match=why):
             layout.row_order(bad)

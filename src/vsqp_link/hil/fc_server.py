@@ -24,6 +24,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, replace
+from operator import attrgetter
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -53,9 +54,10 @@ from vsqp_link.hil.protocol import (
     text,
 )
 from vsqp_link.hil.telemetry import Mode, Telemetry, VehicleView, throttle
+from vsqp_link.logs.cdr import TICK_ARRAYS, TickParts
 from vsqp_link.logs.recorder import LogLevel, TickPacker, event_body, pose_text
 from vsqp_link.logs.schemas import EVENTS, POSE, TICK
-from vsqp_link.signals import Reference, SensorPacket
+from vsqp_link.signals import ActuatorCommand, Reference, SensorPacket
 
 if TYPE_CHECKING:
     from vsqp_link.logs.live import LiveServer
@@ -95,17 +97,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 """The server's parameters (all ``MAV_PARAM_TYPE_REAL32``)."""
 
-_KNOWN_PARTS = frozenset(
-    ("truth.position_ned_m", "truth.velocity_ned_m_s", "truth.attitude", "imu.accel_m_s2")
-    + ("imu.gyro_rad_s", "actuators.command_pprz", "controller")
-)
-"""The parts of the live view's tick a flight controller knows (the packet it was sent,
-its answer, its law's internals), by their paths in the tick's schema."""
-_UNKNOWN_PARTS = frozenset(
-    ("truth.rates_rad_s", "truth.specific_force_m_s2", "truth.angular_accel_rad_s2")
-    + ("truth.motors_pprz", "actuators.measured_pprz")
-)
-"""The parts it does not know (the plant's): NaN in the live view."""
+
+def _constant(n: int) -> Callable[[TickParts], np.ndarray]:
+    """An array a flight controller does not know: NaN, ``n`` of them."""
+    nan = np.full((1, n), np.nan)
+    return lambda parts: nan
+
 
 _FORMS = (FilterForm.SYNCHRONOUS, FilterForm.COMPLEMENTARY)
 _ALLOCS = (Allocation.PINV, Allocation.WLS)
@@ -267,13 +264,14 @@ class FlightControllerServer:
         sensor packet, NaN for what a flight controller does not know (the plant's
         accelerations, the motors' state), and the events (law, arming, warnings)."""
         self._packer = packer = TickPacker.for_airframe(airframe.n_actuators)
-        # the tick's parts in the schema's order (CdrLayout.row_order): what a flight
-        # controller knows by name, NaN for the rest
-        order = packer.layout.row_order(_KNOWN_PARTS | _UNKNOWN_PARTS)
-        self._unknown = {
-            p: np.full((1, packer.layout.slices[p][1]), np.nan) for p in _UNKNOWN_PARTS
-        }
-        self._tick_order = order
+        # the tick's arrays in the schema's order (logs/cdr.py's TICK_ARRAYS): those a
+        # flight controller knows from what it has, NaN for the plant's own
+        layout = packer.layout
+        arrays = {a.path: a.known for a in TICK_ARRAYS}
+        self._tick_getters = tuple(
+            _constant(layout.slices[p][1]) if (known := arrays[p]) is None else attrgetter(known)
+            for p in layout.row_order(arrays)
+        )
         self._t_us = 0
         self._live_ticks = 0
         self._gps: GpsFix | None = None
@@ -305,17 +303,10 @@ class FlightControllerServer:
 
     def _publish_tick(self, packet: SensorPacket, u: np.ndarray, internals: Any) -> None:
         assert self.live is not None
-        known = {
-            "truth.position_ned_m": packet.position_ned_m,
-            "truth.velocity_ned_m_s": packet.velocity_ned_m_s,
-            "truth.attitude": packet.attitude,
-            "imu.accel_m_s2": packet.accel,
-            "imu.gyro_rad_s": packet.gyro,
-            "actuators.command_pprz": np.ascontiguousarray(u, dtype=float),
-            "controller": self._packer.no_internals if internals is None else internals.packed,
-        }
-        parts = {**self._unknown, **known}
-        arrays = tuple(parts[p] for p in self._tick_order)
+        command = ActuatorCommand(packet.time_us, np.ascontiguousarray(u, dtype=float))
+        packed = self._packer.no_internals if internals is None else internals.packed
+        parts = TickParts(None, None, packet, command, None, packed)
+        arrays = tuple(get(parts) for get in self._tick_getters)
         law = str(self.params.kind) if self.armed else ""
         data = self._packer.pack(packet.time_us, arrays, False, self.armed, law)
         self.live.publish(TICK, packet.time_us * 1000, data)

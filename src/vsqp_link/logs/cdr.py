@@ -23,7 +23,7 @@ import struct
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -32,6 +32,10 @@ __all__ = [
     "ROUNDED",
     "CdrLayout",
     "MESSAGE_TYPES",
+    "TICK_ARRAYS",
+    "TickArray",
+    "TickParts",
+    "tick_array",
     "definition",
     "parse_definition",
 ]
@@ -53,32 +57,15 @@ _GPS = "vsqp_link/GpsFix"
 
 _OUT = "[a_z m/s^2, p_dot, q_dot, r_dot rad/s^2]"
 
-_SUBTYPES: dict[str, str] = {
-    _QUATERNION: "# A rotation as a unit quaternion (Hamilton, scalar first)\n"
+_QUATERNION_TEXT = (
+    "# A rotation as a unit quaternion (Hamilton, scalar first)\n"
     "float32 w  # scalar part (rounded to 2^-18)\n"
     "float32 x  # vector part x (rounded to 2^-18)\n"
     "float32 y  # vector part y (rounded to 2^-18)\n"
-    "float32 z  # vector part z (rounded to 2^-18)\n",
-    _TRUTH: "# Ground truth of the simulated vehicle (NED world, FRD body). The controlled\n"
-    "# outputs are specific_force_m_s2[2] (a_z) and angular_accel_rad_s2 (p_dot, q_dot, r_dot)\n"
-    "float32[3] position_ned_m  # position north, east, down [m] (rounded to 2^-14 m)\n"
-    "float32[3] velocity_ned_m_s  # velocity north, east, down [m/s] (rounded to 2^-14 m/s)\n"
-    f"{_QUATERNION} attitude  # body to NED\n"
-    "float32[3] rates_rad_s  # body rates p, q, r [rad/s] (rounded to 2^-14 rad/s)\n"
-    "float32[3] specific_force_m_s2  # body specific force x, y, z [m/s^2]\n"
-    "float32[3] angular_accel_rad_s2  # body angular acceleration [rad/s^2] "
-    "(rounded to 2^-16 rad/s^2)\n"
-    "float32[{n}] motors_pprz  # motor states, airframe order [pprz] (rounded to 2^0 pprz)\n",
-    _IMU: "# IMU sample sent to the flight controller\n"
-    "float32[3] accel_m_s2  # accelerometer, body specific force x, y, z [m/s^2] "
-    "(rounded to 2^-8 m/s^2)\n"
-    "float32[3] gyro_rad_s  # gyroscope, body rates p, q, r [rad/s] (rounded to 2^-13 rad/s)\n",
-    _ACTUATORS: "# Actuator commands received from the flight controller, and the motor state\n"
-    "# measured\n"
-    "float32[{n}] command_pprz  # commands, airframe motor order [pprz] (rounded to 2^-2 pprz)\n"
-    "float32[{n}] measured_pprz  # measured motor state (with sensor noise) [pprz] "
-    "(rounded to 2^0 pprz)\n",
-    _CONTROLLER: "# Internals of an in-process control law (NaN when the law runs elsewhere)\n"
+    "float32 z  # vector part z (rounded to 2^-18)\n"
+)
+_CONTROLLER_TEXT = (
+    "# Internals of an in-process control law (NaN when the law runs elsewhere)\n"
     f"float32[4] y_measured  # outputs from the sensors, unfiltered {_OUT} (rounded to 2^-8)\n"
     f"float32[4] y_used  # outputs the law used (filtered or estimated) {_OUT} "
     "(rounded to 2^-10)\n"
@@ -88,24 +75,227 @@ _SUBTYPES: dict[str, str] = {
     "INDI, LL-INDI: nu - y [output unit] (rounded to 2^-8)\n"
     "float32[{n}] du_pprz  # actuator increments [pprz] (rounded to 2^0 pprz)\n"
     "float32[{n}] u_model_pprz  # actuator state the controller believes [pprz] "
-    "(rounded to 2^0 pprz)\n",
-    _GPS: "# A GPS fix (sent at the GPS rate; sampled every tick)\n"
+    "(rounded to 2^0 pprz)\n"
+)
+_GPS_TEXT = (
+    "# A GPS fix (sent at the GPS rate; sampled every tick)\n"
     "float64 latitude_deg  # [deg]\n"
     "float64 longitude_deg  # [deg]\n"
     "float64 altitude_m  # above mean sea level [m]\n"
-    "float64[3] velocity_ned_m_s  # velocity north, east, down [m/s]\n",
+    "float64[3] velocity_ned_m_s  # velocity north, east, down [m/s]\n"
+)
+
+
+@dataclass(frozen=True)
+class TickArray:
+    """One part of the logged tick (``vsqp_link/msg/Tick``), and where its values come
+    from: :data:`TICK_ARRAYS` is the one description of the tick, from which its schema,
+    the recorder's row and ``vsqp-link fc``'s live tick are built.
+
+    Attributes
+    ----------
+    group : str
+        The tick's field that holds it (a message: ``truth``, ``imu``, ``actuators``), or
+        ``""`` for a field of the tick itself.
+    name : str
+        Its field's name in that message.
+    type : str
+        Its ROS 2 type: ``float32[3]``, ``float32[{n}]`` (one per motor) or a message type.
+    comment : str
+        What it holds, its unit, and the resolution its values are rounded to (the
+        schema's comment, which :class:`CdrLayout` reads the rounding from).
+    logged : str
+        Where the bridge's recorder takes its values: an attribute path on the tick's
+        parts (:class:`TickParts`).
+    known : str or None
+        Where a flight controller takes them, on the parts it has (the packet it was sent,
+        its answer, its law's internals); None: the plant's own, which it does not know
+        (NaN in its live view).
+    """
+
+    group: str
+    name: str
+    type: str
+    comment: str
+    logged: str
+    known: str | None = None
+
+    @property
+    def path(self) -> str:
+        """Its dotted path in the tick (``truth.rates_rad_s``), as :class:`CdrLayout` has it."""
+        return f"{self.group}.{self.name}" if self.group else self.name
+
+
+class TickParts(NamedTuple):
+    """What a tick is made of, as :attr:`TickArray.logged` and :attr:`TickArray.known`
+    name it: the plant's state and truth, the sensor packet sent, the command answered,
+    the motor state measured, the law's internals (``ControllerInternals.packed``).
+    A flight controller's parts leave the plant's (``state``, ``truth``, ``measured``)
+    None."""
+
+    state: Any
+    truth: Any
+    sent: Any
+    command: Any
+    measured: Any
+    internals: Any
+
+
+_TICK_GROUPS: dict[str, tuple[str, str, str]] = {
+    # a field of the tick that is a message: its type, its comment, the type's own comment
+    "truth": (
+        _TRUTH,
+        "the plant at the tick",
+        "# Ground truth of the simulated vehicle (NED world, FRD body). The controlled\n"
+        "# outputs are specific_force_m_s2[2] (a_z) and angular_accel_rad_s2 (p_dot, q_dot, "
+        "r_dot)\n",
+    ),
+    "imu": (_IMU, "the IMU sample sent", "# IMU sample sent to the flight controller\n"),
+    "actuators": (
+        _ACTUATORS,
+        "the commands answered",
+        "# Actuator commands received from the flight controller, and the motor state\n"
+        "# measured\n",
+    ),
 }
 
+TICK_ARRAYS: tuple[TickArray, ...] = (
+    TickArray(
+        "truth",
+        "position_ned_m",
+        "float32[3]",
+        "position north, east, down [m] (rounded to 2^-14 m)",
+        "state.position_ned_m",
+        "sent.position_ned_m",
+    ),
+    TickArray(
+        "truth",
+        "velocity_ned_m_s",
+        "float32[3]",
+        "velocity north, east, down [m/s] (rounded to 2^-14 m/s)",
+        "state.velocity_ned_m_s",
+        "sent.velocity_ned_m_s",
+    ),
+    TickArray("truth", "attitude", _QUATERNION, "body to NED", "state.attitude", "sent.attitude"),
+    TickArray(
+        "truth",
+        "rates_rad_s",
+        "float32[3]",
+        "body rates p, q, r [rad/s] (rounded to 2^-14 rad/s)",
+        "state.rates_rad_s",
+    ),
+    TickArray(
+        "truth",
+        "specific_force_m_s2",
+        "float32[3]",
+        "body specific force x, y, z [m/s^2]",
+        "truth.specific_force_m_s2",
+    ),
+    TickArray(
+        "truth",
+        "angular_accel_rad_s2",
+        "float32[3]",
+        "body angular acceleration [rad/s^2] (rounded to 2^-16 rad/s^2)",
+        "truth.angular_accel_rad_s2",
+    ),
+    TickArray(
+        "truth",
+        "motors_pprz",
+        "float32[{n}]",
+        "motor states, airframe order [pprz] (rounded to 2^0 pprz)",
+        "state.motors_pprz",
+    ),
+    TickArray(
+        "imu",
+        "accel_m_s2",
+        "float32[3]",
+        "accelerometer, body specific force x, y, z [m/s^2] (rounded to 2^-8 m/s^2)",
+        "sent.accel",
+        "sent.accel",
+    ),
+    TickArray(
+        "imu",
+        "gyro_rad_s",
+        "float32[3]",
+        "gyroscope, body rates p, q, r [rad/s] (rounded to 2^-13 rad/s)",
+        "sent.gyro",
+        "sent.gyro",
+    ),
+    TickArray(
+        "actuators",
+        "command_pprz",
+        "float32[{n}]",
+        "commands, airframe motor order [pprz] (rounded to 2^-2 pprz)",
+        "command.u_pprz",
+        "command.u_pprz",
+    ),
+    TickArray(
+        "actuators",
+        "measured_pprz",
+        "float32[{n}]",
+        "measured motor state (with sensor noise) [pprz] (rounded to 2^0 pprz)",
+        "measured",
+    ),
+    TickArray(
+        "", "controller", _CONTROLLER, "the in-process law's internals", "internals", "internals"
+    ),
+)
+"""The tick's arrays, in the order of its schema (which is written from them)."""
+
+
+def tick_array(logged: str) -> TickArray:
+    """The array of :data:`TICK_ARRAYS` whose values the recorder takes from ``logged``
+    (``"internals"``: the law's internals).
+
+    Parameters
+    ----------
+    logged : str
+        Its :attr:`TickArray.logged`.
+    """
+    for a in TICK_ARRAYS:
+        if a.logged == logged:
+            return a
+    raise KeyError(f"no array of the tick is logged from {logged}")
+
+
+def _tick_definition() -> tuple[str, dict[str, str]]:
+    """``vsqp_link/msg/Tick``'s text, and the texts of the messages of its groups."""
+    text = "# One control tick: the plant, what was sent, what came back\n"
+    text += f"{_TIME} timestamp  # simulation time\n"
+    groups: dict[str, str] = {}
+    group = ""
+    for a in TICK_ARRAYS:
+        line = f"{a.type} {a.name}  # {a.comment}\n"
+        if not a.group:
+            text += line
+        else:
+            kind, comment, header = _TICK_GROUPS[a.group]
+            if a.group != group:
+                if kind in groups:
+                    raise ValueError(f"tick group {a.group}: its arrays are not side by side")
+                text += f"{kind} {a.group}  # {comment}\n"
+                groups[kind] = header
+            groups[kind] += line
+        group = a.group
+    text += (
+        "bool on_ground  # resting on the ground\n"
+        "bool armed  # the flight controller is armed\n"
+        "string law  # andi, indi or ll-indi; empty when the law runs elsewhere\n"
+    )
+    return text, groups
+
+
+_TICK_TEXT, _GROUP_TEXTS = _tick_definition()
+_SUBTYPES: dict[str, str] = {
+    _QUATERNION: _QUATERNION_TEXT,
+    **_GROUP_TEXTS,
+    _CONTROLLER: _CONTROLLER_TEXT,
+    _GPS: _GPS_TEXT,
+}
+
+
 MESSAGE_TYPES: dict[str, str] = {
-    "vsqp_link/msg/Tick": "# One control tick: the plant, what was sent, what came back\n"
-    f"{_TIME} timestamp  # simulation time\n"
-    f"{_TRUTH} truth  # the plant at the tick\n"
-    f"{_IMU} imu  # the IMU sample sent\n"
-    f"{_ACTUATORS} actuators  # the commands answered\n"
-    f"{_CONTROLLER} controller  # the in-process law's internals\n"
-    "bool on_ground  # resting on the ground\n"
-    "bool armed  # the flight controller is armed\n"
-    "string law  # andi, indi or ll-indi; empty when the law runs elsewhere\n",
+    "vsqp_link/msg/Tick": _TICK_TEXT,
     "vsqp_link/msg/Navigation": "# Magnetometer, barometer and GPS sent to the flight "
     "controller (HIL runs)\n"
     f"{_TIME} timestamp  # simulation time\n"

@@ -34,15 +34,23 @@ import sys
 import time
 import weakref
 from collections.abc import Callable, Sequence
+from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vsqp_link.errors import ConfigError, RecorderError
 from vsqp_link.kernels import compiled
-from vsqp_link.logs.cdr import ENCAPSULATION, CdrLayout, definition
+from vsqp_link.logs.cdr import (
+    ENCAPSULATION,
+    TICK_ARRAYS,
+    CdrLayout,
+    TickParts,
+    definition,
+    tick_array,
+)
 from vsqp_link.logs.events import LogLevel, warning_event
 from vsqp_link.logs.schemas import (
     CDR_TOPICS,
@@ -201,7 +209,10 @@ class McapRecorder:
         tick = layout[CDR_TOPICS[TICK]]
         self._tick = tick.pack_floats
         self._ticks_packer = TickPacker(tick)
-        self._row_getters = tuple(_TICK_PARTS[p] for p in tick.row_order(_TICK_PARTS))
+        # the tick's arrays, as logs/cdr.py's TICK_ARRAYS describes them, in the schema's
+        # order (CdrLayout.row_order checks that they hold each float of it once)
+        logged = {a.path: attrgetter(a.logged) for a in TICK_ARRAYS}
+        self._row_getters = tuple(logged[p] for p in tick.row_order(logged))
         self._nav = layout[CDR_TOPICS[NAVIGATION]].pack
         self._pose_json = _wire.pose_json
         # (time_us, state, truth, packet) of the tick whose answer is awaited
@@ -546,7 +557,7 @@ class McapRecorder:
             internals, law = self._ticks_packer.no_internals, ""
         else:  # y_measured, y_used, y_desired, v, du, u_model
             internals, law = c.packed, self._controller
-        parts = _TickParts(state, truth, sent, command, measured, internals)
+        parts = TickParts(state, truth, sent, command, measured, internals)
         return tuple(get(parts) for get in self._row_getters), law  # (one vehicle: rows)
 
     @property
@@ -606,35 +617,6 @@ def event_body(time_us: int, message: str, level: int = LogLevel.INFO) -> dict[s
     }
 
 
-class _TickParts(NamedTuple):
-    """What a recorded tick is made of."""
-
-    state: PlantState
-    truth: Truth
-    sent: SensorPacket
-    command: ActuatorCommand
-    measured: np.ndarray
-    internals: np.ndarray
-
-
-_TICK_PARTS: dict[str, Callable[[_TickParts], np.ndarray]] = {
-    # what the recorder logs as each part of the tick, by its path in the schema (the
-    # Tick of logs/cdr.py, whose order CdrLayout.row_order gives the row)
-    "truth.position_ned_m": lambda p: p.state.position_ned_m,
-    "truth.velocity_ned_m_s": lambda p: p.state.velocity_ned_m_s,
-    "truth.attitude": lambda p: p.state.attitude,
-    "truth.rates_rad_s": lambda p: p.state.rates_rad_s,
-    "truth.specific_force_m_s2": lambda p: p.truth.specific_force_m_s2,
-    "truth.angular_accel_rad_s2": lambda p: p.truth.angular_accel_rad_s2,
-    "truth.motors_pprz": lambda p: p.state.motors_pprz,
-    "imu.accel_m_s2": lambda p: p.sent.accel,
-    "imu.gyro_rad_s": lambda p: p.sent.gyro,
-    "actuators.command_pprz": lambda p: p.command.u_pprz,
-    "actuators.measured_pprz": lambda p: p.measured,
-    "controller": lambda p: p.internals,  # (ControllerInternals.packed, in the schema's order)
-}
-
-
 class TickPacker:
     """Packs ``/vsqp/tick`` messages from float64 arrays (the recorder's, and the live
     view of ``vsqp-link fc``): one compiled pass for the stamp, the floats as float32,
@@ -647,7 +629,7 @@ class TickPacker:
         self._message32 = _wire.float32_message if _LITTLE else None
         # each float's resolution, as the schema gives it (None: none has one)
         self._scales = tick.scales if tick.scales.any() else None
-        self.no_internals = np.full((1, tick.slices["controller"][1]), np.nan)
+        self.no_internals = np.full((1, tick.slices[tick_array("internals").path][1]), np.nan)
         """The controller's floats of a tick whose law ran elsewhere (NaN), as an array
         :meth:`pack` takes."""
 
