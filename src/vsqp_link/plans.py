@@ -316,7 +316,8 @@ class Plan:
         return any(s.kind in (SegmentKind.RAMP, SegmentKind.CHIRP) for s in self.segments)
 
     def kinds(self, override: list[LawName] | None = None) -> list[LawName]:
-        """The laws that fly: ``override`` (``--controller``), the plan's, or all three.
+        """The laws that fly: ``override`` (``--controller``), the plan's, or every law
+        of :data:`~vsqp_link.control.LAWS`.
 
         Parameters
         ----------
@@ -606,7 +607,7 @@ class _Parser:
             raise loc.error("expected a list of law names", None, 0, "controllers")
         if "controllers" in data and not controllers:
             raise loc.error(
-                "an empty list flies no law (leave the key out to fly all three)",
+                "an empty list flies no law (leave the key out to fly every law)",
                 None,
                 0,
                 "controllers",

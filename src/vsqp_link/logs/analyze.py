@@ -323,6 +323,8 @@ def _fine_enough(
 _MARKER_KEYS = {"kind", "run_index", "controller", "sequence"}
 """What every marker of vsqp-link's carries (``vsqp_link.Marker``)."""
 _TICK_FIELDS = ("truth.specific_force_m_s2", "truth.angular_accel_rad_s2", "truth.rates_rad_s")
+"""Where a tick holds the outputs and the body rates (a_z is the force's z, then p_dot,
+q_dot, r_dot; p, q, r): what :func:`analyze_log` reads of it."""
 
 
 def _layout(path: str | Path, topic: str, schema: Any) -> CdrLayout:
@@ -350,9 +352,7 @@ def _outputs(path: str | Path, topic: str, schema: Any) -> tuple[np.ndarray, str
         start, _ = layout.slices["outputs"]
         index = np.arange(start, start + len(OUTPUTS))
     else:
-        force, _ = layout.slices["truth.specific_force_m_s2"]
-        accel, _ = layout.slices["truth.angular_accel_rad_s2"]
-        rates, _ = layout.slices["truth.rates_rad_s"]
+        force, accel, rates = (layout.slices[f][0] for f in _TICK_FIELDS)
         index = np.array([force + 2, accel, accel + 1, accel + 2, rates, rates + 1, rates + 2])
     return layout.float_offset + index * np.dtype(layout.dtype).itemsize, layout.dtype
 
