@@ -80,7 +80,7 @@ VSQP_INNER_INLINE vsqp_l4 vsqp_law_lpf(const vsqp_law *k, vsqp_l4 *s1, vsqp_l4 *
  * (one row for all: broadcast). */
 #define VSQP_LANES(dst, src, width, j)                                                   \
     do {                                                                                 \
-        if (k->shared) {                                                                 \
+        if (shared) {                                                                    \
             double x_ = (src)[(j)];                                                      \
             (dst) = (vsqp_l4){x_, x_, x_, x_};                                           \
         } else {                                                                         \
@@ -89,14 +89,17 @@ VSQP_INNER_INLINE vsqp_l4 vsqp_law_lpf(const vsqp_law *k, vsqp_l4 *s1, vsqp_l4 *
         }                                                                                \
     } while (0)
 
-/* Vehicles b0 .. b0 + lanes - 1 (lanes 1 to 4; a block of fewer lanes computes copies of
- * its last vehicle and keeps nothing of them). ``accel``, ``gyro`` (B, 3); ``internals``
- * (B, 4 m + 2 n), its y_d already written by the outer loops; ``u_c`` (B, n). */
-static void VSQP_INNER_CLONES vsqp_inner4(const vsqp_law *k, ptrdiff_t b0, int lanes,
-                                          const double *accel, const double *gyro,
-                                          double *internals, double *u_c)
+/* vsqp_inner4's work, with the law's sizes (``m``, ``n``, ``c``: k's) and whether its
+ * constants are one row for all (``shared``) as arguments: inlined where they are
+ * constants, the compiler unrolls the loops over outputs and actuators and drops the
+ * tests of ``shared``; the operations and their order are the same. */
+VSQP_INNER_INLINE void vsqp_inner4_sized(const vsqp_law *k, ptrdiff_t b0, int lanes,
+                                         const double *accel, const double *gyro,
+                                         double *internals, double *u_c, const ptrdiff_t m,
+                                         const ptrdiff_t n, const ptrdiff_t c,
+                                         const int shared)
 {
-    const ptrdiff_t m = k->m, n = k->n, c = k->c, w = 4 * m + 2 * n;
+    const ptrdiff_t w = 4 * m + 2 * n;
     const double fs = k->fs;
     ptrdiff_t b[4], r[4];
     vsqp_l4 U[VSQP_LAW_MAX_N], Up[VSQP_LAW_MAX_N], Ucp[VSQP_LAW_MAX_N], Dup[VSQP_LAW_MAX_N];
@@ -111,7 +114,7 @@ static void VSQP_INNER_CLONES vsqp_inner4(const vsqp_law *k, ptrdiff_t b0, int l
 
     for (l = 0; l < 4; l++) {
         b[l] = b0 + (l < lanes ? l : lanes - 1);
-        r[l] = k->shared ? 0 : b[l];
+        r[l] = shared ? 0 : b[l];
     }
     /* the lanes' state and inputs */
     for (j = 0; j < n; j++) {
@@ -261,6 +264,24 @@ static void VSQP_INNER_CLONES vsqp_inner4(const vsqp_law *k, ptrdiff_t b0, int l
             out[3 * m + i] = v[i][l];
         }
     }
+}
+
+/* Vehicles b0 .. b0 + lanes - 1 (lanes 1 to 4; a block of fewer lanes computes copies of
+ * its last vehicle and keeps nothing of them). ``accel``, ``gyro`` (B, 3); ``internals``
+ * (B, 4 m + 2 n), its y_d already written by the outer loops; ``u_c`` (B, n). A law of
+ * four outputs and four actuators (the VSQP's) runs with its sizes known to the
+ * compiler; any other, with them read from ``k``. */
+static void VSQP_INNER_CLONES vsqp_inner4(const vsqp_law *k, ptrdiff_t b0, int lanes,
+                                          const double *accel, const double *gyro,
+                                          double *internals, double *u_c)
+{
+    if (k->m == 4 && k->n == 4 && k->c == 8 && k->shared)
+        vsqp_inner4_sized(k, b0, lanes, accel, gyro, internals, u_c, 4, 4, 8, 1);
+    else if (k->m == 4 && k->n == 4 && k->c == 8)
+        vsqp_inner4_sized(k, b0, lanes, accel, gyro, internals, u_c, 4, 4, 8, 0);
+    else
+        vsqp_inner4_sized(k, b0, lanes, accel, gyro, internals, u_c, k->m, k->n, k->c,
+                          k->shared);
 }
 
 #undef VSQP_LANES
