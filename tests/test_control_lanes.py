@@ -4,9 +4,13 @@ alone (the scalar path, ``ControlKernel._inner``), whatever block it falls in.""
 
 from __future__ import annotations
 
+from pathlib import Path
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
+from vsqp_link.airframe import load_airframe
 from vsqp_link.analysis.montecarlo import beliefs, parse_parameters
 from vsqp_link.control import (
     Allocation,
@@ -122,3 +126,33 @@ def test_wls_allocation_in_a_batch_is_each_vehicle_alone(vsqp):
     # (WLS stays a vehicle at a time: its active set iterates per vehicle)
     cfg = _law(ControllerKind.ANDI, FilterForm.COMPLEMENTARY, 20.0, None, allocation=Allocation.WLS)
     _fly_apart(vsqp, cfg, batch=5, seed=3)
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+@pytest.mark.parametrize("beliefs_differ", [False, True], ids=["shared", "per-vehicle"])
+def test_a_law_of_other_sizes_keeps_each_vehicle_alone_to_the_bit(kind, beliefs_differ):
+    """The lanes run a law of four outputs and four actuators with its sizes known to
+    the compiler; the hexacopter's six actuators take the lanes' general path, whose
+    vehicles are each the same vehicle alone too."""
+    hexa = load_airframe(Path(__file__).resolve().parents[1] / "docs" / "examples" / "hexa.toml")
+    assert hexa.n_actuators == 6
+    batch = 9
+    believed = None
+    if beliefs_differ:  # each vehicle believes its own corner frequencies
+        factors = 1 + np.random.default_rng(7).uniform(-0.3, 0.3, size=(batch, 6))
+        believed = SimpleNamespace(
+            eps_u=hexa.eps_u * factors,
+            F_u=np.repeat(hexa.F_u[None], batch, axis=0),
+            F_udot=np.repeat(hexa.F_udot[None], batch, axis=0),
+        )
+    packets, refs = _inputs(hexa, batch, seed=13)
+    form = FilterForm.SYNCHRONOUS
+    together = Controller(hexa, _law(kind, form, 20.0, believed), batch)
+    alone = [Controller(hexa, _law(kind, form, 20.0, believed, b), 1) for b in range(batch)]
+    for packet, ref in zip(packets, refs, strict=True):
+        command = together.update(packet, ref)
+        u, internals = command.u_pprz.copy(), command.internals.packed.copy()
+        for b, single in enumerate(alone):
+            mine = single.update(_row(packet, b), ref)
+            np.testing.assert_array_equal(u[b], mine.u_pprz[0])
+            np.testing.assert_array_equal(internals[b], mine.internals.packed[0])
