@@ -38,9 +38,13 @@ class BuildKernels(build_ext):
         else:
             # no multiply and add contracted into an FMA (where the instruction set has
             # one): the batch's lanes (plant/_step4.h, control/_inner4.h) and a vehicle
-            # alone then compute the same bits, on every machine
+            # alone then compute the same bits, on every machine. And no note that the
+            # ABI of passing 32-byte vectors changed in GCC 4.6: the lanes' helpers that
+            # take them are static and inlined, so no call crosses an ABI (GCC's pragma
+            # in the headers does not reach that note; the flag does)
             for ext in self.extensions:
-                ext.extra_compile_args = [*ext.extra_compile_args, "-ffp-contract=off"]
+                flags = ["-ffp-contract=off", "-Wno-psabi"]
+                ext.extra_compile_args = [*ext.extra_compile_args, *flags]
         super().build_extensions()
 
 

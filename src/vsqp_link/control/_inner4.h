@@ -21,10 +21,6 @@
 
 #include "_law.h" /* vsqp_law: the constants and state, the block limits */
 
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wpsabi"
-#endif
-
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
 #define VSQP_INNER_CLONES __attribute__((target_clones("avx2", "default")))
 #else

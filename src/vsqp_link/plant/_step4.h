@@ -23,10 +23,8 @@
 
 #include "_plant.h" /* vsqp_plant: the constants */
 
-/* the helpers take and return vectors: inlined into each clone, so no ABI is crossed */
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wpsabi"
-#endif
+/* the helpers take and return vectors: inlined into each clone, so no ABI is crossed
+ * (setup.py silences the note GCC prints on it, -Wno-psabi) */
 
 /* an AVX2 build beside the baseline one, picked when the module loads (GCC's ifunc, on
  * x86-64 Linux); elsewhere the vectors are the compiler's generic ones */
