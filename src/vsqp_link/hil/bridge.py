@@ -901,8 +901,8 @@ class Bridge:
         """Fly ``timeline`` once with the law ``kind``, from hover; return its figures.
 
         ``progress``, when given, is told of every 100 ticks done (it is called with
-        100, the ticks since its last call). Ctrl-C ends the run with a ``run_end`` marker noted ``interrupted`` and
-        is raised again.
+        100, the ticks since its last call). Ctrl-C ends the run with a ``run_end``
+        marker noted ``interrupted`` and is raised again.
 
         Parameters
         ----------
