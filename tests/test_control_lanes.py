@@ -81,6 +81,21 @@ def _law(kind, form, cutoff, believed, b=None, allocation=Allocation.PINV):
     return ControllerConfig(LawConfig(kind=kind, pipeline=pipe, allocation=allocation, **kw))
 
 
+def _each_is_alone(airframe, kind, form, cutoff, believed, batch: int, seed: int) -> None:
+    """A batch's commands and internals, each vehicle's to the bit those of that vehicle
+    flown alone (with its own beliefs, where ``believed`` gives them)."""
+    packets, refs = _inputs(airframe, batch, seed=seed)
+    together = Controller(airframe, _law(kind, form, cutoff, believed), batch)
+    alone = [Controller(airframe, _law(kind, form, cutoff, believed, b), 1) for b in range(batch)]
+    for packet, ref in zip(packets, refs, strict=True):
+        command = together.update(packet, ref)
+        u, internals = command.u_pprz.copy(), command.internals.packed.copy()
+        for b, single in enumerate(alone):
+            mine = single.update(_row(packet, b), ref)
+            np.testing.assert_array_equal(u[b], mine.u_pprz[0])
+            np.testing.assert_array_equal(internals[b], mine.internals.packed[0])
+
+
 @pytest.mark.parametrize("kind", list(ControllerKind))
 @pytest.mark.parametrize("form", list(FilterForm))
 @pytest.mark.parametrize("cutoff", [None, 20.0])
@@ -94,16 +109,7 @@ def test_each_vehicle_of_a_batch_is_that_vehicle_alone_to_the_bit(
         parsed = parse_parameters(vsqp, ["e1", "e2", "k1"])
         factors = 1 + np.random.default_rng(5).uniform(-0.3, 0.3, size=(batch, len(parsed)))
         believed = beliefs(vsqp, parsed, factors)
-    packets, refs = _inputs(vsqp, batch, seed=11)
-    together = Controller(vsqp, _law(kind, form, cutoff, believed), batch)
-    alone = [Controller(vsqp, _law(kind, form, cutoff, believed, b), 1) for b in range(batch)]
-    for packet, ref in zip(packets, refs, strict=True):
-        command = together.update(packet, ref)
-        u, internals = command.u_pprz.copy(), command.internals.packed.copy()
-        for b, single in enumerate(alone):
-            mine = single.update(_row(packet, b), ref)
-            np.testing.assert_array_equal(u[b], mine.u_pprz[0])
-            np.testing.assert_array_equal(internals[b], mine.internals.packed[0])
+    _each_is_alone(vsqp, kind, form, cutoff, believed, batch, seed=11)
 
 
 def _fly_apart(vsqp, cfg, batch: int, seed: int) -> None:
@@ -145,14 +151,4 @@ def test_a_law_of_other_sizes_keeps_each_vehicle_alone_to_the_bit(kind, beliefs_
             F_u=np.repeat(hexa.F_u[None], batch, axis=0),
             F_udot=np.repeat(hexa.F_udot[None], batch, axis=0),
         )
-    packets, refs = _inputs(hexa, batch, seed=13)
-    form = FilterForm.SYNCHRONOUS
-    together = Controller(hexa, _law(kind, form, 20.0, believed), batch)
-    alone = [Controller(hexa, _law(kind, form, 20.0, believed, b), 1) for b in range(batch)]
-    for packet, ref in zip(packets, refs, strict=True):
-        command = together.update(packet, ref)
-        u, internals = command.u_pprz.copy(), command.internals.packed.copy()
-        for b, single in enumerate(alone):
-            mine = single.update(_row(packet, b), ref)
-            np.testing.assert_array_equal(u[b], mine.u_pprz[0])
-            np.testing.assert_array_equal(internals[b], mine.internals.packed[0])
+    _each_is_alone(hexa, kind, FilterForm.SYNCHRONOUS, 20.0, believed, batch, seed=13)
