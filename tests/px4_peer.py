@@ -319,11 +319,15 @@ class Px4SitlPeer(_PeerBase):
         connect_timeout_s: float = 30.0,
         armed_controls: Sequence[float] | None = None,
         max_runtime_s: float = 300.0,
+        arm_at_s: float | None = None,
     ) -> None:
         super().__init__(sys_id, comp_id, SensorBook(True, True), armed_controls)
         self.host, self.port = host, port
         self.connect_timeout_s, self.max_runtime_s = connect_timeout_s, max_runtime_s
         self.throttle = _RateThrottle(gyro_rate_max_hz)
+        # `commander arm` once the lockstep clock passes this (a startup script's arm, timed
+        # in simulated seconds, so that where it falls does not depend on the machine)
+        self._arm_at_us = None if arm_at_s is None else round(arm_at_s * 1e6)
 
     def arm(self) -> bool:
         """As `commander arm` from the shell: refused while a sensor is stale or none arrived."""
@@ -362,6 +366,9 @@ class Px4SitlPeer(_PeerBase):
         # SimulatorMavlink::handle_message: everything else, commands too, is dropped.
         if kind == "HIL_SENSOR" and self.book.hil_sensor(m):
             self.book.r.clock_us = int(m.time_usec)
+            if self._arm_at_us is not None and self.book.r.clock_us > self._arm_at_us:
+                self._arm_at_us = None
+                self._try_arm()
             if self.throttle.sample(self.book.r.clock_us):
                 # One answer per rate-loop run (PWMSim::updateOutputs publishes only on new
                 # setpoints, not on MixingOutput's 50 ms backup run); send_controls and

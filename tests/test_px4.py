@@ -32,19 +32,6 @@ def run_cli(capsys, *args: str) -> tuple[int, str, str]:
     return code, captured.out, captured.err
 
 
-def _arm_after(peer: Px4SitlPeer, clock_s: float) -> threading.Thread:
-    """Arm the stand-in once its clock (the simulation's) passes ``clock_s``, as a user
-    would on PX4's ground-station link once it is ready."""
-
-    def run() -> None:
-        if peer.wait_until(lambda r: r.clock_us > clock_s * 1e6, timeout_s=60):
-            peer.arm()
-
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
-    return thread
-
-
 def _truth(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[bool]]:
     _, msgs = read_topic(path, "/vsqp/truth")
     pos = np.array([m["position_ned_m"] for m in msgs])
@@ -57,9 +44,8 @@ def _truth(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[bool]]:
 def test_px4_sitl_lockstep_flies_60_s_over_tcp_with_no_stall(tmp_path, capsys):
     port = free_tcp_port()
     # its rate loop capped at 100 Hz: at 250 Hz it runs on every third gyro sample
-    peer = Px4SitlPeer(port, gyro_rate_max_hz=100.0, armed_controls=IDLE)
+    peer = Px4SitlPeer(port, gyro_rate_max_hz=100.0, armed_controls=IDLE, arm_at_s=2.0)
     peer.start()
-    _arm_after(peer, 2.0)
     log = tmp_path / "px4.mcap"
     try:
         code, out, err = run_cli(
@@ -90,8 +76,10 @@ def test_px4_sitl_lockstep_flies_60_s_over_tcp_with_no_stall(tmp_path, capsys):
     states = np.diff(rep.state_times_us[len(rep.state_times_us) // 10 :])
     assert np.mean(states) == pytest.approx(5000, rel=0.01)
     assert abs(rep.last_gps_time_usec * 1e-6 - time.time()) < 300
-    # armed after 2 s at idle: the vehicle sat still on the ground throughout
-    assert 55 < doc["armed_s"] < 58.5
+    # armed by the first sensor step past 2 s of its clock, flown from its next answer at
+    # most one rate-loop run (10 ms) and a sensor step (4 ms) later; at idle, the vehicle
+    # sat still on the ground throughout
+    assert 58 - 0.014 <= doc["armed_s"] <= 58
     pos, vel, att, on_ground = _truth(log)
     assert np.all(pos == 0) and np.all(vel == 0) and all(on_ground)
     np.testing.assert_array_equal(att, np.tile([1.0, 0.0, 0.0, 0.0], (len(att), 1)))
