@@ -7,8 +7,10 @@
  * that do not fill a block). This is that function over four lanes, operation for
  * operation and in the same order, so a vehicle's commands do not depend on its
  * neighbours, on the block it falls in or on the instruction set: the tests hold a
- * batch to its vehicles flown alone, to the bit. The kernel gathers four vehicles'
- * state into lanes, steps them here and puts them back.
+ * batch to its vehicles flown alone, to the bit. The law's state of the vehicles a
+ * block holds is stored by lanes (``vsqp_law.blocks``), read and written a vector at a
+ * time; their inputs and outputs, (B, .) as the rest of the tick has them, are gathered
+ * into lanes and put back.
  *
  * Built twice (GCC's target_clones, chosen when the module loads), for AVX2 and for
  * the baseline, as plant/_step4.h is; neither contracts a multiply and an add into an
@@ -38,6 +40,8 @@
 
 typedef double vsqp_l4 __attribute__((vector_size(32)));
 typedef long long vsqp_lm4 __attribute__((vector_size(32)));
+/* the same vector where memory holds it: aligned to its doubles only (numpy's arrays) */
+typedef double vsqp_l4u __attribute__((vector_size(32), aligned(8)));
 
 VSQP_INNER_INLINE vsqp_l4 vsqp_law_select(vsqp_lm4 mask, vsqp_l4 a, vsqp_l4 b)
 {
@@ -89,7 +93,7 @@ VSQP_INNER_INLINE vsqp_l4 vsqp_law_lpf(const vsqp_law *k, vsqp_l4 *s1, vsqp_l4 *
  * constants are one row for all (``shared``) as arguments: inlined where they are
  * constants, the compiler unrolls the loops over outputs and actuators and drops the
  * tests of ``shared``; the operations and their order are the same. */
-VSQP_INNER_INLINE void vsqp_inner4_sized(const vsqp_law *k, ptrdiff_t b0, int lanes,
+VSQP_INNER_INLINE void vsqp_inner4_sized(const vsqp_law *k, ptrdiff_t q,
                                          const double *accel, const double *gyro,
                                          double *internals, double *u_c, const ptrdiff_t m,
                                          const ptrdiff_t n, const ptrdiff_t c,
@@ -97,6 +101,8 @@ VSQP_INNER_INLINE void vsqp_inner4_sized(const vsqp_law *k, ptrdiff_t b0, int la
 {
     const ptrdiff_t w = 4 * m + 2 * n;
     const double fs = k->fs;
+    vsqp_l4u *const st = (vsqp_l4u *)(k->blocks + 4 * q * VSQP_LAW_LANE_VECTORS(n, c));
+    vsqp_l4u *const st_g = st + 6 * n, *const st_s1 = st + 6 * n + 3, *const st_s2 = st_s1 + c;
     ptrdiff_t b[4], r[4];
     vsqp_l4 U[VSQP_LAW_MAX_N], Up[VSQP_LAW_MAX_N], Ucp[VSQP_LAW_MAX_N], Dup[VSQP_LAW_MAX_N];
     vsqp_l4 uu[VSQP_LAW_MAX_N], du[VSQP_LAW_MAX_N], dfs[VSQP_LAW_MAX_N];
@@ -109,35 +115,29 @@ VSQP_INNER_INLINE void vsqp_inner4_sized(const vsqp_law *k, ptrdiff_t b0, int la
     int l;
 
     for (l = 0; l < 4; l++) {
-        b[l] = b0 + (l < lanes ? l : lanes - 1);
+        b[l] = 4 * q + l;
         r[l] = shared ? 0 : b[l];
     }
-    /* the lanes' state and inputs */
+    /* the lanes' state, and their inputs gathered */
     for (j = 0; j < n; j++) {
-        const ptrdiff_t i0 = b[0] * n + j, i1 = b[1] * n + j, i2 = b[2] * n + j,
-                        i3 = b[3] * n + j;
-        U[j] = VSQP_GATHER(k->u, i0, i1, i2, i3);
-        Up[j] = VSQP_GATHER(k->u_prev, i0, i1, i2, i3);
-        Ucp[j] = VSQP_GATHER(k->u_c_prev, i0, i1, i2, i3);
-        Dup[j] = VSQP_GATHER(k->du_prev, i0, i1, i2, i3);
+        U[j] = st[j];
+        Up[j] = st[n + j];
+        Ucp[j] = st[2 * n + j];
+        Dup[j] = st[3 * n + j];
         if (k->lead_lag) {
-            Lx[j] = VSQP_GATHER(k->ll_x, i0, i1, i2, i3);
-            Ly[j] = VSQP_GATHER(k->ll_y, i0, i1, i2, i3);
+            Lx[j] = st[4 * n + j];
+            Ly[j] = st[5 * n + j];
         }
     }
     for (i = 0; i < 3; i++) {
-        const ptrdiff_t i0 = 3 * b[0] + i, i1 = 3 * b[1] + i, i2 = 3 * b[2] + i,
-                        i3 = 3 * b[3] + i;
-        G[i] = VSQP_GATHER(gyro, i0, i1, i2, i3);
-        Gp[i] = VSQP_GATHER(k->gyro_prev, i0, i1, i2, i3);
+        G[i] = VSQP_GATHER(gyro, 3 * b[0] + i, 3 * b[1] + i, 3 * b[2] + i, 3 * b[3] + i);
+        Gp[i] = st_g[i];
     }
     ymeas[0] = VSQP_GATHER(accel, 3 * b[0] + 2, 3 * b[1] + 2, 3 * b[2] + 2, 3 * b[3] + 2);
     if (k->filtered)
         for (i = 0; i < c; i++) {
-            const ptrdiff_t i0 = b[0] * c + i, i1 = b[1] * c + i, i2 = b[2] * c + i,
-                            i3 = b[3] * c + i;
-            S1[i] = VSQP_GATHER(k->s1, i0, i1, i2, i3);
-            S2[i] = VSQP_GATHER(k->s2, i0, i1, i2, i3);
+            S1[i] = st_s1[i];
+            S2[i] = st_s2[i];
         }
     for (i = 0; i < m; i++)
         yd[i] = VSQP_GATHER(internals, w * b[0] + 2 * m + i, w * b[1] + 2 * m + i,
@@ -228,32 +228,33 @@ VSQP_INNER_INLINE void vsqp_inner4_sized(const vsqp_law *k, ptrdiff_t b0, int la
         Up[j] = U[j];
         Ucp[j] = x;
         U[j] = U[j] + cst * (x - U[j]);
-        for (l = 0; l < lanes; l++)
+        for (l = 0; l < 4; l++)
             u_c[b[l] * n + j] = x[l];
     }
-    /* the lanes' state and internals back, of the vehicles the block holds */
-    for (l = 0; l < lanes; l++) {
-        const ptrdiff_t bl = b[l];
-        double *out = internals + w * bl;
+    /* the lanes' state back, and their internals put into each vehicle's row */
+    for (j = 0; j < n; j++) {
+        st[j] = U[j];
+        st[n + j] = Up[j];
+        st[2 * n + j] = Ucp[j];
+        st[3 * n + j] = Dup[j];
+        if (k->lead_lag) {
+            st[4 * n + j] = Lx[j];
+            st[5 * n + j] = Ly[j];
+        }
+    }
+    for (i = 0; i < 3; i++)
+        st_g[i] = Gp[i];
+    if (k->filtered)
+        for (i = 0; i < c; i++) {
+            st_s1[i] = S1[i];
+            st_s2[i] = S2[i];
+        }
+    for (l = 0; l < 4; l++) {
+        double *out = internals + w * b[l];
         for (j = 0; j < n; j++) {
-            k->u[bl * n + j] = U[j][l];
-            k->u_prev[bl * n + j] = Up[j][l];
-            k->u_c_prev[bl * n + j] = Ucp[j][l];
-            k->du_prev[bl * n + j] = Dup[j][l];
-            if (k->lead_lag) {
-                k->ll_x[bl * n + j] = Lx[j][l];
-                k->ll_y[bl * n + j] = Ly[j][l];
-            }
             out[4 * m + j] = du[j][l];
             out[4 * m + n + j] = uu[j][l];
         }
-        for (i = 0; i < 3; i++)
-            k->gyro_prev[3 * bl + i] = Gp[i][l];
-        if (k->filtered)
-            for (i = 0; i < c; i++) {
-                k->s1[bl * c + i] = S1[i][l];
-                k->s2[bl * c + i] = S2[i][l];
-            }
         for (i = 0; i < m; i++) {
             out[i] = ymeas[i][l];
             out[m + i] = y[i][l];
@@ -262,22 +263,19 @@ VSQP_INNER_INLINE void vsqp_inner4_sized(const vsqp_law *k, ptrdiff_t b0, int la
     }
 }
 
-/* Vehicles b0 .. b0 + lanes - 1 (lanes 1 to 4; a block of fewer lanes computes copies of
- * its last vehicle and keeps nothing of them). ``accel``, ``gyro`` (B, 3); ``internals``
- * (B, 4 m + 2 n), its y_d already written by the outer loops; ``u_c`` (B, n). A law of
- * four outputs and four actuators (the VSQP's) runs with its sizes known to the
- * compiler; any other, with them read from ``k``. */
-static void VSQP_INNER_CLONES vsqp_inner4(const vsqp_law *k, ptrdiff_t b0, int lanes,
-                                          const double *accel, const double *gyro,
-                                          double *internals, double *u_c)
+/* Block ``q``: vehicles 4 q .. 4 q + 3, their state ``k->blocks``'. ``accel``, ``gyro``
+ * (B, 3); ``internals`` (B, 4 m + 2 n), its y_d already written by the outer loops;
+ * ``u_c`` (B, n). A law of four outputs and four actuators (the VSQP's) runs with its
+ * sizes known to the compiler; any other, with them read from ``k``. */
+static void VSQP_INNER_CLONES vsqp_inner4(const vsqp_law *k, ptrdiff_t q, const double *accel,
+                                          const double *gyro, double *internals, double *u_c)
 {
     if (k->m == 4 && k->n == 4 && k->c == 8 && k->shared)
-        vsqp_inner4_sized(k, b0, lanes, accel, gyro, internals, u_c, 4, 4, 8, 1);
+        vsqp_inner4_sized(k, q, accel, gyro, internals, u_c, 4, 4, 8, 1);
     else if (k->m == 4 && k->n == 4 && k->c == 8)
-        vsqp_inner4_sized(k, b0, lanes, accel, gyro, internals, u_c, 4, 4, 8, 0);
+        vsqp_inner4_sized(k, q, accel, gyro, internals, u_c, 4, 4, 8, 0);
     else
-        vsqp_inner4_sized(k, b0, lanes, accel, gyro, internals, u_c, k->m, k->n, k->c,
-                          k->shared);
+        vsqp_inner4_sized(k, q, accel, gyro, internals, u_c, k->m, k->n, k->c, k->shared);
 }
 
 #undef VSQP_LANES

@@ -34,6 +34,7 @@ cdef extern from "_law.h":
         double* s2
         double* ll_x
         double* ll_y
+        double* blocks
     int VSQP_LAW_MAX_N
     int VSQP_LAW_MAX_M
 
@@ -52,7 +53,7 @@ cdef class ControlKernel:
     cdef double[::1] u_min, u_max
     cdef double[:, ::1] ll_gain, ll_zero, ll_pole
     cdef bint lead_lag, shared
-    # state (B, .)
+    # state (B, .), of the vehicles the scalar path flies (a batch's last, or all)
     cdef double[:, ::1] u, u_prev, u_c_prev, du_prev, gyro_prev, s1, s2, ll_x, ll_y
     # outer loops
     cdef bint attitude_on, altitude_on, have_refs, have_outer_prev
@@ -72,6 +73,8 @@ cdef class ControlKernel:
     # the inner loop of four vehicles at once (_inner4.h), for a batch with pinv allocation
     cdef bint lanes
     cdef vsqp_law law
+    # the state of the vehicles the lanes fly (blocks, vectors, 4): vsqp_law.blocks
+    cdef double[:, :, ::1] blocks
 
     cdef void _lanes(self)
     cpdef update(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,

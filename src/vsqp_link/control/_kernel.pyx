@@ -26,7 +26,7 @@ cnp.import_array()
 
 
 cdef extern from "_inner4.h":
-    void vsqp_inner4(const vsqp_law* k, Py_ssize_t b0, int lanes, const double* accel,
+    void vsqp_inner4(const vsqp_law* k, Py_ssize_t q, const double* accel,
                      const double* gyro, double* internals, double* u_c) noexcept nogil
 
 
@@ -401,6 +401,15 @@ cdef class ControlKernel:
         k.u, k.u_prev, k.u_c_prev = &self.u[0, 0], &self.u_prev[0, 0], &self.u_c_prev[0, 0]
         k.du_prev, k.gyro_prev = &self.du_prev[0, 0], &self.gyro_prev[0, 0]
         k.s1, k.s2 = &self.s1[0, 0], &self.s2[0, 0]
+        # the blocks' state by lanes, from the (B, .) arrays: vehicle 4 q + l's value j of
+        # a state array at blocks[q, j, l], the arrays one after the other (_law.h)
+        blocks = self.B // 4
+        state = [self.u, self.u_prev, self.u_c_prev, self.du_prev, self.ll_x, self.ll_y,
+                 self.gyro_prev, self.s1, self.s2]
+        lanes = np.concatenate([np.asarray(x)[: 4 * blocks] for x in state], axis=1)
+        self.blocks = np.ascontiguousarray(
+            lanes.reshape(blocks, 4, lanes.shape[1]).transpose(0, 2, 1))
+        k.blocks = &self.blocks[0, 0, 0]
 
     cpdef update(self, cnp.ndarray accel_, cnp.ndarray gyro_, cnp.ndarray attitude_,
                cnp.ndarray position_, cnp.ndarray velocity_, cnp.ndarray ref_values_,
@@ -464,7 +473,7 @@ cdef class ControlKernel:
                             outer_active, outer_on, internals + w * b + 2 * m)
             self.law.reset = not self.started
             for b in range(blocks):
-                vsqp_inner4(&self.law, 4 * b, 4, accel, gyro, internals, u_c)
+                vsqp_inner4(&self.law, b, accel, gyro, internals, u_c)
         for b in range(4 * blocks, B):  # (a vehicle at a time: the rest of a batch)
             if not self.lanes:
                 self._outer(b, first, released, attitude + 4 * b, gyro + 3 * b,
