@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from helpers import INNER_ONLY, fly
 
+from vsqp_link.analysis.montecarlo import beliefs, draw_factors, parse_parameters
 from vsqp_link.cli import main
 from vsqp_link.control import Allocation, ControllerConfig, ControllerKind, LawConfig
 from vsqp_link.plans import builtin_timeline
@@ -144,6 +146,38 @@ def test_singular_effectiveness_is_refused(tmp_path, capsys):
     for cmd in ("coupling", "montecarlo"):
         assert main([cmd, "--airframe", str(path)]) == 2
         assert "rank-deficient" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "names", [["e2"], ["e1", "e2", "k1", "k2", "tau1", "tau2", "beta1", "beta2"], ["k2", "k2"]]
+)
+def test_the_batch_of_beliefs_is_each_realisations_airframe(vsqp, names):
+    """Built in one call, each realisation's belief is, to the bit, that of the airframe
+    its multipliers make, built on its own (its motors replaced one after the other)."""
+    parsed = parse_parameters(vsqp, names)
+    factors = draw_factors(parsed, 0.25, 50, np.random.default_rng(3))
+    believed = beliefs(vsqp, parsed, factors)
+    for b, row in enumerate(factors):
+        motors = list(vsqp.motors)
+        for (name, idx), f in zip(parsed, row, strict=True):
+            for i in idx:
+                motors[i] = replace(motors[i], **{name: getattr(motors[i], name) * f})
+        alone = replace(vsqp, motors=tuple(motors))
+        for batch, one in zip(
+            (believed.eps_u, believed.F_u, believed.F_udot),
+            (alone.eps_u, alone.F_u, alone.F_udot),
+            strict=True,
+        ):
+            np.testing.assert_array_equal(batch[b], one)
+            np.testing.assert_array_equal(np.signbit(batch[b]), np.signbit(one))
+
+
+def test_a_belief_that_could_not_hover_is_refused_in_one_line(capsys):
+    # thrust believed down to a twentieth: a trim of many times the motors' range
+    argv = ["montecarlo", "-p", "k1", "-p", "k2", "--uncertainty", "0.95", "--n", "200"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot hover" in err
 
 
 def test_plot_paths_a_user_can_get_wrong(tmp_path, capsys):

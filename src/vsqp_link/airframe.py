@@ -266,20 +266,43 @@ class Airframe:
         Row ``a_z``: ``-k/m``; rows ``p_dot, q_dot``: the moment ``r x (0, 0, -k)``
         over the inertia; row ``r_dot``: ``yaw_sign tau / Izz``.
         """
-        x, y = self.positions_m[:, 0], self.positions_m[:, 1]
-        forces_moments = np.vstack(
-            [-self.thrust, -y * self.thrust, x * self.thrust, self.yaw_torque]
-        )
-        out: np.ndarray = self.J @ forces_moments
-        return out
+        return self.effectiveness()[0]
 
     @cached_property
     def F_udot(self) -> np.ndarray:
         """Effectiveness of the actuator rate on the outputs (13), shape (4, n)."""
-        rows = np.zeros((len(OUTPUTS), self.n_actuators))
-        rows[3] = self.prop_inertia
-        out: np.ndarray = self.J @ rows
-        return out
+        return self.effectiveness()[1]
+
+    def effectiveness(
+        self,
+        thrust: np.ndarray | None = None,
+        yaw_torque: np.ndarray | None = None,
+        prop_inertia: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``F_u`` (12) and ``F_udot`` (13) of this airframe, or of a batch of airframes
+        that differ from it in their motors' values (what a Monte Carlo's controllers
+        believe): shapes (..., 4, n).
+
+        Parameters
+        ----------
+        thrust : numpy.ndarray, shape (..., n), or None
+            ``k`` per motor [N/pprz]; None: the motors'.
+        yaw_torque : numpy.ndarray, shape (..., n), or None
+            ``tau`` per motor, without its sign [Nm/pprz]; None: the motors'.
+        prop_inertia : numpy.ndarray, shape (..., n), or None
+            ``beta`` per motor, without its sign [Nm/(pprz/s)]; None: the motors'.
+        """
+        sign = self._column("yaw_sign")
+        k = self.thrust if thrust is None else np.asarray(thrust, dtype=float)
+        tau = self._column("yaw_torque_nm_per_pprz") if yaw_torque is None else yaw_torque
+        beta = self._column("prop_inertia_nm_per_pprz_s") if prop_inertia is None else prop_inertia
+        x, y = self.positions_m[:, 0], self.positions_m[:, 1]
+        forces_moments = np.stack([-k, -y * k, x * k, sign * np.asarray(tau)], axis=-2)
+        rows = np.zeros((*np.shape(beta)[:-1], len(OUTPUTS), self.n_actuators))
+        rows[..., 3, :] = sign * np.asarray(beta)
+        F_u: np.ndarray = self.J @ forces_moments
+        F_udot: np.ndarray = self.J @ rows
+        return F_u, F_udot
 
     @cached_property
     def eps_y(self) -> np.ndarray:

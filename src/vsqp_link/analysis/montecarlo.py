@@ -13,11 +13,11 @@ frequency), ``k1, k2`` (thrust), ``tau1, tau2`` (drag torque), ``beta1, beta2``
 from __future__ import annotations
 
 import re
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from vsqp_link.airframe import Airframe
+from vsqp_link.airframe import MAX_CORNER_FREQUENCY_RAD_S, Airframe
 from vsqp_link.errors import ConfigError
 
 __all__ = [
@@ -91,18 +91,50 @@ def draw_factors(
 def beliefs(
     airframe: Airframe, parameters: list[tuple[str, np.ndarray]], factors: np.ndarray
 ) -> Beliefs:
-    """What a controller believes of ``airframe`` with each row of ``factors`` applied."""
-    eps, F_u, F_udot = [], [], []
-    for row in factors:
-        motors = list(airframe.motors)
-        for (field, idx), f in zip(parameters, row, strict=True):
-            for i in idx:
-                motors[i] = replace(motors[i], **{field: getattr(motors[i], field) * f})
-        believed = replace(airframe, motors=tuple(motors))
-        eps.append(believed.eps_u)
-        F_u.append(believed.F_u)
-        F_udot.append(believed.F_udot)
-    return Beliefs(np.array(eps), np.array(F_u), np.array(F_udot), factors)
+    """What a controller believes of ``airframe`` with each row of ``factors`` applied:
+    the motors' values multiplied, parameter after parameter, and the effectiveness of
+    each realisation from :meth:`~vsqp_link.airframe.Airframe.effectiveness` (the
+    batch in one call). A belief must be an airframe that could fly (its motors'
+    corner frequencies in range, every output controllable, its hover trim within
+    the motors' ranges); the error names the first realisation that is not."""
+    factors = np.asarray(factors, dtype=float)
+    columns = {
+        name: np.tile([float(getattr(m, name)) for m in airframe.motors], (len(factors), 1))
+        for name in _FIELDS.values()
+    }
+    for (name, idx), f in zip(parameters, factors.T, strict=True):
+        columns[name][:, idx] *= f[:, None]
+    eps = columns["corner_frequency_rad_s"]
+    F_u, F_udot = airframe.effectiveness(
+        columns["thrust_n_per_pprz"],
+        columns["yaw_torque_nm_per_pprz"],
+        columns["prop_inertia_nm_per_pprz_s"],
+    )
+    _check_flyable(airframe, eps, F_u)
+    return Beliefs(eps, F_u, F_udot, factors)
+
+
+def _check_flyable(airframe: Airframe, eps: np.ndarray, F_u: np.ndarray) -> None:
+    """:func:`beliefs`' checks, those an airframe of the believed values would fail."""
+    bad = np.flatnonzero((eps > MAX_CORNER_FREQUENCY_RAD_S).any(axis=1))
+    if bad.size:
+        raise ConfigError(
+            f"--uncertainty: realisation {bad[0]} believes a corner frequency beyond any "
+            f"motor's ({eps[bad[0]].max():g} rad/s, at most {MAX_CORNER_FREQUENCY_RAD_S:g})"
+        )
+    bad = np.flatnonzero(np.linalg.matrix_rank(F_u) < F_u.shape[-2])
+    if bad.size:
+        raise ConfigError(
+            f"--uncertainty: realisation {bad[0]} believes an effectiveness that is "
+            "rank-deficient: its motors could not control every output independently"
+        )
+    trim = np.linalg.pinv(F_u) @ airframe.hover_outputs
+    out = np.flatnonzero(((trim < airframe.u_min) | (trim > airframe.u_max)).any(axis=1))
+    if out.size:
+        raise ConfigError(
+            f"--uncertainty: realisation {out[0]} believes a vehicle that cannot hover (a "
+            f"hover trim of {trim[out[0]].round().tolist()} pprz, outside the motors' ranges)"
+        )
 
 
 @dataclass(frozen=True)
