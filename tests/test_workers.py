@@ -32,6 +32,19 @@ def _fails_on_three(piece: int, count) -> int:
     return piece
 
 
+def _held(piece: tuple[int, str, int], count) -> tuple[int, bool]:
+    """Piece 0 holds its worker until every other piece has left its mark in the folder
+    (or a minute has passed); the others leave their mark."""
+    index, folder, n = piece
+    if index == 0:
+        deadline = time.monotonic() + 60
+        while len(os.listdir(folder)) < n - 1 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        return os.getpid(), len(os.listdir(folder)) == n - 1
+    open(os.path.join(folder, str(index)), "w").close()
+    return os.getpid(), True
+
+
 def _slow(piece: float, count) -> float:
     time.sleep(piece)
     return piece
@@ -59,6 +72,16 @@ def test_results_come_back_in_order_and_every_count_reaches_the_caller(workers):
         assert pids == {os.getpid()}  # one worker: here, no process
     else:
         assert os.getpid() not in pids and len(pids) == workers
+
+
+def test_a_worker_held_by_a_long_piece_leaves_the_others_to_the_rest(tmp_path):
+    # pieces are handed out as workers finish: dealt out in turn, piece 0 would wait for
+    # pieces dealt to its own worker after it (and time out)
+    n = 9
+    results = run(_held, [(i, str(tmp_path), n) for i in range(n)], 2)
+    (held_by, all_done), *rest = results
+    assert all_done
+    assert {pid for pid, _ in rest} == {rest[0][0]} != {held_by}
 
 
 def test_a_workers_error_is_raised_in_the_caller_with_its_message():

@@ -55,13 +55,15 @@ def split(n: int, parts: int) -> list[range]:
     return [range(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
 
 
-def _serve(fn: Callable[[P, Progress], T], pieces: list[tuple[int, P]], conn: Connection) -> None:
-    """A worker: each of its pieces, in order; counts and results go back on ``conn``."""
+def _serve(fn: Callable[[P, Progress], T], conn: Connection) -> None:
+    """A worker: the pieces it is handed, one at a time, until it is handed None;
+    counts and results go back on ``conn``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller stops the workers
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # and ends them so, with no traceback
     _hold_signals(signal.SIG_UNBLOCK)
     try:
-        for index, piece in pieces:
+        while (handed := conn.recv()) is not None:
+            index, piece = handed
             conn.send(("result", index, fn(piece, lambda k: conn.send(("count", k)))))
     except BaseException as exc:  # the caller raises it
         where = traceback.format_exc()
@@ -89,9 +91,9 @@ def run(
 ) -> list[T]:
     """``[fn(piece, count) for piece in pieces]``, on up to ``workers`` processes.
 
-    Piece ``i`` goes to worker ``i % w`` of ``w = min(workers, len(pieces))``, so
-    pieces of equal work share the workers equally. ``fn`` must be a module-level
-    function and the results picklable (and the pieces, where workers are spawned);
+    The pieces are handed out in order, the next to the first worker done with its
+    last, so a worker on a slower core (or one the host shares) takes fewer of them.
+    ``fn`` must be a module-level function, the pieces and results picklable;
     ``count(k)`` adds ``k`` to the caller's ``progress``. A worker's exception is
     raised here, the others stopped.
     """
@@ -106,22 +108,32 @@ def run(
     else:
         ctx = multiprocessing.get_context("spawn")
     n = min(workers, len(pieces))
-    numbered = list(enumerate(pieces))
     processes, links = [], []
     results: dict[int, T] = {}
+    handed = 0  # pieces handed out so far
+
+    def hand(conn: Connection) -> None:
+        nonlocal handed
+        if handed < len(pieces):
+            conn.send((handed, pieces[handed]))
+            handed += 1
+        else:
+            conn.send(None)  # (it ends)
+
     gc.freeze()  # a worker's collections leave the caller's objects (and pages) alone
     try:
-        for w in range(n):
-            receive, send = ctx.Pipe(duplex=False)
-            process = ctx.Process(target=_serve, args=(fn, numbered[w::n], send), daemon=True)
+        for _ in range(n):
+            link, theirs = ctx.Pipe()
+            process = ctx.Process(target=_serve, args=(fn, theirs), daemon=True)
             _hold_signals(signal.SIG_BLOCK)
             try:
                 process.start()
             finally:
                 _hold_signals(signal.SIG_UNBLOCK)  # a signal held back acts here
-            send.close()
+            theirs.close()
             processes.append(process)
-            links.append(receive)
+            links.append(link)
+            hand(link)
         while links:
             for conn in wait(links):
                 assert isinstance(conn, Connection)
@@ -134,6 +146,7 @@ def run(
                     report(message[1])
                 elif message[0] == "result":
                     results[message[1]] = message[2]
+                    hand(conn)
                 else:
                     exc = message[1]
                     exc.add_note(f"raised in a worker process:\n{message[2]}")
