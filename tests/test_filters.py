@@ -21,6 +21,18 @@ def test_butterworth_equals_scipy_sosfilt_from_rest():
     np.testing.assert_allclose(y[:, 0, :], signal.sosfilt(sos, x[:, 0, :], axis=0), atol=1e-12)
 
 
+@pytest.mark.parametrize("fs_hz", [100.0, 250.0, 333.3, 500.0, 1000.0, 8000.0])
+def test_butterworth_design_is_scipys_to_the_bit(fs_hz):
+    """Designed without importing scipy.signal, the section is scipy's own, bit for bit,
+    at cut-offs spread over the band and drawn at random."""
+    rng = np.random.default_rng(int(fs_hz))
+    cutoffs = [20.0, *np.linspace(1e-4, 0.4999, 200) * fs_hz, *rng.uniform(0, 0.5, 200) * fs_hz]
+    for cutoff in cutoffs:
+        ours = np.array([*Butterworth2(cutoff, fs_hz).b, 1.0, *Butterworth2(cutoff, fs_hz).a[1:]])
+        theirs = signal.butter(2, cutoff, fs=fs_hz, output="sos")[0]
+        assert ours.tobytes() == theirs.tobytes(), cutoff
+
+
 def test_butterworth_started_at_a_value_stays_there():
     f = Butterworth2(5.0, FS)
     x0 = np.array([[-9.81, 3.0]])

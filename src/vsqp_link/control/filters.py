@@ -1,10 +1,10 @@
 """Discrete filters used by the control laws: their design, and one sample at a time.
 
 Each filter works on arrays of shape ``(B, c)``: a batch of vehicles, ``c`` channels.
-Design comes from scipy (``scipy.signal.butter``) and the closed forms below; the
-stepping equations are in the compiled control kernel (``control/_kernel.pyx``), which
-runs them inside a control tick and, through the ``step`` methods here, one filter at
-a time (the tests hold each against scipy).
+Design is scipy's (``scipy.signal.butter``'s operations, without its import) and the
+closed forms below; the stepping equations are in the compiled control kernel
+(``control/_kernel.pyx``), which runs them inside a control tick and, through the
+``step`` methods here, one filter at a time (the tests hold each against scipy).
 """
 
 from __future__ import annotations
@@ -26,11 +26,40 @@ __all__ = ["Butterworth2", "FirstOrderActuatorModel", "LeadLag"]
 
 @lru_cache(maxsize=64)
 def _butter2_sos(cutoff_hz: float, fs_hz: float) -> tuple[float, ...]:
-    """scipy's second-order low-pass section (its design, once per cut-off and rate: a
-    Monte Carlo run builds a controller per realisation)."""
-    from scipy import signal  # imported here: scipy.signal takes a second to import
+    """``scipy.signal.butter(2, cutoff_hz, fs=fs_hz, output="sos")[0]``, the same
+    operations on the same numpy calls, so the same bits (the tests hold it to scipy
+    over thousands of cut-offs and rates): importing ``scipy.signal`` takes a second,
+    half of a first ``vsqp-link hil``, and this is all the run needs of it. Once per
+    cut-off and rate (a Monte Carlo run builds a controller per realisation)."""
+    # iirfilter: the cut-off over Nyquist, pre-warped for the bilinear map on fs = 2
+    wn = np.asarray(cutoff_hz, dtype=np.float64) / (fs_hz / 2)
+    fs = 2.0
+    warped = 2 * fs * np.tan(np.pi * wn / fs)
+    # buttap(2): the analog prototype's poles; lp2lp_zpk: moved to the cut-off
+    m = np.arange(-2 + 1, 2, 2, dtype=np.float64)
+    wo = float(warped)
+    p = wo * -np.exp(1j * np.pi * m / (2 * 2))
+    k = 1.0 * wo**2
+    # bilinear_zpk: the poles mapped into z, the two zeros at infinity to z = -1
+    fs2 = 2.0 * fs
+    p_z = (fs2 + p) / (fs2 - p)
+    k_z = k * np.real(np.prod(fs2 - np.zeros(0)) / np.prod(fs2 - p))
+    # zpk2sos: one section; the conjugate pair averaged, the gain on the numerator
+    pole = ((p_z[p_z.imag > 0] + p_z[p_z.imag < 0].conj()) / 2)[0]
+    a = _poly(np.asarray([pole, pole.conj()])).real.copy()
+    b = _poly(np.asarray([-1.0, -1.0]))
+    sos = np.concatenate([np.multiply(1, b), a])
+    sos[:3] *= k_z
+    return tuple(sos.tolist())
 
-    return tuple(signal.butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")[0].tolist())
+
+def _poly(roots: np.ndarray) -> np.ndarray:
+    """The monic polynomial of ``roots``, as scipy's ``_polyutils.poly`` builds it."""
+    out = np.ones((1,), dtype=roots.dtype)
+    one = np.ones_like(roots[0])
+    for root in roots:
+        out = np.convolve(out, np.stack((one, -root)), mode="full")
+    return out
 
 
 class Butterworth2:

@@ -479,8 +479,6 @@ def fly_session(
         Time of the first tick [us]; each run starts where the one before ended (PX4
         takes a sensor time of 0 for no data).
     """
-    import scipy.signal  # noqa: F401 - the filters' design, imported before the clock starts
-
     # build every law and the plant once before the log is opened: a bad setting (or a
     # kernel that was not built) runs nothing
     load_all()
