@@ -435,8 +435,9 @@ def first_hil(repeats: int = 3) -> dict[str, float]:
     """``vsqp-link hil`` as a user first runs it, in a process of its own (the default
     run: yaw-step, three laws, the log): its wall time, the median of ``repeats``; and,
     from ``-X importtime`` of one more run, how long the imports took, scipy's among
-    them (the default run designs its filters with ``scipy.signal``)."""
-    import re
+    them (``first_hil_scipy_import_s``: none, since the filters are designed without
+    importing ``scipy.signal``), beside what ``import scipy.signal`` takes in a process
+    of its own (``scipy_signal_import_s``, what that saves)."""
     import subprocess
     import sys
 
@@ -450,9 +451,27 @@ def first_hil(repeats: int = 3) -> dict[str, float]:
         done = subprocess.run(
             [sys.executable, "-X", "importtime", *cmd[1:]], check=True, capture_output=True
         )
+        alone = subprocess.run(
+            [sys.executable, "-X", "importtime", "-c", "import scipy.signal"],
+            check=True,
+            capture_output=True,
+        )
+    top, scipy = _imports(done.stderr)
+    return {
+        **spread("first_hil_s", walls),
+        "first_hil_imports_s": top,
+        "first_hil_scipy_import_s": scipy,
+        "scipy_signal_import_s": _imports(alone.stderr)[1],
+    }
+
+
+def _imports(importtime: bytes) -> tuple[float, float]:
+    """From ``-X importtime``'s lines: the time of every import [s], and of scipy's."""
+    import re
+
     top, scipy = 0.0, 0.0
     ancestors: list[tuple[int, str]] = []  # (level, name), read from the last line back
-    for line in reversed(done.stderr.decode(errors="replace").splitlines()):
+    for line in reversed(importtime.decode(errors="replace").splitlines()):
         match = re.match(r"import time:\s+\d+ \|\s+(\d+) \|( +)(\S+)", line)
         if match is None:
             continue
@@ -465,11 +484,7 @@ def first_hil(repeats: int = 3) -> dict[str, float]:
             top += seconds
         if name.split(".")[0] == "scipy" and (parent is None or parent.split(".")[0] != "scipy"):
             scipy += seconds
-    return {
-        **spread("first_hil_s", walls),
-        "first_hil_imports_s": top,
-        "first_hil_scipy_import_s": scipy,
-    }
+    return top, scipy
 
 
 def coupling_time() -> dict[str, float]:
