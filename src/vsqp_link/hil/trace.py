@@ -74,7 +74,11 @@ class Trace(WholeTickSink):
         return np.stack(self.columns[name])
 
     def window(self, name: str, start_s: float, end_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Times and values of ``name`` with ``start_s <= t < end_s``."""
+        """Times and values of ``name`` with ``start_s <= t < end_s`` (only those ticks
+        stacked: a large batch's whole run would be copied twice over)."""
         t = self.array("time_s")
-        sel = (t >= start_s - 1e-12) & (t < end_s - 1e-12)
-        return t[sel], self.array(name)[sel]
+        sel = np.flatnonzero((t >= start_s - 1e-12) & (t < end_s - 1e-12))
+        if not sel.size:
+            return t[sel], self.array(name)[sel]
+        column = self.columns[name]
+        return t[sel], np.stack([column[i] for i in sel])
