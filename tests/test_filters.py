@@ -28,7 +28,8 @@ def test_butterworth_design_is_scipys_to_the_bit(fs_hz):
     rng = np.random.default_rng(int(fs_hz))
     cutoffs = [20.0, *np.linspace(1e-4, 0.4999, 200) * fs_hz, *rng.uniform(0, 0.5, 200) * fs_hz]
     for cutoff in cutoffs:
-        ours = np.array([*Butterworth2(cutoff, fs_hz).b, 1.0, *Butterworth2(cutoff, fs_hz).a[1:]])
+        f = Butterworth2(cutoff, fs_hz)
+        ours = np.array([*f.b, *f.a])
         theirs = signal.butter(2, cutoff, fs=fs_hz, output="sos")[0]
         assert ours.tobytes() == theirs.tobytes(), cutoff
 

@@ -294,12 +294,12 @@ class Airframe:
         """
         sign = self._column("yaw_sign")
         k = self.thrust if thrust is None else np.asarray(thrust, dtype=float)
-        tau = self._column("yaw_torque_nm_per_pprz") if yaw_torque is None else yaw_torque
-        beta = self._column("prop_inertia_nm_per_pprz_s") if prop_inertia is None else prop_inertia
+        tau = self.yaw_torque if yaw_torque is None else sign * np.asarray(yaw_torque)
+        beta = self.prop_inertia if prop_inertia is None else sign * np.asarray(prop_inertia)
         x, y = self.positions_m[:, 0], self.positions_m[:, 1]
-        forces_moments = np.stack([-k, -y * k, x * k, sign * np.asarray(tau)], axis=-2)
-        rows = np.zeros((*np.shape(beta)[:-1], len(OUTPUTS), self.n_actuators))
-        rows[..., 3, :] = sign * np.asarray(beta)
+        forces_moments = np.stack([-k, -y * k, x * k, tau], axis=-2)
+        rows = np.zeros((*beta.shape[:-1], len(OUTPUTS), self.n_actuators))
+        rows[..., 3, :] = beta
         F_u: np.ndarray = self.J @ forces_moments
         F_udot: np.ndarray = self.J @ rows
         return F_u, F_udot

@@ -25,15 +25,6 @@ cdef extern from "_law.h":
         const double* ll_pole
         const double* u_min
         const double* u_max
-        double* u
-        double* u_prev
-        double* u_c_prev
-        double* du_prev
-        double* gyro_prev
-        double* s1
-        double* s2
-        double* ll_x
-        double* ll_y
         double* blocks
     int VSQP_LAW_MAX_N
     int VSQP_LAW_MAX_M

@@ -392,15 +392,10 @@ cdef class ControlKernel:
         k.phi, k.eps_a, k.eps_y = &self.phi[0, 0], &self.eps_a[0, 0], &self.eps_y[0, 0]
         k.F_udot_fs, k.P = &self.F_udot_fs[0, 0, 0], &self.P[0, 0, 0]
         k.ll_gain = k.ll_zero = k.ll_pole = NULL
-        k.ll_x = k.ll_y = NULL
         if self.lead_lag:
             k.ll_gain, k.ll_zero = &self.ll_gain[0, 0], &self.ll_zero[0, 0]
             k.ll_pole = &self.ll_pole[0, 0]
-            k.ll_x, k.ll_y = &self.ll_x[0, 0], &self.ll_y[0, 0]
         k.u_min, k.u_max = &self.u_min[0], &self.u_max[0]
-        k.u, k.u_prev, k.u_c_prev = &self.u[0, 0], &self.u_prev[0, 0], &self.u_c_prev[0, 0]
-        k.du_prev, k.gyro_prev = &self.du_prev[0, 0], &self.gyro_prev[0, 0]
-        k.s1, k.s2 = &self.s1[0, 0], &self.s2[0, 0]
         # the blocks' state by lanes, from the (B, .) arrays: vehicle 4 q + l's value j of
         # a state array at blocks[q, j, l], the arrays one after the other (_law.h)
         blocks = self.B // 4

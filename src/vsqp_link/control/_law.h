@@ -25,9 +25,8 @@ typedef struct {
     const double *P; /* (., n, m) */
     const double *ll_gain, *ll_zero, *ll_pole; /* (., n) */
     const double *u_min, *u_max; /* (n) */
-    /* state, (B, .): of the vehicles the scalar path flies (a batch's last ones) */
-    double *u, *u_prev, *u_c_prev, *du_prev, *gyro_prev, *s1, *s2, *ll_x, *ll_y;
-    /* state of the vehicles the lanes fly, by blocks of four: block ``q`` at
+    /* state of the vehicles the lanes fly (the scalar path keeps its own, (B, .), in the
+     * kernel's arrays), by blocks of four: block ``q`` at
      * ``blocks + q * VSQP_LAW_LANE_VECTORS(n, c) * 4``, each value four lanes side by side,
      * in the order u, u_prev, u_c_prev, du_prev, ll_x, ll_y (n each), gyro_prev (3),
      * s1, s2 (c each) */
