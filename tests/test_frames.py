@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vsqp_link.hil.frames import HOT_MESSAGES, Frames
+from vsqp_link.hil.frames import HOT_MESSAGES, Frames, Packed
 from vsqp_link.hil.protocol import mavlink
 
 FRAMES = Frames(mavlink)
@@ -93,6 +93,45 @@ def test_a_datagram_of_hot_frames_splits_into_pymavlinks_messages(frames):
         assert a.get_msgbuf() == b.get_msgbuf() and a == b
     assert ours.total_packets_received == theirs.total_packets_received
     assert ours.total_bytes_received == theirs.total_bytes_received
+
+
+def _arguments(msg):
+    """The arguments ``msg``'s ``*_encode`` took (its constructor's, in that order)."""
+    return [getattr(msg, name) for name in type(msg).fieldnames]
+
+
+@settings(max_examples=300, deadline=None)
+@given(hot_message(finite=False), ids)
+def test_a_message_made_as_its_frame_is_pymavlinks_own(msg, seq_ids):
+    packed = FRAMES.encoder(msg.msgname)(*_arguments(msg))
+    assert isinstance(packed, Packed)
+    assert packed.get_msgId() == msg.get_msgId() and packed.get_type() == msg.get_type()
+    assert FRAMES.pack(packed, _mav(*seq_ids)) == bytes(msg.pack(_mav(*seq_ids)))
+    made = packed.message()
+    assert type(made) is type(msg)
+    assert [repr(v) for v in _arguments(made)] == [repr(v) for v in _arguments(msg)]
+    signing = _mav(*seq_ids)
+    signing.signing.secret_key = b"k" * 32
+    signing.signing.sign_outgoing = True
+    reference = _mav(*seq_ids)
+    reference.signing.secret_key = b"k" * 32
+    reference.signing.sign_outgoing = True
+    # a signed link packs it through pymavlink (the signature's timestamps move alike)
+    assert FRAMES.pack(packed, signing) is None
+    assert packed.pack(signing) == bytes(msg.pack(reference))
+
+
+def test_an_extension_field_left_out_takes_pymavlinks_default():
+    mav, theirs = _mav(9, 1, 1), _mav(9, 1, 1)
+    args = (12, 1.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3)  # no repr_offset_q
+    packed = FRAMES.encoder("ATTITUDE_QUATERNION")(*args)
+    assert FRAMES.pack(packed, mav) == bytes(theirs.attitude_quaternion_encode(*args).pack(theirs))
+    with pytest.raises(TypeError):
+        FRAMES.encoder("ATTITUDE_QUATERNION")(*args[:-1])
+
+
+def test_a_message_frames_do_not_pack_has_no_encoder():
+    assert FRAMES.encoder("HEARTBEAT") is None and FRAMES.encoder("HIL_GPS") is None
 
 
 def _sensor():

@@ -246,6 +246,10 @@ class FlightControllerServer:
         self._position_ms: int | None = None
         self._last_time_us: int | None = None
         self._last_reply: Any = None
+        # the answer made as its frame (no pymavlink message object; the same bytes)
+        self._encode_controls = (
+            link.frames.encoder("HIL_ACTUATOR_CONTROLS") or link.mav.hil_actuator_controls_encode
+        )
         self.answered = 0
         self.incomplete = 0
         """Sensor packets left unanswered for want of their tick's state."""
@@ -503,7 +507,7 @@ class FlightControllerServer:
         self.telemetry.tick(t_us, law_mode(self.params.kind))
         controls = self.airframe.control_row(u[0].tolist())
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
-        reply = self.link.mav.hil_actuator_controls_encode(t_us, controls, mode, 0)
+        reply = self._encode_controls(t_us, controls, mode, 0)
         self.link.send(reply, *self._outbox)  # (the answer first)
         self._outbox.clear()
         self._last_time_us, self._last_reply = t_us, reply

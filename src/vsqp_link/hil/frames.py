@@ -12,15 +12,22 @@ order, array lengths, ``crc_extra``), the message classes and the CRC are pymavl
 own (the dialect's), so a new dialect brings its own tables; what it cannot do alike
 (a signed link, another message, a frame that is not whole) it leaves to pymavlink.
 The tests hold both ways to pymavlink's, byte for byte and field for field.
+
+:meth:`Frames.encoder` makes a hot message as pymavlink's ``*_encode`` does, but as a
+:class:`Packed`: its values in wire order and no message object (building one is about
+half of what a frame costs a tick). :meth:`Frames.pack` packs it; a signed link, or a
+reader of its fields, gets the pymavlink message from :meth:`Packed.message`.
 """
 
 from __future__ import annotations
 
+import inspect
+import operator
 import struct
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["HOT_MESSAGES", "Frames"]
+__all__ = ["HOT_MESSAGES", "Frames", "Packed"]
 
 HOT_MESSAGES = ("HIL_SENSOR", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIL_ACTUATOR_CONTROLS")
 """The messages of a lockstep tick, both ways (docs/protocol.md)."""
@@ -33,7 +40,9 @@ _MAGIC = 0xFD
 class _Layout:
     """One message class's wire layout, from pymavlink's generated class."""
 
-    __slots__ = ("cls", "msg_id", "crc_extra", "unpacker", "size", "values", "arguments")
+    __slots__ = (
+        "cls", "msg_id", "crc_extra", "unpacker", "size", "values", "arguments", "wire"
+    )  # fmt: skip
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -53,6 +62,14 @@ class _Layout:
             starts[name] = at
             at += max(1, arrays[name])
         self.arguments = _arguments([(starts[n], arrays[n]) for n in cls.fieldnames])
+        # and back: the constructor's arguments in wire order, as pack() takes them (an
+        # extension field left out takes the constructor's default, as *_encode's does)
+        params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        self.wire = _wire_order(
+            [(cls.fieldnames.index(n), arrays[n]) for n in ordered],
+            tuple(p.default for p in params),
+            sum(p.default is inspect.Parameter.empty for p in params),
+        )
 
 
 def _wire_values(ordered: list[str], arrays: dict[str, int]) -> Callable[[Any], tuple[Any, ...]]:
@@ -79,6 +96,64 @@ def _arguments(spans: list[tuple[int, int]]) -> Callable[[tuple[Any, ...]], list
     return arguments
 
 
+def _wire_order(
+    spans: list[tuple[int, int]], defaults: tuple[Any, ...], required: int
+) -> Callable[[tuple[Any, ...]], tuple[Any, ...]]:
+    n_fields = len(defaults)
+
+    def complete(args: tuple[Any, ...]) -> tuple[Any, ...]:
+        if not required <= len(args) <= n_fields:
+            raise TypeError(f"{len(args)} arguments for {required} to {n_fields} fields")
+        return (*args, *defaults[len(args) :])
+
+    if all(length == 0 for _, length in spans):
+        pick = operator.itemgetter(*[at for at, _ in spans])
+
+        def flat(args: tuple[Any, ...]) -> tuple[Any, ...]:
+            return pick(args if len(args) == n_fields else complete(args))  # type: ignore[no-any-return]
+
+        return flat
+
+    def wire(args: tuple[Any, ...]) -> tuple[Any, ...]:
+        if len(args) != n_fields:
+            args = complete(args)
+        out: list[Any] = []
+        for at, length in spans:
+            if length:
+                out.extend(args[at][:length])
+            else:
+                out.append(args[at])
+        return tuple(out)
+
+    return wire
+
+
+class Packed:
+    """A hot message made by :meth:`Frames.encoder`: its values in wire order (the
+    tuple ``unpacker.pack`` takes), for :meth:`Frames.pack`; :meth:`message` is the
+    pymavlink message ``*_encode`` would have made of the same arguments."""
+
+    __slots__ = ("_layout", "values")
+
+    def __init__(self, layout: _Layout, values: tuple[Any, ...]) -> None:
+        self._layout, self.values = layout, values
+
+    def get_msgId(self) -> int:  # noqa: N802 (pymavlink's name)
+        return self._layout.msg_id
+
+    def get_type(self) -> str:
+        return str(self._layout.cls.msgname)
+
+    def message(self) -> Any:
+        """The pymavlink message of these values."""
+        layout = self._layout
+        return layout.cls(*layout.arguments(self.values))
+
+    def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
+        """The frame pymavlink packs (a signed one where ``mav`` signs)."""
+        return bytes(self.message().pack(mav, force_mavlink1=force_mavlink1))
+
+
 class Frames:
     """Pack and split the hot messages of one pymavlink ``dialect`` module."""
 
@@ -102,13 +177,33 @@ class Frames:
             return int(self._mcrf4xx(data, 0xFFFF))
         return int(self._dialect.x25crc(data).crc)
 
+    def encoder(self, name: str) -> Callable[..., Any] | None:
+        """A maker of the hot message ``name`` from the arguments of its pymavlink
+        ``*_encode`` (in that order): a :class:`Packed`; None where this dialect's
+        ``name`` is not one :class:`Frames` packs."""
+        layout = next((x for x in self._by_id.values() if x.cls.msgname == name), None)
+        if layout is None:
+            return None
+        wire = layout.wire
+
+        def encode(*args: Any) -> Packed:
+            return Packed(layout, wire(args))
+
+        return encode
+
     def pack(self, msg: Any, mav: Any) -> bytes | None:
         """The frame ``msg.pack(mav)`` makes, with ``mav``'s sequence number and ids;
         None for a message this does not pack (pymavlink does) or a signing ``mav``."""
-        layout = self._by_class.get(type(msg))
-        if layout is None or mav.signing.sign_outgoing:
+        if type(msg) is Packed:
+            layout, values = msg._layout, msg.values
+        else:
+            found = self._by_class.get(type(msg))
+            if found is None:
+                return None
+            layout, values = found, found.values(msg)
+        if mav.signing.sign_outgoing:
             return None
-        payload = layout.unpacker.pack(*layout.values(msg))
+        payload = layout.unpacker.pack(*values)
         # MAVLink 2 drops the payload's trailing zeros, keeping its first byte
         payload = payload.rstrip(b"\0") or payload[:1]
         msg_id = layout.msg_id

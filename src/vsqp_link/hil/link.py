@@ -293,6 +293,11 @@ class Link:
             # 10 us units since 2015-01-01, as MAVLink 2 signing wants
             s.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 100_000)
 
+    @property
+    def frames(self) -> Frames:
+        """The hot messages' frames of this link's dialect (:mod:`vsqp_link.hil.frames`)."""
+        return self._frames
+
     # -- sending -------------------------------------------------------------------------
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """One frame with our ids, the next sequence number and, if on, a signature."""

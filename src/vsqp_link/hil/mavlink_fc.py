@@ -225,7 +225,7 @@ class MavlinkFlightController:
         self._streams_off = False
         self._now = now
         self.counters = HilCounters()
-        self.builder = SensorMessages(link.mav, self.settings.rates)
+        self.builder = SensorMessages(link.mav, self.settings.rates, frames=link.frames)
         self.period_s = 1.0 / self.settings.rates.sensor_hz
         self.tick_us = round(1e6 * self.period_s)
         self._answers: dict[int, Any] = {}

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
@@ -41,6 +41,7 @@ import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import development as mavlink  # noqa: E402
 
 from vsqp_link.control import LAWS, LawName, law_of  # noqa: E402
+from vsqp_link.hil.frames import Frames  # noqa: E402
 from vsqp_link.plant.sensors import geodetic  # noqa: E402
 from vsqp_link.signals import NavigationSample, Reference  # noqa: E402
 
@@ -218,6 +219,10 @@ class SensorMessages:
     utc_start_us : int
         UTC time [us since 1970] at simulation time 0: ``HIL_GPS.time_usec`` is a UTC
         time (PX4 stores it as the fix's ``time_utc_usec``).
+    frames : Frames or None
+        The link's frames (``Link.frames``): the messages of every tick are then made
+        as :class:`~vsqp_link.hil.frames.Packed` (no pymavlink message object, the same
+        frame); None: pymavlink's messages.
     """
 
     def __init__(
@@ -226,8 +231,16 @@ class SensorMessages:
         rates: LinkRates,
         state_messages: bool = True,
         utc_start_us: int = 0,
+        frames: Frames | None = None,
     ) -> None:
         self.mav = mav
+
+        def hot(name: str) -> Callable[..., Any] | None:
+            return None if frames is None else frames.encoder(name)
+
+        self._attitude = hot("ATTITUDE_QUATERNION") or mav.attitude_quaternion_encode
+        self._position = hot("LOCAL_POSITION_NED") or mav.local_position_ned_encode
+        self._sensor = hot("HIL_SENSOR") or mav.hil_sensor_encode
         self.rates = rates
         self.state_messages = state_messages
         self.utc_start_us = utc_start_us
@@ -305,14 +318,8 @@ class SensorMessages:
         ms = (time_us // 1000) & 0xFFFFFFFF
         out = []
         if self.state_messages:
-            out.append(
-                mav.attitude_quaternion_encode(
-                    ms, q[0], q[1], q[2], q[3], rates[0], rates[1], rates[2]
-                )
-            )
-            out.append(
-                mav.local_position_ned_encode(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2])
-            )
+            out.append(self._attitude(ms, q[0], q[1], q[2], q[3], rates[0], rates[1], rates[2]))
+            out.append(self._position(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]))
         if self._due(self._truth, time_us):
             lat, lon, altitude = (float(x[0]) for x in geodetic(np.asarray([pos])))
             airspeed = min(round(math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2) * 100), 65535)
@@ -359,7 +366,7 @@ class SensorMessages:
             )
         mag = nav.mag_gauss[0].tolist()
         out.append(
-            mav.hil_sensor_encode(
+            self._sensor(
                 time_us,
                 accel[0],
                 accel[1],

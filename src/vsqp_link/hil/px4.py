@@ -157,7 +157,11 @@ class Px4FlightController(MavlinkFlightController):
         if utc_start_us is None:
             utc_start_us = int(time.time() * 1e6)
         self.builder = SensorMessages(
-            link.mav, self.settings.rates, state_messages=False, utc_start_us=utc_start_us
+            link.mav,
+            self.settings.rates,
+            state_messages=False,
+            utc_start_us=utc_start_us,
+            frames=link.frames,
         )
         self.want_armed = False  # PX4 arms on its own ground-station link, not here
         self._last_u = self.u_min.copy()  # PX4 boots disarmed
