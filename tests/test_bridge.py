@@ -177,3 +177,87 @@ def test_a_ticks_parts_are_timed_when_asked_and_only_then(vsqp):
             assert min(t.controller_s, t.plant_s, t.sinks_s) > 0 and timed < t.total_s
         else:
             assert timed == 0.0
+
+
+class _Calls:
+    """A sink that notes every call, with copies of the values it was given."""
+
+    def __init__(self):
+        self.calls = []
+
+    def marker(self, marker):
+        self.calls.append(("marker", marker.time_us, str(marker.kind)))
+
+    def record_plant(self, time_us, state, truth, packet):
+        self.calls.append(("plant", time_us, state.position_ned_m.tolist(), packet.gyro.tolist()))
+
+    def record_command(self, time_us, state, packet, command):
+        values = (state.position_ned_m.tolist(), packet.gyro.tolist(), command.u_pprz.tolist())
+        self.calls.append(("command", time_us, *values))
+
+
+class _OnALink:
+    """The loopback flight controller as one on a link answers: ``meanwhile`` while the
+    answer is computed; gone (:class:`~vsqp_link.errors.PeerGone`) at its tick
+    ``gone_at``, before the packet went out or after."""
+
+    def __init__(self, fc, gone_at=None, after_send=False):
+        self.fc, self.gone_at, self.after_send, self.ticks = fc, gone_at, after_send, 0
+
+    def __getattr__(self, name):
+        return getattr(self.fc, name)
+
+    def exchange(self, packet, reference, meanwhile=None):
+        from vsqp_link.errors import PeerGone
+
+        gone = self.ticks == self.gone_at
+        self.ticks += 1
+        if gone and not self.after_send:
+            raise PeerGone("the peer went away before the packet went out")
+        if meanwhile is not None:
+            meanwhile()
+        if gone:
+            raise PeerGone("the peer went away before it answered")
+        return self.fc.exchange(packet, reference)
+
+
+@pytest.mark.parametrize("gone_at", [None, 0, 1, 700, 1999])
+@pytest.mark.parametrize("after_send", [False, True])
+def test_a_command_on_a_link_recorded_while_the_next_is_computed_is_never_lost(
+    vsqp, gone_at, after_send
+):
+    """On a link the loop records a tick's command while the flight controller computes
+    the next tick's answer. The sinks still get each tick's plant side, then its
+    command, before anything of the next tick (its markers too), with the values of
+    its own tick: the calls of the same flight in process, where each tick records its
+    command in its own turn. A run that ends however it ends (the peer gone before a
+    packet went out, or before it answered) still records every command answered."""
+    from vsqp_link.control import ControllerKind
+    from vsqp_link.errors import PeerGone
+    from vsqp_link.hil.bridge import Bridge
+    from vsqp_link.hil.loopback import LoopbackFlightController
+    from vsqp_link.plans import builtin_timeline
+
+    kind, sequence = ControllerKind.ANDI, builtin_timeline("yaw-step")
+    in_process, on_link = _Calls(), _Calls()
+    Bridge(vsqp, sinks=[in_process]).fly(LoopbackFlightController(vsqp), kind, sequence)
+    fc = _OnALink(LoopbackFlightController(vsqp), gone_at, after_send)
+    bridge = Bridge(vsqp, sinks=[on_link])
+    if gone_at is None:
+        bridge.fly(fc, kind, sequence)
+        assert on_link.calls == in_process.calls
+        return
+    with pytest.raises(PeerGone):
+        bridge.fly(fc, kind, sequence)
+    commands = [c for c in in_process.calls if c[0] == "command"]
+    assert len(commands) == round(sequence.duration_s * vsqp.control_rate_hz) > gone_at
+    # every tick answered, its command with it, then the end of the run
+    last = in_process.calls.index(commands[gone_at - 1]) if gone_at else 0
+    if gone_at == 0:
+        flown = [c for c in in_process.calls[:3] if c[0] == "marker"]
+    else:
+        flown = in_process.calls[: last + 1]
+    if after_send:  # (the plant's side of the tick sent, recorded while it was computed)
+        flown.append(next(c for c in in_process.calls[len(flown) :] if c[0] == "plant"))
+    assert on_link.calls[: len(flown)] == flown
+    assert [c[0] for c in on_link.calls[len(flown) :]] == ["marker"]  # the run's end

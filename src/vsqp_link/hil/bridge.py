@@ -11,7 +11,8 @@ One control tick ``k`` (at ``t_k``):
 2. the IMU samples the plant state at ``t_k`` into a sensor packet;
 3. the flight controller answers the packet and the reference with commands;
 4. the sinks record ``t_k``: truth and packet (while a flight controller on a link
-   computes), then the command;
+   computes), then the command (on a link: while it computes ``t_{k+1}``'s answer,
+   before anything of ``t_{k+1}`` is recorded);
 5. the plant advances to ``t_{k+1}`` in ``plant_rate / control_rate`` steps with the
    commands held (zero-order hold);
 6. the clock waits, if it paces to the wall.
@@ -178,8 +179,9 @@ class FlightController(Protocol):
         reference : Reference
             The reference in force at the tick.
         meanwhile : Callable[[], None] or None
-            What the bridge does while the answer is computed (the step observer, the
-            sinks' ``record_plant``); None: nothing.
+            What the bridge does while the answer is computed (the sinks'
+            ``record_command`` of the tick before, the step observer, their
+            ``record_plant``); None: nothing.
         """
 
 
@@ -291,16 +293,35 @@ class _Frame:
 
 
 class _BeforeAnswer:
-    """The ``meanwhile`` of one tick: observe the outputs, record the plant's side."""
+    """The ``meanwhile`` of one tick: record the last tick's command (held back from
+    its tick, :meth:`hold`), observe the outputs, record the plant's side."""
 
     __slots__ = (
-        "observer", "sinks", "timed", "t_us", "state", "truth", "packet", "done", "elapsed_s"
+        "observer", "sinks", "timed", "t_us", "state", "truth", "packet", "done", "elapsed_s",
+        "held",
     )  # fmt: skip
 
     def __init__(self, observer: StepObserver, sinks: list[Sink], timed: bool) -> None:
         self.observer, self.sinks, self.timed = observer, sinks, timed
         self.done = False
         self.elapsed_s = 0.0
+        self.held: tuple[int, PlantState, SensorPacket, ActuatorCommand] | None = None
+
+    def hold(
+        self, t_us: int, state: PlantState, packet: SensorPacket, command: ActuatorCommand
+    ) -> None:
+        """The command of the tick at ``t_us``, recorded by :meth:`settle`: in the next
+        tick's wait for its answer, or before anything else is recorded (the arrays it
+        refers to hold until the next tick's plant steps)."""
+        self.held = (t_us, state, packet, command)
+
+    def settle(self) -> None:
+        """Record the command held back, if any."""
+        held, self.held = self.held, None
+        if held is not None:
+            t_us, state, packet, command = held
+            for sink in self.sinks:
+                sink.record_command(t_us, state, packet, command)
 
     def tick(self, t_us: int, state: PlantState, truth: Truth, packet: SensorPacket) -> None:
         """Ready for the tick at ``t_us`` (one object serves a run's ticks)."""
@@ -312,6 +333,8 @@ class _BeforeAnswer:
         if self.timed:
             t0 = _perf()
         self.done = True
+        if self.held is not None:
+            self.settle()
         t_us, state, truth = self.t_us, self.state, self.truth
         self.observer.observe(t_us, truth.outputs, state.rates_rad_s)
         for sink in self.sinks:
@@ -756,6 +779,7 @@ class Bridge:
         self.timing = LoopTiming()
         self.observer = StepObserver(fs)
         self.interrupted_run: RunOutcome | None = None
+        self._before: _BeforeAnswer | None = None  # (the run's, which holds a command)
         self.abort_hold_s = 2.0
         """After an abort, hover this long [s] before the run ends (or, on PX4 in the
         air, before it lands)."""
@@ -826,6 +850,8 @@ class Bridge:
         )
 
     def _emit(self, marker: Marker) -> None:
+        if self._before is not None:  # (the last tick's command first)
+            self._before.settle()
         for sink in self.sinks:
             sink.marker(marker)
 
@@ -938,6 +964,7 @@ class Bridge:
             self.interrupted_run = f.outcome
             raise
         finally:
+            f.before.settle()  # (the last tick's command, however the run ended)
             self._land(f)
         return f.outcome
 
@@ -963,7 +990,7 @@ class Bridge:
         f.wire_exact = fc.answers_in_wire_units
         self.clock.start(start_us * 1e-6)
         f.t_loop = _perf()
-        f.before = _BeforeAnswer(self.observer, self.sinks, self.time_parts)
+        f.before = self._before = _BeforeAnswer(self.observer, self.sinks, self.time_parts)
         f.compiled_path(self)
         return f
 
@@ -981,7 +1008,7 @@ class Bridge:
         observe, limited = self.observer.observe, self.observer.command
         u_min, u_max, plant = self.airframe.u_min, self.airframe.u_max, self.plant
         rounds, wired, limits = self.wire is not None and not f.wire_exact, f.wired, f.limits
-        watched, substeps = f.watched, self.substeps
+        watched, substeps, before = f.watched, self.substeps, f.before
         while (tick := f.tick) < f.n_ticks:
             if stop is not None and stop.is_set():
                 raise KeyboardInterrupt
@@ -998,20 +1025,20 @@ class Bridge:
                 self._schedule(f)  # 1. the reference, the events, the law bound anew
             answer, crossing = f.answer, f.crossing
             if answer is not None and crossing is not None:
+                if before.held is not None:  # (a command held from a tick on a link)
+                    before.settle()
                 if f.segmented and tick > 0:
                     self._segment(f, progress)
                     continue
                 crossing.tick(tick & 1, t_us, f.reference)  # 2, 3 and 5 in one call
                 packet = frame.sent
                 observe(t_us, truth.outputs, state.rates_rad_s)
-                recording = f.other_sinks
-                for sink in recording:
+                for sink in f.other_sinks:
                     sink.record_plant(t_us, state, truth, packet)
                 command = answer.answered(t_us)
                 f.compiled_ticks += 1
             else:
                 packet, command = self._exchange(f, frame)  # 2 and 3
-                recording = self.sinks
             if rounds:  # (the answer as the wire brings it)
                 wired.time_us, wired.armed = command.time_us, command.armed
                 wired.internals = command.internals
@@ -1023,11 +1050,13 @@ class Bridge:
                 if not command.armed:  # (an aborted flight of PX4, down)
                     f.n_ticks = tick + 1
             timed = self.time_parts and self._timed(f, 2)
-            for sink in recording:  # 4. (a compiled tick's writers have)
-                sink.record_command(t_us, state, packet, command)
-            if answer is None:  # 5. (the compiled tick has)
+            if answer is None:  # 4. (recorded while the next answer is computed); 5.
+                before.hold(t_us, state, packet, command)
                 timed, into = timed and self._timed(f, 3), frames[(tick & 1) ^ 1]
                 plant.advance_into(state, command.u_pprz, substeps, into.state, into.truth)
+            else:  # 4. (the compiled tick's writers have, and 5.)
+                for sink in f.other_sinks:
+                    sink.record_command(t_us, state, packet, command)
             if timed:
                 self._timed(f, 4)
             self._pace(f, tick, progress)  # 6.

@@ -581,20 +581,21 @@ class MavlinkFlightController:
             packet.specific_force_m_s2[0].tolist(),
         )
         msgs = msgs + self.builder.tick(t, row, packet.navigation)
+        self._tick += 1
+        self.counters.ticks += 1
+        self.heartbeat()
+        data = b"".join([self.link.pack(m) for m in msgs])
+        self.link.write(data, len(msgs))
+        # while the far side computes: the bridge's records (the last tick's command
+        # first), then ours of the fix and of the frames sent
+        if meanwhile is not None:
+            meanwhile()
         if self.log is not None:
             for m in msgs:
                 if m.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_GPS:  # the fix, as sent
                     self.log.location(
                         t, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.eph / 100, m.epv / 100
                     )
-        self._tick += 1
-        self.counters.ticks += 1
-        self.heartbeat()
-        data = b"".join([self.link.pack(m) for m in msgs])
-        self.link.write(data, len(msgs))
-        # while the far side computes: the bridge's records, and ours of what was sent
-        if meanwhile is not None:
-            meanwhile()
         self._flush_out(t)
         return msgs
 
