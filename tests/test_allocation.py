@@ -93,3 +93,17 @@ def test_wls_gives_up_the_least_weighted_output_first():
     y = B2 @ du[0]
     assert y[0] == pytest.approx(2.0, abs=1e-3)
     assert abs(y[1] - 2.0) > 1.0
+
+
+def test_a_pseudo_inverse_is_numpys_for_each_matrix_computed_once_for_its_values():
+    rng = np.random.default_rng(11)
+    B = rng.normal(size=(4, 4))
+    first, again = PseudoInverse(B), PseudoInverse(B.copy())
+    np.testing.assert_array_equal(first.P, np.linalg.pinv(B))  # the same bits
+    assert again.P is first.P and not first.P.flags.writeable  # (shared: read only)
+    other = B.copy()
+    other[2, 3] = np.nextafter(other[2, 3], np.inf)  # one bit apart: its own
+    np.testing.assert_array_equal(PseudoInverse(other).P, np.linalg.pinv(other))
+    assert PseudoInverse(other).P is not first.P
+    beliefs = rng.normal(size=(5, 4, 4))  # a batch of beliefs: numpy's, in one call
+    np.testing.assert_array_equal(PseudoInverse(beliefs).P, np.linalg.pinv(beliefs))

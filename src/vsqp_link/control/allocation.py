@@ -15,6 +15,7 @@ Shapes: ``B`` is ``(m, n)`` or ``(Bb, m, n)``; ``rhs`` is ``(Bb, m)``; bounds ``
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -31,11 +32,26 @@ else:
 __all__ = ["PseudoInverse", "WeightedLeastSquares", "WlsWeights", "wls_solve"]
 
 
+@functools.lru_cache(maxsize=32)
+def _pinv(shape: tuple[int, ...], data: bytes) -> np.ndarray:
+    P = np.linalg.pinv(np.frombuffer(data).reshape(shape))
+    P.flags.writeable = False  # (shared by every law of the same B)
+    return P
+
+
 class PseudoInverse:
-    """``du = B^+ rhs``; the bounds are not used (the command is clipped later)."""
+    """``du = B^+ rhs``; the bounds are not used (the command is clipped later).
+
+    One matrix's ``B^+`` is computed once for its values: a flight's setup is most of a
+    short flight of one vehicle, and the SVD was a third of the law's design.
+    """
 
     def __init__(self, B: np.ndarray) -> None:
-        self.P = np.linalg.pinv(B)
+        B = np.asarray(B, dtype=float)
+        if B.ndim == 2:
+            self.P = _pinv(B.shape, B.tobytes())
+        else:  # (a batch of beliefs: one call for all of them)
+            self.P = np.linalg.pinv(B)
 
     def allocate(self, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         out: np.ndarray = (self.P @ rhs[..., None])[..., 0]
