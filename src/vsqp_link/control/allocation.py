@@ -43,7 +43,7 @@ class PseudoInverse:
     """``du = B^+ rhs``; the bounds are not used (the command is clipped later).
 
     One matrix's ``B^+`` is computed once for its values: a flight's setup is most of a
-    short flight of one vehicle, and the SVD was a third of the law's design.
+    short flight of one vehicle, and the SVD was more than half of the law's design.
     """
 
     def __init__(self, B: np.ndarray) -> None:

@@ -964,8 +964,10 @@ class Bridge:
             self.interrupted_run = f.outcome
             raise
         finally:
-            f.before.settle()  # (the last tick's command, however the run ended)
-            self._land(f)
+            try:
+                f.before.settle()  # (the last tick's command, however the run ended)
+            finally:
+                self._land(f)  # (and the run's end, even if a sink failed there)
         return f.outcome
 
     def _begin(
