@@ -616,7 +616,9 @@ def test_realtime_counts_and_warns_of_answers_computed_before_their_reference(tm
     assert main(["logs", "info", str(tmp_path / "rt.mcap"), "--json"]) == 0
     warned = json.loads(capsys.readouterr().out)["warnings"]
     (late,) = [w for w in warned if "before it had their reference" in w["message"]]
-    assert late["level"] == "warning" and late["time_s"] == pytest.approx(1.1, abs=0.01)
+    # logged when the bridge hears the acknowledgement of the 1.1 s repeat (the count of
+    # 50 says it is that one): at its tick, or later on a loaded host, before the next
+    assert late["level"] == "warning" and 1.1 - 0.01 <= late["time_s"] < 1.2
     # and the step statistics of it carry the note (the step started 100 ms late)
     assert main(["logs", "analyze", str(tmp_path / "rt.mcap"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["warnings"] == warned
