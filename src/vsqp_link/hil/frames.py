@@ -55,7 +55,6 @@ class _Layout:
         arrays = dict(zip(ordered, cls.array_lengths, strict=True))  # (in wire order)
         if any(code in cls.unpacker.format for code in "sc"):
             raise ValueError(f"{cls.msgname}: a text field, which pymavlink trims")
-        self.values = _wire_values(ordered, arrays)
         # the constructor's order (fieldnames) from the unpacked tuple, as decode() does
         starts, at = {}, 0
         for name in ordered:
@@ -65,24 +64,19 @@ class _Layout:
         # and back: the constructor's arguments in wire order, as pack() takes them (an
         # extension field left out takes the constructor's default, as *_encode's does)
         params = list(inspect.signature(cls.__init__).parameters.values())[1:]
-        self.wire = _wire_order(
+        self.wire = wire = _wire_order(
             [(cls.fieldnames.index(n), arrays[n]) for n in ordered],
             tuple(p.default for p in params),
             sum(p.default is inspect.Parameter.empty for p in params),
         )
+        # a message's own values in wire order: its fields, as its constructor took them
+        fields = operator.attrgetter(*cls.fieldnames)
+        one = len(cls.fieldnames) == 1
 
+        def values(msg: Any) -> tuple[Any, ...]:
+            return wire((fields(msg),) if one else fields(msg))
 
-def _wire_values(ordered: list[str], arrays: dict[str, int]) -> Callable[[Any], tuple[Any, ...]]:
-    def values(msg: Any) -> tuple[Any, ...]:
-        out: list[Any] = []
-        for name in ordered:
-            if arrays[name]:
-                out.extend(getattr(msg, name)[: arrays[name]])
-            else:
-                out.append(getattr(msg, name))
-        return tuple(out)
-
-    return values
+        self.values = values
 
 
 def _arguments(spans: list[tuple[int, int]]) -> Callable[[tuple[Any, ...]], list[Any]]:
