@@ -34,6 +34,13 @@
 #define VSQP_CLONES
 #endif
 
+/* a helper inlined whole where it is called, its sizes constants there */
+#if defined(__GNUC__)
+#define VSQP_STEP_INLINE static inline __attribute__((always_inline))
+#else
+#define VSQP_STEP_INLINE static inline
+#endif
+
 typedef double vsqp_v4 __attribute__((vector_size(32)));
 typedef long long vsqp_m4 __attribute__((vector_size(32)));
 
@@ -223,9 +230,9 @@ static void vsqp_truth4(const vsqp_plant *k, const vsqp_v4 *q, const vsqp_v4 *w,
 /* The truth's arrays of ``lanes`` vehicles from their lanes: specific force and angular
  * acceleration (lanes, 3), motor rates (lanes, n), the controlled outputs
  * [a_z, p_dot, q_dot, r_dot] (lanes, 4). */
-static void vsqp_put_truth(int lanes, int n, const vsqp_v4 *F, const vsqp_v4 *A,
-                           const vsqp_v4 *D, double *force, double *alpha, double *u_dot,
-                           double *outputs)
+VSQP_STEP_INLINE void vsqp_put_truth(int lanes, int n, const vsqp_v4 *F,
+                                     const vsqp_v4 *A, const vsqp_v4 *D, double *force,
+                                     double *alpha, double *u_dot, double *outputs)
 {
     int l, j;
     for (l = 0; l < lanes; l++) {
@@ -241,20 +248,21 @@ static void vsqp_put_truth(int lanes, int n, const vsqp_v4 *F, const vsqp_v4 *A,
     }
 }
 
-/* ``steps`` plant steps of ``lanes`` (1 to 4) vehicles, one after the other in the
- * batch's arrays (p, v, w (lanes, 3), q (lanes, 4), u and the clipped commands c
- * (lanes, n, at most 64 motors), ground (lanes)): put side by side (the unused lanes
- * copies of the last vehicle), stepped, and written into the new arrays. */
-static void vsqp_steps(const vsqp_plant *k, int steps, int lanes, const double *p,
-                       const double *v, const double *q, const double *w, const double *u,
-                       const double *c, const unsigned char *ground, double *p_new,
-                       double *v_new, double *q_new, double *w_new, double *u_new,
-                       unsigned char *ground_new, double *force, double *alpha,
-                       double *u_dot, double *outputs)
+/* vsqp_steps' work with the block's lanes and motors as arguments: inlined where they
+ * are constants (a whole block of the VSQP's four motors), the compiler unrolls the
+ * moves between the batch's rows and the lanes, with their offsets known. */
+VSQP_STEP_INLINE void vsqp_steps_sized(const vsqp_plant *k, int steps, const int lanes,
+                                       const int n, const double *p, const double *v,
+                                       const double *q, const double *w, const double *u,
+                                       const double *c, const unsigned char *ground,
+                                       double *p_new, double *v_new, double *q_new,
+                                       double *w_new, double *u_new,
+                                       unsigned char *ground_new, double *force,
+                                       double *alpha, double *u_dot, double *outputs)
 {
     vsqp_v4 X[13], U[64], C[64], F[3], A[3], D[64];
     vsqp_m4 G;
-    int s, j, l, n = k->n;
+    int s, j, l;
     for (l = 0; l < 4; l++) {
         int b = l < lanes ? l : lanes - 1;
         for (j = 0; j < 3; j++) {
@@ -288,6 +296,27 @@ static void vsqp_steps(const vsqp_plant *k, int steps, int lanes, const double *
         vsqp_truth4(k, X + 6, X + 10, U, C, &G, F, A, D);
         vsqp_put_truth(lanes, n, F, A, D, force, alpha, u_dot, outputs);
     }
+}
+
+/* ``steps`` plant steps of ``lanes`` (1 to 4) vehicles, one after the other in the
+ * batch's arrays (p, v, w (lanes, 3), q (lanes, 4), u and the clipped commands c
+ * (lanes, n, at most 64 motors), ground (lanes)): put side by side (the unused lanes
+ * copies of the last vehicle), stepped, and written into the new arrays. Built for AVX2
+ * too: the moves between rows and lanes are then shuffles of whole registers. */
+VSQP_CLONES
+static void vsqp_steps(const vsqp_plant *k, int steps, int lanes, const double *p,
+                       const double *v, const double *q, const double *w, const double *u,
+                       const double *c, const unsigned char *ground, double *p_new,
+                       double *v_new, double *q_new, double *w_new, double *u_new,
+                       unsigned char *ground_new, double *force, double *alpha,
+                       double *u_dot, double *outputs)
+{
+    if (lanes == 4 && k->n == 4)
+        vsqp_steps_sized(k, steps, 4, 4, p, v, q, w, u, c, ground, p_new, v_new, q_new,
+                         w_new, u_new, ground_new, force, alpha, u_dot, outputs);
+    else
+        vsqp_steps_sized(k, steps, lanes, k->n, p, v, q, w, u, c, ground, p_new, v_new,
+                         q_new, w_new, u_new, ground_new, force, alpha, u_dot, outputs);
 }
 
 /* The truth of ``lanes`` (1 to 4) vehicles at an instant, from the batch's arrays q
