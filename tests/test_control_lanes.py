@@ -21,6 +21,7 @@ from vsqp_link.control import (
     LawConfig,
     PipelineConfig,
 )
+from vsqp_link.control.outer import OuterLoopConfig
 from vsqp_link.signals import Reference, SensorPacket
 
 TICKS = 60
@@ -152,3 +153,62 @@ def test_a_law_of_other_sizes_keeps_each_vehicle_alone_to_the_bit(kind, beliefs_
             F_udot=np.repeat(hexa.F_udot[None], batch, axis=0),
         )
     _each_is_alone(hexa, kind, FilterForm.SYNCHRONOUS, 20.0, believed, batch, seed=13)
+
+
+def _outer_inputs(airframe, batch: int, seed: int):
+    """Packets whose rates now pass the demands' limits and now sit below the heading's
+    capture rate (each vehicle its own), and references that step the inner loop and
+    then the outer loops' attitude and yaw rate, each released in turn."""
+    rng = np.random.default_rng(seed)
+    hover = np.array([1.0, 0.0, 0.0, 0.0])
+    spread = np.geomspace(1e-3, 3.0, batch)[:, None]  # some vehicles' rates tiny, some large
+    packets, refs = [], []
+    for t in range(100):
+        q = hover + 0.05 * rng.standard_normal((batch, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        packets.append(
+            SensorPacket(
+                time_us=t * 2000,
+                accel=np.array([0.0, 0.0, -9.81]) + 0.5 * rng.standard_normal((batch, 3)),
+                gyro=spread * rng.standard_normal((batch, 3)),
+                attitude=q,
+                position_ned_m=0.3 * rng.standard_normal((batch, 3)),
+                velocity_ned_m_s=0.3 * rng.standard_normal((batch, 3)),
+            )
+        )
+        values = airframe.hover_outputs.copy()
+        active = np.zeros(4, dtype=bool)
+        outer = np.zeros(6)
+        outer_active = np.zeros(6, dtype=bool)
+        if 20 <= t < 40:  # the inner loop's a_z and r_dot, released at 40
+            values[[0, 3]] += [-0.5, 1.5]
+            active[[0, 3]] = True
+        if 60 <= t < 80:  # a roll angle and a yaw rate, released at 80
+            outer[[0, 5]] = [0.1, 0.5]
+            outer_active[[0, 5]] = True
+        refs.append(Reference(values, active, outer, outer_active))
+    return packets, refs
+
+
+@pytest.mark.parametrize("attitude", [True, False], ids=["attitude", "no-attitude"])
+@pytest.mark.parametrize("altitude", [True, False], ids=["altitude", "no-altitude"])
+def test_the_outer_loops_of_a_batch_are_each_vehicle_alone_to_the_bit(vsqp, attitude, altitude):
+    """The outer loops' demand runs four lanes at a time (``_inner4.h``'s
+    ``vsqp_outer4``) where no outer-loop reference is active: headings captured at each
+    vehicle's own tick, the yaw loop braking, demands clipped, the altitude loop, each
+    vehicle's equal to it alone (the scalar ``ControlKernel._demand``)."""
+    batch = 11  # two blocks and three vehicles on the scalar path
+    outer = OuterLoopConfig(attitude=attitude, altitude=altitude)
+    cfg = ControllerConfig(LawConfig(kind=ControllerKind.ANDI), outer=outer)
+    packets, refs = _outer_inputs(vsqp, batch, seed=17)
+    together = Controller(vsqp, cfg, batch)
+    alone = [Controller(vsqp, cfg, 1) for _ in range(batch)]
+    clipped = 0
+    for packet, ref in zip(packets, refs, strict=True):
+        y_d = together.update(packet, ref).internals.y_desired.copy()
+        clipped += int(np.sum(np.abs(y_d[:, 1:]) == together.outer.max_angular_accel))
+        for b, single in enumerate(alone):
+            mine = single.update(_row(packet, b), ref).internals.y_desired[0]
+            np.testing.assert_array_equal(y_d[b], mine)
+    if attitude:  # (the inputs reach the limits: the test sees the clip)
+        assert clipped > 0

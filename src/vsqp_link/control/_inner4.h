@@ -1,13 +1,14 @@
-/* The inner loop of a control tick of four vehicles at once, one vehicle a lane of
- * GCC's vector types: the measurement pipeline, the law (ANDI, INDI, LL-INDI), the
- * pseudo-inverse allocation, LL-INDI's lead-lag and the actuator model.
+/* A control tick of four vehicles at once, one vehicle a lane of GCC's vector types:
+ * the outer loops' demand (vsqp_outer4), then the inner loop (vsqp_inner4): the
+ * measurement pipeline, the law (ANDI, INDI, LL-INDI), the pseudo-inverse allocation,
+ * LL-INDI's lead-lag and the actuator model.
  *
- * control/_kernel.pyx holds the equations, in ``ControlKernel._inner`` (a vehicle at a
- * time, the path of a single vehicle, of WLS allocation and of a batch's last vehicles
- * that do not fill a block). This is that function over four lanes, operation for
- * operation and in the same order, so a vehicle's commands do not depend on its
- * neighbours, on the block it falls in or on the instruction set: the tests hold a
- * batch to its vehicles flown alone, to the bit. The law's state of the vehicles a
+ * control/_kernel.pyx holds the equations, in ``ControlKernel._demand`` and ``_inner``
+ * (a vehicle at a time, the path of a single vehicle, of WLS allocation, of outer-loop
+ * references and of a batch's last vehicles that do not fill a block). These are those
+ * functions over four lanes, operation for operation and in the same order, so a
+ * vehicle's commands do not depend on its neighbours, on the block it falls in or on
+ * the instruction set: the tests hold a batch to its vehicles flown alone, to the bit. The law's state of the vehicles a
  * block holds is stored by lanes (``vsqp_law.blocks``), read and written a vector at a
  * time; their inputs and outputs, (B, .) as the rest of the tick has them, are gathered
  * into lanes and put back.
@@ -261,6 +262,77 @@ VSQP_INNER_INLINE void vsqp_inner4_sized(const vsqp_law *k, ptrdiff_t q,
             out[3 * m + i] = v[i][l];
         }
     }
+}
+
+/* The outer loops' demand y_d of block ``q`` (vehicles 4 q .. 4 q + 3) into their rows
+ * of ``internals`` (B, w), at column 2 m, from their attitude (B, 4), body rates (B, 3),
+ * position and velocity (B, 3); with the run's references (``ref_values`` where
+ * ``ref_active``) and no outer-loop reference (ControlKernel._demand takes those).
+ * ControlKernel._demand over four lanes, operation for operation and in its order; the
+ * vehicles' bookkeeping (the held heading and altitude, braking) is done, a vehicle at
+ * a time, before. */
+static void VSQP_INNER_CLONES vsqp_outer4(const vsqp_outer *o, ptrdiff_t q,
+                                          const double *attitude, const double *gyro,
+                                          const double *position, const double *velocity,
+                                          const double *ref_values,
+                                          const unsigned char *ref_active,
+                                          double *internals, ptrdiff_t w, ptrdiff_t m)
+{
+    const vsqp_lm4 sign_bit = (vsqp_lm4)(vsqp_l4){-0.0, -0.0, -0.0, -0.0};
+    const vsqp_l4 two = {2.0, 2.0, 2.0, 2.0};
+    ptrdiff_t b[4];
+    vsqp_l4 yd[4], qv[4];
+    int i, l;
+    for (l = 0; l < 4; l++)
+        b[l] = 4 * q + l;
+    for (i = 0; i < 4; i++)
+        yd[i] = (vsqp_l4){o->hover[i], o->hover[i], o->hover[i], o->hover[i]};
+    for (i = 0; i < 4; i++)
+        qv[i] = VSQP_GATHER(attitude, 4 * b[0] + i, 4 * b[1] + i, 4 * b[2] + i, 4 * b[3] + i);
+    if (o->attitude_on) {
+        vsqp_l4 qc[4], e[4], wv[3], err, demand, lim, twice;
+        vsqp_lm4 braking = {o->braking[b[0]] ? -1 : 0, o->braking[b[1]] ? -1 : 0,
+                            o->braking[b[2]] ? -1 : 0, o->braking[b[3]] ? -1 : 0};
+        for (i = 0; i < 4; i++)
+            qc[i] = VSQP_GATHER(o->q_ref_conj, 4 * b[0] + i, 4 * b[1] + i, 4 * b[2] + i,
+                                4 * b[3] + i);
+        for (i = 0; i < 3; i++)
+            wv[i] = VSQP_GATHER(gyro, 3 * b[0] + i, 3 * b[1] + i, 3 * b[2] + i, 3 * b[3] + i);
+        /* _quat_multiply(q_c, q) */
+        e[0] = qc[0] * qv[0] - qc[1] * qv[1] - qc[2] * qv[2] - qc[3] * qv[3];
+        e[1] = qc[0] * qv[1] + qc[1] * qv[0] + qc[2] * qv[3] - qc[3] * qv[2];
+        e[2] = qc[0] * qv[2] - qc[1] * qv[3] + qc[2] * qv[0] + qc[3] * qv[1];
+        e[3] = qc[0] * qv[3] + qc[1] * qv[2] - qc[2] * qv[1] + qc[3] * qv[0];
+        /* copysign(2.0, e[0]) */
+        twice = (vsqp_l4)(((vsqp_lm4)two & ~sign_bit) | ((vsqp_lm4)e[0] & sign_bit));
+        for (i = 0; i < 3; i++) {
+            err = twice * e[1 + i];
+            demand = (-o->kp_att[i]) * err - o->kd_att[i] * wv[i];
+            if (i == 2)
+                demand = vsqp_law_select(braking, (-o->kd_att[2]) * wv[2], demand);
+            lim = (vsqp_l4){o->max_acc[i], o->max_acc[i], o->max_acc[i], o->max_acc[i]};
+            yd[1 + i] = vsqp_law_select((vsqp_lm4)(demand < -lim), -lim,
+                                        vsqp_law_select((vsqp_lm4)(demand > lim), lim, demand));
+        }
+    }
+    if (o->altitude_on) {
+        const vsqp_l4 floor = {0.2, 0.2, 0.2, 0.2};
+        vsqp_l4 r33 = 1.0 - 2.0 * (qv[1] * qv[1] + qv[2] * qv[2]);
+        vsqp_l4 held = VSQP_GATHER(o->altitude_ref, b[0], b[1], b[2], b[3]);
+        vsqp_l4 down = VSQP_GATHER(position, 3 * b[0] + 2, 3 * b[1] + 2, 3 * b[2] + 2,
+                                   3 * b[3] + 2);
+        vsqp_l4 sink = VSQP_GATHER(velocity, 3 * b[0] + 2, 3 * b[1] + 2, 3 * b[2] + 2,
+                                   3 * b[3] + 2);
+        vsqp_l4 a_down = o->kp_alt * (held - down);
+        a_down = a_down - o->kd_alt * sink;
+        yd[0] = (a_down - o->gravity) / vsqp_law_select((vsqp_lm4)(r33 > floor), r33, floor);
+    }
+    for (i = 0; i < 4; i++)
+        if (ref_active[i])
+            yd[i] = (vsqp_l4){ref_values[i], ref_values[i], ref_values[i], ref_values[i]};
+    for (l = 0; l < 4; l++)
+        for (i = 0; i < 4; i++)
+            internals[w * b[l] + 2 * m + i] = yd[i][l];
 }
 
 /* Block ``q``: vehicles 4 q .. 4 q + 3, their state ``k->blocks``'. ``accel``, ``gyro``

@@ -26,6 +26,17 @@ cdef extern from "_law.h":
         const double* u_min
         const double* u_max
         double* blocks
+    ctypedef struct vsqp_outer:
+        int attitude_on, altitude_on
+        double kp_att[3]
+        double kd_att[3]
+        double max_acc[3]
+        double kp_alt, kd_alt, capture_rate, gravity
+        double hover[4]
+        double* heading_ref
+        double* altitude_ref
+        double* q_ref_conj
+        unsigned char* braking
     int VSQP_LAW_MAX_N
     int VSQP_LAW_MAX_M
 
@@ -46,13 +57,10 @@ cdef class ControlKernel:
     cdef bint lead_lag, shared
     # state (B, .), of the vehicles the scalar path flies (a batch's last, or all)
     cdef double[:, ::1] u, u_prev, u_c_prev, du_prev, gyro_prev, s1, s2, ll_x, ll_y
-    # outer loops
-    cdef bint attitude_on, altitude_on, have_refs, have_outer_prev
-    cdef double kp_att[3]
-    cdef double kd_att[3]
-    cdef double max_acc[3]
-    cdef double kp_alt, kd_alt, capture_rate, gravity
-    cdef double hover[4]
+    # outer loops: their constants and each vehicle's held heading, altitude and braking
+    # (vsqp_outer, the arrays below kept alive), whether any vehicle brakes
+    cdef vsqp_outer loops
+    cdef bint have_refs, have_outer_prev, any_braking
     cdef double[::1] heading_ref, altitude_ref
     cdef double[:, ::1] q_ref_conj
     cdef unsigned char[::1] braking
@@ -77,10 +85,11 @@ cdef class ControlKernel:
                       const double* ref_values, const unsigned char* ref_active,
                       const double* outer, const unsigned char* outer_active, double* u_c,
                       double* internals) noexcept
-    cdef void _outer(self, Py_ssize_t b, bint first, const unsigned char* released,
-                     const double* q, const double* w, const double* pos, const double* vel,
-                     const double* ref_values, const unsigned char* ref_active,
-                     const double* outer, const unsigned char* outer_active,
-                     bint outer_on, double* y_d) noexcept
+    cdef void _hold(self, Py_ssize_t b, bint first, const unsigned char* released,
+                    const double* q, const double* w, const double* pos) noexcept
+    cdef void _demand(self, Py_ssize_t b, const double* q, const double* w,
+                      const double* pos, const double* vel, const double* ref_values,
+                      const unsigned char* ref_active, const double* outer,
+                      const unsigned char* outer_active, bint outer_on, double* y_d) noexcept
     cdef void _inner(self, Py_ssize_t b, const double* accel, const double* gyro,
                      double* out, double* u_c) noexcept

@@ -28,6 +28,10 @@ cnp.import_array()
 cdef extern from "_inner4.h":
     void vsqp_inner4(const vsqp_law* k, Py_ssize_t q, const double* accel,
                      const double* gyro, double* internals, double* u_c) noexcept nogil
+    void vsqp_outer4(const vsqp_outer* o, Py_ssize_t q, const double* attitude,
+                     const double* gyro, const double* position, const double* velocity,
+                     const double* ref_values, const unsigned char* ref_active,
+                     double* internals, Py_ssize_t w, Py_ssize_t m) noexcept nogil
 
 
 # the kernel's laws, filter forms and allocators: defined here only, read by the Python
@@ -352,23 +356,27 @@ cdef class ControlKernel:
         self.scratch = <double*> malloc((m + 2 * n + k + k * n + 3 * k + 3 * n) * sizeof(double))
         self.work = <double*> malloc(3 * n * sizeof(double))
         self.wset = <int*> malloc(2 * n * sizeof(int))
-        self.attitude_on, self.altitude_on = attitude, altitude
+        cdef vsqp_outer* o = &self.loops
+        o.attitude_on, o.altitude_on = attitude, altitude
         for i in range(3):
-            self.kp_att[i], self.kd_att[i] = kp_att[i], kd_att[i]
-            self.max_acc[i] = max_angular_accel[i]
-        self.kp_alt, self.kd_alt, self.capture_rate = kp_alt, kd_alt, capture_rate
-        self.gravity = gravity
+            o.kp_att[i], o.kd_att[i] = kp_att[i], kd_att[i]
+            o.max_acc[i] = max_angular_accel[i]
+        o.kp_alt, o.kd_alt, o.capture_rate = kp_alt, kd_alt, capture_rate
+        o.gravity = gravity
         for i in range(4):
-            self.hover[i] = hover[i]
+            o.hover[i] = hover[i]
             self.active_prev[i] = 0
         for i in range(6):
             self.outer_prev[i] = 0
         self.have_outer_prev = False
         self.have_refs = False
+        self.any_braking = False
         self.heading_ref = np.zeros(B)
         self.altitude_ref = np.zeros(B)
         self.q_ref_conj = np.zeros((B, 4))
         self.braking = np.zeros(B, dtype=np.uint8)
+        o.heading_ref, o.altitude_ref = &self.heading_ref[0], &self.altitude_ref[0]
+        o.q_ref_conj, o.braking = &self.q_ref_conj[0, 0], &self.braking[0]
         self._lanes()
 
     cdef void _lanes(self):
@@ -459,49 +467,58 @@ cdef class ControlKernel:
             self.active_prev[i] = ref_active[i]
         first = not self.have_refs
         self.have_refs = True
-        cdef Py_ssize_t blocks = 0
-        if self.lanes:  # the outer loops of all, then the inner loop four vehicles a block
-            blocks = B // 4
+        cdef Py_ssize_t blocks = self.B // 4 if self.lanes else 0
+        cdef bint held = first or released[0] or released[3] or self.any_braking
+        cdef bint any_braking = False
+        cdef Py_ssize_t blocks_outer
+        if held:
+            # each vehicle's held heading and altitude (a tick that releases no step and
+            # finds none braking leaves them as they are)
             for b in range(B):
-                self._outer(b, first, released, attitude + 4 * b, gyro + 3 * b,
-                            position + 3 * b, velocity + 3 * b, ref_values, ref_active, outer,
-                            outer_active, outer_on, internals + w * b + 2 * m)
+                self._hold(b, first, released, attitude + 4 * b, gyro + 3 * b,
+                           position + 3 * b)
+                any_braking = any_braking or self.braking[b]
+            self.any_braking = any_braking
+        if self.lanes:  # the outer loops' demand, then the inner loop, a block at a time
+            if outer_on:
+                blocks_outer = 0
+            else:
+                blocks_outer = blocks
+                for b in range(blocks):
+                    vsqp_outer4(&self.loops, b, attitude, gyro, position, velocity,
+                                ref_values, ref_active, internals, w, m)
+            for b in range(4 * blocks_outer, B):
+                self._demand(b, attitude + 4 * b, gyro + 3 * b, position + 3 * b,
+                             velocity + 3 * b, ref_values, ref_active, outer, outer_active,
+                             outer_on, internals + w * b + 2 * m)
             self.law.reset = not self.started
             for b in range(blocks):
                 vsqp_inner4(&self.law, b, accel, gyro, internals, u_c)
         for b in range(4 * blocks, B):  # (a vehicle at a time: the rest of a batch)
             if not self.lanes:
-                self._outer(b, first, released, attitude + 4 * b, gyro + 3 * b,
-                            position + 3 * b, velocity + 3 * b, ref_values, ref_active, outer,
-                            outer_active, outer_on, internals + w * b + 2 * m)
+                self._demand(b, attitude + 4 * b, gyro + 3 * b, position + 3 * b,
+                             velocity + 3 * b, ref_values, ref_active, outer, outer_active,
+                             outer_on, internals + w * b + 2 * m)
             self._inner(b, accel + 3 * b, gyro + 3 * b, internals + w * b, u_c + n * b)
         self.started = True
 
-    cdef void _outer(self, Py_ssize_t b, bint first, const unsigned char* released,
-                     const double* q, const double* w, const double* pos, const double* vel,
-                     const double* ref_values, const unsigned char* ref_active,
-                     const double* outer, const unsigned char* outer_active,
-                     bint outer_on, double* y_d) noexcept:
-        """The outer loops (``outer.py``): the inner-loop demand ``y_d`` (m)."""
-        cdef bint capture = False, captured = first
+    cdef void _hold(self, Py_ssize_t b, bint first, const unsigned char* released,
+                    const double* q, const double* w, const double* pos) noexcept:
+        """The outer loops' memory of vehicle ``b`` (``outer.py``): the heading and the
+        altitude held, and whether the yaw loop brakes."""
+        cdef bint capture = False
         cdef double h
-        cdef double qc[4]
-        cdef double e[4]
-        cdef double demand, err, r33, a_down, lim
-        cdef int i
         # after a step on the yaw axis the yaw loop brakes the rate alone, and the
         # heading is captured once the rate is small
         if released[3] and not first:
             self.braking[b] = 1
         if self.braking[b]:
-            if fabs(w[2]) < self.capture_rate:
+            if fabs(w[2]) < self.loops.capture_rate:
                 capture = True
                 self.braking[b] = 0
         if first or capture:
             self.heading_ref[b] = atan2(2.0 * (q[0] * q[3] + q[1] * q[2]),
                                         1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
-            captured = True
-        if captured:
             h = 0.5 * self.heading_ref[b]
             self.q_ref_conj[b, 0] = cos(h)
             self.q_ref_conj[b, 1] = 0.0
@@ -509,9 +526,21 @@ cdef class ControlKernel:
             self.q_ref_conj[b, 3] = -sin(h)
         if first or released[0]:
             self.altitude_ref[b] = pos[2]
+
+    cdef void _demand(self, Py_ssize_t b, const double* q, const double* w,
+                      const double* pos, const double* vel, const double* ref_values,
+                      const unsigned char* ref_active, const double* outer,
+                      const unsigned char* outer_active, bint outer_on, double* y_d) noexcept:
+        """The outer loops (``outer.py``): vehicle ``b``'s inner-loop demand ``y_d`` (m),
+        after :meth:`_hold` (``_inner4.h``'s ``vsqp_outer4`` is this over four lanes)."""
+        cdef const vsqp_outer* o = &self.loops
+        cdef double qc[4]
+        cdef double e[4]
+        cdef double demand, err, r33, a_down, lim
+        cdef int i
         for i in range(4):
-            y_d[i] = self.hover[i]
-        if self.attitude_on:
+            y_d[i] = o.hover[i]
+        if o.attitude_on:
             if outer_on:
                 _euler_conj(outer[0] if outer_active[0] else 0.0,
                             outer[1] if outer_active[1] else 0.0,
@@ -523,18 +552,18 @@ cdef class ControlKernel:
             for i in range(3):
                 # rotation vector of the error (small angles), shortest way round
                 err = copysign(2.0, e[0]) * e[1 + i]
-                demand = -self.kp_att[i] * err - self.kd_att[i] * w[i]
+                demand = -o.kp_att[i] * err - o.kd_att[i] * w[i]
                 if i == 2 and self.braking[b]:
-                    demand = -self.kd_att[2] * w[2]
+                    demand = -o.kd_att[2] * w[2]
                 if outer_on and outer_active[3 + i]:
-                    demand = self.kd_att[i] * (outer[3 + i] - w[i])
-                lim = self.max_acc[i]
+                    demand = o.kd_att[i] * (outer[3 + i] - w[i])
+                lim = o.max_acc[i]
                 y_d[1 + i] = -lim if demand < -lim else (lim if demand > lim else demand)
-        if self.altitude_on:
+        if o.altitude_on:
             r33 = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
-            a_down = self.kp_alt * (self.altitude_ref[b] - pos[2])
-            a_down -= self.kd_alt * vel[2]
-            y_d[0] = (a_down - self.gravity) / (r33 if r33 > 0.2 else 0.2)
+            a_down = o.kp_alt * (self.altitude_ref[b] - pos[2])
+            a_down -= o.kd_alt * vel[2]
+            y_d[0] = (a_down - o.gravity) / (r33 if r33 > 0.2 else 0.2)
         for i in range(4):
             if ref_active[i]:
                 y_d[i] = ref_values[i]

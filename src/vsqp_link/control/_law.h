@@ -33,6 +33,19 @@ typedef struct {
     double *blocks;
 } vsqp_law;
 
+/* The outer loops' constants (outer.py designs them) and the state of each vehicle
+ * they keep, the kernel's arrays, (B, .): ControlKernel._hold and _demand read them a
+ * vehicle at a time, vsqp_outer4 four lanes at a time. */
+typedef struct {
+    int attitude_on, altitude_on;
+    double kp_att[3], kd_att[3], max_acc[3]; /* roll, pitch, yaw */
+    double kp_alt, kd_alt, capture_rate, gravity;
+    double hover[4]; /* the demand at hover, [a_z, p_dot, q_dot, r_dot] */
+    double *heading_ref, *altitude_ref; /* (B) */
+    double *q_ref_conj; /* (B, 4): conj of the held heading's quaternion */
+    unsigned char *braking; /* (B): the yaw loop brakes the rate alone */
+} vsqp_outer;
+
 /* vectors of four lanes a block's state holds */
 #define VSQP_LAW_LANE_VECTORS(n, c) (6 * (n) + 3 + 2 * (c))
 

@@ -98,7 +98,8 @@ class OuterLoops:
     def kernel_arguments(self) -> OuterArguments:
         """The loops' gains for the control kernel.
 
-        The tick itself, in ``control/_kernel.pyx`` (``ControlKernel._outer``): the
+        The tick itself, in ``control/_kernel.pyx`` (``ControlKernel._hold`` and
+        ``_demand``; ``_inner4.h``'s ``vsqp_outer4`` four vehicles at a time): the
         attitude error ``q_err = conj(q_ref) q`` as a rotation vector
         ``2 sign(q_err_w) q_err_xyz``, the demand ``-kp err - kd w`` clipped to the
         authority (on a braked yaw, ``-kd r``; on an active outer rate axis,
