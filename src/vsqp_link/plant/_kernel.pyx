@@ -24,6 +24,7 @@ the IMU sample and the extremes are here.
 
 cimport numpy as cnp
 from libc.math cimport acos, fabs, INFINITY, pow, sqrt
+from libc.string cimport memcpy
 
 from vsqp_link._arrays cimport _data, _flags, _matrix, _vector
 
@@ -249,17 +250,23 @@ cdef void _imu(Py_ssize_t B, Py_ssize_t n, const double* force, const double* w,
     cdef bint motor_noisy = motor_sigma > 0
     cdef const double* motor_draws = draws + (6 * B if imu_noisy else 0)
     cdef Py_ssize_t b, j
-    for b in range(B):
-        for j in range(3):
-            accel[3 * b + j] = force[3 * b + j] + accel_bias[3 * b + j]
-            gyro[3 * b + j] = w[3 * b + j] + gyro_bias[3 * b + j]
-            if imu_noisy:
+    # (each case a loop of its own: the noiseless ones run over the flat arrays)
+    if imu_noisy:
+        for b in range(B):
+            for j in range(3):
+                accel[3 * b + j] = force[3 * b + j] + accel_bias[3 * b + j]
+                gyro[3 * b + j] = w[3 * b + j] + gyro_bias[3 * b + j]
                 accel[3 * b + j] = accel[3 * b + j] + draws[6 * b + j] * sigma[j]
                 gyro[3 * b + j] = gyro[3 * b + j] + draws[6 * b + 3 + j] * sigma[3 + j]
-        for j in range(n):
-            motors[n * b + j] = u[n * b + j]
-            if motor_noisy:
-                motors[n * b + j] = u[n * b + j] + motor_draws[n * b + j] * motor_sigma
+    else:
+        for j in range(3 * B):
+            accel[j] = force[j] + accel_bias[j]
+            gyro[j] = w[j] + gyro_bias[j]
+    if motor_noisy:
+        for j in range(n * B):
+            motors[j] = u[j] + motor_draws[j] * motor_sigma
+    else:
+        memcpy(motors, u, n * B * sizeof(double))
 
 
 def navigation_sample(cnp.ndarray q_, cnp.ndarray p_, cnp.ndarray v_, cnp.ndarray draws_,
