@@ -423,8 +423,11 @@ class StepObserver:
         same = (self._controller, self._sequence, s.axis, s.amplitude, s.start_us * 1e-6)
         rises = [None if r != r else r for r in s.rise.tolist()]  # (NaN: never rose)
         peaks_az = s.peak[:, 0].tolist()
-        # (a row has one value per output: zip's strict check would cost a batch 0.2 ms)
-        deviations = [dict(zip(OUTPUTS, d)) for d in np.abs(s.peak).tolist()]  # noqa: B905
+        # (a dict display per row: dict(zip(...)) cost a batch of 1,000 0.37 ms, this 0.2)
+        a_z, p_dot, q_dot, r_dot = OUTPUTS
+        deviations = [
+            {a_z: d0, p_dot: d1, q_dot: d2, r_dot: d3} for d0, d1, d2, d3 in np.abs(s.peak).tolist()
+        ]
         at_limit = s.at_limit.tolist()  # (int64: Python ints)
         columns = (rises, peaks_az, deviations, repeat(s.ticks, n), at_limit)
         firsts = (repeat(v, n) for v in same)
