@@ -203,6 +203,14 @@ def test_segments_fly_what_ticks_one_by_one_fly(kind, batch, wire):
         fast_outcome.final_state.arrays(), slow_outcome.final_state.arrays(), strict=True
     ):
         assert x.tobytes() == y.tobytes()
+    # the observer's rings slot for slot (a segment writes only the ticks they keep)
+    rings = fast.observer.segment(batch, fast.airframe.u_min, fast.airframe.u_max)[:5]
+    for x, y in zip(
+        rings,
+        slow.observer.segment(batch, slow.airframe.u_min, slow.airframe.u_max)[:5],
+        strict=True,
+    ):
+        assert x.tobytes() == y.tobytes()
     steps = [s.as_json() for s in fast_outcome.steps]
     assert steps == [s.as_json() for s in slow_outcome.steps]
     assert [s["axis"] for s in steps[::batch]] == ["r", "a_z"]  # (the ramp is a segment)

@@ -268,11 +268,17 @@ cdef class Crossing:
         cdef const double* held
         cdef long long t
         cdef _Side* side
+        # the rings hold the last S ticks: a segment's earlier ticks would be written over
+        # within it, so they are not written, and the cursor moves past their slots first
+        # (the rings end as the segment's ticks one by one leave them)
+        cdef Py_ssize_t unkept = ticks - S if ticks > S else 0
+        cursor[0] = (cursor[0] + unkept) % S
         for k in range(ticks):
             t = time_us + k * tick_us
             side = &self.sides[(parity + k) & 1]
-            _remember(S, B, y_ring, w_ring, times, with_rates, cursor, t, side.outputs,
-                      side.w)
+            if k >= unkept:
+                _remember(S, B, y_ring, w_ring, times, with_rates, cursor, t, side.outputs,
+                          side.w)
             for i in range(m):
                 _observe(B, side.outputs, 4, side.w, 3, opens[i].y0, opens[i].W,
                          opens[i].peak, opens[i].rise, opens[i].target, opens[i].prev_y,
