@@ -248,6 +248,105 @@ VSQP_STEP_INLINE void vsqp_put_truth(int lanes, int n, const vsqp_v4 *F,
     }
 }
 
+/* Lanes of two vectors picked by index (0-3 the first's, 4-7 the second's). */
+#if defined(__clang__)
+#define VSQP_SHUF(a, b, i0, i1, i2, i3) __builtin_shufflevector((a), (b), i0, i1, i2, i3)
+#else
+#define VSQP_SHUF(a, b, i0, i1, i2, i3) __builtin_shuffle((a), (b), (vsqp_m4){i0, i1, i2, i3})
+#endif
+
+/* The same vector where memory holds it: aligned to its doubles only (numpy's arrays). */
+typedef double vsqp_v4u __attribute__((vector_size(32), aligned(8)));
+
+/* Four rows of four (a, b, c, d) as four columns (out[0..3]), or back: the transpose is
+ * its own inverse. */
+#define VSQP_TRANSPOSE4(a, b, c, d, out)                                                 \
+    do {                                                                                 \
+        vsqp_v4 t0_ = VSQP_SHUF((a), (b), 0, 4, 2, 6);                                   \
+        vsqp_v4 t1_ = VSQP_SHUF((a), (b), 1, 5, 3, 7);                                   \
+        vsqp_v4 t2_ = VSQP_SHUF((c), (d), 0, 4, 2, 6);                                   \
+        vsqp_v4 t3_ = VSQP_SHUF((c), (d), 1, 5, 3, 7);                                   \
+        (out)[0] = VSQP_SHUF(t0_, t2_, 0, 1, 4, 5);                                      \
+        (out)[1] = VSQP_SHUF(t1_, t3_, 0, 1, 4, 5);                                      \
+        (out)[2] = VSQP_SHUF(t0_, t2_, 2, 3, 6, 7);                                      \
+        (out)[3] = VSQP_SHUF(t1_, t3_, 2, 3, 6, 7);                                      \
+    } while (0)
+
+/* Four rows of three, twelve doubles from ``src``, as three columns (out[0..2]). */
+#define VSQP_COLUMNS3(src, out)                                                          \
+    do {                                                                                 \
+        vsqp_v4 m0_ = *(const vsqp_v4u *)(src), m1_ = *(const vsqp_v4u *)((src) + 4);    \
+        vsqp_v4 m2_ = *(const vsqp_v4u *)((src) + 8);                                    \
+        vsqp_v4 a_ = VSQP_SHUF(m0_, m1_, 0, 3, 6, 6);                                    \
+        vsqp_v4 b_ = VSQP_SHUF(m0_, m1_, 1, 4, 7, 7);                                    \
+        vsqp_v4 c_ = VSQP_SHUF(m0_, m1_, 2, 5, 5, 5);                                    \
+        (out)[0] = VSQP_SHUF(a_, m2_, 0, 1, 2, 5);                                       \
+        (out)[1] = VSQP_SHUF(b_, m2_, 0, 1, 2, 6);                                       \
+        (out)[2] = VSQP_SHUF(c_, m2_, 0, 1, 4, 7);                                       \
+    } while (0)
+
+/* Three columns (x, y, z) back as four rows of three, twelve doubles into ``dst``. */
+#define VSQP_ROWS3(x, y, z, dst)                                                         \
+    do {                                                                                 \
+        vsqp_v4 a_ = VSQP_SHUF((x), (y), 0, 4, 1, 1);                                    \
+        vsqp_v4 b_ = VSQP_SHUF((y), (z), 1, 5, 2, 2);                                    \
+        vsqp_v4 c_ = VSQP_SHUF((z), (x), 2, 7, 3, 3);                                    \
+        *(vsqp_v4u *)(dst) = VSQP_SHUF(a_, (z), 0, 1, 4, 2);                             \
+        *(vsqp_v4u *)((dst) + 4) = VSQP_SHUF(b_, (x), 0, 1, 6, 2);                       \
+        *(vsqp_v4u *)((dst) + 8) = VSQP_SHUF(c_, (y), 0, 1, 7, 2);                       \
+    } while (0)
+
+/* A whole block of four vehicles of four motors into its lanes (X, U, C) by whole
+ * vectors and their shuffles. */
+VSQP_STEP_INLINE void vsqp_block_in(const double *p, const double *v, const double *q,
+                                    const double *w, const double *u, const double *c,
+                                    vsqp_v4 *X, vsqp_v4 *U, vsqp_v4 *C)
+{
+    VSQP_COLUMNS3(p, X);
+    VSQP_COLUMNS3(v, X + 3);
+    VSQP_COLUMNS3(w, X + 10);
+    VSQP_TRANSPOSE4(*(const vsqp_v4u *)q, *(const vsqp_v4u *)(q + 4),
+                    *(const vsqp_v4u *)(q + 8), *(const vsqp_v4u *)(q + 12), X + 6);
+    VSQP_TRANSPOSE4(*(const vsqp_v4u *)u, *(const vsqp_v4u *)(u + 4),
+                    *(const vsqp_v4u *)(u + 8), *(const vsqp_v4u *)(u + 12), U);
+    VSQP_TRANSPOSE4(*(const vsqp_v4u *)c, *(const vsqp_v4u *)(c + 4),
+                    *(const vsqp_v4u *)(c + 8), *(const vsqp_v4u *)(c + 12), C);
+}
+
+/* A whole block's lanes (X, U) back into its rows. */
+VSQP_STEP_INLINE void vsqp_block_out(const vsqp_v4 *X, const vsqp_v4 *U, double *p,
+                                     double *v, double *q, double *w, double *u)
+{
+    vsqp_v4 R[4];
+    int i;
+    VSQP_ROWS3(X[0], X[1], X[2], p);
+    VSQP_ROWS3(X[3], X[4], X[5], v);
+    VSQP_ROWS3(X[10], X[11], X[12], w);
+    VSQP_TRANSPOSE4(X[6], X[7], X[8], X[9], R);
+    for (i = 0; i < 4; i++)
+        *(vsqp_v4u *)(q + 4 * i) = R[i];
+    VSQP_TRANSPOSE4(U[0], U[1], U[2], U[3], R);
+    for (i = 0; i < 4; i++)
+        *(vsqp_v4u *)(u + 4 * i) = R[i];
+}
+
+/* vsqp_put_truth of a whole block of four motors, by whole vectors. */
+VSQP_STEP_INLINE void vsqp_block_truth(const vsqp_v4 *F, const vsqp_v4 *A, const vsqp_v4 *D,
+                                       double *force, double *alpha, double *u_dot,
+                                       double *outputs)
+{
+    vsqp_v4 R[4];
+    int i;
+    VSQP_ROWS3(F[0], F[1], F[2], force);
+    VSQP_ROWS3(A[0], A[1], A[2], alpha);
+    VSQP_TRANSPOSE4(D[0], D[1], D[2], D[3], R);
+    for (i = 0; i < 4; i++)
+        *(vsqp_v4u *)(u_dot + 4 * i) = R[i];
+    VSQP_TRANSPOSE4(F[2], A[0], A[1], A[2], R);
+    for (i = 0; i < 4; i++)
+        *(vsqp_v4u *)(outputs + 4 * i) = R[i];
+}
+
 /* vsqp_steps' work with the block's lanes and motors as arguments: inlined where they
  * are constants (a whole block of the VSQP's four motors), the compiler unrolls the
  * moves between the batch's rows and the lanes, with their offsets known. */
@@ -263,8 +362,14 @@ VSQP_STEP_INLINE void vsqp_steps_sized(const vsqp_plant *k, int steps, const int
     vsqp_v4 X[13], U[64], C[64], F[3], A[3], D[64];
     vsqp_m4 G;
     int s, j, l;
+    const int whole = lanes == 4 && n == 4; /* (a constant where inlined) */
+    if (whole)
+        vsqp_block_in(p, v, q, w, u, c, X, U, C);
     for (l = 0; l < 4; l++) {
         int b = l < lanes ? l : lanes - 1;
+        G[l] = ground[b] ? -1 : 0;
+        if (whole)
+            continue;
         for (j = 0; j < 3; j++) {
             X[j][l] = p[3 * b + j];
             X[3 + j][l] = v[3 * b + j];
@@ -276,11 +381,15 @@ VSQP_STEP_INLINE void vsqp_steps_sized(const vsqp_plant *k, int steps, const int
             U[j][l] = u[n * b + j];
             C[j][l] = c[n * b + j];
         }
-        G[l] = ground[b] ? -1 : 0;
     }
     for (s = 0; s < steps; s++)
         vsqp_step4(k, X, U, C, &G);
+    if (whole)
+        vsqp_block_out(X, U, p_new, v_new, q_new, w_new, u_new);
     for (l = 0; l < lanes; l++) {
+        ground_new[l] = G[l] != 0;
+        if (whole)
+            continue;
         for (j = 0; j < 3; j++) {
             p_new[3 * l + j] = X[j][l];
             v_new[3 * l + j] = X[3 + j][l];
@@ -290,11 +399,13 @@ VSQP_STEP_INLINE void vsqp_steps_sized(const vsqp_plant *k, int steps, const int
             q_new[4 * l + j] = X[6 + j][l];
         for (j = 0; j < n; j++)
             u_new[n * l + j] = U[j][l];
-        ground_new[l] = G[l] != 0;
     }
     if (force != NULL) { /* the truth of the new state */
         vsqp_truth4(k, X + 6, X + 10, U, C, &G, F, A, D);
-        vsqp_put_truth(lanes, n, F, A, D, force, alpha, u_dot, outputs);
+        if (whole)
+            vsqp_block_truth(F, A, D, force, alpha, u_dot, outputs);
+        else
+            vsqp_put_truth(lanes, n, F, A, D, force, alpha, u_dot, outputs);
     }
 }
 
@@ -343,5 +454,10 @@ static void vsqp_truths(const vsqp_plant *k, int lanes, const double *q, const d
     vsqp_truth4(k, Q, W, U, T, &G, F, A, D);
     vsqp_put_truth(lanes, n, F, A, D, force, alpha, u_dot, outputs);
 }
+
+#undef VSQP_SHUF
+#undef VSQP_TRANSPOSE4
+#undef VSQP_COLUMNS3
+#undef VSQP_ROWS3
 
 #endif
