@@ -8,10 +8,10 @@
  * references and of a batch's last vehicles that do not fill a block). These are those
  * functions over four lanes, operation for operation and in the same order, so a
  * vehicle's commands do not depend on its neighbours, on the block it falls in or on
- * the instruction set: the tests hold a batch to its vehicles flown alone, to the bit. The law's state of the vehicles a
- * block holds is stored by lanes (``vsqp_law.blocks``), read and written a vector at a
- * time; their inputs and outputs, (B, .) as the rest of the tick has them, are gathered
- * into lanes and put back.
+ * the instruction set: the tests hold a batch to its vehicles flown alone, to the bit.
+ * The law's state of the vehicles a block holds is stored by lanes (``vsqp_law.blocks``),
+ * read and written a vector at a time; their inputs and outputs, (B, .) as the rest of
+ * the tick has them, are gathered into lanes and put back.
  *
  * Built twice (GCC's target_clones, chosen when the module loads), for AVX2 and for
  * the baseline, as plant/_step4.h is; neither contracts a multiply and an add into an
