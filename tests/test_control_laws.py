@@ -229,3 +229,45 @@ def test_after_a_yaw_step_the_vehicle_brakes_and_holds_the_heading_where_it_stop
     # no turn back through the overshoot: what held the heading of the step's end did
     assert np.abs(turned - turned[0]).max() < 0.02
     assert np.abs(r[-50:]).max() < 0.01
+
+
+def test_a_controller_built_again_shares_its_design_not_its_state(vsqp):
+    """A controller of the same airframe and configuration reuses the last one's design
+    (its filters, pseudo-inverse, gains) and starts from its own initial state: after
+    one has flown, the next answers what the first did from the start, and what a
+    controller of an equal airframe, designed anew, answers."""
+    from dataclasses import replace
+
+    from vsqp_link.control import Controller
+    from vsqp_link.signals import Reference, SensorPacket
+
+    rng = np.random.default_rng(3)
+    ticks = []
+    for t in range(80):
+        q = np.array([1.0, 0.0, 0.0, 0.0]) + 0.02 * rng.standard_normal(4)
+        values, active = vsqp.hover_outputs.copy(), np.zeros(4, dtype=bool)
+        if t >= 20:
+            values[3], active[3] = 2.0, True
+        packet = SensorPacket(
+            t * 2000,
+            np.array([[0.0, 0.0, -GRAVITY_M_S2]]) + 0.3 * rng.standard_normal((1, 3)),
+            0.1 * rng.standard_normal((1, 3)),
+            (q / np.linalg.norm(q))[None, :],
+            0.1 * rng.standard_normal((1, 3)),
+            0.1 * rng.standard_normal((1, 3)),
+        )
+        ticks.append((packet, Reference(values, active)))
+
+    def flown(controller):
+        return np.array([controller.update(p, r).u_pprz[0].copy() for p, r in ticks])
+
+    for kind in ControllerKind:  # (LL-INDI: the lead-lag's state too)
+        cfg = ControllerConfig(LawConfig(kind=kind))
+        first = Controller(vsqp, cfg)
+        commands = flown(first)
+        again = Controller(vsqp, cfg)
+        assert again.inner is first.inner  # the design kept
+        np.testing.assert_array_equal(flown(again), commands)
+        anew = Controller(replace(vsqp), cfg)  # an equal airframe, another object
+        assert anew.inner is not first.inner
+        np.testing.assert_array_equal(flown(anew), commands)

@@ -8,8 +8,10 @@ packet and a step reference into actuator commands. To add a law, see
 
 from __future__ import annotations
 
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -76,6 +78,49 @@ class ControllerConfig:
         return self.law.kind
 
 
+_Design = tuple[InnerLoop, OuterLoops, dict[str, Any]]
+
+_Key = tuple[int, "ControllerConfig", Law, int]
+_DESIGNS: OrderedDict[_Key, tuple[weakref.ref[Airframe], _Design]]
+_DESIGNS = OrderedDict()
+"""The designs of the last controllers built, by airframe (the object, held weakly),
+configuration, law and batch: a script that flies the same law again and again, or a run
+that restarts its law at each arming, designs it once (its filters, pseudo-inverse and
+gains were two thirds of a 0.1 ms controller's construction)."""
+_DESIGNS_KEPT = 8
+
+
+def _design(airframe: Airframe, config: ControllerConfig, batch: int) -> _Design:
+    """The inner loop, the outer loops and the control kernel's arguments of a
+    controller: the last design of this airframe, configuration and batch, or a new one
+    (always new for a configuration that holds arrays, a Monte Carlo's beliefs: it has
+    no hash)."""
+    # (the law itself too: a law registered again under its name is another law)
+    key: _Key | None = (id(airframe), config, law_of(config.law.kind), batch)
+    try:
+        hash(key)
+    except TypeError:
+        key = None
+    if key is not None:
+        kept = _DESIGNS.get(key)
+        if kept is not None and kept[0]() is airframe:  # (not another at the same address)
+            _DESIGNS.move_to_end(key)
+            return kept[1]
+    inner = InnerLoop(airframe, config.law, batch)
+    outer = OuterLoops(config.outer, airframe.hover_outputs, airframe.authority)
+    arguments = {
+        **inner.pipeline.kernel_arguments(),
+        **inner.kernel_arguments(),
+        **outer.kernel_arguments(),
+    }
+    design = (inner, outer, arguments)
+    if key is not None:
+        _DESIGNS[key] = (weakref.ref(airframe), design)
+        while len(_DESIGNS) > _DESIGNS_KEPT:
+            _DESIGNS.popitem(last=False)
+    return design
+
+
 class Controller:
     """Outer loops plus one inner-loop law, for a batch of vehicles.
 
@@ -95,16 +140,12 @@ class Controller:
 
     def __init__(self, airframe: Airframe, config: ControllerConfig, batch: int = 1) -> None:
         self.config = config
-        self.inner = InnerLoop(airframe, config.law, batch)
-        self.outer = OuterLoops(config.outer, airframe.hover_outputs, airframe.authority)
+        self.inner, self.outer, arguments = _design(airframe, config, batch)
         self.batch = batch
         self.n = airframe.n_actuators
         self.m = self.inner.pipeline.m
-        self.kernel = _compiled.ControlKernel(
-            **self.inner.pipeline.kernel_arguments(),
-            **self.inner.kernel_arguments(),
-            **self.outer.kernel_arguments(),
-        )
+        # (the kernel copies the initial state it is given, and only reads the constants)
+        self.kernel = _compiled.ControlKernel(**arguments)
         # what a tick writes: the same arrays and command every tick
         self._u_c = np.empty((batch, self.n))
         self._internals = np.empty((batch, 4 * self.m + 2 * self.n))
