@@ -8,7 +8,6 @@ packet and a step reference into actuator commands. To add a law, see
 
 from __future__ import annotations
 
-import weakref
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -81,12 +80,12 @@ class ControllerConfig:
 _Design = tuple[InnerLoop, OuterLoops, dict[str, Any]]
 
 _Key = tuple[int, "ControllerConfig", Law, int]
-_DESIGNS: OrderedDict[_Key, tuple[weakref.ref[Airframe], _Design]]
+_DESIGNS: OrderedDict[_Key, tuple[Airframe, _Design]]
 _DESIGNS = OrderedDict()
-"""The designs of the last controllers built, by airframe (the object, held weakly),
-configuration, law and batch: a script that flies the same law again and again, or a run
-that restarts its law at each arming, designs it once (its filters, pseudo-inverse and
-gains were two thirds of a 0.1 ms controller's construction)."""
+"""The designs of the last controllers built, by airframe (the object itself, which each
+design holds), configuration, law and batch: a script that flies the same law again and
+again, or a run that restarts its law at each arming, designs it once (its filters,
+pseudo-inverse and gains were two thirds of a 0.1 ms controller's construction)."""
 _DESIGNS_KEPT = 8
 
 
@@ -103,7 +102,7 @@ def _design(airframe: Airframe, config: ControllerConfig, batch: int) -> _Design
         key = None
     if key is not None:
         kept = _DESIGNS.get(key)
-        if kept is not None and kept[0]() is airframe:  # (not another at the same address)
+        if kept is not None and kept[0] is airframe:
             _DESIGNS.move_to_end(key)
             return kept[1]
     inner = InnerLoop(airframe, config.law, batch)
@@ -115,7 +114,7 @@ def _design(airframe: Airframe, config: ControllerConfig, batch: int) -> _Design
     }
     design = (inner, outer, arguments)
     if key is not None:
-        _DESIGNS[key] = (weakref.ref(airframe), design)
+        _DESIGNS[key] = (airframe, design)
         while len(_DESIGNS) > _DESIGNS_KEPT:
             _DESIGNS.popitem(last=False)
     return design
