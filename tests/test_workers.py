@@ -3,6 +3,7 @@ raised where the sweep was asked for."""
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import signal
@@ -94,6 +95,38 @@ def test_no_worker_outlives_the_sweep():
     before = set(_children())
     run(_square, list(range(6)), 3)
     assert set(_children()) <= before
+
+
+def test_a_pool_leaves_the_processs_frozen_objects_as_it_found_them():
+    # the workers freeze the caller's objects while they run (their collections leave
+    # its pages alone): a library's caller gets them back collectable, and the command
+    # line, which froze its imports before, keeps them frozen
+    gc.unfreeze()
+    run(_square, list(range(4)), 2)
+    assert gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        run(_square, list(range(4)), 2)
+        assert gc.get_freeze_count() >= frozen > 0
+    finally:
+        gc.unfreeze()
+
+
+def test_the_command_lines_imports_are_frozen_before_it_runs():
+    code = (
+        "import gc, sys\n"
+        "sys.argv = ['vsqp-link', '--version']\n"
+        "from vsqp_link._entry import entry\n"
+        "try:\n"
+        "    entry()\n"
+        "finally:\n"
+        "    print(gc.get_freeze_count(), gc.isenabled())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    frozen, enabled = out.stdout.split()[-2:]
+    assert int(frozen) > 10_000 and enabled == "True"  # (the imports: some 90,000 objects)
 
 
 def _children() -> list[int]:

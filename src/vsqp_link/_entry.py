@@ -8,6 +8,7 @@ handles signals itself from then on.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -27,7 +28,16 @@ def entry() -> None:
     # OpenBLAS reserves its buffers per thread (80 MB of address space on two cores, what
     # a `logs` command under a memory limit needs for the log)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from vsqp_link.cli import main
+    # the command line's imports (some 90,000 objects: modules, classes, functions) live
+    # as long as the process: no collection during them, and frozen after, so that no
+    # full collection walks them again, the interpreter's last one at exit included
+    # (`vsqp-link hil` 0.8 of its time without this, `logs analyze` 0.9)
+    gc.disable()
+    try:
+        from vsqp_link.cli import main
+    finally:
+        gc.freeze()
+        gc.enable()
 
     try:
         # a Ctrl-C that came during the last of the import is handled when the handler

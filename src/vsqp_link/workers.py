@@ -120,7 +120,10 @@ def run(
         else:
             conn.send(None)  # (it ends)
 
-    gc.freeze()  # a worker's collections leave the caller's objects (and pages) alone
+    # a worker's collections leave the caller's objects (and pages) alone; objects the
+    # process froze before (the command line's imports) stay frozen after, as they were
+    frozen_before = gc.get_freeze_count() > 0
+    gc.freeze()
     try:
         for _ in range(n):
             link, theirs = ctx.Pipe()
@@ -166,4 +169,5 @@ def run(
     finally:
         for process in processes:
             process.join()
-        gc.unfreeze()
+        if not frozen_before:
+            gc.unfreeze()
