@@ -18,6 +18,7 @@ from vsqp_link import studies
 from vsqp_link.analysis.coupling import heterogeneity_sweep
 from vsqp_link.cli import main
 from vsqp_link.errors import ConfigError
+from vsqp_link.hil.runs import _no_gc_pauses
 from vsqp_link.studies import filtering_study, monte_carlo
 from vsqp_link.workers import run, split
 
@@ -97,18 +98,26 @@ def test_no_worker_outlives_the_sweep():
     assert set(_children()) <= before
 
 
-def test_a_pool_leaves_the_processs_frozen_objects_as_it_found_them():
-    # the workers freeze the caller's objects while they run (their collections leave
-    # its pages alone): a library's caller gets them back collectable, and the command
-    # line, which froze its imports before, keeps them frozen
+def _real_time_run() -> None:
+    with _no_gc_pauses(True):
+        assert not gc.isenabled()
+
+
+@pytest.mark.parametrize(
+    "what", [lambda: run(_square, list(range(4)), 2), _real_time_run], ids=["pool", "real time"]
+)
+def test_a_pool_or_a_real_time_run_leaves_the_processs_frozen_objects_as_found(what):
+    # the workers, and a run on the wall clock, freeze the caller's objects while they
+    # run: a library's caller gets them back collectable, and the command line, which
+    # froze its imports before, keeps them frozen
     gc.unfreeze()
-    run(_square, list(range(4)), 2)
-    assert gc.get_freeze_count() == 0
+    what()
+    assert gc.get_freeze_count() == 0 and gc.isenabled()
     gc.freeze()
     try:
         frozen = gc.get_freeze_count()
-        run(_square, list(range(4)), 2)
-        assert gc.get_freeze_count() >= frozen > 0
+        what()
+        assert gc.get_freeze_count() >= frozen > 0 and gc.isenabled()
     finally:
         gc.unfreeze()
 

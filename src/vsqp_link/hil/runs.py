@@ -420,6 +420,7 @@ def _no_gc_pauses(on: bool) -> Iterator[None]:
     if not on or not gc.isenabled():
         yield
         return
+    frozen_before = gc.get_freeze_count() > 0  # (the command line's imports stay frozen)
     gc.collect()
     gc.freeze()
     gc.disable()
@@ -427,7 +428,8 @@ def _no_gc_pauses(on: bool) -> Iterator[None]:
         yield
     finally:
         gc.enable()
-        gc.unfreeze()
+        if not frozen_before:
+            gc.unfreeze()
 
 
 def fly_session(
