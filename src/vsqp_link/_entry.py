@@ -31,7 +31,8 @@ def entry() -> None:
     # the command line's imports (some 90,000 objects: modules, classes, functions) live
     # as long as the process: no collection during them, and frozen after, so that no
     # full collection walks them again, the interpreter's last one at exit included
-    # (`vsqp-link hil` 0.8 of its time without this, `logs analyze` 0.9)
+    # (with this, `vsqp-link hil` takes 0.75 of the time it took without, `logs analyze`
+    # 0.9: docs/performance.md)
     gc.disable()
     try:
         from vsqp_link.cli import main
