@@ -296,6 +296,16 @@ typedef double vsqp_v4u __attribute__((vector_size(32), aligned(8)));
         *(vsqp_v4u *)((dst) + 8) = VSQP_SHUF(c_, (y), 0, 1, 7, 2);                       \
     } while (0)
 
+/* Four columns (a, b, c, d) back as four rows of four, sixteen doubles into ``dst``. */
+#define VSQP_ROWS4(a, b, c, d, dst)                                                      \
+    do {                                                                                 \
+        vsqp_v4 r_[4];                                                                   \
+        int i_;                                                                          \
+        VSQP_TRANSPOSE4((a), (b), (c), (d), r_);                                         \
+        for (i_ = 0; i_ < 4; i_++)                                                       \
+            *(vsqp_v4u *)((dst) + 4 * i_) = r_[i_];                                      \
+    } while (0)
+
 /* A whole block of four vehicles of four motors into its lanes (X, U, C) by whole
  * vectors and their shuffles. */
 VSQP_STEP_INLINE void vsqp_block_in(const double *p, const double *v, const double *q,
@@ -317,17 +327,11 @@ VSQP_STEP_INLINE void vsqp_block_in(const double *p, const double *v, const doub
 VSQP_STEP_INLINE void vsqp_block_out(const vsqp_v4 *X, const vsqp_v4 *U, double *p,
                                      double *v, double *q, double *w, double *u)
 {
-    vsqp_v4 R[4];
-    int i;
     VSQP_ROWS3(X[0], X[1], X[2], p);
     VSQP_ROWS3(X[3], X[4], X[5], v);
     VSQP_ROWS3(X[10], X[11], X[12], w);
-    VSQP_TRANSPOSE4(X[6], X[7], X[8], X[9], R);
-    for (i = 0; i < 4; i++)
-        *(vsqp_v4u *)(q + 4 * i) = R[i];
-    VSQP_TRANSPOSE4(U[0], U[1], U[2], U[3], R);
-    for (i = 0; i < 4; i++)
-        *(vsqp_v4u *)(u + 4 * i) = R[i];
+    VSQP_ROWS4(X[6], X[7], X[8], X[9], q);
+    VSQP_ROWS4(U[0], U[1], U[2], U[3], u);
 }
 
 /* vsqp_put_truth of a whole block of four motors, by whole vectors. */
@@ -335,16 +339,10 @@ VSQP_STEP_INLINE void vsqp_block_truth(const vsqp_v4 *F, const vsqp_v4 *A, const
                                        double *force, double *alpha, double *u_dot,
                                        double *outputs)
 {
-    vsqp_v4 R[4];
-    int i;
     VSQP_ROWS3(F[0], F[1], F[2], force);
     VSQP_ROWS3(A[0], A[1], A[2], alpha);
-    VSQP_TRANSPOSE4(D[0], D[1], D[2], D[3], R);
-    for (i = 0; i < 4; i++)
-        *(vsqp_v4u *)(u_dot + 4 * i) = R[i];
-    VSQP_TRANSPOSE4(F[2], A[0], A[1], A[2], R);
-    for (i = 0; i < 4; i++)
-        *(vsqp_v4u *)(outputs + 4 * i) = R[i];
+    VSQP_ROWS4(D[0], D[1], D[2], D[3], u_dot);
+    VSQP_ROWS4(F[2], A[0], A[1], A[2], outputs);
 }
 
 /* vsqp_steps' work with the block's lanes and motors as arguments: inlined where they
@@ -459,5 +457,6 @@ static void vsqp_truths(const vsqp_plant *k, int lanes, const double *q, const d
 #undef VSQP_TRANSPOSE4
 #undef VSQP_COLUMNS3
 #undef VSQP_ROWS3
+#undef VSQP_ROWS4
 
 #endif
