@@ -101,8 +101,9 @@ def _design(airframe: Airframe, config: ControllerConfig, batch: int) -> _Design
     except TypeError:
         key = None
     if key is not None:
+        # (the airframe kept beside its design: its id names no other while it is kept)
         kept = _DESIGNS.get(key)
-        if kept is not None and kept[0] is airframe:
+        if kept is not None:
             _DESIGNS.move_to_end(key)
             return kept[1]
     inner = InnerLoop(airframe, config.law, batch)
