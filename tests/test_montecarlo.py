@@ -9,9 +9,12 @@ import numpy as np
 import pytest
 from helpers import INNER_ONLY, fly
 
+from vsqp_link import studies
 from vsqp_link.analysis.montecarlo import beliefs, draw_factors, parse_parameters
 from vsqp_link.cli import main
 from vsqp_link.control import Allocation, ControllerConfig, ControllerKind, LawConfig
+from vsqp_link.hil import Bridge, LoopbackFlightController
+from vsqp_link.hil.trace import OutputWindow
 from vsqp_link.plans import builtin_timeline
 from vsqp_link.studies import UNIT_YAW_STEP, monte_carlo
 
@@ -45,6 +48,34 @@ def test_draws_are_seeded(vsqp):
     b = monte_carlo(vsqp, ["e2"], 0.25, n=20, seed=1).summary
     c = monte_carlo(vsqp, ["e2"], 0.25, n=20, seed=2).summary
     assert a == b and a.andi_worst_peak_az != c.andi_worst_peak_az
+
+
+def test_each_realisations_a_z_is_its_own_flight_traced_alone(vsqp, monkeypatch):
+    # the batches write a_z into the run's array as they fly; a Trace of each law and
+    # of each realisation flown alone (its own beliefs, one vehicle) is the other way
+    monkeypatch.setattr(studies, "MONTE_CARLO_LANES", 3)  # batches of 3 at most, on 2 workers
+    run = monte_carlo(vsqp, ["e2", "k1"], 0.3, n=7, seed=5, workers=2)
+    step = UNIT_YAW_STEP.steps[0]
+
+    def traced(law: LawConfig) -> tuple[np.ndarray, np.ndarray]:
+        _, trace = fly(vsqp, ControllerConfig(law, INNER_ONLY), UNIT_YAW_STEP)
+        t, y = trace.window("outputs", step.start_s, step.end_s)
+        return t - t[0], y[:, 0, 0] - y[0, 0, 0]
+
+    t, indi = traced(LawConfig(kind=ControllerKind.INDI))
+    np.testing.assert_array_equal(run.t_s, t)
+    np.testing.assert_array_equal(run.indi_az, indi)
+    np.testing.assert_array_equal(run.andi_nominal_az, traced(LawConfig())[1])
+    parsed = parse_parameters(vsqp, ["e2", "k1"])
+    believed = beliefs(vsqp, parsed, draw_factors(parsed, 0.3, 7, np.random.default_rng(5)))
+    assert run.andi_az.shape == (len(t), 7)
+    for j in (0, 3, 6):  # a batch's first vehicle, the next batch's, the last batch's
+        law = LawConfig(
+            inversion_eps_u=believed.eps_u[j],
+            inversion_F_u=believed.F_u[j],
+            inversion_F_udot=believed.F_udot[j],
+        )
+        np.testing.assert_allclose(run.andi_az[:, j], traced(law)[1], rtol=1e-12, atol=1e-12)
 
 
 def test_the_batch_equals_single_vehicle_runs(vsqp):
@@ -221,3 +252,12 @@ def test_a_batch_keeps_its_heap_between_ticks(vsqp):
             after = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
             faults.append((after - before) / bridge.timing.ticks)
     assert faults[-1] < 2.0, faults
+
+
+def test_a_window_of_too_few_rows_is_an_error_not_a_short_envelope(vsqp):
+    step = UNIT_YAW_STEP.steps[0]
+    window = OutputWindow(np.zeros((3, 1)), slice(0, 1), 0, step.start_s, step.end_s)
+    bridge = Bridge(vsqp, sinks=[window])
+    fc = LoopbackFlightController(vsqp, {ControllerKind.ANDI: ControllerConfig(LawConfig())})
+    with pytest.raises(RuntimeError, match="more ticks in the window than 3 rows"):
+        bridge.fly(fc, ControllerKind.ANDI, UNIT_YAW_STEP)

@@ -5,22 +5,25 @@ from __future__ import annotations
 
 import gc
 import json
+import multiprocessing
 import os
 import signal
 import subprocess
 import sys
 import time
+from functools import partial
 
 import numpy as np
 import pytest
 
 from vsqp_link import studies
+from vsqp_link import workers as pool
 from vsqp_link.analysis.coupling import heterogeneity_sweep
 from vsqp_link.cli import main
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil.runs import _no_gc_pauses
 from vsqp_link.studies import filtering_study, monte_carlo
-from vsqp_link.workers import run, split
+from vsqp_link.workers import Shared, run, split
 
 
 def _square(piece: int, count) -> tuple[int, int]:
@@ -45,6 +48,13 @@ def _held(piece: tuple[int, str, int], count) -> tuple[int, bool]:
         return os.getpid(), len(os.listdir(folder)) == n - 1
     open(os.path.join(folder, str(index)), "w").close()
     return os.getpid(), True
+
+
+def _fill(shared: Shared, piece: tuple[int, slice], count) -> int:
+    """Piece ``i`` writes ``100 i + row`` into its columns of the shared array."""
+    index, columns = piece
+    shared.array[:, columns] = 100 * index + np.arange(len(shared.array))[:, None]
+    return os.getpid()
 
 
 def _slow(piece: float, count) -> float:
@@ -74,6 +84,24 @@ def test_results_come_back_in_order_and_every_count_reaches_the_caller(workers):
         assert pids == {os.getpid()}  # one worker: here, no process
     else:
         assert os.getpid() not in pids and len(pids) == workers
+
+
+@pytest.mark.parametrize(("start", "n"), [("fork", 1), ("fork", 2), ("spawn", 2)])
+def test_what_the_workers_write_into_a_shared_array_the_caller_reads(start, n, monkeypatch):
+    # spawned workers (the other platforms') attach to a named segment, forked ones
+    # inherit the mapping; one worker writes an ordinary array
+    monkeypatch.setattr(pool, "_context", lambda: multiprocessing.get_context(start))
+    pieces = [(i, slice(2 * i, 2 * i + 2)) for i in range(4)]
+    with Shared((5, 8), n) as shared:
+        named = shared._segment.name if shared._segment is not None else None
+        pids = run(partial(_fill, shared), pieces, n)
+        got = shared.result()
+    expected = np.repeat(100 * np.arange(4), 2)[None, :] + np.arange(5)[:, None]
+    np.testing.assert_array_equal(got, expected)
+    assert (os.getpid() in pids) == (n == 1)
+    assert (named is not None) == (start == "spawn")
+    if named is not None:  # the segment is removed, its values kept
+        assert not os.path.exists(f"/dev/shm/{named}")
 
 
 def test_a_worker_held_by_a_long_piece_leaves_the_others_to_the_rest(tmp_path):

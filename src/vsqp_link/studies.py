@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -35,10 +36,10 @@ from vsqp_link.control import (
 from vsqp_link.errors import ConfigError
 from vsqp_link.hil.bridge import Bridge
 from vsqp_link.hil.loopback import LoopbackFlightController
-from vsqp_link.hil.trace import Trace
+from vsqp_link.hil.trace import OutputWindow, Trace
 from vsqp_link.plans import builtin_timeline
 from vsqp_link.timeline import Step, Timeline
-from vsqp_link.workers import run, split
+from vsqp_link.workers import Shared, run, split
 
 __all__ = [
     "FilteringRow",
@@ -241,11 +242,11 @@ class MonteCarloRun:
     andi_az: np.ndarray  # (T, n)
 
 
-MONTE_CARLO_BYTES_PER_REALISATION = 5_000
+MONTE_CARLO_BYTES_PER_REALISATION = 3_000
 """Memory a realisation of :func:`monte_carlo` keeps at most: its draws, its a_z over
-the step and its step result; a batch's arrays are :data:`MONTE_CARLO_LANES`
-realisations' at a time (measured: 4.4 kB each, peak resident memory at 10,000 and
-40,000 realisations on one worker)."""
+the step (2 kB, written in place) and its step result; a batch's arrays are
+:data:`MONTE_CARLO_LANES` realisations' at a time (measured: 2.0 kB each, peak
+resident memory at 10,000 and 40,000 realisations on one worker)."""
 
 
 MONTE_CARLO_LANES = 1000
@@ -277,45 +278,51 @@ def monte_carlo(
     realisations fly in batches of at most :data:`MONTE_CARLO_LANES`, shared equally
     among ``workers`` processes, through the same bridge, plant and law code as a
     single vehicle: a vehicle of a batch flies alone, so the figures do not depend on
-    ``workers``. Perfect sensors, inner loop only, default pipeline.
+    ``workers``. Each batch writes its a_z over the step into the run's array, shared
+    with the workers. Perfect sensors, inner loop only, default pipeline.
     ``progress`` counts realisation-ticks: ``n`` times the step's ticks in all.
     """
     parsed = parse_parameters(airframe, parameters)
     factors = draw_factors(parsed, uncertainty, n, np.random.default_rng(seed))
+    step = UNIT_YAW_STEP.steps[0]
+    rows = int(step.duration_s * airframe.control_rate_hz) + 2  # the step's ticks, at most
     # the two nominal flights first: they are short, and the batches end together
     pieces: list[_MonteCarloPiece] = [
-        (airframe, None, ControllerKind.INDI),
-        (airframe, None, ControllerKind.ANDI),
+        (airframe, None, ControllerKind.INDI, range(0, 1)),
+        (airframe, None, ControllerKind.ANDI, range(1, 2)),
     ]
     per_worker = -(-n // (MONTE_CARLO_LANES * workers))  # batches a worker flies
-    pieces += [(airframe, parsed, factors[rows]) for rows in split(n, per_worker * workers)]
-    (indi_peak, t, indi), (nominal_peak, _, nominal), *batches = run(
-        _fly_monte_carlo_piece, pieces, workers, progress
-    )
-    batch_peaks = np.concatenate([peaks for peaks, _, _ in batches])
+    pieces += [(airframe, parsed, factors[r], r) for r in split(n, per_worker * workers)]
+    with Shared((rows, 2), workers) as laws, Shared((rows, n), workers) as realisations:
+        flown = run(partial(_fly_monte_carlo_piece, laws, realisations), pieces, workers, progress)
+        (indi_peak, t), (nominal_peak, _), *batches = flown
+        if {len(ticks) for _, ticks in flown} != {len(t)}:
+            raise RuntimeError("monte_carlo: the flights' windows differ in their ticks")
+        nominal_az, batch_az = laws.result()[: len(t)], realisations.result()[: len(t)]
+    batch_peaks = np.concatenate([peaks for peaks, _ in batches])
     summary = summarize(
         parameters, uncertainty, seed, float(indi_peak[0]), float(nominal_peak[0]), batch_peaks
     )
-    batch = np.concatenate([az for _, _, az in batches], axis=1)
-    return MonteCarloRun(summary, t, indi[:, 0], nominal[:, 0], batch)
+    return MonteCarloRun(summary, t, nominal_az[:, 0], nominal_az[:, 1], batch_az)
 
 
 _MonteCarloPiece = tuple[
-    Airframe, "list[tuple[str, np.ndarray]] | None", "np.ndarray | ControllerKind"
+    Airframe, "list[tuple[str, np.ndarray]] | None", "np.ndarray | ControllerKind", range
 ]
 
 
 def _fly_monte_carlo_piece(
-    piece: _MonteCarloPiece, count: Callable[[int], None]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    laws: Shared, realisations: Shared, piece: _MonteCarloPiece, count: Callable[[int], None]
+) -> tuple[np.ndarray, np.ndarray]:
     """One piece of :func:`monte_carlo`: the batch of realisations of the rows of
-    multipliers given, or one nominal law (``(airframe, None, kind)``). Its step's
-    signed a_z peaks, and the time and a_z over the step, ``(T,)`` and ``(T, B)``."""
-    airframe, parsed, what = piece
+    multipliers given, or one nominal law (``(airframe, None, kind, column)``). Its
+    a_z over the step, less its value at the step's start, goes into its columns of
+    ``realisations`` (a nominal law's into ``laws``); it returns its step's signed a_z
+    peaks and the step's times from its start."""
+    airframe, parsed, what, columns = piece
     step = UNIT_YAW_STEP.steps[0]
     if isinstance(what, ControllerKind):
-        law, batch = LawConfig(kind=what), 1
-        trace = Trace()
+        law, batch, out = LawConfig(kind=what), 1, laws.array
     else:
         assert parsed is not None
         # as in the paper, the perturbed values enter ANDI's inversion only
@@ -326,9 +333,11 @@ def _fly_monte_carlo_piece(
             inversion_F_u=believed.F_u,
             inversion_F_udot=believed.F_udot,
         )
-        batch = len(what)
-        trace = Trace(fields=("outputs",))  # a_z over the step is all the envelope needs
-    bridge = Bridge(airframe, sinks=[trace], batch=batch)
+        batch, out = len(what), realisations.array
+    window = OutputWindow(
+        out, slice(columns.start, columns.stop), OUTPUTS.index("a_z"), step.start_s, step.end_s
+    )
+    bridge = Bridge(airframe, sinks=[window], batch=batch)
     fc = LoopbackFlightController(airframe, {law.kind: ControllerConfig(law, INNER_ONLY)})
     outcome = bridge.fly(
         fc,
@@ -336,6 +345,8 @@ def _fly_monte_carlo_piece(
         UNIT_YAW_STEP,
         progress=None if batch == 1 else (lambda k: count(k * batch)),
     )
-    t, y = trace.window("outputs", step.start_s, step.end_s)
+    t = window.t_s
+    az = out[: len(t), window.columns]
+    az -= az[0].copy()
     peaks = np.array([s.peak_az for s in outcome.steps])
-    return peaks, t - t[0], y[:, :, 0] - y[:1, :, 0]
+    return peaks, t - t[0]

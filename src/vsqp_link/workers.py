@@ -15,11 +15,17 @@ stays held in the worker for good. So the caller runs no other thread while it f
 its progress bar is drawn as counts arrive (``cli._common._progress(...,
 thread=False)``), not by a thread of its own. Ctrl-C stops the workers (they ignore
 SIGINT themselves) and is raised here.
+
+A piece's large result (a Monte Carlo batch's a_z over the step) is written where the
+caller reads it, into a :class:`Shared` array, instead of sent back through a pipe and
+joined with the others.
 """
 
 from __future__ import annotations
 
 import gc
+import math
+import mmap
 import multiprocessing
 import os
 import signal
@@ -27,12 +33,16 @@ import sys
 import traceback
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection, wait
-from typing import TYPE_CHECKING, TypeVar
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import numpy as np
 
 if TYPE_CHECKING:  # (no ForkContext on Windows)
     from multiprocessing.context import ForkContext, SpawnContext
+    from multiprocessing.shared_memory import SharedMemory
 
-__all__ = ["available", "run", "split"]
+__all__ = ["Shared", "available", "run", "split"]
 
 T = TypeVar("T")
 P = TypeVar("P")
@@ -55,6 +65,112 @@ def split(n: int, parts: int) -> list[range]:
     return [range(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
 
 
+def _context() -> ForkContext | SpawnContext:
+    """How workers start: forked on Linux, spawned elsewhere."""
+    if sys.platform == "linux":
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("spawn")
+
+
+class Shared:
+    """An array the caller of :func:`run` and its workers hold in the same memory.
+
+    A piece writes its share of a large result into :attr:`array`, where the caller
+    reads it: nothing of it is pickled, sent through a pipe or joined after. Forked
+    workers inherit the caller's mapping (anonymous and shared); a spawned worker
+    attaches to a named segment (:mod:`multiprocessing.shared_memory`) when the object
+    is unpickled there. For one worker it is an ordinary array. Pass it to the pieces'
+    function (``functools.partial(fn, shared)``), run inside ``with``, and take
+    :meth:`result`: the array, the caller's to keep (a segment's copied out, the
+    segment removed).
+
+    Parameters
+    ----------
+    shape : tuple of int
+        The array's shape (float64).
+    workers : int
+        The workers :func:`run` will be given.
+    """
+
+    array: np.ndarray
+
+    def __init__(self, shape: tuple[int, ...], workers: int) -> None:
+        self.shape = shape
+        size = max(1, math.prod(shape)) * 8
+        self._segment: SharedMemory | None = None  # a spawned sweep's
+        self._owner = True  # the caller's: it removes the segment
+        if workers <= 1:
+            self.array = np.empty(shape)
+        elif _context().get_start_method() == "fork":
+            pages = mmap.mmap(-1, size)  # MAP_SHARED | MAP_ANONYMOUS: a fork shares them
+            self.array = np.frombuffer(pages, count=math.prod(shape)).reshape(shape)
+        else:
+            from multiprocessing.shared_memory import SharedMemory
+
+            self._segment = SharedMemory(create=True, size=size)
+            self.array = np.ndarray(shape, buffer=self._segment.buf)
+
+    def __reduce__(self) -> tuple[Callable[[str, tuple[int, ...]], Shared], tuple[Any, ...]]:
+        """A spawned worker's copy: the same segment, attached by name."""
+        if self._segment is None:
+            raise TypeError("a Shared array made for one worker or forked ones is not pickled")
+        return _attach, (self._segment.name, self.shape)
+
+    def result(self) -> np.ndarray:
+        """The array, the caller's from now on."""
+        if self._segment is None:
+            return self.array
+        kept = self.array.copy()
+        self._release()
+        return kept
+
+    def _release(self) -> None:
+        """The segment closed (and removed, by its owner); the array goes with it."""
+        segment, self._segment = self._segment, None
+        if segment is not None:
+            del self.array  # a segment does not close while an array holds its pages
+            segment.close()
+            if self._owner:
+                segment.unlink()
+
+    def __enter__(self) -> Shared:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self._release()
+
+
+_attached: list[Shared] = []  # what this (spawned) worker attached to
+
+
+def _attach(name: str, shape: tuple[int, ...]) -> Shared:
+    """:class:`Shared` in a spawned worker: the caller's segment, which the caller
+    removes (from Python 3.13 on, the resource tracker is not told of it again)."""
+    from multiprocessing.shared_memory import SharedMemory
+
+    shared = Shared.__new__(Shared)
+    track = {"track": False} if sys.version_info >= (3, 13) else {}
+    shared.shape, shared._owner = shape, False
+    shared._segment = SharedMemory(name=name, **track)
+    shared.array = np.ndarray(shape, buffer=shared._segment.buf)
+    _attached.append(shared)
+    return shared
+
+
+def _detach() -> None:
+    """The segments a spawned worker attached to, closed as it ends."""
+    while _attached:
+        try:
+            _attached.pop()._release()
+        except BufferError:  # a view a piece kept: the pages go with the process
+            pass
+
+
 def _serve(fn: Callable[[P, Progress], T], conn: Connection) -> None:
     """A worker: the pieces it is handed, one at a time, until it is handed None;
     counts and results go back on ``conn``."""
@@ -72,6 +188,7 @@ def _serve(fn: Callable[[P, Progress], T], conn: Connection) -> None:
         except Exception:  # an exception that does not pickle
             conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}"), where))
     finally:
+        _detach()
         conn.close()
 
 
@@ -102,11 +219,7 @@ def run(
     report: Progress = progress if progress is not None else (lambda k: None)
     if workers == 1 or len(pieces) <= 1:
         return [fn(piece, report) for piece in pieces]
-    ctx: ForkContext | SpawnContext
-    if sys.platform == "linux":
-        ctx = multiprocessing.get_context("fork")
-    else:
-        ctx = multiprocessing.get_context("spawn")
+    ctx = _context()
     n = min(workers, len(pieces))
     processes, links = [], []
     results: dict[int, T] = {}
