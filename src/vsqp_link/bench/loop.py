@@ -371,7 +371,9 @@ def montecarlo_workers(n: int = 10_000, repeats: int = 5) -> dict[str, float]:
     interpreter's start). ``montecarlo_workers_identical`` is 1 if every pass gave the
     same figures and envelope as the first. ``montecarlo_two_process_ceiling``: what
     two processes of this work gain on this machine at most
-    (:func:`_two_process_ceiling`, three times)."""
+    (:func:`_two_process_ceiling`), measured after each pass, so that
+    ``montecarlo_speedup_of_ceiling`` (a pass's speedup over the ceiling beside it)
+    says what the workers lose that the host does not take."""
     from vsqp_link.studies import monte_carlo
     from vsqp_link.workers import available
 
@@ -379,6 +381,7 @@ def montecarlo_workers(n: int = 10_000, repeats: int = 5) -> dict[str, float]:
     cores = available()
     monte_carlo(airframe, ["e2"], n=100)  # warm up: the filter design, first allocations
     times: dict[int, list[float]] = {1: [], cores: []}
+    ceiling: list[float] = []
     first = None
     same = True
     for _ in range(repeats):
@@ -391,14 +394,16 @@ def montecarlo_workers(n: int = 10_000, repeats: int = 5) -> dict[str, float]:
             same = (
                 same and run.summary == first.summary and np.array_equal(run.andi_az, first.andi_az)
             )
-    ceiling = [_two_process_ceiling(n) for _ in range(3)]
+        ceiling.append(_two_process_ceiling(n))
+    speedup = [a / b for a, b in zip(times[1], times[cores], strict=True)]
     return {
         **spread("montecarlo_two_process_ceiling", ceiling),
         **spread(f"montecarlo_{n // 1000}k_1_worker_s", times[1]),
         **spread(f"montecarlo_{n // 1000}k_workers_s", times[cores]),
+        **spread("montecarlo_workers_speedup", speedup),
         **spread(
-            "montecarlo_workers_speedup",
-            [a / b for a, b in zip(times[1], times[cores], strict=True)],
+            "montecarlo_speedup_of_ceiling",
+            [s / c for s, c in zip(speedup, ceiling, strict=True)],
         ),
         "montecarlo_workers": float(cores),
         "montecarlo_workers_identical": float(same),
