@@ -57,6 +57,11 @@ def _fill(shared: Shared, piece: tuple[int, slice], count) -> int:
     return os.getpid()
 
 
+def _fails_with(shared: Shared, piece: int, count) -> int:
+    shared.array[:] = piece
+    raise ConfigError(f"piece {piece} is bad")
+
+
 def _slow(piece: float, count) -> float:
     time.sleep(piece)
     return piece
@@ -102,6 +107,16 @@ def test_what_the_workers_write_into_a_shared_array_the_caller_reads(start, n, m
     assert (named is not None) == (start == "spawn")
     if named is not None:  # the segment is removed, its values kept
         assert not os.path.exists(f"/dev/shm/{named}")
+
+
+def test_a_failed_spawned_sweep_raises_its_error_and_removes_its_segment(monkeypatch):
+    monkeypatch.setattr(pool, "_context", lambda: multiprocessing.get_context("spawn"))
+    with pytest.raises(ConfigError, match="piece . is bad"):
+        with Shared((3, 3), 2) as shared:
+            assert shared._segment is not None
+            named = shared._segment.name
+            run(partial(_fails_with, shared), [1, 2], 2)
+    assert not os.path.exists(f"/dev/shm/{named}")
 
 
 def test_a_worker_held_by_a_long_piece_leaves_the_others_to_the_rest(tmp_path):

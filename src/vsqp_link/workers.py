@@ -127,11 +127,15 @@ class Shared:
     def _release(self) -> None:
         """The segment closed (and removed, by its owner); the array goes with it."""
         segment, self._segment = self._segment, None
-        if segment is not None:
-            del self.array  # a segment does not close while an array holds its pages
+        if segment is None:
+            return
+        del self.array  # a segment does not close while an array holds its pages
+        try:
             segment.close()
-            if self._owner:
-                segment.unlink()
+        except BufferError:  # a view of it kept elsewhere: its pages go with the view
+            pass
+        if self._owner:
+            segment.unlink()  # (the name; the pages stay while a process maps them)
 
     def __enter__(self) -> Shared:
         return self
@@ -165,10 +169,7 @@ def _attach(name: str, shape: tuple[int, ...]) -> Shared:
 def _detach() -> None:
     """The segments a spawned worker attached to, closed as it ends."""
     while _attached:
-        try:
-            _attached.pop()._release()
-        except BufferError:  # a view a piece kept: the pages go with the process
-            pass
+        _attached.pop()._release()
 
 
 def _serve(fn: Callable[[P, Progress], T], conn: Connection) -> None:
