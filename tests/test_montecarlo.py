@@ -69,7 +69,7 @@ def test_each_realisations_a_z_is_its_own_flight_traced_alone(vsqp, monkeypatch)
     parsed = parse_parameters(vsqp, ["e2", "k1"])
     believed = beliefs(vsqp, parsed, draw_factors(parsed, 0.3, 7, np.random.default_rng(5)))
     assert run.andi_az.shape == (len(t), 7)
-    for j in (0, 3, 6):  # a batch's first vehicle, the next batch's, the last batch's
+    for j in (0, 3, 6):  # batches [0], [1, 2], [3, 4], [5, 6]: one alone, a first, a last
         law = LawConfig(
             inversion_eps_u=believed.eps_u[j],
             inversion_F_u=believed.F_u[j],
