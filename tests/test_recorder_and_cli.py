@@ -285,6 +285,29 @@ def test_every_unit_in_an_option_help_is_shown_by_help():
     assert checked >= 8
 
 
+def test_each_paragraph_of_a_commands_help_is_printed_on_one_line_of_a_wide_terminal():
+    # the docstrings are wrapped for the source; printed as they are, a terminal of any
+    # other width breaks each of their lines again, or sooner
+    import inspect
+
+    from typer.testing import CliRunner
+
+    from vsqp_link.cli import COMMANDS, app
+
+    runner = CliRunner()
+    for group, name, function in COMMANDS:
+        path = [name] if group is None else [group, name]
+        shown = runner.invoke(app, [*path, "--help"], env={"COLUMNS": "400"}).output
+        lines = [line.strip(" │") for line in shown.splitlines()]
+        for paragraph in inspect.cleandoc(function.__doc__ or "").split("\n\n"):
+            assert " ".join(paragraph.split()) in lines, (path, paragraph)
+        # and the summary in its group's list of commands, beside the command's name
+        summary = " ".join(inspect.cleandoc(function.__doc__ or "").split("\n\n")[0].split())
+        listing = runner.invoke(app, [*path[:-1], "--help"], env={"COLUMNS": "400"}).output
+        rows = [line.strip(" │").split(None, 1) for line in listing.splitlines()]
+        assert [name, summary] in rows, path
+
+
 def test_a_step_with_commands_at_their_limits_is_noted_with_the_fraction_in_the_log(
     tmp_path, capsys
 ):

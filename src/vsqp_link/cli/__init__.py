@@ -12,6 +12,7 @@ run finishes the log, prints what ran and exits 130.
 
 from __future__ import annotations
 
+import inspect
 import signal
 import sys
 import threading
@@ -80,9 +81,20 @@ COMMANDS: tuple[tuple[str | None, str, Callable[..., None]], ...] = (
 _SETTINGS: dict[tuple[str | None, str], dict[str, object]] = {
     ("param", "set"): {"ignore_unknown_options": True}  # (a value may start with -)
 }
+
+
+def _help(function: Callable[..., None]) -> str:
+    """``function``'s docstring as ``--help`` prints it: each paragraph one line, which
+    the terminal wraps at its width (the source's line breaks would be printed as they
+    are, and the terminal's wrapping then breaks each line again)."""
+    paragraphs = inspect.cleandoc(function.__doc__ or "").split("\n\n")
+    return "\n\n".join(" ".join(p.split()) for p in paragraphs)
+
+
 for _group_name, _command, _function in COMMANDS:
     _into = app if _group_name is None else _GROUPS[_group_name]
-    _into.command(_command, context_settings=_SETTINGS.get((_group_name, _command)))(_function)
+    _settings = _SETTINGS.get((_group_name, _command))
+    _into.command(_command, help=_help(_function), context_settings=_settings)(_function)
 
 
 @app.callback(invoke_without_command=True)

@@ -153,8 +153,9 @@ def airframe_px4_params(
         str, typer.Option(help="sitl (PWM_MAIN_FUNCn outputs) or hitl (HIL_ACT_FUNCn).")
     ] = "sitl",
 ) -> None:
-    """PX4 v1.16 parameters for the airframe (control allocation, outputs, gains), as a
-    QGroundControl .params file; load it with `vsqp-link param load`."""
+    """The airframe as PX4 v1.16 parameters, a QGroundControl .params file.
+
+    Its control allocation, outputs and gains; load it with `vsqp-link param load`."""
     from vsqp_link.px4_params import px4_parameters, write_params
 
     af, _ = _airframe(file)

@@ -220,8 +220,10 @@ def logs_import(
         ),
     ] = False,
 ) -> None:
-    """A PX4 flight log (.ulg) as an MCAP of the project's channels (docs/logs.md), or
-    a MAVProxy or QGroundControl telemetry log (.tlog) as `vsqp-link watch` records it."""
+    """A PX4 flight log (.ulg) or a telemetry log (.tlog) as an MCAP log.
+
+    A .ulg becomes the project's channels (docs/logs.md); a MAVProxy or QGroundControl
+    .tlog becomes what `vsqp-link watch` records."""
     from vsqp_link.logs.telemetry import import_tlog
     from vsqp_link.logs.ulog import import_ulog, is_ulog
 

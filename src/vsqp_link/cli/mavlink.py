@@ -238,8 +238,10 @@ def param_load(
     timeout: _WaitOption = 5.0,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
-    """Upload a .params file (`vsqp-link airframe px4-params` writes one), read each value
-    back, and report what the flight controller refused or does not know (exit 1)."""
+    """Upload a .params file and read each value back; exit 1 if any did not take.
+
+    `vsqp-link airframe px4-params` writes one. Each parameter the flight controller
+    refused or does not know is reported."""
     from vsqp_link.px4_params import read_params
 
     params = [(p.name, p.value, p.type) for p in read_params(file)]

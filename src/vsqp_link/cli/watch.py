@@ -196,8 +196,10 @@ def watch(
         typer.Option(help="Stop after this long \\[s] (default: Ctrl-C).", callback=_SECONDS),
     ] = None,
 ) -> None:
-    """Watch a MAVLink vehicle: its mode, arming, attitude, position, battery, GPS, health
-    and messages, live; with --out, every frame recorded. Listens only: it flies nothing."""
+    """Watch a MAVLink vehicle live (listens only: it flies nothing).
+
+    Its mode, arming, attitude, position, battery, GPS, health and messages; with --out,
+    every frame recorded."""
     from vsqp_link.hil.link import open_link
     from vsqp_link.hil.watch import Watcher
     from vsqp_link.logs.live import LiveServer, parse_address
