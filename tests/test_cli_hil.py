@@ -4,6 +4,7 @@ loopback and against ``vsqp-link fc``, confirmation before real hardware."""
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 
@@ -211,6 +212,11 @@ def test_hil_json_carries_the_table_with_compare_s_ratios(tmp_path, capsys):
         f"{step['peak_az_ratio_to_indi']:.3f}",
     ]
     assert f"{doc['messages']} messages recorded" in out
+    # the wall time in the unit that shows it: a loopback run of seconds takes
+    # milliseconds, which "0.0 s" would print as nothing
+    ((number, unit),) = re.findall(r"s simulated in (\d+(?:\.\d)?) (ms|s) ", out)
+    wall_s = float(number) * (1e-3 if unit == "ms" else 1.0)
+    assert wall_s > 0 and (unit == "ms") == (wall_s < 1.0)
 
 
 TILTY = """name = "tilty"

@@ -523,7 +523,7 @@ class _Report:
                     f"{o.ticks / rate_hz:.1f} s"
                 )
         out.print(
-            f"{self.sim_s:.1f} s simulated in {t.total_s:.1f} s "
+            f"{self.sim_s:.1f} s simulated in {_wall(t.total_s)} "
             f"({self.sim_s / max(t.total_s, 1e-9):.1f}x real time), "
             f"{result.messages} messages recorded"
         )
@@ -531,6 +531,12 @@ class _Report:
             out.print(_hil_summary(result))
         if self.live is not None:
             out.print(self.live.describe())
+
+
+def _wall(seconds: float) -> str:
+    """A wall time as the session's last line gives it: a loopback run of seconds
+    flies in milliseconds, which "0.0 s" would hide."""
+    return f"{seconds * 1e3:.0f} ms" if seconds < 0.9995 else f"{seconds:.1f} s"
 
 
 def _run_json(o: RunOutcome, rate_hz: float) -> dict[str, object]:
