@@ -181,6 +181,52 @@ def test_the_command_lines_imports_are_frozen_before_it_runs():
     assert int(frozen) > 10_000 and enabled == "True"  # (the imports: some 90,000 objects)
 
 
+_MANY_OBJECTS = "kept = [[i] for i in range(50_000)]\n"  # (lists: the collector tracks them)
+
+
+@pytest.mark.parametrize("collector", ["on", "off"])
+def test_a_large_import_runs_no_collection_and_leaves_its_objects_frozen(tmp_path, collector):
+    (tmp_path / "large_module.py").write_text(_MANY_OBJECTS)
+    code = (
+        "import gc, sys\n"
+        f"sys.path.insert(0, {str(tmp_path)!r})\n"
+        "from vsqp_link._imports import imported\n"
+        "gc.collect()\n"
+        f"{'gc.disable()' if collector == 'off' else ''}\n"
+        "collections = []\n"
+        "gc.callbacks.append(lambda phase, info: collections.append(info['generation']))\n"
+        "frozen = gc.get_freeze_count()\n"
+        "module = imported('large_module')\n"
+        "again = imported('large_module')\n"
+        "print(len(collections), gc.get_freeze_count() - frozen, gc.isenabled(),\n"
+        "      module is again is sys.modules['large_module'], len(module.kept))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    ran, newly_frozen, enabled, same, kept = out.stdout.split()
+    assert int(ran) == 0 and same == "True" and int(kept) == 50_000
+    if collector == "on":  # the module's dicts frozen with it, the collector back on
+        assert int(newly_frozen) >= 50_000 and enabled == "True"
+    else:  # (a real-time loop's: left as it was)
+        assert int(newly_frozen) == 0 and enabled == "False"
+
+
+def test_a_plain_import_of_the_same_module_collects_as_it_goes(tmp_path):
+    # what the test above holds to zero: without imported(), the same import collects
+    (tmp_path / "large_module.py").write_text(_MANY_OBJECTS)
+    code = (
+        "import gc, sys\n"
+        f"sys.path.insert(0, {str(tmp_path)!r})\n"
+        "collections = []\n"
+        "gc.callbacks.append(lambda phase, info: collections.append(info['generation']))\n"
+        "import large_module\n"
+        "print(len(collections))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout) > 0
+
+
 def _children() -> list[int]:
     path = f"/proc/{os.getpid()}/task/{os.getpid()}/children"
     with open(path) as f:

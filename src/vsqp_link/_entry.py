@@ -8,7 +8,6 @@ handles signals itself from then on.
 
 from __future__ import annotations
 
-import gc
 import os
 import signal
 import sys
@@ -33,12 +32,9 @@ def entry() -> None:
     # full collection walks them again, the interpreter's last one at exit included
     # (with this, `vsqp-link hil` takes 0.75 of the time it took without, `logs analyze`
     # 0.9: docs/performance.md)
-    gc.disable()
-    try:
-        from vsqp_link.cli import main
-    finally:
-        gc.freeze()
-        gc.enable()
+    from vsqp_link._imports import imported
+
+    main = imported("vsqp_link.cli").main
 
     try:
         # a Ctrl-C that came during the last of the import is handled when the handler

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import optimize
 
+from vsqp_link._imports import imported
 from vsqp_link.airframe import OUTPUTS, Airframe, acting, slowest_acting
 from vsqp_link.control import LawName, law_of
 from vsqp_link.control.laws import ActuatorGain, ControllerKind, LawConfig
@@ -230,7 +231,7 @@ def discrete_loop(airframe: Airframe, config: LawConfig) -> Loop:
         x_f = _Lin.stack(y_meas, mm)
     nxt: dict[str, _Lin] = {}
     if pipe.cutoff_hz is not None:
-        from scipy import signal  # imported here: scipy.signal takes a second to import
+        signal = imported("scipy.signal")  # (here: scipy.signal takes a second to import)
 
         if not 0 < pipe.cutoff_hz < fs / 2:
             raise ConfigError(

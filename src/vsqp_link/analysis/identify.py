@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
+from vsqp_link._imports import imported
 from vsqp_link.errors import ConfigError
 
 __all__ = ["ActuatorFit", "fit_first_order"]
@@ -54,8 +55,7 @@ class ActuatorFit:
 def _simulate(c: np.ndarray, u0: float, e_up: float, e_down: float, dt: float) -> np.ndarray:
     a_up, a_down = 1.0 - np.exp(-e_up * dt), 1.0 - np.exp(-e_down * dt)
     if e_up == e_down:  # linear: a first-order recursion, u[k+1] = (1 - a) u[k] + a c[k]
-        from scipy import signal
-
+        signal = imported("scipy.signal")
         out: np.ndarray = signal.lfilter([0.0, a_up], [1.0, a_up - 1.0], c, zi=[u0])[0]
         return out
     u = np.empty_like(c)

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from vsqp_link._imports import imported
 from vsqp_link.airframe import HOVER_OUTPUTS, OUTPUTS
 from vsqp_link.analysis.steps import (
     RISE_FRACTION,
@@ -370,8 +371,8 @@ class StepAccumulator:
         self._ticks: list[tuple[int | None, int | None]] = []
         self._filter: tuple[np.ndarray, np.ndarray] | None = None
         if cutoff_rad_s is not None:
-            from scipy import signal  # imported here: scipy.signal takes a second to import
-
+            # imported here, once: scipy.signal takes a second to import
+            signal = imported("scipy.signal")
             self._filter = signal.butter(2, cutoff_rad_s / (2 * np.pi), fs=rate_hz)
 
     def add(self, r: Repetition) -> None:
@@ -394,10 +395,8 @@ class StepAccumulator:
         y0 = r.outputs[:n][before, j] if before.any() else r.outputs[at_start : at_start + 1, j]
         self._offsets.append((float(y0.mean()) - STEPPED_HOVER[j], float(y0.std())))
         if self._filter is not None:
-            from scipy import signal
-
             b, a = self._filter
-            dev = signal.filtfilt(b, a, dev, axis=0)
+            dev = imported("scipy.signal").filtfilt(b, a, dev, axis=0)
         t = first.t_s[:n]
         during = (t >= 0) & (t <= first.duration_s + 1e-9)
         self._rises.append(_rise_time(t[during], dev[during, j], first.amplitude))
