@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -165,6 +166,13 @@ def test_a_pool_or_a_real_time_run_leaves_the_processs_frozen_objects_as_found(w
         gc.unfreeze()
 
 
+def _python(code: str) -> list[str]:
+    """What ``code`` prints, run by a Python of its own, split into words."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
 def test_the_command_lines_imports_are_frozen_before_it_runs():
     code = (
         "import gc, sys\n"
@@ -175,37 +183,38 @@ def test_the_command_lines_imports_are_frozen_before_it_runs():
         "finally:\n"
         "    print(gc.get_freeze_count(), gc.isenabled())\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
-    assert out.returncode == 0, out.stderr
-    frozen, enabled = out.stdout.split()[-2:]
+    frozen, enabled = _python(code)[-2:]
     assert int(frozen) > 10_000 and enabled == "True"  # (the imports: some 90,000 objects)
 
 
-_MANY_OBJECTS = "kept = [[i] for i in range(50_000)]\n"  # (lists: the collector tracks them)
+def _counting_collections(folder: Path) -> str:
+    """The start of a program that can import ``large_module`` (50,000 lists, which the
+    collector tracks) from ``folder``, ``imported`` imported, and counts the collections
+    from then on in ``collections``."""
+    (folder / "large_module.py").write_text("kept = [[i] for i in range(50_000)]\n")
+    return (
+        "import gc, sys\n"
+        "from vsqp_link._imports import imported\n"
+        f"sys.path.insert(0, {str(folder)!r})\n"
+        "gc.collect()\n"
+        "collections = []\n"
+        "gc.callbacks.append(lambda phase, info: collections.append(info['generation']))\n"
+    )
 
 
 @pytest.mark.parametrize("collector", ["on", "off"])
 def test_a_large_import_runs_no_collection_and_leaves_its_objects_frozen(tmp_path, collector):
-    (tmp_path / "large_module.py").write_text(_MANY_OBJECTS)
-    code = (
-        "import gc, sys\n"
-        f"sys.path.insert(0, {str(tmp_path)!r})\n"
-        "from vsqp_link._imports import imported\n"
-        "gc.collect()\n"
+    code = _counting_collections(tmp_path) + (
         f"{'gc.disable()' if collector == 'off' else ''}\n"
-        "collections = []\n"
-        "gc.callbacks.append(lambda phase, info: collections.append(info['generation']))\n"
         "frozen = gc.get_freeze_count()\n"
         "module = imported('large_module')\n"
         "again = imported('large_module')\n"
         "print(len(collections), gc.get_freeze_count() - frozen, gc.isenabled(),\n"
         "      module is again is sys.modules['large_module'], len(module.kept))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
-    assert out.returncode == 0, out.stderr
-    ran, newly_frozen, enabled, same, kept = out.stdout.split()
+    ran, newly_frozen, enabled, same, kept = _python(code)
     assert int(ran) == 0 and same == "True" and int(kept) == 50_000
-    if collector == "on":  # the module's dicts frozen with it, the collector back on
+    if collector == "on":  # the module's lists frozen with it, the collector back on
         assert int(newly_frozen) >= 50_000 and enabled == "True"
     else:  # (a real-time loop's: left as it was)
         assert int(newly_frozen) == 0 and enabled == "False"
@@ -213,18 +222,9 @@ def test_a_large_import_runs_no_collection_and_leaves_its_objects_frozen(tmp_pat
 
 def test_a_plain_import_of_the_same_module_collects_as_it_goes(tmp_path):
     # what the test above holds to zero: without imported(), the same import collects
-    (tmp_path / "large_module.py").write_text(_MANY_OBJECTS)
-    code = (
-        "import gc, sys\n"
-        f"sys.path.insert(0, {str(tmp_path)!r})\n"
-        "collections = []\n"
-        "gc.callbacks.append(lambda phase, info: collections.append(info['generation']))\n"
-        "import large_module\n"
-        "print(len(collections))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
-    assert out.returncode == 0, out.stderr
-    assert int(out.stdout) > 0
+    code = _counting_collections(tmp_path) + "import large_module\nprint(len(collections))\n"
+    (ran,) = _python(code)
+    assert int(ran) > 0
 
 
 def _children() -> list[int]:
