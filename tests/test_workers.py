@@ -202,10 +202,17 @@ def _counting_collections(folder: Path) -> str:
     )
 
 
-@pytest.mark.parametrize("collector", ["on", "off"])
-def test_a_large_import_runs_no_collection_and_leaves_its_objects_frozen(tmp_path, collector):
+@pytest.mark.parametrize(
+    "before, after",
+    [
+        ("gc.freeze()", "frozen"),  # the command line's process: it froze its imports
+        ("", "collectable"),  # a library's caller: its objects stay collectable
+        ("gc.disable()", "as it was"),  # a real-time run's loop: nothing changed
+    ],
+)
+def test_a_large_import_runs_no_collection(tmp_path, before, after):
     code = _counting_collections(tmp_path) + (
-        f"{'gc.disable()' if collector == 'off' else ''}\n"
+        f"{before}\n"
         "frozen = gc.get_freeze_count()\n"
         "module = imported('large_module')\n"
         "again = imported('large_module')\n"
@@ -214,9 +221,11 @@ def test_a_large_import_runs_no_collection_and_leaves_its_objects_frozen(tmp_pat
     )
     ran, newly_frozen, enabled, same, kept = _python(code)
     assert int(ran) == 0 and same == "True" and int(kept) == 50_000
-    if collector == "on":  # the module's lists frozen with it, the collector back on
+    if after == "frozen":  # the module's lists frozen with it, the collector back on
         assert int(newly_frozen) >= 50_000 and enabled == "True"
-    else:  # (a real-time loop's: left as it was)
+    elif after == "collectable":
+        assert int(newly_frozen) == 0 and enabled == "True"
+    else:
         assert int(newly_frozen) == 0 and enabled == "False"
 
 

@@ -34,7 +34,7 @@ def entry() -> None:
     # 0.9: docs/performance.md)
     from vsqp_link._imports import imported
 
-    main = imported("vsqp_link.cli").main
+    main = imported("vsqp_link.cli", freeze=True).main
 
     try:
         # a Ctrl-C that came during the last of the import is handled when the handler
