@@ -8,7 +8,7 @@ collector off; in the command line's process it then freezes what the process ho
 (``gc.freeze``: no later collection walks it), as the command line's own start does
 (``vsqp_link/_entry.py``).
 ``scipy.signal`` (84,000 objects), imported where an analysis first filters, spent 27
-to 43 ms of its import in some 130 collections, and 68 ms in ``vsqp-link logs
+to 43 ms of its import in some 130 collections, and 68 to 72 ms in ``vsqp-link logs
 analyze``, where one of them was a full collection (docs/performance.md).
 """
 
